@@ -1,0 +1,51 @@
+"""The ``omnistream`` command: argument parsing and messages for people, no logic.
+
+Each sub-command lives in its own module ``streamer.cli.cmd_<name>`` with
+``register(subparsers)``, which adds its parser and sets ``func`` to a function
+``args -> int``.  Errors from the library (``OmnistreamError``) become one line
+on stderr and their exit code; Ctrl-C becomes exit 130.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from typing import Sequence
+
+from .. import __version__
+from ..errors import OmnistreamError
+
+# Order is the order of ``omnistream --help``.
+COMMAND_MODULES = ("examples",)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="omnistream",
+        description="Plan omni-base trajectories (paper: Bezier path, sinusoidal speed, "
+                    "trigonometric+polynomial posture) and stream wheel setpoints at a fixed rate.")
+    parser.add_argument("--version", action="version", version=f"omnistream {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for name in COMMAND_MODULES:
+        importlib.import_module(f"{__name__}.cmd_{name}").register(sub)
+    return parser
+
+
+def error(message: str) -> None:
+    """Print one line on stderr, prefixed with the program name."""
+    print(f"omnistream: error: {message}", file=sys.stderr)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except OmnistreamError as err:
+        error(str(err))
+        return err.exit_code
+    except KeyboardInterrupt:
+        error("interrupted")
+        return 130
+    except BrokenPipeError:
+        return 1
