@@ -1,0 +1,100 @@
+"""The native protocol v1 (SPEC 6.1) on CAN or serial.
+
+Seq is the row index while the table plays and continues +1 per tick through
+the safe-stop ramp and the STOP ticks, so firmware sees skipped rows as seq
+gaps.  Flags: ENABLE on every table tick, LAST on the final row, ENABLE|STOP on
+the ramp ticks (the motors are still driven while they decelerate).  The STOP
+frame is sent on ``STOP_REPEATS`` consecutive ticks, so one lost frame does not
+leave the firmware waiting for its watchdog.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Sequence
+
+import numpy as np
+
+import firmware_protocol as fp
+
+from ..safestop import StopCause
+from .base import ProtocolAdapter, Tick
+
+STOP_REPEATS = 3
+INT16_MIN, INT16_MAX = -32768, 32767
+
+
+class NativeAdapter(ProtocolAdapter):
+    """Native protocol v1: SETPOINT frame(s) + SYNC per tick on CAN, one COBS frame on serial."""
+
+    name = "native"
+    transport_kinds = frozenset({"can", "serial"})
+
+    def __init__(self, table: Any, transport_kind: str, stream: Any) -> None:
+        super().__init__(table, transport_kind, stream)
+        self.base_id = int(stream.base_id)
+        self.scale_radps_per_lsb = float(table.scale_radps_per_lsb)
+
+    # ------------------------------------------------------------ helpers
+
+    def to_lsb(self, wheel_radps: np.ndarray) -> np.ndarray:
+        """rad/s at the wheel (m, n) -> int16 controller units, saturated (ramp values only shrink)."""
+        lsb = np.rint(self.controller_units(wheel_radps) / self.scale_radps_per_lsb)
+        return np.clip(lsb, INT16_MIN, INT16_MAX).astype(np.int16)
+
+    def _encode(self, lsb: np.ndarray, seq0: int, flags: np.ndarray) -> list[Tick]:
+        seq0 %= 65536
+        if self.transport_kind == "serial":
+            return [(frame,) for frame in fp.encode_serial_ticks(lsb, seq0, flags)]
+        return _can_messages(fp.encode_can_ticks(lsb, seq0, flags, base_id=self.base_id))
+
+    # ------------------------------------------------------------ frames
+
+    def table_ticks(self) -> Sequence[Tick]:
+        lsb = self.table.payload_lsb()
+        flags = np.full(lsb.shape[0], int(fp.Flag.ENABLE), dtype=np.uint8)
+        flags[-1] |= int(fp.Flag.LAST)
+        return self._encode(lsb, 0, flags)
+
+    def ramp_ticks(self, from_row: int, ramp_wheel_radps: np.ndarray) -> list[Tick]:
+        lsb = self.to_lsb(np.atleast_2d(ramp_wheel_radps))
+        flags = np.full(lsb.shape[0], int(fp.Flag.ENABLE | fp.Flag.STOP), dtype=np.uint8)
+        return self._encode(lsb, from_row + 1, flags)
+
+    def stop_ticks(self, cause: StopCause, from_row: int, ramp_len: int) -> list[Tick]:
+        reason = fp.StopReason(int(cause))
+        seq0 = from_row + 1 + ramp_len
+        if self.transport_kind == "serial":
+            return [(fp.encode_serial_stop((seq0 + i) % 65536, reason),)
+                    for i in range(STOP_REPEATS)]
+        arbitration_id, data = fp.encode_can_stop(reason, base_id=self.base_id)
+        return [(_message(arbitration_id, data),) for _ in range(STOP_REPEATS)]
+
+    def bus_load(self, bitrate: int | None) -> float | None:
+        if not bitrate:
+            return None
+        n, rate_hz = self.table.n_wheels, self.table.rate_hz
+        if self.transport_kind == "serial":
+            return float(fp.serial_load(n, rate_hz, bitrate))
+        return float(fp.native_can_load(n, rate_hz, bitrate))
+
+
+def _message(arbitration_id: int, data: bytes) -> Any:
+    import can
+    return can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=False,
+                       check=False)
+
+
+def _can_messages(frames: Any) -> list[Tick]:
+    """CanTickFrames -> one tuple of ``can.Message`` per tick (built once, before streaming)."""
+    import can
+    data = np.asarray(frames.data, dtype=np.uint8)
+    rows, per_tick = data.shape[0], data.shape[1]
+    ids = [int(i) for i in np.asarray(frames.arbitration_ids).reshape(-1)[:per_tick]]
+    dlcs = np.broadcast_to(np.asarray(frames.dlcs), (rows, per_tick))
+    ticks: list[Tick] = []
+    for r in range(rows):
+        ticks.append(tuple(
+            can.Message(arbitration_id=ids[f], data=data[r, f, :int(dlcs[r, f])].tobytes(),
+                        is_extended_id=False, check=False)
+            for f in range(per_tick)))
+    return ticks

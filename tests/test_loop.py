@@ -1,0 +1,186 @@
+"""The fixed-rate scheduler on a fake clock: deadlines, skips, bursts, the miss
+policy, and the safe stop on every exit path (end, stop request, exceptions)."""
+
+from __future__ import annotations
+
+import gc
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from streamer.errors import DeadlineError, TransportError
+from streamer.loop import Streamer
+from streamer.safestop import StopCause
+from tests.loopfakes import FakeClock, RecordingTransport, label_adapter
+
+RATE_HZ = 1000.0
+PERIOD_NS = 1_000_000
+ACCEL = 400.0
+
+
+def make(rows: int = 100, *, wheel_radps: float = 10.0, spin_ns: int = 200_000,
+         max_skipped: int | None = None, **transport_kw):
+    clock = FakeClock()
+    transport = RecordingTransport(clock, **transport_kw).open()
+    streamer = Streamer(transport, label_adapter(rows, RATE_HZ, wheel_radps), rate_hz=RATE_HZ,
+                        max_wheel_accel_radps2=ACCEL, spin_ns=spin_ns, max_skipped=max_skipped,
+                        clock_ns=clock.clock_ns, sleep_s=clock.sleep_s)
+    return clock, transport, streamer
+
+
+def sent_rows(transport: RecordingTransport) -> list[int]:
+    return [label[1] for label in transport.labels("row")]
+
+
+def send_gaps_ns(transport: RecordingTransport) -> np.ndarray:
+    return np.diff([s.t_ns for s in transport.sent])
+
+
+def test_on_time_run_sends_every_row_once_in_order_then_ramp_then_stop():
+    _, transport, streamer = make(rows=50)
+    result = streamer.run()
+    assert result.error is None and result.cause is StopCause.END_OF_TABLE
+    assert sent_rows(transport) == list(range(50))
+    assert result.table.skipped == 0 and result.table.bursts == 0
+    kinds = [s.frames[0][0] for s in transport.sent]
+    assert kinds == ["row"] * 50 + ["ramp"] * result.ramp_len + ["stop"] * 2
+    assert np.all(result.table.sent_lateness_ns() >= 0)
+    # ticks land on absolute deadlines: one period apart, no drift
+    assert np.all(np.abs(send_gaps_ns(transport)[:49] - PERIOD_NS) < 20_000)
+
+
+@pytest.mark.parametrize("periods", [0, 1, 2, 5, 40])
+def test_stall_skips_exactly_the_rows_whose_time_passed(periods):
+    stall_ns = periods * PERIOD_NS + PERIOD_NS // 2  # mid-slot: far from rounding boundaries
+    _, transport, streamer = make(rows=200, stalls={20: stall_ns})
+    result = streamer.run()
+    rows = sent_rows(transport)
+    expected_skipped = max(0, periods - 1)
+    assert result.table.skipped == expected_skipped == 200 - len(rows)
+    assert rows == sorted(set(rows)) and rows[-1] == 199
+    assert rows[21] == 21 + expected_skipped  # the row for the current time, not a stale one
+    assert send_gaps_ns(transport).min() >= PERIOD_NS // 2
+    assert result.table.bursts == 0
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.dictionaries(st.integers(0, 119), st.integers(0, 7 * PERIOD_NS), max_size=6))
+def test_after_any_stalls_no_two_ticks_less_than_half_a_period_apart(stalls):
+    _, transport, streamer = make(rows=120, stalls=stalls)
+    result = streamer.run()
+    rows = sent_rows(transport)
+    assert send_gaps_ns(transport).min() >= PERIOD_NS // 2
+    assert all(b > a for a, b in zip(rows, rows[1:]))
+    assert rows[-1] == 119  # the final (LAST) row always goes out
+    assert result.table.skipped == 120 - len(rows)
+    assert result.table.bursts == 0
+    assert [s.frames[0][0] for s in transport.sent][-2:] == ["stop", "stop"]
+
+
+def test_miss_policy_aborts_with_a_safe_stop():
+    _, transport, streamer = make(rows=100, stalls={10: 10 * PERIOD_NS + PERIOD_NS // 2},
+                                  max_skipped=5)
+    result = streamer.run()
+    assert isinstance(result.error, DeadlineError) and "9 rows in a row" in str(result.error)
+    assert result.cause is StopCause.FAULT
+    assert sent_rows(transport) == list(range(11))
+    assert result.ramp.count == result.ramp_len > 0
+    assert [lab[1] for lab in transport.labels("stop")] == [StopCause.FAULT] * 2
+
+
+def test_miss_policy_tolerates_runs_up_to_the_limit():
+    _, _, streamer = make(rows=100, stalls={10: 10 * PERIOD_NS + PERIOD_NS // 2}, max_skipped=9)
+    result = streamer.run()
+    assert result.error is None and result.table.skipped == 9
+
+
+def test_stop_request_mid_table_ramps_from_the_current_row_then_stops():
+    clock = FakeClock()
+
+    class Requesting(RecordingTransport):
+        def _send_tick(self, frames):
+            super()._send_tick(frames)
+            if self.calls == 30:
+                streamer.request_stop(StopCause.OPERATOR_ABORT)  # what the signal handler does
+
+    transport = Requesting(clock).open()
+    streamer = Streamer(transport, label_adapter(100, RATE_HZ, 12.0), rate_hz=RATE_HZ,
+                        max_wheel_accel_radps2=ACCEL, clock_ns=clock.clock_ns,
+                        sleep_s=clock.sleep_s)
+    result = streamer.run()
+    assert result.cause is StopCause.OPERATOR_ABORT and result.error is None
+    assert sent_rows(transport) == list(range(30))
+    ramp = transport.labels("ramp")
+    assert [lab[1] for lab in ramp] == list(range(30, 30 + len(ramp)))  # seq continues
+    speeds = np.array([lab[2] for lab in ramp])
+    assert len(ramp) == 30  # 12 rad/s at 0.4 rad/s per tick
+    assert np.all(np.abs(np.diff(np.vstack([[12.0] * 3, speeds]), axis=0)) <= ACCEL / RATE_HZ + 1e-12)
+    assert np.all(speeds[-1] == 0)
+    assert [lab[1] for lab in transport.labels("stop")] == [StopCause.OPERATOR_ABORT] * 2
+
+
+def test_exception_in_transport_triggers_ramp_and_stop():
+    _, transport, streamer = make(rows=100, fail_at={40})
+    result = streamer.run()
+    assert isinstance(result.error, TransportError)
+    assert "No buffer space" in str(result.error)
+    assert result.cause is StopCause.FAULT and result.stop_sent
+    assert sent_rows(transport) == list(range(40))
+    assert len(transport.labels("ramp")) == result.ramp_len == 25
+    assert [lab[1] for lab in transport.labels("stop")] == [StopCause.FAULT] * 2
+
+
+def test_broken_transport_gets_one_bounded_stop_attempt():
+    _, transport, streamer = make(rows=100, fail_always_from=40)
+    result = streamer.run()
+    assert isinstance(result.error, TransportError)
+    assert not result.stop_sent and isinstance(result.stop_error, TransportError)
+    assert transport.calls == 40 + 3  # 40 rows, then the failed row, one ramp tick, one STOP
+
+
+def test_exception_other_than_transport_also_stops_safely():
+    clock = FakeClock()
+
+    class Buggy(RecordingTransport):
+        def _send_tick(self, frames):
+            if self.calls == 15:
+                self.calls += 1
+                raise ZeroDivisionError("bug")
+            super()._send_tick(frames)
+
+    transport = Buggy(clock).open()
+    streamer = Streamer(transport, label_adapter(60), rate_hz=RATE_HZ, max_wheel_accel_radps2=ACCEL,
+                        clock_ns=clock.clock_ns, sleep_s=clock.sleep_s)
+    result = streamer.run()
+    assert isinstance(result.error, TransportError)  # the base class wraps every backend failure
+    assert isinstance(result.error.__cause__, ZeroDivisionError)
+    assert transport.labels("stop") and transport.labels("ramp")
+
+
+def test_gc_is_off_while_streaming_and_restored_after():
+    states = []
+    clock = FakeClock()
+
+    class Watching(RecordingTransport):
+        def _send_tick(self, frames):
+            states.append(gc.isenabled())
+            super()._send_tick(frames)
+
+    transport = Watching(clock).open()
+    Streamer(transport, label_adapter(20), rate_hz=RATE_HZ, max_wheel_accel_radps2=ACCEL,
+             clock_ns=clock.clock_ns, sleep_s=clock.sleep_s).run()
+    assert states and not any(states)
+    assert gc.isenabled()
+
+
+@pytest.mark.parametrize("spin_ns", [0, 50_000, 300_000, 2_000_000])
+def test_sleep_ends_one_spin_margin_before_the_deadline(spin_ns):
+    clock, _, streamer = make(rows=30, spin_ns=spin_ns)
+    streamer.run()
+    if spin_ns >= PERIOD_NS:
+        assert clock.sleeps == []  # margin longer than a period: pure spin
+    else:
+        # steady-state sleeps end spin_ns before the next deadline (minus clock-read steps)
+        steady = np.array(clock.sleeps[2:20]) * 1e9
+        assert np.all(np.abs(steady - (PERIOD_NS - spin_ns)) < 10_000)
