@@ -1,0 +1,192 @@
+"""Transports: one shared contract run against each backend (python-can virtual bus,
+pyserial loop://, a real pty), plus what is specific to each: CAN logs through
+python-can's Logger, python-can's own configuration, bounded failures on a pty."""
+
+from __future__ import annotations
+
+import os
+import time
+import uuid
+
+import can
+import pytest
+
+from streamer.errors import InputError, TransportError
+from streamer.transport import CanTransport, SerialTransport
+
+
+class CanVirtualBackend:
+    kind = "can"
+
+    def __init__(self) -> None:
+        self.channel = f"test-{uuid.uuid4().hex}"
+        self.rx = can.Bus(interface="virtual", channel=self.channel)
+
+    def make(self) -> CanTransport:
+        return CanTransport(interface="virtual", channel=self.channel)
+
+    def frames(self, i: int) -> tuple:
+        return (can.Message(arbitration_id=0x100, data=bytes([i, 1, 2, 3, 4, 5, 6, 7]),
+                            is_extended_id=False),
+                can.Message(arbitration_id=0x102, data=bytes([i, 0, 1, 9]), is_extended_id=False))
+
+    def received(self) -> list:
+        out = []
+        while (msg := self.rx.recv(timeout=0.05)) is not None:
+            out.append((msg.arbitration_id, bytes(msg.data)))
+        return out
+
+    def expected(self, ticks: list[tuple]) -> list:
+        return [(m.arbitration_id, bytes(m.data)) for tick in ticks for m in tick]
+
+    def cleanup(self) -> None:
+        self.rx.shutdown()
+
+
+class SerialPtyBackend:
+    kind = "serial"
+
+    def __init__(self) -> None:
+        self.master, slave = os.openpty()
+        self.path = os.ttyname(slave)
+        os.close(slave)
+        os.set_blocking(self.master, False)
+
+    def make(self) -> SerialTransport:
+        return SerialTransport(self.path, baud=1_000_000)
+
+    def frames(self, i: int) -> tuple:
+        return (bytes([i, 1, 2, 3, 0]),)
+
+    def received(self) -> bytes:
+        time.sleep(0.05)
+        try:
+            return os.read(self.master, 65536)
+        except BlockingIOError:
+            return b""
+
+    def expected(self, ticks: list[tuple]) -> bytes:
+        return b"".join(f for tick in ticks for f in tick)
+
+    def cleanup(self) -> None:
+        os.close(self.master)
+
+
+@pytest.fixture(params=[CanVirtualBackend, SerialPtyBackend], ids=["can-virtual", "serial-pty"])
+def backend(request):
+    b = request.param()
+    yield b
+    b.cleanup()
+
+
+class TestTransportContract:
+    def test_sends_ticks_in_order_and_counts(self, backend):
+        ticks = [backend.frames(i) for i in range(5)]
+        with backend.make() as transport:
+            assert transport.is_open and transport.kind == backend.kind
+            for tick in ticks:
+                transport.send_tick(tick)
+            assert transport.ticks_sent == 5
+            assert transport.frames_sent == sum(len(t) for t in ticks)
+            assert backend.received() == backend.expected(ticks)
+        assert not transport.is_open
+
+    def test_send_before_open_or_after_close_is_a_transport_error(self, backend):
+        transport = backend.make()
+        with pytest.raises(TransportError, match="not open"):
+            transport.send_tick(backend.frames(0))
+        transport.open()
+        transport.close()
+        transport.close()  # idempotent
+        with pytest.raises(TransportError):
+            transport.send_tick(backend.frames(0))
+        with pytest.raises(TransportError, match="reopen"):
+            transport.open()
+
+
+def test_serial_loop_url_round_trip():
+    with SerialTransport("loop://", baud=115200) as transport:
+        transport.send_tick((b"\x01\x02", b"\x03\x00"))
+        assert transport._port.read(4) == b"\x01\x02\x03\x00"
+
+
+def test_serial_pty_with_reader_gone_is_a_clear_error():
+    master, slave = os.openpty()
+    path = os.ttyname(slave)
+    os.close(slave)
+    transport = SerialTransport(path).open()
+    transport.send(b"abc\x00")
+    os.close(master)
+    with pytest.raises(TransportError) as info:
+        for _ in range(100):
+            transport.send(b"abc\x00")
+    assert path in str(info.value) and "send failed" in str(info.value)
+    assert transport.send_errors == 1
+    transport.close()
+
+
+def test_serial_pty_that_stops_draining_times_out_instead_of_hanging():
+    master, slave = os.openpty()
+    path = os.ttyname(slave)
+    os.close(slave)
+    transport = SerialTransport(path, write_timeout_s=0.05).open()
+    started = time.monotonic()
+    try:
+        with pytest.raises(TransportError, match="timed out"):
+            for _ in range(100_000):  # nobody reads: the pty buffer fills up
+                transport.send(bytes(64))
+    finally:
+        transport.close()
+        os.close(master)
+    assert time.monotonic() - started < 30  # bounded: a hang would never get here
+
+
+def test_serial_open_failure_names_the_port():
+    with pytest.raises(TransportError, match="/dev/does-not-exist.*cannot open"):
+        SerialTransport("/dev/does-not-exist").open()
+
+
+def test_can_unknown_interface_is_bad_input():
+    with pytest.raises(InputError, match="unknown python-can interface 'nope'"):
+        CanTransport(interface="nope", channel="x")
+
+
+def test_can_open_failure_is_a_transport_error():
+    with pytest.raises(TransportError, match="cannot open"):
+        CanTransport(interface="socketcan", channel="omni-no-such-if").open()
+
+
+def test_can_uses_python_can_environment_configuration(monkeypatch):
+    channel = f"env-{uuid.uuid4().hex}"
+    monkeypatch.setenv("CAN_INTERFACE", "virtual")
+    monkeypatch.setenv("CAN_CHANNEL", channel)
+    monkeypatch.setenv("CAN_BITRATE", "500000")
+    rx = can.Bus(interface="virtual", channel=channel)
+    try:
+        with CanTransport() as transport:  # no options of ours at all
+            transport.send(can.Message(arbitration_id=0x7, data=b"\x01", is_extended_id=False))
+            assert transport.bitrate == 500000
+        assert rx.recv(timeout=1.0).arbitration_id == 0x7
+    finally:
+        rx.shutdown()
+
+
+@pytest.mark.parametrize("suffix", [".log", ".asc", ".blf"])
+def test_can_log_records_every_frame_through_python_can(tmp_path, suffix):
+    path = tmp_path / f"sent{suffix}"
+    ticks = [(can.Message(arbitration_id=0x100 + (i % 3), data=bytes([i, 2 * i % 256]),
+                          is_extended_id=False),) for i in range(40)]
+    with CanTransport(interface="virtual", channel=f"log-{uuid.uuid4().hex}",
+                      log_path=path) as transport:
+        for tick in ticks:
+            transport.send_tick(tick)
+        assert not path.exists()  # written at close, not in the real-time path
+    assert transport.log_error is None
+    read = [(m.arbitration_id, bytes(m.data)) for m in can.LogReader(str(path))]
+    assert read == [(t[0].arbitration_id, bytes(t[0].data)) for t in ticks]
+    assert [p.name for p in tmp_path.iterdir()] == [path.name]  # no partial file left
+
+
+def test_can_log_with_unknown_suffix_is_bad_input(tmp_path):
+    with pytest.raises(InputError, match="--log.*\\.log"):
+        CanTransport(interface="virtual", channel="x", log_path=tmp_path / "sent.xyz")
