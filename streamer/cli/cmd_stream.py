@@ -1,0 +1,150 @@
+"""``omnistream stream TABLE.npz|MISSION.toml``: stream a table at a fixed rate (SPEC 6).
+
+Exit codes: 0 done; 1 bus/port error or the deadline policy (after the safe
+stop); 2 bad input; 130 after SIGINT and 143 after SIGTERM (both after the safe
+stop: ramp to zero, then STOP frames with reason "operator abort").
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+from typing import Any, TextIO
+
+import numpy as np
+
+from ..errors import DeadlineError, InputError, TransportError
+from ..loop import DEFAULT_SPIN_NS
+from ..session import LinkOptions, SessionResult, load_source, run_session
+from . import error
+
+EXIT_SIGNAL = {signal.SIGINT: 130, signal.SIGTERM: 143}
+
+
+def add_stream_options(p: argparse.ArgumentParser) -> None:
+    """Loop options shared by ``stream`` and ``demo``."""
+    p.add_argument("--max-skipped", type=int, metavar="N",
+                   help="abort (with the safe stop) when more than N rows in a row are skipped")
+    p.add_argument("--spin-us", type=float, default=DEFAULT_SPIN_NS / 1000, metavar="US",
+                   help="sleep until this long before each deadline, then spin (default %(default)g)")
+    p.add_argument("--realtime", action="store_true",
+                   help="ask for SCHED_FIFO priority, mlockall and a CPU affinity")
+    p.add_argument("--quiet", action="store_true", help="no live progress line")
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("stream", help="stream a setpoint table at a fixed rate",
+                       description="Stream a table (or a mission, planned in memory) to motor "
+                                   "controllers over CAN or serial, or dry-run it against a "
+                                   "simulated base; every exit ends in a safe stop.")
+    p.add_argument("source", metavar="TABLE.npz|MISSION.toml")
+    can = p.add_argument_group("CAN (python-can; unset options come from its configuration)")
+    can.add_argument("--interface", help="python-can interface: socketcan, virtual, slcan, pcan, ...")
+    can.add_argument("--channel", help="channel, e.g. can0, vcan0, /dev/ttyACM0@115200")
+    can.add_argument("--bitrate", type=int, help="bit rate in bit/s")
+    can.add_argument("--log", metavar="FILE", help="record every frame sent (.log candump, .asc, .blf)")
+    ser = p.add_argument_group("serial (pyserial)")
+    ser.add_argument("--serial", metavar="URL", help="device or URL: /dev/ttyACM0, socket://h:p, spy://...")
+    ser.add_argument("--baud", type=int, default=1_000_000, help="baud rate (default %(default)d)")
+    p.add_argument("--protocol", help="native | odrive | vesc | canopen (default: the mission's, or native)")
+    p.add_argument("--base-id", type=lambda s: int(s, 0), help="native protocol base CAN id (default 0x100)")
+    p.add_argument("--rate", type=float, metavar="HZ",
+                   help="plan a mission at this rate; a table must be streamed at its own rate")
+    p.add_argument("--dry-run", action="store_true", help="python-can virtual bus + simulated base")
+    p.add_argument("--send-timeout-ms", type=float, default=50.0,
+                   help="a frame the bus or port does not take within this time is an error")
+    add_stream_options(p)
+    p.set_defaults(func=run)
+
+
+def check_loop_options(args: argparse.Namespace) -> None:
+    """Raises :class:`InputError` for out-of-range loop options."""
+    if args.max_skipped is not None and args.max_skipped < 0:
+        raise InputError(f"must be >= 0, not {args.max_skipped}", source="--max-skipped",
+                         fix="give a number of rows, e.g. --max-skipped 5")
+    if not 0 <= args.spin_us <= 1e6:
+        raise InputError(f"must be in 0..1000000 us, not {args.spin_us:g}", source="--spin-us",
+                         fix="use e.g. --spin-us 200")
+
+
+class ProgressLine:
+    """Live one-line display on a terminal: elapsed / total, row, lateness p99 (recent)."""
+
+    def __init__(self, rate_hz: float, stream: TextIO = sys.stderr) -> None:
+        self.rate_hz, self.stream = rate_hz, stream
+
+    def __call__(self, row: int, rows: int, recent_lateness_ns: np.ndarray) -> None:
+        p99_us = float(np.percentile(recent_lateness_ns, 99)) / 1e3 if recent_lateness_ns.size else 0.0
+        self.stream.write(f"\r  {row / self.rate_hz:7.2f} / {(rows - 1) / self.rate_hz:.2f} s  "
+                          f"row {row + 1}/{rows}  lateness p99 {p99_us:6.1f} us ")
+        self.stream.flush()
+
+    def end(self) -> None:
+        self.stream.write("\n")
+        self.stream.flush()
+
+
+def realtime_setup(streamer: Any, transport: Any) -> None:
+    from ..realtime import request_realtime
+    for grant in request_realtime():
+        print(f"realtime: {grant.line()}", file=sys.stderr)
+
+
+def stream_table(table: Any, stream: Any, link: LinkOptions, args: argparse.Namespace,
+                 header: str) -> SessionResult:
+    """Run one session with the CLI's progress line and report; returns its result."""
+    check_loop_options(args)
+    show_progress = not args.quiet and sys.stderr.isatty()
+    progress = ProgressLine(table.rate_hz) if show_progress else None
+    print(header, flush=True)
+    try:
+        return run_session(table, stream, link, spin_ns=int(round(args.spin_us * 1000)),
+                           max_skipped=args.max_skipped, progress=progress,
+                           before_start=realtime_setup if args.realtime else None)
+    finally:
+        if progress is not None:
+            progress.end()
+
+
+def print_report(session: SessionResult) -> None:
+    for line in session.stats.lines():
+        print(line)
+    if session.sim is not None:
+        for line in session.sim.lines():
+            print(line)
+
+
+def exit_code(session: SessionResult) -> int:
+    """Print the one-line outcome of a failed or interrupted stream; return the exit code."""
+    res = session.result
+    stop = (f"safe stop sent ({res.ramp.count} ramp ticks, STOP reason {res.cause.name.lower()})"
+            if res.stop_sent else f"STOP could not be sent: {res.stop_error}")
+    if res.error is not None:
+        kind = "" if isinstance(res.error, (TransportError, DeadlineError)) else "internal error: "
+        error(f"{kind}{res.error}; {stop}")
+        return 1
+    if session.log_error:
+        error(session.log_error)
+        return 1
+    if session.signals:
+        sig = signal.Signals(session.signals[0])
+        error(f"interrupted by {sig.name} at row {res.table.last_index + 1}/{res.rows}; {stop}")
+        return EXIT_SIGNAL.get(sig, 130)
+    return 0
+
+
+def run(args: argparse.Namespace) -> int:
+    link = LinkOptions(interface=args.interface, channel=args.channel, bitrate=args.bitrate,
+                       serial_url=args.serial, baud=args.baud, log_path=args.log,
+                       dry_run=args.dry_run, send_timeout_s=args.send_timeout_ms / 1000)
+    link.check()
+    table, stream = load_source(args.source, rate_hz=args.rate, protocol=args.protocol,
+                                base_id=args.base_id)
+    target = "dry run (virtual bus, simulated base)" if args.dry_run else (
+        args.serial or "/".join(x for x in (args.interface, args.channel) if x) or "python-can default bus")
+    session = stream_table(table, stream, link, args,
+                           f"streaming {args.source}: {table.rows} rows, {table.duration_s:.3f} s "
+                           f"at {table.rate_hz:g} Hz, protocol {stream.protocol}, to {target}")
+    print_report(session)
+    return exit_code(session)

@@ -1,0 +1,68 @@
+"""Optional real-time setup for the streaming process (``--realtime``).
+
+Asks for SCHED_FIFO priority, ``mlockall`` and a CPU affinity, and says plainly
+what it got: each request returns one line, "yes" or "no (why; how to allow it)".
+Nothing here is required: without it the loop still keeps absolute deadlines,
+only with more jitter.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import errno
+import os
+from dataclasses import dataclass
+
+DEFAULT_PRIORITY = 50
+MCL_CURRENT, MCL_FUTURE = 1, 2
+
+
+@dataclass(frozen=True)
+class RealtimeGrant:
+    """The outcome of one request: ``ok`` and a one-line explanation."""
+
+    what: str
+    ok: bool
+    detail: str
+
+    def line(self) -> str:
+        return f"{self.what}: {'yes' if self.ok else 'no'}" + (f" ({self.detail})" if self.detail else "")
+
+
+def _fifo(priority: int) -> RealtimeGrant:
+    what = f"SCHED_FIFO priority {priority}"
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (OSError, AttributeError) as err:
+        return RealtimeGrant(what, False, f"{getattr(err, 'strerror', None) or err}; run as root, "
+                             "or grant CAP_SYS_NICE / an rtprio limit in /etc/security/limits.conf")
+    return RealtimeGrant(what, True, "")
+
+
+def _mlockall() -> RealtimeGrant:
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        rc = libc.mlockall(MCL_CURRENT | MCL_FUTURE)
+    except (OSError, AttributeError) as err:
+        return RealtimeGrant("mlockall", False, str(err))
+    if rc != 0:
+        code = ctypes.get_errno()
+        return RealtimeGrant("mlockall", False, f"{os.strerror(code)}; raise the memlock limit "
+                             "(ulimit -l unlimited, or memlock in limits.conf)"
+                             if code in (errno.ENOMEM, errno.EPERM) else os.strerror(code))
+    return RealtimeGrant("mlockall", True, "")
+
+
+def _affinity(cpu: int | None) -> RealtimeGrant:
+    try:
+        allowed = sorted(os.sched_getaffinity(0))
+        chosen = allowed[-1] if cpu is None else cpu
+        os.sched_setaffinity(0, {chosen})
+    except (OSError, AttributeError, IndexError) as err:
+        return RealtimeGrant("CPU affinity", False, str(err))
+    return RealtimeGrant(f"CPU affinity {chosen}", True, "")
+
+
+def request_realtime(priority: int = DEFAULT_PRIORITY, cpu: int | None = None) -> list[RealtimeGrant]:
+    """Ask for SCHED_FIFO ``priority``, mlockall and pinning to ``cpu`` (default: the last allowed)."""
+    return [_fifo(priority), _mlockall(), _affinity(cpu)]

@@ -1,0 +1,152 @@
+"""One streaming session: source -> table, link -> transport, adapter, loop, simulated base.
+
+The CLI's ``stream`` and ``demo`` commands only parse arguments and print; the
+wiring lives here.  A mission (``.toml``) is planned in memory first, at the
+``--rate`` asked for (or its own ``[stream] rate_hz``); a finished table
+(``.npz``) is streamed at its own rate and a different ``--rate`` is refused,
+since resampling a table would change what was checked against the limits.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import sys
+import uuid
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+from .errors import InputError
+from .loop import DEFAULT_SPIN_NS, ProgressFn, StreamResult, Streamer
+from .loopstats import StreamStats, summarize
+from .mission import StreamConfig, load_mission
+from .protocols import adapter_class
+from .safestop import stop_signals
+from .sim import SimReport, SimulatedBase
+from .transport import CanTransport, SerialTransport, Transport
+from .transport.serial_port import DEFAULT_BAUD
+
+DRY_RUN_BITRATE = 1_000_000  # the load a dry run reports is for a 1 Mbit/s bus
+_SWITCH_INTERVAL_S = 0.0005  # a dry run shares the GIL with the simulated base's thread
+
+
+@dataclass(frozen=True)
+class LinkOptions:
+    """Where to send: a python-can bus, a pyserial URL, or the dry run's virtual bus."""
+
+    interface: str | None = None
+    channel: str | None = None
+    bitrate: int | None = None
+    serial_url: str | None = None
+    baud: int = DEFAULT_BAUD
+    log_path: str | None = None
+    dry_run: bool = False
+    send_timeout_s: float = 0.05
+
+    def check(self) -> None:
+        """Raises :class:`InputError` for options that contradict each other."""
+        can_given = [f"--{n}" for n in ("interface", "channel", "bitrate") if getattr(self, n)]
+        if self.dry_run and (self.serial_url or can_given):
+            raise InputError("--dry-run streams to a simulated base on python-can's virtual bus",
+                             source=" ".join(can_given + (["--serial"] if self.serial_url else [])),
+                             fix="drop these options, or drop --dry-run")
+        if self.serial_url and can_given:
+            raise InputError("a stream goes to a CAN bus or a serial port, not both",
+                             source=" ".join(can_given + ["--serial"]), fix="keep one of them")
+        if self.serial_url and self.log_path:
+            raise InputError("--log records CAN frames", source="--log",
+                             fix="for a serial trace use a spy:// URL (--serial spy:///dev/ttyACM0)")
+
+
+@dataclass(frozen=True)
+class SessionResult:
+    result: StreamResult
+    stats: StreamStats
+    sim: SimReport | None
+    signals: tuple[int, ...]
+    description: str
+    log_error: str | None
+
+
+def load_source(path: str, *, rate_hz: float | None, protocol: str | None,
+                base_id: int | None) -> tuple[Any, StreamConfig]:
+    """A SetpointTable and the stream settings for ``path`` (.toml mission or .npz table).
+
+    Raises ``MissionError``/``PlanningError``/``TableError``/``InputError`` (exit 2).
+    """
+    from .table import SetpointTable, build_table
+    suffix = Path(path).suffix.lower()
+    if suffix == ".toml":
+        mission = load_mission(path)
+        table, _report = build_table(mission, rate_hz=rate_hz)
+        stream = mission.stream
+    elif suffix == ".npz":
+        table = SetpointTable.load(path)
+        if rate_hz is not None and abs(rate_hz - table.rate_hz) > 1e-9 * table.rate_hz:
+            raise InputError(f"the table was built at {table.rate_hz:g} Hz, not {rate_hz:g} Hz",
+                             source=path, field="--rate",
+                             fix=f"drop --rate, or re-plan: omnistream plan MISSION.toml --rate {rate_hz:g}")
+        stream = StreamConfig(rate_hz=table.rate_hz, scale_radps_per_lsb=table.scale_radps_per_lsb)
+    else:
+        raise InputError("is neither a mission (.toml) nor a setpoint table (.npz)", source=path,
+                         fix="give a MISSION.toml or a TABLE.npz from omnistream plan")
+    overrides: dict[str, Any] = {"rate_hz": table.rate_hz}
+    if protocol is not None:
+        overrides["protocol"] = protocol
+    if base_id is not None:
+        overrides["base_id"] = base_id
+    return table, dataclasses.replace(stream, **overrides)
+
+
+def open_transport(link: LinkOptions) -> tuple[Transport, str | None]:
+    """The transport (not yet open) and, for a dry run, the virtual channel name."""
+    link.check()
+    if link.dry_run:
+        channel = f"omnistream-dry-run-{os.getpid()}-{uuid.uuid4().hex[:8]}"
+        return CanTransport(interface="virtual", channel=channel, log_path=link.log_path,
+                            send_timeout_s=link.send_timeout_s), channel
+    if link.serial_url:
+        return SerialTransport(link.serial_url, baud=link.baud,
+                               write_timeout_s=link.send_timeout_s), None
+    return CanTransport(interface=link.interface, channel=link.channel, bitrate=link.bitrate,
+                        log_path=link.log_path, send_timeout_s=link.send_timeout_s), None
+
+
+def run_session(table: Any, stream: StreamConfig, link: LinkOptions, *,
+                spin_ns: int = DEFAULT_SPIN_NS, max_skipped: int | None = None,
+                progress: ProgressFn | None = None,
+                before_start: Callable[[Streamer, Transport], None] | None = None) -> SessionResult:
+    """Open the link, precompute every frame, stream with the safe stop, close, report.
+
+    SIGINT/SIGTERM during the stream become a safe stop (their numbers are in
+    ``signals``).  Raises :class:`InputError` (exit 2) for a protocol that cannot
+    run on the link, :class:`TransportError` (exit 1) if it cannot be opened;
+    failures while streaming are in ``result.result.error``.
+    """
+    transport, sim_channel = open_transport(link)
+    if sim_channel is not None and stream.protocol != "native":
+        raise InputError("the simulated base speaks the native protocol only",
+                         source="--protocol", fix="use --protocol native with --dry-run")
+    adapter = adapter_class(stream.protocol)(table, transport.kind, stream)
+    with transport:
+        sim = SimulatedBase(table, sim_channel, base_id=stream.base_id) if sim_channel else None
+        streamer = Streamer(transport, adapter, rate_hz=table.rate_hz,
+                            max_wheel_accel_radps2=table.robot.max_wheel_accel_radps2,
+                            spin_ns=spin_ns, max_skipped=max_skipped, progress=progress)
+        if before_start is not None:
+            before_start(streamer, transport)
+        previous_interval = sys.getswitchinterval()
+        if sim is not None:
+            sim.start()
+            sys.setswitchinterval(_SWITCH_INTERVAL_S)
+        try:
+            with stop_signals(streamer.request_stop) as caught:
+                result = streamer.run()
+        finally:
+            sys.setswitchinterval(previous_interval)
+            sim_report = sim.finish() if sim is not None else None
+    bitrate = DRY_RUN_BITRATE if sim is not None else getattr(transport, "bitrate", None)
+    return SessionResult(result=result, stats=summarize(result, adapter.bus_load(bitrate)),
+                         sim=sim_report, signals=tuple(caught), description=transport.description,
+                         log_error=getattr(transport, "log_error", None))

@@ -1,0 +1,160 @@
+"""A simulated robot base on the receiving side of a python-can ``virtual`` bus.
+
+It is firmware, not a mirror of the sender: frames are decoded with
+``firmware_protocol.CanLatch`` only (CRC-8, seq, latch-on-SYNC, STOP), the
+watchdog runs on the frames' own arrival stamps, and the motor outputs (controller
+units) are turned back into rad/s at the wheel (scale, gear ratio, directions)
+and through the forward kinematics into a body twist.  The receive thread only
+feeds the latch and keeps the applied outputs; the pose is integrated after the
+stream (vectorised), so the simulation costs the real-time loop as little as it
+can.
+
+Integration: each applied tick is a sample of the wheel speeds at time
+``seq * period`` (seq gaps = skipped rows stretch the interval).  The pose is
+integrated with the trapezoid rule on the heading and on the world-frame
+velocity, which is O(dt^2) per unit time; a rectangle (zero-order hold) rule
+would be O(dt) and is off by millimetres on the paper's case study.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+import firmware_protocol as fp
+
+from .kinematics import Kinematics, wheel_radps_from_controller, world_from_body
+
+RECV_POLL_S = 0.005
+DRAIN_IDLE_S = 0.05
+
+
+@dataclass(frozen=True)
+class SimReport:
+    """What the simulated base saw, and where it ended up (SI; errors in mm and deg)."""
+
+    frames_received: int
+    ticks_applied: int
+    crc_errors: int
+    seq_gaps: int
+    rejected_frames: int
+    watchdog_trips: int
+    stop_count: int
+    stop_reason: int | None
+    final_pose: tuple[float, float, float]      # x m, y m, theta rad
+    planned_pose: tuple[float, float, float]
+    pose_error_mm: float
+    heading_error_deg: float
+
+    def lines(self) -> list[str]:
+        """The simulated base's report, one fact per line."""
+        reason = "none" if self.stop_reason is None else _reason_name(self.stop_reason)
+        x, y, th = self.final_pose
+        px, py, pth = self.planned_pose
+        return [
+            f"sim frames     {self.frames_received} received, {self.ticks_applied} ticks applied",
+            f"sim errors     CRC {self.crc_errors}, seq gaps {self.seq_gaps}, "
+            f"rejected {self.rejected_frames}, watchdog trips {self.watchdog_trips}",
+            f"sim stop       {self.stop_count} STOP frames, reason {reason}",
+            f"final pose     x {x:.4f} m, y {y:.4f} m, theta {math.degrees(th):.3f} deg "
+            f"(plan x {px:.4f} m, y {py:.4f} m, theta {math.degrees(pth):.3f} deg)",
+            f"pose error     {self.pose_error_mm:.3f} mm, {self.heading_error_deg:.4f} deg",
+        ]
+
+
+def _reason_name(code: int) -> str:
+    try:
+        return fp.StopReason(code).name.lower().replace("_", " ")
+    except ValueError:
+        return f"unknown code {code}"
+
+
+class SimulatedBase:
+    """Receives native-protocol CAN frames on a ``virtual`` channel in a thread."""
+
+    def __init__(self, table: Any, channel: str, *, base_id: int = fp.DEFAULT_BASE_ID) -> None:
+        """``table`` is the SetpointTable being streamed (robot, scale, plan to compare)."""
+        import can
+        self.table = table
+        self._latch = fp.CanLatch(table.n_wheels, base_id)
+        self._bus = can.Bus(interface="virtual", channel=channel)
+        self._seq: list[int] = []
+        self._out: list[tuple[int, ...]] = []
+        self._frames = 0
+        self._stopping = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="simulated-base", daemon=True)
+
+    def start(self) -> "SimulatedBase":
+        self._thread.start()
+        return self
+
+    def _run(self) -> None:
+        latch, recv = self._latch, self._bus.recv
+        idle_since = None
+        while True:
+            msg = recv(RECV_POLL_S)
+            if msg is None:
+                idle_since = idle_since or time.monotonic()
+                if self._stopping.is_set() and time.monotonic() - idle_since >= DRAIN_IDLE_S:
+                    return
+                continue
+            idle_since = None
+            self._frames += 1
+            latch.check_watchdog(msg.timestamp)
+            applied = latch.feed(msg.arbitration_id, msg.data, msg.timestamp)
+            if applied is not None:
+                self._seq.append(applied.seq)
+                self._out.append(latch.output_lsb)
+
+    def finish(self) -> SimReport:
+        """Drain the bus, stop the thread, integrate the pose and report."""
+        self._stopping.set()
+        self._thread.join()
+        self._bus.shutdown()
+        if not self._latch.stopped:
+            self._latch.check_watchdog(time.time())  # silence without a STOP trips it
+        return self._report()
+
+    def _report(self) -> SimReport:
+        t = self.table
+        pose = integrate_applied(t, np.asarray(self._seq, dtype=np.int64),
+                                 np.asarray(self._out, dtype=np.float64).reshape(-1, t.n_wheels))
+        planned = (float(t.x_m[-1]), float(t.y_m[-1]), float(t.theta_rad[-1]))
+        err = self._latch.errors
+        reason = self._latch.stop_reason
+        return SimReport(
+            frames_received=self._frames, ticks_applied=len(self._seq), crc_errors=err.crc,
+            seq_gaps=err.seq_gap, rejected_frames=err.rejected,
+            watchdog_trips=self._latch.watchdog_trips, stop_count=self._latch.stop_count,
+            stop_reason=None if reason is None else int(reason), final_pose=pose,
+            planned_pose=planned,
+            pose_error_mm=1000.0 * math.hypot(pose[0] - planned[0], pose[1] - planned[1]),
+            heading_error_deg=abs(math.degrees(_wrap(pose[2] - planned[2]))))
+
+
+def _wrap(angle_rad: float) -> float:
+    return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def integrate_applied(table: Any, seq: np.ndarray, output_lsb: np.ndarray) -> tuple[float, float, float]:
+    """Pose (x m, y m, theta rad) after the applied ticks, from the table's initial pose.
+
+    ``seq`` (k,) are the applied seqs (mod 65536, unwrapped here), ``output_lsb``
+    (k, n) the motor outputs in controller units.  Trapezoid rule; see the module doc.
+    """
+    start = (float(table.x_m[0]), float(table.y_m[0]), float(table.theta_rad[0]))
+    if seq.size < 2:
+        return start
+    wheel_radps = wheel_radps_from_controller(output_lsb * table.scale_radps_per_lsb, table.robot)
+    vxb, vyb, omega = Kinematics.from_robot(table.robot).forward(wheel_radps)
+    dt_s = (np.diff(seq) % 65536) * table.period_s
+    theta = start[2] + np.concatenate([[0.0], np.cumsum(0.5 * dt_s * (omega[:-1] + omega[1:]))])
+    vx, vy = world_from_body(theta, vxb, vyb)
+    x = start[0] + float(np.sum(0.5 * dt_s * (vx[:-1] + vx[1:])))
+    y = start[1] + float(np.sum(0.5 * dt_s * (vy[:-1] + vy[1:])))
+    return x, y, float(theta[-1])
