@@ -1,5 +1,36 @@
-"""firmware_protocol: the omnistream wire contract, defined once.
+"""firmware_protocol: the omnistream wire contract (SPEC 6.1), defined once.
 
-The message definitions, CRCs, COBS framing, DBC and C header generation and
-table dump formats live here.  Imports nothing from ``streamer``.
+``definition`` declares every message; the codec (``codec``, ``serial``), the
+receiver model (``latch``), and the generated DBC, C header and PROTOCOL.md derive
+from it (``python -m firmware_protocol generate``).  Imports nothing from ``streamer``.
 """
+
+from .busload import BusLoad, can_frame_bits, can_load, native_can_load, serial_frame_bytes, serial_load
+from .cobs import cobs_decode, cobs_encode
+from .codec import (CanTickFrames, can_id, decode_can_frame, encode_can_feedback, encode_can_frame,
+                    encode_can_stop, encode_can_tick, encode_can_ticks)
+from .crc import crc8, crc16_ccitt_false
+from .definition import (CAN_MESSAGES, DEFAULT_BASE_ID, DEFAULT_SCALE_RADPS_PER_LSB, MAX_WHEELS,
+                         PROTOCOL_VERSION, SERIAL_MESSAGES, WATCHDOG_MS, ErrorFlag, Flag, StatusFlag,
+                         StopReason)
+from .errors import DecodeError, EncodeError, ProtocolError
+from .latch import AppliedSetpoint, CanLatch, LatchErrors
+from .messages import (CanFeedback, CanSetpoint, CanStatus, CanStop, CanSync, SerialSetpoint,
+                       SerialStatus, SerialStop)
+from .serial import (SerialErrors, SerialFrameError, SerialStreamDecoder, decode_serial_frame,
+                     encode_serial_frame, encode_serial_setpoint, encode_serial_stop,
+                     encode_serial_ticks)
+
+__all__ = [
+    "AppliedSetpoint", "BusLoad", "CAN_MESSAGES", "CanFeedback", "CanLatch", "CanSetpoint",
+    "CanStatus", "CanStop", "CanSync", "CanTickFrames", "DEFAULT_BASE_ID",
+    "DEFAULT_SCALE_RADPS_PER_LSB", "DecodeError", "EncodeError", "ErrorFlag", "Flag", "LatchErrors",
+    "MAX_WHEELS", "PROTOCOL_VERSION", "ProtocolError", "SERIAL_MESSAGES", "SerialErrors",
+    "SerialFrameError", "SerialSetpoint", "SerialStatus", "SerialStop", "SerialStreamDecoder",
+    "StatusFlag", "StopReason", "WATCHDOG_MS", "can_frame_bits", "can_id", "can_load",
+    "cobs_decode", "cobs_encode", "crc16_ccitt_false", "crc8", "decode_can_frame",
+    "decode_serial_frame", "encode_can_feedback", "encode_can_frame", "encode_can_stop",
+    "encode_can_tick", "encode_can_ticks", "encode_serial_frame", "encode_serial_setpoint",
+    "encode_serial_stop", "encode_serial_ticks", "native_can_load", "serial_frame_bytes",
+    "serial_load",
+]

@@ -1,0 +1,184 @@
+"""CAN codec of the native protocol: per-tick frames, the vectorised table encoder,
+and decoding of any frame of the protocol's id block.
+
+The ``struct.Struct`` of each message is compiled once from ``definition``.
+"""
+
+from __future__ import annotations
+
+import struct
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from ._checks import (check_base_id, check_flags_column, check_int, check_seq, check_wheel_table,
+                      check_wheels)
+from .crc import crc8, crc8_columns
+from .definition import (CAN_BY_NAME, CAN_BY_OFFSET, DEFAULT_BASE_ID, RESERVED_ID_SPAN,
+                         WHEELS_PER_CAN_FRAME, CanMessage, Flag, frames_per_tick)
+from .errors import DecodeError, EncodeError
+from .messages import (CanFeedback, CanMessageValue, CanSetpoint, CanStatus, CanStop, CanSync,
+                       enum_value)
+
+STRUCTS: dict[str, struct.Struct] = {m.name: struct.Struct(m.struct_format) for m in CAN_BY_NAME.values()}
+_SETPOINT = STRUCTS["SETPOINT_0_3"]
+_SYNC_HEAD = struct.Struct("<HB")
+_SETPOINT_NAMES = ("SETPOINT_0_3", "SETPOINT_4_7")
+_FEEDBACK_NAMES = ("FEEDBACK_0_3", "FEEDBACK_4_7")
+
+
+def can_id(name: str, base_id: int = DEFAULT_BASE_ID) -> int:
+    """Arbitration id of the message ``name`` (e.g. "SYNC") for ``base_id``.
+
+    Raises ``EncodeError`` for an unknown name or a base id out of range.
+    """
+    if name not in CAN_BY_NAME:
+        raise EncodeError(f"no CAN message named {name!r}")
+    return check_base_id(base_id) + CAN_BY_NAME[name].id_offset
+
+
+def _padded_banks(values: tuple[int, ...]) -> list[tuple[int, ...]]:
+    count = frames_per_tick(len(values))
+    padded = values + (0,) * (count * WHEELS_PER_CAN_FRAME - len(values))
+    return [padded[i:i + WHEELS_PER_CAN_FRAME] for i in range(0, len(padded), WHEELS_PER_CAN_FRAME)]
+
+
+def encode_can_tick(wheel_lsb: Sequence[int], seq: int, flags: int,
+                    base_id: int = DEFAULT_BASE_ID) -> list[tuple[int, bytes]]:
+    """Frames of one tick: SETPOINT_0_3 [, SETPOINT_4_7], then SYNC with its CRC-8.
+
+    ``wheel_lsb``: 1..8 int16 setpoints (controller LSB); ``seq`` is sent mod 65536.
+    Returns (arbitration_id, data) pairs in send order.  Raises ``EncodeError``.
+    """
+    base = check_base_id(base_id)
+    values = check_wheels(wheel_lsb)
+    frames = [(base + i, _SETPOINT.pack(*bank)) for i, bank in enumerate(_padded_banks(values))]
+    head = _SYNC_HEAD.pack(check_seq(seq), check_int("flags", flags, 0, 0xFF))
+    crc = crc8(head, crc8(b"".join(data for _, data in frames)))
+    frames.append((base + CAN_BY_NAME["SYNC"].id_offset, head + bytes((crc,))))
+    return frames
+
+
+@dataclass(frozen=True)
+class CanTickFrames:
+    """Every tick of a table encoded before streaming starts.
+
+    ``data[row, j, :dlcs[j]]`` is the payload of frame j of tick ``row``, sent with
+    ``arbitration_ids[j]``; frames of a tick are sent in order j = 0, 1, ...
+    """
+
+    arbitration_ids: tuple[int, ...]
+    dlcs: tuple[int, ...]
+    data: np.ndarray  # (rows, frames_per_tick, 8) uint8, read-only
+
+    @property
+    def rows(self) -> int:
+        return int(self.data.shape[0])
+
+    @property
+    def frames_per_tick(self) -> int:
+        return len(self.arbitration_ids)
+
+    def tick(self, row: int) -> list[tuple[int, bytes]]:
+        """The (arbitration_id, data) frames of tick ``row``."""
+        return [(can_id_, self.data[row, j, :dlc].tobytes())
+                for j, (can_id_, dlc) in enumerate(zip(self.arbitration_ids, self.dlcs))]
+
+    def tick_payloads(self) -> list[tuple[bytes, ...]]:
+        """Per tick, the payload bytes of each frame (built once, for the send loop)."""
+        flat = self.data.tobytes()
+        step = 8 * self.frames_per_tick
+        return [tuple(flat[r * step + 8 * j: r * step + 8 * j + dlc] for j, dlc in enumerate(self.dlcs))
+                for r in range(self.rows)]
+
+
+def encode_can_ticks(wheel_lsb: np.ndarray, seq0: int, flags: np.ndarray | int,
+                     base_id: int = DEFAULT_BASE_ID) -> CanTickFrames:
+    """Vectorised ``encode_can_tick`` for a (rows, n) int16 table; row k gets seq0 + k.
+
+    ``flags`` is (rows,) uint8 or one value for all rows.  Raises ``EncodeError``.
+    """
+    base = check_base_id(base_id)
+    table = check_wheel_table(wheel_lsb)
+    rows, n_wheels = table.shape
+    flag_column = check_flags_column(flags, rows)
+    banks = frames_per_tick(n_wheels)
+    padded = np.zeros((rows, banks * WHEELS_PER_CAN_FRAME), dtype="<i2")
+    padded[:, :n_wheels] = table
+    payload = padded.view(np.uint8).reshape(rows, banks * 8)
+    seq = (np.arange(rows, dtype=np.int64) + check_seq(seq0)) & 0xFFFF
+    sync = np.zeros((rows, 8), dtype=np.uint8)
+    sync[:, 0] = seq & 0xFF
+    sync[:, 1] = seq >> 8
+    sync[:, 2] = flag_column
+    sync[:, 3] = crc8_columns(sync[:, :3], crc8_columns(payload))
+    data = np.concatenate([payload.reshape(rows, banks, 8), sync[:, None, :]], axis=1)
+    data.flags.writeable = False
+    sync_msg = CAN_BY_NAME["SYNC"]
+    ids = tuple(base + CAN_BY_NAME[name].id_offset for name in _SETPOINT_NAMES[:banks])
+    return CanTickFrames(ids + (base + sync_msg.id_offset,), (8,) * banks + (sync_msg.dlc,), data)
+
+
+def encode_can_stop(reason: int, base_id: int = DEFAULT_BASE_ID) -> tuple[int, bytes]:
+    """The STOP frame with u8 ``reason`` (a ``StopReason``).  Raises ``EncodeError``."""
+    return (can_id("STOP", base_id), STRUCTS["STOP"].pack(check_int("reason", reason, 0, 0xFF)))
+
+
+def encode_can_feedback(wheel_lsb: Sequence[int], base_id: int = DEFAULT_BASE_ID) -> list[tuple[int, bytes]]:
+    """FEEDBACK_0_3 [, FEEDBACK_4_7] frames of measured speeds (firmware side)."""
+    base = check_base_id(base_id)
+    banks = _padded_banks(check_wheels(wheel_lsb))
+    return [(base + CAN_BY_NAME[_FEEDBACK_NAMES[i]].id_offset, _SETPOINT.pack(*bank))
+            for i, bank in enumerate(banks)]
+
+
+def _message_for(message: CanMessageValue) -> CanMessage:
+    if isinstance(message, (CanSetpoint, CanFeedback)):
+        names = _SETPOINT_NAMES if isinstance(message, CanSetpoint) else _FEEDBACK_NAMES
+        if message.first_wheel not in (0, WHEELS_PER_CAN_FRAME):
+            raise EncodeError(f"first_wheel {message.first_wheel}; expected 0 or 4")
+        return CAN_BY_NAME[names[message.first_wheel // WHEELS_PER_CAN_FRAME]]
+    names = {CanSync: "SYNC", CanStop: "STOP", CanStatus: "STATUS"}
+    if type(message) not in names:
+        raise EncodeError(f"not a CAN message: {message!r}")
+    return CAN_BY_NAME[names[type(message)]]
+
+
+def encode_can_frame(message: CanMessageValue, base_id: int = DEFAULT_BASE_ID) -> tuple[int, bytes]:
+    """Any decoded CAN message back to (arbitration_id, data); inverse of ``decode_can_frame``.
+
+    Raises ``EncodeError`` if a field does not fit its wire type.
+    """
+    spec = _message_for(message)
+    values: list[int] = []
+    for field in spec.fields:
+        raw = getattr(message, "wheel_lsb" if field.count > 1 else field.name)
+        items = tuple(raw) if field.count > 1 else (raw,)
+        if len(items) != field.count:
+            raise EncodeError(f"{spec.name}.{field.name}: {len(items)} values, expected {field.count}")
+        values += [check_int(f"{spec.name}.{field.name}", v, field.wire.min_value, field.wire.max_value)
+                   for v in items]
+    return (check_base_id(base_id) + spec.id_offset, STRUCTS[spec.name].pack(*values))
+
+
+def decode_can_frame(arbitration_id: int, data: bytes | bytearray | memoryview,
+                     base_id: int = DEFAULT_BASE_ID) -> CanMessageValue:
+    """Decode a frame of the protocol's id block (base_id .. base_id + 6).
+
+    Raises ``DecodeError`` for an id outside the block, a reserved id or a length
+    other than the message's DLC.  The SYNC CRC is not checked here (it spans
+    several frames): ``CanLatch`` checks it.
+    """
+    spec = CAN_BY_OFFSET.get(arbitration_id - base_id)
+    if spec is None:
+        where = "reserved" if 0 <= arbitration_id - base_id < RESERVED_ID_SPAN else "outside the block"
+        raise DecodeError(f"id 0x{arbitration_id:X} is {where} of base 0x{base_id:X}")
+    if len(data) != spec.dlc:
+        raise DecodeError(f"{spec.name}: {len(data)} data bytes, expected DLC {spec.dlc}")
+    raw = STRUCTS[spec.name].unpack(bytes(data))
+    if spec.name in _SETPOINT_NAMES or spec.name in _FEEDBACK_NAMES:
+        cls = CanSetpoint if spec.name in _SETPOINT_NAMES else CanFeedback
+        return cls(spec.fields[0].index_base, raw)
+    values = {f.name: enum_value(f.enum_name, v) for f, v in zip(spec.fields, raw)}
+    return {"SYNC": CanSync, "STOP": CanStop, "STATUS": CanStatus}[spec.name](**values)

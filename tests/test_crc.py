@@ -1,0 +1,63 @@
+"""CRC-8 and CRC-16/CCITT-FALSE against the catalogue check values and a bitwise reference."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, strategies as st
+
+from firmware_protocol import crc8, crc16_ccitt_false
+from firmware_protocol.crc import crc8_columns, crc16_columns
+from firmware_protocol.definition import CRC8, CRC16, CRC_CHECK_INPUT
+
+
+def bitwise_crc(data: bytes, width: int, poly: int, init: int) -> int:
+    """Textbook MSB-first CRC, one bit at a time (independent of the table code)."""
+    top, mask, crc = 1 << (width - 1), (1 << width) - 1, init
+    for byte in data:
+        crc ^= byte << (width - 8)
+        for _ in range(8):
+            crc = ((crc << 1) ^ poly) & mask if crc & top else (crc << 1) & mask
+    return crc
+
+
+@pytest.mark.parametrize("func, expected", [(crc8, 0xF4), (crc16_ccitt_false, 0x29B1)])
+def test_check_value_of_123456789(func, expected):
+    assert func(b"123456789") == expected
+
+
+@pytest.mark.parametrize("spec", [CRC8, CRC16])
+def test_definition_check_values(spec):
+    func = crc8 if spec.width == 8 else crc16_ccitt_false
+    assert func(CRC_CHECK_INPUT) == spec.check
+
+
+@given(st.binary(max_size=64))
+def test_crc8_matches_bitwise_reference(data):
+    assert crc8(data) == bitwise_crc(data, 8, 0x07, 0x00)
+
+
+@given(st.binary(max_size=64))
+def test_crc16_matches_bitwise_reference(data):
+    assert crc16_ccitt_false(data) == bitwise_crc(data, 16, 0x1021, 0xFFFF)
+
+
+@given(st.binary(max_size=32), st.binary(max_size=32))
+def test_crc8_chains(head, tail):
+    assert crc8(tail, crc8(head)) == crc8(head + tail)
+
+
+@given(st.lists(st.binary(min_size=11, max_size=11), min_size=1, max_size=20))
+def test_vectorised_crcs_equal_scalar(rows):
+    table = np.frombuffer(b"".join(rows), dtype=np.uint8).reshape(len(rows), 11)
+    assert crc8_columns(table).tolist() == [crc8(r) for r in rows]
+    assert crc16_columns(table).tolist() == [crc16_ccitt_false(r) for r in rows]
+
+
+def test_crc8_detects_every_single_bit_flip_of_a_sync_span():
+    data = bytes(range(1, 12))
+    good = crc8(data)
+    for bit in range(8 * len(data)):
+        flipped = bytearray(data)
+        flipped[bit // 8] ^= 1 << (bit % 8)
+        assert crc8(bytes(flipped)) != good
