@@ -1,0 +1,163 @@
+"""Body twist <-> wheel speeds for omni and mecanum bases (SPEC section 4).
+
+The matrices are built once per robot and applied to a whole table in one
+numpy operation.  Wheel speeds here are rad/s *at the wheel*, before
+``directions`` and ``gear_ratio``; those two are applied only when converting
+to controller units (:func:`controller_radps`).
+
+Sign conventions follow ros2_controllers: ``omni_wheel_drive_controller``
+(wheel i at angle phi_i, ``w_i = (sin(phi_i) vx - cos(phi_i) vy - R omega) / r``)
+and ``mecanum_drive_controller`` (order FL, FR, RL, RR, ``k = lx + ly``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .mission import RobotConfig
+
+MECANUM_WHEEL_NAMES = ("FL", "FR", "RL", "RR")
+
+
+def _readonly(array: np.ndarray) -> np.ndarray:
+    array = np.array(array, dtype=np.float64)
+    array.setflags(write=False)
+    return array
+
+
+@dataclass(frozen=True, eq=False)
+class Kinematics:
+    """Linear map between the body twist (vx_body, vy_body, omega) and wheel rad/s.
+
+    ``inverse_matrix`` is (n_wheels, 3) in (rad/s) per (m/s, m/s, rad/s);
+    ``forward_matrix`` is its Moore-Penrose pseudo-inverse (3, n_wheels), the
+    least-squares forward kinematics when there are more than three wheels.
+    """
+
+    kind: str
+    inverse_matrix: np.ndarray
+    forward_matrix: np.ndarray
+
+    @classmethod
+    def from_matrix(cls, kind: str, inverse_matrix: np.ndarray) -> "Kinematics":
+        """Build from an (n, 3) inverse matrix; raises ValueError if it is rank deficient."""
+        matrix = _readonly(inverse_matrix)
+        if matrix.ndim != 2 or matrix.shape[1] != 3 or matrix.shape[0] < 3:
+            raise ValueError(f"inverse matrix must be (n >= 3, 3), not {matrix.shape}")
+        if np.linalg.matrix_rank(matrix) < 3:
+            raise ValueError(f"{kind} wheel layout cannot produce every body twist (rank < 3)")
+        return cls(kind, matrix, _readonly(np.linalg.pinv(matrix)))
+
+    @classmethod
+    def omni(cls, wheel_angles_rad: tuple[float, ...], base_radius_m: float,
+             wheel_radius_m: float, kind: str = "omni") -> "Kinematics":
+        """Omni wheels at angles phi_i (rad), distance R (m) from the centre, radius r (m).
+
+        Raises ValueError if the layout is degenerate (e.g. all wheels parallel).
+        """
+        phi = np.asarray(wheel_angles_rad, dtype=np.float64)
+        rows = np.column_stack([np.sin(phi), -np.cos(phi), np.full_like(phi, -base_radius_m)])
+        return cls.from_matrix(kind, rows / wheel_radius_m)
+
+    @classmethod
+    def mecanum(cls, half_length_m: float, half_width_m: float,
+                wheel_radius_m: float) -> "Kinematics":
+        """Mecanum base, wheel order FL, FR, RL, RR; lengths in m."""
+        k = half_length_m + half_width_m
+        rows = np.array([[1.0, -1.0, -k], [1.0, 1.0, k], [1.0, 1.0, -k], [1.0, -1.0, k]])
+        return cls.from_matrix("mecanum", rows / wheel_radius_m)
+
+    @classmethod
+    def from_robot(cls, robot: RobotConfig) -> "Kinematics":
+        """The kinematics of a mission's ``[robot]`` (angles already resolved by the parser).
+
+        Raises ValueError for an unknown kind or a degenerate layout.
+        """
+        if robot.kind == "mecanum":
+            assert robot.half_length_m is not None and robot.half_width_m is not None
+            return cls.mecanum(robot.half_length_m, robot.half_width_m, robot.wheel_radius_m)
+        if robot.kind in ("omni3", "omni4", "omni"):
+            assert robot.base_radius_m is not None
+            return cls.omni(robot.wheel_angles_rad, robot.base_radius_m, robot.wheel_radius_m,
+                            kind=robot.kind)
+        raise ValueError(f"unknown robot kind {robot.kind!r}")
+
+    @property
+    def n_wheels(self) -> int:
+        return int(self.inverse_matrix.shape[0])
+
+    def inverse(self, vx_body_mps: np.ndarray, vy_body_mps: np.ndarray,
+                omega_radps: np.ndarray) -> np.ndarray:
+        """Wheel speeds (rows, n_wheels) in rad/s at the wheel for body-frame twists.
+
+        Inputs are same-shape arrays (or scalars) in m/s, m/s, rad/s.
+        """
+        twist = np.stack(np.broadcast_arrays(np.asarray(vx_body_mps, dtype=np.float64),
+                                             np.asarray(vy_body_mps, dtype=np.float64),
+                                             np.asarray(omega_radps, dtype=np.float64)), axis=-1)
+        return twist @ self.inverse_matrix.T
+
+    def forward(self, wheel_radps: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Body twist (vx_body m/s, vy_body m/s, omega rad/s) from wheel rad/s (rows, n).
+
+        Least squares for n > 3 (exact when the wheel speeds are consistent).
+        Raises ValueError if the last axis is not n_wheels long.
+        """
+        wheels = np.asarray(wheel_radps, dtype=np.float64)
+        if wheels.shape[-1:] != (self.n_wheels,):
+            raise ValueError(f"expected {self.n_wheels} wheel columns, got shape {wheels.shape}")
+        twist = wheels @ self.forward_matrix.T
+        return twist[..., 0], twist[..., 1], twist[..., 2]
+
+    def wheel_name(self, wheel: int) -> str:
+        """A person's name for wheel i: ``w0`` .. or ``w0 (FL)`` for mecanum."""
+        if self.kind == "mecanum":
+            return f"w{wheel} ({MECANUM_WHEEL_NAMES[wheel]})"
+        return f"w{wheel}"
+
+
+def body_from_world(theta_rad: np.ndarray, vx_mps: np.ndarray,
+                    vy_mps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rotate world-frame velocities (m/s) into the body frame of posture theta (rad)."""
+    c, s = np.cos(theta_rad), np.sin(theta_rad)
+    return c * vx_mps + s * vy_mps, -s * vx_mps + c * vy_mps
+
+
+def world_from_body(theta_rad: np.ndarray, vx_body_mps: np.ndarray,
+                    vy_body_mps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rotate body-frame velocities (m/s) into the world frame (inverse of body_from_world)."""
+    c, s = np.cos(theta_rad), np.sin(theta_rad)
+    return c * vx_body_mps - s * vy_body_mps, s * vx_body_mps + c * vy_body_mps
+
+
+def controller_radps(wheel_radps: np.ndarray, robot: RobotConfig) -> np.ndarray:
+    """Motor-side rad/s: wheel rad/s (rows, n) times ``gear_ratio`` and ``directions``."""
+    signs = np.asarray(robot.directions, dtype=np.float64)
+    return np.asarray(wheel_radps, dtype=np.float64) * (robot.gear_ratio * signs)
+
+
+def wheel_radps_from_controller(motor_radps: np.ndarray, robot: RobotConfig) -> np.ndarray:
+    """Inverse of :func:`controller_radps`: motor rad/s (rows, n) back to rad/s at the wheel."""
+    signs = np.asarray(robot.directions, dtype=np.float64)
+    return np.asarray(motor_radps, dtype=np.float64) / (robot.gear_ratio * signs)
+
+
+def integrate_pose(kinematics: Kinematics, wheel_radps: np.ndarray, period_s: float,
+                   pose0: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> np.ndarray:
+    """Dead-reckon a pose from wheel speeds held for ``period_s`` each (zero-order hold).
+
+    ``wheel_radps`` is (rows, n); returns (rows + 1, 3) poses (x m, y m, theta rad),
+    row 0 being ``pose0``.  Each step rotates the body twist by the posture at
+    the middle of the step, which is exact for constant twist up to O(dt^2) per
+    step in the heading.
+    """
+    vxb, vyb, omega = kinematics.forward(np.atleast_2d(wheel_radps))
+    theta = pose0[2] + np.concatenate([[0.0], np.cumsum(omega * period_s)])
+    theta_mid = 0.5 * (theta[:-1] + theta[1:])
+    vx, vy = world_from_body(theta_mid, vxb, vyb)
+    x = pose0[0] + np.concatenate([[0.0], np.cumsum(vx * period_s)])
+    y = pose0[1] + np.concatenate([[0.0], np.cumsum(vy * period_s)])
+    return np.column_stack([x, y, theta])
+

@@ -1,0 +1,147 @@
+"""Wheel speed and acceleration limits of a sampled table (per segment and overall).
+
+Accelerations are finite differences of the wheel columns (central inside,
+one-sided at the ends), so the centripetal and posture terms of the inverse
+kinematics are included, not only the path acceleration.  The fix for a
+violation is a uniform time stretch per segment (:func:`required_time_scale`):
+stretching a segment by k divides its speeds by k and its accelerations by k^2.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Sequence
+
+import numpy as np
+
+from .mission import RobotConfig
+
+
+@dataclass(frozen=True)
+class Peak:
+    """The largest |value| of a wheel quantity: where (row, t_s) and on which wheel."""
+
+    value: float
+    t_s: float
+    wheel: int
+    row: int
+
+
+@dataclass(frozen=True)
+class SegmentLimits:
+    """Peak |wheel rad/s| and |wheel rad/s^2| over the rows of one segment."""
+
+    index: int
+    speed: Peak
+    accel: Peak
+
+
+@dataclass(frozen=True)
+class Violation:
+    """A segment whose peak wheel speed or acceleration exceeds the robot's limit."""
+
+    segment: int
+    quantity: str          # "speed" | "accel"
+    value: float           # rad/s or rad/s^2 at the wheel
+    limit: float
+    t_s: float
+    wheel: int
+
+    @property
+    def unit(self) -> str:
+        return "rad/s" if self.quantity == "speed" else "rad/s^2"
+
+    def describe(self) -> str:
+        """One line for people: segment, time, wheel, value against limit."""
+        name = "max_wheel_speed" if self.quantity == "speed" else "max_wheel_accel"
+        return (f"segment {self.segment}: wheel w{self.wheel} {self.quantity} "
+                f"{self.value:.3f} {self.unit} at t = {self.t_s:.3f} s exceeds "
+                f"{name} = {self.limit:g} {self.unit} ({self.value / self.limit:.3f}x)")
+
+
+@dataclass(frozen=True)
+class PlanReport:
+    """What ``build_table`` found: peaks, per-segment limits, violations, time stretch.
+
+    ``time_scale[i]`` is the factor segment i was stretched by (1.0 = as planned);
+    ``trajectory`` is the planner's ``Trajectory`` the table was sampled from.
+    """
+
+    rate_hz: float
+    rows: int
+    duration_s: float
+    max_wheel_speed_radps: float
+    max_wheel_accel_radps2: float
+    peak_speed: Peak
+    peak_accel: Peak
+    segments: tuple[SegmentLimits, ...]
+    violations: tuple[Violation, ...]
+    time_scale: tuple[float, ...]
+    unscaled_duration_s: float
+    trajectory: Any = field(default=None, repr=False, compare=False)
+
+    @property
+    def ok(self) -> bool:
+        return not self.violations
+
+    @property
+    def stretched(self) -> bool:
+        return any(k > 1.0 for k in self.time_scale)
+
+
+def wheel_accel_radps2(wheel_radps: np.ndarray, rate_hz: float) -> np.ndarray:
+    """Finite-difference wheel acceleration (rows, n) in rad/s^2 from rows at ``rate_hz``."""
+    wheels = np.asarray(wheel_radps, dtype=np.float64)
+    if wheels.shape[0] < 2:
+        return np.zeros_like(wheels)
+    return np.gradient(wheels, 1.0 / rate_hz, axis=0)
+
+
+def peak(values: np.ndarray, t_s: np.ndarray, rows: np.ndarray | None = None) -> Peak:
+    """Largest |values| (rows, n) over the selected row indices (default: all)."""
+    if rows is None:
+        rows = np.arange(values.shape[0])
+    block = np.abs(values[rows])
+    flat = int(np.argmax(block))
+    r, wheel = divmod(flat, values.shape[1])
+    row = int(rows[r])
+    return Peak(float(block[r, wheel]), float(t_s[row]), int(wheel), row)
+
+
+def segment_limits(t_s: np.ndarray, wheel_radps: np.ndarray, accel_radps2: np.ndarray,
+                   segment: np.ndarray) -> tuple[SegmentLimits, ...]:
+    """Per-segment peaks; ``segment`` (rows,) is each row's segment index."""
+    out = []
+    for index in np.unique(segment):
+        rows = np.flatnonzero(segment == index)
+        out.append(SegmentLimits(int(index), peak(wheel_radps, t_s, rows),
+                                 peak(accel_radps2, t_s, rows)))
+    return tuple(out)
+
+
+def violations(segments: Sequence[SegmentLimits], robot: RobotConfig) -> tuple[Violation, ...]:
+    """The segments whose peaks exceed ``max_wheel_speed`` / ``max_wheel_accel``."""
+    found = []
+    for seg in segments:
+        for quantity, p, limit in (("speed", seg.speed, robot.max_wheel_speed_radps),
+                                   ("accel", seg.accel, robot.max_wheel_accel_radps2)):
+            if p.value > limit:
+                found.append(Violation(seg.index, quantity, p.value, limit, p.t_s, p.wheel))
+    return tuple(found)
+
+
+def required_time_scale(segments: Sequence[SegmentLimits], robot: RobotConfig,
+                        n_segments: int, margin: float = 1e-6) -> list[float]:
+    """Per-segment stretch factor (>= 1) that brings each segment within the limits.
+
+    Speeds scale as 1/k and accelerations as 1/k^2 under a uniform time stretch;
+    ``margin`` covers the sampling grid moving under the stretched curve.
+    """
+    need = [1.0] * n_segments
+    for seg in segments:
+        k = max(seg.speed.value / robot.max_wheel_speed_radps,
+                math.sqrt(seg.accel.value / robot.max_wheel_accel_radps2))
+        if k > 1.0:
+            need[seg.index] = k * (1.0 + margin)
+    return need

@@ -1,0 +1,156 @@
+"""The ``TABLE.npz`` container (SPEC section 5): arrays plus a ``meta`` JSON string.
+
+This module only moves arrays and JSON in and out of the file, checking what
+a file can get wrong on its own (not a zip, pickled objects, a missing array,
+a wrong dtype or rank, meta that is not JSON).  The meaning of the contents
+(version, CRC, shapes against the robot) is checked by :mod:`streamer.table`.
+Config dataclasses (``RobotConfig``, ``StreamConfig``) go to and from JSON here.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import types
+import typing
+import zipfile
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+from .errors import TableError
+from .fileio import atomic_output
+
+FIX_REGENERATE = "regenerate it with `omnistream plan MISSION.toml -o TABLE.npz`"
+
+
+def write_npz(path: str | Path, arrays: Mapping[str, np.ndarray], meta: Mapping[str, Any]) -> None:
+    """Write ``arrays`` and ``meta`` (as a JSON string array) to ``path`` atomically."""
+    payload = dict(arrays)
+    payload["meta"] = np.array(json.dumps(meta, sort_keys=True, allow_nan=False))
+    with atomic_output(path, "wb") as fh:
+        np.savez_compressed(fh, **payload)
+
+
+def read_npz(path: str | Path, expected: Mapping[str, tuple[str, int]]) -> tuple[dict[str, np.ndarray], dict]:
+    """Read the arrays named in ``expected`` (name -> (dtype kind, ndim)) and the meta dict.
+
+    Kind ``"f"`` means float64 exactly, ``"i"`` any signed integer.
+
+    Never unpickles.  Raises :class:`TableError` naming the file and the array.
+    """
+    source = str(path)
+    try:
+        with np.load(path, allow_pickle=False) as npz:
+            names = set(npz.files)
+            missing = [name for name in (*expected, "meta") if name not in names]
+            if missing:
+                raise TableError(f"has no array {missing[0]!r}", source=source, field=missing[0],
+                                 fix=FIX_REGENERATE)
+            arrays = {name: _checked(npz, name, kind, ndim, source)
+                      for name, (kind, ndim) in expected.items()}
+            meta = _meta(npz, source)
+    except TableError:
+        raise
+    except FileNotFoundError as err:
+        raise TableError("does not exist", source=source, fix="check the path") from err
+    except OSError as err:
+        raise TableError(f"cannot be read: {err.strerror or err}", source=source,
+                         fix="check the path and permissions") from err
+    except (zipfile.BadZipFile, EOFError, ValueError) as err:
+        raise TableError(f"is not a readable omnistream table ({err})", source=source,
+                         fix=FIX_REGENERATE) from err
+    return arrays, meta
+
+
+def _checked(npz: Any, name: str, kind: str, ndim: int, source: str) -> np.ndarray:
+    try:
+        array = npz[name]
+    except ValueError as err:  # object arrays need pickle, which we refuse
+        raise TableError(f"array {name!r} cannot be loaded without pickle", source=source,
+                         field=name, fix=FIX_REGENERATE) from err
+    wrong_size = kind == "f" and array.dtype.itemsize != 8
+    if array.dtype.kind != kind or wrong_size or array.ndim != ndim:
+        raise TableError(f"array {name!r} is {array.dtype} with {array.ndim} dimension(s), expected "
+                         f"{'float64' if kind == 'f' else 'integer'} with {ndim}", source=source,
+                         field=name, fix=FIX_REGENERATE)
+    return array
+
+
+def _meta(npz: Any, source: str) -> dict:
+    raw = _checked(npz, "meta", "U", 0, source)
+    try:
+        meta = json.loads(str(raw))
+    except json.JSONDecodeError as err:
+        raise TableError(f"meta is not JSON ({err.msg} at {err.pos})", source=source, field="meta",
+                         fix=FIX_REGENERATE) from err
+    if not isinstance(meta, dict):
+        raise TableError("meta is not a JSON object", source=source, field="meta",
+                         fix=FIX_REGENERATE)
+    return meta
+
+
+# --------------------------------------------------------------------------- config <-> JSON
+
+
+def config_to_json(config: Any) -> dict:
+    """A frozen config dataclass as a JSON-able dict (tuples become lists)."""
+    return json.loads(json.dumps(dataclasses.asdict(config)))
+
+
+def config_from_json(cls: type, data: Any, *, source: str, field: str) -> Any:
+    """Rebuild config dataclass ``cls`` from :func:`config_to_json` output.
+
+    Every field must be present with the right JSON type; raises :class:`TableError`.
+    """
+    if not isinstance(data, dict):
+        raise _bad(source, field, "is not a JSON object")
+    hints = typing.get_type_hints(cls)
+    fields = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - fields)
+    if unknown:
+        raise _bad(source, f"{field}.{unknown[0]}", "is not a field of this table version")
+    values = {}
+    for name in sorted(fields):
+        if name not in data:
+            raise _bad(source, f"{field}.{name}", "is missing")
+        values[name] = _value(hints[name], data[name], source, f"{field}.{name}")
+    return cls(**values)
+
+
+def _value(hint: Any, value: Any, source: str, field: str) -> Any:
+    if dataclasses.is_dataclass(hint):
+        return config_from_json(hint, value, source=source, field=field)
+    options = typing.get_args(hint) if isinstance(hint, types.UnionType) else (hint,)
+    for option in options:
+        converted = _as(option, value)
+        if converted is not _NO:
+            return converted
+    raise _bad(source, field, f"has {value!r}, not a {hint}")
+
+
+_NO = object()
+
+
+def _as(option: Any, value: Any) -> Any:
+    origin = typing.get_origin(option)
+    if option is type(None):
+        return None if value is None else _NO
+    if origin is tuple:
+        item = typing.get_args(option)[0]
+        if not isinstance(value, list):
+            return _NO
+        items = [_as(item, v) for v in value]
+        return _NO if any(i is _NO for i in items) else tuple(items)
+    if isinstance(value, bool):
+        return value if option is bool else _NO
+    if option is float and isinstance(value, (int, float)):
+        return float(value)
+    if option in (int, str) and isinstance(value, option):
+        return value
+    return _NO
+
+
+def _bad(source: str, field: str, message: str) -> TableError:
+    return TableError(message, source=source, field=f"meta.{field}", fix=FIX_REGENERATE)

@@ -1,0 +1,158 @@
+"""Inverse/forward kinematics (SPEC section 4): round trips and hand-worked cases."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from streamer.kinematics import (Kinematics, body_from_world, controller_radps, integrate_pose,
+                                 wheel_radps_from_controller, world_from_body)
+from streamer.mission import parse_mission
+
+R_WHEEL = 0.05
+R_BASE = 0.2
+LX, LY = 0.25, 0.15
+
+ROBOTS = {
+    "omni3": 'kind = "omni3"\nbase_radius = 0.2',
+    "omni4_x": 'kind = "omni4"\nbase_radius = 0.2',
+    "omni4_plus": 'kind = "omni4"\nbase_radius = 0.2\nwheel_offset = 0',
+    "omni5": 'kind = "omni"\nbase_radius = 0.2\nwheel_angles = [10, 80, 170, 200, 300]',
+    "mecanum": 'kind = "mecanum"\nhalf_length = 0.25\nhalf_width = 0.15',
+}
+
+
+def robot_of(name: str, extra: str = ""):
+    text = f"""
+[robot]
+{ROBOTS[name]}
+wheel_radius = {R_WHEEL}
+max_wheel_speed = 60
+max_wheel_accel = 400
+{extra}
+[[waypoints]]
+x = 0
+y = 0
+v = 0
+heading = 0
+[[waypoints]]
+x = 1
+y = 0
+v = 1
+heading = 0
+"""
+    return parse_mission(text.encode(), source=f"{name}.toml").robot
+
+
+@pytest.fixture(params=sorted(ROBOTS))
+def kinematics(request: pytest.FixtureRequest) -> Kinematics:
+    return Kinematics.from_robot(robot_of(request.param))
+
+
+twists = st.tuples(*(st.floats(-10.0, 10.0, allow_nan=False) for _ in range(3)))
+
+
+@pytest.mark.parametrize("name", sorted(ROBOTS))
+@settings(max_examples=50, deadline=None)
+@given(twist=twists)
+def test_inverse_then_forward_returns_the_twist(name: str, twist: tuple[float, float, float]) -> None:
+    kin = Kinematics.from_robot(robot_of(name))
+    wheels = kin.inverse(*twist)
+    assert wheels.shape == (kin.n_wheels,)
+    np.testing.assert_allclose(kin.forward(wheels), twist, rtol=0, atol=1e-12)
+
+
+def test_whole_table_in_one_operation(kinematics: Kinematics) -> None:
+    rng = np.random.default_rng(1)
+    vx, vy, omega = rng.uniform(-3, 3, (3, 5000))
+    wheels = kinematics.inverse(vx, vy, omega)
+    assert wheels.shape == (5000, kinematics.n_wheels)
+    # row by row gives the same numbers as the whole-table product
+    np.testing.assert_allclose(wheels[1234], kinematics.inverse(vx[1234], vy[1234], omega[1234]),
+                               rtol=0, atol=1e-12)
+    back = kinematics.forward(wheels)
+    for got, want in zip(back, (vx, vy, omega)):
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+
+
+S = math.sqrt(3) / 2
+H = math.sqrt(2) / 2
+HAND = {
+    # name: (pure x, pure y, pure rotation) wheel speeds times r, from the SPEC formulas
+    "omni3": ([1, -0.5, -0.5], [0, S, -S], [-R_BASE] * 3),
+    "omni4_x": ([H, H, -H, -H], [-H, H, H, -H], [-R_BASE] * 4),
+    "omni4_plus": ([0, 1, 0, -1], [-1, 0, 1, 0], [-R_BASE] * 4),
+    "mecanum": ([1, 1, 1, 1], [-1, 1, 1, -1], [-(LX + LY), LX + LY, -(LX + LY), LX + LY]),
+}
+
+
+@pytest.mark.parametrize("name", sorted(HAND))
+@pytest.mark.parametrize("axis", [0, 1, 2], ids=["pure_x", "pure_y", "pure_rotation"])
+def test_hand_worked_cases(name: str, axis: int) -> None:
+    kin = Kinematics.from_robot(robot_of(name))
+    twist = [0.0, 0.0, 0.0]
+    twist[axis] = 1.5
+    expected = 1.5 * np.array(HAND[name][axis]) / R_WHEEL
+    np.testing.assert_allclose(kin.inverse(*twist), expected, rtol=0, atol=1e-12)
+
+
+def test_omni_explicit_angles_follow_the_formula() -> None:
+    robot = robot_of("omni5")
+    kin = Kinematics.from_robot(robot)
+    phi = np.radians([10, 80, 170, 200, 300])
+    vx, vy, omega = 0.3, -0.7, 1.1
+    expected = (np.sin(phi) * vx - np.cos(phi) * vy - R_BASE * omega) / R_WHEEL
+    np.testing.assert_allclose(kin.inverse(vx, vy, omega), expected, rtol=0, atol=1e-12)
+
+
+def test_forward_is_least_squares_for_inconsistent_wheels() -> None:
+    kin = Kinematics.from_robot(robot_of("mecanum"))
+    wheels = np.array([[3.0, -1.0, 2.0, 5.0]])
+    twist = np.column_stack(kin.forward(wheels))[0]
+    best, *_ = np.linalg.lstsq(kin.inverse_matrix, wheels[0], rcond=None)
+    np.testing.assert_allclose(twist, best, rtol=0, atol=1e-12)
+
+
+def test_degenerate_layout_is_refused() -> None:
+    with pytest.raises(ValueError, match="rank"):
+        Kinematics.omni((0.0, 0.0, 0.0), R_BASE, R_WHEEL)
+
+
+def test_forward_checks_the_wheel_count(kinematics: Kinematics) -> None:
+    with pytest.raises(ValueError, match="wheel columns"):
+        kinematics.forward(np.zeros((2, kinematics.n_wheels + 1)))
+
+
+@given(theta=st.floats(-10, 10), vx=st.floats(-5, 5), vy=st.floats(-5, 5))
+def test_body_frame_rotation(theta: float, vx: float, vy: float) -> None:
+    vxb, vyb = body_from_world(theta, vx, vy)
+    assert vxb == pytest.approx(math.cos(theta) * vx + math.sin(theta) * vy, abs=1e-12)
+    assert vyb == pytest.approx(-math.sin(theta) * vx + math.cos(theta) * vy, abs=1e-12)
+    np.testing.assert_allclose(world_from_body(theta, vxb, vyb), (vx, vy), rtol=0, atol=1e-12)
+
+
+def test_directions_and_gear_apply_only_in_controller_units() -> None:
+    robot = robot_of("omni3", "gear_ratio = 19.2\ndirections = [1, -1, 1]")
+    kin = Kinematics.from_robot(robot)
+    wheels = kin.inverse(1.0, 0.0, 0.0)
+    np.testing.assert_allclose(wheels, np.array([1, -0.5, -0.5]) / R_WHEEL)  # kinematics untouched
+    motor = controller_radps(wheels, robot)
+    np.testing.assert_allclose(motor, wheels * 19.2 * np.array([1, -1, 1]))
+    np.testing.assert_allclose(wheel_radps_from_controller(motor, robot), wheels)
+
+
+def test_integrate_pose_closes_a_circle() -> None:
+    kin = Kinematics.from_robot(robot_of("omni3"))
+    period_s = 1e-3
+    steps = round(2 * math.pi / period_s)
+    # constant body twist: forward 1 m/s while turning 1 rad/s -> a unit circle
+    wheels = np.tile(kin.inverse(1.0, 0.0, 1.0), (steps, 1)) * (2 * math.pi / (steps * period_s))
+    poses = integrate_pose(kin, wheels, period_s, pose0=(0.5, -0.25, 0.0))
+    assert poses.shape == (steps + 1, 3)
+    np.testing.assert_allclose(poses[-1], (0.5, -0.25, 2 * math.pi), atol=1e-6)
+    # a quarter of the way round it is at (1, 1) from the start, facing +y
+    np.testing.assert_allclose(poses[steps // 4, :2], (1.5, 0.75), atol=1e-3)
