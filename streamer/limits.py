@@ -61,8 +61,24 @@ class Violation:
 
 
 @dataclass(frozen=True)
+class LimitCheck:
+    """Peaks over the whole table and per segment, and the violations among them."""
+
+    max_wheel_speed_radps: float
+    max_wheel_accel_radps2: float
+    peak_speed: Peak
+    peak_accel: Peak
+    segments: tuple[SegmentLimits, ...]
+    violations: tuple[Violation, ...]
+
+    @property
+    def ok(self) -> bool:
+        return not self.violations
+
+
+@dataclass(frozen=True)
 class PlanReport:
-    """What ``build_table`` found: peaks, per-segment limits, violations, time stretch.
+    """What ``build_table`` found: the limit check and the time stretch applied.
 
     ``time_scale[i]`` is the factor segment i was stretched by (1.0 = as planned);
     ``trajectory`` is the planner's ``Trajectory`` the table was sampled from.
@@ -71,23 +87,33 @@ class PlanReport:
     rate_hz: float
     rows: int
     duration_s: float
-    max_wheel_speed_radps: float
-    max_wheel_accel_radps2: float
-    peak_speed: Peak
-    peak_accel: Peak
-    segments: tuple[SegmentLimits, ...]
-    violations: tuple[Violation, ...]
-    time_scale: tuple[float, ...]
     unscaled_duration_s: float
+    limits: LimitCheck
+    time_scale: tuple[float, ...]
+    unscaled_limits: LimitCheck | None = None  # before stretching, when it was needed
     trajectory: Any = field(default=None, repr=False, compare=False)
 
     @property
     def ok(self) -> bool:
-        return not self.violations
+        return self.limits.ok
+
+    @property
+    def violations(self) -> tuple[Violation, ...]:
+        return self.limits.violations
 
     @property
     def stretched(self) -> bool:
         return any(k > 1.0 for k in self.time_scale)
+
+
+def check_limits(t_s: np.ndarray, wheel_radps: np.ndarray, segment: np.ndarray,
+                 rate_hz: float, robot: RobotConfig) -> LimitCheck:
+    """Peak wheel speed (rad/s) and finite-difference acceleration (rad/s^2) against the robot."""
+    accel = wheel_accel_radps2(wheel_radps, rate_hz)
+    segments = segment_limits(t_s, wheel_radps, accel, segment)
+    return LimitCheck(robot.max_wheel_speed_radps, robot.max_wheel_accel_radps2,
+                      peak(wheel_radps, t_s), peak(accel, t_s), segments,
+                      violations(segments, robot))
 
 
 def wheel_accel_radps2(wheel_radps: np.ndarray, rate_hz: float) -> np.ndarray:

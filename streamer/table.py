@@ -12,12 +12,13 @@ stretching time per segment when asked to.
 from __future__ import annotations
 
 import math
-import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from firmware_protocol.dumps import payload_crc32
 
 from . import __version__
 from .errors import PlanningError, TableError
@@ -214,11 +215,6 @@ class SetpointTable:
                              f"{_hex(meta.get('crc32'))}: the file is corrupt or was edited",
                              source=source, field="meta.crc32", fix=FIX_REGENERATE)
         return table
-
-
-def payload_crc32(payload_lsb: np.ndarray) -> int:
-    """CRC-32 (zlib/IEEE) of an int16 array as little-endian bytes, row-major."""
-    return zlib.crc32(np.ascontiguousarray(payload_lsb, dtype="<i2").tobytes()) & 0xFFFFFFFF
 
 
 def _round_up(value: float) -> float:

@@ -1,0 +1,67 @@
+"""``omnistream info TABLE.npz``: metadata, checksum and wheel limits of a table."""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+
+from ..limits import LimitCheck, Peak, check_limits
+from ..table import INT16_MAX, TABLE_FORMAT_VERSION, SetpointTable
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("info", help="print a table's metadata, checksum and limits",
+                       description="Print a setpoint table's metadata, CRC-32 and limit check.")
+    p.add_argument("table", metavar="TABLE.npz", help="table written by `omnistream plan`")
+    p.set_defaults(func=run)
+
+
+def robot_line(table: SetpointTable) -> str:
+    r = table.robot
+    geometry = (f"half_length {r.half_length_m:g} m, half_width {r.half_width_m:g} m"
+                if r.kind == "mecanum" else f"base_radius {r.base_radius_m:g} m, wheel angles "
+                + "/".join(f"{np.degrees(a):g}" for a in r.wheel_angles_rad) + " deg")
+    return (f"{r.kind}, {table.n_wheels} wheels, wheel_radius {r.wheel_radius_m:g} m, {geometry}, "
+            f"gear_ratio {r.gear_ratio:g}, directions {list(r.directions)}")
+
+
+def peak_line(name: str, p: Peak, limit: float, unit: str) -> str:
+    verdict = "ok" if p.value <= limit else f"EXCEEDS by {p.value / limit:.3f}x"
+    return (f"{name:<11}peak {p.value:.3f} {unit} (w{p.wheel} at t = {p.t_s:.3f} s), "
+            f"limit {limit:g} {unit}: {verdict}")
+
+
+def limit_lines(check: LimitCheck) -> list[str]:
+    lines = [peak_line("speed", check.peak_speed, check.max_wheel_speed_radps, "rad/s"),
+             peak_line("accel", check.peak_accel, check.max_wheel_accel_radps2, "rad/s^2")]
+    lines += [f"  violation: {v.describe()}" for v in check.violations]
+    return lines
+
+
+def info_lines(table: SetpointTable, path: str) -> list[str]:
+    """What ``info`` prints, one string per line."""
+    payload = table.payload_lsb()
+    low, high = int(payload.min()), int(payload.max())
+    headroom = INT16_MAX / max(abs(low), abs(high), 1)
+    check = check_limits(table.t_s, table.wheel_radps, table.segment, table.rate_hz, table.robot)
+    lines = [f"table      {path} (format version {TABLE_FORMAT_VERSION})",
+             f"mission    {table.source or '?'} sha256 {table.mission_sha256}",
+             f"robot      {robot_line(table)}",
+             f"rate       {table.rate_hz:g} Hz, {table.rows} rows, last row at "
+             f"t = {table.duration_s:.3f} s",
+             f"payload    int16 at {table.scale_radps_per_lsb:g} rad/s per LSB (motor side), "
+             f"range {low}..{high} LSB, int16 headroom {headroom:.2f}x",
+             f"crc32      0x{table.crc32:08x} (verified against the payload)",
+             f"stream     protocol {table.stream.protocol}, base_id 0x{table.stream.base_id:03x}",
+             *limit_lines(check)]
+    for s in table.segments:
+        lines.append(f"segment {s.index}  t0 {s.t0_s:.3f} s, duration {s.duration_s:.3f} s, "
+                     f"length {s.length_m:.4f} m, time scale {s.time_scale:.4f}")
+    return lines
+
+
+def run(args: argparse.Namespace) -> int:
+    table = SetpointTable.load(args.table)
+    print("\n".join(info_lines(table, args.table)))
+    return 0
