@@ -17,7 +17,7 @@ from .. import __version__
 from ..errors import OmnistreamError
 
 # Order is the order of ``omnistream --help``.
-COMMAND_MODULES = ("examples",)
+COMMAND_MODULES = ("plan", "examples")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,188 @@
+"""Cubic Bezier path of one segment (paper Eq. 3-12) and its arc-length parametrisation.
+
+The control points come from the waypoint headings (Eq. 7-9).  The paper measures
+length with a polyline; here the arc length is the integral of the speed |P'(u)|
+by adaptive composite Gauss-Legendre quadrature (relative error <= ~1e-12, far
+inside the 1e-9 asked for), kept as a lookup table of breakpoints so that the
+inverse s -> u is a Newton iteration (with a bisection fallback) inside one
+short, well-resolved interval.  Pure numpy; no I/O.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+# Gauss-Legendre rule used on every quadrature interval (exact for degree 15).
+_GL_NODES, _GL_WEIGHTS = np.polynomial.legendre.leggauss(8)
+# Per-interval acceptance: |I(whole) - I(halves)| <= _QUAD_TOL * S * width(u).  Summed over
+# the intervals (widths add up to 1) the length is good to ~1e-12 relative.
+_QUAD_TOL = 1e-12
+_MAX_DEPTH = 50          # bisection levels; a true cusp needs ~40 to resolve the kink
+_INITIAL_INTERVALS = 16  # also the coarsest spacing of the s -> u lookup table
+# Curvature below this many radians of turn per chord length counts as straight: the
+# headings of a straight segment given as 180 deg carry sin(pi) ~ 1e-16 of rounding.
+_STRAIGHT_TURN_RAD = 1e-12
+
+
+def control_points(start_m: tuple[float, float], goal_m: tuple[float, float],
+                   heading_s_rad: float, heading_g_rad: float, d1: float, d2: float) -> np.ndarray:
+    """Control points (4x2, m) of Eq. 7-9: lambda_k = D_k x distance along the end headings."""
+    p0 = np.asarray(start_m, dtype=float)
+    p3 = np.asarray(goal_m, dtype=float)
+    distance_m = float(np.hypot(*(p3 - p0)))
+    lambda1_m, lambda2_m = d1 * distance_m, d2 * distance_m
+    p1 = p0 + lambda1_m * np.array([math.cos(heading_s_rad), math.sin(heading_s_rad)])
+    p2 = p3 - lambda2_m * np.array([math.cos(heading_g_rad), math.sin(heading_g_rad)])
+    return np.stack([p0, p1, p2, p3])
+
+
+@dataclass(frozen=True, eq=False)
+class CubicBezier:
+    """A planar cubic Bezier curve P(u), u in [0, 1]; all methods are vectorised in u."""
+
+    control_points_m: np.ndarray  # (4, 2)
+
+    def point_m(self, u: np.ndarray) -> np.ndarray:
+        """P(u) (Eq. 3, Bernstein form: exact at both ends), shape u.shape + (2,)."""
+        u = np.asarray(u, dtype=float)[..., None]
+        w = 1.0 - u
+        p = self.control_points_m
+        return w**3 * p[0] + 3.0 * w * w * u * p[1] + 3.0 * w * u * u * p[2] + u**3 * p[3]
+
+    def d1_m(self, u: np.ndarray) -> np.ndarray:
+        """dP/du (m per unit u), shape u.shape + (2,)."""
+        u = np.asarray(u, dtype=float)[..., None]
+        w = 1.0 - u
+        q = np.diff(self.control_points_m, axis=0)
+        return 3.0 * (w * w * q[0] + 2.0 * w * u * q[1] + u * u * q[2])
+
+    def d2_m(self, u: np.ndarray) -> np.ndarray:
+        """d2P/du2, shape u.shape + (2,)."""
+        u = np.asarray(u, dtype=float)[..., None]
+        r = np.diff(self.control_points_m, n=2, axis=0)
+        return 6.0 * ((1.0 - u) * r[0] + u * r[1])
+
+    def speed_m(self, u: np.ndarray) -> np.ndarray:
+        """|dP/du| (m per unit u), the integrand of the arc length."""
+        return np.linalg.norm(self.d1_m(u), axis=-1)
+
+    def heading_rad(self, u: np.ndarray) -> np.ndarray:
+        """Tangent direction (Eq. 11) with atan2, so the quadrant is kept; in (-pi, pi]."""
+        d = self.d1_m(u)
+        return np.arctan2(d[..., 1], d[..., 0])
+
+    def curvature_per_m(self, u: np.ndarray) -> np.ndarray:
+        """Signed curvature (x'y'' - y'x'') / |P'|^3, > 0 turning anticlockwise; 0 on a straight."""
+        d, dd = self.d1_m(u), self.d2_m(u)
+        cross = d[..., 0] * dd[..., 1] - d[..., 1] * dd[..., 0]
+        speed = np.linalg.norm(d, axis=-1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            kappa = np.where(speed > 0.0, cross / np.where(speed > 0.0, speed, 1.0) ** 3, np.inf)
+        chord_m = float(np.hypot(*(self.control_points_m[3] - self.control_points_m[0])))
+        return np.where(np.abs(kappa) * chord_m <= _STRAIGHT_TURN_RAD, 0.0, kappa)
+
+    def curvature_radius_m(self, u: np.ndarray) -> np.ndarray:
+        """Signed radius of curvature (Eq. 12): +inf on a straight, 0 at a true cusp."""
+        kappa = self.curvature_per_m(u)
+        with np.errstate(divide="ignore"):
+            return np.where(kappa == 0.0, np.inf, 1.0 / np.where(kappa == 0.0, 1.0, kappa))
+
+    def speed_minima_u(self) -> np.ndarray:
+        """Parameters in (0, 1) where |P'|^2 (a quartic) has a stationary point."""
+        q = np.diff(self.control_points_m, axis=0)
+        # P'/3 = a + b u + c u^2 in the power basis
+        a, b, c = q[0], 2.0 * (q[1] - q[0]), q[0] - 2.0 * q[1] + q[2]
+        # d/du |a + b u + c u^2|^2 / 2 = (a + b u + c u^2) . (b + 2 c u)
+        cubic = [2.0 * c @ c, 3.0 * b @ c, b @ b + 2.0 * a @ c, a @ b]
+        if not np.any(cubic):
+            return np.empty(0)
+        roots = np.roots(np.trim_zeros(np.asarray(cubic), "f"))
+        real = roots.real[np.abs(roots.imag) <= 1e-12]
+        return np.sort(real[(real > 0.0) & (real < 1.0)])
+
+
+def _gauss_legendre_m(curve: CubicBezier, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Integral of |P'| over each [a_k, b_k] with the fixed Gauss-Legendre rule."""
+    half = 0.5 * (b - a)
+    u = (0.5 * (a + b))[..., None] + half[..., None] * _GL_NODES
+    return half * (curve.speed_m(u) @ _GL_WEIGHTS)
+
+
+@dataclass(frozen=True, eq=False)
+class ArcLengthPath:
+    """A curve with its arc-length table: breakpoints u_k and cumulative lengths s_k."""
+
+    curve: CubicBezier
+    u_breaks: np.ndarray   # (n+1,), 0 .. 1
+    s_breaks_m: np.ndarray  # (n+1,), 0 .. length
+
+    @property
+    def length_m(self) -> float:
+        return float(self.s_breaks_m[-1])
+
+    @classmethod
+    def build(cls, curve: CubicBezier) -> "ArcLengthPath":
+        """Tabulate the arc length by adaptive quadrature (see the module docstring)."""
+        edges = np.unique(np.concatenate([np.linspace(0.0, 1.0, _INITIAL_INTERVALS + 1),
+                                          curve.speed_minima_u()]))
+        a, b = edges[:-1], edges[1:]
+        scale_m = float(np.sum(_gauss_legendre_m(curve, a, b)))
+        done_a, done_s = [], []
+        for depth in range(_MAX_DEPTH + 1):
+            mid = 0.5 * (a + b)
+            left, right = _gauss_legendre_m(curve, a, mid), _gauss_legendre_m(curve, mid, b)
+            whole = _gauss_legendre_m(curve, a, b)
+            ok = np.abs(whole - (left + right)) <= _QUAD_TOL * scale_m * (b - a)
+            if depth == _MAX_DEPTH:  # only reached at float resolution of a true cusp
+                ok[:] = True
+            done_a += [a[ok], mid[ok]]
+            done_s += [left[ok], right[ok]]
+            a, b = np.concatenate([a[~ok], mid[~ok]]), np.concatenate([mid[~ok], b[~ok]])
+            if a.size == 0:
+                break
+        starts, pieces = np.concatenate(done_a), np.concatenate(done_s)
+        order = np.argsort(starts)
+        u_breaks = np.append(starts[order], 1.0)
+        s_breaks = np.concatenate([[0.0], np.cumsum(pieces[order])])
+        return cls(curve=curve, u_breaks=u_breaks, s_breaks_m=s_breaks)
+
+    def arc_length_m(self, u: np.ndarray) -> np.ndarray:
+        """Arc length from u = 0 to u (vectorised)."""
+        u = np.clip(np.asarray(u, dtype=float), 0.0, 1.0)
+        k = np.clip(np.searchsorted(self.u_breaks, u, side="right") - 1, 0, self.u_breaks.size - 2)
+        return self.s_breaks_m[k] + _gauss_legendre_m(self.curve, self.u_breaks[k], u)
+
+    def u_at(self, s_m: np.ndarray) -> np.ndarray:
+        """Inverse of :meth:`arc_length_m`: the u whose arc length is s (clipped to [0, L]).
+
+        Newton on the integral inside the table interval that holds s, falling back to
+        bisection whenever a step leaves the bracket (e.g. near a cusp, where |P'| ~ 0).
+        Converged when the arc length is within ~1e-12 L of s or the bracket is one ulp.
+        """
+        s = np.clip(np.asarray(s_m, dtype=float), 0.0, self.length_m)
+        k = np.clip(np.searchsorted(self.s_breaks_m, s, side="right") - 1, 0, self.u_breaks.size - 2)
+        lo, hi = self.u_breaks[k].copy(), self.u_breaks[k + 1].copy()
+        base, target = lo.copy(), s - self.s_breaks_m[k]
+        width_s = self.s_breaks_m[k + 1] - self.s_breaks_m[k]
+        frac = np.divide(target, width_s, out=np.zeros_like(target), where=width_s > 0)
+        u = lo + np.clip(frac, 0.0, 1.0) * (hi - lo)
+        tol_m = 1e-12 * self.length_m
+        active = np.arange(s.size)
+        for _ in range(200):
+            ua, la, ha = u[active], lo[active], hi[active]
+            err = _gauss_legendre_m(self.curve, base[active], ua) - target[active]
+            la, ha = np.where(err < 0.0, ua, la), np.where(err > 0.0, ua, ha)
+            lo[active], hi[active] = la, ha
+            converged = (np.abs(err) <= tol_m) | (ha - la <= 4.0 * np.finfo(float).eps)
+            speed = self.curve.speed_m(ua)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                step = ua - err / speed
+            inside = (speed > 0.0) & (step > la) & (step < ha)
+            u[active] = np.where(converged, ua, np.where(inside, step, 0.5 * (la + ha)))
+            active = active[~converged]
+            if active.size == 0:
+                break
+        return u.reshape(np.shape(s_m))

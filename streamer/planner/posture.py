@@ -1,0 +1,192 @@
+"""Posture theta(t) of one segment (paper Section 5) and two well-posed alternatives.
+
+Every method meets theta, omega at both ends and has zero angular acceleration
+at both ends (so it is continuous across joints); they differ in the law:
+
+* ``paper``     beta = M sin t + N t^2 + C t (Eq. 25), coefficients by solving the
+                5x5 system of Eq. 33.  Singular at T = pi, 3pi, 5pi, ... and where
+                tan(T/2) = 6T/(12 - T^2) (11.53, 18.19, 24.65 s, ...), ill-conditioned
+                for short T (the determinant goes like -T^5/720); near those T the
+                posture overshoots wildly, so such segments are refused.
+* ``cycloidal`` beta = M sin(2 pi t/T) + N t^2 + C t: the paper's form with the sine's
+                period tied to T; solvable in closed form for every T > 0.
+* ``quintic``   theta a quintic polynomial in t/T.
+
+All three are stored in one form: theta(t) = trig_rad sin(w t) + p(t), p a polynomial.
+Times are local to the segment (0 at its start), angles in rad.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.polynomial import polynomial as npoly
+
+from ..errors import PlanningError
+
+POSTURE_METHODS = ("paper", "cycloidal", "quintic")
+
+# Refuse the paper's system when its column-equilibrated condition number exceeds this.
+# float64 carries ~16 digits, so the coefficients keep >= 8 and the boundary conditions
+# hold to ~1e-8 relative, far finer than a 0.01 rad/s table LSB.  The paper's own cases
+# reach 3.6e5 (Table 2, T = 0.38 s) and 1.1e3 (Table 3); the limit refuses T < ~0.12 s and
+# T within ~3e-6 s of pi (cond there ~1e17); wider neighbourhoods of the singular T are
+# caught by the overshoot check below, since there the numerator of Eq. 34 is non-zero.
+MAX_CONDITION = 1e8
+# The paper's posture may leave [min(theta_s, theta_g), max(...)] by no more than the
+# well-posed methods with the same boundary conditions do (non-zero end rates make any
+# profile swing out) plus this margin.  The paper's cases overshoot by < 1e-12 rad; a
+# 90 deg turn overshoots by 0.46 rad at T = 3.0 s, 3.1 rad at 3.1 s, 199 rad at 11.53 s,
+# but only 0.05 rad (3 %) at 3.5 s and 0.017 rad at 8 s, which is a faithful if imperfect
+# plan.  5 % of the turn plus 0.3 deg separates the two with a wide gap either side.
+OVERSHOOT_REL = 0.05
+OVERSHOOT_ABS_RAD = math.radians(0.3)
+_GRID_POINTS = 4001  # dense enough for sin(t) (period 6.3 s) on any practical T
+_ALTERNATIVES = 'set [path] posture = "cycloidal" or "quintic" (same boundary conditions, ' \
+                'well-posed for every T), or change the speeds so that T moves'
+
+
+@dataclass(frozen=True)
+class PostureProfile:
+    """theta(t) = trig_rad sin(w_radps t) + poly(t); poly coefficients ascending, t in s."""
+
+    method: str
+    duration_s: float
+    trig_rad: float
+    w_radps: float
+    poly_rad: tuple[float, ...]
+
+    def theta_rad(self, t_s: np.ndarray) -> np.ndarray:
+        """Posture at local time t (s)."""
+        t = np.asarray(t_s, dtype=float)
+        return self.trig_rad * np.sin(self.w_radps * t) + npoly.polyval(t, self.poly_rad)
+
+    def omega_radps(self, t_s: np.ndarray) -> np.ndarray:
+        """Angular velocity at local time t (s)."""
+        t = np.asarray(t_s, dtype=float)
+        return (self.trig_rad * self.w_radps * np.cos(self.w_radps * t)
+                + npoly.polyval(t, npoly.polyder(self.poly_rad)))
+
+    def alpha_radps2(self, t_s: np.ndarray) -> np.ndarray:
+        """Angular acceleration (the paper's beta) at local time t (s)."""
+        t = np.asarray(t_s, dtype=float)
+        return (-self.trig_rad * self.w_radps**2 * np.sin(self.w_radps * t)
+                + npoly.polyval(t, npoly.polyder(self.poly_rad, 2)))
+
+    def grid_s(self) -> np.ndarray:
+        return np.linspace(0.0, self.duration_s, _GRID_POINTS)
+
+    def peak_omega_radps(self) -> float:
+        """max |omega| over the segment (on a dense grid including both ends)."""
+        return float(np.max(np.abs(self.omega_radps(self.grid_s()))))
+
+
+def paper_matrix(duration_s: float) -> np.ndarray:
+    """The 5x5 matrix of Eq. 33 for the unknowns (M, N, C, E, F)."""
+    t = duration_s
+    s, c = math.sin(t), math.cos(t)
+    return np.array([[s, t**2, t, 0.0, 0.0],
+                     [-1.0, 0.0, 0.0, 1.0, 0.0],
+                     [-c, t**3 / 3.0, t**2 / 2.0, 1.0, 0.0],
+                     [0.0, 0.0, 0.0, 0.0, 1.0],
+                     [-s, t**4 / 12.0, t**3 / 6.0, t, 1.0]])
+
+
+def paper_condition(duration_s: float) -> float:
+    """Condition number of Eq. 33 with its columns scaled to unit max (units differ)."""
+    a = paper_matrix(duration_s)
+    return float(np.linalg.cond(a / np.abs(a).max(axis=0)))
+
+
+def paper_coefficients(duration_s: float, theta_s_rad: float, theta_g_rad: float,
+                       omega_s_radps: float, omega_g_radps: float) -> np.ndarray:
+    """(M, N, C, E, F) by solving Eq. 33.  Raises :class:`PlanningError` if singular."""
+    rhs = np.array([0.0, omega_s_radps, omega_g_radps, theta_s_rad, theta_g_rad])
+    try:
+        return np.linalg.solve(paper_matrix(duration_s), rhs)
+    except np.linalg.LinAlgError as err:
+        raise PlanningError(f"the paper's posture system (Eq. 33) is singular at T = {duration_s:.6g} s",
+                            fix=_ALTERNATIVES) from err
+
+
+def paper_coefficients_closed_form(duration_s: float, theta_s_rad: float, theta_g_rad: float,
+                                   omega_s_radps: float, omega_g_radps: float) -> np.ndarray:
+    """(M, N, C, E, F) by the paper's closed form, Eq. 34 (divides by zero where singular)."""
+    t = duration_s
+    s, c = math.sin(t), math.cos(t)
+    m = ((theta_g_rad - theta_s_rad - 0.5 * t * (omega_s_radps + omega_g_radps))
+         / (0.5 * t - s + t * t * s / 12.0 + 0.5 * t * c))
+    cc = 6.0 * (omega_g_radps - omega_s_radps - m * (1.0 - c) + m * t * s / 3.0) / t**2
+    n = (-m * s - cc * t) / t**2
+    return np.array([m, n, cc, m + omega_s_radps, theta_s_rad])
+
+
+def _paper(duration_s: float, th_s: float, th_g: float, w_s: float, w_g: float) -> PostureProfile:
+    cond = paper_condition(duration_s)
+    if not cond <= MAX_CONDITION:
+        raise PlanningError(
+            f"the paper's posture system (Eq. 33) is singular or ill-conditioned at "
+            f"T = {duration_s:.6g} s (condition number {cond:.2g} > {MAX_CONDITION:.0e}; it is "
+            "singular at T = pi, 3pi, ... and 11.53, 18.19, 24.65 s, and ill-conditioned for short T)",
+            fix=_ALTERNATIVES)
+    m, n, c, e, f = paper_coefficients(duration_s, th_s, th_g, w_s, w_g)
+    profile = PostureProfile("paper", duration_s, -m, 1.0, (f, e, 0.0, c / 6.0, n / 12.0))
+    _check_overshoot(profile, th_s, th_g, w_s, w_g)
+    return profile
+
+
+def _excursion_rad(profile: PostureProfile, th_s: float, th_g: float) -> float:
+    theta = profile.theta_rad(profile.grid_s())
+    return float(max(min(th_s, th_g) - theta.min(), theta.max() - max(th_s, th_g), 0.0))
+
+
+def _check_overshoot(profile: PostureProfile, th_s: float, th_g: float, w_s: float, w_g: float) -> None:
+    t = profile.duration_s
+    reference = max(_excursion_rad(_cycloidal(t, th_s, th_g, w_s, w_g), th_s, th_g),
+                    _excursion_rad(_quintic(t, th_s, th_g, w_s, w_g), th_s, th_g))
+    allowed = reference + OVERSHOOT_REL * abs(th_g - th_s) + OVERSHOOT_ABS_RAD
+    excursion = _excursion_rad(profile, th_s, th_g)
+    if excursion > allowed:
+        raise PlanningError(
+            f"the paper's posture (Eq. 25-34) at T = {t:.6g} s overshoots its end values "
+            f"{math.degrees(th_s):.4g}..{math.degrees(th_g):.4g} deg by {excursion:.3g} rad "
+            f"(allowed {allowed:.3g} rad; T is near a singular T of Eq. 33: pi, 3pi, ... or "
+            "11.53, 18.19, 24.65 s)", fix=_ALTERNATIVES)
+
+
+def _cycloidal(duration_s: float, th_s: float, th_g: float, w_s: float, w_g: float) -> PostureProfile:
+    t = duration_s
+    w = 2.0 * math.pi / t
+    n = -6.0 * (w_g - w_s) / t**3          # from beta(T) = 0 (C = -N T) and omega(T)
+    c = -n * t
+    m = w * (th_g - th_s - 0.5 * (w_s + w_g) * t) / t    # from theta(T)
+    e = w_s + m / w
+    return PostureProfile("cycloidal", t, -m / w**2, w, (th_s, e, 0.0, c / 6.0, n / 12.0))
+
+
+def _quintic(duration_s: float, th_s: float, th_g: float, w_s: float, w_g: float) -> PostureProfile:
+    t = duration_s
+    h = th_g - th_s - w_s * t              # in x = t/T: c3 + c4 + c5 = h
+    g = (w_g - w_s) * t                    # 3 c3 + 4 c4 + 5 c5 = g, 6 c3 + 12 c4 + 20 c5 = 0
+    c = (th_s, w_s * t, 0.0, 10.0 * h - 4.0 * g, -15.0 * h + 7.0 * g, 6.0 * h - 3.0 * g)
+    return PostureProfile("quintic", t, 0.0, 0.0, tuple(ck / t**k for k, ck in enumerate(c)))
+
+
+_METHODS = {"paper": _paper, "cycloidal": _cycloidal, "quintic": _quintic}
+
+
+def plan_posture(method: str, duration_s: float, theta_s_rad: float, theta_g_rad: float,
+                 omega_s_radps: float, omega_g_radps: float) -> PostureProfile:
+    """Posture over [0, T] meeting theta and omega at both ends, zero beta at both ends.
+
+    Raises :class:`PlanningError` for an unknown method, T <= 0, or (``paper``) a
+    singular/ill-conditioned system or an overshooting posture (see the module docstring).
+    """
+    if method not in _METHODS:
+        raise PlanningError(f"unknown posture method {method!r}",
+                            fix="use one of " + ", ".join(repr(m) for m in POSTURE_METHODS))
+    if not (math.isfinite(duration_s) and duration_s > 0.0):
+        raise PlanningError(f"segment duration T = {duration_s!r} s", fix="need 0 < T < inf")
+    return _METHODS[method](duration_s, theta_s_rad, theta_g_rad, omega_s_radps, omega_g_radps)

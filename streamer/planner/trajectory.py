@@ -1,0 +1,218 @@
+"""Whole-mission trajectory: splice the segments (G1 at the joints) and sample them.
+
+:func:`plan_trajectory` plans every segment (path, speed law, posture) from the
+mission's waypoints; :class:`Trajectory` samples the result at arbitrary times or at
+a fixed table rate, vectorised over the samples (one Python loop over segments only).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields
+from typing import Sequence
+
+import numpy as np
+
+from ..errors import PlanningError
+from ..mission import Mission
+from .bezier import ArcLengthPath, CubicBezier, control_points
+from .posture import PostureProfile, plan_posture
+from .velocity import SpeedProfile, plan_speed
+
+
+@dataclass(frozen=True, eq=False)
+class SegmentPlan:
+    """One planned segment, waypoint ``index`` -> ``index + 1``; SI units."""
+
+    index: int
+    control_points_m: np.ndarray  # (4, 2)
+    length_m: float
+    duration_s: float
+    t0_s: float
+    s0_m: float                   # arc length of the mission before this segment
+    v_s_mps: float
+    v_g_mps: float
+    accel_amp_mps2: float         # A of Eq. 23 (signed)
+    phi_radps: float              # phi of Eq. 22
+    posture: str                  # posture method name
+    peak_omega_radps: float
+    theta_s_rad: float
+    theta_g_rad: float
+    omega_s_radps: float
+    omega_g_radps: float
+    path: ArcLengthPath = field(repr=False)
+    speed: SpeedProfile = field(repr=False)
+    profile: PostureProfile = field(repr=False)
+
+
+@dataclass(frozen=True, eq=False)
+class TrajectorySamples:
+    """Sampled trajectory: 1-D arrays of equal length (world frame unless ``_body``)."""
+
+    t_s: np.ndarray
+    x_m: np.ndarray
+    y_m: np.ndarray
+    theta_rad: np.ndarray
+    vx_mps: np.ndarray
+    vy_mps: np.ndarray
+    omega_radps: np.ndarray
+    vx_body_mps: np.ndarray
+    vy_body_mps: np.ndarray
+    ax_mps2: np.ndarray
+    ay_mps2: np.ndarray
+    alpha_radps2: np.ndarray
+    s_m: np.ndarray                 # arc length from the start of the mission
+    speed_mps: np.ndarray
+    accel_mps2: np.ndarray          # along the path
+    heading_rad: np.ndarray         # velocity direction, atan2, in (-pi, pi]
+    curvature_radius_m: np.ndarray  # signed (> 0 anticlockwise), inf on a straight
+    segment: np.ndarray             # int64 segment index
+
+    def __len__(self) -> int:
+        return int(self.t_s.size)
+
+
+def _rows_for(duration_s: float, rate_hz: float) -> int:
+    """ceil(T * rate) + 1 rows; a product within 1e-9 of an integer is that integer,
+    so that the rounding error of T never adds a row."""
+    product = duration_s * rate_hz
+    nearest = round(product)
+    last = nearest if abs(product - nearest) <= 1e-9 * max(1.0, product) else math.ceil(product)
+    return int(last) + 1
+
+
+@dataclass(frozen=True, eq=False)
+class Trajectory:
+    """The planned mission: segments back to back from t = 0 to ``duration_s``."""
+
+    segments: tuple[SegmentPlan, ...]
+    duration_s: float
+    posture: str
+
+    def sample(self, t_s: np.ndarray) -> TrajectorySamples:
+        """State at the times ``t_s`` (s, 1-D); a time past the end (or before 0) is
+        clamped, so it reports the final (initial) waypoint's state."""
+        t = np.atleast_1d(np.asarray(t_s, dtype=float)).ravel()
+        tc = np.clip(t, 0.0, self.duration_s)
+        t0 = np.array([seg.t0_s for seg in self.segments])
+        index = np.clip(np.searchsorted(t0, tc, side="right") - 1, 0, len(self.segments) - 1)
+        cols = {f.name: np.empty(t.size) for f in fields(TrajectorySamples)}
+        for seg in self.segments:
+            rows = np.flatnonzero(index == seg.index)
+            if rows.size:
+                tau = np.clip(tc[rows] - seg.t0_s, 0.0, seg.duration_s)
+                for name, values in _sample_segment(seg, tau).items():
+                    cols[name][rows] = values
+        cols["t_s"] = t
+        cols["segment"] = index.astype(np.int64)
+        _add_body_frame(cols)
+        return TrajectorySamples(**cols)
+
+    def sample_at_rate(self, rate_hz: float) -> TrajectorySamples:
+        """Rows k = 0..ceil(T * rate) at t = k / rate (SPEC section 5).
+
+        Raises :class:`PlanningError` unless 0 < rate < inf.
+        """
+        if not (math.isfinite(rate_hz) and rate_hz > 0.0):
+            raise PlanningError(f"sample rate must be > 0 and finite, not {rate_hz!r}",
+                                field="rate_hz", fix="use a rate such as 1000 Hz")
+        return self.sample(np.arange(_rows_for(self.duration_s, rate_hz)) / rate_hz)
+
+
+def _sample_segment(seg: SegmentPlan, tau_s: np.ndarray) -> dict[str, np.ndarray]:
+    """Columns of one segment at local times tau (s), world frame."""
+    s_local = np.clip(seg.speed.distance_m(tau_s), 0.0, seg.length_m)
+    u = seg.path.u_at(s_local)
+    curve = seg.path.curve
+    point, d1 = curve.point_m(u), curve.d1_m(u)
+    norm = np.linalg.norm(d1, axis=-1)
+    tangent = d1 / np.where(norm > 0.0, norm, 1.0)[:, None]  # 0 only at an exact cusp
+    speed, accel = seg.speed.speed_mps(tau_s), seg.speed.accel_mps2(tau_s)
+    kappa = curve.curvature_per_m(u)
+    centripetal = np.where(np.isfinite(kappa), speed**2 * kappa, 0.0)
+    radius = curve.curvature_radius_m(u)
+    return {
+        "x_m": point[:, 0], "y_m": point[:, 1],
+        "vx_mps": speed * tangent[:, 0], "vy_mps": speed * tangent[:, 1],
+        # a = a_t T + v^2 kappa N, N = T rotated by +90 deg
+        "ax_mps2": accel * tangent[:, 0] - centripetal * tangent[:, 1],
+        "ay_mps2": accel * tangent[:, 1] + centripetal * tangent[:, 0],
+        "theta_rad": seg.profile.theta_rad(tau_s),
+        "omega_radps": seg.profile.omega_radps(tau_s),
+        "alpha_radps2": seg.profile.alpha_radps2(tau_s),
+        "s_m": seg.s0_m + s_local,
+        "speed_mps": speed, "accel_mps2": accel,
+        "heading_rad": np.arctan2(d1[:, 1], d1[:, 0]),
+        "curvature_radius_m": radius,
+    }
+
+
+def _add_body_frame(cols: dict[str, np.ndarray]) -> None:
+    """SPEC section 4: the body frame is the world frame rotated by the posture."""
+    c, s = np.cos(cols["theta_rad"]), np.sin(cols["theta_rad"])
+    cols["vx_body_mps"] = c * cols["vx_mps"] + s * cols["vy_mps"]
+    cols["vy_body_mps"] = -s * cols["vx_mps"] + c * cols["vy_mps"]
+
+
+def _waypoint_rates(mission: Mission, time_scale: Sequence[float] | None) -> tuple[list[float], list[float]]:
+    """Waypoint speeds and angular velocities, divided by c_j = max(k_{j-1}, k_j)."""
+    n_seg = len(mission.waypoints) - 1
+    if time_scale is None:
+        k = [1.0] * n_seg
+    else:
+        k = [float(x) for x in time_scale]
+        if len(k) != n_seg or not all(math.isfinite(x) and x >= 1.0 for x in k):
+            raise PlanningError(f"time_scale must be {n_seg} finite factors >= 1, not {list(time_scale)!r}",
+                                source=mission.source, field="time_scale",
+                                fix="give one factor >= 1 per segment")
+    c = [max(k[max(j - 1, 0)], k[min(j, n_seg - 1)]) for j in range(n_seg + 1)]
+    speeds = [wp.speed_mps / cj for wp, cj in zip(mission.waypoints, c)]
+    omegas = [wp.omega_radps / cj for wp, cj in zip(mission.waypoints, c)]
+    return speeds, omegas
+
+
+def _plan_segment(mission: Mission, i: int, v: list[float], w: list[float],
+                  t0_s: float, s0_m: float) -> SegmentPlan:
+    a, b = mission.waypoints[i], mission.waypoints[i + 1]
+    d1, d2 = mission.segment_d(i)
+    cps = control_points((a.x_m, a.y_m), (b.x_m, b.y_m), a.heading_rad, b.heading_rad, d1, d2)
+    path = ArcLengthPath.build(CubicBezier(cps))
+    where = f"segment {i} (waypoints[{i}] -> waypoints[{i + 1}])"
+    try:
+        speed = plan_speed(path.length_m, v[i], v[i + 1])
+        profile = plan_posture(mission.path.posture, speed.duration_s, a.theta_rad, b.theta_rad,
+                               w[i], w[i + 1])
+    except PlanningError as err:
+        raise PlanningError(f"{where}: {err.message}", source=mission.source,
+                            field="path.posture" if "posture" in err.message else f"waypoints[{i}]",
+                            fix=err.fix) from err
+    return SegmentPlan(
+        index=i, control_points_m=cps, length_m=path.length_m, duration_s=speed.duration_s,
+        t0_s=t0_s, s0_m=s0_m, v_s_mps=v[i], v_g_mps=v[i + 1],
+        accel_amp_mps2=speed.accel_amp_mps2, phi_radps=speed.phi_radps,
+        posture=profile.method, peak_omega_radps=profile.peak_omega_radps(),
+        theta_s_rad=a.theta_rad, theta_g_rad=b.theta_rad, omega_s_radps=w[i], omega_g_radps=w[i + 1],
+        path=path, speed=speed, profile=profile)
+
+
+def plan_trajectory(mission: Mission, *, time_scale: Sequence[float] | None = None) -> Trajectory:
+    """Plan the mission: Bezier path, sinusoidal speed law and posture per segment.
+
+    ``time_scale[i] >= 1`` stretches segment i in time on the same path: waypoint j's
+    speed and angular velocity are divided by c_j = max(k_{j-1}, k_j) and the segments
+    replanned.  Where both ends of a segment share the factor k this is exactly a
+    uniform stretch t -> k t of its path and speed law (and of a ``cycloidal`` or
+    ``quintic`` posture; the paper's posture is not scale-invariant).  Each segment
+    then lasts at least k_i times as long.
+
+    Raises :class:`PlanningError` (naming the segment) for a singular, ill-conditioned
+    or overshooting ``paper`` posture, or a bad ``time_scale``.
+    """
+    speeds, omegas = _waypoint_rates(mission, time_scale)
+    segments: list[SegmentPlan] = []
+    t0_s = s0_m = 0.0
+    for i in range(len(mission.waypoints) - 1):
+        seg = _plan_segment(mission, i, speeds, omegas, t0_s, s0_m)
+        segments.append(seg)
+        t0_s, s0_m = t0_s + seg.duration_s, s0_m + seg.length_m
+    return Trajectory(segments=tuple(segments), duration_s=t0_s, posture=mission.path.posture)
