@@ -100,6 +100,8 @@ class Streamer:
         self._progress = progress
         self._start_ticks: Sequence[Tick] = adapter.start_ticks()
         self._table_ticks: Sequence[Tick] = adapter.table_ticks()
+        # the ordinary ending is known in advance: no encoding between the last row and the ramp
+        self._end_of_table = self._stop_sequence(len(self._table_ticks) - 1, StopCause.END_OF_TABLE)
         self._last_now_ns = -(1 << 62)
         self.stop_request: StopCause | None = None
 
@@ -123,12 +125,12 @@ class Streamer:
         """
         result = StreamResult(rate_hz=self.rate_hz, rows=self.rows,
                               table=PhaseRecord.for_ticks(self.rows))
-        cpu0_s, t0_ns = time.process_time(), self._clock_ns()
         interrupted: BaseException | None = None
         gc.collect()
         gc.freeze()
         gc_was_enabled = gc.isenabled()
         gc.disable()
+        cpu0_s, t0_ns = time.process_time(), self._clock_ns()
         try:
             deadline_ns = self._playing_phases(result, t0_ns)
         except KeyboardInterrupt as err:  # no signal guard installed: still stop safely
@@ -178,18 +180,26 @@ class Streamer:
 
     # ------------------------------------------------------------------ safe stop
 
-    def _safe_stop(self, result: StreamResult, deadline_ns: int) -> None:
-        """The ramp from the last row sent, then the STOP ticks; one bounded STOP if sending fails."""
-        adapter, from_row = self._adapter, result.table.last_index
+    def _stop_sequence(self, from_row: int, cause: StopCause) -> tuple[list[Tick], list[Tick]]:
+        """Ramp ticks from row ``from_row``'s wheel speeds to zero, and the STOP ticks after them."""
+        adapter = self._adapter
         ramp_radps = ramp_to_zero(adapter.wheel_radps_at(from_row), self.max_wheel_accel_radps2,
                                   self.rate_hz)
         ramp = adapter.ramp_ticks(from_row, ramp_radps)
-        stop = adapter.stop_ticks(result.cause, from_row, len(ramp))
+        return ramp, adapter.stop_ticks(cause, from_row, len(ramp))
+
+    def _safe_stop(self, result: StreamResult, deadline_ns: int) -> None:
+        """The ramp from the last row sent, then the STOP ticks; one bounded STOP if sending fails."""
+        from_row = result.table.last_index
+        if result.cause is StopCause.END_OF_TABLE and from_row == self.rows - 1:
+            ramp, stop = self._end_of_table
+        else:
+            ramp, stop = self._stop_sequence(from_row, result.cause)
         result.ramp_len = len(ramp)
         result.ramp, result.stop = PhaseRecord.for_ticks(len(ramp)), PhaseRecord.for_ticks(len(stop))
         try:
             deadline_ns = self._play(ramp, deadline_ns, result.ramp, abortable=False)
-            self._play(stop, deadline_ns, result.stop, abortable=False)
+            self._play(stop, deadline_ns, result.stop, abortable=False, skip_late=False)
             result.stop_sent = True
         except TransportError as err:
             result.stop_error = err
@@ -209,11 +219,12 @@ class Streamer:
     # ------------------------------------------------------------------ the loop
 
     def _play(self, ticks: Sequence[Tick], first_deadline_ns: int, rec: PhaseRecord, *,
-              abortable: bool, progress: ProgressFn | None = None) -> int:
+              abortable: bool, skip_late: bool = True, progress: ProgressFn | None = None) -> int:
         """Send ``ticks[k]`` at ``first_deadline_ns + k * period``; returns the next deadline.
 
         A late wake-up sends the row for the current time and counts the rows
-        skipped; the tick after a late one waits at least half a period.
+        skipped (unless ``skip_late`` is false: STOP repeats all go out); the
+        tick after a late one waits at least half a period.
         Raises ``_MissAbort`` (only while ``abortable``) when more than
         ``max_skipped`` rows in a row would be skipped; transport errors propagate.
         """
@@ -236,7 +247,7 @@ class Streamer:
                 now = clock()
             while now < target:
                 now = clock()
-            j = k + (now - deadline) // period  # the row for the current time
+            j = k + (now - deadline) // period if skip_late else k  # the row for the current time
             if j >= n:
                 j = n - 1  # the final row (LAST) is always sent
             gap = j - last - 1

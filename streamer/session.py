@@ -75,19 +75,19 @@ def load_source(path: str, *, rate_hz: float | None, protocol: str | None,
 
     Raises ``MissionError``/``PlanningError``/``TableError``/``InputError`` (exit 2).
     """
-    from .table import SetpointTable, build_table
+    from . import table as table_module
     suffix = Path(path).suffix.lower()
     if suffix == ".toml":
         mission = load_mission(path)
-        table, _report = build_table(mission, rate_hz=rate_hz)
+        table, _report = table_module.build_table(mission, rate_hz=rate_hz)
         stream = mission.stream
     elif suffix == ".npz":
-        table = SetpointTable.load(path)
+        table = table_module.SetpointTable.load(path)
         if rate_hz is not None and abs(rate_hz - table.rate_hz) > 1e-9 * table.rate_hz:
             raise InputError(f"the table was built at {table.rate_hz:g} Hz, not {rate_hz:g} Hz",
                              source=path, field="--rate",
                              fix=f"drop --rate, or re-plan: omnistream plan MISSION.toml --rate {rate_hz:g}")
-        stream = StreamConfig(rate_hz=table.rate_hz, scale_radps_per_lsb=table.scale_radps_per_lsb)
+        stream = table.stream
     else:
         raise InputError("is neither a mission (.toml) nor a setpoint table (.npz)", source=path,
                          fix="give a MISSION.toml or a TABLE.npz from omnistream plan")

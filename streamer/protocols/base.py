@@ -27,6 +27,7 @@ from typing import Any, ClassVar, Sequence
 import numpy as np
 
 from ..errors import InputError
+from ..kinematics import controller_radps
 from ..mission import StreamConfig
 from ..safestop import StopCause
 
@@ -59,9 +60,7 @@ class ProtocolAdapter(abc.ABC):
 
     def controller_units(self, wheel_radps: np.ndarray) -> np.ndarray:
         """rad/s at the wheel -> motor rad/s: gear ratio and mounting directions applied."""
-        robot = self.table.robot
-        return np.asarray(wheel_radps, dtype=np.float64) * robot.gear_ratio * np.asarray(
-            robot.directions, dtype=np.float64)
+        return controller_radps(wheel_radps, self.table.robot)
 
     # ------------------------------------------------------------ frames
 

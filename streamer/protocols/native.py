@@ -74,8 +74,8 @@ class NativeAdapter(ProtocolAdapter):
             return None
         n, rate_hz = self.table.n_wheels, self.table.rate_hz
         if self.transport_kind == "serial":
-            return float(fp.serial_load(n, rate_hz, bitrate))
-        return float(fp.native_can_load(n, rate_hz, bitrate))
+            return float(fp.serial_load(n, rate_hz, bitrate).load)
+        return float(fp.native_can_load(n, rate_hz, bitrate).load)
 
 
 def _message(arbitration_id: int, data: bytes) -> Any:

@@ -1,0 +1,51 @@
+"""``omnistream demo``: the paper's case study (Table 3), planned and dry-run streamed.
+
+The first thing a new user runs: it plans ``examples/table3.toml`` at 1 kHz,
+streams it through the real loop onto python-can's virtual bus, where a
+simulated base decodes the frames with ``firmware_protocol`` only, and reports
+the timing and where the simulated base ended up against the plan.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from .. import examples
+from ..mission import load_mission
+from ..session import LinkOptions
+from .cmd_info import limit_lines
+from .cmd_plan import parse_rate
+from .cmd_stream import add_stream_options, exit_code, print_report, stream_table
+
+DEMO_EXAMPLE = "table3"
+POSE_TOLERANCE_MM = 1.0
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("demo", help="the paper's case study, planned and dry-run streamed at 1 kHz",
+                       description="Plan the paper's Table 3 case study and stream it at 1 kHz to a "
+                                   "simulated base on python-can's virtual bus, with a report.")
+    p.add_argument("--rate", help="stream rate in Hz (default 1000)")
+    add_stream_options(p)
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..table import build_table
+    mission = load_mission(examples.path(DEMO_EXAMPLE))
+    table, report = build_table(mission, rate_hz=parse_rate(args.rate, 1000.0))
+    print(f"plan           {examples.summary(DEMO_EXAMPLE)}")
+    print(f"               {len(mission.waypoints) - 1} segments, {table.rows} rows, "
+          f"{table.duration_s:.3f} s at {table.rate_hz:g} Hz")
+    for line in limit_lines(report.limits):
+        print(f"               {line}")
+    session = stream_table(table, mission.stream, LinkOptions(dry_run=True), args,
+                           "stream         dry run: python-can virtual bus -> simulated base "
+                           "(decodes with firmware_protocol only)")
+    print_report(session)
+    code = exit_code(session)
+    if code == 0 and session.sim is not None:
+        verdict = "within" if session.sim.pose_error_mm < POSE_TOLERANCE_MM else "NOT within"
+        print(f"result         the simulated base ended {session.sim.pose_error_mm:.3f} mm from the "
+              f"planned final pose ({verdict} {POSE_TOLERANCE_MM:g} mm)")
+    return code

@@ -1,0 +1,149 @@
+"""Serial for real: ``omnistream stream --serial /dev/pts/N`` at 1 kHz in its own
+process, decoded in another process (tests/serial_reader.py) with the Python
+codec only.  Every row the streamer says it sent arrives once, in order, with a
+valid CRC; SIGINT/SIGTERM produce the ramp then STOP frames; a reader that goes
+away makes the streamer exit 1 with one clear line."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from firmware_protocol import Flag, StopReason
+from tests.helpers import REPO, cli_env
+
+SHORT_MISSION = """
+[units]
+length = "m"
+angle = "deg"
+[robot]
+kind = "omni3"
+wheel_radius = 0.05
+base_radius = 0.20
+max_wheel_speed = 60.0
+max_wheel_accel = 400.0
+[[waypoints]]
+x = 0.0
+y = 0.0
+v = 0.0
+heading = 0
+theta = 0
+[[waypoints]]
+x = {half}
+y = 0.1
+v = {speed}
+heading = 10
+theta = 20
+[[waypoints]]
+x = {end}
+y = 0.0
+v = 0.0
+heading = -10
+theta = 30
+"""
+ACCEL_LSB_PER_TICK = 400.0 / 1000.0 / 0.01  # max_wheel_accel / rate / scale
+
+
+def write_mission(tmp_path: Path, length_m: float, speed_mps: float) -> Path:
+    path = tmp_path / "mission.toml"
+    path.write_text(SHORT_MISSION.format(half=length_m / 2, end=length_m, speed=speed_mps))
+    return path
+
+
+class PtyRun:
+    """A pty pair, the reader process on the master side, the streamer on the slave side."""
+
+    def __init__(self, tmp_path: Path, close_after: int | None = None) -> None:
+        self.master, slave = os.openpty()
+        self.slave_path = os.ttyname(slave)
+        self.report_path = tmp_path / "reader.json"
+        args = [sys.executable, str(REPO / "tests" / "serial_reader.py"), str(self.master),
+                str(self.report_path)]
+        if close_after is not None:
+            args += ["--close-after", str(close_after)]
+        self.reader = subprocess.Popen(args, pass_fds=(self.master,))
+        os.close(self.master)  # the reader owns the master side now
+        self._slave = slave
+
+    def start_streamer(self, source: Path, *extra: str) -> subprocess.Popen:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "streamer", "stream", str(source), "--serial", self.slave_path,
+             "--quiet", *extra], env=cli_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+            text=True)
+        return proc
+
+    def finish(self, proc: subprocess.Popen) -> tuple[int, str, str, dict]:
+        out, err = proc.communicate(timeout=120)
+        os.close(self._slave)  # last slave fd: the reader sees EIO and writes its report
+        self.reader.wait(timeout=60)
+        return proc.returncode, out, err, json.loads(self.report_path.read_text())
+
+
+def reported(stdout: str, key: str) -> str:
+    return next(line for line in stdout.splitlines() if line.startswith(key))
+
+
+def test_every_row_sent_arrives_once_in_order_with_valid_crc(tmp_path):
+    run = PtyRun(tmp_path)
+    proc = run.start_streamer(write_mission(tmp_path, 0.4, 0.4))
+    code, out, err, report = run.finish(proc)
+    assert code == 0, err
+    assert report["errors"] == {k: 0 for k in report["errors"]}
+    setpoints = report["setpoints"]
+    table = [s for s in setpoints if s[1] & Flag.ENABLE and not s[1] & Flag.STOP]
+    seqs = [s[0] for s in table]
+    rows_line = reported(out, "rows sent")  # "rows sent      N / M at 1000 Hz (K skipped, ..."
+    sent, rows = int(rows_line.split()[2]), int(rows_line.split()[4])
+    skipped = int(rows_line.split("(")[1].split()[0])
+    assert len(seqs) == sent == rows - skipped
+    assert seqs == sorted(set(seqs)) and seqs[0] == 0 and seqs[-1] == rows - 1
+    assert table[-1][1] & Flag.LAST
+    # the end: the ramp (STOP-flagged ticks, seq continuing), then STOP frames, reason end of table
+    ramp = setpoints[len(table):]
+    assert ramp and all(s[1] & Flag.STOP for s in ramp) and ramp[-1][2] == [0, 0, 0]
+    assert [s[0] for s in ramp] == list(range(rows, rows + len(ramp)))
+    assert [r for _, r in report["stops"]] == [StopReason.END_OF_TABLE] * 3
+
+
+@pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_signal_mid_table_gives_the_ramp_then_stop_frames(tmp_path, sig, code):
+    run = PtyRun(tmp_path)
+    proc = run.start_streamer(write_mission(tmp_path, 2.4, 0.8))  # about 6 s of table
+    assert proc.stdout.readline().startswith("streaming")  # frames are precomputed: it is playing
+    time.sleep(1.5)
+    proc.send_signal(sig)
+    rc, out, err, report = run.finish(proc)
+    assert rc == code, (out, err)
+    assert "Traceback" not in err
+    assert f"interrupted by {sig.name}" in err and "safe stop sent" in err
+    setpoints = report["setpoints"]
+    first_ramp = next(i for i, s in enumerate(setpoints) if s[1] & Flag.STOP)
+    table, ramp = setpoints[:first_ramp], setpoints[first_ramp:]
+    assert not table[-1][1] & Flag.LAST  # stopped mid-table
+    start = np.array(table[-1][2], dtype=float)
+    assert np.abs(start).max() > 10 * ACCEL_LSB_PER_TICK  # wheels were moving: a real ramp
+    wheels = np.array([start] + [s[2] for s in ramp], dtype=float)
+    assert np.all(np.abs(np.diff(wheels, axis=0)) <= ACCEL_LSB_PER_TICK + 1.0)  # + rounding
+    assert np.all(wheels[-1] == 0)
+    assert [s[0] for s in ramp] == list(range(table[-1][0] + 1, table[-1][0] + 1 + len(ramp)))
+    assert [r for _, r in report["stops"]] == [StopReason.OPERATOR_ABORT] * 3
+
+
+def test_reader_gone_mid_stream_is_exit_1_with_one_clear_line(tmp_path):
+    run = PtyRun(tmp_path, close_after=300)
+    proc = run.start_streamer(write_mission(tmp_path, 2.4, 0.8))
+    rc, out, err, report = run.finish(proc)
+    assert len(report["setpoints"]) >= 300
+    assert rc == 1, (out, err)
+    assert "Traceback" not in err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and run.slave_path in lines[0] and "send failed" in lines[0]
+    assert "STOP could not be sent" in lines[0]
