@@ -80,14 +80,15 @@ class LimitCheck:
 class PlanReport:
     """What ``build_table`` found: the limit check and the time stretch applied.
 
-    ``time_scale[i]`` is the factor segment i was stretched by (1.0 = as planned);
+    ``time_scale[i]`` is the factor passed to the planner for segment i (1.0 = as
+    planned); :attr:`segment_stretch` is what each segment's duration became.
     ``trajectory`` is the planner's ``Trajectory`` the table was sampled from.
     """
 
     rate_hz: float
     rows: int
     duration_s: float
-    unscaled_duration_s: float
+    unscaled_durations_s: tuple[float, ...]  # per segment, as planned before any stretch
     limits: LimitCheck
     time_scale: tuple[float, ...]
     unscaled_limits: LimitCheck | None = None  # before stretching, when it was needed
@@ -104,6 +105,18 @@ class PlanReport:
     @property
     def stretched(self) -> bool:
         return any(k > 1.0 for k in self.time_scale)
+
+    @property
+    def unscaled_duration_s(self) -> float:
+        return float(sum(self.unscaled_durations_s))
+
+    @property
+    def segment_stretch(self) -> tuple[float, ...]:
+        """Duration of each segment over its duration as first planned (1.0 = unchanged)."""
+        if self.trajectory is None:
+            return self.time_scale
+        return tuple(seg.duration_s / before for seg, before
+                     in zip(self.trajectory.segments, self.unscaled_durations_s))
 
 
 def check_limits(t_s: np.ndarray, wheel_radps: np.ndarray, segment: np.ndarray,

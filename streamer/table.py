@@ -23,7 +23,9 @@ from firmware_protocol.dumps import payload_crc32
 from . import __version__
 from .errors import PlanningError, TableError
 from .kinematics import Kinematics, controller_radps
-from .mission import RobotConfig, StreamConfig
+from .limits import LimitCheck, PlanReport, check_limits, required_time_scale
+from .mission import Mission, RobotConfig, StreamConfig
+from .planner import SegmentPlan, Trajectory, TrajectorySamples, plan_trajectory
 from .tablefile import FIX_REGENERATE, config_from_json, config_to_json, read_npz, write_npz
 
 TABLE_FORMAT = "omnistream-setpoint-table"
@@ -44,7 +46,7 @@ class SegmentInfo:
     duration_s: float
     length_m: float
     control_points_m: tuple[tuple[float, float], ...]
-    time_scale: float = 1.0
+    time_scale: float = 1.0  # duration / duration as planned before --scale-time
 
 
 @dataclass(frozen=True, eq=False)
@@ -142,8 +144,15 @@ class SetpointTable:
 
     @property
     def duration_s(self) -> float:
-        """Time of the last row, (rows - 1) / rate_hz, in s."""
+        """Time of the last row, (rows - 1) / rate_hz, in s (>= the planned duration)."""
         return (self.rows - 1) / self.rate_hz
+
+    @property
+    def planned_duration_s(self) -> float:
+        """The trajectory's duration T in s (the last row's time if no segments are known)."""
+        if not self.segments:
+            return self.duration_s
+        return self.segments[-1].t0_s + self.segments[-1].duration_s
 
     @property
     def kinematics(self) -> Kinematics:
@@ -164,7 +173,8 @@ class SetpointTable:
         return {
             "format": TABLE_FORMAT, "format_version": TABLE_FORMAT_VERSION,
             "created_by": f"omnistream {__version__}", "rate_hz": self.rate_hz,
-            "rows": self.rows, "n_wheels": self.n_wheels, "duration_s": self.duration_s,
+            "rows": self.rows, "n_wheels": self.n_wheels,
+            "duration_s": self.planned_duration_s, "last_row_t_s": self.duration_s,
             "robot": config_to_json(self.robot), "stream": config_to_json(self.stream),
             "mission_sha256": self.mission_sha256, "source": self.source,
             "scale_radps_per_lsb": self.scale_radps_per_lsb, "crc32": self.crc32,
@@ -281,3 +291,85 @@ def _check_time(table: SetpointTable, source: str) -> None:
     if not np.allclose(table.t_s, expected, rtol=0.0, atol=1e-9):
         raise TableError(f"array 't' is not k / rate_hz for rate_hz = {table.rate_hz:g}",
                          source=source, field="t", fix=FIX_REGENERATE)
+
+
+# --------------------------------------------------------------------------- building
+
+MAX_STRETCH_ROUNDS = 12
+STRETCH_MARGIN = 1e-4  # relative headroom so the sampled peaks land inside the limits
+
+
+def build_table(mission: Mission, *, rate_hz: float | None = None,
+                scale_time: bool | None = None) -> tuple[SetpointTable, PlanReport]:
+    """Plan ``mission``, tabulate it at ``rate_hz`` (default ``[stream] rate_hz``) and check limits.
+
+    With ``scale_time`` (default ``[path] scale_time``) segments that exceed
+    ``max_wheel_speed`` / ``max_wheel_accel`` are stretched in time on the same
+    path until every segment holds.  Violations without stretching are reported
+    in the :class:`PlanReport`, not raised.  Raises :class:`PlanningError` for an
+    infeasible plan, a degenerate wheel layout, a payload outside int16, or a
+    stretch that does not converge.
+    """
+    rate = mission.stream.rate_hz if rate_hz is None else float(rate_hz)
+    stretch = mission.path.scale_time if scale_time is None else scale_time
+    kinematics = _kinematics(mission)
+    trajectory = plan_trajectory(mission)
+    unscaled_durations_s = tuple(seg.duration_s for seg in trajectory.segments)
+    samples, wheel, check = _tabulate(trajectory, kinematics, rate, mission.robot)
+    unscaled, time_scale = check, [1.0] * len(trajectory.segments)
+    if stretch and not check.ok:
+        trajectory, samples, wheel, check, time_scale = _stretch(mission, kinematics, rate, check)
+    table = SetpointTable(
+        rate_hz=rate, robot=mission.robot, mission_sha256=mission.sha256,
+        scale_radps_per_lsb=mission.stream.scale_radps_per_lsb,
+        **{attr: getattr(samples, attr) for attr in STATE_ARRAYS.values()},
+        wheel_radps=wheel, segment=samples.segment,
+        segments=tuple(_segment_info(seg, seg.duration_s / before)
+                       for seg, before in zip(trajectory.segments, unscaled_durations_s)),
+        stream=mission.stream, source=mission.source)
+    report = PlanReport(rate_hz=rate, rows=table.rows, duration_s=trajectory.duration_s,
+                        unscaled_durations_s=unscaled_durations_s,
+                        limits=check, time_scale=tuple(time_scale),
+                        unscaled_limits=unscaled if check is not unscaled else None,
+                        trajectory=trajectory)
+    return table, report
+
+
+def _kinematics(mission: Mission) -> Kinematics:
+    try:
+        return Kinematics.from_robot(mission.robot)
+    except ValueError as err:
+        raise PlanningError(str(err), source=mission.source, field="robot.wheel_angles",
+                            fix="spread the wheels so that they can drive x, y and rotation") from err
+
+
+def _tabulate(trajectory: Trajectory, kinematics: Kinematics, rate_hz: float,
+              robot: RobotConfig) -> tuple[TrajectorySamples, np.ndarray, LimitCheck]:
+    samples = trajectory.sample_at_rate(rate_hz)
+    wheel = kinematics.inverse(samples.vx_body_mps, samples.vy_body_mps, samples.omega_radps)
+    check = check_limits(samples.t_s, wheel, samples.segment, rate_hz, robot)
+    return samples, wheel, check
+
+
+def _stretch(mission: Mission, kinematics: Kinematics, rate_hz: float, check: LimitCheck):
+    """Stretch the violating segments until none is left (a few rounds: neighbours interact)."""
+    n = len(mission.waypoints) - 1
+    time_scale = [1.0] * n
+    for _ in range(MAX_STRETCH_ROUNDS):
+        need = required_time_scale(check.segments, mission.robot, n, STRETCH_MARGIN)
+        time_scale = [k * extra for k, extra in zip(time_scale, need)]
+        trajectory = plan_trajectory(mission, time_scale=time_scale)
+        samples, wheel, check = _tabulate(trajectory, kinematics, rate_hz, mission.robot)
+        if check.ok:
+            return trajectory, samples, wheel, check, time_scale
+    worst = check.violations[0]
+    raise PlanningError(f"stretching time did not bring the wheels within limits after "
+                        f"{MAX_STRETCH_ROUNDS} rounds ({worst.describe()})", source=mission.source,
+                        field="path.scale_time",
+                        fix="raise [robot] max_wheel_speed / max_wheel_accel or lower the speeds")
+
+
+def _segment_info(seg: SegmentPlan, stretch: float) -> SegmentInfo:
+    points = tuple((float(x), float(y)) for x, y in np.asarray(seg.control_points_m))
+    return SegmentInfo(index=seg.index, t0_s=seg.t0_s, duration_s=seg.duration_s,
+                       length_m=seg.length_m, control_points_m=points, time_scale=stretch)

@@ -1,29 +1,24 @@
 """``omnistream plan MISSION.toml -o TABLE.npz [--rate HZ]``: plan and write the table.
 
-Planner part: the trajectory columns of SPEC section 5, written atomically, and a
-per-segment summary.  The summary helpers are separate so that the table
-command (wheel columns, limits) can reuse them.
+Plans the mission, tabulates the wheel speeds (inverse kinematics), checks the
+wheel limits per segment and writes the full :class:`SetpointTable` atomically.
+A table that exceeds the limits is not written (exit 2) unless ``--scale-time``
+stretches time to fit or ``--allow-violations`` says to write it anyway.
 """
 
 from __future__ import annotations
 
 import argparse
-import io
-import json
 import math
 
 import numpy as np
 
-from ..errors import InputError
-from ..fileio import atomic_output
-from ..mission import MAX_RATE_HZ, load_mission
-from ..planner import Trajectory, TrajectorySamples, plan_trajectory
-
-PLANNER_FORMAT_VERSION = 1
-# SPEC section 5 column name -> TrajectorySamples field
-TABLE_COLUMNS = {"t": "t_s", "x": "x_m", "y": "y_m", "theta": "theta_rad", "vx": "vx_mps",
-                 "vy": "vy_mps", "omega": "omega_radps", "vx_body": "vx_body_mps",
-                 "vy_body": "vy_body_mps"}
+from ..errors import InputError, PlanningError
+from ..limits import PlanReport
+from ..mission import MAX_RATE_HZ, Mission, load_mission
+from ..planner import Trajectory
+from ..table import SetpointTable, build_table
+from .cmd_info import limit_lines
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -33,6 +28,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("mission", help="mission file (TOML)")
     p.add_argument("-o", "--output", required=True, help="table file to write (.npz)")
     p.add_argument("--rate", help="table rate in Hz (default: the mission's [stream] rate_hz)")
+    p.add_argument("--scale-time", action="store_true",
+                   help="stretch time per segment (same path) until the wheel limits hold "
+                        "(also [path] scale_time = true)")
+    p.add_argument("--allow-violations", action="store_true",
+                   help="write the table even if it exceeds max_wheel_speed / max_wheel_accel")
     p.set_defaults(func=run)
 
 
@@ -64,29 +64,65 @@ def segment_summary_lines(trajectory: Trajectory) -> list[str]:
     return lines
 
 
-def planner_arrays(samples: TrajectorySamples) -> dict[str, np.ndarray]:
-    """The SPEC section 5 trajectory columns (float64) keyed by their .npz names."""
-    return {name: np.ascontiguousarray(getattr(samples, attr), dtype=np.float64)
-            for name, attr in TABLE_COLUMNS.items()}
+def limit_table_lines(report: PlanReport) -> list[str]:
+    """Per-segment peak wheel speed and acceleration (rad/s, rad/s^2 at the wheel) and verdict."""
+    check = report.limits
+    lines = ["wheel limits per segment (at the wheel; dw/dt by finite differences of the table):",
+             f"{'seg':>3} {'peak|w|/(rad/s)':>15} {'t/s':>8} {'wheel':>5} "
+             f"{'peak|dw/dt|/(rad/s2)':>20} {'t/s':>8} {'wheel':>5}  check"]
+    bad = {(v.segment, v.quantity) for v in check.violations}
+    for seg in check.segments:
+        verdict = ", ".join(q + " EXCEEDED" for q in ("speed", "accel") if (seg.index, q) in bad)
+        lines.append(f"{'#' + str(seg.index):>3} {seg.speed.value:>15.3f} {seg.speed.t_s:>8.3f} "
+                     f"{'w' + str(seg.speed.wheel):>5} {seg.accel.value:>20.3f} "
+                     f"{seg.accel.t_s:>8.3f} {'w' + str(seg.accel.wheel):>5}  {verdict or 'ok'}")
+    return lines + limit_lines(check)
 
 
-def _write_npz(path: str, arrays: dict[str, np.ndarray], meta: dict) -> None:
-    buffer = io.BytesIO()
-    np.savez(buffer, **arrays, meta=np.array(json.dumps(meta, sort_keys=True)))
-    with atomic_output(path) as fh:
-        fh.write(buffer.getvalue())
+def stretch_lines(report: PlanReport) -> list[str]:
+    """How much --scale-time stretched the mission, and what it fixed."""
+    if not report.stretched:
+        return []
+    total = report.duration_s / report.unscaled_duration_s
+    per_segment = ", ".join(f"{k:.4f}" for k in report.segment_stretch)
+    lines = [f"time stretched to hold the wheel limits (same path): {report.unscaled_duration_s:.4f} s "
+             f"-> {report.duration_s:.4f} s (x{total:.4f}); per segment x {per_segment}"]
+    if report.unscaled_limits is not None:
+        lines += [f"  fixed: {v.describe()}" for v in report.unscaled_limits.violations]
+    return lines
+
+
+def payload_line(table: SetpointTable) -> str:
+    payload = table.payload_lsb()
+    peak_lsb = int(np.max(np.abs(payload.astype(np.int32))))
+    return (f"payload int16 at {table.scale_radps_per_lsb:g} rad/s per LSB (motor side): "
+            f"peak {peak_lsb} LSB of 32767, crc32 0x{table.crc32:08x}")
+
+
+def violation_error(mission: Mission, report: PlanReport) -> PlanningError:
+    first = report.violations[0]
+    segments = sorted({v.segment for v in report.violations})
+    return PlanningError(
+        f"{len(report.violations)} wheel-limit violation(s) in segment(s) "
+        f"{', '.join(map(str, segments))}, first {first.describe()}; no table written",
+        source=mission.source, field="robot.max_wheel_speed" if first.quantity == "speed"
+        else "robot.max_wheel_accel",
+        fix="pass --scale-time (or set [path] scale_time = true) to stretch time on the same path, "
+            "raise the limit, or pass --allow-violations to write the table anyway")
 
 
 def run(args: argparse.Namespace) -> int:
     mission = load_mission(args.mission)
     rate_hz = parse_rate(args.rate, mission.stream.rate_hz)
-    trajectory = plan_trajectory(mission)
-    samples = trajectory.sample_at_rate(rate_hz)
-    meta = {"format_version": PLANNER_FORMAT_VERSION, "content": "planner", "rate_hz": rate_hz,
-            "rows": len(samples), "duration_s": trajectory.duration_s,
-            "mission_sha256": mission.sha256, "posture": trajectory.posture}
-    _write_npz(args.output, planner_arrays(samples), meta)
-    for line in segment_summary_lines(trajectory):
+    table, report = build_table(mission, rate_hz=rate_hz,
+                                scale_time=True if args.scale_time else None)
+    for line in [*segment_summary_lines(report.trajectory), *limit_table_lines(report),
+                 *stretch_lines(report), payload_line(table)]:
         print(line)
-    print(f"wrote {args.output}: {len(samples)} rows at {rate_hz:g} Hz")
+    if not report.ok and not args.allow_violations:
+        raise violation_error(mission, report)
+    table.save(args.output)
+    verdict = "within limits" if report.ok else "LIMITS EXCEEDED (--allow-violations)"
+    print(f"wrote {args.output}: {table.rows} rows x {table.n_wheels} wheels at {rate_hz:g} Hz, "
+          f"{verdict}")
     return 0
