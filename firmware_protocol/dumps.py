@@ -27,8 +27,8 @@ from typing import Sequence
 
 import numpy as np
 
-# Until firmware_protocol exports PROTOCOL_VERSION from its message definition.
-PROTOCOL_VERSION = 1
+from .definition import PROTOCOL_VERSION
+from .errors import ProtocolError
 
 TABLE_BIN_MAGIC = b"OMNT"
 TABLE_BIN_VERSION = 1
@@ -36,7 +36,7 @@ TABLE_BIN_HEADER = struct.Struct("<4sHHIIfI")
 REGENERATE = "omnistream export TABLE.npz --format c-header -o FILE"
 
 
-class DumpError(ValueError):
+class DumpError(ProtocolError, ValueError):
     """The payload or its parameters cannot be represented in a dump format."""
 
 
