@@ -105,7 +105,7 @@ def test_shipped_examples_parse(name: str) -> None:
 
 # Each bad input: (what to change, field named in the message, words of the message)
 BAD = {
-    "toml syntax": (lambda t: t + "\nx = = 1\n", "m.toml", "not valid TOML"),
+    "toml syntax": (lambda t: t + "\nx = = 1\n", "at line", "not valid TOML"),
     "missing robot": (lambda t: t.replace(ROBOT, ""), "robot", "missing"),
     "missing key": (lambda t: t.replace("wheel_radius = 0.05\n", ""), "robot.wheel_radius", "missing"),
     "missing waypoint key": (lambda t: t.replace("v = 50\n", ""), "waypoints[1].v", "missing"),
