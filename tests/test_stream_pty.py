@@ -24,6 +24,8 @@ SHORT_MISSION = """
 [units]
 length = "m"
 angle = "deg"
+[path]
+posture = "cycloidal"
 [robot]
 kind = "omni3"
 wheel_radius = 0.05
