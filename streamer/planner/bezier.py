@@ -162,7 +162,7 @@ class ArcLengthPath:
         bisection whenever a step leaves the bracket (e.g. near a cusp, where |P'| ~ 0).
         Converged when the arc length is within ~1e-12 L of s or the bracket is one ulp.
         """
-        s = np.clip(np.asarray(s_m, dtype=float), 0.0, self.length_m)
+        s = np.clip(np.asarray(s_m, dtype=float).ravel(), 0.0, self.length_m)
         k = np.clip(np.searchsorted(self.s_breaks_m, s, side="right") - 1, 0, self.u_breaks.size - 2)
         lo, hi = self.u_breaks[k].copy(), self.u_breaks[k + 1].copy()
         base, target = lo.copy(), s - self.s_breaks_m[k]

@@ -37,12 +37,13 @@ POSTURE_METHODS = ("paper", "cycloidal", "quintic")
 MAX_CONDITION = 1e8
 # The paper's posture may leave [min(theta_s, theta_g), max(...)] by no more than the
 # well-posed methods with the same boundary conditions do (non-zero end rates make any
-# profile swing out) plus this margin.  The paper's cases overshoot by < 1e-12 rad; a
-# 90 deg turn overshoots by 0.46 rad at T = 3.0 s, 3.1 rad at 3.1 s, 199 rad at 11.53 s,
-# but only 0.05 rad (3 %) at 3.5 s and 0.017 rad at 8 s, which is a faithful if imperfect
-# plan.  5 % of the turn plus 0.3 deg separates the two with a wide gap either side.
-OVERSHOOT_REL = 0.05
-OVERSHOOT_ABS_RAD = math.radians(0.3)
+# profile swing out) plus 20 % of their span plus 0.5 deg.  The paper's own cases
+# overshoot by < 1e-12 rad.  A 90 deg rest-to-rest turn is allowed 0.32 rad; it
+# overshoots by 0.46 rad at T = 3.0 s, 3.1 rad at 3.1 s, 2.1 rad at 3.2 s, 1.5 rad at
+# 10 s and 199 rad at 11.53 s (refused), but only 0.05 rad at 3.5 s, 0.017 rad at 8 s and
+# 0.13 rad at 15 s, a faithful if imperfect plan (kept).
+OVERSHOOT_REL = 0.2
+OVERSHOOT_ABS_RAD = math.radians(0.5)
 _GRID_POINTS = 4001  # dense enough for sin(t) (period 6.3 s) on any practical T
 _ALTERNATIVES = 'set [path] posture = "cycloidal" or "quintic" (same boundary conditions, ' \
                 'well-posed for every T), or change the speeds so that T moves'
@@ -111,13 +112,18 @@ def paper_coefficients(duration_s: float, theta_s_rad: float, theta_g_rad: float
                             fix=_ALTERNATIVES) from err
 
 
+def paper_denominator(duration_s: float) -> float:
+    """Denominator of M in Eq. 34; det(Eq. 33) = -T^4/6 times it, ~ -T^5/720 for short T."""
+    t = duration_s
+    return 0.5 * t - math.sin(t) + t * t * math.sin(t) / 12.0 + 0.5 * t * math.cos(t)
+
+
 def paper_coefficients_closed_form(duration_s: float, theta_s_rad: float, theta_g_rad: float,
                                    omega_s_radps: float, omega_g_radps: float) -> np.ndarray:
     """(M, N, C, E, F) by the paper's closed form, Eq. 34 (divides by zero where singular)."""
     t = duration_s
     s, c = math.sin(t), math.cos(t)
-    m = ((theta_g_rad - theta_s_rad - 0.5 * t * (omega_s_radps + omega_g_radps))
-         / (0.5 * t - s + t * t * s / 12.0 + 0.5 * t * c))
+    m = (theta_g_rad - theta_s_rad - 0.5 * t * (omega_s_radps + omega_g_radps)) / paper_denominator(t)
     cc = 6.0 * (omega_g_radps - omega_s_radps - m * (1.0 - c) + m * t * s / 3.0) / t**2
     n = (-m * s - cc * t) / t**2
     return np.array([m, n, cc, m + omega_s_radps, theta_s_rad])
@@ -137,17 +143,19 @@ def _paper(duration_s: float, th_s: float, th_g: float, w_s: float, w_g: float) 
     return profile
 
 
-def _excursion_rad(profile: PostureProfile, th_s: float, th_g: float) -> float:
+def _excursion_rad(profile: PostureProfile, th_s: float, th_g: float) -> tuple[float, float]:
+    """(how far theta leaves the end-value range, the span max - min of theta), rad."""
     theta = profile.theta_rad(profile.grid_s())
-    return float(max(min(th_s, th_g) - theta.min(), theta.max() - max(th_s, th_g), 0.0))
+    lo, hi = float(theta.min()), float(theta.max())
+    return max(min(th_s, th_g) - lo, hi - max(th_s, th_g), 0.0), hi - lo
 
 
 def _check_overshoot(profile: PostureProfile, th_s: float, th_g: float, w_s: float, w_g: float) -> None:
     t = profile.duration_s
-    reference = max(_excursion_rad(_cycloidal(t, th_s, th_g, w_s, w_g), th_s, th_g),
-                    _excursion_rad(_quintic(t, th_s, th_g, w_s, w_g), th_s, th_g))
-    allowed = reference + OVERSHOOT_REL * abs(th_g - th_s) + OVERSHOOT_ABS_RAD
-    excursion = _excursion_rad(profile, th_s, th_g)
+    references = [_excursion_rad(plan(t, th_s, th_g, w_s, w_g), th_s, th_g) for plan in (_cycloidal, _quintic)]
+    allowed = (max(r[0] for r in references) + OVERSHOOT_REL * max(r[1] for r in references)
+               + OVERSHOOT_ABS_RAD)
+    excursion = _excursion_rad(profile, th_s, th_g)[0]
     if excursion > allowed:
         raise PlanningError(
             f"the paper's posture (Eq. 25-34) at T = {t:.6g} s overshoots its end values "

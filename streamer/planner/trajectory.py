@@ -177,15 +177,15 @@ def _plan_segment(mission: Mission, i: int, v: list[float], w: list[float],
     d1, d2 = mission.segment_d(i)
     cps = control_points((a.x_m, a.y_m), (b.x_m, b.y_m), a.heading_rad, b.heading_rad, d1, d2)
     path = ArcLengthPath.build(CubicBezier(cps))
-    where = f"segment {i} (waypoints[{i}] -> waypoints[{i + 1}])"
     try:
         speed = plan_speed(path.length_m, v[i], v[i + 1])
+    except PlanningError as err:
+        raise _in_segment(err, mission, i, f"waypoints[{i + 1}].v") from err
+    try:
         profile = plan_posture(mission.path.posture, speed.duration_s, a.theta_rad, b.theta_rad,
                                w[i], w[i + 1])
     except PlanningError as err:
-        raise PlanningError(f"{where}: {err.message}", source=mission.source,
-                            field="path.posture" if "posture" in err.message else f"waypoints[{i}]",
-                            fix=err.fix) from err
+        raise _in_segment(err, mission, i, "path.posture") from err
     return SegmentPlan(
         index=i, control_points_m=cps, length_m=path.length_m, duration_s=speed.duration_s,
         t0_s=t0_s, s0_m=s0_m, v_s_mps=v[i], v_g_mps=v[i + 1],
@@ -193,6 +193,11 @@ def _plan_segment(mission: Mission, i: int, v: list[float], w: list[float],
         posture=profile.method, peak_omega_radps=profile.peak_omega_radps(),
         theta_s_rad=a.theta_rad, theta_g_rad=b.theta_rad, omega_s_radps=w[i], omega_g_radps=w[i + 1],
         path=path, speed=speed, profile=profile)
+
+
+def _in_segment(err: PlanningError, mission: Mission, i: int, field_name: str) -> PlanningError:
+    return PlanningError(f"segment {i} (waypoints[{i}] -> waypoints[{i + 1}]): {err.message}",
+                         source=mission.source, field=field_name, fix=err.fix)
 
 
 def plan_trajectory(mission: Mission, *, time_scale: Sequence[float] | None = None) -> Trajectory:
