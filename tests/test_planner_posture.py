@@ -86,7 +86,7 @@ def test_paper_cycloidal_reduces_to_the_papers_law():
     profile = plan_posture("cycloidal", T, 0.1, 0.9, 0.3, -0.2)
     t = np.linspace(0.0, T, 7)
     basis = np.stack([np.sin(2 * math.pi * t / T), t**2, t], axis=1)
-    coef, residual, *_ = np.linalg.lstsq(basis, profile.alpha_radps2(t), rcond=None)
+    coef, *_ = np.linalg.lstsq(basis, profile.alpha_radps2(t), rcond=None)
     np.testing.assert_allclose(basis @ coef, profile.alpha_radps2(t), atol=1e-12)
 
 

@@ -274,3 +274,13 @@ def test_sampling_is_independent_of_batching():
         one = traj.sample(np.array([ti]))
         for f in dataclasses.fields(TrajectorySamples):
             assert getattr(one, f.name)[0] == getattr(batch, f.name)[i]
+
+
+def test_non_finite_sample_time_is_a_planning_error():
+    with pytest.raises(PlanningError, match="finite"):
+        plan_trajectory(BASE).sample(np.array([0.0, math.nan]))
+
+
+def test_speed_never_rounds_below_zero_at_a_stop():
+    s = plan_trajectory(BASE).sample_at_rate(1000.0)  # Table 3 ends at v = 0
+    assert np.all(s.speed_mps >= 0.0) and s.speed_mps[-1] == 0.0

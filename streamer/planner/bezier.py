@@ -121,6 +121,7 @@ class ArcLengthPath:
 
     @property
     def length_m(self) -> float:
+        """Total arc length (m)."""
         return float(self.s_breaks_m[-1])
 
     @classmethod

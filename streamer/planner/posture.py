@@ -6,7 +6,7 @@ at both ends (so it is continuous across joints); they differ in the law:
 * ``paper``     beta = M sin t + N t^2 + C t (Eq. 25), coefficients by solving the
                 5x5 system of Eq. 33.  Singular at T = pi, 3pi, 5pi, ... and where
                 tan(T/2) = 6T/(12 - T^2) (11.53, 18.19, 24.65 s, ...), ill-conditioned
-                for short T (the determinant goes like -T^5/720); near those T the
+                for short T (the denominator of Eq. 34 goes like -T^5/720); near those T the
                 posture overshoots wildly, so such segments are refused.
 * ``cycloidal`` beta = M sin(2 pi t/T) + N t^2 + C t: the paper's form with the sine's
                 period tied to T; solvable in closed form for every T > 0.
@@ -77,6 +77,7 @@ class PostureProfile:
                 + npoly.polyval(t, npoly.polyder(self.poly_rad, 2)))
 
     def grid_s(self) -> np.ndarray:
+        """Local times (s) of the dense grid used for peaks and the overshoot check."""
         return np.linspace(0.0, self.duration_s, _GRID_POINTS)
 
     def peak_omega_radps(self) -> float:

@@ -91,8 +91,13 @@ class Trajectory:
 
     def sample(self, t_s: np.ndarray) -> TrajectorySamples:
         """State at the times ``t_s`` (s, 1-D); a time past the end (or before 0) is
-        clamped, so it reports the final (initial) waypoint's state."""
+        clamped, so it reports the final (initial) waypoint's state.
+
+        Raises :class:`PlanningError` if a time is not finite.
+        """
         t = np.atleast_1d(np.asarray(t_s, dtype=float)).ravel()
+        if not np.all(np.isfinite(t)):
+            raise PlanningError("sample times must be finite", field="t_s", fix="pass finite times in s")
         tc = np.clip(t, 0.0, self.duration_s)
         t0 = np.array([seg.t0_s for seg in self.segments])
         index = np.clip(np.searchsorted(t0, tc, side="right") - 1, 0, len(self.segments) - 1)

@@ -33,9 +33,10 @@ class SpeedProfile:
         return self.mean_speed_mps * t - self.accel_amp_mps2 / self.phi_radps**2 * np.sin(self.phi_radps * t)
 
     def speed_mps(self, t_s: np.ndarray) -> np.ndarray:
-        """v(t) of Eq. 24 (between v_s and v_g, so never negative)."""
+        """v(t) of Eq. 24, between v_s and v_g (clipped there, so rounding never makes it < 0)."""
         t = np.asarray(t_s, dtype=float)
-        return self.mean_speed_mps - self.accel_amp_mps2 / self.phi_radps * np.cos(self.phi_radps * t)
+        v = self.mean_speed_mps - self.accel_amp_mps2 / self.phi_radps * np.cos(self.phi_radps * t)
+        return np.clip(v, min(self.v_s_mps, self.v_g_mps), max(self.v_s_mps, self.v_g_mps))
 
     def accel_mps2(self, t_s: np.ndarray) -> np.ndarray:
         """a(t) of Eq. 24, acceleration along the path."""
