@@ -133,9 +133,12 @@ def test_signal_mid_table_gives_the_ramp_then_stop_frames(tmp_path, sig, code):
     start = np.array(table[-1][2], dtype=float)
     assert np.abs(start).max() > 10 * ACCEL_LSB_PER_TICK  # wheels were moving: a real ramp
     wheels = np.array([start] + [s[2] for s in ramp], dtype=float)
-    assert np.all(np.abs(np.diff(wheels, axis=0)) <= ACCEL_LSB_PER_TICK + 1.0)  # + rounding
+    seqs = np.array([table[-1][0]] + [s[0] for s in ramp])
+    assert np.all(np.diff(seqs) >= 1)  # seq continues through the ramp (gaps = late ticks skipped)
+    # each wheel changes by at most max_wheel_accel per elapsed tick (+ 1 LSB of rounding)
+    step_limit = ACCEL_LSB_PER_TICK * np.diff(seqs)[:, None] + 1.0
+    assert np.all(np.abs(np.diff(wheels, axis=0)) <= step_limit)
     assert np.all(wheels[-1] == 0)
-    assert [s[0] for s in ramp] == list(range(table[-1][0] + 1, table[-1][0] + 1 + len(ramp)))
     assert [r for _, r in report["stops"]] == [StopReason.OPERATOR_ABORT] * 3
 
 
