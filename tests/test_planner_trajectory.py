@@ -284,3 +284,17 @@ def test_non_finite_sample_time_is_a_planning_error():
 def test_speed_never_rounds_below_zero_at_a_stop():
     s = plan_trajectory(BASE).sample_at_rate(1000.0)  # Table 3 ends at v = 0
     assert np.all(s.speed_mps >= 0.0) and s.speed_mps[-1] == 0.0
+
+
+def test_per_waypoint_d_overrides_apply_to_the_segment_that_starts_there():
+    wps = list(BASE.waypoints)
+    wps[2] = dataclasses.replace(wps[2], d1=0.1, d2=0.6)
+    traj = plan_trajectory(dataclasses.replace(BASE, waypoints=tuple(wps)))
+    a, b = wps[2], wps[3]
+    dist = math.hypot(b.x_m - a.x_m, b.y_m - a.y_m)
+    cps = traj.segments[2].control_points_m
+    assert math.hypot(*(cps[1] - cps[0])) == pytest.approx(0.1 * dist)
+    assert math.hypot(*(cps[3] - cps[2])) == pytest.approx(0.6 * dist)
+    other = traj.segments[1].control_points_m
+    assert math.hypot(*(other[1] - other[0])) == pytest.approx(
+        math.hypot(wps[2].x_m - wps[1].x_m, wps[2].y_m - wps[1].y_m) / 3)
