@@ -1,0 +1,68 @@
+"""The benchmarks run end to end at a tiny size: they print their table and write JSON.
+
+No timing is asserted (the machines are shared and noisy).  What is asserted is what
+makes the figures meaningful: the per-sample baseline of bench_planner agrees with
+the planner (the script refuses to time otherwise), and bench_loop's receiver process
+decodes what each loop sent.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from tests.helpers import REPO, cli_env
+
+
+def run_tool(name: str, *args: str, timeout_s: float = 240.0) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, str(REPO / "tools" / name), *args], env=cli_env(),
+                          capture_output=True, text=True, timeout=timeout_s)
+
+
+def test_bench_planner_small(tmp_path: Path) -> None:
+    out = tmp_path / "planner.json"
+    proc = run_tool("bench_planner.py", "--sizes", "1000,2000", "--baseline-rows", "1000",
+                    "--repeats", "1", "--json", str(out))
+    assert proc.returncode == 0, proc.stderr
+    assert "base_ns/row" in proc.stdout and "Table 3 at 1000 Hz" in proc.stdout
+    assert "target plan_ik_rows_per_s" in proc.stdout
+    report = json.loads(out.read_text())
+    assert report["tool"] == "bench_planner" and report["commit"]
+    measured, extrapolated = report["sizes"]
+    assert measured["rows"] == 1000 and extrapolated["rows"] == 2000
+    assert measured["agreement_rel"] <= 1e-9 and not measured["baseline_extrapolated"]
+    assert extrapolated["baseline_extrapolated"] and extrapolated["agreement_rel"] is None
+    for size in report["sizes"]:
+        assert size["peak_bytes"] > size["table_bytes"] > 0
+        assert size["speedup_plan_ik"] > 0 and size["plan_ik_rows_per_s"] > 0
+    assert report["table3"]["rows"] == 10705
+    assert set(report["targets"]) == {"plan_ik_rows_per_s", "speedup_vs_baseline", "table3_s",
+                                      "memory_over_table"}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("periodic_bus", ["serial", "virtual"])
+def test_bench_loop_short(tmp_path: Path, periodic_bus: str) -> None:
+    out = tmp_path / "loop.json"
+    proc = run_tool("bench_loop.py", "--rates", "1000", "--seconds", "0.3", "--periodic-bus",
+                    periodic_bus, "--json", str(out))
+    assert proc.returncode == 0, proc.stderr
+    assert "ours/floor(tx)" in proc.stdout and "stall floor 1000 Hz" in proc.stdout
+    report = json.loads(out.read_text())
+    assert report["tool"] == "bench_loop" and report["periodic_bus"] == periodic_bus
+    runs = {r["loop"]: r for r in report["runs"]}
+    assert set(runs) == {"floor", "ours", "sleep", "periodic"}
+    for name, run in runs.items():
+        assert run["rows"] == 301 and run["tx"]["p99w_us"] >= 0, name
+    with_receiver = ["ours", "sleep"] + (["periodic"] if periodic_bus == "serial" else [])
+    for name in with_receiver:
+        rx = runs[name]["rx"]
+        assert rx["received"] > 0 and rx["received"] + rx["missing"] == 301, (name, rx)
+        assert rx["decode_errors"] == 0, (name, rx)
+    assert runs["sleep"]["rx"]["missing"] == 0  # it never skips, it only drifts
+    assert "rx" not in runs["floor"]
+    assert set(report["ratios"]["1000"]["met"]) == {"floor_ratio", "periodic_ratio", "bursts", "drift", "cpu"}

@@ -1,0 +1,258 @@
+#!/usr/bin/env python3
+"""Benchmark: plan + inverse kinematics + encode, against a per-sample Python baseline.
+
+    python3 tools/bench_planner.py [--sizes 1000,10000,100000,1000000] [--json FILE]
+
+Tables of 1k .. 1M rows come from the paper's Table 3 mission scaled up both ways:
+more waypoints (copies of its seven waypoints, chained end to start) and a higher
+rate.  For each size: the median wall time of ``plan_trajectory``, ``sample_at_rate``,
+``Kinematics.inverse``, the whole ``build_table`` (plan + IK + limit check + int16
+payload: the "plan + IK" figure) and the vectorised ``encode_can_ticks``; peak
+memory of build + encode by tracemalloc against the table's own bytes.  The
+baseline (tools/bench_scalar.py) does the same equations one sample at a time in
+plain Python; it runs at the small sizes only, its output is checked against the
+numpy result before anything is timed, and its per-row cost at ``--baseline-rows``
+is extrapolated to the larger sizes (marked ``*``).  Timings on a shared machine are
+noisy: compare the ratios, which are measured in the same run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+import tracemalloc
+from pathlib import Path
+from typing import Any, Callable
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import bench_common as bc  # noqa: E402  (puts the repository on sys.path)
+
+import numpy as np  # noqa: E402
+
+import firmware_protocol as fp  # noqa: E402
+from streamer.examples import path as example_path  # noqa: E402
+from streamer.kinematics import Kinematics  # noqa: E402
+from streamer.mission import Mission, load_mission  # noqa: E402
+from streamer.planner import plan_trajectory  # noqa: E402
+from streamer.table import SetpointTable, build_table  # noqa: E402
+
+import bench_scalar  # noqa: E402
+
+DEFAULT_SIZES = (1_000, 10_000, 100_000, 1_000_000)
+TARGET_ROWS_PER_S, TARGET_AT_ROWS = 5e6, 100_000
+TARGET_SPEEDUP, TARGET_TABLE3_S, TARGET_MEMORY_RATIO = 100.0, 0.020, 2.0
+AGREEMENT_REL = 1e-9
+ROWS_PER_COPY_1KHZ = 10_000  # Table 3 lasts 10.7 s: add a copy of its waypoints per ~10k rows
+
+
+def table3() -> Mission:
+    return load_mission(example_path("table3"))
+
+
+def scaled_mission(base: Mission, copies: int) -> Mission:
+    """``base`` with ``copies`` of its waypoints, each shifted so it starts where the last ended."""
+    wps = base.waypoints
+    dx_m, dy_m = wps[-1].x_m - wps[0].x_m, wps[-1].y_m - wps[0].y_m
+    chained = list(wps)
+    for k in range(1, copies):
+        chained += [dataclasses.replace(w, x_m=w.x_m + k * dx_m, y_m=w.y_m + k * dy_m) for w in wps[1:]]
+    return dataclasses.replace(base, waypoints=tuple(chained))
+
+
+def case_for(rows: int) -> tuple[Mission, float]:
+    """A mission and a rate that give ``rows`` rows: ~1 copy per 10k rows, then the rate."""
+    copies = max(1, round((rows / ROWS_PER_COPY_1KHZ) ** 0.5)) if rows > ROWS_PER_COPY_1KHZ else 1
+    mission = scaled_mission(table3(), copies)
+    duration_s = plan_trajectory(mission).duration_s
+    return mission, (rows - 1) / duration_s
+
+
+def table_bytes(table: SetpointTable) -> int:
+    """The table's own arrays: state columns, wheel speeds, segment index and int16 payload."""
+    arrays = [table.t_s, table.x_m, table.y_m, table.theta_rad, table.vx_mps, table.vy_mps,
+              table.omega_radps, table.vx_body_mps, table.vy_body_mps, table.wheel_radps,
+              table.segment, table.payload_lsb()]
+    return int(sum(a.nbytes for a in arrays))
+
+
+def build_and_encode(mission: Mission, rate_hz: float) -> tuple[SetpointTable, Any]:
+    table, _report = build_table(mission, rate_hz=rate_hz)
+    return table, encode(table)
+
+
+def encode(table: SetpointTable) -> Any:
+    flags = np.full(table.rows, int(fp.Flag.ENABLE), dtype=np.uint8)
+    flags[-1] |= int(fp.Flag.LAST)
+    return fp.encode_can_ticks(table.payload_lsb(), 0, flags)
+
+
+def peak_memory_bytes(fn: Callable[[], Any]) -> int:
+    """Peak traced allocation (numpy's included) while ``fn`` runs; the result is dropped first."""
+    tracemalloc.start()
+    try:
+        result = fn()
+        peak = tracemalloc.get_traced_memory()[1]
+        del result
+    finally:
+        tracemalloc.stop()
+    return peak
+
+
+def time_numpy(mission: Mission, rate_hz: float, repeats: int) -> dict[str, Any]:
+    """Median times (s) of each stage and of build + encode; the table and a memory pass."""
+    kin = Kinematics.from_robot(mission.robot)
+    plan_s, trajectory = bc.time_median_s(lambda: plan_trajectory(mission), repeats)
+    sample_s, samples = bc.time_median_s(lambda: trajectory.sample_at_rate(rate_hz), repeats)
+    ik_s, _ = bc.time_median_s(lambda: kin.inverse(samples.vx_body_mps, samples.vy_body_mps,
+                                                   samples.omega_radps), repeats)
+    build_s, (table, _report) = bc.time_median_s(lambda: build_table(mission, rate_hz=rate_hz), repeats)
+    encode_s, _ = bc.time_median_s(lambda: encode(table), repeats)
+    del samples
+    peak = peak_memory_bytes(lambda: build_and_encode(mission, rate_hz))
+    return {"rows": table.rows, "waypoints": len(mission.waypoints), "rate_hz": rate_hz,
+            "plan_s": plan_s, "sample_s": sample_s, "ik_s": ik_s, "build_s": build_s,
+            "encode_s": encode_s, "peak_bytes": peak, "table_bytes": table_bytes(table),
+            "_table": table, "_trajectory": trajectory}
+
+
+def check_rows(rows: int) -> list[int]:
+    """About 200 evenly spread rows, both ends included."""
+    return sorted(set(np.linspace(0, rows - 1, min(rows, 200)).round().astype(int).tolist()))
+
+
+def check_agreement(mission: Mission, res: dict[str, Any], scalar: bench_scalar.ScalarTable) -> float:
+    """Baseline vs numpy on a subset: columns and wheels to 1e-9, payload and CAN frames exact."""
+    table, rate = res["_table"], res["rate_hz"]
+    samples = res["_trajectory"].sample_at_rate(rate)
+    rows = check_rows(table.rows)
+    worst = bench_scalar.compare(scalar, samples, table.wheel_radps, table.payload_lsb(), rows)
+    peaks = _numpy_peaks(table)
+    for (s_speed, s_accel), (n_speed, n_accel) in zip(scalar.peaks, peaks):
+        worst = max(worst, abs(s_speed - n_speed) / max(1.0, n_speed), abs(s_accel - n_accel) / max(1.0, n_accel))
+    frames = encode(table)
+    for k in rows:
+        flag = int(fp.Flag.ENABLE) | (int(fp.Flag.LAST) if k == table.rows - 1 else 0)
+        one = fp.encode_can_tick(scalar.payload_lsb[k], k, flag)
+        assert [bytes(d) for _, d in one] == [bytes(b) for b in frames.tick_payloads()[k]], k
+    if not worst <= AGREEMENT_REL:
+        raise SystemExit(f"bench_planner: the baseline and the planner disagree by {worst:.3g} "
+                         f"(relative) on the {table.rows}-row table; a benchmark of different work "
+                         "is worthless: fix tools/bench_scalar.py or the planner")
+    return worst
+
+
+def _numpy_peaks(table: SetpointTable) -> list[tuple[float, float]]:
+    from streamer.limits import segment_limits, wheel_accel_radps2
+    accel = wheel_accel_radps2(table.wheel_radps, table.rate_hz)
+    return [(s.speed.value, s.accel.value)
+            for s in segment_limits(table.t_s, table.wheel_radps, accel, table.segment)]
+
+
+def time_baseline(mission: Mission, rate_hz: float, rows: int, repeats: int) -> tuple[float, float, Any]:
+    """(plan + IK s, per-row encode s, the ScalarTable) of the plain-Python baseline."""
+    build_s, scalar = bc.time_median_s(lambda: bench_scalar.build_scalar(mission, rate_hz, rows), repeats)
+
+    def encode_rows() -> None:
+        for k, row in enumerate(scalar.payload_lsb):
+            fp.encode_can_tick(row, k % 65536, int(fp.Flag.ENABLE))
+    encode_s, _ = bc.time_median_s(encode_rows, repeats)
+    return build_s, encode_s, scalar
+
+
+def run_size(rows: int, repeats: int, baseline_rows: int, per_row: dict[str, float]) -> dict[str, Any]:
+    mission, rate = case_for(rows)
+    res = time_numpy(mission, rate, repeats if rows < 1_000_000 else min(repeats, 3))
+    if res["rows"] <= baseline_rows:
+        base_s, base_enc_s, scalar = time_baseline(mission, rate, res["rows"], min(repeats, 3))
+        res["agreement_rel"] = check_agreement(mission, res, scalar)
+        per_row.update(build=base_s / res["rows"], encode=base_enc_s / res["rows"])
+        res["baseline_extrapolated"] = False
+    else:
+        res["agreement_rel"], res["baseline_extrapolated"] = None, True
+    n = res["rows"]
+    res["baseline_ns_per_row"] = per_row["build"] * 1e9 if per_row else None
+    res["baseline_encode_ns_per_row"] = per_row["encode"] * 1e9 if per_row else None
+    res["plan_ik_rows_per_s"] = n / res["build_s"]
+    res["ns_per_row"] = (res["build_s"] + res["encode_s"]) / n * 1e9
+    res["speedup_plan_ik"] = per_row["build"] * n / res["build_s"] if per_row else None
+    res["speedup_encode"] = per_row["encode"] * n / res["encode_s"] if per_row else None
+    res["peak_over_table"] = res["peak_bytes"] / res["table_bytes"]
+    return res
+
+
+def run_table3(repeats: int) -> dict[str, Any]:
+    mission = table3()
+    build_s, (table, _r) = bc.time_median_s(lambda: build_table(mission), repeats)
+    encode_s, _ = bc.time_median_s(lambda: encode(table), repeats)
+    return {"rows": table.rows, "rate_hz": table.rate_hz, "build_s": build_s, "encode_s": encode_s,
+            "total_s": build_s + encode_s}
+
+
+def print_report(sizes: list[dict[str, Any]], t3: dict[str, Any]) -> None:
+    headers = ["rows", "wpts", "rate_Hz", "plan_ms", "sample_ms", "ik_ms", "build_ms", "enc_ms",
+               "Mrows/s", "ns/row", "base_ns/row", "speedup", "enc_x", "peak_MB", "table_MB", "peak/tab"]
+    lines = []
+    for r in sizes:
+        mark = "*" if r["baseline_extrapolated"] else ""
+        lines.append([r["rows"], r["waypoints"], round(r["rate_hz"]), r["plan_s"] * 1e3, r["sample_s"] * 1e3,
+                      r["ik_s"] * 1e3, r["build_s"] * 1e3, r["encode_s"] * 1e3,
+                      r["plan_ik_rows_per_s"] / 1e6, r["ns_per_row"],
+                      _fmt(r["baseline_ns_per_row"], mark), _fmt(r["speedup_plan_ik"], mark),
+                      _fmt(r["speedup_encode"], mark), r["peak_bytes"] / 2**20, r["table_bytes"] / 2**20,
+                      r["peak_over_table"]])
+    print(bc.format_table(headers, lines))
+    print("build = build_table (plan + IK + limit check + int16 payload) = the 'plan + IK' figure; "
+          "Mrows/s = rows / build; ns/row = (build + encode) / rows;\nspeedup = baseline / build, "
+          "enc_x = per-row encode_can_tick / encode_can_ticks; * = baseline per row extrapolated "
+          "from the largest measured size; medians of repeats")
+    print(f"Table 3 at {t3['rate_hz']:g} Hz: {t3['rows']} rows, build {t3['build_s'] * 1e3:.1f} ms "
+          f"+ encode {t3['encode_s'] * 1e3:.1f} ms = {t3['total_s'] * 1e3:.1f} ms")
+
+
+def _fmt(value: float | None, mark: str) -> str:
+    return "-" if value is None else bc.cell(float(value)) + mark
+
+
+def targets(sizes: list[dict[str, Any]], t3: dict[str, Any]) -> dict[str, Any]:
+    at = min(sizes, key=lambda r: abs(r["rows"] - TARGET_AT_ROWS))
+    with_base = [r for r in sizes if r["speedup_plan_ik"] is not None]
+    ratios = [r["peak_over_table"] for r in sizes]
+    out = {
+        "plan_ik_rows_per_s": {"value": at["plan_ik_rows_per_s"], "rows": at["rows"],
+                               "target": TARGET_ROWS_PER_S, "met": at["plan_ik_rows_per_s"] >= TARGET_ROWS_PER_S},
+        "speedup_vs_baseline": {"value": at["speedup_plan_ik"] if at in with_base else None,
+                                "rows": at["rows"], "target": TARGET_SPEEDUP,
+                                "met": bool(at in with_base and at["speedup_plan_ik"] >= TARGET_SPEEDUP)},
+        "table3_s": {"value": t3["total_s"], "target": TARGET_TABLE3_S, "met": t3["total_s"] <= TARGET_TABLE3_S},
+        "memory_over_table": {"value": max(ratios), "target": TARGET_MEMORY_RATIO,
+                              "met": max(ratios) <= TARGET_MEMORY_RATIO},
+    }
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--sizes", default=",".join(map(str, DEFAULT_SIZES)),
+                   help="table sizes in rows, comma separated (default %(default)s)")
+    p.add_argument("--repeats", type=int, default=5, help="timed repeats per figure, median (default 5; 3 at 1M)")
+    p.add_argument("--baseline-rows", type=int, default=10_000,
+                   help="run the per-sample baseline up to this size, extrapolate above (default %(default)d)")
+    p.add_argument("--json", metavar="FILE", help="also write the results as JSON")
+    args = p.parse_args(argv)
+    sizes = sorted(int(s) for s in args.sizes.split(","))
+    per_row: dict[str, float] = {}
+    results = [run_size(n, args.repeats, args.baseline_rows, per_row) for n in sizes]
+    t3 = run_table3(args.repeats)
+    print_report(results, t3)
+    goal = targets(results, t3)
+    for name, t in goal.items():
+        print(f"target {name}: {_fmt(t['value'], '')} (target {t['target']:g}) {'met' if t['met'] else 'NOT met'}")
+    if args.json:
+        clean = [{k: v for k, v in r.items() if not k.startswith("_")} for r in results]
+        bc.write_json(args.json, {**bc.header("bench_planner"), "sizes": clean, "table3": t3, "targets": goal})
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
