@@ -12,8 +12,9 @@ can.
 Integration: each applied tick is a sample of the wheel speeds at time
 ``seq * period`` (seq gaps = skipped rows stretch the interval).  The pose is
 integrated with the trapezoid rule on the heading and on the world-frame
-velocity, which is O(dt^2) per unit time; a rectangle (zero-order hold) rule
-would be O(dt) and is off by millimetres on the paper's case study.
+velocity: O(dt^2).  A rectangle (zero-order hold) rule is O(dt): about
+``v * dt / 2`` off mid-path (0.2 to 1 mm on the paper's case study at 1 kHz),
+and only lucky at the end because the base starts and ends at rest.
 """
 
 from __future__ import annotations

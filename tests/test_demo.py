@@ -1,0 +1,21 @@
+"""``omnistream demo``: the paper's case study, planned and dry-run streamed at 1 kHz."""
+
+from __future__ import annotations
+
+import re
+
+from tests.helpers import run_cli
+
+
+def test_demo_prints_the_report_and_lands_within_a_millimetre():
+    proc = run_cli("demo", "--quiet")
+    assert proc.returncode == 0, proc.stderr
+    out = proc.stdout
+    for needle in ("6 segments", "10705 rows", "at 1000 Hz", "lateness       p50", "bus load",
+                   "CRC 0", "watchdog trips", "reason end of table", "pose error"):
+        assert needle in out, (needle, out)
+    error_mm = float(re.search(r"pose error\s+([0-9.]+) mm", out).group(1))
+    assert error_mm < 1.0
+    frames = int(re.search(r"frames sent\s+(\d+)", out).group(1))
+    received = int(re.search(r"sim frames\s+(\d+) received", out).group(1))
+    assert frames == received

@@ -1,0 +1,93 @@
+"""``omnistream stream``: bad input is exit 2 with one line, runtime failures exit 1,
+a dry run of a mission or a table reports the simulated base, --log writes a
+candump file of every frame sent."""
+
+from __future__ import annotations
+
+import re
+
+import can
+import pytest
+
+from streamer.mission import load_mission
+from streamer.table import build_table
+from tests.helpers import EXAMPLES, assert_bad_input, run_cli
+from tests.test_stream_pty import write_mission
+
+
+@pytest.fixture(scope="module")
+def table_path(tmp_path_factory):
+    path = tmp_path_factory.mktemp("tables") / "short.npz"
+    mission = write_mission(path.parent, 0.3, 0.4)
+    table, _ = build_table(load_mission(mission), rate_hz=1000.0)
+    table.save(path)
+    return path
+
+
+def test_dry_run_of_a_table_reports_the_simulated_base(table_path):
+    proc = run_cli("stream", table_path, "--dry-run", "--quiet")
+    assert proc.returncode == 0, proc.stderr
+    assert "CRC 0" in proc.stdout and "reason end of table" in proc.stdout
+    assert float(re.search(r"pose error\s+([0-9.]+) mm", proc.stdout).group(1)) < 1.0
+
+
+def test_dry_run_of_a_mission_plans_at_the_rate_asked(tmp_path):
+    mission = write_mission(tmp_path, 0.3, 0.4)
+    proc = run_cli("stream", mission, "--dry-run", "--quiet", "--rate", "500")
+    assert proc.returncode == 0, proc.stderr
+    assert "at 500 Hz" in proc.stdout
+
+
+def test_log_records_every_frame_sent_in_candump_format(table_path, tmp_path):
+    log = tmp_path / "sent.log"
+    proc = run_cli("stream", table_path, "--dry-run", "--quiet", "--log", log)
+    assert proc.returncode == 0, proc.stderr
+    frames = int(re.search(r"frames sent\s+(\d+)", proc.stdout).group(1))
+    logged = list(can.LogReader(str(log)))
+    assert len(logged) == frames
+    assert logged[-1].arbitration_id == 0x103 and logged[-1].data[0] == 0  # STOP, end of table
+
+
+@pytest.mark.parametrize("args, needles", [
+    (["--rate", "500"], ["--rate", "1000 Hz", "re-plan"]),
+    (["--dry-run", "--serial", "loop://"], ["--serial", "--dry-run"]),
+    (["--serial", "loop://", "--interface", "virtual"], ["--interface --serial", "not both"]),
+    (["--serial", "loop://", "--log", "x.log"], ["--log", "spy://"]),
+    (["--dry-run", "--log", "x.txt2"], ["x.txt2", "--log", ".blf"]),
+    (["--protocol", "odrive"], ["--protocol", "odrive", "native"]),
+    (["--interface", "nonsense"], ["--interface", "socketcan"]),
+    (["--dry-run", "--max-skipped", "-1"], ["--max-skipped"]),
+    (["--dry-run", "--spin-us", "-5"], ["--spin-us"]),
+])
+def test_bad_options_are_exit_2_with_one_line(table_path, tmp_path, args, needles):
+    proc = run_cli("stream", table_path, *args, cwd=tmp_path)
+    assert_bad_input(proc, *needles)
+    assert list(tmp_path.iterdir()) == []  # no log or other file left behind
+
+
+def test_bad_source_is_exit_2(tmp_path):
+    bad = tmp_path / "table.csv"
+    bad.write_text("t\n0\n")
+    assert_bad_input(run_cli("stream", bad, "--dry-run"), "table.csv", ".npz")
+    assert_bad_input(run_cli("stream", tmp_path / "missing.npz", "--dry-run"), "missing.npz")
+
+
+def test_unopenable_port_is_exit_1_with_one_line(table_path):
+    proc = run_cli("stream", table_path, "--serial", "/dev/omnistream-no-such-port")
+    assert proc.returncode == 1
+    assert "Traceback" not in proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "cannot open" in lines[0]
+    assert "/dev/omnistream-no-such-port" in lines[0]
+
+
+def test_unopenable_can_bus_is_exit_1(table_path):
+    proc = run_cli("stream", table_path, "--interface", "socketcan", "--channel", "omni-none0")
+    assert proc.returncode == 1 and "Traceback" not in proc.stderr
+    assert "cannot open" in proc.stderr
+
+
+def test_example_missions_stream_in_a_dry_run():
+    proc = run_cli("stream", EXAMPLES / "table2.toml", "--dry-run", "--quiet")
+    assert proc.returncode == 0, proc.stderr
+    assert "reason end of table" in proc.stdout and "CRC 0" in proc.stdout
