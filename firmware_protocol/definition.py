@@ -60,6 +60,34 @@ class ErrorFlag(enum.IntFlag):
     ENCODER = 16  # wheel speed measurement lost
 
 
+# What each code means, for the generated docs and header comments.
+MEANINGS: dict[type[enum.Enum], dict[str, str]] = {
+    Flag: {
+        "ENABLE": "drive the motors with this tick's setpoints; clear: motors to zero",
+        "LAST": "this tick is the final table row (informational)",
+        "STOP": "this tick is part of the host's safe-stop ramp (apply it as usual)",
+    },
+    StopReason: {
+        "END_OF_TABLE": "the table played to its end",
+        "OPERATOR_ABORT": "Ctrl-C / SIGTERM on the host",
+        "FAULT": "host-side error (bus error, deadline policy, exception)",
+        "EMERGENCY": "emergency stop; also how to treat an unknown reason code",
+    },
+    StatusFlag: {
+        "ENABLED": "motors are driven from received setpoints",
+        "WATCHDOG": "watchdog expired: motors held at zero until the next valid tick",
+        "STOPPED": "a STOP was received: motors at zero until a valid tick with ENABLE",
+        "FAULT": "a drive fault is active (see the error bits)",
+    },
+    ErrorFlag: {
+        "DRIVER": "motor driver reported a fault",
+        "OVERCURRENT": "current limit tripped",
+        "OVERTEMPERATURE": "driver or motor over temperature",
+        "UNDERVOLTAGE": "supply below the driver's minimum",
+        "ENCODER": "wheel speed measurement lost",
+    },
+}
+
 FLAG_ENUMS: tuple[type[enum.IntFlag], ...] = (Flag, StatusFlag, ErrorFlag)
 REASON_ENUMS: tuple[type[enum.IntEnum], ...] = (StopReason,)
 

@@ -1,0 +1,91 @@
+"""Command line of firmware_protocol:
+
+    python -m firmware_protocol generate          rewrite the DBC, C header and PROTOCOL.md
+    python -m firmware_protocol check             exit 1 if any of them is stale
+    python -m firmware_protocol busload --wheels 4 --rate 1000 --bitrate 1000000 [--baud 1000000]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+from .busload import can_frame_bits, native_can_dlcs, native_can_load, serial_frame_bytes, serial_load
+from .definition import DEFAULT_SERIAL_BAUD, MAX_WHEELS
+from .errors import ProtocolError
+from .generate import REGENERATE_COMMAND, generate, stale_files
+
+
+def _positive_number(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from err
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"{text!r} must be > 0")
+    return value
+
+
+def _wheel_count(text: str) -> int:
+    if not text.isdigit() or not 1 <= int(text) <= MAX_WHEELS:
+        raise argparse.ArgumentTypeError(f"{text!r}: the protocol carries 1..{MAX_WHEELS} wheels")
+    return int(text)
+
+
+def busload_report(n_wheels: int, rate_hz: float, bitrate: float, baud: float,
+                   feedback_rate_hz: float = 0.0) -> str:
+    """The text printed by ``busload`` (also quoted in PROTOCOL.md)."""
+    dlcs = native_can_dlcs(n_wheels)
+    frames = " + ".join(f"{can_frame_bits(d)} (DLC {d})" for d in dlcs)
+    can = native_can_load(n_wheels, rate_hz, bitrate, feedback_rate_hz)
+    serial = serial_load(n_wheels, rate_hz, baud)
+    return "\n".join([
+        f"native protocol, {n_wheels} wheels at {rate_hz:g} Hz",
+        f"CAN per tick: {frames} = {sum(can_frame_bits(d) for d in dlcs)} bits worst case "
+        f"(11-bit id, stuffing, 3-bit intermission)",
+        f"  {can.describe()} at {bitrate:g} bit/s",
+        f"serial per tick: {serial_frame_bytes(n_wheels)} bytes (COBS + 0x00) x 10 bits (8N1)",
+        f"  {serial.describe()} at {baud:g} baud",
+    ])
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="python -m firmware_protocol",
+                                     description="omnistream native wire protocol tools")
+    sub = parser.add_subparsers(dest="command", required=True)
+    sub.add_parser("generate", help="rewrite omnistream.dbc, c/omni_protocol.h and PROTOCOL.md")
+    sub.add_parser("check", help="exit 1 if a generated file is stale")
+    load = sub.add_parser("busload", help="worst-case bus load of the native protocol")
+    load.add_argument("--wheels", type=_wheel_count, default=4)
+    load.add_argument("--rate", type=_positive_number, default=1000.0, help="tick rate, Hz")
+    load.add_argument("--bitrate", type=_positive_number, default=1_000_000.0, help="CAN bit/s")
+    load.add_argument("--baud", type=_positive_number, default=float(DEFAULT_SERIAL_BAUD), help="UART baud")
+    load.add_argument("--feedback-rate", type=float, default=0.0,
+                      help="Hz of firmware FEEDBACK+STATUS on the same CAN bus (default 0)")
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point; returns the exit status (2 = bad arguments, 1 = stale files)."""
+    args = _parser().parse_args(argv)
+    try:
+        if args.command == "generate":
+            for path in generate():
+                print(f"wrote {path}")
+        elif args.command == "check":
+            stale = stale_files()
+            if stale:
+                print(f"stale: {', '.join(stale)}; run {REGENERATE_COMMAND}", file=sys.stderr)
+                return 1
+            print("generated files are up to date")
+        else:
+            print(busload_report(args.wheels, args.rate, args.bitrate, args.baud, args.feedback_rate))
+    except ProtocolError as err:
+        print(f"firmware_protocol: {err}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

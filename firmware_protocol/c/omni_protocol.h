@@ -1,0 +1,834 @@
+/* omni_protocol.h -- omnistream native wire protocol v1: host <-> motor-controller firmware.
+ *
+ * GENERATED FILE -- DO NOT EDIT.  Regenerate with:  python -m firmware_protocol generate
+ * Source: firmware_protocol/definition.py and firmware_protocol/templates/omni_runtime.h.in.
+ * Documentation: firmware_protocol/PROTOCOL.md.
+ *
+ * C99, header-only (static inline), no allocation, no dependencies beyond <stddef.h> and
+ * <stdint.h>.  Every multi-byte field is little-endian.
+ */
+#ifndef OMNI_PROTOCOL_H
+#define OMNI_PROTOCOL_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+/* ---- Constants ----------------------------------------------------------- */
+
+#define OMNI_PROTOCOL_VERSION 1
+#define OMNI_WATCHDOG_MS 20                              /* no valid tick for this long -> motors to zero */
+#define OMNI_DEFAULT_BASE_ID 0x100u                      /* 11-bit CAN base id B */
+#define OMNI_DEFAULT_SCALE_RADPS_PER_LSB 0.01f           /* rad/s per setpoint LSB */
+#define OMNI_DEFAULT_SERIAL_BAUD 1000000uL
+#define OMNI_MAX_WHEELS 8u
+#define OMNI_WHEELS_PER_CAN_FRAME 4u
+#define OMNI_CAN_ID_BLOCK 8u                             /* ids B .. B+7 belong to the protocol */
+#define OMNI_CRC8_POLY 0x07u
+#define OMNI_CRC8_INIT 0x00u
+#define OMNI_CRC16_POLY 0x1021u
+#define OMNI_CRC16_INIT 0xFFFFu
+
+/* ---- Flags and codes -------------------------------------------------------- */
+
+/* Flag: Tick flags carried by CAN SYNC and serial SETPOINT frames (u8). */
+#define OMNI_FLAG_ENABLE 0x01u
+#define OMNI_FLAG_LAST 0x02u
+#define OMNI_FLAG_STOP 0x04u
+
+/* StopReason: Reason code of a STOP frame (u8). */
+#define OMNI_STOP_END_OF_TABLE 0u
+#define OMNI_STOP_OPERATOR_ABORT 1u
+#define OMNI_STOP_FAULT 2u
+#define OMNI_STOP_EMERGENCY 3u
+
+/* StatusFlag: Firmware state bits reported in STATUS frames (u8). */
+#define OMNI_STATUS_ENABLED 0x01u
+#define OMNI_STATUS_WATCHDOG 0x02u
+#define OMNI_STATUS_STOPPED 0x04u
+#define OMNI_STATUS_FAULT 0x08u
+
+/* ErrorFlag: Firmware error bits reported in STATUS frames (u8); causes are latched until sent. */
+#define OMNI_ERROR_DRIVER 0x01u
+#define OMNI_ERROR_OVERCURRENT 0x02u
+#define OMNI_ERROR_OVERTEMPERATURE 0x04u
+#define OMNI_ERROR_UNDERVOLTAGE 0x08u
+#define OMNI_ERROR_ENCODER 0x10u
+
+/* ---- Serial frames: COBS(type u8, seq u16, payload, CRC-16 u16) then 0x00 ---- */
+
+#define OMNI_SERIAL_TYPE_SETPOINT 0x01u                  /* SETPOINT, host -> firmware */
+#define OMNI_SERIAL_FIXED_SETPOINT 5u                    /* type, seq and fixed fields */
+#define OMNI_SERIAL_SIZE_SETPOINT(n) (5u + 2u * (size_t)(n) + 2u) /* decoded, CRC included */
+
+#define OMNI_SERIAL_TYPE_STOP 0x03u                      /* STOP, host -> firmware */
+#define OMNI_SERIAL_FIXED_STOP 4u                        /* type, seq and fixed fields */
+#define OMNI_SERIAL_SIZE_STOP 6u                         /* decoded, CRC included */
+
+#define OMNI_SERIAL_TYPE_STATUS 0x81u                    /* STATUS, firmware -> host */
+#define OMNI_SERIAL_FIXED_STATUS 10u                     /* type, seq and fixed fields */
+#define OMNI_SERIAL_SIZE_STATUS(n) (10u + 2u * (size_t)(n) + 2u) /* decoded, CRC included */
+
+#define OMNI_SERIAL_MAX_DECODED 28u                      /* largest decoded frame */
+#define OMNI_SERIAL_MAX_ENCODED 29u                      /* largest COBS frame, 0x00 excluded */
+#define OMNI_SERIAL_OK 0
+#define OMNI_SERIAL_ERR_COBS 1
+#define OMNI_SERIAL_ERR_TRUNCATED 2
+#define OMNI_SERIAL_ERR_OVERSIZE 3
+#define OMNI_SERIAL_ERR_CRC 4
+#define OMNI_SERIAL_ERR_UNKNOWN_TYPE 5
+
+/* ---- Little-endian field access ------------------------------------------ */
+
+static inline uint8_t omni_get_u8(const uint8_t *p) { return p[0]; }
+static inline uint16_t omni_get_u16(const uint8_t *p)
+{
+    return (uint16_t)((uint16_t)p[0] | (uint16_t)((uint16_t)p[1] << 8));
+}
+static inline int16_t omni_get_i16(const uint8_t *p)
+{
+    uint16_t v = omni_get_u16(p);
+    return (v & 0x8000u) ? (int16_t)(-(int32_t)(0x10000uL - v)) : (int16_t)v;
+}
+static inline void omni_put_u8(uint8_t *p, uint8_t v) { p[0] = v; }
+static inline void omni_put_u16(uint8_t *p, uint16_t v)
+{
+    p[0] = (uint8_t)(v & 0xFFu);
+    p[1] = (uint8_t)(v >> 8);
+}
+static inline void omni_put_i16(uint8_t *p, int16_t v) { omni_put_u16(p, (uint16_t)v); }
+
+/* ---- CRCs (bitwise: no table, a few bytes of flash) -------------------- */
+
+/* CRC-8: poly 0x07, init 0x00, no reflection, no xor-out.  Check: "123456789" -> 0xF4.
+ * Chain calls by passing the previous result as crc. */
+static inline uint8_t omni_crc8_update(uint8_t crc, const uint8_t *data, size_t len)
+{
+    size_t i;
+    int bit;
+    for (i = 0; i < len; ++i) {
+        crc = (uint8_t)(crc ^ data[i]);
+        for (bit = 0; bit < 8; ++bit) {
+            crc = (uint8_t)((unsigned)(crc << 1) ^ ((crc & 0x80u) ? OMNI_CRC8_POLY : 0u));
+        }
+    }
+    return crc;
+}
+
+/* CRC-16/CCITT-FALSE: poly 0x1021, init 0xFFFF, no reflection, no xor-out.
+ * Check: "123456789" -> 0x29B1. */
+static inline uint16_t omni_crc16_update(uint16_t crc, const uint8_t *data, size_t len)
+{
+    size_t i;
+    int bit;
+    for (i = 0; i < len; ++i) {
+        crc = (uint16_t)(crc ^ ((uint16_t)data[i] << 8));
+        for (bit = 0; bit < 8; ++bit) {
+            crc = (uint16_t)((unsigned)(crc << 1) ^ ((crc & 0x8000u) ? OMNI_CRC16_POLY : 0u));
+        }
+    }
+    return crc;
+}
+
+/* ---- Watchdog ---------------------------------------------------------- */
+
+/* Non-zero when more than OMNI_WATCHDOG_MS passed since the last valid tick
+ * (a free-running millisecond counter; wrap-around safe). */
+static inline int omni_watchdog_expired(uint32_t last_valid_ms, uint32_t now_ms)
+{
+    return (uint32_t)(now_ms - last_valid_ms) > (uint32_t)OMNI_WATCHDOG_MS;
+}
+
+/* ---- COBS ---------------------------------------------------------------- */
+
+/* Encode len bytes into out (capacity >= len + len / 254 + 1); no delimiter added.
+ * Returns the encoded length. */
+static inline size_t omni_cobs_encode(const uint8_t *in, size_t len, uint8_t *out)
+{
+    size_t code_at = 0u, w = 1u, i;
+    uint8_t code = 1u;
+    for (i = 0; i < len; ++i) {
+        if (in[i] == 0u) {
+            out[code_at] = code;
+            code_at = w++;
+            code = 1u;
+            continue;
+        }
+        out[w++] = in[i];
+        if (++code == 0xFFu) {
+            out[code_at] = code;
+            code_at = w++;
+            code = 1u;
+        }
+    }
+    out[code_at] = code;
+    return w;
+}
+
+/* Decode one frame (without its 0x00) into out (capacity cap).  Returns the decoded
+ * length, or -1 if a code byte is 0 or runs past the end, or out would overflow. */
+static inline long omni_cobs_decode(const uint8_t *in, size_t len, uint8_t *out, size_t cap)
+{
+    size_t r = 0u, w = 0u;
+    while (r < len) {
+        uint8_t code = in[r];
+        size_t end = r + code, k;
+        if (code == 0u || end > len) {
+            return -1;
+        }
+        for (k = r + 1u; k < end; ++k) {
+            if (in[k] == 0u || w >= cap) {
+                return -1;
+            }
+            out[w++] = in[k];
+        }
+        r = end;
+        if (code != 0xFFu && r < len) {
+            if (w >= cap) {
+                return -1;
+            }
+            out[w++] = 0u;
+        }
+    }
+    return (long)w;
+}
+
+/* ---- CAN messages: classic frames, 11-bit id = B + offset ------------------ */
+
+#define OMNI_CAN_OFFSET_SETPOINT_0_3 0u                  /* SETPOINT_0_3, host -> firmware */
+#define OMNI_CAN_DLC_SETPOINT_0_3 8u
+#define OMNI_CAN_ID_SETPOINT_0_3(base) ((uint32_t)(base) + OMNI_CAN_OFFSET_SETPOINT_0_3)
+
+/* SETPOINT_0_3 (id B+0, DLC 8): Setpoints of wheels 0..3 for the coming SYNC; unused slots 0. */
+typedef struct {
+    int16_t wheel[4];                    /* speed setpoint of wheel i, int16 LE, LSB = scale */
+} omni_can_setpoint_0_3_t;
+
+static inline void omni_can_pack_setpoint_0_3(uint8_t data[OMNI_CAN_DLC_SETPOINT_0_3], const omni_can_setpoint_0_3_t *m)
+{
+    omni_put_i16(&data[0], m->wheel[0]);
+    omni_put_i16(&data[2], m->wheel[1]);
+    omni_put_i16(&data[4], m->wheel[2]);
+    omni_put_i16(&data[6], m->wheel[3]);
+}
+
+/* Returns 0, or -1 if dlc is not OMNI_CAN_DLC_SETPOINT_0_3. */
+static inline int omni_can_unpack_setpoint_0_3(const uint8_t *data, uint8_t dlc, omni_can_setpoint_0_3_t *m)
+{
+    if (dlc != OMNI_CAN_DLC_SETPOINT_0_3) {
+        return -1;
+    }
+    m->wheel[0] = omni_get_i16(&data[0]);
+    m->wheel[1] = omni_get_i16(&data[2]);
+    m->wheel[2] = omni_get_i16(&data[4]);
+    m->wheel[3] = omni_get_i16(&data[6]);
+    return 0;
+}
+
+#define OMNI_CAN_OFFSET_SETPOINT_4_7 1u                  /* SETPOINT_4_7, host -> firmware */
+#define OMNI_CAN_DLC_SETPOINT_4_7 8u
+#define OMNI_CAN_ID_SETPOINT_4_7(base) ((uint32_t)(base) + OMNI_CAN_OFFSET_SETPOINT_4_7)
+
+/* SETPOINT_4_7 (id B+1, DLC 8): Setpoints of wheels 4..7; sent only when the robot has more than 4 wheels. */
+typedef struct {
+    int16_t wheel[4];                    /* speed setpoint of wheel i, int16 LE, LSB = scale */
+} omni_can_setpoint_4_7_t;
+
+static inline void omni_can_pack_setpoint_4_7(uint8_t data[OMNI_CAN_DLC_SETPOINT_4_7], const omni_can_setpoint_4_7_t *m)
+{
+    omni_put_i16(&data[0], m->wheel[0]);
+    omni_put_i16(&data[2], m->wheel[1]);
+    omni_put_i16(&data[4], m->wheel[2]);
+    omni_put_i16(&data[6], m->wheel[3]);
+}
+
+/* Returns 0, or -1 if dlc is not OMNI_CAN_DLC_SETPOINT_4_7. */
+static inline int omni_can_unpack_setpoint_4_7(const uint8_t *data, uint8_t dlc, omni_can_setpoint_4_7_t *m)
+{
+    if (dlc != OMNI_CAN_DLC_SETPOINT_4_7) {
+        return -1;
+    }
+    m->wheel[0] = omni_get_i16(&data[0]);
+    m->wheel[1] = omni_get_i16(&data[2]);
+    m->wheel[2] = omni_get_i16(&data[4]);
+    m->wheel[3] = omni_get_i16(&data[6]);
+    return 0;
+}
+
+#define OMNI_CAN_OFFSET_SYNC 2u                          /* SYNC, host -> firmware */
+#define OMNI_CAN_DLC_SYNC 4u
+#define OMNI_CAN_ID_SYNC(base) ((uint32_t)(base) + OMNI_CAN_OFFSET_SYNC)
+
+/* SYNC (id B+2, DLC 4): Applies the latched setpoints of this tick if the CRC-8 matches. */
+typedef struct {
+    uint16_t seq;                        /* tick counter mod 65536: the table row index while the table plays, continuing +1 per tick through the safe-stop ramp */
+    uint8_t flags;                       /* bit0 ENABLE, bit1 LAST (final table row), bit2 STOP (safe-stop ramp tick); other bits 0 */
+    uint8_t crc8;                        /* CRC-8 over this tick's setpoint payload bytes then SYNC bytes 0..2 */
+} omni_can_sync_t;
+
+static inline void omni_can_pack_sync(uint8_t data[OMNI_CAN_DLC_SYNC], const omni_can_sync_t *m)
+{
+    omni_put_u16(&data[0], m->seq);
+    omni_put_u8(&data[2], m->flags);
+    omni_put_u8(&data[3], m->crc8);
+}
+
+/* Returns 0, or -1 if dlc is not OMNI_CAN_DLC_SYNC. */
+static inline int omni_can_unpack_sync(const uint8_t *data, uint8_t dlc, omni_can_sync_t *m)
+{
+    if (dlc != OMNI_CAN_DLC_SYNC) {
+        return -1;
+    }
+    m->seq = omni_get_u16(&data[0]);
+    m->flags = omni_get_u8(&data[2]);
+    m->crc8 = omni_get_u8(&data[3]);
+    return 0;
+}
+
+#define OMNI_CAN_OFFSET_STOP 3u                          /* STOP, host -> firmware */
+#define OMNI_CAN_DLC_STOP 1u
+#define OMNI_CAN_ID_STOP(base) ((uint32_t)(base) + OMNI_CAN_OFFSET_STOP)
+
+/* STOP (id B+3, DLC 1): Motors to zero now; sent after the safe-stop ramp. */
+typedef struct {
+    uint8_t reason;                      /* 0 end of table, 1 operator abort, 2 fault, 3 emergency */
+} omni_can_stop_t;
+
+static inline void omni_can_pack_stop(uint8_t data[OMNI_CAN_DLC_STOP], const omni_can_stop_t *m)
+{
+    omni_put_u8(&data[0], m->reason);
+}
+
+/* Returns 0, or -1 if dlc is not OMNI_CAN_DLC_STOP. */
+static inline int omni_can_unpack_stop(const uint8_t *data, uint8_t dlc, omni_can_stop_t *m)
+{
+    if (dlc != OMNI_CAN_DLC_STOP) {
+        return -1;
+    }
+    m->reason = omni_get_u8(&data[0]);
+    return 0;
+}
+
+#define OMNI_CAN_OFFSET_FEEDBACK_0_3 4u                  /* FEEDBACK_0_3, firmware -> host */
+#define OMNI_CAN_DLC_FEEDBACK_0_3 8u
+#define OMNI_CAN_ID_FEEDBACK_0_3(base) ((uint32_t)(base) + OMNI_CAN_OFFSET_FEEDBACK_0_3)
+
+/* FEEDBACK_0_3 (id B+4, DLC 8): Measured speeds of wheels 0..3 (controller units); unused slots 0. */
+typedef struct {
+    int16_t wheel[4];                    /* measured speed of wheel i, int16 LE, LSB = scale */
+} omni_can_feedback_0_3_t;
+
+static inline void omni_can_pack_feedback_0_3(uint8_t data[OMNI_CAN_DLC_FEEDBACK_0_3], const omni_can_feedback_0_3_t *m)
+{
+    omni_put_i16(&data[0], m->wheel[0]);
+    omni_put_i16(&data[2], m->wheel[1]);
+    omni_put_i16(&data[4], m->wheel[2]);
+    omni_put_i16(&data[6], m->wheel[3]);
+}
+
+/* Returns 0, or -1 if dlc is not OMNI_CAN_DLC_FEEDBACK_0_3. */
+static inline int omni_can_unpack_feedback_0_3(const uint8_t *data, uint8_t dlc, omni_can_feedback_0_3_t *m)
+{
+    if (dlc != OMNI_CAN_DLC_FEEDBACK_0_3) {
+        return -1;
+    }
+    m->wheel[0] = omni_get_i16(&data[0]);
+    m->wheel[1] = omni_get_i16(&data[2]);
+    m->wheel[2] = omni_get_i16(&data[4]);
+    m->wheel[3] = omni_get_i16(&data[6]);
+    return 0;
+}
+
+#define OMNI_CAN_OFFSET_FEEDBACK_4_7 5u                  /* FEEDBACK_4_7, firmware -> host */
+#define OMNI_CAN_DLC_FEEDBACK_4_7 8u
+#define OMNI_CAN_ID_FEEDBACK_4_7(base) ((uint32_t)(base) + OMNI_CAN_OFFSET_FEEDBACK_4_7)
+
+/* FEEDBACK_4_7 (id B+5, DLC 8): Measured speeds of wheels 4..7; only with more than 4 wheels. */
+typedef struct {
+    int16_t wheel[4];                    /* measured speed of wheel i, int16 LE, LSB = scale */
+} omni_can_feedback_4_7_t;
+
+static inline void omni_can_pack_feedback_4_7(uint8_t data[OMNI_CAN_DLC_FEEDBACK_4_7], const omni_can_feedback_4_7_t *m)
+{
+    omni_put_i16(&data[0], m->wheel[0]);
+    omni_put_i16(&data[2], m->wheel[1]);
+    omni_put_i16(&data[4], m->wheel[2]);
+    omni_put_i16(&data[6], m->wheel[3]);
+}
+
+/* Returns 0, or -1 if dlc is not OMNI_CAN_DLC_FEEDBACK_4_7. */
+static inline int omni_can_unpack_feedback_4_7(const uint8_t *data, uint8_t dlc, omni_can_feedback_4_7_t *m)
+{
+    if (dlc != OMNI_CAN_DLC_FEEDBACK_4_7) {
+        return -1;
+    }
+    m->wheel[0] = omni_get_i16(&data[0]);
+    m->wheel[1] = omni_get_i16(&data[2]);
+    m->wheel[2] = omni_get_i16(&data[4]);
+    m->wheel[3] = omni_get_i16(&data[6]);
+    return 0;
+}
+
+#define OMNI_CAN_OFFSET_STATUS 6u                        /* STATUS, firmware -> host */
+#define OMNI_CAN_DLC_STATUS 8u
+#define OMNI_CAN_ID_STATUS(base) ((uint32_t)(base) + OMNI_CAN_OFFSET_STATUS)
+
+/* STATUS (id B+6, DLC 8): Firmware state, sent after the FEEDBACK frame(s) of the same sample. */
+typedef struct {
+    uint16_t seq;                        /* seq of the last applied SYNC */
+    uint8_t status;                      /* StatusFlag bits: ENABLED, WATCHDOG, STOPPED, FAULT */
+    uint8_t errors;                      /* ErrorFlag bits latched since the previous STATUS */
+    uint8_t rx_errors;                   /* frames rejected since boot (CRC, length, missing setpoint, framing), mod 256 */
+    uint8_t seq_gaps;                    /* discontinuities in applied seq since boot, mod 256 */
+    uint8_t watchdog_trips;              /* watchdog expiries since boot, mod 256 */
+    uint8_t version;                     /* OMNI_PROTOCOL_VERSION of the firmware */
+} omni_can_status_t;
+
+static inline void omni_can_pack_status(uint8_t data[OMNI_CAN_DLC_STATUS], const omni_can_status_t *m)
+{
+    omni_put_u16(&data[0], m->seq);
+    omni_put_u8(&data[2], m->status);
+    omni_put_u8(&data[3], m->errors);
+    omni_put_u8(&data[4], m->rx_errors);
+    omni_put_u8(&data[5], m->seq_gaps);
+    omni_put_u8(&data[6], m->watchdog_trips);
+    omni_put_u8(&data[7], m->version);
+}
+
+/* Returns 0, or -1 if dlc is not OMNI_CAN_DLC_STATUS. */
+static inline int omni_can_unpack_status(const uint8_t *data, uint8_t dlc, omni_can_status_t *m)
+{
+    if (dlc != OMNI_CAN_DLC_STATUS) {
+        return -1;
+    }
+    m->seq = omni_get_u16(&data[0]);
+    m->status = omni_get_u8(&data[2]);
+    m->errors = omni_get_u8(&data[3]);
+    m->rx_errors = omni_get_u8(&data[4]);
+    m->seq_gaps = omni_get_u8(&data[5]);
+    m->watchdog_trips = omni_get_u8(&data[6]);
+    m->version = omni_get_u8(&data[7]);
+    return 0;
+}
+
+/* serial SETPOINT (type 0x01): Setpoints of all n wheels, applied on receipt if the CRC-16 matches. */
+typedef struct {
+    uint16_t seq;
+    uint8_t flags;                       /* bit0 ENABLE, bit1 LAST (final table row), bit2 STOP (safe-stop ramp tick); other bits 0 */
+    uint8_t n;                           /* wheel count n (1..8) */
+    int16_t wheel[OMNI_MAX_WHEELS];   /* speed setpoint of wheel i, int16 LE, LSB = scale; n used */
+} omni_serial_setpoint_t;
+
+/* COBS-frame m into out (0x00 delimiter included); returns the byte count. */
+static inline size_t omni_serial_pack_setpoint(uint8_t out[OMNI_SERIAL_MAX_ENCODED + 1u], const omni_serial_setpoint_t *m)
+{
+    uint8_t data[OMNI_SERIAL_MAX_DECODED];
+    size_t len;
+    data[0] = OMNI_SERIAL_TYPE_SETPOINT;
+    omni_put_u16(&data[1], m->seq);
+    omni_put_u8(&data[3], m->flags);
+    omni_put_u8(&data[4], m->n);
+    data[OMNI_SERIAL_FIXED_SETPOINT - 1u] = (m->n > OMNI_MAX_WHEELS) ? (uint8_t)OMNI_MAX_WHEELS : m->n;
+    for (len = 0u; len < data[OMNI_SERIAL_FIXED_SETPOINT - 1u]; ++len) {
+        omni_put_i16(&data[OMNI_SERIAL_FIXED_SETPOINT + 2u * len], m->wheel[len]);
+    }
+    len = OMNI_SERIAL_FIXED_SETPOINT + 2u * len;
+    omni_put_u16(&data[len], omni_crc16_update(OMNI_CRC16_INIT, data, len));
+    len = omni_cobs_encode(data, len + 2u, out);
+    out[len] = 0u;
+    return len + 1u;
+}
+
+/* data: a decoded frame whose length omni_serial_parse has checked. */
+static inline void omni_serial_unpack_setpoint(const uint8_t *data, omni_serial_setpoint_t *m)
+{
+    size_t i;
+    m->seq = omni_get_u16(&data[1]);
+    m->flags = omni_get_u8(&data[3]);
+    m->n = omni_get_u8(&data[4]);
+    for (i = 0u; i < OMNI_MAX_WHEELS; ++i) {
+        m->wheel[i] = (i < m->n) ? omni_get_i16(&data[OMNI_SERIAL_FIXED_SETPOINT + 2u * i]) : 0;
+    }
+}
+
+/* serial STOP (type 0x03): Motors to zero now; sent after the safe-stop ramp. */
+typedef struct {
+    uint16_t seq;
+    uint8_t reason;                      /* 0 end of table, 1 operator abort, 2 fault, 3 emergency */
+} omni_serial_stop_t;
+
+/* COBS-frame m into out (0x00 delimiter included); returns the byte count. */
+static inline size_t omni_serial_pack_stop(uint8_t out[OMNI_SERIAL_MAX_ENCODED + 1u], const omni_serial_stop_t *m)
+{
+    uint8_t data[OMNI_SERIAL_MAX_DECODED];
+    size_t len;
+    data[0] = OMNI_SERIAL_TYPE_STOP;
+    omni_put_u16(&data[1], m->seq);
+    omni_put_u8(&data[3], m->reason);
+    len = OMNI_SERIAL_FIXED_STOP;
+    omni_put_u16(&data[len], omni_crc16_update(OMNI_CRC16_INIT, data, len));
+    len = omni_cobs_encode(data, len + 2u, out);
+    out[len] = 0u;
+    return len + 1u;
+}
+
+/* data: a decoded frame whose length omni_serial_parse has checked. */
+static inline void omni_serial_unpack_stop(const uint8_t *data, omni_serial_stop_t *m)
+{
+    m->seq = omni_get_u16(&data[1]);
+    m->reason = omni_get_u8(&data[3]);
+}
+
+/* serial STATUS (type 0x81): Firmware state and measured wheel speeds. */
+typedef struct {
+    uint16_t seq;
+    uint8_t status;                      /* StatusFlag bits: ENABLED, WATCHDOG, STOPPED, FAULT */
+    uint8_t errors;                      /* ErrorFlag bits latched since the previous STATUS */
+    uint8_t rx_errors;                   /* frames rejected since boot (CRC, length, missing setpoint, framing), mod 256 */
+    uint8_t seq_gaps;                    /* discontinuities in applied seq since boot, mod 256 */
+    uint8_t watchdog_trips;              /* watchdog expiries since boot, mod 256 */
+    uint8_t version;                     /* OMNI_PROTOCOL_VERSION of the firmware */
+    uint8_t n;                           /* wheel count n (1..8) */
+    int16_t wheel[OMNI_MAX_WHEELS];   /* measured speed of wheel i, int16 LE, LSB = scale; n used */
+} omni_serial_status_t;
+
+/* COBS-frame m into out (0x00 delimiter included); returns the byte count. */
+static inline size_t omni_serial_pack_status(uint8_t out[OMNI_SERIAL_MAX_ENCODED + 1u], const omni_serial_status_t *m)
+{
+    uint8_t data[OMNI_SERIAL_MAX_DECODED];
+    size_t len;
+    data[0] = OMNI_SERIAL_TYPE_STATUS;
+    omni_put_u16(&data[1], m->seq);
+    omni_put_u8(&data[3], m->status);
+    omni_put_u8(&data[4], m->errors);
+    omni_put_u8(&data[5], m->rx_errors);
+    omni_put_u8(&data[6], m->seq_gaps);
+    omni_put_u8(&data[7], m->watchdog_trips);
+    omni_put_u8(&data[8], m->version);
+    omni_put_u8(&data[9], m->n);
+    data[OMNI_SERIAL_FIXED_STATUS - 1u] = (m->n > OMNI_MAX_WHEELS) ? (uint8_t)OMNI_MAX_WHEELS : m->n;
+    for (len = 0u; len < data[OMNI_SERIAL_FIXED_STATUS - 1u]; ++len) {
+        omni_put_i16(&data[OMNI_SERIAL_FIXED_STATUS + 2u * len], m->wheel[len]);
+    }
+    len = OMNI_SERIAL_FIXED_STATUS + 2u * len;
+    omni_put_u16(&data[len], omni_crc16_update(OMNI_CRC16_INIT, data, len));
+    len = omni_cobs_encode(data, len + 2u, out);
+    out[len] = 0u;
+    return len + 1u;
+}
+
+/* data: a decoded frame whose length omni_serial_parse has checked. */
+static inline void omni_serial_unpack_status(const uint8_t *data, omni_serial_status_t *m)
+{
+    size_t i;
+    m->seq = omni_get_u16(&data[1]);
+    m->status = omni_get_u8(&data[3]);
+    m->errors = omni_get_u8(&data[4]);
+    m->rx_errors = omni_get_u8(&data[5]);
+    m->seq_gaps = omni_get_u8(&data[6]);
+    m->watchdog_trips = omni_get_u8(&data[7]);
+    m->version = omni_get_u8(&data[8]);
+    m->n = omni_get_u8(&data[9]);
+    for (i = 0u; i < OMNI_MAX_WHEELS; ++i) {
+        m->wheel[i] = (i < m->n) ? omni_get_i16(&data[OMNI_SERIAL_FIXED_STATUS + 2u * i]) : 0;
+    }
+}
+
+typedef struct {
+    uint8_t type; /* OMNI_SERIAL_TYPE_* */
+    union {
+        omni_serial_setpoint_t setpoint;
+        omni_serial_stop_t stop;
+        omni_serial_status_t status;
+    } u;
+} omni_serial_msg_t;
+
+/* Check a decoded frame (length, then CRC-16, then type) and unpack it into *msg.
+ * Returns OMNI_SERIAL_OK or the OMNI_SERIAL_ERR_* kind. */
+static inline int omni_serial_parse(const uint8_t *frame, size_t len, omni_serial_msg_t *msg)
+{
+    size_t expected = 0u;
+    int known = 1;
+    if (len < 5u) {
+        return OMNI_SERIAL_ERR_TRUNCATED;
+    }
+    switch (frame[0]) {
+    case OMNI_SERIAL_TYPE_SETPOINT:
+        if (len < OMNI_SERIAL_SIZE_SETPOINT(0u)) {
+            return OMNI_SERIAL_ERR_TRUNCATED;
+        }
+        if (frame[OMNI_SERIAL_FIXED_SETPOINT - 1u] > OMNI_MAX_WHEELS) {
+            return OMNI_SERIAL_ERR_OVERSIZE;
+        }
+        expected = OMNI_SERIAL_SIZE_SETPOINT(frame[OMNI_SERIAL_FIXED_SETPOINT - 1u]);
+        break;
+    case OMNI_SERIAL_TYPE_STOP:
+        expected = OMNI_SERIAL_SIZE_STOP;
+        break;
+    case OMNI_SERIAL_TYPE_STATUS:
+        if (len < OMNI_SERIAL_SIZE_STATUS(0u)) {
+            return OMNI_SERIAL_ERR_TRUNCATED;
+        }
+        if (frame[OMNI_SERIAL_FIXED_STATUS - 1u] > OMNI_MAX_WHEELS) {
+            return OMNI_SERIAL_ERR_OVERSIZE;
+        }
+        expected = OMNI_SERIAL_SIZE_STATUS(frame[OMNI_SERIAL_FIXED_STATUS - 1u]);
+        break;
+    default:
+        known = 0;
+        break;
+    }
+    if (known && len != expected) {
+        return (len < expected) ? OMNI_SERIAL_ERR_TRUNCATED : OMNI_SERIAL_ERR_OVERSIZE;
+    }
+    if (omni_crc16_update(OMNI_CRC16_INIT, frame, len - 2u) != omni_get_u16(&frame[len - 2u])) {
+        return OMNI_SERIAL_ERR_CRC;
+    }
+    msg->type = frame[0];
+    switch (frame[0]) {
+    case OMNI_SERIAL_TYPE_SETPOINT:
+        omni_serial_unpack_setpoint(frame, &msg->u.setpoint);
+        return OMNI_SERIAL_OK;
+    case OMNI_SERIAL_TYPE_STOP:
+        omni_serial_unpack_stop(frame, &msg->u.stop);
+        return OMNI_SERIAL_OK;
+    case OMNI_SERIAL_TYPE_STATUS:
+        omni_serial_unpack_status(frame, &msg->u.status);
+        return OMNI_SERIAL_OK;
+    default:
+        return OMNI_SERIAL_ERR_UNKNOWN_TYPE;
+    }
+}
+
+
+/* ---- CAN receiver: latch setpoints, apply on a valid SYNC ---------------- */
+
+typedef struct {
+    uint32_t crc;              /* SYNC whose CRC-8 does not match the latched payload */
+    uint32_t missing_setpoint; /* SYNC before every setpoint frame of its tick arrived */
+    uint32_t bad_length;       /* a frame of the id block with the wrong DLC */
+    uint32_t unknown_id;       /* a reserved id of the block (base + 7) */
+    uint32_t seq_gap;          /* applied seq != previous + 1 (the tick is still applied) */
+} omni_latch_errors_t;
+
+typedef struct {
+    uint16_t seq;
+    uint8_t flags;
+    int16_t wheel[OMNI_MAX_WHEELS]; /* raw setpoints as received (n_wheels used) */
+} omni_applied_t;
+
+typedef struct {
+    uint32_t base_id;
+    uint8_t n_wheels;
+    uint8_t banks;                  /* setpoint frames per tick: 1 or 2 */
+    uint8_t latched[2][8];
+    uint8_t received;               /* bit b: setpoint frame b arrived since the last SYNC */
+    uint8_t have_last;
+    uint16_t last_seq;
+    uint8_t stopped;                /* a STOP arrived; cleared by a valid SYNC with ENABLE */
+    uint8_t stop_reason;
+    int16_t output[OMNI_MAX_WHEELS]; /* what the motors should get now */
+    uint32_t applied_count;
+    uint32_t stop_count;
+    omni_latch_errors_t errors;
+} omni_can_latch_t;
+
+enum { OMNI_LATCH_NONE = 0, OMNI_LATCH_APPLIED = 1, OMNI_LATCH_STOP = 2 };
+
+/* n_wheels: 1..OMNI_MAX_WHEELS (clamped). */
+static inline void omni_can_latch_init(omni_can_latch_t *latch, uint32_t base_id, uint8_t n_wheels)
+{
+    size_t i;
+    uint8_t *raw = (uint8_t *)latch;
+    for (i = 0; i < sizeof *latch; ++i) {
+        raw[i] = 0u;
+    }
+    if (n_wheels < 1u) {
+        n_wheels = 1u;
+    }
+    if (n_wheels > OMNI_MAX_WHEELS) {
+        n_wheels = OMNI_MAX_WHEELS;
+    }
+    latch->base_id = base_id;
+    latch->n_wheels = n_wheels;
+    latch->banks = (uint8_t)((n_wheels + OMNI_WHEELS_PER_CAN_FRAME - 1u) / OMNI_WHEELS_PER_CAN_FRAME);
+}
+
+static inline void omni_can_latch_zero(omni_can_latch_t *latch)
+{
+    uint8_t i;
+    for (i = 0; i < OMNI_MAX_WHEELS; ++i) {
+        latch->output[i] = 0;
+    }
+}
+
+static inline int omni_can_latch_sync(omni_can_latch_t *latch, const uint8_t *data, uint8_t dlc,
+                                      omni_applied_t *out)
+{
+    uint8_t complete = (uint8_t)(latch->received == (uint8_t)((1u << latch->banks) - 1u));
+    uint8_t crc = OMNI_CRC8_INIT;
+    uint8_t b, i;
+    latch->received = 0u;
+    if (dlc != OMNI_CAN_DLC_SYNC) {
+        latch->errors.bad_length++;
+        return OMNI_LATCH_NONE;
+    }
+    if (!complete) {
+        latch->errors.missing_setpoint++;
+        return OMNI_LATCH_NONE;
+    }
+    for (b = 0; b < latch->banks; ++b) {
+        crc = omni_crc8_update(crc, latch->latched[b], 8u);
+    }
+    if (omni_crc8_update(crc, data, 3u) != data[3]) {
+        latch->errors.crc++;
+        return OMNI_LATCH_NONE;
+    }
+    out->seq = omni_get_u16(data);
+    out->flags = data[2];
+    if (latch->have_last && !latch->stopped && out->seq != (uint16_t)(latch->last_seq + 1u)) {
+        latch->errors.seq_gap++;
+    }
+    for (i = 0; i < OMNI_MAX_WHEELS; ++i) {
+        out->wheel[i] = (i < latch->n_wheels) ? omni_get_i16(&latch->latched[i / 4u][2u * (i % 4u)]) : 0;
+    }
+    if (out->flags & OMNI_FLAG_ENABLE) {
+        latch->stopped = 0u;
+    }
+    latch->have_last = 1u;
+    latch->last_seq = out->seq;
+    latch->applied_count++;
+    for (i = 0; i < OMNI_MAX_WHEELS; ++i) {
+        latch->output[i] = (latch->stopped || !(out->flags & OMNI_FLAG_ENABLE)) ? 0 : out->wheel[i];
+    }
+    return OMNI_LATCH_APPLIED;
+}
+
+/* Feed one received CAN frame.  Returns OMNI_LATCH_APPLIED (and fills *out) on a
+ * valid SYNC, OMNI_LATCH_STOP on any STOP frame (motors zeroed; an unknown reason or
+ * a wrong DLC still stops, reason = EMERGENCY when absent), else OMNI_LATCH_NONE.
+ * Frames outside the id block are ignored.  After APPLIED, drive latch->output. */
+static inline int omni_can_latch_feed(omni_can_latch_t *latch, uint32_t id, const uint8_t *data,
+                                      uint8_t dlc, omni_applied_t *out)
+{
+    uint32_t offset = id - latch->base_id;
+    if (id < latch->base_id || offset >= OMNI_CAN_ID_BLOCK) {
+        return OMNI_LATCH_NONE;
+    }
+    switch (offset) {
+    case OMNI_CAN_OFFSET_SETPOINT_0_3:
+    case OMNI_CAN_OFFSET_SETPOINT_4_7:
+        if (dlc != OMNI_CAN_DLC_SETPOINT_0_3) {
+            latch->errors.bad_length++;
+        } else if (offset < latch->banks) {
+            uint8_t i;
+            for (i = 0; i < 8u; ++i) {
+                latch->latched[offset][i] = data[i];
+            }
+            latch->received = (uint8_t)(latch->received | (1u << offset));
+        }
+        return OMNI_LATCH_NONE;
+    case OMNI_CAN_OFFSET_SYNC:
+        return omni_can_latch_sync(latch, data, dlc, out);
+    case OMNI_CAN_OFFSET_STOP:
+        if (dlc != OMNI_CAN_DLC_STOP) {
+            latch->errors.bad_length++;
+        }
+        latch->stop_reason = dlc ? data[0] : (uint8_t)OMNI_STOP_EMERGENCY;
+        latch->stopped = 1u;
+        latch->stop_count++;
+        omni_can_latch_zero(latch);
+        return OMNI_LATCH_STOP;
+    case OMNI_CAN_OFFSET_FEEDBACK_0_3:
+    case OMNI_CAN_OFFSET_FEEDBACK_4_7:
+    case OMNI_CAN_OFFSET_STATUS:
+        return OMNI_LATCH_NONE; /* firmware-to-host traffic */
+    default:
+        latch->errors.unknown_id++;
+        return OMNI_LATCH_NONE;
+    }
+}
+
+/* ---- Serial stream decoder ----------------------------------------------- */
+
+typedef struct {
+    uint32_t cobs;         /* a COBS code byte runs past the end of the frame */
+    uint32_t truncated;    /* shorter than its type and wheel count require */
+    uint32_t oversize;     /* longer than required, or no 0x00 within OMNI_SERIAL_MAX_ENCODED */
+    uint32_t crc;          /* CRC-16 mismatch */
+    uint32_t unknown_type; /* valid CRC, type not defined */
+} omni_serial_errors_t;
+
+typedef struct {
+    uint8_t buf[OMNI_SERIAL_MAX_ENCODED];
+    size_t len;
+    uint8_t discarding;    /* an over-long run is dropped up to the next 0x00 */
+    uint32_t frames;       /* valid frames delivered */
+    omni_serial_errors_t errors;
+} omni_serial_decoder_t;
+
+static inline void omni_serial_decoder_init(omni_serial_decoder_t *dec)
+{
+    size_t i;
+    uint8_t *raw = (uint8_t *)dec;
+    for (i = 0; i < sizeof *dec; ++i) {
+        raw[i] = 0u;
+    }
+}
+
+static inline void omni_serial_count(omni_serial_decoder_t *dec, int status)
+{
+    switch (status) {
+    case OMNI_SERIAL_ERR_COBS: dec->errors.cobs++; break;
+    case OMNI_SERIAL_ERR_TRUNCATED: dec->errors.truncated++; break;
+    case OMNI_SERIAL_ERR_OVERSIZE: dec->errors.oversize++; break;
+    case OMNI_SERIAL_ERR_CRC: dec->errors.crc++; break;
+    case OMNI_SERIAL_ERR_UNKNOWN_TYPE: dec->errors.unknown_type++; break;
+    default: break;
+    }
+}
+
+/* Feed one received byte.  Returns 1 when it completed a valid frame (in *msg),
+ * else 0; bad frames are counted in dec->errors and skipped up to the next 0x00. */
+static inline int omni_serial_feed(omni_serial_decoder_t *dec, uint8_t byte, omni_serial_msg_t *msg)
+{
+    uint8_t frame[OMNI_SERIAL_MAX_ENCODED];
+    long n;
+    int status;
+    if (byte != 0u) {
+        if (dec->discarding) {
+            return 0;
+        }
+        if (dec->len == OMNI_SERIAL_MAX_ENCODED) {
+            dec->errors.oversize++;
+            dec->discarding = 1u;
+            dec->len = 0u;
+            return 0;
+        }
+        dec->buf[dec->len++] = byte;
+        return 0;
+    }
+    if (dec->discarding || dec->len == 0u) { /* end of a dropped run, or idle fill */
+        dec->discarding = 0u;
+        dec->len = 0u;
+        return 0;
+    }
+    n = omni_cobs_decode(dec->buf, dec->len, frame, sizeof frame);
+    dec->len = 0u;
+    status = (n < 0) ? OMNI_SERIAL_ERR_COBS : omni_serial_parse(frame, (size_t)n, msg);
+    if (status != OMNI_SERIAL_OK) {
+        omni_serial_count(dec, status);
+        return 0;
+    }
+    dec->frames++;
+    return 1;
+}
+
+#ifdef __cplusplus
+}
+#endif
+
+#endif /* OMNI_PROTOCOL_H */

@@ -1,0 +1,251 @@
+"""C header of the native protocol (``c/omni_protocol.h``), generated from ``definition``.
+
+Constants, message structs and pack/unpack functions are written from the
+definition; the hand-written C runtime (CRCs, COBS, CAN latch, serial stream
+decoder) comes from ``templates/omni_runtime.h.in`` and uses only generated names.
+"""
+
+from __future__ import annotations
+
+from importlib import resources
+
+from .definition import (CAN_MESSAGES, CRC8, CRC16, DEFAULT_BASE_ID, DEFAULT_SCALE_RADPS_PER_LSB,
+                         DEFAULT_SERIAL_BAUD, MAX_WHEELS, PROTOCOL_VERSION, RESERVED_ID_SPAN,
+                         SERIAL_CRC_SIZE, SERIAL_MAX_DECODED, SERIAL_MAX_ENCODED, SERIAL_MESSAGES,
+                         WATCHDOG_MS, WHEELS_PER_CAN_FRAME, CanMessage, ErrorFlag, Field, Flag,
+                         SerialMessage, StatusFlag, StopReason)
+
+ENUM_PREFIXES = ((Flag, "OMNI_FLAG_"), (StopReason, "OMNI_STOP_"), (StatusFlag, "OMNI_STATUS_"),
+                 (ErrorFlag, "OMNI_ERROR_"))
+SERIAL_RESULTS = ("OK", "ERR_COBS", "ERR_TRUNCATED", "ERR_OVERSIZE", "ERR_CRC", "ERR_UNKNOWN_TYPE")
+
+_PREAMBLE = """\
+/* omni_protocol.h -- omnistream native wire protocol v{version}: host <-> motor-controller firmware.
+ *
+ * GENERATED FILE -- DO NOT EDIT.  Regenerate with:  python -m firmware_protocol generate
+ * Source: firmware_protocol/definition.py and firmware_protocol/templates/omni_runtime.h.in.
+ * Documentation: firmware_protocol/PROTOCOL.md.
+ *
+ * C99, header-only (static inline), no allocation, no dependencies beyond <stddef.h> and
+ * <stdint.h>.  Every multi-byte field is little-endian.
+ */
+#ifndef OMNI_PROTOCOL_H
+#define OMNI_PROTOCOL_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#ifdef __cplusplus
+extern "C" {{
+#endif
+"""
+
+_LE_HELPERS = """\
+/* ---- Little-endian field access ------------------------------------------ */
+
+static inline uint8_t omni_get_u8(const uint8_t *p) { return p[0]; }
+static inline uint16_t omni_get_u16(const uint8_t *p)
+{
+    return (uint16_t)((uint16_t)p[0] | (uint16_t)((uint16_t)p[1] << 8));
+}
+static inline int16_t omni_get_i16(const uint8_t *p)
+{
+    uint16_t v = omni_get_u16(p);
+    return (v & 0x8000u) ? (int16_t)(-(int32_t)(0x10000uL - v)) : (int16_t)v;
+}
+static inline void omni_put_u8(uint8_t *p, uint8_t v) { p[0] = v; }
+static inline void omni_put_u16(uint8_t *p, uint16_t v)
+{
+    p[0] = (uint8_t)(v & 0xFFu);
+    p[1] = (uint8_t)(v >> 8);
+}
+static inline void omni_put_i16(uint8_t *p, int16_t v) { omni_put_u16(p, (uint16_t)v); }
+"""
+
+_POSTAMBLE = """\
+#ifdef __cplusplus
+}
+#endif
+
+#endif /* OMNI_PROTOCOL_H */
+"""
+
+
+def _define(name: str, value: str, comment: str = "") -> str:
+    line = f"#define {name} {value}"
+    return f"{line:<56} /* {comment} */" if comment else line
+
+
+def _constants() -> list[str]:
+    return ["/* ---- Constants ----------------------------------------------------------- */", "",
+            _define("OMNI_PROTOCOL_VERSION", str(PROTOCOL_VERSION)),
+            _define("OMNI_WATCHDOG_MS", str(WATCHDOG_MS), "no valid tick for this long -> motors to zero"),
+            _define("OMNI_DEFAULT_BASE_ID", f"0x{DEFAULT_BASE_ID:03X}u", "11-bit CAN base id B"),
+            _define("OMNI_DEFAULT_SCALE_RADPS_PER_LSB", f"{DEFAULT_SCALE_RADPS_PER_LSB!r}f",
+                    "rad/s per setpoint LSB"),
+            _define("OMNI_DEFAULT_SERIAL_BAUD", f"{DEFAULT_SERIAL_BAUD}uL"),
+            _define("OMNI_MAX_WHEELS", f"{MAX_WHEELS}u"),
+            _define("OMNI_WHEELS_PER_CAN_FRAME", f"{WHEELS_PER_CAN_FRAME}u"),
+            _define("OMNI_CAN_ID_BLOCK", f"{RESERVED_ID_SPAN}u", "ids B .. B+7 belong to the protocol"),
+            _define("OMNI_CRC8_POLY", f"0x{CRC8.poly:02X}u"), _define("OMNI_CRC8_INIT", f"0x{CRC8.init:02X}u"),
+            _define("OMNI_CRC16_POLY", f"0x{CRC16.poly:04X}u"),
+            _define("OMNI_CRC16_INIT", f"0x{CRC16.init:04X}u"), ""]
+
+
+def _enums() -> list[str]:
+    lines = ["/* ---- Flags and codes -------------------------------------------------------- */", ""]
+    for enum_type, prefix in ENUM_PREFIXES:
+        lines.append(f"/* {enum_type.__name__}: {enum_type.__doc__.strip()} */")
+        width = 2 if prefix != "OMNI_STOP_" else 0
+        lines += [_define(prefix + m.name, f"0x{int(m):02X}u" if width else f"{int(m)}u") for m in enum_type]
+        lines.append("")
+    return lines
+
+
+def _c_name(message: CanMessage | SerialMessage) -> str:
+    return message.name.lower()
+
+
+def _struct_lines(fields: tuple[Field, ...], type_name: str, doc: str, seq: bool = False,
+                  array: Field | None = None) -> list[str]:
+    lines = [f"/* {doc} */", "typedef struct {"]
+    if seq:
+        lines.append("    uint16_t seq;")
+    for f in fields:
+        decl = f"    {f.wire.c_type} {f.name}" + (f"[{f.count}]" if f.count > 1 else "") + ";"
+        lines.append(f"{decl:<40} /* {f.doc} */")
+    if array is not None:
+        lines.append(f"    {array.wire.c_type} {array.name}[OMNI_MAX_WHEELS];   /* {array.doc}; n used */")
+    return lines + [f"}} {type_name};", ""]
+
+
+def _field_access(fields: tuple[Field, ...], start: int, pack: bool) -> list[str]:
+    lines, at = [], start
+    for f in fields:
+        for i in range(f.count):
+            member = f"m->{f.name}" + (f"[{i}]" if f.count > 1 else "")
+            if pack:
+                lines.append(f"    omni_put_{f.wire.name}(&data[{at}], {member});")
+            else:
+                lines.append(f"    {member} = omni_get_{f.wire.name}(&data[{at}]);")
+            at += f.wire.size
+    return lines
+
+
+def _can_message(m: CanMessage) -> list[str]:
+    name, upper = _c_name(m), m.name
+    direction = "host -> firmware" if m.sender == "HOST" else "firmware -> host"
+    t = f"omni_can_{name}_t"
+    lines = [_define(f"OMNI_CAN_OFFSET_{upper}", f"{m.id_offset}u", f"{m.name}, {direction}"),
+             _define(f"OMNI_CAN_DLC_{upper}", f"{m.dlc}u"),
+             _define(f"OMNI_CAN_ID_{upper}(base)", f"((uint32_t)(base) + OMNI_CAN_OFFSET_{upper})"), ""]
+    lines += _struct_lines(m.fields, t, f"{m.name} (id B+{m.id_offset}, DLC {m.dlc}): {m.doc}")
+    lines += [f"static inline void omni_can_pack_{name}(uint8_t data[OMNI_CAN_DLC_{upper}], const {t} *m)",
+              "{", *_field_access(m.fields, 0, True), "}", "",
+              f"/* Returns 0, or -1 if dlc is not OMNI_CAN_DLC_{upper}. */",
+              f"static inline int omni_can_unpack_{name}(const uint8_t *data, uint8_t dlc, {t} *m)",
+              "{", f"    if (dlc != OMNI_CAN_DLC_{upper}) {{", "        return -1;", "    }",
+              *_field_access(m.fields, 0, False), "    return 0;", "}", ""]
+    return lines
+
+
+def _serial_defines(m: SerialMessage) -> list[str]:
+    upper = m.name
+    direction = "host -> firmware" if m.sender == "HOST" else "firmware -> host"
+    size = (f"({m.fixed_size}u + 2u * (size_t)(n) + {SERIAL_CRC_SIZE}u)" if m.array
+            else f"{m.size(0)}u")
+    return [_define(f"OMNI_SERIAL_TYPE_{upper}", f"0x{m.type_code:02X}u", f"{m.name}, {direction}"),
+            _define(f"OMNI_SERIAL_FIXED_{upper}", f"{m.fixed_size}u", "type, seq and fixed fields"),
+            _define(f"OMNI_SERIAL_SIZE_{upper}" + ("(n)" if m.array else ""), size, "decoded, CRC included"),
+            ""]
+
+
+def _serial_message(m: SerialMessage) -> list[str]:
+    name, upper = _c_name(m), m.name
+    t = f"omni_serial_{name}_t"
+    lines = _struct_lines(m.fields, t, f"serial {m.name} (type 0x{m.type_code:02X}): {m.doc}", seq=True,
+                          array=m.array)
+    pack = ["    uint8_t data[OMNI_SERIAL_MAX_DECODED];", "    size_t len;",
+            f"    data[0] = OMNI_SERIAL_TYPE_{upper};", "    omni_put_u16(&data[1], m->seq);",
+            *_field_access(m.fields, 3, True)]
+    unpack = ["    m->seq = omni_get_u16(&data[1]);", *_field_access(m.fields, 3, False)]
+    if m.array:
+        pack += [f"    data[OMNI_SERIAL_FIXED_{upper} - 1u] = (m->n > OMNI_MAX_WHEELS) ? (uint8_t)OMNI_MAX_WHEELS : m->n;",
+                 f"    for (len = 0u; len < data[OMNI_SERIAL_FIXED_{upper} - 1u]; ++len) {{",
+                 f"        omni_put_i16(&data[OMNI_SERIAL_FIXED_{upper} + 2u * len], m->{m.array.name}[len]);",
+                 "    }", f"    len = OMNI_SERIAL_FIXED_{upper} + 2u * len;"]
+        unpack += ["    for (i = 0u; i < OMNI_MAX_WHEELS; ++i) {",
+                   f"        m->{m.array.name}[i] = (i < m->n) ? omni_get_i16(&data[OMNI_SERIAL_FIXED_{upper} + 2u * i]) : 0;",
+                   "    }"]
+        unpack.insert(0, "    size_t i;")
+    else:
+        pack.append(f"    len = OMNI_SERIAL_FIXED_{upper};")
+    pack += ["    omni_put_u16(&data[len], omni_crc16_update(OMNI_CRC16_INIT, data, len));",
+             "    len = omni_cobs_encode(data, len + 2u, out);", "    out[len] = 0u;", "    return len + 1u;"]
+    return lines + [
+        "/* COBS-frame m into out (0x00 delimiter included); returns the byte count. */",
+        f"static inline size_t omni_serial_pack_{name}(uint8_t out[OMNI_SERIAL_MAX_ENCODED + 1u], const {t} *m)",
+        "{", *pack, "}", "",
+        "/* data: a decoded frame whose length omni_serial_parse has checked. */",
+        f"static inline void omni_serial_unpack_{name}(const uint8_t *data, {t} *m)",
+        "{", *unpack, "}", ""]
+
+
+def _serial_parse() -> list[str]:
+    lines = ["typedef struct {", "    uint8_t type; /* OMNI_SERIAL_TYPE_* */", "    union {"]
+    lines += [f"        omni_serial_{_c_name(m)}_t {_c_name(m)};" for m in SERIAL_MESSAGES]
+    lines += ["    } u;", "} omni_serial_msg_t;", "",
+              "/* Check a decoded frame (length, then CRC-16, then type) and unpack it into *msg.",
+              " * Returns OMNI_SERIAL_OK or the OMNI_SERIAL_ERR_* kind. */",
+              "static inline int omni_serial_parse(const uint8_t *frame, size_t len, omni_serial_msg_t *msg)",
+              "{", "    size_t expected = 0u;", "    int known = 1;",
+              "    if (len < 5u) {", "        return OMNI_SERIAL_ERR_TRUNCATED;", "    }",
+              "    switch (frame[0]) {"]
+    for m in SERIAL_MESSAGES:
+        upper = m.name
+        lines.append(f"    case OMNI_SERIAL_TYPE_{upper}:")
+        if m.array:
+            count = f"frame[OMNI_SERIAL_FIXED_{upper} - 1u]"
+            lines += [f"        if (len < OMNI_SERIAL_SIZE_{upper}(0u)) {{",
+                      "            return OMNI_SERIAL_ERR_TRUNCATED;", "        }",
+                      f"        if ({count} > OMNI_MAX_WHEELS) {{", "            return OMNI_SERIAL_ERR_OVERSIZE;",
+                      "        }", f"        expected = OMNI_SERIAL_SIZE_{upper}({count});"]
+        else:
+            lines.append(f"        expected = OMNI_SERIAL_SIZE_{upper};")
+        lines.append("        break;")
+    lines += ["    default:", "        known = 0;", "        break;", "    }",
+              "    if (known && len != expected) {",
+              "        return (len < expected) ? OMNI_SERIAL_ERR_TRUNCATED : OMNI_SERIAL_ERR_OVERSIZE;", "    }",
+              "    if (omni_crc16_update(OMNI_CRC16_INIT, frame, len - 2u) != omni_get_u16(&frame[len - 2u])) {",
+              "        return OMNI_SERIAL_ERR_CRC;", "    }", "    msg->type = frame[0];", "    switch (frame[0]) {"]
+    for m in SERIAL_MESSAGES:
+        lines += [f"    case OMNI_SERIAL_TYPE_{m.name}:",
+                  f"        omni_serial_unpack_{_c_name(m)}(frame, &msg->u.{_c_name(m)});",
+                  "        return OMNI_SERIAL_OK;"]
+    return lines + ["    default:", "        return OMNI_SERIAL_ERR_UNKNOWN_TYPE;", "    }", "}", ""]
+
+
+def _serial_constants() -> list[str]:
+    lines = ["/* ---- Serial frames: COBS(type u8, seq u16, payload, CRC-16 u16) then 0x00 ---- */", ""]
+    for m in SERIAL_MESSAGES:
+        lines += _serial_defines(m)
+    lines += [_define("OMNI_SERIAL_MAX_DECODED", f"{SERIAL_MAX_DECODED}u", "largest decoded frame"),
+              _define("OMNI_SERIAL_MAX_ENCODED", f"{SERIAL_MAX_ENCODED}u", "largest COBS frame, 0x00 excluded")]
+    lines += [_define(f"OMNI_SERIAL_{r}", str(i)) for i, r in enumerate(SERIAL_RESULTS)]
+    return lines + [""]
+
+
+def header_text() -> str:
+    """The complete ``omni_protocol.h`` text."""
+    runtime = resources.files(__package__).joinpath("templates/omni_runtime.h.in").read_text("utf-8")
+    before, after = runtime.split("/* @@MESSAGES@@ */\n")
+    can = ["/* ---- CAN messages: classic frames, 11-bit id = B + offset ------------------ */", ""]
+    for m in CAN_MESSAGES:
+        can += _can_message(m)
+    serial = []
+    for m in SERIAL_MESSAGES:
+        serial += _serial_message(m)
+    generated = "\n".join(_constants() + _enums() + _serial_constants()) + "\n" + _LE_HELPERS + "\n"
+    messages = "\n".join(can + serial + _serial_parse())
+    return (_PREAMBLE.format(version=PROTOCOL_VERSION) + "\n" + generated + before + messages + "\n"
+            + after + "\n" + _POSTAMBLE)
