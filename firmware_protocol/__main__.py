@@ -44,9 +44,9 @@ def busload_report(n_wheels: int, rate_hz: float, bitrate: float, baud: float,
         f"native protocol, {n_wheels} wheels at {rate_hz:g} Hz",
         f"CAN per tick: {frames} = {sum(can_frame_bits(d) for d in dlcs)} bits worst case "
         f"(11-bit id, stuffing, 3-bit intermission)",
-        f"  {can.describe()} at {bitrate:g} bit/s",
+        f"  {can.describe()}",
         f"serial per tick: {serial_frame_bytes(n_wheels)} bytes (COBS + 0x00) x 10 bits (8N1)",
-        f"  {serial.describe()} at {baud:g} baud",
+        f"  {serial.describe()}",
     ])
 
 

@@ -27,9 +27,9 @@ FIRMWARE = "FIRMWARE"
 class Flag(enum.IntFlag):
     """Tick flags carried by CAN SYNC and serial SETPOINT frames (u8)."""
 
-    ENABLE = 1  # drive the motors; clear = motors to zero whatever the setpoints
-    LAST = 2  # this tick is the final table row
-    STOP = 4  # this tick is part of the host's safe-stop ramp
+    ENABLE = 1
+    LAST = 2
+    STOP = 4
 
 
 class StopReason(enum.IntEnum):
@@ -44,20 +44,20 @@ class StopReason(enum.IntEnum):
 class StatusFlag(enum.IntFlag):
     """Firmware state bits reported in STATUS frames (u8)."""
 
-    ENABLED = 1  # motors are being driven from received setpoints
-    WATCHDOG = 2  # watchdog expired: motors held at zero until the next valid tick
-    STOPPED = 4  # a STOP frame was received: motors at zero until a tick with ENABLE
-    FAULT = 8  # a drive fault is active; details in the error bits
+    ENABLED = 1
+    WATCHDOG = 2
+    STOPPED = 4
+    FAULT = 8
 
 
 class ErrorFlag(enum.IntFlag):
     """Firmware error bits reported in STATUS frames (u8); causes are latched until sent."""
 
-    DRIVER = 1  # motor driver reported a fault
+    DRIVER = 1
     OVERCURRENT = 2
     OVERTEMPERATURE = 4
     UNDERVOLTAGE = 8
-    ENCODER = 16  # wheel speed measurement lost
+    ENCODER = 16
 
 
 # What each code means, for the generated docs and header comments.
@@ -204,7 +204,7 @@ class SerialMessage:
 
 
 def _wheels(first: int, what: str) -> Field:
-    return Field("wheel", I16, f"{what} of wheel i, int16 LE, LSB = scale", count=4,
+    return Field("wheel", I16, f"{what} of the wheel (LSB = scale, rad/s)", count=4,
                  index_base=first, scaled=True, unit="rad/s")
 
 
@@ -251,7 +251,7 @@ SERIAL_MESSAGES: tuple[SerialMessage, ...] = (
     SerialMessage("SETPOINT", 0x01, HOST, _SEQ_DOC, (
         _FLAGS,
         Field("n", U8, "wheel count n (1..8)"),
-    ), Field("wheel", I16, "speed setpoint of wheel i, int16 LE, LSB = scale", count=MAX_WHEELS,
+    ), Field("wheel", I16, "speed setpoint of each wheel (LSB = scale, rad/s)", count=MAX_WHEELS,
              scaled=True, unit="rad/s"),
         "Setpoints of all n wheels, applied on receipt if the CRC-16 matches."),
     SerialMessage("STOP", 0x03, HOST, "seq of the tick after the last setpoint sent", (_REASON,),
@@ -259,7 +259,7 @@ SERIAL_MESSAGES: tuple[SerialMessage, ...] = (
     SerialMessage("STATUS", 0x81, FIRMWARE, "seq of the last applied SETPOINT", (
         *_STATUS_FIELDS,
         Field("n", U8, "wheel count n (1..8)"),
-    ), Field("wheel", I16, "measured speed of wheel i, int16 LE, LSB = scale", count=MAX_WHEELS,
+    ), Field("wheel", I16, "measured speed of each wheel (LSB = scale, rad/s)", count=MAX_WHEELS,
              scaled=True, unit="rad/s"),
         "Firmware state and measured wheel speeds."),
 )

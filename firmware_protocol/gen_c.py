@@ -12,7 +12,7 @@ from importlib import resources
 from .definition import (CAN_MESSAGES, CRC8, CRC16, DEFAULT_BASE_ID, DEFAULT_SCALE_RADPS_PER_LSB,
                          DEFAULT_SERIAL_BAUD, MAX_WHEELS, PROTOCOL_VERSION, RESERVED_ID_SPAN,
                          SERIAL_CRC_SIZE, SERIAL_MAX_DECODED, SERIAL_MAX_ENCODED, SERIAL_MESSAGES,
-                         WATCHDOG_MS, WHEELS_PER_CAN_FRAME, CanMessage, ErrorFlag, Field, Flag,
+                         MEANINGS, WATCHDOG_MS, WHEELS_PER_CAN_FRAME, CanMessage, ErrorFlag, Field, Flag,
                          SerialMessage, StatusFlag, StopReason)
 
 ENUM_PREFIXES = ((Flag, "OMNI_FLAG_"), (StopReason, "OMNI_STOP_"), (StatusFlag, "OMNI_STATUS_"),
@@ -97,7 +97,8 @@ def _enums() -> list[str]:
     for enum_type, prefix in ENUM_PREFIXES:
         lines.append(f"/* {enum_type.__name__}: {enum_type.__doc__.strip()} */")
         width = 2 if prefix != "OMNI_STOP_" else 0
-        lines += [_define(prefix + m.name, f"0x{int(m):02X}u" if width else f"{int(m)}u") for m in enum_type]
+        lines += [_define(prefix + m.name, f"0x{int(m):02X}u" if width else f"{int(m)}u",
+                          MEANINGS[enum_type][m.name]) for m in enum_type]
         lines.append("")
     return lines
 

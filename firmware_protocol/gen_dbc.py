@@ -59,12 +59,14 @@ def build_database(base_id: int = DEFAULT_BASE_ID, scale_radps_per_lsb: float = 
                                comment=m.doc, senders=[m.sender], strict=True)
                 for m in CAN_MESSAGES]
     nodes = [can_db.Node(HOST, "omnistream host tool"), can_db.Node(FIRMWARE, "motor-controller firmware")]
-    return can_db.Database(messages, nodes, version=f"omnistream native protocol v{PROTOCOL_VERSION}")
+    # The VERSION line is the first line of a DBC file, so the notice goes there too.
+    version = f"omnistream native protocol v{PROTOCOL_VERSION}; GENERATED, do not edit: python -m firmware_protocol generate"
+    return can_db.Database(messages, nodes, version=version)
 
 
 def dbc_text(base_id: int = DEFAULT_BASE_ID, scale_radps_per_lsb: float = DEFAULT_SCALE_RADPS_PER_LSB) -> str:
     """The DBC file as text, with the generated-file notice as a general ``CM_`` comment."""
-    text = build_database(base_id, scale_radps_per_lsb).as_dbc_string()
+    text = build_database(base_id, scale_radps_per_lsb).as_dbc_string().replace("\r\n", "\n")
     notice = (f'CM_ "{GENERATED_NOTE} Base id 0x{base_id:X}, '
               f'scale {scale_radps_per_lsb!r} rad/s per LSB.";\n')
     at = text.index("CM_ ")

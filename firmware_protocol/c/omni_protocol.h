@@ -35,28 +35,28 @@ extern "C" {
 /* ---- Flags and codes -------------------------------------------------------- */
 
 /* Flag: Tick flags carried by CAN SYNC and serial SETPOINT frames (u8). */
-#define OMNI_FLAG_ENABLE 0x01u
-#define OMNI_FLAG_LAST 0x02u
-#define OMNI_FLAG_STOP 0x04u
+#define OMNI_FLAG_ENABLE 0x01u                           /* drive the motors with this tick's setpoints; clear: motors to zero */
+#define OMNI_FLAG_LAST 0x02u                             /* this tick is the final table row (informational) */
+#define OMNI_FLAG_STOP 0x04u                             /* this tick is part of the host's safe-stop ramp (apply it as usual) */
 
 /* StopReason: Reason code of a STOP frame (u8). */
-#define OMNI_STOP_END_OF_TABLE 0u
-#define OMNI_STOP_OPERATOR_ABORT 1u
-#define OMNI_STOP_FAULT 2u
-#define OMNI_STOP_EMERGENCY 3u
+#define OMNI_STOP_END_OF_TABLE 0u                        /* the table played to its end */
+#define OMNI_STOP_OPERATOR_ABORT 1u                      /* Ctrl-C / SIGTERM on the host */
+#define OMNI_STOP_FAULT 2u                               /* host-side error (bus error, deadline policy, exception) */
+#define OMNI_STOP_EMERGENCY 3u                           /* emergency stop; also how to treat an unknown reason code */
 
 /* StatusFlag: Firmware state bits reported in STATUS frames (u8). */
-#define OMNI_STATUS_ENABLED 0x01u
-#define OMNI_STATUS_WATCHDOG 0x02u
-#define OMNI_STATUS_STOPPED 0x04u
-#define OMNI_STATUS_FAULT 0x08u
+#define OMNI_STATUS_ENABLED 0x01u                        /* motors are driven from received setpoints */
+#define OMNI_STATUS_WATCHDOG 0x02u                       /* watchdog expired: motors held at zero until the next valid tick */
+#define OMNI_STATUS_STOPPED 0x04u                        /* a STOP was received: motors at zero until a valid tick with ENABLE */
+#define OMNI_STATUS_FAULT 0x08u                          /* a drive fault is active (see the error bits) */
 
 /* ErrorFlag: Firmware error bits reported in STATUS frames (u8); causes are latched until sent. */
-#define OMNI_ERROR_DRIVER 0x01u
-#define OMNI_ERROR_OVERCURRENT 0x02u
-#define OMNI_ERROR_OVERTEMPERATURE 0x04u
-#define OMNI_ERROR_UNDERVOLTAGE 0x08u
-#define OMNI_ERROR_ENCODER 0x10u
+#define OMNI_ERROR_DRIVER 0x01u                          /* motor driver reported a fault */
+#define OMNI_ERROR_OVERCURRENT 0x02u                     /* current limit tripped */
+#define OMNI_ERROR_OVERTEMPERATURE 0x04u                 /* driver or motor over temperature */
+#define OMNI_ERROR_UNDERVOLTAGE 0x08u                    /* supply below the driver's minimum */
+#define OMNI_ERROR_ENCODER 0x10u                         /* wheel speed measurement lost */
 
 /* ---- Serial frames: COBS(type u8, seq u16, payload, CRC-16 u16) then 0x00 ---- */
 
@@ -204,7 +204,7 @@ static inline long omni_cobs_decode(const uint8_t *in, size_t len, uint8_t *out,
 
 /* SETPOINT_0_3 (id B+0, DLC 8): Setpoints of wheels 0..3 for the coming SYNC; unused slots 0. */
 typedef struct {
-    int16_t wheel[4];                    /* speed setpoint of wheel i, int16 LE, LSB = scale */
+    int16_t wheel[4];                    /* speed setpoint of the wheel (LSB = scale, rad/s) */
 } omni_can_setpoint_0_3_t;
 
 static inline void omni_can_pack_setpoint_0_3(uint8_t data[OMNI_CAN_DLC_SETPOINT_0_3], const omni_can_setpoint_0_3_t *m)
@@ -234,7 +234,7 @@ static inline int omni_can_unpack_setpoint_0_3(const uint8_t *data, uint8_t dlc,
 
 /* SETPOINT_4_7 (id B+1, DLC 8): Setpoints of wheels 4..7; sent only when the robot has more than 4 wheels. */
 typedef struct {
-    int16_t wheel[4];                    /* speed setpoint of wheel i, int16 LE, LSB = scale */
+    int16_t wheel[4];                    /* speed setpoint of the wheel (LSB = scale, rad/s) */
 } omni_can_setpoint_4_7_t;
 
 static inline void omni_can_pack_setpoint_4_7(uint8_t data[OMNI_CAN_DLC_SETPOINT_4_7], const omni_can_setpoint_4_7_t *m)
@@ -318,7 +318,7 @@ static inline int omni_can_unpack_stop(const uint8_t *data, uint8_t dlc, omni_ca
 
 /* FEEDBACK_0_3 (id B+4, DLC 8): Measured speeds of wheels 0..3 (controller units); unused slots 0. */
 typedef struct {
-    int16_t wheel[4];                    /* measured speed of wheel i, int16 LE, LSB = scale */
+    int16_t wheel[4];                    /* measured speed of the wheel (LSB = scale, rad/s) */
 } omni_can_feedback_0_3_t;
 
 static inline void omni_can_pack_feedback_0_3(uint8_t data[OMNI_CAN_DLC_FEEDBACK_0_3], const omni_can_feedback_0_3_t *m)
@@ -348,7 +348,7 @@ static inline int omni_can_unpack_feedback_0_3(const uint8_t *data, uint8_t dlc,
 
 /* FEEDBACK_4_7 (id B+5, DLC 8): Measured speeds of wheels 4..7; only with more than 4 wheels. */
 typedef struct {
-    int16_t wheel[4];                    /* measured speed of wheel i, int16 LE, LSB = scale */
+    int16_t wheel[4];                    /* measured speed of the wheel (LSB = scale, rad/s) */
 } omni_can_feedback_4_7_t;
 
 static inline void omni_can_pack_feedback_4_7(uint8_t data[OMNI_CAN_DLC_FEEDBACK_4_7], const omni_can_feedback_4_7_t *m)
@@ -419,7 +419,7 @@ typedef struct {
     uint16_t seq;
     uint8_t flags;                       /* bit0 ENABLE, bit1 LAST (final table row), bit2 STOP (safe-stop ramp tick); other bits 0 */
     uint8_t n;                           /* wheel count n (1..8) */
-    int16_t wheel[OMNI_MAX_WHEELS];   /* speed setpoint of wheel i, int16 LE, LSB = scale; n used */
+    int16_t wheel[OMNI_MAX_WHEELS];   /* speed setpoint of each wheel (LSB = scale, rad/s); n used */
 } omni_serial_setpoint_t;
 
 /* COBS-frame m into out (0x00 delimiter included); returns the byte count. */
@@ -492,7 +492,7 @@ typedef struct {
     uint8_t watchdog_trips;              /* watchdog expiries since boot, mod 256 */
     uint8_t version;                     /* OMNI_PROTOCOL_VERSION of the firmware */
     uint8_t n;                           /* wheel count n (1..8) */
-    int16_t wheel[OMNI_MAX_WHEELS];   /* measured speed of wheel i, int16 LE, LSB = scale; n used */
+    int16_t wheel[OMNI_MAX_WHEELS];   /* measured speed of each wheel (LSB = scale, rad/s); n used */
 } omni_serial_status_t;
 
 /* COBS-frame m into out (0x00 delimiter included); returns the byte count. */
