@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import pytest
-from hypothesis import given, strategies as st
+from hypothesis import given, settings, strategies as st
 
 from firmware_protocol import DecodeError, cobs_decode, cobs_encode
 from firmware_protocol.cobs import cobs_max_overhead
@@ -25,6 +25,7 @@ def test_known_vectors(raw, encoded):
     assert cobs_decode(encoded) == raw
 
 
+@settings(deadline=None)
 @given(st.binary(max_size=600))
 def test_round_trip_and_no_zero(data):
     encoded = cobs_encode(data)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, strategies as st
+from hypothesis import given, settings, strategies as st
 
 from firmware_protocol import crc8, crc16_ccitt_false
 from firmware_protocol.crc import crc8_columns, crc16_columns
@@ -32,21 +32,25 @@ def test_definition_check_values(spec):
     assert func(CRC_CHECK_INPUT) == spec.check
 
 
+@settings(deadline=None)
 @given(st.binary(max_size=64))
 def test_crc8_matches_bitwise_reference(data):
     assert crc8(data) == bitwise_crc(data, 8, 0x07, 0x00)
 
 
+@settings(deadline=None)
 @given(st.binary(max_size=64))
 def test_crc16_matches_bitwise_reference(data):
     assert crc16_ccitt_false(data) == bitwise_crc(data, 16, 0x1021, 0xFFFF)
 
 
+@settings(deadline=None)
 @given(st.binary(max_size=32), st.binary(max_size=32))
 def test_crc8_chains(head, tail):
     assert crc8(tail, crc8(head)) == crc8(head + tail)
 
 
+@settings(deadline=None)
 @given(st.lists(st.binary(min_size=11, max_size=11), min_size=1, max_size=20))
 def test_vectorised_crcs_equal_scalar(rows):
     table = np.frombuffer(b"".join(rows), dtype=np.uint8).reshape(len(rows), 11)

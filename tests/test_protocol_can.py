@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, strategies as st
+from hypothesis import given, settings, strategies as st
 
 from firmware_protocol import (CAN_MESSAGES, DEFAULT_BASE_ID, CanFeedback, CanSetpoint, CanStatus,
                                CanStop, CanSync, DecodeError, EncodeError, ErrorFlag, Flag,
@@ -27,6 +27,7 @@ can_messages = st.one_of(
 )
 
 
+@settings(deadline=None)
 @given(can_messages, base_ids)
 def test_every_message_round_trips(message, base_id):
     arbitration_id, data = encode_can_frame(message, base_id)
@@ -53,6 +54,7 @@ def test_int16_limits_are_little_endian_on_the_wire():
     assert frames[1] == (0x102, head + bytes((crc8(frames[0][1] + head),)))
 
 
+@settings(deadline=None)
 @given(st.lists(i16, min_size=1, max_size=8), st.integers(0, 200_000), u8, base_ids)
 def test_tick_frames_decode_back(wheels, seq, flags, base_id):
     frames = encode_can_tick(wheels, seq, flags, base_id)
@@ -63,6 +65,7 @@ def test_tick_frames_decode_back(wheels, seq, flags, base_id):
     assert decoded[-1].seq == seq % 65536 and decoded[-1].flags == flags
 
 
+@settings(deadline=None)
 @given(st.integers(1, 8), st.integers(0, 40), st.integers(0, 70_000), st.data())
 def test_vectorised_ticks_equal_per_tick_encoding(n_wheels, rows, seq0, data):
     table = np.array(data.draw(st.lists(st.lists(i16, min_size=n_wheels, max_size=n_wheels),

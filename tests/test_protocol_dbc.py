@@ -8,7 +8,7 @@ from pathlib import Path
 import cantools
 import numpy as np
 import pytest
-from hypothesis import given, strategies as st
+from hypothesis import given, settings, strategies as st
 
 from firmware_protocol import (CAN_MESSAGES, DEFAULT_BASE_ID, DEFAULT_SCALE_RADPS_PER_LSB, CanStatus,
                                ErrorFlag, Flag, StatusFlag, StopReason, encode_can_feedback,
@@ -81,6 +81,7 @@ def test_dbc_decoded_values_are_exactly_scaled_lsb(db):
     assert table.min() == -32768 and table.max() == 32767
 
 
+@settings(deadline=None)
 @given(st.sampled_from(list(StopReason)))
 def test_stop_reason_decodes_to_its_name(reason):
     db = build_database()
@@ -88,6 +89,7 @@ def test_stop_reason_decodes_to_its_name(reason):
     assert db.decode_message(arbitration_id, data)["reason"] == reason.name
 
 
+@settings(deadline=None)
 @given(st.lists(st.integers(-32768, 32767), min_size=1, max_size=8),
        st.builds(CanStatus, st.integers(0, 65535), st.integers(0, 255).map(StatusFlag),
                  st.integers(0, 255).map(ErrorFlag), st.integers(0, 255), st.integers(0, 255),

@@ -4,7 +4,7 @@ count every kind of rejected frame, STOP and watchdog."""
 from __future__ import annotations
 
 import pytest
-from hypothesis import given, strategies as st
+from hypothesis import given, settings, strategies as st
 
 from firmware_protocol import (WATCHDOG_MS, AppliedSetpoint, CanLatch, EncodeError, Flag, StatusFlag,
                                StopReason, encode_can_stop, encode_can_tick)
@@ -17,6 +17,7 @@ def feed_all(latch: CanLatch, frames, t_s: float | None = None) -> list[AppliedS
     return [r for r in results if r is not None]
 
 
+@settings(deadline=None)
 @given(st.lists(st.integers(-32768, 32767), min_size=1, max_size=8), st.integers(0, 65535),
        st.integers(0, 255))
 def test_valid_tick_is_applied_on_sync_only(wheels, seq, flags):

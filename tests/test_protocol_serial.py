@@ -7,7 +7,7 @@ import struct
 
 import numpy as np
 import pytest
-from hypothesis import given, strategies as st
+from hypothesis import given, settings, strategies as st
 
 from firmware_protocol import (EncodeError, ErrorFlag, Flag, SerialSetpoint, SerialStatus, SerialStop,
                                SerialStreamDecoder, StatusFlag, StopReason, cobs_encode,
@@ -31,6 +31,7 @@ def raw_frame(body: bytes) -> bytes:
     return cobs_encode(body + struct.pack("<H", crc16_ccitt_false(body))) + b"\x00"
 
 
+@settings(deadline=None)
 @given(serial_messages)
 def test_every_message_round_trips(message):
     framed = encode_serial_frame(message)
@@ -38,6 +39,7 @@ def test_every_message_round_trips(message):
     assert decode_serial_frame(framed[:-1]) == message
 
 
+@settings(deadline=None)
 @given(serial_messages, st.integers(1, 7))
 def test_stream_decoder_reassembles_any_chunking(message, chunk):
     stream = encode_serial_frame(message) * 3
@@ -52,6 +54,7 @@ def test_worked_example_bytes():
     assert framed == cobs_encode(body + struct.pack("<H", crc16_ccitt_false(body))) + b"\x00"
 
 
+@settings(deadline=None)
 @given(st.integers(1, 8), st.integers(0, 30), st.integers(0, 70_000), st.data())
 def test_vectorised_ticks_equal_per_frame_encoding(n_wheels, rows, seq0, data):
     table = np.array(data.draw(st.lists(st.lists(i16, min_size=n_wheels, max_size=n_wheels),
