@@ -64,7 +64,7 @@ def test_stall_skips_exactly_the_rows_whose_time_passed(periods):
     assert result.table.bursts == 0
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=40, deadline=None)  # values, not time
 @given(st.dictionaries(st.integers(0, 119), st.integers(0, 7 * PERIOD_NS), max_size=6))
 def test_after_any_stalls_no_two_ticks_less_than_half_a_period_apart(stalls):
     _, transport, streamer = make(rows=120, stalls=stalls)
@@ -184,3 +184,24 @@ def test_sleep_ends_one_spin_margin_before_the_deadline(spin_ns):
         # steady-state sleeps end spin_ns before the next deadline (minus clock-read steps)
         steady = np.array(clock.sleeps[2:20]) * 1e9
         assert np.all(np.abs(steady - (PERIOD_NS - spin_ns)) < 10_000)
+
+
+def test_progress_is_called_about_four_times_a_second_with_recent_lateness():
+    calls = []
+    clock = FakeClock()
+    transport = RecordingTransport(clock).open()
+    Streamer(transport, label_adapter(2001), rate_hz=RATE_HZ, max_wheel_accel_radps2=ACCEL,
+             clock_ns=clock.clock_ns, sleep_s=clock.sleep_s,
+             progress=lambda row, rows, recent: calls.append((row, rows, recent.copy()))).run()
+    assert [c[0] for c in calls] == list(range(250, 2001, 250))
+    assert all(c[1] == 2001 and c[2].size == 250 and np.all(c[2] >= 0) for c in calls)
+
+
+def test_progress_line_shows_elapsed_total_row_and_p99():
+    import io
+    from streamer.cli.cmd_stream import ProgressLine
+    out = io.StringIO()
+    ProgressLine(1000.0, out)(1499, 3001, np.array([10_000] * 99 + [500_000]))
+    text = out.getvalue()
+    assert text.startswith("\r") and "1.50 / 3.00 s" in text and "row 1500/3001" in text
+    assert "lateness p99   14.9 us" in text  # 99th percentile of the recent window

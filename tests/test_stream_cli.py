@@ -58,6 +58,7 @@ def test_log_records_every_frame_sent_in_candump_format(table_path, tmp_path):
     (["--interface", "nonsense"], ["--interface", "socketcan"]),
     (["--dry-run", "--max-skipped", "-1"], ["--max-skipped"]),
     (["--dry-run", "--spin-us", "-5"], ["--spin-us"]),
+    (["--dry-run", "--send-timeout-ms", "0"], ["--send-timeout-ms"]),
 ])
 def test_bad_options_are_exit_2_with_one_line(table_path, tmp_path, args, needles):
     proc = run_cli("stream", table_path, *args, cwd=tmp_path)
@@ -91,3 +92,11 @@ def test_example_missions_stream_in_a_dry_run():
     proc = run_cli("stream", EXAMPLES / "table2.toml", "--dry-run", "--quiet")
     assert proc.returncode == 0, proc.stderr
     assert "reason end of table" in proc.stdout and "CRC 0" in proc.stdout
+
+
+def test_realtime_says_plainly_what_it_got(table_path):
+    proc = run_cli("stream", table_path, "--dry-run", "--quiet", "--realtime")
+    assert proc.returncode == 0, proc.stderr
+    for what in ("SCHED_FIFO priority", "mlockall", "CPU affinity"):
+        line = next(x for x in proc.stderr.splitlines() if what in x)
+        assert line.startswith("realtime: ") and (": yes" in line or ": no (" in line)

@@ -63,6 +63,9 @@ def check_loop_options(args: argparse.Namespace) -> None:
     if args.max_skipped is not None and args.max_skipped < 0:
         raise InputError(f"must be >= 0, not {args.max_skipped}", source="--max-skipped",
                          fix="give a number of rows, e.g. --max-skipped 5")
+    if getattr(args, "send_timeout_ms", 1.0) <= 0:
+        raise InputError(f"must be > 0 ms, not {args.send_timeout_ms:g}", source="--send-timeout-ms",
+                         fix="use e.g. --send-timeout-ms 50")
     if not 0 <= args.spin_us <= 1e6:
         raise InputError(f"must be in 0..1000000 us, not {args.spin_us:g}", source="--spin-us",
                          fix="use e.g. --spin-us 200")
@@ -139,6 +142,7 @@ def run(args: argparse.Namespace) -> int:
                        serial_url=args.serial, baud=args.baud, log_path=args.log,
                        dry_run=args.dry_run, send_timeout_s=args.send_timeout_ms / 1000)
     link.check()
+    check_loop_options(args)
     table, stream = load_source(args.source, rate_hz=args.rate, protocol=args.protocol,
                                 base_id=args.base_id)
     target = "dry run (virtual bus, simulated base)" if args.dry_run else (
