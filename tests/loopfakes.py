@@ -87,9 +87,14 @@ class FakeTable:
         max_wheel_accel_radps2=400.0, base_radius_m=0.2, wheel_angles_rad=(0.0, 2.1, 4.2),
         directions=(1, 1, 1)))
 
+    scale_radps_per_lsb: float = 0.01
+
     @property
     def n_wheels(self) -> int:
         return int(self.wheel_radps.shape[1])
+
+    def payload_lsb(self) -> np.ndarray:
+        return np.rint(self.wheel_radps / self.scale_radps_per_lsb).astype(np.int16)
 
 
 class LabelAdapter(ProtocolAdapter):

@@ -9,6 +9,7 @@ from hypothesis import given, settings, strategies as st
 from hypothesis.extra.numpy import arrays
 
 import firmware_protocol as fp
+from streamer.mission import StreamConfig
 from streamer.protocols.native import NativeAdapter
 from streamer.safestop import StopCause, ramp_steps, ramp_to_zero
 from tests.loopfakes import FakeTable
@@ -48,21 +49,7 @@ def test_nonpositive_limits_are_refused(bad):
 
 
 def native(kind: str, rows: int = 5) -> NativeAdapter:
-    from streamer.mission import StreamConfig
-    table = FakeTable(np.full((rows, 3), 10.0), 1000.0)
-    table = _with_payload(table)
-    return NativeAdapter(table, kind, StreamConfig())
-
-
-class _Table(FakeTable):
-    scale_radps_per_lsb = 0.01
-
-    def payload_lsb(self):
-        return np.rint(self.wheel_radps / 0.01).astype(np.int16)
-
-
-def _with_payload(table: FakeTable) -> _Table:
-    return _Table(table.wheel_radps, table.rate_hz, table.robot)
+    return NativeAdapter(FakeTable(np.full((rows, 3), 10.0), 1000.0), kind, StreamConfig())
 
 
 @pytest.mark.parametrize("cause", list(StopCause))
