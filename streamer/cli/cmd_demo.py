@@ -3,7 +3,9 @@
 The first thing a new user runs: it plans ``examples/table3.toml`` at 1 kHz,
 streams it through the real loop onto python-can's virtual bus, where a
 simulated base decodes the frames with ``firmware_protocol`` only, and reports
-the timing and where the simulated base ended up against the plan.
+the timing and where the simulated base ended up against the plan.  It asks
+for real-time scheduling (as ``stream --realtime`` does) and says what it got;
+``--no-realtime`` skips that.
 """
 
 from __future__ import annotations
@@ -27,7 +29,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                                    "simulated base on python-can's virtual bus, with a report.")
     p.add_argument("--rate", help="stream rate in Hz (default 1000)")
     add_stream_options(p)
-    p.set_defaults(func=run)
+    p.add_argument("--no-realtime", dest="realtime", action="store_false",
+                   help="do not ask for SCHED_FIFO, mlockall and a CPU affinity")
+    # the demo shows the best timing this machine allows; it says what it was granted
+    p.set_defaults(func=run, realtime=True)
 
 
 def run(args: argparse.Namespace) -> int:
