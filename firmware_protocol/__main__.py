@@ -8,6 +8,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from collections.abc import Sequence
 
@@ -17,14 +18,22 @@ from .errors import ProtocolError
 from .generate import REGENERATE_COMMAND, generate, stale_files
 
 
-def _positive_number(text: str) -> float:
+def _number(text: str, minimum_exclusive: bool) -> float:
     try:
         value = float(text)
     except ValueError as err:
         raise argparse.ArgumentTypeError(f"{text!r} is not a number") from err
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"{text!r} must be > 0")
+    if not math.isfinite(value) or value < 0 or (minimum_exclusive and value == 0):
+        raise argparse.ArgumentTypeError(f"{text!r} must be a finite number {'>' if minimum_exclusive else '>='} 0")
     return value
+
+
+def _positive_number(text: str) -> float:
+    return _number(text, minimum_exclusive=True)
+
+
+def _non_negative_number(text: str) -> float:
+    return _number(text, minimum_exclusive=False)
 
 
 def _wheel_count(text: str) -> int:
@@ -40,14 +49,18 @@ def busload_report(n_wheels: int, rate_hz: float, bitrate: float, baud: float,
     frames = " + ".join(f"{can_frame_bits(d)} (DLC {d})" for d in dlcs)
     can = native_can_load(n_wheels, rate_hz, bitrate, feedback_rate_hz)
     serial = serial_load(n_wheels, rate_hz, baud)
-    return "\n".join([
+    def verdict(load: float) -> str:
+        return "  -> exceeds the link capacity: lower the rate or raise the bit rate" if load > 1 else ""
+
+    lines = [
         f"native protocol, {n_wheels} wheels at {rate_hz:g} Hz",
         f"CAN per tick: {frames} = {sum(can_frame_bits(d) for d in dlcs)} bits worst case "
         f"(11-bit id, stuffing, 3-bit intermission)",
-        f"  {can.describe()}",
+        f"  {can.describe()}", verdict(can.load),
         f"serial per tick: {serial_frame_bytes(n_wheels)} bytes (COBS + 0x00) x 10 bits (8N1)",
-        f"  {serial.describe()}",
-    ])
+        f"  {serial.describe()}", verdict(serial.load),
+    ]
+    return "\n".join(line for line in lines if line)
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -61,7 +74,7 @@ def _parser() -> argparse.ArgumentParser:
     load.add_argument("--rate", type=_positive_number, default=1000.0, help="tick rate, Hz")
     load.add_argument("--bitrate", type=_positive_number, default=1_000_000.0, help="CAN bit/s")
     load.add_argument("--baud", type=_positive_number, default=float(DEFAULT_SERIAL_BAUD), help="UART baud")
-    load.add_argument("--feedback-rate", type=float, default=0.0,
+    load.add_argument("--feedback-rate", type=_non_negative_number, default=0.0,
                       help="Hz of firmware FEEDBACK+STATUS on the same CAN bus (default 0)")
     return parser
 

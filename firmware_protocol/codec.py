@@ -16,7 +16,7 @@ from ._checks import (check_base_id, check_flags_column, check_int, check_seq, c
                       check_wheels)
 from .crc import crc8, crc8_columns
 from .definition import (CAN_BY_NAME, CAN_BY_OFFSET, DEFAULT_BASE_ID, RESERVED_ID_SPAN,
-                         WHEELS_PER_CAN_FRAME, CanMessage, Flag, frames_per_tick)
+                         WHEELS_PER_CAN_FRAME, CanMessage, frames_per_tick)
 from .errors import DecodeError, EncodeError
 from .messages import (CanFeedback, CanMessageValue, CanSetpoint, CanStatus, CanStop, CanSync,
                        enum_value)

@@ -85,3 +85,10 @@ def test_busload_command_prints_the_native_figures():
 def test_busload_command_rejects_bad_arguments(args):
     proc = run_busload(*args)
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
+
+
+def test_busload_command_flags_an_overloaded_link():
+    proc = run_busload("--wheels", "8", "--baud", "115200")
+    assert proc.returncode == 0, proc.stderr
+    assert "217.0 %" in proc.stdout and "exceeds the link capacity" in proc.stdout
+    assert proc.stdout.count("exceeds") == 1  # CAN at 1 Mbit/s is fine

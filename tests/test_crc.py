@@ -65,3 +65,19 @@ def test_crc8_detects_every_single_bit_flip_of_a_sync_span():
         flipped = bytearray(data)
         flipped[bit // 8] ^= 1 << (bit % 8)
         assert crc8(bytes(flipped)) != good
+
+
+def undetected_error_pairs(span_bytes: int) -> int:
+    """2-bit errors inside a span that CRC-8 does not detect (by linearity: equal syndromes)."""
+    def syndrome(bit: int) -> int:
+        data = bytearray(span_bytes)
+        data[bit // 8] |= 0x80 >> (bit % 8)
+        return crc8(bytes(data))
+    syndromes = [syndrome(bit) for bit in range(8 * span_bytes)]
+    return sum(a == b for i, a in enumerate(syndromes) for b in syndromes[i + 1:])
+
+
+@pytest.mark.parametrize("span_bytes, detects_all", [(11, True), (19, False)])
+def test_crc8_two_bit_coverage_claimed_in_the_doc(span_bytes, detects_all):
+    # PROTOCOL.md: all 2-bit errors detected over the 4-wheel SYNC span, not over the 8-wheel one
+    assert (undetected_error_pairs(span_bytes) == 0) == detects_all

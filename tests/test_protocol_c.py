@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from firmware_protocol import (CanFeedback, CanLatch, CanSetpoint, CanStatus, CanStop, CanSync,
+from firmware_protocol import (WATCHDOG_MS, CanFeedback, CanLatch, CanSetpoint, CanStatus, CanStop, CanSync,
                                DecodeError, Flag, SerialSetpoint, SerialStatus, SerialStop,
                                SerialStreamDecoder, StopReason, cobs_encode, crc8, crc16_ccitt_false,
                                decode_can_frame, decode_serial_frame, encode_can_feedback,
@@ -219,3 +219,13 @@ def test_c_packed_status_frames_decode_in_python(omni_cross, status):
     assert can == CanStatus(status.seq, status.status, status.errors, status.rx_errors,
                             status.seq_gaps, status.watchdog_trips, status.version)
     assert decode_can_frame(0x104, bytes.fromhex(feedback_hex)) == CanFeedback(0, (-32768, 32767, -1, 7))
+
+
+@pytest.mark.parametrize("last_ms, now_ms, expired", [
+    (1000, 1000 + WATCHDOG_MS, 0),
+    (1000, 1000 + WATCHDOG_MS + 1, 1),
+    (0xFFFFFFF0, 0xFFFFFFF0 + WATCHDOG_MS - 0x100000000, 0),  # counter wrapped, within the limit
+    (0xFFFFFFF0, 0xFFFFFFF0 + WATCHDOG_MS + 1 - 0x100000000, 1),
+])
+def test_c_watchdog_is_wrap_safe(omni_cross, last_ms, now_ms, expired):
+    assert run(omni_cross, "watchdog", str(last_ms), str(now_ms), data=b"") == [str(expired)]

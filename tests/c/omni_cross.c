@@ -5,6 +5,7 @@
  *   omni_cross serial < stream.bin                  prints each accepted frame, then counters
  *   omni_cross crc < bytes.bin                      prints CRC-8 and CRC-16 of the input
  *   omni_cross pack < messages.txt                  packs firmware-side messages, prints hex
+ *   omni_cross watchdog LAST_MS NOW_MS              prints 1 if the watchdog has expired, else 0
  *
  * tests/test_protocol_c.py compiles it with gcc -std=c99 -Wall -Wextra -Werror and
  * compares its output with Python's decoding of the same input.
@@ -259,6 +260,11 @@ int main(int argc, char **argv)
     if (argc == 2 && strcmp(argv[1], "pack") == 0) {
         return run_pack();
     }
-    fprintf(stderr, "usage: omni_cross can N BASE | serial | crc | pack\n");
+    if (argc == 4 && strcmp(argv[1], "watchdog") == 0) {
+        printf("%d\n", omni_watchdog_expired((uint32_t)strtoul(argv[2], NULL, 0),
+                                             (uint32_t)strtoul(argv[3], NULL, 0)));
+        return 0;
+    }
+    fprintf(stderr, "usage: omni_cross can N BASE | serial | crc | pack | watchdog LAST NOW\n");
     return 2;
 }
