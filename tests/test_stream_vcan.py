@@ -1,4 +1,4 @@
-"""``omnistream stream`` on real SocketCAN (vcan0), observed by can-utils' candump and
+"""``omnistream stream`` on real SocketCAN (vcan0), received by a second socketcan bus and
 decoded with ``firmware_protocol.CanLatch`` only: every row sent arrives once, in
 order, with a valid CRC-8, then the ramp and the STOP frames.  A transmit queue
 that refuses frames (ENOBUFS) or an interface that goes down (ENETDOWN) mid-table
@@ -9,10 +9,12 @@ from __future__ import annotations
 
 import os
 import re
+import socket
 import subprocess
 import sys
 import time
 
+import can
 import pytest
 
 pytest.importorskip("tests.vcan_support")
@@ -43,12 +45,28 @@ def stream(table_path, channel: str) -> subprocess.Popen:
         stderr=subprocess.PIPE, text=True)
 
 
-def test_every_row_sent_arrives_in_order_then_ramp_then_stop(vcan_channel, candump, table_path):
-    capture = candump()
-    proc = stream(table_path, vcan_channel)
-    out, err = proc.communicate(timeout=300)
-    frames = capture.stop()
+def big_buffer_receiver(channel: str) -> can.BusABC:
+    """A socketcan receiver whose kernel buffer holds the whole stream (read after it ends).
+
+    candump, or any reader that falls behind on a slow VM, would see the kernel drop
+    frames at the default receive buffer (about 200 frames), which says nothing
+    about the streamer.
+    """
+    bus = can.Bus(interface="socketcan", channel=channel)
+    option = getattr(socket, "SO_RCVBUFFORCE", 33) if os.geteuid() == 0 else socket.SO_RCVBUF
+    bus.socket.setsockopt(socket.SOL_SOCKET, option, 64 * 1024 * 1024)
+    return bus
+
+
+def test_every_row_sent_arrives_in_order_then_ramp_then_stop(vcan_channel, table_path):
+    with big_buffer_receiver(vcan_channel) as rx:
+        proc = stream(table_path, vcan_channel)
+        out, err = proc.communicate(timeout=300)
+        frames = []
+        while (msg := rx.recv(timeout=1.0)) is not None:
+            frames.append(msg)
     assert proc.returncode == 0, err
+    assert len(frames) == int(re.search(r"frames sent\s+(\d+)", out).group(1))
     latch = fp.CanLatch(3)
     applied = [a for f in frames if (a := latch.feed(f.arbitration_id, f.data)) is not None]
     assert latch.errors.crc == latch.errors.rejected == 0
@@ -59,7 +77,6 @@ def test_every_row_sent_arrives_in_order_then_ramp_then_stop(vcan_channel, candu
     assert len(table) == sent == rows - skipped and table[-1].flags & fp.Flag.LAST
     assert applied[-1].flags & fp.Flag.STOP and applied[-1].wheel_lsb == (0, 0, 0)
     assert latch.stop_count == 3 and latch.stop_reason == fp.StopReason.END_OF_TABLE
-    assert len(frames) == int(re.search(r"frames sent\s+(\d+)", out).group(1))
 
 
 @needs_root
