@@ -229,3 +229,16 @@ def test_c_packed_status_frames_decode_in_python(omni_cross, status):
 ])
 def test_c_watchdog_is_wrap_safe(omni_cross, last_ms, now_ms, expired):
     assert run(omni_cross, "watchdog", str(last_ms), str(now_ms), data=b"") == [str(expired)]
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_c_and_python_agree_on_random_noise_with_frames_in_it(omni_cross, seed):
+    rng = random.Random(seed)
+    chunks = []
+    for _ in range(300):
+        if rng.random() < 0.5:
+            chunks.append(bytes(rng.choice((0, rng.randrange(256))) for _ in range(rng.randrange(1, 40))))
+        else:
+            chunks.append(encode_serial_stop(rng.randrange(65536), rng.randrange(256)))
+    stream = b"".join(chunks)
+    assert run(omni_cross, "serial", data=stream) == python_serial_lines(stream)

@@ -121,3 +121,15 @@ def test_status_reports_counters():
 def test_wheel_count_is_checked(n_wheels):
     with pytest.raises(EncodeError):
         CanLatch(n_wheels)
+
+
+@settings(deadline=None)
+@given(st.lists(st.tuples(st.integers(0x0F0, 0x110), st.binary(max_size=8)), max_size=60),
+       st.integers(1, 8))
+def test_random_frames_never_raise_and_a_valid_tick_still_applies(frames, n_wheels):
+    latch = CanLatch(n_wheels)
+    for arbitration_id, data in frames:
+        latch.feed(arbitration_id, data)
+    wheels = list(range(1, n_wheels + 1))
+    applied = feed_all(latch, encode_can_tick(wheels, 7, E))
+    assert applied == [AppliedSetpoint(7, E, tuple(wheels))]

@@ -112,3 +112,11 @@ def test_idle_delimiters_are_not_errors():
 def test_out_of_range_values_raise_encode_error(call):
     with pytest.raises(EncodeError):
         call()
+
+
+@settings(deadline=None)
+@given(st.binary(max_size=300), serial_messages)
+def test_any_garbage_then_a_delimiter_never_raises_and_the_next_frame_gets_through(garbage, message):
+    decoder = SerialStreamDecoder()
+    decoder.feed(garbage)
+    assert decoder.feed(b"\x00" + encode_serial_frame(message))[-1:] == [message]
