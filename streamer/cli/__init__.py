@@ -17,7 +17,7 @@ from .. import __version__
 from ..errors import OmnistreamError
 
 # Order is the order of ``omnistream --help``.
-COMMAND_MODULES = ("plan", "export", "info", "examples")
+COMMAND_MODULES = ("plan", "export", "info", "plot", "examples")
 
 
 def build_parser() -> argparse.ArgumentParser:

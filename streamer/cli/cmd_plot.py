@@ -1,0 +1,48 @@
+"""``omnistream plot MISSION.toml|TABLE.npz -o FIG.png [--split]``: the paper's figures."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from ..mission import load_mission
+from ..plot import data_from_mission, data_from_table, pyplot, render
+from ..table import SetpointTable
+from .cmd_plan import parse_rate
+
+ZIP_MAGIC = b"PK\x03\x04"
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("plot", help="the paper's figures from a mission or a table (PNG)",
+                       description="Plot path, heading, curvature radius, speed, acceleration, "
+                                   "posture, angular velocity and wheel speeds (needs the extra "
+                                   "'plot': pip install 'omnistream[plot]').")
+    p.add_argument("source", metavar="MISSION.toml|TABLE.npz", help="mission file or table")
+    p.add_argument("-o", "--output", required=True, metavar="FIG.png", help="PNG to write")
+    p.add_argument("--split", action="store_true",
+                   help="one PNG per figure: FIG_path.png, FIG_heading.png, FIG_speed.png, "
+                        "FIG_posture.png, FIG_wheels.png")
+    p.add_argument("--rate", help="table rate in Hz for a mission (default: its [stream] rate_hz)")
+    p.set_defaults(func=run)
+
+
+def is_table(path: str) -> bool:
+    """A .npz is a zip; anything else is read as a mission file."""
+    try:
+        with open(path, "rb") as fh:
+            return fh.read(4) == ZIP_MAGIC
+    except OSError:
+        return Path(path).suffix == ".npz"
+
+
+def run(args: argparse.Namespace) -> int:
+    pyplot()  # fail on a missing extra before planning anything
+    if is_table(args.source):
+        data = data_from_table(SetpointTable.load(args.source), args.source)
+    else:
+        mission = load_mission(args.source)
+        data = data_from_mission(mission, parse_rate(args.rate, mission.stream.rate_hz))
+    for path in render(data, args.output, split=args.split):
+        print(f"wrote {path}")
+    return 0
