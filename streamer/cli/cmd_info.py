@@ -48,8 +48,8 @@ def info_lines(table: SetpointTable, path: str) -> list[str]:
     lines = [f"table      {path} (format version {TABLE_FORMAT_VERSION})",
              f"mission    {table.source or '?'} sha256 {table.mission_sha256}",
              f"robot      {robot_line(table)}",
-             f"rate       {table.rate_hz:g} Hz, {table.rows} rows, last row at "
-             f"t = {table.duration_s:.3f} s",
+             f"rate       {table.rate_hz:g} Hz, {table.rows} rows, planned T = "
+             f"{table.planned_duration_s:.4f} s, last row at t = {table.duration_s:.4f} s",
              f"payload    int16 at {table.scale_radps_per_lsb:g} rad/s per LSB (motor side), "
              f"range {low}..{high} LSB, int16 headroom {headroom:.2f}x",
              f"crc32      0x{table.crc32:08x} (verified against the payload)",
