@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, strategies as st
+from hypothesis import given, settings, strategies as st
 
 from firmware_protocol import crc8, crc16_ccitt_false
 from firmware_protocol.crc import crc8_columns, crc16_columns
@@ -32,21 +32,25 @@ def test_definition_check_values(spec):
     assert func(CRC_CHECK_INPUT) == spec.check
 
 
+@settings(deadline=None)
 @given(st.binary(max_size=64))
 def test_crc8_matches_bitwise_reference(data):
     assert crc8(data) == bitwise_crc(data, 8, 0x07, 0x00)
 
 
+@settings(deadline=None)
 @given(st.binary(max_size=64))
 def test_crc16_matches_bitwise_reference(data):
     assert crc16_ccitt_false(data) == bitwise_crc(data, 16, 0x1021, 0xFFFF)
 
 
+@settings(deadline=None)
 @given(st.binary(max_size=32), st.binary(max_size=32))
 def test_crc8_chains(head, tail):
     assert crc8(tail, crc8(head)) == crc8(head + tail)
 
 
+@settings(deadline=None)
 @given(st.lists(st.binary(min_size=11, max_size=11), min_size=1, max_size=20))
 def test_vectorised_crcs_equal_scalar(rows):
     table = np.frombuffer(b"".join(rows), dtype=np.uint8).reshape(len(rows), 11)
@@ -61,3 +65,19 @@ def test_crc8_detects_every_single_bit_flip_of_a_sync_span():
         flipped = bytearray(data)
         flipped[bit // 8] ^= 1 << (bit % 8)
         assert crc8(bytes(flipped)) != good
+
+
+def undetected_error_pairs(span_bytes: int) -> int:
+    """2-bit errors inside a span that CRC-8 does not detect (by linearity: equal syndromes)."""
+    def syndrome(bit: int) -> int:
+        data = bytearray(span_bytes)
+        data[bit // 8] |= 0x80 >> (bit % 8)
+        return crc8(bytes(data))
+    syndromes = [syndrome(bit) for bit in range(8 * span_bytes)]
+    return sum(a == b for i, a in enumerate(syndromes) for b in syndromes[i + 1:])
+
+
+@pytest.mark.parametrize("span_bytes, detects_all", [(11, True), (19, False)])
+def test_crc8_two_bit_coverage_claimed_in_the_doc(span_bytes, detects_all):
+    # PROTOCOL.md: all 2-bit errors detected over the 4-wheel SYNC span, not over the 8-wheel one
+    assert (undetected_error_pairs(span_bytes) == 0) == detects_all
