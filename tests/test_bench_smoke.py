@@ -34,9 +34,10 @@ def test_bench_planner_small(tmp_path: Path) -> None:
     assert report["tool"] == "bench_planner" and report["commit"]
     measured, extrapolated = report["sizes"]
     assert measured["rows"] == 1000 and extrapolated["rows"] == 2000
-    assert measured["agreement_rel"] <= 1e-9 and not measured["baseline_extrapolated"]
-    assert extrapolated["baseline_extrapolated"] and extrapolated["agreement_rel"] is None
+    assert not measured["baseline_extrapolated"] and extrapolated["baseline_extrapolated"]
+    assert extrapolated["baseline_rows"] == 1000
     for size in report["sizes"]:
+        assert size["agreement_rel"] <= 1e-9
         assert size["peak_bytes"] > size["table_bytes"] > 0
         assert size["speedup_plan_ik"] > 0 and size["plan_ik_rows_per_s"] > 0
     assert report["table3"]["rows"] == 10705

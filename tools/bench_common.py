@@ -43,6 +43,19 @@ def time_median_s(fn: Callable[[], T], repeats: int) -> tuple[float, T]:
     return median(times_s), result
 
 
+def interleaved_medians(fns: dict[str, Callable[[], Any]], repeats: int) -> dict[str, tuple[float, Any]]:
+    """Run every ``fn`` once per round, ``repeats`` rounds, so that a slow spell of a shared
+    machine hits all of them alike; {name: (median wall time in s, the last result)}."""
+    times_s: dict[str, list[float]] = {name: [] for name in fns}
+    results: dict[str, Any] = {}
+    for _ in range(max(1, repeats)):
+        for name, fn in fns.items():
+            t0_ns = time.perf_counter_ns()
+            results[name] = fn()
+            times_s[name].append((time.perf_counter_ns() - t0_ns) * 1e-9)
+    return {name: (median(times_s[name]), results[name]) for name in fns}
+
+
 def git_commit() -> str:
     """The checked-out commit of this tree (with ``-dirty`` for local changes), or ``unknown``."""
     try:

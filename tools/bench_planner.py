@@ -10,9 +10,11 @@ rate.  For each size: the median wall time of ``plan_trajectory``, ``sample_at_r
 payload: the "plan + IK" figure) and the vectorised ``encode_can_ticks``; peak
 memory of build + encode by tracemalloc against the table's own bytes.  The
 baseline (tools/bench_scalar.py) does the same equations one sample at a time in
-plain Python; it runs at the small sizes only, its output is checked against the
-numpy result before anything is timed, and its per-row cost at ``--baseline-rows``
-is extrapolated to the larger sizes (marked ``*``).  Timings on a shared machine are
+plain Python: at every size it plans all segments and tabulates the first
+``--baseline-rows`` rows (its per-row cost is extrapolated to the rest, marked ``*``),
+interleaved with the numpy runs so a slow spell hits both; its rows are checked
+against the numpy result (1e-9 relative, payload and CAN frames exact) before any
+figure is printed.  Timings on a shared machine are
 noisy: compare the ratios, which are measured in the same run.
 """
 
@@ -99,21 +101,14 @@ def peak_memory_bytes(fn: Callable[[], Any]) -> int:
     return peak
 
 
-def time_numpy(mission: Mission, rate_hz: float, repeats: int) -> dict[str, Any]:
-    """Median times (s) of each stage and of build + encode; the table and a memory pass."""
+def time_stages(mission: Mission, rate_hz: float, repeats: int) -> dict[str, Any]:
+    """Median times (s) of the stages inside build_table: plan, sample, IK."""
     kin = Kinematics.from_robot(mission.robot)
     plan_s, trajectory = bc.time_median_s(lambda: plan_trajectory(mission), repeats)
     sample_s, samples = bc.time_median_s(lambda: trajectory.sample_at_rate(rate_hz), repeats)
     ik_s, _ = bc.time_median_s(lambda: kin.inverse(samples.vx_body_mps, samples.vy_body_mps,
                                                    samples.omega_radps), repeats)
-    build_s, (table, _report) = bc.time_median_s(lambda: build_table(mission, rate_hz=rate_hz), repeats)
-    encode_s, _ = bc.time_median_s(lambda: encode(table), repeats)
-    del samples
-    peak = peak_memory_bytes(lambda: build_and_encode(mission, rate_hz))
-    return {"rows": table.rows, "waypoints": len(mission.waypoints), "rate_hz": rate_hz,
-            "plan_s": plan_s, "sample_s": sample_s, "ik_s": ik_s, "build_s": build_s,
-            "encode_s": encode_s, "peak_bytes": peak, "table_bytes": table_bytes(table),
-            "_table": table, "_trajectory": trajectory}
+    return {"plan_s": plan_s, "sample_s": sample_s, "ik_s": ik_s, "_trajectory": trajectory}
 
 
 def check_rows(rows: int) -> list[int]:
@@ -121,20 +116,22 @@ def check_rows(rows: int) -> list[int]:
     return sorted(set(np.linspace(0, rows - 1, min(rows, 200)).round().astype(int).tolist()))
 
 
-def check_agreement(mission: Mission, res: dict[str, Any], scalar: bench_scalar.ScalarTable) -> float:
-    """Baseline vs numpy on a subset: columns and wheels to 1e-9, payload and CAN frames exact."""
-    table, rate = res["_table"], res["rate_hz"]
-    samples = res["_trajectory"].sample_at_rate(rate)
-    rows = check_rows(table.rows)
+def check_agreement(table: SetpointTable, trajectory: Any, scalar: bench_scalar.ScalarTable) -> float:
+    """Baseline vs numpy on rows of the baseline's part: columns and wheels to 1e-9 (relative),
+    payload and CAN frames exact, per-segment wheel peaks (full tables only) to 1e-9."""
+    probe = len(scalar.wheel_radps)
+    rows = check_rows(probe)
+    samples = trajectory.sample(table.t_s[:probe])
     worst = bench_scalar.compare(scalar, samples, table.wheel_radps, table.payload_lsb(), rows)
-    peaks = _numpy_peaks(table)
-    for (s_speed, s_accel), (n_speed, n_accel) in zip(scalar.peaks, peaks):
-        worst = max(worst, abs(s_speed - n_speed) / max(1.0, n_speed), abs(s_accel - n_accel) / max(1.0, n_accel))
-    frames = encode(table)
+    if probe == table.rows:
+        for (s_speed, s_accel), (n_speed, n_accel) in zip(scalar.peaks, _numpy_peaks(table)):
+            worst = max(worst, abs(s_speed - n_speed) / max(1.0, n_speed),
+                        abs(s_accel - n_accel) / max(1.0, n_accel))
+    frames = encode(table).tick_payloads()
     for k in rows:
         flag = int(fp.Flag.ENABLE) | (int(fp.Flag.LAST) if k == table.rows - 1 else 0)
         one = fp.encode_can_tick(scalar.payload_lsb[k], k, flag)
-        assert [bytes(d) for _, d in one] == [bytes(b) for b in frames.tick_payloads()[k]], k
+        assert [bytes(d) for _, d in one] == [bytes(b) for b in frames[k]], k
     if not worst <= AGREEMENT_REL:
         raise SystemExit(f"bench_planner: the baseline and the planner disagree by {worst:.3g} "
                          f"(relative) on the {table.rows}-row table; a benchmark of different work "
@@ -149,34 +146,44 @@ def _numpy_peaks(table: SetpointTable) -> list[tuple[float, float]]:
             for s in segment_limits(table.t_s, table.wheel_radps, accel, table.segment)]
 
 
-def time_baseline(mission: Mission, rate_hz: float, rows: int, repeats: int) -> tuple[float, float, Any]:
-    """(plan + IK s, per-row encode s, the ScalarTable) of the plain-Python baseline."""
-    build_s, scalar = bc.time_median_s(lambda: bench_scalar.build_scalar(mission, rate_hz, rows), repeats)
-
-    def encode_rows() -> None:
-        for k, row in enumerate(scalar.payload_lsb):
-            fp.encode_can_tick(row, k % 65536, int(fp.Flag.ENABLE))
-    encode_s, _ = bc.time_median_s(encode_rows, repeats)
-    return build_s, encode_s, scalar
+def encode_rows(payload_rows: list[list[int]]) -> None:
+    """The baseline's encode: ``encode_can_tick`` once per row (the scalar codec)."""
+    for k, row in enumerate(payload_rows):
+        fp.encode_can_tick(row, k % 65536, int(fp.Flag.ENABLE))
 
 
-def run_size(rows: int, repeats: int, baseline_rows: int, per_row: dict[str, float]) -> dict[str, Any]:
+def run_size(rows: int, repeats: int, baseline_rows: int) -> dict[str, Any]:
+    """One size: the stages, then build_table and the baseline interleaved (same noise), then
+    encode and the baseline's encode interleaved; the baseline covers the first
+    ``baseline_rows`` rows and its per-row cost is extrapolated to the rest."""
     mission, rate = case_for(rows)
-    res = time_numpy(mission, rate, repeats if rows < 1_000_000 else min(repeats, 3))
-    if res["rows"] <= baseline_rows:
-        base_s, base_enc_s, scalar = time_baseline(mission, rate, res["rows"], min(repeats, 3))
-        res["agreement_rel"] = check_agreement(mission, res, scalar)
-        per_row.update(build=base_s / res["rows"], encode=base_enc_s / res["rows"])
-        res["baseline_extrapolated"] = False
-    else:
-        res["agreement_rel"], res["baseline_extrapolated"] = None, True
-    n = res["rows"]
-    res["baseline_ns_per_row"] = per_row["build"] * 1e9 if per_row else None
-    res["baseline_encode_ns_per_row"] = per_row["encode"] * 1e9 if per_row else None
+    repeats = repeats if rows < 1_000_000 else min(repeats, 3)
+    res: dict[str, Any] = {"waypoints": len(mission.waypoints), "rate_hz": rate,
+                           **time_stages(mission, rate, repeats)}
+    table, _report = build_table(mission, rate_hz=rate)
+    n = table.rows
+    probe = min(n, baseline_rows)
+    segments = bench_scalar.plan_segments(mission)
+    timed = bc.interleaved_medians({
+        "build": lambda: build_table(mission, rate_hz=rate),
+        "base_plan": lambda: bench_scalar.plan_segments(mission),
+        "base_rows": lambda: bench_scalar.build_scalar(mission, rate, probe, segments)}, max(1, min(repeats, 3)))
+    scalar = timed["base_rows"][1]
+    res["agreement_rel"] = check_agreement(table, res["_trajectory"], scalar)
+    enc = bc.interleaved_medians({"encode": lambda: encode(table),
+                                  "base_encode": lambda: encode_rows(scalar.payload_lsb)}, repeats)
+    base_s = timed["base_plan"][0] + timed["base_rows"][0] * n / probe
+    res.update(rows=n, build_s=timed["build"][0], encode_s=enc["encode"][0],
+               baseline_rows=probe, baseline_extrapolated=probe < n,
+               baseline_ns_per_row=base_s / n * 1e9,
+               baseline_encode_ns_per_row=enc["base_encode"][0] / probe * 1e9)
     res["plan_ik_rows_per_s"] = n / res["build_s"]
     res["ns_per_row"] = (res["build_s"] + res["encode_s"]) / n * 1e9
-    res["speedup_plan_ik"] = per_row["build"] * n / res["build_s"] if per_row else None
-    res["speedup_encode"] = per_row["encode"] * n / res["encode_s"] if per_row else None
+    res["speedup_plan_ik"] = base_s / res["build_s"]
+    res["speedup_encode"] = enc["base_encode"][0] * n / probe / res["encode_s"]
+    res["table_bytes"] = table_bytes(table)
+    del table, timed
+    res["peak_bytes"] = peak_memory_bytes(lambda: build_and_encode(mission, rate))
     res["peak_over_table"] = res["peak_bytes"] / res["table_bytes"]
     return res
 
@@ -204,8 +211,9 @@ def print_report(sizes: list[dict[str, Any]], t3: dict[str, Any]) -> None:
     print(bc.format_table(headers, lines))
     print("build = build_table (plan + IK + limit check + int16 payload) = the 'plan + IK' figure; "
           "Mrows/s = rows / build; ns/row = (build + encode) / rows;\nspeedup = baseline / build, "
-          "enc_x = per-row encode_can_tick / encode_can_ticks; * = baseline per row extrapolated "
-          "from the largest measured size; medians of repeats")
+          "enc_x = per-row encode_can_tick / encode_can_ticks; * = the baseline ran the first "
+          "rows only, its per-row cost extrapolated;\nmedians of repeats, baseline interleaved "
+          "with the numpy runs; rows agree to 1e-9 (payload, frames exact)")
     print(f"Table 3 at {t3['rate_hz']:g} Hz: {t3['rows']} rows, build {t3['build_s'] * 1e3:.1f} ms "
           f"+ encode {t3['encode_s'] * 1e3:.1f} ms = {t3['total_s'] * 1e3:.1f} ms")
 
@@ -216,14 +224,12 @@ def _fmt(value: float | None, mark: str) -> str:
 
 def targets(sizes: list[dict[str, Any]], t3: dict[str, Any]) -> dict[str, Any]:
     at = min(sizes, key=lambda r: abs(r["rows"] - TARGET_AT_ROWS))
-    with_base = [r for r in sizes if r["speedup_plan_ik"] is not None]
     ratios = [r["peak_over_table"] for r in sizes]
     out = {
         "plan_ik_rows_per_s": {"value": at["plan_ik_rows_per_s"], "rows": at["rows"],
                                "target": TARGET_ROWS_PER_S, "met": at["plan_ik_rows_per_s"] >= TARGET_ROWS_PER_S},
-        "speedup_vs_baseline": {"value": at["speedup_plan_ik"] if at in with_base else None,
-                                "rows": at["rows"], "target": TARGET_SPEEDUP,
-                                "met": bool(at in with_base and at["speedup_plan_ik"] >= TARGET_SPEEDUP)},
+        "speedup_vs_baseline": {"value": at["speedup_plan_ik"], "rows": at["rows"], "target": TARGET_SPEEDUP,
+                                "met": at["speedup_plan_ik"] >= TARGET_SPEEDUP},
         "table3_s": {"value": t3["total_s"], "target": TARGET_TABLE3_S, "met": t3["total_s"] <= TARGET_TABLE3_S},
         "memory_over_table": {"value": max(ratios), "target": TARGET_MEMORY_RATIO,
                               "met": max(ratios) <= TARGET_MEMORY_RATIO},
@@ -241,8 +247,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--json", metavar="FILE", help="also write the results as JSON")
     args = p.parse_args(argv)
     sizes = sorted(int(s) for s in args.sizes.split(","))
-    per_row: dict[str, float] = {}
-    results = [run_size(n, args.repeats, args.baseline_rows, per_row) for n in sizes]
+    results = [run_size(n, args.repeats, args.baseline_rows) for n in sizes]
     t3 = run_table3(args.repeats)
     print_report(results, t3)
     goal = targets(results, t3)

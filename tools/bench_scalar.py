@@ -268,9 +268,11 @@ class ScalarTable:
     peaks: list[tuple[float, float]]  # per segment: (max |wheel rad/s|, max |wheel rad/s^2|)
 
 
-def build_scalar(mission: Mission, rate_hz: float, rows: int) -> ScalarTable:
-    """Plan, sample ``rows`` rows at ``rate_hz``, inverse kinematics, payload and wheel peaks."""
-    segments = plan_segments(mission)
+def build_scalar(mission: Mission, rate_hz: float, rows: int,
+                 segments: list[ScalarSegment] | None = None) -> ScalarTable:
+    """Plan (unless ``segments`` are given), sample the first ``rows`` rows at ``rate_hz``,
+    inverse kinematics, payload and wheel peaks."""
+    segments = plan_segments(mission) if segments is None else segments
     t0s = [seg.t0_s for seg in segments]
     duration = segments[-1].t0_s + segments[-1].duration_s
     matrix = [[float(v) for v in row] for row in Kinematics.from_robot(mission.robot).inverse_matrix]

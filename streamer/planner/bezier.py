@@ -10,6 +10,7 @@ short, well-resolved interval.  Pure numpy; no I/O.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -65,9 +66,35 @@ class CubicBezier:
         r = np.diff(self.control_points_m, n=2, axis=0)
         return 6.0 * ((1.0 - u) * r[0] + u * r[1])
 
+    @functools.cached_property
+    def _d1_power(self) -> tuple[tuple[float, float], ...]:
+        """dP/du = a + b u + c u^2 per coordinate: (a, b, c) as ((ax, ay), ...)."""
+        q = np.diff(self.control_points_m, axis=0)
+        a, b, c = 3.0 * q[0], 6.0 * (q[1] - q[0]), 3.0 * (q[0] - 2.0 * q[1] + q[2])
+        return tuple((float(v[0]), float(v[1])) for v in (a, b, c))
+
     def speed_m(self, u: np.ndarray) -> np.ndarray:
-        """|dP/du| (m per unit u), the integrand of the arc length."""
-        return np.linalg.norm(self.d1_m(u), axis=-1)
+        """|dP/du| (m per unit u), the integrand of the arc length.
+
+        Horner in the power basis, one coordinate at a time and in place: this is the
+        innermost work of the arc-length inverse (8 nodes per sample and iteration),
+        about 10x faster than the Bernstein form with a norm over a length-2 axis, and
+        equal to it within a few ulps.
+        """
+        u = np.asarray(u, dtype=float)
+        (ax, ay), (bx, by), (cx, cy) = self._d1_power
+        dx = u * cx
+        dx += bx
+        dx *= u
+        dx += ax
+        dy = u * cy
+        dy += by
+        dy *= u
+        dy += ay
+        dx *= dx
+        dy *= dy
+        dx += dy
+        return np.sqrt(dx, out=dx) if isinstance(dx, np.ndarray) else np.sqrt(dx)
 
     def heading_rad(self, u: np.ndarray) -> np.ndarray:
         """Tangent direction (Eq. 11) with atan2, so the quadrant is kept; in (-pi, pi]."""
@@ -86,9 +113,7 @@ class CubicBezier:
 
     def curvature_radius_m(self, u: np.ndarray) -> np.ndarray:
         """Signed radius of curvature (Eq. 12): +inf on a straight, 0 at a true cusp."""
-        kappa = self.curvature_per_m(u)
-        with np.errstate(divide="ignore"):
-            return np.where(kappa == 0.0, np.inf, 1.0 / np.where(kappa == 0.0, 1.0, kappa))
+        return radius_from_curvature_m(self.curvature_per_m(u))
 
     def speed_minima_u(self) -> np.ndarray:
         """Parameters in (0, 1) where |P'|^2 (a quartic) has a stationary point."""
@@ -102,6 +127,12 @@ class CubicBezier:
         roots = np.roots(np.trim_zeros(np.asarray(cubic), "f"))
         real = roots.real[np.abs(roots.imag) <= 1e-12]
         return np.sort(real[(real > 0.0) & (real < 1.0)])
+
+
+def radius_from_curvature_m(kappa_per_m: np.ndarray) -> np.ndarray:
+    """Signed radius 1/kappa (m) from a signed curvature (1/m): +inf where kappa is 0."""
+    with np.errstate(divide="ignore"):
+        return np.where(kappa_per_m == 0.0, np.inf, 1.0 / np.where(kappa_per_m == 0.0, 1.0, kappa_per_m))
 
 
 def _gauss_legendre_m(curve: CubicBezier, a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -15,7 +15,7 @@ import numpy as np
 
 from ..errors import PlanningError
 from ..mission import Mission
-from .bezier import ArcLengthPath, CubicBezier, control_points
+from .bezier import ArcLengthPath, CubicBezier, control_points, radius_from_curvature_m
 from .posture import PostureProfile, plan_posture
 from .velocity import SpeedProfile, plan_speed
 
@@ -102,9 +102,8 @@ class Trajectory:
         t0 = np.array([seg.t0_s for seg in self.segments])
         index = np.clip(np.searchsorted(t0, tc, side="right") - 1, 0, len(self.segments) - 1)
         cols = {f.name: np.empty(t.size) for f in fields(TrajectorySamples)}
-        for seg in self.segments:
-            rows = np.flatnonzero(index == seg.index)
-            if rows.size:
+        for seg, rows in zip(self.segments, _rows_by_segment(index, len(self.segments))):
+            if np.size(tc[rows]):
                 tau = np.clip(tc[rows] - seg.t0_s, 0.0, seg.duration_s)
                 for name, values in _sample_segment(seg, tau).items():
                     cols[name][rows] = values
@@ -124,6 +123,14 @@ class Trajectory:
         return self.sample(np.arange(_rows_for(self.duration_s, rate_hz)) / rate_hz)
 
 
+def _rows_by_segment(index: np.ndarray, n_segments: int) -> list[slice | np.ndarray]:
+    """The rows of each segment: slices when the times are in order (a table), else index arrays."""
+    if index.size < 2 or np.all(index[1:] >= index[:-1]):
+        bounds = np.searchsorted(index, np.arange(n_segments + 1), side="left")
+        return [slice(int(lo), int(hi)) for lo, hi in zip(bounds[:-1], bounds[1:])]
+    return [np.flatnonzero(index == i) for i in range(n_segments)]
+
+
 def _sample_segment(seg: SegmentPlan, tau_s: np.ndarray) -> dict[str, np.ndarray]:
     """Columns of one segment at local times tau (s), world frame."""
     s_local = np.clip(seg.speed.distance_m(tau_s), 0.0, seg.length_m)
@@ -135,7 +142,7 @@ def _sample_segment(seg: SegmentPlan, tau_s: np.ndarray) -> dict[str, np.ndarray
     speed, accel = seg.speed.speed_mps(tau_s), seg.speed.accel_mps2(tau_s)
     kappa = curve.curvature_per_m(u)
     centripetal = np.where(np.isfinite(kappa), speed**2 * kappa, 0.0)
-    radius = curve.curvature_radius_m(u)
+    radius = radius_from_curvature_m(kappa)  # curve.curvature_radius_m(u) without a second kappa
     return {
         "x_m": point[:, 0], "y_m": point[:, 1],
         "vx_mps": speed * tangent[:, 0], "vy_mps": speed * tangent[:, 1],
