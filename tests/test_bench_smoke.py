@@ -59,10 +59,11 @@ def test_bench_loop_short(tmp_path: Path, periodic_bus: str) -> None:
     assert set(runs) == {"floor", "ours", "sleep", "periodic"}
     for name, run in runs.items():
         assert run["rows"] == 301 and run["tx"]["p99w_us"] >= 0, name
+        assert 0 < run["rows_sent"] <= 301, name
     with_receiver = ["ours", "sleep"] + (["periodic"] if periodic_bus == "serial" else [])
     for name in with_receiver:
         rx = runs[name]["rx"]
-        assert rx["received"] > 0 and rx["received"] + rx["missing"] == 301, (name, rx)
+        assert rx["received"] > 0 and rx["received"] + rx["missing"] == runs[name]["rows_sent"], (name, rx)
         assert rx["decode_errors"] == 0, (name, rx)
     assert runs["sleep"]["rx"]["missing"] == 0  # it never skips, it only drifts
     assert "rx" not in runs["floor"]

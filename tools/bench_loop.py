@@ -124,11 +124,12 @@ def receiver_side(rx: dict[str, Any], rows: int, rate_hz: float) -> dict[str, An
 
 def summarize(name: str, raw: dict[str, Any]) -> dict[str, Any]:
     rate = raw["rate_hz"]
-    out = {"loop": name, "rate_hz": rate, "rows": raw["rows"], "cpu_share": raw["cpu_share"],
+    out = {"loop": name, "rate_hz": rate, "rows": raw["rows"], "rows_sent": raw.get("rows_sent", raw["rows"]),
+           "cpu_share": raw["cpu_share"],
            "bursts": raw["bursts"], "skipped": raw["skipped"], "elapsed_s": raw["elapsed_s"],
            "tx": lateness_summary(np.asarray(raw["tx_lateness_ns"], dtype=np.int64), rate)}
-    if "rx" in raw:
-        out["rx"] = receiver_side(raw["rx"], raw["rows"], rate)
+    if "rx" in raw:  # the sleep loop stops at the others' wall time, behind: count what it sent
+        out["rx"] = receiver_side(raw["rx"], raw.get("rows_sent", raw["rows"]), rate)
         out["skipped"] = max(out["skipped"], out["rx"]["missing"])
     for key in ("stalls", "worst_stall_us", "tx_drift_pct"):
         if key in raw:

@@ -12,7 +12,11 @@ the lateness this machine allows any host loop, and its stalls), ``ours`` (the r
 or ``periodic`` (python-can's ``send_periodic`` on its ``serial`` interface over the
 pty, or on the ``virtual`` bus with ``--tty virtual``).  The receiver reads the pty's
 master side in another process and stamps every frame on arrival (CLOCK_MONOTONIC,
-the same clock as the senders' ``perf_counter_ns``).
+the same clock as the senders' ``perf_counter_ns``).  Nothing is pinned (as
+``omnistream stream`` without ``--realtime``; with ``--realtime`` every loop asks for
+SCHED_FIFO, mlockall and the last CPU, as the CLI does).  Writes may block up to
+``SEND_TIMEOUT_S``: the receiver is a process on a shared machine, not a device, and
+may fall behind for a while; that must not end the run.
 """
 
 from __future__ import annotations
@@ -41,6 +45,7 @@ STALL_BINS_NS = (50_000, 1_000_000, 10_000_000)
 BAUD = 1_000_000
 WAIT_FOR_WRITER_S = 60.0
 TABLE3_S = 10.7
+SEND_TIMEOUT_S = 1.0
 
 
 # --------------------------------------------------------------------------- the table
@@ -113,7 +118,7 @@ def run_ours(table: Any, args: argparse.Namespace) -> dict[str, Any]:
     stream = dataclasses.replace(table.stream, rate_hz=table.rate_hz)
     before = (lambda streamer, transport: print("\n".join(realtime()), file=sys.stderr)) \
         if args.realtime else None
-    session = run_session(table, stream, LinkOptions(serial_url=args.tty, baud=BAUD),
+    session = run_session(table, stream, LinkOptions(serial_url=args.tty, baud=BAUD, send_timeout_s=SEND_TIMEOUT_S),
                           spin_ns=int(args.spin_us * 1000), before_start=before)
     res, stats = session.result, session.stats
     if res.error is not None:
@@ -133,19 +138,27 @@ def run_sleep(table: Any, args: argparse.Namespace) -> dict[str, Any]:
     import serial
     frames, period_s = serial_frames(table), 1.0 / table.rate_hz
     stamps = np.zeros(len(frames), dtype=np.int64)
-    port = serial.serial_for_url(args.tty, baudrate=BAUD, timeout=0, write_timeout=0.05)
+    port = serial.serial_for_url(args.tty, baudrate=BAUD, timeout=0, write_timeout=SEND_TIMEOUT_S)
     if args.realtime:
         print("\n".join(realtime()), file=sys.stderr)
     clock, sleep, write = time.perf_counter_ns, time.sleep, port.write
     cpu0, t0 = time.process_time(), clock()
-    for k, frame in enumerate(frames):
-        stamps[k] = clock()
+    stop_ns = t0 + int(len(frames) * period_s * 1e9)  # same wall time as the others: it drifts behind
+    sent = 0
+    for frame in frames:
+        now = clock()
+        if now > stop_ns:
+            break
+        stamps[sent] = now
         write(frame)
+        sent += 1
         sleep(period_s)
     elapsed = (clock() - t0) * 1e-9
     cpu = time.process_time() - cpu0
     port.close()
-    return _from_stamps(stamps, table.rate_hz, cpu / elapsed, elapsed)
+    out = _from_stamps(stamps[:sent], table.rate_hz, cpu / elapsed, elapsed)
+    out["rows_sent"] = sent
+    return out
 
 
 def run_periodic(table: Any, args: argparse.Namespace) -> dict[str, Any]:
@@ -198,11 +211,20 @@ def _from_stamps(stamps: np.ndarray, rate_hz: float, cpu_share: float, elapsed_s
 
 
 def drift_pct(index: np.ndarray, stamps_ns: np.ndarray, period_ns: float) -> float:
-    """(fitted period - period) / period in %, by least squares of stamp on row index."""
-    if index.size < 2:
-        return 0.0
-    slope = np.polyfit(index.astype(float), (stamps_ns - stamps_ns[0]).astype(float), 1)[0]
-    return float((slope - period_ns) / period_ns * 100.0)
+    """(actual period - nominal period) / nominal, in %.
+
+    Fitted to the lower envelope: in each of ~10 windows the earliest stamp relative to
+    the nominal grid, then a least-squares line through those; a receiver that falls
+    behind for a while (the machine is shared) delays stamps but never advances them,
+    so the envelope follows the sender's own schedule.
+    """
+    if index.size < 4:
+        return float("nan")
+    offset = ((stamps_ns - stamps_ns[0]) - np.round((index - index[0]) * period_ns)).astype(float)
+    pieces = np.array_split(np.arange(index.size), min(10, index.size // 2))
+    best = [p[np.argmin(offset[p])] for p in pieces if p.size]
+    slope = np.polyfit(index[best].astype(float), offset[best], 1)[0]
+    return float(slope / period_ns * 100.0)
 
 
 LOOPS = {"floor": run_floor, "ours": run_ours, "sleep": run_sleep, "periodic": run_periodic}
