@@ -44,8 +44,8 @@ class StreamStats:
         return [
             f"rows sent      {self.rows_sent} / {self.rows} at {self.rate_hz:g} Hz "
             f"({self.skipped_rows} skipped, longest run {self.max_skip_run}, bursts {self.bursts})",
-            f"lateness       p50 {self.lateness_p50_us:.1f} us, p99 {self.lateness_p99_us:.1f} us, "
-            f"max {self.lateness_max_us:.1f} us",
+            f"lateness       p50 {self.lateness_p50_us:.2f} us, p99 {self.lateness_p99_us:.2f} us, "
+            f"max {self.lateness_max_us:.2f} us (wake-up after the deadline)",
             f"frames sent    {self.frames_sent} (safe stop: {self.ramp_ticks} ramp ticks, "
             f"{self.stop_ticks} STOP ticks)",
             f"bus load       {load}",

@@ -20,6 +20,19 @@ from ..session import LinkOptions, SessionResult, load_source, run_session
 from . import error
 
 EXIT_SIGNAL = {signal.SIGINT: 130, signal.SIGTERM: 143}
+EXIT_CODES = ("exit codes: 0 done; 1 bus/port error or --max-skipped abort; 2 bad input; "
+              "130 SIGINT, 143 SIGTERM (after the safe stop)")
+
+
+def base_id(text: str) -> int:
+    """--base-id: decimal or 0x hex, 0..0x7FC (the native block is base..base+3)."""
+    try:
+        value = int(text, 0)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r} (write e.g. 0x100)") from err
+    if not 0 <= value <= 0x7FC:
+        raise argparse.ArgumentTypeError(f"{text} is outside 0..0x7FC (11-bit ids base..base+3)")
+    return value
 
 
 def add_stream_options(p: argparse.ArgumentParser) -> None:
@@ -37,7 +50,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("stream", help="stream a setpoint table at a fixed rate",
                        description="Stream a table (or a mission, planned in memory) to motor "
                                    "controllers over CAN or serial, or dry-run it against a "
-                                   "simulated base; every exit ends in a safe stop.")
+                                   "simulated base; every exit ends in a safe stop.",
+                       epilog=EXIT_CODES)
     p.add_argument("source", metavar="TABLE.npz|MISSION.toml")
     can = p.add_argument_group("CAN (python-can; unset options come from its configuration)")
     can.add_argument("--interface", help="python-can interface: socketcan, virtual, slcan, pcan, ...")
@@ -48,7 +62,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     ser.add_argument("--serial", metavar="URL", help="device or URL: /dev/ttyACM0, socket://h:p, spy://...")
     ser.add_argument("--baud", type=int, default=1_000_000, help="baud rate (default %(default)d)")
     p.add_argument("--protocol", help="native | odrive | vesc | canopen (default: the mission's, or native)")
-    p.add_argument("--base-id", type=lambda s: int(s, 0), help="native protocol base CAN id (default 0x100)")
+    p.add_argument("--base-id", type=base_id, help="native protocol base CAN id, 0..0x7FC (default: "
+                   "the mission's [stream] base_id, or 0x100)")
     p.add_argument("--rate", type=float, metavar="HZ",
                    help="plan a mission at this rate; a table must be streamed at its own rate")
     p.add_argument("--dry-run", action="store_true", help="python-can virtual bus + simulated base")
