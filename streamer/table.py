@@ -351,7 +351,8 @@ def _tabulate(trajectory: Trajectory, kinematics: Kinematics, rate_hz: float,
     return samples, wheel, check
 
 
-def _stretch(mission: Mission, kinematics: Kinematics, rate_hz: float, check: LimitCheck):
+def _stretch(mission: Mission, kinematics: Kinematics, rate_hz: float, check: LimitCheck
+             ) -> tuple[Trajectory, TrajectorySamples, np.ndarray, LimitCheck, list[float]]:
     """Stretch the violating segments until none is left (a few rounds: neighbours interact)."""
     n = len(mission.waypoints) - 1
     time_scale = [1.0] * n

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -15,6 +16,7 @@ from streamer.mission import load_mission, parse_mission
 from streamer.table import SetpointTable, build_table
 
 from .helpers import EXAMPLES, assert_bad_input, run_cli
+from .test_dumps import build_and_run, summary
 
 TABLE3 = EXAMPLES / "table3.toml"
 
@@ -179,3 +181,16 @@ def test_other_bases_plan(robot: str, wheels: int) -> None:
     np.testing.assert_allclose(np.column_stack([vx, vy, omega]),
                                np.column_stack([table.vx_body_mps, table.vy_body_mps,
                                                 table.omega_radps]), rtol=0, atol=1e-12)
+
+
+@pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc not installed")
+def test_planned_table3_header_compiles_and_checks_its_crc(tmp_path: Path) -> None:
+    assert run_cli("plan", TABLE3, "-o", tmp_path / "t3.npz").returncode == 0
+    proc = run_cli("export", tmp_path / "t3.npz", "--format", "c-header", "-o", tmp_path / "t3.h")
+    assert proc.returncode == 0, proc.stderr
+    table = SetpointTable.load(tmp_path / "t3.npz")
+    build = tmp_path / "build"
+    build.mkdir()
+    result = build_and_run((tmp_path / "t3.h").read_text(), build)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip() == summary(table.payload_lsb(), 1_000_000, 0.01)
