@@ -172,11 +172,14 @@ def test_int16_overflow_is_a_planning_error(tmp_path: Path) -> None:
     ('kind = "mecanum"\nhalf_length = 0.2\nhalf_width = 0.15', 4),
     ('kind = "omni"\nbase_radius = 0.2\nwheel_angles = [0, 72, 144, 216, 288]', 5),
 ])
-def test_other_bases_plan(robot: str, wheels: int) -> None:
+def test_other_bases_plan(tmp_path: Path, robot: str, wheels: int) -> None:
     text = TABLE3.read_text().replace('kind = "omni3"', robot).replace(
         "base_radius = 0.20       # m, centre to wheel contact\n", "")
-    table, report = build_table(parse_mission(text.encode(), "base.toml"), rate_hz=200)
+    mission = parse_mission(text.encode(), "base.toml")
+    table, report = build_table(mission, rate_hz=200)
     assert table.wheel_radps.shape == (report.rows, wheels)
+    table.save(tmp_path / "t.npz")
+    assert SetpointTable.load(tmp_path / "t.npz").robot == mission.robot
     vx, vy, omega = table.kinematics.forward(table.wheel_radps)
     np.testing.assert_allclose(np.column_stack([vx, vy, omega]),
                                np.column_stack([table.vx_body_mps, table.vy_body_mps,
