@@ -42,7 +42,11 @@ def read_npz(path: str | Path, expected: Mapping[str, tuple[str, int]]) -> tuple
     """
     source = str(path)
     try:
-        with np.load(path, allow_pickle=False) as npz:
+        loaded = np.load(path, allow_pickle=False)
+        if not isinstance(loaded, np.lib.npyio.NpzFile):  # a bare .npy array
+            raise TableError("is a single numpy array, not an .npz table", source=source,
+                             fix=FIX_REGENERATE)
+        with loaded as npz:
             names = set(npz.files)
             missing = [name for name in (*expected, "meta") if name not in names]
             if missing:

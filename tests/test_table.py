@@ -168,6 +168,14 @@ def test_load_refuses_a_file_that_is_not_a_table(tmp_path: Path, content: bytes)
         SetpointTable.load(path)
 
 
+def test_load_refuses_a_bare_npy_array(tmp_path: Path) -> None:
+    path = tmp_path / "array.npz"
+    with path.open("wb") as fh:
+        np.save(fh, np.zeros(3))
+    with pytest.raises(TableError, match="array.npz: is a single numpy array"):
+        SetpointTable.load(path)
+
+
 def test_load_of_a_missing_file(tmp_path: Path) -> None:
     with pytest.raises(TableError, match="does not exist"):
         SetpointTable.load(tmp_path / "nope.npz")

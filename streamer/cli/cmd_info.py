@@ -18,6 +18,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def robot_line(table: SetpointTable) -> str:
+    """The robot geometry in one line (m, deg)."""
     r = table.robot
     geometry = (f"half_length {r.half_length_m:g} m, half_width {r.half_width_m:g} m"
                 if r.kind == "mecanum" else f"base_radius {r.base_radius_m:g} m, wheel angles "
@@ -27,12 +28,14 @@ def robot_line(table: SetpointTable) -> str:
 
 
 def peak_line(name: str, p: Peak, limit: float, unit: str) -> str:
+    """A peak against its limit, with where it happens and the verdict."""
     verdict = "ok" if p.value <= limit else f"EXCEEDS by {p.value / limit:.3f}x"
     return (f"{name:<11}peak {p.value:.3f} {unit} (w{p.wheel} at t = {p.t_s:.3f} s), "
             f"limit {limit:g} {unit}: {verdict}")
 
 
 def limit_lines(check: LimitCheck) -> list[str]:
+    """Peak wheel speed and acceleration against the limits, then each violation."""
     lines = [peak_line("speed", check.peak_speed, check.max_wheel_speed_radps, "rad/s"),
              peak_line("accel", check.peak_accel, check.max_wheel_accel_radps2, "rad/s^2")]
     lines += [f"  violation: {v.describe()}" for v in check.violations]
