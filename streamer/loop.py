@@ -102,6 +102,8 @@ class Streamer:
         self._table_ticks: Sequence[Tick] = adapter.table_ticks()
         # the ordinary ending is known in advance: no encoding between the last row and the ramp
         self._end_of_table = self._stop_sequence(len(self._table_ticks) - 1, StopCause.END_OF_TABLE)
+        # if building a ramp at stop time ever fails, these STOP ticks still go out
+        self._fallback_stop = adapter.stop_ticks(StopCause.FAULT, len(self._table_ticks) - 1, 0)
         self._last_now_ns = -(1 << 62)
         self.stop_request: StopCause | None = None
 
@@ -194,7 +196,11 @@ class Streamer:
         if result.cause is StopCause.END_OF_TABLE and from_row == self.rows - 1:
             ramp, stop = self._end_of_table
         else:
-            ramp, stop = self._stop_sequence(from_row, result.cause)
+            try:
+                ramp, stop = self._stop_sequence(from_row, result.cause)
+            except Exception as err:  # a bug must not cost the STOP frames
+                result.error = result.error or err
+                result.cause, ramp, stop = StopCause.FAULT, [], self._fallback_stop
         result.ramp_len = len(ramp)
         result.ramp, result.stop = PhaseRecord.for_ticks(len(ramp)), PhaseRecord.for_ticks(len(stop))
         try:

@@ -205,3 +205,19 @@ def test_progress_line_shows_elapsed_total_row_and_p99():
     text = out.getvalue()
     assert text.startswith("\r") and "1.50 / 3.00 s" in text and "row 1500/3001" in text
     assert "lateness p99   14.9 us" in text  # 99th percentile of the recent window
+
+
+def test_a_failing_ramp_still_sends_the_stop_ticks():
+    clock = FakeClock()
+    transport = RecordingTransport(clock, fail_at={20}).open()
+    adapter = label_adapter(100)
+    streamer = Streamer(transport, adapter, rate_hz=RATE_HZ, max_wheel_accel_radps2=ACCEL,
+                        clock_ns=clock.clock_ns, sleep_s=clock.sleep_s)
+
+    def broken(from_row, ramp):
+        raise RuntimeError("ramp bug")
+    adapter.ramp_ticks = broken
+    result = streamer.run()
+    assert isinstance(result.error, TransportError) and result.stop_sent
+    assert [lab[1] for lab in transport.labels("stop")] == [StopCause.FAULT] * 2
+    assert transport.labels("ramp") == []

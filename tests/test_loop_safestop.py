@@ -84,3 +84,15 @@ def test_native_table_ticks_flag_enable_and_last():
                if (a := latch.feed(m.arbitration_id, m.data)) is not None]
     assert [int(a.flags) for a in applied] == [1, 1, 1, 3]
     assert [a.seq for a in applied] == [0, 1, 2, 3]
+
+
+def test_native_refuses_more_wheels_than_it_carries():
+    from streamer.errors import InputError
+    with pytest.raises(InputError, match="at most 8 wheels"):
+        NativeAdapter(FakeTable(np.zeros((3, 9)), 1000.0), "can", StreamConfig())
+
+
+def test_native_refuses_an_unknown_transport_kind():
+    from streamer.errors import InputError
+    with pytest.raises(InputError, match="runs on can or serial"):
+        native("carrier-pigeon")

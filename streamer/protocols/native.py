@@ -16,6 +16,7 @@ import numpy as np
 
 import firmware_protocol as fp
 
+from ..errors import InputError
 from ..safestop import StopCause
 from .base import ProtocolAdapter, Tick
 
@@ -31,6 +32,10 @@ class NativeAdapter(ProtocolAdapter):
 
     def __init__(self, table: Any, transport_kind: str, stream: Any) -> None:
         super().__init__(table, transport_kind, stream)
+        if table.n_wheels > fp.MAX_WHEELS:
+            raise InputError(f"the native protocol carries at most {fp.MAX_WHEELS} wheels, "
+                             f"this robot has {table.n_wheels}", source="--protocol",
+                             fix="use a robot with fewer wheels or another protocol")
         self.base_id = int(stream.base_id)
         self.scale_radps_per_lsb = float(table.scale_radps_per_lsb)
 
