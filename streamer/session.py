@@ -46,6 +46,10 @@ class LinkOptions:
 
     def check(self) -> None:
         """Raises :class:`InputError` for options that contradict each other."""
+        for name, value in (("--baud", self.baud), ("--bitrate", self.bitrate)):
+            if value is not None and value <= 0:
+                raise InputError(f"must be > 0, not {value}", source=name,
+                                 fix="give the line rate in bit/s, e.g. 1000000")
         can_given = [f"--{n}" for n in ("interface", "channel", "bitrate") if getattr(self, n)]
         if self.dry_run and (self.serial_url or can_given):
             raise InputError("--dry-run streams to a simulated base on python-can's virtual bus",

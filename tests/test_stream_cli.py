@@ -59,6 +59,7 @@ def test_log_records_every_frame_sent_in_candump_format(table_path, tmp_path):
     (["--dry-run", "--max-skipped", "-1"], ["--max-skipped"]),
     (["--dry-run", "--spin-us", "-5"], ["--spin-us"]),
     (["--dry-run", "--send-timeout-ms", "0"], ["--send-timeout-ms"]),
+    (["--serial", "loop://", "--baud", "0"], ["--baud", "> 0"]),
 ])
 def test_bad_options_are_exit_2_with_one_line(table_path, tmp_path, args, needles):
     proc = run_cli("stream", table_path, *args, cwd=tmp_path)

@@ -18,6 +18,8 @@ import numpy as np
 import pytest
 
 from firmware_protocol import Flag, StopReason
+from streamer.mission import load_mission
+from streamer.table import build_table
 from tests.helpers import REPO, cli_env
 
 SHORT_MISSION = """
@@ -95,9 +97,11 @@ def reported(stdout: str, key: str) -> str:
 
 def test_every_row_sent_arrives_once_in_order_with_valid_crc(tmp_path):
     run = PtyRun(tmp_path)
-    proc = run.start_streamer(write_mission(tmp_path, 0.4, 0.4))
+    mission = write_mission(tmp_path, 0.4, 0.4)
+    proc = run.start_streamer(mission)
     code, out, err, report = run.finish(proc)
     assert code == 0, err
+    payload = build_table(load_mission(mission), rate_hz=1000.0)[0].payload_lsb()
     assert report["errors"] == {k: 0 for k in report["errors"]}
     setpoints = report["setpoints"]
     table = [s for s in setpoints if s[1] & Flag.ENABLE and not s[1] & Flag.STOP]
@@ -108,6 +112,7 @@ def test_every_row_sent_arrives_once_in_order_with_valid_crc(tmp_path):
     assert len(seqs) == sent == rows - skipped
     assert seqs == sorted(set(seqs)) and seqs[0] == 0 and seqs[-1] == rows - 1
     assert table[-1][1] & Flag.LAST
+    assert all(wheels == payload[seq].tolist() for seq, _, wheels in table)  # the row's own values
     # the end: the ramp (STOP-flagged ticks, seq continuing), then STOP frames, reason end of table
     ramp = setpoints[len(table):]
     assert ramp and all(s[1] & Flag.STOP for s in ramp) and ramp[-1][2] == [0, 0, 0]
