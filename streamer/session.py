@@ -95,12 +95,26 @@ def load_source(path: str, *, rate_hz: float | None, protocol: str | None,
     else:
         raise InputError("is neither a mission (.toml) nor a setpoint table (.npz)", source=path,
                          fix="give a MISSION.toml or a TABLE.npz from omnistream plan")
+    _refuse_limit_violations(table, path)
     overrides: dict[str, Any] = {"rate_hz": table.rate_hz}
     if protocol is not None:
         overrides["protocol"] = protocol
     if base_id is not None:
         overrides["base_id"] = base_id
     return table, dataclasses.replace(stream, **overrides)
+
+
+def _refuse_limit_violations(table: Any, path: str) -> None:
+    """Motors must never be asked for more than the robot's limits: such a table is bad input."""
+    from .limits import check_limits
+    check = check_limits(table.t_s, table.wheel_radps, table.segment, table.rate_hz, table.robot)
+    if not check.ok:
+        first = check.violations[0]
+        more = f" (and {len(check.violations) - 1} more)" if len(check.violations) > 1 else ""
+        raise InputError(f"{first.describe()}{more}; refusing to stream it", source=path,
+                         field="robot.max_wheel_speed" if first.quantity == "speed"
+                         else "robot.max_wheel_accel",
+                         fix="set [path] scale_time = true and re-plan, or lower the waypoint speeds")
 
 
 def open_transport(link: LinkOptions) -> tuple[Transport, str | None]:

@@ -101,3 +101,11 @@ def test_realtime_says_plainly_what_it_got(table_path):
     for what in ("SCHED_FIFO priority", "mlockall", "CPU affinity"):
         line = next(x for x in proc.stderr.splitlines() if what in x)
         assert line.startswith("realtime: ") and (": yes" in line or ": no (" in line)
+
+
+def test_a_plan_beyond_the_wheel_limits_is_refused_before_anything_is_sent(tmp_path):
+    mission = write_mission(tmp_path, 0.4, 0.4)
+    text = mission.read_text().replace("max_wheel_speed = 60.0", "max_wheel_speed = 2.0")
+    mission.write_text(text)
+    proc = run_cli("stream", mission, "--serial", "loop://")
+    assert_bad_input(proc, "mission.toml", "robot.max_wheel_speed", "exceeds", "scale_time = true")
