@@ -75,24 +75,47 @@ class RobotConfig:
 
 @dataclass(frozen=True)
 class OdriveConfig:
+    """``[stream.odrive]``: ODrive CANSimple (streamer/protocols/CONTROLLERS.md)."""
+
     node_ids: tuple[int, ...] = ()          # default: wheel i -> node i
     start_state: str = "closed_loop"        # closed_loop | none
     end_state: str = "idle"                 # idle | none
+    set_controller_mode: bool = True        # velocity control + passthrough input at the start
+    state_delay_s: float = 0.05             # zero-velocity ticks after the state request
+    bitrate: int = 250_000                  # assumed when the bus does not report its bit rate
+    heartbeat_rate_hz: float = 10.0         # per axis, sent by the ODrive (counted in the load)
+    encoder_rate_hz: float = 100.0          # Get_Encoder_Estimates per axis (counted in the load)
+    listen: bool = False                    # read them back and report the tracking error
 
 
 @dataclass(frozen=True)
 class VescConfig:
+    """``[stream.vesc]``: VESC CAN (streamer/protocols/CONTROLLERS.md)."""
+
     controller_ids: tuple[int, ...] = ()    # default: wheel i -> controller i
     pole_pairs: int = 7
+    end_state: str = "release"              # release | brake | none
+    brake_current_a: float = 0.0            # for end_state = "brake" (required there)
+    bitrate: int = 500_000                  # assumed when the bus does not report its bit rate
+    status_rate_hz: float = 50.0            # CAN_PACKET_STATUS per controller (counted in the load)
+    listen: bool = False                    # read STATUS back and report the tracking error
 
 
 @dataclass(frozen=True)
 class CanopenConfig:
+    """``[stream.canopen]``: CiA 402 velocity over CANopen (streamer/protocols/CONTROLLERS.md)."""
+
     node_ids: tuple[int, ...] = ()          # default: wheel i -> node i + 1
     velocity_unit: str = "rpm"              # rpm | counts_per_s
     counts_per_rev: int = 4096
     rpdo_cob_id_base: int = 0x200
     sync_id: int = 0x080
+    operation_mode: str = "csv"             # csv (9) | pv (3) | none: 0x6060 written at the start
+    end_state: str = "quick_stop"           # quick_stop | disable | none
+    state_delay_s: float = 0.02             # ticks between controlword steps
+    heartbeat_node_id: int = 0              # our heartbeat producer id (0: no heartbeat)
+    heartbeat_period_s: float = 0.05
+    bitrate: int = 500_000                  # assumed when the bus does not report its bit rate
 
 
 @dataclass(frozen=True)
@@ -332,27 +355,65 @@ def _parse_robot(root: _Table) -> RobotConfig:
     return cfg
 
 
+CAN_BITRATE_RANGE = (10_000, 1_000_000)  # classic CAN
+MAX_STATE_DELAY_S = 10.0
+
+
+def _bitrate(t: _Table, default: int) -> int:
+    return t.integer("bitrate", default, lo=CAN_BITRATE_RANGE[0], hi=CAN_BITRATE_RANGE[1])
+
+
+def _delay_s(t: _Table, key: str, default: float) -> float:
+    value = t.number(key, default, nonneg=True, unit="s")
+    if value > MAX_STATE_DELAY_S:
+        raise t.error(key, f"must be at most {MAX_STATE_DELAY_S:g} s, not {value:g}",
+                      fix="use a delay such as 0.05")
+    return value
+
+
 def _parse_odrive(t: _Table) -> OdriveConfig:
     cfg = OdriveConfig(node_ids=t.int_list("node_ids", lo=0, hi=63),
                        start_state=t.choice("start_state", ("closed_loop", "none"), "closed_loop"),
-                       end_state=t.choice("end_state", ("idle", "none"), "idle"))
+                       end_state=t.choice("end_state", ("idle", "none"), "idle"),
+                       set_controller_mode=t.boolean("set_controller_mode", True),
+                       state_delay_s=_delay_s(t, "state_delay_s", 0.05),
+                       bitrate=_bitrate(t, 250_000),
+                       heartbeat_rate_hz=t.number("heartbeat_rate_hz", 10.0, nonneg=True, unit="Hz"),
+                       encoder_rate_hz=t.number("encoder_rate_hz", 100.0, nonneg=True, unit="Hz"),
+                       listen=t.boolean("listen", False))
     t.finish()
     return cfg
 
 
 def _parse_vesc(t: _Table) -> VescConfig:
+    end_state = t.choice("end_state", ("release", "brake", "none"), "release")
+    brake_a = t.number("brake_current_a", 0.0, nonneg=True, unit="A")
+    if end_state == "brake" and brake_a <= 0:
+        raise t.error("brake_current_a", 'must be > 0 with end_state = "brake"',
+                      fix="set brake_current_a = the braking current in A, e.g. 5.0")
     cfg = VescConfig(controller_ids=t.int_list("controller_ids", lo=0, hi=255),
-                     pole_pairs=t.integer("pole_pairs", 7, lo=1, hi=100))
+                     pole_pairs=t.integer("pole_pairs", 7, lo=1, hi=100),
+                     end_state=end_state, brake_current_a=brake_a,
+                     bitrate=_bitrate(t, 500_000),
+                     status_rate_hz=t.number("status_rate_hz", 50.0, nonneg=True, unit="Hz"),
+                     listen=t.boolean("listen", False))
     t.finish()
     return cfg
 
 
 def _parse_canopen(t: _Table) -> CanopenConfig:
+    period_s = t.number("heartbeat_period_s", 0.05, positive=True, unit="s")
     cfg = CanopenConfig(node_ids=t.int_list("node_ids", lo=1, hi=127),
                         velocity_unit=t.choice("velocity_unit", ("rpm", "counts_per_s"), "rpm"),
                         counts_per_rev=t.integer("counts_per_rev", 4096, lo=1, hi=2**24),
                         rpdo_cob_id_base=t.integer("rpdo_cob_id_base", 0x200, lo=0x180, hi=0x57F),
-                        sync_id=t.integer("sync_id", 0x080, lo=0x001, hi=0x7FF))
+                        sync_id=t.integer("sync_id", 0x080, lo=0x001, hi=0x7FF),
+                        operation_mode=t.choice("operation_mode", ("csv", "pv", "none"), "csv"),
+                        end_state=t.choice("end_state", ("quick_stop", "disable", "none"), "quick_stop"),
+                        state_delay_s=_delay_s(t, "state_delay_s", 0.02),
+                        heartbeat_node_id=t.integer("heartbeat_node_id", 0, lo=0, hi=127),
+                        heartbeat_period_s=period_s,
+                        bitrate=_bitrate(t, 500_000))
     t.finish()
     return cfg
 

@@ -22,6 +22,7 @@ from .loop import DEFAULT_SPIN_NS, ProgressFn, StreamResult, Streamer
 from .loopstats import StreamStats, summarize
 from .mission import StreamConfig, load_mission
 from .protocols import adapter_class
+from .protocols.loadcheck import check_bus_load
 from .safestop import stop_signals
 from .sim import SimReport, SimulatedBase
 from .transport import CanTransport, SerialTransport, Transport
@@ -129,6 +130,7 @@ def run_session(table: Any, stream: StreamConfig, link: LinkOptions, *,
         raise InputError("the simulated base speaks the native protocol only",
                          source="--protocol", fix="use --protocol native with --dry-run")
     adapter = adapter_class(stream.protocol)(table, transport.kind, stream)
+    check_bus_load(adapter, DRY_RUN_BITRATE if sim_channel else getattr(transport, "bitrate", None))
     with transport:
         sim = SimulatedBase(table, sim_channel, base_id=stream.base_id) if sim_channel else None
         streamer = Streamer(transport, adapter, rate_hz=table.rate_hz,

@@ -12,9 +12,12 @@ import importlib
 from ..errors import InputError
 from .base import ProtocolAdapter, Tick
 
-# name -> "module:Class"; issue #8 adds odrive, vesc, canopen here
+# name -> "module:Class"
 ADAPTERS: dict[str, str] = {
     "native": "streamer.protocols.native:NativeAdapter",
+    "odrive": "streamer.protocols.odrive:OdriveAdapter",
+    "vesc": "streamer.protocols.vesc:VescAdapter",
+    "canopen": "streamer.protocols.cia402:CanopenAdapter",  # module name: the package is `canopen`
 }
 
 

@@ -1,0 +1,71 @@
+"""The bus-load check before a stream: a table that cannot fit the link is bad input.
+
+The load is the adapter's worst case (bit stuffing included) for the table
+phase, plus, for the controller protocols, the frames the controllers send on
+the same bus.  Above 100 % the stream would fall behind from its first second,
+so it is refused (exit 2) with the numbers and two fixes: the highest rate
+that fits, and a standard bit rate that carries this rate.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from ..errors import InputError
+from .controller import ControllerAdapter
+
+STANDARD_BITRATES = (125_000, 250_000, 500_000, 1_000_000)
+MAX_LOAD = 1.0
+
+
+def max_rate_hz(adapter: Any, bitrate: int | None) -> float:
+    """The highest table rate whose load fits the link (controller frames kept as they are)."""
+    load = adapter.bus_load(bitrate)
+    rate = float(adapter.table.rate_hz)
+    if not isinstance(adapter, ControllerAdapter):
+        return rate / load
+    total = adapter.load(bitrate)
+    per_tick_bits = sum(_frame_bits(adapter, dlc) for dlc in adapter.tick_dlcs())
+    feedback_bits = total.worst_bits_per_s - per_tick_bits * rate
+    return max(0.0, (total.capacity_bps * MAX_LOAD - feedback_bits) / per_tick_bits)
+
+
+def _frame_bits(adapter: ControllerAdapter, dlc: int) -> int:
+    import firmware_protocol as fp
+    return fp.can_frame_bits(dlc, adapter.extended_id)
+
+
+def _bitrate_that_fits(adapter: Any, bitrate: int | None) -> int | None:
+    for candidate in STANDARD_BITRATES:
+        if candidate > (bitrate or 0) and adapter.bus_load(candidate) <= MAX_LOAD:
+            return candidate
+    return None
+
+
+def check_bus_load(adapter: Any, bitrate: int | None) -> float | None:
+    """The load of ``adapter``'s stream on ``bitrate`` (None: unknown for this protocol).
+
+    Raises :class:`InputError` (exit 2) when it exceeds 100 %, naming the load,
+    the bit rate and where it came from, the highest rate that fits and a bit
+    rate that would carry this one.
+    """
+    load = adapter.bus_load(bitrate)
+    if load is None or load <= MAX_LOAD:
+        return load
+    controller = isinstance(adapter, ControllerAdapter)
+    used = adapter.link_bitrate(bitrate) if controller else int(bitrate or 0)
+    serial = adapter.transport_kind == "serial"
+    origin = ("--baud" if serial else "--bitrate or the python-can configuration" if bitrate else
+              f"assumed from [stream.{adapter.name}] bitrate, the controllers' factory default")
+    n, rate = adapter.table.n_wheels, float(adapter.table.rate_hz)
+    fits = None if serial else _bitrate_that_fits(adapter, used)
+    bitrate_fix = ("raise --baud" if serial else
+                   f"run the bus and the controllers at {fits} bit/s (--bitrate {fits})" if fits
+                   else "no classic CAN bit rate carries this rate")
+    raise InputError(
+        f"protocol {adapter.name}: {n} wheels at {rate:g} Hz need {load * 100:.1f} % of a "
+        f"{used} bit/s bus ({origin}; worst-case bit stuffing"
+        f"{', controller feedback frames included' if controller else ''})",
+        source=f"--protocol {adapter.name}", field="bus load",
+        fix=f"lower the rate to at most {int(max_rate_hz(adapter, used))} Hz "
+            f"(--rate or [stream] rate_hz), or {bitrate_fix}")

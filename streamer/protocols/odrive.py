@@ -1,0 +1,103 @@
+"""ODrive CANSimple (SPEC 6.2): Set_Input_Vel per axis and tick, in turns/s at the motor.
+
+Arbitration id ``node_id << 5 | cmd`` (11-bit).  Start: Set_Controller_Mode
+(velocity control, passthrough input) unless disabled, a zero-velocity tick,
+Set_Axis_State CLOSED_LOOP_CONTROL unless ``start_state = "none"``, then
+``state_delay_s`` of zero-velocity ticks so the axes are in closed loop before
+row 0.  Every table and ramp tick sends one Set_Input_Vel per axis (float32
+turns/s, torque feed-forward 0).  Stop: zero velocity and Set_Axis_State IDLE
+(unless ``end_state = "none"``) in the first STOP tick, repeated.  The layout
+is the one of ODrive's published ``odrive-cansimple.dbc`` (the tests decode our
+frames with it through cantools).
+"""
+
+from __future__ import annotations
+
+import struct
+from typing import Any, Sequence
+
+import numpy as np
+
+from ..safestop import StopCause
+from .base import Tick
+from .controller import STOP_REPEATS, ControllerAdapter, array_ticks, message, motor_revps
+
+CMD_HEARTBEAT = 0x01
+CMD_SET_AXIS_STATE = 0x07
+CMD_GET_ENCODER_ESTIMATES = 0x09
+CMD_SET_CONTROLLER_MODE = 0x0B
+CMD_SET_INPUT_VEL = 0x0D
+AXIS_STATE_IDLE = 1
+AXIS_STATE_CLOSED_LOOP_CONTROL = 8
+CONTROL_MODE_VELOCITY_CONTROL = 2
+INPUT_MODE_PASSTHROUGH = 1
+FRAME_DLC = 8  # every message of the DBC is 8 bytes
+_TWO_U32 = struct.Struct("<II")
+
+
+def arbitration_id(node_id: int, cmd: int) -> int:
+    """CANSimple id of command ``cmd`` for ``node_id`` (0..63)."""
+    return (node_id << 5) | cmd
+
+
+def encode_input_vel(turns_per_s: np.ndarray) -> np.ndarray:
+    """Set_Input_Vel payloads (m, n, 8) uint8: float32 LE velocity, float32 LE torque FF 0."""
+    vel = np.ascontiguousarray(np.atleast_2d(turns_per_s), dtype="<f4")
+    data = np.zeros(vel.shape + (FRAME_DLC,), dtype=np.uint8)
+    data[..., :4] = vel.view(np.uint8).reshape(vel.shape + (4,))
+    return data
+
+
+class OdriveAdapter(ControllerAdapter):
+    """ODrive CANSimple: one Set_Input_Vel per axis per tick."""
+
+    name = "odrive"
+
+    def __init__(self, table: Any, transport_kind: str, stream: Any) -> None:
+        super().__init__(table, transport_kind, stream)
+        self.node_ids = self.wheel_ids(lambda i: i)
+        self.vel_ids = [arbitration_id(node, CMD_SET_INPUT_VEL) for node in self.node_ids]
+
+    # ------------------------------------------------------------ frames
+
+    def _per_axis(self, cmd: int, first: int, second: int = 0) -> Tick:
+        data = _TWO_U32.pack(first, second)
+        return tuple(message(arbitration_id(node, cmd), data) for node in self.node_ids)
+
+    def _velocity_ticks(self, wheel_radps: np.ndarray) -> list[Tick]:
+        return array_ticks(self.vel_ids, encode_input_vel(motor_revps(self, wheel_radps)))
+
+    def _zero_tick(self) -> Tick:
+        return self._velocity_ticks(np.zeros((1, self.table.n_wheels)))[0]
+
+    def start_ticks(self) -> list[Tick]:
+        cfg, ticks = self.config, []
+        if cfg.set_controller_mode:
+            ticks.append(self._per_axis(CMD_SET_CONTROLLER_MODE, CONTROL_MODE_VELOCITY_CONTROL,
+                                        INPUT_MODE_PASSTHROUGH))
+        ticks.append(self._zero_tick())  # input_vel is 0 before the axis is closed loop
+        if cfg.start_state == "closed_loop":
+            ticks.append(self._per_axis(CMD_SET_AXIS_STATE, AXIS_STATE_CLOSED_LOOP_CONTROL))
+        ticks.extend([self._zero_tick()] * self.ticks_for(cfg.state_delay_s))
+        return ticks
+
+    def table_ticks(self) -> Sequence[Tick]:
+        return self._velocity_ticks(self.table.wheel_radps)
+
+    def ramp_ticks(self, from_row: int, ramp_wheel_radps: np.ndarray) -> list[Tick]:
+        return self._velocity_ticks(ramp_wheel_radps)
+
+    def stop_ticks(self, cause: StopCause, from_row: int, ramp_len: int) -> list[Tick]:
+        tick = self._zero_tick()
+        if self.config.end_state == "idle":
+            tick += self._per_axis(CMD_SET_AXIS_STATE, AXIS_STATE_IDLE)
+        return [tick] * STOP_REPEATS
+
+    # ------------------------------------------------------------ load
+
+    def tick_dlcs(self) -> tuple[int, ...]:
+        return (FRAME_DLC,) * self.table.n_wheels
+
+    def feedback_dlcs_hz(self) -> Sequence[tuple[int, float]]:
+        n, cfg = self.table.n_wheels, self.config
+        return ((FRAME_DLC, n * cfg.heartbeat_rate_hz), (FRAME_DLC, n * cfg.encoder_rate_hz))

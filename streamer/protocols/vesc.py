@@ -1,0 +1,95 @@
+"""VESC CAN (SPEC 6.2): CAN_PACKET_SET_RPM per controller and tick, in ERPM.
+
+Extended (29-bit) id ``controller_id | (command << 8)``; payload a big-endian
+int32 (VESC's ``buffer_append_int32``).  ERPM = motor rpm x pole pairs, where
+motor rpm = wheel rad/s x gear ratio x direction x 60 / 2 pi.  No start
+sequence (a VESC follows SET_RPM as soon as it arrives).  Stop: after the ramp
+to 0 ERPM, ``end_state`` "release" sends CAN_PACKET_SET_CURRENT 0 (motor
+released), "brake" CAN_PACKET_SET_CURRENT_BRAKE with ``brake_current_a``,
+"none" keeps SET_RPM 0; the STOP tick is repeated.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Sequence
+
+import numpy as np
+
+from ..safestop import StopCause
+from .base import Tick
+from .controller import STOP_REPEATS, ControllerAdapter, array_ticks, message, motor_revps
+
+# CAN_PACKET_ID values of the VESC firmware (vedderb/bldc documentation/comm_can.md)
+CAN_PACKET_SET_CURRENT = 1
+CAN_PACKET_SET_CURRENT_BRAKE = 2
+CAN_PACKET_SET_RPM = 3
+CAN_PACKET_STATUS = 9
+CURRENT_SCALE = 1000.0  # SET_CURRENT / SET_CURRENT_BRAKE: mA on the wire
+FRAME_DLC = 4
+STATUS_DLC = 8
+INT32_MIN, INT32_MAX = -(2**31), 2**31 - 1
+
+
+def arbitration_id(controller_id: int, packet: int) -> int:
+    """Extended id of ``packet`` for ``controller_id`` (0..255)."""
+    return controller_id | (packet << 8)
+
+
+def erpm(motor_revps: np.ndarray, pole_pairs: int) -> np.ndarray:
+    """Motor rev/s -> electrical rpm, rounded to int32 (saturated)."""
+    value = np.rint(np.asarray(motor_revps, dtype=np.float64) * 60.0 * pole_pairs)
+    return np.clip(value, INT32_MIN, INT32_MAX).astype(np.int32)
+
+
+def encode_int32_be(values: np.ndarray) -> np.ndarray:
+    """(m, n) int32 -> (m, n, 4) uint8 payloads, big-endian."""
+    be = np.ascontiguousarray(np.atleast_2d(values), dtype=">i4")
+    return be.view(np.uint8).reshape(be.shape + (4,))
+
+
+class VescAdapter(ControllerAdapter):
+    """VESC: one CAN_PACKET_SET_RPM per controller per tick."""
+
+    name = "vesc"
+    extended_id = True
+    ids_key = "controller_ids"
+
+    def __init__(self, table: Any, transport_kind: str, stream: Any) -> None:
+        super().__init__(table, transport_kind, stream)
+        self.controller_ids = self.wheel_ids(lambda i: i)
+        self.rpm_ids = [arbitration_id(c, CAN_PACKET_SET_RPM) for c in self.controller_ids]
+
+    def erpm_of(self, wheel_radps: np.ndarray) -> np.ndarray:
+        """rad/s at the wheel (m, n) -> ERPM (m, n) int32 as sent."""
+        return erpm(motor_revps(self, wheel_radps), self.config.pole_pairs)
+
+    def _rpm_ticks(self, wheel_radps: np.ndarray) -> list[Tick]:
+        return array_ticks(self.rpm_ids, encode_int32_be(self.erpm_of(wheel_radps)), extended=True)
+
+    def _per_controller(self, packet: int, value: int) -> Tick:
+        data = encode_int32_be(np.array([[value]]))[0, 0].tobytes()
+        return tuple(message(arbitration_id(c, packet), data, extended=True)
+                     for c in self.controller_ids)
+
+    def table_ticks(self) -> Sequence[Tick]:
+        return self._rpm_ticks(self.table.wheel_radps)
+
+    def ramp_ticks(self, from_row: int, ramp_wheel_radps: np.ndarray) -> list[Tick]:
+        return self._rpm_ticks(ramp_wheel_radps)
+
+    def stop_ticks(self, cause: StopCause, from_row: int, ramp_len: int) -> list[Tick]:
+        end = self.config.end_state
+        if end == "release":
+            tick = self._per_controller(CAN_PACKET_SET_CURRENT, 0)
+        elif end == "brake":
+            milliamps = int(round(self.config.brake_current_a * CURRENT_SCALE))
+            tick = self._per_controller(CAN_PACKET_SET_CURRENT_BRAKE, milliamps)
+        else:
+            tick = self._per_controller(CAN_PACKET_SET_RPM, 0)
+        return [tick] * STOP_REPEATS
+
+    def tick_dlcs(self) -> tuple[int, ...]:
+        return (FRAME_DLC,) * self.table.n_wheels
+
+    def feedback_dlcs_hz(self) -> Sequence[tuple[int, float]]:
+        return ((STATUS_DLC, self.table.n_wheels * self.config.status_rate_hz),)
