@@ -1,0 +1,106 @@
+"""Shared helpers of the controller protocol tests (odrive, vesc, canopen).
+
+Tables come from ``tests.tablemaker`` (a circle with rotation: every wheel
+speed changes every row).  ``stream_virtual`` plays an adapter through the real
+loop and the real python-can ``CanTransport`` on a ``virtual`` channel, with
+the fake clock of ``tests.loopfakes`` so no row is ever skipped on a loaded
+machine, while a second bus on the same channel (or a callback, e.g. a
+``canopen`` network) receives every frame.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+import uuid
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from streamer.loop import StreamResult, Streamer
+from streamer.mission import RobotConfig, StreamConfig, parse_mission
+from streamer.protocols import adapter_class
+from streamer.transport import CanTransport
+from tests.loopfakes import FakeClock
+from tests.tablemaker import ROBOT_TOML, circle_table
+
+DATA = Path(__file__).resolve().parent / "data"
+ACCEL_RADPS2 = 400.0
+
+
+def robot(kind: str = "omni4", gear_ratio: float = 1.0, directions: list[int] | None = None) -> RobotConfig:
+    """An omni robot resolved by the mission parser (omni3 or omni4)."""
+    toml = ROBOT_TOML.replace('kind = "omni3"', f'kind = "{kind}"')
+    extra = f"gear_ratio = {gear_ratio}\n"
+    if directions is not None:
+        extra += f"directions = {directions}\n"
+    return parse_mission(toml.format(extra=extra).encode(), "robot.toml").robot
+
+
+def table(rows: int = 60, rate_hz: float = 1000.0, **robot_kw: Any) -> Any:
+    """A circle table with a non-trivial speed on every wheel."""
+    return circle_table(rows=rows, rate_hz=rate_hz, speed_mps=1.5, robot_config=robot(**robot_kw))
+
+
+def adapter(protocol: str, tbl: Any, **config: Any) -> Any:
+    """The adapter for ``protocol`` with ``[stream.<protocol>]`` fields ``config``."""
+    stream = StreamConfig(rate_hz=tbl.rate_hz, protocol=protocol)
+    sub = dataclasses.replace(getattr(stream, protocol), **config)
+    stream = dataclasses.replace(stream, **{protocol: sub})
+    return adapter_class(protocol)(tbl, "can", stream)
+
+
+def channel_name() -> str:
+    return f"controllers-{uuid.uuid4().hex}"
+
+
+def run_loop(transport: Any, adapt: Any, *, stop_after_row: int | None = None) -> StreamResult:
+    """The real loop on a fake clock; ``stop_after_row`` requests a stop (operator abort)
+    from the loop's progress hook, which runs every quarter second of rows."""
+    clock = FakeClock()
+    holder: list[Streamer] = []
+
+    def progress(row: int, rows: int, lateness: np.ndarray) -> None:
+        if stop_after_row is not None and row >= stop_after_row:
+            holder[0].request_stop()
+
+    streamer = Streamer(transport, adapt, rate_hz=adapt.table.rate_hz,
+                        max_wheel_accel_radps2=ACCEL_RADPS2, clock_ns=clock.clock_ns,
+                        sleep_s=clock.sleep_s, progress=progress)
+    holder.append(streamer)
+    return streamer.run()
+
+
+def stream_virtual(adapt: Any, **loop_kw: Any) -> tuple[StreamResult, list[Any]]:
+    """Stream ``adapt`` on a fresh virtual channel; returns the result and every frame received."""
+    import can
+    channel = channel_name()
+    rx = can.Bus(interface="virtual", channel=channel)
+    try:
+        with CanTransport(interface="virtual", channel=channel) as transport:
+            result = run_loop(transport, adapt, **loop_kw)
+        return result, drain(rx)
+    finally:
+        rx.shutdown()
+
+
+def drain(bus: Any) -> list[Any]:
+    frames = []
+    while (msg := bus.recv(0.0)) is not None:
+        frames.append(msg)
+    return frames
+
+
+def wait_for(condition: Callable[[], bool], timeout_s: float = 20.0) -> bool:
+    """Poll ``condition`` (a receiver thread catching up); bounded, not a timing assertion."""
+    deadline = time.monotonic() + timeout_s
+    while not condition():
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.01)
+    return True
+
+
+def flatten(ticks: list[tuple]) -> list[Any]:
+    return [frame for tick in ticks for frame in tick]
