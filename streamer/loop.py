@@ -156,8 +156,12 @@ class Streamer:
         deadline_ns = t0_ns + self.period_ns
         try:
             start = PhaseRecord.for_ticks(len(self._start_ticks))
-            deadline_ns = self._play(self._start_ticks, deadline_ns, start, abortable=True)
+            # start ticks are state changes (NMT start, closed loop): each one goes out, late or not
+            deadline_ns = self._play(self._start_ticks, deadline_ns, start, abortable=True,
+                                     skip_late=False)
             if self.stop_request is None:
+                # row 0 is due at the first deadline still ahead: a slow start does not skip rows
+                deadline_ns = self._next_deadline(deadline_ns)
                 deadline_ns = self._play(self._table_ticks, deadline_ns, result.table,
                                          abortable=True, progress=self._progress)
             if self.stop_request is not None:

@@ -103,6 +103,11 @@ class LabelAdapter(ProtocolAdapter):
     name = "label"
     transport_kinds = frozenset({"test"})
 
+    start_len = 0
+
+    def start_ticks(self) -> list[Tick]:
+        return [(("start", i),) for i in range(self.start_len)]
+
     def table_ticks(self) -> list[Tick]:
         return [(("row", k),) for k in range(self.table.wheel_radps.shape[0])]
 

@@ -221,3 +221,15 @@ def test_a_failing_ramp_still_sends_the_stop_ticks():
     assert isinstance(result.error, TransportError) and result.stop_sent
     assert [lab[1] for lab in transport.labels("stop")] == [StopCause.FAULT] * 2
     assert transport.labels("ramp") == []
+
+
+def test_start_ticks_all_go_out_in_order_even_when_late():
+    clock = FakeClock()
+    transport = RecordingTransport(clock, stalls={0: 5 * PERIOD_NS}).open()
+    adapter = label_adapter(30)
+    adapter.start_len = 4
+    Streamer(transport, adapter, rate_hz=RATE_HZ, max_wheel_accel_radps2=ACCEL,
+             clock_ns=clock.clock_ns, sleep_s=clock.sleep_s).run()
+    kinds = [s.frames[0] for s in transport.sent]
+    assert kinds[:5] == [("start", 0), ("start", 1), ("start", 2), ("start", 3), ("row", 0)]
+    assert send_gaps_ns(transport).min() >= PERIOD_NS // 2
