@@ -3,7 +3,7 @@ and exit status through.
 
 The guest mounts the host's root over 9p and chroots into it (`vcan_vm_init.sh`), so CMD runs with
 the host's own Python, venv and files, in the current directory and with the current environment
-(plus OMNISTREAM_IN_VM=1).  Command, environment and exit status travel through files in a job
+(plus OMNISTREAM_IN_VM=1, and TMPDIR=/dev/shm, a guest tmpfs).  Command, environment and exit status travel through files in a job
 directory, never through the serial console, which only carries boot messages (shown on failure).
 """
 
@@ -78,7 +78,9 @@ def job_script(job: Path, argv: tuple[str, ...], cwd: str, env: dict[str, str]) 
 
 
 def _write_job(job: Path, argv: tuple[str, ...]) -> None:
-    env = dict(os.environ, OMNISTREAM_IN_VM="1")
+    # TMPDIR goes to the guest's own tmpfs: 9p cannot operate on an open file once it is
+    # unlinked, which is what tempfile.TemporaryFile (and so pytest's capture) relies on.
+    env = dict(os.environ, OMNISTREAM_IN_VM="1", TMPDIR="/dev/shm")
     (job / "run.sh").write_text(job_script(job, argv, os.getcwd(), env))
     for name in ("stdout", "stderr"):
         (job / name).touch()
