@@ -79,9 +79,10 @@ class VcanPlugin:
             if check.returncode == 0:
                 self.mode, self.vm_items = "vm", vcan_items
             else:
-                why = check.stderr.strip().splitlines()[0] if check.stderr.strip() else "no VM"
+                why = (check.stderr.strip().splitlines() or ["vcan-vm: no VM"])[0]
+                why = why.removeprefix("vcan-vm: ").split(": run ")[0]
                 self.mode = "missing"
-                self.reason = f"no {VCAN_CHANNEL} on this host and {why.removeprefix('vcan-vm: ')}"
+                self.reason = f"no {VCAN_CHANNEL} on this host and {why}"
 
     @pytest.hookimpl(tryfirst=True)
     def pytest_runtest_setup(self, item: pytest.Item) -> None:
@@ -138,6 +139,8 @@ class VcanPlugin:
                 for line in report_path.read_text(encoding="utf-8").splitlines():
                     report = self.config.hook.pytest_report_from_serializable(
                         config=self.config, data=json.loads(line))
+                    if isinstance(report.longrepr, list):  # a skip's (path, line, reason)
+                        report.longrepr = tuple(report.longrepr)
                     reports.setdefault(report.nodeid, []).append(report)
             timing = json.loads(timing_path.read_text()) if timing_path.exists() else {}
         finally:

@@ -33,7 +33,7 @@ import pytest
 VCAN_CHANNEL = os.environ.get("OMNISTREAM_VCAN_CHANNEL", "vcan0")
 RCVLIST_ALL = Path("/proc/net/can/rcvlist_all")
 _READY_TIMEOUT_S = 30.0  # generous: the VM runs everything several times slower
-_LINE = re.compile(r"^\((?P<ts>[0-9.]+)\)\s+(?P<chan>\S+)\s+(?P<id>[0-9A-Fa-f]+)#(?P<rest>.*)$")
+_LINE = re.compile(r"^\((?P<ts>[0-9.]+)\)\s+(?P<chan>\S+)\s+(?P<id>[0-9A-Fa-f]{3}|[0-9A-Fa-f]{8})#(?P<rest>.*)$")
 
 
 def vcan_available(channel: str = VCAN_CHANNEL) -> bool:
