@@ -1,0 +1,128 @@
+"""``omnistream plan MISSION.toml -o TABLE.npz [--rate HZ]``: plan and write the table.
+
+Plans the mission, tabulates the wheel speeds (inverse kinematics), checks the
+wheel limits per segment and writes the full :class:`SetpointTable` atomically.
+A table that exceeds the limits is not written (exit 2) unless ``--scale-time``
+stretches time to fit or ``--allow-violations`` says to write it anyway.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+import numpy as np
+
+from ..errors import InputError, PlanningError
+from ..limits import PlanReport
+from ..mission import MAX_RATE_HZ, Mission, load_mission
+from ..planner import Trajectory
+from ..table import SetpointTable, build_table
+from .cmd_info import limit_lines
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("plan", help="plan a mission and write the setpoint table",
+                       description="Plan a mission (Bezier path, sinusoidal speed law, posture) "
+                                   "and write the sampled table as .npz.")
+    p.add_argument("mission", help="mission file (TOML)")
+    p.add_argument("-o", "--output", required=True, help="table file to write (.npz)")
+    p.add_argument("--rate", help="table rate in Hz (default: the mission's [stream] rate_hz)")
+    p.add_argument("--scale-time", action="store_true",
+                   help="stretch time per segment (same path) until the wheel limits hold "
+                        "(also [path] scale_time = true)")
+    p.add_argument("--allow-violations", action="store_true",
+                   help="write the table even if it exceeds max_wheel_speed / max_wheel_accel")
+    p.set_defaults(func=run)
+
+
+def parse_rate(text: str | None, default_hz: float) -> float:
+    """The --rate option in Hz; raises :class:`InputError` unless 0 < rate <= 20 kHz."""
+    if text is None:
+        return default_hz
+    try:
+        rate_hz = float(text)
+    except ValueError as err:
+        raise InputError(f"must be a number of Hz, not {text!r}", source="--rate",
+                         fix="use a rate such as 1000") from err
+    if not (math.isfinite(rate_hz) and 0.0 < rate_hz <= MAX_RATE_HZ):
+        raise InputError(f"must be in (0, {MAX_RATE_HZ:g}] Hz, not {text}", source="--rate",
+                         fix="use a rate such as 1000") from None
+    return rate_hz
+
+
+def segment_summary_lines(trajectory: Trajectory) -> list[str]:
+    """One header line and one line per segment: S, T, A, peak |omega| (SI units)."""
+    lines = [f"{'seg':>3} {'S/m':>9} {'T/s':>8} {'v_s/(m/s)':>10} {'v_g/(m/s)':>10} "
+             f"{'A/(m/s2)':>9} {'peak|w|/(rad/s)':>15}  posture"]
+    for seg in trajectory.segments:
+        lines.append(f"{seg.index:>3} {seg.length_m:>9.4f} {seg.duration_s:>8.4f} {seg.v_s_mps:>10.4f} "
+                     f"{seg.v_g_mps:>10.4f} {seg.accel_amp_mps2:>9.4f} {seg.peak_omega_radps:>15.4f}  "
+                     f"{seg.posture}")
+    total_m = sum(seg.length_m for seg in trajectory.segments)
+    lines.append(f"total {total_m:.4f} m in {trajectory.duration_s:.4f} s")
+    return lines
+
+
+def limit_table_lines(report: PlanReport) -> list[str]:
+    """Per-segment peak wheel speed and acceleration (rad/s, rad/s^2 at the wheel) and verdict."""
+    check = report.limits
+    lines = ["wheel limits per segment (at the wheel; dw/dt by finite differences of the table):",
+             f"{'seg':>3} {'peak|w|/(rad/s)':>15} {'t/s':>8} {'wheel':>5} "
+             f"{'peak|dw/dt|/(rad/s2)':>20} {'t/s':>8} {'wheel':>5}  check"]
+    bad = {(v.segment, v.quantity) for v in check.violations}
+    for seg in check.segments:
+        verdict = ", ".join(q + " EXCEEDED" for q in ("speed", "accel") if (seg.index, q) in bad)
+        lines.append(f"{'#' + str(seg.index):>3} {seg.speed.value:>15.3f} {seg.speed.t_s:>8.3f} "
+                     f"{'w' + str(seg.speed.wheel):>5} {seg.accel.value:>20.3f} "
+                     f"{seg.accel.t_s:>8.3f} {'w' + str(seg.accel.wheel):>5}  {verdict or 'ok'}")
+    return lines + limit_lines(check)
+
+
+def stretch_lines(report: PlanReport) -> list[str]:
+    """How much --scale-time stretched the mission, and what it fixed."""
+    if not report.stretched:
+        return []
+    total = report.duration_s / report.unscaled_duration_s
+    per_segment = ", ".join(f"{k:.4f}" for k in report.segment_stretch)
+    lines = [f"time stretched to hold the wheel limits (same path): {report.unscaled_duration_s:.4f} s "
+             f"-> {report.duration_s:.4f} s (x{total:.4f}); per segment x {per_segment}"]
+    if report.unscaled_limits is not None:
+        lines += [f"  fixed: {v.describe()}" for v in report.unscaled_limits.violations]
+    return lines
+
+
+def payload_line(table: SetpointTable) -> str:
+    payload = table.payload_lsb()
+    peak_lsb = int(np.max(np.abs(payload.astype(np.int32))))
+    return (f"payload int16 at {table.scale_radps_per_lsb:g} rad/s per LSB (motor side): "
+            f"peak {peak_lsb} LSB of 32767, crc32 0x{table.crc32:08x}")
+
+
+def violation_error(mission: Mission, report: PlanReport) -> PlanningError:
+    first = report.violations[0]
+    segments = sorted({v.segment for v in report.violations})
+    return PlanningError(
+        f"{len(report.violations)} wheel-limit violation(s) in segment(s) "
+        f"{', '.join(map(str, segments))}, first {first.describe()}; no table written",
+        source=mission.source, field="robot.max_wheel_speed" if first.quantity == "speed"
+        else "robot.max_wheel_accel",
+        fix="pass --scale-time (or set [path] scale_time = true) to stretch time on the same path, "
+            "raise the limit, or pass --allow-violations to write the table anyway")
+
+
+def run(args: argparse.Namespace) -> int:
+    mission = load_mission(args.mission)
+    rate_hz = parse_rate(args.rate, mission.stream.rate_hz)
+    table, report = build_table(mission, rate_hz=rate_hz,
+                                scale_time=True if args.scale_time else None)
+    for line in [*segment_summary_lines(report.trajectory), *limit_table_lines(report),
+                 *stretch_lines(report), payload_line(table)]:
+        print(line)
+    if not report.ok and not args.allow_violations:
+        raise violation_error(mission, report)
+    table.save(args.output)
+    verdict = "within limits" if report.ok else "LIMITS EXCEEDED (--allow-violations)"
+    print(f"wrote {args.output}: {table.rows} rows x {table.n_wheels} wheels at {rate_hz:g} Hz, "
+          f"{verdict}")
+    return 0
