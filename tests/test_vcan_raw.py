@@ -56,6 +56,18 @@ def test_candump_captures_exactly_the_sent_frames_in_order(vcan_channel: str, ca
     assert not any(f.is_remote_frame for f in seen)
 
 
+def test_candump_keeps_a_burst_beyond_the_default_receive_buffer(vcan_channel: str,
+                                                                 candump) -> None:
+    """3000 back-to-back frames: about ten times what a default socket buffer holds."""
+    sent = [can.Message(arbitration_id=0x200, data=i.to_bytes(2, "little"), is_extended_id=False)
+            for i in range(3000)]
+    capture = candump()
+    with _bus(vcan_channel) as bus:
+        for frame in sent:
+            bus.send(frame, timeout=1.0)
+    assert [int.from_bytes(f.data, "little") for f in capture.stop()] == list(range(3000))
+
+
 @pytest.mark.parametrize("kind", ["standard", "extended", "mixed"])
 def test_second_socketcan_bus_receives_them_in_order(vcan_channel: str, kind: str) -> None:
     sent = _frames(kind)

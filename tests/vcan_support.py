@@ -5,9 +5,10 @@ where such tests run (on the host when it has vcan0, else in the VM of tools/vca
 re-exports the fixtures below:
 
 * `vcan_channel`: name of the up vcan interface (vcan0, or $OMNISTREAM_VCAN_CHANNEL).
-* `candump`: `start = candump; cap = start()` launches `candump -L <channel>` and returns once its
-  socket is bound, so no frame sent afterwards is missed; `cap.stop()` returns the frames it saw,
-  in order, as `CandumpFrame`s.
+* `candump`: `start = candump; cap = start()` launches `candump -L -r 64MiB <channel>` and returns
+  once its socket is bound, so no frame sent afterwards is missed (output to a file and a large
+  receive buffer, so a burst is not dropped); `cap.stop()` returns the frames it saw, in order, as
+  `CandumpFrame`s.
 
 Plus context managers that put the interface into the failure states a streamer must survive:
 `full_tx_queue(channel)` (every send beyond one queued frame fails with ENOBUFS) and
@@ -23,6 +24,7 @@ import shutil
 import signal
 import socket
 import subprocess
+import tempfile
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
@@ -33,6 +35,10 @@ import pytest
 VCAN_CHANNEL = os.environ.get("OMNISTREAM_VCAN_CHANNEL", "vcan0")
 RCVLIST_ALL = Path("/proc/net/can/rcvlist_all")
 _READY_TIMEOUT_S = 30.0  # generous: the VM runs everything several times slower
+# candump's receive buffer.  With its output going to a file, candump kept a 5000-frame burst in the
+# VM even at the default buffer; the larger one is insurance for a reader slowed down further
+# (the kernel drops what overflows, which would say nothing about the sender).
+CANDUMP_RCVBUF_BYTES = 64 * 1024 * 1024
 _LINE = re.compile(r"^\((?P<ts>[0-9.]+)\)\s+(?P<chan>\S+)\s+(?P<id>[0-9A-Fa-f]{3}|[0-9A-Fa-f]{8})#(?P<rest>.*)$")
 
 
@@ -86,8 +92,11 @@ class CandumpCapture:
             pytest.fail("candump not found: apt-get install can-utils (tools/vcan-vm --install)")
         before = _raw_receivers(channel)
         self.channel = channel
-        self._proc = subprocess.Popen(["candump", "-L", channel], stdout=subprocess.PIPE,
-                                      stderr=subprocess.PIPE, text=True)
+        argv = ["candump", "-L", "-r", str(CANDUMP_RCVBUF_BYTES), channel]
+        # Output to a file, not a pipe: a pipe nobody reads fills after ~1000 lines, candump then
+        # blocks writing and the kernel drops what arrives meanwhile.
+        self._out = tempfile.TemporaryFile(mode="w+", prefix="candump-")
+        self._proc = subprocess.Popen(argv, stdout=self._out, stderr=subprocess.PIPE, text=True)
         self._wait_bound(before)
 
     def _wait_bound(self, before: int) -> None:
@@ -95,23 +104,27 @@ class CandumpCapture:
         while _raw_receivers(self.channel) <= before:
             if self._proc.poll() is not None or time.monotonic() > deadline:
                 self._proc.kill()
-                out, err = self._proc.communicate()
-                pytest.fail(f"candump -L {self.channel} did not start: {err.strip() or out}")
+                _, err = self._proc.communicate()
+                pytest.fail(f"candump -L {self.channel} did not start: {err.strip()}")
             time.sleep(0.01)
 
     def stop(self) -> list[CandumpFrame]:
         """SIGINT candump (it flushes and exits 0), return every frame it printed, in order."""
         if self._proc.poll() is None:
             self._proc.send_signal(signal.SIGINT)
-        out, err = self._proc.communicate(timeout=_READY_TIMEOUT_S)
+        _, err = self._proc.communicate(timeout=_READY_TIMEOUT_S)
         assert self._proc.returncode == 0, (self._proc.returncode, err)
-        return [parse_candump_line(line) for line in out.splitlines() if line.strip()]
+        self._out.seek(0)
+        lines = self._out.read().splitlines()
+        self._out.close()
+        return [parse_candump_line(line) for line in lines if line.strip()]
 
     def kill(self) -> None:
         """End candump without collecting (teardown of a test that failed early)."""
         if self._proc.poll() is None:
             self._proc.kill()
             self._proc.communicate()
+        self._out.close()
 
 
 @pytest.fixture
