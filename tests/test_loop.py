@@ -205,3 +205,31 @@ def test_progress_line_shows_elapsed_total_row_and_p99():
     text = out.getvalue()
     assert text.startswith("\r") and "1.50 / 3.00 s" in text and "row 1500/3001" in text
     assert "lateness p99   14.9 us" in text  # 99th percentile of the recent window
+
+
+def test_a_failing_ramp_still_sends_the_stop_ticks():
+    clock = FakeClock()
+    transport = RecordingTransport(clock, fail_at={20}).open()
+    adapter = label_adapter(100)
+    streamer = Streamer(transport, adapter, rate_hz=RATE_HZ, max_wheel_accel_radps2=ACCEL,
+                        clock_ns=clock.clock_ns, sleep_s=clock.sleep_s)
+
+    def broken(from_row, ramp):
+        raise RuntimeError("ramp bug")
+    adapter.ramp_ticks = broken
+    result = streamer.run()
+    assert isinstance(result.error, TransportError) and result.stop_sent
+    assert [lab[1] for lab in transport.labels("stop")] == [StopCause.FAULT] * 2
+    assert transport.labels("ramp") == []
+
+
+def test_start_ticks_all_go_out_in_order_even_when_late():
+    clock = FakeClock()
+    transport = RecordingTransport(clock, stalls={0: 5 * PERIOD_NS}).open()
+    adapter = label_adapter(30)
+    adapter.start_len = 4
+    Streamer(transport, adapter, rate_hz=RATE_HZ, max_wheel_accel_radps2=ACCEL,
+             clock_ns=clock.clock_ns, sleep_s=clock.sleep_s).run()
+    kinds = [s.frames[0] for s in transport.sent]
+    assert kinds[:5] == [("start", 0), ("start", 1), ("start", 2), ("start", 3), ("row", 0)]
+    assert send_gaps_ns(transport).min() >= PERIOD_NS // 2
