@@ -19,7 +19,8 @@ disturb each other), interleaved per rate:
 The pty's master side is read by a separate receiver process that stamps each frame
 (same CLOCK_MONOTONIC as the senders).  Lateness is reported on both sides: ``tx``
 from the sender's own clock against its absolute grid, ``rx`` as arrival minus the
-ideal grid ``offset + k * period`` (offset = the earliest arrival).  ``p99w`` is the
+ideal grid ``offset + k * period`` (offset = the earliest arrival; k = the row due, i.e.
+the one after the previous row received, so skipping rows does not hide lateness).  ``p99w`` is the
 median over 1-s windows of the p99 (robust to one noisy second on a shared machine);
 the ratios use it.  Drift is the least-squares period of the arrivals against the
 nominal one.  See the README's Performance section for figures.
@@ -113,10 +114,14 @@ def receiver_side(rx: dict[str, Any], rows: int, rate_hz: float) -> dict[str, An
     else:
         row = seq
     period = 1e9 / rate_hz
-    ideal = np.round(row * period).astype(np.int64)
+    # a tick is due when the row after the previous one received is: a late tick that skips
+    # rows is as late as on the sender's clock (tx), not only as old as the row it carries
+    due_row = np.concatenate([row[:1], row[:-1] + 1]) if row.size else row
+    ideal = np.round(due_row * period).astype(np.int64)
     late = stamps - ideal - (np.min(stamps - ideal) if row.size else 0)
     out = lateness_summary(late, rate_hz)
     out.update(received=int(np.unique(row).size), missing=int(rows - np.unique(row).size),
+               receiver_realtime=rx.get("realtime", []),
                drift_pct=drift_pct(row, stamps, period) if row.size > 1 else float("nan"),
                decode_errors=sum(rx.get("decode_errors", {}).values()))
     return out
@@ -171,6 +176,9 @@ def print_report(runs: list[dict[str, Any]], rate_ratios: dict[float, dict[str, 
     print(bc.format_table(headers, rows))
     print("lateness in us; tx = sender's clock vs its absolute grid, rx = arrival in the receiver process "
           "vs the ideal grid; p99w = median of 1-s-window p99s")
+    granted = next((r["rx"]["receiver_realtime"] for r in runs if "rx" in r), [])
+    if granted:
+        print("receiver: " + "; ".join(granted))
     for r in runs:
         if "stalls" in r:
             print(f"stall floor {r['rate_hz']:g} Hz: stalls {r['stalls']}, worst {r['worst_stall_us']:.0f} us")

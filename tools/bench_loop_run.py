@@ -246,8 +246,23 @@ def _pycan_serial(buf: bytearray, out: list[tuple[int, int]]) -> None:
         del buf[:size]
 
 
+def receiver_realtime() -> list[str]:
+    from streamer.realtime import DEFAULT_PRIORITY, request_realtime
+    try:
+        first = min(os.sched_getaffinity(0))
+    except (AttributeError, OSError, ValueError):
+        first = None
+    return [g.line() for g in request_realtime(DEFAULT_PRIORITY + 10, first)]
+
+
 def receive(fd: int, fmt: str, out_path: str) -> None:
-    """Read the pty master until the writer goes away; stamp each decoded table row."""
+    """Read the pty master until the writer goes away; stamp each decoded table row.
+
+    The receiver stands in for a separate device, so it asks for SCHED_FIFO above the
+    loops' priority on the first CPU (granted for root); otherwise its own scheduling
+    delays on a shared machine would be most of what it measures.
+    """
+    granted = receiver_realtime()
     decoder, buf = fp.SerialStreamDecoder(), bytearray()
     seqs, stamps = [], []
     started, seen = time.monotonic(), False
@@ -276,7 +291,7 @@ def receive(fd: int, fmt: str, out_path: str) -> None:
                 seqs.append(seq)
                 stamps.append(now)
     os.close(fd)
-    Path(out_path).write_text(json.dumps({"seq": seqs, "rx_ns": stamps,
+    Path(out_path).write_text(json.dumps({"seq": seqs, "rx_ns": stamps, "realtime": granted,
                                           "decode_errors": decoder.errors.as_dict()}))
 
 
