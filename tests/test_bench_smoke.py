@@ -49,7 +49,7 @@ def test_bench_planner_small(tmp_path: Path) -> None:
 @pytest.mark.parametrize("periodic_bus", ["serial", "virtual"])
 def test_bench_loop_short(tmp_path: Path, periodic_bus: str) -> None:
     out = tmp_path / "loop.json"
-    proc = run_tool("bench_loop.py", "--rates", "1000", "--seconds", "0.3", "--periodic-bus",
+    proc = run_tool("bench_loop.py", "--rates", "1000", "--seconds", "0.4", "--rounds", "2", "--periodic-bus",
                     periodic_bus, "--json", str(out))
     assert proc.returncode == 0, proc.stderr
     assert "ours/floor(tx)" in proc.stdout and "stall floor 1000 Hz" in proc.stdout
@@ -58,8 +58,8 @@ def test_bench_loop_short(tmp_path: Path, periodic_bus: str) -> None:
     runs = {r["loop"]: r for r in report["runs"]}
     assert set(runs) == {"floor", "ours", "sleep", "periodic"}
     for name, run in runs.items():
-        assert run["rows"] == 301 and run["tx"]["p99w_us"] >= 0, name
-        assert 0 < run["rows_sent"] <= 301, name
+        assert run["rounds"] == 2 and run["rows"] == 2 * 201 and run["tx"]["p99w_us"] >= 0, name
+        assert 0 < run["rows_sent"] <= run["rows"], name
     with_receiver = ["ours", "sleep"] + (["periodic"] if periodic_bus == "serial" else [])
     for name in with_receiver:
         rx = runs[name]["rx"]

@@ -4,7 +4,9 @@
     python3 tools/bench_loop.py [--rates 1000,2000,5000] [--seconds 10] [--json FILE] [--realtime]
 
 For each rate, one after another in fresh processes (never concurrently: they would
-disturb each other), interleaved per rate:
+disturb each other), each loop's ``--seconds`` split into ``--rounds`` runs played in
+turn (floor, ours, sleep, periodic, floor, ...), so that a noisy spell of the shared
+machine hits every loop alike:
 
 * ``floor``    a pure spin loop over the same deadlines: the lateness this machine lets
                any host loop reach (its own stalls: preemption, interrupts);
@@ -42,7 +44,7 @@ import bench_common as bc  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from bench_loop_run import drift_pct  # noqa: E402
+from bench_loop_run import drift_pct, table_for  # noqa: E402
 
 RUNNER = Path(__file__).resolve().parent / "bench_loop_run.py"
 LOOP_ORDER = ("floor", "ours", "sleep", "periodic")
@@ -51,11 +53,10 @@ TARGET_DRIFT_PCT, TARGET_CPU_SHARE_1KHZ = 0.01, 0.25
 WINDOW_S = 1.0
 
 
-def run_loop(name: str, rate_hz: float, args: argparse.Namespace, work: Path) -> dict[str, Any]:
+def run_loop(name: str, table_path: Path, args: argparse.Namespace, out: Path) -> dict[str, Any]:
     """One loop in its own process; with a receiver process on the pty unless it is the floor."""
-    out = work / f"{name}-{rate_hz:g}.json"
-    cmd = [sys.executable, str(RUNNER), "loop", name, "--rate", str(rate_hz), "--seconds",
-           str(args.seconds), "--out", str(out), "--spin-us", str(args.spin_us)]
+    cmd = [sys.executable, str(RUNNER), "loop", name, "--table", str(table_path), "--out", str(out),
+           "--spin-us", str(args.spin_us)]
     if args.realtime:
         cmd.append("--realtime")
     timeout_s = 60 + 3 * args.seconds
@@ -63,7 +64,7 @@ def run_loop(name: str, rate_hz: float, args: argparse.Namespace, work: Path) ->
         subprocess.run(cmd + ["--tty", "virtual"], check=True, timeout=timeout_s)
         return json.loads(out.read_text())
     master, slave = os.openpty()
-    rx_out = work / f"{name}-{rate_hz:g}-rx.json"
+    rx_out = out.with_suffix(".rx.json")
     receiver = subprocess.Popen([sys.executable, str(RUNNER), "receive", str(master),
                                  "pycan" if name == "periodic" else "native", str(rx_out)],
                                 pass_fds=(master,))
@@ -77,34 +78,36 @@ def run_loop(name: str, rate_hz: float, args: argparse.Namespace, work: Path) ->
     finally:
         if slave >= 0:
             os.close(slave)
-        for child in (receiver,):
-            if child.poll() is None:
-                child.kill()
+        if receiver.poll() is None:
+            receiver.kill()
     if proc.returncode:
-        raise SystemExit(f"bench_loop: the {name} loop at {rate_hz:g} Hz exited {proc.returncode}")
+        raise SystemExit(f"bench_loop: the {name} loop ({table_path.name}) exited {proc.returncode}")
     result = json.loads(out.read_text())
     result["rx"] = json.loads(rx_out.read_text())
     return result
 
 
-def window_p99_median_us(lateness_ns: np.ndarray, rate_hz: float) -> float:
-    """Median over consecutive 1-s windows of each window's p99, in µs."""
+def window_p99s_ns(lateness_ns: np.ndarray, rate_hz: float) -> list[float]:
+    """The p99 of each consecutive 1-s window (a last window under half a second is dropped)."""
     size = max(1, int(WINDOW_S * rate_hz))
     windows = [lateness_ns[i:i + size] for i in range(0, lateness_ns.size, size)]
     windows = [w for w in windows if w.size >= size // 2] or windows
-    return float(np.median([np.percentile(w, 99) for w in windows])) / 1e3
+    return [float(np.percentile(w, 99)) for w in windows if w.size]
 
 
-def lateness_summary(lateness_ns: np.ndarray, rate_hz: float) -> dict[str, float]:
-    if lateness_ns.size == 0:
+def lateness_summary(rounds_ns: list[np.ndarray], rate_hz: float) -> dict[str, float]:
+    """p50, p99, max over all rounds pooled; p99w = median of the 1-s-window p99s of all rounds."""
+    pooled = np.concatenate(rounds_ns) if rounds_ns else np.empty(0, dtype=np.int64)
+    if pooled.size == 0:
         return {"p50_us": float("nan"), "p99_us": float("nan"), "p99w_us": float("nan"), "max_us": float("nan")}
-    p50, p99 = np.percentile(lateness_ns, [50, 99])
+    p50, p99 = np.percentile(pooled, [50, 99])
+    windows = [p for r in rounds_ns for p in window_p99s_ns(r, rate_hz)]
     return {"p50_us": float(p50) / 1e3, "p99_us": float(p99) / 1e3,
-            "p99w_us": window_p99_median_us(lateness_ns, rate_hz), "max_us": float(lateness_ns.max()) / 1e3}
+            "p99w_us": float(np.median(windows)) / 1e3, "max_us": float(pooled.max()) / 1e3}
 
 
-def receiver_side(rx: dict[str, Any], rows: int, rate_hz: float) -> dict[str, Any]:
-    """Arrival lateness against the ideal grid, drift and rows never received."""
+def receiver_round(rx: dict[str, Any], rows: int, rate_hz: float) -> tuple[np.ndarray, dict[str, Any]]:
+    """One round at the receiver: tick lateness against the ideal grid, drift, rows never received."""
     seq = np.asarray(rx["seq"], dtype=np.int64)
     stamps = np.asarray(rx["rx_ns"], dtype=np.int64)
     if seq.size:  # the table's rows in order: unwrap the 16-bit seq, stop where it starts over
@@ -119,26 +122,38 @@ def receiver_side(rx: dict[str, Any], rows: int, rate_hz: float) -> dict[str, An
     due_row = np.concatenate([row[:1], row[:-1] + 1]) if row.size else row
     ideal = np.round(due_row * period).astype(np.int64)
     late = stamps - ideal - (np.min(stamps - ideal) if row.size else 0)
-    out = lateness_summary(late, rate_hz)
-    out.update(received=int(np.unique(row).size), missing=int(rows - np.unique(row).size),
-               receiver_realtime=rx.get("realtime", []),
-               drift_pct=drift_pct(row, stamps, period) if row.size > 1 else float("nan"),
-               decode_errors=sum(rx.get("decode_errors", {}).values()))
-    return out
+    received = int(np.unique(row).size)
+    return late, {"received": received, "missing": int(rows - received),
+                  "drift_pct": drift_pct(row, stamps, period) if row.size > 1 else float("nan"),
+                  "decode_errors": sum(rx.get("decode_errors", {}).values()),
+                  "receiver_realtime": rx.get("realtime", [])}
 
 
-def summarize(name: str, raw: dict[str, Any]) -> dict[str, Any]:
-    rate = raw["rate_hz"]
-    out = {"loop": name, "rate_hz": rate, "rows": raw["rows"], "rows_sent": raw.get("rows_sent", raw["rows"]),
-           "cpu_share": raw["cpu_share"],
-           "bursts": raw["bursts"], "skipped": raw["skipped"], "elapsed_s": raw["elapsed_s"],
-           "tx": lateness_summary(np.asarray(raw["tx_lateness_ns"], dtype=np.int64), rate)}
-    if "rx" in raw:  # the sleep loop stops at the others' wall time, behind: count what it sent
-        out["rx"] = receiver_side(raw["rx"], raw.get("rows_sent", raw["rows"]), rate)
-        out["skipped"] = max(out["skipped"], out["rx"]["missing"])
-    for key in ("stalls", "worst_stall_us", "tx_drift_pct"):
-        if key in raw:
-            out[key] = raw[key]
+def summarize(name: str, raws: list[dict[str, Any]]) -> dict[str, Any]:
+    """One loop at one rate over all its rounds: pooled lateness, sums, medians of the rest."""
+    rate = raws[0]["rate_hz"]
+    sent = [r.get("rows_sent", r["rows"]) for r in raws]
+    out: dict[str, Any] = {
+        "loop": name, "rate_hz": rate, "rounds": len(raws), "rows": sum(r["rows"] for r in raws),
+        "rows_sent": sum(sent), "cpu_share": bc.median([r["cpu_share"] for r in raws]),
+        "bursts": sum(r["bursts"] for r in raws), "skipped": sum(r["skipped"] for r in raws),
+        "elapsed_s": sum(r["elapsed_s"] for r in raws),
+        "tx": lateness_summary([np.asarray(r["tx_lateness_ns"], dtype=np.int64) for r in raws], rate)}
+    if "rx" in raws[0]:  # the sleep loop stops at the others' wall time, behind: count what it sent
+        per_round = [receiver_round(r["rx"], n, rate) for r, n in zip(raws, sent)]
+        rx = lateness_summary([late for late, _ in per_round], rate)
+        facts = [f for _, f in per_round]
+        rx.update(received=sum(f["received"] for f in facts), missing=sum(f["missing"] for f in facts),
+                  drift_pct=bc.median([f["drift_pct"] for f in facts]),
+                  decode_errors=sum(f["decode_errors"] for f in facts),
+                  receiver_realtime=facts[0]["receiver_realtime"])
+        out["rx"] = rx
+        out["skipped"] = max(out["skipped"], rx["missing"])
+    if "stalls" in raws[0]:
+        out["stalls"] = {k: sum(r["stalls"][k] for r in raws) for k in raws[0]["stalls"]}
+        out["worst_stall_us"] = max(r["worst_stall_us"] for r in raws)
+    if "tx_drift_pct" in raws[0]:
+        out["tx_drift_pct"] = bc.median([r["tx_drift_pct"] for r in raws])
     return out
 
 
@@ -198,7 +213,10 @@ def print_report(runs: list[dict[str, Any]], rate_ratios: dict[float, dict[str, 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--rates", default="1000,2000,5000", help="rates in Hz, comma separated (default %(default)s)")
-    p.add_argument("--seconds", type=float, default=10.0, help="length of each run (default %(default)g s)")
+    p.add_argument("--seconds", type=float, default=10.0,
+                   help="time each loop runs at each rate, over all rounds (default %(default)g s)")
+    p.add_argument("--rounds", type=int, default=3,
+                   help="split each loop's time into this many runs, interleaved (default %(default)d)")
     p.add_argument("--spin-us", type=float, default=200.0, help="the streamer's spin window (default %(default)g)")
     p.add_argument("--periodic-bus", choices=("serial", "virtual"), default="serial",
                    help="where send_periodic sends: python-can's serial interface on a pty (default), "
@@ -211,12 +229,19 @@ def main(argv: list[str] | None = None) -> int:
     rate_ratios: dict[float, dict[str, Any]] = {}
     with tempfile.TemporaryDirectory(prefix="bench_loop.") as tmp:
         for rate in rates:
-            by_loop = {name: summarize(name, run_loop(name, rate, args, Path(tmp))) for name in LOOP_ORDER}
+            table_path = Path(tmp) / f"table-{rate:g}.npz"
+            table_for(rate, args.seconds / args.rounds).save(table_path)
+            raws: dict[str, list[dict[str, Any]]] = {name: [] for name in LOOP_ORDER}
+            for i in range(args.rounds):  # interleaved, so a noisy spell hits every loop alike
+                for name in LOOP_ORDER:
+                    raws[name].append(run_loop(name, table_path, args, Path(tmp) / f"{name}-{rate:g}-{i}.json"))
+            by_loop = {name: summarize(name, raws[name]) for name in LOOP_ORDER}
             runs += by_loop.values()
             rate_ratios[rate] = ratios(by_loop)
     print_report(runs, rate_ratios)
     if args.json:
-        bc.write_json(args.json, {**bc.header("bench_loop"), "seconds": args.seconds, "realtime": args.realtime,
+        bc.write_json(args.json, {**bc.header("bench_loop"), "seconds": args.seconds, "rounds": args.rounds,
+                                  "realtime": args.realtime,
                                   "spin_us": args.spin_us, "periodic_bus": args.periodic_bus, "runs": runs,
                                   "ratios": {f"{rate:g}": q for rate, q in rate_ratios.items()}})
     return 0

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """The child processes of tools/bench_loop.py: one loop under test, or the receiver.
 
-    bench_loop_run.py loop NAME --rate HZ --seconds S --out FILE [--tty PATH] [--realtime]
+    bench_loop_run.py loop NAME --table TABLE.npz --out FILE [--tty PATH] [--realtime]
     bench_loop_run.py receive FD FORMAT OUT
 
 Each loop runs in a fresh process so that none disturbs another and the CPU time is
@@ -300,8 +300,7 @@ def main(argv: list[str] | None = None) -> int:
     sub = p.add_subparsers(dest="what", required=True)
     lp = sub.add_parser("loop")
     lp.add_argument("name", choices=sorted(LOOPS))
-    lp.add_argument("--rate", type=float, required=True)
-    lp.add_argument("--seconds", type=float, required=True)
+    lp.add_argument("--table", required=True, help="a SetpointTable .npz (bench_loop.py writes it)")
     lp.add_argument("--out", required=True)
     lp.add_argument("--tty", default="")
     lp.add_argument("--spin-us", type=float, default=200.0)
@@ -314,7 +313,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.what == "receive":
         receive(args.fd, args.format, args.out)
         return 0
-    table = table_for(args.rate, args.seconds)
+    from streamer.table import SetpointTable
+    table = SetpointTable.load(args.table)
     result = LOOPS[args.name](table, args)
     result.update(rows=table.rows, rate_hz=table.rate_hz)
     Path(args.out).write_text(json.dumps(result))
