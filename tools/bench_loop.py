@@ -215,7 +215,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--rates", default="1000,2000,5000", help="rates in Hz, comma separated (default %(default)s)")
     p.add_argument("--seconds", type=float, default=10.0,
                    help="time each loop runs at each rate, over all rounds (default %(default)g s)")
-    p.add_argument("--rounds", type=int, default=3,
+    p.add_argument("--rounds", type=int, default=2,
                    help="split each loop's time into this many runs, interleaved (default %(default)d)")
     p.add_argument("--spin-us", type=float, default=200.0, help="the streamer's spin window (default %(default)g)")
     p.add_argument("--periodic-bus", choices=("serial", "virtual"), default="serial",

@@ -167,7 +167,7 @@ def run_size(rows: int, repeats: int, baseline_rows: int) -> dict[str, Any]:
     timed = bc.interleaved_medians({
         "build": lambda: build_table(mission, rate_hz=rate),
         "base_plan": lambda: bench_scalar.plan_segments(mission),
-        "base_rows": lambda: bench_scalar.build_scalar(mission, rate, probe, segments)}, max(1, min(repeats, 3)))
+        "base_rows": lambda: bench_scalar.build_scalar(mission, rate, probe, segments)}, repeats)
     scalar = timed["base_rows"][1]
     res["agreement_rel"] = check_agreement(table, res["_trajectory"], scalar)
     enc = bc.interleaved_medians({"encode": lambda: encode(table),
@@ -182,7 +182,6 @@ def run_size(rows: int, repeats: int, baseline_rows: int) -> dict[str, Any]:
     res["speedup_plan_ik"] = base_s / res["build_s"]
     res["speedup_encode"] = enc["base_encode"][0] * n / probe / res["encode_s"]
     res["table_bytes"] = table_bytes(table)
-    del table, timed
     res["peak_bytes"] = peak_memory_bytes(lambda: build_and_encode(mission, rate))
     res["peak_over_table"] = res["peak_bytes"] / res["table_bytes"]
     return res
