@@ -163,7 +163,7 @@ class Streamer:
                 # row 0 is due at the first deadline still ahead: a slow start does not skip rows
                 deadline_ns = self._next_deadline(deadline_ns)
                 deadline_ns = self._play(self._table_ticks, deadline_ns, result.table,
-                                         abortable=True, progress=self._progress)
+                                         abortable=True, progress=self._progress, anchor=True)
             if self.stop_request is not None:
                 result.cause = self.stop_request
         except _MissAbort as err:
@@ -229,12 +229,15 @@ class Streamer:
     # ------------------------------------------------------------------ the loop
 
     def _play(self, ticks: Sequence[Tick], first_deadline_ns: int, rec: PhaseRecord, *,
-              abortable: bool, skip_late: bool = True, progress: ProgressFn | None = None) -> int:
+              abortable: bool, skip_late: bool = True, progress: ProgressFn | None = None,
+              anchor: bool = False) -> int:
         """Send ``ticks[k]`` at ``first_deadline_ns + k * period``; returns the next deadline.
 
         A late wake-up sends the row for the current time and counts the rows
         skipped (unless ``skip_late`` is false: STOP repeats all go out); the
-        tick after a late one waits at least half a period.
+        tick after a late one waits at least half a period.  With ``anchor`` a late
+        first tick moves the whole schedule to the moment it goes out, so a stall
+        before row 0 delays the table instead of skipping its first rows.
         Raises ``_MissAbort`` (only while ``abortable``) when more than
         ``max_skipped`` rows in a row would be skipped; transport errors propagate.
         """
@@ -257,6 +260,8 @@ class Streamer:
                 now = clock()
             while now < target:
                 now = clock()
+            if anchor and k == 0 and now - deadline >= period:
+                first_deadline_ns = deadline = now  # the table's time starts when row 0 goes out
             j = k + (now - deadline) // period if skip_late else k  # the row for the current time
             if j >= n:
                 j = n - 1  # the final row (LAST) is always sent

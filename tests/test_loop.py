@@ -233,3 +233,24 @@ def test_start_ticks_all_go_out_in_order_even_when_late():
     kinds = [s.frames[0] for s in transport.sent]
     assert kinds[:5] == [("start", 0), ("start", 1), ("start", 2), ("start", 3), ("row", 0)]
     assert send_gaps_ns(transport).min() >= PERIOD_NS // 2
+
+
+def test_a_stall_before_row_0_delays_the_table_instead_of_skipping_its_first_rows():
+    clock = FakeClock()
+    transport = RecordingTransport(clock).open()
+    first = [True]
+
+    def oversleeping_once(seconds: float) -> None:
+        clock.sleep_s(seconds)
+        if first[0]:  # the first sleep (before row 0) overruns by 7.5 periods
+            first[0] = False
+            clock.stall(7 * PERIOD_NS + PERIOD_NS // 2)
+
+    streamer = Streamer(transport, label_adapter(30, RATE_HZ), rate_hz=RATE_HZ,
+                        max_wheel_accel_radps2=ACCEL, clock_ns=clock.clock_ns,
+                        sleep_s=oversleeping_once)
+    result = streamer.run()
+    assert sent_rows(transport) == list(range(30))
+    assert result.table.skipped == 0 and result.table.bursts == 0
+    # the rows after row 0 keep their absolute deadlines relative to row 0's send time
+    assert np.all(np.abs(send_gaps_ns(transport)[:29] - PERIOD_NS) < 20_000)

@@ -62,6 +62,12 @@ def write_mission(tmp_path: Path, length_m: float, speed_mps: float) -> Path:
     return path
 
 
+# The reader is a process on a shared machine: it can stall for longer than the pty buffer
+# (about 240 rows) lasts, and a stalled reader is not what these tests are about.  A closed
+# reader fails the write at once (EIO), whatever this timeout.
+READER_STALL_MS = 5000
+
+
 class PtyRun:
     """A pty pair, the reader process on the master side, the streamer on the slave side."""
 
@@ -80,7 +86,7 @@ class PtyRun:
     def start_streamer(self, source: Path, *extra: str) -> subprocess.Popen:
         proc = subprocess.Popen(
             [sys.executable, "-m", "streamer", "stream", str(source), "--serial", self.slave_path,
-             "--quiet", *extra], env=cli_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+             "--quiet", "--send-timeout-ms", str(READER_STALL_MS), *extra], env=cli_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
             text=True)
         return proc
 
