@@ -51,6 +51,9 @@ class SimReport:
     planned_pose: tuple[float, float, float]
     pose_error_mm: float
     heading_error_deg: float
+    realtime_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    realtime_pose_error_mm: float = 0.0
+    realtime_heading_error_deg: float = 0.0
 
     def lines(self) -> list[str]:
         """The simulated base's report, one fact per line."""
@@ -64,7 +67,11 @@ class SimReport:
             f"sim stop       {self.stop_count} STOP frames, reason {reason}",
             f"final pose     x {x:.4f} m, y {y:.4f} m, theta {math.degrees(th):.3f} deg "
             f"(plan x {px:.4f} m, y {py:.4f} m, theta {math.degrees(pth):.3f} deg)",
-            f"pose error     {self.pose_error_mm:.3f} mm, {self.heading_error_deg:.4f} deg",
+            f"pose error     {self.pose_error_mm:.3f} mm, {self.heading_error_deg:.4f} deg "
+            "(applied setpoints at their seq times)",
+            f"real time      {self.realtime_pose_error_mm:.3f} mm, "
+            f"{self.realtime_heading_error_deg:.4f} deg (each setpoint held from its SYNC's arrival "
+            f"until the next, or the {fp.WATCHDOG_MS} ms watchdog)",
         ]
 
 
@@ -85,6 +92,7 @@ class SimulatedBase:
         self._latch = fp.CanLatch(table.n_wheels, base_id)
         self._bus = can.Bus(interface="virtual", channel=channel)
         self._seq: list[int] = []
+        self._arrival_s: list[float] = []
         self._out: list[tuple[int, ...]] = []
         self._frames = 0
         self._stopping = threading.Event()
@@ -110,6 +118,7 @@ class SimulatedBase:
             applied = latch.feed(msg.arbitration_id, msg.data, msg.timestamp)
             if applied is not None:
                 self._seq.append(applied.seq)
+                self._arrival_s.append(msg.timestamp)
                 self._out.append(latch.output_lsb)
 
     def finish(self) -> SimReport:
@@ -125,6 +134,8 @@ class SimulatedBase:
         t = self.table
         pose = integrate_applied(t, np.asarray(self._seq, dtype=np.int64),
                                  np.asarray(self._out, dtype=np.float64).reshape(-1, t.n_wheels))
+        realtime = integrate_held(t, np.asarray(self._arrival_s, dtype=np.float64),
+                                  np.asarray(self._out, dtype=np.float64).reshape(-1, t.n_wheels))
         planned = (float(t.x_m[-1]), float(t.y_m[-1]), float(t.theta_rad[-1]))
         err = self._latch.errors
         reason = self._latch.stop_reason
@@ -135,7 +146,11 @@ class SimulatedBase:
             stop_reason=None if reason is None else int(reason), final_pose=pose,
             planned_pose=planned,
             pose_error_mm=1000.0 * math.hypot(pose[0] - planned[0], pose[1] - planned[1]),
-            heading_error_deg=abs(math.degrees(_wrap(pose[2] - planned[2]))))
+            heading_error_deg=abs(math.degrees(_wrap(pose[2] - planned[2]))),
+            realtime_pose=realtime,
+            realtime_pose_error_mm=1000.0 * math.hypot(realtime[0] - planned[0],
+                                                       realtime[1] - planned[1]),
+            realtime_heading_error_deg=abs(math.degrees(_wrap(realtime[2] - planned[2]))))
 
 
 def _wrap(angle_rad: float) -> float:
@@ -159,3 +174,26 @@ def integrate_applied(table: Any, seq: np.ndarray, output_lsb: np.ndarray) -> tu
     x = start[0] + float(np.sum(0.5 * dt_s * (vx[:-1] + vx[1:])))
     y = start[1] + float(np.sum(0.5 * dt_s * (vy[:-1] + vy[1:])))
     return x, y, float(theta[-1])
+
+
+def integrate_held(table: Any, arrival_s: np.ndarray, output_lsb: np.ndarray) -> tuple[float, float, float]:
+    """Pose (x m, y m, theta rad) of a base that holds each applied output in real time.
+
+    ``arrival_s`` (k,) are the arrival times of the applied SYNCs, ``output_lsb``
+    (k, n) the outputs they applied.  Output i drives the motors from
+    ``arrival_s[i]`` until ``arrival_s[i + 1]`` or for ``WATCHDOG_MS`` at most
+    (then the watchdog zeroes them); the last one is followed by the STOP or the
+    watchdog.  Zero-order hold, integrated exactly for a constant twist per step
+    up to the heading's midpoint rule.
+    """
+    start = (float(table.x_m[0]), float(table.y_m[0]), float(table.theta_rad[0]))
+    if arrival_s.size == 0:
+        return start
+    watchdog_s = fp.WATCHDOG_MS * 1e-3
+    held_s = np.minimum(np.diff(arrival_s, append=np.inf), watchdog_s)
+    wheel_radps = wheel_radps_from_controller(output_lsb * table.scale_radps_per_lsb, table.robot)
+    vxb, vyb, omega = Kinematics.from_robot(table.robot).forward(wheel_radps)
+    theta = start[2] + np.concatenate([[0.0], np.cumsum(omega * held_s)])
+    vx, vy = world_from_body(0.5 * (theta[:-1] + theta[1:]), vxb, vyb)
+    return (start[0] + float(np.sum(vx * held_s)), start[1] + float(np.sum(vy * held_s)),
+            float(theta[-1]))

@@ -19,3 +19,5 @@ def test_demo_prints_the_report_and_lands_within_a_millimetre():
     frames = int(re.search(r"frames sent\s+(\d+)", out).group(1))
     received = int(re.search(r"sim frames\s+(\d+) received", out).group(1))
     assert frames == received
+    # the real-time pose is reported beside it (its size depends on this host's stalls)
+    assert re.search(r"real time\s+[0-9.]+ mm, [0-9.]+ deg \(each setpoint held", out), out

@@ -135,3 +135,35 @@ def test_corrupted_sync_is_counted_not_applied(table3):
         bus.shutdown()
     report = sim.finish()
     assert report.crc_errors == 1 and report.ticks_applied == 9 and report.seq_gaps == 1
+
+
+def _exact_lsb(table):
+    from streamer.kinematics import controller_radps
+    return controller_radps(table.wheel_radps, table.robot) / table.scale_radps_per_lsb
+
+
+def _planned_error_mm(table, pose) -> float:
+    return 1000.0 * np.hypot(pose[0] - table.x_m[-1], pose[1] - table.y_m[-1])
+
+
+def test_real_time_pose_of_on_time_arrivals_matches_the_plan(table3):
+    from streamer.sim import integrate_held
+    arrival_s = 100.0 + np.arange(table3.rows) * table3.period_s
+    pose = integrate_held(table3, arrival_s, _exact_lsb(table3))
+    assert _planned_error_mm(table3, pose) < 1.0  # rest to rest: the hold's O(dt) terms cancel
+
+
+def test_real_time_pose_shows_a_host_stall_that_the_watchdog_caught(table3):
+    from streamer.sim import integrate_held
+    # a 200 ms stall at row 3000: the rows in between were skipped (never arrived), the base
+    # held row 2999 for the 20 ms watchdog, then stood still for 180 ms, then went on
+    rows = np.r_[0:3000, 3200:table3.rows]
+    arrival_s = 100.0 + rows * table3.period_s
+    pose = integrate_held(table3, arrival_s, _exact_lsb(table3)[rows])
+    speed_mps = float(np.hypot(table3.vx_mps[3000], table3.vy_mps[3000]))
+    lost_mm = 1000.0 * speed_mps * (0.200 - fp.WATCHDOG_MS * 1e-3)
+    assert _planned_error_mm(table3, pose) == pytest.approx(lost_mm, rel=0.1)
+    # the commanded pose (seq time) carries the same rows to the plan: skipping is not an error there
+    commanded = integrate_applied(table3, rows, _exact_lsb(table3)[rows])
+    assert _planned_error_mm(table3, commanded) < 1.0
+
