@@ -51,6 +51,9 @@ def run(args: argparse.Namespace) -> int:
     code = exit_code(session)
     if code == 0 and session.sim is not None:
         verdict = "within" if session.sim.pose_error_mm < POSE_TOLERANCE_MM else "NOT within"
-        print(f"result         the simulated base ended {session.sim.pose_error_mm:.3f} mm from the "
-              f"planned final pose ({verdict} {POSE_TOLERANCE_MM:g} mm)")
+        sim = session.sim
+        print(f"result         the simulated base ended {sim.pose_error_mm:.3f} mm from the "
+              f"planned final pose ({verdict} {POSE_TOLERANCE_MM:g} mm); in real time "
+              f"{sim.realtime_pose_error_mm:.3f} mm with {sim.watchdog_trips} watchdog trips "
+              "(what this host's timing would have cost an open-loop base)")
     return code
