@@ -30,6 +30,7 @@ def atomic_output(path: str | Path, mode: str = "wb") -> Iterator[IO]:
         raise InputError(f"cannot be written: {err.strerror}", source=str(path),
                          fix="choose a writable output path") from err
     try:
+        os.fchmod(fd, _output_mode(target))  # mkstemp makes 0600; an output is an ordinary file
         with os.fdopen(fd, mode, **({} if "b" in mode else {"encoding": "utf-8", "newline": ""})) as fh:
             yield fh
             fh.flush()
@@ -39,6 +40,16 @@ def atomic_output(path: str | Path, mode: str = "wb") -> Iterator[IO]:
         with contextlib.suppress(OSError):
             os.unlink(tmp)
         raise
+
+
+def _output_mode(target: Path) -> int:
+    """The mode a plain ``open(path, "w")`` would give: the target's own, or 0666 less umask."""
+    try:
+        return target.stat().st_mode & 0o7777
+    except OSError:
+        umask = os.umask(0)
+        os.umask(umask)
+        return 0o666 & ~umask
 
 
 def write_atomic(path: str | Path, data: bytes | str) -> None:
