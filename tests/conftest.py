@@ -110,7 +110,8 @@ class VcanPlugin:
                 sink.write(json.dumps(data) + "\n")
 
     @pytest.hookimpl(tryfirst=True)
-    def pytest_runtest_protocol(self, item: pytest.Item, nextitem: pytest.Item | None) -> bool | None:
+    def pytest_runtest_protocol(self, item: pytest.Item,
+                                nextitem: pytest.Item | None) -> bool | None:
         if self.mode != "vm" or item not in self.vm_items:
             return None
         if self.vm_result is None:

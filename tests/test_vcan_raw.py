@@ -105,7 +105,7 @@ def test_txqueuelen_1_does_not_fill_vcan(vcan_channel: str) -> None:
                           capture_output=True, text=True, check=True).stdout.strip()
     subprocess.run(["ip", "link", "set", vcan_channel, "txqueuelen", "1"], check=True)
     try:
-        with _bus(vcan_channel) as tx, _bus(vcan_channel) as _blocked_reader:
+        with _bus(vcan_channel) as tx, _bus(vcan_channel):  # a reader that never reads
             for frame in _frames("standard", 2000):
                 tx.send(frame)
     finally:

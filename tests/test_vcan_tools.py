@@ -74,6 +74,13 @@ def test_vcan_vm_without_an_image_says_how_to_install(tmp_path: Path, args: tupl
     assert "Traceback" not in proc.stderr
 
 
+def test_vcan_vm_check_without_qemu_says_how_to_install() -> None:
+    proc = subprocess.run([sys.executable, str(VCAN_VM), "check"], capture_output=True, text=True,
+                          env=dict(os.environ, PATH="/nonexistent"), timeout=60)
+    assert proc.returncode == 1
+    assert "qemu-system-x86_64 not found: run tools/vcan-vm --install" in proc.stderr
+
+
 _TEXT = st.text(st.characters(blacklist_categories=("Cs",), blacklist_characters="\x00"),
                 max_size=20)
 

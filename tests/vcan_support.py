@@ -39,7 +39,8 @@ _READY_TIMEOUT_S = 30.0  # generous: the VM runs everything several times slower
 # VM even at the default buffer; the larger one is insurance for a reader slowed down further
 # (the kernel drops what overflows, which would say nothing about the sender).
 CANDUMP_RCVBUF_BYTES = 64 * 1024 * 1024
-_LINE = re.compile(r"^\((?P<ts>[0-9.]+)\)\s+(?P<chan>\S+)\s+(?P<id>[0-9A-Fa-f]{3}|[0-9A-Fa-f]{8})#(?P<rest>.*)$")
+_LINE = re.compile(r"^\((?P<ts>[0-9.]+)\)\s+(?P<chan>\S+)\s+"
+                   r"(?P<id>[0-9A-Fa-f]{3}|[0-9A-Fa-f]{8})#(?P<rest>.*)$")
 
 
 def vcan_available(channel: str = VCAN_CHANNEL) -> bool:

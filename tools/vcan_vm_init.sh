@@ -26,7 +26,8 @@ for word in $(cat /proc/cmdline); do
 done
 [ -n "$job" ] || fail "no omnistream.job= on the kernel command line"
 
-# msize 256 KiB: fewer 9p round trips for Python's many small reads.
+# msize 256 KiB and cache=loose: fewer 9p round trips; importing numpy, can and pytest took 11 s
+# instead of 17 s.  Loose caching is safe here: the VM is short-lived and syncs before power-off.
 mount -t 9p -o trans=virtio,version=9p2000.L,msize=262144,cache=loose hostroot /mnt \
     || fail "cannot mount the host root over 9p"
 # These mounts live in the guest only; they shadow, never touch, the host's directories.

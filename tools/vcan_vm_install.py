@@ -112,8 +112,8 @@ def ensure_packages() -> None:
     Raises InstallError when apt is missing or fails.
     """
     if not shutil.which("dpkg-query"):
-        raise InstallError("no dpkg/apt on this host: install qemu-system-x86_64, a static busybox, "
-                           "cpio, can-utils and kmod with the system's package manager")
+        raise InstallError("no dpkg/apt on this host: install qemu-system-x86_64, a static "
+                           "busybox, cpio, can-utils and kmod with the system's package manager")
     missing = _missing_packages()
     if not missing:
         return
@@ -246,7 +246,8 @@ def build_image(cache_dir: Path, package: str) -> VmImage:
         for name in (kernel, initrd):
             os.replace(work / name, cache_dir / name)
         manifest = {"kernel_package": package, "kernel_version": version, "kernel": kernel,
-                    "initrd": initrd, "init_sha256": init_fingerprint(), "modules": [str(rel) for rel in order]}
+                    "initrd": initrd, "init_sha256": init_fingerprint(),
+                    "modules": [str(rel) for rel in order]}
         (work / MANIFEST).write_text(json.dumps(manifest, indent=2) + "\n")
         os.replace(work / MANIFEST, cache_dir / MANIFEST)
     image = VmImage.load(cache_dir)

@@ -3,8 +3,9 @@ and exit status through.
 
 The guest mounts the host's root over 9p and chroots into it (`vcan_vm_init.sh`), so CMD runs with
 the host's own Python, venv and files, in the current directory and with the current environment
-(plus OMNISTREAM_IN_VM=1, and TMPDIR=/dev/shm, a guest tmpfs).  Command, environment and exit status travel through files in a job
-directory, never through the serial console, which only carries boot messages (shown on failure).
+(plus OMNISTREAM_IN_VM=1, and TMPDIR=/dev/shm, a guest tmpfs).  Command, environment and exit
+status travel through files in a job directory, never through the serial console, which only
+carries boot messages (shown on failure).
 """
 
 from __future__ import annotations
@@ -72,9 +73,10 @@ def job_script(job: Path, argv: tuple[str, ...], cwd: str, env: dict[str, str]) 
     q = shlex.quote
     assignments = " ".join(q(f"{key}={value}") for key, value in env.items())
     return (f": > {q(str(job / 'started'))}\n"
-            f"cd {q(cwd)} && env -i {assignments} {' '.join(map(q, argv))} "
+            f"{{ cd {q(cwd)} && env -i {assignments} {' '.join(map(q, argv))}; }} "
             f"</dev/null >>{q(str(job / 'stdout'))} 2>>{q(str(job / 'stderr'))}\n"
-            f"echo $? > {q(str(job / 'rc.tmp'))} && mv {q(str(job / 'rc.tmp'))} {q(str(job / 'rc'))}\n")
+            f"echo $? > {q(str(job / 'rc.tmp'))} && "
+            f"mv {q(str(job / 'rc.tmp'))} {q(str(job / 'rc'))}\n")
 
 
 def _write_job(job: Path, argv: tuple[str, ...]) -> None:
@@ -213,6 +215,7 @@ def run_main(image: VmImage | None, cache_dir: Path, options: RunOptions, verbos
         write_timing(options.timing_path, result)
     if verbose:
         print(f"vcan-vm: vcan0 up {_fmt(result.ready_after_s)} s after qemu start (guest clock "
-              f"{_fmt(result.boot_uptime_s)} s), command started at {_fmt(result.started_after_s)} s,"
+              f"{_fmt(result.boot_uptime_s)} s), command started at "
+              f"{_fmt(result.started_after_s)} s,"
               f" VM total {result.total_s:.1f} s", file=sys.stderr)
     return result.exit_status
