@@ -52,7 +52,7 @@ def test_bench_loop_short(tmp_path: Path, periodic_bus: str) -> None:
     proc = run_tool("bench_loop.py", "--rates", "1000", "--seconds", "0.4", "--rounds", "2", "--periodic-bus",
                     periodic_bus, "--json", str(out))
     assert proc.returncode == 0, proc.stderr
-    assert "ours/floor(tx)" in proc.stdout and "stall floor 1000 Hz" in proc.stdout
+    assert "ours/floor_tx" in proc.stdout and "stall floor 1000 Hz" in proc.stdout
     report = json.loads(out.read_text())
     assert report["tool"] == "bench_loop" and report["periodic_bus"] == periodic_bus
     runs = {r["loop"]: r for r in report["runs"]}
@@ -67,4 +67,6 @@ def test_bench_loop_short(tmp_path: Path, periodic_bus: str) -> None:
         assert rx["decode_errors"] == 0, (name, rx)
     assert runs["sleep"]["rx"]["missing"] == 0  # it never skips, it only drifts
     assert "rx" not in runs["floor"]
-    assert set(report["ratios"]["1000"]["met"]) == {"floor_ratio", "periodic_ratio", "bursts", "drift", "cpu"}
+    expected = {"floor_tx", "periodic_tx", "bursts", "drift", "cpu"} | (
+        {"periodic_rx"} if periodic_bus == "serial" else set())
+    assert set(report["ratios"]["1000"]["met"]) == expected

@@ -158,21 +158,24 @@ def summarize(name: str, raws: list[dict[str, Any]]) -> dict[str, Any]:
 
 
 def ratios(by_loop: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """ours against the floor (sender side: the floor sends nothing) and against send_periodic
+    (both sides where the receiver saw it), and ours' own bursts, drift and CPU."""
     ours, floor, periodic = by_loop["ours"], by_loop["floor"], by_loop["periodic"]
 
     def ratio(a: float, b: float) -> float:
         return a / b if b > 0 else float("inf")
 
-    side = "rx" if "rx" in periodic else "tx"
     drift = ours.get("rx", {}).get("drift_pct", float("nan"))
     out = {"ours_over_floor_p99w_tx": ratio(ours["tx"]["p99w_us"], floor["tx"]["p99w_us"]),
-           "ours_over_periodic_p99w": ratio(ours[side]["p99w_us"], periodic[side]["p99w_us"]),
-           "ours_over_periodic_side": side,
            "ours_over_periodic_p99w_tx": ratio(ours["tx"]["p99w_us"], periodic["tx"]["p99w_us"]),
+           "ours_over_periodic_p99w_rx": (ratio(ours["rx"]["p99w_us"], periodic["rx"]["p99w_us"])
+                                          if "rx" in periodic else None),
            "ours_bursts": ours["bursts"], "ours_drift_pct": drift, "ours_cpu_share": ours["cpu_share"]}
-    out["met"] = {"floor_ratio": out["ours_over_floor_p99w_tx"] <= TARGET_FLOOR_RATIO,
-                  "periodic_ratio": out["ours_over_periodic_p99w"] <= TARGET_PERIODIC_RATIO,
-                  "bursts": ours["bursts"] == 0, "drift": abs(drift) < TARGET_DRIFT_PCT}
+    out["met"] = {"floor_tx": out["ours_over_floor_p99w_tx"] <= TARGET_FLOOR_RATIO,
+                  "periodic_tx": out["ours_over_periodic_p99w_tx"] <= TARGET_PERIODIC_RATIO}
+    if out["ours_over_periodic_p99w_rx"] is not None:
+        out["met"]["periodic_rx"] = out["ours_over_periodic_p99w_rx"] <= TARGET_PERIODIC_RATIO
+    out["met"].update(bursts=ours["bursts"] == 0, drift=abs(drift) < TARGET_DRIFT_PCT)
     if ours["rate_hz"] == 1000:
         out["met"]["cpu"] = ours["cpu_share"] <= TARGET_CPU_SHARE_1KHZ
     return out
@@ -197,14 +200,14 @@ def print_report(runs: list[dict[str, Any]], rate_ratios: dict[float, dict[str, 
     for r in runs:
         if "stalls" in r:
             print(f"stall floor {r['rate_hz']:g} Hz: stalls {r['stalls']}, worst {r['worst_stall_us']:.0f} us")
-    headers = ["rate_Hz", "ours/floor(tx)", "ours/periodic", "side", "ours/periodic(tx)", "bursts",
-               "drift_%", "cpu_%", "targets"]
+    headers = ["rate_Hz", "ours/floor_tx", "ours/periodic_tx", "ours/periodic_rx", "bursts", "drift_%",
+               "cpu_%", "targets"]
     rows = []
     for rate, q in rate_ratios.items():
         flags = " ".join(f"{k}:{'ok' if v else 'MISS'}" for k, v in q["met"].items())
-        rows.append([round(rate), q["ours_over_floor_p99w_tx"], q["ours_over_periodic_p99w"],
-                     q["ours_over_periodic_side"], q["ours_over_periodic_p99w_tx"], q["ours_bursts"],
-                     f"{q['ours_drift_pct']:.4f}", q["ours_cpu_share"] * 100, flags])
+        rows.append([round(rate), q["ours_over_floor_p99w_tx"], q["ours_over_periodic_p99w_tx"],
+                     q["ours_over_periodic_p99w_rx"], q["ours_bursts"], f"{q['ours_drift_pct']:.4f}",
+                     q["ours_cpu_share"] * 100, flags])
     print(bc.format_table(headers, rows))
     print(f"targets: ours/floor <= {TARGET_FLOOR_RATIO}, ours/periodic <= {TARGET_PERIODIC_RATIO} (p99w), "
           f"bursts 0, |drift| < {TARGET_DRIFT_PCT} %, cpu <= {TARGET_CPU_SHARE_1KHZ * 100:.0f} % at 1 kHz")
