@@ -154,7 +154,9 @@ class Streamer:
         deadline_ns = t0_ns + self.period_ns
         try:
             start = PhaseRecord.for_ticks(len(self._start_ticks))
-            deadline_ns = self._play(self._start_ticks, deadline_ns, start, abortable=True)
+            # every start tick goes out (NMT start, controlword steps): a late one is sent late
+            deadline_ns = self._play(self._start_ticks, deadline_ns, start, abortable=True,
+                                     skip_late=False)
             if self.stop_request is None:
                 deadline_ns = self._play(self._table_ticks, deadline_ns, result.table,
                                          abortable=True, progress=self._progress)

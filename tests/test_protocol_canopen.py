@@ -28,10 +28,10 @@ CONTROLWORD, MODES_OF_OPERATION = 0x6040, 0x6060
 class Drives:
     """canopen LocalNodes on a virtual channel, logging what each one is told, in order."""
 
-    def __init__(self, node_ids, channel: str) -> None:
+    def __init__(self, node_ids, channel: str, interface: str = "virtual") -> None:
         self.events: list[tuple] = []
         self.network = canopen.Network()
-        self.network.connect(interface="virtual", channel=channel)
+        self.network.connect(interface=interface, channel=channel)
         self.nodes = {}
         for node_id in node_ids:
             node = canopen.LocalNode(node_id, EDS)
@@ -175,3 +175,21 @@ def test_stop_first_tick_is_zero_velocity_sync_then_quick_stop():
     assert all(bytes(m.data) == bytes(4) for m in first[:4])
     # expedited download of 2 bytes (0x2B) to 0x6040:00, value 0x0002
     assert all(bytes(m.data) == bytes([0x2B, 0x40, 0x60, 0x00, 0x02, 0, 0, 0]) for m in first[5:])
+
+
+def test_a_late_start_still_sends_every_start_tick():
+    # a stalled first tick makes the loop late: table rows may then be skipped, start ticks not
+    # (a skipped controlword step would leave the drives disabled for the whole table)
+    from streamer.loop import Streamer
+    from tests.loopfakes import FakeClock, RecordingTransport
+    adapter = cs.adapter("canopen", cs.table(rows=20))
+    clock = FakeClock()
+    transport = RecordingTransport(clock, stalls={0: 80 * 1_000_000}).open()
+    Streamer(transport, adapter, rate_hz=1000.0, max_wheel_accel_radps2=400.0,
+             clock_ns=clock.clock_ns, sleep_s=clock.sleep_s).run()
+    def frames(tick):
+        return [(m.arbitration_id, bytes(m.data)) for m in tick]
+
+    start = adapter.start_ticks()
+    assert [frames(s.frames) for s in transport.sent[:len(start)]] == [frames(t) for t in start]
+    assert transport.sent[-1].frames[-1].arbitration_id == 0x604  # ... and the stop after them
