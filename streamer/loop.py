@@ -102,6 +102,8 @@ class Streamer:
         self._table_ticks: Sequence[Tick] = adapter.table_ticks()
         # the ordinary ending is known in advance: no encoding between the last row and the ramp
         self._end_of_table = self._stop_sequence(len(self._table_ticks) - 1, StopCause.END_OF_TABLE)
+        # if building a ramp at stop time ever fails, these STOP ticks still go out
+        self._fallback_stop = adapter.stop_ticks(StopCause.FAULT, len(self._table_ticks) - 1, 0)
         self._last_now_ns = -(1 << 62)
         self.stop_request: StopCause | None = None
 
@@ -154,12 +156,14 @@ class Streamer:
         deadline_ns = t0_ns + self.period_ns
         try:
             start = PhaseRecord.for_ticks(len(self._start_ticks))
-            # every start tick goes out (NMT start, controlword steps): a late one is sent late
+            # start ticks are state changes (NMT start, closed loop): each one goes out, late or not
             deadline_ns = self._play(self._start_ticks, deadline_ns, start, abortable=True,
                                      skip_late=False)
             if self.stop_request is None:
+                # row 0 is due at the first deadline still ahead: a slow start does not skip rows
+                deadline_ns = self._next_deadline(deadline_ns)
                 deadline_ns = self._play(self._table_ticks, deadline_ns, result.table,
-                                         abortable=True, progress=self._progress)
+                                         abortable=True, progress=self._progress, anchor=True)
             if self.stop_request is not None:
                 result.cause = self.stop_request
         except _MissAbort as err:
@@ -196,7 +200,11 @@ class Streamer:
         if result.cause is StopCause.END_OF_TABLE and from_row == self.rows - 1:
             ramp, stop = self._end_of_table
         else:
-            ramp, stop = self._stop_sequence(from_row, result.cause)
+            try:
+                ramp, stop = self._stop_sequence(from_row, result.cause)
+            except Exception as err:  # a bug must not cost the STOP frames
+                result.error = result.error or err
+                result.cause, ramp, stop = StopCause.FAULT, [], self._fallback_stop
         result.ramp_len = len(ramp)
         result.ramp, result.stop = PhaseRecord.for_ticks(len(ramp)), PhaseRecord.for_ticks(len(stop))
         try:
@@ -221,12 +229,15 @@ class Streamer:
     # ------------------------------------------------------------------ the loop
 
     def _play(self, ticks: Sequence[Tick], first_deadline_ns: int, rec: PhaseRecord, *,
-              abortable: bool, skip_late: bool = True, progress: ProgressFn | None = None) -> int:
+              abortable: bool, skip_late: bool = True, progress: ProgressFn | None = None,
+              anchor: bool = False) -> int:
         """Send ``ticks[k]`` at ``first_deadline_ns + k * period``; returns the next deadline.
 
         A late wake-up sends the row for the current time and counts the rows
         skipped (unless ``skip_late`` is false: STOP repeats all go out); the
-        tick after a late one waits at least half a period.
+        tick after a late one waits at least half a period.  With ``anchor`` a late
+        first tick moves the whole schedule to the moment it goes out, so a stall
+        before row 0 delays the table instead of skipping its first rows.
         Raises ``_MissAbort`` (only while ``abortable``) when more than
         ``max_skipped`` rows in a row would be skipped; transport errors propagate.
         """
@@ -249,6 +260,8 @@ class Streamer:
                 now = clock()
             while now < target:
                 now = clock()
+            if anchor and k == 0 and now - deadline >= period:
+                first_deadline_ns = deadline = now  # the table's time starts when row 0 goes out
             j = k + (now - deadline) // period if skip_late else k  # the row for the current time
             if j >= n:
                 j = n - 1  # the final row (LAST) is always sent

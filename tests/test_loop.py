@@ -205,3 +205,52 @@ def test_progress_line_shows_elapsed_total_row_and_p99():
     text = out.getvalue()
     assert text.startswith("\r") and "1.50 / 3.00 s" in text and "row 1500/3001" in text
     assert "lateness p99   14.9 us" in text  # 99th percentile of the recent window
+
+
+def test_a_failing_ramp_still_sends_the_stop_ticks():
+    clock = FakeClock()
+    transport = RecordingTransport(clock, fail_at={20}).open()
+    adapter = label_adapter(100)
+    streamer = Streamer(transport, adapter, rate_hz=RATE_HZ, max_wheel_accel_radps2=ACCEL,
+                        clock_ns=clock.clock_ns, sleep_s=clock.sleep_s)
+
+    def broken(from_row, ramp):
+        raise RuntimeError("ramp bug")
+    adapter.ramp_ticks = broken
+    result = streamer.run()
+    assert isinstance(result.error, TransportError) and result.stop_sent
+    assert [lab[1] for lab in transport.labels("stop")] == [StopCause.FAULT] * 2
+    assert transport.labels("ramp") == []
+
+
+def test_start_ticks_all_go_out_in_order_even_when_late():
+    clock = FakeClock()
+    transport = RecordingTransport(clock, stalls={0: 5 * PERIOD_NS}).open()
+    adapter = label_adapter(30)
+    adapter.start_len = 4
+    Streamer(transport, adapter, rate_hz=RATE_HZ, max_wheel_accel_radps2=ACCEL,
+             clock_ns=clock.clock_ns, sleep_s=clock.sleep_s).run()
+    kinds = [s.frames[0] for s in transport.sent]
+    assert kinds[:5] == [("start", 0), ("start", 1), ("start", 2), ("start", 3), ("row", 0)]
+    assert send_gaps_ns(transport).min() >= PERIOD_NS // 2
+
+
+def test_a_stall_before_row_0_delays_the_table_instead_of_skipping_its_first_rows():
+    clock = FakeClock()
+    transport = RecordingTransport(clock).open()
+    first = [True]
+
+    def oversleeping_once(seconds: float) -> None:
+        clock.sleep_s(seconds)
+        if first[0]:  # the first sleep (before row 0) overruns by 7.5 periods
+            first[0] = False
+            clock.stall(7 * PERIOD_NS + PERIOD_NS // 2)
+
+    streamer = Streamer(transport, label_adapter(30, RATE_HZ), rate_hz=RATE_HZ,
+                        max_wheel_accel_radps2=ACCEL, clock_ns=clock.clock_ns,
+                        sleep_s=oversleeping_once)
+    result = streamer.run()
+    assert sent_rows(transport) == list(range(30))
+    assert result.table.skipped == 0 and result.table.bursts == 0
+    # the rows after row 0 keep their absolute deadlines relative to row 0's send time
+    assert np.all(np.abs(send_gaps_ns(transport)[:29] - PERIOD_NS) < 20_000)

@@ -18,6 +18,8 @@ import numpy as np
 import pytest
 
 from firmware_protocol import Flag, StopReason
+from streamer.mission import load_mission
+from streamer.table import build_table
 from tests.helpers import REPO, cli_env
 
 SHORT_MISSION = """
@@ -60,6 +62,12 @@ def write_mission(tmp_path: Path, length_m: float, speed_mps: float) -> Path:
     return path
 
 
+# The reader is a process on a shared machine: it can stall for longer than the pty buffer
+# (about 240 rows) lasts, and a stalled reader is not what these tests are about.  A closed
+# reader fails the write at once (EIO), whatever this timeout.
+READER_STALL_MS = 5000
+
+
 class PtyRun:
     """A pty pair, the reader process on the master side, the streamer on the slave side."""
 
@@ -78,7 +86,7 @@ class PtyRun:
     def start_streamer(self, source: Path, *extra: str) -> subprocess.Popen:
         proc = subprocess.Popen(
             [sys.executable, "-m", "streamer", "stream", str(source), "--serial", self.slave_path,
-             "--quiet", *extra], env=cli_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+             "--quiet", "--send-timeout-ms", str(READER_STALL_MS), *extra], env=cli_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
             text=True)
         return proc
 
@@ -95,9 +103,11 @@ def reported(stdout: str, key: str) -> str:
 
 def test_every_row_sent_arrives_once_in_order_with_valid_crc(tmp_path):
     run = PtyRun(tmp_path)
-    proc = run.start_streamer(write_mission(tmp_path, 0.4, 0.4))
+    mission = write_mission(tmp_path, 0.4, 0.4)
+    proc = run.start_streamer(mission)
     code, out, err, report = run.finish(proc)
     assert code == 0, err
+    payload = build_table(load_mission(mission), rate_hz=1000.0)[0].payload_lsb()
     assert report["errors"] == {k: 0 for k in report["errors"]}
     setpoints = report["setpoints"]
     table = [s for s in setpoints if s[1] & Flag.ENABLE and not s[1] & Flag.STOP]
@@ -108,6 +118,7 @@ def test_every_row_sent_arrives_once_in_order_with_valid_crc(tmp_path):
     assert len(seqs) == sent == rows - skipped
     assert seqs == sorted(set(seqs)) and seqs[0] == 0 and seqs[-1] == rows - 1
     assert table[-1][1] & Flag.LAST
+    assert all(wheels == payload[seq].tolist() for seq, _, wheels in table)  # the row's own values
     # the end: the ramp (STOP-flagged ticks, seq continuing), then STOP frames, reason end of table
     ramp = setpoints[len(table):]
     assert ramp and all(s[1] & Flag.STOP for s in ramp) and ramp[-1][2] == [0, 0, 0]
