@@ -22,15 +22,13 @@ import can
 import numpy as np
 import pytest
 
-pytest.importorskip("tests.vcan_support")
-
-from streamer.mission import StreamConfig  # noqa: E402
-from streamer.table import SetpointTable  # noqa: E402
-from tests import controller_support as cs  # noqa: E402
-from tests.helpers import run_cli  # noqa: E402
-from tests.test_protocol_canopen import CONTROLWORD, Drives  # noqa: E402
-from tests.test_protocol_odrive import decode as odrive_decode, expected_turns_per_s  # noqa: E402
-from tests.test_protocol_vesc import expected_erpm, vesc_decode  # noqa: E402
+from streamer.mission import StreamConfig
+from streamer.table import SetpointTable
+from tests import controller_support as cs
+from tests.helpers import run_cli
+from tests.test_protocol_canopen import CONTROLWORD, Drives
+from tests.test_protocol_odrive import decode as odrive_decode, expected_turns_per_s
+from tests.test_protocol_vesc import expected_erpm, vesc_decode
 
 pytestmark = pytest.mark.vcan
 
