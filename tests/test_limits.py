@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 import streamer.table
@@ -60,6 +60,7 @@ def test_violations_name_segment_time_and_wheel() -> None:
 
 @settings(max_examples=60, deadline=None)
 @given(amplitude=st.floats(1.0, 500.0), freq=st.floats(0.2, 10.0))
+@example(amplitude=180.46875, freq=0.31132140429190014)  # peak at the window's end
 def test_stretching_by_the_required_factor_meets_the_limits(amplitude: float, freq: float) -> None:
     rb = robot()
     t_s, wheels = sine_wheels(amplitude, freq)
@@ -69,8 +70,11 @@ def test_stretching_by_the_required_factor_meets_the_limits(amplitude: float, fr
         assert k == 1.0
         return
     # t -> k t: speeds / k, accelerations / k^2, resampled on the same grid (the sampled
-    # peak moves by < (freq h)^2 / 2 = 5e-5 relative, inside the 1e-4 margin)
-    stretched_t, stretched = sine_wheels(amplitude / k, freq / k, duration_s=2.0 * k)
+    # peak moves by < (freq h)^2 / 2 = 5e-5 relative, inside the 1e-4 margin).  The stretched
+    # window ends on the last grid point inside 2k s: rounding it up would sample the sine past
+    # the image of the original window, where a slow sine's boundary peak is higher.
+    stretched_t, stretched = sine_wheels(amplitude / k, freq / k,
+                                         duration_s=math.floor(2.0 * k * RATE_HZ) / RATE_HZ)
     again = check_limits(stretched_t, stretched, np.zeros(stretched_t.size, int), RATE_HZ, rb)
     assert again.ok, again.violations
     assert violations(again.segments, rb) == ()
