@@ -180,6 +180,7 @@ heading = 0
 """
 
 
+# highest rate that fits: (bit rate - feedback 59400 bit/s) / 540 bits per tick of 4 frames
 @pytest.mark.parametrize("bitrate_args,needles", [
     ((), ["239.8 %", "250000 bit/s", "[stream.odrive] bitrate", "at most 352 Hz", "--bitrate 1000000"]),
     (("--bitrate", "500000"), ["119.9 %", "500000 bit/s", "--bitrate", "at most 815 Hz"]),

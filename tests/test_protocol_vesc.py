@@ -79,6 +79,9 @@ def test_wrong_number_of_controller_ids_is_bad_input():
     assert "stream.vesc.controller_ids" in str(err.value)
 
 
+TABLE4 = cs.table(rows=3)
+
+
 @settings(max_examples=200, deadline=None)
 @given(st.lists(st.floats(-2000.0, 2000.0), min_size=4, max_size=4), st.integers(1, 50))
 def test_erpm_round_trip_through_the_firmware_decoder(wheel_radps, pole_pairs):
@@ -87,9 +90,6 @@ def test_erpm_round_trip_through_the_firmware_decoder(wheel_radps, pole_pairs):
     got = [vesc_decode(m)[2] for m in tick]
     want = expected_erpm(TABLE4, np.array(wheel_radps), pole_pairs)
     assert np.all(np.abs(np.array(got) - want) <= 0.5)
-
-
-TABLE4 = cs.table(rows=3)
 
 
 @pytest.mark.parametrize("end_state,brake_a,command,value", [

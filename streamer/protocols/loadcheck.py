@@ -11,6 +11,8 @@ from __future__ import annotations
 
 from typing import Any
 
+import firmware_protocol as fp
+
 from ..errors import InputError
 from .controller import ControllerAdapter
 
@@ -25,14 +27,9 @@ def max_rate_hz(adapter: Any, bitrate: int | None) -> float:
     if not isinstance(adapter, ControllerAdapter):
         return rate / load
     total = adapter.load(bitrate)
-    per_tick_bits = sum(_frame_bits(adapter, dlc) for dlc in adapter.tick_dlcs())
+    per_tick_bits = sum(fp.can_frame_bits(dlc, adapter.extended_id) for dlc in adapter.tick_dlcs())
     feedback_bits = total.worst_bits_per_s - per_tick_bits * rate
     return max(0.0, (total.capacity_bps * MAX_LOAD - feedback_bits) / per_tick_bits)
-
-
-def _frame_bits(adapter: ControllerAdapter, dlc: int) -> int:
-    import firmware_protocol as fp
-    return fp.can_frame_bits(dlc, adapter.extended_id)
 
 
 def _bitrate_that_fits(adapter: Any, bitrate: int | None) -> int | None:
