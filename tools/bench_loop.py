@@ -227,6 +227,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--realtime", action="store_true", help="every loop asks for SCHED_FIFO, mlockall, affinity")
     p.add_argument("--json", metavar="FILE", help="also write the results as JSON")
     args = p.parse_args(argv)
+    head = bc.header("bench_loop")  # commit, time and load at the start
     rates = [float(r) for r in args.rates.split(",")]
     runs: list[dict[str, Any]] = []
     rate_ratios: dict[float, dict[str, Any]] = {}
@@ -243,7 +244,7 @@ def main(argv: list[str] | None = None) -> int:
             rate_ratios[rate] = ratios(by_loop)
     print_report(runs, rate_ratios)
     if args.json:
-        bc.write_json(args.json, {**bc.header("bench_loop"), "seconds": args.seconds, "rounds": args.rounds,
+        bc.write_json(args.json, {**head, "seconds": args.seconds, "rounds": args.rounds,
                                   "realtime": args.realtime,
                                   "spin_us": args.spin_us, "periodic_bus": args.periodic_bus, "runs": runs,
                                   "ratios": {f"{rate:g}": q for rate, q in rate_ratios.items()}})

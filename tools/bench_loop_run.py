@@ -193,6 +193,8 @@ def run_periodic(table: Any, args: argparse.Namespace) -> dict[str, Any]:
     while count[0] < n:
         time.sleep(0.01)
     task.stop()
+    if getattr(task, "thread", None) is not None:
+        task.thread.join(timeout=5.0)  # the last frame is still being sent: let it finish
     elapsed = (time.perf_counter_ns() - t0) * 1e-9
     cpu = time.process_time() - cpu0
     bus.shutdown()

@@ -245,6 +245,7 @@ def main(argv: list[str] | None = None) -> int:
                    help="run the per-sample baseline up to this size, extrapolate above (default %(default)d)")
     p.add_argument("--json", metavar="FILE", help="also write the results as JSON")
     args = p.parse_args(argv)
+    head = bc.header("bench_planner")  # commit, time and load at the start
     sizes = sorted(int(s) for s in args.sizes.split(","))
     results = [run_size(n, args.repeats, args.baseline_rows) for n in sizes]
     t3 = run_table3(args.repeats)
@@ -254,7 +255,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"target {name}: {_fmt(t['value'], '')} (target {t['target']:g}) {'met' if t['met'] else 'NOT met'}")
     if args.json:
         clean = [{k: v for k, v in r.items() if not k.startswith("_")} for r in results]
-        bc.write_json(args.json, {**bc.header("bench_planner"), "sizes": clean, "table3": t3, "targets": goal})
+        bc.write_json(args.json, {**head, "sizes": clean, "table3": t3, "targets": goal})
     return 0
 
 
