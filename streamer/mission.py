@@ -85,6 +85,7 @@ class OdriveConfig:
     bitrate: int = 250_000                  # assumed when the bus does not report its bit rate
     heartbeat_rate_hz: float = 10.0         # per axis, sent by the ODrive (counted in the load)
     encoder_rate_hz: float = 100.0          # Get_Encoder_Estimates per axis (counted in the load)
+    listen: bool = False                    # read them back: tracking error, axis errors
 
 
 @dataclass(frozen=True)
@@ -97,6 +98,7 @@ class VescConfig:
     brake_current_a: float = 0.0            # for end_state = "brake" (required there)
     bitrate: int = 500_000                  # assumed when the bus does not report its bit rate
     status_rate_hz: float = 50.0            # CAN_PACKET_STATUS per controller (counted in the load)
+    listen: bool = False                    # read STATUS back: tracking error
 
 
 @dataclass(frozen=True)
@@ -377,7 +379,8 @@ def _parse_odrive(t: _Table) -> OdriveConfig:
                        state_delay_s=_delay_s(t, "state_delay_s", 0.05),
                        bitrate=_bitrate(t, 250_000),
                        heartbeat_rate_hz=t.number("heartbeat_rate_hz", 10.0, nonneg=True, unit="Hz"),
-                       encoder_rate_hz=t.number("encoder_rate_hz", 100.0, nonneg=True, unit="Hz"))
+                       encoder_rate_hz=t.number("encoder_rate_hz", 100.0, nonneg=True, unit="Hz"),
+                       listen=t.boolean("listen", False))
     t.finish()
     return cfg
 
@@ -392,7 +395,8 @@ def _parse_vesc(t: _Table) -> VescConfig:
                      pole_pairs=t.integer("pole_pairs", 7, lo=1, hi=100),
                      end_state=end_state, brake_current_a=brake_a,
                      bitrate=_bitrate(t, 500_000),
-                     status_rate_hz=t.number("status_rate_hz", 50.0, nonneg=True, unit="Hz"))
+                     status_rate_hz=t.number("status_rate_hz", 50.0, nonneg=True, unit="Hz"),
+                     listen=t.boolean("listen", False))
     t.finish()
     return cfg
 

@@ -23,6 +23,7 @@ from .loopstats import StreamStats, summarize
 from .mission import StreamConfig, load_mission
 from .protocols import adapter_class
 from .protocols.loadcheck import check_bus_load
+from .protocols.tracking import monitor_for
 from .safestop import stop_signals
 from .sim import SimReport, SimulatedBase
 from .transport import CanTransport, SerialTransport, Transport
@@ -72,6 +73,7 @@ class SessionResult:
     signals: tuple[int, ...]
     description: str
     log_error: str | None
+    tracking: Any = None  # TrackingReport when [stream.<protocol>] listen = true
 
 
 def load_source(path: str, *, rate_hz: float | None, protocol: str | None,
@@ -156,6 +158,7 @@ def run_session(table: Any, stream: StreamConfig, link: LinkOptions, *,
                             spin_ns=spin_ns, max_skipped=max_skipped, progress=progress)
         if before_start is not None:
             before_start(streamer, transport)
+        monitor = None if sim else monitor_for(adapter, stream, link.interface, link.channel)
         previous_interval = sys.getswitchinterval()
         if sim is not None:
             sim.start()
@@ -166,7 +169,8 @@ def run_session(table: Any, stream: StreamConfig, link: LinkOptions, *,
         finally:
             sys.setswitchinterval(previous_interval)
             sim_report = sim.finish() if sim is not None else None
+            tracking = monitor.finish() if monitor is not None else None
     bitrate = DRY_RUN_BITRATE if sim is not None else getattr(transport, "bitrate", None)
     return SessionResult(result=result, stats=summarize(result, adapter.bus_load(bitrate)),
                          sim=sim_report, signals=tuple(caught), description=transport.description,
-                         log_error=getattr(transport, "log_error", None))
+                         log_error=getattr(transport, "log_error", None), tracking=tracking)

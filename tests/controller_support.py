@@ -104,3 +104,42 @@ def wait_for(condition: Callable[[], bool], timeout_s: float = 20.0) -> bool:
 
 def flatten(ticks: list[tuple]) -> list[Any]:
     return [frame for tick in ticks for frame in tick]
+
+
+class Responder:
+    """A controller stand-in on a virtual channel: ``reply(msg)`` -> frames to send back.
+
+    Real ODrives and VESCs are not available to the tests; this plays only their
+    feedback side (what they report), so the read-back path runs end to end.
+    """
+
+    def __init__(self, channel: str, reply: Callable[[Any], list[Any]]) -> None:
+        import threading
+        import can
+        self._bus = can.Bus(interface="virtual", channel=channel)
+        self._reply = reply
+        self._stop = threading.Event()
+        self.received = 0
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            msg = self._bus.recv(0.02)
+            if msg is None:
+                continue
+            self.received += 1
+            for frame in self._reply(msg):
+                self._bus.send(frame)
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join()
+        self._bus.shutdown()
+
+
+def run_session_virtual(tbl: Any, protocol: str, channel: str, **config: Any) -> Any:
+    """``streamer.session.run_session`` (real loop, real clock) on a virtual channel."""
+    from streamer.session import LinkOptions, run_session
+    stream = adapter(protocol, tbl, **config).stream
+    return run_session(tbl, stream, LinkOptions(interface="virtual", channel=channel))

@@ -38,9 +38,10 @@ state_delay_s = 0.2
 bitrate = 1000000
 heartbeat_rate_hz = 0
 encoder_rate_hz = 50
+listen = true
 """, OdriveConfig(node_ids=(3, 1, 2), start_state="none", end_state="none",
                   set_controller_mode=False, state_delay_s=0.2, bitrate=1_000_000,
-                  heartbeat_rate_hz=0.0, encoder_rate_hz=50.0)),
+                  heartbeat_rate_hz=0.0, encoder_rate_hz=50.0, listen=True)),
     "vesc": ("""[stream.vesc]
 controller_ids = [10, 11, 12]
 pole_pairs = 14
@@ -48,8 +49,9 @@ end_state = "brake"
 brake_current_a = 4.5
 bitrate = 250000
 status_rate_hz = 0
+listen = true
 """, VescConfig(controller_ids=(10, 11, 12), pole_pairs=14, end_state="brake",
-                brake_current_a=4.5, bitrate=250_000, status_rate_hz=0.0)),
+                brake_current_a=4.5, bitrate=250_000, status_rate_hz=0.0, listen=True)),
     "canopen": ("""[stream.canopen]
 node_ids = [5, 6, 7]
 velocity_unit = "counts_per_s"
@@ -102,6 +104,7 @@ def test_unknown_keys_are_errors(name, toml, field):
     ("[stream.odrive]\nstate_delay_s = 60\n", "stream.odrive.state_delay_s", "at most"),
     ("[stream.odrive]\nencoder_rate_hz = -5\n", "stream.odrive.encoder_rate_hz", ">= 0"),
     ("[stream.odrive]\nset_controller_mode = 1\n", "stream.odrive.set_controller_mode", "true or false"),
+    ("[stream.vesc]\nlisten = \"yes\"\n", "stream.vesc.listen", "true or false"),
     ("[stream.odrive]\nnode_ids = [0, 64, 1]\n", "stream.odrive.node_ids", "0..63"),
     ("[stream.vesc]\nend_state = \"coast\"\n", "stream.vesc.end_state", "'release'"),
     ("[stream.vesc]\nend_state = \"brake\"\n", "stream.vesc.brake_current_a", "brake_current_a ="),

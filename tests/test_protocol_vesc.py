@@ -128,3 +128,39 @@ def test_bus_load_counts_29_bit_frames_and_status(status_hz, bitrate, expected):
     adapter = cs.adapter("vesc", cs.table(rows=5), status_rate_hz=status_hz)
     assert adapter.bus_load(bitrate) == pytest.approx(expected)
     assert adapter.bus_load(None) == adapter.bus_load(500_000)  # VESC's default CAN baud
+
+
+# ---------------------------------------------------------------- listen = true
+
+ERPM_LAG = 700
+
+
+def vesc_status(controller_id: int, erpm_value: int):
+    """CAN_PACKET_STATUS as comm_can.md lays it out: int32 ERPM, int16 current x10, int16 duty x1000,
+    big-endian (buffer_append_int32/int16)."""
+    import can
+    data = erpm_value.to_bytes(4, "big", signed=True) + (12).to_bytes(2, "big") + (50).to_bytes(2, "big")
+    return can.Message(arbitration_id=controller_id | (9 << 8), data=data, is_extended_id=True)
+
+
+def lagging_vesc(msg):
+    controller_id, command, value = vesc_decode(msg)
+    return [vesc_status(controller_id, int(value) - ERPM_LAG)] if command == "SET_RPM" else []
+
+
+def test_listen_reports_the_tracking_error_from_vesc_status():
+    from tests.tablemaker import circle_table
+    # at rest every command is 0 ERPM: each STATUS is ERPM_LAG below whichever command it meets
+    tbl = circle_table(rows=50, rate_hz=1000.0, speed_mps=0.0, robot_config=cs.robot(gear_ratio=3.0))
+    channel = cs.channel_name()
+    vesc = cs.Responder(channel, lagging_vesc)
+    try:
+        session = cs.run_session_virtual(tbl, "vesc", channel, listen=True, pole_pairs=7,
+                                         bitrate=1_000_000)
+    finally:
+        vesc.close()
+    report = session.tracking
+    assert session.result.error is None and all(0 < n <= session.result.frames_sent // 4 for n in report.samples)
+    lag_radps = ERPM_LAG / 7 / 60 * 2 * math.pi / 3.0
+    np.testing.assert_allclose(report.rms_radps, lag_radps, rtol=1e-9)
+    np.testing.assert_allclose(report.max_radps, lag_radps, rtol=1e-9)

@@ -131,6 +131,9 @@ def print_report(session: SessionResult) -> None:
     if session.sim is not None:
         for line in session.sim.lines():
             print(line)
+    if session.tracking is not None:
+        for line in session.tracking.lines():
+            print(line)
 
 
 def exit_code(session: SessionResult) -> int:

@@ -20,7 +20,8 @@ import numpy as np
 
 from ..safestop import StopCause
 from .base import Tick
-from .controller import STOP_REPEATS, ControllerAdapter, array_ticks, message, motor_revps
+from .controller import (STOP_REPEATS, TWO_PI, ControllerAdapter, array_ticks, message,
+                         motor_revps)
 
 CMD_HEARTBEAT = 0x01
 CMD_SET_AXIS_STATE = 0x07
@@ -33,6 +34,7 @@ CONTROL_MODE_VELOCITY_CONTROL = 2
 INPUT_MODE_PASSTHROUGH = 1
 FRAME_DLC = 8  # every message of the DBC is 8 bytes
 _TWO_U32 = struct.Struct("<II")
+_F32 = struct.Struct("<f")
 
 
 def arbitration_id(node_id: int, cmd: int) -> int:
@@ -57,6 +59,7 @@ class OdriveAdapter(ControllerAdapter):
         super().__init__(table, transport_kind, stream)
         self.node_ids = self.wheel_ids(lambda i: i)
         self.vel_ids = [arbitration_id(node, CMD_SET_INPUT_VEL) for node in self.node_ids]
+        self._wheel_of = {node: i for i, node in enumerate(self.node_ids)}
 
     # ------------------------------------------------------------ frames
 
@@ -92,6 +95,42 @@ class OdriveAdapter(ControllerAdapter):
         if self.config.end_state == "idle":
             tick += self._per_axis(CMD_SET_AXIS_STATE, AXIS_STATE_IDLE)
         return [tick] * STOP_REPEATS
+
+    # ------------------------------------------------------------ read back (listen = true)
+
+    def _wheel_msg(self, msg: Any, cmd: int) -> int | None:
+        if msg.is_extended_id or msg.arbitration_id & 0x1F != cmd or len(msg.data) < 8:
+            return None
+        return self._wheel_of.get(msg.arbitration_id >> 5)
+
+    def _wheel_radps(self, wheel: int, turns_per_s: float) -> float:
+        robot = self.table.robot
+        return turns_per_s * TWO_PI / (robot.gear_ratio * robot.directions[wheel])
+
+    def decode_command(self, msg: Any) -> tuple[int, float] | None:
+        """(wheel, rad/s at the wheel) of one of our Set_Input_Vel frames, else None."""
+        wheel = self._wheel_msg(msg, CMD_SET_INPUT_VEL)
+        if wheel is None:
+            return None
+        return wheel, self._wheel_radps(wheel, _F32.unpack_from(msg.data, 0)[0])
+
+    def decode_feedback(self, msg: Any) -> tuple[int, float] | None:
+        """(wheel, rad/s at the wheel) of a Get_Encoder_Estimates (vel_estimate), else None."""
+        wheel = self._wheel_msg(msg, CMD_GET_ENCODER_ESTIMATES)
+        if wheel is None:
+            return None
+        return wheel, self._wheel_radps(wheel, _F32.unpack_from(msg.data, 4)[0])
+
+    def decode_status(self, msg: Any) -> tuple[int, str] | None:
+        """(wheel, text) of a Heartbeat reporting an axis error, else None."""
+        wheel = self._wheel_msg(msg, CMD_HEARTBEAT)
+        if wheel is None:
+            return None
+        axis_error, axis_state = _TWO_U32.unpack_from(msg.data, 0)
+        if not axis_error:
+            return None
+        return wheel, (f"ODrive node {self.node_ids[wheel]}: axis error 0x{axis_error:08X}, "
+                       f"state {axis_state & 0xFF}")
 
     # ------------------------------------------------------------ load
 

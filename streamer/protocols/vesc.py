@@ -17,7 +17,8 @@ import numpy as np
 
 from ..safestop import StopCause
 from .base import Tick
-from .controller import STOP_REPEATS, ControllerAdapter, array_ticks, message, motor_revps
+from .controller import (STOP_REPEATS, TWO_PI, ControllerAdapter, array_ticks, message,
+                         motor_revps)
 
 # CAN_PACKET_ID values of the VESC firmware (vedderb/bldc documentation/comm_can.md)
 CAN_PACKET_SET_CURRENT = 1
@@ -58,6 +59,7 @@ class VescAdapter(ControllerAdapter):
         super().__init__(table, transport_kind, stream)
         self.controller_ids = self.wheel_ids(lambda i: i)
         self.rpm_ids = [arbitration_id(c, CAN_PACKET_SET_RPM) for c in self.controller_ids]
+        self._wheel_of = {c: i for i, c in enumerate(self.controller_ids)}
 
     def erpm_of(self, wheel_radps: np.ndarray) -> np.ndarray:
         """rad/s at the wheel (m, n) -> ERPM (m, n) int32 as sent."""
@@ -87,6 +89,32 @@ class VescAdapter(ControllerAdapter):
         else:
             tick = self._per_controller(CAN_PACKET_SET_RPM, 0)
         return [tick] * STOP_REPEATS
+
+    # ------------------------------------------------------------ read back (listen = true)
+
+    def _erpm_msg(self, msg: Any, packet: int) -> tuple[int, float] | None:
+        ident = msg.arbitration_id
+        if not msg.is_extended_id or (ident >> 8) != packet or len(msg.data) < 4:
+            return None
+        wheel = self._wheel_of.get(ident & 0xFF)
+        if wheel is None:
+            return None
+        robot = self.table.robot
+        value = int.from_bytes(bytes(msg.data[:4]), "big", signed=True)
+        motor_revps = value / (60.0 * self.config.pole_pairs)
+        return wheel, motor_revps * TWO_PI / (robot.gear_ratio * robot.directions[wheel])
+
+    def decode_command(self, msg: Any) -> tuple[int, float] | None:
+        """(wheel, rad/s at the wheel) of one of our SET_RPM frames, else None."""
+        return self._erpm_msg(msg, CAN_PACKET_SET_RPM)
+
+    def decode_feedback(self, msg: Any) -> tuple[int, float] | None:
+        """(wheel, rad/s at the wheel) of a CAN_PACKET_STATUS (its ERPM), else None."""
+        return self._erpm_msg(msg, CAN_PACKET_STATUS)
+
+    def decode_status(self, msg: Any) -> tuple[int, str] | None:
+        """VESC STATUS carries no fault code: nothing to report."""
+        return None
 
     def tick_dlcs(self) -> tuple[int, ...]:
         return (FRAME_DLC,) * self.table.n_wheels
