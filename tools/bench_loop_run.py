@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """The child processes of tools/bench_loop.py: one loop under test, or the receiver.
 
-    bench_loop_run.py loop NAME --rate HZ --seconds S --out FILE [--tty PATH] [--realtime]
+    bench_loop_run.py loop NAME --table TABLE.npz --out FILE [--tty PATH] [--realtime]
     bench_loop_run.py receive FD FORMAT OUT
 
 Each loop runs in a fresh process so that none disturbs another and the CPU time is
@@ -246,8 +246,23 @@ def _pycan_serial(buf: bytearray, out: list[tuple[int, int]]) -> None:
         del buf[:size]
 
 
+def receiver_realtime() -> list[str]:
+    from streamer.realtime import DEFAULT_PRIORITY, request_realtime
+    try:
+        first = min(os.sched_getaffinity(0))
+    except (AttributeError, OSError, ValueError):
+        first = None
+    return [g.line() for g in request_realtime(DEFAULT_PRIORITY + 10, first)]
+
+
 def receive(fd: int, fmt: str, out_path: str) -> None:
-    """Read the pty master until the writer goes away; stamp each decoded table row."""
+    """Read the pty master until the writer goes away; stamp each decoded table row.
+
+    The receiver stands in for a separate device, so it asks for SCHED_FIFO above the
+    loops' priority on the first CPU (granted for root); otherwise its own scheduling
+    delays on a shared machine would be most of what it measures.
+    """
+    granted = receiver_realtime()
     decoder, buf = fp.SerialStreamDecoder(), bytearray()
     seqs, stamps = [], []
     started, seen = time.monotonic(), False
@@ -276,7 +291,7 @@ def receive(fd: int, fmt: str, out_path: str) -> None:
                 seqs.append(seq)
                 stamps.append(now)
     os.close(fd)
-    Path(out_path).write_text(json.dumps({"seq": seqs, "rx_ns": stamps,
+    Path(out_path).write_text(json.dumps({"seq": seqs, "rx_ns": stamps, "realtime": granted,
                                           "decode_errors": decoder.errors.as_dict()}))
 
 
@@ -285,8 +300,7 @@ def main(argv: list[str] | None = None) -> int:
     sub = p.add_subparsers(dest="what", required=True)
     lp = sub.add_parser("loop")
     lp.add_argument("name", choices=sorted(LOOPS))
-    lp.add_argument("--rate", type=float, required=True)
-    lp.add_argument("--seconds", type=float, required=True)
+    lp.add_argument("--table", required=True, help="a SetpointTable .npz (bench_loop.py writes it)")
     lp.add_argument("--out", required=True)
     lp.add_argument("--tty", default="")
     lp.add_argument("--spin-us", type=float, default=200.0)
@@ -299,7 +313,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.what == "receive":
         receive(args.fd, args.format, args.out)
         return 0
-    table = table_for(args.rate, args.seconds)
+    from streamer.table import SetpointTable
+    table = SetpointTable.load(args.table)
     result = LOOPS[args.name](table, args)
     result.update(rows=table.rows, rate_hz=table.rate_hz)
     Path(args.out).write_text(json.dumps(result))
