@@ -94,10 +94,13 @@ class Kinematics:
 
         Inputs are same-shape arrays (or scalars) in m/s, m/s, rad/s.
         """
-        twist = np.stack(np.broadcast_arrays(np.asarray(vx_body_mps, dtype=np.float64),
-                                             np.asarray(vy_body_mps, dtype=np.float64),
-                                             np.asarray(omega_radps, dtype=np.float64)), axis=-1)
-        return twist @ self.inverse_matrix.T
+        vx, vy, omega = np.broadcast_arrays(np.asarray(vx_body_mps, dtype=np.float64),
+                                            np.asarray(vy_body_mps, dtype=np.float64),
+                                            np.asarray(omega_radps, dtype=np.float64))
+        # three broadcasts, not stack + matmul: a (rows, 3) @ (3, n) product goes to BLAS,
+        # whose threads cost more than the work (5x slower at 100k rows on 2 shared cores)
+        m = self.inverse_matrix
+        return vx[..., None] * m[:, 0] + vy[..., None] * m[:, 1] + omega[..., None] * m[:, 2]
 
     def forward(self, wheel_radps: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Body twist (vx_body m/s, vy_body m/s, omega rad/s) from wheel rad/s (rows, n).

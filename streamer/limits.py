@@ -137,14 +137,14 @@ def wheel_accel_radps2(wheel_radps: np.ndarray, rate_hz: float) -> np.ndarray:
     return np.gradient(wheels, 1.0 / rate_hz, axis=0)
 
 
-def peak(values: np.ndarray, t_s: np.ndarray, rows: np.ndarray | None = None) -> Peak:
-    """Largest |values| (rows, n) over the selected row indices (default: all)."""
+def peak(values: np.ndarray, t_s: np.ndarray, rows: np.ndarray | slice | None = None) -> Peak:
+    """Largest |values| (rows, n) over the selected rows: all, a slice, or row indices."""
     if rows is None:
-        rows = np.arange(values.shape[0])
+        rows = slice(0, values.shape[0])
     block = np.abs(values[rows])
     flat = int(np.argmax(block))
     r, wheel = divmod(flat, values.shape[1])
-    row = int(rows[r])
+    row = int(range(values.shape[0])[rows][r]) if isinstance(rows, slice) else int(rows[r])
     return Peak(float(block[r, wheel]), float(t_s[row]), int(wheel), row)
 
 
@@ -152,11 +152,22 @@ def segment_limits(t_s: np.ndarray, wheel_radps: np.ndarray, accel_radps2: np.nd
                    segment: np.ndarray) -> tuple[SegmentLimits, ...]:
     """Per-segment peaks; ``segment`` (rows,) is each row's segment index."""
     out = []
-    for index in np.unique(segment):
-        rows = np.flatnonzero(segment == index)
-        out.append(SegmentLimits(int(index), peak(wheel_radps, t_s, rows),
+    for index, rows in _segment_rows(np.asarray(segment)):
+        out.append(SegmentLimits(index, peak(wheel_radps, t_s, rows),
                                  peak(accel_radps2, t_s, rows)))
     return tuple(out)
+
+
+def _segment_rows(segment: np.ndarray) -> list[tuple[int, np.ndarray | slice]]:
+    """(segment index, its rows) in index order: slices when the rows are in segment order
+    (every table), which saves a gather of the wheel columns per segment."""
+    if segment.size == 0:
+        return []
+    if bool(np.all(segment[1:] >= segment[:-1])):
+        starts = np.flatnonzero(np.concatenate([[True], segment[1:] != segment[:-1]]))
+        ends = np.append(starts[1:], segment.size)
+        return [(int(segment[a]), slice(int(a), int(b))) for a, b in zip(starts, ends)]
+    return [(int(i), np.flatnonzero(segment == i)) for i in np.unique(segment)]
 
 
 def violations(segments: Sequence[SegmentLimits], robot: RobotConfig) -> tuple[Violation, ...]:
