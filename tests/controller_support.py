@@ -113,10 +113,11 @@ class Responder:
     feedback side (what they report), so the read-back path runs end to end.
     """
 
-    def __init__(self, channel: str, reply: Callable[[Any], list[Any]]) -> None:
+    def __init__(self, channel: str, reply: Callable[[Any], list[Any]],
+                 interface: str = "virtual") -> None:
         import threading
         import can
-        self._bus = can.Bus(interface="virtual", channel=channel)
+        self._bus = can.Bus(interface=interface, channel=channel)
         self._reply = reply
         self._stop = threading.Event()
         self.received = 0
