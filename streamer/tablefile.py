@@ -42,6 +42,7 @@ def read_npz(path: str | Path, expected: Mapping[str, tuple[str, int]]) -> tuple
     """
     source = str(path)
     try:
+        _check_zip_magic(path, source)
         loaded = np.load(path, allow_pickle=False)
         if not isinstance(loaded, np.lib.npyio.NpzFile):  # a bare .npy array
             raise TableError("is a single numpy array, not an .npz table", source=source,
@@ -66,6 +67,15 @@ def read_npz(path: str | Path, expected: Mapping[str, tuple[str, int]]) -> tuple
         raise TableError(f"is not a readable omnistream table ({err})", source=source,
                          fix=FIX_REGENERATE) from err
     return arrays, meta
+
+
+def _check_zip_magic(path: str | Path, source: str) -> None:
+    """An .npz is a zip archive; anything else (a mission, a CSV) gets a message that says so."""
+    with open(path, "rb") as fh:
+        head = fh.read(4)
+    if head != b"PK\x03\x04":
+        what = "a mission file" if str(path).lower().endswith(".toml") else "not an .npz archive"
+        raise TableError(f"is {what}, not a setpoint table", source=source, fix=FIX_REGENERATE)
 
 
 def _checked(npz: Any, name: str, kind: str, ndim: int, source: str) -> np.ndarray:

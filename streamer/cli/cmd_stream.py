@@ -18,6 +18,7 @@ from ..errors import DeadlineError, InputError, TransportError
 from ..loop import DEFAULT_SPIN_NS
 from ..session import LinkOptions, SessionResult, load_source, run_session
 from . import error
+from .cmd_plan import parse_rate
 
 EXIT_SIGNAL = {signal.SIGINT: 130, signal.SIGTERM: 143}
 EXIT_CODES = ("exit codes: 0 done; 1 bus/port error or --max-skipped abort; 2 bad input; "
@@ -64,7 +65,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--protocol", help="native | odrive | vesc | canopen (default: the mission's, or native)")
     p.add_argument("--base-id", type=base_id, help="native protocol base CAN id, 0..0x7FC (default: "
                    "the mission's [stream] base_id, or 0x100)")
-    p.add_argument("--rate", type=float, metavar="HZ",
+    p.add_argument("--rate", metavar="HZ",
                    help="plan a mission at this rate; a table must be streamed at its own rate")
     p.add_argument("--dry-run", action="store_true", help="python-can virtual bus + simulated base")
     p.add_argument("--send-timeout-ms", type=float, default=50.0,
@@ -161,7 +162,7 @@ def run(args: argparse.Namespace) -> int:
                        dry_run=args.dry_run, send_timeout_s=args.send_timeout_ms / 1000)
     link.check()
     check_loop_options(args)
-    table, stream = load_source(args.source, rate_hz=args.rate, protocol=args.protocol,
+    table, stream = load_source(args.source, rate_hz=None if args.rate is None else parse_rate(args.rate, 0.0), protocol=args.protocol,
                                 base_id=args.base_id)
     target = "dry run (virtual bus, simulated base)" if args.dry_run else (
         args.serial or "/".join(x for x in (args.interface, args.channel) if x) or "python-can default bus")

@@ -21,6 +21,16 @@ from .base import Transport
 DEFAULT_SEND_TIMEOUT_S = 0.05  # bounded: a refusing bus becomes an error, never a hang
 
 
+def _configured_interface(can: Any) -> str | None:
+    """The interface python-can's own configuration (env, ~/.canrc) would choose, if any."""
+    try:
+        return can.util.load_config().get("interface")
+    except can.CanInterfaceNotImplementedError:  # what python-can raises when none is named
+        return None
+    except Exception:  # a broken config file: let can.Bus report it when opening
+        return "configured"
+
+
 def _import_can() -> Any:
     import can  # lazily: importing streamer.transport needs no driver
     return can
@@ -53,6 +63,11 @@ class CanTransport(Transport):
         if self.log_path is not None:
             _check_log_suffix(can, self.log_path)
             self._sent_log = []
+        if "interface" not in self._kwargs and not _configured_interface(can):
+            raise InputError("no CAN interface given, and python-can's configuration names none",
+                             source="--interface",
+                             fix="give --interface socketcan --channel can0 (or set CAN_INTERFACE / "
+                                 "~/.canrc), or use --serial URL or --dry-run")
         where = "/".join(str(self._kwargs[k]) for k in ("interface", "channel") if k in self._kwargs)
         super().__init__(description=f"CAN {where or '(python-can configuration)'}")
         self._bus: Any = None
