@@ -145,11 +145,12 @@ def run_session(table: Any, stream: StreamConfig, link: LinkOptions, *,
     run on the link, :class:`TransportError` (exit 1) if it cannot be opened;
     failures while streaming are in ``result.result.error``.
     """
+    adapter_cls = adapter_class(stream.protocol)  # an unknown protocol before any link error
     transport, sim_channel = open_transport(link)
     if sim_channel is not None and stream.protocol != "native":
         raise InputError("the simulated base speaks the native protocol only",
                          source="--protocol", fix="use --protocol native with --dry-run")
-    adapter = adapter_class(stream.protocol)(table, transport.kind, stream)
+    adapter = adapter_cls(table, transport.kind, stream)
     check_bus_load(adapter, DRY_RUN_BITRATE if sim_channel else getattr(transport, "bitrate", None))
     with transport:
         sim = SimulatedBase(table, sim_channel, base_id=stream.base_id) if sim_channel else None

@@ -73,7 +73,7 @@ def _check_zip_magic(path: str | Path, source: str) -> None:
     """An .npz is a zip archive; anything else (a mission, a CSV) gets a message that says so."""
     with open(path, "rb") as fh:
         head = fh.read(4)
-    if head != b"PK\x03\x04":
+    if head not in (b"PK\x03\x04", b"\x93NUM"):  # zip (.npz), or a bare .npy said below
         what = "a mission file" if str(path).lower().endswith(".toml") else "not an .npz archive"
         raise TableError(f"is {what}, not a setpoint table", source=source, fix=FIX_REGENERATE)
 
