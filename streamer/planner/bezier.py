@@ -12,9 +12,11 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
+
+from .arcinverse import ArcLengthInverse
 
 # Gauss-Legendre rule used on every quadrature interval (exact for degree 15).
 _GL_NODES, _GL_WEIGHTS = np.polynomial.legendre.leggauss(8)
@@ -149,6 +151,7 @@ class ArcLengthPath:
     curve: CubicBezier
     u_breaks: np.ndarray   # (n+1,), 0 .. 1
     s_breaks_m: np.ndarray  # (n+1,), 0 .. length
+    inverse: ArcLengthInverse | None = field(default=None, repr=False)  # u(s), fitted by build
 
     @property
     def length_m(self) -> float:
@@ -179,7 +182,9 @@ class ArcLengthPath:
         order = np.argsort(starts)
         u_breaks = np.append(starts[order], 1.0)
         s_breaks = np.concatenate([[0.0], np.cumsum(pieces[order])])
-        return cls(curve=curve, u_breaks=u_breaks, s_breaks_m=s_breaks)
+        table = cls(curve=curve, u_breaks=u_breaks, s_breaks_m=s_breaks)
+        return cls(curve=curve, u_breaks=u_breaks, s_breaks_m=s_breaks,
+                   inverse=ArcLengthInverse.fit(table))
 
     def arc_length_m(self, u: np.ndarray) -> np.ndarray:
         """Arc length from u = 0 to u (vectorised)."""
@@ -190,11 +195,23 @@ class ArcLengthPath:
     def u_at(self, s_m: np.ndarray) -> np.ndarray:
         """Inverse of :meth:`arc_length_m`: the u whose arc length is s (clipped to [0, L]).
 
-        Newton on the integral inside the table interval that holds s, falling back to
-        bisection whenever a step leaves the bracket (e.g. near a cusp, where |P'| ~ 0).
-        Converged when the arc length is within ~1e-12 L of s or the bracket is one ulp.
+        By the interpolant fitted at build time (arc-length error <= 1e-13 L, see
+        ``arcinverse``), with :meth:`newton_u` on the intervals next to a cusp and on a
+        path built without the interpolant.
         """
         s = np.clip(np.asarray(s_m, dtype=float).ravel(), 0.0, self.length_m)
+        if self.inverse is None:
+            return self.newton_u(s).reshape(np.shape(s_m))
+        return self.inverse.u_at(s, self.newton_u).reshape(np.shape(s_m))
+
+    def newton_u(self, s_m: np.ndarray) -> np.ndarray:
+        """u at arc lengths s (1-D, m, within [0, L]) by iteration on the integral.
+
+        Newton inside the table interval that holds s, falling back to bisection
+        whenever a step leaves the bracket (e.g. near a cusp, where |P'| ~ 0).
+        Converged when the arc length is within ~1e-12 L of s or the bracket is one ulp.
+        """
+        s = np.asarray(s_m, dtype=float)
         k = np.clip(np.searchsorted(self.s_breaks_m, s, side="right") - 1, 0, self.u_breaks.size - 2)
         lo, hi = self.u_breaks[k].copy(), self.u_breaks[k + 1].copy()
         base, target = lo.copy(), s - self.s_breaks_m[k]
@@ -217,4 +234,4 @@ class ArcLengthPath:
             active = active[~converged]
             if active.size == 0:
                 break
-        return u.reshape(np.shape(s_m))
+        return u
