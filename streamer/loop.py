@@ -208,7 +208,9 @@ class Streamer:
         result.ramp_len = len(ramp)
         result.ramp, result.stop = PhaseRecord.for_ticks(len(ramp)), PhaseRecord.for_ticks(len(stop))
         try:
-            deadline_ns = self._play(ramp, deadline_ns, result.ramp, abortable=False)
+            # anchored like row 0: time spent stopping (building the ramp, a stall) delays the
+            # ramp instead of skipping its first ticks, which would step the wheels to zero
+            deadline_ns = self._play(ramp, deadline_ns, result.ramp, abortable=False, anchor=True)
             self._play(stop, deadline_ns, result.stop, abortable=False, skip_late=False)
             result.stop_sent = True
         except TransportError as err:

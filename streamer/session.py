@@ -29,12 +29,16 @@ from .transport import CanTransport, SerialTransport, Transport
 from .transport.serial_port import DEFAULT_BAUD
 
 DRY_RUN_BITRATE = 1_000_000  # the load a dry run reports is for a 1 Mbit/s bus
+# buses on which a second bus object of the same process receives what the first sends (socketcan:
+# the kernel's local loopback), so the simulated base can sit on them; virtual is the default
+DRY_RUN_INTERFACES = ("virtual", "socketcan")
 _SWITCH_INTERVAL_S = 0.0005  # a dry run shares the GIL with the simulated base's thread
 
 
 @dataclass(frozen=True)
 class LinkOptions:
-    """Where to send: a python-can bus, a pyserial URL, or the dry run's virtual bus."""
+    """Where to send: a python-can bus, a pyserial URL, or the dry run's bus (virtual, or
+    ``interface``/``channel`` when given, e.g. socketcan on vcan0)."""
 
     interface: str | None = None
     channel: str | None = None
@@ -52,16 +56,31 @@ class LinkOptions:
                 raise InputError(f"must be > 0, not {value}", source=name,
                                  fix="give the line rate in bit/s, e.g. 1000000")
         can_given = [f"--{n}" for n in ("interface", "channel", "bitrate") if getattr(self, n)]
-        if self.dry_run and (self.serial_url or can_given):
-            raise InputError("--dry-run streams to a simulated base on python-can's virtual bus",
-                             source=" ".join(can_given + (["--serial"] if self.serial_url else [])),
-                             fix="drop these options, or drop --dry-run")
+        if self.dry_run:
+            self._check_dry_run(can_given)
         if self.serial_url and can_given:
             raise InputError("a stream goes to a CAN bus or a serial port, not both",
                              source=" ".join(can_given + ["--serial"]), fix="keep one of them")
         if self.serial_url and self.log_path:
             raise InputError("--log records CAN frames", source="--log",
                              fix="for a serial trace use a spy:// URL (--serial spy:///dev/ttyACM0)")
+
+    def _check_dry_run(self, can_given: list[str]) -> None:
+        """A dry run's simulated base must receive this process's frames: virtual or socketcan."""
+        if self.serial_url or self.bitrate:
+            raise InputError("--dry-run streams to a simulated base on a CAN bus of this machine",
+                             source=" ".join(can_given + (["--serial"] if self.serial_url else [])),
+                             fix="drop these options (--interface socketcan --channel vcan0 puts "
+                                 "the simulated base on vcan0), or drop --dry-run")
+        if bool(self.interface) != bool(self.channel):
+            raise InputError("--dry-run on a bus needs both --interface and --channel",
+                             source=" ".join(can_given),
+                             fix="give both (e.g. --interface socketcan --channel vcan0), or neither "
+                                 "for python-can's virtual bus")
+        if self.interface and self.interface not in DRY_RUN_INTERFACES:
+            raise InputError(f"the simulated base cannot share a {self.interface!r} bus with this "
+                             "process", source="--interface",
+                             fix="use --interface socketcan (e.g. vcan0) or virtual with --dry-run")
 
 
 @dataclass(frozen=True)
@@ -118,13 +137,18 @@ def _refuse_limit_violations(table: Any, path: str) -> None:
                          fix="set [path] scale_time = true and re-plan, or lower the waypoint speeds")
 
 
+def dry_run_interface(link: LinkOptions) -> str:
+    """The python-can interface a dry run streams on and its simulated base listens to."""
+    return link.interface or "virtual"
+
+
 def open_transport(link: LinkOptions) -> tuple[Transport, str | None]:
-    """The transport (not yet open) and, for a dry run, the virtual channel name."""
+    """The transport (not yet open) and, for a dry run, the simulated base's channel name."""
     link.check()
     if link.dry_run:
-        channel = f"omnistream-dry-run-{os.getpid()}-{uuid.uuid4().hex[:8]}"
-        return CanTransport(interface="virtual", channel=channel, log_path=link.log_path,
-                            send_timeout_s=link.send_timeout_s), channel
+        channel = link.channel or f"omnistream-dry-run-{os.getpid()}-{uuid.uuid4().hex[:8]}"
+        return CanTransport(interface=dry_run_interface(link), channel=channel,
+                            log_path=link.log_path, send_timeout_s=link.send_timeout_s), channel
     if link.serial_url:
         return SerialTransport(link.serial_url, baud=link.baud,
                                write_timeout_s=link.send_timeout_s), None
@@ -150,7 +174,8 @@ def run_session(table: Any, stream: StreamConfig, link: LinkOptions, *,
     adapter = adapter_class(stream.protocol)(table, transport.kind, stream)
     check_bus_load(adapter, DRY_RUN_BITRATE if sim_channel else getattr(transport, "bitrate", None))
     with transport:
-        sim = SimulatedBase(table, sim_channel, base_id=stream.base_id) if sim_channel else None
+        sim = (SimulatedBase(table, sim_channel, base_id=stream.base_id,
+                             interface=dry_run_interface(link)) if sim_channel else None)
         streamer = Streamer(transport, adapter, rate_hz=table.rate_hz,
                             max_wheel_accel_radps2=table.robot.max_wheel_accel_radps2,
                             spin_ns=spin_ns, max_skipped=max_skipped, progress=progress)

@@ -1,4 +1,4 @@
-"""A simulated robot base on the receiving side of a python-can ``virtual`` bus.
+"""A simulated robot base on the receiving side of a python-can bus (``virtual`` by default).
 
 It is firmware, not a mirror of the sender: frames are decoded with
 ``firmware_protocol.CanLatch`` only (CRC-8, seq, latch-on-SYNC, STOP), the
@@ -83,14 +83,21 @@ def _reason_name(code: int) -> str:
 
 
 class SimulatedBase:
-    """Receives native-protocol CAN frames on a ``virtual`` channel in a thread."""
+    """Receives native-protocol CAN frames on a python-can channel in a thread."""
 
-    def __init__(self, table: Any, channel: str, *, base_id: int = fp.DEFAULT_BASE_ID) -> None:
-        """``table`` is the SetpointTable being streamed (robot, scale, plan to compare)."""
+    def __init__(self, table: Any, channel: str, *, base_id: int = fp.DEFAULT_BASE_ID,
+                 interface: str = "virtual") -> None:
+        """``table`` is the SetpointTable being streamed (robot, scale, plan to compare).
+
+        ``interface`` is the python-can interface of ``channel``: ``virtual`` (in
+        this process), or e.g. ``socketcan`` on vcan0, where the kernel's local
+        loopback delivers this process's own frames and candump can watch them.
+        Raises what ``can.Bus`` raises for a channel it cannot open.
+        """
         import can
         self.table = table
         self._latch = fp.CanLatch(table.n_wheels, base_id)
-        self._bus = can.Bus(interface="virtual", channel=channel)
+        self._bus = can.Bus(interface=interface, channel=channel)
         self._seq: list[int] = []
         self._arrival_s: list[float] = []
         self._out: list[tuple[int, ...]] = []

@@ -120,6 +120,31 @@ def test_stop_request_mid_table_ramps_from_the_current_row_then_stops():
     assert [lab[1] for lab in transport.labels("stop")] == [StopCause.OPERATOR_ABORT] * 2
 
 
+def test_a_stall_before_the_ramp_delays_it_instead_of_skipping_it():
+    """Stopping took 10 periods (a slow host building the ramp): every ramp tick still goes out."""
+    clock, transport, streamer = make(rows=100, wheel_radps=12.0)
+    build = streamer._adapter.ramp_ticks
+
+    def slow_build(from_row, ramp_radps):
+        clock.stall(10 * PERIOD_NS)
+        return build(from_row, ramp_radps)
+
+    streamer._adapter.ramp_ticks = slow_build
+    original = transport._send_tick
+
+    def send(frames):
+        original(frames)
+        if transport.calls == 30:
+            streamer.request_stop(StopCause.OPERATOR_ABORT)
+
+    transport._send_tick = send
+    result = streamer.run()
+    ramp = transport.labels("ramp")
+    assert result.ramp.skipped == 0 and result.ramp.count == result.ramp_len == len(ramp) == 30
+    assert [lab[1] for lab in ramp] == list(range(30, 60))  # from the row after the last one sent
+    assert np.all(send_gaps_ns(transport)[-len(ramp) - 1:] >= PERIOD_NS // 2)
+
+
 def test_exception_in_transport_triggers_ramp_and_stop():
     _, transport, streamer = make(rows=100, fail_at={40})
     result = streamer.run()

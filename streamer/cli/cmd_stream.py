@@ -66,7 +66,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    "the mission's [stream] base_id, or 0x100)")
     p.add_argument("--rate", type=float, metavar="HZ",
                    help="plan a mission at this rate; a table must be streamed at its own rate")
-    p.add_argument("--dry-run", action="store_true", help="python-can virtual bus + simulated base")
+    p.add_argument("--dry-run", action="store_true",
+                   help="stream to a simulated base on python-can's virtual bus, or on the bus of "
+                        "--interface socketcan --channel vcan0 (watch it with candump)")
     p.add_argument("--send-timeout-ms", type=float, default=50.0,
                    help="a frame the bus or port does not take within this time is an error")
     add_stream_options(p)
@@ -160,8 +162,11 @@ def run(args: argparse.Namespace) -> int:
     check_loop_options(args)
     table, stream = load_source(args.source, rate_hz=args.rate, protocol=args.protocol,
                                 base_id=args.base_id)
-    target = "dry run (virtual bus, simulated base)" if args.dry_run else (
-        args.serial or "/".join(x for x in (args.interface, args.channel) if x) or "python-can default bus")
+    bus = "/".join(x for x in (args.interface, args.channel) if x)
+    if args.dry_run:
+        target = f"dry run (simulated base on {bus or 'the virtual bus'})"
+    else:
+        target = args.serial or bus or "python-can default bus"
     session = stream_table(table, stream, link, args,
                            f"streaming {args.source}: {table.rows} rows, {table.duration_s:.3f} s "
                            f"at {table.rate_hz:g} Hz, protocol {stream.protocol}, to {target}")
