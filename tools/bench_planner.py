@@ -167,7 +167,7 @@ def run_size(rows: int, repeats: int, baseline_rows: int) -> dict[str, Any]:
     timed = bc.interleaved_medians({
         "build": lambda: build_table(mission, rate_hz=rate),
         "base_plan": lambda: bench_scalar.plan_segments(mission),
-        "base_rows": lambda: bench_scalar.build_scalar(mission, rate, probe, segments)}, max(1, min(repeats, 3)))
+        "base_rows": lambda: bench_scalar.build_scalar(mission, rate, probe, segments)}, repeats)
     scalar = timed["base_rows"][1]
     res["agreement_rel"] = check_agreement(table, res["_trajectory"], scalar)
     enc = bc.interleaved_medians({"encode": lambda: encode(table),
@@ -182,7 +182,6 @@ def run_size(rows: int, repeats: int, baseline_rows: int) -> dict[str, Any]:
     res["speedup_plan_ik"] = base_s / res["build_s"]
     res["speedup_encode"] = enc["base_encode"][0] * n / probe / res["encode_s"]
     res["table_bytes"] = table_bytes(table)
-    del table, timed
     res["peak_bytes"] = peak_memory_bytes(lambda: build_and_encode(mission, rate))
     res["peak_over_table"] = res["peak_bytes"] / res["table_bytes"]
     return res
@@ -246,6 +245,7 @@ def main(argv: list[str] | None = None) -> int:
                    help="run the per-sample baseline up to this size, extrapolate above (default %(default)d)")
     p.add_argument("--json", metavar="FILE", help="also write the results as JSON")
     args = p.parse_args(argv)
+    head = bc.header("bench_planner")  # commit, time and load at the start
     sizes = sorted(int(s) for s in args.sizes.split(","))
     results = [run_size(n, args.repeats, args.baseline_rows) for n in sizes]
     t3 = run_table3(args.repeats)
@@ -255,7 +255,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"target {name}: {_fmt(t['value'], '')} (target {t['target']:g}) {'met' if t['met'] else 'NOT met'}")
     if args.json:
         clean = [{k: v for k, v in r.items() if not k.startswith("_")} for r in results]
-        bc.write_json(args.json, {**bc.header("bench_planner"), "sizes": clean, "table3": t3, "targets": goal})
+        bc.write_json(args.json, {**head, "sizes": clean, "table3": t3, "targets": goal})
     return 0
 
 
