@@ -100,7 +100,11 @@ class Kinematics:
         # three broadcasts, not stack + matmul: a (rows, 3) @ (3, n) product goes to BLAS,
         # whose threads cost more than the work (5x slower at 100k rows on 2 shared cores)
         m = self.inverse_matrix
-        return vx[..., None] * m[:, 0] + vy[..., None] * m[:, 1] + omega[..., None] * m[:, 2]
+        wheel = vx[..., None] * m[:, 0]
+        tmp = np.multiply(vy[..., None], m[:, 1])
+        wheel += tmp
+        wheel += np.multiply(omega[..., None], m[:, 2], out=tmp)
+        return wheel
 
     def forward(self, wheel_radps: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Body twist (vx_body m/s, vy_body m/s, omega rad/s) from wheel rad/s (rows, n).

@@ -25,7 +25,7 @@ from .errors import PlanningError, TableError
 from .kinematics import Kinematics, controller_radps
 from .limits import LimitCheck, PlanReport, check_limits, required_time_scale
 from .mission import Mission, RobotConfig, StreamConfig
-from .planner import SegmentPlan, Trajectory, TrajectorySamples, plan_trajectory
+from .planner import SegmentPlan, Trajectory, plan_trajectory
 from .tablefile import FIX_REGENERATE, config_from_json, config_to_json, read_npz, write_npz
 
 TABLE_FORMAT = "omnistream-setpoint-table"
@@ -35,6 +35,8 @@ INT16_MIN, INT16_MAX = -32768, 32767
 STATE_ARRAYS = {"t": "t_s", "x": "x_m", "y": "y_m", "theta": "theta_rad", "vx": "vx_mps",
                 "vy": "vy_mps", "omega": "omega_radps", "vx_body": "vx_body_mps",
                 "vy_body": "vy_body_mps"}
+# the sampled columns a table keeps (t_s and segment come with every sample)
+TABLE_COLUMNS = tuple(attr for attr in STATE_ARRAYS.values() if attr != "t_s")
 
 
 @dataclass(frozen=True)
@@ -102,7 +104,9 @@ class SetpointTable:
         object.__setattr__(self, "_payload", self._compute_payload())
 
     def _freeze(self, attr: str, dtype: type, shape: tuple[int, ...]) -> None:
-        array = np.array(getattr(self, attr), dtype=dtype)
+        array = getattr(self, attr)
+        if not _frozen_owned(array, dtype):  # a frozen array that owns its data is kept, not copied
+            array = np.array(array, dtype=dtype)
         if array.shape != shape:
             raise ValueError(f"{attr} has shape {array.shape}, expected {shape}")
         if dtype is np.float64 and not np.all(np.isfinite(array)):
@@ -111,8 +115,10 @@ class SetpointTable:
         object.__setattr__(self, attr, array)
 
     def _compute_payload(self) -> np.ndarray:
-        lsb = np.rint(controller_radps(self.wheel_radps, self.robot) / self.scale_radps_per_lsb)
-        if np.any((lsb > INT16_MAX) | (lsb < INT16_MIN)):
+        lsb = controller_radps(self.wheel_radps, self.robot)
+        lsb /= self.scale_radps_per_lsb
+        np.rint(lsb, out=lsb)
+        if lsb.size and (lsb.max() > INT16_MAX or lsb.min() < INT16_MIN):
             raise self._overflow(lsb)
         payload = lsb.astype(np.int16)
         payload.setflags(write=False)
@@ -227,6 +233,13 @@ class SetpointTable:
         return table
 
 
+def _frozen_owned(array: Any, dtype: type) -> bool:
+    """True for a read-only C-contiguous ``dtype`` ndarray that owns its data (what
+    :func:`build_table` hands over): nobody can write to it, so the table needs no copy."""
+    return (isinstance(array, np.ndarray) and array.dtype == dtype and array.flags.owndata
+            and not array.flags.writeable and array.flags.c_contiguous)
+
+
 def _round_up(value: float) -> float:
     """A tidy number >= value (1, 2 or 5 times a power of ten)."""
     exponent = math.floor(math.log10(value))
@@ -315,15 +328,16 @@ def build_table(mission: Mission, *, rate_hz: float | None = None,
     kinematics = _kinematics(mission)
     trajectory = plan_trajectory(mission)
     unscaled_durations_s = tuple(seg.duration_s for seg in trajectory.segments)
-    samples, wheel, check = _tabulate(trajectory, kinematics, rate, mission.robot)
+    columns, check = _tabulate(trajectory, kinematics, rate, mission.robot)
     unscaled, time_scale = check, [1.0] * len(trajectory.segments)
     if stretch and not check.ok:
-        trajectory, samples, wheel, check, time_scale = _stretch(mission, kinematics, rate, check)
+        del columns  # before the stretched table is sampled: one table in memory at a time
+        trajectory, columns, check, time_scale = _stretch(mission, kinematics, rate, check)
+    for array in columns.values():
+        array.setflags(write=False)  # handed over to the table, which then keeps them uncopied
     table = SetpointTable(
         rate_hz=rate, robot=mission.robot, mission_sha256=mission.sha256,
-        scale_radps_per_lsb=mission.stream.scale_radps_per_lsb,
-        **{attr: getattr(samples, attr) for attr in STATE_ARRAYS.values()},
-        wheel_radps=wheel, segment=samples.segment,
+        scale_radps_per_lsb=mission.stream.scale_radps_per_lsb, **columns,
         segments=tuple(_segment_info(seg, seg.duration_s / before)
                        for seg, before in zip(trajectory.segments, unscaled_durations_s)),
         stream=mission.stream, source=mission.source)
@@ -344,15 +358,18 @@ def _kinematics(mission: Mission) -> Kinematics:
 
 
 def _tabulate(trajectory: Trajectory, kinematics: Kinematics, rate_hz: float,
-              robot: RobotConfig) -> tuple[TrajectorySamples, np.ndarray, LimitCheck]:
-    samples = trajectory.sample_at_rate(rate_hz)
-    wheel = kinematics.inverse(samples.vx_body_mps, samples.vy_body_mps, samples.omega_radps)
-    check = check_limits(samples.t_s, wheel, samples.segment, rate_hz, robot)
-    return samples, wheel, check
+              robot: RobotConfig) -> tuple[dict[str, np.ndarray], LimitCheck]:
+    """The table's columns (by SetpointTable attribute, ``wheel_radps`` and ``segment``
+    included) and their limit check; only the columns the table keeps are sampled."""
+    columns = trajectory.sample_columns(trajectory.times_at_rate_s(rate_hz), TABLE_COLUMNS)
+    columns["wheel_radps"] = kinematics.inverse(columns["vx_body_mps"], columns["vy_body_mps"],
+                                                columns["omega_radps"])
+    check = check_limits(columns["t_s"], columns["wheel_radps"], columns["segment"], rate_hz, robot)
+    return columns, check
 
 
 def _stretch(mission: Mission, kinematics: Kinematics, rate_hz: float, check: LimitCheck
-             ) -> tuple[Trajectory, TrajectorySamples, np.ndarray, LimitCheck, list[float]]:
+             ) -> tuple[Trajectory, dict[str, np.ndarray], LimitCheck, list[float]]:
     """Stretch the violating segments until none is left (a few rounds: neighbours interact)."""
     n = len(mission.waypoints) - 1
     time_scale = [1.0] * n
@@ -360,9 +377,9 @@ def _stretch(mission: Mission, kinematics: Kinematics, rate_hz: float, check: Li
         need = required_time_scale(check.segments, mission.robot, n, STRETCH_MARGIN)
         time_scale = [k * extra for k, extra in zip(time_scale, need)]
         trajectory = plan_trajectory(mission, time_scale=time_scale)
-        samples, wheel, check = _tabulate(trajectory, kinematics, rate_hz, mission.robot)
+        columns, check = _tabulate(trajectory, kinematics, rate_hz, mission.robot)
         if check.ok:
-            return trajectory, samples, wheel, check, time_scale
+            return trajectory, columns, check, time_scale
     worst = check.violations[0]
     raise PlanningError(f"stretching time did not bring the wheels within limits after "
                         f"{MAX_STRETCH_ROUNDS} rounds ({worst.describe()})", source=mission.source,

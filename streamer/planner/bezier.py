@@ -62,6 +62,18 @@ class CubicBezier:
         q = np.diff(self.control_points_m, axis=0)
         return 3.0 * (w * w * q[0] + 2.0 * w * u * q[1] + u * u * q[2])
 
+    def point_and_d1_m(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(x, y, dx/du, dy/du) in m at 1-D u: the Bernstein forms of :meth:`point_m` and
+        :meth:`d1_m` (exact at both ends) one coordinate at a time, sharing the products."""
+        u = np.asarray(u, dtype=float)
+        w = 1.0 - u
+        ww, uu, wu = w * w, u * u, w * u
+        basis = (ww * w, 3.0 * ww * u, 3.0 * wu * u, uu * u)
+        p, q = self.control_points_m, 3.0 * np.diff(self.control_points_m, axis=0)
+        x, y = (_combine(basis, p[:, j]) for j in (0, 1))
+        dx, dy = (_combine((ww, 2.0 * wu, uu), q[:, j]) for j in (0, 1))
+        return x, y, dx, dy
+
     def d2_m(self, u: np.ndarray) -> np.ndarray:
         """d2P/du2, shape u.shape + (2,)."""
         u = np.asarray(u, dtype=float)[..., None]
@@ -129,6 +141,15 @@ class CubicBezier:
         roots = np.roots(np.trim_zeros(np.asarray(cubic), "f"))
         real = roots.real[np.abs(roots.imag) <= 1e-12]
         return np.sort(real[(real > 0.0) & (real < 1.0)])
+
+
+def _combine(basis: tuple[np.ndarray, ...], coef: np.ndarray) -> np.ndarray:
+    """sum_k basis[k] coef[k] (scalar coefficients), with one temporary."""
+    out = basis[0] * float(coef[0])
+    tmp = np.empty_like(out)
+    for b, c in zip(basis[1:], coef[1:]):
+        out += np.multiply(b, float(c), out=tmp)
+    return out
 
 
 def radius_from_curvature_m(kappa_per_m: np.ndarray) -> np.ndarray:

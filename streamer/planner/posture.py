@@ -76,6 +76,18 @@ class PostureProfile:
         return (-self.trig_rad * self.w_radps**2 * np.sin(self.w_radps * t)
                 + npoly.polyval(t, npoly.polyder(self.poly_rad, 2)))
 
+    def theta_and_omega(self, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(theta rad, omega rad/s) at local times t (s) as :meth:`theta_rad` and
+        :meth:`omega_radps` give them, sharing w t and skipping the sine when it is absent."""
+        t = np.asarray(t_s, dtype=float)
+        theta = _horner(self.poly_rad, t)
+        omega = _horner(tuple(npoly.polyder(self.poly_rad)), t)
+        if self.trig_rad != 0.0:
+            phase = self.w_radps * t
+            theta += self.trig_rad * np.sin(phase)
+            omega += self.trig_rad * self.w_radps * np.cos(phase, out=phase)
+        return theta, omega
+
     def grid_s(self) -> np.ndarray:
         """Local times (s) of the dense grid used for peaks and the overshoot check."""
         return np.linspace(0.0, self.duration_s, _GRID_POINTS)
@@ -83,6 +95,15 @@ class PostureProfile:
     def peak_omega_radps(self) -> float:
         """max |omega| over the segment (on a dense grid including both ends)."""
         return float(np.max(np.abs(self.omega_radps(self.grid_s()))))
+
+
+def _horner(coef_rad: tuple[float, ...], t_s: np.ndarray) -> np.ndarray:
+    """sum_k coef[k] t^k in place, the operations of ``npoly.polyval`` in its order."""
+    acc = np.full(np.shape(t_s), float(coef_rad[-1]))
+    for c in coef_rad[-2::-1]:
+        acc *= t_s
+        acc += c
+    return acc
 
 
 def paper_matrix(duration_s: float) -> np.ndarray:

@@ -8,15 +8,16 @@ a fixed table rate, vectorised over the samples (one Python loop over segments o
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from typing import Sequence
 
 import numpy as np
 
 from ..errors import PlanningError
 from ..mission import Mission
-from .bezier import ArcLengthPath, CubicBezier, control_points, radius_from_curvature_m
+from .bezier import ArcLengthPath, CubicBezier, control_points
 from .posture import PostureProfile, plan_posture
+from .sampling import SEGMENT_COLUMNS, SegmentSampler
 from .velocity import SpeedProfile, plan_speed
 
 
@@ -95,32 +96,50 @@ class Trajectory:
 
         Raises :class:`PlanningError` if a time is not finite.
         """
-        t = np.atleast_1d(np.asarray(t_s, dtype=float)).ravel()
+        cols = self.sample_columns(t_s, SEGMENT_COLUMNS)
+        return TrajectorySamples(**{**cols, "segment": cols["segment"].astype(np.int64)})
+
+    def sample_columns(self, t_s: np.ndarray, names: Sequence[str]) -> dict[str, np.ndarray]:
+        """Only the named columns of :meth:`sample` (plus ``t_s`` and ``segment``, int32),
+        as a dict of new arrays; the others are not computed.
+
+        Raises :class:`PlanningError` if a time is not finite, KeyError for an unknown name.
+        """
+        t = np.array(t_s, dtype=float, ndmin=1).ravel()
         if not np.all(np.isfinite(t)):
             raise PlanningError("sample times must be finite", field="t_s", fix="pass finite times in s")
+        unknown = set(names) - set(SEGMENT_COLUMNS)
+        if unknown:
+            raise KeyError(f"unknown trajectory columns {sorted(unknown)}")
         tc = np.clip(t, 0.0, self.duration_s)
         t0 = np.array([seg.t0_s for seg in self.segments])
-        index = np.clip(np.searchsorted(t0, tc, side="right") - 1, 0, len(self.segments) - 1)
-        cols = {f.name: np.empty(t.size) for f in fields(TrajectorySamples)}
+        index = np.searchsorted(t0, tc, side="right").astype(np.int32)
+        index -= 1
+        np.clip(index, 0, len(self.segments) - 1, out=index)
+        cols = {name: np.empty(t.size) for name in names}
         for seg, rows in zip(self.segments, _rows_by_segment(index, len(self.segments))):
             if np.size(tc[rows]):
                 tau = np.clip(tc[rows] - seg.t0_s, 0.0, seg.duration_s)
-                for name, values in _sample_segment(seg, tau).items():
+                for name, values in SegmentSampler(seg, tau).columns(names).items():
                     cols[name][rows] = values
-        cols["t_s"] = t
-        cols["segment"] = index.astype(np.int64)
-        _add_body_frame(cols)
-        return TrajectorySamples(**cols)
+        return {"t_s": t, **cols, "segment": index}
 
     def sample_at_rate(self, rate_hz: float) -> TrajectorySamples:
         """Rows k = 0..ceil(T * rate) at t = k / rate (SPEC section 5).
 
         Raises :class:`PlanningError` unless 0 < rate < inf.
         """
+        return self.sample(self.times_at_rate_s(rate_hz))
+
+    def times_at_rate_s(self, rate_hz: float) -> np.ndarray:
+        """The table's times k / rate (s), k = 0..ceil(T * rate).
+
+        Raises :class:`PlanningError` unless 0 < rate < inf.
+        """
         if not (math.isfinite(rate_hz) and rate_hz > 0.0):
             raise PlanningError(f"sample rate must be > 0 and finite, not {rate_hz!r}",
                                 field="rate_hz", fix="use a rate such as 1000 Hz")
-        return self.sample(np.arange(_rows_for(self.duration_s, rate_hz)) / rate_hz)
+        return np.arange(_rows_for(self.duration_s, rate_hz)) / rate_hz
 
 
 def _rows_by_segment(index: np.ndarray, n_segments: int) -> list[slice | np.ndarray]:
@@ -129,41 +148,6 @@ def _rows_by_segment(index: np.ndarray, n_segments: int) -> list[slice | np.ndar
         bounds = np.searchsorted(index, np.arange(n_segments + 1), side="left")
         return [slice(int(lo), int(hi)) for lo, hi in zip(bounds[:-1], bounds[1:])]
     return [np.flatnonzero(index == i) for i in range(n_segments)]
-
-
-def _sample_segment(seg: SegmentPlan, tau_s: np.ndarray) -> dict[str, np.ndarray]:
-    """Columns of one segment at local times tau (s), world frame."""
-    s_local = np.clip(seg.speed.distance_m(tau_s), 0.0, seg.length_m)
-    u = seg.path.u_at(s_local)
-    curve = seg.path.curve
-    point, d1 = curve.point_m(u), curve.d1_m(u)
-    norm = np.linalg.norm(d1, axis=-1)
-    tangent = d1 / np.where(norm > 0.0, norm, 1.0)[:, None]  # 0 only at an exact cusp
-    speed, accel = seg.speed.speed_mps(tau_s), seg.speed.accel_mps2(tau_s)
-    kappa = curve.curvature_per_m(u)
-    centripetal = np.where(np.isfinite(kappa), speed**2 * kappa, 0.0)
-    radius = radius_from_curvature_m(kappa)  # curve.curvature_radius_m(u) without a second kappa
-    return {
-        "x_m": point[:, 0], "y_m": point[:, 1],
-        "vx_mps": speed * tangent[:, 0], "vy_mps": speed * tangent[:, 1],
-        # a = a_t T + v^2 kappa N, N = T rotated by +90 deg
-        "ax_mps2": accel * tangent[:, 0] - centripetal * tangent[:, 1],
-        "ay_mps2": accel * tangent[:, 1] + centripetal * tangent[:, 0],
-        "theta_rad": seg.profile.theta_rad(tau_s),
-        "omega_radps": seg.profile.omega_radps(tau_s),
-        "alpha_radps2": seg.profile.alpha_radps2(tau_s),
-        "s_m": seg.s0_m + s_local,
-        "speed_mps": speed, "accel_mps2": accel,
-        "heading_rad": np.arctan2(d1[:, 1], d1[:, 0]),
-        "curvature_radius_m": radius,
-    }
-
-
-def _add_body_frame(cols: dict[str, np.ndarray]) -> None:
-    """SPEC section 4: the body frame is the world frame rotated by the posture."""
-    c, s = np.cos(cols["theta_rad"]), np.sin(cols["theta_rad"])
-    cols["vx_body_mps"] = c * cols["vx_mps"] + s * cols["vy_mps"]
-    cols["vy_body_mps"] = -s * cols["vx_mps"] + c * cols["vy_mps"]
 
 
 def _waypoint_rates(mission: Mission, time_scale: Sequence[float] | None) -> tuple[list[float], list[float]]:

@@ -38,6 +38,19 @@ class SpeedProfile:
         v = self.mean_speed_mps - self.accel_amp_mps2 / self.phi_radps * np.cos(self.phi_radps * t)
         return np.clip(v, min(self.v_s_mps, self.v_g_mps), max(self.v_s_mps, self.v_g_mps))
 
+    def distance_and_speed(self, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(s(t) in m, v(t) in m/s) as :meth:`distance_m` and :meth:`speed_mps` give them,
+        from one phase array, in place (what a table needs, at the cost of one of them)."""
+        t = np.asarray(t_s, dtype=float)
+        phase = self.phi_radps * t
+        distance = self.mean_speed_mps * t
+        distance -= self.accel_amp_mps2 / self.phi_radps**2 * np.sin(phase)
+        speed = np.cos(phase, out=phase)
+        speed *= -(self.accel_amp_mps2 / self.phi_radps)
+        speed += self.mean_speed_mps
+        lo, hi = min(self.v_s_mps, self.v_g_mps), max(self.v_s_mps, self.v_g_mps)
+        return distance, np.clip(speed, lo, hi, out=speed)
+
     def accel_mps2(self, t_s: np.ndarray) -> np.ndarray:
         """a(t) of Eq. 24, acceleration along the path."""
         return self.accel_amp_mps2 * np.sin(self.phi_radps * np.asarray(t_s, dtype=float))
