@@ -164,7 +164,8 @@ def run(args: argparse.Namespace) -> int:
                        dry_run=args.dry_run, send_timeout_s=args.send_timeout_ms / 1000)
     link.check()
     check_loop_options(args)
-    table, stream = load_source(args.source, rate_hz=None if args.rate is None else parse_rate(args.rate, 0.0), protocol=args.protocol,
+    rate_hz = None if args.rate is None else parse_rate(args.rate, 0.0)
+    table, stream = load_source(args.source, rate_hz=rate_hz, protocol=args.protocol,
                                 base_id=args.base_id)
     bus = "/".join(x for x in (args.interface, args.channel) if x)
     if args.dry_run:
