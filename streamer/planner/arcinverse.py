@@ -47,26 +47,7 @@ class ArcLengthInverse:
     @classmethod
     def fit(cls, path: "ArcLengthPath") -> "ArcLengthInverse":
         """Fit and check the interpolant of ``path`` (see the module docstring)."""
-        tol_m = TOL_REL * path.length_m
-        a, b = path.u_breaks[:-1], path.u_breaks[1:]
-        parts: list[tuple[np.ndarray, ...]] = []
-        for depth in range(MAX_SPLITS + 1):
-            s_a, s_b, mid, inv_half, coef, ok = _fit_intervals(path, a, b, tol_m)
-            # a failing sliver (the quadrature's ulp-wide intervals at a speed minimum, or
-            # its deep bisections at a cusp) goes to Newton at once: halving cannot help
-            final = ok | (b - a <= MIN_SPLIT_U) | (depth == MAX_SPLITS)
-            parts.append((a[final], s_a[final], mid[final], inv_half[final], coef[final], ~ok[final]))
-            split = ~final
-            centre = 0.5 * (a[split] + b[split])
-            a, b = np.concatenate([a[split], centre]), np.concatenate([centre, b[split]])
-            if a.size == 0:
-                break
-        u_a, s_a, mid, inv_half, coef, fallback = (np.concatenate(c) for c in zip(*parts))
-        order = np.argsort(u_a, kind="stable")
-        knots = np.append(s_a[order], path.length_m)
-        return cls(s_knots_m=knots, s_mid_m=mid[order], inv_half_per_m=inv_half[order],
-                   coef=np.ascontiguousarray(coef[order].T), fallback=fallback[order],
-                   length_m=path.length_m)
+        return fit_paths([path])[0]
 
     def u_at(self, s_m: np.ndarray, newton: Callable[[np.ndarray], np.ndarray]) -> np.ndarray:
         """u at arc lengths s (1-D, already clipped to [0, length]); ``newton`` solves the
@@ -97,27 +78,111 @@ def _horner(coef: list[np.ndarray], x: np.ndarray) -> np.ndarray:
     return u
 
 
-def _fit_intervals(path: "ArcLengthPath", a: np.ndarray, b: np.ndarray, tol_m: float
+@dataclass(frozen=True, eq=False)
+class _Intervals:
+    """Intervals [a, b] in u of several paths, fitted together: ``owner`` says whose, and
+    each lies inside the table interval starting at (u_base, s_base) of its path."""
+
+    owner: np.ndarray
+    a: np.ndarray
+    b: np.ndarray
+    u_base: np.ndarray
+    s_base_m: np.ndarray
+
+    def subset(self, mask: np.ndarray) -> "_Intervals":
+        return _Intervals(self.owner[mask], self.a[mask], self.b[mask], self.u_base[mask],
+                          self.s_base_m[mask])
+
+    def halves(self, mask: np.ndarray) -> "_Intervals":
+        part = self.subset(mask)
+        centre = 0.5 * (part.a + part.b)
+        return _Intervals(np.tile(part.owner, 2), np.concatenate([part.a, centre]),
+                          np.concatenate([centre, part.b]), np.tile(part.u_base, 2),
+                          np.tile(part.s_base_m, 2))
+
+
+def fit_paths(paths: "list[ArcLengthPath]") -> list[ArcLengthInverse]:
+    """The interpolants of several paths, fitted in one vectorised pass per halving
+    (a mission's segments at once: the per-call cost of numpy is paid once, not per segment)."""
+    lengths = np.array([p.length_m for p in paths])
+    speed_coef = np.array([np.ravel(p.curve._d1_power) for p in paths])  # (paths, 6): ax ay bx by cx cy
+    live = _Intervals(np.concatenate([np.full(p.u_breaks.size - 1, j) for j, p in enumerate(paths)]),
+                      *(np.concatenate(parts) for parts in zip(*(
+                          (p.u_breaks[:-1], p.u_breaks[1:], p.u_breaks[:-1], p.s_breaks_m[:-1])
+                          for p in paths))))
+    parts: list[tuple[np.ndarray, ...]] = []
+    for depth in range(MAX_SPLITS + 1):
+        s_a, mid, inv_half, coef, valid, ok = _fit_intervals(live, speed_coef[live.owner],
+                                                             TOL_REL * lengths[live.owner])
+        # a failing sliver (the quadrature's ulp-wide intervals at a speed minimum, its deep
+        # bisections at a cusp, no arc length at all) goes to Newton at once: halving cannot help
+        final = ok | ~valid | (live.b - live.a <= MIN_SPLIT_U) | (depth == MAX_SPLITS)
+        parts.append(tuple(x[final] for x in (live.owner, live.a, s_a, mid, inv_half, coef, ~ok)))
+        if final.all():
+            break
+        live = live.halves(~final)
+    owner, u_a, s_a, mid, inv_half, coef, fallback = (np.concatenate(c) for c in zip(*parts))
+    order = np.lexsort((u_a, owner))
+    bounds = np.searchsorted(owner[order], np.arange(len(paths) + 1))
+    out = []
+    for j, (lo, hi) in enumerate(zip(bounds[:-1], bounds[1:])):
+        rows = order[lo:hi]
+        out.append(ArcLengthInverse(
+            s_knots_m=np.append(s_a[rows], lengths[j]), s_mid_m=mid[rows],
+            inv_half_per_m=inv_half[rows], coef=np.ascontiguousarray(coef[rows].T),
+            fallback=fallback[rows], length_m=float(lengths[j])))
+    return out
+
+
+def _speed_m(speed_coef: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """|P'(u)| with per-interval power coefficients (m, 6), u (m, ...): CubicBezier.speed_m's
+    Horner, row by row."""
+    shape = (-1,) + (1,) * (u.ndim - 1)
+    ax, ay, bx, by, cx, cy = (speed_coef[:, j].reshape(shape) for j in range(6))
+    dx = u * cx
+    dx += bx
+    dx *= u
+    dx += ax
+    dy = u * cy
+    dy += by
+    dy *= u
+    dy += ay
+    dx *= dx
+    dy *= dy
+    dx += dy
+    return np.sqrt(dx, out=dx)
+
+
+def _arc_length_m(live: _Intervals, speed_coef: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """Arc length at u (m, K) inside each interval's table interval: s_base + the fixed
+    Gauss-Legendre rule from u_base to u, as ArcLengthPath.arc_length_m computes it."""
+    from .bezier import _GL_NODES, _GL_WEIGHTS
+    a = live.u_base[:, None]
+    half = 0.5 * (u - a)
+    nodes = (0.5 * (a + u))[..., None] + half[..., None] * _GL_NODES
+    return live.s_base_m[:, None] + half * (_speed_m(speed_coef, nodes) @ _GL_WEIGHTS)
+
+
+def _fit_intervals(live: _Intervals, speed_coef: np.ndarray, tol_m: np.ndarray
                    ) -> tuple[np.ndarray, ...]:
-    """Fit every interval [a_i, b_i] (in u) at once; also say which pass the check."""
-    nodes = a[:, None] + (b - a)[:, None] * _NODES01
-    nodes[:, 0], nodes[:, -1] = a, b
-    s_nodes = path.arc_length_m(nodes)
+    """Fit every interval at once; also say which pass the check."""
+    a, b = live.a[:, None], live.b[:, None]
+    u_all = np.concatenate([a + (b - a) * _NODES01, a + (b - a) * _CHECK01], axis=1)
+    u_all[:, 0], u_all[:, DEGREE] = live.a, live.b
+    s_all = _arc_length_m(live, speed_coef, u_all)
+    nodes, s_nodes = u_all[:, :DEGREE + 1], s_all[:, :DEGREE + 1]
     s_a, s_b = s_nodes[:, 0], s_nodes[:, -1]
     mid, half = 0.5 * (s_a + s_b), 0.5 * (s_b - s_a)
-    x = s_nodes - mid[:, None]
     valid = half > 0.0
     inv_half = np.where(valid, 1.0 / np.where(valid, half, 1.0), 0.0)
-    x *= inv_half[:, None]
-    valid &= np.all(np.diff(x, axis=1) > 0.0, axis=1)  # distinct nodes: a solvable system
+    x_all = (s_all - mid[:, None]) * inv_half[:, None]
+    x = x_all[:, :DEGREE + 1]
+    valid &= np.all(x[:, 1:] > x[:, :-1], axis=1)  # distinct nodes: a solvable system
     vander = x[:, :, None] ** _POWERS
     vander[~valid] = np.eye(DEGREE + 1)
     coef = np.linalg.solve(vander, nodes[:, :, None])[:, :, 0]
-    u_check = a[:, None] + (b - a)[:, None] * _CHECK01
-    x_check = (path.arc_length_m(u_check) - mid[:, None]) * inv_half[:, None]
-    u_fit = _horner(list(coef.T[:, :, None]), x_check)
-    with np.errstate(invalid="ignore"):
-        err_m = np.abs(u_fit - u_check) * path.curve.speed_m(u_check)
-        ok = valid & np.all(err_m <= tol_m, axis=1)
-    return s_a, s_b, mid, inv_half, coef, ok
-
+    u_check = u_all[:, DEGREE + 1:]
+    u_fit = _horner(list(coef.T[:, :, None]), x_all[:, DEGREE + 1:])
+    err_m = np.abs(u_fit - u_check) * _speed_m(speed_coef, u_check)
+    ok = valid & np.all(err_m <= tol_m[:, None], axis=1)
+    return s_a, mid, inv_half, coef, valid, ok

@@ -10,13 +10,14 @@ short, well-resolved interval.  Pure numpy; no I/O.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from .arcinverse import ArcLengthInverse
+from .arcinverse import ArcLengthInverse, fit_paths
 
 # Gauss-Legendre rule used on every quadrature interval (exact for degree 15).
 _GL_NODES, _GL_WEIGHTS = np.polynomial.legendre.leggauss(8)
@@ -143,6 +144,11 @@ class CubicBezier:
         return np.sort(real[(real > 0.0) & (real < 1.0)])
 
 
+def with_inverses(paths: list[ArcLengthPath]) -> list[ArcLengthPath]:
+    """The paths with their u(s) interpolants, fitted together in one vectorised pass."""
+    return [dataclasses.replace(p, inverse=inv) for p, inv in zip(paths, fit_paths(paths))]
+
+
 def _combine(basis: tuple[np.ndarray, ...], coef: np.ndarray) -> np.ndarray:
     """sum_k basis[k] coef[k] (scalar coefficients), with one temporary."""
     out = basis[0] * float(coef[0])
@@ -180,8 +186,9 @@ class ArcLengthPath:
         return float(self.s_breaks_m[-1])
 
     @classmethod
-    def build(cls, curve: CubicBezier) -> "ArcLengthPath":
-        """Tabulate the arc length by adaptive quadrature (see the module docstring)."""
+    def build(cls, curve: CubicBezier, *, inverse: bool = True) -> "ArcLengthPath":
+        """Tabulate the arc length by adaptive quadrature (see the module docstring) and,
+        with ``inverse``, fit the interpolant of u(s) (:func:`with_inverses` does many at once)."""
         edges = np.unique(np.concatenate([np.linspace(0.0, 1.0, _INITIAL_INTERVALS + 1),
                                           curve.speed_minima_u()]))
         a, b = edges[:-1], edges[1:]
@@ -204,8 +211,7 @@ class ArcLengthPath:
         u_breaks = np.append(starts[order], 1.0)
         s_breaks = np.concatenate([[0.0], np.cumsum(pieces[order])])
         table = cls(curve=curve, u_breaks=u_breaks, s_breaks_m=s_breaks)
-        return cls(curve=curve, u_breaks=u_breaks, s_breaks_m=s_breaks,
-                   inverse=ArcLengthInverse.fit(table))
+        return with_inverses([table])[0] if inverse else table
 
     def arc_length_m(self, u: np.ndarray) -> np.ndarray:
         """Arc length from u = 0 to u (vectorised)."""

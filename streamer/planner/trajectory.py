@@ -15,7 +15,7 @@ import numpy as np
 
 from ..errors import PlanningError
 from ..mission import Mission
-from .bezier import ArcLengthPath, CubicBezier, control_points
+from .bezier import ArcLengthPath, CubicBezier, control_points, with_inverses
 from .posture import PostureProfile, plan_posture
 from .sampling import SEGMENT_COLUMNS, SegmentSampler
 from .velocity import SpeedProfile, plan_speed
@@ -167,12 +167,20 @@ def _waypoint_rates(mission: Mission, time_scale: Sequence[float] | None) -> tup
     return speeds, omegas
 
 
+def _paths(mission: Mission) -> list[ArcLengthPath]:
+    """Every segment's Bezier path with its arc-length table and u(s) interpolant."""
+    paths = []
+    for i, (a, b) in enumerate(zip(mission.waypoints, mission.waypoints[1:])):
+        cps = control_points((a.x_m, a.y_m), (b.x_m, b.y_m), a.heading_rad, b.heading_rad,
+                             *mission.segment_d(i))
+        paths.append(ArcLengthPath.build(CubicBezier(cps), inverse=False))
+    return with_inverses(paths)
+
+
 def _plan_segment(mission: Mission, i: int, v: list[float], w: list[float],
-                  t0_s: float, s0_m: float) -> SegmentPlan:
+                  t0_s: float, s0_m: float, path: ArcLengthPath) -> SegmentPlan:
     a, b = mission.waypoints[i], mission.waypoints[i + 1]
-    d1, d2 = mission.segment_d(i)
-    cps = control_points((a.x_m, a.y_m), (b.x_m, b.y_m), a.heading_rad, b.heading_rad, d1, d2)
-    path = ArcLengthPath.build(CubicBezier(cps))
+    cps = path.curve.control_points_m
     try:
         speed = plan_speed(path.length_m, v[i], v[i + 1])
     except PlanningError as err:
@@ -212,8 +220,8 @@ def plan_trajectory(mission: Mission, *, time_scale: Sequence[float] | None = No
     speeds, omegas = _waypoint_rates(mission, time_scale)
     segments: list[SegmentPlan] = []
     t0_s = s0_m = 0.0
-    for i in range(len(mission.waypoints) - 1):
-        seg = _plan_segment(mission, i, speeds, omegas, t0_s, s0_m)
+    for i, path in enumerate(_paths(mission)):
+        seg = _plan_segment(mission, i, speeds, omegas, t0_s, s0_m, path)
         segments.append(seg)
         t0_s, s0_m = t0_s + seg.duration_s, s0_m + seg.length_m
     return Trajectory(segments=tuple(segments), duration_s=t0_s, posture=mission.path.posture)
