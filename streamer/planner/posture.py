@@ -18,6 +18,7 @@ Times are local to the segment (0 at its start), angles in rad.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -45,6 +46,7 @@ MAX_CONDITION = 1e8
 OVERSHOOT_REL = 0.2
 OVERSHOOT_ABS_RAD = math.radians(0.5)
 _GRID_POINTS = 4001  # dense enough for sin(t) (period 6.3 s) on any practical T
+_GRID01 = np.linspace(0.0, 1.0, _GRID_POINTS)
 _ALTERNATIVES = 'set [path] posture = "cycloidal" or "quintic" (same boundary conditions, ' \
                 'well-posed for every T), or change the speeds so that T moves'
 
@@ -62,13 +64,18 @@ class PostureProfile:
     def theta_rad(self, t_s: np.ndarray) -> np.ndarray:
         """Posture at local time t (s)."""
         t = np.asarray(t_s, dtype=float)
-        return self.trig_rad * np.sin(self.w_radps * t) + npoly.polyval(t, self.poly_rad)
+        theta = _horner(self.poly_rad, t)
+        if self.trig_rad != 0.0:
+            theta += self.trig_rad * np.sin(self.w_radps * t)
+        return theta
 
     def omega_radps(self, t_s: np.ndarray) -> np.ndarray:
         """Angular velocity at local time t (s)."""
         t = np.asarray(t_s, dtype=float)
-        return (self.trig_rad * self.w_radps * np.cos(self.w_radps * t)
-                + npoly.polyval(t, npoly.polyder(self.poly_rad)))
+        omega = _horner(self._d_poly, t)
+        if self.trig_rad != 0.0:
+            omega += self.trig_rad * self.w_radps * np.cos(self.w_radps * t)
+        return omega
 
     def alpha_radps2(self, t_s: np.ndarray) -> np.ndarray:
         """Angular acceleration (the paper's beta) at local time t (s)."""
@@ -76,12 +83,17 @@ class PostureProfile:
         return (-self.trig_rad * self.w_radps**2 * np.sin(self.w_radps * t)
                 + npoly.polyval(t, npoly.polyder(self.poly_rad, 2)))
 
+    @functools.cached_property
+    def _d_poly(self) -> tuple[float, ...]:
+        """Coefficients of d poly / dt (ascending)."""
+        return tuple(float(c) for c in npoly.polyder(self.poly_rad))
+
     def theta_and_omega(self, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(theta rad, omega rad/s) at local times t (s) as :meth:`theta_rad` and
         :meth:`omega_radps` give them, sharing w t and skipping the sine when it is absent."""
         t = np.asarray(t_s, dtype=float)
         theta = _horner(self.poly_rad, t)
-        omega = _horner(tuple(npoly.polyder(self.poly_rad)), t)
+        omega = _horner(self._d_poly, t)
         if self.trig_rad != 0.0:
             phase = self.w_radps * t
             theta += self.trig_rad * np.sin(phase)
@@ -90,7 +102,7 @@ class PostureProfile:
 
     def grid_s(self) -> np.ndarray:
         """Local times (s) of the dense grid used for peaks and the overshoot check."""
-        return np.linspace(0.0, self.duration_s, _GRID_POINTS)
+        return _GRID01 * self.duration_s
 
     def peak_omega_radps(self) -> float:
         """max |omega| over the segment (on a dense grid including both ends)."""
