@@ -122,11 +122,33 @@ class PlanReport:
 def check_limits(t_s: np.ndarray, wheel_radps: np.ndarray, segment: np.ndarray,
                  rate_hz: float, robot: RobotConfig) -> LimitCheck:
     """Peak wheel speed (rad/s) and finite-difference acceleration (rad/s^2) against the robot."""
-    accel = wheel_accel_radps2(wheel_radps, rate_hz)
-    segments = segment_limits(t_s, wheel_radps, accel, segment)
-    return LimitCheck(robot.max_wheel_speed_radps, robot.max_wheel_accel_radps2,
-                      peak(wheel_radps, t_s), peak(accel, t_s), segments,
-                      violations(segments, robot))
+    by_segment = _segment_rows(np.asarray(segment))
+    if by_segment and all(isinstance(rows, slice) for _, rows in by_segment):
+        # rows in segment order (every table): the acceleration a segment at a time, so the
+        # whole (rows, n) array is never held, and the overall peaks from the segments' ones
+        wheels = np.asarray(wheel_radps, dtype=np.float64)
+        segments = tuple(SegmentLimits(index, peak(wheels, t_s, rows),
+                                       peak(_accel_rows(wheels, rate_hz, rows), t_s, rows, offset=True))
+                         for index, rows in by_segment)
+        overall = (max((s.speed for s in segments), key=lambda p: p.value),
+                   max((s.accel for s in segments), key=lambda p: p.value))
+    else:
+        accel = wheel_accel_radps2(wheel_radps, rate_hz)
+        segments = segment_limits(t_s, wheel_radps, accel, segment)
+        overall = (peak(wheel_radps, t_s), peak(accel, t_s))
+    return LimitCheck(robot.max_wheel_speed_radps, robot.max_wheel_accel_radps2, *overall,
+                      segments, violations(segments, robot))
+
+
+def _accel_rows(wheels: np.ndarray, rate_hz: float, rows: slice) -> np.ndarray:
+    """:func:`wheel_accel_radps2` on ``rows`` only, bit for bit: np.gradient on the rows
+    and one neighbour each side (central differences inside, one-sided at the table's ends)."""
+    n = wheels.shape[0]
+    if n < 2:
+        return np.zeros_like(wheels[rows])
+    lo, hi = max(rows.start - 1, 0), min(rows.stop + 1, n)
+    block = np.gradient(wheels[lo:hi], 1.0 / rate_hz, axis=0)
+    return block[rows.start - lo:rows.stop - lo]
 
 
 def wheel_accel_radps2(wheel_radps: np.ndarray, rate_hz: float) -> np.ndarray:
@@ -137,14 +159,19 @@ def wheel_accel_radps2(wheel_radps: np.ndarray, rate_hz: float) -> np.ndarray:
     return np.gradient(wheels, 1.0 / rate_hz, axis=0)
 
 
-def peak(values: np.ndarray, t_s: np.ndarray, rows: np.ndarray | slice | None = None) -> Peak:
-    """Largest |values| (rows, n) over the selected rows: all, a slice, or row indices."""
+def peak(values: np.ndarray, t_s: np.ndarray, rows: np.ndarray | slice | None = None,
+         offset: bool = False) -> Peak:
+    """Largest |values| (rows, n) over the selected rows: all, a slice, or row indices.
+    With ``offset``, ``values`` holds the selected rows only (rows must then be a slice)."""
     if rows is None:
         rows = slice(0, values.shape[0])
-    block = np.abs(values[rows])
+    block = np.abs(values if offset else values[rows])
     flat = int(np.argmax(block))
     r, wheel = divmod(flat, values.shape[1])
-    row = int(range(values.shape[0])[rows][r]) if isinstance(rows, slice) else int(rows[r])
+    if isinstance(rows, slice):
+        row = int(rows.start or 0) + r if offset else int(range(values.shape[0])[rows][r])
+    else:
+        row = int(rows[r])
     return Peak(float(block[r, wheel]), float(t_s[row]), int(wheel), row)
 
 
