@@ -10,8 +10,8 @@ from .cobs import cobs_decode, cobs_encode
 from .codec import (CanTickFrames, can_id, decode_can_frame, encode_can_feedback, encode_can_frame,
                     encode_can_stop, encode_can_tick, encode_can_ticks)
 from .crc import crc8, crc16_ccitt_false
-from .definition import (CAN_MESSAGES, DEFAULT_BASE_ID, DEFAULT_SCALE_RADPS_PER_LSB, MAX_WHEELS,
-                         PROTOCOL_VERSION, SERIAL_MESSAGES, WATCHDOG_MS, ErrorFlag, Flag, StatusFlag,
+from .definition import (CAN_MESSAGES, DEFAULT_BASE_ID, DEFAULT_SCALE_RADPS_PER_LSB,
+                         MAX_BASE_ID, MAX_WHEELS, PROTOCOL_VERSION, SERIAL_MESSAGES, WATCHDOG_MS, ErrorFlag, Flag, StatusFlag,
                          StopReason)
 from .errors import DecodeError, EncodeError, ProtocolError
 from .latch import AppliedSetpoint, CanLatch, LatchErrors
@@ -25,7 +25,7 @@ __all__ = [
     "AppliedSetpoint", "BusLoad", "CAN_MESSAGES", "CanFeedback", "CanLatch", "CanSetpoint",
     "CanStatus", "CanStop", "CanSync", "CanTickFrames", "DEFAULT_BASE_ID",
     "DEFAULT_SCALE_RADPS_PER_LSB", "DecodeError", "EncodeError", "ErrorFlag", "Flag", "LatchErrors",
-    "MAX_WHEELS", "PROTOCOL_VERSION", "ProtocolError", "SERIAL_MESSAGES", "SerialErrors",
+    "MAX_BASE_ID", "MAX_WHEELS", "PROTOCOL_VERSION", "ProtocolError", "SERIAL_MESSAGES", "SerialErrors",
     "SerialFrameError", "SerialSetpoint", "SerialStatus", "SerialStop", "SerialStreamDecoder",
     "StatusFlag", "StopReason", "WATCHDOG_MS", "can_frame_bits", "can_id", "can_load",
     "cobs_decode", "cobs_encode", "crc16_ccitt_false", "crc8", "decode_can_frame",

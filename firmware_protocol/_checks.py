@@ -7,7 +7,7 @@ from numbers import Integral
 
 import numpy as np
 
-from .definition import CAN_ID_SPAN, MAX_STANDARD_ID, MAX_WHEELS, RESERVED_ID_SPAN
+from .definition import MAX_BASE_ID, MAX_WHEELS
 from .errors import EncodeError
 
 
@@ -27,8 +27,7 @@ def check_seq(seq: object) -> int:
 
 def check_base_id(base_id: object) -> int:
     """An 11-bit base id leaving room for the protocol's id block."""
-    high = MAX_STANDARD_ID + 1 - max(CAN_ID_SPAN, RESERVED_ID_SPAN)
-    return check_int("base_id", base_id, 0, high)
+    return check_int("base_id", base_id, 0, MAX_BASE_ID)
 
 
 def check_wheels(wheel_lsb: Sequence[int]) -> tuple[int, ...]:

@@ -275,6 +275,8 @@ SERIAL_BY_TYPE = {m.type_code: m for m in SERIAL_MESSAGES}
 CAN_ID_SPAN = max(m.id_offset for m in CAN_MESSAGES) + 1
 # ids B..B+7 belong to the protocol; those not defined above are reserved.
 RESERVED_ID_SPAN = 8
+# the highest base id whose whole block B..B+7 still has 11-bit ids
+MAX_BASE_ID = MAX_STANDARD_ID + 1 - max(CAN_ID_SPAN, RESERVED_ID_SPAN)
 
 
 @dataclass(frozen=True)

@@ -19,6 +19,8 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover - exercised on 3.10 only
     import tomli as tomllib
 
+from firmware_protocol import MAX_BASE_ID
+
 from .errors import MissionError
 
 LENGTH_UNITS_M = {"m": 1.0, "cm": 0.01, "mm": 0.001}
@@ -429,7 +431,7 @@ def _parse_stream(root: _Table) -> StreamConfig:
     cfg = StreamConfig(
         rate_hz=rate,
         protocol=s.choice("protocol", PROTOCOLS, "native"),
-        base_id=s.integer("base_id", 0x100, lo=0, hi=0x7FC),
+        base_id=s.integer("base_id", 0x100, lo=0, hi=MAX_BASE_ID),
         scale_radps_per_lsb=s.number("scale", 0.01, positive=True, unit="rad/s per LSB"),
         **{name: parse(s.sub(name)) for name, parse in subs.items()},
     )

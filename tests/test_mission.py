@@ -138,6 +138,7 @@ BAD = {
     "omni without angles": (lambda t: t.replace('"omni3"', '"omni"'), "robot.wheel_angles", "missing"),
     "mecanum without half_length": (lambda t: t.replace('"omni3"', '"mecanum"'), "robot.half_length", "missing"),
     "repeated node ids": (lambda t: t + "\n[stream.odrive]\nnode_ids = [1, 1, 2]\n", "stream.odrive.node_ids", "repeated"),
+    "base id block past 11 bits": (lambda t: t + "\n[stream]\nbase_id = 0x7F9\n", "stream.base_id", "0..2040"),
     "unknown stream sub-key": (lambda t: t + "\n[stream.vesc]\npolepairs = 7\n", "stream.vesc.polepairs", "unknown key"),
 }
 

@@ -14,6 +14,8 @@ from typing import Any, TextIO
 
 import numpy as np
 
+import firmware_protocol as fp
+
 from ..errors import DeadlineError, InputError, TransportError
 from ..loop import DEFAULT_SPIN_NS
 from ..session import LinkOptions, SessionResult, load_source, run_session
@@ -26,13 +28,14 @@ EXIT_CODES = ("exit codes: 0 done; 1 bus/port error or --max-skipped abort; 2 ba
 
 
 def base_id(text: str) -> int:
-    """--base-id: decimal or 0x hex, 0..0x7FC (the native block is base..base+3)."""
+    """--base-id: decimal or 0x hex, 0..0x7F8 (the native block is base..base+7)."""
     try:
         value = int(text, 0)
     except ValueError as err:
         raise argparse.ArgumentTypeError(f"not an integer: {text!r} (write e.g. 0x100)") from err
-    if not 0 <= value <= 0x7FC:
-        raise argparse.ArgumentTypeError(f"{text} is outside 0..0x7FC (11-bit ids base..base+3)")
+    if not 0 <= value <= fp.MAX_BASE_ID:
+        raise argparse.ArgumentTypeError(
+            f"{text} is outside 0..0x{fp.MAX_BASE_ID:X} (11-bit ids base..base+7)")
     return value
 
 
@@ -63,7 +66,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     ser.add_argument("--serial", metavar="URL", help="device or URL: /dev/ttyACM0, socket://h:p, spy://...")
     ser.add_argument("--baud", type=int, default=1_000_000, help="baud rate (default %(default)d)")
     p.add_argument("--protocol", help="native | odrive | vesc | canopen (default: the mission's, or native)")
-    p.add_argument("--base-id", type=base_id, help="native protocol base CAN id, 0..0x7FC (default: "
+    p.add_argument("--base-id", type=base_id, help="native protocol base CAN id, 0..0x7F8 (default: "
                    "the mission's [stream] base_id, or 0x100)")
     p.add_argument("--rate", metavar="HZ",
                    help="plan a mission at this rate; a table must be streamed at its own rate")
