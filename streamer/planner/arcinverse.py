@@ -26,11 +26,11 @@ if TYPE_CHECKING:  # pragma: no cover
 DEGREE = 7          # per interval; 8 coefficients, so 8 gathers + 7 fused steps per sample
 TOL_REL = 1e-13     # arc-length error bound / length: 10x inside the Newton tolerance
 MAX_SPLITS = 12     # halvings of a table interval before it is left to Newton
+CHUNK = 64         # intervals fitted together: few numpy calls, temporaries of ~8 kB
 MIN_SPLIT_U = 1e-6  # nor is an interval narrower than this in u halved
 # Chebyshev-Lobatto nodes on [0, 1] (both ends included) and the midpoints between them
 _NODES01 = 0.5 * (1.0 - np.cos(np.pi * np.arange(DEGREE + 1) / DEGREE))
 _CHECK01 = 0.5 * (_NODES01[:-1] + _NODES01[1:])
-_POWERS = np.arange(DEGREE + 1)
 
 
 @dataclass(frozen=True, eq=False)
@@ -112,8 +112,7 @@ def fit_paths(paths: "list[ArcLengthPath]") -> list[ArcLengthInverse]:
                           for p in paths))))
     parts: list[tuple[np.ndarray, ...]] = []
     for depth in range(MAX_SPLITS + 1):
-        s_a, mid, inv_half, coef, valid, ok = _fit_intervals(live, speed_coef[live.owner],
-                                                             TOL_REL * lengths[live.owner])
+        s_a, mid, inv_half, coef, valid, ok = _fit_chunked(live, speed_coef, TOL_REL * lengths)
         # a failing sliver (the quadrature's ulp-wide intervals at a speed minimum, its deep
         # bisections at a cusp, no arc length at all) goes to Newton at once: halving cannot help
         final = ok | ~valid | (live.b - live.a <= MIN_SPLIT_U) | (depth == MAX_SPLITS)
@@ -132,6 +131,16 @@ def fit_paths(paths: "list[ArcLengthPath]") -> list[ArcLengthInverse]:
             inv_half_per_m=inv_half[rows], coef=np.ascontiguousarray(coef[rows].T),
             fallback=fallback[rows], length_m=float(lengths[j])))
     return out
+
+
+def _fit_chunked(live: _Intervals, speed_coef: np.ndarray, tol_m: np.ndarray
+                 ) -> tuple[np.ndarray, ...]:
+    """:func:`_fit_intervals` on at most :data:`CHUNK` intervals at a time (bounded memory)."""
+    chunks = []
+    for lo in range(0, live.a.size, CHUNK):
+        part = live.subset(slice(lo, lo + CHUNK))
+        chunks.append(_fit_intervals(part, speed_coef[part.owner], tol_m[part.owner]))
+    return tuple(np.concatenate(c) for c in zip(*chunks))
 
 
 def _speed_m(speed_coef: np.ndarray, u: np.ndarray) -> np.ndarray:
@@ -155,12 +164,38 @@ def _speed_m(speed_coef: np.ndarray, u: np.ndarray) -> np.ndarray:
 
 def _arc_length_m(live: _Intervals, speed_coef: np.ndarray, u: np.ndarray) -> np.ndarray:
     """Arc length at u (m, K) inside each interval's table interval: s_base + the fixed
-    Gauss-Legendre rule from u_base to u, as ArcLengthPath.arc_length_m computes it."""
+    Gauss-Legendre rule from u_base to u, as ArcLengthPath.arc_length_m computes it
+    (a node at a time, so that no (m, K, 8) array is held)."""
     from .bezier import _GL_NODES, _GL_WEIGHTS
     a = live.u_base[:, None]
     half = 0.5 * (u - a)
-    nodes = (0.5 * (a + u))[..., None] + half[..., None] * _GL_NODES
-    return live.s_base_m[:, None] + half * (_speed_m(speed_coef, nodes) @ _GL_WEIGHTS)
+    centre = 0.5 * (a + u)
+    total = np.zeros_like(u)
+    for node, weight in zip(_GL_NODES.tolist(), _GL_WEIGHTS.tolist()):
+        speed = _speed_m(speed_coef, centre + half * node)
+        speed *= weight
+        total += speed
+    total *= half
+    total += live.s_base_m[:, None]
+    return total
+
+
+def _monomial_fit(x: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """Coefficients (m, d+1), ascending, of the polynomials through (x_mj, u_mj): Newton's
+    divided differences, then expanded; O(d^2) steps on (m, d+1) arrays, no linear solve."""
+    c = u.copy()
+    d = x.shape[1] - 1
+    for j in range(1, d + 1):
+        c[:, j:] = (c[:, j:] - c[:, j - 1:-1]) / (x[:, j:] - x[:, :-j])
+    poly = np.zeros_like(c)
+    poly[:, 0] = c[:, d]
+    for k in range(d - 1, -1, -1):  # poly <- poly (x - x_k) + c_k
+        shifted = np.zeros_like(poly)
+        shifted[:, 1:] = poly[:, :-1]
+        shifted -= x[:, k:k + 1] * poly
+        shifted[:, 0] += c[:, k]
+        poly = shifted
+    return poly
 
 
 def _fit_intervals(live: _Intervals, speed_coef: np.ndarray, tol_m: np.ndarray
@@ -178,9 +213,8 @@ def _fit_intervals(live: _Intervals, speed_coef: np.ndarray, tol_m: np.ndarray
     x_all = (s_all - mid[:, None]) * inv_half[:, None]
     x = x_all[:, :DEGREE + 1]
     valid &= np.all(x[:, 1:] > x[:, :-1], axis=1)  # distinct nodes: a solvable system
-    vander = x[:, :, None] ** _POWERS
-    vander[~valid] = np.eye(DEGREE + 1)
-    coef = np.linalg.solve(vander, nodes[:, :, None])[:, :, 0]
+    x[~valid] = np.linspace(-1.0, 1.0, DEGREE + 1)  # any distinct nodes: these are not kept
+    coef = _monomial_fit(x, nodes)
     u_check = u_all[:, DEGREE + 1:]
     u_fit = _horner(list(coef.T[:, :, None]), x_all[:, DEGREE + 1:])
     err_m = np.abs(u_fit - u_check) * _speed_m(speed_coef, u_check)
