@@ -63,15 +63,18 @@ class CubicBezier:
         q = np.diff(self.control_points_m, axis=0)
         return 3.0 * (w * w * q[0] + 2.0 * w * u * q[1] + u * u * q[2])
 
-    def point_and_d1_m(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def point_and_d1_m(self, u: np.ndarray, x_out: np.ndarray | None = None,
+                       y_out: np.ndarray | None = None
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(x, y, dx/du, dy/du) in m at 1-D u: the Bernstein forms of :meth:`point_m` and
-        :meth:`d1_m` (exact at both ends) one coordinate at a time, sharing the products."""
+        :meth:`d1_m` (exact at both ends) one coordinate at a time, sharing the products;
+        x and y are written into ``x_out`` / ``y_out`` when given."""
         u = np.asarray(u, dtype=float)
         w = 1.0 - u
         ww, uu, wu = w * w, u * u, w * u
         basis = (ww * w, 3.0 * ww * u, 3.0 * wu * u, uu * u)
         p, q = self.control_points_m, 3.0 * np.diff(self.control_points_m, axis=0)
-        x, y = (_combine(basis, p[:, j]) for j in (0, 1))
+        x, y = (_combine(basis, p[:, j], out) for j, out in ((0, x_out), (1, y_out)))
         dx, dy = (_combine((ww, 2.0 * wu, uu), q[:, j]) for j in (0, 1))
         return x, y, dx, dy
 
@@ -149,9 +152,9 @@ def with_inverses(paths: list[ArcLengthPath]) -> list[ArcLengthPath]:
     return [dataclasses.replace(p, inverse=inv) for p, inv in zip(paths, fit_paths(paths))]
 
 
-def _combine(basis: tuple[np.ndarray, ...], coef: np.ndarray) -> np.ndarray:
-    """sum_k basis[k] coef[k] (scalar coefficients), with one temporary."""
-    out = basis[0] * float(coef[0])
+def _combine(basis: tuple[np.ndarray, ...], coef: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """sum_k basis[k] coef[k] (scalar coefficients), with one temporary; into ``out`` if given."""
+    out = np.multiply(basis[0], float(coef[0]), out=out)
     tmp = np.empty_like(out)
     for b, c in zip(basis[1:], coef[1:]):
         out += np.multiply(b, float(c), out=tmp)

@@ -88,12 +88,14 @@ class PostureProfile:
         """Coefficients of d poly / dt (ascending)."""
         return tuple(float(c) for c in npoly.polyder(self.poly_rad))
 
-    def theta_and_omega(self, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def theta_and_omega(self, t_s: np.ndarray, theta_out: np.ndarray | None = None,
+                        omega_out: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """(theta rad, omega rad/s) at local times t (s) as :meth:`theta_rad` and
-        :meth:`omega_radps` give them, sharing w t and skipping the sine when it is absent."""
+        :meth:`omega_radps` give them, sharing w t and skipping the sine when it is absent;
+        written into ``theta_out`` / ``omega_out`` when given."""
         t = np.asarray(t_s, dtype=float)
-        theta = _horner(self.poly_rad, t)
-        omega = _horner(self._d_poly, t)
+        theta = _horner(self.poly_rad, t, theta_out)
+        omega = _horner(self._d_poly, t, omega_out)
         if self.trig_rad != 0.0:
             phase = self.w_radps * t
             theta += self.trig_rad * np.sin(phase)
@@ -109,9 +111,11 @@ class PostureProfile:
         return float(np.max(np.abs(self.omega_radps(self.grid_s()))))
 
 
-def _horner(coef_rad: tuple[float, ...], t_s: np.ndarray) -> np.ndarray:
-    """sum_k coef[k] t^k in place, the operations of ``npoly.polyval`` in its order."""
-    acc = np.full(np.shape(t_s), float(coef_rad[-1]))
+def _horner(coef_rad: tuple[float, ...], t_s: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """sum_k coef[k] t^k in place (in ``out`` if given), the operations of ``npoly.polyval``
+    in its order."""
+    acc = np.empty(np.shape(t_s)) if out is None else out
+    acc.fill(float(coef_rad[-1]))
     for c in coef_rad[-2::-1]:
         acc *= t_s
         acc += c

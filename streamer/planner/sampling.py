@@ -25,12 +25,14 @@ SEGMENT_COLUMNS = ("x_m", "y_m", "theta_rad", "vx_mps", "vy_mps", "omega_radps",
 class SegmentSampler:
     """Columns of segment ``seg`` (a SegmentPlan) at local times ``tau_s`` (s, 1-D, in [0, T])."""
 
-    def __init__(self, seg: object, tau_s: np.ndarray) -> None:
+    def __init__(self, seg: object, tau_s: np.ndarray, out: dict[str, np.ndarray] | None = None) -> None:
         self.seg = seg
         self.tau_s = tau_s
+        self._out = out or {}  # name -> where to write that column (a table's slice), if known
 
     def columns(self, names: Iterable[str]) -> dict[str, np.ndarray]:
-        """{name: column} for the given names of :data:`SEGMENT_COLUMNS`."""
+        """{name: column} for the given names of :data:`SEGMENT_COLUMNS`; a column given an
+        ``out`` array is computed into it (the same object is returned)."""
         return {name: getattr(self, name) for name in names}
 
     # -------------------------------------------------------------- speed law and path
@@ -46,7 +48,7 @@ class SegmentSampler:
 
     @functools.cached_property
     def _point_d1(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        return self.seg.path.curve.point_and_d1_m(self._u)
+        return self.seg.path.curve.point_and_d1_m(self._u, self._out.get("x_m"), self._out.get("y_m"))
 
     @functools.cached_property
     def _tangent(self) -> tuple[np.ndarray, np.ndarray]:
@@ -66,7 +68,8 @@ class SegmentSampler:
 
     @functools.cached_property
     def _theta_omega(self) -> tuple[np.ndarray, np.ndarray]:
-        return self.seg.profile.theta_and_omega(self.tau_s)
+        return self.seg.profile.theta_and_omega(self.tau_s, self._out.get("theta_rad"),
+                                                self._out.get("omega_radps"))
 
     @functools.cached_property
     def _cos_sin_theta(self) -> tuple[np.ndarray, np.ndarray]:
@@ -96,11 +99,11 @@ class SegmentSampler:
 
     @functools.cached_property
     def vx_mps(self) -> np.ndarray:
-        return self.speed_mps * self._tangent[0]
+        return np.multiply(self.speed_mps, self._tangent[0], out=self._out.get("vx_mps"))
 
     @functools.cached_property
     def vy_mps(self) -> np.ndarray:
-        return self.speed_mps * self._tangent[1]
+        return np.multiply(self.speed_mps, self._tangent[1], out=self._out.get("vy_mps"))
 
     @property
     def ax_mps2(self) -> np.ndarray:
@@ -138,13 +141,13 @@ class SegmentSampler:
     def vx_body_mps(self) -> np.ndarray:
         """SPEC section 4: the body frame is the world frame rotated by the posture."""
         c, s = self._cos_sin_theta
-        out = c * self.vx_mps
+        out = np.multiply(c, self.vx_mps, out=self._out.get("vx_body_mps"))
         out += s * self.vy_mps
         return out
 
     @property
     def vy_body_mps(self) -> np.ndarray:
         c, s = self._cos_sin_theta
-        out = c * self.vy_mps
+        out = np.multiply(c, self.vy_mps, out=self._out.get("vy_body_mps"))
         out -= s * self.vx_mps
         return out

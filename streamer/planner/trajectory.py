@@ -119,9 +119,13 @@ class Trajectory:
         cols = {name: np.empty(t.size) for name in names}
         for seg, rows in zip(self.segments, _rows_by_segment(index, len(self.segments))):
             if np.size(tc[rows]):
-                tau = np.clip(tc[rows] - seg.t0_s, 0.0, seg.duration_s)
-                for name, values in SegmentSampler(seg, tau).columns(names).items():
-                    cols[name][rows] = values
+                tau = tc[rows] - seg.t0_s
+                np.clip(tau, 0.0, seg.duration_s, out=tau)
+                # a table's rows are slices: the columns are computed straight into them
+                out = {name: cols[name][rows] for name in names} if isinstance(rows, slice) else None
+                for name, values in SegmentSampler(seg, tau, out).columns(names).items():
+                    if out is None or values is not out[name]:
+                        cols[name][rows] = values
         return {"t_s": t, **cols, "segment": index}
 
     def sample_at_rate(self, rate_hz: float) -> TrajectorySamples:
