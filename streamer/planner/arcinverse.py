@@ -143,7 +143,7 @@ def _fit_chunked(live: _Intervals, speed_coef: np.ndarray, tol_m: np.ndarray
     return tuple(np.concatenate(c) for c in zip(*chunks))
 
 
-def _speed_m(speed_coef: np.ndarray, u: np.ndarray) -> np.ndarray:
+def speed_rows_m(speed_coef: np.ndarray, u: np.ndarray) -> np.ndarray:
     """|P'(u)| with per-interval power coefficients (m, 6), u (m, ...): CubicBezier.speed_m's
     Horner, row by row."""
     shape = (-1,) + (1,) * (u.ndim - 1)
@@ -172,7 +172,7 @@ def _arc_length_m(live: _Intervals, speed_coef: np.ndarray, u: np.ndarray) -> np
     centre = 0.5 * (a + u)
     total = np.zeros_like(u)
     for node, weight in zip(_GL_NODES.tolist(), _GL_WEIGHTS.tolist()):
-        speed = _speed_m(speed_coef, centre + half * node)
+        speed = speed_rows_m(speed_coef, centre + half * node)
         speed *= weight
         total += speed
     total *= half
@@ -217,6 +217,6 @@ def _fit_intervals(live: _Intervals, speed_coef: np.ndarray, tol_m: np.ndarray
     coef = _monomial_fit(x, nodes)
     u_check = u_all[:, DEGREE + 1:]
     u_fit = _horner(list(coef.T[:, :, None]), x_all[:, DEGREE + 1:])
-    err_m = np.abs(u_fit - u_check) * _speed_m(speed_coef, u_check)
+    err_m = np.abs(u_fit - u_check) * speed_rows_m(speed_coef, u_check)
     ok = valid & np.all(err_m <= tol_m[:, None], axis=1)
     return s_a, mid, inv_half, coef, valid, ok

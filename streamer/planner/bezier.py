@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .arcinverse import ArcLengthInverse, fit_paths
+from .arcinverse import ArcLengthInverse, fit_paths, speed_rows_m
 
 # Gauss-Legendre rule used on every quadrature interval (exact for degree 15).
 _GL_NODES, _GL_WEIGHTS = np.polynomial.legendre.leggauss(8)
@@ -147,6 +147,48 @@ class CubicBezier:
         return np.sort(real[(real > 0.0) & (real < 1.0)])
 
 
+def build_paths(curves: list[CubicBezier], *, inverse: bool = True) -> list[ArcLengthPath]:
+    """:meth:`ArcLengthPath.build` for many curves in one vectorised pass per bisection level
+    (the same intervals, sums and tables as one curve at a time, bit for bit)."""
+    edges = [np.unique(np.concatenate([np.linspace(0.0, 1.0, _INITIAL_INTERVALS + 1),
+                                       c.speed_minima_u()])) for c in curves]
+    owner = np.concatenate([np.full(e.size - 1, j) for j, e in enumerate(edges)])
+    a, b = np.concatenate([e[:-1] for e in edges]), np.concatenate([e[1:] for e in edges])
+    coef = np.array([np.ravel(c._d1_power) for c in curves])
+    first = _gauss_rows_m(coef[owner], a, b)
+    bounds = np.cumsum([0] + [e.size - 1 for e in edges])
+    scale_m = np.array([float(np.sum(first[lo:hi])) for lo, hi in zip(bounds[:-1], bounds[1:])])
+    done: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+    for depth in range(_MAX_DEPTH + 1):
+        mid, rows = 0.5 * (a + b), coef[owner]
+        left, right = _gauss_rows_m(rows, a, mid), _gauss_rows_m(rows, mid, b)
+        whole = _gauss_rows_m(rows, a, b)
+        ok = np.abs(whole - (left + right)) <= _QUAD_TOL * scale_m[owner] * (b - a)
+        if depth == _MAX_DEPTH:  # only reached at float resolution of a true cusp
+            ok[:] = True
+        done += [(owner[ok], a[ok], left[ok]), (owner[ok], mid[ok], right[ok])]
+        a, b = np.concatenate([a[~ok], mid[~ok]]), np.concatenate([mid[~ok], b[~ok]])
+        owner = np.concatenate([owner[~ok], owner[~ok]])
+        if a.size == 0:
+            break
+    owners, starts, pieces = (np.concatenate(x) for x in zip(*done))
+    order = np.lexsort((starts, owners))
+    cut = np.searchsorted(owners[order], np.arange(len(curves) + 1))
+    tables = []
+    for j, curve in enumerate(curves):
+        rows = order[cut[j]:cut[j + 1]]
+        tables.append(ArcLengthPath(curve=curve, u_breaks=np.append(starts[rows], 1.0),
+                                    s_breaks_m=np.concatenate([[0.0], np.cumsum(pieces[rows])])))
+    return with_inverses(tables) if inverse else tables
+
+
+def _gauss_rows_m(coef_rows: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """:func:`_gauss_legendre_m` with each interval's own curve (power coefficients (m, 6))."""
+    half = 0.5 * (b - a)
+    u = (0.5 * (a + b))[..., None] + half[..., None] * _GL_NODES
+    return half * (speed_rows_m(coef_rows, u) @ _GL_WEIGHTS)
+
+
 def with_inverses(paths: list[ArcLengthPath]) -> list[ArcLengthPath]:
     """The paths with their u(s) interpolants, fitted together in one vectorised pass."""
     return [dataclasses.replace(p, inverse=inv) for p, inv in zip(paths, fit_paths(paths))]
@@ -192,29 +234,7 @@ class ArcLengthPath:
     def build(cls, curve: CubicBezier, *, inverse: bool = True) -> "ArcLengthPath":
         """Tabulate the arc length by adaptive quadrature (see the module docstring) and,
         with ``inverse``, fit the interpolant of u(s) (:func:`with_inverses` does many at once)."""
-        edges = np.unique(np.concatenate([np.linspace(0.0, 1.0, _INITIAL_INTERVALS + 1),
-                                          curve.speed_minima_u()]))
-        a, b = edges[:-1], edges[1:]
-        scale_m = float(np.sum(_gauss_legendre_m(curve, a, b)))
-        done_a, done_s = [], []
-        for depth in range(_MAX_DEPTH + 1):
-            mid = 0.5 * (a + b)
-            left, right = _gauss_legendre_m(curve, a, mid), _gauss_legendre_m(curve, mid, b)
-            whole = _gauss_legendre_m(curve, a, b)
-            ok = np.abs(whole - (left + right)) <= _QUAD_TOL * scale_m * (b - a)
-            if depth == _MAX_DEPTH:  # only reached at float resolution of a true cusp
-                ok[:] = True
-            done_a += [a[ok], mid[ok]]
-            done_s += [left[ok], right[ok]]
-            a, b = np.concatenate([a[~ok], mid[~ok]]), np.concatenate([mid[~ok], b[~ok]])
-            if a.size == 0:
-                break
-        starts, pieces = np.concatenate(done_a), np.concatenate(done_s)
-        order = np.argsort(starts)
-        u_breaks = np.append(starts[order], 1.0)
-        s_breaks = np.concatenate([[0.0], np.cumsum(pieces[order])])
-        table = cls(curve=curve, u_breaks=u_breaks, s_breaks_m=s_breaks)
-        return with_inverses([table])[0] if inverse else table
+        return build_paths([curve], inverse=inverse)[0]
 
     def arc_length_m(self, u: np.ndarray) -> np.ndarray:
         """Arc length from u = 0 to u (vectorised)."""

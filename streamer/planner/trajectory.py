@@ -15,7 +15,7 @@ import numpy as np
 
 from ..errors import PlanningError
 from ..mission import Mission
-from .bezier import ArcLengthPath, CubicBezier, control_points, with_inverses
+from .bezier import ArcLengthPath, CubicBezier, build_paths, control_points
 from .posture import PostureProfile, plan_posture
 from .sampling import SEGMENT_COLUMNS, SegmentSampler
 from .velocity import SpeedProfile, plan_speed
@@ -173,12 +173,9 @@ def _waypoint_rates(mission: Mission, time_scale: Sequence[float] | None) -> tup
 
 def _paths(mission: Mission) -> list[ArcLengthPath]:
     """Every segment's Bezier path with its arc-length table and u(s) interpolant."""
-    paths = []
-    for i, (a, b) in enumerate(zip(mission.waypoints, mission.waypoints[1:])):
-        cps = control_points((a.x_m, a.y_m), (b.x_m, b.y_m), a.heading_rad, b.heading_rad,
-                             *mission.segment_d(i))
-        paths.append(ArcLengthPath.build(CubicBezier(cps), inverse=False))
-    return with_inverses(paths)
+    return build_paths([CubicBezier(control_points((a.x_m, a.y_m), (b.x_m, b.y_m), a.heading_rad,
+                                                   b.heading_rad, *mission.segment_d(i)))
+                        for i, (a, b) in enumerate(zip(mission.waypoints, mission.waypoints[1:]))])
 
 
 def _plan_segment(mission: Mission, i: int, v: list[float], w: list[float],
