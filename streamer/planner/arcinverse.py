@@ -52,20 +52,35 @@ class ArcLengthInverse:
     def u_at(self, s_m: np.ndarray, newton: Callable[[np.ndarray], np.ndarray]) -> np.ndarray:
         """u at arc lengths s (1-D, already clipped to [0, length]); ``newton`` solves the
         fallback intervals' samples exactly.  u(0) = 0 and u(length) = 1 exactly."""
-        k = np.searchsorted(self.s_knots_m, s_m, side="right")
-        k -= 1
-        np.clip(k, 0, self.s_mid_m.size - 1, out=k)
-        x = s_m - self.s_mid_m.take(k)
-        x *= self.inv_half_per_m.take(k)
-        u = _horner([c.take(k) for c in self.coef], x)
+        pick = self._picker(s_m)
+        x = s_m - pick(self.s_mid_m)
+        x *= pick(self.inv_half_per_m)
+        u = _horner([pick(c) for c in self.coef], x)
         if self.fallback.any():
-            slow = self.fallback.take(k)
+            slow = pick(self.fallback)
             if slow.any():
                 u[slow] = newton(s_m[slow])
         np.clip(u, 0.0, 1.0, out=u)
         u[s_m >= self.length_m] = 1.0
         u[s_m <= 0.0] = 0.0
         return u
+
+
+    def _picker(self, s_m: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
+        """A function giving each sample its interval's value of a per-interval array.
+
+        Ascending s (a table's rows: s(t) is monotone) is cut into runs, one per interval,
+        by m - 1 binary searches, and the values repeated run by run; any other order takes
+        one binary search per sample (``searchsorted`` with side right, as the runs do)."""
+        last = self.s_mid_m.size - 1
+        if s_m.size > 1 and bool(np.all(s_m[1:] >= s_m[:-1])):
+            ends = np.searchsorted(s_m, self.s_knots_m[1:-1], side="left")
+            counts = np.diff(ends, prepend=0, append=s_m.size)
+            return lambda values: np.repeat(values, counts)
+        k = np.searchsorted(self.s_knots_m, s_m, side="right")
+        k -= 1
+        np.clip(k, 0, last, out=k)
+        return lambda values: values.take(k)
 
 
 def _horner(coef: list[np.ndarray], x: np.ndarray) -> np.ndarray:
