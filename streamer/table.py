@@ -109,7 +109,7 @@ class SetpointTable:
             array = np.array(array, dtype=dtype)
         if array.shape != shape:
             raise ValueError(f"{attr} has shape {array.shape}, expected {shape}")
-        if dtype is np.float64 and not np.all(np.isfinite(array)):
+        if dtype is np.float64 and array.size and not _finite_bounds(array):
             raise ValueError(f"{attr} has non-finite values")
         array.setflags(write=False)
         object.__setattr__(self, attr, array)
@@ -238,6 +238,11 @@ def _frozen_owned(array: Any, dtype: type) -> bool:
     :func:`build_table` hands over): nobody can write to it, so the table needs no copy."""
     return (isinstance(array, np.ndarray) and array.dtype == dtype and array.flags.owndata
             and not array.flags.writeable and array.flags.c_contiguous)
+
+
+def _finite_bounds(array: np.ndarray) -> bool:
+    """All values finite: min and max propagate NaN, so two reductions, no boolean array."""
+    return bool(np.isfinite(array.min()) and np.isfinite(array.max()))
 
 
 def _round_up(value: float) -> float:

@@ -53,7 +53,9 @@ class SegmentSampler:
     @functools.cached_property
     def _tangent(self) -> tuple[np.ndarray, np.ndarray]:
         _, _, dx, dy = self._point_d1
-        norm = np.hypot(dx, dy)
+        norm = dx * dx
+        norm += dy * dy
+        np.sqrt(norm, out=norm)  # as np.linalg.norm does it (np.hypot is 7x slower)
         norm[norm == 0.0] = 1.0  # 0 only at an exact cusp, where the tangent is (0, 0)
         return dx / norm, np.divide(dy, norm, out=norm)
 
