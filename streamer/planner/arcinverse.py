@@ -9,8 +9,9 @@ the very function the Newton iteration inverts).  Every interval is checked at t
 points halfway between its nodes: the arc-length error |u_fit - u| |P'(u)| must be
 <= :data:`TOL_REL` times the length, else the interval is halved and refitted.  An
 interval still failing after :data:`MAX_SPLITS` halvings (only next to a cusp, where
-|P'| -> 0 and u(s) has a square-root branch) is marked for the Newton fallback.
-Pure numpy; no I/O.
+|P'| -> 0 and u(s) has a square-root branch), or narrower than :data:`MIN_SPLIT_U`, is
+marked for the Newton fallback.  :func:`fit_paths` fits all a mission's segments
+together, :data:`CHUNK` intervals at a time.  Pure numpy; no I/O.
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ if TYPE_CHECKING:  # pragma: no cover
 DEGREE = 7          # per interval; 8 coefficients, so 8 gathers + 7 fused steps per sample
 TOL_REL = 1e-13     # arc-length error bound / length: 10x inside the Newton tolerance
 MAX_SPLITS = 12     # halvings of a table interval before it is left to Newton
-CHUNK = 64         # intervals fitted together: few numpy calls, temporaries of ~8 kB
+CHUNK = 64          # intervals fitted together: few numpy calls, temporaries of ~8 kB
 MIN_SPLIT_U = 1e-6  # nor is an interval narrower than this in u halved
 # Chebyshev-Lobatto nodes on [0, 1] (both ends included) and the midpoints between them
 _NODES01 = 0.5 * (1.0 - np.cos(np.pi * np.arange(DEGREE + 1) / DEGREE))

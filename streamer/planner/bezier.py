@@ -3,9 +3,11 @@
 The control points come from the waypoint headings (Eq. 7-9).  The paper measures
 length with a polyline; here the arc length is the integral of the speed |P'(u)|
 by adaptive composite Gauss-Legendre quadrature (relative error <= ~1e-12, far
-inside the 1e-9 asked for), kept as a lookup table of breakpoints so that the
-inverse s -> u is a Newton iteration (with a bisection fallback) inside one
-short, well-resolved interval.  Pure numpy; no I/O.
+inside the 1e-9 asked for), kept as a lookup table of breakpoints.  The inverse
+s -> u is a piecewise polynomial fitted and checked on that table at plan time
+(``arcinverse``, arc-length error <= 1e-13 L); Newton (with a bisection fallback)
+inside one short, well-resolved interval remains for the slivers next to a cusp.
+:func:`build_paths` does a mission's segments in one vectorised pass.  Pure numpy; no I/O.
 """
 
 from __future__ import annotations
