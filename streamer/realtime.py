@@ -1,7 +1,9 @@
 """Optional real-time setup for the streaming process (``--realtime``).
 
-Asks for SCHED_FIFO priority, ``mlockall`` and a CPU affinity, and says plainly
-what it got: each request returns one line, "yes" or "no (why; how to allow it)".
+Asks for SCHED_FIFO priority, ``mlockall``, a CPU affinity and a CPU wake-up
+latency of 0 (PM QoS, ``/dev/cpu_dma_latency``: the CPUs stay out of deep idle
+states, which on these VMs halves the oversleep of ``time.sleep``), and says
+plainly what it got: each request returns one line, "yes" or "no (why; how to allow it)".
 Nothing here is required: without it the loop still keeps absolute deadlines,
 only with more jitter.
 """
@@ -15,6 +17,8 @@ from dataclasses import dataclass
 
 DEFAULT_PRIORITY = 50
 MCL_CURRENT, MCL_FUTURE = 1, 2
+CPU_LATENCY_PATH = "/dev/cpu_dma_latency"
+_latency_fd: int | None = None  # the PM QoS request lasts while this stays open
 
 
 @dataclass(frozen=True)
@@ -63,6 +67,34 @@ def _affinity(cpu: int | None) -> RealtimeGrant:
     return RealtimeGrant(f"CPU affinity {chosen}", True, "")
 
 
+def _cpu_latency() -> RealtimeGrant:
+    """Hold a PM QoS request for 0 us CPU wake-up latency until the process ends."""
+    global _latency_fd
+    what = "CPU wake-up latency 0 us"
+    if _latency_fd is not None:
+        return RealtimeGrant(what, True, "")
+    try:
+        fd = os.open(CPU_LATENCY_PATH, os.O_WRONLY)
+    except OSError as err:
+        return RealtimeGrant(what, False, f"{CPU_LATENCY_PATH}: {err.strerror}; needs root")
+    try:
+        os.write(fd, (0).to_bytes(4, "little", signed=True))
+    except OSError as err:
+        os.close(fd)
+        return RealtimeGrant(what, False, f"{CPU_LATENCY_PATH}: {err.strerror}")
+    _latency_fd = fd
+    return RealtimeGrant(what, True, "")
+
+
+def release_cpu_latency() -> None:
+    """Drop the wake-up latency request (it also ends with the process)."""
+    global _latency_fd
+    if _latency_fd is not None:
+        os.close(_latency_fd)
+        _latency_fd = None
+
+
 def request_realtime(priority: int = DEFAULT_PRIORITY, cpu: int | None = None) -> list[RealtimeGrant]:
-    """Ask for SCHED_FIFO ``priority``, mlockall and pinning to ``cpu`` (default: the last allowed)."""
-    return [_fifo(priority), _mlockall(), _affinity(cpu)]
+    """Ask for SCHED_FIFO ``priority``, mlockall, pinning to ``cpu`` (default: the last allowed)
+    and a 0 us CPU wake-up latency; each answer says yes or why not.  Never raises."""
+    return [_fifo(priority), _mlockall(), _affinity(cpu), _cpu_latency()]

@@ -29,3 +29,22 @@ def test_a_granted_request_says_yes():
     finally:
         os.sched_setaffinity(0, before)
     assert grant == RealtimeGrant(f"CPU affinity {cpu}", True, "") and grant.line().endswith(": yes")
+
+
+def test_cpu_latency_request_is_held_open_or_says_why(monkeypatch, tmp_path):
+    import os
+
+    import streamer.realtime as rt
+    monkeypatch.setattr(rt, "_latency_fd", None)
+    monkeypatch.setattr(rt, "CPU_LATENCY_PATH", str(tmp_path / "no-such-device"))
+    grant = rt._cpu_latency()
+    assert not grant.ok and "no-such-device" in grant.line() and rt._latency_fd is None
+    device = tmp_path / "cpu_dma_latency"  # a plain file stands in for the device node
+    device.write_bytes(b"")
+    monkeypatch.setattr(rt, "CPU_LATENCY_PATH", str(device))
+    grant = rt._cpu_latency()
+    assert grant.ok and grant.line() == "CPU wake-up latency 0 us: yes"
+    os.fstat(rt._latency_fd)  # still open: the kernel keeps the request while it is
+    assert device.read_bytes() == b"\x00\x00\x00\x00"  # the s32 the PM QoS interface takes
+    rt.release_cpu_latency()
+    assert rt._latency_fd is None
