@@ -147,3 +147,20 @@ def test_control_points_are_g1_at_every_joint(name):
             d = curve.d1_m(u)
             assert math.atan2(math.sin(math.atan2(d[1], d[0]) - wp.heading_rad),
                               math.cos(math.atan2(d[1], d[0]) - wp.heading_rad)) == pytest.approx(0, abs=1e-12)
+
+
+@pytest.mark.parametrize("points, needs_newton", [(FIG2, False), (NEAR_CUSP, None), (CUSP, True)],
+                         ids=["fig2", "near-cusp", "cusp"])
+def test_fitted_inverse_agrees_with_newton_and_falls_back_only_at_a_cusp(points, needs_newton):
+    curve = CubicBezier(points)
+    fitted, newton = ArcLengthPath.build(curve), ArcLengthPath.build(curve, inverse=False)
+    assert fitted.inverse is not None and newton.inverse is None
+    if needs_newton is not None:
+        assert bool(fitted.inverse.fallback.any()) is needs_newton
+    # densely around the middle, where a (near-)cusp puts the square-root branch of u(s)
+    s = np.concatenate([np.linspace(0.0, 1.0, 201), 0.5 + np.linspace(-1e-3, 1e-3, 201)])
+    s *= fitted.length_m
+    u_fit, u_newton = fitted.u_at(s), newton.u_at(s)
+    gap_m = np.linalg.norm(curve.point_m(u_fit) - curve.point_m(u_newton), axis=1)
+    assert gap_m.max() < 1e-9 * max(fitted.length_m, 1.0)
+    np.testing.assert_allclose(fitted.arc_length_m(u_fit), s, rtol=0, atol=1e-12 * fitted.length_m)
