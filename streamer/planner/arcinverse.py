@@ -30,6 +30,7 @@ MAX_SPLITS = 12     # halvings of a table interval before it is left to Newton
 CHUNK = 64          # intervals fitted together: few numpy calls, temporaries of ~8 kB
 MIN_SPLIT_U = 1e-6  # nor is an interval narrower than this in u halved
 # Chebyshev-Lobatto nodes on [0, 1] (both ends included) and the midpoints between them
+Coef = "np.ndarray | float"  # a power-basis coefficient: scalar or broadcasting array
 _NODES01 = 0.5 * (1.0 - np.cos(np.pi * np.arange(DEGREE + 1) / DEGREE))
 _CHECK01 = 0.5 * (_NODES01[:-1] + _NODES01[1:])
 
@@ -159,11 +160,13 @@ def _fit_chunked(live: _Intervals, speed_coef: np.ndarray, tol_m: np.ndarray
     return tuple(np.concatenate(c) for c in zip(*chunks))
 
 
-def speed_rows_m(speed_coef: np.ndarray, u: np.ndarray) -> np.ndarray:
-    """|P'(u)| with per-interval power coefficients (m, 6), u (m, ...): CubicBezier.speed_m's
-    Horner, row by row."""
-    shape = (-1,) + (1,) * (u.ndim - 1)
-    ax, ay, bx, by, cx, cy = (speed_coef[:, j].reshape(shape) for j in range(6))
+def tangent_norm_m(u: np.ndarray, ax: Coef, ay: Coef, bx: Coef, by: Coef, cx: Coef,
+                   cy: Coef) -> np.ndarray:
+    """|P'(u)| for P'(u) = a + b u + c u^2 (power basis, per coordinate): Horner in place.
+
+    The innermost work of the arc length and its inverse; the coefficients may be
+    scalars or arrays broadcasting against ``u``.
+    """
     dx = u * cx
     dx += bx
     dx *= u
@@ -175,7 +178,13 @@ def speed_rows_m(speed_coef: np.ndarray, u: np.ndarray) -> np.ndarray:
     dx *= dx
     dy *= dy
     dx += dy
-    return np.sqrt(dx, out=dx)
+    return np.sqrt(dx, out=dx) if isinstance(dx, np.ndarray) else np.sqrt(dx)
+
+
+def speed_rows_m(speed_coef: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """|P'(u)| with per-interval power coefficients (m, 6), u (m, ...), row by row."""
+    shape = (-1,) + (1,) * (u.ndim - 1)
+    return tangent_norm_m(u, *(speed_coef[:, j].reshape(shape) for j in range(6)))
 
 
 def _arc_length_m(live: _Intervals, speed_coef: np.ndarray, u: np.ndarray) -> np.ndarray:

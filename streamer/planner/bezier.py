@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .arcinverse import ArcLengthInverse, fit_paths, speed_rows_m
+from .arcinverse import ArcLengthInverse, fit_paths, speed_rows_m, tangent_norm_m
 
 # Gauss-Legendre rule used on every quadrature interval (exact for degree 15).
 _GL_NODES, _GL_WEIGHTS = np.polynomial.legendre.leggauss(8)
@@ -101,20 +101,8 @@ class CubicBezier:
         about 10x faster than the Bernstein form with a norm over a length-2 axis, and
         equal to it within a few ulps.
         """
-        u = np.asarray(u, dtype=float)
         (ax, ay), (bx, by), (cx, cy) = self._d1_power
-        dx = u * cx
-        dx += bx
-        dx *= u
-        dx += ax
-        dy = u * cy
-        dy += by
-        dy *= u
-        dy += ay
-        dx *= dx
-        dy *= dy
-        dx += dy
-        return np.sqrt(dx, out=dx) if isinstance(dx, np.ndarray) else np.sqrt(dx)
+        return tangent_norm_m(np.asarray(u, dtype=float), ax, ay, bx, by, cx, cy)
 
     def heading_rad(self, u: np.ndarray) -> np.ndarray:
         """Tangent direction (Eq. 11) with atan2, so the quadrant is kept; in (-pi, pi]."""
