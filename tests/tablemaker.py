@@ -8,14 +8,7 @@ from streamer.kinematics import Kinematics, body_from_world
 from streamer.mission import RobotConfig, parse_mission
 from streamer.table import SetpointTable
 
-ROBOT_TOML = """
-[robot]
-kind = "omni3"
-wheel_radius = 0.05
-base_radius = 0.2
-max_wheel_speed = 60
-max_wheel_accel = 400
-{extra}
+TWO_WAYPOINTS = """
 [[waypoints]]
 x = 0
 y = 0
@@ -27,11 +20,22 @@ y = 0
 v = 1
 heading = 0
 """
+OMNI3_LINES = """kind = "omni3"
+wheel_radius = 0.05
+base_radius = 0.2
+max_wheel_speed = 60
+max_wheel_accel = 400"""
+ROBOT_TOML = f"\n[robot]\n{OMNI3_LINES}\n{{extra}}\n{TWO_WAYPOINTS}"  # .format(extra=...)
+
+
+def robot_from_lines(lines: str, source: str = "robot.toml") -> RobotConfig:
+    """The RobotConfig the mission parser resolves from these [robot] lines."""
+    return parse_mission(f"[robot]\n{lines}\n{TWO_WAYPOINTS}".encode(), source).robot
 
 
 def robot(extra: str = "") -> RobotConfig:
     """An omni3 robot as the mission parser resolves it; ``extra`` adds [robot] lines."""
-    return parse_mission(ROBOT_TOML.format(extra=extra).encode(), "robot.toml").robot
+    return robot_from_lines(f"{OMNI3_LINES}\n{extra}")
 
 
 def circle_table(rows: int = 201, rate_hz: float = 100.0, speed_mps: float = 0.5,

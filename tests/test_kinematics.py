@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 
 from streamer.kinematics import (Kinematics, body_from_world, controller_radps, integrate_pose,
                                  wheel_radps_from_controller, world_from_body)
-from streamer.mission import parse_mission
+from tests.tablemaker import robot_from_lines
 
 R_WHEEL = 0.05
 R_BASE = 0.2
@@ -27,25 +27,8 @@ ROBOTS = {
 
 
 def robot_of(name: str, extra: str = ""):
-    text = f"""
-[robot]
-{ROBOTS[name]}
-wheel_radius = {R_WHEEL}
-max_wheel_speed = 60
-max_wheel_accel = 400
-{extra}
-[[waypoints]]
-x = 0
-y = 0
-v = 0
-heading = 0
-[[waypoints]]
-x = 1
-y = 0
-v = 1
-heading = 0
-"""
-    return parse_mission(text.encode(), source=f"{name}.toml").robot
+    lines = f"{ROBOTS[name]}\nwheel_radius = {R_WHEEL}\nmax_wheel_speed = 60\nmax_wheel_accel = 400\n{extra}"
+    return robot_from_lines(lines, source=f"{name}.toml")
 
 
 @pytest.fixture(params=sorted(ROBOTS))
