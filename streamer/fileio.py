@@ -1,45 +1,220 @@
-"""Atomic output files: write to a temporary file beside the target, then rename.
+"""Output files: checked before anything is computed, written atomically, never over an input.
 
-A failed or interrupted write leaves no file behind, half-written or otherwise
-(SPEC section 2).  Used by every command that writes an output.
+Every command that writes a file goes through this module:
+
+* :func:`check_output` refuses (``InputError``, exit 2) an output that is one of
+  the command's inputs (same file, also through a symlink or a hard link), a
+  directory, a device node, a FIFO or a socket, and (``overwrite=False``) an
+  existing file.  Commands call it before they plan, so a refusal costs nothing.
+* :func:`atomic_output` writes to a temporary file beside the target and renames
+  it over the target: a failed or interrupted write leaves no file behind,
+  half-written or otherwise.  A symlink is written through (its target file is
+  replaced, the link kept).  SIGTERM and SIGHUP during the write remove the
+  temporary file and end the command with :class:`SignalExit` (exit 128 + n);
+  an ignored SIGHUP (``nohup``) stays ignored.  A ``kill -9`` cannot be caught:
+  temporary files are named ``.NAME.omnistream-tmp-PID-XXXX`` and the next write
+  beside the same target removes those whose process is gone.
 """
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import os
+import signal
+import stat
 import tempfile
+import threading
 from pathlib import Path
-from typing import IO, Iterator
+from typing import IO, Iterable, Iterator
 
 from .errors import InputError
 
+TEMP_MARK = ".omnistream-tmp-"
+CAUGHT_SIGNALS = (signal.SIGTERM, signal.SIGHUP)
+FIX_OUTPUT = "give -o a regular file path that is not one of the inputs"
+
+_live_temps: set[str] = set()  # temporary files of this process not yet renamed or removed
+
+
+class SignalExit(BaseException):
+    """A caught SIGTERM/SIGHUP ended the command (exit 128 + signal number)."""
+
+    def __init__(self, signum: int) -> None:
+        self.signum = signum
+        super().__init__(f"interrupted by {signal.Signals(signum).name}")
+
+    @property
+    def exit_code(self) -> int:
+        return 128 + self.signum
+
+
+def _kind(mode: int) -> str | None:
+    """What a non-regular file is, in words; None for a regular file."""
+    for test, name in ((stat.S_ISDIR, "a directory"), (stat.S_ISCHR, "a character device"),
+                       (stat.S_ISBLK, "a block device"), (stat.S_ISFIFO, "a FIFO (named pipe)"),
+                       (stat.S_ISSOCK, "a socket")):
+        if test(mode):
+            return name
+    return None if stat.S_ISREG(mode) else "not a regular file"
+
+
+def check_output(path: str | Path, inputs: Iterable[str | Path] = (), *,
+                 overwrite: bool = True, option: str = "-o") -> Path:
+    """The file that writing ``path`` will replace (symlinks resolved), after the checks.
+
+    Raises :class:`InputError` (naming the path, why and the fix) when ``path``
+    is one of ``inputs``, a directory, a device, a FIFO or a socket, when its
+    directory does not exist, or when it exists and ``overwrite`` is False.
+    """
+    text = str(path)
+    if not text:
+        raise InputError("is empty, not a file name", source=option, fix=FIX_OUTPUT)
+    target = Path(os.path.realpath(text))
+    try:
+        st = os.stat(target)
+    except FileNotFoundError:
+        st = None
+    except OSError as err:
+        raise InputError(f"cannot be inspected: {err.strerror}", source=text,
+                         fix="check the path and permissions") from err
+    if st is not None:
+        kind = _kind(st.st_mode)
+        if kind is not None:
+            raise InputError(f"is {kind}; an output must be a regular file", source=text,
+                             fix="give -o a file path (e.g. inside that directory)"
+                             if stat.S_ISDIR(st.st_mode) else FIX_OUTPUT)
+        for source in inputs:
+            if _same_file(st, target, source):
+                same = "" if os.path.abspath(str(source)) == os.path.abspath(text) else f" ({source})"
+                raise InputError(f"is this command's input{same}; writing it would destroy it",
+                                 source=text, fix="write the output to another file name")
+        if not overwrite:
+            raise InputError("already exists", source=text,
+                             fix="pass --force to replace it, or choose another file name")
+    elif text.endswith(os.sep):
+        raise InputError("names a directory (it ends with a slash); an output must be a file",
+                         source=text, fix=FIX_OUTPUT)
+    if not target.parent.is_dir():
+        raise InputError(f"cannot be written: directory {str(target.parent)!r} does not exist",
+                         source=text, fix="create the directory or choose another path")
+    return target
+
+
+def _same_file(st: os.stat_result, target: Path, source: str | Path) -> bool:
+    try:
+        other = os.stat(source)
+    except OSError:
+        return Path(os.path.realpath(str(source))) == target
+    return (other.st_dev, other.st_ino) == (st.st_dev, st.st_ino)
+
 
 @contextlib.contextmanager
-def atomic_output(path: str | Path, mode: str = "wb") -> Iterator[IO]:
-    """Open a temporary file beside ``path``; on success rename it to ``path``.
+def atomic_output(path: str | Path, mode: str = "wb", *,
+                  inputs: Iterable[str | Path] = ()) -> Iterator[IO]:
+    """Open a temporary file beside ``path``; on success rename it over ``path``.
 
-    On any exception the temporary file is removed and ``path`` is untouched.
-    Raises :class:`InputError` if the directory cannot be written.
+    ``path`` is checked with :func:`check_output` first (a symlink is written
+    through).  On any exception, SIGTERM or SIGHUP the temporary file is removed
+    and ``path`` is untouched.  Raises :class:`InputError` if the file cannot be
+    written there.
     """
-    target = Path(path)
-    directory = target.parent if str(target.parent) else Path(".")
+    target = check_output(path, inputs)
+    remove_stale_temps(target)
+    with _signals_remove_temps():
+        try:
+            fd, tmp = tempfile.mkstemp(prefix=f".{target.name}{TEMP_MARK}{os.getpid()}-",
+                                       dir=target.parent)
+        except OSError as err:
+            raise InputError(f"cannot be written: {err.strerror}", source=str(path),
+                             fix="choose a writable output path") from err
+        _live_temps.add(tmp)
+        try:
+            os.fchmod(fd, _output_mode(target))  # mkstemp makes 0600; an output is an ordinary file
+            text = {} if "b" in mode else {"encoding": "utf-8", "newline": ""}
+            with os.fdopen(fd, mode, **text) as fh:
+                yield fh
+                fh.flush()
+                os.fsync(fh.fileno())
+            os.replace(tmp, target)
+            _live_temps.discard(tmp)
+        except BaseException:
+            _remove(tmp)
+            raise
+
+
+def write_atomic(path: str | Path, data: bytes | str, *, inputs: Iterable[str | Path] = ()) -> None:
+    """Write ``data`` (bytes, or text as UTF-8) to ``path`` atomically (see :func:`atomic_output`)."""
+    mode = "wb" if isinstance(data, (bytes, bytearray)) else "w"
+    with atomic_output(path, mode, inputs=inputs) as fh:
+        fh.write(data)
+
+
+def remove_stale_temps(target: str | Path) -> list[str]:
+    """Remove temporary files of ``target`` left by omnistream processes that are gone
+    (a ``kill -9`` mid-write); returns the names removed.  Others' files are left alone."""
+    target = Path(target)
+    prefix = f".{target.name}{TEMP_MARK}"
+    removed = []
     try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=directory)
-    except OSError as err:
-        raise InputError(f"cannot be written: {err.strerror}", source=str(path),
-                         fix="choose a writable output path") from err
-    try:
-        os.fchmod(fd, _output_mode(target))  # mkstemp makes 0600; an output is an ordinary file
-        with os.fdopen(fd, mode, **({} if "b" in mode else {"encoding": "utf-8", "newline": ""})) as fh:
-            yield fh
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, target)
-    except BaseException:
+        names = os.listdir(target.parent)
+    except OSError:
+        return removed
+    for name in names:
+        if not name.startswith(prefix):
+            continue
+        pid_text = name[len(prefix):].split("-", 1)[0]
+        if not pid_text.isdigit() or _alive(int(pid_text)):
+            continue
         with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
+            os.unlink(target.parent / name)
+            removed.append(name)
+    return removed
+
+
+def _alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # exists, another user's
+        return True
+    return True
+
+
+def _remove(tmp: str) -> None:
+    with contextlib.suppress(OSError):
+        os.unlink(tmp)
+    _live_temps.discard(tmp)
+
+
+@atexit.register
+def _remove_all_temps() -> None:
+    for tmp in list(_live_temps):
+        _remove(tmp)
+
+
+def _raise_signal_exit(signum: int, _frame: object) -> None:
+    raise SignalExit(signum)
+
+
+@contextlib.contextmanager
+def _signals_remove_temps() -> Iterator[None]:
+    """During the block, SIGTERM/SIGHUP raise :class:`SignalExit` (so the write's cleanup
+    runs) where they would otherwise kill the process; handlers someone else installed,
+    and an ignored signal, are left as they are."""
+    installed = {}
+    if threading.current_thread() is threading.main_thread():
+        for signum in CAUGHT_SIGNALS:
+            if signal.getsignal(signum) is signal.SIG_DFL:
+                installed[signum] = signal.signal(signum, _raise_signal_exit)
+    try:
+        yield
+    finally:
+        for signum, previous in installed.items():
+            signal.signal(signum, previous)
 
 
 def _output_mode(target: Path) -> int:
@@ -50,10 +225,3 @@ def _output_mode(target: Path) -> int:
         umask = os.umask(0)
         os.umask(umask)
         return 0o666 & ~umask
-
-
-def write_atomic(path: str | Path, data: bytes | str) -> None:
-    """Write ``data`` (bytes, or text as UTF-8) to ``path`` atomically."""
-    mode = "wb" if isinstance(data, (bytes, bytearray)) else "w"
-    with atomic_output(path, mode) as fh:
-        fh.write(data)

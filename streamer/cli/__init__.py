@@ -15,6 +15,8 @@ from typing import Sequence
 
 from .. import __version__
 from ..errors import OmnistreamError
+from ..fileio import SignalExit
+from . import safeout
 
 # Order is the order of ``omnistream --help``.
 COMMAND_MODULES = ("plan", "export", "info", "stream", "demo", "plot", "examples")
@@ -38,14 +40,20 @@ def error(message: str) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    stdout = safeout.install()
     args = build_parser().parse_args(argv)
     try:
-        return int(args.func(args) or 0)
+        code = int(args.func(args) or 0)
     except OmnistreamError as err:
         error(str(err))
         return err.exit_code
     except KeyboardInterrupt:
         error("interrupted")
         return 130
-    except BrokenPipeError:
-        return 1
+    except SignalExit as sig:
+        error(f"{sig}; no output written")
+        return sig.exit_code
+    if stdout.broken:
+        print("omnistream: note: standard output was closed early (broken pipe); the rest of "
+              "the report was dropped, the command itself completed", file=sys.stderr)
+    return code

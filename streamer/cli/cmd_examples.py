@@ -6,7 +6,7 @@ import argparse
 
 from .. import examples
 from ..errors import InputError
-from ..fileio import write_atomic
+from ..fileio import check_output, write_atomic
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -14,6 +14,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                        description="List the example missions (the paper's cases), or copy one out.")
     p.add_argument("name", nargs="?", help="example name (see the list)")
     p.add_argument("-o", "--output", help="file to write (default: NAME.toml)")
+    p.add_argument("--force", action="store_true", help="replace the file if it exists")
     p.set_defaults(func=run)
 
 
@@ -26,6 +27,7 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"no example named {args.name!r}", source="examples", field="NAME",
                          fix="use one of " + ", ".join(examples.names()))
     out = args.output or f"{args.name}.toml"
+    check_output(out, overwrite=args.force)
     write_atomic(out, examples.read_bytes(args.name))
     print(f"wrote {out}")
     return 0

@@ -8,7 +8,7 @@ from firmware_protocol.dumps import DumpError, c_header, table_bin
 
 from ..csvdump import table_csv
 from ..errors import TableError
-from ..fileio import write_atomic
+from ..fileio import check_output, write_atomic
 from ..table import SetpointTable
 
 FORMATS = ("csv", "c-header", "bin")
@@ -47,8 +47,9 @@ def render(table: SetpointTable, fmt: str, path: str) -> str | bytes:
 
 
 def run(args: argparse.Namespace) -> int:
+    check_output(args.output, inputs=[args.table])
     table = SetpointTable.load(args.table)
-    write_atomic(args.output, render(table, args.format, args.table))
+    write_atomic(args.output, render(table, args.format, args.table), inputs=[args.table])
     print(f"wrote {args.output} ({args.format}, {table.rows} rows x {table.n_wheels} wheels, "
           f"crc32 0x{table.crc32:08x})")
     return 0

@@ -14,6 +14,7 @@ import math
 import numpy as np
 
 from ..errors import InputError, PlanningError
+from ..fileio import check_output
 from ..limits import PlanReport
 from ..mission import MAX_RATE_HZ, Mission, load_mission
 from ..planner import Trajectory
@@ -112,6 +113,7 @@ def violation_error(mission: Mission, report: PlanReport) -> PlanningError:
 
 
 def run(args: argparse.Namespace) -> int:
+    check_output(args.output, inputs=[args.mission])
     mission = load_mission(args.mission)
     rate_hz = parse_rate(args.rate, mission.stream.rate_hz)
     table, report = build_table(mission, rate_hz=rate_hz,

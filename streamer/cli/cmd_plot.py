@@ -5,8 +5,9 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from ..fileio import check_output
 from ..mission import load_mission
-from ..plot import data_from_mission, data_from_table, pyplot, render
+from ..plot import data_from_mission, data_from_table, pyplot, render, split_paths
 from ..table import SetpointTable
 from .cmd_plan import parse_rate
 
@@ -38,6 +39,9 @@ def is_table(path: str) -> bool:
 
 def run(args: argparse.Namespace) -> int:
     pyplot()  # fail on a missing extra before planning anything
+    outputs = split_paths(args.output).values() if args.split else [args.output]
+    for out in outputs:
+        check_output(out, inputs=[args.source])
     if is_table(args.source):
         data = data_from_table(SetpointTable.load(args.source), args.source)
     else:
