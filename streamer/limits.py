@@ -111,6 +111,19 @@ class PlanReport:
         return float(sum(self.unscaled_durations_s))
 
     @property
+    def posture_warnings(self) -> tuple[str, ...]:
+        """One line per segment whose ``paper`` posture overshoots (planned on request)."""
+        if self.trajectory is None:
+            return ()
+        return tuple(
+            f"segment {seg.index} (waypoints[{seg.index}] -> waypoints[{seg.index + 1}]): the "
+            f"paper's posture at T = {seg.duration_s:.4g} s overshoots its end values by "
+            f"{seg.profile.overshoot_rad:.3g} rad ({math.degrees(seg.profile.overshoot_rad):.3g} "
+            f"deg; the overshoot check allows {seg.profile.allowed_rad:.3g} rad), planned as "
+            "published (--allow-posture-overshoot)"
+            for seg in self.trajectory.segments if getattr(seg.profile, "overshoot_rad", 0.0) > 0)
+
+    @property
     def segment_stretch(self) -> tuple[float, ...]:
         """Duration of each segment over its duration as first planned (1.0 = unchanged)."""
         if self.trajectory is None:

@@ -22,6 +22,7 @@ else:  # pragma: no cover - exercised on 3.10 only
 from firmware_protocol import MAX_BASE_ID
 
 from .errors import MissionError
+from .mission_checks import check_mission
 
 LENGTH_UNITS_M = {"m": 1.0, "cm": 0.01, "mm": 0.001}
 ANGLE_UNITS_RAD = {"rad": 1.0, "deg": math.pi / 180.0}
@@ -29,6 +30,15 @@ ROBOT_KINDS = ("omni3", "omni4", "mecanum", "omni")
 POSTURE_METHODS = ("paper", "cycloidal", "quintic")
 PROTOCOLS = ("native", "odrive", "vesc", "canopen")
 MAX_RATE_HZ = 20_000.0
+# Below 1 Hz a table row is more than a second from the next: no longer a trajectory.
+MIN_RATE_HZ = 1.0
+# Magnitudes past which a number is a typo, not a mission (SI).  They keep every
+# product the planner forms (squares, fifth powers of T) far inside float64.
+MAX_COORD_M = 1e6          # 1000 km from the origin
+MAX_SPEED_MPS = 1e3        # 3600 km/h along the path
+MAX_ANGLE_RAD = 1e6        # headings and postures (~160 000 turns)
+MAX_OMEGA_RADPS = 1e4      # ~1600 turns per second
+MAX_D = 1e3                # control points 1000 chords away from the waypoint
 DEFAULT_D = 1.0 / 3.0
 DEFAULT_WHEEL_OFFSET_DEG = {"omni3": 90.0, "omni4": 45.0, "omni": 0.0}
 
@@ -179,7 +189,8 @@ class _Table:
         return self.data[key]
 
     def number(self, key: str, default: float | None = None, *, required: bool = False,
-               positive: bool = False, nonneg: bool = False, unit: str = "") -> float | None:
+               positive: bool = False, nonneg: bool = False, unit: str = "",
+               max_abs: float | None = None) -> float | None:
         value = self.raw(key, default, required)
         if value is None:
             return None
@@ -193,6 +204,11 @@ class _Table:
             raise self.error(key, f"must be > 0, not {value:g}", "use a positive value")
         if nonneg and value < 0:
             raise self.error(key, f"must be >= 0, not {value:g}", "use zero or a positive value")
+        if max_abs is not None and abs(value) > max_abs:
+            within = f"at most {max_abs:g}" if positive or nonneg else f"within +-{max_abs:g}"
+            raise self.error(key, f"{value:g}{' ' + unit if unit else ''} is out of range: it must "
+                             f"be {within}{' ' + unit if unit else ''}",
+                             "check the number and its [units]")
         return value
 
     def integer(self, key: str, default: int, *, lo: int, hi: int) -> int:
@@ -253,8 +269,8 @@ def _parse_units(root: _Table) -> tuple[float, float]:
 def _parse_path(root: _Table) -> PathConfig:
     path = root.sub("path")
     cfg = PathConfig(
-        d1=path.number("d1", DEFAULT_D, positive=True),
-        d2=path.number("d2", DEFAULT_D, positive=True),
+        d1=path.number("d1", DEFAULT_D, positive=True, max_abs=MAX_D),
+        d2=path.number("d2", DEFAULT_D, positive=True, max_abs=MAX_D),
         posture=path.choice("posture", POSTURE_METHODS, "paper"),
         scale_time=path.boolean("scale_time", False),
     )
@@ -264,15 +280,18 @@ def _parse_path(root: _Table) -> PathConfig:
 
 def _parse_waypoint(wp: _Table, m_per: float, rad_per: float) -> Waypoint:
     num = wp.number
+    length = {v: k for k, v in LENGTH_UNITS_M.items()}.get(m_per, "m")
+    angle = {v: k for k, v in ANGLE_UNITS_RAD.items()}.get(rad_per, "rad")
     return Waypoint(
-        x_m=num("x", required=True) * m_per,
-        y_m=num("y", required=True) * m_per,
-        speed_mps=num("v", required=True, nonneg=True) * m_per,
-        heading_rad=num("heading", required=True) * rad_per,
-        theta_rad=num("theta", 0.0) * rad_per,
-        omega_radps=num("omega", 0.0) * rad_per,
-        d1=num("d1", None, positive=True),
-        d2=num("d2", None, positive=True),
+        x_m=num("x", required=True, max_abs=MAX_COORD_M / m_per, unit=length) * m_per,
+        y_m=num("y", required=True, max_abs=MAX_COORD_M / m_per, unit=length) * m_per,
+        speed_mps=num("v", required=True, nonneg=True, max_abs=MAX_SPEED_MPS / m_per,
+                      unit=f"{length}/s") * m_per,
+        heading_rad=num("heading", required=True, max_abs=MAX_ANGLE_RAD / rad_per, unit=angle) * rad_per,
+        theta_rad=num("theta", 0.0, max_abs=MAX_ANGLE_RAD / rad_per, unit=angle) * rad_per,
+        omega_radps=num("omega", 0.0, max_abs=MAX_OMEGA_RADPS / rad_per, unit=f"{angle}/s") * rad_per,
+        d1=num("d1", None, positive=True, max_abs=MAX_D),
+        d2=num("d2", None, positive=True, max_abs=MAX_D),
     )
 
 
@@ -423,8 +442,9 @@ def _parse_canopen(t: _Table) -> CanopenConfig:
 def _parse_stream(root: _Table) -> StreamConfig:
     s = root.sub("stream")
     rate = s.number("rate_hz", 1000.0, unit="Hz")
-    if not 0 < rate <= MAX_RATE_HZ:
-        raise s.error("rate_hz", f"must be in (0, {MAX_RATE_HZ:g}] Hz, not {rate:g}",
+    if not MIN_RATE_HZ <= rate <= MAX_RATE_HZ:
+        raise s.error("rate_hz", f"must be in {MIN_RATE_HZ:g}..{MAX_RATE_HZ:g} Hz, not {rate:g} "
+                      "(below 1 Hz the rows are more than a second apart)",
                       fix="use a rate such as 1000")
     subs: dict[str, Callable[[_Table], Any]] = {"odrive": _parse_odrive, "vesc": _parse_vesc,
                                                 "canopen": _parse_canopen}
@@ -445,7 +465,7 @@ def parse_mission(data: bytes, source: str = "<mission>") -> Mission:
     Raises :class:`MissionError` (one line: source, field, fix) on any problem.
     """
     try:
-        doc = tomllib.loads(data.decode("utf-8"))
+        doc = tomllib.loads(data.decode("utf-8-sig"))  # a BOM (as Notepad saves) is fine
     except UnicodeDecodeError as err:
         raise MissionError(f"is not UTF-8 text ({err.reason} at byte {err.start})", source=source,
                            fix="save the mission file as UTF-8") from err
@@ -463,6 +483,7 @@ def parse_mission(data: bytes, source: str = "<mission>") -> Mission:
         waypoints=_parse_waypoints(root, m_per, rad_per),
     )
     root.finish()
+    check_mission(mission)
     return mission
 
 

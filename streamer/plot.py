@@ -1,15 +1,19 @@
 """The paper's figures from a mission or a table (``omnistream plot``; extra ``plot``).
 
 Path with waypoints and control polygons (paper Fig. 2/4/8), heading and
-curvature radius (Fig. 3), speed, distance and acceleration (Fig. 5-6),
-posture and angular velocity (Fig. 7), and the wheel speeds and accelerations
-against the robot's limits.  matplotlib is imported lazily with the Agg
-backend, so ``import streamer`` never needs it.
+curvature 1/R (Fig. 3 shows the radius; its reciprocal stays finite on the
+straights), speed, distance and acceleration (Fig. 5-6), posture and angular
+velocity (Fig. 7), and the wheel speeds and accelerations against the robot's
+limits.  Waypoints are numbered from 0, as in every message; the time panels mark
+the segment boundaries with those numbers.  Wheel panels are scaled to the data,
+the limit drawn as a line (or named in the corner when it lies far off the
+scale).  matplotlib is imported lazily with the Agg backend, so ``import
+streamer`` never needs it.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
@@ -25,6 +29,7 @@ EXTRA_HINT = "pip install 'omnistream[plot]'"
 COMBINED_SIZE_IN = (15.0, 13.0)
 SPLIT_SIZE_IN = (8.0, 6.0)
 DPI = 100
+LIMIT_IN_VIEW = 2.0  # a limit up to this many times the peak is inside the wheel panel's scale
 
 
 @dataclass(frozen=True, eq=False)
@@ -41,29 +46,39 @@ class PlotData:
     speed_mps: np.ndarray
     accel_mps2: np.ndarray
     heading_rad: np.ndarray          # NaN where the robot stands still
-    curvature_radius_m: np.ndarray   # signed; NaN on straights and at standstill
+    curvature_per_m: np.ndarray      # signed 1/R (> 0 left turn), 0 on straights, NaN at standstill
     wheel_radps: np.ndarray          # (rows, n)
     wheel_accel_radps2: np.ndarray   # (rows, n)
     max_wheel_speed_radps: float
     max_wheel_accel_radps2: float
     waypoints_m: np.ndarray          # (k, 2)
     control_polygons_m: tuple[np.ndarray, ...]  # (4, 2) each
+    boundaries_s: np.ndarray = field(default_factory=lambda: np.zeros(0))  # waypoint j at t[j]
+    report: Any = None                           # the PlanReport of a planned mission
 
 
-def data_from_mission(mission: Mission, rate_hz: float | None = None) -> PlotData:
-    """Plan and tabulate ``mission`` (violations are shown, not raised); raises PlanningError."""
-    table, report = build_table(mission, rate_hz=rate_hz, scale_time=None)
+def data_from_mission(mission: Mission, rate_hz: float | None = None, *,
+                      scale_time: bool | None = None, **plan_options: Any) -> PlotData:
+    """Plan and tabulate ``mission`` as ``build_table`` does (``scale_time`` default: the
+    mission's; violations are shown, not raised); raises PlanningError."""
+    table, report = build_table(mission, rate_hz=rate_hz, scale_time=scale_time, **plan_options)
     samples = report.trajectory.sample(table.t_s)
-    radius = np.where(np.isfinite(samples.curvature_radius_m), samples.curvature_radius_m, np.nan)
+    with np.errstate(divide="ignore"):
+        kappa = 1.0 / samples.curvature_radius_m  # the radius is inf on a straight: 1/R = 0
     moving = samples.speed_mps > 1e-9
-    return _data(table, f"{Path(mission.source).name}: {len(mission.waypoints)} waypoints, "
-                        f"{mission.robot.kind}, T = {report.duration_s:.3f} s",
+    segments = report.trajectory.segments
+    stretched = (f", time stretched x{report.duration_s / report.unscaled_duration_s:.3f} "
+                 "(--scale-time)" if report.stretched else "")
+    return _data(table, f"{Path(mission.source).name}: {len(mission.waypoints)} waypoints "
+                        f"(0..{len(mission.waypoints) - 1}), {mission.robot.kind}, "
+                        f"T = {report.duration_s:.3f} s{stretched}",
                  s_m=samples.s_m, speed_mps=samples.speed_mps, accel_mps2=samples.accel_mps2,
                  heading_rad=np.where(moving, samples.heading_rad, np.nan),
-                 curvature_radius_m=np.where(moving, radius, np.nan),
+                 curvature_per_m=np.where(moving, kappa, np.nan),
                  waypoints_m=np.array([(w.x_m, w.y_m) for w in mission.waypoints]),
-                 control_polygons_m=tuple(np.asarray(s.control_points_m) for s in
-                                          report.trajectory.segments))
+                 control_polygons_m=tuple(np.asarray(s.control_points_m) for s in segments),
+                 boundaries_s=np.array([s.t0_s for s in segments] + [report.duration_s]),
+                 report=report)
 
 
 def data_from_table(table: SetpointTable, name: str) -> PlotData:
@@ -74,20 +89,23 @@ def data_from_table(table: SetpointTable, name: str) -> PlotData:
     moving = speed > 1e-6
     cross = table.vx_mps * ay - table.vy_mps * ax
     with np.errstate(divide="ignore", invalid="ignore"):
-        radius = np.where(moving & (np.abs(cross) > 1e-12), speed**3 / cross, np.nan)
+        kappa = np.where(moving, cross / speed**3, np.nan)
         accel = np.where(moving, (table.vx_mps * ax + table.vy_mps * ay) / speed, 0.0)
     s_m = np.concatenate([[0.0], np.cumsum(0.5 * (speed[1:] + speed[:-1]) * table.period_s)])
     polygons = tuple(np.array(s.control_points_m) for s in table.segments)
     if polygons:
         waypoints = np.vstack([polygons[0][0]] + [p[3] for p in polygons])
+        boundaries = np.array([s.t0_s for s in table.segments] + [table.planned_duration_s])
     else:  # an old or synthetic table: the rows where the segment index changes
         edges = np.flatnonzero(np.diff(table.segment)) + 1
         rows = np.concatenate([[0], edges, [table.rows - 1]])
         waypoints = np.column_stack([table.x_m[rows], table.y_m[rows]])
+        boundaries = table.t_s[rows]
     return _data(table, f"{Path(name).name}: {table.rows} rows at {table.rate_hz:g} Hz, "
                         f"{table.robot.kind}", s_m=s_m, speed_mps=speed, accel_mps2=accel,
                  heading_rad=np.where(moving, np.arctan2(table.vy_mps, table.vx_mps), np.nan),
-                 curvature_radius_m=radius, waypoints_m=waypoints, control_polygons_m=polygons)
+                 curvature_per_m=kappa, waypoints_m=waypoints, control_polygons_m=polygons,
+                 boundaries_s=boundaries)
 
 
 def _data(table: SetpointTable, title: str, **derived: Any) -> PlotData:
@@ -101,10 +119,19 @@ def _data(table: SetpointTable, title: str, **derived: Any) -> PlotData:
 
 # --------------------------------------------------------------------------- panels
 
-def _time_axis(ax: Any, ylabel: str) -> None:
+def _time_axis(ax: Any, ylabel: str, d: PlotData | None = None) -> None:
+    """Label a time panel; with ``d``, mark the waypoint times (segment boundaries)."""
     ax.set_xlabel("t / s")
     ax.set_ylabel(ylabel)
     ax.grid(True, alpha=0.3)
+    if d is None or not d.boundaries_s.size:
+        return
+    for j, t in enumerate(d.boundaries_s):
+        ax.axvline(t, color="0.55", ls=":", lw=0.8)
+        # the waypoint number just above the axes, at its time
+        ax.annotate(str(j), (t, 1.0), xycoords=("data", "axes fraction"), xytext=(0, 2),
+                    textcoords="offset points", ha="center", va="bottom", fontsize="x-small",
+                    color="C3")
 
 
 def panel_path(ax: Any, d: PlotData) -> None:
@@ -114,7 +141,7 @@ def panel_path(ax: Any, d: PlotData) -> None:
                 label="control polygons" if i == 0 else None)
     ax.plot(d.x_m, d.y_m, color="C0", lw=1.8, label="path")
     ax.plot(d.waypoints_m[:, 0], d.waypoints_m[:, 1], "s", color="C3", ms=6, label="waypoints")
-    for i, (x, y) in enumerate(d.waypoints_m, start=1):
+    for i, (x, y) in enumerate(d.waypoints_m):
         ax.annotate(str(i), (x, y), textcoords="offset points", xytext=(5, 5), color="C3")
     step = max(1, len(d.t_s) // 24)
     ax.quiver(d.x_m[::step], d.y_m[::step], np.cos(d.theta_rad[::step]),
@@ -134,27 +161,26 @@ def panel_heading(ax: Any, d: PlotData) -> None:
     valid = np.isfinite(heading)
     heading[valid] = np.unwrap(heading[valid])
     ax.plot(d.t_s, np.degrees(heading), color="C0")
-    ax.set_title("velocity direction (Fig. 3)")
-    _time_axis(ax, "heading alpha / deg")
+    ax.set_title("velocity direction (Fig. 3)", pad=12)
+    _time_axis(ax, "heading alpha / deg", d)
 
 
-def panel_radius(ax: Any, d: PlotData) -> None:
-    """Fig. 3 (right): signed curvature radius on a symlog axis (near-straight runs reach km)."""
-    ax.plot(d.t_s, d.curvature_radius_m, color="C1")
-    ax.set_yscale("symlog", linthresh=1.0)
-    ax.set_title("curvature radius (Fig. 3; gaps = straight)")
-    _time_axis(ax, "radius / m, symlog (+ = left turn)")
+def panel_curvature(ax: Any, d: PlotData) -> None:
+    """Fig. 3 (right) as curvature 1/R: finite everywhere, 0 on a straight (R = inf)."""
+    ax.plot(d.t_s, d.curvature_per_m, color="C1")
+    ax.axhline(0.0, color="0.5", lw=0.6)
+    ax.set_title("path curvature 1/R (Fig. 3 plots R; 0 = straight)", pad=12)
+    _time_axis(ax, "1/R / (1/m), + = left turn", d)
 
 
 def panel_speed(ax: Any, d: PlotData) -> None:
     """Fig. 6: speed along the path and distance travelled (twin axis)."""
-    ax.plot(d.t_s, d.speed_mps, color="C0", label="speed v")
-    _time_axis(ax, "v / (m/s)")
+    lines = ax.plot(d.t_s, d.speed_mps, color="C0", label="speed v")
     twin = ax.twinx()
-    twin.plot(d.t_s, d.s_m, color="C1", ls="--", label="distance S")
+    lines += twin.plot(d.t_s, d.s_m, color="C1", ls="--", label="distance S")
     twin.set_ylabel("S / m")
-    ax.set_title("speed and distance (Fig. 6)")
-    lines = ax.get_lines() + twin.get_lines()
+    ax.set_title("speed and distance (Fig. 6)", pad=12)
+    _time_axis(ax, "v / (m/s)", d)
     ax.legend(lines, [ln.get_label() for ln in lines], loc="upper left", fontsize="small")
 
 
@@ -162,33 +188,45 @@ def panel_accel(ax: Any, d: PlotData) -> None:
     """Fig. 5: acceleration along the path."""
     ax.plot(d.t_s, d.accel_mps2, color="C0")
     ax.axhline(0.0, color="0.5", lw=0.6)
-    ax.set_title("path acceleration (Fig. 5)")
-    _time_axis(ax, "a / (m/s^2)")
+    ax.set_title("path acceleration (Fig. 5)", pad=12)
+    _time_axis(ax, "a / (m/s^2)", d)
 
 
 def panel_theta(ax: Any, d: PlotData) -> None:
     """Fig. 7 (left): posture theta."""
     ax.plot(d.t_s, np.degrees(d.theta_rad), color="C2")
-    ax.set_title("posture (Fig. 7)")
-    _time_axis(ax, "theta / deg")
+    ax.set_title("posture (Fig. 7)", pad=12)
+    _time_axis(ax, "theta / deg", d)
 
 
 def panel_omega(ax: Any, d: PlotData) -> None:
     """Fig. 7 (right): angular velocity ("palstance")."""
     ax.plot(d.t_s, np.degrees(d.omega_radps), color="C2")
-    ax.set_title("angular velocity (Fig. 7)")
-    _time_axis(ax, "omega / (deg/s)")
+    ax.set_title("body angular velocity (Fig. 7)", pad=12)
+    _time_axis(ax, "omega / (deg/s)", d)
 
 
 def _wheel_panel(ax: Any, d: PlotData, values: np.ndarray, limit: float, title: str,
                  ylabel: str) -> None:
     for i in range(values.shape[1]):
         ax.plot(d.t_s, values[:, i], lw=1.0, label=f"w{i}")
-    for sign in (1.0, -1.0):
-        ax.axhline(sign * limit, color="C3", ls="--", lw=1.0, label="limit" if sign > 0 else None)
-    ax.set_title(title)
-    _time_axis(ax, ylabel)
-    ax.legend(loc="best", fontsize="small", ncol=2)
+    finite = values[np.isfinite(values)]
+    peak = float(np.max(np.abs(finite))) if finite.size else 0.0
+    # scaled to the data; the limit joins the view when it is near it
+    top = max(peak, limit if limit <= LIMIT_IN_VIEW * max(peak, 1e-12) else 0.0, 1e-9) * 1.08
+    ax.set_ylim(-top, top)
+    share = f"peak {peak:.3g} = {100 * peak / limit:.0f} % of the limit" if limit > 0 else ""
+    if limit > top:
+        share = f"limit +-{limit:g} is off this scale; {share}"
+    else:
+        for sign in (1.0, -1.0):
+            ax.axhline(sign * limit, color="C3", ls="--", lw=1.2,
+                       label=f"limit +-{limit:g}" if sign > 0 else None)
+    ax.text(0.01, 0.97, share, transform=ax.transAxes, fontsize="small", color="C3",
+            ha="left", va="top")
+    ax.set_title(title, pad=12)
+    _time_axis(ax, ylabel, d)
+    ax.legend(loc="upper right", fontsize="small", ncol=2)
 
 
 def panel_wheel_speed(ax: Any, d: PlotData) -> None:
@@ -207,7 +245,7 @@ Panel = Callable[[Any, PlotData], None]
 # --split: one PNG per figure of the paper (plus the wheels), each a row of panels
 FIGURES: dict[str, tuple[Panel, ...]] = {
     "path": (panel_path,),
-    "heading": (panel_heading, panel_radius),
+    "heading": (panel_heading, panel_curvature),
     "speed": (panel_accel, panel_speed),
     "posture": (panel_theta, panel_omega),
     "wheels": (panel_wheel_speed, panel_wheel_accel),
@@ -215,7 +253,7 @@ FIGURES: dict[str, tuple[Panel, ...]] = {
 # combined figure: (panel, grid rows, grid cols) on a 4 x 3 grid
 LAYOUT: tuple[tuple[Panel, slice, slice], ...] = (
     (panel_path, slice(0, 2), slice(0, 2)), (panel_heading, slice(0, 1), slice(2, 3)),
-    (panel_radius, slice(1, 2), slice(2, 3)), (panel_speed, slice(2, 3), slice(0, 1)),
+    (panel_curvature, slice(1, 2), slice(2, 3)), (panel_speed, slice(2, 3), slice(0, 1)),
     (panel_accel, slice(2, 3), slice(1, 2)), (panel_theta, slice(2, 3), slice(2, 3)),
     (panel_omega, slice(3, 4), slice(0, 1)), (panel_wheel_speed, slice(3, 4), slice(1, 2)),
     (panel_wheel_accel, slice(3, 4), slice(2, 3)),

@@ -11,20 +11,23 @@ stretching time per segment when asked to.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
 from firmware_protocol.dumps import payload_crc32
 
 from . import __version__
+from .budget import DEFAULT_MAX_ROWS, RowBudget
 from .errors import PlanningError, TableError
 from .kinematics import Kinematics, controller_radps
 from .limits import LimitCheck, PlanReport, check_limits, required_time_scale
 from .mission import Mission, RobotConfig, StreamConfig
+from .mission_checks import check_stream_rate
 from .planner import SegmentPlan, Trajectory, plan_trajectory
 from .tablefile import FIX_REGENERATE, config_from_json, config_to_json, read_npz, write_npz
 
@@ -318,7 +321,8 @@ STRETCH_MARGIN = 1e-4  # relative headroom so the sampled peaks land inside the 
 
 
 def build_table(mission: Mission, *, rate_hz: float | None = None,
-                scale_time: bool | None = None) -> tuple[SetpointTable, PlanReport]:
+                scale_time: bool | None = None, max_rows: int = DEFAULT_MAX_ROWS,
+                allow_posture_overshoot: bool = False) -> tuple[SetpointTable, PlanReport]:
     """Plan ``mission``, tabulate it at ``rate_hz`` (default ``[stream] rate_hz``) and check limits.
 
     With ``scale_time`` (default ``[path] scale_time``) segments that exceed
@@ -326,18 +330,25 @@ def build_table(mission: Mission, *, rate_hz: float | None = None,
     path until every segment holds.  Violations without stretching are reported
     in the :class:`PlanReport`, not raised.  Raises :class:`PlanningError` for an
     infeasible plan, a degenerate wheel layout, a payload outside int16, or a
-    stretch that does not converge.
+    stretch that does not converge; before any row is sampled, for a table of more
+    than ``max_rows`` rows or with a segment shorter than one period (see
+    :mod:`streamer.budget`).  ``allow_posture_overshoot`` plans an overshooting
+    ``paper`` posture as published (``report.posture_warnings`` says where).
     """
     rate = mission.stream.rate_hz if rate_hz is None else float(rate_hz)
+    if rate_hz is not None:
+        check_stream_rate(mission.stream.protocol, rate, source=mission.source, field="--rate")
     stretch = mission.path.scale_time if scale_time is None else scale_time
     kinematics = _kinematics(mission)
-    trajectory = plan_trajectory(mission)
+    plan = functools.partial(plan_trajectory, check_durations=RowBudget(rate, max_rows),
+                             allow_posture_overshoot=allow_posture_overshoot)
+    trajectory = plan(mission)
     unscaled_durations_s = tuple(seg.duration_s for seg in trajectory.segments)
     columns, check = _tabulate(trajectory, kinematics, rate, mission.robot)
     unscaled, time_scale = check, [1.0] * len(trajectory.segments)
     if stretch and not check.ok:
         del columns  # before the stretched table is sampled: one table in memory at a time
-        trajectory, columns, check, time_scale = _stretch(mission, kinematics, rate, check)
+        trajectory, columns, check, time_scale = _stretch(mission, kinematics, rate, check, plan)
     for array in columns.values():
         array.setflags(write=False)  # handed over to the table, which then keeps them uncopied
     table = SetpointTable(
@@ -373,7 +384,8 @@ def _tabulate(trajectory: Trajectory, kinematics: Kinematics, rate_hz: float,
     return columns, check
 
 
-def _stretch(mission: Mission, kinematics: Kinematics, rate_hz: float, check: LimitCheck
+def _stretch(mission: Mission, kinematics: Kinematics, rate_hz: float, check: LimitCheck,
+             plan: Callable[..., Trajectory] = plan_trajectory
              ) -> tuple[Trajectory, dict[str, np.ndarray], LimitCheck, list[float]]:
     """Stretch the violating segments until none is left (a few rounds: neighbours interact)."""
     n = len(mission.waypoints) - 1
@@ -381,7 +393,7 @@ def _stretch(mission: Mission, kinematics: Kinematics, rate_hz: float, check: Li
     for _ in range(MAX_STRETCH_ROUNDS):
         need = required_time_scale(check.segments, mission.robot, n, STRETCH_MARGIN)
         time_scale = [k * extra for k, extra in zip(time_scale, need)]
-        trajectory = plan_trajectory(mission, time_scale=time_scale)
+        trajectory = plan(mission, time_scale=time_scale)
         columns, check = _tabulate(trajectory, kinematics, rate_hz, mission.robot)
         if check.ok:
             return trajectory, columns, check, time_scale

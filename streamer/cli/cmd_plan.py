@@ -16,10 +16,12 @@ import numpy as np
 from ..errors import InputError, PlanningError
 from ..fileio import check_output
 from ..limits import PlanReport
-from ..mission import MAX_RATE_HZ, Mission, load_mission
+from ..mission import MAX_RATE_HZ, MIN_RATE_HZ, Mission, load_mission
 from ..planner import Trajectory
 from ..table import SetpointTable, build_table
 from .cmd_info import limit_lines
+from .planopts import (add_plan_options, add_segments_option, omitted_line, pick_segments,
+                       plan_options, print_warnings)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -34,11 +36,13 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "(also [path] scale_time = true)")
     p.add_argument("--allow-violations", action="store_true",
                    help="write the table even if it exceeds max_wheel_speed / max_wheel_accel")
+    add_plan_options(p)
+    add_segments_option(p)
     p.set_defaults(func=run)
 
 
 def parse_rate(text: str | None, default_hz: float) -> float:
-    """The --rate option in Hz; raises :class:`InputError` unless 0 < rate <= 20 kHz."""
+    """The --rate option in Hz; raises :class:`InputError` unless 1 Hz <= rate <= 20 kHz."""
     if text is None:
         return default_hz
     try:
@@ -46,37 +50,53 @@ def parse_rate(text: str | None, default_hz: float) -> float:
     except ValueError as err:
         raise InputError(f"must be a number of Hz, not {text!r}", source="--rate",
                          fix="use a rate such as 1000") from err
-    if not (math.isfinite(rate_hz) and 0.0 < rate_hz <= MAX_RATE_HZ):
-        raise InputError(f"must be in (0, {MAX_RATE_HZ:g}] Hz, not {text}", source="--rate",
-                         fix="use a rate such as 1000") from None
+    if not (math.isfinite(rate_hz) and MIN_RATE_HZ <= rate_hz <= MAX_RATE_HZ):
+        raise InputError(f"must be in {MIN_RATE_HZ:g}..{MAX_RATE_HZ:g} Hz, not {text} (below "
+                         f"{MIN_RATE_HZ:g} Hz the rows are more than a second apart)",
+                         source="--rate", fix="use a rate such as 1000") from None
     return rate_hz
 
 
-def segment_summary_lines(trajectory: Trajectory) -> list[str]:
-    """One header line and one line per segment: S, T, A, peak |omega| (SI units)."""
+def segment_badness(report: PlanReport) -> list[float]:
+    """Per segment, the larger of peak wheel speed and acceleration over their limits."""
+    check = report.limits
+    return [max(seg.speed.value / check.max_wheel_speed_radps,
+                seg.accel.value / check.max_wheel_accel_radps2) for seg in check.segments]
+
+
+def segment_summary_lines(trajectory: Trajectory, shown: list[int] | None = None) -> list[str]:
+    """A header and one line per segment (those in ``shown``, default all): S, T, speeds,
+    A, the peak body angular velocity |omega| (SI units); then the totals."""
     lines = [f"{'seg':>3} {'S/m':>9} {'T/s':>8} {'v_s/(m/s)':>10} {'v_g/(m/s)':>10} "
-             f"{'A/(m/s2)':>9} {'peak|w|/(rad/s)':>15}  posture"]
+             f"{'A/(m/s2)':>9} {'body|omega|/(rad/s)':>19}  posture"]
     for seg in trajectory.segments:
+        if shown is not None and seg.index not in shown:
+            continue
         lines.append(f"{seg.index:>3} {seg.length_m:>9.4f} {seg.duration_s:>8.4f} {seg.v_s_mps:>10.4f} "
-                     f"{seg.v_g_mps:>10.4f} {seg.accel_amp_mps2:>9.4f} {seg.peak_omega_radps:>15.4f}  "
+                     f"{seg.v_g_mps:>10.4f} {seg.accel_amp_mps2:>9.4f} {seg.peak_omega_radps:>19.4f}  "
                      f"{seg.posture}")
+    lines += omitted_line(len(trajectory.segments), shown, "closest to the wheel limits")
     total_m = sum(seg.length_m for seg in trajectory.segments)
-    lines.append(f"total {total_m:.4f} m in {trajectory.duration_s:.4f} s")
+    lines.append(f"total {len(trajectory.segments)} segments, {total_m:.4f} m in "
+                 f"{trajectory.duration_s:.4f} s")
     return lines
 
 
-def limit_table_lines(report: PlanReport) -> list[str]:
+def limit_table_lines(report: PlanReport, shown: list[int] | None = None) -> list[str]:
     """Per-segment peak wheel speed and acceleration (rad/s, rad/s^2 at the wheel) and verdict."""
     check = report.limits
-    lines = ["wheel limits per segment (at the wheel; dw/dt by finite differences of the table):",
-             f"{'seg':>3} {'peak|w|/(rad/s)':>15} {'t/s':>8} {'wheel':>5} "
-             f"{'peak|dw/dt|/(rad/s2)':>20} {'t/s':>8} {'wheel':>5}  check"]
+    lines = ["wheel limits per segment (at the wheel; accel by finite differences of the table):",
+             f"{'seg':>3} {'wheel|w|/(rad/s)':>16} {'t/s':>8} {'wheel':>5} "
+             f"{'wheel|dw/dt|/(rad/s2)':>21} {'t/s':>8} {'wheel':>5}  check"]
     bad = {(v.segment, v.quantity) for v in check.violations}
     for seg in check.segments:
+        if shown is not None and seg.index not in shown:
+            continue
         verdict = ", ".join(q + " EXCEEDED" for q in ("speed", "accel") if (seg.index, q) in bad)
-        lines.append(f"{'#' + str(seg.index):>3} {seg.speed.value:>15.3f} {seg.speed.t_s:>8.3f} "
-                     f"{'w' + str(seg.speed.wheel):>5} {seg.accel.value:>20.3f} "
+        lines.append(f"{'#' + str(seg.index):>3} {seg.speed.value:>16.3f} {seg.speed.t_s:>8.3f} "
+                     f"{'w' + str(seg.speed.wheel):>5} {seg.accel.value:>21.3f} "
                      f"{seg.accel.t_s:>8.3f} {'w' + str(seg.accel.wheel):>5}  {verdict or 'ok'}")
+    lines += omitted_line(len(check.segments), shown, "closest to the wheel limits")
     return lines + limit_lines(check)
 
 
@@ -116,9 +136,12 @@ def run(args: argparse.Namespace) -> int:
     check_output(args.output, inputs=[args.mission])
     mission = load_mission(args.mission)
     rate_hz = parse_rate(args.rate, mission.stream.rate_hz)
+    options = plan_options(args)
     table, report = build_table(mission, rate_hz=rate_hz,
-                                scale_time=True if args.scale_time else None)
-    for line in [*segment_summary_lines(report.trajectory), *limit_table_lines(report),
+                                scale_time=True if args.scale_time else None, **options)
+    print_warnings(report)
+    shown = pick_segments(len(report.trajectory.segments), segment_badness(report), args.segments)
+    for line in [*segment_summary_lines(report.trajectory, shown), *limit_table_lines(report, shown),
                  *stretch_lines(report), payload_line(table)]:
         print(line)
     if not report.ok and not args.allow_violations:

@@ -10,6 +10,7 @@ from ..mission import load_mission
 from ..plot import data_from_mission, data_from_table, pyplot, render, split_paths
 from ..table import SetpointTable
 from .cmd_plan import parse_rate
+from .planopts import add_plan_options, plan_options, print_warnings
 
 ZIP_MAGIC = b"PK\x03\x04"
 
@@ -25,6 +26,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="one PNG per figure: FIG_path.png, FIG_heading.png, FIG_speed.png, "
                         "FIG_posture.png, FIG_wheels.png")
     p.add_argument("--rate", help="table rate in Hz for a mission (default: its [stream] rate_hz)")
+    p.add_argument("--scale-time", action="store_true",
+                   help="plot a mission as `plan --scale-time` would table it: time stretched "
+                        "per segment until the wheel limits hold (also [path] scale_time = true)")
+    add_plan_options(p)
     p.set_defaults(func=run)
 
 
@@ -46,7 +51,10 @@ def run(args: argparse.Namespace) -> int:
         data = data_from_table(SetpointTable.load(args.source), args.source)
     else:
         mission = load_mission(args.source)
-        data = data_from_mission(mission, parse_rate(args.rate, mission.stream.rate_hz))
+        data = data_from_mission(mission, parse_rate(args.rate, mission.stream.rate_hz),
+                                 scale_time=True if args.scale_time else None,
+                                 **plan_options(args))
+        print_warnings(data.report)
     for path in render(data, args.output, split=args.split):
         print(f"wrote {path}")
     return 0

@@ -18,6 +18,7 @@ Times are local to the segment (0 at its start), angles in rad.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from dataclasses import dataclass
@@ -60,6 +61,8 @@ class PostureProfile:
     trig_rad: float
     w_radps: float
     poly_rad: tuple[float, ...]
+    overshoot_rad: float = 0.0   # how far past the allowed excursion (planned with the opt-in)
+    allowed_rad: float = 0.0     # the excursion the overshoot check allows
 
     def theta_rad(self, t_s: np.ndarray) -> np.ndarray:
         """Posture at local time t (s)."""
@@ -167,7 +170,8 @@ def paper_coefficients_closed_form(duration_s: float, theta_s_rad: float, theta_
     return np.array([m, n, cc, m + omega_s_radps, theta_s_rad])
 
 
-def _paper(duration_s: float, th_s: float, th_g: float, w_s: float, w_g: float) -> PostureProfile:
+def _paper(duration_s: float, th_s: float, th_g: float, w_s: float, w_g: float,
+           allow_overshoot: bool = False) -> PostureProfile:
     cond = paper_condition(duration_s)
     if not cond <= MAX_CONDITION:
         raise PlanningError(
@@ -177,7 +181,16 @@ def _paper(duration_s: float, th_s: float, th_g: float, w_s: float, w_g: float) 
             fix=_ALTERNATIVES)
     m, n, c, e, f = paper_coefficients(duration_s, th_s, th_g, w_s, w_g)
     profile = PostureProfile("paper", duration_s, -m, 1.0, (f, e, 0.0, c / 6.0, n / 12.0))
-    _check_overshoot(profile, th_s, th_g, w_s, w_g)
+    excursion, allowed = _overshoot(profile, th_s, th_g, w_s, w_g)
+    if excursion > allowed:
+        if not allow_overshoot:
+            raise PlanningError(
+                f"the paper's posture (Eq. 25-34) at T = {duration_s:.6g} s overshoots its end "
+                f"values {math.degrees(th_s):.4g}..{math.degrees(th_g):.4g} deg by {excursion:.3g} "
+                f"rad (allowed {allowed:.3g} rad; T is near a singular T of Eq. 33: pi, 3pi, ... "
+                "or 11.53, 18.19, 24.65 s)",
+                fix=_ALTERNATIVES + ", or pass --allow-posture-overshoot to plan it as published")
+        profile = dataclasses.replace(profile, overshoot_rad=excursion, allowed_rad=allowed)
     return profile
 
 
@@ -188,18 +201,14 @@ def _excursion_rad(profile: PostureProfile, th_s: float, th_g: float) -> tuple[f
     return max(min(th_s, th_g) - lo, hi - max(th_s, th_g), 0.0), hi - lo
 
 
-def _check_overshoot(profile: PostureProfile, th_s: float, th_g: float, w_s: float, w_g: float) -> None:
+def _overshoot(profile: PostureProfile, th_s: float, th_g: float, w_s: float, w_g: float
+               ) -> tuple[float, float]:
+    """(how far theta leaves the end-value range, how far it may), rad."""
     t = profile.duration_s
     references = [_excursion_rad(plan(t, th_s, th_g, w_s, w_g), th_s, th_g) for plan in (_cycloidal, _quintic)]
     allowed = (max(r[0] for r in references) + OVERSHOOT_REL * max(r[1] for r in references)
                + OVERSHOOT_ABS_RAD)
-    excursion = _excursion_rad(profile, th_s, th_g)[0]
-    if excursion > allowed:
-        raise PlanningError(
-            f"the paper's posture (Eq. 25-34) at T = {t:.6g} s overshoots its end values "
-            f"{math.degrees(th_s):.4g}..{math.degrees(th_g):.4g} deg by {excursion:.3g} rad "
-            f"(allowed {allowed:.3g} rad; T is near a singular T of Eq. 33: pi, 3pi, ... or "
-            "11.53, 18.19, 24.65 s)", fix=_ALTERNATIVES)
+    return _excursion_rad(profile, th_s, th_g)[0], allowed
 
 
 def _cycloidal(duration_s: float, th_s: float, th_g: float, w_s: float, w_g: float) -> PostureProfile:
@@ -224,15 +233,21 @@ _METHODS = {"paper": _paper, "cycloidal": _cycloidal, "quintic": _quintic}
 
 
 def plan_posture(method: str, duration_s: float, theta_s_rad: float, theta_g_rad: float,
-                 omega_s_radps: float, omega_g_radps: float) -> PostureProfile:
+                 omega_s_radps: float, omega_g_radps: float, *,
+                 allow_overshoot: bool = False) -> PostureProfile:
     """Posture over [0, T] meeting theta and omega at both ends, zero beta at both ends.
 
     Raises :class:`PlanningError` for an unknown method, T <= 0, or (``paper``) a
-    singular/ill-conditioned system or an overshooting posture (see the module docstring).
+    singular/ill-conditioned system or an overshooting posture (see the module docstring);
+    with ``allow_overshoot`` an overshooting ``paper`` posture is returned as published,
+    its ``overshoot_rad`` set.
     """
     if method not in _METHODS:
         raise PlanningError(f"unknown posture method {method!r}",
                             fix="use one of " + ", ".join(repr(m) for m in POSTURE_METHODS))
     if not (math.isfinite(duration_s) and duration_s > 0.0):
         raise PlanningError(f"segment duration T = {duration_s!r} s", fix="need 0 < T < inf")
+    if method == "paper":
+        return _paper(duration_s, theta_s_rad, theta_g_rad, omega_s_radps, omega_g_radps,
+                      allow_overshoot)
     return _METHODS[method](duration_s, theta_s_rad, theta_g_rad, omega_s_radps, omega_g_radps)

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 
@@ -178,17 +178,27 @@ def _paths(mission: Mission) -> list[ArcLengthPath]:
                         for i, (a, b) in enumerate(zip(mission.waypoints, mission.waypoints[1:]))])
 
 
+# Called with the mission, every segment's path and speed law, before any posture is
+# planned or any sample allocated: raises PlanningError to refuse the plan.
+DurationCheck = Callable[[Mission, Sequence[ArcLengthPath], Sequence[SpeedProfile]], None]
+
+
+def _speed_law(mission: Mission, i: int, v: list[float], path: ArcLengthPath) -> SpeedProfile:
+    try:
+        return plan_speed(path.length_m, v[i], v[i + 1])
+    except PlanningError as err:
+        field_name = f"waypoints[{i + 1 if v[i + 1] >= v[i] else i}].v"
+        raise _in_segment(err, mission, i, field_name) from err
+
+
 def _plan_segment(mission: Mission, i: int, v: list[float], w: list[float],
-                  t0_s: float, s0_m: float, path: ArcLengthPath) -> SegmentPlan:
+                  t0_s: float, s0_m: float, path: ArcLengthPath, speed: SpeedProfile,
+                  allow_overshoot: bool) -> SegmentPlan:
     a, b = mission.waypoints[i], mission.waypoints[i + 1]
     cps = path.curve.control_points_m
     try:
-        speed = plan_speed(path.length_m, v[i], v[i + 1])
-    except PlanningError as err:
-        raise _in_segment(err, mission, i, f"waypoints[{i + 1}].v") from err
-    try:
         profile = plan_posture(mission.path.posture, speed.duration_s, a.theta_rad, b.theta_rad,
-                               w[i], w[i + 1])
+                               w[i], w[i + 1], allow_overshoot=allow_overshoot)
     except PlanningError as err:
         raise _in_segment(err, mission, i, "path.posture") from err
     return SegmentPlan(
@@ -205,7 +215,9 @@ def _in_segment(err: PlanningError, mission: Mission, i: int, field_name: str) -
                          source=mission.source, field=field_name, fix=err.fix)
 
 
-def plan_trajectory(mission: Mission, *, time_scale: Sequence[float] | None = None) -> Trajectory:
+def plan_trajectory(mission: Mission, *, time_scale: Sequence[float] | None = None,
+                    check_durations: DurationCheck | None = None,
+                    allow_posture_overshoot: bool = False) -> Trajectory:
     """Plan the mission: Bezier path, sinusoidal speed law and posture per segment.
 
     ``time_scale[i] >= 1`` stretches segment i in time on the same path: waypoint j's
@@ -215,14 +227,25 @@ def plan_trajectory(mission: Mission, *, time_scale: Sequence[float] | None = No
     ``quintic`` posture; the paper's posture is not scale-invariant).  Each segment
     then lasts at least k_i times as long.
 
-    Raises :class:`PlanningError` (naming the segment) for a singular, ill-conditioned
-    or overshooting ``paper`` posture, or a bad ``time_scale``.
+    ``check_durations`` sees every segment's path and speed law before any posture is
+    planned (a row budget, a minimum duration).  With ``allow_posture_overshoot`` an
+    overshooting ``paper`` posture is planned as published and its overshoot recorded on
+    the segment's profile (``overshoot_rad``) instead of refused.
+
+    Raises :class:`PlanningError` (naming the segment) for a speed law that overflows, a
+    singular, ill-conditioned or overshooting ``paper`` posture, a bad ``time_scale``, or
+    whatever ``check_durations`` raises.
     """
     speeds, omegas = _waypoint_rates(mission, time_scale)
+    paths = _paths(mission)
+    laws = [_speed_law(mission, i, speeds, path) for i, path in enumerate(paths)]
+    if check_durations is not None:
+        check_durations(mission, paths, laws)
     segments: list[SegmentPlan] = []
     t0_s = s0_m = 0.0
-    for i, path in enumerate(_paths(mission)):
-        seg = _plan_segment(mission, i, speeds, omegas, t0_s, s0_m, path)
+    for i, (path, law) in enumerate(zip(paths, laws)):
+        seg = _plan_segment(mission, i, speeds, omegas, t0_s, s0_m, path, law,
+                            allow_posture_overshoot)
         segments.append(seg)
         t0_s, s0_m = t0_s + seg.duration_s, s0_m + seg.length_m
     return Trajectory(segments=tuple(segments), duration_s=t0_s, posture=mission.path.posture)

@@ -60,15 +60,23 @@ def plan_speed(length_m: float, v_s_mps: float, v_g_mps: float) -> SpeedProfile:
     """Speed law for a segment of length S (m) from v_s to v_g (m/s), Eq. 19-23.
 
     Raises :class:`PlanningError` if S <= 0, a speed is negative, or v_s + v_g <= 0
-    (T would be undefined).
+    (T would be undefined), or if T or A do not fit a float64 (speeds far too small
+    or too large for the length).
     """
     if not (length_m > 0.0 and v_s_mps >= 0.0 and v_g_mps >= 0.0 and v_s_mps + v_g_mps > 0.0):
         raise PlanningError(f"no speed law for S = {length_m:g} m, v_s = {v_s_mps:g} m/s, "
                             f"v_g = {v_g_mps:g} m/s", fix="need S > 0, v >= 0 and v_s + v_g > 0")
     duration_s = 2.0 * length_m / (v_s_mps + v_g_mps)
+    # (v_g - v_s)(v_g + v_s), not v_g**2 - v_s**2: a product overflows to inf, ** raises
+    accel_amp_mps2 = math.pi * (v_g_mps - v_s_mps) * (v_g_mps + v_s_mps) / (4.0 * length_m)
+    phi_radps = math.pi / duration_s
+    if not all(math.isfinite(x) and x != 0.0 for x in (duration_s, phi_radps)) \
+            or not math.isfinite(accel_amp_mps2):
+        raise PlanningError(f"the speed law overflows: S = {length_m:g} m from v_s = {v_s_mps:g} "
+                            f"to v_g = {v_g_mps:g} m/s gives T = {duration_s:g} s",
+                            fix="use speeds and distances of a robot's size")
     return SpeedProfile(
         length_m=length_m, v_s_mps=v_s_mps, v_g_mps=v_g_mps, duration_s=duration_s,
-        phi_radps=math.pi / duration_s,
-        accel_amp_mps2=math.pi * (v_g_mps**2 - v_s_mps**2) / (4.0 * length_m),
+        phi_radps=phi_radps, accel_amp_mps2=accel_amp_mps2,
         mean_speed_mps=0.5 * (v_s_mps + v_g_mps),
     )

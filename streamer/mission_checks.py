@@ -1,0 +1,57 @@
+"""Checks across a mission's tables that can be made before anything is planned.
+
+A mission that names a protocol is checked against it at load time (``plan``,
+``plot`` and ``stream`` alike), so that a 9-wheel native mission or an id list
+that does not match the wheels fails before the first frame, not at stream time:
+
+* the native protocol carries 1..8 wheels;
+* ``[stream.odrive] node_ids``, ``[stream.vesc] controller_ids`` and
+  ``[stream.canopen] node_ids``, when given, list one id per wheel;
+* a native stream must feed the receiver's watchdog: its period must be at most
+  half of ``WATCHDOG_MS``, so the rate is at least 2000 / WATCHDOG_MS Hz (100 Hz).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import firmware_protocol as fp
+
+from .errors import MissionError
+
+MIN_NATIVE_RATE_HZ = 2000.0 / fp.WATCHDOG_MS
+# [stream.<protocol>] key listing one id per wheel
+ID_KEYS = {"odrive": "node_ids", "vesc": "controller_ids", "canopen": "node_ids"}
+
+
+def check_mission(mission: Any) -> None:
+    """Raises :class:`MissionError` naming the field when the stream settings cannot fit
+    the robot (see the module docstring)."""
+    n = mission.robot.n_wheels
+    stream, source = mission.stream, mission.source
+    if stream.protocol == "native" and not 1 <= n <= fp.MAX_WHEELS:
+        raise MissionError(f"is native, which carries 1..{fp.MAX_WHEELS} wheels; this "
+                           f"{mission.robot.kind} robot has {n}", source=source,
+                           field="stream.protocol",
+                           fix='use a controller protocol (protocol = "odrive", "vesc" or '
+                               f'"canopen") or at most {fp.MAX_WHEELS} wheels')
+    for name, key in ID_KEYS.items():
+        ids = tuple(getattr(getattr(stream, name), key))
+        if ids and len(ids) != n:
+            example = list(range(1, n + 1) if name == "canopen" else range(n))
+            raise MissionError(f"lists {len(ids)} ids for the {n} wheels of this robot",
+                               source=source, field=f"stream.{name}.{key}",
+                               fix=f"give one id per wheel in wheel order, e.g. {key} = {example}")
+    check_stream_rate(stream.protocol, stream.rate_hz, source=source, field="stream.rate_hz")
+
+
+def check_stream_rate(protocol: str, rate_hz: float, *, source: str, field: str) -> None:
+    """Raises :class:`MissionError` if a ``protocol`` stream at ``rate_hz`` cannot feed the
+    native watchdog (``field`` is the key or option that set the rate)."""
+    if protocol == "native" and rate_hz < MIN_NATIVE_RATE_HZ:
+        raise MissionError(
+            f"{rate_hz:g} Hz is too slow for the native protocol: its receiver's watchdog "
+            f"trips after {fp.WATCHDOG_MS} ms without a tick, so the rate must be at least "
+            f"{MIN_NATIVE_RATE_HZ:g} Hz", source=source, field=field,
+            fix=f"use a rate of at least {MIN_NATIVE_RATE_HZ:g} Hz (e.g. 1000), or set [stream] "
+                "protocol to the controller the table is for")
