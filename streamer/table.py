@@ -27,7 +27,6 @@ from .errors import PlanningError, TableError
 from .kinematics import Kinematics, controller_radps
 from .limits import LimitCheck, PlanReport, check_limits, required_time_scale
 from .mission import Mission, RobotConfig, StreamConfig
-from .mission_checks import check_stream_rate
 from .planner import SegmentPlan, Trajectory, plan_trajectory
 from .tablefile import FIX_REGENERATE, config_from_json, config_to_json, read_npz, write_npz
 
@@ -336,8 +335,6 @@ def build_table(mission: Mission, *, rate_hz: float | None = None,
     ``paper`` posture as published (``report.posture_warnings`` says where).
     """
     rate = mission.stream.rate_hz if rate_hz is None else float(rate_hz)
-    if rate_hz is not None:
-        check_stream_rate(mission.stream.protocol, rate, source=mission.source, field="--rate")
     stretch = mission.path.scale_time if scale_time is None else scale_time
     kinematics = _kinematics(mission)
     plan = functools.partial(plan_trajectory, check_durations=RowBudget(rate, max_rows),

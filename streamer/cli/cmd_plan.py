@@ -16,6 +16,7 @@ import numpy as np
 from ..errors import InputError, PlanningError
 from ..fileio import check_output
 from ..limits import PlanReport
+from ..mission_checks import check_stream_rate
 from ..mission import MAX_RATE_HZ, MIN_RATE_HZ, Mission, load_mission
 from ..planner import Trajectory
 from ..table import SetpointTable, build_table
@@ -136,6 +137,7 @@ def run(args: argparse.Namespace) -> int:
     check_output(args.output, inputs=[args.mission])
     mission = load_mission(args.mission)
     rate_hz = parse_rate(args.rate, mission.stream.rate_hz)
+    check_stream_rate(mission.stream.protocol, rate_hz, source=mission.source, field="--rate")
     options = plan_options(args)
     table, report = build_table(mission, rate_hz=rate_hz,
                                 scale_time=True if args.scale_time else None, **options)
