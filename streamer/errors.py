@@ -3,10 +3,18 @@
 The CLI maps these to exit codes: ``MissionError``, ``PlanningError`` and
 ``TableError`` are bad input (exit 2); ``TransportError`` and ``DeadlineError``
 are runtime failures (exit 1).  Each carries a one-line message that names the
-file, the field and the fix, so the CLI can print ``str(err)`` and nothing else.
+file, the field and the fix, so the CLI can print it and nothing else (an
+option as its flag: :meth:`InputError.render`).
 """
 
 from __future__ import annotations
+
+from typing import Mapping
+
+# The options an error text may name as ``{name}`` (library parameter names; the CLI maps
+# each to its flag).
+OPTION_NAMES = ("interface", "channel", "bitrate", "serial", "baud", "log", "protocol", "rate",
+                "dry_run", "base_id")
 
 
 class OmnistreamError(Exception):
@@ -18,30 +26,40 @@ class OmnistreamError(Exception):
 class InputError(OmnistreamError, ValueError):
     """Bad input from a person: a file, a field or an option (exit 2).
 
-    ``source`` is the file (or option) at fault, ``field`` the key inside it,
-    ``fix`` what to do about it.  ``str()`` joins them into one line.
+    ``source`` is the file at fault, ``field`` the key inside it, ``fix`` what to
+    do about it.  ``option`` is the parameter at fault when no file is (e.g.
+    ``"interface"``).  The texts name options as ``{name}`` (``"give {interface}
+    socketcan"``): ``str()`` says the bare name, the command line its flag
+    (:meth:`render` with the CLI's names).  ``str()`` joins it all into one line.
     """
 
     exit_code = 2
 
     def __init__(self, message: str, *, source: str | None = None,
-                 field: str | None = None, fix: str | None = None) -> None:
+                 field: str | None = None, fix: str | None = None,
+                 option: str | None = None) -> None:
         self.message = message
         self.source = source
         self.field = field
         self.fix = fix
-        super().__init__(self._one_line())
+        self.option = option
+        super().__init__(self.render({}))
 
-    def _one_line(self) -> str:
+    def render(self, names: Mapping[str, str]) -> str:
+        """The one line, with each ``{name}`` of an option said as ``names[name]`` (default: name)."""
         parts = []
         if self.source:
             parts.append(str(self.source))
+        elif self.option:
+            parts.append(f"{{{self.option}}}")
         if self.field:
             parts.append(self.field)
         head = ": ".join(parts)
         text = f"{head}: {self.message}" if head else self.message
         if self.fix:
             text = f"{text} (fix: {self.fix})"
+        for name in OPTION_NAMES:
+            text = text.replace(f"{{{name}}}", names.get(name, name))
         return text.replace("\n", " ")
 
 

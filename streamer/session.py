@@ -52,36 +52,36 @@ class LinkOptions:
 
     def check(self) -> None:
         """Raises :class:`InputError` for options that contradict each other."""
-        for name, value in (("--baud", self.baud), ("--bitrate", self.bitrate)):
+        for name, value in (("baud", self.baud), ("bitrate", self.bitrate)):
             if value is not None and value <= 0:
-                raise InputError(f"must be > 0, not {value}", source=name,
+                raise InputError(f"must be > 0, not {value}", option=name,
                                  fix="give the line rate in bit/s, e.g. 1000000")
-        can_given = [f"--{n}" for n in ("interface", "channel", "bitrate") if getattr(self, n)]
+        can_given = [f"{{{n}}}" for n in ("interface", "channel", "bitrate") if getattr(self, n)]
         if self.dry_run:
             self._check_dry_run(can_given)
         if self.serial_url and can_given:
             raise InputError("a stream goes to a CAN bus or a serial port, not both",
-                             source=" ".join(can_given + ["--serial"]), fix="keep one of them")
+                             source=" ".join(can_given + ["{serial}"]), fix="keep one of them")
         if self.serial_url and self.log_path:
-            raise InputError("--log records CAN frames", source="--log",
-                             fix="for a serial trace use a spy:// URL (--serial spy:///dev/ttyACM0)")
+            raise InputError("{log} records CAN frames", option="log",
+                             fix="for a serial trace use a spy:// URL ({serial} spy:///dev/ttyACM0)")
 
     def _check_dry_run(self, can_given: list[str]) -> None:
         """A dry run's simulated base must receive this process's frames: virtual or socketcan."""
         if self.serial_url or self.bitrate:
-            raise InputError("--dry-run streams to a simulated base on a CAN bus of this machine",
-                             source=" ".join(can_given + (["--serial"] if self.serial_url else [])),
-                             fix="drop these options (--interface socketcan --channel vcan0 puts "
-                                 "the simulated base on vcan0), or drop --dry-run")
+            raise InputError("{dry_run} streams to a simulated base on a CAN bus of this machine",
+                             source=" ".join(can_given + (["{serial}"] if self.serial_url else [])),
+                             fix="drop these options ({interface} socketcan {channel} vcan0 puts "
+                                 "the simulated base on vcan0), or drop {dry_run}")
         if bool(self.interface) != bool(self.channel):
-            raise InputError("--dry-run on a bus needs both --interface and --channel",
+            raise InputError("{dry_run} on a bus needs both {interface} and {channel}",
                              source=" ".join(can_given),
-                             fix="give both (e.g. --interface socketcan --channel vcan0), or neither "
+                             fix="give both (e.g. {interface} socketcan {channel} vcan0), or neither "
                                  "for python-can's virtual bus")
         if self.interface and self.interface not in DRY_RUN_INTERFACES:
             raise InputError(f"the simulated base cannot share a {self.interface!r} bus with this "
-                             "process", source="--interface",
-                             fix="use --interface socketcan (e.g. vcan0) or virtual with --dry-run")
+                             "process", option="interface",
+                             fix="use {interface} socketcan (e.g. vcan0) or virtual with {dry_run}")
 
 
 @dataclass(frozen=True)
@@ -111,8 +111,8 @@ def load_source(path: str, *, rate_hz: float | None, protocol: str | None,
         table = table_module.SetpointTable.load(path)
         if rate_hz is not None and abs(rate_hz - table.rate_hz) > 1e-9 * table.rate_hz:
             raise InputError(f"the table was built at {table.rate_hz:g} Hz, not {rate_hz:g} Hz",
-                             source=path, field="--rate",
-                             fix=f"drop --rate, or re-plan: omnistream plan MISSION.toml --rate {rate_hz:g}")
+                             source=path, field="{rate}",
+                             fix=f"drop {{rate}}, or re-plan: omnistream plan MISSION.toml --rate {rate_hz:g}")
         stream = table.stream
     else:
         raise InputError("is neither a mission (.toml) nor a setpoint table (.npz)", source=path,
@@ -173,7 +173,7 @@ def run_session(table: Any, stream: StreamConfig, link: LinkOptions, *,
     transport, sim_channel = open_transport(link)
     if sim_channel is not None and stream.protocol != "native":
         raise InputError("the simulated base speaks the native protocol only",
-                         source="--protocol", fix="use --protocol native with --dry-run")
+                         option="protocol", fix="use {protocol} native with {dry_run}")
     adapter = adapter_cls(table, transport.kind, stream)
     check_bus_load(adapter, DRY_RUN_BITRATE if sim_channel else getattr(transport, "bitrate", None))
     with transport:

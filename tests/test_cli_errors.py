@@ -50,3 +50,14 @@ def test_stream_without_any_link_names_the_options(capsys, monkeypatch, tmp_path
     line = capsys.readouterr().err.strip().splitlines()[-1]
     assert "no CAN interface given" in line and "--interface socketcan" in line
     assert "--serial" in line and "--dry-run" in line
+
+
+def test_every_option_a_library_error_can_name_has_a_flag():
+    from streamer.cli.common import FLAGS
+    from streamer.errors import OPTION_NAMES, InputError
+    assert set(FLAGS) == set(OPTION_NAMES)
+    err = InputError("needs both {interface} and {channel}", option="dry_run",
+                     fix="give {interface} socketcan")
+    assert str(err) == "dry_run: needs both interface and channel (fix: give interface socketcan)"
+    assert err.render(FLAGS) == ("--dry-run: needs both --interface and --channel "
+                                 "(fix: give --interface socketcan)")

@@ -224,7 +224,7 @@ def test_progress_is_called_about_four_times_a_second_with_recent_lateness():
 
 def test_progress_line_shows_elapsed_total_row_and_p99():
     import io
-    from streamer.cli.cmd_stream import ProgressLine
+    from streamer.cli.streaming import ProgressLine
     out = io.StringIO()
     ProgressLine(1000.0, out)(1499, 3001, np.array([10_000] * 99 + [500_000]))
     text = out.getvalue()

@@ -5,12 +5,14 @@ python-can's Logger, python-can's own configuration, bounded failures on a pty."
 from __future__ import annotations
 
 import os
+import re
 import time
 import uuid
 
 import can
 import pytest
 
+from streamer.cli.common import FLAGS
 from streamer.errors import InputError, TransportError
 from streamer.transport import CanTransport, SerialTransport
 
@@ -188,5 +190,7 @@ def test_can_log_records_every_frame_through_python_can(tmp_path, suffix):
 
 
 def test_can_log_with_unknown_suffix_is_bad_input(tmp_path):
-    with pytest.raises(InputError, match="--log.*\\.log"):
+    with pytest.raises(InputError) as caught:
         CanTransport(interface="virtual", channel="x", log_path=tmp_path / "sent.xyz")
+    assert re.search("--log.*\\.log", caught.value.render(FLAGS))
+    assert "--" not in str(caught.value)  # the library names the parameter, the CLI its flag

@@ -10,11 +10,11 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import sys
 from typing import Sequence
 
 from .. import __version__
 from ..errors import OmnistreamError
+from .common import error, error_text
 
 # Order is the order of ``omnistream --help``.
 COMMAND_MODULES = ("plan", "export", "info", "stream", "demo", "plot", "examples")
@@ -32,17 +32,12 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def error(message: str) -> None:
-    """Print one line on stderr, prefixed with the program name."""
-    print(f"omnistream: error: {message}", file=sys.stderr)
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)
     except OmnistreamError as err:
-        error(str(err))
+        error(error_text(err))
         return err.exit_code
     except KeyboardInterrupt:
         error("interrupted")

@@ -15,9 +15,8 @@ import argparse
 from .. import examples
 from ..mission import load_mission
 from ..session import LinkOptions
-from .cmd_info import limit_lines
-from .cmd_plan import parse_rate
-from .cmd_stream import add_stream_options, exit_code, print_report, stream_table
+from .common import limit_lines, parse_rate
+from .streaming import add_stream_options, exit_code, print_report, stream_table
 
 DEMO_EXAMPLE = "table3"
 POSE_TOLERANCE_MM = 1.0

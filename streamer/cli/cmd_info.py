@@ -6,8 +6,9 @@ import argparse
 
 import numpy as np
 
-from ..limits import LimitCheck, Peak, check_limits
+from ..limits import check_limits
 from ..table import INT16_MAX, TABLE_FORMAT_VERSION, SetpointTable
+from .common import limit_lines
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -25,21 +26,6 @@ def robot_line(table: SetpointTable) -> str:
                 + "/".join(f"{np.degrees(a):g}" for a in r.wheel_angles_rad) + " deg")
     return (f"{r.kind}, {table.n_wheels} wheels, wheel_radius {r.wheel_radius_m:g} m, {geometry}, "
             f"gear_ratio {r.gear_ratio:g}, directions {list(r.directions)}")
-
-
-def peak_line(name: str, p: Peak, limit: float, unit: str) -> str:
-    """A peak against its limit, with where it happens and the verdict."""
-    verdict = "ok" if p.value <= limit else f"EXCEEDS by {p.value / limit:.3f}x"
-    return (f"{name:<11}peak {p.value:.3f} {unit} (w{p.wheel} at t = {p.t_s:.3f} s), "
-            f"limit {limit:g} {unit}: {verdict}")
-
-
-def limit_lines(check: LimitCheck) -> list[str]:
-    """Peak wheel speed and acceleration against the limits, then each violation."""
-    lines = [peak_line("speed", check.peak_speed, check.max_wheel_speed_radps, "rad/s"),
-             peak_line("accel", check.peak_accel, check.max_wheel_accel_radps2, "rad/s^2")]
-    lines += [f"  violation: {v.describe()}" for v in check.violations]
-    return lines
 
 
 def info_lines(table: SetpointTable, path: str) -> list[str]:

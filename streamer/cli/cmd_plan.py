@@ -9,16 +9,15 @@ stretches time to fit or ``--allow-violations`` says to write it anyway.
 from __future__ import annotations
 
 import argparse
-import math
 
 import numpy as np
 
-from ..errors import InputError, PlanningError
+from ..errors import PlanningError
 from ..limits import PlanReport
-from ..mission import MAX_RATE_HZ, Mission, load_mission
+from ..mission import Mission, load_mission
 from ..planner import Trajectory
 from ..table import SetpointTable, build_table
-from .cmd_info import limit_lines
+from .common import limit_lines, parse_rate
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -34,21 +33,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--allow-violations", action="store_true",
                    help="write the table even if it exceeds max_wheel_speed / max_wheel_accel")
     p.set_defaults(func=run)
-
-
-def parse_rate(text: str | None, default_hz: float) -> float:
-    """The --rate option in Hz; raises :class:`InputError` unless 0 < rate <= 20 kHz."""
-    if text is None:
-        return default_hz
-    try:
-        rate_hz = float(text)
-    except ValueError as err:
-        raise InputError(f"must be a number of Hz, not {text!r}", source="--rate",
-                         fix="use a rate such as 1000") from err
-    if not (math.isfinite(rate_hz) and 0.0 < rate_hz <= MAX_RATE_HZ):
-        raise InputError(f"must be in (0, {MAX_RATE_HZ:g}] Hz, not {text}", source="--rate",
-                         fix="use a rate such as 1000") from None
-    return rate_hz
 
 
 def segment_summary_lines(trajectory: Trajectory) -> list[str]:

@@ -8,7 +8,7 @@ from pathlib import Path
 from ..mission import load_mission
 from ..plot import data_from_mission, data_from_table, pyplot, render
 from ..table import SetpointTable
-from .cmd_plan import parse_rate
+from .common import parse_rate
 
 ZIP_MAGIC = b"PK\x03\x04"
 

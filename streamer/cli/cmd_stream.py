@@ -8,21 +8,13 @@ stop: ramp to zero, then STOP frames with reason "operator abort").
 from __future__ import annotations
 
 import argparse
-import signal
-import sys
-from typing import Any, TextIO
-
-import numpy as np
 
 import firmware_protocol as fp
 
-from ..errors import DeadlineError, InputError, TransportError
-from ..loop import DEFAULT_SPIN_NS
-from ..session import LinkOptions, SessionResult, load_source, run_session
-from . import error
-from .cmd_plan import parse_rate
+from ..session import LinkOptions, load_source
+from .common import parse_rate
+from .streaming import add_stream_options, check_loop_options, exit_code, print_report, stream_table
 
-EXIT_SIGNAL = {signal.SIGINT: 130, signal.SIGTERM: 143}
 EXIT_CODES = ("exit codes: 0 done; 1 bus/port error or --max-skipped abort; 2 bad input; "
               "130 SIGINT, 143 SIGTERM (after the safe stop)")
 
@@ -37,17 +29,6 @@ def base_id(text: str) -> int:
         raise argparse.ArgumentTypeError(
             f"{text} is outside 0..0x{fp.MAX_BASE_ID:X} (11-bit ids base..base+7)")
     return value
-
-
-def add_stream_options(p: argparse.ArgumentParser) -> None:
-    """Loop options shared by ``stream`` and ``demo``."""
-    p.add_argument("--max-skipped", type=int, metavar="N",
-                   help="abort (with the safe stop) when more than N rows in a row are skipped")
-    p.add_argument("--spin-us", type=float, default=DEFAULT_SPIN_NS / 1000, metavar="US",
-                   help="sleep until this long before each deadline, then spin (default %(default)g)")
-    p.add_argument("--realtime", action="store_true",
-                   help="ask for SCHED_FIFO priority, mlockall and a CPU affinity")
-    p.add_argument("--quiet", action="store_true", help="no live progress line")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -77,88 +58,6 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="a frame the bus or port does not take within this time is an error")
     add_stream_options(p)
     p.set_defaults(func=run)
-
-
-def check_loop_options(args: argparse.Namespace) -> None:
-    """Raises :class:`InputError` for out-of-range loop options."""
-    if args.max_skipped is not None and args.max_skipped < 0:
-        raise InputError(f"must be >= 0, not {args.max_skipped}", source="--max-skipped",
-                         fix="give a number of rows, e.g. --max-skipped 5")
-    if getattr(args, "send_timeout_ms", 1.0) <= 0:
-        raise InputError(f"must be > 0 ms, not {args.send_timeout_ms:g}", source="--send-timeout-ms",
-                         fix="use e.g. --send-timeout-ms 50")
-    if not 0 <= args.spin_us <= 1e6:
-        raise InputError(f"must be in 0..1000000 us, not {args.spin_us:g}", source="--spin-us",
-                         fix="use e.g. --spin-us 200")
-
-
-class ProgressLine:
-    """Live one-line display on a terminal: elapsed / total, row, lateness p99 (recent)."""
-
-    def __init__(self, rate_hz: float, stream: TextIO = sys.stderr) -> None:
-        self.rate_hz, self.stream = rate_hz, stream
-
-    def __call__(self, row: int, rows: int, recent_lateness_ns: np.ndarray) -> None:
-        p99_us = float(np.percentile(recent_lateness_ns, 99)) / 1e3 if recent_lateness_ns.size else 0.0
-        self.stream.write(f"\r  {row / self.rate_hz:7.2f} / {(rows - 1) / self.rate_hz:.2f} s  "
-                          f"row {row + 1}/{rows}  lateness p99 {p99_us:6.1f} us ")
-        self.stream.flush()
-
-    def end(self) -> None:
-        self.stream.write("\n")
-        self.stream.flush()
-
-
-def realtime_setup(streamer: Any, transport: Any) -> None:
-    from ..realtime import request_realtime
-    for grant in request_realtime():
-        print(f"realtime: {grant.line()}", file=sys.stderr)
-
-
-def stream_table(table: Any, stream: Any, link: LinkOptions, args: argparse.Namespace,
-                 header: str) -> SessionResult:
-    """Run one session with the CLI's progress line and report; returns its result."""
-    check_loop_options(args)
-    show_progress = not args.quiet and sys.stderr.isatty()
-    progress = ProgressLine(table.rate_hz) if show_progress else None
-    print(header, flush=True)
-    try:
-        return run_session(table, stream, link, spin_ns=int(round(args.spin_us * 1000)),
-                           max_skipped=args.max_skipped, progress=progress,
-                           before_start=realtime_setup if args.realtime else None)
-    finally:
-        if progress is not None:
-            progress.end()
-
-
-def print_report(session: SessionResult) -> None:
-    for line in session.stats.lines():
-        print(line)
-    if session.sim is not None:
-        for line in session.sim.lines():
-            print(line)
-    if session.tracking is not None:
-        for line in session.tracking.lines():
-            print(line)
-
-
-def exit_code(session: SessionResult) -> int:
-    """Print the one-line outcome of a failed or interrupted stream; return the exit code."""
-    res = session.result
-    stop = (f"safe stop sent ({res.ramp.count} ramp ticks, STOP reason {res.cause.name.lower()})"
-            if res.stop_sent else f"STOP could not be sent: {res.stop_error}")
-    if res.error is not None:
-        kind = "" if isinstance(res.error, (TransportError, DeadlineError)) else "internal error: "
-        error(f"{kind}{res.error}; {stop}")
-        return 1
-    if session.log_error:
-        error(session.log_error)
-        return 1
-    if session.signals:
-        sig = signal.Signals(session.signals[0])
-        error(f"interrupted by {sig.name} at row {res.table.last_index + 1}/{res.rows}; {stop}")
-        return EXIT_SIGNAL.get(sig, 130)
-    return 0
 
 
 def run(args: argparse.Namespace) -> int:

@@ -25,7 +25,7 @@ def adapter_class(name: str) -> type[ProtocolAdapter]:
     """The adapter class for protocol ``name``.  Raises :class:`InputError` if there is none."""
     if name not in ADAPTERS:
         raise InputError(f"protocol {name!r} is not available in this version",
-                         source="--protocol", fix="use one of " + ", ".join(sorted(ADAPTERS)))
+                         option="protocol", fix="use one of " + ", ".join(sorted(ADAPTERS)))
     module_name, _, class_name = ADAPTERS[name].partition(":")
     return getattr(importlib.import_module(module_name), class_name)
 

@@ -45,7 +45,7 @@ class ProtocolAdapter(abc.ABC):
         if transport_kind not in self.transport_kinds:
             kinds = " or ".join(sorted(self.transport_kinds))
             raise InputError(f"protocol {self.name!r} runs on {kinds}, not {transport_kind}",
-                             source="--protocol", fix=f"use a {kinds} transport or another protocol")
+                             option="protocol", fix=f"use a {kinds} transport or another protocol")
         self.table = table
         self.transport_kind = transport_kind
         self.stream = stream

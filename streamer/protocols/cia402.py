@@ -45,7 +45,7 @@ def import_canopen() -> Any:
         import canopen
     except ImportError as err:
         raise InputError("needs the canopen package, which is not installed",
-                         source="--protocol canopen",
+                         source="{protocol} canopen",
                          fix="pip install 'omnistream[canopen]' (or pip install canopen)") from err
     return canopen
 

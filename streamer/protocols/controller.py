@@ -53,7 +53,7 @@ class ControllerAdapter(ProtocolAdapter):
 
     def input_error(self, key: str, message: str, fix: str) -> InputError:
         """An :class:`InputError` naming the mission and the ``[stream.<name>]`` key."""
-        return InputError(message, source=getattr(self.table, "source", "") or "--protocol",
+        return InputError(message, source=getattr(self.table, "source", "") or None, option="protocol",
                           field=f"stream.{self.name}.{key}", fix=fix)
 
     def ticks_for(self, duration_s: float) -> int:

@@ -52,17 +52,17 @@ def check_bus_load(adapter: Any, bitrate: int | None) -> float | None:
     controller = isinstance(adapter, ControllerAdapter)
     used = adapter.link_bitrate(bitrate) if controller else int(bitrate or 0)
     serial = adapter.transport_kind == "serial"
-    origin = ("--baud" if serial else "--bitrate or the python-can configuration" if bitrate else
+    origin = ("{baud}" if serial else "{bitrate} or the python-can configuration" if bitrate else
               f"assumed from [stream.{adapter.name}] bitrate, the controllers' factory default")
     n, rate = adapter.table.n_wheels, float(adapter.table.rate_hz)
     fits = None if serial else _bitrate_that_fits(adapter, used)
-    bitrate_fix = ("raise --baud" if serial else
-                   f"run the bus and the controllers at {fits} bit/s (--bitrate {fits})" if fits
+    bitrate_fix = ("raise {baud}" if serial else
+                   f"run the bus and the controllers at {fits} bit/s ({{bitrate}} {fits})" if fits
                    else "no classic CAN bit rate carries this rate")
     raise InputError(
         f"protocol {adapter.name}: {n} wheels at {rate:g} Hz need {load * 100:.1f} % of a "
         f"{used} bit/s bus ({origin}; worst-case bit stuffing"
         f"{', controller feedback frames included' if controller else ''})",
-        source=f"--protocol {adapter.name}", field="bus load",
+        source=f"{{protocol}} {adapter.name}", field="bus load",
         fix=f"lower the rate to at most {int(max_rate_hz(adapter, used))} Hz "
-            f"(--rate or [stream] rate_hz), or {bitrate_fix}")
+            f"({{rate}} or [stream] rate_hz), or {bitrate_fix}")

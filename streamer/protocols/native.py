@@ -34,7 +34,7 @@ class NativeAdapter(ProtocolAdapter):
         super().__init__(table, transport_kind, stream)
         if table.n_wheels > fp.MAX_WHEELS:
             raise InputError(f"the native protocol carries at most {fp.MAX_WHEELS} wheels, "
-                             f"this robot has {table.n_wheels}", source="--protocol",
+                             f"this robot has {table.n_wheels}", option="protocol",
                              fix="use a robot with fewer wheels or another protocol")
         self.base_id = int(stream.base_id)
         self.scale_radps_per_lsb = float(table.scale_radps_per_lsb)

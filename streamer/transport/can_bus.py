@@ -51,7 +51,7 @@ class CanTransport(Transport):
         """
         can = _import_can()
         if interface is not None and interface not in can.VALID_INTERFACES:
-            raise InputError(f"unknown python-can interface {interface!r}", source="--interface",
+            raise InputError(f"unknown python-can interface {interface!r}", option="interface",
                              fix="use one of " + ", ".join(sorted(can.VALID_INTERFACES)))
         self._kwargs = {k: v for k, v in (("interface", interface), ("channel", channel),
                                           ("bitrate", bitrate)) if v is not None}
@@ -65,9 +65,9 @@ class CanTransport(Transport):
             self._sent_log = []
         if "interface" not in self._kwargs and not _configured_interface(can):
             raise InputError("no CAN interface given, and python-can's configuration names none",
-                             source="--interface",
-                             fix="give --interface socketcan --channel can0 (or set CAN_INTERFACE / "
-                                 "~/.canrc), or use --serial URL or --dry-run")
+                             option="interface",
+                             fix="give {interface} socketcan {channel} can0 (or set CAN_INTERFACE / "
+                                 "~/.canrc), or use {serial} URL or {dry_run}")
         where = "/".join(str(self._kwargs[k]) for k in ("interface", "channel") if k in self._kwargs)
         super().__init__(description=f"CAN {where or '(python-can configuration)'}")
         self._bus: Any = None
@@ -127,7 +127,7 @@ def _check_log_suffix(can: Any, path: Path) -> None:
         can.io.logger._get_logger_for_suffix(path.suffix.lower())
     except (ValueError, AttributeError) as err:
         raise InputError(f"cannot write CAN log format {path.suffix or '(no suffix)'!r}",
-                         source=str(path), field="--log",
+                         source=str(path), field="{log}",
                          fix="end the name in .log (candump), .asc or .blf") from err
 
 

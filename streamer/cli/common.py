@@ -1,0 +1,64 @@
+"""What the command modules share: the error line, flag names for library errors, --rate, limits.
+
+Command modules (``cmd_<name>``) import from here and never from each other.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from typing import Mapping
+
+from ..errors import InputError
+from ..limits import LimitCheck, Peak
+from ..mission import MAX_RATE_HZ
+
+# The library names an option by its parameter name (``InputError(option=...)`` and ``{name}``
+# in its texts); on the command line it is this flag.
+FLAGS: Mapping[str, str] = {
+    "interface": "--interface", "channel": "--channel", "bitrate": "--bitrate",
+    "serial": "--serial", "baud": "--baud", "log": "--log", "protocol": "--protocol",
+    "rate": "--rate", "dry_run": "--dry-run", "base_id": "--base-id",
+}
+
+
+def error(message: str) -> None:
+    """Print one line on stderr, prefixed with the program name."""
+    print(f"omnistream: error: {message}", file=sys.stderr)
+
+
+def error_text(err: Exception) -> str:
+    """An error's one line as the command line says it: options named by their flags."""
+    return err.render(FLAGS) if isinstance(err, InputError) else str(err)
+
+
+def parse_rate(text: str | None, default_hz: float) -> float:
+    """The --rate option in Hz; raises :class:`InputError` unless 0 < rate <= 20 kHz."""
+    if text is None:
+        return default_hz
+    try:
+        rate_hz = float(text)
+    except ValueError as err:
+        raise InputError(f"must be a number of Hz, not {text!r}", source="--rate",
+                         fix="use a rate such as 1000") from err
+    if not (math.isfinite(rate_hz) and 0.0 < rate_hz <= MAX_RATE_HZ):
+        raise InputError(f"must be in (0, {MAX_RATE_HZ:g}] Hz, not {text}", source="--rate",
+                         fix="use a rate such as 1000") from None
+    return rate_hz
+
+
+
+def peak_line(name: str, p: Peak, limit: float, unit: str) -> str:
+    """A peak against its limit, with where it happens and the verdict."""
+    verdict = "ok" if p.value <= limit else f"EXCEEDS by {p.value / limit:.3f}x"
+    return (f"{name:<11}peak {p.value:.3f} {unit} (w{p.wheel} at t = {p.t_s:.3f} s), "
+            f"limit {limit:g} {unit}: {verdict}")
+
+
+
+def limit_lines(check: LimitCheck) -> list[str]:
+    """Peak wheel speed and acceleration against the limits, then each violation."""
+    lines = [peak_line("speed", check.peak_speed, check.max_wheel_speed_radps, "rad/s"),
+             peak_line("accel", check.peak_accel, check.max_wheel_accel_radps2, "rad/s^2")]
+    lines += [f"  violation: {v.describe()}" for v in check.violations]
+    return lines
