@@ -19,7 +19,8 @@ from .errors import InputError
 from .fileio import atomic_output
 from .limits import wheel_accel_radps2
 from .mission import Mission
-from .table import SetpointTable, build_table
+from .table import SetpointTable
+from .tablebuild import build_table
 
 EXTRA_HINT = "pip install 'omnistream[plot]'"
 COMBINED_SIZE_IN = (15.0, 13.0)

@@ -15,7 +15,7 @@ import sys
 import uuid
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import TYPE_CHECKING, Any, Callable
 
 from .errors import InputError
 from .loop import DEFAULT_SPIN_NS, ProgressFn, StreamResult, Streamer
@@ -26,8 +26,12 @@ from .protocols.loadcheck import check_bus_load
 from .protocols.tracking import monitor_for
 from .safestop import stop_signals
 from .sim import SimReport, SimulatedBase
+from .tableview import StreamTable
 from .transport import CanTransport, SerialTransport, Transport
 from .transport.serial_port import DEFAULT_BAUD
+
+if TYPE_CHECKING:
+    from .table import SetpointTable
 
 DRY_RUN_BITRATE = 1_000_000  # the load a dry run reports is for a 1 Mbit/s bus
 # buses on which a second bus object of the same process receives what the first sends (socketcan:
@@ -96,16 +100,16 @@ class SessionResult:
 
 
 def load_source(path: str, *, rate_hz: float | None, protocol: str | None,
-                base_id: int | None) -> tuple[Any, StreamConfig]:
+                base_id: int | None) -> tuple[SetpointTable, StreamConfig]:
     """A SetpointTable and the stream settings for ``path`` (.toml mission or .npz table).
 
     Raises ``MissionError``/``PlanningError``/``TableError``/``InputError`` (exit 2).
     """
-    from . import table as table_module
+    from . import table as table_module, tablebuild
     suffix = Path(path).suffix.lower()
     if suffix == ".toml":
         mission = load_mission(path)
-        table, _report = table_module.build_table(mission, rate_hz=rate_hz)
+        table, _report = tablebuild.build_table(mission, rate_hz=rate_hz)
         stream = mission.stream
     elif suffix == ".npz":
         table = table_module.SetpointTable.load(path)
@@ -126,7 +130,7 @@ def load_source(path: str, *, rate_hz: float | None, protocol: str | None,
     return table, dataclasses.replace(stream, **overrides)
 
 
-def _refuse_limit_violations(table: Any, path: str) -> None:
+def _refuse_limit_violations(table: SetpointTable, path: str) -> None:
     """Motors must never be asked for more than the robot's limits: such a table is bad input."""
     from .limits import check_limits
     check = check_limits(table.t_s, table.wheel_radps, table.segment, table.rate_hz, table.robot)
@@ -158,7 +162,7 @@ def open_transport(link: LinkOptions) -> tuple[Transport, str | None]:
                         log_path=link.log_path, send_timeout_s=link.send_timeout_s), None
 
 
-def run_session(table: Any, stream: StreamConfig, link: LinkOptions, *,
+def run_session(table: StreamTable, stream: StreamConfig, link: LinkOptions, *,
                 spin_ns: int = DEFAULT_SPIN_NS, max_skipped: int | None = None,
                 progress: ProgressFn | None = None,
                 before_start: Callable[[Streamer, Transport], None] | None = None) -> SessionResult:

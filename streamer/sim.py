@@ -23,13 +23,13 @@ import math
 import threading
 import time
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
 import firmware_protocol as fp
 
 from .kinematics import Kinematics, wheel_radps_from_controller, world_from_body
+from .tableview import StreamTable
 
 RECV_POLL_S = 0.005
 DRAIN_IDLE_S = 0.05
@@ -85,7 +85,7 @@ def _reason_name(code: int) -> str:
 class SimulatedBase:
     """Receives native-protocol CAN frames on a python-can channel in a thread."""
 
-    def __init__(self, table: Any, channel: str, *, base_id: int = fp.DEFAULT_BASE_ID,
+    def __init__(self, table: StreamTable, channel: str, *, base_id: int = fp.DEFAULT_BASE_ID,
                  interface: str = "virtual") -> None:
         """``table`` is the SetpointTable being streamed (robot, scale, plan to compare).
 
@@ -164,7 +164,7 @@ def _wrap(angle_rad: float) -> float:
     return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
 
 
-def integrate_applied(table: Any, seq: np.ndarray, output_lsb: np.ndarray) -> tuple[float, float, float]:
+def integrate_applied(table: StreamTable, seq: np.ndarray, output_lsb: np.ndarray) -> tuple[float, float, float]:
     """Pose (x m, y m, theta rad) after the applied ticks, from the table's initial pose.
 
     ``seq`` (k,) are the applied seqs (mod 65536, unwrapped here), ``output_lsb``
@@ -183,7 +183,7 @@ def integrate_applied(table: Any, seq: np.ndarray, output_lsb: np.ndarray) -> tu
     return x, y, float(theta[-1])
 
 
-def integrate_held(table: Any, arrival_s: np.ndarray, output_lsb: np.ndarray) -> tuple[float, float, float]:
+def integrate_held(table: StreamTable, arrival_s: np.ndarray, output_lsb: np.ndarray) -> tuple[float, float, float]:
     """Pose (x m, y m, theta rad) of a base that holds each applied output in real time.
 
     ``arrival_s`` (k,) are the arrival times of the applied SYNCs, ``output_lsb``

@@ -1,12 +1,12 @@
-"""The setpoint table (SPEC section 5): a frozen value object, its file, and its builder.
+"""The setpoint table (SPEC section 5): a frozen value object, saved and loaded as a file.
 
 A :class:`SetpointTable` is the sampled trajectory plus the wheel speeds from
 inverse kinematics, one row per tick at ``rate_hz``.  Its payload is what the
 streamer sends and the firmware embeds: int16 controller units
 ``round(wheel_radps * gear_ratio * direction / scale)``, checked at
 construction so that a value outside int16 is an error and never a wrap.
-:func:`build_table` plans a mission, tabulates it and checks the wheel limits,
-stretching time per segment when asked to.
+:mod:`streamer.tablefile` reads and writes the file and checks its meta;
+:func:`streamer.tablebuild.build_table` plans a mission into a table.
 """
 
 from __future__ import annotations
@@ -23,13 +23,11 @@ from firmware_protocol.dumps import payload_crc32
 from . import __version__
 from .errors import PlanningError, TableError
 from .kinematics import Kinematics, controller_radps
-from .limits import LimitCheck, PlanReport, check_limits, required_time_scale
-from .mission import Mission, RobotConfig, StreamConfig
-from .planner import SegmentPlan, Trajectory, plan_trajectory
-from .tablefile import FIX_REGENERATE, config_from_json, config_to_json, read_npz, write_npz
+from .mission import RobotConfig, StreamConfig
+from .tablefile import (FIX_REGENERATE, TABLE_FORMAT, TABLE_FORMAT_VERSION, check_format,
+                        check_shapes, check_time, config_from_json, config_to_json, hex_or_repr,
+                        meta_list, meta_number, meta_string, read_npz, write_npz)
 
-TABLE_FORMAT = "omnistream-setpoint-table"
-TABLE_FORMAT_VERSION = 1
 INT16_MIN, INT16_MAX = -32768, 32767
 # file array name -> SetpointTable attribute (SPEC section 5 names)
 STATE_ARRAYS = {"t": "t_s", "x": "x_m", "y": "y_m", "theta": "theta_rad", "vx": "vx_mps",
@@ -210,32 +208,32 @@ class SetpointTable:
         expected = {name: ("f", 1) for name in STATE_ARRAYS}
         expected.update(wheel=("f", 2), segment=("i", 1))
         arrays, meta = read_npz(path, expected)
-        _check_format(meta, source)
+        check_format(meta, source)
         robot = config_from_json(RobotConfig, meta.get("robot"), source=source, field="robot")
         stream = config_from_json(StreamConfig, meta.get("stream"), source=source, field="stream")
         segments = tuple(config_from_json(SegmentInfo, s, source=source, field=f"segments[{i}]")
-                         for i, s in enumerate(_list(meta, "segments", source)))
-        _check_shapes(arrays, meta, robot, source)
+                         for i, s in enumerate(meta_list(meta, "segments", source)))
+        check_shapes(arrays, meta, robot, source)
         try:
-            table = cls(rate_hz=_number(meta, "rate_hz", source), robot=robot,
-                        mission_sha256=_string(meta, "mission_sha256", source),
-                        scale_radps_per_lsb=_number(meta, "scale_radps_per_lsb", source),
+            table = cls(rate_hz=meta_number(meta, "rate_hz", source), robot=robot,
+                        mission_sha256=meta_string(meta, "mission_sha256", source),
+                        scale_radps_per_lsb=meta_number(meta, "scale_radps_per_lsb", source),
                         **{attr: arrays[name] for name, attr in STATE_ARRAYS.items()},
                         wheel_radps=arrays["wheel"], segment=arrays["segment"],
-                        segments=segments, stream=stream, source=_string(meta, "source", source))
+                        segments=segments, stream=stream, source=meta_string(meta, "source", source))
         except (ValueError, PlanningError) as err:
             raise TableError(f"is inconsistent: {err}", source=source, fix=FIX_REGENERATE) from err
-        _check_time(table, source)
+        check_time(table.t_s, table.rate_hz, source)
         if table.crc32 != meta.get("crc32"):
             raise TableError(f"CRC-32 of the payload is 0x{table.crc32:08x}, meta says "
-                             f"{_hex(meta.get('crc32'))}: the file is corrupt or was edited",
+                             f"{hex_or_repr(meta.get('crc32'))}: the file is corrupt or was edited",
                              source=source, field="meta.crc32", fix=FIX_REGENERATE)
         return table
 
 
 def _frozen_owned(array: Any, dtype: type) -> bool:
     """True for a read-only C-contiguous ``dtype`` ndarray that owns its data (what
-    :func:`build_table` hands over): nobody can write to it, so the table needs no copy."""
+    ``build_table`` hands over): nobody can write to it, so the table needs no copy."""
     return (isinstance(array, np.ndarray) and array.dtype == dtype and array.flags.owndata
             and not array.flags.writeable and array.flags.c_contiguous)
 
@@ -252,147 +250,3 @@ def _round_up(value: float) -> float:
         if step * 10.0 ** exponent >= value:
             return step * 10.0 ** exponent
     return value  # pragma: no cover
-
-
-def _hex(value: Any) -> str:
-    return f"0x{value:08x}" if isinstance(value, int) and not isinstance(value, bool) else repr(value)
-
-
-def _meta_error(source: str, key: str, message: str) -> TableError:
-    return TableError(message, source=source, field=f"meta.{key}", fix=FIX_REGENERATE)
-
-
-def _number(meta: dict, key: str, source: str) -> float:
-    value = meta.get(key)
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise _meta_error(source, key, f"must be a number, not {value!r}")
-    return float(value)
-
-
-def _string(meta: dict, key: str, source: str) -> str:
-    value = meta.get(key)
-    if not isinstance(value, str):
-        raise _meta_error(source, key, f"must be a string, not {value!r}")
-    return value
-
-
-def _list(meta: dict, key: str, source: str) -> list:
-    value = meta.get(key)
-    if not isinstance(value, list):
-        raise _meta_error(source, key, f"must be a list, not {value!r}")
-    return value
-
-
-def _check_format(meta: dict, source: str) -> None:
-    if meta.get("format") != TABLE_FORMAT:
-        raise _meta_error(source, "format", f"is {meta.get('format')!r}, not {TABLE_FORMAT!r}")
-    version = meta.get("format_version")
-    if version != TABLE_FORMAT_VERSION or isinstance(version, bool):
-        raise _meta_error(source, "format_version",
-                          f"is {version!r}; this omnistream reads version {TABLE_FORMAT_VERSION}")
-
-
-def _check_shapes(arrays: dict, meta: dict, robot: RobotConfig, source: str) -> None:
-    rows, wheels = meta.get("rows"), meta.get("n_wheels")
-    for name, array in arrays.items():
-        if array.shape[0] != rows:
-            raise TableError(f"array {name!r} has {array.shape[0]} rows, meta says {rows!r}",
-                             source=source, field=name, fix=FIX_REGENERATE)
-    if arrays["wheel"].shape[1] != wheels or wheels != robot.n_wheels:
-        raise TableError(f"array 'wheel' has {arrays['wheel'].shape[1]} columns, meta says "
-                         f"{wheels!r} and the {robot.kind} robot has {robot.n_wheels}",
-                         source=source, field="wheel", fix=FIX_REGENERATE)
-
-
-def _check_time(table: SetpointTable, source: str) -> None:
-    expected = np.arange(table.rows) / table.rate_hz
-    if not np.allclose(table.t_s, expected, rtol=0.0, atol=1e-9):
-        raise TableError(f"array 't' is not k / rate_hz for rate_hz = {table.rate_hz:g}",
-                         source=source, field="t", fix=FIX_REGENERATE)
-
-
-# --------------------------------------------------------------------------- building
-
-MAX_STRETCH_ROUNDS = 12
-STRETCH_MARGIN = 1e-4  # relative headroom so the sampled peaks land inside the limits
-
-
-def build_table(mission: Mission, *, rate_hz: float | None = None,
-                scale_time: bool | None = None) -> tuple[SetpointTable, PlanReport]:
-    """Plan ``mission``, tabulate it at ``rate_hz`` (default ``[stream] rate_hz``) and check limits.
-
-    With ``scale_time`` (default ``[path] scale_time``) segments that exceed
-    ``max_wheel_speed`` / ``max_wheel_accel`` are stretched in time on the same
-    path until every segment holds.  Violations without stretching are reported
-    in the :class:`PlanReport`, not raised.  Raises :class:`PlanningError` for an
-    infeasible plan, a degenerate wheel layout, a payload outside int16, or a
-    stretch that does not converge.
-    """
-    rate = mission.stream.rate_hz if rate_hz is None else float(rate_hz)
-    stretch = mission.path.scale_time if scale_time is None else scale_time
-    kinematics = _kinematics(mission)
-    trajectory = plan_trajectory(mission)
-    unscaled_durations_s = tuple(seg.duration_s for seg in trajectory.segments)
-    columns, check = _tabulate(trajectory, kinematics, rate, mission.robot)
-    unscaled, time_scale = check, [1.0] * len(trajectory.segments)
-    if stretch and not check.ok:
-        del columns  # before the stretched table is sampled: one table in memory at a time
-        trajectory, columns, check, time_scale = _stretch(mission, kinematics, rate, check)
-    for array in columns.values():
-        array.setflags(write=False)  # handed over to the table, which then keeps them uncopied
-    table = SetpointTable(
-        rate_hz=rate, robot=mission.robot, mission_sha256=mission.sha256,
-        scale_radps_per_lsb=mission.stream.scale_radps_per_lsb, **columns,
-        segments=tuple(_segment_info(seg, seg.duration_s / before)
-                       for seg, before in zip(trajectory.segments, unscaled_durations_s)),
-        stream=mission.stream, source=mission.source)
-    report = PlanReport(rate_hz=rate, rows=table.rows, duration_s=trajectory.duration_s,
-                        unscaled_durations_s=unscaled_durations_s,
-                        limits=check, time_scale=tuple(time_scale),
-                        unscaled_limits=unscaled if check is not unscaled else None,
-                        trajectory=trajectory)
-    return table, report
-
-
-def _kinematics(mission: Mission) -> Kinematics:
-    try:
-        return Kinematics.from_robot(mission.robot)
-    except ValueError as err:
-        raise PlanningError(str(err), source=mission.source, field="robot.wheel_angles",
-                            fix="spread the wheels so that they can drive x, y and rotation") from err
-
-
-def _tabulate(trajectory: Trajectory, kinematics: Kinematics, rate_hz: float,
-              robot: RobotConfig) -> tuple[dict[str, np.ndarray], LimitCheck]:
-    """The table's columns (by SetpointTable attribute, ``wheel_radps`` and ``segment``
-    included) and their limit check; only the columns the table keeps are sampled."""
-    columns = trajectory.sample_columns(trajectory.times_at_rate_s(rate_hz), TABLE_COLUMNS)
-    columns["wheel_radps"] = kinematics.inverse(columns["vx_body_mps"], columns["vy_body_mps"],
-                                                columns["omega_radps"])
-    check = check_limits(columns["t_s"], columns["wheel_radps"], columns["segment"], rate_hz, robot)
-    return columns, check
-
-
-def _stretch(mission: Mission, kinematics: Kinematics, rate_hz: float, check: LimitCheck
-             ) -> tuple[Trajectory, dict[str, np.ndarray], LimitCheck, list[float]]:
-    """Stretch the violating segments until none is left (a few rounds: neighbours interact)."""
-    n = len(mission.waypoints) - 1
-    time_scale = [1.0] * n
-    for _ in range(MAX_STRETCH_ROUNDS):
-        need = required_time_scale(check.segments, mission.robot, n, STRETCH_MARGIN)
-        time_scale = [k * extra for k, extra in zip(time_scale, need)]
-        trajectory = plan_trajectory(mission, time_scale=time_scale)
-        columns, check = _tabulate(trajectory, kinematics, rate_hz, mission.robot)
-        if check.ok:
-            return trajectory, columns, check, time_scale
-    worst = check.violations[0]
-    raise PlanningError(f"stretching time did not bring the wheels within limits after "
-                        f"{MAX_STRETCH_ROUNDS} rounds ({worst.describe()})", source=mission.source,
-                        field="path.scale_time",
-                        fix="raise [robot] max_wheel_speed / max_wheel_accel or lower the speeds")
-
-
-def _segment_info(seg: SegmentPlan, stretch: float) -> SegmentInfo:
-    points = tuple((float(x), float(y)) for x, y in np.asarray(seg.control_points_m))
-    return SegmentInfo(index=seg.index, t0_s=seg.t0_s, duration_s=seg.duration_s,
-                       length_m=seg.length_m, control_points_m=points, time_scale=stretch)

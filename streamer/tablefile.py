@@ -3,7 +3,8 @@
 This module only moves arrays and JSON in and out of the file, checking what
 a file can get wrong on its own (not a zip, pickled objects, a missing array,
 a wrong dtype or rank, meta that is not JSON).  The meaning of the contents
-(version, CRC, shapes against the robot) is checked by :mod:`streamer.table`.
+(CRC, the table's own invariants) is checked by :mod:`streamer.table`; the
+meta's format, version, types and the arrays' shapes against it are checked here.
 Config dataclasses (``RobotConfig``, ``StreamConfig``) go to and from JSON here.
 """
 
@@ -20,6 +21,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from .errors import TableError
+from .mission import RobotConfig
 from .fileio import atomic_output
 
 FIX_REGENERATE = "regenerate it with `omnistream plan MISSION.toml -o TABLE.npz`"
@@ -103,6 +105,75 @@ def _meta(npz: Any, source: str) -> dict:
         raise TableError("meta is not a JSON object", source=source, field="meta",
                          fix=FIX_REGENERATE)
     return meta
+
+# --------------------------------------------------------------------------- meta checks
+
+TABLE_FORMAT = "omnistream-setpoint-table"
+TABLE_FORMAT_VERSION = 1
+
+
+def hex_or_repr(value: Any) -> str:
+    """An int as 0x%08x, anything else as repr (for messages)."""
+    return f"0x{value:08x}" if isinstance(value, int) and not isinstance(value, bool) else repr(value)
+
+
+def _meta_error(source: str, key: str, message: str) -> TableError:
+    return TableError(message, source=source, field=f"meta.{key}", fix=FIX_REGENERATE)
+
+
+def meta_number(meta: dict, key: str, source: str) -> float:
+    """``meta[key]`` as a float; raises TableError unless it is a number."""
+    value = meta.get(key)
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise _meta_error(source, key, f"must be a number, not {value!r}")
+    return float(value)
+
+
+def meta_string(meta: dict, key: str, source: str) -> str:
+    """``meta[key]``; raises TableError unless it is a string."""
+    value = meta.get(key)
+    if not isinstance(value, str):
+        raise _meta_error(source, key, f"must be a string, not {value!r}")
+    return value
+
+
+def meta_list(meta: dict, key: str, source: str) -> list:
+    """``meta[key]``; raises TableError unless it is a list."""
+    value = meta.get(key)
+    if not isinstance(value, list):
+        raise _meta_error(source, key, f"must be a list, not {value!r}")
+    return value
+
+
+def check_format(meta: dict, source: str) -> None:
+    """The meta must say this format and this version."""
+    if meta.get("format") != TABLE_FORMAT:
+        raise _meta_error(source, "format", f"is {meta.get('format')!r}, not {TABLE_FORMAT!r}")
+    version = meta.get("format_version")
+    if version != TABLE_FORMAT_VERSION or isinstance(version, bool):
+        raise _meta_error(source, "format_version",
+                          f"is {version!r}; this omnistream reads version {TABLE_FORMAT_VERSION}")
+
+
+def check_shapes(arrays: dict, meta: dict, robot: RobotConfig, source: str) -> None:
+    """Every array has the meta's rows; ``wheel`` has the robot's wheels."""
+    rows, wheels = meta.get("rows"), meta.get("n_wheels")
+    for name, array in arrays.items():
+        if array.shape[0] != rows:
+            raise TableError(f"array {name!r} has {array.shape[0]} rows, meta says {rows!r}",
+                             source=source, field=name, fix=FIX_REGENERATE)
+    if arrays["wheel"].shape[1] != wheels or wheels != robot.n_wheels:
+        raise TableError(f"array 'wheel' has {arrays['wheel'].shape[1]} columns, meta says "
+                         f"{wheels!r} and the {robot.kind} robot has {robot.n_wheels}",
+                         source=source, field="wheel", fix=FIX_REGENERATE)
+
+
+def check_time(t_s: np.ndarray, rate_hz: float, source: str) -> None:
+    """Array ``t`` must be k / rate_hz."""
+    expected = np.arange(len(t_s)) / rate_hz
+    if not np.allclose(t_s, expected, rtol=0.0, atol=1e-9):
+        raise TableError(f"array 't' is not k / rate_hz for rate_hz = {rate_hz:g}",
+                         source=source, field="t", fix=FIX_REGENERATE)
 
 
 # --------------------------------------------------------------------------- config <-> JSON

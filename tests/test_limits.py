@@ -10,7 +10,7 @@ import pytest
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
-import streamer.table
+import streamer.tablebuild
 from streamer.errors import PlanningError
 from streamer.limits import (check_limits, peak, required_time_scale, violations,
                              wheel_accel_radps2)
@@ -92,15 +92,15 @@ def test_stretch_that_does_not_converge_is_a_planning_error(monkeypatch: pytest.
         "max_wheel_speed = 60.0", "max_wheel_speed = 30.0").replace(
         "max_wheel_accel = 400.0", "max_wheel_accel = 50.0")
     mission = parse_mission(text.encode(), "tight.toml")
-    monkeypatch.setattr(streamer.table, "MAX_STRETCH_ROUNDS", 1)  # this mission needs two
+    monkeypatch.setattr(streamer.tablebuild, "MAX_STRETCH_ROUNDS", 1)  # this mission needs two
     with pytest.raises(PlanningError, match=r"tight.toml: path.scale_time: stretching time"):
-        streamer.table.build_table(mission, scale_time=True)
+        streamer.tablebuild.build_table(mission, scale_time=True)
 
 
 def test_table3_tight_limits_need_stretch(tmp_path: Path) -> None:
     text = (EXAMPLES / "table3.toml").read_text().replace(
         "max_wheel_speed = 60.0", "max_wheel_speed = 30.0")
-    table, report = streamer.table.build_table(parse_mission(text.encode(), "t.toml"),
+    table, report = streamer.tablebuild.build_table(parse_mission(text.encode(), "t.toml"),
                                                scale_time=True)
     assert report.stretched and report.unscaled_limits is not None
     assert not report.unscaled_limits.ok and report.ok

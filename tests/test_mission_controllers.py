@@ -126,7 +126,8 @@ def test_bad_values_name_the_field_and_the_fix(toml, field, needle):
 
 
 def test_controller_keys_survive_the_table_file(tmp_path):
-    from streamer.table import SetpointTable, build_table
+    from streamer.table import SetpointTable
+    from streamer.tablebuild import build_table
     toml = "\n".join(t for t, _ in FULL.values())
     m = mission(toml)
     table, _ = build_table(m, rate_hz=100.0)

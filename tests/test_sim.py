@@ -18,7 +18,7 @@ from streamer.mission import load_mission
 from streamer.protocols.native import NativeAdapter
 from streamer.safestop import StopCause
 from streamer.sim import SimulatedBase, integrate_applied
-from streamer.table import build_table
+from streamer.tablebuild import build_table
 from streamer.transport import CanTransport
 from tests.loopfakes import FakeClock
 

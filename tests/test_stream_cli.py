@@ -10,7 +10,7 @@ import can
 import pytest
 
 from streamer.mission import load_mission
-from streamer.table import build_table
+from streamer.tablebuild import build_table
 from tests.helpers import EXAMPLES, assert_bad_input, run_cli
 from tests.test_stream_pty import write_mission
 

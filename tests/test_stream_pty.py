@@ -19,7 +19,7 @@ import pytest
 
 from firmware_protocol import Flag, StopReason
 from streamer.mission import load_mission
-from streamer.table import build_table
+from streamer.tablebuild import build_table
 from tests.helpers import REPO, cli_env
 
 SHORT_MISSION = """

@@ -21,7 +21,7 @@ pytest.importorskip("tests.vcan_support")
 
 import firmware_protocol as fp  # noqa: E402
 from streamer.mission import load_mission  # noqa: E402
-from streamer.table import build_table  # noqa: E402
+from streamer.tablebuild import build_table  # noqa: E402
 from tests.helpers import cli_env  # noqa: E402
 from tests.test_stream_pty import write_mission  # noqa: E402
 from tests.vcan_support import full_tx_queue, interface_down  # noqa: E402

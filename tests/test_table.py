@@ -13,7 +13,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from streamer.errors import InputError, PlanningError, TableError
-from streamer.table import TABLE_FORMAT_VERSION, SetpointTable
+from streamer.table import SetpointTable
+from streamer.tablefile import TABLE_FORMAT_VERSION
 
 from .tablemaker import circle_table, robot
 

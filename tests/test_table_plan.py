@@ -13,7 +13,8 @@ from streamer.errors import PlanningError
 from streamer.kinematics import integrate_pose
 from streamer.limits import wheel_accel_radps2
 from streamer.mission import load_mission, parse_mission
-from streamer.table import SetpointTable, build_table
+from streamer.table import SetpointTable
+from streamer.tablebuild import build_table
 
 from .helpers import EXAMPLES, assert_bad_input, run_cli
 from .test_dumps import build_and_run, summary

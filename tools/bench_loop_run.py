@@ -53,7 +53,8 @@ SEND_TIMEOUT_S = 1.0
 def table_for(rate_hz: float, seconds: float) -> Any:
     """The paper's Table 3 mission at ``rate_hz``, cut (or chained) to ``seconds`` of rows."""
     from bench_planner import scaled_mission, table3
-    from streamer.table import STATE_ARRAYS, SetpointTable, build_table
+    from streamer.table import STATE_ARRAYS, SetpointTable
+    from streamer.tablebuild import build_table
     mission = scaled_mission(table3(), max(1, math.ceil(seconds / TABLE3_S)))
     table, _report = build_table(mission, rate_hz=rate_hz)
     rows = int(round(seconds * rate_hz)) + 1

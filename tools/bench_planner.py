@@ -37,7 +37,8 @@ from streamer.examples import path as example_path  # noqa: E402
 from streamer.kinematics import Kinematics  # noqa: E402
 from streamer.mission import Mission, load_mission  # noqa: E402
 from streamer.planner import plan_trajectory  # noqa: E402
-from streamer.table import SetpointTable, build_table  # noqa: E402
+from streamer.table import SetpointTable  # noqa: E402
+from streamer.tablebuild import build_table  # noqa: E402
 
 import bench_scalar  # noqa: E402
 

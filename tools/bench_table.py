@@ -25,7 +25,8 @@ from firmware_protocol.dumps import c_header, table_bin  # noqa: E402
 from streamer import examples  # noqa: E402
 from streamer.csvdump import table_csv  # noqa: E402
 from streamer.mission import load_mission  # noqa: E402
-from streamer.table import SetpointTable, build_table  # noqa: E402
+from streamer.table import SetpointTable  # noqa: E402
+from streamer.tablebuild import build_table  # noqa: E402
 
 
 def best_s(step: Callable[[], object], repeat: int) -> float:

@@ -35,7 +35,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..table import build_table
+    from ..tablebuild import build_table
     mission = load_mission(examples.path(DEMO_EXAMPLE))
     table, report = build_table(mission, rate_hz=parse_rate(args.rate, 1000.0))
     print(f"plan           {examples.summary(DEMO_EXAMPLE)}")

@@ -7,7 +7,8 @@ import argparse
 import numpy as np
 
 from ..limits import check_limits
-from ..table import INT16_MAX, TABLE_FORMAT_VERSION, SetpointTable
+from ..table import INT16_MAX, SetpointTable
+from ..tablefile import TABLE_FORMAT_VERSION
 from .common import limit_lines
 
 

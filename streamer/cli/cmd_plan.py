@@ -16,7 +16,8 @@ from ..errors import PlanningError
 from ..limits import PlanReport
 from ..mission import Mission, load_mission
 from ..planner import Trajectory
-from ..table import SetpointTable, build_table
+from ..table import SetpointTable
+from ..tablebuild import build_table
 from .common import limit_lines, parse_rate
 
 

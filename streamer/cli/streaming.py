@@ -11,7 +11,9 @@ import numpy as np
 
 from ..errors import DeadlineError, InputError, TransportError
 from ..loop import DEFAULT_SPIN_NS
+from ..mission import StreamConfig
 from ..session import LinkOptions, SessionResult, run_session
+from ..tableview import StreamTable
 from .common import error, error_text
 
 EXIT_SIGNAL = {signal.SIGINT: 130, signal.SIGTERM: 143}
@@ -68,7 +70,7 @@ def realtime_setup(streamer: Any, transport: Any) -> None:
 
 
 
-def stream_table(table: Any, stream: Any, link: LinkOptions, args: argparse.Namespace,
+def stream_table(table: StreamTable, stream: StreamConfig, link: LinkOptions, args: argparse.Namespace,
                  header: str) -> SessionResult:
     """Run one session with the CLI's progress line and report; returns its result."""
     check_loop_options(args)

@@ -30,6 +30,7 @@ from ..errors import InputError
 from ..kinematics import controller_radps
 from ..mission import StreamConfig
 from ..safestop import StopCause
+from ..tableview import StreamTable
 
 Tick = tuple[Any, ...]
 
@@ -40,7 +41,7 @@ class ProtocolAdapter(abc.ABC):
     name: ClassVar[str] = ""
     transport_kinds: ClassVar[frozenset[str]] = frozenset()
 
-    def __init__(self, table: Any, transport_kind: str, stream: StreamConfig) -> None:
+    def __init__(self, table: StreamTable, transport_kind: str, stream: StreamConfig) -> None:
         """Raises :class:`InputError` when this protocol cannot run on ``transport_kind``."""
         if transport_kind not in self.transport_kinds:
             kinds = " or ".join(sorted(self.transport_kinds))

@@ -25,6 +25,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..safestop import StopCause
+from ..tableview import StreamTable
 from .base import Tick
 from .controller import STOP_REPEATS, ControllerAdapter, array_ticks, message, motor_revps
 
@@ -100,7 +101,7 @@ class CanopenAdapter(ControllerAdapter):
 
     name = "canopen"
 
-    def __init__(self, table: Any, transport_kind: str, stream: Any) -> None:
+    def __init__(self, table: StreamTable, transport_kind: str, stream: Any) -> None:
         super().__init__(table, transport_kind, stream)
         self.node_ids = self.wheel_ids(lambda i: i + 1)
         self._co = import_canopen()

@@ -19,6 +19,7 @@ import firmware_protocol as fp
 
 from ..errors import InputError
 from ..mission import StreamConfig
+from ..tableview import StreamTable
 from .base import ProtocolAdapter, Tick
 
 STOP_REPEATS = 3  # a lost frame must not leave a controller waiting for its watchdog
@@ -32,7 +33,7 @@ class ControllerAdapter(ProtocolAdapter):
     extended_id: ClassVar[bool] = False
     ids_key: ClassVar[str] = "node_ids"
 
-    def __init__(self, table: Any, transport_kind: str, stream: StreamConfig) -> None:
+    def __init__(self, table: StreamTable, transport_kind: str, stream: StreamConfig) -> None:
         """Raises :class:`InputError` for a non-CAN transport or ids that do not fit the robot."""
         super().__init__(table, transport_kind, stream)
         self.config = getattr(stream, self.name)  # [stream.odrive] / .vesc / .canopen

@@ -18,6 +18,7 @@ import firmware_protocol as fp
 
 from ..errors import InputError
 from ..safestop import StopCause
+from ..tableview import StreamTable
 from .base import ProtocolAdapter, Tick
 
 STOP_REPEATS = 3
@@ -30,7 +31,7 @@ class NativeAdapter(ProtocolAdapter):
     name = "native"
     transport_kinds = frozenset({"can", "serial"})
 
-    def __init__(self, table: Any, transport_kind: str, stream: Any) -> None:
+    def __init__(self, table: StreamTable, transport_kind: str, stream: Any) -> None:
         super().__init__(table, transport_kind, stream)
         if table.n_wheels > fp.MAX_WHEELS:
             raise InputError(f"the native protocol carries at most {fp.MAX_WHEELS} wheels, "

@@ -19,6 +19,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from ..safestop import StopCause
+from ..tableview import StreamTable
 from .base import Tick
 from .controller import (STOP_REPEATS, TWO_PI, ControllerAdapter, array_ticks, message,
                          motor_revps)
@@ -55,7 +56,7 @@ class OdriveAdapter(ControllerAdapter):
 
     name = "odrive"
 
-    def __init__(self, table: Any, transport_kind: str, stream: Any) -> None:
+    def __init__(self, table: StreamTable, transport_kind: str, stream: Any) -> None:
         super().__init__(table, transport_kind, stream)
         self.node_ids = self.wheel_ids(lambda i: i)
         self.vel_ids = [arbitration_id(node, CMD_SET_INPUT_VEL) for node in self.node_ids]

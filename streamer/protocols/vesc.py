@@ -16,6 +16,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from ..safestop import StopCause
+from ..tableview import StreamTable
 from .base import Tick
 from .controller import (STOP_REPEATS, TWO_PI, ControllerAdapter, array_ticks, message,
                          motor_revps)
@@ -55,7 +56,7 @@ class VescAdapter(ControllerAdapter):
     extended_id = True
     ids_key = "controller_ids"
 
-    def __init__(self, table: Any, transport_kind: str, stream: Any) -> None:
+    def __init__(self, table: StreamTable, transport_kind: str, stream: Any) -> None:
         super().__init__(table, transport_kind, stream)
         self.controller_ids = self.wheel_ids(lambda i: i)
         self.rpm_ids = [arbitration_id(c, CAN_PACKET_SET_RPM) for c in self.controller_ids]
