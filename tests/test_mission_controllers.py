@@ -135,3 +135,17 @@ def test_controller_keys_survive_the_table_file(tmp_path):
     loaded = SetpointTable.load(tmp_path / "t.npz")
     for name, (_, expected) in FULL.items():
         assert getattr(loaded.stream, name) == expected
+
+
+def test_one_registry_names_the_protocols_their_configs_and_adapters():
+    import dataclasses
+
+    from streamer.mission import StreamConfig
+    from streamer.protocolconf import PROTOCOLS
+    from streamer.protocols import adapter_class
+    configs = {f.name for f in dataclasses.fields(StreamConfig)} & set(PROTOCOLS)
+    assert configs == {name for name, entry in PROTOCOLS.items() if entry.parse is not None}
+    for name in PROTOCOLS:
+        if name == "canopen":
+            pytest.importorskip("canopen")
+        assert adapter_class(name).name == name

@@ -139,3 +139,8 @@ def test_paper_keeps_faithful_segments_away_from_the_singular_T(T):
     profile = plan_posture("paper", T, 0.0, math.pi / 2, 0.0, 0.0)
     assert profile.method == "paper"
     assert profile.theta_rad(np.array(T)) == pytest.approx(math.pi / 2, abs=1e-9)
+
+
+def test_every_posture_name_a_mission_accepts_has_a_law():
+    from streamer.planner import posture
+    assert tuple(posture._METHODS) == POSTURE_METHODS

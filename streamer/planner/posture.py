@@ -26,8 +26,7 @@ import numpy as np
 from numpy.polynomial import polynomial as npoly
 
 from ..errors import PlanningError
-
-POSTURE_METHODS = ("paper", "cycloidal", "quintic")
+from ..mission import POSTURE_METHODS  # the names a mission may give, listed once there
 
 # Refuse the paper's system when its column-equilibrated condition number exceeds this.
 # float64 carries ~16 digits, so the coefficients keep >= 8 and the boundary conditions
@@ -220,6 +219,7 @@ def _quintic(duration_s: float, th_s: float, th_g: float, w_s: float, w_g: float
     return PostureProfile("quintic", t, 0.0, 0.0, tuple(ck / t**k for k, ck in enumerate(c)))
 
 
+# one law per name of POSTURE_METHODS (tests/test_planner_posture.py checks they match)
 _METHODS = {"paper": _paper, "cycloidal": _cycloidal, "quintic": _quintic}
 
 

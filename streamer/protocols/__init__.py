@@ -1,7 +1,8 @@
 """Protocol adapters: per-protocol precomputation of every frame the loop sends.
 
 ``adapter_class(name)`` returns the adapter for a protocol name of the mission's
-``[stream] protocol`` (SPEC 6.2); adapters import lazily so a protocol's
+``[stream] protocol`` (SPEC 6.2), as listed by :data:`streamer.protocolconf.PROTOCOLS`;
+adapters import lazily so a protocol's
 dependencies are only needed when it is used.
 """
 
@@ -10,15 +11,11 @@ from __future__ import annotations
 import importlib
 
 from ..errors import InputError
+from ..protocolconf import PROTOCOLS
 from .base import ProtocolAdapter, Tick
 
-# name -> "module:Class"
-ADAPTERS: dict[str, str] = {
-    "native": "streamer.protocols.native:NativeAdapter",
-    "odrive": "streamer.protocols.odrive:OdriveAdapter",
-    "vesc": "streamer.protocols.vesc:VescAdapter",
-    "canopen": "streamer.protocols.cia402:CanopenAdapter",  # module name: the package is `canopen`
-}
+# name -> "module:Class", from the one registry of protocol names
+ADAPTERS: dict[str, str] = {name: entry.adapter for name, entry in PROTOCOLS.items()}
 
 
 def adapter_class(name: str) -> type[ProtocolAdapter]:

@@ -24,6 +24,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from ..errors import InputError
+from ..protocolconf import cia402 as cia402_entry
 from ..safestop import StopCause
 from ..tableview import StreamTable
 from .base import Tick
@@ -99,7 +100,7 @@ def capture_network(canopen: Any) -> Any:
 class CanopenAdapter(ControllerAdapter):
     """CiA 402 velocity: RPDO1 (0x60FF) per node, then SYNC, every tick."""
 
-    name = "canopen"
+    name = cia402_entry.NAME
 
     def __init__(self, table: StreamTable, transport_kind: str, stream: Any) -> None:
         super().__init__(table, transport_kind, stream)

@@ -17,6 +17,7 @@ import numpy as np
 import firmware_protocol as fp
 
 from ..errors import InputError
+from ..protocolconf import native as native_entry
 from ..safestop import StopCause
 from ..tableview import StreamTable
 from .base import ProtocolAdapter, Tick
@@ -28,7 +29,7 @@ INT16_MIN, INT16_MAX = -32768, 32767
 class NativeAdapter(ProtocolAdapter):
     """Native protocol v1: SETPOINT frame(s) + SYNC per tick on CAN, one COBS frame on serial."""
 
-    name = "native"
+    name = native_entry.NAME
     transport_kinds = frozenset({"can", "serial"})
 
     def __init__(self, table: StreamTable, transport_kind: str, stream: Any) -> None:

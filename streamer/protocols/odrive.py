@@ -18,6 +18,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from ..protocolconf import odrive as odrive_entry
 from ..safestop import StopCause
 from ..tableview import StreamTable
 from .base import Tick
@@ -54,7 +55,7 @@ def encode_input_vel(turns_per_s: np.ndarray) -> np.ndarray:
 class OdriveAdapter(ControllerAdapter):
     """ODrive CANSimple: one Set_Input_Vel per axis per tick."""
 
-    name = "odrive"
+    name = odrive_entry.NAME
 
     def __init__(self, table: StreamTable, transport_kind: str, stream: Any) -> None:
         super().__init__(table, transport_kind, stream)

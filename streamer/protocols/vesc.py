@@ -15,6 +15,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from ..protocolconf import vesc as vesc_entry
 from ..safestop import StopCause
 from ..tableview import StreamTable
 from .base import Tick
@@ -52,7 +53,7 @@ def encode_int32_be(values: np.ndarray) -> np.ndarray:
 class VescAdapter(ControllerAdapter):
     """VESC: one CAN_PACKET_SET_RPM per controller per tick."""
 
-    name = "vesc"
+    name = vesc_entry.NAME
     extended_id = True
     ids_key = "controller_ids"
 
