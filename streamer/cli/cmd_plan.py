@@ -9,18 +9,18 @@ stretches time to fit or ``--allow-violations`` says to write it anyway.
 from __future__ import annotations
 
 import argparse
-import math
 
 import numpy as np
 
-from ..errors import InputError, PlanningError
+from ..errors import PlanningError
 from ..fileio import check_output
 from ..limits import PlanReport
+from ..mission import Mission, load_mission
 from ..mission_checks import check_stream_rate
-from ..mission import MAX_RATE_HZ, MIN_RATE_HZ, Mission, load_mission
 from ..planner import Trajectory
-from ..table import SetpointTable, build_table
-from .cmd_info import limit_lines
+from ..table import SetpointTable
+from ..tablebuild import build_table
+from .common import limit_lines, parse_rate
 from .planopts import (add_plan_options, add_segments_option, omitted_line, pick_segments,
                        plan_options, print_warnings)
 
@@ -40,22 +40,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_plan_options(p)
     add_segments_option(p)
     p.set_defaults(func=run)
-
-
-def parse_rate(text: str | None, default_hz: float) -> float:
-    """The --rate option in Hz; raises :class:`InputError` unless 1 Hz <= rate <= 20 kHz."""
-    if text is None:
-        return default_hz
-    try:
-        rate_hz = float(text)
-    except ValueError as err:
-        raise InputError(f"must be a number of Hz, not {text!r}", source="--rate",
-                         fix="use a rate such as 1000") from err
-    if not (math.isfinite(rate_hz) and MIN_RATE_HZ <= rate_hz <= MAX_RATE_HZ):
-        raise InputError(f"must be in {MIN_RATE_HZ:g}..{MAX_RATE_HZ:g} Hz, not {text} (below "
-                         f"{MIN_RATE_HZ:g} Hz the rows are more than a second apart)",
-                         source="--rate", fix="use a rate such as 1000") from None
-    return rate_hz
 
 
 def segment_badness(report: PlanReport) -> list[float]:

@@ -9,7 +9,7 @@ from ..fileio import check_output
 from ..mission import load_mission
 from ..plot import data_from_mission, data_from_table, pyplot, render, split_paths
 from ..table import SetpointTable
-from .cmd_plan import parse_rate
+from .common import parse_rate
 from .planopts import add_plan_options, plan_options, print_warnings
 
 ZIP_MAGIC = b"PK\x03\x04"

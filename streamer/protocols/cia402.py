@@ -24,7 +24,9 @@ from typing import Any, Sequence
 import numpy as np
 
 from ..errors import InputError
+from ..protocolconf import cia402 as cia402_entry
 from ..safestop import StopCause
+from ..tableview import StreamTable
 from .base import Tick
 from .controller import STOP_REPEATS, ControllerAdapter, array_ticks, message, motor_revps
 
@@ -45,7 +47,7 @@ def import_canopen() -> Any:
         import canopen
     except ImportError as err:
         raise InputError("needs the canopen package, which is not installed",
-                         source="--protocol canopen",
+                         source="{protocol} canopen",
                          fix="pip install 'omnistream[canopen]' (or pip install canopen)") from err
     return canopen
 
@@ -98,9 +100,9 @@ def capture_network(canopen: Any) -> Any:
 class CanopenAdapter(ControllerAdapter):
     """CiA 402 velocity: RPDO1 (0x60FF) per node, then SYNC, every tick."""
 
-    name = "canopen"
+    name = cia402_entry.NAME
 
-    def __init__(self, table: Any, transport_kind: str, stream: Any) -> None:
+    def __init__(self, table: StreamTable, transport_kind: str, stream: Any) -> None:
         super().__init__(table, transport_kind, stream)
         self.node_ids = self.wheel_ids(lambda i: i + 1)
         self._co = import_canopen()
