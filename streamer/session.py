@@ -100,8 +100,13 @@ class SessionResult:
 
 
 def load_source(path: str, *, rate_hz: float | None, protocol: str | None,
-                base_id: int | None) -> tuple[SetpointTable, StreamConfig]:
+                base_id: int | None, plan_options: dict[str, Any] | None = None,
+                on_warning: Callable[[str], None] | None = None
+                ) -> tuple[SetpointTable, StreamConfig]:
     """A SetpointTable and the stream settings for ``path`` (.toml mission or .npz table).
+
+    A mission is planned with ``build_table(**plan_options)``; each planning warning
+    (an overshooting posture planned on request) goes to ``on_warning``.
 
     Raises ``MissionError``/``PlanningError``/``TableError``/``InputError`` (exit 2).
     """
@@ -109,7 +114,10 @@ def load_source(path: str, *, rate_hz: float | None, protocol: str | None,
     suffix = Path(path).suffix.lower()
     if suffix == ".toml":
         mission = load_mission(path)
-        table, _report = tablebuild.build_table(mission, rate_hz=rate_hz)
+        table, report = tablebuild.build_table(mission, rate_hz=rate_hz, **(plan_options or {}))
+        for line in report.posture_warnings:
+            if on_warning is not None:
+                on_warning(line)
         stream = mission.stream
     elif suffix == ".npz":
         table = table_module.SetpointTable.load(path)

@@ -13,6 +13,7 @@ import firmware_protocol as fp
 
 from ..session import LinkOptions, load_source
 from .common import parse_rate
+from .planopts import add_plan_options, plan_options, warning
 from .streaming import add_stream_options, check_loop_options, exit_code, print_report, stream_table
 
 EXIT_CODES = ("exit codes: 0 done; 1 bus/port error or --max-skipped abort; 2 bad input; "
@@ -57,6 +58,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--send-timeout-ms", type=float, default=50.0,
                    help="a frame the bus or port does not take within this time is an error")
     add_stream_options(p)
+    add_plan_options(p)
     p.set_defaults(func=run)
 
 
@@ -68,7 +70,8 @@ def run(args: argparse.Namespace) -> int:
     check_loop_options(args)
     rate_hz = None if args.rate is None else parse_rate(args.rate, 0.0)
     table, stream = load_source(args.source, rate_hz=rate_hz, protocol=args.protocol,
-                                base_id=args.base_id)
+                                base_id=args.base_id, plan_options=plan_options(args),
+                                on_warning=warning)
     bus = "/".join(x for x in (args.interface, args.channel) if x)
     if args.dry_run:
         target = f"dry run (simulated base on {bus or 'the virtual bus'})"

@@ -41,10 +41,15 @@ def plan_options(args: argparse.Namespace) -> dict[str, Any]:
             "allow_posture_overshoot": bool(getattr(args, "allow_posture_overshoot", False))}
 
 
+def warning(line: str) -> None:
+    """One warning line on stderr."""
+    print(f"omnistream: warning: {line}", file=sys.stderr)
+
+
 def print_warnings(report: Any) -> None:
     """Each planning warning (an overshooting posture planned on request) on stderr."""
     for line in getattr(report, "posture_warnings", ()):
-        print(f"omnistream: warning: {line}", file=sys.stderr)
+        warning(line)
 
 
 def add_segments_option(p: argparse.ArgumentParser) -> None:
