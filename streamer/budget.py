@@ -107,8 +107,11 @@ class RowBudget:
         law = laws[i]
         a, b = mission.waypoints[i], mission.waypoints[i + 1]
         chord_m = math.hypot(b.x_m - a.x_m, b.y_m - a.y_m)
-        count = f"{rows:.4g} rows (~{need_bytes / 2**30:.3g} GiB)" if math.isfinite(rows) \
-            else "an unbounded number of rows"
+        if not math.isfinite(rows):
+            count = "an unbounded number of rows"
+        else:
+            count = f"{rows:.0f}" if rows < 1e12 else f"{rows:.4g}"
+            count += f" rows (~{need_bytes / 2**30:.3g} GiB)"
         head = (f"the mission lasts T = {total_s:.4g} s, so its table at {self.rate_hz:g} Hz "
                 f"would have {count}, {limit}; the longest segment, {i} (waypoints[{i}] -> "
                 f"waypoints[{i + 1}]), is {law.length_m:.4g} m at a mean speed of "
