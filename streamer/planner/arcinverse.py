@@ -17,12 +17,11 @@ together, :data:`CHUNK` intervals at a time.  Pure numpy; no I/O.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Callable
+from typing import Callable, Sequence
 
 import numpy as np
 
-if TYPE_CHECKING:  # pragma: no cover
-    from .bezier import ArcLengthPath
+from .quadrature import gauss_legendre_nodewise_m, horner, speed_rows_m
 
 DEGREE = 7          # per interval; 8 coefficients, so 8 gathers + 7 fused steps per sample
 TOL_REL = 1e-13     # arc-length error bound / length: 10x inside the Newton tolerance
@@ -30,7 +29,6 @@ MAX_SPLITS = 12     # halvings of a table interval before it is left to Newton
 CHUNK = 64          # intervals fitted together: few numpy calls, temporaries of ~8 kB
 MIN_SPLIT_U = 1e-6  # nor is an interval narrower than this in u halved
 # Chebyshev-Lobatto nodes on [0, 1] (both ends included) and the midpoints between them
-Coef = "np.ndarray | float"  # a power-basis coefficient: scalar or broadcasting array
 _NODES01 = 0.5 * (1.0 - np.cos(np.pi * np.arange(DEGREE + 1) / DEGREE))
 _CHECK01 = 0.5 * (_NODES01[:-1] + _NODES01[1:])
 
@@ -46,18 +44,13 @@ class ArcLengthInverse:
     fallback: np.ndarray         # (m,) bool: Newton instead of the polynomial
     length_m: float
 
-    @classmethod
-    def fit(cls, path: "ArcLengthPath") -> "ArcLengthInverse":
-        """Fit and check the interpolant of ``path`` (see the module docstring)."""
-        return fit_paths([path])[0]
-
     def u_at(self, s_m: np.ndarray, newton: Callable[[np.ndarray], np.ndarray]) -> np.ndarray:
         """u at arc lengths s (1-D, already clipped to [0, length]); ``newton`` solves the
         fallback intervals' samples exactly.  u(0) = 0 and u(length) = 1 exactly."""
         pick = self._picker(s_m)
         x = s_m - pick(self.s_mid_m)
         x *= pick(self.inv_half_per_m)
-        u = _horner([pick(c) for c in self.coef], x)
+        u = horner([pick(c) for c in self.coef], x)
         if self.fallback.any():
             slow = pick(self.fallback)
             if slow.any():
@@ -85,16 +78,6 @@ class ArcLengthInverse:
         return lambda values: values.take(k)
 
 
-def _horner(coef: list[np.ndarray], x: np.ndarray) -> np.ndarray:
-    """sum_j coef[j] x^j, in place on a copy of the highest coefficient."""
-    u = np.empty(np.shape(x))
-    u[...] = coef[-1]
-    for c in coef[-2::-1]:
-        u *= x
-        u += c
-    return u
-
-
 @dataclass(frozen=True, eq=False)
 class _Intervals:
     """Intervals [a, b] in u of several paths, fitted together: ``owner`` says whose, and
@@ -118,15 +101,16 @@ class _Intervals:
                           np.tile(part.s_base_m, 2))
 
 
-def fit_paths(paths: "list[ArcLengthPath]") -> list[ArcLengthInverse]:
-    """The interpolants of several paths, fitted in one vectorised pass per halving
-    (a mission's segments at once: the per-call cost of numpy is paid once, not per segment)."""
-    lengths = np.array([p.length_m for p in paths])
-    speed_coef = np.array([np.ravel(p.curve._d1_power) for p in paths])  # (paths, 6): ax ay bx by cx cy
-    live = _Intervals(np.concatenate([np.full(p.u_breaks.size - 1, j) for j, p in enumerate(paths)]),
+def fit_paths(u_breaks: Sequence[np.ndarray], s_breaks_m: Sequence[np.ndarray],
+              speed_coef: np.ndarray) -> list[ArcLengthInverse]:
+    """The interpolants of several paths' arc-length tables (breakpoints u_k, cumulative
+    lengths s_k; |P'| power coefficients (paths, 6): ax ay bx by cx cy), fitted in one
+    vectorised pass per halving (a mission's segments at once: the per-call cost of numpy
+    is paid once, not per segment)."""
+    lengths = np.array([float(s[-1]) for s in s_breaks_m])
+    live = _Intervals(np.concatenate([np.full(u.size - 1, j) for j, u in enumerate(u_breaks)]),
                       *(np.concatenate(parts) for parts in zip(*(
-                          (p.u_breaks[:-1], p.u_breaks[1:], p.u_breaks[:-1], p.s_breaks_m[:-1])
-                          for p in paths))))
+                          (u[:-1], u[1:], u[:-1], s[:-1]) for u, s in zip(u_breaks, s_breaks_m)))))
     parts: list[tuple[np.ndarray, ...]] = []
     for depth in range(MAX_SPLITS + 1):
         s_a, mid, inv_half, coef, valid, ok = _fit_chunked(live, speed_coef, TOL_REL * lengths)
@@ -139,7 +123,7 @@ def fit_paths(paths: "list[ArcLengthPath]") -> list[ArcLengthInverse]:
         live = live.halves(~final)
     owner, u_a, s_a, mid, inv_half, coef, fallback = (np.concatenate(c) for c in zip(*parts))
     order = np.lexsort((u_a, owner))
-    bounds = np.searchsorted(owner[order], np.arange(len(paths) + 1))
+    bounds = np.searchsorted(owner[order], np.arange(len(u_breaks) + 1))
     out = []
     for j, (lo, hi) in enumerate(zip(bounds[:-1], bounds[1:])):
         rows = order[lo:hi]
@@ -160,47 +144,11 @@ def _fit_chunked(live: _Intervals, speed_coef: np.ndarray, tol_m: np.ndarray
     return tuple(np.concatenate(c) for c in zip(*chunks))
 
 
-def tangent_norm_m(u: np.ndarray, ax: Coef, ay: Coef, bx: Coef, by: Coef, cx: Coef,
-                   cy: Coef) -> np.ndarray:
-    """|P'(u)| for P'(u) = a + b u + c u^2 (power basis, per coordinate): Horner in place.
-
-    The innermost work of the arc length and its inverse; the coefficients may be
-    scalars or arrays broadcasting against ``u``.
-    """
-    dx = u * cx
-    dx += bx
-    dx *= u
-    dx += ax
-    dy = u * cy
-    dy += by
-    dy *= u
-    dy += ay
-    dx *= dx
-    dy *= dy
-    dx += dy
-    return np.sqrt(dx, out=dx) if isinstance(dx, np.ndarray) else np.sqrt(dx)
-
-
-def speed_rows_m(speed_coef: np.ndarray, u: np.ndarray) -> np.ndarray:
-    """|P'(u)| with per-interval power coefficients (m, 6), u (m, ...), row by row."""
-    shape = (-1,) + (1,) * (u.ndim - 1)
-    return tangent_norm_m(u, *(speed_coef[:, j].reshape(shape) for j in range(6)))
-
-
 def _arc_length_m(live: _Intervals, speed_coef: np.ndarray, u: np.ndarray) -> np.ndarray:
     """Arc length at u (m, K) inside each interval's table interval: s_base + the fixed
     Gauss-Legendre rule from u_base to u, as ArcLengthPath.arc_length_m computes it
     (a node at a time, so that no (m, K, 8) array is held)."""
-    from .bezier import _GL_NODES, _GL_WEIGHTS
-    a = live.u_base[:, None]
-    half = 0.5 * (u - a)
-    centre = 0.5 * (a + u)
-    total = np.zeros_like(u)
-    for node, weight in zip(_GL_NODES.tolist(), _GL_WEIGHTS.tolist()):
-        speed = speed_rows_m(speed_coef, centre + half * node)
-        speed *= weight
-        total += speed
-    total *= half
+    total = gauss_legendre_nodewise_m(lambda x: speed_rows_m(speed_coef, x), live.u_base[:, None], u)
     total += live.s_base_m[:, None]
     return total
 
@@ -241,7 +189,7 @@ def _fit_intervals(live: _Intervals, speed_coef: np.ndarray, tol_m: np.ndarray
     x[~valid] = np.linspace(-1.0, 1.0, DEGREE + 1)  # any distinct nodes: these are not kept
     coef = _monomial_fit(x, nodes)
     u_check = u_all[:, DEGREE + 1:]
-    u_fit = _horner(list(coef.T[:, :, None]), x_all[:, DEGREE + 1:])
+    u_fit = horner(list(coef.T[:, :, None]), x_all[:, DEGREE + 1:])
     err_m = np.abs(u_fit - u_check) * speed_rows_m(speed_coef, u_check)
     ok = valid & np.all(err_m <= tol_m[:, None], axis=1)
     return s_a, mid, inv_half, coef, valid, ok

@@ -19,10 +19,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .arcinverse import ArcLengthInverse, fit_paths, speed_rows_m, tangent_norm_m
+from .arcinverse import ArcLengthInverse, fit_paths
+from .quadrature import d1_power, gauss_legendre_m, speed_rows_m, tangent_norm_m
 
-# Gauss-Legendre rule used on every quadrature interval (exact for degree 15).
-_GL_NODES, _GL_WEIGHTS = np.polynomial.legendre.leggauss(8)
 # Per-interval acceptance: |I(whole) - I(halves)| <= _QUAD_TOL * S * width(u).  Summed over
 # the intervals (widths add up to 1) the length is good to ~1e-12 relative.
 _QUAD_TOL = 1e-12
@@ -87,11 +86,9 @@ class CubicBezier:
         return 6.0 * ((1.0 - u) * r[0] + u * r[1])
 
     @functools.cached_property
-    def _d1_power(self) -> tuple[tuple[float, float], ...]:
+    def d1_power(self) -> tuple[tuple[float, float], ...]:
         """dP/du = a + b u + c u^2 per coordinate: (a, b, c) as ((ax, ay), ...)."""
-        q = np.diff(self.control_points_m, axis=0)
-        a, b, c = 3.0 * q[0], 6.0 * (q[1] - q[0]), 3.0 * (q[0] - 2.0 * q[1] + q[2])
-        return tuple((float(v[0]), float(v[1])) for v in (a, b, c))
+        return d1_power(self.control_points_m)
 
     def speed_m(self, u: np.ndarray) -> np.ndarray:
         """|dP/du| (m per unit u), the integrand of the arc length.
@@ -101,7 +98,7 @@ class CubicBezier:
         about 10x faster than the Bernstein form with a norm over a length-2 axis, and
         equal to it within a few ulps.
         """
-        (ax, ay), (bx, by), (cx, cy) = self._d1_power
+        (ax, ay), (bx, by), (cx, cy) = self.d1_power
         return tangent_norm_m(np.asarray(u, dtype=float), ax, ay, bx, by, cx, cy)
 
     def heading_rad(self, u: np.ndarray) -> np.ndarray:
@@ -144,7 +141,7 @@ def build_paths(curves: list[CubicBezier], *, inverse: bool = True) -> list[ArcL
                                        c.speed_minima_u()])) for c in curves]
     owner = np.concatenate([np.full(e.size - 1, j) for j, e in enumerate(edges)])
     a, b = np.concatenate([e[:-1] for e in edges]), np.concatenate([e[1:] for e in edges])
-    coef = np.array([np.ravel(c._d1_power) for c in curves])
+    coef = np.array([np.ravel(c.d1_power) for c in curves])
     first = _gauss_rows_m(coef[owner], a, b)
     bounds = np.cumsum([0] + [e.size - 1 for e in edges])
     scale_m = np.array([float(np.sum(first[lo:hi])) for lo, hi in zip(bounds[:-1], bounds[1:])])
@@ -173,15 +170,15 @@ def build_paths(curves: list[CubicBezier], *, inverse: bool = True) -> list[ArcL
 
 
 def _gauss_rows_m(coef_rows: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """:func:`_gauss_legendre_m` with each interval's own curve (power coefficients (m, 6))."""
-    half = 0.5 * (b - a)
-    u = (0.5 * (a + b))[..., None] + half[..., None] * _GL_NODES
-    return half * (speed_rows_m(coef_rows, u) @ _GL_WEIGHTS)
+    """The Gauss-Legendre rule with each interval's own curve (power coefficients (m, 6))."""
+    return gauss_legendre_m(lambda u: speed_rows_m(coef_rows, u), a, b)
 
 
 def with_inverses(paths: list[ArcLengthPath]) -> list[ArcLengthPath]:
     """The paths with their u(s) interpolants, fitted together in one vectorised pass."""
-    return [dataclasses.replace(p, inverse=inv) for p, inv in zip(paths, fit_paths(paths))]
+    inverses = fit_paths([p.u_breaks for p in paths], [p.s_breaks_m for p in paths],
+                         np.array([np.ravel(p.curve.d1_power) for p in paths]))
+    return [dataclasses.replace(p, inverse=inv) for p, inv in zip(paths, inverses)]
 
 
 def _combine(basis: tuple[np.ndarray, ...], coef: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
@@ -201,9 +198,7 @@ def radius_from_curvature_m(kappa_per_m: np.ndarray) -> np.ndarray:
 
 def _gauss_legendre_m(curve: CubicBezier, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Integral of |P'| over each [a_k, b_k] with the fixed Gauss-Legendre rule."""
-    half = 0.5 * (b - a)
-    u = (0.5 * (a + b))[..., None] + half[..., None] * _GL_NODES
-    return half * (curve.speed_m(u) @ _GL_WEIGHTS)
+    return gauss_legendre_m(curve.speed_m, a, b)
 
 
 @dataclass(frozen=True, eq=False)

@@ -27,6 +27,7 @@ from numpy.polynomial import polynomial as npoly
 
 from ..errors import PlanningError
 from ..mission import POSTURE_METHODS  # the names a mission may give, listed once there
+from .quadrature import horner
 
 # Refuse the paper's system when its column-equilibrated condition number exceeds this.
 # float64 carries ~16 digits, so the coefficients keep >= 8 and the boundary conditions
@@ -63,7 +64,7 @@ class PostureProfile:
     def theta_rad(self, t_s: np.ndarray) -> np.ndarray:
         """Posture at local time t (s)."""
         t = np.asarray(t_s, dtype=float)
-        theta = _horner(self.poly_rad, t)
+        theta = horner(self.poly_rad, t)
         if self.trig_rad != 0.0:
             theta += self.trig_rad * np.sin(self.w_radps * t)
         return theta
@@ -71,7 +72,7 @@ class PostureProfile:
     def omega_radps(self, t_s: np.ndarray) -> np.ndarray:
         """Angular velocity at local time t (s)."""
         t = np.asarray(t_s, dtype=float)
-        omega = _horner(self._d_poly, t)
+        omega = horner(self._d_poly, t)
         if self.trig_rad != 0.0:
             omega += self.trig_rad * self.w_radps * np.cos(self.w_radps * t)
         return omega
@@ -93,8 +94,8 @@ class PostureProfile:
         :meth:`omega_radps` give them, sharing w t and skipping the sine when it is absent;
         written into ``theta_out`` / ``omega_out`` when given."""
         t = np.asarray(t_s, dtype=float)
-        theta = _horner(self.poly_rad, t, theta_out)
-        omega = _horner(self._d_poly, t, omega_out)
+        theta = horner(self.poly_rad, t, theta_out)
+        omega = horner(self._d_poly, t, omega_out)
         if self.trig_rad != 0.0:
             phase = self.w_radps * t
             theta += self.trig_rad * np.sin(phase)
@@ -108,17 +109,6 @@ class PostureProfile:
     def peak_omega_radps(self) -> float:
         """max |omega| over the segment (on a dense grid including both ends)."""
         return float(np.max(np.abs(self.omega_radps(self.grid_s()))))
-
-
-def _horner(coef_rad: tuple[float, ...], t_s: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-    """sum_k coef[k] t^k in place (in ``out`` if given), the operations of ``npoly.polyval``
-    in its order."""
-    acc = np.empty(np.shape(t_s)) if out is None else out
-    acc.fill(float(coef_rad[-1]))
-    for c in coef_rad[-2::-1]:
-        acc *= t_s
-        acc += c
-    return acc
 
 
 def paper_matrix(duration_s: float) -> np.ndarray:
