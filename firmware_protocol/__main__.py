@@ -12,7 +12,7 @@ import math
 import sys
 from collections.abc import Sequence
 
-from .busload import can_frame_bits, native_can_dlcs, native_can_load, serial_frame_bytes, serial_load
+from .busload import busload_report
 from .definition import DEFAULT_SERIAL_BAUD, MAX_WHEELS
 from .errors import ProtocolError
 from .generate import REGENERATE_COMMAND, generate, stale_files
@@ -40,27 +40,6 @@ def _wheel_count(text: str) -> int:
     if not text.isdigit() or not 1 <= int(text) <= MAX_WHEELS:
         raise argparse.ArgumentTypeError(f"{text!r}: the protocol carries 1..{MAX_WHEELS} wheels")
     return int(text)
-
-
-def busload_report(n_wheels: int, rate_hz: float, bitrate: float, baud: float,
-                   feedback_rate_hz: float = 0.0) -> str:
-    """The text printed by ``busload`` (also quoted in PROTOCOL.md)."""
-    dlcs = native_can_dlcs(n_wheels)
-    frames = " + ".join(f"{can_frame_bits(d)} (DLC {d})" for d in dlcs)
-    can = native_can_load(n_wheels, rate_hz, bitrate, feedback_rate_hz)
-    serial = serial_load(n_wheels, rate_hz, baud)
-    def verdict(load: float) -> str:
-        return "  -> exceeds the link capacity: lower the rate or raise the bit rate" if load > 1 else ""
-
-    lines = [
-        f"native protocol, {n_wheels} wheels at {rate_hz:g} Hz",
-        f"CAN per tick: {frames} = {sum(can_frame_bits(d) for d in dlcs)} bits worst case "
-        f"(11-bit id, stuffing, 3-bit intermission)",
-        f"  {can.describe()}", verdict(can.load),
-        f"serial per tick: {serial_frame_bytes(n_wheels)} bytes (COBS + 0x00) x 10 bits (8N1)",
-        f"  {serial.describe()}", verdict(serial.load),
-    ]
-    return "\n".join(line for line in lines if line)
 
 
 def _parser() -> argparse.ArgumentParser:

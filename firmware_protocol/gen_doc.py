@@ -9,7 +9,8 @@ from __future__ import annotations
 import string
 from importlib import resources
 
-from .busload import can_frame_bits, native_can_dlcs, native_can_load, serial_frame_bytes, serial_load
+from .busload import (busload_report, can_frame_bits, native_can_dlcs, native_can_load,
+                      serial_frame_bytes, serial_load)
 from .cobs import cobs_decode
 from .codec import encode_can_tick
 from .crc import crc8, crc16_ccitt_false
@@ -184,7 +185,6 @@ def _constants() -> str:
 
 def doc_text() -> str:
     """The complete PROTOCOL.md text."""
-    from .__main__ import busload_report
     template = resources.files(__package__).joinpath("templates/PROTOCOL.md.in").read_text("utf-8")
     scale = DEFAULT_SCALE_RADPS_PER_LSB
     values = dict(
