@@ -11,7 +11,7 @@ from .codec import (CanTickFrames, can_id, decode_can_frame, encode_can_feedback
                     encode_can_stop, encode_can_tick, encode_can_ticks)
 from .crc import crc8, crc16_ccitt_false
 from .definition import (CAN_MESSAGES, DEFAULT_BASE_ID, DEFAULT_SCALE_RADPS_PER_LSB,
-                         MAX_BASE_ID, MAX_WHEELS, PROTOCOL_VERSION, SERIAL_MESSAGES, WATCHDOG_MS, ErrorFlag, Flag, StatusFlag,
+                         DEFAULT_SERIAL_BAUD, INT16_MAX, INT16_MIN, MAX_BASE_ID, MAX_WHEELS, PROTOCOL_VERSION, SERIAL_MESSAGES, WATCHDOG_MS, ErrorFlag, Flag, StatusFlag,
                          StopReason)
 from .errors import DecodeError, EncodeError, ProtocolError
 from .latch import AppliedSetpoint, CanLatch, LatchErrors
@@ -24,7 +24,7 @@ from .serial import (SerialErrors, SerialFrameError, SerialStreamDecoder, decode
 __all__ = [
     "AppliedSetpoint", "BusLoad", "CAN_MESSAGES", "CanFeedback", "CanLatch", "CanSetpoint",
     "CanStatus", "CanStop", "CanSync", "CanTickFrames", "DEFAULT_BASE_ID",
-    "DEFAULT_SCALE_RADPS_PER_LSB", "DecodeError", "EncodeError", "ErrorFlag", "Flag", "LatchErrors",
+    "DEFAULT_SCALE_RADPS_PER_LSB", "DEFAULT_SERIAL_BAUD", "DecodeError", "EncodeError", "ErrorFlag", "Flag", "INT16_MAX", "INT16_MIN", "LatchErrors",
     "MAX_BASE_ID", "MAX_WHEELS", "PROTOCOL_VERSION", "ProtocolError", "SERIAL_MESSAGES", "SerialErrors",
     "SerialFrameError", "SerialSetpoint", "SerialStatus", "SerialStop", "SerialStreamDecoder",
     "StatusFlag", "StopReason", "WATCHDOG_MS", "can_frame_bits", "can_id", "can_load",

@@ -7,7 +7,7 @@ from numbers import Integral
 
 import numpy as np
 
-from .definition import MAX_BASE_ID, MAX_WHEELS
+from .definition import INT16_MAX, INT16_MIN, MAX_BASE_ID, MAX_WHEELS
 from .errors import EncodeError
 
 
@@ -32,7 +32,7 @@ def check_base_id(base_id: object) -> int:
 
 def check_wheels(wheel_lsb: Sequence[int]) -> tuple[int, ...]:
     """1..8 int16 wheel setpoints as a tuple of ints."""
-    values = tuple(check_int(f"wheel_lsb[{i}]", v, -32768, 32767) for i, v in enumerate(wheel_lsb))
+    values = tuple(check_int(f"wheel_lsb[{i}]", v, INT16_MIN, INT16_MAX) for i, v in enumerate(wheel_lsb))
     if not 1 <= len(values) <= MAX_WHEELS:
         raise EncodeError(f"{len(values)} wheels; the protocol carries 1..{MAX_WHEELS}")
     return values
@@ -45,7 +45,7 @@ def check_wheel_table(wheel_lsb: np.ndarray) -> np.ndarray:
         raise EncodeError(f"wheel table shape {table.shape}; expected (rows, 1..{MAX_WHEELS})")
     if not np.issubdtype(table.dtype, np.integer):
         raise EncodeError(f"wheel table dtype {table.dtype}; expected integers (controller LSB)")
-    if table.size and (table.min() < -32768 or table.max() > 32767):
+    if table.size and (table.min() < INT16_MIN or table.max() > INT16_MAX):
         raise EncodeError(f"wheel table values {table.min()}..{table.max()} do not fit int16")
     return table.astype("<i2")
 

@@ -14,7 +14,7 @@ from .busload import (busload_report, can_frame_bits, native_can_dlcs, native_ca
 from .cobs import cobs_decode
 from .codec import encode_can_tick
 from .crc import crc8, crc16_ccitt_false
-from .definition import (CAN_MESSAGES, CRC8, CRC16, CRC_CHECK_INPUT, DEFAULT_BASE_ID,
+from .definition import (INT16_MAX, INT16_MIN, CAN_MESSAGES, CRC8, CRC16, CRC_CHECK_INPUT, DEFAULT_BASE_ID,
                          DEFAULT_SCALE_RADPS_PER_LSB, DEFAULT_SERIAL_BAUD, MAX_WHEELS, MEANINGS,
                          PROTOCOL_VERSION, SERIAL_CRC_SIZE, SERIAL_MAX_DECODED, SERIAL_MAX_ENCODED,
                          SERIAL_MESSAGES, WATCHDOG_MS, CanMessage, Field, Flag, SerialMessage,
@@ -189,7 +189,7 @@ def doc_text() -> str:
     scale = DEFAULT_SCALE_RADPS_PER_LSB
     values = dict(
         version=PROTOCOL_VERSION, notice=NOTICE, constants=_constants(), scale=scale,
-        range=f"{-32768 * scale:g} .. {32767 * scale:g} rad/s", base_id=f"{DEFAULT_BASE_ID:03X}",
+        range=f"{INT16_MIN * scale:g} .. {INT16_MAX * scale:g} rad/s", base_id=f"{DEFAULT_BASE_ID:03X}",
         can_summary=_can_summary(), can_frames=_can_frames(), enum_tables=_enum_tables(),
         ex_seq=EXAMPLE_SEQ, ex_wheels_radps=list(EXAMPLE_WHEELS_RADPS), ex_wheels_lsb=_example_lsb(),
         can_example=_can_example(), watchdog_ms=WATCHDOG_MS, watchdog_ticks=WATCHDOG_MS,

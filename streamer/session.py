@@ -179,7 +179,7 @@ def run_session(table: StreamTable, stream: StreamConfig, link: LinkOptions, *,
         raise InputError("the simulated base speaks the native protocol only",
                          option="protocol", fix="use {protocol} native with {dry_run}")
     adapter = adapter_cls(table, transport.kind, stream)
-    check_bus_load(adapter, DRY_RUN_BITRATE if sim_channel else getattr(transport, "bitrate", None))
+    check_bus_load(adapter, DRY_RUN_BITRATE if sim_channel else transport.bitrate)
     with transport:
         sim = (SimulatedBase(table, sim_channel, base_id=stream.base_id,
                              interface=dry_run_interface(link)) if sim_channel else None)
@@ -200,7 +200,7 @@ def run_session(table: StreamTable, stream: StreamConfig, link: LinkOptions, *,
             sys.setswitchinterval(previous_interval)
             sim_report = sim.finish() if sim is not None else None
             tracking = monitor.finish() if monitor is not None else None
-    bitrate = DRY_RUN_BITRATE if sim is not None else getattr(transport, "bitrate", None)
+    bitrate = DRY_RUN_BITRATE if sim is not None else transport.bitrate
     return SessionResult(result=result, stats=summarize(result, adapter.bus_load(bitrate)),
                          sim=sim_report, signals=tuple(caught), description=transport.description,
-                         log_error=getattr(transport, "log_error", None), tracking=tracking)
+                         log_error=transport.log_error, tracking=tracking)

@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from firmware_protocol import INT16_MAX, INT16_MIN
 from firmware_protocol.dumps import payload_crc32
 
 from . import __version__
@@ -28,7 +29,6 @@ from .tablefile import (FIX_REGENERATE, TABLE_FORMAT, TABLE_FORMAT_VERSION, chec
                         check_shapes, check_time, config_from_json, config_to_json, hex_or_repr,
                         meta_list, meta_number, meta_string, read_npz, write_npz)
 
-INT16_MIN, INT16_MAX = -32768, 32767
 # file array name -> SetpointTable attribute (SPEC section 5 names)
 STATE_ARRAYS = {"t": "t_s", "x": "x_m", "y": "y_m", "theta": "theta_rad", "vx": "vx_mps",
                 "vy": "vy_mps", "omega": "omega_radps", "vx_body": "vx_body_mps",

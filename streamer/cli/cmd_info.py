@@ -7,7 +7,9 @@ import argparse
 import numpy as np
 
 from ..limits import check_limits
-from ..table import INT16_MAX, SetpointTable
+from firmware_protocol import INT16_MAX
+
+from ..table import SetpointTable
 from ..tablefile import TABLE_FORMAT_VERSION
 from .common import limit_lines
 

@@ -12,6 +12,8 @@ import argparse
 
 import numpy as np
 
+import firmware_protocol as fp
+
 from ..errors import PlanningError
 from ..limits import PlanReport
 from ..mission import Mission, load_mission
@@ -81,7 +83,7 @@ def payload_line(table: SetpointTable) -> str:
     payload = table.payload_lsb()
     peak_lsb = int(np.max(np.abs(payload.astype(np.int32))))
     return (f"payload int16 at {table.scale_radps_per_lsb:g} rad/s per LSB (motor side): "
-            f"peak {peak_lsb} LSB of 32767, crc32 0x{table.crc32:08x}")
+            f"peak {peak_lsb} LSB of {fp.INT16_MAX}, crc32 0x{table.crc32:08x}")
 
 
 def violation_error(mission: Mission, report: PlanReport) -> PlanningError:

@@ -12,6 +12,7 @@ import argparse
 import firmware_protocol as fp
 
 from ..session import LinkOptions, load_source
+from ..transport.serial_port import DEFAULT_BAUD
 from .common import parse_rate
 from .streaming import add_stream_options, check_loop_options, exit_code, print_report, stream_table
 
@@ -45,7 +46,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     can.add_argument("--log", metavar="FILE", help="record every frame sent (.log candump, .asc, .blf)")
     ser = p.add_argument_group("serial (pyserial)")
     ser.add_argument("--serial", metavar="URL", help="device or URL: /dev/ttyACM0, socket://h:p, spy://...")
-    ser.add_argument("--baud", type=int, default=1_000_000, help="baud rate (default %(default)d)")
+    ser.add_argument("--baud", type=int, default=DEFAULT_BAUD, help="baud rate (default %(default)d)")
     p.add_argument("--protocol", help="native | odrive | vesc | canopen (default: the mission's, or native)")
     p.add_argument("--base-id", type=base_id, help="native protocol base CAN id, 0..0x7F8 (default: "
                    "the mission's [stream] base_id, or 0x100)")

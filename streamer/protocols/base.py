@@ -33,6 +33,7 @@ from ..safestop import StopCause
 from ..tableview import StreamTable
 
 Tick = tuple[Any, ...]
+STOP_REPEATS = 3  # STOP ticks sent: a lost frame must not leave a receiver waiting for its watchdog
 
 
 class ProtocolAdapter(abc.ABC):

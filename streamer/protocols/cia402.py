@@ -27,8 +27,8 @@ from ..errors import InputError
 from ..protocolconf import cia402 as cia402_entry
 from ..safestop import StopCause
 from ..tableview import StreamTable
-from .base import Tick
-from .controller import STOP_REPEATS, ControllerAdapter, array_ticks, message, motor_revps
+from .base import STOP_REPEATS, Tick
+from .controller import ControllerAdapter, array_ticks, message, motor_revps
 
 CONTROLWORD = 0x6040
 MODES_OF_OPERATION = 0x6060

@@ -22,7 +22,6 @@ from ..mission import StreamConfig
 from ..tableview import StreamTable
 from .base import ProtocolAdapter, Tick
 
-STOP_REPEATS = 3  # a lost frame must not leave a controller waiting for its watchdog
 TWO_PI = 2.0 * np.pi
 
 

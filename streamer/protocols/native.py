@@ -20,10 +20,8 @@ from ..errors import InputError
 from ..protocolconf import native as native_entry
 from ..safestop import StopCause
 from ..tableview import StreamTable
-from .base import ProtocolAdapter, Tick
+from .base import STOP_REPEATS, ProtocolAdapter, Tick
 
-STOP_REPEATS = 3
-INT16_MIN, INT16_MAX = -32768, 32767
 
 
 class NativeAdapter(ProtocolAdapter):
@@ -46,7 +44,7 @@ class NativeAdapter(ProtocolAdapter):
     def to_lsb(self, wheel_radps: np.ndarray) -> np.ndarray:
         """rad/s at the wheel (m, n) -> int16 controller units, saturated (ramp values only shrink)."""
         lsb = np.rint(self.controller_units(wheel_radps) / self.scale_radps_per_lsb)
-        return np.clip(lsb, INT16_MIN, INT16_MAX).astype(np.int16)
+        return np.clip(lsb, fp.INT16_MIN, fp.INT16_MAX).astype(np.int16)
 
     def _encode(self, lsb: np.ndarray, seq0: int, flags: np.ndarray) -> list[Tick]:
         seq0 %= 65536

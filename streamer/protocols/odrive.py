@@ -21,8 +21,8 @@ import numpy as np
 from ..protocolconf import odrive as odrive_entry
 from ..safestop import StopCause
 from ..tableview import StreamTable
-from .base import Tick
-from .controller import (STOP_REPEATS, TWO_PI, ControllerAdapter, array_ticks, message,
+from .base import STOP_REPEATS, Tick
+from .controller import (TWO_PI, ControllerAdapter, array_ticks, message,
                          motor_revps)
 
 CMD_HEARTBEAT = 0x01

@@ -18,8 +18,8 @@ import numpy as np
 from ..protocolconf import vesc as vesc_entry
 from ..safestop import StopCause
 from ..tableview import StreamTable
-from .base import Tick
-from .controller import (STOP_REPEATS, TWO_PI, ControllerAdapter, array_ticks, message,
+from .base import STOP_REPEATS, Tick
+from .controller import (TWO_PI, ControllerAdapter, array_ticks, message,
                          motor_revps)
 
 # CAN_PACKET_ID values of the VESC firmware (vedderb/bldc documentation/comm_can.md)

@@ -31,8 +31,14 @@ class Transport(abc.ABC):
         self.frames_sent = 0
         self.ticks_sent = 0
         self.send_errors = 0
+        self.log_error: str | None = None  # a recording that could not be written, said at close
         self._is_open = False
         self._closed = False
+
+    @property
+    def bitrate(self) -> int | None:
+        """The link's rate in bit/s (baud on a serial line), or None when unknown."""
+        return None
 
     # ------------------------------------------------------------------ hooks
 

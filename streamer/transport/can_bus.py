@@ -58,7 +58,6 @@ class CanTransport(Transport):
         self._kwargs.update(bus_kwargs)
         self.send_timeout_s = send_timeout_s
         self.log_path = Path(log_path) if log_path is not None else None
-        self.log_error: str | None = None
         self._sent_log: list[tuple[float, Sequence[Any]]] | None = None
         if self.log_path is not None:
             _check_log_suffix(can, self.log_path)

@@ -10,9 +10,11 @@ from __future__ import annotations
 
 from typing import Any, Sequence
 
+from firmware_protocol import DEFAULT_SERIAL_BAUD
+
 from .base import Transport
 
-DEFAULT_BAUD = 1_000_000
+DEFAULT_BAUD = DEFAULT_SERIAL_BAUD  # the native protocol's default line rate
 DEFAULT_WRITE_TIMEOUT_S = 0.05
 
 
