@@ -139,10 +139,10 @@ def _message_for(message: CanMessageValue) -> CanMessage:
         if message.first_wheel not in (0, WHEELS_PER_CAN_FRAME):
             raise EncodeError(f"first_wheel {message.first_wheel}; expected 0 or 4")
         return CAN_BY_NAME[names[message.first_wheel // WHEELS_PER_CAN_FRAME]]
-    names = {CanSync: "SYNC", CanStop: "STOP", CanStatus: "STATUS"}
-    if type(message) not in names:
+    by_type = {CanSync: "SYNC", CanStop: "STOP", CanStatus: "STATUS"}
+    if type(message) not in by_type:
         raise EncodeError(f"not a CAN message: {message!r}")
-    return CAN_BY_NAME[names[type(message)]]
+    return CAN_BY_NAME[by_type[type(message)]]
 
 
 def encode_can_frame(message: CanMessageValue, base_id: int = DEFAULT_BASE_ID) -> tuple[int, bytes]:

@@ -62,7 +62,8 @@ def crc16_ccitt_false(data: bytes | bytearray | memoryview, crc: int = CRC16.ini
 def crc8_columns(rows: np.ndarray, crc: np.ndarray | int = CRC8.init) -> np.ndarray:
     """CRC-8 of each row of a (rows, k) uint8 array, returned as (rows,) uint8."""
     rows = np.asarray(rows, dtype=np.uint8)
-    out = np.full(rows.shape[0], crc, dtype=np.uint8) if np.isscalar(crc) else crc.astype(np.uint8)
+    out = (crc.astype(np.uint8) if isinstance(crc, np.ndarray)
+           else np.full(rows.shape[0], crc, dtype=np.uint8))
     for column in range(rows.shape[1]):
         out = CRC8_TABLE[out ^ rows[:, column]]
     return out

@@ -7,6 +7,7 @@ decoder) comes from ``templates/omni_runtime.h.in`` and uses only generated name
 
 from __future__ import annotations
 
+import enum
 from importlib import resources
 
 from .definition import (CAN_MESSAGES, CRC8, CRC16, DEFAULT_BASE_ID, DEFAULT_SCALE_RADPS_PER_LSB,
@@ -15,8 +16,9 @@ from .definition import (CAN_MESSAGES, CRC8, CRC16, DEFAULT_BASE_ID, DEFAULT_SCA
                          MEANINGS, WATCHDOG_MS, WHEELS_PER_CAN_FRAME, CanMessage, ErrorFlag, Field, Flag,
                          SerialMessage, StatusFlag, StopReason)
 
-ENUM_PREFIXES = ((Flag, "OMNI_FLAG_"), (StopReason, "OMNI_STOP_"), (StatusFlag, "OMNI_STATUS_"),
-                 (ErrorFlag, "OMNI_ERROR_"))
+ENUM_PREFIXES: tuple[tuple[type[enum.IntEnum] | type[enum.IntFlag], str], ...] = (
+    (Flag, "OMNI_FLAG_"), (StopReason, "OMNI_STOP_"), (StatusFlag, "OMNI_STATUS_"),
+    (ErrorFlag, "OMNI_ERROR_"))
 SERIAL_RESULTS = ("OK", "ERR_COBS", "ERR_TRUNCATED", "ERR_OVERSIZE", "ERR_CRC", "ERR_UNKNOWN_TYPE")
 
 _PREAMBLE = """\
@@ -95,10 +97,10 @@ def _constants() -> list[str]:
 def _enums() -> list[str]:
     lines = ["/* ---- Flags and codes -------------------------------------------------------- */", ""]
     for enum_type, prefix in ENUM_PREFIXES:
-        lines.append(f"/* {enum_type.__name__}: {enum_type.__doc__.strip()} */")
+        lines.append(f"/* {enum_type.__name__}: {(enum_type.__doc__ or '').strip()} */")
         width = 2 if prefix != "OMNI_STOP_" else 0
-        lines += [_define(prefix + m.name, f"0x{int(m):02X}u" if width else f"{int(m)}u",
-                          MEANINGS[enum_type][m.name]) for m in enum_type]
+        lines += [_define(prefix + str(m.name), f"0x{int(m):02X}u" if width else f"{int(m)}u",
+                          MEANINGS[enum_type][str(m.name)]) for m in enum_type]
         lines.append("")
     return lines
 
@@ -244,8 +246,8 @@ def header_text() -> str:
     for m in CAN_MESSAGES:
         can += _can_message(m)
     serial = []
-    for m in SERIAL_MESSAGES:
-        serial += _serial_message(m)
+    for s in SERIAL_MESSAGES:
+        serial += _serial_message(s)
     generated = "\n".join(_constants() + _enums() + _serial_constants()) + "\n" + _LE_HELPERS + "\n"
     messages = "\n".join(can + serial + _serial_parse())
     return (_PREAMBLE.format(version=PROTOCOL_VERSION) + "\n" + generated + before + messages + "\n"

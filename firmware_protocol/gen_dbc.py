@@ -45,7 +45,7 @@ def _conversion(conversion, field: Field, scale: float):  # noqa: ANN001, ANN202
     enum_type = ENUMS.get(field.enum_name)
     # Value names only for codes; bit sets (IntFlag) are described in the signal comment.
     coded = enum_type is not None and not issubclass(enum_type, enum.IntFlag)
-    choices = {int(m): m.name for m in enum_type} if coded else None
+    choices = {int(m): m.name for m in enum_type} if enum_type is not None and coded else None
     return conversion.factory(scale=scale if field.scaled else 1, offset=0, choices=choices)
 
 

@@ -68,7 +68,7 @@ def _enum_tables() -> str:
         is_bits = enum_type is not StopReason
         parts += [f"**{enum_type.__name__}** ({'bit set' if is_bits else 'code'}, u8; C: `{prefix}*`)", "",
                   "| value | name | meaning |", "|---|---|---|"]
-        parts += [f"| {'0x%02X' % int(m) if is_bits else int(m)} | {m.name} | {MEANINGS[enum_type][m.name]} |"
+        parts += [f"| {'0x%02X' % int(m) if is_bits else int(m)} | {m.name} | {MEANINGS[enum_type][str(m.name)]} |"
                   for m in enum_type]
         parts += ["", "Bits not listed are reserved: sent as 0, ignored on receipt." if is_bits
                   else "Other codes are reserved.", ""]

@@ -7,6 +7,7 @@ enum member when the value is known and the plain int otherwise (reserved codes)
 
 from __future__ import annotations
 
+import enum
 from dataclasses import dataclass
 
 from .definition import ErrorFlag, Flag, StatusFlag, StopReason
@@ -91,7 +92,8 @@ class SerialStatus:
 CanMessageValue = CanSetpoint | CanSync | CanStop | CanFeedback | CanStatus
 SerialMessageValue = SerialSetpoint | SerialStop | SerialStatus
 
-ENUMS = {"Flag": Flag, "StopReason": StopReason, "StatusFlag": StatusFlag, "ErrorFlag": ErrorFlag}
+ENUMS: dict[str, type[enum.IntEnum] | type[enum.IntFlag]] = {
+    "Flag": Flag, "StopReason": StopReason, "StatusFlag": StatusFlag, "ErrorFlag": ErrorFlag}
 
 
 def enum_value(enum_name: str, value: int) -> int:

@@ -9,6 +9,7 @@ after any bad frame, and counts each kind of error.  Checks run in a fixed order
 from __future__ import annotations
 
 import struct
+from typing import Any
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 
@@ -121,7 +122,7 @@ def decode_serial_payload(frame: bytes) -> SerialMessageValue:
     if spec is None:
         raise SerialFrameError("unknown_type", f"unknown frame type 0x{frame[0]:02X}")
     raw = FIXED[spec.name].unpack_from(frame)
-    values = {f.name: enum_value(f.enum_name, v) for f, v in zip(spec.fields, raw[2:])}
+    values: dict[str, Any] = {f.name: enum_value(f.enum_name, v) for f, v in zip(spec.fields, raw[2:])}
     if spec.array:
         n = values.pop("n")
         values["wheel_lsb"] = struct.unpack_from(f"<{n}h", frame, spec.fixed_size)

@@ -31,7 +31,8 @@ def atomic_output(path: str | Path, mode: str = "wb") -> Iterator[IO]:
                          fix="choose a writable output path") from err
     try:
         os.fchmod(fd, _output_mode(target))  # mkstemp makes 0600; an output is an ordinary file
-        with os.fdopen(fd, mode, **({} if "b" in mode else {"encoding": "utf-8", "newline": ""})) as fh:
+        with (os.fdopen(fd, mode) if "b" in mode
+              else os.fdopen(fd, mode, encoding="utf-8", newline="")) as fh:
             yield fh
             fh.flush()
             os.fsync(fh.fileno())

@@ -123,13 +123,14 @@ def check_limits(t_s: np.ndarray, wheel_radps: np.ndarray, segment: np.ndarray,
                  rate_hz: float, robot: RobotConfig) -> LimitCheck:
     """Peak wheel speed (rad/s) and finite-difference acceleration (rad/s^2) against the robot."""
     by_segment = _segment_rows(np.asarray(segment))
-    if by_segment and all(isinstance(rows, slice) for _, rows in by_segment):
+    slices = [(index, rows) for index, rows in by_segment if isinstance(rows, slice)]
+    if by_segment and len(slices) == len(by_segment):
         # rows in segment order (every table): the acceleration a segment at a time, so the
         # whole (rows, n) array is never held, and the overall peaks from the segments' ones
         wheels = np.asarray(wheel_radps, dtype=np.float64)
         segments = tuple(SegmentLimits(index, peak(wheels, t_s, rows),
                                        peak(_accel_rows(wheels, rate_hz, rows), t_s, rows, offset=True))
-                         for index, rows in by_segment)
+                         for index, rows in slices)
         overall = (max((s.speed for s in segments), key=lambda p: p.value),
                    max((s.accel for s in segments), key=lambda p: p.value))
     else:

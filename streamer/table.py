@@ -37,6 +37,9 @@ STATE_ARRAYS = {"t": "t_s", "x": "x_m", "y": "y_m", "theta": "theta_rad", "vx": 
 TABLE_COLUMNS = tuple(attr for attr in STATE_ARRAYS.values() if attr != "t_s")
 
 
+_UNSEGMENTED = np.zeros(0, dtype=np.int32)  # the default of SetpointTable.segment: "not given"
+
+
 @dataclass(frozen=True)
 class SegmentInfo:
     """What a table remembers of each planned segment (for info and plots)."""
@@ -76,7 +79,7 @@ class SetpointTable:
     vx_body_mps: np.ndarray
     vy_body_mps: np.ndarray
     wheel_radps: np.ndarray
-    segment: np.ndarray | None = None
+    segment: np.ndarray = field(default_factory=lambda: _UNSEGMENTED)  # default: all segment 0
     segments: tuple[SegmentInfo, ...] = ()
     stream: StreamConfig = StreamConfig()
     source: str = ""
@@ -91,7 +94,7 @@ class SetpointTable:
         for attr in STATE_ARRAYS.values():
             self._freeze(attr, np.float64, (rows,))
         self._freeze("wheel_radps", np.float64, (rows, self.robot.n_wheels))
-        if self.segment is None:
+        if self.segment is _UNSEGMENTED:
             object.__setattr__(self, "segment", np.zeros(rows, dtype=np.int32))
         self._freeze("segment", np.int32, (rows,))
         if rows < 1:

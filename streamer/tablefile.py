@@ -29,7 +29,7 @@ FIX_REGENERATE = "regenerate it with `omnistream plan MISSION.toml -o TABLE.npz`
 
 def write_npz(path: str | Path, arrays: Mapping[str, np.ndarray], meta: Mapping[str, Any]) -> None:
     """Write ``arrays`` and ``meta`` (as a JSON string array) to ``path`` atomically."""
-    payload = dict(arrays)
+    payload: dict[str, Any] = dict(arrays)
     payload["meta"] = np.array(json.dumps(meta, sort_keys=True, allow_nan=False))
     with atomic_output(path, "wb") as fh:
         np.savez_compressed(fh, **payload)
@@ -205,7 +205,7 @@ def config_from_json(cls: type, data: Any, *, source: str, field: str) -> Any:
 
 
 def _value(hint: Any, value: Any, source: str, field: str) -> Any:
-    if dataclasses.is_dataclass(hint):
+    if isinstance(hint, type) and dataclasses.is_dataclass(hint):
         return config_from_json(hint, value, source=source, field=field)
     options = typing.get_args(hint) if isinstance(hint, types.UnionType) else (hint,)
     for option in options:

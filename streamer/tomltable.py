@@ -9,7 +9,7 @@ keys nobody read (a typo never becomes a silent default).  Used by
 from __future__ import annotations
 
 import math
-from typing import Any, Mapping
+from typing import Any, Literal, Mapping, overload
 
 from .errors import MissionError
 
@@ -42,8 +42,21 @@ class TomlTable:
             return default
         return self.data[key]
 
+    @overload
+    def number(self, key: str, default: float, *, required: bool = ..., positive: bool = ...,
+               nonneg: bool = ..., unit: str = ...) -> float: ...
+
+    @overload
+    def number(self, key: str, default: None = ..., *, required: Literal[True],
+               positive: bool = ..., nonneg: bool = ..., unit: str = ...) -> float: ...
+
+    @overload
+    def number(self, key: str, default: None = ..., *, required: bool = ..., positive: bool = ...,
+               nonneg: bool = ..., unit: str = ...) -> float | None: ...
+
     def number(self, key: str, default: float | None = None, *, required: bool = False,
                positive: bool = False, nonneg: bool = False, unit: str = "") -> float | None:
+        """A finite number (``required``: or an error naming the key; else ``default``)."""
         value = self.raw(key, default, required)
         if value is None:
             return None

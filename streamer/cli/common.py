@@ -27,7 +27,7 @@ def error(message: str) -> None:
     print(f"omnistream: error: {message}", file=sys.stderr)
 
 
-def error_text(err: Exception) -> str:
+def error_text(err: BaseException) -> str:
     """An error's one line as the command line says it: options named by their flags."""
     return err.render(FLAGS) if isinstance(err, InputError) else str(err)
 

@@ -89,7 +89,7 @@ class _Intervals:
     u_base: np.ndarray
     s_base_m: np.ndarray
 
-    def subset(self, mask: np.ndarray) -> "_Intervals":
+    def subset(self, mask: np.ndarray | slice) -> "_Intervals":
         return _Intervals(self.owner[mask], self.a[mask], self.b[mask], self.u_base[mask],
                           self.s_base_m[mask])
 

@@ -10,11 +10,13 @@ for.  Pure numpy; no I/O.
 from __future__ import annotations
 
 import functools
-from typing import Iterable
+from typing import Iterable, Protocol
 
 import numpy as np
 
-from .bezier import radius_from_curvature_m
+from .bezier import ArcLengthPath, radius_from_curvature_m
+from .posture import PostureProfile
+from .velocity import SpeedProfile
 
 # every column a segment can give (TrajectorySamples without t_s and segment)
 SEGMENT_COLUMNS = ("x_m", "y_m", "theta_rad", "vx_mps", "vy_mps", "omega_radps", "vx_body_mps",
@@ -22,10 +24,29 @@ SEGMENT_COLUMNS = ("x_m", "y_m", "theta_rad", "vx_mps", "vy_mps", "omega_radps",
                    "accel_mps2", "heading_rad", "curvature_radius_m")
 
 
+class Segment(Protocol):
+    """What the sampler reads of a planned segment (a ``SegmentPlan``)."""
+
+    @property
+    def length_m(self) -> float: ...
+
+    @property
+    def s0_m(self) -> float: ...
+
+    @property
+    def path(self) -> ArcLengthPath: ...
+
+    @property
+    def speed(self) -> SpeedProfile: ...
+
+    @property
+    def profile(self) -> PostureProfile: ...
+
+
 class SegmentSampler:
     """Columns of segment ``seg`` (a SegmentPlan) at local times ``tau_s`` (s, 1-D, in [0, T])."""
 
-    def __init__(self, seg: object, tau_s: np.ndarray, out: dict[str, np.ndarray] | None = None) -> None:
+    def __init__(self, seg: Segment, tau_s: np.ndarray, out: dict[str, np.ndarray] | None = None) -> None:
         self.seg = seg
         self.tau_s = tau_s
         self._out = out or {}  # name -> where to write that column (a table's slice), if known

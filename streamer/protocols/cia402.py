@@ -82,7 +82,7 @@ def drive_object_dictionary(canopen: Any) -> Any:
 def capture_network(canopen: Any) -> Any:
     """A ``canopen.Network`` that records ``(can_id, data)`` instead of sending."""
 
-    class CaptureNetwork(canopen.Network):  # type: ignore[misc, name-defined]
+    class CaptureNetwork(canopen.Network):
         def __init__(self) -> None:
             super().__init__()
             self.frames: list[tuple[int, bytes]] = []

@@ -105,8 +105,9 @@ def tracking_report(adapter: Listening, n_wheels: int, frames: list[Any]) -> Tra
             last_command[command[0]] = command[1]
         elif (feedback := adapter.decode_feedback(msg)) is not None:
             wheel, value = feedback
-            if last_command[wheel] is not None:
-                errors[wheel].append(value - last_command[wheel])
+            commanded = last_command[wheel]
+            if commanded is not None:
+                errors[wheel].append(value - commanded)
         elif (status := adapter.decode_status(msg)) is not None:
             faults.setdefault(status[0], f"wheel {status[0]}: {status[1]}")
     arrays = [np.asarray(e, dtype=np.float64) for e in errors]
