@@ -164,12 +164,6 @@ class CanMessage:
     def struct_format(self) -> str:
         return "<" + "".join(f.wire.struct_code * f.count for f in self.fields)
 
-    def field_offsets(self) -> tuple[int, ...]:
-        offsets, at = [], 0
-        for f in self.fields:
-            offsets.append(at)
-            at += f.size
-        return tuple(offsets)
 
 
 @dataclass(frozen=True)

@@ -18,7 +18,6 @@ import numpy as np
 
 from .mission import RobotConfig
 
-MECANUM_WHEEL_NAMES = ("FL", "FR", "RL", "RR")
 
 
 def _readonly(array: np.ndarray) -> np.ndarray:
@@ -122,12 +121,6 @@ class Kinematics:
         twist = wheels @ self.forward_matrix.T
         return twist[..., 0], twist[..., 1], twist[..., 2]
 
-    def wheel_name(self, wheel: int) -> str:
-        """A person's name for wheel i: ``w0`` .. or ``w0 (FL)`` for mecanum."""
-        if self.kind == "mecanum":
-            return f"w{wheel} ({MECANUM_WHEEL_NAMES[wheel]})"
-        return f"w{wheel}"
-
 
 def body_from_world(theta_rad: np.ndarray, vx_mps: np.ndarray,
                     vy_mps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -160,22 +153,3 @@ def wheel_radps_from_controller(motor_radps: np.ndarray, robot: RobotConfig) -> 
     """Inverse of :func:`controller_radps`: motor rad/s (rows, n) back to rad/s at the wheel."""
     signs = np.asarray(robot.directions, dtype=np.float64)
     return np.asarray(motor_radps, dtype=np.float64) / (robot.gear_ratio * signs)
-
-
-def integrate_pose(kinematics: Kinematics, wheel_radps: np.ndarray, period_s: float,
-                   pose0: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> np.ndarray:
-    """Dead-reckon a pose from wheel speeds held for ``period_s`` each (zero-order hold).
-
-    ``wheel_radps`` is (rows, n); returns (rows + 1, 3) poses (x m, y m, theta rad),
-    row 0 being ``pose0``.  Each step rotates the body twist by the posture at
-    the middle of the step, which is exact for constant twist up to O(dt^2) per
-    step in the heading.
-    """
-    vxb, vyb, omega = kinematics.forward(np.atleast_2d(wheel_radps))
-    theta = pose0[2] + np.concatenate([[0.0], np.cumsum(omega * period_s)])
-    theta_mid = 0.5 * (theta[:-1] + theta[1:])
-    vx, vy = world_from_body(theta_mid, vxb, vyb)
-    x = pose0[0] + np.concatenate([[0.0], np.cumsum(vx * period_s)])
-    y = pose0[1] + np.concatenate([[0.0], np.cumsum(vy * period_s)])
-    return np.column_stack([x, y, theta])
-

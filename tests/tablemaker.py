@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from streamer.kinematics import Kinematics, body_from_world
+from streamer.kinematics import Kinematics, body_from_world, world_from_body
 from streamer.mission import RobotConfig, parse_mission
 from streamer.table import SetpointTable
 
@@ -55,3 +55,22 @@ def circle_table(rows: int = 201, rate_hz: float = 100.0, speed_mps: float = 0.5
                          vx_mps=vx, vy_mps=vy, omega_radps=omega, vx_body_mps=vxb,
                          vy_body_mps=vyb, wheel_radps=wheel,
                          segment=(t_s >= t_s[rows // 2]).astype(np.int32), source="circle.toml")
+
+
+def integrate_pose(kinematics: Kinematics, wheel_radps: np.ndarray, period_s: float,
+                   pose0: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> np.ndarray:
+    """Test oracle: dead-reckon a pose from wheel speeds held for ``period_s`` each (zero-order hold).
+
+    ``wheel_radps`` is (rows, n); returns (rows + 1, 3) poses (x m, y m, theta rad),
+    row 0 being ``pose0``.  Each step rotates the body twist by the posture at
+    the middle of the step, which is exact for constant twist up to O(dt^2) per
+    step in the heading.
+    """
+    vxb, vyb, omega = kinematics.forward(np.atleast_2d(wheel_radps))
+    theta = pose0[2] + np.concatenate([[0.0], np.cumsum(omega * period_s)])
+    theta_mid = 0.5 * (theta[:-1] + theta[1:])
+    vx, vy = world_from_body(theta_mid, vxb, vyb)
+    x = pose0[0] + np.concatenate([[0.0], np.cumsum(vx * period_s)])
+    y = pose0[1] + np.concatenate([[0.0], np.cumsum(vy * period_s)])
+    return np.column_stack([x, y, theta])
+

@@ -9,9 +9,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from streamer.kinematics import (Kinematics, body_from_world, controller_radps, integrate_pose,
+from streamer.kinematics import (Kinematics, body_from_world, controller_radps,
                                  wheel_radps_from_controller, world_from_body)
-from tests.tablemaker import robot_from_lines
+from tests.tablemaker import integrate_pose, robot_from_lines
 
 R_WHEEL = 0.05
 R_BASE = 0.2

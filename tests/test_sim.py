@@ -85,7 +85,8 @@ def test_operator_abort_stops_the_base_short_of_the_plan(table3):
 
 @pytest.mark.parametrize("row", [2000, 5000, 8000])
 def test_trapezoid_integration_is_second_order_where_rectangles_are_not(table3, row):
-    from streamer.kinematics import controller_radps, integrate_pose
+    from streamer.kinematics import controller_radps
+    from tests.tablemaker import integrate_pose
     exact_lsb = controller_radps(table3.wheel_radps, table3.robot) / table3.scale_radps_per_lsb
     x, y, _ = integrate_applied(table3, np.arange(row + 1), exact_lsb[:row + 1])
     trapezoid_mm = 1000 * np.hypot(x - table3.x_m[row], y - table3.y_m[row])

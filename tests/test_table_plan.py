@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from streamer.errors import PlanningError
-from streamer.kinematics import integrate_pose
+from tests.tablemaker import integrate_pose
 from streamer.limits import wheel_accel_radps2
 from streamer.mission import load_mission, parse_mission
 from streamer.table import SetpointTable
