@@ -19,6 +19,7 @@ MAX_WHEELS = 8
 WHEELS_PER_CAN_FRAME = 4
 MAX_STANDARD_ID = 0x7FF
 DEFAULT_SERIAL_BAUD = 1_000_000
+INT16_MIN, INT16_MAX = -32768, 32767  # the range of a wheel setpoint (int16 LSB)
 
 HOST = "HOST"
 FIRMWARE = "FIRMWARE"
@@ -163,12 +164,6 @@ class CanMessage:
     def struct_format(self) -> str:
         return "<" + "".join(f.wire.struct_code * f.count for f in self.fields)
 
-    def field_offsets(self) -> tuple[int, ...]:
-        offsets, at = [], 0
-        for f in self.fields:
-            offsets.append(at)
-            at += f.size
-        return tuple(offsets)
 
 
 @dataclass(frozen=True)

@@ -131,8 +131,8 @@ def atomic_output(path: str | Path, mode: str = "wb", *,
         _live_temps.add(tmp)
         try:
             os.fchmod(fd, _output_mode(target))  # mkstemp makes 0600; an output is an ordinary file
-            text = {} if "b" in mode else {"encoding": "utf-8", "newline": ""}
-            with os.fdopen(fd, mode, **text) as fh:
+            with (os.fdopen(fd, mode) if "b" in mode
+                  else os.fdopen(fd, mode, encoding="utf-8", newline="")) as fh:
                 yield fh
                 fh.flush()
                 os.fsync(fh.fileno())

@@ -9,7 +9,7 @@ keys nobody read (a typo never becomes a silent default).  Used by
 from __future__ import annotations
 
 import math
-from typing import Any, Mapping
+from typing import Any, Literal, Mapping, overload
 
 from .errors import MissionError
 
@@ -42,10 +42,24 @@ class TomlTable:
             return default
         return self.data[key]
 
+    @overload
+    def number(self, key: str, default: float, *, required: bool = ..., positive: bool = ...,
+               nonneg: bool = ..., unit: str = ..., max_abs: float | None = ...) -> float: ...
+
+    @overload
+    def number(self, key: str, default: None = ..., *, required: Literal[True],
+               positive: bool = ..., nonneg: bool = ..., unit: str = ...,
+               max_abs: float | None = ...) -> float: ...
+
+    @overload
+    def number(self, key: str, default: None = ..., *, required: bool = ..., positive: bool = ...,
+               nonneg: bool = ..., unit: str = ..., max_abs: float | None = ...) -> float | None: ...
+
     def number(self, key: str, default: float | None = None, *, required: bool = False,
                positive: bool = False, nonneg: bool = False, unit: str = "",
                max_abs: float | None = None) -> float | None:
-        """A finite number (int or float in the file); ``max_abs`` bounds its magnitude."""
+        """A finite number (``required``: or an error naming the key; else ``default``);
+        ``max_abs`` bounds its magnitude."""
         value = self.raw(key, default, required)
         if value is None:
             return None
