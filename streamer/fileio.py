@@ -155,7 +155,7 @@ def remove_stale_temps(target: str | Path) -> list[str]:
     (a ``kill -9`` mid-write); returns the names removed.  Others' files are left alone."""
     target = Path(target)
     prefix = f".{target.name}{TEMP_MARK}"
-    removed = []
+    removed: list[str] = []
     try:
         names = os.listdir(target.parent)
     except OSError:

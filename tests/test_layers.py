@@ -17,8 +17,8 @@ PACKAGES = ("firmware_protocol", "streamer")
 LAYERS: tuple[tuple[str, ...], ...] = (
     ("firmware_protocol.",),
     ("streamer.errors", "streamer.fileio", "streamer"),
-    ("streamer.tomltable", "streamer.protocolconf.", "streamer.mission"),
-    ("streamer.kinematics", "streamer.planner.", "streamer.limits"),
+    ("streamer.tomltable", "streamer.protocolconf.", "streamer.mission", "streamer.mission_checks"),
+    ("streamer.kinematics", "streamer.planner.", "streamer.limits", "streamer.budget"),
     ("streamer.tablefile", "streamer.table", "streamer.tableview", "streamer.tablebuild",
      "streamer.csvdump"),
     ("streamer.safestop", "streamer.realtime", "streamer.transport."),
