@@ -65,6 +65,7 @@ class RowBudget:
     rate_hz: float
     max_rows: int = DEFAULT_MAX_ROWS
     max_rows_option: str = "--max-rows"
+    stretched: bool = False  # checking a plan stretched in time to hold the wheel limits
 
     def __call__(self, mission: Any, paths: Sequence[Any], laws: Sequence[Any]) -> None:
         """Raises :class:`PlanningError` naming the segment and the field at fault."""
@@ -103,15 +104,19 @@ class RowBudget:
 
     def _too_many(self, mission: Any, paths: Sequence[Any], laws: Sequence[Any], rows: float,
                   need_bytes: float, total_s: float, limit: str, way_out: str) -> PlanningError:
+        if self.stretched:
+            return PlanningError(
+                f"stretching time until the wheel limits hold (--scale-time) makes the mission "
+                f"last T = {total_s:.4g} s, so its table at {self.rate_hz:g} Hz would have "
+                f"{_count(rows, need_bytes)}, {limit}", source=mission.source,
+                field="robot.max_wheel_speed, robot.max_wheel_accel",
+                fix=f"check the limits (are they in rad/s and rad/s^2 at the wheel?), or "
+                    f"{way_out}")
         i = max(range(len(laws)), key=lambda k: laws[k].duration_s)
         law = laws[i]
         a, b = mission.waypoints[i], mission.waypoints[i + 1]
         chord_m = math.hypot(b.x_m - a.x_m, b.y_m - a.y_m)
-        if not math.isfinite(rows):
-            count = "an unbounded number of rows"
-        else:
-            count = f"{rows:.0f}" if rows < 1e12 else f"{rows:.4g}"
-            count += f" rows (~{need_bytes / 2**30:.3g} GiB)"
+        count = _count(rows, need_bytes)
         head = (f"the mission lasts T = {total_s:.4g} s, so its table at {self.rate_hz:g} Hz "
                 f"would have {count}, {limit}; the longest segment, {i} (waypoints[{i}] -> "
                 f"waypoints[{i + 1}]), is {law.length_m:.4g} m at a mean speed of "
@@ -129,3 +134,11 @@ class RowBudget:
         field = ", ".join(f"waypoints[{j}].v" for j in moving)
         return PlanningError(head, source=mission.source, field=field,
                              fix=f"raise {field}, lower the rate, or {way_out}")
+
+
+def _count(rows: float, need_bytes: float) -> str:
+    """"10705 rows (~0.0016 GiB)", in words when unbounded."""
+    if not math.isfinite(rows):
+        return "an unbounded number of rows"
+    text = f"{rows:.0f}" if rows < 1e12 else f"{rows:.4g}"
+    return f"{text} rows (~{need_bytes / 2**30:.3g} GiB)"

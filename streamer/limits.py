@@ -56,8 +56,14 @@ class Violation:
         """One line for people: segment, time, wheel, value against limit."""
         name = "max_wheel_speed" if self.quantity == "speed" else "max_wheel_accel"
         return (f"segment {self.segment}: wheel w{self.wheel} {self.quantity} "
-                f"{self.value:.3f} {self.unit} at t = {self.t_s:.3f} s exceeds "
-                f"{name} = {self.limit:g} {self.unit} ({self.value / self.limit:.3f}x)")
+                f"{_num(self.value)} {self.unit} at t = {self.t_s:.3f} s exceeds "
+                f"{name} = {self.limit:g} {self.unit} ({_num(self.value / self.limit)}x)")
+
+
+def _num(value: float) -> str:
+    """Three decimals for a number of everyday size, else 4 significant digits (never
+    300 digits for an absurd one)."""
+    return f"{value:.3f}" if abs(value) < 1e6 else f"{value:.4g}"
 
 
 @dataclass(frozen=True)

@@ -8,7 +8,10 @@ that does not match the wheels fails before the first frame, not at stream time:
 * ``[stream.odrive] node_ids``, ``[stream.vesc] controller_ids`` and
   ``[stream.canopen] node_ids``, when given, list one id per wheel;
 * a native stream must feed the receiver's watchdog: its period must be at most
-  half of ``WATCHDOG_MS``, so the rate is at least 2000 / WATCHDOG_MS Hz (100 Hz).
+  half of ``WATCHDOG_MS``, so the rate is at least 2000 / WATCHDOG_MS Hz (100 Hz);
+* the robot's sizes are those of a robot: 0.1 mm .. 1 km (a wheel radius of 1e-300 m
+  would otherwise surface as an int16 payload of 300 digits, a base radius of 1e300 m
+  as a rank-deficient wheel layout).
 """
 
 from __future__ import annotations
@@ -20,6 +23,9 @@ import firmware_protocol as fp
 from .errors import MissionError
 
 MIN_NATIVE_RATE_HZ = 2000.0 / fp.WATCHDOG_MS
+ROBOT_SIZE_RANGE_M = (1e-4, 1e3)
+ROBOT_SIZES = {"wheel_radius": "wheel_radius_m", "base_radius": "base_radius_m",
+               "half_length": "half_length_m", "half_width": "half_width_m"}
 # [stream.<protocol>] key listing one id per wheel
 ID_KEYS = {"odrive": "node_ids", "vesc": "controller_ids", "canopen": "node_ids"}
 
@@ -29,6 +35,13 @@ def check_mission(mission: Any) -> None:
     the robot (see the module docstring)."""
     n = mission.robot.n_wheels
     stream, source = mission.stream, mission.source
+    lo, hi = ROBOT_SIZE_RANGE_M
+    for key, attr in ROBOT_SIZES.items():
+        value = getattr(mission.robot, attr)
+        if value is not None and not lo <= value <= hi:
+            raise MissionError(f"{value:g} m is not the size of a robot: it must be in "
+                               f"{lo:g}..{hi:g} m", source=source, field=f"robot.{key}",
+                               fix="give it in m (the [robot] table is always in m)")
     if stream.protocol == "native" and not 1 <= n <= fp.MAX_WHEELS:
         raise MissionError(f"is native, which carries 1..{fp.MAX_WHEELS} wheels; this "
                            f"{mission.robot.kind} robot has {n}", source=source,

@@ -130,8 +130,8 @@ class SetpointTable:
         motor = float(np.max(np.abs(lsb))) * self.scale_radps_per_lsb
         fit = _round_up(motor / INT16_MAX)
         return PlanningError(
-            f"wheel w{wheel} needs {lsb[row, wheel]:.0f} LSB at t = {self.t_s[row]:.3f} s "
-            f"({motor:.2f} rad/s at the motor), outside int16 at scale "
+            f"wheel w{wheel} needs {lsb[row, wheel]:.6g} LSB at t = {self.t_s[row]:.3f} s "
+            f"({motor:.6g} rad/s at the motor), outside int16 at scale "
             f"{self.scale_radps_per_lsb:g} rad/s per LSB", source=self.source or None,
             field="stream.scale", fix=f"set [stream] scale = {fit:g} (or larger), or lower the speeds")
 

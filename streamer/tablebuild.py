@@ -49,7 +49,11 @@ def build_table(mission: Mission, *, rate_hz: float | None = None,
     unscaled, time_scale = check, [1.0] * len(trajectory.segments)
     if stretch and not check.ok:
         del columns  # before the stretched table is sampled: one table in memory at a time
-        trajectory, columns, check, time_scale = _stretch(mission, kinematics, rate, check, plan)
+        stretched_plan = functools.partial(
+            plan_trajectory, check_durations=RowBudget(rate, max_rows, stretched=True),
+            allow_posture_overshoot=allow_posture_overshoot)
+        trajectory, columns, check, time_scale = _stretch(mission, kinematics, rate, check,
+                                                          stretched_plan)
     for array in columns.values():
         array.setflags(write=False)  # handed over to the table, which then keeps them uncopied
     table = SetpointTable(

@@ -146,3 +146,41 @@ def test_a_notepad_bom_is_accepted(tmp_path: Path) -> None:
     assert proc.returncode == 0, proc.stderr
     plain = load_mission(TABLE3)
     assert load_mission(mission).waypoints == plain.waypoints
+
+
+@pytest.mark.parametrize("old,new,field", [
+    ("wheel_radius = 0.05", "wheel_radius = 1e-300", "robot.wheel_radius"),
+    ("wheel_radius = 0.05", "wheel_radius = 1e300", "robot.wheel_radius"),
+    ("base_radius = 0.20", "base_radius = 1e300", "robot.base_radius"),
+    ("base_radius = 0.20", "base_radius = 1e-300", "robot.base_radius"),
+    ('protocol = "native"', 'protocol = "native"\nscale = 1e-300', "stream.scale"),
+    ("max_wheel_speed = 60.0", "max_wheel_speed = 1e-300", "robot.max_wheel_speed"),
+])
+def test_extreme_robot_numbers_name_their_field_in_a_short_line(tmp_path: Path, old: str, new: str,
+                                                                field: str) -> None:
+    text = TABLE3.read_text().replace(old, new, 1)
+    for extra in ((), ("--scale-time",)):
+        proc = plan_capped(tmp_path, text, *extra)
+        assert_bad_input(proc, field)
+        assert len(proc.stderr) < 700, proc.stderr  # no 300-digit numbers
+        assert not (tmp_path / "t.npz").exists()
+
+
+def test_a_stretch_past_the_budget_blames_the_limits(tmp_path: Path) -> None:
+    text = TABLE3.read_text().replace("max_wheel_accel = 400.0", "max_wheel_accel = 1e-6")
+    proc = plan_capped(tmp_path, text, "--scale-time")
+    assert_bad_input(proc, "robot.max_wheel_speed, robot.max_wheel_accel", "--scale-time", "rows")
+
+
+def test_a_short_paper_posture_segment_says_which_speed_made_it_short(tmp_path: Path) -> None:
+    proc = plan_capped(tmp_path, with_waypoint(1, "v", "90000"))  # 900 m/s over 3.4 m: 7.5 ms
+    assert_bad_input(proc, "path.posture", "waypoints[1].v = 900 m/s", "S = 3.391 m")
+
+
+def test_more_rows_than_memory_is_refused_even_with_a_raised_max_rows(tmp_path: Path) -> None:
+    from streamer.budget import available_memory_bytes
+    if available_memory_bytes() is None:
+        pytest.skip("no /proc/meminfo")
+    text = with_waypoint(0, "v", "0.001", with_waypoint(1, "v", "0.001"))
+    proc = plan_capped(tmp_path, text, "--max-rows", str(10**15))
+    assert_bad_input(proc, "GiB this machine has available", "waypoints[1].v")

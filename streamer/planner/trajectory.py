@@ -200,7 +200,9 @@ def _plan_segment(mission: Mission, i: int, v: list[float], w: list[float],
         profile = plan_posture(mission.path.posture, speed.duration_s, a.theta_rad, b.theta_rad,
                                w[i], w[i + 1], allow_overshoot=allow_overshoot)
     except PlanningError as err:
-        raise _in_segment(err, mission, i, "path.posture") from err
+        why = (f"; T = 2 S / (v_s + v_g) with S = {path.length_m:.4g} m, waypoints[{i}].v = "
+               f"{v[i]:.4g} m/s and waypoints[{i + 1}].v = {v[i + 1]:.4g} m/s")
+        raise _in_segment(err, mission, i, "path.posture", why) from err
     return SegmentPlan(
         index=i, control_points_m=cps, length_m=path.length_m, duration_s=speed.duration_s,
         t0_s=t0_s, s0_m=s0_m, v_s_mps=v[i], v_g_mps=v[i + 1],
@@ -210,8 +212,9 @@ def _plan_segment(mission: Mission, i: int, v: list[float], w: list[float],
         path=path, speed=speed, profile=profile)
 
 
-def _in_segment(err: PlanningError, mission: Mission, i: int, field_name: str) -> PlanningError:
-    return PlanningError(f"segment {i} (waypoints[{i}] -> waypoints[{i + 1}]): {err.message}",
+def _in_segment(err: PlanningError, mission: Mission, i: int, field_name: str,
+                why: str = "") -> PlanningError:
+    return PlanningError(f"segment {i} (waypoints[{i}] -> waypoints[{i + 1}]): {err.message}{why}",
                          source=mission.source, field=field_name, fix=err.fix)
 
 
