@@ -70,6 +70,10 @@ def check_output(path: str | Path, inputs: Iterable[str | Path] = (), *,
     text = str(path)
     if not text:
         raise InputError("is empty, not a file name", source=option, fix=FIX_OUTPUT)
+    if text == "-":
+        raise InputError("'-' (standard output) is not an output here: outputs are files, "
+                         "written whole or not at all", source=option,
+                         fix="give a file name, e.g. -o out.npz")
     target = Path(os.path.realpath(text))
     try:
         st = os.stat(target)

@@ -170,7 +170,7 @@ def panel_curvature(ax: Any, d: PlotData) -> None:
     """Fig. 3 (right) as curvature 1/R: finite everywhere, 0 on a straight (R = inf)."""
     ax.plot(d.t_s, d.curvature_per_m, color="C1")
     ax.axhline(0.0, color="0.5", lw=0.6)
-    ax.set_title("path curvature 1/R (Fig. 3 plots R; 0 = straight)", pad=12)
+    ax.set_title("curvature 1/R (Fig. 3 plots R; 0 = straight)", pad=12)
     _time_axis(ax, "1/R / (1/m), + = left turn", d)
 
 
@@ -218,14 +218,12 @@ def _wheel_panel(ax: Any, d: PlotData, values: np.ndarray, limit: float, title: 
     ax.set_ylim(-top, top)
     share = f"peak {peak:.3g} = {100 * peak / limit:.0f} % of the limit" if limit > 0 else ""
     if limit > top:
-        share = f"limit +-{limit:g} is off this scale; {share}"
+        share = f"{share} (limit +-{limit:g}, off this scale)"
     else:
         for sign in (1.0, -1.0):
             ax.axhline(sign * limit, color="C3", ls="--", lw=1.2,
                        label=f"limit +-{limit:g}" if sign > 0 else None)
-    ax.text(0.01, 0.97, share, transform=ax.transAxes, fontsize="small", color="C3",
-            ha="left", va="top")
-    ax.set_title(title, pad=12)
+    ax.set_title(f"{title}\n{share}" if share else title, pad=12, fontsize="medium")
     _time_axis(ax, ylabel, d)
     ax.legend(loc="upper right", fontsize="small", ncol=2)
 

@@ -238,3 +238,9 @@ def test_a_closed_stdout_is_one_note_and_the_work_is_done(tmp_path: Path) -> Non
     (line,) = proc.stderr.strip().splitlines()
     assert "broken pipe" in line and "Traceback" not in proc.stderr
     assert SetpointTable.load(out).rows == 10705
+
+
+def test_dash_is_not_silently_a_file_named_dash(tmp_path: Path) -> None:
+    for args in (("plan", TABLE3, "-o", "-"), ("examples", "table3", "-o", "-"), ("plan", TABLE3, "-o", "")):
+        assert_bad_input(run_cli(*args, cwd=tmp_path), "-o")
+    assert os.listdir(tmp_path) == []

@@ -86,7 +86,7 @@ def wheel_axes(data):
     top = ax.get_ylim()[1]
     limit_lines = [ln for ln in ax.get_lines()
                    if np.allclose(np.abs(ln.get_ydata()), data.max_wheel_speed_radps)]
-    note = " ".join(t.get_text() for t in ax.texts)
+    note = ax.get_title()
     plt.close(fig)
     return top, limit_lines, note
 

@@ -17,7 +17,7 @@ ZIP_MAGIC = b"PK\x03\x04"
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("plot", help="the paper's figures from a mission or a table (PNG)",
-                       description="Plot path, heading, curvature radius, speed, acceleration, "
+                       description="Plot path, heading, curvature 1/R, speed, acceleration, "
                                    "posture, angular velocity and wheel speeds (needs the extra "
                                    "'plot': pip install 'omnistream[plot]').")
     p.add_argument("source", metavar="MISSION.toml|TABLE.npz", help="mission file or table")
