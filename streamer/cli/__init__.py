@@ -36,7 +36,15 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    previous = sys.stdout
     stdout = safeout.install()
+    try:
+        return _run(argv, stdout)
+    finally:
+        sys.stdout = previous
+
+
+def _run(argv: Sequence[str] | None, stdout: safeout.PipeSafeStdout) -> int:
     args = build_parser().parse_args(argv)
     try:
         code = int(args.func(args) or 0)

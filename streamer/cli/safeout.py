@@ -50,7 +50,7 @@ class PipeSafeStdout:
 
 
 def install() -> PipeSafeStdout:
-    """Wrap ``sys.stdout`` (once) and return the wrapper."""
+    """Wrap ``sys.stdout`` (once) and return the wrapper; the caller restores the original."""
     if not isinstance(sys.stdout, PipeSafeStdout):
         sys.stdout = PipeSafeStdout(sys.stdout)
     return sys.stdout
