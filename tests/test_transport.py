@@ -123,7 +123,6 @@ def test_serial_pty_with_reader_gone_is_a_clear_error():
         for _ in range(100):
             transport.send(b"abc\x00")
     assert path in str(info.value) and "send failed" in str(info.value)
-    assert transport.send_errors == 1
     transport.close()
 
 

@@ -30,7 +30,6 @@ class Transport(abc.ABC):
         self.description = description
         self.frames_sent = 0
         self.ticks_sent = 0
-        self.send_errors = 0
         self.log_error: str | None = None  # a recording that could not be written, said at close
         self._is_open = False
         self._closed = False
@@ -88,7 +87,6 @@ class Transport(abc.ABC):
         try:
             self._send_tick(frames)
         except Exception as err:
-            self.send_errors += 1
             raise TransportError(f"{self.description}: send failed: "
                                  f"{self._describe_error(err)}") from err
         self.ticks_sent += 1
