@@ -1,4 +1,5 @@
-"""The ``canopen`` protocol's name and ``[stream.canopen]`` config (CiA 402 velocity over CANopen): defaults and parser.
+"""The ``canopen`` protocol's name and ``[stream.canopen]`` config (CiA 402 velocity over
+CANopen): defaults and parser.
 
 The adapter (``streamer.protocols.cia402:CanopenAdapter``) is imported only to stream.
 """
@@ -42,7 +43,8 @@ def parse(t: TomlTable) -> CanopenConfig:
                         operation_mode=t.choice("operation_mode", ("csv", "pv", "none"), d.operation_mode),
                         end_state=t.choice("end_state", ("quick_stop", "disable", "none"), d.end_state),
                         state_delay_s=delay_s(t, "state_delay_s", d.state_delay_s),
-                        heartbeat_node_id=t.integer("heartbeat_node_id", d.heartbeat_node_id, lo=0, hi=127),
+                        heartbeat_node_id=t.integer("heartbeat_node_id", d.heartbeat_node_id, lo=0,
+                                                    hi=127),
                         heartbeat_period_s=period_s,
                         bitrate=can_bitrate(t, d.bitrate))
     t.finish()

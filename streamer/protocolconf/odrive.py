@@ -37,7 +37,8 @@ def parse(t: TomlTable) -> OdriveConfig:
                        set_controller_mode=t.boolean("set_controller_mode", d.set_controller_mode),
                        state_delay_s=delay_s(t, "state_delay_s", d.state_delay_s),
                        bitrate=can_bitrate(t, d.bitrate),
-                       heartbeat_rate_hz=t.number("heartbeat_rate_hz", d.heartbeat_rate_hz, nonneg=True, unit="Hz"),
+                       heartbeat_rate_hz=t.number("heartbeat_rate_hz", d.heartbeat_rate_hz, nonneg=True,
+                                                  unit="Hz"),
                        encoder_rate_hz=t.number("encoder_rate_hz", d.encoder_rate_hz, nonneg=True, unit="Hz"),
                        listen=t.boolean("listen", d.listen))
     t.finish()
