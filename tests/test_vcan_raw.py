@@ -10,6 +10,7 @@ import errno
 import os
 import subprocess
 import uuid
+from pathlib import Path
 
 import can
 import pytest
@@ -98,18 +99,27 @@ def test_any_classic_frame_round_trips(vcan_channel: str, ident: int, extended: 
 
 
 @needs_root
-def test_txqueuelen_1_does_not_fill_vcan(vcan_channel: str) -> None:
+def test_txqueuelen_1_does_not_fill_vcan(vcan_channel: str, candump) -> None:
     """vcan's qdisc is `noqueue`: txqueuelen 1 plus a reader that never reads cannot produce
-    ENOBUFS (hence vcan_support.full_tx_queue uses a netem qdisc instead)."""
-    qlen = subprocess.run(["cat", f"/sys/class/net/{vcan_channel}/tx_queue_len"],
-                          capture_output=True, text=True, check=True).stdout.strip()
+    ENOBUFS, and no frame is lost on the way (hence vcan_support.full_tx_queue uses a netem qdisc
+    instead)."""
+    qdisc = subprocess.run(["tc", "qdisc", "show", "dev", vcan_channel], capture_output=True,
+                           text=True, check=True).stdout
+    assert qdisc.split()[:2] == ["qdisc", "noqueue"], qdisc
+    qlen_path = Path(f"/sys/class/net/{vcan_channel}/tx_queue_len")
+    qlen = qlen_path.read_text().strip()
+    sent = _frames("standard", 2000)
+    capture = candump()
     subprocess.run(["ip", "link", "set", vcan_channel, "txqueuelen", "1"], check=True)
     try:
+        assert qlen_path.read_text().strip() == "1"
         with _bus(vcan_channel) as tx, _bus(vcan_channel):  # a reader that never reads
-            for frame in _frames("standard", 2000):
-                tx.send(frame)
+            for frame in sent:
+                tx.send(frame)  # raises can.CanOperationError (ENOBUFS) if the queue filled
     finally:
         subprocess.run(["ip", "link", "set", vcan_channel, "txqueuelen", qlen], check=True)
+    assert [(f.arbitration_id, f.is_extended_id, f.data) for f in capture.stop()] == \
+        [_key(f) for f in sent]
 
 
 @needs_root

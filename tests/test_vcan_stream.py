@@ -1,22 +1,26 @@
 """``omnistream stream`` of a table planned by ``omnistream plan``, on real SocketCAN (vcan0), as
-``candump -L`` sees it and cantools decodes it with the project's DBC (no project decoder on the
-receiving side): every SETPOINT/SYNC pair once, in order, CRC-8 valid, the table's values; then
-the ramp and the STOP frames, after the end of the table or after SIGINT/SIGTERM; a transmit
-queue that fills mid-table is exit 1 with one line; and the simulated base on vcan0 (the library
-API, and ``stream --dry-run --interface socketcan --channel vcan0``) lands where the one on the
-virtual bus does.
+``candump -L`` sees it.  cantools decodes the capture with the project's DBC (an oracle independent
+of the project's code): every SETPOINT/SYNC pair once, in order, CRC-8 valid, the table's values;
+then the ramp and the STOP frames, after the end of the table or after SIGINT/SIGTERM.  The
+firmware-side receiver (``firmware_protocol.CanLatch``) accepts the same capture.  A transmit queue
+that is full (ENOBUFS) before the first row or fills mid-table, or an interface that goes down
+(ENETDOWN) mid-table, is exit 1 with one line, never a hang.  The simulated base on vcan0 (the
+library API, and ``stream --dry-run --interface socketcan --channel vcan0``) lands where the one on
+the virtual bus does.
 
-tests/test_stream_vcan.py covers the rest: a CanLatch receiver at 1 kHz, a queue full from the
-start, the interface going down mid-table.  Streams here are short and at 200 Hz: the VM of
-tools/vcan-vm runs code several times slower.
+Streams are short and at 200 Hz: the VM of tools/vcan-vm runs code several times slower.
 """
 
 from __future__ import annotations
 
+import os
 import re
 import signal
 import subprocess
+import sys
 import time
+from collections.abc import Callable
+from contextlib import AbstractContextManager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -31,13 +35,13 @@ from streamer.protocols.native import NativeAdapter
 from streamer.sim import SimReport, SimulatedBase
 from streamer.table import SetpointTable
 from streamer.transport import CanTransport
-from tests.helpers import REPO, run_cli
+from tests.helpers import REPO, cli_env, run_cli
 from tests.loopfakes import FakeClock
 from tests.test_stream_pty import write_mission
-from tests.test_stream_vcan import needs_root, stream
-from tests.vcan_support import CandumpFrame, full_tx_queue
+from tests.vcan_support import CandumpFrame, full_tx_queue, interface_down
 
 pytestmark = pytest.mark.vcan
+needs_root = pytest.mark.skipif(os.geteuid() != 0, reason="changes interfaces: needs root")
 
 RATE_HZ = 200.0
 DBC = cantools.database.load_file(str(REPO / "firmware_protocol" / "omnistream.dbc"))
@@ -82,6 +86,14 @@ def short_table(tmp_path_factory) -> Planned:
 @pytest.fixture(scope="module")
 def long_table(tmp_path_factory) -> Planned:
     return plan(tmp_path_factory.mktemp("long"), 2.4, 0.8)  # about 6 s: to interrupt mid-table
+
+
+def stream(table_path: Path, channel: str) -> subprocess.Popen:
+    """``omnistream stream TABLE --interface socketcan --channel CHANNEL --quiet``, running."""
+    return subprocess.Popen(
+        [sys.executable, "-m", "streamer", "stream", str(table_path), "--interface", "socketcan",
+         "--channel", channel, "--quiet"], env=cli_env(), stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE, text=True)
 
 
 def wire_ticks(frames: list[CandumpFrame]) -> tuple[list[WireTick], list[int]]:
@@ -192,6 +204,17 @@ def test_candump_sees_every_planned_row_once_in_order_with_the_table_values(
                                atol=0.5 * table.scale_radps_per_lsb)
     assert_ramp_to_zero(table, played[-1], ramp)
     assert stops == [fp.StopReason.END_OF_TABLE] * 3
+    # The firmware-side receiver, fed the same capture, applies every tick cantools decoded, with
+    # the same values, and ends stopped with its outputs at zero.
+    latch = fp.CanLatch(table.n_wheels, table.stream.base_id)
+    applied = [a for f in frames if (a := latch.feed(f.arbitration_id, f.data)) is not None]
+    assert (latch.errors.crc, latch.errors.rejected) == (0, 0)
+    assert [(a.seq, int(a.flags)) for a in applied] == [(t.seq, t.flags) for t in ticks]
+    np.testing.assert_allclose(np.array([a.wheel_lsb for a in applied]) * DBC_SCALE_RADPS,
+                               np.array([t.wheel_radps[:table.n_wheels] for t in ticks]),
+                               rtol=0, atol=1e-9)
+    assert latch.stop_count == 3 and latch.stop_reason == fp.StopReason.END_OF_TABLE
+    assert latch.stopped and latch.output_lsb == (0,) * table.n_wheels
 
 
 # ------------------------------------------------------------------ operator abort
@@ -233,23 +256,34 @@ def test_signal_mid_table_ends_the_capture_with_the_ramp_then_stop_frames(
 
 
 @needs_root
-def test_transmit_queue_filling_mid_table_is_exit_1_with_one_line(vcan_channel, long_table):
-    """The queue fills while the base is moving (test_stream_vcan: full before the first row)."""
-    with sync_receiver(vcan_channel) as rx:
-        proc = stream(long_table.path, vcan_channel)
-        try:
-            wait_for_seq(rx, 20)
-        except BaseException:
-            proc.kill()
-            raise
-    with full_tx_queue(vcan_channel):
-        out, err = proc.communicate(timeout=TIMEOUT_S)
+@pytest.mark.parametrize("failure, at_seq", [(full_tx_queue, 0), (full_tx_queue, 20),
+                                             (interface_down, 20)],
+                         ids=["queue-full-before-the-first-row", "queue-filling-mid-table",
+                              "interface-down-mid-table"])
+def test_bus_failure_is_exit_1_with_one_line(
+        vcan_channel, long_table, failure: Callable[[str], AbstractContextManager[None]],
+        at_seq: int):
+    """ENOBUFS (a netem queue of one frame) or ENETDOWN, from the start or while the base moves."""
+    if at_seq == 0:
+        with failure(vcan_channel):
+            proc = stream(long_table.path, vcan_channel)
+            out, err = proc.communicate(timeout=TIMEOUT_S)
+    else:
+        with sync_receiver(vcan_channel) as rx:
+            proc = stream(long_table.path, vcan_channel)
+            try:
+                wait_for_seq(rx, at_seq)
+            except BaseException:
+                proc.kill()
+                raise
+        with failure(vcan_channel):
+            out, err = proc.communicate(timeout=TIMEOUT_S)
     assert proc.returncode == 1, (out, err)
     lines = err.strip().splitlines()
     assert len(lines) == 1 and "Traceback" not in err, err
     assert "send failed" in lines[0] and vcan_channel in lines[0]
     sent, rows, _, _ = reported(out)
-    assert 20 <= sent < rows
+    assert at_seq <= sent < rows
 
 
 # ------------------------------------------------------------------ simulated base on vcan0

@@ -1,11 +1,12 @@
 """The vcan tooling itself, from the host: candump line parsing, tools/setup-vcan without CAN in the
 kernel, tools/vcan-vm's messages, its job script (argv, environment and exit status through
-/bin/sh), and one real VM round trip."""
+/bin/sh), and (marker `vm`: they boot the VM) a real round trip and the timeout."""
 
 from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -47,9 +48,12 @@ def _vcan_module_loadable() -> bool:
         ["modprobe", "-n", "vcan"], capture_output=True).returncode == 0
 
 
-@pytest.mark.skipif(os.geteuid() != 0 or _vcan_module_loadable(),
-                    reason="only on a kernel without the vcan module, as root")
+@pytest.mark.skipif(shutil.which("modprobe") is None,
+                    reason="modprobe not found: apt-get install kmod (tools/vcan-vm --install)")
+@pytest.mark.skipif(os.geteuid() != 0, reason="as root only")
 def test_setup_vcan_without_the_module_names_the_vm_fix() -> None:
+    if _vcan_module_loadable():
+        pytest.skip("this kernel has the vcan module")
     proc = subprocess.run([str(SETUP_VCAN), "vcan0"], capture_output=True, text=True)
     assert proc.returncode == 1
     assert "has no vcan module" in proc.stderr and "tools/vcan-vm --install" in proc.stderr
@@ -107,19 +111,9 @@ def test_job_script_passes_argv_env_cwd_and_status_exactly(tmp_path: Path, args:
     assert int((job / "rc").read_text()) == status and (job / "started").exists()
 
 
-def _require_vm() -> None:
-    if _vcan_vm("check").returncode != 0:
-        message = "the VM is not installed: run tools/vcan-vm --install"
-        if os.environ.get("OMNISTREAM_REQUIRE_VCAN") == "1":
-            pytest.fail(message)
-        pytest.skip(message)
-
-
+@pytest.mark.vm
 @pytest.mark.slow
 def test_vcan_vm_runs_a_command_with_vcan0_and_passes_everything_through(tmp_path: Path) -> None:
-    _require_vm()
-    if os.environ.get("OMNISTREAM_IN_VM") == "1":
-        pytest.skip("already inside the VM")
     command = ('echo "out $OMNISTREAM_IN_VM $ODD"; pwd; echo err >&2; '
                'cat /sys/class/net/vcan0/type; echo written > result.txt; exit 7')
     proc = _vcan_vm("run", "--", "sh", "-c", command, cwd=tmp_path,
@@ -130,11 +124,9 @@ def test_vcan_vm_runs_a_command_with_vcan0_and_passes_everything_through(tmp_pat
     assert (tmp_path / "result.txt").read_text() == "written\n"
 
 
+@pytest.mark.vm
 @pytest.mark.slow
-def test_vcan_vm_kills_the_vm_on_timeout(tmp_path: Path) -> None:
-    _require_vm()
-    if os.environ.get("OMNISTREAM_IN_VM") == "1":
-        pytest.skip("already inside the VM")
+def test_vcan_vm_kills_the_vm_on_timeout() -> None:
     proc = _vcan_vm("run", "--timeout", "3", "--", "sleep", "600")
     assert proc.returncode == 124
     assert "timed out after 3 s; the VM was killed" in proc.stderr

@@ -1,8 +1,8 @@
 """Helpers and fixtures for tests on real SocketCAN (`vcan0`), observed by can-utils' `candump`.
 
-Use them from a test module marked `pytestmark = pytest.mark.vcan`; tests/conftest.py decides
-where such tests run (on the host when it has vcan0, else in the VM of tools/vcan-vm) and
-re-exports the fixtures below:
+Use them from a test module marked `pytestmark = pytest.mark.vcan` (tests/conftest.py skips such
+tests where vcan0 is not up, and re-exports the fixtures below; tools/test runs them on the host's
+vcan0 or in the VM of tools/vcan-vm):
 
 * `vcan_channel`: name of the up vcan interface (vcan0, or $OMNISTREAM_VCAN_CHANNEL).
 * `candump`: `start = candump; cap = start()` launches `candump -L -r 64MiB <channel>` and returns

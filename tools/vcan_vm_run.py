@@ -3,14 +3,13 @@ and exit status through.
 
 The guest mounts the host's root over 9p and chroots into it (`vcan_vm_init.sh`), so CMD runs with
 the host's own Python, venv and files, in the current directory and with the current environment
-(plus OMNISTREAM_IN_VM=1, and TMPDIR=/dev/shm, a guest tmpfs).  Command, environment and exit
-status travel through files in a job directory, never through the serial console, which only
-carries boot messages (shown on failure).
+(plus OMNISTREAM_IN_VM=1, and TMPDIR=/dev/shm, a guest tmpfs).  Command, output and exit status
+travel through files in a job directory, never through the serial console, which only carries boot
+messages (shown when the VM fails).
 """
 
 from __future__ import annotations
 
-import json
 import os
 import shlex
 import shutil
@@ -19,7 +18,6 @@ import subprocess
 import sys
 import tempfile
 import time
-from dataclasses import dataclass
 from pathlib import Path
 from typing import BinaryIO
 
@@ -32,28 +30,6 @@ POLL_S = 0.1
 
 class VmError(RuntimeError):
     """The VM could not be started or did not report an exit status."""
-
-
-@dataclass(frozen=True)
-class RunOptions:
-    """How to run one command in the VM."""
-
-    argv: tuple[str, ...]
-    timeout_s: float
-    memory_mib: int = 1024
-    keep_job: bool = False
-    timing_path: Path | None = None
-
-
-@dataclass(frozen=True)
-class RunResult:
-    """Exit status of the command and wall-clock figures of the VM run."""
-
-    exit_status: int
-    boot_uptime_s: float | None  # guest clock when init has raised vcan0
-    ready_after_s: float | None  # host wall time from qemu start to the same moment
-    started_after_s: float | None  # host wall time from qemu start to the command starting
-    total_s: float
 
 
 def qemu_argv(image: VmImage, job: Path, memory_mib: int) -> list[str]:
@@ -79,19 +55,11 @@ def job_script(job: Path, argv: tuple[str, ...], cwd: str, env: dict[str, str]) 
             f"mv {q(str(job / 'rc.tmp'))} {q(str(job / 'rc'))}\n")
 
 
-def _write_job(job: Path, argv: tuple[str, ...]) -> None:
-    # TMPDIR goes to the guest's own tmpfs: 9p cannot operate on an open file once it is
-    # unlinked, which is what tempfile.TemporaryFile (and so pytest's capture) relies on.
-    env = dict(os.environ, OMNISTREAM_IN_VM="1", TMPDIR="/dev/shm")
-    (job / "run.sh").write_text(job_script(job, argv, os.getcwd(), env))
-    for name in ("stdout", "stderr"):
-        (job / name).touch()
-
-
 class _Tail:
     """Copies what the guest appends to a job file onto one of our own streams."""
 
     def __init__(self, path: Path, sink: BinaryIO) -> None:
+        path.touch()
         self._source = open(path, "rb")
         self._sink = sink
 
@@ -114,87 +82,57 @@ def _tail_text(path: Path, lines: int = 30) -> str:
     return "\n".join(text.replace("\r", "").splitlines()[-lines:]) or "(empty)"
 
 
-def _read_float(path: Path) -> float | None:
-    try:
-        return float(path.read_text().strip())
-    except (OSError, ValueError):
-        return None
-
-
-def _wait(qemu: subprocess.Popen, job: Path, timeout_s: float, t0: float) -> dict[str, float]:
-    """Stream the command's output until qemu exits; returns when (wall s after t0) the job's
-    marker files appeared."""
+def _boot_and_wait(image: VmImage, job: Path, memory_mib: int, timeout_s: float) -> None:
+    """Run qemu until it powers off, streaming the command's output; TimeoutError kills it."""
     tails = [_Tail(job / "stdout", sys.stdout.buffer), _Tail(job / "stderr", sys.stderr.buffer)]
-    seen: dict[str, float] = {}
+    t0 = time.monotonic()
+    with open(job / "qemu.log", "wb") as qemu_log:
+        qemu = subprocess.Popen(qemu_argv(image, job, memory_mib), stdin=subprocess.DEVNULL,
+                                stdout=qemu_log, stderr=qemu_log)
     try:
         while qemu.poll() is None:
             if time.monotonic() - t0 > timeout_s:
-                qemu.kill()
-                qemu.wait()
                 raise TimeoutError
-            for marker in ("boot_uptime_s", "started"):
-                if marker not in seen and (job / marker).exists():
-                    seen[marker] = time.monotonic() - t0
             for tail in tails:
                 tail.pump()
             time.sleep(POLL_S)
     finally:
+        if qemu.poll() is None:
+            qemu.kill()
+            qemu.wait()
         for tail in tails:
             tail.close()
-    return seen
 
 
-def run_in_vm(image: VmImage, options: RunOptions) -> RunResult:
-    """Boot the VM, run `options.argv` there and return its exit status.
+def run_in_vm(image: VmImage, argv: tuple[str, ...], timeout_s: float,
+              memory_mib: int = 1024) -> int:
+    """Boot the VM, run `argv` there and return its exit status.
 
     Raises VmError (qemu missing, VM died without a status) and TimeoutError (VM killed).
     """
     if shutil.which("qemu-system-x86_64") is None:
         raise VmError("qemu-system-x86_64 not found: run tools/vcan-vm --install")
     job = Path(tempfile.mkdtemp(prefix="omnistream-vm-job-"))
-    if any(ch.isspace() for ch in str(job)):
-        raise VmError(f"job directory {job} contains whitespace: set TMPDIR to a plain path")
     try:
-        _write_job(job, options.argv)
-        t0 = time.monotonic()
-        with open(job / "qemu.log", "wb") as qemu_log:
-            qemu = subprocess.Popen(qemu_argv(image, job, options.memory_mib),
-                                    stdin=subprocess.DEVNULL, stdout=qemu_log, stderr=qemu_log)
+        if any(ch.isspace() for ch in str(job)):
+            raise VmError(f"job directory {job} contains whitespace: set TMPDIR to a plain path")
+        # TMPDIR goes to the guest's own tmpfs: 9p cannot operate on an open file once it is
+        # unlinked, which is what tempfile.TemporaryFile (and so pytest's capture) relies on.
+        env = dict(os.environ, OMNISTREAM_IN_VM="1", TMPDIR="/dev/shm")
+        (job / "run.sh").write_text(job_script(job, argv, os.getcwd(), env))
+        _boot_and_wait(image, job, memory_mib, timeout_s)
         try:
-            seen = _wait(qemu, job, options.timeout_s, t0)
-        except BaseException:
-            if qemu.poll() is None:
-                qemu.kill()
-                qemu.wait()
-            raise
-        status = _read_float(job / "rc")
-        if status is None:
+            return int((job / "rc").read_text())
+        except (OSError, ValueError):
             raise VmError("the VM stopped without reporting the command's exit status; console:\n"
                           + _tail_text(job / "console.log") + "\nqemu:\n"
-                          + _tail_text(job / "qemu.log"))
-        return RunResult(int(status), _read_float(job / "boot_uptime_s"),
-                         seen.get("boot_uptime_s"), seen.get("started"), time.monotonic() - t0)
+                          + _tail_text(job / "qemu.log")) from None
     finally:
-        if options.keep_job:
-            print(f"vcan-vm: job files kept in {job}", file=sys.stderr)
-        else:
-            shutil.rmtree(job, ignore_errors=True)
+        shutil.rmtree(job, ignore_errors=True)
 
 
-def write_timing(path: Path, result: RunResult) -> None:
-    """Write the run's figures as JSON (for the pytest plumbing's summary line)."""
-    path.write_text(json.dumps({"exit_status": result.exit_status,
-                                "boot_uptime_s": result.boot_uptime_s,
-                                "ready_after_s": result.ready_after_s,
-                                "started_after_s": result.started_after_s,
-                                "total_s": result.total_s}) + "\n")
-
-
-def _fmt(value_s: float | None) -> str:
-    return "?" if value_s is None else f"{value_s:.1f}"
-
-
-def run_main(image: VmImage | None, cache_dir: Path, options: RunOptions, verbose: bool) -> int:
+def run_main(image: VmImage | None, cache_dir: Path, argv: tuple[str, ...],
+             timeout_s: float, memory_mib: int) -> int:
     """CLI body of `run`: the command's exit status, or 124 on timeout, 125 if the VM failed."""
     if image is None:
         print(f"vcan-vm: no VM kernel in {cache_dir}: run tools/vcan-vm --install",
@@ -203,19 +141,11 @@ def run_main(image: VmImage | None, cache_dir: Path, options: RunOptions, verbos
     # SIGTERM is turned into an exception so the finally clauses kill qemu and remove the job.
     signal.signal(signal.SIGTERM, lambda signum, frame: sys.exit(128 + signum))
     try:
-        result = run_in_vm(image, options)
+        return run_in_vm(image, argv, timeout_s, memory_mib)
     except TimeoutError:
-        print(f"vcan-vm: timed out after {options.timeout_s:g} s; the VM was killed "
+        print(f"vcan-vm: timed out after {timeout_s:g} s; the VM was killed "
               f"(raise it with --timeout or OMNISTREAM_VM_TIMEOUT)", file=sys.stderr)
         return EXIT_TIMEOUT
     except VmError as err:
         print(f"vcan-vm: {err}", file=sys.stderr)
         return EXIT_VM_FAILED
-    if options.timing_path is not None:
-        write_timing(options.timing_path, result)
-    if verbose:
-        print(f"vcan-vm: vcan0 up {_fmt(result.ready_after_s)} s after qemu start (guest clock "
-              f"{_fmt(result.boot_uptime_s)} s), command started at "
-              f"{_fmt(result.started_after_s)} s,"
-              f" VM total {result.total_s:.1f} s", file=sys.stderr)
-    return result.exit_status
