@@ -79,6 +79,11 @@ def parse_candump_line(line: str) -> CandumpFrame:
                         b"" if remote else bytes.fromhex(rest))
 
 
+def _tx_packets(channel: str) -> int:
+    """Frames `channel` has transmitted: every one of them reaches candump (CAN_RAW loopback)."""
+    return int(Path(f"/sys/class/net/{channel}/statistics/tx_packets").read_text())
+
+
 def _raw_receivers(channel: str) -> int:
     """Unfiltered CAN_RAW sockets bound to `channel`, per the kernel's receive list."""
     lines = RCVLIST_ALL.read_text().splitlines()
@@ -99,6 +104,7 @@ class CandumpCapture:
         self._out = tempfile.TemporaryFile(mode="w+", prefix="candump-")
         self._proc = subprocess.Popen(argv, stdout=self._out, stderr=subprocess.PIPE, text=True)
         self._wait_bound(before)
+        self._tx_before = _tx_packets(channel)
 
     def _wait_bound(self, before: int) -> None:
         deadline = time.monotonic() + _READY_TIMEOUT_S
@@ -109,8 +115,20 @@ class CandumpCapture:
                 pytest.fail(f"candump -L {self.channel} did not start: {err.strip()}")
             time.sleep(0.01)
 
+    def _printed(self) -> int:
+        return os.pread(self._out.fileno(), os.fstat(self._out.fileno()).st_size, 0).count(b"\n")
+
     def stop(self) -> list[CandumpFrame]:
-        """SIGINT candump (it flushes and exits 0), return every frame it printed, in order."""
+        """SIGINT candump (it exits 0) once it has printed as many frames as the interface sent
+        since it bound (or after a hang guard), return every frame it printed, in order.
+
+        candump prints and flushes each frame it reads, and drops what is still queued on its
+        socket when SIGINT arrives: without the wait a slow reader would lose the last frames.
+        """
+        deadline = time.monotonic() + _READY_TIMEOUT_S
+        while (self._proc.poll() is None and time.monotonic() < deadline
+               and self._printed() < _tx_packets(self.channel) - self._tx_before):
+            time.sleep(0.01)
         if self._proc.poll() is None:
             self._proc.send_signal(signal.SIGINT)
         _, err = self._proc.communicate(timeout=_READY_TIMEOUT_S)
