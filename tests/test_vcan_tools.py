@@ -130,3 +130,33 @@ def test_vcan_vm_kills_the_vm_on_timeout() -> None:
     proc = _vcan_vm("run", "--timeout", "3", "--", "sleep", "600")
     assert proc.returncode == 124
     assert "timed out after 3 s; the VM was killed" in proc.stderr
+
+
+def _pytest(*args: str, **env: str) -> subprocess.CompletedProcess:
+    """This suite's pytest on a selection, in a subprocess with extra environment."""
+    return subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", *args],
+                          cwd=REPO, capture_output=True, text=True, timeout=300,
+                          env={**os.environ, "OMNISTREAM_REQUIRE_VCAN": "0", **env})
+
+
+_ROUND_TRIP = ("tests/test_vcan_raw.py", "-k", "round_trips")
+_VM_ROUND_TRIP = ("tests/test_vcan_tools.py", "-k", "runs_a_command")
+
+
+@pytest.mark.parametrize("selection, env, reason", [
+    (_ROUND_TRIP, {"OMNISTREAM_VCAN_CHANNEL": "vcannone"},
+     "vcannone is not up here: run `sudo tools/setup-vcan`"),
+    (_VM_ROUND_TRIP, {"OMNISTREAM_VM_CACHE": "{tmp}"},
+     "no up-to-date VM image in {tmp}: run tools/vcan-vm --install"),
+], ids=["vcan", "vm"])
+def test_a_vcan_or_vm_test_skips_naming_the_fix_and_fails_when_required(
+        tmp_path: Path, selection: tuple[str, ...], env: dict[str, str], reason: str) -> None:
+    env = {key: value.format(tmp=tmp_path) for key, value in env.items()}
+    reason = reason.format(tmp=tmp_path)
+    skipped = _pytest(*selection, **env)
+    assert skipped.returncode == 0, skipped.stdout
+    assert "1 skipped" in skipped.stdout and reason in skipped.stdout
+    required = _pytest(*selection, **env, OMNISTREAM_REQUIRE_VCAN="1")
+    assert required.returncode == 1, required.stdout
+    assert "1 error" in required.stdout
+    assert "OMNISTREAM_REQUIRE_VCAN=1 forbids" in required.stdout and reason in required.stdout
