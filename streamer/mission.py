@@ -39,6 +39,7 @@ MAX_SPEED_MPS = 1e3        # 3600 km/h along the path
 MAX_ANGLE_RAD = 1e6        # headings and postures (~160 000 turns)
 MAX_OMEGA_RADPS = 1e4      # ~1600 turns per second
 MAX_D = 1e3                # control points 1000 chords away from the waypoint
+MAX_MISSION_BYTES = 16 * 2**20  # ~100 000 waypoints; a larger file is not a mission
 DEFAULT_D = 1.0 / 3.0
 DEFAULT_WHEEL_OFFSET_DEG = {"omni3": 90.0, "omni4": 45.0, "omni": 0.0}
 
@@ -283,8 +284,12 @@ def parse_mission(data: bytes, source: str = "<mission>") -> Mission:
 def load_mission(path: str | Path) -> Mission:
     """Read and validate a mission file; see :func:`parse_mission`."""
     try:
-        data = Path(path).read_bytes()
+        with open(path, "rb") as fh:
+            data = fh.read(MAX_MISSION_BYTES + 1)  # /dev/zero is not a mission: never read it all
     except OSError as err:
         raise MissionError(f"cannot be read: {err.strerror}", source=str(path),
                            fix="check the path") from err
+    if len(data) > MAX_MISSION_BYTES:
+        raise MissionError(f"is larger than {MAX_MISSION_BYTES // 2**20} MiB, which no mission "
+                           "file is", source=str(path), fix="check the path: give a mission (TOML)")
     return parse_mission(data, source=str(path))

@@ -66,7 +66,11 @@ class TomlTable:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise self.error(key, f"must be a number, not {value!r}",
                              f"write a plain number{' in ' + unit if unit else ''}")
-        value = float(value)
+        try:
+            value = float(value)
+        except OverflowError:  # a TOML integer of hundreds of digits
+            raise self.error(key, f"{str(value)[:12]}... ({len(str(value))} digits) is too large "
+                             "for a number", "write a number of a mission's size") from None
         if not math.isfinite(value):
             raise self.error(key, f"must be finite, not {value}", "write a finite number")
         if positive and value <= 0:

@@ -244,3 +244,9 @@ def test_dash_is_not_silently_a_file_named_dash(tmp_path: Path) -> None:
     for args in (("plan", TABLE3, "-o", "-"), ("examples", "table3", "-o", "-"), ("plan", TABLE3, "-o", "")):
         assert_bad_input(run_cli(*args, cwd=tmp_path), "-o")
     assert os.listdir(tmp_path) == []
+
+
+def test_an_output_in_a_missing_directory_is_refused_before_planning(tmp_path: Path) -> None:
+    out = tmp_path / "no" / "such" / "t.npz"
+    assert_bad_input(run_cli("plan", TABLE3, "-o", out), str(out), "does not exist")
+    assert os.listdir(tmp_path) == []

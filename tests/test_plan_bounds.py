@@ -184,3 +184,22 @@ def test_more_rows_than_memory_is_refused_even_with_a_raised_max_rows(tmp_path: 
     text = with_waypoint(0, "v", "0.001", with_waypoint(1, "v", "0.001"))
     proc = plan_capped(tmp_path, text, "--max-rows", str(10**15))
     assert_bad_input(proc, "GiB this machine has available", "waypoints[1].v")
+
+
+def test_a_400_digit_integer_names_its_field(tmp_path: Path) -> None:
+    for old, new, field in (("x = 650", "x = 1" + "0" * 400, "waypoints[1].x"),
+                            ("rate_hz = 1000", "rate_hz = 1" + "0" * 400, "stream.rate_hz")):
+        proc = plan_capped(tmp_path, TABLE3.read_text().replace(old, new, 1))
+        assert_bad_input(proc, field, "401 digits")
+
+
+def test_an_endless_device_is_not_read_as_a_mission(tmp_path: Path) -> None:
+    if not os.path.exists("/dev/zero"):
+        pytest.skip("no /dev/zero")
+
+    def cap() -> None:
+        resource.setrlimit(resource.RLIMIT_AS, (MEMORY_CAP_BYTES, MEMORY_CAP_BYTES))
+    proc = subprocess.run([sys.executable, "-m", "streamer", "plan", "/dev/zero", "-o",
+                           str(tmp_path / "t.npz")], env=cli_env(), capture_output=True, text=True,
+                          timeout=120, preexec_fn=cap)
+    assert_bad_input(proc, "/dev/zero", "MiB")
