@@ -13,7 +13,7 @@ Every command that writes a file goes through this module:
   temporary file and end the command with :class:`SignalExit` (exit 128 + n);
   an ignored SIGHUP (``nohup``) stays ignored.  A ``kill -9`` cannot be caught:
   temporary files are named ``.NAME.omnistream-tmp-PID-XXXX`` and the next write
-  beside the same target removes those whose process is gone.
+  into the same directory removes those whose process is gone.
 """
 
 from __future__ import annotations
@@ -126,13 +126,14 @@ def atomic_output(path: str | Path, mode: str = "wb", *,
     target = check_output(path, inputs)
     remove_stale_temps(target)
     with _signals_remove_temps():
-        try:
-            fd, tmp = tempfile.mkstemp(prefix=f".{target.name}{TEMP_MARK}{os.getpid()}-",
-                                       dir=target.parent)
-        except OSError as err:
-            raise InputError(f"cannot be written: {err.strerror}", source=str(path),
-                             fix="choose a writable output path") from err
-        _live_temps.add(tmp)
+        with _signals_held():  # a signal between mkstemp and the try would strand the file
+            try:
+                fd, tmp = tempfile.mkstemp(prefix=f".{target.name}{TEMP_MARK}{os.getpid()}-",
+                                           dir=target.parent)
+            except OSError as err:
+                raise InputError(f"cannot be written: {err.strerror}", source=str(path),
+                                 fix="choose a writable output path") from err
+            _live_temps.add(tmp)
         try:
             os.fchmod(fd, _output_mode(target))  # mkstemp makes 0600; an output is an ordinary file
             with (os.fdopen(fd, mode) if "b" in mode
@@ -140,8 +141,9 @@ def atomic_output(path: str | Path, mode: str = "wb", *,
                 yield fh
                 fh.flush()
                 os.fsync(fh.fileno())
-            os.replace(tmp, target)
-            _live_temps.discard(tmp)
+            with _signals_held():
+                os.replace(tmp, target)
+                _live_temps.discard(tmp)
         except BaseException:
             _remove(tmp)
             raise
@@ -155,23 +157,24 @@ def write_atomic(path: str | Path, data: bytes | str, *, inputs: Iterable[str | 
 
 
 def remove_stale_temps(target: str | Path) -> list[str]:
-    """Remove temporary files of ``target`` left by omnistream processes that are gone
-    (a ``kill -9`` mid-write); returns the names removed.  Others' files are left alone."""
-    target = Path(target)
-    prefix = f".{target.name}{TEMP_MARK}"
+    """Remove the temporary files in ``target``'s directory left by omnistream processes
+    that are gone (a ``kill -9`` mid-write), whatever output they were for; returns the
+    names removed.  A live process's temporaries and other files are left alone."""
+    directory = Path(target).parent
     removed: list[str] = []
     try:
-        names = os.listdir(target.parent)
+        names = os.listdir(directory)
     except OSError:
         return removed
     for name in names:
-        if not name.startswith(prefix):
+        head, mark, tail = name.partition(TEMP_MARK)
+        if not (mark and head.startswith(".")):
             continue
-        pid_text = name[len(prefix):].split("-", 1)[0]
+        pid_text = tail.split("-", 1)[0]
         if not pid_text.isdigit() or _alive(int(pid_text)):
             continue
         with contextlib.suppress(OSError):
-            os.unlink(target.parent / name)
+            os.unlink(directory / name)
             removed.append(name)
     return removed
 
@@ -202,6 +205,19 @@ def _remove_all_temps() -> None:
 
 def _raise_signal_exit(signum: int, _frame: object) -> None:
     raise SignalExit(signum)
+
+
+@contextlib.contextmanager
+def _signals_held() -> Iterator[None]:
+    """SIGTERM/SIGHUP/SIGINT wait (pending, not lost) until the block is over."""
+    held = {signal.SIGINT, *CAUGHT_SIGNALS}
+    main = threading.current_thread() is threading.main_thread()
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, held) if main else None
+    try:
+        yield
+    finally:
+        if previous is not None:
+            signal.pthread_sigmask(signal.SIG_SETMASK, previous)
 
 
 @contextlib.contextmanager

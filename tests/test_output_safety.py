@@ -150,14 +150,17 @@ def test_stale_temporaries_of_dead_processes_are_removed_live_ones_kept(tmp_path
     dead.wait()  # a pid that existed and is gone
     target = tmp_path / "t.csv"
     stale = tmp_path / f".t.csv{TEMP_MARK}{dead.pid}-abc123"
+    stale_other = tmp_path / f".table.npz{TEMP_MARK}{dead.pid}-x9"  # another output's
     live = tmp_path / f".t.csv{TEMP_MARK}{os.getpid()}-def456"  # this process: alive
     other = tmp_path / ".t.csv.something-else"
-    for p in (stale, live, other):
+    users = tmp_path / f"notes{TEMP_MARK}{dead.pid}-1"  # not hidden: not ours
+    for p in (stale, stale_other, live, other, users):
         p.write_bytes(b"x" * 1000)
     with atomic_output(target, "w") as fh:
         fh.write("data")
     assert target.read_text() == "data"
-    assert not stale.exists() and live.exists() and other.exists()
+    assert not stale.exists() and not stale_other.exists()
+    assert live.exists() and other.exists() and users.exists()
     assert remove_stale_temps(target) == []
 
 
@@ -190,7 +193,7 @@ def big_mission(tmp_path: Path) -> Path:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGHUP])
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGHUP, signal.SIGINT])
 def test_a_signal_mid_write_removes_the_temporary_and_exits_128_plus_n(tmp_path: Path,
                                                                        signum: int) -> None:
     mission = big_mission(tmp_path)
@@ -208,7 +211,8 @@ def test_a_signal_mid_write_removes_the_temporary_and_exits_128_plus_n(tmp_path:
     if proc.returncode == 0:
         pytest.skip("the write completed before the signal was delivered")
     assert proc.returncode == 128 + signum, stderr
-    assert "Traceback" not in stderr and signal.Signals(signum).name in stderr
+    assert "Traceback" not in stderr
+    assert signal.Signals(signum).name in stderr or (signum == signal.SIGINT and "interrupted" in stderr)
     assert len(stderr.strip().splitlines()) == 1
     assert sorted(os.listdir(tmp_path)) == ["big.toml"]
 

@@ -55,7 +55,7 @@ def _run(argv: Sequence[str] | None, stdout: safeout.PipeSafeStdout) -> int:
         error("interrupted")
         return 130
     except SignalExit as sig:
-        error(f"{sig}; no output written")
+        error(f"{sig} (no partial output file is left)")
         return sig.exit_code
     if stdout.broken:
         print("omnistream: note: standard output was closed early (broken pipe); the rest of "
