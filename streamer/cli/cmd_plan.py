@@ -33,7 +33,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                                    "and write the sampled table as .npz.")
     p.add_argument("mission", help="mission file (TOML)")
     p.add_argument("-o", "--output", required=True, help="table file to write (.npz)")
-    p.add_argument("--rate", help="table rate in Hz (default: the mission's [stream] rate_hz)")
+    p.add_argument("--rate", help="table rate in Hz, 1..20000, at least 100 for the native protocol "
+                                  "(default: the mission's [stream] rate_hz)")
     p.add_argument("--scale-time", action="store_true",
                    help="stretch time per segment (same path) until the wheel limits hold "
                         "(also [path] scale_time = true)")
