@@ -6,9 +6,10 @@ from it (``python -m firmware_protocol generate``).  Imports nothing from ``stre
 """
 
 from .busload import BusLoad, can_frame_bits, can_load, native_can_load, serial_frame_bytes, serial_load
-from .cobs import cobs_decode, cobs_encode
-from .codec import (CanTickFrames, can_id, decode_can_frame, encode_can_feedback, encode_can_frame,
-                    encode_can_stop, encode_can_tick, encode_can_ticks)
+from .cobs import cobs_decode, cobs_encode, cobs_encode_rows
+from .codec import (CAN_FRAME_RECORD_SIZE, CanTickFrames, can_frame_record, can_frame_records, can_id,
+                    decode_can_frame, encode_can_feedback, encode_can_frame, encode_can_stop,
+                    encode_can_tick, encode_can_ticks)
 from .crc import crc8, crc16_ccitt_false
 from .definition import (CAN_MESSAGES, DEFAULT_BASE_ID, DEFAULT_SCALE_RADPS_PER_LSB,
                          MAX_BASE_ID, MAX_WHEELS, PROTOCOL_VERSION, SERIAL_MESSAGES, WATCHDOG_MS, ErrorFlag, Flag, StatusFlag,
@@ -19,18 +20,18 @@ from .messages import (CanFeedback, CanSetpoint, CanStatus, CanStop, CanSync, Se
                        SerialStatus, SerialStop)
 from .serial import (SerialErrors, SerialFrameError, SerialStreamDecoder, decode_serial_frame,
                      encode_serial_frame, encode_serial_setpoint, encode_serial_stop,
-                     encode_serial_ticks)
+                     encode_serial_buffer, encode_serial_ticks)
 
 __all__ = [
-    "AppliedSetpoint", "BusLoad", "CAN_MESSAGES", "CanFeedback", "CanLatch", "CanSetpoint",
+    "AppliedSetpoint", "CAN_FRAME_RECORD_SIZE", "BusLoad", "CAN_MESSAGES", "CanFeedback", "CanLatch", "CanSetpoint",
     "CanStatus", "CanStop", "CanSync", "CanTickFrames", "DEFAULT_BASE_ID",
     "DEFAULT_SCALE_RADPS_PER_LSB", "DecodeError", "EncodeError", "ErrorFlag", "Flag", "LatchErrors",
     "MAX_BASE_ID", "MAX_WHEELS", "PROTOCOL_VERSION", "ProtocolError", "SERIAL_MESSAGES", "SerialErrors",
     "SerialFrameError", "SerialSetpoint", "SerialStatus", "SerialStop", "SerialStreamDecoder",
-    "StatusFlag", "StopReason", "WATCHDOG_MS", "can_frame_bits", "can_id", "can_load",
-    "cobs_decode", "cobs_encode", "crc16_ccitt_false", "crc8", "decode_can_frame",
+    "StatusFlag", "StopReason", "WATCHDOG_MS", "can_frame_bits", "can_frame_record", "can_frame_records", "can_id", "can_load",
+    "cobs_decode", "cobs_encode", "cobs_encode_rows", "crc16_ccitt_false", "crc8", "decode_can_frame",
     "decode_serial_frame", "encode_can_feedback", "encode_can_frame", "encode_can_stop",
     "encode_can_tick", "encode_can_ticks", "encode_serial_frame", "encode_serial_setpoint",
-    "encode_serial_stop", "encode_serial_ticks", "native_can_load", "serial_frame_bytes",
+    "encode_serial_stop", "encode_serial_buffer", "encode_serial_ticks", "native_can_load", "serial_frame_bytes",
     "serial_load",
 ]

@@ -8,6 +8,8 @@ piece of up to 254 bytes is sent as (len + 1) followed by the piece.  A code byt
 
 from __future__ import annotations
 
+import numpy as np
+
 from .errors import DecodeError
 
 
@@ -63,3 +65,26 @@ def cobs_decode(data: bytes | bytearray | memoryview) -> bytes:
 def cobs_max_overhead(length: int) -> int:
     """Worst-case COBS overhead in bytes for a frame of ``length`` bytes (delimiter not counted)."""
     return max(1, -(-length // 254))
+
+
+def cobs_encode_rows(rows: np.ndarray) -> np.ndarray:
+    """COBS-encode every row of a (n, width) uint8 array at once; width <= 253.
+
+    A frame shorter than 254 bytes is one COBS block, so every encoded row is
+    ``width + 1`` bytes: row r of the result equals ``cobs_encode(rows[r])``.
+    Raises ``ValueError`` for a wider array.
+    """
+    data = np.asarray(rows, dtype=np.uint8)
+    count, width = data.shape
+    if width > 253:
+        raise ValueError(f"rows of {width} bytes need more than one COBS block")
+    column = np.arange(width, dtype=np.int64)
+    # index of the first 0x00 at or after each position (width: none, the virtual zero at the end)
+    zero_at = np.where(data == 0, column, width)
+    next_zero = np.minimum.accumulate(zero_at[:, ::-1], axis=1)[:, ::-1]
+    out = np.empty((count, width + 1), dtype=np.uint8)
+    out[:, 0] = next_zero[:, 0] + 1 if width else 1
+    # after a zero at i, the code byte is the distance from i to the next zero (or the end)
+    after = np.concatenate([next_zero[:, 1:], np.full((count, 1), width, dtype=np.int64)], axis=1)
+    out[:, 1:] = np.where(data == 0, after - column, data)
+    return out

@@ -85,12 +85,64 @@ class CanTickFrames:
         return [(can_id_, self.data[row, j, :dlc].tobytes())
                 for j, (can_id_, dlc) in enumerate(zip(self.arbitration_ids, self.dlcs))]
 
+    def records(self) -> np.ndarray:
+        """Every frame as a Linux ``struct can_frame``: (rows, frames_per_tick, 16) uint8, read-only.
+
+        See :func:`can_frame_records`; ``records()[row, j]`` is frame j of tick ``row``.
+        """
+        return can_frame_records(self.arbitration_ids, self.dlcs, self.data)
+
     def tick_payloads(self) -> list[tuple[bytes, ...]]:
         """Per tick, the payload bytes of each frame (built once, for the send loop)."""
         flat = self.data.tobytes()
         step = 8 * self.frames_per_tick
         return [tuple(flat[r * step + 8 * j: r * step + 8 * j + dlc] for j, dlc in enumerate(self.dlcs))
                 for r in range(self.rows)]
+
+
+CAN_FRAME_RECORD_SIZE = 16  # sizeof(struct can_frame) in <linux/can.h>
+_CAN_EFF_FLAG = 0x80000000
+_CAN_RECORD_HEAD = struct.Struct("=IBB1xB")  # can_id, len, flags, pad, len8_dlc (host order)
+
+
+def can_frame_record(arbitration_id: int, data: bytes | bytearray | memoryview,
+                     is_extended_id: bool = False) -> bytes:
+    """One frame as the 16 bytes of a Linux ``struct can_frame`` (what SocketCAN's CAN_RAW takes).
+
+    Layout: u32 can_id in host byte order (little-endian on x86 and ARM; bit 31 set for an
+    extended id), u8 len, u8 flags = 0, u8 pad = 0, u8 len8_dlc = len (as python-can packs
+    it), 8 data bytes padded with zeros.  Raises ``EncodeError`` for more than 8 data bytes
+    or an id out of range.
+    """
+    payload = bytes(data)
+    if len(payload) > 8:
+        raise EncodeError(f"{len(payload)} data bytes; a classical CAN frame carries at most 8")
+    limit = 0x1FFFFFFF if is_extended_id else 0x7FF
+    ident = check_int("arbitration_id", arbitration_id, 0, limit)
+    head = _CAN_RECORD_HEAD.pack(ident | (_CAN_EFF_FLAG if is_extended_id else 0), len(payload), 0,
+                                 len(payload))
+    return head + payload.ljust(8, b"\x00")
+
+
+def can_frame_records(arbitration_ids: Sequence[int], dlcs: Sequence[int],
+                      data: np.ndarray) -> np.ndarray:
+    """Vectorised :func:`can_frame_record` for standard ids: one array of raw frames.
+
+    ``data`` is (rows, frames, 8) uint8 (bytes past a frame's DLC must be zero), frame j
+    of every row is sent with ``arbitration_ids[j]`` and ``dlcs[j]``.  Returns
+    (rows, frames, 16) uint8, C-contiguous and read-only.  Raises ``EncodeError``.
+    """
+    rows, frames, width = data.shape
+    if width != 8 or len(arbitration_ids) != frames or len(dlcs) != frames:
+        raise EncodeError(f"data {data.shape} does not match {len(arbitration_ids)} ids and "
+                          f"{len(dlcs)} DLCs of 8-byte frames")
+    head = np.frombuffer(b"".join(can_frame_record(ident, bytes(dlc))[:8]
+                                  for ident, dlc in zip(arbitration_ids, dlcs)), dtype=np.uint8)
+    out = np.empty((rows, frames, CAN_FRAME_RECORD_SIZE), dtype=np.uint8)
+    out[:, :, :8] = head.reshape(frames, 8)
+    out[:, :, 8:] = data
+    out.flags.writeable = False
+    return out
 
 
 def encode_can_ticks(wheel_lsb: np.ndarray, seq0: int, flags: np.ndarray | int,

@@ -15,7 +15,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from ._checks import check_flags_column, check_int, check_seq, check_wheel_table, check_wheels
-from .cobs import cobs_decode, cobs_encode
+from .cobs import cobs_decode, cobs_encode, cobs_encode_rows
 from .crc import crc16_columns, crc16_ccitt_false
 from .definition import (MAX_WHEELS, SERIAL_BY_NAME, SERIAL_BY_TYPE, SERIAL_CRC_SIZE,
                          SERIAL_MAX_ENCODED, SerialMessage)
@@ -71,10 +71,13 @@ def encode_serial_frame(message: SerialMessageValue) -> bytes:
     raise EncodeError(f"not a serial message: {message!r}")
 
 
-def encode_serial_ticks(wheel_lsb: np.ndarray, seq0: int, flags: np.ndarray | int) -> list[bytes]:
-    """Framed SETPOINTs of a whole (rows, n) int16 table, row k with seq0 + k.
+def encode_serial_buffer(wheel_lsb: np.ndarray, seq0: int,
+                         flags: np.ndarray | int) -> tuple[bytes, np.ndarray]:
+    """Framed SETPOINTs of a whole (rows, n) int16 table in ONE buffer, row k with seq0 + k.
 
-    Header and CRC-16 are computed for all rows at once; returns one bytes per row.
+    Returns ``(buffer, offsets)``: frame k is ``buffer[offsets[k]:offsets[k + 1]]``
+    (``offsets`` is (rows + 1,) int64).  Header, CRC-16 and COBS are computed for all
+    rows at once (a SETPOINT is one COBS block, so every frame has the same length).
     Raises ``EncodeError``.
     """
     table = check_wheel_table(wheel_lsb)
@@ -88,9 +91,20 @@ def encode_serial_ticks(wheel_lsb: np.ndarray, seq0: int, flags: np.ndarray | in
     body[:, 4] = n_wheels
     body[:, 5:] = table.view(np.uint8).reshape(rows, 2 * n_wheels)
     crc = crc16_columns(body).astype("<u2").view(np.uint8).reshape(rows, 2)
-    frames = np.concatenate([body, crc], axis=1)
-    flat, width = frames.tobytes(), frames.shape[1]
-    return [cobs_encode(flat[r * width:(r + 1) * width]) + b"\x00" for r in range(rows)]
+    encoded = cobs_encode_rows(np.concatenate([body, crc], axis=1))
+    framed = np.concatenate([encoded, np.zeros((rows, 1), dtype=np.uint8)], axis=1)
+    width = framed.shape[1]
+    return framed.tobytes(), np.arange(rows + 1, dtype=np.int64) * width
+
+
+def encode_serial_ticks(wheel_lsb: np.ndarray, seq0: int, flags: np.ndarray | int) -> list[bytes]:
+    """Framed SETPOINTs of a whole (rows, n) int16 table, row k with seq0 + k: one bytes per row.
+
+    The frames of :func:`encode_serial_buffer`, split.  Raises ``EncodeError``.
+    """
+    buffer, offsets = encode_serial_buffer(wheel_lsb, seq0, flags)
+    bounds = offsets.tolist()
+    return [buffer[a:b] for a, b in zip(bounds[:-1], bounds[1:])]
 
 
 def _check_length(spec: SerialMessage, frame: bytes) -> None:
