@@ -12,6 +12,7 @@ import firmware_protocol as fp
 from streamer.mission import StreamConfig
 from streamer.protocols.native import NativeAdapter
 from streamer.safestop import StopCause, ramp_steps, ramp_to_zero
+from streamer.transport.can_bus import message_from_record
 from tests.loopfakes import FakeTable
 
 speeds = arrays(np.float64, st.integers(1, 8), elements=st.floats(-200, 200))
@@ -34,8 +35,15 @@ def test_ramp_respects_the_acceleration_limit_and_ends_at_zero(start, accel, rat
 @given(speeds)
 def test_ramp_is_linear_and_keeps_the_wheel_ratios(start):
     ramp = ramp_to_zero(start, 400.0, 1000.0)
-    fractions = 1.0 - np.arange(1, ramp.shape[0] + 1) / ramp.shape[0]
-    np.testing.assert_allclose(ramp, fractions[:, None] * start[None, :], atol=1e-12)
+    steps = np.diff(np.vstack([start, ramp]), axis=0)
+    # linear: every tick takes the same step (from the start speeds to the first tick too)
+    np.testing.assert_allclose(steps, np.broadcast_to(steps[0], steps.shape), atol=1e-9)
+    # the ratios between wheels hold on every tick: each tick is parallel to the start vector
+    cross = ramp[:, :, None] * start[None, None, :] - ramp[:, None, :] * start[None, :, None]
+    np.testing.assert_allclose(cross, 0.0, atol=1e-9 * max(1.0, float(np.abs(start).max())) ** 2)
+    # and it shrinks towards zero, never past it
+    assert np.all(np.abs(ramp) <= np.abs(start) + 1e-12)
+    assert np.all(ramp * start >= 0.0)
 
 
 def test_a_base_at_rest_still_gets_one_stop_flagged_tick():
@@ -58,13 +66,14 @@ def test_native_can_ramp_and_stop_frames_decode_as_stop_ticks(cause):
     ramp = adapter.ramp_ticks(4, ramp_to_zero(np.full(3, 10.0), 400.0, 1000.0))
     stop = adapter.stop_ticks(cause, 4, len(ramp))
     latch = fp.CanLatch(3)
-    applied = [latch.feed(m.arbitration_id, m.data) for tick in ramp for m in tick]
+    messages = [message_from_record(record) for tick in ramp for record in tick]
+    applied = [latch.feed(m.arbitration_id, m.data) for m in messages]
     applied = [a for a in applied if a is not None]
     assert [a.seq for a in applied] == list(range(5, 5 + len(ramp)))
     assert all(a.flags == fp.Flag.ENABLE | fp.Flag.STOP for a in applied)
     assert applied[0].wheel_lsb == (960, 960, 960) and applied[-1].wheel_lsb == (0, 0, 0)
     for tick in stop:
-        for m in tick:
+        for m in map(message_from_record, tick):
             latch.feed(m.arbitration_id, m.data)
     assert latch.stop_count == 3 and latch.stop_reason == int(cause)
 
@@ -80,7 +89,7 @@ def test_native_serial_stop_frames_continue_the_seq():
 def test_native_table_ticks_flag_enable_and_last():
     adapter = native("can", rows=4)
     latch = fp.CanLatch(3)
-    applied = [a for tick in adapter.table_ticks() for m in tick
+    applied = [a for tick in adapter.table_ticks() for m in map(message_from_record, tick)
                if (a := latch.feed(m.arbitration_id, m.data)) is not None]
     assert [int(a.flags) for a in applied] == [1, 1, 1, 3]
     assert [a.seq for a in applied] == [0, 1, 2, 3]

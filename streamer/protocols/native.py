@@ -19,13 +19,18 @@ import firmware_protocol as fp
 from ..errors import InputError
 from ..safestop import StopCause
 from .base import ProtocolAdapter, Tick
+from .frames import CanRecordTicks, SerialBufferTicks
 
 STOP_REPEATS = 3
 INT16_MIN, INT16_MAX = -32768, 32767
 
 
 class NativeAdapter(ProtocolAdapter):
-    """Native protocol v1: SETPOINT frame(s) + SYNC per tick on CAN, one COBS frame on serial."""
+    """Native protocol v1: SETPOINT frame(s) + SYNC per tick on CAN, one COBS frame on serial.
+
+    CAN frames are raw 16-byte ``struct can_frame`` records (:mod:`.frames`), serial
+    frames ``bytes``: the whole table is one array or one buffer.
+    """
 
     name = "native"
     transport_kinds = frozenset({"can", "serial"})
@@ -46,11 +51,12 @@ class NativeAdapter(ProtocolAdapter):
         lsb = np.rint(self.controller_units(wheel_radps) / self.scale_radps_per_lsb)
         return np.clip(lsb, INT16_MIN, INT16_MAX).astype(np.int16)
 
-    def _encode(self, lsb: np.ndarray, seq0: int, flags: np.ndarray) -> list[Tick]:
+    def _encode(self, lsb: np.ndarray, seq0: int, flags: np.ndarray) -> Sequence[Tick]:
+        """All ticks of ``lsb`` as one array of raw frames (CAN) or one buffer (serial)."""
         seq0 %= 65536
         if self.transport_kind == "serial":
-            return [(frame,) for frame in fp.encode_serial_ticks(lsb, seq0, flags)]
-        return _can_messages(fp.encode_can_ticks(lsb, seq0, flags, base_id=self.base_id))
+            return SerialBufferTicks(*fp.encode_serial_buffer(lsb, seq0, flags))
+        return CanRecordTicks(fp.encode_can_ticks(lsb, seq0, flags, base_id=self.base_id).records())
 
     # ------------------------------------------------------------ frames
 
@@ -63,7 +69,7 @@ class NativeAdapter(ProtocolAdapter):
     def ramp_ticks(self, from_row: int, ramp_wheel_radps: np.ndarray) -> list[Tick]:
         lsb = self.to_lsb(np.atleast_2d(ramp_wheel_radps))
         flags = np.full(lsb.shape[0], int(fp.Flag.ENABLE | fp.Flag.STOP), dtype=np.uint8)
-        return self._encode(lsb, from_row + 1, flags)
+        return list(self._encode(lsb, from_row + 1, flags))
 
     def stop_ticks(self, cause: StopCause, from_row: int, ramp_len: int) -> list[Tick]:
         reason = fp.StopReason(int(cause))
@@ -71,8 +77,8 @@ class NativeAdapter(ProtocolAdapter):
         if self.transport_kind == "serial":
             return [(fp.encode_serial_stop((seq0 + i) % 65536, reason),)
                     for i in range(STOP_REPEATS)]
-        arbitration_id, data = fp.encode_can_stop(reason, base_id=self.base_id)
-        return [(_message(arbitration_id, data),) for _ in range(STOP_REPEATS)]
+        record = fp.can_frame_record(*fp.encode_can_stop(reason, base_id=self.base_id))
+        return [(record,) for _ in range(STOP_REPEATS)]
 
     def bus_load(self, bitrate: int | None) -> float | None:
         if not bitrate:
@@ -82,24 +88,3 @@ class NativeAdapter(ProtocolAdapter):
             return float(fp.serial_load(n, rate_hz, bitrate).load)
         return float(fp.native_can_load(n, rate_hz, bitrate).load)
 
-
-def _message(arbitration_id: int, data: bytes) -> Any:
-    import can
-    return can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=False,
-                       check=False)
-
-
-def _can_messages(frames: Any) -> list[Tick]:
-    """CanTickFrames -> one tuple of ``can.Message`` per tick (built once, before streaming)."""
-    import can
-    data = np.asarray(frames.data, dtype=np.uint8)
-    rows, per_tick = data.shape[0], data.shape[1]
-    ids = [int(i) for i in np.asarray(frames.arbitration_ids).reshape(-1)[:per_tick]]
-    dlcs = np.broadcast_to(np.asarray(frames.dlcs), (rows, per_tick))
-    ticks: list[Tick] = []
-    for r in range(rows):
-        ticks.append(tuple(
-            can.Message(arbitration_id=ids[f], data=data[r, f, :int(dlcs[r, f])].tobytes(),
-                        is_extended_id=False, check=False)
-            for f in range(per_tick)))
-    return ticks

@@ -11,6 +11,9 @@ path does no file I/O.
 from __future__ import annotations
 
 import os
+import select
+import socket
+import struct
 import time
 from pathlib import Path
 from typing import Any, Sequence
@@ -19,6 +22,8 @@ from ..errors import InputError
 from .base import Transport
 
 DEFAULT_SEND_TIMEOUT_S = 0.05  # bounded: a refusing bus becomes an error, never a hang
+_RECORD_HEAD = struct.Struct("=IB")  # struct can_frame: u32 can_id (host order), u8 len
+_CAN_EFF_FLAG, _CAN_RTR_FLAG, _CAN_EFF_MASK = 0x80000000, 0x40000000, 0x1FFFFFFF
 
 
 def _configured_interface(can: Any) -> str | None:
@@ -37,7 +42,14 @@ def _import_can() -> Any:
 
 
 class CanTransport(Transport):
-    """A python-can bus.  Frames are ``can.Message`` objects."""
+    """A python-can bus.
+
+    A frame is a ``can.Message`` or the 16 bytes of a Linux ``struct can_frame``
+    (``bytes`` / ``memoryview``, as the native protocol precomputes them).  On
+    python-can's socketcan bus bound to one channel, records are written as they are
+    with the bus's own socket (python-can's ``send`` packs the same struct); on any
+    other interface a record becomes a ``can.Message`` when it is sent.
+    """
 
     kind = "can"
 
@@ -71,6 +83,7 @@ class CanTransport(Transport):
         where = "/".join(str(self._kwargs[k]) for k in ("interface", "channel") if k in self._kwargs)
         super().__init__(description=f"CAN {where or '(python-can configuration)'}")
         self._bus: Any = None
+        self._raw_socket: Any = None
 
     @property
     def bus(self) -> Any:
@@ -88,14 +101,20 @@ class CanTransport(Transport):
     def _open(self) -> None:
         can = _import_can()
         self._bus = can.Bus(**self._kwargs)
+        self._raw_socket = _raw_socket_of(self._bus)
         where = getattr(self._bus, "channel_info", "")
         if where and "interface" not in self._kwargs:
             self.description = f"CAN {where}"
 
     def _send_tick(self, frames: Sequence[Any]) -> None:
-        bus, timeout_s = self._bus, self.send_timeout_s
-        for msg in frames:
-            bus.send(msg, timeout_s)
+        bus, timeout_s, sock = self._bus, self.send_timeout_s, self._raw_socket
+        for frame in frames:
+            if not isinstance(frame, (bytes, memoryview)):
+                bus.send(frame, timeout_s)
+            elif sock is not None:
+                _send_record(sock, frame, timeout_s)
+            else:
+                bus.send(message_from_record(frame), timeout_s)
         if self._sent_log is not None:
             self._sent_log.append((time.time(), frames))
 
@@ -113,6 +132,47 @@ class CanTransport(Transport):
         except (OSError, ValueError) as err:
             self.log_error = f"{self.log_path}: log not written: {err}"
         self._sent_log = None
+
+
+def message_from_record(record: bytes | memoryview) -> Any:
+    """A 16-byte ``struct can_frame`` (host byte order) as a ``can.Message``."""
+    can = _import_can()
+    can_id, length = _RECORD_HEAD.unpack_from(record)
+    return can.Message(arbitration_id=can_id & _CAN_EFF_MASK, is_extended_id=bool(can_id & _CAN_EFF_FLAG),
+                       is_remote_frame=bool(can_id & _CAN_RTR_FLAG),
+                       data=bytes(record[8:8 + length]), check=False)
+
+
+def _raw_socket_of(bus: Any) -> Any:
+    """The CAN_RAW socket of python-can's socketcan bus bound to one channel, else None."""
+    try:
+        from can.interfaces.socketcan import SocketcanBus
+    except ImportError:  # not Linux
+        return None
+    if isinstance(bus, SocketcanBus) and bus.channel:
+        return bus.socket
+    return None
+
+
+def _send_record(sock: Any, record: bytes | memoryview, timeout_s: float) -> None:
+    """Write one record; wait up to ``timeout_s`` for room in the socket's buffer.
+
+    A full device queue is ENOBUFS at once (as python-can reports it); a full socket
+    buffer waits for writability, bounded, like python-can's ``send``.
+    """
+    can = _import_can()
+    deadline_s = time.monotonic() + timeout_s
+    while True:
+        try:
+            if sock.send(record, socket.MSG_DONTWAIT) == len(record):
+                return
+            raise can.CanOperationError("Failed to transmit: short write")
+        except BlockingIOError:
+            left_s = deadline_s - time.monotonic()
+            if left_s <= 0 or not select.select([], [sock], [], left_s)[1]:
+                raise can.CanOperationError("Transmit buffer full") from None
+        except OSError as err:
+            raise can.CanOperationError(f"Failed to transmit: {err.strerror}", err.errno) from err
 
 
 def _configured_bitrate() -> int | None:
@@ -137,7 +197,8 @@ def _write_log_file(can: Any, path: Path, sent: list[tuple[float, Sequence[Any]]
     writer = can.Logger(str(tmp))
     try:
         for stamp_s, frames in sent:
-            for msg in frames:
+            for frame in frames:
+                msg = message_from_record(frame) if isinstance(frame, (bytes, memoryview)) else frame
                 writer.on_message_received(can.Message(
                     timestamp=stamp_s, arbitration_id=msg.arbitration_id, data=msg.data,
                     dlc=msg.dlc, is_extended_id=msg.is_extended_id, is_rx=False,
