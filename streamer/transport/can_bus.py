@@ -91,6 +91,11 @@ class CanTransport(Transport):
         return self._bus
 
     @property
+    def writes_records(self) -> bool:
+        """True when raw ``struct can_frame`` records go out as they are (python-can socketcan)."""
+        return self._raw_socket is not None
+
+    @property
     def bitrate(self) -> int | None:
         """Bit rate given on the command line or by python-can's configuration, if any."""
         value = self._kwargs.get("bitrate")
