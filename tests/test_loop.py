@@ -1,4 +1,4 @@
-"""The fixed-rate scheduler on a fake clock: deadlines, skips, bursts, the miss
+"""The fixed-rate scheduler on a fake clock: deadlines, skips, send gaps, the miss
 policy, and the safe stop on every exit path (end, stop request, exceptions)."""
 
 from __future__ import annotations
@@ -12,7 +12,8 @@ from hypothesis import given, settings, strategies as st
 from streamer.errors import DeadlineError, TransportError
 from streamer.loop import Streamer
 from streamer.safestop import StopCause
-from tests.loopfakes import FakeClock, RecordingTransport, label_adapter
+from streamer.mission import StreamConfig
+from tests.loopfakes import FakeClock, LabelAdapter, RecordingTransport, label_adapter
 
 RATE_HZ = 1000.0
 PERIOD_NS = 1_000_000
@@ -42,7 +43,8 @@ def test_on_time_run_sends_every_row_once_in_order_then_ramp_then_stop():
     result = streamer.run()
     assert result.error is None and result.cause is StopCause.END_OF_TABLE
     assert sent_rows(transport) == list(range(50))
-    assert result.table.skipped == 0 and result.table.bursts == 0
+    assert result.table.skipped == 0
+    assert send_gaps_ns(transport).min() >= PERIOD_NS // 2
     kinds = [s.frames[0][0] for s in transport.sent]
     assert kinds == ["row"] * 50 + ["ramp"] * result.ramp_len + ["stop"] * 2
     assert np.all(result.table.sent_lateness_ns() >= 0)
@@ -61,7 +63,6 @@ def test_stall_skips_exactly_the_rows_whose_time_passed(periods):
     assert rows == sorted(set(rows)) and rows[-1] == 199
     assert rows[21] == 21 + expected_skipped  # the row for the current time, not a stale one
     assert send_gaps_ns(transport).min() >= PERIOD_NS // 2
-    assert result.table.bursts == 0
 
 
 @settings(max_examples=40, deadline=None)  # values, not time
@@ -74,7 +75,6 @@ def test_after_any_stalls_no_two_ticks_less_than_half_a_period_apart(stalls):
     assert all(b > a for a, b in zip(rows, rows[1:]))
     assert rows[-1] == 119  # the final (LAST) row always goes out
     assert result.table.skipped == 120 - len(rows)
-    assert result.table.bursts == 0
     assert [s.frames[0][0] for s in transport.sent][-2:] == ["stop", "stop"]
 
 
@@ -165,22 +165,31 @@ def test_broken_transport_gets_one_bounded_stop_attempt():
 
 
 def test_exception_other_than_transport_also_stops_safely():
+    """A failure outside the transport (here the tick sequence itself) is not a TransportError,
+    and the loop still ramps from the last row sent and sends the STOP ticks."""
     clock = FakeClock()
 
-    class Buggy(RecordingTransport):
-        def _send_tick(self, frames):
-            if self.calls == 15:
-                self.calls += 1
-                raise ZeroDivisionError("bug")
-            super()._send_tick(frames)
+    class BrokenRows(LabelAdapter):
+        def table_ticks(self):
+            ticks = super().table_ticks()
 
-    transport = Buggy(clock).open()
-    streamer = Streamer(transport, label_adapter(60), rate_hz=RATE_HZ, max_wheel_accel_radps2=ACCEL,
+            class Rows(list):
+                def __getitem__(self, index):
+                    if index == 15:
+                        raise ZeroDivisionError("bug")
+                    return list.__getitem__(self, index)
+            return Rows(ticks)
+
+    transport = RecordingTransport(clock).open()
+    adapter = BrokenRows(label_adapter(60).table, "test", StreamConfig())
+    streamer = Streamer(transport, adapter, rate_hz=RATE_HZ, max_wheel_accel_radps2=ACCEL,
                         clock_ns=clock.clock_ns, sleep_s=clock.sleep_s)
     result = streamer.run()
-    assert isinstance(result.error, TransportError)  # the base class wraps every backend failure
-    assert isinstance(result.error.__cause__, ZeroDivisionError)
-    assert transport.labels("stop") and transport.labels("ramp")
+    assert isinstance(result.error, ZeroDivisionError) and transport.send_errors == 0
+    assert result.cause is StopCause.FAULT and result.stop_sent
+    assert sent_rows(transport) == list(range(15))
+    assert transport.labels("ramp")[0][1] == 15  # the ramp continues from row 14
+    assert [lab[1] for lab in transport.labels("stop")] == [StopCause.FAULT] * 2
 
 
 def test_gc_is_off_while_streaming_and_restored_after():
@@ -276,6 +285,7 @@ def test_a_stall_before_row_0_delays_the_table_instead_of_skipping_its_first_row
                         sleep_s=oversleeping_once)
     result = streamer.run()
     assert sent_rows(transport) == list(range(30))
-    assert result.table.skipped == 0 and result.table.bursts == 0
+    assert result.table.skipped == 0
+    assert send_gaps_ns(transport).min() >= PERIOD_NS // 2
     # the rows after row 0 keep their absolute deadlines relative to row 0's send time
     assert np.all(np.abs(send_gaps_ns(transport)[:29] - PERIOD_NS) < 20_000)
