@@ -47,7 +47,6 @@ class PhaseRecord:
     count: int = 0          # ticks sent
     skipped: int = 0        # rows never sent
     max_run: int = 0        # longest run of consecutive skipped rows
-    bursts: int = 0         # ticks less than half a period after the previous one
     last_index: int = -1    # index of the last tick sent in this phase
 
     @classmethod
@@ -274,8 +273,6 @@ class Streamer:
                 rec.skipped += gap
                 if gap > rec.max_run:
                     rec.max_run = gap
-            if now - last_now < half:
-                rec.bursts += 1
             send(ticks[j])
             lateness[rec.count] = now - deadline
             rec.count += 1

@@ -1,4 +1,4 @@
-"""Stream statistics for people: lateness percentiles, skips, bursts, load, CPU.
+"""Stream statistics for people: lateness percentiles, skips, load, CPU.
 
 Computed once, after the stream, from the loop's preallocated records (the loop
 itself only stores one integer per tick).
@@ -22,7 +22,6 @@ class StreamStats:
     rows_sent: int
     skipped_rows: int
     max_skip_run: int
-    bursts: int
     lateness_p50_us: float
     lateness_p99_us: float
     lateness_max_us: float
@@ -43,7 +42,7 @@ class StreamStats:
         load = "n/a (bit rate unknown)" if self.bus_load is None else f"{self.bus_load * 100:.1f} %"
         return [
             f"rows sent      {self.rows_sent} / {self.rows} at {self.rate_hz:g} Hz "
-            f"({self.skipped_rows} skipped, longest run {self.max_skip_run}, bursts {self.bursts})",
+            f"({self.skipped_rows} skipped, longest run {self.max_skip_run})",
             f"lateness       p50 {self.lateness_p50_us:.2f} us, p99 {self.lateness_p99_us:.2f} us, "
             f"max {self.lateness_max_us:.2f} us (wake-up after the deadline)",
             f"frames sent    {self.frames_sent} (safe stop: {self.ramp_ticks} ramp ticks, "
@@ -68,7 +67,6 @@ def summarize(result: StreamResult, bus_load: float | None) -> StreamStats:
     return StreamStats(
         rate_hz=result.rate_hz, rows=result.rows, rows_sent=result.table.count,
         skipped_rows=result.table.skipped, max_skip_run=result.table.max_run,
-        bursts=result.table.bursts + result.ramp.bursts + result.stop.bursts,
         lateness_p50_us=p50, lateness_p99_us=p99, lateness_max_us=peak,
         frames_sent=result.frames_sent, ramp_ticks=result.ramp.count,
         stop_ticks=result.stop.count, elapsed_s=result.elapsed_s, cpu_s=result.cpu_s,
