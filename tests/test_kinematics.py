@@ -83,13 +83,38 @@ def test_hand_worked_cases(name: str, axis: int) -> None:
     np.testing.assert_allclose(kin.inverse(*twist), expected, rtol=0, atol=1e-12)
 
 
-def test_omni_explicit_angles_follow_the_formula() -> None:
-    robot = robot_of("omni5")
-    kin = Kinematics.from_robot(robot)
-    phi = np.radians([10, 80, 170, 200, 300])
-    vx, vy, omega = 0.3, -0.7, 1.1
-    expected = (np.sin(phi) * vx - np.cos(phi) * vy - R_BASE * omega) / R_WHEEL
-    np.testing.assert_allclose(kin.inverse(vx, vy, omega), expected, rtol=0, atol=1e-12)
+def rolling_speed_from_geometry(phi: float, twist: tuple[float, float, float],
+                                theta0: float = 0.7, dt: float = 1e-5) -> float:
+    """Speed (m/s) of the wheel at angle ``phi`` along its rolling direction, from geometry only.
+
+    The hub sits at R (cos phi, sin phi) in the body; the base moves rigidly with the body
+    twist for +-dt from heading ``theta0``; the hub's world velocity is the central difference
+    of its world positions (exact to dt**2: the centre's own turning is second order), projected on the rolling direction (the tangent of the base
+    circle, clockwise: (sin phi, -cos phi) in the body, as ros2's omni_wheel_drive_controller
+    orients it) turned with the base.
+    """
+    vx_body, vy_body, omega = twist
+
+    def turn(theta: float) -> np.ndarray:
+        return np.array([[math.cos(theta), -math.sin(theta)], [math.sin(theta), math.cos(theta)]])
+
+    hub = R_BASE * np.array([math.cos(phi), math.sin(phi)])
+    centre_velocity = turn(theta0) @ np.array([vx_body, vy_body])  # the body's velocity, in the world
+
+    def world(t: float) -> np.ndarray:  # the hub's world position (the centre's curvature cancels)
+        return t * centre_velocity + turn(theta0 + omega * t) @ hub
+
+    velocity = (world(dt) - world(-dt)) / (2 * dt)
+    return float(velocity @ (turn(theta0) @ np.array([math.sin(phi), -math.cos(phi)])))
+
+
+@settings(max_examples=40, deadline=None)
+@given(twist=twists)
+def test_omni_wheel_speeds_are_the_rolling_speed_of_each_hub(twist: tuple[float, float, float]) -> None:
+    kin = Kinematics.from_robot(robot_of("omni5"))
+    expected = [rolling_speed_from_geometry(phi, twist) / R_WHEEL
+                for phi in np.radians([10, 80, 170, 200, 300])]
+    np.testing.assert_allclose(kin.inverse(*twist), expected, rtol=1e-6, atol=1e-6)
 
 
 def test_forward_is_least_squares_for_inconsistent_wheels() -> None:
@@ -110,11 +135,15 @@ def test_forward_checks_the_wheel_count(kinematics: Kinematics) -> None:
         kinematics.forward(np.zeros((2, kinematics.n_wheels + 1)))
 
 
-@given(theta=st.floats(-10, 10), vx=st.floats(-5, 5), vy=st.floats(-5, 5))
-def test_body_frame_rotation(theta: float, vx: float, vy: float) -> None:
+@given(theta=st.floats(-10, 10), other=st.floats(-10, 10), vx=st.floats(-5, 5), vy=st.floats(-5, 5))
+def test_body_frame_rotation(theta: float, other: float, vx: float, vy: float) -> None:
     vxb, vyb = body_from_world(theta, vx, vy)
-    assert vxb == pytest.approx(math.cos(theta) * vx + math.sin(theta) * vy, abs=1e-12)
-    assert vyb == pytest.approx(-math.sin(theta) * vx + math.cos(theta) * vy, abs=1e-12)
+    # oracle: a world vector seen from a body turned by theta is the complex number times e^-i theta
+    seen = complex(vx, vy) * complex(math.cos(-theta), math.sin(-theta))
+    assert (vxb, vyb) == (pytest.approx(seen.real, abs=1e-12), pytest.approx(seen.imag, abs=1e-12))
+    # turning by theta then by other is turning by theta + other
+    np.testing.assert_allclose(body_from_world(other, *world_from_body(-theta, vx, vy)),
+                               body_from_world(other + theta, vx, vy), rtol=0, atol=1e-11)
     np.testing.assert_allclose(world_from_body(theta, vxb, vyb), (vx, vy), rtol=0, atol=1e-12)
 
 

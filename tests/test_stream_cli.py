@@ -4,7 +4,10 @@ candump file of every frame sent."""
 
 from __future__ import annotations
 
+import os
 import re
+import subprocess
+import sys
 
 import can
 import pytest
@@ -101,12 +104,32 @@ def test_example_missions_stream_in_a_dry_run():
     assert "reason end of table" in proc.stdout and "CRC 0" in proc.stdout
 
 
-def test_realtime_says_plainly_what_it_got(table_path):
+# What this machine grants a fresh process, asked with the system calls themselves (not the
+# project's code): the CLI's answers must agree with it.
+_GRANTS_PROBE = """
+import ctypes, os
+try:
+    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(50)); fifo = 1
+except OSError:
+    fifo = 0
+mlock = int(ctypes.CDLL(None, use_errno=True).mlockall(3) == 0)
+print(fifo, mlock)
+"""
+
+
+def test_realtime_says_what_the_system_granted(table_path):
+    probe = subprocess.run([sys.executable, "-c", _GRANTS_PROBE], capture_output=True, text=True,
+                           check=True)
+    fifo, mlock = (bool(int(v)) for v in probe.stdout.split())
     proc = run_cli("stream", table_path, "--dry-run", "--quiet", "--realtime")
     assert proc.returncode == 0, proc.stderr
-    for what in ("SCHED_FIFO priority", "mlockall", "CPU affinity"):
-        line = next(x for x in proc.stderr.splitlines() if what in x)
-        assert line.startswith("realtime: ") and (": yes" in line or ": no (" in line)
+    lines = {what: next(x for x in proc.stderr.splitlines() if what in x)
+             for what in ("SCHED_FIFO priority 50", "mlockall", "CPU affinity")}
+    for what, granted in (("SCHED_FIFO priority 50", fifo), ("mlockall", mlock)):
+        expected = f"realtime: {what}: yes" if granted else f"realtime: {what}: no ("
+        assert lines[what].startswith(expected), (lines[what], granted)
+    # pinned to the last CPU this process may run on
+    assert lines["CPU affinity"] == f"realtime: CPU affinity {max(os.sched_getaffinity(0))}: yes"
 
 
 def test_a_plan_beyond_the_wheel_limits_is_refused_before_anything_is_sent(tmp_path):
