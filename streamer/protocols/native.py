@@ -17,7 +17,9 @@ import numpy as np
 import firmware_protocol as fp
 
 from ..errors import InputError
+from ..protocolconf import native as native_entry
 from ..safestop import StopCause
+from ..tableview import StreamTable
 from .base import ProtocolAdapter, Tick
 from .frames import CanRecordTicks, SerialBufferTicks
 
@@ -32,14 +34,14 @@ class NativeAdapter(ProtocolAdapter):
     frames ``bytes``: the whole table is one array or one buffer.
     """
 
-    name = "native"
+    name = native_entry.NAME
     transport_kinds = frozenset({"can", "serial"})
 
-    def __init__(self, table: Any, transport_kind: str, stream: Any) -> None:
+    def __init__(self, table: StreamTable, transport_kind: str, stream: Any) -> None:
         super().__init__(table, transport_kind, stream)
         if table.n_wheels > fp.MAX_WHEELS:
             raise InputError(f"the native protocol carries at most {fp.MAX_WHEELS} wheels, "
-                             f"this robot has {table.n_wheels}", source="--protocol",
+                             f"this robot has {table.n_wheels}", option="protocol",
                              fix="use a robot with fewer wheels or another protocol")
         self.base_id = int(stream.base_id)
         self.scale_radps_per_lsb = float(table.scale_radps_per_lsb)
