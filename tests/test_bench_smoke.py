@@ -56,17 +56,19 @@ def test_bench_loop_short(tmp_path: Path, periodic_bus: str) -> None:
     report = json.loads(out.read_text())
     assert report["tool"] == "bench_loop" and report["periodic_bus"] == periodic_bus
     runs = {r["loop"]: r for r in report["runs"]}
-    assert set(runs) == {"floor", "ours", "sleep", "periodic"}
+    assert set(runs) == {"floor", "ours", "ours_objects", "sleep", "periodic"}
     for name, run in runs.items():
         assert run["rounds"] == 2 and run["rows"] == 2 * 201 and run["tx"]["p99w_us"] >= 0, name
         assert 0 < run["rows_sent"] <= run["rows"], name
-    with_receiver = ["ours", "sleep"] + (["periodic"] if periodic_bus == "serial" else [])
+        assert 0 <= run["tx_bursts"] < run["rows_sent"], name  # counted from the send stamps
+    with_receiver = ["ours", "ours_objects", "sleep"] + (["periodic"] if periodic_bus == "serial" else [])
     for name in with_receiver:
         rx = runs[name]["rx"]
         assert rx["received"] > 0 and rx["received"] + rx["missing"] == runs[name]["rows_sent"], (name, rx)
         assert rx["decode_errors"] == 0, (name, rx)
+        assert 0 <= rx["bursts"] < rx["received"], (name, rx)
     assert runs["sleep"]["rx"]["missing"] == 0  # it never skips, it only drifts
     assert "rx" not in runs["floor"]
-    expected = {"floor_tx", "periodic_tx", "bursts", "drift", "cpu"} | (
+    expected = {"floor_tx", "periodic_tx", "bursts", "drift", "cpu", "cpu_vs_objects"} | (
         {"periodic_rx"} if periodic_bus == "serial" else set())
     assert set(report["ratios"]["1000"]["met"]) == expected

@@ -12,6 +12,8 @@ machine hits every loop alike:
                any host loop reach (its own stalls: preemption, interrupts);
 * ``ours``     the real ``omnistream stream --serial`` path (``run_session`` ->
                ``Streamer`` -> ``SerialTransport``) writing the Table 3 mission to a pty;
+* ``ours_objects`` the same, with the frames held as one ``bytes`` object per frame
+               (the layout before they became one buffer): its CPU is today's reference;
 * ``sleep``    the same frames written with a relative ``time.sleep(period)``;
 * ``periodic`` python-can's ``send_periodic`` cycling the SYNC frames, on python-can's
                ``serial`` interface over the same kind of pty (``--periodic-bus virtual``:
@@ -25,7 +27,9 @@ ideal grid ``offset + k * period`` (offset = the earliest arrival; k = the row d
 the one after the previous row received, so skipping rows does not hide lateness).  ``p99w`` is the
 median over 1-s windows of the p99 (robust to one noisy second on a shared machine);
 the ratios use it.  Drift is the least-squares period of the arrivals against the
-nominal one.  See the README's Performance section for figures.
+nominal one.  Bursts are counted from timestamps for every loop: two consecutive sends
+(``tx``, stamped by each loop as it hands a frame over) or arrivals (``rx``, stamped by
+the receiver: its own scheduling delays show up here too) closer than half a period.  See the README's Performance section for figures.
 """
 
 from __future__ import annotations
@@ -47,7 +51,7 @@ import numpy as np  # noqa: E402
 from bench_loop_run import drift_pct, table_for  # noqa: E402
 
 RUNNER = Path(__file__).resolve().parent / "bench_loop_run.py"
-LOOP_ORDER = ("floor", "ours", "sleep", "periodic")
+LOOP_ORDER = ("floor", "ours", "ours_objects", "sleep", "periodic")
 TARGET_FLOOR_RATIO, TARGET_PERIODIC_RATIO = 1.2, 0.5
 TARGET_DRIFT_PCT, TARGET_CPU_SHARE_1KHZ = 0.01, 0.25
 WINDOW_S = 1.0
@@ -123,7 +127,8 @@ def receiver_round(rx: dict[str, Any], rows: int, rate_hz: float) -> tuple[np.nd
     ideal = np.round(due_row * period).astype(np.int64)
     late = stamps - ideal - (np.min(stamps - ideal) if row.size else 0)
     received = int(np.unique(row).size)
-    return late, {"received": received, "missing": int(rows - received),
+    rx_bursts = int(np.count_nonzero(np.diff(stamps) < period / 2))
+    return late, {"received": received, "missing": int(rows - received), "bursts": rx_bursts,
                   "drift_pct": drift_pct(row, stamps, period) if row.size > 1 else float("nan"),
                   "decode_errors": sum(rx.get("decode_errors", {}).values()),
                   "receiver_realtime": rx.get("realtime", [])}
@@ -136,7 +141,7 @@ def summarize(name: str, raws: list[dict[str, Any]]) -> dict[str, Any]:
     out: dict[str, Any] = {
         "loop": name, "rate_hz": rate, "rounds": len(raws), "rows": sum(r["rows"] for r in raws),
         "rows_sent": sum(sent), "cpu_share": bc.median([r["cpu_share"] for r in raws]),
-        "bursts": sum(r["bursts"] for r in raws), "skipped": sum(r["skipped"] for r in raws),
+        "tx_bursts": sum(r["tx_bursts"] for r in raws), "skipped": sum(r["skipped"] for r in raws),
         "elapsed_s": sum(r["elapsed_s"] for r in raws),
         "tx": lateness_summary([np.asarray(r["tx_lateness_ns"], dtype=np.int64) for r in raws], rate)}
     if "rx" in raws[0]:  # the sleep loop stops at the others' wall time, behind: count what it sent
@@ -144,6 +149,7 @@ def summarize(name: str, raws: list[dict[str, Any]]) -> dict[str, Any]:
         rx = lateness_summary([late for late, _ in per_round], rate)
         facts = [f for _, f in per_round]
         rx.update(received=sum(f["received"] for f in facts), missing=sum(f["missing"] for f in facts),
+                  bursts=sum(f["bursts"] for f in facts),
                   drift_pct=bc.median([f["drift_pct"] for f in facts]),
                   decode_errors=sum(f["decode_errors"] for f in facts),
                   receiver_realtime=facts[0]["receiver_realtime"])
@@ -159,8 +165,10 @@ def summarize(name: str, raws: list[dict[str, Any]]) -> dict[str, Any]:
 
 def ratios(by_loop: dict[str, dict[str, Any]]) -> dict[str, Any]:
     """ours against the floor (sender side: the floor sends nothing) and against send_periodic
-    (both sides where the receiver saw it), and ours' own bursts, drift and CPU."""
+    (both sides where the receiver saw it), and ours' own bursts, drift and CPU (against the
+    same loop with one object per frame)."""
     ours, floor, periodic = by_loop["ours"], by_loop["floor"], by_loop["periodic"]
+    objects = by_loop["ours_objects"]
 
     def ratio(a: float, b: float) -> float:
         return a / b if b > 0 else float("inf")
@@ -170,27 +178,31 @@ def ratios(by_loop: dict[str, dict[str, Any]]) -> dict[str, Any]:
            "ours_over_periodic_p99w_tx": ratio(ours["tx"]["p99w_us"], periodic["tx"]["p99w_us"]),
            "ours_over_periodic_p99w_rx": (ratio(ours["rx"]["p99w_us"], periodic["rx"]["p99w_us"])
                                           if "rx" in periodic else None),
-           "ours_bursts": ours["bursts"], "ours_drift_pct": drift, "ours_cpu_share": ours["cpu_share"]}
+           "ours_tx_bursts": ours["tx_bursts"], "ours_rx_bursts": ours.get("rx", {}).get("bursts"),
+           "ours_drift_pct": drift, "ours_cpu_share": ours["cpu_share"],
+           "objects_cpu_share": objects["cpu_share"]}
     out["met"] = {"floor_tx": out["ours_over_floor_p99w_tx"] <= TARGET_FLOOR_RATIO,
                   "periodic_tx": out["ours_over_periodic_p99w_tx"] <= TARGET_PERIODIC_RATIO}
     if out["ours_over_periodic_p99w_rx"] is not None:
         out["met"]["periodic_rx"] = out["ours_over_periodic_p99w_rx"] <= TARGET_PERIODIC_RATIO
-    out["met"].update(bursts=ours["bursts"] == 0, drift=abs(drift) < TARGET_DRIFT_PCT)
+    out["met"].update(bursts=ours["tx_bursts"] == 0, drift=abs(drift) < TARGET_DRIFT_PCT)
     if ours["rate_hz"] == 1000:
         out["met"]["cpu"] = ours["cpu_share"] <= TARGET_CPU_SHARE_1KHZ
+        out["met"]["cpu_vs_objects"] = ours["cpu_share"] <= objects["cpu_share"]
     return out
 
 
 def print_report(runs: list[dict[str, Any]], rate_ratios: dict[float, dict[str, Any]]) -> None:
     headers = ["rate_Hz", "loop", "tx_p50", "tx_p99", "tx_p99w", "tx_max", "rx_p50", "rx_p99", "rx_p99w",
-               "rx_max", "drift_%", "bursts", "skipped", "cpu_%"]
+               "rx_max", "drift_%", "tx_bursts", "rx_bursts", "skipped", "cpu_%"]
     rows = []
     for r in runs:
         rx = r.get("rx", {})
         drift = rx.get("drift_pct", r.get("tx_drift_pct"))
         rows.append([round(r["rate_hz"]), r["loop"], r["tx"]["p50_us"], r["tx"]["p99_us"], r["tx"]["p99w_us"],
                      r["tx"]["max_us"], rx.get("p50_us"), rx.get("p99_us"), rx.get("p99w_us"), rx.get("max_us"),
-                     None if drift is None else f"{drift:.4f}", r["bursts"], r["skipped"], r["cpu_share"] * 100])
+                     None if drift is None else f"{drift:.4f}", r["tx_bursts"], rx.get("bursts"),
+                     r["skipped"], r["cpu_share"] * 100])
     print(bc.format_table(headers, rows))
     print("lateness in us; tx = sender's clock vs its absolute grid, rx = arrival in the receiver process "
           "vs the ideal grid; p99w = median of 1-s-window p99s")
@@ -200,17 +212,19 @@ def print_report(runs: list[dict[str, Any]], rate_ratios: dict[float, dict[str, 
     for r in runs:
         if "stalls" in r:
             print(f"stall floor {r['rate_hz']:g} Hz: stalls {r['stalls']}, worst {r['worst_stall_us']:.0f} us")
-    headers = ["rate_Hz", "ours/floor_tx", "ours/periodic_tx", "ours/periodic_rx", "bursts", "drift_%",
-               "cpu_%", "targets"]
+    headers = ["rate_Hz", "ours/floor_tx", "ours/periodic_tx", "ours/periodic_rx", "tx_bursts", "rx_bursts",
+               "drift_%", "cpu_%", "objects_cpu_%", "targets"]
     rows = []
     for rate, q in rate_ratios.items():
-        flags = " ".join(f"{k}:{'ok' if v else 'MISS'}" for k, v in q["met"].items())
+        flags = " ".join(f"{k}:{'met' if v else 'not met'}" for k, v in q["met"].items())
         rows.append([round(rate), q["ours_over_floor_p99w_tx"], q["ours_over_periodic_p99w_tx"],
-                     q["ours_over_periodic_p99w_rx"], q["ours_bursts"], f"{q['ours_drift_pct']:.4f}",
-                     q["ours_cpu_share"] * 100, flags])
+                     q["ours_over_periodic_p99w_rx"], q["ours_tx_bursts"], q["ours_rx_bursts"],
+                     f"{q['ours_drift_pct']:.4f}", q["ours_cpu_share"] * 100, q["objects_cpu_share"] * 100,
+                     flags])
     print(bc.format_table(headers, rows))
     print(f"targets: ours/floor <= {TARGET_FLOOR_RATIO}, ours/periodic <= {TARGET_PERIODIC_RATIO} (p99w), "
-          f"bursts 0, |drift| < {TARGET_DRIFT_PCT} %, cpu <= {TARGET_CPU_SHARE_1KHZ * 100:.0f} % at 1 kHz")
+          f"tx bursts 0, |drift| < {TARGET_DRIFT_PCT} %, cpu <= {TARGET_CPU_SHARE_1KHZ * 100:.0f} % at 1 kHz "
+          "and not above ours_objects (one object per frame)")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -8,6 +8,7 @@ Each loop runs in a fresh process so that none disturbs another and the CPU time
 its own.  ``NAME`` is ``floor`` (a pure spin loop over the same deadlines, no I/O:
 the lateness this machine allows any host loop, and its stalls), ``ours`` (the real
 ``streamer.session.run_session`` -> ``Streamer`` -> ``SerialTransport`` on a pty),
+``ours_objects`` (the same with one ``bytes`` object per frame, the previous layout),
 ``sleep`` (the same precomputed frames written with a relative ``time.sleep(period)``)
 or ``periodic`` (python-can's ``send_periodic`` on its ``serial`` interface over the
 pty, or on the ``virtual`` bus with ``--tty virtual``).  The receiver reads the pty's
@@ -81,6 +82,7 @@ def run_floor(table: Any, args: argparse.Namespace) -> dict[str, Any]:
     n, period = table.rows, int(round(1e9 / table.rate_hz))
     half = period // 2
     lateness = np.zeros(n, dtype=np.int64)
+    stamps = np.zeros(n, dtype=np.int64)
     clock = time.perf_counter_ns
     stalls = [0] * len(STALL_BINS_NS)
     worst_gap = skipped = sent = 0
@@ -103,29 +105,67 @@ def run_floor(table: Any, args: argparse.Namespace) -> dict[str, Any]:
         j = min(k + (now - deadline) // period, n - 1)
         skipped += j - k
         lateness[sent] = now - deadline
+        stamps[sent] = now
         sent += 1
         last_now, k = now, j + 1
     elapsed = (clock() - t0) * 1e-9
     gc.enable()
     return {"tx_lateness_ns": lateness[:sent].tolist(), "cpu_share": (time.process_time() - cpu0) / elapsed,
-            "bursts": 0, "skipped": int(skipped), "elapsed_s": elapsed,
+            "tx_bursts": bursts(stamps[:sent], table.rate_hz), "skipped": int(skipped), "elapsed_s": elapsed,
             "stalls": {f"over_{e // 1000}us": c for e, c in zip(STALL_BINS_NS, stalls)},
             "worst_stall_us": worst_gap / 1e3}
 
 
-def run_ours(table: Any, args: argparse.Namespace) -> dict[str, Any]:
-    """The real stream path of ``omnistream stream TABLE --serial TTY``."""
+def _stamping(transport: Any, stamps: np.ndarray, count: list[int]) -> None:
+    """Record the send time of every tick the transport is handed (one clock read, one store)."""
+    send_tick, clock = transport._send_tick, time.perf_counter_ns
+
+    def stamped(frames: Any) -> None:
+        i = count[0]
+        if i < stamps.size:
+            stamps[i] = clock()
+            count[0] = i + 1
+        send_tick(frames)
+
+    transport._send_tick = stamped
+
+
+def run_ours(table: Any, args: argparse.Namespace, objects: bool = False) -> dict[str, Any]:
+    """The real stream path of ``omnistream stream TABLE --serial TTY``; each send is stamped.
+
+    With ``objects`` the table's ticks are first turned into a list of tuples of ``bytes``
+    (one Python object per frame, built before the stream: how the frames were held before
+    they became one buffer), to compare the loop's CPU on the same run."""
     from streamer.session import LinkOptions, run_session
     stream = dataclasses.replace(table.stream, rate_hz=table.rate_hz)
-    before = (lambda streamer, transport: print("\n".join(realtime()), file=sys.stderr)) \
-        if args.realtime else None
+    stamps, count = np.zeros(table.rows + 64, dtype=np.int64), [0]
+
+    def before(streamer: Any, transport: Any) -> None:
+        if objects:
+            streamer._table_ticks = [tuple(bytes(f) for f in tick) for tick in streamer._table_ticks]
+        if args.realtime:
+            print("\n".join(realtime()), file=sys.stderr)
+        _stamping(transport, stamps, count)
+
     session = run_session(table, stream, LinkOptions(serial_url=args.tty, baud=BAUD, send_timeout_s=SEND_TIMEOUT_S),
                           spin_ns=int(args.spin_us * 1000), before_start=before)
     res, stats = session.result, session.stats
     if res.error is not None:
         raise SystemExit(f"bench_loop: the stream failed: {res.error}")
+    table_stamps = stamps[:min(count[0], res.table.count)]  # the table phase: ramp and STOP after it
     return {"tx_lateness_ns": res.table.sent_lateness_ns().tolist(), "cpu_share": stats.cpu_share,
-            "bursts": stats.bursts, "skipped": stats.skipped_rows, "elapsed_s": res.elapsed_s}
+            "tx_bursts": bursts(table_stamps, table.rate_hz), "skipped": stats.skipped_rows,
+            "elapsed_s": res.elapsed_s}
+
+
+def run_ours_objects(table: Any, args: argparse.Namespace) -> dict[str, Any]:
+    """``ours`` with the frames held as one ``bytes`` object per frame (the previous layout)."""
+    return run_ours(table, args, objects=True)
+
+
+def bursts(stamps_ns: np.ndarray, rate_hz: float) -> int:
+    """Consecutive stamps closer than half a period: two frames that went out (or arrived) in a burst."""
+    return int(np.count_nonzero(np.diff(stamps_ns) < 0.5e9 / rate_hz))
 
 
 def serial_frames(table: Any) -> list[bytes]:
@@ -207,9 +247,8 @@ def _from_stamps(stamps: np.ndarray, rate_hz: float, cpu_share: float, elapsed_s
     period = 1e9 / rate_hz
     k = np.arange(stamps.size)
     lateness = stamps - (stamps[0] + np.round(k * period).astype(np.int64))
-    gaps = np.diff(stamps)
     return {"tx_lateness_ns": lateness.tolist(), "cpu_share": cpu_share, "elapsed_s": elapsed_s,
-            "bursts": int(np.count_nonzero(gaps < period / 2)), "skipped": 0,
+            "tx_bursts": bursts(stamps, rate_hz), "skipped": 0,
             "tx_drift_pct": drift_pct(k, stamps, period)}
 
 
@@ -230,7 +269,8 @@ def drift_pct(index: np.ndarray, stamps_ns: np.ndarray, period_ns: float) -> flo
     return float(slope / period_ns * 100.0)
 
 
-LOOPS = {"floor": run_floor, "ours": run_ours, "sleep": run_sleep, "periodic": run_periodic}
+LOOPS = {"floor": run_floor, "ours": run_ours, "ours_objects": run_ours_objects, "sleep": run_sleep,
+         "periodic": run_periodic}
 
 
 # --------------------------------------------------------------------------- receiver
