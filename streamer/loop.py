@@ -127,7 +127,8 @@ class Streamer:
         result = StreamResult(rate_hz=self.rate_hz, rows=self.rows,
                               table=PhaseRecord.for_ticks(self.rows))
         interrupted: BaseException | None = None
-        gc.collect()
+        # no full collection here: it costs ~20 ms of time to first frame with the planner's
+        # objects alive, and the collector is off while streaming anyway
         gc.freeze()
         gc_was_enabled = gc.isenabled()
         gc.disable()
