@@ -26,10 +26,10 @@ def run_tool(name: str, *args: str, timeout_s: float = 240.0) -> subprocess.Comp
 def test_bench_planner_small(tmp_path: Path) -> None:
     out = tmp_path / "planner.json"
     proc = run_tool("bench_planner.py", "--sizes", "1000,2000", "--baseline-rows", "1000",
-                    "--repeats", "1", "--json", str(out))
+                    "--repeats", "1", "--first-frame-rows", "2000", "--json", str(out))
     assert proc.returncode == 0, proc.stderr
     assert "base_ns/row" in proc.stdout and "Table 3 at 1000 Hz" in proc.stdout
-    assert "target plan_ik_rows_per_s" in proc.stdout
+    assert "target plan_ik_rows_per_s" in proc.stdout and "time to first frame" in proc.stdout
     report = json.loads(out.read_text())
     assert report["tool"] == "bench_planner" and report["commit"]
     measured, extrapolated = report["sizes"]
@@ -40,9 +40,15 @@ def test_bench_planner_small(tmp_path: Path) -> None:
         assert size["agreement_rel"] <= 1e-9
         assert size["peak_bytes"] > size["table_bytes"] > 0
         assert size["speedup_plan_ik"] > 0 and size["plan_ik_rows_per_s"] > 0
+        assert size["vectorisation_gain"] > 0 and size["algorithm_gain"] > 0
+        # the frames as one array: 16 bytes per frame (SETPOINT_0_3 + SYNC per row), held as such
+        assert size["frames_bytes"] >= 2 * 16 * size["rows"]
+        assert size["messages_bytes"] > size["frames_bytes"]
     assert report["table3"]["rows"] == 10705
     assert set(report["targets"]) == {"plan_ik_rows_per_s", "speedup_vs_baseline", "table3_s",
-                                      "memory_over_table"}
+                                      "memory_over_table", "first_frame_s", "frames_over_table"}
+    assert [f["rows"] for f in report["first_frame"]] == [10705, 2000]
+    assert all(f["first_frame_s"] > 0 for f in report["first_frame"])
 
 
 @pytest.mark.slow

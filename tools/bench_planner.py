@@ -1,5 +1,6 @@
 #!/usr/bin/env python3
-"""Benchmark: plan + inverse kinematics + encode, against a per-sample Python baseline.
+"""Benchmark: plan + IK + encode, time to first frame and frames memory, against
+per-sample Python baselines in the same run.
 
     python3 tools/bench_planner.py [--sizes 1000,10000,100000,1000000] [--json FILE]
 
@@ -7,15 +8,28 @@ Tables of 1k .. 1M rows come from the paper's Table 3 mission scaled up both way
 more waypoints (copies of its seven waypoints, chained end to start) and a higher
 rate.  For each size: the median wall time of ``plan_trajectory``, ``sample_at_rate``,
 ``Kinematics.inverse``, the whole ``build_table`` (plan + IK + limit check + int16
-payload: the "plan + IK" figure) and the vectorised ``encode_can_ticks``; peak
-memory of build + encode by tracemalloc against the table's own bytes.  The
-baseline (tools/bench_scalar.py) does the same equations one sample at a time in
-plain Python: at every size it plans all segments and tabulates the first
-``--baseline-rows`` rows (its per-row cost is extrapolated to the rest, marked ``*``),
-interleaved with the numpy runs so a slow spell hits both; its rows are checked
-against the numpy result (1e-9 relative, payload and CAN frames exact) before any
-figure is printed.  Timings on a shared machine are
-noisy: compare the ratios, which are measured in the same run.
+payload: the "plan + IK" figure), the native adapter's frames (one array of raw
+``struct can_frame`` records) against one ``can.Message`` per frame (the previous
+layout), the frames' memory against the table's own bytes, and peak memory of build +
+encode by tracemalloc.
+
+Two scalar baselines (tools/bench_scalar.py) compute the same eight columns as the
+table, one sample at a time in plain Python: ``fit`` evaluates the planner's own
+piecewise-polynomial u(s) per sample, ``newton`` solves u(s) by Newton on the
+arc-length integral per sample.  ``vec_x`` = scalar fit rows / numpy rows (build_table's
+work after planning: columns, IK, limit check, payload): the vectorisation gain, same algorithm; ``algo_x`` = scalar newton / scalar fit:
+the algorithm gain, both scalar; ``speedup`` = the newton baseline (plan + rows) over
+build.  At every size the baselines plan all segments and tabulate the first
+``--baseline-rows`` rows (their per-row cost is extrapolated to the rest, marked ``*``),
+interleaved with the numpy runs so a slow spell hits all; both baselines' rows are
+checked against the numpy result (1e-9 relative, payload and CAN frames exact)
+before any figure is printed.
+
+Time to first frame (tools/bench_firstframe.py): the case study's mission file
+(streamer/examples/table3.toml) to its first frame handed to python-can's virtual bus,
+in this process (parse, plan, IK, limit check, encode, open the bus, the loop's first
+deadline), at its own 1 kHz and at the rate that gives it ``--first-frame-rows`` rows.
+Timings on a shared machine are noisy: compare the ratios, measured in the same run.
 """
 
 from __future__ import annotations
@@ -38,13 +52,17 @@ from streamer.kinematics import Kinematics  # noqa: E402
 from streamer.mission import Mission, load_mission  # noqa: E402
 from streamer.planner import plan_trajectory  # noqa: E402
 from streamer.table import SetpointTable  # noqa: E402
-from streamer.tablebuild import build_table  # noqa: E402
+from streamer.kinematics import controller_radps  # noqa: E402
+from streamer.tablebuild import _tabulate, build_table  # noqa: E402
 
+import bench_firstframe as ff  # noqa: E402
 import bench_scalar  # noqa: E402
 
 DEFAULT_SIZES = (1_000, 10_000, 100_000, 1_000_000)
 TARGET_ROWS_PER_S, TARGET_AT_ROWS = 5e6, 100_000
 TARGET_SPEEDUP, TARGET_TABLE3_S, TARGET_MEMORY_RATIO = 100.0, 0.020, 2.0
+TARGET_FIRST_FRAME_S, TARGET_FRAMES_OVER_TABLE = 0.030, 1.0
+MESSAGES_UP_TO_ROWS = 100_000  # the can.Message baseline above this would take GBs: not run
 AGREEMENT_REL = 1e-9
 ROWS_PER_COPY_1KHZ = 10_000  # Table 3 lasts 10.7 s: add a copy of its waypoints per ~10k rows
 
@@ -112,6 +130,15 @@ def time_stages(mission: Mission, rate_hz: float, repeats: int) -> dict[str, Any
     return {"plan_s": plan_s, "sample_s": sample_s, "ik_s": ik_s, "_trajectory": trajectory}
 
 
+def numpy_rows(trajectory: Any, kin: Kinematics, mission: Mission, rate_hz: float) -> np.ndarray:
+    """build_table's per-row work on a planned trajectory: the table's columns, IK, the limit
+    check and the int16 payload (what the scalar baselines do per row)."""
+    columns, _check = _tabulate(trajectory, kin, rate_hz, mission.robot)
+    lsb = controller_radps(columns["wheel_radps"], mission.robot)
+    lsb /= mission.stream.scale_radps_per_lsb
+    return np.rint(lsb).astype(np.int16)
+
+
 def check_rows(rows: int) -> list[int]:
     """About 200 evenly spread rows, both ends included."""
     return sorted(set(np.linspace(0, rows - 1, min(rows, 200)).round().astype(int).tolist()))
@@ -154,9 +181,9 @@ def encode_rows(payload_rows: list[list[int]]) -> None:
 
 
 def run_size(rows: int, repeats: int, baseline_rows: int) -> dict[str, Any]:
-    """One size: the stages, then build_table and the baseline interleaved (same noise), then
-    encode and the baseline's encode interleaved; the baseline covers the first
-    ``baseline_rows`` rows and its per-row cost is extrapolated to the rest."""
+    """One size: the stages, then build_table and both baselines interleaved (same noise),
+    then encode, the frames and their baselines interleaved; the baselines cover the first
+    ``baseline_rows`` rows and their per-row cost is extrapolated to the rest."""
     mission, rate = case_for(rows)
     repeats = repeats if rows < 1_000_000 else min(repeats, 3)
     res: dict[str, Any] = {"waypoints": len(mission.waypoints), "rate_hz": rate,
@@ -165,27 +192,62 @@ def run_size(rows: int, repeats: int, baseline_rows: int) -> dict[str, Any]:
     n = table.rows
     probe = min(n, baseline_rows)
     segments = bench_scalar.plan_segments(mission)
+    bench_scalar.attach_fits(segments, res["_trajectory"])
+    kin, trajectory = Kinematics.from_robot(mission.robot), res["_trajectory"]
     timed = bc.interleaved_medians({
         "build": lambda: build_table(mission, rate_hz=rate),
+        "rows": lambda: numpy_rows(trajectory, kin, mission, rate),
         "base_plan": lambda: bench_scalar.plan_segments(mission),
-        "base_rows": lambda: bench_scalar.build_scalar(mission, rate, probe, segments)}, repeats)
-    scalar = timed["base_rows"][1]
-    res["agreement_rel"] = check_agreement(table, res["_trajectory"], scalar)
-    enc = bc.interleaved_medians({"encode": lambda: encode(table),
-                                  "base_encode": lambda: encode_rows(scalar.payload_lsb)}, repeats)
-    base_s = timed["base_plan"][0] + timed["base_rows"][0] * n / probe
+        "base_fit": lambda: bench_scalar.build_scalar(mission, rate, probe, segments, method="fit"),
+        "base_newton": lambda: bench_scalar.build_scalar(mission, rate, probe, segments, method="newton")},
+        repeats)
+    res["agreement_rel"] = max(check_agreement(table, res["_trajectory"], timed[name][1])
+                               for name in ("base_fit", "base_newton"))
+    with_messages = n <= MESSAGES_UP_TO_ROWS
+    scalar = timed["base_fit"][1]
+    jobs = {"encode": lambda: encode(table), "base_encode": lambda: encode_rows(scalar.payload_lsb),
+            "frames": lambda: ff.record_ticks(table)}
+    if with_messages:
+        jobs["messages"] = lambda: ff.message_ticks(table)
+    enc = bc.interleaved_medians(jobs, repeats)
+    per_row = n / probe
+    numpy_rows_s = timed["rows"][0]
     res.update(rows=n, build_s=timed["build"][0], encode_s=enc["encode"][0],
                baseline_rows=probe, baseline_extrapolated=probe < n,
-               baseline_ns_per_row=base_s / n * 1e9,
-               baseline_encode_ns_per_row=enc["base_encode"][0] / probe * 1e9)
+               baseline_ns_per_row=(timed["base_plan"][0] + timed["base_newton"][0] * per_row) / n * 1e9,
+               base_fit_ns_per_row=timed["base_fit"][0] / probe * 1e9,
+               base_newton_ns_per_row=timed["base_newton"][0] / probe * 1e9,
+               numpy_rows_ns_per_row=numpy_rows_s / n * 1e9,
+               baseline_encode_ns_per_row=enc["base_encode"][0] / probe * 1e9,
+               frames_s=enc["frames"][0],
+               messages_s=enc["messages"][0] if with_messages else None)
     res["plan_ik_rows_per_s"] = n / res["build_s"]
     res["ns_per_row"] = (res["build_s"] + res["encode_s"]) / n * 1e9
-    res["speedup_plan_ik"] = base_s / res["build_s"]
-    res["speedup_encode"] = enc["base_encode"][0] * n / probe / res["encode_s"]
+    res["speedup_plan_ik"] = res["baseline_ns_per_row"] * n * 1e-9 / res["build_s"]
+    res["vectorisation_gain"] = res["base_fit_ns_per_row"] / res["numpy_rows_ns_per_row"]
+    res["algorithm_gain"] = res["base_newton_ns_per_row"] / res["base_fit_ns_per_row"]
+    res["speedup_encode"] = enc["base_encode"][0] * per_row / res["encode_s"]
     res["table_bytes"] = table_bytes(table)
+    res.update(ff.frames_memory(table, with_messages))
+    res["frames_over_table"] = res["frames_bytes"] / res["table_bytes"]
+    res["messages_over_table"] = (res["messages_bytes"] / res["table_bytes"]
+                                  if res["messages_bytes"] is not None else None)
     res["peak_bytes"] = peak_memory_bytes(lambda: build_and_encode(mission, rate))
     res["peak_over_table"] = res["peak_bytes"] / res["table_bytes"]
     return res
+
+
+def run_first_frame(repeats: int, rows: int) -> list[dict[str, Any]]:
+    """Time to first frame from the case study's file, at 1 kHz and at ``rows`` rows (median)."""
+    path = example_path("table3")
+    duration_s = plan_trajectory(table3()).duration_s
+    out = []
+    for rate in (None, (rows - 1) / duration_s):
+        ff.first_frame_s(path, rate)  # once untimed: python-can's interface modules imported
+        times = [ff.first_frame_s(path, rate) for _ in range(max(1, repeats))]
+        out.append({"rows": times[0][1], "rate_hz": rate or table3().stream.rate_hz,
+                    "first_frame_s": bc.median([t for t, _ in times])})
+    return out
 
 
 def run_table3(repeats: int) -> dict[str, Any]:
@@ -196,9 +258,10 @@ def run_table3(repeats: int) -> dict[str, Any]:
             "total_s": build_s + encode_s}
 
 
-def print_report(sizes: list[dict[str, Any]], t3: dict[str, Any]) -> None:
+def print_report(sizes: list[dict[str, Any]], t3: dict[str, Any], first: list[dict[str, Any]]) -> None:
     headers = ["rows", "wpts", "rate_Hz", "plan_ms", "sample_ms", "ik_ms", "build_ms", "enc_ms",
-               "Mrows/s", "ns/row", "base_ns/row", "speedup", "enc_x", "peak_MB", "table_MB", "peak/tab"]
+               "Mrows/s", "ns/row", "base_ns/row", "speedup", "vec_x", "algo_x", "enc_x", "peak_MB",
+               "table_MB", "peak/tab"]
     lines = []
     for r in sizes:
         mark = "*" if r["baseline_extrapolated"] else ""
@@ -206,26 +269,55 @@ def print_report(sizes: list[dict[str, Any]], t3: dict[str, Any]) -> None:
                       r["ik_s"] * 1e3, r["build_s"] * 1e3, r["encode_s"] * 1e3,
                       r["plan_ik_rows_per_s"] / 1e6, r["ns_per_row"],
                       _fmt(r["baseline_ns_per_row"], mark), _fmt(r["speedup_plan_ik"], mark),
+                      _fmt(r["vectorisation_gain"], mark), _fmt(r["algorithm_gain"], mark),
                       _fmt(r["speedup_encode"], mark), r["peak_bytes"] / 2**20, r["table_bytes"] / 2**20,
                       r["peak_over_table"]])
     print(bc.format_table(headers, lines))
     print("build = build_table (plan + IK + limit check + int16 payload) = the 'plan + IK' figure; "
-          "Mrows/s = rows / build; ns/row = (build + encode) / rows;\nspeedup = baseline / build, "
-          "enc_x = per-row encode_can_tick / encode_can_ticks; * = the baseline ran the first "
-          "rows only, its per-row cost extrapolated;\nmedians of repeats, baseline interleaved "
-          "with the numpy runs; rows agree to 1e-9 (payload, frames exact)")
+          "Mrows/s = rows / build; ns/row = (build + encode) / rows;\nbase_ns/row, speedup = the Newton "
+          "baseline (plan + rows) per row and over build; vec_x = scalar fitted-u(s) rows / numpy rows "
+          "(same algorithm);\nalgo_x = scalar Newton rows / scalar fitted-u(s) rows (both scalar); "
+          "enc_x = per-row encode_can_tick / encode_can_ticks; * = the baselines ran the first rows only,\n"
+          "their per-row cost extrapolated; medians of repeats, baselines interleaved with the numpy runs; "
+          "rows agree to 1e-9 (payload, frames exact)")
+    print()
+    headers = ["rows", "frames_ms", "messages_ms", "msg/frames", "frames_MB", "messages_MB", "table_MB",
+               "frames/tab", "messages/tab"]
+    lines = [[r["rows"], r["frames_s"] * 1e3, _ms(r["messages_s"]),
+              None if r["messages_s"] is None else r["messages_s"] / r["frames_s"],
+              r["frames_bytes"] / 2**20, _mb(r["messages_bytes"]), r["table_bytes"] / 2**20,
+              r["frames_over_table"], r["messages_over_table"]] for r in sizes]
+    print(bc.format_table(headers, lines))
+    print("frames = the native adapter's CAN ticks, one array of 16-byte struct can_frame records; "
+          "messages = one can.Message per frame (the previous layout, built here as the baseline);\n"
+          "MB = bytes held once built (tracemalloc); - = not run above "
+          f"{MESSAGES_UP_TO_ROWS} rows")
+    print()
+    for f in first:
+        print(f"time to first frame, table3.toml at {f['rate_hz']:.0f} Hz ({f['rows']} rows): "
+              f"{f['first_frame_s'] * 1e3:.1f} ms (file -> plan -> frames -> virtual bus -> first send)")
     print(f"Table 3 at {t3['rate_hz']:g} Hz: {t3['rows']} rows, build {t3['build_s'] * 1e3:.1f} ms "
           f"+ encode {t3['encode_s'] * 1e3:.1f} ms = {t3['total_s'] * 1e3:.1f} ms")
+
+
+def _ms(value: float | None) -> float | None:
+    return None if value is None else value * 1e3
+
+
+def _mb(value: int | None) -> float | None:
+    return None if value is None else value / 2**20
 
 
 def _fmt(value: float | None, mark: str) -> str:
     return "-" if value is None else bc.cell(float(value)) + mark
 
 
-def targets(sizes: list[dict[str, Any]], t3: dict[str, Any]) -> dict[str, Any]:
+def targets(sizes: list[dict[str, Any]], t3: dict[str, Any], first: list[dict[str, Any]]) -> dict[str, Any]:
     at = min(sizes, key=lambda r: abs(r["rows"] - TARGET_AT_ROWS))
     ratios = [r["peak_over_table"] for r in sizes]
-    out = {
+    frames = max(r["frames_over_table"] for r in sizes)
+    case = first[0]
+    return {
         "plan_ik_rows_per_s": {"value": at["plan_ik_rows_per_s"], "rows": at["rows"],
                                "target": TARGET_ROWS_PER_S, "met": at["plan_ik_rows_per_s"] >= TARGET_ROWS_PER_S},
         "speedup_vs_baseline": {"value": at["speedup_plan_ik"], "rows": at["rows"], "target": TARGET_SPEEDUP,
@@ -233,8 +325,11 @@ def targets(sizes: list[dict[str, Any]], t3: dict[str, Any]) -> dict[str, Any]:
         "table3_s": {"value": t3["total_s"], "target": TARGET_TABLE3_S, "met": t3["total_s"] <= TARGET_TABLE3_S},
         "memory_over_table": {"value": max(ratios), "target": TARGET_MEMORY_RATIO,
                               "met": max(ratios) <= TARGET_MEMORY_RATIO},
+        "first_frame_s": {"value": case["first_frame_s"], "rows": case["rows"],
+                          "target": TARGET_FIRST_FRAME_S, "met": case["first_frame_s"] <= TARGET_FIRST_FRAME_S},
+        "frames_over_table": {"value": frames, "target": TARGET_FRAMES_OVER_TABLE,
+                              "met": frames <= TARGET_FRAMES_OVER_TABLE},
     }
-    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -244,19 +339,24 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--repeats", type=int, default=5, help="timed repeats per figure, median (default 5; 3 at 1M)")
     p.add_argument("--baseline-rows", type=int, default=10_000,
                    help="run the per-sample baseline up to this size, extrapolate above (default %(default)d)")
+    p.add_argument("--first-frame-rows", type=int, default=100_000,
+                   help="also time the first frame of the case study at the rate giving this many rows "
+                        "(default %(default)d)")
     p.add_argument("--json", metavar="FILE", help="also write the results as JSON")
     args = p.parse_args(argv)
     head = bc.header("bench_planner")  # commit, time and load at the start
     sizes = sorted(int(s) for s in args.sizes.split(","))
     results = [run_size(n, args.repeats, args.baseline_rows) for n in sizes]
     t3 = run_table3(args.repeats)
-    print_report(results, t3)
-    goal = targets(results, t3)
+    first = run_first_frame(args.repeats, args.first_frame_rows)
+    print_report(results, t3, first)
+    goal = targets(results, t3, first)
     for name, t in goal.items():
-        print(f"target {name}: {_fmt(t['value'], '')} (target {t['target']:g}) {'met' if t['met'] else 'NOT met'}")
+        print(f"target {name}: {_fmt(t['value'], '')} (target {t['target']:g}) {'met' if t['met'] else 'not met'}")
     if args.json:
         clean = [{k: v for k, v in r.items() if not k.startswith("_")} for r in results]
-        bc.write_json(args.json, {**head, "sizes": clean, "table3": t3, "targets": goal})
+        bc.write_json(args.json, {**head, "argv": sys.argv[1:] if argv is None else argv,
+                                  "sizes": clean, "table3": t3, "first_frame": first, "targets": goal})
     return 0
 
 

@@ -4,12 +4,25 @@ tools/bench_planner.py.
 Same method as ``streamer.planner`` + ``streamer.kinematics`` + ``streamer.table``,
 written with ``math`` on floats and no numpy: Bezier control points (paper Eq. 7-9),
 the arc-length table by the same adaptive 8-point Gauss-Legendre quadrature, the
-inverse s -> u by the same Newton-with-bisection inside one table interval, the
 sinusoidal speed law (Eq. 19-24), the posture (Eq. 25-34 solved by Gaussian
 elimination, or the cycloidal / quintic closed forms), the body frame, the omni /
-mecanum inverse kinematics, the int16 payload and the per-segment wheel peaks.
-Only constants come from numpy (the Gauss-Legendre nodes and the robot's inverse
-matrix), so both sides integrate with the same rule.  The paper posture's overshoot
+mecanum inverse kinematics, the int16 payload and the per-segment wheel peaks; per
+row the same eight columns a table keeps (x, y, theta, vx, vy, omega, vx_body, vy_body).
+
+The inverse s -> u comes in two methods (``build_scalar(..., method=...)``):
+
+* ``"fit"``: the planner's own method, the piecewise polynomial u(s) of
+  ``streamer.planner.arcinverse`` evaluated per sample (find the interval, Horner of
+  degree 7; Newton on the intervals the fit leaves to it).  The polynomials are fitted
+  once per segment at plan time; the baseline takes the planner's coefficients
+  (:func:`attach_fits`) and evaluates them in plain Python.  Against the numpy rows this
+  is the vectorisation gain: same algorithm, scalar against numpy.
+* ``"newton"``: Newton-with-bisection on the arc-length integral inside one table
+  interval, per sample (the planner's fallback, and what it did before the fit).
+  Against ``"fit"`` this is the algorithm gain, both scalar.
+
+Only constants come from numpy (the Gauss-Legendre nodes, the robot's inverse matrix
+and, for ``"fit"``, the fitted coefficients), so both sides integrate with the same rule.  The paper posture's overshoot
 check is left out (a plan-time validation, not an equation of the table), so the
 numpy side does a little more work than this baseline.
 """
@@ -27,11 +40,23 @@ from streamer.kinematics import Kinematics
 from streamer.mission import Mission
 
 _NODES_AND_WEIGHTS = tuple(zip(*(map(float, a) for a in np.polynomial.legendre.leggauss(8))))
-_QUAD_TOL, _MAX_DEPTH, _INITIAL_INTERVALS, _STRAIGHT_TURN_RAD = 1e-12, 50, 16, 1e-12
+_QUAD_TOL, _MAX_DEPTH, _INITIAL_INTERVALS = 1e-12, 50, 16
 _EPS = 2.220446049250313e-16
 COLUMNS = ("x_m", "y_m", "theta_rad", "vx_mps", "vy_mps", "omega_radps", "vx_body_mps",
-           "vy_body_mps", "ax_mps2", "ay_mps2", "alpha_radps2", "s_m", "speed_mps", "accel_mps2",
-           "heading_rad", "curvature_radius_m")
+           "vy_body_mps")  # the columns a SetpointTable keeps, as build_table samples them
+METHODS = ("fit", "newton")
+
+
+@dataclass
+class ScalarFit:
+    """One segment's fitted u(s) as plain floats: interval k covers [s_knots[k], s_knots[k+1]],
+    u = sum_j coef[k][j] x^j with x = (s - mid[k]) * inv_half[k], or Newton if fallback[k]."""
+
+    s_knots: list[float]
+    mid: list[float]
+    inv_half: list[float]
+    coef: list[list[float]]
+    fallback: list[bool]
 
 
 @dataclass
@@ -53,6 +78,7 @@ class ScalarSegment:
     trig: float
     w: float
     poly: list[float]
+    fit: ScalarFit | None = None
 
 
 def _d1(cp: list[tuple[float, float]], u: float) -> tuple[float, float]:
@@ -206,6 +232,36 @@ def _u_at(seg: ScalarSegment, s: float) -> float:
     return u
 
 
+def attach_fits(segments: list[ScalarSegment], trajectory: Any) -> None:
+    """Give each segment the planner's fitted u(s) (``trajectory``: the numpy plan of the
+    same mission), converted to Python floats once."""
+    for seg, plan in zip(segments, trajectory.segments):
+        inv = plan.path.inverse
+        seg.fit = ScalarFit(s_knots=inv.s_knots_m.tolist(), mid=inv.s_mid_m.tolist(),
+                            inv_half=inv.inv_half_per_m.tolist(), coef=inv.coef.T.tolist(),
+                            fallback=inv.fallback.tolist())
+
+
+def _u_fitted(seg: ScalarSegment, s: float) -> float:
+    """u(s) by the fitted polynomial of the interval holding s (as ``ArcLengthInverse.u_at``)."""
+    fit = seg.fit
+    assert fit is not None, "attach_fits() first"
+    s = min(max(s, 0.0), seg.length_m)
+    if s >= seg.length_m:
+        return 1.0
+    if s <= 0.0:
+        return 0.0
+    k = min(max(bisect.bisect_right(fit.s_knots, s) - 1, 0), len(fit.mid) - 1)
+    if fit.fallback[k]:
+        return _u_at(seg, s)
+    x = (s - fit.mid[k]) * fit.inv_half[k]
+    c = fit.coef[k]
+    u = c[-1]
+    for j in range(len(c) - 2, -1, -1):
+        u = u * x + c[j]
+    return min(max(u, 0.0), 1.0)
+
+
 def _polyval(t: float, c: list[float]) -> float:
     acc = 0.0
     for coef in reversed(c):
@@ -218,43 +274,29 @@ def _polyder(c: list[float]) -> list[float]:
 
 
 def sample_row(segments: list[ScalarSegment], t0s: list[float], duration_s: float,
-               t: float) -> dict[str, float]:
-    """Every column of the planner's TrajectorySamples at time t (s), world and body frame."""
+               t: float, method: str = "fit") -> dict[str, float]:
+    """The table's columns (:data:`COLUMNS`) at time t (s), world and body frame, with u(s)
+    by ``method`` ("fit" or "newton")."""
     tc = min(max(t, 0.0), duration_s)
     seg = segments[min(max(bisect.bisect_right(t0s, tc) - 1, 0), len(segments) - 1)]
     tau = min(max(tc - seg.t0_s, 0.0), seg.duration_s)
     sin_pt, cos_pt = math.sin(seg.phi * tau), math.cos(seg.phi * tau)
     s_local = min(max(seg.mean_speed * tau - seg.accel_amp / seg.phi**2 * sin_pt, 0.0), seg.length_m)
-    u = _u_at(seg, s_local)
+    u = _u_fitted(seg, s_local) if method == "fit" else _u_at(seg, s_local)
     cp, w = seg.cp, 1.0 - u
     px = w**3 * cp[0][0] + 3.0 * w * w * u * cp[1][0] + 3.0 * w * u * u * cp[2][0] + u**3 * cp[3][0]
     py = w**3 * cp[0][1] + 3.0 * w * w * u * cp[1][1] + 3.0 * w * u * u * cp[2][1] + u**3 * cp[3][1]
     dx, dy = _d1(cp, u)
-    r0 = [cp[2][j] - 2.0 * cp[1][j] + cp[0][j] for j in (0, 1)]  # second differences
-    r1 = [cp[3][j] - 2.0 * cp[2][j] + cp[1][j] for j in (0, 1)]
-    ddx, ddy = 6.0 * ((1.0 - u) * r0[0] + u * r1[0]), 6.0 * ((1.0 - u) * r0[1] + u * r1[1])
     norm = math.sqrt(dx * dx + dy * dy)
     tx, ty = (dx / norm, dy / norm) if norm > 0.0 else (dx, dy)
     speed = min(max(seg.mean_speed - seg.accel_amp / seg.phi * cos_pt, seg.v_lo), seg.v_hi)
-    accel = seg.accel_amp * sin_pt
-    kappa = (dx * ddy - dy * ddx) / norm**3 if norm > 0.0 else math.inf
-    chord = math.hypot(cp[3][0] - cp[0][0], cp[3][1] - cp[0][1])
-    if abs(kappa) * chord <= _STRAIGHT_TURN_RAD:
-        kappa = 0.0
-    cen = speed * speed * kappa if math.isfinite(kappa) else 0.0
     sin_w, cos_w = math.sin(seg.w * tau), math.cos(seg.w * tau)
-    d_poly = _polyder(seg.poly)
     theta = seg.trig * sin_w + _polyval(tau, seg.poly)
-    omega = seg.trig * seg.w * cos_w + _polyval(tau, d_poly)
-    alpha = -seg.trig * seg.w**2 * sin_w + _polyval(tau, _polyder(d_poly))
+    omega = seg.trig * seg.w * cos_w + _polyval(tau, _polyder(seg.poly))
     vx, vy = speed * tx, speed * ty
     c, s = math.cos(theta), math.sin(theta)
     return {"x_m": px, "y_m": py, "theta_rad": theta, "vx_mps": vx, "vy_mps": vy, "omega_radps": omega,
-            "vx_body_mps": c * vx + s * vy, "vy_body_mps": -s * vx + c * vy,
-            "ax_mps2": accel * tx - cen * ty, "ay_mps2": accel * ty + cen * tx, "alpha_radps2": alpha,
-            "s_m": seg.s0_m + s_local, "speed_mps": speed, "accel_mps2": accel,
-            "heading_rad": math.atan2(dy, dx),
-            "curvature_radius_m": math.inf if kappa == 0.0 else 1.0 / kappa}
+            "vx_body_mps": c * vx + s * vy, "vy_body_mps": -s * vx + c * vy}
 
 
 @dataclass
@@ -269,9 +311,12 @@ class ScalarTable:
 
 
 def build_scalar(mission: Mission, rate_hz: float, rows: int,
-                 segments: list[ScalarSegment] | None = None) -> ScalarTable:
-    """Plan (unless ``segments`` are given), sample the first ``rows`` rows at ``rate_hz``,
-    inverse kinematics, payload and wheel peaks."""
+                 segments: list[ScalarSegment] | None = None, method: str = "newton") -> ScalarTable:
+    """Plan (unless ``segments`` are given), sample the first ``rows`` rows at ``rate_hz``
+    with u(s) by ``method`` (``"fit"`` needs :func:`attach_fits`), inverse kinematics,
+    payload and wheel peaks."""
+    if method not in METHODS:
+        raise ValueError(f"method {method!r}; expected one of {METHODS}")
     segments = plan_segments(mission) if segments is None else segments
     t0s = [seg.t0_s for seg in segments]
     duration = segments[-1].t0_s + segments[-1].duration_s
@@ -281,7 +326,7 @@ def build_scalar(mission: Mission, rate_hz: float, rows: int,
     cols: dict[str, list[float]] = {name: [] for name in COLUMNS}
     wheels, payload, seg_index = [], [], []
     for k in range(rows):
-        row = sample_row(segments, t0s, duration, k / rate_hz)
+        row = sample_row(segments, t0s, duration, k / rate_hz, method)
         for name in COLUMNS:
             cols[name].append(row[name])
         vxb, vyb, om = row["vx_body_mps"], row["vy_body_mps"], row["omega_radps"]
