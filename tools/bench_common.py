@@ -75,8 +75,20 @@ def machine_info() -> dict[str, Any]:
         load = list(os.getloadavg())
     except OSError:
         load = []
-    return {"cpus": os.cpu_count(), "loadavg_start": load, "python": platform.python_version(),
+    return {"cpu_model": cpu_model(), "cpus": os.cpu_count(), "loadavg_start": load,
+            "kernel": platform.release(), "python": platform.python_version(),
             "numpy": np.__version__, "platform": platform.platform()}
+
+
+def cpu_model() -> str:
+    """The CPU's model name (/proc/cpuinfo on Linux), else what ``platform`` says."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.lower().startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
 
 
 def format_table(headers: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:

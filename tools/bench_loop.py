@@ -258,7 +258,8 @@ def main(argv: list[str] | None = None) -> int:
             rate_ratios[rate] = ratios(by_loop)
     print_report(runs, rate_ratios)
     if args.json:
-        bc.write_json(args.json, {**head, "seconds": args.seconds, "rounds": args.rounds,
+        bc.write_json(args.json, {**head, "argv": sys.argv[1:] if argv is None else argv,
+                                  "seconds": args.seconds, "rounds": args.rounds,
                                   "realtime": args.realtime,
                                   "spin_us": args.spin_us, "periodic_bus": args.periodic_bus, "runs": runs,
                                   "ratios": {f"{rate:g}": q for rate, q in rate_ratios.items()}})

@@ -1,0 +1,187 @@
+#!/usr/bin/env python3
+"""Write tools/PERFORMANCE.md from the benchmarks' JSON results.
+
+    python3 tools/bench_planner.py --json planner.json
+    python3 tools/bench_loop.py --json loop.json
+    python3 tools/performance_md.py planner.json loop.json > tools/PERFORMANCE.md
+
+Each result file is recognised by its ``tool`` field (bench_planner or bench_loop);
+either may be left out.  The page gives, per benchmark, the date, the machine (CPU
+model, cores, kernel, Python, numpy) and the command, then its tables.  Bad input (a
+file that is not JSON or not a benchmark's result): one line on stderr, exit 2.
+"""
+
+from __future__ import annotations
+
+import json
+import shlex
+import sys
+from pathlib import Path
+from typing import Any, Sequence
+
+TITLE = "# Performance"
+INTRO = ("Figures from the benchmarks in `tools/`, written by `tools/performance_md.py` from their "
+         "`--json` results (do not edit by hand: re-run the benchmarks and the generator). The "
+         "machines are shared and noisy: read the ratios, which come from one run, more than the "
+         "absolute times.")
+TOOLS = {"bench_planner": "tools/bench_planner.py", "bench_loop": "tools/bench_loop.py"}
+
+
+class ResultError(Exception):
+    """A results file this generator cannot use."""
+
+
+def cell(value: Any) -> str:
+    """A number as the benchmarks print it: 3 significant digits, no exponent below 1e6."""
+    if value is None or (isinstance(value, float) and value != value):
+        return "-"
+    if isinstance(value, bool):
+        return "met" if value else "not met"
+    if isinstance(value, float):
+        magnitude = abs(value)
+        if magnitude >= 100 or value == 0:
+            return f"{value:.0f}"
+        return f"{value:.3g}" if magnitude < 10 else f"{value:.1f}"
+    return str(value)
+
+
+def table(headers: Sequence[str], rows: Sequence[Sequence[Any]]) -> list[str]:
+    """A markdown table, numbers right-aligned."""
+    out = ["| " + " | ".join(headers) + " |", "|" + "|".join("---:" for _ in headers) + "|"]
+    out += ["| " + " | ".join(cell(v) for v in row) + " |" for row in rows]
+    return out
+
+
+def machine_lines(report: dict[str, Any]) -> list[str]:
+    m = report.get("machine", {})
+    load = m.get("loadavg_start") or []
+    return [f"- date: {report.get('utc', '?')}",
+            f"- machine: {m.get('cpu_model', '?')}, {m.get('cpus', '?')} cores, Linux "
+            f"{m.get('kernel', '?')}, Python {m.get('python', '?')}, numpy {m.get('numpy', '?')}"
+            + (f" (load average {load[0]:.2f} at the start)" if load else ""),
+            f"- command: `{shlex.join(['python3', TOOLS[report['tool']], *report.get('argv', [])])}`"]
+
+
+def planner_section(r: dict[str, Any]) -> list[str]:
+    out = ["## Planner: plan + IK + encode, first frame, frames memory", ""] + machine_lines(r) + [""]
+    mark = lambda s: "*" if s["baseline_extrapolated"] else ""  # noqa: E731
+    out += table(
+        ["rows", "waypoints", "rate Hz", "plan ms", "build ms", "encode ms", "Mrows/s", "ns/row",
+         "baseline ns/row", "speedup", "vec_x", "algo_x", "enc_x", "peak/table"],
+        [[s["rows"], s["waypoints"], round(s["rate_hz"]), s["plan_s"] * 1e3, s["build_s"] * 1e3,
+          s["encode_s"] * 1e3, s["plan_ik_rows_per_s"] / 1e6, s["ns_per_row"],
+          cell(s["baseline_ns_per_row"]) + mark(s), cell(s["speedup_plan_ik"]) + mark(s),
+          cell(s["vectorisation_gain"]) + mark(s), cell(s["algorithm_gain"]) + mark(s),
+          cell(s["speedup_encode"]) + mark(s), s["peak_over_table"]] for s in r["sizes"]])
+    out += ["", "build = `build_table` (plan + IK + limit check + int16 payload); the baseline is "
+            "tools/bench_scalar.py, the same eight columns one sample at a time in plain Python. "
+            "speedup = the Newton baseline (plan + rows) over build; vec_x = the scalar baseline "
+            "with the planner's fitted u(s) over the numpy rows (same algorithm: the vectorisation "
+            "gain); algo_x = scalar Newton u(s) over scalar fitted u(s) (the algorithm gain); "
+            "enc_x = per-row `encode_can_tick` over `encode_can_ticks`; * = per-row cost "
+            "extrapolated from the first rows. Rows agree with numpy to 1e-9 (payload and frames "
+            "exact) before any figure is taken.", ""]
+    out += table(["rows", "frames ms", "messages ms", "messages/frames", "frames MB", "messages MB",
+                  "table MB", "frames/table", "messages/table"],
+                 [[s["rows"], s["frames_s"] * 1e3, _scaled(s.get("messages_s"), 1e3),
+                   None if s.get("messages_s") is None else s["messages_s"] / s["frames_s"],
+                   s["frames_bytes"] / 2**20, _scaled(s.get("messages_bytes"), 2**-20),
+                   s["table_bytes"] / 2**20, s["frames_over_table"], s.get("messages_over_table")]
+                  for s in r["sizes"]])
+    out += ["", "frames = the native adapter's CAN ticks as one array of 16-byte `struct can_frame` "
+            "records; messages = one `can.Message` per frame, the layout before (built in the same "
+            "run as the baseline; - = not run at that size). MB = bytes held once built "
+            "(tracemalloc).", ""]
+    out += table(["mission", "rate Hz", "rows", "time to first frame ms"],
+                 [["streamer/examples/table3.toml", round(f["rate_hz"]), f["rows"],
+                   f["first_frame_s"] * 1e3] for f in r["first_frame"]])
+    out += ["", "Time to first frame: the mission file to its first frame handed to python-can's "
+            "virtual bus, in one process (imports excluded): parse, plan, IK, limit check, encode "
+            "every frame, open the bus, the loop's first deadline.", ""]
+    out += _targets(r["targets"])
+    return out
+
+
+def loop_section(r: dict[str, Any]) -> list[str]:
+    out = ["## Loop: lateness, bursts and CPU against baselines", ""] + machine_lines(r) + [""]
+    rows = []
+    for run in r["runs"]:
+        rx = run.get("rx", {})
+        rows.append([round(run["rate_hz"]), run["loop"], run["tx"]["p50_us"], run["tx"]["p99w_us"],
+                     run["tx"]["max_us"], rx.get("p50_us"), rx.get("p99w_us"), rx.get("max_us"),
+                     rx.get("drift_pct", run.get("tx_drift_pct")), run["tx_bursts"], rx.get("bursts"),
+                     run["skipped"], run["cpu_share"] * 100])
+    out += table(["rate Hz", "loop", "tx p50 us", "tx p99w us", "tx max us", "rx p50 us", "rx p99w us",
+                  "rx max us", "drift %", "tx bursts", "rx bursts", "skipped", "cpu %"], rows)
+    out += ["", "tx = the sender's own clock against its absolute grid; rx = arrival in a separate "
+            "receiver process against the ideal grid; p99w = median of the 1-s-window p99s. Bursts "
+            "are counted from timestamps, for every loop: consecutive sends (tx) or arrivals (rx) "
+            "closer than half a period (rx includes the receiver's own scheduling delays). "
+            f"periodic = python-can's send_periodic on its {r.get('periodic_bus', '?')} interface; "
+            "ours_objects = ours with one bytes object per frame (the layout before).", ""]
+    ratio_rows = [[rate, q["ours_over_floor_p99w_tx"], q["ours_over_periodic_p99w_tx"],
+                   q["ours_over_periodic_p99w_rx"], q["ours_tx_bursts"], q["ours_rx_bursts"],
+                   q["ours_drift_pct"], q["ours_cpu_share"] * 100, q["objects_cpu_share"] * 100,
+                   ", ".join(f"{k} {cell(v)}" for k, v in q["met"].items())]
+                  for rate, q in r["ratios"].items()]
+    out += table(["rate Hz", "ours/floor tx", "ours/periodic tx", "ours/periodic rx", "tx bursts",
+                  "rx bursts", "drift %", "cpu %", "objects cpu %", "targets"], ratio_rows)
+    out += ["", "Targets: ours/floor <= 1.2 and ours/periodic <= 0.5 (p99w), no tx bursts, |drift| "
+            "< 0.01 %, CPU <= 25 % of a core at 1 kHz and not above ours_objects.", ""]
+    return out
+
+
+def _scaled(value: float | None, factor: float) -> float | None:
+    return None if value is None else value * factor
+
+
+def _targets(goals: dict[str, Any]) -> list[str]:
+    return table(["target", "value", "goal", "result"],
+                 [[name, g["value"], g["target"], bool(g["met"])] for name, g in goals.items()]) + [""]
+
+
+SECTIONS = {"bench_planner": planner_section, "bench_loop": loop_section}
+
+
+def render(reports: Sequence[dict[str, Any]]) -> str:
+    """The whole page for the given results (planner first, then loop)."""
+    lines = [TITLE, "", INTRO, ""]
+    for tool in SECTIONS:
+        for report in reports:
+            if report.get("tool") == tool:
+                lines += SECTIONS[tool](report)
+    return "\n".join(lines).rstrip() + "\n"
+
+
+def load(path: str) -> dict[str, Any]:
+    try:
+        report = json.loads(Path(path).read_text())
+    except (OSError, ValueError) as err:
+        raise ResultError(f"{path}: cannot read benchmark JSON: {err}") from err
+    if not isinstance(report, dict) or report.get("tool") not in SECTIONS:
+        raise ResultError(f"{path}: field 'tool' is not one of {', '.join(SECTIONS)}; give the file "
+                          "a benchmark wrote with --json")
+    return report
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    paths = list(sys.argv[1:] if argv is None else argv)
+    if not paths or any(p in ("-h", "--help") for p in paths):
+        print(__doc__.strip(), file=sys.stderr if not paths else sys.stdout)
+        return 2 if not paths else 0
+    try:
+        reports = [load(p) for p in paths]
+        text = render(reports)
+    except ResultError as err:
+        print(f"performance_md: {err}", file=sys.stderr)
+        return 2
+    except (KeyError, TypeError) as err:
+        print(f"performance_md: a results file lacks field {err}; re-run the benchmark that wrote it",
+              file=sys.stderr)
+        return 2
+    sys.stdout.write(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
