@@ -32,7 +32,7 @@ class CanRecordTicks(Sequence[Tick]):
         if records.ndim != 3 or records.shape[2] != fp.CAN_FRAME_RECORD_SIZE:
             raise ValueError(f"records of shape {records.shape}; expected (ticks, frames, 16)")
         self.records = np.ascontiguousarray(records, dtype=np.uint8)
-        self._view = memoryview(self.records.reshape(-1))
+        self._view: memoryview = self.records.reshape(-1).data  # one byte per item, no copy
         self._count, per_tick = int(records.shape[0]), int(records.shape[1])
         size = fp.CAN_FRAME_RECORD_SIZE
         self._step = per_tick * size
