@@ -60,6 +60,8 @@ class CanRecordTicks(Sequence[Tick]):
         if not 0 <= index < self._count:
             raise IndexError(f"tick {index} of {self._count}")
         view, at = self._view, index * self._step
+        if self._step == 32:  # SETPOINT_0_3 + SYNC: the common case, no generator
+            return (view[at:at + 16], view[at + 16:at + 32])
         return tuple(view[at + a:at + b] for a, b in self._bounds)
 
 
@@ -72,6 +74,9 @@ class SerialBufferTicks(Sequence[Tick]):
         self.buffer = buffer
         self.offsets = offsets
         self._count = int(offsets.size) - 1
+        widths = np.diff(offsets)
+        # frames of one width (every SETPOINT of a table): slice by arithmetic, not by lookups
+        self._width = int(widths[0]) if widths.size and bool(np.all(widths == widths[0])) else 0
 
     @property
     def nbytes(self) -> int:
@@ -94,5 +99,8 @@ class SerialBufferTicks(Sequence[Tick]):
             index += self._count
         if not 0 <= index < self._count:
             raise IndexError(f"tick {index} of {self._count}")
+        if self._width:
+            at = index * self._width
+            return (self.buffer[at:at + self._width],)
         offsets = self.offsets
         return (self.buffer[int(offsets[index]):int(offsets[index + 1])],)
