@@ -1,7 +1,8 @@
 """Protocol adapters: a SetpointTable becomes precomputed per-tick frames.
 
 An adapter is built once per stream, before the first tick, for one transport
-kind (``"can"``: ``can.Message`` frames; ``"serial"``: ``bytes``).  Everything
+kind (``"can"``: ``can.Message`` frames or 16-byte ``struct can_frame`` records,
+see :mod:`.frames`; ``"serial"``: ``bytes``).  Everything
 the loop sends comes from it, as *ticks*: a tuple of frames sent together at
 one deadline (the number of frames per tick is the adapter's business).
 
