@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from firmware_protocol import INT16_MAX, INT16_MIN
 from firmware_protocol.dumps import payload_crc32
 
 from . import __version__
@@ -28,13 +29,15 @@ from .tablefile import (FIX_REGENERATE, TABLE_FORMAT, TABLE_FORMAT_VERSION, chec
                         check_shapes, check_time, config_from_json, config_to_json, hex_or_repr,
                         meta_list, meta_number, meta_string, read_npz, write_npz)
 
-INT16_MIN, INT16_MAX = -32768, 32767
 # file array name -> SetpointTable attribute (SPEC section 5 names)
 STATE_ARRAYS = {"t": "t_s", "x": "x_m", "y": "y_m", "theta": "theta_rad", "vx": "vx_mps",
                 "vy": "vy_mps", "omega": "omega_radps", "vx_body": "vx_body_mps",
                 "vy_body": "vy_body_mps"}
 # the sampled columns a table keeps (t_s and segment come with every sample)
 TABLE_COLUMNS = tuple(attr for attr in STATE_ARRAYS.values() if attr != "t_s")
+
+
+_UNSEGMENTED = np.zeros(0, dtype=np.int32)  # the default of SetpointTable.segment: "not given"
 
 
 @dataclass(frozen=True)
@@ -76,7 +79,7 @@ class SetpointTable:
     vx_body_mps: np.ndarray
     vy_body_mps: np.ndarray
     wheel_radps: np.ndarray
-    segment: np.ndarray | None = None
+    segment: np.ndarray = field(default_factory=lambda: _UNSEGMENTED)  # default: all segment 0
     segments: tuple[SegmentInfo, ...] = ()
     stream: StreamConfig = StreamConfig()
     source: str = ""
@@ -91,7 +94,7 @@ class SetpointTable:
         for attr in STATE_ARRAYS.values():
             self._freeze(attr, np.float64, (rows,))
         self._freeze("wheel_radps", np.float64, (rows, self.robot.n_wheels))
-        if self.segment is None:
+        if self.segment is _UNSEGMENTED:
             object.__setattr__(self, "segment", np.zeros(rows, dtype=np.int32))
         self._freeze("segment", np.int32, (rows,))
         if rows < 1:

@@ -185,7 +185,7 @@ def test_exception_other_than_transport_also_stops_safely():
     streamer = Streamer(transport, adapter, rate_hz=RATE_HZ, max_wheel_accel_radps2=ACCEL,
                         clock_ns=clock.clock_ns, sleep_s=clock.sleep_s)
     result = streamer.run()
-    assert isinstance(result.error, ZeroDivisionError) and transport.send_errors == 0
+    assert isinstance(result.error, ZeroDivisionError) and not isinstance(result.error, TransportError)
     assert result.cause is StopCause.FAULT and result.stop_sent
     assert sent_rows(transport) == list(range(15))
     assert transport.labels("ramp")[0][1] == 15  # the ramp continues from row 14

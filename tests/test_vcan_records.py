@@ -5,6 +5,8 @@ DBC to the table's values; a full transmit queue is a TransportError naming ENOB
 
 from __future__ import annotations
 
+import errno
+
 import can
 import cantools
 import numpy as np
@@ -85,4 +87,4 @@ def test_a_full_transmit_queue_is_a_transport_error_naming_enobufs(vcan_channel:
                 for tick in ticks[:4]:
                     tx.send_tick(tick)
     assert isinstance(caught.value.__cause__, can.CanOperationError)
-    assert tx.send_errors == 1
+    assert caught.value.__cause__.error_code == errno.ENOBUFS

@@ -27,8 +27,8 @@ from ..errors import InputError
 from ..protocolconf import cia402 as cia402_entry
 from ..safestop import StopCause
 from ..tableview import StreamTable
-from .base import Tick
-from .controller import STOP_REPEATS, ControllerAdapter, array_ticks, message, motor_revps
+from .base import STOP_REPEATS, Tick
+from .controller import ControllerAdapter, array_ticks, message, motor_revps
 
 CONTROLWORD = 0x6040
 MODES_OF_OPERATION = 0x6060
@@ -82,7 +82,7 @@ def drive_object_dictionary(canopen: Any) -> Any:
 def capture_network(canopen: Any) -> Any:
     """A ``canopen.Network`` that records ``(can_id, data)`` instead of sending."""
 
-    class CaptureNetwork(canopen.Network):  # type: ignore[misc, name-defined]
+    class CaptureNetwork(canopen.Network):
         def __init__(self) -> None:
             super().__init__()
             self.frames: list[tuple[int, bytes]] = []
