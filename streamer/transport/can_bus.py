@@ -142,7 +142,8 @@ def message_from_record(record: bytes | memoryview) -> Any:
     """A 16-byte ``struct can_frame`` (host byte order) as a ``can.Message``."""
     can = _import_can()
     can_id, length = _RECORD_HEAD.unpack_from(record)
-    return can.Message(arbitration_id=can_id & _CAN_EFF_MASK, is_extended_id=bool(can_id & _CAN_EFF_FLAG),
+    return can.Message(arbitration_id=can_id & _CAN_EFF_MASK,
+                       is_extended_id=bool(can_id & _CAN_EFF_FLAG),
                        is_remote_frame=bool(can_id & _CAN_RTR_FLAG),
                        data=bytes(record[8:8 + length]), check=False)
 
