@@ -54,7 +54,7 @@ def test_the_figures_are_the_jsons():
     for size in planner["sizes"]:
         assert re.search(rf"^\| {size['rows']} \| {size['waypoints']} \|", text, re.M), size["rows"]
     for first in planner["first_frame"]:
-        shown = re.search(rf"^\| streamer/examples/table3.toml \| \d+ \| {first['rows']} \| ([0-9.]+) \|$",
+        shown = re.search(rf"^\| streamer/examples/table3.toml \| \d+ \| {first['rows']} \| ([0-9.]+) \|",
                           text, re.M)
         assert shown and float(shown[1]) == pytest.approx(first["first_frame_s"] * 1e3, rel=0.01)
     assert planner["machine"]["numpy"] in text and planner["utc"] in text

@@ -1,6 +1,6 @@
 """Time to first frame and frames memory, for tools/bench_planner.py.
 
-* :func:`first_frame_s`: a mission file to its first frame handed to a bus, in this
+* :func:`first_frame`: a mission file to its first frame handed to a bus, in this
   process (interpreter start and imports excluded): parse the TOML, plan, IK, limit
   check (``session.load_source``, as ``omnistream stream`` does), the native adapter
   on a CAN transport, open python-can's ``virtual`` bus, the ``Streamer`` (it encodes
@@ -48,20 +48,32 @@ class _FirstFrame(CanTransport):
         super()._send_tick(frames)
 
 
-def first_frame_s(path: str | Path, rate_hz: float | None = None) -> tuple[float, int]:
-    """(seconds from reading ``path`` to the first frame sent on a virtual bus, table rows)."""
-    t0_ns = time.perf_counter_ns()
+STAGES = ("load_s", "open_s", "encode_s", "loop_s")
+
+
+def first_frame(path: str | Path, rate_hz: float | None = None) -> dict[str, Any]:
+    """From reading ``path`` to the first frame sent on a virtual bus: ``first_frame_s``, the
+    table's ``rows`` and the stages (parse + plan + IK + limits, open the bus, the Streamer's
+    encoding, the loop up to its first send)."""
+    gc.collect()  # the previous run's garbage is not this run's work
+    stamps = [time.perf_counter_ns()]
     table, stream = load_source(str(path), rate_hz=rate_hz, protocol="native", base_id=None)
+    stamps.append(time.perf_counter_ns())
     adapter = NativeAdapter(table, "can", stream)
     transport = _FirstFrame(interface="virtual", channel=f"bench-first-frame-{uuid.uuid4().hex[:8]}")
     with transport:
+        stamps.append(time.perf_counter_ns())
         streamer = Streamer(transport, adapter, rate_hz=table.rate_hz,
                             max_wheel_accel_radps2=table.robot.max_wheel_accel_radps2)
+        stamps.append(time.perf_counter_ns())
         transport.streamer = streamer
         result = streamer.run()
     if transport.first_ns is None or result.error is not None:
         raise SystemExit(f"bench_planner: the first-frame stream failed: {result.error}")
-    return (transport.first_ns - t0_ns) * 1e-9, int(table.rows)
+    stamps.append(transport.first_ns)
+    out: dict[str, Any] = {"rows": int(table.rows), "first_frame_s": (stamps[-1] - stamps[0]) * 1e-9}
+    out.update({name: (b - a) * 1e-9 for name, a, b in zip(STAGES, stamps, stamps[1:])})
+    return out
 
 
 def message_ticks(table: Any) -> list[tuple[Any, ...]]:

@@ -238,15 +238,15 @@ def run_size(rows: int, repeats: int, baseline_rows: int) -> dict[str, Any]:
 
 
 def run_first_frame(repeats: int, rows: int) -> list[dict[str, Any]]:
-    """Time to first frame from the case study's file, at 1 kHz and at ``rows`` rows (median)."""
+    """Time to first frame from the case study's file, at 1 kHz and at ``rows`` rows (medians)."""
     path = example_path("table3")
     duration_s = plan_trajectory(table3()).duration_s
     out = []
     for rate in (None, (rows - 1) / duration_s):
-        ff.first_frame_s(path, rate)  # once untimed: python-can's interface modules imported
-        times = [ff.first_frame_s(path, rate) for _ in range(max(1, repeats))]
-        out.append({"rows": times[0][1], "rate_hz": rate or table3().stream.rate_hz,
-                    "first_frame_s": bc.median([t for t, _ in times])})
+        ff.first_frame(path, rate)  # once untimed: python-can's interface modules imported
+        runs = [ff.first_frame(path, rate) for _ in range(max(1, repeats))]
+        median = {key: bc.median([r[key] for r in runs]) for key in ("first_frame_s", *ff.STAGES)}
+        out.append({"rows": runs[0]["rows"], "rate_hz": rate or table3().stream.rate_hz, **median})
     return out
 
 
@@ -295,7 +295,9 @@ def print_report(sizes: list[dict[str, Any]], t3: dict[str, Any], first: list[di
     print()
     for f in first:
         print(f"time to first frame, table3.toml at {f['rate_hz']:.0f} Hz ({f['rows']} rows): "
-              f"{f['first_frame_s'] * 1e3:.1f} ms (file -> plan -> frames -> virtual bus -> first send)")
+              f"{f['first_frame_s'] * 1e3:.1f} ms = parse + plan + IK + limits {f['load_s'] * 1e3:.1f} "
+              f"+ open the bus {f['open_s'] * 1e3:.1f} + encode {f['encode_s'] * 1e3:.1f} "
+              f"+ loop to the first send {f['loop_s'] * 1e3:.1f} (medians)")
     print(f"Table 3 at {t3['rate_hz']:g} Hz: {t3['rows']} rows, build {t3['build_s'] * 1e3:.1f} ms "
           f"+ encode {t3['encode_s'] * 1e3:.1f} ms = {t3['total_s'] * 1e3:.1f} ms")
 

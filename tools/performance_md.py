@@ -92,12 +92,15 @@ def planner_section(r: dict[str, Any]) -> list[str]:
             "records; messages = one `can.Message` per frame, the layout before (built in the same "
             "run as the baseline; - = not run at that size). MB = bytes held once built "
             "(tracemalloc).", ""]
-    out += table(["mission", "rate Hz", "rows", "time to first frame ms"],
+    out += table(["mission", "rate Hz", "rows", "time to first frame ms", "parse + plan ms",
+                  "open bus ms", "encode ms", "loop ms"],
                  [["streamer/examples/table3.toml", round(f["rate_hz"]), f["rows"],
-                   f["first_frame_s"] * 1e3] for f in r["first_frame"]])
+                   f["first_frame_s"] * 1e3, f["load_s"] * 1e3, f["open_s"] * 1e3,
+                   f["encode_s"] * 1e3, f["loop_s"] * 1e3] for f in r["first_frame"]])
     out += ["", "Time to first frame: the mission file to its first frame handed to python-can's "
-            "virtual bus, in one process (imports excluded): parse, plan, IK, limit check, encode "
-            "every frame, open the bus, the loop's first deadline.", ""]
+            "virtual bus, in one process (imports excluded): parse, plan, IK and limit check "
+            "(`session.load_source`), open the bus, encode every frame (the `Streamer`), the loop "
+            "up to its first send (it waits for its first deadline, one period). Medians.", ""]
     out += _targets(r["targets"])
     return out
 
