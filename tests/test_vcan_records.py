@@ -19,7 +19,7 @@ from streamer.protocols.native import NativeAdapter
 from streamer.transport import CanTransport
 from tests.helpers import REPO
 from tests.loopfakes import FakeTable
-from tests.test_stream_vcan import needs_root
+from tests.test_vcan_stream import needs_root
 from tests.vcan_support import CandumpFrame, full_tx_queue
 
 pytestmark = pytest.mark.vcan
