@@ -47,7 +47,6 @@ class PhaseRecord:
     count: int = 0          # ticks sent
     skipped: int = 0        # rows never sent
     max_run: int = 0        # longest run of consecutive skipped rows
-    bursts: int = 0         # ticks less than half a period after the previous one
     last_index: int = -1    # index of the last tick sent in this phase
 
     @classmethod
@@ -128,7 +127,8 @@ class Streamer:
         result = StreamResult(rate_hz=self.rate_hz, rows=self.rows,
                               table=PhaseRecord.for_ticks(self.rows))
         interrupted: BaseException | None = None
-        gc.collect()
+        # no full collection here: it costs ~20 ms of time to first frame with the planner's
+        # objects alive, and the collector is off while streaming anyway
         gc.freeze()
         gc_was_enabled = gc.isenabled()
         gc.disable()
@@ -274,8 +274,6 @@ class Streamer:
                 rec.skipped += gap
                 if gap > rec.max_run:
                     rec.max_run = gap
-            if now - last_now < half:
-                rec.bursts += 1
             send(ticks[j])
             lateness[rec.count] = now - deadline
             rec.count += 1
