@@ -42,8 +42,16 @@ def _wheel_count(text: str) -> int:
     return int(text)
 
 
+class _OneLineParser(argparse.ArgumentParser):
+    """Errors are one line with a fix (exit 2), not the usage block."""
+
+    def error(self, message: str):  # type: ignore[override]
+        self.exit(2, f"{self.prog}: error: {message} (fix: `{self.prog} --help` lists the "
+                     "arguments)\n")
+
+
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m firmware_protocol",
+    parser = _OneLineParser(prog="python -m firmware_protocol",
                                      description="omnistream native wire protocol tools")
     sub = parser.add_subparsers(dest="command", required=True)
     sub.add_parser("generate", help="rewrite omnistream.dbc, c/omni_protocol.h and PROTOCOL.md")

@@ -17,14 +17,14 @@ from .. import __version__
 from ..errors import OmnistreamError
 from ..fileio import SignalExit
 from . import safeout
-from .common import error, error_text
+from .common import OneLineParser, error, error_text
 
 # Order is the order of ``omnistream --help``.
 COMMAND_MODULES = ("plan", "export", "info", "stream", "demo", "plot", "examples")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="omnistream",
         description="Plan omni-base trajectories (paper: Bezier path, sinusoidal speed, "
                     "trigonometric+polynomial posture) and stream wheel setpoints at a fixed rate.")
@@ -45,7 +45,11 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _run(argv: Sequence[str] | None, stdout: safeout.PipeSafeStdout) -> int:
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args, extra = parser.parse_known_args(argv)
+    if extra:  # said by the command's own parser, so its --help is the one named
+        command = parser._subparsers._group_actions[0].choices[args.command]  # type: ignore[union-attr]
+        command.error(f"unrecognized arguments: {' '.join(extra)}")
     try:
         code = int(args.func(args) or 0)
     except OmnistreamError as err:

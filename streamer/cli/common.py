@@ -5,6 +5,7 @@ Command modules (``cmd_<name>``) import from here and never from each other.
 
 from __future__ import annotations
 
+import argparse
 import math
 import sys
 from typing import Mapping
@@ -25,6 +26,14 @@ FLAGS: Mapping[str, str] = {
 def error(message: str) -> None:
     """Print one line on stderr, prefixed with the program name."""
     print(f"omnistream: error: {message}", file=sys.stderr)
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """An argument parser whose errors are one line with a fix (exit 2), not the usage block."""
+
+    def error(self, message: str):  # type: ignore[override]
+        self.exit(2, f"{self.prog}: error: {message} (fix: `{self.prog} --help` lists the "
+                     "arguments)\n")
 
 
 def error_text(err: BaseException) -> str:
