@@ -39,6 +39,7 @@ MAX_SPEED_MPS = 1e3        # 3600 km/h along the path
 MAX_ANGLE_RAD = 1e6        # headings and postures (~160 000 turns)
 MAX_OMEGA_RADPS = 1e4      # ~1600 turns per second
 MAX_D = 1e3                # control points 1000 chords away from the waypoint
+MAX_WHEEL_ANGLE_DEG = 3600.0  # wheel_offset / wheel_angles: ten turns either way
 MAX_MISSION_BYTES = 16 * 2**20  # ~100 000 waypoints; a larger file is not a mission
 DEFAULT_D = 1.0 / 3.0
 DEFAULT_WHEEL_OFFSET_DEG = {"omni3": 90.0, "omni4": 45.0, "omni": 0.0}
@@ -194,9 +195,14 @@ def _resolve_angles(robot: TomlTable, kind: str) -> tuple[float, ...]:
             if isinstance(raw[j], bool) or not isinstance(raw[j], (int, float)) or not math.isfinite(raw[j]):
                 raise robot.error("wheel_angles", f"item {j} ({raw[j]!r}) is not a finite number",
                                   fix="write angles in deg as numbers")
+            if abs(raw[j]) > MAX_WHEEL_ANGLE_DEG:
+                raise robot.error("wheel_angles", f"item {j} ({raw[j]:g} deg) is out of range: "
+                                  f"it must be within +-{MAX_WHEEL_ANGLE_DEG:g} deg",
+                                  fix="write the angles in deg, e.g. [90, 210, 330]")
         return tuple(math.radians(a) for a in raw)
     n = 3 if kind == "omni3" else 4
-    offset = robot.number("wheel_offset", DEFAULT_WHEEL_OFFSET_DEG[kind], unit="deg")
+    offset = robot.number("wheel_offset", DEFAULT_WHEEL_OFFSET_DEG[kind], unit="deg",
+                          max_abs=MAX_WHEEL_ANGLE_DEG)
     return tuple(math.radians(offset) + 2.0 * math.pi * i / n for i in range(n))
 
 

@@ -11,7 +11,9 @@ that does not match the wheels fails before the first frame, not at stream time:
   half of ``WATCHDOG_MS``, so the rate is at least 2000 / WATCHDOG_MS Hz (100 Hz);
 * the robot's sizes are those of a robot: 0.1 mm .. 1 km (a wheel radius of 1e-300 m
   would otherwise surface as an int16 payload of 300 digits, a base radius of 1e300 m
-  as a rank-deficient wheel layout).
+  as a rank-deficient wheel layout);
+* the gear ratio is that of a gearbox (1e-3 .. 1e4) and the payload scale one a controller
+  can use (1e-6 .. 10 rad/s per LSB): beyond them every setpoint rounds to 0 or overflows.
 """
 
 from __future__ import annotations
@@ -24,6 +26,8 @@ from .errors import MissionError
 
 MIN_NATIVE_RATE_HZ = 2000.0 / fp.WATCHDOG_MS
 ROBOT_SIZE_RANGE_M = (1e-4, 1e3)
+GEAR_RATIO_RANGE = (1e-3, 1e4)
+SCALE_RANGE_RADPS_PER_LSB = (1e-6, 10.0)
 ROBOT_SIZES = {"wheel_radius": "wheel_radius_m", "base_radius": "base_radius_m",
                "half_length": "half_length_m", "half_width": "half_width_m"}
 # [stream.<protocol>] key listing one id per wheel
@@ -42,6 +46,17 @@ def check_mission(mission: Any) -> None:
             raise MissionError(f"{value:g} m is not the size of a robot: it must be in "
                                f"{lo:g}..{hi:g} m", source=source, field=f"robot.{key}",
                                fix="give it in m (the [robot] table is always in m)")
+    lo, hi = GEAR_RATIO_RANGE
+    if not lo <= mission.robot.gear_ratio <= hi:
+        raise MissionError(f"{mission.robot.gear_ratio:g} is not a gear ratio: it must be in "
+                           f"{lo:g}..{hi:g} motor turns per wheel turn", source=source,
+                           field="robot.gear_ratio", fix="give motor turns per wheel turn, e.g. 1.0")
+    lo, hi = SCALE_RANGE_RADPS_PER_LSB
+    if not lo <= stream.scale_radps_per_lsb <= hi:
+        raise MissionError(f"{stream.scale_radps_per_lsb:g} rad/s per LSB is out of range: it must "
+                           f"be in {lo:g}..{hi:g} (at the extremes every setpoint overflows int16 "
+                           "or rounds to 0)", source=source, field="stream.scale",
+                           fix="use the controller's unit, e.g. scale = 0.01")
     if stream.protocol == "native" and not 1 <= n <= fp.MAX_WHEELS:
         raise MissionError(f"is native, which carries 1..{fp.MAX_WHEELS} wheels; this "
                            f"{mission.robot.kind} robot has {n}", source=source,
