@@ -25,6 +25,7 @@ from . import __version__
 from .errors import PlanningError, TableError
 from .kinematics import Kinematics, controller_radps
 from .mission import RobotConfig, StreamConfig
+from .tableconfig import check_robot, check_segments, check_stream
 from .tablefile import (FIX_REGENERATE, TABLE_FORMAT, TABLE_FORMAT_VERSION, check_format,
                         check_shapes, check_time, config_from_json, config_to_json, hex_or_repr,
                         meta_list, meta_number, meta_string, read_npz, write_npz)
@@ -216,6 +217,9 @@ class SetpointTable:
         stream = config_from_json(StreamConfig, meta.get("stream"), source=source, field="stream")
         segments = tuple(config_from_json(SegmentInfo, s, source=source, field=f"segments[{i}]")
                          for i, s in enumerate(meta_list(meta, "segments", source)))
+        check_robot(robot, source)
+        check_stream(stream, source)
+        check_segments(segments, source)
         check_shapes(arrays, meta, robot, source)
         try:
             table = cls(rate_hz=meta_number(meta, "rate_hz", source), robot=robot,

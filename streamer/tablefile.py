@@ -15,6 +15,7 @@ import json
 import types
 import typing
 import zipfile
+import zlib
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -65,7 +66,7 @@ def read_npz(path: str | Path, expected: Mapping[str, tuple[str, int]]) -> tuple
     except OSError as err:
         raise TableError(f"cannot be read: {err.strerror or err}", source=source,
                          fix="check the path and permissions") from err
-    except (zipfile.BadZipFile, EOFError, ValueError) as err:
+    except (zipfile.BadZipFile, zlib.error, EOFError, ValueError) as err:  # zlib: a corrupt member
         raise TableError(f"is not a readable omnistream table ({err})", source=source,
                          fix=FIX_REGENERATE) from err
     return arrays, meta

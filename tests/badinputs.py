@@ -425,6 +425,9 @@ def table_cases() -> list[Case]:
         "zip-with-bad-npy": (_table_maker(raw=lambda b: _zip_bytes({"t.npy": b"garbage",
                                                                     "meta.npy": b"x"})), ""),
         "bit-flip": (_table_maker(raw=lambda b: b[:200] + bytes([b[200] ^ 0xFF]) + b[201:]), ""),
+        "bit-flip-late": (_table_maker(raw=lambda b: _flip(b, len(b) * 3 // 4)), ""),
+        "bit-flip-meta": (_table_maker(raw=lambda b: _flip(b, _members_end(b) - 40)), ""),
+        "byte-zeroed-directory": (_table_maker(raw=lambda b: b[:-30] + bytes(30)), ""),
         "bare-npy": (_table_maker(raw=lambda b: _npy(np.zeros(3))), ""),
         "missing-wheel": (_table_maker(array_edit(lambda a: a.pop("wheel"))), "wheel"),
         "missing-t": (_table_maker(array_edit(lambda a: a.pop("t"))), "'t'"),
@@ -512,6 +515,17 @@ def table_cases() -> list[Case]:
 EVERY_COMMAND_TABLES = {"truncated", "zip-not-npz", "missing-wheel", "wheel-nan", "crc-mismatch",
                         "meta-not-json", "meta-rate-zero", "meta-robot-radius-zero",
                         "meta-scale-zero", "meta-robot-kind"}
+
+
+def _members_end(data: bytes) -> int:
+    """Where the last member's compressed data ends (the central directory starts)."""
+    with zipfile.ZipFile(io.BytesIO(data)) as zf:
+        last = max(zf.infolist(), key=lambda i: i.header_offset)
+        return last.header_offset + 30 + len(last.filename) + len(last.extra) + last.compress_size
+
+
+def _flip(data: bytes, offset: int) -> bytes:
+    return data[:offset] + bytes([data[offset] ^ 0x01]) + data[offset + 1:]
 
 
 def _npy(array: np.ndarray) -> bytes:
