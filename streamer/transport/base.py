@@ -54,6 +54,10 @@ class Transport(abc.ABC):
     def _close(self) -> None:
         """Release the device; must not block for long."""
 
+    def _open_fix(self) -> str:
+        """What a person can do when :meth:`open` fails (backends say more)."""
+        return "check the device, that it is connected and not in use"
+
     def _describe_error(self, err: BaseException) -> str:
         """One line for a send/open failure (backends may say more)."""
         return f"{type(err).__name__}: {err}" if str(err) else type(err).__name__
@@ -73,7 +77,7 @@ class Transport(abc.ABC):
                 self._open()
             except Exception as err:
                 raise TransportError(f"{self.description}: cannot open: "
-                                     f"{self._describe_error(err)}") from err
+                                     f"{self._describe_error(err)} (fix: {self._open_fix()})") from err
             self._is_open = True
         return self
 

@@ -102,6 +102,13 @@ class CanTransport(Transport):
             value = getattr(self._bus, "bitrate", None) or _configured_bitrate()
         return int(value) if value else None
 
+    def _open_fix(self) -> str:
+        channel = self._kwargs.get("channel")
+        if self._kwargs.get("interface") == "socketcan":
+            return (f"`ip link show {channel or 'can0'}` must list the interface, up (for a "
+                    "virtual one: sudo tools/setup-vcan)")
+        return "check {interface} and {channel}, that the adapter is connected and not in use"
+
     def _open(self) -> None:
         can = _import_can()
         self._bus = can.Bus(**self._kwargs)

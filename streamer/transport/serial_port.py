@@ -8,10 +8,14 @@ that went away, a full pty) is an error, never a hang.  Frames are ``bytes``.
 
 from __future__ import annotations
 
+import importlib.util
+import os
+import stat
 from typing import Any, Sequence
 
 from firmware_protocol import DEFAULT_SERIAL_BAUD
 
+from ..errors import InputError
 from .base import Transport
 
 DEFAULT_BAUD = DEFAULT_SERIAL_BAUD  # the native protocol's default line rate
@@ -31,6 +35,7 @@ class SerialTransport(Transport):
     def __init__(self, url: str, *, baud: int = DEFAULT_BAUD,
                  write_timeout_s: float = DEFAULT_WRITE_TIMEOUT_S) -> None:
         super().__init__(description=f"serial {url}")
+        _check_url(url)
         self.url = url
         self.baud = baud
         self.write_timeout_s = write_timeout_s
@@ -55,9 +60,38 @@ class SerialTransport(Transport):
     def _close(self) -> None:
         self._port.close()
 
+    def _open_fix(self) -> str:
+        return ("check that the device is plugged in (ls /dev/serial/by-id) and that no other "
+                "program holds it")
+
     def _describe_error(self, err: BaseException) -> str:
         serial = _import_serial()
         if isinstance(err, serial.SerialTimeoutException):
             return (f"write timed out after {self.write_timeout_s * 1000:.0f} ms "
                     "(the port stopped draining: is the reader gone?)")
         return super()._describe_error(err)
+
+
+def _check_url(url: str) -> None:
+    """Raises :class:`InputError` for what cannot be a serial port: an empty name, a URL scheme
+    pyserial does not know, an existing path that is a regular file or a directory.  A path
+    that does not exist (yet) is left to :meth:`open`: a port that is not there is a runtime
+    failure (a USB adapter unplugged), not a typo we can tell apart."""
+    fix = "give the serial device (e.g. /dev/ttyACM0) or a pyserial URL (loop://, socket://h:p)"
+    if not url:
+        raise InputError("is empty", option="serial", fix=fix)
+    scheme, sep, _ = url.partition("://")
+    if sep:
+        if not scheme.isidentifier() or \
+                importlib.util.find_spec(f"serial.urlhandler.protocol_{scheme}") is None:
+            raise InputError(f"{url!r}: pyserial knows no URL scheme {scheme!r}", option="serial",
+                             fix=fix)
+        return
+    try:
+        mode = os.stat(url).st_mode
+    except OSError:
+        return
+    if not stat.S_ISCHR(mode):
+        what = "a directory" if stat.S_ISDIR(mode) else "a regular file" if stat.S_ISREG(mode) \
+            else "not a character device"
+        raise InputError(f"{url} is {what}, not a serial port", option="serial", fix=fix)
