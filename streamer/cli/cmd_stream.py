@@ -11,6 +11,8 @@ import argparse
 
 import firmware_protocol as fp
 
+from ..errors import InputError
+from ..fileio import check_output
 from ..session import LinkOptions, load_source
 from ..transport.serial_port import DEFAULT_BAUD
 from .common import parse_rate
@@ -47,7 +49,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     can.add_argument("--log", metavar="FILE", help="record every frame sent (.log candump, .asc, .blf)")
     ser = p.add_argument_group("serial (pyserial)")
     ser.add_argument("--serial", metavar="URL", help="device or URL: /dev/ttyACM0, socket://h:p, spy://...")
-    ser.add_argument("--baud", type=int, default=DEFAULT_BAUD, help="baud rate (default %(default)d)")
+    ser.add_argument("--baud", type=int, help=f"baud rate (default {DEFAULT_BAUD})")
     p.add_argument("--protocol", help="native | odrive | vesc | canopen (default: the mission's, or native)")
     p.add_argument("--base-id", type=base_id, help="native protocol base CAN id, 0..0x7F8 (default: "
                    "the mission's [stream] base_id, or 0x100)")
@@ -63,9 +65,25 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+def check_link_args(args: argparse.Namespace) -> None:
+    """Options that are given but cannot apply: --baud without --serial, an empty --serial,
+    a --log that cannot be written (checked before anything is planned or sent)."""
+    if args.baud is not None and args.serial is None:
+        raise InputError("sets the line rate of a serial port, and no --serial is given",
+                         source="--baud", fix="add --serial DEVICE, or drop --baud (a CAN bus "
+                         "takes --bitrate)")
+    if args.serial == "":
+        raise InputError("is empty", source="--serial",
+                         fix="give the serial device, e.g. --serial /dev/ttyACM0")
+    if args.log is not None:
+        check_output(args.log, inputs=[args.source], option="--log")
+
+
 def run(args: argparse.Namespace) -> int:
+    check_link_args(args)
     link = LinkOptions(interface=args.interface, channel=args.channel, bitrate=args.bitrate,
-                       serial_url=args.serial, baud=args.baud, log_path=args.log,
+                       serial_url=args.serial,
+                       baud=DEFAULT_BAUD if args.baud is None else args.baud, log_path=args.log,
                        dry_run=args.dry_run, send_timeout_s=args.send_timeout_ms / 1000)
     link.check()
     check_loop_options(args)

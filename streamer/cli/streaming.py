@@ -36,10 +36,11 @@ def check_loop_options(args: argparse.Namespace) -> None:
     if args.max_skipped is not None and args.max_skipped < 0:
         raise InputError(f"must be >= 0, not {args.max_skipped}", source="--max-skipped",
                          fix="give a number of rows, e.g. --max-skipped 5")
-    if getattr(args, "send_timeout_ms", 1.0) <= 0:
-        raise InputError(f"must be > 0 ms, not {args.send_timeout_ms:g}", source="--send-timeout-ms",
+    if not 0 < getattr(args, "send_timeout_ms", 1.0) <= 60_000:  # also NaN
+        raise InputError(f"must be in (0, 60000] ms, not {args.send_timeout_ms:g}",
+                         source="--send-timeout-ms",
                          fix="use e.g. --send-timeout-ms 50")
-    if not 0 <= args.spin_us <= 1e6:
+    if not 0 <= args.spin_us <= 1e6:  # also NaN
         raise InputError(f"must be in 0..1000000 us, not {args.spin_us:g}", source="--spin-us",
                          fix="use e.g. --spin-us 200")
 
