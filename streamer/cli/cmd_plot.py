@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from ..errors import InputError
 from ..fileio import check_output
 from ..mission import load_mission
 from ..plot import data_from_mission, data_from_table, pyplot, render, split_paths
@@ -42,13 +43,30 @@ def is_table(path: str) -> bool:
         return Path(path).suffix == ".npz"
 
 
+def check_table_options(args: argparse.Namespace, table: SetpointTable) -> None:
+    """A table is plotted as planned: a --rate other than its own, or --scale-time, is refused."""
+    if args.rate is not None:
+        rate_hz = parse_rate(args.rate, table.rate_hz)
+        if abs(rate_hz - table.rate_hz) > 1e-9 * table.rate_hz:
+            raise InputError(f"the table was built at {table.rate_hz:g} Hz, not {rate_hz:g} Hz",
+                             source=args.source, field="--rate",
+                             fix="drop --rate, or plot the mission (or re-plan it at that rate)")
+    if args.scale_time:
+        raise InputError("a table is plotted as it was planned", source=args.source,
+                         field="--scale-time",
+                         fix="drop --scale-time, or plot the mission, or re-plan with "
+                             "`omnistream plan --scale-time`")
+
+
 def run(args: argparse.Namespace) -> int:
     pyplot()  # fail on a missing extra before planning anything
     outputs = split_paths(args.output).values() if args.split else [args.output]
     for out in outputs:
         check_output(out, inputs=[args.source])
     if is_table(args.source):
-        data = data_from_table(SetpointTable.load(args.source), args.source)
+        table = SetpointTable.load(args.source)
+        check_table_options(args, table)
+        data = data_from_table(table, args.source)
     else:
         mission = load_mission(args.source)
         data = data_from_mission(mission, parse_rate(args.rate, mission.stream.rate_hz),
