@@ -20,6 +20,11 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     if args.name is None:
+        if args.output is not None or args.force:
+            raise InputError("needs the NAME of the example to copy out", source="examples",
+                             field="-o" if args.output is not None else "--force",
+                             fix="give a name first, e.g. `omnistream examples table3 -o "
+                                 f"{args.output or 'mission.toml'}`")
         for name in examples.names():
             print(f"{name:<10} {examples.summary(name)}")
         return 0
