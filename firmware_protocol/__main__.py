@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 from collections.abc import Sequence
 
@@ -18,22 +19,36 @@ from .errors import ProtocolError
 from .generate import REGENERATE_COMMAND, generate, stale_files
 
 
-def _number(text: str, minimum_exclusive: bool) -> float:
+# The ranges a bus-load question makes sense in (beyond them the answer is astronomic digits).
+RATE_RANGE_HZ = (1e-3, 1e6)
+CAN_BITRATE_RANGE = (10_000.0, 1_000_000.0)  # classic CAN: the native protocol's frames
+BAUD_RANGE = (50.0, 100e6)
+
+
+def _number(text: str, lo: float, hi: float, *, lo_inclusive: bool = True) -> float:
     try:
         value = float(text)
     except ValueError as err:
         raise argparse.ArgumentTypeError(f"{text!r} is not a number") from err
-    if not math.isfinite(value) or value < 0 or (minimum_exclusive and value == 0):
-        raise argparse.ArgumentTypeError(f"{text!r} must be a finite number {'>' if minimum_exclusive else '>='} 0")
+    if not (math.isfinite(value) and (lo <= value if lo_inclusive else lo < value) and value <= hi):
+        raise argparse.ArgumentTypeError(f"{text!r} must be in {lo:g}..{hi:g}")
     return value
 
 
-def _positive_number(text: str) -> float:
-    return _number(text, minimum_exclusive=True)
+def _rate(text: str) -> float:
+    return _number(text, *RATE_RANGE_HZ)
 
 
-def _non_negative_number(text: str) -> float:
-    return _number(text, minimum_exclusive=False)
+def _feedback_rate(text: str) -> float:
+    return _number(text, 0.0, RATE_RANGE_HZ[1])
+
+
+def _bitrate(text: str) -> float:
+    return _number(text, *CAN_BITRATE_RANGE)
+
+
+def _baud(text: str) -> float:
+    return _number(text, *BAUD_RANGE)
 
 
 def _wheel_count(text: str) -> int:
@@ -58,10 +73,11 @@ def _parser() -> argparse.ArgumentParser:
     sub.add_parser("check", help="exit 1 if a generated file is stale")
     load = sub.add_parser("busload", help="worst-case bus load of the native protocol")
     load.add_argument("--wheels", type=_wheel_count, default=4)
-    load.add_argument("--rate", type=_positive_number, default=1000.0, help="tick rate, Hz")
-    load.add_argument("--bitrate", type=_positive_number, default=1_000_000.0, help="CAN bit/s")
-    load.add_argument("--baud", type=_positive_number, default=float(DEFAULT_SERIAL_BAUD), help="UART baud")
-    load.add_argument("--feedback-rate", type=_non_negative_number, default=0.0,
+    load.add_argument("--rate", type=_rate, default=1000.0, help="tick rate, Hz")
+    load.add_argument("--bitrate", type=_bitrate, default=1_000_000.0,
+                      help="CAN bit/s (classic CAN: 10000..1000000)")
+    load.add_argument("--baud", type=_baud, default=float(DEFAULT_SERIAL_BAUD), help="UART baud")
+    load.add_argument("--feedback-rate", type=_feedback_rate, default=0.0,
                       help="Hz of firmware FEEDBACK+STATUS on the same CAN bus (default 0)")
     return parser
 
@@ -69,6 +85,15 @@ def _parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point; returns the exit status (2 = bad arguments, 1 = stale files)."""
     args = _parser().parse_args(argv)
+    try:
+        return _run(args)
+    except BrokenPipeError:  # `... | head`: the reader has what it wanted
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 0
+
+
+def _run(args: argparse.Namespace) -> int:
     try:
         if args.command == "generate":
             for path in generate():

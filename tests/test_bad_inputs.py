@@ -9,6 +9,7 @@ Run them all: ``python3 -m pytest -q -p no:cacheprovider tests/test_bad_inputs.p
 from __future__ import annotations
 
 import hashlib
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -99,3 +100,19 @@ def test_the_cases_are_a_few_hundred_and_cover_every_command() -> None:
     for name in ("generate", "check", "busload"):
         assert ("firmware_protocol", name) in commands, name
     assert len(CASES) >= 300
+
+
+@pytest.mark.parametrize("prog,argv", [("firmware_protocol", ["busload"]),
+                                       ("streamer", ["examples"])])
+def test_a_report_into_a_pipe_nobody_reads_is_no_traceback(prog: str, argv: list[str]) -> None:
+    """``... | head -0``: the reader is gone before the first line; the writer exits 0 without a
+    traceback (its standard output is a pipe whose read end is already closed)."""
+    read_end, write_end = os.pipe()
+    os.close(read_end)
+    try:
+        proc = subprocess.run([sys.executable, "-m", prog, *argv], env=cli_env(),
+                              stdout=write_end, stderr=subprocess.PIPE, text=True, timeout=60)
+    finally:
+        os.close(write_end)
+    assert proc.returncode == 0, proc.stderr
+    assert "Traceback" not in proc.stderr and "Exception ignored" not in proc.stderr, proc.stderr
