@@ -1,4 +1,4 @@
-"""firmware_protocol: the omnistream wire contract (SPEC 6.1), defined once.
+"""firmware_protocol: the omnistream wire contract (PROTOCOL.md), defined once.
 
 ``definition`` declares every message; the codec (``codec``, ``serial``), the
 receiver model (``latch``), and the generated DBC, C header and PROTOCOL.md derive

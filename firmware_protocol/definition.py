@@ -1,4 +1,4 @@
-"""The one definition of the native wire protocol v1 (SPEC 6.1).
+"""The one definition of the native wire protocol v1 (firmware_protocol/PROTOCOL.md).
 
 Every message, field, identifier offset, flag and reason code is declared here
 once.  The Python codec builds its ``struct.Struct`` objects from these

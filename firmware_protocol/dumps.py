@@ -1,4 +1,4 @@
-"""Setpoint-table dump formats for firmware (SPEC section 5): C header and binary blob.
+"""Setpoint-table dump formats for firmware: C header and binary blob.
 
 Both take the int16 payload (rows x wheels, controller units), the table rate
 and the scale, and return text or bytes; writing files is the caller's job.

@@ -1,4 +1,4 @@
-"""CSV dump of a setpoint table (SPEC section 5): one line per row, repr-exact floats.
+"""CSV dump of a setpoint table: one line per row, repr-exact floats.
 
 Header ``t,x,y,theta,vx,vy,omega,vx_body,vy_body,w0,...,w{n-1}``; SI units
 (s, m, rad, m/s, rad/s), world-frame velocities plus the body-frame ones,

@@ -1,7 +1,8 @@
 """Atomic output files: write to a temporary file beside the target, then rename.
 
 A failed or interrupted write leaves no file behind, half-written or otherwise
-(SPEC section 2).  Used by every command that writes an output.
+(and never over an input, a device, a FIFO or a directory).  Used by every
+command that writes an output.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Body twist <-> wheel speeds for omni and mecanum bases (SPEC section 4).
+"""Body twist <-> wheel speeds for omni and mecanum bases (layouts: streamer/MISSION.md, [robot]).
 
 The matrices are built once per robot and applied to a whole table in one
 numpy operation.  Wheel speeds here are rad/s *at the wheel*, before

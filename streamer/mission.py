@@ -1,4 +1,4 @@
-"""Mission file (TOML, SPEC section 3): parse, convert to SI once, validate.
+"""Mission file (TOML; every key: streamer/MISSION.md): parse, convert to SI once, validate.
 
 Everything downstream of :func:`load_mission` is SI (m, s, rad).  Every problem
 is a :class:`~streamer.errors.MissionError` naming the file, the field and the

@@ -1,6 +1,6 @@
 """Safe stop: the wheel-speed ramp to zero and the signals that ask for it.
 
-Every exit path of the loop ends here (SPEC section 6.3): the wheel speeds of
+Every exit path of the loop ends here: the wheel speeds of
 the last row sent are ramped linearly to zero so that no wheel changes by more
 than ``max_wheel_accel / rate`` per tick (all wheels take the duration of the
 slowest one, so the base decelerates along its current twist), then the
@@ -22,7 +22,7 @@ import numpy as np
 
 
 class StopCause(enum.IntEnum):
-    """Why the stream stopped; the values are the native protocol's STOP reasons (SPEC 6.1)."""
+    """Why the stream stopped; the values are the native protocol's STOP reasons (PROTOCOL.md)."""
 
     END_OF_TABLE = 0
     OPERATOR_ABORT = 1

@@ -1,4 +1,4 @@
-"""The setpoint table (SPEC section 5): a frozen value object, its file, and its builder.
+"""The setpoint table: a frozen value object, its file, and its builder.
 
 A :class:`SetpointTable` is the sampled trajectory plus the wheel speeds from
 inverse kinematics, one row per tick at ``rate_hz``.  Its payload is what the
@@ -31,7 +31,7 @@ from .tablefile import FIX_REGENERATE, config_from_json, config_to_json, read_np
 TABLE_FORMAT = "omnistream-setpoint-table"
 TABLE_FORMAT_VERSION = 1
 INT16_MIN, INT16_MAX = -32768, 32767
-# file array name -> SetpointTable attribute (SPEC section 5 names)
+# file array name -> SetpointTable attribute (the file's array names)
 STATE_ARRAYS = {"t": "t_s", "x": "x_m", "y": "y_m", "theta": "theta_rad", "vx": "vx_mps",
                 "vy": "vy_mps", "omega": "omega_radps", "vx_body": "vx_body_mps",
                 "vy_body": "vy_body_mps"}

@@ -1,4 +1,4 @@
-"""The ``TABLE.npz`` container (SPEC section 5): arrays plus a ``meta`` JSON string.
+"""The ``TABLE.npz`` container: arrays plus a ``meta`` JSON string.
 
 This module only moves arrays and JSON in and out of the file, checking what
 a file can get wrong on its own (not a zip, pickled objects, a missing array,

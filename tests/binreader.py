@@ -1,4 +1,4 @@
-"""An independent reader of the ``export --format bin`` blob, written from SPEC section 5 only.
+"""An independent reader of the ``export --format bin`` blob, written from the documented layout.
 
 It deliberately shares no code or constants with ``firmware_protocol.dumps``:
 if the writer drifts from the documented layout, the tests using this fail.

@@ -1,4 +1,4 @@
-"""Table dumps (SPEC section 5): C header compiled by gcc, binary blob read back independently."""
+"""Table dumps: C header compiled by gcc, binary blob read back independently."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Inverse/forward kinematics (SPEC section 4): round trips and hand-worked cases."""
+"""Inverse/forward kinematics: round trips and hand-worked cases."""
 
 from __future__ import annotations
 
@@ -65,7 +65,7 @@ def test_whole_table_in_one_operation(kinematics: Kinematics) -> None:
 S = math.sqrt(3) / 2
 H = math.sqrt(2) / 2
 HAND = {
-    # name: (pure x, pure y, pure rotation) wheel speeds times r, from the SPEC formulas
+    # name: (pure x, pure y, pure rotation) wheel speeds times r, worked by hand
     "omni3": ([1, -0.5, -0.5], [0, S, -S], [-R_BASE] * 3),
     "omni4_x": ([H, H, -H, -H], [-H, H, H, -H], [-R_BASE] * 4),
     "omni4_plus": ([0, 1, 0, -1], [-1, 0, 1, 0], [-R_BASE] * 4),

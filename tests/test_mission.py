@@ -1,4 +1,4 @@
-"""Mission file parsing (SPEC section 3): unit conversion, defaults, and every bad input."""
+"""Mission file parsing (streamer/MISSION.md): unit conversion, defaults, and every bad input."""
 
 from __future__ import annotations
 

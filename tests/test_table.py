@@ -1,4 +1,4 @@
-"""SetpointTable (SPEC section 5): payload, CRC, int16 limits, .npz round trip and refusals."""
+"""SetpointTable: payload, CRC, int16 limits, .npz round trip and refusals."""
 
 from __future__ import annotations
 

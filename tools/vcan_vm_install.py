@@ -1,7 +1,7 @@
 """`tools/vcan-vm --install`: fetch qemu, busybox, can-utils and a Debian kernel with CAN, and build
 the VM's initramfs into the cache directory.
 
-The host kernel of the development and CI machines has no CAN (see /work/shared/VCAN-VM.md), so the
+The host kernel of the development and CI machines has no CAN (AF_CAN missing), so the
 VM boots Debian's stock `linux-image-amd64` kernel under qemu.  Only the handful of modules the VM
 needs (virtio, 9p, CAN, vcan, the tc queueing disciplines used to emulate a full transmit queue) go
 into the initramfs, in the load order `modprobe --show-depends` derives from the package's own

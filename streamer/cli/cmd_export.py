@@ -1,4 +1,4 @@
-"""``omnistream export TABLE.npz --format csv|c-header|bin -o FILE``: dump a table (SPEC 5)."""
+"""``omnistream export TABLE.npz --format csv|c-header|bin -o FILE``: dump a table."""
 
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ FORMATS = ("csv", "c-header", "bin")
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("export", help="dump a table as CSV, a C header or a binary blob",
-                       description="Dump a setpoint table for firmware or analysis (SPEC section 5).")
+                       description="Dump a setpoint table for firmware or analysis.")
     p.add_argument("table", metavar="TABLE.npz", help="table written by `omnistream plan`")
     p.add_argument("--format", required=True, choices=FORMATS, help="output format")
     p.add_argument("-o", "--output", required=True, metavar="FILE", help="file to write")

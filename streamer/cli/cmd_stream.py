@@ -1,4 +1,4 @@
-"""``omnistream stream TABLE.npz|MISSION.toml``: stream a table at a fixed rate (SPEC 6).
+"""``omnistream stream TABLE.npz|MISSION.toml``: stream a table at a fixed rate (README.md, Safety).
 
 Exit codes: 0 done; 1 bus/port error or the deadline policy (after the safe
 stop); 2 bad input; 130 after SIGINT and 143 after SIGTERM (both after the safe

@@ -141,7 +141,7 @@ class SegmentSampler:
 
     @property
     def vx_body_mps(self) -> np.ndarray:
-        """SPEC section 4: the body frame is the world frame rotated by the posture."""
+        """The body frame is the world frame rotated by the posture (streamer/kinematics.py)."""
         c, s = self._cos_sin_theta
         out = np.multiply(c, self.vx_mps, out=self._out.get("vx_body_mps"))
         out += s * self.vy_mps

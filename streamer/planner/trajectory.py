@@ -129,7 +129,7 @@ class Trajectory:
         return {"t_s": t, **cols, "segment": index}
 
     def sample_at_rate(self, rate_hz: float) -> TrajectorySamples:
-        """Rows k = 0..ceil(T * rate) at t = k / rate (SPEC section 5).
+        """Rows k = 0..ceil(T * rate) at t = k / rate (one table row each).
 
         Raises :class:`PlanningError` unless 0 < rate < inf.
         """

@@ -1,7 +1,7 @@
 """Protocol adapters: per-protocol precomputation of every frame the loop sends.
 
 ``adapter_class(name)`` returns the adapter for a protocol name of the mission's
-``[stream] protocol`` (SPEC 6.2); adapters import lazily so a protocol's
+``[stream] protocol`` (CONTROLLERS.md); adapters import lazily so a protocol's
 dependencies are only needed when it is used.
 """
 

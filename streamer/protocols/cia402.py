@@ -1,4 +1,4 @@
-"""CANopen CiA 402 velocity drives (SPEC 6.2): RPDO1 target velocity per node, then SYNC.
+"""CANopen CiA 402 velocity drives (CONTROLLERS.md): RPDO1 target velocity per node, then SYNC.
 
 The frames come from the ``canopen`` package's own machinery, captured instead
 of sent: a ``canopen.Network`` subclass whose ``send_message`` records (the hook

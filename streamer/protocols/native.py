@@ -1,4 +1,4 @@
-"""The native protocol v1 (SPEC 6.1) on CAN or serial.
+"""The native protocol v1 (firmware_protocol/PROTOCOL.md) on CAN or serial.
 
 Seq is the row index while the table plays and continues +1 per tick through
 the safe-stop ramp and the STOP ticks, so firmware sees skipped rows as seq

@@ -1,4 +1,4 @@
-"""ODrive CANSimple (SPEC 6.2): Set_Input_Vel per axis and tick, in turns/s at the motor.
+"""ODrive CANSimple (CONTROLLERS.md): Set_Input_Vel per axis and tick, in turns/s at the motor.
 
 Arbitration id ``node_id << 5 | cmd`` (11-bit).  Start: Set_Controller_Mode
 (velocity control, passthrough input) unless disabled, a zero-velocity tick,

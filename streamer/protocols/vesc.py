@@ -1,4 +1,4 @@
-"""VESC CAN (SPEC 6.2): CAN_PACKET_SET_RPM per controller and tick, in ERPM.
+"""VESC CAN (CONTROLLERS.md): CAN_PACKET_SET_RPM per controller and tick, in ERPM.
 
 Extended (29-bit) id ``controller_id | (command << 8)``; payload a big-endian
 int32 (VESC's ``buffer_append_int32``).  ERPM = motor rpm x pole pairs, where

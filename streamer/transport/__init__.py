@@ -1,4 +1,4 @@
-"""Transports: the only layer that touches hardware (STYLE.md habit 4).
+"""Transports: the only layer that touches hardware.
 
 ``Transport`` is the base class; ``CanTransport`` (python-can, any interface)
 and ``SerialTransport`` (pyserial, any URL) are the backends.  Drivers import

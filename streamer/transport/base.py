@@ -3,7 +3,7 @@
 Backends implement three hooks (``_open``, ``_send_tick``, ``_close``); the base
 class validates state, counts frames and bytes, turns every failure into a
 :class:`~streamer.errors.TransportError` with one clear line, and closes exactly
-once (STYLE.md habit 4).  A *tick* is the tuple of frames sent together at one
+once.  A *tick* is the tuple of frames sent together at one
 deadline; what a frame is depends on the backend (``can.Message`` for CAN,
 ``bytes`` for serial), and the protocol adapters produce matching frames.
 """
