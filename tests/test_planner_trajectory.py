@@ -165,7 +165,7 @@ def test_sampled_columns_are_consistent_derivatives(posture):
     np.testing.assert_allclose(np.hypot(mid.vx_mps, mid.vy_mps), mid.speed_mps, atol=1e-12)
 
 
-def test_body_frame_velocities_follow_spec_section_4():
+def test_body_frame_velocities_are_world_velocities_rotated_by_posture():
     s = plan_trajectory(BASE).sample_at_rate(200.0)
     c, sn = np.cos(s.theta_rad), np.sin(s.theta_rad)
     np.testing.assert_allclose(s.vx_body_mps, c * s.vx_mps + sn * s.vy_mps, atol=1e-15)
