@@ -95,6 +95,15 @@ def test_unopenable_can_bus_is_exit_1(table_path):
     assert "cannot open" in proc.stderr
 
 
+def test_missing_vcan0_is_exit_1_with_one_line_naming_it_and_the_fix(table_path):
+    proc = run_cli("stream", table_path, "--interface", "socketcan", "--channel", "vcan7")
+    assert proc.returncode == 1, proc.stderr
+    assert "Traceback" not in proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1, proc.stderr
+    assert "vcan7" in lines[0] and "sudo tools/setup-vcan vcan7" in lines[0]
+
+
 def test_example_missions_stream_in_a_dry_run():
     proc = run_cli("stream", EXAMPLES / "table2.toml", "--dry-run", "--quiet")
     assert proc.returncode == 0, proc.stderr

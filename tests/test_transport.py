@@ -156,6 +156,19 @@ def test_can_open_failure_is_a_transport_error():
         CanTransport(interface="socketcan", channel="omni-no-such-if").open()
 
 
+@pytest.mark.parametrize("channel, fix", [("vcan7", "sudo tools/setup-vcan vcan7"),
+                                          ("omni-none0", "sudo ip link set omni-none0 up type can")])
+def test_can_missing_socketcan_interface_names_it_and_the_fix(channel, fix):
+    # a kernel without CAN refuses the socket (errno 97), one with CAN the name (errno 19): both
+    # are the real python-can open on this host, and both must say which interface and what to run
+    with pytest.raises(TransportError) as info:
+        CanTransport(interface="socketcan", channel=channel).open()
+    message = str(info.value)
+    assert "\n" not in message and "Errno" not in message
+    assert message.startswith(f"CAN socketcan/{channel}: cannot open: ")
+    assert channel in message.split("cannot open: ")[1] and fix in message
+
+
 def test_can_uses_python_can_environment_configuration(monkeypatch):
     channel = f"env-{uuid.uuid4().hex}"
     monkeypatch.setenv("CAN_INTERFACE", "virtual")

@@ -10,6 +10,8 @@ path does no file I/O.
 
 from __future__ import annotations
 
+import errno
+import logging
 import os
 import time
 from pathlib import Path
@@ -85,8 +87,16 @@ class CanTransport(Transport):
             value = getattr(self._bus, "bitrate", None) or _configured_bitrate()
         return int(value) if value else None
 
+    def _describe_error(self, err: BaseException) -> str:
+        """Opening a missing SocketCAN interface says which one and how to get it."""
+        if (not self.is_open and self._kwargs.get("interface") == "socketcan"
+                and isinstance(err, OSError) and err.errno in (errno.EAFNOSUPPORT, errno.ENODEV)):
+            return _socketcan_missing(str(self._kwargs.get("channel", "can0")), err.errno)
+        return super()._describe_error(err)
+
     def _open(self) -> None:
         can = _import_can()
+        quiet_library_logs()
         self._bus = can.Bus(**self._kwargs)
         where = getattr(self._bus, "channel_info", "")
         if where and "interface" not in self._kwargs:
@@ -113,6 +123,24 @@ class CanTransport(Transport):
         except (OSError, ValueError) as err:
             self.log_error = f"{self.log_path}: log not written: {err}"
         self._sent_log = None
+
+
+def _socketcan_missing(channel: str, code: int) -> str:
+    """One line for a SocketCAN interface that cannot exist here or does not exist yet."""
+    fix = (f"sudo tools/setup-vcan {channel}" if channel.startswith("vcan")
+           else f"sudo ip link set {channel} up type can bitrate 1000000")
+    if code == errno.EAFNOSUPPORT:
+        return (f"this kernel has no SocketCAN (AF_CAN, errno {code}), so no {channel}: on a host "
+                f"with CAN run {fix}; here use --dry-run or tools/vcan-vm run -- CMD")
+    return f"no SocketCAN interface {channel} (errno {code}): {fix}"
+
+
+def quiet_library_logs() -> None:
+    """python-can logs open failures as well as raising them; with no logging set up, Python would
+    print that record as a second line, so give its logger a handler (the error says it all)."""
+    log = logging.getLogger("can")
+    if not log.hasHandlers():
+        log.addHandler(logging.NullHandler())
 
 
 def _configured_bitrate() -> int | None:
