@@ -131,7 +131,7 @@ def _socketcan_missing(channel: str, code: int) -> str:
            else f"sudo ip link set {channel} up type can bitrate 1000000")
     if code == errno.EAFNOSUPPORT:
         return (f"this kernel has no SocketCAN (AF_CAN, errno {code}), so no {channel}: on a host "
-                f"with CAN run {fix}; here use --dry-run or tools/vcan-vm run -- CMD")
+                f"with CAN run {fix}; here: --dry-run without --interface, or tools/vcan-vm run -- CMD")
     return f"no SocketCAN interface {channel} (errno {code}): {fix}"
 
 
