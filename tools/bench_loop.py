@@ -25,7 +25,7 @@ ideal grid ``offset + k * period`` (offset = the earliest arrival; k = the row d
 the one after the previous row received, so skipping rows does not hide lateness).  ``p99w`` is the
 median over 1-s windows of the p99 (robust to one noisy second on a shared machine);
 the ratios use it.  Drift is the least-squares period of the arrivals against the
-nominal one.  Figures: tools/PERFORMANCE.md.
+nominal one.  See the README's Performance section for figures.
 """
 
 from __future__ import annotations
