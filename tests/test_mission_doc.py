@@ -80,7 +80,8 @@ def _parse(doc: dict[str, Any]) -> None:
 def _at(doc: dict[str, Any], path: tuple[str, ...]) -> dict[str, Any]:
     node: Any = doc
     for part in path:
-        node = node[part][0] if isinstance(node[part], list) else node.setdefault(part, {})
+        child = node.get(part)
+        node = child[0] if isinstance(child, list) else node.setdefault(part, {})
     return node
 
 
@@ -166,6 +167,41 @@ def documented_keys(text: str) -> set[str]:
         elif section and (match := ROW_KEY.match(line)):
             out.add(f"{section}.{match.group(1)}")
     return out
+
+
+def documented_rows(text: str) -> dict[str, str]:
+    """Dotted key -> the table row that documents it."""
+    out: dict[str, str] = {}
+    section: str | None = None
+    for line in text.splitlines():
+        if line.startswith("#"):
+            match = HEADING.match(line)
+            section = match.group(1) if match else None
+        elif section and (match := ROW_KEY.match(line)):
+            out[f"{section}.{match.group(1)}"] = line
+    return out
+
+
+def test_every_choice_the_parser_offers_is_documented_with_its_key():
+    # a key that takes one of a few words names them when given a wrong one; each must be in its row
+    rows = documented_rows(DOC.read_text())
+    checked = 0
+    for key in sorted(accepted_keys()):
+        path, _, name = key.rpartition(".")
+        if not path or key not in rows:
+            continue
+        probe = copy.deepcopy(BASE)
+        _at(probe, tuple(path.split(".")))[name] = PROBE
+        try:
+            _parse(probe)
+        except MissionError as err:
+            if not (err.fix or "").startswith("use one of"):
+                continue
+            words = re.findall(r"'([^']+)'", err.fix or "")
+            missing = [w for w in words if f'`"{w}"`' not in rows[key]]
+            assert not missing, f"MISSION.md row of {key} does not name {missing}"
+            checked += 1
+    assert checked >= 10  # [units], posture, kind, protocol and the [stream.<name>] states
 
 
 def test_the_probe_finds_what_a_hand_check_knows():
