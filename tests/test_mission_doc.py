@@ -94,7 +94,9 @@ def _known_keys(doc: dict[str, Any], path: tuple[str, ...]) -> set[str] | None:
         _parse(probe)
     except MissionError as err:
         if re.sub(r"\[\d+\]", "", err.field or "") == field and err.message == "unknown key":
-            return set(re.search(r"known keys: (.*)$", err.fix or "").group(1).split(", "))
+            listed = re.search(r"known keys: (.*)$", err.fix or "")
+            assert listed, f"the unknown-key error no longer lists the known keys: {err}"
+            return set(listed.group(1).split(", "))
         if path and re.sub(r"\[\d+\]", "", err.field or "") == re.sub(r"\[\d+\]", "", ".".join(path)):
             return None  # the parser wants a value here, not a table
         raise AssertionError(f"probe of [{'.'.join(path)}] failed otherwise: {err}") from err
