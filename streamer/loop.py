@@ -3,12 +3,17 @@
 Every frame is precomputed by the protocol adapter before the first tick.  Tick
 k is due at the absolute deadline ``start + k * period`` on a monotonic clock
 (``time.perf_counter_ns`` = CLOCK_MONOTONIC); the loop sleeps until
-``spin_ns`` before it and spins the rest.  A late tick sends the row for the
-current time and counts the rows it skipped; it never bursts stale rows, and no
-two ticks go out less than half a period apart.  Every exit path (end of table,
-a stop request from a signal, a transport error, the miss policy, any exception)
-ends in the safe stop of :mod:`streamer.safestop`: the ramp to zero at the same
-rate, then the STOP ticks.  ``clock_ns`` and ``sleep_s`` are parameters so tests
+``spin_ns`` before it (in slices of at most ``SLEEP_SLICE_NS``, so a stop
+request is seen within 5 ms whatever the rate) and spins the rest.  A late
+table tick sends the row for the current time and counts the rows it skipped;
+it never bursts stale rows, and no two ticks go out less than half a period
+apart.  Every exit path (end of table, a stop request from a signal, a transport
+error, the miss policy, any exception) ends in the safe stop of
+:mod:`streamer.safestop`: the ramp to zero at the same rate, then the STOP
+ticks.  The ramp never skips: a late ramp tick moves the rest of the ramp
+later, so every step stays within ``max_wheel_accel / rate`` however late the
+host is.  ``run`` installs the signal guard itself (SIGINT, SIGTERM, SIGHUP,
+SIGQUIT) and restores the previous handlers after.  ``clock_ns`` and ``sleep_s`` are parameters so tests
 can drive the loop with a fake clock.
 """
 
@@ -23,10 +28,11 @@ import numpy as np
 
 from .errors import DeadlineError, TransportError
 from .protocols.base import ProtocolAdapter, Tick
-from .safestop import StopCause, ramp_to_zero
+from .safestop import StopCause, ramp_to_zero, stop_signals
 from .transport.base import Transport
 
 DEFAULT_SPIN_NS = 200_000
+SLEEP_SLICE_NS = 5_000_000  # the longest the loop sleeps without looking at a stop request
 ProgressFn = Callable[[int, int, np.ndarray], None]  # (row sent, rows, recent lateness ns)
 PROGRESS_EVERY_S = 0.25
 
@@ -75,6 +81,7 @@ class StreamResult:
     elapsed_s: float = 0.0
     cpu_s: float = 0.0
     frames_sent: int = 0
+    signals: tuple[int, ...] = ()  # the stop signals caught, in order
 
 
 class Streamer:
@@ -88,7 +95,7 @@ class Streamer:
                  max_skipped: int | None = None,
                  clock_ns: Callable[[], int] = time.perf_counter_ns,
                  sleep_s: Callable[[float], None] = time.sleep,
-                 progress: ProgressFn | None = None) -> None:
+                 progress: ProgressFn | None = None, signal_guard: bool = True) -> None:
         self._transport = transport
         self._adapter = adapter
         self.rate_hz = float(rate_hz)
@@ -98,11 +105,12 @@ class Streamer:
         self.max_wheel_accel_radps2 = float(max_wheel_accel_radps2)
         self._clock_ns, self._sleep_s = clock_ns, sleep_s
         self._progress = progress
+        self._signal_guard = signal_guard
         self._start_ticks: Sequence[Tick] = adapter.start_ticks()
         self._table_ticks: Sequence[Tick] = adapter.table_ticks()
         # the ordinary ending is known in advance: no encoding between the last row and the ramp
         self._end_of_table = self._stop_sequence(len(self._table_ticks) - 1, StopCause.END_OF_TABLE)
-        # if building a ramp at stop time ever fails, these STOP ticks still go out
+        # if building the ramp and the STOP ticks at stop time both fail, these still go out
         self._fallback_stop = adapter.stop_ticks(StopCause.FAULT, len(self._table_ticks) - 1, 0)
         self._last_now_ns = -(1 << 62)
         self.stop_request: StopCause | None = None
@@ -123,8 +131,18 @@ class Streamer:
 
         The failure (``TransportError``, ``DeadlineError`` or any exception from
         inside the loop) is in ``result.error``; KeyboardInterrupt is re-raised
-        after the safe stop.
+        after the safe stop.  While it runs (in the main thread, unless
+        ``signal_guard`` is false) SIGINT, SIGTERM, SIGHUP and SIGQUIT request a
+        safe stop; their numbers are in ``result.signals``.
         """
+        if not self._signal_guard:
+            return self._run()
+        with stop_signals(self.request_stop) as caught:
+            result = self._run()
+        result.signals = tuple(caught)
+        return result
+
+    def _run(self) -> StreamResult:
         result = StreamResult(rate_hz=self.rate_hz, rows=self.rows,
                               table=PhaseRecord.for_ticks(self.rows))
         interrupted: BaseException | None = None
@@ -166,23 +184,35 @@ class Streamer:
                                          abortable=True, progress=self._progress, anchor=True)
             if self.stop_request is not None:
                 result.cause = self.stop_request
+                deadline_ns = self._prompt_deadline()
         except _MissAbort as err:
             result.cause = StopCause.FAULT
-            result.error = DeadlineError(
-                f"deadline policy: {err.run} rows in a row were skipped before row {err.row} "
-                f"(--max-skipped {self.max_skipped}); stopped safely")
-            deadline_ns = self._next_deadline(deadline_ns)
+            result.error = DeadlineError(self.miss_message(err.run, err.row))
+            deadline_ns = self._prompt_deadline()
         except Exception as err:  # transport errors and anything else inside the loop
             result.cause, result.error = StopCause.FAULT, err
-            deadline_ns = self._next_deadline(deadline_ns)
+            deadline_ns = self._prompt_deadline()
         return deadline_ns
 
+    def miss_message(self, run: int, row: int) -> str:
+        """The one line of a miss-policy abort: what happened, and what would help."""
+        gap_ms = (run + 1) * self.period_ns / 1e6
+        return (f"deadline policy: {run} rows in a row were skipped before row {row} (no tick for "
+                f"{gap_ms:.1f} ms; --max-skipped {self.max_skipped}); stopped safely.  Try "
+                "--realtime, a lower rate, or buffered playback; --max-skipped none disables "
+                "this check")
+
     def _next_deadline(self, deadline_ns: int) -> int:
-        """After an abort in the middle of a phase: the first deadline not yet past."""
+        """The first deadline of the grid not yet past."""
         now_ns = self._clock_ns()
         if deadline_ns > now_ns:
             return deadline_ns
         return deadline_ns + ((now_ns - deadline_ns) // self.period_ns + 1) * self.period_ns
+
+    def _prompt_deadline(self) -> int:
+        """After a stop request or an abort: the ramp starts now, but never less than half a
+        period after the last tick sent (the loop's rule against bursts)."""
+        return max(self._clock_ns(), self._last_now_ns + self.period_ns // 2)
 
     # ------------------------------------------------------------------ safe stop
 
@@ -204,18 +234,26 @@ class Streamer:
                 ramp, stop = self._stop_sequence(from_row, result.cause)
             except Exception as err:  # a bug must not cost the STOP frames
                 result.error = result.error or err
-                result.cause, ramp, stop = StopCause.FAULT, [], self._fallback_stop
+                result.cause, ramp, stop = StopCause.FAULT, [], self._stop_ticks_after(from_row)
         result.ramp_len = len(ramp)
         result.ramp, result.stop = PhaseRecord.for_ticks(len(ramp)), PhaseRecord.for_ticks(len(stop))
         try:
-            # anchored like row 0: time spent stopping (building the ramp, a stall) delays the
-            # ramp instead of skipping its first ticks, which would step the wheels to zero
-            deadline_ns = self._play(ramp, deadline_ns, result.ramp, abortable=False, anchor=True)
+            # never skipping: time spent stopping (building the ramp, a stall mid-ramp) delays
+            # the rest of the ramp instead of skipping ticks, which would step the wheels
+            deadline_ns = self._play(ramp, deadline_ns, result.ramp, abortable=False,
+                                     skip_late=False)
             self._play(stop, deadline_ns, result.stop, abortable=False, skip_late=False)
             result.stop_sent = True
         except TransportError as err:
             result.stop_error = err
             self._stop_once(result, stop)
+
+    def _stop_ticks_after(self, from_row: int) -> Sequence[Tick]:
+        """STOP ticks whose seq continues from ``from_row``; the precomputed ones if that fails."""
+        try:
+            return self._adapter.stop_ticks(StopCause.FAULT, from_row, 0)
+        except Exception:
+            return self._fallback_stop
 
     def _stop_once(self, result: StreamResult, stop: Sequence[Tick]) -> None:
         """The transport refused the safe stop: try the first STOP tick once (bounded by its timeout)."""
@@ -236,12 +274,16 @@ class Streamer:
         """Send ``ticks[k]`` at ``first_deadline_ns + k * period``; returns the next deadline.
 
         A late wake-up sends the row for the current time and counts the rows
-        skipped (unless ``skip_late`` is false: STOP repeats all go out); the
-        tick after a late one waits at least half a period.  With ``anchor`` a late
-        first tick moves the whole schedule to the moment it goes out, so a stall
-        before row 0 delays the table instead of skipping its first rows.
-        Raises ``_MissAbort`` (only while ``abortable``) when more than
-        ``max_skipped`` rows in a row would be skipped; transport errors propagate.
+        skipped; the tick after a late one waits at least half a period.  With
+        ``skip_late`` false (start ticks, the ramp, STOP repeats) every tick goes
+        out in order and a tick late by a period or more moves the rest of the
+        schedule to the moment it goes out (no catch-up burst).  With ``anchor``
+        a late first tick moves the whole schedule the same way, so a stall
+        before row 0 delays the table instead of skipping its first rows.  Sleeps
+        last at most ``SLEEP_SLICE_NS``; while ``abortable`` a stop request ends
+        the phase at the next slice.  Raises ``_MissAbort`` (only while
+        ``abortable``) when more than ``max_skipped`` rows in a row would be
+        skipped; transport errors propagate.
         """
         n = len(ticks)
         clock, sleep_s, send = self._clock_ns, self._sleep_s, self._transport.send_tick
@@ -251,19 +293,26 @@ class Streamer:
         every = max(1, int(PROGRESS_EVERY_S * self.rate_hz))
         next_progress = every if progress is not None else n + 1
         last_now, last, k = self._last_now_ns, -1, 0
+        slice_ns = SLEEP_SLICE_NS
         while k < n:
             if abortable and self.stop_request is not None:
                 break
             deadline = first_deadline_ns + k * period
             target = deadline if deadline - last_now >= half else last_now + half
             now = clock()
-            if target - now > spin:
-                sleep_s((target - now - spin) * 1e-9)
+            while target - now > spin:
+                sleep_s(min(target - now - spin, slice_ns) * 1e-9)
                 now = clock()
-            while now < target:
-                now = clock()
-            if anchor and k == 0 and now - deadline >= period:
-                first_deadline_ns = deadline = now  # the table's time starts when row 0 goes out
+                if abortable and self.stop_request is not None:
+                    break
+            else:
+                while now < target:
+                    now = clock()
+            if abortable and self.stop_request is not None:
+                break
+            if now - deadline >= period and (not skip_late or (anchor and k == 0)):
+                first_deadline_ns = now - k * period  # the rest of the schedule moves with it
+                deadline = now
             j = k + (now - deadline) // period if skip_late else k  # the row for the current time
             if j >= n:
                 j = n - 1  # the final row (LAST) is always sent

@@ -4,9 +4,10 @@ Every exit path of the loop ends here (SPEC section 6.3): the wheel speeds of
 the last row sent are ramped linearly to zero so that no wheel changes by more
 than ``max_wheel_accel / rate`` per tick (all wheels take the duration of the
 slowest one, so the base decelerates along its current twist), then the
-protocol's STOP frames go out.  ``stop_signals`` turns SIGINT and SIGTERM into a
-request the loop polls once per tick, instead of an exception thrown into the
-middle of a send.
+protocol's STOP frames go out.  ``stop_signals`` turns SIGINT, SIGTERM, SIGHUP
+(a dropped SSH session) and SIGQUIT into a request the loop polls (at least every
+5 ms, whatever the rate), instead of an exception thrown into the middle of a
+send.  The exit code after such a stop is 128 + the signal number.
 """
 
 from __future__ import annotations
@@ -59,9 +60,17 @@ def ramp_to_zero(wheel_radps: np.ndarray, max_wheel_accel_radps2: float,
     return fraction[:, None] * start_radps[None, :]
 
 
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT)
+
+
+def signal_exit_code(signum: int) -> int:
+    """The exit code after a safe stop asked for by signal ``signum``: 128 + its number."""
+    return 128 + int(signum)
+
+
 @contextlib.contextmanager
 def stop_signals(request_stop: Callable[[StopCause], None]) -> Iterator[list[int]]:
-    """While active, SIGINT and SIGTERM call ``request_stop(OPERATOR_ABORT)``.
+    """While active, the signals of ``STOP_SIGNALS`` call ``request_stop(OPERATOR_ABORT)``.
 
     Yields a list that receives the numbers of the signals caught (so the caller
     can pick the exit code).  Outside the main thread it installs nothing.
@@ -76,7 +85,7 @@ def stop_signals(request_stop: Callable[[StopCause], None]) -> Iterator[list[int
         caught.append(signum)
         request_stop(StopCause.OPERATOR_ABORT)
 
-    previous = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
+    previous = {sig: signal.signal(sig, handler) for sig in STOP_SIGNALS}
     try:
         yield caught
     finally:
