@@ -24,7 +24,6 @@ from .mission import StreamConfig, load_mission
 from .protocols import adapter_class
 from .protocols.loadcheck import check_bus_load
 from .protocols.tracking import monitor_for
-from .safestop import stop_signals
 from .sim import SimReport, SimulatedBase
 from .transport import CanTransport, SerialTransport, Transport
 from .transport.serial_port import DEFAULT_BAUD
@@ -164,8 +163,8 @@ def run_session(table: Any, stream: StreamConfig, link: LinkOptions, *,
                 before_start: Callable[[Streamer, Transport], None] | None = None) -> SessionResult:
     """Open the link, precompute every frame, stream with the safe stop, close, report.
 
-    SIGINT/SIGTERM during the stream become a safe stop (their numbers are in
-    ``signals``).  Raises :class:`InputError` (exit 2) for a protocol that cannot
+    SIGINT, SIGTERM, SIGHUP and SIGQUIT during the stream become a safe stop
+    (their numbers are in ``signals``).  Raises :class:`InputError` (exit 2) for a protocol that cannot
     run on the link, :class:`TransportError` (exit 1) if it cannot be opened;
     failures while streaming are in ``result.result.error``.
     """
@@ -190,13 +189,12 @@ def run_session(table: Any, stream: StreamConfig, link: LinkOptions, *,
             sim.start()
             sys.setswitchinterval(_SWITCH_INTERVAL_S)
         try:
-            with stop_signals(streamer.request_stop) as caught:
-                result = streamer.run()
+            result = streamer.run()  # installs the signal guard itself
         finally:
             sys.setswitchinterval(previous_interval)
             sim_report = sim.finish() if sim is not None else None
             tracking = monitor.finish() if monitor is not None else None
     bitrate = DRY_RUN_BITRATE if sim is not None else getattr(transport, "bitrate", None)
     return SessionResult(result=result, stats=summarize(result, adapter.bus_load(bitrate)),
-                         sim=sim_report, signals=tuple(caught), description=transport.description,
+                         sim=sim_report, signals=result.signals, description=transport.description,
                          log_error=getattr(transport, "log_error", None), tracking=tracking)

@@ -1,8 +1,9 @@
 """Serial for real: ``omnistream stream --serial /dev/pts/N`` at 1 kHz in its own
 process, decoded in another process (tests/serial_reader.py) with the Python
 codec only.  Every row the streamer says it sent arrives once, in order, with a
-valid CRC; SIGINT/SIGTERM produce the ramp then STOP frames; a reader that goes
-away makes the streamer exit 1 with one clear line."""
+valid CRC; SIGINT/SIGTERM/SIGHUP/SIGQUIT 2 s in produce the ramp (every step within
+the acceleration limit, seq without a gap) then STOP frames and exit 128 + n; a
+reader that goes away makes the streamer exit 1 with one clear line."""
 
 from __future__ import annotations
 
@@ -126,12 +127,13 @@ def test_every_row_sent_arrives_once_in_order_with_valid_crc(tmp_path):
     assert [r for _, r in report["stops"]] == [StopReason.END_OF_TABLE] * 3
 
 
-@pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+@pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143),
+                                       (signal.SIGHUP, 129), (signal.SIGQUIT, 131)])
 def test_signal_mid_table_gives_the_ramp_then_stop_frames(tmp_path, sig, code):
     run = PtyRun(tmp_path)
     proc = run.start_streamer(write_mission(tmp_path, 2.4, 0.8))  # about 6 s of table
     assert proc.stdout.readline().startswith("streaming")  # frames are precomputed: it is playing
-    time.sleep(1.5)
+    time.sleep(2.0)
     proc.send_signal(sig)
     rc, out, err, report = run.finish(proc)
     assert rc == code, (out, err)
@@ -145,10 +147,9 @@ def test_signal_mid_table_gives_the_ramp_then_stop_frames(tmp_path, sig, code):
     assert np.abs(start).max() > 10 * ACCEL_LSB_PER_TICK  # wheels were moving: a real ramp
     wheels = np.array([start] + [s[2] for s in ramp], dtype=float)
     seqs = np.array([table[-1][0]] + [s[0] for s in ramp])
-    assert np.all(np.diff(seqs) >= 1)  # seq continues through the ramp (gaps = late ticks skipped)
-    # each wheel changes by at most max_wheel_accel per elapsed tick (+ 1 LSB of rounding)
-    step_limit = ACCEL_LSB_PER_TICK * np.diff(seqs)[:, None] + 1.0
-    assert np.all(np.abs(np.diff(wheels, axis=0)) <= step_limit)
+    assert np.all(np.diff(seqs) == 1)  # the ramp never skips a tick, however late the host
+    # each wheel changes by at most max_wheel_accel / rate per tick (+ 1 LSB of rounding)
+    assert np.all(np.abs(np.diff(wheels, axis=0)) <= ACCEL_LSB_PER_TICK + 1.0)
     assert np.all(wheels[-1] == 0)
     assert [r for _, r in report["stops"]] == [StopReason.OPERATOR_ABORT] * 3
 

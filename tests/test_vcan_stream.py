@@ -138,13 +138,13 @@ def padded_payload_radps(table: SetpointTable) -> np.ndarray:
 
 
 def assert_ramp_to_zero(table: SetpointTable, last_row: WireTick, ramp: list[WireTick]) -> None:
-    """Seq continues, each wheel changes by at most max_wheel_accel per elapsed tick (+1 LSB
-    of rounding; a late ramp tick may be skipped, its seq then jumps), the last tick is zero."""
+    """Seq continues without a gap (the ramp never skips a tick), each wheel changes by at most
+    max_wheel_accel / rate per tick (+1 LSB of rounding), the last tick is zero."""
     seqs = np.array([last_row.seq] + [t.seq for t in ramp])
     wheels = np.array([last_row.wheel_radps] + [t.wheel_radps for t in ramp])
-    assert np.all(np.diff(seqs) >= 1)
+    assert np.all(np.diff(seqs) == 1)
     step_radps = table.robot.max_wheel_accel_radps2 / table.rate_hz
-    limit = step_radps * np.diff(seqs)[:, None] + table.scale_radps_per_lsb * 1.001
+    limit = step_radps + table.scale_radps_per_lsb * 1.001
     assert np.all(np.abs(np.diff(wheels, axis=0)) <= limit)
     assert np.all(np.diff(np.abs(wheels), axis=0) <= table.scale_radps_per_lsb * 0.501)
     assert np.all(wheels[-1] == 0.0)

@@ -18,13 +18,13 @@ import firmware_protocol as fp
 
 from ..errors import DeadlineError, InputError, TransportError
 from ..loop import DEFAULT_SPIN_NS
+from ..safestop import signal_exit_code
 from ..session import LinkOptions, SessionResult, load_source, run_session
 from . import error
 from .cmd_plan import parse_rate
 
-EXIT_SIGNAL = {signal.SIGINT: 130, signal.SIGTERM: 143}
 EXIT_CODES = ("exit codes: 0 done; 1 bus/port error or --max-skipped abort; 2 bad input; "
-              "130 SIGINT, 143 SIGTERM (after the safe stop)")
+              "130 SIGINT, 143 SIGTERM, 129 SIGHUP, 131 SIGQUIT (after the safe stop)")
 
 
 def base_id(text: str) -> int:
@@ -157,7 +157,7 @@ def exit_code(session: SessionResult) -> int:
     if session.signals:
         sig = signal.Signals(session.signals[0])
         error(f"interrupted by {sig.name} at row {res.table.last_index + 1}/{res.rows}; {stop}")
-        return EXIT_SIGNAL.get(sig, 130)
+        return signal_exit_code(sig)
     return 0
 
 
