@@ -15,6 +15,11 @@ later, so every step stays within ``max_wheel_accel / rate`` however late the
 host is.  ``run`` installs the signal guard itself (SIGINT, SIGTERM, SIGHUP,
 SIGQUIT) and restores the previous handlers after.  ``clock_ns`` and ``sleep_s`` are parameters so tests
 can drive the loop with a fake clock.
+
+Per tick the loop stores three integers into preallocated arrays (the index of
+the tick sent, its send time, its lateness) and nothing else: the progress line,
+the ``--log`` writer and the statistics read those arrays from other threads or
+after the stream (``Streamer.phases``, ``Streamer.live``).
 """
 
 from __future__ import annotations
@@ -33,8 +38,6 @@ from .transport.base import Transport
 
 DEFAULT_SPIN_NS = 200_000
 SLEEP_SLICE_NS = 5_000_000  # the longest the loop sleeps without looking at a stop request
-ProgressFn = Callable[[int, int, np.ndarray], None]  # (row sent, rows, recent lateness ns)
-PROGRESS_EVERY_S = 0.25
 
 
 class _MissAbort(Exception):
@@ -47,9 +50,17 @@ class _MissAbort(Exception):
 
 @dataclass
 class PhaseRecord:
-    """What one phase (start, table, ramp, stop) sent; filled by the loop."""
+    """What one phase (start, table, ramp, stop) sent; filled by the loop.
+
+    Entry ``c < count`` of ``index``/``sent_ns``/``lateness_ns`` is the c-th tick
+    sent: the index of the tick in the phase, its send time (the loop's clock)
+    and how late it went out.  ``count`` is raised after the entry is stored, so
+    another thread may read the entries below it while the loop runs.
+    """
 
     lateness_ns: np.ndarray
+    index: np.ndarray = field(default_factory=lambda: np.zeros(1, dtype=np.int64))
+    sent_ns: np.ndarray = field(default_factory=lambda: np.zeros(1, dtype=np.int64))
     count: int = 0          # ticks sent
     skipped: int = 0        # rows never sent
     max_run: int = 0        # longest run of consecutive skipped rows
@@ -58,7 +69,9 @@ class PhaseRecord:
 
     @classmethod
     def for_ticks(cls, n: int) -> "PhaseRecord":
-        return cls(lateness_ns=np.zeros(max(n, 1), dtype=np.int64))
+        size = max(n, 1)
+        return cls(lateness_ns=np.zeros(size, dtype=np.int64),
+                   index=np.zeros(size, dtype=np.int64), sent_ns=np.zeros(size, dtype=np.int64))
 
     def sent_lateness_ns(self) -> np.ndarray:
         return self.lateness_ns[:self.count]
@@ -95,7 +108,7 @@ class Streamer:
                  max_skipped: int | None = None,
                  clock_ns: Callable[[], int] = time.perf_counter_ns,
                  sleep_s: Callable[[float], None] = time.sleep,
-                 progress: ProgressFn | None = None, signal_guard: bool = True) -> None:
+                 signal_guard: bool = True) -> None:
         self._transport = transport
         self._adapter = adapter
         self.rate_hz = float(rate_hz)
@@ -104,8 +117,10 @@ class Streamer:
         self.max_skipped = max_skipped
         self.max_wheel_accel_radps2 = float(max_wheel_accel_radps2)
         self._clock_ns, self._sleep_s = clock_ns, sleep_s
-        self._progress = progress
         self._signal_guard = signal_guard
+        # (ticks, record) of every phase played so far, in order; read by the log writer
+        self.phases: list[tuple[Sequence[Tick], PhaseRecord]] = []
+        self.live: StreamResult | None = None  # the result being filled, while run() runs
         self._start_ticks: Sequence[Tick] = adapter.start_ticks()
         self._table_ticks: Sequence[Tick] = adapter.table_ticks()
         # the ordinary ending is known in advance: no encoding between the last row and the ramp
@@ -145,6 +160,7 @@ class Streamer:
     def _run(self) -> StreamResult:
         result = StreamResult(rate_hz=self.rate_hz, rows=self.rows,
                               table=PhaseRecord.for_ticks(self.rows))
+        self.live = result
         interrupted: BaseException | None = None
         gc.collect()
         gc.freeze()
@@ -181,7 +197,7 @@ class Streamer:
                 # row 0 is due at the first deadline still ahead: a slow start does not skip rows
                 deadline_ns = self._next_deadline(deadline_ns)
                 deadline_ns = self._play(self._table_ticks, deadline_ns, result.table,
-                                         abortable=True, progress=self._progress, anchor=True)
+                                         abortable=True, anchor=True)
             if self.stop_request is not None:
                 result.cause = self.stop_request
                 deadline_ns = self._prompt_deadline()
@@ -259,8 +275,12 @@ class Streamer:
         """The transport refused the safe stop: try the first STOP tick once (bounded by its timeout)."""
         if not stop or not self._transport.is_open:
             return
+        once = PhaseRecord.for_ticks(1)
+        self.phases.append((stop, once))
         try:
             self._transport.send_tick(stop[0])
+            once.sent_ns[0] = self._clock_ns()
+            once.count = 1
             result.stop.count += 1
             result.stop_sent = True
         except TransportError as err:
@@ -269,15 +289,14 @@ class Streamer:
     # ------------------------------------------------------------------ the loop
 
     def _play(self, ticks: Sequence[Tick], first_deadline_ns: int, rec: PhaseRecord, *,
-              abortable: bool, skip_late: bool = True, progress: ProgressFn | None = None,
-              anchor: bool = False) -> int:
+              abortable: bool, skip_late: bool = True, anchor: bool = False) -> int:
         """Send ``ticks[k]`` at ``first_deadline_ns + k * period``; returns the next deadline.
 
         A late wake-up sends the row for the current time and counts the rows
         skipped; the tick after a late one waits at least half a period.  With
         ``skip_late`` false (start ticks, the ramp, STOP repeats) every tick goes
-        out in order and a tick late by a period or more moves the rest of the
-        schedule to the moment it goes out (no catch-up burst).  With ``anchor``
+        out in order and a tick late by half a period or more moves the rest of
+        the schedule to the moment it goes out (no catch-up burst).  With ``anchor``
         a late first tick moves the whole schedule the same way, so a stall
         before row 0 delays the table instead of skipping its first rows.  Sleeps
         last at most ``SLEEP_SLICE_NS``; while ``abortable`` a stop request ends
@@ -286,12 +305,11 @@ class Streamer:
         skipped; transport errors propagate.
         """
         n = len(ticks)
+        self.phases.append((ticks, rec))
         clock, sleep_s, send = self._clock_ns, self._sleep_s, self._transport.send_tick
         period, spin, half = self.period_ns, self.spin_ns, self.period_ns // 2
         max_skipped = self.max_skipped if abortable else None
-        lateness = rec.lateness_ns
-        every = max(1, int(PROGRESS_EVERY_S * self.rate_hz))
-        next_progress = every if progress is not None else n + 1
+        lateness, index, sent_ns = rec.lateness_ns, rec.index, rec.sent_ns
         last_now, last, k = self._last_now_ns, -1, 0
         slice_ns = SLEEP_SLICE_NS
         while k < n:
@@ -310,7 +328,7 @@ class Streamer:
                     now = clock()
             if abortable and self.stop_request is not None:
                 break
-            if now - deadline >= period and (not skip_late or (anchor and k == 0)):
+            if now - deadline >= half and (not skip_late or (anchor and k == 0)):
                 first_deadline_ns = now - k * period  # the rest of the schedule moves with it
                 deadline = now
             j = k + (now - deadline) // period if skip_late else k  # the row for the current time
@@ -326,12 +344,10 @@ class Streamer:
             if now - last_now < half:
                 rec.bursts += 1
             send(ticks[j])
-            lateness[rec.count] = now - deadline
-            rec.count += 1
+            c = rec.count
+            index[c], sent_ns[c], lateness[c] = j, now, now - deadline
+            rec.count = c + 1
             rec.last_index = last = j
             self._last_now_ns = last_now = now
             k = j + 1
-            if j >= next_progress:
-                progress(j, n, lateness[max(0, rec.count - every):rec.count])  # type: ignore[misc]
-                next_progress = j + every
         return first_deadline_ns + k * period
