@@ -171,22 +171,3 @@ def test_can_uses_python_can_environment_configuration(monkeypatch):
         rx.shutdown()
 
 
-@pytest.mark.parametrize("suffix", [".log", ".asc", ".blf"])
-def test_can_log_records_every_frame_through_python_can(tmp_path, suffix):
-    path = tmp_path / f"sent{suffix}"
-    ticks = [(can.Message(arbitration_id=0x100 + (i % 3), data=bytes([i, 2 * i % 256]),
-                          is_extended_id=False),) for i in range(40)]
-    with CanTransport(interface="virtual", channel=f"log-{uuid.uuid4().hex}",
-                      log_path=path) as transport:
-        for tick in ticks:
-            transport.send_tick(tick)
-        assert not path.exists()  # written at close, not in the real-time path
-    assert transport.log_error is None
-    read = [(m.arbitration_id, bytes(m.data)) for m in can.LogReader(str(path))]
-    assert read == [(t[0].arbitration_id, bytes(t[0].data)) for t in ticks]
-    assert [p.name for p in tmp_path.iterdir()] == [path.name]  # no partial file left
-
-
-def test_can_log_with_unknown_suffix_is_bad_input(tmp_path):
-    with pytest.raises(InputError, match="--log.*\\.log"):
-        CanTransport(interface="virtual", channel="x", log_path=tmp_path / "sent.xyz")

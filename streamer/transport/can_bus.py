@@ -2,17 +2,12 @@
 
 Only the options a person gave are passed on, so python-can's own configuration
 (``~/.canrc``, ``CAN_INTERFACE`` / ``CAN_CHANNEL`` / ``CAN_BITRATE``) fills the
-rest with no code of ours.  ``log_path`` records every frame sent through
-python-can's ``Logger`` (``.log`` candump, ``.asc``, ``.blf``, ...); frames are
-kept as references during the stream and written at close, so the real-time
-path does no file I/O.
+rest with no code of ours.  The ``--log`` of what was sent is written by
+``streamer.sentlog`` from the loop's records, not here.
 """
 
 from __future__ import annotations
 
-import os
-import time
-from pathlib import Path
 from typing import Any, Sequence
 
 from ..errors import InputError
@@ -42,12 +37,10 @@ class CanTransport(Transport):
     kind = "can"
 
     def __init__(self, *, interface: str | None = None, channel: str | None = None,
-                 bitrate: int | None = None, log_path: str | Path | None = None,
-                 send_timeout_s: float = DEFAULT_SEND_TIMEOUT_S, **bus_kwargs: Any) -> None:
+                 bitrate: int | None = None, send_timeout_s: float = DEFAULT_SEND_TIMEOUT_S, **bus_kwargs: Any) -> None:
         """Describe a bus; nothing is opened until :meth:`open`.
 
-        Raises :class:`InputError` for an interface python-can does not know or a
-        log file suffix it cannot write.
+        Raises :class:`InputError` for an interface python-can does not know.
         """
         can = _import_can()
         if interface is not None and interface not in can.VALID_INTERFACES:
@@ -57,12 +50,6 @@ class CanTransport(Transport):
                                           ("bitrate", bitrate)) if v is not None}
         self._kwargs.update(bus_kwargs)
         self.send_timeout_s = send_timeout_s
-        self.log_path = Path(log_path) if log_path is not None else None
-        self.log_error: str | None = None
-        self._sent_log: list[tuple[float, Sequence[Any]]] | None = None
-        if self.log_path is not None:
-            _check_log_suffix(can, self.log_path)
-            self._sent_log = []
         if "interface" not in self._kwargs and not _configured_interface(can):
             raise InputError("no CAN interface given, and python-can's configuration names none",
                              source="--interface",
@@ -96,23 +83,9 @@ class CanTransport(Transport):
         bus, timeout_s = self._bus, self.send_timeout_s
         for msg in frames:
             bus.send(msg, timeout_s)
-        if self._sent_log is not None:
-            self._sent_log.append((time.time(), frames))
 
     def _close(self) -> None:
-        try:
-            self._write_log()
-        finally:
-            self._bus.shutdown()
-
-    def _write_log(self) -> None:
-        if self._sent_log is None or self.log_path is None:
-            return
-        try:
-            _write_log_file(_import_can(), self.log_path, self._sent_log)
-        except (OSError, ValueError) as err:
-            self.log_error = f"{self.log_path}: log not written: {err}"
-        self._sent_log = None
+        self._bus.shutdown()
 
 
 def _configured_bitrate() -> int | None:
@@ -120,28 +93,3 @@ def _configured_bitrate() -> int | None:
         return _import_can().util.load_config().get("bitrate")
     except Exception:  # an unreadable ~/.canrc only costs us the load estimate
         return None
-
-
-def _check_log_suffix(can: Any, path: Path) -> None:
-    try:
-        can.io.logger._get_logger_for_suffix(path.suffix.lower())
-    except (ValueError, AttributeError) as err:
-        raise InputError(f"cannot write CAN log format {path.suffix or '(no suffix)'!r}",
-                         source=str(path), field="--log",
-                         fix="end the name in .log (candump), .asc or .blf") from err
-
-
-def _write_log_file(can: Any, path: Path, sent: list[tuple[float, Sequence[Any]]]) -> None:
-    """Write the sent frames through ``can.Logger``, atomically (temp name, rename)."""
-    tmp = path.with_name(f".{path.stem}.partial{path.suffix}")
-    writer = can.Logger(str(tmp))
-    try:
-        for stamp_s, frames in sent:
-            for msg in frames:
-                writer.on_message_received(can.Message(
-                    timestamp=stamp_s, arbitration_id=msg.arbitration_id, data=msg.data,
-                    dlc=msg.dlc, is_extended_id=msg.is_extended_id, is_rx=False,
-                    channel=msg.channel))
-    finally:
-        writer.stop()
-    os.replace(tmp, path)
