@@ -1,16 +1,64 @@
 """Stream statistics for people: lateness percentiles, skips, bursts, load, CPU.
 
-Computed once, after the stream, from the loop's preallocated records (the loop
-itself only stores one integer per tick).
+Computed from the loop's preallocated records (the loop itself only stores a few
+integers per tick): once after the stream (:func:`summarize`), and while it
+runs by :class:`ProgressWatcher`, a thread of its own, so a percentile or a
+terminal that stops draining never delays a tick.
 """
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
-from .loop import StreamResult
+from .loop import StreamResult, Streamer
+
+ProgressFn = Callable[[int, int, np.ndarray], None]  # (row sent, rows, recent lateness ns)
+PROGRESS_EVERY_S = 0.25
+
+
+class ProgressWatcher:
+    """Calls ``show(row, rows, recent lateness ns)`` about every ``every_s`` while a stream
+    plays its table, from its own thread; the lateness window is the ticks sent since the
+    previous call.  A ``show`` that raises (a terminal gone) ends the watching, not the stream."""
+
+    def __init__(self, streamer: Streamer, show: ProgressFn,
+                 every_s: float = PROGRESS_EVERY_S) -> None:
+        self._streamer, self._show, self._every_s = streamer, show, every_s
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="progress", daemon=True)
+        self.calls = 0
+
+    def start(self) -> "ProgressWatcher":
+        self._thread.start()
+        return self
+
+    def _run(self) -> None:
+        seen = 0
+        while not self._stop.wait(self._every_s):
+            live = self._streamer.live
+            if live is None:
+                continue
+            rec = live.table
+            count = rec.count
+            if count == seen:
+                continue
+            recent = rec.lateness_ns[seen:count].copy()
+            seen = count
+            try:
+                self._show(int(rec.index[count - 1]), live.rows, recent)
+            except Exception:
+                return
+            self.calls += 1
+
+    def stop(self, timeout_s: float = 0.5) -> None:
+        """Stop the thread; a ``show`` blocked on a stalled terminal is left behind (daemon)."""
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout_s)
 
 
 @dataclass(frozen=True)
@@ -73,3 +121,53 @@ def summarize(result: StreamResult, bus_load: float | None) -> StreamStats:
         frames_sent=result.frames_sent, ramp_ticks=result.ramp.count,
         stop_ticks=result.stop.count, elapsed_s=result.elapsed_s, cpu_s=result.cpu_s,
         bus_load=bus_load)
+
+
+BUS_LOAD_LIMIT = 0.5  # above this a bus has little room for retransmissions and other nodes
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """How a stream went: ``ok``, or ``degraded`` with the reasons and what would help."""
+
+    reasons: tuple[str, ...]
+    suggestions: tuple[str, ...]
+
+    @property
+    def ok(self) -> bool:
+        return not self.reasons
+
+    def line(self) -> str:
+        if self.ok:
+            return "verdict        ok"
+        return (f"verdict        degraded: {'; '.join(self.reasons)}"
+                f" (would help: {', '.join(self.suggestions)})")
+
+
+def verdict(stats: StreamStats, *, sim: object = None, realtime: bool = False,
+            dry_run: bool = False, link_fix: str | None = None) -> Verdict:
+    """``degraded`` when rows were skipped, the (simulated) firmware's watchdog tripped, or
+    the bus load is above 50 %; each with the remedies that address it, in order.
+    ``link_fix`` is the faster-link remedy where there is one (e.g. "a higher bit rate")."""
+    reasons: list[str] = []
+    suggestions: list[str] = []
+
+    def suggest(*items: str) -> None:
+        suggestions.extend(i for i in items if i not in suggestions)
+
+    host_fixes = ([] if realtime else ["--realtime"]) + ["a lower rate (--rate)",
+                                                         "buffered playback (--mode buffered)"]
+    if stats.skipped_rows:
+        longest_ms = stats.max_skip_run * 1000.0 / stats.rate_hz
+        reasons.append(f"{stats.skipped_rows} rows skipped (longest run {stats.max_skip_run} "
+                       f"rows, {longest_ms:.0f} ms)")
+        suggest(*host_fixes)
+    trips = int(getattr(sim, "watchdog_trips", 0) or 0)
+    if trips:
+        who = "simulated firmware" if dry_run else "firmware"
+        reasons.append(f"{trips} {who} watchdog trip{'s' if trips > 1 else ''}")
+        suggest(*host_fixes)
+    if stats.bus_load is not None and stats.bus_load > BUS_LOAD_LIMIT:
+        reasons.append(f"bus load {stats.bus_load * 100:.0f} % (above {BUS_LOAD_LIMIT * 100:.0f} %)")
+        suggest(*([link_fix] if link_fix else []), "a lower rate (--rate)")
+    return Verdict(tuple(reasons), tuple(suggestions))

@@ -5,15 +5,21 @@ latency of 0 (PM QoS, ``/dev/cpu_dma_latency``: the CPUs stay out of deep idle
 states, which on these VMs halves the oversleep of ``time.sleep``), and says
 plainly what it got: each request returns one line, "yes" or "no (why; how to allow it)".
 Nothing here is required: without it the loop still keeps absolute deadlines,
-only with more jitter.
+only with more jitter.  :func:`realtime_scope` undoes all of it when the stream
+ends (scheduling policy and affinity of the streaming thread, the memory lock,
+the latency request).  The policy and affinity are per thread and inherited by
+threads started later: start helper threads (the simulated base, the log writer,
+the progress line) before asking.
 """
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import errno
 import os
 from dataclasses import dataclass
+from typing import Iterator
 
 DEFAULT_PRIORITY = 50
 MCL_CURRENT, MCL_FUTURE = 1, 2
@@ -98,3 +104,30 @@ def request_realtime(priority: int = DEFAULT_PRIORITY, cpu: int | None = None) -
     """Ask for SCHED_FIFO ``priority``, mlockall, pinning to ``cpu`` (default: the last allowed)
     and a 0 us CPU wake-up latency; each answer says yes or why not.  Never raises."""
     return [_fifo(priority), _mlockall(), _affinity(cpu), _cpu_latency()]
+
+
+@contextlib.contextmanager
+def realtime_scope(enabled: bool = True, priority: int = DEFAULT_PRIORITY,
+                   cpu: int | None = None) -> Iterator[list[RealtimeGrant]]:
+    """While active, the calling thread runs with what :func:`request_realtime` got; on exit
+    its scheduling policy, priority and CPU affinity are restored, the memory is unlocked
+    and the wake-up latency request dropped.  Yields the grants (empty when not ``enabled``)."""
+    if not enabled:
+        yield []
+        return
+    policy, param = os.sched_getscheduler(0), os.sched_getparam(0)
+    affinity = os.sched_getaffinity(0)
+    had_latency = _latency_fd is not None
+    grants = request_realtime(priority, cpu)
+    try:
+        yield grants
+    finally:
+        with contextlib.suppress(OSError):
+            os.sched_setscheduler(0, policy, param)
+        with contextlib.suppress(OSError):
+            os.sched_setaffinity(0, affinity)
+        if any(g.what == "mlockall" and g.ok for g in grants):
+            with contextlib.suppress(OSError, AttributeError):
+                ctypes.CDLL(None, use_errno=True).munlockall()
+        if not had_latency:
+            release_cpu_latency()

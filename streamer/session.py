@@ -9,7 +9,9 @@ since resampling a table would change what was checked against the limits.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import math
 import os
 import sys
 import uuid
@@ -17,13 +19,17 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
+import firmware_protocol as fp
+
 from .errors import InputError
-from .loop import DEFAULT_SPIN_NS, ProgressFn, StreamResult, Streamer
-from .loopstats import StreamStats, summarize
+from .loop import DEFAULT_SPIN_NS, StreamResult, Streamer
+from .loopstats import ProgressFn, ProgressWatcher, StreamStats, Verdict, summarize, verdict
 from .mission import StreamConfig, load_mission
 from .protocols import adapter_class
 from .protocols.loadcheck import check_bus_load
 from .protocols.tracking import monitor_for
+from .realtime import RealtimeGrant, realtime_scope
+from .sentlog import SentLog, check_log_path
 from .sim import SimReport, SimulatedBase
 from .transport import CanTransport, SerialTransport, Transport
 from .transport.serial_port import DEFAULT_BAUD
@@ -32,7 +38,11 @@ DRY_RUN_BITRATE = 1_000_000  # the load a dry run reports is for a 1 Mbit/s bus
 # buses on which a second bus object of the same process receives what the first sends (socketcan:
 # the kernel's local loopback), so the simulated base can sit on them; virtual is the default
 DRY_RUN_INTERFACES = ("virtual", "socketcan")
-_SWITCH_INTERVAL_S = 0.0005  # a dry run shares the GIL with the simulated base's thread
+_SWITCH_INTERVAL_S = 0.0005  # the loop shares the GIL with helper threads (sim, log, progress)
+MAX_CLASSIC_CAN_BITRATE = 1_000_000
+WATCHDOG_S = fp.WATCHDOG_MS / 1000.0
+MIN_NATIVE_RATE_HZ = 2000.0 / fp.WATCHDOG_MS  # a period of at most half the firmware watchdog
+AUTO = "auto"  # max_skipped: the rows of one watchdog period (native on a real link), else none
 
 
 @dataclass(frozen=True)
@@ -55,6 +65,10 @@ class LinkOptions:
             if value is not None and value <= 0:
                 raise InputError(f"must be > 0, not {value}", source=name,
                                  fix="give the line rate in bit/s, e.g. 1000000")
+        if self.bitrate is not None and self.bitrate > MAX_CLASSIC_CAN_BITRATE:
+            raise InputError(f"{self.bitrate} bit/s is above the 1 Mbit/s of classic CAN",
+                             source="--bitrate",
+                             fix="use 1000000 or less (125000, 250000, 500000, 1000000)")
         can_given = [f"--{n}" for n in ("interface", "channel", "bitrate") if getattr(self, n)]
         if self.dry_run:
             self._check_dry_run(can_given)
@@ -92,6 +106,15 @@ class SessionResult:
     description: str
     log_error: str | None
     tracking: Any = None  # TrackingReport when [stream.<protocol>] listen = true
+    realtime: tuple[RealtimeGrant, ...] = ()
+    max_skipped: int | None = None  # the miss policy the stream ran with
+    link_fix: str | None = None     # the faster link that would lower the load, if any
+
+    @property
+    def verdict(self) -> Verdict:
+        """``ok`` or ``degraded``, with the reasons and what would help."""
+        return verdict(self.stats, sim=self.sim, realtime=any(g.ok for g in self.realtime),
+                       dry_run=self.sim is not None, link_fix=self.link_fix)
 
 
 def load_source(path: str, *, rate_hz: float | None, protocol: str | None,
@@ -149,52 +172,155 @@ def open_transport(link: LinkOptions) -> tuple[Transport, str | None]:
     if link.dry_run:
         channel = link.channel or f"omnistream-dry-run-{os.getpid()}-{uuid.uuid4().hex[:8]}"
         return CanTransport(interface=dry_run_interface(link), channel=channel,
-                            log_path=link.log_path, send_timeout_s=link.send_timeout_s), channel
+                            send_timeout_s=link.send_timeout_s), channel
     if link.serial_url:
         return SerialTransport(link.serial_url, baud=link.baud,
                                write_timeout_s=link.send_timeout_s), None
     return CanTransport(interface=link.interface, channel=link.channel, bitrate=link.bitrate,
-                        log_path=link.log_path, send_timeout_s=link.send_timeout_s), None
+                        send_timeout_s=link.send_timeout_s), None
+
+
+def watchdog_rows(rate_hz: float) -> int:
+    """The most rows in a row a stream may skip while the firmware watchdog still sees a tick
+    within ``OMNI_WATCHDOG_MS``: k skipped rows leave (k + 1) periods without a tick."""
+    return max(0, math.floor(WATCHDOG_S * rate_hz + 1e-9) - 1)
+
+
+def check_native_rate(stream: StreamConfig, rate_hz: float, source: str | None) -> None:
+    """A native stream slower than 2 ticks per watchdog period is bad input."""
+    if stream.protocol == "native" and rate_hz < MIN_NATIVE_RATE_HZ * (1 - 1e-9):
+        raise InputError(
+            f"a native stream at {rate_hz:g} Hz cannot keep the firmware's {fp.WATCHDOG_MS} ms "
+            f"watchdog fed (it needs at least {MIN_NATIVE_RATE_HZ:g} Hz)", source=source or "--rate",
+            field="stream.rate_hz" if source else None,
+            fix=f"re-plan at --rate {MIN_NATIVE_RATE_HZ:g} or more")
+
+
+def resolve_max_skipped(max_skipped: int | str | None, stream: StreamConfig, rate_hz: float,
+                        dry_run: bool) -> int | None:
+    """The miss policy: a number of rows, None (off), or ``AUTO``.
+
+    ``AUTO`` is the rows of one watchdog period for a native stream on a real link,
+    so a host stall that would trip the firmware's watchdog ends the stream with
+    the safe stop; a dry run only reports (its simulated firmware counts the trips
+    and the verdict names them), and the other protocols have no watchdog of ours.
+    """
+    if max_skipped != AUTO:
+        return None if max_skipped is None else int(max_skipped)
+    if dry_run or stream.protocol != "native":
+        return None
+    return watchdog_rows(rate_hz)
 
 
 def run_session(table: Any, stream: StreamConfig, link: LinkOptions, *,
-                spin_ns: int = DEFAULT_SPIN_NS, max_skipped: int | None = None,
-                progress: ProgressFn | None = None,
-                before_start: Callable[[Streamer, Transport], None] | None = None) -> SessionResult:
-    """Open the link, precompute every frame, stream with the safe stop, close, report.
+                spin_ns: int = DEFAULT_SPIN_NS, max_skipped: int | str | None = AUTO,
+                progress: ProgressFn | None = None, realtime: bool = False,
+                on_realtime: Callable[[list[RealtimeGrant]], None] | None = None,
+                streamer_class: type[Streamer] = Streamer) -> SessionResult:
+    """Check everything that can be checked, open the link, precompute every frame, stream
+    with the safe stop, close, report.
 
-    SIGINT, SIGTERM, SIGHUP and SIGQUIT during the stream become a safe stop
-    (their numbers are in ``signals``).  Raises :class:`InputError` (exit 2) for a protocol that cannot
-    run on the link, :class:`TransportError` (exit 1) if it cannot be opened;
-    failures while streaming are in ``result.result.error``.
+    Before the first frame: the options, the protocol against the robot and the
+    link, the native rate against the watchdog, the bus load, and the ``--log``
+    path (opened then).  Helper threads (simulated base, log writer, progress)
+    start before ``realtime`` is asked for, so they do not inherit SCHED_FIFO or
+    the CPU pin; both are undone when the stream ends.  SIGINT, SIGTERM, SIGHUP
+    and SIGQUIT during the stream become a safe stop (their numbers are in
+    ``signals``).  Raises :class:`InputError` (exit 2) for anything found before
+    the first frame, :class:`TransportError` (exit 1) if the link cannot be
+    opened; failures while streaming are in ``result.result.error``.  Whatever
+    raises, every bus, thread and file opened here is closed.
     """
     adapter_cls = adapter_class(stream.protocol)  # an unknown protocol before any link error
+    link.check()
+    source = getattr(table, "source", "") or None
+    check_native_rate(stream, table.rate_hz, source)
+    if link.log_path:
+        check_log_path(link.log_path, [source] if source else [])
     transport, sim_channel = open_transport(link)
     if sim_channel is not None and stream.protocol != "native":
         raise InputError("the simulated base speaks the native protocol only",
                          source="--protocol", fix="use --protocol native with --dry-run")
     adapter = adapter_cls(table, transport.kind, stream)
-    check_bus_load(adapter, DRY_RUN_BITRATE if sim_channel else getattr(transport, "bitrate", None))
-    with transport:
-        sim = (SimulatedBase(table, sim_channel, base_id=stream.base_id,
-                             interface=dry_run_interface(link)) if sim_channel else None)
-        streamer = Streamer(transport, adapter, rate_hz=table.rate_hz,
-                            max_wheel_accel_radps2=table.robot.max_wheel_accel_radps2,
-                            spin_ns=spin_ns, max_skipped=max_skipped, progress=progress)
-        if before_start is not None:
-            before_start(streamer, transport)
+    bitrate = DRY_RUN_BITRATE if sim_channel else getattr(transport, "bitrate", None)
+    check_bus_load(adapter, bitrate)
+    policy = resolve_max_skipped(max_skipped, stream, table.rate_hz, sim_channel is not None)
+    with contextlib.ExitStack() as stack:
+        stack.enter_context(transport)
+        sim = None
+        if sim_channel is not None:
+            sim = SimulatedBase(table, sim_channel, base_id=stream.base_id,
+                                interface=dry_run_interface(link))
+            stack.callback(sim.close)  # on any exit; a no-op after finish()
+        streamer = streamer_class(transport, adapter, rate_hz=table.rate_hz,
+                                  max_wheel_accel_radps2=table.robot.max_wheel_accel_radps2,
+                                  spin_ns=spin_ns, max_skipped=policy)
+        log = None
+        if link.log_path:
+            log = SentLog(link.log_path, channel=link.channel).open()
+            stack.push(_discard_log_on_bad_input(log))
         monitor = None if sim else monitor_for(adapter, stream, link.interface, link.channel)
-        previous_interval = sys.getswitchinterval()
+        finish_monitor = _once(monitor.finish) if monitor is not None else None
+        if finish_monitor is not None:
+            stack.callback(finish_monitor)  # its thread and bus, on any exit
+        # helper threads first: a thread inherits the scheduling policy and CPU pin of its
+        # creator, and --realtime is for the loop's thread only
         if sim is not None:
             sim.start()
+        if log is not None:
+            log.start(streamer)
+        watcher = ProgressWatcher(streamer, progress).start() if progress is not None else None
+        previous_interval = sys.getswitchinterval()
+        if sim is not None or log is not None or watcher is not None or monitor is not None:
             sys.setswitchinterval(_SWITCH_INTERVAL_S)
         try:
-            result = streamer.run()  # installs the signal guard itself
+            with realtime_scope(realtime) as grants:
+                if on_realtime is not None and realtime:
+                    on_realtime(grants)
+                result = streamer.run()  # installs the signal guard itself
         finally:
             sys.setswitchinterval(previous_interval)
-            sim_report = sim.finish() if sim is not None else None
-            tracking = monitor.finish() if monitor is not None else None
-    bitrate = DRY_RUN_BITRATE if sim is not None else getattr(transport, "bitrate", None)
+            if watcher is not None:
+                watcher.stop()
+        sim_report = sim.finish(stop_row=result.table.last_index) if sim is not None else None
+        tracking = finish_monitor() if finish_monitor is not None else None
+        if log is not None:
+            log.close()
     return SessionResult(result=result, stats=summarize(result, adapter.bus_load(bitrate)),
                          sim=sim_report, signals=result.signals, description=transport.description,
-                         log_error=getattr(transport, "log_error", None), tracking=tracking)
+                         log_error=log.error if log is not None else None, tracking=tracking,
+                         realtime=tuple(grants), max_skipped=policy,
+                         link_fix=_link_fix(transport, bitrate, sim is not None))
+
+
+def _link_fix(transport: Transport, bitrate: int | None, dry_run: bool) -> str | None:
+    """The faster link a user could choose, if there is one."""
+    if dry_run:
+        return None
+    if transport.kind == "serial":
+        return "a higher baud rate (--baud)"
+    if not bitrate or bitrate < MAX_CLASSIC_CAN_BITRATE:
+        return f"a higher bit rate (--bitrate {MAX_CLASSIC_CAN_BITRATE})"
+    return None
+
+
+def _once(fn: Callable[[], Any]) -> Callable[[], Any]:
+    """``fn`` run on the first call only; later calls return its first result."""
+    box: list[Any] = []
+
+    def call() -> Any:
+        if not box:
+            box.append(fn())
+        return box[0]
+    return call
+
+
+def _discard_log_on_bad_input(log: SentLog) -> Callable[..., bool]:
+    """ExitStack callback: close the log; remove it when bad input ends the session."""
+    def exit_(exc_type: Any, exc: Any, tb: Any) -> bool:
+        if exc_type is not None and issubclass(exc_type, InputError):
+            log.discard()
+        else:
+            log.close()
+        return False
+    return exit_

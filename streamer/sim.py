@@ -54,6 +54,7 @@ class SimReport:
     realtime_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
     realtime_pose_error_mm: float = 0.0
     realtime_heading_error_deg: float = 0.0
+    stop_row: int = -1  # the table row the poses are compared at (where the stream stopped)
 
     def lines(self) -> list[str]:
         """The simulated base's report, one fact per line."""
@@ -67,8 +68,9 @@ class SimReport:
             f"sim stop       {self.stop_count} STOP frames, reason {reason}",
             f"final pose     x {x:.4f} m, y {y:.4f} m, theta {math.degrees(th):.3f} deg "
             f"(plan x {px:.4f} m, y {py:.4f} m, theta {math.degrees(pth):.3f} deg)",
-            f"pose error     {self.pose_error_mm:.3f} mm, {self.heading_error_deg:.4f} deg "
-            "(applied setpoints at their seq times)",
+            f"pose error     {self.pose_error_mm:.3f} mm, {self.heading_error_deg:.4f} deg at row "
+            f"{self.stop_row + 1} (applied setpoints at their seq times, against the plan at the "
+            "row where the stream stopped)",
             f"real time      {self.realtime_pose_error_mm:.3f} mm, "
             f"{self.realtime_heading_error_deg:.4f} deg (each setpoint held from its SYNC's arrival "
             f"until the next, or the {fp.WATCHDOG_MS} ms watchdog)",
@@ -101,6 +103,7 @@ class SimulatedBase:
         self._seq: list[int] = []
         self._arrival_s: list[float] = []
         self._out: list[tuple[int, ...]] = []
+        self._ramping: list[bool] = []  # applied tick was a STOP-ramp tick (after the table)
         self._frames = 0
         self._stopping = threading.Event()
         self._thread = threading.Thread(target=self._run, name="simulated-base", daemon=True)
@@ -108,6 +111,15 @@ class SimulatedBase:
     def start(self) -> "SimulatedBase":
         self._thread.start()
         return self
+
+    def close(self) -> None:
+        """Stop the thread if it runs and release the bus (idempotent; for error paths)."""
+        self._stopping.set()
+        if self._thread.is_alive():
+            self._thread.join()
+        if self._bus is not None:
+            self._bus.shutdown()
+            self._bus = None
 
     def _run(self) -> None:
         latch, recv = self._latch, self._bus.recv
@@ -127,23 +139,30 @@ class SimulatedBase:
                 self._seq.append(applied.seq)
                 self._arrival_s.append(msg.timestamp)
                 self._out.append(latch.output_lsb)
+                self._ramping.append(bool(applied.flags & fp.Flag.STOP))
 
-    def finish(self) -> SimReport:
-        """Drain the bus, stop the thread, integrate the pose and report."""
-        self._stopping.set()
-        self._thread.join()
-        self._bus.shutdown()
+    def finish(self, stop_row: int | None = None) -> SimReport:
+        """Drain the bus, stop the thread, integrate the pose and report.
+
+        ``stop_row`` is the last table row the host sent (default: the last row):
+        the pose is compared with the plan there, over the table ticks applied (the
+        ramp after an interrupted stream moves the base on, off the plan).
+        """
+        self.close()
         if not self._latch.stopped:
             self._latch.check_watchdog(time.time())  # silence without a STOP trips it
-        return self._report()
+        last = self.table.rows - 1 if stop_row is None else max(0, min(stop_row, self.table.rows - 1))
+        return self._report(last)
 
-    def _report(self) -> SimReport:
+    def _report(self, stop_row: int) -> SimReport:
         t = self.table
-        pose = integrate_applied(t, np.asarray(self._seq, dtype=np.int64),
-                                 np.asarray(self._out, dtype=np.float64).reshape(-1, t.n_wheels))
-        realtime = integrate_held(t, np.asarray(self._arrival_s, dtype=np.float64),
-                                  np.asarray(self._out, dtype=np.float64).reshape(-1, t.n_wheels))
-        planned = (float(t.x_m[-1]), float(t.y_m[-1]), float(t.theta_rad[-1]))
+        table_ticks = ~np.asarray(self._ramping, dtype=bool)
+        out = np.asarray(self._out, dtype=np.float64).reshape(-1, t.n_wheels)
+        pose = integrate_applied(t, np.asarray(self._seq, dtype=np.int64)[table_ticks],
+                                 out[table_ticks])
+        realtime = integrate_held(t, np.asarray(self._arrival_s, dtype=np.float64)[table_ticks],
+                                  out[table_ticks])
+        planned = (float(t.x_m[stop_row]), float(t.y_m[stop_row]), float(t.theta_rad[stop_row]))
         err = self._latch.errors
         reason = self._latch.stop_reason
         return SimReport(
@@ -151,7 +170,7 @@ class SimulatedBase:
             seq_gaps=err.seq_gap, rejected_frames=err.rejected,
             watchdog_trips=self._latch.watchdog_trips, stop_count=self._latch.stop_count,
             stop_reason=None if reason is None else int(reason), final_pose=pose,
-            planned_pose=planned,
+            planned_pose=planned, stop_row=stop_row,
             pose_error_mm=1000.0 * math.hypot(pose[0] - planned[0], pose[1] - planned[1]),
             heading_error_deg=abs(math.degrees(_wrap(pose[2] - planned[2]))),
             realtime_pose=realtime,

@@ -211,17 +211,6 @@ def test_sleep_ends_one_spin_margin_before_the_deadline(spin_ns):
         assert np.all(np.abs(steady - (PERIOD_NS - spin_ns)) < 10_000)
 
 
-def test_progress_is_called_about_four_times_a_second_with_recent_lateness():
-    calls = []
-    clock = FakeClock()
-    transport = RecordingTransport(clock).open()
-    Streamer(transport, label_adapter(2001), rate_hz=RATE_HZ, max_wheel_accel_radps2=ACCEL,
-             clock_ns=clock.clock_ns, sleep_s=clock.sleep_s,
-             progress=lambda row, rows, recent: calls.append((row, rows, recent.copy()))).run()
-    assert [c[0] for c in calls] == list(range(250, 2001, 250))
-    assert all(c[1] == 2001 and c[2].size == 250 and np.all(c[2] >= 0) for c in calls)
-
-
 def test_progress_line_shows_elapsed_total_row_and_p99():
     import io
     from streamer.cli.cmd_stream import ProgressLine

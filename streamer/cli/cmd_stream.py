@@ -19,7 +19,7 @@ import firmware_protocol as fp
 from ..errors import DeadlineError, InputError, TransportError
 from ..loop import DEFAULT_SPIN_NS
 from ..safestop import signal_exit_code
-from ..session import LinkOptions, SessionResult, load_source, run_session
+from ..session import AUTO, LinkOptions, SessionResult, load_source, run_session
 from . import error
 from .cmd_plan import parse_rate
 
@@ -39,10 +39,24 @@ def base_id(text: str) -> int:
     return value
 
 
+def max_skipped_option(text: str) -> int | str | None:
+    """--max-skipped: a number of rows, ``none`` or ``auto`` (checked by check_loop_options)."""
+    word = text.strip().lower()
+    if word == "none":
+        return None
+    try:
+        return int(word)
+    except ValueError:
+        return word  # "auto", or bad input reported in one line by check_loop_options
+
+
 def add_stream_options(p: argparse.ArgumentParser) -> None:
     """Loop options shared by ``stream`` and ``demo``."""
-    p.add_argument("--max-skipped", type=int, metavar="N",
-                   help="abort (with the safe stop) when more than N rows in a row are skipped")
+    p.add_argument("--max-skipped", type=max_skipped_option, default=AUTO, metavar="N|none|auto",
+                   help="stop (safely, exit 1) when more than N rows in a row are skipped; "
+                        "auto (the default) for a native stream: the rows of one firmware watchdog "
+                        f"period ({fp.WATCHDOG_MS} ms), so a host stall that would trip it ends "
+                        "the stream; a dry run only reports; none: never")
     p.add_argument("--spin-us", type=float, default=DEFAULT_SPIN_NS / 1000, metavar="US",
                    help="sleep until this long before each deadline, then spin (default %(default)g)")
     p.add_argument("--realtime", action="store_true",
@@ -81,9 +95,11 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def check_loop_options(args: argparse.Namespace) -> None:
     """Raises :class:`InputError` for out-of-range loop options."""
-    if args.max_skipped is not None and args.max_skipped < 0:
-        raise InputError(f"must be >= 0, not {args.max_skipped}", source="--max-skipped",
-                         fix="give a number of rows, e.g. --max-skipped 5")
+    ms = args.max_skipped
+    if (isinstance(ms, int) and ms < 0) or (isinstance(ms, str) and ms != AUTO):
+        raise InputError(f"must be a number of rows >= 0, none or auto, not {ms}",
+                         source="--max-skipped",
+                         fix="give e.g. --max-skipped 20, or --max-skipped none")
     if getattr(args, "send_timeout_ms", 1.0) <= 0:
         raise InputError(f"must be > 0 ms, not {args.send_timeout_ms:g}", source="--send-timeout-ms",
                          fix="use e.g. --send-timeout-ms 50")
@@ -93,7 +109,9 @@ def check_loop_options(args: argparse.Namespace) -> None:
 
 
 class ProgressLine:
-    """Live one-line display on a terminal: elapsed / total, row, lateness p99 (recent)."""
+    """Live one-line display on a terminal: elapsed / total, row, lateness p99 (recent).
+
+    Called from the progress thread of the session, never from the loop's."""
 
     def __init__(self, rate_hz: float, stream: TextIO = sys.stderr) -> None:
         self.rate_hz, self.stream = rate_hz, stream
@@ -109,9 +127,8 @@ class ProgressLine:
         self.stream.flush()
 
 
-def realtime_setup(streamer: Any, transport: Any) -> None:
-    from ..realtime import request_realtime
-    for grant in request_realtime():
+def print_grants(grants: list[Any]) -> None:
+    for grant in grants:
         print(f"realtime: {grant.line()}", file=sys.stderr)
 
 
@@ -125,7 +142,7 @@ def stream_table(table: Any, stream: Any, link: LinkOptions, args: argparse.Name
     try:
         return run_session(table, stream, link, spin_ns=int(round(args.spin_us * 1000)),
                            max_skipped=args.max_skipped, progress=progress,
-                           before_start=realtime_setup if args.realtime else None)
+                           realtime=args.realtime, on_realtime=print_grants)
     finally:
         if progress is not None:
             progress.end()
@@ -140,6 +157,7 @@ def print_report(session: SessionResult) -> None:
     if session.tracking is not None:
         for line in session.tracking.lines():
             print(line)
+    print(session.verdict.line())
 
 
 def exit_code(session: SessionResult) -> int:
