@@ -71,7 +71,8 @@ def check_log_path(path: str | Path, inputs: Sequence[str | Path] = ()) -> None:
     directory = target.parent if str(target.parent) else Path(".")
     if not os.access(directory, os.W_OK | os.X_OK):
         why = "no such directory" if not directory.is_dir() else "directory not writable"
-        raise InputError(f"cannot be written: {why}", source=str(path), field="--log", fix=fix)
+        raise InputError(f"cannot be written: {why}", source=str(path), field="--log",
+                         fix=f"create {directory} or choose a log path in a writable directory")
 
 
 def frame_messages(frames: Iterable[Any], timestamp_s: float, channel: Any = None) -> list[Any]:

@@ -186,14 +186,16 @@ def watchdog_rows(rate_hz: float) -> int:
     return max(0, math.floor(WATCHDOG_S * rate_hz + 1e-9) - 1)
 
 
-def check_native_rate(stream: StreamConfig, rate_hz: float, source: str | None) -> None:
+def check_native_rate(stream: StreamConfig, rate_hz: float, source: str | None,
+                      field: str = "stream.rate_hz") -> None:
     """A native stream slower than 2 ticks per watchdog period is bad input."""
     if stream.protocol == "native" and rate_hz < MIN_NATIVE_RATE_HZ * (1 - 1e-9):
         raise InputError(
             f"a native stream at {rate_hz:g} Hz cannot keep the firmware's {fp.WATCHDOG_MS} ms "
             f"watchdog fed (it needs at least {MIN_NATIVE_RATE_HZ:g} Hz)", source=source or "--rate",
-            field="stream.rate_hz" if source else None,
-            fix=f"re-plan at --rate {MIN_NATIVE_RATE_HZ:g} or more")
+            field=field if source else None,
+            fix=f"re-plan at --rate {MIN_NATIVE_RATE_HZ:g} or more "
+                f"(omnistream plan MISSION.toml --rate {MIN_NATIVE_RATE_HZ:g})")
 
 
 def resolve_max_skipped(max_skipped: int | str | None, stream: StreamConfig, rate_hz: float,
@@ -216,13 +218,15 @@ def run_session(table: Any, stream: StreamConfig, link: LinkOptions, *,
                 spin_ns: int = DEFAULT_SPIN_NS, max_skipped: int | str | None = AUTO,
                 progress: ProgressFn | None = None, realtime: bool = False,
                 on_realtime: Callable[[list[RealtimeGrant]], None] | None = None,
+                announce: Callable[[], None] | None = None, source: str | None = None,
                 streamer_class: type[Streamer] = Streamer) -> SessionResult:
     """Check everything that can be checked, open the link, precompute every frame, stream
     with the safe stop, close, report.
 
     Before the first frame: the options, the protocol against the robot and the
     link, the native rate against the watchdog, the bus load, and the ``--log``
-    path (opened then).  Helper threads (simulated base, log writer, progress)
+    path (opened then; never one of the inputs: ``source``, the file given, and the
+    mission the table came from); ``announce()`` runs once they all passed.  Helper threads (simulated base, log writer, progress)
     start before ``realtime`` is asked for, so they do not inherit SCHED_FIFO or
     the CPU pin; both are undone when the stream ends.  SIGINT, SIGTERM, SIGHUP
     and SIGQUIT during the stream become a safe stop (their numbers are in
@@ -233,10 +237,11 @@ def run_session(table: Any, stream: StreamConfig, link: LinkOptions, *,
     """
     adapter_cls = adapter_class(stream.protocol)  # an unknown protocol before any link error
     link.check()
-    source = getattr(table, "source", "") or None
-    check_native_rate(stream, table.rate_hz, source)
+    origin = getattr(table, "source", "") or None
+    check_native_rate(stream, table.rate_hz, source or origin,
+                      "--rate" if source and source.lower().endswith(".npz") else "stream.rate_hz")
     if link.log_path:
-        check_log_path(link.log_path, [source] if source else [])
+        check_log_path(link.log_path, [p for p in (source, origin) if p])
     transport, sim_channel = open_transport(link)
     if sim_channel is not None and stream.protocol != "native":
         raise InputError("the simulated base speaks the native protocol only",
@@ -259,6 +264,8 @@ def run_session(table: Any, stream: StreamConfig, link: LinkOptions, *,
         if link.log_path:
             log = SentLog(link.log_path, channel=link.channel).open()
             stack.push(_discard_log_on_bad_input(log))
+        if announce is not None:
+            announce()
         monitor = None if sim else monitor_for(adapter, stream, link.interface, link.channel)
         finish_monitor = _once(monitor.finish) if monitor is not None else None
         if finish_monitor is not None:

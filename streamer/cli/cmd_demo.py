@@ -3,9 +3,13 @@
 The first thing a new user runs: it plans ``examples/table3.toml`` at 1 kHz,
 streams it through the real loop onto python-can's virtual bus, where a
 simulated base decodes the frames with ``firmware_protocol`` only, and reports
-the timing and where the simulated base ended up against the plan.  It asks
-for real-time scheduling (as ``stream --realtime`` does) and says what it got;
-``--no-realtime`` skips that.
+the timing, the verdict and where the simulated base ended up against the plan.
+It asks for real-time scheduling (as ``stream --realtime`` does, undone when the
+stream ends) and says what it got; ``--no-realtime`` skips that.  Like every dry
+run it does not abort on a host stall (``--max-skipped`` defaults to none here):
+the simulated firmware's watchdog trips and the skipped rows are counted and the
+verdict line says ``degraded`` with what would help, so the demo stays a report
+on a machine that stalls.
 """
 
 from __future__ import annotations
@@ -52,8 +56,10 @@ def run(args: argparse.Namespace) -> int:
     if code == 0 and session.sim is not None:
         verdict = "within" if session.sim.pose_error_mm < POSE_TOLERANCE_MM else "NOT within"
         sim = session.sim
+        where = ("planned final pose" if sim.stop_row == table.rows - 1
+                 else f"planned pose at row {sim.stop_row + 1}, where the stream stopped")
         print(f"result         the simulated base ended {sim.pose_error_mm:.3f} mm from the "
-              f"planned final pose ({verdict} {POSE_TOLERANCE_MM:g} mm); in real time "
+              f"{where} ({verdict} {POSE_TOLERANCE_MM:g} mm); in real time "
               f"{sim.realtime_pose_error_mm:.3f} mm with {sim.watchdog_trips} watchdog trips "
               "(what this host's timing would have cost an open-loop base)")
     return code

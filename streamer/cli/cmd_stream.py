@@ -138,11 +138,12 @@ def stream_table(table: Any, stream: Any, link: LinkOptions, args: argparse.Name
     check_loop_options(args)
     show_progress = not args.quiet and sys.stderr.isatty()
     progress = ProgressLine(table.rate_hz) if show_progress else None
-    print(header, flush=True)
     try:
         return run_session(table, stream, link, spin_ns=int(round(args.spin_us * 1000)),
                            max_skipped=args.max_skipped, progress=progress,
-                           realtime=args.realtime, on_realtime=print_grants)
+                           realtime=args.realtime, on_realtime=print_grants,
+                           announce=lambda: print(header, flush=True),
+                           source=getattr(args, "source", None))
     finally:
         if progress is not None:
             progress.end()
