@@ -48,30 +48,30 @@ def check_log_path(path: str | Path, inputs: Sequence[str | Path] = ()) -> None:
         _can().io.logger._get_logger_for_suffix(target.suffix.lower())
     except (ValueError, AttributeError) as err:
         raise InputError(f"cannot write CAN log format {target.suffix or '(no suffix)'!r}",
-                         source=str(path), field="--log", fix=fix) from err
+                         source=str(path), field="{log}", fix=fix) from err
     try:
         st = os.stat(target)
     except FileNotFoundError:
         st = None
     except OSError as err:
-        raise InputError(f"cannot be written: {err.strerror}", source=str(path), field="--log",
+        raise InputError(f"cannot be written: {err.strerror}", source=str(path), field="{log}",
                          fix=fix) from err
     if st is not None:
         if not stat.S_ISREG(st.st_mode):
             kind = "a directory" if stat.S_ISDIR(st.st_mode) else "not a regular file"
-            raise InputError(f"is {kind}", source=str(path), field="--log", fix=fix)
+            raise InputError(f"is {kind}", source=str(path), field="{log}", fix=fix)
         for source in inputs:
             with contextlib.suppress(OSError):
                 if os.path.samefile(source, target):
                     raise InputError("is the stream's own input", source=str(path),
-                                     field="--log", fix=fix)
+                                     field="{log}", fix=fix)
         if not os.access(target, os.W_OK):
             raise InputError("cannot be written: permission denied", source=str(path),
-                             field="--log", fix=fix)
+                             field="{log}", fix=fix)
     directory = target.parent if str(target.parent) else Path(".")
     if not os.access(directory, os.W_OK | os.X_OK):
         why = "no such directory" if not directory.is_dir() else "directory not writable"
-        raise InputError(f"cannot be written: {why}", source=str(path), field="--log",
+        raise InputError(f"cannot be written: {why}", source=str(path), field="{log}",
                          fix=f"create {directory} or choose a log path in a writable directory")
 
 
@@ -120,7 +120,7 @@ class SentLog:
             self._writer = _can().Logger(str(self.path))
         except OSError as err:
             raise InputError(f"cannot be written: {err.strerror}", source=str(self.path),
-                             field="--log", fix="choose a writable log path") from err
+                             field="{log}", fix="choose a writable log path") from err
         return self
 
     def start(self, streamer: Streamer) -> "SentLog":

@@ -17,7 +17,7 @@ import sys
 import uuid
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import TYPE_CHECKING, Any, Callable
 
 import firmware_protocol as fp
 
@@ -31,8 +31,12 @@ from .protocols.tracking import monitor_for
 from .realtime import RealtimeGrant, realtime_scope
 from .sentlog import SentLog, check_log_path
 from .sim import SimReport, SimulatedBase
+from .tableview import StreamTable
 from .transport import CanTransport, SerialTransport, Transport
 from .transport.serial_port import DEFAULT_BAUD
+
+if TYPE_CHECKING:
+    from .table import SetpointTable
 
 DRY_RUN_BITRATE = 1_000_000  # the load a dry run reports is for a 1 Mbit/s bus
 # buses on which a second bus object of the same process receives what the first sends (socketcan:
@@ -61,40 +65,40 @@ class LinkOptions:
 
     def check(self) -> None:
         """Raises :class:`InputError` for options that contradict each other."""
-        for name, value in (("--baud", self.baud), ("--bitrate", self.bitrate)):
+        for name, value in (("baud", self.baud), ("bitrate", self.bitrate)):
             if value is not None and value <= 0:
-                raise InputError(f"must be > 0, not {value}", source=name,
+                raise InputError(f"must be > 0, not {value}", option=name,
                                  fix="give the line rate in bit/s, e.g. 1000000")
         if self.bitrate is not None and self.bitrate > MAX_CLASSIC_CAN_BITRATE:
             raise InputError(f"{self.bitrate} bit/s is above the 1 Mbit/s of classic CAN",
-                             source="--bitrate",
+                             option="bitrate",
                              fix="use 1000000 or less (125000, 250000, 500000, 1000000)")
-        can_given = [f"--{n}" for n in ("interface", "channel", "bitrate") if getattr(self, n)]
+        can_given = [f"{{{n}}}" for n in ("interface", "channel", "bitrate") if getattr(self, n)]
         if self.dry_run:
             self._check_dry_run(can_given)
         if self.serial_url and can_given:
             raise InputError("a stream goes to a CAN bus or a serial port, not both",
-                             source=" ".join(can_given + ["--serial"]), fix="keep one of them")
+                             source=" ".join(can_given + ["{serial}"]), fix="keep one of them")
         if self.serial_url and self.log_path:
-            raise InputError("--log records CAN frames", source="--log",
-                             fix="for a serial trace use a spy:// URL (--serial spy:///dev/ttyACM0)")
+            raise InputError("{log} records CAN frames", option="log",
+                             fix="for a serial trace use a spy:// URL ({serial} spy:///dev/ttyACM0)")
 
     def _check_dry_run(self, can_given: list[str]) -> None:
         """A dry run's simulated base must receive this process's frames: virtual or socketcan."""
         if self.serial_url or self.bitrate:
-            raise InputError("--dry-run streams to a simulated base on a CAN bus of this machine",
-                             source=" ".join(can_given + (["--serial"] if self.serial_url else [])),
-                             fix="drop these options (--interface socketcan --channel vcan0 puts "
-                                 "the simulated base on vcan0), or drop --dry-run")
+            raise InputError("{dry_run} streams to a simulated base on a CAN bus of this machine",
+                             source=" ".join(can_given + (["{serial}"] if self.serial_url else [])),
+                             fix="drop these options ({interface} socketcan {channel} vcan0 puts "
+                                 "the simulated base on vcan0), or drop {dry_run}")
         if bool(self.interface) != bool(self.channel):
-            raise InputError("--dry-run on a bus needs both --interface and --channel",
+            raise InputError("{dry_run} on a bus needs both {interface} and {channel}",
                              source=" ".join(can_given),
-                             fix="give both (e.g. --interface socketcan --channel vcan0), or neither "
+                             fix="give both (e.g. {interface} socketcan {channel} vcan0), or neither "
                                  "for python-can's virtual bus")
         if self.interface and self.interface not in DRY_RUN_INTERFACES:
             raise InputError(f"the simulated base cannot share a {self.interface!r} bus with this "
-                             "process", source="--interface",
-                             fix="use --interface socketcan (e.g. vcan0) or virtual with --dry-run")
+                             "process", option="interface",
+                             fix="use {interface} socketcan (e.g. vcan0) or virtual with {dry_run}")
 
 
 @dataclass(frozen=True)
@@ -118,23 +122,23 @@ class SessionResult:
 
 
 def load_source(path: str, *, rate_hz: float | None, protocol: str | None,
-                base_id: int | None) -> tuple[Any, StreamConfig]:
+                base_id: int | None) -> tuple[SetpointTable, StreamConfig]:
     """A SetpointTable and the stream settings for ``path`` (.toml mission or .npz table).
 
     Raises ``MissionError``/``PlanningError``/``TableError``/``InputError`` (exit 2).
     """
-    from . import table as table_module
+    from . import table as table_module, tablebuild
     suffix = Path(path).suffix.lower()
     if suffix == ".toml":
         mission = load_mission(path)
-        table, _report = table_module.build_table(mission, rate_hz=rate_hz)
+        table, _report = tablebuild.build_table(mission, rate_hz=rate_hz)
         stream = mission.stream
     elif suffix == ".npz":
         table = table_module.SetpointTable.load(path)
         if rate_hz is not None and abs(rate_hz - table.rate_hz) > 1e-9 * table.rate_hz:
             raise InputError(f"the table was built at {table.rate_hz:g} Hz, not {rate_hz:g} Hz",
-                             source=path, field="--rate",
-                             fix=f"drop --rate, or re-plan: omnistream plan MISSION.toml --rate {rate_hz:g}")
+                             source=path, field="{rate}",
+                             fix=f"drop {{rate}}, or re-plan: omnistream plan MISSION.toml --rate {rate_hz:g}")
         stream = table.stream
     else:
         raise InputError("is neither a mission (.toml) nor a setpoint table (.npz)", source=path,
@@ -148,7 +152,7 @@ def load_source(path: str, *, rate_hz: float | None, protocol: str | None,
     return table, dataclasses.replace(stream, **overrides)
 
 
-def _refuse_limit_violations(table: Any, path: str) -> None:
+def _refuse_limit_violations(table: SetpointTable, path: str) -> None:
     """Motors must never be asked for more than the robot's limits: such a table is bad input."""
     from .limits import check_limits
     check = check_limits(table.t_s, table.wheel_radps, table.segment, table.rate_hz, table.robot)
@@ -192,10 +196,10 @@ def check_native_rate(stream: StreamConfig, rate_hz: float, source: str | None,
     if stream.protocol == "native" and rate_hz < MIN_NATIVE_RATE_HZ * (1 - 1e-9):
         raise InputError(
             f"a native stream at {rate_hz:g} Hz cannot keep the firmware's {fp.WATCHDOG_MS} ms "
-            f"watchdog fed (it needs at least {MIN_NATIVE_RATE_HZ:g} Hz)", source=source or "--rate",
-            field=field if source else None,
-            fix=f"re-plan at --rate {MIN_NATIVE_RATE_HZ:g} or more "
-                f"(omnistream plan MISSION.toml --rate {MIN_NATIVE_RATE_HZ:g})")
+            f"watchdog fed (it needs at least {MIN_NATIVE_RATE_HZ:g} Hz)", source=source,
+            field=field if source else None, option=None if source else "rate",
+            fix=f"re-plan at {{rate}} {MIN_NATIVE_RATE_HZ:g} or more "
+                f"(omnistream plan MISSION.toml {{rate}} {MIN_NATIVE_RATE_HZ:g})")
 
 
 def resolve_max_skipped(max_skipped: int | str | None, stream: StreamConfig, rate_hz: float,
@@ -214,7 +218,7 @@ def resolve_max_skipped(max_skipped: int | str | None, stream: StreamConfig, rat
     return watchdog_rows(rate_hz)
 
 
-def run_session(table: Any, stream: StreamConfig, link: LinkOptions, *,
+def run_session(table: StreamTable, stream: StreamConfig, link: LinkOptions, *,
                 spin_ns: int = DEFAULT_SPIN_NS, max_skipped: int | str | None = AUTO,
                 progress: ProgressFn | None = None, realtime: bool = False,
                 on_realtime: Callable[[list[RealtimeGrant]], None] | None = None,
@@ -226,9 +230,10 @@ def run_session(table: Any, stream: StreamConfig, link: LinkOptions, *,
     Before the first frame: the options, the protocol against the robot and the
     link, the native rate against the watchdog, the bus load, and the ``--log``
     path (opened then; never one of the inputs: ``source``, the file given, and the
-    mission the table came from); ``announce()`` runs once they all passed.  Helper threads (simulated base, log writer, progress)
-    start before ``realtime`` is asked for, so they do not inherit SCHED_FIFO or
-    the CPU pin; both are undone when the stream ends.  SIGINT, SIGTERM, SIGHUP
+    mission the table came from); ``announce()`` runs once they all passed.  Helper
+    threads (simulated base, log writer, progress) start before ``realtime`` is
+    asked for, so they do not inherit SCHED_FIFO or the CPU pin; both are undone
+    when the stream ends.  SIGINT, SIGTERM, SIGHUP
     and SIGQUIT during the stream become a safe stop (their numbers are in
     ``signals``).  Raises :class:`InputError` (exit 2) for anything found before
     the first frame, :class:`TransportError` (exit 1) if the link cannot be
@@ -239,13 +244,13 @@ def run_session(table: Any, stream: StreamConfig, link: LinkOptions, *,
     link.check()
     origin = getattr(table, "source", "") or None
     check_native_rate(stream, table.rate_hz, source or origin,
-                      "--rate" if source and source.lower().endswith(".npz") else "stream.rate_hz")
+                      "{rate}" if source and source.lower().endswith(".npz") else "stream.rate_hz")
     if link.log_path:
         check_log_path(link.log_path, [p for p in (source, origin) if p])
     transport, sim_channel = open_transport(link)
     if sim_channel is not None and stream.protocol != "native":
         raise InputError("the simulated base speaks the native protocol only",
-                         source="--protocol", fix="use --protocol native with --dry-run")
+                         option="protocol", fix="use {protocol} native with {dry_run}")
     adapter = adapter_cls(table, transport.kind, stream)
     bitrate = DRY_RUN_BITRATE if sim_channel else getattr(transport, "bitrate", None)
     check_bus_load(adapter, bitrate)

@@ -213,7 +213,7 @@ def test_sleep_ends_one_spin_margin_before_the_deadline(spin_ns):
 
 def test_progress_line_shows_elapsed_total_row_and_p99():
     import io
-    from streamer.cli.cmd_stream import ProgressLine
+    from streamer.cli.streaming import ProgressLine
     out = io.StringIO()
     ProgressLine(1000.0, out)(1499, 3001, np.array([10_000] * 99 + [500_000]))
     text = out.getvalue()

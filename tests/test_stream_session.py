@@ -20,7 +20,7 @@ import pytest
 
 import firmware_protocol as fp
 from streamer import examples
-from streamer.cli.cmd_stream import exit_code
+from streamer.cli.streaming import exit_code
 from streamer.errors import DeadlineError
 from streamer.loop import Streamer
 from streamer.loopstats import summarize, verdict
@@ -29,7 +29,7 @@ from streamer.protocols.native import NativeAdapter
 from streamer.safestop import StopCause
 from streamer.session import AUTO, LinkOptions, run_session, watchdog_rows
 from streamer.sim import SimulatedBase
-from streamer.table import build_table
+from streamer.tablebuild import build_table
 from streamer.transport import CanTransport
 from tests.helpers import run_cli
 from tests.loopfakes import FakeClock, FakeTable, RecordingTransport, label_adapter

@@ -5,12 +5,14 @@ python-can's Logger, python-can's own configuration, bounded failures on a pty."
 from __future__ import annotations
 
 import os
+import re
 import time
 import uuid
 
 import can
 import pytest
 
+from streamer.cli.common import FLAGS
 from streamer.errors import InputError, TransportError
 from streamer.transport import CanTransport, SerialTransport
 
@@ -169,5 +171,3 @@ def test_can_uses_python_can_environment_configuration(monkeypatch):
         assert rx.recv(timeout=1.0).arbitration_id == 0x7
     finally:
         rx.shutdown()
-
-

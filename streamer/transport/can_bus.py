@@ -44,7 +44,7 @@ class CanTransport(Transport):
         """
         can = _import_can()
         if interface is not None and interface not in can.VALID_INTERFACES:
-            raise InputError(f"unknown python-can interface {interface!r}", source="--interface",
+            raise InputError(f"unknown python-can interface {interface!r}", option="interface",
                              fix="use one of " + ", ".join(sorted(can.VALID_INTERFACES)))
         self._kwargs = {k: v for k, v in (("interface", interface), ("channel", channel),
                                           ("bitrate", bitrate)) if v is not None}
@@ -52,9 +52,9 @@ class CanTransport(Transport):
         self.send_timeout_s = send_timeout_s
         if "interface" not in self._kwargs and not _configured_interface(can):
             raise InputError("no CAN interface given, and python-can's configuration names none",
-                             source="--interface",
-                             fix="give --interface socketcan --channel can0 (or set CAN_INTERFACE / "
-                                 "~/.canrc), or use --serial URL or --dry-run")
+                             option="interface",
+                             fix="give {interface} socketcan {channel} can0 (or set CAN_INTERFACE / "
+                                 "~/.canrc), or use {serial} URL or {dry_run}")
         where = "/".join(str(self._kwargs[k]) for k in ("interface", "channel") if k in self._kwargs)
         super().__init__(description=f"CAN {where or '(python-can configuration)'}")
         self._bus: Any = None
