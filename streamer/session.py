@@ -29,6 +29,7 @@ from .protocols import adapter_class
 from .protocols.loadcheck import check_bus_load
 from .protocols.tracking import monitor_for
 from .realtime import RealtimeGrant, realtime_scope
+from .safestop import StopCause, stop_signals
 from .sentlog import SentLog, check_log_path
 from .sim import SimReport, SimulatedBase
 from .tableview import StreamTable
@@ -255,7 +256,18 @@ def run_session(table: StreamTable, stream: StreamConfig, link: LinkOptions, *,
     bitrate = DRY_RUN_BITRATE if sim_channel else getattr(transport, "bitrate", None)
     check_bus_load(adapter, bitrate)
     policy = resolve_max_skipped(max_skipped, stream, table.rate_hz, sim_channel is not None)
-    with contextlib.ExitStack() as stack:
+    early: list[StopCause] = []  # stop requests before the streamer exists
+    streamers: list[Streamer] = []
+
+    def request_stop(cause: StopCause) -> None:
+        if streamers:
+            streamers[0].request_stop(cause)
+        else:
+            early.append(cause)
+
+    # from the moment the link opens, a stop signal means the safe stop (STOP frames even
+    # when it comes before the first row); Streamer.run installs its own guard on top
+    with stop_signals(request_stop) as caught, contextlib.ExitStack() as stack:
         stack.enter_context(transport)
         sim = None
         if sim_channel is not None:
@@ -265,6 +277,9 @@ def run_session(table: StreamTable, stream: StreamConfig, link: LinkOptions, *,
         streamer = streamer_class(transport, adapter, rate_hz=table.rate_hz,
                                   max_wheel_accel_radps2=table.robot.max_wheel_accel_radps2,
                                   spin_ns=spin_ns, max_skipped=policy)
+        streamers.append(streamer)
+        if early:
+            streamer.request_stop(early[0])
         log = None
         if link.log_path:
             log = SentLog(link.log_path, channel=link.channel).open()
@@ -299,7 +314,8 @@ def run_session(table: StreamTable, stream: StreamConfig, link: LinkOptions, *,
         if log is not None:
             log.close()
     return SessionResult(result=result, stats=summarize(result, adapter.bus_load(bitrate)),
-                         sim=sim_report, signals=result.signals, description=transport.description,
+                         sim=sim_report, signals=tuple(caught) + result.signals,
+                         description=transport.description,
                          log_error=log.error if log is not None else None, tracking=tracking,
                          realtime=tuple(grants), max_skipped=policy,
                          link_fix=_link_fix(transport, bitrate, sim is not None))

@@ -84,11 +84,15 @@ class PtyRun:
         os.close(self.master)  # the reader owns the master side now
         self._slave = slave
 
-    def start_streamer(self, source: Path, *extra: str) -> subprocess.Popen:
+    def start_streamer(self, source: Path, *extra: str,
+                       policy: tuple[str, ...] = ("--max-skipped", "none")) -> subprocess.Popen:
+        """The streamer on the slave side.  ``policy``: the host stalls of this machine (10-80
+        ms) are not what most of these tests are about, so the miss policy is off unless the
+        test gives one (``()`` = the default, one watchdog period)."""
         proc = subprocess.Popen(
             [sys.executable, "-m", "streamer", "stream", str(source), "--serial", self.slave_path,
-             "--quiet", "--send-timeout-ms", str(READER_STALL_MS), *extra], env=cli_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-            text=True)
+             "--quiet", "--send-timeout-ms", str(READER_STALL_MS), *policy, *extra],
+            env=cli_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         return proc
 
     def finish(self, proc: subprocess.Popen) -> tuple[int, str, str, dict]:
@@ -164,3 +168,29 @@ def test_reader_gone_mid_stream_is_exit_1_with_one_clear_line(tmp_path):
     lines = err.strip().splitlines()
     assert len(lines) == 1 and run.slave_path in lines[0] and "send failed" in lines[0]
     assert "STOP could not be sent" in lines[0]
+
+
+def test_a_host_stall_past_the_watchdog_ends_the_stream_safely_with_exit_1(tmp_path):
+    """The streamer stopped (SIGSTOP) for 100 ms, five times the firmware's watchdog: the
+    default miss policy (one watchdog period of rows) ends the stream with the ramp and the
+    STOP frames, exit 1 and one line saying why and what would help."""
+    run = PtyRun(tmp_path)
+    proc = run.start_streamer(write_mission(tmp_path, 2.4, 0.8), policy=())
+    assert proc.stdout.readline().startswith("streaming")
+    time.sleep(1.0)
+    proc.send_signal(signal.SIGSTOP)
+    time.sleep(0.1)
+    proc.send_signal(signal.SIGCONT)
+    rc, out, err, report = run.finish(proc)
+    assert rc == 1, (out, err)
+    assert "Traceback" not in err
+    line = err.strip().splitlines()[-1]
+    for needle in ("deadline policy", "rows in a row were skipped", "--max-skipped 19",
+                   "--realtime", "--max-skipped none", "safe stop sent"):
+        assert needle in line, line
+    setpoints = report["setpoints"]
+    first_ramp = next(i for i, s in enumerate(setpoints) if s[1] & Flag.STOP)
+    table, ramp = setpoints[:first_ramp], setpoints[first_ramp:]
+    assert not table[-1][1] & Flag.LAST and ramp[-1][2] == [0, 0, 0]
+    assert [s[0] for s in ramp] == list(range(table[-1][0] + 1, table[-1][0] + 1 + len(ramp)))
+    assert [r for _, r in report["stops"]] == [StopReason.FAULT] * 3

@@ -41,7 +41,8 @@ def table_path(tmp_path_factory):
 def stream(table_path, channel: str) -> subprocess.Popen:
     return subprocess.Popen(
         [sys.executable, "-m", "streamer", "stream", str(table_path), "--interface", "socketcan",
-         "--channel", channel, "--quiet"], env=cli_env(), stdout=subprocess.PIPE,
+         "--channel", channel, "--quiet", "--max-skipped", "none"],  # host stalls: not tested here
+        env=cli_env(), stdout=subprocess.PIPE,
         stderr=subprocess.PIPE, text=True)
 
 

@@ -1,0 +1,94 @@
+"""What ``omnistream stream`` checks before the first frame (bit rate, native rate against
+the watchdog, ids against the wheels, --max-skipped), and what a dry run reports after an
+interrupt (the pose against the plan at the row where it stopped)."""
+
+from __future__ import annotations
+
+import re
+import signal
+import subprocess
+import sys
+import time
+import uuid
+
+import can
+import pytest
+
+from streamer import examples
+from streamer.errors import InputError
+from streamer.mission import StreamConfig, load_mission
+from streamer.session import LinkOptions, run_session
+from streamer.tablebuild import build_table
+from tests.helpers import assert_bad_input, cli_env, run_cli
+from tests.tablemaker import circle_table
+
+
+@pytest.fixture(scope="module")
+def table_50hz(tmp_path_factory):
+    path = tmp_path_factory.mktemp("t") / "slow.npz"
+    assert run_cli("plan", examples.path("table2"), "--rate", "50", "-o", path).returncode == 0
+    return path
+
+
+def test_a_bitrate_above_classic_can_is_bad_input(tmp_path):
+    proc = run_cli("stream", examples.path("table2"), "--interface", "virtual", "--channel",
+                   "x", "--bitrate", "5000000", cwd=tmp_path)
+    assert_bad_input(proc, "--bitrate", "5000000", "1 Mbit/s")
+
+
+def test_a_native_rate_the_watchdog_cannot_cover_is_refused_at_stream_time(table_50hz):
+    proc = run_cli("stream", table_50hz, "--serial", "loop://")
+    assert_bad_input(proc, "slow.npz", "50 Hz", "20 ms watchdog", "100")
+    assert "streaming" not in proc.stdout
+
+
+@pytest.mark.parametrize("value", ["-1", "lots"])
+def test_a_bad_max_skipped_is_one_line(value):
+    assert_bad_input(run_cli("stream", examples.path("table2"), "--dry-run", "--max-skipped",
+                             value), "--max-skipped", "none")
+
+
+def test_ids_shorter_than_the_wheels_are_refused_before_any_frame():
+    import dataclasses
+    table = circle_table(rows=50, rate_hz=200.0)
+    stream = StreamConfig(rate_hz=200.0, protocol="odrive")
+    stream = dataclasses.replace(stream, odrive=dataclasses.replace(stream.odrive,
+                                                                    node_ids=(1, 2)))
+    channel = uuid.uuid4().hex
+    rx = can.Bus(interface="virtual", channel=channel)
+    try:
+        with pytest.raises(InputError, match="node_ids"):
+            run_session(table, stream, LinkOptions(interface="virtual", channel=channel))
+        assert rx.recv(timeout=0.2) is None  # not one frame went out
+    finally:
+        rx.shutdown()
+
+
+def dry_run_interrupted(after_s: float) -> tuple[int, str, str]:
+    proc = subprocess.Popen([sys.executable, "-m", "streamer", "stream",
+                             str(examples.path("table3")), "--dry-run", "--quiet"],
+                            env=cli_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    assert proc.stdout.readline().startswith("streaming")  # all checks passed, frames built
+    time.sleep(after_s)
+    proc.send_signal(signal.SIGINT)  # the table is 10.7 s long: it stops early
+    out, err = proc.communicate(timeout=120)
+    return proc.returncode, out, err
+
+
+def test_a_signal_before_the_first_row_still_sends_the_stop_frames():
+    code, out, err = dry_run_interrupted(0.0)
+    assert code == 130 and "Traceback" not in err, err
+    assert "interrupted by SIGINT" in err and "safe stop sent" in err
+    assert re.search(r"sim stop\s+3 STOP frames, reason operator abort", out), out
+
+
+def test_after_ctrl_c_a_dry_run_compares_the_pose_where_it_stopped():
+    table, _ = build_table(load_mission(examples.path("table3")), rate_hz=1000.0)
+    code, out, err = dry_run_interrupted(1.5)
+    assert code == 130, err
+    row = int(re.search(r"pose error\s+[0-9.]+ mm, [0-9.]+ deg at row (\d+)", out).group(1))
+    assert 100 < row < table.rows
+    error_mm = float(re.search(r"pose error\s+([0-9.]+) mm", out).group(1))
+    assert error_mm < 1.0, out
+    assert re.search(r"^verdict        (ok|degraded)", out, re.M)
