@@ -243,6 +243,8 @@ class Streamer:
     def _safe_stop(self, result: StreamResult, deadline_ns: int) -> None:
         """The ramp from the last row sent, then the STOP ticks; one bounded STOP if sending fails."""
         from_row = result.table.last_index
+        ramp: Sequence[Tick]
+        stop: Sequence[Tick]
         if result.cause is StopCause.END_OF_TABLE and from_row == self.rows - 1:
             ramp, stop = self._end_of_table
         else:

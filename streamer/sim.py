@@ -23,6 +23,7 @@ import math
 import threading
 import time
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -99,7 +100,7 @@ class SimulatedBase:
         import can
         self.table = table
         self._latch = fp.CanLatch(table.n_wheels, base_id)
-        self._bus = can.Bus(interface=interface, channel=channel)
+        self._bus: Any = can.Bus(interface=interface, channel=channel)
         self._seq: list[int] = []
         self._arrival_s: list[float] = []
         self._out: list[tuple[int, ...]] = []
