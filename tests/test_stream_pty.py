@@ -194,3 +194,31 @@ def test_a_host_stall_past_the_watchdog_ends_the_stream_safely_with_exit_1(tmp_p
     assert not table[-1][1] & Flag.LAST and ramp[-1][2] == [0, 0, 0]
     assert [s[0] for s in ramp] == list(range(table[-1][0] + 1, table[-1][0] + 1 + len(ramp)))
     assert [r for _, r in report["stops"]] == [StopReason.FAULT] * 3
+
+
+def test_a_dropped_terminal_then_sighup_still_stops_safely_with_129(tmp_path):
+    """What a dropped SSH session does: the terminal the streamer prints to goes away (its
+    master side closes: writes fail with EIO), then SIGHUP.  The wheels still get the ramp and
+    the STOP frames, and the exit code is still 129."""
+    run = PtyRun(tmp_path)
+    term_master, term_slave = os.openpty()
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "streamer", "stream", str(write_mission(tmp_path, 2.4, 0.8)),
+         "--serial", run.slave_path, "--send-timeout-ms", str(READER_STALL_MS),
+         "--max-skipped", "none"], env=cli_env(), stdout=term_slave, stderr=term_slave)
+    os.close(term_slave)
+    seen = b""
+    while b"streaming" not in seen:
+        seen += os.read(term_master, 4096)
+    time.sleep(1.0)
+    os.close(term_master)  # the terminal is gone
+    proc.send_signal(signal.SIGHUP)
+    proc.wait(timeout=120)
+    os.close(run._slave)
+    run.reader.wait(timeout=60)
+    report = json.loads(run.report_path.read_text())
+    assert proc.returncode == 129
+    setpoints = report["setpoints"]
+    first_ramp = next(i for i, s in enumerate(setpoints) if s[1] & Flag.STOP)
+    assert not setpoints[first_ramp - 1][1] & Flag.LAST and setpoints[-1][2] == [0, 0, 0]
+    assert [r for _, r in report["stops"]] == [StopReason.OPERATOR_ABORT] * 3

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
+import os
 import signal
 import sys
 from typing import Any, TextIO
@@ -103,37 +105,58 @@ def stream_table(table: StreamTable, stream: StreamConfig, link: LinkOptions, ar
                            source=getattr(args, "source", None))
     finally:
         if progress is not None:
-            progress.end()
+            with contextlib.suppress(OSError):  # the terminal may be gone (SIGHUP)
+                progress.end()
 
 
 
 def print_report(session: SessionResult) -> None:
-    for line in session.stats.lines():
-        print(line)
+    """The end-of-stream report on stdout; nothing if the terminal is gone (a dropped SSH
+    session's SIGHUP): the exit code still says how the stream ended."""
+    lines = list(session.stats.lines())
     if session.sim is not None:
-        for line in session.sim.lines():
-            print(line)
+        lines += session.sim.lines()
     if session.tracking is not None:
-        for line in session.tracking.lines():
+        lines += session.tracking.lines()
+    lines.append(session.verdict.line())
+    try:
+        for line in lines:
             print(line)
-    print(session.verdict.line())
+        sys.stdout.flush()
+    except OSError:
+        _drop_dead_terminal()
+
+
+def _drop_dead_terminal() -> None:
+    """stdout/stderr went away (EIO after a hangup): write nowhere from now on, so neither
+    a later message nor the interpreter's final flush turns into another exit code."""
+    devnull = open(os.devnull, "w")
+    sys.stdout = sys.stderr = devnull
 
 
 
 def exit_code(session: SessionResult) -> int:
     """Print the one-line outcome of a failed or interrupted stream; return the exit code."""
+    try:
+        return _outcome(session)
+    except OSError:  # a terminal that is gone does not change the code
+        _drop_dead_terminal()
+        return _outcome(session, say=lambda _line: None)
+
+
+def _outcome(session: SessionResult, say: Any = error) -> int:
     res = session.result
     stop = (f"safe stop sent ({res.ramp.count} ramp ticks, STOP reason {res.cause.name.lower()})"
             if res.stop_sent else f"STOP could not be sent: {res.stop_error}")
     if res.error is not None:
         kind = "" if isinstance(res.error, (TransportError, DeadlineError)) else "internal error: "
-        error(f"{kind}{error_text(res.error)}; {stop}")
+        say(f"{kind}{error_text(res.error)}; {stop}")
         return 1
     if session.log_error:
-        error(session.log_error)
+        say(session.log_error)
         return 1
     if session.signals:
         sig = signal.Signals(session.signals[0])
-        error(f"interrupted by {sig.name} at row {res.table.last_index + 1}/{res.rows}; {stop}")
+        say(f"interrupted by {sig.name} at row {res.table.last_index + 1}/{res.rows}; {stop}")
         return signal_exit_code(sig)
     return 0
