@@ -57,17 +57,20 @@ def channel_name() -> str:
 
 def run_loop(transport: Any, adapt: Any, *, stop_after_row: int | None = None) -> StreamResult:
     """The real loop on a fake clock; ``stop_after_row`` requests a stop (operator abort)
-    from the loop's progress hook, which runs every quarter second of rows."""
+    once that row went out, from the loop's sleep (where a signal handler would run)."""
     clock = FakeClock()
     holder: list[Streamer] = []
 
-    def progress(row: int, rows: int, lateness: np.ndarray) -> None:
-        if stop_after_row is not None and row >= stop_after_row:
+    def sleep_s(seconds: float) -> None:
+        clock.sleep_s(seconds)
+        live = holder[0].live
+        if stop_after_row is not None and live is not None \
+                and live.table.last_index >= stop_after_row:
             holder[0].request_stop()
 
     streamer = Streamer(transport, adapt, rate_hz=adapt.table.rate_hz,
                         max_wheel_accel_radps2=ACCEL_RADPS2, clock_ns=clock.clock_ns,
-                        sleep_s=clock.sleep_s, progress=progress)
+                        sleep_s=sleep_s)
     holder.append(streamer)
     return streamer.run()
 

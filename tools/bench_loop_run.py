@@ -117,10 +117,11 @@ def run_ours(table: Any, args: argparse.Namespace) -> dict[str, Any]:
     """The real stream path of ``omnistream stream TABLE --serial TTY``."""
     from streamer.session import LinkOptions, run_session
     stream = dataclasses.replace(table.stream, rate_hz=table.rate_hz)
-    before = (lambda streamer, transport: print("\n".join(realtime()), file=sys.stderr)) \
-        if args.realtime else None
     session = run_session(table, stream, LinkOptions(serial_url=args.tty, baud=BAUD, send_timeout_s=SEND_TIMEOUT_S),
-                          spin_ns=int(args.spin_us * 1000), before_start=before)
+                          spin_ns=int(args.spin_us * 1000), max_skipped=None,  # measure, never abort
+                          realtime=args.realtime,
+                          on_realtime=lambda grants: print("\n".join(g.line() for g in grants),
+                                                           file=sys.stderr))
     res, stats = session.result, session.stats
     if res.error is not None:
         raise SystemExit(f"bench_loop: the stream failed: {res.error}")
