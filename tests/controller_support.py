@@ -16,8 +16,6 @@ import uuid
 from pathlib import Path
 from typing import Any, Callable
 
-import numpy as np
-
 from streamer.loop import StreamResult, Streamer
 from streamer.mission import RobotConfig, StreamConfig, parse_mission
 from streamer.protocols import adapter_class
