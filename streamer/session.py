@@ -253,7 +253,7 @@ def run_session(table: StreamTable, stream: StreamConfig, link: LinkOptions, *,
         raise InputError("the simulated base speaks the native protocol only",
                          option="protocol", fix="use {protocol} native with {dry_run}")
     adapter = adapter_cls(table, transport.kind, stream)
-    bitrate = DRY_RUN_BITRATE if sim_channel else getattr(transport, "bitrate", None)
+    bitrate = DRY_RUN_BITRATE if sim_channel else transport.bitrate
     check_bus_load(adapter, bitrate)
     policy = resolve_max_skipped(max_skipped, stream, table.rate_hz, sim_channel is not None)
     early: list[StopCause] = []  # stop requests before the streamer exists
