@@ -338,11 +338,11 @@ class Streamer:
                 j = n - 1  # the final row (LAST) is always sent
             gap = j - last - 1
             if gap:
-                if max_skipped is not None and gap > max_skipped:
-                    raise _MissAbort(gap, j)
-                rec.skipped += gap
+                rec.skipped += gap  # counted even when it ends the stream: the report shows it
                 if gap > rec.max_run:
                     rec.max_run = gap
+                if max_skipped is not None and gap > max_skipped:
+                    raise _MissAbort(gap, j)
             if now - last_now < half:
                 rec.bursts += 1
             send(ticks[j])

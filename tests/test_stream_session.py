@@ -85,6 +85,8 @@ def test_a_stall_that_would_trip_the_watchdog_ends_a_real_stream_safely_with_exi
     for needle in ("25 rows in a row", "--realtime", "lower rate", "buffered", "--max-skipped none"):
         assert needle in message, message
     assert res.ramp.count == res.ramp_len > 0 and res.stop_sent  # ramp + STOP frames
+    assert res.table.max_run == res.table.skipped == 25  # the run that ended it is reported
+    assert "25 rows skipped (longest run 25 rows" in session.verdict.line()
     assert exit_code(session) == 1
 
 
