@@ -67,7 +67,7 @@ class SimReport:
             f"sim errors     CRC {self.crc_errors}, seq gaps {self.seq_gaps}, "
             f"rejected {self.rejected_frames}, watchdog trips {self.watchdog_trips}",
             f"sim stop       {self.stop_count} STOP frames, reason {reason}",
-            f"final pose     x {x:.4f} m, y {y:.4f} m, theta {math.degrees(th):.3f} deg "
+            f"pose at stop   x {x:.4f} m, y {y:.4f} m, theta {math.degrees(th):.3f} deg "
             f"(plan x {px:.4f} m, y {py:.4f} m, theta {math.degrees(pth):.3f} deg)",
             f"pose error     {self.pose_error_mm:.3f} mm, {self.heading_error_deg:.4f} deg at row "
             f"{self.stop_row + 1} (applied setpoints at their seq times, against the plan at the "
