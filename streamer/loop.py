@@ -13,8 +13,8 @@ error, the miss policy, any exception) ends in the safe stop of
 ticks.  The ramp never skips: a late ramp tick moves the rest of the ramp
 later, so every step stays within ``max_wheel_accel / rate`` however late the
 host is.  ``run`` installs the signal guard itself (SIGINT, SIGTERM, SIGHUP,
-SIGQUIT) and restores the previous handlers after.  ``clock_ns`` and ``sleep_s`` are parameters so tests
-can drive the loop with a fake clock.
+SIGQUIT) and restores the previous handlers after.  ``clock_ns`` and ``sleep_s``
+are parameters so tests can drive the loop with a fake clock.
 
 Per tick the loop stores three integers into preallocated arrays (the index of
 the tick sent, its send time, its lateness) and nothing else: the progress line,
