@@ -64,7 +64,6 @@ class PhaseRecord:
     count: int = 0          # ticks sent
     skipped: int = 0        # rows never sent
     max_run: int = 0        # longest run of consecutive skipped rows
-    bursts: int = 0         # ticks less than half a period after the previous one
     last_index: int = -1    # index of the last tick sent in this phase
 
     @classmethod
@@ -162,7 +161,8 @@ class Streamer:
                               table=PhaseRecord.for_ticks(self.rows))
         self.live = result
         interrupted: BaseException | None = None
-        gc.collect()
+        # no full collection here: it costs ~20 ms of time to first frame with the planner's
+        # objects alive, and the collector is off while streaming anyway
         gc.freeze()
         gc_was_enabled = gc.isenabled()
         gc.disable()
@@ -343,8 +343,6 @@ class Streamer:
                     rec.max_run = gap
                 if max_skipped is not None and gap > max_skipped:
                     raise _MissAbort(gap, j)
-            if now - last_now < half:
-                rec.bursts += 1
             send(ticks[j])
             c = rec.count
             index[c], sent_ns[c], lateness[c] = j, now, now - deadline

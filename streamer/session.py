@@ -224,6 +224,7 @@ def run_session(table: StreamTable, stream: StreamConfig, link: LinkOptions, *,
                 progress: ProgressFn | None = None, realtime: bool = False,
                 on_realtime: Callable[[list[RealtimeGrant]], None] | None = None,
                 announce: Callable[[], None] | None = None, source: str | None = None,
+                before_start: Callable[[Streamer, Transport], None] | None = None,
                 streamer_class: type[Streamer] = Streamer) -> SessionResult:
     """Check everything that can be checked, open the link, precompute every frame, stream
     with the safe stop, close, report.
@@ -231,7 +232,8 @@ def run_session(table: StreamTable, stream: StreamConfig, link: LinkOptions, *,
     Before the first frame: the options, the protocol against the robot and the
     link, the native rate against the watchdog, the bus load, and the ``--log``
     path (opened then; never one of the inputs: ``source``, the file given, and the
-    mission the table came from); ``announce()`` runs once they all passed.  Helper
+    mission the table came from); ``announce()`` runs once they all passed, and
+    ``before_start(streamer, transport)`` (for instruments) right before the loop.  Helper
     threads (simulated base, log writer, progress) start before ``realtime`` is
     asked for, so they do not inherit SCHED_FIFO or the CPU pin; both are undone
     when the stream ends.  SIGINT, SIGTERM, SIGHUP
@@ -300,6 +302,8 @@ def run_session(table: StreamTable, stream: StreamConfig, link: LinkOptions, *,
         previous_interval = sys.getswitchinterval()
         if sim is not None or log is not None or watcher is not None or monitor is not None:
             sys.setswitchinterval(_SWITCH_INTERVAL_S)
+        if before_start is not None:
+            before_start(streamer, transport)
         try:
             with realtime_scope(realtime) as grants:
                 if on_realtime is not None and realtime:

@@ -21,6 +21,7 @@ from streamer.loop import Streamer
 from streamer.mission import StreamConfig
 from streamer.protocols.native import NativeAdapter
 from streamer.sentlog import SentLog, check_log_path, frame_messages
+from streamer.transport.can_bus import message_from_record
 from tests.helpers import EXAMPLES, assert_bad_input, cli_env, run_cli
 from tests.loopfakes import FakeClock, FakeTable, RecordingTransport
 
@@ -36,7 +37,14 @@ def logged(path) -> list[tuple[int, bytes]]:
 
 
 def sent(transport: RecordingTransport) -> list[tuple[int, bytes]]:
-    return [(m.arbitration_id, bytes(m.data)) for s in transport.sent for m in s.frames]
+    """What the transport was handed (raw can_frame records or messages), decoded by the
+    transport's own record reader: an oracle independent of the log writer's."""
+    out = []
+    for s in transport.sent:
+        for frame in s.frames:
+            m = frame if isinstance(frame, can.Message) else message_from_record(frame)
+            out.append((m.arbitration_id, bytes(m.data)))
+    return out
 
 
 @pytest.mark.parametrize("suffix", [".log", ".asc", ".blf"])

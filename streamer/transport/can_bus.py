@@ -8,12 +8,18 @@ rest with no code of ours.  The ``--log`` of what was sent is written by
 
 from __future__ import annotations
 
+import select
+import socket
+import struct
+import time
 from typing import Any, Sequence
 
 from ..errors import InputError
 from .base import Transport
 
 DEFAULT_SEND_TIMEOUT_S = 0.05  # bounded: a refusing bus becomes an error, never a hang
+_RECORD_HEAD = struct.Struct("=IB")  # struct can_frame: u32 can_id (host order), u8 len
+_CAN_EFF_FLAG, _CAN_RTR_FLAG, _CAN_EFF_MASK = 0x80000000, 0x40000000, 0x1FFFFFFF
 
 
 def _configured_interface(can: Any) -> str | None:
@@ -32,12 +38,20 @@ def _import_can() -> Any:
 
 
 class CanTransport(Transport):
-    """A python-can bus.  Frames are ``can.Message`` objects."""
+    """A python-can bus.
+
+    A frame is a ``can.Message`` or the 16 bytes of a Linux ``struct can_frame``
+    (``bytes`` / ``memoryview``, as the native protocol precomputes them).  On
+    python-can's socketcan bus bound to one channel, records are written as they are
+    with the bus's own socket (python-can's ``send`` packs the same struct); on any
+    other interface a record becomes a ``can.Message`` when it is sent.
+    """
 
     kind = "can"
 
     def __init__(self, *, interface: str | None = None, channel: str | None = None,
-                 bitrate: int | None = None, send_timeout_s: float = DEFAULT_SEND_TIMEOUT_S, **bus_kwargs: Any) -> None:
+                 bitrate: int | None = None,
+                 send_timeout_s: float = DEFAULT_SEND_TIMEOUT_S, **bus_kwargs: Any) -> None:
         """Describe a bus; nothing is opened until :meth:`open`.
 
         Raises :class:`InputError` for an interface python-can does not know.
@@ -58,11 +72,17 @@ class CanTransport(Transport):
         where = "/".join(str(self._kwargs[k]) for k in ("interface", "channel") if k in self._kwargs)
         super().__init__(description=f"CAN {where or '(python-can configuration)'}")
         self._bus: Any = None
+        self._raw_socket: Any = None
 
     @property
     def bus(self) -> Any:
         """The open ``can.BusABC`` (for receivers sharing a virtual channel)."""
         return self._bus
+
+    @property
+    def writes_records(self) -> bool:
+        """True when raw ``struct can_frame`` records go out as they are (python-can socketcan)."""
+        return self._raw_socket is not None
 
     @property
     def bitrate(self) -> int | None:
@@ -75,17 +95,65 @@ class CanTransport(Transport):
     def _open(self) -> None:
         can = _import_can()
         self._bus = can.Bus(**self._kwargs)
+        self._raw_socket = _raw_socket_of(self._bus)
         where = getattr(self._bus, "channel_info", "")
         if where and "interface" not in self._kwargs:
             self.description = f"CAN {where}"
 
     def _send_tick(self, frames: Sequence[Any]) -> None:
-        bus, timeout_s = self._bus, self.send_timeout_s
-        for msg in frames:
-            bus.send(msg, timeout_s)
+        bus, timeout_s, sock = self._bus, self.send_timeout_s, self._raw_socket
+        for frame in frames:
+            if not isinstance(frame, (bytes, memoryview)):
+                bus.send(frame, timeout_s)
+            elif sock is not None:
+                _send_record(sock, frame, timeout_s)
+            else:
+                bus.send(message_from_record(frame), timeout_s)
 
     def _close(self) -> None:
         self._bus.shutdown()
+
+
+def message_from_record(record: bytes | memoryview) -> Any:
+    """A 16-byte ``struct can_frame`` (host byte order) as a ``can.Message``."""
+    can = _import_can()
+    can_id, length = _RECORD_HEAD.unpack_from(record)
+    return can.Message(arbitration_id=can_id & _CAN_EFF_MASK,
+                       is_extended_id=bool(can_id & _CAN_EFF_FLAG),
+                       is_remote_frame=bool(can_id & _CAN_RTR_FLAG),
+                       data=bytes(record[8:8 + length]), check=False)
+
+
+def _raw_socket_of(bus: Any) -> Any:
+    """The CAN_RAW socket of python-can's socketcan bus bound to one channel, else None."""
+    try:
+        from can.interfaces.socketcan import SocketcanBus
+    except ImportError:  # not Linux
+        return None
+    if isinstance(bus, SocketcanBus) and bus.channel:
+        return bus.socket
+    return None
+
+
+def _send_record(sock: Any, record: bytes | memoryview, timeout_s: float) -> None:
+    """Write one record; wait up to ``timeout_s`` for room in the socket's buffer.
+
+    A full device queue is ENOBUFS at once (as python-can reports it); a full socket
+    buffer waits for writability, bounded, like python-can's ``send``.
+    """
+    can = _import_can()
+    deadline_s = time.monotonic() + timeout_s
+    while True:
+        try:
+            if sock.send(record, socket.MSG_DONTWAIT) == len(record):
+                return
+            raise can.CanOperationError("Failed to transmit: short write")
+        except BlockingIOError:
+            left_s = deadline_s - time.monotonic()
+            if left_s <= 0 or not select.select([], [sock], [], left_s)[1]:
+                raise can.CanOperationError("Transmit buffer full") from None
+        except OSError as err:
+            raise can.CanOperationError(f"Failed to transmit: {err.strerror}", err.errno) from err
 
 
 def _configured_bitrate() -> int | None:
