@@ -11,7 +11,7 @@ from typing import Mapping
 
 from ..errors import InputError
 from ..limits import LimitCheck, Peak
-from ..mission import MAX_RATE_HZ
+from ..mission import MAX_RATE_HZ, MIN_RATE_HZ
 
 # The library names an option by its parameter name (``InputError(option=...)`` and ``{name}``
 # in its texts); on the command line it is this flag.
@@ -33,7 +33,7 @@ def error_text(err: BaseException) -> str:
 
 
 def parse_rate(text: str | None, default_hz: float) -> float:
-    """The --rate option in Hz; raises :class:`InputError` unless 0 < rate <= 20 kHz."""
+    """The --rate option in Hz; raises :class:`InputError` unless 1 Hz <= rate <= 20 kHz."""
     if text is None:
         return default_hz
     try:
@@ -41,9 +41,10 @@ def parse_rate(text: str | None, default_hz: float) -> float:
     except ValueError as err:
         raise InputError(f"must be a number of Hz, not {text!r}", source="--rate",
                          fix="use a rate such as 1000") from err
-    if not (math.isfinite(rate_hz) and 0.0 < rate_hz <= MAX_RATE_HZ):
-        raise InputError(f"must be in (0, {MAX_RATE_HZ:g}] Hz, not {text}", source="--rate",
-                         fix="use a rate such as 1000") from None
+    if not (math.isfinite(rate_hz) and MIN_RATE_HZ <= rate_hz <= MAX_RATE_HZ):
+        raise InputError(f"must be in {MIN_RATE_HZ:g}..{MAX_RATE_HZ:g} Hz, not {text} (below "
+                         f"{MIN_RATE_HZ:g} Hz the rows are more than a second apart)",
+                         source="--rate", fix="use a rate such as 1000") from None
     return rate_hz
 
 
