@@ -25,8 +25,13 @@ from tests.tablemaker import circle_table
 
 @pytest.fixture(scope="module")
 def table_50hz(tmp_path_factory):
-    path = tmp_path_factory.mktemp("t") / "slow.npz"
-    assert run_cli("plan", examples.path("table2"), "--rate", "50", "-o", path).returncode == 0
+    """A 50 Hz table planned for ODrives (plan refuses 50 Hz for the native protocol)."""
+    folder = tmp_path_factory.mktemp("t")
+    mission = folder / "odrive.toml"
+    mission.write_text(examples.path("table2").read_text() + '\n[stream]\nprotocol = "odrive"\n')
+    path = folder / "slow.npz"
+    proc = run_cli("plan", mission, "--rate", "50", "-o", path)
+    assert proc.returncode == 0, proc.stderr
     return path
 
 
@@ -37,7 +42,7 @@ def test_a_bitrate_above_classic_can_is_bad_input(tmp_path):
 
 
 def test_a_native_rate_the_watchdog_cannot_cover_is_refused_at_stream_time(table_50hz):
-    proc = run_cli("stream", table_50hz, "--serial", "loop://")
+    proc = run_cli("stream", table_50hz, "--protocol", "native", "--serial", "loop://")
     assert_bad_input(proc, "slow.npz", "50 Hz", "20 ms watchdog", "100")
     assert "streaming" not in proc.stdout
 
