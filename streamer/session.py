@@ -25,6 +25,7 @@ from .errors import InputError
 from .loop import DEFAULT_SPIN_NS, StreamResult, Streamer
 from .loopstats import ProgressFn, ProgressWatcher, StreamStats, Verdict, summarize, verdict
 from .mission import StreamConfig, load_mission
+from .mission_checks import check_stream_rate
 from .protocols import adapter_class
 from .protocols.loadcheck import check_bus_load
 from .protocols.tracking import monitor_for
@@ -46,7 +47,6 @@ DRY_RUN_INTERFACES = ("virtual", "socketcan")
 _SWITCH_INTERVAL_S = 0.0005  # the loop shares the GIL with helper threads (sim, log, progress)
 MAX_CLASSIC_CAN_BITRATE = 1_000_000
 WATCHDOG_S = fp.WATCHDOG_MS / 1000.0
-MIN_NATIVE_RATE_HZ = 2000.0 / fp.WATCHDOG_MS  # a period of at most half the firmware watchdog
 AUTO = "auto"  # max_skipped: the rows of one watchdog period (native on a real link), else none
 
 
@@ -199,18 +199,6 @@ def watchdog_rows(rate_hz: float) -> int:
     return max(0, math.floor(WATCHDOG_S * rate_hz + 1e-9) - 1)
 
 
-def check_native_rate(stream: StreamConfig, rate_hz: float, source: str | None,
-                      field: str = "stream.rate_hz") -> None:
-    """A native stream slower than 2 ticks per watchdog period is bad input."""
-    if stream.protocol == "native" and rate_hz < MIN_NATIVE_RATE_HZ * (1 - 1e-9):
-        raise InputError(
-            f"a native stream at {rate_hz:g} Hz cannot keep the firmware's {fp.WATCHDOG_MS} ms "
-            f"watchdog fed (it needs at least {MIN_NATIVE_RATE_HZ:g} Hz)", source=source,
-            field=field if source else None, option=None if source else "rate",
-            fix=f"re-plan at {{rate}} {MIN_NATIVE_RATE_HZ:g} or more "
-                f"(omnistream plan MISSION.toml {{rate}} {MIN_NATIVE_RATE_HZ:g})")
-
-
 def resolve_max_skipped(max_skipped: int | str | None, stream: StreamConfig, rate_hz: float,
                         dry_run: bool) -> int | None:
     """The miss policy: a number of rows, None (off), or ``AUTO``.
@@ -254,8 +242,11 @@ def run_session(table: StreamTable, stream: StreamConfig, link: LinkOptions, *,
     adapter_cls = adapter_class(stream.protocol)  # an unknown protocol before any link error
     link.check()
     origin = getattr(table, "source", "") or None
-    check_native_rate(stream, table.rate_hz, source or origin,
-                      "{rate}" if source and source.lower().endswith(".npz") else "stream.rate_hz")
+    # the native watchdog's rate rule at stream time too: a table planned for another
+    # protocol may be streamed with --protocol native
+    check_stream_rate(stream.protocol, table.rate_hz, source=source or origin or "{rate}",
+                      field="{rate}" if source and source.lower().endswith(".npz")
+                      else "stream.rate_hz")
     if link.log_path:
         check_log_path(link.log_path, [p for p in (source, origin) if p])
     transport, sim_channel = open_transport(link)

@@ -43,7 +43,7 @@ def test_a_bitrate_above_classic_can_is_bad_input(tmp_path):
 
 def test_a_native_rate_the_watchdog_cannot_cover_is_refused_at_stream_time(table_50hz):
     proc = run_cli("stream", table_50hz, "--protocol", "native", "--serial", "loop://")
-    assert_bad_input(proc, "slow.npz", "50 Hz", "20 ms watchdog", "100")
+    assert_bad_input(proc, "slow.npz", "--rate", "50 Hz", "watchdog", "100 Hz")
     assert "streaming" not in proc.stdout
 
 
