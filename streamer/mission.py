@@ -21,6 +21,7 @@ else:  # pragma: no cover - exercised on 3.10 only
 from firmware_protocol import MAX_BASE_ID
 
 from .errors import MissionError
+from .mission_checks import check_mission
 from .protocolconf import PROTOCOLS, CanopenConfig, OdriveConfig, VescConfig
 from .tomltable import TomlTable
 
@@ -29,6 +30,16 @@ ANGLE_UNITS_RAD = {"rad": 1.0, "deg": math.pi / 180.0}
 ROBOT_KINDS = ("omni3", "omni4", "mecanum", "omni")
 POSTURE_METHODS = ("paper", "cycloidal", "quintic")  # the posture laws of streamer.planner.posture
 MAX_RATE_HZ = 20_000.0
+# Below 1 Hz a table row is more than a second from the next: no longer a trajectory.
+MIN_RATE_HZ = 1.0
+# Magnitudes past which a number is a typo, not a mission (SI).  They keep every
+# product the planner forms (squares, fifth powers of T) far inside float64.
+MAX_COORD_M = 1e6          # 1000 km from the origin
+MAX_SPEED_MPS = 1e3        # 3600 km/h along the path
+MAX_ANGLE_RAD = 1e6        # headings and postures (~160 000 turns)
+MAX_OMEGA_RADPS = 1e4      # ~1600 turns per second
+MAX_D = 1e3                # control points 1000 chords away from the waypoint
+MAX_MISSION_BYTES = 16 * 2**20  # ~100 000 waypoints; a larger file is not a mission
 DEFAULT_D = 1.0 / 3.0
 DEFAULT_WHEEL_OFFSET_DEG = {"omni3": 90.0, "omni4": 45.0, "omni": 0.0}
 
@@ -116,8 +127,8 @@ def _parse_units(root: TomlTable) -> tuple[float, float]:
 def _parse_path(root: TomlTable) -> PathConfig:
     path = root.sub("path")
     cfg = PathConfig(
-        d1=path.number("d1", DEFAULT_D, positive=True),
-        d2=path.number("d2", DEFAULT_D, positive=True),
+        d1=path.number("d1", DEFAULT_D, positive=True, max_abs=MAX_D),
+        d2=path.number("d2", DEFAULT_D, positive=True, max_abs=MAX_D),
         posture=path.choice("posture", POSTURE_METHODS, "paper"),
         scale_time=path.boolean("scale_time", False),
     )
@@ -127,15 +138,18 @@ def _parse_path(root: TomlTable) -> PathConfig:
 
 def _parse_waypoint(wp: TomlTable, m_per: float, rad_per: float) -> Waypoint:
     num = wp.number
+    length = {v: k for k, v in LENGTH_UNITS_M.items()}.get(m_per, "m")
+    angle = {v: k for k, v in ANGLE_UNITS_RAD.items()}.get(rad_per, "rad")
     return Waypoint(
-        x_m=num("x", required=True) * m_per,
-        y_m=num("y", required=True) * m_per,
-        speed_mps=num("v", required=True, nonneg=True) * m_per,
-        heading_rad=num("heading", required=True) * rad_per,
-        theta_rad=num("theta", 0.0) * rad_per,
-        omega_radps=num("omega", 0.0) * rad_per,
-        d1=num("d1", None, positive=True),
-        d2=num("d2", None, positive=True),
+        x_m=num("x", required=True, max_abs=MAX_COORD_M / m_per, unit=length) * m_per,
+        y_m=num("y", required=True, max_abs=MAX_COORD_M / m_per, unit=length) * m_per,
+        speed_mps=num("v", required=True, nonneg=True, max_abs=MAX_SPEED_MPS / m_per,
+                      unit=f"{length}/s") * m_per,
+        heading_rad=num("heading", required=True, max_abs=MAX_ANGLE_RAD / rad_per, unit=angle) * rad_per,
+        theta_rad=num("theta", 0.0, max_abs=MAX_ANGLE_RAD / rad_per, unit=angle) * rad_per,
+        omega_radps=num("omega", 0.0, max_abs=MAX_OMEGA_RADPS / rad_per, unit=f"{angle}/s") * rad_per,
+        d1=num("d1", None, positive=True, max_abs=MAX_D),
+        d2=num("d2", None, positive=True, max_abs=MAX_D),
     )
 
 
@@ -223,8 +237,9 @@ def _parse_robot(root: TomlTable) -> RobotConfig:
 def _parse_stream(root: TomlTable) -> StreamConfig:
     s = root.sub("stream")
     rate = s.number("rate_hz", 1000.0, unit="Hz")
-    if not 0 < rate <= MAX_RATE_HZ:
-        raise s.error("rate_hz", f"must be in (0, {MAX_RATE_HZ:g}] Hz, not {rate:g}",
+    if not MIN_RATE_HZ <= rate <= MAX_RATE_HZ:
+        raise s.error("rate_hz", f"must be in {MIN_RATE_HZ:g}..{MAX_RATE_HZ:g} Hz, not {rate:g} "
+                      "(below 1 Hz the rows are more than a second apart)",
                       fix="use a rate such as 1000")
     cfg = StreamConfig(
         rate_hz=rate,
@@ -244,7 +259,7 @@ def parse_mission(data: bytes, source: str = "<mission>") -> Mission:
     Raises :class:`MissionError` (one line: source, field, fix) on any problem.
     """
     try:
-        doc = tomllib.loads(data.decode("utf-8"))
+        doc = tomllib.loads(data.decode("utf-8-sig"))  # a BOM (as Notepad saves) is fine
     except UnicodeDecodeError as err:
         raise MissionError(f"is not UTF-8 text ({err.reason} at byte {err.start})", source=source,
                            fix="save the mission file as UTF-8") from err
@@ -262,14 +277,19 @@ def parse_mission(data: bytes, source: str = "<mission>") -> Mission:
         waypoints=_parse_waypoints(root, m_per, rad_per),
     )
     root.finish()
+    check_mission(mission)
     return mission
 
 
 def load_mission(path: str | Path) -> Mission:
     """Read and validate a mission file; see :func:`parse_mission`."""
     try:
-        data = Path(path).read_bytes()
+        with open(path, "rb") as fh:
+            data = fh.read(MAX_MISSION_BYTES + 1)  # /dev/zero is not a mission: never read it all
     except OSError as err:
         raise MissionError(f"cannot be read: {err.strerror}", source=str(path),
                            fix="check the path") from err
+    if len(data) > MAX_MISSION_BYTES:
+        raise MissionError(f"is larger than {MAX_MISSION_BYTES // 2**20} MiB, which no mission "
+                           "file is", source=str(path), fix="check the path: give a mission (TOML)")
     return parse_mission(data, source=str(path))

@@ -44,32 +44,44 @@ class TomlTable:
 
     @overload
     def number(self, key: str, default: float, *, required: bool = ..., positive: bool = ...,
-               nonneg: bool = ..., unit: str = ...) -> float: ...
+               nonneg: bool = ..., unit: str = ..., max_abs: float | None = ...) -> float: ...
 
     @overload
     def number(self, key: str, default: None = ..., *, required: Literal[True],
-               positive: bool = ..., nonneg: bool = ..., unit: str = ...) -> float: ...
+               positive: bool = ..., nonneg: bool = ..., unit: str = ...,
+               max_abs: float | None = ...) -> float: ...
 
     @overload
     def number(self, key: str, default: None = ..., *, required: bool = ..., positive: bool = ...,
-               nonneg: bool = ..., unit: str = ...) -> float | None: ...
+               nonneg: bool = ..., unit: str = ..., max_abs: float | None = ...) -> float | None: ...
 
     def number(self, key: str, default: float | None = None, *, required: bool = False,
-               positive: bool = False, nonneg: bool = False, unit: str = "") -> float | None:
-        """A finite number (``required``: or an error naming the key; else ``default``)."""
+               positive: bool = False, nonneg: bool = False, unit: str = "",
+               max_abs: float | None = None) -> float | None:
+        """A finite number (``required``: or an error naming the key; else ``default``);
+        ``max_abs`` bounds its magnitude."""
         value = self.raw(key, default, required)
         if value is None:
             return None
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise self.error(key, f"must be a number, not {value!r}",
                              f"write a plain number{' in ' + unit if unit else ''}")
-        value = float(value)
+        try:
+            value = float(value)
+        except OverflowError:  # a TOML integer of hundreds of digits
+            raise self.error(key, f"{str(value)[:12]}... ({len(str(value))} digits) is too large "
+                             "for a number", "write a number of a mission's size") from None
         if not math.isfinite(value):
             raise self.error(key, f"must be finite, not {value}", "write a finite number")
         if positive and value <= 0:
             raise self.error(key, f"must be > 0, not {value:g}", "use a positive value")
         if nonneg and value < 0:
             raise self.error(key, f"must be >= 0, not {value:g}", "use zero or a positive value")
+        if max_abs is not None and abs(value) > max_abs:
+            within = f"at most {max_abs:g}" if positive or nonneg else f"within +-{max_abs:g}"
+            raise self.error(key, f"{value:g}{' ' + unit if unit else ''} is out of range: it must "
+                             f"be {within}{' ' + unit if unit else ''}",
+                             "check the number and its [units]")
         return value
 
     def integer(self, key: str, default: int, *, lo: int, hi: int) -> int:

@@ -1,8 +1,9 @@
 """``omnistream stream TABLE.npz|MISSION.toml``: stream a table at a fixed rate (README.md, Safety).
 
 Exit codes: 0 done; 1 bus/port error or the deadline policy (after the safe
-stop); 2 bad input; 130 after SIGINT and 143 after SIGTERM (both after the safe
-stop: ramp to zero, then STOP frames with reason "operator abort").
+stop); 2 bad input; 128 + the signal number after SIGINT (130), SIGTERM (143),
+SIGHUP (129) or SIGQUIT (131), each after the safe stop: ramp to zero, then STOP
+frames with reason "operator abort".
 """
 
 from __future__ import annotations
@@ -14,10 +15,11 @@ import firmware_protocol as fp
 from ..session import LinkOptions, load_source
 from ..transport.serial_port import DEFAULT_BAUD
 from .common import parse_rate
+from .planopts import add_plan_options, plan_options, warning
 from .streaming import add_stream_options, check_loop_options, exit_code, print_report, stream_table
 
 EXIT_CODES = ("exit codes: 0 done; 1 bus/port error or --max-skipped abort; 2 bad input; "
-              "130 SIGINT, 143 SIGTERM (after the safe stop)")
+              "130 SIGINT, 143 SIGTERM, 129 SIGHUP, 131 SIGQUIT (after the safe stop)")
 
 
 def base_id(text: str) -> int:
@@ -58,6 +60,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--send-timeout-ms", type=float, default=50.0,
                    help="a frame the bus or port does not take within this time is an error")
     add_stream_options(p)
+    add_plan_options(p)
     p.set_defaults(func=run)
 
 
@@ -69,7 +72,8 @@ def run(args: argparse.Namespace) -> int:
     check_loop_options(args)
     rate_hz = None if args.rate is None else parse_rate(args.rate, 0.0)
     table, stream = load_source(args.source, rate_hz=rate_hz, protocol=args.protocol,
-                                base_id=args.base_id)
+                                base_id=args.base_id, plan_options=plan_options(args),
+                                on_warning=warning)
     bus = "/".join(x for x in (args.interface, args.channel) if x)
     if args.dry_run:
         target = f"dry run (simulated base on {bus or 'the virtual bus'})"
