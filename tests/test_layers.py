@@ -23,7 +23,8 @@ LAYERS: tuple[tuple[str, ...], ...] = (
      "streamer.tablebuild",
      "streamer.csvdump"),
     ("streamer.safestop", "streamer.realtime", "streamer.transport."),
-    ("streamer.protocols.", "streamer.loopstats", "streamer.loop", "streamer.sim"),
+    ("streamer.protocols.", "streamer.loopstats", "streamer.loop", "streamer.sentlog",
+     "streamer.sim"),
     ("streamer.session", "streamer.plot", "streamer.examples"),
     ("streamer.cli.", "streamer.__main__"),
 )

@@ -143,12 +143,13 @@ def run_ours(table: Any, args: argparse.Namespace, objects: bool = False) -> dic
     def before(streamer: Any, transport: Any) -> None:
         if objects:
             streamer._table_ticks = [tuple(bytes(f) for f in tick) for tick in streamer._table_ticks]
-        if args.realtime:
-            print("\n".join(realtime()), file=sys.stderr)
         _stamping(transport, stamps, count)
 
     session = run_session(table, stream, LinkOptions(serial_url=args.tty, baud=BAUD, send_timeout_s=SEND_TIMEOUT_S),
-                          spin_ns=int(args.spin_us * 1000), before_start=before)
+                          spin_ns=int(args.spin_us * 1000), max_skipped=None,  # measure, never abort
+                          before_start=before, realtime=args.realtime,
+                          on_realtime=lambda grants: print("\n".join(g.line() for g in grants),
+                                                           file=sys.stderr))
     res, stats = session.result, session.stats
     if res.error is not None:
         raise SystemExit(f"bench_loop: the stream failed: {res.error}")

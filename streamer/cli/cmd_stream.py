@@ -1,8 +1,9 @@
-"""``omnistream stream TABLE.npz|MISSION.toml``: stream a table at a fixed rate (SPEC 6).
+"""``omnistream stream TABLE.npz|MISSION.toml``: stream a table at a fixed rate (README.md, Safety).
 
 Exit codes: 0 done; 1 bus/port error or the deadline policy (after the safe
-stop); 2 bad input; 130 after SIGINT and 143 after SIGTERM (both after the safe
-stop: ramp to zero, then STOP frames with reason "operator abort").
+stop); 2 bad input; 128 + the signal number after SIGINT (130), SIGTERM (143),
+SIGHUP (129) or SIGQUIT (131), each after the safe stop: ramp to zero, then STOP
+frames with reason "operator abort".
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from .planopts import add_plan_options, plan_options, warning
 from .streaming import add_stream_options, check_loop_options, exit_code, print_report, stream_table
 
 EXIT_CODES = ("exit codes: 0 done; 1 bus/port error or --max-skipped abort; 2 bad input; "
-              "130 SIGINT, 143 SIGTERM (after the safe stop)")
+              "130 SIGINT, 143 SIGTERM, 129 SIGHUP, 131 SIGQUIT (after the safe stop)")
 
 
 def base_id(text: str) -> int:

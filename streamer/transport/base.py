@@ -3,7 +3,7 @@
 Backends implement three hooks (``_open``, ``_send_tick``, ``_close``); the base
 class validates state, counts frames and bytes, turns every failure into a
 :class:`~streamer.errors.TransportError` with one clear line, and closes exactly
-once (STYLE.md habit 4).  A *tick* is the tuple of frames sent together at one
+once.  A *tick* is the tuple of frames sent together at one
 deadline; what a frame is depends on the backend (for CAN a ``can.Message`` or a
 16-byte ``struct can_frame`` record, ``bytes`` for serial), and the protocol
 adapters produce matching frames.
@@ -31,7 +31,6 @@ class Transport(abc.ABC):
         self.description = description
         self.frames_sent = 0
         self.ticks_sent = 0
-        self.log_error: str | None = None  # a recording that could not be written, said at close
         self._is_open = False
         self._closed = False
 
@@ -54,8 +53,9 @@ class Transport(abc.ABC):
     def _close(self) -> None:
         """Release the device; must not block for long."""
 
-    def _open_fix(self) -> str:
-        """What a person can do when :meth:`open` fails (backends say more)."""
+    def _open_fix(self, err: BaseException) -> str:
+        """What a person can do when :meth:`open` fails with ``err`` ('' when the description
+        of the error already says it; backends say more)."""
         return "check the device, that it is connected and not in use"
 
     def _describe_error(self, err: BaseException) -> str:
@@ -76,8 +76,10 @@ class Transport(abc.ABC):
             try:
                 self._open()
             except Exception as err:
+                fix = self._open_fix(err)
                 raise TransportError(f"{self.description}: cannot open: "
-                                     f"{self._describe_error(err)} (fix: {self._open_fix()})") from err
+                                     f"{self._describe_error(err)}"
+                                     + (f" (fix: {fix})" if fix else "")) from err
             self._is_open = True
         return self
 

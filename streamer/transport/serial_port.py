@@ -60,7 +60,7 @@ class SerialTransport(Transport):
     def _close(self) -> None:
         self._port.close()
 
-    def _open_fix(self) -> str:
+    def _open_fix(self, err: BaseException) -> str:
         return ("check that the device is plugged in (ls /dev/serial/by-id) and that no other "
                 "program holds it")
 
