@@ -142,9 +142,10 @@ def _socketcan_missing(channel: str, code: int) -> str:
     fix = (f"sudo tools/setup-vcan {channel}" if channel.startswith("vcan")
            else f"sudo ip link set {channel} up type can bitrate 1000000")
     if code == errno.EAFNOSUPPORT:
-        return (f"this kernel has no SocketCAN (AF_CAN, errno {code}), so no {channel}: on a host "
-                f"with CAN run {fix}; here: --dry-run without --interface, or tools/vcan-vm run -- CMD")
-    return f"no SocketCAN interface {channel} (errno {code}): {fix}"
+        return (f"this kernel has no SocketCAN (AF_CAN, errno {code}), so no {channel} (fix: on a "
+                f"host with CAN run {fix}; here: --dry-run without --interface, or tools/vcan-vm "
+                "run -- CMD)")
+    return f"no SocketCAN interface {channel} (errno {code}) (fix: {fix})"
 
 
 def quiet_library_logs() -> None:
