@@ -40,8 +40,11 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from ..tablebuild import build_table
+    from ..mission_checks import check_stream_rate
     mission = load_mission(examples.path(DEMO_EXAMPLE))
-    table, report = build_table(mission, rate_hz=parse_rate(args.rate, 1000.0))
+    rate_hz = parse_rate(args.rate, 1000.0)
+    check_stream_rate(mission.stream.protocol, rate_hz, source="demo", field="--rate")
+    table, report = build_table(mission, rate_hz=rate_hz)
     print(f"plan           {examples.summary(DEMO_EXAMPLE)}")
     print(f"               {len(mission.waypoints) - 1} segments, {table.rows} rows, "
           f"{table.duration_s:.3f} s at {table.rate_hz:g} Hz")
