@@ -165,6 +165,12 @@ def _parse_waypoints(root: TomlTable, m_per: float, rad_per: float) -> tuple[Way
         wp = TomlTable(root.source, f"waypoints[{i}]", item)
         points.append(_parse_waypoint(wp, m_per, rad_per))
         wp.finish()
+    for key in ("d1", "d2"):
+        if getattr(points[-1], key) is not None:
+            raise MissionError("sets the scale factor of the segment that starts at this waypoint, "
+                               "and the last waypoint starts none", source=root.source,
+                               field=f"waypoints[{len(points) - 1}].{key}",
+                               fix="put it on the waypoint where its segment starts, or remove it")
     _check_segments(root.source, points)
     return tuple(points)
 
