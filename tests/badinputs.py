@@ -10,6 +10,7 @@ traceback, and the directory exactly as it was (no output, no temporary, inputs 
 from __future__ import annotations
 
 import io
+import os
 import json
 import zipfile
 from dataclasses import dataclass, field
@@ -17,6 +18,8 @@ from pathlib import Path
 from typing import Callable, Union
 
 import numpy as np
+
+REPO = Path(__file__).resolve().parent.parent
 
 # A file to make: bytes, DIR (a directory), or a function of (path, good table bytes).
 DIR = object()
@@ -198,6 +201,11 @@ def mission_cases() -> list[Case]:
         "missing-x": (lambda s: s["waypoints"][1].pop("x"), "waypoints[1].x"),
         "missing-heading": (lambda s: s["waypoints"][0].pop("heading"), "waypoints[0].heading"),
         "unknown-key": (setting("waypoints[1]", "speed", "1"), "waypoints[1].speed"),
+        "d1-on-last": (setting("waypoints[2]", "d1", "0.5"), "waypoints[2].d1"),
+        "d2-on-last": (setting("waypoints[2]", "d2", "0.5"), "waypoints[2].d2"),
+        "theta-only-strings": (setting("waypoints[0]", "theta", '"30deg"'), "waypoints[0].theta"),
+        "heading-with-unit": (setting("waypoints[0]", "heading", '"0 deg"'), "waypoints[0].heading"),
+        "x-as-expression": (setting("waypoints[1]", "x", '"0.5*2"'), "waypoints[1].x"),
     }
     for name, (edit, field_name) in waypoint_sets.items():
         cases.append(plan_case(f"waypoints-{name}", edit, field_name))
@@ -647,6 +655,20 @@ def cli_cases() -> list[Case]:
              needles=("--max-rows",)),
         Case("demo-rate-string", ("demo", "--rate", "abc"), needles=("--rate",)),
         Case("demo-rate-zero", ("demo", "--rate", "0"), needles=("--rate",)),
+        Case("demo-rate-below-watchdog", ("demo", "--rate", "50"), needles=("--rate",)),
+        Case("demo-rate-too-high", ("demo", "--rate", "25000"), needles=("--rate",)),
+        Case("examples-empty-name", ("examples", ""), needles=("examples",)),
+        Case("plan-stdin-dash", ("plan", "-", "-o", "{d}/t.npz"), needles=("-",)),
+        Case("plot-without-matplotlib", ("plot", "{d}/m.toml", "-o", "{d}/f.png"),
+             {**m, "shim": DIR, "shim/matplotlib": DIR,
+              "shim/matplotlib/__init__.py": b"raise ImportError('No module named matplotlib')\n"},
+             needles=("matplotlib", "pip install"),
+             env={"PYTHONPATH": "{d}/shim" + os.pathsep + str(REPO), "PYTHONDONTWRITEBYTECODE": "1"}),
+        Case("plot-table-without-matplotlib", ("plot", "{d}/t.npz", "-o", "{d}/f.png"),
+             {**t, "shim": DIR, "shim/matplotlib": DIR,
+              "shim/matplotlib/__init__.py": b"raise ImportError('No module named matplotlib')\n"},
+             needles=("matplotlib",),
+             env={"PYTHONPATH": "{d}/shim" + os.pathsep + str(REPO), "PYTHONDONTWRITEBYTECODE": "1"}),
         Case("demo-max-skipped-negative", ("demo", "--max-skipped", "-1"), needles=("--max-skipped",)),
         Case("demo-max-skipped-string", ("demo", "--max-skipped", "x"), needles=("--max-skipped",)),
         Case("demo-spin-negative", ("demo", "--spin-us", "-5"), needles=("--spin-us",)),

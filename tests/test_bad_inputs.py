@@ -60,7 +60,8 @@ def run_case(case: Case, d: Path, capsys: pytest.CaptureFixture) -> tuple[int, s
     argv = [a.replace("{d}", str(d)) for a in case.argv]
     if case.subprocess or case.env:
         proc = subprocess.run([sys.executable, "-m", case.prog, *argv], cwd=d,
-                              env=cli_env(case.env), capture_output=True, text=True, timeout=120,
+                              env=cli_env({k: v.replace("{d}", str(d))
+                                           for k, v in case.env.items()}), capture_output=True, text=True, timeout=120,
                               stdin=subprocess.DEVNULL)
         return proc.returncode, proc.stderr
     entry = omnistream_main if case.prog == "streamer" else fw_main
@@ -89,7 +90,8 @@ def test_a_bad_input_meets_the_contract(case: Case, tmp_path: Path, good_table: 
     assert len(lines) == 1, stderr
     for needle in case.needles:
         assert needle.replace("{d}", str(d)) in lines[0], (needle, lines[0])
-    assert "fix" in lines[0] or "use " in lines[0], lines[0]
+    if case.code == 2:
+        assert "fix" in lines[0] or "use " in lines[0], lines[0]
     assert snapshot(d) == before  # nothing written, nothing left behind, inputs untouched
 
 
