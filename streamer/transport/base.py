@@ -15,7 +15,7 @@ import abc
 from types import TracebackType
 from typing import Any, ClassVar, Sequence
 
-from ..errors import TransportError
+from ..errors import InputError, TransportError
 
 
 class Transport(abc.ABC):
@@ -75,6 +75,8 @@ class Transport(abc.ABC):
         if not self._is_open:
             try:
                 self._open()
+            except InputError:  # the backend found the option itself wrong
+                raise
             except Exception as err:
                 fix = self._open_fix(err)
                 raise TransportError(f"{self.description}: cannot open: "

@@ -48,8 +48,12 @@ class SerialTransport(Transport):
 
     def _open(self) -> None:
         serial = _import_serial()
-        self._port = serial.serial_for_url(self.url, baudrate=self.baud, timeout=0,
-                                           write_timeout=self.write_timeout_s)
+        try:
+            self._port = serial.serial_for_url(self.url, baudrate=self.baud, timeout=0,
+                                               write_timeout=self.write_timeout_s)
+        except serial.SerialException:
+            _check_terminal(self.url)  # /dev/null, /dev/full: a device, but not a serial port
+            raise
 
     def _send_tick(self, frames: Sequence[bytes]) -> None:
         write = self._port.write
@@ -95,3 +99,22 @@ def _check_url(url: str) -> None:
         what = "a directory" if stat.S_ISDIR(mode) else "a regular file" if stat.S_ISREG(mode) \
             else "not a character device"
         raise InputError(f"{url} is {what}, not a serial port", option="serial", fix=fix)
+
+
+def _check_terminal(path: str) -> None:
+    """After pyserial failed on ``path``: an existing device that is not a terminal is bad input
+    (an option naming the wrong device), not a port failure."""
+    if "://" in path:
+        return
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_NOCTTY)
+    except OSError:
+        return
+    try:
+        is_tty = os.isatty(fd)
+    finally:
+        os.close(fd)
+    if not is_tty:
+        raise InputError(f"{path} is a device but not a serial port (it takes no line settings)",
+                         option="serial",
+                         fix="give the serial device, e.g. /dev/ttyACM0 or /dev/ttyUSB0")
