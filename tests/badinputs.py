@@ -375,6 +375,10 @@ def file_cases() -> list[Case]:
     return cases
 
 
+def _symlink(target: str) -> Callable[[Path, bytes], None]:
+    return lambda path, good: path.symlink_to(target)
+
+
 def _zip_bytes(members: dict[str, bytes]) -> bytes:
     buf = io.BytesIO()
     with zipfile.ZipFile(buf, "w") as zf:
@@ -610,6 +614,21 @@ def cli_cases() -> list[Case]:
              needles=("/dev/null/t.npz",)),
         Case("plan-output-under-a-file", ("plan", "{d}/m.toml", "-o", "{d}/m.toml/t.npz"), m,
              needles=("{d}/m.toml/t.npz",)),
+        Case("plan-output-name-too-long", ("plan", "{d}/m.toml", "-o", "{d}/" + "a" * 300 + ".npz"),
+             m, needles=("a" * 300,)),
+        Case("plan-output-symlink-loop", ("plan", "{d}/m.toml", "-o", "{d}/loop1"),
+             {**m, "loop1": _symlink("loop2"), "loop2": _symlink("loop1")}, needles=("{d}/loop1",)),
+        Case("plan-input-symlink-loop", ("plan", "{d}/loop1", "-o", "{d}/t.npz"),
+             {"loop1": _symlink("loop2"), "loop2": _symlink("loop1")}, needles=("{d}/loop1",)),
+        Case("plan-input-dangling-symlink", ("plan", "{d}/m.toml", "-o", "{d}/t.npz"),
+             {"m.toml": _symlink("gone.toml")}, needles=("{d}/m.toml",)),
+        Case("plan-output-sysfs", ("plan", "{d}/m.toml", "-o", "/sys/omnistream-t.npz"), m,
+             needles=("/sys/omnistream-t.npz",)),
+        Case("export-output-name-too-long",
+             ("export", "{d}/t.npz", "--format", "csv", "-o", "{d}/" + "b" * 300 + ".csv"), t,
+             needles=("b" * 300,)),
+        Case("examples-output-name-too-long", ("examples", "table3", "-o", "{d}/" + "c" * 300),
+             needles=("c" * 300,)),
         Case("plan-output-proc", ("plan", "{d}/m.toml", "-o", "/proc/version"), m,
              needles=("/proc/version",)),
         Case("plan-output-sys-dir", ("plan", "{d}/m.toml", "-o", "/proc/omnistream-t.npz"), m,
@@ -693,6 +712,14 @@ def stream_cases() -> list[Case]:
              needles=("{d}/m.toml",)),
         Case("stream-serial-directory", (*real, "--serial", "{d}"), t, needles=("{d}",)),
         Case("stream-serial-empty", (*real, "--serial", ""), t, needles=("--serial",)),
+        Case("stream-serial-dev-null", (*real, "--serial", "/dev/null"), t,
+             needles=("--serial", "/dev/null")),
+        Case("stream-serial-symlink-loop", (*real, "--serial", "{d}/loop1"),
+             {**t, "loop1": _symlink("loop2"), "loop2": _symlink("loop1")}, code=1,
+             needles=("{d}/loop1",)),
+        Case("stream-bitrate-classic-on-bus", (*real, "--interface", "virtual", "--channel", "x",
+                                               "--bitrate", "5000000"), t, needles=("--bitrate",)),
+        Case("stream-dry-run-odrive", (*dry, "--protocol", "odrive"), t, needles=("--protocol",)),
         Case("stream-serial-bad-url", (*real, "--serial", "nope://x"), t, needles=("--serial",)),
         Case("stream-baud-zero", (*real, "--serial", "loop://", "--baud", "0"), t,
              needles=("--baud",)),
