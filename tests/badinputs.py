@@ -310,6 +310,29 @@ def mission_cases() -> list[Case]:
             text = mission() + b"\n" + extra.encode()
         cases.append(Case(f"plan-stream-{name}", ("plan", "{d}/m.toml", "-o", "{d}/t.npz"),
                           {"m.toml": text}, needles=("{d}/m.toml", field_name)))
+    proto_keys = {
+        "odrive": {"start_state": ['"open"', "1"], "end_state": ['"off"'],
+                   "set_controller_mode": ["1", '"yes"'], "state_delay_s": ["-1", "1e308", "nan"],
+                   "bitrate": ["5000000", "0", '"1M"', "500000.0"],
+                   "heartbeat_rate_hz": ["-1", "1e308", '"10"'], "encoder_rate_hz": ["1e308"],
+                   "listen": ["1"]},
+        "vesc": {"end_state": ['"coast"'], "brake_current_a": ["-1", "1e308", "nan"],
+                 "pole_pairs": ["0", "7.5", "1000"], "bitrate": ["5000000"],
+                 "status_rate_hz": ["1e308", "-5"], "listen": ['"true"']},
+        "canopen": {"velocity_unit": ['"rad/s"'], "counts_per_rev": ["0", "1e9", "4096.5"],
+                    "rpdo_cob_id_base": ["0", "0x800"], "sync_id": ["0", "0x800"],
+                    "operation_mode": ['"cst"'], "end_state": ['"off"'],
+                    "heartbeat_node_id": ["128", "-1"], "heartbeat_period_s": ["0", "1e308", "nan"],
+                    "state_delay_s": ["1e308"], "bitrate": ["2000000"]},
+    }
+    for proto, keys in proto_keys.items():
+        for key, literals in keys.items():
+            for literal in literals + ["[1, 2]"]:
+                text = mission(setting("stream", "protocol", f'"{proto}"')) + \
+                    f"\n[stream.{proto}]\n{key} = {literal}\n".encode()
+                cases.append(Case(f"plan-stream.{proto}.{key}={literal}",
+                                  ("plan", "{d}/m.toml", "-o", "{d}/t.npz"), {"m.toml": text},
+                                  needles=("{d}/m.toml", f"stream.{proto}.{key}")))
     for proto, key in (("odrive", "node_ids"), ("vesc", "controller_ids"), ("canopen", "node_ids")):
         text = mission(setting("stream", "protocol", f'"{proto}"')) + \
             f"\n[stream.{proto}]\n{key} = [1, 2]\n".encode()

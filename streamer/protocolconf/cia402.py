@@ -34,7 +34,9 @@ class CanopenConfig:
 def parse(t: TomlTable) -> CanopenConfig:
     """Read ``[stream.canopen]``; raises MissionError naming the key and the fix."""
     d = CanopenConfig()  # the defaults
-    period_s = t.number("heartbeat_period_s", d.heartbeat_period_s, positive=True, unit="s")
+    # CiA 301 heartbeat times are u16 ms
+    period_s = t.number("heartbeat_period_s", d.heartbeat_period_s, positive=True, unit="s",
+                        max_abs=65.535)
     cfg = CanopenConfig(node_ids=t.int_list("node_ids", lo=1, hi=127),
                         velocity_unit=t.choice("velocity_unit", ("rpm", "counts_per_s"), d.velocity_unit),
                         counts_per_rev=t.integer("counts_per_rev", d.counts_per_rev, lo=1, hi=2**24),

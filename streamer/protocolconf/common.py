@@ -25,6 +25,9 @@ class ProtocolEntry:
     parse: Callable[[TomlTable], Any] | None = None
 
 
+MAX_FEEDBACK_RATE_HZ = 10_000.0  # controller feedback frames per second and controller
+
+
 def can_bitrate(t: TomlTable, default: int) -> int:
     return t.integer("bitrate", default, lo=CAN_BITRATE_RANGE[0], hi=CAN_BITRATE_RANGE[1])
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from ..tomltable import TomlTable
-from .common import ProtocolEntry, can_bitrate, delay_s
+from .common import MAX_FEEDBACK_RATE_HZ, ProtocolEntry, can_bitrate, delay_s
 
 NAME = "odrive"
 
@@ -38,8 +38,10 @@ def parse(t: TomlTable) -> OdriveConfig:
                        state_delay_s=delay_s(t, "state_delay_s", d.state_delay_s),
                        bitrate=can_bitrate(t, d.bitrate),
                        heartbeat_rate_hz=t.number("heartbeat_rate_hz", d.heartbeat_rate_hz, nonneg=True,
+                                                  max_abs=MAX_FEEDBACK_RATE_HZ,
                                                   unit="Hz"),
-                       encoder_rate_hz=t.number("encoder_rate_hz", d.encoder_rate_hz, nonneg=True, unit="Hz"),
+                       encoder_rate_hz=t.number("encoder_rate_hz", d.encoder_rate_hz, nonneg=True,
+                                                unit="Hz", max_abs=MAX_FEEDBACK_RATE_HZ),
                        listen=t.boolean("listen", d.listen))
     t.finish()
     return cfg

@@ -8,7 +8,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from ..tomltable import TomlTable
-from .common import ProtocolEntry, can_bitrate
+from .common import MAX_FEEDBACK_RATE_HZ, ProtocolEntry, can_bitrate
 
 NAME = "vesc"
 
@@ -26,11 +26,15 @@ class VescConfig:
     listen: bool = False                    # read STATUS back: tracking error
 
 
+MAX_BRAKE_CURRENT_A = 1000.0  # sent as int32 mA; no VESC brakes harder than this
+
+
 def parse(t: TomlTable) -> VescConfig:
     """Read ``[stream.vesc]``; raises MissionError naming the key and the fix."""
     d = VescConfig()  # the defaults
     end_state = t.choice("end_state", ("release", "brake", "none"), d.end_state)
-    brake_a = t.number("brake_current_a", d.brake_current_a, nonneg=True, unit="A")
+    brake_a = t.number("brake_current_a", d.brake_current_a, nonneg=True, unit="A",
+                       max_abs=MAX_BRAKE_CURRENT_A)
     if end_state == "brake" and brake_a <= 0:
         raise t.error("brake_current_a", 'must be > 0 with end_state = "brake"',
                       fix="set brake_current_a = the braking current in A, e.g. 5.0")
@@ -38,7 +42,8 @@ def parse(t: TomlTable) -> VescConfig:
                      pole_pairs=t.integer("pole_pairs", d.pole_pairs, lo=1, hi=100),
                      end_state=end_state, brake_current_a=brake_a,
                      bitrate=can_bitrate(t, d.bitrate),
-                     status_rate_hz=t.number("status_rate_hz", d.status_rate_hz, nonneg=True, unit="Hz"),
+                     status_rate_hz=t.number("status_rate_hz", d.status_rate_hz, nonneg=True,
+                                             unit="Hz", max_abs=MAX_FEEDBACK_RATE_HZ),
                      listen=t.boolean("listen", d.listen))
     t.finish()
     return cfg
