@@ -106,7 +106,7 @@ def plan_case(case_id: str, edit: Callable[[dict], None], *needles: str,
             "plot": ("plot", "{d}/m.toml", "-o", "{d}/f.png"),
             "stream": ("stream", "{d}/m.toml", "--dry-run", "--quiet")}[command]
     return Case(f"{command}-{case_id}", argv, {"m.toml": mission(edit)},
-                needles=("{d}/m.toml", *needles), subprocess=command == "stream")
+                needles=("{d}/m.toml", *needles))
 
 
 # Every key of the mission, the wrong types and values to try on it.  A value that is valid for
@@ -543,7 +543,7 @@ def table_cases() -> list[Case]:
                 continue
             cases.append(Case(f"{command}-table-{name}", argv, {"t.npz": maker},
                               needles=("{d}/t.npz",) + ((needle,) if needle else ()),
-                              subprocess=command == "stream"))
+                              subprocess=command == "stream" and name == "truncated"))
     return cases
 
 
@@ -827,9 +827,12 @@ def stream_cases() -> list[Case]:
                                                     "--channel", "nosuchcan0"), t, code=1,
              needles=("nosuchcan0",)),
     ]
-    for c in cases:
-        object.__setattr__(c, "subprocess", True)
+    for c in cases:  # the ones that open a real device or bus also as a process of their own
+        object.__setattr__(c, "subprocess", any(word in c.id for word in AS_PROCESS))
     return cases
+
+
+AS_PROCESS = ("serial", "socketcan", "log", "no-link", "interface-unknown", "classic")
 
 
 def firmware_cases() -> list[Case]:
