@@ -58,11 +58,22 @@ def check_table_options(args: argparse.Namespace, table: SetpointTable) -> None:
                              "`omnistream plan --scale-time`")
 
 
+def check_png_name(output: str) -> None:
+    """The figures are PNG: an -o that names another format (f.pdf, f.svg) or none would get PNG
+    bytes under a name that says otherwise."""
+    suffix = Path(output).suffix
+    if suffix.lower() != ".png":
+        raise InputError(f"plot writes PNG images, and {suffix or 'a name without a suffix'} "
+                         "would hold PNG bytes under another name", source=output, field="-o",
+                         fix=f"name it {Path(output).stem or 'fig'}.png")
+
+
 def run(args: argparse.Namespace) -> int:
     pyplot()  # fail on a missing extra before planning anything
     outputs = split_paths(args.output).values() if args.split else [args.output]
     for out in outputs:
         check_output(out, inputs=[args.source])
+    check_png_name(args.output)
     if is_table(args.source):
         table = SetpointTable.load(args.source)
         check_table_options(args, table)
