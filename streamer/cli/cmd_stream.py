@@ -13,7 +13,6 @@ import argparse
 import firmware_protocol as fp
 
 from ..errors import InputError
-from ..fileio import check_output
 from ..session import LinkOptions, load_source
 from ..transport.serial_port import DEFAULT_BAUD
 from .common import parse_rate
@@ -67,8 +66,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def check_link_args(args: argparse.Namespace) -> None:
-    """Options that are given but cannot apply: --baud without --serial, an empty --serial,
-    a --log that cannot be written (checked before anything is planned or sent)."""
+    """Options that are given but cannot apply: --baud without --serial, an empty --serial or
+    --log (checked before anything is planned or sent; the session checks --log)."""
     if args.baud is not None and args.serial is None:
         raise InputError("sets the line rate of a serial port, and no --serial is given",
                          source="--baud", fix="add --serial DEVICE, or drop --baud (a CAN bus "
@@ -76,8 +75,9 @@ def check_link_args(args: argparse.Namespace) -> None:
     if args.serial == "":
         raise InputError("is empty", source="--serial",
                          fix="give the serial device, e.g. --serial /dev/ttyACM0")
-    if args.log is not None:
-        check_output(args.log, inputs=[args.source], option="--log")
+    if args.log == "":
+        raise InputError("is empty, not a file name", source="--log",
+                         fix="give a log file, e.g. --log run.log, or drop --log")
 
 
 def run(args: argparse.Namespace) -> int:
