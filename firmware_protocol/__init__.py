@@ -10,20 +10,27 @@ from .cobs import cobs_decode, cobs_encode
 from .codec import (CanTickFrames, can_id, decode_can_frame, encode_can_feedback, encode_can_frame,
                     encode_can_stop, encode_can_tick, encode_can_ticks)
 from .crc import crc8, crc16_ccitt_false
-from .definition import (CAN_MESSAGES, DEFAULT_BASE_ID, DEFAULT_SCALE_RADPS_PER_LSB,
-                         MAX_BASE_ID, MAX_WHEELS, PROTOCOL_VERSION, SERIAL_MESSAGES, WATCHDOG_MS, ErrorFlag, Flag, StatusFlag,
-                         StopReason)
+from .definition import (BUFFER_ROWS, CAN_MESSAGES, DEFAULT_BASE_ID, DEFAULT_SCALE_RADPS_PER_LSB,
+                         MAX_BASE_ID, MAX_WHEELS, PROTOCOL_VERSION, SERIAL_MESSAGES, WATCHDOG_MS,
+                         ConfigResult, ControlOp, ErrorFlag, Flag, Mode, ReceiverState, StatusFlag,
+                         StatusKind, StopReason)
 from .errors import DecodeError, EncodeError, ProtocolError
 from .latch import AppliedSetpoint, CanLatch, LatchErrors
-from .messages import (CanFeedback, CanSetpoint, CanStatus, CanStop, CanSync, SerialSetpoint,
-                       SerialStatus, SerialStop)
+from .messages import (CanFeedback, CanSetpoint, CanStop, CanSync, ControlClear, ControlConfigA,
+                       ControlConfigB, ControlHold, ControlPlay, SerialControl, SerialFeedback,
+                       SerialSetpoint, SerialStatus, SerialStop, StatusBuffer, StatusCounters,
+                       StatusEchoA, StatusEchoB, StatusState)
 from .serial import (SerialErrors, SerialFrameError, SerialStreamDecoder, decode_serial_frame,
-                     encode_serial_frame, encode_serial_setpoint, encode_serial_stop,
-                     encode_serial_ticks)
+                     encode_serial_feedback, encode_serial_frame, encode_serial_multiplexed,
+                     encode_serial_setpoint, encode_serial_stop, encode_serial_ticks)
 
 __all__ = [
-    "AppliedSetpoint", "BusLoad", "CAN_MESSAGES", "CanFeedback", "CanLatch", "CanSetpoint",
-    "CanStatus", "CanStop", "CanSync", "CanTickFrames", "DEFAULT_BASE_ID",
+    "AppliedSetpoint", "BUFFER_ROWS", "BusLoad", "CAN_MESSAGES", "CanFeedback", "CanLatch",
+    "CanSetpoint", "CanStop", "CanSync", "CanTickFrames", "ConfigResult", "ControlClear",
+    "ControlConfigA", "ControlConfigB", "ControlHold", "ControlOp", "ControlPlay", "DEFAULT_BASE_ID",
+    "Mode", "ReceiverState", "SerialControl", "SerialFeedback", "StatusBuffer", "StatusCounters",
+    "StatusEchoA", "StatusEchoB", "StatusKind", "StatusState", "encode_serial_feedback",
+    "encode_serial_multiplexed",
     "DEFAULT_SCALE_RADPS_PER_LSB", "DecodeError", "EncodeError", "ErrorFlag", "Flag", "LatchErrors",
     "MAX_BASE_ID", "MAX_WHEELS", "PROTOCOL_VERSION", "ProtocolError", "SERIAL_MESSAGES", "SerialErrors",
     "SerialFrameError", "SerialSetpoint", "SerialStatus", "SerialStop", "SerialStreamDecoder",

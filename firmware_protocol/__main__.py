@@ -12,7 +12,9 @@ import math
 import sys
 from collections.abc import Sequence
 
-from .busload import can_frame_bits, native_can_dlcs, native_can_load, serial_frame_bytes, serial_load
+from .busload import (buffered_refill_can_load, buffered_refill_serial_load, can_frame_bits, native_can_dlcs,
+                      native_can_load, serial_frame_bytes, serial_load)
+from .definition import REFILL_ROWS_PER_TICK
 from .definition import DEFAULT_SERIAL_BAUD, MAX_WHEELS
 from .errors import ProtocolError
 from .generate import REGENERATE_COMMAND, generate, stale_files
@@ -42,8 +44,14 @@ def _wheel_count(text: str) -> int:
     return int(text)
 
 
+def _row_count(text: str) -> int:
+    if not text.isdigit() or int(text) < 1:
+        raise argparse.ArgumentTypeError(f"{text!r}: rows per tick must be an integer >= 1")
+    return int(text)
+
+
 def busload_report(n_wheels: int, rate_hz: float, bitrate: float, baud: float,
-                   feedback_rate_hz: float = 0.0) -> str:
+                   feedback_rate_hz: float = 0.0, refill_rows: int = REFILL_ROWS_PER_TICK) -> str:
     """The text printed by ``busload`` (also quoted in PROTOCOL.md)."""
     dlcs = native_can_dlcs(n_wheels)
     frames = " + ".join(f"{can_frame_bits(d)} (DLC {d})" for d in dlcs)
@@ -59,6 +67,11 @@ def busload_report(n_wheels: int, rate_hz: float, bitrate: float, baud: float,
         f"  {can.describe()}", verdict(can.load),
         f"serial per tick: {serial_frame_bytes(n_wheels)} bytes (COBS + 0x00) x 10 bits (8N1)",
         f"  {serial.describe()}", verdict(serial.load),
+        f"buffered mode, worst case: a refill of {refill_rows} queued rows every tick period",
+        f"  {(refill_can := buffered_refill_can_load(n_wheels, rate_hz, bitrate, refill_rows)).describe()}",
+        verdict(refill_can.load),
+        f"  {(refill_serial := buffered_refill_serial_load(n_wheels, rate_hz, baud, refill_rows)).describe()}",
+        verdict(refill_serial.load),
     ]
     return "\n".join(line for line in lines if line)
 
@@ -76,6 +89,8 @@ def _parser() -> argparse.ArgumentParser:
     load.add_argument("--baud", type=_positive_number, default=float(DEFAULT_SERIAL_BAUD), help="UART baud")
     load.add_argument("--feedback-rate", type=_non_negative_number, default=0.0,
                       help="Hz of firmware FEEDBACK+STATUS on the same CAN bus (default 0)")
+    load.add_argument("--refill-rows", type=_row_count, default=REFILL_ROWS_PER_TICK,
+                      help=f"buffered mode: queued rows per tick period at most (default {REFILL_ROWS_PER_TICK})")
     return parser
 
 
@@ -93,7 +108,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 return 1
             print("generated files are up to date")
         else:
-            print(busload_report(args.wheels, args.rate, args.bitrate, args.baud, args.feedback_rate))
+            print(busload_report(args.wheels, args.rate, args.bitrate, args.baud, args.feedback_rate,
+                                 args.refill_rows))
     except ProtocolError as err:
         print(f"firmware_protocol: {err}", file=sys.stderr)
         return 2

@@ -15,7 +15,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 from .cobs import cobs_max_overhead
-from .definition import CAN_BY_NAME, MAX_WHEELS, SERIAL_BY_NAME, frames_per_tick
+from .definition import (CAN_BY_NAME, COUNTERS_EVERY, MAX_WHEELS, REFILL_ROWS_PER_TICK, SERIAL_BY_NAME,
+                         STATUS_PERIOD_MS, frames_per_tick)
 from .errors import ParameterError
 
 _STUFFABLE_BITS = {False: 34, True: 54}  # SOF .. end of CRC, without data
@@ -123,3 +124,39 @@ def serial_load(n_wheels: int, rate_hz: float, baud: float,
     rate = _positive("rate_hz", rate_hz)
     bits = serial_frame_bytes(n_wheels) * bits_per_byte * rate
     return BusLoad("native serial", rate, bits, bits, _positive("baud", baud))
+
+
+def _rows(rows_per_tick: int) -> int:
+    if isinstance(rows_per_tick, bool) or not isinstance(rows_per_tick, int) or rows_per_tick < 1:
+        raise ParameterError(f"rows_per_tick = {rows_per_tick!r}; expected an integer >= 1")
+    return rows_per_tick
+
+
+def status_pages_per_s(buffered: bool = True) -> float:
+    """STATUS frames per second of a receiver that is not DISARMED (STATE [+ BUFFER] + COUNTERS)."""
+    periods = 1000.0 / STATUS_PERIOD_MS
+    return periods * (2 if buffered else 1) + periods / COUNTERS_EVERY
+
+
+def buffered_refill_can_load(n_wheels: int, rate_hz: float, bitrate: float,
+                             rows_per_tick: int = REFILL_ROWS_PER_TICK) -> BusLoad:
+    """Worst case of buffered mode on CAN: the host refilling at ``rows_per_tick`` queued rows
+    (setpoint frames + SYNC QUEUE each) every tick period, plus the firmware's STATUS pages.
+
+    Raises ``ParameterError``.
+    """
+    rows = can_load(native_can_dlcs(n_wheels) * _rows(rows_per_tick), rate_hz, bitrate)
+    status = can_load((CAN_BY_NAME["STATUS"].dlc,), status_pages_per_s(), bitrate)
+    return BusLoad(f"buffered CAN refill ({rows_per_tick} rows/tick) + STATUS",
+                   rows.frames_per_s + status.frames_per_s, rows.worst_bits_per_s + status.worst_bits_per_s,
+                   rows.nominal_bits_per_s + status.nominal_bits_per_s, rows.capacity_bps)
+
+
+def buffered_refill_serial_load(n_wheels: int, rate_hz: float, baud: float,
+                                rows_per_tick: int = REFILL_ROWS_PER_TICK,
+                                bits_per_byte: int = UART_8N1_BITS_PER_BYTE) -> BusLoad:
+    """Worst case of buffered mode on a UART, host to firmware: ``rows_per_tick`` SETPOINTs per tick."""
+    one = serial_load(n_wheels, rate_hz, baud, bits_per_byte)
+    k = _rows(rows_per_tick)
+    return BusLoad(f"buffered serial refill ({k} rows/tick)", one.frames_per_s * k,
+                   one.worst_bits_per_s * k, one.nominal_bits_per_s * k, one.capacity_bps)

@@ -15,13 +15,14 @@ import numpy as np
 from ._checks import (check_base_id, check_flags_column, check_int, check_seq, check_wheel_table,
                       check_wheels)
 from .crc import crc8, crc8_columns
-from .definition import (CAN_BY_NAME, CAN_BY_OFFSET, DEFAULT_BASE_ID, RESERVED_ID_SPAN,
+from .definition import (CAN_BY_NAME, CAN_BY_OFFSET, DEFAULT_BASE_ID,
                          WHEELS_PER_CAN_FRAME, CanMessage, frames_per_tick)
 from .errors import DecodeError, EncodeError
-from .messages import (CanFeedback, CanMessageValue, CanSetpoint, CanStatus, CanStop, CanSync,
-                       enum_value)
+from .messages import CanFeedback, CanMessageValue, CanSetpoint, CanStop, CanSync, enum_value
+from .variants import pack_variant, unpack_variant, variant_of
 
-STRUCTS: dict[str, struct.Struct] = {m.name: struct.Struct(m.struct_format) for m in CAN_BY_NAME.values()}
+STRUCTS: dict[str, struct.Struct] = {m.name: struct.Struct(m.struct_format) for m in CAN_BY_NAME.values()
+                                     if not m.variants}
 _SETPOINT = STRUCTS["SETPOINT_0_3"]
 _SYNC_HEAD = struct.Struct("<HB")
 _SETPOINT_NAMES = ("SETPOINT_0_3", "SETPOINT_4_7")
@@ -139,7 +140,7 @@ def _message_for(message: CanMessageValue) -> CanMessage:
         if message.first_wheel not in (0, WHEELS_PER_CAN_FRAME):
             raise EncodeError(f"first_wheel {message.first_wheel}; expected 0 or 4")
         return CAN_BY_NAME[names[message.first_wheel // WHEELS_PER_CAN_FRAME]]
-    names = {CanSync: "SYNC", CanStop: "STOP", CanStatus: "STATUS"}
+    names = {CanSync: "SYNC", CanStop: "STOP"}
     if type(message) not in names:
         raise EncodeError(f"not a CAN message: {message!r}")
     return CAN_BY_NAME[names[type(message)]]
@@ -150,6 +151,9 @@ def encode_can_frame(message: CanMessageValue, base_id: int = DEFAULT_BASE_ID) -
 
     Raises ``EncodeError`` if a field does not fit its wire type.
     """
+    multiplexed = variant_of(message)
+    if multiplexed is not None:
+        return (check_base_id(base_id) + CAN_BY_NAME[multiplexed[0]].id_offset, pack_variant(message))
     spec = _message_for(message)
     values: list[int] = []
     for field in spec.fields:
@@ -164,16 +168,17 @@ def encode_can_frame(message: CanMessageValue, base_id: int = DEFAULT_BASE_ID) -
 
 def decode_can_frame(arbitration_id: int, data: bytes | bytearray | memoryview,
                      base_id: int = DEFAULT_BASE_ID) -> CanMessageValue:
-    """Decode a frame of the protocol's id block (base_id .. base_id + 6).
+    """Decode a frame of the protocol's id block (base_id .. base_id + 7).
 
-    Raises ``DecodeError`` for an id outside the block, a reserved id or a length
-    other than the message's DLC.  The SYNC CRC is not checked here (it spans
-    several frames): ``CanLatch`` checks it.
+    Raises ``DecodeError`` for an id outside the block, a length other than the
+    message's DLC (the variant's, for STATUS and CONTROL) or an unknown opcode/kind.
+    The SYNC CRC is not checked here (it spans several frames): the receiver checks it.
     """
     spec = CAN_BY_OFFSET.get(arbitration_id - base_id)
     if spec is None:
-        where = "reserved" if 0 <= arbitration_id - base_id < RESERVED_ID_SPAN else "outside the block"
-        raise DecodeError(f"id 0x{arbitration_id:X} is {where} of base 0x{base_id:X}")
+        raise DecodeError(f"id 0x{arbitration_id:X} is outside the block of base 0x{base_id:X}")
+    if spec.variants:
+        return unpack_variant(spec.name, bytes(data))
     if len(data) != spec.dlc:
         raise DecodeError(f"{spec.name}: {len(data)} data bytes, expected DLC {spec.dlc}")
     raw = STRUCTS[spec.name].unpack(bytes(data))
@@ -181,4 +186,4 @@ def decode_can_frame(arbitration_id: int, data: bytes | bytearray | memoryview,
         cls = CanSetpoint if spec.name in _SETPOINT_NAMES else CanFeedback
         return cls(spec.fields[0].index_base, raw)
     values = {f.name: enum_value(f.enum_name, v) for f, v in zip(spec.fields, raw)}
-    return {"SYNC": CanSync, "STOP": CanStop, "STATUS": CanStatus}[spec.name](**values)
+    return {"SYNC": CanSync, "STOP": CanStop}[spec.name](**values)

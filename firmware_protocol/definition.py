@@ -1,4 +1,4 @@
-"""The one definition of the native wire protocol v1 (SPEC 6.1).
+"""The one definition of the native wire protocol (v2: live ticks plus buffered playback).
 
 Every message, field, identifier offset, flag and reason code is declared here
 once.  The Python codec builds its ``struct.Struct`` objects from these
@@ -11,7 +11,7 @@ from __future__ import annotations
 import enum
 from dataclasses import dataclass
 
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 2
 DEFAULT_BASE_ID = 0x100
 DEFAULT_SCALE_RADPS_PER_LSB = 0.01
 WATCHDOG_MS = 20
@@ -19,6 +19,10 @@ MAX_WHEELS = 8
 WHEELS_PER_CAN_FRAME = 4
 MAX_STANDARD_ID = 0x7FF
 DEFAULT_SERIAL_BAUD = 1_000_000
+BUFFER_ROWS = 256  # default ring of the buffered mode (a power of two; the C takes -DOMNI_BUFFER_ROWS=N)
+STATUS_PERIOD_MS = 10  # STATUS pages at least this often while not DISARMED
+COUNTERS_EVERY = 10  # a COUNTERS page every 10th STATUS period (and the heartbeat while DISARMED)
+REFILL_ROWS_PER_TICK = 2  # the host queues at most this many rows per tick period (bus budget)
 
 HOST = "HOST"
 FIRMWARE = "FIRMWARE"
@@ -30,6 +34,7 @@ class Flag(enum.IntFlag):
     ENABLE = 1
     LAST = 2
     STOP = 4
+    QUEUE = 8
 
 
 class StopReason(enum.IntEnum):
@@ -48,6 +53,58 @@ class StatusFlag(enum.IntFlag):
     WATCHDOG = 2
     STOPPED = 4
     FAULT = 8
+    LATCHED = 16
+    BUFFERED = 32
+    PLAYING = 64
+    UNDERRUN = 128
+
+
+class ReceiverState(enum.IntEnum):
+    """State of the firmware's receiver (u8 in STATUS)."""
+
+    DISARMED = 0
+    ARMED = 1
+    STOPPING = 2
+    LATCHED = 3
+
+
+class Mode(enum.IntFlag):
+    """Playback modes (u8 bit set): what the firmware supports, one bit in CONFIG."""
+
+    LIVE = 1
+    BUFFERED = 2
+
+
+class ControlOp(enum.IntEnum):
+    """Opcode of a CONTROL frame (byte 0), host to firmware."""
+
+    CONFIG_A = 1
+    CONFIG_B = 2
+    PLAY = 3
+    HOLD = 4
+    CLEAR = 5
+
+
+class StatusKind(enum.IntEnum):
+    """Page of a STATUS frame (byte 0), firmware to host."""
+
+    STATE = 0
+    BUFFER = 1
+    ECHO_A = 2
+    ECHO_B = 3
+    COUNTERS = 4
+
+
+class ConfigResult(enum.IntFlag):
+    """Handshake answer bits in STATUS ECHO_B (u8); 0 = the CONFIG was accepted."""
+
+    WHEELS = 1
+    SCALE = 2
+    RATE = 4
+    ACCEL = 8
+    MODE = 16
+    INCOMPLETE = 32
+    BUSY = 64
 
 
 class ErrorFlag(enum.IntFlag):
@@ -64,8 +121,9 @@ class ErrorFlag(enum.IntFlag):
 MEANINGS: dict[type[enum.Enum], dict[str, str]] = {
     Flag: {
         "ENABLE": "drive the motors with this tick's setpoints; clear: motors to zero",
-        "LAST": "this tick is the final table row (informational)",
-        "STOP": "this tick is part of the host's safe-stop ramp (apply it as usual)",
+        "LAST": "this tick is the final table row",
+        "STOP": "this tick is part of the host's safe-stop ramp: the firmware ramps to zero itself",
+        "QUEUE": "buffered mode: store this row in the ring at its seq, play it at its own tick",
     },
     StopReason: {
         "END_OF_TABLE": "the table played to its end",
@@ -74,10 +132,47 @@ MEANINGS: dict[type[enum.Enum], dict[str, str]] = {
         "EMERGENCY": "emergency stop; also how to treat an unknown reason code",
     },
     StatusFlag: {
-        "ENABLED": "motors are driven from received setpoints",
-        "WATCHDOG": "watchdog expired: motors held at zero until the next valid tick",
-        "STOPPED": "a STOP was received: motors at zero until a valid tick with ENABLE",
+        "ENABLED": "state ARMED: motors are driven from received setpoints",
+        "WATCHDOG": "the last ramp-out was a watchdog trip (cleared on arming)",
+        "STOPPED": "the last ramp-out was a STOP (frame or STOP-ramp tick; cleared on arming)",
         "FAULT": "a drive fault is active (see the error bits)",
+        "LATCHED": "an EMERGENCY STOP latched the receiver (state LATCHED)",
+        "BUFFERED": "the configured mode is buffered",
+        "PLAYING": "buffered mode: the ring is being played",
+        "UNDERRUN": "the last ramp-out was an underrun (cleared on arming)",
+    },
+    ReceiverState: {
+        "DISARMED": "output zero; a valid ENABLE tick arms (boot, after a ramp-out)",
+        "ARMED": "output follows the setpoints, at most the accel step per tick",
+        "STOPPING": "ramping the output to zero at the accel step, then DISARMED",
+        "LATCHED": "EMERGENCY: output ramped to zero, ticks ignored until STOP 0..2 then an ENABLE edge",
+    },
+    Mode: {
+        "LIVE": "live: apply each tick's setpoints at the next firmware tick (v1)",
+        "BUFFERED": "buffered: queue rows by seq, play row k at firmware tick k after PLAY (v2)",
+    },
+    ControlOp: {
+        "CONFIG_A": "handshake, first half: token, wheel count, mode, rate",
+        "CONFIG_B": "handshake, second half (same token): accel step, scale; the firmware answers",
+        "PLAY": "buffered: start (or resume) playing at the play index, one row per tick",
+        "HOLD": "buffered: stop playing, keep the queue, ramp to zero; PLAY resumes",
+        "CLEAR": "buffered: discard the queue, stop playing, set the play index to seq",
+    },
+    StatusKind: {
+        "STATE": "receiver state, status and error bits, last applied seq",
+        "BUFFER": "buffered mode: play index, ring level, holes, underruns",
+        "ECHO_A": "handshake answer, first half: version, wheels, modes, rate",
+        "ECHO_B": "handshake answer, second half: result bits, accel step, scale",
+        "COUNTERS": "error counters",
+    },
+    ConfigResult: {
+        "WHEELS": "wheel count differs from the firmware's",
+        "SCALE": "scale differs from the firmware's",
+        "RATE": "rate differs from the firmware's",
+        "ACCEL": "accel step is 0 or above the firmware's",
+        "MODE": "mode is not one supported bit",
+        "INCOMPLETE": "CONFIG_B without the CONFIG_A of the same token just before it",
+        "BUSY": "CONFIG while not DISARMED (nothing changed)",
     },
     ErrorFlag: {
         "DRIVER": "motor driver reported a fault",
@@ -88,8 +183,8 @@ MEANINGS: dict[type[enum.Enum], dict[str, str]] = {
     },
 }
 
-FLAG_ENUMS: tuple[type[enum.IntFlag], ...] = (Flag, StatusFlag, ErrorFlag)
-REASON_ENUMS: tuple[type[enum.IntEnum], ...] = (StopReason,)
+FLAG_ENUMS: tuple[type[enum.IntFlag], ...] = (Flag, StatusFlag, ErrorFlag, Mode, ConfigResult)
+REASON_ENUMS: tuple[type[enum.IntEnum], ...] = (StopReason, ReceiverState, ControlOp, StatusKind)
 
 
 @dataclass(frozen=True)
@@ -101,19 +196,27 @@ class WireType:
     size: int
     signed: bool
     c_type: str
+    is_float: bool = False
 
     @property
-    def min_value(self) -> int:
+    def min_value(self) -> float:
+        if self.is_float:
+            return -F32_MAX
         return -(1 << (8 * self.size - 1)) if self.signed else 0
 
     @property
-    def max_value(self) -> int:
+    def max_value(self) -> float:
+        if self.is_float:
+            return F32_MAX
         return (1 << (8 * self.size - (1 if self.signed else 0))) - 1
 
 
+F32_MAX = 3.4028234663852886e38
 U8 = WireType("u8", "B", 1, False, "uint8_t")
 U16 = WireType("u16", "H", 2, False, "uint16_t")
 I16 = WireType("i16", "h", 2, True, "int16_t")
+U32 = WireType("u32", "I", 4, False, "uint32_t")
+F32 = WireType("f32", "f", 4, True, "float", is_float=True)
 
 
 @dataclass(frozen=True)
@@ -145,8 +248,32 @@ class Field:
 
 
 @dataclass(frozen=True)
+class Variant:
+    """One layout of a multiplexed message: byte 0 (the selector) = ``code``, then ``fields``."""
+
+    name: str
+    code: int
+    fields: tuple[Field, ...]
+    doc: str
+
+    @property
+    def size(self) -> int:
+        """Bytes of the variant, the selector byte included."""
+        return 1 + sum(f.size for f in self.fields)
+
+    @property
+    def struct_format(self) -> str:
+        return "<B" + "".join(f.wire.struct_code * f.count for f in self.fields)
+
+
+@dataclass(frozen=True)
 class CanMessage:
-    """A classic CAN frame with an 11-bit id ``base_id + id_offset``."""
+    """A classic CAN frame with an 11-bit id ``base_id + id_offset``.
+
+    A multiplexed message (``variants``) has no fixed ``fields``: byte 0 is the
+    ``selector`` (an enum named by ``selector_enum``) and picks the variant, whose
+    length is its DLC (``dlc`` is then the largest).
+    """
 
     name: str
     id_offset: int
@@ -154,14 +281,25 @@ class CanMessage:
     sender: str
     fields: tuple[Field, ...]
     doc: str
+    variants: tuple[Variant, ...] = ()
+    selector: str = ""
+    selector_enum: str = ""
 
     def __post_init__(self) -> None:
-        if sum(f.size for f in self.fields) != self.dlc:
+        if self.variants:
+            if self.fields or max(v.size for v in self.variants) != self.dlc:
+                raise ValueError(f"{self.name}: variants must fill DLC {self.dlc} at most")
+        elif sum(f.size for f in self.fields) != self.dlc:
             raise ValueError(f"{self.name}: fields do not fill DLC {self.dlc}")
 
     @property
     def struct_format(self) -> str:
         return "<" + "".join(f.wire.struct_code * f.count for f in self.fields)
+
+    @property
+    def fixed_dlc(self) -> bool:
+        """Whether every frame of this message has DLC ``dlc``."""
+        return all(v.size == self.dlc for v in self.variants)
 
     def field_offsets(self) -> tuple[int, ...]:
         offsets, at = [], 0
@@ -176,6 +314,8 @@ class SerialMessage:
     """A serial frame: u8 type, u16 seq, the fixed fields, then an optional i16 array.
 
     ``array`` (if any) has ``count`` elements, where ``count`` is the last fixed field.
+    With ``variants`` the payload is one variant (selector byte + its fields), the same
+    bytes as the CAN message of that name.
     """
 
     name: str
@@ -185,6 +325,9 @@ class SerialMessage:
     fields: tuple[Field, ...]
     array: Field | None
     doc: str
+    variants: tuple[Variant, ...] = ()
+    selector: str = ""
+    selector_enum: str = ""
 
     @property
     def fixed_format(self) -> str:
@@ -198,8 +341,14 @@ class SerialMessage:
         """Decoded frame size in bytes, CRC included, for an array of ``n`` elements."""
         return self.fixed_size + (self.array.wire.size * n if self.array else 0) + SERIAL_CRC_SIZE
 
+    def variant_size(self, variant: Variant) -> int:
+        """Decoded frame size of one variant, CRC included."""
+        return self.fixed_size + variant.size + SERIAL_CRC_SIZE
+
     @property
     def max_size(self) -> int:
+        if self.variants:
+            return max(self.variant_size(v) for v in self.variants)
         return self.size(MAX_WHEELS)
 
 
@@ -211,17 +360,66 @@ def _wheels(first: int, what: str) -> Field:
 _SEQ_DOC = ("tick counter mod 65536: the table row index while the table plays, "
             "continuing +1 per tick through the safe-stop ramp")
 _FLAGS = Field("flags", U8, "bit0 ENABLE, bit1 LAST (final table row), bit2 STOP "
-               "(safe-stop ramp tick); other bits 0", enum_name="Flag")
+               "(safe-stop ramp tick), bit3 QUEUE (buffered row); other bits 0", enum_name="Flag")
 _REASON = Field("reason", U8, "0 end of table, 1 operator abort, 2 fault, 3 emergency",
                 enum_name="StopReason")
-_STATUS_FIELDS = (
-    Field("status", U8, "StatusFlag bits: ENABLED, WATCHDOG, STOPPED, FAULT", enum_name="StatusFlag"),
-    Field("errors", U8, "ErrorFlag bits latched since the previous STATUS", enum_name="ErrorFlag"),
-    Field("rx_errors", U8, "frames rejected since boot (CRC, length, missing setpoint, "
-          "framing), mod 256"),
-    Field("seq_gaps", U8, "discontinuities in applied seq since boot, mod 256"),
-    Field("watchdog_trips", U8, "watchdog expiries since boot, mod 256"),
-    Field("version", U8, "OMNI_PROTOCOL_VERSION of the firmware"),
+_TOKEN = Field("token", U8, "any value, the same in CONFIG_A and CONFIG_B of one handshake")
+_RATE = Field("rate_mhz", U32, "tick rate in mHz (1 kHz = 1000000)")
+_SCALE = Field("scale", F32, "rad/s per setpoint LSB (IEEE-754 binary32)", unit="rad/s")
+_ACCEL = Field("accel_step", U16, "largest output change per tick, LSB (>= 1)")
+_STATE = Field("state", U8, "ReceiverState: 0 DISARMED, 1 ARMED, 2 STOPPING, 3 LATCHED",
+               enum_name="ReceiverState")
+_VERSION = Field("version", U8, "OMNI_PROTOCOL_VERSION of the firmware")
+
+CONTROL_VARIANTS: tuple[Variant, ...] = (
+    Variant("CONFIG_A", ControlOp.CONFIG_A, (
+        _TOKEN, Field("wheels", U8, "wheel count 1..8"),
+        Field("mode", U8, "Mode: exactly one bit, 1 live or 2 buffered", enum_name="Mode"), _RATE),
+        "Handshake, first half (host's robot)."),
+    Variant("CONFIG_B", ControlOp.CONFIG_B, (_TOKEN, _ACCEL, _SCALE),
+            "Handshake, second half: the firmware checks both halves and answers ECHO_A + ECHO_B."),
+    Variant("PLAY", ControlOp.PLAY, (), "Buffered: play the ring from the play index, a row per tick."),
+    Variant("HOLD", ControlOp.HOLD, (), "Buffered: stop playing and ramp to zero; the queue is kept."),
+    Variant("CLEAR", ControlOp.CLEAR, (Field("seq", U16, "seq of the first row to play"),),
+            "Buffered: discard the queue, stop playing (ramp to zero), play index = seq."),
+)
+
+STATUS_VARIANTS: tuple[Variant, ...] = (
+    Variant("STATE", StatusKind.STATE, (
+        _STATE,
+        Field("status", U8, "StatusFlag bits", enum_name="StatusFlag"),
+        Field("errors", U8, "ErrorFlag bits latched since the previous STATE page", enum_name="ErrorFlag"),
+        Field("seq", U16, "seq of the last applied row"),
+        Field("rx_errors", U8, "frames and rows rejected since boot, mod 256"),
+        Field("watchdog_trips", U8, "watchdog expiries since boot, mod 256"),
+    ), "Receiver state."),
+    Variant("BUFFER", StatusKind.BUFFER, (
+        _STATE,
+        Field("play", U16, "play index: seq of the next row to play"),
+        Field("level", U16, "rows queued ahead of the play index, holes included"),
+        Field("holes", U8, "rows missing at their tick since boot (previous row held), mod 256"),
+        Field("underruns", U8, "ring empty before LAST since boot, mod 256"),
+    ), "Buffered playback."),
+    Variant("ECHO_A", StatusKind.ECHO_A, (
+        _VERSION, Field("wheels", U8, "the firmware's wheel count"),
+        Field("modes", U8, "Mode bits the firmware supports", enum_name="Mode"),
+        Field("rate_mhz", U32, "the firmware's tick rate, mHz")),
+        "Handshake answer, first half: the firmware's own configuration."),
+    Variant("ECHO_B", StatusKind.ECHO_B, (
+        Field("result", U8, "ConfigResult bits; 0 = CONFIG accepted (mode switched)",
+              enum_name="ConfigResult"),
+        Field("accel_step", U16, "the firmware's accel step, LSB per tick"),
+        Field("scale", F32, "the firmware's scale, rad/s per LSB", unit="rad/s")),
+        "Handshake answer, second half."),
+    Variant("COUNTERS", StatusKind.COUNTERS, (
+        _VERSION,
+        Field("seq_gaps", U8, "applied seq not previous + 1, mod 256"),
+        Field("crc_errors", U8, "CAN ticks with a CRC-8 mismatch, mod 256"),
+        Field("missing_setpoint", U8, "SYNC before every setpoint frame of its tick, mod 256"),
+        Field("bad_frames", U8, "extended, remote, wrong-DLC or unknown frames of the block, mod 256"),
+        Field("serial_errors", U8, "serial frames rejected (COBS, length, CRC, type, wheel count), mod 256"),
+        Field("overwritten", U8, "live ticks replaced by a newer one before a firmware tick, mod 256"),
+    ), "Error counters."),
 )
 
 CAN_MESSAGES: tuple[CanMessage, ...] = (
@@ -233,17 +431,17 @@ CAN_MESSAGES: tuple[CanMessage, ...] = (
         Field("seq", U16, _SEQ_DOC),
         _FLAGS,
         Field("crc8", U8, "CRC-8 over this tick's setpoint payload bytes then SYNC bytes 0..2"),
-    ), "Applies the latched setpoints of this tick if the CRC-8 matches."),
+    ), "Ends a tick: live, applied at the next firmware tick; with QUEUE, stored in the ring."),
     CanMessage("STOP", 3, 1, HOST, (_REASON,),
-               "Motors to zero now; sent after the safe-stop ramp."),
+               "Ramp to zero now (the buffered queue is discarded); EMERGENCY latches."),
     CanMessage("FEEDBACK_0_3", 4, 8, FIRMWARE, (_wheels(0, "measured speed"),),
                "Measured speeds of wheels 0..3 (controller units); unused slots 0."),
     CanMessage("FEEDBACK_4_7", 5, 8, FIRMWARE, (_wheels(4, "measured speed"),),
                "Measured speeds of wheels 4..7; only with more than 4 wheels."),
-    CanMessage("STATUS", 6, 8, FIRMWARE, (
-        Field("seq", U16, "seq of the last applied SYNC"),
-        *_STATUS_FIELDS,
-    ), "Firmware state, sent after the FEEDBACK frame(s) of the same sample."),
+    CanMessage("STATUS", 6, 8, FIRMWARE, (), "Firmware state, one page per frame (byte 0 = kind).",
+               STATUS_VARIANTS, "kind", "StatusKind"),
+    CanMessage("CONTROL", 7, 8, HOST, (), "Handshake and buffered playback control (byte 0 = opcode); "
+               "DLC = the opcode's length.", CONTROL_VARIANTS, "opcode", "ControlOp"),
 )
 
 SERIAL_CRC_SIZE = 2
@@ -253,17 +451,22 @@ SERIAL_MESSAGES: tuple[SerialMessage, ...] = (
         Field("n", U8, "wheel count n (1..8)"),
     ), Field("wheel", I16, "speed setpoint of each wheel (LSB = scale, rad/s)", count=MAX_WHEELS,
              scaled=True, unit="rad/s"),
-        "Setpoints of all n wheels, applied on receipt if the CRC-16 matches."),
+        "Setpoints of all n wheels: live, applied at the next firmware tick; with QUEUE, stored."),
     SerialMessage("STOP", 0x03, HOST, "seq of the tick after the last setpoint sent", (_REASON,),
-                  None, "Motors to zero now; sent after the safe-stop ramp."),
-    SerialMessage("STATUS", 0x81, FIRMWARE, "seq of the last applied SETPOINT", (
-        *_STATUS_FIELDS,
+                  None, "Ramp to zero now (the buffered queue is discarded); EMERGENCY latches."),
+    SerialMessage("CONTROL", 0x05, HOST, "the host's tick counter when sent (informational)", (),
+                  None, "The bytes of a CAN CONTROL frame: opcode, then its fields.",
+                  CONTROL_VARIANTS, "opcode", "ControlOp"),
+    SerialMessage("STATUS", 0x81, FIRMWARE, "seq of the last applied row", (), None,
+                  "The bytes of a CAN STATUS frame: kind, then its fields.",
+                  STATUS_VARIANTS, "kind", "StatusKind"),
+    SerialMessage("FEEDBACK", 0x82, FIRMWARE, "seq of the last applied row", (
         Field("n", U8, "wheel count n (1..8)"),
     ), Field("wheel", I16, "measured speed of each wheel (LSB = scale, rad/s)", count=MAX_WHEELS,
              scaled=True, unit="rad/s"),
-        "Firmware state and measured wheel speeds."),
+        "Measured wheel speeds."),
 )
-SERIAL_RESERVED_TYPES = {0x02: "reserved (a serial SETPOINT applies on receipt; no SYNC needed)"}
+SERIAL_RESERVED_TYPES = {0x02: "reserved (no SYNC on serial: a SETPOINT carries the whole tick)"}
 SERIAL_MAX_DECODED = max(m.max_size for m in SERIAL_MESSAGES)
 # COBS adds one code byte per started run of 254 bytes; every frame here is < 254.
 SERIAL_MAX_ENCODED = SERIAL_MAX_DECODED + 1
@@ -272,8 +475,10 @@ CAN_BY_NAME = {m.name: m for m in CAN_MESSAGES}
 CAN_BY_OFFSET = {m.id_offset: m for m in CAN_MESSAGES}
 SERIAL_BY_NAME = {m.name: m for m in SERIAL_MESSAGES}
 SERIAL_BY_TYPE = {m.type_code: m for m in SERIAL_MESSAGES}
+CONTROL_BY_CODE = {int(v.code): v for v in CONTROL_VARIANTS}
+STATUS_BY_CODE = {int(v.code): v for v in STATUS_VARIANTS}
 CAN_ID_SPAN = max(m.id_offset for m in CAN_MESSAGES) + 1
-# ids B..B+7 belong to the protocol; those not defined above are reserved.
+# ids B..B+7 belong to the protocol.
 RESERVED_ID_SPAN = 8
 # the highest base id whose whole block B..B+7 still has 11-bit ids
 MAX_BASE_ID = MAX_STANDARD_ID + 1 - max(CAN_ID_SPAN, RESERVED_ID_SPAN)

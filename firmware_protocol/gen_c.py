@@ -12,11 +12,14 @@ from importlib import resources
 from .definition import (CAN_MESSAGES, CRC8, CRC16, DEFAULT_BASE_ID, DEFAULT_SCALE_RADPS_PER_LSB,
                          DEFAULT_SERIAL_BAUD, MAX_WHEELS, PROTOCOL_VERSION, RESERVED_ID_SPAN,
                          SERIAL_CRC_SIZE, SERIAL_MAX_DECODED, SERIAL_MAX_ENCODED, SERIAL_MESSAGES,
-                         MEANINGS, WATCHDOG_MS, WHEELS_PER_CAN_FRAME, CanMessage, ErrorFlag, Field, Flag,
-                         SerialMessage, StatusFlag, StopReason)
+                         MEANINGS, WATCHDOG_MS, WHEELS_PER_CAN_FRAME, BUFFER_ROWS, STATUS_PERIOD_MS,
+                         COUNTERS_EVERY, CanMessage, ConfigResult, ControlOp, ErrorFlag, Field, Flag,
+                         Mode, ReceiverState, SerialMessage, StatusFlag, StatusKind, StopReason, Variant)
 
 ENUM_PREFIXES = ((Flag, "OMNI_FLAG_"), (StopReason, "OMNI_STOP_"), (StatusFlag, "OMNI_STATUS_"),
-                 (ErrorFlag, "OMNI_ERROR_"))
+                 (ErrorFlag, "OMNI_ERROR_"), (ReceiverState, "OMNI_STATE_"), (Mode, "OMNI_MODE_"),
+                 (ControlOp, "OMNI_OP_"), (StatusKind, "OMNI_KIND_"), (ConfigResult, "OMNI_CONFIG_"))
+CODE_ENUMS = (StopReason, ReceiverState, ControlOp, StatusKind)
 SERIAL_RESULTS = ("OK", "ERR_COBS", "ERR_TRUNCATED", "ERR_OVERSIZE", "ERR_CRC", "ERR_UNKNOWN_TYPE")
 
 _PREAMBLE = """\
@@ -26,14 +29,15 @@ _PREAMBLE = """\
  * Source: firmware_protocol/definition.py and firmware_protocol/templates/omni_runtime.h.in.
  * Documentation: firmware_protocol/PROTOCOL.md.
  *
- * C99, header-only (static inline), no allocation, no dependencies beyond <stddef.h> and
- * <stdint.h>.  Every multi-byte field is little-endian.
+ * C99, header-only (static inline), no allocation, no dependencies beyond <stddef.h>,
+ * <stdint.h> and <string.h> (memcpy of a float).  Every multi-byte field is little-endian.
  */
 #ifndef OMNI_PROTOCOL_H
 #define OMNI_PROTOCOL_H
 
 #include <stddef.h>
 #include <stdint.h>
+#include <string.h>
 
 #ifdef __cplusplus
 extern "C" {{
@@ -60,6 +64,30 @@ static inline void omni_put_u16(uint8_t *p, uint16_t v)
     p[1] = (uint8_t)(v >> 8);
 }
 static inline void omni_put_i16(uint8_t *p, int16_t v) { omni_put_u16(p, (uint16_t)v); }
+static inline uint32_t omni_get_u32(const uint8_t *p)
+{
+    return (uint32_t)omni_get_u16(p) | ((uint32_t)omni_get_u16(p + 2) << 16);
+}
+static inline void omni_put_u32(uint8_t *p, uint32_t v)
+{
+    omni_put_u16(p, (uint16_t)(v & 0xFFFFu));
+    omni_put_u16(p + 2, (uint16_t)(v >> 16));
+}
+/* IEEE-754 binary32, sent as its bit pattern (u32 LE). */
+static inline uint32_t omni_f32_bits(float v)
+{
+    uint32_t bits;
+    memcpy(&bits, &v, sizeof bits);
+    return bits;
+}
+static inline float omni_get_f32(const uint8_t *p)
+{
+    uint32_t bits = omni_get_u32(p);
+    float v;
+    memcpy(&v, &bits, sizeof v);
+    return v;
+}
+static inline void omni_put_f32(uint8_t *p, float v) { omni_put_u32(p, omni_f32_bits(v)); }
 """
 
 _POSTAMBLE = """\
@@ -87,6 +115,11 @@ def _constants() -> list[str]:
             _define("OMNI_MAX_WHEELS", f"{MAX_WHEELS}u"),
             _define("OMNI_WHEELS_PER_CAN_FRAME", f"{WHEELS_PER_CAN_FRAME}u"),
             _define("OMNI_CAN_ID_BLOCK", f"{RESERVED_ID_SPAN}u", "ids B .. B+7 belong to the protocol"),
+            "#ifndef OMNI_BUFFER_ROWS",
+            _define("OMNI_BUFFER_ROWS", f"{BUFFER_ROWS}u", "buffered ring; override with -D, a power of two"),
+            "#endif",
+            _define("OMNI_STATUS_PERIOD_MS", f"{STATUS_PERIOD_MS}u", "STATUS at least this often unless DISARMED"),
+            _define("OMNI_COUNTERS_EVERY", f"{COUNTERS_EVERY}u", "a COUNTERS page every Nth STATUS period"),
             _define("OMNI_CRC8_POLY", f"0x{CRC8.poly:02X}u"), _define("OMNI_CRC8_INIT", f"0x{CRC8.init:02X}u"),
             _define("OMNI_CRC16_POLY", f"0x{CRC16.poly:04X}u"),
             _define("OMNI_CRC16_INIT", f"0x{CRC16.init:04X}u"), ""]
@@ -96,7 +129,7 @@ def _enums() -> list[str]:
     lines = ["/* ---- Flags and codes -------------------------------------------------------- */", ""]
     for enum_type, prefix in ENUM_PREFIXES:
         lines.append(f"/* {enum_type.__name__}: {enum_type.__doc__.strip()} */")
-        width = 2 if prefix != "OMNI_STOP_" else 0
+        width = 0 if enum_type in CODE_ENUMS else 2
         lines += [_define(prefix + m.name, f"0x{int(m):02X}u" if width else f"{int(m)}u",
                           MEANINGS[enum_type][m.name]) for m in enum_type]
         lines.append("")
@@ -133,8 +166,39 @@ def _field_access(fields: tuple[Field, ...], start: int, pack: bool) -> list[str
     return lines
 
 
+def _variant(message: str, v: Variant) -> list[str]:
+    """Struct, pack and unpack of one CONTROL opcode / STATUS page (the same bytes on both links)."""
+    name, upper = f"{message.lower()}_{v.name.lower()}", f"{message}_{v.name}"
+    t = f"omni_{name}_t"
+    selector = "OMNI_OP_" if message == "CONTROL" else "OMNI_KIND_"
+    lines = [_define(f"OMNI_LEN_{upper}", f"{v.size}u", f"bytes of {message} {v.name}, byte 0 included"), ""]
+    if v.fields:
+        lines += _struct_lines(v.fields, t, f"{message} {v.name} ({selector}{v.name}, {v.size} bytes): {v.doc}")
+    else:
+        lines += [f"/* {message} {v.name} ({selector}{v.name}, {v.size} byte): {v.doc} No fields. */", ""]
+    arg = f", const {t} *m" if v.fields else ""
+    lines += [f"/* Writes OMNI_LEN_{upper} bytes (a CAN payload, or the payload of a serial frame). */",
+              f"static inline uint8_t omni_pack_{name}(uint8_t data[OMNI_LEN_{upper}]{arg})", "{",
+              f"    data[0] = {selector}{v.name};", *_field_access(v.fields, 1, True),
+              f"    return OMNI_LEN_{upper};", "}", ""]
+    if v.fields:
+        lines += [f"/* Returns 0, or -1 if len is not OMNI_LEN_{upper} or byte 0 is not {selector}{v.name}. */",
+                  f"static inline int omni_unpack_{name}(const uint8_t *data, uint8_t len, {t} *m)", "{",
+                  f"    if (len != OMNI_LEN_{upper} || data[0] != {selector}{v.name}) {{",
+                  "        return -1;", "    }", *_field_access(v.fields, 1, False), "    return 0;", "}", ""]
+    return lines
+
+
 def _can_message(m: CanMessage) -> list[str]:
     name, upper = _c_name(m), m.name
+    if m.variants:
+        direction = "host -> firmware" if m.sender == "HOST" else "firmware -> host"
+        lines = [_define(f"OMNI_CAN_OFFSET_{upper}", f"{m.id_offset}u", f"{m.name}, {direction}"),
+                 _define(f"OMNI_CAN_DLC_{upper}", f"{m.dlc}u", "the longest; each variant has its own length"),
+                 _define(f"OMNI_CAN_ID_{upper}(base)", f"((uint32_t)(base) + OMNI_CAN_OFFSET_{upper})"), ""]
+        for v in m.variants:
+            lines += _variant(m.name, v)
+        return lines
     direction = "host -> firmware" if m.sender == "HOST" else "firmware -> host"
     t = f"omni_can_{name}_t"
     lines = [_define(f"OMNI_CAN_OFFSET_{upper}", f"{m.id_offset}u", f"{m.name}, {direction}"),
@@ -155,14 +219,59 @@ def _serial_defines(m: SerialMessage) -> list[str]:
     direction = "host -> firmware" if m.sender == "HOST" else "firmware -> host"
     size = (f"({m.fixed_size}u + 2u * (size_t)(n) + {SERIAL_CRC_SIZE}u)" if m.array
             else f"{m.size(0)}u")
-    return [_define(f"OMNI_SERIAL_TYPE_{upper}", f"0x{m.type_code:02X}u", f"{m.name}, {direction}"),
-            _define(f"OMNI_SERIAL_FIXED_{upper}", f"{m.fixed_size}u", "type, seq and fixed fields"),
-            _define(f"OMNI_SERIAL_SIZE_{upper}" + ("(n)" if m.array else ""), size, "decoded, CRC included"),
-            ""]
+    lines = [_define(f"OMNI_SERIAL_TYPE_{upper}", f"0x{m.type_code:02X}u", f"{m.name}, {direction}"),
+             _define(f"OMNI_SERIAL_FIXED_{upper}", f"{m.fixed_size}u", "type, seq and fixed fields")]
+    if m.variants:
+        return lines + [_define(f"OMNI_SERIAL_SIZE_{upper}(len)", f"({m.fixed_size}u + (size_t)(len) + "
+                                f"{SERIAL_CRC_SIZE}u)", "decoded, CRC included, len payload bytes"), ""]
+    return lines + [_define(f"OMNI_SERIAL_SIZE_{upper}" + ("(n)" if m.array else ""), size,
+                            "decoded, CRC included"), ""]
+
+
+_MUX_STRUCT = [
+    "/* Serial CONTROL / STATUS: seq, then the payload of one CONTROL opcode or STATUS page",
+    " * (unpack it with omni_unpack_control_* / omni_unpack_status_*). */",
+    "typedef struct {", "    uint16_t seq;", "    uint8_t len;                        /* payload bytes, 1..8 */",
+    "    uint8_t data[8];                    /* data[0]: opcode or kind */", "} omni_serial_mux_t;", ""]
+
+
+def _serial_mux(m: SerialMessage) -> list[str]:
+    name, upper = _c_name(m), m.name
+    return [
+        f"/* COBS-frame a serial {m.name} (type 0x{m.type_code:02X}) of seq and a {len} byte payload made by",
+        f" * omni_pack_{name}_*; 0x00 delimiter included.  Returns the byte count. */".replace("{len}", "1..8"),
+        f"static inline size_t omni_serial_pack_{name}(uint8_t out[OMNI_SERIAL_MAX_ENCODED + 1u], uint16_t seq,",
+        "                                            const uint8_t *payload, uint8_t len)", "{",
+        "    uint8_t data[OMNI_SERIAL_MAX_DECODED];", "    size_t n, i;",
+        f"    data[0] = OMNI_SERIAL_TYPE_{upper};", "    omni_put_u16(&data[1], seq);",
+        "    n = (len > 8u) ? 8u : len;", "    for (i = 0u; i < n; ++i) {", "        data[3u + i] = payload[i];",
+        "    }", "    n += 3u;", "    omni_put_u16(&data[n], omni_crc16_update(OMNI_CRC16_INIT, data, n));",
+        "    n = omni_cobs_encode(data, n + 2u, out);", "    out[n] = 0u;", "    return n + 1u;", "}", "",
+        f"static inline void omni_serial_unpack_{name}(const uint8_t *data, size_t len, omni_serial_mux_t *m)",
+        "{", "    size_t i;", "    m->seq = omni_get_u16(&data[1]);", "    m->len = (uint8_t)(len - 5u);",
+        "    for (i = 0u; i < 8u; ++i) {", "        m->data[i] = (i < m->len) ? data[3u + i] : 0u;", "    }", "}", ""]
+
+
+def _mux_length_cases(m: SerialMessage) -> list[str]:
+    """The length rule of a multiplexed serial frame: the variant's size, any size up to the longest otherwise."""
+    lines = ["        if (len < OMNI_SERIAL_FIXED_%s + 1u + 2u) {" % m.name,
+             "            return OMNI_SERIAL_ERR_TRUNCATED;", "        }",
+             "        switch (frame[OMNI_SERIAL_FIXED_%s]) {" % m.name]
+    prefix = "OMNI_OP_" if m.name == "CONTROL" else "OMNI_KIND_"
+    for v in m.variants:
+        lines += [f"        case {prefix}{v.name}:",
+                  f"            expected = OMNI_SERIAL_FIXED_{m.name} + OMNI_LEN_{m.name}_{v.name} + 2u;",
+                  "            break;"]
+    lines += ["        default: /* unknown: checked after the CRC, as the type */",
+              f"            if (len > {m.max_size}u) {{", "                return OMNI_SERIAL_ERR_OVERSIZE;",
+              "            }", "            expected = len;", "            break;", "        }"]
+    return lines
 
 
 def _serial_message(m: SerialMessage) -> list[str]:
     name, upper = _c_name(m), m.name
+    if m.variants:
+        return _serial_mux(m)
     t = f"omni_serial_{name}_t"
     lines = _struct_lines(m.fields, t, f"serial {m.name} (type 0x{m.type_code:02X}): {m.doc}", seq=True,
                           array=m.array)
@@ -194,7 +303,7 @@ def _serial_message(m: SerialMessage) -> list[str]:
 
 def _serial_parse() -> list[str]:
     lines = ["typedef struct {", "    uint8_t type; /* OMNI_SERIAL_TYPE_* */", "    union {"]
-    lines += [f"        omni_serial_{_c_name(m)}_t {_c_name(m)};" for m in SERIAL_MESSAGES]
+    lines += [f"        omni_serial_{'mux' if m.variants else _c_name(m)}_t {_c_name(m)};" for m in SERIAL_MESSAGES]
     lines += ["    } u;", "} omni_serial_msg_t;", "",
               "/* Check a decoded frame (length, then CRC-16, then type) and unpack it into *msg.",
               " * Returns OMNI_SERIAL_OK or the OMNI_SERIAL_ERR_* kind. */",
@@ -205,7 +314,9 @@ def _serial_parse() -> list[str]:
     for m in SERIAL_MESSAGES:
         upper = m.name
         lines.append(f"    case OMNI_SERIAL_TYPE_{upper}:")
-        if m.array:
+        if m.variants:
+            lines += _mux_length_cases(m)
+        elif m.array:
             count = f"frame[OMNI_SERIAL_FIXED_{upper} - 1u]"
             lines += [f"        if (len < OMNI_SERIAL_SIZE_{upper}(0u)) {{",
                       "            return OMNI_SERIAL_ERR_TRUNCATED;", "        }",
@@ -220,9 +331,15 @@ def _serial_parse() -> list[str]:
               "    if (omni_crc16_update(OMNI_CRC16_INIT, frame, len - 2u) != omni_get_u16(&frame[len - 2u])) {",
               "        return OMNI_SERIAL_ERR_CRC;", "    }", "    msg->type = frame[0];", "    switch (frame[0]) {"]
     for m in SERIAL_MESSAGES:
-        lines += [f"    case OMNI_SERIAL_TYPE_{m.name}:",
-                  f"        omni_serial_unpack_{_c_name(m)}(frame, &msg->u.{_c_name(m)});",
-                  "        return OMNI_SERIAL_OK;"]
+        lines.append(f"    case OMNI_SERIAL_TYPE_{m.name}:")
+        if m.variants:
+            prefix = "OMNI_OP_" if m.name == "CONTROL" else "OMNI_KIND_"
+            known = " || ".join(f"frame[OMNI_SERIAL_FIXED_{m.name}] == {prefix}{v.name}" for v in m.variants)
+            lines += [f"        if (!({known})) {{", "            return OMNI_SERIAL_ERR_UNKNOWN_TYPE;", "        }",
+                      f"        omni_serial_unpack_{_c_name(m)}(frame, len, &msg->u.{_c_name(m)});"]
+        else:
+            lines.append(f"        omni_serial_unpack_{_c_name(m)}(frame, &msg->u.{_c_name(m)});")
+        lines.append("        return OMNI_SERIAL_OK;")
     return lines + ["    default:", "        return OMNI_SERIAL_ERR_UNKNOWN_TYPE;", "    }", "}", ""]
 
 
@@ -243,7 +360,7 @@ def header_text() -> str:
     can = ["/* ---- CAN messages: classic frames, 11-bit id = B + offset ------------------ */", ""]
     for m in CAN_MESSAGES:
         can += _can_message(m)
-    serial = []
+    serial = list(_MUX_STRUCT)
     for m in SERIAL_MESSAGES:
         serial += _serial_message(m)
     generated = "\n".join(_constants() + _enums() + _serial_constants()) + "\n" + _LE_HELPERS + "\n"

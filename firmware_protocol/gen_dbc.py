@@ -25,19 +25,37 @@ def _cantools():  # noqa: ANN202 - the module object
     return can_db, BaseConversion
 
 
-def _signals(message: CanMessage, scale: float) -> list:
+def _field_signals(fields: tuple[Field, ...], bit: int, receiver: str, scale: float, prefix: str = "",
+                   mux: tuple[str, int] | None = None) -> list:
     can_db, conversion = _cantools()
-    receiver = FIRMWARE if message.sender == HOST else HOST
-    signals, bit = [], 0
-    for field in message.fields:
+    signals = []
+    for field in fields:
         for name in field.element_names():
             signals.append(can_db.Signal(
-                name, bit, 8 * field.wire.size, "little_endian", field.wire.signed,
+                prefix + name, bit, 8 * field.wire.size, "little_endian", field.wire.signed,
                 conversion=_conversion(conversion, field, scale),
                 minimum=field.wire.min_value * (scale if field.scaled else 1),
                 maximum=field.wire.max_value * (scale if field.scaled else 1),
-                unit=field.unit or None, comment=field.doc, receivers=[receiver]))
+                unit=field.unit or None, comment=field.doc, receivers=[receiver],
+                multiplexer_ids=[mux[1]] if mux else None, multiplexer_signal=mux[0] if mux else None))
             bit += 8 * field.wire.size
+    return signals
+
+
+def _signals(message: CanMessage, scale: float) -> list:
+    receiver = FIRMWARE if message.sender == HOST else HOST
+    if not message.variants:
+        return _field_signals(message.fields, 0, receiver, scale)
+    can_db, conversion = _cantools()
+    choices = {int(v.code): v.name for v in message.variants}
+    selector = can_db.Signal(message.selector, 0, 8, "little_endian", False,
+                             conversion=conversion.factory(scale=1, offset=0, choices=choices),
+                             minimum=0, maximum=255, is_multiplexer=True,
+                             comment=f"{message.selector_enum}: selects the layout of bytes 1..",
+                             receivers=[receiver])
+    signals = [selector]
+    for v in message.variants:
+        signals += _field_signals(v.fields, 8, receiver, scale, f"{v.name}_", (message.selector, int(v.code)))
     return signals
 
 
@@ -46,7 +64,8 @@ def _conversion(conversion, field: Field, scale: float):  # noqa: ANN001, ANN202
     # Value names only for codes; bit sets (IntFlag) are described in the signal comment.
     coded = enum_type is not None and not issubclass(enum_type, enum.IntFlag)
     choices = {int(m): m.name for m in enum_type} if coded else None
-    return conversion.factory(scale=scale if field.scaled else 1, offset=0, choices=choices)
+    return conversion.factory(scale=scale if field.scaled else 1, offset=0, choices=choices,
+                              is_float=field.wire.is_float)
 
 
 def build_database(base_id: int = DEFAULT_BASE_ID, scale_radps_per_lsb: float = DEFAULT_SCALE_RADPS_PER_LSB):

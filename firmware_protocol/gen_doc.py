@@ -16,9 +16,8 @@ from .crc import crc8, crc16_ccitt_false
 from .definition import (CAN_MESSAGES, CRC8, CRC16, CRC_CHECK_INPUT, DEFAULT_BASE_ID,
                          DEFAULT_SCALE_RADPS_PER_LSB, DEFAULT_SERIAL_BAUD, MAX_WHEELS, MEANINGS,
                          PROTOCOL_VERSION, SERIAL_CRC_SIZE, SERIAL_MAX_DECODED, SERIAL_MAX_ENCODED,
-                         SERIAL_MESSAGES, WATCHDOG_MS, CanMessage, Field, Flag, SerialMessage,
-                         StopReason)
-from .gen_c import ENUM_PREFIXES
+                         SERIAL_MESSAGES, WATCHDOG_MS, CanMessage, Field, Flag, SerialMessage, Variant)
+from .gen_c import CODE_ENUMS, ENUM_PREFIXES
 from .serial import encode_serial_setpoint
 
 NOTICE = "GENERATED FILE - do not edit. Regenerate with `python -m firmware_protocol generate`."
@@ -43,18 +42,34 @@ def _field_rows(fields: tuple[Field, ...], start: int) -> list[str]:
     return rows
 
 
+def _variant_tables(message: str, variants: tuple[Variant, ...], selector: str, enum_name: str,
+                    start: int, level: str) -> list[str]:
+    parts = []
+    for v in variants:
+        rows = [f"| {start} | {selector} | u8 | {int(v.code)} ({enum_name} {v.name}) |",
+                *_field_rows(v.fields, start + 1)]
+        parts += [f"{level} {message} {v.name} ({selector} {int(v.code)}, {v.size} bytes)", "", v.doc, "",
+                  "| byte | field | type | meaning |", "|---|---|---|---|", *rows, ""]
+    return parts
+
+
 def _can_frames() -> str:
     parts = []
     for m in CAN_MESSAGES:
         arrow = "host -> firmware" if m.sender == "HOST" else "firmware -> host"
-        parts += [f"### {m.name} (id B+{m.id_offset}, DLC {m.dlc}, {arrow})", "", m.doc, "",
-                  "| byte | field | type | meaning |", "|---|---|---|---|", *_field_rows(m.fields, 0), ""]
+        dlc = f"DLC {m.dlc}" if not m.variants or m.fixed_dlc else f"DLC 1..{m.dlc}"
+        parts += [f"### {m.name} (id B+{m.id_offset}, {dlc}, {arrow})", "", m.doc, ""]
+        if m.variants:
+            parts += _variant_tables(m.name, m.variants, m.selector, m.selector_enum, 0, "####")
+        else:
+            parts += ["| byte | field | type | meaning |", "|---|---|---|---|", *_field_rows(m.fields, 0), ""]
     return "\n".join(parts).rstrip()
 
 
 def _can_summary() -> str:
-    return "\n".join(f"| B+{m.id_offset} (0x{DEFAULT_BASE_ID + m.id_offset:03X}) | {m.name} | {m.dlc} | "
-                     f"{_direction(m)} | {m.doc} |" for m in CAN_MESSAGES) + "\n| B+7 | reserved | | | |"
+    return "\n".join(f"| B+{m.id_offset} (0x{DEFAULT_BASE_ID + m.id_offset:03X}) | {m.name} | "
+                     f"{m.dlc if not m.variants or m.fixed_dlc else f'1..{m.dlc}'} | "
+                     f"{_direction(m)} | {m.doc} |" for m in CAN_MESSAGES)
 
 
 def _direction(m: CanMessage | SerialMessage) -> str:
@@ -64,7 +79,7 @@ def _direction(m: CanMessage | SerialMessage) -> str:
 def _enum_tables() -> str:
     parts = []
     for enum_type, prefix in ENUM_PREFIXES:
-        is_bits = enum_type is not StopReason
+        is_bits = enum_type not in CODE_ENUMS
         parts += [f"**{enum_type.__name__}** ({'bit set' if is_bits else 'code'}, u8; C: `{prefix}*`)", "",
                   "| value | name | meaning |", "|---|---|---|"]
         parts += [f"| {'0x%02X' % int(m) if is_bits else int(m)} | {m.name} | {MEANINGS[enum_type][m.name]} |"
@@ -91,9 +106,13 @@ def _can_example() -> str:
 
 
 def _serial_summary() -> str:
-    rows = [f"| 0x{m.type_code:02X} | {m.name} | {_direction(m)} | "
-            + (f"{m.fixed_size} + 2n + {SERIAL_CRC_SIZE} (n = 1..{MAX_WHEELS})" if m.array else str(m.size(0)))
-            + " |" for m in SERIAL_MESSAGES]
+    def length(m: SerialMessage) -> str:
+        if m.variants:
+            sizes = sorted({m.variant_size(v) for v in m.variants})
+            return " or ".join(map(str, sizes)) + f" (3 + the {m.name} bytes + 2)"
+        return f"{m.fixed_size} + 2n + {SERIAL_CRC_SIZE} (n = 1..{MAX_WHEELS})" if m.array else str(m.size(0))
+
+    rows = [f"| 0x{m.type_code:02X} | {m.name} | {_direction(m)} | {length(m)} |" for m in SERIAL_MESSAGES]
     return "\n".join(rows + ["| 0x02 | reserved | | |"])
 
 
@@ -102,7 +121,11 @@ def _serial_frames() -> str:
     for m in SERIAL_MESSAGES:
         rows = ["| 0 | type | u8 | 0x%02X |" % m.type_code, f"| 1..2 | seq | u16 | {m.seq_doc} |",
                 *_field_rows(m.fields, 3)]
-        if m.array:
+        if m.variants:
+            rows.append(f"| 3 .. L-3 | {m.selector} and fields | | one {m.name} variant, byte for byte as on CAN "
+                        f"(section 3: {', '.join(v.name for v in m.variants)}) |")
+            rows.append("| L-2 .. L-1 | crc16 | u16 | L = 3 + the variant's length + 2 |")
+        elif m.array:
             rows.append(f"| {m.fixed_size} .. {m.fixed_size - 1} + 2n | {m.array.name}0 .. {m.array.name}(n-1) | "
                         f"i16 each | {m.array.doc} |")
             rows.append(f"| L-2 .. L-1 | crc16 | u16 | L = {m.fixed_size} + 2n + 2 |")

@@ -16,7 +16,8 @@ from .definition import (CAN_BY_OFFSET, DEFAULT_BASE_ID, PROTOCOL_VERSION, RESER
                          WATCHDOG_MS, ErrorFlag, Flag, StatusFlag,
                          StopReason, frames_per_tick)
 from ._checks import check_base_id, check_int
-from .messages import CanStatus, enum_value
+from .definition import ReceiverState
+from .messages import StatusState, enum_value
 
 _SETPOINT_OFFSETS = (0, 1)
 _SYNC_OFFSET = 2
@@ -30,7 +31,7 @@ class LatchErrors:
     crc: int = 0  # SYNC whose CRC-8 does not match the latched payload
     missing_setpoint: int = 0  # SYNC before every setpoint frame of its tick arrived
     bad_length: int = 0  # a frame of the block with the wrong DLC
-    unknown_id: int = 0  # a reserved id of the block (base + 7)
+    unknown_id: int = 0  # an id of the block no message uses (none in v2)
     seq_gap: int = 0  # applied seq not previous + 1 (the tick is still applied)
 
     @property
@@ -160,8 +161,8 @@ class CanLatch:
             self.output_lsb = (0,) * self.n_wheels
         return self.watchdog_expired
 
-    def status(self, errors: ErrorFlag = ErrorFlag(0)) -> CanStatus:
-        """The STATUS message this receiver would send now."""
+    def status(self, errors: ErrorFlag = ErrorFlag(0)) -> StatusState:
+        """The STATUS STATE page this receiver would send now."""
         bits = StatusFlag(0)
         last = self.last_applied
         if last and last.flags & Flag.ENABLE and not self.stopped and not self.watchdog_expired:
@@ -169,6 +170,6 @@ class CanLatch:
         bits |= StatusFlag.WATCHDOG if self.watchdog_expired else 0
         bits |= StatusFlag.STOPPED if self.stopped else 0
         seq = self.last_applied.seq if self.last_applied else 0
-        return CanStatus(seq, bits, errors, self.errors.rejected & 0xFF, self.errors.seq_gap & 0xFF,
-                         self.watchdog_trips & 0xFF, PROTOCOL_VERSION)
+        state = ReceiverState.ARMED if bits & StatusFlag.ENABLED else ReceiverState.DISARMED
+        return StatusState(state, bits, errors, seq, self.errors.rejected & 0xFF, self.watchdog_trips & 0xFF)
 

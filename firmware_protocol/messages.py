@@ -9,7 +9,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from .definition import ErrorFlag, Flag, StatusFlag, StopReason
+from .definition import (ConfigResult, ControlOp, ErrorFlag, Flag, Mode, ReceiverState, StatusFlag,
+                         StatusKind, StopReason)
 
 
 @dataclass(frozen=True)
@@ -45,21 +46,109 @@ class CanFeedback:
 
 
 @dataclass(frozen=True)
-class CanStatus:
-    """STATUS: firmware state (firmware to host)."""
+class ControlConfigA:
+    """CONTROL CONFIG_A: the host's wheel count, mode and rate (handshake, first half)."""
+
+    token: int
+    wheels: int
+    mode: Mode | int
+    rate_mhz: int
+
+
+@dataclass(frozen=True)
+class ControlConfigB:
+    """CONTROL CONFIG_B: the host's accel step and scale (handshake, second half)."""
+
+    token: int
+    accel_step: int
+    scale: float
+
+
+@dataclass(frozen=True)
+class ControlPlay:
+    """CONTROL PLAY: play the ring from the play index."""
+
+
+@dataclass(frozen=True)
+class ControlHold:
+    """CONTROL HOLD: stop playing, keep the queue, ramp to zero."""
+
+
+@dataclass(frozen=True)
+class ControlClear:
+    """CONTROL CLEAR: discard the queue; the next row to play is ``seq``."""
 
     seq: int
+
+
+@dataclass(frozen=True)
+class StatusState:
+    """STATUS page STATE."""
+
+    state: ReceiverState | int
     status: StatusFlag
     errors: ErrorFlag
+    seq: int
     rx_errors: int
-    seq_gaps: int
     watchdog_trips: int
+
+
+@dataclass(frozen=True)
+class StatusBuffer:
+    """STATUS page BUFFER (buffered playback)."""
+
+    state: ReceiverState | int
+    play: int
+    level: int
+    holes: int
+    underruns: int
+
+
+@dataclass(frozen=True)
+class StatusEchoA:
+    """STATUS page ECHO_A: the firmware's version, wheel count, modes and rate."""
+
     version: int
+    wheels: int
+    modes: Mode
+    rate_mhz: int
+
+
+@dataclass(frozen=True)
+class StatusEchoB:
+    """STATUS page ECHO_B: handshake result bits, the firmware's accel step and scale."""
+
+    result: ConfigResult
+    accel_step: int
+    scale: float
+
+
+@dataclass(frozen=True)
+class StatusCounters:
+    """STATUS page COUNTERS (each mod 256)."""
+
+    version: int
+    seq_gaps: int
+    crc_errors: int
+    missing_setpoint: int
+    bad_frames: int
+    serial_errors: int
+    overwritten: int
+
+
+ControlValue = ControlConfigA | ControlConfigB | ControlPlay | ControlHold | ControlClear
+StatusValue = StatusState | StatusBuffer | StatusEchoA | StatusEchoB | StatusCounters
+VARIANT_CLASSES: dict[str, dict[str, type]] = {
+    "CONTROL": {"CONFIG_A": ControlConfigA, "CONFIG_B": ControlConfigB, "PLAY": ControlPlay,
+                "HOLD": ControlHold, "CLEAR": ControlClear},
+    "STATUS": {"STATE": StatusState, "BUFFER": StatusBuffer, "ECHO_A": StatusEchoA,
+               "ECHO_B": StatusEchoB, "COUNTERS": StatusCounters},
+}
 
 
 @dataclass(frozen=True)
 class SerialSetpoint:
-    """Serial SETPOINT (type 0x01): all wheels of one tick, applied on receipt."""
+    """Serial SETPOINT (type 0x01): all wheels of one tick (live) or one queued row (QUEUE)."""
 
     seq: int
     flags: Flag
@@ -75,23 +164,35 @@ class SerialStop:
 
 
 @dataclass(frozen=True)
-class SerialStatus:
-    """Serial STATUS (type 0x81): firmware state and measured wheel speeds."""
+class SerialControl:
+    """Serial CONTROL (type 0x05): one CONTROL opcode and its fields."""
 
     seq: int
-    status: StatusFlag
-    errors: ErrorFlag
-    rx_errors: int
-    seq_gaps: int
-    watchdog_trips: int
-    version: int
+    op: ControlValue
+
+
+@dataclass(frozen=True)
+class SerialStatus:
+    """Serial STATUS (type 0x81): one STATUS page."""
+
+    seq: int
+    page: StatusValue
+
+
+@dataclass(frozen=True)
+class SerialFeedback:
+    """Serial FEEDBACK (type 0x82): measured wheel speeds."""
+
+    seq: int
     wheel_lsb: tuple[int, ...]
 
 
-CanMessageValue = CanSetpoint | CanSync | CanStop | CanFeedback | CanStatus
-SerialMessageValue = SerialSetpoint | SerialStop | SerialStatus
+CanMessageValue = CanSetpoint | CanSync | CanStop | CanFeedback | StatusValue | ControlValue
+SerialMessageValue = SerialSetpoint | SerialStop | SerialControl | SerialStatus | SerialFeedback
 
-ENUMS = {"Flag": Flag, "StopReason": StopReason, "StatusFlag": StatusFlag, "ErrorFlag": ErrorFlag}
+ENUMS = {"Flag": Flag, "StopReason": StopReason, "StatusFlag": StatusFlag, "ErrorFlag": ErrorFlag,
+         "ReceiverState": ReceiverState, "Mode": Mode, "ControlOp": ControlOp, "StatusKind": StatusKind,
+         "ConfigResult": ConfigResult}
 
 
 def enum_value(enum_name: str, value: int) -> int:

@@ -20,11 +20,14 @@ from .crc import crc16_columns, crc16_ccitt_false
 from .definition import (MAX_WHEELS, SERIAL_BY_NAME, SERIAL_BY_TYPE, SERIAL_CRC_SIZE,
                          SERIAL_MAX_ENCODED, SerialMessage)
 from .errors import DecodeError, EncodeError
-from .messages import SerialMessageValue, SerialSetpoint, SerialStatus, SerialStop, enum_value
+from .messages import (SerialControl, SerialFeedback, SerialMessageValue, SerialSetpoint, SerialStatus,
+                       SerialStop, enum_value)
+from .variants import VARIANTS, pack_variant, unpack_variant, variant_of
 
 FIXED: dict[str, struct.Struct] = {m.name: struct.Struct(m.fixed_format) for m in SERIAL_BY_NAME.values()}
 _CRC = struct.Struct("<H")
-_CLASSES = {"SETPOINT": SerialSetpoint, "STOP": SerialStop, "STATUS": SerialStatus}
+_CLASSES = {"SETPOINT": SerialSetpoint, "STOP": SerialStop, "FEEDBACK": SerialFeedback}
+_WRAPPERS = {"CONTROL": (SerialControl, "op"), "STATUS": (SerialStatus, "page")}
 ERROR_KINDS = ("cobs", "truncated", "oversize", "crc", "unknown_type")
 
 
@@ -36,9 +39,10 @@ class SerialFrameError(DecodeError):
         self.kind = kind
 
 
-def _frame(spec: SerialMessage, seq: int, fixed: Sequence[int], wheels: tuple[int, ...]) -> bytes:
+def _frame(spec: SerialMessage, seq: int, fixed: Sequence[int], wheels: tuple[int, ...],
+           payload: bytes = b"") -> bytes:
     body = FIXED[spec.name].pack(spec.type_code, check_seq(seq), *fixed)
-    body += struct.pack(f"<{len(wheels)}h", *wheels)
+    body += struct.pack(f"<{len(wheels)}h", *wheels) + payload
     return cobs_encode(body + _CRC.pack(crc16_ccitt_false(body))) + b"\x00"
 
 
@@ -57,17 +61,35 @@ def encode_serial_stop(seq: int, reason: int) -> bytes:
     return _frame(SERIAL_BY_NAME["STOP"], seq, (check_int("reason", reason, 0, 0xFF),), ())
 
 
+def encode_serial_multiplexed(seq: int, value: object) -> bytes:
+    """A COBS-framed CONTROL (0x05) or STATUS (0x81) carrying the CONTROL/STATUS value ``value``.
+
+    Raises ``EncodeError`` if ``value`` is neither or a field does not fit.
+    """
+    found = variant_of(value)
+    if found is None:
+        raise EncodeError(f"not a CONTROL or STATUS value: {value!r}")
+    return _frame(SERIAL_BY_NAME[found[0]], seq, (), (), pack_variant(value))
+
+
+def encode_serial_feedback(seq: int, wheel_lsb: Sequence[int]) -> bytes:
+    """A COBS-framed FEEDBACK of 1..8 measured wheel speeds (firmware side).  Raises ``EncodeError``."""
+    wheels = check_wheels(wheel_lsb)
+    return _frame(SERIAL_BY_NAME["FEEDBACK"], seq, (len(wheels),), wheels)
+
+
 def encode_serial_frame(message: SerialMessageValue) -> bytes:
     """Any decoded serial message back to its framed bytes.  Raises ``EncodeError``."""
     if isinstance(message, SerialSetpoint):
         return encode_serial_setpoint(message.seq, message.flags, message.wheel_lsb)
     if isinstance(message, SerialStop):
         return encode_serial_stop(message.seq, message.reason)
+    if isinstance(message, SerialControl):
+        return encode_serial_multiplexed(message.seq, message.op)
     if isinstance(message, SerialStatus):
-        spec = SERIAL_BY_NAME["STATUS"]
-        wheels = check_wheels(message.wheel_lsb)
-        fixed = [check_int(f.name, getattr(message, f.name), 0, 0xFF) for f in spec.fields[:-1]]
-        return _frame(spec, message.seq, (*fixed, len(wheels)), wheels)
+        return encode_serial_multiplexed(message.seq, message.page)
+    if isinstance(message, SerialFeedback):
+        return encode_serial_feedback(message.seq, message.wheel_lsb)
     raise EncodeError(f"not a serial message: {message!r}")
 
 
@@ -93,7 +115,21 @@ def encode_serial_ticks(wheel_lsb: np.ndarray, seq0: int, flags: np.ndarray | in
     return [cobs_encode(flat[r * width:(r + 1) * width]) + b"\x00" for r in range(rows)]
 
 
+def _check_multiplexed_length(spec: SerialMessage, frame: bytes) -> None:
+    shortest = spec.fixed_size + 1 + SERIAL_CRC_SIZE
+    if len(frame) < shortest:
+        raise SerialFrameError("truncated", f"{spec.name}: {len(frame)} bytes, header needs {shortest}")
+    variant = VARIANTS[spec.name].get(frame[spec.fixed_size])
+    expected = spec.variant_size(variant) if variant else spec.max_size
+    if (variant is not None and len(frame) != expected) or len(frame) > expected:
+        kind = "truncated" if len(frame) < expected else "oversize"
+        raise SerialFrameError(kind, f"{spec.name}: {len(frame)} bytes, expected {expected}")
+
+
 def _check_length(spec: SerialMessage, frame: bytes) -> None:
+    if spec.variants:
+        _check_multiplexed_length(spec, frame)
+        return
     if len(frame) < spec.size(0):
         raise SerialFrameError("truncated", f"{spec.name}: {len(frame)} bytes, header needs {spec.size(0)}")
     n = frame[spec.fixed_size - 1] if spec.array else 0
@@ -108,7 +144,8 @@ def _check_length(spec: SerialMessage, frame: bytes) -> None:
 def decode_serial_payload(frame: bytes) -> SerialMessageValue:
     """Decode one COBS-decoded frame (type, seq, payload, CRC).
 
-    Raises ``SerialFrameError`` (kind truncated, oversize, crc or unknown_type).
+    Raises ``SerialFrameError`` (kind truncated, oversize, crc or unknown_type; an unknown
+    CONTROL opcode or STATUS kind is ``unknown_type`` too).
     """
     if len(frame) < 3 + SERIAL_CRC_SIZE:
         raise SerialFrameError("truncated", f"{len(frame)} bytes is shorter than any frame")
@@ -121,6 +158,13 @@ def decode_serial_payload(frame: bytes) -> SerialMessageValue:
     if spec is None:
         raise SerialFrameError("unknown_type", f"unknown frame type 0x{frame[0]:02X}")
     raw = FIXED[spec.name].unpack_from(frame)
+    if spec.variants:
+        try:
+            value = unpack_variant(spec.name, frame[spec.fixed_size:-SERIAL_CRC_SIZE])
+        except DecodeError as err:  # the length was checked: an unknown opcode or kind
+            raise SerialFrameError("unknown_type", str(err)) from err
+        cls, attribute = _WRAPPERS[spec.name]
+        return cls(raw[1], **{attribute: value})
     values = {f.name: enum_value(f.enum_name, v) for f, v in zip(spec.fields, raw[2:])}
     if spec.array:
         n = values.pop("n")

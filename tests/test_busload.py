@@ -91,4 +91,6 @@ def test_busload_command_flags_an_overloaded_link():
     proc = run_busload("--wheels", "8", "--baud", "115200")
     assert proc.returncode == 0, proc.stderr
     assert "217.0 %" in proc.stdout and "exceeds the link capacity" in proc.stdout
-    assert proc.stdout.count("exceeds") == 1  # CAN at 1 Mbit/s is fine
+    lines = proc.stdout.splitlines()
+    flagged = [lines[i - 1] for i, line in enumerate(lines) if "exceeds" in line]
+    assert len(flagged) == 2 and all("serial" in line for line in flagged)  # CAN at 1 Mbit/s is fine

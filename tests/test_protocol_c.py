@@ -6,18 +6,22 @@ from __future__ import annotations
 
 import random
 import shutil
+import struct
 import subprocess
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from firmware_protocol import (WATCHDOG_MS, CanFeedback, CanLatch, CanSetpoint, CanStatus, CanStop, CanSync,
-                               DecodeError, Flag, SerialSetpoint, SerialStatus, SerialStop,
+from firmware_protocol import (WATCHDOG_MS, CanFeedback, CanLatch, CanSetpoint, CanStop, CanSync,
+                               ConfigResult, ControlClear, ControlConfigB, DecodeError, Flag, Mode,
+                               ReceiverState, SerialControl, SerialFeedback, SerialSetpoint, SerialStatus,
+                               SerialStop, StatusEchoA, StatusEchoB, StatusFlag, StatusState,
                                SerialStreamDecoder, StopReason, cobs_encode, crc8, crc16_ccitt_false,
                                decode_can_frame, decode_serial_frame, encode_can_feedback,
                                encode_can_frame, encode_can_stop, encode_can_ticks, encode_serial_frame,
                                encode_serial_stop, encode_serial_ticks)
+from firmware_protocol.variants import pack_variant
 
 REPO = Path(__file__).resolve().parent.parent
 HEADER_DIR = REPO / "firmware_protocol" / "c"
@@ -61,8 +65,7 @@ def python_frame_line(arbitration_id: int, data: bytes, base_id: int) -> str:
         return f"FRAME SYNC {m.seq} {int(m.flags)} {m.crc8}"
     if isinstance(m, CanStop):
         return f"FRAME STOP {int(m.reason)}"
-    return "FRAME STATUS " + " ".join(str(int(getattr(m, f))) for f in
-                                      ("seq", "status", "errors", "rx_errors", "seq_gaps", "watchdog_trips", "version"))
+    return f"FRAME {'STATUS' if arbitration_id - base_id == 6 else 'CONTROL'} {pack_variant(m).hex()}"
 
 
 def python_can_lines(frames, n_wheels: int, base_id: int) -> list[str]:
@@ -110,7 +113,10 @@ def corrupted_can_stream(n_wheels: int, base_id: int, seed: int) -> list[tuple[i
         elif fault == 4:  # other traffic, the reserved id, firmware frames
             tick.insert(0, (base_id + 7, b"\x01\x02"))
             tick.insert(0, (base_id - 1 if base_id else base_id + 8, bytes(8)))
-            tick.append(encode_can_frame(CanStatus(row, 1, 0, 2, 3, 4, 1), base_id))
+            tick.append(encode_can_frame(StatusState(ReceiverState.ARMED, StatusFlag(1), 0, row, 3, 4), base_id))
+            tick.append(encode_can_frame(ControlClear(row), base_id))
+            tick.append((base_id + 7, bytes([2, 1, 2])))  # CONFIG_B cut short
+            tick.append((base_id + 6, bytes([9]) + bytes(7)))  # unknown STATUS kind
             tick += encode_can_feedback(list(range(n_wheels)), base_id)
         frames += tick
         if row == 40:  # a STOP mid-stream, then the stream goes on (re-arms on ENABLE)
@@ -141,10 +147,12 @@ def python_serial_lines(stream: bytes) -> list[str]:
             lines.append(f"SETPOINT {m.seq} {int(m.flags)} {len(m.wheel_lsb)}{wheels(m.wheel_lsb)}")
         elif isinstance(m, SerialStop):
             lines.append(f"STOP {m.seq} {int(m.reason)}")
+        elif isinstance(m, SerialFeedback):
+            lines.append(f"FEEDBACK {m.seq} {len(m.wheel_lsb)}{wheels(m.wheel_lsb)}")
+        elif isinstance(m, SerialStatus):
+            lines.append(f"STATUS {m.seq} {pack_variant(m.page).hex()}")
         else:
-            head = " ".join(str(int(getattr(m, f))) for f in
-                            ("seq", "status", "errors", "rx_errors", "seq_gaps", "watchdog_trips", "version"))
-            lines.append(f"STATUS {head} {len(m.wheel_lsb)}{wheels(m.wheel_lsb)}")
+            lines.append(f"CONTROL {m.seq} {pack_variant(m.op).hex()}")
     e = decoder.errors
     lines.append(f"ERRORS cobs={e.cobs} truncated={e.truncated} oversize={e.oversize} crc={e.crc} "
                  f"unknown_type={e.unknown_type} frames={decoder.frames}")
@@ -170,11 +178,16 @@ def corrupted_serial_stream(n_wheels: int, seed: int) -> bytes:
         lambda f: with_crc(bytes([0x01, 1, 0, 1, 1]) + bytes(6)) + f,  # n = 1, 3 wheels
         lambda f: b"\x00\x00" + f,  # idle fill is not an error
         lambda f: f[:-1],  # a lost delimiter: merges with the next frame
+        lambda f: encode_serial_frame(SerialControl(3, ControlConfigB(7, 40, 0.01))) + f,
+        lambda f: with_crc(bytes([0x05, 1, 0, 9, 1, 2])) + f,  # unknown opcode, valid CRC
+        lambda f: with_crc(bytes([0x05, 1, 0, 5, 1])) + f,  # CLEAR one byte short
+        lambda f: with_crc(bytes([0x81, 1, 0, 0]) + bytes(8)) + f,  # STATE page one byte long
     ]
     out = bytearray()
     for frame in frames:
         out += faults[rng.randrange(len(faults))](frame) if rng.random() < 0.35 else frame
-    out += encode_serial_frame(SerialStatus(9, 1, 0, 2, 3, 4, 1, tuple(range(-n_wheels, 0))))
+    out += encode_serial_frame(SerialStatus(9, StatusEchoB(ConfigResult.SCALE, 40, 0.001)))
+    out += encode_serial_frame(SerialFeedback(9, tuple(range(-n_wheels, 0))))
     out += encode_serial_stop(80, StopReason.END_OF_TABLE)
     return bytes(out)
 
@@ -205,20 +218,26 @@ def test_c_crcs_equal_python(omni_cross, data):
     assert run(omni_cross, "crc", data=data) == [f"{crc8(data):02X} {crc16_ccitt_false(data):04X}"]
 
 
-@pytest.mark.parametrize("status", [SerialStatus(0, 0, 0, 0, 0, 0, 1, (0,)),
-                                    SerialStatus(65535, 15, 31, 255, 254, 253, 1,
-                                                 (-32768, 32767, -1, 0, 1, 2, 3, 4))])
-def test_c_packed_status_frames_decode_in_python(omni_cross, status):
-    fields = [status.seq, int(status.status), int(status.errors), status.rx_errors, status.seq_gaps,
-              status.watchdog_trips, status.version, len(status.wheel_lsb), *status.wheel_lsb]
-    command = "STATUS " + " ".join(map(str, fields)) + "\nFEEDBACK -32768 32767 -1 7\n"
+@pytest.mark.parametrize("page", [StatusState(ReceiverState.DISARMED, StatusFlag(0), 0, 0, 0, 0),
+                                  StatusState(ReceiverState.LATCHED, StatusFlag(255), 31, 65535, 254, 253)])
+def test_c_packed_status_frames_decode_in_python(omni_cross, page):
+    fields = [int(page.state), int(page.status), int(page.errors), page.seq, page.rx_errors, page.watchdog_trips]
+    command = "STATE " + " ".join(map(str, fields)) + "\nFEEDBACK -32768 32767 -1 7\n"
     serial_hex, can_hex, feedback_hex = run(omni_cross, "pack", data=command.encode())
-    assert bytes.fromhex(serial_hex) == encode_serial_frame(status)
-    assert decode_serial_frame(bytes.fromhex(serial_hex)[:-1]) == status
-    can = decode_can_frame(0x106, bytes.fromhex(can_hex))
-    assert can == CanStatus(status.seq, status.status, status.errors, status.rx_errors,
-                            status.seq_gaps, status.watchdog_trips, status.version)
+    assert bytes.fromhex(serial_hex) == encode_serial_frame(SerialStatus(page.seq, page))
+    assert decode_serial_frame(bytes.fromhex(serial_hex)[:-1]) == SerialStatus(page.seq, page)
+    assert decode_can_frame(0x106, bytes.fromhex(can_hex)) == page
     assert decode_can_frame(0x104, bytes.fromhex(feedback_hex)) == CanFeedback(0, (-32768, 32767, -1, 7))
+
+
+@pytest.mark.parametrize("scale", [0.01, 0.001, 1.5e-7, 3.0e38])
+def test_c_packs_the_echo_pages_bit_exact(omni_cross, scale):
+    bits = struct.unpack("<I", struct.pack("<f", scale))[0]
+    command = f"ECHO 2 3 {int(Mode.LIVE | Mode.BUFFERED)} 4294967295 {int(ConfigResult.RATE)} 65535 {bits}\n"
+    a_hex, b_hex = run(omni_cross, "pack", data=command.encode())
+    assert decode_can_frame(0x106, bytes.fromhex(a_hex)) == StatusEchoA(2, 3, Mode.LIVE | Mode.BUFFERED, 2**32 - 1)
+    echo_b = decode_can_frame(0x106, bytes.fromhex(b_hex))
+    assert echo_b == StatusEchoB(ConfigResult.RATE, 65535, struct.unpack("<f", struct.pack("<f", scale))[0])
 
 
 @pytest.mark.parametrize("last_ms, now_ms, expired", [

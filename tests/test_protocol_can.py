@@ -7,9 +7,12 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from firmware_protocol import (CAN_MESSAGES, DEFAULT_BASE_ID, CanFeedback, CanSetpoint, CanStatus,
+from .protocol_strategies import control_values, status_values
+
+from firmware_protocol import (CAN_MESSAGES, DEFAULT_BASE_ID, CanFeedback, CanSetpoint,
                                CanStop, CanSync, DecodeError, EncodeError, ErrorFlag, Flag,
-                               StatusFlag, StopReason, can_id, crc8, decode_can_frame,
+                               StatusFlag, StopReason, ControlConfigA, Mode, ReceiverState,
+                               StatusState, can_id, crc8, decode_can_frame,
                                encode_can_frame, encode_can_stop, encode_can_tick, encode_can_ticks)
 
 i16 = st.integers(-32768, 32767)
@@ -23,7 +26,8 @@ can_messages = st.one_of(
     st.builds(CanSync, u16, u8.map(Flag), u8),
     st.builds(CanStop, st.sampled_from(list(StopReason))),
     st.builds(CanFeedback, bank, wheels4),
-    st.builds(CanStatus, u16, u8.map(StatusFlag), u8.map(ErrorFlag), u8, u8, u8, u8),
+    status_values,
+    control_values,
 )
 
 
@@ -38,8 +42,9 @@ def test_every_message_round_trips(message, base_id):
 def test_encoded_length_is_the_definition_dlc(spec):
     limits = {"SETPOINT": CanSetpoint(0, (-32768, 32767, 0, -1)),
               "FEEDBACK": CanFeedback(4, (32767, -32768, 1, 0))}
-    samples = {"SYNC": CanSync(65535, Flag(7), 255), "STOP": CanStop(StopReason.EMERGENCY),
-               "STATUS": CanStatus(1, StatusFlag(15), ErrorFlag(31), 1, 2, 3, 1)}
+    samples = {"SYNC": CanSync(65535, Flag(15), 255), "STOP": CanStop(StopReason.EMERGENCY),
+               "STATUS": StatusState(ReceiverState.ARMED, StatusFlag(15), ErrorFlag(31), 1, 2, 3),
+               "CONTROL": ControlConfigA(1, 3, Mode.BUFFERED, 1_000_000)}
     message = samples.get(spec.name) or limits[spec.name.split("_")[0]]
     if hasattr(message, "first_wheel"):
         message = type(message)(spec.fields[0].index_base, message.wheel_lsb)

@@ -10,10 +10,13 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from firmware_protocol import (CAN_MESSAGES, DEFAULT_BASE_ID, DEFAULT_SCALE_RADPS_PER_LSB, CanStatus,
-                               ErrorFlag, Flag, StatusFlag, StopReason, encode_can_feedback,
-                               encode_can_frame, encode_can_stop, encode_can_ticks)
+from firmware_protocol import (CAN_MESSAGES, DEFAULT_BASE_ID, DEFAULT_SCALE_RADPS_PER_LSB, Flag,
+                               StopReason, encode_can_feedback, encode_can_frame, encode_can_stop,
+                               encode_can_ticks)
 from firmware_protocol.gen_dbc import build_database, dbc_text
+from firmware_protocol.variants import variant_of
+
+from .protocol_strategies import control_values, status_values
 
 DBC = Path(__file__).resolve().parent.parent / "firmware_protocol" / "omnistream.dbc"
 SCALE = DEFAULT_SCALE_RADPS_PER_LSB
@@ -40,17 +43,20 @@ def test_dbc_message_matches_the_definition(db, spec):
     assert (message.frame_id, message.length, message.is_extended_frame) == \
         (DEFAULT_BASE_ID + spec.id_offset, spec.dlc, False)
     assert message.senders == [spec.sender]
-    expected = [n for f in spec.fields for n in f.element_names()]
+    layouts = [("", spec.fields, 0)] if not spec.variants else [(f"{v.name}_", v.fields, 8) for v in spec.variants]
+    expected = [prefix + n for prefix, fields, _ in layouts for f in fields for n in f.element_names()]
+    expected += [spec.selector] if spec.variants else []
     assert sorted(s.name for s in message.signals) == sorted(expected)
-    at = 0
-    for field in spec.fields:
-        for name in field.element_names():
-            signal = message.get_signal_by_name(name)
-            assert (signal.start, signal.length, signal.byte_order, signal.is_signed) == \
-                (at, 8 * field.wire.size, "little_endian", field.wire.signed)
-            assert signal.scale == (SCALE if field.scaled else 1)
-            assert signal.unit == ("rad/s" if field.scaled else None)
-            at += 8 * field.wire.size
+    for prefix, fields, at in layouts:
+        for field in fields:
+            for name in field.element_names():
+                signal = message.get_signal_by_name(prefix + name)
+                assert (signal.start, signal.length, signal.byte_order, signal.is_signed) == \
+                    (at, 8 * field.wire.size, "little_endian", field.wire.signed)
+                assert signal.is_float == field.wire.is_float
+                assert signal.scale == (SCALE if field.scaled else 1)
+                assert signal.unit == (field.unit or None)
+                at += 8 * field.wire.size
 
 
 @pytest.mark.parametrize("n_wheels", [1, 3, 4, 5, 8])
@@ -90,20 +96,26 @@ def test_stop_reason_decodes_to_its_name(reason):
 
 
 @settings(deadline=None)
-@given(st.lists(st.integers(-32768, 32767), min_size=1, max_size=8),
-       st.builds(CanStatus, st.integers(0, 65535), st.integers(0, 255).map(StatusFlag),
-                 st.integers(0, 255).map(ErrorFlag), st.integers(0, 255), st.integers(0, 255),
-                 st.integers(0, 255), st.integers(0, 255)))
-def test_firmware_frames_decode_in_cantools(wheels, status):
+@given(st.lists(st.integers(-32768, 32767), min_size=1, max_size=8))
+def test_feedback_frames_decode_in_cantools(wheels):
     db = build_database()
     decoded = {}
-    for arbitration_id, data in encode_can_feedback(wheels) + [encode_can_frame(status)]:
+    for arbitration_id, data in encode_can_feedback(wheels):
         decoded.update(db.decode_message(arbitration_id, data))
     assert [round(decoded[f"wheel{i}"] / SCALE) for i in range(len(wheels))] == wheels
-    assert {f: decoded[f] for f in ("seq", "status", "errors", "rx_errors", "seq_gaps",
-                                    "watchdog_trips", "version")} == \
-        {f: int(getattr(status, f)) for f in ("seq", "status", "errors", "rx_errors", "seq_gaps",
-                                               "watchdog_trips", "version")}
+
+
+@settings(deadline=None)
+@given(st.one_of(status_values, control_values))
+def test_multiplexed_frames_decode_in_cantools(value):
+    """Every STATUS page and CONTROL opcode, short CONTROL frames included (padded to the DBC length)."""
+    db = build_database()
+    name, variant = variant_of(value)
+    arbitration_id, data = encode_can_frame(value)
+    decoded = db.decode_message(arbitration_id, data.ljust(8, b"\0"), decode_choices=False)
+    assert decoded[CAN_MESSAGES[arbitration_id - DEFAULT_BASE_ID].selector] == int(variant.code)
+    assert {k: v for k, v in decoded.items() if k.startswith(variant.name + "_")} == \
+        {f"{variant.name}_{f.name}": getattr(value, f.name) for f in variant.fields}
 
 
 @pytest.mark.parametrize("base_id, scale", [(0x200, 0.005), (0x000, 0.1)])

@@ -58,7 +58,10 @@ def test_header_constants_match_the_definition():
 def test_doc_covers_every_frame_code_crc_and_the_busload():
     doc = (PACKAGE_DIR / "PROTOCOL.md").read_text()
     for m in CAN_MESSAGES:
-        assert f"### {m.name} (id B+{m.id_offset}, DLC {m.dlc}" in doc
+        dlc = m.dlc if m.fixed_dlc else f"1..{m.dlc}"
+        assert f"### {m.name} (id B+{m.id_offset}, DLC {dlc}," in doc
+        for v in m.variants:
+            assert f"#### {m.name} {v.name} ({m.selector} {int(v.code)}, {v.size} bytes)" in doc
     for m in SERIAL_MESSAGES:
         assert f"### Serial {m.name} (type 0x{m.type_code:02X}" in doc
     for enum_type, names in MEANINGS.items():

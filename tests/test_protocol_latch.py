@@ -60,7 +60,6 @@ def test_seq_gap_is_counted_but_the_tick_is_applied():
 @pytest.mark.parametrize("arbitration_id, data, kind", [
     (0x100, bytes(7), "bad_length"),
     (0x102, bytes(3), "bad_length"),
-    (0x107, bytes(8), "unknown_id"),
 ])
 def test_malformed_frames_are_counted(arbitration_id, data, kind):
     latch = CanLatch(4)
@@ -114,7 +113,12 @@ def test_status_reports_counters():
     feed_all(latch, encode_can_tick([5], 3, E))
     latch.feed(0x102, b"\x04\x00\x01\x00")  # bad CRC
     status = latch.status()
-    assert (status.seq, status.rx_errors, status.version) == (3, 1, 1)
+    assert (status.seq, status.rx_errors) == (3, 1)
+
+
+def test_control_frames_are_not_the_latchs():
+    latch = CanLatch(4)
+    assert latch.feed(0x107, bytes(8)) is None and latch.errors.rejected == 0
 
 
 @pytest.mark.parametrize("n_wheels", [0, 9])

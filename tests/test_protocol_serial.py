@@ -9,7 +9,10 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from firmware_protocol import (EncodeError, ErrorFlag, Flag, SerialSetpoint, SerialStatus, SerialStop,
+from .protocol_strategies import control_values, status_values
+
+from firmware_protocol import (EncodeError, ErrorFlag, Flag, SerialControl, SerialFeedback, SerialSetpoint,
+                               SerialStatus, SerialStop,
                                SerialStreamDecoder, StatusFlag, StopReason, cobs_encode,
                                crc16_ccitt_false, decode_serial_frame, encode_serial_frame,
                                encode_serial_setpoint, encode_serial_stop, encode_serial_ticks)
@@ -22,7 +25,9 @@ wheel_lists = st.lists(i16, min_size=1, max_size=8).map(tuple)
 serial_messages = st.one_of(
     st.builds(SerialSetpoint, u16, u8.map(Flag), wheel_lists),
     st.builds(SerialStop, u16, st.sampled_from(list(StopReason))),
-    st.builds(SerialStatus, u16, u8.map(StatusFlag), u8.map(ErrorFlag), u8, u8, u8, u8, wheel_lists),
+    st.builds(SerialStatus, u16, status_values),
+    st.builds(SerialControl, u16, control_values),
+    st.builds(SerialFeedback, u16, wheel_lists),
 )
 
 

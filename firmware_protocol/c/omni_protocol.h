@@ -1,17 +1,18 @@
-/* omni_protocol.h -- omnistream native wire protocol v1: host <-> motor-controller firmware.
+/* omni_protocol.h -- omnistream native wire protocol v2: host <-> motor-controller firmware.
  *
  * GENERATED FILE -- DO NOT EDIT.  Regenerate with:  python -m firmware_protocol generate
  * Source: firmware_protocol/definition.py and firmware_protocol/templates/omni_runtime.h.in.
  * Documentation: firmware_protocol/PROTOCOL.md.
  *
- * C99, header-only (static inline), no allocation, no dependencies beyond <stddef.h> and
- * <stdint.h>.  Every multi-byte field is little-endian.
+ * C99, header-only (static inline), no allocation, no dependencies beyond <stddef.h>,
+ * <stdint.h> and <string.h> (memcpy of a float).  Every multi-byte field is little-endian.
  */
 #ifndef OMNI_PROTOCOL_H
 #define OMNI_PROTOCOL_H
 
 #include <stddef.h>
 #include <stdint.h>
+#include <string.h>
 
 #ifdef __cplusplus
 extern "C" {
@@ -19,7 +20,7 @@ extern "C" {
 
 /* ---- Constants ----------------------------------------------------------- */
 
-#define OMNI_PROTOCOL_VERSION 1
+#define OMNI_PROTOCOL_VERSION 2
 #define OMNI_WATCHDOG_MS 20                              /* no valid tick for this long -> motors to zero */
 #define OMNI_DEFAULT_BASE_ID 0x100u                      /* 11-bit CAN base id B */
 #define OMNI_DEFAULT_SCALE_RADPS_PER_LSB 0.01f           /* rad/s per setpoint LSB */
@@ -27,6 +28,11 @@ extern "C" {
 #define OMNI_MAX_WHEELS 8u
 #define OMNI_WHEELS_PER_CAN_FRAME 4u
 #define OMNI_CAN_ID_BLOCK 8u                             /* ids B .. B+7 belong to the protocol */
+#ifndef OMNI_BUFFER_ROWS
+#define OMNI_BUFFER_ROWS 256u                            /* buffered ring; override with -D, a power of two */
+#endif
+#define OMNI_STATUS_PERIOD_MS 10u                        /* STATUS at least this often unless DISARMED */
+#define OMNI_COUNTERS_EVERY 10u                          /* a COUNTERS page every Nth STATUS period */
 #define OMNI_CRC8_POLY 0x07u
 #define OMNI_CRC8_INIT 0x00u
 #define OMNI_CRC16_POLY 0x1021u
@@ -36,8 +42,9 @@ extern "C" {
 
 /* Flag: Tick flags carried by CAN SYNC and serial SETPOINT frames (u8). */
 #define OMNI_FLAG_ENABLE 0x01u                           /* drive the motors with this tick's setpoints; clear: motors to zero */
-#define OMNI_FLAG_LAST 0x02u                             /* this tick is the final table row (informational) */
-#define OMNI_FLAG_STOP 0x04u                             /* this tick is part of the host's safe-stop ramp (apply it as usual) */
+#define OMNI_FLAG_LAST 0x02u                             /* this tick is the final table row */
+#define OMNI_FLAG_STOP 0x04u                             /* this tick is part of the host's safe-stop ramp: the firmware ramps to zero itself */
+#define OMNI_FLAG_QUEUE 0x08u                            /* buffered mode: store this row in the ring at its seq, play it at its own tick */
 
 /* StopReason: Reason code of a STOP frame (u8). */
 #define OMNI_STOP_END_OF_TABLE 0u                        /* the table played to its end */
@@ -46,10 +53,14 @@ extern "C" {
 #define OMNI_STOP_EMERGENCY 3u                           /* emergency stop; also how to treat an unknown reason code */
 
 /* StatusFlag: Firmware state bits reported in STATUS frames (u8). */
-#define OMNI_STATUS_ENABLED 0x01u                        /* motors are driven from received setpoints */
-#define OMNI_STATUS_WATCHDOG 0x02u                       /* watchdog expired: motors held at zero until the next valid tick */
-#define OMNI_STATUS_STOPPED 0x04u                        /* a STOP was received: motors at zero until a valid tick with ENABLE */
+#define OMNI_STATUS_ENABLED 0x01u                        /* state ARMED: motors are driven from received setpoints */
+#define OMNI_STATUS_WATCHDOG 0x02u                       /* the last ramp-out was a watchdog trip (cleared on arming) */
+#define OMNI_STATUS_STOPPED 0x04u                        /* the last ramp-out was a STOP (frame or STOP-ramp tick; cleared on arming) */
 #define OMNI_STATUS_FAULT 0x08u                          /* a drive fault is active (see the error bits) */
+#define OMNI_STATUS_LATCHED 0x10u                        /* an EMERGENCY STOP latched the receiver (state LATCHED) */
+#define OMNI_STATUS_BUFFERED 0x20u                       /* the configured mode is buffered */
+#define OMNI_STATUS_PLAYING 0x40u                        /* buffered mode: the ring is being played */
+#define OMNI_STATUS_UNDERRUN 0x80u                       /* the last ramp-out was an underrun (cleared on arming) */
 
 /* ErrorFlag: Firmware error bits reported in STATUS frames (u8); causes are latched until sent. */
 #define OMNI_ERROR_DRIVER 0x01u                          /* motor driver reported a fault */
@@ -57,6 +68,39 @@ extern "C" {
 #define OMNI_ERROR_OVERTEMPERATURE 0x04u                 /* driver or motor over temperature */
 #define OMNI_ERROR_UNDERVOLTAGE 0x08u                    /* supply below the driver's minimum */
 #define OMNI_ERROR_ENCODER 0x10u                         /* wheel speed measurement lost */
+
+/* ReceiverState: State of the firmware's receiver (u8 in STATUS). */
+#define OMNI_STATE_DISARMED 0u                           /* output zero; a valid ENABLE tick arms (boot, after a ramp-out) */
+#define OMNI_STATE_ARMED 1u                              /* output follows the setpoints, at most the accel step per tick */
+#define OMNI_STATE_STOPPING 2u                           /* ramping the output to zero at the accel step, then DISARMED */
+#define OMNI_STATE_LATCHED 3u                            /* EMERGENCY: output ramped to zero, ticks ignored until STOP 0..2 then an ENABLE edge */
+
+/* Mode: Playback modes (u8 bit set): what the firmware supports, one bit in CONFIG. */
+#define OMNI_MODE_LIVE 0x01u                             /* live: apply each tick's setpoints at the next firmware tick (v1) */
+#define OMNI_MODE_BUFFERED 0x02u                         /* buffered: queue rows by seq, play row k at firmware tick k after PLAY (v2) */
+
+/* ControlOp: Opcode of a CONTROL frame (byte 0), host to firmware. */
+#define OMNI_OP_CONFIG_A 1u                              /* handshake, first half: token, wheel count, mode, rate */
+#define OMNI_OP_CONFIG_B 2u                              /* handshake, second half (same token): accel step, scale; the firmware answers */
+#define OMNI_OP_PLAY 3u                                  /* buffered: start (or resume) playing at the play index, one row per tick */
+#define OMNI_OP_HOLD 4u                                  /* buffered: stop playing, keep the queue, ramp to zero; PLAY resumes */
+#define OMNI_OP_CLEAR 5u                                 /* buffered: discard the queue, stop playing, set the play index to seq */
+
+/* StatusKind: Page of a STATUS frame (byte 0), firmware to host. */
+#define OMNI_KIND_STATE 0u                               /* receiver state, status and error bits, last applied seq */
+#define OMNI_KIND_BUFFER 1u                              /* buffered mode: play index, ring level, holes, underruns */
+#define OMNI_KIND_ECHO_A 2u                              /* handshake answer, first half: version, wheels, modes, rate */
+#define OMNI_KIND_ECHO_B 3u                              /* handshake answer, second half: result bits, accel step, scale */
+#define OMNI_KIND_COUNTERS 4u                            /* error counters */
+
+/* ConfigResult: Handshake answer bits in STATUS ECHO_B (u8); 0 = the CONFIG was accepted. */
+#define OMNI_CONFIG_WHEELS 0x01u                         /* wheel count differs from the firmware's */
+#define OMNI_CONFIG_SCALE 0x02u                          /* scale differs from the firmware's */
+#define OMNI_CONFIG_RATE 0x04u                           /* rate differs from the firmware's */
+#define OMNI_CONFIG_ACCEL 0x08u                          /* accel step is 0 or above the firmware's */
+#define OMNI_CONFIG_MODE 0x10u                           /* mode is not one supported bit */
+#define OMNI_CONFIG_INCOMPLETE 0x20u                     /* CONFIG_B without the CONFIG_A of the same token just before it */
+#define OMNI_CONFIG_BUSY 0x40u                           /* CONFIG while not DISARMED (nothing changed) */
 
 /* ---- Serial frames: COBS(type u8, seq u16, payload, CRC-16 u16) then 0x00 ---- */
 
@@ -68,12 +112,20 @@ extern "C" {
 #define OMNI_SERIAL_FIXED_STOP 4u                        /* type, seq and fixed fields */
 #define OMNI_SERIAL_SIZE_STOP 6u                         /* decoded, CRC included */
 
-#define OMNI_SERIAL_TYPE_STATUS 0x81u                    /* STATUS, firmware -> host */
-#define OMNI_SERIAL_FIXED_STATUS 10u                     /* type, seq and fixed fields */
-#define OMNI_SERIAL_SIZE_STATUS(n) (10u + 2u * (size_t)(n) + 2u) /* decoded, CRC included */
+#define OMNI_SERIAL_TYPE_CONTROL 0x05u                   /* CONTROL, host -> firmware */
+#define OMNI_SERIAL_FIXED_CONTROL 3u                     /* type, seq and fixed fields */
+#define OMNI_SERIAL_SIZE_CONTROL(len) (3u + (size_t)(len) + 2u) /* decoded, CRC included, len payload bytes */
 
-#define OMNI_SERIAL_MAX_DECODED 28u                      /* largest decoded frame */
-#define OMNI_SERIAL_MAX_ENCODED 29u                      /* largest COBS frame, 0x00 excluded */
+#define OMNI_SERIAL_TYPE_STATUS 0x81u                    /* STATUS, firmware -> host */
+#define OMNI_SERIAL_FIXED_STATUS 3u                      /* type, seq and fixed fields */
+#define OMNI_SERIAL_SIZE_STATUS(len) (3u + (size_t)(len) + 2u) /* decoded, CRC included, len payload bytes */
+
+#define OMNI_SERIAL_TYPE_FEEDBACK 0x82u                  /* FEEDBACK, firmware -> host */
+#define OMNI_SERIAL_FIXED_FEEDBACK 4u                    /* type, seq and fixed fields */
+#define OMNI_SERIAL_SIZE_FEEDBACK(n) (4u + 2u * (size_t)(n) + 2u) /* decoded, CRC included */
+
+#define OMNI_SERIAL_MAX_DECODED 23u                      /* largest decoded frame */
+#define OMNI_SERIAL_MAX_ENCODED 24u                      /* largest COBS frame, 0x00 excluded */
 #define OMNI_SERIAL_OK 0
 #define OMNI_SERIAL_ERR_COBS 1
 #define OMNI_SERIAL_ERR_TRUNCATED 2
@@ -100,6 +152,30 @@ static inline void omni_put_u16(uint8_t *p, uint16_t v)
     p[1] = (uint8_t)(v >> 8);
 }
 static inline void omni_put_i16(uint8_t *p, int16_t v) { omni_put_u16(p, (uint16_t)v); }
+static inline uint32_t omni_get_u32(const uint8_t *p)
+{
+    return (uint32_t)omni_get_u16(p) | ((uint32_t)omni_get_u16(p + 2) << 16);
+}
+static inline void omni_put_u32(uint8_t *p, uint32_t v)
+{
+    omni_put_u16(p, (uint16_t)(v & 0xFFFFu));
+    omni_put_u16(p + 2, (uint16_t)(v >> 16));
+}
+/* IEEE-754 binary32, sent as its bit pattern (u32 LE). */
+static inline uint32_t omni_f32_bits(float v)
+{
+    uint32_t bits;
+    memcpy(&bits, &v, sizeof bits);
+    return bits;
+}
+static inline float omni_get_f32(const uint8_t *p)
+{
+    uint32_t bits = omni_get_u32(p);
+    float v;
+    memcpy(&v, &bits, sizeof v);
+    return v;
+}
+static inline void omni_put_f32(uint8_t *p, float v) { omni_put_u32(p, omni_f32_bits(v)); }
 
 /* ---- CRCs (bitwise: no table, a few bytes of flash) -------------------- */
 
@@ -262,10 +338,10 @@ static inline int omni_can_unpack_setpoint_4_7(const uint8_t *data, uint8_t dlc,
 #define OMNI_CAN_DLC_SYNC 4u
 #define OMNI_CAN_ID_SYNC(base) ((uint32_t)(base) + OMNI_CAN_OFFSET_SYNC)
 
-/* SYNC (id B+2, DLC 4): Applies the latched setpoints of this tick if the CRC-8 matches. */
+/* SYNC (id B+2, DLC 4): Ends a tick: live, applied at the next firmware tick; with QUEUE, stored in the ring. */
 typedef struct {
     uint16_t seq;                        /* tick counter mod 65536: the table row index while the table plays, continuing +1 per tick through the safe-stop ramp */
-    uint8_t flags;                       /* bit0 ENABLE, bit1 LAST (final table row), bit2 STOP (safe-stop ramp tick); other bits 0 */
+    uint8_t flags;                       /* bit0 ENABLE, bit1 LAST (final table row), bit2 STOP (safe-stop ramp tick), bit3 QUEUE (buffered row); other bits 0 */
     uint8_t crc8;                        /* CRC-8 over this tick's setpoint payload bytes then SYNC bytes 0..2 */
 } omni_can_sync_t;
 
@@ -292,7 +368,7 @@ static inline int omni_can_unpack_sync(const uint8_t *data, uint8_t dlc, omni_ca
 #define OMNI_CAN_DLC_STOP 1u
 #define OMNI_CAN_ID_STOP(base) ((uint32_t)(base) + OMNI_CAN_OFFSET_STOP)
 
-/* STOP (id B+3, DLC 1): Motors to zero now; sent after the safe-stop ramp. */
+/* STOP (id B+3, DLC 1): Ramp to zero now (the buffered queue is discarded); EMERGENCY latches. */
 typedef struct {
     uint8_t reason;                      /* 0 end of table, 1 operator abort, 2 fault, 3 emergency */
 } omni_can_stop_t;
@@ -373,51 +449,322 @@ static inline int omni_can_unpack_feedback_4_7(const uint8_t *data, uint8_t dlc,
 }
 
 #define OMNI_CAN_OFFSET_STATUS 6u                        /* STATUS, firmware -> host */
-#define OMNI_CAN_DLC_STATUS 8u
+#define OMNI_CAN_DLC_STATUS 8u                           /* the longest; each variant has its own length */
 #define OMNI_CAN_ID_STATUS(base) ((uint32_t)(base) + OMNI_CAN_OFFSET_STATUS)
 
-/* STATUS (id B+6, DLC 8): Firmware state, sent after the FEEDBACK frame(s) of the same sample. */
-typedef struct {
-    uint16_t seq;                        /* seq of the last applied SYNC */
-    uint8_t status;                      /* StatusFlag bits: ENABLED, WATCHDOG, STOPPED, FAULT */
-    uint8_t errors;                      /* ErrorFlag bits latched since the previous STATUS */
-    uint8_t rx_errors;                   /* frames rejected since boot (CRC, length, missing setpoint, framing), mod 256 */
-    uint8_t seq_gaps;                    /* discontinuities in applied seq since boot, mod 256 */
-    uint8_t watchdog_trips;              /* watchdog expiries since boot, mod 256 */
-    uint8_t version;                     /* OMNI_PROTOCOL_VERSION of the firmware */
-} omni_can_status_t;
+#define OMNI_LEN_STATUS_STATE 8u                         /* bytes of STATUS STATE, byte 0 included */
 
-static inline void omni_can_pack_status(uint8_t data[OMNI_CAN_DLC_STATUS], const omni_can_status_t *m)
+/* STATUS STATE (OMNI_KIND_STATE, 8 bytes): Receiver state. */
+typedef struct {
+    uint8_t state;                       /* ReceiverState: 0 DISARMED, 1 ARMED, 2 STOPPING, 3 LATCHED */
+    uint8_t status;                      /* StatusFlag bits */
+    uint8_t errors;                      /* ErrorFlag bits latched since the previous STATE page */
+    uint16_t seq;                        /* seq of the last applied row */
+    uint8_t rx_errors;                   /* frames and rows rejected since boot, mod 256 */
+    uint8_t watchdog_trips;              /* watchdog expiries since boot, mod 256 */
+} omni_status_state_t;
+
+/* Writes OMNI_LEN_STATUS_STATE bytes (a CAN payload, or the payload of a serial frame). */
+static inline uint8_t omni_pack_status_state(uint8_t data[OMNI_LEN_STATUS_STATE], const omni_status_state_t *m)
 {
-    omni_put_u16(&data[0], m->seq);
+    data[0] = OMNI_KIND_STATE;
+    omni_put_u8(&data[1], m->state);
     omni_put_u8(&data[2], m->status);
     omni_put_u8(&data[3], m->errors);
-    omni_put_u8(&data[4], m->rx_errors);
-    omni_put_u8(&data[5], m->seq_gaps);
-    omni_put_u8(&data[6], m->watchdog_trips);
-    omni_put_u8(&data[7], m->version);
+    omni_put_u16(&data[4], m->seq);
+    omni_put_u8(&data[6], m->rx_errors);
+    omni_put_u8(&data[7], m->watchdog_trips);
+    return OMNI_LEN_STATUS_STATE;
 }
 
-/* Returns 0, or -1 if dlc is not OMNI_CAN_DLC_STATUS. */
-static inline int omni_can_unpack_status(const uint8_t *data, uint8_t dlc, omni_can_status_t *m)
+/* Returns 0, or -1 if len is not OMNI_LEN_STATUS_STATE or byte 0 is not OMNI_KIND_STATE. */
+static inline int omni_unpack_status_state(const uint8_t *data, uint8_t len, omni_status_state_t *m)
 {
-    if (dlc != OMNI_CAN_DLC_STATUS) {
+    if (len != OMNI_LEN_STATUS_STATE || data[0] != OMNI_KIND_STATE) {
         return -1;
     }
-    m->seq = omni_get_u16(&data[0]);
+    m->state = omni_get_u8(&data[1]);
     m->status = omni_get_u8(&data[2]);
     m->errors = omni_get_u8(&data[3]);
-    m->rx_errors = omni_get_u8(&data[4]);
-    m->seq_gaps = omni_get_u8(&data[5]);
-    m->watchdog_trips = omni_get_u8(&data[6]);
-    m->version = omni_get_u8(&data[7]);
+    m->seq = omni_get_u16(&data[4]);
+    m->rx_errors = omni_get_u8(&data[6]);
+    m->watchdog_trips = omni_get_u8(&data[7]);
     return 0;
 }
 
-/* serial SETPOINT (type 0x01): Setpoints of all n wheels, applied on receipt if the CRC-16 matches. */
+#define OMNI_LEN_STATUS_BUFFER 8u                        /* bytes of STATUS BUFFER, byte 0 included */
+
+/* STATUS BUFFER (OMNI_KIND_BUFFER, 8 bytes): Buffered playback. */
+typedef struct {
+    uint8_t state;                       /* ReceiverState: 0 DISARMED, 1 ARMED, 2 STOPPING, 3 LATCHED */
+    uint16_t play;                       /* play index: seq of the next row to play */
+    uint16_t level;                      /* rows queued ahead of the play index, holes included */
+    uint8_t holes;                       /* rows missing at their tick since boot (previous row held), mod 256 */
+    uint8_t underruns;                   /* ring empty before LAST since boot, mod 256 */
+} omni_status_buffer_t;
+
+/* Writes OMNI_LEN_STATUS_BUFFER bytes (a CAN payload, or the payload of a serial frame). */
+static inline uint8_t omni_pack_status_buffer(uint8_t data[OMNI_LEN_STATUS_BUFFER], const omni_status_buffer_t *m)
+{
+    data[0] = OMNI_KIND_BUFFER;
+    omni_put_u8(&data[1], m->state);
+    omni_put_u16(&data[2], m->play);
+    omni_put_u16(&data[4], m->level);
+    omni_put_u8(&data[6], m->holes);
+    omni_put_u8(&data[7], m->underruns);
+    return OMNI_LEN_STATUS_BUFFER;
+}
+
+/* Returns 0, or -1 if len is not OMNI_LEN_STATUS_BUFFER or byte 0 is not OMNI_KIND_BUFFER. */
+static inline int omni_unpack_status_buffer(const uint8_t *data, uint8_t len, omni_status_buffer_t *m)
+{
+    if (len != OMNI_LEN_STATUS_BUFFER || data[0] != OMNI_KIND_BUFFER) {
+        return -1;
+    }
+    m->state = omni_get_u8(&data[1]);
+    m->play = omni_get_u16(&data[2]);
+    m->level = omni_get_u16(&data[4]);
+    m->holes = omni_get_u8(&data[6]);
+    m->underruns = omni_get_u8(&data[7]);
+    return 0;
+}
+
+#define OMNI_LEN_STATUS_ECHO_A 8u                        /* bytes of STATUS ECHO_A, byte 0 included */
+
+/* STATUS ECHO_A (OMNI_KIND_ECHO_A, 8 bytes): Handshake answer, first half: the firmware's own configuration. */
+typedef struct {
+    uint8_t version;                     /* OMNI_PROTOCOL_VERSION of the firmware */
+    uint8_t wheels;                      /* the firmware's wheel count */
+    uint8_t modes;                       /* Mode bits the firmware supports */
+    uint32_t rate_mhz;                   /* the firmware's tick rate, mHz */
+} omni_status_echo_a_t;
+
+/* Writes OMNI_LEN_STATUS_ECHO_A bytes (a CAN payload, or the payload of a serial frame). */
+static inline uint8_t omni_pack_status_echo_a(uint8_t data[OMNI_LEN_STATUS_ECHO_A], const omni_status_echo_a_t *m)
+{
+    data[0] = OMNI_KIND_ECHO_A;
+    omni_put_u8(&data[1], m->version);
+    omni_put_u8(&data[2], m->wheels);
+    omni_put_u8(&data[3], m->modes);
+    omni_put_u32(&data[4], m->rate_mhz);
+    return OMNI_LEN_STATUS_ECHO_A;
+}
+
+/* Returns 0, or -1 if len is not OMNI_LEN_STATUS_ECHO_A or byte 0 is not OMNI_KIND_ECHO_A. */
+static inline int omni_unpack_status_echo_a(const uint8_t *data, uint8_t len, omni_status_echo_a_t *m)
+{
+    if (len != OMNI_LEN_STATUS_ECHO_A || data[0] != OMNI_KIND_ECHO_A) {
+        return -1;
+    }
+    m->version = omni_get_u8(&data[1]);
+    m->wheels = omni_get_u8(&data[2]);
+    m->modes = omni_get_u8(&data[3]);
+    m->rate_mhz = omni_get_u32(&data[4]);
+    return 0;
+}
+
+#define OMNI_LEN_STATUS_ECHO_B 8u                        /* bytes of STATUS ECHO_B, byte 0 included */
+
+/* STATUS ECHO_B (OMNI_KIND_ECHO_B, 8 bytes): Handshake answer, second half. */
+typedef struct {
+    uint8_t result;                      /* ConfigResult bits; 0 = CONFIG accepted (mode switched) */
+    uint16_t accel_step;                 /* the firmware's accel step, LSB per tick */
+    float scale;                         /* the firmware's scale, rad/s per LSB */
+} omni_status_echo_b_t;
+
+/* Writes OMNI_LEN_STATUS_ECHO_B bytes (a CAN payload, or the payload of a serial frame). */
+static inline uint8_t omni_pack_status_echo_b(uint8_t data[OMNI_LEN_STATUS_ECHO_B], const omni_status_echo_b_t *m)
+{
+    data[0] = OMNI_KIND_ECHO_B;
+    omni_put_u8(&data[1], m->result);
+    omni_put_u16(&data[2], m->accel_step);
+    omni_put_f32(&data[4], m->scale);
+    return OMNI_LEN_STATUS_ECHO_B;
+}
+
+/* Returns 0, or -1 if len is not OMNI_LEN_STATUS_ECHO_B or byte 0 is not OMNI_KIND_ECHO_B. */
+static inline int omni_unpack_status_echo_b(const uint8_t *data, uint8_t len, omni_status_echo_b_t *m)
+{
+    if (len != OMNI_LEN_STATUS_ECHO_B || data[0] != OMNI_KIND_ECHO_B) {
+        return -1;
+    }
+    m->result = omni_get_u8(&data[1]);
+    m->accel_step = omni_get_u16(&data[2]);
+    m->scale = omni_get_f32(&data[4]);
+    return 0;
+}
+
+#define OMNI_LEN_STATUS_COUNTERS 8u                      /* bytes of STATUS COUNTERS, byte 0 included */
+
+/* STATUS COUNTERS (OMNI_KIND_COUNTERS, 8 bytes): Error counters. */
+typedef struct {
+    uint8_t version;                     /* OMNI_PROTOCOL_VERSION of the firmware */
+    uint8_t seq_gaps;                    /* applied seq not previous + 1, mod 256 */
+    uint8_t crc_errors;                  /* CAN ticks with a CRC-8 mismatch, mod 256 */
+    uint8_t missing_setpoint;            /* SYNC before every setpoint frame of its tick, mod 256 */
+    uint8_t bad_frames;                  /* extended, remote, wrong-DLC or unknown frames of the block, mod 256 */
+    uint8_t serial_errors;               /* serial frames rejected (COBS, length, CRC, type, wheel count), mod 256 */
+    uint8_t overwritten;                 /* live ticks replaced by a newer one before a firmware tick, mod 256 */
+} omni_status_counters_t;
+
+/* Writes OMNI_LEN_STATUS_COUNTERS bytes (a CAN payload, or the payload of a serial frame). */
+static inline uint8_t omni_pack_status_counters(uint8_t data[OMNI_LEN_STATUS_COUNTERS], const omni_status_counters_t *m)
+{
+    data[0] = OMNI_KIND_COUNTERS;
+    omni_put_u8(&data[1], m->version);
+    omni_put_u8(&data[2], m->seq_gaps);
+    omni_put_u8(&data[3], m->crc_errors);
+    omni_put_u8(&data[4], m->missing_setpoint);
+    omni_put_u8(&data[5], m->bad_frames);
+    omni_put_u8(&data[6], m->serial_errors);
+    omni_put_u8(&data[7], m->overwritten);
+    return OMNI_LEN_STATUS_COUNTERS;
+}
+
+/* Returns 0, or -1 if len is not OMNI_LEN_STATUS_COUNTERS or byte 0 is not OMNI_KIND_COUNTERS. */
+static inline int omni_unpack_status_counters(const uint8_t *data, uint8_t len, omni_status_counters_t *m)
+{
+    if (len != OMNI_LEN_STATUS_COUNTERS || data[0] != OMNI_KIND_COUNTERS) {
+        return -1;
+    }
+    m->version = omni_get_u8(&data[1]);
+    m->seq_gaps = omni_get_u8(&data[2]);
+    m->crc_errors = omni_get_u8(&data[3]);
+    m->missing_setpoint = omni_get_u8(&data[4]);
+    m->bad_frames = omni_get_u8(&data[5]);
+    m->serial_errors = omni_get_u8(&data[6]);
+    m->overwritten = omni_get_u8(&data[7]);
+    return 0;
+}
+
+#define OMNI_CAN_OFFSET_CONTROL 7u                       /* CONTROL, host -> firmware */
+#define OMNI_CAN_DLC_CONTROL 8u                          /* the longest; each variant has its own length */
+#define OMNI_CAN_ID_CONTROL(base) ((uint32_t)(base) + OMNI_CAN_OFFSET_CONTROL)
+
+#define OMNI_LEN_CONTROL_CONFIG_A 8u                     /* bytes of CONTROL CONFIG_A, byte 0 included */
+
+/* CONTROL CONFIG_A (OMNI_OP_CONFIG_A, 8 bytes): Handshake, first half (host's robot). */
+typedef struct {
+    uint8_t token;                       /* any value, the same in CONFIG_A and CONFIG_B of one handshake */
+    uint8_t wheels;                      /* wheel count 1..8 */
+    uint8_t mode;                        /* Mode: exactly one bit, 1 live or 2 buffered */
+    uint32_t rate_mhz;                   /* tick rate in mHz (1 kHz = 1000000) */
+} omni_control_config_a_t;
+
+/* Writes OMNI_LEN_CONTROL_CONFIG_A bytes (a CAN payload, or the payload of a serial frame). */
+static inline uint8_t omni_pack_control_config_a(uint8_t data[OMNI_LEN_CONTROL_CONFIG_A], const omni_control_config_a_t *m)
+{
+    data[0] = OMNI_OP_CONFIG_A;
+    omni_put_u8(&data[1], m->token);
+    omni_put_u8(&data[2], m->wheels);
+    omni_put_u8(&data[3], m->mode);
+    omni_put_u32(&data[4], m->rate_mhz);
+    return OMNI_LEN_CONTROL_CONFIG_A;
+}
+
+/* Returns 0, or -1 if len is not OMNI_LEN_CONTROL_CONFIG_A or byte 0 is not OMNI_OP_CONFIG_A. */
+static inline int omni_unpack_control_config_a(const uint8_t *data, uint8_t len, omni_control_config_a_t *m)
+{
+    if (len != OMNI_LEN_CONTROL_CONFIG_A || data[0] != OMNI_OP_CONFIG_A) {
+        return -1;
+    }
+    m->token = omni_get_u8(&data[1]);
+    m->wheels = omni_get_u8(&data[2]);
+    m->mode = omni_get_u8(&data[3]);
+    m->rate_mhz = omni_get_u32(&data[4]);
+    return 0;
+}
+
+#define OMNI_LEN_CONTROL_CONFIG_B 8u                     /* bytes of CONTROL CONFIG_B, byte 0 included */
+
+/* CONTROL CONFIG_B (OMNI_OP_CONFIG_B, 8 bytes): Handshake, second half: the firmware checks both halves and answers ECHO_A + ECHO_B. */
+typedef struct {
+    uint8_t token;                       /* any value, the same in CONFIG_A and CONFIG_B of one handshake */
+    uint16_t accel_step;                 /* largest output change per tick, LSB (>= 1) */
+    float scale;                         /* rad/s per setpoint LSB (IEEE-754 binary32) */
+} omni_control_config_b_t;
+
+/* Writes OMNI_LEN_CONTROL_CONFIG_B bytes (a CAN payload, or the payload of a serial frame). */
+static inline uint8_t omni_pack_control_config_b(uint8_t data[OMNI_LEN_CONTROL_CONFIG_B], const omni_control_config_b_t *m)
+{
+    data[0] = OMNI_OP_CONFIG_B;
+    omni_put_u8(&data[1], m->token);
+    omni_put_u16(&data[2], m->accel_step);
+    omni_put_f32(&data[4], m->scale);
+    return OMNI_LEN_CONTROL_CONFIG_B;
+}
+
+/* Returns 0, or -1 if len is not OMNI_LEN_CONTROL_CONFIG_B or byte 0 is not OMNI_OP_CONFIG_B. */
+static inline int omni_unpack_control_config_b(const uint8_t *data, uint8_t len, omni_control_config_b_t *m)
+{
+    if (len != OMNI_LEN_CONTROL_CONFIG_B || data[0] != OMNI_OP_CONFIG_B) {
+        return -1;
+    }
+    m->token = omni_get_u8(&data[1]);
+    m->accel_step = omni_get_u16(&data[2]);
+    m->scale = omni_get_f32(&data[4]);
+    return 0;
+}
+
+#define OMNI_LEN_CONTROL_PLAY 1u                         /* bytes of CONTROL PLAY, byte 0 included */
+
+/* CONTROL PLAY (OMNI_OP_PLAY, 1 byte): Buffered: play the ring from the play index, a row per tick. No fields. */
+
+/* Writes OMNI_LEN_CONTROL_PLAY bytes (a CAN payload, or the payload of a serial frame). */
+static inline uint8_t omni_pack_control_play(uint8_t data[OMNI_LEN_CONTROL_PLAY])
+{
+    data[0] = OMNI_OP_PLAY;
+    return OMNI_LEN_CONTROL_PLAY;
+}
+
+#define OMNI_LEN_CONTROL_HOLD 1u                         /* bytes of CONTROL HOLD, byte 0 included */
+
+/* CONTROL HOLD (OMNI_OP_HOLD, 1 byte): Buffered: stop playing and ramp to zero; the queue is kept. No fields. */
+
+/* Writes OMNI_LEN_CONTROL_HOLD bytes (a CAN payload, or the payload of a serial frame). */
+static inline uint8_t omni_pack_control_hold(uint8_t data[OMNI_LEN_CONTROL_HOLD])
+{
+    data[0] = OMNI_OP_HOLD;
+    return OMNI_LEN_CONTROL_HOLD;
+}
+
+#define OMNI_LEN_CONTROL_CLEAR 3u                        /* bytes of CONTROL CLEAR, byte 0 included */
+
+/* CONTROL CLEAR (OMNI_OP_CLEAR, 3 bytes): Buffered: discard the queue, stop playing (ramp to zero), play index = seq. */
+typedef struct {
+    uint16_t seq;                        /* seq of the first row to play */
+} omni_control_clear_t;
+
+/* Writes OMNI_LEN_CONTROL_CLEAR bytes (a CAN payload, or the payload of a serial frame). */
+static inline uint8_t omni_pack_control_clear(uint8_t data[OMNI_LEN_CONTROL_CLEAR], const omni_control_clear_t *m)
+{
+    data[0] = OMNI_OP_CLEAR;
+    omni_put_u16(&data[1], m->seq);
+    return OMNI_LEN_CONTROL_CLEAR;
+}
+
+/* Returns 0, or -1 if len is not OMNI_LEN_CONTROL_CLEAR or byte 0 is not OMNI_OP_CLEAR. */
+static inline int omni_unpack_control_clear(const uint8_t *data, uint8_t len, omni_control_clear_t *m)
+{
+    if (len != OMNI_LEN_CONTROL_CLEAR || data[0] != OMNI_OP_CLEAR) {
+        return -1;
+    }
+    m->seq = omni_get_u16(&data[1]);
+    return 0;
+}
+
+/* Serial CONTROL / STATUS: seq, then the payload of one CONTROL opcode or STATUS page
+ * (unpack it with omni_unpack_control_* / omni_unpack_status_*). */
 typedef struct {
     uint16_t seq;
-    uint8_t flags;                       /* bit0 ENABLE, bit1 LAST (final table row), bit2 STOP (safe-stop ramp tick); other bits 0 */
+    uint8_t len;                        /* payload bytes, 1..8 */
+    uint8_t data[8];                    /* data[0]: opcode or kind */
+} omni_serial_mux_t;
+
+/* serial SETPOINT (type 0x01): Setpoints of all n wheels: live, applied at the next firmware tick; with QUEUE, stored. */
+typedef struct {
+    uint16_t seq;
+    uint8_t flags;                       /* bit0 ENABLE, bit1 LAST (final table row), bit2 STOP (safe-stop ramp tick), bit3 QUEUE (buffered row); other bits 0 */
     uint8_t n;                           /* wheel count n (1..8) */
     int16_t wheel[OMNI_MAX_WHEELS];   /* speed setpoint of each wheel (LSB = scale, rad/s); n used */
 } omni_serial_setpoint_t;
@@ -454,7 +801,7 @@ static inline void omni_serial_unpack_setpoint(const uint8_t *data, omni_serial_
     }
 }
 
-/* serial STOP (type 0x03): Motors to zero now; sent after the safe-stop ramp. */
+/* serial STOP (type 0x03): Ramp to zero now (the buffered queue is discarded); EMERGENCY latches. */
 typedef struct {
     uint16_t seq;
     uint8_t reason;                      /* 0 end of table, 1 operator abort, 2 fault, 3 emergency */
@@ -482,38 +829,86 @@ static inline void omni_serial_unpack_stop(const uint8_t *data, omni_serial_stop
     m->reason = omni_get_u8(&data[3]);
 }
 
-/* serial STATUS (type 0x81): Firmware state and measured wheel speeds. */
+/* COBS-frame a serial CONTROL (type 0x05) of seq and a <built-in function len> byte payload made by
+ * omni_pack_control_*; 0x00 delimiter included.  Returns the byte count. */
+static inline size_t omni_serial_pack_control(uint8_t out[OMNI_SERIAL_MAX_ENCODED + 1u], uint16_t seq,
+                                            const uint8_t *payload, uint8_t len)
+{
+    uint8_t data[OMNI_SERIAL_MAX_DECODED];
+    size_t n, i;
+    data[0] = OMNI_SERIAL_TYPE_CONTROL;
+    omni_put_u16(&data[1], seq);
+    n = (len > 8u) ? 8u : len;
+    for (i = 0u; i < n; ++i) {
+        data[3u + i] = payload[i];
+    }
+    n += 3u;
+    omni_put_u16(&data[n], omni_crc16_update(OMNI_CRC16_INIT, data, n));
+    n = omni_cobs_encode(data, n + 2u, out);
+    out[n] = 0u;
+    return n + 1u;
+}
+
+static inline void omni_serial_unpack_control(const uint8_t *data, size_t len, omni_serial_mux_t *m)
+{
+    size_t i;
+    m->seq = omni_get_u16(&data[1]);
+    m->len = (uint8_t)(len - 5u);
+    for (i = 0u; i < 8u; ++i) {
+        m->data[i] = (i < m->len) ? data[3u + i] : 0u;
+    }
+}
+
+/* COBS-frame a serial STATUS (type 0x81) of seq and a <built-in function len> byte payload made by
+ * omni_pack_status_*; 0x00 delimiter included.  Returns the byte count. */
+static inline size_t omni_serial_pack_status(uint8_t out[OMNI_SERIAL_MAX_ENCODED + 1u], uint16_t seq,
+                                            const uint8_t *payload, uint8_t len)
+{
+    uint8_t data[OMNI_SERIAL_MAX_DECODED];
+    size_t n, i;
+    data[0] = OMNI_SERIAL_TYPE_STATUS;
+    omni_put_u16(&data[1], seq);
+    n = (len > 8u) ? 8u : len;
+    for (i = 0u; i < n; ++i) {
+        data[3u + i] = payload[i];
+    }
+    n += 3u;
+    omni_put_u16(&data[n], omni_crc16_update(OMNI_CRC16_INIT, data, n));
+    n = omni_cobs_encode(data, n + 2u, out);
+    out[n] = 0u;
+    return n + 1u;
+}
+
+static inline void omni_serial_unpack_status(const uint8_t *data, size_t len, omni_serial_mux_t *m)
+{
+    size_t i;
+    m->seq = omni_get_u16(&data[1]);
+    m->len = (uint8_t)(len - 5u);
+    for (i = 0u; i < 8u; ++i) {
+        m->data[i] = (i < m->len) ? data[3u + i] : 0u;
+    }
+}
+
+/* serial FEEDBACK (type 0x82): Measured wheel speeds. */
 typedef struct {
     uint16_t seq;
-    uint8_t status;                      /* StatusFlag bits: ENABLED, WATCHDOG, STOPPED, FAULT */
-    uint8_t errors;                      /* ErrorFlag bits latched since the previous STATUS */
-    uint8_t rx_errors;                   /* frames rejected since boot (CRC, length, missing setpoint, framing), mod 256 */
-    uint8_t seq_gaps;                    /* discontinuities in applied seq since boot, mod 256 */
-    uint8_t watchdog_trips;              /* watchdog expiries since boot, mod 256 */
-    uint8_t version;                     /* OMNI_PROTOCOL_VERSION of the firmware */
     uint8_t n;                           /* wheel count n (1..8) */
     int16_t wheel[OMNI_MAX_WHEELS];   /* measured speed of each wheel (LSB = scale, rad/s); n used */
-} omni_serial_status_t;
+} omni_serial_feedback_t;
 
 /* COBS-frame m into out (0x00 delimiter included); returns the byte count. */
-static inline size_t omni_serial_pack_status(uint8_t out[OMNI_SERIAL_MAX_ENCODED + 1u], const omni_serial_status_t *m)
+static inline size_t omni_serial_pack_feedback(uint8_t out[OMNI_SERIAL_MAX_ENCODED + 1u], const omni_serial_feedback_t *m)
 {
     uint8_t data[OMNI_SERIAL_MAX_DECODED];
     size_t len;
-    data[0] = OMNI_SERIAL_TYPE_STATUS;
+    data[0] = OMNI_SERIAL_TYPE_FEEDBACK;
     omni_put_u16(&data[1], m->seq);
-    omni_put_u8(&data[3], m->status);
-    omni_put_u8(&data[4], m->errors);
-    omni_put_u8(&data[5], m->rx_errors);
-    omni_put_u8(&data[6], m->seq_gaps);
-    omni_put_u8(&data[7], m->watchdog_trips);
-    omni_put_u8(&data[8], m->version);
-    omni_put_u8(&data[9], m->n);
-    data[OMNI_SERIAL_FIXED_STATUS - 1u] = (m->n > OMNI_MAX_WHEELS) ? (uint8_t)OMNI_MAX_WHEELS : m->n;
-    for (len = 0u; len < data[OMNI_SERIAL_FIXED_STATUS - 1u]; ++len) {
-        omni_put_i16(&data[OMNI_SERIAL_FIXED_STATUS + 2u * len], m->wheel[len]);
+    omni_put_u8(&data[3], m->n);
+    data[OMNI_SERIAL_FIXED_FEEDBACK - 1u] = (m->n > OMNI_MAX_WHEELS) ? (uint8_t)OMNI_MAX_WHEELS : m->n;
+    for (len = 0u; len < data[OMNI_SERIAL_FIXED_FEEDBACK - 1u]; ++len) {
+        omni_put_i16(&data[OMNI_SERIAL_FIXED_FEEDBACK + 2u * len], m->wheel[len]);
     }
-    len = OMNI_SERIAL_FIXED_STATUS + 2u * len;
+    len = OMNI_SERIAL_FIXED_FEEDBACK + 2u * len;
     omni_put_u16(&data[len], omni_crc16_update(OMNI_CRC16_INIT, data, len));
     len = omni_cobs_encode(data, len + 2u, out);
     out[len] = 0u;
@@ -521,19 +916,13 @@ static inline size_t omni_serial_pack_status(uint8_t out[OMNI_SERIAL_MAX_ENCODED
 }
 
 /* data: a decoded frame whose length omni_serial_parse has checked. */
-static inline void omni_serial_unpack_status(const uint8_t *data, omni_serial_status_t *m)
+static inline void omni_serial_unpack_feedback(const uint8_t *data, omni_serial_feedback_t *m)
 {
     size_t i;
     m->seq = omni_get_u16(&data[1]);
-    m->status = omni_get_u8(&data[3]);
-    m->errors = omni_get_u8(&data[4]);
-    m->rx_errors = omni_get_u8(&data[5]);
-    m->seq_gaps = omni_get_u8(&data[6]);
-    m->watchdog_trips = omni_get_u8(&data[7]);
-    m->version = omni_get_u8(&data[8]);
-    m->n = omni_get_u8(&data[9]);
+    m->n = omni_get_u8(&data[3]);
     for (i = 0u; i < OMNI_MAX_WHEELS; ++i) {
-        m->wheel[i] = (i < m->n) ? omni_get_i16(&data[OMNI_SERIAL_FIXED_STATUS + 2u * i]) : 0;
+        m->wheel[i] = (i < m->n) ? omni_get_i16(&data[OMNI_SERIAL_FIXED_FEEDBACK + 2u * i]) : 0;
     }
 }
 
@@ -542,7 +931,9 @@ typedef struct {
     union {
         omni_serial_setpoint_t setpoint;
         omni_serial_stop_t stop;
-        omni_serial_status_t status;
+        omni_serial_mux_t control;
+        omni_serial_mux_t status;
+        omni_serial_feedback_t feedback;
     } u;
 } omni_serial_msg_t;
 
@@ -568,14 +959,70 @@ static inline int omni_serial_parse(const uint8_t *frame, size_t len, omni_seria
     case OMNI_SERIAL_TYPE_STOP:
         expected = OMNI_SERIAL_SIZE_STOP;
         break;
-    case OMNI_SERIAL_TYPE_STATUS:
-        if (len < OMNI_SERIAL_SIZE_STATUS(0u)) {
+    case OMNI_SERIAL_TYPE_CONTROL:
+        if (len < OMNI_SERIAL_FIXED_CONTROL + 1u + 2u) {
             return OMNI_SERIAL_ERR_TRUNCATED;
         }
-        if (frame[OMNI_SERIAL_FIXED_STATUS - 1u] > OMNI_MAX_WHEELS) {
+        switch (frame[OMNI_SERIAL_FIXED_CONTROL]) {
+        case OMNI_OP_CONFIG_A:
+            expected = OMNI_SERIAL_FIXED_CONTROL + OMNI_LEN_CONTROL_CONFIG_A + 2u;
+            break;
+        case OMNI_OP_CONFIG_B:
+            expected = OMNI_SERIAL_FIXED_CONTROL + OMNI_LEN_CONTROL_CONFIG_B + 2u;
+            break;
+        case OMNI_OP_PLAY:
+            expected = OMNI_SERIAL_FIXED_CONTROL + OMNI_LEN_CONTROL_PLAY + 2u;
+            break;
+        case OMNI_OP_HOLD:
+            expected = OMNI_SERIAL_FIXED_CONTROL + OMNI_LEN_CONTROL_HOLD + 2u;
+            break;
+        case OMNI_OP_CLEAR:
+            expected = OMNI_SERIAL_FIXED_CONTROL + OMNI_LEN_CONTROL_CLEAR + 2u;
+            break;
+        default: /* unknown: checked after the CRC, as the type */
+            if (len > 13u) {
+                return OMNI_SERIAL_ERR_OVERSIZE;
+            }
+            expected = len;
+            break;
+        }
+        break;
+    case OMNI_SERIAL_TYPE_STATUS:
+        if (len < OMNI_SERIAL_FIXED_STATUS + 1u + 2u) {
+            return OMNI_SERIAL_ERR_TRUNCATED;
+        }
+        switch (frame[OMNI_SERIAL_FIXED_STATUS]) {
+        case OMNI_KIND_STATE:
+            expected = OMNI_SERIAL_FIXED_STATUS + OMNI_LEN_STATUS_STATE + 2u;
+            break;
+        case OMNI_KIND_BUFFER:
+            expected = OMNI_SERIAL_FIXED_STATUS + OMNI_LEN_STATUS_BUFFER + 2u;
+            break;
+        case OMNI_KIND_ECHO_A:
+            expected = OMNI_SERIAL_FIXED_STATUS + OMNI_LEN_STATUS_ECHO_A + 2u;
+            break;
+        case OMNI_KIND_ECHO_B:
+            expected = OMNI_SERIAL_FIXED_STATUS + OMNI_LEN_STATUS_ECHO_B + 2u;
+            break;
+        case OMNI_KIND_COUNTERS:
+            expected = OMNI_SERIAL_FIXED_STATUS + OMNI_LEN_STATUS_COUNTERS + 2u;
+            break;
+        default: /* unknown: checked after the CRC, as the type */
+            if (len > 13u) {
+                return OMNI_SERIAL_ERR_OVERSIZE;
+            }
+            expected = len;
+            break;
+        }
+        break;
+    case OMNI_SERIAL_TYPE_FEEDBACK:
+        if (len < OMNI_SERIAL_SIZE_FEEDBACK(0u)) {
+            return OMNI_SERIAL_ERR_TRUNCATED;
+        }
+        if (frame[OMNI_SERIAL_FIXED_FEEDBACK - 1u] > OMNI_MAX_WHEELS) {
             return OMNI_SERIAL_ERR_OVERSIZE;
         }
-        expected = OMNI_SERIAL_SIZE_STATUS(frame[OMNI_SERIAL_FIXED_STATUS - 1u]);
+        expected = OMNI_SERIAL_SIZE_FEEDBACK(frame[OMNI_SERIAL_FIXED_FEEDBACK - 1u]);
         break;
     default:
         known = 0;
@@ -595,8 +1042,20 @@ static inline int omni_serial_parse(const uint8_t *frame, size_t len, omni_seria
     case OMNI_SERIAL_TYPE_STOP:
         omni_serial_unpack_stop(frame, &msg->u.stop);
         return OMNI_SERIAL_OK;
+    case OMNI_SERIAL_TYPE_CONTROL:
+        if (!(frame[OMNI_SERIAL_FIXED_CONTROL] == OMNI_OP_CONFIG_A || frame[OMNI_SERIAL_FIXED_CONTROL] == OMNI_OP_CONFIG_B || frame[OMNI_SERIAL_FIXED_CONTROL] == OMNI_OP_PLAY || frame[OMNI_SERIAL_FIXED_CONTROL] == OMNI_OP_HOLD || frame[OMNI_SERIAL_FIXED_CONTROL] == OMNI_OP_CLEAR)) {
+            return OMNI_SERIAL_ERR_UNKNOWN_TYPE;
+        }
+        omni_serial_unpack_control(frame, len, &msg->u.control);
+        return OMNI_SERIAL_OK;
     case OMNI_SERIAL_TYPE_STATUS:
-        omni_serial_unpack_status(frame, &msg->u.status);
+        if (!(frame[OMNI_SERIAL_FIXED_STATUS] == OMNI_KIND_STATE || frame[OMNI_SERIAL_FIXED_STATUS] == OMNI_KIND_BUFFER || frame[OMNI_SERIAL_FIXED_STATUS] == OMNI_KIND_ECHO_A || frame[OMNI_SERIAL_FIXED_STATUS] == OMNI_KIND_ECHO_B || frame[OMNI_SERIAL_FIXED_STATUS] == OMNI_KIND_COUNTERS)) {
+            return OMNI_SERIAL_ERR_UNKNOWN_TYPE;
+        }
+        omni_serial_unpack_status(frame, len, &msg->u.status);
+        return OMNI_SERIAL_OK;
+    case OMNI_SERIAL_TYPE_FEEDBACK:
+        omni_serial_unpack_feedback(frame, &msg->u.feedback);
         return OMNI_SERIAL_OK;
     default:
         return OMNI_SERIAL_ERR_UNKNOWN_TYPE;
@@ -604,13 +1063,14 @@ static inline int omni_serial_parse(const uint8_t *frame, size_t len, omni_seria
 }
 
 
-/* ---- CAN receiver: latch setpoints, apply on a valid SYNC ---------------- */
+/* ---- CAN latch: setpoints applied on a valid SYNC (frame level, v1 live ticks only;
+ * the complete receiver state machine is omni_receiver.h) ------------------ */
 
 typedef struct {
     uint32_t crc;              /* SYNC whose CRC-8 does not match the latched payload */
     uint32_t missing_setpoint; /* SYNC before every setpoint frame of its tick arrived */
     uint32_t bad_length;       /* a frame of the id block with the wrong DLC */
-    uint32_t unknown_id;       /* a reserved id of the block (base + 7) */
+    uint32_t unknown_id;       /* an id of the block no message uses (none since v2) */
     uint32_t seq_gap;          /* applied seq != previous + 1 (the tick is still applied) */
 } omni_latch_errors_t;
 
@@ -746,6 +1206,8 @@ static inline int omni_can_latch_feed(omni_can_latch_t *latch, uint32_t id, cons
     case OMNI_CAN_OFFSET_FEEDBACK_4_7:
     case OMNI_CAN_OFFSET_STATUS:
         return OMNI_LATCH_NONE; /* firmware-to-host traffic */
+    case OMNI_CAN_OFFSET_CONTROL:
+        return OMNI_LATCH_NONE; /* handshake and buffered control: omni_receiver.h handles them */
     default:
         latch->errors.unknown_id++;
         return OMNI_LATCH_NONE;

@@ -32,6 +32,41 @@ static int print_bank(const char *name, unsigned first, const int16_t *wheel)
     return 0;
 }
 
+static void print_hex(const uint8_t *data, size_t len)
+{
+    size_t i;
+    for (i = 0; i < len; ++i) {
+        printf("%02x", data[i]);
+    }
+    printf("\n");
+}
+
+/* The length a STATUS page / CONTROL opcode must have, 0 if its kind / opcode is unknown. */
+static uint8_t mux_length(uint32_t offset, const uint8_t *data, uint8_t dlc)
+{
+    if (dlc == 0u) {
+        return 0u;
+    }
+    if (offset == OMNI_CAN_OFFSET_STATUS) {
+        switch (data[0]) {
+        case OMNI_KIND_STATE: return OMNI_LEN_STATUS_STATE;
+        case OMNI_KIND_BUFFER: return OMNI_LEN_STATUS_BUFFER;
+        case OMNI_KIND_ECHO_A: return OMNI_LEN_STATUS_ECHO_A;
+        case OMNI_KIND_ECHO_B: return OMNI_LEN_STATUS_ECHO_B;
+        case OMNI_KIND_COUNTERS: return OMNI_LEN_STATUS_COUNTERS;
+        default: return 0u;
+        }
+    }
+    switch (data[0]) {
+    case OMNI_OP_CONFIG_A: return OMNI_LEN_CONTROL_CONFIG_A;
+    case OMNI_OP_CONFIG_B: return OMNI_LEN_CONTROL_CONFIG_B;
+    case OMNI_OP_PLAY: return OMNI_LEN_CONTROL_PLAY;
+    case OMNI_OP_HOLD: return OMNI_LEN_CONTROL_HOLD;
+    case OMNI_OP_CLEAR: return OMNI_LEN_CONTROL_CLEAR;
+    default: return 0u;
+    }
+}
+
 static void print_frame(uint32_t offset, const uint8_t *data, uint8_t dlc)
 {
     omni_can_setpoint_0_3_t sp0;
@@ -40,7 +75,6 @@ static void print_frame(uint32_t offset, const uint8_t *data, uint8_t dlc)
     omni_can_feedback_4_7_t fb4;
     omni_can_sync_t sync;
     omni_can_stop_t stop;
-    omni_can_status_t st;
     int bad = -1;
     switch (offset) {
     case OMNI_CAN_OFFSET_SETPOINT_0_3:
@@ -72,10 +106,11 @@ static void print_frame(uint32_t offset, const uint8_t *data, uint8_t dlc)
         }
         break;
     case OMNI_CAN_OFFSET_STATUS:
-        bad = omni_can_unpack_status(data, dlc, &st);
+    case OMNI_CAN_OFFSET_CONTROL:
+        bad = mux_length(offset, data, dlc) == dlc ? 0 : -1;
         if (!bad) {
-            printf("FRAME STATUS %u %u %u %u %u %u %u\n", st.seq, st.status, st.errors, st.rx_errors,
-                   st.seq_gaps, st.watchdog_trips, st.version);
+            printf("FRAME %s ", offset == OMNI_CAN_OFFSET_STATUS ? "STATUS" : "CONTROL");
+            print_hex(data, dlc);
         }
         break;
     default:
@@ -138,7 +173,7 @@ static int run_can(unsigned n_wheels, uint32_t base_id)
 static void print_serial(const omni_serial_msg_t *msg)
 {
     const omni_serial_setpoint_t *sp = &msg->u.setpoint;
-    const omni_serial_status_t *st = &msg->u.status;
+    const omni_serial_feedback_t *fb = &msg->u.feedback;
     switch (msg->type) {
     case OMNI_SERIAL_TYPE_SETPOINT:
         printf("SETPOINT %u %u %u", sp->seq, sp->flags, sp->n);
@@ -147,11 +182,15 @@ static void print_serial(const omni_serial_msg_t *msg)
     case OMNI_SERIAL_TYPE_STOP:
         printf("STOP %u %u", msg->u.stop.seq, msg->u.stop.reason);
         break;
-    case OMNI_SERIAL_TYPE_STATUS:
-        printf("STATUS %u %u %u %u %u %u %u %u", st->seq, st->status, st->errors, st->rx_errors,
-               st->seq_gaps, st->watchdog_trips, st->version, st->n);
-        print_wheels(st->wheel, st->n);
+    case OMNI_SERIAL_TYPE_FEEDBACK:
+        printf("FEEDBACK %u %u", fb->seq, fb->n);
+        print_wheels(fb->wheel, fb->n);
         break;
+    case OMNI_SERIAL_TYPE_STATUS:
+    case OMNI_SERIAL_TYPE_CONTROL:
+        printf("%s %u ", msg->type == OMNI_SERIAL_TYPE_STATUS ? "STATUS" : "CONTROL", msg->u.status.seq);
+        print_hex(msg->u.status.data, msg->u.status.len);
+        return;
     default:
         printf("UNEXPECTED %u", msg->type);
         break;
@@ -191,44 +230,42 @@ static int run_crc(void)
     return 0;
 }
 
-static void print_hex(const uint8_t *data, size_t len)
-{
-    size_t i;
-    for (i = 0; i < len; ++i) {
-        printf("%02x", data[i]);
-    }
-    printf("\n");
-}
-
-/* "STATUS seq status errors rx seq_gaps trips version n w..." -> serial frame hex, then
- * the CAN STATUS frame data hex; "FEEDBACK w0 w1 w2 w3" -> CAN FEEDBACK_0_3 data hex. */
+/* "STATE state status errors seq rx trips" -> the serial STATUS frame (seq = seq) hex, then the
+ * CAN page hex; "ECHO version wheels modes rate_mhz result accel scale_bits" -> ECHO_A and ECHO_B
+ * page hex; "FEEDBACK w0 w1 w2 w3" -> CAN FEEDBACK_0_3 data hex. */
 static int run_pack(void)
 {
     char kind[16];
     while (scanf("%15s", kind) == 1) {
-        unsigned v[8], i;
+        unsigned long v[8];
+        unsigned i;
         uint8_t out[OMNI_SERIAL_MAX_ENCODED + 1u], data[8];
         int w[OMNI_MAX_WHEELS];
-        if (strcmp(kind, "STATUS") == 0) {
-            omni_serial_status_t st;
-            omni_can_status_t cs;
-            if (scanf("%u %u %u %u %u %u %u %u", &v[0], &v[1], &v[2], &v[3], &v[4], &v[5], &v[6], &v[7]) != 8) {
+        if (strcmp(kind, "STATE") == 0) {
+            omni_status_state_t st;
+            uint8_t len;
+            if (scanf("%lu %lu %lu %lu %lu %lu", &v[0], &v[1], &v[2], &v[3], &v[4], &v[5]) != 6) {
                 return 1;
             }
-            st.seq = (uint16_t)v[0]; st.status = (uint8_t)v[1]; st.errors = (uint8_t)v[2];
-            st.rx_errors = (uint8_t)v[3]; st.seq_gaps = (uint8_t)v[4]; st.watchdog_trips = (uint8_t)v[5];
-            st.version = (uint8_t)v[6]; st.n = (uint8_t)v[7];
-            for (i = 0; i < st.n && i < OMNI_MAX_WHEELS; ++i) {
-                if (scanf("%d", &w[i]) != 1) {
-                    return 1;
-                }
-                st.wheel[i] = (int16_t)w[i];
+            st.state = (uint8_t)v[0]; st.status = (uint8_t)v[1]; st.errors = (uint8_t)v[2];
+            st.seq = (uint16_t)v[3]; st.rx_errors = (uint8_t)v[4]; st.watchdog_trips = (uint8_t)v[5];
+            len = omni_pack_status_state(data, &st);
+            print_hex(out, omni_serial_pack_status(out, st.seq, data, len));
+            print_hex(data, len);
+        } else if (strcmp(kind, "ECHO") == 0) {
+            omni_status_echo_a_t a;
+            omni_status_echo_b_t b;
+            uint32_t bits;
+            if (scanf("%lu %lu %lu %lu %lu %lu %lu", &v[0], &v[1], &v[2], &v[3], &v[4], &v[5], &v[6]) != 7) {
+                return 1;
             }
-            print_hex(out, omni_serial_pack_status(out, &st));
-            cs.seq = st.seq; cs.status = st.status; cs.errors = st.errors; cs.rx_errors = st.rx_errors;
-            cs.seq_gaps = st.seq_gaps; cs.watchdog_trips = st.watchdog_trips; cs.version = st.version;
-            omni_can_pack_status(data, &cs);
-            print_hex(data, OMNI_CAN_DLC_STATUS);
+            a.version = (uint8_t)v[0]; a.wheels = (uint8_t)v[1]; a.modes = (uint8_t)v[2];
+            a.rate_mhz = (uint32_t)v[3];
+            b.result = (uint8_t)v[4]; b.accel_step = (uint16_t)v[5];
+            bits = (uint32_t)v[6];
+            memcpy(&b.scale, &bits, sizeof bits);
+            print_hex(data, omni_pack_status_echo_a(data, &a));
+            print_hex(data, omni_pack_status_echo_b(data, &b));
         } else if (strcmp(kind, "FEEDBACK") == 0) {
             omni_can_feedback_0_3_t fb;
             for (i = 0; i < 4u; ++i) {
