@@ -11,11 +11,11 @@
 
 #include <stdint.h>
 
-#if defined(OMNI_PROTOCOL_VERSION) && OMNI_PROTOCOL_VERSION != 1
+#if defined(OMNI_PROTOCOL_VERSION) && OMNI_PROTOCOL_VERSION != 2
 #error "omni_table was generated for another OMNI_PROTOCOL_VERSION"
 #endif
 #ifndef OMNI_PROTOCOL_VERSION
-#define OMNI_PROTOCOL_VERSION 1
+#define OMNI_PROTOCOL_VERSION 2
 #endif
 
 #define OMNI_TABLE_RATE_HZ 1000
