@@ -1,0 +1,1015 @@
+/* omni_receiver.h -- the firmware receiver of the omnistream native protocol: one state machine
+ * (DISARMED / ARMED / STOPPING / LATCHED) for CAN and serial, live ticks and buffered playback,
+ * the handshake and the STATUS pages.  PROTOCOL.md, section "Receiver", is its specification;
+ * firmware_protocol/receiver.py is its Python twin (a test feeds both the same scripts and compares
+ * every tick).
+ *
+ * Hand-written (not generated).  C99, also valid C++; header-only (static inline); no allocation, no
+ * floating-point arithmetic (the scale is only compared bit for bit), no double.  The caller owns
+ * the storage of omni_rx_t (a static variable: sizeof(omni_rx_t) is its RAM).
+ *
+ * Concurrency contract (single-core MCU):
+ *   - omni_rx_feed_can / omni_rx_feed_serial run in the receive ISR(s).  Both may be used, at the
+ *     same interrupt priority (never nested with each other).
+ *   - omni_rx_tick, omni_rx_poll_can_tx, omni_rx_poll_serial_tx, omni_rx_report_errors and the
+ *     FEEDBACK builders run in the control context: the periodic control tick (a timer ISR of lower
+ *     priority than the receive ISR, or a thread).  The receive ISR may preempt it; it never
+ *     preempts the receive ISR.
+ *   - omni_rx_snapshot runs in any context, an ISR included.
+ *   - omni_rx_init runs before the ISRs are enabled.
+ * Data flows ISR -> tick through a single-producer single-consumer event FIFO and the ring's
+ * per-slot sequence counters; tick -> anyone through a double-buffered snapshot with a publish
+ * counter.  Each shared word is written by one context only.  This needs aligned 32-bit loads and
+ * stores to be atomic (any 32-bit MCU).  OMNI_RX_BARRIER() orders the plain stores around the
+ * shared counters: a compiler barrier by default with GCC/Clang (enough on one core); define it as
+ * a full memory barrier (e.g. __DMB()) on a multi-core part, or for another compiler.
+ *
+ * Tunables (define before including): OMNI_BUFFER_ROWS (ring rows, a power of two, default 256),
+ * OMNI_RX_EVENTS (event FIFO entries, a power of two, default 16).
+ */
+#ifndef OMNI_RECEIVER_H
+#define OMNI_RECEIVER_H
+
+#include <stdbool.h>
+#include <stddef.h>
+#include <stdint.h>
+
+#include "omni_player.h"
+#include "omni_protocol.h"
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+#ifndef OMNI_RX_EVENTS
+#define OMNI_RX_EVENTS 16u
+#endif
+#ifndef OMNI_RX_BARRIER
+#if defined(__GNUC__)
+#define OMNI_RX_BARRIER() __asm__ __volatile__("" ::: "memory")
+#else
+#define OMNI_RX_BARRIER() do { } while (0)
+#endif
+#endif
+
+#if (OMNI_BUFFER_ROWS & (OMNI_BUFFER_ROWS - 1u)) != 0u || OMNI_BUFFER_ROWS < 2u || OMNI_BUFFER_ROWS > 32768u
+#error "OMNI_BUFFER_ROWS must be a power of two, 2 .. 32768"
+#endif
+#if (OMNI_RX_EVENTS & (OMNI_RX_EVENTS - 1u)) != 0u || OMNI_RX_EVENTS < 2u
+#error "OMNI_RX_EVENTS must be a power of two >= 2"
+#endif
+
+/* ---- Configuration and output ---------------------------------------------- */
+
+typedef struct {
+    uint8_t wheels;              /* 1..8 */
+    uint16_t base_id;            /* CAN base id B (<= 0x7F8; a multiple of 8 fits one mask filter) */
+    uint16_t accel_step_lsb;     /* largest output change per tick, >= 1 */
+    uint32_t rate_mhz;           /* the control tick rate, mHz (1 kHz = 1000000) */
+    float scale_radps_per_lsb;   /* compared bit for bit with the host's, never computed with */
+    uint8_t modes;               /* OMNI_MODE_LIVE | OMNI_MODE_BUFFERED supported */
+} omni_rx_config_t;
+
+typedef struct {
+    /* written by the receive ISR */
+    uint32_t crc;            /* CAN tick with a CRC-8 mismatch */
+    uint32_t missing;        /* SYNC before every setpoint frame of its tick */
+    uint32_t bad_frame;      /* frame of the block: extended, remote, DLC code > 8, wrong DLC, unknown opcode */
+    uint32_t serial;         /* serial frames rejected by the decoder (COBS, length, CRC, type) */
+    uint32_t wrong_count;    /* serial SETPOINT whose n is not the configured wheel count */
+    uint32_t rejected_rows;  /* row of the wrong mode (QUEUE in live, plain in buffered) or outside the ring */
+    uint32_t overflow;       /* event FIFO full: a live tick or control dropped */
+    uint32_t queued;         /* rows stored in the ring */
+    /* written by the control tick */
+    uint32_t applied;        /* rows that set the target at a tick */
+    uint32_t seq_gaps;       /* applied seq not previous + 1 while ARMED */
+    uint32_t duplicates;     /* row with the seq just applied (ignored, does not feed the watchdog) */
+    uint32_t overwritten;    /* live row replaced by a newer one before it reached a tick */
+    uint32_t ignored;        /* row or control not allowed in the current state (STOPPING, LATCHED, mode) */
+    uint32_t watchdog_trips; /* ARMED without a fresh row for OMNI_WATCHDOG_MS worth of ticks */
+    uint32_t ramp_ticks;     /* ticks where the accel step limited the output */
+    uint32_t holes;          /* buffered: row missing at its tick (previous target held) */
+    uint32_t underruns;      /* buffered: ring empty before LAST (ramp to zero) */
+    uint32_t stops;          /* STOP frames */
+    uint32_t emergencies;    /* STOP frames that latched (reason 3 or unknown) */
+    uint32_t config_errors;  /* CONFIG answered with a non-zero result */
+} omni_rx_counters_t;
+
+typedef struct {
+    uint32_t ticks;                   /* omni_rx_tick calls */
+    uint8_t state;                    /* OMNI_STATE_* */
+    uint8_t mode;                     /* OMNI_MODE_LIVE or OMNI_MODE_BUFFERED */
+    uint8_t status;                   /* OMNI_STATUS_* bits */
+    uint8_t playing;                  /* buffered: 1 while the ring plays */
+    uint16_t seq;                     /* seq of the last applied row */
+    uint16_t play;                    /* buffered: seq of the next row to play */
+    uint16_t level;                   /* buffered: rows queued ahead of play, holes included */
+    int16_t wheel_lsb[OMNI_MAX_WHEELS]; /* the applied output (wheels used), LSB */
+    omni_rx_counters_t counters;
+} omni_rx_output_t;
+
+/* ---- Internal types (the storage is the caller's; the fields are not an API) ---- */
+
+#define OMNI_RX_EV_ROW 1u          /* event types, receive ISR -> tick */
+#define OMNI_RX_EV_STOP 2u
+#define OMNI_RX_EV_CONFIG 3u
+#define OMNI_RX_EV_CONFIG_BAD 4u
+#define OMNI_RX_EV_PLAY 5u
+#define OMNI_RX_EV_HOLD 6u
+#define OMNI_RX_EV_CLEAR 7u
+#define OMNI_RX_TX_ECHO_A 1u       /* STATUS pages due, sent lowest bit first */
+#define OMNI_RX_TX_ECHO_B 2u
+#define OMNI_RX_TX_STATE 4u
+#define OMNI_RX_TX_BUFFER 8u
+#define OMNI_RX_TX_COUNTERS 16u
+
+typedef struct {
+    uint16_t seq;
+    uint8_t flags;
+    int16_t wheel[OMNI_MAX_WHEELS];
+} omni_rx_row_t;
+
+typedef struct {
+    uint8_t type;                /* OMNI_RX_EV_* */
+    uint8_t code;                /* STOP reason, CONFIG mode */
+    uint16_t epoch;              /* STOP, CLEAR: the ring epoch they start */
+    uint16_t seq;                /* CLEAR: the play index; CONFIG: accel step */
+    uint8_t wheels;              /* CONFIG */
+    uint32_t rate_mhz;           /* CONFIG */
+    uint32_t scale_bits;         /* CONFIG */
+    omni_rx_row_t row;           /* ROW */
+} omni_rx_event_t;
+
+typedef struct {
+    volatile uint32_t version;   /* odd while the receive ISR writes the slot */
+    uint16_t epoch;
+    omni_rx_row_t row;
+} omni_rx_slot_t;
+
+struct omni_rx {
+    omni_rx_config_t cfg;
+    uint32_t watchdog_ticks;     /* OMNI_WATCHDOG_MS at the configured rate, >= 1 */
+    uint32_t status_ticks;       /* OMNI_STATUS_PERIOD_MS at the configured rate, >= 1 */
+    uint8_t banks;               /* setpoint frames per CAN tick */
+    /* receive ISR only */
+    uint8_t latched[2][8];
+    uint8_t received;            /* bit b: setpoint frame b arrived since the last SYNC */
+    uint8_t cfg_a_valid, cfg_a_token, cfg_a_wheels, cfg_a_mode;
+    uint32_t cfg_a_rate;
+    uint16_t isr_epoch, isr_base, isr_head;
+    omni_serial_decoder_t serial;
+    /* receive ISR -> control tick */
+    omni_rx_event_t events[OMNI_RX_EVENTS];
+    volatile uint32_t ev_head;   /* written by the ISR */
+    volatile uint32_t ev_tail;   /* written by the tick */
+    volatile uint32_t head_pub;  /* ISR: (epoch << 16) | one past the furthest row queued */
+    volatile uint8_t stop_sticky; /* a STOP found the FIFO full: 1 + reason seen by the tick */
+    volatile uint8_t stop_sticky_reason;
+    volatile uint16_t stop_sticky_epoch;
+    omni_rx_slot_t ring[OMNI_BUFFER_ROWS];
+    /* control tick -> receive ISR */
+    volatile uint32_t play_pub;  /* (epoch << 16) | play index */
+    volatile uint8_t mode_pub;
+    /* control tick only */
+    uint8_t state, mode, status, playing, unlatch_ok, row_this_tick, prev_state, errors_latched;
+    uint16_t last_seq, play, play_epoch;
+    uint32_t silent_ticks, period_tick, periods, ticks;
+    int16_t target[OMNI_MAX_WHEELS];
+    int16_t out[OMNI_MAX_WHEELS];
+    uint8_t echo_result;
+    uint8_t tx_can, tx_serial;   /* OMNI_RX_TX_* pages due on each link */
+    omni_rx_counters_t counters; /* each field written by the one context named in its type */
+    /* control tick -> any context */
+    omni_rx_output_t pub[2];
+    volatile uint32_t pub_count;
+};
+typedef struct omni_rx omni_rx_t;
+
+/* ---- Helpers --------------------------------------------------------------- */
+
+static inline uint16_t omni_rx_next_epoch(uint16_t epoch)
+{
+    epoch = (uint16_t)(epoch + 1u);
+    return epoch ? epoch : 1u;   /* 0 marks a never-written slot */
+}
+
+/* Ticks in `ms` milliseconds at rate_mhz, rounded down, at least 1 (no 64-bit division). */
+static inline uint32_t omni_rx_ms_ticks(uint32_t ms, uint32_t rate_mhz)
+{
+    uint32_t ticks = (rate_mhz / 1000000u) * ms + ((rate_mhz % 1000000u) * ms) / 1000000u;
+    return ticks ? ticks : 1u;
+}
+
+static inline void omni_rx_zero(void *p, size_t n)
+{
+    uint8_t *b = (uint8_t *)p;
+    size_t i;
+    for (i = 0u; i < n; ++i) {
+        b[i] = 0u;
+    }
+}
+
+/* ---- Initialisation --------------------------------------------------------- */
+
+/* Context: before the ISRs run.  Out-of-range settings are clamped (wheels 1..8, accel step >= 1,
+ * rate >= 1 mHz, no mode -> live).  Boots DISARMED in live mode (buffered if live is unsupported). */
+static inline void omni_rx_init(omni_rx_t *rx, const omni_rx_config_t *cfg)
+{
+    omni_rx_zero(rx, sizeof *rx);
+    rx->cfg = *cfg;
+    if (rx->cfg.wheels < 1u) {
+        rx->cfg.wheels = 1u;
+    }
+    if (rx->cfg.wheels > OMNI_MAX_WHEELS) {
+        rx->cfg.wheels = OMNI_MAX_WHEELS;
+    }
+    if (rx->cfg.accel_step_lsb < 1u) {
+        rx->cfg.accel_step_lsb = 1u;
+    }
+    if (rx->cfg.rate_mhz < 1u) {
+        rx->cfg.rate_mhz = 1u;
+    }
+    rx->cfg.modes = (uint8_t)(rx->cfg.modes & (OMNI_MODE_LIVE | OMNI_MODE_BUFFERED));
+    if (rx->cfg.modes == 0u) {
+        rx->cfg.modes = OMNI_MODE_LIVE;
+    }
+    rx->watchdog_ticks = omni_rx_ms_ticks(OMNI_WATCHDOG_MS, rx->cfg.rate_mhz);
+    rx->status_ticks = omni_rx_ms_ticks(OMNI_STATUS_PERIOD_MS, rx->cfg.rate_mhz);
+    rx->banks = (uint8_t)((rx->cfg.wheels + OMNI_WHEELS_PER_CAN_FRAME - 1u) / OMNI_WHEELS_PER_CAN_FRAME);
+    rx->mode = (rx->cfg.modes & OMNI_MODE_LIVE) ? (uint8_t)OMNI_MODE_LIVE : (uint8_t)OMNI_MODE_BUFFERED;
+    rx->mode_pub = rx->mode;
+    rx->state = OMNI_STATE_DISARMED;
+    rx->prev_state = OMNI_STATE_DISARMED;
+    rx->isr_epoch = 1u;
+    rx->play_epoch = 1u;
+    rx->play_pub = 1uL << 16;
+    rx->head_pub = 1uL << 16;
+    omni_serial_decoder_init(&rx->serial);
+}
+
+/* ---- Receive side (receive ISR) ---------------------------------------------- */
+
+static inline void omni_rx_post(omni_rx_t *rx, const omni_rx_event_t *ev)
+{
+    uint32_t head = rx->ev_head;
+    if (head - rx->ev_tail >= OMNI_RX_EVENTS) {
+        if (ev->type == OMNI_RX_EV_STOP) {  /* a STOP is never lost; an emergency dominates */
+            uint8_t reason = ev->code;
+            if (rx->stop_sticky && rx->stop_sticky_reason > OMNI_STOP_FAULT) {
+                reason = rx->stop_sticky_reason;
+            }
+            rx->stop_sticky_reason = reason;
+            rx->stop_sticky_epoch = ev->epoch;
+            rx->stop_sticky = 1u;
+        } else {
+            rx->counters.overflow++;
+        }
+        return;
+    }
+    rx->events[head & (OMNI_RX_EVENTS - 1u)] = *ev;
+    OMNI_RX_BARRIER();
+    rx->ev_head = head + 1u;
+}
+
+/* The play index the ring window starts at, as far as the ISR knows. */
+static inline uint16_t omni_rx_isr_base(const omni_rx_t *rx)
+{
+    uint32_t pub = rx->play_pub;
+    return ((uint16_t)(pub >> 16) == rx->isr_epoch) ? (uint16_t)(pub & 0xFFFFu) : rx->isr_base;
+}
+
+static inline void omni_rx_queue(omni_rx_t *rx, const omni_rx_row_t *row)
+{
+    uint16_t base = omni_rx_isr_base(rx);
+    uint16_t dist = (uint16_t)(row->seq - base);
+    uint16_t head_dist;
+    omni_rx_slot_t *slot;
+    if (dist >= OMNI_BUFFER_ROWS) {
+        rx->counters.rejected_rows++;
+        return;
+    }
+    slot = &rx->ring[row->seq & (OMNI_BUFFER_ROWS - 1u)];
+    slot->version = slot->version + 1u;
+    OMNI_RX_BARRIER();
+    slot->epoch = rx->isr_epoch;
+    slot->row = *row;
+    OMNI_RX_BARRIER();
+    slot->version = slot->version + 1u;
+    head_dist = (uint16_t)(rx->isr_head - base);
+    if (head_dist > OMNI_BUFFER_ROWS) {
+        head_dist = 0u;                /* everything queued was played: the head is the base */
+    }
+    if ((uint16_t)(dist + 1u) > head_dist) {
+        rx->isr_head = (uint16_t)(row->seq + 1u);
+    }
+    rx->head_pub = ((uint32_t)rx->isr_epoch << 16) | rx->isr_head;
+    rx->counters.queued++;
+}
+
+static inline void omni_rx_deliver(omni_rx_t *rx, const omni_rx_row_t *row)
+{
+    bool queue = (row->flags & OMNI_FLAG_QUEUE) != 0u;
+    bool buffered = rx->mode_pub == OMNI_MODE_BUFFERED;
+    omni_rx_event_t ev;
+    if (queue != buffered) {
+        rx->counters.rejected_rows++;
+        return;
+    }
+    if (queue) {
+        omni_rx_queue(rx, row);
+        return;
+    }
+    omni_rx_zero(&ev, sizeof ev);
+    ev.type = OMNI_RX_EV_ROW;
+    ev.row = *row;
+    omni_rx_post(rx, &ev);
+}
+
+/* A STOP or CLEAR starts a new ring epoch: every queued row is discarded at once. */
+static inline uint16_t omni_rx_new_epoch(omni_rx_t *rx, uint16_t base)
+{
+    rx->isr_epoch = omni_rx_next_epoch(rx->isr_epoch);
+    rx->isr_base = base;
+    rx->isr_head = base;
+    rx->head_pub = ((uint32_t)rx->isr_epoch << 16) | base;
+    return rx->isr_epoch;
+}
+
+static inline void omni_rx_stop(omni_rx_t *rx, uint8_t reason)
+{
+    omni_rx_event_t ev;
+    omni_rx_zero(&ev, sizeof ev);
+    ev.type = OMNI_RX_EV_STOP;
+    ev.code = reason;
+    ev.epoch = omni_rx_new_epoch(rx, omni_rx_isr_base(rx));
+    omni_rx_post(rx, &ev);
+}
+
+/* One CONTROL payload (CAN B+7 data or the payload of a serial CONTROL frame). */
+static inline void omni_rx_control(omni_rx_t *rx, const uint8_t *data, uint8_t len)
+{
+    omni_rx_event_t ev;
+    omni_control_config_a_t a;
+    omni_control_config_b_t b;
+    omni_control_clear_t clear;
+    uint8_t was_a = rx->cfg_a_valid;
+    omni_rx_zero(&ev, sizeof ev);
+    rx->cfg_a_valid = 0u;
+    if (len == 0u) {
+        rx->counters.bad_frame++;
+        return;
+    }
+    switch (data[0]) {
+    case OMNI_OP_CONFIG_A:
+        if (omni_unpack_control_config_a(data, len, &a) != 0) {
+            break;
+        }
+        rx->cfg_a_valid = 1u;
+        rx->cfg_a_token = a.token;
+        rx->cfg_a_wheels = a.wheels;
+        rx->cfg_a_mode = a.mode;
+        rx->cfg_a_rate = a.rate_mhz;
+        return;
+    case OMNI_OP_CONFIG_B:
+        if (omni_unpack_control_config_b(data, len, &b) != 0) {
+            break;
+        }
+        if (was_a && b.token == rx->cfg_a_token) {
+            ev.type = OMNI_RX_EV_CONFIG;
+            ev.code = rx->cfg_a_mode;
+            ev.wheels = rx->cfg_a_wheels;
+            ev.rate_mhz = rx->cfg_a_rate;
+            ev.seq = b.accel_step;
+            ev.scale_bits = omni_f32_bits(b.scale);
+        } else {
+            ev.type = OMNI_RX_EV_CONFIG_BAD;
+        }
+        omni_rx_post(rx, &ev);
+        return;
+    case OMNI_OP_PLAY:
+    case OMNI_OP_HOLD:
+        if (len != OMNI_LEN_CONTROL_PLAY) {
+            break;
+        }
+        ev.type = (data[0] == OMNI_OP_PLAY) ? (uint8_t)OMNI_RX_EV_PLAY : (uint8_t)OMNI_RX_EV_HOLD;
+        omni_rx_post(rx, &ev);
+        return;
+    case OMNI_OP_CLEAR:
+        if (omni_unpack_control_clear(data, len, &clear) != 0) {
+            break;
+        }
+        ev.type = OMNI_RX_EV_CLEAR;
+        ev.seq = clear.seq;
+        ev.epoch = omni_rx_new_epoch(rx, clear.seq);
+        omni_rx_post(rx, &ev);
+        return;
+    default:
+        break;
+    }
+    rx->counters.bad_frame++;
+}
+
+static inline void omni_rx_sync(omni_rx_t *rx, const uint8_t *data, uint8_t dlc)
+{
+    uint8_t complete = (uint8_t)(rx->received == (uint8_t)((1u << rx->banks) - 1u));
+    uint8_t crc = OMNI_CRC8_INIT;
+    uint8_t b, i;
+    omni_rx_row_t row;
+    rx->received = 0u;
+    if (dlc != OMNI_CAN_DLC_SYNC) {
+        rx->counters.bad_frame++;
+        return;
+    }
+    if (!complete) {
+        rx->counters.missing++;
+        return;
+    }
+    for (b = 0u; b < rx->banks; ++b) {
+        crc = omni_crc8_update(crc, rx->latched[b], 8u);
+    }
+    if (omni_crc8_update(crc, data, 3u) != data[3]) {
+        rx->counters.crc++;
+        return;
+    }
+    row.seq = omni_get_u16(data);
+    row.flags = data[2];
+    for (i = 0u; i < OMNI_MAX_WHEELS; ++i) {
+        row.wheel[i] = (i < rx->cfg.wheels) ? omni_get_i16(&rx->latched[i / 4u][2u * (i % 4u)]) : 0;
+    }
+    omni_rx_deliver(rx, &row);
+}
+
+/* Context: receive ISR.  One received CAN frame: id, IDE (extended) and RTR (remote) bits, the DLC
+ * code as received (0..15) and its data.  Frames outside B..B+7 are other nodes' and ignored;
+ * extended, remote and DLC > 8 frames of the block are counted (bad_frame) and ignored.  Any
+ * standard data frame on B+3 stops (a wrong DLC is counted; no reason byte = EMERGENCY). */
+static inline void omni_rx_feed_can(omni_rx_t *rx, uint32_t id, bool extended, bool remote, uint8_t dlc,
+                                    const uint8_t *data)
+{
+    uint32_t offset = id - rx->cfg.base_id;
+    uint8_t i;
+    if (id < rx->cfg.base_id || offset >= OMNI_CAN_ID_BLOCK) {
+        return;
+    }
+    if (extended || remote || dlc > 8u) {
+        rx->counters.bad_frame++;
+        return;
+    }
+    switch (offset) {
+    case OMNI_CAN_OFFSET_SETPOINT_0_3:
+    case OMNI_CAN_OFFSET_SETPOINT_4_7:
+        if (dlc != OMNI_CAN_DLC_SETPOINT_0_3) {
+            rx->counters.bad_frame++;
+        } else if (offset < rx->banks) {
+            for (i = 0u; i < 8u; ++i) {
+                rx->latched[offset][i] = data[i];
+            }
+            rx->received = (uint8_t)(rx->received | (1u << offset));
+        }
+        return;
+    case OMNI_CAN_OFFSET_SYNC:
+        omni_rx_sync(rx, data, dlc);
+        return;
+    case OMNI_CAN_OFFSET_STOP:
+        if (dlc != OMNI_CAN_DLC_STOP) {
+            rx->counters.bad_frame++;
+        }
+        omni_rx_stop(rx, dlc ? data[0] : (uint8_t)OMNI_STOP_EMERGENCY);
+        return;
+    case OMNI_CAN_OFFSET_CONTROL:
+        omni_rx_control(rx, data, dlc);
+        return;
+    default:
+        return; /* FEEDBACK, STATUS: the firmware's own frames */
+    }
+}
+
+/* Context: receive ISR.  Raw bytes off the UART (any chunking). */
+static inline void omni_rx_feed_serial(omni_rx_t *rx, const uint8_t *bytes, size_t len)
+{
+    omni_serial_msg_t msg;
+    omni_rx_row_t row;
+    size_t k;
+    uint8_t i;
+    for (k = 0u; k < len; ++k) {
+        if (!omni_serial_feed(&rx->serial, bytes[k], &msg)) {
+            continue;
+        }
+        switch (msg.type) {
+        case OMNI_SERIAL_TYPE_SETPOINT:
+            if (msg.u.setpoint.n != rx->cfg.wheels) {
+                rx->counters.wrong_count++;
+                break;
+            }
+            row.seq = msg.u.setpoint.seq;
+            row.flags = msg.u.setpoint.flags;
+            for (i = 0u; i < OMNI_MAX_WHEELS; ++i) {
+                row.wheel[i] = msg.u.setpoint.wheel[i];
+            }
+            omni_rx_deliver(rx, &row);
+            break;
+        case OMNI_SERIAL_TYPE_STOP:
+            omni_rx_stop(rx, msg.u.stop.reason);
+            break;
+        case OMNI_SERIAL_TYPE_CONTROL:
+            omni_rx_control(rx, msg.u.control.data, msg.u.control.len);
+            break;
+        default:
+            break; /* STATUS, FEEDBACK: the firmware's own frames */
+        }
+    }
+}
+
+/* ---- Control tick ----------------------------------------------------------- */
+
+/* ARMED -> STOPPING (and playing stops); any other state is left as it is. */
+static inline void omni_rx_ramp_out(omni_rx_t *rx, uint8_t why_status_bit)
+{
+    if (rx->state == OMNI_STATE_ARMED) {
+        rx->state = OMNI_STATE_STOPPING;
+        rx->playing = 0u;
+        rx->status = (uint8_t)(rx->status | why_status_bit);
+    }
+}
+
+/* A row reaching the tick: live from the FIFO, or played from the ring. */
+static inline void omni_rx_row(omni_rx_t *rx, const omni_rx_row_t *row)
+{
+    bool enable = (row->flags & OMNI_FLAG_ENABLE) != 0u && (row->flags & OMNI_FLAG_STOP) == 0u;
+    uint8_t i;
+    switch (rx->state) {
+    case OMNI_STATE_LATCHED:
+        if (rx->unlatch_ok && !(row->flags & OMNI_FLAG_ENABLE)) {
+            rx->state = OMNI_STATE_STOPPING;  /* STOP 0..2 then a disabled tick: released (DISARMED at zero) */
+            rx->unlatch_ok = 0u;
+            rx->status = (uint8_t)(rx->status & ~OMNI_STATUS_LATCHED);
+            rx->last_seq = row->seq;
+        } else {
+            rx->counters.ignored++;
+        }
+        return;
+    case OMNI_STATE_STOPPING:
+        rx->counters.ignored++;
+        return;
+    case OMNI_STATE_DISARMED:
+        rx->last_seq = row->seq;
+        if (!enable) {
+            return;
+        }
+        rx->state = OMNI_STATE_ARMED;
+        rx->status = (uint8_t)(rx->status & ~(OMNI_STATUS_WATCHDOG | OMNI_STATUS_STOPPED | OMNI_STATUS_UNDERRUN));
+        break;
+    default: /* ARMED */
+        if (row->seq == rx->last_seq) {
+            rx->counters.duplicates++;
+            return;
+        }
+        if (row->seq != (uint16_t)(rx->last_seq + 1u)) {
+            rx->counters.seq_gaps++;
+        }
+        rx->last_seq = row->seq;
+        if (!enable) {
+            rx->silent_ticks = 0u;
+            omni_rx_ramp_out(rx, OMNI_STATUS_STOPPED);
+            return;
+        }
+        break;
+    }
+    if (rx->row_this_tick) {
+        rx->counters.overwritten++;
+    } else {
+        rx->counters.applied++;
+    }
+    rx->row_this_tick = 1u;
+    rx->silent_ticks = 0u;
+    for (i = 0u; i < OMNI_MAX_WHEELS; ++i) {
+        rx->target[i] = row->wheel[i];
+    }
+}
+
+static inline void omni_rx_echo(omni_rx_t *rx, uint8_t result)
+{
+    rx->echo_result = result;
+    if (result) {
+        rx->counters.config_errors++;
+    }
+    rx->tx_can = (uint8_t)(rx->tx_can | OMNI_RX_TX_ECHO_A | OMNI_RX_TX_ECHO_B);
+    rx->tx_serial = (uint8_t)(rx->tx_serial | OMNI_RX_TX_ECHO_A | OMNI_RX_TX_ECHO_B);
+}
+
+static inline void omni_rx_config_event(omni_rx_t *rx, const omni_rx_event_t *ev)
+{
+    uint8_t result = 0u;
+    if (ev->wheels != rx->cfg.wheels) {
+        result |= OMNI_CONFIG_WHEELS;
+    }
+    if (ev->scale_bits != omni_f32_bits(rx->cfg.scale_radps_per_lsb)) {
+        result |= OMNI_CONFIG_SCALE;
+    }
+    if (ev->rate_mhz != rx->cfg.rate_mhz) {
+        result |= OMNI_CONFIG_RATE;
+    }
+    if (ev->seq == 0u || ev->seq > rx->cfg.accel_step_lsb) {
+        result |= OMNI_CONFIG_ACCEL;
+    }
+    if ((ev->code != OMNI_MODE_LIVE && ev->code != OMNI_MODE_BUFFERED) || !(ev->code & rx->cfg.modes)) {
+        result |= OMNI_CONFIG_MODE;
+    }
+    if (rx->state != OMNI_STATE_DISARMED || rx->playing) {
+        result |= OMNI_CONFIG_BUSY;
+    }
+    if (result == 0u) {
+        rx->mode = ev->code;
+        rx->mode_pub = ev->code;
+    }
+    omni_rx_echo(rx, (uint8_t)result);
+}
+
+static inline void omni_rx_stop_event(omni_rx_t *rx, uint8_t reason, uint16_t epoch)
+{
+    rx->counters.stops++;
+    rx->playing = 0u;
+    rx->play_epoch = epoch;
+    if (reason > OMNI_STOP_FAULT) {  /* EMERGENCY, or a code this firmware does not know */
+        rx->counters.emergencies++;
+        rx->state = OMNI_STATE_LATCHED;
+        rx->unlatch_ok = 0u;
+        rx->status = (uint8_t)(rx->status | OMNI_STATUS_LATCHED);
+    } else if (rx->state == OMNI_STATE_LATCHED) {
+        rx->unlatch_ok = 1u;
+    } else {
+        omni_rx_ramp_out(rx, OMNI_STATUS_STOPPED);
+    }
+}
+
+static inline void omni_rx_event(omni_rx_t *rx, const omni_rx_event_t *ev)
+{
+    bool buffered = rx->mode == OMNI_MODE_BUFFERED;
+    switch (ev->type) {
+    case OMNI_RX_EV_ROW:
+        omni_rx_row(rx, &ev->row);
+        break;
+    case OMNI_RX_EV_STOP:
+        omni_rx_stop_event(rx, ev->code, ev->epoch);
+        break;
+    case OMNI_RX_EV_CONFIG:
+        omni_rx_config_event(rx, ev);
+        break;
+    case OMNI_RX_EV_CONFIG_BAD:
+        omni_rx_echo(rx, OMNI_CONFIG_INCOMPLETE);
+        break;
+    case OMNI_RX_EV_PLAY:
+        if (buffered && (rx->state == OMNI_STATE_DISARMED || rx->state == OMNI_STATE_ARMED)) {
+            rx->playing = 1u;
+        } else {
+            rx->counters.ignored++;
+        }
+        break;
+    case OMNI_RX_EV_HOLD:
+        if (buffered && rx->state != OMNI_STATE_LATCHED) {
+            rx->playing = 0u;
+            omni_rx_ramp_out(rx, 0u);
+        } else {
+            rx->counters.ignored++;
+        }
+        break;
+    default: /* CLEAR */
+        rx->playing = 0u;
+        rx->play = ev->seq;
+        rx->play_epoch = ev->epoch;
+        if (buffered && rx->state != OMNI_STATE_LATCHED) {
+            omni_rx_ramp_out(rx, 0u);
+        } else if (!buffered) {
+            rx->counters.ignored++;
+        }
+        break;
+    }
+}
+
+/* Rows queued ahead of the play index (holes included), 0 if the ring holds none of this epoch. */
+static inline uint16_t omni_rx_level(const omni_rx_t *rx)
+{
+    uint32_t head = rx->head_pub;
+    uint16_t level = (uint16_t)((uint16_t)(head & 0xFFFFu) - rx->play);
+    if ((uint16_t)(head >> 16) != rx->play_epoch || level > OMNI_BUFFER_ROWS) {
+        return 0u;
+    }
+    return level;
+}
+
+/* Copy the ring slot of seq `seq` if it holds that row of the current epoch. */
+static inline bool omni_rx_slot(const omni_rx_t *rx, uint16_t seq, omni_rx_row_t *row)
+{
+    const omni_rx_slot_t *slot = &rx->ring[seq & (OMNI_BUFFER_ROWS - 1u)];
+    uint32_t v1, v2;
+    uint16_t epoch;
+    do {  /* the receive ISR may rewrite the slot meanwhile (a resent row): copy again */
+        v1 = slot->version;
+        OMNI_RX_BARRIER();
+        epoch = slot->epoch;
+        *row = slot->row;
+        OMNI_RX_BARRIER();
+        v2 = slot->version;
+    } while ((v1 & 1u) != 0u || v1 != v2);
+    return epoch == rx->play_epoch && row->seq == seq;
+}
+
+static inline void omni_rx_play(omni_rx_t *rx)
+{
+    omni_rx_row_t row;
+    if (!rx->playing) {
+        return;
+    }
+    if (omni_rx_slot(rx, rx->play, &row)) {
+        omni_rx_row(rx, &row);
+        if (row.flags & OMNI_FLAG_LAST) {
+            rx->playing = 0u;
+        }
+    } else if (omni_rx_level(rx) > 0u) {
+        rx->counters.holes++;          /* hold the previous target */
+        if (rx->state == OMNI_STATE_ARMED) {
+            rx->last_seq = rx->play;
+        }
+    } else {
+        rx->counters.underruns++;
+        rx->playing = 0u;
+        omni_rx_ramp_out(rx, OMNI_STATUS_UNDERRUN);
+        return;                        /* the play index stays at the missing row */
+    }
+    rx->play = (uint16_t)(rx->play + 1u);
+}
+
+static inline void omni_rx_schedule_status(omni_rx_t *rx)
+{
+    uint8_t due = 0u;
+    if (++rx->period_tick >= rx->status_ticks) {
+        bool counters;
+        rx->period_tick = 0u;
+        rx->periods++;
+        counters = (rx->periods % OMNI_COUNTERS_EVERY) == 0u;
+        if (rx->state != OMNI_STATE_DISARMED || rx->playing) {
+            due = (uint8_t)(OMNI_RX_TX_STATE | (rx->mode == OMNI_MODE_BUFFERED ? OMNI_RX_TX_BUFFER : 0u));
+            if (counters) {
+                due |= OMNI_RX_TX_COUNTERS;
+            }
+        } else if (counters) {
+            due = (uint8_t)(OMNI_RX_TX_STATE | OMNI_RX_TX_COUNTERS);  /* heartbeat while DISARMED */
+        }
+    }
+    if (rx->state != rx->prev_state) {
+        due |= OMNI_RX_TX_STATE;
+        rx->prev_state = rx->state;
+    }
+    rx->tx_can = (uint8_t)(rx->tx_can | due);
+    rx->tx_serial = (uint8_t)(rx->tx_serial | due);
+}
+
+static inline void omni_rx_publish(omni_rx_t *rx)
+{
+    uint32_t count = rx->pub_count;
+    omni_rx_output_t *o = &rx->pub[(count + 1u) & 1u];
+    uint8_t i;
+    o->ticks = rx->ticks;
+    o->state = rx->state;
+    o->mode = rx->mode;
+    o->status = (uint8_t)(rx->status | (rx->state == OMNI_STATE_ARMED ? OMNI_STATUS_ENABLED : 0u)
+                          | (rx->mode == OMNI_MODE_BUFFERED ? OMNI_STATUS_BUFFERED : 0u)
+                          | (rx->playing ? OMNI_STATUS_PLAYING : 0u)
+                          | (rx->errors_latched ? OMNI_STATUS_FAULT : 0u));
+    o->playing = rx->playing;
+    o->seq = rx->last_seq;
+    o->play = rx->play;
+    o->level = omni_rx_level(rx);
+    for (i = 0u; i < OMNI_MAX_WHEELS; ++i) {
+        o->wheel_lsb[i] = rx->out[i];
+    }
+    o->counters = rx->counters;
+    o->counters.serial = rx->serial.errors.cobs + rx->serial.errors.truncated + rx->serial.errors.oversize
+                         + rx->serial.errors.crc + rx->serial.errors.unknown_type;
+    OMNI_RX_BARRIER();
+    rx->pub_count = count + 1u;
+}
+
+/* Context: control tick, once per firmware period (1 / rate).  Takes the events the receive ISR
+ * posted since the previous tick in arrival order, plays the ring (buffered), runs the watchdog,
+ * moves the output by at most the accel step, schedules STATUS pages and publishes the snapshot. */
+static inline void omni_rx_tick(omni_rx_t *rx)
+{
+    static const int16_t zero[OMNI_MAX_WHEELS] = {0};
+    const int16_t *target;
+    uint8_t i;
+    rx->ticks++;
+    rx->row_this_tick = 0u;
+    while (rx->ev_tail != rx->ev_head) {
+        omni_rx_event_t ev;
+        uint32_t tail = rx->ev_tail;
+        OMNI_RX_BARRIER();
+        ev = rx->events[tail & (OMNI_RX_EVENTS - 1u)];
+        OMNI_RX_BARRIER();
+        rx->ev_tail = tail + 1u;
+        omni_rx_event(rx, &ev);
+    }
+    if (rx->stop_sticky) {
+        uint8_t reason = rx->stop_sticky_reason;
+        uint16_t epoch = rx->stop_sticky_epoch;
+        rx->stop_sticky = 0u;
+        omni_rx_stop_event(rx, reason, epoch);
+    }
+    omni_rx_play(rx);
+    if (rx->state == OMNI_STATE_ARMED && !rx->playing && !rx->row_this_tick
+        && ++rx->silent_ticks >= rx->watchdog_ticks) {
+        rx->counters.watchdog_trips++;
+        omni_rx_ramp_out(rx, OMNI_STATUS_WATCHDOG);
+    }
+    target = (rx->state == OMNI_STATE_ARMED) ? rx->target : zero;
+    if (!omni_ramp_vec(rx->out, target, rx->cfg.wheels, rx->cfg.accel_step_lsb)) {
+        rx->counters.ramp_ticks++;
+    }
+    if (rx->state == OMNI_STATE_STOPPING) {
+        bool at_zero = true;
+        for (i = 0u; i < rx->cfg.wheels; ++i) {
+            at_zero = at_zero && rx->out[i] == 0;
+        }
+        if (at_zero) {
+            rx->state = OMNI_STATE_DISARMED;
+        }
+    }
+    rx->play_pub = ((uint32_t)rx->play_epoch << 16) | rx->play;
+    omni_rx_schedule_status(rx);
+    omni_rx_publish(rx);
+}
+
+/* Context: control tick.  Drive-error bits (OMNI_ERROR_*) for the next STATE page (latched). */
+static inline void omni_rx_report_errors(omni_rx_t *rx, uint8_t error_bits)
+{
+    rx->errors_latched = (uint8_t)(rx->errors_latched | error_bits);
+}
+
+/* ---- Snapshot (any context) ------------------------------------------------- */
+
+/* Context: any, an ISR included.  A consistent copy of what the last tick published (the output
+ * to apply, the state, the counters).  Lock-free: the tick writes the buffer not being read and
+ * then counts the publication; the copy is retried only if a tick completed meanwhile. */
+static inline void omni_rx_snapshot(const omni_rx_t *rx, omni_rx_output_t *out)
+{
+    uint32_t c1, c2;
+    do {
+        size_t i;
+        const volatile uint8_t *src;
+        uint8_t *dst = (uint8_t *)out;
+        c1 = rx->pub_count;
+        OMNI_RX_BARRIER();
+        src = (const volatile uint8_t *)&rx->pub[c1 & 1u];
+        for (i = 0u; i < sizeof *out; ++i) {
+            dst[i] = src[i];
+        }
+        OMNI_RX_BARRIER();
+        c2 = rx->pub_count;
+    } while (c1 != c2);
+}
+
+/* Context: any.  "DISARMED", "ARMED", "STOPPING", "LATCHED" (or "?"). */
+static inline const char *omni_rx_state_name(uint8_t state)
+{
+    switch (state) {
+    case OMNI_STATE_DISARMED: return "DISARMED";
+    case OMNI_STATE_ARMED: return "ARMED";
+    case OMNI_STATE_STOPPING: return "STOPPING";
+    case OMNI_STATE_LATCHED: return "LATCHED";
+    default: return "?";
+    }
+}
+
+/* ---- STATUS pages and FEEDBACK (control tick) -------------------------------- */
+
+static inline uint8_t omni_rx_sum8(uint32_t a, uint32_t b)
+{
+    return (uint8_t)((a + b) & 0xFFu);
+}
+
+/* Build the page `page` (OMNI_RX_TX_*) from the last published output into data; returns its length. */
+static inline uint8_t omni_rx_page(omni_rx_t *rx, uint8_t page, uint8_t data[8])
+{
+    const omni_rx_output_t *o = &rx->pub[rx->pub_count & 1u];
+    const omni_rx_counters_t *c = &o->counters;
+    switch (page) {
+    case OMNI_RX_TX_ECHO_A: {
+        omni_status_echo_a_t m;
+        m.version = OMNI_PROTOCOL_VERSION;
+        m.wheels = rx->cfg.wheels;
+        m.modes = rx->cfg.modes;
+        m.rate_mhz = rx->cfg.rate_mhz;
+        return omni_pack_status_echo_a(data, &m);
+    }
+    case OMNI_RX_TX_ECHO_B: {
+        omni_status_echo_b_t m;
+        m.result = rx->echo_result;
+        m.accel_step = rx->cfg.accel_step_lsb;
+        m.scale = rx->cfg.scale_radps_per_lsb;
+        return omni_pack_status_echo_b(data, &m);
+    }
+    case OMNI_RX_TX_STATE: {
+        omni_status_state_t m;
+        m.state = o->state;
+        m.status = (uint8_t)(o->status | (rx->errors_latched ? OMNI_STATUS_FAULT : 0u));
+        m.errors = rx->errors_latched;
+        rx->errors_latched = 0u;
+        m.seq = o->seq;
+        m.rx_errors = (uint8_t)((c->crc + c->missing + c->bad_frame + c->serial + c->wrong_count
+                                 + c->rejected_rows + c->overflow) & 0xFFu);
+        m.watchdog_trips = (uint8_t)(c->watchdog_trips & 0xFFu);
+        return omni_pack_status_state(data, &m);
+    }
+    case OMNI_RX_TX_BUFFER: {
+        omni_status_buffer_t m;
+        m.state = o->state;
+        m.play = o->play;
+        m.level = o->level;
+        m.holes = (uint8_t)(c->holes & 0xFFu);
+        m.underruns = (uint8_t)(c->underruns & 0xFFu);
+        return omni_pack_status_buffer(data, &m);
+    }
+    default: {
+        omni_status_counters_t m;
+        m.version = OMNI_PROTOCOL_VERSION;
+        m.seq_gaps = (uint8_t)(c->seq_gaps & 0xFFu);
+        m.crc_errors = (uint8_t)(c->crc & 0xFFu);
+        m.missing_setpoint = (uint8_t)(c->missing & 0xFFu);
+        m.bad_frames = (uint8_t)(c->bad_frame & 0xFFu);
+        m.serial_errors = omni_rx_sum8(c->serial, c->wrong_count);
+        m.overwritten = (uint8_t)(c->overwritten & 0xFFu);
+        return omni_pack_status_counters(data, &m);
+    }
+    }
+}
+
+static inline uint8_t omni_rx_take(uint8_t *pending)
+{
+    uint8_t page = (uint8_t)(*pending & (uint8_t)(0u - *pending));  /* lowest bit: ECHO first */
+    *pending = (uint8_t)(*pending & ~page);
+    return page;
+}
+
+/* Context: control tick (after omni_rx_tick).  The next STATUS frame due on CAN, if any: returns
+ * true and fills id (B+6), dlc and data.  Call until false. */
+static inline bool omni_rx_poll_can_tx(omni_rx_t *rx, uint32_t *id, uint8_t *dlc, uint8_t data[8])
+{
+    uint8_t page = omni_rx_take(&rx->tx_can);
+    if (page == 0u) {
+        return false;
+    }
+    *id = OMNI_CAN_ID_STATUS(rx->cfg.base_id);
+    *dlc = omni_rx_page(rx, page, data);
+    return true;
+}
+
+/* Context: control tick.  The next serial STATUS frame due, COBS-framed with its 0x00, into buf
+ * (cap >= OMNI_SERIAL_MAX_ENCODED + 1); returns its length, 0 when nothing is due or cap is short. */
+static inline size_t omni_rx_poll_serial_tx(omni_rx_t *rx, uint8_t *buf, size_t cap)
+{
+    uint8_t data[8], len, page;
+    if (cap < OMNI_SERIAL_MAX_ENCODED + 1u || rx->tx_serial == 0u) {
+        return 0u;
+    }
+    page = omni_rx_take(&rx->tx_serial);
+    len = omni_rx_page(rx, page, data);
+    return omni_serial_pack_status(buf, rx->pub[rx->pub_count & 1u].seq, data, len);
+}
+
+/* Context: control tick.  FEEDBACK of the measured speeds (LSB, wheels used) on CAN: fills ids,
+ * dlcs (8) and data of 1 or 2 frames; returns the frame count. */
+static inline uint8_t omni_rx_feedback_can(const omni_rx_t *rx, const int16_t *measured_lsb,
+                                           uint32_t ids[2], uint8_t data[2][8])
+{
+    omni_can_feedback_0_3_t f;
+    uint8_t b, i;
+    for (b = 0u; b < rx->banks; ++b) {
+        for (i = 0u; i < 4u; ++i) {
+            uint8_t w = (uint8_t)(4u * b + i);
+            f.wheel[i] = (w < rx->cfg.wheels) ? measured_lsb[w] : 0;
+        }
+        omni_can_pack_feedback_0_3(data[b], &f);   /* FEEDBACK_4_7 has the same layout */
+        ids[b] = rx->cfg.base_id + OMNI_CAN_OFFSET_FEEDBACK_0_3 + b;
+    }
+    return rx->banks;
+}
+
+/* Context: control tick.  A serial FEEDBACK frame (seq = last applied) into buf; returns its length. */
+static inline size_t omni_rx_feedback_serial(const omni_rx_t *rx, const int16_t *measured_lsb,
+                                             uint8_t buf[OMNI_SERIAL_MAX_ENCODED + 1u])
+{
+    omni_serial_feedback_t f;
+    uint8_t i;
+    f.seq = rx->pub[rx->pub_count & 1u].seq;
+    f.n = rx->cfg.wheels;
+    for (i = 0u; i < OMNI_MAX_WHEELS; ++i) {
+        f.wheel[i] = (i < rx->cfg.wheels) ? measured_lsb[i] : 0;
+    }
+    return omni_serial_pack_feedback(buf, &f);
+}
+
+#ifdef __cplusplus
+}
+#endif
+
+#endif /* OMNI_RECEIVER_H */

@@ -1,0 +1,82 @@
+"""The receiver's outgoing side: STATUS pages due (scheduled each tick), their frames on CAN and
+serial, and FEEDBACK builders.  A mixin of ``receiver.Receiver``, the twin of the STATUS part of
+``c/omni_receiver.h`` (same pages, same order, same bytes)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from .codec import encode_can_feedback
+from .definition import COUNTERS_EVERY, PROTOCOL_VERSION, Mode, ReceiverState, StatusFlag
+from .messages import StatusBuffer, StatusCounters, StatusEchoA, StatusEchoB, StatusState
+from .serial import encode_serial_feedback, encode_serial_multiplexed
+from .variants import pack_variant
+
+ECHO_A, ECHO_B, STATE, BUFFER, COUNTERS = 1, 2, 4, 8, 16  # OMNI_RX_TX_*, sent lowest bit first
+
+
+class StatusPages:
+    """STATUS scheduling and building; expects the attributes ``Receiver`` defines."""
+
+    def _schedule_status(self) -> None:
+        due = 0
+        self.period_tick += 1
+        if self.period_tick >= self.status_ticks:
+            self.period_tick = 0
+            self.periods += 1
+            counters = self.periods % COUNTERS_EVERY == 0
+            if self.state != ReceiverState.DISARMED or self.playing:
+                due = STATE | (BUFFER if self.mode == Mode.BUFFERED else 0) | (COUNTERS if counters else 0)
+            elif counters:
+                due = STATE | COUNTERS  # heartbeat while DISARMED
+        if self.state != self.prev_state:
+            due |= STATE
+            self.prev_state = self.state
+        self.tx_can |= due
+        self.tx_serial |= due
+
+    def _page(self, page: int) -> object:
+        o = self._snapshot
+        c = dict(zip(self._counter_names(), o.counters))
+        if page == ECHO_A:
+            return StatusEchoA(PROTOCOL_VERSION, self.cfg.wheels, Mode(int(self.cfg.modes)), self.cfg.rate_mhz)
+        if page == ECHO_B:
+            return StatusEchoB(self.echo_result, self.cfg.accel_step_lsb, self._scale_f32())
+        if page == STATE:
+            errors, self.errors_latched = self.errors_latched, 0
+            status = StatusFlag(int(o.status) | (StatusFlag.FAULT if errors else 0))
+            rx_errors = sum(c[k] for k in ("crc", "missing", "bad_frame", "serial", "wrong_count",
+                                           "rejected_rows", "overflow"))
+            return StatusState(o.state, status, errors, o.seq, rx_errors & 0xFF, c["watchdog_trips"] & 0xFF)
+        if page == BUFFER:
+            return StatusBuffer(o.state, o.play, o.level, c["holes"] & 0xFF, c["underruns"] & 0xFF)
+        return StatusCounters(PROTOCOL_VERSION, c["seq_gaps"] & 0xFF, c["crc"] & 0xFF, c["missing"] & 0xFF,
+                              c["bad_frame"] & 0xFF, (c["serial"] + c["wrong_count"]) & 0xFF,
+                              c["overwritten"] & 0xFF)
+
+    @staticmethod
+    def _take(pending: int) -> tuple[int, int]:
+        page = pending & -pending
+        return page, pending & ~page
+
+    def poll_can_tx(self) -> tuple[int, bytes] | None:
+        """The next STATUS frame due on CAN as (id, data), or None (the C's ``omni_rx_poll_can_tx``)."""
+        if not self.tx_can:
+            return None
+        page, self.tx_can = self._take(self.tx_can)
+        return self.cfg.base_id + 6, pack_variant(self._page(page))
+
+    def poll_serial_tx(self) -> bytes:
+        """The next serial STATUS frame due (COBS + 0x00), or b"" (the C's ``omni_rx_poll_serial_tx``)."""
+        if not self.tx_serial:
+            return b""
+        page, self.tx_serial = self._take(self.tx_serial)
+        return encode_serial_multiplexed(self._snapshot.seq, self._page(page))
+
+    def feedback_can(self, measured_lsb: Sequence[int]) -> list[tuple[int, bytes]]:
+        """FEEDBACK frame(s) of the measured speeds (LSB) on CAN."""
+        return encode_can_feedback(list(measured_lsb)[:self.cfg.wheels], self.cfg.base_id)
+
+    def feedback_serial(self, measured_lsb: Sequence[int]) -> bytes:
+        """A serial FEEDBACK frame (seq = the last applied row)."""
+        return encode_serial_feedback(self._snapshot.seq, list(measured_lsb)[:self.cfg.wheels])
