@@ -1,0 +1,333 @@
+"""The receiver state machine in C (firmware_protocol/c/omni_receiver.h, driven by
+tests/c/omni_rx_driver.c) and its Python twin (firmware_protocol.receiver) fed the same event
+scripts print the same trace, tick for tick: state, seq, applied outputs, every counter and every
+STATUS frame sent.  Scripts are generated (faulty live CAN and serial streams, handshakes,
+buffered refills with holes, underruns, STOP with a full ring) and drawn by hypothesis.  In every
+trace no applied output moves by more than the accel step between two ticks, and DISARMED means
+zero output."""
+
+from __future__ import annotations
+
+import random
+import shutil
+import subprocess
+from pathlib import Path
+
+import pytest
+from hypothesis import HealthCheck, given, settings, strategies as st
+
+from firmware_protocol import ControlClear, ControlConfigB, Flag, Mode, StopReason
+from firmware_protocol.receiver import ReceiverConfig
+
+from .receiver_scripts import (HOLD, PLAY, can, can_tick, config, control, driver_args, outputs,
+                               python_trace, ramp_table, script_text, serial_tick, stop, ticks)
+
+REPO = Path(__file__).resolve().parent.parent
+SOURCE = REPO / "tests" / "c" / "omni_rx_driver.c"
+CFLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-Wshadow", "-Wconversion",
+          "-Wsign-conversion", "-O1", f"-I{REPO / 'firmware_protocol' / 'c'}"]
+E, Q, L, S = int(Flag.ENABLE), int(Flag.QUEUE), int(Flag.LAST), int(Flag.STOP)
+
+pytestmark = pytest.mark.skipif(shutil.which("gcc") is None, reason="needs gcc")
+
+
+@pytest.fixture(scope="module")
+def drivers(tmp_path_factory) -> dict[int, Path]:
+    """The driver built with the default ring (256 rows) and with a 16-row ring."""
+    out = {}
+    for rows in (256, 16):
+        exe = tmp_path_factory.mktemp("rx") / f"omni_rx_driver_{rows}"
+        proc = subprocess.run(["gcc", *CFLAGS, f"-DOMNI_BUFFER_ROWS={rows}u", str(SOURCE), "-o", str(exe)],
+                              capture_output=True, text=True)
+        assert proc.returncode == 0, proc.stderr
+        out[rows] = exe
+    return out
+
+
+def c_trace(exe: Path, cfg: ReceiverConfig, events) -> list[str]:
+    proc = subprocess.run([str(exe), *driver_args(cfg)], input=script_text(events).encode(),
+                          capture_output=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr.decode()
+    return proc.stdout.decode().splitlines()
+
+
+def check(drivers, cfg: ReceiverConfig, events, rows: int = 256) -> list[str]:
+    """Both traces equal, and the properties every trace has; returns the trace."""
+    expected = python_trace(cfg, events, rows)
+    assert c_trace(drivers[rows], cfg, events) == expected
+    previous = (0,) * cfg.wheels
+    for state, out in outputs(expected):
+        assert all(abs(a - b) <= cfg.accel_step_lsb for a, b in zip(out, previous)), (previous, out)
+        assert state != "DISARMED" or not any(out)
+        previous = out
+    return expected
+
+
+def counter(trace: list[str], name: str) -> int:
+    from firmware_protocol.receiver import COUNTER_NAMES
+    last = [line for line in trace if line.startswith("T ")][-1]
+    return int(last.split("|")[2].split()[COUNTER_NAMES.index(name)])
+
+
+def states(trace: list[str]) -> list[str]:
+    return [state for state, _ in outputs(trace)]
+
+
+# ---- generated live streams ---------------------------------------------------------------
+
+def faulty_live_can(cfg: ReceiverConfig, seed: int) -> list:
+    rng = random.Random(seed)
+    table = ramp_table(cfg.wheels, 160, cfg.accel_step_lsb, seed)
+    events, seq = ticks(3), 65500  # seq wraps through 0
+    for k, row in enumerate(table):
+        tick = can_tick(cfg, row, seq, E)
+        fault = rng.randrange(14)
+        if fault == 0:  # flipped bit in a setpoint payload
+            bad = bytearray(tick[0][5])
+            bad[rng.randrange(8)] ^= 1 << rng.randrange(8)
+            tick[0] = tick[0][:5] + (bytes(bad),)
+        elif fault == 1:  # lost setpoint frame
+            del tick[rng.randrange(len(tick) - 1)]
+        elif fault == 2:  # lost SYNC
+            del tick[-1]
+        elif fault == 3:  # duplicated tick (the same frames again before the next firmware tick)
+            tick = tick + tick
+        elif fault == 4:  # extended, remote, DLC code 9..15, wrong DLC copies of the block's frames
+            i, d = tick[-1][1], tick[-1][5]
+            tick = [("can", i, True, False, 4, d), ("can", i, False, True, 0, b""),
+                    ("can", i, False, False, rng.randrange(9, 16), d + bytes(4)),
+                    ("can", i - 2, False, False, 7, bytes(7))] + tick
+        elif fault == 5:  # other nodes' traffic
+            tick = can([(cfg.base_id + 8, bytes(8)), (cfg.base_id - 1, bytes(2))]) + tick
+        elif fault == 6:  # the host skipped rows: a seq gap and a jump the ramp absorbs
+            seq += rng.randrange(2, 6)
+            tick = can_tick(cfg, [v + 5 * cfg.accel_step_lsb for v in row], seq, E)
+        events += tick
+        events += ticks(0 if fault == 7 else 2 if fault == 8 else 1)  # two rows per tick / a hold
+        if k == 60:  # silence past the watchdog, then the stream resumes far away: ramp-in
+            events += ticks(25)
+        if k == 100:  # STOP mid-ramp; rows during the ramp are ignored, then the stream re-arms
+            events += stop(cfg, StopReason.OPERATOR_ABORT) + ticks(2)
+        seq = (seq + 1) & 0xFFFF
+    for k in range(12):  # the host's safe-stop ramp ticks
+        events += can_tick(cfg, [0] * cfg.wheels, seq + k, E | S) + ticks(1)
+    return events + stop(cfg, StopReason.END_OF_TABLE) + ticks(30)
+
+
+def emergency_then_enable(cfg: ReceiverConfig, link: str) -> list:
+    tick = can_tick if link == "can" else (lambda c, w, s, f: serial_tick(w, s, f))
+    big = [30 * cfg.accel_step_lsb] * cfg.wheels
+    events = []
+    for seq in range(40):
+        events += tick(cfg, [min(v, seq * cfg.accel_step_lsb) for v in big], seq, E) + ticks(1)
+    events += stop(cfg, StopReason.EMERGENCY, link, 40) + ticks(3)
+    for seq in range(40, 50):  # ENABLE ticks are ignored while LATCHED
+        events += tick(cfg, big, seq, E) + ticks(1)
+    events += stop(cfg, StopReason.END_OF_TABLE, link, 50) + ticks(1)
+    for seq in range(50, 55):  # still no ENABLE edge: ignored
+        events += tick(cfg, big, seq, E) + ticks(1)
+    events += tick(cfg, [0] * cfg.wheels, 55, 0) + ticks(1)  # disabled tick: released
+    for seq in range(56, 120):  # the edge arms: ramp-in from zero
+        events += tick(cfg, big, seq, E) + ticks(1)
+    events += stop(cfg, 9, link, 120) + ticks(5)  # an unknown reason latches too
+    return events + stop(cfg, 0, link, 121) + ticks(40)
+
+
+@pytest.mark.parametrize("wheels, base_id, seed", [(3, 0x100, 1), (4, 0x100, 2), (5, 0x7F0, 3), (8, 0x000, 4)])
+def test_faulty_live_can_stream(drivers, wheels, base_id, seed):
+    cfg = ReceiverConfig(wheels, base_id, accel_step_lsb=25)
+    trace = check(drivers, cfg, faulty_live_can(cfg, seed))
+    for name in ("crc", "missing", "bad_frame", "seq_gaps", "duplicates", "overwritten", "watchdog_trips",
+                 "ramp_ticks", "ignored", "applied"):
+        assert counter(trace, name) > 0, name
+    assert "STOPPING" in states(trace) and states(trace)[-1] == "DISARMED"
+
+
+@pytest.mark.parametrize("link", ["can", "serial"])
+def test_emergency_latches_until_stop_then_an_enable_edge(drivers, link):
+    cfg = ReceiverConfig(3, accel_step_lsb=40)
+    trace = check(drivers, cfg, emergency_then_enable(cfg, link))
+    seen = states(trace)
+    first_latch = seen.index("LATCHED")
+    released = seen.index("ARMED", first_latch)
+    assert seen[first_latch:released].count("LATCHED") >= 19  # ignored ticks stayed latched
+    assert counter(trace, "emergencies") == 2 and seen[-1] == "LATCHED"
+    assert max(abs(w) for _, out in outputs(trace)[first_latch:released] for w in out[:1]) > 0  # ramped, not cut
+
+
+def test_serial_stream_with_wrong_counts_and_noise(drivers):
+    cfg = ReceiverConfig(4, accel_step_lsb=30)
+    rng = random.Random(5)
+    events = ticks(2)
+    for seq, row in enumerate(ramp_table(4, 120, 30, 5)):
+        frame = serial_tick(row, seq, E)[0][1]
+        pick = rng.randrange(8)
+        if pick == 0:
+            frame = serial_tick(row[:3], seq, E)[0][1]  # n = 3 for a 4-wheel base
+        elif pick == 1:
+            frame = frame[:5] + bytes([frame[5] ^ 0x10]) + frame[6:]
+        elif pick == 2:  # split across two feeds
+            events.append(("serial", frame[:4]))
+            frame = frame[4:]
+        elif pick == 3:
+            frame = bytes(rng.randrange(1, 256) for _ in range(30)) + b"\x00" + frame
+        events.append(("serial", frame))
+        events += ticks(1)
+    trace = check(drivers, cfg, events + stop(cfg, 0, "serial") + ticks(20))
+    assert counter(trace, "wrong_count") > 0 and counter(trace, "serial") > 0 and counter(trace, "applied") > 50
+
+
+# ---- handshake ---------------------------------------------------------------------------
+
+@pytest.mark.parametrize("link", ["can", "serial"])
+def test_handshake_answers_and_flags_every_mismatch(drivers, link):
+    cfg = ReceiverConfig(3, accel_step_lsb=40, modes=Mode.LIVE | Mode.BUFFERED)
+    events = ticks(1) + config(cfg, Mode.LIVE, link) + ticks(1)
+    for change in ({"wheels": 4}, {"scale": 0.001}, {"rate_mhz": 500_000}, {"accel_step": 41},
+                   {"accel_step": 0}):
+        events += config(cfg, Mode.LIVE, link, **change) + ticks(1)
+    events += config(cfg, Mode(3), link) + ticks(1)  # two mode bits
+    events += control(cfg, ControlConfigB(7, 40, 0.01), link) + ticks(1)  # CONFIG_B alone: incomplete
+    a_b = config(cfg, Mode.LIVE, link)
+    events += a_b[:1] + control(cfg, PLAY, link) + a_b[1:] + ticks(1)  # something between A and B
+    events += config(cfg, Mode.LIVE, link, token=1)[:1] + config(cfg, Mode.LIVE, link, token=2)[1:] + ticks(1)
+    events += can_tick(cfg, [0, 0, 0], 0, E) + ticks(1) + config(cfg, Mode.BUFFERED, link) + ticks(1)  # busy
+    trace = check(drivers, cfg, events)
+    echoes = [line for line in trace if line.startswith("TXC") and line.split()[2].startswith("03")]
+    results = [int(line.split()[2][2:4], 16) for line in echoes]
+    assert results == [0, 1, 2, 4, 8, 8, 16, 32, 32, 32, 64]
+    assert counter(trace, "config_errors") == 10
+
+
+# ---- buffered playback ---------------------------------------------------------------------
+
+def queued(cfg, rows, seq0: int, link: str, skip=(), last: bool = False) -> list:
+    """Queued rows seq0, seq0 + 1, ...; the last one flagged LAST if ``last``."""
+    events = []
+    for k, row in enumerate(rows):
+        if k in skip:
+            continue
+        flags = E | Q | (L if last and k == len(rows) - 1 else 0)
+        events += can_tick(cfg, row, seq0 + k, flags) if link == "can" else serial_tick(row, seq0 + k, flags)
+    return events
+
+
+@pytest.mark.parametrize("link, rows", [("can", 256), ("serial", 256), ("can", 16), ("serial", 16)])
+def test_buffered_refills_with_holes_then_underrun(drivers, link, rows):
+    cfg = ReceiverConfig(3, accel_step_lsb=30)
+    table = ramp_table(3, 300, 30, 7)
+    seq0, lead, burst = 65400, min(rows, 100) - 4, 2 if rows > 100 else 1  # never more than the ring holds
+    events = config(cfg, Mode.BUFFERED, link) + ticks(1) + control(cfg, ControlClear(seq0), link)
+    events += queued(cfg, table[:lead], seq0, link, skip={5}) + control(cfg, PLAY, link)
+    sent = lead
+    holes = {140, 141, 190}
+    while sent < 260:  # refill 2 rows per tick, resend the row skipped at 5 once, stop refilling at 260
+        batch = [k for k in range(sent, min(sent + burst, 260)) if k not in holes]
+        events += ticks(1)
+        for k in batch:
+            events += queued(cfg, [table[k]], (seq0 + k) & 0xFFFF, link)
+        if sent == lead:
+            events += queued(cfg, [table[5]], seq0 + 5, link)
+        events += queued(cfg, [table[0]], seq0 + sent + rows, link)  # beyond the ring: rejected
+        sent += burst
+    events += ticks(300)  # the ring runs dry before LAST: underrun
+    trace = check(drivers, cfg, events, rows)
+    assert counter(trace, "holes") >= 2 and counter(trace, "underruns") == 1
+    assert counter(trace, "rejected_rows") > 0 and states(trace)[-1] == "DISARMED"
+    assert counter(trace, "watchdog_trips") == 0
+
+
+@pytest.mark.parametrize("link", ["can", "serial"])
+def test_buffered_stop_with_a_full_ring_ramps_at_once(drivers, link):
+    cfg = ReceiverConfig(4, accel_step_lsb=20)
+    table = [[min(20 * k, 2000)] * 4 for k in range(250)]
+    events = config(cfg, Mode.BUFFERED, link) + ticks(1) + control(cfg, ControlClear(3), link)
+    events += queued(cfg, table, 3, link, last=True) + control(cfg, PLAY, link) + ticks(150)
+    events += stop(cfg, StopReason.OPERATOR_ABORT, link) + ticks(1)
+    events += control(cfg, PLAY, link) + ticks(120)  # ignored while STOPPING
+    events += control(cfg, PLAY, link) + ticks(3)  # the queue is gone: PLAY underruns, nothing moves
+    events += control(cfg, ControlClear(500), link) + queued(cfg, table[:50], 500, link)
+    events += control(cfg, PLAY, link) + ticks(20) + control(cfg, HOLD, link) + ticks(30)  # ramp, keep the queue
+    events += control(cfg, PLAY, link) + ticks(60) + stop(cfg, 0, link) + ticks(5)
+    trace = check(drivers, cfg, events)
+    ticks_out = outputs(trace)
+    at_stop = 1 + 150 + 1 - 1
+    assert ticks_out[at_stop][0] == "STOPPING" and ticks_out[at_stop][1][0] < ticks_out[at_stop - 1][1][0]
+    assert counter(trace, "underruns") == 2 and counter(trace, "ignored") >= 1
+    assert states(trace)[-1] == "DISARMED"
+
+
+# ---- hypothesis ---------------------------------------------------------------------------
+
+ACTIONS = st.one_of(
+    st.tuples(st.just("row"), st.integers(-3, 3), st.sampled_from([E, E, E, 0, E | S, E | L])),
+    st.tuples(st.just("jump"), st.integers(-2000, 2000)),
+    st.tuples(st.just("ticks"), st.integers(0, 30)),
+    st.tuples(st.just("fault"), st.integers(0, 7)),
+    st.tuples(st.just("stop"), st.sampled_from([0, 1, 2, 3, 7])),
+    st.tuples(st.just("config"), st.sampled_from([Mode.LIVE, Mode.BUFFERED]), st.booleans()),
+    st.tuples(st.just("control"), st.sampled_from(["play", "hold", "clear"])),
+    st.tuples(st.just("queue"), st.integers(1, 40), st.integers(0, 5)),
+    st.tuples(st.just("err"), st.integers(0, 31)),
+)
+
+
+def build(cfg: ReceiverConfig, actions, link: str) -> list:
+    """Events of a random host: live rows (small steps or jumps), faults, stops, handshakes, buffered bursts."""
+    rng = random.Random(len(actions))
+    step, seq, values, events = cfg.accel_step_lsb, 0, [0] * cfg.wheels, []
+    tick = can_tick if link == "can" else (lambda c, w, s, f: serial_tick(w, s, f))
+    for action in actions:
+        kind = action[0]
+        if kind == "row":
+            values = [max(-32000, min(32000, v + action[1] * step // 3)) for v in values]
+            events += tick(cfg, values, seq, action[2]) + ticks(1)
+            seq += 1
+        elif kind == "jump":
+            values = [max(-32000, min(32000, v + action[1])) for v in values]
+        elif kind == "ticks":
+            events += ticks(action[1])
+        elif kind == "fault":
+            frames = tick(cfg, values, seq, E)
+            f = action[1]
+            if f == 0 and link == "can":
+                events += [("can", cfg.base_id + 2, True, False, 4, frames[-1][5])]
+            elif f == 1 and link == "can":
+                events += [("can", cfg.base_id + rng.randrange(8), False, True, rng.randrange(16), b"")]
+            elif f == 2 and link == "can":
+                events += [("can", cfg.base_id + rng.randrange(8), False, False, rng.randrange(9, 16), bytes(8))]
+            elif f == 3:  # corrupted
+                raw = bytearray(frames[0][-1])
+                raw[rng.randrange(len(raw))] ^= 0x04
+                events += [frames[0][:-1] + (bytes(raw),)] + frames[1:]
+            elif f == 4:  # duplicate of the previous row
+                events += tick(cfg, values, seq - 1, E) * 2
+            elif f == 5 and link == "serial":  # wrong wheel count
+                events += serial_tick(values + [0], seq, E)
+            else:  # lost frames
+                events += frames[:-1]
+        elif kind == "stop":
+            events += stop(cfg, action[1], link, seq)
+        elif kind == "config":
+            events += config(cfg, action[1], link, **({} if action[2] else {"accel_step": step + 1}))
+        elif kind == "control":
+            op = {"play": PLAY, "hold": HOLD, "clear": ControlClear(seq)}[action[1]]
+            events += control(cfg, op, link)
+        elif kind == "queue":  # a refill burst; every `hole`-th row lost
+            for k in range(action[1]):
+                values = [max(-32000, min(32000, v + rng.randint(-step, step))) for v in values]
+                if not action[2] or k % (action[2] + 1):
+                    events += tick(cfg, values, seq, E | Q | (L if k == action[1] - 1 and action[2] == 5 else 0))
+                seq += 1
+        else:
+            events.append(("err", action[1]))
+    return events + ticks(3)
+
+
+@settings(deadline=None, max_examples=60, suppress_health_check=[HealthCheck.too_slow])
+@given(st.lists(ACTIONS, min_size=1, max_size=60), st.sampled_from(["can", "serial"]),
+       st.sampled_from([(3, 256), (5, 16), (1, 16), (8, 256)]))
+def test_random_hosts_give_identical_traces(drivers, actions, link, shape):
+    wheels, rows = shape
+    cfg = ReceiverConfig(wheels, 0x120, accel_step_lsb=30, rate_mhz=500_000)
+    check(drivers, cfg, build(cfg, actions, link), rows)
