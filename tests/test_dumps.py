@@ -14,6 +14,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
+from firmware_protocol import PROTOCOL_VERSION
 from firmware_protocol.dumps import DumpError, c_header, payload_crc32, table_bin
 
 from .binreader import read_blob
@@ -47,7 +48,7 @@ def build_and_run(header: str, tmp_path: Path) -> subprocess.CompletedProcess:
 
 def summary(payload: np.ndarray, rate_mhz: int, scale: float) -> str:
     return (f"rows={payload.shape[0]} wheels={payload.shape[1]} rate_mhz={rate_mhz} "
-            f"scale={float(np.float32(scale)):.9g} protocol=1 crc=0x{payload_crc32(payload):08x} "
+            f"scale={float(np.float32(scale)):.9g} protocol={PROTOCOL_VERSION} crc=0x{payload_crc32(payload):08x} "
             f"sum={int(payload.astype(np.int64).sum())} first={payload[0, 0]} last={payload[-1, -1]}")
 
 
@@ -75,7 +76,7 @@ def test_c_header_defines_what_the_spec_lists() -> None:
     for line in ("#define OMNI_TABLE_RATE_HZ 1000", "#define OMNI_TABLE_ROWS 4",
                  "#define OMNI_TABLE_WHEELS 3", "#define OMNI_TABLE_SCALE 0.01f",
                  f"#define OMNI_TABLE_CRC32 0x{zlib.crc32(SMALL.astype('<i2').tobytes()):08x}u",
-                 "#define OMNI_PROTOCOL_VERSION 1",
+                 f"#define OMNI_PROTOCOL_VERSION {PROTOCOL_VERSION}",
                  "static const int16_t omni_table[OMNI_TABLE_ROWS][OMNI_TABLE_WHEELS]"):
         assert line in text
 
