@@ -1,0 +1,92 @@
+"""omni_receiver.h (with omni_protocol.h and omni_player.h) builds warning-free as C99 with the
+strict flags of the header tests, as C++17, for 32-bit x86, and for a Cortex-M4; on the M4 the
+object of a minimal firmware (tests/c/omni_rx_firmware.c) has the receiver's ring in its RAM and
+nothing in initialised data.  A compiler that is not installed skips its test with the reason."""
+
+from __future__ import annotations
+
+import re
+import shutil
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from firmware_protocol import BUFFER_ROWS
+
+REPO = Path(__file__).resolve().parent.parent
+INCLUDE = f"-I{REPO / 'firmware_protocol' / 'c'}"
+FIRMWARE = REPO / "tests" / "c" / "omni_rx_firmware.c"
+PLAYER = REPO / "tests" / "c" / "omni_player_firmware.c"
+DRIVER = REPO / "tests" / "c" / "omni_rx_driver.c"
+STRICT = ["-Wall", "-Wextra", "-Werror", "-pedantic", "-Wshadow", "-Wconversion", "-Wsign-conversion"]
+ARM = ["arm-none-eabi-gcc", "-std=c99", *STRICT, "-mcpu=cortex-m4", "-mthumb", "-Os"]
+
+
+def compile_ok(command: list[str]) -> None:
+    proc = subprocess.run(command, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+
+
+def needs(tool: str):
+    return pytest.mark.skipif(shutil.which(tool) is None, reason=f"{tool} is not installed")
+
+
+def m32_available() -> bool:
+    if shutil.which("gcc") is None:
+        return False
+    proc = subprocess.run(["gcc", "-m32", "-x", "c", "-", "-o", "/dev/null"], input="int main(void){return 0;}",
+                          capture_output=True, text=True)
+    return proc.returncode == 0
+
+
+@needs("gcc")
+@pytest.mark.parametrize("rows", [BUFFER_ROWS, 2, 32768])
+def test_c99_strict(tmp_path, rows):
+    compile_ok(["gcc", "-std=c99", *STRICT, "-O2", INCLUDE, f"-DOMNI_BUFFER_ROWS={rows}u", "-c", str(FIRMWARE),
+                "-o", str(tmp_path / "fw.o")])
+
+
+@needs("gcc")
+def test_a_ring_that_is_not_a_power_of_two_is_refused(tmp_path):
+    proc = subprocess.run(["gcc", "-std=c99", INCLUDE, "-DOMNI_BUFFER_ROWS=100u", "-c", str(FIRMWARE), "-o",
+                           str(tmp_path / "fw.o")], capture_output=True, text=True)
+    assert proc.returncode != 0 and "OMNI_BUFFER_ROWS must be a power of two" in proc.stderr
+
+
+@needs("g++")
+def test_cpp17(tmp_path):
+    compile_ok(["g++", "-std=c++17", "-Wall", "-Wextra", "-Werror", "-x", "c++", INCLUDE, "-c", str(FIRMWARE),
+                "-o", str(tmp_path / "fw.o")])
+    compile_ok(["g++", "-std=c++17", "-Wall", "-Wextra", "-Werror", "-x", "c++", INCLUDE, str(DRIVER),
+                "-o", str(tmp_path / "driver")])
+
+
+@pytest.mark.skipif(not m32_available(), reason="gcc -m32 needs gcc-multilib")
+def test_m32(tmp_path):
+    compile_ok(["gcc", "-m32", "-std=c99", *STRICT, INCLUDE, str(DRIVER), "-o", str(tmp_path / "driver32")])
+
+
+def arm_size(obj: Path) -> dict[str, int]:
+    proc = subprocess.run(["arm-none-eabi-size", str(obj)], capture_output=True, text=True, check=True)
+    text, data, bss = map(int, proc.stdout.splitlines()[1].split()[:3])
+    return {"text": text, "data": data, "bss": bss}
+
+
+@needs("arm-none-eabi-gcc")
+def test_cortex_m4_object_and_its_size(tmp_path):
+    sizes = {}
+    for rows in (BUFFER_ROWS, 64):
+        obj = tmp_path / f"rx{rows}.o"
+        compile_ok([*ARM, INCLUDE, f"-DOMNI_BUFFER_ROWS={rows}u", "-c", str(FIRMWARE), "-o", str(obj)])
+        sizes[rows] = arm_size(obj)
+        nm = subprocess.run(["arm-none-eabi-nm", "-S", str(obj)], capture_output=True, text=True, check=True)
+        undefined = re.findall(r"^\s+U (\S+)$", nm.stdout, re.M)
+        assert not [u for u in undefined if "malloc" in u or u.startswith(("__aeabi_d", "__aeabi_f", "__aeabi_l"))], undefined
+    assert sizes[BUFFER_ROWS]["data"] == 0
+    # the ring is the bulk of the RAM: more rows, more bss, by at least a setpoint row per ring row
+    assert sizes[BUFFER_ROWS]["bss"] - sizes[64]["bss"] >= (BUFFER_ROWS - 64) * 2 * 8
+    assert sizes[BUFFER_ROWS]["text"] == pytest.approx(sizes[64]["text"], rel=0.2)
+    player = tmp_path / "player.o"
+    compile_ok([*ARM, INCLUDE, "-c", str(PLAYER), "-o", str(player)])
+    assert 0 < arm_size(player)["text"] < sizes[BUFFER_ROWS]["text"]
