@@ -16,6 +16,7 @@ from .definition import (BUFFER_ROWS, CAN_MESSAGES, DEFAULT_BASE_ID, DEFAULT_SCA
                          StatusKind, StopReason)
 from .errors import DecodeError, EncodeError, ProtocolError
 from .latch import AppliedSetpoint, CanLatch, LatchErrors
+from .receiver import Receiver, ReceiverConfig
 from .messages import (CanFeedback, CanSetpoint, CanStop, CanSync, ControlClear, ControlConfigA,
                        ControlConfigB, ControlHold, ControlPlay, SerialControl, SerialFeedback,
                        SerialSetpoint, SerialStatus, SerialStop, StatusBuffer, StatusCounters,
@@ -28,7 +29,7 @@ __all__ = [
     "AppliedSetpoint", "BUFFER_ROWS", "BusLoad", "CAN_MESSAGES", "CanFeedback", "CanLatch",
     "CanSetpoint", "CanStop", "CanSync", "CanTickFrames", "ConfigResult", "ControlClear",
     "ControlConfigA", "ControlConfigB", "ControlHold", "ControlOp", "ControlPlay", "DEFAULT_BASE_ID",
-    "Mode", "ReceiverState", "SerialControl", "SerialFeedback", "StatusBuffer", "StatusCounters",
+    "Mode", "Receiver", "ReceiverConfig", "ReceiverState", "SerialControl", "SerialFeedback", "StatusBuffer", "StatusCounters",
     "StatusEchoA", "StatusEchoB", "StatusKind", "StatusState", "encode_serial_feedback",
     "encode_serial_multiplexed",
     "DEFAULT_SCALE_RADPS_PER_LSB", "DecodeError", "EncodeError", "ErrorFlag", "Flag", "LatchErrors",

@@ -150,6 +150,9 @@ class Receiver(StatusPages):
         self.out = [0] * MAX_WHEELS
         self.echo_result = 0
         self.tx_can = self.tx_serial = 0
+        # Python-only statistics (not in the C): rows that reached the tick, the last STOP reason.
+        self.rows_taken = 0
+        self.stop_reason: int | None = None
         self._snapshot = self._publish_value()
 
     # ---- receive side (the C's receive ISR) ----------------------------------------------
@@ -286,6 +289,7 @@ class Receiver(StatusPages):
             self.status |= why
 
     def _row(self, row: Row) -> None:
+        self.rows_taken += 1
         enable = bool(row.flags & Flag.ENABLE) and not row.flags & Flag.STOP
         if self.state == _LATCHED:
             if self._unlatch_ok and not row.flags & Flag.ENABLE:
@@ -350,6 +354,7 @@ class Receiver(StatusPages):
 
     def _stop_event(self, reason: int, epoch: int) -> None:
         self.c.stops += 1
+        self.stop_reason = reason
         self.playing, self.play_epoch = False, epoch
         if reason > StopReason.FAULT:
             self.c.emergencies += 1
@@ -458,6 +463,10 @@ class Receiver(StatusPages):
 
     def _scale_f32(self) -> float:
         return struct.unpack("<f", struct.pack("<f", self.cfg.scale_radps_per_lsb))[0]
+
+    def pending(self) -> bool:
+        """Whether the receive side posted events (live rows, STOP, controls) no tick has taken yet."""
+        return bool(self._events) or self._stop_sticky is not None
 
     def snapshot(self) -> Snapshot:
         """What the last tick published (the C's ``omni_rx_snapshot``)."""

@@ -1,13 +1,16 @@
 """A simulated robot base on the receiving side of a python-can bus (``virtual`` by default).
 
-It is firmware, not a mirror of the sender: frames are decoded with
-``firmware_protocol.CanLatch`` only (CRC-8, seq, latch-on-SYNC, STOP), the
-watchdog runs on the frames' own arrival stamps, and the motor outputs (controller
-units) are turned back into rad/s at the wheel (scale, gear ratio, directions)
-and through the forward kinematics into a body twist.  The receive thread only
-feeds the latch and keeps the applied outputs; the pose is integrated after the
-stream (vectorised), so the simulation costs the real-time loop as little as it
-can.
+It is firmware, not a mirror of the sender: frames go through
+``firmware_protocol.Receiver``, the twin of the C reference receiver (CRC-8, seq,
+states, ramps at the accel step, EMERGENCY latch, handshake).  Its control tick is
+phase-locked to the host: it ticks right after each tick the host sends, and once
+per period of silence (by the frames' own arrival stamps), so the watchdog counts
+firmware ticks.  It answers a CONFIG with its STATUS echo (and sends STATUS from
+then on).  The motor outputs (controller units) are turned back into rad/s at the
+wheel (scale, gear ratio, directions) and through the forward kinematics into a
+body twist.  The receive thread only feeds the receiver and keeps the applied
+outputs; the pose is integrated after the stream (vectorised), so the simulation
+costs the real-time loop as little as it can.
 
 Integration: each applied tick is a sample of the wheel speeds at time
 ``seq * period`` (seq gaps = skipped rows stretch the interval).  The pose is
@@ -33,6 +36,20 @@ from .kinematics import Kinematics, wheel_radps_from_controller, world_from_body
 
 RECV_POLL_S = 0.005
 DRAIN_IDLE_S = 0.05
+SETTLE_TICKS = 100_000  # ticks after the stream at most (watchdog + a full-scale ramp at 1 LSB/tick)
+
+
+def firmware_config(table: Any, base_id: int) -> fp.ReceiverConfig:
+    """The simulated firmware's configuration: the table's wheels, rate and scale, and an accel step
+    (LSB per tick) of the robot's limit plus 2 LSB of rounding, or the table's largest row-to-row
+    change if that is larger, so a valid table is never distorted by the firmware's ramp."""
+    robot = table.robot
+    limit = robot.max_wheel_accel_radps2 * robot.gear_ratio / (table.rate_hz * table.scale_radps_per_lsb)
+    payload = np.asarray(table.payload_lsb(), dtype=np.int64)
+    largest = int(np.abs(np.diff(payload, axis=0)).max()) if len(payload) > 1 else 0
+    step = min(0xFFFF, max(math.ceil(limit) + 2, largest))
+    return fp.ReceiverConfig(table.n_wheels, base_id, step, round(table.rate_hz * 1000),
+                             table.scale_radps_per_lsb)
 
 
 @dataclass(frozen=True)
@@ -86,17 +103,24 @@ class SimulatedBase:
     """Receives native-protocol CAN frames on a python-can channel in a thread."""
 
     def __init__(self, table: Any, channel: str, *, base_id: int = fp.DEFAULT_BASE_ID,
-                 interface: str = "virtual") -> None:
+                 interface: str = "virtual", paced: bool = True) -> None:
         """``table`` is the SetpointTable being streamed (robot, scale, plan to compare).
 
         ``interface`` is the python-can interface of ``channel``: ``virtual`` (in
         this process), or e.g. ``socketcan`` on vcan0, where the kernel's local
         loopback delivers this process's own frames and candump can watch them.
+        ``paced=False`` is for a host that is not paced in real time (a fake clock in
+        tests): the firmware then ticks once per host tick only, gaps in the arrival
+        stamps are not silence, and the watchdog runs only after the stream.
         Raises what ``can.Bus`` raises for a channel it cannot open.
         """
         import can
         self.table = table
-        self._latch = fp.CanLatch(table.n_wheels, base_id)
+        self._rx = fp.Receiver(firmware_config(table, base_id))
+        self._base_id = base_id
+        self._last_tick_s: float | None = None
+        self._talk = False  # STATUS is sent once the host has sent a CONTROL frame (a handshake)
+        self._paced = paced
         self._bus = can.Bus(interface=interface, channel=channel)
         self._seq: list[int] = []
         self._arrival_s: list[float] = []
@@ -109,8 +133,28 @@ class SimulatedBase:
         self._thread.start()
         return self
 
+    def _tick(self, now_s: float) -> None:
+        """One firmware tick at ``now_s``: keeps the output if it took a row, sends STATUS due."""
+        rx, taken = self._rx, self._rx.rows_taken
+        rx.tick()
+        self._last_tick_s = now_s
+        if rx.rows_taken != taken:
+            snap = rx.snapshot()
+            self._seq.append(snap.seq)
+            self._arrival_s.append(now_s)
+            self._out.append(snap.wheel_lsb)
+        while (frame := rx.poll_can_tx()) is not None:
+            if self._talk:
+                import can
+                self._bus.send(can.Message(arbitration_id=frame[0], data=frame[1], is_extended_id=False))
+
+    def _idle_ticks(self, now_s: float) -> None:
+        period = self.table.period_s
+        while self._last_tick_s is not None and now_s - self._last_tick_s >= period:
+            self._tick(self._last_tick_s + period)
+
     def _run(self) -> None:
-        latch, recv = self._latch, self._bus.recv
+        rx, recv = self._rx, self._bus.recv
         idle_since = None
         while True:
             msg = recv(RECV_POLL_S)
@@ -121,20 +165,25 @@ class SimulatedBase:
                 continue
             idle_since = None
             self._frames += 1
-            latch.check_watchdog(msg.timestamp)
-            applied = latch.feed(msg.arbitration_id, msg.data, msg.timestamp)
-            if applied is not None:
-                self._seq.append(applied.seq)
-                self._arrival_s.append(msg.timestamp)
-                self._out.append(latch.output_lsb)
+            if self._paced:
+                self._idle_ticks(msg.timestamp)
+            self._talk = self._talk or msg.arbitration_id == self._base_id + 7
+            rx.feed_can(msg.arbitration_id, bool(msg.is_extended_id), bool(msg.is_remote_frame), msg.dlc,
+                        bytes(msg.data))
+            if rx.pending():
+                self._tick(msg.timestamp)
 
     def finish(self) -> SimReport:
         """Drain the bus, stop the thread, integrate the pose and report."""
         self._stopping.set()
         self._thread.join()
+        # the firmware goes on ticking: a STOP ramps out, silence without one trips the watchdog
+        start = self._last_tick_s or 0.0
+        for k in range(1, SETTLE_TICKS + 1):
+            if self._rx.state in (fp.ReceiverState.DISARMED, fp.ReceiverState.LATCHED):
+                break
+            self._tick(start + k * self.table.period_s)
         self._bus.shutdown()
-        if not self._latch.stopped:
-            self._latch.check_watchdog(time.time())  # silence without a STOP trips it
         return self._report()
 
     def _report(self) -> SimReport:
@@ -144,12 +193,13 @@ class SimulatedBase:
         realtime = integrate_held(t, np.asarray(self._arrival_s, dtype=np.float64),
                                   np.asarray(self._out, dtype=np.float64).reshape(-1, t.n_wheels))
         planned = (float(t.x_m[-1]), float(t.y_m[-1]), float(t.theta_rad[-1]))
-        err = self._latch.errors
-        reason = self._latch.stop_reason
+        c = self._rx.snapshot()
+        reason = self._rx.stop_reason
+        rejected = sum(c.counter(k) for k in ("crc", "missing", "bad_frame", "rejected_rows", "overflow"))
         return SimReport(
-            frames_received=self._frames, ticks_applied=len(self._seq), crc_errors=err.crc,
-            seq_gaps=err.seq_gap, rejected_frames=err.rejected,
-            watchdog_trips=self._latch.watchdog_trips, stop_count=self._latch.stop_count,
+            frames_received=self._frames, ticks_applied=len(self._seq), crc_errors=c.counter("crc"),
+            seq_gaps=c.counter("seq_gaps"), rejected_frames=rejected,
+            watchdog_trips=c.counter("watchdog_trips"), stop_count=c.counter("stops"),
             stop_reason=None if reason is None else int(reason), final_pose=pose,
             planned_pose=planned,
             pose_error_mm=1000.0 * math.hypot(pose[0] - planned[0], pose[1] - planned[1]),

@@ -40,7 +40,7 @@ def stream_to_sim(table, *, stop_after_row: int | None = None):
     channel = f"sim-{uuid.uuid4().hex}"
     clock = FakeClock()
     with CanTransport(interface="virtual", channel=channel) as transport:
-        sim = SimulatedBase(table, channel, base_id=table.stream.base_id).start()
+        sim = SimulatedBase(table, channel, base_id=table.stream.base_id, paced=False).start()
         adapter = NativeAdapter(table, "can", table.stream)
         streamer = Streamer(transport, adapter, rate_hz=table.rate_hz,
                             max_wheel_accel_radps2=table.robot.max_wheel_accel_radps2,
