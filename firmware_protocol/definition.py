@@ -1,15 +1,18 @@
 """The one definition of the native wire protocol (v2: live ticks plus buffered playback).
 
 Every message, field, identifier offset, flag and reason code is declared here
-once.  The Python codec builds its ``struct.Struct`` objects from these
+once (the codes in ``codes``, re-exported here).  The Python codec builds its ``struct.Struct`` objects from these
 declarations, and the DBC file, the C header and PROTOCOL.md are generated from
 them (``python -m firmware_protocol generate``), so none of them can drift.
 """
 
 from __future__ import annotations
 
-import enum
 from dataclasses import dataclass
+
+# The codes are part of the one definition; they live in codes.py and are re-exported here.
+from .codes import (FLAG_ENUMS, MEANINGS, REASON_ENUMS, ConfigResult, ControlOp, ErrorFlag,  # noqa: F401
+                    Flag, Mode, ReceiverState, StatusFlag, StatusKind, StopReason)
 
 PROTOCOL_VERSION = 2
 DEFAULT_BASE_ID = 0x100
@@ -26,165 +29,6 @@ REFILL_ROWS_PER_TICK = 2  # the host queues at most this many rows per tick peri
 
 HOST = "HOST"
 FIRMWARE = "FIRMWARE"
-
-
-class Flag(enum.IntFlag):
-    """Tick flags carried by CAN SYNC and serial SETPOINT frames (u8)."""
-
-    ENABLE = 1
-    LAST = 2
-    STOP = 4
-    QUEUE = 8
-
-
-class StopReason(enum.IntEnum):
-    """Reason code of a STOP frame (u8)."""
-
-    END_OF_TABLE = 0
-    OPERATOR_ABORT = 1
-    FAULT = 2
-    EMERGENCY = 3
-
-
-class StatusFlag(enum.IntFlag):
-    """Firmware state bits reported in STATUS frames (u8)."""
-
-    ENABLED = 1
-    WATCHDOG = 2
-    STOPPED = 4
-    FAULT = 8
-    LATCHED = 16
-    BUFFERED = 32
-    PLAYING = 64
-    UNDERRUN = 128
-
-
-class ReceiverState(enum.IntEnum):
-    """State of the firmware's receiver (u8 in STATUS)."""
-
-    DISARMED = 0
-    ARMED = 1
-    STOPPING = 2
-    LATCHED = 3
-
-
-class Mode(enum.IntFlag):
-    """Playback modes (u8 bit set): what the firmware supports, one bit in CONFIG."""
-
-    LIVE = 1
-    BUFFERED = 2
-
-
-class ControlOp(enum.IntEnum):
-    """Opcode of a CONTROL frame (byte 0), host to firmware."""
-
-    CONFIG_A = 1
-    CONFIG_B = 2
-    PLAY = 3
-    HOLD = 4
-    CLEAR = 5
-
-
-class StatusKind(enum.IntEnum):
-    """Page of a STATUS frame (byte 0), firmware to host."""
-
-    STATE = 0
-    BUFFER = 1
-    ECHO_A = 2
-    ECHO_B = 3
-    COUNTERS = 4
-
-
-class ConfigResult(enum.IntFlag):
-    """Handshake answer bits in STATUS ECHO_B (u8); 0 = the CONFIG was accepted."""
-
-    WHEELS = 1
-    SCALE = 2
-    RATE = 4
-    ACCEL = 8
-    MODE = 16
-    INCOMPLETE = 32
-    BUSY = 64
-
-
-class ErrorFlag(enum.IntFlag):
-    """Firmware error bits reported in STATUS frames (u8); causes are latched until sent."""
-
-    DRIVER = 1
-    OVERCURRENT = 2
-    OVERTEMPERATURE = 4
-    UNDERVOLTAGE = 8
-    ENCODER = 16
-
-
-# What each code means, for the generated docs and header comments.
-MEANINGS: dict[type[enum.Enum], dict[str, str]] = {
-    Flag: {
-        "ENABLE": "drive the motors with this tick's setpoints; clear: motors to zero",
-        "LAST": "this tick is the final table row",
-        "STOP": "this tick is part of the host's safe-stop ramp: the firmware ramps to zero itself",
-        "QUEUE": "buffered mode: store this row in the ring at its seq, play it at its own tick",
-    },
-    StopReason: {
-        "END_OF_TABLE": "the table played to its end",
-        "OPERATOR_ABORT": "Ctrl-C / SIGTERM on the host",
-        "FAULT": "host-side error (bus error, deadline policy, exception)",
-        "EMERGENCY": "emergency stop; also how to treat an unknown reason code",
-    },
-    StatusFlag: {
-        "ENABLED": "state ARMED: motors are driven from received setpoints",
-        "WATCHDOG": "the last ramp-out was a watchdog trip (cleared on arming)",
-        "STOPPED": "the last ramp-out was a STOP (frame or STOP-ramp tick; cleared on arming)",
-        "FAULT": "a drive fault is active (see the error bits)",
-        "LATCHED": "an EMERGENCY STOP latched the receiver (state LATCHED)",
-        "BUFFERED": "the configured mode is buffered",
-        "PLAYING": "buffered mode: the ring is being played",
-        "UNDERRUN": "the last ramp-out was an underrun (cleared on arming)",
-    },
-    ReceiverState: {
-        "DISARMED": "output zero; a valid ENABLE tick arms (boot, after a ramp-out)",
-        "ARMED": "output follows the setpoints, at most the accel step per tick",
-        "STOPPING": "ramping the output to zero at the accel step, then DISARMED",
-        "LATCHED": "EMERGENCY: output ramped to zero, ticks ignored until STOP 0..2 then an ENABLE edge",
-    },
-    Mode: {
-        "LIVE": "live: apply each tick's setpoints at the next firmware tick (v1)",
-        "BUFFERED": "buffered: queue rows by seq, play row k at firmware tick k after PLAY (v2)",
-    },
-    ControlOp: {
-        "CONFIG_A": "handshake, first half: token, wheel count, mode, rate",
-        "CONFIG_B": "handshake, second half (same token): accel step, scale; the firmware answers",
-        "PLAY": "buffered: start (or resume) playing at the play index, one row per tick",
-        "HOLD": "buffered: stop playing, keep the queue, ramp to zero; PLAY resumes",
-        "CLEAR": "buffered: discard the queue, stop playing, set the play index to seq",
-    },
-    StatusKind: {
-        "STATE": "receiver state, status and error bits, last applied seq",
-        "BUFFER": "buffered mode: play index, ring level, holes, underruns",
-        "ECHO_A": "handshake answer, first half: version, wheels, modes, rate",
-        "ECHO_B": "handshake answer, second half: result bits, accel step, scale",
-        "COUNTERS": "error counters",
-    },
-    ConfigResult: {
-        "WHEELS": "wheel count differs from the firmware's",
-        "SCALE": "scale differs from the firmware's",
-        "RATE": "rate differs from the firmware's",
-        "ACCEL": "accel step is 0 or above the firmware's",
-        "MODE": "mode is not one supported bit",
-        "INCOMPLETE": "CONFIG_B without the CONFIG_A of the same token just before it",
-        "BUSY": "CONFIG while not DISARMED (nothing changed)",
-    },
-    ErrorFlag: {
-        "DRIVER": "motor driver reported a fault",
-        "OVERCURRENT": "current limit tripped",
-        "OVERTEMPERATURE": "driver or motor over temperature",
-        "UNDERVOLTAGE": "supply below the driver's minimum",
-        "ENCODER": "wheel speed measurement lost",
-    },
-}
-
-FLAG_ENUMS: tuple[type[enum.IntFlag], ...] = (Flag, StatusFlag, ErrorFlag, Mode, ConfigResult)
-REASON_ENUMS: tuple[type[enum.IntEnum], ...] = (StopReason, ReceiverState, ControlOp, StatusKind)
 
 
 @dataclass(frozen=True)

@@ -11,9 +11,6 @@ Integers only (the scale is compared as its binary32 bit pattern).
 from __future__ import annotations
 
 import struct
-from dataclasses import dataclass, field, fields
-
-from ._checks import check_base_id, check_int
 from .crc import crc8
 from .definition import (BUFFER_ROWS, MAX_WHEELS, STATUS_PERIOD_MS, WATCHDOG_MS, ConfigResult, Flag, Mode,
                          ReceiverState, StatusFlag, StopReason, frames_per_tick)
@@ -22,99 +19,13 @@ from .messages import (ControlClear, ControlConfigA, ControlConfigB, ControlHold
                        SerialSetpoint, SerialStop)
 from .player import ramp_vec
 from .receiver_status import StatusPages
+from .receiver_types import COUNTER_NAMES, Counters, ReceiverConfig, Row, Snapshot, ms_ticks
 from .serial import SerialStreamDecoder
 from .variants import pack_variant, unpack_variant
 
 EVENTS = 16  # OMNI_RX_EVENTS
 _ARMED, _DISARMED = ReceiverState.ARMED, ReceiverState.DISARMED
 _STOPPING, _LATCHED = ReceiverState.STOPPING, ReceiverState.LATCHED
-
-
-@dataclass(frozen=True)
-class ReceiverConfig:
-    """The firmware's own configuration (``omni_rx_config_t``)."""
-
-    wheels: int
-    base_id: int = 0x100
-    accel_step_lsb: int = 40
-    rate_mhz: int = 1_000_000
-    scale_radps_per_lsb: float = 0.01
-    modes: Mode = Mode.LIVE | Mode.BUFFERED
-
-    def __post_init__(self) -> None:
-        check_int("wheels", self.wheels, 1, MAX_WHEELS)
-        check_base_id(self.base_id)
-        check_int("accel_step_lsb", self.accel_step_lsb, 1, 0xFFFF)
-        check_int("rate_mhz", self.rate_mhz, 1, 0xFFFFFFFF)
-        check_int("modes", int(self.modes), 1, 3)
-
-    @property
-    def scale_bits(self) -> int:
-        """The scale as its IEEE-754 binary32 bit pattern (what the wire and the C compare)."""
-        return struct.unpack("<I", struct.pack("<f", self.scale_radps_per_lsb))[0]
-
-
-def ms_ticks(ms: int, rate_mhz: int) -> int:
-    """Ticks in ``ms`` milliseconds at ``rate_mhz``, rounded down, at least 1."""
-    return max(1, ms * rate_mhz // 1_000_000)
-
-
-@dataclass
-class Counters:
-    """``omni_rx_counters_t``: the first eight are the receive side's, the rest the tick's."""
-
-    crc: int = 0
-    missing: int = 0
-    bad_frame: int = 0
-    serial: int = 0
-    wrong_count: int = 0
-    rejected_rows: int = 0
-    overflow: int = 0
-    queued: int = 0
-    applied: int = 0
-    seq_gaps: int = 0
-    duplicates: int = 0
-    overwritten: int = 0
-    ignored: int = 0
-    watchdog_trips: int = 0
-    ramp_ticks: int = 0
-    holes: int = 0
-    underruns: int = 0
-    stops: int = 0
-    emergencies: int = 0
-    config_errors: int = 0
-
-    def values(self) -> tuple[int, ...]:
-        return tuple(getattr(self, f.name) for f in fields(self))
-
-
-COUNTER_NAMES = tuple(f.name for f in fields(Counters))
-
-
-@dataclass(frozen=True)
-class Row:
-    seq: int
-    flags: int
-    wheel_lsb: tuple[int, ...]
-
-
-@dataclass(frozen=True)
-class Snapshot:
-    """``omni_rx_output_t``: what the last tick published."""
-
-    ticks: int
-    state: ReceiverState
-    mode: Mode
-    status: StatusFlag
-    playing: bool
-    seq: int
-    play: int
-    level: int
-    wheel_lsb: tuple[int, ...]
-    counters: tuple[int, ...] = field(default=())
-
-    def counter(self, name: str) -> int:
-        return self.counters[COUNTER_NAMES.index(name)]
 
 
 class Receiver(StatusPages):

@@ -301,9 +301,9 @@ def build(cfg: ReceiverConfig, actions, link: str) -> list:
                 raw[rng.randrange(len(raw))] ^= 0x04
                 events += [frames[0][:-1] + (bytes(raw),)] + frames[1:]
             elif f == 4:  # duplicate of the previous row
-                events += tick(cfg, values, seq - 1, E) * 2
+                events += tick(cfg, values, (seq - 1) & 0xFFFF, E) * 2
             elif f == 5 and link == "serial":  # wrong wheel count
-                events += serial_tick(values + [0], seq, E)
+                events += serial_tick(values + [0] if len(values) < 8 else values[:-1], seq, E)
             else:  # lost frames
                 events += frames[:-1]
         elif kind == "stop":
