@@ -101,7 +101,7 @@ class ErrorFlag(enum.IntFlag):
 # What each code means, for the generated docs and header comments.
 MEANINGS: dict[type[enum.Enum], dict[str, str]] = {
     Flag: {
-        "ENABLE": "drive the motors with this tick's setpoints; clear: motors to zero",
+        "ENABLE": "drive the motors with this tick's setpoints; clear: ramp to zero (DISARMED)",
         "LAST": "this tick is the final table row",
         "STOP": "this tick is part of the host's safe-stop ramp: the firmware ramps to zero itself",
         "QUEUE": "buffered mode: store this row in the ring at its seq, play it at its own tick",

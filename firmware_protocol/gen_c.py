@@ -107,7 +107,7 @@ def _define(name: str, value: str, comment: str = "") -> str:
 def _constants() -> list[str]:
     return ["/* ---- Constants ----------------------------------------------------------- */", "",
             _define("OMNI_PROTOCOL_VERSION", str(PROTOCOL_VERSION)),
-            _define("OMNI_WATCHDOG_MS", str(WATCHDOG_MS), "no valid tick for this long -> motors to zero"),
+            _define("OMNI_WATCHDOG_MS", str(WATCHDOG_MS), "no fresh row for this long -> ramp to zero"),
             _define("OMNI_DEFAULT_BASE_ID", f"0x{DEFAULT_BASE_ID:03X}u", "11-bit CAN base id B"),
             _define("OMNI_DEFAULT_SCALE_RADPS_PER_LSB", f"{DEFAULT_SCALE_RADPS_PER_LSB!r}f",
                     "rad/s per setpoint LSB"),

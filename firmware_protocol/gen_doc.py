@@ -9,7 +9,8 @@ from __future__ import annotations
 import string
 from importlib import resources
 
-from .busload import can_frame_bits, native_can_dlcs, native_can_load, serial_frame_bytes, serial_load
+from .busload import (buffered_refill_can_load, can_frame_bits, native_can_dlcs, native_can_load, serial_frame_bytes, serial_load,
+                      status_pages_per_s)
 from .cobs import cobs_decode
 from .codec import encode_can_tick
 from .crc import crc8, crc16_ccitt_false
@@ -17,7 +18,9 @@ from .definition import (CAN_MESSAGES, CRC8, CRC16, CRC_CHECK_INPUT, DEFAULT_BAS
                          DEFAULT_SCALE_RADPS_PER_LSB, DEFAULT_SERIAL_BAUD, MAX_WHEELS, MEANINGS,
                          PROTOCOL_VERSION, SERIAL_CRC_SIZE, SERIAL_MAX_DECODED, SERIAL_MAX_ENCODED,
                          SERIAL_MESSAGES, WATCHDOG_MS, CanMessage, Field, Flag, SerialMessage, Variant)
+from .definition import BUFFER_ROWS, COUNTERS_EVERY, REFILL_ROWS_PER_TICK, STATUS_PERIOD_MS
 from .gen_c import CODE_ENUMS, ENUM_PREFIXES
+from .receiver_types import ms_ticks
 from .serial import encode_serial_setpoint
 
 NOTICE = "GENERATED FILE - do not edit. Regenerate with `python -m firmware_protocol generate`."
@@ -187,6 +190,11 @@ def _busload_table() -> str:
             load = serial_load(n_wheels, 1000, baud)
             rows.append(f"| serial | {n_wheels} | 1 kHz | {bits} ({serial_frame_bytes(n_wheels)} bytes) | "
                         f"{baud} baud | {100 * load.load:.1f} % | {100 * load.nominal_load:.1f} % |")
+    for n_wheels in (3, 4, 8):
+        refill = buffered_refill_can_load(n_wheels, 1000, 1_000_000)
+        rows.append(f"| CAN, buffered refill ({REFILL_ROWS_PER_TICK} rows/tick) + STATUS | {n_wheels} | 1 kHz | "
+                    f"{REFILL_ROWS_PER_TICK} x {sum(can_frame_bits(d) for d in native_can_dlcs(n_wheels))} | "
+                    f"1000 kbit/s | {100 * refill.load:.1f} % | {100 * refill.nominal_load:.1f} % |")
     feedback = native_can_load(4, 1000, 1_000_000, feedback_rate_hz=100)
     rows += ["", f"With the firmware sending FEEDBACK_0_3 + STATUS at 100 Hz on the same bus, 4 wheels at "
              f"1 kHz on 1 Mbit/s: {100 * feedback.load:.1f} % worst case. A load above 100 % cannot be "
@@ -194,9 +202,17 @@ def _busload_table() -> str:
     return "\n".join(rows)
 
 
+RING_SLOT_BYTES = 28  # sizeof(omni_rx_slot_t) on a 32-bit MCU (tests/test_receiver_builds.py bounds it)
+
+
+def _watchdog_table() -> str:
+    """``watchdog_ticks`` at a few rates, from the receiver twin's own rule."""
+    return ", ".join(f"{ms_ticks(WATCHDOG_MS, hz * 1000)} at {hz} Hz" for hz in (1000, 500, 250, 100))
+
+
 def _constants() -> str:
     items = [("OMNI_PROTOCOL_VERSION", PROTOCOL_VERSION, "protocol version, reported in STATUS"),
-             ("OMNI_WATCHDOG_MS", WATCHDOG_MS, "no valid tick for this long -> motors to zero"),
+             ("OMNI_WATCHDOG_MS", WATCHDOG_MS, "no fresh row for this long -> ramp to zero"),
              ("base id B", f"0x{DEFAULT_BASE_ID:03X}", "default; configurable, ids B..B+7 (B <= 0x7F8)"),
              ("scale", f"{DEFAULT_SCALE_RADPS_PER_LSB} rad/s per LSB", "default setpoint resolution"),
              ("OMNI_MAX_WHEELS", MAX_WHEELS, "wheels per robot (two setpoint frames on CAN)"),
@@ -215,7 +231,10 @@ def doc_text() -> str:
         range=f"{-32768 * scale:g} .. {32767 * scale:g} rad/s", base_id=f"{DEFAULT_BASE_ID:03X}",
         can_summary=_can_summary(), can_frames=_can_frames(), enum_tables=_enum_tables(),
         ex_seq=EXAMPLE_SEQ, ex_wheels_radps=list(EXAMPLE_WHEELS_RADPS), ex_wheels_lsb=_example_lsb(),
-        can_example=_can_example(), watchdog_ms=WATCHDOG_MS, watchdog_ticks=WATCHDOG_MS,
+        can_example=_can_example(), watchdog_ms=WATCHDOG_MS, watchdog_table=_watchdog_table(),
+        status_ms=STATUS_PERIOD_MS, counters_every=COUNTERS_EVERY, heartbeat_ms=STATUS_PERIOD_MS * COUNTERS_EVERY,
+        status_frames=f"{status_pages_per_s():g}", buffer_rows=BUFFER_ROWS, refill_rows=REFILL_ROWS_PER_TICK,
+        ring_kib=f"{RING_SLOT_BYTES * BUFFER_ROWS / 1024:g}",
         crc_table=_crc_table(), crc_code=_crc_code(), baud=DEFAULT_SERIAL_BAUD,
         serial_summary=_serial_summary(), serial_frames=_serial_frames(), max_decoded=SERIAL_MAX_DECODED,
         max_encoded=SERIAL_MAX_ENCODED, serial_example=_serial_example(), busload_table=_busload_table(),

@@ -32,7 +32,7 @@ class CanSync:
 
 @dataclass(frozen=True)
 class CanStop:
-    """STOP: motors to zero now."""
+    """STOP: ramp to zero now (EMERGENCY latches)."""
 
     reason: StopReason | int
 

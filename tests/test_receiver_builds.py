@@ -13,6 +13,7 @@ from pathlib import Path
 import pytest
 
 from firmware_protocol import BUFFER_ROWS
+from firmware_protocol.gen_doc import RING_SLOT_BYTES
 
 REPO = Path(__file__).resolve().parent.parent
 INCLUDE = f"-I{REPO / 'firmware_protocol' / 'c'}"
@@ -86,6 +87,7 @@ def test_cortex_m4_object_and_its_size(tmp_path):
     assert sizes[BUFFER_ROWS]["data"] == 0
     # the ring is the bulk of the RAM: more rows, more bss, by at least a setpoint row per ring row
     assert sizes[BUFFER_ROWS]["bss"] - sizes[64]["bss"] >= (BUFFER_ROWS - 64) * 2 * 8
+    assert (sizes[BUFFER_ROWS]["bss"] - sizes[64]["bss"]) / (BUFFER_ROWS - 64) == RING_SLOT_BYTES  # the doc's figure
     assert sizes[BUFFER_ROWS]["text"] == pytest.approx(sizes[64]["text"], rel=0.2)
     player = tmp_path / "player.o"
     compile_ok([*ARM, INCLUDE, "-c", str(PLAYER), "-o", str(player)])

@@ -21,7 +21,7 @@ extern "C" {
 /* ---- Constants ----------------------------------------------------------- */
 
 #define OMNI_PROTOCOL_VERSION 2
-#define OMNI_WATCHDOG_MS 20                              /* no valid tick for this long -> motors to zero */
+#define OMNI_WATCHDOG_MS 20                              /* no fresh row for this long -> ramp to zero */
 #define OMNI_DEFAULT_BASE_ID 0x100u                      /* 11-bit CAN base id B */
 #define OMNI_DEFAULT_SCALE_RADPS_PER_LSB 0.01f           /* rad/s per setpoint LSB */
 #define OMNI_DEFAULT_SERIAL_BAUD 1000000uL
@@ -41,7 +41,7 @@ extern "C" {
 /* ---- Flags and codes -------------------------------------------------------- */
 
 /* Flag: Tick flags carried by CAN SYNC and serial SETPOINT frames (u8). */
-#define OMNI_FLAG_ENABLE 0x01u                           /* drive the motors with this tick's setpoints; clear: motors to zero */
+#define OMNI_FLAG_ENABLE 0x01u                           /* drive the motors with this tick's setpoints; clear: ramp to zero (DISARMED) */
 #define OMNI_FLAG_LAST 0x02u                             /* this tick is the final table row */
 #define OMNI_FLAG_STOP 0x04u                             /* this tick is part of the host's safe-stop ramp: the firmware ramps to zero itself */
 #define OMNI_FLAG_QUEUE 0x08u                            /* buffered mode: store this row in the ring at its seq, play it at its own tick */
