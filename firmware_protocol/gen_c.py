@@ -334,7 +334,8 @@ def _serial_parse() -> list[str]:
         lines.append(f"    case OMNI_SERIAL_TYPE_{m.name}:")
         if m.variants:
             prefix = "OMNI_OP_" if m.name == "CONTROL" else "OMNI_KIND_"
-            known = " || ".join(f"frame[OMNI_SERIAL_FIXED_{m.name}] == {prefix}{v.name}" for v in m.variants)
+            known = " ||\n              ".join(f"frame[OMNI_SERIAL_FIXED_{m.name}] == {prefix}{v.name}"
+                                            for v in m.variants)
             lines += [f"        if (!({known})) {{", "            return OMNI_SERIAL_ERR_UNKNOWN_TYPE;", "        }",
                       f"        omni_serial_unpack_{_c_name(m)}(frame, len, &msg->u.{_c_name(m)});"]
         else:

@@ -1043,13 +1043,21 @@ static inline int omni_serial_parse(const uint8_t *frame, size_t len, omni_seria
         omni_serial_unpack_stop(frame, &msg->u.stop);
         return OMNI_SERIAL_OK;
     case OMNI_SERIAL_TYPE_CONTROL:
-        if (!(frame[OMNI_SERIAL_FIXED_CONTROL] == OMNI_OP_CONFIG_A || frame[OMNI_SERIAL_FIXED_CONTROL] == OMNI_OP_CONFIG_B || frame[OMNI_SERIAL_FIXED_CONTROL] == OMNI_OP_PLAY || frame[OMNI_SERIAL_FIXED_CONTROL] == OMNI_OP_HOLD || frame[OMNI_SERIAL_FIXED_CONTROL] == OMNI_OP_CLEAR)) {
+        if (!(frame[OMNI_SERIAL_FIXED_CONTROL] == OMNI_OP_CONFIG_A ||
+              frame[OMNI_SERIAL_FIXED_CONTROL] == OMNI_OP_CONFIG_B ||
+              frame[OMNI_SERIAL_FIXED_CONTROL] == OMNI_OP_PLAY ||
+              frame[OMNI_SERIAL_FIXED_CONTROL] == OMNI_OP_HOLD ||
+              frame[OMNI_SERIAL_FIXED_CONTROL] == OMNI_OP_CLEAR)) {
             return OMNI_SERIAL_ERR_UNKNOWN_TYPE;
         }
         omni_serial_unpack_control(frame, len, &msg->u.control);
         return OMNI_SERIAL_OK;
     case OMNI_SERIAL_TYPE_STATUS:
-        if (!(frame[OMNI_SERIAL_FIXED_STATUS] == OMNI_KIND_STATE || frame[OMNI_SERIAL_FIXED_STATUS] == OMNI_KIND_BUFFER || frame[OMNI_SERIAL_FIXED_STATUS] == OMNI_KIND_ECHO_A || frame[OMNI_SERIAL_FIXED_STATUS] == OMNI_KIND_ECHO_B || frame[OMNI_SERIAL_FIXED_STATUS] == OMNI_KIND_COUNTERS)) {
+        if (!(frame[OMNI_SERIAL_FIXED_STATUS] == OMNI_KIND_STATE ||
+              frame[OMNI_SERIAL_FIXED_STATUS] == OMNI_KIND_BUFFER ||
+              frame[OMNI_SERIAL_FIXED_STATUS] == OMNI_KIND_ECHO_A ||
+              frame[OMNI_SERIAL_FIXED_STATUS] == OMNI_KIND_ECHO_B ||
+              frame[OMNI_SERIAL_FIXED_STATUS] == OMNI_KIND_COUNTERS)) {
             return OMNI_SERIAL_ERR_UNKNOWN_TYPE;
         }
         omni_serial_unpack_status(frame, len, &msg->u.status);

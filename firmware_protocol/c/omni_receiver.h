@@ -209,44 +209,6 @@ static inline void omni_rx_zero(void *p, size_t n)
     }
 }
 
-/* ---- Initialisation --------------------------------------------------------- */
-
-/* Context: before the ISRs run.  Out-of-range settings are clamped (wheels 1..8, accel step >= 1,
- * rate >= 1 mHz, no mode -> live).  Boots DISARMED in live mode (buffered if live is unsupported). */
-static inline void omni_rx_init(omni_rx_t *rx, const omni_rx_config_t *cfg)
-{
-    omni_rx_zero(rx, sizeof *rx);
-    rx->cfg = *cfg;
-    if (rx->cfg.wheels < 1u) {
-        rx->cfg.wheels = 1u;
-    }
-    if (rx->cfg.wheels > OMNI_MAX_WHEELS) {
-        rx->cfg.wheels = OMNI_MAX_WHEELS;
-    }
-    if (rx->cfg.accel_step_lsb < 1u) {
-        rx->cfg.accel_step_lsb = 1u;
-    }
-    if (rx->cfg.rate_mhz < 1u) {
-        rx->cfg.rate_mhz = 1u;
-    }
-    rx->cfg.modes = (uint8_t)(rx->cfg.modes & (OMNI_MODE_LIVE | OMNI_MODE_BUFFERED));
-    if (rx->cfg.modes == 0u) {
-        rx->cfg.modes = OMNI_MODE_LIVE;
-    }
-    rx->watchdog_ticks = omni_rx_ms_ticks(OMNI_WATCHDOG_MS, rx->cfg.rate_mhz);
-    rx->status_ticks = omni_rx_ms_ticks(OMNI_STATUS_PERIOD_MS, rx->cfg.rate_mhz);
-    rx->banks = (uint8_t)((rx->cfg.wheels + OMNI_WHEELS_PER_CAN_FRAME - 1u) / OMNI_WHEELS_PER_CAN_FRAME);
-    rx->mode = (rx->cfg.modes & OMNI_MODE_LIVE) ? (uint8_t)OMNI_MODE_LIVE : (uint8_t)OMNI_MODE_BUFFERED;
-    rx->mode_pub = rx->mode;
-    rx->state = OMNI_STATE_DISARMED;
-    rx->prev_state = OMNI_STATE_DISARMED;
-    rx->isr_epoch = 1u;
-    rx->play_epoch = 1u;
-    rx->play_pub = 1uL << 16;
-    rx->head_pub = 1uL << 16;
-    omni_serial_decoder_init(&rx->serial);
-}
-
 /* ---- Receive side (receive ISR) ---------------------------------------------- */
 
 static inline void omni_rx_post(omni_rx_t *rx, const omni_rx_event_t *ev)
@@ -788,6 +750,45 @@ static inline void omni_rx_publish(omni_rx_t *rx)
                          + rx->serial.errors.crc + rx->serial.errors.unknown_type;
     OMNI_RX_BARRIER();
     rx->pub_count = count + 1u;
+}
+
+/* ---- Initialisation --------------------------------------------------------- */
+
+/* Context: before the ISRs run.  Out-of-range settings are clamped (wheels 1..8, accel step >= 1,
+ * rate >= 1 mHz, no mode -> live).  Boots DISARMED in live mode (buffered if live is unsupported). */
+static inline void omni_rx_init(omni_rx_t *rx, const omni_rx_config_t *cfg)
+{
+    omni_rx_zero(rx, sizeof *rx);
+    rx->cfg = *cfg;
+    if (rx->cfg.wheels < 1u) {
+        rx->cfg.wheels = 1u;
+    }
+    if (rx->cfg.wheels > OMNI_MAX_WHEELS) {
+        rx->cfg.wheels = OMNI_MAX_WHEELS;
+    }
+    if (rx->cfg.accel_step_lsb < 1u) {
+        rx->cfg.accel_step_lsb = 1u;
+    }
+    if (rx->cfg.rate_mhz < 1u) {
+        rx->cfg.rate_mhz = 1u;
+    }
+    rx->cfg.modes = (uint8_t)(rx->cfg.modes & (OMNI_MODE_LIVE | OMNI_MODE_BUFFERED));
+    if (rx->cfg.modes == 0u) {
+        rx->cfg.modes = OMNI_MODE_LIVE;
+    }
+    rx->watchdog_ticks = omni_rx_ms_ticks(OMNI_WATCHDOG_MS, rx->cfg.rate_mhz);
+    rx->status_ticks = omni_rx_ms_ticks(OMNI_STATUS_PERIOD_MS, rx->cfg.rate_mhz);
+    rx->banks = (uint8_t)((rx->cfg.wheels + OMNI_WHEELS_PER_CAN_FRAME - 1u) / OMNI_WHEELS_PER_CAN_FRAME);
+    rx->mode = (rx->cfg.modes & OMNI_MODE_LIVE) ? (uint8_t)OMNI_MODE_LIVE : (uint8_t)OMNI_MODE_BUFFERED;
+    rx->mode_pub = rx->mode;
+    rx->state = OMNI_STATE_DISARMED;
+    rx->prev_state = OMNI_STATE_DISARMED;
+    rx->isr_epoch = 1u;
+    rx->play_epoch = 1u;
+    rx->play_pub = 1uL << 16;
+    rx->head_pub = 1uL << 16;
+    omni_serial_decoder_init(&rx->serial);
+    omni_rx_publish(rx);
 }
 
 /* Context: control tick, once per firmware period (1 / rate).  Takes the events the receive ISR
