@@ -1,7 +1,8 @@
-"""firmware_protocol: the omnistream wire contract (SPEC 6.1), defined once.
+"""firmware_protocol: the omnistream native wire protocol (PROTOCOL.md), defined once.
 
-``definition`` declares every message; the codec (``codec``, ``serial``), the
-receiver model (``latch``), and the generated DBC, C header and PROTOCOL.md derive
+``definition`` (with ``codes``) declares every message; the codec (``codec``, ``serial``,
+``variants``), the frame-level latch (``latch``), the receiver state machine (``receiver``,
+the twin of ``c/omni_receiver.h``) and the generated DBC, C header and PROTOCOL.md derive
 from it (``python -m firmware_protocol generate``).  Imports nothing from ``streamer``.
 """
 
