@@ -63,6 +63,7 @@ class Receiver(StatusPages):
         self.tx_can = self.tx_serial = 0
         # Python-only statistics (not in the C): rows that reached the tick, the last STOP reason.
         self.rows_taken = 0
+        self.last_row: Row | None = None
         self.stop_reason: int | None = None
         self._snapshot = self._publish_value()
 
@@ -201,6 +202,7 @@ class Receiver(StatusPages):
 
     def _row(self, row: Row) -> None:
         self.rows_taken += 1
+        self.last_row = row
         enable = bool(row.flags & Flag.ENABLE) and not row.flags & Flag.STOP
         if self.state == _LATCHED:
             if self._unlatch_ok and not row.flags & Flag.ENABLE:

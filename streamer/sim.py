@@ -87,8 +87,8 @@ class SimReport:
             f"pose error     {self.pose_error_mm:.3f} mm, {self.heading_error_deg:.4f} deg "
             "(applied setpoints at their seq times)",
             f"real time      {self.realtime_pose_error_mm:.3f} mm, "
-            f"{self.realtime_heading_error_deg:.4f} deg (each setpoint held from its SYNC's arrival "
-            f"until the next, or the {fp.WATCHDOG_MS} ms watchdog)",
+            f"{self.realtime_heading_error_deg:.4f} deg (each setpoint held as the firmware applied "
+            f"it, tick by tick: ramps at its accel step, the {fp.WATCHDOG_MS} ms watchdog)",
         ]
 
 
@@ -122,9 +122,10 @@ class SimulatedBase:
         self._talk = False  # STATUS is sent once the host has sent a CONTROL frame (a handshake)
         self._paced = paced
         self._bus = can.Bus(interface=interface, channel=channel)
-        self._seq: list[int] = []
-        self._arrival_s: list[float] = []
-        self._out: list[tuple[int, ...]] = []
+        self._seq: list[int] = []                  # per row the firmware took: its seq,
+        self._out: list[tuple[int, ...]] = []      # and its setpoints (zero without ENABLE)
+        self._tick_s: list[float] = []             # per firmware tick: its time,
+        self._applied: list[tuple[int, ...]] = []  # and the output the firmware applied
         self._frames = 0
         self._stopping = threading.Event()
         self._thread = threading.Thread(target=self._run, name="simulated-base", daemon=True)
@@ -139,10 +140,11 @@ class SimulatedBase:
         rx.tick()
         self._last_tick_s = now_s
         if rx.rows_taken != taken:
-            snap = rx.snapshot()
-            self._seq.append(snap.seq)
-            self._arrival_s.append(now_s)
-            self._out.append(snap.wheel_lsb)
+            row = rx.last_row
+            self._seq.append(row.seq)
+            self._out.append(row.wheel_lsb if row.flags & fp.Flag.ENABLE else (0,) * len(row.wheel_lsb))
+        self._tick_s.append(now_s)
+        self._applied.append(rx.snapshot().wheel_lsb)
         while (frame := rx.poll_can_tx()) is not None:
             if self._talk:
                 import can
@@ -190,8 +192,8 @@ class SimulatedBase:
         t = self.table
         pose = integrate_applied(t, np.asarray(self._seq, dtype=np.int64),
                                  np.asarray(self._out, dtype=np.float64).reshape(-1, t.n_wheels))
-        realtime = integrate_held(t, np.asarray(self._arrival_s, dtype=np.float64),
-                                  np.asarray(self._out, dtype=np.float64).reshape(-1, t.n_wheels))
+        realtime = integrate_held(t, np.asarray(self._tick_s, dtype=np.float64),
+                                  np.asarray(self._applied, dtype=np.float64).reshape(-1, t.n_wheels))
         planned = (float(t.x_m[-1]), float(t.y_m[-1]), float(t.theta_rad[-1]))
         c = self._rx.snapshot()
         reason = self._rx.stop_reason
@@ -236,8 +238,8 @@ def integrate_applied(table: Any, seq: np.ndarray, output_lsb: np.ndarray) -> tu
 def integrate_held(table: Any, arrival_s: np.ndarray, output_lsb: np.ndarray) -> tuple[float, float, float]:
     """Pose (x m, y m, theta rad) of a base that holds each applied output in real time.
 
-    ``arrival_s`` (k,) are the arrival times of the applied SYNCs, ``output_lsb``
-    (k, n) the outputs they applied.  Output i drives the motors from
+    ``arrival_s`` (k,) are the times the outputs took effect (the simulated base passes
+    its firmware ticks), ``output_lsb`` (k, n) the outputs.  Output i drives the motors from
     ``arrival_s[i]`` until ``arrival_s[i + 1]`` or for ``WATCHDOG_MS`` at most
     (then the watchdog zeroes them); the last one is followed by the STOP or the
     watchdog.  Zero-order hold, integrated exactly for a constant twist per step
