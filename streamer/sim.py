@@ -200,7 +200,7 @@ class SimulatedBase:
         rejected = sum(c.counter(k) for k in ("crc", "missing", "bad_frame", "rejected_rows", "overflow"))
         return SimReport(
             frames_received=self._frames, ticks_applied=len(self._seq), crc_errors=c.counter("crc"),
-            seq_gaps=c.counter("seq_gaps"), rejected_frames=rejected,
+            seq_gaps=seq_jumps(np.asarray(self._seq, dtype=np.int64)), rejected_frames=rejected,
             watchdog_trips=c.counter("watchdog_trips"), stop_count=c.counter("stops"),
             stop_reason=None if reason is None else int(reason), final_pose=pose,
             planned_pose=planned,
@@ -210,6 +210,12 @@ class SimulatedBase:
             realtime_pose_error_mm=1000.0 * math.hypot(realtime[0] - planned[0],
                                                        realtime[1] - planned[1]),
             realtime_heading_error_deg=abs(math.degrees(_wrap(realtime[2] - planned[2]))))
+
+
+def seq_jumps(seq: np.ndarray) -> int:
+    """Steps other than +1 (mod 65536) between consecutive rows: the rows the host skipped, as on
+    the wire (the firmware's own ``seq_gaps`` counts them only while it is ARMED)."""
+    return int(np.count_nonzero(np.diff(seq) % 65536 != 1)) if seq.size > 1 else 0
 
 
 def _wrap(angle_rad: float) -> float:
