@@ -7,8 +7,7 @@ import random
 import struct
 from collections.abc import Iterable, Sequence
 
-from firmware_protocol import (ControlClear, ControlConfigA, ControlConfigB, ControlHold, ControlPlay, Flag,
-                               Mode, SerialControl, encode_can_frame, encode_can_stop, encode_can_tick,
+from firmware_protocol import (ControlConfigA, ControlConfigB, ControlHold, ControlPlay, Mode, SerialControl, encode_can_frame, encode_can_stop, encode_can_tick,
                                encode_serial_frame, encode_serial_setpoint, encode_serial_stop)
 from firmware_protocol.receiver import Receiver, ReceiverConfig
 
@@ -120,4 +119,3 @@ def ramp_table(n_wheels: int, rows: int, step: int, seed: int) -> list[list[int]
 
 
 PLAY, HOLD = ControlPlay(), ControlHold()
-__all__ = ["ControlClear", "HOLD", "PLAY"]

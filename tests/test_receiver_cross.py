@@ -16,7 +16,8 @@ from pathlib import Path
 import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
-from firmware_protocol import ControlClear, ControlConfigB, Flag, Mode, StopReason
+from firmware_protocol import (ControlClear, ControlConfigB, Flag, Mode, SerialStatus, StopReason, decode_can_frame,
+                               decode_serial_frame)
 from firmware_protocol.receiver import ReceiverConfig
 
 from .receiver_scripts import (HOLD, PLAY, can, can_tick, config, control, driver_args, outputs,
@@ -55,6 +56,12 @@ def check(drivers, cfg: ReceiverConfig, events, rows: int = 256) -> list[str]:
     """Both traces equal, and the properties every trace has; returns the trace."""
     expected = python_trace(cfg, events, rows)
     assert c_trace(drivers[rows], cfg, events) == expected
+    for line in expected:  # every STATUS frame sent is a valid page for the host's decoder
+        if line.startswith("TXC"):
+            _, can_id, data = line.split()
+            assert type(decode_can_frame(int(can_id, 16), bytes.fromhex(data), cfg.base_id)).__name__.startswith("Status")
+        elif line.startswith("TXS"):
+            assert isinstance(decode_serial_frame(bytes.fromhex(line.split()[1])[:-1]), SerialStatus)
     previous = (0,) * cfg.wheels
     for state, out in outputs(expected):
         assert all(abs(a - b) <= cfg.accel_step_lsb for a, b in zip(out, previous)), (previous, out)
