@@ -296,7 +296,7 @@ SERIAL_MESSAGES: tuple[SerialMessage, ...] = (
     ), Field("wheel", I16, "speed setpoint of each wheel (LSB = scale, rad/s)", count=MAX_WHEELS,
              scaled=True, unit="rad/s"),
         "Setpoints of all n wheels: live, applied at the next firmware tick; with QUEUE, stored."),
-    SerialMessage("STOP", 0x03, HOST, "seq of the tick after the last setpoint sent", (_REASON,),
+    SerialMessage("STOP", 0x03, HOST, "the tick counter continued: the last setpoint's seq + 1, + 2, + 3 for the three repeats", (_REASON,),
                   None, "Ramp to zero now (the buffered queue is discarded); EMERGENCY latches."),
     SerialMessage("CONTROL", 0x05, HOST, "the host's tick counter when sent (informational)", (),
                   None, "The bytes of a CAN CONTROL frame: opcode, then its fields.",
