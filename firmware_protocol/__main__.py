@@ -12,10 +12,8 @@ import math
 import sys
 from collections.abc import Sequence
 
-from .busload import (buffered_refill_can_load, buffered_refill_serial_load, can_frame_bits, native_can_dlcs,
-                      native_can_load, serial_frame_bytes, serial_load)
-from .definition import REFILL_ROWS_PER_TICK
-from .definition import DEFAULT_SERIAL_BAUD, MAX_WHEELS
+from .busload import busload_report
+from .definition import DEFAULT_SERIAL_BAUD, MAX_WHEELS, REFILL_ROWS_PER_TICK
 from .errors import ProtocolError
 from .generate import REGENERATE_COMMAND, generate, stale_files
 
@@ -48,32 +46,6 @@ def _row_count(text: str) -> int:
     if not text.isdigit() or int(text) < 1:
         raise argparse.ArgumentTypeError(f"{text!r}: rows per tick must be an integer >= 1")
     return int(text)
-
-
-def busload_report(n_wheels: int, rate_hz: float, bitrate: float, baud: float,
-                   feedback_rate_hz: float = 0.0, refill_rows: int = REFILL_ROWS_PER_TICK) -> str:
-    """The text printed by ``busload`` (also quoted in PROTOCOL.md)."""
-    dlcs = native_can_dlcs(n_wheels)
-    frames = " + ".join(f"{can_frame_bits(d)} (DLC {d})" for d in dlcs)
-    can = native_can_load(n_wheels, rate_hz, bitrate, feedback_rate_hz)
-    serial = serial_load(n_wheels, rate_hz, baud)
-    def verdict(load: float) -> str:
-        return "  -> exceeds the link capacity: lower the rate or raise the bit rate" if load > 1 else ""
-
-    lines = [
-        f"native protocol, {n_wheels} wheels at {rate_hz:g} Hz",
-        f"CAN per tick: {frames} = {sum(can_frame_bits(d) for d in dlcs)} bits worst case "
-        f"(11-bit id, stuffing, 3-bit intermission)",
-        f"  {can.describe()}", verdict(can.load),
-        f"serial per tick: {serial_frame_bytes(n_wheels)} bytes (COBS + 0x00) x 10 bits (8N1)",
-        f"  {serial.describe()}", verdict(serial.load),
-        f"buffered mode, worst case: a refill of {refill_rows} queued rows every tick period",
-        f"  {(refill_can := buffered_refill_can_load(n_wheels, rate_hz, bitrate, refill_rows)).describe()}",
-        verdict(refill_can.load),
-        f"  {(refill_serial := buffered_refill_serial_load(n_wheels, rate_hz, baud, refill_rows)).describe()}",
-        verdict(refill_serial.load),
-    ]
-    return "\n".join(line for line in lines if line)
 
 
 def _parser() -> argparse.ArgumentParser:

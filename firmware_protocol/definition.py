@@ -26,6 +26,7 @@ BUFFER_ROWS = 256  # default ring of the buffered mode (a power of two; the C ta
 STATUS_PERIOD_MS = 10  # STATUS pages at least this often while not DISARMED
 COUNTERS_EVERY = 10  # a COUNTERS page every 10th STATUS period (and the heartbeat while DISARMED)
 REFILL_ROWS_PER_TICK = 2  # the host queues at most this many rows per tick period (bus budget)
+INT16_MIN, INT16_MAX = -32768, 32767  # the range of a wheel setpoint (int16 LSB)
 
 HOST = "HOST"
 FIRMWARE = "FIRMWARE"
@@ -144,13 +145,6 @@ class CanMessage:
     def fixed_dlc(self) -> bool:
         """Whether every frame of this message has DLC ``dlc``."""
         return all(v.size == self.dlc for v in self.variants)
-
-    def field_offsets(self) -> tuple[int, ...]:
-        offsets, at = [], 0
-        for f in self.fields:
-            offsets.append(at)
-            at += f.size
-        return tuple(offsets)
 
 
 @dataclass(frozen=True)

@@ -7,6 +7,7 @@ enum member when the value is known and the plain int otherwise (reserved codes)
 
 from __future__ import annotations
 
+import enum
 from dataclasses import dataclass
 
 from .definition import (ConfigResult, ControlOp, ErrorFlag, Flag, Mode, ReceiverState, StatusFlag,
@@ -190,9 +191,10 @@ class SerialFeedback:
 CanMessageValue = CanSetpoint | CanSync | CanStop | CanFeedback | StatusValue | ControlValue
 SerialMessageValue = SerialSetpoint | SerialStop | SerialControl | SerialStatus | SerialFeedback
 
-ENUMS = {"Flag": Flag, "StopReason": StopReason, "StatusFlag": StatusFlag, "ErrorFlag": ErrorFlag,
-         "ReceiverState": ReceiverState, "Mode": Mode, "ControlOp": ControlOp, "StatusKind": StatusKind,
-         "ConfigResult": ConfigResult}
+ENUMS: dict[str, type[enum.IntEnum] | type[enum.IntFlag]] = {
+    "Flag": Flag, "StopReason": StopReason, "StatusFlag": StatusFlag, "ErrorFlag": ErrorFlag,
+    "ReceiverState": ReceiverState, "Mode": Mode, "ControlOp": ControlOp, "StatusKind": StatusKind,
+    "ConfigResult": ConfigResult}
 
 
 def enum_value(enum_name: str, value: int) -> int:

@@ -26,20 +26,20 @@ import math
 import threading
 import time
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
 import firmware_protocol as fp
 
 from .kinematics import Kinematics, wheel_radps_from_controller, world_from_body
+from .tableview import StreamTable
 
 RECV_POLL_S = 0.005
 DRAIN_IDLE_S = 0.05
 SETTLE_TICKS = 100_000  # ticks after the stream at most (watchdog + a full-scale ramp at 1 LSB/tick)
 
 
-def firmware_config(table: Any, base_id: int) -> fp.ReceiverConfig:
+def firmware_config(table: StreamTable, base_id: int) -> fp.ReceiverConfig:
     """The simulated firmware's configuration: the table's wheels, rate and scale, and an accel step
     (LSB per tick) of the robot's limit plus 2 LSB of rounding, or the table's largest row-to-row
     change if that is larger, so a valid table is never distorted by the firmware's ramp."""
@@ -102,7 +102,7 @@ def _reason_name(code: int) -> str:
 class SimulatedBase:
     """Receives native-protocol CAN frames on a python-can channel in a thread."""
 
-    def __init__(self, table: Any, channel: str, *, base_id: int = fp.DEFAULT_BASE_ID,
+    def __init__(self, table: StreamTable, channel: str, *, base_id: int = fp.DEFAULT_BASE_ID,
                  interface: str = "virtual", paced: bool = True) -> None:
         """``table`` is the SetpointTable being streamed (robot, scale, plan to compare).
 
@@ -141,6 +141,7 @@ class SimulatedBase:
         self._last_tick_s = now_s
         if rx.rows_taken != taken:
             row = rx.last_row
+            assert row is not None  # a row was taken
             self._seq.append(row.seq)
             self._out.append(row.wheel_lsb if row.flags & fp.Flag.ENABLE else (0,) * len(row.wheel_lsb))
         self._tick_s.append(now_s)
@@ -222,7 +223,7 @@ def _wrap(angle_rad: float) -> float:
     return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
 
 
-def integrate_applied(table: Any, seq: np.ndarray, output_lsb: np.ndarray) -> tuple[float, float, float]:
+def integrate_applied(table: StreamTable, seq: np.ndarray, output_lsb: np.ndarray) -> tuple[float, float, float]:
     """Pose (x m, y m, theta rad) after the applied ticks, from the table's initial pose.
 
     ``seq`` (k,) are the applied seqs (mod 65536, unwrapped here), ``output_lsb``
@@ -241,7 +242,7 @@ def integrate_applied(table: Any, seq: np.ndarray, output_lsb: np.ndarray) -> tu
     return x, y, float(theta[-1])
 
 
-def integrate_held(table: Any, arrival_s: np.ndarray, output_lsb: np.ndarray) -> tuple[float, float, float]:
+def integrate_held(table: StreamTable, arrival_s: np.ndarray, output_lsb: np.ndarray) -> tuple[float, float, float]:
     """Pose (x m, y m, theta rad) of a base that holds each applied output in real time.
 
     ``arrival_s`` (k,) are the times the outputs took effect (the simulated base passes

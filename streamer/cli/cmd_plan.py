@@ -9,16 +9,18 @@ stretches time to fit or ``--allow-violations`` says to write it anyway.
 from __future__ import annotations
 
 import argparse
-import math
 
 import numpy as np
 
-from ..errors import InputError, PlanningError
+import firmware_protocol as fp
+
+from ..errors import PlanningError
 from ..limits import PlanReport
-from ..mission import MAX_RATE_HZ, Mission, load_mission
+from ..mission import Mission, load_mission
 from ..planner import Trajectory
-from ..table import SetpointTable, build_table
-from .cmd_info import limit_lines
+from ..table import SetpointTable
+from ..tablebuild import build_table
+from .common import limit_lines, parse_rate
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -34,21 +36,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--allow-violations", action="store_true",
                    help="write the table even if it exceeds max_wheel_speed / max_wheel_accel")
     p.set_defaults(func=run)
-
-
-def parse_rate(text: str | None, default_hz: float) -> float:
-    """The --rate option in Hz; raises :class:`InputError` unless 0 < rate <= 20 kHz."""
-    if text is None:
-        return default_hz
-    try:
-        rate_hz = float(text)
-    except ValueError as err:
-        raise InputError(f"must be a number of Hz, not {text!r}", source="--rate",
-                         fix="use a rate such as 1000") from err
-    if not (math.isfinite(rate_hz) and 0.0 < rate_hz <= MAX_RATE_HZ):
-        raise InputError(f"must be in (0, {MAX_RATE_HZ:g}] Hz, not {text}", source="--rate",
-                         fix="use a rate such as 1000") from None
-    return rate_hz
 
 
 def segment_summary_lines(trajectory: Trajectory) -> list[str]:
@@ -96,7 +83,7 @@ def payload_line(table: SetpointTable) -> str:
     payload = table.payload_lsb()
     peak_lsb = int(np.max(np.abs(payload.astype(np.int32))))
     return (f"payload int16 at {table.scale_radps_per_lsb:g} rad/s per LSB (motor side): "
-            f"peak {peak_lsb} LSB of 32767, crc32 0x{table.crc32:08x}")
+            f"peak {peak_lsb} LSB of {fp.INT16_MAX}, crc32 0x{table.crc32:08x}")
 
 
 def violation_error(mission: Mission, report: PlanReport) -> PlanningError:

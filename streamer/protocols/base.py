@@ -1,7 +1,8 @@
 """Protocol adapters: a SetpointTable becomes precomputed per-tick frames.
 
 An adapter is built once per stream, before the first tick, for one transport
-kind (``"can"``: ``can.Message`` frames; ``"serial"``: ``bytes``).  Everything
+kind (``"can"``: ``can.Message`` frames or 16-byte ``struct can_frame`` records,
+see :mod:`.frames`; ``"serial"``: ``bytes``).  Everything
 the loop sends comes from it, as *ticks*: a tuple of frames sent together at
 one deadline (the number of frames per tick is the adapter's business).
 
@@ -30,8 +31,10 @@ from ..errors import InputError
 from ..kinematics import controller_radps
 from ..mission import StreamConfig
 from ..safestop import StopCause
+from ..tableview import StreamTable
 
 Tick = tuple[Any, ...]
+STOP_REPEATS = 3  # STOP ticks sent: a lost frame must not leave a receiver waiting for its watchdog
 
 
 class ProtocolAdapter(abc.ABC):
@@ -40,12 +43,12 @@ class ProtocolAdapter(abc.ABC):
     name: ClassVar[str] = ""
     transport_kinds: ClassVar[frozenset[str]] = frozenset()
 
-    def __init__(self, table: Any, transport_kind: str, stream: StreamConfig) -> None:
+    def __init__(self, table: StreamTable, transport_kind: str, stream: StreamConfig) -> None:
         """Raises :class:`InputError` when this protocol cannot run on ``transport_kind``."""
         if transport_kind not in self.transport_kinds:
             kinds = " or ".join(sorted(self.transport_kinds))
             raise InputError(f"protocol {self.name!r} runs on {kinds}, not {transport_kind}",
-                             source="--protocol", fix=f"use a {kinds} transport or another protocol")
+                             option="protocol", fix=f"use a {kinds} transport or another protocol")
         self.table = table
         self.transport_kind = transport_kind
         self.stream = stream

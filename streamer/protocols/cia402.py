@@ -24,9 +24,11 @@ from typing import Any, Sequence
 import numpy as np
 
 from ..errors import InputError
+from ..protocolconf import cia402 as cia402_entry
 from ..safestop import StopCause
-from .base import Tick
-from .controller import STOP_REPEATS, ControllerAdapter, array_ticks, message, motor_revps
+from ..tableview import StreamTable
+from .base import STOP_REPEATS, Tick
+from .controller import ControllerAdapter, array_ticks, message, motor_revps
 
 CONTROLWORD = 0x6040
 MODES_OF_OPERATION = 0x6060
@@ -45,7 +47,7 @@ def import_canopen() -> Any:
         import canopen
     except ImportError as err:
         raise InputError("needs the canopen package, which is not installed",
-                         source="--protocol canopen",
+                         source="{protocol} canopen",
                          fix="pip install 'omnistream[canopen]' (or pip install canopen)") from err
     return canopen
 
@@ -80,7 +82,7 @@ def drive_object_dictionary(canopen: Any) -> Any:
 def capture_network(canopen: Any) -> Any:
     """A ``canopen.Network`` that records ``(can_id, data)`` instead of sending."""
 
-    class CaptureNetwork(canopen.Network):  # type: ignore[misc, name-defined]
+    class CaptureNetwork(canopen.Network):
         def __init__(self) -> None:
             super().__init__()
             self.frames: list[tuple[int, bytes]] = []
@@ -98,9 +100,9 @@ def capture_network(canopen: Any) -> Any:
 class CanopenAdapter(ControllerAdapter):
     """CiA 402 velocity: RPDO1 (0x60FF) per node, then SYNC, every tick."""
 
-    name = "canopen"
+    name = cia402_entry.NAME
 
-    def __init__(self, table: Any, transport_kind: str, stream: Any) -> None:
+    def __init__(self, table: StreamTable, transport_kind: str, stream: Any) -> None:
         super().__init__(table, transport_kind, stream)
         self.node_ids = self.wheel_ids(lambda i: i + 1)
         self._co = import_canopen()

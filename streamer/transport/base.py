@@ -4,8 +4,9 @@ Backends implement three hooks (``_open``, ``_send_tick``, ``_close``); the base
 class validates state, counts frames and bytes, turns every failure into a
 :class:`~streamer.errors.TransportError` with one clear line, and closes exactly
 once (STYLE.md habit 4).  A *tick* is the tuple of frames sent together at one
-deadline; what a frame is depends on the backend (``can.Message`` for CAN,
-``bytes`` for serial), and the protocol adapters produce matching frames.
+deadline; what a frame is depends on the backend (for CAN a ``can.Message`` or a
+16-byte ``struct can_frame`` record, ``bytes`` for serial), and the protocol
+adapters produce matching frames.
 """
 
 from __future__ import annotations
@@ -30,9 +31,14 @@ class Transport(abc.ABC):
         self.description = description
         self.frames_sent = 0
         self.ticks_sent = 0
-        self.send_errors = 0
+        self.log_error: str | None = None  # a recording that could not be written, said at close
         self._is_open = False
         self._closed = False
+
+    @property
+    def bitrate(self) -> int | None:
+        """The link's rate in bit/s (baud on a serial line), or None when unknown."""
+        return None
 
     # ------------------------------------------------------------------ hooks
 
@@ -82,7 +88,6 @@ class Transport(abc.ABC):
         try:
             self._send_tick(frames)
         except Exception as err:
-            self.send_errors += 1
             raise TransportError(f"{self.description}: send failed: "
                                  f"{self._describe_error(err)}") from err
         self.ticks_sent += 1
