@@ -12,7 +12,7 @@ import firmware_protocol as fp
 from streamer import examples
 from streamer.mission import load_mission
 from streamer.sim import SimulatedBase, firmware_config
-from streamer.table import build_table
+from streamer.tablebuild import build_table
 
 
 @pytest.fixture(scope="module")
