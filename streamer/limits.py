@@ -56,8 +56,14 @@ class Violation:
         """One line for people: segment, time, wheel, value against limit."""
         name = "max_wheel_speed" if self.quantity == "speed" else "max_wheel_accel"
         return (f"segment {self.segment}: wheel w{self.wheel} {self.quantity} "
-                f"{self.value:.3f} {self.unit} at t = {self.t_s:.3f} s exceeds "
-                f"{name} = {self.limit:g} {self.unit} ({self.value / self.limit:.3f}x)")
+                f"{_num(self.value)} {self.unit} at t = {self.t_s:.3f} s exceeds "
+                f"{name} = {self.limit:g} {self.unit} ({_num(self.value / self.limit)}x)")
+
+
+def _num(value: float) -> str:
+    """Three decimals for a number of everyday size, else 4 significant digits (never
+    300 digits for an absurd one)."""
+    return f"{value:.3f}" if abs(value) < 1e6 else f"{value:.4g}"
 
 
 @dataclass(frozen=True)
@@ -109,6 +115,19 @@ class PlanReport:
     @property
     def unscaled_duration_s(self) -> float:
         return float(sum(self.unscaled_durations_s))
+
+    @property
+    def posture_warnings(self) -> tuple[str, ...]:
+        """One line per segment whose ``paper`` posture overshoots (planned on request)."""
+        if self.trajectory is None:
+            return ()
+        return tuple(
+            f"segment {seg.index} (waypoints[{seg.index}] -> waypoints[{seg.index + 1}]): the "
+            f"paper's posture at T = {seg.duration_s:.4g} s overshoots its end values by "
+            f"{seg.profile.overshoot_rad:.3g} rad ({math.degrees(seg.profile.overshoot_rad):.3g} "
+            f"deg; the overshoot check allows {seg.profile.allowed_rad:.3g} rad), planned as "
+            "published (--allow-posture-overshoot)"
+            for seg in self.trajectory.segments if getattr(seg.profile, "overshoot_rad", 0.0) > 0)
 
     @property
     def segment_stretch(self) -> tuple[float, ...]:

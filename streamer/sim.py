@@ -26,6 +26,7 @@ import math
 import threading
 import time
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -71,6 +72,7 @@ class SimReport:
     realtime_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
     realtime_pose_error_mm: float = 0.0
     realtime_heading_error_deg: float = 0.0
+    stop_row: int = -1  # the table row the poses are compared at (where the stream stopped)
 
     def lines(self) -> list[str]:
         """The simulated base's report, one fact per line."""
@@ -82,10 +84,11 @@ class SimReport:
             f"sim errors     CRC {self.crc_errors}, seq gaps {self.seq_gaps}, "
             f"rejected {self.rejected_frames}, watchdog trips {self.watchdog_trips}",
             f"sim stop       {self.stop_count} STOP frames, reason {reason}",
-            f"final pose     x {x:.4f} m, y {y:.4f} m, theta {math.degrees(th):.3f} deg "
+            f"pose at stop   x {x:.4f} m, y {y:.4f} m, theta {math.degrees(th):.3f} deg "
             f"(plan x {px:.4f} m, y {py:.4f} m, theta {math.degrees(pth):.3f} deg)",
-            f"pose error     {self.pose_error_mm:.3f} mm, {self.heading_error_deg:.4f} deg "
-            "(applied setpoints at their seq times)",
+            f"pose error     {self.pose_error_mm:.3f} mm, {self.heading_error_deg:.4f} deg at row "
+            f"{self.stop_row + 1} (applied setpoints at their seq times, against the plan at the "
+            "row where the stream stopped)",
             f"real time      {self.realtime_pose_error_mm:.3f} mm, "
             f"{self.realtime_heading_error_deg:.4f} deg (each setpoint held as the firmware applied "
             f"it, tick by tick: ramps at its accel step, the {fp.WATCHDOG_MS} ms watchdog)",
@@ -121,11 +124,13 @@ class SimulatedBase:
         self._last_tick_s: float | None = None
         self._talk = False  # STATUS is sent once the host has sent a CONTROL frame (a handshake)
         self._paced = paced
-        self._bus = can.Bus(interface=interface, channel=channel)
+        self._bus: Any = can.Bus(interface=interface, channel=channel)
         self._seq: list[int] = []                  # per row the firmware took: its seq,
-        self._out: list[tuple[int, ...]] = []      # and its setpoints (zero without ENABLE)
+        self._out: list[tuple[int, ...]] = []      # its setpoints (zero without ENABLE),
+        self._ramping: list[bool] = []             # and whether it was a STOP-ramp tick
         self._tick_s: list[float] = []             # per firmware tick: its time,
-        self._applied: list[tuple[int, ...]] = []  # and the output the firmware applied
+        self._applied: list[tuple[int, ...]] = []  # the output the firmware applied,
+        self._tick_ramping: list[bool] = []        # and whether the host's stop ramp had begun
         self._frames = 0
         self._stopping = threading.Event()
         self._thread = threading.Thread(target=self._run, name="simulated-base", daemon=True)
@@ -134,8 +139,17 @@ class SimulatedBase:
         self._thread.start()
         return self
 
+    def close(self) -> None:
+        """Stop the thread if it runs and release the bus (idempotent; for error paths)."""
+        self._stopping.set()
+        if self._thread.is_alive():
+            self._thread.join()
+        if self._bus is not None:
+            self._bus.shutdown()
+            self._bus = None
+
     def _tick(self, now_s: float) -> None:
-        """One firmware tick at ``now_s``: keeps the output if it took a row, sends STATUS due."""
+        """One firmware tick at ``now_s``: keeps the row it took and its output, sends STATUS due."""
         rx, taken = self._rx, self._rx.rows_taken
         rx.tick()
         self._last_tick_s = now_s
@@ -144,10 +158,12 @@ class SimulatedBase:
             assert row is not None  # a row was taken
             self._seq.append(row.seq)
             self._out.append(row.wheel_lsb if row.flags & fp.Flag.ENABLE else (0,) * len(row.wheel_lsb))
+            self._ramping.append(bool(row.flags & fp.Flag.STOP))
         self._tick_s.append(now_s)
         self._applied.append(rx.snapshot().wheel_lsb)
+        self._tick_ramping.append(bool(self._ramping) and self._ramping[-1])
         while (frame := rx.poll_can_tx()) is not None:
-            if self._talk:
+            if self._talk and self._bus is not None:
                 import can
                 self._bus.send(can.Message(arbitration_id=frame[0], data=frame[1], is_extended_id=False))
 
@@ -176,26 +192,37 @@ class SimulatedBase:
             if rx.pending():
                 self._tick(msg.timestamp)
 
-    def finish(self) -> SimReport:
-        """Drain the bus, stop the thread, integrate the pose and report."""
+    def finish(self, stop_row: int | None = None) -> SimReport:
+        """Drain the bus, stop the thread, integrate the pose and report.
+
+        ``stop_row`` is the last table row the host sent (default: the last row):
+        the pose is compared with the plan there, over the table ticks applied (the
+        ramp after an interrupted stream moves the base on, off the plan).
+        """
         self._stopping.set()
-        self._thread.join()
+        if self._thread.is_alive():
+            self._thread.join()
         # the firmware goes on ticking: a STOP ramps out, silence without one trips the watchdog
         start = self._last_tick_s or 0.0
         for k in range(1, SETTLE_TICKS + 1):
             if self._rx.state in (fp.ReceiverState.DISARMED, fp.ReceiverState.LATCHED):
                 break
             self._tick(start + k * self.table.period_s)
-        self._bus.shutdown()
-        return self._report()
+        self.close()
+        last = self.table.rows - 1 if stop_row is None else max(0, min(stop_row, self.table.rows - 1))
+        return self._report(last)
 
-    def _report(self) -> SimReport:
+    def _report(self, stop_row: int) -> SimReport:
         t = self.table
-        pose = integrate_applied(t, np.asarray(self._seq, dtype=np.int64),
-                                 np.asarray(self._out, dtype=np.float64).reshape(-1, t.n_wheels))
-        realtime = integrate_held(t, np.asarray(self._tick_s, dtype=np.float64),
-                                  np.asarray(self._applied, dtype=np.float64).reshape(-1, t.n_wheels))
-        planned = (float(t.x_m[-1]), float(t.y_m[-1]), float(t.theta_rad[-1]))
+        table_ticks = ~np.asarray(self._ramping, dtype=bool)
+        out = np.asarray(self._out, dtype=np.float64).reshape(-1, t.n_wheels)
+        pose = integrate_applied(t, np.asarray(self._seq, dtype=np.int64)[table_ticks],
+                                 out[table_ticks])
+        firmware_ticks = ~np.asarray(self._tick_ramping, dtype=bool)
+        applied = np.asarray(self._applied, dtype=np.float64).reshape(-1, t.n_wheels)
+        realtime = integrate_held(t, np.asarray(self._tick_s, dtype=np.float64)[firmware_ticks],
+                                  applied[firmware_ticks])
+        planned = (float(t.x_m[stop_row]), float(t.y_m[stop_row]), float(t.theta_rad[stop_row]))
         c = self._rx.snapshot()
         reason = self._rx.stop_reason
         rejected = sum(c.counter(k) for k in ("crc", "missing", "bad_frame", "rejected_rows", "overflow"))
@@ -204,7 +231,7 @@ class SimulatedBase:
             seq_gaps=seq_jumps(np.asarray(self._seq, dtype=np.int64)), rejected_frames=rejected,
             watchdog_trips=c.counter("watchdog_trips"), stop_count=c.counter("stops"),
             stop_reason=None if reason is None else int(reason), final_pose=pose,
-            planned_pose=planned,
+            planned_pose=planned, stop_row=stop_row,
             pose_error_mm=1000.0 * math.hypot(pose[0] - planned[0], pose[1] - planned[1]),
             heading_error_deg=abs(math.degrees(_wrap(pose[2] - planned[2]))),
             realtime_pose=realtime,

@@ -10,10 +10,13 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import sys
 from typing import Sequence
 
 from .. import __version__
 from ..errors import OmnistreamError
+from ..fileio import SignalExit
+from . import safeout
 from .common import error, error_text
 
 # Order is the order of ``omnistream --help``.
@@ -33,14 +36,28 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    previous = sys.stdout
+    stdout = safeout.install()
+    try:
+        return _run(argv, stdout)
+    finally:
+        sys.stdout = previous
+
+
+def _run(argv: Sequence[str] | None, stdout: safeout.PipeSafeStdout) -> int:
     args = build_parser().parse_args(argv)
     try:
-        return int(args.func(args) or 0)
+        code = int(args.func(args) or 0)
     except OmnistreamError as err:
         error(error_text(err))
         return err.exit_code
     except KeyboardInterrupt:
         error("interrupted")
         return 130
-    except BrokenPipeError:
-        return 1
+    except SignalExit as sig:
+        error(f"{sig} (no partial output file is left)")
+        return sig.exit_code
+    if stdout.broken:
+        print("omnistream: note: standard output was closed early (broken pipe); the rest of "
+              "the report was dropped, the command itself completed", file=sys.stderr)
+    return code

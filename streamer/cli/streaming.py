@@ -3,39 +3,59 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
+import os
 import signal
 import sys
 from typing import Any, TextIO
 
 import numpy as np
 
+import firmware_protocol as fp
+
 from ..errors import DeadlineError, InputError, TransportError
 from ..loop import DEFAULT_SPIN_NS
 from ..mission import StreamConfig
-from ..session import LinkOptions, SessionResult, run_session
+from ..safestop import signal_exit_code
+from ..session import AUTO, LinkOptions, SessionResult, run_session
 from ..tableview import StreamTable
 from .common import error, error_text
 
-EXIT_SIGNAL = {signal.SIGINT: 130, signal.SIGTERM: 143}
+
+def max_skipped_option(text: str) -> int | str | None:
+    """--max-skipped: a number of rows, ``none`` or ``auto`` (checked by check_loop_options)."""
+    word = text.strip().lower()
+    if word == "none":
+        return None
+    try:
+        return int(word)
+    except ValueError:
+        return word  # "auto", or bad input reported in one line by check_loop_options
 
 
 def add_stream_options(p: argparse.ArgumentParser) -> None:
     """Loop options shared by ``stream`` and ``demo``."""
-    p.add_argument("--max-skipped", type=int, metavar="N",
-                   help="abort (with the safe stop) when more than N rows in a row are skipped")
+    p.add_argument("--max-skipped", type=max_skipped_option, default=AUTO, metavar="N|none|auto",
+                   help="stop (safely, exit 1) when more than N rows in a row are skipped; "
+                        "auto (the default) for a native stream: the rows of one firmware watchdog "
+                        f"period ({fp.WATCHDOG_MS} ms), so a host stall that would trip it ends "
+                        "the stream; a dry run only reports; none: never")
     p.add_argument("--spin-us", type=float, default=DEFAULT_SPIN_NS / 1000, metavar="US",
                    help="sleep until this long before each deadline, then spin (default %(default)g)")
     p.add_argument("--realtime", action="store_true",
-                   help="ask for SCHED_FIFO priority, mlockall and a CPU affinity")
+                   help="ask for SCHED_FIFO priority, mlockall, a CPU affinity and a 0 us CPU "
+                        "wake-up latency for the loop's thread while it streams (undone after)")
     p.add_argument("--quiet", action="store_true", help="no live progress line")
 
 
 
 def check_loop_options(args: argparse.Namespace) -> None:
     """Raises :class:`InputError` for out-of-range loop options."""
-    if args.max_skipped is not None and args.max_skipped < 0:
-        raise InputError(f"must be >= 0, not {args.max_skipped}", source="--max-skipped",
-                         fix="give a number of rows, e.g. --max-skipped 5")
+    ms = args.max_skipped
+    if (isinstance(ms, int) and ms < 0) or (isinstance(ms, str) and ms != AUTO):
+        raise InputError(f"must be a number of rows >= 0, none or auto, not {ms}",
+                         source="--max-skipped",
+                         fix="give e.g. --max-skipped 20, or --max-skipped none")
     if getattr(args, "send_timeout_ms", 1.0) <= 0:
         raise InputError(f"must be > 0 ms, not {args.send_timeout_ms:g}", source="--send-timeout-ms",
                          fix="use e.g. --send-timeout-ms 50")
@@ -46,7 +66,9 @@ def check_loop_options(args: argparse.Namespace) -> None:
 
 
 class ProgressLine:
-    """Live one-line display on a terminal: elapsed / total, row, lateness p99 (recent)."""
+    """Live one-line display on a terminal: elapsed / total, row, lateness p99 (recent).
+
+    Called from the session's progress thread, never from the loop's."""
 
     def __init__(self, rate_hz: float, stream: TextIO = sys.stderr) -> None:
         self.rate_hz, self.stream = rate_hz, stream
@@ -63,9 +85,8 @@ class ProgressLine:
 
 
 
-def realtime_setup(streamer: Any, transport: Any) -> None:
-    from ..realtime import request_realtime
-    for grant in request_realtime():
+def print_grants(grants: list[Any]) -> None:
+    for grant in grants:
         print(f"realtime: {grant.line()}", file=sys.stderr)
 
 
@@ -76,43 +97,66 @@ def stream_table(table: StreamTable, stream: StreamConfig, link: LinkOptions, ar
     check_loop_options(args)
     show_progress = not args.quiet and sys.stderr.isatty()
     progress = ProgressLine(table.rate_hz) if show_progress else None
-    print(header, flush=True)
     try:
         return run_session(table, stream, link, spin_ns=int(round(args.spin_us * 1000)),
                            max_skipped=args.max_skipped, progress=progress,
-                           before_start=realtime_setup if args.realtime else None)
+                           realtime=args.realtime, on_realtime=print_grants,
+                           announce=lambda: print(header, flush=True),
+                           source=getattr(args, "source", None))
     finally:
         if progress is not None:
-            progress.end()
+            with contextlib.suppress(OSError):  # the terminal may be gone (SIGHUP)
+                progress.end()
 
 
 
 def print_report(session: SessionResult) -> None:
-    for line in session.stats.lines():
-        print(line)
+    """The end-of-stream report on stdout; nothing if the terminal is gone (a dropped SSH
+    session's SIGHUP): the exit code still says how the stream ended."""
+    lines = list(session.stats.lines())
     if session.sim is not None:
-        for line in session.sim.lines():
-            print(line)
+        lines += session.sim.lines()
     if session.tracking is not None:
-        for line in session.tracking.lines():
+        lines += session.tracking.lines()
+    lines.append(session.verdict.line())
+    try:
+        for line in lines:
             print(line)
+        sys.stdout.flush()
+    except OSError:
+        _drop_dead_terminal()
+
+
+def _drop_dead_terminal() -> None:
+    """stdout/stderr went away (EIO after a hangup): write nowhere from now on, so neither
+    a later message nor the interpreter's final flush turns into another exit code."""
+    devnull = open(os.devnull, "w")
+    sys.stdout = sys.stderr = devnull
 
 
 
 def exit_code(session: SessionResult) -> int:
     """Print the one-line outcome of a failed or interrupted stream; return the exit code."""
+    try:
+        return _outcome(session)
+    except OSError:  # a terminal that is gone does not change the code
+        _drop_dead_terminal()
+        return _outcome(session, say=lambda _line: None)
+
+
+def _outcome(session: SessionResult, say: Any = error) -> int:
     res = session.result
     stop = (f"safe stop sent ({res.ramp.count} ramp ticks, STOP reason {res.cause.name.lower()})"
             if res.stop_sent else f"STOP could not be sent: {res.stop_error}")
     if res.error is not None:
         kind = "" if isinstance(res.error, (TransportError, DeadlineError)) else "internal error: "
-        error(f"{kind}{error_text(res.error)}; {stop}")
+        say(f"{kind}{error_text(res.error)}; {stop}")
         return 1
     if session.log_error:
-        error(session.log_error)
+        say(session.log_error)
         return 1
     if session.signals:
         sig = signal.Signals(session.signals[0])
-        error(f"interrupted by {sig.name} at row {res.table.last_index + 1}/{res.rows}; {stop}")
-        return EXIT_SIGNAL.get(sig, 130)
+        say(f"interrupted by {sig.name} at row {res.table.last_index + 1}/{res.rows}; {stop}")
+        return signal_exit_code(sig)
     return 0

@@ -31,7 +31,6 @@ class Transport(abc.ABC):
         self.description = description
         self.frames_sent = 0
         self.ticks_sent = 0
-        self.log_error: str | None = None  # a recording that could not be written, said at close
         self._is_open = False
         self._closed = False
 
