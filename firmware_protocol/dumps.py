@@ -1,4 +1,4 @@
-"""Setpoint-table dump formats for firmware (SPEC section 5): C header and binary blob.
+"""Setpoint-table dump formats for firmware: C header (with its player) and binary blob.
 
 Both take the int16 payload (rows x wheels, controller units), the table rate
 and the scale, and return text or bytes; writing files is the caller's job.
@@ -21,8 +21,11 @@ Binary layout (little-endian)::
 from __future__ import annotations
 
 import math
+import re
+import string
 import struct
 import zlib
+from importlib import resources
 from typing import Sequence
 
 import numpy as np
@@ -34,6 +37,7 @@ TABLE_BIN_MAGIC = b"OMNT"
 TABLE_BIN_VERSION = 1
 TABLE_BIN_HEADER = struct.Struct("<4sHHIIfI")
 REGENERATE = "omnistream export TABLE.npz --format c-header -o FILE"
+DEFAULT_PREFIX = "omni"
 
 
 class DumpError(ProtocolError, ValueError):
@@ -45,33 +49,65 @@ def payload_crc32(payload_lsb: np.ndarray) -> int:
     return zlib.crc32(_payload_bytes(_checked_payload(payload_lsb))) & 0xFFFFFFFF
 
 
-def c_header(payload_lsb: np.ndarray, *, rate_hz: float, scale_radps_per_lsb: float,
-             crc32: int | None = None, protocol_version: int = PROTOCOL_VERSION,
-             comments: Sequence[str] = (), guard: str = "OMNI_TABLE_H") -> str:
-    """A self-contained C99 header embedding the payload as ``omni_table``.
+def accel_step_lsb(max_wheel_accel_radps2: float, gear_ratio: float, rate_hz: float,
+                   scale_radps_per_lsb: float) -> int:
+    """The largest output change per firmware tick in LSB: the wheel acceleration limit at the motor
+    (``max_wheel_accel * gear_ratio``) over one tick, in LSB, rounded down, at least 1."""
+    for value, name in ((max_wheel_accel_radps2, "max_wheel_accel"), (gear_ratio, "gear_ratio"),
+                        (rate_hz, "rate_hz"), (scale_radps_per_lsb, "scale")):
+        _positive(value, name)
+    ratio = max_wheel_accel_radps2 * gear_ratio / rate_hz / scale_radps_per_lsb
+    step = math.floor(ratio * (1 + 1e-12))  # a whole ratio (0.5 / 1e-5) is not lost to rounding
+    return min(max(step, 1), 0xFFFF)
 
-    ``comments`` are extra lines for the top comment (source, mission hash).
-    Raises :class:`DumpError` for a payload that is not 2-D int16, a bad rate
-    or scale, or a ``crc32`` that does not match the payload.
+
+def c_header(payload_lsb: np.ndarray, *, rate_hz: float, scale_radps_per_lsb: float,
+             accel_step_lsb: int, max_speed_lsb: int, mission_sha256: str = "",
+             crc32: int | None = None, protocol_version: int = PROTOCOL_VERSION,
+             comments: Sequence[str] = (), prefix: str = DEFAULT_PREFIX,
+             guard: str | None = None) -> str:
+    """A self-contained C99 (and C++) header: the table declared ``extern``, defined once.
+
+    Names are ``<prefix>_table``, ``<PREFIX>_TABLE_*`` and ``<prefix>_table_*`` (player, CRC);
+    the array is defined only in the file that defines ``<PREFIX>_TABLE_IMPLEMENTATION`` before
+    the include.  ``comments`` are extra lines for the top comment (source, mission).
+    Raises :class:`DumpError` for a payload that is not 2-D int16, a bad rate, scale, step,
+    prefix, or a ``crc32`` that does not match the payload.
     """
     payload = _checked_payload(payload_lsb)
     crc = _checked_crc(payload, crc32)
+    prefix = checked_prefix(prefix)
     rows, wheels = payload.shape
-    lines = [*_c_preamble(comments), f"#ifndef {guard}", f"#define {guard}", "",
-             "#include <stdint.h>", "", *_c_protocol_version(protocol_version),
-             f"#define OMNI_TABLE_RATE_HZ {_c_rate(rate_hz)}",
-             f"#define OMNI_TABLE_RATE_MHZ {_rate_mhz(rate_hz)}ul",
-             f"#define OMNI_TABLE_ROWS {rows}",
-             f"#define OMNI_TABLE_WHEELS {wheels}",
-             f"#define OMNI_TABLE_SCALE {_c_float(scale_radps_per_lsb)}",
-             f"#define OMNI_TABLE_CRC32 0x{crc:08x}u", "",
-             "#if defined(__GNUC__)",
-             "#define OMNI_TABLE_UNUSED __attribute__((unused))",
-             "#else", "#define OMNI_TABLE_UNUSED", "#endif", "",
-             "static const int16_t omni_table[OMNI_TABLE_ROWS][OMNI_TABLE_WHEELS] "
-             "OMNI_TABLE_UNUSED = {",
-             *_c_rows(payload), "};", "", f"#endif /* {guard} */", ""]
-    return "\n".join(lines)
+    if not (isinstance(accel_step_lsb, int) and 1 <= accel_step_lsb <= 0xFFFF):
+        raise DumpError(f"accel step must be 1..65535 LSB per tick, not {accel_step_lsb!r}")
+    if not (isinstance(max_speed_lsb, int) and max_speed_lsb >= 0):
+        raise DumpError(f"max speed must be an integer >= 0 LSB, not {max_speed_lsb!r}")
+    if not re.fullmatch(r"[0-9a-f]{64}|", mission_sha256):
+        raise DumpError(f"mission hash must be 64 lowercase hex digits, not {mission_sha256!r}")
+    values = dict(
+        prefix=prefix, U=prefix.upper(), guard=guard or f"{prefix.upper()}_TABLE_H",
+        regenerate=REGENERATE, comments="".join(f" * {_comment(line)}\n" for line in comments),
+        bytes=2 * payload.size, protocol_version=protocol_version,
+        crc32_header=_embedded("omni_crc32.h"), player_header=_embedded("omni_player.h"),
+        rate_hz=_c_rate(rate_hz), rate_mhz=_rate_mhz(rate_hz), rows=rows, wheels=wheels,
+        scale=_c_float(scale_radps_per_lsb), crc32=f"{crc:08x}", accel_step=accel_step_lsb,
+        max_speed=max_speed_lsb, peak=int(np.abs(payload.astype(np.int32)).max()),
+        duration_ms=round((rows - 1) * 1000.0 / rate_hz), mission_sha256=mission_sha256,
+        last_row_zero=int(not payload[-1].any()), rows_text="\n".join(_c_rows(payload)))
+    return string.Template(_template("omni_table.h.in")).substitute(values)
+
+
+def checked_prefix(prefix: str) -> str:
+    """``prefix`` if it makes valid C names (a lowercase C identifier), else :class:`DumpError`."""
+    if not re.fullmatch(r"[a-z_][a-z0-9_]{0,30}", prefix or ""):
+        raise DumpError(f"prefix {prefix!r} is not a lowercase C identifier (letters, digits, _)")
+    return prefix
+
+
+def last_row_nonzero(payload_lsb: np.ndarray) -> list[tuple[int, int]]:
+    """(wheel, value) of every non-zero value in the payload's last row (empty: ends at rest)."""
+    last = _checked_payload(payload_lsb)[-1]
+    return [(i, int(v)) for i, v in enumerate(last.tolist()) if v != 0]
 
 
 def table_bin(payload_lsb: np.ndarray, *, rate_hz: float, scale_radps_per_lsb: float,
@@ -139,22 +175,17 @@ def _c_float(value: float) -> str:
     return f"{float(value)!r}f"
 
 
-def _c_protocol_version(version: int) -> list[str]:
-    # Another omnistream header may define it too; agree or stop the build.
-    return ["#if defined(OMNI_PROTOCOL_VERSION) && OMNI_PROTOCOL_VERSION != " + str(version),
-            '#error "omni_table was generated for another OMNI_PROTOCOL_VERSION"',
-            "#endif", "#ifndef OMNI_PROTOCOL_VERSION",
-            f"#define OMNI_PROTOCOL_VERSION {version}", "#endif", ""]
+def _comment(line: str) -> str:
+    return line.replace("*/", "* /")
 
 
-def _c_preamble(comments: Sequence[str]) -> list[str]:
-    text = ["/* omnistream setpoint table: wheel speeds in controller units (int16).",
-            f" * Generated by `{REGENERATE}`; do not edit.",
-            " * Row k plays at t = k / OMNI_TABLE_RATE_HZ; rad/s = value * OMNI_TABLE_SCALE.",
-            " * OMNI_TABLE_CRC32: CRC-32 (zlib/IEEE) of omni_table as int16 little-endian,",
-            " * row-major."]
-    text += [f" * {line.replace('*/', '* /')}" for line in comments]
-    return [*text, " */", ""]
+def _template(name: str) -> str:
+    return resources.files(__package__).joinpath("templates", name).read_text("utf-8")
+
+
+def _embedded(name: str) -> str:
+    """A hand-written header of ``c/``, verbatim (its own include guard keeps one copy)."""
+    return resources.files(__package__).joinpath("c", name).read_text("utf-8")
 
 
 def _c_rows(payload: np.ndarray) -> list[str]:

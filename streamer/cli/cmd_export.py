@@ -1,12 +1,20 @@
-"""``omnistream export TABLE.npz --format csv|c-header|bin -o FILE``: dump a table (SPEC 5)."""
+"""``omnistream export TABLE.npz --format csv|c-header|bin -o FILE``: dump a table.
+
+``--prefix NAME`` names the C header's symbols (two tables in one firmware), ``--units si|lsb``
+the CSV's wheel columns.  A table whose last row is not zero is exported with a warning on stderr
+(firmware must ramp it to zero; the C header's player does).
+"""
 
 from __future__ import annotations
 
 import argparse
+import math
+import sys
 
-from firmware_protocol.dumps import DumpError, c_header, table_bin
+from firmware_protocol.dumps import (DEFAULT_PREFIX, DumpError, accel_step_lsb, c_header,
+                                     checked_prefix, last_row_nonzero, table_bin)
 
-from ..csvdump import table_csv
+from ..csvdump import CSV_UNITS, table_csv
 from ..errors import TableError
 from ..fileio import write_atomic
 from ..table import SetpointTable
@@ -16,11 +24,23 @@ FORMATS = ("csv", "c-header", "bin")
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("export", help="dump a table as CSV, a C header or a binary blob",
-                       description="Dump a setpoint table for firmware or analysis (SPEC section 5).")
+                       description="Dump a setpoint table for firmware or analysis.")
     p.add_argument("table", metavar="TABLE.npz", help="table written by `omnistream plan`")
     p.add_argument("--format", required=True, choices=FORMATS, help="output format")
     p.add_argument("-o", "--output", required=True, metavar="FILE", help="file to write")
+    p.add_argument("--prefix", type=_prefix, default=DEFAULT_PREFIX, metavar="NAME",
+                   help="c-header: names <NAME>_table, <NAME>_TABLE_* (default %(default)s)")
+    p.add_argument("--units", choices=CSV_UNITS, default="si",
+                   help="csv wheel columns: si = rad/s at the wheel (default), lsb = motor-side "
+                        "int16 controller units as sent")
     p.set_defaults(func=run)
+
+
+def _prefix(text: str) -> str:
+    try:
+        return checked_prefix(text)
+    except DumpError as err:
+        raise argparse.ArgumentTypeError(f"{err} (e.g. --prefix left)") from err
 
 
 def header_comments(table: SetpointTable, path: str) -> list[str]:
@@ -31,15 +51,29 @@ def header_comments(table: SetpointTable, path: str) -> list[str]:
             f"gear_ratio {robot.gear_ratio:g}, directions {list(robot.directions)}"]
 
 
-def render(table: SetpointTable, fmt: str, path: str) -> str | bytes:
+def table_accel_step_lsb(table: SetpointTable) -> int:
+    """The table's accel step per tick in LSB (max_wheel_accel at the motor over one tick)."""
+    robot = table.robot
+    return accel_step_lsb(robot.max_wheel_accel_radps2, robot.gear_ratio, table.rate_hz,
+                          table.scale_radps_per_lsb)
+
+
+def render(table: SetpointTable, fmt: str, path: str, *, prefix: str = DEFAULT_PREFIX,
+           units: str = "si") -> str | bytes:
     """The dump of ``table`` in format ``fmt``; raises TableError if it cannot be made."""
     if fmt == "csv":
-        return table_csv(table)
+        return table_csv(table, units)
     common = dict(rate_hz=table.rate_hz, scale_radps_per_lsb=table.scale_radps_per_lsb,
                   crc32=table.crc32)
+    robot = table.robot
     try:
         if fmt == "c-header":
-            return c_header(table.payload_lsb(), comments=header_comments(table, path), **common)
+            max_speed = math.floor(robot.max_wheel_speed_radps * robot.gear_ratio
+                                   / table.scale_radps_per_lsb)
+            return c_header(table.payload_lsb(), comments=header_comments(table, path),
+                            prefix=prefix, accel_step_lsb=table_accel_step_lsb(table),
+                            max_speed_lsb=max_speed, mission_sha256=table.mission_sha256,
+                            **common)
         return table_bin(table.payload_lsb(), **common)
     except DumpError as err:
         raise TableError(f"cannot be dumped as {fmt}: {err}", source=path,
@@ -48,7 +82,14 @@ def render(table: SetpointTable, fmt: str, path: str) -> str | bytes:
 
 def run(args: argparse.Namespace) -> int:
     table = SetpointTable.load(args.table)
-    write_atomic(args.output, render(table, args.format, args.table))
+    write_atomic(args.output, render(table, args.format, args.table, prefix=args.prefix,
+                                     units=args.units))
+    moving = last_row_nonzero(table.payload_lsb())
+    if moving and args.format != "csv":
+        values = ", ".join(f"w{i} = {v}" for i, v in moving)
+        print(f"warning: {args.table}: the last row is not zero ({values} LSB): firmware that "
+              f"plays this table must ramp to zero after it (the c-header player does)",
+              file=sys.stderr)
     print(f"wrote {args.output} ({args.format}, {table.rows} rows x {table.n_wheels} wheels, "
           f"crc32 0x{table.crc32:08x})")
     return 0

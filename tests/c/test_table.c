@@ -5,12 +5,14 @@
  * where DIR holds the header as omni_table.h.  Recomputes the CRC-32
  * (zlib/IEEE, reflected polynomial 0xEDB88320) of omni_table serialised as
  * int16 little-endian, row-major, and compares it with OMNI_TABLE_CRC32.
- * Prints a summary line the test compares with Python's view of the table.
+ * Prints a summary line the test compares with Python's view of the table, then
+ * the header's own CRC routine on the check string and on the table (for zlib).
  * Exit status 0 when every check holds, 1 otherwise.
  */
 #include <stdint.h>
 #include <stdio.h>
 
+#define OMNI_TABLE_IMPLEMENTATION /* this file holds the one definition of omni_table */
 #include "omni_table.h"
 
 static uint32_t crc32_update(uint32_t crc, uint8_t byte)
@@ -67,5 +69,12 @@ int main(void)
            (long)OMNI_TABLE_ROWS, OMNI_TABLE_WHEELS, (unsigned long)OMNI_TABLE_RATE_MHZ,
            (double)OMNI_TABLE_SCALE, OMNI_PROTOCOL_VERSION, (unsigned long)crc, sum,
            omni_table[0][0], omni_table[OMNI_TABLE_ROWS - 1][OMNI_TABLE_WHEELS - 1]);
+    if (omni_table_check() != (crc == (uint32_t)OMNI_TABLE_CRC32)) {
+        fprintf(stderr, "omni_table_check() disagrees with the independent CRC-32\n");
+        failures++;
+    }
+    printf("routine check=0x%08lx table=0x%08lx\n",
+           (unsigned long)omni_crc32((const uint8_t *)"123456789", 9u),
+           (unsigned long)omni_table_crc32());
     return failures ? 1 : 0;
 }
