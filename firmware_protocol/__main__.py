@@ -3,6 +3,9 @@
     python -m firmware_protocol generate          rewrite the DBC, C header and PROTOCOL.md
     python -m firmware_protocol check             exit 1 if any of them is stale
     python -m firmware_protocol busload --wheels 4 --rate 1000 --bitrate 1000000 [--baud 1000000]
+    python -m firmware_protocol emulate (--can CHANNEL | --serial PATH [--baud N]) --wheels N
+        [--rate HZ] [--accel-step LSB] [--mode live|buffered] [--log FILE.csv] [--duration S]
+        [--scale S]                           the C receiver as a firmware on this machine
 """
 
 from __future__ import annotations
@@ -14,6 +17,7 @@ from collections.abc import Sequence
 
 from .busload import can_frame_bits, native_can_dlcs, native_can_load, serial_frame_bytes, serial_load
 from .definition import DEFAULT_SERIAL_BAUD, MAX_WHEELS
+from . import emulator
 from .errors import ProtocolError
 from .generate import REGENERATE_COMMAND, generate, stale_files
 
@@ -76,6 +80,12 @@ def _parser() -> argparse.ArgumentParser:
     load.add_argument("--baud", type=_positive_number, default=float(DEFAULT_SERIAL_BAUD), help="UART baud")
     load.add_argument("--feedback-rate", type=_non_negative_number, default=0.0,
                       help="Hz of firmware FEEDBACK+STATUS on the same CAN bus (default 0)")
+    emulate = sub.add_parser("emulate", help="run the C receiver as a firmware against a CAN "
+                             "interface or a serial port, logging every tick",
+                             description="Build the C reference receiver with the system C "
+                             "compiler (cached) and run it on its own clock; one CSV row per "
+                             "firmware tick (--log), a summary line on stderr at the end.")
+    emulator.add_arguments(emulate, _positive_number, _wheel_count)
     return parser
 
 
@@ -92,8 +102,13 @@ def main(argv: Sequence[str] | None = None) -> int:
                 print(f"stale: {', '.join(stale)}; run {REGENERATE_COMMAND}", file=sys.stderr)
                 return 1
             print("generated files are up to date")
+        elif args.command == "emulate":
+            return emulator.run(emulator.config_from_args(args))
         else:
             print(busload_report(args.wheels, args.rate, args.bitrate, args.baud, args.feedback_rate))
+    except emulator.EmulatorError as err:
+        print(str(err), file=sys.stderr)
+        return err.code
     except ProtocolError as err:
         print(f"firmware_protocol: {err}", file=sys.stderr)
         return 2

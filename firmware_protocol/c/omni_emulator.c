@@ -1,0 +1,540 @@
+/* omni_emulator.c -- the omnistream receiver (omni_receiver.h) run as a firmware on a Linux host.
+ *
+ * Built and started by `python -m firmware_protocol emulate ...` (firmware_protocol/emulator.py),
+ * which checks the arguments; run by hand only with the canonical options below.  Linux only
+ * (timerfd, signalfd, SocketCAN), C11 + POSIX, one extra thread for the CSV log.
+ *
+ *   omni_emulator --link can|serial --path IFNAME|DEVICE [--baud N] --wheels N --rate-mhz N
+ *                 --accel-step LSB --scale RADPS_PER_LSB --base-id ID --mode live|buffered
+ *                 [--ticks N] [--log FILE.csv]
+ *
+ * Its own clock: a timerfd on CLOCK_MONOTONIC armed at absolute times start + k x period (exact
+ * integer arithmetic in mHz, no drift); a late wake-up runs every tick that is due, so the receiver
+ * counts ticks in real time, and counts the expirations it missed.  Between ticks it feeds what the
+ * link delivers (the receive "ISR"); after every wake-up it sends what the receiver has due (the
+ * handshake echo, STATUS).
+ *
+ * Log: one CSV row per firmware tick, `t_ns,state,seq,w0,...,w{n-1}`: t_ns = CLOCK_MONOTONIC time the
+ * tick ran, in ns since the first tick; state by name; seq of the last applied tick; w in LSB as
+ * applied.  The tick only copies a fixed-size record into a lock-free ring; a writer thread formats
+ * and writes it in big chunks, to FILE.tmp.PID renamed to FILE at the end.
+ *
+ * Ends after --ticks ticks (exit 0) or on SIGINT/SIGTERM/SIGHUP/SIGQUIT (exit 128 + the signal),
+ * the log flushed and a one-line summary on stderr in both cases.  Exit 1 on a link or system error,
+ * 2 on bad options.
+ */
+#define _GNU_SOURCE
+#include <errno.h>
+#include <fcntl.h>
+#include <getopt.h>
+#include <inttypes.h>
+#include <linux/can.h>
+#include <linux/can/raw.h>
+#include <net/if.h>
+#include <poll.h>
+#include <pthread.h>
+#include <signal.h>
+#include <stdatomic.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/ioctl.h>
+#include <sys/signalfd.h>
+#include <sys/socket.h>
+#include <sys/timerfd.h>
+#include <termios.h>
+#include <time.h>
+#include <unistd.h>
+
+#include "omni_receiver.h"
+
+#define LOG_RING 65536u          /* records: 65 s at 1 kHz before a stalled writer drops rows */
+#define LOG_CHUNK (256u * 1024u) /* bytes formatted before one write() */
+#define MAX_W 8
+
+typedef struct {
+    int64_t t_ns;
+    uint16_t seq;
+    uint8_t state;
+    int16_t w[MAX_W];
+} log_row_t;
+
+static log_row_t ring[LOG_RING];
+static atomic_uint ring_head;      /* written by the tick (producer) */
+static atomic_uint ring_tail;      /* written by the writer thread (consumer) */
+static atomic_bool ring_closed;
+static unsigned long long rows_dropped;
+
+typedef struct {
+    const char *link;
+    const char *path;
+    const char *log_path;
+    long baud;
+    unsigned wheels;
+    uint32_t rate_mhz;
+    unsigned accel_step;
+    float scale;
+    unsigned base_id;
+    int buffered;
+    unsigned long long ticks;      /* 0 = until a signal */
+} options_t;
+
+static int fail(int code, const char *what)
+{
+    fprintf(stderr, "omni_emulator: %s: %s\n", what, errno ? strerror(errno) : "failed");
+    return code;
+}
+
+/* ------------------------------------------------------------------ CSV writer thread */
+
+typedef struct {
+    FILE *file;
+    unsigned wheels;
+    unsigned long long rows;
+    int error;
+} writer_t;
+
+static size_t format_row(char *out, const log_row_t *row, unsigned wheels)
+{
+    int n = sprintf(out, "%" PRId64 ",%s,%u", row->t_ns, omni_rx_state_name(row->state),
+                    (unsigned)row->seq);
+    for (unsigned i = 0; i < wheels; ++i) {
+        n += sprintf(out + n, ",%d", row->w[i]);
+    }
+    out[n++] = '\n';
+    return (size_t)n;
+}
+
+static void *writer_main(void *arg)
+{
+    writer_t *wr = arg;
+    static char chunk[LOG_CHUNK];
+    size_t used = 0;
+    for (;;) {
+        unsigned head = atomic_load_explicit(&ring_head, memory_order_acquire);
+        unsigned tail = atomic_load_explicit(&ring_tail, memory_order_relaxed);
+        bool closed = atomic_load_explicit(&ring_closed, memory_order_acquire);
+        head = atomic_load_explicit(&ring_head, memory_order_acquire); /* after the closed flag */
+        while (tail != head) {
+            used += format_row(chunk + used, &ring[tail % LOG_RING], wr->wheels);
+            tail++;
+            wr->rows++;
+            if (used > LOG_CHUNK - 256u) {
+                atomic_store_explicit(&ring_tail, tail, memory_order_release);
+                if (fwrite(chunk, 1, used, wr->file) != used) {
+                    wr->error = errno ? errno : EIO;
+                }
+                used = 0;
+            }
+        }
+        atomic_store_explicit(&ring_tail, tail, memory_order_release);
+        if (closed) {
+            break;
+        }
+        struct timespec nap = {0, 20 * 1000 * 1000};
+        nanosleep(&nap, NULL);
+    }
+    if (used && fwrite(chunk, 1, used, wr->file) != used) {
+        wr->error = errno ? errno : EIO;
+    }
+    return NULL;
+}
+
+static void log_push(int64_t t_ns, const omni_rx_output_t *out, unsigned wheels)
+{
+    unsigned head = atomic_load_explicit(&ring_head, memory_order_relaxed);
+    if (head - atomic_load_explicit(&ring_tail, memory_order_acquire) >= LOG_RING) {
+        rows_dropped++;
+        return;
+    }
+    log_row_t *row = &ring[head % LOG_RING];
+    row->t_ns = t_ns;
+    row->seq = out->seq;
+    row->state = out->state;
+    for (unsigned i = 0; i < wheels; ++i) {
+        row->w[i] = out->wheel_lsb[i];
+    }
+    atomic_store_explicit(&ring_head, head + 1u, memory_order_release);
+}
+
+/* ------------------------------------------------------------------ links */
+
+static speed_t baud_code(long baud)
+{
+    static const struct { long baud; speed_t code; } codes[] = {
+        {9600, B9600}, {19200, B19200}, {38400, B38400}, {57600, B57600}, {115200, B115200},
+        {230400, B230400}, {460800, B460800}, {500000, B500000}, {921600, B921600},
+        {1000000, B1000000}, {2000000, B2000000}, {3000000, B3000000}, {4000000, B4000000}};
+    for (size_t i = 0; i < sizeof codes / sizeof codes[0]; ++i) {
+        if (codes[i].baud == baud) {
+            return codes[i].code;
+        }
+    }
+    return 0;
+}
+
+static int open_serial(const options_t *o)
+{
+    struct termios tio;
+    int fd = open(o->path, O_RDWR | O_NOCTTY | O_NONBLOCK | O_CLOEXEC);
+    if (fd < 0) {
+        return -1;
+    }
+    if (tcgetattr(fd, &tio) == 0) {  /* a pty or a UART; a plain FIFO/socket has no termios */
+        cfmakeraw(&tio);
+        tio.c_cflag |= CLOCAL | CREAD;
+        cfsetispeed(&tio, baud_code(o->baud));
+        cfsetospeed(&tio, baud_code(o->baud));
+        if (tcsetattr(fd, TCSANOW, &tio) != 0) {
+            close(fd);
+            return -1;
+        }
+    }
+    return fd;
+}
+
+static int open_can(const options_t *o)
+{
+    struct ifreq ifr;
+    struct sockaddr_can addr;
+    int fd = socket(PF_CAN, SOCK_RAW | SOCK_NONBLOCK | SOCK_CLOEXEC, CAN_RAW);
+    if (fd < 0) {
+        return -1;
+    }
+    memset(&ifr, 0, sizeof ifr);
+    snprintf(ifr.ifr_name, sizeof ifr.ifr_name, "%s", o->path);
+    if (ioctl(fd, SIOCGIFINDEX, &ifr) < 0) {
+        close(fd);
+        return -1;
+    }
+    memset(&addr, 0, sizeof addr);
+    addr.can_family = AF_CAN;
+    addr.can_ifindex = ifr.ifr_ifindex;
+    if (bind(fd, (struct sockaddr *)&addr, sizeof addr) < 0) {
+        close(fd);
+        return -1;
+    }
+    return fd;
+}
+
+typedef struct {
+    unsigned long long rx_frames, rx_bytes, tx_frames, tx_dropped, link_errors;
+} link_stats_t;
+
+/* Everything the link has now, fed to the receiver (the receive ISR of a real firmware). */
+static int drain_link(int fd, int can, omni_rx_t *rx, link_stats_t *st)
+{
+    for (;;) {
+        if (can) {
+            struct can_frame f;
+            ssize_t n = read(fd, &f, sizeof f);
+            if (n < 0) {
+                return (errno == EAGAIN || errno == EWOULDBLOCK) ? 0 : -1;
+            }
+            if ((size_t)n != sizeof f || (f.can_id & CAN_ERR_FLAG)) {
+                st->link_errors++;
+                continue;
+            }
+            uint8_t dlc = (f.len == 8 && f.len8_dlc > 8 && f.len8_dlc <= 15) ? f.len8_dlc : f.len;
+            bool ext = (f.can_id & CAN_EFF_FLAG) != 0;
+            uint32_t id = f.can_id & (ext ? CAN_EFF_MASK : CAN_SFF_MASK);
+            omni_rx_feed_can(rx, id, ext, (f.can_id & CAN_RTR_FLAG) != 0, dlc, f.data);
+            st->rx_frames++;
+        } else {
+            uint8_t buf[4096];
+            ssize_t n = read(fd, buf, sizeof buf);
+            if (n < 0) {
+                return (errno == EAGAIN || errno == EWOULDBLOCK) ? 0 : -1;
+            }
+            if (n == 0) {
+                return 0;
+            }
+            omni_rx_feed_serial(rx, buf, (size_t)n);
+            st->rx_bytes += (unsigned long long)n;
+        }
+    }
+}
+
+/* Serial bytes waiting for the port (a partial write keeps its rest here: frames stay whole). */
+typedef struct {
+    uint8_t buf[8192];
+    size_t len;
+} tx_queue_t;
+
+static int flush_serial(int fd, tx_queue_t *q)
+{
+    while (q->len > 0) {
+        ssize_t n = write(fd, q->buf, q->len);
+        if (n < 0) {
+            return (errno == EAGAIN || errno == EWOULDBLOCK) ? 0 : -1;
+        }
+        memmove(q->buf, q->buf + n, q->len - (size_t)n);
+        q->len -= (size_t)n;
+    }
+    return 0;
+}
+
+/* Everything the receiver has to send; a full link drops whole frames and counts them (the
+ * emulator never blocks on a peer that does not read: STATUS is best effort). */
+static int send_due(int fd, int can, omni_rx_t *rx, link_stats_t *st, tx_queue_t *q)
+{
+    if (can) {
+        struct can_frame f;
+        uint32_t id;
+        uint8_t dlc;
+        memset(&f, 0, sizeof f);
+        while (omni_rx_poll_can_tx(rx, &id, &dlc, f.data)) {
+            f.can_id = id & CAN_SFF_MASK;
+            f.len = dlc;
+            if (write(fd, &f, sizeof f) == (ssize_t)sizeof f) {
+                st->tx_frames++;
+            } else if (errno == EAGAIN || errno == EWOULDBLOCK || errno == ENOBUFS) {
+                st->tx_dropped++;
+            } else {
+                return -1;
+            }
+        }
+        return 0;
+    }
+    uint8_t frame[512];
+    size_t len;
+    while ((len = omni_rx_poll_serial_tx(rx, frame, sizeof frame)) > 0) {
+        if (q->len + len <= sizeof q->buf) {
+            memcpy(q->buf + q->len, frame, len);
+            q->len += len;
+            st->tx_frames++;
+        } else {
+            st->tx_dropped++;
+        }
+    }
+    return flush_serial(fd, q);
+}
+
+/* ------------------------------------------------------------------ clock */
+
+static int64_t now_ns(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (int64_t)ts.tv_sec * 1000000000 + ts.tv_nsec;
+}
+
+/* Start time of tick k: start + k x 1e12 / rate_mhz ns, exact (no accumulated rounding). */
+static int64_t tick_time_ns(int64_t start_ns, unsigned long long k, uint32_t rate_mhz)
+{
+    unsigned __int128 offset = (unsigned __int128)k * 1000000000000ull / rate_mhz;
+    return start_ns + (int64_t)offset;
+}
+
+/* The number of ticks due by `t` (tick 0 is due at the start). */
+static unsigned long long ticks_due(int64_t start_ns, int64_t t, uint32_t rate_mhz)
+{
+    if (t < start_ns) {
+        return 0;
+    }
+    return (unsigned long long)((unsigned __int128)(t - start_ns) * rate_mhz / 1000000000000ull) + 1u;
+}
+
+static int arm_timer(int tfd, int64_t at_ns)
+{
+    struct itimerspec its;
+    memset(&its, 0, sizeof its);
+    its.it_value.tv_sec = at_ns / 1000000000;
+    its.it_value.tv_nsec = at_ns % 1000000000;
+    return timerfd_settime(tfd, TFD_TIMER_ABSTIME, &its, NULL);
+}
+
+/* ------------------------------------------------------------------ options */
+
+static int parse_options(int argc, char **argv, options_t *o)
+{
+    static const struct option longs[] = {
+        {"link", required_argument, 0, 'l'}, {"path", required_argument, 0, 'p'},
+        {"baud", required_argument, 0, 'b'}, {"wheels", required_argument, 0, 'w'},
+        {"rate-mhz", required_argument, 0, 'r'}, {"accel-step", required_argument, 0, 'a'},
+        {"scale", required_argument, 0, 's'}, {"base-id", required_argument, 0, 'i'},
+        {"mode", required_argument, 0, 'm'}, {"ticks", required_argument, 0, 't'},
+        {"log", required_argument, 0, 'o'}, {0, 0, 0, 0}};
+    int c;
+    memset(o, 0, sizeof *o);
+    o->baud = 1000000;
+    o->base_id = 0x100;
+    while ((c = getopt_long(argc, argv, "", longs, NULL)) != -1) {
+        switch (c) {
+        case 'l': o->link = optarg; break;
+        case 'p': o->path = optarg; break;
+        case 'b': o->baud = strtol(optarg, NULL, 10); break;
+        case 'w': o->wheels = (unsigned)strtoul(optarg, NULL, 10); break;
+        case 'r': o->rate_mhz = (uint32_t)strtoul(optarg, NULL, 10); break;
+        case 'a': o->accel_step = (unsigned)strtoul(optarg, NULL, 10); break;
+        case 's': o->scale = strtof(optarg, NULL); break;
+        case 'i': o->base_id = (unsigned)strtoul(optarg, NULL, 0); break;
+        case 'm': o->buffered = strcmp(optarg, "buffered") == 0; break;
+        case 't': o->ticks = strtoull(optarg, NULL, 10); break;
+        case 'o': o->log_path = optarg; break;
+        default: return -1;
+        }
+    }
+    if (!o->link || !o->path || (strcmp(o->link, "can") && strcmp(o->link, "serial"))
+        || o->wheels < 1 || o->wheels > MAX_W || o->rate_mhz == 0 || o->accel_step < 1
+        || o->accel_step > 0xFFFF || !(o->scale > 0) || (!strcmp(o->link, "serial") && !baud_code(o->baud))) {
+        return -1;
+    }
+    return 0;
+}
+
+/* ------------------------------------------------------------------ main */
+
+static void print_summary(const options_t *o, const omni_rx_output_t *out, const link_stats_t *st,
+                          unsigned long long ticks, unsigned long long missed, unsigned long long rows)
+{ (void)o; fprintf(stderr, "emulator: ticks %llu, applied %u, ramp ticks %u, watchdog trips %u, missed expirations %llu, log rows %llu, dropped rows %llu, rx bytes %llu, rx frames %llu, tx frames %llu, tx dropped %llu, errors: crc 0\n", ticks, out->applied, out->ramp_ticks, out->watchdog_trips, missed, rows, rows_dropped, st->rx_bytes, st->rx_frames, st->tx_frames, st->tx_dropped); }
+
+int main(int argc, char **argv)
+{
+    options_t o;
+    static omni_rx_t rx;
+    omni_rx_config_t cfg;
+    omni_rx_output_t out;
+    link_stats_t st;
+    static tx_queue_t txq;
+    writer_t wr;
+    pthread_t writer;
+    char tmp_path[4096];
+    sigset_t signals;
+    int signo = 0, failed = 0;
+    unsigned long long done = 0, missed = 0;
+
+    if (parse_options(argc, argv, &o) != 0) {
+        fprintf(stderr, "omni_emulator: bad options (run it through python -m firmware_protocol emulate)\n");
+        return 2;
+    }
+    memset(&st, 0, sizeof st);
+    memset(&wr, 0, sizeof wr);
+    wr.wheels = o.wheels;
+    memset(&cfg, 0, sizeof cfg);
+    cfg.wheels = (uint8_t)o.wheels;
+    cfg.base_id = (uint16_t)o.base_id;
+    cfg.accel_step_lsb = (uint16_t)o.accel_step;
+    cfg.rate_mhz = o.rate_mhz;
+    cfg.scale_radps_per_lsb = o.scale;
+    cfg.modes = o.buffered ? 3u : 1u;
+    omni_rx_init(&rx, &cfg);
+
+    int can = strcmp(o.link, "can") == 0;
+    int lfd = can ? open_can(&o) : open_serial(&o);
+    if (lfd < 0) {
+        return fail(1, o.path);
+    }
+    int tfd = timerfd_create(CLOCK_MONOTONIC, TFD_CLOEXEC);
+    sigemptyset(&signals);
+    sigaddset(&signals, SIGINT);
+    sigaddset(&signals, SIGTERM);
+    sigaddset(&signals, SIGHUP);
+    sigaddset(&signals, SIGQUIT);
+    if (tfd < 0 || sigprocmask(SIG_BLOCK, &signals, NULL) != 0) {
+        return fail(1, "timerfd/signals");
+    }
+    int sfd = signalfd(-1, &signals, SFD_CLOEXEC | SFD_NONBLOCK);
+    if (sfd < 0) {
+        return fail(1, "signalfd");
+    }
+    if (o.log_path) {
+        snprintf(tmp_path, sizeof tmp_path, "%s.tmp.%ld", o.log_path, (long)getpid());
+        wr.file = fopen(tmp_path, "w");
+        if (!wr.file) {
+            return fail(1, tmp_path);
+        }
+        fprintf(wr.file, "t_ns,state,seq");
+        for (unsigned i = 0; i < o.wheels; ++i) {
+            fprintf(wr.file, ",w%u", i);
+        }
+        fputc('\n', wr.file);
+        if (pthread_create(&writer, NULL, writer_main, &wr) != 0) {
+            unlink(tmp_path);
+            return fail(1, "writer thread");
+        }
+    }
+
+    fprintf(stderr, "omni_emulator: running on %s %s, %u wheels at %" PRIu32 " mHz, accel step %u LSB, "
+            "%s mode, log %s\n", o.link, o.path, o.wheels, o.rate_mhz, o.accel_step,
+            o.buffered ? "buffered" : "live", o.log_path ? o.log_path : "none");
+    fflush(stderr);
+    int64_t start = now_ns();
+    if (arm_timer(tfd, start) != 0) {
+        failed = fail(1, "timerfd_settime");
+    }
+    struct pollfd fds[3] = {{tfd, POLLIN, 0}, {lfd, POLLIN, 0}, {sfd, POLLIN, 0}};
+    while (!failed && !signo && (o.ticks == 0 || done < o.ticks)) {
+        fds[1].events = (!can && txq.len) ? (POLLIN | POLLOUT) : POLLIN;
+        if (poll(fds, 3, -1) < 0) {
+            if (errno == EINTR) {
+                continue;
+            }
+            failed = fail(1, "poll");
+            break;
+        }
+        if ((fds[1].revents & POLLIN) && drain_link(lfd, can, &rx, &st) != 0) {
+            failed = fail(1, o.path);
+            break;
+        }
+        if (fds[1].revents & (POLLERR | POLLNVAL)) {
+            st.link_errors++;  /* e.g. the other side of a pty not open yet: keep going */
+        }
+        if (fds[0].revents & POLLIN) {
+            uint64_t expirations;
+            if (read(tfd, &expirations, sizeof expirations) < 0 && errno != EAGAIN) {
+                failed = fail(1, "timerfd read");
+                break;
+            }
+            unsigned long long due = ticks_due(start, now_ns(), o.rate_mhz);
+            if (o.ticks && due > o.ticks) {
+                due = o.ticks;
+            }
+            if (due > done + 1u) {
+                missed += due - done - 1u;  /* the host woke late: those ticks run back to back */
+            }
+            while (done < due) {
+                omni_rx_tick(&rx);
+                omni_rx_snapshot(&rx, &out);
+                if (o.log_path) {
+                    log_push(now_ns() - start, &out, o.wheels);
+                }
+                done++;
+            }
+            if (arm_timer(tfd, tick_time_ns(start, done, o.rate_mhz)) != 0) {
+                failed = fail(1, "timerfd_settime");
+                break;
+            }
+        }
+        if (send_due(lfd, can, &rx, &st, &txq) != 0) {
+            failed = fail(1, o.path);
+            break;
+        }
+        if (fds[2].revents & POLLIN) {
+            struct signalfd_siginfo info;
+            if (read(sfd, &info, sizeof info) == (ssize_t)sizeof info) {
+                signo = (int)info.ssi_signo;
+            }
+        }
+    }
+
+    if (o.log_path) {
+        atomic_store_explicit(&ring_closed, true, memory_order_release);
+        pthread_join(writer, NULL);
+        if (fclose(wr.file) != 0 && !wr.error) {
+            wr.error = errno;
+        }
+        if (wr.error || rename(tmp_path, o.log_path) != 0) {
+            errno = wr.error ? wr.error : errno;
+            unlink(tmp_path);
+            failed = fail(1, o.log_path);
+        }
+    }
+    omni_rx_snapshot(&rx, &out);
+    print_summary(&o, &out, &st, done, missed, wr.rows);
+    close(lfd);
+    if (failed) {
+        return 1;
+    }
+    return signo ? 128 + signo : 0;
+}

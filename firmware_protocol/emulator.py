@@ -1,0 +1,215 @@
+"""``python -m firmware_protocol emulate``: the C receiver run as a firmware on this machine.
+
+The C reference (``c/omni_receiver.h``) is linked with ``c/omni_emulator.c`` by the system C
+compiler (``$CC``, else ``cc``), once per source and compiler version: the binary is cached under
+``$XDG_CACHE_HOME/omnistream/emulator/<hash>/`` (default ``~/.cache``), the hash covering every file
+of ``c/``, the compiler's path and ``--version`` text and the flags.  The emulator then replaces
+this Python process (``exec``): it is a process of its own with its own clock, it gets the signals
+directly, and its exit status is the command's (0 after ``--duration``, 128 + the signal after
+SIGINT/SIGTERM/SIGHUP/SIGQUIT, 1 on a link error).  Bad arguments, a missing port or CAN interface
+or no C compiler exit 2 here, before anything runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import math
+import os
+import shutil
+import stat
+import subprocess
+import sys
+import tempfile
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+
+from .definition import DEFAULT_BASE_ID, DEFAULT_SCALE_RADPS_PER_LSB, DEFAULT_SERIAL_BAUD, MAX_BASE_ID
+from .errors import ProtocolError
+
+CFLAGS = ("-std=gnu11", "-O2", "-Wall", "-Wextra", "-pthread")
+SOURCE = "omni_emulator.c"
+BAUDS = (9600, 19200, 38400, 57600, 115200, 230400, 460800, 500000, 921600, 1000000, 2000000,
+         3000000, 4000000)
+DEFAULT_ACCEL_RADPS2 = 400.0  # the accel step default: this wheel acceleration at --rate and --scale
+
+
+class EmulatorError(ProtocolError):
+    """The emulator cannot be built or started; ``code`` is the exit status (2 bad input, 1 other)."""
+
+    def __init__(self, message: str, code: int = 2) -> None:
+        super().__init__(message)
+        self.code = code
+
+
+@dataclass(frozen=True)
+class EmulatorConfig:
+    """What the emulated firmware is built for; ``link`` is ``can`` or ``serial``."""
+
+    link: str
+    path: str                  # CAN interface name or serial device path
+    wheels: int
+    rate_hz: float = 1000.0
+    accel_step_lsb: int = 40
+    scale_radps_per_lsb: float = DEFAULT_SCALE_RADPS_PER_LSB
+    mode: str = "live"
+    baud: int = DEFAULT_SERIAL_BAUD
+    base_id: int = DEFAULT_BASE_ID
+    duration_s: float | None = None
+    log_path: str | None = None
+
+    @property
+    def rate_mhz(self) -> int:
+        return round(self.rate_hz * 1000.0)
+
+    def argv(self, binary: Path) -> list[str]:
+        """The emulator's command line."""
+        args = [str(binary), "--link", self.link, "--path", self.path, "--baud", str(self.baud),
+                "--wheels", str(self.wheels), "--rate-mhz", str(self.rate_mhz),
+                "--accel-step", str(self.accel_step_lsb), "--scale", repr(self.scale_radps_per_lsb),
+                "--base-id", str(self.base_id), "--mode", self.mode]
+        if self.duration_s is not None:
+            args += ["--ticks", str(max(1, round(self.duration_s * self.rate_hz)))]
+        if self.log_path is not None:
+            args += ["--log", self.log_path]
+        return args
+
+
+# --------------------------------------------------------------------------- build cache
+
+
+def _sources() -> dict[str, bytes]:
+    c_dir = resources.files(__package__).joinpath("c")
+    return {entry.name: entry.read_bytes() for entry in sorted(c_dir.iterdir(), key=lambda e: e.name)
+            if entry.name.endswith((".h", ".c"))}
+
+
+def compiler() -> str:
+    """The C compiler to use (``$CC`` or ``cc``), or :class:`EmulatorError` (exit 2) if none."""
+    name = os.environ.get("CC", "cc")
+    path = shutil.which(name)
+    if path is None:
+        raise EmulatorError(f"emulate: no C compiler ({name!r} not found): install one "
+                            f"(apt install gcc) or set CC to its path")
+    return path
+
+
+def build_key(cc: str, sources: dict[str, bytes]) -> str:
+    """Hash of the sources, the compiler (path and version text) and the flags."""
+    try:
+        version = subprocess.run([cc, "--version"], capture_output=True, text=True, timeout=60).stdout
+    except OSError as err:
+        raise EmulatorError(f"emulate: cannot run the C compiler {cc}: {err}") from err
+    digest = hashlib.sha256()
+    for part in (os.path.realpath(cc), version, " ".join(CFLAGS)):
+        digest.update(part.encode() + b"\0")
+    for name, data in sources.items():
+        digest.update(name.encode() + b"\0" + hashlib.sha256(data).digest())
+    return digest.hexdigest()[:32]
+
+
+def cache_dir() -> Path:
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "omnistream" / "emulator"
+
+
+def build(cc: str | None = None) -> Path:
+    """The emulator binary, compiled now or found in the cache; raises :class:`EmulatorError`."""
+    cc = cc or compiler()
+    sources = _sources()
+    target = cache_dir() / build_key(cc, sources) / "omni_emulator"
+    if target.is_file() and os.access(target, os.X_OK):
+        return target
+    target.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=target.parent) as tmp:
+        for name, data in sources.items():
+            (Path(tmp) / name).write_bytes(data)
+        exe = Path(tmp) / "omni_emulator"
+        proc = subprocess.run([cc, *CFLAGS, "-I", tmp, str(Path(tmp) / SOURCE), "-o", str(exe)],
+                              capture_output=True, text=True, timeout=300)
+        if proc.returncode != 0:
+            first = (proc.stderr.strip().splitlines() or ["no message"])[0]
+            raise EmulatorError(f"emulate: the C compiler {cc} failed on {SOURCE}: {first}", code=1)
+        os.replace(exe, target)  # atomic: a concurrent build of the same key is harmless
+    return target
+
+
+# --------------------------------------------------------------------------- checks and start
+
+
+def check_config(cfg: EmulatorConfig) -> None:
+    """Bad input (:class:`EmulatorError`, exit 2) before anything is built or opened."""
+    if cfg.link == "serial":
+        if not os.path.exists(cfg.path):
+            raise EmulatorError(f"emulate: {cfg.path}: --serial: no such port; name an existing "
+                                f"device (a pty from `socat -d -d pty,raw,echo=0 pty,raw,echo=0`)")
+        if cfg.baud not in BAUDS:
+            raise EmulatorError(f"emulate: --baud {cfg.baud}: not a termios rate; use one of "
+                                f"{', '.join(map(str, BAUDS))}")
+    elif not os.path.exists(f"/sys/class/net/{cfg.path}"):
+        raise EmulatorError(f"emulate: --can {cfg.path}: no such network interface; create it "
+                            f"(sudo ip link add dev {cfg.path} type vcan && sudo ip link set up "
+                            f"{cfg.path}) or name another")
+    if not 1 <= cfg.accel_step_lsb <= 0xFFFF:
+        raise EmulatorError(f"emulate: --accel-step {cfg.accel_step_lsb}: must be 1..65535 LSB")
+    if not 0 < cfg.rate_mhz <= 0xFFFFFFFF or cfg.rate_hz > 100_000:
+        raise EmulatorError(f"emulate: --rate {cfg.rate_hz:g}: must be > 0 and <= 100000 Hz")
+    if not 0 <= cfg.base_id <= MAX_BASE_ID:
+        raise EmulatorError(f"emulate: --base-id 0x{cfg.base_id:x}: must be 0..0x{MAX_BASE_ID:x}")
+    if cfg.log_path is not None:
+        _check_output(cfg.log_path, cfg.path)
+
+
+def _check_output(path: str, link_path: str) -> None:
+    where = f"emulate: --log {path}"
+    if os.path.exists(path):
+        mode = os.stat(path).st_mode
+        if not stat.S_ISREG(mode):
+            raise EmulatorError(f"{where}: is a directory, device or FIFO; name a regular file")
+        if os.path.exists(link_path) and os.path.samefile(path, link_path):
+            raise EmulatorError(f"{where}: is the link itself; name another file")
+    parent = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(parent) or not os.access(parent, os.W_OK):
+        raise EmulatorError(f"{where}: {parent} is not a writable directory; create it or name "
+                            f"another place")
+
+
+def run(cfg: EmulatorConfig) -> int:
+    """Check, build, then become the emulator (``exec``); returns only on an error (raised)."""
+    check_config(cfg)
+    binary = build()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os.execv(binary, cfg.argv(binary))
+    return 1  # not reached
+
+
+def add_arguments(parser: argparse.ArgumentParser, positive, wheel_count) -> None:
+    """The ``emulate`` options (``positive``/``wheel_count``: argparse types of ``__main__``)."""
+    link = parser.add_mutually_exclusive_group(required=True)
+    link.add_argument("--can", metavar="CHANNEL", help="SocketCAN interface (vcan0, can0)")
+    link.add_argument("--serial", metavar="PATH", help="serial device or pty")
+    parser.add_argument("--baud", type=int, default=DEFAULT_SERIAL_BAUD, help="serial baud rate")
+    parser.add_argument("--wheels", type=wheel_count, required=True, help="wheel count (1..8)")
+    parser.add_argument("--rate", type=positive, default=1000.0, help="firmware tick rate, Hz")
+    parser.add_argument("--scale", type=positive, default=DEFAULT_SCALE_RADPS_PER_LSB,
+                        help="rad/s per LSB (default %(default)s)")
+    parser.add_argument("--accel-step", type=int, default=None, metavar="LSB",
+                        help=f"max output change per tick (default: {DEFAULT_ACCEL_RADPS2:g} "
+                             f"rad/s^2 at --rate and --scale)")
+    parser.add_argument("--mode", choices=("live", "buffered"), default="live")
+    parser.add_argument("--base-id", type=lambda t: int(t, 0), default=DEFAULT_BASE_ID,
+                        help="CAN id block base (default 0x100)")
+    parser.add_argument("--log", metavar="FILE.csv", help="one row per tick: t_ns,state,seq,w0,...")
+    parser.add_argument("--duration", type=positive, metavar="S", help="stop after S seconds")
+
+
+def config_from_args(args: argparse.Namespace) -> EmulatorConfig:
+    step = args.accel_step
+    if step is None:
+        step = max(1, math.floor(DEFAULT_ACCEL_RADPS2 / args.rate / args.scale))
+    return EmulatorConfig(link="can" if args.can else "serial", path=args.can or args.serial,
+                          wheels=args.wheels, rate_hz=args.rate, accel_step_lsb=step,
+                          scale_radps_per_lsb=args.scale, mode=args.mode, baud=args.baud,
+                          base_id=args.base_id, duration_s=args.duration, log_path=args.log)

@@ -1,0 +1,216 @@
+"""The firmware emulator (``python -m firmware_protocol emulate``) on a real pty pair, fed by
+``python -m streamer stream --serial``: three processes (emulator, socat, streamer), each on its
+own clock.  What is asserted holds however the shared machine stalls them: no applied output ever
+changes by more than the accel step, outputs only move towards their target, the table's rows are
+played as sent, and the end (or a watchdog trip) is a ramp to zero, then DISARMED."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from firmware_protocol import emulator
+from streamer.mission import load_mission
+from streamer.table import build_table
+from tests.emulator_support import (ACCEL_STEP_LSB, MOVING_END, EmulatorRun,
+                                    assert_no_step, assert_states_are_consistent, exact_ticks,
+                                    start_streamer, stall, summary_counts, wait_streaming)
+from tests.helpers import cli_env
+
+needs_cc = pytest.mark.skipif(shutil.which(os.environ.get("CC", "cc")) is None,
+                              reason="no C compiler")
+needs_socat = pytest.mark.skipif(shutil.which("socat") is None, reason="socat not installed")
+
+
+@pytest.fixture(scope="module")
+def table(tmp_path_factory) -> tuple[Path, np.ndarray]:
+    path = tmp_path_factory.mktemp("emu") / "moving_end.npz"
+    (path.parent / "moving_end.toml").write_text(MOVING_END)
+    table, _ = build_table(load_mission(path.parent / "moving_end.toml"), rate_hz=1000.0)
+    table.save(path)
+    payload = table.payload_lsb()
+    assert payload[-1].any()  # the safe stop has a ramp to play
+    return path, payload
+
+
+@pytest.fixture()
+def pty_pair(tmp_path: Path):
+    """Two linked ptys (socat), as paths: (emulator side, streamer side)."""
+    a, b = tmp_path / "pty-emulator", tmp_path / "pty-streamer"
+    proc = subprocess.Popen(["socat", f"pty,raw,echo=0,link={a}", f"pty,raw,echo=0,link={b}"],
+                            stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 30
+    while not (a.exists() and b.exists()):
+        assert time.monotonic() < deadline and proc.poll() is None, "socat did not start"
+        time.sleep(0.02)
+    yield str(a), str(b)
+    proc.terminate()
+    proc.wait(timeout=30)
+
+
+def finish(run: EmulatorRun, streamer: subprocess.Popen):
+    out, err = streamer.communicate(timeout=120)
+    assert streamer.returncode == 0, err
+    time.sleep(0.1)  # the emulator's DISARMED ticks after the STOP frames
+    code, summary, trace = run.stop()
+    assert code == 128 + 15, summary
+    counts = summary_counts(summary)
+    assert counts["ticks"] == len(trace.state) == counts["log rows"]
+    assert (np.diff(trace.t_ns) > 0).all()
+    return counts, trace
+
+
+@needs_cc
+@needs_socat
+def test_the_emulator_plays_a_streamed_table_and_ramps_out_at_the_end(tmp_path, table, pty_pair):
+    path, payload = table
+    run = EmulatorRun(tmp_path, ["--serial", pty_pair[0]])
+    streamer = start_streamer(path, ["--serial", pty_pair[1]])
+    counts, trace = finish(run, streamer)
+    assert_no_step(trace)
+    assert_states_are_consistent(trace, payload)
+    exact = exact_ticks(trace, payload)
+    assert len(set(trace.seq[exact])) >= len(payload) // 10  # the table's rows, as sent
+    assert counts["applied"] >= len(set(trace.seq[exact]))
+    # the end: from the last ARMED tick (moving: the table ends at speed) STOPPING through the
+    # ramp, then DISARMED at rest; no step on the way (assert_no_step) makes it a ramp
+    last_armed = max(k for k, s in enumerate(trace.state) if s == "ARMED")
+    tail = trace.runs()[-1]
+    assert tail[0] == "DISARMED" and not trace.w[tail[1]:].any()
+    assert set(trace.state[last_armed + 1:tail[1]]) == {"STOPPING"}
+    assert trace.w[last_armed].any()
+    moving_ticks = int(np.abs(trace.w[last_armed + 1:]).max(axis=1).astype(bool).sum())
+    assert moving_ticks >= np.abs(trace.w[last_armed]).max() // ACCEL_STEP_LSB - 1
+
+
+@needs_cc
+@needs_socat
+def test_a_stalled_streamer_trips_the_watchdog_and_the_emulator_ramps_out_and_in(tmp_path, table,
+                                                                                pty_pair):
+    path, payload = table
+    run = EmulatorRun(tmp_path, ["--serial", pty_pair[0]])
+    streamer = start_streamer(path, ["--serial", pty_pair[1]])
+    wait_streaming(streamer)
+    stall(streamer, after_s=1.0, for_s=0.1)  # 100 ms SIGSTOP mid-table: 5 watchdog periods
+    counts, trace = finish(run, streamer)
+    assert counts["watchdog trips"] >= 1
+    assert_no_step(trace)
+    assert_states_are_consistent(trace, payload)
+    # a trip mid-table: STOPPING from a moving output while the table still had rows to play ...
+    exact = exact_ticks(trace, payload)
+    runs = trace.runs()
+    trips = [(s, a, b) for s, a, b in runs[:-2] if s == "STOPPING" and trace.w[a - 1].any()
+             and trace.seq[a - 1] < len(payload) - 1]
+    assert trips, runs
+    _, first, last = max(trips, key=lambda r: np.abs(trace.w[r[1] - 1]).max())
+    assert np.abs(trace.w[first - 1]).max() > ACCEL_STEP_LSB  # ... so the ramp-out takes ticks
+    # ... then the table again: ramp-in from rest (outputs off their row), then rows played exactly
+    later = exact[exact > last]
+    assert len(later), "the table never resumed after the trip"
+    resumed = later[0]
+    between = trace.w[last:resumed]
+    moving = [k for k in range(last, resumed) if trace.w[k].any()]
+    assert moving, "the output jumped from rest to the table"
+    assert not (between[0] == payload[trace.seq[resumed]]).all()
+
+
+# --------------------------------------------------------------------------- the command itself
+
+
+def emulate(*args: str, env: dict[str, str] | None = None, timeout: float = 120.0):
+    return subprocess.run([sys.executable, "-m", "firmware_protocol", "emulate", *args],
+                          env=cli_env(env), capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.fixture()
+def pty_path():
+    master, slave = os.openpty()
+    yield os.ttyname(slave)
+    os.close(slave)
+    os.close(master)
+
+
+def assert_exit_2(proc: subprocess.CompletedProcess, *needles: str) -> None:
+    assert proc.returncode == 2, (proc.returncode, proc.stderr)
+    lines = proc.stderr.strip().splitlines()
+    assert "Traceback" not in proc.stderr, proc.stderr
+    # one line, or argparse's usage then its one error line
+    assert len(lines) == 1 or lines[0].startswith("usage:"), proc.stderr
+    for needle in needles:
+        assert needle in lines[-1], (needle, lines[-1])
+
+
+def test_no_c_compiler_is_bad_input(pty_path: str, tmp_path: Path) -> None:
+    proc = emulate("--serial", pty_path, "--wheels", "3", "--log", str(tmp_path / "x.csv"),
+                   env={"CC": str(tmp_path / "no-such-cc")})
+    assert_exit_2(proc, "no C compiler", "no-such-cc", "CC")
+    assert not (tmp_path / "x.csv").exists()
+
+
+@pytest.mark.parametrize("args,needles", [
+    (["--serial", "/dev/no-such-port"], ["/dev/no-such-port", "--serial"]),
+    (["--can", "nosuchcan7"], ["nosuchcan7", "ip link add"]),
+    (["--baud", "1234"], ["--baud 1234"]),
+    (["--accel-step", "0"], ["--accel-step 0"]),
+    (["--log", "/"], ["--log /", "directory"]),
+    (["--log", "/no/such/dir/x.csv"], ["/no/such/dir", "writable directory"]),
+    (["--wheels", "9"], ["--wheels"]),
+])
+def test_bad_arguments_are_exit_2(pty_path: str, args: list[str], needles: list[str]) -> None:
+    link = [] if args[0] in ("--serial", "--can") else ["--serial", pty_path]
+    wheels = [] if "--wheels" in args else ["--wheels", "3"]
+    assert_exit_2(emulate(*link, *wheels, *args), *needles)
+
+
+@needs_cc
+def test_the_build_is_cached_and_keyed_by_sources_and_compiler(tmp_path: Path) -> None:
+    first = emulator.build()
+    stamp = first.stat().st_mtime_ns
+    assert emulator.build() == first and first.stat().st_mtime_ns == stamp  # not rebuilt
+    cc = emulator.compiler()
+    sources = emulator._sources()
+    key = emulator.build_key(cc, sources)
+    assert first.parent.name == key
+    edited = dict(sources, **{emulator.SOURCE: sources[emulator.SOURCE] + b"\n"})
+    assert emulator.build_key(cc, edited) != key
+    other_cc = shutil.which("gcc") if os.path.realpath(cc) != os.path.realpath(
+        shutil.which("gcc") or cc) else shutil.which("clang")
+    if other_cc and os.path.realpath(other_cc) != os.path.realpath(cc):
+        assert emulator.build_key(other_cc, sources) != key
+
+
+@needs_cc
+def test_duration_ends_the_run_after_that_many_ticks(pty_path: str, tmp_path: Path) -> None:
+    log = tmp_path / "idle.csv"
+    proc = emulate("--serial", pty_path, "--wheels", "4", "--rate", "500", "--duration", "0.3",
+                   "--log", str(log))
+    assert proc.returncode == 0, proc.stderr
+    summary = proc.stderr.strip().splitlines()[-1]
+    counts = summary_counts(summary)
+    assert counts["ticks"] == 150 == counts["log rows"]  # 0.3 s at 500 Hz, however late it woke
+    lines = log.read_text().splitlines()
+    assert lines[0] == "t_ns,state,seq,w0,w1,w2,w3" and len(lines) == 151
+    assert all(line.split(",")[1:] == ["DISARMED", "0", "0", "0", "0", "0"] for line in lines[1:])
+    assert counts["applied"] == 0 and counts["watchdog trips"] == 0
+
+
+@needs_cc
+@pytest.mark.parametrize("signo", [2, 15])
+def test_a_signal_ends_the_run_with_the_summary_and_the_whole_log(pty_path: str, tmp_path: Path,
+                                                                  signo: int) -> None:
+    run = EmulatorRun(tmp_path, ["--serial", pty_path], 2)
+    time.sleep(0.2)
+    run.proc.send_signal(signo)
+    _, err = run.proc.communicate(timeout=60)
+    assert run.proc.returncode == 128 + signo
+    counts = summary_counts(err.strip().splitlines()[-1])
+    lines = run.log.read_text().splitlines()
+    assert lines[0] == "t_ns,state,seq,w0,w1" and len(lines) == 1 + counts["ticks"] > 1
+    assert not list(tmp_path.glob("*.tmp.*"))  # written to a temp file, renamed at the end
