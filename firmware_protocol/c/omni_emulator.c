@@ -385,9 +385,28 @@ static int parse_options(int argc, char **argv, options_t *o)
 
 /* ------------------------------------------------------------------ main */
 
-static void print_summary(const options_t *o, const omni_rx_output_t *out, const link_stats_t *st,
-                          unsigned long long ticks, unsigned long long missed, unsigned long long rows)
-{ (void)o; fprintf(stderr, "emulator: ticks %llu, applied %u, ramp ticks %u, watchdog trips %u, missed expirations %llu, log rows %llu, dropped rows %llu, rx bytes %llu, rx frames %llu, tx frames %llu, tx dropped %llu, errors: crc 0\n", ticks, out->applied, out->ramp_ticks, out->watchdog_trips, missed, rows, rows_dropped, st->rx_bytes, st->rx_frames, st->tx_frames, st->tx_dropped); }
+/* The one-line summary on stderr: tick and link counts, then the receiver's error counters by kind. */
+static void print_summary(const omni_rx_output_t *out, const link_stats_t *st, unsigned long long ticks,
+                          unsigned long long missed, unsigned long long rows)
+{
+    const omni_rx_counters_t *c = &out->counters;
+    fprintf(stderr,
+            "emulator: ticks %llu, applied %lu, ramp ticks %lu, watchdog trips %lu, stops %lu, "
+            "emergencies %lu, state %s, missed expirations %llu, log rows %llu, dropped rows %llu, "
+            "rx frames %llu, rx bytes %llu, tx frames %llu, tx dropped %llu, link errors %llu, "
+            "errors: crc %lu, missing %lu, bad_frame %lu, serial %lu, wrong_count %lu, "
+            "rejected_rows %lu, overflow %lu, seq_gaps %lu, duplicates %lu, overwritten %lu, "
+            "ignored %lu, holes %lu, underruns %lu, config_errors %lu\n",
+            ticks, (unsigned long)c->applied, (unsigned long)c->ramp_ticks,
+            (unsigned long)c->watchdog_trips, (unsigned long)c->stops, (unsigned long)c->emergencies,
+            omni_rx_state_name(out->state), missed, rows, rows_dropped, st->rx_frames, st->rx_bytes,
+            st->tx_frames, st->tx_dropped, st->link_errors, (unsigned long)c->crc,
+            (unsigned long)c->missing, (unsigned long)c->bad_frame, (unsigned long)c->serial,
+            (unsigned long)c->wrong_count, (unsigned long)c->rejected_rows, (unsigned long)c->overflow,
+            (unsigned long)c->seq_gaps, (unsigned long)c->duplicates, (unsigned long)c->overwritten,
+            (unsigned long)c->ignored, (unsigned long)c->holes, (unsigned long)c->underruns,
+            (unsigned long)c->config_errors);
+}
 
 int main(int argc, char **argv)
 {
@@ -417,7 +436,9 @@ int main(int argc, char **argv)
     cfg.accel_step_lsb = (uint16_t)o.accel_step;
     cfg.rate_mhz = o.rate_mhz;
     cfg.scale_radps_per_lsb = o.scale;
-    cfg.modes = o.buffered ? 3u : 1u;
+    /* live: a v1 firmware (live only); buffered: a v2 firmware that also plays a buffered table
+     * (it boots live; the host's CONFIG selects buffered) */
+    cfg.modes = (uint8_t)(o.buffered ? (OMNI_MODE_LIVE | OMNI_MODE_BUFFERED) : OMNI_MODE_LIVE);
     omni_rx_init(&rx, &cfg);
 
     int can = strcmp(o.link, "can") == 0;
@@ -531,7 +552,7 @@ int main(int argc, char **argv)
         }
     }
     omni_rx_snapshot(&rx, &out);
-    print_summary(&o, &out, &st, done, missed, wr.rows);
+    print_summary(&out, &st, done, missed, wr.rows);
     close(lfd);
     if (failed) {
         return 1;
