@@ -127,16 +127,36 @@ def summary_counts(line: str) -> dict[str, int]:
             for m in re.finditer(r"([a-z][a-z_]*(?: [a-z_]+)*) (\d+)", body)}
 
 
+class Reaper:
+    """Processes a test started; :meth:`reap` kills whatever still runs (a failed assertion must not
+    leave an emulator ticking on the shared machine)."""
+
+    def __init__(self) -> None:
+        self.procs: list[subprocess.Popen] = []
+
+    def add(self, proc: subprocess.Popen) -> subprocess.Popen:
+        self.procs.append(proc)
+        return proc
+
+    def reap(self) -> None:
+        for proc in self.procs:
+            if proc.poll() is None:
+                os.kill(proc.pid, signal.SIGCONT)
+                proc.kill()
+                proc.communicate(timeout=30)
+
+
 class EmulatorRun:
     """``python -m firmware_protocol emulate`` in its own process, logging to ``log``."""
 
-    def __init__(self, tmp_path: Path, link: list[str], wheels: int = 3, *extra: str) -> None:
+    def __init__(self, reaper: Reaper, tmp_path: Path, link: list[str], wheels: int = 3,
+                 *extra: str) -> None:
         self.log = tmp_path / "emulator.csv"
         self.wheels = wheels
-        self.proc = subprocess.Popen(
+        self.proc = reaper.add(subprocess.Popen(
             [sys.executable, "-m", "firmware_protocol", "emulate", *link, "--wheels", str(wheels),
              "--accel-step", str(ACCEL_STEP_LSB), "--log", str(self.log), *extra],
-            env=cli_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            env=cli_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True))
         self.banner = self._read_banner()
 
     def _read_banner(self) -> str:
@@ -161,13 +181,14 @@ class EmulatorRun:
         return self.proc.returncode, lines[-1], read_trace(self.log, self.wheels)
 
 
-def start_streamer(source: Path, link: list[str], *extra: str) -> subprocess.Popen:
+def start_streamer(reaper: Reaper, source: Path, link: list[str], *extra: str) -> subprocess.Popen:
     """``python -m streamer stream SOURCE LINK`` (no live progress line); ``--max-skipped`` is
     raised so a stall resumes the table instead of ending it, and a port that a loaded machine
     drains late (socat, the emulator) is waited for."""
-    return subprocess.Popen([sys.executable, "-m", "streamer", "stream", str(source), *link,
-                             "--quiet", "--max-skipped", "1000000", "--send-timeout-ms", "5000", *extra], env=cli_env(),
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return reaper.add(subprocess.Popen(
+        [sys.executable, "-m", "streamer", "stream", str(source), *link, "--quiet",
+         "--max-skipped", "1000000", "--send-timeout-ms", "5000", *extra], env=cli_env(),
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True))
 
 
 def wait_streaming(proc: subprocess.Popen, timeout_s: float = START_TIMEOUT_S) -> str:

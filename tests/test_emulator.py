@@ -7,19 +7,25 @@ played as sent, and the end (or a watchdog trip) is a ramp to zero, then DISARME
 from __future__ import annotations
 
 import os
+import select
 import shutil
 import subprocess
 import sys
 import time
+import tty
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from firmware_protocol import emulator
+from firmware_protocol import PROTOCOL_VERSION, SerialStreamDecoder, emulator
+from firmware_protocol.definition import ConfigResult, Mode, ReceiverState
+from firmware_protocol.messages import (ControlConfigA, ControlConfigB, StatusEchoA, StatusEchoB,
+                                        StatusState)
+from firmware_protocol.serial import encode_serial_multiplexed
 from streamer.mission import load_mission
 from streamer.table import build_table
-from tests.emulator_support import (ACCEL_STEP_LSB, MOVING_END, EmulatorRun,
+from tests.emulator_support import (ACCEL_STEP_LSB, MOVING_END, EmulatorRun, Reaper,
                                     assert_no_step, assert_states_are_consistent, exact_ticks,
                                     start_streamer, stall, summary_counts, wait_streaming)
 from tests.helpers import cli_env
@@ -38,6 +44,13 @@ def table(tmp_path_factory) -> tuple[Path, np.ndarray]:
     payload = table.payload_lsb()
     assert payload[-1].any()  # the safe stop has a ramp to play
     return path, payload
+
+
+@pytest.fixture()
+def reaper():
+    reaper = Reaper()
+    yield reaper
+    reaper.reap()
 
 
 @pytest.fixture()
@@ -69,10 +82,11 @@ def finish(run: EmulatorRun, streamer: subprocess.Popen):
 
 @needs_cc
 @needs_socat
-def test_the_emulator_plays_a_streamed_table_and_ramps_out_at_the_end(tmp_path, table, pty_pair):
+def test_the_emulator_plays_a_streamed_table_and_ramps_out_at_the_end(tmp_path, table, pty_pair,
+                                                                      reaper):
     path, payload = table
-    run = EmulatorRun(tmp_path, ["--serial", pty_pair[0]])
-    streamer = start_streamer(path, ["--serial", pty_pair[1]])
+    run = EmulatorRun(reaper, tmp_path, ["--serial", pty_pair[0]])
+    streamer = start_streamer(reaper, path, ["--serial", pty_pair[1]])
     counts, trace = finish(run, streamer)
     assert_no_step(trace)
     assert_states_are_consistent(trace, payload)
@@ -93,10 +107,10 @@ def test_the_emulator_plays_a_streamed_table_and_ramps_out_at_the_end(tmp_path, 
 @needs_cc
 @needs_socat
 def test_a_stalled_streamer_trips_the_watchdog_and_the_emulator_ramps_out_and_in(tmp_path, table,
-                                                                                pty_pair):
+                                                                                pty_pair, reaper):
     path, payload = table
-    run = EmulatorRun(tmp_path, ["--serial", pty_pair[0]])
-    streamer = start_streamer(path, ["--serial", pty_pair[1]])
+    run = EmulatorRun(reaper, tmp_path, ["--serial", pty_pair[0]])
+    streamer = start_streamer(reaper, path, ["--serial", pty_pair[1]])
     wait_streaming(streamer)
     stall(streamer, after_s=1.0, for_s=0.1)  # 100 ms SIGSTOP mid-table: 5 watchdog periods
     counts, trace = finish(run, streamer)
@@ -204,8 +218,8 @@ def test_duration_ends_the_run_after_that_many_ticks(pty_path: str, tmp_path: Pa
 @needs_cc
 @pytest.mark.parametrize("signo", [2, 15])
 def test_a_signal_ends_the_run_with_the_summary_and_the_whole_log(pty_path: str, tmp_path: Path,
-                                                                  signo: int) -> None:
-    run = EmulatorRun(tmp_path, ["--serial", pty_path], 2)
+                                                                  signo: int, reaper) -> None:
+    run = EmulatorRun(reaper, tmp_path, ["--serial", pty_path], 2)
     time.sleep(0.2)
     run.proc.send_signal(signo)
     _, err = run.proc.communicate(timeout=60)
@@ -214,3 +228,64 @@ def test_a_signal_ends_the_run_with_the_summary_and_the_whole_log(pty_path: str,
     lines = run.log.read_text().splitlines()
     assert lines[0] == "t_ns,state,seq,w0,w1" and len(lines) == 1 + counts["ticks"] > 1
     assert not list(tmp_path.glob("*.tmp.*"))  # written to a temp file, renamed at the end
+
+
+def read_messages(fd: int, want, timeout_s: float = 30.0) -> list:
+    """Messages (STATUS: their page) decoded from the pty master ``fd`` until ``want(messages)`` holds or the timeout."""
+    decoder, messages = SerialStreamDecoder(), []
+    deadline = time.monotonic() + timeout_s
+    while not want(messages) and time.monotonic() < deadline:
+        ready, _, _ = select.select([fd], [], [], 0.5)
+        if ready:
+            messages += [getattr(m, "page", m) for m in decoder.feed(os.read(fd, 4096))]
+    return messages
+
+
+@needs_cc
+def test_the_emulator_answers_the_handshake_and_sends_status(tmp_path: Path, reaper) -> None:
+    master, slave = os.openpty()
+    tty.setraw(master)
+    try:
+        run = EmulatorRun(reaper, tmp_path, ["--serial", os.ttyname(slave)], 4, "--rate", "500",
+                          "--scale", "0.002")
+        states = read_messages(master, lambda m: any(isinstance(x, StatusState) for x in m))
+        assert any(isinstance(m, StatusState) and m.state == ReceiverState.DISARMED for m in states)
+        os.write(master, encode_serial_multiplexed(0, ControlConfigA(7, 4, Mode.LIVE, 500_000))
+                 + encode_serial_multiplexed(1, ControlConfigB(7, 40, 0.002)))
+        answer = read_messages(master, lambda m: any(isinstance(x, StatusEchoB) for x in m))
+        echo_a = [m for m in answer if isinstance(m, StatusEchoA)]
+        echo_b = [m for m in answer if isinstance(m, StatusEchoB)]
+        assert echo_a and (echo_a[-1].version, echo_a[-1].wheels, echo_a[-1].rate_mhz) == (
+            PROTOCOL_VERSION, 4, 500_000)
+        assert echo_b and echo_b[-1].result == 0 and echo_b[-1].accel_step == 40
+        assert echo_b[-1].scale == np.float32(0.002)
+        # a host built for another scale is told so
+        os.write(master, encode_serial_multiplexed(2, ControlConfigA(8, 4, Mode.LIVE, 500_000))
+                 + encode_serial_multiplexed(3, ControlConfigB(8, 40, 0.01)))
+        answer = read_messages(master, lambda m: any(isinstance(x, StatusEchoB) for x in m))
+        assert [m for m in answer if isinstance(m, StatusEchoB)][-1].result & ConfigResult.SCALE
+        code, summary, trace = run.stop()
+        assert code == 143 and summary_counts(summary)["config_errors"] == 1
+        assert summary_counts(summary)["tx frames"] >= 3
+    finally:
+        os.close(slave)
+        os.close(master)
+
+
+@needs_cc
+@needs_socat
+def test_the_emulator_keeps_ticking_when_the_port_goes_away(tmp_path: Path, reaper) -> None:
+    a, b = tmp_path / "pa", tmp_path / "pb"
+    socat = reaper.add(subprocess.Popen(["socat", f"pty,raw,echo=0,link={a}",
+                                         f"pty,raw,echo=0,link={b}"], stderr=subprocess.DEVNULL))
+    while not (a.exists() and b.exists()):
+        assert socat.poll() is None
+        time.sleep(0.02)
+    run = EmulatorRun(reaper, tmp_path, ["--serial", str(a)], 3)
+    socat.terminate()  # the pty's other side closes: EIO / hang-up on the emulator's side
+    socat.wait(timeout=30)
+    time.sleep(0.5)
+    code, summary, trace = run.stop()
+    counts = summary_counts(summary)
+    assert code == 143, summary  # still running: a firmware's UART does not stop either
+    assert counts["hangups"] >= 1 and counts["ticks"] == len(trace.state) > 0

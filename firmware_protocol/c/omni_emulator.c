@@ -218,40 +218,113 @@ static int open_can(const options_t *o)
 }
 
 typedef struct {
-    unsigned long long rx_frames, rx_bytes, tx_frames, tx_dropped, link_errors;
+    unsigned long long rx_frames, rx_bytes, tx_frames, tx_dropped, link_errors, hangups;
 } link_stats_t;
 
-/* Everything the link has now, fed to the receiver (the receive ISR of a real firmware). */
-static int drain_link(int fd, int can, omni_rx_t *rx, link_stats_t *st)
+/* What the link delivered since the last wake-up, not yet fed to the receiver. */
+#define IN_FRAMES 4096u
+typedef struct {
+    struct can_frame can[IN_FRAMES];
+    size_t can_len;
+    uint8_t bytes[65536];
+    size_t len;
+} inbox_t;
+
+/* Read everything the link has now into the inbox (as a receive FIFO would hold it).
+ * Returns 0, 1 when the peer is gone for now (pty closed, EIO, hang-up), -1 on another error. */
+static int read_link(int fd, int can, inbox_t *in, link_stats_t *st)
 {
     for (;;) {
+        ssize_t n;
         if (can) {
-            struct can_frame f;
-            ssize_t n = read(fd, &f, sizeof f);
-            if (n < 0) {
-                return (errno == EAGAIN || errno == EWOULDBLOCK) ? 0 : -1;
-            }
-            if ((size_t)n != sizeof f || (f.can_id & CAN_ERR_FLAG)) {
-                st->link_errors++;
-                continue;
-            }
-            uint8_t dlc = (f.len == 8 && f.len8_dlc > 8 && f.len8_dlc <= 15) ? f.len8_dlc : f.len;
-            bool ext = (f.can_id & CAN_EFF_FLAG) != 0;
-            uint32_t id = f.can_id & (ext ? CAN_EFF_MASK : CAN_SFF_MASK);
-            omni_rx_feed_can(rx, id, ext, (f.can_id & CAN_RTR_FLAG) != 0, dlc, f.data);
-            st->rx_frames++;
-        } else {
-            uint8_t buf[4096];
-            ssize_t n = read(fd, buf, sizeof buf);
-            if (n < 0) {
-                return (errno == EAGAIN || errno == EWOULDBLOCK) ? 0 : -1;
-            }
-            if (n == 0) {
+            if (in->can_len == IN_FRAMES) {
                 return 0;
             }
-            omni_rx_feed_serial(rx, buf, (size_t)n);
-            st->rx_bytes += (unsigned long long)n;
+            n = read(fd, &in->can[in->can_len], sizeof in->can[0]);
+            if (n == (ssize_t)sizeof in->can[0]) {
+                in->can_len++;
+                continue;
+            }
+            if (n >= 0) {
+                st->link_errors++;  /* a short frame: not classic CAN */
+                continue;
+            }
+        } else {
+            if (in->len == sizeof in->bytes) {
+                return 0;
+            }
+            n = read(fd, in->bytes + in->len, sizeof in->bytes - in->len);
+            if (n > 0) {
+                in->len += (size_t)n;
+                st->rx_bytes += (unsigned long long)n;
+                continue;
+            }
+            if (n == 0) {
+                return 1;
+            }
         }
+        if (errno == EAGAIN || errno == EWOULDBLOCK || errno == EINTR) {
+            return 0;
+        }
+        return (errno == EIO || errno == ENETDOWN) ? 1 : -1;
+    }
+}
+
+/* One CAN frame to the receiver, as the receive ISR would; true when it ends a host tick (SYNC or
+ * STOP of the block). */
+static bool feed_can_frame(omni_rx_t *rx, const struct can_frame *f, unsigned base_id, link_stats_t *st)
+{
+    if (f->can_id & CAN_ERR_FLAG) {
+        st->link_errors++;
+        return false;
+    }
+    uint8_t dlc = (f->len == 8 && f->len8_dlc > 8 && f->len8_dlc <= 15) ? f->len8_dlc : f->len;
+    bool ext = (f->can_id & CAN_EFF_FLAG) != 0;
+    bool rtr = (f->can_id & CAN_RTR_FLAG) != 0;
+    uint32_t id = f->can_id & (ext ? CAN_EFF_MASK : CAN_SFF_MASK);
+    omni_rx_feed_can(rx, id, ext, rtr, dlc, f->data);
+    st->rx_frames++;
+    return !ext && !rtr && (id == base_id + 2u || id == base_id + 3u);
+}
+
+/* Feed the inbox and run the `due` ticks.  The frames arrived while ticks were due: when the host
+ * woke late (due > 1) they are spread over those ticks in order, one host tick (serial: a COBS frame;
+ * CAN: up to a SYNC or STOP) before each tick, as a receive ISR would have seen them on time; the
+ * last due tick comes after everything.  Without this a late wake-up of the emulator itself would
+ * look to the receiver like a host that sent nothing for that long. */
+static void feed_and_tick(omni_rx_t *rx, int can, unsigned base_id, inbox_t *in,
+                          unsigned long long due, link_stats_t *st, void (*tick)(void *), void *arg)
+{
+    unsigned long long ran = 0;
+    size_t start = 0;
+    if (can) {
+        for (size_t i = 0; i < in->can_len; ++i) {
+            if (feed_can_frame(rx, &in->can[i], base_id, st) && ran + 1u < due) {
+                tick(arg);
+                ran++;
+            }
+        }
+        in->can_len = 0;
+    } else {
+        for (size_t i = 0; i < in->len; ++i) {
+            if (in->bytes[i] == 0u) {
+                omni_rx_feed_serial(rx, in->bytes + start, i + 1u - start);
+                start = i + 1u;
+                st->rx_frames++;
+                if (ran + 1u < due) {
+                    tick(arg);
+                    ran++;
+                }
+            }
+        }
+        if (start < in->len) {
+            omni_rx_feed_serial(rx, in->bytes + start, in->len - start);  /* a frame still arriving */
+        }
+        in->len = 0;
+    }
+    while (ran < due) {
+        tick(arg);
+        ran++;
     }
 }
 
@@ -266,6 +339,10 @@ static int flush_serial(int fd, tx_queue_t *q)
     while (q->len > 0) {
         ssize_t n = write(fd, q->buf, q->len);
         if (n < 0) {
+            if (errno == EIO) {  /* the other side of the pty is gone: what is queued is lost */
+                q->len = 0;
+                return 1;
+            }
             return (errno == EAGAIN || errno == EWOULDBLOCK) ? 0 : -1;
         }
         memmove(q->buf, q->buf + n, q->len - (size_t)n);
@@ -288,7 +365,8 @@ static int send_due(int fd, int can, omni_rx_t *rx, link_stats_t *st, tx_queue_t
             f.len = dlc;
             if (write(fd, &f, sizeof f) == (ssize_t)sizeof f) {
                 st->tx_frames++;
-            } else if (errno == EAGAIN || errno == EWOULDBLOCK || errno == ENOBUFS) {
+            } else if (errno == EAGAIN || errno == EWOULDBLOCK || errno == ENOBUFS
+                       || errno == ENETDOWN) {
                 st->tx_dropped++;
             } else {
                 return -1;
@@ -344,6 +422,27 @@ static int arm_timer(int tfd, int64_t at_ns)
     return timerfd_settime(tfd, TFD_TIMER_ABSTIME, &its, NULL);
 }
 
+/* ------------------------------------------------------------------ the control tick */
+
+typedef struct {
+    omni_rx_t *rx;
+    int64_t start_ns;
+    bool log;
+    unsigned wheels;
+} tick_ctx_t;
+
+/* One firmware tick: the receiver's control tick, then its output logged. */
+static void run_tick(void *arg)
+{
+    tick_ctx_t *ctx = arg;
+    omni_rx_output_t out;
+    omni_rx_tick(ctx->rx);
+    if (ctx->log) {
+        omni_rx_snapshot(ctx->rx, &out);
+        log_push(now_ns() - ctx->start_ns, &out, ctx->wheels);
+    }
+}
+
 /* ------------------------------------------------------------------ options */
 
 static int parse_options(int argc, char **argv, options_t *o)
@@ -394,13 +493,14 @@ static void print_summary(const omni_rx_output_t *out, const link_stats_t *st, u
             "emulator: ticks %llu, applied %lu, ramp ticks %lu, watchdog trips %lu, stops %lu, "
             "emergencies %lu, state %s, missed expirations %llu, log rows %llu, dropped rows %llu, "
             "rx frames %llu, rx bytes %llu, tx frames %llu, tx dropped %llu, link errors %llu, "
+            "hangups %llu, "
             "errors: crc %lu, missing %lu, bad_frame %lu, serial %lu, wrong_count %lu, "
             "rejected_rows %lu, overflow %lu, seq_gaps %lu, duplicates %lu, overwritten %lu, "
             "ignored %lu, holes %lu, underruns %lu, config_errors %lu\n",
             ticks, (unsigned long)c->applied, (unsigned long)c->ramp_ticks,
             (unsigned long)c->watchdog_trips, (unsigned long)c->stops, (unsigned long)c->emergencies,
             omni_rx_state_name(out->state), missed, rows, rows_dropped, st->rx_frames, st->rx_bytes,
-            st->tx_frames, st->tx_dropped, st->link_errors, (unsigned long)c->crc,
+            st->tx_frames, st->tx_dropped, st->link_errors, st->hangups, (unsigned long)c->crc,
             (unsigned long)c->missing, (unsigned long)c->bad_frame, (unsigned long)c->serial,
             (unsigned long)c->wrong_count, (unsigned long)c->rejected_rows, (unsigned long)c->overflow,
             (unsigned long)c->seq_gaps, (unsigned long)c->duplicates, (unsigned long)c->overwritten,
@@ -416,6 +516,7 @@ int main(int argc, char **argv)
     omni_rx_output_t out;
     link_stats_t st;
     static tx_queue_t txq;
+    static inbox_t inbox;
     writer_t wr;
     pthread_t writer;
     char tmp_path[4096];
@@ -484,8 +585,13 @@ int main(int argc, char **argv)
     if (arm_timer(tfd, start) != 0) {
         failed = fail(1, "timerfd_settime");
     }
+    tick_ctx_t ctx = {&rx, start, o.log_path != NULL, o.wheels};
+    /* the link is left out of the poll set for a while after a hang-up (a pty whose other side is
+     * not open reports POLLHUP at once, forever): a firmware's UART does not stop either */
+    unsigned long long link_retry = 0;
     struct pollfd fds[3] = {{tfd, POLLIN, 0}, {lfd, POLLIN, 0}, {sfd, POLLIN, 0}};
     while (!failed && !signo && (o.ticks == 0 || done < o.ticks)) {
+        fds[1].fd = done >= link_retry ? lfd : -1;
         fds[1].events = (!can && txq.len) ? (POLLIN | POLLOUT) : POLLIN;
         if (poll(fds, 3, -1) < 0) {
             if (errno == EINTR) {
@@ -494,40 +600,41 @@ int main(int argc, char **argv)
             failed = fail(1, "poll");
             break;
         }
-        if ((fds[1].revents & POLLIN) && drain_link(lfd, can, &rx, &st) != 0) {
-            failed = fail(1, o.path);
-            break;
+        int link = 0;
+        if (fds[1].fd >= 0 && (fds[1].revents & (POLLIN | POLLHUP | POLLERR))) {
+            link = read_link(lfd, can, &inbox, &st);
+            if (link < 0) {
+                failed = fail(1, o.path);
+                break;
+            }
+            if (link > 0 || ((fds[1].revents & POLLHUP) && !(fds[1].revents & POLLIN))) {
+                st.hangups++;
+                link_retry = done + ticks_due(0, 100000000, o.rate_mhz);  /* look again in 100 ms */
+            }
         }
-        if (fds[1].revents & (POLLERR | POLLNVAL)) {
-            st.link_errors++;  /* e.g. the other side of a pty not open yet: keep going */
-        }
+        unsigned long long due = 0;
         if (fds[0].revents & POLLIN) {
             uint64_t expirations;
             if (read(tfd, &expirations, sizeof expirations) < 0 && errno != EAGAIN) {
                 failed = fail(1, "timerfd read");
                 break;
             }
-            unsigned long long due = ticks_due(start, now_ns(), o.rate_mhz);
-            if (o.ticks && due > o.ticks) {
-                due = o.ticks;
+            unsigned long long now_due = ticks_due(start, now_ns(), o.rate_mhz);
+            if (o.ticks && now_due > o.ticks) {
+                now_due = o.ticks;
             }
-            if (due > done + 1u) {
-                missed += due - done - 1u;  /* the host woke late: those ticks run back to back */
-            }
-            while (done < due) {
-                omni_rx_tick(&rx);
-                omni_rx_snapshot(&rx, &out);
-                if (o.log_path) {
-                    log_push(now_ns() - start, &out, o.wheels);
-                }
-                done++;
-            }
-            if (arm_timer(tfd, tick_time_ns(start, done, o.rate_mhz)) != 0) {
-                failed = fail(1, "timerfd_settime");
-                break;
+            due = now_due > done ? now_due - done : 0;
+            if (due > 1u) {
+                missed += due - 1u;  /* the host woke late: those ticks run back to back */
             }
         }
-        if (send_due(lfd, can, &rx, &st, &txq) != 0) {
+        feed_and_tick(&rx, can, o.base_id, &inbox, due, &st, run_tick, &ctx);
+        done += due;
+        if ((fds[0].revents & POLLIN) && arm_timer(tfd, tick_time_ns(start, done, o.rate_mhz)) != 0) {
+            failed = fail(1, "timerfd_settime");
+            break;
+        }
+        if (done >= link_retry && send_due(lfd, can, &rx, &st, &txq) < 0) {
             failed = fail(1, o.path);
             break;
         }
