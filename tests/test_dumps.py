@@ -332,3 +332,16 @@ def test_the_c_blob_reader_accepts_ours_and_refuses_corrupted_ones(tmp_path: Pat
     assert read(blob + b"\0") == "error size"
     assert read(corrupt(blob, 8, (301).to_bytes(4, "little"))) == "error size"
     assert read(corrupt(blob, 20, bytes([blob[20] ^ 0x80]))) == "error crc"
+
+
+@pytest.mark.skipif(shutil.which("arm-none-eabi-gcc") is None, reason="arm-none-eabi-gcc not installed")
+def test_the_header_and_the_blob_reader_build_for_cortex_m4(tmp_path: Path) -> None:
+    (tmp_path / "omni_table.h").write_text(small_header())
+    flags = [*CFLAGS, "-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard", "-mfpu=fpv4-sp-d16",
+             "-ffunction-sections", "-I", str(tmp_path), "-I", str(HEADER_DIR)]
+    for source in ("test_table_player.c", "test_table_bin.c"):
+        obj = tmp_path / (source + ".o")
+        proc = subprocess.run(["arm-none-eabi-gcc", *flags, "-c", str(C_DIR / source), "-o", str(obj)],
+                              capture_output=True, text=True)
+        assert proc.returncode == 0, proc.stderr
+        assert obj.stat().st_size > 0

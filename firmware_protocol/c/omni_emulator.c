@@ -8,6 +8,9 @@
  *                 --accel-step LSB --scale RADPS_PER_LSB --base-id ID --mode live|buffered
  *                 [--ticks N] [--log FILE.csv]
  *
+ * Files: this one (options, clock, main loop), omni_emulator_link.h (CAN and serial links, the
+ * receive "ISR" feed, the transmit side), omni_emulator_log.h (the CSV ring and writer thread).
+ *
  * Its own clock: a timerfd on CLOCK_MONOTONIC armed at absolute times start + k x period (exact
  * integer arithmetic in mHz, no drift); a late wake-up runs every tick that is due, so the receiver
  * counts ticks in real time, and counts the expirations it missed.  Between ticks it feeds what the
@@ -25,45 +28,29 @@
  */
 #define _GNU_SOURCE
 #include <errno.h>
-#include <fcntl.h>
 #include <getopt.h>
 #include <inttypes.h>
-#include <linux/can.h>
-#include <linux/can/raw.h>
-#include <net/if.h>
 #include <poll.h>
 #include <pthread.h>
 #include <signal.h>
-#include <stdatomic.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
-#include <sys/ioctl.h>
 #include <sys/signalfd.h>
-#include <sys/socket.h>
 #include <sys/timerfd.h>
-#include <termios.h>
 #include <time.h>
 #include <unistd.h>
 
+/* A pty behind socat, or any link on a loaded host, can deliver hundreds of frames at once where a
+ * UART delivers one per tick: a deeper receive-to-tick event FIFO than the firmware default (16)
+ * keeps such a burst (the receiver then applies the newest row, counting the others as
+ * overwritten) instead of counting it as overflow. */
+#define OMNI_RX_EVENTS 1024u
 #include "omni_receiver.h"
+#include "omni_emulator_link.h"
+#include "omni_emulator_log.h"
 
-#define LOG_RING 65536u          /* records: 65 s at 1 kHz before a stalled writer drops rows */
-#define LOG_CHUNK (256u * 1024u) /* bytes formatted before one write() */
-#define MAX_W 8
-
-typedef struct {
-    int64_t t_ns;
-    uint16_t seq;
-    uint8_t state;
-    int16_t w[MAX_W];
-} log_row_t;
-
-static log_row_t ring[LOG_RING];
-static atomic_uint ring_head;      /* written by the tick (producer) */
-static atomic_uint ring_tail;      /* written by the writer thread (consumer) */
-static atomic_bool ring_closed;
-static unsigned long long rows_dropped;
+#define MAX_W OMNI_EMULATOR_MAX_WHEELS
 
 typedef struct {
     const char *link;
@@ -83,309 +70,6 @@ static int fail(int code, const char *what)
 {
     fprintf(stderr, "omni_emulator: %s: %s\n", what, errno ? strerror(errno) : "failed");
     return code;
-}
-
-/* ------------------------------------------------------------------ CSV writer thread */
-
-typedef struct {
-    FILE *file;
-    unsigned wheels;
-    unsigned long long rows;
-    int error;
-} writer_t;
-
-static size_t format_row(char *out, const log_row_t *row, unsigned wheels)
-{
-    int n = sprintf(out, "%" PRId64 ",%s,%u", row->t_ns, omni_rx_state_name(row->state),
-                    (unsigned)row->seq);
-    for (unsigned i = 0; i < wheels; ++i) {
-        n += sprintf(out + n, ",%d", row->w[i]);
-    }
-    out[n++] = '\n';
-    return (size_t)n;
-}
-
-static void *writer_main(void *arg)
-{
-    writer_t *wr = arg;
-    static char chunk[LOG_CHUNK];
-    size_t used = 0;
-    for (;;) {
-        unsigned head = atomic_load_explicit(&ring_head, memory_order_acquire);
-        unsigned tail = atomic_load_explicit(&ring_tail, memory_order_relaxed);
-        bool closed = atomic_load_explicit(&ring_closed, memory_order_acquire);
-        head = atomic_load_explicit(&ring_head, memory_order_acquire); /* after the closed flag */
-        while (tail != head) {
-            used += format_row(chunk + used, &ring[tail % LOG_RING], wr->wheels);
-            tail++;
-            wr->rows++;
-            if (used > LOG_CHUNK - 256u) {
-                atomic_store_explicit(&ring_tail, tail, memory_order_release);
-                if (fwrite(chunk, 1, used, wr->file) != used) {
-                    wr->error = errno ? errno : EIO;
-                }
-                used = 0;
-            }
-        }
-        atomic_store_explicit(&ring_tail, tail, memory_order_release);
-        if (closed) {
-            break;
-        }
-        struct timespec nap = {0, 20 * 1000 * 1000};
-        nanosleep(&nap, NULL);
-    }
-    if (used && fwrite(chunk, 1, used, wr->file) != used) {
-        wr->error = errno ? errno : EIO;
-    }
-    return NULL;
-}
-
-static void log_push(int64_t t_ns, const omni_rx_output_t *out, unsigned wheels)
-{
-    unsigned head = atomic_load_explicit(&ring_head, memory_order_relaxed);
-    if (head - atomic_load_explicit(&ring_tail, memory_order_acquire) >= LOG_RING) {
-        rows_dropped++;
-        return;
-    }
-    log_row_t *row = &ring[head % LOG_RING];
-    row->t_ns = t_ns;
-    row->seq = out->seq;
-    row->state = out->state;
-    for (unsigned i = 0; i < wheels; ++i) {
-        row->w[i] = out->wheel_lsb[i];
-    }
-    atomic_store_explicit(&ring_head, head + 1u, memory_order_release);
-}
-
-/* ------------------------------------------------------------------ links */
-
-static speed_t baud_code(long baud)
-{
-    static const struct { long baud; speed_t code; } codes[] = {
-        {9600, B9600}, {19200, B19200}, {38400, B38400}, {57600, B57600}, {115200, B115200},
-        {230400, B230400}, {460800, B460800}, {500000, B500000}, {921600, B921600},
-        {1000000, B1000000}, {2000000, B2000000}, {3000000, B3000000}, {4000000, B4000000}};
-    for (size_t i = 0; i < sizeof codes / sizeof codes[0]; ++i) {
-        if (codes[i].baud == baud) {
-            return codes[i].code;
-        }
-    }
-    return 0;
-}
-
-static int open_serial(const options_t *o)
-{
-    struct termios tio;
-    int fd = open(o->path, O_RDWR | O_NOCTTY | O_NONBLOCK | O_CLOEXEC);
-    if (fd < 0) {
-        return -1;
-    }
-    if (tcgetattr(fd, &tio) == 0) {  /* a pty or a UART; a plain FIFO/socket has no termios */
-        cfmakeraw(&tio);
-        tio.c_cflag |= CLOCAL | CREAD;
-        cfsetispeed(&tio, baud_code(o->baud));
-        cfsetospeed(&tio, baud_code(o->baud));
-        if (tcsetattr(fd, TCSANOW, &tio) != 0) {
-            close(fd);
-            return -1;
-        }
-    }
-    return fd;
-}
-
-static int open_can(const options_t *o)
-{
-    struct ifreq ifr;
-    struct sockaddr_can addr;
-    int fd = socket(PF_CAN, SOCK_RAW | SOCK_NONBLOCK | SOCK_CLOEXEC, CAN_RAW);
-    if (fd < 0) {
-        return -1;
-    }
-    memset(&ifr, 0, sizeof ifr);
-    snprintf(ifr.ifr_name, sizeof ifr.ifr_name, "%s", o->path);
-    if (ioctl(fd, SIOCGIFINDEX, &ifr) < 0) {
-        close(fd);
-        return -1;
-    }
-    memset(&addr, 0, sizeof addr);
-    addr.can_family = AF_CAN;
-    addr.can_ifindex = ifr.ifr_ifindex;
-    if (bind(fd, (struct sockaddr *)&addr, sizeof addr) < 0) {
-        close(fd);
-        return -1;
-    }
-    return fd;
-}
-
-typedef struct {
-    unsigned long long rx_frames, rx_bytes, tx_frames, tx_dropped, link_errors, hangups;
-} link_stats_t;
-
-/* What the link delivered since the last wake-up, not yet fed to the receiver. */
-#define IN_FRAMES 4096u
-typedef struct {
-    struct can_frame can[IN_FRAMES];
-    size_t can_len;
-    uint8_t bytes[65536];
-    size_t len;
-} inbox_t;
-
-/* Read everything the link has now into the inbox (as a receive FIFO would hold it).
- * Returns 0, 1 when the peer is gone for now (pty closed, EIO, hang-up), -1 on another error. */
-static int read_link(int fd, int can, inbox_t *in, link_stats_t *st)
-{
-    for (;;) {
-        ssize_t n;
-        if (can) {
-            if (in->can_len == IN_FRAMES) {
-                return 0;
-            }
-            n = read(fd, &in->can[in->can_len], sizeof in->can[0]);
-            if (n == (ssize_t)sizeof in->can[0]) {
-                in->can_len++;
-                continue;
-            }
-            if (n >= 0) {
-                st->link_errors++;  /* a short frame: not classic CAN */
-                continue;
-            }
-        } else {
-            if (in->len == sizeof in->bytes) {
-                return 0;
-            }
-            n = read(fd, in->bytes + in->len, sizeof in->bytes - in->len);
-            if (n > 0) {
-                in->len += (size_t)n;
-                st->rx_bytes += (unsigned long long)n;
-                continue;
-            }
-            if (n == 0) {
-                return 1;
-            }
-        }
-        if (errno == EAGAIN || errno == EWOULDBLOCK || errno == EINTR) {
-            return 0;
-        }
-        return (errno == EIO || errno == ENETDOWN) ? 1 : -1;
-    }
-}
-
-/* One CAN frame to the receiver, as the receive ISR would; true when it ends a host tick (SYNC or
- * STOP of the block). */
-static bool feed_can_frame(omni_rx_t *rx, const struct can_frame *f, unsigned base_id, link_stats_t *st)
-{
-    if (f->can_id & CAN_ERR_FLAG) {
-        st->link_errors++;
-        return false;
-    }
-    uint8_t dlc = (f->len == 8 && f->len8_dlc > 8 && f->len8_dlc <= 15) ? f->len8_dlc : f->len;
-    bool ext = (f->can_id & CAN_EFF_FLAG) != 0;
-    bool rtr = (f->can_id & CAN_RTR_FLAG) != 0;
-    uint32_t id = f->can_id & (ext ? CAN_EFF_MASK : CAN_SFF_MASK);
-    omni_rx_feed_can(rx, id, ext, rtr, dlc, f->data);
-    st->rx_frames++;
-    return !ext && !rtr && (id == base_id + 2u || id == base_id + 3u);
-}
-
-/* Feed the inbox and run the `due` ticks.  The frames arrived while ticks were due: when the host
- * woke late (due > 1) they are spread over those ticks in order, one host tick (serial: a COBS frame;
- * CAN: up to a SYNC or STOP) before each tick, as a receive ISR would have seen them on time; the
- * last due tick comes after everything.  Without this a late wake-up of the emulator itself would
- * look to the receiver like a host that sent nothing for that long. */
-static void feed_and_tick(omni_rx_t *rx, int can, unsigned base_id, inbox_t *in,
-                          unsigned long long due, link_stats_t *st, void (*tick)(void *), void *arg)
-{
-    unsigned long long ran = 0;
-    size_t start = 0;
-    if (can) {
-        for (size_t i = 0; i < in->can_len; ++i) {
-            if (feed_can_frame(rx, &in->can[i], base_id, st) && ran + 1u < due) {
-                tick(arg);
-                ran++;
-            }
-        }
-        in->can_len = 0;
-    } else {
-        for (size_t i = 0; i < in->len; ++i) {
-            if (in->bytes[i] == 0u) {
-                omni_rx_feed_serial(rx, in->bytes + start, i + 1u - start);
-                start = i + 1u;
-                st->rx_frames++;
-                if (ran + 1u < due) {
-                    tick(arg);
-                    ran++;
-                }
-            }
-        }
-        if (start < in->len) {
-            omni_rx_feed_serial(rx, in->bytes + start, in->len - start);  /* a frame still arriving */
-        }
-        in->len = 0;
-    }
-    while (ran < due) {
-        tick(arg);
-        ran++;
-    }
-}
-
-/* Serial bytes waiting for the port (a partial write keeps its rest here: frames stay whole). */
-typedef struct {
-    uint8_t buf[8192];
-    size_t len;
-} tx_queue_t;
-
-static int flush_serial(int fd, tx_queue_t *q)
-{
-    while (q->len > 0) {
-        ssize_t n = write(fd, q->buf, q->len);
-        if (n < 0) {
-            if (errno == EIO) {  /* the other side of the pty is gone: what is queued is lost */
-                q->len = 0;
-                return 1;
-            }
-            return (errno == EAGAIN || errno == EWOULDBLOCK) ? 0 : -1;
-        }
-        memmove(q->buf, q->buf + n, q->len - (size_t)n);
-        q->len -= (size_t)n;
-    }
-    return 0;
-}
-
-/* Everything the receiver has to send; a full link drops whole frames and counts them (the
- * emulator never blocks on a peer that does not read: STATUS is best effort). */
-static int send_due(int fd, int can, omni_rx_t *rx, link_stats_t *st, tx_queue_t *q)
-{
-    if (can) {
-        struct can_frame f;
-        uint32_t id;
-        uint8_t dlc;
-        memset(&f, 0, sizeof f);
-        while (omni_rx_poll_can_tx(rx, &id, &dlc, f.data)) {
-            f.can_id = id & CAN_SFF_MASK;
-            f.len = dlc;
-            if (write(fd, &f, sizeof f) == (ssize_t)sizeof f) {
-                st->tx_frames++;
-            } else if (errno == EAGAIN || errno == EWOULDBLOCK || errno == ENOBUFS
-                       || errno == ENETDOWN) {
-                st->tx_dropped++;
-            } else {
-                return -1;
-            }
-        }
-        return 0;
-    }
-    uint8_t frame[512];
-    size_t len;
-    while ((len = omni_rx_poll_serial_tx(rx, frame, sizeof frame)) > 0) {
-        if (q->len + len <= sizeof q->buf) {
-            memcpy(q->buf + q->len, frame, len);
-            q->len += len;
-            st->tx_frames++;
-        } else {
-            st->tx_dropped++;
-        }
-    }
-    return flush_serial(fd, q);
 }
 
 /* ------------------------------------------------------------------ clock */
@@ -543,7 +227,7 @@ int main(int argc, char **argv)
     omni_rx_init(&rx, &cfg);
 
     int can = strcmp(o.link, "can") == 0;
-    int lfd = can ? open_can(&o) : open_serial(&o);
+    int lfd = can ? open_can(o.path) : open_serial(o.path, o.baud);
     if (lfd < 0) {
         return fail(1, o.path);
     }

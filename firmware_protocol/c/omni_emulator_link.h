@@ -1,0 +1,249 @@
+/* omni_emulator_link.h -- the emulator's links: a SocketCAN raw socket or a termios serial port (pty,
+ * UART), read into an inbox, fed to the receiver as its receive ISR would, and the receiver's due
+ * frames sent without ever blocking.  Part of omni_emulator.c (one translation unit, included after
+ * omni_receiver.h); Linux only. */
+#ifndef OMNI_EMULATOR_LINK_H
+#define OMNI_EMULATOR_LINK_H
+
+#include <errno.h>
+#include <fcntl.h>
+#include <linux/can.h>
+#include <linux/can/raw.h>
+#include <net/if.h>
+#include <stdbool.h>
+#include <string.h>
+#include <sys/ioctl.h>
+#include <sys/socket.h>
+#include <termios.h>
+#include <unistd.h>
+
+static speed_t baud_code(long baud)
+{
+    static const struct { long baud; speed_t code; } codes[] = {
+        {9600, B9600}, {19200, B19200}, {38400, B38400}, {57600, B57600}, {115200, B115200},
+        {230400, B230400}, {460800, B460800}, {500000, B500000}, {921600, B921600},
+        {1000000, B1000000}, {2000000, B2000000}, {3000000, B3000000}, {4000000, B4000000}};
+    for (size_t i = 0; i < sizeof codes / sizeof codes[0]; ++i) {
+        if (codes[i].baud == baud) {
+            return codes[i].code;
+        }
+    }
+    return 0;
+}
+
+static int open_serial(const char *path, long baud)
+{
+    struct termios tio;
+    int fd = open(path, O_RDWR | O_NOCTTY | O_NONBLOCK | O_CLOEXEC);
+    if (fd < 0) {
+        return -1;
+    }
+    if (tcgetattr(fd, &tio) == 0) {  /* a pty or a UART; a plain FIFO/socket has no termios */
+        cfmakeraw(&tio);
+        tio.c_cflag |= CLOCAL | CREAD;
+        cfsetispeed(&tio, baud_code(baud));
+        cfsetospeed(&tio, baud_code(baud));
+        if (tcsetattr(fd, TCSANOW, &tio) != 0) {
+            close(fd);
+            return -1;
+        }
+    }
+    return fd;
+}
+
+static int open_can(const char *ifname)
+{
+    struct ifreq ifr;
+    struct sockaddr_can addr;
+    int fd = socket(PF_CAN, SOCK_RAW | SOCK_NONBLOCK | SOCK_CLOEXEC, CAN_RAW);
+    if (fd < 0) {
+        return -1;
+    }
+    memset(&ifr, 0, sizeof ifr);
+    snprintf(ifr.ifr_name, sizeof ifr.ifr_name, "%s", ifname);
+    if (ioctl(fd, SIOCGIFINDEX, &ifr) < 0) {
+        close(fd);
+        return -1;
+    }
+    memset(&addr, 0, sizeof addr);
+    addr.can_family = AF_CAN;
+    addr.can_ifindex = ifr.ifr_ifindex;
+    if (bind(fd, (struct sockaddr *)&addr, sizeof addr) < 0) {
+        close(fd);
+        return -1;
+    }
+    return fd;
+}
+
+typedef struct {
+    unsigned long long rx_frames, rx_bytes, tx_frames, tx_dropped, link_errors, hangups;
+} link_stats_t;
+
+/* What the link delivered since the last wake-up, not yet fed to the receiver. */
+#define IN_FRAMES 4096u
+typedef struct {
+    struct can_frame can[IN_FRAMES];
+    size_t can_len;
+    uint8_t bytes[65536];
+    size_t len;
+} inbox_t;
+
+/* Read everything the link has now into the inbox (as a receive FIFO would hold it).
+ * Returns 0, 1 when the peer is gone for now (pty closed, EIO, hang-up), -1 on another error. */
+static int read_link(int fd, int can, inbox_t *in, link_stats_t *st)
+{
+    for (;;) {
+        ssize_t n;
+        if (can) {
+            if (in->can_len == IN_FRAMES) {
+                return 0;
+            }
+            n = read(fd, &in->can[in->can_len], sizeof in->can[0]);
+            if (n == (ssize_t)sizeof in->can[0]) {
+                in->can_len++;
+                continue;
+            }
+            if (n >= 0) {
+                st->link_errors++;  /* a short frame: not classic CAN */
+                continue;
+            }
+        } else {
+            if (in->len == sizeof in->bytes) {
+                return 0;
+            }
+            n = read(fd, in->bytes + in->len, sizeof in->bytes - in->len);
+            if (n > 0) {
+                in->len += (size_t)n;
+                st->rx_bytes += (unsigned long long)n;
+                continue;
+            }
+            if (n == 0) {
+                return 1;
+            }
+        }
+        if (errno == EAGAIN || errno == EWOULDBLOCK || errno == EINTR) {
+            return 0;
+        }
+        return (errno == EIO || errno == ENETDOWN) ? 1 : -1;
+    }
+}
+
+/* One CAN frame to the receiver, as the receive ISR would; true when it ends a host tick (SYNC or
+ * STOP of the block). */
+static bool feed_can_frame(omni_rx_t *rx, const struct can_frame *f, unsigned base_id, link_stats_t *st)
+{
+    if (f->can_id & CAN_ERR_FLAG) {
+        st->link_errors++;
+        return false;
+    }
+    uint8_t dlc = (f->len == 8 && f->len8_dlc > 8 && f->len8_dlc <= 15) ? f->len8_dlc : f->len;
+    bool ext = (f->can_id & CAN_EFF_FLAG) != 0;
+    bool rtr = (f->can_id & CAN_RTR_FLAG) != 0;
+    uint32_t id = f->can_id & (ext ? CAN_EFF_MASK : CAN_SFF_MASK);
+    omni_rx_feed_can(rx, id, ext, rtr, dlc, f->data);
+    st->rx_frames++;
+    return !ext && !rtr && (id == base_id + 2u || id == base_id + 3u);
+}
+
+/* Feed the inbox and run the `due` ticks.  The frames arrived while ticks were due: when the host
+ * woke late (due > 1) they are spread over those ticks in order, one host tick (serial: a COBS frame;
+ * CAN: up to a SYNC or STOP) before each tick, as a receive ISR would have seen them on time; the
+ * last due tick comes after everything.  Without this a late wake-up of the emulator itself would
+ * look to the receiver like a host that sent nothing for that long. */
+static void feed_and_tick(omni_rx_t *rx, int can, unsigned base_id, inbox_t *in,
+                          unsigned long long due, link_stats_t *st, void (*tick)(void *), void *arg)
+{
+    unsigned long long ran = 0;
+    size_t start = 0;
+    if (can) {
+        for (size_t i = 0; i < in->can_len; ++i) {
+            if (feed_can_frame(rx, &in->can[i], base_id, st) && ran + 1u < due) {
+                tick(arg);
+                ran++;
+            }
+        }
+        in->can_len = 0;
+    } else {
+        for (size_t i = 0; i < in->len; ++i) {
+            if (in->bytes[i] == 0u) {
+                omni_rx_feed_serial(rx, in->bytes + start, i + 1u - start);
+                start = i + 1u;
+                st->rx_frames++;
+                if (ran + 1u < due) {
+                    tick(arg);
+                    ran++;
+                }
+            }
+        }
+        if (start < in->len) {
+            omni_rx_feed_serial(rx, in->bytes + start, in->len - start);  /* a frame still arriving */
+        }
+        in->len = 0;
+    }
+    while (ran < due) {
+        tick(arg);
+        ran++;
+    }
+}
+
+/* Serial bytes waiting for the port (a partial write keeps its rest here: frames stay whole). */
+typedef struct {
+    uint8_t buf[8192];
+    size_t len;
+} tx_queue_t;
+
+static int flush_serial(int fd, tx_queue_t *q)
+{
+    while (q->len > 0) {
+        ssize_t n = write(fd, q->buf, q->len);
+        if (n < 0) {
+            if (errno == EIO) {  /* the other side of the pty is gone: what is queued is lost */
+                q->len = 0;
+                return 1;
+            }
+            return (errno == EAGAIN || errno == EWOULDBLOCK) ? 0 : -1;
+        }
+        memmove(q->buf, q->buf + n, q->len - (size_t)n);
+        q->len -= (size_t)n;
+    }
+    return 0;
+}
+
+/* Everything the receiver has to send; a full link drops whole frames and counts them (the
+ * emulator never blocks on a peer that does not read: STATUS is best effort). */
+static int send_due(int fd, int can, omni_rx_t *rx, link_stats_t *st, tx_queue_t *q)
+{
+    if (can) {
+        struct can_frame f;
+        uint32_t id;
+        uint8_t dlc;
+        memset(&f, 0, sizeof f);
+        while (omni_rx_poll_can_tx(rx, &id, &dlc, f.data)) {
+            f.can_id = id & CAN_SFF_MASK;
+            f.len = dlc;
+            if (write(fd, &f, sizeof f) == (ssize_t)sizeof f) {
+                st->tx_frames++;
+            } else if (errno == EAGAIN || errno == EWOULDBLOCK || errno == ENOBUFS
+                       || errno == ENETDOWN) {
+                st->tx_dropped++;
+            } else {
+                return -1;
+            }
+        }
+        return 0;
+    }
+    uint8_t frame[512];
+    size_t len;
+    while ((len = omni_rx_poll_serial_tx(rx, frame, sizeof frame)) > 0) {
+        if (q->len + len <= sizeof q->buf) {
+            memcpy(q->buf + q->len, frame, len);
+            q->len += len;
+            st->tx_frames++;
+        } else {
+            st->tx_dropped++;
+        }
+    }
+    return flush_serial(fd, q);
+}
+
+#endif /* OMNI_EMULATOR_LINK_H */

@@ -1,0 +1,102 @@
+"""The firmware emulator on real SocketCAN (vcan0), fed by ``omnistream stream --interface
+socketcan``: the same properties as on the pty (tests/test_emulator.py) -- no step, outputs only
+towards their target, the table's rows played, the end and a 100 ms SIGSTOP of the streamer a ramp
+to zero -- plus the IDE/RTR bits reaching the receiver.  Runs where tests/conftest.py finds vcan0
+(host or the VM of tools/vcan-vm, where everything is several times slower: content, not timing)."""
+
+from __future__ import annotations
+
+import shutil
+import time
+
+import can
+import numpy as np
+import pytest
+
+pytest.importorskip("tests.vcan_support")
+
+from streamer.mission import load_mission  # noqa: E402
+from streamer.table import build_table  # noqa: E402
+from tests.emulator_support import (MOVING_END, EmulatorRun, Reaper, assert_no_step,  # noqa: E402
+                                    assert_states_are_consistent, exact_ticks, start_streamer,
+                                    stall, summary_counts, wait_streaming)
+
+pytestmark = [pytest.mark.vcan,
+              pytest.mark.skipif(shutil.which("cc") is None, reason="no C compiler")]
+
+
+@pytest.fixture(scope="module")
+def table(tmp_path_factory):
+    path = tmp_path_factory.mktemp("emu_vcan") / "moving_end.npz"
+    (path.parent / "moving_end.toml").write_text(MOVING_END)
+    table, _ = build_table(load_mission(path.parent / "moving_end.toml"), rate_hz=1000.0)
+    table.save(path)
+    return path, table.payload_lsb()
+
+
+@pytest.fixture()
+def reaper():
+    reaper = Reaper()
+    yield reaper
+    reaper.reap()
+
+
+def can_link(channel: str) -> list[str]:
+    return ["--interface", "socketcan", "--channel", channel]
+
+
+def run_stream(tmp_path, reaper, channel, table_path, stall_s: float | None = None):
+    run = EmulatorRun(reaper, tmp_path, ["--can", channel])
+    streamer = start_streamer(reaper, table_path, can_link(channel))
+    if stall_s is not None:
+        wait_streaming(streamer)
+        stall(streamer, after_s=1.0, for_s=stall_s)
+    _, err = streamer.communicate(timeout=600)
+    assert streamer.returncode == 0, err
+    time.sleep(0.2)
+    code, summary, trace = run.stop()
+    assert code == 143, summary
+    counts = summary_counts(summary)
+    assert counts["ticks"] == len(trace.state) == counts["log rows"]
+    return counts, trace
+
+
+def test_the_emulator_plays_the_table_from_vcan(tmp_path, reaper, vcan_channel, table):
+    path, payload = table
+    counts, trace = run_stream(tmp_path, reaper, vcan_channel, path)
+    assert_no_step(trace)
+    assert_states_are_consistent(trace, payload)
+    assert len(set(trace.seq[exact_ticks(trace, payload)])) >= 10
+    assert counts["crc"] == counts["missing"] == counts["bad_frame"] == 0
+    last_armed = max(k for k, s in enumerate(trace.state) if s == "ARMED")
+    assert trace.w[last_armed].any() and trace.state[-1] == "DISARMED" and not trace.w[-1].any()
+    assert "STOPPING" in trace.state[last_armed:]
+
+
+def test_a_stalled_streamer_on_vcan_trips_and_ramps(tmp_path, reaper, vcan_channel, table):
+    path, payload = table
+    counts, trace = run_stream(tmp_path, reaper, vcan_channel, path, stall_s=0.1)
+    assert counts["watchdog trips"] >= 1
+    assert_no_step(trace)
+    assert_states_are_consistent(trace, payload)
+    runs = trace.runs()
+    trips = [a for s, a, _ in runs[:-2] if s == "STOPPING" and trace.w[a - 1].any()]
+    assert trips
+    exact = exact_ticks(trace, payload)
+    assert (exact > trips[0]).any(), "the table never resumed after the trip"
+
+
+def test_extended_and_remote_frames_of_the_block_are_counted_not_applied(tmp_path, reaper,
+                                                                        vcan_channel):
+    run = EmulatorRun(reaper, tmp_path, ["--can", vcan_channel])
+    sync = bytes([0, 0, 1, 0])  # seq 0, ENABLE, a CRC that would not match anyway
+    with can.Bus(interface="socketcan", channel=vcan_channel) as bus:
+        bus.send(can.Message(arbitration_id=0x102, data=sync, is_extended_id=True))
+        bus.send(can.Message(arbitration_id=0x102, is_remote_frame=True, dlc=4, is_extended_id=False))
+        bus.send(can.Message(arbitration_id=0x100, is_remote_frame=True, dlc=8, is_extended_id=False))
+        time.sleep(0.3)
+    code, summary, trace = run.stop()
+    counts = summary_counts(summary)
+    assert code == 143 and counts["rx frames"] == 3
+    assert counts["bad_frame"] == 3 and counts["applied"] == 0
+    assert set(trace.state) == {"DISARMED"} and not trace.w.any()
