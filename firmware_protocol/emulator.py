@@ -190,19 +190,31 @@ def add_arguments(parser: argparse.ArgumentParser, positive, wheel_count) -> Non
     link = parser.add_mutually_exclusive_group(required=True)
     link.add_argument("--can", metavar="CHANNEL", help="SocketCAN interface (vcan0, can0)")
     link.add_argument("--serial", metavar="PATH", help="serial device or pty")
-    parser.add_argument("--baud", type=int, default=DEFAULT_SERIAL_BAUD, help="serial baud rate")
-    parser.add_argument("--wheels", type=wheel_count, required=True, help="wheel count (1..8)")
-    parser.add_argument("--rate", type=positive, default=1000.0, help="firmware tick rate, Hz")
-    parser.add_argument("--scale", type=positive, default=DEFAULT_SCALE_RADPS_PER_LSB,
+    parser.add_argument("--baud", type=int, default=DEFAULT_SERIAL_BAUD, metavar="N",
+                        help=f"serial baud rate (default {DEFAULT_SERIAL_BAUD})")
+    parser.add_argument("--wheels", type=wheel_count, required=True, metavar="N",
+                        help="wheel count (1..8)")
+    parser.add_argument("--rate", type=positive, default=1000.0, metavar="HZ",
+                        help="firmware tick rate, Hz (default 1000)")
+    parser.add_argument("--scale", type=positive, default=DEFAULT_SCALE_RADPS_PER_LSB, metavar="S",
                         help="rad/s per LSB (default %(default)s)")
     parser.add_argument("--accel-step", type=int, default=None, metavar="LSB",
                         help=f"max output change per tick (default: {DEFAULT_ACCEL_RADPS2:g} "
                              f"rad/s^2 at --rate and --scale)")
-    parser.add_argument("--mode", choices=("live", "buffered"), default="live")
-    parser.add_argument("--base-id", type=lambda t: int(t, 0), default=DEFAULT_BASE_ID,
+    parser.add_argument("--mode", choices=("live", "buffered"), default="live",
+                        help="live: a v1 firmware (live only, the default); buffered: it also "
+                             "plays buffered tables (the host's CONFIG selects)")
+    parser.add_argument("--base-id", type=_base_id, default=DEFAULT_BASE_ID, metavar="ID",
                         help="CAN id block base (default 0x100)")
     parser.add_argument("--log", metavar="FILE.csv", help="one row per tick: t_ns,state,seq,w0,...")
     parser.add_argument("--duration", type=positive, metavar="S", help="stop after S seconds")
+
+
+def _base_id(text: str) -> int:
+    try:
+        return int(text, 0)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer (e.g. 0x100)") from err
 
 
 def config_from_args(args: argparse.Namespace) -> EmulatorConfig:

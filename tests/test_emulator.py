@@ -76,7 +76,7 @@ def finish(run: EmulatorRun, streamer: subprocess.Popen):
     assert code == 128 + 15, summary
     counts = summary_counts(summary)
     assert counts["ticks"] == len(trace.state) == counts["log rows"]
-    assert (np.diff(trace.t_ns) > 0).all()
+    assert (np.diff(trace.t_ns) >= 0).all()  # back-to-back catch-up ticks may share a clock reading
     return counts, trace
 
 
@@ -212,6 +212,9 @@ def test_duration_ends_the_run_after_that_many_ticks(pty_path: str, tmp_path: Pa
     lines = log.read_text().splitlines()
     assert lines[0] == "t_ns,state,seq,w0,w1,w2,w3" and len(lines) == 151
     assert all(line.split(",")[1:] == ["DISARMED", "0", "0", "0", "0", "0"] for line in lines[1:])
+    # its own clock, absolute ticks: tick k never runs before k periods (2 ms) after the start
+    t_ns = np.array([int(line.split(",")[0]) for line in lines[1:]])
+    assert (t_ns >= np.arange(150) * 2_000_000).all()
     assert counts["applied"] == 0 and counts["watchdog trips"] == 0
 
 

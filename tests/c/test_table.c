@@ -1,4 +1,4 @@
-/* Firmware-side check of a generated omnistream table header (SPEC section 5).
+/* Firmware-side check of an exported omnistream table header (omnistream export --format c-header).
  *
  * Built by tests/test_dumps.py with
  *   gcc -std=c99 -Wall -Wextra -Werror -I DIR tests/c/test_table.c
