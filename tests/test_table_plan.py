@@ -95,8 +95,9 @@ def test_plan_then_export_csv_matches_spec(tmp_path: Path) -> None:
     assert proc.returncode == 0, proc.stderr
     lines = (tmp_path / "t3.csv").read_text().splitlines()
     table = SetpointTable.load(tmp_path / "t3.npz")
-    assert lines[0] == "t,x,y,theta,vx,vy,omega,vx_body,vy_body,w0,w1,w2"
-    assert len(lines) == table.rows + 1
+    assert lines[0].startswith("# units: t s, x m")  # the units line, then the header
+    assert lines[1] == "t,x,y,theta,vx,vy,omega,vx_body,vy_body,w0,w1,w2"
+    assert len(lines) == table.rows + 2
     last = [float(v) for v in lines[-1].split(",")]
     # SI units: metres, radians, rad/s (the mission is in cm and deg)
     assert last[0] == (table.rows - 1) / 1000
@@ -196,4 +197,7 @@ def test_planned_table3_header_compiles_and_checks_its_crc(tmp_path: Path) -> No
     build.mkdir()
     result = build_and_run((tmp_path / "t3.h").read_text(), build)
     assert result.returncode == 0, result.stderr
-    assert result.stdout.strip() == summary(table.payload_lsb(), 1_000_000, 0.01)
+    first, routine = result.stdout.strip().splitlines()
+    assert first == summary(table.payload_lsb(), 1_000_000, 0.01)
+    assert routine.endswith(f"table=0x{table.crc32:08x}")  # the header's own CRC routine agrees
+    assert not proc.stderr  # Table 3 ends at rest: no warning about a moving last row
