@@ -1,7 +1,8 @@
-"""firmware_protocol: the omnistream wire contract (SPEC 6.1), defined once.
+"""firmware_protocol: the omnistream native wire protocol (PROTOCOL.md), defined once.
 
-``definition`` declares every message; the codec (``codec``, ``serial``), the
-receiver model (``latch``), and the generated DBC, C header and PROTOCOL.md derive
+``definition`` (with ``codes``) declares every message; the codec (``codec``, ``serial``,
+``variants``), the frame-level latch (``latch``), the receiver state machine (``receiver``,
+the twin of ``c/omni_receiver.h``) and the generated DBC, C header and PROTOCOL.md derive
 from it (``python -m firmware_protocol generate``).  Imports nothing from ``streamer``.
 """
 
@@ -16,6 +17,7 @@ from .definition import (BUFFER_ROWS, CAN_MESSAGES, DEFAULT_BASE_ID, DEFAULT_SCA
                          StatusKind, StopReason)
 from .errors import DecodeError, EncodeError, ProtocolError
 from .latch import AppliedSetpoint, CanLatch, LatchErrors
+from .receiver import Receiver, ReceiverConfig
 from .messages import (CanFeedback, CanSetpoint, CanStop, CanSync, ControlClear, ControlConfigA,
                        ControlConfigB, ControlHold, ControlPlay, SerialControl, SerialFeedback,
                        SerialSetpoint, SerialStatus, SerialStop, StatusBuffer, StatusCounters,
@@ -28,7 +30,7 @@ __all__ = [
     "AppliedSetpoint", "BUFFER_ROWS", "BusLoad", "CAN_MESSAGES", "CanFeedback", "CanLatch",
     "CanSetpoint", "CanStop", "CanSync", "CanTickFrames", "ConfigResult", "ControlClear",
     "ControlConfigA", "ControlConfigB", "ControlHold", "ControlOp", "ControlPlay", "DEFAULT_BASE_ID",
-    "Mode", "ReceiverState", "SerialControl", "SerialFeedback", "StatusBuffer", "StatusCounters",
+    "Mode", "Receiver", "ReceiverConfig", "ReceiverState", "SerialControl", "SerialFeedback", "StatusBuffer", "StatusCounters",
     "StatusEchoA", "StatusEchoB", "StatusKind", "StatusState", "encode_serial_feedback",
     "encode_serial_multiplexed",
     "DEFAULT_SCALE_RADPS_PER_LSB", "DecodeError", "EncodeError", "ErrorFlag", "Flag", "LatchErrors",

@@ -21,7 +21,7 @@ extern "C" {
 /* ---- Constants ----------------------------------------------------------- */
 
 #define OMNI_PROTOCOL_VERSION 2
-#define OMNI_WATCHDOG_MS 20                              /* no valid tick for this long -> motors to zero */
+#define OMNI_WATCHDOG_MS 20                              /* no fresh row for this long -> ramp to zero */
 #define OMNI_DEFAULT_BASE_ID 0x100u                      /* 11-bit CAN base id B */
 #define OMNI_DEFAULT_SCALE_RADPS_PER_LSB 0.01f           /* rad/s per setpoint LSB */
 #define OMNI_DEFAULT_SERIAL_BAUD 1000000uL
@@ -41,7 +41,7 @@ extern "C" {
 /* ---- Flags and codes -------------------------------------------------------- */
 
 /* Flag: Tick flags carried by CAN SYNC and serial SETPOINT frames (u8). */
-#define OMNI_FLAG_ENABLE 0x01u                           /* drive the motors with this tick's setpoints; clear: motors to zero */
+#define OMNI_FLAG_ENABLE 0x01u                           /* drive the motors with this tick's setpoints; clear: ramp to zero (DISARMED) */
 #define OMNI_FLAG_LAST 0x02u                             /* this tick is the final table row */
 #define OMNI_FLAG_STOP 0x04u                             /* this tick is part of the host's safe-stop ramp: the firmware ramps to zero itself */
 #define OMNI_FLAG_QUEUE 0x08u                            /* buffered mode: store this row in the ring at its seq, play it at its own tick */
@@ -1043,13 +1043,21 @@ static inline int omni_serial_parse(const uint8_t *frame, size_t len, omni_seria
         omni_serial_unpack_stop(frame, &msg->u.stop);
         return OMNI_SERIAL_OK;
     case OMNI_SERIAL_TYPE_CONTROL:
-        if (!(frame[OMNI_SERIAL_FIXED_CONTROL] == OMNI_OP_CONFIG_A || frame[OMNI_SERIAL_FIXED_CONTROL] == OMNI_OP_CONFIG_B || frame[OMNI_SERIAL_FIXED_CONTROL] == OMNI_OP_PLAY || frame[OMNI_SERIAL_FIXED_CONTROL] == OMNI_OP_HOLD || frame[OMNI_SERIAL_FIXED_CONTROL] == OMNI_OP_CLEAR)) {
+        if (!(frame[OMNI_SERIAL_FIXED_CONTROL] == OMNI_OP_CONFIG_A ||
+              frame[OMNI_SERIAL_FIXED_CONTROL] == OMNI_OP_CONFIG_B ||
+              frame[OMNI_SERIAL_FIXED_CONTROL] == OMNI_OP_PLAY ||
+              frame[OMNI_SERIAL_FIXED_CONTROL] == OMNI_OP_HOLD ||
+              frame[OMNI_SERIAL_FIXED_CONTROL] == OMNI_OP_CLEAR)) {
             return OMNI_SERIAL_ERR_UNKNOWN_TYPE;
         }
         omni_serial_unpack_control(frame, len, &msg->u.control);
         return OMNI_SERIAL_OK;
     case OMNI_SERIAL_TYPE_STATUS:
-        if (!(frame[OMNI_SERIAL_FIXED_STATUS] == OMNI_KIND_STATE || frame[OMNI_SERIAL_FIXED_STATUS] == OMNI_KIND_BUFFER || frame[OMNI_SERIAL_FIXED_STATUS] == OMNI_KIND_ECHO_A || frame[OMNI_SERIAL_FIXED_STATUS] == OMNI_KIND_ECHO_B || frame[OMNI_SERIAL_FIXED_STATUS] == OMNI_KIND_COUNTERS)) {
+        if (!(frame[OMNI_SERIAL_FIXED_STATUS] == OMNI_KIND_STATE ||
+              frame[OMNI_SERIAL_FIXED_STATUS] == OMNI_KIND_BUFFER ||
+              frame[OMNI_SERIAL_FIXED_STATUS] == OMNI_KIND_ECHO_A ||
+              frame[OMNI_SERIAL_FIXED_STATUS] == OMNI_KIND_ECHO_B ||
+              frame[OMNI_SERIAL_FIXED_STATUS] == OMNI_KIND_COUNTERS)) {
             return OMNI_SERIAL_ERR_UNKNOWN_TYPE;
         }
         omni_serial_unpack_status(frame, len, &msg->u.status);
