@@ -1,0 +1,352 @@
+/* omni_emulator.c -- the omnistream receiver (omni_receiver.h) run as a firmware on a Linux host.
+ *
+ * Built and started by `python -m firmware_protocol emulate ...` (firmware_protocol/emulator.py),
+ * which checks the arguments; run by hand only with the canonical options below.  Linux only
+ * (timerfd, signalfd, SocketCAN), C11 + POSIX, one extra thread for the CSV log.
+ *
+ *   omni_emulator --link can|serial --path IFNAME|DEVICE [--baud N] --wheels N --rate-mhz N
+ *                 --accel-step LSB --scale RADPS_PER_LSB --base-id ID --mode live|buffered
+ *                 [--ticks N] [--log FILE.csv]
+ *
+ * Files: this one (options, clock, main loop), omni_emulator_link.h (CAN and serial links, the
+ * receive "ISR" feed, the transmit side), omni_emulator_log.h (the CSV ring and writer thread).
+ *
+ * Its own clock: a timerfd on CLOCK_MONOTONIC armed at absolute times start + k x period (exact
+ * integer arithmetic in mHz, no drift); a late wake-up runs every tick that is due, so the receiver
+ * counts ticks in real time, and counts the expirations it missed.  Between ticks it feeds what the
+ * link delivers (the receive "ISR"); after every wake-up it sends what the receiver has due (the
+ * handshake echo, STATUS).
+ *
+ * Log: one CSV row per firmware tick, `t_ns,state,seq,w0,...,w{n-1}`: t_ns = CLOCK_MONOTONIC time the
+ * tick ran, in ns since the first tick; state by name; seq of the last applied tick; w in LSB as
+ * applied.  The tick only copies a fixed-size record into a lock-free ring; a writer thread formats
+ * and writes it in big chunks, to FILE.tmp.PID renamed to FILE at the end.
+ *
+ * Ends after --ticks ticks (exit 0) or on SIGINT/SIGTERM/SIGHUP/SIGQUIT (exit 128 + the signal),
+ * the log flushed and a one-line summary on stderr in both cases.  Exit 1 on a link or system error,
+ * 2 on bad options.
+ */
+#define _GNU_SOURCE
+#include <errno.h>
+#include <getopt.h>
+#include <inttypes.h>
+#include <poll.h>
+#include <pthread.h>
+#include <signal.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/signalfd.h>
+#include <sys/timerfd.h>
+#include <time.h>
+#include <unistd.h>
+
+/* A pty behind socat, or any link on a loaded host, can deliver hundreds of frames at once where a
+ * UART delivers one per tick: a deeper receive-to-tick event FIFO than the firmware default (16)
+ * keeps such a burst (the receiver then applies the newest row, counting the others as
+ * overwritten) instead of counting it as overflow. */
+#define OMNI_RX_EVENTS 1024u
+#include "omni_receiver.h"
+#include "omni_emulator_link.h"
+#include "omni_emulator_log.h"
+
+#define MAX_W OMNI_EMULATOR_MAX_WHEELS
+
+typedef struct {
+    const char *link;
+    const char *path;
+    const char *log_path;
+    long baud;
+    unsigned wheels;
+    uint32_t rate_mhz;
+    unsigned accel_step;
+    float scale;
+    unsigned base_id;
+    int buffered;
+    unsigned long long ticks;      /* 0 = until a signal */
+} options_t;
+
+static int fail(int code, const char *what)
+{
+    fprintf(stderr, "omni_emulator: %s: %s\n", what, errno ? strerror(errno) : "failed");
+    return code;
+}
+
+/* ------------------------------------------------------------------ clock */
+
+static int64_t now_ns(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (int64_t)ts.tv_sec * 1000000000 + ts.tv_nsec;
+}
+
+/* Start time of tick k: start + k x 1e12 / rate_mhz ns, exact (no accumulated rounding). */
+static int64_t tick_time_ns(int64_t start_ns, unsigned long long k, uint32_t rate_mhz)
+{
+    unsigned __int128 offset = (unsigned __int128)k * 1000000000000ull / rate_mhz;
+    return start_ns + (int64_t)offset;
+}
+
+/* The number of ticks due by `t` (tick 0 is due at the start). */
+static unsigned long long ticks_due(int64_t start_ns, int64_t t, uint32_t rate_mhz)
+{
+    if (t < start_ns) {
+        return 0;
+    }
+    return (unsigned long long)((unsigned __int128)(t - start_ns) * rate_mhz / 1000000000000ull) + 1u;
+}
+
+static int arm_timer(int tfd, int64_t at_ns)
+{
+    struct itimerspec its;
+    memset(&its, 0, sizeof its);
+    its.it_value.tv_sec = at_ns / 1000000000;
+    its.it_value.tv_nsec = at_ns % 1000000000;
+    return timerfd_settime(tfd, TFD_TIMER_ABSTIME, &its, NULL);
+}
+
+/* ------------------------------------------------------------------ the control tick */
+
+typedef struct {
+    omni_rx_t *rx;
+    int64_t start_ns;
+    bool log;
+    unsigned wheels;
+} tick_ctx_t;
+
+/* One firmware tick: the receiver's control tick, then its output logged. */
+static void run_tick(void *arg)
+{
+    tick_ctx_t *ctx = arg;
+    omni_rx_output_t out;
+    omni_rx_tick(ctx->rx);
+    if (ctx->log) {
+        omni_rx_snapshot(ctx->rx, &out);
+        log_push(now_ns() - ctx->start_ns, &out, ctx->wheels);
+    }
+}
+
+/* ------------------------------------------------------------------ options */
+
+static int parse_options(int argc, char **argv, options_t *o)
+{
+    static const struct option longs[] = {
+        {"link", required_argument, 0, 'l'}, {"path", required_argument, 0, 'p'},
+        {"baud", required_argument, 0, 'b'}, {"wheels", required_argument, 0, 'w'},
+        {"rate-mhz", required_argument, 0, 'r'}, {"accel-step", required_argument, 0, 'a'},
+        {"scale", required_argument, 0, 's'}, {"base-id", required_argument, 0, 'i'},
+        {"mode", required_argument, 0, 'm'}, {"ticks", required_argument, 0, 't'},
+        {"log", required_argument, 0, 'o'}, {0, 0, 0, 0}};
+    int c;
+    memset(o, 0, sizeof *o);
+    o->baud = 1000000;
+    o->base_id = 0x100;
+    while ((c = getopt_long(argc, argv, "", longs, NULL)) != -1) {
+        switch (c) {
+        case 'l': o->link = optarg; break;
+        case 'p': o->path = optarg; break;
+        case 'b': o->baud = strtol(optarg, NULL, 10); break;
+        case 'w': o->wheels = (unsigned)strtoul(optarg, NULL, 10); break;
+        case 'r': o->rate_mhz = (uint32_t)strtoul(optarg, NULL, 10); break;
+        case 'a': o->accel_step = (unsigned)strtoul(optarg, NULL, 10); break;
+        case 's': o->scale = strtof(optarg, NULL); break;
+        case 'i': o->base_id = (unsigned)strtoul(optarg, NULL, 0); break;
+        case 'm': o->buffered = strcmp(optarg, "buffered") == 0; break;
+        case 't': o->ticks = strtoull(optarg, NULL, 10); break;
+        case 'o': o->log_path = optarg; break;
+        default: return -1;
+        }
+    }
+    if (!o->link || !o->path || (strcmp(o->link, "can") && strcmp(o->link, "serial"))
+        || o->wheels < 1 || o->wheels > MAX_W || o->rate_mhz == 0 || o->accel_step < 1
+        || o->accel_step > 0xFFFF || !(o->scale > 0) || (!strcmp(o->link, "serial") && !baud_code(o->baud))) {
+        return -1;
+    }
+    return 0;
+}
+
+/* ------------------------------------------------------------------ main */
+
+/* The one-line summary on stderr: tick and link counts, then the receiver's error counters by kind. */
+static void print_summary(const omni_rx_output_t *out, const link_stats_t *st, unsigned long long ticks,
+                          unsigned long long missed, unsigned long long rows)
+{
+    const omni_rx_counters_t *c = &out->counters;
+    fprintf(stderr,
+            "emulator: ticks %llu, applied %lu, ramp ticks %lu, watchdog trips %lu, stops %lu, "
+            "emergencies %lu, state %s, missed expirations %llu, log rows %llu, dropped rows %llu, "
+            "rx frames %llu, rx bytes %llu, tx frames %llu, tx dropped %llu, link errors %llu, "
+            "hangups %llu, "
+            "errors: crc %lu, missing %lu, bad_frame %lu, serial %lu, wrong_count %lu, "
+            "rejected_rows %lu, overflow %lu, seq_gaps %lu, duplicates %lu, overwritten %lu, "
+            "ignored %lu, holes %lu, underruns %lu, config_errors %lu\n",
+            ticks, (unsigned long)c->applied, (unsigned long)c->ramp_ticks,
+            (unsigned long)c->watchdog_trips, (unsigned long)c->stops, (unsigned long)c->emergencies,
+            omni_rx_state_name(out->state), missed, rows, rows_dropped, st->rx_frames, st->rx_bytes,
+            st->tx_frames, st->tx_dropped, st->link_errors, st->hangups, (unsigned long)c->crc,
+            (unsigned long)c->missing, (unsigned long)c->bad_frame, (unsigned long)c->serial,
+            (unsigned long)c->wrong_count, (unsigned long)c->rejected_rows, (unsigned long)c->overflow,
+            (unsigned long)c->seq_gaps, (unsigned long)c->duplicates, (unsigned long)c->overwritten,
+            (unsigned long)c->ignored, (unsigned long)c->holes, (unsigned long)c->underruns,
+            (unsigned long)c->config_errors);
+}
+
+int main(int argc, char **argv)
+{
+    options_t o;
+    static omni_rx_t rx;
+    omni_rx_config_t cfg;
+    omni_rx_output_t out;
+    link_stats_t st;
+    static tx_queue_t txq;
+    static inbox_t inbox;
+    writer_t wr;
+    pthread_t writer;
+    char tmp_path[4096];
+    sigset_t signals;
+    int signo = 0, failed = 0;
+    unsigned long long done = 0, missed = 0;
+
+    if (parse_options(argc, argv, &o) != 0) {
+        fprintf(stderr, "omni_emulator: bad options (run it through python -m firmware_protocol emulate)\n");
+        return 2;
+    }
+    memset(&st, 0, sizeof st);
+    memset(&wr, 0, sizeof wr);
+    wr.wheels = o.wheels;
+    memset(&cfg, 0, sizeof cfg);
+    cfg.wheels = (uint8_t)o.wheels;
+    cfg.base_id = (uint16_t)o.base_id;
+    cfg.accel_step_lsb = (uint16_t)o.accel_step;
+    cfg.rate_mhz = o.rate_mhz;
+    cfg.scale_radps_per_lsb = o.scale;
+    /* live: a v1 firmware (live only); buffered: a v2 firmware that also plays a buffered table
+     * (it boots live; the host's CONFIG selects buffered) */
+    cfg.modes = (uint8_t)(o.buffered ? (OMNI_MODE_LIVE | OMNI_MODE_BUFFERED) : OMNI_MODE_LIVE);
+    omni_rx_init(&rx, &cfg);
+
+    int can = strcmp(o.link, "can") == 0;
+    int lfd = can ? open_can(o.path) : open_serial(o.path, o.baud);
+    if (lfd < 0) {
+        return fail(1, o.path);
+    }
+    int tfd = timerfd_create(CLOCK_MONOTONIC, TFD_CLOEXEC);
+    sigemptyset(&signals);
+    sigaddset(&signals, SIGINT);
+    sigaddset(&signals, SIGTERM);
+    sigaddset(&signals, SIGHUP);
+    sigaddset(&signals, SIGQUIT);
+    if (tfd < 0 || sigprocmask(SIG_BLOCK, &signals, NULL) != 0) {
+        return fail(1, "timerfd/signals");
+    }
+    int sfd = signalfd(-1, &signals, SFD_CLOEXEC | SFD_NONBLOCK);
+    if (sfd < 0) {
+        return fail(1, "signalfd");
+    }
+    if (o.log_path) {
+        snprintf(tmp_path, sizeof tmp_path, "%s.tmp.%ld", o.log_path, (long)getpid());
+        wr.file = fopen(tmp_path, "w");
+        if (!wr.file) {
+            return fail(1, tmp_path);
+        }
+        fprintf(wr.file, "t_ns,state,seq");
+        for (unsigned i = 0; i < o.wheels; ++i) {
+            fprintf(wr.file, ",w%u", i);
+        }
+        fputc('\n', wr.file);
+        if (pthread_create(&writer, NULL, writer_main, &wr) != 0) {
+            unlink(tmp_path);
+            return fail(1, "writer thread");
+        }
+    }
+
+    fprintf(stderr, "omni_emulator: running on %s %s, %u wheels at %" PRIu32 " mHz, accel step %u LSB, "
+            "%s mode, log %s\n", o.link, o.path, o.wheels, o.rate_mhz, o.accel_step,
+            o.buffered ? "buffered" : "live", o.log_path ? o.log_path : "none");
+    fflush(stderr);
+    int64_t start = now_ns();
+    if (arm_timer(tfd, start) != 0) {
+        failed = fail(1, "timerfd_settime");
+    }
+    tick_ctx_t ctx = {&rx, start, o.log_path != NULL, o.wheels};
+    /* the link is left out of the poll set for a while after a hang-up (a pty whose other side is
+     * not open reports POLLHUP at once, forever): a firmware's UART does not stop either */
+    unsigned long long link_retry = 0;
+    struct pollfd fds[3] = {{tfd, POLLIN, 0}, {lfd, POLLIN, 0}, {sfd, POLLIN, 0}};
+    while (!failed && !signo && (o.ticks == 0 || done < o.ticks)) {
+        fds[1].fd = done >= link_retry ? lfd : -1;
+        fds[1].events = (!can && txq.len) ? (POLLIN | POLLOUT) : POLLIN;
+        if (poll(fds, 3, -1) < 0) {
+            if (errno == EINTR) {
+                continue;
+            }
+            failed = fail(1, "poll");
+            break;
+        }
+        int link = 0;
+        if (fds[1].fd >= 0 && (fds[1].revents & (POLLIN | POLLHUP | POLLERR))) {
+            link = read_link(lfd, can, &inbox, &st);
+            if (link < 0) {
+                failed = fail(1, o.path);
+                break;
+            }
+            if (link > 0 || ((fds[1].revents & POLLHUP) && !(fds[1].revents & POLLIN))) {
+                st.hangups++;
+                link_retry = done + ticks_due(0, 100000000, o.rate_mhz);  /* look again in 100 ms */
+            }
+        }
+        unsigned long long due = 0;
+        if (fds[0].revents & POLLIN) {
+            uint64_t expirations;
+            if (read(tfd, &expirations, sizeof expirations) < 0 && errno != EAGAIN) {
+                failed = fail(1, "timerfd read");
+                break;
+            }
+            unsigned long long now_due = ticks_due(start, now_ns(), o.rate_mhz);
+            if (o.ticks && now_due > o.ticks) {
+                now_due = o.ticks;
+            }
+            due = now_due > done ? now_due - done : 0;
+            if (due > 1u) {
+                missed += due - 1u;  /* the host woke late: those ticks run back to back */
+            }
+        }
+        feed_and_tick(&rx, can, o.base_id, &inbox, due, &st, run_tick, &ctx);
+        done += due;
+        if ((fds[0].revents & POLLIN) && arm_timer(tfd, tick_time_ns(start, done, o.rate_mhz)) != 0) {
+            failed = fail(1, "timerfd_settime");
+            break;
+        }
+        if (done >= link_retry && send_due(lfd, can, &rx, &st, &txq) < 0) {
+            failed = fail(1, o.path);
+            break;
+        }
+        if (fds[2].revents & POLLIN) {
+            struct signalfd_siginfo info;
+            if (read(sfd, &info, sizeof info) == (ssize_t)sizeof info) {
+                signo = (int)info.ssi_signo;
+            }
+        }
+    }
+
+    if (o.log_path) {
+        atomic_store_explicit(&ring_closed, true, memory_order_release);
+        pthread_join(writer, NULL);
+        if (fclose(wr.file) != 0 && !wr.error) {
+            wr.error = errno;
+        }
+        if (wr.error || rename(tmp_path, o.log_path) != 0) {
+            errno = wr.error ? wr.error : errno;
+            unlink(tmp_path);
+            failed = fail(1, o.log_path);
+        }
+    }
+    omni_rx_snapshot(&rx, &out);
+    print_summary(&out, &st, done, missed, wr.rows);
+    close(lfd);
+    if (failed) {
+        return 1;
+    }
+    return signo ? 128 + signo : 0;
+}
