@@ -180,12 +180,12 @@ def _comment(line: str) -> str:
 
 
 def _template(name: str) -> str:
-    return resources.files(__package__).joinpath("templates", name).read_text("utf-8")
+    return resources.files(__package__).joinpath("templates").joinpath(name).read_text("utf-8")
 
 
 def _embedded(name: str) -> str:
     """A hand-written header of ``c/``, verbatim (its own include guard keeps one copy)."""
-    return resources.files(__package__).joinpath("c", name).read_text("utf-8")
+    return resources.files(__package__).joinpath("c").joinpath(name).read_text("utf-8")
 
 
 def _c_rows(payload: np.ndarray) -> list[str]:
