@@ -140,23 +140,33 @@ def build(cc: str | None = None) -> Path:
 
 def check_config(cfg: EmulatorConfig) -> None:
     """Bad input (:class:`EmulatorError`, exit 2) before anything is built or opened."""
+    if not cfg.path or "/" in cfg.path and cfg.link == "can":
+        raise EmulatorError(f"emulate: --{cfg.link} {cfg.path!r}: is not a "
+                            f"{'device' if cfg.link == 'serial' else 'network interface'} name "
+                            f"(fix: name one, e.g. --{cfg.link} "
+                            f"{'/dev/ttyACM0' if cfg.link == 'serial' else 'vcan0'})")
     if cfg.link == "serial":
         if not os.path.exists(cfg.path):
-            raise EmulatorError(f"emulate: {cfg.path}: --serial: no such port; name an existing "
-                                f"device (a pty from `socat -d -d pty,raw,echo=0 pty,raw,echo=0`)")
+            raise EmulatorError(f"emulate: {cfg.path}: --serial: no such port (fix: name an "
+                                f"existing device, or a pty from `socat -d -d pty,raw,echo=0 "
+                                f"pty,raw,echo=0`)")
+        if not stat.S_ISCHR(os.stat(cfg.path).st_mode):
+            raise EmulatorError(f"emulate: {cfg.path}: --serial: is a "
+                                f"{'directory' if os.path.isdir(cfg.path) else 'file'}, not a serial "
+                                "device (fix: name the port, e.g. /dev/ttyACM0, or a pty)")
         if cfg.baud not in BAUDS:
-            raise EmulatorError(f"emulate: --baud {cfg.baud}: not a termios rate; use one of "
-                                f"{', '.join(map(str, BAUDS))}")
+            raise EmulatorError(f"emulate: --baud {cfg.baud}: not a termios rate (fix: use one of "
+                                f"{', '.join(map(str, BAUDS))})")
     elif not os.path.exists(f"/sys/class/net/{cfg.path}"):
-        raise EmulatorError(f"emulate: --can {cfg.path}: no such network interface; create it "
-                            f"(sudo ip link add dev {cfg.path} type vcan && sudo ip link set up "
-                            f"{cfg.path}) or name another")
+        raise EmulatorError(f"emulate: --can {cfg.path}: no such network interface (fix: create it "
+                            f"with sudo ip link add dev {cfg.path} type vcan && sudo ip link set up "
+                            f"{cfg.path}, or name another)")
     if not 1 <= cfg.accel_step_lsb <= 0xFFFF:
-        raise EmulatorError(f"emulate: --accel-step {cfg.accel_step_lsb}: must be 1..65535 LSB")
+        raise EmulatorError(f"emulate: --accel-step {cfg.accel_step_lsb}: must be 1..65535 LSB (fix: use e.g. 40)")
     if not 0 < cfg.rate_mhz <= 0xFFFFFFFF or cfg.rate_hz > 100_000:
-        raise EmulatorError(f"emulate: --rate {cfg.rate_hz:g}: must be > 0 and <= 100000 Hz")
+        raise EmulatorError(f"emulate: --rate {cfg.rate_hz:g}: must be > 0 and <= 100000 Hz (fix: use e.g. 1000)")
     if not 0 <= cfg.base_id <= MAX_BASE_ID:
-        raise EmulatorError(f"emulate: --base-id 0x{cfg.base_id:x}: must be 0..0x{MAX_BASE_ID:x}")
+        raise EmulatorError(f"emulate: --base-id 0x{cfg.base_id:x}: must be 0..0x{MAX_BASE_ID:x} (fix: use e.g. 0x100)")
     if cfg.log_path is not None:
         _check_output(cfg.log_path, cfg.path)
 
@@ -166,13 +176,13 @@ def _check_output(path: str, link_path: str) -> None:
     if os.path.exists(path):
         mode = os.stat(path).st_mode
         if not stat.S_ISREG(mode):
-            raise EmulatorError(f"{where}: is a directory, device or FIFO; name a regular file")
+            raise EmulatorError(f"{where}: is a directory, device or FIFO (fix: name a regular file)")
         if os.path.exists(link_path) and os.path.samefile(path, link_path):
-            raise EmulatorError(f"{where}: is the link itself; name another file")
+            raise EmulatorError(f"{where}: is the link itself (fix: name another file)")
     parent = os.path.dirname(os.path.abspath(path))
     if not os.path.isdir(parent) or not os.access(parent, os.W_OK):
-        raise EmulatorError(f"{where}: {parent} is not a writable directory; create it or name "
-                            f"another place")
+        raise EmulatorError(f"{where}: {parent} is not a writable directory (fix: create it or name "
+                            f"another place)")
 
 
 def run(cfg: EmulatorConfig) -> int:
@@ -218,10 +228,14 @@ def _base_id(text: str) -> int:
 
 
 def config_from_args(args: argparse.Namespace) -> EmulatorConfig:
+    if not 1e-6 <= args.scale <= 10.0:  # as a mission's [stream] scale; 1e-300 overflowed the step
+        raise EmulatorError(f"emulate: --scale {args.scale:g}: must be 1e-6..10 rad/s per LSB (fix: "
+                            "use the table's scale, default 0.01)")
     step = args.accel_step
     if step is None:
         step = max(1, math.floor(DEFAULT_ACCEL_RADPS2 / args.rate / args.scale))
-    return EmulatorConfig(link="can" if args.can else "serial", path=args.can or args.serial,
+    can = args.can is not None
+    return EmulatorConfig(link="can" if can else "serial", path=args.can if can else args.serial,
                           wheels=args.wheels, rate_hz=args.rate, accel_step_lsb=step,
                           scale_radps_per_lsb=args.scale, mode=args.mode, baud=args.baud,
                           base_id=args.base_id, duration_s=args.duration, log_path=args.log)
