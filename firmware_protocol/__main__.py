@@ -35,6 +35,9 @@ def _number(text: str, lo: float, hi: float, *, lo_inclusive: bool = True) -> fl
     except ValueError as err:
         raise argparse.ArgumentTypeError(f"{text!r} is not a number") from err
     if not (math.isfinite(value) and (lo <= value if lo_inclusive else lo < value) and value <= hi):
+        if math.isinf(hi):
+            raise argparse.ArgumentTypeError(f"{text!r} must be a finite number "
+                                             f"{'>=' if lo_inclusive else '>'} {lo:g}")
         raise argparse.ArgumentTypeError(f"{text!r} must be in {lo:g}..{hi:g}")
     return value
 
