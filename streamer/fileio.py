@@ -144,8 +144,15 @@ def atomic_output(path: str | Path, mode: str = "wb", *,
             with _signals_held():
                 os.replace(tmp, target)
                 _live_temps.discard(tmp)
-        except BaseException:
+        except BaseException as err:
             _remove(tmp)
+            if _interrupted and not isinstance(err, (SignalExit, KeyboardInterrupt)):
+                # a library's own cleanup failed after the signal (numpy's zip writer raises
+                # ValueError closing a half-written member): the signal is why we stop
+                signum = _interrupted[-1]
+                if signum == signal.SIGINT:
+                    raise KeyboardInterrupt from err
+                raise SignalExit(signum) from err
             raise
 
 
@@ -203,8 +210,17 @@ def _remove_all_temps() -> None:
         _remove(tmp)
 
 
+_interrupted: list[int] = []  # the signals that arrived during a write (see atomic_output)
+
+
 def _raise_signal_exit(signum: int, _frame: object) -> None:
+    _interrupted.append(signum)
     raise SignalExit(signum)
+
+
+def _raise_keyboard_interrupt(signum: int, _frame: object) -> None:
+    _interrupted.append(signum)
+    raise KeyboardInterrupt
 
 
 @contextlib.contextmanager
@@ -230,6 +246,8 @@ def _signals_remove_temps() -> Iterator[None]:
         for signum in CAUGHT_SIGNALS:
             if signal.getsignal(signum) is signal.SIG_DFL:
                 installed[signum] = signal.signal(signum, _raise_signal_exit)
+        if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+            installed[signal.SIGINT] = signal.signal(signal.SIGINT, _raise_keyboard_interrupt)
     try:
         yield
     finally:
