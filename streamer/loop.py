@@ -7,7 +7,11 @@ k is due at the absolute deadline ``start + k * period`` on a monotonic clock
 request is seen within 5 ms whatever the rate) and spins the rest.  A late
 table tick sends the row for the current time and counts the rows it skipped;
 it never bursts stale rows, and no two ticks go out less than half a period
-apart.  Every exit path (end of table, a stop request from a signal, a transport
+apart: the earliest time for the next tick is half a period after the clock
+read taken once the previous send has returned, so a send that was itself
+delayed (the process preempted between reading the clock and writing, a slow
+write) moves the next tick later too, at the cost of a skipped row when it
+runs past the next deadline.  Every exit path (end of table, a stop request from a signal, a transport
 error, the miss policy, any exception) ends in the safe stop of
 :mod:`streamer.safestop`: the ramp to zero at the same rate, then the STOP
 ticks.  The ramp never skips: a late ramp tick moves the rest of the ramp
@@ -17,7 +21,9 @@ SIGQUIT) and restores the previous handlers after.  ``clock_ns`` and ``sleep_s``
 are parameters so tests can drive the loop with a fake clock.
 
 Per tick the loop stores three integers into preallocated arrays (the index of
-the tick sent, its send time, its lateness) and nothing else: the progress line,
+the tick sent, its send time, its lateness) and nothing else (the clock read
+after the send is the first read of the next tick's wait, so the rule above
+costs no extra read): the progress line,
 the ``--log`` writer and the statistics read those arrays from other threads or
 after the stream (``Streamer.phases``, ``Streamer.live``).
 """
@@ -126,7 +132,7 @@ class Streamer:
         self._end_of_table = self._stop_sequence(len(self._table_ticks) - 1, StopCause.END_OF_TABLE)
         # if building the ramp and the STOP ticks at stop time both fail, these still go out
         self._fallback_stop = adapter.stop_ticks(StopCause.FAULT, len(self._table_ticks) - 1, 0)
-        self._last_now_ns = -(1 << 62)
+        self._last_done_ns = -(1 << 62)  # clock read after the last send returned
         self.stop_request: StopCause | None = None
 
     @property
@@ -227,8 +233,8 @@ class Streamer:
 
     def _prompt_deadline(self) -> int:
         """After a stop request or an abort: the ramp starts now, but never less than half a
-        period after the last tick sent (the loop's rule against bursts)."""
-        return max(self._clock_ns(), self._last_now_ns + self.period_ns // 2)
+        period after the last send returned (the loop's rule against bursts)."""
+        return max(self._clock_ns(), self._last_done_ns + self.period_ns // 2)
 
     # ------------------------------------------------------------------ safe stop
 
@@ -295,7 +301,9 @@ class Streamer:
         """Send ``ticks[k]`` at ``first_deadline_ns + k * period``; returns the next deadline.
 
         A late wake-up sends the row for the current time and counts the rows
-        skipped; the tick after a late one waits at least half a period.  With
+        skipped; no tick goes out less than half a period after the previous
+        send returned (a clock read after it), so a late or slow send delays the
+        next tick too.  With
         ``skip_late`` false (start ticks, the ramp, STOP repeats) every tick goes
         out in order and a tick late by half a period or more moves the rest of
         the schedule to the moment it goes out (no catch-up burst).  With ``anchor``
@@ -312,14 +320,14 @@ class Streamer:
         period, spin, half = self.period_ns, self.spin_ns, self.period_ns // 2
         max_skipped = self.max_skipped if abortable else None
         lateness, index, sent_ns = rec.lateness_ns, rec.index, rec.sent_ns
-        last_now, last, k = self._last_now_ns, -1, 0
+        last_done, last, k = self._last_done_ns, -1, 0
         slice_ns = SLEEP_SLICE_NS
+        now = clock()
         while k < n:
             if abortable and self.stop_request is not None:
                 break
             deadline = first_deadline_ns + k * period
-            target = deadline if deadline - last_now >= half else last_now + half
-            now = clock()
+            target = deadline if deadline - last_done >= half else last_done + half
             while target - now > spin:
                 sleep_s(min(target - now - spin, slice_ns) * 1e-9)
                 now = clock()
@@ -348,6 +356,8 @@ class Streamer:
             index[c], sent_ns[c], lateness[c] = j, now, now - deadline
             rec.count = c + 1
             rec.last_index = last = j
-            self._last_now_ns = last_now = now
             k = j + 1
+            # read after the send returned: the next tick waits half a period from here (the
+            # frame may have left late), and this read is also where its wait starts
+            self._last_done_ns = last_done = now = clock()
         return first_deadline_ns + k * period

@@ -46,15 +46,22 @@ class Sent:
 
 
 class RecordingTransport(Transport):
-    """Records (fake time, frames) per tick; can stall or fail on chosen ticks."""
+    """Records (fake time the frame left, frames) per tick; can delay, stall or fail chosen ticks.
+
+    ``delays[call]`` advances the clock inside the send *before* the frame leaves (the
+    process preempted between the loop's clock read and the write, or a write that took
+    that long); ``stalls[call]`` advances it *after* the frame left, before the send returns.
+    """
 
     kind = "test"
 
     def __init__(self, clock: FakeClock, *, stalls: dict[int, int] | None = None,
+                 delays: dict[int, int] | None = None,
                  fail_at: set[int] | None = None, fail_always_from: int | None = None) -> None:
         super().__init__(description="recording")
         self.clock = clock
         self.stalls = stalls or {}
+        self.delays = delays or {}
         self.fail_at = fail_at or set()
         self.fail_always_from = fail_always_from
         self.sent: list[Sent] = []
@@ -68,6 +75,7 @@ class RecordingTransport(Transport):
         if call in self.fail_at or (self.fail_always_from is not None
                                     and call >= self.fail_always_from):
             raise OSError(105, "No buffer space available")
+        self.clock.stall(self.delays.get(call, 0))
         self.sent.append(Sent(self.clock.now_ns, tuple(frames)))
         self.clock.stall(self.stalls.get(call, 0))
 

@@ -54,21 +54,29 @@ def test_on_time_run_sends_every_row_once_in_order_then_ramp_then_stop():
 
 @pytest.mark.parametrize("periods", [0, 1, 2, 5, 40])
 def test_stall_skips_exactly_the_rows_whose_time_passed(periods):
-    stall_ns = periods * PERIOD_NS + PERIOD_NS // 2  # mid-slot: far from rounding boundaries
+    # row 20 leaves on its deadline d20 and its send returns (periods + 1/2) periods later; the
+    # next tick may leave half a period after that return, i.e. at d20 + (periods + 1) periods
+    # plus the fake clock's 1-us reads: just past row 21 + periods's deadline (the clock only
+    # moves forward, so never before it), and that is the row for the current time.  Rows
+    # 21 .. 20 + periods had their time pass while the send was stalled: `periods` skipped.
+    stall_ns = periods * PERIOD_NS + PERIOD_NS // 2
     _, transport, streamer = make(rows=200, stalls={20: stall_ns})
     result = streamer.run()
     rows = sent_rows(transport)
-    expected_skipped = max(0, periods - 1)
+    expected_skipped = periods
     assert result.table.skipped == expected_skipped == 200 - len(rows)
     assert rows == sorted(set(rows)) and rows[-1] == 199
     assert rows[21] == 21 + expected_skipped  # the row for the current time, not a stale one
     assert send_gaps_ns(transport).min() >= PERIOD_NS // 2
 
 
-@settings(max_examples=40, deadline=None)  # values, not time
-@given(st.dictionaries(st.integers(0, 119), st.integers(0, 7 * PERIOD_NS), max_size=6))
-def test_after_any_stalls_no_two_ticks_less_than_half_a_period_apart(stalls):
-    _, transport, streamer = make(rows=120, stalls=stalls)
+@settings(max_examples=60, deadline=None)  # values, not time
+@given(st.dictionaries(st.integers(0, 119), st.integers(0, 7 * PERIOD_NS), max_size=6),
+       st.dictionaries(st.integers(0, 119), st.integers(0, 2 * PERIOD_NS), max_size=6))
+def test_after_any_stalls_no_two_ticks_less_than_half_a_period_apart(stalls, delays):
+    """Stalls after a frame left and delays before it leaves (the send times are when the
+    frames left, not when the loop read its clock): never two frames under half a period."""
+    _, transport, streamer = make(rows=120, stalls=stalls, delays=delays)
     result = streamer.run()
     rows = sent_rows(transport)
     assert send_gaps_ns(transport).min() >= PERIOD_NS // 2
@@ -78,11 +86,16 @@ def test_after_any_stalls_no_two_ticks_less_than_half_a_period_apart(stalls):
     assert [s.frames[0][0] for s in transport.sent][-2:] == ["stop", "stop"]
 
 
+# row 10's send returns 10.5 periods after its deadline; the next tick may leave half a period
+# later, on row 21's deadline (plus 1-us clock reads): rows 11..20, 10 in a row, are skipped
+MISS_STALL = {10: 10 * PERIOD_NS + PERIOD_NS // 2}
+
+
 def test_miss_policy_aborts_with_a_safe_stop():
-    _, transport, streamer = make(rows=100, stalls={10: 10 * PERIOD_NS + PERIOD_NS // 2},
-                                  max_skipped=5)
+    _, transport, streamer = make(rows=100, stalls=MISS_STALL, max_skipped=5)
     result = streamer.run()
-    assert isinstance(result.error, DeadlineError) and "9 rows in a row" in str(result.error)
+    assert isinstance(result.error, DeadlineError)
+    assert "10 rows in a row were skipped before row 21" in str(result.error)
     assert result.cause is StopCause.FAULT
     assert sent_rows(transport) == list(range(11))
     assert result.ramp.count == result.ramp_len > 0
@@ -90,9 +103,40 @@ def test_miss_policy_aborts_with_a_safe_stop():
 
 
 def test_miss_policy_tolerates_runs_up_to_the_limit():
-    _, _, streamer = make(rows=100, stalls={10: 10 * PERIOD_NS + PERIOD_NS // 2}, max_skipped=9)
+    _, _, streamer = make(rows=100, stalls=MISS_STALL, max_skipped=10)
     result = streamer.run()
-    assert result.error is None and result.table.skipped == 9
+    assert result.error is None and result.table.skipped == 10 and result.table.max_run == 10
+
+
+@pytest.mark.parametrize("fraction", [0.6, 0.8, 0.95])
+def test_a_send_that_takes_most_of_a_period_does_not_make_the_next_one_burst(fraction):
+    """Row 20's frame leaves `fraction` of a period after the loop read its clock (the process
+    preempted before the write).  Ruled on the loop's own clock read, row 21 would leave on its
+    deadline, (1 - fraction) of a period after row 20's frame: a burst.  Ruled on the read after
+    the send returned, it leaves half a period after that: d20 + (fraction + 1/2) periods, under
+    a period late, so it is still row 21 (nothing skipped), and row 22 is back on its deadline."""
+    delay_ns = int(fraction * PERIOD_NS)
+    _, transport, streamer = make(rows=50, delays={20: delay_ns})
+    result = streamer.run()
+    times = {s.frames[0][1]: s.t_ns for s in transport.sent if s.frames[0][0] == "row"}
+    assert sent_rows(transport) == list(range(50)) and result.table.skipped == 0
+    assert times[21] - times[20] >= PERIOD_NS // 2
+    assert send_gaps_ns(transport).min() >= PERIOD_NS // 2
+    # the grid is absolute: row 22 leaves on its deadline, two periods after row 20's
+    assert abs(times[22] - (times[20] - delay_ns) - 2 * PERIOD_NS) < 20_000
+    assert result.table.sent_lateness_ns()[21] >= (fraction - 0.5) * PERIOD_NS
+
+
+def test_a_send_late_by_more_than_half_a_period_past_the_next_deadline_skips_a_row():
+    """Row 20's frame leaves 1.6 periods after the loop read its clock.  The old rule sent row 21
+    at once (0.6 periods late, right behind row 20's frame: a burst, nothing skipped); now the
+    next tick waits until half a period after that send returned, d20 + 2.1 periods: row 22's
+    time, so row 21 is skipped and counted instead of bursting."""
+    _, transport, streamer = make(rows=50, delays={20: 16 * PERIOD_NS // 10})
+    result = streamer.run()
+    assert sent_rows(transport) == list(range(21)) + list(range(22, 50))
+    assert result.table.skipped == 1 and result.table.max_run == 1
+    assert send_gaps_ns(transport).min() >= PERIOD_NS // 2
 
 
 def test_stop_request_mid_table_ramps_from_the_current_row_then_stops():

@@ -20,7 +20,9 @@ PERIOD_NS = 1_000_000
 
 def test_a_tick_late_past_the_end_of_the_table_sends_the_last_row():
     clock = FakeClock()
-    # the send of row 47 stalls 5.5 periods: row 48's tick wakes when row 52 would be due
+    # the send of row 47 returns 5.5 periods after its deadline; the next tick may leave half a
+    # period later, when row 53 would be due: past the end, so the last row (49) goes out and
+    # row 48 is the one row skipped
     transport = RecordingTransport(clock, stalls={47: 5 * PERIOD_NS + PERIOD_NS // 2}).open()
     streamer = Streamer(transport, label_adapter(50, RATE_HZ), rate_hz=RATE_HZ,
                         max_wheel_accel_radps2=400.0, clock_ns=clock.clock_ns, sleep_s=clock.sleep_s)
