@@ -92,13 +92,6 @@ class CanTickFrames:
         """
         return can_frame_records(self.arbitration_ids, self.dlcs, self.data)
 
-    def tick_payloads(self) -> list[tuple[bytes, ...]]:
-        """Per tick, the payload bytes of each frame (built once, for the send loop)."""
-        flat = self.data.tobytes()
-        step = 8 * self.frames_per_tick
-        return [tuple(flat[r * step + 8 * j: r * step + 8 * j + dlc] for j, dlc in enumerate(self.dlcs))
-                for r in range(self.rows)]
-
 
 CAN_FRAME_RECORD_SIZE = 16  # sizeof(struct can_frame) in <linux/can.h>
 _CAN_EFF_FLAG = 0x80000000

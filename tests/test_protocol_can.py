@@ -9,7 +9,7 @@ from hypothesis import given, settings, strategies as st
 
 from firmware_protocol import (CAN_MESSAGES, DEFAULT_BASE_ID, CanFeedback, CanSetpoint, CanStatus,
                                CanStop, CanSync, DecodeError, EncodeError, ErrorFlag, Flag,
-                               StatusFlag, StopReason, can_id, crc8, decode_can_frame,
+                               StatusFlag, StopReason, can_frame_record, can_id, crc8, decode_can_frame,
                                encode_can_frame, encode_can_stop, encode_can_tick, encode_can_ticks)
 
 i16 = st.integers(-32768, 32767)
@@ -73,11 +73,11 @@ def test_vectorised_ticks_equal_per_tick_encoding(n_wheels, rows, seq0, data):
     flags = np.array(data.draw(st.lists(u8, min_size=rows, max_size=rows)), dtype=np.uint8)
     ticks = encode_can_ticks(table, seq0, flags, 0x200)
     assert ticks.rows == rows
-    payloads = ticks.tick_payloads()
+    records = ticks.records()  # what the stream sends on SocketCAN
     for row in range(rows):
         expected = encode_can_tick(table[row].tolist(), seq0 + row, int(flags[row]), 0x200)
         assert ticks.tick(row) == expected
-        assert list(zip(ticks.arbitration_ids, payloads[row])) == expected
+        assert [bytes(r) for r in records[row]] == [can_frame_record(i, d) for i, d in expected]
 
 
 def test_tick_frames_are_read_only():

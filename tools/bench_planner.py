@@ -155,11 +155,11 @@ def check_agreement(table: SetpointTable, trajectory: Any, scalar: bench_scalar.
         for (s_speed, s_accel), (n_speed, n_accel) in zip(scalar.peaks, _numpy_peaks(table)):
             worst = max(worst, abs(s_speed - n_speed) / max(1.0, n_speed),
                         abs(s_accel - n_accel) / max(1.0, n_accel))
-    frames = encode(table).tick_payloads()
+    records = encode(table).records()  # the raw frames the stream sends
     for k in rows:
         flag = int(fp.Flag.ENABLE) | (int(fp.Flag.LAST) if k == table.rows - 1 else 0)
         one = fp.encode_can_tick(scalar.payload_lsb[k], k, flag)
-        assert [bytes(d) for _, d in one] == [bytes(b) for b in frames[k]], k
+        assert [fp.can_frame_record(i, d) for i, d in one] == [bytes(r) for r in records[k]], k
     if not worst <= AGREEMENT_REL:
         raise SystemExit(f"bench_planner: the baseline and the planner disagree by {worst:.3g} "
                          f"(relative) on the {table.rows}-row table; a benchmark of different work "
