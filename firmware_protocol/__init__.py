@@ -11,7 +11,7 @@ from .codec import (CAN_FRAME_RECORD_SIZE, CanTickFrames, can_frame_record, can_
                     decode_can_frame, encode_can_feedback, encode_can_frame, encode_can_stop,
                     encode_can_tick, encode_can_ticks)
 from .crc import crc8, crc16_ccitt_false
-from .definition import (CAN_MESSAGES, DEFAULT_BASE_ID, DEFAULT_SCALE_RADPS_PER_LSB,
+from .definition import (CAN_MESSAGES, DEFAULT_BASE_ID, DEFAULT_CAN_BITRATE, DEFAULT_SCALE_RADPS_PER_LSB,
                          DEFAULT_SERIAL_BAUD, INT16_MAX, INT16_MIN, MAX_BASE_ID, MAX_WHEELS, PROTOCOL_VERSION, SERIAL_MESSAGES, WATCHDOG_MS, ErrorFlag, Flag, StatusFlag,
                          StopReason)
 from .errors import DecodeError, EncodeError, ProtocolError
@@ -24,7 +24,7 @@ from .serial import (SerialErrors, SerialFrameError, SerialStreamDecoder, decode
 
 __all__ = [
     "AppliedSetpoint", "CAN_FRAME_RECORD_SIZE", "BusLoad", "CAN_MESSAGES", "CanFeedback", "CanLatch", "CanSetpoint",
-    "CanStatus", "CanStop", "CanSync", "CanTickFrames", "DEFAULT_BASE_ID",
+    "CanStatus", "CanStop", "CanSync", "CanTickFrames", "DEFAULT_BASE_ID", "DEFAULT_CAN_BITRATE",
     "DEFAULT_SCALE_RADPS_PER_LSB", "DEFAULT_SERIAL_BAUD", "DecodeError", "EncodeError", "ErrorFlag", "Flag", "INT16_MAX", "INT16_MIN", "LatchErrors",
     "MAX_BASE_ID", "MAX_WHEELS", "PROTOCOL_VERSION", "ProtocolError", "SERIAL_MESSAGES", "SerialErrors",
     "SerialFrameError", "SerialSetpoint", "SerialStatus", "SerialStop", "SerialStreamDecoder",

@@ -13,7 +13,7 @@ import sys
 from collections.abc import Sequence
 
 from .busload import busload_report
-from .definition import DEFAULT_SERIAL_BAUD, MAX_WHEELS
+from .definition import DEFAULT_CAN_BITRATE, DEFAULT_SERIAL_BAUD, MAX_WHEELS
 from .errors import ProtocolError
 from .generate import REGENERATE_COMMAND, generate, stale_files
 
@@ -51,7 +51,8 @@ def _parser() -> argparse.ArgumentParser:
     load = sub.add_parser("busload", help="worst-case bus load of the native protocol")
     load.add_argument("--wheels", type=_wheel_count, default=4)
     load.add_argument("--rate", type=_positive_number, default=1000.0, help="tick rate, Hz")
-    load.add_argument("--bitrate", type=_positive_number, default=1_000_000.0, help="CAN bit/s")
+    load.add_argument("--bitrate", type=_positive_number, default=float(DEFAULT_CAN_BITRATE),
+                      help="CAN bit/s")
     load.add_argument("--baud", type=_positive_number, default=float(DEFAULT_SERIAL_BAUD), help="UART baud")
     load.add_argument("--feedback-rate", type=_non_negative_number, default=0.0,
                       help="Hz of firmware FEEDBACK+STATUS on the same CAN bus (default 0)")

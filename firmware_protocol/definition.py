@@ -19,6 +19,7 @@ MAX_WHEELS = 8
 WHEELS_PER_CAN_FRAME = 4
 MAX_STANDARD_ID = 0x7FF
 DEFAULT_SERIAL_BAUD = 1_000_000
+DEFAULT_CAN_BITRATE = 1_000_000  # the CAN bus assumed when none is named (busload, dry run)
 INT16_MIN, INT16_MAX = -32768, 32767  # the range of a wheel setpoint (int16 LSB)
 
 HOST = "HOST"

@@ -15,7 +15,8 @@ from .cobs import cobs_decode
 from .codec import encode_can_tick
 from .crc import crc8, crc16_ccitt_false
 from .definition import (INT16_MAX, INT16_MIN, CAN_MESSAGES, CRC8, CRC16, CRC_CHECK_INPUT, DEFAULT_BASE_ID,
-                         DEFAULT_SCALE_RADPS_PER_LSB, DEFAULT_SERIAL_BAUD, MAX_WHEELS, MEANINGS,
+                         DEFAULT_CAN_BITRATE, DEFAULT_SCALE_RADPS_PER_LSB, DEFAULT_SERIAL_BAUD,
+                         MAX_WHEELS, MEANINGS,
                          PROTOCOL_VERSION, SERIAL_CRC_SIZE, SERIAL_MAX_DECODED, SERIAL_MAX_ENCODED,
                          SERIAL_MESSAGES, WATCHDOG_MS, CanMessage, Field, Flag, SerialMessage,
                          StopReason)
@@ -196,6 +197,6 @@ def doc_text() -> str:
         crc_table=_crc_table(), crc_code=_crc_code(), baud=DEFAULT_SERIAL_BAUD,
         serial_summary=_serial_summary(), serial_frames=_serial_frames(), max_decoded=SERIAL_MAX_DECODED,
         max_encoded=SERIAL_MAX_ENCODED, serial_example=_serial_example(), busload_table=_busload_table(),
-        busload_report=busload_report(4, 1000, 1_000_000, DEFAULT_SERIAL_BAUD))
+        busload_report=busload_report(4, 1000, DEFAULT_CAN_BITRATE, DEFAULT_SERIAL_BAUD))
     return string.Template(template).substitute(values)
 

@@ -40,7 +40,7 @@ from .transport.serial_port import DEFAULT_BAUD
 if TYPE_CHECKING:
     from .table import SetpointTable
 
-DRY_RUN_BITRATE = 1_000_000  # the load a dry run reports is for a 1 Mbit/s bus
+DRY_RUN_BITRATE = fp.DEFAULT_CAN_BITRATE  # the load a dry run reports is for a 1 Mbit/s bus
 # buses on which a second bus object of the same process receives what the first sends (socketcan:
 # the kernel's local loopback), so the simulated base can sit on them; virtual is the default
 DRY_RUN_INTERFACES = ("virtual", "socketcan")
