@@ -2,30 +2,30 @@
 
 Every frame is precomputed by the protocol adapter before the first tick.  Tick
 k is due at the absolute deadline ``start + k * period`` on a monotonic clock
-(``time.perf_counter_ns`` = CLOCK_MONOTONIC); the loop sleeps until
-``spin_ns`` before it (in slices of at most ``SLEEP_SLICE_NS``, so a stop
-request is seen within 5 ms whatever the rate) and spins the rest.  A late
-table tick sends the row for the current time and counts the rows it skipped;
-it never bursts stale rows, and no two ticks go out less than half a period
-apart: the earliest time for the next tick is half a period after the clock
-read taken once the previous send has returned, so a send that was itself
-delayed (the process preempted between reading the clock and writing, a slow
-write) moves the next tick later too, at the cost of a skipped row when it
-runs past the next deadline.  Every exit path (end of table, a stop request from a signal, a transport
-error, the miss policy, any exception) ends in the safe stop of
-:mod:`streamer.safestop`: the ramp to zero at the same rate, then the STOP
-ticks.  The ramp never skips: a late ramp tick moves the rest of the ramp
-later, so every step stays within ``max_wheel_accel / rate`` however late the
-host is.  ``run`` installs the signal guard itself (SIGINT, SIGTERM, SIGHUP,
-SIGQUIT) and restores the previous handlers after.  ``clock_ns`` and ``sleep_s``
-are parameters so tests can drive the loop with a fake clock.
+(``time.perf_counter_ns`` = CLOCK_MONOTONIC); the loop sleeps until ``spin_ns``
+before it (in slices of at most ``SLEEP_SLICE_NS``, so a stop request is seen
+within 5 ms whatever the rate) and spins the rest.  A late table tick sends the
+row for the current time and counts the rows it skipped; it never bursts stale
+rows, and no two ticks go out less than half a period apart: the earliest time
+for the next tick is half a period after the clock read taken once the previous
+send has returned, so a send that was itself delayed (the process preempted
+between reading the clock and writing, a slow write) moves the next tick later
+too, at the cost of a skipped row when it runs past the next deadline.  Every
+exit path (end of table, a stop request from a signal, a transport error, the
+miss policy, any exception) ends in the safe stop of :mod:`streamer.safestop`:
+the ramp to zero at the same rate, then the STOP ticks.  The ramp never skips: a
+late ramp tick moves the rest of the ramp later, so every step stays within
+``max_wheel_accel / rate`` however late the host is.  ``run`` installs the
+signal guard itself (SIGINT, SIGTERM, SIGHUP, SIGQUIT) and restores the previous
+handlers after.  ``clock_ns`` and ``sleep_s`` are parameters so tests can drive
+the loop with a fake clock.
 
 Per tick the loop stores three integers into preallocated arrays (the index of
 the tick sent, its send time, its lateness) and nothing else (the clock read
 after the send is the first read of the next tick's wait, so the rule above
-costs no extra read): the progress line,
-the ``--log`` writer and the statistics read those arrays from other threads or
-after the stream (``Streamer.phases``, ``Streamer.live``).
+costs no extra read): the progress line, the ``--log`` writer and the statistics
+read those arrays from other threads or after the stream (``Streamer.phases``,
+``Streamer.live``).
 """
 
 from __future__ import annotations
@@ -300,19 +300,17 @@ class Streamer:
               abortable: bool, skip_late: bool = True, anchor: bool = False) -> int:
         """Send ``ticks[k]`` at ``first_deadline_ns + k * period``; returns the next deadline.
 
-        A late wake-up sends the row for the current time and counts the rows
-        skipped; no tick goes out less than half a period after the previous
-        send returned (a clock read after it), so a late or slow send delays the
-        next tick too.  With
-        ``skip_late`` false (start ticks, the ramp, STOP repeats) every tick goes
-        out in order and a tick late by half a period or more moves the rest of
-        the schedule to the moment it goes out (no catch-up burst).  With ``anchor``
-        a late first tick moves the whole schedule the same way, so a stall
-        before row 0 delays the table instead of skipping its first rows.  Sleeps
-        last at most ``SLEEP_SLICE_NS``; while ``abortable`` a stop request ends
-        the phase at the next slice.  Raises ``_MissAbort`` (only while
-        ``abortable``) when more than ``max_skipped`` rows in a row would be
-        skipped; transport errors propagate.
+        A late wake-up sends the row for the current time and counts the rows skipped;
+        no tick goes out less than half a period after the previous send returned (a
+        clock read after it), so a late or slow send delays the next tick too.  With
+        ``skip_late`` false (start ticks, the ramp, STOP repeats) every tick goes out in
+        order and a tick late by half a period or more moves the rest of the schedule to
+        the moment it goes out (no catch-up burst).  With ``anchor`` a late first tick
+        moves the whole schedule the same way, so a stall before row 0 delays the table
+        instead of skipping its first rows.  Sleeps last at most ``SLEEP_SLICE_NS``;
+        while ``abortable`` a stop request ends the phase at the next slice.  Raises
+        ``_MissAbort`` (only while ``abortable``) when more than ``max_skipped`` rows in
+        a row would be skipped; transport errors propagate.
         """
         n = len(ticks)
         self.phases.append((ticks, rec))
