@@ -198,10 +198,12 @@ def test_verdict_ok_when_nothing_went_wrong():
 
 
 def test_verdict_names_skipped_rows_with_the_longest_run_and_the_host_remedies():
+    # row 50's send returns 12.5 periods after its deadline; the next tick may leave half a
+    # period after that, on row 63's deadline: rows 51..62, 12 in a row, are skipped
     stats = stats_of(stall_ns=12_500_000)
     v = verdict(stats)
-    assert not v.ok and stats.skipped_rows == 11
-    assert "11 rows skipped (longest run 11 rows, 11 ms)" in v.line()
+    assert not v.ok and stats.skipped_rows == 12
+    assert "12 rows skipped (longest run 12 rows, 12 ms)" in v.line()
     assert v.suggestions[0] == "--realtime" and any("buffered" in s for s in v.suggestions)
     assert "--realtime" not in verdict(stats, realtime=True).suggestions  # already on
 
