@@ -1,7 +1,8 @@
-"""firmware_protocol: the omnistream wire contract (PROTOCOL.md), defined once.
+"""firmware_protocol: the omnistream native wire protocol (PROTOCOL.md), defined once.
 
-``definition`` declares every message; the codec (``codec``, ``serial``), the
-receiver model (``latch``), and the generated DBC, C header and PROTOCOL.md derive
+``definition`` (with ``codes``) declares every message; the codec (``codec``, ``serial``,
+``variants``), the frame-level latch (``latch``), the receiver state machine (``receiver``,
+the twin of ``c/omni_receiver.h``) and the generated DBC, C header and PROTOCOL.md derive
 from it (``python -m firmware_protocol generate``).  Imports nothing from ``streamer``.
 """
 
@@ -11,21 +12,32 @@ from .codec import (CAN_FRAME_RECORD_SIZE, CanTickFrames, can_frame_record, can_
                     decode_can_frame, encode_can_feedback, encode_can_frame, encode_can_stop,
                     encode_can_tick, encode_can_ticks)
 from .crc import crc8, crc16_ccitt_false
-from .definition import (CAN_MESSAGES, DEFAULT_BASE_ID, DEFAULT_CAN_BITRATE, DEFAULT_SCALE_RADPS_PER_LSB,
-                         DEFAULT_SERIAL_BAUD, INT16_MAX, INT16_MIN, MAX_BASE_ID, MAX_WHEELS, PROTOCOL_VERSION, SERIAL_MESSAGES, WATCHDOG_MS, ErrorFlag, Flag, StatusFlag,
-                         StopReason)
+from .definition import (BUFFER_ROWS, CAN_MESSAGES, DEFAULT_BASE_ID, DEFAULT_CAN_BITRATE,
+                         DEFAULT_SCALE_RADPS_PER_LSB, DEFAULT_SERIAL_BAUD, INT16_MAX, INT16_MIN,
+                         MAX_BASE_ID, MAX_WHEELS, PROTOCOL_VERSION,
+                         SERIAL_MESSAGES, WATCHDOG_MS, ConfigResult, ControlOp, ErrorFlag, Flag, Mode,
+                         ReceiverState, StatusFlag, StatusKind, StopReason)
 from .errors import DecodeError, EncodeError, ProtocolError
 from .latch import AppliedSetpoint, CanLatch, LatchErrors
-from .messages import (CanFeedback, CanSetpoint, CanStatus, CanStop, CanSync, SerialSetpoint,
-                       SerialStatus, SerialStop)
+from .receiver import Receiver, ReceiverConfig
+from .messages import (CanFeedback, CanSetpoint, CanStop, CanSync, ControlClear, ControlConfigA,
+                       ControlConfigB, ControlHold, ControlPlay, SerialControl, SerialFeedback,
+                       SerialSetpoint, SerialStatus, SerialStop, StatusBuffer, StatusCounters,
+                       StatusEchoA, StatusEchoB, StatusState)
 from .serial import (SerialErrors, SerialFrameError, SerialStreamDecoder, decode_serial_frame,
-                     encode_serial_frame, encode_serial_setpoint, encode_serial_stop,
-                     encode_serial_buffer, encode_serial_ticks)
+                     encode_serial_buffer, encode_serial_feedback, encode_serial_frame,
+                     encode_serial_multiplexed, encode_serial_setpoint, encode_serial_stop,
+                     encode_serial_ticks)
 
 __all__ = [
-    "AppliedSetpoint", "CAN_FRAME_RECORD_SIZE", "BusLoad", "CAN_MESSAGES", "CanFeedback", "CanLatch", "CanSetpoint",
-    "CanStatus", "CanStop", "CanSync", "CanTickFrames", "DEFAULT_BASE_ID", "DEFAULT_CAN_BITRATE",
-    "DEFAULT_SCALE_RADPS_PER_LSB", "DEFAULT_SERIAL_BAUD", "DecodeError", "EncodeError", "ErrorFlag", "Flag", "INT16_MAX", "INT16_MIN", "LatchErrors",
+    "AppliedSetpoint", "BUFFER_ROWS", "BusLoad", "CAN_FRAME_RECORD_SIZE", "CAN_MESSAGES", "CanFeedback",
+    "CanLatch", "CanSetpoint", "CanStop", "CanSync", "CanTickFrames", "ConfigResult", "ControlClear",
+    "ControlConfigA", "ControlConfigB", "ControlHold", "ControlOp", "ControlPlay", "DEFAULT_BASE_ID",
+    "DEFAULT_CAN_BITRATE",
+    "DEFAULT_SCALE_RADPS_PER_LSB", "DEFAULT_SERIAL_BAUD", "DecodeError", "EncodeError", "ErrorFlag", "Flag",
+    "INT16_MAX", "INT16_MIN", "LatchErrors", "Mode", "Receiver", "ReceiverConfig", "ReceiverState",
+    "SerialControl", "SerialFeedback", "StatusBuffer", "StatusCounters", "StatusEchoA", "StatusEchoB",
+    "StatusKind", "StatusState", "encode_serial_feedback", "encode_serial_multiplexed",
     "MAX_BASE_ID", "MAX_WHEELS", "PROTOCOL_VERSION", "ProtocolError", "SERIAL_MESSAGES", "SerialErrors",
     "SerialFrameError", "SerialSetpoint", "SerialStatus", "SerialStop", "SerialStreamDecoder",
     "StatusFlag", "StopReason", "WATCHDOG_MS", "can_frame_bits", "can_frame_record", "can_frame_records", "can_id", "can_load",

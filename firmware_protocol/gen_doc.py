@@ -9,8 +9,8 @@ from __future__ import annotations
 import string
 from importlib import resources
 
-from .busload import (busload_report, can_frame_bits, native_can_dlcs, native_can_load,
-                      serial_frame_bytes, serial_load)
+from .busload import (buffered_refill_can_load, busload_report, can_frame_bits, native_can_dlcs, native_can_load,
+                      serial_frame_bytes, serial_load, status_pages_per_s)
 from .cobs import cobs_decode
 from .codec import encode_can_tick
 from .crc import crc8, crc16_ccitt_false
@@ -18,9 +18,10 @@ from .definition import (INT16_MAX, INT16_MIN, CAN_MESSAGES, CRC8, CRC16, CRC_CH
                          DEFAULT_CAN_BITRATE, DEFAULT_SCALE_RADPS_PER_LSB, DEFAULT_SERIAL_BAUD,
                          MAX_WHEELS, MEANINGS,
                          PROTOCOL_VERSION, SERIAL_CRC_SIZE, SERIAL_MAX_DECODED, SERIAL_MAX_ENCODED,
-                         SERIAL_MESSAGES, WATCHDOG_MS, CanMessage, Field, Flag, SerialMessage,
-                         StopReason)
-from .gen_c import ENUM_PREFIXES
+                         SERIAL_MESSAGES, WATCHDOG_MS, CanMessage, Field, Flag, SerialMessage, Variant)
+from .definition import BUFFER_ROWS, COUNTERS_EVERY, REFILL_ROWS_PER_TICK, STATUS_PERIOD_MS
+from .gen_c import CODE_ENUMS, ENUM_PREFIXES
+from .receiver_types import ms_ticks
 from .serial import encode_serial_setpoint
 
 NOTICE = "GENERATED FILE - do not edit. Regenerate with `python -m firmware_protocol generate`."
@@ -45,18 +46,34 @@ def _field_rows(fields: tuple[Field, ...], start: int) -> list[str]:
     return rows
 
 
+def _variant_tables(message: str, variants: tuple[Variant, ...], selector: str, enum_name: str,
+                    start: int, level: str) -> list[str]:
+    parts = []
+    for v in variants:
+        rows = [f"| {start} | {selector} | u8 | {int(v.code)} ({enum_name} {v.name}) |",
+                *_field_rows(v.fields, start + 1)]
+        parts += [f"{level} {message} {v.name} ({selector} {int(v.code)}, {v.size} bytes)", "", v.doc, "",
+                  "| byte | field | type | meaning |", "|---|---|---|---|", *rows, ""]
+    return parts
+
+
 def _can_frames() -> str:
     parts = []
     for m in CAN_MESSAGES:
         arrow = "host -> firmware" if m.sender == "HOST" else "firmware -> host"
-        parts += [f"### {m.name} (id B+{m.id_offset}, DLC {m.dlc}, {arrow})", "", m.doc, "",
-                  "| byte | field | type | meaning |", "|---|---|---|---|", *_field_rows(m.fields, 0), ""]
+        dlc = f"DLC {m.dlc}" if not m.variants or m.fixed_dlc else f"DLC 1..{m.dlc}"
+        parts += [f"### {m.name} (id B+{m.id_offset}, {dlc}, {arrow})", "", m.doc, ""]
+        if m.variants:
+            parts += _variant_tables(m.name, m.variants, m.selector, m.selector_enum, 0, "####")
+        else:
+            parts += ["| byte | field | type | meaning |", "|---|---|---|---|", *_field_rows(m.fields, 0), ""]
     return "\n".join(parts).rstrip()
 
 
 def _can_summary() -> str:
-    return "\n".join(f"| B+{m.id_offset} (0x{DEFAULT_BASE_ID + m.id_offset:03X}) | {m.name} | {m.dlc} | "
-                     f"{_direction(m)} | {m.doc} |" for m in CAN_MESSAGES) + "\n| B+7 | reserved | | | |"
+    return "\n".join(f"| B+{m.id_offset} (0x{DEFAULT_BASE_ID + m.id_offset:03X}) | {m.name} | "
+                     f"{m.dlc if not m.variants or m.fixed_dlc else f'1..{m.dlc}'} | "
+                     f"{_direction(m)} | {m.doc} |" for m in CAN_MESSAGES)
 
 
 def _direction(m: CanMessage | SerialMessage) -> str:
@@ -66,7 +83,7 @@ def _direction(m: CanMessage | SerialMessage) -> str:
 def _enum_tables() -> str:
     parts = []
     for enum_type, prefix in ENUM_PREFIXES:
-        is_bits = enum_type is not StopReason
+        is_bits = enum_type not in CODE_ENUMS
         parts += [f"**{enum_type.__name__}** ({'bit set' if is_bits else 'code'}, u8; C: `{prefix}*`)", "",
                   "| value | name | meaning |", "|---|---|---|"]
         parts += [f"| {'0x%02X' % int(m) if is_bits else int(m)} | {m.name} | {MEANINGS[enum_type][str(m.name)]} |"
@@ -93,9 +110,13 @@ def _can_example() -> str:
 
 
 def _serial_summary() -> str:
-    rows = [f"| 0x{m.type_code:02X} | {m.name} | {_direction(m)} | "
-            + (f"{m.fixed_size} + 2n + {SERIAL_CRC_SIZE} (n = 1..{MAX_WHEELS})" if m.array else str(m.size(0)))
-            + " |" for m in SERIAL_MESSAGES]
+    def length(m: SerialMessage) -> str:
+        if m.variants:
+            sizes = sorted({m.variant_size(v) for v in m.variants})
+            return " or ".join(map(str, sizes)) + f" (3 + the {m.name} bytes + 2)"
+        return f"{m.fixed_size} + 2n + {SERIAL_CRC_SIZE} (n = 1..{MAX_WHEELS})" if m.array else str(m.size(0))
+
+    rows = [f"| 0x{m.type_code:02X} | {m.name} | {_direction(m)} | {length(m)} |" for m in SERIAL_MESSAGES]
     return "\n".join(rows + ["| 0x02 | reserved | | |"])
 
 
@@ -104,7 +125,11 @@ def _serial_frames() -> str:
     for m in SERIAL_MESSAGES:
         rows = ["| 0 | type | u8 | 0x%02X |" % m.type_code, f"| 1..2 | seq | u16 | {m.seq_doc} |",
                 *_field_rows(m.fields, 3)]
-        if m.array:
+        if m.variants:
+            rows.append(f"| 3 .. L-3 | {m.selector} and fields | | one {m.name} variant, byte for byte as on CAN "
+                        f"(section 3: {', '.join(v.name for v in m.variants)}) |")
+            rows.append("| L-2 .. L-1 | crc16 | u16 | L = 3 + the variant's length + 2 |")
+        elif m.array:
             rows.append(f"| {m.fixed_size} .. {m.fixed_size - 1} + 2n | {m.array.name}0 .. {m.array.name}(n-1) | "
                         f"i16 each | {m.array.doc} |")
             rows.append(f"| L-2 .. L-1 | crc16 | u16 | L = {m.fixed_size} + 2n + 2 |")
@@ -166,6 +191,11 @@ def _busload_table() -> str:
             load = serial_load(n_wheels, 1000, baud)
             rows.append(f"| serial | {n_wheels} | 1 kHz | {bits} ({serial_frame_bytes(n_wheels)} bytes) | "
                         f"{baud} baud | {100 * load.load:.1f} % | {100 * load.nominal_load:.1f} % |")
+    for n_wheels in (3, 4, 8):
+        refill = buffered_refill_can_load(n_wheels, 1000, 1_000_000)
+        rows.append(f"| CAN, buffered refill ({REFILL_ROWS_PER_TICK} rows/tick) + STATUS | {n_wheels} | 1 kHz | "
+                    f"{REFILL_ROWS_PER_TICK} x {sum(can_frame_bits(d) for d in native_can_dlcs(n_wheels))} | "
+                    f"1000 kbit/s | {100 * refill.load:.1f} % | {100 * refill.nominal_load:.1f} % |")
     feedback = native_can_load(4, 1000, 1_000_000, feedback_rate_hz=100)
     rows += ["", f"With the firmware sending FEEDBACK_0_3 + STATUS at 100 Hz on the same bus, 4 wheels at "
              f"1 kHz on 1 Mbit/s: {100 * feedback.load:.1f} % worst case. A load above 100 % cannot be "
@@ -173,9 +203,17 @@ def _busload_table() -> str:
     return "\n".join(rows)
 
 
+RING_SLOT_BYTES = 28  # sizeof(omni_rx_slot_t) on a 32-bit MCU (tests/test_receiver_builds.py bounds it)
+
+
+def _watchdog_table() -> str:
+    """``watchdog_ticks`` at a few rates, from the receiver twin's own rule."""
+    return ", ".join(f"{ms_ticks(WATCHDOG_MS, hz * 1000)} at {hz} Hz" for hz in (1000, 500, 250, 100))
+
+
 def _constants() -> str:
     items = [("OMNI_PROTOCOL_VERSION", PROTOCOL_VERSION, "protocol version, reported in STATUS"),
-             ("OMNI_WATCHDOG_MS", WATCHDOG_MS, "no valid tick for this long -> motors to zero"),
+             ("OMNI_WATCHDOG_MS", WATCHDOG_MS, "no fresh row for this long -> ramp to zero"),
              ("base id B", f"0x{DEFAULT_BASE_ID:03X}", "default; configurable, ids B..B+7 (B <= 0x7F8)"),
              ("scale", f"{DEFAULT_SCALE_RADPS_PER_LSB} rad/s per LSB", "default setpoint resolution"),
              ("OMNI_MAX_WHEELS", MAX_WHEELS, "wheels per robot (two setpoint frames on CAN)"),
@@ -193,7 +231,10 @@ def doc_text() -> str:
         range=f"{INT16_MIN * scale:g} .. {INT16_MAX * scale:g} rad/s", base_id=f"{DEFAULT_BASE_ID:03X}",
         can_summary=_can_summary(), can_frames=_can_frames(), enum_tables=_enum_tables(),
         ex_seq=EXAMPLE_SEQ, ex_wheels_radps=list(EXAMPLE_WHEELS_RADPS), ex_wheels_lsb=_example_lsb(),
-        can_example=_can_example(), watchdog_ms=WATCHDOG_MS, watchdog_ticks=WATCHDOG_MS,
+        can_example=_can_example(), watchdog_ms=WATCHDOG_MS, watchdog_table=_watchdog_table(),
+        status_ms=STATUS_PERIOD_MS, counters_every=COUNTERS_EVERY, heartbeat_ms=STATUS_PERIOD_MS * COUNTERS_EVERY,
+        status_frames=f"{status_pages_per_s():g}", buffer_rows=BUFFER_ROWS, refill_rows=REFILL_ROWS_PER_TICK,
+        ring_kib=f"{RING_SLOT_BYTES * BUFFER_ROWS / 1024:g}",
         crc_table=_crc_table(), crc_code=_crc_code(), baud=DEFAULT_SERIAL_BAUD,
         serial_summary=_serial_summary(), serial_frames=_serial_frames(), max_decoded=SERIAL_MAX_DECODED,
         max_encoded=SERIAL_MAX_ENCODED, serial_example=_serial_example(), busload_table=_busload_table(),

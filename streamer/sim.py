@@ -1,13 +1,16 @@
 """A simulated robot base on the receiving side of a python-can bus (``virtual`` by default).
 
-It is firmware, not a mirror of the sender: frames are decoded with
-``firmware_protocol.CanLatch`` only (CRC-8, seq, latch-on-SYNC, STOP), the
-watchdog runs on the frames' own arrival stamps, and the motor outputs (controller
-units) are turned back into rad/s at the wheel (scale, gear ratio, directions)
-and through the forward kinematics into a body twist.  The receive thread only
-feeds the latch and keeps the applied outputs; the pose is integrated after the
-stream (vectorised), so the simulation costs the real-time loop as little as it
-can.
+It is firmware, not a mirror of the sender: frames go through
+``firmware_protocol.Receiver``, the twin of the C reference receiver (CRC-8, seq,
+states, ramps at the accel step, EMERGENCY latch, handshake).  Its control tick is
+phase-locked to the host: it ticks right after each tick the host sends, and once
+per period of silence (by the frames' own arrival stamps), so the watchdog counts
+firmware ticks.  It answers a CONFIG with its STATUS echo (and sends STATUS from
+then on).  The motor outputs (controller units) are turned back into rad/s at the
+wheel (scale, gear ratio, directions) and through the forward kinematics into a
+body twist.  The receive thread only feeds the receiver and keeps the applied
+outputs; the pose is integrated after the stream (vectorised), so the simulation
+costs the real-time loop as little as it can.
 
 Integration: each applied tick is a sample of the wheel speeds at time
 ``seq * period`` (seq gaps = skipped rows stretch the interval).  The pose is
@@ -34,6 +37,20 @@ from .tableview import StreamTable
 
 RECV_POLL_S = 0.005
 DRAIN_IDLE_S = 0.05
+SETTLE_TICKS = 100_000  # ticks after the stream at most (watchdog + a full-scale ramp at 1 LSB/tick)
+
+
+def firmware_config(table: StreamTable, base_id: int) -> fp.ReceiverConfig:
+    """The simulated firmware's configuration: the table's wheels, rate and scale, and an accel step
+    (LSB per tick) of the robot's limit plus 2 LSB of rounding, or the table's largest row-to-row
+    change if that is larger, so a valid table is never distorted by the firmware's ramp."""
+    robot = table.robot
+    limit = robot.max_wheel_accel_radps2 * robot.gear_ratio / (table.rate_hz * table.scale_radps_per_lsb)
+    payload = np.asarray(table.payload_lsb(), dtype=np.int64)
+    largest = int(np.abs(np.diff(payload, axis=0)).max()) if len(payload) > 1 else 0
+    step = min(0xFFFF, max(math.ceil(limit) + 2, largest))
+    return fp.ReceiverConfig(table.n_wheels, base_id, step, round(table.rate_hz * 1000),
+                             table.scale_radps_per_lsb)
 
 
 @dataclass(frozen=True)
@@ -73,8 +90,8 @@ class SimReport:
             f"{self.stop_row + 1} (applied setpoints at their seq times, against the plan at the "
             "row where the stream stopped)",
             f"real time      {self.realtime_pose_error_mm:.3f} mm, "
-            f"{self.realtime_heading_error_deg:.4f} deg (each setpoint held from its SYNC's arrival "
-            f"until the next, or the {fp.WATCHDOG_MS} ms watchdog)",
+            f"{self.realtime_heading_error_deg:.4f} deg (each setpoint held as the firmware applied "
+            f"it, tick by tick: ramps at its accel step, the {fp.WATCHDOG_MS} ms watchdog)",
         ]
 
 
@@ -89,22 +106,31 @@ class SimulatedBase:
     """Receives native-protocol CAN frames on a python-can channel in a thread."""
 
     def __init__(self, table: StreamTable, channel: str, *, base_id: int = fp.DEFAULT_BASE_ID,
-                 interface: str = "virtual") -> None:
+                 interface: str = "virtual", paced: bool = True) -> None:
         """``table`` is the SetpointTable being streamed (robot, scale, plan to compare).
 
         ``interface`` is the python-can interface of ``channel``: ``virtual`` (in
         this process), or e.g. ``socketcan`` on vcan0, where the kernel's local
         loopback delivers this process's own frames and candump can watch them.
+        ``paced=False`` is for a host that is not paced in real time (a fake clock in
+        tests): the firmware then ticks once per host tick only, gaps in the arrival
+        stamps are not silence, and the watchdog runs only after the stream.
         Raises what ``can.Bus`` raises for a channel it cannot open.
         """
         import can
         self.table = table
-        self._latch = fp.CanLatch(table.n_wheels, base_id)
+        self._rx = fp.Receiver(firmware_config(table, base_id))
+        self._base_id = base_id
+        self._last_tick_s: float | None = None
+        self._talk = False  # STATUS is sent once the host has sent a CONTROL frame (a handshake)
+        self._paced = paced
         self._bus: Any = can.Bus(interface=interface, channel=channel)
-        self._seq: list[int] = []
-        self._arrival_s: list[float] = []
-        self._out: list[tuple[int, ...]] = []
-        self._ramping: list[bool] = []  # applied tick was a STOP-ramp tick (after the table)
+        self._seq: list[int] = []                  # per row the firmware took: its seq,
+        self._out: list[tuple[int, ...]] = []      # its setpoints (zero without ENABLE),
+        self._ramping: list[bool] = []             # and whether it was a STOP-ramp tick
+        self._tick_s: list[float] = []             # per firmware tick: its time,
+        self._applied: list[tuple[int, ...]] = []  # the output the firmware applied,
+        self._tick_ramping: list[bool] = []        # and whether the host's stop ramp had begun
         self._frames = 0
         self._stopping = threading.Event()
         self._thread = threading.Thread(target=self._run, name="simulated-base", daemon=True)
@@ -122,8 +148,32 @@ class SimulatedBase:
             self._bus.shutdown()
             self._bus = None
 
+    def _tick(self, now_s: float) -> None:
+        """One firmware tick at ``now_s``: keeps the row it took and its output, sends STATUS due."""
+        rx, taken = self._rx, self._rx.rows_taken
+        rx.tick()
+        self._last_tick_s = now_s
+        if rx.rows_taken != taken:
+            row = rx.last_row
+            assert row is not None  # a row was taken
+            self._seq.append(row.seq)
+            self._out.append(row.wheel_lsb if row.flags & fp.Flag.ENABLE else (0,) * len(row.wheel_lsb))
+            self._ramping.append(bool(row.flags & fp.Flag.STOP))
+        self._tick_s.append(now_s)
+        self._applied.append(rx.snapshot().wheel_lsb)
+        self._tick_ramping.append(bool(self._ramping) and self._ramping[-1])
+        while (frame := rx.poll_can_tx()) is not None:
+            if self._talk and self._bus is not None:
+                import can
+                self._bus.send(can.Message(arbitration_id=frame[0], data=frame[1], is_extended_id=False))
+
+    def _idle_ticks(self, now_s: float) -> None:
+        period = self.table.period_s
+        while self._last_tick_s is not None and now_s - self._last_tick_s >= period:
+            self._tick(self._last_tick_s + period)
+
     def _run(self) -> None:
-        latch, recv = self._latch, self._bus.recv
+        rx, recv = self._rx, self._bus.recv
         idle_since = None
         while True:
             msg = recv(RECV_POLL_S)
@@ -134,13 +184,13 @@ class SimulatedBase:
                 continue
             idle_since = None
             self._frames += 1
-            latch.check_watchdog(msg.timestamp)
-            applied = latch.feed(msg.arbitration_id, msg.data, msg.timestamp)
-            if applied is not None:
-                self._seq.append(applied.seq)
-                self._arrival_s.append(msg.timestamp)
-                self._out.append(latch.output_lsb)
-                self._ramping.append(bool(applied.flags & fp.Flag.STOP))
+            if self._paced:
+                self._idle_ticks(msg.timestamp)
+            self._talk = self._talk or msg.arbitration_id == self._base_id + 7
+            rx.feed_can(msg.arbitration_id, bool(msg.is_extended_id), bool(msg.is_remote_frame), msg.dlc,
+                        bytes(msg.data))
+            if rx.pending():
+                self._tick(msg.timestamp)
 
     def finish(self, stop_row: int | None = None) -> SimReport:
         """Drain the bus, stop the thread, integrate the pose and report.
@@ -149,9 +199,16 @@ class SimulatedBase:
         the pose is compared with the plan there, over the table ticks applied (the
         ramp after an interrupted stream moves the base on, off the plan).
         """
+        self._stopping.set()
+        if self._thread.is_alive():
+            self._thread.join()
+        # the firmware goes on ticking: a STOP ramps out, silence without one trips the watchdog
+        start = self._last_tick_s or 0.0
+        for k in range(1, SETTLE_TICKS + 1):
+            if self._rx.state in (fp.ReceiverState.DISARMED, fp.ReceiverState.LATCHED):
+                break
+            self._tick(start + k * self.table.period_s)
         self.close()
-        if not self._latch.stopped:
-            self._latch.check_watchdog(time.time())  # silence without a STOP trips it
         last = self.table.rows - 1 if stop_row is None else max(0, min(stop_row, self.table.rows - 1))
         return self._report(last)
 
@@ -161,15 +218,18 @@ class SimulatedBase:
         out = np.asarray(self._out, dtype=np.float64).reshape(-1, t.n_wheels)
         pose = integrate_applied(t, np.asarray(self._seq, dtype=np.int64)[table_ticks],
                                  out[table_ticks])
-        realtime = integrate_held(t, np.asarray(self._arrival_s, dtype=np.float64)[table_ticks],
-                                  out[table_ticks])
+        firmware_ticks = ~np.asarray(self._tick_ramping, dtype=bool)
+        applied = np.asarray(self._applied, dtype=np.float64).reshape(-1, t.n_wheels)
+        realtime = integrate_held(t, np.asarray(self._tick_s, dtype=np.float64)[firmware_ticks],
+                                  applied[firmware_ticks])
         planned = (float(t.x_m[stop_row]), float(t.y_m[stop_row]), float(t.theta_rad[stop_row]))
-        err = self._latch.errors
-        reason = self._latch.stop_reason
+        c = self._rx.snapshot()
+        reason = self._rx.stop_reason
+        rejected = sum(c.counter(k) for k in ("crc", "missing", "bad_frame", "rejected_rows", "overflow"))
         return SimReport(
-            frames_received=self._frames, ticks_applied=len(self._seq), crc_errors=err.crc,
-            seq_gaps=err.seq_gap, rejected_frames=err.rejected,
-            watchdog_trips=self._latch.watchdog_trips, stop_count=self._latch.stop_count,
+            frames_received=self._frames, ticks_applied=len(self._seq), crc_errors=c.counter("crc"),
+            seq_gaps=seq_jumps(np.asarray(self._seq, dtype=np.int64)), rejected_frames=rejected,
+            watchdog_trips=c.counter("watchdog_trips"), stop_count=c.counter("stops"),
             stop_reason=None if reason is None else int(reason), final_pose=pose,
             planned_pose=planned, stop_row=stop_row,
             pose_error_mm=1000.0 * math.hypot(pose[0] - planned[0], pose[1] - planned[1]),
@@ -178,6 +238,12 @@ class SimulatedBase:
             realtime_pose_error_mm=1000.0 * math.hypot(realtime[0] - planned[0],
                                                        realtime[1] - planned[1]),
             realtime_heading_error_deg=abs(math.degrees(_wrap(realtime[2] - planned[2]))))
+
+
+def seq_jumps(seq: np.ndarray) -> int:
+    """Steps other than +1 (mod 65536) between consecutive rows: the rows the host skipped, as on
+    the wire (the firmware's own ``seq_gaps`` counts them only while it is ARMED)."""
+    return int(np.count_nonzero(np.diff(seq) % 65536 != 1)) if seq.size > 1 else 0
 
 
 def _wrap(angle_rad: float) -> float:
@@ -206,8 +272,8 @@ def integrate_applied(table: StreamTable, seq: np.ndarray, output_lsb: np.ndarra
 def integrate_held(table: StreamTable, arrival_s: np.ndarray, output_lsb: np.ndarray) -> tuple[float, float, float]:
     """Pose (x m, y m, theta rad) of a base that holds each applied output in real time.
 
-    ``arrival_s`` (k,) are the arrival times of the applied SYNCs, ``output_lsb``
-    (k, n) the outputs they applied.  Output i drives the motors from
+    ``arrival_s`` (k,) are the times the outputs took effect (the simulated base passes
+    its firmware ticks), ``output_lsb`` (k, n) the outputs.  Output i drives the motors from
     ``arrival_s[i]`` until ``arrival_s[i + 1]`` or for ``WATCHDOG_MS`` at most
     (then the watchdog zeroes them); the last one is followed by the STOP or the
     watchdog.  Zero-order hold, integrated exactly for a constant twist per step
