@@ -12,8 +12,9 @@ from .codec import (CAN_FRAME_RECORD_SIZE, CanTickFrames, can_frame_record, can_
                     decode_can_frame, encode_can_feedback, encode_can_frame, encode_can_stop,
                     encode_can_tick, encode_can_ticks)
 from .crc import crc8, crc16_ccitt_false
-from .definition import (BUFFER_ROWS, CAN_MESSAGES, DEFAULT_BASE_ID, DEFAULT_SCALE_RADPS_PER_LSB,
-                         DEFAULT_SERIAL_BAUD, INT16_MAX, INT16_MIN, MAX_BASE_ID, MAX_WHEELS, PROTOCOL_VERSION,
+from .definition import (BUFFER_ROWS, CAN_MESSAGES, DEFAULT_BASE_ID, DEFAULT_CAN_BITRATE,
+                         DEFAULT_SCALE_RADPS_PER_LSB, DEFAULT_SERIAL_BAUD, INT16_MAX, INT16_MIN,
+                         MAX_BASE_ID, MAX_WHEELS, PROTOCOL_VERSION,
                          SERIAL_MESSAGES, WATCHDOG_MS, ConfigResult, ControlOp, ErrorFlag, Flag, Mode,
                          ReceiverState, StatusFlag, StatusKind, StopReason)
 from .errors import DecodeError, EncodeError, ProtocolError
@@ -32,6 +33,7 @@ __all__ = [
     "AppliedSetpoint", "BUFFER_ROWS", "BusLoad", "CAN_FRAME_RECORD_SIZE", "CAN_MESSAGES", "CanFeedback",
     "CanLatch", "CanSetpoint", "CanStop", "CanSync", "CanTickFrames", "ConfigResult", "ControlClear",
     "ControlConfigA", "ControlConfigB", "ControlHold", "ControlOp", "ControlPlay", "DEFAULT_BASE_ID",
+    "DEFAULT_CAN_BITRATE",
     "DEFAULT_SCALE_RADPS_PER_LSB", "DEFAULT_SERIAL_BAUD", "DecodeError", "EncodeError", "ErrorFlag", "Flag",
     "INT16_MAX", "INT16_MIN", "LatchErrors", "Mode", "Receiver", "ReceiverConfig", "ReceiverState",
     "SerialControl", "SerialFeedback", "StatusBuffer", "StatusCounters", "StatusEchoA", "StatusEchoB",
