@@ -145,6 +145,7 @@ class SentLog:
         try:
             while phase < len(phases):
                 ticks, rec = phases[phase]
+                later_phase = phase < len(phases) - 1  # read before the count: then it is final
                 count = rec.count
                 while done < count:
                     end = min(count, done + CHUNK_TICKS)
@@ -155,8 +156,8 @@ class SentLog:
                             self.frames_written += 1
                     done = end
                     self._cursor = (phase, done)
-                if phase == len(phases) - 1:
-                    break  # the phase being played: more may come
+                if not later_phase:
+                    break  # the phase was being played when its count was read: more may come
                 phase, done = phase + 1, 0
                 self._cursor = (phase, done)
             file = getattr(self._writer, "file", None)
