@@ -3,6 +3,9 @@
     python -m firmware_protocol generate          rewrite the DBC, C header and PROTOCOL.md
     python -m firmware_protocol check             exit 1 if any of them is stale
     python -m firmware_protocol busload --wheels 4 --rate 1000 --bitrate 1000000 [--baud 1000000]
+    python -m firmware_protocol emulate (--can CHANNEL | --serial PATH [--baud N]) --wheels N
+        [--rate HZ] [--accel-step LSB] [--mode live|buffered] [--log FILE.csv] [--duration S]
+        [--scale S]                           the C receiver as a firmware on this machine
 """
 
 from __future__ import annotations
@@ -13,7 +16,9 @@ import sys
 from collections.abc import Sequence
 
 from .busload import busload_report
+from .definition import REFILL_ROWS_PER_TICK
 from .definition import DEFAULT_SERIAL_BAUD, MAX_WHEELS
+from . import emulator
 from .errors import ProtocolError
 from .generate import REGENERATE_COMMAND, generate, stale_files
 
@@ -42,6 +47,12 @@ def _wheel_count(text: str) -> int:
     return int(text)
 
 
+def _row_count(text: str) -> int:
+    if not text.isdigit() or int(text) < 1:
+        raise argparse.ArgumentTypeError(f"{text!r}: rows per tick must be an integer >= 1")
+    return int(text)
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m firmware_protocol",
                                      description="omnistream native wire protocol tools")
@@ -55,6 +66,14 @@ def _parser() -> argparse.ArgumentParser:
     load.add_argument("--baud", type=_positive_number, default=float(DEFAULT_SERIAL_BAUD), help="UART baud")
     load.add_argument("--feedback-rate", type=_non_negative_number, default=0.0,
                       help="Hz of firmware FEEDBACK+STATUS on the same CAN bus (default 0)")
+    load.add_argument("--refill-rows", type=_row_count, default=REFILL_ROWS_PER_TICK,
+                      help=f"buffered mode: queued rows per tick period at most (default {REFILL_ROWS_PER_TICK})")
+    emulate = sub.add_parser("emulate", help="run the C receiver as a firmware against a CAN "
+                             "interface or a serial port, logging every tick",
+                             description="Build the C reference receiver with the system C "
+                             "compiler (cached) and run it on its own clock; one CSV row per "
+                             "firmware tick (--log), a summary line on stderr at the end.")
+    emulator.add_arguments(emulate, _positive_number, _wheel_count)
     return parser
 
 
@@ -71,8 +90,14 @@ def main(argv: Sequence[str] | None = None) -> int:
                 print(f"stale: {', '.join(stale)}; run {REGENERATE_COMMAND}", file=sys.stderr)
                 return 1
             print("generated files are up to date")
+        elif args.command == "emulate":
+            return emulator.run(emulator.config_from_args(args))
         else:
-            print(busload_report(args.wheels, args.rate, args.bitrate, args.baud, args.feedback_rate))
+            print(busload_report(args.wheels, args.rate, args.bitrate, args.baud, args.feedback_rate,
+                                 args.refill_rows))
+    except emulator.EmulatorError as err:
+        print(str(err), file=sys.stderr)
+        return err.code
     except ProtocolError as err:
         print(f"firmware_protocol: {err}", file=sys.stderr)
         return 2
