@@ -364,8 +364,8 @@ def header_text() -> str:
     for m in CAN_MESSAGES:
         can += _can_message(m)
     serial = list(_MUX_STRUCT)
-    for m in SERIAL_MESSAGES:
-        serial += _serial_message(m)
+    for s in SERIAL_MESSAGES:
+        serial += _serial_message(s)
     generated = "\n".join(_constants() + _enums() + _serial_constants()) + "\n" + _LE_HELPERS + "\n"
     messages = "\n".join(can + serial + _serial_parse())
     return (_PREAMBLE.format(version=PROTOCOL_VERSION) + "\n" + generated + before + messages + "\n"

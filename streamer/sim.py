@@ -39,7 +39,7 @@ DRAIN_IDLE_S = 0.05
 SETTLE_TICKS = 100_000  # ticks after the stream at most (watchdog + a full-scale ramp at 1 LSB/tick)
 
 
-def firmware_config(table: Any, base_id: int) -> fp.ReceiverConfig:
+def firmware_config(table: StreamTable, base_id: int) -> fp.ReceiverConfig:
     """The simulated firmware's configuration: the table's wheels, rate and scale, and an accel step
     (LSB per tick) of the robot's limit plus 2 LSB of rounding, or the table's largest row-to-row
     change if that is larger, so a valid table is never distorted by the firmware's ramp."""
