@@ -9,11 +9,12 @@ from __future__ import annotations
 import string
 from importlib import resources
 
-from .busload import can_frame_bits, native_can_dlcs, native_can_load, serial_frame_bytes, serial_load
+from .busload import (busload_report, can_frame_bits, native_can_dlcs, native_can_load,
+                      serial_frame_bytes, serial_load)
 from .cobs import cobs_decode
 from .codec import encode_can_tick
 from .crc import crc8, crc16_ccitt_false
-from .definition import (CAN_MESSAGES, CRC8, CRC16, CRC_CHECK_INPUT, DEFAULT_BASE_ID,
+from .definition import (INT16_MAX, INT16_MIN, CAN_MESSAGES, CRC8, CRC16, CRC_CHECK_INPUT, DEFAULT_BASE_ID,
                          DEFAULT_SCALE_RADPS_PER_LSB, DEFAULT_SERIAL_BAUD, MAX_WHEELS, MEANINGS,
                          PROTOCOL_VERSION, SERIAL_CRC_SIZE, SERIAL_MAX_DECODED, SERIAL_MAX_ENCODED,
                          SERIAL_MESSAGES, WATCHDOG_MS, CanMessage, Field, Flag, SerialMessage,
@@ -67,7 +68,7 @@ def _enum_tables() -> str:
         is_bits = enum_type is not StopReason
         parts += [f"**{enum_type.__name__}** ({'bit set' if is_bits else 'code'}, u8; C: `{prefix}*`)", "",
                   "| value | name | meaning |", "|---|---|---|"]
-        parts += [f"| {'0x%02X' % int(m) if is_bits else int(m)} | {m.name} | {MEANINGS[enum_type][m.name]} |"
+        parts += [f"| {'0x%02X' % int(m) if is_bits else int(m)} | {m.name} | {MEANINGS[enum_type][str(m.name)]} |"
                   for m in enum_type]
         parts += ["", "Bits not listed are reserved: sent as 0, ignored on receipt." if is_bits
                   else "Other codes are reserved.", ""]
@@ -184,12 +185,11 @@ def _constants() -> str:
 
 def doc_text() -> str:
     """The complete PROTOCOL.md text."""
-    from .__main__ import busload_report
     template = resources.files(__package__).joinpath("templates/PROTOCOL.md.in").read_text("utf-8")
     scale = DEFAULT_SCALE_RADPS_PER_LSB
     values = dict(
         version=PROTOCOL_VERSION, notice=NOTICE, constants=_constants(), scale=scale,
-        range=f"{-32768 * scale:g} .. {32767 * scale:g} rad/s", base_id=f"{DEFAULT_BASE_ID:03X}",
+        range=f"{INT16_MIN * scale:g} .. {INT16_MAX * scale:g} rad/s", base_id=f"{DEFAULT_BASE_ID:03X}",
         can_summary=_can_summary(), can_frames=_can_frames(), enum_tables=_enum_tables(),
         ex_seq=EXAMPLE_SEQ, ex_wheels_radps=list(EXAMPLE_WHEELS_RADPS), ex_wheels_lsb=_example_lsb(),
         can_example=_can_example(), watchdog_ms=WATCHDOG_MS, watchdog_ticks=WATCHDOG_MS,

@@ -15,7 +15,7 @@ import sys
 import uuid
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import TYPE_CHECKING, Any, Callable
 
 from .errors import InputError
 from .loop import DEFAULT_SPIN_NS, ProgressFn, StreamResult, Streamer
@@ -26,8 +26,12 @@ from .protocols.loadcheck import check_bus_load
 from .protocols.tracking import monitor_for
 from .safestop import stop_signals
 from .sim import SimReport, SimulatedBase
+from .tableview import StreamTable
 from .transport import CanTransport, SerialTransport, Transport
 from .transport.serial_port import DEFAULT_BAUD
+
+if TYPE_CHECKING:
+    from .table import SetpointTable
 
 DRY_RUN_BITRATE = 1_000_000  # the load a dry run reports is for a 1 Mbit/s bus
 # buses on which a second bus object of the same process receives what the first sends (socketcan:
@@ -52,36 +56,36 @@ class LinkOptions:
 
     def check(self) -> None:
         """Raises :class:`InputError` for options that contradict each other."""
-        for name, value in (("--baud", self.baud), ("--bitrate", self.bitrate)):
+        for name, value in (("baud", self.baud), ("bitrate", self.bitrate)):
             if value is not None and value <= 0:
-                raise InputError(f"must be > 0, not {value}", source=name,
+                raise InputError(f"must be > 0, not {value}", option=name,
                                  fix="give the line rate in bit/s, e.g. 1000000")
-        can_given = [f"--{n}" for n in ("interface", "channel", "bitrate") if getattr(self, n)]
+        can_given = [f"{{{n}}}" for n in ("interface", "channel", "bitrate") if getattr(self, n)]
         if self.dry_run:
             self._check_dry_run(can_given)
         if self.serial_url and can_given:
             raise InputError("a stream goes to a CAN bus or a serial port, not both",
-                             source=" ".join(can_given + ["--serial"]), fix="keep one of them")
+                             source=" ".join(can_given + ["{serial}"]), fix="keep one of them")
         if self.serial_url and self.log_path:
-            raise InputError("--log records CAN frames", source="--log",
-                             fix="for a serial trace use a spy:// URL (--serial spy:///dev/ttyACM0)")
+            raise InputError("{log} records CAN frames", option="log",
+                             fix="for a serial trace use a spy:// URL ({serial} spy:///dev/ttyACM0)")
 
     def _check_dry_run(self, can_given: list[str]) -> None:
         """A dry run's simulated base must receive this process's frames: virtual or socketcan."""
         if self.serial_url or self.bitrate:
-            raise InputError("--dry-run streams to a simulated base on a CAN bus of this machine",
-                             source=" ".join(can_given + (["--serial"] if self.serial_url else [])),
-                             fix="drop these options (--interface socketcan --channel vcan0 puts "
-                                 "the simulated base on vcan0), or drop --dry-run")
+            raise InputError("{dry_run} streams to a simulated base on a CAN bus of this machine",
+                             source=" ".join(can_given + (["{serial}"] if self.serial_url else [])),
+                             fix="drop these options ({interface} socketcan {channel} vcan0 puts "
+                                 "the simulated base on vcan0), or drop {dry_run}")
         if bool(self.interface) != bool(self.channel):
-            raise InputError("--dry-run on a bus needs both --interface and --channel",
+            raise InputError("{dry_run} on a bus needs both {interface} and {channel}",
                              source=" ".join(can_given),
-                             fix="give both (e.g. --interface socketcan --channel vcan0), or neither "
+                             fix="give both (e.g. {interface} socketcan {channel} vcan0), or neither "
                                  "for python-can's virtual bus")
         if self.interface and self.interface not in DRY_RUN_INTERFACES:
             raise InputError(f"the simulated base cannot share a {self.interface!r} bus with this "
-                             "process", source="--interface",
-                             fix="use --interface socketcan (e.g. vcan0) or virtual with --dry-run")
+                             "process", option="interface",
+                             fix="use {interface} socketcan (e.g. vcan0) or virtual with {dry_run}")
 
 
 @dataclass(frozen=True)
@@ -96,23 +100,23 @@ class SessionResult:
 
 
 def load_source(path: str, *, rate_hz: float | None, protocol: str | None,
-                base_id: int | None) -> tuple[Any, StreamConfig]:
+                base_id: int | None) -> tuple[SetpointTable, StreamConfig]:
     """A SetpointTable and the stream settings for ``path`` (.toml mission or .npz table).
 
     Raises ``MissionError``/``PlanningError``/``TableError``/``InputError`` (exit 2).
     """
-    from . import table as table_module
+    from . import table as table_module, tablebuild
     suffix = Path(path).suffix.lower()
     if suffix == ".toml":
         mission = load_mission(path)
-        table, _report = table_module.build_table(mission, rate_hz=rate_hz)
+        table, _report = tablebuild.build_table(mission, rate_hz=rate_hz)
         stream = mission.stream
     elif suffix == ".npz":
         table = table_module.SetpointTable.load(path)
         if rate_hz is not None and abs(rate_hz - table.rate_hz) > 1e-9 * table.rate_hz:
             raise InputError(f"the table was built at {table.rate_hz:g} Hz, not {rate_hz:g} Hz",
-                             source=path, field="--rate",
-                             fix=f"drop --rate, or re-plan: omnistream plan MISSION.toml --rate {rate_hz:g}")
+                             source=path, field="{rate}",
+                             fix=f"drop {{rate}}, or re-plan: omnistream plan MISSION.toml --rate {rate_hz:g}")
         stream = table.stream
     else:
         raise InputError("is neither a mission (.toml) nor a setpoint table (.npz)", source=path,
@@ -126,7 +130,7 @@ def load_source(path: str, *, rate_hz: float | None, protocol: str | None,
     return table, dataclasses.replace(stream, **overrides)
 
 
-def _refuse_limit_violations(table: Any, path: str) -> None:
+def _refuse_limit_violations(table: SetpointTable, path: str) -> None:
     """Motors must never be asked for more than the robot's limits: such a table is bad input."""
     from .limits import check_limits
     check = check_limits(table.t_s, table.wheel_radps, table.segment, table.rate_hz, table.robot)
@@ -158,7 +162,7 @@ def open_transport(link: LinkOptions) -> tuple[Transport, str | None]:
                         log_path=link.log_path, send_timeout_s=link.send_timeout_s), None
 
 
-def run_session(table: Any, stream: StreamConfig, link: LinkOptions, *,
+def run_session(table: StreamTable, stream: StreamConfig, link: LinkOptions, *,
                 spin_ns: int = DEFAULT_SPIN_NS, max_skipped: int | None = None,
                 progress: ProgressFn | None = None,
                 before_start: Callable[[Streamer, Transport], None] | None = None) -> SessionResult:
@@ -173,9 +177,9 @@ def run_session(table: Any, stream: StreamConfig, link: LinkOptions, *,
     transport, sim_channel = open_transport(link)
     if sim_channel is not None and stream.protocol != "native":
         raise InputError("the simulated base speaks the native protocol only",
-                         source="--protocol", fix="use --protocol native with --dry-run")
+                         option="protocol", fix="use {protocol} native with {dry_run}")
     adapter = adapter_cls(table, transport.kind, stream)
-    check_bus_load(adapter, DRY_RUN_BITRATE if sim_channel else getattr(transport, "bitrate", None))
+    check_bus_load(adapter, DRY_RUN_BITRATE if sim_channel else transport.bitrate)
     with transport:
         sim = (SimulatedBase(table, sim_channel, base_id=stream.base_id,
                              interface=dry_run_interface(link)) if sim_channel else None)
@@ -196,7 +200,7 @@ def run_session(table: Any, stream: StreamConfig, link: LinkOptions, *,
             sys.setswitchinterval(previous_interval)
             sim_report = sim.finish() if sim is not None else None
             tracking = monitor.finish() if monitor is not None else None
-    bitrate = DRY_RUN_BITRATE if sim is not None else getattr(transport, "bitrate", None)
+    bitrate = DRY_RUN_BITRATE if sim is not None else transport.bitrate
     return SessionResult(result=result, stats=summarize(result, adapter.bus_load(bitrate)),
                          sim=sim_report, signals=tuple(caught), description=transport.description,
-                         log_error=getattr(transport, "log_error", None), tracking=tracking)
+                         log_error=transport.log_error, tracking=tracking)

@@ -126,7 +126,8 @@ def test_bad_values_name_the_field_and_the_fix(toml, field, needle):
 
 
 def test_controller_keys_survive_the_table_file(tmp_path):
-    from streamer.table import SetpointTable, build_table
+    from streamer.table import SetpointTable
+    from streamer.tablebuild import build_table
     toml = "\n".join(t for t, _ in FULL.values())
     m = mission(toml)
     table, _ = build_table(m, rate_hz=100.0)
@@ -134,3 +135,17 @@ def test_controller_keys_survive_the_table_file(tmp_path):
     loaded = SetpointTable.load(tmp_path / "t.npz")
     for name, (_, expected) in FULL.items():
         assert getattr(loaded.stream, name) == expected
+
+
+def test_one_registry_names_the_protocols_their_configs_and_adapters():
+    import dataclasses
+
+    from streamer.mission import StreamConfig
+    from streamer.protocolconf import PROTOCOLS
+    from streamer.protocols import adapter_class
+    configs = {f.name for f in dataclasses.fields(StreamConfig)} & set(PROTOCOLS)
+    assert configs == {name for name, entry in PROTOCOLS.items() if entry.parse is not None}
+    for name in PROTOCOLS:
+        if name == "canopen":
+            pytest.importorskip("canopen")
+        assert adapter_class(name).name == name

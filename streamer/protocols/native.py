@@ -17,24 +17,24 @@ import numpy as np
 import firmware_protocol as fp
 
 from ..errors import InputError
+from ..protocolconf import native as native_entry
 from ..safestop import StopCause
-from .base import ProtocolAdapter, Tick
+from ..tableview import StreamTable
+from .base import STOP_REPEATS, ProtocolAdapter, Tick
 
-STOP_REPEATS = 3
-INT16_MIN, INT16_MAX = -32768, 32767
 
 
 class NativeAdapter(ProtocolAdapter):
     """Native protocol v1: SETPOINT frame(s) + SYNC per tick on CAN, one COBS frame on serial."""
 
-    name = "native"
+    name = native_entry.NAME
     transport_kinds = frozenset({"can", "serial"})
 
-    def __init__(self, table: Any, transport_kind: str, stream: Any) -> None:
+    def __init__(self, table: StreamTable, transport_kind: str, stream: Any) -> None:
         super().__init__(table, transport_kind, stream)
         if table.n_wheels > fp.MAX_WHEELS:
             raise InputError(f"the native protocol carries at most {fp.MAX_WHEELS} wheels, "
-                             f"this robot has {table.n_wheels}", source="--protocol",
+                             f"this robot has {table.n_wheels}", option="protocol",
                              fix="use a robot with fewer wheels or another protocol")
         self.base_id = int(stream.base_id)
         self.scale_radps_per_lsb = float(table.scale_radps_per_lsb)
@@ -44,7 +44,7 @@ class NativeAdapter(ProtocolAdapter):
     def to_lsb(self, wheel_radps: np.ndarray) -> np.ndarray:
         """rad/s at the wheel (m, n) -> int16 controller units, saturated (ramp values only shrink)."""
         lsb = np.rint(self.controller_units(wheel_radps) / self.scale_radps_per_lsb)
-        return np.clip(lsb, INT16_MIN, INT16_MAX).astype(np.int16)
+        return np.clip(lsb, fp.INT16_MIN, fp.INT16_MAX).astype(np.int16)
 
     def _encode(self, lsb: np.ndarray, seq0: int, flags: np.ndarray) -> list[Tick]:
         seq0 %= 65536

@@ -18,9 +18,11 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from ..protocolconf import odrive as odrive_entry
 from ..safestop import StopCause
-from .base import Tick
-from .controller import (STOP_REPEATS, TWO_PI, ControllerAdapter, array_ticks, message,
+from ..tableview import StreamTable
+from .base import STOP_REPEATS, Tick
+from .controller import (TWO_PI, ControllerAdapter, array_ticks, message,
                          motor_revps)
 
 CMD_HEARTBEAT = 0x01
@@ -53,9 +55,9 @@ def encode_input_vel(turns_per_s: np.ndarray) -> np.ndarray:
 class OdriveAdapter(ControllerAdapter):
     """ODrive CANSimple: one Set_Input_Vel per axis per tick."""
 
-    name = "odrive"
+    name = odrive_entry.NAME
 
-    def __init__(self, table: Any, transport_kind: str, stream: Any) -> None:
+    def __init__(self, table: StreamTable, transport_kind: str, stream: Any) -> None:
         super().__init__(table, transport_kind, stream)
         self.node_ids = self.wheel_ids(lambda i: i)
         self.vel_ids = [arbitration_id(node, CMD_SET_INPUT_VEL) for node in self.node_ids]
