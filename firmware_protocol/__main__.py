@@ -13,6 +13,7 @@ import sys
 from collections.abc import Sequence
 
 from .busload import busload_report
+from .definition import REFILL_ROWS_PER_TICK
 from .definition import DEFAULT_SERIAL_BAUD, MAX_WHEELS
 from .errors import ProtocolError
 from .generate import REGENERATE_COMMAND, generate, stale_files
@@ -42,6 +43,12 @@ def _wheel_count(text: str) -> int:
     return int(text)
 
 
+def _row_count(text: str) -> int:
+    if not text.isdigit() or int(text) < 1:
+        raise argparse.ArgumentTypeError(f"{text!r}: rows per tick must be an integer >= 1")
+    return int(text)
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m firmware_protocol",
                                      description="omnistream native wire protocol tools")
@@ -55,6 +62,8 @@ def _parser() -> argparse.ArgumentParser:
     load.add_argument("--baud", type=_positive_number, default=float(DEFAULT_SERIAL_BAUD), help="UART baud")
     load.add_argument("--feedback-rate", type=_non_negative_number, default=0.0,
                       help="Hz of firmware FEEDBACK+STATUS on the same CAN bus (default 0)")
+    load.add_argument("--refill-rows", type=_row_count, default=REFILL_ROWS_PER_TICK,
+                      help=f"buffered mode: queued rows per tick period at most (default {REFILL_ROWS_PER_TICK})")
     return parser
 
 
@@ -72,7 +81,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 return 1
             print("generated files are up to date")
         else:
-            print(busload_report(args.wheels, args.rate, args.bitrate, args.baud, args.feedback_rate))
+            print(busload_report(args.wheels, args.rate, args.bitrate, args.baud, args.feedback_rate,
+                                 args.refill_rows))
     except ProtocolError as err:
         print(f"firmware_protocol: {err}", file=sys.stderr)
         return 2
