@@ -14,7 +14,7 @@ from typing import Mapping
 # The options an error text may name as ``{name}`` (library parameter names; the CLI maps
 # each to its flag).
 OPTION_NAMES = ("interface", "channel", "bitrate", "serial", "baud", "log", "protocol", "rate",
-                "dry_run", "base_id")
+                "dry_run", "base_id", "mode", "lead_ms", "handshake_ms", "no_handshake")
 
 
 class OmnistreamError(Exception):
@@ -81,3 +81,8 @@ class TransportError(OmnistreamError):
 
 class DeadlineError(OmnistreamError):
     """The deadline policy aborted the stream (too many rows skipped in a row; exit 1)."""
+
+
+class FirmwareError(OmnistreamError):
+    """The firmware did not answer the handshake, refused it at run time, or its ring ran dry
+    (exit 1)."""

@@ -18,6 +18,10 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable
 
 from .errors import InputError
+from .buffered import DEFAULT_LEAD_MS, BufferedReport, BufferedStreamer
+from .handshake import DEFAULT_HANDSHAKE_MS, Handshake, run_handshake
+from .stallcost import StallCost, stall_cost
+from .statusreader import FirmwareSummary, StatusReader
 from .loop import DEFAULT_SPIN_NS, ProgressFn, StreamResult, Streamer
 from .loopstats import StreamStats, summarize
 from .mission import StreamConfig, load_mission
@@ -89,6 +93,34 @@ class LinkOptions:
 
 
 @dataclass(frozen=True)
+class PlaybackOptions:
+    """Handshake and mode of the native protocol: ``mode`` live, buffered or None (buffered when
+    the firmware says it has a ring, else live); ``lead_ms`` how far ahead buffered rows go."""
+
+    handshake: bool = True
+    handshake_ms: float = DEFAULT_HANDSHAKE_MS
+    mode: str | None = None
+    lead_ms: float = DEFAULT_LEAD_MS
+
+    def check(self, protocol: str) -> None:
+        """Raises :class:`InputError` for options that contradict each other or the protocol."""
+        if self.mode not in (None, "live", "buffered"):
+            raise InputError(f"unknown mode {self.mode!r}", option="mode", fix="use live or buffered")
+        if not self.handshake_ms > 0:
+            raise InputError(f"must be > 0 ms, not {self.handshake_ms:g}", option="handshake_ms",
+                             fix="use e.g. {handshake_ms} 500")
+        if not 0 < self.lead_ms <= 60_000:
+            raise InputError(f"must be in (0, 60000] ms, not {self.lead_ms:g}", option="lead_ms",
+                             fix="use e.g. {lead_ms} 100")
+        if self.mode == "buffered" and protocol != "native":
+            raise InputError(f"{protocol} controllers have no ring of rows: the host cannot buffer",
+                             option="mode", fix="drop {mode} buffered (live is the only mode)")
+        if self.mode == "buffered" and not self.handshake:
+            raise InputError("buffered mode is agreed in the handshake", option="no_handshake",
+                             fix="drop {no_handshake}, or use {mode} live")
+
+
+@dataclass(frozen=True)
 class SessionResult:
     result: StreamResult
     stats: StreamStats
@@ -97,6 +129,11 @@ class SessionResult:
     description: str
     log_error: str | None
     tracking: Any = None  # TrackingReport when [stream.<protocol>] listen = true
+    handshake: Handshake | None = None
+    buffered: BufferedReport | None = None
+    firmware: FirmwareSummary | None = None
+    stall: StallCost | None = None  # what a host stall costs when nothing is buffered
+    protocol: str = "native"
 
 
 def load_source(path: str, *, rate_hz: float | None, protocol: str | None,
@@ -165,42 +202,92 @@ def open_transport(link: LinkOptions) -> tuple[Transport, str | None]:
 def run_session(table: StreamTable, stream: StreamConfig, link: LinkOptions, *,
                 spin_ns: int = DEFAULT_SPIN_NS, max_skipped: int | None = None,
                 progress: ProgressFn | None = None,
-                before_start: Callable[[Streamer, Transport], None] | None = None) -> SessionResult:
-    """Open the link, precompute every frame, stream with the safe stop, close, report.
+                before_start: Callable[[Any, Transport], None] | None = None,
+                playback: PlaybackOptions = PlaybackOptions(),
+                sleep_s: Callable[[float], None] | None = None) -> SessionResult:
+    """Open the link, handshake (native), precompute every frame, stream with the safe stop, close,
+    report.
 
     SIGINT/SIGTERM during the stream become a safe stop (their numbers are in
     ``signals``).  Raises :class:`InputError` (exit 2) for a protocol that cannot
-    run on the link, :class:`TransportError` (exit 1) if it cannot be opened;
-    failures while streaming are in ``result.result.error``.
+    run on the link or a handshake mismatch, :class:`TransportError` (exit 1) if
+    the link cannot be opened, :class:`FirmwareError` (exit 1) if the firmware does
+    not answer the handshake; failures while streaming are in ``result.result.error``.
+    ``sleep_s`` replaces ``time.sleep`` in the scheduler (tests inject host stalls with it).
     """
     adapter_cls = adapter_class(stream.protocol)  # an unknown protocol before any link error
+    playback.check(stream.protocol)
     transport, sim_channel = open_transport(link)
     if sim_channel is not None and stream.protocol != "native":
         raise InputError("the simulated base speaks the native protocol only",
                          option="protocol", fix="use {protocol} native with {dry_run}")
     adapter = adapter_cls(table, transport.kind, stream)
     check_bus_load(adapter, DRY_RUN_BITRATE if sim_channel else transport.bitrate)
+    sleep_kw = {} if sleep_s is None else {"sleep_s": sleep_s}
+    handshake = reader = buffered = None
     with transport:
         sim = (SimulatedBase(table, sim_channel, base_id=stream.base_id,
                              interface=dry_run_interface(link)) if sim_channel else None)
-        streamer = Streamer(transport, adapter, rate_hz=table.rate_hz,
-                            max_wheel_accel_radps2=table.robot.max_wheel_accel_radps2,
-                            spin_ns=spin_ns, max_skipped=max_skipped, progress=progress)
-        if before_start is not None:
-            before_start(streamer, transport)
-        monitor = None if sim else monitor_for(adapter, stream, link.interface, link.channel)
+        monitor = None
         previous_interval = sys.getswitchinterval()
         if sim is not None:
             sim.start()
             sys.setswitchinterval(_SWITCH_INTERVAL_S)
         try:
-            with stop_signals(streamer.request_stop) as caught:
-                result = streamer.run()
+            if stream.protocol == "native" and playback.handshake:
+                reader = StatusReader(transport, stream.base_id)
+                handshake = run_handshake(transport, reader, table, stream.base_id, playback.mode,
+                                          playback.handshake_ms / 1000)
+                reader.start()
+            runner: Any
+            if handshake is not None and handshake.buffered:
+                assert reader is not None
+                runner = BufferedStreamer(transport, adapter, reader, rate_hz=table.rate_hz,
+                                          lead_ms=playback.lead_ms, **sleep_kw)
+            else:
+                runner = Streamer(transport, adapter, rate_hz=table.rate_hz,
+                                  max_wheel_accel_radps2=table.robot.max_wheel_accel_radps2,
+                                  spin_ns=spin_ns, max_skipped=max_skipped, progress=progress,
+                                  **sleep_kw)
+                monitor = None if sim else monitor_for(adapter, stream, link.interface, link.channel)
+            if before_start is not None:
+                before_start(runner, transport)
+            with stop_signals(runner.request_stop) as caught:
+                if isinstance(runner, BufferedStreamer):
+                    result, buffered = runner.run()
+                else:
+                    result = runner.run()
+            if reader is not None:  # the firmware's state after the STOP, for the report
+                reader.wait_state_after(_now_ns(), 0.05)
         finally:
+            if reader is not None:
+                reader.stop()
             sys.setswitchinterval(previous_interval)
             sim_report = sim.finish() if sim is not None else None
             tracking = monitor.finish() if monitor is not None else None
     bitrate = DRY_RUN_BITRATE if sim is not None else transport.bitrate
-    return SessionResult(result=result, stats=summarize(result, adapter.bus_load(bitrate)),
+    load = buffered_load(adapter, bitrate) if buffered is not None else adapter.bus_load(bitrate)
+    return SessionResult(result=result, stats=summarize(result, load),
                          sim=sim_report, signals=tuple(caught), description=transport.description,
-                         log_error=transport.log_error, tracking=tracking)
+                         log_error=transport.log_error, tracking=tracking, handshake=handshake,
+                         buffered=buffered,
+                         firmware=reader.summary() if reader is not None else None,
+                         stall=None if buffered is not None else stall_cost(table),
+                         protocol=stream.protocol)
+
+
+def _now_ns() -> int:
+    import time
+    return time.perf_counter_ns()
+
+
+def buffered_load(adapter: Any, bitrate: int | None) -> float | None:
+    """The worst-case load of buffered mode (refill bursts + STATUS) on the link, or None."""
+    from firmware_protocol.busload import buffered_refill_can_load, buffered_refill_serial_load
+    from firmware_protocol.definition import REFILL_ROWS_PER_TICK
+    if not bitrate:
+        return None
+    n, rate_hz = adapter.table.n_wheels, adapter.table.rate_hz
+    if adapter.transport_kind == "serial":
+        return float(buffered_refill_serial_load(n, rate_hz, bitrate, REFILL_ROWS_PER_TICK).load)
+    return float(buffered_refill_can_load(n, rate_hz, bitrate, REFILL_ROWS_PER_TICK).load)

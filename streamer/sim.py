@@ -25,7 +25,8 @@ from __future__ import annotations
 import math
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -35,11 +36,13 @@ from .kinematics import Kinematics, wheel_radps_from_controller, world_from_body
 from .tableview import StreamTable
 
 RECV_POLL_S = 0.005
+CLOCK_POLL_S = 0.002  # buffered mode: the firmware's own clock ticks at least this often
+CLOCK_MARGIN_S = 0.002  # ticks on its own clock only this far behind now (frames in flight first)
 DRAIN_IDLE_S = 0.05
 SETTLE_TICKS = 100_000  # ticks after the stream at most (watchdog + a full-scale ramp at 1 LSB/tick)
 
 
-def firmware_config(table: Any, base_id: int) -> fp.ReceiverConfig:
+def firmware_config(table: StreamTable, base_id: int) -> fp.ReceiverConfig:
     """The simulated firmware's configuration: the table's wheels, rate and scale, and an accel step
     (LSB per tick) of the robot's limit plus 2 LSB of rounding, or the table's largest row-to-row
     change if that is larger, so a valid table is never distorted by the firmware's ramp."""
@@ -71,6 +74,28 @@ class SimReport:
     realtime_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
     realtime_pose_error_mm: float = 0.0
     realtime_heading_error_deg: float = 0.0
+    buffered: bool = False
+    holes: int = 0
+    underruns: int = 0
+    accel_step_lsb: int = 0
+    applied_seq: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64), repr=False)
+    tick_output_lsb: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), np.int64),
+                                        repr=False)
+
+    @property
+    def rows_in_order(self) -> bool:
+        """Whether the firmware took the rows 0, 1, 2, ... each once (mod 65536), nothing else."""
+        seq = self.applied_seq
+        return bool(seq.size and np.array_equal(seq, np.arange(seq.size) % 65536))
+
+    @property
+    def largest_step_lsb(self) -> int:
+        """The largest change of any output between two firmware ticks (starting from zero)."""
+        out = self.tick_output_lsb
+        if out.size == 0:
+            return 0
+        full = np.vstack([np.zeros((1, out.shape[1]), dtype=out.dtype), out])
+        return int(np.abs(np.diff(full, axis=0)).max())
 
     def lines(self) -> list[str]:
         """The simulated base's report, one fact per line."""
@@ -89,7 +114,9 @@ class SimReport:
             f"real time      {self.realtime_pose_error_mm:.3f} mm, "
             f"{self.realtime_heading_error_deg:.4f} deg (each setpoint held as the firmware applied "
             f"it, tick by tick: ramps at its accel step, the {fp.WATCHDOG_MS} ms watchdog)",
-        ]
+        ] + ([f"sim buffer     played on its own clock: {self.ticks_applied} rows, "
+              f"{'each once, in order' if self.rows_in_order else 'NOT each once in order'}; "
+              f"holes {self.holes}, underruns {self.underruns}"] if self.buffered else [])
 
 
 def _reason_name(code: int) -> str:
@@ -159,8 +186,11 @@ class SimulatedBase:
         rx, recv = self._rx, self._bus.recv
         idle_since = None
         while True:
-            msg = recv(RECV_POLL_S)
+            clocked = self._paced and rx.mode == fp.Mode.BUFFERED and self._last_tick_s is not None
+            msg = recv(CLOCK_POLL_S if clocked else RECV_POLL_S)
             if msg is None:
+                if clocked:  # buffered: the firmware's clock plays the ring, frames or not
+                    self._idle_ticks(time.time() - CLOCK_MARGIN_S)
                 idle_since = idle_since or time.monotonic()
                 if self._stopping.is_set() and time.monotonic() - idle_since >= DRAIN_IDLE_S:
                     return
@@ -172,8 +202,8 @@ class SimulatedBase:
             self._talk = self._talk or msg.arbitration_id == self._base_id + 7
             rx.feed_can(msg.arbitration_id, bool(msg.is_extended_id), bool(msg.is_remote_frame), msg.dlc,
                         bytes(msg.data))
-            if rx.pending():
-                self._tick(msg.timestamp)
+            if rx.pending() and not (clocked and self._paced):
+                self._tick(msg.timestamp)  # live: the firmware ticks right after the host's tick
 
     def finish(self) -> SimReport:
         """Drain the bus, stop the thread, integrate the pose and report."""
@@ -198,6 +228,7 @@ class SimulatedBase:
         c = self._rx.snapshot()
         reason = self._rx.stop_reason
         rejected = sum(c.counter(k) for k in ("crc", "missing", "bad_frame", "rejected_rows", "overflow"))
+        applied = np.asarray(self._applied, dtype=np.int64).reshape(-1, t.n_wheels)
         return SimReport(
             frames_received=self._frames, ticks_applied=len(self._seq), crc_errors=c.counter("crc"),
             seq_gaps=c.counter("seq_gaps"), rejected_frames=rejected,
@@ -209,7 +240,10 @@ class SimulatedBase:
             realtime_pose=realtime,
             realtime_pose_error_mm=1000.0 * math.hypot(realtime[0] - planned[0],
                                                        realtime[1] - planned[1]),
-            realtime_heading_error_deg=abs(math.degrees(_wrap(realtime[2] - planned[2]))))
+            realtime_heading_error_deg=abs(math.degrees(_wrap(realtime[2] - planned[2]))),
+            buffered=self._rx.mode == fp.Mode.BUFFERED, holes=c.counter("holes"),
+            underruns=c.counter("underruns"), accel_step_lsb=self._rx.cfg.accel_step_lsb,
+            applied_seq=np.asarray(self._seq, dtype=np.int64), tick_output_lsb=applied)
 
 
 def _wrap(angle_rad: float) -> float:

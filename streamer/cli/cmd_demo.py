@@ -11,6 +11,7 @@ for real-time scheduling (as ``stream --realtime`` does) and says what it got;
 from __future__ import annotations
 
 import argparse
+from typing import Any
 
 from .. import examples
 from ..mission import load_mission
@@ -20,6 +21,7 @@ from .streaming import add_stream_options, exit_code, print_report, stream_table
 
 DEMO_EXAMPLE = "table3"
 POSE_TOLERANCE_MM = 1.0
+DEMO_LEAD_MS = 200.0  # the demo's buffered lead: this machine's stalls reach about 120 ms
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -31,7 +33,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-realtime", dest="realtime", action="store_false",
                    help="do not ask for SCHED_FIFO, mlockall and a CPU affinity")
     # the demo shows the best timing this machine allows; it says what it was granted
-    p.set_defaults(func=run, realtime=True)
+    p.set_defaults(func=run, realtime=True, lead_ms=DEMO_LEAD_MS)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -48,11 +50,26 @@ def run(args: argparse.Namespace) -> int:
                            "(decodes with firmware_protocol only)")
     print_report(session)
     code = exit_code(session)
-    if code == 0 and session.sim is not None:
-        verdict = "within" if session.sim.pose_error_mm < POSE_TOLERANCE_MM else "NOT within"
-        sim = session.sim
-        print(f"result         the simulated base ended {sim.pose_error_mm:.3f} mm from the "
-              f"planned final pose ({verdict} {POSE_TOLERANCE_MM:g} mm); in real time "
-              f"{sim.realtime_pose_error_mm:.3f} mm with {sim.watchdog_trips} watchdog trips "
-              "(what this host's timing would have cost an open-loop base)")
+    if session.sim is not None:
+        print(result_line(session))
     return code
+
+
+def result_line(session: Any) -> str:
+    """The demo's verdict: pose errors, and in buffered mode what the lead absorbed."""
+    sim = session.sim
+    verdict = "within" if sim.pose_error_mm < POSE_TOLERANCE_MM else "NOT within"
+    gap_mm = abs(sim.realtime_pose_error_mm - sim.pose_error_mm)
+    head = (f"result         the simulated base ended {sim.pose_error_mm:.3f} mm from the planned "
+            f"final pose ({verdict} {POSE_TOLERANCE_MM:g} mm); in real time "
+            f"{sim.realtime_pose_error_mm:.3f} mm")
+    buf = session.buffered
+    if buf is None:
+        return (f"{head} with {sim.watchdog_trips} watchdog trips (what this host's timing would "
+                "have cost an open-loop base)")
+    lost = ("the firmware lost nothing" if not (sim.holes or sim.underruns or sim.watchdog_trips)
+            and sim.rows_in_order else
+            f"the firmware lost {sim.holes} rows to holes, {sim.underruns} underruns, "
+            f"{sim.watchdog_trips} watchdog trips")
+    return (f"{head} ({gap_mm:.3f} mm off the commanded rows); buffered, the host stalled up to "
+            f"{buf.late_max_ms:.0f} ms ({buf.stalled_ms:.0f} ms in all) and {lost}")

@@ -18,7 +18,8 @@ from ..mission import MAX_RATE_HZ
 FLAGS: Mapping[str, str] = {
     "interface": "--interface", "channel": "--channel", "bitrate": "--bitrate",
     "serial": "--serial", "baud": "--baud", "log": "--log", "protocol": "--protocol",
-    "rate": "--rate", "dry_run": "--dry-run", "base_id": "--base-id",
+    "rate": "--rate", "dry_run": "--dry-run", "base_id": "--base-id", "mode": "--mode",
+    "lead_ms": "--lead-ms", "handshake_ms": "--handshake-ms", "no_handshake": "--no-handshake",
 }
 
 

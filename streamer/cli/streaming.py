@@ -9,10 +9,12 @@ from typing import Any, TextIO
 
 import numpy as np
 
-from ..errors import DeadlineError, InputError, TransportError
+from ..errors import DeadlineError, FirmwareError, InputError, TransportError
 from ..loop import DEFAULT_SPIN_NS
 from ..mission import StreamConfig
-from ..session import LinkOptions, SessionResult, run_session
+from ..buffered import DEFAULT_LEAD_MS
+from ..handshake import DEFAULT_HANDSHAKE_MS
+from ..session import LinkOptions, PlaybackOptions, SessionResult, run_session
 from ..tableview import StreamTable
 from .common import error, error_text
 
@@ -28,6 +30,19 @@ def add_stream_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--realtime", action="store_true",
                    help="ask for SCHED_FIFO priority, mlockall and a CPU affinity")
     p.add_argument("--quiet", action="store_true", help="no live progress line")
+    fw = p.add_argument_group("native firmware (handshake, buffered playback)")
+    fw.add_argument("--mode", choices=("buffered", "live"),
+                    help="buffered: rows go ahead into the firmware's ring and its clock plays them "
+                         "(host stalls up to the lead change nothing); live: each row applied as it "
+                         "arrives (default: buffered when the handshake says the firmware has a "
+                         "ring, else live)")
+    fw.add_argument("--lead-ms", type=float, default=DEFAULT_LEAD_MS, metavar="MS",
+                    help="buffered: how far ahead of the firmware's play index rows are sent "
+                         "(default %(default)g)")
+    fw.add_argument("--handshake-ms", type=float, default=DEFAULT_HANDSHAKE_MS, metavar="MS",
+                    help="how long to wait for the firmware's answer to CONFIG (default %(default)g)")
+    fw.add_argument("--no-handshake", dest="handshake", action="store_false",
+                    help="send no CONFIG (firmware of protocol 1): live mode, nothing checked")
 
 
 
@@ -77,19 +92,39 @@ def stream_table(table: StreamTable, stream: StreamConfig, link: LinkOptions, ar
     show_progress = not args.quiet and sys.stderr.isatty()
     progress = ProgressLine(table.rate_hz) if show_progress else None
     print(header, flush=True)
+    if args.realtime:
+        # before any thread starts: the status reader and a dry run's simulated base inherit the
+        # priority, so none of them can hold the interpreter lock while preempted by other work
+        realtime_setup(None, None)
     try:
         return run_session(table, stream, link, spin_ns=int(round(args.spin_us * 1000)),
                            max_skipped=args.max_skipped, progress=progress,
-                           before_start=realtime_setup if args.realtime else None)
+                           playback=playback_options(args))
     finally:
         if progress is not None:
             progress.end()
 
 
 
+def playback_options(args: argparse.Namespace) -> PlaybackOptions:
+    """The handshake and mode options of ``stream`` and ``demo``."""
+    return PlaybackOptions(handshake=args.handshake, handshake_ms=args.handshake_ms,
+                           mode=args.mode, lead_ms=args.lead_ms)
+
+
 def print_report(session: SessionResult) -> None:
+    if session.handshake is not None:
+        print(session.handshake.line())
     for line in session.stats.lines():
         print(line)
+    if session.buffered is not None:
+        for line in session.buffered.lines():
+            print(line)
+    elif session.stall is not None:
+        print(session.stall.line(session.protocol, session.protocol == "native"))
+    if session.firmware is not None:
+        for line in session.firmware.lines():
+            print(line)
     if session.sim is not None:
         for line in session.sim.lines():
             print(line)
@@ -102,10 +137,16 @@ def print_report(session: SessionResult) -> None:
 def exit_code(session: SessionResult) -> int:
     """Print the one-line outcome of a failed or interrupted stream; return the exit code."""
     res = session.result
-    stop = (f"safe stop sent ({res.ramp.count} ramp ticks, STOP reason {res.cause.name.lower()})"
-            if res.stop_sent else f"STOP could not be sent: {res.stop_error}")
+    if session.buffered is not None:
+        stop = (f"STOP (reason {res.cause.name.lower()}) sent at once: the firmware discarded its "
+                "queue and ramps out from its output" if res.stop_sent
+                else f"STOP could not be sent: {res.stop_error}")
+    else:
+        stop = (f"safe stop sent ({res.ramp.count} ramp ticks, STOP reason {res.cause.name.lower()})"
+                if res.stop_sent else f"STOP could not be sent: {res.stop_error}")
     if res.error is not None:
-        kind = "" if isinstance(res.error, (TransportError, DeadlineError)) else "internal error: "
+        kind = ("" if isinstance(res.error, (TransportError, DeadlineError, FirmwareError))
+                else "internal error: ")
         error(f"{kind}{error_text(res.error)}; {stop}")
         return 1
     if session.log_error:

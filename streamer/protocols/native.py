@@ -60,6 +60,19 @@ class NativeAdapter(ProtocolAdapter):
         flags[-1] |= int(fp.Flag.LAST)
         return self._encode(lsb, 0, flags)
 
+    def queued_table_ticks(self) -> Sequence[Tick]:
+        """The table as buffered rows (QUEUE | ENABLE, LAST on the final row), keyed by seq = row."""
+        lsb = self.table.payload_lsb()
+        flags = np.full(lsb.shape[0], int(fp.Flag.ENABLE | fp.Flag.QUEUE), dtype=np.uint8)
+        flags[-1] |= int(fp.Flag.LAST)
+        return self._encode(lsb, 0, flags)
+
+    def control_tick(self, op: Any, seq: int = 0) -> Tick:
+        """One CONTROL frame (CONFIG_A/B, PLAY, HOLD, CLEAR) as a tick of this link."""
+        if self.transport_kind == "serial":
+            return (fp.encode_serial_multiplexed(seq % 65536, op),)
+        return (_message(*fp.encode_can_frame(op, self.base_id)),)
+
     def ramp_ticks(self, from_row: int, ramp_wheel_radps: np.ndarray) -> list[Tick]:
         lsb = self.to_lsb(np.atleast_2d(ramp_wheel_radps))
         flags = np.full(lsb.shape[0], int(fp.Flag.ENABLE | fp.Flag.STOP), dtype=np.uint8)

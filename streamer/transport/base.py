@@ -92,6 +92,26 @@ class Transport(abc.ABC):
         self.ticks_sent += 1
         self.frames_sent += len(frames)
 
+    def _receive(self, timeout_s: float) -> Any:
+        """Wait up to ``timeout_s`` for what the device received (backends that can listen)."""
+        raise TransportError(f"{self.description}: this link cannot receive")
+
+    def receive(self, timeout_s: float) -> Any:
+        """What arrived from the device within ``timeout_s`` (a ``can.Message``, or ``bytes`` on
+        serial), or None.  Safe to call from one reader thread while another thread sends.
+
+        Raises :class:`TransportError` if the device fails or is not open.
+        """
+        if not self._is_open:
+            raise TransportError(f"{self.description}: not open")
+        try:
+            return self._receive(timeout_s)
+        except TransportError:
+            raise
+        except Exception as err:
+            raise TransportError(f"{self.description}: receive failed: "
+                                 f"{self._describe_error(err)}") from err
+
     def send(self, frame: Any) -> None:
         """Send a single frame (a tick of one frame); see :meth:`send_tick`."""
         self.send_tick((frame,))

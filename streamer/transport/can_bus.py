@@ -98,6 +98,9 @@ class CanTransport(Transport):
         if self._sent_log is not None:
             self._sent_log.append((time.time(), frames))
 
+    def _receive(self, timeout_s: float) -> Any:
+        return self._bus.recv(timeout_s)
+
     def _close(self) -> None:
         try:
             self._write_log()

@@ -8,6 +8,8 @@ that went away, a full pty) is an error, never a hang.  Frames are ``bytes``.
 
 from __future__ import annotations
 
+import select
+import time
 from typing import Any, Sequence
 
 from firmware_protocol import DEFAULT_SERIAL_BAUD
@@ -16,6 +18,8 @@ from .base import Transport
 
 DEFAULT_BAUD = DEFAULT_SERIAL_BAUD  # the native protocol's default line rate
 DEFAULT_WRITE_TIMEOUT_S = 0.05
+RECEIVE_CHUNK = 4096  # bytes read at once by receive()
+RECEIVE_POLL_S = 0.002  # receive()'s poll interval on a port without a file descriptor
 
 
 def _import_serial() -> Any:
@@ -51,6 +55,25 @@ class SerialTransport(Transport):
         for frame in frames:
             if write(frame) != len(frame):
                 raise OSError(f"short write of {len(frame)} bytes")
+
+    def _receive(self, timeout_s: float) -> bytes | None:
+        """The bytes waiting on the port (select on its descriptor when it has one, else a short
+        poll), or None after ``timeout_s``."""
+        port = self._port
+        data = port.read(RECEIVE_CHUNK)
+        if data:
+            return bytes(data)
+        fileno = getattr(port, "fileno", None)
+        try:
+            fd = fileno() if fileno is not None else None
+        except Exception:  # pyserial URL handlers (loop://, socket://) may have none
+            fd = None
+        if fd is not None:
+            select.select([fd], [], [], timeout_s)
+        else:
+            time.sleep(min(timeout_s, RECEIVE_POLL_S))
+        data = port.read(RECEIVE_CHUNK)
+        return bytes(data) if data else None
 
     def _close(self) -> None:
         self._port.close()

@@ -1,0 +1,337 @@
+"""Buffered playback, host side: send the table ahead, the firmware's clock plays it.
+
+After the handshake agreed on buffered mode, the firmware keeps a ring of
+``ring_rows`` rows indexed by seq and plays row k at its own tick k after PLAY
+(``firmware_protocol/PROTOCOL.md`` section 5.6).  This scheduler:
+
+* sends CLEAR(0), then queues rows (the adapter's precomputed QUEUE ticks, only
+  indexed here) one per slot, ``REFILL_ROWS_PER_TICK`` slots per period, so a
+  refill is a small burst spread over the period and the bus load stays what
+  ``python -m firmware_protocol busload`` shows for buffered mode;
+* sends PLAY once the lead (``lead_ms``) is in the ring, then keeps the lead:
+  the play index is the later of the host clock's estimate and the latest
+  STATUS BUFFER page (extrapolated), and a row is never queued beyond the ring
+  as seen from the last reported play index (so it is never rejected);
+* resends rows a BUFFER page shows missing at the head of the queue while they
+  are still ahead of the play index;
+* stops at once: a stop request (signal, error) sends STOP now, and the
+  firmware discards its queue and ramps from its current output; the lead
+  never delays it.  At the end of the table it waits (bounded) for a STATUS
+  showing the LAST row played, then sends STOP reason 0;
+* an underrun (STATUS says UNDERRUN, or the play index passed the rows sent) is
+  a :class:`~streamer.errors.FirmwareError`: STOP (fault) at once, exit 1 naming
+  the row and the lead that would have covered it.
+
+Absolute deadlines on a monotonic clock, sleeps in slices of at most
+``SLICE_S`` (a stop request is seen within 5 ms), and nothing allocated per
+slot: the lead and lateness records are preallocated arrays.
+"""
+
+from __future__ import annotations
+
+import gc
+import math
+import time
+from dataclasses import dataclass
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+import firmware_protocol as fp
+from firmware_protocol.definition import REFILL_ROWS_PER_TICK, STATUS_PERIOD_MS
+
+from .errors import FirmwareError, TransportError
+from .loop import PhaseRecord, StreamResult
+from .protocols.base import STOP_REPEATS, Tick
+from .safestop import StopCause
+from .statusreader import StatusReader
+from .transport.base import Transport
+
+DEFAULT_LEAD_MS = 100.0
+SLICE_S = 0.005
+RESEND_AGE_NS = 20_000_000  # a row sent this long before a BUFFER page must be in it
+UNDERRUN_MARGIN_ROWS = 3    # the host clock's play estimate this far past the rows sent = underrun
+END_WAIT_S = 0.25           # room in the records for the wait after the LAST row
+BURST_ROWS = 2 * REFILL_ROWS_PER_TICK  # most rows one wake-up sends (a late one catches up)
+
+
+def _wrap16(value: int, near: int) -> int:
+    """The integer congruent to ``value`` mod 65536 nearest to ``near``."""
+    return near + ((value - near + 32768) % 65536) - 32768
+
+
+@dataclass(frozen=True)
+class BufferedReport:
+    """Statistics of one buffered stream (ms, rows)."""
+
+    lead_target_ms: float
+    ring_rows: int
+    lead_min_ms: float
+    lead_p1_ms: float
+    lead_median_ms: float
+    refills: int
+    resends: int
+    holes: int
+    underruns: int
+    late_max_ms: float
+    stalls: int
+    stalled_ms: float
+    underrun_row: int | None
+
+    def lines(self) -> list[str]:
+        return [
+            f"buffered       lead target {self.lead_target_ms:g} ms (ring {self.ring_rows} rows): "
+            f"min {self.lead_min_ms:.1f} ms, p1 {self.lead_p1_ms:.1f} ms, median "
+            f"{self.lead_median_ms:.1f} ms",
+            f"buffer         refills {self.refills}, resends {self.resends}, firmware-reported holes "
+            f"{self.holes}, underruns {self.underruns}",
+            f"host late      longest {self.late_max_ms:.1f} ms; {self.stalls} stalls over one "
+            f"period ({self.stalled_ms:.1f} ms in all), absorbed by the lead"
+            if not self.underruns else
+            f"host late      longest {self.late_max_ms:.1f} ms; {self.stalls} stalls over one "
+            f"period ({self.stalled_ms:.1f} ms in all); the lead did not cover it",
+        ]
+
+
+class BufferedStreamer:
+    """Plays a table in buffered mode on ``transport``, reading STATUS from ``reader``."""
+
+    def __init__(self, transport: Transport, adapter: Any, reader: StatusReader, *,
+                 rate_hz: float, lead_ms: float = DEFAULT_LEAD_MS, ring_rows: int = fp.BUFFER_ROWS,
+                 refill_rows: int = REFILL_ROWS_PER_TICK,
+                 clock_ns: Callable[[], int] = time.perf_counter_ns,
+                 sleep_s: Callable[[float], None] = time.sleep) -> None:
+        self._transport, self._reader = transport, reader
+        self.rate_hz = float(rate_hz)
+        self.period_ns = int(round(1e9 / self.rate_hz))
+        self.slot_ns = max(1, self.period_ns // refill_rows)
+        self._rows: Sequence[Tick] = adapter.queued_table_ticks()
+        self.n = len(self._rows)
+        self.ring_rows = int(ring_rows)
+        # never more than the ring holds; a row short of it so a late STATUS cannot make us overrun
+        self.lead_rows = max(1, min(int(math.ceil(lead_ms * self.rate_hz / 1000.0)),
+                                    self.ring_rows - 1))
+        self.lead_target_ms = lead_ms
+        self._clear = adapter.control_tick(fp.ControlClear(0))
+        self._play = adapter.control_tick(fp.ControlPlay())
+        self._stops = {c: adapter.stop_ticks(c, self.n - 1, 0) for c in StopCause}
+        self._clock_ns, self._sleep_s = clock_ns, sleep_s
+        periods = self.n + 2 * self.lead_rows + int(END_WAIT_S * self.rate_hz) + 16
+        self._lead = np.full(periods, -1, dtype=np.int64)   # rows queued ahead, per firmware tick
+        self._sent_ns = np.zeros(max(self.n, 1), dtype=np.int64)  # last send time of each row
+        self.stop_request: StopCause | None = None
+
+    def request_stop(self, cause: StopCause = StopCause.OPERATOR_ABORT) -> None:
+        """Stop at the next slice (safe from a signal handler)."""
+        if self.stop_request is None:
+            self.stop_request = cause
+
+    # ------------------------------------------------------------------ time
+
+    def _wait_until(self, deadline_ns: int) -> int:
+        """Sleep in slices of at most SLICE_S until ``deadline_ns`` or a stop request; returns now."""
+        clock, sleep = self._clock_ns, self._sleep_s
+        now = clock()
+        while now < deadline_ns and self.stop_request is None:
+            sleep(min((deadline_ns - now) * 1e-9, SLICE_S))
+            now = clock()
+        return now
+
+    def _play_estimate(self, now: int, t_play: int) -> int:
+        """The row the firmware plays now: the later of the host clock and the last BUFFER page."""
+        by_clock = (now - t_play) // self.period_ns - 1
+        page = self._reader.buffer
+        if page is None or page[1] < t_play:
+            return by_clock
+        by_status = _wrap16(page[0].play, by_clock) + (now - page[1]) // self.period_ns
+        return max(by_clock, by_status)
+
+    def _reported_play(self, t_play: int | None, guess: int) -> int:
+        """The play index of the latest BUFFER page (a lower bound of the firmware's), or 0."""
+        page = self._reader.buffer
+        if t_play is None or page is None or page[1] < t_play:
+            return 0
+        return _wrap16(page[0].play, guess)
+
+    # ------------------------------------------------------------------ run
+
+    def run(self) -> tuple[StreamResult, BufferedReport]:
+        """Stream the table, then STOP; never raises for a stream failure (see ``result.error``)."""
+        result = StreamResult(rate_hz=self.rate_hz, rows=self.n,
+                              table=PhaseRecord.for_ticks(len(self._lead)))
+        self._result = result
+        self._stats = dict(refills=0, resends=0, underrun_row=None, play=-1)
+        gc.collect()
+        gc_was_enabled = gc.isenabled()
+        gc.disable()
+        cpu0_s, t0_ns = time.process_time(), self._clock_ns()
+        try:
+            result.cause = self._stream(result)
+        except FirmwareError as err:
+            result.cause, result.error = StopCause.FAULT, err
+        except Exception as err:  # transport errors and anything else
+            result.cause, result.error = StopCause.FAULT, err
+        finally:
+            self._send_stop(result)
+            if gc_was_enabled:
+                gc.enable()
+            result.elapsed_s = (self._clock_ns() - t0_ns) * 1e-9
+            result.cpu_s = time.process_time() - cpu0_s
+            result.frames_sent = self._transport.frames_sent
+        return result, self._report(result)
+
+    def _stream(self, result: StreamResult) -> StopCause:
+        send, rows, n = self._transport.send_tick, self._rows, self.n
+        reader, rec, stats = self._reader, result.table, self._stats
+        lead_rows, ring, period, slot = self.lead_rows, self.ring_rows, self.period_ns, self.slot_ns
+        end_rows = max(1, int(STATUS_PERIOD_MS * self.rate_hz / 1000))  # clock's margin at the end
+        send(self._clear)
+        nxt, t_play = 0, None
+        start = self._clock_ns()
+        j, last_q = 0, -1  # next slot index, period index of the last lateness record
+        credit = 0         # rows this wake-up may send (one per slot passed, at most BURST_ROWS)
+        while True:
+            deadline = start + j * slot
+            now = self._wait_until(deadline)
+            if self.stop_request is not None:
+                return self.stop_request
+            if reader.error is not None:
+                raise reader.error
+            late = now - deadline
+            # a row per slot; a late wake-up may catch up, but never more than a small burst
+            due = (now - start) // slot + 1
+            credit = min(credit + due - j, BURST_ROWS)
+            j = due
+            q = (now - start) // period
+            if q != last_q and rec.count < len(rec.lateness_ns):
+                rec.lateness_ns[rec.count] = late
+                rec.count += 1
+                last_q = q
+            if t_play is None:
+                play = -1
+                floor_play, target = 0, lead_rows
+            else:
+                play = self._play_estimate(now, t_play)
+                tick = (now - t_play) // period
+                if 0 <= tick < len(self._lead) and nxt < n:  # the lead ends with the table
+                    self._lead[tick] = nxt - play - 1
+                self._check_underrun(t_play, play, nxt)
+                nxt = self._resend_point(t_play, play, nxt)
+                by_clock = (now - t_play) // period - 1
+                floor_play = max(self._reported_play(t_play, max(play, 0)),
+                                 by_clock - UNDERRUN_MARGIN_ROWS, 0)
+                target = play + 1 + lead_rows
+            stats["play"] = play
+            # the rows of this slot's credit, bound by the lead, the ring as last reported, the table
+            burst = 0
+            while credit > 0 and nxt < n and nxt < target and nxt - floor_play < ring:
+                send(rows[nxt])
+                self._sent_ns[nxt] = now
+                credit -= 1
+                burst += 1
+                nxt += 1
+            if burst:
+                rec.last_index = nxt - 1
+                if t_play is not None:
+                    stats["refills"] += 1
+            if t_play is None and nxt >= min(lead_rows, n):
+                send(self._play)
+                t_play = self._clock_ns()
+            elif nxt >= n and t_play is not None:
+                # the LAST row played: STATUS says so, or the host clock is well past its tick
+                if self._last_played(t_play, play) or (now - t_play) // period - 1 >= n + end_rows:
+                    return StopCause.END_OF_TABLE
+
+    def _last_played(self, t_play: int, play: int) -> bool:
+        """Whether a STATUS after PLAY shows the LAST row played (play index past it, or the
+        last applied seq is it)."""
+        n, reader = self.n, self._reader
+        buf, state = reader.buffer, reader.state
+        if buf is not None and buf[1] > t_play and _wrap16(buf[0].play, max(play, 0)) >= n:
+            return True
+        return (state is not None and state[1] > t_play
+                and _wrap16(state[0].seq, max(play, 0)) == n - 1 and play >= n - 2)
+
+    def _check_underrun(self, t_play: int, play: int, nxt: int) -> None:
+        """Raise FirmwareError when the ring ran dry (STATUS, or the clock past the rows sent)."""
+        reader = self._reader
+        said = reader.underrun_ns is not None and reader.underrun_ns > t_play
+        if nxt >= self.n and not said:
+            return  # after LAST the ring stops playing by design
+        if not said and play - nxt < UNDERRUN_MARGIN_ROWS:
+            return
+        row = min(nxt, self.n - 1)
+        self._stats["underrun_row"] = row
+        late = self._late_record()
+        worst_ms = float(late.max(initial=0)) / 1e6
+        # the ring drains while the host stalls: the stalls of the last second had to be covered
+        recent = late[-int(self.rate_hz):]
+        stalled_ms = float(recent[recent > self.period_ns].sum()) / 1e6
+        need_ms = max(math.ceil((stalled_ms + STATUS_PERIOD_MS * 2) / 10.0) * 10,
+                      self.lead_target_ms + 10)
+        ring_ms = (self.ring_rows - 1) * 1000.0 / self.rate_hz
+        fits = (f"--lead-ms {need_ms:g}" if need_ms <= ring_ms else
+                f"more than the ring's {self.ring_rows} rows ({ring_ms:.0f} ms) hold: a firmware "
+                "built with a larger OMNI_BUFFER_ROWS, or a lower rate")
+        raise FirmwareError(
+            f"underrun at row {row}: the firmware's ring ran dry (the host stalled {stalled_ms:.0f} ms "
+            f"in the last second, {worst_ms:.0f} ms at once; lead {self.lead_target_ms:g} ms); a "
+            f"lead of about {need_ms:g} ms would have covered it ({fits}); the firmware ramped "
+            "to zero")
+
+    def _resend_point(self, t_play: int, play: int, nxt: int) -> int:
+        """Rows a BUFFER page shows missing at the queue's head, still ahead: send again from there."""
+        page = self._reader.buffer
+        if page is None or page[1] <= t_play:
+            return nxt
+        buf, t_page = page
+        head = _wrap16(buf.play, max(play, 0)) + buf.level
+        if head >= nxt or head <= play + 1 or head < 0:
+            return nxt
+        if self._sent_ns[head] > t_page - RESEND_AGE_NS:
+            return nxt  # sent too recently to be in that page
+        self._stats["resends"] += nxt - head
+        return head
+
+    def _send_stop(self, result: StreamResult) -> None:
+        """STOP now (reason from the cause), repeated; the firmware ramps out by itself."""
+        stop = self._stops[result.cause]
+        result.stop = PhaseRecord.for_ticks(len(stop))
+        try:
+            for k, tick in enumerate(stop):
+                if k:
+                    self._wait_until_plain(self._clock_ns() + self.period_ns)
+                self._transport.send_tick(tick)
+                result.stop.count += 1
+            result.stop_sent = True
+        except TransportError as err:
+            result.stop_error = err
+        result.ramp_len = 0
+
+    def _wait_until_plain(self, deadline_ns: int) -> None:
+        now = self._clock_ns()
+        while now < deadline_ns:
+            self._sleep_s(min((deadline_ns - now) * 1e-9, SLICE_S))
+            now = self._clock_ns()
+
+    def _late_record(self) -> np.ndarray:
+        """The host's wake-up lateness (ns), once per period of the stream so far."""
+        return self._result.table.sent_lateness_ns()
+
+    def _report(self, result: StreamResult) -> BufferedReport:
+        lead = self._lead[self._lead >= 0]
+        lead_ms = lead.astype(np.float64) * 1000.0 / self.rate_hz
+        late = self._late_record()
+        stalls = late[late > self.period_ns]
+        summary = self._reader.summary()
+        underrun = self._stats["underrun_row"] is not None
+        return BufferedReport(
+            lead_target_ms=self.lead_target_ms, ring_rows=self.ring_rows,
+            lead_min_ms=float(lead_ms.min()) if lead_ms.size else 0.0,
+            lead_p1_ms=float(np.percentile(lead_ms, 1)) if lead_ms.size else 0.0,
+            lead_median_ms=float(np.median(lead_ms)) if lead_ms.size else 0.0,
+            refills=int(self._stats["refills"]), resends=int(self._stats["resends"]),
+            holes=summary.holes, underruns=max(summary.underruns, int(underrun)),
+            late_max_ms=float(late.max(initial=0)) / 1e6,
+            stalls=int(stalls.size), stalled_ms=float(stalls.sum()) / 1e6,
+            underrun_row=self._stats["underrun_row"])

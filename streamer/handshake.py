@@ -1,0 +1,163 @@
+"""The native protocol's handshake: CONFIG out, the firmware's STATUS echo back, before any ENABLE.
+
+The host sends CONTROL CONFIG_A + CONFIG_B (CAN B+7, serial type 0x05) with the
+table's wheel count, scale (as binary32), rate (mHz), the accel step per tick in
+LSB at the motor (``floor(max_wheel_accel * gear_ratio / (rate * scale))``, at
+least 1) and the mode, then waits (bounded) for ECHO_A + ECHO_B.  A mismatch is
+bad input naming ours and the firmware's value (exit 2); no answer is exit 1
+naming ``--no-handshake`` (live mode, what firmware of protocol 1 expects).
+Without an asked mode the host asks for buffered and falls back to live when the
+firmware says it supports only live.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+import struct
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import firmware_protocol as fp
+
+from .errors import FirmwareError, InputError
+from .statusreader import StatusReader
+from .tableview import StreamTable
+from .transport.base import Transport
+
+DEFAULT_HANDSHAKE_MS = 500.0
+MODES = {"live": fp.Mode.LIVE, "buffered": fp.Mode.BUFFERED}
+
+
+def accel_step_lsb(table: StreamTable) -> int:
+    """The robot's wheel-acceleration limit as LSB per tick at the motor, rounded down, >= 1."""
+    robot = table.robot
+    step = robot.max_wheel_accel_radps2 * robot.gear_ratio / (table.rate_hz * table.scale_radps_per_lsb)
+    return max(1, math.floor(step + 1e-9))
+
+
+def scale_f32(scale: float) -> float:
+    """The scale as the binary32 value the wire carries (what the firmware compares)."""
+    return float(struct.unpack("<f", struct.pack("<f", scale))[0])
+
+
+def control_frame(transport_kind: str, base_id: int, op: Any, seq: int = 0) -> Any:
+    """One CONTROL frame for the link: a ``can.Message`` (B+7) or a serial frame (type 0x05)."""
+    if transport_kind == "serial":
+        return fp.encode_serial_multiplexed(seq % 65536, op)
+    import can
+    arbitration_id, data = fp.encode_can_frame(op, base_id)
+    return can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=False, check=False)
+
+
+@dataclass(frozen=True)
+class Handshake:
+    """The agreed configuration: the mode, and what the firmware said about itself."""
+
+    mode: fp.Mode
+    version: int
+    modes: fp.Mode
+    wheels: int
+    rate_hz: float
+    scale_radps_per_lsb: float
+    accel_step_lsb: int
+    firmware_accel_step_lsb: int
+    elapsed_ms: float
+
+    @property
+    def buffered(self) -> bool:
+        return self.mode == fp.Mode.BUFFERED
+
+    def line(self) -> str:
+        supports = ", ".join(m.name.lower() for m in fp.Mode if m & self.modes and m.name)
+        return (f"handshake      firmware protocol {self.version}: {self.wheels} wheels, "
+                f"{self.scale_radps_per_lsb:g} rad/s per LSB, {self.rate_hz:g} Hz, accel step "
+                f"{self.accel_step_lsb} <= {self.firmware_accel_step_lsb} LSB/tick; mode "
+                f"{self.mode.name.lower() if self.mode.name else self.mode} (supports {supports}); "
+                f"answered in {self.elapsed_ms:.1f} ms")
+
+
+def _mode_name(mode: int) -> str:
+    return " and ".join(m.name.lower() for m in fp.Mode if m & mode and m.name) or "none"
+
+
+def _ask(transport: Transport, reader: StatusReader, base_id: int, a: fp.ControlConfigA,
+         b: fp.ControlConfigB, timeout_s: float) -> tuple[fp.StatusEchoA, fp.StatusEchoB] | None:
+    """Send one CONFIG pair; the echo, or None when none arrives within ``timeout_s``."""
+    transport.send_tick((control_frame(transport.kind, base_id, a),
+                         control_frame(transport.kind, base_id, b)))
+    end = time.monotonic() + timeout_s
+    echo_a = None
+    while (left := end - time.monotonic()) > 0:
+        for page in reader.poll(min(left, 0.01)):
+            if isinstance(page, fp.StatusEchoA):
+                echo_a = page
+            elif isinstance(page, fp.StatusEchoB) and echo_a is not None:
+                return echo_a, page
+    return None
+
+
+def run_handshake(transport: Transport, reader: StatusReader, table: StreamTable, base_id: int,
+                  mode: str | None, timeout_s: float) -> Handshake:
+    """CONFIG and its echo.  ``mode`` is ``"live"``, ``"buffered"`` or None (buffered if the
+    firmware has it).  Raises :class:`InputError` (exit 2) on a mismatch and
+    :class:`FirmwareError` (exit 1) when the firmware does not answer or is busy."""
+    t0 = time.monotonic()
+    ours_scale = scale_f32(table.scale_radps_per_lsb)
+    rate_mhz = int(round(table.rate_hz * 1000))
+    step = accel_step_lsb(table)
+    wanted = MODES[mode] if mode else fp.Mode.BUFFERED
+    for attempt in range(2):
+        token = random.randrange(256)
+        a = fp.ControlConfigA(token, table.n_wheels, wanted, rate_mhz)
+        b = fp.ControlConfigB(token, step, ours_scale)
+        echo = _ask(transport, reader, base_id, a, b, timeout_s)
+        if echo is None:
+            raise FirmwareError(
+                f"{transport.description}: no handshake answer from the firmware within "
+                f"{timeout_s * 1000:g} ms (sent CONFIG: {table.n_wheels} wheels, "
+                f"{table.rate_hz:g} Hz, {ours_scale:g} rad/s per LSB); for firmware of protocol 1 "
+                "stream with --no-handshake (live mode), or raise --handshake-ms")
+        echo_a, echo_b = echo
+        result = fp.ConfigResult(int(echo_b.result))
+        if result == fp.ConfigResult.MODE and mode is None and attempt == 0 \
+                and echo_a.modes & fp.Mode.LIVE:
+            wanted = fp.Mode.LIVE  # firmware without a ring: live, as protocol 1
+            continue
+        if result:
+            _refuse(result, table, ours_scale, rate_mhz, step, wanted, echo_a, echo_b)
+        return Handshake(mode=wanted, version=echo_a.version, modes=fp.Mode(int(echo_a.modes)),
+                         wheels=echo_a.wheels, rate_hz=echo_a.rate_mhz / 1000.0,
+                         scale_radps_per_lsb=echo_b.scale, accel_step_lsb=step,
+                         firmware_accel_step_lsb=echo_b.accel_step,
+                         elapsed_ms=(time.monotonic() - t0) * 1000)
+    raise FirmwareError("handshake: the firmware refused both modes")  # not reached: see above
+
+
+def _refuse(result: fp.ConfigResult, table: StreamTable, ours_scale: float, rate_mhz: int,
+            step: int, wanted: fp.Mode, echo_a: fp.StatusEchoA, echo_b: fp.StatusEchoB) -> None:
+    """Raise for a non-zero ConfigResult: InputError naming both values, or FirmwareError."""
+    if result & fp.ConfigResult.BUSY:
+        raise FirmwareError("handshake: the firmware is not disarmed (still driving or ramping "
+                            "out); wait for it to stop, then stream again")
+    if result & fp.ConfigResult.INCOMPLETE:
+        raise FirmwareError("handshake: the firmware saw CONFIG_B without its CONFIG_A (a frame "
+                            "was lost); stream again")
+    diffs = []
+    if result & fp.ConfigResult.WHEELS:
+        diffs.append(f"wheel count: ours {table.n_wheels}, the firmware's {echo_a.wheels}")
+    if result & fp.ConfigResult.SCALE:
+        diffs.append(f"scale: ours {ours_scale:g} rad/s per LSB, the firmware's {echo_b.scale:g}")
+    if result & fp.ConfigResult.RATE:
+        diffs.append(f"rate: ours {rate_mhz / 1000:g} Hz, the firmware's {echo_a.rate_mhz / 1000:g} Hz")
+    if result & fp.ConfigResult.ACCEL:
+        diffs.append(f"accel step: ours {step} LSB/tick (the robot's max_wheel_accel), the "
+                     f"firmware's {echo_b.accel_step} (ours must not exceed it)")
+    if result & fp.ConfigResult.MODE:
+        diffs.append(f"mode: ours {_mode_name(wanted)}, the firmware supports "
+                     f"{_mode_name(int(echo_a.modes))}")
+    raise InputError("the firmware's configuration differs from the table's: " + "; ".join(diffs),
+                     source="handshake",
+                     fix="stream a table planned for this base (robot, [stream] rate_hz, scale), "
+                         "configure the firmware to match, or pick the firmware's mode with {mode}")

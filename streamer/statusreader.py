@@ -1,0 +1,194 @@
+"""What the firmware says: STATUS pages read off the link, off the real-time loop.
+
+The native firmware answers on CAN id B+6 (serial type 0x81) with STATUS pages
+(STATE, BUFFER, ECHO_A, ECHO_B, COUNTERS; ``firmware_protocol/PROTOCOL.md``
+section 5.4).  :class:`StatusReader` decodes them: the handshake calls
+:meth:`StatusReader.poll` itself, then :meth:`StatusReader.start` runs a daemon
+thread that keeps the latest page of each kind with its arrival time (the
+sender thread only reads these references: no lock, no allocation on its
+side).  :class:`FirmwareSummary` is the end-of-stream account of what the
+firmware reported (state, errors, counters since the first page).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass
+from typing import Any, Callable
+
+import firmware_protocol as fp
+
+from .errors import TransportError
+from .transport.base import Transport
+
+POLL_S = 0.002  # the reader thread's receive timeout (how soon it sees stop())
+Stamped = tuple[Any, int]  # (page, perf_counter_ns at arrival)
+
+
+class StatusReader:
+    """Decodes the STATUS pages arriving on ``transport`` (CAN or serial) for base ``base_id``."""
+
+    def __init__(self, transport: Transport, base_id: int,
+                 clock_ns: Callable[[], int] = time.perf_counter_ns) -> None:
+        self._transport = transport
+        self._status_id = base_id + 6
+        self._base_id = base_id
+        self._serial = transport.kind == "serial"
+        self._decoder = fp.SerialStreamDecoder()
+        self._clock_ns = clock_ns
+        self.state: Stamped | None = None
+        self.buffer: Stamped | None = None
+        self.counters: Stamped | None = None
+        self.first_state: Any = None
+        self.first_buffer: Any = None
+        self.first_counters: Any = None
+        self.error_bits = fp.ErrorFlag(0)   # every ErrorFlag a STATE page carried
+        self.status_bits = fp.StatusFlag(0)  # every StatusFlag a STATE page carried
+        self.underrun_ns: int | None = None  # arrival of the first STATE page saying UNDERRUN
+        self.pages = 0
+        self.bad_pages = 0
+        self.error: TransportError | None = None
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    # ------------------------------------------------------------------ decoding
+
+    def _decode(self, item: Any) -> list[Any]:
+        if item is None:
+            return []
+        if self._serial:
+            return [m.page for m in self._decoder.feed(item) if isinstance(m, fp.SerialStatus)]
+        if (item.arbitration_id != self._status_id or item.is_extended_id or item.is_remote_frame
+                or item.is_error_frame):
+            return []
+        try:
+            return [fp.decode_can_frame(item.arbitration_id, bytes(item.data), self._base_id)]
+        except fp.DecodeError:
+            self.bad_pages += 1
+            return []
+
+    def _keep(self, page: Any, now_ns: int) -> None:
+        self.pages += 1
+        if isinstance(page, fp.StatusState):
+            if self.first_state is None:
+                self.first_state = page
+            self.error_bits |= fp.ErrorFlag(int(page.errors))
+            self.status_bits |= fp.StatusFlag(int(page.status))
+            if page.status & fp.StatusFlag.UNDERRUN and self.underrun_ns is None:
+                self.underrun_ns = now_ns
+            self.state = (page, now_ns)
+        elif isinstance(page, fp.StatusBuffer):
+            if self.first_buffer is None:
+                self.first_buffer = page
+            self.buffer = (page, now_ns)
+        elif isinstance(page, fp.StatusCounters):
+            if self.first_counters is None:
+                self.first_counters = page
+            self.counters = (page, now_ns)
+
+    def poll(self, timeout_s: float) -> list[Any]:
+        """One receive (up to ``timeout_s``): the pages it completed, also kept as the latest.
+
+        Raises :class:`TransportError` if the link fails.
+        """
+        pages = self._decode(self._transport.receive(timeout_s))
+        now_ns = self._clock_ns()
+        for page in pages:
+            self._keep(page, now_ns)
+        return pages
+
+    # ------------------------------------------------------------------ thread
+
+    def start(self) -> "StatusReader":
+        """Read on in a daemon thread until :meth:`stop`."""
+        self._thread = threading.Thread(target=self._run, name="status-reader", daemon=True)
+        self._thread.start()
+        return self
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                self.poll(POLL_S)
+            except TransportError as err:  # the sender sees the link fail on its own
+                self.error = err
+                return
+
+    def stop(self) -> None:
+        """Stop the thread (idempotent)."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(1.0)
+            self._thread = None
+
+    def wait_state_after(self, t_ns: int, timeout_s: float) -> Any:
+        """The first STATE page that arrived after ``t_ns``, waiting up to ``timeout_s``; or None."""
+        end_ns = self._clock_ns() + int(timeout_s * 1e9)
+        while True:
+            latest = self.state
+            if latest is not None and latest[1] > t_ns:
+                return latest[0]
+            if self._clock_ns() >= end_ns:
+                return None
+            time.sleep(POLL_S)
+
+    def summary(self) -> "FirmwareSummary":
+        """What the firmware reported over the stream."""
+        return FirmwareSummary.of(self)
+
+
+def _delta(now: int, first: int) -> int:
+    return (now - first) % 256  # the pages' counters are since boot, mod 256
+
+
+@dataclass(frozen=True)
+class FirmwareSummary:
+    """The firmware's own account: final state, error bits, counters since the first page."""
+
+    pages: int
+    state: str | None
+    errors: fp.ErrorFlag
+    watchdog_trips: int
+    rx_errors: int
+    holes: int
+    underruns: int
+    seq_gaps: int
+    crc_errors: int
+
+    @classmethod
+    def of(cls, reader: StatusReader) -> "FirmwareSummary":
+        state = reader.state[0] if reader.state else None
+        buf = reader.buffer[0] if reader.buffer else None
+        cnt = reader.counters[0] if reader.counters else None
+        first_s, first_b, first_c = reader.first_state, reader.first_buffer, reader.first_counters
+        name = None if state is None else _state_name(state.state)
+        return cls(
+            pages=reader.pages, state=name, errors=reader.error_bits,
+            watchdog_trips=_delta(state.watchdog_trips, first_s.watchdog_trips) if state else 0,
+            rx_errors=_delta(state.rx_errors, first_s.rx_errors) if state else 0,
+            holes=_delta(buf.holes, first_b.holes) if buf else 0,
+            underruns=_delta(buf.underruns, first_b.underruns) if buf else 0,
+            seq_gaps=_delta(cnt.seq_gaps, first_c.seq_gaps) if cnt else 0,
+            crc_errors=_delta(cnt.crc_errors, first_c.crc_errors) if cnt else 0)
+
+    @property
+    def errors_text(self) -> str:
+        if not self.errors:
+            return "none"
+        return ", ".join(f.name.lower() for f in fp.ErrorFlag if f & self.errors and f.name)
+
+    def lines(self) -> list[str]:
+        """The report's firmware lines."""
+        if self.pages == 0:
+            return ["firmware       no STATUS received during the stream"]
+        return [f"firmware       {self.pages} STATUS pages; final state {self.state or 'unknown'}; "
+                f"drive errors {self.errors_text}",
+                f"firmware rx    watchdog trips {self.watchdog_trips}, rejected {self.rx_errors}, "
+                f"seq gaps {self.seq_gaps}, CRC errors {self.crc_errors} (since its first page)"]
+
+
+def _state_name(code: int) -> str:
+    try:
+        return fp.ReceiverState(int(code)).name
+    except ValueError:
+        return f"unknown state {code}"
