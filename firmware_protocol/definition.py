@@ -146,6 +146,13 @@ class CanMessage:
         """Whether every frame of this message has DLC ``dlc``."""
         return all(v.size == self.dlc for v in self.variants)
 
+    def field_offsets(self) -> tuple[int, ...]:
+        offsets, at = [], 0
+        for f in self.fields:
+            offsets.append(at)
+            at += f.size
+        return tuple(offsets)
+
 
 @dataclass(frozen=True)
 class SerialMessage:

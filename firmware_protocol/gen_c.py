@@ -21,7 +21,7 @@ ENUM_PREFIXES: tuple[tuple[type[enum.IntEnum] | type[enum.IntFlag], str], ...] =
     (Flag, "OMNI_FLAG_"), (StopReason, "OMNI_STOP_"), (StatusFlag, "OMNI_STATUS_"),
     (ErrorFlag, "OMNI_ERROR_"), (ReceiverState, "OMNI_STATE_"), (Mode, "OMNI_MODE_"),
     (ControlOp, "OMNI_OP_"), (StatusKind, "OMNI_KIND_"), (ConfigResult, "OMNI_CONFIG_"))
-CODE_ENUMS = (StopReason, ReceiverState, ControlOp, StatusKind)
+CODE_ENUMS: tuple[type[enum.IntEnum], ...] = (StopReason, ReceiverState, ControlOp, StatusKind)
 SERIAL_RESULTS = ("OK", "ERR_COBS", "ERR_TRUNCATED", "ERR_OVERSIZE", "ERR_CRC", "ERR_UNKNOWN_TYPE")
 
 _PREAMBLE = """\
