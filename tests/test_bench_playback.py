@@ -72,7 +72,7 @@ def test_bench_playback_short(tmp_path: Path) -> None:
     cases = "live,live+stall" + (",buffered+stall" if bp.supports_buffered() else "")
     out, keep = tmp_path / "playback.json", tmp_path / "keep"
     proc = subprocess.run([sys.executable, str(REPO / "tools" / "bench_playback.py"), str(mission),
-                           "--cases", cases, "--stall-ms", "30", "--json", str(out), "--keep", str(keep)],
+                           "--cases", cases, "--stall-ms", "30", "--rounds", "1", "--json", str(out), "--keep", str(keep)],
                           env=cli_env(), capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr
     assert "on time/rows" in proc.stdout and "fw grid p50/p99/max us" in proc.stdout
@@ -89,7 +89,7 @@ def test_bench_playback_short(tmp_path: Path) -> None:
         # a row newly seen in the log took a row at that tick (applied) or was a hole tick
         assert r["on_time"] + r["off_grid"] <= counts["applied"] + counts["holes"]
         assert r["ticks"] == counts["log rows"] == counts["ticks"] and counts["dropped rows"] == 0
-        trace = read_trace(keep / (r["case"].replace("+", "-") + ".csv"), table.shape[1])
+        trace = read_trace(Path(r["log"]), table.shape[1])
         assert r["on_time"] <= len(exact_ticks(trace, table))  # on time implies the exact row
         assert 0 <= r["grid"]["p50_us"] <= r["grid"]["p99_us"] <= r["grid"]["max_us"]
         assert 0 <= r["host_late"]["p50_us"] <= r["host_late"]["p99_us"] <= r["host_late"]["max_us"]

@@ -24,8 +24,8 @@ Figures per case, all taken from what the processes logged or reported:
 * skipped (the streamer's report), holes, underruns, watchdog trips (the emulator's counters).
 * fw grid p50/p99/max: the emulator's tick times minus the ideal grid k x period, over the ticks
   that applied a row (its own clock: a late wake-up shows here, the host's stall does not).
-* host late p50/p99/max: the streamer's lateness (its report), CPU: the streamer process's
-  user + system time (rusage).
+* host late p50/p99/max: the streamer's lateness (its report); lead min: the smallest lead the
+  buffered host saw (its report); CPU: the streamer process's user + system time (rusage).
 
 Needs socat and a C compiler.  Exit 2 with one line if either is missing.
 """
@@ -141,6 +141,7 @@ def run_case(case: Case, table: Path, work: Path, wheels: int, accel_step_lsb: i
     """Stream ``table`` once against a fresh emulator (``mode_args``: the streamer's mode
     options); the raw results of the processes."""
     tag = case.name.replace("+", "-")
+    work.mkdir(parents=True, exist_ok=True)
     fw, host, log = work / f"{tag}.fw", work / f"{tag}.host", work / f"{tag}.csv"
     procs: list[subprocess.Popen] = []
     try:
@@ -248,6 +249,7 @@ def analyse_log(path: Path, payload: np.ndarray, rate_hz: float) -> dict[str, An
 
 _LATENESS = re.compile(r"lateness\s+p50 ([\d.]+) us, p99 ([\d.]+) us, max ([\d.]+) us")
 _SKIPPED = re.compile(r"\((\d+) skipped")
+_LEAD = re.compile(r"buffered\s+lead target [\d.]+ ms .*: min ([\d.]+) ms")
 
 
 def parse_report(text: str) -> dict[str, Any]:
@@ -256,7 +258,9 @@ def parse_report(text: str) -> dict[str, Any]:
     if late is None or skipped is None:
         raise BenchError(f"the streamer's report has no lateness/skipped line:\n{text.strip()}")
     p50, p99, mx = (float(v) for v in late.groups())
-    return {"host_late": {"p50_us": p50, "p99_us": p99, "max_us": mx}, "skipped": int(skipped.group(1))}
+    lead = _LEAD.search(text)
+    return {"host_late": {"p50_us": p50, "p99_us": p99, "max_us": mx}, "skipped": int(skipped.group(1)),
+            "lead_min_ms": float(lead.group(1)) if lead else None}
 
 
 def summary_counts(line: str) -> dict[str, int]:
@@ -267,7 +271,7 @@ def summary_counts(line: str) -> dict[str, int]:
 
 def result_of(raw: dict[str, Any], payload: np.ndarray, rate_hz: float, duration_s: float) -> dict[str, Any]:
     counts = summary_counts(raw["emulator_summary"])
-    out = {k: v for k, v in raw.items() if k not in ("log",)}
+    out = {**raw, "log": str(raw["log"])}
     out.update(analyse_log(raw["log"], payload, rate_hz), **parse_report(raw["stream_report"]))
     out.update(holes=counts.get("holes"), underruns=counts.get("underruns"),
                watchdog_trips=counts.get("watchdog trips"), emulator_counts=counts,
@@ -279,7 +283,7 @@ def result_of(raw: dict[str, Any], payload: np.ndarray, rate_hz: float, duration
 
 
 HEADERS = ("case", "on time/rows", "off grid", "missing", "skipped", "holes", "underruns", "wd trips",
-           "fw grid p50/p99/max us", "host late p50/p99/max us", "stall ms", "cpu s")
+           "fw grid p50/p99/max us", "host late p50/p99/max us", "lead min ms", "stall ms", "cpu s")
 
 
 def _triple(d: dict[str, float]) -> str:
@@ -287,9 +291,11 @@ def _triple(d: dict[str, float]) -> str:
 
 
 def table_text(results: list[dict[str, Any]]) -> str:
-    rows = [(r["case"], f"{r['on_time']}/{r['rows']}", r["off_grid"], r["missing"], r["skipped"],
+    rounds = len({r.get("round", 0) for r in results})
+    rows = [(r["case"] + (f" #{r['round'] + 1}" if rounds > 1 else ""), f"{r['on_time']}/{r['rows']}",
+             r["off_grid"], r["missing"], r["skipped"],
              r["holes"], r["underruns"], r["watchdog_trips"], _triple(r["grid"]), _triple(r["host_late"]),
-             bc.cell(r["stall_measured_ms"]) if r["stall_ms"] else "-", f"{r['cpu_s']:.2f}")
+             bc.cell(r["lead_min_ms"]), bc.cell(r["stall_measured_ms"]) if r["stall_ms"] else "-", f"{r['cpu_s']:.2f}")
             for r in results]
     return bc.format_table(HEADERS, rows)
 
@@ -301,8 +307,9 @@ def supports_buffered() -> bool:
     return "--mode" in proc.stdout
 
 
-def run_bench(mission: Path, cases: list[Case], lead_ms: float, work: Path) -> dict[str, Any]:
-    """Plan once, stream every case in turn; the report (results per case)."""
+def run_bench(mission: Path, cases: list[Case], lead_ms: float, work: Path, rounds: int = 1) -> dict[str, Any]:
+    """Plan once, stream every case in turn, ``rounds`` times (the cases alternate, so a slow
+    spell of the machine hits them alike); the report (results per case and round)."""
     from streamer.cli.cmd_export import table_accel_step_lsb
     from streamer.table import SetpointTable
     for tool in ("socat", os.environ.get("CC", "cc")):
@@ -317,13 +324,13 @@ def run_bench(mission: Path, cases: list[Case], lead_ms: float, work: Path) -> d
     payload = table.payload_lsb()
     duration_s = payload.shape[0] / table.rate_hz
     results = []
-    for case in cases:
+    for round_no, case in ((r, c) for r in range(rounds) for c in cases):
         mode_args = ["--mode", case.mode] if has_mode else []
         if case.mode == "buffered":
             mode_args += ["--lead-ms", f"{lead_ms:g}"]
-        raw = run_case(case, table_path, work, payload.shape[1], table_accel_step_lsb(table), duration_s,
-                       mode_args)
-        results.append(result_of(raw, payload, table.rate_hz, duration_s))
+        raw = run_case(case, table_path, work / f"round{round_no}", payload.shape[1],
+                       table_accel_step_lsb(table), duration_s, mode_args)
+        results.append({**result_of(raw, payload, table.rate_hz, duration_s), "round": round_no})
     return {**bc.header("bench_playback"), "mission": str(mission), "rows": int(payload.shape[0]),
             "rate_hz": table.rate_hz, "lead_ms": lead_ms, "results": results}
 
@@ -334,6 +341,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--cases", default=",".join(CASES), help="comma list (default %(default)s)")
     p.add_argument("--stall-ms", type=float, default=50.0, help="SIGSTOP length of the +stall cases")
     p.add_argument("--lead-ms", type=float, default=100.0, help="the buffered host's lead")
+    p.add_argument("--rounds", type=int, default=1, help="repeat the cases, alternating (default 1)")
     p.add_argument("--json", metavar="FILE", help="also write the results as JSON")
     p.add_argument("--keep", type=Path, metavar="DIR", help="keep the table, logs and reports here")
     args = p.parse_args(argv)
@@ -344,7 +352,7 @@ def main(argv: list[str] | None = None) -> int:
         with tempfile.TemporaryDirectory(prefix="bench_playback.") as tmp:
             work = args.keep or Path(tmp)
             work.mkdir(parents=True, exist_ok=True)
-            report = run_bench(args.mission, cases, args.lead_ms, work)
+            report = run_bench(args.mission, cases, args.lead_ms, work, max(1, args.rounds))
     except BenchError as err:
         print(f"bench_playback: {err}", file=sys.stderr)
         return 2
