@@ -98,3 +98,22 @@ def test_bench_playback_short(tmp_path: Path) -> None:
             assert r["stall_measured_ms"] >= 30.0
         else:
             assert r["stall_measured_ms"] == 0.0
+
+
+@pytest.mark.slow
+def test_bench_loop_playback_hook(tmp_path: Path) -> None:
+    mission = tmp_path / "moving_end.toml"
+    mission.write_text(MOVING_END)
+    out = tmp_path / "loop.json"
+    proc = subprocess.run([sys.executable, str(REPO / "tools" / "bench_loop.py"), "--rates", "1000",
+                           "--seconds", "0.4", "--rounds", "1", "--playback", str(mission), "--json", str(out)],
+                          env=cli_env(), capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    loop_table = proc.stdout.index("ours/floor_tx")
+    assert proc.stdout.index("playback on the emulator's clock") > loop_table  # after the loop's table
+    report = json.loads(out.read_text())
+    assert report["tool"] == "bench_loop" and report["playback"]["tool"] == "bench_playback"
+    cases = [r["case"] for r in report["playback"]["results"]]
+    assert cases == list(bp.CASES)
+    for r in report["playback"]["results"]:
+        assert r["on_time"] + r["off_grid"] + r["missing"] == r["rows"] == report["playback"]["rows"]

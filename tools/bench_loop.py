@@ -49,6 +49,7 @@ import bench_common as bc  # noqa: E402
 import numpy as np  # noqa: E402
 
 from bench_loop_run import drift_pct, table_for  # noqa: E402
+import bench_playback  # noqa: E402
 
 RUNNER = Path(__file__).resolve().parent / "bench_loop_run.py"
 LOOP_ORDER = ("floor", "ours", "ours_objects", "sleep", "periodic")
@@ -240,6 +241,9 @@ def main(argv: list[str] | None = None) -> int:
                         "or the virtual bus (sender-side timestamps only)")
     p.add_argument("--realtime", action="store_true", help="every loop asks for SCHED_FIFO, mlockall, affinity")
     p.add_argument("--json", metavar="FILE", help="also write the results as JSON")
+    p.add_argument("--playback", nargs="?", const=bench_playback.DEFAULT_MISSION, type=Path, metavar="MISSION",
+                   help="then live vs buffered against the firmware emulator with a stall "
+                        "(tools/bench_playback.py; default mission: Table 3)")
     args = p.parse_args(argv)
     head = bc.header("bench_loop")  # commit, time and load at the start
     rates = [float(r) for r in args.rates.split(",")]
@@ -257,12 +261,21 @@ def main(argv: list[str] | None = None) -> int:
             runs += by_loop.values()
             rate_ratios[rate] = ratios(by_loop)
     print_report(runs, rate_ratios)
+    playback = None
+    if args.playback:
+        try:
+            text, playback = bench_playback.section(args.playback)
+        except bench_playback.BenchError as err:
+            print(f"bench_loop: --playback: {err}", file=sys.stderr)
+            return 2
+        print(text)
     if args.json:
         bc.write_json(args.json, {**head, "argv": sys.argv[1:] if argv is None else argv,
                                   "seconds": args.seconds, "rounds": args.rounds,
                                   "realtime": args.realtime,
                                   "spin_us": args.spin_us, "periodic_bus": args.periodic_bus, "runs": runs,
-                                  "ratios": {f"{rate:g}": q for rate, q in rate_ratios.items()}})
+                                  "ratios": {f"{rate:g}": q for rate, q in rate_ratios.items()},
+                                  **({"playback": playback} if playback else {})})
     return 0
 
 

@@ -136,7 +136,7 @@ def run_ours(table: Any, args: argparse.Namespace, objects: bool = False) -> dic
     With ``objects`` the table's ticks are first turned into a list of tuples of ``bytes``
     (one Python object per frame, built before the stream: how the frames were held before
     they became one buffer), to compare the loop's CPU on the same run."""
-    from streamer.session import LinkOptions, run_session
+    from streamer.session import LinkOptions, PlaybackOptions, run_session
     stream = dataclasses.replace(table.stream, rate_hz=table.rate_hz)
     stamps, count = np.zeros(table.rows + 64, dtype=np.int64), [0]
 
@@ -148,7 +148,8 @@ def run_ours(table: Any, args: argparse.Namespace, objects: bool = False) -> dic
         _stamping(transport, stamps, count)
 
     session = run_session(table, stream, LinkOptions(serial_url=args.tty, baud=BAUD, send_timeout_s=SEND_TIMEOUT_S),
-                          spin_ns=int(args.spin_us * 1000), before_start=before)
+                          spin_ns=int(args.spin_us * 1000), before_start=before,
+                          playback=PlaybackOptions(handshake=False, mode="live"))  # the pty reader answers nothing
     res, stats = session.result, session.stats
     if res.error is not None:
         raise SystemExit(f"bench_loop: the stream failed: {res.error}")

@@ -335,6 +335,20 @@ def run_bench(mission: Path, cases: list[Case], lead_ms: float, work: Path, roun
             "rate_hz": table.rate_hz, "lead_ms": lead_ms, "results": results}
 
 
+def heading(report: dict[str, Any], mission: Path, stall_ms: float, lead_ms: float) -> str:
+    return (f"playback on the emulator's clock: {report['rows']} rows at {report['rate_hz']:g} Hz "
+            f"({mission.name}), stall {stall_ms:g} ms asked, buffered lead {lead_ms:g} ms")
+
+
+def section(mission: Path = DEFAULT_MISSION, stall_ms: float = 50.0, lead_ms: float = 100.0
+            ) -> tuple[str, dict[str, Any]]:
+    """The default cases on ``mission`` (tools/bench_loop.py --playback): (text, report).
+    Raises :class:`BenchError`."""
+    with tempfile.TemporaryDirectory(prefix="bench_playback.") as tmp:
+        report = run_bench(mission, parse_cases(",".join(CASES), stall_ms), lead_ms, Path(tmp))
+    return heading(report, mission, stall_ms, lead_ms) + "\n" + table_text(report["results"]), report
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("mission", nargs="?", type=Path, default=DEFAULT_MISSION)
@@ -356,8 +370,7 @@ def main(argv: list[str] | None = None) -> int:
     except BenchError as err:
         print(f"bench_playback: {err}", file=sys.stderr)
         return 2
-    print(f"playback on the emulator's clock: {report['rows']} rows at {report['rate_hz']:g} Hz "
-          f"({args.mission.name}), stall {args.stall_ms:g} ms asked, buffered lead {args.lead_ms:g} ms")
+    print(heading(report, args.mission, args.stall_ms, args.lead_ms))
     print(table_text(report["results"]))
     if args.json:
         bc.write_json(args.json, report)
