@@ -56,7 +56,16 @@ def test_a_row_that_rearms_after_a_trip_is_off_grid(tmp_path: Path) -> None:
              (2_000_000, "STOPPING", 1, (0, 0)), (3_000_000, "DISARMED", 2, (0, 0)),
              (4_000_000, "ARMED", 2, (10, -10)), (5_000_000, "ARMED", 5, (20, -20))]
     got = bp.analyse_log(write_log(tmp_path / "log.csv", ticks), PAYLOAD, 1000.0)
-    assert (got["on_time"], got["off_grid"], got["missing"]) == (3, 1, 2)
+    assert (got["on_time"], got["off_grid"], got["missing"], got["repeated"]) == (3, 1, 2, 0)
+
+
+def test_a_row_applied_twice_is_not_on_time_even_at_its_tick(tmp_path: Path) -> None:
+    # row 1 on its own tick, then a trip, and row 1 again when the base re-arms
+    ticks = [(0, "ARMED", 0, (0, 0)), (1_000_000, "ARMED", 1, (10, -10)),
+             (2_000_000, "STOPPING", 1, (0, 0)), (3_000_000, "DISARMED", 1, (0, 0)),
+             (4_000_000, "ARMED", 1, (10, -10)), (5_000_000, "ARMED", 5, (20, -20))]
+    got = bp.analyse_log(write_log(tmp_path / "log.csv", ticks), PAYLOAD, 1000.0)
+    assert (got["on_time"], got["off_grid"], got["missing"], got["repeated"]) == (2, 1, 3, 1)
 
 
 def test_bad_cases_are_refused() -> None:
@@ -83,7 +92,7 @@ def test_bench_playback_short(tmp_path: Path) -> None:
     table = SetpointTable.load(keep / "table.npz").payload_lsb()
     for r in results:
         assert r["rows"] == len(table) == report["rows"]
-        assert r["on_time"] + r["off_grid"] + r["missing"] == r["rows"]
+        assert r["on_time"] + r["off_grid"] + r["missing"] == r["rows"] and 0 <= r["repeated"] <= r["off_grid"]
         assert r["stream_exit"] == 0, r["stream_report"]
         counts = r["emulator_counts"]
         # a row newly seen in the log took a row at that tick (applied) or was a hole tick

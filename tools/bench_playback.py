@@ -18,9 +18,9 @@ Figures per case, all taken from what the processes logged or reported:
 
 * on time / rows: table row i applied at firmware tick k0 + i (k0: the tick that applied the
   first row, i.e. the PLAY tick in buffered mode, the first ENABLE tick in live mode), newly at
-  that tick (the previous tick held another row), ARMED, and the output equal to row i;
-  off grid: rows applied at another tick or while ramping; missing: rows never applied.  The
-  three add up to the rows.
+  that tick (the previous tick held another row), ARMED, the output equal to row i, and at no
+  other tick; off grid: rows applied at another tick, more than once (``repeated`` in the JSON)
+  or while ramping; missing: rows never applied.  The three add up to the rows.
 * skipped (the streamer's report), holes, underruns, watchdog trips (the emulator's counters).
 * fw grid p50/p99/max: the emulator's tick times minus the ideal grid k x period, over the ticks
   that applied a row (its own clock: a late wake-up shows here, the host's stall does not).
@@ -231,16 +231,17 @@ def analyse_log(path: Path, payload: np.ndarray, rate_hz: float) -> dict[str, An
     row_of = seq[ticks]
     result: dict[str, Any] = {"rows": n, "ticks": int(t_ns.size)}
     if ticks.size == 0:
-        result.update(on_time=0, off_grid=0, missing=n, first_tick=None,
+        result.update(on_time=0, off_grid=0, missing=n, repeated=0, first_tick=None,
                       grid=_percentiles_us(np.zeros(0, np.int64)))
         return result
     k0 = int(ticks[0] - row_of[0])
     exact = (w[ticks] == payload[row_of]).all(axis=1)
     on_grid = ticks == k0 + row_of
-    on_time_rows = np.unique(row_of[exact & on_grid])
-    applied_rows = np.unique(row_of)
+    applied_rows, times = np.unique(row_of, return_counts=True)
+    once = applied_rows[times == 1]
+    on_time_rows = np.intersect1d(np.unique(row_of[exact & on_grid]), once)
     result.update(on_time=int(on_time_rows.size), off_grid=int(applied_rows.size - on_time_rows.size),
-                  missing=int(n - applied_rows.size), first_tick=k0)
+                  missing=int(n - applied_rows.size), repeated=int((times > 1).sum()), first_tick=k0)
     rate_mhz = round(rate_hz * 1000)
     ideal_ns = (ticks.astype(object) * 10**12 // rate_mhz).astype(np.int64)
     result["grid"] = _percentiles_us(t_ns[ticks] - ideal_ns)
