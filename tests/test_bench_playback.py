@@ -126,3 +126,11 @@ def test_bench_loop_playback_hook(tmp_path: Path) -> None:
     assert cases == list(bp.CASES)
     for r in report["playback"]["results"]:
         assert r["on_time"] + r["off_grid"] + r["missing"] == r["rows"] == report["playback"]["rows"]
+
+
+def test_a_first_row_that_slipped_does_not_shift_the_grid(tmp_path: Path) -> None:
+    # row 0 one tick early (the stream warming up), then rows 1..5 on one phase
+    ticks = [(0, "ARMED", 0, (0, 0)), (1_000_000, "ARMED", 0, (0, 0))]  # row 0 at tick 0, held
+    ticks += [((1 + i) * 1_000_000, "ARMED", i, tuple(PAYLOAD[i])) for i in range(1, 6)]  # row i at i + 1
+    got = bp.analyse_log(write_log(tmp_path / "log.csv", ticks), PAYLOAD, 1000.0)
+    assert (got["on_time"], got["off_grid"], got["missing"], got["first_tick"]) == (5, 1, 0, 1)

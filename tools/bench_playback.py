@@ -16,11 +16,14 @@ kernel reporting the process stopped and continued (waitpid), not the time asked
 
 Figures per case, all taken from what the processes logged or reported:
 
-* on time / rows: table row i applied at firmware tick k0 + i (k0: the tick that applied the
-  first row, i.e. the PLAY tick in buffered mode, the first ENABLE tick in live mode), newly at
+* on time / rows: table row i applied at firmware tick k0 + i, newly at
   that tick (the previous tick held another row), ARMED, the output equal to row i, and at no
   other tick; off grid: rows applied at another tick, more than once (``repeated`` in the JSON)
-  or while ramping; missing: rows never applied.  The three add up to the rows.
+  or while ramping; missing: rows never applied.  The three add up to the rows.  k0 is the
+  offset (tick - row) most rows were applied at: in buffered mode the PLAY tick (every row of
+  a clean playback has it); in live mode the phase the host's grid settled at after the first
+  ENABLE tick (anchoring on row 0 alone would mark every row late after a one-tick slip at the
+  start, which a live stream does while it warms up).
 * skipped (the streamer's report), holes, underruns, watchdog trips (the emulator's counters).
 * fw grid p50/p99/max: the emulator's tick times minus the ideal grid k x period, over the ticks
   that applied a row (its own clock: a late wake-up shows here, the host's stall does not).
@@ -123,13 +126,14 @@ def _read_line(proc: subprocess.Popen, stream: Any, timeout_s: float, what: str)
             raise BenchError(f"{what} did not start: {rest.strip() or 'no output'}")
 
 
-def _stall(pid: int, stall_ms: float) -> float:
-    """SIGSTOP ``pid``, wait ``stall_ms``, SIGCONT; the stall the kernel saw, in ms."""
+def _stall(pid: int, stall_ms: float) -> float | None:
+    """SIGSTOP ``pid``, wait ``stall_ms``, SIGCONT; the stall the kernel saw, in ms (None: the
+    process had ended and is reaped)."""
     os.kill(pid, signal.SIGSTOP)
     _, status = os.waitpid(pid, os.WUNTRACED)
     stopped_ns = time.monotonic_ns()
     if not os.WIFSTOPPED(status):
-        raise BenchError(f"the streamer ended before the stall (status {status})")
+        return None
     time.sleep(stall_ms / 1000.0)
     os.kill(pid, signal.SIGCONT)
     os.waitpid(pid, os.WCONTINUED)
@@ -167,7 +171,12 @@ def run_case(case: Case, table: Path, work: Path, wheels: int, accel_step_lsb: i
             stall_measured_ms = 0.0
             if case.stall_ms > 0:
                 time.sleep(duration_s / 2)
-                stall_measured_ms = _stall(streamer.pid, case.stall_ms)
+                stalled = _stall(streamer.pid, case.stall_ms)
+                if stalled is None:
+                    out.seek(0)
+                    raise BenchError(f"{case.name}: the streamer ended before the stall:\n"
+                                     f"{first}{streamer.stdout.read()}{out.read()}".rstrip())  # type: ignore[union-attr]
+                stall_measured_ms = stalled
             rest = streamer.stdout.read()  # type: ignore[union-attr]
             _, status, usage = os.wait4(streamer.pid, 0)
             streamer.returncode = os.waitstatus_to_exitcode(status)
@@ -234,7 +243,8 @@ def analyse_log(path: Path, payload: np.ndarray, rate_hz: float) -> dict[str, An
         result.update(on_time=0, off_grid=0, missing=n, repeated=0, first_tick=None,
                       grid=_percentiles_us(np.zeros(0, np.int64)))
         return result
-    k0 = int(ticks[0] - row_of[0])
+    offsets, counts = np.unique(ticks - row_of, return_counts=True)
+    k0 = int(offsets[np.argmax(counts)])  # the phase most rows were applied at (see the module doc)
     exact = (w[ticks] == payload[row_of]).all(axis=1)
     on_grid = ticks == k0 + row_of
     applied_rows, times = np.unique(row_of, return_counts=True)
