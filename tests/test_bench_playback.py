@@ -93,7 +93,9 @@ def test_bench_playback_short(tmp_path: Path) -> None:
     for r in results:
         assert r["rows"] == len(table) == report["rows"]
         assert r["on_time"] + r["off_grid"] + r["missing"] == r["rows"] and 0 <= r["repeated"] <= r["off_grid"]
-        assert r["stream_exit"] == 0, r["stream_report"]
+        # 1 only for an underrun (a freeze of the machine longer than the lead), never a crash
+        assert r["stream_exit"] == 0 or (r["stream_exit"] == 1 and "underrun" in r["stream_report"]), \
+            r["stream_report"]
         counts = r["emulator_counts"]
         # a row newly seen in the log took a row at that tick (applied) or was a hole tick
         assert r["on_time"] + r["off_grid"] <= counts["applied"] + counts["holes"]
@@ -103,8 +105,8 @@ def test_bench_playback_short(tmp_path: Path) -> None:
         assert 0 <= r["grid"]["p50_us"] <= r["grid"]["p99_us"] <= r["grid"]["max_us"]
         assert 0 <= r["host_late"]["p50_us"] <= r["host_late"]["p99_us"] <= r["host_late"]["max_us"]
         assert r["cpu_s"] > 0
-        if r["stall_ms"]:  # the kernel saw the streamer stopped at least as long as it slept
-            assert r["stall_measured_ms"] >= 30.0
+        if r["stall_ms"] and r["stall_measured_ms"] is not None:
+            assert r["stall_measured_ms"] >= 30.0  # the kernel saw it stopped at least that long
         else:
             assert r["stall_measured_ms"] == 0.0
 

@@ -27,6 +27,8 @@ Figures per case, all taken from what the processes logged or reported:
 * skipped (the streamer's report), holes, underruns, watchdog trips (the emulator's counters).
 * fw grid p50/p99/max: the emulator's tick times minus the ideal grid k x period, over the ticks
   that applied a row (its own clock: a late wake-up shows here, the host's stall does not).
+* exit: the streamer's exit status (1: e.g. a buffered underrun: a host stall longer than the
+  lead; "ended" in the stall column: it ended before the stall was due).
 * host late p50/p99/max: the streamer's lateness (its report); lead min: the smallest lead the
   buffered host saw (its report); CPU: the streamer process's user + system time (rusage).
 
@@ -126,18 +128,18 @@ def _read_line(proc: subprocess.Popen, stream: Any, timeout_s: float, what: str)
             raise BenchError(f"{what} did not start: {rest.strip() or 'no output'}")
 
 
-def _stall(pid: int, stall_ms: float) -> float | None:
-    """SIGSTOP ``pid``, wait ``stall_ms``, SIGCONT; the stall the kernel saw, in ms (None: the
-    process had ended and is reaped)."""
+def _stall(pid: int, stall_ms: float) -> tuple[float | None, tuple[int, Any] | None]:
+    """SIGSTOP ``pid``, wait ``stall_ms``, SIGCONT: (the stall the kernel saw in ms, None), or
+    (None, (wait status, rusage)) if the process had already ended (it is reaped then)."""
     os.kill(pid, signal.SIGSTOP)
-    _, status = os.waitpid(pid, os.WUNTRACED)
+    _, status, usage = os.wait4(pid, os.WUNTRACED)
     stopped_ns = time.monotonic_ns()
     if not os.WIFSTOPPED(status):
-        return None
+        return None, (status, usage)
     time.sleep(stall_ms / 1000.0)
     os.kill(pid, signal.SIGCONT)
     os.waitpid(pid, os.WCONTINUED)
-    return (time.monotonic_ns() - stopped_ns) / 1e6
+    return (time.monotonic_ns() - stopped_ns) / 1e6, None
 
 
 def run_case(case: Case, table: Path, work: Path, wheels: int, accel_step_lsb: int,
@@ -168,17 +170,13 @@ def run_case(case: Case, table: Path, work: Path, wheels: int, accel_step_lsb: i
                                         env=_env(), stdout=subprocess.PIPE, stderr=out, text=True)
             procs.append(streamer)
             first = _read_line(streamer, streamer.stdout, START_TIMEOUT_S, "the streamer")
-            stall_measured_ms = 0.0
+            stall_measured_ms: float | None = 0.0
+            ended = None
             if case.stall_ms > 0:
                 time.sleep(duration_s / 2)
-                stalled = _stall(streamer.pid, case.stall_ms)
-                if stalled is None:
-                    out.seek(0)
-                    raise BenchError(f"{case.name}: the streamer ended before the stall:\n"
-                                     f"{first}{streamer.stdout.read()}{out.read()}".rstrip())  # type: ignore[union-attr]
-                stall_measured_ms = stalled
+                stall_measured_ms, ended = _stall(streamer.pid, case.stall_ms)
             rest = streamer.stdout.read()  # type: ignore[union-attr]
-            _, status, usage = os.wait4(streamer.pid, 0)
+            status, usage = ended or os.wait4(streamer.pid, 0)[1:]
             streamer.returncode = os.waitstatus_to_exitcode(status)
             out.seek(0)
             report = first + rest + out.read()
@@ -293,7 +291,7 @@ def result_of(raw: dict[str, Any], payload: np.ndarray, rate_hz: float, duration
 # --------------------------------------------------------------------------- report
 
 
-HEADERS = ("case", "on time/rows", "off grid", "missing", "skipped", "holes", "underruns", "wd trips",
+HEADERS = ("case", "exit", "on time/rows", "off grid", "missing", "skipped", "holes", "underruns", "wd trips",
            "fw grid p50/p99/max us", "host late p50/p99/max us", "lead min ms", "stall ms", "cpu s")
 
 
@@ -301,12 +299,18 @@ def _triple(d: dict[str, float]) -> str:
     return "/".join(bc.cell(d[k]) for k in ("p50_us", "p99_us", "max_us"))
 
 
+def _stall_cell(r: dict[str, Any]) -> str:
+    if not r["stall_ms"]:
+        return "-"
+    return "ended" if r["stall_measured_ms"] is None else bc.cell(r["stall_measured_ms"])
+
+
 def table_text(results: list[dict[str, Any]]) -> str:
     rounds = len({r.get("round", 0) for r in results})
-    rows = [(r["case"] + (f" #{r['round'] + 1}" if rounds > 1 else ""), f"{r['on_time']}/{r['rows']}",
-             r["off_grid"], r["missing"], r["skipped"],
+    rows = [(r["case"] + (f" #{r['round'] + 1}" if rounds > 1 else ""), r["stream_exit"],
+             f"{r['on_time']}/{r['rows']}", r["off_grid"], r["missing"], r["skipped"],
              r["holes"], r["underruns"], r["watchdog_trips"], _triple(r["grid"]), _triple(r["host_late"]),
-             bc.cell(r["lead_min_ms"]), bc.cell(r["stall_measured_ms"]) if r["stall_ms"] else "-", f"{r['cpu_s']:.2f}")
+             bc.cell(r["lead_min_ms"]), _stall_cell(r), f"{r['cpu_s']:.2f}")
             for r in results]
     return bc.format_table(HEADERS, rows)
 
