@@ -352,7 +352,8 @@ def run_bench(mission: Path, cases: list[Case], lead_ms: float, work: Path, roun
 
 def heading(report: dict[str, Any], mission: Path, stall_ms: float, lead_ms: float) -> str:
     return (f"playback on the emulator's clock: {report['rows']} rows at {report['rate_hz']:g} Hz "
-            f"({mission.name}), stall {stall_ms:g} ms asked, buffered lead {lead_ms:g} ms")
+            f"({mission.name}), stall {stall_ms:g} ms asked, buffered lead {lead_ms:g} ms, load average "
+            f"{'/'.join(f'{v:.2f}' for v in report['machine']['loadavg_start']) or '-'} at the start")
 
 
 def section(mission: Path = DEFAULT_MISSION, stall_ms: float = 50.0, lead_ms: float = 100.0
