@@ -5,17 +5,19 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from ..fileio import check_output
 from ..mission import load_mission
-from ..plot import data_from_mission, data_from_table, pyplot, render
+from ..plot import data_from_mission, data_from_table, pyplot, render, split_paths
 from ..table import SetpointTable
 from .common import parse_rate
+from .planopts import add_plan_options, plan_options, print_warnings
 
 ZIP_MAGIC = b"PK\x03\x04"
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("plot", help="the paper's figures from a mission or a table (PNG)",
-                       description="Plot path, heading, curvature radius, speed, acceleration, "
+                       description="Plot path, heading, curvature 1/R, speed, acceleration, "
                                    "posture, angular velocity and wheel speeds (needs the extra "
                                    "'plot': pip install 'omnistream[plot]').")
     p.add_argument("source", metavar="MISSION.toml|TABLE.npz", help="mission file or table")
@@ -24,6 +26,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="one PNG per figure: FIG_path.png, FIG_heading.png, FIG_speed.png, "
                         "FIG_posture.png, FIG_wheels.png")
     p.add_argument("--rate", help="table rate in Hz for a mission (default: its [stream] rate_hz)")
+    p.add_argument("--scale-time", action="store_true",
+                   help="plot a mission as `plan --scale-time` would table it: time stretched "
+                        "per segment until the wheel limits hold (also [path] scale_time = true)")
+    add_plan_options(p)
     p.set_defaults(func=run)
 
 
@@ -38,11 +44,17 @@ def is_table(path: str) -> bool:
 
 def run(args: argparse.Namespace) -> int:
     pyplot()  # fail on a missing extra before planning anything
+    outputs = split_paths(args.output).values() if args.split else [args.output]
+    for out in outputs:
+        check_output(out, inputs=[args.source])
     if is_table(args.source):
         data = data_from_table(SetpointTable.load(args.source), args.source)
     else:
         mission = load_mission(args.source)
-        data = data_from_mission(mission, parse_rate(args.rate, mission.stream.rate_hz))
+        data = data_from_mission(mission, parse_rate(args.rate, mission.stream.rate_hz),
+                                 scale_time=True if args.scale_time else None,
+                                 **plan_options(args))
+        print_warnings(data.report)
     for path in render(data, args.output, split=args.split):
         print(f"wrote {path}")
     return 0
