@@ -22,7 +22,8 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("streamer.tablefile", "streamer.table", "streamer.tableview", "streamer.tablebuild",
      "streamer.csvdump"),
     ("streamer.safestop", "streamer.realtime", "streamer.transport."),
-    ("streamer.protocols.", "streamer.loopstats", "streamer.loop", "streamer.sim"),
+    ("streamer.protocols.", "streamer.loopstats", "streamer.loop", "streamer.sim",
+     "streamer.statusreader", "streamer.handshake", "streamer.buffered", "streamer.stallcost"),
     ("streamer.session", "streamer.plot", "streamer.examples"),
     ("streamer.cli.", "streamer.__main__"),
 )

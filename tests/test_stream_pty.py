@@ -86,7 +86,7 @@ class PtyRun:
     def start_streamer(self, source: Path, *extra: str) -> subprocess.Popen:
         proc = subprocess.Popen(
             [sys.executable, "-m", "streamer", "stream", str(source), "--serial", self.slave_path,
-             "--quiet", "--send-timeout-ms", str(READER_STALL_MS), *extra], env=cli_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+             "--quiet", "--send-timeout-ms", str(READER_STALL_MS), "--no-handshake", *extra], env=cli_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
             text=True)
         return proc
 

@@ -92,7 +92,7 @@ def stream(table_path: Path, channel: str) -> subprocess.Popen:
     """``omnistream stream TABLE --interface socketcan --channel CHANNEL --quiet``, running."""
     return subprocess.Popen(
         [sys.executable, "-m", "streamer", "stream", str(table_path), "--interface", "socketcan",
-         "--channel", channel, "--quiet"], env=cli_env(), stdout=subprocess.PIPE,
+         "--channel", channel, "--quiet", "--no-handshake"], env=cli_env(), stdout=subprocess.PIPE,
         stderr=subprocess.PIPE, text=True)
 
 

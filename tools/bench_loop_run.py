@@ -115,12 +115,13 @@ def run_floor(table: Any, args: argparse.Namespace) -> dict[str, Any]:
 
 def run_ours(table: Any, args: argparse.Namespace) -> dict[str, Any]:
     """The real stream path of ``omnistream stream TABLE --serial TTY``."""
-    from streamer.session import LinkOptions, run_session
+    from streamer.session import LinkOptions, PlaybackOptions, run_session
     stream = dataclasses.replace(table.stream, rate_hz=table.rate_hz)
     before = (lambda streamer, transport: print("\n".join(realtime()), file=sys.stderr)) \
         if args.realtime else None
     session = run_session(table, stream, LinkOptions(serial_url=args.tty, baud=BAUD, send_timeout_s=SEND_TIMEOUT_S),
-                          spin_ns=int(args.spin_us * 1000), before_start=before)
+                          spin_ns=int(args.spin_us * 1000), before_start=before,
+                          playback=PlaybackOptions(handshake=False))  # the pty reader is protocol 1
     res, stats = session.result, session.stats
     if res.error is not None:
         raise SystemExit(f"bench_loop: the stream failed: {res.error}")
