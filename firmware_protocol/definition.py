@@ -22,11 +22,11 @@ MAX_WHEELS = 8
 WHEELS_PER_CAN_FRAME = 4
 MAX_STANDARD_ID = 0x7FF
 DEFAULT_SERIAL_BAUD = 1_000_000
-INT16_MIN, INT16_MAX = -32768, 32767  # the range of a wheel setpoint (int16 LSB)
 BUFFER_ROWS = 256  # default ring of the buffered mode (a power of two; the C takes -DOMNI_BUFFER_ROWS=N)
 STATUS_PERIOD_MS = 10  # STATUS pages at least this often while not DISARMED
 COUNTERS_EVERY = 10  # a COUNTERS page every 10th STATUS period (and the heartbeat while DISARMED)
 REFILL_ROWS_PER_TICK = 2  # the host queues at most this many rows per tick period (bus budget)
+INT16_MIN, INT16_MAX = -32768, 32767  # the range of a wheel setpoint (int16 LSB)
 
 HOST = "HOST"
 FIRMWARE = "FIRMWARE"
@@ -145,13 +145,6 @@ class CanMessage:
     def fixed_dlc(self) -> bool:
         """Whether every frame of this message has DLC ``dlc``."""
         return all(v.size == self.dlc for v in self.variants)
-
-    def field_offsets(self) -> tuple[int, ...]:
-        offsets, at = [], 0
-        for f in self.fields:
-            offsets.append(at)
-            at += f.size
-        return tuple(offsets)
 
 
 @dataclass(frozen=True)
@@ -297,7 +290,7 @@ SERIAL_MESSAGES: tuple[SerialMessage, ...] = (
     ), Field("wheel", I16, "speed setpoint of each wheel (LSB = scale, rad/s)", count=MAX_WHEELS,
              scaled=True, unit="rad/s"),
         "Setpoints of all n wheels: live, applied at the next firmware tick; with QUEUE, stored."),
-    SerialMessage("STOP", 0x03, HOST, "seq of the tick after the last setpoint sent", (_REASON,),
+    SerialMessage("STOP", 0x03, HOST, "the tick counter continued: the last setpoint's seq + 1, + 2, + 3 for the three repeats", (_REASON,),
                   None, "Ramp to zero now (the buffered queue is discarded); EMERGENCY latches."),
     SerialMessage("CONTROL", 0x05, HOST, "the host's tick counter when sent (informational)", (),
                   None, "The bytes of a CAN CONTROL frame: opcode, then its fields.",

@@ -9,8 +9,8 @@ from __future__ import annotations
 import string
 from importlib import resources
 
-from .busload import (buffered_refill_can_load, busload_report, can_frame_bits, native_can_dlcs,
-                      native_can_load, serial_frame_bytes, serial_load, status_pages_per_s)
+from .busload import (buffered_refill_can_load, busload_report, can_frame_bits, native_can_dlcs, native_can_load,
+                      serial_frame_bytes, serial_load, status_pages_per_s)
 from .cobs import cobs_decode
 from .codec import encode_can_tick
 from .crc import crc8, crc16_ccitt_false

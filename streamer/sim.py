@@ -168,6 +168,7 @@ class SimulatedBase:
         self._last_tick_s = now_s
         if rx.rows_taken != taken:
             row = rx.last_row
+            assert row is not None  # a row was taken
             self._seq.append(row.seq)
             self._out.append(row.wheel_lsb if row.flags & fp.Flag.ENABLE else (0,) * len(row.wheel_lsb))
         self._tick_s.append(now_s)
@@ -231,7 +232,7 @@ class SimulatedBase:
         applied = np.asarray(self._applied, dtype=np.int64).reshape(-1, t.n_wheels)
         return SimReport(
             frames_received=self._frames, ticks_applied=len(self._seq), crc_errors=c.counter("crc"),
-            seq_gaps=c.counter("seq_gaps"), rejected_frames=rejected,
+            seq_gaps=seq_jumps(np.asarray(self._seq, dtype=np.int64)), rejected_frames=rejected,
             watchdog_trips=c.counter("watchdog_trips"), stop_count=c.counter("stops"),
             stop_reason=None if reason is None else int(reason), final_pose=pose,
             planned_pose=planned,
@@ -244,6 +245,12 @@ class SimulatedBase:
             buffered=self._rx.mode == fp.Mode.BUFFERED, holes=c.counter("holes"),
             underruns=c.counter("underruns"), accel_step_lsb=self._rx.cfg.accel_step_lsb,
             applied_seq=np.asarray(self._seq, dtype=np.int64), tick_output_lsb=applied)
+
+
+def seq_jumps(seq: np.ndarray) -> int:
+    """Steps other than +1 (mod 65536) between consecutive rows: the rows the host skipped, as on
+    the wire (the firmware's own ``seq_gaps`` counts them only while it is ARMED)."""
+    return int(np.count_nonzero(np.diff(seq) % 65536 != 1)) if seq.size > 1 else 0
 
 
 def _wrap(angle_rad: float) -> float:
