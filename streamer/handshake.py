@@ -43,12 +43,10 @@ def scale_f32(scale: float) -> float:
 
 
 def control_frame(transport_kind: str, base_id: int, op: Any, seq: int = 0) -> Any:
-    """One CONTROL frame for the link: a ``can.Message`` (B+7) or a serial frame (type 0x05)."""
+    """One CONTROL frame for the link: a raw CAN frame record (B+7) or a serial frame (type 0x05)."""
     if transport_kind == "serial":
         return fp.encode_serial_multiplexed(seq % 65536, op)
-    import can
-    arbitration_id, data = fp.encode_can_frame(op, base_id)
-    return can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=False, check=False)
+    return fp.can_frame_record(*fp.encode_can_frame(op, base_id))
 
 
 @dataclass(frozen=True)

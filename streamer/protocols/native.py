@@ -77,7 +77,7 @@ class NativeAdapter(ProtocolAdapter):
         """One CONTROL frame (CONFIG_A/B, PLAY, HOLD, CLEAR) as a tick of this link."""
         if self.transport_kind == "serial":
             return (fp.encode_serial_multiplexed(seq % 65536, op),)
-        return (_message(*fp.encode_can_frame(op, self.base_id)),)
+        return (fp.can_frame_record(*fp.encode_can_frame(op, self.base_id)),)
 
     def ramp_ticks(self, from_row: int, ramp_wheel_radps: np.ndarray) -> list[Tick]:
         lsb = self.to_lsb(np.atleast_2d(ramp_wheel_radps))
