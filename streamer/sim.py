@@ -81,6 +81,9 @@ class SimReport:
     applied_seq: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64), repr=False)
     tick_output_lsb: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), np.int64),
                                         repr=False)
+    tick_s: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
+    tick_state: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64), repr=False)
+    stop_arrival_s: float | None = None
 
     @property
     def rows_in_order(self) -> bool:
@@ -130,7 +133,8 @@ class SimulatedBase:
     """Receives native-protocol CAN frames on a python-can channel in a thread."""
 
     def __init__(self, table: StreamTable, channel: str, *, base_id: int = fp.DEFAULT_BASE_ID,
-                 interface: str = "virtual", paced: bool = True) -> None:
+                 interface: str = "virtual", paced: bool = True,
+                 config: fp.ReceiverConfig | None = None) -> None:
         """``table`` is the SetpointTable being streamed (robot, scale, plan to compare).
 
         ``interface`` is the python-can interface of ``channel``: ``virtual`` (in
@@ -143,7 +147,9 @@ class SimulatedBase:
         """
         import can
         self.table = table
-        self._rx = fp.Receiver(firmware_config(table, base_id))
+        self._rx = fp.Receiver(config or firmware_config(table, base_id))
+        self._states: list[int] = []             # per firmware tick: the receiver's state
+        self._stop_s: float | None = None        # arrival of the first STOP frame
         self._base_id = base_id
         self._last_tick_s: float | None = None
         self._talk = False  # STATUS is sent once the host has sent a CONTROL frame (a handshake)
@@ -172,7 +178,11 @@ class SimulatedBase:
             self._seq.append(row.seq)
             self._out.append(row.wheel_lsb if row.flags & fp.Flag.ENABLE else (0,) * len(row.wheel_lsb))
         self._tick_s.append(now_s)
-        self._applied.append(rx.snapshot().wheel_lsb)
+        snap = rx.snapshot()
+        n = self.table.n_wheels  # a firmware configured for other wheels (a mismatch test): cut/pad
+        self._applied.append(snap.wheel_lsb if len(snap.wheel_lsb) == n
+                             else (tuple(snap.wheel_lsb) + (0,) * n)[:n])
+        self._states.append(int(snap.state))
         while (frame := rx.poll_can_tx()) is not None:
             if self._talk:
                 import can
@@ -201,6 +211,8 @@ class SimulatedBase:
             if self._paced:
                 self._idle_ticks(msg.timestamp)
             self._talk = self._talk or msg.arbitration_id == self._base_id + 7
+            if msg.arbitration_id == self._base_id + 3 and self._stop_s is None:
+                self._stop_s = msg.timestamp
             rx.feed_can(msg.arbitration_id, bool(msg.is_extended_id), bool(msg.is_remote_frame), msg.dlc,
                         bytes(msg.data))
             if rx.pending() and not (clocked and self._paced):
@@ -244,7 +256,9 @@ class SimulatedBase:
             realtime_heading_error_deg=abs(math.degrees(_wrap(realtime[2] - planned[2]))),
             buffered=self._rx.mode == fp.Mode.BUFFERED, holes=c.counter("holes"),
             underruns=c.counter("underruns"), accel_step_lsb=self._rx.cfg.accel_step_lsb,
-            applied_seq=np.asarray(self._seq, dtype=np.int64), tick_output_lsb=applied)
+            applied_seq=np.asarray(self._seq, dtype=np.int64), tick_output_lsb=applied,
+            tick_s=np.asarray(self._tick_s, dtype=np.float64),
+            tick_state=np.asarray(self._states, dtype=np.int64), stop_arrival_s=self._stop_s)
 
 
 def seq_jumps(seq: np.ndarray) -> int:

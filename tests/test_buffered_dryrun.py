@@ -1,0 +1,92 @@
+"""Buffered playback in the dry run: the simulated base plays the ring on its own clock from the
+frames' arrival times, so a real stall of the sending thread (injected into its sleep) shows what
+the lead absorbs; an underrun, a STOP with a full ring, and live mode under the same stall."""
+
+from __future__ import annotations
+
+import re
+
+import numpy as np
+import pytest
+
+import firmware_protocol as fp
+from streamer.cli.streaming import exit_code
+from streamer.errors import FirmwareError
+from streamer.session import LinkOptions, PlaybackOptions, run_session
+from tests.hoststream import StallOnce, short_table, sigint_self
+
+STOPPING, DISARMED = int(fp.ReceiverState.STOPPING), int(fp.ReceiverState.DISARMED)
+
+
+@pytest.fixture(scope="module")
+def table(tmp_path_factory):
+    return short_table(tmp_path_factory.mktemp("buf"))
+
+
+def dry_run(table, stall, **playback):
+    return run_session(table, table.stream, LinkOptions(dry_run=True),
+                       playback=PlaybackOptions(**playback), sleep_s=stall)
+
+
+def test_a_host_stall_within_the_lead_changes_nothing(table):
+    stall = StallOnce(after_s=0.6, stall_s=0.06)
+    session = dry_run(table, stall, lead_ms=240)
+    sim, buf = session.sim, session.buffered
+    assert stall.fired_at is not None and session.result.error is None, session.result.error
+    assert exit_code(session) == 0
+    # every row played once, in order, by the firmware's clock: nothing held, nothing ran dry
+    assert sim.buffered and sim.rows_in_order and sim.ticks_applied == table.rows
+    assert (sim.holes, sim.underruns, sim.watchdog_trips) == (0, 0, 0)
+    assert sim.largest_step_lsb <= sim.accel_step_lsb
+    # the stall happened, and the report says the lead absorbed it
+    assert buf.late_max_ms >= 60 and buf.underruns == 0 and buf.stalls >= 1
+    assert buf.lead_min_ms < buf.lead_median_ms <= 240
+    # the commanded rows, played on the firmware's grid: real time within 1 mm of them
+    assert abs(sim.realtime_pose_error_mm - sim.pose_error_mm) < 1.0
+
+
+def test_the_same_stall_in_live_mode_trips_the_watchdog(table):
+    stall = StallOnce(after_s=0.6, stall_s=0.06)
+    session = dry_run(table, stall, mode="live")
+    sim = session.sim
+    assert session.buffered is None and not sim.buffered
+    assert sim.watchdog_trips >= 1  # 60 ms without a row > the 20 ms watchdog
+    assert sim.largest_step_lsb <= sim.accel_step_lsb
+    assert session.stall is not None and session.stall.rows_lost == 50
+
+
+def test_a_stall_longer_than_the_lead_is_an_underrun_exit_1_with_a_clean_ramp(table):
+    stall = StallOnce(after_s=0.5, stall_s=0.4)
+    session = dry_run(table, stall, lead_ms=100)
+    sim, err = session.sim, session.result.error
+    assert isinstance(err, FirmwareError) and exit_code(session) == 1
+    match = re.search(r"underrun at row (\d+):.*lead 100 ms\); a lead of about (\d+) ms", str(err))
+    assert match, str(err)
+    # the row named is the first one the firmware did not have; the lead named covers the stall
+    assert int(match.group(1)) == sim.ticks_applied
+    assert int(match.group(2)) >= 400
+    assert sim.underruns == 1 and sim.rows_in_order  # rows 0..k-1 played, then it ran dry
+    assert sim.largest_step_lsb <= sim.accel_step_lsb  # the ramp-out, not a jump
+    assert sim.tick_output_lsb[-1].tolist() == [0] * table.n_wheels
+    assert session.buffered.underruns == 1 and session.buffered.underrun_row == sim.ticks_applied
+
+
+def test_a_stop_with_a_full_ring_ramps_at_once(table):
+    stall = StallOnce(after_s=0.8, action=sigint_self)
+    session = dry_run(table, stall, lead_ms=200)
+    sim, res = session.sim, session.result
+    assert session.signals and exit_code(session) == 130
+    assert res.stop_sent and sim.stop_arrival_s is not None
+    sent = res.table.last_index + 1
+    assert sent - sim.ticks_applied >= 100  # rows queued ahead when the STOP went out: discarded
+    after = np.flatnonzero(sim.tick_s >= sim.stop_arrival_s)
+    first = int(after[0])
+    # the firmware's next tick (or the one after) is already ramping, from the current output
+    assert set(sim.tick_state[first:first + 2].tolist()) & {STOPPING, DISARMED}
+    out = np.abs(sim.tick_output_lsb[first:])
+    assert np.all(np.diff(out, axis=0) <= 0) and not out[-1].any()
+    peak = int(np.abs(sim.tick_output_lsb[first - 1]).max())
+    ramp_ticks = int(np.flatnonzero(~out.any(axis=1))[0])
+    assert ramp_ticks <= -(-peak // sim.accel_step_lsb) + 1
+    assert sim.largest_step_lsb <= sim.accel_step_lsb
+    assert sim.stop_reason == int(fp.StopReason.OPERATOR_ABORT)

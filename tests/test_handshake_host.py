@@ -1,0 +1,128 @@
+"""The host side of the handshake against the simulated base (python-can virtual bus): agreed,
+mismatch (exit 2 naming ours and the firmware's value), no answer (exit 1 naming --no-handshake),
+--no-handshake (live, as protocol-1 firmware expects), live-only firmware."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+
+import firmware_protocol as fp
+from streamer.cli import main
+from streamer.errors import InputError
+from streamer.session import LinkOptions, PlaybackOptions, run_session
+from streamer.sim import SimulatedBase, firmware_config
+from tests.hoststream import channel, short_table
+
+
+@pytest.fixture(scope="module")
+def table(tmp_path_factory):
+    return short_table(tmp_path_factory.mktemp("hs"))
+
+
+@pytest.fixture(scope="module")
+def table_path(table, tmp_path_factory):
+    path = tmp_path_factory.mktemp("hs-npz") / "short.npz"
+    table.save(path)
+    return path
+
+
+def sim_on(table, ch, **changes):
+    config = dataclasses.replace(firmware_config(table, table.stream.base_id), **changes)
+    return SimulatedBase(table, ch, config=config).start()
+
+
+def test_dry_run_agrees_and_plays_buffered(table):
+    session = run_session(table, table.stream, LinkOptions(dry_run=True))
+    hs = session.handshake
+    assert hs is not None and hs.buffered and hs.version == fp.PROTOCOL_VERSION
+    assert (hs.wheels, hs.rate_hz) == (table.n_wheels, table.rate_hz)
+    # the accel step sent is the robot's limit per tick, rounded down, and never above the firmware's
+    robot = table.robot
+    per_tick_lsb = robot.max_wheel_accel_radps2 / table.rate_hz / table.scale_radps_per_lsb
+    assert hs.accel_step_lsb <= per_tick_lsb < hs.accel_step_lsb + 1
+    assert hs.accel_step_lsb <= hs.firmware_accel_step_lsb
+    assert session.result.error is None and session.sim.buffered and session.sim.rows_in_order
+    assert session.firmware is not None and session.firmware.pages > 0
+
+
+def test_a_wheel_count_mismatch_is_bad_input_naming_both_values(table):
+    ch = channel()
+    sim = sim_on(table, ch, wheels=4)
+    try:
+        with pytest.raises(InputError) as caught:
+            run_session(table, table.stream, LinkOptions(interface="virtual", channel=ch))
+    finally:
+        report = sim.finish()
+    assert caught.value.exit_code == 2
+    assert "wheel count: ours 3, the firmware's 4" in str(caught.value)
+    assert report.ticks_applied == 0  # nothing was enabled
+
+
+def test_the_cli_says_rate_and_scale_mismatches_and_exits_2(table, table_path, capsys):
+    ch = channel()
+    sim = sim_on(table, ch, rate_mhz=500_000, scale_radps_per_lsb=0.001)
+    try:
+        code = main(["stream", str(table_path), "--interface", "virtual", "--channel", ch, "--quiet"])
+    finally:
+        sim.finish()
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1, err
+    assert "rate: ours 1000 Hz, the firmware's 500 Hz" in err[0]
+    assert "scale: ours 0.01 rad/s per LSB, the firmware's 0.001" in err[0]
+    assert "Traceback" not in err[0]
+
+
+def test_no_answer_is_exit_1_naming_no_handshake(table_path, capsys):
+    code = main(["stream", str(table_path), "--interface", "virtual", "--channel", channel(),
+                 "--quiet", "--handshake-ms", "100"])
+    err = capsys.readouterr().err
+    assert code == 1
+    assert "no handshake answer" in err and "100 ms" in err and "--no-handshake" in err
+
+
+def test_no_handshake_streams_live_to_protocol_1_firmware(table, table_path, capsys):
+    ch = channel()
+    sim = SimulatedBase(table, ch).start()
+    try:
+        code = main(["stream", str(table_path), "--interface", "virtual", "--channel", ch,
+                     "--quiet", "--no-handshake"])
+    finally:
+        report = sim.finish()
+    out = capsys.readouterr().out
+    assert code == 0
+    assert "handshake" not in out and "stall cost     live mode" in out
+    assert not report.buffered and report.ticks_applied > 0 and report.stop_count == 3
+
+
+def test_live_only_firmware_gets_live_mode_and_refuses_buffered(table, table_path, capsys):
+    ch = channel()
+    sim = sim_on(table, ch, modes=fp.Mode.LIVE)
+    try:
+        session = run_session(table, table.stream, LinkOptions(interface="virtual", channel=ch))
+    finally:
+        report = sim.finish()
+    assert session.handshake is not None and not session.handshake.buffered
+    assert session.buffered is None and not report.buffered and report.ticks_applied > 0
+    ch = channel()
+    sim = sim_on(table, ch, modes=fp.Mode.LIVE)
+    try:
+        code = main(["stream", str(table_path), "--interface", "virtual", "--channel", ch,
+                     "--quiet", "--mode", "buffered"])
+    finally:
+        sim.finish()
+    assert code == 2
+    assert "mode: ours buffered, the firmware supports live" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["--mode", "buffered", "--no-handshake"], "--no-handshake"),
+    (["--lead-ms", "0"], "--lead-ms"),
+    (["--handshake-ms", "-1"], "--handshake-ms"),
+    (["--protocol", "odrive", "--mode", "buffered"], "no ring"),
+])
+def test_contradicting_options_are_bad_input(table_path, capsys, args, needle):
+    code = main(["stream", str(table_path), "--interface", "virtual", "--channel", channel(),
+                 "--quiet", *args])
+    assert code == 2 and needle in capsys.readouterr().err
