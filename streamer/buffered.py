@@ -77,6 +77,8 @@ class BufferedReport:
     stalls: int
     stalled_ms: float
     underrun_row: int | None
+    rows_sent: int = 0
+    queued_at_stop: int = 0  # rows the firmware held ahead of its play index when the STOP went
 
     def lines(self) -> list[str]:
         return [
@@ -112,6 +114,7 @@ class BufferedStreamer:
         self.lead_rows = max(1, min(int(math.ceil(lead_ms * self.rate_hz / 1000.0)),
                                     self.ring_rows - 1))
         self.lead_target_ms = lead_ms
+        self._status_rows = max(1, int(STATUS_PERIOD_MS * self.rate_hz / 1000))
         self._clear = adapter.control_tick(fp.ControlClear(0))
         self._play = adapter.control_tick(fp.ControlPlay())
         self._stops = {c: adapter.stop_ticks(c, self.n - 1, 0) for c in StopCause}
@@ -160,7 +163,7 @@ class BufferedStreamer:
         result = StreamResult(rate_hz=self.rate_hz, rows=self.n,
                               table=PhaseRecord.for_ticks(len(self._lead)))
         self._result = result
-        self._stats = dict(refills=0, resends=0, underrun_row=None, play=-1)
+        self._stats = dict(refills=0, resends=0, underrun_row=None, play=-1, nxt=0)
         gc.collect()
         gc_was_enabled = gc.isenabled()
         gc.disable()
@@ -221,7 +224,7 @@ class BufferedStreamer:
                 floor_play = max(self._reported_play(t_play, max(play, 0)),
                                  by_clock - UNDERRUN_MARGIN_ROWS, 0)
                 target = play + 1 + lead_rows
-            stats["play"] = play
+            stats["play"], stats["nxt"] = play, nxt
             # the rows of this slot's credit, bound by the lead, the ring as last reported, the table
             burst = 0
             while credit > 0 and nxt < n and nxt < target and nxt - floor_play < ring:
@@ -230,6 +233,7 @@ class BufferedStreamer:
                 credit -= 1
                 burst += 1
                 nxt += 1
+            stats["nxt"] = nxt
             if burst:
                 rec.last_index = nxt - 1
                 if t_play is not None:
@@ -285,7 +289,10 @@ class BufferedStreamer:
         if page is None or page[1] <= t_play:
             return nxt
         buf, t_page = page
-        head = _wrap16(buf.play, max(play, 0)) + buf.level
+        page_play = _wrap16(buf.play, max(play, 0))
+        if (t_page - t_play) // self.period_ns - page_play > self._status_rows:
+            return nxt  # a page that waited (a stall on either side): not news about the queue
+        head = page_play + buf.level
         if head >= nxt or head <= play + 1 or head < 0:
             return nxt
         if self._sent_ns[head] > t_page - RESEND_AGE_NS:
@@ -334,4 +341,5 @@ class BufferedStreamer:
             holes=summary.holes, underruns=max(summary.underruns, int(underrun)),
             late_max_ms=float(late.max(initial=0)) / 1e6,
             stalls=int(stalls.size), stalled_ms=float(stalls.sum()) / 1e6,
-            underrun_row=self._stats["underrun_row"])
+            underrun_row=self._stats["underrun_row"], rows_sent=int(self._stats["nxt"]),
+            queued_at_stop=max(0, int(self._stats["nxt"]) - int(self._stats["play"]) - 1))

@@ -138,8 +138,10 @@ def exit_code(session: SessionResult) -> int:
     """Print the one-line outcome of a failed or interrupted stream; return the exit code."""
     res = session.result
     if session.buffered is not None:
-        stop = (f"STOP (reason {res.cause.name.lower()}) sent at once: the firmware discarded its "
-                "queue and ramps out from its output" if res.stop_sent
+        buf = session.buffered
+        stop = (f"STOP (reason {res.cause.name.lower()}) sent at once with {buf.queued_at_stop} "
+                "rows queued ahead: the firmware discarded them and ramps out from its output"
+                if res.stop_sent
                 else f"STOP could not be sent: {res.stop_error}")
     else:
         stop = (f"safe stop sent ({res.ramp.count} ramp ticks, STOP reason {res.cause.name.lower()})"
@@ -154,6 +156,8 @@ def exit_code(session: SessionResult) -> int:
         return 1
     if session.signals:
         sig = signal.Signals(session.signals[0])
-        error(f"interrupted by {sig.name} at row {res.table.last_index + 1}/{res.rows}; {stop}")
+        row = (res.table.last_index + 1 if session.buffered is None
+               else session.buffered.rows_sent - session.buffered.queued_at_stop)
+        error(f"interrupted by {sig.name} at row {row}/{res.rows}; {stop}")
         return EXIT_SIGNAL.get(sig, 130)
     return 0
