@@ -215,6 +215,7 @@ class BufferedStreamer:
                 floor_play, target = 0, lead_rows
             else:
                 play = self._play_estimate(now, t_play)
+                stats["play"] = play
                 tick = (now - t_play) // period
                 if 0 <= tick < len(self._lead) and nxt < n:  # the lead ends with the table
                     self._lead[tick] = nxt - play - 1

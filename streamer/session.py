@@ -267,7 +267,10 @@ def run_session(table: StreamTable, stream: StreamConfig, link: LinkOptions, *,
             tracking = monitor.finish() if monitor is not None else None
     bitrate = DRY_RUN_BITRATE if sim is not None else transport.bitrate
     load = buffered_load(adapter, bitrate) if buffered is not None else adapter.bus_load(bitrate)
-    return SessionResult(result=result, stats=summarize(result, load),
+    stats = summarize(result, load)
+    if buffered is not None:  # the loop's records are per period; the rows are the sender's count
+        stats = dataclasses.replace(stats, rows_sent=buffered.rows_sent)
+    return SessionResult(result=result, stats=stats,
                          sim=sim_report, signals=tuple(caught), description=transport.description,
                          log_error=transport.log_error, tracking=tracking, handshake=handshake,
                          buffered=buffered,

@@ -1,0 +1,153 @@
+"""``omnistream stream --serial`` against ``python -m firmware_protocol emulate --mode buffered``,
+each in its own process, linked by a real pty pair (socat): the streamer SIGSTOPped mid-table.
+
+Buffered, a 100 ms stop within the lead changes nothing the firmware plays (every row once, in
+order, one per emulator tick, no hole, no underrun, no watchdog trip); live, the same stop leaves a
+hole and trips the watchdog; a 300 ms stop with --lead-ms 100 is a clean underrun ramp and exit 1;
+SIGINT with a full ring ramps out at once.  Content is asserted, not timing (the machine stalls)."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tests.emulator_support import (EmulatorRun, Reaper, Trace, assert_no_step, stall,
+                                    start_streamer, summary_counts, wait_streaming)
+from tests.hoststream import short_table
+
+pytestmark = [
+    pytest.mark.skipif(shutil.which(os.environ.get("CC", "cc")) is None, reason="no C compiler"),
+    pytest.mark.skipif(shutil.which("socat") is None, reason="socat not installed"),
+]
+LEAD_MS = "200"  # generous: the 100 ms stop plus this machine's own stalls
+
+
+@pytest.fixture(scope="module")
+def table(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("bufemu")
+    table = short_table(tmp, length_m=0.8, speed_mps=0.5)
+    path = tmp / "short.npz"
+    table.save(path)
+    return path, table.payload_lsb()
+
+
+@pytest.fixture()
+def reaper():
+    reaper = Reaper()
+    yield reaper
+    reaper.reap()
+
+
+@pytest.fixture()
+def pty_pair(tmp_path: Path):
+    a, b = tmp_path / "pty-emulator", tmp_path / "pty-streamer"
+    proc = subprocess.Popen(["socat", f"pty,raw,echo=0,link={a}", f"pty,raw,echo=0,link={b}"],
+                            stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 30
+    while not (a.exists() and b.exists()):
+        assert time.monotonic() < deadline and proc.poll() is None, "socat did not start"
+        time.sleep(0.02)
+    yield str(a), str(b)
+    proc.terminate()
+    proc.wait(timeout=30)
+
+
+def run_pair(reaper, tmp_path, pty_pair, source, *stream_args, stop_for_s=0.0, sigint=False):
+    """Emulator (buffered-capable) + streamer; returns (streamer rc, stdout, stderr, counts, trace)."""
+    tmp_path.mkdir(exist_ok=True)
+    run = EmulatorRun(reaper, tmp_path, ["--serial", pty_pair[0]], 3, "--mode", "buffered")
+    streamer = start_streamer(reaper, source, ["--serial", pty_pair[1]], *stream_args)
+    wait_streaming(streamer)
+    if stop_for_s:
+        stall(streamer, after_s=0.8, for_s=stop_for_s)
+    if sigint:
+        time.sleep(0.8)
+        os.kill(streamer.pid, signal.SIGINT)
+    out, err = streamer.communicate(timeout=120)
+    time.sleep(0.1)  # the emulator's ticks after the STOP frames
+    code, summary, trace = run.stop()
+    assert code == 128 + 15, summary
+    print(" ".join(streamer.args), "\n", out, err, "\n", summary)  # the figures, with -s
+    return streamer.returncode, out, err, summary_counts(summary), trace
+
+
+def played_seqs(trace: Trace) -> np.ndarray:
+    """The seq of each ARMED tick (buffered: the row it played, or held)."""
+    return np.array([trace.seq[k] for k, s in enumerate(trace.state) if s == "ARMED"])
+
+
+def test_buffered_a_100ms_stop_changes_nothing_live_shows_the_hole_and_the_trip(
+        tmp_path, table, pty_pair, reaper):
+    source, payload = table
+    n = len(payload)
+    rc, out, err, counts, trace = run_pair(reaper, tmp_path / "b", pty_pair, source, "--mode",
+                                           "buffered", "--lead-ms", LEAD_MS, "--realtime",
+                                           stop_for_s=0.1)
+    assert rc == 0, err
+    assert "mode buffered" in out and "underruns 0" in out
+    assert (counts["holes"], counts["underruns"], counts["watchdog trips"]) == (0, 0, 0), counts
+    seqs = played_seqs(trace)
+    first = int(np.flatnonzero(seqs == 0)[0])
+    # one row per emulator tick from row 0 to the LAST row: each exactly once, in order, no hole
+    assert seqs[first:first + n].tolist() == list(range(n))
+    assert set(seqs[first + n:].tolist()) <= {n - 1}  # after LAST: held until the STOP
+    armed = [k for k, s in enumerate(trace.state) if s == "ARMED"]
+    assert armed[first + n - 1] - armed[first] == n - 1  # consecutive ticks: on the tick grid
+    exact = [k for k in armed[first:first + n] if (trace.w[k] == payload[trace.seq[k]]).all()]
+    assert len(exact) >= n - 5  # the rows as planned (ramp-in from rest aside)
+    assert_no_step(trace)
+    host_late_ms = float(out.split("host late      longest ")[1].split(" ms")[0])
+    assert host_late_ms >= 90  # the stop happened (late by it, give or take a slot), absorbed
+
+    pty_live = pty_pair  # the same pair, a fresh emulator: live mode under the same stop
+    rc, out, err, counts, trace = run_pair(reaper, tmp_path / "l", pty_live, source, "--mode", "live",
+                                           "--realtime", stop_for_s=0.1)
+    assert rc == 0, err
+    assert "stall cost     live mode" in out
+    assert counts["watchdog trips"] >= 1, counts
+    seqs = played_seqs(trace)
+    assert (np.diff(seqs) > 1).any()  # the hole: rows the firmware never got
+    assert_no_step(trace)
+
+
+def test_a_300ms_stop_past_a_100ms_lead_is_a_clean_underrun_and_exit_1(tmp_path, table, pty_pair,
+                                                                        reaper):
+    source, payload = table
+    rc, out, err, counts, trace = run_pair(reaper, tmp_path, pty_pair, source, "--mode", "buffered",
+                                           "--lead-ms", "100", "--realtime", stop_for_s=0.3)
+    assert rc == 1
+    assert "underrun at row" in err and "would have covered it" in err, err
+    assert counts["underruns"] >= 1 and counts["watchdog trips"] == 0, counts
+    assert_no_step(trace)  # the ramp-out of the underrun: no step above the accel step
+    # the underrun's ramp: STOPPING from a moving output, down to zero, then DISARMED
+    runs = trace.runs()
+    ramps = [(a, b) for s, a, b in runs if s == "STOPPING" and trace.w[a - 1].any()]
+    assert ramps, runs
+    assert trace.state[-1] == "DISARMED" and not trace.w[-1].any()
+    played = played_seqs(trace)
+    assert played[0] == 0 and (np.diff(played) >= 0).all() and (np.diff(played) <= 1).all()
+
+
+def test_sigint_with_a_full_ring_ramps_out_at_once(tmp_path, table, pty_pair, reaper):
+    source, payload = table
+    rc, out, err, counts, trace = run_pair(reaper, tmp_path, pty_pair, source, "--mode", "buffered",
+                                           "--lead-ms", LEAD_MS, "--realtime", sigint=True)
+    assert rc == 130, err
+    queued = int(err.split("sent at once with ")[1].split(" rows")[0])
+    assert queued >= 100  # the ring was full when the STOP went out
+    assert counts["stops"] >= 1 and counts["underruns"] == 0 and counts["watchdog trips"] == 0
+    # from the last row played straight into STOPPING: no further row, the output only shrinks
+    last_armed = max(k for k, s in enumerate(trace.state) if s == "ARMED")
+    assert trace.state[last_armed + 1] == "STOPPING"
+    tail = trace.w[last_armed:]
+    assert (np.diff(np.abs(tail), axis=0) <= 0).all() and not tail[-1].any()
+    assert trace.w[last_armed].any()  # it stopped while moving, with rows still queued
+    assert set(trace.seq[last_armed:].tolist()) == {trace.seq[last_armed]}
+    assert_no_step(trace)
