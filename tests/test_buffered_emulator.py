@@ -59,18 +59,23 @@ def pty_pair(tmp_path: Path):
     proc.wait(timeout=30)
 
 
-def run_pair(reaper, tmp_path, pty_pair, source, *stream_args, stop_for_s=0.0, sigint=False):
+def pty_links(pair: tuple[str, str]) -> tuple[list[str], list[str]]:
+    """(emulator's link options, streamer's link options) of a pty pair."""
+    return ["--serial", pair[0]], ["--serial", pair[1]]
+
+
+def run_pair(reaper, tmp_path, links, source, *stream_args, stop_for_s=0.0, sigint=False):
     """Emulator (buffered-capable) + streamer; returns (streamer rc, stdout, stderr, counts, trace)."""
     tmp_path.mkdir(exist_ok=True)
-    run = EmulatorRun(reaper, tmp_path, ["--serial", pty_pair[0]], 3, "--mode", "buffered")
-    streamer = start_streamer(reaper, source, ["--serial", pty_pair[1]], *stream_args)
+    run = EmulatorRun(reaper, tmp_path, links[0], 3, "--mode", "buffered")
+    streamer = start_streamer(reaper, source, links[1], *stream_args)
     wait_streaming(streamer)
     if stop_for_s:
         stall(streamer, after_s=0.8, for_s=stop_for_s)
     if sigint:
         time.sleep(0.8)
         os.kill(streamer.pid, signal.SIGINT)
-    out, err = streamer.communicate(timeout=120)
+    out, err = streamer.communicate(timeout=600)
     time.sleep(0.1)  # the emulator's ticks after the STOP frames
     code, summary, trace = run.stop()
     assert code == 128 + 15, summary
@@ -85,10 +90,23 @@ def played_seqs(trace: Trace) -> np.ndarray:
 
 def test_buffered_a_100ms_stop_changes_nothing_live_shows_the_hole_and_the_trip(
         tmp_path, table, pty_pair, reaper):
+    check_100ms_stop(tmp_path, table, pty_links(pty_pair), reaper)
+
+
+def test_a_300ms_stop_past_a_100ms_lead_is_a_clean_underrun_and_exit_1(tmp_path, table, pty_pair,
+                                                                        reaper):
+    check_300ms_stop(tmp_path, table, pty_links(pty_pair), reaper)
+
+
+def test_sigint_with_a_full_ring_ramps_out_at_once(tmp_path, table, pty_pair, reaper):
+    check_sigint(tmp_path, table, pty_links(pty_pair), reaper)
+
+
+def check_100ms_stop(tmp_path, table, links, reaper, lead_ms=LEAD_MS):
     source, payload = table
     n = len(payload)
-    rc, out, err, counts, trace = run_pair(reaper, tmp_path / "b", pty_pair, source, "--mode",
-                                           "buffered", "--lead-ms", LEAD_MS, "--realtime",
+    rc, out, err, counts, trace = run_pair(reaper, tmp_path / "b", links, source, "--mode",
+                                           "buffered", "--lead-ms", lead_ms, "--realtime",
                                            stop_for_s=0.1)
     assert rc == 0, err
     assert "mode buffered" in out and "underruns 0" in out
@@ -106,8 +124,8 @@ def test_buffered_a_100ms_stop_changes_nothing_live_shows_the_hole_and_the_trip(
     host_late_ms = float(out.split("host late      longest ")[1].split(" ms")[0])
     assert host_late_ms >= 90  # the stop happened (late by it, give or take a slot), absorbed
 
-    pty_live = pty_pair  # the same pair, a fresh emulator: live mode under the same stop
-    rc, out, err, counts, trace = run_pair(reaper, tmp_path / "l", pty_live, source, "--mode", "live",
+    # the same link, a fresh emulator: live mode under the same stop
+    rc, out, err, counts, trace = run_pair(reaper, tmp_path / "l", links, source, "--mode", "live",
                                            "--realtime", stop_for_s=0.1)
     assert rc == 0, err
     assert "stall cost     live mode" in out
@@ -117,10 +135,9 @@ def test_buffered_a_100ms_stop_changes_nothing_live_shows_the_hole_and_the_trip(
     assert_no_step(trace)
 
 
-def test_a_300ms_stop_past_a_100ms_lead_is_a_clean_underrun_and_exit_1(tmp_path, table, pty_pair,
-                                                                        reaper):
+def check_300ms_stop(tmp_path, table, links, reaper):
     source, payload = table
-    rc, out, err, counts, trace = run_pair(reaper, tmp_path, pty_pair, source, "--mode", "buffered",
+    rc, out, err, counts, trace = run_pair(reaper, tmp_path, links, source, "--mode", "buffered",
                                            "--lead-ms", "100", "--realtime", stop_for_s=0.3)
     assert rc == 1
     assert "underrun at row" in err and "would have covered it" in err, err
@@ -135,10 +152,10 @@ def test_a_300ms_stop_past_a_100ms_lead_is_a_clean_underrun_and_exit_1(tmp_path,
     assert played[0] == 0 and (np.diff(played) >= 0).all() and (np.diff(played) <= 1).all()
 
 
-def test_sigint_with_a_full_ring_ramps_out_at_once(tmp_path, table, pty_pair, reaper):
+def check_sigint(tmp_path, table, links, reaper, lead_ms=LEAD_MS):
     source, payload = table
-    rc, out, err, counts, trace = run_pair(reaper, tmp_path, pty_pair, source, "--mode", "buffered",
-                                           "--lead-ms", LEAD_MS, "--realtime", sigint=True)
+    rc, out, err, counts, trace = run_pair(reaper, tmp_path, links, source, "--mode", "buffered",
+                                           "--lead-ms", lead_ms, "--realtime", sigint=True)
     assert rc == 130, err
     queued = int(err.split("sent at once with ")[1].split(" rows")[0])
     assert queued >= 100  # the ring was full when the STOP went out

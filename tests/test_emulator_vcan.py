@@ -16,7 +16,7 @@ import pytest
 pytest.importorskip("tests.vcan_support")
 
 from streamer.mission import load_mission  # noqa: E402
-from streamer.table import build_table  # noqa: E402
+from streamer.tablebuild import build_table  # noqa: E402
 from tests.emulator_support import (MOVING_END, EmulatorRun, Reaper, assert_no_step,  # noqa: E402
                                     assert_states_are_consistent, exact_ticks, start_streamer,
                                     stall, summary_counts, wait_streaming)
