@@ -27,14 +27,15 @@ class StallCost:
     wheel_error_radps: float
     at_row: int
     peak_wheel_radps: float
+    at_peak_radps: float = 0.0  # the same stall starting at the peak-speed row
 
     def line(self, protocol: str, buffered_alternative: bool) -> str:
         where = (f"{protocol}: the controller has no ring of rows, the host cannot buffer"
                  if not buffered_alternative else "live mode: nothing is buffered")
         return (f"stall cost     {where}; a {self.stall_s * 1000:g} ms host stall loses "
                 f"{self.rows_lost} rows and holds a wheel up to {self.wheel_error_radps:.2f} rad/s "
-                f"off the plan (worst at row {self.at_row}; peak wheel speed "
-                f"{self.peak_wheel_radps:.2f} rad/s)")
+                f"off the plan (worst at row {self.at_row}; {self.at_peak_radps:.2f} rad/s at the "
+                f"peak wheel speed {self.peak_wheel_radps:.2f} rad/s)")
 
 
 def stall_cost(table: StreamTable, stall_s: float = DEFAULT_STALL_S) -> StallCost:
@@ -46,4 +47,5 @@ def stall_cost(table: StreamTable, stall_s: float = DEFAULT_STALL_S) -> StallCos
         return StallCost(stall_s, rows, peak, 0, peak)
     change = np.abs(wheel[rows:] - wheel[:-rows]).max(axis=1)
     at = int(np.argmax(change))
-    return StallCost(stall_s, rows, float(change[at]), at, peak)
+    peak_row = min(int(np.argmax(np.abs(wheel).max(axis=1))), len(change) - 1)
+    return StallCost(stall_s, rows, float(change[at]), at, peak, float(change[peak_row]))
