@@ -95,6 +95,17 @@ class BufferedReport:
         ]
 
 
+@dataclass
+class _Counts:
+    """The sender's running counts (one object, updated in place)."""
+
+    refills: int = 0
+    resends: int = 0
+    underrun_row: int | None = None
+    play: int = -1   # the firmware's play index as last estimated
+    nxt: int = 0     # the next row to queue (= rows sent)
+
+
 class BufferedStreamer:
     """Plays a table in buffered mode on ``transport``, reading STATUS from ``reader``."""
 
@@ -123,6 +134,7 @@ class BufferedStreamer:
         self._lead = np.full(periods, -1, dtype=np.int64)   # rows queued ahead, per firmware tick
         self._sent_ns = np.zeros(max(self.n, 1), dtype=np.int64)  # last send time of each row
         self.stop_request: StopCause | None = None
+        self._stats = _Counts()
 
     def request_stop(self, cause: StopCause = StopCause.OPERATOR_ABORT) -> None:
         """Stop at the next slice (safe from a signal handler)."""
@@ -163,7 +175,7 @@ class BufferedStreamer:
         result = StreamResult(rate_hz=self.rate_hz, rows=self.n,
                               table=PhaseRecord.for_ticks(len(self._lead)))
         self._result = result
-        self._stats = dict(refills=0, resends=0, underrun_row=None, play=-1, nxt=0)
+        self._stats = _Counts()
         gc.collect()
         gc_was_enabled = gc.isenabled()
         gc.disable()
@@ -215,7 +227,7 @@ class BufferedStreamer:
                 floor_play, target = 0, lead_rows
             else:
                 play = self._play_estimate(now, t_play)
-                stats["play"] = play
+                stats.play = play
                 tick = (now - t_play) // period
                 if 0 <= tick < len(self._lead) and nxt < n:  # the lead ends with the table
                     self._lead[tick] = nxt - play - 1
@@ -225,7 +237,7 @@ class BufferedStreamer:
                 floor_play = max(self._reported_play(t_play, max(play, 0)),
                                  by_clock - UNDERRUN_MARGIN_ROWS, 0)
                 target = play + 1 + lead_rows
-            stats["play"], stats["nxt"] = play, nxt
+            stats.play, stats.nxt = play, nxt
             # the rows of this slot's credit, bound by the lead, the ring as last reported, the table
             burst = 0
             while credit > 0 and nxt < n and nxt < target and nxt - floor_play < ring:
@@ -234,11 +246,11 @@ class BufferedStreamer:
                 credit -= 1
                 burst += 1
                 nxt += 1
-            stats["nxt"] = nxt
+            stats.nxt = nxt
             if burst:
                 rec.last_index = nxt - 1
                 if t_play is not None:
-                    stats["refills"] += 1
+                    stats.refills += 1
             if t_play is None and nxt >= min(lead_rows, n):
                 send(self._play)
                 t_play = self._clock_ns()
@@ -266,7 +278,7 @@ class BufferedStreamer:
         if not said and play - nxt < UNDERRUN_MARGIN_ROWS:
             return
         row = min(nxt, self.n - 1)
-        self._stats["underrun_row"] = row
+        self._stats.underrun_row = row
         late = self._late_record()
         worst_ms = float(late.max(initial=0)) / 1e6
         # the ring drains while the host stalls: the stalls of the last second had to be covered
@@ -298,7 +310,7 @@ class BufferedStreamer:
             return nxt
         if self._sent_ns[head] > t_page - RESEND_AGE_NS:
             return nxt  # sent too recently to be in that page
-        self._stats["resends"] += nxt - head
+        self._stats.resends += nxt - head
         return head
 
     def _send_stop(self, result: StreamResult) -> None:
@@ -332,15 +344,15 @@ class BufferedStreamer:
         late = self._late_record()
         stalls = late[late > self.period_ns]
         summary = self._reader.summary()
-        underrun = self._stats["underrun_row"] is not None
+        underrun = self._stats.underrun_row is not None
         return BufferedReport(
             lead_target_ms=self.lead_target_ms, ring_rows=self.ring_rows,
             lead_min_ms=float(lead_ms.min()) if lead_ms.size else 0.0,
             lead_p1_ms=float(np.percentile(lead_ms, 1)) if lead_ms.size else 0.0,
             lead_median_ms=float(np.median(lead_ms)) if lead_ms.size else 0.0,
-            refills=int(self._stats["refills"]), resends=int(self._stats["resends"]),
+            refills=int(self._stats.refills), resends=int(self._stats.resends),
             holes=summary.holes, underruns=max(summary.underruns, int(underrun)),
             late_max_ms=float(late.max(initial=0)) / 1e6,
             stalls=int(stalls.size), stalled_ms=float(stalls.sum()) / 1e6,
-            underrun_row=self._stats["underrun_row"], rows_sent=int(self._stats["nxt"]),
-            queued_at_stop=max(0, int(self._stats["nxt"]) - int(self._stats["play"]) - 1))
+            underrun_row=self._stats.underrun_row, rows_sent=int(self._stats.nxt),
+            queued_at_stop=max(0, int(self._stats.nxt) - int(self._stats.play) - 1))

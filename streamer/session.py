@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import os
 import sys
+import time
 import uuid
 from dataclasses import dataclass
 from pathlib import Path
@@ -223,7 +224,7 @@ def run_session(table: StreamTable, stream: StreamConfig, link: LinkOptions, *,
                          option="protocol", fix="use {protocol} native with {dry_run}")
     adapter = adapter_cls(table, transport.kind, stream)
     check_bus_load(adapter, DRY_RUN_BITRATE if sim_channel else transport.bitrate)
-    sleep_kw = {} if sleep_s is None else {"sleep_s": sleep_s}
+    sleep = time.sleep if sleep_s is None else sleep_s
     handshake = reader = buffered = None
     with transport:
         sim = (SimulatedBase(table, sim_channel, base_id=stream.base_id,
@@ -243,12 +244,12 @@ def run_session(table: StreamTable, stream: StreamConfig, link: LinkOptions, *,
             if handshake is not None and handshake.buffered:
                 assert reader is not None
                 runner = BufferedStreamer(transport, adapter, reader, rate_hz=table.rate_hz,
-                                          lead_ms=playback.lead_ms, **sleep_kw)
+                                          lead_ms=playback.lead_ms, sleep_s=sleep)
             else:
                 runner = Streamer(transport, adapter, rate_hz=table.rate_hz,
                                   max_wheel_accel_radps2=table.robot.max_wheel_accel_radps2,
                                   spin_ns=spin_ns, max_skipped=max_skipped, progress=progress,
-                                  **sleep_kw)
+                                  sleep_s=sleep)
                 monitor = None if sim else monitor_for(adapter, stream, link.interface, link.channel)
             if before_start is not None:
                 before_start(runner, transport)
@@ -280,7 +281,6 @@ def run_session(table: StreamTable, stream: StreamConfig, link: LinkOptions, *,
 
 
 def _now_ns() -> int:
-    import time
     return time.perf_counter_ns()
 
 

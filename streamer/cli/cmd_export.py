@@ -63,8 +63,7 @@ def render(table: SetpointTable, fmt: str, path: str, *, prefix: str = DEFAULT_P
     """The dump of ``table`` in format ``fmt``; raises TableError if it cannot be made."""
     if fmt == "csv":
         return table_csv(table, units)
-    common = dict(rate_hz=table.rate_hz, scale_radps_per_lsb=table.scale_radps_per_lsb,
-                  crc32=table.crc32)
+    rate_hz, scale, crc32 = table.rate_hz, table.scale_radps_per_lsb, table.crc32
     robot = table.robot
     try:
         if fmt == "c-header":
@@ -73,8 +72,9 @@ def render(table: SetpointTable, fmt: str, path: str, *, prefix: str = DEFAULT_P
             return c_header(table.payload_lsb(), comments=header_comments(table, path),
                             prefix=prefix, accel_step_lsb=table_accel_step_lsb(table),
                             max_speed_lsb=max_speed, mission_sha256=table.mission_sha256,
-                            **common)
-        return table_bin(table.payload_lsb(), **common)
+                            rate_hz=rate_hz, scale_radps_per_lsb=scale, crc32=crc32)
+        return table_bin(table.payload_lsb(), rate_hz=rate_hz, scale_radps_per_lsb=scale,
+                         crc32=crc32)
     except DumpError as err:
         raise TableError(f"cannot be dumped as {fmt}: {err}", source=path,
                          fix="re-plan it with other [stream] settings") from err
