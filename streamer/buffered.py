@@ -5,9 +5,10 @@ After the handshake agreed on buffered mode, the firmware keeps a ring of
 (``firmware_protocol/PROTOCOL.md`` section 5.6).  This scheduler:
 
 * sends CLEAR(0), then queues rows (the adapter's precomputed QUEUE ticks, only
-  indexed here) one per slot, ``REFILL_ROWS_PER_TICK`` slots per period, so a
-  refill is a small burst spread over the period and the bus load stays what
-  ``python -m firmware_protocol busload`` shows for buffered mode;
+  indexed here) at one row per slot, ``REFILL_ROWS_PER_TICK`` slots per period: a
+  wake-up sends the rows of the slots since the last one, at most ``BURST_ROWS``,
+  so a refill is a small burst, spread over the period, and the average stays
+  the bus load ``python -m firmware_protocol busload`` shows for buffered mode;
 * sends PLAY once the lead (``lead_ms``) is in the ring, then keeps the lead:
   the play index is the later of the host clock's estimate and the latest
   STATUS BUFFER page (extrapolated), and a row is never queued beyond the ring

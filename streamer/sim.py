@@ -5,7 +5,10 @@ It is firmware, not a mirror of the sender: frames go through
 states, ramps at the accel step, EMERGENCY latch, handshake).  Its control tick is
 phase-locked to the host: it ticks right after each tick the host sends, and once
 per period of silence (by the frames' own arrival stamps), so the watchdog counts
-firmware ticks.  It answers a CONFIG with its STATUS echo (and sends STATUS from
+firmware ticks.  Once the handshake selected buffered mode it ticks on its own ideal
+clock instead (every period, frames or not, computed from the frames' arrival
+stamps): a queued row is playable at firmware time t_k only if it arrived before
+t_k, so a host stall shows up exactly as far as the lead did not cover it.  It answers a CONFIG with its STATUS echo (and sends STATUS from
 then on).  The motor outputs (controller units) are turned back into rad/s at the
 wheel (scale, gear ratio, directions) and through the forward kinematics into a
 body twist.  The receive thread only feeds the receiver and keeps the applied
