@@ -1,7 +1,8 @@
 """The buffered-playback integration of tests/test_buffered_emulator.py on SocketCAN (vcan0):
 ``omnistream stream --interface socketcan`` against ``python -m firmware_protocol emulate --can``,
 each in its own process.  Runs where tests/conftest.py finds vcan0 (this host, or the VM of
-tools/vcan-vm, several times slower: content is asserted, never timing, and the leads are long)."""
+tools/vcan-vm, several times slower: content is asserted, never timing).  In the VM the emulator
+cannot keep a 1 kHz clock, so the table runs at 250 Hz (watchdog 5 ticks) with long leads."""
 
 from __future__ import annotations
 
@@ -11,12 +12,26 @@ import pytest
 
 pytest.importorskip("tests.vcan_support")
 
+from tests.hoststream import short_table  # noqa: E402
 from tests.test_buffered_emulator import (check_100ms_stop, check_300ms_stop,  # noqa: E402,F401
-                                          check_sigint, reaper, table)
+                                          check_sigint, reaper)
 
 pytestmark = [pytest.mark.vcan,
               pytest.mark.skipif(shutil.which("cc") is None, reason="no C compiler")]
-VM_LEAD_MS = "250"  # as long as the 256-row ring allows at 1 kHz
+RATE_HZ = 250
+LEAD_MS = "400"  # 100 rows at 250 Hz
+# the emulator at the table's rate, with the accel step the host computes there (400 rad/s^2 over
+# 4 ms at 0.01 rad/s per LSB)
+EMULATOR = ("--rate", str(RATE_HZ), "--accel-step", "160")
+
+
+@pytest.fixture(scope="module")
+def table(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("bufvcan")
+    table = short_table(tmp, length_m=0.8, speed_mps=0.5, rate_hz=RATE_HZ)
+    path = tmp / "short250.npz"
+    table.save(path)
+    return path, table.payload_lsb()
 
 
 def can_links(channel: str) -> tuple[list[str], list[str]]:
@@ -25,13 +40,15 @@ def can_links(channel: str) -> tuple[list[str], list[str]]:
 
 def test_vcan_buffered_100ms_stop_changes_nothing_live_shows_the_hole(tmp_path, table, reaper,
                                                                       vcan_channel):
-    check_100ms_stop(tmp_path, table, can_links(vcan_channel), reaper, lead_ms=VM_LEAD_MS)
+    check_100ms_stop(tmp_path, table, can_links(vcan_channel), reaper, lead_ms=LEAD_MS,
+                     emu_args=EMULATOR)
 
 
 def test_vcan_300ms_stop_past_a_100ms_lead_is_a_clean_underrun(tmp_path, table, reaper,
                                                                 vcan_channel):
-    check_300ms_stop(tmp_path, table, can_links(vcan_channel), reaper)
+    check_300ms_stop(tmp_path, table, can_links(vcan_channel), reaper, emu_args=EMULATOR)
 
 
 def test_vcan_sigint_with_a_full_ring_ramps_out_at_once(tmp_path, table, reaper, vcan_channel):
-    check_sigint(tmp_path, table, can_links(vcan_channel), reaper, lead_ms=VM_LEAD_MS)
+    check_sigint(tmp_path, table, can_links(vcan_channel), reaper, lead_ms=LEAD_MS,
+                 emu_args=EMULATOR)

@@ -24,7 +24,7 @@ from firmware_protocol.messages import (ControlConfigA, ControlConfigB, StatusEc
                                         StatusState)
 from firmware_protocol.serial import encode_serial_multiplexed
 from streamer.mission import load_mission
-from streamer.table import build_table
+from streamer.tablebuild import build_table
 from tests.emulator_support import (ACCEL_STEP_LSB, MOVING_END, EmulatorRun, Reaper,
                                     assert_no_step, assert_states_are_consistent, exact_ticks,
                                     start_streamer, stall, summary_counts, wait_streaming)
