@@ -18,6 +18,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable
 
+import firmware_protocol as fp
+
 from .errors import InputError
 from .buffered import DEFAULT_LEAD_MS, BufferedReport, BufferedStreamer
 from .handshake import DEFAULT_HANDSHAKE_MS, Handshake, run_handshake
@@ -38,6 +40,7 @@ from .transport.serial_port import DEFAULT_BAUD
 if TYPE_CHECKING:
     from .table import SetpointTable
 
+FINAL_STATE_WAIT_S = 0.1  # after the STOP: how long the report waits for the firmware to say it stops
 DRY_RUN_BITRATE = 1_000_000  # the load a dry run reports is for a 1 Mbit/s bus
 # buses on which a second bus object of the same process receives what the first sends (socketcan:
 # the kernel's local loopback), so the simulated base can sit on them; virtual is the default
@@ -259,7 +262,8 @@ def run_session(table: StreamTable, stream: StreamConfig, link: LinkOptions, *,
                 else:
                     result = runner.run()
             if reader is not None:  # the firmware's state after the STOP, for the report
-                reader.wait_state_after(_now_ns(), 0.05)
+                reader.wait_state_after(_now_ns(), FINAL_STATE_WAIT_S,
+                                        lambda page: page.state != fp.ReceiverState.ARMED)
         finally:
             if reader is not None:
                 reader.stop()

@@ -121,15 +121,17 @@ class StatusReader:
             self._thread.join(1.0)
             self._thread = None
 
-    def wait_state_after(self, t_ns: int, timeout_s: float) -> Any:
-        """The first STATE page that arrived after ``t_ns``, waiting up to ``timeout_s``; or None."""
+    def wait_state_after(self, t_ns: int, timeout_s: float,
+                         done: Callable[[Any], bool] = lambda page: True) -> Any:
+        """The latest STATE page that arrived after ``t_ns`` once ``done(page)`` holds for it,
+        waiting up to ``timeout_s``; else the latest page after ``t_ns``, or None."""
         end_ns = self._clock_ns() + int(timeout_s * 1e9)
         while True:
             latest = self.state
-            if latest is not None and latest[1] > t_ns:
+            if latest is not None and latest[1] > t_ns and done(latest[0]):
                 return latest[0]
             if self._clock_ns() >= end_ns:
-                return None
+                return latest[0] if latest is not None and latest[1] > t_ns else None
             time.sleep(POLL_S)
 
     def summary(self) -> "FirmwareSummary":
