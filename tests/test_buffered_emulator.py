@@ -64,17 +64,23 @@ def pty_links(pair: tuple[str, str]) -> tuple[list[str], list[str]]:
     return ["--serial", pair[0]], ["--serial", pair[1]]
 
 
+def after_startup() -> None:
+    """On this host: the table plays 0.8 s after the streamer's first line."""
+    time.sleep(0.8)
+
+
 def run_pair(reaper, tmp_path, links, source, *stream_args, stop_for_s=0.0, sigint=False,
-             emu_args=()):
+             emu_args=(), playing=after_startup, realtime=True):
     """Emulator (buffered-capable) + streamer; returns (streamer rc, stdout, stderr, counts, trace)."""
     tmp_path.mkdir(exist_ok=True)
     run = EmulatorRun(reaper, tmp_path, links[0], 3, "--mode", "buffered", *emu_args)
-    streamer = start_streamer(reaper, source, links[1], *stream_args)
+    streamer = start_streamer(reaper, source, links[1], *stream_args,
+                              *(("--realtime",) if realtime else ()))
     wait_streaming(streamer)
+    playing()  # returns once the table is playing, mid-table
     if stop_for_s:
-        stall(streamer, after_s=0.8, for_s=stop_for_s)
+        stall(streamer, after_s=0.0, for_s=stop_for_s)
     if sigint:
-        time.sleep(0.8)
         os.kill(streamer.pid, signal.SIGINT)
     out, err = streamer.communicate(timeout=600)
     time.sleep(0.1)  # the emulator's ticks after the STOP frames
@@ -103,12 +109,12 @@ def test_sigint_with_a_full_ring_ramps_out_at_once(tmp_path, table, pty_pair, re
     check_sigint(tmp_path, table, pty_links(pty_pair), reaper)
 
 
-def check_100ms_stop(tmp_path, table, links, reaper, lead_ms=LEAD_MS, emu_args=()):
+def check_100ms_stop(tmp_path, table, links, reaper, lead_ms=LEAD_MS, emu_args=(), **where):
     source, payload = table
     n = len(payload)
     rc, out, err, counts, trace = run_pair(reaper, tmp_path / "b", links, source, "--mode",
-                                           "buffered", "--lead-ms", lead_ms, "--realtime",
-                                           stop_for_s=0.1, emu_args=emu_args)
+                                           "buffered", "--lead-ms", lead_ms,
+                                           stop_for_s=0.1, emu_args=emu_args, **where)
     assert rc == 0, err
     assert "mode buffered" in out and "underruns 0" in out
     assert (counts["holes"], counts["underruns"], counts["watchdog trips"]) == (0, 0, 0), counts
@@ -122,12 +128,12 @@ def check_100ms_stop(tmp_path, table, links, reaper, lead_ms=LEAD_MS, emu_args=(
     exact = [k for k in armed[first:first + n] if (trace.w[k] == payload[trace.seq[k]]).all()]
     assert len(exact) >= n - 5  # the rows as planned (ramp-in from rest aside)
     assert_no_step(trace)
-    host_late_ms = float(out.split("host late      longest ")[1].split(" ms")[0])
-    assert host_late_ms >= 90  # the stop happened (late by it, give or take a slot), absorbed
+    stalls = int(out.split("host late      longest ")[1].split("; ")[1].split(" stalls")[0])
+    assert stalls >= 1 and "absorbed by the lead" in out  # the stop happened, the lead took it
 
     # the same link, a fresh emulator: live mode under the same stop
     rc, out, err, counts, trace = run_pair(reaper, tmp_path / "l", links, source, "--mode", "live",
-                                           "--realtime", stop_for_s=0.1, emu_args=emu_args)
+                                           stop_for_s=0.1, emu_args=emu_args, **where)
     assert rc == 0, err
     assert "stall cost     live mode" in out
     assert counts["watchdog trips"] >= 1, counts
@@ -136,11 +142,11 @@ def check_100ms_stop(tmp_path, table, links, reaper, lead_ms=LEAD_MS, emu_args=(
     assert_no_step(trace)
 
 
-def check_300ms_stop(tmp_path, table, links, reaper, emu_args=()):
+def check_300ms_stop(tmp_path, table, links, reaper, emu_args=(), **where):
     source, payload = table
     rc, out, err, counts, trace = run_pair(reaper, tmp_path, links, source, "--mode", "buffered",
-                                           "--lead-ms", "100", "--realtime", stop_for_s=0.3,
-                                           emu_args=emu_args)
+                                           "--lead-ms", "100", stop_for_s=0.3,
+                                           emu_args=emu_args, **where)
     assert rc == 1
     assert "underrun at row" in err and "would have covered it" in err, err
     assert counts["underruns"] >= 1 and counts["watchdog trips"] == 0, counts
@@ -154,11 +160,11 @@ def check_300ms_stop(tmp_path, table, links, reaper, emu_args=()):
     assert played[0] == 0 and (np.diff(played) >= 0).all() and (np.diff(played) <= 1).all()
 
 
-def check_sigint(tmp_path, table, links, reaper, lead_ms=LEAD_MS, emu_args=()):
+def check_sigint(tmp_path, table, links, reaper, lead_ms=LEAD_MS, emu_args=(), **where):
     source, payload = table
     rc, out, err, counts, trace = run_pair(reaper, tmp_path, links, source, "--mode", "buffered",
-                                           "--lead-ms", lead_ms, "--realtime", sigint=True,
-                                           emu_args=emu_args)
+                                           "--lead-ms", lead_ms, sigint=True,
+                                           emu_args=emu_args, **where)
     assert rc == 130, err
     queued = int(err.split("sent at once with ")[1].split(" rows")[0])
     assert queued >= 50  # the ring was full when the STOP went out (the lead is 100+ rows)

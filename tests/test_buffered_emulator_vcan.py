@@ -7,8 +7,11 @@ cannot keep a 1 kHz clock, so the table runs at 250 Hz (watchdog 5 ticks) with l
 from __future__ import annotations
 
 import shutil
+import time
 
 import pytest
+
+import firmware_protocol as fp
 
 pytest.importorskip("tests.vcan_support")
 
@@ -34,21 +37,47 @@ def table(tmp_path_factory):
     return path, table.payload_lsb()
 
 
+PLAYING_ROW = 150  # a queued row this far into the table is sent only while the ring plays
+
+
 def can_links(channel: str) -> tuple[list[str], list[str]]:
     return ["--can", channel], ["--interface", "socketcan", "--channel", channel]
+
+
+def when_playing(channel: str):
+    """Returns once vcan0 carries the SYNC of row PLAYING_ROW (the VM starts slowly: no clock)."""
+    def wait() -> None:
+        import can
+        sync_id = fp.DEFAULT_BASE_ID + 2
+        with can.Bus(interface="socketcan", channel=channel) as bus:
+            deadline = time.monotonic() + 600
+            while time.monotonic() < deadline:
+                msg = bus.recv(1.0)
+                if (msg is not None and msg.arbitration_id == sync_id and msg.dlc == 4
+                        and int.from_bytes(msg.data[:2], "little") >= PLAYING_ROW):
+                    return
+        raise AssertionError(f"no SYNC of row {PLAYING_ROW} on {channel}")
+    return wait
+
+
+def vm(channel: str) -> dict:
+    """How the VM runs these: wait for the table on the bus; no SCHED_FIFO (one vCPU, which the
+    emulator and this test need too)."""
+    return {"playing": when_playing(channel), "realtime": False}
 
 
 def test_vcan_buffered_100ms_stop_changes_nothing_live_shows_the_hole(tmp_path, table, reaper,
                                                                       vcan_channel):
     check_100ms_stop(tmp_path, table, can_links(vcan_channel), reaper, lead_ms=LEAD_MS,
-                     emu_args=EMULATOR)
+                     emu_args=EMULATOR, **vm(vcan_channel))
 
 
 def test_vcan_300ms_stop_past_a_100ms_lead_is_a_clean_underrun(tmp_path, table, reaper,
                                                                 vcan_channel):
-    check_300ms_stop(tmp_path, table, can_links(vcan_channel), reaper, emu_args=EMULATOR)
+    check_300ms_stop(tmp_path, table, can_links(vcan_channel), reaper, emu_args=EMULATOR,
+                     **vm(vcan_channel))
 
 
 def test_vcan_sigint_with_a_full_ring_ramps_out_at_once(tmp_path, table, reaper, vcan_channel):
     check_sigint(tmp_path, table, can_links(vcan_channel), reaper, lead_ms=LEAD_MS,
-                 emu_args=EMULATOR)
+                 emu_args=EMULATOR, **vm(vcan_channel))
