@@ -27,8 +27,13 @@ def table_path(tmp_path_factory):
     return path
 
 
+# These check the live wire and report; buffered playback (the dry run's default) has its own
+# tests (test_buffered_dryrun.py), where a host stall past the lead is an underrun by design.
+LIVE = ("--mode", "live")
+
+
 def test_dry_run_of_a_table_reports_the_simulated_base(table_path):
-    proc = run_cli("stream", table_path, "--dry-run", "--quiet")
+    proc = run_cli("stream", table_path, "--dry-run", "--quiet", *LIVE)
     assert proc.returncode == 0, proc.stderr
     assert "CRC 0" in proc.stdout and "reason end of table" in proc.stdout
     assert float(re.search(r"pose error\s+([0-9.]+) mm", proc.stdout).group(1)) < 1.0
@@ -36,14 +41,14 @@ def test_dry_run_of_a_table_reports_the_simulated_base(table_path):
 
 def test_dry_run_of_a_mission_plans_at_the_rate_asked(tmp_path):
     mission = write_mission(tmp_path, 0.3, 0.4)
-    proc = run_cli("stream", mission, "--dry-run", "--quiet", "--rate", "500")
+    proc = run_cli("stream", mission, "--dry-run", "--quiet", "--rate", "500", *LIVE)
     assert proc.returncode == 0, proc.stderr
     assert "at 500 Hz" in proc.stdout
 
 
 def test_log_records_every_frame_sent_in_candump_format(table_path, tmp_path):
     log = tmp_path / "sent.log"
-    proc = run_cli("stream", table_path, "--dry-run", "--quiet", "--log", log)
+    proc = run_cli("stream", table_path, "--dry-run", "--quiet", "--log", log, *LIVE)
     assert proc.returncode == 0, proc.stderr
     frames = int(re.search(r"frames sent\s+(\d+)", proc.stdout).group(1))
     logged = list(can.LogReader(str(log)))
@@ -99,7 +104,7 @@ def test_unopenable_can_bus_is_exit_1(table_path):
 
 
 def test_example_missions_stream_in_a_dry_run():
-    proc = run_cli("stream", EXAMPLES / "table2.toml", "--dry-run", "--quiet")
+    proc = run_cli("stream", EXAMPLES / "table2.toml", "--dry-run", "--quiet", *LIVE)
     assert proc.returncode == 0, proc.stderr
     assert "reason end of table" in proc.stdout and "CRC 0" in proc.stdout
 
