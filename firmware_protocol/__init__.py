@@ -13,9 +13,9 @@ from .codec import (CAN_FRAME_RECORD_SIZE, CanTickFrames, can_frame_record, can_
                     encode_can_tick, encode_can_ticks)
 from .crc import crc8, crc16_ccitt_false
 from .definition import (BUFFER_ROWS, CAN_MESSAGES, DEFAULT_BASE_ID, DEFAULT_SCALE_RADPS_PER_LSB,
-                         DEFAULT_SERIAL_BAUD, INT16_MAX, INT16_MIN, MAX_BASE_ID, MAX_WHEELS,
-                         PROTOCOL_VERSION, SERIAL_MESSAGES, WATCHDOG_MS, ConfigResult, ControlOp,
-                         ErrorFlag, Flag, Mode, ReceiverState, StatusFlag, StatusKind, StopReason)
+                         DEFAULT_SERIAL_BAUD, INT16_MAX, INT16_MIN, MAX_BASE_ID, MAX_WHEELS, PROTOCOL_VERSION,
+                         SERIAL_MESSAGES, WATCHDOG_MS, ConfigResult, ControlOp, ErrorFlag, Flag, Mode,
+                         ReceiverState, StatusFlag, StatusKind, StopReason)
 from .errors import DecodeError, EncodeError, ProtocolError
 from .latch import AppliedSetpoint, CanLatch, LatchErrors
 from .receiver import Receiver, ReceiverConfig
@@ -32,11 +32,10 @@ __all__ = [
     "AppliedSetpoint", "BUFFER_ROWS", "BusLoad", "CAN_FRAME_RECORD_SIZE", "CAN_MESSAGES", "CanFeedback",
     "CanLatch", "CanSetpoint", "CanStop", "CanSync", "CanTickFrames", "ConfigResult", "ControlClear",
     "ControlConfigA", "ControlConfigB", "ControlHold", "ControlOp", "ControlPlay", "DEFAULT_BASE_ID",
-    "Mode", "Receiver", "ReceiverConfig", "ReceiverState", "SerialControl", "SerialFeedback",
-    "StatusBuffer", "StatusCounters", "StatusEchoA", "StatusEchoB", "StatusKind", "StatusState",
-    "encode_serial_feedback", "encode_serial_multiplexed", "DEFAULT_SERIAL_BAUD", "INT16_MAX",
-    "INT16_MIN", "DEFAULT_SCALE_RADPS_PER_LSB", "DecodeError", "EncodeError", "ErrorFlag", "Flag",
-    "LatchErrors",
+    "DEFAULT_SCALE_RADPS_PER_LSB", "DEFAULT_SERIAL_BAUD", "DecodeError", "EncodeError", "ErrorFlag", "Flag",
+    "INT16_MAX", "INT16_MIN", "LatchErrors", "Mode", "Receiver", "ReceiverConfig", "ReceiverState",
+    "SerialControl", "SerialFeedback", "StatusBuffer", "StatusCounters", "StatusEchoA", "StatusEchoB",
+    "StatusKind", "StatusState", "encode_serial_feedback", "encode_serial_multiplexed",
     "MAX_BASE_ID", "MAX_WHEELS", "PROTOCOL_VERSION", "ProtocolError", "SERIAL_MESSAGES", "SerialErrors",
     "SerialFrameError", "SerialSetpoint", "SerialStatus", "SerialStop", "SerialStreamDecoder",
     "StatusFlag", "StopReason", "WATCHDOG_MS", "can_frame_bits", "can_frame_record", "can_frame_records", "can_id", "can_load",

@@ -16,8 +16,7 @@ import sys
 from collections.abc import Sequence
 
 from .busload import busload_report
-from .definition import REFILL_ROWS_PER_TICK
-from .definition import DEFAULT_SERIAL_BAUD, MAX_WHEELS
+from .definition import DEFAULT_SERIAL_BAUD, MAX_WHEELS, REFILL_ROWS_PER_TICK
 from . import emulator
 from .errors import ProtocolError
 from .generate import REGENERATE_COMMAND, generate, stale_files

@@ -126,33 +126,6 @@ def serial_load(n_wheels: int, rate_hz: float, baud: float,
     return BusLoad("native serial", rate, bits, bits, _positive("baud", baud))
 
 
-def busload_report(n_wheels: int, rate_hz: float, bitrate: float, baud: float,
-                   feedback_rate_hz: float = 0.0, refill_rows: int = REFILL_ROWS_PER_TICK) -> str:
-    """The text ``python -m firmware_protocol busload`` prints (also quoted in PROTOCOL.md)."""
-    dlcs = native_can_dlcs(n_wheels)
-    frames = " + ".join(f"{can_frame_bits(d)} (DLC {d})" for d in dlcs)
-    can = native_can_load(n_wheels, rate_hz, bitrate, feedback_rate_hz)
-    serial = serial_load(n_wheels, rate_hz, baud)
-    refill_can = buffered_refill_can_load(n_wheels, rate_hz, bitrate, refill_rows)
-    refill_serial = buffered_refill_serial_load(n_wheels, rate_hz, baud, refill_rows)
-    def verdict(load: float) -> str:
-        return "  -> exceeds the link capacity: lower the rate or raise the bit rate" if load > 1 else ""
-
-    lines = [
-        f"native protocol, {n_wheels} wheels at {rate_hz:g} Hz",
-        f"CAN per tick: {frames} = {sum(can_frame_bits(d) for d in dlcs)} bits worst case "
-        f"(11-bit id, stuffing, 3-bit intermission)",
-        f"  {can.describe()}", verdict(can.load),
-        f"serial per tick: {serial_frame_bytes(n_wheels)} bytes (COBS + 0x00) x 10 bits (8N1)",
-        f"  {serial.describe()}", verdict(serial.load),
-        f"buffered mode, worst case: a refill of {refill_rows} queued rows every tick period",
-        f"  {refill_can.describe()}", verdict(refill_can.load),
-        f"  {refill_serial.describe()}", verdict(refill_serial.load),
-    ]
-    return "\n".join(line for line in lines if line)
-
-
-
 def _rows(rows_per_tick: int) -> int:
     if isinstance(rows_per_tick, bool) or not isinstance(rows_per_tick, int) or rows_per_tick < 1:
         raise ParameterError(f"rows_per_tick = {rows_per_tick!r}; expected an integer >= 1")
@@ -187,3 +160,29 @@ def buffered_refill_serial_load(n_wheels: int, rate_hz: float, baud: float,
     k = _rows(rows_per_tick)
     return BusLoad(f"buffered serial refill ({k} rows/tick)", one.frames_per_s * k,
                    one.worst_bits_per_s * k, one.nominal_bits_per_s * k, one.capacity_bps)
+
+
+def busload_report(n_wheels: int, rate_hz: float, bitrate: float, baud: float,
+                   feedback_rate_hz: float = 0.0, refill_rows: int = REFILL_ROWS_PER_TICK) -> str:
+    """The text ``python -m firmware_protocol busload`` prints (also quoted in PROTOCOL.md)."""
+    dlcs = native_can_dlcs(n_wheels)
+    frames = " + ".join(f"{can_frame_bits(d)} (DLC {d})" for d in dlcs)
+    can = native_can_load(n_wheels, rate_hz, bitrate, feedback_rate_hz)
+    serial = serial_load(n_wheels, rate_hz, baud)
+    def verdict(load: float) -> str:
+        return "  -> exceeds the link capacity: lower the rate or raise the bit rate" if load > 1 else ""
+
+    lines = [
+        f"native protocol, {n_wheels} wheels at {rate_hz:g} Hz",
+        f"CAN per tick: {frames} = {sum(can_frame_bits(d) for d in dlcs)} bits worst case "
+        f"(11-bit id, stuffing, 3-bit intermission)",
+        f"  {can.describe()}", verdict(can.load),
+        f"serial per tick: {serial_frame_bytes(n_wheels)} bytes (COBS + 0x00) x 10 bits (8N1)",
+        f"  {serial.describe()}", verdict(serial.load),
+        f"buffered mode, worst case: a refill of {refill_rows} queued rows every tick period",
+        f"  {(refill_can := buffered_refill_can_load(n_wheels, rate_hz, bitrate, refill_rows)).describe()}",
+        verdict(refill_can.load),
+        f"  {(refill_serial := buffered_refill_serial_load(n_wheels, rate_hz, baud, refill_rows)).describe()}",
+        verdict(refill_serial.load),
+    ]
+    return "\n".join(line for line in lines if line)

@@ -213,7 +213,7 @@ def encode_can_frame(message: CanMessageValue, base_id: int = DEFAULT_BASE_ID) -
         items = tuple(raw) if field.count > 1 else (raw,)
         if len(items) != field.count:
             raise EncodeError(f"{spec.name}.{field.name}: {len(items)} values, expected {field.count}")
-        values += [check_int(f"{spec.name}.{field.name}", v, field.wire.min_value, field.wire.max_value)
+        values += [check_int(f"{spec.name}.{field.name}", v, int(field.wire.min_value), int(field.wire.max_value))
                    for v in items]
     return (check_base_id(base_id) + spec.id_offset, STRUCTS[spec.name].pack(*values))
 

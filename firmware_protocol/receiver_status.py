@@ -5,18 +5,42 @@ serial, and FEEDBACK builders.  A mixin of ``receiver.Receiver``, the twin of th
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 from .codec import encode_can_feedback
-from .definition import COUNTERS_EVERY, PROTOCOL_VERSION, Mode, ReceiverState, StatusFlag
+from .definition import COUNTERS_EVERY, PROTOCOL_VERSION, ConfigResult, ErrorFlag, Mode, ReceiverState, StatusFlag
 from .messages import StatusBuffer, StatusCounters, StatusEchoA, StatusEchoB, StatusState
 from .serial import encode_serial_feedback, encode_serial_multiplexed
 from .variants import pack_variant
+
+if TYPE_CHECKING:
+    from .receiver_types import ReceiverConfig, Snapshot
 
 ECHO_A, ECHO_B, STATE, BUFFER, COUNTERS = 1, 2, 4, 8, 16  # OMNI_RX_TX_*, sent lowest bit first
 
 
 class StatusPages:
     """STATUS scheduling and building; expects the attributes ``Receiver`` defines."""
+
+    cfg: ReceiverConfig
+    state: ReceiverState
+    prev_state: ReceiverState
+    mode: Mode
+    playing: bool
+    period_tick: int
+    periods: int
+    status_ticks: int
+    tx_can: int
+    tx_serial: int
+    errors_latched: int
+    echo_result: int
+    _snapshot: Snapshot
+
+    def _counter_names(self) -> tuple[str, ...]:
+        raise NotImplementedError
+
+    def _scale_f32(self) -> float:
+        raise NotImplementedError
 
     def _schedule_status(self) -> None:
         due = 0
@@ -41,13 +65,14 @@ class StatusPages:
         if page == ECHO_A:
             return StatusEchoA(PROTOCOL_VERSION, self.cfg.wheels, Mode(int(self.cfg.modes)), self.cfg.rate_mhz)
         if page == ECHO_B:
-            return StatusEchoB(self.echo_result, self.cfg.accel_step_lsb, self._scale_f32())
+            return StatusEchoB(ConfigResult(self.echo_result), self.cfg.accel_step_lsb, self._scale_f32())
         if page == STATE:
             errors, self.errors_latched = self.errors_latched, 0
             status = StatusFlag(int(o.status) | (StatusFlag.FAULT if errors else 0))
             rx_errors = sum(c[k] for k in ("crc", "missing", "bad_frame", "serial", "wrong_count",
                                            "rejected_rows", "overflow"))
-            return StatusState(o.state, status, errors, o.seq, rx_errors & 0xFF, c["watchdog_trips"] & 0xFF)
+            return StatusState(o.state, status, ErrorFlag(errors), o.seq, rx_errors & 0xFF,
+                               c["watchdog_trips"] & 0xFF)
         if page == BUFFER:
             return StatusBuffer(o.state, o.play, o.level, c["holes"] & 0xFF, c["underruns"] & 0xFF)
         return StatusCounters(PROTOCOL_VERSION, c["seq_gaps"] & 0xFF, c["crc"] & 0xFF, c["missing"] & 0xFF,

@@ -9,11 +9,12 @@ from __future__ import annotations
 import math
 import struct
 from dataclasses import fields as dataclass_fields
+from typing import Any
 
 from ._checks import check_int
 from .definition import CAN_BY_NAME, Field, Variant
 from .errors import DecodeError, EncodeError
-from .messages import VARIANT_CLASSES, enum_value
+from .messages import VARIANT_CLASSES, ControlValue, StatusValue, enum_value
 
 _MESSAGES = ("CONTROL", "STATUS")
 VARIANTS: dict[str, dict[int, Variant]] = {
@@ -52,7 +53,7 @@ def pack_variant(value: object) -> bytes:
     return STRUCTS[(name, int(variant.code))].pack(int(variant.code), *values)
 
 
-def unpack_variant(name: str, data: bytes) -> object:
+def unpack_variant(name: str, data: bytes) -> ControlValue | StatusValue:
     """Decode the payload of message ``name`` ("CONTROL" or "STATUS").
 
     Raises ``DecodeError`` for an empty payload, an unknown selector or a length other
@@ -66,5 +67,6 @@ def unpack_variant(name: str, data: bytes) -> object:
     if len(data) != variant.size:
         raise DecodeError(f"{name} {variant.name}: {len(data)} bytes, expected {variant.size}")
     raw = STRUCTS[(name, data[0])].unpack(bytes(data))[1:]
-    cls = VARIANT_CLASSES[name][variant.name]
-    return cls(**{f.name: enum_value(f.enum_name, v) for f, v in zip(variant.fields, raw)})
+    cls: type[ControlValue | StatusValue] = VARIANT_CLASSES[name][variant.name]
+    values: dict[str, Any] = {f.name: enum_value(f.enum_name, v) for f, v in zip(variant.fields, raw)}
+    return cls(**values)

@@ -5,9 +5,10 @@ After the handshake agreed on buffered mode, the firmware keeps a ring of
 (``firmware_protocol/PROTOCOL.md`` section 5.6).  This scheduler:
 
 * sends CLEAR(0), then queues rows (the adapter's precomputed QUEUE ticks, only
-  indexed here) one per slot, ``REFILL_ROWS_PER_TICK`` slots per period, so a
-  refill is a small burst spread over the period and the bus load stays what
-  ``python -m firmware_protocol busload`` shows for buffered mode;
+  indexed here) at one row per slot, ``REFILL_ROWS_PER_TICK`` slots per period: a
+  wake-up sends the rows of the slots since the last one, at most ``BURST_ROWS``,
+  so a refill is a small burst, spread over the period, and the average stays
+  the bus load ``python -m firmware_protocol busload`` shows for buffered mode;
 * sends PLAY once the lead (``lead_ms``) is in the ring, then keeps the lead:
   the play index is the later of the host clock's estimate and the latest
   STATUS BUFFER page (extrapolated), and a row is never queued beyond the ring
@@ -77,6 +78,8 @@ class BufferedReport:
     stalls: int
     stalled_ms: float
     underrun_row: int | None
+    rows_sent: int = 0
+    queued_at_stop: int = 0  # rows the firmware held ahead of its play index when the STOP went
 
     def lines(self) -> list[str]:
         return [
@@ -91,6 +94,17 @@ class BufferedReport:
             f"host late      longest {self.late_max_ms:.1f} ms; {self.stalls} stalls over one "
             f"period ({self.stalled_ms:.1f} ms in all); the lead did not cover it",
         ]
+
+
+@dataclass
+class _Counts:
+    """The sender's running counts (one object, updated in place)."""
+
+    refills: int = 0
+    resends: int = 0
+    underrun_row: int | None = None
+    play: int = -1   # the firmware's play index as last estimated
+    nxt: int = 0     # the next row to queue (= rows sent)
 
 
 class BufferedStreamer:
@@ -112,6 +126,7 @@ class BufferedStreamer:
         self.lead_rows = max(1, min(int(math.ceil(lead_ms * self.rate_hz / 1000.0)),
                                     self.ring_rows - 1))
         self.lead_target_ms = lead_ms
+        self._status_rows = max(1, int(STATUS_PERIOD_MS * self.rate_hz / 1000))
         self._clear = adapter.control_tick(fp.ControlClear(0))
         self._play = adapter.control_tick(fp.ControlPlay())
         self._stops = {c: adapter.stop_ticks(c, self.n - 1, 0) for c in StopCause}
@@ -120,6 +135,7 @@ class BufferedStreamer:
         self._lead = np.full(periods, -1, dtype=np.int64)   # rows queued ahead, per firmware tick
         self._sent_ns = np.zeros(max(self.n, 1), dtype=np.int64)  # last send time of each row
         self.stop_request: StopCause | None = None
+        self._stats = _Counts()
 
     def request_stop(self, cause: StopCause = StopCause.OPERATOR_ABORT) -> None:
         """Stop at the next slice (safe from a signal handler)."""
@@ -160,7 +176,7 @@ class BufferedStreamer:
         result = StreamResult(rate_hz=self.rate_hz, rows=self.n,
                               table=PhaseRecord.for_ticks(len(self._lead)))
         self._result = result
-        self._stats = dict(refills=0, resends=0, underrun_row=None, play=-1)
+        self._stats = _Counts()
         gc.collect()
         gc_was_enabled = gc.isenabled()
         gc.disable()
@@ -212,6 +228,7 @@ class BufferedStreamer:
                 floor_play, target = 0, lead_rows
             else:
                 play = self._play_estimate(now, t_play)
+                stats.play = play
                 tick = (now - t_play) // period
                 if 0 <= tick < len(self._lead) and nxt < n:  # the lead ends with the table
                     self._lead[tick] = nxt - play - 1
@@ -221,7 +238,7 @@ class BufferedStreamer:
                 floor_play = max(self._reported_play(t_play, max(play, 0)),
                                  by_clock - UNDERRUN_MARGIN_ROWS, 0)
                 target = play + 1 + lead_rows
-            stats["play"] = play
+            stats.play, stats.nxt = play, nxt
             # the rows of this slot's credit, bound by the lead, the ring as last reported, the table
             burst = 0
             while credit > 0 and nxt < n and nxt < target and nxt - floor_play < ring:
@@ -230,10 +247,11 @@ class BufferedStreamer:
                 credit -= 1
                 burst += 1
                 nxt += 1
+            stats.nxt = nxt
             if burst:
                 rec.last_index = nxt - 1
                 if t_play is not None:
-                    stats["refills"] += 1
+                    stats.refills += 1
             if t_play is None and nxt >= min(lead_rows, n):
                 send(self._play)
                 t_play = self._clock_ns()
@@ -261,7 +279,7 @@ class BufferedStreamer:
         if not said and play - nxt < UNDERRUN_MARGIN_ROWS:
             return
         row = min(nxt, self.n - 1)
-        self._stats["underrun_row"] = row
+        self._stats.underrun_row = row
         late = self._late_record()
         worst_ms = float(late.max(initial=0)) / 1e6
         # the ring drains while the host stalls: the stalls of the last second had to be covered
@@ -285,12 +303,15 @@ class BufferedStreamer:
         if page is None or page[1] <= t_play:
             return nxt
         buf, t_page = page
-        head = _wrap16(buf.play, max(play, 0)) + buf.level
+        page_play = _wrap16(buf.play, max(play, 0))
+        if (t_page - t_play) // self.period_ns - page_play > self._status_rows:
+            return nxt  # a page that waited (a stall on either side): not news about the queue
+        head = page_play + buf.level
         if head >= nxt or head <= play + 1 or head < 0:
             return nxt
         if self._sent_ns[head] > t_page - RESEND_AGE_NS:
             return nxt  # sent too recently to be in that page
-        self._stats["resends"] += nxt - head
+        self._stats.resends += nxt - head
         return head
 
     def _send_stop(self, result: StreamResult) -> None:
@@ -324,14 +345,15 @@ class BufferedStreamer:
         late = self._late_record()
         stalls = late[late > self.period_ns]
         summary = self._reader.summary()
-        underrun = self._stats["underrun_row"] is not None
+        underrun = self._stats.underrun_row is not None
         return BufferedReport(
             lead_target_ms=self.lead_target_ms, ring_rows=self.ring_rows,
             lead_min_ms=float(lead_ms.min()) if lead_ms.size else 0.0,
             lead_p1_ms=float(np.percentile(lead_ms, 1)) if lead_ms.size else 0.0,
             lead_median_ms=float(np.median(lead_ms)) if lead_ms.size else 0.0,
-            refills=int(self._stats["refills"]), resends=int(self._stats["resends"]),
+            refills=int(self._stats.refills), resends=int(self._stats.resends),
             holes=summary.holes, underruns=max(summary.underruns, int(underrun)),
             late_max_ms=float(late.max(initial=0)) / 1e6,
             stalls=int(stalls.size), stalled_ms=float(stalls.sum()) / 1e6,
-            underrun_row=self._stats["underrun_row"])
+            underrun_row=self._stats.underrun_row, rows_sent=int(self._stats.nxt),
+            queued_at_stop=max(0, int(self._stats.nxt) - int(self._stats.play) - 1))

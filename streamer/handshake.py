@@ -12,7 +12,6 @@ firmware says it supports only live.
 
 from __future__ import annotations
 
-import math
 import random
 import struct
 import time
@@ -20,6 +19,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import firmware_protocol as fp
+from firmware_protocol import dumps
 
 from .errors import FirmwareError, InputError
 from .statusreader import StatusReader
@@ -33,8 +33,8 @@ MODES = {"live": fp.Mode.LIVE, "buffered": fp.Mode.BUFFERED}
 def accel_step_lsb(table: StreamTable) -> int:
     """The robot's wheel-acceleration limit as LSB per tick at the motor, rounded down, >= 1."""
     robot = table.robot
-    step = robot.max_wheel_accel_radps2 * robot.gear_ratio / (table.rate_hz * table.scale_radps_per_lsb)
-    return max(1, math.floor(step + 1e-9))
+    return dumps.accel_step_lsb(robot.max_wheel_accel_radps2, robot.gear_ratio, table.rate_hz,
+                                table.scale_radps_per_lsb)
 
 
 def scale_f32(scale: float) -> float:
@@ -43,12 +43,10 @@ def scale_f32(scale: float) -> float:
 
 
 def control_frame(transport_kind: str, base_id: int, op: Any, seq: int = 0) -> Any:
-    """One CONTROL frame for the link: a ``can.Message`` (B+7) or a serial frame (type 0x05)."""
+    """One CONTROL frame for the link: a raw CAN frame record (B+7) or a serial frame (type 0x05)."""
     if transport_kind == "serial":
         return fp.encode_serial_multiplexed(seq % 65536, op)
-    import can
-    arbitration_id, data = fp.encode_can_frame(op, base_id)
-    return can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=False, check=False)
+    return fp.can_frame_record(*fp.encode_can_frame(op, base_id))
 
 
 @dataclass(frozen=True)

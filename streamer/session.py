@@ -12,10 +12,13 @@ from __future__ import annotations
 import dataclasses
 import os
 import sys
+import time
 import uuid
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable
+
+import firmware_protocol as fp
 
 from .errors import InputError
 from .buffered import DEFAULT_LEAD_MS, BufferedReport, BufferedStreamer
@@ -37,6 +40,7 @@ from .transport.serial_port import DEFAULT_BAUD
 if TYPE_CHECKING:
     from .table import SetpointTable
 
+FINAL_STATE_WAIT_S = 0.1  # after the STOP: how long the report waits for the firmware to say it stops
 DRY_RUN_BITRATE = 1_000_000  # the load a dry run reports is for a 1 Mbit/s bus
 # buses on which a second bus object of the same process receives what the first sends (socketcan:
 # the kernel's local loopback), so the simulated base can sit on them; virtual is the default
@@ -231,7 +235,7 @@ def run_session(table: StreamTable, stream: StreamConfig, link: LinkOptions, *,
                          option="protocol", fix="use {protocol} native with {dry_run}")
     adapter = adapter_cls(table, transport.kind, stream)
     check_bus_load(adapter, DRY_RUN_BITRATE if sim_channel else transport.bitrate)
-    sleep_kw = {} if sleep_s is None else {"sleep_s": sleep_s}
+    sleep = time.sleep if sleep_s is None else sleep_s
     handshake = reader = buffered = None
     with transport:
         sim = (SimulatedBase(table, sim_channel, base_id=stream.base_id,
@@ -251,12 +255,12 @@ def run_session(table: StreamTable, stream: StreamConfig, link: LinkOptions, *,
             if handshake is not None and handshake.buffered:
                 assert reader is not None
                 runner = BufferedStreamer(transport, adapter, reader, rate_hz=table.rate_hz,
-                                          lead_ms=playback.lead_ms, **sleep_kw)
+                                          lead_ms=playback.lead_ms, sleep_s=sleep)
             else:
                 runner = Streamer(transport, adapter, rate_hz=table.rate_hz,
                                   max_wheel_accel_radps2=table.robot.max_wheel_accel_radps2,
                                   spin_ns=spin_ns, max_skipped=max_skipped, progress=progress,
-                                  **sleep_kw)
+                                  sleep_s=sleep)
                 monitor = None if sim else monitor_for(adapter, stream, link.interface, link.channel)
             if before_start is not None:
                 before_start(runner, transport)
@@ -266,7 +270,8 @@ def run_session(table: StreamTable, stream: StreamConfig, link: LinkOptions, *,
                 else:
                     result = runner.run()
             if reader is not None:  # the firmware's state after the STOP, for the report
-                reader.wait_state_after(_now_ns(), 0.05)
+                reader.wait_state_after(_now_ns(), FINAL_STATE_WAIT_S,
+                                        lambda page: page.state != fp.ReceiverState.ARMED)
         finally:
             if reader is not None:
                 reader.stop()
@@ -275,7 +280,10 @@ def run_session(table: StreamTable, stream: StreamConfig, link: LinkOptions, *,
             tracking = monitor.finish() if monitor is not None else None
     bitrate = DRY_RUN_BITRATE if sim is not None else transport.bitrate
     load = buffered_load(adapter, bitrate) if buffered is not None else adapter.bus_load(bitrate)
-    return SessionResult(result=result, stats=summarize(result, load),
+    stats = summarize(result, load)
+    if buffered is not None:  # the loop's records are per period; the rows are the sender's count
+        stats = dataclasses.replace(stats, rows_sent=buffered.rows_sent)
+    return SessionResult(result=result, stats=stats,
                          sim=sim_report, signals=tuple(caught), description=transport.description,
                          log_error=transport.log_error, tracking=tracking, handshake=handshake,
                          buffered=buffered,
@@ -285,7 +293,6 @@ def run_session(table: StreamTable, stream: StreamConfig, link: LinkOptions, *,
 
 
 def _now_ns() -> int:
-    import time
     return time.perf_counter_ns()
 
 

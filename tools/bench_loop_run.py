@@ -149,7 +149,7 @@ def run_ours(table: Any, args: argparse.Namespace, objects: bool = False) -> dic
 
     session = run_session(table, stream, LinkOptions(serial_url=args.tty, baud=BAUD, send_timeout_s=SEND_TIMEOUT_S),
                           spin_ns=int(args.spin_us * 1000), before_start=before,
-                          playback=PlaybackOptions(handshake=False, mode="live"))  # the pty reader answers nothing
+                          playback=PlaybackOptions(handshake=False))  # the pty reader is protocol 1
     res, stats = session.result, session.stats
     if res.error is not None:
         raise SystemExit(f"bench_loop: the stream failed: {res.error}")

@@ -73,7 +73,8 @@ def render(table: SetpointTable, fmt: str, path: str, *, prefix: str = DEFAULT_P
                             prefix=prefix, accel_step_lsb=table_accel_step_lsb(table),
                             max_speed_lsb=max_speed, mission_sha256=table.mission_sha256,
                             rate_hz=rate_hz, scale_radps_per_lsb=scale, crc32=crc32)
-        return table_bin(table.payload_lsb(), rate_hz=rate_hz, scale_radps_per_lsb=scale, crc32=crc32)
+        return table_bin(table.payload_lsb(), rate_hz=rate_hz, scale_radps_per_lsb=scale,
+                         crc32=crc32)
     except DumpError as err:
         raise TableError(f"cannot be dumped as {fmt}: {err}", source=path,
                          fix="re-plan it with other [stream] settings") from err
