@@ -105,10 +105,12 @@ def test_bench_playback_short(tmp_path: Path) -> None:
         assert 0 <= r["grid"]["p50_us"] <= r["grid"]["p99_us"] <= r["grid"]["max_us"]
         assert 0 <= r["host_late"]["p50_us"] <= r["host_late"]["p99_us"] <= r["host_late"]["max_us"]
         assert r["cpu_s"] > 0
-        if r["stall_ms"] and r["stall_measured_ms"] is not None:
-            assert r["stall_measured_ms"] >= 30.0  # the kernel saw it stopped at least that long
-        else:
+        if not r["stall_ms"]:
             assert r["stall_measured_ms"] == 0.0
+        elif r["stall_measured_ms"] is None:  # the stream had ended (an underrun) before the stall
+            assert r["stream_exit"] == 1
+        else:
+            assert r["stall_measured_ms"] >= 30.0  # the kernel saw it stopped at least that long
 
 
 @pytest.mark.slow
