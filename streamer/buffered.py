@@ -114,7 +114,10 @@ class BufferedStreamer:
                  rate_hz: float, lead_ms: float = DEFAULT_LEAD_MS, ring_rows: int = fp.BUFFER_ROWS,
                  refill_rows: int = REFILL_ROWS_PER_TICK,
                  clock_ns: Callable[[], int] = time.perf_counter_ns,
-                 sleep_s: Callable[[float], None] = time.sleep) -> None:
+                 sleep_s: Callable[[float], None] = time.sleep,
+                 phases: list[tuple[Sequence[Tick], PhaseRecord]] | None = None) -> None:
+        """``phases``: the list each send is recorded in, in time order (ticks, record), as the
+        live loop records its phases: what a log writer follows while the stream runs."""
         self._transport, self._reader = transport, reader
         self.rate_hz = float(rate_hz)
         self.period_ns = int(round(1e9 / self.rate_hz))
@@ -136,6 +139,7 @@ class BufferedStreamer:
         self._sent_ns = np.zeros(max(self.n, 1), dtype=np.int64)  # last send time of each row
         self.stop_request: StopCause | None = None
         self._stats = _Counts()
+        self.phases = phases if phases is not None else []
 
     def request_stop(self, cause: StopCause = StopCause.OPERATOR_ABORT) -> None:
         """Stop at the next slice (safe from a signal handler)."""
@@ -196,12 +200,29 @@ class BufferedStreamer:
             result.frames_sent = self._transport.frames_sent
         return result, self._report(result)
 
+    def _phase(self, ticks: Sequence[Tick], entries: int) -> PhaseRecord:
+        """A new record of sends from ``ticks`` (preallocated for ``entries``), appended last."""
+        rec = PhaseRecord.for_ticks(entries)
+        self.phases.append((ticks, rec))
+        return rec
+
+    def _send(self, ticks: Sequence[Tick], index: int, rec: PhaseRecord) -> int:
+        """Send ``ticks[index]`` and record it (index, send time); returns the send time."""
+        self._transport.send_tick(ticks[index])
+        now = self._clock_ns()
+        c = rec.count
+        if c < len(rec.index):
+            rec.index[c], rec.sent_ns[c] = index, now
+            rec.count = c + 1  # raised after the entry is stored: a reader sees whole entries
+        return now
+
     def _stream(self, result: StreamResult) -> StopCause:
-        send, rows, n = self._transport.send_tick, self._rows, self.n
+        rows, n = self._rows, self.n
         reader, rec, stats = self._reader, result.table, self._stats
         lead_rows, ring, period, slot = self.lead_rows, self.ring_rows, self.period_ns, self.slot_ns
         end_rows = max(1, int(STATUS_PERIOD_MS * self.rate_hz / 1000))  # clock's margin at the end
-        send(self._clear)
+        self._send((self._clear,), 0, self._phase((self._clear,), 1))
+        sent = self._phase(rows, lead_rows)  # the rows before PLAY, then the rest after it
         nxt, t_play = 0, None
         start = self._clock_ns()
         j, last_q = 0, -1  # next slot index, period index of the last lateness record
@@ -242,7 +263,7 @@ class BufferedStreamer:
             # the rows of this slot's credit, bound by the lead, the ring as last reported, the table
             burst = 0
             while credit > 0 and nxt < n and nxt < target and nxt - floor_play < ring:
-                send(rows[nxt])
+                self._send(rows, nxt, sent)
                 self._sent_ns[nxt] = now
                 credit -= 1
                 burst += 1
@@ -253,8 +274,8 @@ class BufferedStreamer:
                 if t_play is not None:
                     stats.refills += 1
             if t_play is None and nxt >= min(lead_rows, n):
-                send(self._play)
-                t_play = self._clock_ns()
+                t_play = self._send((self._play,), 0, self._phase((self._play,), 1))
+                sent = self._phase(rows, 2 * n + 16)  # resends included
             elif nxt >= n and t_play is not None:
                 # the LAST row played: STATUS says so, or the host clock is well past its tick
                 if self._last_played(t_play, play) or (now - t_play) // period - 1 >= n + end_rows:
@@ -317,13 +338,12 @@ class BufferedStreamer:
     def _send_stop(self, result: StreamResult) -> None:
         """STOP now (reason from the cause), repeated; the firmware ramps out by itself."""
         stop = self._stops[result.cause]
-        result.stop = PhaseRecord.for_ticks(len(stop))
+        result.stop = rec = self._phase(stop, len(stop))
         try:
-            for k, tick in enumerate(stop):
+            for k in range(len(stop)):
                 if k:
                     self._wait_until_plain(self._clock_ns() + self.period_ns)
-                self._transport.send_tick(tick)
-                result.stop.count += 1
+                self._send(stop, k, rec)
             result.stop_sent = True
         except TransportError as err:
             result.stop_error = err

@@ -81,10 +81,12 @@ def _mode_name(mode: int) -> str:
 
 
 def _ask(transport: Transport, reader: StatusReader, base_id: int, a: fp.ControlConfigA,
-         b: fp.ControlConfigB, timeout_s: float) -> tuple[fp.StatusEchoA, fp.StatusEchoB] | None:
+         b: fp.ControlConfigB, timeout_s: float,
+         sent: list[tuple[Any, int]]) -> tuple[fp.StatusEchoA, fp.StatusEchoB] | None:
     """Send one CONFIG pair; the echo, or None when none arrives within ``timeout_s``."""
-    transport.send_tick((control_frame(transport.kind, base_id, a),
-                         control_frame(transport.kind, base_id, b)))
+    tick = (control_frame(transport.kind, base_id, a), control_frame(transport.kind, base_id, b))
+    transport.send_tick(tick)
+    sent.append((tick, time.perf_counter_ns()))
     end = time.monotonic() + timeout_s
     echo_a = None
     while (left := end - time.monotonic()) > 0:
@@ -97,10 +99,13 @@ def _ask(transport: Transport, reader: StatusReader, base_id: int, a: fp.Control
 
 
 def run_handshake(transport: Transport, reader: StatusReader, table: StreamTable, base_id: int,
-                  mode: str | None, timeout_s: float) -> Handshake:
+                  mode: str | None, timeout_s: float,
+                  sent: list[tuple[Any, int]] | None = None) -> Handshake:
     """CONFIG and its echo.  ``mode`` is ``"live"``, ``"buffered"`` or None (buffered if the
-    firmware has it).  Raises :class:`InputError` (exit 2) on a mismatch and
-    :class:`FirmwareError` (exit 1) when the firmware does not answer or is busy."""
+    firmware has it); ``sent`` receives each tick sent with its send time (for the log).
+    Raises :class:`InputError` (exit 2) on a mismatch and :class:`FirmwareError` (exit 1) when
+    the firmware does not answer or is busy."""
+    sent = [] if sent is None else sent
     t0 = time.monotonic()
     ours_scale = scale_f32(table.scale_radps_per_lsb)
     rate_mhz = int(round(table.rate_hz * 1000))
@@ -110,7 +115,7 @@ def run_handshake(transport: Transport, reader: StatusReader, table: StreamTable
         token = random.randrange(256)
         a = fp.ControlConfigA(token, table.n_wheels, wanted, rate_mhz)
         b = fp.ControlConfigB(token, step, ours_scale)
-        echo = _ask(transport, reader, base_id, a, b, timeout_s)
+        echo = _ask(transport, reader, base_id, a, b, timeout_s, sent)
         if echo is None:
             raise FirmwareError(
                 f"{transport.description}: no handshake answer from the firmware within "

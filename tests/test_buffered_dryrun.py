@@ -90,3 +90,19 @@ def test_a_stop_with_a_full_ring_ramps_at_once(table):
     assert ramp_ticks <= -(-peak // sim.accel_step_lsb) + 1
     assert sim.largest_step_lsb <= sim.accel_step_lsb
     assert sim.stop_reason == int(fp.StopReason.OPERATOR_ABORT)
+
+
+def test_the_log_records_every_frame_of_a_buffered_stream(table, tmp_path):
+    import can
+    log = tmp_path / "sent.log"
+    session = run_session(table, table.stream, LinkOptions(dry_run=True, log_path=str(log)),
+                          playback=PlaybackOptions(lead_ms=250))
+    assert session.buffered is not None and session.result.error is None
+    logged = list(can.LogReader(str(log)))
+    assert len(logged) == session.result.frames_sent
+    base = table.stream.base_id
+    controls = [m for m in logged if m.arbitration_id == base + 7]
+    assert [m.data[0] for m in controls] == [1, 2, 5, 3]  # CONFIG_A, CONFIG_B, CLEAR, PLAY
+    syncs = [m for m in logged if m.arbitration_id == base + 2]
+    assert all(m.data[2] & fp.Flag.QUEUE for m in syncs) and len(syncs) >= table.rows
+    assert [m.arbitration_id for m in logged[-3:]] == [base + 3] * 3  # the STOPs, last

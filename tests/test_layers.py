@@ -17,13 +17,14 @@ PACKAGES = ("firmware_protocol", "streamer")
 LAYERS: tuple[tuple[str, ...], ...] = (
     ("firmware_protocol.",),
     ("streamer.errors", "streamer.fileio", "streamer"),
-    ("streamer.tomltable", "streamer.protocolconf.", "streamer.mission"),
-    ("streamer.kinematics", "streamer.planner.", "streamer.limits"),
+    ("streamer.tomltable", "streamer.protocolconf.", "streamer.mission", "streamer.mission_checks"),
+    ("streamer.kinematics", "streamer.planner.", "streamer.limits", "streamer.budget"),
     ("streamer.tablefile", "streamer.table", "streamer.tableview", "streamer.tablebuild",
      "streamer.csvdump"),
     ("streamer.safestop", "streamer.realtime", "streamer.transport."),
-    ("streamer.protocols.", "streamer.loopstats", "streamer.loop", "streamer.sim",
-     "streamer.statusreader", "streamer.handshake", "streamer.buffered", "streamer.stallcost"),
+    ("streamer.protocols.", "streamer.loopstats", "streamer.loop", "streamer.sentlog",
+     "streamer.sim", "streamer.statusreader", "streamer.handshake", "streamer.buffered",
+     "streamer.stallcost"),
     ("streamer.session", "streamer.plot", "streamer.examples"),
     ("streamer.cli.", "streamer.__main__"),
 )

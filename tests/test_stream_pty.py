@@ -1,8 +1,9 @@
 """Serial for real: ``omnistream stream --serial /dev/pts/N`` at 1 kHz in its own
 process, decoded in another process (tests/serial_reader.py) with the Python
 codec only.  Every row the streamer says it sent arrives once, in order, with a
-valid CRC; SIGINT/SIGTERM produce the ramp then STOP frames; a reader that goes
-away makes the streamer exit 1 with one clear line."""
+valid CRC; SIGINT/SIGTERM/SIGHUP/SIGQUIT 2 s in produce the ramp (every step within
+the acceleration limit, seq without a gap) then STOP frames and exit 128 + n; a
+reader that goes away makes the streamer exit 1 with one clear line."""
 
 from __future__ import annotations
 
@@ -83,11 +84,15 @@ class PtyRun:
         os.close(self.master)  # the reader owns the master side now
         self._slave = slave
 
-    def start_streamer(self, source: Path, *extra: str) -> subprocess.Popen:
+    def start_streamer(self, source: Path, *extra: str,
+                       policy: tuple[str, ...] = ("--max-skipped", "none")) -> subprocess.Popen:
+        """The streamer on the slave side.  ``policy``: the host stalls of this machine (10-80
+        ms) are not what most of these tests are about, so the miss policy is off unless the
+        test gives one (``()`` = the default, one watchdog period)."""
         proc = subprocess.Popen(
             [sys.executable, "-m", "streamer", "stream", str(source), "--serial", self.slave_path,
-             "--quiet", "--send-timeout-ms", str(READER_STALL_MS), "--no-handshake", *extra], env=cli_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-            text=True)
+             "--quiet", "--send-timeout-ms", str(READER_STALL_MS), "--no-handshake", *policy,
+             *extra], env=cli_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         return proc
 
     def finish(self, proc: subprocess.Popen) -> tuple[int, str, str, dict]:
@@ -126,12 +131,13 @@ def test_every_row_sent_arrives_once_in_order_with_valid_crc(tmp_path):
     assert [r for _, r in report["stops"]] == [StopReason.END_OF_TABLE] * 3
 
 
-@pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+@pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143),
+                                       (signal.SIGHUP, 129), (signal.SIGQUIT, 131)])
 def test_signal_mid_table_gives_the_ramp_then_stop_frames(tmp_path, sig, code):
     run = PtyRun(tmp_path)
     proc = run.start_streamer(write_mission(tmp_path, 2.4, 0.8))  # about 6 s of table
     assert proc.stdout.readline().startswith("streaming")  # frames are precomputed: it is playing
-    time.sleep(1.5)
+    time.sleep(2.0)
     proc.send_signal(sig)
     rc, out, err, report = run.finish(proc)
     assert rc == code, (out, err)
@@ -145,10 +151,9 @@ def test_signal_mid_table_gives_the_ramp_then_stop_frames(tmp_path, sig, code):
     assert np.abs(start).max() > 10 * ACCEL_LSB_PER_TICK  # wheels were moving: a real ramp
     wheels = np.array([start] + [s[2] for s in ramp], dtype=float)
     seqs = np.array([table[-1][0]] + [s[0] for s in ramp])
-    assert np.all(np.diff(seqs) >= 1)  # seq continues through the ramp (gaps = late ticks skipped)
-    # each wheel changes by at most max_wheel_accel per elapsed tick (+ 1 LSB of rounding)
-    step_limit = ACCEL_LSB_PER_TICK * np.diff(seqs)[:, None] + 1.0
-    assert np.all(np.abs(np.diff(wheels, axis=0)) <= step_limit)
+    assert np.all(np.diff(seqs) == 1)  # the ramp never skips a tick, however late the host
+    # each wheel changes by at most max_wheel_accel / rate per tick (+ 1 LSB of rounding)
+    assert np.all(np.abs(np.diff(wheels, axis=0)) <= ACCEL_LSB_PER_TICK + 1.0)
     assert np.all(wheels[-1] == 0)
     assert [r for _, r in report["stops"]] == [StopReason.OPERATOR_ABORT] * 3
 
@@ -163,3 +168,58 @@ def test_reader_gone_mid_stream_is_exit_1_with_one_clear_line(tmp_path):
     lines = err.strip().splitlines()
     assert len(lines) == 1 and run.slave_path in lines[0] and "send failed" in lines[0]
     assert "STOP could not be sent" in lines[0]
+
+
+def test_a_host_stall_past_the_watchdog_ends_the_stream_safely_with_exit_1(tmp_path):
+    """The streamer stopped (SIGSTOP) for 100 ms, five times the firmware's watchdog: the
+    default miss policy (one watchdog period of rows) ends the stream with the ramp and the
+    STOP frames, exit 1 and one line saying why and what would help."""
+    run = PtyRun(tmp_path)
+    proc = run.start_streamer(write_mission(tmp_path, 2.4, 0.8), policy=())
+    assert proc.stdout.readline().startswith("streaming")
+    time.sleep(1.0)
+    proc.send_signal(signal.SIGSTOP)
+    time.sleep(0.1)
+    proc.send_signal(signal.SIGCONT)
+    rc, out, err, report = run.finish(proc)
+    assert rc == 1, (out, err)
+    assert "Traceback" not in err
+    line = err.strip().splitlines()[-1]
+    for needle in ("deadline policy", "rows in a row were skipped", "--max-skipped 19",
+                   "--realtime", "--max-skipped none", "safe stop sent"):
+        assert needle in line, line
+    setpoints = report["setpoints"]
+    first_ramp = next(i for i, s in enumerate(setpoints) if s[1] & Flag.STOP)
+    table, ramp = setpoints[:first_ramp], setpoints[first_ramp:]
+    assert not table[-1][1] & Flag.LAST and ramp[-1][2] == [0, 0, 0]
+    assert [s[0] for s in ramp] == list(range(table[-1][0] + 1, table[-1][0] + 1 + len(ramp)))
+    assert [r for _, r in report["stops"]] == [StopReason.FAULT] * 3
+
+
+def test_a_dropped_terminal_then_sighup_still_stops_safely_with_129(tmp_path):
+    """What a dropped SSH session does: the terminal the streamer prints to goes away (its
+    master side closes: writes fail with EIO), then SIGHUP.  The wheels still get the ramp and
+    the STOP frames, and the exit code is still 129."""
+    run = PtyRun(tmp_path)
+    term_master, term_slave = os.openpty()
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "streamer", "stream", str(write_mission(tmp_path, 2.4, 0.8)),
+         "--serial", run.slave_path, "--send-timeout-ms", str(READER_STALL_MS),
+         "--max-skipped", "none", "--no-handshake"], env=cli_env(), stdout=term_slave,
+        stderr=term_slave)
+    os.close(term_slave)
+    seen = b""
+    while b"streaming" not in seen:
+        seen += os.read(term_master, 4096)
+    time.sleep(1.0)
+    os.close(term_master)  # the terminal is gone
+    proc.send_signal(signal.SIGHUP)
+    proc.wait(timeout=120)
+    os.close(run._slave)
+    run.reader.wait(timeout=60)
+    report = json.loads(run.report_path.read_text())
+    assert proc.returncode == 129
+    setpoints = report["setpoints"]
+    first_ramp = next(i for i, s in enumerate(setpoints) if s[1] & Flag.STOP)
+    assert not setpoints[first_ramp - 1][1] & Flag.LAST and setpoints[-1][2] == [0, 0, 0]
+    assert [r for _, r in report["stops"]] == [StopReason.OPERATOR_ABORT] * 3

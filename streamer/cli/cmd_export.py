@@ -16,7 +16,7 @@ from firmware_protocol.dumps import (DEFAULT_PREFIX, DumpError, accel_step_lsb, 
 
 from ..csvdump import CSV_UNITS, table_csv
 from ..errors import TableError
-from ..fileio import write_atomic
+from ..fileio import check_output, write_atomic
 from ..table import SetpointTable
 
 FORMATS = ("csv", "c-header", "bin")
@@ -81,9 +81,10 @@ def render(table: SetpointTable, fmt: str, path: str, *, prefix: str = DEFAULT_P
 
 
 def run(args: argparse.Namespace) -> int:
+    check_output(args.output, inputs=[args.table])
     table = SetpointTable.load(args.table)
     write_atomic(args.output, render(table, args.format, args.table, prefix=args.prefix,
-                                     units=args.units))
+                                     units=args.units), inputs=[args.table])
     moving = last_row_nonzero(table.payload_lsb())
     if moving and args.format != "csv":
         values = ", ".join(f"w{i} = {v}" for i, v in moving)
