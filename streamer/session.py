@@ -375,8 +375,9 @@ def run_session(table: StreamTable, stream: StreamConfig, link: LinkOptions, *,
                                               lead_ms=playback.lead_ms, sleep_s=sleep_s,
                                               phases=streamer.phases)
                     streamers[0] = sender
-                    if early or streamer.stop_request is not None:
-                        sender.request_stop(early[0] if early else streamer.stop_request)
+                    pending = early[0] if early else streamer.stop_request
+                    if pending is not None:  # a signal during the handshake
+                        sender.request_stop(pending)
                     result, buffered = sender.run()
                 else:
                     result = streamer.run()  # installs the signal guard itself
