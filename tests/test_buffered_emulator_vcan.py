@@ -2,7 +2,8 @@
 ``omnistream stream --interface socketcan`` against ``python -m firmware_protocol emulate --can``,
 each in its own process.  Runs where tests/conftest.py finds vcan0 (this host, or the VM of
 tools/vcan-vm, several times slower: content is asserted, never timing).  In the VM the emulator
-cannot keep a 1 kHz clock, so the table runs at 250 Hz (watchdog 5 ticks) with long leads."""
+cannot keep a 1 kHz clock and the streamer stalls for hundreds of ms, so the table runs at 100 Hz
+(the lowest native rate: the watchdog is 2 ticks) with a 1 s lead."""
 
 from __future__ import annotations
 
@@ -21,18 +22,19 @@ from tests.test_buffered_emulator import (check_100ms_stop, check_300ms_stop,  #
 
 pytestmark = [pytest.mark.vcan,
               pytest.mark.skipif(shutil.which("cc") is None, reason="no C compiler")]
-RATE_HZ = 250
-LEAD_MS = "400"  # 100 rows at 250 Hz
+RATE_HZ = 100
+LEAD_MS = "1000"  # 100 rows at 100 Hz
 # the emulator at the table's rate, with the accel step the host computes there (400 rad/s^2 over
-# 4 ms at 0.01 rad/s per LSB)
-EMULATOR = ("--rate", str(RATE_HZ), "--accel-step", "160")
+# 10 ms at 0.01 rad/s per LSB)
+EMULATOR = ("--rate", str(RATE_HZ), "--accel-step", "400")
 
 
 @pytest.fixture(scope="module")
 def table(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("bufvcan")
-    table = short_table(tmp, length_m=0.8, speed_mps=0.5, rate_hz=RATE_HZ)
-    path = tmp / "short250.npz"
+    table = short_table(tmp, length_m=1.6, speed_mps=0.5, rate_hz=RATE_HZ)
+    assert table.rows > 3 * PLAYING_ROW
+    path = tmp / "short100.npz"
     table.save(path)
     return path, table.payload_lsb()
 
