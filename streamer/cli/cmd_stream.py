@@ -1,7 +1,8 @@
 """``omnistream stream TABLE.npz|MISSION.toml``: stream a table at a fixed rate (SPEC 6).
 
-Exit codes: 0 done; 1 bus/port error or the deadline policy (after the safe
-stop); 2 bad input; 128 + the signal number after SIGINT (130), SIGTERM (143),
+Exit codes: 0 done; 1 bus/port error, the deadline policy, no answer to the
+handshake or a buffered underrun (after the safe stop); 2 bad input (a handshake
+mismatch too); 128 + the signal number after SIGINT (130), SIGTERM (143),
 SIGHUP (129) or SIGQUIT (131), each after the safe stop: ramp to zero, then STOP
 frames with reason "operator abort".
 """
@@ -18,7 +19,8 @@ from .common import parse_rate
 from .planopts import add_plan_options, plan_options, warning
 from .streaming import add_stream_options, check_loop_options, exit_code, print_report, stream_table
 
-EXIT_CODES = ("exit codes: 0 done; 1 bus/port error or --max-skipped abort; 2 bad input; "
+EXIT_CODES = ("exit codes: 0 done; 1 bus/port error, --max-skipped abort, no handshake answer "
+              "or a buffered underrun; 2 bad input (a handshake mismatch too); "
               "130 SIGINT, 143 SIGTERM, 129 SIGHUP, 131 SIGQUIT (after the safe stop)")
 
 
