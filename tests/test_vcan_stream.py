@@ -89,10 +89,12 @@ def long_table(tmp_path_factory) -> Planned:
 
 
 def stream(table_path: Path, channel: str) -> subprocess.Popen:
-    """``omnistream stream TABLE --interface socketcan --channel CHANNEL --quiet``, running."""
+    """``omnistream stream TABLE --interface socketcan --channel CHANNEL --quiet --max-skipped
+    none``, running (this machine's stalls would otherwise end a stream: not what is tested)."""
     return subprocess.Popen(
         [sys.executable, "-m", "streamer", "stream", str(table_path), "--interface", "socketcan",
-         "--channel", channel, "--quiet", "--no-handshake"], env=cli_env(), stdout=subprocess.PIPE,
+         "--channel", channel, "--quiet", "--max-skipped", "none",  # host stalls: not tested here
+         "--no-handshake"], env=cli_env(), stdout=subprocess.PIPE,
         stderr=subprocess.PIPE, text=True)
 
 
@@ -150,13 +152,13 @@ def padded_payload_radps(table: SetpointTable) -> np.ndarray:
 
 
 def assert_ramp_to_zero(table: SetpointTable, last_row: WireTick, ramp: list[WireTick]) -> None:
-    """Seq continues, each wheel changes by at most max_wheel_accel per elapsed tick (+1 LSB
-    of rounding; a late ramp tick may be skipped, its seq then jumps), the last tick is zero."""
+    """Seq continues without a gap (the ramp never skips a tick), each wheel changes by at most
+    max_wheel_accel / rate per tick (+1 LSB of rounding), the last tick is zero."""
     seqs = np.array([last_row.seq] + [t.seq for t in ramp])
     wheels = np.array([last_row.wheel_radps] + [t.wheel_radps for t in ramp])
-    assert np.all(np.diff(seqs) >= 1)
+    assert np.all(np.diff(seqs) == 1)
     step_radps = table.robot.max_wheel_accel_radps2 / table.rate_hz
-    limit = step_radps * np.diff(seqs)[:, None] + table.scale_radps_per_lsb * 1.001
+    limit = step_radps + table.scale_radps_per_lsb * 1.001
     assert np.all(np.abs(np.diff(wheels, axis=0)) <= limit)
     assert np.all(np.diff(np.abs(wheels), axis=0) <= table.scale_radps_per_lsb * 0.501)
     assert np.all(wheels[-1] == 0.0)

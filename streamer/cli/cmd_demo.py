@@ -3,9 +3,13 @@
 The first thing a new user runs: it plans ``examples/table3.toml`` at 1 kHz,
 streams it through the real loop onto python-can's virtual bus, where a
 simulated base decodes the frames with ``firmware_protocol`` only, and reports
-the timing and where the simulated base ended up against the plan.  It asks
-for real-time scheduling (as ``stream --realtime`` does) and says what it got;
-``--no-realtime`` skips that.
+the timing, the verdict and where the simulated base ended up against the plan.
+It asks for real-time scheduling (as ``stream --realtime`` does, undone when the
+stream ends) and says what it got; ``--no-realtime`` skips that.  Like every dry
+run it does not abort on a host stall (``--max-skipped`` defaults to none here):
+the simulated firmware's watchdog trips and the skipped rows are counted and the
+verdict line says ``degraded`` with what would help, so the demo stays a report
+on a machine that stalls.
 """
 
 from __future__ import annotations
@@ -51,17 +55,19 @@ def run(args: argparse.Namespace) -> int:
     print_report(session)
     code = exit_code(session)
     if session.sim is not None:
-        print(result_line(session))
+        print(result_line(session, table.rows))
     return code
 
 
-def result_line(session: Any) -> str:
+def result_line(session: Any, rows: int) -> str:
     """The demo's verdict: pose errors, and in buffered mode what the lead absorbed."""
     sim = session.sim
     verdict = "within" if sim.pose_error_mm < POSE_TOLERANCE_MM else "NOT within"
     gap_mm = abs(sim.realtime_pose_error_mm - sim.pose_error_mm)
-    head = (f"result         the simulated base ended {sim.pose_error_mm:.3f} mm from the planned "
-            f"final pose ({verdict} {POSE_TOLERANCE_MM:g} mm); in real time "
+    where = ("planned final pose" if sim.stop_row == rows - 1
+             else f"planned pose at row {sim.stop_row + 1}, where the stream stopped")
+    head = (f"result         the simulated base ended {sim.pose_error_mm:.3f} mm from the {where} "
+            f"({verdict} {POSE_TOLERANCE_MM:g} mm); in real time "
             f"{sim.realtime_pose_error_mm:.3f} mm")
     buf = session.buffered
     if buf is None:
