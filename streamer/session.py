@@ -262,7 +262,7 @@ def run_session(table: StreamTable, stream: StreamConfig, link: LinkOptions, *,
                 before_start: Callable[[Streamer, Transport], None] | None = None,
                 streamer_class: type[Streamer] = Streamer,
                 playback: PlaybackOptions = PlaybackOptions(),
-                sleep_s: Callable[[float], None] = time.sleep) -> SessionResult:
+                sleep_s: Callable[[float], None] | None = None) -> SessionResult:
     """Check everything that can be checked, open the link, precompute every frame, stream
     with the safe stop, close, report.
 
@@ -283,10 +283,14 @@ def run_session(table: StreamTable, stream: StreamConfig, link: LinkOptions, *,
     The native protocol shakes hands first (``playback``): a mismatch is an
     :class:`InputError`, no answer a :class:`FirmwareError` (exit 1); buffered mode
     then streams with :class:`BufferedStreamer`.  ``sleep_s`` replaces ``time.sleep``
-    in the scheduler (tests inject host stalls with it).
+    in the scheduler (tests inject host stalls with it).  A ``streamer_class`` of its own
+    (an instrumented live loop) selects live mode unless ``playback`` names one.
     """
     adapter_cls = adapter_class(stream.protocol)  # an unknown protocol before any link error
+    if streamer_class is not Streamer and playback.mode is None:
+        playback = dataclasses.replace(playback, mode="live")
     playback.check(stream.protocol)
+    timed: dict[str, Any] = {} if sleep_s is None else {"sleep_s": sleep_s}
     link.check()
     origin = getattr(table, "source", "") or None
     # the native watchdog's rate rule at stream time too: a table planned for another
@@ -324,7 +328,7 @@ def run_session(table: StreamTable, stream: StreamConfig, link: LinkOptions, *,
             stack.callback(sim.close)  # on any exit; a no-op after finish()
         streamer = streamer_class(transport, adapter, rate_hz=table.rate_hz,
                                   max_wheel_accel_radps2=table.robot.max_wheel_accel_radps2,
-                                  spin_ns=spin_ns, max_skipped=policy, sleep_s=sleep_s)
+                                  spin_ns=spin_ns, max_skipped=policy, **timed)
         streamers.append(streamer)
         if early:
             streamer.request_stop(early[0])
@@ -344,6 +348,11 @@ def run_session(table: StreamTable, stream: StreamConfig, link: LinkOptions, *,
         # simulated base (the firmware).  Each holds the interpreter lock for a moment per frame;
         # preempted by other work while it holds it, it would stall the loop (measured: stalls up
         # to 175 ms in the demo with the simulated base outside, 65 ms inside).
+        # buffered playback may follow (the handshake decides): the firmware thread shares the
+        # loop's priority then; for a live stream it stays a helper like the others
+        may_buffer = stream.protocol == "native" and playback.handshake and playback.mode != "live"
+        if sim is not None and not may_buffer:
+            sim.start()
         if log is not None:
             log.start(streamer)
         watcher = ProgressWatcher(streamer, progress).start() if progress is not None else None
@@ -357,7 +366,7 @@ def run_session(table: StreamTable, stream: StreamConfig, link: LinkOptions, *,
             with realtime_scope(realtime) as grants:
                 if on_realtime is not None and realtime:
                     on_realtime(grants)
-                if sim is not None:
+                if sim is not None and may_buffer:
                     sim.start()
                 if stream.protocol == "native" and playback.handshake:
                     reader = StatusReader(transport, stream.base_id)
@@ -372,7 +381,7 @@ def run_session(table: StreamTable, stream: StreamConfig, link: LinkOptions, *,
                 if handshake is not None and handshake.buffered:
                     assert reader is not None
                     sender = BufferedStreamer(transport, adapter, reader, rate_hz=table.rate_hz,
-                                              lead_ms=playback.lead_ms, sleep_s=sleep_s,
+                                              lead_ms=playback.lead_ms, **timed,
                                               phases=streamer.phases)
                     streamers[0] = sender
                     pending = early[0] if early else streamer.stop_request

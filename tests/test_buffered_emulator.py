@@ -166,7 +166,7 @@ def check_sigint(tmp_path, table, links, reaper, lead_ms=LEAD_MS, emu_args=(), *
                                            "--lead-ms", lead_ms, sigint=True,
                                            emu_args=emu_args, **where)
     assert rc == 130, err
-    queued = int(err.split("sent at once with ")[1].split(" rows")[0])
+    queued = int(err.split(") at once with ")[1].split(" rows")[0])
     assert queued >= 50  # the ring was full when the STOP went out (the lead is 100+ rows)
     assert counts["stops"] >= 1 and counts["underruns"] == 0 and counts["watchdog trips"] == 0
     # from the last row played straight into STOPPING: no further row, the output only shrinks

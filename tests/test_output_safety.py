@@ -125,7 +125,8 @@ def test_a_symlink_is_written_through(tmp_path: Path, table3_npz: Path) -> None:
     assert SetpointTable.load(real).rows == SetpointTable.load(table3_npz).rows
     proc = run_cli("export", table3_npz, "--format", "csv", "-o", dangling)
     assert proc.returncode == 0, proc.stderr
-    assert dangling.is_symlink() and (tmp_path / "real" / "new.csv").read_text().startswith("t,x,y")
+    written = (tmp_path / "real" / "new.csv").read_text().splitlines()
+    assert dangling.is_symlink() and written[0].startswith("# units:") and written[1].startswith("t,x,y")
     # temporaries were made beside the real file, and none is left anywhere
     for d in (tmp_path, real.parent):
         assert not [n for n in os.listdir(d) if TEMP_MARK in n]

@@ -27,7 +27,9 @@ from streamer.loopstats import summarize, verdict
 from streamer.mission import StreamConfig, load_mission
 from streamer.protocols.native import NativeAdapter
 from streamer.safestop import StopCause
-from streamer.session import AUTO, LinkOptions, run_session, watchdog_rows
+from streamer.session import AUTO, LinkOptions, PlaybackOptions, run_session, watchdog_rows
+
+V1 = PlaybackOptions(handshake=False)  # loop:// and a bare virtual bus: no firmware answers
 from streamer.sim import SimulatedBase
 from streamer.tablebuild import build_table
 from streamer.transport import CanTransport
@@ -77,7 +79,7 @@ def test_a_stall_that_would_trip_the_watchdog_ends_a_real_stream_safely_with_exi
     table = circle_table(rows=200, rate_hz=1000.0, speed_mps=0.5)
     clock = FakeClock()
     session = run_session(table, StreamConfig(rate_hz=1000.0), LinkOptions(serial_url="loop://"),
-                          streamer_class=fake_timed(clock, 100, 25_000_000 + 500_000))
+                          streamer_class=fake_timed(clock, 100, 25_000_000 + 500_000), playback=V1)
     res = session.result
     assert session.max_skipped == watchdog_rows(1000.0) == 19
     assert isinstance(res.error, DeadlineError) and res.cause is StopCause.FAULT
@@ -94,7 +96,8 @@ def test_max_skipped_none_only_reports_the_stall():
     table = circle_table(rows=200, rate_hz=1000.0, speed_mps=0.5)
     clock = FakeClock()
     session = run_session(table, StreamConfig(rate_hz=1000.0), LinkOptions(serial_url="loop://"),
-                          max_skipped=None, streamer_class=fake_timed(clock, 100, 25_500_000))
+                          max_skipped=None, streamer_class=fake_timed(clock, 100, 25_500_000),
+                          playback=V1)
     assert session.result.error is None and session.result.table.skipped == 25
     assert exit_code(session) == 0
     assert not session.verdict.ok and "25 rows skipped" in session.verdict.line()
@@ -172,7 +175,7 @@ def test_a_progress_display_that_blocks_never_stalls_the_stream():
     try:
         session = run_session(table, StreamConfig(rate_hz=1000.0),
                               LinkOptions(interface="virtual", channel=uuid.uuid4().hex),
-                              progress=show,
+                              progress=show, playback=V1,
                               streamer_class=fake_timed(clock, on_sleep=wait_for_display))
         still_blocked = not release.is_set()
     finally:

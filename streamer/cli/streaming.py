@@ -177,8 +177,9 @@ def _outcome(session: SessionResult, say: Any = error) -> int:
     res = session.result
     if session.buffered is not None:
         buf = session.buffered
-        stop = (f"STOP (reason {res.cause.name.lower()}) sent at once with {buf.queued_at_stop} "
-                "rows queued ahead: the firmware discarded them and ramps out from its output"
+        stop = (f"safe stop sent: STOP (reason {res.cause.name.lower()}) at once with "
+                f"{buf.queued_at_stop} rows queued ahead; the firmware discarded them and ramps "
+                "out from its own output"
                 if res.stop_sent
                 else f"STOP could not be sent: {res.stop_error}")
     else:
