@@ -1,4 +1,5 @@
-"""The one definition of the native wire protocol (v2: live ticks plus buffered playback).
+"""The one definition of the native wire protocol (v2: live ticks plus buffered playback;
+firmware_protocol/PROTOCOL.md).
 
 Every message, field, identifier offset, flag and reason code is declared here
 once (the codes in ``codes``, re-exported here).  The Python codec builds its ``struct.Struct`` objects from these

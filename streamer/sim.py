@@ -164,7 +164,8 @@ class SimulatedBase:
         self._seq: list[int] = []                  # per row the firmware took: its seq,
         self._out: list[tuple[int, ...]] = []      # and its setpoints (zero without ENABLE)
         self._tick_s: list[float] = []             # per firmware tick: its time,
-        self._applied: list[tuple[int, ...]] = []  # and the output the firmware applied
+        self._applied: list[tuple[int, ...]] = []  # the output the firmware applied,
+        self._tick_ramping: list[bool] = []        # and whether the host's stop ramp had begun
         self._frames = 0
         self._stopping = threading.Event()
         self._thread = threading.Thread(target=self._run, name="simulated-base", daemon=True)
@@ -183,7 +184,7 @@ class SimulatedBase:
             self._bus = None
 
     def _tick(self, now_s: float) -> None:
-        """One firmware tick at ``now_s``: keeps the output if it took a row, sends STATUS due."""
+        """One firmware tick at ``now_s``: keeps the row it took and its output, sends STATUS due."""
         rx, taken = self._rx, self._rx.rows_taken
         rx.tick()
         self._last_tick_s = now_s
@@ -199,6 +200,7 @@ class SimulatedBase:
         self._applied.append(snap.wheel_lsb if len(snap.wheel_lsb) == n
                              else (tuple(snap.wheel_lsb) + (0,) * n)[:n])
         self._states.append(int(snap.state))
+        self._tick_ramping.append(bool(self._ramping) and self._ramping[-1])
         while (frame := rx.poll_can_tx()) is not None:
             if self._talk and self._bus is not None:
                 import can
@@ -247,6 +249,7 @@ class SimulatedBase:
         if self._thread.is_alive():
             self._thread.join()
         self._talk = False  # nobody listens any more
+        # the firmware goes on ticking: a STOP ramps out, silence without one trips the watchdog
         start = self._last_tick_s or 0.0
         for k in range(1, SETTLE_TICKS + 1):
             if self._rx.state in (fp.ReceiverState.DISARMED, fp.ReceiverState.LATCHED):
@@ -264,8 +267,10 @@ class SimulatedBase:
         table_rows = ~np.asarray(self._ramping, dtype=bool)
         pose = integrate_applied(t, np.asarray(self._seq, dtype=np.int64)[table_rows],
                                  np.asarray(self._out, dtype=np.float64).reshape(-1, t.n_wheels)[table_rows])
-        realtime = integrate_held(t, np.asarray(self._tick_s, dtype=np.float64),
-                                  np.asarray(self._applied, dtype=np.float64).reshape(-1, t.n_wheels))
+        firmware_ticks = ~np.asarray(self._tick_ramping, dtype=bool)  # not the host's stop ramp
+        held = np.asarray(self._applied, dtype=np.float64).reshape(-1, t.n_wheels)
+        realtime = integrate_held(t, np.asarray(self._tick_s, dtype=np.float64)[firmware_ticks],
+                                  held[firmware_ticks])
         planned = (float(t.x_m[stop_row]), float(t.y_m[stop_row]), float(t.theta_rad[stop_row]))
         c = self._rx.snapshot()
         reason = self._rx.stop_reason

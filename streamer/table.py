@@ -1,4 +1,4 @@
-"""The setpoint table (SPEC section 5): a frozen value object, saved and loaded as a file.
+"""The setpoint table: a frozen value object, saved and loaded as a file.
 
 A :class:`SetpointTable` is the sampled trajectory plus the wheel speeds from
 inverse kinematics, one row per tick at ``rate_hz``.  Its payload is what the
@@ -29,7 +29,7 @@ from .tablefile import (FIX_REGENERATE, TABLE_FORMAT, TABLE_FORMAT_VERSION, chec
                         check_shapes, check_time, config_from_json, config_to_json, hex_or_repr,
                         meta_list, meta_number, meta_string, read_npz, write_npz)
 
-# file array name -> SetpointTable attribute (SPEC section 5 names)
+# file array name -> SetpointTable attribute (the file's array names)
 STATE_ARRAYS = {"t": "t_s", "x": "x_m", "y": "y_m", "theta": "theta_rad", "vx": "vx_mps",
                 "vy": "vy_mps", "omega": "omega_radps", "vx_body": "vx_body_mps",
                 "vy_body": "vy_body_mps"}
