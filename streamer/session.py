@@ -14,6 +14,7 @@ import dataclasses
 import math
 import os
 import sys
+import time
 import uuid
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,8 +22,10 @@ from typing import TYPE_CHECKING, Any, Callable
 
 import firmware_protocol as fp
 
+from .buffered import DEFAULT_LEAD_MS, BufferedReport, BufferedStreamer
 from .errors import InputError
-from .loop import DEFAULT_SPIN_NS, StreamResult, Streamer
+from .handshake import DEFAULT_HANDSHAKE_MS, Handshake, run_handshake
+from .loop import DEFAULT_SPIN_NS, PhaseRecord, StreamResult, Streamer
 from .loopstats import ProgressFn, ProgressWatcher, StreamStats, Verdict, summarize, verdict
 from .mission import StreamConfig, load_mission
 from .mission_checks import check_stream_rate
@@ -33,6 +36,8 @@ from .realtime import RealtimeGrant, realtime_scope
 from .safestop import StopCause, stop_signals
 from .sentlog import SentLog, check_log_path
 from .sim import SimReport, SimulatedBase
+from .stallcost import StallCost, stall_cost
+from .statusreader import FirmwareSummary, StatusReader
 from .tableview import StreamTable
 from .transport import CanTransport, SerialTransport, Transport
 from .transport.serial_port import DEFAULT_BAUD
@@ -48,6 +53,7 @@ _SWITCH_INTERVAL_S = 0.0005  # the loop shares the GIL with helper threads (sim,
 MAX_CLASSIC_CAN_BITRATE = 1_000_000
 WATCHDOG_S = fp.WATCHDOG_MS / 1000.0
 AUTO = "auto"  # max_skipped: the rows of one watchdog period (native on a real link), else none
+FINAL_STATE_WAIT_S = 0.1  # after the STOP: how long the report waits for the firmware to say it stops
 
 
 @dataclass(frozen=True)
@@ -103,6 +109,34 @@ class LinkOptions:
 
 
 @dataclass(frozen=True)
+class PlaybackOptions:
+    """Handshake and mode of the native protocol: ``mode`` live, buffered or None (buffered when
+    the firmware says it has a ring, else live); ``lead_ms`` how far ahead buffered rows go."""
+
+    handshake: bool = True
+    handshake_ms: float = DEFAULT_HANDSHAKE_MS
+    mode: str | None = None
+    lead_ms: float = DEFAULT_LEAD_MS
+
+    def check(self, protocol: str) -> None:
+        """Raises :class:`InputError` for options that contradict each other or the protocol."""
+        if self.mode not in (None, "live", "buffered"):
+            raise InputError(f"unknown mode {self.mode!r}", option="mode", fix="use live or buffered")
+        if not self.handshake_ms > 0:
+            raise InputError(f"must be > 0 ms, not {self.handshake_ms:g}", option="handshake_ms",
+                             fix="use e.g. {handshake_ms} 500")
+        if not 0 < self.lead_ms <= 60_000:
+            raise InputError(f"must be in (0, 60000] ms, not {self.lead_ms:g}", option="lead_ms",
+                             fix="use e.g. {lead_ms} 100")
+        if self.mode == "buffered" and protocol != "native":
+            raise InputError(f"{protocol} controllers have no ring of rows: the host cannot buffer",
+                             option="mode", fix="drop {mode} buffered (live is the only mode)")
+        if self.mode == "buffered" and not self.handshake:
+            raise InputError("buffered mode is agreed in the handshake", option="no_handshake",
+                             fix="drop {no_handshake}, or use {mode} live")
+
+
+@dataclass(frozen=True)
 class SessionResult:
     result: StreamResult
     stats: StreamStats
@@ -114,6 +148,11 @@ class SessionResult:
     realtime: tuple[RealtimeGrant, ...] = ()
     max_skipped: int | None = None  # the miss policy the stream ran with
     link_fix: str | None = None     # the faster link that would lower the load, if any
+    handshake: Handshake | None = None
+    buffered: BufferedReport | None = None
+    firmware: FirmwareSummary | None = None
+    stall: StallCost | None = None  # what a host stall costs when nothing is buffered
+    protocol: str = "native"
 
     @property
     def verdict(self) -> Verdict:
@@ -221,7 +260,9 @@ def run_session(table: StreamTable, stream: StreamConfig, link: LinkOptions, *,
                 on_realtime: Callable[[list[RealtimeGrant]], None] | None = None,
                 announce: Callable[[], None] | None = None, source: str | None = None,
                 before_start: Callable[[Streamer, Transport], None] | None = None,
-                streamer_class: type[Streamer] = Streamer) -> SessionResult:
+                streamer_class: type[Streamer] = Streamer,
+                playback: PlaybackOptions = PlaybackOptions(),
+                sleep_s: Callable[[float], None] | None = None) -> SessionResult:
     """Check everything that can be checked, open the link, precompute every frame, stream
     with the safe stop, close, report.
 
@@ -238,8 +279,18 @@ def run_session(table: StreamTable, stream: StreamConfig, link: LinkOptions, *,
     the first frame, :class:`TransportError` (exit 1) if the link cannot be
     opened; failures while streaming are in ``result.result.error``.  Whatever
     raises, every bus, thread and file opened here is closed.
+
+    The native protocol shakes hands first (``playback``): a mismatch is an
+    :class:`InputError`, no answer a :class:`FirmwareError` (exit 1); buffered mode
+    then streams with :class:`BufferedStreamer`.  ``sleep_s`` replaces ``time.sleep``
+    in the scheduler (tests inject host stalls with it).  A ``streamer_class`` of its own
+    (an instrumented live loop) selects live mode unless ``playback`` names one.
     """
     adapter_cls = adapter_class(stream.protocol)  # an unknown protocol before any link error
+    if streamer_class is not Streamer and playback.mode is None:
+        playback = dataclasses.replace(playback, mode="live")
+    playback.check(stream.protocol)
+    timed: dict[str, Any] = {} if sleep_s is None else {"sleep_s": sleep_s}
     link.check()
     origin = getattr(table, "source", "") or None
     # the native watchdog's rate rule at stream time too: a table planned for another
@@ -258,7 +309,7 @@ def run_session(table: StreamTable, stream: StreamConfig, link: LinkOptions, *,
     check_bus_load(adapter, bitrate)
     policy = resolve_max_skipped(max_skipped, stream, table.rate_hz, sim_channel is not None)
     early: list[StopCause] = []  # stop requests before the streamer exists
-    streamers: list[Streamer] = []
+    streamers: list[Any] = []  # the one that plays: the live Streamer or the BufferedStreamer
 
     def request_stop(cause: StopCause) -> None:
         if streamers:
@@ -277,7 +328,7 @@ def run_session(table: StreamTable, stream: StreamConfig, link: LinkOptions, *,
             stack.callback(sim.close)  # on any exit; a no-op after finish()
         streamer = streamer_class(transport, adapter, rate_hz=table.rate_hz,
                                   max_wheel_accel_radps2=table.robot.max_wheel_accel_radps2,
-                                  spin_ns=spin_ns, max_skipped=policy)
+                                  spin_ns=spin_ns, max_skipped=policy, **timed)
         streamers.append(streamer)
         if early:
             streamer.request_stop(early[0])
@@ -292,8 +343,15 @@ def run_session(table: StreamTable, stream: StreamConfig, link: LinkOptions, *,
         if finish_monitor is not None:
             stack.callback(finish_monitor)  # its thread and bus, on any exit
         # helper threads first: a thread inherits the scheduling policy and CPU pin of its
-        # creator, and --realtime is for the loop's thread only
-        if sim is not None:
+        # creator, and --realtime is for the loop's thread only; the exceptions, started inside
+        # the scope below, are the threads the stream waits on: the STATUS reader and a dry run's
+        # simulated base (the firmware).  Each holds the interpreter lock for a moment per frame;
+        # preempted by other work while it holds it, it would stall the loop (measured: stalls up
+        # to 175 ms in the demo with the simulated base outside, 65 ms inside).
+        # buffered playback may follow (the handshake decides): the firmware thread shares the
+        # loop's priority then; for a live stream it stays a helper like the others
+        may_buffer = stream.protocol == "native" and playback.handshake and playback.mode != "live"
+        if sim is not None and not may_buffer:
             sim.start()
         if log is not None:
             log.start(streamer)
@@ -301,27 +359,86 @@ def run_session(table: StreamTable, stream: StreamConfig, link: LinkOptions, *,
         previous_interval = sys.getswitchinterval()
         if sim is not None or log is not None or watcher is not None or monitor is not None:
             sys.setswitchinterval(_SWITCH_INTERVAL_S)
+        handshake = reader = buffered = None
         if before_start is not None:
             before_start(streamer, transport)
         try:
             with realtime_scope(realtime) as grants:
                 if on_realtime is not None and realtime:
                     on_realtime(grants)
-                result = streamer.run()  # installs the signal guard itself
+                if sim is not None and may_buffer:
+                    sim.start()
+                if stream.protocol == "native" and playback.handshake:
+                    reader = StatusReader(transport, stream.base_id)
+                    config_sent: list[tuple[Any, int]] = []
+                    try:
+                        handshake = run_handshake(transport, reader, table, stream.base_id,
+                                                  playback.mode, playback.handshake_ms / 1000,
+                                                  config_sent)
+                    finally:  # the CONFIG frames are frames sent too (the log follows phases)
+                        streamer.phases.insert(0, _sent_phase(config_sent))
+                    reader.start()
+                if handshake is not None and handshake.buffered:
+                    assert reader is not None
+                    sender = BufferedStreamer(transport, adapter, reader, rate_hz=table.rate_hz,
+                                              lead_ms=playback.lead_ms, **timed,
+                                              phases=streamer.phases)
+                    streamers[0] = sender
+                    pending = early[0] if early else streamer.stop_request
+                    if pending is not None:  # a signal during the handshake
+                        sender.request_stop(pending)
+                    result, buffered = sender.run()
+                else:
+                    result = streamer.run()  # installs the signal guard itself
+                if reader is not None:  # the firmware's state after the STOP, for the report
+                    reader.wait_state_after(time.perf_counter_ns(), FINAL_STATE_WAIT_S,
+                                            lambda page: page.state != fp.ReceiverState.ARMED)
         finally:
             sys.setswitchinterval(previous_interval)
             if watcher is not None:
                 watcher.stop()
-        sim_report = sim.finish(stop_row=result.table.last_index) if sim is not None else None
+            if reader is not None:
+                reader.stop()
+        stop_row = result.table.last_index if buffered is None else None  # buffered: where it played
+        sim_report = sim.finish(stop_row=stop_row) if sim is not None else None
         tracking = finish_monitor() if finish_monitor is not None else None
         if log is not None:
             log.close()
-    return SessionResult(result=result, stats=summarize(result, adapter.bus_load(bitrate)),
+    load = buffered_load(adapter, bitrate) if buffered is not None else adapter.bus_load(bitrate)
+    stats = summarize(result, load)
+    if buffered is not None:  # the sender's records are per period; the rows are its count
+        stats = dataclasses.replace(stats, rows_sent=buffered.rows_sent)
+    return SessionResult(result=result, stats=stats,
                          sim=sim_report, signals=tuple(caught) + result.signals,
                          description=transport.description,
                          log_error=log.error if log is not None else None, tracking=tracking,
                          realtime=tuple(grants), max_skipped=policy,
-                         link_fix=_link_fix(transport, bitrate, sim is not None))
+                         link_fix=_link_fix(transport, bitrate, sim is not None),
+                         handshake=handshake, buffered=buffered,
+                         firmware=reader.summary() if reader is not None else None,
+                         stall=None if buffered is not None else stall_cost(table),
+                         protocol=stream.protocol)
+
+
+def _sent_phase(sent: list[tuple[Any, int]]) -> tuple[list[Any], PhaseRecord]:
+    """Ticks sent outside the loop (the handshake's CONFIG), as a phase the log can follow."""
+    rec = PhaseRecord.for_ticks(len(sent))
+    for c, (_tick, t_ns) in enumerate(sent):
+        rec.index[c], rec.sent_ns[c] = c, t_ns
+    rec.count = len(sent)
+    return [tick for tick, _ in sent], rec
+
+
+def buffered_load(adapter: Any, bitrate: int | None) -> float | None:
+    """The worst-case load of buffered mode (refill bursts + STATUS) on the link, or None."""
+    from firmware_protocol.busload import buffered_refill_can_load, buffered_refill_serial_load
+    from firmware_protocol.definition import REFILL_ROWS_PER_TICK
+    if not bitrate:
+        return None
+    n, rate_hz = adapter.table.n_wheels, adapter.table.rate_hz
+    if adapter.transport_kind == "serial":
+        return float(buffered_refill_serial_load(n, rate_hz, bitrate, REFILL_ROWS_PER_TICK).load)
+    return float(buffered_refill_can_load(n, rate_hz, bitrate, REFILL_ROWS_PER_TICK).load)
 
 
 def _link_fix(transport: Transport, bitrate: int | None, dry_run: bool) -> str | None:

@@ -23,7 +23,8 @@ LAYERS: tuple[tuple[str, ...], ...] = (
      "streamer.csvdump"),
     ("streamer.safestop", "streamer.realtime", "streamer.transport."),
     ("streamer.protocols.", "streamer.loopstats", "streamer.loop", "streamer.sentlog",
-     "streamer.sim"),
+     "streamer.sim", "streamer.statusreader", "streamer.handshake", "streamer.buffered",
+     "streamer.stallcost"),
     ("streamer.session", "streamer.plot", "streamer.examples"),
     ("streamer.cli.", "streamer.__main__"),
 )

@@ -91,8 +91,8 @@ class PtyRun:
         test gives one (``()`` = the default, one watchdog period)."""
         proc = subprocess.Popen(
             [sys.executable, "-m", "streamer", "stream", str(source), "--serial", self.slave_path,
-             "--quiet", "--send-timeout-ms", str(READER_STALL_MS), *policy, *extra],
-            env=cli_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+             "--quiet", "--send-timeout-ms", str(READER_STALL_MS), "--no-handshake", *policy,
+             *extra], env=cli_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         return proc
 
     def finish(self, proc: subprocess.Popen) -> tuple[int, str, str, dict]:
@@ -205,7 +205,8 @@ def test_a_dropped_terminal_then_sighup_still_stops_safely_with_129(tmp_path):
     proc = subprocess.Popen(
         [sys.executable, "-m", "streamer", "stream", str(write_mission(tmp_path, 2.4, 0.8)),
          "--serial", run.slave_path, "--send-timeout-ms", str(READER_STALL_MS),
-         "--max-skipped", "none"], env=cli_env(), stdout=term_slave, stderr=term_slave)
+         "--max-skipped", "none", "--no-handshake"], env=cli_env(), stdout=term_slave,
+        stderr=term_slave)
     os.close(term_slave)
     seen = b""
     while b"streaming" not in seen:

@@ -120,6 +120,9 @@ class CanTransport(Transport):
             else:
                 bus.send(message_from_record(frame), timeout_s)
 
+    def _receive(self, timeout_s: float) -> Any:
+        return self._bus.recv(timeout_s)
+
     def _close(self) -> None:
         self._bus.shutdown()
 
