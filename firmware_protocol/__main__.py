@@ -18,7 +18,7 @@ from collections.abc import Sequence
 
 from . import emulator
 from .busload import busload_report
-from .definition import DEFAULT_SERIAL_BAUD, MAX_WHEELS, REFILL_ROWS_PER_TICK
+from .definition import DEFAULT_CAN_BITRATE, DEFAULT_SERIAL_BAUD, MAX_WHEELS, REFILL_ROWS_PER_TICK
 from .errors import ProtocolError
 from .generate import REGENERATE_COMMAND, generate, stale_files
 
@@ -91,7 +91,7 @@ def _parser() -> argparse.ArgumentParser:
     load = sub.add_parser("busload", help="worst-case bus load of the native protocol")
     load.add_argument("--wheels", type=_wheel_count, default=4)
     load.add_argument("--rate", type=_rate, default=1000.0, help="tick rate, Hz")
-    load.add_argument("--bitrate", type=_bitrate, default=1_000_000.0,
+    load.add_argument("--bitrate", type=_bitrate, default=float(DEFAULT_CAN_BITRATE),
                       help="CAN bit/s (classic CAN: 10000..1000000)")
     load.add_argument("--baud", type=_baud, default=float(DEFAULT_SERIAL_BAUD), help="UART baud")
     load.add_argument("--feedback-rate", type=_feedback_rate, default=0.0,

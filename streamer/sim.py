@@ -5,7 +5,10 @@ It is firmware, not a mirror of the sender: frames go through
 states, ramps at the accel step, EMERGENCY latch, handshake).  Its control tick is
 phase-locked to the host: it ticks right after each tick the host sends, and once
 per period of silence (by the frames' own arrival stamps), so the watchdog counts
-firmware ticks.  It answers a CONFIG with its STATUS echo (and sends STATUS from
+firmware ticks.  Once the handshake selected buffered mode it ticks on its own ideal
+clock instead (every period, frames or not, computed from the frames' arrival
+stamps): a queued row is playable at firmware time t_k only if it arrived before
+t_k, so a host stall shows up exactly as far as the lead did not cover it.  It answers a CONFIG with its STATUS echo (and sends STATUS from
 then on).  The motor outputs (controller units) are turned back into rad/s at the
 wheel (scale, gear ratio, directions) and through the forward kinematics into a
 body twist.  The receive thread only feeds the receiver and keeps the applied
@@ -25,7 +28,7 @@ from __future__ import annotations
 import math
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -36,6 +39,8 @@ from .kinematics import Kinematics, wheel_radps_from_controller, world_from_body
 from .tableview import StreamTable
 
 RECV_POLL_S = 0.005
+CLOCK_POLL_S = 0.002  # buffered mode: the firmware's own clock ticks at least this often
+CLOCK_MARGIN_S = 0.002  # ticks on its own clock only this far behind now (frames in flight first)
 DRAIN_IDLE_S = 0.05
 SETTLE_TICKS = 100_000  # ticks after the stream at most (watchdog + a full-scale ramp at 1 LSB/tick)
 
@@ -72,7 +77,32 @@ class SimReport:
     realtime_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
     realtime_pose_error_mm: float = 0.0
     realtime_heading_error_deg: float = 0.0
+    buffered: bool = False
+    holes: int = 0
+    underruns: int = 0
+    accel_step_lsb: int = 0
+    applied_seq: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64), repr=False)
+    tick_output_lsb: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), np.int64),
+                                        repr=False)
+    tick_s: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
+    tick_state: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64), repr=False)
+    stop_arrival_s: float | None = None
     stop_row: int = -1  # the table row the poses are compared at (where the stream stopped)
+
+    @property
+    def rows_in_order(self) -> bool:
+        """Whether the firmware took the rows 0, 1, 2, ... each once (mod 65536), nothing else."""
+        seq = self.applied_seq
+        return bool(seq.size and np.array_equal(seq, np.arange(seq.size) % 65536))
+
+    @property
+    def largest_step_lsb(self) -> int:
+        """The largest change of any output between two firmware ticks (starting from zero)."""
+        out = self.tick_output_lsb
+        if out.size == 0:
+            return 0
+        full = np.vstack([np.zeros((1, out.shape[1]), dtype=out.dtype), out])
+        return int(np.abs(np.diff(full, axis=0)).max())
 
     def lines(self) -> list[str]:
         """The simulated base's report, one fact per line."""
@@ -92,7 +122,9 @@ class SimReport:
             f"real time      {self.realtime_pose_error_mm:.3f} mm, "
             f"{self.realtime_heading_error_deg:.4f} deg (each setpoint held as the firmware applied "
             f"it, tick by tick: ramps at its accel step, the {fp.WATCHDOG_MS} ms watchdog)",
-        ]
+        ] + ([f"sim buffer     played on its own clock: {self.ticks_applied} rows, "
+              f"{'each once, in order' if self.rows_in_order else 'NOT each once in order'}; "
+              f"holes {self.holes}, underruns {self.underruns}"] if self.buffered else [])
 
 
 def _reason_name(code: int) -> str:
@@ -106,7 +138,8 @@ class SimulatedBase:
     """Receives native-protocol CAN frames on a python-can channel in a thread."""
 
     def __init__(self, table: StreamTable, channel: str, *, base_id: int = fp.DEFAULT_BASE_ID,
-                 interface: str = "virtual", paced: bool = True) -> None:
+                 interface: str = "virtual", paced: bool = True,
+                 config: fp.ReceiverConfig | None = None) -> None:
         """``table`` is the SetpointTable being streamed (robot, scale, plan to compare).
 
         ``interface`` is the python-can interface of ``channel``: ``virtual`` (in
@@ -119,15 +152,17 @@ class SimulatedBase:
         """
         import can
         self.table = table
-        self._rx = fp.Receiver(firmware_config(table, base_id))
+        self._rx = fp.Receiver(config or firmware_config(table, base_id))
+        self._states: list[int] = []             # per firmware tick: the receiver's state
+        self._stop_s: float | None = None        # arrival of the first STOP frame
         self._base_id = base_id
         self._last_tick_s: float | None = None
         self._talk = False  # STATUS is sent once the host has sent a CONTROL frame (a handshake)
         self._paced = paced
         self._bus: Any = can.Bus(interface=interface, channel=channel)
+        self._ramping: list[bool] = []             # per row taken: a STOP-ramp tick (after the table)
         self._seq: list[int] = []                  # per row the firmware took: its seq,
-        self._out: list[tuple[int, ...]] = []      # its setpoints (zero without ENABLE),
-        self._ramping: list[bool] = []             # and whether it was a STOP-ramp tick
+        self._out: list[tuple[int, ...]] = []      # and its setpoints (zero without ENABLE)
         self._tick_s: list[float] = []             # per firmware tick: its time,
         self._applied: list[tuple[int, ...]] = []  # the output the firmware applied,
         self._tick_ramping: list[bool] = []        # and whether the host's stop ramp had begun
@@ -157,10 +192,14 @@ class SimulatedBase:
             row = rx.last_row
             assert row is not None  # a row was taken
             self._seq.append(row.seq)
-            self._out.append(row.wheel_lsb if row.flags & fp.Flag.ENABLE else (0,) * len(row.wheel_lsb))
             self._ramping.append(bool(row.flags & fp.Flag.STOP))
+            self._out.append(row.wheel_lsb if row.flags & fp.Flag.ENABLE else (0,) * len(row.wheel_lsb))
         self._tick_s.append(now_s)
-        self._applied.append(rx.snapshot().wheel_lsb)
+        snap = rx.snapshot()
+        n = self.table.n_wheels  # a firmware configured for other wheels (a mismatch test): cut/pad
+        self._applied.append(snap.wheel_lsb if len(snap.wheel_lsb) == n
+                             else (tuple(snap.wheel_lsb) + (0,) * n)[:n])
+        self._states.append(int(snap.state))
         self._tick_ramping.append(bool(self._ramping) and self._ramping[-1])
         while (frame := rx.poll_can_tx()) is not None:
             if self._talk and self._bus is not None:
@@ -176,8 +215,11 @@ class SimulatedBase:
         rx, recv = self._rx, self._bus.recv
         idle_since = None
         while True:
-            msg = recv(RECV_POLL_S)
+            clocked = self._paced and rx.mode == fp.Mode.BUFFERED and self._last_tick_s is not None
+            msg = recv(CLOCK_POLL_S if clocked else RECV_POLL_S)
             if msg is None:
+                if clocked:  # buffered: the firmware's clock plays the ring, frames or not
+                    self._idle_ticks(time.time() - CLOCK_MARGIN_S)
                 idle_since = idle_since or time.monotonic()
                 if self._stopping.is_set() and time.monotonic() - idle_since >= DRAIN_IDLE_S:
                     return
@@ -187,21 +229,26 @@ class SimulatedBase:
             if self._paced:
                 self._idle_ticks(msg.timestamp)
             self._talk = self._talk or msg.arbitration_id == self._base_id + 7
+            if msg.arbitration_id == self._base_id + 3 and self._stop_s is None:
+                self._stop_s = msg.timestamp
             rx.feed_can(msg.arbitration_id, bool(msg.is_extended_id), bool(msg.is_remote_frame), msg.dlc,
                         bytes(msg.data))
-            if rx.pending():
-                self._tick(msg.timestamp)
+            if rx.pending() and not (clocked and self._paced):
+                self._tick(msg.timestamp)  # live: the firmware ticks right after the host's tick
 
     def finish(self, stop_row: int | None = None) -> SimReport:
-        """Drain the bus, stop the thread, integrate the pose and report.
+        """Drain the bus, stop the thread, let the firmware tick on (a STOP ramps out, silence
+        trips the watchdog), integrate the pose and report.
 
-        ``stop_row`` is the last table row the host sent (default: the last row):
-        the pose is compared with the plan there, over the table ticks applied (the
-        ramp after an interrupted stream moves the base on, off the plan).
+        ``stop_row`` is the last table row the host sent (default: the last row; in buffered
+        mode the last row the firmware played, as the host cannot know it): the pose is
+        compared with the plan there, over the table rows applied (the ramp after an
+        interrupted stream moves the base on, off the plan).
         """
         self._stopping.set()
         if self._thread.is_alive():
             self._thread.join()
+        self._talk = False  # nobody listens any more
         # the firmware goes on ticking: a STOP ramps out, silence without one trips the watchdog
         start = self._last_tick_s or 0.0
         for k in range(1, SETTLE_TICKS + 1):
@@ -209,23 +256,26 @@ class SimulatedBase:
                 break
             self._tick(start + k * self.table.period_s)
         self.close()
-        last = self.table.rows - 1 if stop_row is None else max(0, min(stop_row, self.table.rows - 1))
-        return self._report(last)
+        if stop_row is None:
+            played = [q for q, ramp in zip(self._seq, self._ramping) if not ramp]
+            buffered = self._rx.mode == fp.Mode.BUFFERED
+            stop_row = played[-1] if buffered and played else self.table.rows - 1
+        return self._report(max(0, min(stop_row, self.table.rows - 1)))
 
     def _report(self, stop_row: int) -> SimReport:
         t = self.table
-        table_ticks = ~np.asarray(self._ramping, dtype=bool)
-        out = np.asarray(self._out, dtype=np.float64).reshape(-1, t.n_wheels)
-        pose = integrate_applied(t, np.asarray(self._seq, dtype=np.int64)[table_ticks],
-                                 out[table_ticks])
-        firmware_ticks = ~np.asarray(self._tick_ramping, dtype=bool)
-        applied = np.asarray(self._applied, dtype=np.float64).reshape(-1, t.n_wheels)
+        table_rows = ~np.asarray(self._ramping, dtype=bool)
+        pose = integrate_applied(t, np.asarray(self._seq, dtype=np.int64)[table_rows],
+                                 np.asarray(self._out, dtype=np.float64).reshape(-1, t.n_wheels)[table_rows])
+        firmware_ticks = ~np.asarray(self._tick_ramping, dtype=bool)  # not the host's stop ramp
+        held = np.asarray(self._applied, dtype=np.float64).reshape(-1, t.n_wheels)
         realtime = integrate_held(t, np.asarray(self._tick_s, dtype=np.float64)[firmware_ticks],
-                                  applied[firmware_ticks])
+                                  held[firmware_ticks])
         planned = (float(t.x_m[stop_row]), float(t.y_m[stop_row]), float(t.theta_rad[stop_row]))
         c = self._rx.snapshot()
         reason = self._rx.stop_reason
         rejected = sum(c.counter(k) for k in ("crc", "missing", "bad_frame", "rejected_rows", "overflow"))
+        applied = np.asarray(self._applied, dtype=np.int64).reshape(-1, t.n_wheels)
         return SimReport(
             frames_received=self._frames, ticks_applied=len(self._seq), crc_errors=c.counter("crc"),
             seq_gaps=seq_jumps(np.asarray(self._seq, dtype=np.int64)), rejected_frames=rejected,
@@ -237,7 +287,12 @@ class SimulatedBase:
             realtime_pose=realtime,
             realtime_pose_error_mm=1000.0 * math.hypot(realtime[0] - planned[0],
                                                        realtime[1] - planned[1]),
-            realtime_heading_error_deg=abs(math.degrees(_wrap(realtime[2] - planned[2]))))
+            realtime_heading_error_deg=abs(math.degrees(_wrap(realtime[2] - planned[2]))),
+            buffered=self._rx.mode == fp.Mode.BUFFERED, holes=c.counter("holes"),
+            underruns=c.counter("underruns"), accel_step_lsb=self._rx.cfg.accel_step_lsb,
+            applied_seq=np.asarray(self._seq, dtype=np.int64), tick_output_lsb=applied,
+            tick_s=np.asarray(self._tick_s, dtype=np.float64),
+            tick_state=np.asarray(self._states, dtype=np.int64), stop_arrival_s=self._stop_s)
 
 
 def seq_jumps(seq: np.ndarray) -> int:

@@ -93,8 +93,8 @@ def stream(table_path: Path, channel: str) -> subprocess.Popen:
     none``, running (this machine's stalls would otherwise end a stream: not what is tested)."""
     return subprocess.Popen(
         [sys.executable, "-m", "streamer", "stream", str(table_path), "--interface", "socketcan",
-         "--channel", channel, "--quiet", "--max-skipped", "none"],  # host stalls: not tested here
-        env=cli_env(), stdout=subprocess.PIPE,
+         "--channel", channel, "--quiet", "--max-skipped", "none",  # host stalls: not tested here
+         "--no-handshake"], env=cli_env(), stdout=subprocess.PIPE,
         stderr=subprocess.PIPE, text=True)
 
 

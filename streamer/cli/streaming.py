@@ -13,11 +13,13 @@ import numpy as np
 
 import firmware_protocol as fp
 
-from ..errors import DeadlineError, InputError, TransportError
+from ..buffered import DEFAULT_LEAD_MS
+from ..errors import DeadlineError, FirmwareError, InputError, TransportError
+from ..handshake import DEFAULT_HANDSHAKE_MS
 from ..loop import DEFAULT_SPIN_NS
 from ..mission import StreamConfig
 from ..safestop import signal_exit_code
-from ..session import AUTO, LinkOptions, SessionResult, run_session
+from ..session import AUTO, LinkOptions, PlaybackOptions, SessionResult, run_session
 from ..tableview import StreamTable
 from .common import error, error_text
 
@@ -46,6 +48,19 @@ def add_stream_options(p: argparse.ArgumentParser) -> None:
                    help="ask for SCHED_FIFO priority, mlockall, a CPU affinity and a 0 us CPU "
                         "wake-up latency for the loop's thread while it streams (undone after)")
     p.add_argument("--quiet", action="store_true", help="no live progress line")
+    fw = p.add_argument_group("native firmware (handshake, buffered playback)")
+    fw.add_argument("--mode", choices=("buffered", "live"),
+                    help="buffered: rows go ahead into the firmware's ring and its clock plays them "
+                         "(host stalls up to the lead change nothing); live: each row applied as it "
+                         "arrives (default: buffered when the handshake says the firmware has a "
+                         "ring, else live)")
+    fw.add_argument("--lead-ms", type=float, default=DEFAULT_LEAD_MS, metavar="MS",
+                    help="buffered: how far ahead of the firmware's play index rows are sent "
+                         "(default %(default)g)")
+    fw.add_argument("--handshake-ms", type=float, default=DEFAULT_HANDSHAKE_MS, metavar="MS",
+                    help="how long to wait for the firmware's answer to CONFIG (default %(default)g)")
+    fw.add_argument("--no-handshake", dest="handshake", action="store_false",
+                    help="send no CONFIG (firmware of protocol 1): live mode, nothing checked")
 
 
 
@@ -103,7 +118,8 @@ def stream_table(table: StreamTable, stream: StreamConfig, link: LinkOptions, ar
                            max_skipped=args.max_skipped, progress=progress,
                            realtime=args.realtime, on_realtime=print_grants,
                            announce=lambda: print(header, flush=True),
-                           source=getattr(args, "source", None))
+                           source=getattr(args, "source", None),
+                           playback=playback_options(args))
     finally:
         if progress is not None:
             with contextlib.suppress(OSError):  # the terminal may be gone (SIGHUP)
@@ -111,10 +127,23 @@ def stream_table(table: StreamTable, stream: StreamConfig, link: LinkOptions, ar
 
 
 
+def playback_options(args: argparse.Namespace) -> PlaybackOptions:
+    """The handshake and mode options of ``stream`` and ``demo``."""
+    return PlaybackOptions(handshake=args.handshake, handshake_ms=args.handshake_ms,
+                           mode=args.mode, lead_ms=args.lead_ms)
+
+
 def print_report(session: SessionResult) -> None:
     """The end-of-stream report on stdout; nothing if the terminal is gone (a dropped SSH
     session's SIGHUP): the exit code still says how the stream ended."""
-    lines = list(session.stats.lines())
+    lines = [session.handshake.line()] if session.handshake is not None else []
+    lines += session.stats.lines()
+    if session.buffered is not None:
+        lines += session.buffered.lines()
+    elif session.stall is not None:
+        lines.append(session.stall.line(session.protocol, session.protocol == "native"))
+    if session.firmware is not None:
+        lines += session.firmware.lines()
     if session.sim is not None:
         lines += session.sim.lines()
     if session.tracking is not None:
@@ -147,10 +176,19 @@ def exit_code(session: SessionResult) -> int:
 
 def _outcome(session: SessionResult, say: Any = error) -> int:
     res = session.result
-    stop = (f"safe stop sent ({res.ramp.count} ramp ticks, STOP reason {res.cause.name.lower()})"
-            if res.stop_sent else f"STOP could not be sent: {res.stop_error}")
+    if session.buffered is not None:
+        buf = session.buffered
+        stop = (f"safe stop sent: STOP (reason {res.cause.name.lower()}) at once with "
+                f"{buf.queued_at_stop} rows queued ahead; the firmware discarded them and ramps "
+                "out from its own output"
+                if res.stop_sent
+                else f"STOP could not be sent: {res.stop_error}")
+    else:
+        stop = (f"safe stop sent ({res.ramp.count} ramp ticks, STOP reason {res.cause.name.lower()})"
+                if res.stop_sent else f"STOP could not be sent: {res.stop_error}")
     if res.error is not None:
-        kind = "" if isinstance(res.error, (TransportError, DeadlineError)) else "internal error: "
+        kind = ("" if isinstance(res.error, (TransportError, DeadlineError, FirmwareError))
+                else "internal error: ")
         say(f"{kind}{error_text(res.error)}; {stop}")
         return 1
     if session.log_error:
@@ -158,6 +196,8 @@ def _outcome(session: SessionResult, say: Any = error) -> int:
         return 1
     if session.signals:
         sig = signal.Signals(session.signals[0])
-        say(f"interrupted by {sig.name} at row {res.table.last_index + 1}/{res.rows}; {stop}")
+        row = (res.table.last_index + 1 if session.buffered is None
+               else session.buffered.rows_sent - session.buffered.queued_at_stop)
+        say(f"interrupted by {sig.name} at row {row}/{res.rows}; {stop}")
         return signal_exit_code(sig)
     return 0
