@@ -71,7 +71,7 @@ def _wheel_count(text: str) -> int:
 class _OneLineParser(argparse.ArgumentParser):
     """Errors are one line with a fix (exit 2), not the usage block."""
 
-    def error(self, message: str):  # type: ignore[override]
+    def error(self, message: str):  # type: ignore[override,unused-ignore]
         self.exit(2, f"{self.prog}: error: {message} (fix: `{self.prog} --help` lists the "
                      "arguments)\n")
 

@@ -131,6 +131,31 @@ def loop_section(r: dict[str, Any]) -> list[str]:
                   "rx bursts", "drift %", "cpu %", "objects cpu %", "targets"], ratio_rows)
     out += ["", "Targets: ours/floor <= 1.2 and ours/periodic <= 0.5 (p99w), no tx bursts, |drift| "
             "< 0.01 %, CPU <= 25 % of a core at 1 kHz and not above ours_objects.", ""]
+    if isinstance(r.get("playback"), dict):
+        out += playback_section(r["playback"])
+    return out
+
+
+def playback_section(p: dict[str, Any]) -> list[str]:
+    """The `--playback` rows: live vs buffered on the firmware emulator's own clock."""
+    out = [f"### Playback on the firmware emulator's clock: live vs buffered, same run", "",
+           f"{p['rows']} rows at {cell(p['rate_hz'])} Hz ({Path(p['mission']).name}), the streamer "
+           f"SIGSTOPped mid-table in the `+stall` cases, buffered lead {cell(p['lead_ms'])} ms.", ""]
+    rows = []
+    for c in p["results"]:
+        grid, late = c["grid"], c["host_late"]
+        rows.append([c["case"], c["stream_exit"], f"{c['on_time']}/{c['rows']}", c["off_grid"],
+                     c["missing"], c["skipped"], c["holes"], c["underruns"], c["watchdog_trips"],
+                     grid["p99_us"], grid["max_us"], late["p99_us"], late["max_us"],
+                     c["lead_min_ms"], c["stall_measured_ms"]])
+    out += table(["case", "exit", "on time/rows", "off grid", "missing", "skipped", "holes",
+                  "underruns", "wd trips", "fw grid p99 us", "fw grid max us", "host late p99 us",
+                  "host late max us", "lead min ms", "stall ms"], rows)
+    out += ["", "on time = row i newly applied by the emulator at its own tick k0 + i, in ARMED, "
+            "exactly once; off grid = applied at another tick, twice or while ramping; missing = "
+            "never applied (the three add up to the rows). fw grid = the emulator's applied ticks "
+            "against its ideal grid (its own timerfd clock); host late = the streamer's lateness; "
+            "stall ms = the stop measured by waitpid.", ""]
     return out
 
 

@@ -48,7 +48,7 @@ def _run(argv: Sequence[str] | None, stdout: safeout.PipeSafeStdout) -> int:
     parser = build_parser()
     args, extra = parser.parse_known_args(argv)
     if extra:  # said by the command's own parser, so its --help is the one named
-        command = parser._subparsers._group_actions[0].choices[args.command]  # type: ignore[union-attr]
+        command = parser._subparsers._group_actions[0].choices[args.command]  # type: ignore[union-attr,index]
         command.error(f"unrecognized arguments: {' '.join(extra)}")
     try:
         code = int(args.func(args) or 0)

@@ -32,7 +32,7 @@ def error(message: str) -> None:
 class OneLineParser(argparse.ArgumentParser):
     """An argument parser whose errors are one line with a fix (exit 2), not the usage block."""
 
-    def error(self, message: str):  # type: ignore[override]
+    def error(self, message: str):  # type: ignore[override,unused-ignore]
         self.exit(2, f"{self.prog}: error: {message} (fix: `{self.prog} --help` lists the "
                      "arguments)\n")
 

@@ -106,7 +106,7 @@ class CanTransport(Transport):
     def _describe_error(self, err: BaseException) -> str:
         """Opening a missing SocketCAN interface says which one and how to get it."""
         if not self.is_open and _is_socketcan_missing(self._kwargs, err):
-            return _socketcan_missing(str(self._kwargs.get("channel", "can0")), err.errno)
+            return _socketcan_missing(str(self._kwargs.get("channel", "can0")), int(getattr(err, "errno", 0) or 0))
         return super()._describe_error(err)
 
     def _open(self) -> None:
