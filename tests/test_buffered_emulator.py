@@ -18,8 +18,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tests.emulator_support import (EmulatorRun, Reaper, Trace, assert_no_step, stall,
-                                    start_streamer, summary_counts, wait_streaming)
+from tests.emulator_support import (ACCEL_STEP_LSB, EmulatorRun, Reaper, Trace, assert_no_step,
+                                    stall, start_streamer, summary_counts, wait_streaming)
 from tests.hoststream import short_table
 
 pytestmark = [
@@ -109,7 +109,8 @@ def test_sigint_with_a_full_ring_ramps_out_at_once(tmp_path, table, pty_pair, re
     check_sigint(tmp_path, table, pty_links(pty_pair), reaper)
 
 
-def check_100ms_stop(tmp_path, table, links, reaper, lead_ms=LEAD_MS, emu_args=(), **where):
+def check_100ms_stop(tmp_path, table, links, reaper, lead_ms=LEAD_MS, emu_args=(),
+                     step=ACCEL_STEP_LSB, **where):
     source, payload = table
     n = len(payload)
     rc, out, err, counts, trace = run_pair(reaper, tmp_path / "b", links, source, "--mode",
@@ -127,7 +128,7 @@ def check_100ms_stop(tmp_path, table, links, reaper, lead_ms=LEAD_MS, emu_args=(
     assert armed[first + n - 1] - armed[first] == n - 1  # consecutive ticks: on the tick grid
     exact = [k for k in armed[first:first + n] if (trace.w[k] == payload[trace.seq[k]]).all()]
     assert len(exact) >= n - 5  # the rows as planned (ramp-in from rest aside)
-    assert_no_step(trace)
+    assert_no_step(trace, step)
     stalls = int(out.split("host late      longest ")[1].split("; ")[1].split(" stalls")[0])
     assert stalls >= 1 and "absorbed by the lead" in out  # the stop happened, the lead took it
 
@@ -139,10 +140,10 @@ def check_100ms_stop(tmp_path, table, links, reaper, lead_ms=LEAD_MS, emu_args=(
     assert counts["watchdog trips"] >= 1, counts
     seqs = played_seqs(trace)
     assert (np.diff(seqs) > 1).any()  # the hole: rows the firmware never got
-    assert_no_step(trace)
+    assert_no_step(trace, step)
 
 
-def check_300ms_stop(tmp_path, table, links, reaper, emu_args=(), **where):
+def check_300ms_stop(tmp_path, table, links, reaper, emu_args=(), step=ACCEL_STEP_LSB, **where):
     source, payload = table
     rc, out, err, counts, trace = run_pair(reaper, tmp_path, links, source, "--mode", "buffered",
                                            "--lead-ms", "100", stop_for_s=0.3,
@@ -150,17 +151,19 @@ def check_300ms_stop(tmp_path, table, links, reaper, emu_args=(), **where):
     assert rc == 1
     assert "underrun at row" in err and "would have covered it" in err, err
     assert counts["underruns"] >= 1 and counts["watchdog trips"] == 0, counts
-    assert_no_step(trace)  # the ramp-out of the underrun: no step above the accel step
-    # the underrun's ramp: STOPPING from a moving output, down to zero, then DISARMED
+    assert_no_step(trace, step)  # the ramp-out of the underrun: no step above the accel step
+    # the underrun's ramp: from a moving output down to zero (STOPPING, or DISARMED at once when
+    # within one accel step), then DISARMED
     runs = trace.runs()
-    ramps = [(a, b) for s, a, b in runs if s == "STOPPING" and trace.w[a - 1].any()]
+    ramps = [(a, b) for s, a, b in runs if s in ("STOPPING", "DISARMED") and a and trace.w[a - 1].any()]
     assert ramps, runs
     assert trace.state[-1] == "DISARMED" and not trace.w[-1].any()
     played = played_seqs(trace)
     assert played[0] == 0 and (np.diff(played) >= 0).all() and (np.diff(played) <= 1).all()
 
 
-def check_sigint(tmp_path, table, links, reaper, lead_ms=LEAD_MS, emu_args=(), **where):
+def check_sigint(tmp_path, table, links, reaper, lead_ms=LEAD_MS, emu_args=(),
+                 step=ACCEL_STEP_LSB, **where):
     source, payload = table
     rc, out, err, counts, trace = run_pair(reaper, tmp_path, links, source, "--mode", "buffered",
                                            "--lead-ms", lead_ms, sigint=True,
@@ -171,9 +174,10 @@ def check_sigint(tmp_path, table, links, reaper, lead_ms=LEAD_MS, emu_args=(), *
     assert counts["stops"] >= 1 and counts["underruns"] == 0 and counts["watchdog trips"] == 0
     # from the last row played straight into STOPPING: no further row, the output only shrinks
     last_armed = max(k for k, s in enumerate(trace.state) if s == "ARMED")
-    assert trace.state[last_armed + 1] == "STOPPING"
+    # (STOPPING, or DISARMED at once when the output was within one accel step of zero)
+    assert trace.state[last_armed + 1] in ("STOPPING", "DISARMED")
     tail = trace.w[last_armed:]
     assert (np.diff(np.abs(tail), axis=0) <= 0).all() and not tail[-1].any()
     assert trace.w[last_armed].any()  # it stopped while moving, with rows still queued
     assert set(trace.seq[last_armed:].tolist()) == {trace.seq[last_armed]}
-    assert_no_step(trace)
+    assert_no_step(trace, step)

@@ -26,7 +26,8 @@ RATE_HZ = 100
 LEAD_MS = "1000"  # 100 rows at 100 Hz
 # the emulator at the table's rate, with the accel step the host computes there (400 rad/s^2 over
 # 10 ms at 0.01 rad/s per LSB)
-EMULATOR = ("--rate", str(RATE_HZ), "--accel-step", "400")
+STEP_LSB = 400
+EMULATOR = ("--rate", str(RATE_HZ), "--accel-step", str(STEP_LSB))
 
 
 @pytest.fixture(scope="module")
@@ -71,15 +72,15 @@ def vm(channel: str) -> dict:
 def test_vcan_buffered_100ms_stop_changes_nothing_live_shows_the_hole(tmp_path, table, reaper,
                                                                       vcan_channel):
     check_100ms_stop(tmp_path, table, can_links(vcan_channel), reaper, lead_ms=LEAD_MS,
-                     emu_args=EMULATOR, **vm(vcan_channel))
+                     emu_args=EMULATOR, step=STEP_LSB, **vm(vcan_channel))
 
 
 def test_vcan_300ms_stop_past_a_100ms_lead_is_a_clean_underrun(tmp_path, table, reaper,
                                                                 vcan_channel):
     check_300ms_stop(tmp_path, table, can_links(vcan_channel), reaper, emu_args=EMULATOR,
-                     **vm(vcan_channel))
+                     step=STEP_LSB, **vm(vcan_channel))
 
 
 def test_vcan_sigint_with_a_full_ring_ramps_out_at_once(tmp_path, table, reaper, vcan_channel):
     check_sigint(tmp_path, table, can_links(vcan_channel), reaper, lead_ms=LEAD_MS,
-                 emu_args=EMULATOR, **vm(vcan_channel))
+                 emu_args=EMULATOR, step=STEP_LSB, **vm(vcan_channel))
