@@ -15,9 +15,9 @@ import math
 import sys
 from collections.abc import Sequence
 
+from . import emulator
 from .busload import busload_report
 from .definition import DEFAULT_SERIAL_BAUD, MAX_WHEELS, REFILL_ROWS_PER_TICK
-from . import emulator
 from .errors import ProtocolError
 from .generate import REGENERATE_COMMAND, generate, stale_files
 

@@ -1,4 +1,4 @@
-"""``omnistream stream TABLE.npz|MISSION.toml``: stream a table at a fixed rate (SPEC 6).
+"""``omnistream stream TABLE.npz|MISSION.toml``: stream a table at a fixed rate (README.md, Safety).
 
 Exit codes: 0 done; 1 bus/port error, the deadline policy, no answer to the
 handshake or a buffered underrun (after the safe stop); 2 bad input (a handshake
