@@ -64,20 +64,20 @@ def pty_links(pair: tuple[str, str]) -> tuple[list[str], list[str]]:
     return ["--serial", pair[0]], ["--serial", pair[1]]
 
 
-def after_startup() -> None:
+def after_startup(_streamer: subprocess.Popen) -> None:
     """On this host: the table plays 0.8 s after the streamer's first line."""
     time.sleep(0.8)
 
 
 def run_pair(reaper, tmp_path, links, source, *stream_args, stop_for_s=0.0, sigint=False,
-             emu_args=(), playing=after_startup, realtime=True):
+             emu_args=(), playing=after_startup, realtime=True, stream_extra=()):
     """Emulator (buffered-capable) + streamer; returns (streamer rc, stdout, stderr, counts, trace)."""
     tmp_path.mkdir(exist_ok=True)
     run = EmulatorRun(reaper, tmp_path, links[0], 3, "--mode", "buffered", *emu_args)
-    streamer = start_streamer(reaper, source, links[1], *stream_args,
+    streamer = start_streamer(reaper, source, links[1], *stream_args, *stream_extra,
                               *(("--realtime",) if realtime else ()))
     wait_streaming(streamer)
-    playing()  # returns once the table is playing, mid-table
+    playing(streamer)  # returns once the table is playing, mid-table
     if stop_for_s:
         stall(streamer, after_s=0.0, for_s=stop_for_s)
     if sigint:

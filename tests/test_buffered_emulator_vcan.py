@@ -49,12 +49,14 @@ def can_links(channel: str) -> tuple[list[str], list[str]]:
 
 def when_playing(channel: str):
     """Returns once vcan0 carries the SYNC of row PLAYING_ROW (the VM starts slowly: no clock)."""
-    def wait() -> None:
+    def wait(streamer) -> None:
         import can
         sync_id = fp.DEFAULT_BASE_ID + 2
         with can.Bus(interface="socketcan", channel=channel) as bus:
             deadline = time.monotonic() + 600
             while time.monotonic() < deadline:
+                assert streamer.poll() is None, ("the streamer ended before row "
+                                                 f"{PLAYING_ROW}", streamer.communicate())
                 msg = bus.recv(1.0)
                 if (msg is not None and msg.arbitration_id == sync_id and msg.dlc == 4
                         and int.from_bytes(msg.data[:2], "little") >= PLAYING_ROW):
@@ -66,7 +68,8 @@ def when_playing(channel: str):
 def vm(channel: str) -> dict:
     """How the VM runs these: wait for the table on the bus; no SCHED_FIFO (one vCPU, which the
     emulator and this test need too)."""
-    return {"playing": when_playing(channel), "realtime": False}
+    return {"playing": when_playing(channel), "realtime": False,
+            "stream_extra": ("--handshake-ms", "5000")}  # the emulator answers slowly there
 
 
 def test_vcan_buffered_100ms_stop_changes_nothing_live_shows_the_hole(tmp_path, table, reaper,
