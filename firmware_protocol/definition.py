@@ -23,6 +23,7 @@ MAX_WHEELS = 8
 WHEELS_PER_CAN_FRAME = 4
 MAX_STANDARD_ID = 0x7FF
 DEFAULT_SERIAL_BAUD = 1_000_000
+DEFAULT_CAN_BITRATE = 1_000_000  # the CAN bus assumed when none is named (busload, dry run)
 BUFFER_ROWS = 256  # default ring of the buffered mode (a power of two; the C takes -DOMNI_BUFFER_ROWS=N)
 STATUS_PERIOD_MS = 10  # STATUS pages at least this often while not DISARMED
 COUNTERS_EVERY = 10  # a COUNTERS page every 10th STATUS period (and the heartbeat while DISARMED)

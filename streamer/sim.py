@@ -248,8 +248,8 @@ class SimulatedBase:
         self._stopping.set()
         if self._thread.is_alive():
             self._thread.join()
-        # the firmware goes on ticking: a STOP ramps out, silence without one trips the watchdog
         self._talk = False  # nobody listens any more
+        # the firmware goes on ticking: a STOP ramps out, silence without one trips the watchdog
         start = self._last_tick_s or 0.0
         for k in range(1, SETTLE_TICKS + 1):
             if self._rx.state in (fp.ReceiverState.DISARMED, fp.ReceiverState.LATCHED):
@@ -264,19 +264,18 @@ class SimulatedBase:
 
     def _report(self, stop_row: int) -> SimReport:
         t = self.table
-        table_ticks = ~np.asarray(self._ramping, dtype=bool)
-        out = np.asarray(self._out, dtype=np.float64).reshape(-1, t.n_wheels)
-        pose = integrate_applied(t, np.asarray(self._seq, dtype=np.int64)[table_ticks],
-                                 out[table_ticks])
-        firmware_ticks = ~np.asarray(self._tick_ramping, dtype=bool)
-        applied = np.asarray(self._applied, dtype=np.float64).reshape(-1, t.n_wheels)
+        table_rows = ~np.asarray(self._ramping, dtype=bool)
+        pose = integrate_applied(t, np.asarray(self._seq, dtype=np.int64)[table_rows],
+                                 np.asarray(self._out, dtype=np.float64).reshape(-1, t.n_wheels)[table_rows])
+        firmware_ticks = ~np.asarray(self._tick_ramping, dtype=bool)  # not the host's stop ramp
+        held = np.asarray(self._applied, dtype=np.float64).reshape(-1, t.n_wheels)
         realtime = integrate_held(t, np.asarray(self._tick_s, dtype=np.float64)[firmware_ticks],
-                                  applied[firmware_ticks])
+                                  held[firmware_ticks])
         planned = (float(t.x_m[stop_row]), float(t.y_m[stop_row]), float(t.theta_rad[stop_row]))
         c = self._rx.snapshot()
         reason = self._rx.stop_reason
         rejected = sum(c.counter(k) for k in ("crc", "missing", "bad_frame", "rejected_rows", "overflow"))
-        applied_lsb = np.asarray(self._applied, dtype=np.int64).reshape(-1, t.n_wheels)
+        applied = np.asarray(self._applied, dtype=np.int64).reshape(-1, t.n_wheels)
         return SimReport(
             frames_received=self._frames, ticks_applied=len(self._seq), crc_errors=c.counter("crc"),
             seq_gaps=seq_jumps(np.asarray(self._seq, dtype=np.int64)), rejected_frames=rejected,
@@ -291,7 +290,7 @@ class SimulatedBase:
             realtime_heading_error_deg=abs(math.degrees(_wrap(realtime[2] - planned[2]))),
             buffered=self._rx.mode == fp.Mode.BUFFERED, holes=c.counter("holes"),
             underruns=c.counter("underruns"), accel_step_lsb=self._rx.cfg.accel_step_lsb,
-            applied_seq=np.asarray(self._seq, dtype=np.int64), tick_output_lsb=applied_lsb,
+            applied_seq=np.asarray(self._seq, dtype=np.int64), tick_output_lsb=applied,
             tick_s=np.asarray(self._tick_s, dtype=np.float64),
             tick_state=np.asarray(self._states, dtype=np.int64), stop_arrival_s=self._stop_s)
 
