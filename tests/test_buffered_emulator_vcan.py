@@ -26,7 +26,8 @@ RATE_HZ = 100
 LEAD_MS = "1000"  # 100 rows at 100 Hz
 # the emulator at the table's rate, with the accel step the host computes there (400 rad/s^2 over
 # 10 ms at 0.01 rad/s per LSB)
-EMULATOR = ("--rate", str(RATE_HZ), "--accel-step", "400")
+STEP_LSB = 400
+EMULATOR = ("--rate", str(RATE_HZ), "--accel-step", str(STEP_LSB))
 
 
 @pytest.fixture(scope="module")
@@ -48,12 +49,14 @@ def can_links(channel: str) -> tuple[list[str], list[str]]:
 
 def when_playing(channel: str):
     """Returns once vcan0 carries the SYNC of row PLAYING_ROW (the VM starts slowly: no clock)."""
-    def wait() -> None:
+    def wait(streamer) -> None:
         import can
         sync_id = fp.DEFAULT_BASE_ID + 2
         with can.Bus(interface="socketcan", channel=channel) as bus:
             deadline = time.monotonic() + 600
             while time.monotonic() < deadline:
+                assert streamer.poll() is None, ("the streamer ended before row "
+                                                 f"{PLAYING_ROW}", streamer.communicate())
                 msg = bus.recv(1.0)
                 if (msg is not None and msg.arbitration_id == sync_id and msg.dlc == 4
                         and int.from_bytes(msg.data[:2], "little") >= PLAYING_ROW):
@@ -65,21 +68,22 @@ def when_playing(channel: str):
 def vm(channel: str) -> dict:
     """How the VM runs these: wait for the table on the bus; no SCHED_FIFO (one vCPU, which the
     emulator and this test need too)."""
-    return {"playing": when_playing(channel), "realtime": False}
+    return {"playing": when_playing(channel), "realtime": False,
+            "stream_extra": ("--handshake-ms", "5000")}  # the emulator answers slowly there
 
 
 def test_vcan_buffered_100ms_stop_changes_nothing_live_shows_the_hole(tmp_path, table, reaper,
                                                                       vcan_channel):
     check_100ms_stop(tmp_path, table, can_links(vcan_channel), reaper, lead_ms=LEAD_MS,
-                     emu_args=EMULATOR, **vm(vcan_channel))
+                     emu_args=EMULATOR, step=STEP_LSB, **vm(vcan_channel))
 
 
 def test_vcan_300ms_stop_past_a_100ms_lead_is_a_clean_underrun(tmp_path, table, reaper,
                                                                 vcan_channel):
     check_300ms_stop(tmp_path, table, can_links(vcan_channel), reaper, emu_args=EMULATOR,
-                     **vm(vcan_channel))
+                     step=STEP_LSB, **vm(vcan_channel))
 
 
 def test_vcan_sigint_with_a_full_ring_ramps_out_at_once(tmp_path, table, reaper, vcan_channel):
     check_sigint(tmp_path, table, can_links(vcan_channel), reaper, lead_ms=LEAD_MS,
-                 emu_args=EMULATOR, **vm(vcan_channel))
+                 emu_args=EMULATOR, step=STEP_LSB, **vm(vcan_channel))
