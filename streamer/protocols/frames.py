@@ -21,7 +21,34 @@ import firmware_protocol as fp
 from .base import Tick
 
 
-class CanRecordTicks(Sequence[Tick]):
+class _TickSequence(Sequence[Tick]):
+    """What both layouts share: length, slices, negative indices, bounds; ``_tick`` does the rest."""
+
+    _count: int
+
+    def __len__(self) -> int:
+        return self._count
+
+    @overload
+    def __getitem__(self, index: int) -> Tick: ...
+
+    @overload
+    def __getitem__(self, index: slice) -> list[Tick]: ...
+
+    def __getitem__(self, index: int | slice) -> Tick | list[Tick]:
+        if isinstance(index, slice):
+            return [self[k] for k in range(*index.indices(self._count))]
+        if index < 0:
+            index += self._count
+        if not 0 <= index < self._count:
+            raise IndexError(f"tick {index} of {self._count}")
+        return self._tick(index)
+
+    def _tick(self, index: int) -> Tick:
+        raise NotImplementedError
+
+
+class CanRecordTicks(_TickSequence):
     """Ticks of CAN frames: ``records`` is (ticks, frames_per_tick, 16) uint8 ``struct can_frame``.
 
     ``ticks[k]`` is a tuple of ``frames_per_tick`` 16-byte ``memoryview``s into the
@@ -43,29 +70,14 @@ class CanRecordTicks(Sequence[Tick]):
         """Bytes of the frames (the array)."""
         return int(self.records.nbytes)
 
-    def __len__(self) -> int:
-        return self._count
-
-    @overload
-    def __getitem__(self, index: int) -> Tick: ...
-
-    @overload
-    def __getitem__(self, index: slice) -> list[Tick]: ...
-
-    def __getitem__(self, index: int | slice) -> Tick | list[Tick]:
-        if isinstance(index, slice):
-            return [self[k] for k in range(*index.indices(self._count))]
-        if index < 0:
-            index += self._count
-        if not 0 <= index < self._count:
-            raise IndexError(f"tick {index} of {self._count}")
+    def _tick(self, index: int) -> Tick:
         view, at = self._view, index * self._step
         if self._step == 32:  # SETPOINT_0_3 + SYNC: the common case, no generator
             return (view[at:at + 16], view[at + 16:at + 32])
         return tuple(view[at + a:at + b] for a, b in self._bounds)
 
 
-class SerialBufferTicks(Sequence[Tick]):
+class SerialBufferTicks(_TickSequence):
     """Ticks of one serial frame each: frame k is ``buffer[offsets[k]:offsets[k + 1]]``."""
 
     def __init__(self, buffer: bytes, offsets: np.ndarray) -> None:
@@ -83,22 +95,7 @@ class SerialBufferTicks(Sequence[Tick]):
         """Bytes of the frames (the buffer and its offsets)."""
         return len(self.buffer) + int(self.offsets.nbytes)
 
-    def __len__(self) -> int:
-        return self._count
-
-    @overload
-    def __getitem__(self, index: int) -> Tick: ...
-
-    @overload
-    def __getitem__(self, index: slice) -> list[Tick]: ...
-
-    def __getitem__(self, index: int | slice) -> Tick | list[Tick]:
-        if isinstance(index, slice):
-            return [self[k] for k in range(*index.indices(self._count))]
-        if index < 0:
-            index += self._count
-        if not 0 <= index < self._count:
-            raise IndexError(f"tick {index} of {self._count}")
+    def _tick(self, index: int) -> Tick:
         if self._width:
             at = index * self._width
             return (self.buffer[at:at + self._width],)
