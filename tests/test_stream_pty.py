@@ -22,45 +22,9 @@ from firmware_protocol import Flag, StopReason
 from streamer.mission import load_mission
 from streamer.tablebuild import build_table
 from tests.helpers import REPO, cli_env
+from tests.hoststream import short_mission as write_mission  # noqa: F401 (test_stream_cli, test_vcan_stream)
 
-SHORT_MISSION = """
-[units]
-length = "m"
-angle = "deg"
-[path]
-posture = "cycloidal"
-[robot]
-kind = "omni3"
-wheel_radius = 0.05
-base_radius = 0.20
-max_wheel_speed = 60.0
-max_wheel_accel = 400.0
-[[waypoints]]
-x = 0.0
-y = 0.0
-v = 0.0
-heading = 0
-theta = 0
-[[waypoints]]
-x = {half}
-y = 0.1
-v = {speed}
-heading = 10
-theta = 20
-[[waypoints]]
-x = {end}
-y = 0.0
-v = 0.0
-heading = -10
-theta = 30
-"""
 ACCEL_LSB_PER_TICK = 400.0 / 1000.0 / 0.01  # max_wheel_accel / rate / scale
-
-
-def write_mission(tmp_path: Path, length_m: float, speed_mps: float) -> Path:
-    path = tmp_path / "mission.toml"
-    path.write_text(SHORT_MISSION.format(half=length_m / 2, end=length_m, speed=speed_mps))
-    return path
 
 
 # The reader is a process on a shared machine: it can stall for longer than the pty buffer
