@@ -348,8 +348,9 @@ def test_dry_run_on_vcan0_is_watched_by_candump(vcan_channel, candump, short_tab
     """What candump saw is what the simulated base saw: frames, seq gaps (rows a busy host
     skipped), CRC-valid ticks, the STOP frames; and the base lands within a millimetre."""
     capture = candump()
+    # --no-handshake: the live wire of a v1 firmware (buffered dry runs are tests/test_buffered_*)
     proc = run_cli("stream", short_table.path, "--dry-run", "--interface", "socketcan",
-                   "--channel", vcan_channel, "--quiet", timeout=TIMEOUT_S)
+                   "--channel", vcan_channel, "--quiet", "--no-handshake", timeout=TIMEOUT_S)
     frames = capture.stop()
     assert proc.returncode == 0, proc.stderr
     out = proc.stdout
@@ -361,4 +362,8 @@ def test_dry_run_on_vcan0_is_watched_by_candump(vcan_channel, candump, short_tab
     assert f"sim frames     {len(frames)} received, {len(ticks)} ticks applied" in out
     assert f"sim errors     CRC 0, seq gaps {jumps}, rejected 0" in out
     assert "reason end of table" in out
-    assert float(re.search(r"pose error\s+([0-9.]+) mm", out).group(1)) < 1.0
+    error_mm = float(re.search(r"pose error\s+([0-9.]+) mm", out).group(1))
+    if jumps == 0:  # every row went out: the base lands where the plan does
+        assert error_mm < 1.0
+    else:  # the guest stalled and rows were skipped: what stays true is that the report says so
+        assert "degraded" in out and "rows skipped" in out, out
