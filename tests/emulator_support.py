@@ -16,6 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from tests.helpers import cli_env
 
@@ -208,3 +209,26 @@ def stall(proc: subprocess.Popen, after_s: float, for_s: float) -> None:
         time.sleep(for_s)
     finally:
         os.kill(proc.pid, signal.SIGCONT)
+
+
+# fixtures of the emulator tests (pty and process ones), imported by those modules
+@pytest.fixture()
+def reaper():
+    reaper = Reaper()
+    yield reaper
+    reaper.reap()
+
+
+@pytest.fixture()
+def pty_pair(tmp_path: Path):
+    """Two linked ptys (socat), as paths: (emulator side, streamer side)."""
+    a, b = tmp_path / "pty-emulator", tmp_path / "pty-streamer"
+    proc = subprocess.Popen(["socat", f"pty,raw,echo=0,link={a}", f"pty,raw,echo=0,link={b}"],
+                            stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 30
+    while not (a.exists() and b.exists()):
+        assert time.monotonic() < deadline and proc.poll() is None, "socat did not start"
+        time.sleep(0.02)
+    yield str(a), str(b)
+    proc.terminate()
+    proc.wait(timeout=30)

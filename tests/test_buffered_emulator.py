@@ -21,6 +21,7 @@ import pytest
 from tests.emulator_support import (ACCEL_STEP_LSB, EmulatorRun, Reaper, Trace, assert_no_step,
                                     stall, start_streamer, summary_counts, wait_streaming)
 from tests.hoststream import short_table
+from tests.emulator_support import pty_pair, reaper  # noqa: F401 (fixtures)
 
 pytestmark = [
     pytest.mark.skipif(shutil.which(os.environ.get("CC", "cc")) is None, reason="no C compiler"),
@@ -38,25 +39,6 @@ def table(tmp_path_factory):
     return path, table.payload_lsb()
 
 
-@pytest.fixture()
-def reaper():
-    reaper = Reaper()
-    yield reaper
-    reaper.reap()
-
-
-@pytest.fixture()
-def pty_pair(tmp_path: Path):
-    a, b = tmp_path / "pty-emulator", tmp_path / "pty-streamer"
-    proc = subprocess.Popen(["socat", f"pty,raw,echo=0,link={a}", f"pty,raw,echo=0,link={b}"],
-                            stderr=subprocess.DEVNULL)
-    deadline = time.monotonic() + 30
-    while not (a.exists() and b.exists()):
-        assert time.monotonic() < deadline and proc.poll() is None, "socat did not start"
-        time.sleep(0.02)
-    yield str(a), str(b)
-    proc.terminate()
-    proc.wait(timeout=30)
 
 
 def pty_links(pair: tuple[str, str]) -> tuple[list[str], list[str]]:

@@ -25,6 +25,7 @@ from firmware_protocol.messages import (ControlConfigA, ControlConfigB, StatusEc
 from firmware_protocol.serial import encode_serial_multiplexed
 from streamer.mission import load_mission
 from streamer.tablebuild import build_table
+from tests.emulator_support import pty_pair, reaper  # noqa: F401 (fixtures)
 from tests.emulator_support import (ACCEL_STEP_LSB, MOVING_END, EmulatorRun, Reaper,
                                     assert_no_step, assert_states_are_consistent, exact_ticks,
                                     start_streamer, stall, summary_counts, wait_streaming)
@@ -46,26 +47,6 @@ def table(tmp_path_factory) -> tuple[Path, np.ndarray]:
     return path, payload
 
 
-@pytest.fixture()
-def reaper():
-    reaper = Reaper()
-    yield reaper
-    reaper.reap()
-
-
-@pytest.fixture()
-def pty_pair(tmp_path: Path):
-    """Two linked ptys (socat), as paths: (emulator side, streamer side)."""
-    a, b = tmp_path / "pty-emulator", tmp_path / "pty-streamer"
-    proc = subprocess.Popen(["socat", f"pty,raw,echo=0,link={a}", f"pty,raw,echo=0,link={b}"],
-                            stderr=subprocess.DEVNULL)
-    deadline = time.monotonic() + 30
-    while not (a.exists() and b.exists()):
-        assert time.monotonic() < deadline and proc.poll() is None, "socat did not start"
-        time.sleep(0.02)
-    yield str(a), str(b)
-    proc.terminate()
-    proc.wait(timeout=30)
 
 
 def finish(run: EmulatorRun, streamer: subprocess.Popen):
