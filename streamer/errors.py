@@ -75,6 +75,17 @@ class TableError(InputError):
     """A setpoint table file is unreadable, corrupt (CRC), or of another version/shape."""
 
 
+class InternalError(OmnistreamError):
+    """A result failed the check it must pass before it is used: a bug, never bad input (exit 1).
+
+    The message says where; the CLI adds a request for a bug report."""
+
+    def __init__(self, message: str) -> None:
+        self.message = message
+        super().__init__(f"internal error: {message} (please report this bug with the "
+                         f"mission file and `omnistream --version`)")
+
+
 class TransportError(OmnistreamError):
     """The bus or port refused a frame, went away, or could not be opened (exit 1)."""
 

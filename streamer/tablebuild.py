@@ -17,6 +17,7 @@ from .kinematics import Kinematics
 from .limits import LimitCheck, PlanReport, check_limits, required_time_scale
 from .mission import Mission, RobotConfig
 from .planner import SegmentPlan, Trajectory, plan_trajectory
+from .planner.tablecheck import check_table
 from .table import TABLE_COLUMNS, SegmentInfo, SetpointTable
 
 MAX_STRETCH_ROUNDS = 12
@@ -83,6 +84,7 @@ def _tabulate(trajectory: Trajectory, kinematics: Kinematics, rate_hz: float,
     """The table's columns (by SetpointTable attribute, ``wheel_radps`` and ``segment``
     included) and their limit check; only the columns the table keeps are sampled."""
     columns = trajectory.sample_columns(trajectory.times_at_rate_s(rate_hz), TABLE_COLUMNS)
+    check_table(trajectory, rate_hz, columns)
     columns["wheel_radps"] = kinematics.inverse(columns["vx_body_mps"], columns["vy_body_mps"],
                                                 columns["omega_radps"])
     check = check_limits(columns["t_s"], columns["wheel_radps"], columns["segment"], rate_hz, robot)

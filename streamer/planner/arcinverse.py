@@ -7,7 +7,8 @@ interval, through Chebyshev-Lobatto nodes in u whose arc lengths come from the
 same quadrature as :meth:`ArcLengthPath.arc_length_m` (so the interpolant follows
 the very function the Newton iteration inverts).  Every interval is checked at the
 points halfway between its nodes: the arc-length error |u_fit - u| |P'(u)| must be
-<= :data:`TOL_REL` times the length, else the interval is halved and refitted.  An
+<= :data:`TOL_REL` times the length, and the fit there must lie between the nodes on either
+side (u(s) increases), else the interval is halved and refitted.  An
 interval still failing after :data:`MAX_SPLITS` halvings (only next to a cusp, where
 |P'| -> 0 and u(s) has a square-root branch), or narrower than :data:`MIN_SPLIT_U`, is
 marked for the Newton fallback.  :func:`fit_paths` fits all a mission's segments
@@ -191,5 +192,7 @@ def _fit_intervals(live: _Intervals, speed_coef: np.ndarray, tol_m: np.ndarray
     u_check = u_all[:, DEGREE + 1:]
     u_fit = horner(list(coef.T[:, :, None]), x_all[:, DEGREE + 1:])
     err_m = np.abs(u_fit - u_check) * speed_rows_m(speed_coef, u_check)
-    ok = valid & np.all(err_m <= tol_m[:, None], axis=1)
+    # monotone: the fit at the check points lies between the nodes around it (u(s) increases)
+    between = (u_fit >= nodes[:, :-1]) & (u_fit <= nodes[:, 1:])
+    ok = valid & np.all(err_m <= tol_m[:, None], axis=1) & np.all(between, axis=1)
     return s_a, mid, inv_half, coef, valid, ok

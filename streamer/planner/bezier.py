@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..errors import InternalError
 from .arcinverse import ArcLengthInverse, fit_paths
 from .quadrature import d1_power, gauss_legendre_m, speed_rows_m, tangent_norm_m
 
@@ -30,6 +31,11 @@ _INITIAL_INTERVALS = 16  # also the coarsest spacing of the s -> u lookup table
 # Curvature below this many radians of turn per chord length counts as straight: the
 # headings of a straight segment given as 180 deg carry sin(pi) ~ 1e-16 of rounding.
 _STRAIGHT_TURN_RAD = 1e-12
+# Split points closer than this (in u) to each other or to a break are one break; and an
+# interval narrower than twice MIN_WIDTH_U is accepted rather than halved, so every table
+# interval is at least MIN_WIDTH_U wide (the breaks strictly increase).
+SPLIT_MERGE_U = 1e-9
+MIN_WIDTH_U = 1e-14
 
 
 def control_points(start_m: tuple[float, float], goal_m: tuple[float, float],
@@ -121,24 +127,100 @@ class CubicBezier:
         return radius_from_curvature_m(self.curvature_per_m(u))
 
     def speed_minima_u(self) -> np.ndarray:
-        """Parameters in (0, 1) where |P'|^2 (a quartic) has a stationary point."""
-        q = np.diff(self.control_points_m, axis=0)
-        # P'/3 = a + b u + c u^2 in the power basis
-        a, b, c = q[0], 2.0 * (q[1] - q[0]), q[0] - 2.0 * q[1] + q[2]
-        # d/du |a + b u + c u^2|^2 / 2 = (a + b u + c u^2) . (b + 2 c u)
-        cubic = [2.0 * c @ c, 3.0 * b @ c, b @ b + 2.0 * a @ c, a @ b]
-        if not np.any(cubic):
-            return np.empty(0)
-        roots = np.roots(np.trim_zeros(np.asarray(cubic), "f"))
-        real = roots.real[np.abs(roots.imag) <= 1e-12]
-        return np.sort(real[(real > 0.0) & (real < 1.0)])
+        """Parameters in (0, 1) where |P'|^2 (a quartic) has a stationary point.
+
+        The sign changes of its derivative, a cubic, found by bisection on the cubic's
+        monotone pieces in Python floats (IEEE arithmetic only: no LAPACK eigenvalue solver,
+        whose last ulps move with the CPU and the BLAS build); a root of even multiplicity,
+        where the sign does not change, is no extremum and is not reported.
+        """
+        q = np.diff(self.control_points_m, axis=0).tolist()
+        # P'/3 = a + b u + c u^2 in the power basis, per coordinate
+        a = q[0]
+        b = [2.0 * (q[1][j] - q[0][j]) for j in (0, 1)]
+        c = [q[0][j] - 2.0 * q[1][j] + q[2][j] for j in (0, 1)]
+
+        def dot(p: list[float], r: list[float]) -> float:
+            return p[0] * r[0] + p[1] * r[1]
+
+        # d/du |a + b u + c u^2|^2 / 2 = (a + b u + c u^2) . (b + 2 c u), ascending powers
+        cubic = (dot(a, b), dot(b, b) + 2.0 * dot(a, c), 3.0 * dot(b, c), 2.0 * dot(c, c))
+        return np.array(sign_changes_01(cubic))
+
+
+def sign_changes_01(coef: tuple[float, ...]) -> list[float]:
+    """The points in (0, 1) where the polynomial sum coef[k] u^k (degree <= 3) changes sign,
+    ascending, each to the last bit by bisection between its stationary points."""
+    def value(u: float) -> float:
+        acc = 0.0
+        for ck in reversed(coef):
+            acc = acc * u + ck
+        return acc
+
+    pieces = [0.0, *[r for r in _quadratic_roots(tuple(k * ck for k, ck in enumerate(coef))[1:])
+                     if 0.0 < r < 1.0], 1.0]
+    roots = []
+    for lo, hi in zip(pieces[:-1], pieces[1:]):
+        f_lo, f_hi = value(lo), value(hi)
+        if f_lo == 0.0 or f_hi == 0.0 or (f_lo < 0.0) == (f_hi < 0.0):
+            continue  # no sign change inside (a zero at a piece's end is its neighbour's)
+        while True:
+            mid = 0.5 * (lo + hi)
+            if not lo < mid < hi:
+                break
+            f_mid = value(mid)
+            if f_mid == 0.0:
+                lo = hi = mid
+                break
+            if (f_mid < 0.0) == (f_lo < 0.0):
+                lo, f_lo = mid, f_mid
+            else:
+                hi = mid
+        roots.append(0.5 * (lo + hi))
+    return [r for r in roots if 0.0 < r < 1.0]
+
+
+def _quadratic_roots(coef: tuple[float, ...]) -> list[float]:
+    """Real roots, ascending, of coef[0] + coef[1] u + coef[2] u^2 (a lower degree when the
+    leading coefficients are zero); the cancellation-free form of the formula."""
+    c0, c1, c2 = (tuple(coef) + (0.0, 0.0, 0.0))[:3]
+    if c2 == 0.0:
+        return [] if c1 == 0.0 else [-c0 / c1]
+    disc = c1 * c1 - 4.0 * c2 * c0
+    if disc < 0.0:
+        return []
+    big = -0.5 * (c1 + math.copysign(math.sqrt(disc), c1))
+    roots = [big / c2] + ([c0 / big] if big != 0.0 else [])
+    return sorted(roots)
+
+
+def split_points_u(curve: CubicBezier) -> np.ndarray:
+    """The initial breaks of a curve's arc-length table: :data:`_INITIAL_INTERVALS` equal
+    intervals, with the speed's stationary points as extra breaks (a cusp's kink must fall on
+    one).  A stationary point within :data:`SPLIT_MERGE_U` of an end is dropped, one that near
+    an interior equal-spacing break takes its place, and stationary points that near each other
+    become one, so that no interval is narrower than that and a few ulps of difference in the
+    points (another CPU, another numpy) cannot change the table's structure."""
+    edges = np.linspace(0.0, 1.0, _INITIAL_INTERVALS + 1).tolist()
+    merged: list[float] = []
+    for r in curve.speed_minima_u().tolist():
+        if merged and r - merged[-1] <= SPLIT_MERGE_U:
+            merged[-1] = 0.5 * (merged[-1] + r)
+        else:
+            merged.append(r)
+    for r in merged:
+        k = min(range(len(edges)), key=lambda j: abs(edges[j] - r))
+        if abs(edges[k] - r) > SPLIT_MERGE_U:
+            edges.append(r)
+        elif 0 < k < len(edges) - 1 and 0.0 < r < 1.0:
+            edges[k] = r
+    return np.array(sorted(edges))
 
 
 def build_paths(curves: list[CubicBezier], *, inverse: bool = True) -> list[ArcLengthPath]:
     """:meth:`ArcLengthPath.build` for many curves in one vectorised pass per bisection level
     (the same intervals, sums and tables as one curve at a time, bit for bit)."""
-    edges = [np.unique(np.concatenate([np.linspace(0.0, 1.0, _INITIAL_INTERVALS + 1),
-                                       c.speed_minima_u()])) for c in curves]
+    edges = [split_points_u(c) for c in curves]
     owner = np.concatenate([np.full(e.size - 1, j) for j, e in enumerate(edges)])
     a, b = np.concatenate([e[:-1] for e in edges]), np.concatenate([e[1:] for e in edges])
     coef = np.array([np.ravel(c.d1_power) for c in curves])
@@ -151,11 +233,14 @@ def build_paths(curves: list[CubicBezier], *, inverse: bool = True) -> list[ArcL
         left, right = _gauss_rows_m(rows, a, mid), _gauss_rows_m(rows, mid, b)
         whole = _gauss_rows_m(rows, a, b)
         ok = np.abs(whole - (left + right)) <= _QUAD_TOL * scale_m[owner] * (b - a)
-        if depth == _MAX_DEPTH:  # only reached at float resolution of a true cusp
-            ok[:] = True
-        done += [(owner[ok], a[ok], left[ok]), (owner[ok], mid[ok], right[ok])]
-        a, b = np.concatenate([a[~ok], mid[~ok]]), np.concatenate([mid[~ok], b[~ok]])
-        owner = np.concatenate([owner[~ok], owner[~ok]])
+        # too narrow to halve (the bisections next to a true cusp), or the last level: kept
+        # whole, so that no interval is narrower than MIN_WIDTH_U (never of zero width)
+        whole_kept = (b - a < 2.0 * MIN_WIDTH_U) | (depth == _MAX_DEPTH)
+        halved, split = ok & ~whole_kept, ~ok & ~whole_kept
+        done += [(owner[halved], a[halved], left[halved]), (owner[halved], mid[halved], right[halved]),
+                 (owner[whole_kept], a[whole_kept], whole[whole_kept])]
+        a, b = np.concatenate([a[split], mid[split]]), np.concatenate([mid[split], b[split]])
+        owner = np.concatenate([owner[split], owner[split]])
         if a.size == 0:
             break
     owners, starts, pieces = (np.concatenate(x) for x in zip(*done))
@@ -164,8 +249,10 @@ def build_paths(curves: list[CubicBezier], *, inverse: bool = True) -> list[ArcL
     tables = []
     for j, curve in enumerate(curves):
         rows = order[cut[j]:cut[j + 1]]
-        tables.append(ArcLengthPath(curve=curve, u_breaks=np.append(starts[rows], 1.0),
-                                    s_breaks_m=np.concatenate([[0.0], np.cumsum(pieces[rows])])))
+        table = ArcLengthPath(curve=curve, u_breaks=np.append(starts[rows], 1.0),
+                              s_breaks_m=np.concatenate([[0.0], np.cumsum(pieces[rows])]))
+        table.check()
+        tables.append(table)
     return with_inverses(tables) if inverse else tables
 
 
@@ -214,6 +301,27 @@ class ArcLengthPath:
     def length_m(self) -> float:
         """Total arc length (m)."""
         return float(self.s_breaks_m[-1])
+
+    def check(self) -> None:
+        """The table's own invariants, checked when it is built: u from 0 to 1 with every
+        interval at least MIN_WIDTH_U wide, and each interval's arc length between 0 and its
+        width times the largest speed |P'| can have (3 x the longest control-polygon leg: the
+        derivative's own Bezier hull), with a 1e-9 relative margin for rounding.
+
+        Raises :class:`InternalError` naming the first interval that breaks one.
+        """
+        u, s = self.u_breaks, self.s_breaks_m
+        width_u, piece_m = np.diff(u), np.diff(s)
+        legs = np.diff(self.curve.control_points_m, axis=0)
+        bound_m = 3.0 * float(np.max(np.hypot(legs[:, 0], legs[:, 1]))) * width_u
+        bad = ((width_u < MIN_WIDTH_U) | (piece_m < 0.0)
+               | (piece_m > bound_m * (1.0 + 1e-9) + 1e-15 * self.length_m))
+        if u[0] != 0.0 or u[-1] != 1.0 or s[0] != 0.0 or bad.any():
+            k = int(np.argmax(bad)) if bad.any() else 0
+            raise InternalError(
+                f"arc-length table of the path with control points {self.curve.control_points_m.tolist()}: "
+                f"interval {k} (u {float(u[k])!r} .. {float(u[k + 1])!r}) has "
+                f"{float(piece_m[k]):.6g} m of arc length")
 
     @classmethod
     def build(cls, curve: CubicBezier, *, inverse: bool = True) -> "ArcLengthPath":

@@ -134,12 +134,35 @@ def paper_condition(duration_s: float) -> float:
 def paper_coefficients(duration_s: float, theta_s_rad: float, theta_g_rad: float,
                        omega_s_radps: float, omega_g_radps: float) -> np.ndarray:
     """(M, N, C, E, F) by solving Eq. 33.  Raises :class:`PlanningError` if singular."""
-    rhs = np.array([0.0, omega_s_radps, omega_g_radps, theta_s_rad, theta_g_rad])
+    rhs = [0.0, omega_s_radps, omega_g_radps, theta_s_rad, theta_g_rad]
     try:
-        return np.linalg.solve(paper_matrix(duration_s), rhs)
-    except np.linalg.LinAlgError as err:
+        return np.array(solve_small(paper_matrix(duration_s).tolist(), rhs))
+    except ZeroDivisionError as err:
         raise PlanningError(f"the paper's posture system (Eq. 33) is singular at T = {duration_s:.6g} s",
                             fix=_ALTERNATIVES) from err
+
+
+def solve_small(a: list[list[float]], b: list[float]) -> list[float]:
+    """x with a x = b by Gaussian elimination with partial pivoting, in Python floats: the same
+    last bits on every machine (LAPACK's solver runs CPU-specific BLAS kernels).  For the
+    handful of unknowns of a posture law only.  Raises ZeroDivisionError if a is singular."""
+    n = len(b)
+    rows = [list(map(float, r)) + [float(v)] for r, v in zip(a, b)]
+    for k in range(n):
+        pivot = max(range(k, n), key=lambda i: abs(rows[i][k]))
+        if rows[pivot][k] == 0.0:
+            raise ZeroDivisionError("singular matrix")
+        rows[k], rows[pivot] = rows[pivot], rows[k]
+        for i in range(k + 1, n):
+            factor = rows[i][k] / rows[k][k]
+            rows[i] = [x - factor * y for x, y in zip(rows[i], rows[k])]
+    x = [0.0] * n
+    for k in range(n - 1, -1, -1):
+        acc = rows[k][n]
+        for j in range(k + 1, n):  # a plain loop: sum() of floats is compensated from 3.12 on
+            acc -= rows[k][j] * x[j]
+        x[k] = acc / rows[k][k]
+    return x
 
 
 def paper_denominator(duration_s: float) -> float:

@@ -14,7 +14,16 @@ from typing import Callable, Sequence, Union
 
 import numpy as np
 
-GL_NODES, GL_WEIGHTS = np.polynomial.legendre.leggauss(8)
+# The 8-point Gauss-Legendre rule, ascending nodes (Abramowitz & Stegun, Table 25.4), written
+# out: numpy's leggauss finds them with LAPACK's eigenvalue solver, whose last ulps depend on
+# the CPU and the BLAS build, and the arc-length table must not.
+_HALF_RULE = ((0.1834346424956498049394761, 0.3626837833783619829651504),
+              (0.5255324099163289858177390, 0.3137066458778872873379622),
+              (0.7966664774136267395915539, 0.2223810344533744705443560),
+              (0.9602898564975362316835609, 0.1012285362903762591525314))
+GL_NODES = np.array([-x for x, _ in reversed(_HALF_RULE)] + [x for x, _ in _HALF_RULE])
+GL_WEIGHTS = np.array([w for _, w in reversed(_HALF_RULE)] + [w for _, w in _HALF_RULE])
+_WEIGHTS = GL_WEIGHTS.tolist()
 
 Coef = Union[np.ndarray, float]  # a power-basis coefficient: scalar or broadcasting array
 SpeedFn = Callable[[np.ndarray], np.ndarray]
@@ -70,7 +79,13 @@ def gauss_legendre_m(speed: SpeedFn, a: np.ndarray, b: np.ndarray) -> np.ndarray
     """Integral of ``speed`` over each [a_k, b_k] by the fixed rule, the nodes on a last axis."""
     half = 0.5 * (b - a)
     u = (0.5 * (a + b))[..., None] + half[..., None] * GL_NODES
-    return half * (speed(u) @ GL_WEIGHTS)
+    values = speed(u)
+    # the weighted sum node by node, in a fixed order: a matrix product would go to BLAS,
+    # whose kernels (chosen per CPU) sum in another order and move the last ulps
+    total = values[..., 0] * _WEIGHTS[0]
+    for j in range(1, GL_NODES.size):
+        total += values[..., j] * _WEIGHTS[j]
+    return half * total
 
 
 def gauss_legendre_nodewise_m(speed: SpeedFn, a: np.ndarray, b: np.ndarray) -> np.ndarray:
