@@ -134,7 +134,8 @@ def _check_windows(w: _Windows, duration_s: float) -> tuple[np.ndarray, np.ndarr
     moving = (chord_m > MIN_CHORD_M) & (np.hypot(vx[..., :-1], vy[..., :-1]) > 0.0)
     _fail_first(judged & moving & (off_rad > allowed_rad), "direction of travel", off_rad,
                 allowed_rad, "rad", w)
-    return np.nonzero(coarse)
+    window, step = np.nonzero(coarse)
+    return window, step
 
 
 def _refine(trajectory: Trajectory, w: _Windows, where: tuple[np.ndarray, np.ndarray]) -> _Windows:
