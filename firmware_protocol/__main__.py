@@ -3,7 +3,7 @@
     python -m firmware_protocol generate          rewrite the DBC, C header and PROTOCOL.md
     python -m firmware_protocol check             exit 1 if any of them is stale
     python -m firmware_protocol busload --wheels 4 --rate 1000 --bitrate 1000000 [--baud 1000000]
-    python -m firmware_protocol emulate (--can CHANNEL | --serial PATH [--baud N]) --wheels N
+    python -m firmware_protocol emulate (--can CHANNEL | --serial PATH [--baud N] | --pty PATH) --wheels N
         [--rate HZ] [--accel-step LSB] [--mode live|buffered] [--log FILE.csv] [--duration S]
         [--scale S]                           the C receiver as a firmware on this machine
 """

@@ -7,7 +7,8 @@ of ``c/``, the compiler's path and ``--version`` text and the flags.  The emulat
 this Python process (``exec``): it is a process of its own with its own clock, it gets the signals
 directly, and its exit status is the command's (0 after ``--duration``, 128 + the signal after
 SIGINT/SIGTERM/SIGHUP/SIGQUIT, 1 on a link error).  Bad arguments, a missing port or CAN interface
-or no C compiler exit 2 here, before anything runs.
+or no C compiler exit 2 here, before anything runs.  ``--pty PATH`` needs no other program: the
+emulator opens a pty itself, links PATH to the end the host opens, and removes PATH at the end.
 """
 
 from __future__ import annotations
@@ -45,10 +46,11 @@ class EmulatorError(ProtocolError):
 
 @dataclass(frozen=True)
 class EmulatorConfig:
-    """What the emulated firmware is built for; ``link`` is ``can`` or ``serial``."""
+    """What the emulated firmware is built for; ``link`` is ``can``, ``serial`` or ``pty`` (a pty
+    of its own, its other end linked at ``path``)."""
 
     link: str
-    path: str                  # CAN interface name or serial device path
+    path: str                  # CAN interface name, serial device path, or the pty link to make
     wheels: int
     rate_hz: float = 1000.0
     accel_step_lsb: int = 40
@@ -138,18 +140,22 @@ def build(cc: str | None = None) -> Path:
 # --------------------------------------------------------------------------- checks and start
 
 
+_EXAMPLE = {"serial": "/dev/ttyACM0", "can": "vcan0", "pty": "/tmp/fw"}
+
+
 def check_config(cfg: EmulatorConfig) -> None:
     """Bad input (:class:`EmulatorError`, exit 2) before anything is built or opened."""
     if not cfg.path or "/" in cfg.path and cfg.link == "can":
-        raise EmulatorError(f"emulate: --{cfg.link} {cfg.path!r}: is not a "
-                            f"{'device' if cfg.link == 'serial' else 'network interface'} name "
-                            f"(fix: name one, e.g. --{cfg.link} "
-                            f"{'/dev/ttyACM0' if cfg.link == 'serial' else 'vcan0'})")
-    if cfg.link == "serial":
+        what = {"serial": "device", "can": "network interface", "pty": "file"}[cfg.link]
+        raise EmulatorError(f"emulate: --{cfg.link} {cfg.path!r}: is not a {what} name "
+                            f"(fix: name one, e.g. --{cfg.link} {_EXAMPLE[cfg.link]})")
+    if cfg.link == "pty":
+        _check_pty_link(cfg.path)
+    elif cfg.link == "serial":
         if not os.path.exists(cfg.path):
             raise EmulatorError(f"emulate: {cfg.path}: --serial: no such port (fix: name an "
-                                f"existing device, or a pty from `socat -d -d pty,raw,echo=0 "
-                                f"pty,raw,echo=0`)")
+                                f"existing device, or let the emulator make a pty: "
+                                f"--pty /tmp/fw, then stream to --serial /tmp/fw)")
         if not stat.S_ISCHR(os.stat(cfg.path).st_mode):
             raise EmulatorError(f"emulate: {cfg.path}: --serial: is a "
                                 f"{'directory' if os.path.isdir(cfg.path) else 'file'}, not a serial "
@@ -171,8 +177,24 @@ def check_config(cfg: EmulatorConfig) -> None:
         _check_output(cfg.log_path, cfg.path)
 
 
+def _check_pty_link(path: str) -> None:
+    """``--pty PATH``: a new name in a writable directory, or the stale link of an emulator that
+    was killed (a symlink into /dev/pts/, replaced); anything else there is refused."""
+    where = f"emulate: --pty {path}"
+    if os.path.lexists(path) and not (os.path.islink(path)
+                                      and os.readlink(path).startswith("/dev/pts/")):
+        raise EmulatorError(f"{where}: already exists; the emulator makes this link to its pty "
+                            f"itself (fix: name a path that does not exist, e.g. /tmp/fw)")
+    parent = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(parent) or not os.access(parent, os.W_OK | os.X_OK):
+        raise EmulatorError(f"{where}: {parent} is not a writable directory (fix: create it or "
+                            f"name another place, e.g. /tmp/fw)")
+
+
 def _check_output(path: str, link_path: str) -> None:
     where = f"emulate: --log {path}"
+    if os.path.abspath(path) == os.path.abspath(link_path):
+        raise EmulatorError(f"{where}: is the link itself (fix: name another file)")
     if os.path.exists(path):
         mode = os.stat(path).st_mode
         if not stat.S_ISREG(mode):
@@ -200,6 +222,9 @@ def add_arguments(parser: argparse.ArgumentParser, positive, wheel_count) -> Non
     link = parser.add_mutually_exclusive_group(required=True)
     link.add_argument("--can", metavar="CHANNEL", help="SocketCAN interface (vcan0, can0)")
     link.add_argument("--serial", metavar="PATH", help="serial device or pty")
+    link.add_argument("--pty", metavar="PATH",
+                      help="open a pty and link PATH to its other end, for the host to open "
+                           "(`omnistream stream ... --serial PATH`); PATH is removed at the end")
     parser.add_argument("--baud", type=int, default=DEFAULT_SERIAL_BAUD, metavar="N",
                         help=f"serial baud rate (default {DEFAULT_SERIAL_BAUD})")
     parser.add_argument("--wheels", type=wheel_count, required=True, metavar="N",
@@ -234,8 +259,8 @@ def config_from_args(args: argparse.Namespace) -> EmulatorConfig:
     step = args.accel_step
     if step is None:
         step = max(1, math.floor(DEFAULT_ACCEL_RADPS2 / args.rate / args.scale))
-    can = args.can is not None
-    return EmulatorConfig(link="can" if can else "serial", path=args.can if can else args.serial,
+    link = "can" if args.can is not None else "pty" if args.pty is not None else "serial"
+    return EmulatorConfig(link=link, path=getattr(args, link),
                           wheels=args.wheels, rate_hz=args.rate, accel_step_lsb=step,
                           scale_radps_per_lsb=args.scale, mode=args.mode, baud=args.baud,
                           base_id=args.base_id, duration_s=args.duration, log_path=args.log)

@@ -4,12 +4,12 @@
  * which checks the arguments; run by hand only with the canonical options below.  Linux only
  * (timerfd, signalfd, SocketCAN), C11 + POSIX, one extra thread for the CSV log.
  *
- *   omni_emulator --link can|serial --path IFNAME|DEVICE [--baud N] --wheels N --rate-mhz N
+ *   omni_emulator --link can|serial|pty --path IFNAME|DEVICE|LINK [--baud N] --wheels N --rate-mhz N
  *                 --accel-step LSB --scale RADPS_PER_LSB --base-id ID --mode live|buffered
  *                 [--ticks N] [--log FILE.csv]
  *
- * Files: this one (options, clock, main loop), omni_emulator_link.h (CAN and serial links, the
- * receive "ISR" feed, the transmit side), omni_emulator_log.h (the CSV ring and writer thread).
+ * Files: this one (options, clock, main loop), omni_emulator_link.h (CAN, serial and own-pty links,
+ * the receive "ISR" feed, the transmit side), omni_emulator_log.h (the CSV ring and writer thread).
  *
  * Its own clock: a timerfd on CLOCK_MONOTONIC armed at absolute times start + k x period (exact
  * integer arithmetic in mHz, no drift); a late wake-up runs every tick that is due, so the receiver
@@ -20,11 +20,16 @@
  * Log: one CSV row per firmware tick, `t_ns,state,seq,w0,...,w{n-1}`: t_ns = CLOCK_MONOTONIC time the
  * tick ran, in ns since the first tick; state by name; seq of the last applied tick; w in LSB as
  * applied.  The tick only copies a fixed-size record into a lock-free ring; a writer thread formats
- * and writes it in big chunks, to FILE.tmp.PID renamed to FILE at the end.
+ * the records and writes them to FILE in place every 20 ms, flushed (a kill -9 leaves the rows up to
+ * then: a log is a record of what ran).
+ *
+ * --link pty: the emulator opens a pty itself and links LINK (a symlink) to its other end for the
+ * host to open; the link is removed at the end (a killed emulator's stale link is replaced by the
+ * next one).
  *
  * Ends after --ticks ticks (exit 0) or on SIGINT/SIGTERM/SIGHUP/SIGQUIT (exit 128 + the signal),
  * the log flushed and a one-line summary on stderr in both cases.  Exit 1 on a link or system error,
- * 2 on bad options.
+ * 2 on bad options.  A failed log write is exit 1 too, the rows written until then left in FILE.
  */
 #define _GNU_SOURCE
 #include <errno.h>
@@ -158,7 +163,7 @@ static int parse_options(int argc, char **argv, options_t *o)
         default: return -1;
         }
     }
-    if (!o->link || !o->path || (strcmp(o->link, "can") && strcmp(o->link, "serial"))
+    if (!o->link || !o->path || (strcmp(o->link, "can") && strcmp(o->link, "serial") && strcmp(o->link, "pty"))
         || o->wheels < 1 || o->wheels > MAX_W || o->rate_mhz == 0 || o->accel_step < 1
         || o->accel_step > 0xFFFF || !(o->scale > 0) || (!strcmp(o->link, "serial") && !baud_code(o->baud))) {
         return -1;
@@ -167,6 +172,30 @@ static int parse_options(int argc, char **argv, options_t *o)
 }
 
 /* ------------------------------------------------------------------ main */
+
+/* Open the log in place with its header (flushed at once) and start its writer thread; NULL, or
+ * what failed. */
+static const char *start_log(writer_t *wr, const char *path, pthread_t *writer)
+{
+    wr->file = fopen(path, "w");
+    if (!wr->file) {
+        return path;
+    }
+    fprintf(wr->file, "t_ns,state,seq");
+    for (unsigned i = 0; i < wr->wheels; ++i) {
+        fprintf(wr->file, ",w%u", i);
+    }
+    fputc('\n', wr->file);
+    if (fflush(wr->file) != 0) {
+        fclose(wr->file);
+        return path;
+    }
+    if (pthread_create(writer, NULL, writer_main, wr) != 0) {
+        fclose(wr->file);
+        return "writer thread";
+    }
+    return NULL;
+}
 
 /* The one-line summary on stderr: tick and link counts, then the receiver's error counters by kind. */
 static void print_summary(const omni_rx_output_t *out, const link_stats_t *st, unsigned long long ticks,
@@ -203,7 +232,8 @@ int main(int argc, char **argv)
     static inbox_t inbox;
     writer_t wr;
     pthread_t writer;
-    char tmp_path[4096];
+    char pty_name[256] = "";
+    int pty_slave = -1;
     sigset_t signals;
     int signo = 0, failed = 0;
     unsigned long long done = 0, missed = 0;
@@ -227,7 +257,10 @@ int main(int argc, char **argv)
     omni_rx_init(&rx, &cfg);
 
     int can = strcmp(o.link, "can") == 0;
-    int lfd = can ? open_can(o.path) : open_serial(o.path, o.baud);
+    int own_pty = strcmp(o.link, "pty") == 0;
+    int lfd = can ? open_can(o.path)
+        : own_pty ? open_pty(o.path, &pty_slave, pty_name, sizeof pty_name)
+        : open_serial(o.path, o.baud);
     if (lfd < 0) {
         return fail(1, o.path);
     }
@@ -237,32 +270,18 @@ int main(int argc, char **argv)
     sigaddset(&signals, SIGTERM);
     sigaddset(&signals, SIGHUP);
     sigaddset(&signals, SIGQUIT);
-    if (tfd < 0 || sigprocmask(SIG_BLOCK, &signals, NULL) != 0) {
-        return fail(1, "timerfd/signals");
-    }
-    int sfd = signalfd(-1, &signals, SFD_CLOEXEC | SFD_NONBLOCK);
-    if (sfd < 0) {
-        return fail(1, "signalfd");
-    }
-    if (o.log_path) {
-        snprintf(tmp_path, sizeof tmp_path, "%s.tmp.%ld", o.log_path, (long)getpid());
-        wr.file = fopen(tmp_path, "w");
-        if (!wr.file) {
-            return fail(1, tmp_path);
+    int sfd = tfd < 0 || sigprocmask(SIG_BLOCK, &signals, NULL) != 0 ? -1
+        : signalfd(-1, &signals, SFD_CLOEXEC | SFD_NONBLOCK);
+    const char *log_failed = o.log_path ? start_log(&wr, o.log_path, &writer) : NULL;
+    if (sfd < 0 || log_failed) {
+        if (own_pty) {
+            unlink_pty(o.path, pty_name);
         }
-        fprintf(wr.file, "t_ns,state,seq");
-        for (unsigned i = 0; i < o.wheels; ++i) {
-            fprintf(wr.file, ",w%u", i);
-        }
-        fputc('\n', wr.file);
-        if (pthread_create(&writer, NULL, writer_main, &wr) != 0) {
-            unlink(tmp_path);
-            return fail(1, "writer thread");
-        }
+        return fail(1, sfd < 0 ? "timerfd/signals" : log_failed);
     }
 
-    fprintf(stderr, "omni_emulator: running on %s %s, %u wheels at %" PRIu32 " mHz, accel step %u LSB, "
-            "%s mode, log %s\n", o.link, o.path, o.wheels, o.rate_mhz, o.accel_step,
+    fprintf(stderr, "omni_emulator: running on %s %s%s%s, %u wheels at %" PRIu32 " mHz, accel step %u LSB, "
+            "%s mode, log %s\n", o.link, o.path, own_pty ? " -> " : "", pty_name, o.wheels, o.rate_mhz, o.accel_step,
             o.buffered ? "buffered" : "live", o.log_path ? o.log_path : "none");
     fflush(stderr);
     int64_t start = now_ns();
@@ -336,11 +355,14 @@ int main(int argc, char **argv)
         if (fclose(wr.file) != 0 && !wr.error) {
             wr.error = errno;
         }
-        if (wr.error || rename(tmp_path, o.log_path) != 0) {
-            errno = wr.error ? wr.error : errno;
-            unlink(tmp_path);
-            failed = fail(1, o.log_path);
+        if (wr.error) {
+            errno = wr.error;
+            failed = fail(1, o.log_path);  /* the rows written until then stay in the file */
         }
+    }
+    if (own_pty) {
+        unlink_pty(o.path, pty_name);
+        close(pty_slave);
     }
     omni_rx_snapshot(&rx, &out);
     print_summary(&out, &st, done, missed, wr.rows);

@@ -1,7 +1,7 @@
-/* omni_emulator_link.h -- the emulator's links: a SocketCAN raw socket or a termios serial port (pty,
- * UART), read into an inbox, fed to the receiver as its receive ISR would, and the receiver's due
- * frames sent without ever blocking.  Part of omni_emulator.c (one translation unit, included after
- * omni_receiver.h); Linux only. */
+/* omni_emulator_link.h -- the emulator's links: a SocketCAN raw socket, a termios serial port (pty,
+ * UART) or a pty of its own whose other end is linked at a path; read into an inbox, fed to the
+ * receiver as its receive ISR would, and the receiver's due frames sent without ever blocking.
+ * Part of omni_emulator.c (one translation unit, included after omni_receiver.h); Linux only. */
 #ifndef OMNI_EMULATOR_LINK_H
 #define OMNI_EMULATOR_LINK_H
 
@@ -11,6 +11,8 @@
 #include <linux/can/raw.h>
 #include <net/if.h>
 #include <stdbool.h>
+#include <stdio.h>
+#include <stdlib.h>
 #include <string.h>
 #include <sys/ioctl.h>
 #include <sys/socket.h>
@@ -49,6 +51,60 @@ static int open_serial(const char *path, long baud)
         }
     }
     return fd;
+}
+
+/* A pty of the emulator's own (`--link pty`): the emulator's end is the master; the slave's name
+ * (/dev/pts/N) is linked at `path` for the host to open by name (a symlink made beside it and
+ * renamed over it: a link left by an emulator that was killed is replaced atomically).  The
+ * emulator holds the slave open too, in raw mode, so the master never reports a hang-up while no
+ * host has the port open (what it sends then waits in the pty; a host that opens the port flushes
+ * it).  Returns the master, or -1; `*slave` is the held slave, `name` its path. */
+static int open_pty(const char *path, int *slave, char *name, size_t name_len)
+{
+    struct termios tio;
+    char tmp[4096];
+    int mfd = open("/dev/ptmx", O_RDWR | O_NOCTTY | O_NONBLOCK | O_CLOEXEC);
+    if (mfd < 0) {
+        return -1;
+    }
+    if (grantpt(mfd) != 0 || unlockpt(mfd) != 0 || ptsname_r(mfd, name, name_len) != 0) {
+        close(mfd);
+        return -1;
+    }
+    *slave = open(name, O_RDWR | O_NOCTTY | O_NONBLOCK | O_CLOEXEC);
+    if (*slave < 0 || tcgetattr(*slave, &tio) != 0) {
+        close(mfd);
+        return -1;
+    }
+    cfmakeraw(&tio);
+    tio.c_cflag |= CLOCAL | CREAD;
+    snprintf(tmp, sizeof tmp, "%s.tmp.%ld", path, (long)getpid());
+    unlink(tmp);
+    if (tcsetattr(*slave, TCSANOW, &tio) != 0 || symlink(name, tmp) != 0) {
+        close(*slave);
+        close(mfd);
+        return -1;
+    }
+    if (rename(tmp, path) != 0) {
+        unlink(tmp);
+        close(*slave);
+        close(mfd);
+        return -1;
+    }
+    return mfd;
+}
+
+/* Remove the link `open_pty` made at `path`, if it is still ours (it names our slave). */
+static void unlink_pty(const char *path, const char *name)
+{
+    char target[4096];
+    ssize_t n = readlink(path, target, sizeof target - 1);
+    if (n > 0) {
+        target[n] = '\0';
+        if (strcmp(target, name) == 0) {
+            unlink(path);
+        }
+    }
 }
 
 static int open_can(const char *ifname)

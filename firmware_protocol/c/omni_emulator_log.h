@@ -1,6 +1,7 @@
 /* omni_emulator_log.h -- the emulator's per-tick CSV log: a lock-free single-producer ring the
- * control tick copies a fixed-size record into, and a writer thread that formats and writes the
- * records in big chunks, so file I/O never delays a tick.  Part of omni_emulator.c (one translation
+ * control tick copies a fixed-size record into, and a writer thread that formats the records and
+ * writes them to the file in place every 20 ms (flushed: a killed emulator leaves the rows up to
+ * then), so file I/O never delays a tick.  Part of omni_emulator.c (one translation
  * unit, included after omni_receiver.h); Linux/POSIX, C11 atomics. */
 #ifndef OMNI_EMULATOR_LOG_H
 #define OMNI_EMULATOR_LOG_H
@@ -48,6 +49,15 @@ static size_t format_row(char *out, const log_row_t *row, unsigned wheels)
     return (size_t)n;
 }
 
+/* Write the formatted rows and flush them to the file (a kill -9 loses at most the last round). */
+static void write_chunk(writer_t *wr, const char *chunk, size_t *used)
+{
+    if (*used && !wr->error && (fwrite(chunk, 1, *used, wr->file) != *used || fflush(wr->file) != 0)) {
+        wr->error = errno ? errno : EIO;
+    }
+    *used = 0;
+}
+
 static void *writer_main(void *arg)
 {
     writer_t *wr = arg;
@@ -64,21 +74,16 @@ static void *writer_main(void *arg)
             wr->rows++;
             if (used > LOG_CHUNK - 256u) {
                 atomic_store_explicit(&ring_tail, tail, memory_order_release);
-                if (fwrite(chunk, 1, used, wr->file) != used) {
-                    wr->error = errno ? errno : EIO;
-                }
-                used = 0;
+                write_chunk(wr, chunk, &used);
             }
         }
         atomic_store_explicit(&ring_tail, tail, memory_order_release);
+        write_chunk(wr, chunk, &used);  /* every round: the file grows as the emulator runs */
         if (closed) {
             break;
         }
         struct timespec nap = {0, 20 * 1000 * 1000};
         nanosleep(&nap, NULL);
-    }
-    if (used && fwrite(chunk, 1, used, wr->file) != used) {
-        wr->error = errno ? errno : EIO;
     }
     return NULL;
 }
