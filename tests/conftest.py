@@ -11,6 +11,11 @@
 
 Under OMNISTREAM_REQUIRE_VCAN=1 (set by .ci/run) a `vcan` or `vm` test that skips, for whatever
 reason, fails.  The fixtures `vcan_channel` and `candump` come from tests/vcan_support.py.
+
+A test that needs another program or an optional module (socat, a C compiler, arm-none-eabi-gcc,
+matplotlib, ...) asks tests/tools_support.py (`require_tool`, `require_module`, the fixtures
+`cc_tool`, `gcc_tool`, `socat_tool`): it skips naming the fix, and under OMNISTREAM_REQUIRE_VCAN=1,
+where CI has installed them all, fails.
 """
 
 from __future__ import annotations
@@ -24,6 +29,7 @@ import pytest
 
 from tests.helpers import REPO
 from tests.vcan_support import VCAN_CHANNEL, candump, vcan_available, vcan_channel  # noqa: F401
+from tests.tools_support import cc_tool, gcc_tool, socat_tool  # noqa: F401 (fixtures)
 
 os.environ.setdefault("MPLBACKEND", "Agg")
 

@@ -185,7 +185,7 @@ class EmulatorRun:
 def start_streamer(reaper: Reaper, source: Path, link: list[str], *extra: str) -> subprocess.Popen:
     """``python -m streamer stream SOURCE LINK`` (no live progress line); ``--max-skipped`` is
     raised so a stall resumes the table instead of ending it, and a port that a loaded machine
-    drains late (socat, the emulator) is waited for."""
+    drains late (the emulator, on a loaded machine) is waited for."""
     return reaper.add(subprocess.Popen(
         [sys.executable, "-m", "streamer", "stream", str(source), *link, "--quiet",
          "--max-skipped", "1000000", "--send-timeout-ms", "5000", *extra], env=cli_env(),
@@ -220,15 +220,8 @@ def reaper():
 
 
 @pytest.fixture()
-def pty_pair(tmp_path: Path):
-    """Two linked ptys (socat), as paths: (emulator side, streamer side)."""
-    a, b = tmp_path / "pty-emulator", tmp_path / "pty-streamer"
-    proc = subprocess.Popen(["socat", f"pty,raw,echo=0,link={a}", f"pty,raw,echo=0,link={b}"],
-                            stderr=subprocess.DEVNULL)
-    deadline = time.monotonic() + 30
-    while not (a.exists() and b.exists()):
-        assert time.monotonic() < deadline and proc.poll() is None, "socat did not start"
-        time.sleep(0.02)
-    yield str(a), str(b)
-    proc.terminate()
-    proc.wait(timeout=30)
+def pty_links(tmp_path: Path) -> tuple[list[str], list[str]]:
+    """(the emulator's link options, the streamer's) over a real pty: ``emulate --pty PATH``
+    opens the pty and links PATH to the end the streamer opens (``--serial PATH``)."""
+    link = str(tmp_path / "fw")
+    return ["--pty", link], ["--serial", link]

@@ -75,6 +75,7 @@ def test_bad_cases_are_refused() -> None:
 
 
 @pytest.mark.slow
+@pytest.mark.usefixtures("socat_tool", "cc_tool")  # the bench links its ptys with socat
 def test_bench_playback_short(tmp_path: Path) -> None:
     mission = tmp_path / "moving_end.toml"
     mission.write_text(MOVING_END)
@@ -114,6 +115,7 @@ def test_bench_playback_short(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
+@pytest.mark.usefixtures("socat_tool", "cc_tool")
 def test_bench_loop_playback_hook(tmp_path: Path) -> None:
     mission = tmp_path / "moving_end.toml"
     mission.write_text(MOVING_END)

@@ -1,5 +1,5 @@
 """``omnistream stream --serial`` against ``python -m firmware_protocol emulate --mode buffered``,
-each in its own process, linked by a real pty pair (socat): the streamer SIGSTOPped mid-table.
+each in its own process, linked by a real pty (``emulate --pty``): the streamer SIGSTOPped mid-table.
 
 Buffered, a 100 ms stop within the lead changes nothing the firmware plays (every row once, in
 order, one per emulator tick, no hole, no underrun, no watchdog trip); live, the same stop leaves a
@@ -20,12 +20,9 @@ import pytest
 from tests.emulator_support import (ACCEL_STEP_LSB, EmulatorRun, Reaper, Trace, assert_no_step,
                                     stall, start_streamer, summary_counts, wait_streaming)
 from tests.hoststream import short_table
-from tests.emulator_support import pty_pair, reaper  # noqa: F401 (fixtures)
+from tests.emulator_support import pty_links, reaper  # noqa: F401 (fixtures)
 
-pytestmark = [
-    pytest.mark.skipif(shutil.which(os.environ.get("CC", "cc")) is None, reason="no C compiler"),
-    pytest.mark.skipif(shutil.which("socat") is None, reason="socat not installed"),
-]
+pytestmark = pytest.mark.usefixtures("cc_tool")
 LEAD_MS = "200"  # generous: the 100 ms stop plus this machine's own stalls
 
 
@@ -38,11 +35,6 @@ def table(tmp_path_factory):
     return path, table.payload_lsb()
 
 
-
-
-def pty_links(pair: tuple[str, str]) -> tuple[list[str], list[str]]:
-    """(emulator's link options, streamer's link options) of a pty pair."""
-    return ["--serial", pair[0]], ["--serial", pair[1]]
 
 
 def after_startup(_streamer: subprocess.Popen) -> None:
@@ -77,17 +69,17 @@ def played_seqs(trace: Trace) -> np.ndarray:
 
 
 def test_buffered_a_100ms_stop_changes_nothing_live_shows_the_hole_and_the_trip(
-        tmp_path, table, pty_pair, reaper):
-    check_100ms_stop(tmp_path, table, pty_links(pty_pair), reaper)
+        tmp_path, table, pty_links, reaper):
+    check_100ms_stop(tmp_path, table, pty_links, reaper)
 
 
-def test_a_300ms_stop_past_a_100ms_lead_is_a_clean_underrun_and_exit_1(tmp_path, table, pty_pair,
+def test_a_300ms_stop_past_a_100ms_lead_is_a_clean_underrun_and_exit_1(tmp_path, table, pty_links,
                                                                         reaper):
-    check_300ms_stop(tmp_path, table, pty_links(pty_pair), reaper)
+    check_300ms_stop(tmp_path, table, pty_links, reaper)
 
 
-def test_sigint_with_a_full_ring_ramps_out_at_once(tmp_path, table, pty_pair, reaper):
-    check_sigint(tmp_path, table, pty_links(pty_pair), reaper)
+def test_sigint_with_a_full_ring_ramps_out_at_once(tmp_path, table, pty_links, reaper):
+    check_sigint(tmp_path, table, pty_links, reaper)
 
 
 def check_100ms_stop(tmp_path, table, links, reaper, lead_ms=LEAD_MS, emu_args=(),

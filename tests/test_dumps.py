@@ -19,13 +19,14 @@ from firmware_protocol import PROTOCOL_VERSION
 from firmware_protocol.dumps import DumpError, accel_step_lsb, c_header, payload_crc32, table_bin
 
 from .binreader import read_blob
+from .tools_support import ARM_GCC_FIX, GXX_FIX, require_m32, require_tool
 
 C_DIR = Path(__file__).parent / "c"
 GOLDEN = Path(__file__).parent / "golden" / "omni_table_small.h"
 SMALL = np.array([[0, 1, -1], [32767, -32768, 100], [-5, 6, 7], [8, -9, 10]], dtype=np.int16)
 HEADER_DIR = Path(__file__).resolve().parent.parent / "firmware_protocol" / "c"
-GCC = shutil.which("gcc")
-needs_gcc = pytest.mark.skipif(GCC is None, reason="gcc not installed")
+GCC = shutil.which("gcc") or "gcc"
+needs_gcc = pytest.mark.usefixtures("gcc_tool")
 CFLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-Wshadow", "-Wconversion",
           "-Wsign-conversion", "-O1"]
 SHA = "0123456789abcdef" * 4
@@ -279,15 +280,14 @@ def test_two_prefixes_in_one_program(tmp_path: Path) -> None:
 @needs_gcc
 @pytest.mark.parametrize("compiler", [["g++", "-std=c++17", "-x", "c++"], ["gcc", "-std=c99", "-m32"]])
 def test_the_header_builds_as_cpp_and_32_bit(tmp_path: Path, compiler: list[str]) -> None:
-    if shutil.which(compiler[0]) is None:
-        pytest.skip(f"{compiler[0]} not installed")
+    require_tool(compiler[0], GXX_FIX if compiler[0] == "g++" else "apt install gcc")
+    if "-m32" in compiler:
+        require_m32()
     (tmp_path / "omni_table.h").write_text(small_header())
     flags = [f for f in CFLAGS if f != "-std=c99"]
     proc = subprocess.run([*compiler, *flags, "-I", str(tmp_path), str(C_DIR / "test_table.c"),
                            str(C_DIR / "test_table_unused.c"), "-o", str(tmp_path / "exe")],
                           capture_output=True, text=True)
-    if "-m32" in compiler and "cannot find" in proc.stderr + proc.stdout:
-        pytest.skip("no 32-bit C library")
     assert proc.returncode == 0, proc.stderr
     run = subprocess.run([str(tmp_path / "exe")], capture_output=True, text=True, timeout=30)
     assert run.returncode == 0 and "check=0xcbf43926" in run.stdout
@@ -334,8 +334,8 @@ def test_the_c_blob_reader_accepts_ours_and_refuses_corrupted_ones(tmp_path: Pat
     assert read(corrupt(blob, 20, bytes([blob[20] ^ 0x80]))) == "error crc"
 
 
-@pytest.mark.skipif(shutil.which("arm-none-eabi-gcc") is None, reason="arm-none-eabi-gcc not installed")
 def test_the_header_and_the_blob_reader_build_for_cortex_m4(tmp_path: Path) -> None:
+    require_tool("arm-none-eabi-gcc", ARM_GCC_FIX)
     (tmp_path / "omni_table.h").write_text(small_header())
     flags = [*CFLAGS, "-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard", "-mfpu=fpv4-sp-d16",
              "-ffunction-sections", "-I", str(tmp_path), "-I", str(HEADER_DIR)]

@@ -1,6 +1,6 @@
-"""The firmware emulator (``python -m firmware_protocol emulate``) on a real pty pair, fed by
-``python -m streamer stream --serial``: three processes (emulator, socat, streamer), each on its
-own clock.  What is asserted holds however the shared machine stalls them: no applied output ever
+"""The firmware emulator (``python -m firmware_protocol emulate``) on a real pty, fed by
+``python -m streamer stream --serial``: two processes (the emulator opens the pty itself with
+``--pty PATH``; ``--serial`` of an existing pty is tested too), each on its own clock.  What is asserted holds however the shared machine stalls them: no applied output ever
 changes by more than the accel step, outputs only move towards their target, the table's rows are
 played as sent, and the end (or a watchdog trip) is a ramp to zero, then DISARMED."""
 
@@ -25,15 +25,15 @@ from firmware_protocol.messages import (ControlConfigA, ControlConfigB, StatusEc
 from firmware_protocol.serial import encode_serial_multiplexed
 from streamer.mission import load_mission
 from streamer.tablebuild import build_table
-from tests.emulator_support import pty_pair, reaper  # noqa: F401 (fixtures)
+from tests.emulator_support import pty_links, reaper  # noqa: F401 (fixtures)
 from tests.emulator_support import (ACCEL_STEP_LSB, MOVING_END, EmulatorRun, Reaper,
                                     assert_no_step, assert_states_are_consistent, exact_ticks,
-                                    start_streamer, stall, summary_counts, wait_streaming)
+                                    read_trace, start_streamer, stall, summary_counts,
+                                    wait_streaming)
 from tests.helpers import cli_env
 
-needs_cc = pytest.mark.skipif(shutil.which(os.environ.get("CC", "cc")) is None,
-                              reason="no C compiler")
-needs_socat = pytest.mark.skipif(shutil.which("socat") is None, reason="socat not installed")
+needs_cc = pytest.mark.usefixtures("cc_tool")
+needs_socat = pytest.mark.usefixtures("socat_tool")
 
 
 @pytest.fixture(scope="module")
@@ -62,12 +62,11 @@ def finish(run: EmulatorRun, streamer: subprocess.Popen):
 
 
 @needs_cc
-@needs_socat
-def test_the_emulator_plays_a_streamed_table_and_ramps_out_at_the_end(tmp_path, table, pty_pair,
+def test_the_emulator_plays_a_streamed_table_and_ramps_out_at_the_end(tmp_path, table, pty_links,
                                                                       reaper):
     path, payload = table
-    run = EmulatorRun(reaper, tmp_path, ["--serial", pty_pair[0]])
-    streamer = start_streamer(reaper, path, ["--serial", pty_pair[1]])
+    run = EmulatorRun(reaper, tmp_path, pty_links[0])
+    streamer = start_streamer(reaper, path, pty_links[1])
     counts, trace = finish(run, streamer)
     assert_no_step(trace)
     assert_states_are_consistent(trace, payload)
@@ -86,12 +85,11 @@ def test_the_emulator_plays_a_streamed_table_and_ramps_out_at_the_end(tmp_path, 
 
 
 @needs_cc
-@needs_socat
 def test_a_stalled_streamer_trips_the_watchdog_and_the_emulator_ramps_out_and_in(tmp_path, table,
-                                                                                pty_pair, reaper):
+                                                                                pty_links, reaper):
     path, payload = table
-    run = EmulatorRun(reaper, tmp_path, ["--serial", pty_pair[0]])
-    streamer = start_streamer(reaper, path, ["--serial", pty_pair[1]])
+    run = EmulatorRun(reaper, tmp_path, pty_links[0])
+    streamer = start_streamer(reaper, path, pty_links[1])
     wait_streaming(streamer)
     stall(streamer, after_s=1.0, for_s=0.1)  # 100 ms SIGSTOP mid-table: 5 watchdog periods
     counts, trace = finish(run, streamer)
@@ -211,7 +209,62 @@ def test_a_signal_ends_the_run_with_the_summary_and_the_whole_log(pty_path: str,
     counts = summary_counts(err.strip().splitlines()[-1])
     lines = run.log.read_text().splitlines()
     assert lines[0] == "t_ns,state,seq,w0,w1" and len(lines) == 1 + counts["ticks"] > 1
-    assert not list(tmp_path.glob("*.tmp.*"))  # written to a temp file, renamed at the end
+    assert not list(tmp_path.glob("*.tmp.*"))  # written in place: no temporary beside it
+
+
+@needs_cc
+def test_a_killed_emulator_leaves_its_log_up_to_then(pty_path: str, tmp_path: Path, reaper) -> None:
+    """kill -9 cannot be caught: the log is written as the emulator runs (flushed every 20 ms),
+    so what it had logged is in the file, in whole lines, not lost in a temporary."""
+    run = EmulatorRun(reaper, tmp_path, ["--serial", pty_path], 2)
+    deadline = time.monotonic() + 60
+    while run.log.stat().st_size < 2000:  # a few dozen rows, however loaded the machine
+        assert time.monotonic() < deadline and run.proc.poll() is None, "the log did not grow"
+        time.sleep(0.05)
+    run.proc.kill()
+    run.proc.communicate(timeout=60)
+    data = run.log.read_bytes()
+    assert data.endswith(b"\n")
+    trace = read_trace(run.log, 2)  # every line complete: t_ns,state,seq,w0,w1
+    assert len(trace.state) >= 40 and (np.diff(trace.t_ns) >= 0).all()
+    assert not list(tmp_path.glob("*.tmp.*"))
+
+
+@needs_cc
+def test_pty_makes_the_link_for_the_host_and_removes_it_at_the_end(tmp_path: Path, reaper) -> None:
+    link = tmp_path / "fw"
+    link.symlink_to("/dev/pts/999999")  # the stale link of an emulator that was killed: replaced
+    run = EmulatorRun(reaper, tmp_path, ["--pty", str(link)], 3)
+    target = os.readlink(link)
+    assert target.startswith("/dev/pts/") and target != "/dev/pts/999999", target
+    assert os.path.realpath(link) == target and os.path.exists(target)
+    assert f"{link} -> {target}" in run.banner
+    port = os.open(link, os.O_RDWR | os.O_NOCTTY)  # the host's end: the emulator's STATUS arrives
+    try:
+        tty.setraw(port)
+        states = read_messages(port, lambda m: any(isinstance(x, StatusState) for x in m))
+        assert any(isinstance(m, StatusState) and m.state == ReceiverState.DISARMED for m in states)
+    finally:
+        os.close(port)
+    code, summary, trace = run.stop()
+    assert code == 143 and len(trace.state) > 0
+    assert not os.path.lexists(link)  # removed at the end
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["emulator.csv"]
+
+
+@pytest.mark.parametrize("existing", ["file", "directory", "other-symlink"])
+def test_pty_refuses_a_path_that_is_there_and_leaves_it(tmp_path: Path, existing: str) -> None:
+    path = tmp_path / "fw"
+    if existing == "file":
+        path.write_text("keep me")
+    elif existing == "directory":
+        path.mkdir()
+    else:
+        path.symlink_to(tmp_path / "elsewhere")
+    before = sorted(os.listdir(tmp_path))
+    assert_exit_2(emulate("--pty", str(path), "--wheels", "3"), f"--pty {path}", "already exists")
+    assert sorted(os.listdir(tmp_path)) == before
+    assert existing != "file" or path.read_text() == "keep me"
 
 
 def read_messages(fd: int, want, timeout_s: float = 30.0) -> list:

@@ -11,6 +11,7 @@ import pytest
 from streamer.errors import MissionError
 from streamer.mission import CanopenConfig, OdriveConfig, VescConfig, parse_mission
 from tests.tablemaker import ROBOT_TOML
+from tests.tools_support import require_module
 
 SOURCE = "base.toml"
 
@@ -147,5 +148,5 @@ def test_one_registry_names_the_protocols_their_configs_and_adapters():
     assert configs == {name for name, entry in PROTOCOLS.items() if entry.parse is not None}
     for name in PROTOCOLS:
         if name == "canopen":
-            pytest.importorskip("canopen")
+            require_module("canopen", "pip install '.[canopen]'")
         assert adapter_class(name).name == name

@@ -18,6 +18,7 @@ from streamer.fileio import TEMP_MARK, atomic_output, remove_stale_temps
 from streamer.table import SetpointTable
 
 from .helpers import EXAMPLES, assert_bad_input, cli_env, run_cli
+from .tools_support import require_matplotlib
 
 TABLE3 = EXAMPLES / "table3.toml"
 
@@ -74,7 +75,7 @@ def test_plot_split_refuses_when_one_of_its_files_is_the_input(tmp_path: Path) -
     mission.write_bytes(TABLE3.read_bytes())
     proc = run_cli("plot", mission, "-o", tmp_path / "fig.png", "--split")
     if "matplotlib" in proc.stderr:
-        pytest.skip("no matplotlib")
+        require_matplotlib()  # skips (or fails where required) naming the fix
     assert_bad_input(proc, "fig_path.png", "input")
     assert mission.read_bytes() == TABLE3.read_bytes()
     assert sorted(os.listdir(tmp_path)) == ["fig_path.png"]

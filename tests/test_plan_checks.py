@@ -16,6 +16,7 @@ from streamer.mission import parse_mission
 from streamer.mission_checks import MIN_NATIVE_RATE_HZ
 
 from .helpers import EXAMPLES, assert_bad_input, run_cli
+from .tools_support import require_matplotlib
 
 TABLE3 = EXAMPLES / "table3.toml"
 
@@ -148,7 +149,7 @@ def test_stream_and_plot_take_the_overshoot_flag(tmp_path: Path) -> None:
     assert proc.returncode == 0, proc.stderr
     assert "warning: segment 0" in proc.stderr
     assert_bad_input(run_cli("stream", mission, "--dry-run", "--quiet"), "overshoots")
-    pytest.importorskip("matplotlib")
+    require_matplotlib()
     proc = run_cli("plot", mission, "-o", tmp_path / "o.png", "--allow-posture-overshoot")
     assert proc.returncode == 0 and "warning: segment 0" in proc.stderr
 

@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 
 from .helpers import EXAMPLES, REPO, assert_bad_input, run_cli
+from .tools_support import require_matplotlib
 
-pytest.importorskip("matplotlib")
+require_matplotlib()
 from matplotlib import image  # noqa: E402
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"

@@ -16,8 +16,9 @@ from streamer.table import SetpointTable
 from streamer.tablebuild import build_table
 
 from .helpers import EXAMPLES, run_cli
+from .tools_support import require_matplotlib
 
-pytest.importorskip("matplotlib")
+require_matplotlib()
 TABLE3 = EXAMPLES / "table3.toml"
 
 

@@ -5,7 +5,6 @@ byte stream with corrupted frames in it); its output must equal Python's decodin
 from __future__ import annotations
 
 import random
-import shutil
 import struct
 import subprocess
 from pathlib import Path
@@ -29,7 +28,7 @@ SOURCE = REPO / "tests" / "c" / "omni_cross.c"
 CFLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-Wshadow", "-Wconversion",
           "-Wsign-conversion", "-O1"]
 
-pytestmark = pytest.mark.skipif(shutil.which("gcc") is None, reason="needs gcc")
+pytestmark = pytest.mark.usefixtures("gcc_tool")
 
 
 @pytest.fixture(scope="module")

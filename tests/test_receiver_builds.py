@@ -1,12 +1,13 @@
 """omni_receiver.h (with omni_protocol.h and omni_player.h) builds warning-free as C99 with the
 strict flags of the header tests, as C++17, for 32-bit x86, and for a Cortex-M4; on the M4 the
 object of a minimal firmware (tests/c/omni_rx_firmware.c) has the receiver's ring in its RAM and
-nothing in initialised data.  A compiler that is not installed skips its test with the reason."""
+nothing in initialised data.  A compiler that is not installed skips its test with the reason (fails
+under OMNISTREAM_REQUIRE_VCAN=1: CI installs them all, tests/tools_support.py)."""
 
 from __future__ import annotations
 
+import functools
 import re
-import shutil
 import subprocess
 from pathlib import Path
 
@@ -14,6 +15,7 @@ import pytest
 
 from firmware_protocol import BUFFER_ROWS
 from firmware_protocol.gen_doc import RING_SLOT_BYTES
+from tests.tools_support import ARM_GCC_FIX, GXX_FIX, require_m32, require_tool
 
 REPO = Path(__file__).resolve().parent.parent
 INCLUDE = f"-I{REPO / 'firmware_protocol' / 'c'}"
@@ -29,16 +31,18 @@ def compile_ok(command: list[str]) -> None:
     assert proc.returncode == 0, proc.stderr
 
 
-def needs(tool: str):
-    return pytest.mark.skipif(shutil.which(tool) is None, reason=f"{tool} is not installed")
+FIXES = {"gcc": "apt install gcc", "g++": GXX_FIX, "arm-none-eabi-gcc": ARM_GCC_FIX}
 
 
-def m32_available() -> bool:
-    if shutil.which("gcc") is None:
-        return False
-    proc = subprocess.run(["gcc", "-m32", "-x", "c", "-", "-o", "/dev/null"], input="int main(void){return 0;}",
-                          capture_output=True, text=True)
-    return proc.returncode == 0
+def needs(name: str):
+    """The test needs compiler ``name``: it skips naming the fix without it (fails where required)."""
+    def mark(fn):
+        @functools.wraps(fn)
+        def test(*args, **kwargs):
+            require_tool(name, FIXES[name])
+            return fn(*args, **kwargs)
+        return test
+    return mark
 
 
 @needs("gcc")
@@ -63,8 +67,8 @@ def test_cpp17(tmp_path):
                 "-o", str(tmp_path / "driver")])
 
 
-@pytest.mark.skipif(not m32_available(), reason="gcc -m32 needs gcc-multilib")
 def test_m32(tmp_path):
+    require_m32()
     compile_ok(["gcc", "-m32", "-std=c99", *STRICT, INCLUDE, str(DRIVER), "-o", str(tmp_path / "driver32")])
 
 

@@ -9,7 +9,6 @@ zero output."""
 from __future__ import annotations
 
 import random
-import shutil
 import subprocess
 from pathlib import Path
 
@@ -29,7 +28,7 @@ CFLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-Wshadow", "-
           "-Wsign-conversion", "-O1", f"-I{REPO / 'firmware_protocol' / 'c'}"]
 E, Q, L, S = int(Flag.ENABLE), int(Flag.QUEUE), int(Flag.LAST), int(Flag.STOP)
 
-pytestmark = pytest.mark.skipif(shutil.which("gcc") is None, reason="needs gcc")
+pytestmark = pytest.mark.usefixtures("gcc_tool")
 
 
 @pytest.fixture(scope="module")

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import shutil
 from pathlib import Path
 
 import numpy as np
@@ -188,7 +187,7 @@ def test_other_bases_plan(tmp_path: Path, robot: str, wheels: int) -> None:
                                                 table.omega_radps]), rtol=0, atol=1e-12)
 
 
-@pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc not installed")
+@pytest.mark.usefixtures("gcc_tool")
 def test_planned_table3_header_compiles_and_checks_its_crc(tmp_path: Path) -> None:
     assert run_cli("plan", TABLE3, "-o", tmp_path / "t3.npz").returncode == 0
     proc = run_cli("export", tmp_path / "t3.npz", "--format", "c-header", "-o", tmp_path / "t3.h")

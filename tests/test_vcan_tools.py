@@ -143,16 +143,27 @@ _ROUND_TRIP = ("tests/test_vcan_raw.py", "-k", "round_trips")
 _VM_ROUND_TRIP = ("tests/test_vcan_tools.py", "-k", "runs_a_command")
 
 
+def _vm_check_reason(env: dict[str, str]) -> str:
+    """What `tools/vcan-vm check` says is missing with ``env`` (its first line): the reason a `vm`
+    test gives, whichever it is on this machine (no qemu, or no image in the cache)."""
+    check = subprocess.run([str(VCAN_VM), "check"], capture_output=True, text=True, timeout=120,
+                           env={**os.environ, **env})
+    assert check.returncode != 0, "an empty cache must fail the check"
+    return check.stderr.strip().splitlines()[0]
+
+
 @pytest.mark.parametrize("selection, env, reason", [
     (_ROUND_TRIP, {"OMNISTREAM_VCAN_CHANNEL": "vcannone"},
      "vcannone is not up here: run `sudo tools/setup-vcan`"),
-    (_VM_ROUND_TRIP, {"OMNISTREAM_VM_CACHE": "{tmp}"},
-     "no up-to-date VM image in {tmp}: run tools/vcan-vm --install"),
+    (_VM_ROUND_TRIP, {"OMNISTREAM_VM_CACHE": "{tmp}"}, None),
 ], ids=["vcan", "vm"])
 def test_a_vcan_or_vm_test_skips_naming_the_fix_and_fails_when_required(
-        tmp_path: Path, selection: tuple[str, ...], env: dict[str, str], reason: str) -> None:
+        tmp_path: Path, selection: tuple[str, ...], env: dict[str, str], reason: str | None) -> None:
     env = {key: value.format(tmp=tmp_path) for key, value in env.items()}
-    reason = reason.format(tmp=tmp_path)
+    if reason is None:  # the VM's: qemu missing here, or (qemu installed) no image in {tmp}
+        reason = _vm_check_reason(env)
+        assert "run tools/vcan-vm --install" in reason, reason
+        assert shutil.which("qemu-system-x86_64") is None or str(tmp_path) in reason, reason
     skipped = _pytest(*selection, **env)
     assert skipped.returncode == 0, skipped.stdout
     assert "1 skipped" in skipped.stdout and reason in skipped.stdout
