@@ -1,8 +1,8 @@
 """Exception tree of the streamer package (one root, subclassed by phase).
 
 The CLI maps these to exit codes: ``MissionError``, ``PlanningError`` and
-``TableError`` are bad input (exit 2); ``TransportError`` and ``DeadlineError``
-are runtime failures (exit 1).  Each carries a one-line message that names the
+``TableError`` are bad input (exit 2); ``TransportError``, ``DeadlineError`` and
+``OutputError`` (a full disk) are runtime failures (exit 1).  Each carries a one-line message that names the
 file, the field and the fix, so the CLI can print it and nothing else (an
 option as its flag: :meth:`InputError.render`).
 """
@@ -73,6 +73,11 @@ class PlanningError(InputError):
 
 class TableError(InputError):
     """A setpoint table file is unreadable, corrupt (CRC), or of another version/shape."""
+
+
+class OutputError(OmnistreamError):
+    """An output file could not be written whole: a full disk, a quota, an I/O error (exit 1).
+    Nothing is left behind: the temporary file is removed, the target untouched."""
 
 
 class TransportError(OmnistreamError):

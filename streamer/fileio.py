@@ -1,6 +1,7 @@
 """Output files: checked before anything is computed, written atomically, never over an input.
 
-Every command that writes a file goes through this module:
+Every command that writes a file goes through this module (and every input is checked by
+:func:`check_input`: a regular file, never a FIFO, a device or a directory):
 
 * :func:`check_output` refuses (``InputError``, exit 2) an output that is one of
   the command's inputs (same file, also through a symlink or a hard link), a
@@ -8,7 +9,8 @@ Every command that writes a file goes through this module:
   existing file.  Commands call it before they plan, so a refusal costs nothing.
 * :func:`atomic_output` writes to a temporary file beside the target and renames
   it over the target: a failed or interrupted write leaves no file behind,
-  half-written or otherwise.  A symlink is written through (its target file is
+  half-written or otherwise.  A write the file system refuses (a full disk, a
+  quota, an I/O error) is :class:`OutputError` (exit 1), one line naming the file.  A symlink is written through (its target file is
   replaced, the link kept).  SIGTERM and SIGHUP during the write remove the
   temporary file and end the command with :class:`SignalExit` (exit 128 + n);
   an ignored SIGHUP (``nohup``) stays ignored.  A ``kill -9`` cannot be caught:
@@ -20,6 +22,7 @@ from __future__ import annotations
 
 import atexit
 import contextlib
+import errno
 import os
 import signal
 import stat
@@ -28,7 +31,7 @@ import threading
 from pathlib import Path
 from typing import IO, Iterable, Iterator
 
-from .errors import InputError
+from .errors import InputError, OutputError
 
 TEMP_MARK = ".omnistream-tmp-"
 CAUGHT_SIGNALS = (signal.SIGTERM, signal.SIGHUP)
@@ -105,6 +108,29 @@ def check_output(path: str | Path, inputs: Iterable[str | Path] = (), *,
     return target
 
 
+def check_input(path: str | Path, what: str, error: type[InputError] = InputError) -> None:
+    """An input is read from a regular file: an empty name, or a FIFO (it would block the command
+    until a writer came), a device (``/dev/zero`` never ends), a socket or a directory is refused
+    (``error``, exit 2), naming it and what ``what`` (e.g. ``"mission"``) should be.  A file that
+    is not there, or cannot be opened, is left to the reader, which says why."""
+    text = str(path)
+    if not text:
+        raise error(f"the {what} file name is empty ('')",
+                    fix=f"name the {what} file, e.g. {_EXAMPLE_INPUT.get(what, 'mission.toml')}")
+    try:
+        st = os.stat(text)
+    except OSError:
+        return
+    kind = _kind(st.st_mode)
+    if kind is not None:
+        raise error(f"is {kind}, not a file; the {what} is read from a regular file", source=text,
+                    fix=f"name the {what} file itself, e.g. {_EXAMPLE_INPUT.get(what, 'mission.toml')}")
+
+
+_EXAMPLE_INPUT = {"mission": "mission.toml", "table": "table.npz",
+                  "mission or table": "mission.toml or table.npz"}
+
+
 def _same_file(st: os.stat_result, target: Path, source: str | Path) -> bool:
     try:
         other = os.stat(source)
@@ -131,6 +157,8 @@ def atomic_output(path: str | Path, mode: str = "wb", *,
                 fd, tmp = tempfile.mkstemp(prefix=f".{target.name}{TEMP_MARK}{os.getpid()}-",
                                            dir=target.parent)
             except OSError as err:
+                if err.errno in WRITE_FAILURES:
+                    raise _write_failed(path, err) from err
                 raise InputError(f"cannot be written: {err.strerror}", source=str(path),
                                  fix="choose a writable output path") from err
             _live_temps.add(tmp)
@@ -146,6 +174,8 @@ def atomic_output(path: str | Path, mode: str = "wb", *,
                 _live_temps.discard(tmp)
         except BaseException as err:
             _remove(tmp)
+            if isinstance(err, OSError) and err.errno in WRITE_FAILURES and not _interrupted:
+                raise _write_failed(path, err) from err
             if _interrupted and not isinstance(err, (SignalExit, KeyboardInterrupt)):
                 # a library's own cleanup failed after the signal (numpy's zip writer raises
                 # ValueError closing a half-written member): the signal is why we stop
@@ -154,6 +184,16 @@ def atomic_output(path: str | Path, mode: str = "wb", *,
                     raise KeyboardInterrupt from err
                 raise SignalExit(signum) from err
             raise
+
+
+WRITE_FAILURES = {errno.ENOSPC, errno.EDQUOT, errno.EIO, errno.EFBIG}
+
+
+def _write_failed(path: str | Path, err: OSError) -> OutputError:
+    """The one line for a write the file system refused (exit 1; nothing was left behind)."""
+    where = Path(path).parent if str(Path(path).parent) else Path(".")
+    return OutputError(f"{path}: cannot be written: {err.strerror or err} (nothing was written; "
+                       f"fix: free space on the file system of {where}, or write to another place)")
 
 
 def write_atomic(path: str | Path, data: bytes | str, *, inputs: Iterable[str | Path] = ()) -> None:

@@ -21,6 +21,7 @@ else:  # pragma: no cover - exercised on 3.10 only
 from firmware_protocol import MAX_BASE_ID
 
 from .errors import MissionError
+from .fileio import check_input
 from .mission_checks import check_mission
 from .protocolconf import PROTOCOLS, CanopenConfig, OdriveConfig, VescConfig
 from .tomltable import TomlTable
@@ -278,6 +279,10 @@ def parse_mission(data: bytes, source: str = "<mission>") -> Mission:
     except tomllib.TOMLDecodeError as err:
         raise MissionError(f"is not valid TOML: {err}", source=source,
                            fix="correct the TOML syntax at the position given") from err
+    except RecursionError:  # 3000 nested arrays or inline tables: the parser's stack runs out
+        raise MissionError("nests arrays or inline tables thousands of levels deep, deeper than "
+                           "the TOML parser can follow (a mission nests at most two)", source=source,
+                           fix="write the values as numbers, strings and flat lists") from None
     root = TomlTable(source, "", doc)
     m_per, rad_per = _parse_units(root)
     mission = Mission(
@@ -294,7 +299,8 @@ def parse_mission(data: bytes, source: str = "<mission>") -> Mission:
 
 
 def load_mission(path: str | Path) -> Mission:
-    """Read and validate a mission file; see :func:`parse_mission`."""
+    """Read and validate a mission file (a regular file); see :func:`parse_mission`."""
+    check_input(path, "mission", MissionError)
     try:
         with open(path, "rb") as fh:
             data = fh.read(MAX_MISSION_BYTES + 1)  # /dev/zero is not a mission: never read it all

@@ -281,17 +281,24 @@ def split_paths(path: str | Path) -> dict[str, Path]:
 
 
 def render(data: PlotData, path: str | Path, *, split: bool = False) -> list[Path]:
-    """Write the figures as PNG (atomically) and return the files written."""
+    """Write the figures as PNG (atomically) and return the files written.  With ``split``, a
+    figure that cannot be written (a full disk) removes the ones this call wrote before it:
+    all of them or none."""
     plt = pyplot()
-    written = []
+    written: list[Path] = []
     if split:
-        for name, out in split_paths(path).items():
-            panels = FIGURES[name]
-            fig, axes = plt.subplots(1, len(panels), figsize=(SPLIT_SIZE_IN[0] * len(panels),
-                                                              SPLIT_SIZE_IN[1]), squeeze=False)
-            for ax, panel in zip(axes[0], panels):
-                panel(ax, data)
-            written.append(_save(plt, fig, data.title, out))
+        try:
+            for name, out in split_paths(path).items():
+                panels = FIGURES[name]
+                fig, axes = plt.subplots(1, len(panels), figsize=(SPLIT_SIZE_IN[0] * len(panels),
+                                                                  SPLIT_SIZE_IN[1]), squeeze=False)
+                for ax, panel in zip(axes[0], panels):
+                    panel(ax, data)
+                written.append(_save(plt, fig, data.title, out))
+        except BaseException:
+            for done in written:
+                done.unlink(missing_ok=True)
+            raise
         return written
     fig = plt.figure(figsize=COMBINED_SIZE_IN)
     grid = fig.add_gridspec(4, 3)

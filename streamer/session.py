@@ -24,6 +24,7 @@ import firmware_protocol as fp
 
 from .buffered import DEFAULT_LEAD_MS, BufferedReport, BufferedStreamer
 from .errors import InputError
+from .fileio import check_input
 from .handshake import DEFAULT_HANDSHAKE_MS, Handshake, run_handshake
 from .loop import DEFAULT_SPIN_NS, PhaseRecord, StreamResult, Streamer
 from .loopstats import ProgressFn, ProgressWatcher, StreamStats, Verdict, summarize, verdict
@@ -173,6 +174,7 @@ def load_source(path: str, *, rate_hz: float | None, protocol: str | None,
     Raises ``MissionError``/``PlanningError``/``TableError``/``InputError`` (exit 2).
     """
     from . import table as table_module, tablebuild
+    check_input(path, "mission or table")
     suffix = Path(path).suffix.lower()
     if suffix == ".toml":
         mission = load_mission(path)

@@ -17,7 +17,8 @@ from firmware_protocol import MAX_BASE_ID
 from .errors import TableError
 from .kinematics import Kinematics
 from .mission import MAX_RATE_HZ, MIN_RATE_HZ, ROBOT_KINDS, RobotConfig, StreamConfig
-from .mission_checks import GEAR_RATIO_RANGE, ROBOT_SIZE_RANGE_M, SCALE_RANGE_RADPS_PER_LSB
+from .mission_checks import (GEAR_RATIO_RANGE, MAX_LAYOUT_CONDITION, ROBOT_SIZE_RANGE_M,
+                             SCALE_RANGE_RADPS_PER_LSB, layout_condition)
 from .protocolconf import PROTOCOLS
 
 FIX = "regenerate it with `omnistream plan MISSION.toml -o TABLE.npz`"
@@ -64,6 +65,9 @@ def check_robot(robot: RobotConfig, source: str) -> None:
         Kinematics.from_robot(robot)
     except ValueError as err:
         raise _bad(source, "robot.wheel_angles_rad", str(err)) from None
+    if robot.kind == "omni" and layout_condition(angles) > MAX_LAYOUT_CONDITION:
+        raise _bad(source, "robot.wheel_angles_rad", f"is a near-singular wheel layout (condition "
+                   f"number {layout_condition(angles):.3g}, at most {MAX_LAYOUT_CONDITION:g})")
 
 
 def check_stream(stream: StreamConfig, source: str) -> None:

@@ -23,7 +23,7 @@ import numpy as np
 
 from .errors import TableError
 from .mission import RobotConfig
-from .fileio import atomic_output
+from .fileio import atomic_output, check_input
 
 FIX_REGENERATE = "regenerate it with `omnistream plan MISSION.toml -o TABLE.npz`"
 
@@ -44,6 +44,7 @@ def read_npz(path: str | Path, expected: Mapping[str, tuple[str, int]]) -> tuple
     Never unpickles.  Raises :class:`TableError` naming the file and the array.
     """
     source = str(path)
+    check_input(path, "table", TableError)
     try:
         _check_zip_magic(path, source)
         loaded = np.load(path, allow_pickle=False)
@@ -102,6 +103,9 @@ def _meta(npz: Any, source: str) -> dict:
     except json.JSONDecodeError as err:
         raise TableError(f"meta is not JSON ({err.msg} at {err.pos})", source=source, field="meta",
                          fix=FIX_REGENERATE) from err
+    except RecursionError:
+        raise TableError("meta nests JSON arrays or objects too deep to read", source=source,
+                         field="meta", fix=FIX_REGENERATE) from None
     if not isinstance(meta, dict):
         raise TableError("meta is not a JSON object", source=source, field="meta",
                          fix=FIX_REGENERATE)

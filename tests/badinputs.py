@@ -285,6 +285,13 @@ def mission_cases() -> list[Case]:
         "int16-overflow-scale": (setting("stream", "scale", "1e-6"), "stream.scale"),
         "int16-overflow-gear": (setting("robot", "gear_ratio", "1e5"), "gear_ratio"),
         "limits-tiny": (setting("robot", "max_wheel_speed", "1e-3"), "max_wheel_speed"),
+        # plans within every wheel limit, then misses its path by metres: condition number 1.6e5
+        "omni-angles-near-singular": (edits(setting("robot", "kind", '"omni"'),
+                                            setting("robot", "wheel_angles", "[0, 180, 0.001]")),
+                                      "robot.wheel_angles"),
+        "omni-angles-one-side": (edits(setting("robot", "kind", '"omni"'),
+                                       setting("robot", "wheel_angles", "[0, 30, 60]")),
+                                 "robot.wheel_angles"),
     }
     for name, (edit, field_name) in robot.items():
         cases.append(plan_case(f"robot-{name}", edit, field_name))
@@ -359,6 +366,12 @@ def file_cases() -> list[Case]:
         "duplicate-table": (mission() + b"\n[robot]\nkind = \"omni4\"\n", ""),
         "only-comment": (b"# nothing here\n", ""),
         "zip": (_zip_bytes({"a.txt": b"hi"}), ""),
+        # the parser's stack runs out (RecursionError) before any key is read
+        "nested-arrays-3000": (b"a = " + b"[" * 3000 + b"]" * 3000 + b"\n" + mission(), "nests"),
+        "nested-tables-3000": (b"a = " + b"{b = " * 3000 + b"1" + b"}" * 3000 + b"\n" + mission(),
+                               "nests"),
+        "nested-value-900": (mission().replace(b"x = 0.5", b"x = " + b"[" * 900 + b"1" + b"]" * 900),
+                             "nests"),
     }
     for name, (data, needle) in bad_files.items():
         for command, argv in (("plan", ("plan", "{d}/m.toml", "-o", "{d}/t.npz")),
@@ -375,6 +388,21 @@ def file_cases() -> list[Case]:
                           needles=("{d}/m.toml",), subprocess=sub))
         cases.append(Case(f"{command}-input-missing", argv, {}, needles=("{d}/m.toml",),
                           subprocess=sub))
+    # inputs are regular files: a FIFO would block the command until a writer came (forever);
+    # an empty name names the argument
+    for command, argv, what in (
+            ("plan", ("plan", "{d}/m.toml", "-o", "{d}/t.npz"), "mission"),
+            ("plot", ("plot", "{d}/m.toml", "-o", "{d}/f.png"), "mission or table"),
+            ("info", ("info", "{d}/m.toml"), "table"),
+            ("export", ("export", "{d}/m.toml", "--format", "csv", "-o", "{d}/o.csv"), "table"),
+            ("stream", ("stream", "{d}/m.toml", "--dry-run", "--quiet"), "mission or table")):
+        cases.append(Case(f"{command}-input-is-fifo", argv, {"m.toml": _fifo},
+                          needles=("{d}/m.toml", "FIFO"), subprocess=True))
+        empty = tuple("" if a == "{d}/m.toml" else a for a in argv)
+        cases.append(Case(f"{command}-input-empty-name", empty, {},
+                          needles=(f"the {what} file name is empty",), subprocess=command == "stream"))
+    cases.append(Case("plan-input-dev-zero", ("plan", "/dev/zero", "-o", "{d}/t.npz"), {},
+                      needles=("/dev/zero", "character device")))
     # a mission renamed / the wrong kind of file where a table is expected
     cases += [
         Case("info-of-toml", ("info", "{d}/m.toml"), {"m.toml": mission()}, needles=("{d}/m.toml",)),
@@ -396,6 +424,10 @@ def file_cases() -> list[Case]:
              {"m.toml": _table_maker()}, needles=("{d}/m.toml",)),
     ]
     return cases
+
+
+def _fifo(path: Path, good: bytes) -> None:
+    os.mkfifo(path)
 
 
 def _symlink(target: str) -> Callable[[Path, bytes], None]:
@@ -691,6 +723,21 @@ def cli_cases() -> list[Case]:
              needles=("{d}/f.svg",)),
         Case("plot-output-no-suffix", ("plot", "{d}/m.toml", "-o", "{d}/fig"), m,
              needles=("{d}/fig",)),
+        # an output's suffix says its format: refused when it says another one (or none)
+        Case("plan-output-csv", ("plan", "{d}/m.toml", "-o", "{d}/table.csv"), m,
+             needles=("{d}/table.csv", "-o", ".npz", "table.npz")),
+        Case("plan-output-no-suffix", ("plan", "{d}/m.toml", "-o", "{d}/table"), m,
+             needles=("{d}/table", "table.npz")),
+        Case("plan-output-npy", ("plan", "{d}/m.toml", "-o", "{d}/t.npy"), m, needles=("t.npz",)),
+        Case("export-csv-named-bin", ("export", "{d}/t.npz", "--format", "csv", "-o", "{d}/o.bin"),
+             t, needles=("{d}/o.bin", "o.csv", "--format bin")),
+        Case("export-bin-named-h", ("export", "{d}/t.npz", "--format", "bin", "-o", "{d}/o.h"), t,
+             needles=("{d}/o.h", "o.bin", "--format c-header")),
+        Case("export-c-header-named-txt", ("export", "{d}/t.npz", "--format", "c-header", "-o",
+                                           "{d}/o.txt"), t, needles=("{d}/o.txt", "o.h")),
+        Case("export-csv-no-suffix", ("export", "{d}/t.npz", "--format", "csv", "-o", "{d}/dump"), t,
+             needles=("{d}/dump", "dump.csv")),
+
         Case("plot-rate-string", ("plot", "{d}/m.toml", "-o", "{d}/f.png", "--rate", "x"), m,
              needles=("--rate",)),
         Case("plot-rate-on-table", ("plot", "{d}/t.npz", "-o", "{d}/f.png", "--rate", "100"), t,
@@ -924,6 +971,16 @@ def firmware_cases() -> list[Case]:
                                             "{d}/no/x.csv"), needles=("--log",)),
         Case("fw-emulate-log-device", (*emu, "--serial", "/dev/null", "--log", "/dev/full"),
              needles=("--log",)),
+        Case("fw-emulate-pty-empty", (*emu, "--pty", ""), needles=("--pty",)),
+        Case("fw-emulate-pty-exists", (*emu, "--pty", "{d}/m.toml"), {"m.toml": mission()},
+             needles=("--pty {d}/m.toml", "already exists")),
+        Case("fw-emulate-pty-directory", (*emu, "--pty", "{d}"), needles=("--pty {d}",)),
+        Case("fw-emulate-pty-missing-dir", (*emu, "--pty", "{d}/no/fw"),
+             needles=("--pty {d}/no/fw", "writable directory")),
+        Case("fw-emulate-pty-is-log", (*emu, "--pty", "{d}/fw", "--log", "{d}/fw"),
+             needles=("--log {d}/fw", "the link itself")),
+        Case("fw-emulate-pty-and-serial", (*emu, "--pty", "{d}/fw", "--serial", "/dev/null"),
+             needles=("--serial",)),
     ]
     for c in cases:
         object.__setattr__(c, "prog", "firmware_protocol")

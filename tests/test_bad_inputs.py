@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import stat
 import subprocess
 import sys
 from pathlib import Path
@@ -21,6 +22,7 @@ from streamer.cli import main as omnistream_main
 
 from .badinputs import DIR, Case, all_cases, mission
 from .helpers import cli_env
+from .tools_support import require_matplotlib
 
 CASES = all_cases()
 # Stream-time behaviour another part owns and that needs more than a small edit here.
@@ -43,6 +45,8 @@ def snapshot(root: Path) -> dict[str, str]:
         rel = str(p.relative_to(root))
         if p.is_symlink():
             out[rel] = "-> " + os.readlink(p)
+        elif stat.S_ISFIFO(p.stat().st_mode):
+            out[rel] = "fifo"  # never opened: a FIFO without a writer blocks
         else:
             out[rel] = "dir" if p.is_dir() else hashlib.sha256(p.read_bytes()).hexdigest()
     return out
@@ -81,6 +85,8 @@ def run_case(case: Case, d: Path, capsys: pytest.CaptureFixture) -> tuple[int, s
 def test_a_bad_input_meets_the_contract(case: Case, tmp_path: Path, good_table: bytes,
                                         capsys: pytest.CaptureFixture,
                                         monkeypatch: pytest.MonkeyPatch) -> None:
+    if case.argv[:1] == ("plot",) and "without-matplotlib" not in case.id:
+        require_matplotlib()  # plot says "needs matplotlib" first, whatever else is wrong
     d = tmp_path / "case"
     d.mkdir()
     make_files(case, d, good_table)

@@ -202,4 +202,12 @@ def test_an_endless_device_is_not_read_as_a_mission(tmp_path: Path) -> None:
     proc = subprocess.run([sys.executable, "-m", "streamer", "plan", "/dev/zero", "-o",
                            str(tmp_path / "t.npz")], env=cli_env(), capture_output=True, text=True,
                           timeout=120, preexec_fn=cap)
-    assert_bad_input(proc, "/dev/zero", "MiB")
+    assert_bad_input(proc, "/dev/zero", "character device")  # refused unread: not a regular file
+
+
+def test_a_regular_file_larger_than_any_mission_is_not_read_whole(tmp_path: Path) -> None:
+    from streamer.mission import MAX_MISSION_BYTES
+    huge = tmp_path / "huge.toml"
+    with huge.open("wb") as fh:
+        fh.truncate(MAX_MISSION_BYTES + 1)  # sparse: no 16 MiB written to the shared disk
+    assert_bad_input(run_cli("plan", huge, "-o", tmp_path / "t.npz"), str(huge), "MiB")

@@ -123,7 +123,7 @@ def corrupt_copy(src: Path, dst: Path) -> Path:
 @pytest.mark.parametrize("fmt", ["csv", "c-header", "bin"])
 def test_corrupted_table_is_refused(table_file: Path, tmp_path: Path, fmt: str) -> None:
     bad = corrupt_copy(table_file, tmp_path / "bad.npz")
-    out = tmp_path / "out"
+    out = tmp_path / ("out" + {"csv": ".csv", "c-header": ".h", "bin": ".bin"}[fmt])
     proc = run_cli("export", bad, "--format", fmt, "-o", out)
     assert_bad_input(proc, "bad.npz", "meta.crc32", "omnistream plan")
     assert not out.exists()

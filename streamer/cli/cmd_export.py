@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+from pathlib import Path
 
 from firmware_protocol.dumps import (DEFAULT_PREFIX, DumpError, accel_step_lsb, c_header,
                                      checked_prefix, last_row_nonzero, table_bin)
@@ -18,8 +19,10 @@ from ..csvdump import CSV_UNITS, table_csv
 from ..errors import TableError
 from ..fileio import check_output, write_atomic
 from ..table import SetpointTable
+from .common import check_suffix
 
 FORMATS = ("csv", "c-header", "bin")
+SUFFIXES = {"csv": (".csv",), "c-header": (".h", ".hpp", ".hh"), "bin": (".bin",)}
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -82,6 +85,10 @@ def render(table: SetpointTable, fmt: str, path: str, *, prefix: str = DEFAULT_P
 
 def run(args: argparse.Namespace) -> int:
     check_output(args.output, inputs=[args.table])
+    named = [f for f, suffixes in SUFFIXES.items() if Path(args.output).suffix.lower() in suffixes]
+    what = {"csv": "CSV text", "c-header": "a C header", "bin": "a binary blob"}[args.format]
+    check_suffix(args.output, SUFFIXES[args.format], f"--format {args.format} writes {what}",
+                 f", or give --format {named[0]}" if named else "")
     table = SetpointTable.load(args.table)
     write_atomic(args.output, render(table, args.format, args.table, prefix=args.prefix,
                                      units=args.units), inputs=[args.table])

@@ -22,7 +22,7 @@ from ..mission_checks import check_stream_rate
 from ..planner import Trajectory
 from ..table import SetpointTable
 from ..tablebuild import build_table
-from .common import limit_lines, parse_rate
+from .common import check_suffix, limit_lines, parse_rate
 from .planopts import (add_plan_options, add_segments_option, omitted_line, pick_segments,
                        plan_options, print_warnings)
 
@@ -122,6 +122,9 @@ def violation_error(mission: Mission, report: PlanReport) -> PlanningError:
 
 def run(args: argparse.Namespace) -> int:
     check_output(args.output, inputs=[args.mission])
+    check_suffix(args.output, (".npz",), "plan writes the table as an .npz archive",
+                 "; for CSV, a C header or a blob, export the table: omnistream export "
+                 "TABLE.npz --format csv|c-header|bin -o FILE")
     mission = load_mission(args.mission)
     rate_hz = parse_rate(args.rate, mission.stream.rate_hz)
     check_stream_rate(mission.stream.protocol, rate_hz, source=mission.source, field="--rate")

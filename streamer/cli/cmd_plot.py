@@ -6,11 +6,11 @@ import argparse
 from pathlib import Path
 
 from ..errors import InputError
-from ..fileio import check_output
+from ..fileio import check_input, check_output
 from ..mission import load_mission
 from ..plot import data_from_mission, data_from_table, pyplot, render, split_paths
 from ..table import SetpointTable
-from .common import parse_rate
+from .common import check_suffix, parse_rate
 from .planopts import add_plan_options, plan_options, print_warnings
 
 ZIP_MAGIC = b"PK\x03\x04"
@@ -61,11 +61,7 @@ def check_table_options(args: argparse.Namespace, table: SetpointTable) -> None:
 def check_png_name(output: str) -> None:
     """The figures are PNG: an -o that names another format (f.pdf, f.svg) or none would get PNG
     bytes under a name that says otherwise."""
-    suffix = Path(output).suffix
-    if suffix.lower() != ".png":
-        raise InputError(f"plot writes PNG images, and {suffix or 'a name without a suffix'} "
-                         "would hold PNG bytes under another name", source=output, field="-o",
-                         fix=f"name it {Path(output).stem or 'fig'}.png")
+    check_suffix(output, (".png",), "plot writes PNG images")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -74,6 +70,7 @@ def run(args: argparse.Namespace) -> int:
     for out in outputs:
         check_output(out, inputs=[args.source])
     check_png_name(args.output)
+    check_input(args.source, "mission or table")  # before is_table opens it (a FIFO would block)
     if is_table(args.source):
         table = SetpointTable.load(args.source)
         check_table_options(args, table)

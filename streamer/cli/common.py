@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+from pathlib import Path
 from typing import Mapping
 
 from ..errors import InputError
@@ -35,6 +36,20 @@ class OneLineParser(argparse.ArgumentParser):
     def error(self, message: str):  # type: ignore[override,unused-ignore]
         self.exit(2, f"{self.prog}: error: {message} (fix: `{self.prog} --help` lists the "
                      "arguments)\n")
+
+
+def check_suffix(output: str, suffixes: tuple[str, ...], writes: str, other: str = "") -> None:
+    """The name of an output says its format: an ``-o`` whose suffix is none of ``suffixes`` (or
+    that has none) is refused before anything is computed (``plan -o table.csv`` would put an .npz
+    archive under a name that says CSV).  ``writes`` says what the command writes; ``other``, a
+    second way out (another --format)."""
+    path = Path(output)
+    if path.suffix.lower() in suffixes:
+        return
+    said = (f"a name ending in {path.suffix} says otherwise" if path.suffix
+            else "a name without a suffix does not say so")
+    raise InputError(f"{writes}, and {said}", source=output, field="-o",
+                     fix=f"name it {path.stem or 'out'}{suffixes[0]}{other}")
 
 
 def error_text(err: BaseException) -> str:
