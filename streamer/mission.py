@@ -280,8 +280,9 @@ def parse_mission(data: bytes, source: str = "<mission>") -> Mission:
         raise MissionError(f"is not valid TOML: {err}", source=source,
                            fix="correct the TOML syntax at the position given") from err
     except RecursionError:  # 3000 nested arrays or inline tables: the parser's stack runs out
-        raise MissionError("nests arrays or inline tables thousands of levels deep, deeper than "
-                           "the TOML parser can follow (a mission nests at most two)", source=source,
+        raise MissionError("nests arrays or inline tables deeper than the TOML parser can "
+                           "follow (hundreds of levels; a mission needs three at most)",
+                           source=source,
                            fix="write the values as numbers, strings and flat lists") from None
     root = TomlTable(source, "", doc)
     m_per, rad_per = _parse_units(root)
