@@ -140,6 +140,7 @@ class BufferedStreamer:
         self.stop_request: StopCause | None = None
         self._stats = _Counts()
         self.phases = phases if phases is not None else []
+        self.live: StreamResult | None = None  # while run() runs: per period, the row playing
 
     def request_stop(self, cause: StopCause = StopCause.OPERATOR_ABORT) -> None:
         """Stop at the next slice (safe from a signal handler)."""
@@ -179,7 +180,7 @@ class BufferedStreamer:
         """Stream the table, then STOP; never raises for a stream failure (see ``result.error``)."""
         result = StreamResult(rate_hz=self.rate_hz, rows=self.n,
                               table=PhaseRecord.for_ticks(len(self._lead)))
-        self._result = result
+        self._result = self.live = result
         self._stats = _Counts()
         gc.collect()
         gc_was_enabled = gc.isenabled()
@@ -242,6 +243,7 @@ class BufferedStreamer:
             q = (now - start) // period
             if q != last_q and rec.count < len(rec.lateness_ns):
                 rec.lateness_ns[rec.count] = late
+                rec.index[rec.count] = max(stats.play, 0)  # the row playing (progress line)
                 rec.count += 1
                 last_q = q
             if t_play is None:

@@ -10,13 +10,20 @@ from __future__ import annotations
 
 import threading
 from dataclasses import dataclass
-from typing import Callable
+from typing import Callable, Protocol
 
 import numpy as np
 
-from .loop import StreamResult, Streamer
+from .loop import StreamResult
 
-ProgressFn = Callable[[int, int, np.ndarray], None]  # (row sent, rows, recent lateness ns)
+ProgressFn = Callable[[int, int, np.ndarray], None]  # (row, rows, recent lateness ns)
+
+
+class Playing(Protocol):
+    """What the watcher reads: the result a streamer fills while it runs (the live loop's rows
+    sent, the buffered sender's row played per period), else None."""
+
+    live: StreamResult | None
 PROGRESS_EVERY_S = 0.25
 
 
@@ -25,7 +32,7 @@ class ProgressWatcher:
     plays its table, from its own thread; the lateness window is the ticks sent since the
     previous call.  A ``show`` that raises (a terminal gone) ends the watching, not the stream."""
 
-    def __init__(self, streamer: Streamer, show: ProgressFn,
+    def __init__(self, streamer: Playing, show: ProgressFn,
                  every_s: float = PROGRESS_EVERY_S) -> None:
         self._streamer, self._show, self._every_s = streamer, show, every_s
         self._stop = threading.Event()
@@ -36,10 +43,16 @@ class ProgressWatcher:
         self._thread.start()
         return self
 
+    def follow(self, streamer: Playing) -> None:
+        """Watch ``streamer`` from now on (buffered playback, once the handshake chose it)."""
+        self._streamer = streamer
+
     def _run(self) -> None:
-        seen = 0
+        seen, watched = 0, self._streamer
         while not self._stop.wait(self._every_s):
-            live = self._streamer.live
+            if self._streamer is not watched:
+                seen, watched = 0, self._streamer
+            live = watched.live
             if live is None:
                 continue
             rec = live.table

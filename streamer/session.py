@@ -36,7 +36,7 @@ from .protocols.tracking import monitor_for
 from .realtime import RealtimeGrant, realtime_scope
 from .safestop import StopCause, stop_signals
 from .sentlog import SentLog, check_log_path
-from .sim import SimReport, SimulatedBase
+from .sim import DRY_RUN_LEAD_MS, SimReport, SimulatedBase, dry_run_ring_rows
 from .stallcost import StallCost, stall_cost
 from .statusreader import FirmwareSummary, StatusReader
 from .tableview import StreamTable
@@ -117,7 +117,13 @@ class PlaybackOptions:
     handshake: bool = True
     handshake_ms: float = DEFAULT_HANDSHAKE_MS
     mode: str | None = None
-    lead_ms: float = DEFAULT_LEAD_MS
+    lead_ms: float | None = None  # None: DEFAULT_LEAD_MS, in a dry run DRY_RUN_LEAD_MS
+
+    def lead_for(self, dry_run: bool) -> float:
+        """The lead in ms: the one asked for, or the default of a real or a dry run."""
+        if self.lead_ms is not None:
+            return self.lead_ms
+        return DRY_RUN_LEAD_MS if dry_run else DEFAULT_LEAD_MS
 
     def check(self, protocol: str) -> None:
         """Raises :class:`InputError` for options that contradict each other or the protocol."""
@@ -126,7 +132,7 @@ class PlaybackOptions:
         if not self.handshake_ms > 0:
             raise InputError(f"must be > 0 ms, not {self.handshake_ms:g}", option="handshake_ms",
                              fix="use e.g. {handshake_ms} 500")
-        if not 0 < self.lead_ms <= 60_000:
+        if self.lead_ms is not None and not 0 < self.lead_ms <= 60_000:
             raise InputError(f"must be in (0, 60000] ms, not {self.lead_ms:g}", option="lead_ms",
                              fix="use e.g. {lead_ms} 100")
         if self.mode == "buffered" and protocol != "native":
@@ -321,12 +327,14 @@ def run_session(table: StreamTable, stream: StreamConfig, link: LinkOptions, *,
 
     # from the moment the link opens, a stop signal means the safe stop (STOP frames even
     # when it comes before the first row); Streamer.run installs its own guard on top
+    lead_ms = playback.lead_for(sim_channel is not None)
+    ring_rows = fp.BUFFER_ROWS if sim_channel is None else dry_run_ring_rows(table.rate_hz, lead_ms)
     with stop_signals(request_stop) as caught, contextlib.ExitStack() as stack:
         stack.enter_context(transport)
         sim = None
         if sim_channel is not None:
             sim = SimulatedBase(table, sim_channel, base_id=stream.base_id,
-                                interface=dry_run_interface(link))
+                                interface=dry_run_interface(link), buffer_rows=ring_rows)
             stack.callback(sim.close)  # on any exit; a no-op after finish()
         streamer = streamer_class(transport, adapter, rate_hz=table.rate_hz,
                                   max_wheel_accel_radps2=table.robot.max_wheel_accel_radps2,
@@ -383,9 +391,11 @@ def run_session(table: StreamTable, stream: StreamConfig, link: LinkOptions, *,
                 if handshake is not None and handshake.buffered:
                     assert reader is not None
                     sender = BufferedStreamer(transport, adapter, reader, rate_hz=table.rate_hz,
-                                              lead_ms=playback.lead_ms, **timed,
+                                              lead_ms=lead_ms, ring_rows=ring_rows, **timed,
                                               phases=streamer.phases)
                     streamers[0] = sender
+                    if watcher is not None:
+                        watcher.follow(sender)  # the progress line follows the rows played
                     pending = early[0] if early else streamer.stop_request
                     if pending is not None:  # a signal during the handshake
                         sender.request_stop(pending)

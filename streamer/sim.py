@@ -43,6 +43,20 @@ CLOCK_POLL_S = 0.002  # buffered mode: the firmware's own clock ticks at least t
 CLOCK_MARGIN_S = 0.002  # ticks on its own clock only this far behind now (frames in flight first)
 DRAIN_IDLE_S = 0.05
 SETTLE_TICKS = 100_000  # ticks after the stream at most (watchdog + a full-scale ramp at 1 LSB/tick)
+# The simulated base is not an MCU: its ring, and the dry run's default lead, cover a stall of the
+# host (this process, the firmware's thread included) of a second, where a real stream keeps the
+# firmware's limits (fp.BUFFER_ROWS, --lead-ms 100): a dry run on a loaded machine reports what
+# the host did, it does not fail on it.
+DRY_RUN_LEAD_MS = 1000.0
+MAX_RING_ROWS = 32768  # the protocol's seq arithmetic: a ring of at most half the 16-bit seq space
+
+
+def dry_run_ring_rows(rate_hz: float, lead_ms: float) -> int:
+    """The simulated firmware's ring: a power of two holding the lead (at least a second of rows)
+    with a quarter to spare, at most ``MAX_RING_ROWS``."""
+    rows = math.ceil(max(lead_ms, DRY_RUN_LEAD_MS) * rate_hz / 1000.0)
+    want = rows + rows // 4 + 16
+    return min(MAX_RING_ROWS, max(fp.BUFFER_ROWS, 1 << (want - 1).bit_length()))
 
 
 def firmware_config(table: StreamTable, base_id: int) -> fp.ReceiverConfig:
@@ -139,7 +153,8 @@ class SimulatedBase:
 
     def __init__(self, table: StreamTable, channel: str, *, base_id: int = fp.DEFAULT_BASE_ID,
                  interface: str = "virtual", paced: bool = True,
-                 config: fp.ReceiverConfig | None = None) -> None:
+                 config: fp.ReceiverConfig | None = None,
+                 buffer_rows: int = fp.BUFFER_ROWS) -> None:
         """``table`` is the SetpointTable being streamed (robot, scale, plan to compare).
 
         ``interface`` is the python-can interface of ``channel``: ``virtual`` (in
@@ -148,11 +163,12 @@ class SimulatedBase:
         ``paced=False`` is for a host that is not paced in real time (a fake clock in
         tests): the firmware then ticks once per host tick only, gaps in the arrival
         stamps are not silence, and the watchdog runs only after the stream.
+        ``buffer_rows`` is the ring of its buffered mode (a dry run's: :func:`dry_run_ring_rows`).
         Raises what ``can.Bus`` raises for a channel it cannot open.
         """
         import can
         self.table = table
-        self._rx = fp.Receiver(config or firmware_config(table, base_id))
+        self._rx = fp.Receiver(config or firmware_config(table, base_id), buffer_rows)
         self._states: list[int] = []             # per firmware tick: the receiver's state
         self._stop_s: float | None = None        # arrival of the first STOP frame
         self._base_id = base_id

@@ -1,6 +1,8 @@
 """Buffered playback in the dry run: the simulated base plays the ring on its own clock from the
 frames' arrival times, so a real stall of the sending thread (injected into its sleep) shows what
-the lead absorbs; an underrun, a STOP with a full ring, and live mode under the same stall."""
+the lead absorbs; an underrun, a STOP with a full ring, and live mode under the same stall; by
+default a dry run's lead and ring cover a stall of a second; the progress line follows the rows
+played."""
 
 from __future__ import annotations
 
@@ -13,6 +15,7 @@ import firmware_protocol as fp
 from streamer.cli.streaming import exit_code
 from streamer.errors import FirmwareError
 from streamer.session import LinkOptions, PlaybackOptions, run_session
+from streamer.sim import DRY_RUN_LEAD_MS, dry_run_ring_rows
 from tests.hoststream import StallOnce, short_table, sigint_self
 
 STOPPING, DISARMED = int(fp.ReceiverState.STOPPING), int(fp.ReceiverState.DISARMED)
@@ -106,3 +109,43 @@ def test_the_log_records_every_frame_of_a_buffered_stream(table, tmp_path):
     syncs = [m for m in logged if m.arbitration_id == base + 2]
     assert all(m.data[2] & fp.Flag.QUEUE for m in syncs) and len(syncs) >= table.rows
     assert [m.arbitration_id for m in logged[-3:]] == [base + 3] * 3  # the STOPs, last
+
+
+@pytest.fixture(scope="module")
+def long_table(tmp_path_factory):
+    return short_table(tmp_path_factory.mktemp("long"), length_m=2.4, speed_mps=0.8)
+
+
+def test_a_dry_run_covers_a_host_stall_of_half_a_second_by_default(long_table):
+    """The simulated base is not an MCU: by default its ring and the lead cover a second, so a
+    500 ms stall of the sending thread changes nothing the firmware plays."""
+    stall = StallOnce(after_s=1.5, stall_s=0.5)
+    session = run_session(long_table, long_table.stream, LinkOptions(dry_run=True), sleep_s=stall)
+    sim, buf = session.sim, session.buffered
+    assert stall.fired_at is not None and session.result.error is None, session.result.error
+    assert buf is not None and buf.lead_target_ms == DRY_RUN_LEAD_MS
+    assert buf.ring_rows == dry_run_ring_rows(long_table.rate_hz, DRY_RUN_LEAD_MS) >= 1024
+    assert buf.late_max_ms >= 500 and buf.underruns == 0  # the stall happened, the lead took it
+    assert sim.rows_in_order and sim.ticks_applied == long_table.rows
+    assert (sim.holes, sim.underruns, sim.watchdog_trips) == (0, 0, 0)
+    assert exit_code(session) == 0
+
+
+def test_a_real_link_keeps_the_firmware_ring_and_the_100ms_lead():
+    from streamer.buffered import DEFAULT_LEAD_MS
+    assert PlaybackOptions().lead_for(dry_run=False) == DEFAULT_LEAD_MS == 100.0
+    assert PlaybackOptions().lead_for(dry_run=True) == DRY_RUN_LEAD_MS
+    assert PlaybackOptions(lead_ms=40).lead_for(dry_run=True) == 40
+    assert dry_run_ring_rows(1000.0, 40) == 2048 and dry_run_ring_rows(20000.0, 1000) == 32768
+
+
+def test_the_progress_line_follows_a_buffered_stream(long_table):
+    shown: list[tuple[int, int, int]] = []
+    session = run_session(long_table, long_table.stream, LinkOptions(dry_run=True),
+                          progress=lambda row, rows, recent: shown.append((row, rows, recent.size)))
+    assert session.buffered is not None and session.result.error is None
+    rows = long_table.rows
+    assert len(shown) >= 2, shown  # every 0.25 s while the table plays
+    assert all(r == rows and 0 <= row < rows and n > 0 for row, r, n in shown), shown
+    played = [row for row, _, _ in shown]
+    assert played == sorted(played) and played[-1] > played[0]  # the row the firmware plays

@@ -25,7 +25,6 @@ from .streaming import add_stream_options, exit_code, print_report, stream_table
 
 DEMO_EXAMPLE = "table3"
 POSE_TOLERANCE_MM = 1.0
-DEMO_LEAD_MS = 200.0  # the demo's buffered lead: this machine's stalls reach about 120 ms
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -37,7 +36,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-realtime", dest="realtime", action="store_false",
                    help="do not ask for SCHED_FIFO, mlockall and a CPU affinity")
     # the demo shows the best timing this machine allows; it says what it was granted
-    p.set_defaults(func=run, realtime=True, lead_ms=DEMO_LEAD_MS)
+    p.set_defaults(func=run, realtime=True)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -20,6 +20,7 @@ from ..loop import DEFAULT_SPIN_NS
 from ..mission import StreamConfig
 from ..safestop import signal_exit_code
 from ..session import AUTO, LinkOptions, PlaybackOptions, SessionResult, run_session
+from ..sim import DRY_RUN_LEAD_MS
 from ..tableview import StreamTable
 from .common import error, error_text
 
@@ -54,9 +55,12 @@ def add_stream_options(p: argparse.ArgumentParser) -> None:
                          "(host stalls up to the lead change nothing); live: each row applied as it "
                          "arrives (default: buffered when the handshake says the firmware has a "
                          "ring, else live)")
-    fw.add_argument("--lead-ms", type=float, default=DEFAULT_LEAD_MS, metavar="MS",
+    fw.add_argument("--lead-ms", type=float, default=None, metavar="MS",
                     help="buffered: how far ahead of the firmware's play index rows are sent "
-                         "(default %(default)g)")
+                         f"(default {DEFAULT_LEAD_MS:g}, within the firmware's ring of "
+                         f"{fp.BUFFER_ROWS} rows; a dry run and the demo: {DRY_RUN_LEAD_MS:g}, "
+                         "since the simulated base is not an MCU: its ring holds a second and more, "
+                         "so a stall of this host up to a second changes nothing)")
     fw.add_argument("--handshake-ms", type=float, default=DEFAULT_HANDSHAKE_MS, metavar="MS",
                     help="how long to wait for the firmware's answer to CONFIG (default %(default)g)")
     fw.add_argument("--no-handshake", dest="handshake", action="store_false",
