@@ -31,7 +31,7 @@ from .loopstats import ProgressFn, ProgressWatcher, StreamStats, Verdict, summar
 from .mission import StreamConfig, load_mission
 from .mission_checks import check_stream_rate
 from .protocols import adapter_class
-from .protocols.loadcheck import check_bus_load
+from .protocols.loadcheck import buffered_load, check_buffered_load, check_bus_load
 from .protocols.tracking import monitor_for
 from .realtime import RealtimeGrant, realtime_scope
 from .safestop import StopCause, stop_signals
@@ -315,6 +315,9 @@ def run_session(table: StreamTable, stream: StreamConfig, link: LinkOptions, *,
     adapter = adapter_cls(table, transport.kind, stream)
     bitrate = DRY_RUN_BITRATE if sim_channel else transport.bitrate
     check_bus_load(adapter, bitrate)
+    if stream.protocol == "native" and playback.handshake:  # the refill's load before any frame
+        playback = dataclasses.replace(playback, mode=check_buffered_load(adapter, bitrate,
+                                                                          playback.mode))
     policy = resolve_max_skipped(max_skipped, stream, table.rate_hz, sim_channel is not None)
     early: list[StopCause] = []  # stop requests before the streamer exists
     streamers: list[Any] = []  # the one that plays: the live Streamer or the BufferedStreamer
@@ -439,18 +442,6 @@ def _sent_phase(sent: list[tuple[Any, int]]) -> tuple[list[Any], PhaseRecord]:
         rec.index[c], rec.sent_ns[c] = c, t_ns
     rec.count = len(sent)
     return [tick for tick, _ in sent], rec
-
-
-def buffered_load(adapter: Any, bitrate: int | None) -> float | None:
-    """The worst-case load of buffered mode (refill bursts + STATUS) on the link, or None."""
-    from firmware_protocol.busload import buffered_refill_can_load, buffered_refill_serial_load
-    from firmware_protocol.definition import REFILL_ROWS_PER_TICK
-    if not bitrate:
-        return None
-    n, rate_hz = adapter.table.n_wheels, adapter.table.rate_hz
-    if adapter.transport_kind == "serial":
-        return float(buffered_refill_serial_load(n, rate_hz, bitrate, REFILL_ROWS_PER_TICK).load)
-    return float(buffered_refill_can_load(n, rate_hz, bitrate, REFILL_ROWS_PER_TICK).load)
 
 
 def _link_fix(transport: Transport, bitrate: int | None, dry_run: bool) -> str | None:

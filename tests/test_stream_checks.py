@@ -97,3 +97,33 @@ def test_after_ctrl_c_a_dry_run_compares_the_pose_where_it_stopped():
     error_mm = float(re.search(r"pose error\s+([0-9.]+) mm", out).group(1))
     assert error_mm < 1.0, out
     assert re.search(r"^verdict        (ok|degraded)", out, re.M)
+
+
+def eight_wheels_at_2khz(tmp_path) -> "Path":
+    """8 wheels at 2 kHz on the dry run's 1 Mbit/s: live fits (73 %), the buffered refill does
+    not (2 rows per tick period + STATUS: above 100 %)."""
+    from tests.hoststream import short_mission
+    path = short_mission(tmp_path, rate_hz=2000.0)
+    angles = ", ".join(str(45 * i) for i in range(8))
+    path.write_text(path.read_text().replace('kind = "omni3"',
+                                             f'kind = "omni"\nwheel_angles = [{angles}]'))
+    return path
+
+
+def test_buffered_asked_on_a_link_too_slow_for_its_refill_is_refused_before_any_frame(tmp_path):
+    import firmware_protocol.busload as bl
+    assert bl.native_can_load(8, 2000, 1e6).load < 1 < bl.buffered_refill_can_load(8, 2000, 1e6).load
+    log = tmp_path / "sent.log"
+    proc = run_cli("stream", eight_wheels_at_2khz(tmp_path), "--dry-run", "--quiet", "--mode",
+                   "buffered", "--log", log)
+    assert_bad_input(proc, "--mode buffered", "bus load", "8 wheels at 2000 Hz", "--mode live",
+                     "lower the rate to at most")
+    assert proc.stdout == "" and not log.exists()  # nothing announced, nothing sent
+
+
+def test_no_mode_asked_on_such_a_link_plays_live(tmp_path):
+    proc = run_cli("stream", eight_wheels_at_2khz(tmp_path), "--dry-run", "--quiet")
+    assert proc.returncode == 0, proc.stderr
+    assert re.search(r"^handshake .* mode live \(supports live, buffered\)", proc.stdout, re.M), \
+        proc.stdout
+    assert "buffered       lead" not in proc.stdout

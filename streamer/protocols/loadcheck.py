@@ -5,6 +5,13 @@ phase, plus, for the controller protocols, the frames the controllers send on
 the same bus.  Above 100 % the stream would fall behind from its first second,
 so it is refused (exit 2) with the numbers and two fixes: the highest rate
 that fits, and a standard bit rate that carries this rate.
+
+Buffered playback (native) sends more than live: a refill of up to
+``REFILL_ROWS_PER_TICK`` queued rows per tick period plus the firmware's STATUS
+pages (about 488 bits per tick period for 3 wheels at 1 kHz on CAN).  Its load is
+checked before the first frame too (:func:`check_buffered_load`): asked for with
+``--mode buffered`` and above 100 %, the stream is refused; with no mode asked the
+stream plays live, which the link carries.
 """
 
 from __future__ import annotations
@@ -12,6 +19,8 @@ from __future__ import annotations
 from typing import Any
 
 import firmware_protocol as fp
+from firmware_protocol.busload import buffered_refill_can_load, buffered_refill_serial_load
+from firmware_protocol.definition import REFILL_ROWS_PER_TICK
 
 from ..errors import InputError
 from .controller import ControllerAdapter
@@ -66,3 +75,41 @@ def check_bus_load(adapter: Any, bitrate: int | None) -> float | None:
         source=f"{{protocol}} {adapter.name}", field="bus load",
         fix=f"lower the rate to at most {int(max_rate_hz(adapter, used))} Hz "
             f"({{rate}} or [stream] rate_hz), or {bitrate_fix}")
+
+
+def buffered_load(adapter: Any, bitrate: int | None, rate_hz: float | None = None) -> float | None:
+    """The worst-case load of buffered playback (refill bursts + STATUS) on the link, or None
+    when the bit rate is unknown (``rate_hz``: another table rate than the adapter's)."""
+    if not bitrate:
+        return None
+    n = adapter.table.n_wheels
+    rate = float(adapter.table.rate_hz if rate_hz is None else rate_hz)
+    if adapter.transport_kind == "serial":
+        return float(buffered_refill_serial_load(n, rate, bitrate, REFILL_ROWS_PER_TICK).load)
+    return float(buffered_refill_can_load(n, rate, bitrate, REFILL_ROWS_PER_TICK).load)
+
+
+def check_buffered_load(adapter: Any, bitrate: int | None, mode: str | None) -> str | None:
+    """The mode to ask the firmware for, after the buffered refill's load is checked.
+
+    ``mode`` ``"buffered"`` whose load is above 100 % raises :class:`InputError` (exit 2) with
+    the numbers, the live load and the highest rate that fits; ``None`` (buffered if the
+    firmware has it) becomes ``"live"`` then (the live load was checked by
+    :func:`check_bus_load`).  Any other case returns ``mode``.
+    """
+    load = buffered_load(adapter, bitrate) if mode != "live" else None
+    if load is None or load <= MAX_LOAD:
+        return mode
+    if mode is None:
+        return "live"
+    rate = float(adapter.table.rate_hz)
+    per_hz = (buffered_load(adapter, bitrate, 2 * rate) or 0.0) - load  # load of one more Hz x rate
+    fits = int((MAX_LOAD - (load - per_hz)) / per_hz * rate) if per_hz > 0 else 0
+    live = adapter.bus_load(bitrate) or 0.0
+    link = "{baud}" if adapter.transport_kind == "serial" else "{bitrate}"
+    raise InputError(
+        f"buffered playback of {adapter.table.n_wheels} wheels at {rate:g} Hz needs "
+        f"{load * 100:.1f} % of a {bitrate} bit/s link (a refill of {REFILL_ROWS_PER_TICK} rows "
+        f"per tick period and the firmware's STATUS, worst-case bit stuffing); live needs "
+        f"{live * 100:.1f} %", source="{mode} buffered", field="bus load",
+        fix=f"stream live ({{mode}} live), lower the rate to at most {fits} Hz, or raise {link}")
