@@ -8,7 +8,9 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from scipy.integrate import quad
+from tests.tools_support import TEST_EXTRAS_FIX, require_module  # noqa: E402
+require_module("scipy", TEST_EXTRAS_FIX)  # else the module skips naming the fix (CI: fails)
+from scipy.integrate import quad  # noqa: E402
 from scipy.optimize import brentq
 
 from streamer.mission import load_mission

@@ -8,7 +8,9 @@ import numpy as np
 import pytest
 from hypothesis import assume, given
 from hypothesis import strategies as st
-from scipy.optimize import brentq
+from tests.tools_support import TEST_EXTRAS_FIX, require_module  # noqa: E402
+require_module("scipy", TEST_EXTRAS_FIX)  # else the module skips naming the fix (CI: fails)
+from scipy.optimize import brentq  # noqa: E402
 
 from streamer.errors import PlanningError
 from streamer.planner import POSTURE_METHODS, plan_posture

@@ -13,7 +13,9 @@ from __future__ import annotations
 import math
 import sys
 
-import canopen
+from tests.tools_support import TEST_EXTRAS_FIX, require_module  # noqa: E402
+require_module("canopen", TEST_EXTRAS_FIX)  # else the module skips naming the fix (CI: fails)
+import canopen  # noqa: E402
 import numpy as np
 import pytest
 

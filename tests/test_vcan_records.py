@@ -8,7 +8,9 @@ from __future__ import annotations
 import errno
 
 import can
-import cantools
+from tests.tools_support import TEST_EXTRAS_FIX, require_module  # noqa: E402
+require_module("cantools", TEST_EXTRAS_FIX)  # else the module skips naming the fix (CI: fails)
+import cantools  # noqa: E402
 import numpy as np
 import pytest
 
