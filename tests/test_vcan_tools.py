@@ -16,6 +16,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from tests.helpers import REPO
+from tests.tools_support import require_tool
 from tests.vcan_support import CandumpFrame, parse_candump_line
 
 sys.path.insert(0, str(REPO / "tools"))
@@ -48,10 +49,9 @@ def _vcan_module_loadable() -> bool:
         ["modprobe", "-n", "vcan"], capture_output=True).returncode == 0
 
 
-@pytest.mark.skipif(shutil.which("modprobe") is None,
-                    reason="modprobe not found: apt-get install kmod (tools/vcan-vm --install)")
 @pytest.mark.skipif(os.geteuid() != 0, reason="as root only")
 def test_setup_vcan_without_the_module_names_the_vm_fix() -> None:
+    require_tool("modprobe", "apt-get install kmod (tools/vcan-vm --install)")
     if _vcan_module_loadable():
         pytest.skip("this kernel has the vcan module")
     proc = subprocess.run([str(SETUP_VCAN), "vcan0"], capture_output=True, text=True)
