@@ -1,8 +1,8 @@
 """Exception tree of the streamer package (one root, subclassed by phase).
 
 The CLI maps these to exit codes: ``MissionError``, ``PlanningError`` and
-``TableError`` are bad input (exit 2); ``TransportError`` and ``DeadlineError``
-are runtime failures (exit 1).  Each carries a one-line message that names the
+``TableError`` are bad input (exit 2); ``TransportError``, ``DeadlineError`` and
+``OutputError`` (a full disk) are runtime failures (exit 1).  Each carries a one-line message that names the
 file, the field and the fix, so the CLI can print it and nothing else (an
 option as its flag: :meth:`InputError.render`).
 """
@@ -84,6 +84,11 @@ class InternalError(OmnistreamError):
         self.message = message
         super().__init__(f"internal error: {message} (please report this bug with the "
                          f"mission file and `omnistream --version`)")
+
+
+class OutputError(OmnistreamError):
+    """An output file could not be written whole: a full disk, a quota, an I/O error (exit 1).
+    Nothing is left behind: the temporary file is removed, the target untouched."""
 
 
 class TransportError(OmnistreamError):

@@ -24,18 +24,19 @@ import firmware_protocol as fp
 
 from .buffered import DEFAULT_LEAD_MS, BufferedReport, BufferedStreamer
 from .errors import InputError
+from .fileio import check_input
 from .handshake import DEFAULT_HANDSHAKE_MS, Handshake, run_handshake
 from .loop import DEFAULT_SPIN_NS, PhaseRecord, StreamResult, Streamer
 from .loopstats import ProgressFn, ProgressWatcher, StreamStats, Verdict, summarize, verdict
 from .mission import StreamConfig, load_mission
 from .mission_checks import check_stream_rate
 from .protocols import adapter_class
-from .protocols.loadcheck import check_bus_load
+from .protocols.loadcheck import buffered_load, check_buffered_load, check_bus_load
 from .protocols.tracking import monitor_for
 from .realtime import RealtimeGrant, realtime_scope
 from .safestop import StopCause, stop_signals
 from .sentlog import SentLog, check_log_path
-from .sim import SimReport, SimulatedBase
+from .sim import DRY_RUN_LEAD_MS, SimReport, SimulatedBase, dry_run_ring_rows
 from .stallcost import StallCost, stall_cost
 from .statusreader import FirmwareSummary, StatusReader
 from .tableview import StreamTable
@@ -116,7 +117,13 @@ class PlaybackOptions:
     handshake: bool = True
     handshake_ms: float = DEFAULT_HANDSHAKE_MS
     mode: str | None = None
-    lead_ms: float = DEFAULT_LEAD_MS
+    lead_ms: float | None = None  # None: DEFAULT_LEAD_MS, in a dry run DRY_RUN_LEAD_MS
+
+    def lead_for(self, dry_run: bool) -> float:
+        """The lead in ms: the one asked for, or the default of a real or a dry run."""
+        if self.lead_ms is not None:
+            return self.lead_ms
+        return DRY_RUN_LEAD_MS if dry_run else DEFAULT_LEAD_MS
 
     def check(self, protocol: str) -> None:
         """Raises :class:`InputError` for options that contradict each other or the protocol."""
@@ -125,7 +132,7 @@ class PlaybackOptions:
         if not self.handshake_ms > 0:
             raise InputError(f"must be > 0 ms, not {self.handshake_ms:g}", option="handshake_ms",
                              fix="use e.g. {handshake_ms} 500")
-        if not 0 < self.lead_ms <= 60_000:
+        if self.lead_ms is not None and not 0 < self.lead_ms <= 60_000:
             raise InputError(f"must be in (0, 60000] ms, not {self.lead_ms:g}", option="lead_ms",
                              fix="use e.g. {lead_ms} 100")
         if self.mode == "buffered" and protocol != "native":
@@ -173,6 +180,7 @@ def load_source(path: str, *, rate_hz: float | None, protocol: str | None,
     Raises ``MissionError``/``PlanningError``/``TableError``/``InputError`` (exit 2).
     """
     from . import table as table_module, tablebuild
+    check_input(path, "mission or table")
     suffix = Path(path).suffix.lower()
     if suffix == ".toml":
         mission = load_mission(path)
@@ -307,6 +315,9 @@ def run_session(table: StreamTable, stream: StreamConfig, link: LinkOptions, *,
     adapter = adapter_cls(table, transport.kind, stream)
     bitrate = DRY_RUN_BITRATE if sim_channel else transport.bitrate
     check_bus_load(adapter, bitrate)
+    if stream.protocol == "native" and playback.handshake:  # the refill's load before any frame
+        playback = dataclasses.replace(playback, mode=check_buffered_load(adapter, bitrate,
+                                                                          playback.mode))
     policy = resolve_max_skipped(max_skipped, stream, table.rate_hz, sim_channel is not None)
     early: list[StopCause] = []  # stop requests before the streamer exists
     streamers: list[Any] = []  # the one that plays: the live Streamer or the BufferedStreamer
@@ -319,12 +330,14 @@ def run_session(table: StreamTable, stream: StreamConfig, link: LinkOptions, *,
 
     # from the moment the link opens, a stop signal means the safe stop (STOP frames even
     # when it comes before the first row); Streamer.run installs its own guard on top
+    lead_ms = playback.lead_for(sim_channel is not None)
+    ring_rows = fp.BUFFER_ROWS if sim_channel is None else dry_run_ring_rows(table.rate_hz, lead_ms)
     with stop_signals(request_stop) as caught, contextlib.ExitStack() as stack:
         stack.enter_context(transport)
         sim = None
         if sim_channel is not None:
             sim = SimulatedBase(table, sim_channel, base_id=stream.base_id,
-                                interface=dry_run_interface(link))
+                                interface=dry_run_interface(link), buffer_rows=ring_rows)
             stack.callback(sim.close)  # on any exit; a no-op after finish()
         streamer = streamer_class(transport, adapter, rate_hz=table.rate_hz,
                                   max_wheel_accel_radps2=table.robot.max_wheel_accel_radps2,
@@ -381,9 +394,11 @@ def run_session(table: StreamTable, stream: StreamConfig, link: LinkOptions, *,
                 if handshake is not None and handshake.buffered:
                     assert reader is not None
                     sender = BufferedStreamer(transport, adapter, reader, rate_hz=table.rate_hz,
-                                              lead_ms=playback.lead_ms, **timed,
+                                              lead_ms=lead_ms, ring_rows=ring_rows, **timed,
                                               phases=streamer.phases)
                     streamers[0] = sender
+                    if watcher is not None:
+                        watcher.follow(sender)  # the progress line follows the rows played
                     pending = early[0] if early else streamer.stop_request
                     if pending is not None:  # a signal during the handshake
                         sender.request_stop(pending)
@@ -427,18 +442,6 @@ def _sent_phase(sent: list[tuple[Any, int]]) -> tuple[list[Any], PhaseRecord]:
         rec.index[c], rec.sent_ns[c] = c, t_ns
     rec.count = len(sent)
     return [tick for tick, _ in sent], rec
-
-
-def buffered_load(adapter: Any, bitrate: int | None) -> float | None:
-    """The worst-case load of buffered mode (refill bursts + STATUS) on the link, or None."""
-    from firmware_protocol.busload import buffered_refill_can_load, buffered_refill_serial_load
-    from firmware_protocol.definition import REFILL_ROWS_PER_TICK
-    if not bitrate:
-        return None
-    n, rate_hz = adapter.table.n_wheels, adapter.table.rate_hz
-    if adapter.transport_kind == "serial":
-        return float(buffered_refill_serial_load(n, rate_hz, bitrate, REFILL_ROWS_PER_TICK).load)
-    return float(buffered_refill_can_load(n, rate_hz, bitrate, REFILL_ROWS_PER_TICK).load)
 
 
 def _link_fix(transport: Transport, bitrate: int | None, dry_run: bool) -> str | None:
