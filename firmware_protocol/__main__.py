@@ -6,6 +6,8 @@
     python -m firmware_protocol emulate (--can CHANNEL | --serial PATH [--baud N]) --wheels N
         [--rate HZ] [--accel-step LSB] [--mode live|buffered] [--log FILE.csv] [--duration S]
         [--scale S]                           the C receiver as a firmware on this machine
+    python -m firmware_protocol emulate --target lm3s6965evb (--pty PATH | --serial PATH) ...
+                                              the same as ARM firmware under QEMU
 """
 
 from __future__ import annotations
@@ -130,7 +132,7 @@ def _run(args: argparse.Namespace) -> int:
                 return 1
             print("generated files are up to date")
         elif args.command == "emulate":
-            return emulator.run(emulator.config_from_args(args))
+            return _emulate(args)
         else:
             print(busload_report(args.wheels, args.rate, args.bitrate, args.baud, args.feedback_rate,
                                  args.refill_rows))
@@ -141,6 +143,17 @@ def _run(args: argparse.Namespace) -> int:
         print(f"firmware_protocol: {err}", file=sys.stderr)
         return 2
     return 0
+
+
+def _emulate(args: argparse.Namespace) -> int:
+    if args.target == "lm3s6965evb":
+        from . import qemu_target
+        return qemu_target.run(qemu_target.config_from_args(emulator.config_from_args(args),
+                                                            args.pty))
+    if args.pty is not None:
+        raise emulator.EmulatorError("emulate: --pty: the host target takes --serial PATH here "
+                                     "(fix: --target lm3s6965evb, or a socat pty pair)")
+    return emulator.run(emulator.config_from_args(args))
 
 
 if __name__ == "__main__":

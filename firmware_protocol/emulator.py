@@ -200,6 +200,10 @@ def add_arguments(parser: argparse.ArgumentParser, positive, wheel_count) -> Non
     link = parser.add_mutually_exclusive_group(required=True)
     link.add_argument("--can", metavar="CHANNEL", help="SocketCAN interface (vcan0, can0)")
     link.add_argument("--serial", metavar="PATH", help="serial device or pty")
+    link.add_argument("--pty", metavar="PATH", help="a new pty, linked at PATH")
+    parser.add_argument("--target", choices=("host", "lm3s6965evb"), default="host",
+                        help="host: a process on this machine (default); lm3s6965evb: ARM firmware "
+                             "under qemu-system-arm (FIRMWARE.md)")
     parser.add_argument("--baud", type=int, default=DEFAULT_SERIAL_BAUD, metavar="N",
                         help=f"serial baud rate (default {DEFAULT_SERIAL_BAUD})")
     parser.add_argument("--wheels", type=wheel_count, required=True, metavar="N",
