@@ -1,4 +1,4 @@
-"""pytest configuration shared by every test module: the `vcan` and `vm` markers.
+"""pytest configuration shared by every test module: the `vcan`, `vm` and `qemu` markers.
 
 * `vcan`: needs real SocketCAN on vcan0 ($OMNISTREAM_VCAN_CHANNEL).  These tests run wherever
   vcan0 is up: a Linux host after `sudo tools/setup-vcan`, or inside the VM of `tools/vcan-vm`,
@@ -9,14 +9,19 @@
   suite, when `tools/vcan-vm check` passes, and skip otherwise.  They are a group of their own, not
   part of `vcan`, because a VM cannot be booted from inside the VM.
 
-Under OMNISTREAM_REQUIRE_VCAN=1 (set by .ci/run) a `vcan` or `vm` test that skips, for whatever
-reason, fails.  The fixtures `vcan_channel` and `candump` come from tests/vcan_support.py.
+* `qemu`: runs the receiver as ARM firmware under qemu-system-arm (firmware_protocol/qemu_target.py):
+  needs qemu-system-arm, arm-none-eabi-gcc and its newlib; skipped, naming the apt packages,
+  where one is missing.
+
+Under OMNISTREAM_REQUIRE_VCAN=1 (set by .ci/run) a `vcan`, `vm` or `qemu` test that skips, for
+whatever reason, fails.  The fixtures `vcan_channel` and `candump` come from tests/vcan_support.py.
 """
 
 from __future__ import annotations
 
 import functools
 import os
+import shutil
 import subprocess
 from collections.abc import Generator
 
@@ -27,7 +32,8 @@ from tests.vcan_support import VCAN_CHANNEL, candump, vcan_available, vcan_chann
 
 os.environ.setdefault("MPLBACKEND", "Agg")
 
-GROUPS = ("vcan", "vm")
+GROUPS = ("vcan", "vm", "qemu")
+QEMU_TOOLS = ("qemu-system-arm", "arm-none-eabi-gcc", "arm-none-eabi-size")
 
 
 @functools.cache
@@ -42,6 +48,21 @@ def _vm_missing() -> str:
     return (check.stderr.strip().splitlines() or ["vcan-vm: the VM is not installed"])[0]
 
 
+@functools.cache
+def _qemu_missing() -> str:
+    """Why the QEMU target cannot run here ('' when it can)."""
+    missing = [tool for tool in QEMU_TOOLS if shutil.which(tool) is None]
+    if not missing:
+        libc = subprocess.run(["arm-none-eabi-gcc", "-mcpu=cortex-m3", "-mthumb",
+                               "--specs=nano.specs", "-print-file-name=libc_nano.a"],
+                              capture_output=True, text=True).stdout.strip()
+        missing = [] if os.path.isabs(libc) else ["newlib"]
+    if not missing:
+        return ""
+    return (f"{', '.join(missing)} not installed: apt-get install qemu-system-arm "
+            "gcc-arm-none-eabi libnewlib-arm-none-eabi")
+
+
 @pytest.hookimpl(tryfirst=True)
 def pytest_runtest_setup(item: pytest.Item) -> None:
     if item.get_closest_marker("vcan") and not vcan_available():
@@ -50,13 +71,15 @@ def pytest_runtest_setup(item: pytest.Item) -> None:
                     f"runs these tests in a VM")
     if item.get_closest_marker("vm") and _vm_missing():
         pytest.skip(_vm_missing())
+    if item.get_closest_marker("qemu") and _qemu_missing():
+        pytest.skip(_qemu_missing())
 
 
 @pytest.hookimpl(wrapper=True)
 def pytest_runtest_makereport(item: pytest.Item,
                               call: pytest.CallInfo) -> Generator[None, pytest.TestReport,
                                                                   pytest.TestReport]:
-    """Under OMNISTREAM_REQUIRE_VCAN=1 a skipped `vcan` or `vm` test is a failure."""
+    """Under OMNISTREAM_REQUIRE_VCAN=1 a skipped `vcan`, `vm` or `qemu` test is a failure."""
     report = yield
     if (report.skipped and os.environ.get("OMNISTREAM_REQUIRE_VCAN") == "1"
             and not hasattr(report, "wasxfail")
