@@ -9,7 +9,7 @@
   suite, when `tools/vcan-vm check` passes, and skip otherwise.  They are a group of their own, not
   part of `vcan`, because a VM cannot be booted from inside the VM.
 
-* `qemu`: runs the receiver as ARM firmware under qemu-system-arm (firmware_protocol/qemu_target.py):
+* `qemu`: runs the receiver as ARM firmware under qemu-system-arm (firmware_protocol/qemu_target):
   needs qemu-system-arm, arm-none-eabi-gcc and its newlib; skipped, naming the apt packages,
   where one is missing.
 

@@ -45,7 +45,8 @@ def test_built_once_per_configuration_within_the_part_and_sized_as_documented(tm
     print(f"lm3s6965evb firmware (3 wheels, 1 kHz, buffered): text {size.text}, data "
           f"{size.data}, bss {size.bss}: flash {size.flash} B, RAM {size.ram} B")
     assert size.flash <= 256 * 1024 and size.ram <= 62 * 1024  # the part, 2 KB of stack kept
-    documented = re.search(r"flash\s+(\d[\d,]*) bytes and\s+(\d[\d,]*) bytes of RAM", DOC.read_text())
+    documented = re.search(r"flash\s+(\d[\d,]*) bytes and\s+(\d[\d,]*) bytes of RAM",
+                           DOC.read_text())
     assert documented, "FIRMWARE.md gives no flash/RAM figure"
     flash, ram = (int(v.replace(",", "")) for v in documented.groups())
     assert abs(flash - size.flash) <= 0.1 * size.flash and abs(ram - size.ram) <= 0.1 * size.ram

@@ -40,7 +40,7 @@ def table(tmp_path_factory):
 
 
 def stream(reaper, run: QemuRun, source, *args: str, sigint_after_s: float | None = None):
-    """The streamer on the run's pty; returns (exit status, stdout, stderr, what the run ended with)."""
+    """The streamer on the run's pty; returns (exit status, stdout, stderr, how the run ended)."""
     streamer = start_streamer(reaper, source, ["--serial", str(run.link)], *args)
     if sigint_after_s is not None:
         wait_streaming(streamer)
@@ -77,7 +77,8 @@ def test_buffered_every_row_once_in_order_on_consecutive_ticks_and_exact(tmp_pat
     assert counts["applied"] == played
     exact = [k for k in ticks if (trace.w[k] == payload[trace.seq[k]]).all()]
     assert exact == ticks  # the table's int16 on every armed tick
-    assert trace.state[-1] == "DISARMED" and not trace.w[-1].any() and "state DISARMED" in ended.summary
+    assert trace.state[-1] == "DISARMED" and not trace.w[-1].any()
+    assert "state DISARMED" in ended.summary
     if played < n:
         # the host ended on its own clock while the firmware's had lost ticks: the STOP cut the
         # last rows; more rows than the measured loss (plus the host's margin) is a failure

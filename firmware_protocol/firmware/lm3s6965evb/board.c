@@ -24,7 +24,7 @@ void board_clock_init(void)
  * PD2/PD3. */
 void board_uart_init(unsigned n, uint32_t baud)
 {
-    uint32_t div64 = (uint32_t)((BOARD_CPU_HZ * 4u + baud / 2u) / baud);  /* 64 x CPU / (16 x baud) */
+    uint32_t div64 = (BOARD_CPU_HZ * 4u + baud / 2u) / baud;  /* 64 x CPU / (16 x baud) */
     SYSCTL_RCGC1 |= 1u << n;
     SYSCTL_RCGC2 |= n == 0u ? 1u << 0 : 1u << 3;
     if (n == 0u) {

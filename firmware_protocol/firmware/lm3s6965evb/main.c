@@ -51,7 +51,7 @@
 
 #define LINK_UART 0u
 #define TX_BYTES 256u              /* STATUS frames queued for UART0 (a power of two) */
-#define BOARD_VALUES 8u            /* the board's counters in the final report, then the receiver's */
+#define BOARD_VALUES 8u            /* board counters in the final report, before the receiver's */
 #define RX_VALUES (sizeof(omni_rx_counters_t) / sizeof(uint32_t))
 
 static omni_rx_t rx;               /* sizeof rx is the receiver's RAM */
