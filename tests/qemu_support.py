@@ -33,15 +33,17 @@ class Ended:
 
 
 class QemuRun(EmulatorRun):
-    """The firmware under QEMU at 100 Hz, UART0 on the pty ``link``, logging every tick."""
+    """The firmware under QEMU at 100 Hz, logging every tick; UART0 on a pty of its own (the
+    streamer opens ``link``) or, given ``serial`` (the two ends of a socat pair), on its first."""
 
-    def __init__(self, reaper: Reaper, tmp_path: Path, *extra: str, wheels: int = 3) -> None:
-        self.link = tmp_path / "fw"
-        super().__init__(reaper, tmp_path, ["--target", "lm3s6965evb", "--pty", str(self.link)],
-                         wheels, "--rate", str(RATE_HZ), "--accel-step", str(ACCEL_STEP_100HZ),
-                         *extra)
+    def __init__(self, reaper: Reaper, tmp_path: Path, *extra: str, wheels: int = 3,
+                 serial: tuple[str, str] | None = None) -> None:
+        self.link = Path(serial[1]) if serial else tmp_path / "fw"
+        uart0 = ["--serial", serial[0]] if serial else ["--pty", str(self.link)]
+        super().__init__(reaper, tmp_path, ["--target", "lm3s6965evb", *uart0], wheels,
+                         "--rate", str(RATE_HZ), "--accel-step", str(ACCEL_STEP_100HZ), *extra)
         found = re.search(r"\(pid (\d+)\)", self.banner)
-        assert found and self.link.is_symlink(), self.banner
+        assert found and (serial or self.link.is_symlink()), self.banner
         self.qemu_pid = int(found.group(1))
 
     def end(self, sig: int = signal.SIGTERM) -> Ended:

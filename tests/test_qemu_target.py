@@ -20,7 +20,7 @@ import pytest
 
 from tests.emulator_support import (Trace, assert_no_step, assert_states_are_consistent,
                                     read_trace, start_streamer, summary_counts, wait_streaming)
-from tests.emulator_support import reaper  # noqa: F401 (fixture)
+from tests.emulator_support import pty_pair, reaper  # noqa: F401 (fixtures)
 from tests.hoststream import short_table
 from tests.qemu_support import ACCEL_STEP_100HZ, RATE_HZ, Ended, QemuRun, gone
 
@@ -60,10 +60,13 @@ def armed(trace: Trace) -> list[int]:
     return [k for k, s in enumerate(trace.state) if s == "ARMED"]
 
 
-def test_buffered_every_row_once_in_order_on_consecutive_ticks_and_exact(tmp_path, table, reaper):
+@pytest.mark.parametrize("link", ["pty", "serial"])
+def test_buffered_every_row_once_in_order_on_consecutive_ticks_and_exact(tmp_path, table, reaper,
+                                                                         link, request):
     source, payload = table
     n = len(payload)
-    run = QemuRun(reaper, tmp_path, "--mode", "buffered")
+    serial = request.getfixturevalue("pty_pair") if link == "serial" else None
+    run = QemuRun(reaper, tmp_path, "--mode", "buffered", serial=serial)
     rc, out, err, ended = stream(reaper, run, source, "--mode", "buffered", "--lead-ms", LEAD_MS)
     assert rc == 0, err
     assert "mode buffered" in out and f"rows sent      {n} / {n}" in out, out
