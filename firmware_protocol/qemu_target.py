@@ -134,6 +134,8 @@ class Session:
         old = {s: signal.signal(s, self._on_signal) for s in SIGNALS}
         try:
             return self._run()
+        except OSError as err:
+            raise EmulatorError(f"emulate: {err}", code=1) from err
         finally:
             for s, handler in old.items():
                 signal.signal(s, handler)

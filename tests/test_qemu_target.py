@@ -14,6 +14,7 @@ import os
 import re
 import signal
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -181,3 +182,20 @@ def test_qemu_dying_ends_the_emulator_with_exit_1(tmp_path, reaper):
     assert run.proc.returncode == 1, err
     assert "ended before the firmware halted" in err
     assert not run.link.exists()
+
+
+def test_a_corrupt_trace_is_exit_1_and_qemu_is_reaped(tmp_path, reaper):
+    """The exception path: bytes that are no record, written into the trace FIFO."""
+    run = QemuRun(reaper, tmp_path, "--mode", "live")
+    fds = Path(f"/proc/{run.proc.pid}/fd").iterdir()
+    fifo = next(link for link in map(os.readlink, fds) if link.endswith("/trace.out"))
+    fd = os.open(fifo, os.O_WRONLY | os.O_NONBLOCK)
+    try:
+        os.write(fd, b"\x77" * 64)
+    finally:
+        os.close(fd)
+    _, err = run.proc.communicate(timeout=120)
+    assert run.proc.returncode == 1 and "unknown record" in err, err
+    assert "Traceback" not in err
+    assert gone(run.qemu_pid) and not run.link.exists()
+    assert not [p for p in tmp_path.iterdir() if ".tmp." in p.name or p.name == "emulator.csv"]

@@ -53,6 +53,7 @@
 #define TX_BYTES 256u              /* STATUS frames queued for UART0 (a power of two) */
 #define BOARD_VALUES 8u            /* board counters in the final report, before the receiver's */
 #define RX_VALUES (sizeof(omni_rx_counters_t) / sizeof(uint32_t))
+typedef char rx_counters_are_words[sizeof(omni_rx_counters_t) % sizeof(uint32_t) == 0u ? 1 : -1];
 
 static omni_rx_t rx;               /* sizeof rx is the receiver's RAM */
 
@@ -138,6 +139,7 @@ void systick_handler(void)
 static void send_status_bytes(void)
 {
     while (tx_tail != tx_head) {
+        OMNI_RX_BARRIER();   /* the bytes are read after the tick's tx_head that covers them */
         board_uart_putc(LINK_UART, tx_queue[tx_tail % TX_BYTES]);
         tx_tail = tx_tail + 1u;
     }
