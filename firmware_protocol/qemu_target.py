@@ -4,9 +4,8 @@ The firmware of ``firmware/lm3s6965evb/`` (built by :mod:`.qemu_build`) runs und
 ``qemu-system-arm -M lm3s6965evb``: UART0, the omnistream link, is relayed to a pty this process
 opens (``--pty PATH`` links PATH to it) or to the serial device ``--serial PATH``
 (:mod:`.qemu_link`); UART1, the trace port, is a pair of FIFOs this process opens before QEMU
-starts, so no record is lost.  Each TICK record becomes
-a CSV row of ``--log`` (t_ns from the firmware's tick counter), written as it comes to a temporary
-file renamed at the end.  SIGINT/SIGTERM/SIGHUP/SIGQUIT or ``--duration`` send the firmware the halt
+starts, so no record is lost.  Each TICK record becomes a CSV row of ``--log`` (t_ns from the
+firmware's tick counter), written as it comes to a temporary file renamed at the end.  SIGINT/SIGTERM/SIGHUP/SIGQUIT or ``--duration`` send the firmware the halt
 command: it stops ticking and reports its counters, which make the summary line.  QEMU runs in its
 own process group with PR_SET_PDEATHSIG, and is terminated on every way out of :func:`run`.
 """
@@ -56,21 +55,31 @@ def check(cfg: EmulatorConfig) -> None:
         raise EmulatorError(f"{t}: --rate {cfg.rate_hz:g}: {problem} (fix: e.g. --rate 100, 500 "
                             "or 1000)")
     if not 1 <= cfg.accel_step_lsb <= 0xFFFF:
-        raise EmulatorError(f"{t}: --accel-step {cfg.accel_step_lsb}: must be 1..65535 LSB")
+        raise EmulatorError(f"{t}: --accel-step {cfg.accel_step_lsb}: must be 1..65535 LSB (fix: "
+                            "use e.g. 40)")
     if not 0 <= cfg.base_id <= MAX_BASE_ID:
-        raise EmulatorError(f"{t}: --base-id 0x{cfg.base_id:x}: must be 0..0x{MAX_BASE_ID:x}")
+        raise EmulatorError(f"{t}: --base-id 0x{cfg.base_id:x}: must be 0..0x{MAX_BASE_ID:x} "
+                            "(fix: use e.g. 0x100)")
     if cfg.baud not in BAUDS or cfg.baud > 3_000_000:
-        raise EmulatorError(f"{t}: --baud {cfg.baud}: the UART divisor at 50 MHz takes "
-                            f"{', '.join(str(b) for b in BAUDS if b <= 3_000_000)}")
+        raise EmulatorError(f"{t}: --baud {cfg.baud}: not a rate of the UART at 50 MHz (fix: one "
+                            f"of {', '.join(str(b) for b in BAUDS if b <= 3_000_000)})")
 
 
 def _check_pty_path(path: str) -> None:
-    if os.path.lexists(path) and not os.path.islink(path):
-        raise EmulatorError(f"emulate: --pty {path}: exists and is not a symbolic link (fix: name "
-                            "a new path, e.g. /tmp/omni-fw; it is linked to the firmware's pty)")
+    """PATH becomes a link to the new pty: it may only replace a link to a pty, or to nothing."""
+    where = f"emulate: --pty {path}"
+    if os.path.lexists(path):
+        if not os.path.islink(path):
+            raise EmulatorError(f"{where}: exists and is not a symbolic link (fix: name a new "
+                                "path, e.g. /tmp/omni-fw; it is linked to the firmware's pty)")
+        target = os.path.realpath(path)
+        if os.path.exists(target) and not target.startswith("/dev/pts/"):
+            raise EmulatorError(f"{where}: links to {target}, which is not a pty (fix: name a "
+                                "new path, e.g. /tmp/omni-fw)")
     parent = os.path.dirname(os.path.abspath(path))
     if not os.path.isdir(parent) or not os.access(parent, os.W_OK):
-        raise EmulatorError(f"emulate: --pty {path}: {parent} is not a writable directory")
+        raise EmulatorError(f"{where}: {parent} is not a writable directory (fix: create it or "
+                            "name another place)")
 
 
 def config_from_args(base: EmulatorConfig, pty: str | None) -> EmulatorConfig:
@@ -101,16 +110,34 @@ def run(cfg: EmulatorConfig) -> int:
     return Session(cfg, qemu, elf).run()
 
 
-def clock_rate(samples: list[tuple[float, int]]) -> float | None:
-    """Ticks per wall second: the least-squares slope of (read time, last tick read).  A read
-    comes up to TRACE_EVERY_S after its records, uniformly, which shifts every sample alike."""
-    if len(samples) < 3 or samples[-1][0] - samples[0][0] < 0.5:
-        return None
-    n = len(samples)
-    mt = sum(t for t, _ in samples) / n
-    mk = sum(k for _, k in samples) / n
-    var = sum((t - mt) ** 2 for t, _ in samples)
-    return sum((t - mt) * (k - mk) for t, k in samples) / var
+@dataclasses.dataclass
+class ClockFit:
+    """Ticks per wall second: the least-squares slope of (read time, last tick read), summed as
+    the reads come.  A read comes up to TRACE_EVERY_S after its records, uniformly, which shifts
+    every sample alike and leaves the slope."""
+
+    n: int = 0
+    t0: float = 0.0
+    k0: int = 0
+    span_s: float = 0.0
+    sums: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)   # t, k, t*t, t*k
+
+    def add(self, t: float, tick: int) -> None:
+        if self.n == 0:
+            self.t0, self.k0 = t, tick
+        dt, dk = t - self.t0, tick - self.k0
+        st, sk, stt, stk = self.sums
+        self.sums = (st + dt, sk + dk, stt + dt * dt, stk + dt * dk)
+        self.n += 1
+        self.span_s = dt
+
+    def rate(self) -> float | None:
+        """None before half a second of samples."""
+        st, sk, stt, stk = self.sums
+        var = stt - st * st / self.n if self.n else 0.0
+        if self.n < 3 or self.span_s < 0.5 or var <= 0.0:
+            return None
+        return (stk - st * sk / self.n) / var
 
 
 class Session:
@@ -127,8 +154,8 @@ class Session:
         self.tmp_log = f"{cfg.log_path}.tmp.{os.getpid()}" if cfg.log_path else None
         self.log_rows = 0
         self.signo = 0
-        self.clock: list[tuple[float, int]] = []   # (wall time, last tick) of each trace read
-        self._qemu_out = b""
+        self.clock = ClockFit()
+        self._qemu_out: bytes | None = b""   # None after QEMU closed its output
 
     def run(self) -> int:
         old = {s: signal.signal(s, self._on_signal) for s in SIGNALS}
@@ -232,7 +259,9 @@ class Session:
         assert self.proc is not None and self.proc.stdout is not None
         assert self.relay is not None and self.trace is not None
         now = time.monotonic()
-        fds = self.relay.poll_fds(now) + [self.proc.stdout.fileno()]
+        fds = self.relay.poll_fds(now)
+        if self._qemu_out is not None:
+            fds.append(self.proc.stdout.fileno())
         if now >= self.trace_at:
             fds.append(self.trace.fd)
         poller = select.poll()
@@ -259,15 +288,18 @@ class Session:
             return False
         rows = self.reader.feed(data)
         if rows:
-            self.clock.append((time.monotonic(), rows[-1].tick))
+            self.clock.add(time.monotonic(), rows[-1].tick)
             if self.log is not None:
                 self.log.write("".join(row.csv(self.cfg.rate_mhz) for row in rows))
                 self.log_rows += len(rows)
         return True
 
     def _qemu_output(self, data: bytes) -> None:
-        self._qemu_out += data
-        *lines, self._qemu_out = self._qemu_out.split(b"\n")
+        """QEMU's output, line by line, to our stderr (its known remarks left out); b"": EOF."""
+        if self._qemu_out is None:
+            return
+        *lines, rest = (self._qemu_out + (data or b"\n")).split(b"\n")
+        self._qemu_out = rest if data else None
         for raw in lines:
             line = raw.decode(errors="replace").strip()
             if line and not any(noise in line for noise in QEMU_NOISE):
@@ -279,9 +311,9 @@ class Session:
         return "still running" if code is None else f"exit status {code}"
 
     def _report(self) -> None:
-        rate = clock_rate(self.clock)
+        rate = self.clock.rate()
         if rate is not None:
-            nominal, wall_s = self.cfg.rate_hz, self.clock[-1][0] - self.clock[0][0]
+            nominal, wall_s = self.cfg.rate_hz, self.clock.span_s
             print(f"omni_emulator: emulated clock {rate:.2f} ticks/s over {wall_s:.3f} s of wall "
                   f"time (nominal {nominal:g} Hz: {1e6 * (rate / nominal - 1):+.0f} ppm)",
                   file=sys.stderr)

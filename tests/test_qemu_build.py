@@ -84,18 +84,21 @@ def test_no_qemu_or_no_compiler_is_exit_2_naming_the_packages(tmp_path):
     (("--pty", "{tmp}/fw", "--rate", "333"), "--rate 333: SysTick"),
     (("--pty", "{tmp}/fw", "--rate", "20000"), "above 10 kHz"),
     (("--pty", "{tmp}/file"), "exists and is not a symbolic link"),
+    (("--pty", "{tmp}/link"), "which is not a pty"),
     (("--pty", "{tmp}/fw", "--log", "{tmp}"), "is a directory"),
     (("--pty", "{tmp}/fw", "--baud", "1234"), "--baud 1234"),
     (("--serial", "{tmp}/file"), "not a serial device"),
 ])
 def test_bad_options_are_exit_2_before_anything_starts(tmp_path, args, words):
     (tmp_path / "file").write_text("keep me")
+    (tmp_path / "link").symlink_to(tmp_path / "file")
     args = tuple(a.format(tmp=tmp_path) for a in args)
     proc = emulate(*args, "--wheels", "3")
     assert proc.returncode == 2, proc.stderr
     assert words in proc.stderr and len(proc.stderr.strip().splitlines()) == 1, proc.stderr
     assert "Traceback" not in proc.stderr
     assert (tmp_path / "file").read_text() == "keep me" and not (tmp_path / "fw").exists()
+    assert os.readlink(tmp_path / "link") == str(tmp_path / "file")
 
 
 def test_pty_on_the_host_target_is_exit_2():
