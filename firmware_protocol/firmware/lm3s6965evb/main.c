@@ -68,6 +68,7 @@ static volatile uint32_t tx_tail;  /* idle loop: bytes sent */
 static void protocol_init(void)
 {
     omni_rx_config_t cfg;
+    memset(&cfg, 0, sizeof cfg);   /* a field a later receiver adds starts at zero */
     cfg.wheels = OMNI_FW_WHEELS;
     cfg.base_id = OMNI_FW_BASE_ID;
     cfg.accel_step_lsb = OMNI_FW_ACCEL_STEP_LSB;
