@@ -145,6 +145,11 @@ class TracePort:
     def write(self, data: bytes) -> None:
         os.write(self._in, data)
 
+    def forget_paths(self) -> None:
+        """Once QEMU has opened the FIFOs their names are no longer needed: nothing is left on
+        disk however this process ends."""
+        shutil.rmtree(self.dir, ignore_errors=True)
+
     def read(self) -> bytes | None:
         """What the firmware sent; b"" when nothing is there, None when QEMU closed its end."""
         try:

@@ -218,6 +218,8 @@ class Session:
             if time.monotonic() > deadline or not self._pump():
                 raise EmulatorError(f"emulate: the {qb.TARGET} firmware did not boot under "
                                     f"{self.qemu} ({self._qemu_said()})", code=1)
+        assert self.trace is not None
+        self.trace.forget_paths()  # QEMU has them open: the firmware wrote its BOOT record
         check_boot(self.reader.boot, self.cfg.wheels, self.cfg.rate_mhz, self.cfg.accel_step_lsb)
 
     def _banner(self) -> None:

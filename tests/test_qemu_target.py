@@ -170,9 +170,12 @@ def test_a_signal_halts_the_firmware_reaps_qemu_and_leaves_the_log(tmp_path, rea
 
 def test_qemu_ends_when_the_emulator_is_killed(tmp_path, reaper):
     run = QemuRun(reaper, tmp_path, "--mode", "live")
+    fifos = [os.readlink(p) for p in Path(f"/proc/{run.proc.pid}/fd").iterdir()]
+    fifo = next(link for link in fifos if link.endswith("trace.out (deleted)"))
     run.proc.kill()
     run.proc.wait(timeout=60)
     assert gone(run.qemu_pid), "QEMU outlived the emulator (PR_SET_PDEATHSIG)"
+    assert not os.path.exists(os.path.dirname(fifo))  # nothing left on disk
 
 
 def test_qemu_dying_ends_the_emulator_with_exit_1(tmp_path, reaper):
@@ -188,8 +191,8 @@ def test_a_corrupt_trace_is_exit_1_and_qemu_is_reaped(tmp_path, reaper):
     """The exception path: bytes that are no record, written into the trace FIFO."""
     run = QemuRun(reaper, tmp_path, "--mode", "live")
     fds = Path(f"/proc/{run.proc.pid}/fd").iterdir()
-    fifo = next(link for link in map(os.readlink, fds) if link.endswith("/trace.out"))
-    fd = os.open(fifo, os.O_WRONLY | os.O_NONBLOCK)
+    fifo = next(p for p in fds if os.readlink(p).endswith("/trace.out (deleted)"))
+    fd = os.open(fifo, os.O_WRONLY | os.O_NONBLOCK)  # the FIFO its path no longer names
     try:
         os.write(fd, b"\x77" * 64)
     finally:
