@@ -5,9 +5,10 @@ The firmware of ``firmware/lm3s6965evb/`` (built by :mod:`.qemu_build`) runs und
 opens (``--pty PATH`` links PATH to it) or to the serial device ``--serial PATH``
 (:mod:`.qemu_link`); UART1, the trace port, is a pair of FIFOs this process opens before QEMU
 starts, so no record is lost.  Each TICK record becomes a CSV row of ``--log`` (t_ns from the
-firmware's tick counter), written as it comes to a temporary file renamed at the end.  SIGINT/SIGTERM/SIGHUP/SIGQUIT or ``--duration`` send the firmware the halt
-command: it stops ticking and reports its counters, which make the summary line.  QEMU runs in its
-own process group with PR_SET_PDEATHSIG, and is terminated on every way out of :func:`run`.
+firmware's tick counter), written as it comes to a temporary file renamed at the end.
+SIGINT/SIGTERM/SIGHUP/SIGQUIT or ``--duration`` send the firmware the halt command: it stops
+ticking and reports its counters, which make the summary line.  QEMU runs in its own process group
+with PR_SET_PDEATHSIG, and is terminated on every way out of :func:`run`.
 """
 
 from __future__ import annotations
