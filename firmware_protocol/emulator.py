@@ -225,6 +225,9 @@ def add_arguments(parser: argparse.ArgumentParser, positive, wheel_count) -> Non
     link.add_argument("--pty", metavar="PATH",
                       help="open a pty and link PATH to its other end, for the host to open "
                            "(`omnistream stream ... --serial PATH`); PATH is removed at the end")
+    parser.add_argument("--target", choices=("host", "lm3s6965evb"), default="host",
+                        help="host: a process on this machine (default); lm3s6965evb: ARM firmware "
+                             "under qemu-system-arm (FIRMWARE.md)")
     parser.add_argument("--baud", type=int, default=DEFAULT_SERIAL_BAUD, metavar="N",
                         help=f"serial baud rate (default {DEFAULT_SERIAL_BAUD})")
     parser.add_argument("--wheels", type=wheel_count, required=True, metavar="N",
