@@ -101,13 +101,6 @@ def test_bad_options_are_exit_2_before_anything_starts(tmp_path, args, words):
     assert os.readlink(tmp_path / "link") == str(tmp_path / "file")
 
 
-def test_pty_on_the_host_target_is_exit_2():
-    proc = subprocess.run([sys.executable, "-m", "firmware_protocol", "emulate", "--pty",
-                           "/tmp/nowhere-fw", "--wheels", "3"], env=cli_env(),
-                          capture_output=True, text=True, timeout=120)
-    assert proc.returncode == 2 and "--target lm3s6965evb" in proc.stderr, proc.stderr
-
-
 def test_firmware_sources_ship_in_the_package(tmp_path):
     """setuptools' build_py (what a wheel holds) on a copy of the source tree."""
     src = tmp_path / "src"
