@@ -10,7 +10,7 @@ from __future__ import annotations
 import hashlib
 import math
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 if sys.version_info >= (3, 11):
@@ -29,6 +29,10 @@ LENGTH_UNITS_M = {"m": 1.0, "cm": 0.01, "mm": 0.001}
 ANGLE_UNITS_RAD = {"rad": 1.0, "deg": math.pi / 180.0}
 ROBOT_KINDS = ("omni3", "omni4", "mecanum", "omni")
 POSTURE_METHODS = ("paper", "cycloidal", "quintic")  # the posture laws of streamer.planner.posture
+# [path] speed: the speed laws of streamer.planner (velocity.SpeedProfile, fastest.FastestSpeed)
+SPEED_LAWS = ("paper", "fastest")
+# the posture a "fastest" mission gets when it names none ("paper" is a law in time)
+FASTEST_DEFAULT_POSTURE = "cycloidal"
 MAX_RATE_HZ = 20_000.0
 # Below 1 Hz a table row is more than a second from the next: no longer a trajectory.
 MIN_RATE_HZ = 1.0
@@ -51,7 +55,7 @@ class Waypoint:
 
     x_m: float
     y_m: float
-    speed_mps: float
+    speed_mps: float  # inf: no bound (an interior waypoint of a "fastest" mission without v)
     heading_rad: float
     theta_rad: float = 0.0
     omega_radps: float = 0.0
@@ -65,6 +69,7 @@ class PathConfig:
     d2: float = DEFAULT_D
     posture: str = "paper"
     scale_time: bool = False
+    speed: str = "paper"   # one of SPEED_LAWS
 
 
 @dataclass(frozen=True)
@@ -81,6 +86,8 @@ class RobotConfig:
     half_width_m: float | None = None
     gear_ratio: float = 1.0
     directions: tuple[int, ...] = ()  # resolved: one +1/-1 per wheel
+    # honoured by [path] speed = "fastest"; a table records it only when it is set
+    max_wheel_jerk_radps3: float | None = field(default=None, metadata={"table_omit_default": True})
 
     @property
     def n_wheels(self) -> int:
@@ -127,25 +134,35 @@ def _parse_units(root: TomlTable) -> tuple[float, float]:
 
 def _parse_path(root: TomlTable) -> PathConfig:
     path = root.sub("path")
+    speed = path.choice("speed", SPEED_LAWS, "paper")
+    fastest = speed == "fastest"
     cfg = PathConfig(
         d1=path.number("d1", DEFAULT_D, positive=True, max_abs=MAX_D),
         d2=path.number("d2", DEFAULT_D, positive=True, max_abs=MAX_D),
-        posture=path.choice("posture", POSTURE_METHODS, "paper"),
+        posture=path.choice("posture", POSTURE_METHODS, FASTEST_DEFAULT_POSTURE if fastest else "paper"),
         scale_time=path.boolean("scale_time", False),
+        speed=speed,
     )
+    if fastest and cfg.posture == "paper":
+        raise path.error("posture", 'posture = "paper" is a law in time (Eq. 25-34) and cannot follow '
+                         'speed = "fastest", whose posture is a function of the position along the path',
+                         fix='set [path] posture = "cycloidal" or "quintic", or [path] speed = "paper"')
     path.finish()
     return cfg
 
 
-def _parse_waypoint(wp: TomlTable, m_per: float, rad_per: float) -> Waypoint:
+def _parse_waypoint(wp: TomlTable, m_per: float, rad_per: float, v_required: bool = True) -> Waypoint:
     num = wp.number
     length = {v: k for k, v in LENGTH_UNITS_M.items()}.get(m_per, "m")
     angle = {v: k for k, v in ANGLE_UNITS_RAD.items()}.get(rad_per, "rad")
+    x = num("x", required=True, max_abs=MAX_COORD_M / m_per, unit=length) * m_per
+    y = num("y", required=True, max_abs=MAX_COORD_M / m_per, unit=length) * m_per
+    v = num("v", None, required=v_required, nonneg=True, max_abs=MAX_SPEED_MPS / m_per,
+            unit=f"{length}/s")
     return Waypoint(
-        x_m=num("x", required=True, max_abs=MAX_COORD_M / m_per, unit=length) * m_per,
-        y_m=num("y", required=True, max_abs=MAX_COORD_M / m_per, unit=length) * m_per,
-        speed_mps=num("v", required=True, nonneg=True, max_abs=MAX_SPEED_MPS / m_per,
-                      unit=f"{length}/s") * m_per,
+        x_m=x,
+        y_m=y,
+        speed_mps=math.inf if v is None else v * m_per,
         heading_rad=num("heading", required=True, max_abs=MAX_ANGLE_RAD / rad_per, unit=angle) * rad_per,
         theta_rad=num("theta", 0.0, max_abs=MAX_ANGLE_RAD / rad_per, unit=angle) * rad_per,
         omega_radps=num("omega", 0.0, max_abs=MAX_OMEGA_RADPS / rad_per, unit=f"{angle}/s") * rad_per,
@@ -154,16 +171,20 @@ def _parse_waypoint(wp: TomlTable, m_per: float, rad_per: float) -> Waypoint:
     )
 
 
-def _parse_waypoints(root: TomlTable, m_per: float, rad_per: float) -> tuple[Waypoint, ...]:
+def _parse_waypoints(root: TomlTable, m_per: float, rad_per: float,
+                     path: PathConfig) -> tuple[Waypoint, ...]:
     raw = root.raw("waypoints", required=True)
     if not isinstance(raw, list) or len(raw) < 2:
         count = len(raw) if isinstance(raw, list) else 0
         raise MissionError(f"needs at least two waypoints, found {count}", source=root.source,
                            field="waypoints", fix="add [[waypoints]] tables, one per point")
     points = []
+    fastest = path.speed == "fastest"
     for i, item in enumerate(raw):
         wp = TomlTable(root.source, f"waypoints[{i}]", item)
-        points.append(_parse_waypoint(wp, m_per, rad_per))
+        # "fastest": an interior v is an upper bound, and may be left out (no bound)
+        points.append(_parse_waypoint(wp, m_per, rad_per,
+                                      v_required=not fastest or i in (0, len(raw) - 1)))
         wp.finish()
     for key in ("d1", "d2"):
         if getattr(points[-1], key) is not None:
@@ -171,22 +192,33 @@ def _parse_waypoints(root: TomlTable, m_per: float, rad_per: float) -> tuple[Way
                                "and the last waypoint starts none", source=root.source,
                                field=f"waypoints[{len(points) - 1}].{key}",
                                fix="put it on the waypoint where its segment starts, or remove it")
-    _check_segments(root.source, points)
+    _check_segments(root.source, points, path.speed)
     return tuple(points)
 
 
-def _check_segments(source: str, points: list[Waypoint]) -> None:
+def _check_segments(source: str, points: list[Waypoint], speed: str) -> None:
     for i, (a, b) in enumerate(zip(points, points[1:])):
         if math.hypot(b.x_m - a.x_m, b.y_m - a.y_m) <= 1e-9:
             raise MissionError(f"is at the same place as waypoints[{i}]", source=source,
                                field=f"waypoints[{i + 1}]",
                                fix="remove the duplicate or move it; a segment needs length > 0")
-        if a.speed_mps + b.speed_mps <= 0:
+        if speed == "paper" and a.speed_mps + b.speed_mps <= 0:
             raise MissionError(
                 f"segment {i} (waypoints[{i}] -> waypoints[{i + 1}]) starts and ends at v = 0, so "
                 "its duration T = 2S/(v_s + v_g) of the paper's Eq. (21) is undefined",
                 source=source, field=f"waypoints[{i + 1}].v",
-                fix="give one of the two waypoints a speed > 0 (or insert a waypoint between them)")
+                fix='set [path] speed = "fastest" (the fastest speed the wheel limits allow; it plans '
+                    "rest to rest), or give one of the two waypoints a speed > 0")
+    if speed == "fastest":
+        for j, wp in enumerate(points):
+            if wp.omega_radps != 0.0 and not 0.0 < wp.speed_mps < math.inf:
+                raise MissionError(
+                    'with speed = "fastest" the posture follows the position along the path, so a '
+                    "turn rate omega needs the speed v it is meant at (the posture turns omega / v "
+                    f"per unit of length there), and this waypoint's v is "
+                    f"{'not given' if wp.speed_mps == math.inf else '0'}",
+                    source=source, field=f"waypoints[{j}].omega",
+                    fix="give the waypoint a v > 0, or set omega = 0")
 
 
 def _resolve_angles(robot: TomlTable, kind: str) -> tuple[float, ...]:
@@ -241,6 +273,7 @@ def _parse_robot(root: TomlTable) -> RobotConfig:
         half_width_m=None if omni else robot.number("half_width", required=True, positive=True, unit="m"),
         gear_ratio=robot.number("gear_ratio", 1.0, positive=True),
         directions=_resolve_directions(robot, n),
+        max_wheel_jerk_radps3=robot.number("max_wheel_jerk", None, positive=True, unit="rad/s^3"),
     )
     robot.finish()
     return cfg
@@ -280,13 +313,14 @@ def parse_mission(data: bytes, source: str = "<mission>") -> Mission:
                            fix="correct the TOML syntax at the position given") from err
     root = TomlTable(source, "", doc)
     m_per, rad_per = _parse_units(root)
+    path = _parse_path(root)
     mission = Mission(
         source=source,
         sha256=hashlib.sha256(data).hexdigest(),
-        path=_parse_path(root),
+        path=path,
         robot=_parse_robot(root),
         stream=_parse_stream(root),
-        waypoints=_parse_waypoints(root, m_per, rad_per),
+        waypoints=_parse_waypoints(root, m_per, rad_per, path),
     )
     root.finish()
     check_mission(mission)

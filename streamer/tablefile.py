@@ -180,9 +180,19 @@ def check_time(t_s: np.ndarray, rate_hz: float, source: str) -> None:
 # --------------------------------------------------------------------------- config <-> JSON
 
 
+# A config field whose ``metadata`` has this key set is left out of a table while it holds its
+# default, and a table without it reads as the default: a key added later (an optional limit)
+# changes neither the tables of missions that do not use it nor the reading of older tables.
+OMIT_DEFAULT = "table_omit_default"
+
+
 def config_to_json(config: Any) -> dict:
     """A frozen config dataclass as a JSON-able dict (tuples become lists)."""
-    return json.loads(json.dumps(dataclasses.asdict(config)))
+    data = json.loads(json.dumps(dataclasses.asdict(config)))
+    for f in dataclasses.fields(config):
+        if f.metadata.get(OMIT_DEFAULT) and getattr(config, f.name) == f.default:
+            data.pop(f.name, None)
+    return data
 
 
 def config_from_json(cls: type, data: Any, *, source: str, field: str) -> Any:
@@ -198,7 +208,11 @@ def config_from_json(cls: type, data: Any, *, source: str, field: str) -> Any:
     if unknown:
         raise _bad(source, f"{field}.{unknown[0]}", "is not a field of this table version")
     values = {}
+    optional = {f.name: f.default for f in dataclasses.fields(cls) if f.metadata.get(OMIT_DEFAULT)}
     for name in sorted(fields):
+        if name not in data and name in optional:
+            values[name] = optional[name]
+            continue
         if name not in data:
             raise _bad(source, f"{field}.{name}", "is missing")
         values[name] = _value(hints[name], data[name], source, f"{field}.{name}")

@@ -53,16 +53,17 @@ def segment_badness(report: PlanReport) -> list[float]:
 
 
 def segment_summary_lines(trajectory: Trajectory, shown: list[int] | None = None) -> list[str]:
-    """A header and one line per segment (those in ``shown``, default all): S, T, speeds,
-    A, the peak body angular velocity |omega| (SI units); then the totals."""
+    """A header and one line per segment (those in ``shown``, default all): S, T, speeds, the
+    peak body angular velocity |omega|, the posture and the speed law's own one-line
+    description (SI units); then the totals."""
     lines = [f"{'seg':>3} {'S/m':>9} {'T/s':>8} {'v_s/(m/s)':>10} {'v_g/(m/s)':>10} "
-             f"{'A/(m/s2)':>9} {'body|omega|/(rad/s)':>19}  posture"]
+             f"{'body|omega|/(rad/s)':>19}  {'posture':<9}  speed law"]
     for seg in trajectory.segments:
         if shown is not None and seg.index not in shown:
             continue
         lines.append(f"{seg.index:>3} {seg.length_m:>9.4f} {seg.duration_s:>8.4f} {seg.v_s_mps:>10.4f} "
-                     f"{seg.v_g_mps:>10.4f} {seg.accel_amp_mps2:>9.4f} {seg.peak_omega_radps:>19.4f}  "
-                     f"{seg.posture}")
+                     f"{seg.v_g_mps:>10.4f} {seg.peak_omega_radps:>19.4f}  {seg.posture:<9}  "
+                     f"{seg.speed.describe()}")
     lines += omitted_line(len(trajectory.segments), shown, "closest to the wheel limits")
     total_m = sum(seg.length_m for seg in trajectory.segments)
     lines.append(f"total {len(trajectory.segments)} segments, {total_m:.4f} m in "

@@ -5,12 +5,15 @@
 """
 
 from .bezier import ArcLengthPath, CubicBezier, control_points
+from .fastest import FastestSpeed
+from .pathposture import PathPosture
 from .posture import POSTURE_METHODS, PostureProfile, plan_posture
+from .speedlaw import SpeedLaw
 from .trajectory import SegmentPlan, Trajectory, TrajectorySamples, plan_trajectory
 from .velocity import SpeedProfile, plan_speed
 
 __all__ = [
-    "ArcLengthPath", "CubicBezier", "POSTURE_METHODS", "PostureProfile", "SegmentPlan",
-    "SpeedProfile", "Trajectory", "TrajectorySamples", "control_points", "plan_posture",
-    "plan_speed", "plan_trajectory",
+    "ArcLengthPath", "CubicBezier", "FastestSpeed", "POSTURE_METHODS", "PathPosture",
+    "PostureProfile", "SegmentPlan", "SpeedLaw", "SpeedProfile", "Trajectory", "TrajectorySamples",
+    "control_points", "plan_posture", "plan_speed", "plan_trajectory",
 ]

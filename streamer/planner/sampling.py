@@ -15,8 +15,9 @@ from typing import Iterable, Protocol
 import numpy as np
 
 from .bezier import ArcLengthPath, radius_from_curvature_m
+from .pathposture import PathPosture
 from .posture import PostureProfile
-from .velocity import SpeedProfile
+from .speedlaw import SpeedLaw
 
 # every column a segment can give (TrajectorySamples without t_s and segment)
 SEGMENT_COLUMNS = ("x_m", "y_m", "theta_rad", "vx_mps", "vy_mps", "omega_radps", "vx_body_mps",
@@ -37,10 +38,10 @@ class Segment(Protocol):
     def path(self) -> ArcLengthPath: ...
 
     @property
-    def speed(self) -> SpeedProfile: ...
+    def speed(self) -> SpeedLaw: ...
 
     @property
-    def profile(self) -> PostureProfile: ...
+    def profile(self) -> PostureProfile | PathPosture: ...
 
 
 class SegmentSampler:
@@ -91,8 +92,12 @@ class SegmentSampler:
 
     @functools.cached_property
     def _theta_omega(self) -> tuple[np.ndarray, np.ndarray]:
-        return self.seg.profile.theta_and_omega(self.tau_s, self._out.get("theta_rad"),
-                                                self._out.get("omega_radps"))
+        profile = self.seg.profile
+        if isinstance(profile, PathPosture):  # a law in s: omega = theta'(s) v
+            return profile.theta_and_omega(self._distance_speed[0], self.speed_mps,
+                                           self._out.get("theta_rad"), self._out.get("omega_radps"))
+        return profile.theta_and_omega(self.tau_s, self._out.get("theta_rad"),
+                                       self._out.get("omega_radps"))
 
     @functools.cached_property
     def _cos_sin_theta(self) -> tuple[np.ndarray, np.ndarray]:
@@ -158,7 +163,10 @@ class SegmentSampler:
 
     @property
     def alpha_radps2(self) -> np.ndarray:
-        return self.seg.profile.alpha_radps2(self.tau_s)
+        profile = self.seg.profile
+        if isinstance(profile, PathPosture):
+            return profile.alpha_radps2(self._distance_speed[0], self.speed_mps, self.accel_mps2)
+        return profile.alpha_radps2(self.tau_s)
 
     @property
     def vx_body_mps(self) -> np.ndarray:

@@ -16,9 +16,12 @@ import numpy as np
 from ..errors import PlanningError
 from ..mission import Mission
 from .bezier import ArcLengthPath, CubicBezier, build_paths, control_points
+from .fastest import plan_fastest
+from .pathposture import PathPosture, plan_path_posture
 from .posture import PostureProfile, plan_posture
 from .sampling import SEGMENT_COLUMNS, SegmentSampler
-from .velocity import SpeedProfile, plan_speed
+from .speedlaw import SpeedLaw
+from .velocity import plan_speed
 
 
 @dataclass(frozen=True, eq=False)
@@ -31,10 +34,6 @@ class SegmentPlan:
     duration_s: float
     t0_s: float
     s0_m: float                   # arc length of the mission before this segment
-    v_s_mps: float
-    v_g_mps: float
-    accel_amp_mps2: float         # A of Eq. 23 (signed)
-    phi_radps: float              # phi of Eq. 22
     posture: str                  # posture method name
     peak_omega_radps: float
     theta_s_rad: float
@@ -42,8 +41,18 @@ class SegmentPlan:
     omega_s_radps: float
     omega_g_radps: float
     path: ArcLengthPath = field(repr=False)
-    speed: SpeedProfile = field(repr=False)
-    profile: PostureProfile = field(repr=False)
+    speed: SpeedLaw = field(repr=False)   # the speed law (its describe() says which, with its numbers)
+    profile: PostureProfile | PathPosture = field(repr=False)  # in time, or in s (speed "fastest")
+
+    @property
+    def v_s_mps(self) -> float:
+        """Path speed at the segment start."""
+        return self.speed.v_s_mps
+
+    @property
+    def v_g_mps(self) -> float:
+        """Path speed at the segment end."""
+        return self.speed.v_g_mps
 
 
 @dataclass(frozen=True, eq=False)
@@ -180,10 +189,10 @@ def _paths(mission: Mission) -> list[ArcLengthPath]:
 
 # Called with the mission, every segment's path and speed law, before any posture is
 # planned or any sample allocated: raises PlanningError to refuse the plan.
-DurationCheck = Callable[[Mission, Sequence[ArcLengthPath], Sequence[SpeedProfile]], None]
+DurationCheck = Callable[[Mission, Sequence[ArcLengthPath], Sequence[SpeedLaw]], None]
 
 
-def _speed_law(mission: Mission, i: int, v: list[float], path: ArcLengthPath) -> SpeedProfile:
+def _speed_law(mission: Mission, i: int, v: list[float], path: ArcLengthPath) -> SpeedLaw:
     try:
         return plan_speed(path.length_m, v[i], v[i + 1])
     except PlanningError as err:
@@ -191,25 +200,53 @@ def _speed_law(mission: Mission, i: int, v: list[float], path: ArcLengthPath) ->
         raise _in_segment(err, mission, i, field_name) from err
 
 
-def _plan_segment(mission: Mission, i: int, v: list[float], w: list[float],
-                  t0_s: float, s0_m: float, path: ArcLengthPath, speed: SpeedProfile,
-                  allow_overshoot: bool) -> SegmentPlan:
+def _time_posture(mission: Mission, i: int, w: list[float], speed: SpeedLaw,
+                  allow_overshoot: bool) -> PostureProfile:
     a, b = mission.waypoints[i], mission.waypoints[i + 1]
-    cps = path.curve.control_points_m
     try:
-        profile = plan_posture(mission.path.posture, speed.duration_s, a.theta_rad, b.theta_rad,
-                               w[i], w[i + 1], allow_overshoot=allow_overshoot)
+        return plan_posture(mission.path.posture, speed.duration_s, a.theta_rad, b.theta_rad,
+                            w[i], w[i + 1], allow_overshoot=allow_overshoot)
     except PlanningError as err:
-        why = (f"; T = 2 S / (v_s + v_g) with S = {path.length_m:.4g} m, waypoints[{i}].v = "
-               f"{v[i]:.4g} m/s and waypoints[{i + 1}].v = {v[i + 1]:.4g} m/s")
+        why = (f"; speed law {speed.describe()} with S = {speed.length_m:.4g} m, waypoints[{i}].v = "
+               f"{speed.v_s_mps:.4g} m/s and waypoints[{i + 1}].v = {speed.v_g_mps:.4g} m/s")
         raise _in_segment(err, mission, i, "path.posture", why) from err
+
+
+def _path_postures(mission: Mission, paths: Sequence[ArcLengthPath]) -> list[PathPosture]:
+    """theta(s) of every segment (speed "fastest"): omega / v at the waypoints."""
+    out = []
+    for i, (path, a, b) in enumerate(zip(paths, mission.waypoints, mission.waypoints[1:])):
+        try:
+            out.append(plan_path_posture(mission.path.posture, path.length_m, a.theta_rad,
+                                         b.theta_rad, a.omega_radps, a.speed_mps, b.omega_radps,
+                                         b.speed_mps))
+        except PlanningError as err:
+            raise _in_segment(err, mission, i, "path.posture") from err
+    return out
+
+
+def _segment(mission: Mission, i: int, w: list[float], t0_s: float, s0_m: float,
+             path: ArcLengthPath, speed: SpeedLaw, profile: PostureProfile | PathPosture
+             ) -> SegmentPlan:
+    a, b = mission.waypoints[i], mission.waypoints[i + 1]
+    if isinstance(profile, PathPosture):
+        peak = _peak_path_omega(profile, speed)
+    else:
+        peak = profile.peak_omega_radps()
     return SegmentPlan(
-        index=i, control_points_m=cps, length_m=path.length_m, duration_s=speed.duration_s,
-        t0_s=t0_s, s0_m=s0_m, v_s_mps=v[i], v_g_mps=v[i + 1],
-        accel_amp_mps2=speed.accel_amp_mps2, phi_radps=speed.phi_radps,
-        posture=profile.method, peak_omega_radps=profile.peak_omega_radps(),
-        theta_s_rad=a.theta_rad, theta_g_rad=b.theta_rad, omega_s_radps=w[i], omega_g_radps=w[i + 1],
-        path=path, speed=speed, profile=profile)
+        index=i, control_points_m=path.curve.control_points_m, length_m=path.length_m,
+        duration_s=speed.duration_s, t0_s=t0_s, s0_m=s0_m, posture=profile.method,
+        peak_omega_radps=peak, theta_s_rad=a.theta_rad, theta_g_rad=b.theta_rad,
+        omega_s_radps=w[i], omega_g_radps=w[i + 1], path=path, speed=speed, profile=profile)
+
+
+def _peak_path_omega(profile: PathPosture, speed: SpeedLaw) -> float:
+    """max |theta'(s) v| over the segment, on the law's own knots (or a dense grid in t)."""
+    t = getattr(speed, "t_knots_s", None)
+    if t is None:
+        t = np.linspace(0.0, speed.duration_s, 4001)
+    s, v = speed.distance_and_speed(t)
+    return float(np.max(np.abs(profile.rate_radpm(s) * v)))
 
 
 def _in_segment(err: PlanningError, mission: Mission, i: int, field_name: str,
@@ -239,16 +276,28 @@ def plan_trajectory(mission: Mission, *, time_scale: Sequence[float] | None = No
     singular, ill-conditioned or overshooting ``paper`` posture, a bad ``time_scale``, or
     whatever ``check_durations`` raises.
     """
+    fastest = mission.path.speed == "fastest"
+    if fastest and time_scale is not None:
+        raise PlanningError('time_scale stretches the paper\'s law; speed = "fastest" is planned '
+                            "within the wheel limits already", source=mission.source,
+                            field="time_scale", fix='drop time_scale, or set [path] speed = "paper"')
     speeds, omegas = _waypoint_rates(mission, time_scale)
     paths = _paths(mission)
-    laws = [_speed_law(mission, i, speeds, path) for i, path in enumerate(paths)]
+    postures: Sequence[PathPosture | None]
+    laws: Sequence[SpeedLaw]
+    if fastest:
+        postures = _path_postures(mission, paths)
+        laws = plan_fastest(mission, paths, postures)
+    else:
+        postures = [None] * len(paths)
+        laws = [_speed_law(mission, i, speeds, path) for i, path in enumerate(paths)]
     if check_durations is not None:
         check_durations(mission, paths, laws)
     segments: list[SegmentPlan] = []
     t0_s = s0_m = 0.0
-    for i, (path, law) in enumerate(zip(paths, laws)):
-        seg = _plan_segment(mission, i, speeds, omegas, t0_s, s0_m, path, law,
-                            allow_posture_overshoot)
+    for i, (path, law, posture) in enumerate(zip(paths, laws, postures)):
+        profile = posture or _time_posture(mission, i, omegas, law, allow_posture_overshoot)
+        seg = _segment(mission, i, omegas, t0_s, s0_m, path, law, profile)
         segments.append(seg)
         t0_s, s0_m = t0_s + seg.duration_s, s0_m + seg.length_m
     return Trajectory(segments=tuple(segments), duration_s=t0_s, posture=mission.path.posture)

@@ -27,6 +27,14 @@ class SpeedProfile:
     accel_amp_mps2: float  # A, Eq. 23 (signed: < 0 when slowing down)
     mean_speed_mps: float  # B, Eq. 19
 
+    @property
+    def name(self) -> str:
+        return "paper"
+
+    def describe(self) -> str:
+        """The law in one line: Eq. 21 for T, and A of Eq. 23."""
+        return f"paper (Eq. 13-24): T = 2 S / (v_s + v_g), A = {self.accel_amp_mps2:.4f} m/s^2"
+
     def distance_m(self, t_s: np.ndarray) -> np.ndarray:
         """s(t) of Eq. 24, arc length travelled since the segment start."""
         t = np.asarray(t_s, dtype=float)

@@ -1,0 +1,242 @@
+"""``[path] speed = "fastest"``: the time-optimal speed along the fixed path under the wheel limits.
+
+The path (Eq. 7-10) and the posture (a function of s, ``pathposture``) are fixed; what is left
+is the path speed.  On the grid of ``wheelpath`` (points s_k, x_k = sdot^2, one constant path
+acceleration u_k per step, so x_{k+1} = x_k + 2 (s_{k+1} - s_k) u_k) every wheel must hold
+
+    |A_j(s_k) sdot_k| <= max_wheel_speed,
+    |A_j(s_k) u_k + B_j(s_k) x_k| <= max_wheel_accel  and the same at s_{k+1} with x_{k+1},
+
+i.e. a few linear inequalities in (x_k, u_k) per step.  This is reachability analysis as in
+TOPP-RA (Pham & Pham 2018): a backward pass gives each point's largest x from which the end can
+still be reached (braking as hard as the wheels allow, capped by the speed limit and by every
+interior waypoint's ``v``); a forward pass then accelerates as hard as the wheels allow while
+staying below it.  With only the path speed left, each step's linear program has two unknowns
+and is solved in closed form; the passes are a Python loop over the steps of a few float
+operations each, everything else is vectorised numpy, and nothing goes to BLAS or LAPACK.
+
+The limits are applied with ``MARGIN`` of headroom, which covers the wheels between the grid
+points and the table's finite differences.  Between grid points the law is exact kinematics of
+a constant acceleration (s quadratic in t), so the table samples it at any rate.  With
+``max_wheel_jerk`` the profile is smoothed afterwards (``jerk``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from ..errors import PlanningError
+from ..kinematics import Kinematics
+from ..mission import Mission
+from .bezier import ArcLengthPath
+from .pathposture import PathPosture
+from .wheelpath import SegmentGrid, segment_grid
+
+MARGIN = 2e-3   # the limits planned for are max_wheel_speed and max_wheel_accel times 1 - MARGIN
+
+
+@dataclass(frozen=True, eq=False)
+class FastestSpeed:
+    """The fastest law on one segment: constant acceleration between knots; local times."""
+
+    length_m: float
+    t_knots_s: np.ndarray   # (m + 1,) 0 .. duration
+    s_knots_m: np.ndarray   # (m + 1,) 0 .. length
+    v_knots_mps: np.ndarray  # (m + 1,)
+    a_mps2: np.ndarray      # (m,) acceleration on each step
+
+    @property
+    def name(self) -> str:
+        return "fastest"
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.t_knots_s[-1])
+
+    @property
+    def v_s_mps(self) -> float:
+        return float(self.v_knots_mps[0])
+
+    @property
+    def v_g_mps(self) -> float:
+        return float(self.v_knots_mps[-1])
+
+    def describe(self) -> str:
+        """The law in one line: its steps, peak speed and largest acceleration."""
+        return (f"fastest under the wheel limits: {self.a_mps2.size} steps, peak "
+                f"{float(self.v_knots_mps.max()):.4f} m/s, |a| <= {float(np.abs(self.a_mps2).max()):.4f} m/s^2")
+
+    def _locate(self, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        t = np.clip(np.asarray(t_s, dtype=float), 0.0, self.duration_s)
+        k = np.searchsorted(self.t_knots_s, t, side="right") - 1
+        np.clip(k, 0, self.a_mps2.size - 1, out=k)
+        return k, t - self.t_knots_s[k]
+
+    def distance_and_speed(self, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        k, tau = self._locate(t_s)
+        a, v0 = self.a_mps2[k], self.v_knots_mps[k]
+        speed = v0 + a * tau
+        distance = self.s_knots_m[k] + tau * (v0 + 0.5 * a * tau)
+        lo, hi = self.v_knots_mps[k], self.v_knots_mps[k + 1]
+        np.clip(speed, np.minimum(lo, hi), np.maximum(lo, hi), out=speed)
+        np.clip(distance, self.s_knots_m[k], self.s_knots_m[k + 1], out=distance)
+        return distance, speed
+
+    def distance_m(self, t_s: np.ndarray) -> np.ndarray:
+        return self.distance_and_speed(t_s)[0]
+
+    def speed_mps(self, t_s: np.ndarray) -> np.ndarray:
+        return self.distance_and_speed(t_s)[1]
+
+    def accel_mps2(self, t_s: np.ndarray) -> np.ndarray:
+        return self.a_mps2[self._locate(t_s)[0]]
+
+
+@dataclass(frozen=True, eq=False)
+class _Steps:
+    """The mission's grid steps (all segments back to back): the forward and backward maps."""
+
+    ds_m: np.ndarray        # (K,)
+    slope: list[list[float]]   # (K, R): x_{k+1} <= slope x_k + reach, one row per wheel bound
+    reach: list[list[float]]
+    cap: np.ndarray         # (K + 1,) largest x at each point (speed limit, waypoint v, accel)
+
+
+def _step_rows(grid: SegmentGrid, max_accel: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per step of one segment: (slope, reach, largest x the step allows at its start)."""
+    ds = np.diff(grid.s_m)[:, None]
+    a, b = grid.a_radpm, grid.b_radpm2
+    alpha = np.concatenate([a[:-1], a[1:] + 2.0 * ds * b[1:]], axis=1)  # coefficient of u_k
+    beta = np.concatenate([b[:-1], b[1:]], axis=1)                       # coefficient of x_k
+    live = alpha != 0.0
+    safe = np.where(live, alpha, 1.0)
+    g = np.where(live, beta / safe, 0.0)         # u <= h - g x and u >= -h - g x
+    h = np.where(live, max_accel / np.abs(safe), np.inf)
+    slope = 1.0 - 2.0 * ds * g
+    reach = 2.0 * ds * h
+    # the step is feasible at x_k iff every lower bound on u is below every upper bound
+    with np.errstate(divide="ignore", invalid="ignore"):
+        gap = g[:, None, :] - g[:, :, None]      # [k, r, r'] = g_r' - g_r
+        pair = np.where(gap > 0.0, (h[:, :, None] + h[:, None, :]) / np.where(gap > 0.0, gap, 1.0),
+                        np.inf)
+        flat = np.where(~live & (beta != 0.0), max_accel / np.abs(beta), np.inf)
+    x_cap = np.minimum(pair.min(axis=(1, 2)), flat.min(axis=1))
+    return slope, reach, x_cap
+
+
+def _point_caps(grid: SegmentGrid, max_speed: float) -> np.ndarray:
+    """Largest x at each grid point from the speed limit (0 at a cusp)."""
+    peak = np.abs(grid.a_radpm).max(axis=1)
+    with np.errstate(divide="ignore"):
+        cap = np.where(peak > 0.0, (max_speed / np.where(peak > 0.0, peak, 1.0)) ** 2, np.inf)
+    return np.where(grid.cusp, 0.0, cap)
+
+
+def _mission_steps(mission: Mission, grids: Sequence[SegmentGrid]) -> _Steps:
+    robot = mission.robot
+    max_speed = robot.max_wheel_speed_radps * (1.0 - MARGIN)
+    max_accel = robot.max_wheel_accel_radps2 * (1.0 - MARGIN)
+    rows = [_step_rows(g, max_accel) for g in grids]
+    caps = [_point_caps(g, max_speed) for g in grids]
+    cap = np.concatenate([c[:-1] for c in caps] + [caps[-1][-1:]])
+    cap[:-1] = np.minimum(cap[:-1], np.concatenate([r[2] for r in rows]))
+    first = np.cumsum([0] + [g.s_m.size - 1 for g in grids])
+    for j, wp in enumerate(mission.waypoints[1:-1], start=1):  # interior v: an upper bound
+        cap[first[j]] = min(cap[first[j]], caps[j - 1][-1], wp.speed_mps ** 2)
+    return _Steps(ds_m=np.concatenate([np.diff(g.s_m) for g in grids]),
+                  slope=np.concatenate([r[0] for r in rows]).tolist(),
+                  reach=np.concatenate([r[1] for r in rows]).tolist(), cap=cap)
+
+
+def _backward(steps: _Steps, x_end: float) -> list[float]:
+    """Each point's largest x from which the end (x_end) is reachable, braking hardest."""
+    cap = steps.cap.tolist()
+    hi = [0.0] * len(cap)
+    nxt = hi[-1] = min(cap[-1], x_end)
+    for k in range(len(cap) - 2, -1, -1):
+        best = cap[k]
+        for m, r in zip(steps.slope[k], steps.reach[k]):
+            if m > 0.0:
+                y = (nxt + r) / m
+                if y < best:
+                    best = y
+        nxt = hi[k] = best
+    return hi
+
+
+def _forward(steps: _Steps, hi: list[float], x_start: float) -> list[float]:
+    """Accelerate as hard as the wheels allow, below the backward pass's bound."""
+    x = [x_start] * len(hi)
+    cur = x_start
+    for k in range(len(hi) - 1):
+        best = hi[k + 1]
+        for m, r in zip(steps.slope[k], steps.reach[k]):
+            y = m * cur + r
+            if y < best:
+                best = y
+        cur = x[k + 1] = best if best > 0.0 else 0.0
+    return x
+
+
+def plan_fastest(mission: Mission, paths: Sequence[ArcLengthPath],
+                 postures: Sequence[PathPosture]) -> list[FastestSpeed]:
+    """The fastest law of every segment (see the module docstring).
+
+    Raises :class:`PlanningError` if the first waypoint's speed is more than the wheels allow
+    there (or than they can brake from before the next bound), if the last waypoint's speed
+    cannot be reached, or if the path cannot be followed at all (a degenerate wheel layout).
+    """
+    matrix = _inverse_matrix(mission)
+    grids = [segment_grid(p, q, matrix) for p, q in zip(paths, postures)]
+    steps = _mission_steps(mission, grids)
+    v_start, v_end = mission.waypoints[0].speed_mps, mission.waypoints[-1].speed_mps
+    hi = _backward(steps, v_end * v_end)
+    if v_start * v_start > hi[0] * (1.0 + 1e-9):
+        raise PlanningError(
+            f"starts at v = {v_start:g} m/s, faster than the wheel limits allow there or than "
+            f"they can brake from in time (at most {math.sqrt(max(hi[0], 0.0)):.4g} m/s)",
+            source=mission.source, field="waypoints[0].v",
+            fix="lower the first waypoint's v, or raise [robot] max_wheel_speed / max_wheel_accel")
+    x = np.array(_forward(steps, hi, min(v_start * v_start, hi[0])))
+    if x[-1] < v_end * v_end * (1.0 - 1e-9):
+        raise PlanningError(
+            f"ends at v = {v_end:g} m/s, which the wheels cannot reach along this path (at most "
+            f"{math.sqrt(x[-1]):.4g} m/s)", source=mission.source,
+            field=f"waypoints[{len(mission.waypoints) - 1}].v",
+            fix="lower the last waypoint's v, or raise [robot] max_wheel_accel")
+    x[-1] = v_end * v_end
+    return _laws(mission, paths, grids, steps, x)
+
+
+def _laws(mission: Mission, paths: Sequence[ArcLengthPath], grids: Sequence[SegmentGrid],
+          steps: _Steps, x: np.ndarray) -> list[FastestSpeed]:
+    v = np.sqrt(x)
+    ds = steps.ds_m
+    with np.errstate(divide="ignore", invalid="ignore"):
+        dt = 2.0 * ds / (v[:-1] + v[1:])
+    if not np.all(np.isfinite(dt)):
+        k = int(np.argmax(~np.isfinite(dt)))
+        raise PlanningError(f"the wheel limits leave no speed at all at {float(np.sum(ds[:k])):.4g} m "
+                            "along the path", source=mission.source, field="robot.max_wheel_accel",
+                            fix="check the wheel layout and limits, or smooth the path there")
+    accel = (x[1:] - x[:-1]) / (2.0 * ds)
+    laws, lo = [], 0
+    for path, grid in zip(paths, grids):
+        hi = lo + grid.s_m.size - 1
+        t = np.concatenate([[0.0], np.cumsum(dt[lo:hi])])
+        laws.append(FastestSpeed(length_m=path.length_m, t_knots_s=t, s_knots_m=grid.s_m,
+                                 v_knots_mps=v[lo:hi + 1].copy(), a_mps2=accel[lo:hi]))
+        lo = hi
+    return laws
+
+
+def _inverse_matrix(mission: Mission) -> np.ndarray:
+    try:
+        return Kinematics.from_robot(mission.robot).inverse_matrix
+    except ValueError as err:
+        raise PlanningError(str(err), source=mission.source, field="robot.wheel_angles",
+                            fix="spread the wheels so that they can drive x, y and rotation") from err
