@@ -34,9 +34,11 @@ from ..kinematics import Kinematics
 from ..mission import Mission
 from .bezier import ArcLengthPath
 from .pathposture import PathPosture
-from .wheelpath import SegmentGrid, segment_grid
+from .reachability import Lines, sweep
+from .wheelpath import MissionGrid, mission_grid
 
 MARGIN = 2e-3   # the limits planned for are max_wheel_speed and max_wheel_accel times 1 - MARGIN
+ZERO_ALPHA = 1e-6  # |A_j| below this fraction of the largest |A| at a point: u does not move wheel j
 
 
 @dataclass(frozen=True, eq=False)
@@ -100,24 +102,29 @@ class FastestSpeed:
 class _Steps:
     """The mission's grid steps (all segments back to back): the forward and backward maps."""
 
-    ds_m: np.ndarray        # (K,)
-    slope: list[list[float]]   # (K, R): x_{k+1} <= slope x_k + reach, one row per wheel bound
-    reach: list[list[float]]
-    cap: np.ndarray         # (K + 1,) largest x at each point (speed limit, waypoint v, accel)
+    ds_m: np.ndarray           # (K,)
+    lines: Lines               # (K, R): x_{k+1} <= slope x_k + reach, one row per wheel bound
+    cap: np.ndarray            # (K + 1,) largest x at each point (speed limit, waypoint v, accel)
 
 
-def _step_rows(grid: SegmentGrid, max_accel: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per step of one segment: (slope, reach, largest x the step allows at its start)."""
-    ds = np.diff(grid.s_m)[:, None]
+def _step_rows(grid: MissionGrid, left: np.ndarray, max_accel: float
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Per step from point ``left`` to the next: (ds, slope, reach, largest x it allows at its
+    start)."""
+    right = left + 1
+    ds = (grid.s_m[right] - grid.s_m[left])[:, None]
     a, b = grid.a_radpm, grid.b_radpm2
-    alpha = np.concatenate([a[:-1], a[1:] + 2.0 * ds * b[1:]], axis=1)  # coefficient of u_k
-    beta = np.concatenate([b[:-1], b[1:]], axis=1)                       # coefficient of x_k
-    live = alpha != 0.0
+    alpha = np.concatenate([a[left], a[right] + 2.0 * ds * b[right]], axis=1)  # coefficient of u_k
+    beta = np.concatenate([b[left], b[right]], axis=1)                         # coefficient of x_k
+    # a wheel (nearly) square to the body's motion: its acceleration hardly depends on u, so the
+    # row bounds x alone (|beta x| <= max accel); dividing by its alpha would cancel catastrophically
+    scale = np.abs(a).max(axis=1)
+    scale_rows = np.concatenate([np.broadcast_to(scale[left, None], a[left].shape),
+                                 np.broadcast_to(scale[right, None], a[right].shape)], axis=1)
+    live = np.abs(alpha) > ZERO_ALPHA * scale_rows
     safe = np.where(live, alpha, 1.0)
     g = np.where(live, beta / safe, 0.0)         # u <= h - g x and u >= -h - g x
     h = np.where(live, max_accel / np.abs(safe), np.inf)
-    slope = 1.0 - 2.0 * ds * g
-    reach = 2.0 * ds * h
     # the step is feasible at x_k iff every lower bound on u is below every upper bound
     with np.errstate(divide="ignore", invalid="ignore"):
         gap = g[:, None, :] - g[:, :, None]      # [k, r, r'] = g_r' - g_r
@@ -125,10 +132,10 @@ def _step_rows(grid: SegmentGrid, max_accel: float) -> tuple[np.ndarray, np.ndar
                         np.inf)
         flat = np.where(~live & (beta != 0.0), max_accel / np.abs(beta), np.inf)
     x_cap = np.minimum(pair.min(axis=(1, 2)), flat.min(axis=1))
-    return slope, reach, x_cap
+    return ds[:, 0], 1.0 - 2.0 * ds * g, 2.0 * ds * h, x_cap
 
 
-def _point_caps(grid: SegmentGrid, max_speed: float) -> np.ndarray:
+def _point_caps(grid: MissionGrid, max_speed: float) -> np.ndarray:
     """Largest x at each grid point from the speed limit (0 at a cusp)."""
     peak = np.abs(grid.a_radpm).max(axis=1)
     with np.errstate(divide="ignore"):
@@ -136,50 +143,33 @@ def _point_caps(grid: SegmentGrid, max_speed: float) -> np.ndarray:
     return np.where(grid.cusp, 0.0, cap)
 
 
-def _mission_steps(mission: Mission, grids: Sequence[SegmentGrid]) -> _Steps:
+def _mission_steps(mission: Mission, grid: MissionGrid) -> _Steps:
+    """The steps of the whole mission: a segment's last point is the next one's first."""
     robot = mission.robot
     max_speed = robot.max_wheel_speed_radps * (1.0 - MARGIN)
     max_accel = robot.max_wheel_accel_radps2 * (1.0 - MARGIN)
-    rows = [_step_rows(g, max_accel) for g in grids]
-    caps = [_point_caps(g, max_speed) for g in grids]
-    cap = np.concatenate([c[:-1] for c in caps] + [caps[-1][-1:]])
-    cap[:-1] = np.minimum(cap[:-1], np.concatenate([r[2] for r in rows]))
-    first = np.cumsum([0] + [g.s_m.size - 1 for g in grids])
-    for j, wp in enumerate(mission.waypoints[1:-1], start=1):  # interior v: an upper bound
-        cap[first[j]] = min(cap[first[j]], caps[j - 1][-1], wp.speed_mps ** 2)
-    return _Steps(ds_m=np.concatenate([np.diff(g.s_m) for g in grids]),
-                  slope=np.concatenate([r[0] for r in rows]).tolist(),
-                  reach=np.concatenate([r[1] for r in rows]).tolist(), cap=cap)
+    last = grid.first[1:] - 1                         # each segment's last point
+    left = np.delete(np.arange(grid.s_m.size), last)  # the steps' first points
+    ds, slope, reach, x_cap = _step_rows(grid, left, max_accel)
+    point_cap = _point_caps(grid, max_speed)
+    # mission point k: the step's start (k < K), the end of the last segment (k = K)
+    cap = np.append(np.minimum(point_cap[left], x_cap), point_cap[-1])
+    for j, wp in enumerate(mission.waypoints[1:-1], start=1):  # a joint: both sides, and interior v
+        k = int(grid.first[j]) - j
+        cap[k] = min(cap[k], point_cap[last[j - 1]], wp.speed_mps ** 2)
+    return _Steps(ds_m=ds, lines=Lines(slope, reach), cap=cap)
 
 
-def _backward(steps: _Steps, x_end: float) -> list[float]:
+def _backward(steps: _Steps, x_end: float) -> np.ndarray:
     """Each point's largest x from which the end (x_end) is reachable, braking hardest."""
-    cap = steps.cap.tolist()
-    hi = [0.0] * len(cap)
-    nxt = hi[-1] = min(cap[-1], x_end)
-    for k in range(len(cap) - 2, -1, -1):
-        best = cap[k]
-        for m, r in zip(steps.slope[k], steps.reach[k]):
-            if m > 0.0:
-                y = (nxt + r) / m
-                if y < best:
-                    best = y
-        nxt = hi[k] = best
-    return hi
+    cap = steps.cap
+    hi = sweep(steps.lines.inverted().reversed(), cap[-2::-1], cap[:0:-1], min(float(cap[-1]), x_end))
+    return np.array(hi[::-1])
 
 
-def _forward(steps: _Steps, hi: list[float], x_start: float) -> list[float]:
+def _forward(steps: _Steps, hi: np.ndarray, x_start: float) -> np.ndarray:
     """Accelerate as hard as the wheels allow, below the backward pass's bound."""
-    x = [x_start] * len(hi)
-    cur = x_start
-    for k in range(len(hi) - 1):
-        best = hi[k + 1]
-        for m, r in zip(steps.slope[k], steps.reach[k]):
-            y = m * cur + r
-            if y < best:
-                best = y
-        cur = x[k + 1] = best if best > 0.0 else 0.0
-    return x
+    return np.array(sweep(steps.lines, hi[1:], hi[:-1], x_start))
 
 
 def plan_fastest(mission: Mission, paths: Sequence[ArcLengthPath],
@@ -190,9 +180,8 @@ def plan_fastest(mission: Mission, paths: Sequence[ArcLengthPath],
     there (or than they can brake from before the next bound), if the last waypoint's speed
     cannot be reached, or if the path cannot be followed at all (a degenerate wheel layout).
     """
-    matrix = _inverse_matrix(mission)
-    grids = [segment_grid(p, q, matrix) for p, q in zip(paths, postures)]
-    steps = _mission_steps(mission, grids)
+    grid = mission_grid(paths, postures, _inverse_matrix(mission))
+    steps = _mission_steps(mission, grid)
     v_start, v_end = mission.waypoints[0].speed_mps, mission.waypoints[-1].speed_mps
     hi = _backward(steps, v_end * v_end)
     if v_start * v_start > hi[0] * (1.0 + 1e-9):
@@ -201,7 +190,7 @@ def plan_fastest(mission: Mission, paths: Sequence[ArcLengthPath],
             f"they can brake from in time (at most {math.sqrt(max(hi[0], 0.0)):.4g} m/s)",
             source=mission.source, field="waypoints[0].v",
             fix="lower the first waypoint's v, or raise [robot] max_wheel_speed / max_wheel_accel")
-    x = np.array(_forward(steps, hi, min(v_start * v_start, hi[0])))
+    x = _forward(steps, hi, min(v_start * v_start, float(hi[0])))
     if x[-1] < v_end * v_end * (1.0 - 1e-9):
         raise PlanningError(
             f"ends at v = {v_end:g} m/s, which the wheels cannot reach along this path (at most "
@@ -209,10 +198,10 @@ def plan_fastest(mission: Mission, paths: Sequence[ArcLengthPath],
             field=f"waypoints[{len(mission.waypoints) - 1}].v",
             fix="lower the last waypoint's v, or raise [robot] max_wheel_accel")
     x[-1] = v_end * v_end
-    return _laws(mission, paths, grids, steps, x)
+    return _laws(mission, paths, grid, steps, x)
 
 
-def _laws(mission: Mission, paths: Sequence[ArcLengthPath], grids: Sequence[SegmentGrid],
+def _laws(mission: Mission, paths: Sequence[ArcLengthPath], grid: MissionGrid,
           steps: _Steps, x: np.ndarray) -> list[FastestSpeed]:
     v = np.sqrt(x)
     ds = steps.ds_m
@@ -224,13 +213,12 @@ def _laws(mission: Mission, paths: Sequence[ArcLengthPath], grids: Sequence[Segm
                             "along the path", source=mission.source, field="robot.max_wheel_accel",
                             fix="check the wheel layout and limits, or smooth the path there")
     accel = (x[1:] - x[:-1]) / (2.0 * ds)
-    laws, lo = [], 0
-    for path, grid in zip(paths, grids):
-        hi = lo + grid.s_m.size - 1
+    laws = []
+    for i, path in enumerate(paths):
+        lo, hi = int(grid.first[i]) - i, int(grid.first[i + 1]) - i - 1   # its steps lo..hi-1
         t = np.concatenate([[0.0], np.cumsum(dt[lo:hi])])
-        laws.append(FastestSpeed(length_m=path.length_m, t_knots_s=t, s_knots_m=grid.s_m,
+        laws.append(FastestSpeed(length_m=path.length_m, t_knots_s=t, s_knots_m=grid.s_m[grid.segment(i)],
                                  v_knots_mps=v[lo:hi + 1].copy(), a_mps2=accel[lo:hi]))
-        lo = hi
     return laws
 
 

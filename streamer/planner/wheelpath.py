@@ -9,19 +9,20 @@ sdot is linear in it, so every wheel speed is
 
 with M the inverse kinematics (rad/s per m/s, m/s, rad/s), T and N the unit tangent and normal,
 kappa the signed curvature and theta(s) the posture: B holds the centripetal part and the
-rotation.  :func:`segment_grid` picks the grid in s for one segment and gives A and B on it.
+rotation.  :func:`mission_grid` picks the grid in s of every segment and gives A and B on it.
 
-The grid is equidistributed in the curve parameter u with a density that asks for at most
-``STEP_M`` of arc length, ``STEP_RAD`` of turn of the tangent and ``STEP_RAD`` of posture per
-step; it always holds the speed's stationary points of the curve (a cusp's apex: the path speed is
-zero there), with steps shrinking geometrically towards a sharp one.  Everything is elementwise
-numpy in a fixed order (no BLAS, no LAPACK), so the grid and its numbers are the same on every
-machine.  Pure numpy; no I/O.
+A segment's grid is equidistributed in the curve parameter u with a density that asks for at
+most ``STEP_M`` of arc length, ``STEP_RAD`` of turn of the tangent and ``STEP_RAD`` of posture
+per step; it always holds the curve's speed minima (a cusp's apex, where the path speed must be
+zero), with steps shrinking geometrically towards a sharp one.  The segments are done together
+(one numpy pass over all their points); everything is elementwise numpy in a fixed order (no
+BLAS, no LAPACK), so the grid and its numbers are the same on every machine.  Pure numpy; no I/O.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Sequence
 
 import numpy as np
 
@@ -31,74 +32,106 @@ from .pathposture import PathPosture
 STEP_M = 0.01         # arc length per grid step at most
 STEP_RAD = 0.02       # turn of the tangent, and of the posture, per grid step at most
 MIN_STEPS = 24        # per segment, however short and straight
-FINE_U = 1024         # samples of the density in u
+FINE_U = 512          # intervals of the density's samples in u
 SHARP_SPEED = 0.1     # a speed minimum below this fraction of the largest |P'| is refined
 REFINE_LEVELS = 12    # halvings towards a sharp speed minimum (a cusp)
+_U0 = np.linspace(0.0, 1.0, FINE_U + 1)
 
 
 @dataclass(frozen=True, eq=False)
-class SegmentGrid:
-    """Grid points k = 0..m of one segment: local arc length and the wheel coefficients."""
+class MissionGrid:
+    """The grid points of every segment, back to back (a joint's point once per segment)."""
 
-    s_m: np.ndarray          # (m + 1,) strictly increasing, 0 .. S
-    a_radpm: np.ndarray      # (m + 1, n): A_j, rad/s of wheel per m/s of path speed
-    b_radpm2: np.ndarray     # (m + 1, n): B_j = dA_j/ds
-    cusp: np.ndarray         # (m + 1,) bool: the tangent is undefined here (path speed must be 0)
+    s_m: np.ndarray        # (P,) arc length within the point's segment, strictly increasing there
+    a_radpm: np.ndarray    # (P, n): A_j, rad/s of wheel per m/s of path speed
+    b_radpm2: np.ndarray   # (P, n): B_j = dA_j/ds
+    cusp: np.ndarray       # (P,) bool: the tangent is undefined here (the path speed must be 0)
+    first: np.ndarray      # (segments + 1,) index of each segment's first point; P at the end
+
+    def segment(self, i: int) -> slice:
+        return slice(int(self.first[i]), int(self.first[i + 1]))
 
 
-def _density_grid_u(path: ArcLengthPath, posture: PathPosture) -> np.ndarray:
-    """Grid in u from the equidistributed density (see the module docstring), with the curve's
-    speed minima and the geometric refinement towards the sharp ones."""
-    curve = path.curve
-    minima = curve.speed_minima_u()
-    u0 = np.unique(np.concatenate([np.linspace(0.0, 1.0, FINE_U + 1), minima]))
-    d1, d2 = curve.d1_m(u0), curve.d2_m(u0)
-    speed = np.sqrt(d1[:, 0] * d1[:, 0] + d1[:, 1] * d1[:, 1])
-    cross = np.abs(d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0])
+def _power(paths: Sequence[ArcLengthPath]) -> np.ndarray:
+    """(segments, 6): P'(u) = a + b u + c u^2 per curve, as ax ay bx by cx cy."""
+    return np.array([np.ravel(p.curve.d1_power) for p in paths])
+
+
+def _derivatives(coef: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, ...]:
+    """(dx, dy, ddx, ddy) per u with its row of power coefficients ``coef`` (same leading shape)."""
+    ax, ay, bx, by, cx, cy = (coef[..., j] for j in range(6))
+    return (ax + u * (bx + u * cx), ay + u * (by + u * cy), bx + 2.0 * u * cx, by + 2.0 * u * cy)
+
+
+def _grid_u(paths: Sequence[ArcLengthPath], postures: Sequence[PathPosture],
+            coef: np.ndarray) -> list[np.ndarray]:
+    """Each segment's grid in u (see the module docstring)."""
+    dx, dy, ddx, ddy = _derivatives(coef[:, None, :], _U0[None, :])
+    speed = np.sqrt(dx * dx + dy * dy)
     with np.errstate(divide="ignore", invalid="ignore"):
-        turn = np.where(speed > 0.0, cross / (speed * speed), 0.0)
-    rate = np.abs(posture.rate_radpm(path.arc_length_m(u0)))
-    density = speed / STEP_M + (turn + rate * speed) / STEP_RAD
-    count = np.concatenate([[0.0], np.cumsum(0.5 * (density[1:] + density[:-1]) * np.diff(u0))])
-    steps = max(MIN_STEPS, int(np.ceil(count[-1])))
-    u = np.interp(np.linspace(0.0, count[-1], steps + 1), count, u0)
+        turn = np.where(speed > 0.0, np.abs(dx * ddy - dy * ddx) / (speed * speed), 0.0)
+    s0 = np.concatenate([np.zeros((len(paths), 1)),
+                         np.cumsum(0.5 * (speed[:, 1:] + speed[:, :-1]) / FINE_U, axis=1)], axis=1)
+    out = []
+    for j, (path, posture) in enumerate(zip(paths, postures)):
+        rate = np.abs(posture.rate_radpm(s0[j] * (path.length_m / s0[j, -1])))
+        density = speed[j] / STEP_M + (turn[j] + rate * speed[j]) / STEP_RAD
+        count = np.concatenate([[0.0], np.cumsum(0.5 * (density[1:] + density[:-1]) / FINE_U)])
+        steps = max(MIN_STEPS, int(np.ceil(count[-1])))
+        u = np.interp(np.linspace(0.0, count[-1], steps + 1), count, _U0)
+        out.append(np.unique(np.concatenate([u, _near_minima(path, float(speed[j].max()), steps)])))
+    return out
+
+
+def _near_minima(path: ArcLengthPath, top_speed_m: float, steps: int) -> np.ndarray:
+    """The curve's speed minima, and geometric steps towards the sharp ones (cusps)."""
+    minima = path.curve.speed_minima_u()
     extra = [minima]
-    top = float(speed.max())
     for um in minima.tolist():
-        if float(curve.speed_m(np.array(um))) < SHARP_SPEED * top:
-            k = int(np.searchsorted(u, um))
-            h = float(min(u[min(k, u.size - 1)] - u[max(k - 1, 0)], 1.0 / steps))
-            steps_down = h * 0.5 ** np.arange(1, REFINE_LEVELS + 1)
-            extra.append(np.concatenate([um - steps_down, um + steps_down]))
-    u = np.unique(np.clip(np.concatenate([u, *extra]), 0.0, 1.0))
-    return u
+        if float(path.curve.speed_m(np.array(um))) < SHARP_SPEED * top_speed_m:
+            down = 0.5 ** np.arange(1, REFINE_LEVELS + 1) / steps
+            extra.append(np.clip(np.concatenate([um - down, um + down]), 0.0, 1.0))
+    return np.concatenate(extra)
 
 
-def segment_grid(path: ArcLengthPath, posture: PathPosture, matrix: np.ndarray) -> SegmentGrid:
-    """The grid of one segment and A, B on it (``matrix``: the (n, 3) inverse kinematics)."""
-    u = _density_grid_u(path, posture)
-    s = path.arc_length_m(u)
-    s[0], s[-1] = 0.0, path.length_m
-    keep = np.concatenate([[True], np.diff(s) > 1e-12 * path.length_m])
-    keep[-1] = True
-    if not keep[-2] and u.size > 2:  # the end stays; drop the point just before it instead
-        keep[-2] = False
-    u, s = u[keep], s[keep]
-    s = np.maximum.accumulate(s)
-    d1 = path.curve.d1_m(u)
-    speed = np.sqrt(d1[:, 0] * d1[:, 0] + d1[:, 1] * d1[:, 1])
-    kappa = path.curve.curvature_per_m(u)
-    cusp = ~np.isfinite(kappa)
-    safe = np.where(speed > 0.0, speed, 1.0)
-    tx, ty = np.where(cusp, 0.0, d1[:, 0] / safe), np.where(cusp, 0.0, d1[:, 1] / safe)
-    theta = posture.theta_rad(s)
-    rate, bend = posture.rate_radpm(s), posture.curvature_radpm2(s)
+def _arc_lengths(paths: Sequence[ArcLengthPath], grids_u: list[np.ndarray]
+                 ) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """Each grid in u and its arc lengths, strictly increasing (points closer than 1e-12 S to
+    the one before are dropped; the end stays)."""
+    out_u, out_s = [], []
+    for path, u in zip(paths, grids_u):
+        s = path.arc_length_m(u)
+        s[0], s[-1] = 0.0, path.length_m
+        keep = np.concatenate([[True], np.diff(s) > 1e-12 * path.length_m])
+        if not keep[-1]:
+            keep[-2], keep[-1] = False, True
+        out_u.append(u[keep])
+        out_s.append(s[keep])
+    return out_u, out_s
+
+
+def mission_grid(paths: Sequence[ArcLengthPath], postures: Sequence[PathPosture],
+                 matrix: np.ndarray) -> MissionGrid:
+    """The grid of every segment and A, B on it (``matrix``: the (n, 3) inverse kinematics)."""
+    coef = _power(paths)
+    grids_u, grids_s = _arc_lengths(paths, _grid_u(paths, postures, coef))
+    first = np.cumsum([0] + [u.size for u in grids_u])
+    owner = np.repeat(np.arange(len(paths)), np.diff(first))
+    u, s = np.concatenate(grids_u), np.concatenate(grids_s)
+    theta, rate, bend = (np.concatenate(parts) for parts in zip(*(
+        (q.theta_rad(g), q.rate_radpm(g), q.curvature_radpm2(g)) for q, g in zip(postures, grids_s))))
+    dx, dy, ddx, ddy = _derivatives(coef[owner], u)
+    speed = np.sqrt(dx * dx + dy * dy)
+    cusp = speed == 0.0
+    safe = np.where(cusp, 1.0, speed)
+    kappa = np.where(cusp, 0.0, (dx * ddy - dy * ddx) / (safe * safe * safe))
+    tx, ty = dx / safe, dy / safe
     c, sn = np.cos(theta), np.sin(theta)
     tbx, tby = c * tx + sn * ty, c * ty - sn * tx      # R(-theta) T, the tangent in the body
-    turn = np.where(cusp, 0.0, kappa) - rate           # how fast the body tangent turns per m
+    turn = kappa - rate                                # how fast the body tangent turns per m
     a = np.empty((u.size, matrix.shape[0]))
     b = np.empty_like(a)
     for j, (mx, my, mw) in enumerate(matrix.tolist()):
         a[:, j] = mx * tbx + my * tby + mw * rate
         b[:, j] = turn * (my * tbx - mx * tby) + mw * bend  # R(-theta) N = (-tby, tbx)
-    return SegmentGrid(s_m=s, a_radpm=a, b_radpm2=b, cusp=cusp)
+    return MissionGrid(s_m=s, a_radpm=a, b_radpm2=b, cusp=cusp, first=first)
