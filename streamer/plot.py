@@ -72,7 +72,7 @@ def data_from_mission(mission: Mission, rate_hz: float | None = None, *,
                  "(--scale-time)" if report.stretched else "")
     return _data(table, f"{Path(mission.source).name}: {len(mission.waypoints)} waypoints "
                         f"(0..{len(mission.waypoints) - 1}), {mission.robot.kind}, "
-                        f"T = {report.duration_s:.3f} s{stretched}",
+                        f"speed {mission.path.speed}, T = {report.duration_s:.3f} s{stretched}",
                  s_m=samples.s_m, speed_mps=samples.speed_mps, accel_mps2=samples.accel_mps2,
                  heading_rad=np.where(moving, samples.heading_rad, np.nan),
                  curvature_per_m=np.where(moving, kappa, np.nan),

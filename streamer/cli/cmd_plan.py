@@ -9,6 +9,8 @@ stretches time to fit or ``--allow-violations`` says to write it anyway.
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import math
 
 import numpy as np
 
@@ -29,8 +31,9 @@ from .planopts import (add_plan_options, add_segments_option, omitted_line, pick
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("plan", help="plan a mission and write the setpoint table",
-                       description="Plan a mission (Bezier path, sinusoidal speed law, posture) "
-                                   "and write the sampled table as .npz.")
+                       description="Plan a mission (Bezier path, speed law: the paper's sinusoidal "
+                                   "one or the fastest the wheel limits allow, posture) and write "
+                                   "the sampled table as .npz.")
     p.add_argument("mission", help="mission file (TOML)")
     p.add_argument("-o", "--output", required=True, help="table file to write (.npz)")
     p.add_argument("--rate", help="table rate in Hz, 1..20000, at least 100 for the native protocol "
@@ -69,6 +72,29 @@ def segment_summary_lines(trajectory: Trajectory, shown: list[int] | None = None
     lines.append(f"total {len(trajectory.segments)} segments, {total_m:.4f} m in "
                  f"{trajectory.duration_s:.4f} s")
     return lines
+
+
+def law_comparison_line(mission: Mission, report: PlanReport, rate_hz: float) -> list[str]:
+    """For a ``fastest`` plan: its traverse time, and the paper's law's for the same waypoints
+    (same path and posture law, in time), when that law can plan them within the wheel limits."""
+    if mission.path.speed != "fastest":
+        return []
+    head = f"fastest: {report.duration_s:.2f} s; the paper's law: "
+    if any(not math.isfinite(wp.speed_mps) for wp in mission.waypoints):
+        return [head + "needs a v at every waypoint"]
+    wps = mission.waypoints
+    stops = [i for i, (a, b) in enumerate(zip(wps, wps[1:])) if a.speed_mps + b.speed_mps <= 0.0]
+    if stops:
+        return [head + f"undefined (v = 0 at both ends of segment {stops[0]})"]
+    paper = dataclasses.replace(mission, path=dataclasses.replace(mission.path, speed="paper"))
+    try:
+        _table, paper_report = build_table(paper, rate_hz=rate_hz, scale_time=False)
+    except PlanningError as err:
+        return [head + f"cannot plan these waypoints ({err.message})"]
+    if not paper_report.ok:
+        worst = max(segment_badness(paper_report))
+        return [head + f"{paper_report.duration_s:.2f} s, over the wheel limits (x{worst:.3f})"]
+    return [head + f"{paper_report.duration_s:.2f} s"]
 
 
 def limit_table_lines(report: PlanReport, shown: list[int] | None = None) -> list[str]:
@@ -131,7 +157,8 @@ def run(args: argparse.Namespace) -> int:
                                 scale_time=True if args.scale_time else None, **options)
     print_warnings(report)
     shown = pick_segments(len(report.trajectory.segments), segment_badness(report), args.segments)
-    for line in [*segment_summary_lines(report.trajectory, shown), *limit_table_lines(report, shown),
+    for line in [*segment_summary_lines(report.trajectory, shown),
+                 *law_comparison_line(mission, report, rate_hz), *limit_table_lines(report, shown),
                  *stretch_lines(report), payload_line(table)]:
         print(line)
     if not report.ok and not args.allow_violations:

@@ -29,7 +29,7 @@ from typing import Sequence
 
 import numpy as np
 
-from ..errors import PlanningError
+from ..errors import InternalError, PlanningError
 from ..kinematics import Kinematics
 from ..mission import Mission
 from .bezier import ArcLengthPath
@@ -102,6 +102,7 @@ class FastestSpeed:
 class _Steps:
     """The mission's grid steps (all segments back to back): the forward and backward maps."""
 
+    left: np.ndarray           # (K,) the grid point each step starts at (it ends at the next)
     ds_m: np.ndarray           # (K,)
     lines: Lines               # (K, R): x_{k+1} <= slope x_k + reach, one row per wheel bound
     cap: np.ndarray            # (K + 1,) largest x at each point (speed limit, waypoint v, accel)
@@ -157,7 +158,7 @@ def _mission_steps(mission: Mission, grid: MissionGrid) -> _Steps:
     for j, wp in enumerate(mission.waypoints[1:-1], start=1):  # a joint: both sides, and interior v
         k = int(grid.first[j]) - j
         cap[k] = min(cap[k], point_cap[last[j - 1]], wp.speed_mps ** 2)
-    return _Steps(ds_m=ds, lines=Lines(slope, reach), cap=cap)
+    return _Steps(left=left, ds_m=ds, lines=Lines(slope, reach), cap=cap)
 
 
 def _backward(steps: _Steps, x_end: float) -> np.ndarray:
@@ -198,7 +199,30 @@ def plan_fastest(mission: Mission, paths: Sequence[ArcLengthPath],
             field=f"waypoints[{len(mission.waypoints) - 1}].v",
             fix="lower the last waypoint's v, or raise [robot] max_wheel_accel")
     x[-1] = v_end * v_end
-    return _laws(mission, paths, grid, steps, x)
+    laws = _laws(mission, paths, grid, steps, x)
+    _check_limits(mission, grid, steps, x)
+    return laws
+
+
+def _check_limits(mission: Mission, grid: MissionGrid, steps: _Steps, x: np.ndarray) -> None:
+    """The plan's own check: every wheel within the robot's limits at both ends of every step.
+
+    Raises :class:`InternalError` (a bug, not bad input) naming the first step that is not."""
+    left, right = steps.left, steps.left + 1
+    u = (x[1:] - x[:-1]) / (2.0 * steps.ds_m)
+    a, b = grid.a_radpm, grid.b_radpm2
+    speed = np.abs(a[left]) * np.sqrt(x[:-1])[:, None]
+    accel = np.maximum(np.abs(a[left] * u[:, None] + b[left] * x[:-1, None]),
+                       np.abs(a[right] * u[:, None] + b[right] * x[1:, None]))
+    robot = mission.robot
+    bad = ((speed.max(axis=1) > robot.max_wheel_speed_radps * (1.0 + 1e-9))
+           | (accel.max(axis=1) > robot.max_wheel_accel_radps2 * (1.0 + 1e-9)))
+    if bad.any():
+        k = int(np.argmax(bad))
+        raise InternalError(f"the fastest plan of {mission.source} breaks the wheel limits it was "
+                            f"planned within at step {k} ({float(np.sum(steps.ds_m[:k])):.6g} m along "
+                            f"the path): wheel speed {float(speed[k].max()):.6g} rad/s, accel "
+                            f"{float(accel[k].max()):.6g} rad/s^2")
 
 
 def _laws(mission: Mission, paths: Sequence[ArcLengthPath], grid: MissionGrid,

@@ -49,7 +49,7 @@ def _envelope(lines: Lines, top: np.ndarray) -> tuple[list[float], ...]:
         i0 = np.argmin(q, axis=1)
         i1 = np.argmin(m * top[:, None] + q, axis=1)
         m0, q0, m1, q1 = m[steps, i0], q[steps, i0], m[steps, i1], q[steps, i1]
-        two = (i0 != i1) & np.isfinite(q0) & np.isfinite(q1)
+        two = (i0 != i1) & (m0 != m1) & np.isfinite(q0) & np.isfinite(q1)
         cross = np.where(two, (q1 - q0) / np.where(two, m0 - m1, 1.0), 0.0)
         level = m0 * cross + q0
         below = (m * cross[:, None] + q).min(axis=1) < level - _ENVELOPE_RTOL * np.abs(level)

@@ -35,6 +35,7 @@ MIN_STEPS = 24        # per segment, however short and straight
 FINE_U = 512          # intervals of the density's samples in u
 SHARP_SPEED = 0.1     # a speed minimum below this fraction of the largest |P'| is refined
 REFINE_LEVELS = 12    # halvings towards a sharp speed minimum (a cusp)
+CUSP_SPEED = 1e-9     # |P'| below this fraction of the size of the curve's derivative: a cusp
 _U0 = np.linspace(0.0, 1.0, FINE_U + 1)
 
 
@@ -65,18 +66,21 @@ def _derivatives(coef: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, ...]:
 
 def _grid_u(paths: Sequence[ArcLengthPath], postures: Sequence[PathPosture],
             coef: np.ndarray) -> list[np.ndarray]:
-    """Each segment's grid in u (see the module docstring)."""
-    dx, dy, ddx, ddy = _derivatives(coef[:, None, :], _U0[None, :])
+    """Each segment's grid in u (see the module docstring): the steps each fine interval of u
+    needs (its arc length, the angle between the tangents at its ends, its turn of posture) are
+    added up and spread evenly."""
+    dx, dy, _, _ = _derivatives(coef[:, None, :], _U0[None, :])
     speed = np.sqrt(dx * dx + dy * dy)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        turn = np.where(speed > 0.0, np.abs(dx * ddy - dy * ddx) / (speed * speed), 0.0)
-    s0 = np.concatenate([np.zeros((len(paths), 1)),
-                         np.cumsum(0.5 * (speed[:, 1:] + speed[:, :-1]) / FINE_U, axis=1)], axis=1)
+    ds = 0.5 * (speed[:, 1:] + speed[:, :-1]) / FINE_U
+    # at a cusp the tangent flips within one fine interval: at most pi, however small |P'| is
+    turn = np.abs(np.arctan2(dx[:, :-1] * dy[:, 1:] - dy[:, :-1] * dx[:, 1:],
+                             dx[:, :-1] * dx[:, 1:] + dy[:, :-1] * dy[:, 1:]))
+    s0 = np.concatenate([np.zeros((len(paths), 1)), np.cumsum(ds, axis=1)], axis=1)
     out = []
     for j, (path, posture) in enumerate(zip(paths, postures)):
-        rate = np.abs(posture.rate_radpm(s0[j] * (path.length_m / s0[j, -1])))
-        density = speed[j] / STEP_M + (turn[j] + rate * speed[j]) / STEP_RAD
-        count = np.concatenate([[0.0], np.cumsum(0.5 * (density[1:] + density[:-1]) / FINE_U)])
+        theta = posture.theta_rad(s0[j] * (path.length_m / s0[j, -1]))
+        need = ds[j] / STEP_M + (turn[j] + np.abs(np.diff(theta))) / STEP_RAD
+        count = np.concatenate([[0.0], np.cumsum(need)])
         steps = max(MIN_STEPS, int(np.ceil(count[-1])))
         u = np.interp(np.linspace(0.0, count[-1], steps + 1), count, _U0)
         out.append(np.unique(np.concatenate([u, _near_minima(path, float(speed[j].max()), steps)])))
@@ -96,13 +100,15 @@ def _near_minima(path: ArcLengthPath, top_speed_m: float, steps: int) -> np.ndar
 
 def _arc_lengths(paths: Sequence[ArcLengthPath], grids_u: list[np.ndarray]
                  ) -> tuple[list[np.ndarray], list[np.ndarray]]:
-    """Each grid in u and its arc lengths, strictly increasing (points closer than 1e-12 S to
-    the one before are dropped; the end stays)."""
+    """Each grid in u and its arc lengths, strictly increasing: a point with no arc length
+    after the one before is dropped (next to a cusp the refinement's steps are ~1e-12 m), except
+    a speed minimum or the end, which stays in place of the one before."""
     out_u, out_s = [], []
     for path, u in zip(paths, grids_u):
         s = path.arc_length_m(u)
         s[0], s[-1] = 0.0, path.length_m
-        keep = np.concatenate([[True], np.diff(s) > 1e-12 * path.length_m])
+        s = np.maximum.accumulate(s)
+        keep = np.concatenate([[True], np.diff(s) > 0.0])
         if not keep[-1]:
             keep[-2], keep[-1] = False, True
         out_u.append(u[keep])
@@ -122,7 +128,10 @@ def mission_grid(paths: Sequence[ArcLengthPath], postures: Sequence[PathPosture]
         (q.theta_rad(g), q.rate_radpm(g), q.curvature_radpm2(g)) for q, g in zip(postures, grids_s))))
     dx, dy, ddx, ddy = _derivatives(coef[owner], u)
     speed = np.sqrt(dx * dx + dy * dy)
-    cusp = speed == 0.0
+    # where |P'| is down to rounding the tangent's direction is lost: the apex of a cusp, where
+    # the path speed must be zero anyway (its curvature is unbounded)
+    top = np.array([float(np.abs(np.ravel(p.curve.d1_power)).sum()) for p in paths])
+    cusp = speed <= CUSP_SPEED * top[owner]
     safe = np.where(cusp, 1.0, speed)
     kappa = np.where(cusp, 0.0, (dx * ddy - dy * ddx) / (safe * safe * safe))
     tx, ty = dx / safe, dy / safe
