@@ -35,9 +35,10 @@ from ..mission import Mission
 from .bezier import ArcLengthPath
 from .pathposture import PathPosture
 from .reachability import Lines, sweep
-from .wheelpath import MissionGrid, mission_grid
+from .wheelpath import MERGE_U, GridError, MissionGrid, WheelModel, mission_grid
 
 MARGIN = 2e-3   # the limits planned for are max_wheel_speed and max_wheel_accel times 1 - MARGIN
+REFINE_ROUNDS = 4  # halvings of the steps whose wheels bulge past the margin between their ends
 ZERO_ALPHA = 1e-6  # |A_j| below this fraction of the largest |A| at a point: u does not move wheel j
 
 
@@ -177,12 +178,45 @@ def plan_fastest(mission: Mission, paths: Sequence[ArcLengthPath],
                  postures: Sequence[PathPosture]) -> list[FastestSpeed]:
     """The fastest law of every segment (see the module docstring).
 
+    The grid is refined where the wheels between two grid points (at the step's midpoint)
+    come closer to a limit than ``MARGIN / 2``: the step is halved and the passes rerun, at
+    most ``REFINE_ROUNDS`` times.
+
     Raises :class:`PlanningError` if the first waypoint's speed is more than the wheels allow
     there (or than they can brake from before the next bound), if the last waypoint's speed
     cannot be reached, or if the path cannot be followed at all (a degenerate wheel layout).
     """
-    grid = mission_grid(paths, postures, _inverse_matrix(mission))
-    steps = _mission_steps(mission, grid)
+    model = WheelModel(paths, postures, _inverse_matrix(mission))
+    extra: list[np.ndarray] = [np.zeros(0)] * len(paths)
+    for _ in range(REFINE_ROUNDS + 1):
+        grid = _grid(mission, model, extra)
+        steps = _mission_steps(mission, grid)
+        x = _passes(mission, steps)
+        split = _bulging_steps(mission, model, grid, steps, x)
+        if not split.any():
+            break
+        mid = 0.5 * (grid.u[steps.left[split]] + grid.u[steps.left[split] + 1])
+        owner = grid.owner[steps.left[split]]
+        extra = [np.concatenate([e, mid[owner == j]]) for j, e in enumerate(extra)]
+    laws = _laws(mission, paths, grid, steps, x)
+    _check_limits(mission, grid, steps, x)
+    return laws
+
+
+def _grid(mission: Mission, model: WheelModel, extra: list[np.ndarray]) -> MissionGrid:
+    try:
+        return mission_grid(model, extra)
+    except GridError as err:
+        i = err.segment
+        raise PlanningError(
+            f"segment {i} (waypoints[{i}] -> waypoints[{i + 1}]) turns so fast along the path that "
+            f"it would need {err.steps:.3g} grid steps (the posture turns omega / v per metre at "
+            "a waypoint)", source=mission.source, field=f"waypoints[{i}].omega",
+            fix="lower the waypoints' omega or raise their v") from err
+
+
+def _passes(mission: Mission, steps: _Steps) -> np.ndarray:
+    """x at every point: the backward pass, then the forward pass; the boundary speeds checked."""
     v_start, v_end = mission.waypoints[0].speed_mps, mission.waypoints[-1].speed_mps
     hi = _backward(steps, v_end * v_end)
     if v_start * v_start > hi[0] * (1.0 + 1e-9):
@@ -199,9 +233,29 @@ def plan_fastest(mission: Mission, paths: Sequence[ArcLengthPath],
             field=f"waypoints[{len(mission.waypoints) - 1}].v",
             fix="lower the last waypoint's v, or raise [robot] max_wheel_accel")
     x[-1] = v_end * v_end
-    laws = _laws(mission, paths, grid, steps, x)
-    _check_limits(mission, grid, steps, x)
-    return laws
+    return x
+
+
+def _bulging_steps(mission: Mission, model: WheelModel, grid: MissionGrid, steps: _Steps,
+                   x: np.ndarray) -> np.ndarray:
+    """The steps whose wheels at the midpoint (in u) are within MARGIN / 2 of a limit: between
+    its ends a wheel's acceleration A(s) u + B(s) x(s) is not linear in s."""
+    left = steps.left
+    wide = grid.u[left + 1] - grid.u[left] > 4.0 * MERGE_U
+    pick = np.flatnonzero(wide)
+    lo, hi = left[pick], left[pick] + 1
+    u_mid = 0.5 * (grid.u[lo] + grid.u[hi])
+    owner = grid.owner[lo]
+    s_mid = model.arc_length_m(owner, u_mid)
+    a, b, _ = model.coefficients(owner, u_mid, s_mid)
+    accel = (x[pick + 1] - x[pick]) / (2.0 * steps.ds_m[pick])
+    x_mid = np.maximum(x[pick] + 2.0 * accel * (s_mid - grid.s_m[lo]), 0.0)
+    robot = mission.robot
+    speed_ratio = np.abs(a).max(axis=1) * np.sqrt(x_mid) / robot.max_wheel_speed_radps
+    accel_ratio = np.abs(a * accel[:, None] + b * x_mid[:, None]).max(axis=1) / robot.max_wheel_accel_radps2
+    split = np.zeros(left.size, dtype=bool)
+    split[pick] = np.maximum(speed_ratio, accel_ratio) > 1.0 - 0.5 * MARGIN
+    return split
 
 
 def _check_limits(mission: Mission, grid: MissionGrid, steps: _Steps, x: np.ndarray) -> None:

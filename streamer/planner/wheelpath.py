@@ -35,19 +35,31 @@ MIN_STEPS = 24        # per segment, however short and straight
 FINE_U = 512          # intervals of the density's samples in u
 SHARP_SPEED = 0.1     # a speed minimum below this fraction of the largest |P'| is refined
 REFINE_LEVELS = 12    # halvings towards a sharp speed minimum (a cusp)
+MERGE_U = 1e-9        # grid points closer than this in u are one
 CUSP_SPEED = 1e-9     # |P'| below this fraction of the size of the curve's derivative: a cusp
+MAX_STEPS = 1_000_000  # per segment: more is a posture turning absurdly fast along the path
 _U0 = np.linspace(0.0, 1.0, FINE_U + 1)
+
+
+class GridError(Exception):
+    """A segment would need more than MAX_STEPS grid steps (``segment``, ``steps``)."""
+
+    def __init__(self, segment: int, steps: float) -> None:
+        super().__init__(f"segment {segment} needs {steps:.3g} grid steps")
+        self.segment, self.steps = segment, steps
 
 
 @dataclass(frozen=True, eq=False)
 class MissionGrid:
     """The grid points of every segment, back to back (a joint's point once per segment)."""
 
+    u: np.ndarray          # (P,) curve parameter
     s_m: np.ndarray        # (P,) arc length within the point's segment, strictly increasing there
     a_radpm: np.ndarray    # (P, n): A_j, rad/s of wheel per m/s of path speed
     b_radpm2: np.ndarray   # (P, n): B_j = dA_j/ds
     cusp: np.ndarray       # (P,) bool: the tangent is undefined here (the path speed must be 0)
     first: np.ndarray      # (segments + 1,) index of each segment's first point; P at the end
+    owner: np.ndarray      # (P,) the point's segment
 
     def segment(self, i: int) -> slice:
         return slice(int(self.first[i]), int(self.first[i + 1]))
@@ -81,10 +93,33 @@ def _grid_u(paths: Sequence[ArcLengthPath], postures: Sequence[PathPosture],
         theta = posture.theta_rad(s0[j] * (path.length_m / s0[j, -1]))
         need = ds[j] / STEP_M + (turn[j] + np.abs(np.diff(theta))) / STEP_RAD
         count = np.concatenate([[0.0], np.cumsum(need)])
+        if not count[-1] <= MAX_STEPS:
+            raise GridError(j, float(count[-1]))
         steps = max(MIN_STEPS, int(np.ceil(count[-1])))
         u = np.interp(np.linspace(0.0, count[-1], steps + 1), count, _U0)
-        out.append(np.unique(np.concatenate([u, _near_minima(path, float(speed[j].max()), steps)])))
+        out.append(_merged(u, _near_minima(path, float(speed[j].max()), steps)))
     return out
+
+
+def _merged(u: np.ndarray, extra: np.ndarray) -> np.ndarray:
+    """The grid ``u`` with the points ``extra`` (the speed minima first: they stay); a point
+    within MERGE_U of the one before it is dropped (a step that short has no acceleration worth
+    the name: x_{k+1} - x_k would be rounding over it), but never an extra one or an end."""
+    points = np.concatenate([extra, u])
+    fixed = np.concatenate([np.ones(extra.size, bool), np.zeros(u.size, bool)])
+    fixed[extra.size] = fixed[-1] = True                   # u = 0 and u = 1
+    order = np.lexsort((~fixed, points))                  # equal points: the fixed one first
+    points, fixed = points[order], fixed[order]
+    keep = np.ones(points.size, bool)
+    last = 0
+    for k in range(1, points.size):
+        if points[k] - points[last] > MERGE_U:
+            last = k
+        elif fixed[k] and not fixed[last]:
+            keep[last], last = False, k
+        else:
+            keep[k] = False
+    return points[keep]
 
 
 def _near_minima(path: ArcLengthPath, top_speed_m: float, steps: int) -> np.ndarray:
@@ -116,31 +151,61 @@ def _arc_lengths(paths: Sequence[ArcLengthPath], grids_u: list[np.ndarray]
     return out_u, out_s
 
 
-def mission_grid(paths: Sequence[ArcLengthPath], postures: Sequence[PathPosture],
-                 matrix: np.ndarray) -> MissionGrid:
-    """The grid of every segment and A, B on it (``matrix``: the (n, 3) inverse kinematics)."""
-    coef = _power(paths)
-    grids_u, grids_s = _arc_lengths(paths, _grid_u(paths, postures, coef))
+@dataclass(frozen=True, eq=False)
+class WheelModel:
+    """A and B anywhere on the mission's segments: their paths, postures and the kinematics."""
+
+    paths: Sequence[ArcLengthPath]
+    postures: Sequence[PathPosture]
+    matrix: np.ndarray   # (n, 3) inverse kinematics
+
+    def coefficients(self, owner: np.ndarray, u: np.ndarray, s_m: np.ndarray
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(A, B, cusp) at curve parameters ``u`` (arc length ``s_m``) of segments ``owner``."""
+        coef = _power(self.paths)
+        theta, rate, bend = np.empty_like(u), np.empty_like(u), np.empty_like(u)
+        for j, q in enumerate(self.postures):
+            pick = owner == j
+            g = s_m[pick]
+            theta[pick], rate[pick], bend[pick] = q.theta_rad(g), q.rate_radpm(g), q.curvature_radpm2(g)
+        dx, dy, ddx, ddy = _derivatives(coef[owner], u)
+        speed = np.sqrt(dx * dx + dy * dy)
+        # where |P'| is down to rounding the tangent's direction is lost: the apex of a cusp,
+        # where the path speed must be zero anyway (its curvature is unbounded)
+        top = np.abs(coef).sum(axis=1)
+        cusp = speed <= CUSP_SPEED * top[owner]
+        safe = np.where(cusp, 1.0, speed)
+        kappa = np.where(cusp, 0.0, (dx * ddy - dy * ddx) / (safe * safe * safe))
+        tx, ty = dx / safe, dy / safe
+        c, sn = np.cos(theta), np.sin(theta)
+        tbx, tby = c * tx + sn * ty, c * ty - sn * tx      # R(-theta) T, the tangent in the body
+        turn = kappa - rate                                # how fast the body tangent turns per m
+        a = np.empty((u.size, self.matrix.shape[0]))
+        b = np.empty_like(a)
+        for j, (mx, my, mw) in enumerate(self.matrix.tolist()):
+            a[:, j] = mx * tbx + my * tby + mw * rate
+            b[:, j] = turn * (my * tbx - mx * tby) + mw * bend  # R(-theta) N = (-tby, tbx)
+        return a, b, cusp
+
+    def arc_length_m(self, owner: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """Arc length within its segment of each (owner, u)."""
+        s = np.empty_like(u)
+        for j, path in enumerate(self.paths):
+            pick = owner == j
+            s[pick] = path.arc_length_m(u[pick])
+        return s
+
+
+def mission_grid(model: WheelModel, extra_u: Sequence[np.ndarray] | None = None) -> MissionGrid:
+    """The grid of every segment and A, B on it; ``extra_u`` (per segment) are kept in the grid
+    besides its own points (a refinement)."""
+    paths = model.paths
+    base = _grid_u(paths, model.postures, _power(paths))
+    if extra_u is not None:
+        base = [_merged(u, np.asarray(e, dtype=float)) for u, e in zip(base, extra_u)]
+    grids_u, grids_s = _arc_lengths(paths, base)
     first = np.cumsum([0] + [u.size for u in grids_u])
     owner = np.repeat(np.arange(len(paths)), np.diff(first))
     u, s = np.concatenate(grids_u), np.concatenate(grids_s)
-    theta, rate, bend = (np.concatenate(parts) for parts in zip(*(
-        (q.theta_rad(g), q.rate_radpm(g), q.curvature_radpm2(g)) for q, g in zip(postures, grids_s))))
-    dx, dy, ddx, ddy = _derivatives(coef[owner], u)
-    speed = np.sqrt(dx * dx + dy * dy)
-    # where |P'| is down to rounding the tangent's direction is lost: the apex of a cusp, where
-    # the path speed must be zero anyway (its curvature is unbounded)
-    top = np.array([float(np.abs(np.ravel(p.curve.d1_power)).sum()) for p in paths])
-    cusp = speed <= CUSP_SPEED * top[owner]
-    safe = np.where(cusp, 1.0, speed)
-    kappa = np.where(cusp, 0.0, (dx * ddy - dy * ddx) / (safe * safe * safe))
-    tx, ty = dx / safe, dy / safe
-    c, sn = np.cos(theta), np.sin(theta)
-    tbx, tby = c * tx + sn * ty, c * ty - sn * tx      # R(-theta) T, the tangent in the body
-    turn = kappa - rate                                # how fast the body tangent turns per m
-    a = np.empty((u.size, matrix.shape[0]))
-    b = np.empty_like(a)
-    for j, (mx, my, mw) in enumerate(matrix.tolist()):
-        a[:, j] = mx * tbx + my * tby + mw * rate
-        b[:, j] = turn * (my * tbx - mx * tby) + mw * bend  # R(-theta) N = (-tby, tbx)
-    return MissionGrid(s_m=s, a_radpm=a, b_radpm2=b, cusp=cusp, first=first)
+    a, b, cusp = model.coefficients(owner, u, s)
+    return MissionGrid(u=u, s_m=s, a_radpm=a, b_radpm2=b, cusp=cusp, first=first, owner=owner)
