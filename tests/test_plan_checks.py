@@ -197,6 +197,10 @@ def test_plan_column_names_say_what_they_measure(tmp_path: Path) -> None:
     assert "body|omega|/(rad/s)" in header and "peak|w|" not in proc.stdout
     # the body column is the posture rate: Table 3 turns 30 -> 60 deg in segment 1 only
     rows = [ln.split() for ln in proc.stdout.splitlines()[1:7]]
-    omega = [float(r[6]) for r in rows]
+    omega = [float(r[5]) for r in rows]
     assert omega[1] > 0.1 and all(w == 0.0 for k, w in enumerate(omega) if k != 1)
+    # the speed law says itself what it is: the paper's, with its A of Eq. 23 (S = 3.39 m from
+    # rest to 2 m/s: A = pi (2^2 - 0) / (4 S) = 0.926 m/s^2)
+    assert header.endswith("speed law") and all(r[7] == "paper" for r in rows)
+    assert "A = 0.9264 m/s^2" in proc.stdout.splitlines()[1]
     assert "wheel|w|/(rad/s)" in proc.stdout

@@ -216,6 +216,44 @@ def test_a_posture_turning_absurdly_fast_along_the_path_is_refused_naming_the_om
     assert err.value.field == "waypoints[0].omega"
 
 
+# ------------------------------------------------------------------ max_wheel_jerk
+
+def _table_jerk(table, joints_s: np.ndarray) -> float:
+    """Largest |second difference| of the wheel speeds times rate^2, two rows clear of a joint."""
+    jerk = np.abs(np.diff(table.wheel_radps, n=2, axis=0)) * table.rate_hz ** 2
+    near = np.zeros(jerk.shape[0], dtype=bool)
+    for t in joints_s:
+        k = int(round(t * table.rate_hz))
+        near[max(k - 3, 0):k + 2] = True
+    return float(jerk[~near].max())
+
+
+@pytest.mark.parametrize("name", ["table3"])
+def test_max_wheel_jerk_holds_in_the_table_where_the_unsmoothed_plan_breaks_it(name):
+    doc = fastest_doc(name)
+    doc["robot"]["max_wheel_jerk"] = 20000.0
+    smooth = parse_mission(to_toml(doc).encode(), source="jerk.toml")
+    rough = fastest_mission(name)
+    (t_smooth, r_smooth), (t_rough, r_rough) = build_table(smooth), build_table(rough)
+    assert r_smooth.ok and r_rough.ok
+    joints = [np.array([s.t0_s for s in r.trajectory.segments[1:]]) for r in (r_smooth, r_rough)]
+    assert _table_jerk(t_rough, joints[1]) > 5 * 20000.0   # bang-bang: steps in acceleration
+    assert _table_jerk(t_smooth, joints[0]) <= 20000.0 * 1.01
+    assert r_rough.duration_s < r_smooth.duration_s < 1.2 * r_rough.duration_s
+    ends = r_smooth.trajectory.sample(np.array([0.0, r_smooth.duration_s]))
+    assert ends.speed_mps.tolist() == pytest.approx([0.0, 0.0], abs=1e-12)
+    for seg, wp in zip(r_smooth.trajectory.segments[1:], smooth.waypoints[1:-1]):
+        assert seg.v_s_mps <= wp.speed_mps * (1 + 1e-9)  # the interior bounds still hold
+
+
+def test_max_wheel_jerk_needs_the_ends_at_rest():
+    doc = fastest_doc("fig2")  # 10 cm/s at both ends
+    doc["robot"]["max_wheel_jerk"] = 20000.0
+    with pytest.raises(PlanningError, match="rest to rest") as err:
+        plan_trajectory(parse_mission(to_toml(doc).encode(), source="jerk.toml"))
+    assert err.value.field == "waypoints[0].v"
+
+
 # ------------------------------------------------------------------ random missions
 
 @st.composite

@@ -47,7 +47,7 @@ def test_segment_lengths_and_durations_of_the_papers_tables(name):
         length = independent_length_m(a, b, *mission.segment_d(seg.index))
         assert seg.length_m == pytest.approx(length, rel=1e-9)
         assert seg.duration_s == pytest.approx(2 * length / (a.speed_mps + b.speed_mps), rel=1e-9)
-        assert seg.accel_amp_mps2 == pytest.approx(math.pi * (b.speed_mps**2 - a.speed_mps**2) / (4 * length))
+        assert seg.speed.accel_amp_mps2 == pytest.approx(math.pi * (b.speed_mps**2 - a.speed_mps**2) / (4 * length))
     assert traj.duration_s == pytest.approx(sum(s.duration_s for s in traj.segments), rel=1e-14)
 
 

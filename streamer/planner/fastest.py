@@ -1,45 +1,26 @@
 """``[path] speed = "fastest"``: the time-optimal speed along the fixed path under the wheel limits.
 
 The path (Eq. 7-10) and the posture (a function of s, ``pathposture``) are fixed; what is left
-is the path speed.  On the grid of ``wheelpath`` (points s_k, x_k = sdot^2, one constant path
-acceleration u_k per step, so x_{k+1} = x_k + 2 (s_{k+1} - s_k) u_k) every wheel must hold
-
-    |A_j(s_k) sdot_k| <= max_wheel_speed,
-    |A_j(s_k) u_k + B_j(s_k) x_k| <= max_wheel_accel  and the same at s_{k+1} with x_{k+1},
-
-i.e. a few linear inequalities in (x_k, u_k) per step.  This is reachability analysis as in
-TOPP-RA (Pham & Pham 2018): a backward pass gives each point's largest x from which the end can
-still be reached (braking as hard as the wheels allow, capped by the speed limit and by every
-interior waypoint's ``v``); a forward pass then accelerates as hard as the wheels allow while
-staying below it.  With only the path speed left, each step's linear program has two unknowns
-and is solved in closed form; the passes are a Python loop over the steps of a few float
-operations each, everything else is vectorised numpy, and nothing goes to BLAS or LAPACK.
-
-The limits are applied with ``MARGIN`` of headroom, which covers the wheels between the grid
-points and the table's finite differences.  Between grid points the law is exact kinematics of
-a constant acceleration (s quadratic in t), so the table samples it at any rate.  With
-``max_wheel_jerk`` the profile is smoothed afterwards (``jerk``).
+is the path speed, found by reachability analysis on a grid in s (``topp``).  Between grid points
+the law is exact kinematics of a constant acceleration (s quadratic in t), so the table samples
+it at any rate.  With ``max_wheel_jerk`` the profile is smoothed by a moving average in time
+(``jerk``).  Pure numpy; no I/O.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
 
-from ..errors import InternalError, PlanningError
-from ..kinematics import Kinematics
+from ..errors import PlanningError
 from ..mission import Mission
 from .bezier import ArcLengthPath
+from .jerk import SmoothedSpeed, plan_smoothed
 from .pathposture import PathPosture
-from .reachability import Lines, sweep
-from .wheelpath import MERGE_U, GridError, MissionGrid, WheelModel, mission_grid
-
-MARGIN = 2e-3   # the limits planned for are max_wheel_speed and max_wheel_accel times 1 - MARGIN
-REFINE_ROUNDS = 4  # halvings of the steps whose wheels bulge past the margin between their ends
-ZERO_ALPHA = 1e-6  # |A_j| below this fraction of the largest |A| at a point: u does not move wheel j
+from .topp import Profile, inverse_matrix, solve
+from .wheelpath import WheelModel
 
 
 @dataclass(frozen=True, eq=False)
@@ -99,190 +80,25 @@ class FastestSpeed:
         return self.a_mps2[self._locate(t_s)[0]]
 
 
-@dataclass(frozen=True, eq=False)
-class _Steps:
-    """The mission's grid steps (all segments back to back): the forward and backward maps."""
-
-    left: np.ndarray           # (K,) the grid point each step starts at (it ends at the next)
-    ds_m: np.ndarray           # (K,)
-    lines: Lines               # (K, R): x_{k+1} <= slope x_k + reach, one row per wheel bound
-    cap: np.ndarray            # (K + 1,) largest x at each point (speed limit, waypoint v, accel)
-
-
-def _step_rows(grid: MissionGrid, left: np.ndarray, max_accel: float
-               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Per step from point ``left`` to the next: (ds, slope, reach, largest x it allows at its
-    start)."""
-    right = left + 1
-    ds = (grid.s_m[right] - grid.s_m[left])[:, None]
-    a, b = grid.a_radpm, grid.b_radpm2
-    alpha = np.concatenate([a[left], a[right] + 2.0 * ds * b[right]], axis=1)  # coefficient of u_k
-    beta = np.concatenate([b[left], b[right]], axis=1)                         # coefficient of x_k
-    # a wheel (nearly) square to the body's motion: its acceleration hardly depends on u, so the
-    # row bounds x alone (|beta x| <= max accel); dividing by its alpha would cancel catastrophically
-    scale = np.abs(a).max(axis=1)
-    scale_rows = np.concatenate([np.broadcast_to(scale[left, None], a[left].shape),
-                                 np.broadcast_to(scale[right, None], a[right].shape)], axis=1)
-    live = np.abs(alpha) > ZERO_ALPHA * scale_rows
-    safe = np.where(live, alpha, 1.0)
-    g = np.where(live, beta / safe, 0.0)         # u <= h - g x and u >= -h - g x
-    h = np.where(live, max_accel / np.abs(safe), np.inf)
-    # the step is feasible at x_k iff every lower bound on u is below every upper bound
-    with np.errstate(divide="ignore", invalid="ignore"):
-        gap = g[:, None, :] - g[:, :, None]      # [k, r, r'] = g_r' - g_r
-        pair = np.where(gap > 0.0, (h[:, :, None] + h[:, None, :]) / np.where(gap > 0.0, gap, 1.0),
-                        np.inf)
-        flat = np.where(~live & (beta != 0.0), max_accel / np.abs(beta), np.inf)
-    x_cap = np.minimum(pair.min(axis=(1, 2)), flat.min(axis=1))
-    return ds[:, 0], 1.0 - 2.0 * ds * g, 2.0 * ds * h, x_cap
-
-
-def _point_caps(grid: MissionGrid, max_speed: float) -> np.ndarray:
-    """Largest x at each grid point from the speed limit (0 at a cusp)."""
-    peak = np.abs(grid.a_radpm).max(axis=1)
-    with np.errstate(divide="ignore"):
-        cap = np.where(peak > 0.0, (max_speed / np.where(peak > 0.0, peak, 1.0)) ** 2, np.inf)
-    return np.where(grid.cusp, 0.0, cap)
-
-
-def _mission_steps(mission: Mission, grid: MissionGrid) -> _Steps:
-    """The steps of the whole mission: a segment's last point is the next one's first."""
-    robot = mission.robot
-    max_speed = robot.max_wheel_speed_radps * (1.0 - MARGIN)
-    max_accel = robot.max_wheel_accel_radps2 * (1.0 - MARGIN)
-    last = grid.first[1:] - 1                         # each segment's last point
-    left = np.delete(np.arange(grid.s_m.size), last)  # the steps' first points
-    ds, slope, reach, x_cap = _step_rows(grid, left, max_accel)
-    point_cap = _point_caps(grid, max_speed)
-    # mission point k: the step's start (k < K), the end of the last segment (k = K)
-    cap = np.append(np.minimum(point_cap[left], x_cap), point_cap[-1])
-    for j, wp in enumerate(mission.waypoints[1:-1], start=1):  # a joint: both sides, and interior v
-        k = int(grid.first[j]) - j
-        cap[k] = min(cap[k], point_cap[last[j - 1]], wp.speed_mps ** 2)
-    return _Steps(left=left, ds_m=ds, lines=Lines(slope, reach), cap=cap)
-
-
-def _backward(steps: _Steps, x_end: float) -> np.ndarray:
-    """Each point's largest x from which the end (x_end) is reachable, braking hardest."""
-    cap = steps.cap
-    hi = sweep(steps.lines.inverted().reversed(), cap[-2::-1], cap[:0:-1], min(float(cap[-1]), x_end))
-    return np.array(hi[::-1])
-
-
-def _forward(steps: _Steps, hi: np.ndarray, x_start: float) -> np.ndarray:
-    """Accelerate as hard as the wheels allow, below the backward pass's bound."""
-    return np.array(sweep(steps.lines, hi[1:], hi[:-1], x_start))
-
-
 def plan_fastest(mission: Mission, paths: Sequence[ArcLengthPath],
-                 postures: Sequence[PathPosture]) -> list[FastestSpeed]:
-    """The fastest law of every segment (see the module docstring).
-
-    The grid is refined where the wheels between two grid points (at the step's midpoint)
-    come closer to a limit than ``MARGIN / 2``: the step is halved and the passes rerun, at
-    most ``REFINE_ROUNDS`` times.
+                 postures: Sequence[PathPosture]) -> Sequence[FastestSpeed | SmoothedSpeed]:
+    """The fastest law of every segment (``topp``; smoothed with ``max_wheel_jerk``).
 
     Raises :class:`PlanningError` if the first waypoint's speed is more than the wheels allow
     there (or than they can brake from before the next bound), if the last waypoint's speed
     cannot be reached, or if the path cannot be followed at all (a degenerate wheel layout).
     """
-    model = WheelModel(paths, postures, _inverse_matrix(mission))
-    extra: list[np.ndarray] = [np.zeros(0)] * len(paths)
-    for _ in range(REFINE_ROUNDS + 1):
-        grid = _grid(mission, model, extra)
-        steps = _mission_steps(mission, grid)
-        x = _passes(mission, steps)
-        split = _bulging_steps(mission, model, grid, steps, x)
-        if not split.any():
-            break
-        mid = 0.5 * (grid.u[steps.left[split]] + grid.u[steps.left[split] + 1])
-        owner = grid.owner[steps.left[split]]
-        extra = [np.concatenate([e, mid[owner == j]]) for j, e in enumerate(extra)]
-    laws = _laws(mission, paths, grid, steps, x)
-    _check_limits(mission, grid, steps, x)
-    return laws
+    model = WheelModel(paths, postures, inverse_matrix(mission))
+    if mission.robot.max_wheel_jerk_radps3 is not None:
+        return plan_smoothed(mission, model)
+    return laws(mission, solve(mission, model))
 
 
-def _grid(mission: Mission, model: WheelModel, extra: list[np.ndarray]) -> MissionGrid:
-    try:
-        return mission_grid(model, extra)
-    except GridError as err:
-        i = err.segment
-        raise PlanningError(
-            f"segment {i} (waypoints[{i}] -> waypoints[{i + 1}]) turns so fast along the path that "
-            f"it would need {err.steps:.3g} grid steps (the posture turns omega / v per metre at "
-            "a waypoint)", source=mission.source, field=f"waypoints[{i}].omega",
-            fix="lower the waypoints' omega or raise their v") from err
-
-
-def _passes(mission: Mission, steps: _Steps) -> np.ndarray:
-    """x at every point: the backward pass, then the forward pass; the boundary speeds checked."""
-    v_start, v_end = mission.waypoints[0].speed_mps, mission.waypoints[-1].speed_mps
-    hi = _backward(steps, v_end * v_end)
-    if v_start * v_start > hi[0] * (1.0 + 1e-9):
-        raise PlanningError(
-            f"starts at v = {v_start:g} m/s, faster than the wheel limits allow there or than "
-            f"they can brake from in time (at most {math.sqrt(max(hi[0], 0.0)):.4g} m/s)",
-            source=mission.source, field="waypoints[0].v",
-            fix="lower the first waypoint's v, or raise [robot] max_wheel_speed / max_wheel_accel")
-    x = _forward(steps, hi, min(v_start * v_start, float(hi[0])))
-    if x[-1] < v_end * v_end * (1.0 - 1e-9):
-        raise PlanningError(
-            f"ends at v = {v_end:g} m/s, which the wheels cannot reach along this path (at most "
-            f"{math.sqrt(x[-1]):.4g} m/s)", source=mission.source,
-            field=f"waypoints[{len(mission.waypoints) - 1}].v",
-            fix="lower the last waypoint's v, or raise [robot] max_wheel_accel")
-    x[-1] = v_end * v_end
-    return x
-
-
-def _bulging_steps(mission: Mission, model: WheelModel, grid: MissionGrid, steps: _Steps,
-                   x: np.ndarray) -> np.ndarray:
-    """The steps whose wheels at the midpoint (in u) are within MARGIN / 2 of a limit: between
-    its ends a wheel's acceleration A(s) u + B(s) x(s) is not linear in s."""
-    left = steps.left
-    wide = grid.u[left + 1] - grid.u[left] > 4.0 * MERGE_U
-    pick = np.flatnonzero(wide)
-    lo, hi = left[pick], left[pick] + 1
-    u_mid = 0.5 * (grid.u[lo] + grid.u[hi])
-    owner = grid.owner[lo]
-    s_mid = model.arc_length_m(owner, u_mid)
-    a, b, _ = model.coefficients(owner, u_mid, s_mid)
-    accel = (x[pick + 1] - x[pick]) / (2.0 * steps.ds_m[pick])
-    x_mid = np.maximum(x[pick] + 2.0 * accel * (s_mid - grid.s_m[lo]), 0.0)
-    robot = mission.robot
-    speed_ratio = np.abs(a).max(axis=1) * np.sqrt(x_mid) / robot.max_wheel_speed_radps
-    accel_ratio = np.abs(a * accel[:, None] + b * x_mid[:, None]).max(axis=1) / robot.max_wheel_accel_radps2
-    split = np.zeros(left.size, dtype=bool)
-    split[pick] = np.maximum(speed_ratio, accel_ratio) > 1.0 - 0.5 * MARGIN
-    return split
-
-
-def _check_limits(mission: Mission, grid: MissionGrid, steps: _Steps, x: np.ndarray) -> None:
-    """The plan's own check: every wheel within the robot's limits at both ends of every step.
-
-    Raises :class:`InternalError` (a bug, not bad input) naming the first step that is not."""
-    left, right = steps.left, steps.left + 1
-    u = (x[1:] - x[:-1]) / (2.0 * steps.ds_m)
-    a, b = grid.a_radpm, grid.b_radpm2
-    speed = np.abs(a[left]) * np.sqrt(x[:-1])[:, None]
-    accel = np.maximum(np.abs(a[left] * u[:, None] + b[left] * x[:-1, None]),
-                       np.abs(a[right] * u[:, None] + b[right] * x[1:, None]))
-    robot = mission.robot
-    bad = ((speed.max(axis=1) > robot.max_wheel_speed_radps * (1.0 + 1e-9))
-           | (accel.max(axis=1) > robot.max_wheel_accel_radps2 * (1.0 + 1e-9)))
-    if bad.any():
-        k = int(np.argmax(bad))
-        raise InternalError(f"the fastest plan of {mission.source} breaks the wheel limits it was "
-                            f"planned within at step {k} ({float(np.sum(steps.ds_m[:k])):.6g} m along "
-                            f"the path): wheel speed {float(speed[k].max()):.6g} rad/s, accel "
-                            f"{float(accel[k].max()):.6g} rad/s^2")
-
-
-def _laws(mission: Mission, paths: Sequence[ArcLengthPath], grid: MissionGrid,
-          steps: _Steps, x: np.ndarray) -> list[FastestSpeed]:
+def laws(mission: Mission, profile: Profile) -> list[FastestSpeed]:
+    """Every segment's law from the profile (times from x: 2 ds / (v_k + v_{k+1}) per step)."""
+    x, grid = profile.x, profile.grid
     v = np.sqrt(x)
-    ds = steps.ds_m
+    ds = profile.ds_m
     with np.errstate(divide="ignore", invalid="ignore"):
         dt = 2.0 * ds / (v[:-1] + v[1:])
     if not np.all(np.isfinite(dt)):
@@ -291,18 +107,13 @@ def _laws(mission: Mission, paths: Sequence[ArcLengthPath], grid: MissionGrid,
                             "along the path", source=mission.source, field="robot.max_wheel_accel",
                             fix="check the wheel layout and limits, or smooth the path there")
     accel = (x[1:] - x[:-1]) / (2.0 * ds)
-    laws = []
-    for i, path in enumerate(paths):
-        lo, hi = int(grid.first[i]) - i, int(grid.first[i + 1]) - i - 1   # its steps lo..hi-1
-        t = np.concatenate([[0.0], np.cumsum(dt[lo:hi])])
-        laws.append(FastestSpeed(length_m=path.length_m, t_knots_s=t, s_knots_m=grid.s_m[grid.segment(i)],
-                                 v_knots_mps=v[lo:hi + 1].copy(), a_mps2=accel[lo:hi]))
-    return laws
+    out = []
+    for i in range(len(grid.first) - 1):
+        steps = profile.segment_steps(i)
+        t = np.concatenate([[0.0], np.cumsum(dt[steps])])
+        s = grid.s_m[grid.segment(i)]
+        out.append(FastestSpeed(length_m=float(s[-1]), t_knots_s=t, s_knots_m=s,
+                                v_knots_mps=v[steps.start:steps.stop + 1].copy(), a_mps2=accel[steps]))
+    return out
 
 
-def _inverse_matrix(mission: Mission) -> np.ndarray:
-    try:
-        return Kinematics.from_robot(mission.robot).inverse_matrix
-    except ValueError as err:
-        raise PlanningError(str(err), source=mission.source, field="robot.wheel_angles",
-                            fix="spread the wheels so that they can drive x, y and rotation") from err
