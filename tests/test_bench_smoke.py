@@ -46,7 +46,12 @@ def test_bench_planner_small(tmp_path: Path) -> None:
         assert size["messages_bytes"] > size["frames_bytes"]
     assert report["table3"]["rows"] == 10705
     assert set(report["targets"]) == {"plan_ik_rows_per_s", "speedup_vs_baseline", "table3_s",
-                                      "memory_over_table", "first_frame_s", "frames_over_table"}
+                                      "memory_over_table", "first_frame_s", "frames_over_table",
+                                      "fastest_over_paper"}
+    fastest = report["fastest"]
+    assert fastest["paper_duration_s"] == pytest.approx(10.7031, abs=1e-4)
+    assert 0 < fastest["fastest_duration_s"] < fastest["paper_duration_s"]
+    assert fastest["plan_ratio"] > 0 and "speed = \"fastest\" vs the paper's law" in proc.stdout
     assert [f["rows"] for f in report["first_frame"]] == [10705, 2000]
     assert all(f["first_frame_s"] > 0 for f in report["first_frame"])
 

@@ -25,6 +25,10 @@ interleaved with the numpy runs so a slow spell hits all; both baselines' rows a
 checked against the numpy result (1e-9 relative, payload and CAN frames exact)
 before any figure is printed.
 
+The case study with ``[path] speed = "fastest"`` (posture ``cycloidal``, the waypoints' ``v`` as
+bounds): ``plan_trajectory`` and ``build_table`` against the paper's law on the same waypoints,
+interleaved; ``fastest/paper`` is the ratio of the plan times (target: at most 3).
+
 Time to first frame (tools/bench_firstframe.py): the case study's mission file
 (streamer/examples/table3.toml) to its first frame handed to python-can's virtual bus,
 in this process (parse, plan, IK, limit check, encode, open the bus, the loop's first
@@ -62,6 +66,7 @@ DEFAULT_SIZES = (1_000, 10_000, 100_000, 1_000_000)
 TARGET_ROWS_PER_S, TARGET_AT_ROWS = 5e6, 100_000
 TARGET_SPEEDUP, TARGET_TABLE3_S, TARGET_MEMORY_RATIO = 100.0, 0.020, 2.0
 TARGET_FIRST_FRAME_S, TARGET_FRAMES_OVER_TABLE = 0.030, 1.0
+TARGET_FASTEST_OVER_PAPER = 3.0
 MESSAGES_UP_TO_ROWS = 100_000  # the can.Message baseline above this would take GBs: not run
 AGREEMENT_REL = 1e-9
 ROWS_PER_COPY_1KHZ = 10_000  # Table 3 lasts 10.7 s: add a copy of its waypoints per ~10k rows
@@ -258,7 +263,30 @@ def run_table3(repeats: int) -> dict[str, Any]:
             "total_s": build_s + encode_s}
 
 
-def print_report(sizes: list[dict[str, Any]], t3: dict[str, Any], first: list[dict[str, Any]]) -> None:
+def fastest_of(mission: Mission) -> Mission:
+    """The mission with the fastest speed law (its waypoints' v as bounds, posture in s)."""
+    path = dataclasses.replace(mission.path, speed="fastest", posture="cycloidal")
+    return dataclasses.replace(mission, path=path)
+
+
+def run_fastest(repeats: int) -> dict[str, Any]:
+    """Plan and build time of the case study with speed = "fastest" against the paper's law,
+    interleaved (medians), and both traverse times."""
+    paper, fast = table3(), fastest_of(table3())
+    timed = bc.interleaved_medians({
+        "paper_plan": lambda: plan_trajectory(paper), "fastest_plan": lambda: plan_trajectory(fast),
+        "paper_build": lambda: build_table(paper), "fastest_build": lambda: build_table(fast)},
+        max(repeats, 5))
+    return {"paper_plan_s": timed["paper_plan"][0], "fastest_plan_s": timed["fastest_plan"][0],
+            "paper_build_s": timed["paper_build"][0], "fastest_build_s": timed["fastest_build"][0],
+            "plan_ratio": timed["fastest_plan"][0] / timed["paper_plan"][0],
+            "build_ratio": timed["fastest_build"][0] / timed["paper_build"][0],
+            "paper_duration_s": timed["paper_plan"][1].duration_s,
+            "fastest_duration_s": timed["fastest_plan"][1].duration_s}
+
+
+def print_report(sizes: list[dict[str, Any]], t3: dict[str, Any], first: list[dict[str, Any]],
+                 fastest: dict[str, Any]) -> None:
     headers = ["rows", "wpts", "rate_Hz", "plan_ms", "sample_ms", "ik_ms", "build_ms", "enc_ms",
                "Mrows/s", "ns/row", "base_ns/row", "speedup", "vec_x", "algo_x", "enc_x", "peak_MB",
                "table_MB", "peak/tab"]
@@ -300,6 +328,11 @@ def print_report(sizes: list[dict[str, Any]], t3: dict[str, Any], first: list[di
               f"+ loop to the first send {f['loop_s'] * 1e3:.1f} (medians)")
     print(f"Table 3 at {t3['rate_hz']:g} Hz: {t3['rows']} rows, build {t3['build_s'] * 1e3:.1f} ms "
           f"+ encode {t3['encode_s'] * 1e3:.1f} ms = {t3['total_s'] * 1e3:.1f} ms")
+    f = fastest
+    print(f"Table 3, speed = \"fastest\" vs the paper's law: plan {f['fastest_plan_s'] * 1e3:.1f} ms vs "
+          f"{f['paper_plan_s'] * 1e3:.1f} ms (fastest/paper x{f['plan_ratio']:.2f}), build_table "
+          f"{f['fastest_build_s'] * 1e3:.1f} ms vs {f['paper_build_s'] * 1e3:.1f} ms (x{f['build_ratio']:.2f}); "
+          f"traverse {f['fastest_duration_s']:.2f} s vs {f['paper_duration_s']:.2f} s (interleaved medians)")
 
 
 def _ms(value: float | None) -> float | None:
@@ -314,7 +347,8 @@ def _fmt(value: float | None, mark: str) -> str:
     return "-" if value is None else bc.cell(float(value)) + mark
 
 
-def targets(sizes: list[dict[str, Any]], t3: dict[str, Any], first: list[dict[str, Any]]) -> dict[str, Any]:
+def targets(sizes: list[dict[str, Any]], t3: dict[str, Any], first: list[dict[str, Any]],
+            fastest: dict[str, Any]) -> dict[str, Any]:
     at = min(sizes, key=lambda r: abs(r["rows"] - TARGET_AT_ROWS))
     ratios = [r["peak_over_table"] for r in sizes]
     frames = max(r["frames_over_table"] for r in sizes)
@@ -331,6 +365,8 @@ def targets(sizes: list[dict[str, Any]], t3: dict[str, Any], first: list[dict[st
                           "target": TARGET_FIRST_FRAME_S, "met": case["first_frame_s"] <= TARGET_FIRST_FRAME_S},
         "frames_over_table": {"value": frames, "target": TARGET_FRAMES_OVER_TABLE,
                               "met": frames <= TARGET_FRAMES_OVER_TABLE},
+        "fastest_over_paper": {"value": fastest["plan_ratio"], "target": TARGET_FASTEST_OVER_PAPER,
+                               "met": fastest["plan_ratio"] <= TARGET_FASTEST_OVER_PAPER},
     }
 
 
@@ -351,14 +387,16 @@ def main(argv: list[str] | None = None) -> int:
     results = [run_size(n, args.repeats, args.baseline_rows) for n in sizes]
     t3 = run_table3(args.repeats)
     first = run_first_frame(args.repeats, args.first_frame_rows)
-    print_report(results, t3, first)
-    goal = targets(results, t3, first)
+    fastest = run_fastest(args.repeats)
+    print_report(results, t3, first, fastest)
+    goal = targets(results, t3, first, fastest)
     for name, t in goal.items():
         print(f"target {name}: {_fmt(t['value'], '')} (target {t['target']:g}) {'met' if t['met'] else 'not met'}")
     if args.json:
         clean = [{k: v for k, v in r.items() if not k.startswith("_")} for r in results]
         bc.write_json(args.json, {**head, "argv": sys.argv[1:] if argv is None else argv,
-                                  "sizes": clean, "table3": t3, "first_frame": first, "targets": goal})
+                                  "sizes": clean, "table3": t3, "first_frame": first,
+                                  "fastest": fastest, "targets": goal})
     return 0
 
 

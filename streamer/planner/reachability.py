@@ -41,7 +41,7 @@ class Lines:
         return Lines(self.slope[::-1], self.intercept[::-1])
 
 
-def _envelope(lines: Lines, top: np.ndarray) -> tuple[list[float], ...]:
+def _envelope(lines: Lines, top: np.ndarray) -> tuple[list[float], list[float], list[float], list[float], np.ndarray]:
     """Per step the lines lowest at y = 0 and at y = top, and whether others dip below them."""
     m, q = lines.slope, lines.intercept
     steps = np.arange(m.shape[0])
@@ -54,17 +54,18 @@ def _envelope(lines: Lines, top: np.ndarray) -> tuple[list[float], ...]:
         level = m0 * cross + q0
         below = (m * cross[:, None] + q).min(axis=1) < level - _ENVELOPE_RTOL * np.abs(level)
     full = two & below
-    return m0.tolist(), q0.tolist(), m1.tolist(), q1.tolist(), full.tolist()
+    return m0.tolist(), q0.tolist(), m1.tolist(), q1.tolist(), full
 
 
 def sweep(lines: Lines, caps: np.ndarray, tops: np.ndarray, y0: float) -> list[float]:
     """y_0 = y0 and y_{k+1} as in the module docstring; ``caps[k]`` is c_{k+1} and ``tops[k]``
     bounds y_k (the range the envelope is found over)."""
     m0, q0, m1, q1, full = _envelope(lines, tops)
-    slope, intercept = lines.slope.tolist(), lines.intercept.tolist()
+    many = {int(k): list(zip(lines.slope[k].tolist(), lines.intercept[k].tolist()))
+            for k in np.flatnonzero(full)}
     out = [y0]
     y = y0
-    for k, (cap, a, b, c, d, many) in enumerate(zip(caps.tolist(), m0, q0, m1, q1, full)):
+    for k, (cap, a, b, c, d) in enumerate(zip(caps.tolist(), m0, q0, m1, q1)):
         best = cap
         first = a * y + b
         if first < best:
@@ -72,8 +73,8 @@ def sweep(lines: Lines, caps: np.ndarray, tops: np.ndarray, y0: float) -> list[f
         second = c * y + d
         if second < best:
             best = second
-        if many:
-            for mr, qr in zip(slope[k], intercept[k]):
+        if k in many:
+            for mr, qr in many[k]:
                 other = mr * y + qr
                 if other < best:
                     best = other

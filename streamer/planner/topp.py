@@ -67,13 +67,13 @@ def _step_rows(grid: MissionGrid, left: np.ndarray, max_accel: float
     safe = np.where(live, alpha, 1.0)
     g = np.where(live, beta / safe, 0.0)         # u <= h - g x and u >= -h - g x
     h = np.where(live, max_accel / np.abs(safe), np.inf)
-    # the step is feasible at x_k iff every lower bound on u is below every upper bound
+    # the step is feasible at x_k iff every lower bound on u is below every upper bound: for
+    # rows r, r' that is -h_r - g_r x <= h_r' - g_r' x, i.e. x |g_r - g_r'| <= h_r + h_r'
+    first, second = np.triu_indices(g.shape[1], 1)
     with np.errstate(divide="ignore", invalid="ignore"):
-        gap = g[:, None, :] - g[:, :, None]      # [k, r, r'] = g_r' - g_r
-        pair = np.where(gap > 0.0, (h[:, :, None] + h[:, None, :]) / np.where(gap > 0.0, gap, 1.0),
-                        np.inf)
+        pair = (h[:, first] + h[:, second]) / np.abs(g[:, first] - g[:, second])
         flat = np.where(~live & (beta != 0.0), max_accel / np.abs(beta), np.inf)
-    x_cap = np.minimum(pair.min(axis=(1, 2)), flat.min(axis=1))
+    x_cap = np.minimum(pair.min(axis=1), flat.min(axis=1))
     return ds[:, 0], 1.0 - 2.0 * ds * g, 2.0 * ds * h, x_cap
 
 

@@ -29,8 +29,8 @@ import numpy as np
 from .bezier import ArcLengthPath
 from .pathposture import PathPosture
 
-STEP_M = 0.01         # arc length per grid step at most
-STEP_RAD = 0.02       # turn of the tangent, and of the posture, per grid step at most
+STEP_M = 0.02         # arc length per grid step at most
+STEP_RAD = 0.03       # turn of the tangent, and of the posture, per grid step at most
 MIN_STEPS = 24        # per segment, however short and straight
 FINE_U = 512          # intervals of the density's samples in u
 SHARP_SPEED = 0.1     # a speed minimum below this fraction of the largest |P'| is refined
@@ -102,24 +102,19 @@ def _grid_u(paths: Sequence[ArcLengthPath], postures: Sequence[PathPosture],
 
 
 def _merged(u: np.ndarray, extra: np.ndarray) -> np.ndarray:
-    """The grid ``u`` with the points ``extra`` (the speed minima first: they stay); a point
-    within MERGE_U of the one before it is dropped (a step that short has no acceleration worth
-    the name: x_{k+1} - x_k would be rounding over it), but never an extra one or an end."""
+    """The grid ``u`` with the points ``extra`` (the speed minima and refinements: they stay); a
+    point within MERGE_U of the one before it goes (a step that short has no acceleration worth
+    the name: x_{k+1} - x_k would be rounding over it), the one before instead if only it may."""
     points = np.concatenate([extra, u])
     fixed = np.concatenate([np.ones(extra.size, bool), np.zeros(u.size, bool)])
     fixed[extra.size] = fixed[-1] = True                   # u = 0 and u = 1
     order = np.lexsort((~fixed, points))                  # equal points: the fixed one first
     points, fixed = points[order], fixed[order]
-    keep = np.ones(points.size, bool)
-    last = 0
-    for k in range(1, points.size):
-        if points[k] - points[last] > MERGE_U:
-            last = k
-        elif fixed[k] and not fixed[last]:
-            keep[last], last = False, k
-        else:
-            keep[k] = False
-    return points[keep]
+    close = np.diff(points) <= MERGE_U                    # step k .. k + 1
+    drop = np.zeros(points.size, dtype=bool)
+    drop[1:] = close & ~fixed[1:]                          # the later one, if it may go
+    drop[:-1] |= close & fixed[1:] & ~fixed[:-1]           # else the earlier one
+    return points[~drop]
 
 
 def _near_minima(path: ArcLengthPath, top_speed_m: float, steps: int) -> np.ndarray:
