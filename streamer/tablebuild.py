@@ -12,7 +12,7 @@ from typing import Callable
 import numpy as np
 
 from .budget import DEFAULT_MAX_ROWS, RowBudget
-from .errors import PlanningError
+from .errors import InternalError, PlanningError
 from .kinematics import Kinematics
 from .limits import LimitCheck, PlanReport, check_limits, required_time_scale
 from .mission import Mission, RobotConfig
@@ -31,7 +31,8 @@ def build_table(mission: Mission, *, rate_hz: float | None = None,
 
     With ``scale_time`` (default ``[path] scale_time``) segments that exceed
     ``max_wheel_speed`` / ``max_wheel_accel`` are stretched in time on the same
-    path until every segment holds.  Violations without stretching are reported
+    path until every segment holds (``speed = "fastest"`` is planned within them: there a
+    violation is an :class:`InternalError`).  Violations without stretching are reported
     in the :class:`PlanReport`, not raised.  Raises :class:`PlanningError` for an
     infeasible plan, a degenerate wheel layout, a payload outside int16, or a
     stretch that does not converge; before any row is sampled, for a table of more
@@ -48,6 +49,10 @@ def build_table(mission: Mission, *, rate_hz: float | None = None,
     unscaled_durations_s = tuple(seg.duration_s for seg in trajectory.segments)
     columns, check = _tabulate(trajectory, kinematics, rate, mission.robot)
     unscaled, time_scale = check, [1.0] * len(trajectory.segments)
+    if mission.path.speed == "fastest" and not check.ok:
+        # planned within the limits (with headroom for the rows' finite differences): a bug
+        raise InternalError(f"the fastest plan of {mission.source} breaks the wheel limits in its "
+                            f"table at {rate:g} Hz: {check.violations[0].describe()}")
     if stretch and not check.ok:
         del columns  # before the stretched table is sampled: one table in memory at a time
         stretched_plan = functools.partial(
