@@ -362,6 +362,10 @@ def test_the_fastest_tables_are_byte_identical_with_and_without_the_openblas_var
             paths.append(str(path))
     (tmp_path / "cusp.toml").write_text(CUSP)
     paths.append(str(tmp_path / "cusp.toml"))
+    jerk = fastest_doc("table3")
+    jerk["robot"]["max_wheel_jerk"] = 20000.0
+    (tmp_path / "jerk.toml").write_text(to_toml(jerk))
+    paths.append(str(tmp_path / "jerk.toml"))
     with_vars = _digests(paths, {"OPENBLAS_CORETYPE": "Haswell", "OPENBLAS_L2_SIZE": "512"})
     without = _digests(paths, {"OPENBLAS_CORETYPE": None, "OPENBLAS_L2_SIZE": None})
     assert with_vars == without
