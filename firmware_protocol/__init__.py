@@ -21,9 +21,9 @@ from .errors import DecodeError, EncodeError, ProtocolError
 from .latch import AppliedSetpoint, CanLatch, LatchErrors
 from .receiver import Receiver, ReceiverConfig
 from .messages import (CanFeedback, CanSetpoint, CanStop, CanSync, ControlClear, ControlConfigA,
-                       ControlConfigB, ControlHold, ControlPlay, SerialControl, SerialFeedback,
-                       SerialSetpoint, SerialStatus, SerialStop, StatusBuffer, StatusCounters,
-                       StatusEchoA, StatusEchoB, StatusState)
+                       ControlConfigB, ControlHold, ControlPlay, ControlSession, SerialControl, SerialFeedback,
+                       SerialSetpoint, SerialStatus, SerialStop, StatusBuffer, StatusClock, StatusCounters,
+                       StatusEchoA, StatusEchoB, StatusFaults, StatusLink, StatusRows, StatusState)
 from .serial import (SerialErrors, SerialFrameError, SerialStreamDecoder, decode_serial_frame,
                      encode_serial_buffer, encode_serial_feedback, encode_serial_frame,
                      encode_serial_multiplexed, encode_serial_setpoint, encode_serial_stop,
@@ -32,12 +32,13 @@ from .serial import (SerialErrors, SerialFrameError, SerialStreamDecoder, decode
 __all__ = [
     "AppliedSetpoint", "BUFFER_ROWS", "BusLoad", "CAN_FRAME_RECORD_SIZE", "CAN_MESSAGES", "CanFeedback",
     "CanLatch", "CanSetpoint", "CanStop", "CanSync", "CanTickFrames", "ConfigResult", "ControlClear",
-    "ControlConfigA", "ControlConfigB", "ControlHold", "ControlOp", "ControlPlay", "DEFAULT_BASE_ID",
+    "ControlConfigA", "ControlConfigB", "ControlHold", "ControlOp", "ControlPlay", "ControlSession",
+    "DEFAULT_BASE_ID",
     "DEFAULT_CAN_BITRATE",
     "DEFAULT_SCALE_RADPS_PER_LSB", "DEFAULT_SERIAL_BAUD", "DecodeError", "EncodeError", "ErrorFlag", "Flag",
     "INT16_MAX", "INT16_MIN", "LatchErrors", "Mode", "Receiver", "ReceiverConfig", "ReceiverState",
-    "SerialControl", "SerialFeedback", "StatusBuffer", "StatusCounters", "StatusEchoA", "StatusEchoB",
-    "StatusKind", "StatusState", "encode_serial_feedback", "encode_serial_multiplexed",
+    "SerialControl", "SerialFeedback", "StatusBuffer", "StatusClock", "StatusCounters", "StatusEchoA",
+    "StatusEchoB", "StatusFaults", "StatusKind", "StatusLink", "StatusRows", "StatusState", "encode_serial_feedback", "encode_serial_multiplexed",
     "MAX_BASE_ID", "MAX_WHEELS", "PROTOCOL_VERSION", "ProtocolError", "SERIAL_MESSAGES", "SerialErrors",
     "SerialFrameError", "SerialSetpoint", "SerialStatus", "SerialStop", "SerialStreamDecoder",
     "StatusFlag", "StopReason", "WATCHDOG_MS", "can_frame_bits", "can_frame_record", "can_frame_records", "can_id", "can_load",

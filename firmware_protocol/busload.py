@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 from .cobs import cobs_max_overhead
 from .definition import (CAN_BY_NAME, COUNTERS_EVERY, MAX_WHEELS, REFILL_ROWS_PER_TICK, SERIAL_BY_NAME,
-                         STATUS_PERIOD_MS, frames_per_tick)
+                         SERIAL_DELIMITERS, STATUS_PERIOD_MS, STATUS_VARIANTS, StatusKind, frames_per_tick)
 from .errors import ParameterError
 
 _STUFFABLE_BITS = {False: 34, True: 54}  # SOF .. end of CRC, without data
@@ -109,9 +109,9 @@ def native_can_load(n_wheels: int, rate_hz: float, bitrate: float,
 
 
 def serial_frame_bytes(n_wheels: int) -> int:
-    """Bytes on the wire of one serial SETPOINT: decoded size + COBS overhead + 0x00."""
+    """Bytes on the wire of one serial SETPOINT: 0x00 + decoded size + COBS overhead + 0x00."""
     decoded = SERIAL_BY_NAME["SETPOINT"].size(_wheels(n_wheels))
-    return decoded + cobs_max_overhead(decoded) + 1
+    return decoded + cobs_max_overhead(decoded) + SERIAL_DELIMITERS
 
 
 def serial_load(n_wheels: int, rate_hz: float, baud: float,
@@ -132,10 +132,18 @@ def _rows(rows_per_tick: int) -> int:
     return rows_per_tick
 
 
+# pages of every STATUS period while streaming (BUFFER only in buffered mode), and of every
+# COUNTERS_EVERY-th period (the receiver's schedule, c/omni_receiver.h)
+PERIOD_PAGES = (StatusKind.STATE, StatusKind.CLOCK)
+COUNTER_PAGES = (StatusKind.COUNTERS, StatusKind.FAULTS, StatusKind.LINK, StatusKind.ROWS)
+assert {int(k) for k in PERIOD_PAGES + COUNTER_PAGES} <= {int(v.code) for v in STATUS_VARIANTS}
+
+
 def status_pages_per_s(buffered: bool = True) -> float:
-    """STATUS frames per second of a receiver that is not DISARMED (STATE [+ BUFFER] + COUNTERS)."""
+    """STATUS frames per second of a receiver while streaming (STATE + CLOCK [+ BUFFER] every period,
+    COUNTERS + FAULTS + LINK + ROWS every COUNTERS_EVERY-th)."""
     periods = 1000.0 / STATUS_PERIOD_MS
-    return periods * (2 if buffered else 1) + periods / COUNTERS_EVERY
+    return periods * (len(PERIOD_PAGES) + (1 if buffered else 0)) + periods / COUNTERS_EVERY * len(COUNTER_PAGES)
 
 
 def buffered_refill_can_load(n_wheels: int, rate_hz: float, bitrate: float,
@@ -177,7 +185,7 @@ def busload_report(n_wheels: int, rate_hz: float, bitrate: float, baud: float,
         f"CAN per tick: {frames} = {sum(can_frame_bits(d) for d in dlcs)} bits worst case "
         f"(11-bit id, stuffing, 3-bit intermission)",
         f"  {can.describe()}", verdict(can.load),
-        f"serial per tick: {serial_frame_bytes(n_wheels)} bytes (COBS + 0x00) x 10 bits (8N1)",
+        f"serial per tick: {serial_frame_bytes(n_wheels)} bytes (0x00 + COBS + 0x00) x 10 bits (8N1)",
         f"  {serial.describe()}", verdict(serial.load),
         f"buffered mode, worst case: a refill of {refill_rows} queued rows every tick period",
         f"  {(refill_can := buffered_refill_can_load(n_wheels, rate_hz, bitrate, refill_rows)).describe()}",

@@ -54,6 +54,7 @@ class Mode(enum.IntFlag):
 
     LIVE = 1
     BUFFERED = 2
+    SEGMENTS = 4
 
 
 class ControlOp(enum.IntEnum):
@@ -64,6 +65,7 @@ class ControlOp(enum.IntEnum):
     PLAY = 3
     HOLD = 4
     CLEAR = 5
+    SESSION = 6
 
 
 class StatusKind(enum.IntEnum):
@@ -74,6 +76,10 @@ class StatusKind(enum.IntEnum):
     ECHO_A = 2
     ECHO_B = 3
     COUNTERS = 4
+    CLOCK = 5
+    FAULTS = 6
+    LINK = 7
+    ROWS = 8
 
 
 class ConfigResult(enum.IntFlag):
@@ -86,6 +92,7 @@ class ConfigResult(enum.IntFlag):
     MODE = 16
     INCOMPLETE = 32
     BUSY = 64
+    LATCHED = 128
 
 
 class ErrorFlag(enum.IntFlag):
@@ -123,14 +130,16 @@ MEANINGS: dict[type[enum.Enum], dict[str, str]] = {
         "UNDERRUN": "the last ramp-out was an underrun (cleared on arming)",
     },
     ReceiverState: {
-        "DISARMED": "output zero; a valid ENABLE tick arms (boot, after a ramp-out)",
+        "DISARMED": "output zero; only the first ENABLE row of a session arms (section 5.2)",
         "ARMED": "output follows the setpoints, at most the accel step per tick",
         "STOPPING": "ramping the output to zero at the accel step, then DISARMED",
-        "LATCHED": "EMERGENCY: output ramped to zero, ticks ignored until STOP 0..2 then an ENABLE edge",
+        "LATCHED": "EMERGENCY: output ramped to zero, rows ignored until STOP 0..2, then a new handshake "
+                   "(or, live, a row without ENABLE)",
     },
     Mode: {
         "LIVE": "live: apply each tick's setpoints at the next firmware tick (v1)",
         "BUFFERED": "buffered: queue rows by seq, play row k at firmware tick k after PLAY (v2)",
+        "SEGMENTS": "segments: polynomial pieces the firmware evaluates (reserved: not implemented in v3)",
     },
     ControlOp: {
         "CONFIG_A": "handshake, first half: token, wheel count, mode, rate",
@@ -138,13 +147,18 @@ MEANINGS: dict[type[enum.Enum], dict[str, str]] = {
         "PLAY": "buffered: start (or resume) playing at the play index, one row per tick",
         "HOLD": "buffered: stop playing, keep the queue, ramp to zero; PLAY resumes",
         "CLEAR": "buffered: discard the queue, stop playing, set the play index to seq",
+        "SESSION": "handshake, first frame (v3): token and the session id the host drew",
     },
     StatusKind: {
-        "STATE": "receiver state, status and error bits, last applied seq",
+        "STATE": "receiver state, status and error bits, boot id, session id",
         "BUFFER": "buffered mode: play index, ring level, holes, underruns",
         "ECHO_A": "handshake answer, first half: version, wheels, modes, rate",
         "ECHO_B": "handshake answer, second half: result bits, accel step, scale",
-        "COUNTERS": "error counters",
+        "COUNTERS": "version and the link's first error counters (seq gaps, CRC, missing setpoints)",
+        "CLOCK": "the free-running tick counter with the play index (buffered) or last applied seq (live)",
+        "FAULTS": "watchdog trips, underruns, rejected frames and rows",
+        "LINK": "bad CAN frames, serial errors, overwritten live rows",
+        "ROWS": "rows applied, stale rows ignored, ring slots busy at their tick",
     },
     ConfigResult: {
         "WHEELS": "wheel count differs from the firmware's",
@@ -153,7 +167,8 @@ MEANINGS: dict[type[enum.Enum], dict[str, str]] = {
         "ACCEL": "accel step is 0 or above the firmware's",
         "MODE": "mode is not one supported bit",
         "INCOMPLETE": "CONFIG_B without the CONFIG_A of the same token just before it",
-        "BUSY": "CONFIG while not DISARMED (nothing changed)",
+        "BUSY": "CONFIG while not DISARMED or while the ring plays, whatever its session (nothing changed)",
+        "LATCHED": "CONFIG while an EMERGENCY latches the receiver and no STOP 0..2 followed it (nothing changed)",
     },
     ErrorFlag: {
         "DRIVER": "motor driver reported a fault",

@@ -1,4 +1,4 @@
-"""The one definition of the native wire protocol (v2: live ticks plus buffered playback;
+"""The one definition of the native wire protocol (v3: live ticks, buffered playback, sessions;
 firmware_protocol/PROTOCOL.md).
 
 Every message, field, identifier offset, flag and reason code is declared here
@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from .codes import (FLAG_ENUMS, MEANINGS, REASON_ENUMS, ConfigResult, ControlOp, ErrorFlag,  # noqa: F401
                     Flag, Mode, ReceiverState, StatusFlag, StatusKind, StopReason)
 
-PROTOCOL_VERSION = 2
+PROTOCOL_VERSION = 3
 DEFAULT_BASE_ID = 0x100
 DEFAULT_SCALE_RADPS_PER_LSB = 0.01
 WATCHDOG_MS = 20
@@ -28,6 +28,8 @@ BUFFER_ROWS = 256  # default ring of the buffered mode (a power of two; the C ta
 STATUS_PERIOD_MS = 10  # STATUS pages at least this often while not DISARMED
 COUNTERS_EVERY = 10  # a COUNTERS page every 10th STATUS period (and the heartbeat while DISARMED)
 REFILL_ROWS_PER_TICK = 2  # the host queues at most this many rows per tick period (bus budget)
+START_ROWS = 8  # a live stream arms only on a row with seq < START_ROWS: its first rows
+SEQ_WINDOW = 1024  # a live row is ahead of the last applied one if 1 <= seq - last <= SEQ_WINDOW (mod 65536)
 INT16_MIN, INT16_MAX = -32768, 32767  # the range of a wheel setpoint (int16 LSB)
 
 HOST = "HOST"
@@ -209,12 +211,17 @@ _SCALE = Field("scale", F32, "rad/s per setpoint LSB (IEEE-754 binary32)", unit=
 _ACCEL = Field("accel_step", U16, "largest output change per tick, LSB (>= 1)")
 _STATE = Field("state", U8, "ReceiverState: 0 DISARMED, 1 ARMED, 2 STOPPING, 3 LATCHED",
                enum_name="ReceiverState")
+
+
+def _count(name: str, doc: str) -> Field:
+    return Field(name, U16, f"{doc}, since boot, mod 65536")
 _VERSION = Field("version", U8, "OMNI_PROTOCOL_VERSION of the firmware")
 
 CONTROL_VARIANTS: tuple[Variant, ...] = (
     Variant("CONFIG_A", ControlOp.CONFIG_A, (
         _TOKEN, Field("wheels", U8, "wheel count 1..8"),
-        Field("mode", U8, "Mode: exactly one bit, 1 live or 2 buffered", enum_name="Mode"), _RATE),
+        Field("mode", U8, "Mode: exactly one bit, 1 live or 2 buffered (4 segments: reserved)", enum_name="Mode"),
+        _RATE),
         "Handshake, first half (host's robot)."),
     Variant("CONFIG_B", ControlOp.CONFIG_B, (_TOKEN, _ACCEL, _SCALE),
             "Handshake, second half: the firmware checks both halves and answers ECHO_A + ECHO_B."),
@@ -222,6 +229,9 @@ CONTROL_VARIANTS: tuple[Variant, ...] = (
     Variant("HOLD", ControlOp.HOLD, (), "Buffered: stop playing and ramp to zero; the queue is kept."),
     Variant("CLEAR", ControlOp.CLEAR, (Field("seq", U16, "seq of the first row to play"),),
             "Buffered: discard the queue, stop playing (ramp to zero), play index = seq."),
+    Variant("SESSION", ControlOp.SESSION, (
+        _TOKEN, Field("session", U16, "the session id the host drew for this handshake, 1..65535")),
+        "Handshake, first frame (protocol 3): then CONFIG_A and CONFIG_B with the same token."),
 )
 
 STATUS_VARIANTS: tuple[Variant, ...] = (
@@ -229,16 +239,14 @@ STATUS_VARIANTS: tuple[Variant, ...] = (
         _STATE,
         Field("status", U8, "StatusFlag bits", enum_name="StatusFlag"),
         Field("errors", U8, "ErrorFlag bits latched since the previous STATE page", enum_name="ErrorFlag"),
-        Field("seq", U16, "seq of the last applied row"),
-        Field("rx_errors", U8, "frames and rows rejected since boot, mod 256"),
-        Field("watchdog_trips", U8, "watchdog expiries since boot, mod 256"),
-    ), "Receiver state."),
+        Field("boot_id", U16, "drawn by the firmware at boot: another value means it restarted"),
+        Field("session", U16, "session id of the last accepted CONFIG (0: none since boot)"),
+    ), "Receiver state and identity: which boot, which session."),
     Variant("BUFFER", StatusKind.BUFFER, (
         _STATE,
         Field("play", U16, "play index: seq of the next row to play"),
         Field("level", U16, "rows queued ahead of the play index, holes included"),
-        Field("holes", U8, "rows missing at their tick since boot (previous row held), mod 256"),
-        Field("underruns", U8, "ring empty before LAST since boot, mod 256"),
+        _count("holes", "rows not played at their tick (missing or busy; previous row held)"),
     ), "Buffered playback."),
     Variant("ECHO_A", StatusKind.ECHO_A, (
         _VERSION, Field("wheels", U8, "the firmware's wheel count"),
@@ -246,20 +254,42 @@ STATUS_VARIANTS: tuple[Variant, ...] = (
         Field("rate_mhz", U32, "the firmware's tick rate, mHz")),
         "Handshake answer, first half: the firmware's own configuration."),
     Variant("ECHO_B", StatusKind.ECHO_B, (
-        Field("result", U8, "ConfigResult bits; 0 = CONFIG accepted (mode switched)",
+        Field("result", U8, "ConfigResult bits; 0 = CONFIG accepted (mode switched, session taken)",
               enum_name="ConfigResult"),
         Field("accel_step", U16, "the firmware's accel step, LSB per tick"),
         Field("scale", F32, "the firmware's scale, rad/s per LSB", unit="rad/s")),
         "Handshake answer, second half."),
     Variant("COUNTERS", StatusKind.COUNTERS, (
         _VERSION,
-        Field("seq_gaps", U8, "applied seq not previous + 1, mod 256"),
-        Field("crc_errors", U8, "CAN ticks with a CRC-8 mismatch, mod 256"),
-        Field("missing_setpoint", U8, "SYNC before every setpoint frame of its tick, mod 256"),
-        Field("bad_frames", U8, "extended, remote, wrong-DLC or unknown frames of the block, mod 256"),
-        Field("serial_errors", U8, "serial frames rejected (COBS, length, CRC, type, wheel count), mod 256"),
-        Field("overwritten", U8, "live ticks replaced by a newer one before a firmware tick, mod 256"),
-    ), "Error counters."),
+        _count("seq_gaps", "applied seq not previous + 1"),
+        _count("crc_errors", "CAN ticks with a CRC-8 mismatch"),
+        _count("missing_setpoint", "SYNC before every setpoint frame of its tick"),
+    ), "Version and error counters."),
+    Variant("CLOCK", StatusKind.CLOCK, (
+        _STATE,
+        Field("seq", U16, "buffered mode: the play index (that row plays at tick + 1 while playing); "
+                          "live mode: the seq of the last applied row"),
+        Field("tick", U32, "firmware ticks since boot, mod 2^32, at the end of which seq held"),
+    ), "The firmware's clock: one receive stamp pairs a firmware tick with the play position."),
+    Variant("FAULTS", StatusKind.FAULTS, (
+        _STATE,
+        _count("watchdog_trips", "watchdog expiries"),
+        _count("underruns", "ring empty before LAST"),
+        _count("rx_errors", "frames and rows rejected (crc, missing, bad_frame, serial, wrong_count, "
+                            "rejected_rows, overflow)"),
+    ), "Faults."),
+    Variant("LINK", StatusKind.LINK, (
+        _STATE,
+        _count("bad_frames", "extended, remote, wrong-DLC or unknown frames of the block"),
+        _count("serial_errors", "serial frames rejected (COBS, length, CRC, type, wheel count)"),
+        _count("overwritten", "live rows replaced by a newer one before a firmware tick"),
+    ), "Link errors."),
+    Variant("ROWS", StatusKind.ROWS, (
+        _STATE,
+        _count("applied", "rows that set the target at a tick"),
+        _count("stale", "live rows ignored for a seq not ahead of the last applied (duplicates included)"),
+        _count("slot_busy", "ring slots being rewritten by the receive ISR at their tick (played as holes)"),
+    ), "Rows."),
 )
 
 CAN_MESSAGES: tuple[CanMessage, ...] = (
@@ -292,7 +322,8 @@ SERIAL_MESSAGES: tuple[SerialMessage, ...] = (
     ), Field("wheel", I16, "speed setpoint of each wheel (LSB = scale, rad/s)", count=MAX_WHEELS,
              scaled=True, unit="rad/s"),
         "Setpoints of all n wheels: live, applied at the next firmware tick; with QUEUE, stored."),
-    SerialMessage("STOP", 0x03, HOST, "the tick counter continued: the last setpoint's seq + 1, + 2, + 3 for the three repeats", (_REASON,),
+    SerialMessage("STOP", 0x03, HOST, "the tick counter continued: the last setpoint's seq + 1, + 2, + 3 "
+                  "for the three repeats", (_REASON,),
                   None, "Ramp to zero now (the buffered queue is discarded); EMERGENCY latches."),
     SerialMessage("CONTROL", 0x05, HOST, "the host's tick counter when sent (informational)", (),
                   None, "The bytes of a CAN CONTROL frame: opcode, then its fields.",
@@ -310,6 +341,8 @@ SERIAL_RESERVED_TYPES = {0x02: "reserved (no SYNC on serial: a SETPOINT carries 
 SERIAL_MAX_DECODED = max(m.max_size for m in SERIAL_MESSAGES)
 # COBS adds one code byte per started run of 254 bytes; every frame here is < 254.
 SERIAL_MAX_ENCODED = SERIAL_MAX_DECODED + 1
+SERIAL_DELIMITERS = 2  # on the wire every frame is 0x00, its COBS bytes, 0x00 (protocol 3)
+SERIAL_MAX_FRAME = SERIAL_MAX_ENCODED + SERIAL_DELIMITERS
 
 CAN_BY_NAME = {m.name: m for m in CAN_MESSAGES}
 CAN_BY_OFFSET = {m.id_offset: m for m in CAN_MESSAGES}

@@ -12,7 +12,8 @@ from importlib import resources
 
 from .definition import (CAN_MESSAGES, CRC8, CRC16, DEFAULT_BASE_ID, DEFAULT_SCALE_RADPS_PER_LSB,
                          DEFAULT_SERIAL_BAUD, MAX_WHEELS, PROTOCOL_VERSION, RESERVED_ID_SPAN,
-                         SERIAL_CRC_SIZE, SERIAL_MAX_DECODED, SERIAL_MAX_ENCODED, SERIAL_MESSAGES,
+                         SERIAL_CRC_SIZE, SERIAL_MAX_DECODED, SERIAL_MAX_ENCODED, SERIAL_MAX_FRAME,
+                         SERIAL_MESSAGES, START_ROWS, SEQ_WINDOW,
                          MEANINGS, WATCHDOG_MS, WHEELS_PER_CAN_FRAME, BUFFER_ROWS, STATUS_PERIOD_MS,
                          COUNTERS_EVERY, CanMessage, ConfigResult, ControlOp, ErrorFlag, Field, Flag,
                          Mode, ReceiverState, SerialMessage, StatusFlag, StatusKind, StopReason, Variant)
@@ -122,6 +123,8 @@ def _constants() -> list[str]:
             "#endif",
             _define("OMNI_STATUS_PERIOD_MS", f"{STATUS_PERIOD_MS}u", "STATUS at least this often unless DISARMED"),
             _define("OMNI_COUNTERS_EVERY", f"{COUNTERS_EVERY}u", "a COUNTERS page every Nth STATUS period"),
+            _define("OMNI_START_ROWS", f"{START_ROWS}u", "a live stream arms only on a row with seq below"),
+            _define("OMNI_SEQ_WINDOW", f"{SEQ_WINDOW}u", "a live row is ahead if 1 <= seq - last <= this"),
             _define("OMNI_CRC8_POLY", f"0x{CRC8.poly:02X}u"), _define("OMNI_CRC8_INIT", f"0x{CRC8.init:02X}u"),
             _define("OMNI_CRC16_POLY", f"0x{CRC16.poly:04X}u"),
             _define("OMNI_CRC16_INIT", f"0x{CRC16.init:04X}u"), ""]
@@ -240,15 +243,16 @@ _MUX_STRUCT = [
 def _serial_mux(m: SerialMessage) -> list[str]:
     name, upper = _c_name(m), m.name
     return [
-        f"/* COBS-frame a serial {m.name} (type 0x{m.type_code:02X}) of seq and a {len} byte payload made by",
-        f" * omni_pack_{name}_*; 0x00 delimiter included.  Returns the byte count. */".replace("{len}", "1..8"),
-        f"static inline size_t omni_serial_pack_{name}(uint8_t out[OMNI_SERIAL_MAX_ENCODED + 1u], uint16_t seq,",
+        f"/* Frame a serial {m.name} (type 0x{m.type_code:02X}) of seq and a {len} byte payload made by",
+        f" * omni_pack_{name}_*: 0x00, the COBS bytes, 0x00.  Returns the byte count. */".replace("{len}", "1..8"),
+        f"static inline size_t omni_serial_pack_{name}(uint8_t out[OMNI_SERIAL_MAX_FRAME], uint16_t seq,",
         "                                            const uint8_t *payload, uint8_t len)", "{",
         "    uint8_t data[OMNI_SERIAL_MAX_DECODED];", "    size_t n, i;",
         f"    data[0] = OMNI_SERIAL_TYPE_{upper};", "    omni_put_u16(&data[1], seq);",
         "    n = (len > 8u) ? 8u : len;", "    for (i = 0u; i < n; ++i) {", "        data[3u + i] = payload[i];",
         "    }", "    n += 3u;", "    omni_put_u16(&data[n], omni_crc16_update(OMNI_CRC16_INIT, data, n));",
-        "    n = omni_cobs_encode(data, n + 2u, out);", "    out[n] = 0u;", "    return n + 1u;", "}", "",
+        "    out[0] = 0u;", "    n = omni_cobs_encode(data, n + 2u, out + 1);", "    out[n + 1u] = 0u;",
+        "    return n + 2u;", "}", "",
         f"static inline void omni_serial_unpack_{name}(const uint8_t *data, size_t len, omni_serial_mux_t *m)",
         "{", "    size_t i;", "    m->seq = omni_get_u16(&data[1]);", "    m->len = (uint8_t)(len - 5u);",
         "    for (i = 0u; i < 8u; ++i) {", "        m->data[i] = (i < m->len) ? data[3u + i] : 0u;", "    }", "}", ""]
@@ -293,10 +297,11 @@ def _serial_message(m: SerialMessage) -> list[str]:
     else:
         pack.append(f"    len = OMNI_SERIAL_FIXED_{upper};")
     pack += ["    omni_put_u16(&data[len], omni_crc16_update(OMNI_CRC16_INIT, data, len));",
-             "    len = omni_cobs_encode(data, len + 2u, out);", "    out[len] = 0u;", "    return len + 1u;"]
+             "    out[0] = 0u;", "    len = omni_cobs_encode(data, len + 2u, out + 1);", "    out[len + 1u] = 0u;",
+             "    return len + 2u;"]
     return lines + [
-        "/* COBS-frame m into out (0x00 delimiter included); returns the byte count. */",
-        f"static inline size_t omni_serial_pack_{name}(uint8_t out[OMNI_SERIAL_MAX_ENCODED + 1u], const {t} *m)",
+        "/* Frame m into out: 0x00, the COBS bytes, 0x00; returns the byte count. */",
+        f"static inline size_t omni_serial_pack_{name}(uint8_t out[OMNI_SERIAL_MAX_FRAME], const {t} *m)",
         "{", *pack, "}", "",
         "/* data: a decoded frame whose length omni_serial_parse has checked. */",
         f"static inline void omni_serial_unpack_{name}(const uint8_t *data, {t} *m)",
@@ -347,11 +352,12 @@ def _serial_parse() -> list[str]:
 
 
 def _serial_constants() -> list[str]:
-    lines = ["/* ---- Serial frames: COBS(type u8, seq u16, payload, CRC-16 u16) then 0x00 ---- */", ""]
+    lines = ["/* ---- Serial frames: 0x00, COBS(type u8, seq u16, payload, CRC-16 u16), 0x00 ---- */", ""]
     for m in SERIAL_MESSAGES:
         lines += _serial_defines(m)
     lines += [_define("OMNI_SERIAL_MAX_DECODED", f"{SERIAL_MAX_DECODED}u", "largest decoded frame"),
-              _define("OMNI_SERIAL_MAX_ENCODED", f"{SERIAL_MAX_ENCODED}u", "largest COBS frame, 0x00 excluded")]
+              _define("OMNI_SERIAL_MAX_ENCODED", f"{SERIAL_MAX_ENCODED}u", "largest COBS frame, 0x00 excluded"),
+              _define("OMNI_SERIAL_MAX_FRAME", f"{SERIAL_MAX_FRAME}u", "largest frame sent: 0x00, COBS, 0x00")]
     lines += [_define(f"OMNI_SERIAL_{r}", str(i)) for i, r in enumerate(SERIAL_RESULTS)]
     return lines + [""]
 

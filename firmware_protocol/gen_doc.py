@@ -142,14 +142,14 @@ def _serial_frames() -> str:
 
 def _serial_example() -> str:
     wire = encode_serial_setpoint(EXAMPLE_SEQ, Flag.ENABLE, _example_lsb())
-    decoded = cobs_decode(wire[:-1])
+    decoded = cobs_decode(wire[1:-1])
     body = decoded[:-SERIAL_CRC_SIZE]
     return "\n".join([
         "```",
         f"decoded, before the CRC: {_hex(body)}",
         f"   type 01, seq {_hex(body[1:3])}, flags 01, n 03, wheels {_hex(body[5:])}",
         f"CRC-16/CCITT-FALSE = 0x{crc16_ccitt_false(body):04X} -> appended LE: {_hex(decoded[-2:])}",
-        f"COBS-encoded + 0x00 (on the wire, {len(wire)} bytes): {_hex(wire)}",
+        f"0x00, COBS-encoded, 0x00 (on the wire, {len(wire)} bytes): {_hex(wire)}",
         "```"])
 
 

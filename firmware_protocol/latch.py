@@ -12,12 +12,12 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 
 from .crc import crc8
-from .definition import (CAN_BY_OFFSET, DEFAULT_BASE_ID, PROTOCOL_VERSION, RESERVED_ID_SPAN,
+from .definition import (CAN_BY_OFFSET, DEFAULT_BASE_ID, RESERVED_ID_SPAN,
                          WATCHDOG_MS, ErrorFlag, Flag, StatusFlag,
                          StopReason, frames_per_tick)
 from ._checks import check_base_id, check_int
 from .definition import ReceiverState
-from .messages import StatusState, enum_value
+from .messages import StatusFaults, StatusState, enum_value
 
 _SETPOINT_OFFSETS = (0, 1)
 _SYNC_OFFSET = 2
@@ -161,15 +161,20 @@ class CanLatch:
             self.output_lsb = (0,) * self.n_wheels
         return self.watchdog_expired
 
-    def status(self, errors: ErrorFlag = ErrorFlag(0)) -> StatusState:
-        """The STATUS STATE page this receiver would send now."""
+    def _state(self) -> tuple[ReceiverState, StatusFlag]:
         bits = StatusFlag(0)
         last = self.last_applied
         if last and last.flags & Flag.ENABLE and not self.stopped and not self.watchdog_expired:
             bits |= StatusFlag.ENABLED
         bits |= StatusFlag.WATCHDOG if self.watchdog_expired else 0
         bits |= StatusFlag.STOPPED if self.stopped else 0
-        seq = self.last_applied.seq if self.last_applied else 0
-        state = ReceiverState.ARMED if bits & StatusFlag.ENABLED else ReceiverState.DISARMED
-        return StatusState(state, bits, errors, seq, self.errors.rejected & 0xFF, self.watchdog_trips & 0xFF)
+        return (ReceiverState.ARMED if bits & StatusFlag.ENABLED else ReceiverState.DISARMED), bits
 
+    def status(self, errors: ErrorFlag = ErrorFlag(0), boot_id: int = 0) -> StatusState:
+        """The STATUS STATE page this receiver would send now (no session: it has no handshake)."""
+        state, bits = self._state()
+        return StatusState(state, bits, errors, boot_id, 0)
+
+    def faults(self) -> StatusFaults:
+        """The STATUS FAULTS page this receiver would send now (its counters mod 65536)."""
+        return StatusFaults(self._state()[0], self.watchdog_trips & 0xFFFF, 0, self.errors.rejected & 0xFFFF)

@@ -83,15 +83,22 @@ class ControlClear:
 
 
 @dataclass(frozen=True)
+class ControlSession:
+    """CONTROL SESSION: the session id the host drew for this handshake (protocol 3, first frame)."""
+
+    token: int
+    session: int
+
+
+@dataclass(frozen=True)
 class StatusState:
-    """STATUS page STATE."""
+    """STATUS page STATE: state, status and error bits, and the firmware's boot and session ids."""
 
     state: ReceiverState | int
     status: StatusFlag
     errors: ErrorFlag
-    seq: int
-    rx_errors: int
-    watchdog_trips: int
+    boot_id: int
+    session: int
 
 
 @dataclass(frozen=True)
@@ -102,7 +109,6 @@ class StatusBuffer:
     play: int
     level: int
     holes: int
-    underruns: int
 
 
 @dataclass(frozen=True)
@@ -126,24 +132,63 @@ class StatusEchoB:
 
 @dataclass(frozen=True)
 class StatusCounters:
-    """STATUS page COUNTERS (each mod 256)."""
+    """STATUS page COUNTERS: the firmware's version and three counters (each mod 65536)."""
 
     version: int
     seq_gaps: int
     crc_errors: int
     missing_setpoint: int
+
+
+@dataclass(frozen=True)
+class StatusClock:
+    """STATUS page CLOCK: the tick counter and, at the end of that tick, the play index (buffered)
+    or the last applied seq (live)."""
+
+    state: ReceiverState | int
+    seq: int
+    tick: int
+
+
+@dataclass(frozen=True)
+class StatusFaults:
+    """STATUS page FAULTS (counters mod 65536)."""
+
+    state: ReceiverState | int
+    watchdog_trips: int
+    underruns: int
+    rx_errors: int
+
+
+@dataclass(frozen=True)
+class StatusLink:
+    """STATUS page LINK (counters mod 65536)."""
+
+    state: ReceiverState | int
     bad_frames: int
     serial_errors: int
     overwritten: int
 
 
-ControlValue = ControlConfigA | ControlConfigB | ControlPlay | ControlHold | ControlClear
-StatusValue = StatusState | StatusBuffer | StatusEchoA | StatusEchoB | StatusCounters
+@dataclass(frozen=True)
+class StatusRows:
+    """STATUS page ROWS (counters mod 65536)."""
+
+    state: ReceiverState | int
+    applied: int
+    stale: int
+    slot_busy: int
+
+
+ControlValue = ControlConfigA | ControlConfigB | ControlPlay | ControlHold | ControlClear | ControlSession
+StatusValue = (StatusState | StatusBuffer | StatusEchoA | StatusEchoB | StatusCounters | StatusClock
+               | StatusFaults | StatusLink | StatusRows)
 VARIANT_CLASSES: dict[str, dict[str, type]] = {
     "CONTROL": {"CONFIG_A": ControlConfigA, "CONFIG_B": ControlConfigB, "PLAY": ControlPlay,
-                "HOLD": ControlHold, "CLEAR": ControlClear},
+                "HOLD": ControlHold, "CLEAR": ControlClear, "SESSION": ControlSession},
     "STATUS": {"STATE": StatusState, "BUFFER": StatusBuffer, "ECHO_A": StatusEchoA,
-               "ECHO_B": StatusEchoB, "COUNTERS": StatusCounters},
+               "ECHO_B": StatusEchoB, "COUNTERS": StatusCounters, "CLOCK": StatusClock,
+               "FAULTS": StatusFaults, "LINK": StatusLink, "ROWS": StatusRows},
 }
 
 

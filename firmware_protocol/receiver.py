@@ -3,32 +3,35 @@
 The same states (DISARMED, ARMED, STOPPING, LATCHED), counters, outputs and STATUS frames, tick for
 tick, for the same inputs: a test feeds both the same event scripts and compares their traces.
 PROTOCOL.md ("Receiver") is the specification.  The C splits the work between a receive ISR (the
-``feed_*`` methods) and the control tick (``tick``) through an event FIFO of ``EVENTS`` entries;
-the twin keeps that FIFO (and its overflow rule) so that both agree even when a burst overflows it.
-Integers only (the scale is compared as its binary32 bit pattern).
+``feed_*`` methods, ``receiver_rx``) and the control tick (``tick``, here) through an event FIFO of
+``EVENTS`` entries; the twin keeps that FIFO (and its overflow rule) so that both agree even when a
+burst overflows it.  Integers only (the scale is compared as its binary32 bit pattern).
+
+Arming is an edge of a session: ``_arm_edge`` is set at boot, by an accepted CONFIG, by a STOP
+reason 0..2 and by HOLD/CLEAR of an armed ring, and spent by arming; a watchdog trip, an underrun
+and an EMERGENCY clear it.  A live row arms only if its seq is below ``START_ROWS`` (a stream's
+first rows), and while armed a live row not ahead of the last applied seq is ignored.
 """
 
 from __future__ import annotations
 
 import struct
-from .crc import crc8
-from .definition import (BUFFER_ROWS, MAX_WHEELS, STATUS_PERIOD_MS, WATCHDOG_MS, ConfigResult, Flag, Mode,
-                         ReceiverState, StatusFlag, StopReason, frames_per_tick)
-from .errors import DecodeError, EncodeError
-from .messages import (ControlClear, ControlConfigA, ControlConfigB, ControlHold, ControlPlay, SerialControl,
-                       SerialSetpoint, SerialStop)
+
+from .definition import (BUFFER_ROWS, MAX_WHEELS, SEQ_WINDOW, START_ROWS, STATUS_PERIOD_MS, WATCHDOG_MS,
+                         ConfigResult, Flag, Mode, ReceiverState, StatusFlag, StopReason, frames_per_tick)
+from .errors import EncodeError
+from .messages import ControlConfigA
 from .player import ramp_vec
+from .receiver_rx import EVENTS, ReceiveSide
 from .receiver_status import StatusPages
 from .receiver_types import COUNTER_NAMES, Counters, ReceiverConfig, Row, Snapshot, ms_ticks
-from .serial import SerialStreamDecoder
-from .variants import pack_variant, unpack_variant
 
-EVENTS = 16  # OMNI_RX_EVENTS
+__all__ = ["COUNTER_NAMES", "EVENTS", "Receiver", "ReceiverConfig", "Row", "Snapshot"]
 _ARMED, _DISARMED = ReceiverState.ARMED, ReceiverState.DISARMED
 _STOPPING, _LATCHED = ReceiverState.STOPPING, ReceiverState.LATCHED
 
 
-class Receiver(StatusPages):
+class Receiver(ReceiveSide, StatusPages):
     """The receiver of one base; methods as in the C API (feed_can, feed_serial, tick, snapshot, ...)."""
 
     def __init__(self, config: ReceiverConfig, buffer_rows: int = BUFFER_ROWS) -> None:
@@ -39,20 +42,14 @@ class Receiver(StatusPages):
         self.status_ticks = ms_ticks(STATUS_PERIOD_MS, config.rate_mhz)
         self.banks = frames_per_tick(config.wheels)
         self.c = Counters()
-        self._latched = [bytes(8)] * 2
-        self._received = 0
-        self._cfg_a: ControlConfigA | None = None
-        self._isr_epoch, self._isr_base, self._isr_head = 1, 0, 0
-        self._decoder = SerialStreamDecoder()
-        self._events: list[tuple] = []
-        self._head_pub = (1, 0)
-        self._stop_sticky: tuple[int, int] | None = None
-        self._ring: dict[int, tuple[int, Row]] = {}
         self.mode = Mode.LIVE if config.modes & Mode.LIVE else Mode.BUFFERED
         self._play_pub = (1, 0)
+        self._init_receive_side()
         self.state = self.prev_state = _DISARMED
         self.status = StatusFlag(0)
-        self.playing = self._unlatch_ok = self._row_this_tick = False
+        self.playing = self._unlatch_ok = self._row_this_tick = self.session_open = False
+        self._arm_edge = True  # boot is a session edge (a live stream that starts now may arm)
+        self.session = 0
         self.errors_latched = 0
         self.last_seq = self.play = 0
         self.play_epoch = 1
@@ -67,132 +64,6 @@ class Receiver(StatusPages):
         self.stop_reason: int | None = None
         self._snapshot = self._publish_value()
 
-    # ---- receive side (the C's receive ISR) ----------------------------------------------
-
-    def _post(self, event: tuple) -> None:
-        if len(self._events) >= EVENTS:
-            if event[0] == "stop":  # a STOP is never lost; an emergency dominates
-                reason = event[1]
-                if self._stop_sticky is not None and self._stop_sticky[0] > StopReason.FAULT:
-                    reason = self._stop_sticky[0]
-                self._stop_sticky = (reason, event[2])
-            else:
-                self.c.overflow += 1
-            return
-        self._events.append(event)
-
-    def _isr_window_base(self) -> int:
-        epoch, play = self._play_pub
-        return play if epoch == self._isr_epoch else self._isr_base
-
-    def _queue(self, row: Row) -> None:
-        base = self._isr_window_base()
-        dist = (row.seq - base) & 0xFFFF
-        if dist >= self.rows:
-            self.c.rejected_rows += 1
-            return
-        self._ring[row.seq & (self.rows - 1)] = (self._isr_epoch, row)
-        head_dist = (self._isr_head - base) & 0xFFFF
-        if head_dist > self.rows:
-            head_dist = 0
-        if ((dist + 1) & 0xFFFF) > head_dist:
-            self._isr_head = (row.seq + 1) & 0xFFFF
-        self._head_pub = (self._isr_epoch, self._isr_head)
-        self.c.queued += 1
-
-    def _deliver(self, row: Row) -> None:
-        queue = bool(row.flags & Flag.QUEUE)
-        if queue != (self._mode_pub == Mode.BUFFERED):
-            self.c.rejected_rows += 1
-        elif queue:
-            self._queue(row)
-        else:
-            self._post(("row", row))
-
-    @property
-    def _mode_pub(self) -> Mode:
-        return self.mode
-
-    def _new_epoch(self, base: int) -> int:
-        self._isr_epoch = (self._isr_epoch + 1) & 0xFFFF or 1
-        self._isr_base = self._isr_head = base
-        self._head_pub = (self._isr_epoch, base)
-        return self._isr_epoch
-
-    def _stop(self, reason: int) -> None:
-        self._post(("stop", reason, self._new_epoch(self._isr_window_base())))
-
-    def _control(self, data: bytes) -> None:
-        was_a, self._cfg_a = self._cfg_a, None
-        try:
-            op = unpack_variant("CONTROL", data)
-        except DecodeError:
-            self.c.bad_frame += 1
-            return
-        if isinstance(op, ControlConfigA):
-            self._cfg_a = op
-        elif isinstance(op, ControlConfigB):
-            if was_a is not None and op.token == was_a.token:
-                self._post(("config", was_a, op.accel_step, struct.unpack("<I", data[4:8])[0]))
-            else:
-                self._post(("config_bad",))
-        elif isinstance(op, (ControlPlay, ControlHold)):
-            self._post(("play" if isinstance(op, ControlPlay) else "hold",))
-        elif isinstance(op, ControlClear):
-            self._post(("clear", op.seq, self._new_epoch(op.seq)))
-
-    def _sync(self, data: bytes, dlc: int) -> None:
-        complete = self._received == (1 << self.banks) - 1
-        self._received = 0
-        if dlc != 4:
-            self.c.bad_frame += 1
-        elif not complete:
-            self.c.missing += 1
-        elif crc8(data[:3], crc8(b"".join(self._latched[:self.banks]))) != data[3]:
-            self.c.crc += 1
-        else:
-            raw = b"".join(self._latched[:self.banks])
-            wheels = struct.unpack_from(f"<{self.cfg.wheels}h", raw)
-            self._deliver(Row(int.from_bytes(data[:2], "little"), data[2], tuple(wheels)))
-
-    def feed_can(self, can_id: int, extended: bool, remote: bool, dlc: int, data: bytes) -> None:
-        """One received CAN frame (the C's ``omni_rx_feed_can``): id, IDE and RTR bits, DLC code 0..15."""
-        offset = can_id - self.cfg.base_id
-        if not 0 <= offset < 8:
-            return
-        if extended or remote or dlc > 8:
-            self.c.bad_frame += 1
-            return
-        data = bytes(data[:dlc])
-        if offset in (0, 1):
-            if dlc != 8:
-                self.c.bad_frame += 1
-            elif offset < self.banks:
-                self._latched[offset] = data
-                self._received |= 1 << offset
-        elif offset == 2:
-            self._sync(data, dlc)
-        elif offset == 3:
-            if dlc != 1:
-                self.c.bad_frame += 1
-            self._stop(data[0] if dlc else int(StopReason.EMERGENCY))
-        elif offset == 7:
-            self._control(data)
-
-    def feed_serial(self, data: bytes) -> None:
-        """Raw bytes off the UART, any chunking (the C's ``omni_rx_feed_serial``)."""
-        for message in self._decoder.feed(data):
-            if isinstance(message, SerialSetpoint):
-                if len(message.wheel_lsb) != self.cfg.wheels:
-                    self.c.wrong_count += 1
-                else:
-                    wheels = tuple(message.wheel_lsb) + (0,) * (MAX_WHEELS - self.cfg.wheels)
-                    self._deliver(Row(message.seq, int(message.flags), wheels[:self.cfg.wheels]))
-            elif isinstance(message, SerialStop):
-                self._stop(int(message.reason))
-            elif isinstance(message, SerialControl):
-                self._control(pack_variant(message.op))
-
     # ---- control tick -------------------------------------------------------------------
 
     def _ramp_out(self, why: StatusFlag | int) -> None:
@@ -200,7 +71,11 @@ class Receiver(StatusPages):
             self.state, self.playing = _STOPPING, False
             self.status |= why
 
-    def _row(self, row: Row) -> None:
+    def _end_session(self) -> None:
+        """A watchdog trip, an underrun, an EMERGENCY: nothing arms until a new session."""
+        self._arm_edge = self.session_open = False
+
+    def _row(self, row: Row, played: bool = False) -> None:
         self.rows_taken += 1
         self.last_row = row
         enable = bool(row.flags & Flag.ENABLE) and not row.flags & Flag.STOP
@@ -216,16 +91,22 @@ class Receiver(StatusPages):
             self.c.ignored += 1
             return
         if self.state == _DISARMED:
-            self.last_seq = row.seq
             if not enable:
                 return
-            self.state = _ARMED
+            if not self._arm_edge or (not played and row.seq >= START_ROWS):
+                self.c.ignored += 1  # no session edge, or a stream that began before it
+                return
+            self.state, self._arm_edge, self.last_seq = _ARMED, False, row.seq
             self.status &= ~(StatusFlag.WATCHDOG | StatusFlag.STOPPED | StatusFlag.UNDERRUN)
         else:
-            if row.seq == self.last_seq:
+            ahead = (row.seq - self.last_seq) & 0xFFFF
+            if not played and ahead == 0:
                 self.c.duplicates += 1
                 return
-            if row.seq != (self.last_seq + 1) & 0xFFFF:
+            if not played and ahead > SEQ_WINDOW:
+                self.c.stale += 1
+                return
+            if ahead != 1:
                 self.c.seq_gaps += 1
             self.last_seq = row.seq
             if not enable:
@@ -244,10 +125,10 @@ class Receiver(StatusPages):
         self.echo_result = result
         if result:
             self.c.config_errors += 1
-        self.tx_can |= 3
-        self.tx_serial |= 3
+        self.tx_can |= self.ECHO_PAGES
+        self.tx_serial |= self.ECHO_PAGES
 
-    def _config(self, a: ControlConfigA, accel_step: int, scale_bits: int) -> None:
+    def _config(self, a: ControlConfigA, accel_step: int, scale_bits: int, session: int) -> None:
         result = ConfigResult(0)
         if a.wheels != self.cfg.wheels:
             result |= ConfigResult.WHEELS
@@ -259,24 +140,40 @@ class Receiver(StatusPages):
             result |= ConfigResult.ACCEL
         if int(a.mode) not in (Mode.LIVE, Mode.BUFFERED) or not int(a.mode) & self.cfg.modes:
             result |= ConfigResult.MODE
-        if self.state != _DISARMED or self.playing:
+        if self.state == _LATCHED and not self._unlatch_ok:
+            result |= ConfigResult.LATCHED
+        elif (self.state not in (_DISARMED, _LATCHED) or self.playing
+              or (self.state == _LATCHED and any(self.out[:self.cfg.wheels]))):
             result |= ConfigResult.BUSY
         if not result:
-            self.mode = Mode(int(a.mode))
+            self.mode, self.session = Mode(int(a.mode)), session
+            self._arm_edge = self.session_open = True
+            if self.state == _LATCHED:  # STOP 0..2 then this handshake: released
+                self.state, self._unlatch_ok = _DISARMED, False
+                self.status &= ~StatusFlag.LATCHED
         self._echo(int(result))
 
     def _stop_event(self, reason: int, epoch: int) -> None:
         self.c.stops += 1
         self.stop_reason = reason
-        self.playing, self.play_epoch = False, epoch
+        self.playing, self.play_epoch, self.session_open = False, epoch, False
         if reason > StopReason.FAULT:
             self.c.emergencies += 1
+            self._end_session()
             self.state, self._unlatch_ok = _LATCHED, False
             self.status |= StatusFlag.LATCHED
-        elif self.state == _LATCHED:
+            return
+        self._arm_edge = True  # the edge of a live stream that restarts (seq from 0)
+        if self.state == _LATCHED:
             self._unlatch_ok = True
         else:
             self._ramp_out(StatusFlag.STOPPED)
+
+    def _pause(self) -> None:
+        """HOLD, CLEAR in buffered mode: ramp out; an armed session may arm again at PLAY."""
+        if self.state == _ARMED:
+            self._arm_edge = True
+        self._ramp_out(0)
 
     def _event(self, event: tuple) -> None:
         kind, buffered = event[0], self.mode == Mode.BUFFERED
@@ -285,7 +182,7 @@ class Receiver(StatusPages):
         elif kind == "stop":
             self._stop_event(event[1], event[2])
         elif kind == "config":
-            self._config(event[1], event[2], event[3])
+            self._config(event[1], event[2], event[3], event[4])
         elif kind == "config_bad":
             self._echo(int(ConfigResult.INCOMPLETE))
         elif kind == "play":
@@ -296,13 +193,13 @@ class Receiver(StatusPages):
         elif kind == "hold":
             if buffered and self.state != _LATCHED:
                 self.playing = False
-                self._ramp_out(0)
+                self._pause()
             else:
                 self.c.ignored += 1
         else:  # clear
             self.playing, self.play, self.play_epoch = False, event[1], event[2]
             if buffered and self.state != _LATCHED:
-                self._ramp_out(0)
+                self._pause()
             elif not buffered:
                 self.c.ignored += 1
 
@@ -317,7 +214,7 @@ class Receiver(StatusPages):
             return
         slot = self._ring.get(self.play & (self.rows - 1))
         if slot is not None and slot[0] == self.play_epoch and slot[1].seq == self.play:
-            self._row(slot[1])
+            self._row(slot[1], played=True)
             if slot[1].flags & Flag.LAST:
                 self.playing = False
         elif self.level() > 0:
@@ -327,13 +224,14 @@ class Receiver(StatusPages):
         else:
             self.c.underruns += 1
             self.playing = False
+            self._end_session()
             self._ramp_out(StatusFlag.UNDERRUN)
             return
         self.play = (self.play + 1) & 0xFFFF
 
     def tick(self) -> None:
         """One control tick (the C's ``omni_rx_tick``)."""
-        self.ticks += 1
+        self.ticks = (self.ticks + 1) & 0xFFFFFFFF
         self._row_this_tick = False
         events, self._events = self._events, []
         for event in events:
@@ -347,6 +245,7 @@ class Receiver(StatusPages):
             self.silent_ticks += 1
             if self.silent_ticks >= self.watchdog_ticks:
                 self.c.watchdog_trips += 1
+                self._end_session()
                 self._ramp_out(StatusFlag.WATCHDOG)
         n = self.cfg.wheels
         target = self.target[:n] if self.state == _ARMED else [0] * n
@@ -369,7 +268,8 @@ class Receiver(StatusPages):
         counters = Counters(**{k: getattr(self.c, k) for k in COUNTER_NAMES})
         counters.serial = self._decoder.errors.total
         return Snapshot(self.ticks, ReceiverState(self.state), self.mode, status, self.playing, self.last_seq,
-                        self.play, self.level(), tuple(self.out[:self.cfg.wheels]), counters.values())
+                        self.play, self.level(), self.session, tuple(self.out[:self.cfg.wheels]),
+                        counters.values())
 
     def _counter_names(self) -> tuple[str, ...]:
         return COUNTER_NAMES

@@ -9,24 +9,30 @@ from typing import TYPE_CHECKING
 
 from .codec import encode_can_feedback
 from .definition import COUNTERS_EVERY, PROTOCOL_VERSION, ConfigResult, ErrorFlag, Mode, ReceiverState, StatusFlag
-from .messages import StatusBuffer, StatusCounters, StatusEchoA, StatusEchoB, StatusState
+from .messages import (StatusBuffer, StatusClock, StatusCounters, StatusEchoA, StatusEchoB, StatusFaults,
+                       StatusLink, StatusRows, StatusState)
 from .serial import encode_serial_feedback, encode_serial_multiplexed
 from .variants import pack_variant
 
 if TYPE_CHECKING:
     from .receiver_types import ReceiverConfig, Snapshot
 
-ECHO_A, ECHO_B, STATE, BUFFER, COUNTERS = 1, 2, 4, 8, 16  # OMNI_RX_TX_*, sent lowest bit first
+# OMNI_RX_TX_*, sent lowest bit first
+ECHO_A, ECHO_B, STATE, CLOCK, BUFFER, COUNTERS, FAULTS, LINK, ROWS = (1 << k for k in range(9))
+COUNTER_PAGES = COUNTERS | FAULTS | LINK | ROWS
+RX_ERRORS = ("crc", "missing", "bad_frame", "serial", "wrong_count", "rejected_rows", "overflow")
 
 
 class StatusPages:
     """STATUS scheduling and building; expects the attributes ``Receiver`` defines."""
 
+    ECHO_PAGES = ECHO_A | ECHO_B | STATE | CLOCK  # a handshake answer: the echo, then the session
     cfg: ReceiverConfig
     state: ReceiverState
     prev_state: ReceiverState
     mode: Mode
     playing: bool
+    session_open: bool
     period_tick: int
     periods: int
     status_ticks: int
@@ -49,10 +55,11 @@ class StatusPages:
             self.period_tick = 0
             self.periods += 1
             counters = self.periods % COUNTERS_EVERY == 0
-            if self.state != ReceiverState.DISARMED or self.playing:
-                due = STATE | (BUFFER if self.mode == Mode.BUFFERED else 0) | (COUNTERS if counters else 0)
+            if self.state != ReceiverState.DISARMED or self.playing or self.session_open:
+                due = (STATE | CLOCK | (BUFFER if self.mode == Mode.BUFFERED else 0)
+                       | (COUNTER_PAGES if counters else 0))
             elif counters:
-                due = STATE | COUNTERS  # heartbeat while DISARMED
+                due = STATE | CLOCK | COUNTER_PAGES  # heartbeat while DISARMED outside a session
         if self.state != self.prev_state:
             due |= STATE
             self.prev_state = self.state
@@ -69,15 +76,22 @@ class StatusPages:
         if page == STATE:
             errors, self.errors_latched = self.errors_latched, 0
             status = StatusFlag(int(o.status) | (StatusFlag.FAULT if errors else 0))
-            rx_errors = sum(c[k] for k in ("crc", "missing", "bad_frame", "serial", "wrong_count",
-                                           "rejected_rows", "overflow"))
-            return StatusState(o.state, status, ErrorFlag(errors), o.seq, rx_errors & 0xFF,
-                               c["watchdog_trips"] & 0xFF)
+            return StatusState(o.state, status, ErrorFlag(errors), self.cfg.boot_id, o.session)
+        if page == CLOCK:
+            return StatusClock(o.state, o.play if o.mode == Mode.BUFFERED else o.seq, o.ticks & 0xFFFFFFFF)
         if page == BUFFER:
-            return StatusBuffer(o.state, o.play, o.level, c["holes"] & 0xFF, c["underruns"] & 0xFF)
-        return StatusCounters(PROTOCOL_VERSION, c["seq_gaps"] & 0xFF, c["crc"] & 0xFF, c["missing"] & 0xFF,
-                              c["bad_frame"] & 0xFF, (c["serial"] + c["wrong_count"]) & 0xFF,
-                              c["overwritten"] & 0xFF)
+            return StatusBuffer(o.state, o.play, o.level, c["holes"] & 0xFFFF)
+        if page == COUNTERS:
+            return StatusCounters(PROTOCOL_VERSION, c["seq_gaps"] & 0xFFFF, c["crc"] & 0xFFFF,
+                                  c["missing"] & 0xFFFF)
+        if page == FAULTS:
+            return StatusFaults(o.state, c["watchdog_trips"] & 0xFFFF, c["underruns"] & 0xFFFF,
+                                sum(c[k] for k in RX_ERRORS) & 0xFFFF)
+        if page == LINK:
+            return StatusLink(o.state, c["bad_frame"] & 0xFFFF, (c["serial"] + c["wrong_count"]) & 0xFFFF,
+                              c["overwritten"] & 0xFFFF)
+        return StatusRows(o.state, c["applied"] & 0xFFFF, (c["stale"] + c["duplicates"]) & 0xFFFF,
+                          c["slot_busy"] & 0xFFFF)
 
     @staticmethod
     def _take(pending: int) -> tuple[int, int]:

@@ -20,6 +20,7 @@ class ReceiverConfig:
     rate_mhz: int = 1_000_000
     scale_radps_per_lsb: float = 0.01
     modes: Mode = Mode.LIVE | Mode.BUFFERED
+    boot_id: int = 0  # drawn at boot (hardware RNG, ADC noise, a counter in backup RAM): 0..65535
 
     def __post_init__(self) -> None:
         check_int("wheels", self.wheels, 1, MAX_WHEELS)
@@ -27,6 +28,7 @@ class ReceiverConfig:
         check_int("accel_step_lsb", self.accel_step_lsb, 1, 0xFFFF)
         check_int("rate_mhz", self.rate_mhz, 1, 0xFFFFFFFF)
         check_int("modes", int(self.modes), 1, 3)
+        check_int("boot_id", self.boot_id, 0, 0xFFFF)
 
     @property
     def scale_bits(self) -> int:
@@ -41,7 +43,9 @@ def ms_ticks(ms: int, rate_mhz: int) -> int:
 
 @dataclass
 class Counters:
-    """``omni_rx_counters_t``: the first eight are the receive side's, the rest the tick's."""
+    """``omni_rx_counters_t``: the first eight are the receive side's, the rest the tick's
+    (``stale``: live rows not ahead of the last applied seq; ``slot_busy``: ring slots the receive
+    side was rewriting at their tick)."""
 
     crc: int = 0
     missing: int = 0
@@ -63,6 +67,8 @@ class Counters:
     stops: int = 0
     emergencies: int = 0
     config_errors: int = 0
+    stale: int = 0
+    slot_busy: int = 0
 
     def values(self) -> tuple[int, ...]:
         return tuple(getattr(self, f.name) for f in fields(self))
@@ -90,6 +96,7 @@ class Snapshot:
     seq: int
     play: int
     level: int
+    session: int
     wheel_lsb: tuple[int, ...]
     counters: tuple[int, ...] = field(default=())
 

@@ -1,7 +1,8 @@
 """Serial frames of the native protocol and the streaming decoder.
 
-On the wire each frame is COBS(type, seq, payload, CRC-16 LE) followed by one 0x00.
-``SerialStreamDecoder`` accepts arbitrary chunks, resynchronises on the next 0x00
+On the wire each frame is 0x00, COBS(type, seq, payload, CRC-16 LE), 0x00 (protocol 3: the
+leading 0x00 ends whatever line noise came before, so the frame after it survives; the decoder
+takes the empty piece between two 0x00 as idle fill).  ``SerialStreamDecoder`` accepts arbitrary chunks, resynchronises on the next 0x00
 after any bad frame, and counts each kind of error.  Checks run in a fixed order
 (PROTOCOL.md, "Serial receiver"): COBS, length, CRC, type.
 """
@@ -44,11 +45,11 @@ def _frame(spec: SerialMessage, seq: int, fixed: Sequence[int], wheels: tuple[in
            payload: bytes = b"") -> bytes:
     body = FIXED[spec.name].pack(spec.type_code, check_seq(seq), *fixed)
     body += struct.pack(f"<{len(wheels)}h", *wheels) + payload
-    return cobs_encode(body + _CRC.pack(crc16_ccitt_false(body))) + b"\x00"
+    return b"\x00" + cobs_encode(body + _CRC.pack(crc16_ccitt_false(body))) + b"\x00"
 
 
 def encode_serial_setpoint(seq: int, flags: int, wheel_lsb: Sequence[int]) -> bytes:
-    """A COBS-framed SETPOINT (ends with 0x00).  ``seq`` is sent mod 65536.
+    """A framed SETPOINT (0x00, COBS bytes, 0x00).  ``seq`` is sent mod 65536.
 
     Raises ``EncodeError`` for 0 or more than 8 wheels, a value outside int16, or flags > 0xFF.
     """
@@ -115,7 +116,8 @@ def encode_serial_buffer(wheel_lsb: np.ndarray, seq0: int,
     body[:, 5:] = table.view(np.uint8).reshape(rows, 2 * n_wheels)
     crc = crc16_columns(body).astype("<u2").view(np.uint8).reshape(rows, 2)
     encoded = cobs_encode_rows(np.concatenate([body, crc], axis=1))
-    framed = np.concatenate([encoded, np.zeros((rows, 1), dtype=np.uint8)], axis=1)
+    zeros = np.zeros((rows, 1), dtype=np.uint8)
+    framed = np.concatenate([zeros, encoded, zeros], axis=1)
     width = framed.shape[1]
     return framed.tobytes(), np.arange(rows + 1, dtype=np.int64) * width
 

@@ -3,11 +3,13 @@ lines the C driver (tests/c/omni_rx_driver.c) reads and the Python twin replays.
 
 from __future__ import annotations
 
+import dataclasses
 import random
 import struct
 from collections.abc import Iterable, Sequence
 
-from firmware_protocol import (ControlConfigA, ControlConfigB, ControlHold, ControlPlay, Mode, SerialControl, encode_can_frame, encode_can_stop, encode_can_tick,
+from firmware_protocol import (ControlConfigA, ControlConfigB, ControlHold, ControlPlay, ControlSession, Mode,
+                               SerialControl, encode_can_frame, encode_can_stop, encode_can_tick,
                                encode_serial_frame, encode_serial_setpoint, encode_serial_stop)
 from firmware_protocol.receiver import Receiver, ReceiverConfig
 
@@ -20,7 +22,7 @@ def scale_bits(scale: float) -> int:
 
 def driver_args(cfg: ReceiverConfig) -> list[str]:
     return [str(cfg.wheels), hex(cfg.base_id), str(cfg.accel_step_lsb), str(cfg.rate_mhz),
-            hex(scale_bits(cfg.scale_radps_per_lsb)), str(int(cfg.modes))]
+            hex(scale_bits(cfg.scale_radps_per_lsb)), str(int(cfg.modes)), str(cfg.boot_id)]
 
 
 def script_text(events: Iterable[Event]) -> str:
@@ -33,6 +35,8 @@ def script_text(events: Iterable[Event]) -> str:
             lines.append(f"serial {e[1].hex()}")
         elif e[0] == "err":
             lines.append(f"err {e[1]}")
+        elif e[0] == "boot":
+            lines.append(f"boot {e[1]}")
         else:
             lines.append("tick")
     return "\n".join(lines) + "\n"
@@ -47,11 +51,13 @@ def python_trace(cfg: ReceiverConfig, events: Iterable[Event], buffer_rows: int 
             rx.feed_serial(e[1])
         elif e[0] == "err":
             rx.report_errors(e[1])
+        elif e[0] == "boot":  # a restart: everything but the configuration is lost
+            rx = Receiver(dataclasses.replace(cfg, boot_id=e[1]), buffer_rows)
         else:
             rx.tick()
             s = rx.snapshot()
             out.append(f"T {s.ticks} {s.state.name} {s.seq} {int(s.mode)} {int(s.status)} {int(s.playing)} "
-                       f"{s.play} {s.level} |" + "".join(f" {w}" for w in s.wheel_lsb) + " |"
+                       f"{s.play} {s.level} {s.session} |" + "".join(f" {w}" for w in s.wheel_lsb) + " |"
                        + "".join(f" {c}" for c in s.counters))
             while (frame := rx.poll_can_tx()) is not None:
                 out.append(f"TXC {frame[0]:x} {frame[1].hex()}")
@@ -90,12 +96,15 @@ def control(cfg: ReceiverConfig, op: object, link: str = "can") -> list[Event]:
     return [("serial", encode_serial_frame(SerialControl(0, op)))]
 
 
-def config(cfg: ReceiverConfig, mode: Mode, link: str = "can", token: int = 7, **override) -> list[Event]:
-    """CONFIG_A + CONFIG_B of the host's robot (``override`` changes wheels, rate_mhz, accel_step, scale)."""
+def config(cfg: ReceiverConfig, mode: Mode, link: str = "can", token: int = 7, session: int = 0x5E55,
+           **override) -> list[Event]:
+    """SESSION + CONFIG_A + CONFIG_B of the host's robot (``override`` changes wheels, rate_mhz,
+    accel_step, scale; ``session=None`` leaves the SESSION frame out, as a protocol-2 host does)."""
     a = ControlConfigA(token, override.get("wheels", cfg.wheels), mode, override.get("rate_mhz", cfg.rate_mhz))
     b = ControlConfigB(token, override.get("accel_step", cfg.accel_step_lsb),
                        override.get("scale", cfg.scale_radps_per_lsb))
-    return control(cfg, a, link) + control(cfg, b, link)
+    first = [] if session is None else control(cfg, ControlSession(token, session), link)
+    return first + control(cfg, a, link) + control(cfg, b, link)
 
 
 def stop(cfg: ReceiverConfig, reason: int, link: str = "can", seq: int = 0) -> list[Event]:
@@ -106,6 +115,11 @@ def stop(cfg: ReceiverConfig, reason: int, link: str = "can", seq: int = 0) -> l
 
 def ticks(k: int) -> list[Event]:
     return [("tick",)] * k
+
+
+def boot(boot_id: int) -> list[Event]:
+    """The firmware restarts (reset, power cycle) with a new boot id; the host knows nothing of it."""
+    return [("boot", boot_id)]
 
 
 def ramp_table(n_wheels: int, rows: int, step: int, seed: int) -> list[list[int]]:

@@ -9,83 +9,31 @@ zero output."""
 from __future__ import annotations
 
 import random
-import shutil
-import subprocess
-from pathlib import Path
 
 import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
-from firmware_protocol import (ControlClear, ControlConfigB, Flag, Mode, SerialStatus, StopReason, decode_can_frame,
-                               decode_serial_frame)
+from firmware_protocol import ControlClear, ControlConfigB, Flag, Mode, StopReason
 from firmware_protocol.receiver import ReceiverConfig
 
-from .receiver_scripts import (HOLD, PLAY, can, can_tick, config, control, driver_args, outputs,
-                               python_trace, ramp_table, script_text, serial_tick, stop, ticks)
+from .receiver_cross_support import check, counter, drivers, needs_gcc, states  # noqa: F401 (fixture)
+from .receiver_scripts import (HOLD, PLAY, can, can_tick, config, control, outputs, ramp_table,
+                               serial_tick, stop, ticks)
 
-REPO = Path(__file__).resolve().parent.parent
-SOURCE = REPO / "tests" / "c" / "omni_rx_driver.c"
-CFLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-Wshadow", "-Wconversion",
-          "-Wsign-conversion", "-O1", f"-I{REPO / 'firmware_protocol' / 'c'}"]
 E, Q, L, S = int(Flag.ENABLE), int(Flag.QUEUE), int(Flag.LAST), int(Flag.STOP)
 
-pytestmark = pytest.mark.skipif(shutil.which("gcc") is None, reason="needs gcc")
-
-
-@pytest.fixture(scope="module")
-def drivers(tmp_path_factory) -> dict[int, Path]:
-    """The driver built with the default ring (256 rows) and with a 16-row ring."""
-    out = {}
-    for rows in (256, 16):
-        exe = tmp_path_factory.mktemp("rx") / f"omni_rx_driver_{rows}"
-        proc = subprocess.run(["gcc", *CFLAGS, f"-DOMNI_BUFFER_ROWS={rows}u", str(SOURCE), "-o", str(exe)],
-                              capture_output=True, text=True)
-        assert proc.returncode == 0, proc.stderr
-        out[rows] = exe
-    return out
-
-
-def c_trace(exe: Path, cfg: ReceiverConfig, events) -> list[str]:
-    proc = subprocess.run([str(exe), *driver_args(cfg)], input=script_text(events).encode(),
-                          capture_output=True, timeout=120)
-    assert proc.returncode == 0, proc.stderr.decode()
-    return proc.stdout.decode().splitlines()
-
-
-def check(drivers, cfg: ReceiverConfig, events, rows: int = 256) -> list[str]:
-    """Both traces equal, and the properties every trace has; returns the trace."""
-    expected = python_trace(cfg, events, rows)
-    assert c_trace(drivers[rows], cfg, events) == expected
-    for line in expected:  # every STATUS frame sent is a valid page for the host's decoder
-        if line.startswith("TXC"):
-            _, can_id, data = line.split()
-            assert type(decode_can_frame(int(can_id, 16), bytes.fromhex(data), cfg.base_id)).__name__.startswith("Status")
-        elif line.startswith("TXS"):
-            assert isinstance(decode_serial_frame(bytes.fromhex(line.split()[1])[:-1]), SerialStatus)
-    previous = (0,) * cfg.wheels
-    for state, out in outputs(expected):
-        assert all(abs(a - b) <= cfg.accel_step_lsb for a, b in zip(out, previous)), (previous, out)
-        assert state != "DISARMED" or not any(out)
-        previous = out
-    return expected
-
-
-def counter(trace: list[str], name: str) -> int:
-    from firmware_protocol.receiver import COUNTER_NAMES
-    last = [line for line in trace if line.startswith("T ")][-1]
-    return int(last.split("|")[2].split()[COUNTER_NAMES.index(name)])
-
-
-def states(trace: list[str]) -> list[str]:
-    return [state for state, _ in outputs(trace)]
+pytestmark = needs_gcc
 
 
 # ---- generated live streams ---------------------------------------------------------------
 
 def faulty_live_can(cfg: ReceiverConfig, seed: int) -> list:
+    """A live stream from seq 0 with every kind of fault; silence past the watchdog at row 60 (the
+    stream then goes on: it must not re-arm), a STOP at row 100 after which the host starts again
+    from seq 0 (a new stream: it arms), the safe-stop ramp, STOP."""
     rng = random.Random(seed)
-    table = ramp_table(cfg.wheels, 160, cfg.accel_step_lsb, seed)
-    events, seq = ticks(3), 65500  # seq wraps through 0
+    table = ramp_table(cfg.wheels, 200, cfg.accel_step_lsb, seed)
+    events, seq = ticks(3), 0
     for k, row in enumerate(table):
         tick = can_tick(cfg, row, seq, E)
         fault = rng.randrange(14)
@@ -111,10 +59,11 @@ def faulty_live_can(cfg: ReceiverConfig, seed: int) -> list:
             tick = can_tick(cfg, [v + 5 * cfg.accel_step_lsb for v in row], seq, E)
         events += tick
         events += ticks(0 if fault == 7 else 2 if fault == 8 else 1)  # two rows per tick / a hold
-        if k == 60:  # silence past the watchdog, then the stream resumes far away: ramp-in
+        if k == 60:  # silence past the watchdog; the stream then goes on: no session edge
             events += ticks(25)
-        if k == 100:  # STOP mid-ramp; rows during the ramp are ignored, then the stream re-arms
+        if k == 100:  # STOP, then the host starts a new stream at seq 0: the session edge arms
             events += stop(cfg, StopReason.OPERATOR_ABORT) + ticks(2)
+            seq = -1
         seq = (seq + 1) & 0xFFFF
     for k in range(12):  # the host's safe-stop ramp ticks
         events += can_tick(cfg, [0] * cfg.wheels, seq + k, E | S) + ticks(1)
@@ -122,6 +71,8 @@ def faulty_live_can(cfg: ReceiverConfig, seed: int) -> list:
 
 
 def emergency_then_enable(cfg: ReceiverConfig, link: str) -> list:
+    """Live: EMERGENCY latches; STOP 0 and a row without ENABLE release it; the old stream going on
+    does not arm; a new stream from seq 0 does (ramp-in); an unknown reason latches too."""
     tick = can_tick if link == "can" else (lambda c, w, s, f: serial_tick(w, s, f))
     big = [30 * cfg.accel_step_lsb] * cfg.wheels
     events = []
@@ -131,13 +82,24 @@ def emergency_then_enable(cfg: ReceiverConfig, link: str) -> list:
     for seq in range(40, 50):  # ENABLE ticks are ignored while LATCHED
         events += tick(cfg, big, seq, E) + ticks(1)
     events += stop(cfg, StopReason.END_OF_TABLE, link, 50) + ticks(1)
-    for seq in range(50, 55):  # still no ENABLE edge: ignored
+    for seq in range(50, 55):  # still no row without ENABLE: ignored
         events += tick(cfg, big, seq, E) + ticks(1)
     events += tick(cfg, [0] * cfg.wheels, 55, 0) + ticks(1)  # disabled tick: released
-    for seq in range(56, 120):  # the edge arms: ramp-in from zero
+    for seq in range(56, 70):  # the old stream goes on: not a stream that restarted, never arms
         events += tick(cfg, big, seq, E) + ticks(1)
-    events += stop(cfg, 9, link, 120) + ticks(5)  # an unknown reason latches too
-    return events + stop(cfg, 0, link, 121) + ticks(40)
+    for seq in range(0, 64):  # a new stream from seq 0 arms: ramp-in from zero
+        events += tick(cfg, big, seq, E) + ticks(1)
+    events += stop(cfg, 9, link, 64) + ticks(5)  # an unknown reason latches too
+    return events + stop(cfg, 0, link, 65) + ticks(40)
+
+
+def armed_runs(trace: list[str]) -> list[tuple[int, int]]:
+    """(first, last + 1) tick index of each run of ARMED ticks."""
+    runs: list[tuple[int, int]] = []
+    for k, state in enumerate(states(trace)):
+        if state == "ARMED":
+            runs[-1:] = [(runs[-1][0], k + 1)] if runs and runs[-1][1] == k else runs[-1:] + [(k, k + 1)]
+    return runs
 
 
 @pytest.mark.parametrize("wheels, base_id, seed", [(3, 0x100, 1), (4, 0x100, 2), (5, 0x7F0, 3), (8, 0x000, 4)])
@@ -148,16 +110,25 @@ def test_faulty_live_can_stream(drivers, wheels, base_id, seed):
                  "ramp_ticks", "ignored", "applied"):
         assert counter(trace, name) > 0, name
     assert "STOPPING" in states(trace) and states(trace)[-1] == "DISARMED"
+    # armed twice: from the start to the watchdog trip, and from the restart after the STOP; the
+    # rows between the trip and the STOP (the stream going on) never armed
+    assert counter(trace, "watchdog_trips") == 1 and counter(trace, "stops") == 2
+    runs = armed_runs(trace)
+    assert len(runs) == 2, runs
+    trip_tick = next(k for k in range(len(states(trace))) if counter(trace, "watchdog_trips", k))
+    assert runs[0][1] == trip_tick and runs[1][0] > trip_tick + 40
 
 
 @pytest.mark.parametrize("link", ["can", "serial"])
-def test_emergency_latches_until_stop_then_an_enable_edge(drivers, link):
+def test_emergency_latches_until_stop_then_a_new_stream(drivers, link):
     cfg = ReceiverConfig(3, accel_step_lsb=40)
     trace = check(drivers, cfg, emergency_then_enable(cfg, link))
     seen = states(trace)
     first_latch = seen.index("LATCHED")
-    released = seen.index("ARMED", first_latch)
+    released = seen.index("STOPPING", first_latch)
+    rearmed = seen.index("ARMED", first_latch)
     assert seen[first_latch:released].count("LATCHED") >= 19  # ignored ticks stayed latched
+    assert rearmed - released >= 14  # the old stream's 14 rows after the release did not arm
     assert counter(trace, "emergencies") == 2 and seen[-1] == "LATCHED"
     assert max(abs(w) for _, out in outputs(trace)[first_latch:released] for w in out[:1]) > 0  # ramped, not cut
 
@@ -195,15 +166,18 @@ def test_handshake_answers_and_flags_every_mismatch(drivers, link):
         events += config(cfg, Mode.LIVE, link, **change) + ticks(1)
     events += config(cfg, Mode(3), link) + ticks(1)  # two mode bits
     events += control(cfg, ControlConfigB(7, 40, 0.01), link) + ticks(1)  # CONFIG_B alone: incomplete
-    a_b = config(cfg, Mode.LIVE, link)
-    events += a_b[:1] + control(cfg, PLAY, link) + a_b[1:] + ticks(1)  # something between A and B
-    events += config(cfg, Mode.LIVE, link, token=1)[:1] + config(cfg, Mode.LIVE, link, token=2)[1:] + ticks(1)
+    full = config(cfg, Mode.LIVE, link)  # SESSION, CONFIG_A, CONFIG_B
+    events += full[:2] + control(cfg, PLAY, link) + full[2:] + ticks(1)  # something between A and B
+    events += config(cfg, Mode.LIVE, link, token=1)[:2] + config(cfg, Mode.LIVE, link, token=2)[2:] + ticks(1)
+    events += config(cfg, Mode.LIVE, link, token=3)[:1] + config(cfg, Mode.LIVE, link, token=4)[1:] + ticks(1)
+    events += config(cfg, Mode.LIVE, link, session=None) + ticks(1)  # a protocol-2 host: no SESSION
+    events += config(cfg, Mode.LIVE, link, session=0) + ticks(1)  # session 0 is no session
     events += can_tick(cfg, [0, 0, 0], 0, E) + ticks(1) + config(cfg, Mode.BUFFERED, link) + ticks(1)  # busy
     trace = check(drivers, cfg, events)
     echoes = [line for line in trace if line.startswith("TXC") and line.split()[2].startswith("03")]
     results = [int(line.split()[2][2:4], 16) for line in echoes]
-    assert results == [0, 1, 2, 4, 8, 8, 16, 32, 32, 32, 64]
-    assert counter(trace, "config_errors") == 10
+    assert results == [0, 1, 2, 4, 8, 8, 16, 32, 32, 32, 32, 32, 32, 64]
+    assert counter(trace, "config_errors") == 13
 
 
 # ---- buffered playback ---------------------------------------------------------------------

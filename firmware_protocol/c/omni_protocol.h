@@ -1,4 +1,4 @@
-/* omni_protocol.h -- omnistream native wire protocol v2: host <-> motor-controller firmware.
+/* omni_protocol.h -- omnistream native wire protocol v3: host <-> motor-controller firmware.
  *
  * GENERATED FILE -- DO NOT EDIT.  Regenerate with:  python -m firmware_protocol generate
  * Source: firmware_protocol/definition.py and firmware_protocol/templates/omni_runtime.h.in.
@@ -20,7 +20,7 @@ extern "C" {
 
 /* ---- Constants ----------------------------------------------------------- */
 
-#define OMNI_PROTOCOL_VERSION 2
+#define OMNI_PROTOCOL_VERSION 3
 #define OMNI_WATCHDOG_MS 20                              /* no fresh row for this long -> ramp to zero */
 #define OMNI_DEFAULT_BASE_ID 0x100u                      /* 11-bit CAN base id B */
 #define OMNI_DEFAULT_SCALE_RADPS_PER_LSB 0.01f           /* rad/s per setpoint LSB */
@@ -33,6 +33,8 @@ extern "C" {
 #endif
 #define OMNI_STATUS_PERIOD_MS 10u                        /* STATUS at least this often unless DISARMED */
 #define OMNI_COUNTERS_EVERY 10u                          /* a COUNTERS page every Nth STATUS period */
+#define OMNI_START_ROWS 8u                               /* a live stream arms only on a row with seq below */
+#define OMNI_SEQ_WINDOW 1024u                            /* a live row is ahead if 1 <= seq - last <= this */
 #define OMNI_CRC8_POLY 0x07u
 #define OMNI_CRC8_INIT 0x00u
 #define OMNI_CRC16_POLY 0x1021u
@@ -70,14 +72,15 @@ extern "C" {
 #define OMNI_ERROR_ENCODER 0x10u                         /* wheel speed measurement lost */
 
 /* ReceiverState: State of the firmware's receiver (u8 in STATUS). */
-#define OMNI_STATE_DISARMED 0u                           /* output zero; a valid ENABLE tick arms (boot, after a ramp-out) */
+#define OMNI_STATE_DISARMED 0u                           /* output zero; only the first ENABLE row of a session arms (section 5.2) */
 #define OMNI_STATE_ARMED 1u                              /* output follows the setpoints, at most the accel step per tick */
 #define OMNI_STATE_STOPPING 2u                           /* ramping the output to zero at the accel step, then DISARMED */
-#define OMNI_STATE_LATCHED 3u                            /* EMERGENCY: output ramped to zero, ticks ignored until STOP 0..2 then an ENABLE edge */
+#define OMNI_STATE_LATCHED 3u                            /* EMERGENCY: output ramped to zero, rows ignored until STOP 0..2, then a new handshake (or, live, a row without ENABLE) */
 
 /* Mode: Playback modes (u8 bit set): what the firmware supports, one bit in CONFIG. */
 #define OMNI_MODE_LIVE 0x01u                             /* live: apply each tick's setpoints at the next firmware tick (v1) */
 #define OMNI_MODE_BUFFERED 0x02u                         /* buffered: queue rows by seq, play row k at firmware tick k after PLAY (v2) */
+#define OMNI_MODE_SEGMENTS 0x04u                         /* segments: polynomial pieces the firmware evaluates (reserved: not implemented in v3) */
 
 /* ControlOp: Opcode of a CONTROL frame (byte 0), host to firmware. */
 #define OMNI_OP_CONFIG_A 1u                              /* handshake, first half: token, wheel count, mode, rate */
@@ -85,13 +88,18 @@ extern "C" {
 #define OMNI_OP_PLAY 3u                                  /* buffered: start (or resume) playing at the play index, one row per tick */
 #define OMNI_OP_HOLD 4u                                  /* buffered: stop playing, keep the queue, ramp to zero; PLAY resumes */
 #define OMNI_OP_CLEAR 5u                                 /* buffered: discard the queue, stop playing, set the play index to seq */
+#define OMNI_OP_SESSION 6u                               /* handshake, first frame (v3): token and the session id the host drew */
 
 /* StatusKind: Page of a STATUS frame (byte 0), firmware to host. */
-#define OMNI_KIND_STATE 0u                               /* receiver state, status and error bits, last applied seq */
+#define OMNI_KIND_STATE 0u                               /* receiver state, status and error bits, boot id, session id */
 #define OMNI_KIND_BUFFER 1u                              /* buffered mode: play index, ring level, holes, underruns */
 #define OMNI_KIND_ECHO_A 2u                              /* handshake answer, first half: version, wheels, modes, rate */
 #define OMNI_KIND_ECHO_B 3u                              /* handshake answer, second half: result bits, accel step, scale */
-#define OMNI_KIND_COUNTERS 4u                            /* error counters */
+#define OMNI_KIND_COUNTERS 4u                            /* version and the link's first error counters (seq gaps, CRC, missing setpoints) */
+#define OMNI_KIND_CLOCK 5u                               /* the free-running tick counter with the play index (buffered) or last applied seq (live) */
+#define OMNI_KIND_FAULTS 6u                              /* watchdog trips, underruns, rejected frames and rows */
+#define OMNI_KIND_LINK 7u                                /* bad CAN frames, serial errors, overwritten live rows */
+#define OMNI_KIND_ROWS 8u                                /* rows applied, stale rows ignored, ring slots busy at their tick */
 
 /* ConfigResult: Handshake answer bits in STATUS ECHO_B (u8); 0 = the CONFIG was accepted. */
 #define OMNI_CONFIG_WHEELS 0x01u                         /* wheel count differs from the firmware's */
@@ -100,9 +108,10 @@ extern "C" {
 #define OMNI_CONFIG_ACCEL 0x08u                          /* accel step is 0 or above the firmware's */
 #define OMNI_CONFIG_MODE 0x10u                           /* mode is not one supported bit */
 #define OMNI_CONFIG_INCOMPLETE 0x20u                     /* CONFIG_B without the CONFIG_A of the same token just before it */
-#define OMNI_CONFIG_BUSY 0x40u                           /* CONFIG while not DISARMED (nothing changed) */
+#define OMNI_CONFIG_BUSY 0x40u                           /* CONFIG while not DISARMED or while the ring plays, whatever its session (nothing changed) */
+#define OMNI_CONFIG_LATCHED 0x80u                        /* CONFIG while an EMERGENCY latches the receiver and no STOP 0..2 followed it (nothing changed) */
 
-/* ---- Serial frames: COBS(type u8, seq u16, payload, CRC-16 u16) then 0x00 ---- */
+/* ---- Serial frames: 0x00, COBS(type u8, seq u16, payload, CRC-16 u16), 0x00 ---- */
 
 #define OMNI_SERIAL_TYPE_SETPOINT 0x01u                  /* SETPOINT, host -> firmware */
 #define OMNI_SERIAL_FIXED_SETPOINT 5u                    /* type, seq and fixed fields */
@@ -126,6 +135,7 @@ extern "C" {
 
 #define OMNI_SERIAL_MAX_DECODED 23u                      /* largest decoded frame */
 #define OMNI_SERIAL_MAX_ENCODED 24u                      /* largest COBS frame, 0x00 excluded */
+#define OMNI_SERIAL_MAX_FRAME 26u                        /* largest frame sent: 0x00, COBS, 0x00 */
 #define OMNI_SERIAL_OK 0
 #define OMNI_SERIAL_ERR_COBS 1
 #define OMNI_SERIAL_ERR_TRUNCATED 2
@@ -454,14 +464,13 @@ static inline int omni_can_unpack_feedback_4_7(const uint8_t *data, uint8_t dlc,
 
 #define OMNI_LEN_STATUS_STATE 8u                         /* bytes of STATUS STATE, byte 0 included */
 
-/* STATUS STATE (OMNI_KIND_STATE, 8 bytes): Receiver state. */
+/* STATUS STATE (OMNI_KIND_STATE, 8 bytes): Receiver state and identity: which boot, which session. */
 typedef struct {
     uint8_t state;                       /* ReceiverState: 0 DISARMED, 1 ARMED, 2 STOPPING, 3 LATCHED */
     uint8_t status;                      /* StatusFlag bits */
     uint8_t errors;                      /* ErrorFlag bits latched since the previous STATE page */
-    uint16_t seq;                        /* seq of the last applied row */
-    uint8_t rx_errors;                   /* frames and rows rejected since boot, mod 256 */
-    uint8_t watchdog_trips;              /* watchdog expiries since boot, mod 256 */
+    uint16_t boot_id;                    /* drawn by the firmware at boot: another value means it restarted */
+    uint16_t session;                    /* session id of the last accepted CONFIG (0: none since boot) */
 } omni_status_state_t;
 
 /* Writes OMNI_LEN_STATUS_STATE bytes (a CAN payload, or the payload of a serial frame). */
@@ -471,9 +480,8 @@ static inline uint8_t omni_pack_status_state(uint8_t data[OMNI_LEN_STATUS_STATE]
     omni_put_u8(&data[1], m->state);
     omni_put_u8(&data[2], m->status);
     omni_put_u8(&data[3], m->errors);
-    omni_put_u16(&data[4], m->seq);
-    omni_put_u8(&data[6], m->rx_errors);
-    omni_put_u8(&data[7], m->watchdog_trips);
+    omni_put_u16(&data[4], m->boot_id);
+    omni_put_u16(&data[6], m->session);
     return OMNI_LEN_STATUS_STATE;
 }
 
@@ -486,9 +494,8 @@ static inline int omni_unpack_status_state(const uint8_t *data, uint8_t len, omn
     m->state = omni_get_u8(&data[1]);
     m->status = omni_get_u8(&data[2]);
     m->errors = omni_get_u8(&data[3]);
-    m->seq = omni_get_u16(&data[4]);
-    m->rx_errors = omni_get_u8(&data[6]);
-    m->watchdog_trips = omni_get_u8(&data[7]);
+    m->boot_id = omni_get_u16(&data[4]);
+    m->session = omni_get_u16(&data[6]);
     return 0;
 }
 
@@ -499,8 +506,7 @@ typedef struct {
     uint8_t state;                       /* ReceiverState: 0 DISARMED, 1 ARMED, 2 STOPPING, 3 LATCHED */
     uint16_t play;                       /* play index: seq of the next row to play */
     uint16_t level;                      /* rows queued ahead of the play index, holes included */
-    uint8_t holes;                       /* rows missing at their tick since boot (previous row held), mod 256 */
-    uint8_t underruns;                   /* ring empty before LAST since boot, mod 256 */
+    uint16_t holes;                      /* rows not played at their tick (missing or busy; previous row held), since boot, mod 65536 */
 } omni_status_buffer_t;
 
 /* Writes OMNI_LEN_STATUS_BUFFER bytes (a CAN payload, or the payload of a serial frame). */
@@ -510,8 +516,7 @@ static inline uint8_t omni_pack_status_buffer(uint8_t data[OMNI_LEN_STATUS_BUFFE
     omni_put_u8(&data[1], m->state);
     omni_put_u16(&data[2], m->play);
     omni_put_u16(&data[4], m->level);
-    omni_put_u8(&data[6], m->holes);
-    omni_put_u8(&data[7], m->underruns);
+    omni_put_u16(&data[6], m->holes);
     return OMNI_LEN_STATUS_BUFFER;
 }
 
@@ -524,8 +529,7 @@ static inline int omni_unpack_status_buffer(const uint8_t *data, uint8_t len, om
     m->state = omni_get_u8(&data[1]);
     m->play = omni_get_u16(&data[2]);
     m->level = omni_get_u16(&data[4]);
-    m->holes = omni_get_u8(&data[6]);
-    m->underruns = omni_get_u8(&data[7]);
+    m->holes = omni_get_u16(&data[6]);
     return 0;
 }
 
@@ -567,7 +571,7 @@ static inline int omni_unpack_status_echo_a(const uint8_t *data, uint8_t len, om
 
 /* STATUS ECHO_B (OMNI_KIND_ECHO_B, 8 bytes): Handshake answer, second half. */
 typedef struct {
-    uint8_t result;                      /* ConfigResult bits; 0 = CONFIG accepted (mode switched) */
+    uint8_t result;                      /* ConfigResult bits; 0 = CONFIG accepted (mode switched, session taken) */
     uint16_t accel_step;                 /* the firmware's accel step, LSB per tick */
     float scale;                         /* the firmware's scale, rad/s per LSB */
 } omni_status_echo_b_t;
@@ -596,15 +600,12 @@ static inline int omni_unpack_status_echo_b(const uint8_t *data, uint8_t len, om
 
 #define OMNI_LEN_STATUS_COUNTERS 8u                      /* bytes of STATUS COUNTERS, byte 0 included */
 
-/* STATUS COUNTERS (OMNI_KIND_COUNTERS, 8 bytes): Error counters. */
+/* STATUS COUNTERS (OMNI_KIND_COUNTERS, 8 bytes): Version and error counters. */
 typedef struct {
     uint8_t version;                     /* OMNI_PROTOCOL_VERSION of the firmware */
-    uint8_t seq_gaps;                    /* applied seq not previous + 1, mod 256 */
-    uint8_t crc_errors;                  /* CAN ticks with a CRC-8 mismatch, mod 256 */
-    uint8_t missing_setpoint;            /* SYNC before every setpoint frame of its tick, mod 256 */
-    uint8_t bad_frames;                  /* extended, remote, wrong-DLC or unknown frames of the block, mod 256 */
-    uint8_t serial_errors;               /* serial frames rejected (COBS, length, CRC, type, wheel count), mod 256 */
-    uint8_t overwritten;                 /* live ticks replaced by a newer one before a firmware tick, mod 256 */
+    uint16_t seq_gaps;                   /* applied seq not previous + 1, since boot, mod 65536 */
+    uint16_t crc_errors;                 /* CAN ticks with a CRC-8 mismatch, since boot, mod 65536 */
+    uint16_t missing_setpoint;           /* SYNC before every setpoint frame of its tick, since boot, mod 65536 */
 } omni_status_counters_t;
 
 /* Writes OMNI_LEN_STATUS_COUNTERS bytes (a CAN payload, or the payload of a serial frame). */
@@ -612,12 +613,9 @@ static inline uint8_t omni_pack_status_counters(uint8_t data[OMNI_LEN_STATUS_COU
 {
     data[0] = OMNI_KIND_COUNTERS;
     omni_put_u8(&data[1], m->version);
-    omni_put_u8(&data[2], m->seq_gaps);
-    omni_put_u8(&data[3], m->crc_errors);
-    omni_put_u8(&data[4], m->missing_setpoint);
-    omni_put_u8(&data[5], m->bad_frames);
-    omni_put_u8(&data[6], m->serial_errors);
-    omni_put_u8(&data[7], m->overwritten);
+    omni_put_u16(&data[2], m->seq_gaps);
+    omni_put_u16(&data[4], m->crc_errors);
+    omni_put_u16(&data[6], m->missing_setpoint);
     return OMNI_LEN_STATUS_COUNTERS;
 }
 
@@ -628,12 +626,142 @@ static inline int omni_unpack_status_counters(const uint8_t *data, uint8_t len, 
         return -1;
     }
     m->version = omni_get_u8(&data[1]);
-    m->seq_gaps = omni_get_u8(&data[2]);
-    m->crc_errors = omni_get_u8(&data[3]);
-    m->missing_setpoint = omni_get_u8(&data[4]);
-    m->bad_frames = omni_get_u8(&data[5]);
-    m->serial_errors = omni_get_u8(&data[6]);
-    m->overwritten = omni_get_u8(&data[7]);
+    m->seq_gaps = omni_get_u16(&data[2]);
+    m->crc_errors = omni_get_u16(&data[4]);
+    m->missing_setpoint = omni_get_u16(&data[6]);
+    return 0;
+}
+
+#define OMNI_LEN_STATUS_CLOCK 8u                         /* bytes of STATUS CLOCK, byte 0 included */
+
+/* STATUS CLOCK (OMNI_KIND_CLOCK, 8 bytes): The firmware's clock: one receive stamp pairs a firmware tick with the play position. */
+typedef struct {
+    uint8_t state;                       /* ReceiverState: 0 DISARMED, 1 ARMED, 2 STOPPING, 3 LATCHED */
+    uint16_t seq;                        /* buffered mode: the play index (that row plays at tick + 1 while playing); live mode: the seq of the last applied row */
+    uint32_t tick;                       /* firmware ticks since boot, mod 2^32, at the end of which seq held */
+} omni_status_clock_t;
+
+/* Writes OMNI_LEN_STATUS_CLOCK bytes (a CAN payload, or the payload of a serial frame). */
+static inline uint8_t omni_pack_status_clock(uint8_t data[OMNI_LEN_STATUS_CLOCK], const omni_status_clock_t *m)
+{
+    data[0] = OMNI_KIND_CLOCK;
+    omni_put_u8(&data[1], m->state);
+    omni_put_u16(&data[2], m->seq);
+    omni_put_u32(&data[4], m->tick);
+    return OMNI_LEN_STATUS_CLOCK;
+}
+
+/* Returns 0, or -1 if len is not OMNI_LEN_STATUS_CLOCK or byte 0 is not OMNI_KIND_CLOCK. */
+static inline int omni_unpack_status_clock(const uint8_t *data, uint8_t len, omni_status_clock_t *m)
+{
+    if (len != OMNI_LEN_STATUS_CLOCK || data[0] != OMNI_KIND_CLOCK) {
+        return -1;
+    }
+    m->state = omni_get_u8(&data[1]);
+    m->seq = omni_get_u16(&data[2]);
+    m->tick = omni_get_u32(&data[4]);
+    return 0;
+}
+
+#define OMNI_LEN_STATUS_FAULTS 8u                        /* bytes of STATUS FAULTS, byte 0 included */
+
+/* STATUS FAULTS (OMNI_KIND_FAULTS, 8 bytes): Faults. */
+typedef struct {
+    uint8_t state;                       /* ReceiverState: 0 DISARMED, 1 ARMED, 2 STOPPING, 3 LATCHED */
+    uint16_t watchdog_trips;             /* watchdog expiries, since boot, mod 65536 */
+    uint16_t underruns;                  /* ring empty before LAST, since boot, mod 65536 */
+    uint16_t rx_errors;                  /* frames and rows rejected (crc, missing, bad_frame, serial, wrong_count, rejected_rows, overflow), since boot, mod 65536 */
+} omni_status_faults_t;
+
+/* Writes OMNI_LEN_STATUS_FAULTS bytes (a CAN payload, or the payload of a serial frame). */
+static inline uint8_t omni_pack_status_faults(uint8_t data[OMNI_LEN_STATUS_FAULTS], const omni_status_faults_t *m)
+{
+    data[0] = OMNI_KIND_FAULTS;
+    omni_put_u8(&data[1], m->state);
+    omni_put_u16(&data[2], m->watchdog_trips);
+    omni_put_u16(&data[4], m->underruns);
+    omni_put_u16(&data[6], m->rx_errors);
+    return OMNI_LEN_STATUS_FAULTS;
+}
+
+/* Returns 0, or -1 if len is not OMNI_LEN_STATUS_FAULTS or byte 0 is not OMNI_KIND_FAULTS. */
+static inline int omni_unpack_status_faults(const uint8_t *data, uint8_t len, omni_status_faults_t *m)
+{
+    if (len != OMNI_LEN_STATUS_FAULTS || data[0] != OMNI_KIND_FAULTS) {
+        return -1;
+    }
+    m->state = omni_get_u8(&data[1]);
+    m->watchdog_trips = omni_get_u16(&data[2]);
+    m->underruns = omni_get_u16(&data[4]);
+    m->rx_errors = omni_get_u16(&data[6]);
+    return 0;
+}
+
+#define OMNI_LEN_STATUS_LINK 8u                          /* bytes of STATUS LINK, byte 0 included */
+
+/* STATUS LINK (OMNI_KIND_LINK, 8 bytes): Link errors. */
+typedef struct {
+    uint8_t state;                       /* ReceiverState: 0 DISARMED, 1 ARMED, 2 STOPPING, 3 LATCHED */
+    uint16_t bad_frames;                 /* extended, remote, wrong-DLC or unknown frames of the block, since boot, mod 65536 */
+    uint16_t serial_errors;              /* serial frames rejected (COBS, length, CRC, type, wheel count), since boot, mod 65536 */
+    uint16_t overwritten;                /* live rows replaced by a newer one before a firmware tick, since boot, mod 65536 */
+} omni_status_link_t;
+
+/* Writes OMNI_LEN_STATUS_LINK bytes (a CAN payload, or the payload of a serial frame). */
+static inline uint8_t omni_pack_status_link(uint8_t data[OMNI_LEN_STATUS_LINK], const omni_status_link_t *m)
+{
+    data[0] = OMNI_KIND_LINK;
+    omni_put_u8(&data[1], m->state);
+    omni_put_u16(&data[2], m->bad_frames);
+    omni_put_u16(&data[4], m->serial_errors);
+    omni_put_u16(&data[6], m->overwritten);
+    return OMNI_LEN_STATUS_LINK;
+}
+
+/* Returns 0, or -1 if len is not OMNI_LEN_STATUS_LINK or byte 0 is not OMNI_KIND_LINK. */
+static inline int omni_unpack_status_link(const uint8_t *data, uint8_t len, omni_status_link_t *m)
+{
+    if (len != OMNI_LEN_STATUS_LINK || data[0] != OMNI_KIND_LINK) {
+        return -1;
+    }
+    m->state = omni_get_u8(&data[1]);
+    m->bad_frames = omni_get_u16(&data[2]);
+    m->serial_errors = omni_get_u16(&data[4]);
+    m->overwritten = omni_get_u16(&data[6]);
+    return 0;
+}
+
+#define OMNI_LEN_STATUS_ROWS 8u                          /* bytes of STATUS ROWS, byte 0 included */
+
+/* STATUS ROWS (OMNI_KIND_ROWS, 8 bytes): Rows. */
+typedef struct {
+    uint8_t state;                       /* ReceiverState: 0 DISARMED, 1 ARMED, 2 STOPPING, 3 LATCHED */
+    uint16_t applied;                    /* rows that set the target at a tick, since boot, mod 65536 */
+    uint16_t stale;                      /* live rows ignored for a seq not ahead of the last applied (duplicates included), since boot, mod 65536 */
+    uint16_t slot_busy;                  /* ring slots being rewritten by the receive ISR at their tick (played as holes), since boot, mod 65536 */
+} omni_status_rows_t;
+
+/* Writes OMNI_LEN_STATUS_ROWS bytes (a CAN payload, or the payload of a serial frame). */
+static inline uint8_t omni_pack_status_rows(uint8_t data[OMNI_LEN_STATUS_ROWS], const omni_status_rows_t *m)
+{
+    data[0] = OMNI_KIND_ROWS;
+    omni_put_u8(&data[1], m->state);
+    omni_put_u16(&data[2], m->applied);
+    omni_put_u16(&data[4], m->stale);
+    omni_put_u16(&data[6], m->slot_busy);
+    return OMNI_LEN_STATUS_ROWS;
+}
+
+/* Returns 0, or -1 if len is not OMNI_LEN_STATUS_ROWS or byte 0 is not OMNI_KIND_ROWS. */
+static inline int omni_unpack_status_rows(const uint8_t *data, uint8_t len, omni_status_rows_t *m)
+{
+    if (len != OMNI_LEN_STATUS_ROWS || data[0] != OMNI_KIND_ROWS) {
+        return -1;
+    }
+    m->state = omni_get_u8(&data[1]);
+    m->applied = omni_get_u16(&data[2]);
+    m->stale = omni_get_u16(&data[4]);
+    m->slot_busy = omni_get_u16(&data[6]);
     return 0;
 }
 
@@ -647,7 +775,7 @@ static inline int omni_unpack_status_counters(const uint8_t *data, uint8_t len, 
 typedef struct {
     uint8_t token;                       /* any value, the same in CONFIG_A and CONFIG_B of one handshake */
     uint8_t wheels;                      /* wheel count 1..8 */
-    uint8_t mode;                        /* Mode: exactly one bit, 1 live or 2 buffered */
+    uint8_t mode;                        /* Mode: exactly one bit, 1 live or 2 buffered (4 segments: reserved) */
     uint32_t rate_mhz;                   /* tick rate in mHz (1 kHz = 1000000) */
 } omni_control_config_a_t;
 
@@ -753,6 +881,34 @@ static inline int omni_unpack_control_clear(const uint8_t *data, uint8_t len, om
     return 0;
 }
 
+#define OMNI_LEN_CONTROL_SESSION 4u                      /* bytes of CONTROL SESSION, byte 0 included */
+
+/* CONTROL SESSION (OMNI_OP_SESSION, 4 bytes): Handshake, first frame (protocol 3): then CONFIG_A and CONFIG_B with the same token. */
+typedef struct {
+    uint8_t token;                       /* any value, the same in CONFIG_A and CONFIG_B of one handshake */
+    uint16_t session;                    /* the session id the host drew for this handshake, 1..65535 */
+} omni_control_session_t;
+
+/* Writes OMNI_LEN_CONTROL_SESSION bytes (a CAN payload, or the payload of a serial frame). */
+static inline uint8_t omni_pack_control_session(uint8_t data[OMNI_LEN_CONTROL_SESSION], const omni_control_session_t *m)
+{
+    data[0] = OMNI_OP_SESSION;
+    omni_put_u8(&data[1], m->token);
+    omni_put_u16(&data[2], m->session);
+    return OMNI_LEN_CONTROL_SESSION;
+}
+
+/* Returns 0, or -1 if len is not OMNI_LEN_CONTROL_SESSION or byte 0 is not OMNI_OP_SESSION. */
+static inline int omni_unpack_control_session(const uint8_t *data, uint8_t len, omni_control_session_t *m)
+{
+    if (len != OMNI_LEN_CONTROL_SESSION || data[0] != OMNI_OP_SESSION) {
+        return -1;
+    }
+    m->token = omni_get_u8(&data[1]);
+    m->session = omni_get_u16(&data[2]);
+    return 0;
+}
+
 /* Serial CONTROL / STATUS: seq, then the payload of one CONTROL opcode or STATUS page
  * (unpack it with omni_unpack_control_* / omni_unpack_status_*). */
 typedef struct {
@@ -769,8 +925,8 @@ typedef struct {
     int16_t wheel[OMNI_MAX_WHEELS];   /* speed setpoint of each wheel (LSB = scale, rad/s); n used */
 } omni_serial_setpoint_t;
 
-/* COBS-frame m into out (0x00 delimiter included); returns the byte count. */
-static inline size_t omni_serial_pack_setpoint(uint8_t out[OMNI_SERIAL_MAX_ENCODED + 1u], const omni_serial_setpoint_t *m)
+/* Frame m into out: 0x00, the COBS bytes, 0x00; returns the byte count. */
+static inline size_t omni_serial_pack_setpoint(uint8_t out[OMNI_SERIAL_MAX_FRAME], const omni_serial_setpoint_t *m)
 {
     uint8_t data[OMNI_SERIAL_MAX_DECODED];
     size_t len;
@@ -784,9 +940,10 @@ static inline size_t omni_serial_pack_setpoint(uint8_t out[OMNI_SERIAL_MAX_ENCOD
     }
     len = OMNI_SERIAL_FIXED_SETPOINT + 2u * len;
     omni_put_u16(&data[len], omni_crc16_update(OMNI_CRC16_INIT, data, len));
-    len = omni_cobs_encode(data, len + 2u, out);
-    out[len] = 0u;
-    return len + 1u;
+    out[0] = 0u;
+    len = omni_cobs_encode(data, len + 2u, out + 1);
+    out[len + 1u] = 0u;
+    return len + 2u;
 }
 
 /* data: a decoded frame whose length omni_serial_parse has checked. */
@@ -807,8 +964,8 @@ typedef struct {
     uint8_t reason;                      /* 0 end of table, 1 operator abort, 2 fault, 3 emergency */
 } omni_serial_stop_t;
 
-/* COBS-frame m into out (0x00 delimiter included); returns the byte count. */
-static inline size_t omni_serial_pack_stop(uint8_t out[OMNI_SERIAL_MAX_ENCODED + 1u], const omni_serial_stop_t *m)
+/* Frame m into out: 0x00, the COBS bytes, 0x00; returns the byte count. */
+static inline size_t omni_serial_pack_stop(uint8_t out[OMNI_SERIAL_MAX_FRAME], const omni_serial_stop_t *m)
 {
     uint8_t data[OMNI_SERIAL_MAX_DECODED];
     size_t len;
@@ -817,9 +974,10 @@ static inline size_t omni_serial_pack_stop(uint8_t out[OMNI_SERIAL_MAX_ENCODED +
     omni_put_u8(&data[3], m->reason);
     len = OMNI_SERIAL_FIXED_STOP;
     omni_put_u16(&data[len], omni_crc16_update(OMNI_CRC16_INIT, data, len));
-    len = omni_cobs_encode(data, len + 2u, out);
-    out[len] = 0u;
-    return len + 1u;
+    out[0] = 0u;
+    len = omni_cobs_encode(data, len + 2u, out + 1);
+    out[len + 1u] = 0u;
+    return len + 2u;
 }
 
 /* data: a decoded frame whose length omni_serial_parse has checked. */
@@ -829,9 +987,9 @@ static inline void omni_serial_unpack_stop(const uint8_t *data, omni_serial_stop
     m->reason = omni_get_u8(&data[3]);
 }
 
-/* COBS-frame a serial CONTROL (type 0x05) of seq and a <built-in function len> byte payload made by
- * omni_pack_control_*; 0x00 delimiter included.  Returns the byte count. */
-static inline size_t omni_serial_pack_control(uint8_t out[OMNI_SERIAL_MAX_ENCODED + 1u], uint16_t seq,
+/* Frame a serial CONTROL (type 0x05) of seq and a <built-in function len> byte payload made by
+ * omni_pack_control_*: 0x00, the COBS bytes, 0x00.  Returns the byte count. */
+static inline size_t omni_serial_pack_control(uint8_t out[OMNI_SERIAL_MAX_FRAME], uint16_t seq,
                                             const uint8_t *payload, uint8_t len)
 {
     uint8_t data[OMNI_SERIAL_MAX_DECODED];
@@ -844,9 +1002,10 @@ static inline size_t omni_serial_pack_control(uint8_t out[OMNI_SERIAL_MAX_ENCODE
     }
     n += 3u;
     omni_put_u16(&data[n], omni_crc16_update(OMNI_CRC16_INIT, data, n));
-    n = omni_cobs_encode(data, n + 2u, out);
-    out[n] = 0u;
-    return n + 1u;
+    out[0] = 0u;
+    n = omni_cobs_encode(data, n + 2u, out + 1);
+    out[n + 1u] = 0u;
+    return n + 2u;
 }
 
 static inline void omni_serial_unpack_control(const uint8_t *data, size_t len, omni_serial_mux_t *m)
@@ -859,9 +1018,9 @@ static inline void omni_serial_unpack_control(const uint8_t *data, size_t len, o
     }
 }
 
-/* COBS-frame a serial STATUS (type 0x81) of seq and a <built-in function len> byte payload made by
- * omni_pack_status_*; 0x00 delimiter included.  Returns the byte count. */
-static inline size_t omni_serial_pack_status(uint8_t out[OMNI_SERIAL_MAX_ENCODED + 1u], uint16_t seq,
+/* Frame a serial STATUS (type 0x81) of seq and a <built-in function len> byte payload made by
+ * omni_pack_status_*: 0x00, the COBS bytes, 0x00.  Returns the byte count. */
+static inline size_t omni_serial_pack_status(uint8_t out[OMNI_SERIAL_MAX_FRAME], uint16_t seq,
                                             const uint8_t *payload, uint8_t len)
 {
     uint8_t data[OMNI_SERIAL_MAX_DECODED];
@@ -874,9 +1033,10 @@ static inline size_t omni_serial_pack_status(uint8_t out[OMNI_SERIAL_MAX_ENCODED
     }
     n += 3u;
     omni_put_u16(&data[n], omni_crc16_update(OMNI_CRC16_INIT, data, n));
-    n = omni_cobs_encode(data, n + 2u, out);
-    out[n] = 0u;
-    return n + 1u;
+    out[0] = 0u;
+    n = omni_cobs_encode(data, n + 2u, out + 1);
+    out[n + 1u] = 0u;
+    return n + 2u;
 }
 
 static inline void omni_serial_unpack_status(const uint8_t *data, size_t len, omni_serial_mux_t *m)
@@ -896,8 +1056,8 @@ typedef struct {
     int16_t wheel[OMNI_MAX_WHEELS];   /* measured speed of each wheel (LSB = scale, rad/s); n used */
 } omni_serial_feedback_t;
 
-/* COBS-frame m into out (0x00 delimiter included); returns the byte count. */
-static inline size_t omni_serial_pack_feedback(uint8_t out[OMNI_SERIAL_MAX_ENCODED + 1u], const omni_serial_feedback_t *m)
+/* Frame m into out: 0x00, the COBS bytes, 0x00; returns the byte count. */
+static inline size_t omni_serial_pack_feedback(uint8_t out[OMNI_SERIAL_MAX_FRAME], const omni_serial_feedback_t *m)
 {
     uint8_t data[OMNI_SERIAL_MAX_DECODED];
     size_t len;
@@ -910,9 +1070,10 @@ static inline size_t omni_serial_pack_feedback(uint8_t out[OMNI_SERIAL_MAX_ENCOD
     }
     len = OMNI_SERIAL_FIXED_FEEDBACK + 2u * len;
     omni_put_u16(&data[len], omni_crc16_update(OMNI_CRC16_INIT, data, len));
-    len = omni_cobs_encode(data, len + 2u, out);
-    out[len] = 0u;
-    return len + 1u;
+    out[0] = 0u;
+    len = omni_cobs_encode(data, len + 2u, out + 1);
+    out[len + 1u] = 0u;
+    return len + 2u;
 }
 
 /* data: a decoded frame whose length omni_serial_parse has checked. */
@@ -979,6 +1140,9 @@ static inline int omni_serial_parse(const uint8_t *frame, size_t len, omni_seria
         case OMNI_OP_CLEAR:
             expected = OMNI_SERIAL_FIXED_CONTROL + OMNI_LEN_CONTROL_CLEAR + 2u;
             break;
+        case OMNI_OP_SESSION:
+            expected = OMNI_SERIAL_FIXED_CONTROL + OMNI_LEN_CONTROL_SESSION + 2u;
+            break;
         default: /* unknown: checked after the CRC, as the type */
             if (len > 13u) {
                 return OMNI_SERIAL_ERR_OVERSIZE;
@@ -1006,6 +1170,18 @@ static inline int omni_serial_parse(const uint8_t *frame, size_t len, omni_seria
             break;
         case OMNI_KIND_COUNTERS:
             expected = OMNI_SERIAL_FIXED_STATUS + OMNI_LEN_STATUS_COUNTERS + 2u;
+            break;
+        case OMNI_KIND_CLOCK:
+            expected = OMNI_SERIAL_FIXED_STATUS + OMNI_LEN_STATUS_CLOCK + 2u;
+            break;
+        case OMNI_KIND_FAULTS:
+            expected = OMNI_SERIAL_FIXED_STATUS + OMNI_LEN_STATUS_FAULTS + 2u;
+            break;
+        case OMNI_KIND_LINK:
+            expected = OMNI_SERIAL_FIXED_STATUS + OMNI_LEN_STATUS_LINK + 2u;
+            break;
+        case OMNI_KIND_ROWS:
+            expected = OMNI_SERIAL_FIXED_STATUS + OMNI_LEN_STATUS_ROWS + 2u;
             break;
         default: /* unknown: checked after the CRC, as the type */
             if (len > 13u) {
@@ -1047,7 +1223,8 @@ static inline int omni_serial_parse(const uint8_t *frame, size_t len, omni_seria
               frame[OMNI_SERIAL_FIXED_CONTROL] == OMNI_OP_CONFIG_B ||
               frame[OMNI_SERIAL_FIXED_CONTROL] == OMNI_OP_PLAY ||
               frame[OMNI_SERIAL_FIXED_CONTROL] == OMNI_OP_HOLD ||
-              frame[OMNI_SERIAL_FIXED_CONTROL] == OMNI_OP_CLEAR)) {
+              frame[OMNI_SERIAL_FIXED_CONTROL] == OMNI_OP_CLEAR ||
+              frame[OMNI_SERIAL_FIXED_CONTROL] == OMNI_OP_SESSION)) {
             return OMNI_SERIAL_ERR_UNKNOWN_TYPE;
         }
         omni_serial_unpack_control(frame, len, &msg->u.control);
@@ -1057,7 +1234,11 @@ static inline int omni_serial_parse(const uint8_t *frame, size_t len, omni_seria
               frame[OMNI_SERIAL_FIXED_STATUS] == OMNI_KIND_BUFFER ||
               frame[OMNI_SERIAL_FIXED_STATUS] == OMNI_KIND_ECHO_A ||
               frame[OMNI_SERIAL_FIXED_STATUS] == OMNI_KIND_ECHO_B ||
-              frame[OMNI_SERIAL_FIXED_STATUS] == OMNI_KIND_COUNTERS)) {
+              frame[OMNI_SERIAL_FIXED_STATUS] == OMNI_KIND_COUNTERS ||
+              frame[OMNI_SERIAL_FIXED_STATUS] == OMNI_KIND_CLOCK ||
+              frame[OMNI_SERIAL_FIXED_STATUS] == OMNI_KIND_FAULTS ||
+              frame[OMNI_SERIAL_FIXED_STATUS] == OMNI_KIND_LINK ||
+              frame[OMNI_SERIAL_FIXED_STATUS] == OMNI_KIND_ROWS)) {
             return OMNI_SERIAL_ERR_UNKNOWN_TYPE;
         }
         omni_serial_unpack_status(frame, len, &msg->u.status);

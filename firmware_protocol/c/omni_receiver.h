@@ -1,31 +1,39 @@
-/* omni_receiver.h -- the firmware receiver of the omnistream native protocol: one state machine
+/* omni_receiver.h -- the firmware receiver of the omnistream native protocol (v3): one state machine
  * (DISARMED / ARMED / STOPPING / LATCHED) for CAN and serial, live ticks and buffered playback,
- * the handshake and the STATUS pages.  PROTOCOL.md, section "Receiver", is its specification;
- * firmware_protocol/receiver.py is its Python twin (a test feeds both the same scripts and compares
- * every tick).
+ * sessions (boot id, session id, free-running tick counter), the handshake and the STATUS pages.
+ * PROTOCOL.md, section "Receiver", is its specification; firmware_protocol/receiver.py is its Python
+ * twin (a test feeds both the same scripts and compares every tick).
  *
- * Hand-written (not generated).  C99, also valid C++; header-only (static inline); no allocation, no
- * floating-point arithmetic (the scale is only compared bit for bit), no double.  The caller owns
- * the storage of omni_rx_t (a static variable: sizeof(omni_rx_t) is its RAM).
+ * Hand-written (not generated).  C99, also valid C++; no allocation, no floating-point arithmetic
+ * (the scale is only compared bit for bit), no double, no 64-bit division.  The caller owns the
+ * storage of omni_rx_t (a static variable: sizeof(omni_rx_t) is its RAM).
+ *
+ * One definition, many users (as the exported tables' OMNI_TABLE_IMPLEMENTATION):
+ *     in exactly ONE .c file:   #define OMNI_RECEIVER_IMPLEMENTATION
+ *                               #include "omni_receiver.h"
+ *     everywhere else:          #include "omni_receiver.h"     (types and declarations only)
+ * The tunables below change the layout of omni_rx_t: define them for the whole build (-D on the
+ * command line), never in one file only.
  *
  * Concurrency contract (single-core MCU):
  *   - omni_rx_feed_can / omni_rx_feed_serial run in the receive ISR(s).  Both may be used, at the
  *     same interrupt priority (never nested with each other).
  *   - omni_rx_tick, omni_rx_poll_can_tx, omni_rx_poll_serial_tx, omni_rx_report_errors and the
- *     FEEDBACK builders run in the control context: the periodic control tick (a timer ISR of lower
- *     priority than the receive ISR, or a thread).  The receive ISR may preempt it; it never
- *     preempts the receive ISR.
+ *     FEEDBACK builders run in the control context: the periodic control tick.  It may run below
+ *     the receive ISR (the ISR preempts it) or above it (it preempts the ISR): both are safe, no
+ *     function ever waits for the other context (a ring slot the ISR is rewriting when its row is
+ *     due is played as a hole and counted in slot_busy).
  *   - omni_rx_snapshot runs in any context, an ISR included.
  *   - omni_rx_init runs before the ISRs are enabled.
- * Data flows ISR -> tick through a single-producer single-consumer event FIFO and the ring's
- * per-slot sequence counters; tick -> anyone through a double-buffered snapshot with a publish
- * counter.  Each shared word is written by one context only.  This needs aligned 32-bit loads and
- * stores to be atomic (any 32-bit MCU).  OMNI_RX_BARRIER() orders the plain stores around the
- * shared counters: a compiler barrier by default with GCC/Clang (enough on one core); define it as
- * a full memory barrier (e.g. __DMB()) on a multi-core part, or for another compiler.
+ * Data flows ISR -> tick through a single-producer single-consumer event FIFO, the ring's per-slot
+ * sequence counters and a sequence-counted sticky STOP; tick -> anyone through a double-buffered
+ * snapshot with a publish counter.  Each shared word is written by one context only.  This needs
+ * aligned 32-bit loads and stores to be atomic (any 32-bit MCU).  OMNI_RX_BARRIER() orders the plain
+ * stores around the shared counters: a compiler barrier with GCC/Clang (enough on one core); define
+ * it as a full memory barrier (e.g. __DMB()) on a multi-core part.  Another compiler must define it.
  *
- * Tunables (define before including): OMNI_BUFFER_ROWS (ring rows, a power of two, default 256),
- * OMNI_RX_EVENTS (event FIFO entries, a power of two, default 16).
+ * Tunables (define before including, for the whole build): OMNI_BUFFER_ROWS (ring rows, a power of
+ * two, default 256), OMNI_RX_EVENTS (event FIFO entries, a power of two, default 16).
  */
 #ifndef OMNI_RECEIVER_H
 #define OMNI_RECEIVER_H
@@ -48,7 +56,7 @@ extern "C" {
 #if defined(__GNUC__)
 #define OMNI_RX_BARRIER() __asm__ __volatile__("" ::: "memory")
 #else
-#define OMNI_RX_BARRIER() do { } while (0)
+#error "omni_receiver.h: define OMNI_RX_BARRIER() for this compiler (a compiler barrier on one core, a memory barrier such as __DMB() on several)"
 #endif
 #endif
 
@@ -68,6 +76,8 @@ typedef struct {
     uint32_t rate_mhz;           /* the control tick rate, mHz (1 kHz = 1000000) */
     float scale_radps_per_lsb;   /* compared bit for bit with the host's, never computed with */
     uint8_t modes;               /* OMNI_MODE_LIVE | OMNI_MODE_BUFFERED supported */
+    uint16_t boot_id;            /* drawn at each boot: a hardware RNG, ADC noise, or a counter kept in
+                                    backup RAM / flash and incremented at boot (PROTOCOL.md 5.5) */
 } omni_rx_config_t;
 
 typedef struct {
@@ -83,20 +93,22 @@ typedef struct {
     /* written by the control tick */
     uint32_t applied;        /* rows that set the target at a tick */
     uint32_t seq_gaps;       /* applied seq not previous + 1 while ARMED */
-    uint32_t duplicates;     /* row with the seq just applied (ignored, does not feed the watchdog) */
+    uint32_t duplicates;     /* live row with the seq just applied (ignored, does not feed the watchdog) */
     uint32_t overwritten;    /* live row replaced by a newer one before it reached a tick */
-    uint32_t ignored;        /* row or control not allowed in the current state (STOPPING, LATCHED, mode) */
+    uint32_t ignored;        /* row or control not allowed in the current state (no session edge, STOPPING, LATCHED, mode) */
     uint32_t watchdog_trips; /* ARMED without a fresh row for OMNI_WATCHDOG_MS worth of ticks */
     uint32_t ramp_ticks;     /* ticks where the accel step limited the output */
-    uint32_t holes;          /* buffered: row missing at its tick (previous target held) */
+    uint32_t holes;          /* buffered: row not played at its tick (missing or busy; previous target held) */
     uint32_t underruns;      /* buffered: ring empty before LAST (ramp to zero) */
     uint32_t stops;          /* STOP frames */
     uint32_t emergencies;    /* STOP frames that latched (reason 3 or unknown) */
     uint32_t config_errors;  /* CONFIG answered with a non-zero result */
+    uint32_t stale;          /* live row more than OMNI_SEQ_WINDOW ahead of the last applied, or behind it */
+    uint32_t slot_busy;      /* buffered: the ISR was rewriting the row's slot at its tick (played as a hole) */
 } omni_rx_counters_t;
 
 typedef struct {
-    uint32_t ticks;                   /* omni_rx_tick calls */
+    uint32_t ticks;                   /* omni_rx_tick calls since boot (the free-running tick counter) */
     uint8_t state;                    /* OMNI_STATE_* */
     uint8_t mode;                     /* OMNI_MODE_LIVE or OMNI_MODE_BUFFERED */
     uint8_t status;                   /* OMNI_STATUS_* bits */
@@ -104,6 +116,7 @@ typedef struct {
     uint16_t seq;                     /* seq of the last applied row */
     uint16_t play;                    /* buffered: seq of the next row to play */
     uint16_t level;                   /* buffered: rows queued ahead of play, holes included */
+    uint16_t session;                 /* session id of the last accepted CONFIG, 0 before any */
     int16_t wheel_lsb[OMNI_MAX_WHEELS]; /* the applied output (wheels used), LSB */
     omni_rx_counters_t counters;
 } omni_rx_output_t;
@@ -117,11 +130,15 @@ typedef struct {
 #define OMNI_RX_EV_PLAY 5u
 #define OMNI_RX_EV_HOLD 6u
 #define OMNI_RX_EV_CLEAR 7u
-#define OMNI_RX_TX_ECHO_A 1u       /* STATUS pages due, sent lowest bit first */
-#define OMNI_RX_TX_ECHO_B 2u
-#define OMNI_RX_TX_STATE 4u
-#define OMNI_RX_TX_BUFFER 8u
-#define OMNI_RX_TX_COUNTERS 16u
+#define OMNI_RX_TX_ECHO_A 0x001u   /* STATUS pages due, sent lowest bit first */
+#define OMNI_RX_TX_ECHO_B 0x002u
+#define OMNI_RX_TX_STATE 0x004u
+#define OMNI_RX_TX_CLOCK 0x008u
+#define OMNI_RX_TX_BUFFER 0x010u
+#define OMNI_RX_TX_COUNTERS 0x020u
+#define OMNI_RX_TX_FAULTS 0x040u
+#define OMNI_RX_TX_LINK 0x080u
+#define OMNI_RX_TX_ROWS 0x100u
 
 typedef struct {
     uint16_t seq;
@@ -134,6 +151,7 @@ typedef struct {
     uint8_t code;                /* STOP reason, CONFIG mode */
     uint16_t epoch;              /* STOP, CLEAR: the ring epoch they start */
     uint16_t seq;                /* CLEAR: the play index; CONFIG: accel step */
+    uint16_t session;            /* CONFIG */
     uint8_t wheels;              /* CONFIG */
     uint32_t rate_mhz;           /* CONFIG */
     uint32_t scale_bits;         /* CONFIG */
@@ -142,7 +160,7 @@ typedef struct {
 
 typedef struct {
     volatile uint32_t version;   /* odd while the receive ISR writes the slot */
-    uint16_t epoch;
+    uint16_t epoch;              /* 0: never written or scrubbed */
     omni_rx_row_t row;
 } omni_rx_slot_t;
 
@@ -154,30 +172,34 @@ struct omni_rx {
     /* receive ISR only */
     uint8_t latched[2][8];
     uint8_t received;            /* bit b: setpoint frame b arrived since the last SYNC */
-    uint8_t cfg_a_valid, cfg_a_token, cfg_a_wheels, cfg_a_mode;
+    uint8_t cfg_stage, cfg_token, cfg_a_wheels, cfg_a_mode; /* stage 1: SESSION seen, 2: CONFIG_A too */
+    uint16_t cfg_session;
     uint32_t cfg_a_rate;
-    uint16_t isr_epoch, isr_base, isr_head;
+    uint16_t isr_epoch, isr_base, isr_head, scrub;
     omni_serial_decoder_t serial;
     /* receive ISR -> control tick */
     omni_rx_event_t events[OMNI_RX_EVENTS];
     volatile uint32_t ev_head;   /* written by the ISR */
-    volatile uint32_t ev_tail;   /* written by the tick */
-    volatile uint32_t head_pub;  /* ISR: (epoch << 16) | one past the furthest row queued */
-    volatile uint8_t stop_sticky; /* a STOP found the FIFO full: 1 + reason seen by the tick */
+    volatile uint32_t stop_seq;  /* ISR: odd while it writes the sticky STOP, +2 per STOP kept aside */
     volatile uint8_t stop_sticky_reason;
     volatile uint16_t stop_sticky_epoch;
+    volatile uint32_t head_pub;  /* ISR: (epoch << 16) | one past the furthest row queued */
     omni_rx_slot_t ring[OMNI_BUFFER_ROWS];
     /* control tick -> receive ISR */
+    volatile uint32_t ev_tail;   /* written by the tick */
+    volatile uint32_t stop_seen; /* the stop_seq the tick took */
     volatile uint32_t play_pub;  /* (epoch << 16) | play index */
     volatile uint8_t mode_pub;
     /* control tick only */
     uint8_t state, mode, status, playing, unlatch_ok, row_this_tick, prev_state, errors_latched;
-    uint16_t last_seq, play, play_epoch;
+    uint8_t arm_edge;            /* a session edge: the next eligible ENABLE row may arm */
+    uint8_t session_open;        /* a handshake's session streams: STATUS every period */
+    uint16_t last_seq, play, play_epoch, session;
     uint32_t silent_ticks, period_tick, periods, ticks;
     int16_t target[OMNI_MAX_WHEELS];
     int16_t out[OMNI_MAX_WHEELS];
     uint8_t echo_result;
-    uint8_t tx_can, tx_serial;   /* OMNI_RX_TX_* pages due on each link */
+    uint16_t tx_can, tx_serial;  /* OMNI_RX_TX_* pages due on each link */
     omni_rx_counters_t counters; /* each field written by the one context named in its type */
     /* control tick -> any context */
     omni_rx_output_t pub[2];
@@ -185,22 +207,83 @@ struct omni_rx {
 };
 typedef struct omni_rx omni_rx_t;
 
+/* ---- API ---------------------------------------------------------------------- */
+
+/* Context: before the ISRs run.  Out-of-range settings are clamped (wheels 1..8, accel step >= 1,
+ * rate >= 1 mHz, no mode -> live).  Boots DISARMED in live mode (buffered if live is unsupported),
+ * with no session; boot is a session edge. */
+void omni_rx_init(omni_rx_t *rx, const omni_rx_config_t *cfg);
+
+/* Context: receive ISR.  One received CAN frame: id, IDE (extended) and RTR (remote) bits, the DLC
+ * code as received (0..15) and its data.  Frames outside B..B+7 are other nodes' and ignored;
+ * extended, remote and DLC > 8 frames of the block are counted (bad_frame) and ignored.  Any
+ * standard data frame on B+3 stops (a wrong DLC is counted; no reason byte = EMERGENCY). */
+void omni_rx_feed_can(omni_rx_t *rx, uint32_t id, bool extended, bool remote, uint8_t dlc, const uint8_t *data);
+
+/* Context: receive ISR.  Raw bytes off the UART (any chunking). */
+void omni_rx_feed_serial(omni_rx_t *rx, const uint8_t *bytes, size_t len);
+
+/* Context: control tick, once per firmware period (1 / rate).  Takes the events the receive ISR
+ * posted since the previous tick in arrival order, plays the ring (buffered), runs the watchdog,
+ * moves the output by at most the accel step, schedules STATUS pages and publishes the snapshot. */
+void omni_rx_tick(omni_rx_t *rx);
+
+/* Context: control tick.  Drive-error bits (OMNI_ERROR_*) for the next STATE page (latched). */
+void omni_rx_report_errors(omni_rx_t *rx, uint8_t error_bits);
+
+/* Context: any, an ISR included.  A consistent copy of what the last tick published (the output
+ * to apply, the state, the counters).  Lock-free: the tick writes the buffer not being read and
+ * then counts the publication; the copy is retried only if a tick completed meanwhile. */
+void omni_rx_snapshot(const omni_rx_t *rx, omni_rx_output_t *out);
+
+/* Context: any.  "DISARMED", "ARMED", "STOPPING", "LATCHED" (or "?"). */
+const char *omni_rx_state_name(uint8_t state);
+
+/* Context: control tick (after omni_rx_tick).  The next STATUS frame due on CAN, if any: returns
+ * true and fills id (B+6), dlc and data.  Call until false. */
+bool omni_rx_poll_can_tx(omni_rx_t *rx, uint32_t *id, uint8_t *dlc, uint8_t data[8]);
+
+/* Context: control tick.  The next serial STATUS frame due (0x00, COBS bytes, 0x00) into buf
+ * (cap >= OMNI_SERIAL_MAX_FRAME); returns its length, 0 when nothing is due or cap is short. */
+size_t omni_rx_poll_serial_tx(omni_rx_t *rx, uint8_t *buf, size_t cap);
+
+/* Context: control tick.  FEEDBACK of the measured speeds (LSB, wheels used) on CAN: fills ids,
+ * dlcs (8) and data of 1 or 2 frames; returns the frame count. */
+uint8_t omni_rx_feedback_can(const omni_rx_t *rx, const int16_t *measured_lsb, uint32_t ids[2], uint8_t data[2][8]);
+
+/* Context: control tick.  A serial FEEDBACK frame (seq = last applied) into buf; returns its length. */
+size_t omni_rx_feedback_serial(const omni_rx_t *rx, const int16_t *measured_lsb, uint8_t buf[OMNI_SERIAL_MAX_FRAME]);
+
+#ifdef __cplusplus
+}
+#endif
+
+#endif /* OMNI_RECEIVER_H */
+
+/* ==== the one definition (only where OMNI_RECEIVER_IMPLEMENTATION is defined before the include) ==== */
+#if defined(OMNI_RECEIVER_IMPLEMENTATION) && !defined(OMNI_RECEIVER_DEFINED)
+#define OMNI_RECEIVER_DEFINED
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
 /* ---- Helpers --------------------------------------------------------------- */
 
-static inline uint16_t omni_rx_next_epoch(uint16_t epoch)
+static uint16_t omni_rx_next_epoch(uint16_t epoch)
 {
     epoch = (uint16_t)(epoch + 1u);
-    return epoch ? epoch : 1u;   /* 0 marks a never-written slot */
+    return epoch ? epoch : 1u;   /* 0 marks a never-written or scrubbed slot */
 }
 
 /* Ticks in `ms` milliseconds at rate_mhz, rounded down, at least 1 (no 64-bit division). */
-static inline uint32_t omni_rx_ms_ticks(uint32_t ms, uint32_t rate_mhz)
+static uint32_t omni_rx_ms_ticks(uint32_t ms, uint32_t rate_mhz)
 {
     uint32_t ticks = (rate_mhz / 1000000u) * ms + ((rate_mhz % 1000000u) * ms) / 1000000u;
     return ticks ? ticks : 1u;
 }
 
-static inline void omni_rx_zero(void *p, size_t n)
+static void omni_rx_zero(void *p, size_t n)
 {
     uint8_t *b = (uint8_t *)p;
     size_t i;
@@ -209,23 +292,29 @@ static inline void omni_rx_zero(void *p, size_t n)
     }
 }
 
+static bool omni_rx_out_at_zero(const omni_rx_t *rx)
+{
+    uint8_t i;
+    for (i = 0u; i < rx->cfg.wheels; ++i) {
+        if (rx->out[i] != 0) {
+            return false;
+        }
+    }
+    return true;
+}
+
 /* ---- Receive side (receive ISR) ---------------------------------------------- */
 
-static inline void omni_rx_post(omni_rx_t *rx, const omni_rx_event_t *ev)
+static bool omni_rx_room(const omni_rx_t *rx)
+{
+    return rx->ev_head - rx->ev_tail < OMNI_RX_EVENTS;
+}
+
+static void omni_rx_post(omni_rx_t *rx, const omni_rx_event_t *ev)
 {
     uint32_t head = rx->ev_head;
-    if (head - rx->ev_tail >= OMNI_RX_EVENTS) {
-        if (ev->type == OMNI_RX_EV_STOP) {  /* a STOP is never lost; an emergency dominates */
-            uint8_t reason = ev->code;
-            if (rx->stop_sticky && rx->stop_sticky_reason > OMNI_STOP_FAULT) {
-                reason = rx->stop_sticky_reason;
-            }
-            rx->stop_sticky_reason = reason;
-            rx->stop_sticky_epoch = ev->epoch;
-            rx->stop_sticky = 1u;
-        } else {
-            rx->counters.overflow++;
-        }
+    if (!omni_rx_room(rx)) {
+        rx->counters.overflow++;
         return;
     }
     rx->events[head & (OMNI_RX_EVENTS - 1u)] = *ev;
@@ -234,29 +323,35 @@ static inline void omni_rx_post(omni_rx_t *rx, const omni_rx_event_t *ev)
 }
 
 /* The play index the ring window starts at, as far as the ISR knows. */
-static inline uint16_t omni_rx_isr_base(const omni_rx_t *rx)
+static uint16_t omni_rx_isr_base(const omni_rx_t *rx)
 {
     uint32_t pub = rx->play_pub;
     return ((uint16_t)(pub >> 16) == rx->isr_epoch) ? (uint16_t)(pub & 0xFFFFu) : rx->isr_base;
 }
 
-static inline void omni_rx_queue(omni_rx_t *rx, const omni_rx_row_t *row)
+static void omni_rx_slot_write(omni_rx_slot_t *slot, uint16_t epoch, const omni_rx_row_t *row)
+{
+    uint32_t version = slot->version;
+    slot->version = version + 1u;
+    OMNI_RX_BARRIER();
+    slot->epoch = epoch;
+    if (row != NULL) {
+        slot->row = *row;
+    }
+    OMNI_RX_BARRIER();
+    slot->version = version + 2u;
+}
+
+static void omni_rx_queue(omni_rx_t *rx, const omni_rx_row_t *row)
 {
     uint16_t base = omni_rx_isr_base(rx);
     uint16_t dist = (uint16_t)(row->seq - base);
     uint16_t head_dist;
-    omni_rx_slot_t *slot;
     if (dist >= OMNI_BUFFER_ROWS) {
         rx->counters.rejected_rows++;
         return;
     }
-    slot = &rx->ring[row->seq & (OMNI_BUFFER_ROWS - 1u)];
-    slot->version = slot->version + 1u;
-    OMNI_RX_BARRIER();
-    slot->epoch = rx->isr_epoch;
-    slot->row = *row;
-    OMNI_RX_BARRIER();
-    slot->version = slot->version + 1u;
+    omni_rx_slot_write(&rx->ring[row->seq & (OMNI_BUFFER_ROWS - 1u)], rx->isr_epoch, row);
     head_dist = (uint16_t)(rx->isr_head - base);
     if (head_dist > OMNI_BUFFER_ROWS) {
         head_dist = 0u;                /* everything queued was played: the head is the base */
@@ -268,7 +363,7 @@ static inline void omni_rx_queue(omni_rx_t *rx, const omni_rx_row_t *row)
     rx->counters.queued++;
 }
 
-static inline void omni_rx_deliver(omni_rx_t *rx, const omni_rx_row_t *row)
+static void omni_rx_deliver(omni_rx_t *rx, const omni_rx_row_t *row)
 {
     bool queue = (row->flags & OMNI_FLAG_QUEUE) != 0u;
     bool buffered = rx->mode_pub == OMNI_MODE_BUFFERED;
@@ -287,9 +382,13 @@ static inline void omni_rx_deliver(omni_rx_t *rx, const omni_rx_row_t *row)
     omni_rx_post(rx, &ev);
 }
 
-/* A STOP or CLEAR starts a new ring epoch: every queued row is discarded at once. */
-static inline uint16_t omni_rx_new_epoch(omni_rx_t *rx, uint16_t base)
+/* A STOP or CLEAR starts a new ring epoch: every queued row is discarded at once.  Each new epoch
+ * scrubs one slot (round robin), so an epoch value comes back only after every slot has been
+ * rewritten or scrubbed: a slot of an old epoch can never pass for the current one. */
+static uint16_t omni_rx_new_epoch(omni_rx_t *rx, uint16_t base)
 {
+    omni_rx_slot_write(&rx->ring[rx->scrub], 0u, NULL);
+    rx->scrub = (uint16_t)((rx->scrub + 1u) & (OMNI_BUFFER_ROWS - 1u));
     rx->isr_epoch = omni_rx_next_epoch(rx->isr_epoch);
     rx->isr_base = base;
     rx->isr_head = base;
@@ -297,56 +396,93 @@ static inline uint16_t omni_rx_new_epoch(omni_rx_t *rx, uint16_t base)
     return rx->isr_epoch;
 }
 
-static inline void omni_rx_stop(omni_rx_t *rx, uint8_t reason)
+/* A STOP is never lost: with the FIFO full it is kept aside (an emergency dominates), its reason
+ * and epoch written between two increments of stop_seq, so the tick never takes a torn pair. */
+static void omni_rx_stop(omni_rx_t *rx, uint8_t reason)
 {
     omni_rx_event_t ev;
+    uint32_t seq;
     omni_rx_zero(&ev, sizeof ev);
     ev.type = OMNI_RX_EV_STOP;
     ev.code = reason;
     ev.epoch = omni_rx_new_epoch(rx, omni_rx_isr_base(rx));
+    if (omni_rx_room(rx)) {
+        omni_rx_post(rx, &ev);
+        return;
+    }
+    seq = rx->stop_seq;
+    if (seq != rx->stop_seen && rx->stop_sticky_reason > OMNI_STOP_FAULT) {
+        reason = rx->stop_sticky_reason;
+    }
+    rx->stop_seq = seq + 1u;
+    OMNI_RX_BARRIER();
+    rx->stop_sticky_reason = reason;
+    rx->stop_sticky_epoch = ev.epoch;
+    OMNI_RX_BARRIER();
+    rx->stop_seq = seq + 2u;
+}
+
+static void omni_rx_config_b(omni_rx_t *rx, uint8_t stage, const omni_control_config_b_t *b)
+{
+    omni_rx_event_t ev;
+    omni_rx_zero(&ev, sizeof ev);
+    if (stage == 2u && b->token == rx->cfg_token) {
+        ev.type = OMNI_RX_EV_CONFIG;
+        ev.code = rx->cfg_a_mode;
+        ev.wheels = rx->cfg_a_wheels;
+        ev.rate_mhz = rx->cfg_a_rate;
+        ev.seq = b->accel_step;
+        ev.scale_bits = omni_f32_bits(b->scale);
+        ev.session = rx->cfg_session;
+    } else {
+        ev.type = OMNI_RX_EV_CONFIG_BAD;
+    }
     omni_rx_post(rx, &ev);
 }
 
-/* One CONTROL payload (CAN B+7 data or the payload of a serial CONTROL frame). */
-static inline void omni_rx_control(omni_rx_t *rx, const uint8_t *data, uint8_t len)
+/* One CONTROL payload (CAN B+7 data or the payload of a serial CONTROL frame).  The handshake is
+ * SESSION, CONFIG_A, CONFIG_B with one token, nothing else between them. */
+static void omni_rx_control(omni_rx_t *rx, const uint8_t *data, uint8_t len)
 {
     omni_rx_event_t ev;
+    omni_control_session_t s;
     omni_control_config_a_t a;
     omni_control_config_b_t b;
     omni_control_clear_t clear;
-    uint8_t was_a = rx->cfg_a_valid;
+    uint8_t stage = rx->cfg_stage;
     omni_rx_zero(&ev, sizeof ev);
-    rx->cfg_a_valid = 0u;
+    rx->cfg_stage = 0u;
     if (len == 0u) {
         rx->counters.bad_frame++;
         return;
     }
     switch (data[0]) {
+    case OMNI_OP_SESSION:
+        if (omni_unpack_control_session(data, len, &s) != 0) {
+            break;
+        }
+        if (s.session != 0u) {
+            rx->cfg_stage = 1u;
+            rx->cfg_token = s.token;
+            rx->cfg_session = s.session;
+        }
+        return;
     case OMNI_OP_CONFIG_A:
         if (omni_unpack_control_config_a(data, len, &a) != 0) {
             break;
         }
-        rx->cfg_a_valid = 1u;
-        rx->cfg_a_token = a.token;
-        rx->cfg_a_wheels = a.wheels;
-        rx->cfg_a_mode = a.mode;
-        rx->cfg_a_rate = a.rate_mhz;
+        if (stage == 1u && a.token == rx->cfg_token) {
+            rx->cfg_stage = 2u;
+            rx->cfg_a_wheels = a.wheels;
+            rx->cfg_a_mode = a.mode;
+            rx->cfg_a_rate = a.rate_mhz;
+        }
         return;
     case OMNI_OP_CONFIG_B:
         if (omni_unpack_control_config_b(data, len, &b) != 0) {
             break;
         }
-        if (was_a && b.token == rx->cfg_a_token) {
-            ev.type = OMNI_RX_EV_CONFIG;
-            ev.code = rx->cfg_a_mode;
-            ev.wheels = rx->cfg_a_wheels;
-            ev.rate_mhz = rx->cfg_a_rate;
-            ev.seq = b.accel_step;
-            ev.scale_bits = omni_f32_bits(b.scale);
-        } else {
-            ev.type = OMNI_RX_EV_CONFIG_BAD;
-        }
-        omni_rx_post(rx, &ev);
+        omni_rx_config_b(rx, stage, &b);
         return;
     case OMNI_OP_PLAY:
     case OMNI_OP_HOLD:
@@ -360,6 +496,10 @@ static inline void omni_rx_control(omni_rx_t *rx, const uint8_t *data, uint8_t l
         if (omni_unpack_control_clear(data, len, &clear) != 0) {
             break;
         }
+        if (!omni_rx_room(rx)) {
+            rx->counters.overflow++;   /* dropped before it starts an epoch the tick never learns of */
+            return;
+        }
         ev.type = OMNI_RX_EV_CLEAR;
         ev.seq = clear.seq;
         ev.epoch = omni_rx_new_epoch(rx, clear.seq);
@@ -371,7 +511,7 @@ static inline void omni_rx_control(omni_rx_t *rx, const uint8_t *data, uint8_t l
     rx->counters.bad_frame++;
 }
 
-static inline void omni_rx_sync(omni_rx_t *rx, const uint8_t *data, uint8_t dlc)
+static void omni_rx_sync(omni_rx_t *rx, const uint8_t *data, uint8_t dlc)
 {
     uint8_t complete = (uint8_t)(rx->received == (uint8_t)((1u << rx->banks) - 1u));
     uint8_t crc = OMNI_CRC8_INIT;
@@ -401,12 +541,7 @@ static inline void omni_rx_sync(omni_rx_t *rx, const uint8_t *data, uint8_t dlc)
     omni_rx_deliver(rx, &row);
 }
 
-/* Context: receive ISR.  One received CAN frame: id, IDE (extended) and RTR (remote) bits, the DLC
- * code as received (0..15) and its data.  Frames outside B..B+7 are other nodes' and ignored;
- * extended, remote and DLC > 8 frames of the block are counted (bad_frame) and ignored.  Any
- * standard data frame on B+3 stops (a wrong DLC is counted; no reason byte = EMERGENCY). */
-static inline void omni_rx_feed_can(omni_rx_t *rx, uint32_t id, bool extended, bool remote, uint8_t dlc,
-                                    const uint8_t *data)
+void omni_rx_feed_can(omni_rx_t *rx, uint32_t id, bool extended, bool remote, uint8_t dlc, const uint8_t *data)
 {
     uint32_t offset = id - rx->cfg.base_id;
     uint8_t i;
@@ -446,8 +581,7 @@ static inline void omni_rx_feed_can(omni_rx_t *rx, uint32_t id, bool extended, b
     }
 }
 
-/* Context: receive ISR.  Raw bytes off the UART (any chunking). */
-static inline void omni_rx_feed_serial(omni_rx_t *rx, const uint8_t *bytes, size_t len)
+void omni_rx_feed_serial(omni_rx_t *rx, const uint8_t *bytes, size_t len)
 {
     omni_serial_msg_t msg;
     omni_rx_row_t row;
@@ -485,7 +619,7 @@ static inline void omni_rx_feed_serial(omni_rx_t *rx, const uint8_t *bytes, size
 /* ---- Control tick ----------------------------------------------------------- */
 
 /* ARMED -> STOPPING (and playing stops); any other state is left as it is. */
-static inline void omni_rx_ramp_out(omni_rx_t *rx, uint8_t why_status_bit)
+static void omni_rx_ramp_out(omni_rx_t *rx, uint8_t why_status_bit)
 {
     if (rx->state == OMNI_STATE_ARMED) {
         rx->state = OMNI_STATE_STOPPING;
@@ -494,15 +628,55 @@ static inline void omni_rx_ramp_out(omni_rx_t *rx, uint8_t why_status_bit)
     }
 }
 
+/* A watchdog trip, an underrun, an EMERGENCY: nothing arms until a new session. */
+static void omni_rx_end_session(omni_rx_t *rx)
+{
+    rx->arm_edge = 0u;
+    rx->session_open = 0u;
+}
+
+/* DISARMED: whether this ENABLE row arms (a session edge, and a live stream's first rows). */
+static bool omni_rx_arms(omni_rx_t *rx, const omni_rx_row_t *row, bool played)
+{
+    if (!rx->arm_edge || (!played && row->seq >= OMNI_START_ROWS)) {
+        rx->counters.ignored++;        /* no session edge, or a stream that began before it */
+        return false;
+    }
+    rx->state = OMNI_STATE_ARMED;
+    rx->arm_edge = 0u;
+    rx->last_seq = row->seq;
+    rx->status = (uint8_t)(rx->status & ~(OMNI_STATUS_WATCHDOG | OMNI_STATUS_STOPPED | OMNI_STATUS_UNDERRUN));
+    return true;
+}
+
+/* ARMED: whether this row is ahead of the last applied one (live rows; played rows always are). */
+static bool omni_rx_ahead(omni_rx_t *rx, const omni_rx_row_t *row, bool played)
+{
+    uint16_t ahead = (uint16_t)(row->seq - rx->last_seq);
+    if (!played && ahead == 0u) {
+        rx->counters.duplicates++;
+        return false;
+    }
+    if (!played && ahead > OMNI_SEQ_WINDOW) {
+        rx->counters.stale++;
+        return false;
+    }
+    if (ahead != 1u) {
+        rx->counters.seq_gaps++;
+    }
+    rx->last_seq = row->seq;
+    return true;
+}
+
 /* A row reaching the tick: live from the FIFO, or played from the ring. */
-static inline void omni_rx_row(omni_rx_t *rx, const omni_rx_row_t *row)
+static void omni_rx_row(omni_rx_t *rx, const omni_rx_row_t *row, bool played)
 {
     bool enable = (row->flags & OMNI_FLAG_ENABLE) != 0u && (row->flags & OMNI_FLAG_STOP) == 0u;
     uint8_t i;
     switch (rx->state) {
     case OMNI_STATE_LATCHED:
         if (rx->unlatch_ok && !(row->flags & OMNI_FLAG_ENABLE)) {
-            rx->state = OMNI_STATE_STOPPING;  /* STOP 0..2 then a disabled tick: released (DISARMED at zero) */
+            rx->state = OMNI_STATE_STOPPING;  /* STOP 0..2 then a disabled row: released (DISARMED at zero) */
             rx->unlatch_ok = 0u;
             rx->status = (uint8_t)(rx->status & ~OMNI_STATUS_LATCHED);
             rx->last_seq = row->seq;
@@ -514,22 +688,14 @@ static inline void omni_rx_row(omni_rx_t *rx, const omni_rx_row_t *row)
         rx->counters.ignored++;
         return;
     case OMNI_STATE_DISARMED:
-        rx->last_seq = row->seq;
-        if (!enable) {
+        if (!enable || !omni_rx_arms(rx, row, played)) {
             return;
         }
-        rx->state = OMNI_STATE_ARMED;
-        rx->status = (uint8_t)(rx->status & ~(OMNI_STATUS_WATCHDOG | OMNI_STATUS_STOPPED | OMNI_STATUS_UNDERRUN));
         break;
     default: /* ARMED */
-        if (row->seq == rx->last_seq) {
-            rx->counters.duplicates++;
+        if (!omni_rx_ahead(rx, row, played)) {
             return;
         }
-        if (row->seq != (uint16_t)(rx->last_seq + 1u)) {
-            rx->counters.seq_gaps++;
-        }
-        rx->last_seq = row->seq;
         if (!enable) {
             rx->silent_ticks = 0u;
             omni_rx_ramp_out(rx, OMNI_STATUS_STOPPED);
@@ -549,17 +715,18 @@ static inline void omni_rx_row(omni_rx_t *rx, const omni_rx_row_t *row)
     }
 }
 
-static inline void omni_rx_echo(omni_rx_t *rx, uint8_t result)
+static void omni_rx_echo(omni_rx_t *rx, uint8_t result)
 {
+    uint16_t pages = OMNI_RX_TX_ECHO_A | OMNI_RX_TX_ECHO_B | OMNI_RX_TX_STATE | OMNI_RX_TX_CLOCK;
     rx->echo_result = result;
     if (result) {
         rx->counters.config_errors++;
     }
-    rx->tx_can = (uint8_t)(rx->tx_can | OMNI_RX_TX_ECHO_A | OMNI_RX_TX_ECHO_B);
-    rx->tx_serial = (uint8_t)(rx->tx_serial | OMNI_RX_TX_ECHO_A | OMNI_RX_TX_ECHO_B);
+    rx->tx_can = (uint16_t)(rx->tx_can | pages);
+    rx->tx_serial = (uint16_t)(rx->tx_serial | pages);
 }
 
-static inline void omni_rx_config_event(omni_rx_t *rx, const omni_rx_event_t *ev)
+static void omni_rx_config_event(omni_rx_t *rx, const omni_rx_event_t *ev)
 {
     uint8_t result = 0u;
     if (ev->wheels != rx->cfg.wheels) {
@@ -577,39 +744,64 @@ static inline void omni_rx_config_event(omni_rx_t *rx, const omni_rx_event_t *ev
     if ((ev->code != OMNI_MODE_LIVE && ev->code != OMNI_MODE_BUFFERED) || !(ev->code & rx->cfg.modes)) {
         result |= OMNI_CONFIG_MODE;
     }
-    if (rx->state != OMNI_STATE_DISARMED || rx->playing) {
+    if (rx->state == OMNI_STATE_LATCHED && !rx->unlatch_ok) {
+        result |= OMNI_CONFIG_LATCHED;
+    } else if ((rx->state != OMNI_STATE_DISARMED && rx->state != OMNI_STATE_LATCHED) || rx->playing
+               || (rx->state == OMNI_STATE_LATCHED && !omni_rx_out_at_zero(rx))) {
         result |= OMNI_CONFIG_BUSY;
     }
     if (result == 0u) {
         rx->mode = ev->code;
         rx->mode_pub = ev->code;
+        rx->session = ev->session;
+        rx->arm_edge = 1u;
+        rx->session_open = 1u;
+        if (rx->state == OMNI_STATE_LATCHED) {  /* STOP 0..2 then this handshake: released */
+            rx->state = OMNI_STATE_DISARMED;
+            rx->unlatch_ok = 0u;
+            rx->status = (uint8_t)(rx->status & ~OMNI_STATUS_LATCHED);
+        }
     }
     omni_rx_echo(rx, (uint8_t)result);
 }
 
-static inline void omni_rx_stop_event(omni_rx_t *rx, uint8_t reason, uint16_t epoch)
+static void omni_rx_stop_event(omni_rx_t *rx, uint8_t reason, uint16_t epoch)
 {
     rx->counters.stops++;
     rx->playing = 0u;
     rx->play_epoch = epoch;
+    rx->session_open = 0u;
     if (reason > OMNI_STOP_FAULT) {  /* EMERGENCY, or a code this firmware does not know */
         rx->counters.emergencies++;
+        omni_rx_end_session(rx);
         rx->state = OMNI_STATE_LATCHED;
         rx->unlatch_ok = 0u;
         rx->status = (uint8_t)(rx->status | OMNI_STATUS_LATCHED);
-    } else if (rx->state == OMNI_STATE_LATCHED) {
+        return;
+    }
+    rx->arm_edge = 1u;               /* the edge of a live stream that restarts (seq from 0) */
+    if (rx->state == OMNI_STATE_LATCHED) {
         rx->unlatch_ok = 1u;
     } else {
         omni_rx_ramp_out(rx, OMNI_STATUS_STOPPED);
     }
 }
 
-static inline void omni_rx_event(omni_rx_t *rx, const omni_rx_event_t *ev)
+/* HOLD, CLEAR in buffered mode: ramp out; an armed session may arm again at PLAY. */
+static void omni_rx_pause(omni_rx_t *rx)
+{
+    if (rx->state == OMNI_STATE_ARMED) {
+        rx->arm_edge = 1u;
+    }
+    omni_rx_ramp_out(rx, 0u);
+}
+
+static void omni_rx_event(omni_rx_t *rx, const omni_rx_event_t *ev)
 {
     bool buffered = rx->mode == OMNI_MODE_BUFFERED;
     switch (ev->type) {
     case OMNI_RX_EV_ROW:
-        omni_rx_row(rx, &ev->row);
+        omni_rx_row(rx, &ev->row, false);
         break;
     case OMNI_RX_EV_STOP:
         omni_rx_stop_event(rx, ev->code, ev->epoch);
@@ -630,7 +822,7 @@ static inline void omni_rx_event(omni_rx_t *rx, const omni_rx_event_t *ev)
     case OMNI_RX_EV_HOLD:
         if (buffered && rx->state != OMNI_STATE_LATCHED) {
             rx->playing = 0u;
-            omni_rx_ramp_out(rx, 0u);
+            omni_rx_pause(rx);
         } else {
             rx->counters.ignored++;
         }
@@ -640,7 +832,7 @@ static inline void omni_rx_event(omni_rx_t *rx, const omni_rx_event_t *ev)
         rx->play = ev->seq;
         rx->play_epoch = ev->epoch;
         if (buffered && rx->state != OMNI_STATE_LATCHED) {
-            omni_rx_ramp_out(rx, 0u);
+            omni_rx_pause(rx);
         } else if (!buffered) {
             rx->counters.ignored++;
         }
@@ -648,8 +840,28 @@ static inline void omni_rx_event(omni_rx_t *rx, const omni_rx_event_t *ev)
     }
 }
 
+/* The sticky STOP, if the ISR kept one aside and is not writing it now. */
+static void omni_rx_take_sticky_stop(omni_rx_t *rx)
+{
+    uint32_t seq = rx->stop_seq;
+    uint8_t reason;
+    uint16_t epoch;
+    if (seq == rx->stop_seen || (seq & 1u) != 0u) {
+        return;                        /* none, or the ISR is writing it: take it at the next tick */
+    }
+    OMNI_RX_BARRIER();
+    reason = rx->stop_sticky_reason;
+    epoch = rx->stop_sticky_epoch;
+    OMNI_RX_BARRIER();
+    if (rx->stop_seq != seq) {
+        return;                        /* another STOP came meanwhile: both fields are its at the next tick */
+    }
+    rx->stop_seen = seq;
+    omni_rx_stop_event(rx, reason, epoch);
+}
+
 /* Rows queued ahead of the play index (holes included), 0 if the ring holds none of this epoch. */
-static inline uint16_t omni_rx_level(const omni_rx_t *rx)
+static uint16_t omni_rx_level(const omni_rx_t *rx)
 {
     uint32_t head = rx->head_pub;
     uint16_t level = (uint16_t)((uint16_t)(head & 0xFFFFu) - rx->play);
@@ -659,74 +871,87 @@ static inline uint16_t omni_rx_level(const omni_rx_t *rx)
     return level;
 }
 
-/* Copy the ring slot of seq `seq` if it holds that row of the current epoch. */
-static inline bool omni_rx_slot(const omni_rx_t *rx, uint16_t seq, omni_rx_row_t *row)
+/* Copy the ring slot of seq `seq` if it holds that row of the current epoch.  Never waits: a slot
+ * the receive ISR is rewriting (twice in a row, or preempted mid-write by this tick) sets *busy. */
+static bool omni_rx_slot(const omni_rx_t *rx, uint16_t seq, omni_rx_row_t *row, bool *busy)
 {
     const omni_rx_slot_t *slot = &rx->ring[seq & (OMNI_BUFFER_ROWS - 1u)];
-    uint32_t v1, v2;
-    uint16_t epoch;
-    do {  /* the receive ISR may rewrite the slot meanwhile (a resent row): copy again */
-        v1 = slot->version;
+    uint8_t attempt;
+    *busy = false;
+    for (attempt = 0u; attempt < 2u; ++attempt) {
+        uint32_t v1 = slot->version, v2;
+        uint16_t epoch;
         OMNI_RX_BARRIER();
         epoch = slot->epoch;
         *row = slot->row;
         OMNI_RX_BARRIER();
         v2 = slot->version;
-    } while ((v1 & 1u) != 0u || v1 != v2);
-    return epoch == rx->play_epoch && row->seq == seq;
+        if ((v1 & 1u) == 0u && v1 == v2) {
+            return epoch == rx->play_epoch && row->seq == seq;
+        }
+    }
+    *busy = true;
+    return false;
 }
 
-static inline void omni_rx_play(omni_rx_t *rx)
+static void omni_rx_play(omni_rx_t *rx)
 {
     omni_rx_row_t row;
+    bool busy;
     if (!rx->playing) {
         return;
     }
-    if (omni_rx_slot(rx, rx->play, &row)) {
-        omni_rx_row(rx, &row);
+    if (omni_rx_slot(rx, rx->play, &row, &busy)) {
+        omni_rx_row(rx, &row, true);
         if (row.flags & OMNI_FLAG_LAST) {
             rx->playing = 0u;
         }
-    } else if (omni_rx_level(rx) > 0u) {
+    } else if (busy || omni_rx_level(rx) > 0u) {
         rx->counters.holes++;          /* hold the previous target */
+        if (busy) {
+            rx->counters.slot_busy++;
+        }
         if (rx->state == OMNI_STATE_ARMED) {
             rx->last_seq = rx->play;
         }
     } else {
         rx->counters.underruns++;
         rx->playing = 0u;
+        omni_rx_end_session(rx);
         omni_rx_ramp_out(rx, OMNI_STATUS_UNDERRUN);
         return;                        /* the play index stays at the missing row */
     }
     rx->play = (uint16_t)(rx->play + 1u);
 }
 
-static inline void omni_rx_schedule_status(omni_rx_t *rx)
+static void omni_rx_schedule_status(omni_rx_t *rx)
 {
-    uint8_t due = 0u;
+    const uint16_t counter_pages = OMNI_RX_TX_COUNTERS | OMNI_RX_TX_FAULTS | OMNI_RX_TX_LINK | OMNI_RX_TX_ROWS;
+    uint16_t due = 0u;
     if (++rx->period_tick >= rx->status_ticks) {
         bool counters;
         rx->period_tick = 0u;
         rx->periods++;
         counters = (rx->periods % OMNI_COUNTERS_EVERY) == 0u;
-        if (rx->state != OMNI_STATE_DISARMED || rx->playing) {
-            due = (uint8_t)(OMNI_RX_TX_STATE | (rx->mode == OMNI_MODE_BUFFERED ? OMNI_RX_TX_BUFFER : 0u));
+        if (rx->state != OMNI_STATE_DISARMED || rx->playing || rx->session_open) {
+            due = (uint16_t)(OMNI_RX_TX_STATE | OMNI_RX_TX_CLOCK
+                             | (rx->mode == OMNI_MODE_BUFFERED ? OMNI_RX_TX_BUFFER : 0u));
             if (counters) {
-                due |= OMNI_RX_TX_COUNTERS;
+                due = (uint16_t)(due | counter_pages);
             }
         } else if (counters) {
-            due = (uint8_t)(OMNI_RX_TX_STATE | OMNI_RX_TX_COUNTERS);  /* heartbeat while DISARMED */
+            due = (uint16_t)(OMNI_RX_TX_STATE | OMNI_RX_TX_CLOCK | counter_pages);  /* heartbeat */
         }
     }
     if (rx->state != rx->prev_state) {
-        due |= OMNI_RX_TX_STATE;
+        due = (uint16_t)(due | OMNI_RX_TX_STATE);
         rx->prev_state = rx->state;
     }
-    rx->tx_can = (uint8_t)(rx->tx_can | due);
-    rx->tx_serial = (uint8_t)(rx->tx_serial | due);
+    rx->tx_can = (uint16_t)(rx->tx_can | due);
+    rx->tx_serial = (uint16_t)(rx->tx_serial | due);
 }
 
-static inline void omni_rx_publish(omni_rx_t *rx)
+static void omni_rx_publish(omni_rx_t *rx)
 {
     uint32_t count = rx->pub_count;
     omni_rx_output_t *o = &rx->pub[(count + 1u) & 1u];
@@ -742,6 +967,7 @@ static inline void omni_rx_publish(omni_rx_t *rx)
     o->seq = rx->last_seq;
     o->play = rx->play;
     o->level = omni_rx_level(rx);
+    o->session = rx->session;
     for (i = 0u; i < OMNI_MAX_WHEELS; ++i) {
         o->wheel_lsb[i] = rx->out[i];
     }
@@ -752,11 +978,9 @@ static inline void omni_rx_publish(omni_rx_t *rx)
     rx->pub_count = count + 1u;
 }
 
-/* ---- Initialisation --------------------------------------------------------- */
+/* ---- Initialisation and the tick ------------------------------------------------ */
 
-/* Context: before the ISRs run.  Out-of-range settings are clamped (wheels 1..8, accel step >= 1,
- * rate >= 1 mHz, no mode -> live).  Boots DISARMED in live mode (buffered if live is unsupported). */
-static inline void omni_rx_init(omni_rx_t *rx, const omni_rx_config_t *cfg)
+void omni_rx_init(omni_rx_t *rx, const omni_rx_config_t *cfg)
 {
     omni_rx_zero(rx, sizeof *rx);
     rx->cfg = *cfg;
@@ -783,6 +1007,7 @@ static inline void omni_rx_init(omni_rx_t *rx, const omni_rx_config_t *cfg)
     rx->mode_pub = rx->mode;
     rx->state = OMNI_STATE_DISARMED;
     rx->prev_state = OMNI_STATE_DISARMED;
+    rx->arm_edge = 1u;                /* boot is a session edge */
     rx->isr_epoch = 1u;
     rx->play_epoch = 1u;
     rx->play_pub = 1uL << 16;
@@ -791,14 +1016,10 @@ static inline void omni_rx_init(omni_rx_t *rx, const omni_rx_config_t *cfg)
     omni_rx_publish(rx);
 }
 
-/* Context: control tick, once per firmware period (1 / rate).  Takes the events the receive ISR
- * posted since the previous tick in arrival order, plays the ring (buffered), runs the watchdog,
- * moves the output by at most the accel step, schedules STATUS pages and publishes the snapshot. */
-static inline void omni_rx_tick(omni_rx_t *rx)
+void omni_rx_tick(omni_rx_t *rx)
 {
     static const int16_t zero[OMNI_MAX_WHEELS] = {0};
     const int16_t *target;
-    uint8_t i;
     rx->ticks++;
     rx->row_this_tick = 0u;
     while (rx->ev_tail != rx->ev_head) {
@@ -810,48 +1031,34 @@ static inline void omni_rx_tick(omni_rx_t *rx)
         rx->ev_tail = tail + 1u;
         omni_rx_event(rx, &ev);
     }
-    if (rx->stop_sticky) {
-        uint8_t reason = rx->stop_sticky_reason;
-        uint16_t epoch = rx->stop_sticky_epoch;
-        rx->stop_sticky = 0u;
-        omni_rx_stop_event(rx, reason, epoch);
-    }
+    omni_rx_take_sticky_stop(rx);
     omni_rx_play(rx);
     if (rx->state == OMNI_STATE_ARMED && !rx->playing && !rx->row_this_tick
         && ++rx->silent_ticks >= rx->watchdog_ticks) {
         rx->counters.watchdog_trips++;
+        omni_rx_end_session(rx);
         omni_rx_ramp_out(rx, OMNI_STATUS_WATCHDOG);
     }
     target = (rx->state == OMNI_STATE_ARMED) ? rx->target : zero;
     if (!omni_ramp_vec(rx->out, target, rx->cfg.wheels, rx->cfg.accel_step_lsb)) {
         rx->counters.ramp_ticks++;
     }
-    if (rx->state == OMNI_STATE_STOPPING) {
-        bool at_zero = true;
-        for (i = 0u; i < rx->cfg.wheels; ++i) {
-            at_zero = at_zero && rx->out[i] == 0;
-        }
-        if (at_zero) {
-            rx->state = OMNI_STATE_DISARMED;
-        }
+    if (rx->state == OMNI_STATE_STOPPING && omni_rx_out_at_zero(rx)) {
+        rx->state = OMNI_STATE_DISARMED;
     }
     rx->play_pub = ((uint32_t)rx->play_epoch << 16) | rx->play;
     omni_rx_schedule_status(rx);
     omni_rx_publish(rx);
 }
 
-/* Context: control tick.  Drive-error bits (OMNI_ERROR_*) for the next STATE page (latched). */
-static inline void omni_rx_report_errors(omni_rx_t *rx, uint8_t error_bits)
+void omni_rx_report_errors(omni_rx_t *rx, uint8_t error_bits)
 {
     rx->errors_latched = (uint8_t)(rx->errors_latched | error_bits);
 }
 
 /* ---- Snapshot (any context) ------------------------------------------------- */
 
-/* Context: any, an ISR included.  A consistent copy of what the last tick published (the output
- * to apply, the state, the counters).  Lock-free: the tick writes the buffer not being read and
- * then counts the publication; the copy is retried only if a tick completed meanwhile. */
-static inline void omni_rx_snapshot(const omni_rx_t *rx, omni_rx_output_t *out)
+void omni_rx_snapshot(const omni_rx_t *rx, omni_rx_output_t *out)
 {
     uint32_t c1, c2;
     do {
@@ -869,8 +1076,7 @@ static inline void omni_rx_snapshot(const omni_rx_t *rx, omni_rx_output_t *out)
     } while (c1 != c2);
 }
 
-/* Context: any.  "DISARMED", "ARMED", "STOPPING", "LATCHED" (or "?"). */
-static inline const char *omni_rx_state_name(uint8_t state)
+const char *omni_rx_state_name(uint8_t state)
 {
     switch (state) {
     case OMNI_STATE_DISARMED: return "DISARMED";
@@ -883,16 +1089,55 @@ static inline const char *omni_rx_state_name(uint8_t state)
 
 /* ---- STATUS pages and FEEDBACK (control tick) -------------------------------- */
 
-static inline uint8_t omni_rx_sum8(uint32_t a, uint32_t b)
+static uint16_t omni_rx_u16(uint32_t count)
 {
-    return (uint8_t)((a + b) & 0xFFu);
+    return (uint16_t)(count & 0xFFFFu);
+}
+
+static uint8_t omni_rx_counter_page(const omni_rx_output_t *o, uint16_t page, uint8_t data[8])
+{
+    const omni_rx_counters_t *c = &o->counters;
+    switch (page) {
+    case OMNI_RX_TX_COUNTERS: {
+        omni_status_counters_t m;
+        m.version = OMNI_PROTOCOL_VERSION;
+        m.seq_gaps = omni_rx_u16(c->seq_gaps);
+        m.crc_errors = omni_rx_u16(c->crc);
+        m.missing_setpoint = omni_rx_u16(c->missing);
+        return omni_pack_status_counters(data, &m);
+    }
+    case OMNI_RX_TX_FAULTS: {
+        omni_status_faults_t m;
+        m.state = o->state;
+        m.watchdog_trips = omni_rx_u16(c->watchdog_trips);
+        m.underruns = omni_rx_u16(c->underruns);
+        m.rx_errors = omni_rx_u16(c->crc + c->missing + c->bad_frame + c->serial + c->wrong_count
+                                  + c->rejected_rows + c->overflow);
+        return omni_pack_status_faults(data, &m);
+    }
+    case OMNI_RX_TX_LINK: {
+        omni_status_link_t m;
+        m.state = o->state;
+        m.bad_frames = omni_rx_u16(c->bad_frame);
+        m.serial_errors = omni_rx_u16(c->serial + c->wrong_count);
+        m.overwritten = omni_rx_u16(c->overwritten);
+        return omni_pack_status_link(data, &m);
+    }
+    default: {
+        omni_status_rows_t m;
+        m.state = o->state;
+        m.applied = omni_rx_u16(c->applied);
+        m.stale = omni_rx_u16(c->stale + c->duplicates);
+        m.slot_busy = omni_rx_u16(c->slot_busy);
+        return omni_pack_status_rows(data, &m);
+    }
+    }
 }
 
 /* Build the page `page` (OMNI_RX_TX_*) from the last published output into data; returns its length. */
-static inline uint8_t omni_rx_page(omni_rx_t *rx, uint8_t page, uint8_t data[8])
+static uint8_t omni_rx_page(omni_rx_t *rx, uint16_t page, uint8_t data[8])
 {
     const omni_rx_output_t *o = &rx->pub[rx->pub_count & 1u];
-    const omni_rx_counters_t *c = &o->counters;
     switch (page) {
     case OMNI_RX_TX_ECHO_A: {
         omni_status_echo_a_t m;
@@ -915,47 +1160,40 @@ static inline uint8_t omni_rx_page(omni_rx_t *rx, uint8_t page, uint8_t data[8])
         m.status = (uint8_t)(o->status | (rx->errors_latched ? OMNI_STATUS_FAULT : 0u));
         m.errors = rx->errors_latched;
         rx->errors_latched = 0u;
-        m.seq = o->seq;
-        m.rx_errors = (uint8_t)((c->crc + c->missing + c->bad_frame + c->serial + c->wrong_count
-                                 + c->rejected_rows + c->overflow) & 0xFFu);
-        m.watchdog_trips = (uint8_t)(c->watchdog_trips & 0xFFu);
+        m.boot_id = rx->cfg.boot_id;
+        m.session = o->session;
         return omni_pack_status_state(data, &m);
+    }
+    case OMNI_RX_TX_CLOCK: {
+        omni_status_clock_t m;
+        m.state = o->state;
+        m.seq = (o->mode == OMNI_MODE_BUFFERED) ? o->play : o->seq;
+        m.tick = o->ticks;
+        return omni_pack_status_clock(data, &m);
     }
     case OMNI_RX_TX_BUFFER: {
         omni_status_buffer_t m;
         m.state = o->state;
         m.play = o->play;
         m.level = o->level;
-        m.holes = (uint8_t)(c->holes & 0xFFu);
-        m.underruns = (uint8_t)(c->underruns & 0xFFu);
+        m.holes = omni_rx_u16(o->counters.holes);
         return omni_pack_status_buffer(data, &m);
     }
-    default: {
-        omni_status_counters_t m;
-        m.version = OMNI_PROTOCOL_VERSION;
-        m.seq_gaps = (uint8_t)(c->seq_gaps & 0xFFu);
-        m.crc_errors = (uint8_t)(c->crc & 0xFFu);
-        m.missing_setpoint = (uint8_t)(c->missing & 0xFFu);
-        m.bad_frames = (uint8_t)(c->bad_frame & 0xFFu);
-        m.serial_errors = omni_rx_sum8(c->serial, c->wrong_count);
-        m.overwritten = (uint8_t)(c->overwritten & 0xFFu);
-        return omni_pack_status_counters(data, &m);
-    }
+    default:
+        return omni_rx_counter_page(o, page, data);
     }
 }
 
-static inline uint8_t omni_rx_take(uint8_t *pending)
+static uint16_t omni_rx_take(uint16_t *pending)
 {
-    uint8_t page = (uint8_t)(*pending & (uint8_t)(0u - *pending));  /* lowest bit: ECHO first */
-    *pending = (uint8_t)(*pending & ~page);
+    uint16_t page = (uint16_t)(*pending & (uint16_t)(0u - *pending));  /* lowest bit: ECHO first */
+    *pending = (uint16_t)(*pending & ~page);
     return page;
 }
 
-/* Context: control tick (after omni_rx_tick).  The next STATUS frame due on CAN, if any: returns
- * true and fills id (B+6), dlc and data.  Call until false. */
-static inline bool omni_rx_poll_can_tx(omni_rx_t *rx, uint32_t *id, uint8_t *dlc, uint8_t data[8])
+bool omni_rx_poll_can_tx(omni_rx_t *rx, uint32_t *id, uint8_t *dlc, uint8_t data[8])
 {
-    uint8_t page = omni_rx_take(&rx->tx_can);
+    uint16_t page = omni_rx_take(&rx->tx_can);
     if (page == 0u) {
         return false;
     }
@@ -964,12 +1202,11 @@ static inline bool omni_rx_poll_can_tx(omni_rx_t *rx, uint32_t *id, uint8_t *dlc
     return true;
 }
 
-/* Context: control tick.  The next serial STATUS frame due, COBS-framed with its 0x00, into buf
- * (cap >= OMNI_SERIAL_MAX_ENCODED + 1); returns its length, 0 when nothing is due or cap is short. */
-static inline size_t omni_rx_poll_serial_tx(omni_rx_t *rx, uint8_t *buf, size_t cap)
+size_t omni_rx_poll_serial_tx(omni_rx_t *rx, uint8_t *buf, size_t cap)
 {
-    uint8_t data[8], len, page;
-    if (cap < OMNI_SERIAL_MAX_ENCODED + 1u || rx->tx_serial == 0u) {
+    uint8_t data[8], len;
+    uint16_t page;
+    if (cap < OMNI_SERIAL_MAX_FRAME || rx->tx_serial == 0u) {
         return 0u;
     }
     page = omni_rx_take(&rx->tx_serial);
@@ -977,10 +1214,7 @@ static inline size_t omni_rx_poll_serial_tx(omni_rx_t *rx, uint8_t *buf, size_t 
     return omni_serial_pack_status(buf, rx->pub[rx->pub_count & 1u].seq, data, len);
 }
 
-/* Context: control tick.  FEEDBACK of the measured speeds (LSB, wheels used) on CAN: fills ids,
- * dlcs (8) and data of 1 or 2 frames; returns the frame count. */
-static inline uint8_t omni_rx_feedback_can(const omni_rx_t *rx, const int16_t *measured_lsb,
-                                           uint32_t ids[2], uint8_t data[2][8])
+uint8_t omni_rx_feedback_can(const omni_rx_t *rx, const int16_t *measured_lsb, uint32_t ids[2], uint8_t data[2][8])
 {
     omni_can_feedback_0_3_t f;
     uint8_t b, i;
@@ -995,9 +1229,7 @@ static inline uint8_t omni_rx_feedback_can(const omni_rx_t *rx, const int16_t *m
     return rx->banks;
 }
 
-/* Context: control tick.  A serial FEEDBACK frame (seq = last applied) into buf; returns its length. */
-static inline size_t omni_rx_feedback_serial(const omni_rx_t *rx, const int16_t *measured_lsb,
-                                             uint8_t buf[OMNI_SERIAL_MAX_ENCODED + 1u])
+size_t omni_rx_feedback_serial(const omni_rx_t *rx, const int16_t *measured_lsb, uint8_t buf[OMNI_SERIAL_MAX_FRAME])
 {
     omni_serial_feedback_t f;
     uint8_t i;
@@ -1013,4 +1245,4 @@ static inline size_t omni_rx_feedback_serial(const omni_rx_t *rx, const int16_t 
 }
 #endif
 
-#endif /* OMNI_RECEIVER_H */
+#endif /* OMNI_RECEIVER_IMPLEMENTATION */

@@ -1,17 +1,19 @@
 /* Event-script driver of omni_receiver.h for tests/test_receiver_cross.py.
  *
- * usage: omni_rx_driver WHEELS BASE_ID ACCEL_STEP RATE_MHZ SCALE_BITS MODES < script
+ * usage: omni_rx_driver WHEELS BASE_ID ACCEL_STEP RATE_MHZ SCALE_BITS MODES BOOT_ID < script
  * script lines:  can ID EXT RTR DLC HEX   (HEX "-" when empty; DLC is the code as received)
  *                serial HEX               (raw UART bytes)
  *                err BITS                 (omni_rx_report_errors)
+ *                boot ID                  (a restart: omni_rx_init again, with boot id ID)
  *                tick
- * After each tick: "T ticks state seq mode status playing play level | w... | counters...",
+ * After each tick: "T ticks state seq mode status playing play level session | w... | counters...",
  * then one "TXC id hex" per CAN STATUS frame due and one "TXS hex" per serial STATUS frame due.
  */
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
+#define OMNI_RECEIVER_IMPLEMENTATION /* this file holds the one definition of the receiver */
 #include "omni_receiver.h"
 
 static omni_rx_t rx;
@@ -48,10 +50,10 @@ static void trace(void)
     const uint32_t *c;
     size_t i, n;
     uint32_t id;
-    uint8_t dlc, data[8], frame[OMNI_SERIAL_MAX_ENCODED + 1u];
+    uint8_t dlc, data[8], frame[OMNI_SERIAL_MAX_FRAME];
     omni_rx_snapshot(&rx, &o);
-    printf("T %lu %s %u %u %u %u %u %u |", (unsigned long)o.ticks, omni_rx_state_name(o.state), o.seq, o.mode,
-           o.status, o.playing, o.play, o.level);
+    printf("T %lu %s %u %u %u %u %u %u %u |", (unsigned long)o.ticks, omni_rx_state_name(o.state), o.seq,
+           o.mode, o.status, o.playing, o.play, o.level, o.session);
     for (i = 0u; i < rx.cfg.wheels; ++i) {
         printf(" %d", o.wheel_lsb[i]);
     }
@@ -78,8 +80,8 @@ int main(int argc, char **argv)
     uint32_t bits;
     char line[2048], hex[1100];
     uint8_t data[520];
-    if (argc != 7) {
-        fprintf(stderr, "usage: omni_rx_driver WHEELS BASE_ID ACCEL_STEP RATE_MHZ SCALE_BITS MODES\n");
+    if (argc != 8) {
+        fprintf(stderr, "usage: omni_rx_driver WHEELS BASE_ID ACCEL_STEP RATE_MHZ SCALE_BITS MODES BOOT_ID\n");
         return 2;
     }
     cfg.wheels = (uint8_t)strtoul(argv[1], NULL, 0);
@@ -89,6 +91,7 @@ int main(int argc, char **argv)
     bits = (uint32_t)strtoul(argv[5], NULL, 0);
     memcpy(&cfg.scale_radps_per_lsb, &bits, sizeof bits);
     cfg.modes = (uint8_t)strtoul(argv[6], NULL, 0);
+    cfg.boot_id = (uint16_t)strtoul(argv[7], NULL, 0);
     omni_rx_init(&rx, &cfg);
     while (fgets(line, sizeof line, stdin) != NULL) {
         unsigned long id, ext, rtr, dlc;
@@ -103,6 +106,9 @@ int main(int argc, char **argv)
             omni_rx_feed_serial(&rx, data, parse_hex(hex, data, sizeof data));
         } else if (sscanf(line, "err %lu", &id) == 1) {
             omni_rx_report_errors(&rx, (uint8_t)id);
+        } else if (sscanf(line, "boot %lu", &id) == 1) {
+            cfg.boot_id = (uint16_t)id;
+            omni_rx_init(&rx, &cfg);
         } else {
             fprintf(stderr, "bad script line: %s", line);
             return 2;

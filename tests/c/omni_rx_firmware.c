@@ -2,12 +2,14 @@
  * feed the receiver, the control tick runs it and drives the motors from the snapshot.  Compiled
  * by tests/test_receiver_builds.py for the host (C99, C++17, -m32) and for a Cortex-M4, where
  * arm-none-eabi-size on the object gives the receiver's flash (text) and RAM (bss). */
+#define OMNI_RECEIVER_IMPLEMENTATION /* the one file of the firmware that holds the receiver */
 #include "omni_receiver.h"
 
 static omni_rx_t receiver;
 volatile int16_t motor_setpoint_lsb[OMNI_MAX_WHEELS];
 
 void firmware_init(void);
+uint16_t board_boot_id(void); /* the board's: a hardware RNG, or a boot counter in backup RAM */
 void can_rx_isr(uint32_t id, bool extended, bool remote, uint8_t dlc, const uint8_t *data);
 void uart_rx_isr(const uint8_t *bytes, size_t len);
 void control_tick(const int16_t *measured_lsb);
@@ -23,6 +25,7 @@ void firmware_init(void)
     cfg.rate_mhz = 1000000uL;
     cfg.scale_radps_per_lsb = OMNI_DEFAULT_SCALE_RADPS_PER_LSB;
     cfg.modes = OMNI_MODE_LIVE | OMNI_MODE_BUFFERED;
+    cfg.boot_id = board_boot_id();
     omni_rx_init(&receiver, &cfg);
 }
 
@@ -41,7 +44,7 @@ void control_tick(const int16_t *measured_lsb)
     omni_rx_output_t out;
     uint32_t ids[2];
     uint8_t data[2][8];
-    uint8_t frame[OMNI_SERIAL_MAX_ENCODED + 1u];
+    uint8_t frame[OMNI_SERIAL_MAX_FRAME];
     unsigned i;
     omni_rx_tick(&receiver);
     omni_rx_snapshot(&receiver, &out);

@@ -1,0 +1,85 @@
+"""The cross-test's machinery: the C driver of omni_receiver.h (tests/c/omni_rx_driver.c) built
+with gcc, its trace and the Python twin's for one event script, the properties every trace has,
+and readers of a trace (counters, states, the STATUS pages sent)."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from firmware_protocol import SerialStatus, decode_can_frame, decode_serial_frame
+from firmware_protocol.receiver import COUNTER_NAMES, ReceiverConfig
+
+from .receiver_scripts import driver_args, outputs, python_trace, script_text
+
+REPO = Path(__file__).resolve().parent.parent
+SOURCE = REPO / "tests" / "c" / "omni_rx_driver.c"
+CFLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-Wshadow", "-Wconversion",
+          "-Wsign-conversion", "-O1", f"-I{REPO / 'firmware_protocol' / 'c'}"]
+
+needs_gcc = pytest.mark.skipif(shutil.which("gcc") is None, reason="needs gcc")
+
+
+@pytest.fixture(scope="module")
+def drivers(tmp_path_factory) -> dict[int, Path]:
+    """The driver built with the default ring (256 rows) and with a 16-row ring."""
+    out = {}
+    for rows in (256, 16):
+        exe = tmp_path_factory.mktemp("rx") / f"omni_rx_driver_{rows}"
+        proc = subprocess.run(["gcc", *CFLAGS, f"-DOMNI_BUFFER_ROWS={rows}u", str(SOURCE), "-o", str(exe)],
+                              capture_output=True, text=True)
+        assert proc.returncode == 0, proc.stderr
+        out[rows] = exe
+    return out
+
+
+def c_trace(exe: Path, cfg: ReceiverConfig, events) -> list[str]:
+    proc = subprocess.run([str(exe), *driver_args(cfg)], input=script_text(events).encode(),
+                          capture_output=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr.decode()
+    return proc.stdout.decode().splitlines()
+
+
+def check(drivers, cfg: ReceiverConfig, events, rows: int = 256) -> list[str]:
+    """Both traces equal, and the properties every trace has; returns the trace."""
+    expected = python_trace(cfg, events, rows)
+    assert c_trace(drivers[rows], cfg, events) == expected
+    for line in expected:  # every STATUS frame sent is a valid page for the host's decoder
+        if line.startswith("TXC"):
+            _, can_id, data = line.split()
+            assert type(decode_can_frame(int(can_id, 16), bytes.fromhex(data), cfg.base_id)).__name__.startswith("Status")
+        elif line.startswith("TXS"):
+            raw = bytes.fromhex(line.split()[1])
+            assert raw[0] == 0 and raw[-1] == 0  # 0x00 before and after every frame
+            assert isinstance(decode_serial_frame(raw[1:-1]), SerialStatus)
+    previous = (0,) * cfg.wheels
+    for state, out in outputs(expected):
+        assert all(abs(a - b) <= cfg.accel_step_lsb for a, b in zip(out, previous)), (previous, out)
+        assert state != "DISARMED" or not any(out)
+        previous = out
+    return expected
+
+
+def counter(trace: list[str], name: str, tick: int = -1) -> int:
+    """Counter ``name`` after tick line ``tick`` (the last by default)."""
+    line = [line for line in trace if line.startswith("T ")][tick]
+    return int(line.split("|")[2].split()[COUNTER_NAMES.index(name)])
+
+
+def states(trace: list[str]) -> list[str]:
+    return [state for state, _ in outputs(trace)]
+
+
+def pages(trace: list[str], base_id: int = 0x100) -> list[tuple[int, object]]:
+    """(tick index, page) of every CAN STATUS frame sent (tick index: the tick line before it)."""
+    out, k = [], -1
+    for line in trace:
+        if line.startswith("T "):
+            k += 1
+        elif line.startswith("TXC"):
+            _, can_id, data = line.split()
+            out.append((k, decode_can_frame(int(can_id, 16), bytes.fromhex(data), base_id)))
+    return out
