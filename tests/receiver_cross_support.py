@@ -55,8 +55,15 @@ def check(drivers, cfg: ReceiverConfig, events, rows: int = 256) -> list[str]:
             raw = bytes.fromhex(line.split()[1])
             assert raw[0] == 0 and raw[-1] == 0  # 0x00 before and after every frame
             assert isinstance(decode_serial_frame(raw[1:-1]), SerialStatus)
+    restarts, k = set(), 0  # a reset drops the output with everything else: no ramp across it
+    for e in events:
+        k += e[0] == "tick"
+        if e[0] == "boot":
+            restarts.add(k)
     previous = (0,) * cfg.wheels
-    for state, out in outputs(expected):
+    for k, (state, out) in enumerate(outputs(expected)):
+        if k in restarts:
+            previous = (0,) * cfg.wheels
         assert all(abs(a - b) <= cfg.accel_step_lsb for a, b in zip(out, previous)), (previous, out)
         assert state != "DISARMED" or not any(out)
         previous = out

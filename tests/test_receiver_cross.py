@@ -250,6 +250,9 @@ ACTIONS = st.one_of(
     st.tuples(st.just("control"), st.sampled_from(["play", "hold", "clear"])),
     st.tuples(st.just("queue"), st.integers(1, 40), st.integers(0, 5)),
     st.tuples(st.just("err"), st.integers(0, 31)),
+    st.tuples(st.just("restart"), st.integers(0, 7)),          # the host starts a new stream at this seq
+    st.tuples(st.just("stale"), st.integers(1, 3000)),         # a row this far behind the stream
+    st.tuples(st.just("boot"), st.integers(0, 0xFFFF)),        # the firmware resets
 )
 
 
@@ -290,7 +293,14 @@ def build(cfg: ReceiverConfig, actions, link: str) -> list:
         elif kind == "stop":
             events += stop(cfg, action[1], link, seq)
         elif kind == "config":
-            events += config(cfg, action[1], link, **({} if action[2] else {"accel_step": step + 1}))
+            events += config(cfg, action[1], link, session=rng.randrange(1, 0x10000),
+                             **({} if action[2] else {"accel_step": step + 1}))
+        elif kind == "restart":
+            seq = action[1]
+        elif kind == "stale":
+            events += tick(cfg, values, (seq - action[1]) & 0xFFFF, E)
+        elif kind == "boot":
+            events.append(("boot", action[1]))
         elif kind == "control":
             op = {"play": PLAY, "hold": HOLD, "clear": ControlClear(seq)}[action[1]]
             events += control(cfg, op, link)
