@@ -1,0 +1,78 @@
+"""The C receiver fuzzed under AddressSanitizer and UndefinedBehaviorSanitizer with preemption at its
+barriers (tests/c/omni_rx_fuzz.c): ``OMNI_RX_BARRIER()`` is a hook that, at random barriers, runs the
+other context right there -- the receive ISR inside the control tick (the documented priority), or
+the control tick inside the receive ISR (a firmware whose control loop has the higher priority) --
+and a snapshot reader inside either.  The fuzz fails on a torn snapshot, a step above the accel step,
+a torn row at the motors, a STOP that does not stop, an EMERGENCY that does not latch, a STOP taken
+twice, a STATUS frame that is no page, or a hang (a slot read that waits for the ISR it preempted).
+
+``OMNISTREAM_FUZZ_TICKS`` (default 50000) is the ticks per run; 4 seeds x 2 preemption modes x 2
+links run by default (800,000 ticks)."""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import subprocess
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parent.parent
+SOURCE = REPO / "tests" / "c" / "omni_rx_fuzz.c"
+FLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-Wshadow", "-Wconversion",
+         "-Wsign-conversion", "-O1", "-g", "-fsanitize=address,undefined", "-fno-sanitize-recover=all",
+         "-fno-omit-frame-pointer", f"-I{REPO / 'firmware_protocol' / 'c'}"]
+TICKS = int(os.environ.get("OMNISTREAM_FUZZ_TICKS", "50000"))
+SEEDS = (1, 2, 3, 4)  # odd seeds: an accel step that reaches any row in one tick (torn-row check)
+
+
+def sanitizers_work(tmp: Path) -> bool:
+    if shutil.which("gcc") is None:
+        return False
+    probe = tmp / "probe"
+    proc = subprocess.run(["gcc", "-fsanitize=address,undefined", "-x", "c", "-", "-o", str(probe)],
+                          input="int main(void){return 0;}", capture_output=True, text=True)
+    return proc.returncode == 0 and subprocess.run([str(probe)], capture_output=True).returncode == 0
+
+
+@pytest.fixture(scope="module")
+def fuzzer(tmp_path_factory) -> Path:
+    tmp = tmp_path_factory.mktemp("fuzz")
+    if not sanitizers_work(tmp):
+        pytest.skip("gcc with AddressSanitizer/UndefinedBehaviorSanitizer is not available")
+    exe = tmp / "omni_rx_fuzz"
+    proc = subprocess.run(["gcc", *FLAGS, str(SOURCE), "-o", str(exe)], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    return exe
+
+
+def run(exe: Path, seed: int, mode: str, link: str) -> dict[str, int]:
+    proc = subprocess.run([str(exe), str(seed), str(TICKS), mode, link], capture_output=True, text=True,
+                          timeout=600, env={**os.environ, "ASAN_OPTIONS": "abort_on_error=0:detect_leaks=1",
+                                            "UBSAN_OPTIONS": "print_stacktrace=1", "FUZZ_TRAIL": "1"})
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    assert proc.stderr == "", proc.stderr[-4000:]  # no sanitizer report, even a recovered one
+    line = proc.stdout.strip().splitlines()[-1]
+    return {k: int(v) for k, v in re.findall(r"([a-z_]+) (\d+)", line)}
+
+
+@pytest.mark.parametrize("link", ["can", "serial"])
+@pytest.mark.parametrize("mode", ["isr", "tick"])
+def test_preempted_at_every_barrier_the_receiver_stays_consistent(fuzzer, mode, link):
+    totals: dict[str, int] = {}
+    for seed in SEEDS:
+        counts = run(fuzzer, seed, mode, link)
+        assert counts["ticks"] >= TICKS
+        for key, value in counts.items():
+            totals[key] = totals.get(key, 0) + value
+    preempted = totals["isr_in_tick"] if mode == "isr" else totals["tick_in_isr"]
+    assert preempted > TICKS // 10, totals      # the other context really ran inside this one
+    assert totals["snapshots"] > TICKS // 10 and totals["stop_checks"] > 100 and totals["latch_checks"] > 50
+    assert totals["armed"] > TICKS and totals["applied"] > TICKS and totals["stale"] > 0
+    assert totals["overflow"] > 0 and totals["emergencies"] > 0 and totals["holes"] > 0
+    if mode == "tick":  # the tick caught the ISR rewriting the slot it was to play: held, counted
+        assert 0 < totals["slot_busy"] <= totals["holes"], totals
+    print(f"fuzz {mode} {link}: {totals['ticks']} ticks, {totals['barriers']} barriers, "
+          f"{preempted} preemptions, {totals['snapshots']} snapshots checked, slot_busy {totals['slot_busy']}")
