@@ -1,7 +1,10 @@
 """omni_receiver.h (with omni_protocol.h and omni_player.h) builds warning-free as C99 with the
 strict flags of the header tests, as C++17, for 32-bit x86, and for a Cortex-M4; on the M4 the
 object of a minimal firmware (tests/c/omni_rx_firmware.c) has the receiver's ring in its RAM and
-nothing in initialised data.  A compiler that is not installed skips its test with the reason."""
+nothing in initialised data.  The implementation is compiled only where OMNI_RECEIVER_IMPLEMENTATION
+is defined (one file of a program; two is a link error, none leaves the functions undefined), and a
+compiler the header has no barrier for must define OMNI_RX_BARRIER.  A compiler that is not
+installed skips its test with the reason."""
 
 from __future__ import annotations
 
@@ -20,6 +23,8 @@ INCLUDE = f"-I{REPO / 'firmware_protocol' / 'c'}"
 FIRMWARE = REPO / "tests" / "c" / "omni_rx_firmware.c"
 PLAYER = REPO / "tests" / "c" / "omni_player_firmware.c"
 DRIVER = REPO / "tests" / "c" / "omni_rx_driver.c"
+IMPL = REPO / "tests" / "c" / "omni_rx_impl.c"
+USER = REPO / "tests" / "c" / "omni_rx_user.c"
 STRICT = ["-Wall", "-Wextra", "-Werror", "-pedantic", "-Wshadow", "-Wconversion", "-Wsign-conversion"]
 ARM = ["arm-none-eabi-gcc", "-std=c99", *STRICT, "-mcpu=cortex-m4", "-mthumb", "-Os"]
 
@@ -61,6 +66,38 @@ def test_cpp17(tmp_path):
                 "-o", str(tmp_path / "fw.o")])
     compile_ok(["g++", "-std=c++17", "-Wall", "-Wextra", "-Werror", "-x", "c++", INCLUDE, str(DRIVER),
                 "-o", str(tmp_path / "driver")])
+
+
+@needs("gcc")
+def test_one_definition_in_a_program_of_several_files(tmp_path):
+    objs = {}
+    for name, src, extra in (("impl", IMPL, []), ("user", USER, []),
+                             ("user_impl", USER, ["-DOMNI_RECEIVER_IMPLEMENTATION"])):
+        objs[name] = tmp_path / f"{name}.o"
+        compile_ok(["gcc", "-std=c99", *STRICT, INCLUDE, *extra, "-c", str(src), "-o", str(objs[name])])
+    exe = tmp_path / "prog"
+    compile_ok(["gcc", str(objs["impl"]), str(objs["user"]), "-o", str(exe)])
+    assert subprocess.run([str(exe)], capture_output=True, text=True, check=True).stdout == "ARMED 40\n"
+    twice = subprocess.run(["gcc", str(objs["impl"]), str(objs["user_impl"]), "-o", str(exe)],
+                           capture_output=True, text=True)
+    assert twice.returncode != 0 and "multiple definition of `omni_rx_init'" in twice.stderr
+    none = subprocess.run(["gcc", str(objs["user"]), "-o", str(exe)], capture_output=True, text=True)
+    assert none.returncode != 0 and "undefined reference to `omni_rx_init'" in none.stderr
+    nm = subprocess.run(["nm", str(objs["user"])], capture_output=True, text=True, check=True).stdout
+    assert not re.findall(r" [Tt] omni_rx_", nm), nm  # a user file compiles no receiver code of its own
+
+
+@needs("gcc")
+def test_a_compiler_without_a_barrier_must_define_one(tmp_path):
+    # the header's default barrier is GCC/Clang inline asm: without __GNUC__ there is none
+    probe = tmp_path / "probe.c"
+    probe.write_text("#undef __GNUC__\n#include \"omni_receiver.h\"\n")
+    proc = subprocess.run(["gcc", "-std=c99", INCLUDE, "-fsyntax-only", str(probe)], capture_output=True, text=True)
+    assert proc.returncode != 0 and "define OMNI_RX_BARRIER() for this compiler" in proc.stderr
+    probe.write_text("#undef __GNUC__\n#define OMNI_RX_BARRIER() do { } while (0)\n"
+                     "#include \"omni_receiver.h\"\n")
+    proc = subprocess.run(["gcc", "-std=c99", INCLUDE, "-fsyntax-only", str(probe)], capture_output=True, text=True)
+    assert "OMNI_RX_BARRIER" not in proc.stderr
 
 
 @pytest.mark.skipif(not m32_available(), reason="gcc -m32 needs gcc-multilib")
