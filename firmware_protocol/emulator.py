@@ -4,7 +4,8 @@ The C reference (``c/omni_receiver.h``) is linked with ``c/omni_emulator.c`` by 
 compiler (``$CC``, else ``cc``), once per source and compiler version: the binary is cached under
 ``$XDG_CACHE_HOME/omnistream/emulator/<hash>/`` (default ``~/.cache``), the hash covering every file
 of ``c/``, the compiler's path and ``--version`` text and the flags.  The emulator then replaces
-this Python process (``exec``): it is a process of its own with its own clock, it gets the signals
+this Python process (``exec``): it is a process of its own with its own clock (``--clock-ppm``
+detunes it), a boot id drawn at each start, it gets the signals
 directly, and its exit status is the command's (0 after ``--duration``, 128 + the signal after
 SIGINT/SIGTERM/SIGHUP/SIGQUIT, 1 on a link error).  Bad arguments, a missing port or CAN interface
 or no C compiler exit 2 here, before anything runs.
@@ -33,6 +34,7 @@ SOURCE = "omni_emulator.c"
 BAUDS = (9600, 19200, 38400, 57600, 115200, 230400, 460800, 500000, 921600, 1000000, 2000000,
          3000000, 4000000)
 DEFAULT_ACCEL_RADPS2 = 400.0  # the accel step default: this wheel acceleration at --rate and --scale
+MAX_CLOCK_PPM = 100_000.0  # --clock-ppm: a clock error up to 10 % either way
 
 
 class EmulatorError(ProtocolError):
@@ -58,6 +60,7 @@ class EmulatorConfig:
     base_id: int = DEFAULT_BASE_ID
     duration_s: float | None = None
     log_path: str | None = None
+    clock_ppm: float = 0.0     # the tick period is (1 + clock_ppm / 1e6) x nominal; the nominal rate is reported
 
     @property
     def rate_mhz(self) -> int:
@@ -73,6 +76,8 @@ class EmulatorConfig:
             args += ["--ticks", str(max(1, round(self.duration_s * self.rate_hz)))]
         if self.log_path is not None:
             args += ["--log", self.log_path]
+        if self.clock_ppm:
+            args += ["--clock-ppm", repr(float(self.clock_ppm))]
         return args
 
 
@@ -165,6 +170,9 @@ def check_config(cfg: EmulatorConfig) -> None:
         raise EmulatorError(f"emulate: --accel-step {cfg.accel_step_lsb}: must be 1..65535 LSB (fix: use e.g. 40)")
     if not 0 < cfg.rate_mhz <= 0xFFFFFFFF or cfg.rate_hz > 100_000:
         raise EmulatorError(f"emulate: --rate {cfg.rate_hz:g}: must be > 0 and <= 100000 Hz (fix: use e.g. 1000)")
+    if not (math.isfinite(cfg.clock_ppm) and abs(cfg.clock_ppm) <= MAX_CLOCK_PPM):
+        raise EmulatorError(f"emulate: --clock-ppm {cfg.clock_ppm:g}: must be -{MAX_CLOCK_PPM:g}..{MAX_CLOCK_PPM:g} "
+                            "ppm (fix: use e.g. 20000 for a clock 2 % slow, -20000 for 2 % fast)")
     if not 0 <= cfg.base_id <= MAX_BASE_ID:
         raise EmulatorError(f"emulate: --base-id 0x{cfg.base_id:x}: must be 0..0x{MAX_BASE_ID:x} (fix: use e.g. 0x100)")
     if cfg.log_path is not None:
@@ -218,6 +226,9 @@ def add_arguments(parser: argparse.ArgumentParser, positive, wheel_count) -> Non
                         help="CAN id block base (default 0x100)")
     parser.add_argument("--log", metavar="FILE.csv", help="one row per tick: t_ns,state,seq,w0,...")
     parser.add_argument("--duration", type=positive, metavar="S", help="stop after S seconds")
+    parser.add_argument("--clock-ppm", type=float, default=0.0, metavar="P",
+                        help="the firmware's clock error: its tick runs (1 + P/1e6) times the nominal "
+                             "period while it reports the nominal rate (default 0)")
 
 
 def _base_id(text: str) -> int:
@@ -238,4 +249,5 @@ def config_from_args(args: argparse.Namespace) -> EmulatorConfig:
     return EmulatorConfig(link="can" if can else "serial", path=args.can if can else args.serial,
                           wheels=args.wheels, rate_hz=args.rate, accel_step_lsb=step,
                           scale_radps_per_lsb=args.scale, mode=args.mode, baud=args.baud,
-                          base_id=args.base_id, duration_s=args.duration, log_path=args.log)
+                          base_id=args.base_id, duration_s=args.duration, log_path=args.log,
+                          clock_ppm=args.clock_ppm)

@@ -282,14 +282,13 @@ class BufferedStreamer:
                     return StopCause.END_OF_TABLE
 
     def _last_played(self, t_play: int, play: int) -> bool:
-        """Whether a STATUS after PLAY shows the LAST row played (play index past it, or the
-        last applied seq is it)."""
+        """Whether a STATUS after PLAY shows the LAST row played (the play index past it, in a
+        BUFFER or a CLOCK page)."""
         n, reader = self.n, self._reader
-        buf, state = reader.buffer, reader.state
-        if buf is not None and buf[1] > t_play and _wrap16(buf[0].play, max(play, 0)) >= n:
-            return True
-        return (state is not None and state[1] > t_play
-                and _wrap16(state[0].seq, max(play, 0)) == n - 1 and play >= n - 2)
+        buf, clock = reader.buffer, reader.clock  # CLOCK's seq is the play index in buffered mode
+        positions = [(buf[0].play, buf[1])] if buf is not None else []
+        positions += [(clock[0].seq, clock[1])] if clock is not None else []
+        return any(t_page > t_play and _wrap16(at, max(play, 0)) >= n for at, t_page in positions)
 
     def _check_underrun(self, t_play: int, play: int, nxt: int) -> None:
         """Raise FirmwareError when the ring ran dry (STATUS, or the clock past the rows sent)."""

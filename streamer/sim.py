@@ -26,6 +26,7 @@ and only lucky at the end because the base starts and ends at rest.
 from __future__ import annotations
 
 import math
+import random
 import threading
 import time
 from dataclasses import dataclass, field
@@ -46,16 +47,17 @@ SETTLE_TICKS = 100_000  # ticks after the stream at most (watchdog + a full-scal
 
 
 def firmware_config(table: StreamTable, base_id: int) -> fp.ReceiverConfig:
-    """The simulated firmware's configuration: the table's wheels, rate and scale, and an accel step
+    """The simulated firmware's configuration: the table's wheels, rate and scale, an accel step
     (LSB per tick) of the robot's limit plus 2 LSB of rounding, or the table's largest row-to-row
-    change if that is larger, so a valid table is never distorted by the firmware's ramp."""
+    change if that is larger, so a valid table is never distorted by the firmware's ramp, and a
+    boot id drawn now (each simulated base is a new boot)."""
     robot = table.robot
     limit = robot.max_wheel_accel_radps2 * robot.gear_ratio / (table.rate_hz * table.scale_radps_per_lsb)
     payload = np.asarray(table.payload_lsb(), dtype=np.int64)
     largest = int(np.abs(np.diff(payload, axis=0)).max()) if len(payload) > 1 else 0
     step = min(0xFFFF, max(math.ceil(limit) + 2, largest))
     return fp.ReceiverConfig(table.n_wheels, base_id, step, round(table.rate_hz * 1000),
-                             table.scale_radps_per_lsb)
+                             table.scale_radps_per_lsb, boot_id=random.randrange(0x10000))
 
 
 @dataclass(frozen=True)

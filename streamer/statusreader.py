@@ -1,8 +1,8 @@
 """What the firmware says: STATUS pages read off the link, off the real-time loop.
 
 The native firmware answers on CAN id B+6 (serial type 0x81) with STATUS pages
-(STATE, BUFFER, ECHO_A, ECHO_B, COUNTERS; ``firmware_protocol/PROTOCOL.md``
-section 5.4).  :class:`StatusReader` decodes them: the handshake calls
+(STATE, BUFFER, ECHO_A, ECHO_B, COUNTERS, CLOCK, FAULTS, LINK, ROWS;
+``firmware_protocol/PROTOCOL.md`` section 5.4).  :class:`StatusReader` decodes them: the handshake calls
 :meth:`StatusReader.poll` itself, then :meth:`StatusReader.start` runs a daemon
 thread that keeps the latest page of each kind with its arrival time (the
 sender thread only reads these references: no lock, no allocation on its
@@ -40,9 +40,12 @@ class StatusReader:
         self.state: Stamped | None = None
         self.buffer: Stamped | None = None
         self.counters: Stamped | None = None
+        self.clock: Stamped | None = None   # the latest CLOCK page (firmware tick + play position)
+        self.faults: Stamped | None = None
         self.first_state: Any = None
         self.first_buffer: Any = None
         self.first_counters: Any = None
+        self.first_faults: Any = None
         self.error_bits = fp.ErrorFlag(0)   # every ErrorFlag a STATE page carried
         self.status_bits = fp.StatusFlag(0)  # every StatusFlag a STATE page carried
         self.underrun_ns: int | None = None  # arrival of the first STATE page saying UNDERRUN
@@ -86,6 +89,12 @@ class StatusReader:
             if self.first_counters is None:
                 self.first_counters = page
             self.counters = (page, now_ns)
+        elif isinstance(page, fp.StatusClock):
+            self.clock = (page, now_ns)
+        elif isinstance(page, fp.StatusFaults):
+            if self.first_faults is None:
+                self.first_faults = page
+            self.faults = (page, now_ns)
 
     def poll(self, timeout_s: float) -> list[Any]:
         """One receive (up to ``timeout_s``): the pages it completed, also kept as the latest.
@@ -140,7 +149,7 @@ class StatusReader:
 
 
 def _delta(now: int, first: int) -> int:
-    return (now - first) % 256  # the pages' counters are since boot, mod 256
+    return (now - first) % 65536  # the pages' counters are since boot, mod 65536
 
 
 @dataclass(frozen=True)
@@ -162,14 +171,15 @@ class FirmwareSummary:
         state = reader.state[0] if reader.state else None
         buf = reader.buffer[0] if reader.buffer else None
         cnt = reader.counters[0] if reader.counters else None
-        first_s, first_b, first_c = reader.first_state, reader.first_buffer, reader.first_counters
+        flt = reader.faults[0] if reader.faults else None
+        first_b, first_c, first_f = reader.first_buffer, reader.first_counters, reader.first_faults
         name = None if state is None else _state_name(state.state)
         return cls(
             pages=reader.pages, state=name, errors=reader.error_bits,
-            watchdog_trips=_delta(state.watchdog_trips, first_s.watchdog_trips) if state else 0,
-            rx_errors=_delta(state.rx_errors, first_s.rx_errors) if state else 0,
+            watchdog_trips=_delta(flt.watchdog_trips, first_f.watchdog_trips) if flt else 0,
+            rx_errors=_delta(flt.rx_errors, first_f.rx_errors) if flt else 0,
             holes=_delta(buf.holes, first_b.holes) if buf else 0,
-            underruns=_delta(buf.underruns, first_b.underruns) if buf else 0,
+            underruns=_delta(flt.underruns, first_f.underruns) if flt else 0,
             seq_gaps=_delta(cnt.seq_gaps, first_c.seq_gaps) if cnt else 0,
             crc_errors=_delta(cnt.crc_errors, first_c.crc_errors) if cnt else 0)
 

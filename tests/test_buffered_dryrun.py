@@ -102,7 +102,7 @@ def test_the_log_records_every_frame_of_a_buffered_stream(table, tmp_path):
     assert len(logged) == session.result.frames_sent
     base = table.stream.base_id
     controls = [m for m in logged if m.arbitration_id == base + 7]
-    assert [m.data[0] for m in controls] == [1, 2, 5, 3]  # CONFIG_A, CONFIG_B, CLEAR, PLAY
+    assert [m.data[0] for m in controls] == [6, 1, 2, 5, 3]  # SESSION, CONFIG_A, CONFIG_B, CLEAR, PLAY
     syncs = [m for m in logged if m.arbitration_id == base + 2]
     assert all(m.data[2] & fp.Flag.QUEUE for m in syncs) and len(syncs) >= table.rows
     assert [m.arbitration_id for m in logged[-3:]] == [base + 3] * 3  # the STOPs, last

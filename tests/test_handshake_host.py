@@ -5,6 +5,7 @@ mismatch (exit 2 naming ours and the firmware's value), no answer (exit 1 naming
 from __future__ import annotations
 
 import dataclasses
+import struct
 
 import pytest
 
@@ -127,3 +128,56 @@ def test_contradicting_options_are_bad_input(table_path, capsys, args, needle):
     code = main(["stream", str(table_path), "--interface", "virtual", "--channel", channel(),
                  "--quiet", *args])
     assert code == 2 and needle in capsys.readouterr().err
+
+
+class ProtocolTwoFirmware:
+    """The handshake answer of a protocol-2 firmware (ECHO_A and ECHO_B as PROTOCOL.md v2 laid them
+    out: kind 2 with version 2, kind 3), sent on a virtual bus when CONFIG_B arrives; a protocol-2
+    firmware counts the SESSION frame as an unknown opcode and answers CONFIG_A + CONFIG_B."""
+
+    def __init__(self, table, ch: str) -> None:
+        import threading
+
+        import can
+        self.bus = can.Bus(interface="virtual", channel=ch)
+        self.base = table.stream.base_id
+        rate = round(table.rate_hz * 1000)
+        self.echo = [bytes([2, 2, table.n_wheels, 3]) + rate.to_bytes(4, "little"),
+                     bytes([3, 0]) + (400).to_bytes(2, "little") + struct.pack("<f", table.scale_radps_per_lsb)]
+        self.controls: list[int] = []
+        self.other_frames = 0
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def _run(self) -> None:
+        import can
+        while not self.stop.is_set():
+            msg = self.bus.recv(0.01)
+            if msg is not None and msg.arbitration_id != self.base + 7:
+                self.other_frames += 1
+            elif msg is not None:
+                self.controls.append(msg.data[0])
+                if msg.data[0] == 2:
+                    for data in self.echo:
+                        self.bus.send(can.Message(arbitration_id=self.base + 6, data=data, is_extended_id=False))
+
+    def close(self) -> None:
+        self.stop.set()
+        self.thread.join(2)
+        self.bus.shutdown()
+
+
+def test_a_protocol_2_firmware_is_refused_naming_its_version(table_path, table, capsys):
+    ch = channel()
+    firmware = ProtocolTwoFirmware(table, ch)
+    try:
+        code = main(["stream", str(table_path), "--interface", "virtual", "--channel", ch, "--quiet"])
+    finally:
+        firmware.close()
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 1 and len(err) == 1, err
+    assert "speaks protocol 2" in err[0] and f"protocol {fp.PROTOCOL_VERSION}" in err[0]
+    assert "--no-handshake" in err[0] and "Traceback" not in err[0]
+    assert firmware.controls == [6, 1, 2]  # SESSION, CONFIG_A, CONFIG_B: no CLEAR, PLAY or row after
+    assert firmware.other_frames == 0

@@ -6,14 +6,19 @@
  *
  *   omni_emulator --link can|serial --path IFNAME|DEVICE [--baud N] --wheels N --rate-mhz N
  *                 --accel-step LSB --scale RADPS_PER_LSB --base-id ID --mode live|buffered
- *                 [--ticks N] [--log FILE.csv]
+ *                 [--ticks N] [--log FILE.csv] [--clock-ppm P]
  *
  * Files: this one (options, clock, main loop), omni_emulator_link.h (CAN and serial links, the
  * receive "ISR" feed, the transmit side), omni_emulator_log.h (the CSV ring and writer thread).
  *
  * Its own clock: a timerfd on CLOCK_MONOTONIC armed at absolute times start + k x period (exact
  * integer arithmetic in mHz, no drift); a late wake-up runs every tick that is due, so the receiver
- * counts ticks in real time, and counts the expirations it missed.  Between ticks it feeds what the
+ * counts ticks in real time, and counts the expirations it missed.  --clock-ppm P makes that period
+ * (1 + P / 1e6) times the nominal one while the receiver reports the nominal rate: a crystal P ppm
+ * slow (P > 0) or fast (P < 0), for testing a host that follows the firmware's clock.
+ *
+ * Each start draws a boot id from the kernel's random source (getrandom): a restarted emulator is a
+ * new boot to the host, as a reset MCU is.  Between ticks it feeds what the
  * link delivers (the receive "ISR"); after every wake-up it sends what the receiver has due (the
  * handshake echo, STATUS).
  *
@@ -36,6 +41,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/random.h>
 #include <sys/signalfd.h>
 #include <sys/timerfd.h>
 #include <time.h>
@@ -46,6 +52,7 @@
  * keeps such a burst (the receiver then applies the newest row, counting the others as
  * overwritten) instead of counting it as overflow. */
 #define OMNI_RX_EVENTS 1024u
+#define OMNI_RECEIVER_IMPLEMENTATION /* this program's one definition of the receiver */
 #include "omni_receiver.h"
 #include "omni_emulator_link.h"
 #include "omni_emulator_log.h"
@@ -64,6 +71,7 @@ typedef struct {
     unsigned base_id;
     int buffered;
     unsigned long long ticks;      /* 0 = until a signal */
+    long long clock_ppb;           /* the tick period is (1 + clock_ppb / 1e9) x nominal */
 } options_t;
 
 static int fail(int code, const char *what)
@@ -81,20 +89,39 @@ static int64_t now_ns(void)
     return (int64_t)ts.tv_sec * 1000000000 + ts.tv_nsec;
 }
 
-/* Start time of tick k: start + k x 1e12 / rate_mhz ns, exact (no accumulated rounding). */
-static int64_t tick_time_ns(int64_t start_ns, unsigned long long k, uint32_t rate_mhz)
+/* The clock: nominal period 1e12 / rate_mhz ns, scaled by (1e9 + ppb) / 1e9 (--clock-ppm). */
+typedef struct {
+    uint32_t rate_mhz;
+    unsigned long long scale;      /* 1e9 + clock_ppb, > 0 */
+} clock_t_;
+
+/* Start time of tick k: start + k x 1e12 x scale / (rate_mhz x 1e9) ns, exact (no accumulated
+ * rounding). */
+static int64_t tick_time_ns(int64_t start_ns, unsigned long long k, const clock_t_ *c)
 {
-    unsigned __int128 offset = (unsigned __int128)k * 1000000000000ull / rate_mhz;
+    unsigned __int128 offset = (unsigned __int128)k * 1000000000000ull * c->scale
+                               / ((unsigned __int128)c->rate_mhz * 1000000000ull);
     return start_ns + (int64_t)offset;
 }
 
 /* The number of ticks due by `t` (tick 0 is due at the start). */
-static unsigned long long ticks_due(int64_t start_ns, int64_t t, uint32_t rate_mhz)
+static unsigned long long ticks_due(int64_t start_ns, int64_t t, const clock_t_ *c)
 {
     if (t < start_ns) {
         return 0;
     }
-    return (unsigned long long)((unsigned __int128)(t - start_ns) * rate_mhz / 1000000000000ull) + 1u;
+    return (unsigned long long)((unsigned __int128)(t - start_ns) * c->rate_mhz * 1000000000ull
+                                / ((unsigned __int128)1000000000000ull * c->scale)) + 1u;
+}
+
+/* A boot id from the kernel's random source (a real MCU: a hardware RNG or a boot counter). */
+static uint16_t draw_boot_id(void)
+{
+    uint16_t id = 0;
+    if (getrandom(&id, sizeof id, 0) != (ssize_t)sizeof id) {
+        id = (uint16_t)(now_ns() ^ (getpid() << 4));
+    }
+    return id;
 }
 
 static int arm_timer(int tfd, int64_t at_ns)
@@ -137,7 +164,7 @@ static int parse_options(int argc, char **argv, options_t *o)
         {"rate-mhz", required_argument, 0, 'r'}, {"accel-step", required_argument, 0, 'a'},
         {"scale", required_argument, 0, 's'}, {"base-id", required_argument, 0, 'i'},
         {"mode", required_argument, 0, 'm'}, {"ticks", required_argument, 0, 't'},
-        {"log", required_argument, 0, 'o'}, {0, 0, 0, 0}};
+        {"log", required_argument, 0, 'o'}, {"clock-ppm", required_argument, 0, 'c'}, {0, 0, 0, 0}};
     int c;
     memset(o, 0, sizeof *o);
     o->baud = 1000000;
@@ -155,12 +182,18 @@ static int parse_options(int argc, char **argv, options_t *o)
         case 'm': o->buffered = strcmp(optarg, "buffered") == 0; break;
         case 't': o->ticks = strtoull(optarg, NULL, 10); break;
         case 'o': o->log_path = optarg; break;
+        case 'c': {
+            double ppm = strtod(optarg, NULL);
+            o->clock_ppb = (long long)(ppm * 1000.0 + (ppm < 0 ? -0.5 : 0.5));
+            break;
+        }
         default: return -1;
         }
     }
     if (!o->link || !o->path || (strcmp(o->link, "can") && strcmp(o->link, "serial"))
         || o->wheels < 1 || o->wheels > MAX_W || o->rate_mhz == 0 || o->accel_step < 1
-        || o->accel_step > 0xFFFF || !(o->scale > 0) || (!strcmp(o->link, "serial") && !baud_code(o->baud))) {
+        || o->accel_step > 0xFFFF || !(o->scale > 0) || (!strcmp(o->link, "serial") && !baud_code(o->baud))
+        || o->clock_ppb <= -500000000ll || o->clock_ppb > 1000000000ll) {
         return -1;
     }
     return 0;
@@ -224,7 +257,9 @@ int main(int argc, char **argv)
     /* live: a v1 firmware (live only); buffered: a v2 firmware that also plays a buffered table
      * (it boots live; the host's CONFIG selects buffered) */
     cfg.modes = (uint8_t)(o.buffered ? (OMNI_MODE_LIVE | OMNI_MODE_BUFFERED) : OMNI_MODE_LIVE);
+    cfg.boot_id = draw_boot_id();
     omni_rx_init(&rx, &cfg);
+    clock_t_ clk = {o.rate_mhz, (unsigned long long)(1000000000ll + o.clock_ppb)};
 
     int can = strcmp(o.link, "can") == 0;
     int lfd = can ? open_can(o.path) : open_serial(o.path, o.baud);
@@ -262,8 +297,9 @@ int main(int argc, char **argv)
     }
 
     fprintf(stderr, "omni_emulator: running on %s %s, %u wheels at %" PRIu32 " mHz, accel step %u LSB, "
-            "%s mode, log %s\n", o.link, o.path, o.wheels, o.rate_mhz, o.accel_step,
-            o.buffered ? "buffered" : "live", o.log_path ? o.log_path : "none");
+            "%s mode, log %s, boot id 0x%04x, clock %+.3f ppm\n", o.link, o.path, o.wheels, o.rate_mhz,
+            o.accel_step, o.buffered ? "buffered" : "live", o.log_path ? o.log_path : "none",
+            (unsigned)cfg.boot_id, (double)o.clock_ppb / 1000.0);
     fflush(stderr);
     int64_t start = now_ns();
     if (arm_timer(tfd, start) != 0) {
@@ -293,7 +329,7 @@ int main(int argc, char **argv)
             }
             if (link > 0 || ((fds[1].revents & POLLHUP) && !(fds[1].revents & POLLIN))) {
                 st.hangups++;
-                link_retry = done + ticks_due(0, 100000000, o.rate_mhz);  /* look again in 100 ms */
+                link_retry = done + ticks_due(0, 100000000, &clk);  /* look again in 100 ms */
             }
         }
         unsigned long long due = 0;
@@ -303,7 +339,7 @@ int main(int argc, char **argv)
                 failed = fail(1, "timerfd read");
                 break;
             }
-            unsigned long long now_due = ticks_due(start, now_ns(), o.rate_mhz);
+            unsigned long long now_due = ticks_due(start, now_ns(), &clk);
             if (o.ticks && now_due > o.ticks) {
                 now_due = o.ticks;
             }
@@ -314,7 +350,7 @@ int main(int argc, char **argv)
         }
         feed_and_tick(&rx, can, o.base_id, &inbox, due, &st, run_tick, &ctx);
         done += due;
-        if ((fds[0].revents & POLLIN) && arm_timer(tfd, tick_time_ns(start, done, o.rate_mhz)) != 0) {
+        if ((fds[0].revents & POLLIN) && arm_timer(tfd, tick_time_ns(start, done, &clk)) != 0) {
             failed = fail(1, "timerfd_settime");
             break;
         }
