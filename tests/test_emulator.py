@@ -2,7 +2,8 @@
 ``python -m streamer stream --serial``: three processes (emulator, socat, streamer), each on its
 own clock.  What is asserted holds however the shared machine stalls them: no applied output ever
 changes by more than the accel step, outputs only move towards their target, the table's rows are
-played as sent, and the end (or a watchdog trip) is a ramp to zero, then DISARMED."""
+played as sent, and the end (or a watchdog trip) is a ramp to zero, then DISARMED; after a trip the
+rest of that stream never arms again (arming is an edge of a session)."""
 
 from __future__ import annotations
 
@@ -20,8 +21,8 @@ import pytest
 
 from firmware_protocol import PROTOCOL_VERSION, SerialStreamDecoder, emulator
 from firmware_protocol.definition import ConfigResult, Mode, ReceiverState
-from firmware_protocol.messages import (ControlConfigA, ControlConfigB, StatusEchoA, StatusEchoB,
-                                        StatusState)
+from firmware_protocol.messages import (ControlConfigA, ControlConfigB, ControlSession, StatusEchoA,
+                                        StatusEchoB, StatusState)
 from firmware_protocol.serial import encode_serial_multiplexed
 from streamer.mission import load_mission
 from streamer.tablebuild import build_table
@@ -49,9 +50,11 @@ def table(tmp_path_factory) -> tuple[Path, np.ndarray]:
 
 
 
-def finish(run: EmulatorRun, streamer: subprocess.Popen):
+def finish(run: EmulatorRun, streamer: subprocess.Popen, host_ok: bool = True):
+    """The streamer's end (exit 0 unless ``host_ok`` is False: then its verdict is not what is
+    tested), then the emulator's: its summary counts and its trace."""
     out, err = streamer.communicate(timeout=120)
-    assert streamer.returncode == 0, err
+    assert streamer.returncode == 0 or not host_ok, err
     time.sleep(0.1)  # the emulator's DISARMED ticks after the STOP frames
     code, summary, trace = run.stop()
     assert code == 128 + 15, summary
@@ -87,33 +90,28 @@ def test_the_emulator_plays_a_streamed_table_and_ramps_out_at_the_end(tmp_path, 
 
 @needs_cc
 @needs_socat
-def test_a_stalled_streamer_trips_the_watchdog_and_the_emulator_ramps_out_and_in(tmp_path, table,
-                                                                                pty_pair, reaper):
+def test_a_stalled_streamer_trips_the_watchdog_and_that_stream_never_arms_again(tmp_path, table,
+                                                                                 pty_pair, reaper):
     path, payload = table
     run = EmulatorRun(reaper, tmp_path, ["--serial", pty_pair[0]])
     streamer = start_streamer(reaper, path, ["--serial", pty_pair[1]])
     wait_streaming(streamer)
     stall(streamer, after_s=1.0, for_s=0.1)  # 100 ms SIGSTOP mid-table: 5 watchdog periods
-    counts, trace = finish(run, streamer)
+    counts, trace = finish(run, streamer, host_ok=False)
     assert counts["watchdog trips"] >= 1
     assert_no_step(trace)
     assert_states_are_consistent(trace, payload)
     # a trip mid-table: STOPPING from a moving output while the table still had rows to play ...
-    exact = exact_ticks(trace, payload)
     runs = trace.runs()
-    trips = [(s, a, b) for s, a, b in runs[:-2] if s == "STOPPING" and trace.w[a - 1].any()
+    trips = [(s, a, b) for s, a, b in runs if s == "STOPPING" and trace.w[a - 1].any()
              and trace.seq[a - 1] < len(payload) - 1]
     assert trips, runs
-    _, first, last = max(trips, key=lambda r: np.abs(trace.w[r[1] - 1]).max())
+    _, first, last = trips[0]
     assert np.abs(trace.w[first - 1]).max() > ACCEL_STEP_LSB  # ... so the ramp-out takes ticks
-    # ... then the table again: ramp-in from rest (outputs off their row), then rows played exactly
-    later = exact[exact > last]
-    assert len(later), "the table never resumed after the trip"
-    resumed = later[0]
-    between = trace.w[last:resumed]
-    moving = [k for k in range(last, resumed) if trace.w[k].any()]
-    assert moving, "the output jumped from rest to the table"
-    assert not (between[0] == payload[trace.seq[resumed]]).all()
+    # ... then the rest of the stream arrives (the streamer resumed) but nothing arms: no new session
+    assert "ARMED" not in trace.state[last:], runs
+    assert counts["ignored"] > 100  # the resumed rows, received and refused
+    assert [s for s, _, _ in runs].count("ARMED") == 1
 
 
 # --------------------------------------------------------------------------- the command itself
@@ -234,17 +232,23 @@ def test_the_emulator_answers_the_handshake_and_sends_status(tmp_path: Path, rea
                           "--scale", "0.002")
         states = read_messages(master, lambda m: any(isinstance(x, StatusState) for x in m))
         assert any(isinstance(m, StatusState) and m.state == ReceiverState.DISARMED for m in states)
-        os.write(master, encode_serial_multiplexed(0, ControlConfigA(7, 4, Mode.LIVE, 500_000))
+        boot = next(m for m in states if isinstance(m, StatusState)).boot_id
+        os.write(master, encode_serial_multiplexed(0, ControlSession(7, 0xABCD))
+                 + encode_serial_multiplexed(0, ControlConfigA(7, 4, Mode.LIVE, 500_000))
                  + encode_serial_multiplexed(1, ControlConfigB(7, 40, 0.002)))
-        answer = read_messages(master, lambda m: any(isinstance(x, StatusEchoB) for x in m))
+        answer = read_messages(master, lambda m: any(isinstance(x, StatusState) and x.session == 0xABCD
+                                                     for x in m))
         echo_a = [m for m in answer if isinstance(m, StatusEchoA)]
         echo_b = [m for m in answer if isinstance(m, StatusEchoB)]
         assert echo_a and (echo_a[-1].version, echo_a[-1].wheels, echo_a[-1].rate_mhz) == (
             PROTOCOL_VERSION, 4, 500_000)
         assert echo_b and echo_b[-1].result == 0 and echo_b[-1].accel_step == 40
         assert echo_b[-1].scale == np.float32(0.002)
+        assert {m.boot_id for m in answer if isinstance(m, StatusState)} == {boot}
+        assert f"boot id 0x{boot:04x}" in run.banner  # the id it drew at its start
         # a host built for another scale is told so
-        os.write(master, encode_serial_multiplexed(2, ControlConfigA(8, 4, Mode.LIVE, 500_000))
+        os.write(master, encode_serial_multiplexed(2, ControlSession(8, 0x1234))
+                 + encode_serial_multiplexed(2, ControlConfigA(8, 4, Mode.LIVE, 500_000))
                  + encode_serial_multiplexed(3, ControlConfigB(8, 40, 0.01)))
         answer = read_messages(master, lambda m: any(isinstance(x, StatusEchoB) for x in m))
         assert [m for m in answer if isinstance(m, StatusEchoB)][-1].result & ConfigResult.SCALE
