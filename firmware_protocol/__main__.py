@@ -5,7 +5,7 @@
     python -m firmware_protocol busload --wheels 4 --rate 1000 --bitrate 1000000 [--baud 1000000]
     python -m firmware_protocol emulate (--can CHANNEL | --serial PATH [--baud N]) --wheels N
         [--rate HZ] [--accel-step LSB] [--mode live|buffered] [--log FILE.csv] [--duration S]
-        [--scale S]                           the C receiver as a firmware on this machine
+        [--scale S] [--clock-ppm P]           the C receiver as a firmware on this machine
 """
 
 from __future__ import annotations

@@ -28,6 +28,7 @@ BUFFER_ROWS = 256  # default ring of the buffered mode (a power of two; the C ta
 STATUS_PERIOD_MS = 10  # STATUS pages at least this often while not DISARMED
 COUNTERS_EVERY = 10  # a COUNTERS page every 10th STATUS period (and the heartbeat while DISARMED)
 REFILL_ROWS_PER_TICK = 2  # the host queues at most this many rows per tick period (bus budget)
+REFILL_BURST_ROWS = 2 * REFILL_ROWS_PER_TICK  # most rows one late host wake-up sends back to back
 START_ROWS = 8  # a live stream arms only on a row with seq < START_ROWS: its first rows
 SEQ_WINDOW = 1024  # a live row is ahead of the last applied one if 1 <= seq - last <= SEQ_WINDOW (mod 65536)
 INT16_MIN, INT16_MAX = -32768, 32767  # the range of a wheel setpoint (int16 LSB)

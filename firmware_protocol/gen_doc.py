@@ -19,7 +19,8 @@ from .definition import (INT16_MAX, INT16_MIN, CAN_MESSAGES, CRC8, CRC16, CRC_CH
                          MAX_WHEELS, MEANINGS,
                          PROTOCOL_VERSION, SERIAL_CRC_SIZE, SERIAL_MAX_DECODED, SERIAL_MAX_ENCODED,
                          SERIAL_MESSAGES, WATCHDOG_MS, CanMessage, Field, Flag, SerialMessage, Variant)
-from .definition import BUFFER_ROWS, COUNTERS_EVERY, REFILL_ROWS_PER_TICK, STATUS_PERIOD_MS
+from .definition import (BUFFER_ROWS, COUNTERS_EVERY, REFILL_BURST_ROWS, REFILL_ROWS_PER_TICK, SEQ_WINDOW,
+                         SERIAL_MAX_FRAME, START_ROWS, STATUS_PERIOD_MS)
 from .gen_c import CODE_ENUMS, ENUM_PREFIXES
 from .receiver_types import ms_ticks
 from .serial import encode_serial_setpoint
@@ -218,7 +219,10 @@ def _constants() -> str:
              ("scale", f"{DEFAULT_SCALE_RADPS_PER_LSB} rad/s per LSB", "default setpoint resolution"),
              ("OMNI_MAX_WHEELS", MAX_WHEELS, "wheels per robot (two setpoint frames on CAN)"),
              ("serial baud", DEFAULT_SERIAL_BAUD, "default, 8N1"),
-             ("OMNI_SERIAL_MAX_ENCODED", SERIAL_MAX_ENCODED, "longest COBS frame, 0x00 not counted")]
+             ("OMNI_SERIAL_MAX_ENCODED", SERIAL_MAX_ENCODED, "longest COBS frame, 0x00 not counted"),
+             ("OMNI_SERIAL_MAX_FRAME", SERIAL_MAX_FRAME, "longest frame on the wire: 0x00, COBS bytes, 0x00"),
+             ("OMNI_START_ROWS", START_ROWS, "a live stream arms only on a row with seq below this"),
+             ("OMNI_SEQ_WINDOW", SEQ_WINDOW, "a live row plays only if 1 <= seq - last applied <= this")]
     return "\n".join(f"| {n} | {v} | {m} |" for n, v, m in items)
 
 
@@ -234,6 +238,8 @@ def doc_text() -> str:
         can_example=_can_example(), watchdog_ms=WATCHDOG_MS, watchdog_table=_watchdog_table(),
         status_ms=STATUS_PERIOD_MS, counters_every=COUNTERS_EVERY, heartbeat_ms=STATUS_PERIOD_MS * COUNTERS_EVERY,
         status_frames=f"{status_pages_per_s():g}", buffer_rows=BUFFER_ROWS, refill_rows=REFILL_ROWS_PER_TICK,
+        start_rows=START_ROWS, seq_window=SEQ_WINDOW, burst_rows=REFILL_BURST_ROWS,
+        burst_frames=2 * REFILL_BURST_ROWS,
         ring_kib=f"{RING_SLOT_BYTES * BUFFER_ROWS / 1024:g}",
         crc_table=_crc_table(), crc_code=_crc_code(), baud=DEFAULT_SERIAL_BAUD,
         serial_summary=_serial_summary(), serial_frames=_serial_frames(), max_decoded=SERIAL_MAX_DECODED,

@@ -39,7 +39,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 import firmware_protocol as fp
-from firmware_protocol.definition import REFILL_ROWS_PER_TICK, STATUS_PERIOD_MS
+from firmware_protocol.definition import REFILL_BURST_ROWS, REFILL_ROWS_PER_TICK, STATUS_PERIOD_MS
 
 from .errors import FirmwareError, TransportError
 from .loop import PhaseRecord, StreamResult
@@ -53,7 +53,7 @@ SLICE_S = 0.005
 RESEND_AGE_NS = 20_000_000  # a row sent this long before a BUFFER page must be in it
 UNDERRUN_MARGIN_ROWS = 3    # the host clock's play estimate this far past the rows sent = underrun
 END_WAIT_S = 0.25           # room in the records for the wait after the LAST row
-BURST_ROWS = 2 * REFILL_ROWS_PER_TICK  # most rows one wake-up sends (a late one catches up)
+BURST_ROWS = REFILL_BURST_ROWS  # most rows one wake-up sends (a late one catches up; PROTOCOL.md 5.7)
 
 
 def _wrap16(value: int, near: int) -> int:

@@ -78,7 +78,7 @@ def test_busload_command_prints_the_native_figures():
     assert proc.returncode == 0, proc.stderr
     assert "135 (DLC 8) + 95 (DLC 4) = 230 bits" in proc.stdout
     assert "230000 bit/s of 1000000 = 23.0 %" in proc.stdout
-    assert "170000 bit/s of 1000000 = 17.0 %" in proc.stdout
+    assert "180000 bit/s of 1000000 = 18.0 %" in proc.stdout  # 0x00 + 15 bytes + COBS byte + 0x00
 
 
 @pytest.mark.parametrize("args", [("--wheels", "9"), ("--rate", "-5"), ("--bitrate", "fast")])
@@ -90,7 +90,7 @@ def test_busload_command_rejects_bad_arguments(args):
 def test_busload_command_flags_an_overloaded_link():
     proc = run_busload("--wheels", "8", "--baud", "115200")
     assert proc.returncode == 0, proc.stderr
-    assert "217.0 %" in proc.stdout and "exceeds the link capacity" in proc.stdout
+    assert "225.7 %" in proc.stdout and "exceeds the link capacity" in proc.stdout
     lines = proc.stdout.splitlines()
     flagged = [lines[i - 1] for i, line in enumerate(lines) if "exceeds" in line]
     assert len(flagged) == 2 and all("serial" in line for line in flagged)  # CAN at 1 Mbit/s is fine

@@ -113,7 +113,7 @@ def corrupted_can_stream(n_wheels: int, base_id: int, seed: int) -> list[tuple[i
         elif fault == 4:  # other traffic, the reserved id, firmware frames
             tick.insert(0, (base_id + 7, b"\x01\x02"))
             tick.insert(0, (base_id - 1 if base_id else base_id + 8, bytes(8)))
-            tick.append(encode_can_frame(StatusState(ReceiverState.ARMED, StatusFlag(1), 0, row, 3, 4), base_id))
+            tick.append(encode_can_frame(StatusState(ReceiverState.ARMED, StatusFlag(1), 0, row, 3), base_id))
             tick.append(encode_can_frame(ControlClear(row), base_id))
             tick.append((base_id + 7, bytes([2, 1, 2])))  # CONFIG_B cut short
             tick.append((base_id + 6, bytes([9]) + bytes(7)))  # unknown STATUS kind
@@ -218,14 +218,15 @@ def test_c_crcs_equal_python(omni_cross, data):
     assert run(omni_cross, "crc", data=data) == [f"{crc8(data):02X} {crc16_ccitt_false(data):04X}"]
 
 
-@pytest.mark.parametrize("page", [StatusState(ReceiverState.DISARMED, StatusFlag(0), 0, 0, 0, 0),
-                                  StatusState(ReceiverState.LATCHED, StatusFlag(255), 31, 65535, 254, 253)])
-def test_c_packed_status_frames_decode_in_python(omni_cross, page):
-    fields = [int(page.state), int(page.status), int(page.errors), page.seq, page.rx_errors, page.watchdog_trips]
+@pytest.mark.parametrize("page, seq", [(StatusState(ReceiverState.DISARMED, StatusFlag(0), 0, 0, 0), 0),
+                                       (StatusState(ReceiverState.LATCHED, StatusFlag(255), 31, 65535, 65534), 253)])
+def test_c_packed_status_frames_decode_in_python(omni_cross, page, seq):
+    fields = [int(page.state), int(page.status), int(page.errors), page.boot_id, page.session, seq]
     command = "STATE " + " ".join(map(str, fields)) + "\nFEEDBACK -32768 32767 -1 7\n"
     serial_hex, can_hex, feedback_hex = run(omni_cross, "pack", data=command.encode())
-    assert bytes.fromhex(serial_hex) == encode_serial_frame(SerialStatus(page.seq, page))
-    assert decode_serial_frame(bytes.fromhex(serial_hex)[:-1]) == SerialStatus(page.seq, page)
+    assert bytes.fromhex(serial_hex) == encode_serial_frame(SerialStatus(seq, page))
+    assert bytes.fromhex(serial_hex)[0] == 0 == bytes.fromhex(serial_hex)[-1]
+    assert decode_serial_frame(bytes.fromhex(serial_hex)[1:-1]) == SerialStatus(seq, page)
     assert decode_can_frame(0x106, bytes.fromhex(can_hex)) == page
     assert decode_can_frame(0x104, bytes.fromhex(feedback_hex)) == CanFeedback(0, (-32768, 32767, -1, 7))
 

@@ -43,7 +43,7 @@ def test_encoded_length_is_the_definition_dlc(spec):
     limits = {"SETPOINT": CanSetpoint(0, (-32768, 32767, 0, -1)),
               "FEEDBACK": CanFeedback(4, (32767, -32768, 1, 0))}
     samples = {"SYNC": CanSync(65535, Flag(15), 255), "STOP": CanStop(StopReason.EMERGENCY),
-               "STATUS": StatusState(ReceiverState.ARMED, StatusFlag(15), ErrorFlag(31), 1, 2, 3),
+               "STATUS": StatusState(ReceiverState.ARMED, StatusFlag(15), ErrorFlag(31), 1, 2),
                "CONTROL": ControlConfigA(1, 3, Mode.BUFFERED, 1_000_000)}
     message = samples.get(spec.name) or limits[spec.name.split("_")[0]]
     if hasattr(message, "first_wheel"):

@@ -112,8 +112,8 @@ def test_status_reports_counters():
     latch = CanLatch(1)
     feed_all(latch, encode_can_tick([5], 3, E))
     latch.feed(0x102, b"\x04\x00\x01\x00")  # bad CRC
-    status = latch.status()
-    assert (status.seq, status.rx_errors) == (3, 1)
+    faults = latch.faults()
+    assert (latch.last_applied.seq, faults.rx_errors) == (3, 1)
 
 
 def test_control_frames_are_not_the_latchs():

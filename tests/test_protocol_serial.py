@@ -32,16 +32,16 @@ serial_messages = st.one_of(
 
 
 def raw_frame(body: bytes) -> bytes:
-    """A frame with a correct CRC over any body, COBS-framed (to build odd frames)."""
-    return cobs_encode(body + struct.pack("<H", crc16_ccitt_false(body))) + b"\x00"
+    """A frame with a correct CRC over any body, COBS-framed between two 0x00 (to build odd frames)."""
+    return b"\x00" + cobs_encode(body + struct.pack("<H", crc16_ccitt_false(body))) + b"\x00"
 
 
 @settings(deadline=None)
 @given(serial_messages)
 def test_every_message_round_trips(message):
     framed = encode_serial_frame(message)
-    assert framed.endswith(b"\x00") and 0 not in framed[:-1]
-    assert decode_serial_frame(framed[:-1]) == message
+    assert framed[0] == 0 == framed[-1] and 0 not in framed[1:-1]  # 0x00, COBS bytes, 0x00
+    assert decode_serial_frame(framed[1:-1]) == message
 
 
 @settings(deadline=None)
@@ -56,7 +56,7 @@ def test_stream_decoder_reassembles_any_chunking(message, chunk):
 def test_worked_example_bytes():
     framed = encode_serial_setpoint(7, Flag.ENABLE, [100, -100, 0])
     body = bytes.fromhex("01070001036400 9cff 0000".replace(" ", ""))
-    assert framed == cobs_encode(body + struct.pack("<H", crc16_ccitt_false(body))) + b"\x00"
+    assert framed == b"\x00" + cobs_encode(body + struct.pack("<H", crc16_ccitt_false(body))) + b"\x00"
 
 
 @settings(deadline=None)
@@ -96,7 +96,7 @@ def test_long_garbage_across_chunks_counts_one_oversize():
     decoder = SerialStreamDecoder()
     for _ in range(10):
         assert decoder.feed(b"\x11" * 20) == []
-    assert decoder.feed(b"\x00" + GOOD) == [decode_serial_frame(GOOD[:-1])]
+    assert decoder.feed(b"\x00" + GOOD) == [decode_serial_frame(GOOD[1:-1])]
     assert decoder.errors.oversize == 1 and decoder.errors.total == 1
 
 

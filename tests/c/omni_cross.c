@@ -230,8 +230,8 @@ static int run_crc(void)
     return 0;
 }
 
-/* "STATE state status errors seq rx trips" -> the serial STATUS frame (seq = seq) hex, then the
- * CAN page hex; "ECHO version wheels modes rate_mhz result accel scale_bits" -> ECHO_A and ECHO_B
+/* "STATE state status errors boot_id session seq" -> the serial STATUS frame (header seq = seq) hex,
+ * then the CAN page hex; "ECHO version wheels modes rate_mhz result accel scale_bits" -> ECHO_A and ECHO_B
  * page hex; "FEEDBACK w0 w1 w2 w3" -> CAN FEEDBACK_0_3 data hex. */
 static int run_pack(void)
 {
@@ -239,7 +239,7 @@ static int run_pack(void)
     while (scanf("%15s", kind) == 1) {
         unsigned long v[8];
         unsigned i;
-        uint8_t out[OMNI_SERIAL_MAX_ENCODED + 1u], data[8];
+        uint8_t out[OMNI_SERIAL_MAX_FRAME], data[8];
         int w[OMNI_MAX_WHEELS];
         if (strcmp(kind, "STATE") == 0) {
             omni_status_state_t st;
@@ -248,9 +248,9 @@ static int run_pack(void)
                 return 1;
             }
             st.state = (uint8_t)v[0]; st.status = (uint8_t)v[1]; st.errors = (uint8_t)v[2];
-            st.seq = (uint16_t)v[3]; st.rx_errors = (uint8_t)v[4]; st.watchdog_trips = (uint8_t)v[5];
+            st.boot_id = (uint16_t)v[3]; st.session = (uint16_t)v[4];
             len = omni_pack_status_state(data, &st);
-            print_hex(out, omni_serial_pack_status(out, st.seq, data, len));
+            print_hex(out, omni_serial_pack_status(out, (uint16_t)v[5], data, len));
             print_hex(data, len);
         } else if (strcmp(kind, "ECHO") == 0) {
             omni_status_echo_a_t a;
