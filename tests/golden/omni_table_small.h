@@ -31,11 +31,11 @@
 #include <stddef.h>
 #include <stdint.h>
 
-#if defined(OMNI_PROTOCOL_VERSION) && OMNI_PROTOCOL_VERSION != 2
+#if defined(OMNI_PROTOCOL_VERSION) && OMNI_PROTOCOL_VERSION != 3
 #error "omni_table was generated for another OMNI_PROTOCOL_VERSION"
 #endif
 #ifndef OMNI_PROTOCOL_VERSION
-#define OMNI_PROTOCOL_VERSION 2
+#define OMNI_PROTOCOL_VERSION 3
 #endif
 
 /* ==== firmware_protocol/c/omni_crc32.h, embedded so this header stands alone ==== */
