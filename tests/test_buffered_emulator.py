@@ -2,8 +2,8 @@
 each in its own process, linked by a real pty pair (socat): the streamer SIGSTOPped mid-table.
 
 Buffered, a 100 ms stop within the lead changes nothing the firmware plays (every row once, in
-order, one per emulator tick, no hole, no underrun, no watchdog trip); live, the same stop leaves a
-hole and trips the watchdog; a 300 ms stop with --lead-ms 100 is a clean underrun ramp and exit 1;
+order, one per emulator tick, no hole, no underrun, no watchdog trip); live, the same stop trips the
+watchdog, and the rest of that stream never arms again; a 300 ms stop with --lead-ms 100 is a clean underrun ramp and exit 1;
 SIGINT with a full ring ramps out at once.  Content is asserted, not timing (the machine stalls)."""
 
 from __future__ import annotations
@@ -120,7 +120,10 @@ def check_100ms_stop(tmp_path, table, links, reaper, lead_ms=LEAD_MS, emu_args=(
     assert "stall cost     live mode" in out
     assert counts["watchdog trips"] >= 1, counts
     seqs = played_seqs(trace)
-    assert (np.diff(seqs) > 1).any()  # the hole: rows the firmware never got
+    # the trip ends that stream's arming (nothing arms again without a new session): the rows
+    # after it were never played, a hole to the end of the table
+    assert [state for state, _, _ in trace.runs()].count("ARMED") == 1, trace.runs()
+    assert seqs.max() < n - 1 and counts["ignored"] > 0, counts
     assert_no_step(trace, step)
 
 
