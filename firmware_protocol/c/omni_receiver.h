@@ -440,13 +440,40 @@ static void omni_rx_config_b(omni_rx_t *rx, uint8_t stage, const omni_control_co
     omni_rx_post(rx, &ev);
 }
 
+/* SESSION or CONFIG_A, the first two frames of a handshake (the caller checked data[0]); false
+ * when the payload does not unpack. */
+static bool omni_rx_handshake_frame(omni_rx_t *rx, uint8_t stage, const uint8_t *data, uint8_t len)
+{
+    omni_control_session_t s;
+    omni_control_config_a_t a;
+    if (data[0] == OMNI_OP_SESSION) {
+        if (omni_unpack_control_session(data, len, &s) != 0) {
+            return false;
+        }
+        if (s.session != 0u) {
+            rx->cfg_stage = 1u;
+            rx->cfg_token = s.token;
+            rx->cfg_session = s.session;
+        }
+        return true;
+    }
+    if (omni_unpack_control_config_a(data, len, &a) != 0) {
+        return false;
+    }
+    if (stage == 1u && a.token == rx->cfg_token) {
+        rx->cfg_stage = 2u;
+        rx->cfg_a_wheels = a.wheels;
+        rx->cfg_a_mode = a.mode;
+        rx->cfg_a_rate = a.rate_mhz;
+    }
+    return true;
+}
+
 /* One CONTROL payload (CAN B+7 data or the payload of a serial CONTROL frame).  The handshake is
  * SESSION, CONFIG_A, CONFIG_B with one token, nothing else between them. */
 static void omni_rx_control(omni_rx_t *rx, const uint8_t *data, uint8_t len)
 {
     omni_rx_event_t ev;
-    omni_control_session_t s;
-    omni_control_config_a_t a;
     omni_control_config_b_t b;
     omni_control_clear_t clear;
     uint8_t stage = rx->cfg_stage;
@@ -458,26 +485,11 @@ static void omni_rx_control(omni_rx_t *rx, const uint8_t *data, uint8_t len)
     }
     switch (data[0]) {
     case OMNI_OP_SESSION:
-        if (omni_unpack_control_session(data, len, &s) != 0) {
-            break;
-        }
-        if (s.session != 0u) {
-            rx->cfg_stage = 1u;
-            rx->cfg_token = s.token;
-            rx->cfg_session = s.session;
-        }
-        return;
     case OMNI_OP_CONFIG_A:
-        if (omni_unpack_control_config_a(data, len, &a) != 0) {
-            break;
+        if (omni_rx_handshake_frame(rx, stage, data, len)) {
+            return;
         }
-        if (stage == 1u && a.token == rx->cfg_token) {
-            rx->cfg_stage = 2u;
-            rx->cfg_a_wheels = a.wheels;
-            rx->cfg_a_mode = a.mode;
-            rx->cfg_a_rate = a.rate_mhz;
-        }
-        return;
+        break;
     case OMNI_OP_CONFIG_B:
         if (omni_unpack_control_config_b(data, len, &b) != 0) {
             break;
