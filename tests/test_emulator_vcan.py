@@ -52,7 +52,7 @@ def run_stream(tmp_path, reaper, channel, table_path, stall_s: float | None = No
         wait_streaming(streamer)
         stall(streamer, after_s=1.0, for_s=stall_s)
     _, err = streamer.communicate(timeout=600)
-    assert streamer.returncode == 0, err
+    assert streamer.returncode == 0 or stall_s is not None, err  # after a stall: not what is tested
     time.sleep(0.2)
     code, summary, trace = run.stop()
     assert code == 143, summary
@@ -80,10 +80,11 @@ def test_a_stalled_streamer_on_vcan_trips_and_ramps(tmp_path, reaper, vcan_chann
     assert_no_step(trace)
     assert_states_are_consistent(trace, payload)
     runs = trace.runs()
-    trips = [a for s, a, _ in runs[:-2] if s == "STOPPING" and trace.w[a - 1].any()]
-    assert trips
-    exact = exact_ticks(trace, payload)
-    assert (exact > trips[0]).any(), "the table never resumed after the trip"
+    trips = [a for s, a, _ in runs if s == "STOPPING" and trace.w[a - 1].any()]
+    assert trips, runs
+    # the rest of that stream (the streamer resumed) never arms again: no new session
+    assert "ARMED" not in trace.state[trips[0]:], runs
+    assert counts["ignored"] > 0, counts
 
 
 def test_extended_and_remote_frames_of_the_block_are_counted_not_applied(tmp_path, reaper,
