@@ -16,6 +16,7 @@ from __future__ import annotations
 import ctypes
 import dataclasses
 import os
+import secrets
 import select
 import signal
 import subprocess
@@ -37,6 +38,7 @@ TRACE_EVERY_S = 0.02    # the trace port is read this often (QEMU writes it a by
 # QEMU's own remarks on parts of the board this firmware does not use
 QEMU_NOISE = ("nic stellaris_enet.0 has no peer", "Timer with period zero, disabling")
 PR_SET_PDEATHSIG = 1
+NOINIT_ADDR = 0x2000FFC0  # the firmware's .noinit words (lm3s6965evb.ld): seeded per start
 
 
 def check(cfg: EmulatorConfig) -> None:
@@ -86,7 +88,9 @@ def _check_pty_path(path: str) -> None:
 def qemu_argv(qemu: str, elf: Path, uart0_fd: int, trace_chardev: str) -> list[str]:
     return [qemu, "-M", qb.TARGET, "-nodefaults", "-display", "none", "-monitor", "none",
             "-chardev", f"socket,id=u0,fd={uart0_fd}", "-serial", "chardev:u0",
-            "-chardev", trace_chardev, "-serial", "chardev:u1", "-kernel", str(elf)]
+            "-chardev", trace_chardev, "-serial", "chardev:u1", "-kernel", str(elf),
+            # QEMU zeroes RAM; a power-up leaves noise in it: the firmware's boot id source
+            "-device", f"loader,addr={NOINIT_ADDR:#x},data={secrets.randbits(64):#x},data-len=8"]
 
 
 def _child_setup(parent: int, libc: ctypes.CDLL) -> None:

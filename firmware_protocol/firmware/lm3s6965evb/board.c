@@ -71,22 +71,26 @@ void board_tick_stop(void)
  * A value that differs from one boot to the next, so the host can tell a firmware reset from a
  * link hiccup (the boot id of protocol v3's handshake).  What is here is a placeholder with two
  * weak sources: SRAM that the reset handler leaves alone (.noinit: random-ish after power-up on
- * real silicon, zero in QEMU), with a counter kept in it (survives a warm reset), and the SysTick
- * phase at the call.  A product should use a true source: a hardware RNG, a counter in flash or
+ * real silicon; QEMU zeroes RAM, so `emulate --target lm3s6965evb` writes 8 random bytes there
+ * at reset with QEMU's generic loader, as a power-up would leave them), with a counter kept in it
+ * (survives a warm reset), and the SysTick phase at the call.  A product should use a true source: a hardware RNG, a counter in flash or
  * EEPROM incremented at boot, or ADC noise.  Never returns 0. */
-__attribute__((section(".noinit"))) static uint32_t boot_noise[8];
-__attribute__((section(".noinit"))) static uint32_t boot_count;
+struct boot_state {
+    uint32_t noise[8];   /* first: at 0x2000FFC0, where the emulator writes its random seed */
+    uint32_t count;
+};
+__attribute__((section(".noinit"))) static struct boot_state boot_state;
 
 uint32_t board_boot_id(void)
 {
     uint32_t h = 2166136261u;  /* FNV-1a over the noise, the counter and the SysTick phase */
     unsigned i;
-    boot_count++;
+    boot_state.count++;
     for (i = 0u; i < 8u; ++i) {
-        h = (h ^ boot_noise[i]) * 16777619u;
+        h = (h ^ boot_state.noise[i]) * 16777619u;
     }
-    h = (h ^ boot_count) * 16777619u;
+    h = (h ^ boot_state.count) * 16777619u;
     h = (h ^ SYST_CVR) * 16777619u;
-    boot_noise[boot_count & 7u] ^= h;
+    boot_state.noise[boot_state.count & 7u] ^= h;
     return h ? h : 1u;
 }

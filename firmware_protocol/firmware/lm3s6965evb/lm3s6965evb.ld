@@ -4,7 +4,8 @@
 MEMORY
 {
     FLASH (rx)  : ORIGIN = 0x00000000, LENGTH = 256K
-    SRAM  (rwx) : ORIGIN = 0x20000000, LENGTH = 64K
+    SRAM  (rwx) : ORIGIN = 0x20000000, LENGTH = 64K - 64
+    NOINIT (rw) : ORIGIN = 0x2000FFC0, LENGTH = 64   /* at a fixed address: the emulator seeds it */
 }
 
 ENTRY(reset_handler)
@@ -23,10 +24,10 @@ SECTIONS
     .bss (NOLOAD) : { _bss_start = .; *(.bss .bss.* COMMON) . = ALIGN(4); _bss_end = .; } > SRAM
 
     /* left as the power-up (or the last run) left it: the boot id's entropy */
-    .noinit (NOLOAD) : { *(.noinit .noinit.*) } > SRAM
+    .noinit (NOLOAD) : { *(.noinit .noinit.*) } > NOINIT
 
-    /* the stack grows down from the top of SRAM */
+    /* the stack grows down from the top of SRAM (below the noinit words) */
     _stack_top = ORIGIN(SRAM) + LENGTH(SRAM);
     _stack_limit = _stack_top - 2K;
-    ASSERT(. <= _stack_limit, "the firmware's RAM leaves less than 2 KB of stack")
+    ASSERT(_bss_end <= _stack_limit, "the firmware's RAM leaves less than 2 KB of stack")
 }

@@ -14,6 +14,7 @@
  * options it is given (firmware_protocol/qemu_build.py) and runs it under QEMU. */
 #include <string.h>
 
+#define OMNI_RECEIVER_IMPLEMENTATION  /* this file holds the receiver's one definition */
 #include "omni_receiver.h"
 #include "board.h"
 #include "trace.h"
@@ -65,7 +66,7 @@ static uint8_t tx_queue[TX_BYTES];
 static volatile uint32_t tx_head;  /* tick: bytes queued */
 static volatile uint32_t tx_tail;  /* idle loop: bytes sent */
 
-static void protocol_init(void)
+static void protocol_init(uint32_t boot_id)
 {
     omni_rx_config_t cfg;
     memset(&cfg, 0, sizeof cfg);   /* a field a later receiver adds starts at zero */
@@ -75,6 +76,7 @@ static void protocol_init(void)
     cfg.rate_mhz = OMNI_FW_RATE_MHZ;
     cfg.scale_radps_per_lsb = OMNI_FW_SCALE;
     cfg.modes = OMNI_FW_MODES;
+    cfg.boot_id = (uint16_t)(boot_id ^ (boot_id >> 16));  /* the wire carries 16 bits */
     omni_rx_init(&rx, &cfg);
 }
 
@@ -104,7 +106,7 @@ void uart0_handler(void)
  * frame that does not fit stays due in the receiver). */
 static void queue_status_frames(void)
 {
-    uint8_t frame[OMNI_SERIAL_MAX_ENCODED + 1u];
+    uint8_t frame[OMNI_SERIAL_MAX_FRAME];
     size_t len, i;
     while (TX_BYTES - (tx_head - tx_tail) >= sizeof frame
            && (len = omni_rx_poll_serial_tx(&rx, frame, sizeof frame)) != 0u) {
@@ -169,8 +171,8 @@ int main(void)
     trace_boot_t boot = {OMNI_FW_WHEELS, OMNI_FW_MODES, OMNI_FW_ACCEL_STEP_LSB, OMNI_FW_RATE_MHZ,
                          0u, BOARD_VALUES + RX_VALUES};
     board_clock_init();
-    protocol_init();
     boot.boot_id = board_boot_id();
+    protocol_init(boot.boot_id);
     trace_init(OMNI_FW_BAUD, &boot);
     board_uart_init(LINK_UART, OMNI_FW_BAUD);
     board_irq_enable(IRQ_UART0, PRIO_UART0);
