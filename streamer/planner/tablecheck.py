@@ -21,7 +21,8 @@ approach to a stop or a cusp), or which, or whose neighbours k-2, k+2, turn the 
 than ``MAX_TURN_RAD`` (then its two neighbours too: what is sharp inside a step reaches into
 theirs), is not judged at the table's rate: the trajectory is sampled again at ``REFINE`` sub-steps between the step's own two
 rows (kept as they are: they are what is checked) and those are held to the same rules, down
-to ``REFINE_LEVELS`` levels; what is still unresolved then (a true cusp) passes.  So a row
+to ``REFINE_LEVELS`` levels; what is still unresolved then (a true cusp) passes.  A coarse step
+off by less than ``FLOOR_M`` / ``FLOOR_RAD`` passes at once (no robot moves by that).  So a row
 whose velocity alone is turned by more than ``MAX_TURN_RAD`` cannot be told from such a loop;
 nor a velocity off by more than ``RESOLVED`` of the speed from a kink; a smaller error, or a
 wrong position, fails.
@@ -52,6 +53,8 @@ MAX_TURN_RAD = 0.1
 REFINE = 16
 REFINE_LEVELS = 3
 MIN_CHECK_RATE_HZ = 100.0
+FLOOR_M = 1e-6        # a coarse step off by less passes without refinement
+FLOOR_RAD = 1e-6
 CHECKED_COLUMNS = ("x_m", "y_m", "theta_rad", "vx_mps", "vy_mps", "omega_radps")
 
 
@@ -134,7 +137,9 @@ def _check_windows(w: _Windows, duration_s: float) -> tuple[np.ndarray, np.ndarr
     moving = (chord_m > MIN_CHORD_M) & (np.hypot(vx[..., :-1], vy[..., :-1]) > 0.0)
     _fail_first(judged & moving & (off_rad > allowed_rad), "direction of travel", off_rad,
                 allowed_rad, "rad", w)
-    window, step = np.nonzero(coarse)
+    # a coarse step whose error is below the floor passes as it is: refining cannot find more
+    # than that, and it moves no robot (a wheel LSB of 0.01 rad/s on a 5 cm wheel is 0.5 um a ms)
+    window, step = np.nonzero(coarse & ((err_m > FLOOR_M) | (err_rad > FLOOR_RAD)))
     return window, step
 
 
