@@ -1,0 +1,165 @@
+"""The greedy fitter: a table's int16 payload -> per-wheel fixed-point pieces within 1 LSB.
+
+For each wheel, from its first tick on, the fitter takes the longest cubic whose least-squares fit
+stays within :data:`FIT_TOLERANCE_LSB` of the payload (found by growing and bisecting the length
+from the previous piece's, to within 1/32), stored at the lowest degree that fits the same ticks
+(a flat stretch costs 8 bytes, not 20).  The piece is then made fixed point (:mod:`.quantise`) and
+evaluated exactly as the firmware will (:func:`firmware_protocol.segments.piece_values`, which also
+proves that no 32-bit step overflows); if any tick misses the payload by more than 1 LSB, or a step
+would overflow, the piece is shortened and tried again.  A one-tick piece is exact, so the fit
+always ends.  Rows that are not smooth (joints between planned segments, the ramps) simply get
+shorter pieces.
+
+Why 1.45 LSB for the float fit: the firmware rounds the polynomial, so a value within 1.5 of the
+payload's integer gives an output within 1 LSB; 0.05 LSB is left for the fixed-point arithmetic.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from firmware_protocol.segments import (MAX_DEGREE, MAX_PIECE_TICKS, Piece, SegmentOverflow,
+                                        body_words, evaluate, piece_values)
+
+from .lsq import fit_window, lower_degree_bounds, window_error
+from .quantise import quantise
+
+FIT_TOLERANCE_LSB = 1.45   # |least-squares polynomial - payload| accepted while searching
+MAX_ERROR_LSB = 1          # |firmware output - payload|, checked exactly at every tick
+GROW, SHRINK, SHRINK_FAR, TIGHT = 1.5, 0.8, 0.5, 32  # the length search (see _longest)
+FIRST_GUESS_TICKS = 64
+
+
+@dataclass(frozen=True)
+class SegmentFit:
+    """Per-wheel pieces of a (rows, wheels) int16 payload."""
+
+    rows: int
+    wheels: tuple[tuple[Piece, ...], ...]
+
+    @property
+    def n_wheels(self) -> int:
+        return len(self.wheels)
+
+    @property
+    def pieces(self) -> int:
+        return sum(len(w) for w in self.wheels)
+
+    def degree_counts(self) -> tuple[int, ...]:
+        """How many pieces of degree 0, 1, 2, 3."""
+        counts = [0] * (MAX_DEGREE + 1)
+        for pieces in self.wheels:
+            for p in pieces:
+                counts[p.degree] += 1
+        return tuple(counts)
+
+    def words(self) -> np.ndarray:
+        """The body (uint32): per wheel, its piece count, then its pieces."""
+        return body_words(self.wheels)
+
+    @property
+    def body_bytes(self) -> int:
+        return 4 * self.n_wheels + sum(p.size_bytes for w in self.wheels for p in w)
+
+    def values(self) -> np.ndarray:
+        """(rows, wheels) int16: what the firmware outputs at every tick."""
+        return evaluate(self.wheels)
+
+
+def fit_payload(payload_lsb: np.ndarray, max_degree: int = MAX_DEGREE) -> SegmentFit:
+    """Fit every column of a (rows, wheels) int16 payload; the result is within
+    :data:`MAX_ERROR_LSB` of it at every tick (checked exactly, here)."""
+    payload = np.asarray(payload_lsb)
+    if payload.ndim != 2 or payload.dtype != np.int16 or payload.shape[0] < 1 or payload.shape[1] < 1:
+        raise ValueError(f"payload must be (rows >= 1, wheels >= 1) int16, not {payload.dtype} "
+                         f"{payload.shape}")
+    if not 0 <= max_degree <= MAX_DEGREE:
+        raise ValueError(f"max_degree must be 0..{MAX_DEGREE}, not {max_degree}")
+    wheels = tuple(tuple(fit_wheel(payload[:, w], max_degree)) for w in range(payload.shape[1]))
+    fit = SegmentFit(int(payload.shape[0]), wheels)
+    miss = int(np.max(np.abs(fit.values().astype(np.int32) - payload.astype(np.int32))))
+    if miss > MAX_ERROR_LSB:  # each piece was checked; this is the whole, tick for tick
+        raise AssertionError(f"segment fit misses the payload by {miss} LSB")
+    return fit
+
+
+def fit_wheel(column: np.ndarray, max_degree: int = MAX_DEGREE) -> list[Piece]:
+    """The pieces of one wheel's int16 column, first tick to last."""
+    exact = np.asarray(column).astype(np.int64)
+    y = exact.astype(np.float64)
+    pieces: list[Piece] = []
+    start, guess = 0, FIRST_GUESS_TICKS
+    while start < len(y):
+        piece = _next_piece(y, exact, start, guess, max_degree)
+        pieces.append(piece)
+        start += piece.length
+        guess = max(piece.length, FIRST_GUESS_TICKS // 4)
+    return pieces
+
+
+def _next_piece(y: np.ndarray, exact: np.ndarray, start: int, guess: int, max_degree: int) -> Piece:
+    """The longest piece of ``max_degree`` from ``start``, at the lowest degree that fits it."""
+    limit = min(len(y) - start, MAX_PIECE_TICKS)
+    length = _longest(y, start, limit, max_degree, guess)
+    bounds = lower_degree_bounds(y[start:start + length], max_degree)
+    degree = next(d for d, bound in enumerate(bounds) if bound <= FIT_TOLERANCE_LSB or d == max_degree)
+    return _exact_piece(y, exact, start, degree, length)
+
+
+def _error(y: np.ndarray, start: int, length: int, degree: int) -> float:
+    return window_error(y[start:start + length], degree)
+
+
+def _longest(y: np.ndarray, start: int, limit: int, degree: int, guess: int) -> int:
+    """About the longest window from ``start`` (within 1/TIGHT) that ``degree`` fits: grow (x1.5)
+    or shrink (x0.8, or x0.5 when far off) from ``guess`` to a bracket, then bisect."""
+    good = min(degree + 1, limit)  # interpolation: always fits
+    length = min(max(guess, good), limit)
+    bad: int | None = None
+    err = _error(y, start, length, degree) if length > good else 0.0
+    if err > FIT_TOLERANCE_LSB:
+        bad = length
+        while True:
+            length = max(good, int(bad * (SHRINK_FAR if err > 2 * FIT_TOLERANCE_LSB else SHRINK)))
+            if length <= good:
+                break
+            err = _error(y, start, length, degree)
+            if err <= FIT_TOLERANCE_LSB:
+                good = length
+                break
+            bad = length
+    else:
+        good = length
+        while good < limit:
+            length = min(limit, int(good * GROW) + 1)
+            if _error(y, start, length, degree) > FIT_TOLERANCE_LSB:
+                bad = length
+                break
+            good = length
+    while bad is not None and bad - good > max(1, good // TIGHT):
+        mid = (good + bad) // 2
+        if _error(y, start, mid, degree) <= FIT_TOLERANCE_LSB:
+            good = mid
+        else:
+            bad = mid
+    return good
+
+
+def _exact_piece(y: np.ndarray, exact: np.ndarray, start: int, degree: int, length: int) -> Piece:
+    """The fixed-point piece at ``start``: ``length`` ticks, or fewer until it is exact within
+    MAX_ERROR_LSB with no 32-bit overflow."""
+    while True:
+        window = y[start:start + length]
+        coeffs, _err = fit_window(window, degree)
+        piece = quantise(coeffs, length)
+        if piece is not None:
+            try:
+                values = piece_values(piece)
+            except SegmentOverflow:
+                values = None
+            if values is not None and int(np.max(np.abs(values - exact[start:start + length]))) \
+                    <= MAX_ERROR_LSB:
+                return piece
+        length = max(1, length - max(1, length // TIGHT))

@@ -1,0 +1,96 @@
+"""Least-squares polynomials on a window of ticks, in closed form (no LAPACK, no BLAS).
+
+On the uniform grid u = 0 .. L-1 the discrete Chebyshev (Gram) polynomials in v = u - (L-1)/2 ::
+
+    P0 = 1,  P1 = v,  P2 = v^2 - (L^2-1)/12,  P3 = v^3 - v (3L^2-7)/20
+
+are orthogonal, so the least-squares coefficient of each is one projection, ``sum(y P_k) / |P_k|^2``,
+with no system to solve.  The same elementwise operations in the same order on every machine: the
+fitted pieces do not move by an ulp with the BLAS build (``np.linalg`` and float ``@`` would).
+"""
+
+from __future__ import annotations
+
+from math import comb
+
+import numpy as np
+
+from firmware_protocol.segments import MAX_PIECE_TICKS
+
+_U = np.arange(MAX_PIECE_TICKS + 1, dtype=np.float64)
+
+
+def fit_window(y: np.ndarray, degree: int) -> tuple[list[float], float]:
+    """(a0..a_d in the local tick u, max |p(u) - y(u)|) of the least-squares fit of degree
+    ``min(degree, len(y) - 1)`` to ``y`` (float64)."""
+    _g, b, err = _fit(y, degree)
+    return _uncentred(b, (len(y) - 1) / 2.0), err
+
+
+def window_error(y: np.ndarray, degree: int) -> float:
+    """max |p(u) - y(u)| of the least-squares fit (as :func:`fit_window`, without the coefficients)."""
+    return _fit(y, degree)[2]
+
+
+def lower_degree_bounds(y: np.ndarray, degree: int) -> list[float]:
+    """For d = 0 .. degree: an upper bound of the max error of the degree-d least-squares fit,
+    from the degree-``degree`` fit alone (the Gram expansion truncated: the triangle inequality)."""
+    g, _b, err = _fit(y, degree)
+    n, m = float(len(y)), (len(y) - 1) / 2.0
+    beta = max((3.0 * n * n - 7.0) / 20.0, 0.0)
+    peaks = [1.0, m, max(m * m - (n * n - 1.0) / 12.0, (n * n - 1.0) / 12.0),
+             max(abs(m ** 3 - beta * m), 2.0 * (beta / 3.0) ** 1.5)]  # max |P_k| on the grid
+    bounds = [err] * len(g)
+    for d in range(len(g) - 2, -1, -1):
+        bounds[d] = bounds[d + 1] + abs(g[d + 1]) * peaks[d + 1]
+    return bounds + [err] * (degree + 1 - len(g))
+
+
+def _fit(y: np.ndarray, degree: int) -> tuple[list[float], list[float], float]:
+    """(Gram coefficients g, the same polynomial as sum b_k v^k, max error)."""
+    length = len(y)
+    degree = min(degree, length - 1)
+    v = _U[:length] - (length - 1) / 2.0
+    g = _projections(y, v, length, degree)
+    b = _centred(g, length)
+    fitted = np.full(length, b[degree])
+    for k in range(degree - 1, -1, -1):
+        fitted *= v
+        fitted += b[k]
+    fitted -= y
+    np.abs(fitted, out=fitted)
+    return g, b, float(fitted.max())
+
+
+def _projections(y: np.ndarray, v: np.ndarray, length: int, degree: int) -> list[float]:
+    """g_k = sum(y P_k) / |P_k|^2, k = 0..degree."""
+    n = float(length)
+    sums = [float(y.sum())]
+    yv = y
+    for _ in range(degree):
+        yv = yv * v
+        sums.append(float(yv.sum()))  # sum y v^k
+    g = [sums[0] / n, 0.0, 0.0, 0.0]
+    alpha, beta = (n * n - 1.0) / 12.0, (3.0 * n * n - 7.0) / 20.0
+    if degree >= 1:
+        g[1] = sums[1] / (n * (n * n - 1.0) / 12.0)
+    if degree >= 2:
+        g[2] = (sums[2] - alpha * sums[0]) / (n * (n * n - 1.0) * (n * n - 4.0) / 180.0)
+    if degree >= 3:
+        g[3] = (sums[3] - beta * sums[1]) / (n * (n * n - 1.0) * (n * n - 4.0) * (n * n - 9.0) / 2800.0)
+    return g[:degree + 1]
+
+
+def _centred(g: list[float], length: int) -> list[float]:
+    """b_k with p = sum b_k v^k, from the Gram coefficients g_k (P2, P3 expanded)."""
+    n = float(length)
+    alpha, beta = (n * n - 1.0) / 12.0, (3.0 * n * n - 7.0) / 20.0
+    full = g + [0.0] * (4 - len(g))
+    b = [full[0] - alpha * full[2], full[1] - beta * full[3], full[2], full[3]]
+    return b[:len(g)]
+
+
+def _uncentred(b: list[float], mid: float) -> list[float]:
+    """sum b_k (u - mid)^k as coefficients of u^j."""
+    return [sum(b[k] * comb(k, j) * (-mid) ** (k - j) for k in range(j, len(b)))
+            for j in range(len(b))]

@@ -1,0 +1,64 @@
+"""A real polynomial on a piece's ticks -> the firmware's fixed-point :class:`Piece`.
+
+The value at local tick u is ``p(u) = a0 + a1 u + a2 u^2 + a3 u^3`` (LSB).  Horner's partial values
+``H3 = a3``, ``H_{j-1}(u) = a_{j-1} + u H_j(u)`` are held as integers ``h_j ~ H_j(u) 2^S_j`` with
+``S_0 = OUT_SHIFT`` and ``S_j = S_{j-1} + k_j``; the coefficients are ``C_j = round(a_j 2^S_j)`` (C_0
+also carries the 2^(S_0 - 1) that makes the final floor shift a rounding).  Each S_j is the largest
+that keeps ``|h_j|`` and ``|h_j u|`` below 2^30 over the piece (half the int32 range: the float bound
+never has to be trusted), so every coefficient keeps as many bits as the 32-bit arithmetic allows.
+Whether the result overflows or misses the table is then decided exactly, by
+:func:`firmware_protocol.segments.piece_values` (the caller's job).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from firmware_protocol.segments import MAX_SHIFT, OUT_SHIFT, Piece
+
+HEADROOM_LOG2 = 30  # |h_j|, |h_j * u| < 2**30 by the float bound
+
+
+def quantise(coeffs_u: Sequence[float], length: int) -> Piece | None:
+    """The fixed-point piece of the local-tick polynomial ``coeffs_u`` (a0, a1, ...) over
+    ``length`` ticks, or None when no choice of shifts keeps it inside the headroom."""
+    degree = len(coeffs_u) - 1
+    caps = _shift_caps(coeffs_u, length)
+    scales = [OUT_SHIFT] * (degree + 1)
+    for j in range(degree, 0, -1):  # top down: S_j <= cap_j and S_j <= S_{j+1}
+        scales[j] = caps[j] if j == degree else min(caps[j], scales[j + 1])
+    if degree and scales[1] < OUT_SHIFT:
+        return None
+    for j in range(1, degree + 1):  # bottom up: each shift 0..31
+        scales[j] = min(scales[j], scales[j - 1] + MAX_SHIFT)
+    coeffs = [round(a * 2.0 ** s) for a, s in zip(coeffs_u, scales)]
+    coeffs[0] += 1 << (OUT_SHIFT - 1)
+    if not all(abs(c) < 1 << 31 for c in coeffs):
+        return None
+    shifts = tuple(scales[j] - scales[j - 1] for j in range(1, degree + 1))
+    return Piece(length, tuple(int(c) for c in coeffs), shifts)
+
+
+def _shift_caps(coeffs_u: Sequence[float], length: int) -> list[int]:
+    """cap_j: the largest S_j with max_u max(|H_j(u)|, |H_j(u) u|) * 2^S_j < 2^HEADROOM_LOG2."""
+    degree = len(coeffs_u) - 1
+    caps = [OUT_SHIFT] * (degree + 1)
+    if degree == 0:
+        return caps
+    u = np.arange(length, dtype=np.float64)
+    h = np.full(length, float(coeffs_u[degree]))
+    for j in range(degree, 0, -1):
+        bound = float(np.max(np.abs(h) * np.maximum(u, 1.0)))
+        caps[j] = _cap(bound)
+        h = coeffs_u[j - 1] + u * h
+    return caps
+
+
+def _cap(bound: float) -> int:
+    if bound == 0.0 or not math.isfinite(bound):
+        return 10_000 if bound == 0.0 else -10_000  # a zero coefficient takes any scale
+    mantissa, exponent = math.frexp(bound)  # bound = m 2^e, 0.5 <= m < 1: bound < 2^e
+    return HEADROOM_LOG2 - exponent
