@@ -21,7 +21,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("streamer.kinematics", "streamer.planner.", "streamer.limits", "streamer.budget"),
     ("streamer.tablefile", "streamer.tableconfig", "streamer.table", "streamer.tableview",
      "streamer.tablebuild",
-     "streamer.csvdump"),
+     "streamer.csvdump", "streamer.segments."),
     ("streamer.safestop", "streamer.realtime", "streamer.transport."),
     ("streamer.protocols.", "streamer.loopstats", "streamer.loop", "streamer.sentlog",
      "streamer.sim", "streamer.statusreader", "streamer.handshake", "streamer.buffered",

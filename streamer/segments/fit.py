@@ -7,7 +7,8 @@ from the previous piece's, to within 1/32), stored at the lowest degree that fit
 evaluated exactly as the firmware will (:func:`firmware_protocol.segments.piece_values`, which also
 proves that no 32-bit step overflows); if any tick misses the payload by more than 1 LSB, or a step
 would overflow, the piece is shortened and tried again.  A one-tick piece is exact, so the fit
-always ends.  Rows that are not smooth (joints between planned segments, the ramps) simply get
+always ends.  The first and the last value of every wheel are the payload's exactly (a table that
+starts or ends at rest still does).  Rows that are not smooth (joints between planned segments, the ramps) simply get
 shorter pieces.
 
 Why 1.45 LSB for the float fit: the firmware rounds the polynomial, so a value within 1.5 of the
@@ -23,7 +24,7 @@ import numpy as np
 from firmware_protocol.segments import (MAX_DEGREE, MAX_PIECE_TICKS, Piece, SegmentOverflow,
                                         body_words, evaluate, piece_values)
 
-from .lsq import fit_window, lower_degree_bounds, window_error
+from .lsq import fit_pinned, fit_window, lower_degree_bounds, window_error
 from .quantise import quantise
 
 FIT_TOLERANCE_LSB = 1.45   # |least-squares polynomial - payload| accepted while searching
@@ -149,17 +150,25 @@ def _longest(y: np.ndarray, start: int, limit: int, degree: int, guess: int) -> 
 
 def _exact_piece(y: np.ndarray, exact: np.ndarray, start: int, degree: int, length: int) -> Piece:
     """The fixed-point piece at ``start``: ``length`` ticks, or fewer until it is exact within
-    MAX_ERROR_LSB with no 32-bit overflow."""
+    MAX_ERROR_LSB with no 32-bit overflow -- and equal to the payload at the wheel's first and last
+    tick (its least-squares fit then passes through that value)."""
     while True:
+        first, last = start == 0, start + length == len(y)
         window = y[start:start + length]
-        coeffs, _err = fit_window(window, degree)
+        if first or last:
+            coeffs, _err = fit_pinned(window, degree, at_end=last and not first)
+        else:
+            coeffs, _err = fit_window(window, degree)
         piece = quantise(coeffs, length)
-        if piece is not None:
-            try:
-                values = piece_values(piece)
-            except SegmentOverflow:
-                values = None
-            if values is not None and int(np.max(np.abs(values - exact[start:start + length]))) \
-                    <= MAX_ERROR_LSB:
-                return piece
+        if piece is not None and _acceptable(piece, exact[start:start + length], first, last):
+            return piece
         length = max(1, length - max(1, length // TIGHT))
+
+
+def _acceptable(piece: Piece, target: np.ndarray, first: bool, last: bool) -> bool:
+    try:
+        values = piece_values(piece)
+    except SegmentOverflow:
+        return False
+    return (int(np.max(np.abs(values - target))) <= MAX_ERROR_LSB
+            and (not first or values[0] == target[0]) and (not last or values[-1] == target[-1]))

@@ -27,6 +27,36 @@ def fit_window(y: np.ndarray, degree: int) -> tuple[list[float], float]:
     return _uncentred(b, (len(y) - 1) / 2.0), err
 
 
+def fit_pinned(y: np.ndarray, degree: int, at_end: bool) -> tuple[list[float], float]:
+    """As :func:`fit_window`, with the polynomial through ``y[0]`` (or ``y[-1]`` when ``at_end``)
+    exactly: p = y_pin + sum c_j x^j, x = (u - u_pin) / (L - 1), c by least squares (normal
+    equations, Gaussian elimination in Python floats)."""
+    length = len(y)
+    degree = min(degree, length - 1)
+    pin = float(y[-1] if at_end else y[0])
+    if degree == 0:
+        return [pin], float(np.max(np.abs(y - pin)))
+    span = length - 1
+    x = _U[:length] / span - (1.0 if at_end else 0.0)
+    powers = np.empty((degree, length))
+    powers[0] = x
+    for j in range(1, degree):
+        np.multiply(powers[j - 1], x, out=powers[j])
+    matrix = [[float(np.sum(powers[r] * powers[c])) for c in range(degree)] for r in range(degree)]
+    rhs = [float(v) for v in np.sum(powers * (y - pin), axis=1)]
+    c = _solve(matrix, rhs)
+    fitted = np.full(length, c[-1])
+    for k in range(degree - 2, -1, -1):
+        fitted *= x
+        fitted += c[k]
+    fitted *= x
+    fitted += pin - y
+    err = float(np.max(np.abs(fitted)))
+    shift = -float(span) if at_end else 0.0  # x = (u + shift) / span
+    b = [pin] + [cj / span ** (j + 1) for j, cj in enumerate(c)]
+    return _uncentred(b, -shift), err
+
+
 def window_error(y: np.ndarray, degree: int) -> float:
     """max |p(u) - y(u)| of the least-squares fit (as :func:`fit_window`, without the coefficients)."""
     return _fit(y, degree)[2]
@@ -94,3 +124,20 @@ def _uncentred(b: list[float], mid: float) -> list[float]:
     """sum b_k (u - mid)^k as coefficients of u^j."""
     return [sum(b[k] * comb(k, j) * (-mid) ** (k - j) for k in range(j, len(b)))
             for j in range(len(b))]
+
+
+def _solve(a: list[list[float]], b: list[float]) -> list[float]:
+    """a x = b by Gaussian elimination with partial pivoting (a few unknowns)."""
+    n = len(b)
+    for col in range(n):
+        pivot = max(range(col, n), key=lambda r: abs(a[r][col]))
+        a[col], a[pivot], b[col], b[pivot] = a[pivot], a[col], b[pivot], b[col]
+        for r in range(col + 1, n):
+            f = a[r][col] / a[col][col]
+            for c in range(col, n):
+                a[r][c] -= f * a[col][c]
+            b[r] -= f * b[col]
+    x = [0.0] * n
+    for r in range(n - 1, -1, -1):
+        x[r] = (b[r] - sum(a[r][c] * x[c] for c in range(r + 1, n))) / a[r][r]
+    return x
