@@ -127,7 +127,7 @@ def piece_values(piece: Piece) -> np.ndarray:
 
 
 def _check32(values: np.ndarray, piece: Piece, step: str) -> None:
-    if values.min() >= INT32_MIN and values.max() <= INT32_MAX:
+    if np.minimum.reduce(values) >= INT32_MIN and np.maximum.reduce(values) <= INT32_MAX:
         return
     bad = np.flatnonzero((values < INT32_MIN) | (values > INT32_MAX))
     if bad.size:

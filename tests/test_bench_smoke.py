@@ -46,7 +46,13 @@ def test_bench_planner_small(tmp_path: Path) -> None:
         assert size["messages_bytes"] > size["frames_bytes"]
     assert report["table3"]["rows"] == 10705
     assert set(report["targets"]) == {"plan_ik_rows_per_s", "speedup_vs_baseline", "table3_s",
-                                      "memory_over_table", "first_frame_s", "frames_over_table"}
+                                      "memory_over_table", "first_frame_s", "frames_over_table",
+                                      "segments_x_smaller_table3", "segments_fit_over_build"}
+    segments = {s["case"]: s for s in report["segments"]}
+    assert set(segments) == {"table3", "fig2", "table2"} and "x_smaller" in proc.stdout
+    for s in report["segments"]:  # the fit is checked against its table before it is timed
+        assert s["max_error_lsb"] <= 1 and s["bytes"] * s["x_smaller"] == pytest.approx(s["rows_bytes"])
+        assert s["pieces"] == sum(s["degrees"]) and s["fit_s"] > 0 and s["build_s"] > 0
     assert [f["rows"] for f in report["first_frame"]] == [10705, 2000]
     assert all(f["first_frame_s"] > 0 for f in report["first_frame"])
 

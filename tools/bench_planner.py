@@ -29,6 +29,9 @@ Time to first frame (tools/bench_firstframe.py): the case study's mission file
 (streamer/examples/table3.toml) to its first frame handed to python-can's virtual bus,
 in this process (parse, plan, IK, limit check, encode, open the bus, the loop's first
 deadline), at its own 1 kHz and at the rate that gives it ``--first-frame-rows`` rows.
+Polynomial segments (tools/bench_segments.py): for the three examples (and the case study at
+100,000 rows when the sizes reach that far), the piece count, the bytes against the int16 rows
+(x smaller) and the fit time against the build time of the same table, interleaved.
 Timings on a shared machine are noisy: compare the ratios, measured in the same run.
 """
 
@@ -57,6 +60,7 @@ from streamer.tablebuild import _tabulate, build_table  # noqa: E402
 
 import bench_firstframe as ff  # noqa: E402
 import bench_scalar  # noqa: E402
+import bench_segments  # noqa: E402
 
 DEFAULT_SIZES = (1_000, 10_000, 100_000, 1_000_000)
 TARGET_ROWS_PER_S, TARGET_AT_ROWS = 5e6, 100_000
@@ -351,14 +355,18 @@ def main(argv: list[str] | None = None) -> int:
     results = [run_size(n, args.repeats, args.baseline_rows) for n in sizes]
     t3 = run_table3(args.repeats)
     first = run_first_frame(args.repeats, args.first_frame_rows)
+    segments = bench_segments.run_segments(args.repeats, 100_000 if max(sizes) >= 100_000 else None)
     print_report(results, t3, first)
-    goal = targets(results, t3, first)
+    print()
+    bench_segments.print_segments(segments)
+    goal = {**targets(results, t3, first), **bench_segments.targets(segments)}
     for name, t in goal.items():
         print(f"target {name}: {_fmt(t['value'], '')} (target {t['target']:g}) {'met' if t['met'] else 'not met'}")
     if args.json:
         clean = [{k: v for k, v in r.items() if not k.startswith("_")} for r in results]
         bc.write_json(args.json, {**head, "argv": sys.argv[1:] if argv is None else argv,
-                                  "sizes": clean, "table3": t3, "first_frame": first, "targets": goal})
+                                  "sizes": clean, "table3": t3, "first_frame": first,
+                                  "segments": segments, "targets": goal})
     return 0
 
 

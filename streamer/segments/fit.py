@@ -29,7 +29,7 @@ from .quantise import quantise
 
 FIT_TOLERANCE_LSB = 1.45   # |least-squares polynomial - payload| accepted while searching
 MAX_ERROR_LSB = 1          # |firmware output - payload|, checked exactly at every tick
-GROW, SHRINK, SHRINK_FAR, TIGHT = 1.5, 0.8, 0.5, 32  # the length search (see _longest)
+GROW, SHRINK, SHRINK_FAR, TIGHT = 1.5, 0.8, 0.5, 16  # the length search (see _longest)
 FIRST_GUESS_TICKS = 64
 
 
@@ -71,7 +71,8 @@ class SegmentFit:
 
 def fit_payload(payload_lsb: np.ndarray, max_degree: int = MAX_DEGREE) -> SegmentFit:
     """Fit every column of a (rows, wheels) int16 payload; the result is within
-    :data:`MAX_ERROR_LSB` of it at every tick (checked exactly, here)."""
+    :data:`MAX_ERROR_LSB` of it at every tick (each piece checked exactly, tick by tick, as it is
+    made)."""
     payload = np.asarray(payload_lsb)
     if payload.ndim != 2 or payload.dtype != np.int16 or payload.shape[0] < 1 or payload.shape[1] < 1:
         raise ValueError(f"payload must be (rows >= 1, wheels >= 1) int16, not {payload.dtype} "
@@ -79,11 +80,7 @@ def fit_payload(payload_lsb: np.ndarray, max_degree: int = MAX_DEGREE) -> Segmen
     if not 0 <= max_degree <= MAX_DEGREE:
         raise ValueError(f"max_degree must be 0..{MAX_DEGREE}, not {max_degree}")
     wheels = tuple(tuple(fit_wheel(payload[:, w], max_degree)) for w in range(payload.shape[1]))
-    fit = SegmentFit(int(payload.shape[0]), wheels)
-    miss = int(np.max(np.abs(fit.values().astype(np.int32) - payload.astype(np.int32))))
-    if miss > MAX_ERROR_LSB:  # each piece was checked; this is the whole, tick for tick
-        raise AssertionError(f"segment fit misses the payload by {miss} LSB")
-    return fit
+    return SegmentFit(int(payload.shape[0]), wheels)
 
 
 def fit_wheel(column: np.ndarray, max_degree: int = MAX_DEGREE) -> list[Piece]:

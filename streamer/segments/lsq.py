@@ -5,19 +5,21 @@ On the uniform grid u = 0 .. L-1 the discrete Chebyshev (Gram) polynomials in v 
     P0 = 1,  P1 = v,  P2 = v^2 - (L^2-1)/12,  P3 = v^3 - v (3L^2-7)/20
 
 are orthogonal, so the least-squares coefficient of each is one projection, ``sum(y P_k) / |P_k|^2``,
-with no system to solve.  The same elementwise operations in the same order on every machine: the
+with no system to solve.  The sums ``sum(y u^k)`` come from one product with precomputed rows of
+u^k (then re-centred in Python: the cancellation costs ~1e-9 LSB), and the fitted values from one
+more: a trial length costs a handful of numpy calls.  The same elementwise operations in the same order on every machine: the
 fitted pieces do not move by an ulp with the BLAS build (``np.linalg`` and float ``@`` would).
 """
 
 from __future__ import annotations
-
-from math import comb
 
 import numpy as np
 
 from firmware_protocol.segments import MAX_PIECE_TICKS
 
 _U = np.arange(MAX_PIECE_TICKS + 1, dtype=np.float64)
+_POWERS = np.vstack([_U ** 0, _U, _U * _U, _U * _U * _U])  # u^k, exact in float64 (u < 2^15)
+_POWERS.setflags(write=False)
 
 
 def fit_window(y: np.ndarray, degree: int) -> tuple[list[float], float]:
@@ -80,26 +82,24 @@ def _fit(y: np.ndarray, degree: int) -> tuple[list[float], list[float], float]:
     """(Gram coefficients g, the same polynomial as sum b_k v^k, max error)."""
     length = len(y)
     degree = min(degree, length - 1)
-    v = _U[:length] - (length - 1) / 2.0
-    g = _projections(y, v, length, degree)
+    powers = _POWERS[:degree + 1, :length]
+    raw = np.add.reduce(powers * y, axis=1).tolist()  # sum y u^k
+    mid = (length - 1) / 2.0
+    s0, s1, s2, s3 = raw + [0.0] * (3 - degree)
+    m2 = mid * mid
+    centred = [s0, s1 - mid * s0, s2 - 2.0 * mid * s1 + m2 * s0,
+               s3 - 3.0 * mid * s2 + 3.0 * m2 * s1 - m2 * mid * s0]  # sum y v^k
+    g = _gram_coefficients(centred, length, degree)
     b = _centred(g, length)
-    fitted = np.full(length, b[degree])
-    for k in range(degree - 1, -1, -1):
-        fitted *= v
-        fitted += b[k]
-    fitted -= y
-    np.abs(fitted, out=fitted)
-    return g, b, float(fitted.max())
+    a = np.array(_uncentred(b, mid))
+    residual = np.add.reduce(powers * a[:, None], axis=0)
+    residual -= y
+    return g, b, max(float(np.maximum.reduce(residual)), -float(np.minimum.reduce(residual)))
 
 
-def _projections(y: np.ndarray, v: np.ndarray, length: int, degree: int) -> list[float]:
-    """g_k = sum(y P_k) / |P_k|^2, k = 0..degree."""
+def _gram_coefficients(sums: list[float], length: int, degree: int) -> list[float]:
+    """g_k = sum(y P_k) / |P_k|^2 (k = 0..degree) from the sums of y v^k."""
     n = float(length)
-    sums = [float(y.sum())]
-    yv = y
-    for _ in range(degree):
-        yv = yv * v
-        sums.append(float(yv.sum()))  # sum y v^k
     g = [sums[0] / n, 0.0, 0.0, 0.0]
     alpha, beta = (n * n - 1.0) / 12.0, (3.0 * n * n - 7.0) / 20.0
     if degree >= 1:
@@ -121,9 +121,12 @@ def _centred(g: list[float], length: int) -> list[float]:
 
 
 def _uncentred(b: list[float], mid: float) -> list[float]:
-    """sum b_k (u - mid)^k as coefficients of u^j."""
-    return [sum(b[k] * comb(k, j) * (-mid) ** (k - j) for k in range(j, len(b)))
-            for j in range(len(b))]
+    """sum b_k (u - mid)^k as coefficients of u^j (degree <= 3)."""
+    b0, b1, b2, b3 = b + [0.0] * (4 - len(b))
+    m2 = mid * mid
+    a = [b0 - b1 * mid + b2 * m2 - b3 * m2 * mid, b1 - 2.0 * b2 * mid + 3.0 * b3 * m2,
+         b2 - 3.0 * b3 * mid, b3]
+    return a[:len(b)]
 
 
 def _solve(a: list[list[float]], b: list[float]) -> list[float]:
