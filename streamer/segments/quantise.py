@@ -15,8 +15,6 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
-import numpy as np
-
 from firmware_protocol.segments import MAX_SHIFT, OUT_SHIFT, Piece
 
 HEADROOM_LOG2 = 30  # |h_j|, |h_j * u| < 2**30 by the float bound
@@ -43,18 +41,32 @@ def quantise(coeffs_u: Sequence[float], length: int) -> Piece | None:
 
 
 def _shift_caps(coeffs_u: Sequence[float], length: int) -> list[int]:
-    """cap_j: the largest S_j with max_u max(|H_j(u)|, |H_j(u) u|) * 2^S_j < 2^HEADROOM_LOG2."""
+    """cap_j: the largest S_j with max_u max(|H_j(u)|, |H_j(u) u|) * 2^S_j < 2^HEADROOM_LOG2.
+
+    Over the integer ticks that max is ``max(|a_j|, max |u H_j(u)|)`` (u >= 1 makes the product the
+    larger), bounded here by the max of the polynomial u H_j(u) over the real interval [0, L-1]."""
     degree = len(coeffs_u) - 1
     caps = [OUT_SHIFT] * (degree + 1)
-    if degree == 0:
-        return caps
-    u = np.arange(length, dtype=np.float64)
-    h = np.full(length, float(coeffs_u[degree]))
-    for j in range(degree, 0, -1):
-        bound = float(np.max(np.abs(h) * np.maximum(u, 1.0)))
-        caps[j] = _cap(bound)
-        h = coeffs_u[j - 1] + u * h
+    for j in range(1, degree + 1):
+        product = [0.0, *coeffs_u[j:]]  # u H_j(u) = a_j u + a_(j+1) u^2 + ...
+        caps[j] = _cap(max(abs(float(coeffs_u[j])), _abs_max(product, float(length - 1))))
     return caps
+
+
+def _abs_max(coeffs: Sequence[float], hi: float) -> float:
+    """max |sum c_k u^k| for u in [0, hi] (degree <= 3): the ends and the real critical points."""
+    points = [0.0, hi]
+    d = [k * c for k, c in enumerate(coeffs)][1:]  # the derivative's coefficients
+    d += [0.0] * (3 - len(d))
+    if d[2] != 0.0:
+        disc = d[1] * d[1] - 4.0 * d[2] * d[0]
+        if disc >= 0.0:
+            root = math.sqrt(disc)
+            points += [(-d[1] + root) / (2.0 * d[2]), (-d[1] - root) / (2.0 * d[2])]
+    elif d[1] != 0.0:
+        points.append(-d[0] / d[1])
+    values = [abs(sum(c * u ** k for k, c in enumerate(coeffs))) for u in points if 0.0 <= u <= hi]
+    return max(values) * (1.0 + 1e-9)
 
 
 def _cap(bound: float) -> int:
