@@ -108,31 +108,37 @@ def piece_from_words(words: Sequence[int], at: int = 0) -> tuple[Piece, int]:
     return Piece(length, coeffs, shifts), at + 2 + degree
 
 
+_U64 = np.arange(MAX_PIECE_TICKS, dtype=np.int64)
+
+
 def piece_values(piece: Piece) -> np.ndarray:
     """The piece's value at each of its ticks (int64 array), computed exactly as the firmware does.
 
     Raises :class:`SegmentOverflow` (naming the tick and the step) if any product or sum leaves
     int32: a returned array is the proof that the 32-bit evaluation is exact at every tick.
     """
-    u = np.arange(piece.length, dtype=np.int64)
+    u = _U64[:piece.length]
+    steps = np.empty((2 * piece.degree, piece.length), dtype=np.int64)  # every h_j * u and h_(j-1)
     h = np.full(piece.length, piece.coeffs[-1], dtype=np.int64)
-    for j in range(piece.degree, 0, -1):
-        h = h * u
-        _check32(h, piece, f"h{j} * u")
-        h >>= piece.shifts[j - 1]  # numpy's >> on signed integers is the floor shift
+    for i, j in enumerate(range(piece.degree, 0, -1)):
+        np.multiply(h, u, out=steps[2 * i])
+        h = steps[2 * i + 1]
+        np.right_shift(steps[2 * i], piece.shifts[j - 1], out=h)  # the floor shift
         h += piece.coeffs[j - 1]
-        _check32(h, piece, f"h{j - 1}")
-    np.right_shift(h, OUT_SHIFT, out=h)
-    return np.clip(h, -32768, 32767)
+    if steps.size and (np.minimum.reduce(steps, axis=None) < INT32_MIN
+                       or np.maximum.reduce(steps, axis=None) > INT32_MAX):
+        _overflow(steps, piece)
+    return np.clip(h >> OUT_SHIFT, -32768, 32767)
 
 
-def _check32(values: np.ndarray, piece: Piece, step: str) -> None:
-    if np.minimum.reduce(values) >= INT32_MIN and np.maximum.reduce(values) <= INT32_MAX:
-        return
-    bad = np.flatnonzero((values < INT32_MIN) | (values > INT32_MAX))
-    if bad.size:
-        raise SegmentOverflow(f"{step} = {int(values[bad[0]])} leaves int32 at tick {int(bad[0])} "
-                              f"of a degree-{piece.degree} piece of {piece.length} ticks")
+def _overflow(steps: np.ndarray, piece: Piece) -> None:
+    for i, row in enumerate(steps):
+        bad = np.flatnonzero((row < INT32_MIN) | (row > INT32_MAX))
+        if bad.size:
+            j = piece.degree - i // 2
+            step = f"h{j} * u" if i % 2 == 0 else f"h{j - 1}"
+            raise SegmentOverflow(f"{step} = {int(row[bad[0]])} leaves int32 at tick {int(bad[0])} "
+                                  f"of a degree-{piece.degree} piece of {piece.length} ticks")
 
 
 def eval_words(piece: Sequence[int], u: int) -> int:

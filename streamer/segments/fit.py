@@ -24,7 +24,7 @@ import numpy as np
 from firmware_protocol.segments import (MAX_DEGREE, MAX_PIECE_TICKS, Piece, SegmentOverflow,
                                         body_words, evaluate, piece_values)
 
-from .lsq import fit_pinned, fit_window, lower_degree_bounds, window_error
+from .lsq import GramFit, fit_pinned, gram_fit
 from .quantise import quantise
 
 FIT_TOLERANCE_LSB = 1.45   # |least-squares polynomial - payload| accepted while searching
@@ -85,45 +85,73 @@ def fit_payload(payload_lsb: np.ndarray, max_degree: int = MAX_DEGREE) -> Segmen
 
 def fit_wheel(column: np.ndarray, max_degree: int = MAX_DEGREE) -> list[Piece]:
     """The pieces of one wheel's int16 column, first tick to last."""
-    exact = np.asarray(column).astype(np.int64)
-    y = exact.astype(np.float64)
+    wheel = _Wheel(np.asarray(column).astype(np.int64))
     pieces: list[Piece] = []
     start, guess = 0, FIRST_GUESS_TICKS
-    while start < len(y):
-        piece = _next_piece(y, exact, start, guess, max_degree)
+    while start < len(wheel.y):
+        piece = wheel.next_piece(start, guess, max_degree)
         pieces.append(piece)
         start += piece.length
         guess = max(piece.length, FIRST_GUESS_TICKS // 4)
     return pieces
 
 
-def _next_piece(y: np.ndarray, exact: np.ndarray, start: int, guess: int, max_degree: int) -> Piece:
-    """The longest piece of ``max_degree`` from ``start``, at the lowest degree that fits it."""
-    limit = min(len(y) - start, MAX_PIECE_TICKS)
-    length = _longest(y, start, limit, max_degree, guess)
-    bounds = lower_degree_bounds(y[start:start + length], max_degree)
-    degree = next(d for d, bound in enumerate(bounds) if bound <= FIT_TOLERANCE_LSB or d == max_degree)
-    return _exact_piece(y, exact, start, degree, length)
+class _Wheel:
+    """One column being fitted: the payload as integers and floats, and the fits of this piece's
+    search (the longest length's fit is used three times: search, degree, coefficients)."""
+
+    def __init__(self, exact: np.ndarray) -> None:
+        self.exact, self.y = exact, exact.astype(np.float64)
+        self._fits: dict[tuple[int, int], GramFit] = {}
+
+    def fit(self, start: int, length: int, degree: int) -> GramFit:
+        key = (length, degree)
+        if key not in self._fits:
+            self._fits[key] = gram_fit(self.y[start:start + length], degree)
+        return self._fits[key]
+
+    def error(self, start: int, length: int, degree: int) -> float:
+        return self.fit(start, length, degree).err
+
+    def next_piece(self, start: int, guess: int, max_degree: int) -> Piece:
+        """The longest piece of ``max_degree`` from ``start``, at the lowest degree that fits it."""
+        self._fits.clear()
+        limit = min(len(self.y) - start, MAX_PIECE_TICKS)
+        length = _longest(self, start, limit, max_degree, guess)
+        bounds = self.fit(start, length, max_degree).lower_degree_bounds(max_degree)
+        degree = next(d for d, b in enumerate(bounds) if b <= FIT_TOLERANCE_LSB or d == max_degree)
+        return self.exact_piece(start, degree, length)
+
+    def exact_piece(self, start: int, degree: int, length: int) -> Piece:
+        """The fixed-point piece at ``start``: ``length`` ticks, or fewer until it is exact within
+        MAX_ERROR_LSB with no 32-bit overflow -- and equal to the payload at the wheel's first and
+        last tick (its least-squares fit then passes through that value)."""
+        while True:
+            first, last = start == 0, start + length == len(self.y)
+            if first or last:
+                coeffs, _err = fit_pinned(self.y[start:start + length], degree, at_end=last and not first)
+            else:
+                coeffs = self.fit(start, length, degree).coefficients()
+            piece = quantise(coeffs, length)
+            if piece is not None and _acceptable(piece, self.exact[start:start + length], first, last):
+                return piece
+            length = max(1, length - max(1, length // TIGHT))
 
 
-def _error(y: np.ndarray, start: int, length: int, degree: int) -> float:
-    return window_error(y[start:start + length], degree)
-
-
-def _longest(y: np.ndarray, start: int, limit: int, degree: int, guess: int) -> int:
+def _longest(wheel: _Wheel, start: int, limit: int, degree: int, guess: int) -> int:
     """About the longest window from ``start`` (within 1/TIGHT) that ``degree`` fits: grow (x1.5)
     or shrink (x0.8, or x0.5 when far off) from ``guess`` to a bracket, then bisect."""
     good = min(degree + 1, limit)  # interpolation: always fits
     length = min(max(guess, good), limit)
     bad: int | None = None
-    err = _error(y, start, length, degree) if length > good else 0.0
+    err = wheel.error(start, length, degree) if length > good else 0.0
     if err > FIT_TOLERANCE_LSB:
         bad = length
         while True:
             length = max(good, int(bad * (SHRINK_FAR if err > 2 * FIT_TOLERANCE_LSB else SHRINK)))
             if length <= good:
                 break
-            err = _error(y, start, length, degree)
+            err = wheel.error(start, length, degree)
             if err <= FIT_TOLERANCE_LSB:
                 good = length
                 break
@@ -132,34 +160,17 @@ def _longest(y: np.ndarray, start: int, limit: int, degree: int, guess: int) -> 
         good = length
         while good < limit:
             length = min(limit, int(good * GROW) + 1)
-            if _error(y, start, length, degree) > FIT_TOLERANCE_LSB:
+            if wheel.error(start, length, degree) > FIT_TOLERANCE_LSB:
                 bad = length
                 break
             good = length
     while bad is not None and bad - good > max(1, good // TIGHT):
         mid = (good + bad) // 2
-        if _error(y, start, mid, degree) <= FIT_TOLERANCE_LSB:
+        if wheel.error(start, mid, degree) <= FIT_TOLERANCE_LSB:
             good = mid
         else:
             bad = mid
     return good
-
-
-def _exact_piece(y: np.ndarray, exact: np.ndarray, start: int, degree: int, length: int) -> Piece:
-    """The fixed-point piece at ``start``: ``length`` ticks, or fewer until it is exact within
-    MAX_ERROR_LSB with no 32-bit overflow -- and equal to the payload at the wheel's first and last
-    tick (its least-squares fit then passes through that value)."""
-    while True:
-        first, last = start == 0, start + length == len(y)
-        window = y[start:start + length]
-        if first or last:
-            coeffs, _err = fit_pinned(window, degree, at_end=last and not first)
-        else:
-            coeffs, _err = fit_window(window, degree)
-        piece = quantise(coeffs, length)
-        if piece is not None and _acceptable(piece, exact[start:start + length], first, last):
-            return piece
-        length = max(1, length - max(1, length // TIGHT))
 
 
 def _acceptable(piece: Piece, target: np.ndarray, first: bool, last: bool) -> bool:

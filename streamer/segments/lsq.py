@@ -13,6 +13,8 @@ fitted pieces do not move by an ulp with the BLAS build (``np.linalg`` and float
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 from firmware_protocol.segments import MAX_PIECE_TICKS
@@ -22,11 +24,41 @@ _POWERS = np.vstack([_U ** 0, _U, _U * _U, _U * _U * _U])  # u^k, exact in float
 _POWERS.setflags(write=False)
 
 
+class GramFit(NamedTuple):
+    """A least-squares fit: Gram coefficients g, the same polynomial as sum b_k v^k, max error."""
+
+    length: int
+    g: list[float]
+    b: list[float]
+    err: float
+
+    def coefficients(self) -> list[float]:
+        """a0..a_d in the local tick u."""
+        return _uncentred(self.b, (self.length - 1) / 2.0)
+
+    def lower_degree_bounds(self, degree: int) -> list[float]:
+        """For d = 0 .. degree: an upper bound of the max error of the degree-d least-squares fit
+        (the Gram expansion truncated: the triangle inequality)."""
+        n, m = float(self.length), (self.length - 1) / 2.0
+        beta = max((3.0 * n * n - 7.0) / 20.0, 0.0)
+        peaks = [1.0, m, max(m * m - (n * n - 1.0) / 12.0, (n * n - 1.0) / 12.0),
+                 max(abs(m ** 3 - beta * m), 2.0 * (beta / 3.0) ** 1.5)]  # max |P_k| on the grid
+        bounds = [self.err] * len(self.g)
+        for d in range(len(self.g) - 2, -1, -1):
+            bounds[d] = bounds[d + 1] + abs(self.g[d + 1]) * peaks[d + 1]
+        return bounds + [self.err] * (degree + 1 - len(self.g))
+
+
+def gram_fit(y: np.ndarray, degree: int) -> GramFit:
+    """The least-squares fit of degree ``min(degree, len(y) - 1)`` to ``y`` (float64)."""
+    return GramFit(len(y), *_fit(y, degree))
+
+
 def fit_window(y: np.ndarray, degree: int) -> tuple[list[float], float]:
     """(a0..a_d in the local tick u, max |p(u) - y(u)|) of the least-squares fit of degree
     ``min(degree, len(y) - 1)`` to ``y`` (float64)."""
-    _g, b, err = _fit(y, degree)
-    return _uncentred(b, (len(y) - 1) / 2.0), err
+    fit = gram_fit(y, degree)
+    return fit.coefficients(), fit.err
 
 
 def fit_pinned(y: np.ndarray, degree: int, at_end: bool) -> tuple[list[float], float]:
@@ -65,17 +97,8 @@ def window_error(y: np.ndarray, degree: int) -> float:
 
 
 def lower_degree_bounds(y: np.ndarray, degree: int) -> list[float]:
-    """For d = 0 .. degree: an upper bound of the max error of the degree-d least-squares fit,
-    from the degree-``degree`` fit alone (the Gram expansion truncated: the triangle inequality)."""
-    g, _b, err = _fit(y, degree)
-    n, m = float(len(y)), (len(y) - 1) / 2.0
-    beta = max((3.0 * n * n - 7.0) / 20.0, 0.0)
-    peaks = [1.0, m, max(m * m - (n * n - 1.0) / 12.0, (n * n - 1.0) / 12.0),
-             max(abs(m ** 3 - beta * m), 2.0 * (beta / 3.0) ** 1.5)]  # max |P_k| on the grid
-    bounds = [err] * len(g)
-    for d in range(len(g) - 2, -1, -1):
-        bounds[d] = bounds[d + 1] + abs(g[d + 1]) * peaks[d + 1]
-    return bounds + [err] * (degree + 1 - len(g))
+    """:meth:`GramFit.lower_degree_bounds` of the degree-``degree`` fit to ``y``."""
+    return gram_fit(y, degree).lower_degree_bounds(degree)
 
 
 def _fit(y: np.ndarray, degree: int) -> tuple[list[float], list[float], float]:
