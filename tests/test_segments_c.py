@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from firmware_protocol.segdumps import SegmentsDump, body_crc32, segments_bin, segments_c_header
+from firmware_protocol.segments import WheelCursor
 from streamer.mission import load_mission
 from streamer.segments import SegmentFit, fit_payload
 from streamer.tablebuild import build_table
@@ -89,6 +90,26 @@ def test_the_c_evaluator_gives_the_python_values_at_every_tick(tmp_path: Path, n
     output_crc = zlib.crc32(expected.astype("<i2").tobytes())
     assert first == ["check", "1", "start", "0", "crc", f"0x{body_crc32(dump.body):08x}",
                      "output", f"0x{output_crc:08x}"]
+
+
+def test_a_wheel_cursor_fed_piece_by_piece_with_gaps_is_the_python_cursor(tmp_path: Path) -> None:
+    dump, fit = dump_of(example_payload("table2"))
+    (tmp_path / "omni_segments_table.h").write_text(header_of(dump))
+    exe = build(tmp_path, [C_DIR / "test_segments.c"], "segments")
+    for wheel, pieces in enumerate(fit.wheels):
+        proc = run(exe, "cursor", str(wheel))
+        assert proc.returncode == 0 and proc.stdout.endswith("end\n"), proc.stderr
+        cursor, expected = WheelCursor(), []
+        for index, piece in enumerate(pieces):
+            cursor.load(piece.words())
+            ended = False
+            while not ended:
+                value, ended = cursor.tick()
+                expected.append(value)
+            cursor.load(None)
+            expected += [cursor.tick()[0] for _ in range(index % 3)]  # held while no piece
+        assert [int(v) for v in proc.stdout.split()[:-1]] == expected
+        assert len(expected) == fit.rows + sum(i % 3 for i in range(len(pieces)))
 
 
 def test_the_boot_check_catches_an_edited_word(tmp_path: Path) -> None:

@@ -7,6 +7,9 @@
  *                                (ticks played) and the values held after the end
  *   test_segments player STOP    the player from standstill, stopped at tick STOP (-1: never): one
  *                                line per tick "tick state out0 out1 ..." until DONE
+ *   test_segments cursor W       wheel W's pieces fed one by one to an omni_seg_wheel_t, with
+ *                                (piece index % 3) ticks of no piece (hold) after each: one value
+ *                                per line, then "end" (the seam a queue of received pieces uses)
  * Exit status 0, or 1 when the CRC check or the start fails.
  */
 #include <stdio.h>
@@ -61,8 +64,42 @@ static int player(long stop_tick)
     return p.state == OMNI_TABLE_PLAYER_DONE ? 0 : 1;
 }
 
+static int cursor(unsigned wheel)
+{
+    const uint32_t *at = omni_segments;
+    omni_seg_wheel_t w;
+    uint32_t count;
+    int16_t v;
+    for (unsigned i = 0u; i < wheel; ++i) {   /* skip the wheels before */
+        count = *at++;
+        for (uint32_t p = 0u; p < count; ++p) {
+            at += omni_seg_piece_words(*at);
+        }
+    }
+    count = *at++;
+    memset(&w, 0, sizeof w);
+    for (uint32_t p = 0u; p < count; ++p) {
+        omni_seg_wheel_load(&w, at);
+        while (!omni_seg_wheel_tick(&w, &v)) {
+            printf("%d\n", v);
+        }
+        printf("%d\n", v);   /* the piece's last tick */
+        omni_seg_wheel_load(&w, NULL);
+        for (uint32_t gap = 0u; gap < p % 3u; ++gap) {
+            (void)omni_seg_wheel_tick(&w, &v);
+            printf("%d\n", v);
+        }
+        at += omni_seg_piece_words(*at);
+    }
+    printf("end\n");
+    return 0;
+}
+
 int main(int argc, char **argv)
 {
+    if (argc > 2 && strcmp(argv[1], "cursor") == 0) {
+        return cursor((unsigned)strtoul(argv[2], NULL, 10));
+    }
     if (argc > 1 && strcmp(argv[1], "player") == 0) {
         return player(argc > 2 ? strtol(argv[2], NULL, 10) : -1L);
     }
