@@ -55,18 +55,20 @@ def _shift_caps(coeffs_u: Sequence[float], length: int) -> list[int]:
 
 def _abs_max(coeffs: Sequence[float], hi: float) -> float:
     """max |sum c_k u^k| for u in [0, hi] (degree <= 3): the ends and the real critical points."""
+    c0, c1, c2, c3 = (list(coeffs) + [0.0, 0.0, 0.0])[:4]
     points = [0.0, hi]
-    d = [k * c for k, c in enumerate(coeffs)][1:]  # the derivative's coefficients
-    d += [0.0] * (3 - len(d))
-    if d[2] != 0.0:
-        disc = d[1] * d[1] - 4.0 * d[2] * d[0]
+    if c3 != 0.0:  # p' = c1 + 2 c2 u + 3 c3 u^2
+        disc = 4.0 * c2 * c2 - 12.0 * c3 * c1
         if disc >= 0.0:
             root = math.sqrt(disc)
-            points += [(-d[1] + root) / (2.0 * d[2]), (-d[1] - root) / (2.0 * d[2])]
-    elif d[1] != 0.0:
-        points.append(-d[0] / d[1])
-    values = [abs(sum(c * u ** k for k, c in enumerate(coeffs))) for u in points if 0.0 <= u <= hi]
-    return max(values) * (1.0 + 1e-9)
+            points += [(-2.0 * c2 + root) / (6.0 * c3), (-2.0 * c2 - root) / (6.0 * c3)]
+    elif c2 != 0.0:
+        points.append(-c1 / (2.0 * c2))
+    best = 0.0
+    for u in points:
+        if 0.0 <= u <= hi:
+            best = max(best, abs(((c3 * u + c2) * u + c1) * u + c0))
+    return best * (1.0 + 1e-9)
 
 
 def _cap(bound: float) -> int:
