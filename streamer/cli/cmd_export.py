@@ -125,7 +125,7 @@ def run(args: argparse.Namespace) -> int:
     if moving and args.format != "csv":
         values = ", ".join(f"w{i} = {v}" for i, v in moving)
         print(f"warning: {args.table}: the last row is not zero ({values} LSB): firmware that "
-              f"plays this table must ramp to zero after it (the c-header player does)",
+              f"plays this table must ramp to zero after it (the c-header and c-segments players do)",
               file=sys.stderr)
     if fit is not None:
         print(f"wrote {args.output} ({args.format}, {table.rows} rows x {table.n_wheels} wheels as "
