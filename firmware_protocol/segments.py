@@ -128,7 +128,10 @@ def piece_values(piece: Piece) -> np.ndarray:
     if steps.size and (np.minimum.reduce(steps, axis=None) < INT32_MIN
                        or np.maximum.reduce(steps, axis=None) > INT32_MAX):
         _overflow(steps, piece)
-    return np.clip(h >> OUT_SHIFT, -32768, 32767)
+    out = h >> OUT_SHIFT
+    np.minimum(out, 32767, out=out)  # saturate_int16 (np.clip does the same, slower)
+    np.maximum(out, -32768, out=out)
+    return out
 
 
 def _overflow(steps: np.ndarray, piece: Piece) -> None:
@@ -198,10 +201,40 @@ def parse_body(words: Sequence[int], wheels: int, rows: int) -> list[list[Piece]
     return out
 
 
+def run_values(pieces: Sequence[Piece]) -> tuple[np.ndarray, np.ndarray]:
+    """One wheel's run of pieces evaluated at every tick at once, as :func:`piece_values` would
+    piece by piece: (int64 values of every tick, per piece whether a step left int32)."""
+    lengths = np.array([p.length for p in pieces], dtype=np.int64)
+    firsts = np.concatenate([[0], np.cumsum(lengths)[:-1]])
+    u = np.arange(int(lengths.sum()), dtype=np.int64) - np.repeat(firsts, lengths)
+    table = np.zeros((len(pieces), 7), dtype=np.int64)  # C0..C3, k1..k3; unused = 0
+    for i, p in enumerate(pieces):
+        table[i, :len(p.coeffs)] = p.coeffs
+        table[i, 4:4 + len(p.shifts)] = p.shifts
+    per_tick = np.repeat(table, lengths, axis=0).T
+    h = per_tick[3].copy()  # a zero top coefficient stays zero: a lower degree is the same sum
+    bad = np.zeros(u.size, dtype=bool)
+    for j in (3, 2, 1):
+        h *= u
+        bad |= (h < INT32_MIN) | (h > INT32_MAX)
+        h >>= per_tick[3 + j]
+        h += per_tick[j - 1]
+        bad |= (h < INT32_MIN) | (h > INT32_MAX)
+    h >>= OUT_SHIFT
+    np.minimum(h, 32767, out=h)
+    np.maximum(h, -32768, out=h)
+    return h, np.logical_or.reduceat(bad, firsts) if len(pieces) else np.zeros(0, dtype=bool)
+
+
 def evaluate(wheels: Sequence[Sequence[Piece]]) -> np.ndarray:
-    """(rows, wheels) int16: every tick of every wheel, exact (raises SegmentOverflow as
-    :func:`piece_values`)."""
-    columns = [np.concatenate([piece_values(p) for p in pieces]) for pieces in wheels]
+    """(rows, wheels) int16: every tick of every wheel, exact; raises :class:`SegmentOverflow`
+    when a step of a piece leaves int32 (naming it, as :func:`piece_values` does)."""
+    columns = []
+    for pieces in wheels:
+        values, overflow = run_values(pieces)
+        if overflow.any():
+            piece_values(pieces[int(np.argmax(overflow))])  # raises, naming the tick and step
+        columns.append(values)
     return np.column_stack(columns).astype(np.int16)
 
 

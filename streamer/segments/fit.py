@@ -2,14 +2,15 @@
 
 For each wheel, from its first tick on, the fitter takes the longest cubic whose least-squares fit
 stays within :data:`FIT_TOLERANCE_LSB` of the payload (found by growing and bisecting the length
-from the previous piece's, to within 1/32), stored at the lowest degree that fits the same ticks
-(a flat stretch costs 8 bytes, not 20).  The piece is then made fixed point (:mod:`.quantise`) and
-evaluated exactly as the firmware will (:func:`firmware_protocol.segments.piece_values`, which also
-proves that no 32-bit step overflows); if any tick misses the payload by more than 1 LSB, or a step
-would overflow, the piece is shortened and tried again.  A one-tick piece is exact, so the fit
-always ends.  The first and the last value of every wheel are the payload's exactly (a table that
-starts or ends at rest still does).  Rows that are not smooth (joints between planned segments, the ramps) simply get
-shorter pieces.
+from the previous piece's, to within 1/16), stored at the lowest degree that fits the same ticks
+(a flat stretch costs 8 bytes, not 20), and makes it fixed point (:mod:`.quantise`).  Then all of
+the wheel's pieces are evaluated at every tick exactly as the firmware will
+(:func:`firmware_protocol.segments.run_values`, which also proves that no 32-bit step overflows);
+a piece that misses the payload by more than 1 LSB, or would overflow, is replaced by shorter ones
+over the same ticks, each checked the same way.  A one-tick piece is exact, so the fit always ends.
+The first and the last value of every wheel are the payload's exactly (a table that starts or ends
+at rest still does).  Rows that are not smooth (joints between planned segments, the ramps) simply
+get shorter pieces.
 
 Why 1.45 LSB for the float fit: the firmware rounds the polynomial, so a value within 1.5 of the
 payload's integer gives an output within 1 LSB; 0.05 LSB is left for the fixed-point arithmetic.
@@ -22,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from firmware_protocol.segments import (MAX_DEGREE, MAX_PIECE_TICKS, Piece, SegmentOverflow,
-                                        body_words, evaluate, piece_values)
+                                        body_words, evaluate, piece_values, run_values)
 
 from .lsq import GramFit, fit_pinned, gram_fit
 from .quantise import quantise
@@ -84,7 +85,9 @@ def fit_payload(payload_lsb: np.ndarray, max_degree: int = MAX_DEGREE) -> Segmen
 
 
 def fit_wheel(column: np.ndarray, max_degree: int = MAX_DEGREE) -> list[Piece]:
-    """The pieces of one wheel's int16 column, first tick to last."""
+    """The pieces of one wheel's int16 column, first tick to last: found greedily, then all
+    evaluated at once exactly as the firmware will, and any piece that misses (rare: the float fit
+    leaves 0.05 LSB for the fixed point) replaced by shorter ones covering the same ticks."""
     wheel = _Wheel(np.asarray(column).astype(np.int64))
     pieces: list[Piece] = []
     start, guess = 0, FIRST_GUESS_TICKS
@@ -93,7 +96,7 @@ def fit_wheel(column: np.ndarray, max_degree: int = MAX_DEGREE) -> list[Piece]:
         pieces.append(piece)
         start += piece.length
         guess = max(piece.length, FIRST_GUESS_TICKS // 4)
-    return pieces
+    return wheel.verified(pieces)
 
 
 class _Wheel:
@@ -114,13 +117,55 @@ class _Wheel:
         return self.fit(start, length, degree).err
 
     def next_piece(self, start: int, guess: int, max_degree: int) -> Piece:
-        """The longest piece of ``max_degree`` from ``start``, at the lowest degree that fits it."""
+        """The longest piece of ``max_degree`` from ``start``, at the lowest degree that fits it,
+        in fixed point (checked tick by tick later, by :meth:`verified`; the wheel's first and last
+        piece, fitted through its end value, now)."""
         self._fits.clear()
         limit = min(len(self.y) - start, MAX_PIECE_TICKS)
         length = _longest(self, start, limit, max_degree, guess)
         bounds = self.fit(start, length, max_degree).lower_degree_bounds(max_degree)
         degree = next(d for d, b in enumerate(bounds) if b <= FIT_TOLERANCE_LSB or d == max_degree)
-        return self.exact_piece(start, degree, length)
+        if start == 0 or start + length == len(self.y):  # pinned: shorten it here, not split it
+            return self.exact_piece(start, degree, length)
+        while True:
+            piece = self.fixed_point(start, degree, length)
+            if piece is not None:
+                return piece
+            length = max(1, length - max(1, length // TIGHT))
+
+    def fixed_point(self, start: int, degree: int, length: int) -> Piece | None:
+        """The quantised least-squares piece (through the first or last value when it holds one)."""
+        first, last = start == 0, start + length == len(self.y)
+        if first or last:
+            coeffs, _err = fit_pinned(self.y[start:start + length], degree, at_end=last and not first)
+        else:
+            coeffs = self.fit(start, length, degree).coefficients()
+        return quantise(coeffs, length)
+
+    def verified(self, pieces: list[Piece]) -> list[Piece]:
+        """``pieces`` with every one that overflows, misses by more than MAX_ERROR_LSB or misses the
+        wheel's first or last value replaced by exact shorter pieces over the same ticks."""
+        values, overflow = run_values(pieces)
+        lengths = np.array([p.length for p in pieces])
+        firsts = np.concatenate([[0], np.cumsum(lengths)[:-1]])
+        miss = np.maximum.reduceat(np.abs(values - self.exact), firsts) > MAX_ERROR_LSB
+        bad = overflow | miss
+        bad[0] |= values[0] != self.exact[0]
+        bad[-1] |= values[-1] != self.exact[-1]
+        out: list[Piece] = []
+        for piece, start, wrong in zip(pieces, firsts.tolist(), bad.tolist()):
+            out += self.exact_cover(start, piece.length, piece.degree) if wrong else [piece]
+        return out
+
+    def exact_cover(self, start: int, length: int, degree: int) -> list[Piece]:
+        """Pieces over exactly [start, start + length), each checked at every tick."""
+        end, out = start + length, []
+        while start < end:
+            self._fits.clear()
+            piece = self.exact_piece(start, degree, end - start)
+            out.append(piece)
+            start += piece.length
+        return out
 
     def exact_piece(self, start: int, degree: int, length: int) -> Piece:
         """The fixed-point piece at ``start``: ``length`` ticks, or fewer until it is exact within
@@ -128,11 +173,7 @@ class _Wheel:
         last tick (its least-squares fit then passes through that value)."""
         while True:
             first, last = start == 0, start + length == len(self.y)
-            if first or last:
-                coeffs, _err = fit_pinned(self.y[start:start + length], degree, at_end=last and not first)
-            else:
-                coeffs = self.fit(start, length, degree).coefficients()
-            piece = quantise(coeffs, length)
+            piece = self.fixed_point(start, degree, length)
             if piece is not None and _acceptable(piece, self.exact[start:start + length], first, last):
                 return piece
             length = max(1, length - max(1, length // TIGHT))

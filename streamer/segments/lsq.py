@@ -5,9 +5,10 @@ On the uniform grid u = 0 .. L-1 the discrete Chebyshev (Gram) polynomials in v 
     P0 = 1,  P1 = v,  P2 = v^2 - (L^2-1)/12,  P3 = v^3 - v (3L^2-7)/20
 
 are orthogonal, so the least-squares coefficient of each is one projection, ``sum(y P_k) / |P_k|^2``,
-with no system to solve.  The sums ``sum(y u^k)`` come from one product with precomputed rows of
-u^k (then re-centred in Python: the cancellation costs ~1e-9 LSB), and the fitted values from one
-more: a trial length costs a handful of numpy calls.  The same elementwise operations in the same order on every machine: the
+with no system to solve.  The sums ``sum(y u^k)`` come from one ``einsum`` with precomputed rows
+of u^k (then re-centred in Python: the cancellation costs ~1e-9 LSB), and the fitted values from
+one more: a trial length costs a handful of numpy calls.  ``einsum`` without ``optimize`` runs
+numpy's own loops, not BLAS.  The same elementwise operations in the same order on every machine: the
 fitted pieces do not move by an ulp with the BLAS build (``np.linalg`` and float ``@`` would).
 """
 
@@ -106,7 +107,7 @@ def _fit(y: np.ndarray, degree: int) -> tuple[list[float], list[float], float]:
     length = len(y)
     degree = min(degree, length - 1)
     powers = _POWERS[:degree + 1, :length]
-    raw = np.add.reduce(powers * y, axis=1).tolist()  # sum y u^k
+    raw = np.einsum("kl,l->k", powers, y, optimize=False).tolist()  # sum y u^k (no BLAS)
     mid = (length - 1) / 2.0
     s0, s1, s2, s3 = raw + [0.0] * (3 - degree)
     m2 = mid * mid
@@ -115,7 +116,7 @@ def _fit(y: np.ndarray, degree: int) -> tuple[list[float], list[float], float]:
     g = _gram_coefficients(centred, length, degree)
     b = _centred(g, length)
     a = np.array(_uncentred(b, mid))
-    residual = np.add.reduce(powers * a[:, None], axis=0)
+    residual = np.einsum("k,kl->l", a, powers, optimize=False)
     residual -= y
     return g, b, max(float(np.maximum.reduce(residual)), -float(np.minimum.reduce(residual)))
 
