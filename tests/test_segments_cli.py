@@ -68,7 +68,7 @@ def test_a_moving_end_is_warned_about_as_for_rows(tmp_path: Path) -> None:
 @pytest.mark.parametrize("fmt", ["c-segments", "bin-segments"])
 def test_a_corrupted_table_is_refused_and_nothing_written(table3_file: Path, tmp_path: Path, fmt: str) -> None:
     bad = corrupt_copy(table3_file, tmp_path / "bad.npz")
-    out = tmp_path / "out"
+    out = tmp_path / ("out.h" if fmt == "c-segments" else "out.bin")
     assert_bad_input(run_cli("export", bad, "--format", fmt, "-o", out), "bad.npz", "meta.crc32")
     assert not out.exists() and leftovers(tmp_path) == []
 
