@@ -47,11 +47,17 @@ def test_bench_planner_small(tmp_path: Path) -> None:
     assert report["table3"]["rows"] == 10705
     assert set(report["targets"]) == {"plan_ik_rows_per_s", "speedup_vs_baseline", "table3_s",
                                       "memory_over_table", "first_frame_s", "frames_over_table",
-                                      "fastest_over_paper"}
+                                      "fastest_over_paper", "segments_x_smaller_table3",
+                                      "segments_fit_over_build"}
     fastest = report["fastest"]
     assert fastest["paper_duration_s"] == pytest.approx(10.7031, abs=1e-4)
     assert 0 < fastest["fastest_duration_s"] < fastest["paper_duration_s"]
     assert fastest["plan_ratio"] > 0 and "speed = \"fastest\" vs the paper's law" in proc.stdout
+    segments = {s["case"]: s for s in report["segments"]}
+    assert set(segments) == {"table3", "fig2", "table2"} and "x_smaller" in proc.stdout
+    for s in report["segments"]:  # the fit is checked against its table before it is timed
+        assert s["max_error_lsb"] <= 1 and s["bytes"] * s["x_smaller"] == pytest.approx(s["rows_bytes"])
+        assert s["pieces"] == sum(s["degrees"]) and s["fit_s"] > 0 and s["build_s"] > 0
     assert [f["rows"] for f in report["first_frame"]] == [10705, 2000]
     assert all(f["first_frame_s"] > 0 for f in report["first_frame"])
 
