@@ -220,6 +220,22 @@ def reaper():
 
 
 @pytest.fixture()
+def pty_pair(tmp_path: Path, socat_tool: str):
+    """Two linked ptys (socat), as paths: (emulator side, streamer side).  Unlike ``pty_links`` the
+    pair outlives the emulator, as a UART outlives a resetting MCU: the restart tests need it."""
+    a, b = tmp_path / "pty-emulator", tmp_path / "pty-streamer"
+    proc = subprocess.Popen([socat_tool, f"pty,raw,echo=0,link={a}", f"pty,raw,echo=0,link={b}"],
+                            stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 30
+    while not (a.exists() and b.exists()):
+        assert time.monotonic() < deadline and proc.poll() is None, "socat did not start"
+        time.sleep(0.02)
+    yield str(a), str(b)
+    proc.terminate()
+    proc.wait(timeout=30)
+
+
+@pytest.fixture()
 def pty_links(tmp_path: Path) -> tuple[list[str], list[str]]:
     """(the emulator's link options, the streamer's) over a real pty: ``emulate --pty PATH``
     opens the pty and links PATH to the end the streamer opens (``--serial PATH``)."""

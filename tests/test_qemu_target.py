@@ -13,7 +13,6 @@ from __future__ import annotations
 import os
 import re
 import signal
-import subprocess
 import time
 from pathlib import Path
 
@@ -22,7 +21,7 @@ import pytest
 
 from tests.emulator_support import (Trace, assert_no_step, assert_states_are_consistent,
                                     read_trace, start_streamer, summary_counts, wait_streaming)
-from tests.emulator_support import reaper  # noqa: F401 (fixture)
+from tests.emulator_support import pty_pair, reaper  # noqa: F401 (fixtures)
 from tests.hoststream import short_table
 from tests.qemu_support import ACCEL_STEP_100HZ, RATE_HZ, Ended, QemuRun, gone
 
@@ -32,20 +31,6 @@ ERRORS = ("crc", "missing", "bad_frame", "serial", "wrong_count", "rejected_rows
           "seq_gaps", "duplicates", "holes", "underruns", "config_errors", "link errors",
           "dropped rows", "watchdog trips")
 
-
-@pytest.fixture()
-def pty_pair(tmp_path: Path, socat_tool: str):
-    """Two linked ptys (socat), as paths: (emulator side, streamer side): a --serial device."""
-    a, b = tmp_path / "pty-emulator", tmp_path / "pty-streamer"
-    proc = subprocess.Popen([socat_tool, f"pty,raw,echo=0,link={a}", f"pty,raw,echo=0,link={b}"],
-                            stderr=subprocess.DEVNULL)
-    deadline = time.monotonic() + 30
-    while not (a.exists() and b.exists()):
-        assert time.monotonic() < deadline and proc.poll() is None, "socat did not start"
-        time.sleep(0.02)
-    yield str(a), str(b)
-    proc.terminate()
-    proc.wait(timeout=30)
 
 
 @pytest.fixture(scope="module")

@@ -104,7 +104,6 @@ def test_a_compiler_without_a_barrier_must_define_one(tmp_path):
     assert "OMNI_RX_BARRIER" not in proc.stderr
 
 
-@pytest.mark.skipif(not m32_available(), reason="gcc -m32 needs gcc-multilib")
 def test_m32(tmp_path):
     require_m32()
     compile_ok(["gcc", "-m32", "-std=c99", *STRICT, INCLUDE, str(DRIVER), "-o", str(tmp_path / "driver32")])
