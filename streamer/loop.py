@@ -3,8 +3,11 @@
 Every frame is precomputed by the protocol adapter before the first tick.  Tick
 k is due at the absolute deadline ``start + k * period`` on a monotonic clock
 (``time.perf_counter_ns`` = CLOCK_MONOTONIC); the loop sleeps until ``spin_ns``
-before it (in slices of at most ``SLEEP_SLICE_NS``, so a stop request is seen
-within 5 ms whatever the rate) and spins the rest.  A late table tick sends the
+before it with an absolute sleep (``clock_nanosleep(TIMER_ABSTIME)``, in slices of
+at most ``SLEEP_SLICE_NS``, so a stop request is seen within 5 ms whatever the
+rate) and spins the rest, a few tens of microseconds.  While it runs, the thread's
+timer slack is 1 ns (the kernel's 50 us default would let each wake-up come late
+by as much); the previous slack is put back when ``run`` returns.  A late table tick sends the
 row for the current time and counts the rows it skipped; it never bursts stale
 rows, and no two ticks go out less than half a period apart: the earliest time
 for the next tick is half a period after the clock read taken once the previous
@@ -17,8 +20,9 @@ the ramp to zero at the same rate, then the STOP ticks.  The ramp never skips: a
 late ramp tick moves the rest of the ramp later, so every step stays within
 ``max_wheel_accel / rate`` however late the host is.  ``run`` installs the
 signal guard itself (SIGINT, SIGTERM, SIGHUP, SIGQUIT) and restores the previous
-handlers after.  ``clock_ns`` and ``sleep_s`` are parameters so tests can drive
-the loop with a fake clock.
+handlers after.  ``clock_ns`` and ``sleep_s`` (a relative sleep) or
+``sleep_until_ns`` (an absolute one) are parameters so tests can drive the loop
+with a fake clock.
 
 Per tick the loop stores three integers into preallocated arrays (the index of
 the tick sent, its send time, its lateness) and nothing else (the clock read
@@ -30,6 +34,7 @@ read those arrays from other threads or after the stream (``Streamer.phases``,
 
 from __future__ import annotations
 
+import contextlib
 import gc
 import time
 from dataclasses import dataclass, field
@@ -39,10 +44,11 @@ import numpy as np
 
 from .errors import DeadlineError, TransportError
 from .protocols.base import ProtocolAdapter, Tick
+from .realtime import LOOP_TIMER_SLACK_NS, MONOTONIC_CLOCKS, absolute_sleeper, timer_slack
 from .safestop import StopCause, ramp_to_zero, stop_signals
 from .transport.base import Transport
 
-DEFAULT_SPIN_NS = 200_000
+DEFAULT_SPIN_NS = 30_000  # spun before each deadline: the wake-up latency of a sleep, roughly
 SLEEP_SLICE_NS = 5_000_000  # the longest the loop sleeps without looking at a stop request
 
 
@@ -113,7 +119,13 @@ class Streamer:
                  max_skipped: int | None = None,
                  clock_ns: Callable[[], int] = time.perf_counter_ns,
                  sleep_s: Callable[[float], None] = time.sleep,
-                 signal_guard: bool = True) -> None:
+                 sleep_until_ns: Callable[[int], None] | None = None,
+                 signal_guard: bool = True,
+                 timer_slack_ns: int | None = LOOP_TIMER_SLACK_NS) -> None:
+        """``sleep_until_ns`` sleeps until an absolute time of ``clock_ns``; by default the
+        absolute ``clock_nanosleep`` when ``clock_ns`` reads CLOCK_MONOTONIC and ``sleep_s``
+        is ``time.sleep``, else the relative ``sleep_s`` is used.  ``timer_slack_ns``: the
+        thread's timer slack while ``run`` runs (None leaves it alone)."""
         self._transport = transport
         self._adapter = adapter
         self.rate_hz = float(rate_hz)
@@ -122,7 +134,11 @@ class Streamer:
         self.max_skipped = max_skipped
         self.max_wheel_accel_radps2 = float(max_wheel_accel_radps2)
         self._clock_ns, self._sleep_s = clock_ns, sleep_s
+        if sleep_until_ns is None and sleep_s is time.sleep and clock_ns in MONOTONIC_CLOCKS:
+            sleep_until_ns = absolute_sleeper()
+        self._sleep_until_ns = sleep_until_ns  # None: the relative sleep_s
         self._signal_guard = signal_guard
+        self._timer_slack_ns = timer_slack_ns
         # (ticks, record) of every phase played so far, in order; read by the log writer
         self.phases: list[tuple[Sequence[Tick], PhaseRecord]] = []
         self.live: StreamResult | None = None  # the result being filled, while run() runs
@@ -153,12 +169,16 @@ class Streamer:
         inside the loop) is in ``result.error``; KeyboardInterrupt is re-raised
         after the safe stop.  While it runs (in the main thread, unless
         ``signal_guard`` is false) SIGINT, SIGTERM, SIGHUP and SIGQUIT request a
-        safe stop; their numbers are in ``result.signals``.
+        safe stop; their numbers are in ``result.signals``.  The thread's timer slack is
+        ``timer_slack_ns`` until it returns (or raises), then what it was before.
         """
-        if not self._signal_guard:
-            return self._run()
-        with stop_signals(self.request_stop) as caught:
-            result = self._run()
+        slack = (timer_slack(self._timer_slack_ns) if self._timer_slack_ns is not None
+                 else contextlib.nullcontext())
+        with slack:
+            if not self._signal_guard:
+                return self._run()
+            with stop_signals(self.request_stop) as caught:
+                result = self._run()
         result.signals = tuple(caught)
         return result
 
@@ -296,6 +316,27 @@ class Streamer:
 
     # ------------------------------------------------------------------ the loop
 
+    def _wait(self, target_ns: int, now_ns: int, abortable: bool) -> int:
+        """Sleep until ``spin_ns`` before ``target_ns`` in slices of at most ``SLEEP_SLICE_NS``
+        (absolute sleeps when there is ``sleep_until_ns``), then spin to it; returns the clock.
+        While ``abortable`` a stop request ends the wait at the next slice."""
+        clock, sleep_until, spin = self._clock_ns, self._sleep_until_ns, self.spin_ns
+        now = now_ns
+        while target_ns - now > spin:
+            wake = target_ns - spin
+            if wake - now > SLEEP_SLICE_NS:
+                wake = now + SLEEP_SLICE_NS
+            if sleep_until is None:
+                self._sleep_s((wake - now) * 1e-9)
+            else:
+                sleep_until(wake)
+            now = clock()
+            if abortable and self.stop_request is not None:
+                return now
+        while now < target_ns:
+            now = clock()
+        return now
+
     def _play(self, ticks: Sequence[Tick], first_deadline_ns: int, rec: PhaseRecord, *,
               abortable: bool, skip_late: bool = True, anchor: bool = False) -> int:
         """Send ``ticks[k]`` at ``first_deadline_ns + k * period``; returns the next deadline.
@@ -307,33 +348,23 @@ class Streamer:
         order and a tick late by half a period or more moves the rest of the schedule to
         the moment it goes out (no catch-up burst).  With ``anchor`` a late first tick
         moves the whole schedule the same way, so a stall before row 0 delays the table
-        instead of skipping its first rows.  Sleeps last at most ``SLEEP_SLICE_NS``;
-        while ``abortable`` a stop request ends the phase at the next slice.  Raises
-        ``_MissAbort`` (only while ``abortable``) when more than ``max_skipped`` rows in
-        a row would be skipped; transport errors propagate.
+        instead of skipping its first rows.  While ``abortable`` a stop request ends the
+        phase (seen within a sleep slice); then more than ``max_skipped`` rows in a row
+        to skip raises ``_MissAbort``.  Transport errors propagate.
         """
         n = len(ticks)
         self.phases.append((ticks, rec))
-        clock, sleep_s, send = self._clock_ns, self._sleep_s, self._transport.send_tick
-        period, spin, half = self.period_ns, self.spin_ns, self.period_ns // 2
+        clock, wait, send = self._clock_ns, self._wait, self._transport.send_tick
+        period, half = self.period_ns, self.period_ns // 2
         max_skipped = self.max_skipped if abortable else None
         lateness, index, sent_ns = rec.lateness_ns, rec.index, rec.sent_ns
         last_done, last, k = self._last_done_ns, -1, 0
-        slice_ns = SLEEP_SLICE_NS
         now = clock()
         while k < n:
             if abortable and self.stop_request is not None:
                 break
             deadline = first_deadline_ns + k * period
-            target = deadline if deadline - last_done >= half else last_done + half
-            while target - now > spin:
-                sleep_s(min(target - now - spin, slice_ns) * 1e-9)
-                now = clock()
-                if abortable and self.stop_request is not None:
-                    break
-            else:
-                while now < target:
-                    now = clock()
+            now = wait(deadline if deadline - last_done >= half else last_done + half, now, abortable)
             if abortable and self.stop_request is not None:
                 break
             if now - deadline >= half and (not skip_late or (anchor and k == 0)):

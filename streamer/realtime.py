@@ -1,4 +1,14 @@
-"""Optional real-time setup for the streaming process (``--realtime``).
+"""Real-time setup for the streaming thread: the timer slack and absolute sleeps, and ``--realtime``.
+
+Always (the loop does it for itself): :func:`timer_slack` sets the calling thread's
+timer slack to 1 ns while the stream runs (``prctl(PR_SET_TIMERSLACK)``; the kernel's
+default of 50 us would let every wake-up come up to 50 us late) and puts the previous
+value back after; :func:`absolute_sleeper` sleeps until an absolute CLOCK_MONOTONIC
+deadline (``clock_nanosleep(TIMER_ABSTIME)`` through ctypes, the clock of
+``time.perf_counter_ns`` on Linux), so the time between reading the clock and going
+to sleep never moves the wake-up.
+
+Optional (``--realtime``):
 
 Asks for SCHED_FIFO priority, ``mlockall``, a CPU affinity and a CPU wake-up
 latency of 0 (PM QoS, ``/dev/cpu_dma_latency``: the CPUs stay out of deep idle
@@ -17,14 +27,89 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import errno
+import functools
 import os
+import sys
+import time
 from dataclasses import dataclass
-from typing import Iterator
+from typing import Any, Callable, Iterator
 
 DEFAULT_PRIORITY = 50
 MCL_CURRENT, MCL_FUTURE = 1, 2
 CPU_LATENCY_PATH = "/dev/cpu_dma_latency"
 _latency_fd: int | None = None  # the PM QoS request lasts while this stays open
+PR_SET_TIMERSLACK, PR_GET_TIMERSLACK = 29, 30
+CLOCK_MONOTONIC, TIMER_ABSTIME = 1, 1
+LOOP_TIMER_SLACK_NS = 1
+# the clocks that read CLOCK_MONOTONIC on Linux (perf_counter is the monotonic clock there)
+MONOTONIC_CLOCKS: tuple[Callable[[], int], ...] = (time.perf_counter_ns, time.monotonic_ns)
+
+
+@functools.lru_cache(maxsize=1)
+def _libc() -> Any:
+    """The C library of this process (ctypes), or None where there is none to load."""
+    try:
+        return ctypes.CDLL(None, use_errno=True)
+    except OSError:
+        return None
+
+
+def get_timer_slack_ns() -> int | None:
+    """The calling thread's timer slack in ns, or None where prctl is not available."""
+    if not sys.platform.startswith("linux"):
+        return None
+    libc = _libc()
+    if libc is None or not hasattr(libc, "prctl"):
+        return None
+    value = int(libc.prctl(PR_GET_TIMERSLACK, 0, 0, 0, 0))
+    return value if value >= 0 else None
+
+
+def set_timer_slack_ns(slack_ns: int) -> bool:
+    """Set the calling thread's timer slack (> 0); False when the system refuses or has none."""
+    if slack_ns <= 0 or get_timer_slack_ns() is None:
+        return False
+    return int(_libc().prctl(PR_SET_TIMERSLACK, ctypes.c_ulong(slack_ns), 0, 0, 0)) == 0
+
+
+@contextlib.contextmanager
+def timer_slack(slack_ns: int = LOOP_TIMER_SLACK_NS) -> Iterator[int | None]:
+    """While active the calling thread's timer slack is ``slack_ns``; the previous value is put
+    back on exit, whatever happens.  Yields the previous value (None: nothing was changed)."""
+    before = get_timer_slack_ns()
+    changed = before is not None and before != slack_ns and set_timer_slack_ns(slack_ns)
+    try:
+        yield before
+    finally:
+        if changed and before is not None:
+            set_timer_slack_ns(before)
+
+
+class _Timespec(ctypes.Structure):
+    _fields_ = [("tv_sec", ctypes.c_long), ("tv_nsec", ctypes.c_long)]
+
+
+def absolute_sleeper() -> Callable[[int], None] | None:
+    """A function that sleeps until an absolute CLOCK_MONOTONIC time in ns (the clock of
+    ``time.perf_counter_ns``), or None where ``clock_nanosleep`` is not available.
+
+    A deadline already past returns at once; a signal ends the sleep early (the caller reads
+    the clock and decides).  Each call of the returned function reuses one timespec: give
+    each thread its own sleeper.  The GIL is released while it sleeps (ctypes)."""
+    if not sys.platform.startswith("linux"):
+        return None
+    libc = _libc()
+    nanosleep = getattr(libc, "clock_nanosleep", None) if libc is not None else None
+    if nanosleep is None:
+        return None
+    spec = _Timespec()
+    ref = ctypes.byref(spec)
+
+    def sleep_until_ns(deadline_ns: int) -> None:
+        spec.tv_sec, spec.tv_nsec = divmod(deadline_ns, 1_000_000_000)
+        nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, ref, None)
+
+    return sleep_until_ns
 
 
 @dataclass(frozen=True)
