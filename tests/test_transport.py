@@ -142,6 +142,44 @@ def test_serial_pty_that_stops_draining_times_out_instead_of_hanging():
     assert time.monotonic() - started < 30  # bounded: a hang would never get here
 
 
+def test_serial_frames_larger_than_the_pty_takes_at_once_arrive_whole_and_in_order():
+    """A frame the device's buffer only partly takes (the direct write's short count) is finished
+    by pyserial's bounded write: a slow reader gets every byte, in order."""
+    import threading
+    master, slave = os.openpty()
+    path = os.ttyname(slave)
+    os.close(slave)
+    got = bytearray()
+    done = threading.Event()
+
+    def read_slowly() -> None:
+        while got_more() or not done.is_set():
+            time.sleep(0.002)
+
+    def got_more() -> bool:
+        try:
+            chunk = os.read(master, 1024)  # 1 KB per 2 ms: behind the writer
+        except OSError:
+            return False
+        got.extend(chunk)
+        return bool(chunk)
+
+    os.set_blocking(master, False)
+    frames = [bytes([i]) * 3000 for i in range(40)]  # 120 KB: many times a pty's buffer
+    reader = threading.Thread(target=read_slowly)
+    reader.start()
+    try:
+        with SerialTransport(path, write_timeout_s=5.0) as transport:
+            for frame in frames:
+                transport.send_tick((frame,))
+            time.sleep(0.05)
+    finally:
+        done.set()
+        reader.join(30)
+        os.close(master)
+    assert bytes(got) == b"".join(frames)
+
+
 def test_serial_open_failure_names_the_port():
     with pytest.raises(TransportError, match="/dev/does-not-exist.*cannot open"):
         SerialTransport("/dev/does-not-exist").open()

@@ -1,17 +1,25 @@
 #!/usr/bin/env python3
-"""Benchmark: the streamer loop at 1, 2 and 5 kHz against three baselines, same run.
+"""Benchmark: the streamer loop at 1 and 4 kHz against a C loop and other baselines, same run.
 
-    python3 tools/bench_loop.py [--rates 1000,2000,5000] [--seconds 10] [--json FILE] [--realtime]
+    python3 tools/bench_loop.py [--rates 1000,4000] [--seconds 10] [--loops ...] [--json FILE] [--realtime]
 
 For each rate, one after another in fresh processes (never concurrently: they would
 disturb each other), each loop's ``--seconds`` split into ``--rounds`` runs played in
-turn (floor, ours, sleep, periodic, floor, ...), so that a noisy spell of the shared
+turn (floor, cfloor, ours, ..., floor, ...), so that a noisy spell of the shared
 machine hits every loop alike:
 
 * ``floor``    a pure spin loop over the same deadlines: the lateness this machine lets
                any host loop reach (its own stalls: preemption, interrupts);
+* ``cfloor``   the C floor loop (tools/floor_loop.c, built with ``cc`` and cached like the
+               firmware emulator): the same deadline rule and the same frames to the same
+               kind of pty, on absolute ``clock_nanosleep(TIMER_ABSTIME)`` with the
+               timer slack at 1 ns and no spin: what a compiled loop costs and reaches here;
 * ``ours``     the real ``omnistream stream --serial`` path (``run_session`` ->
                ``Streamer`` -> ``SerialTransport``) writing the Table 3 mission to a pty;
+* ``ours_relative`` the same with ``time.sleep`` of the time left instead of the
+               absolute sleep (same 1 ns slack and spin): which sleep is better;
+* ``ours_before`` the loop before: relative sleeps, the default 50 us timer slack, a
+               200 us spin;
 * ``ours_objects`` the same, with the frames held as one ``bytes`` object per frame
                (the layout before they became one buffer): its CPU is today's reference;
 * ``sleep``    the same frames written with a relative ``time.sleep(period)``;
@@ -26,7 +34,9 @@ from the sender's own clock against its absolute grid, ``rx`` as arrival minus t
 ideal grid ``offset + k * period`` (offset = the earliest arrival; k = the row due, i.e.
 the one after the previous row received, so skipping rows does not hide lateness).  ``p99w`` is the
 median over 1-s windows of the p99 (robust to one noisy second on a shared machine);
-the ratios use it.  Drift is the least-squares period of the arrivals against the
+the ratios against the floor and send_periodic use it; the C floor's is the pooled
+p99 (the target: ours within 1.5x).  CPU is % of one core: the loop process's CPU time
+(user + system, every thread) over the loop's wall time.  Drift is the least-squares period of the arrivals against the
 nominal one.  Bursts are counted from timestamps for every loop: two consecutive sends
 (``tx``, stamped by each loop as it hands a frame over) or arrivals (``rx``, stamped by
 the receiver: its own scheduling delays show up here too) closer than half a period.  See the README's Performance section for figures.
@@ -49,19 +59,23 @@ import bench_common as bc  # noqa: E402
 import numpy as np  # noqa: E402
 
 from bench_loop_run import drift_pct, table_for  # noqa: E402
+from streamer.loop import DEFAULT_SPIN_NS  # noqa: E402
+import bench_cfloor  # noqa: E402
 import bench_playback  # noqa: E402
 
 RUNNER = Path(__file__).resolve().parent / "bench_loop_run.py"
-LOOP_ORDER = ("floor", "ours", "ours_objects", "sleep", "periodic")
-TARGET_FLOOR_RATIO, TARGET_PERIODIC_RATIO = 1.2, 0.5
-TARGET_DRIFT_PCT, TARGET_CPU_SHARE_1KHZ = 0.01, 0.25
+LOOP_ORDER = ("floor", "cfloor", "ours", "ours_relative", "ours_before", "ours_objects", "sleep",
+              "periodic")
+TARGET_FLOOR_RATIO, TARGET_PERIODIC_RATIO, TARGET_CFLOOR_RATIO = 1.2, 0.5, 1.5
+TARGET_DRIFT_PCT = 0.01
+TARGET_CPU_SHARE = {1000.0: 0.06, 4000.0: 0.20}  # of one core, at these rates
 WINDOW_S = 1.0
 
 
 def run_loop(name: str, table_path: Path, args: argparse.Namespace, out: Path) -> dict[str, Any]:
     """One loop in its own process; with a receiver process on the pty unless it is the floor."""
     cmd = [sys.executable, str(RUNNER), "loop", name, "--table", str(table_path), "--out", str(out),
-           "--spin-us", str(args.spin_us)]
+           "--spin-us", str(args.spin_us), "--cfloor-spin-us", str(args.cfloor_spin_us)]
     if args.realtime:
         cmd.append("--realtime")
     timeout_s = 60 + 3 * args.seconds
@@ -164,32 +178,54 @@ def summarize(name: str, raws: list[dict[str, Any]]) -> dict[str, Any]:
     return out
 
 
+def _ratio(a: float | None, b: float | None) -> float | None:
+    if a is None or b is None or a != a or b != b:
+        return None
+    return a / b if b > 0 else float("inf")
+
+
+def _at(by_loop: dict[str, dict[str, Any]], name: str, *path: str) -> Any:
+    """``by_loop[name][path...]``, or None when that loop (or side) was not run."""
+    value: Any = by_loop.get(name)
+    for key in path:
+        value = value.get(key) if isinstance(value, dict) else None
+    return value
+
+
 def ratios(by_loop: dict[str, dict[str, Any]]) -> dict[str, Any]:
-    """ours against the floor (sender side: the floor sends nothing) and against send_periodic
-    (both sides where the receiver saw it), and ours' own bursts, drift and CPU (against the
-    same loop with one object per frame)."""
-    ours, floor, periodic = by_loop["ours"], by_loop["floor"], by_loop["periodic"]
-    objects = by_loop["ours_objects"]
-
-    def ratio(a: float, b: float) -> float:
-        return a / b if b > 0 else float("inf")
-
-    drift = ours.get("rx", {}).get("drift_pct", float("nan"))
-    out = {"ours_over_floor_p99w_tx": ratio(ours["tx"]["p99w_us"], floor["tx"]["p99w_us"]),
-           "ours_over_periodic_p99w_tx": ratio(ours["tx"]["p99w_us"], periodic["tx"]["p99w_us"]),
-           "ours_over_periodic_p99w_rx": (ratio(ours["rx"]["p99w_us"], periodic["rx"]["p99w_us"])
-                                          if "rx" in periodic else None),
-           "ours_tx_bursts": ours["tx_bursts"], "ours_rx_bursts": ours.get("rx", {}).get("bursts"),
-           "ours_drift_pct": drift, "ours_cpu_share": ours["cpu_share"],
-           "objects_cpu_share": objects["cpu_share"]}
-    out["met"] = {"floor_tx": out["ours_over_floor_p99w_tx"] <= TARGET_FLOOR_RATIO,
-                  "periodic_tx": out["ours_over_periodic_p99w_tx"] <= TARGET_PERIODIC_RATIO}
-    if out["ours_over_periodic_p99w_rx"] is not None:
-        out["met"]["periodic_rx"] = out["ours_over_periodic_p99w_rx"] <= TARGET_PERIODIC_RATIO
-    out["met"].update(bursts=ours["tx_bursts"] == 0, drift=abs(drift) < TARGET_DRIFT_PCT)
-    if ours["rate_hz"] == 1000:
-        out["met"]["cpu"] = ours["cpu_share"] <= TARGET_CPU_SHARE_1KHZ
-        out["met"]["cpu_vs_objects"] = ours["cpu_share"] <= objects["cpu_share"]
+    """ours against the C floor loop (pooled p99, both sides, and CPU), the spin floor (p99w,
+    sender side: the floor sends nothing) and send_periodic (both sides where the receiver saw
+    it); ours' bursts, drift and CPU against the loop before, the relative sleep and one object
+    per frame.  Loops not run give None."""
+    ours = by_loop["ours"]
+    at = lambda *path: _at(by_loop, *path)  # noqa: E731
+    out: dict[str, Any] = {
+        "ours_over_cfloor_p99_tx": _ratio(ours["tx"]["p99_us"], at("cfloor", "tx", "p99_us")),
+        "ours_over_cfloor_p99_rx": _ratio(at("ours", "rx", "p99_us"), at("cfloor", "rx", "p99_us")),
+        "ours_over_cfloor_cpu": _ratio(ours["cpu_share"], at("cfloor", "cpu_share")),
+        "ours_over_floor_p99w_tx": _ratio(ours["tx"]["p99w_us"], at("floor", "tx", "p99w_us")),
+        "ours_over_periodic_p99w_tx": _ratio(ours["tx"]["p99w_us"], at("periodic", "tx", "p99w_us")),
+        "ours_over_periodic_p99w_rx": _ratio(at("ours", "rx", "p99w_us"), at("periodic", "rx", "p99w_us")),
+        "relative_over_ours_p99_tx": _ratio(at("ours_relative", "tx", "p99_us"), ours["tx"]["p99_us"]),
+        "ours_tx_bursts": ours["tx_bursts"], "ours_rx_bursts": at("ours", "rx", "bursts"),
+        "ours_drift_pct": at("ours", "rx", "drift_pct"), "ours_cpu_share": ours["cpu_share"],
+        "cfloor_cpu_share": at("cfloor", "cpu_share"), "relative_cpu_share": at("ours_relative", "cpu_share"),
+        "before_cpu_share": at("ours_before", "cpu_share"), "objects_cpu_share": at("ours_objects", "cpu_share")}
+    met: dict[str, bool] = {}
+    for key, name, goal in (("ours_over_cfloor_p99_tx", "cfloor_tx", TARGET_CFLOOR_RATIO),
+                            ("ours_over_floor_p99w_tx", "floor_tx", TARGET_FLOOR_RATIO),
+                            ("ours_over_periodic_p99w_tx", "periodic_tx", TARGET_PERIODIC_RATIO),
+                            ("ours_over_periodic_p99w_rx", "periodic_rx", TARGET_PERIODIC_RATIO)):
+        if out[key] is not None:
+            met[name] = out[key] <= goal
+    met["bursts"] = ours["tx_bursts"] == 0
+    if out["ours_drift_pct"] is not None:
+        met["drift"] = abs(out["ours_drift_pct"]) < TARGET_DRIFT_PCT
+    if ours["rate_hz"] in TARGET_CPU_SHARE:
+        met["cpu"] = ours["cpu_share"] <= TARGET_CPU_SHARE[ours["rate_hz"]]
+    if out["objects_cpu_share"] is not None:
+        met["cpu_vs_objects"] = ours["cpu_share"] <= out["objects_cpu_share"]
+    out["met"] = met
     return out
 
 
@@ -206,36 +242,46 @@ def print_report(runs: list[dict[str, Any]], rate_ratios: dict[float, dict[str, 
                      r["skipped"], r["cpu_share"] * 100])
     print(bc.format_table(headers, rows))
     print("lateness in us; tx = sender's clock vs its absolute grid, rx = arrival in the receiver process "
-          "vs the ideal grid; p99w = median of 1-s-window p99s")
+          "vs the ideal grid; p99w = median of 1-s-window p99s; cpu = % of one core")
     granted = next((r["rx"]["receiver_realtime"] for r in runs if "rx" in r), [])
     if granted:
         print("receiver: " + "; ".join(granted))
     for r in runs:
         if "stalls" in r:
             print(f"stall floor {r['rate_hz']:g} Hz: stalls {r['stalls']}, worst {r['worst_stall_us']:.0f} us")
-    headers = ["rate_Hz", "ours/floor_tx", "ours/periodic_tx", "ours/periodic_rx", "tx_bursts", "rx_bursts",
-               "drift_%", "cpu_%", "objects_cpu_%", "targets"]
+    headers = ["rate_Hz", "ours/cfloor_p99_tx", "ours/cfloor_p99_rx", "ours/cfloor_cpu", "ours/floor_tx",
+               "ours/periodic_tx", "ours/periodic_rx", "relative/ours_p99", "tx_bursts", "drift_%", "cpu_%",
+               "cfloor_cpu_%", "relative_cpu_%", "before_cpu_%", "objects_cpu_%", "targets"]
     rows = []
+    pct = lambda v: None if v is None else v * 100  # noqa: E731
     for rate, q in rate_ratios.items():
         flags = " ".join(f"{k}:{'met' if v else 'not met'}" for k, v in q["met"].items())
-        rows.append([round(rate), q["ours_over_floor_p99w_tx"], q["ours_over_periodic_p99w_tx"],
-                     q["ours_over_periodic_p99w_rx"], q["ours_tx_bursts"], q["ours_rx_bursts"],
-                     f"{q['ours_drift_pct']:.4f}", q["ours_cpu_share"] * 100, q["objects_cpu_share"] * 100,
-                     flags])
+        rows.append([round(rate), q["ours_over_cfloor_p99_tx"], q["ours_over_cfloor_p99_rx"],
+                     q["ours_over_cfloor_cpu"], q["ours_over_floor_p99w_tx"], q["ours_over_periodic_p99w_tx"],
+                     q["ours_over_periodic_p99w_rx"], q["relative_over_ours_p99_tx"], q["ours_tx_bursts"],
+                     None if q["ours_drift_pct"] is None else f"{q['ours_drift_pct']:.4f}",
+                     pct(q["ours_cpu_share"]), pct(q["cfloor_cpu_share"]), pct(q["relative_cpu_share"]),
+                     pct(q["before_cpu_share"]), pct(q["objects_cpu_share"]), flags])
     print(bc.format_table(headers, rows))
-    print(f"targets: ours/floor <= {TARGET_FLOOR_RATIO}, ours/periodic <= {TARGET_PERIODIC_RATIO} (p99w), "
-          f"tx bursts 0, |drift| < {TARGET_DRIFT_PCT} %, cpu <= {TARGET_CPU_SHARE_1KHZ * 100:.0f} % at 1 kHz "
-          "and not above ours_objects (one object per frame)")
+    cpu_goals = ", ".join(f"{v * 100:.0f} % at {k / 1000:g} kHz" for k, v in TARGET_CPU_SHARE.items())
+    print(f"targets: ours/cfloor <= {TARGET_CFLOOR_RATIO} (p99), ours/floor <= {TARGET_FLOOR_RATIO}, "
+          f"ours/periodic <= {TARGET_PERIODIC_RATIO} (p99w), tx bursts 0, |drift| < {TARGET_DRIFT_PCT} %, "
+          f"cpu <= {cpu_goals} and not above ours_objects (one object per frame)")
 
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--rates", default="1000,2000,5000", help="rates in Hz, comma separated (default %(default)s)")
+    p.add_argument("--rates", default="1000,4000", help="rates in Hz, comma separated (default %(default)s)")
     p.add_argument("--seconds", type=float, default=10.0,
                    help="time each loop runs at each rate, over all rounds (default %(default)g s)")
     p.add_argument("--rounds", type=int, default=2,
                    help="split each loop's time into this many runs, interleaved (default %(default)d)")
-    p.add_argument("--spin-us", type=float, default=200.0, help="the streamer's spin window (default %(default)g)")
+    p.add_argument("--spin-us", type=float, default=DEFAULT_SPIN_NS / 1000,
+                   help="the streamer's spin window (default %(default)g)")
+    p.add_argument("--cfloor-spin-us", type=float, default=0.0,
+                   help="the C floor loop's spin window (default %(default)g: none)")
+    p.add_argument("--loops", default=",".join(LOOP_ORDER),
+                   help="the loops to run, comma separated; ours is always run (default: all)")
     p.add_argument("--periodic-bus", choices=("serial", "virtual"), default="serial",
                    help="where send_periodic sends: python-can's serial interface on a pty (default), "
                         "or the virtual bus (sender-side timestamps only)")
@@ -247,17 +293,29 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     head = bc.header("bench_loop")  # commit, time and load at the start
     rates = [float(r) for r in args.rates.split(",")]
+    chosen = set(args.loops.split(",")) | {"ours"}
+    if chosen - set(LOOP_ORDER):
+        print(f"bench_loop: --loops: unknown {', '.join(sorted(chosen - set(LOOP_ORDER)))}; "
+              f"choose from {', '.join(LOOP_ORDER)}", file=sys.stderr)
+        return 2
+    order = [name for name in LOOP_ORDER if name in chosen]
+    if "cfloor" in order:
+        try:
+            bench_cfloor.build()  # once, before any round: compiling is not part of a run
+        except bench_cfloor.BuildError as err:
+            print(err, file=sys.stderr)
+            return 2
     runs: list[dict[str, Any]] = []
     rate_ratios: dict[float, dict[str, Any]] = {}
     with tempfile.TemporaryDirectory(prefix="bench_loop.") as tmp:
         for rate in rates:
             table_path = Path(tmp) / f"table-{rate:g}.npz"
             table_for(rate, args.seconds / args.rounds).save(table_path)
-            raws: dict[str, list[dict[str, Any]]] = {name: [] for name in LOOP_ORDER}
+            raws: dict[str, list[dict[str, Any]]] = {name: [] for name in order}
             for i in range(args.rounds):  # interleaved, so a noisy spell hits every loop alike
-                for name in LOOP_ORDER:
+                for name in order:
                     raws[name].append(run_loop(name, table_path, args, Path(tmp) / f"{name}-{rate:g}-{i}.json"))
-            by_loop = {name: summarize(name, raws[name]) for name in LOOP_ORDER}
+            by_loop = {name: summarize(name, raws[name]) for name in order}
             runs += by_loop.values()
             rate_ratios[rate] = ratios(by_loop)
     print_report(runs, rate_ratios)
@@ -273,7 +331,8 @@ def main(argv: list[str] | None = None) -> int:
         bc.write_json(args.json, {**head, "argv": sys.argv[1:] if argv is None else argv,
                                   "seconds": args.seconds, "rounds": args.rounds,
                                   "realtime": args.realtime,
-                                  "spin_us": args.spin_us, "periodic_bus": args.periodic_bus, "runs": runs,
+                                  "spin_us": args.spin_us, "cfloor_spin_us": args.cfloor_spin_us,
+                                  "loops": order, "periodic_bus": args.periodic_bus, "runs": runs,
                                   "ratios": {f"{rate:g}": q for rate, q in rate_ratios.items()},
                                   **({"playback": playback} if playback else {})})
     return 0

@@ -6,8 +6,12 @@
 
 Each loop runs in a fresh process so that none disturbs another and the CPU time is
 its own.  ``NAME`` is ``floor`` (a pure spin loop over the same deadlines, no I/O:
-the lateness this machine allows any host loop, and its stalls), ``ours`` (the real
+the lateness this machine allows any host loop, and its stalls), ``cfloor`` (the C
+floor loop, tools/floor_loop.c: the same rule and frames on absolute ``clock_nanosleep``
+with 1 ns timer slack), ``ours`` (the real
 ``streamer.session.run_session`` -> ``Streamer`` -> ``SerialTransport`` on a pty),
+``ours_relative`` / ``ours_before`` (the same with relative sleeps; and with the default
+timer slack and a 200 us spin, the loop before),
 ``ours_objects`` (the same with one ``bytes`` object per frame, the previous layout),
 ``sleep`` (the same precomputed frames written with a relative ``time.sleep(period)``)
 or ``periodic`` (python-can's ``send_periodic`` on its ``serial`` interface over the
@@ -40,6 +44,9 @@ import bench_common  # noqa: E402,F401  (puts the repository on sys.path)
 import numpy as np  # noqa: E402
 
 import firmware_protocol as fp  # noqa: E402
+from streamer.loop import DEFAULT_SPIN_NS  # noqa: E402
+
+import bench_cfloor  # noqa: E402
 
 STALL_NS = 50_000
 STALL_BINS_NS = (50_000, 1_000_000, 10_000_000)
@@ -130,12 +137,19 @@ def _stamping(transport: Any, stamps: np.ndarray, count: list[int]) -> None:
     transport._send_tick = stamped
 
 
-def run_ours(table: Any, args: argparse.Namespace, objects: bool = False) -> dict[str, Any]:
+BEFORE_SPIN_NS = 200_000  # the loop's spin before its sleeps became absolute with 1 ns slack
+
+
+def run_ours(table: Any, args: argparse.Namespace, objects: bool = False,
+             sleep: str = "absolute") -> dict[str, Any]:
     """The real stream path of ``omnistream stream TABLE --serial TTY``; each send is stamped.
 
     With ``objects`` the table's ticks are first turned into a list of tuples of ``bytes``
     (one Python object per frame, built before the stream: how the frames were held before
-    they became one buffer), to compare the loop's CPU on the same run."""
+    they became one buffer), to compare the loop's CPU on the same run.  ``sleep``:
+    ``absolute`` (the loop as it is), ``relative`` (``time.sleep`` of the time left, the
+    same 1 ns slack and spin) or ``before`` (relative, the thread's default slack, a
+    200 us spin: the loop before)."""
     from streamer.session import LinkOptions, PlaybackOptions, run_session
     stream = dataclasses.replace(table.stream, rate_hz=table.rate_hz)
     stamps, count = np.zeros(table.rows + 64, dtype=np.int64), [0]
@@ -143,6 +157,10 @@ def run_ours(table: Any, args: argparse.Namespace, objects: bool = False) -> dic
     def before(streamer: Any, transport: Any) -> None:
         if objects:
             streamer._table_ticks = [tuple(bytes(f) for f in tick) for tick in streamer._table_ticks]
+        if sleep != "absolute":
+            streamer._sleep_until_ns = None  # the relative time.sleep
+        if sleep == "before":
+            streamer._timer_slack_ns, streamer.spin_ns = None, BEFORE_SPIN_NS
         _stamping(transport, stamps, count)
 
     session = run_session(table, stream, LinkOptions(serial_url=args.tty, baud=BAUD, send_timeout_s=SEND_TIMEOUT_S),
@@ -163,6 +181,29 @@ def run_ours(table: Any, args: argparse.Namespace, objects: bool = False) -> dic
 def run_ours_objects(table: Any, args: argparse.Namespace) -> dict[str, Any]:
     """``ours`` with the frames held as one ``bytes`` object per frame (the previous layout)."""
     return run_ours(table, args, objects=True)
+
+
+def run_cfloor(table: Any, args: argparse.Namespace) -> dict[str, Any]:
+    """The C floor loop (tools/floor_loop.c): the same rule and frames, compiled, on absolute
+    ``clock_nanosleep`` with 1 ns timer slack.  With ``--realtime`` the policy and affinity asked
+    here are inherited by the C process."""
+    if args.realtime:
+        print("\n".join(realtime()), file=sys.stderr)
+    lateness, stamps, facts = bench_cfloor.run(serial_frames(table), table.rate_hz, args.tty,
+                                               int(args.cfloor_spin_us * 1000))
+    return {"tx_lateness_ns": lateness.tolist(), "cpu_share": facts["cpu_s"] / facts["elapsed_s"],
+            "tx_bursts": bursts(stamps, table.rate_hz), "skipped": int(facts["skipped"]),
+            "elapsed_s": facts["elapsed_s"], "timer_slack_ns": facts["slack_during_ns"]}
+
+
+def run_ours_relative(table: Any, args: argparse.Namespace) -> dict[str, Any]:
+    """``ours`` sleeping with ``time.sleep`` of the time left instead of an absolute sleep."""
+    return run_ours(table, args, sleep="relative")
+
+
+def run_ours_before(table: Any, args: argparse.Namespace) -> dict[str, Any]:
+    """``ours`` as it was: relative sleeps, the default timer slack, a 200 us spin."""
+    return run_ours(table, args, sleep="before")
 
 
 def bursts(stamps_ns: np.ndarray, rate_hz: float) -> int:
@@ -271,7 +312,8 @@ def drift_pct(index: np.ndarray, stamps_ns: np.ndarray, period_ns: float) -> flo
     return float(slope / period_ns * 100.0)
 
 
-LOOPS = {"floor": run_floor, "ours": run_ours, "ours_objects": run_ours_objects, "sleep": run_sleep,
+LOOPS = {"floor": run_floor, "cfloor": run_cfloor, "ours": run_ours, "ours_relative": run_ours_relative,
+         "ours_before": run_ours_before, "ours_objects": run_ours_objects, "sleep": run_sleep,
          "periodic": run_periodic}
 
 
@@ -348,7 +390,8 @@ def main(argv: list[str] | None = None) -> int:
     lp.add_argument("--table", required=True, help="a SetpointTable .npz (bench_loop.py writes it)")
     lp.add_argument("--out", required=True)
     lp.add_argument("--tty", default="")
-    lp.add_argument("--spin-us", type=float, default=200.0)
+    lp.add_argument("--spin-us", type=float, default=DEFAULT_SPIN_NS / 1000)
+    lp.add_argument("--cfloor-spin-us", type=float, default=0.0)
     lp.add_argument("--realtime", action="store_true")
     rp = sub.add_parser("receive")
     rp.add_argument("fd", type=int)

@@ -3,7 +3,11 @@
 Device paths (``/dev/ttyACM0``, ``/dev/pts/3``) and pyserial's URLs
 (``loop://``, ``spy://...`` for a hex trace, ``socket://host:port``) all work.
 Writes are bounded by ``write_timeout_s``: a port that stops draining (a reader
-that went away, a full pty) is an error, never a hang.  Frames are ``bytes``.
+that went away, a full pty) is an error, never a hang.  Frames are ``bytes``.  On a
+plain device port a frame is first written with one ``os.write`` on the port's
+(non-blocking) descriptor, the whole cost of a send when the device takes it all; what
+it does not take (a full buffer, an error) goes through pyserial's ``write``, which
+waits up to the timeout or says why.
 """
 
 from __future__ import annotations
@@ -44,6 +48,7 @@ class SerialTransport(Transport):
         self.baud = baud
         self.write_timeout_s = write_timeout_s
         self._port: Any = None
+        self._fd: int | None = None  # the device's descriptor for the direct write, if any
 
     @property
     def bitrate(self) -> int:
@@ -58,10 +63,20 @@ class SerialTransport(Transport):
         except serial.SerialException:
             _check_terminal(self.url)  # /dev/null, /dev/full: a device, but not a serial port
             raise
+        # a device opened by path only: URL handlers (spy:// traces, loop://) keep their write
+        self._fd = self._port.fileno() if type(self._port) is serial.Serial else None
 
     def _send_tick(self, frames: Sequence[bytes]) -> None:
-        write = self._port.write
+        fd, write = self._fd, self._port.write
         for frame in frames:
+            if fd is not None:
+                try:
+                    done = os.write(fd, frame)
+                except OSError:
+                    done = 0  # full, interrupted or failed: pyserial's write waits or says why
+                if done == len(frame):
+                    continue
+                frame = memoryview(frame)[done:]
             if write(frame) != len(frame):
                 raise OSError(f"short write of {len(frame)} bytes")
 
@@ -85,6 +100,7 @@ class SerialTransport(Transport):
         return bytes(data) if data else None
 
     def _close(self) -> None:
+        self._fd = None
         self._port.close()
 
     def _open_fix(self, err: BaseException) -> str:
