@@ -41,6 +41,7 @@ import numpy as np
 import firmware_protocol as fp
 from firmware_protocol.definition import REFILL_ROWS_PER_TICK, STATUS_PERIOD_MS
 
+from .defaults import DEFAULT_LEAD_MS
 from .errors import FirmwareError, TransportError
 from .loop import PhaseRecord, StreamResult
 from .protocols.base import STOP_REPEATS, Tick
@@ -48,7 +49,6 @@ from .safestop import StopCause
 from .statusreader import StatusReader
 from .transport.base import Transport
 
-DEFAULT_LEAD_MS = 100.0
 SLICE_S = 0.005
 RESEND_AGE_NS = 20_000_000  # a row sent this long before a BUFFER page must be in it
 UNDERRUN_MARGIN_ROWS = 3    # the host clock's play estimate this far past the rows sent = underrun

@@ -21,12 +21,12 @@ from typing import Any
 import firmware_protocol as fp
 from firmware_protocol import dumps
 
+from .defaults import DEFAULT_HANDSHAKE_MS
 from .errors import FirmwareError, InputError
 from .statusreader import StatusReader
 from .tableview import StreamTable
 from .transport.base import Transport
 
-DEFAULT_HANDSHAKE_MS = 500.0
 MODES = {"live": fp.Mode.LIVE, "buffered": fp.Mode.BUFFERED}
 
 

@@ -42,13 +42,13 @@ from typing import Callable, Sequence
 
 import numpy as np
 
+from .defaults import DEFAULT_SPIN_NS
 from .errors import DeadlineError, TransportError
 from .protocols.base import ProtocolAdapter, Tick
 from .realtime import LOOP_TIMER_SLACK_NS, MONOTONIC_CLOCKS, absolute_sleeper, timer_slack
 from .safestop import StopCause, ramp_to_zero, stop_signals
 from .transport.base import Transport
 
-DEFAULT_SPIN_NS = 30_000  # spun before each deadline: the wake-up latency of a sleep, roughly
 SLEEP_SLICE_NS = 5_000_000  # the longest the loop sleeps without looking at a stop request
 
 

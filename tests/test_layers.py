@@ -16,7 +16,7 @@ PACKAGES = ("firmware_protocol", "streamer")
 # Each entry is a module name or a package prefix (ending in ".").
 LAYERS: tuple[tuple[str, ...], ...] = (
     ("firmware_protocol.",),
-    ("streamer.errors", "streamer.fileio", "streamer"),
+    ("streamer.errors", "streamer.fileio", "streamer.defaults", "streamer"),
     ("streamer.tomltable", "streamer.protocolconf.", "streamer.mission", "streamer.mission_checks"),
     ("streamer.kinematics", "streamer.planner.", "streamer.limits", "streamer.budget"),
     ("streamer.tablefile", "streamer.tableconfig", "streamer.table", "streamer.tableview",

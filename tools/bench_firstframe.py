@@ -1,4 +1,20 @@
-"""Time to first frame and frames memory, for tools/bench_planner.py.
+"""Time to first frame and frames memory (for tools/bench_planner.py), and whole processes.
+
+    python3 tools/bench_firstframe.py [--repeats 7] [--json FILE] [--importtime]
+
+Run as a script, it times whole processes, interleaved round by round so that a
+noisy spell of the shared machine hits each alike: the import baseline
+``python -c "import numpy, can, serial"``, ``omnistream plan table3.toml -o T.npz``
+(to its exit) and ``omnistream stream table3.toml --dry-run`` to its first frame (a
+frame handed to any transport: the handshake's, in a dry run; the child stamps it on
+the same CLOCK_MONOTONIC and writes the stamp to a pipe, then gets SIGINT).  The
+commands run as ``python -m streamer`` on this tree (``omnistream`` without its
+launcher script), with a bytecode cache as an installed package has (in a temporary
+``PYTHONPYCACHEPREFIX``, written by an untimed first round; ``--no-bytecode-cache``:
+every module of this tree compiled from source each time, as under
+``PYTHONDONTWRITEBYTECODE=1``).  It prints medians, the ratios to the import baseline, and with
+``--importtime`` the largest import costs (``python -X importtime``) of this
+project's modules and of the third-party packages, on both command paths.
 
 * :func:`first_frame`: a mission file to its first frame handed to a bus, in this
   process (interpreter start and imports excluded): parse the TOML, plan, IK, limit
@@ -17,19 +33,23 @@
 from __future__ import annotations
 
 import gc
+import sys
 import time
 import tracemalloc
 import uuid
 from pathlib import Path
 from typing import Any, Callable
 
-import numpy as np
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import bench_common as bc  # noqa: E402  (puts this tree on sys.path)
 
-import firmware_protocol as fp
-from streamer.loop import Streamer
-from streamer.protocols.native import NativeAdapter
-from streamer.session import load_source
-from streamer.transport import CanTransport
+import numpy as np  # noqa: E402
+
+import firmware_protocol as fp  # noqa: E402
+from streamer.loop import Streamer  # noqa: E402
+from streamer.protocols.native import NativeAdapter  # noqa: E402
+from streamer.session import load_source  # noqa: E402
+from streamer.transport import CanTransport  # noqa: E402
 
 
 class _FirstFrame(CanTransport):
@@ -117,3 +137,228 @@ def frames_memory(table: Any, with_messages: bool) -> dict[str, Any]:
     if with_messages:
         out["messages_bytes"], _, _ = held_bytes(lambda: message_ticks(table))
     return out
+
+
+# --------------------------------------------------------------------------- whole processes
+
+MISSION = "streamer/examples/table3.toml"
+BASELINE = "import numpy, can, serial"
+FIRST_FRAME_FD_ENV = "OMNI_BENCH_FIRST_FRAME_FD"
+# run in the child before the command: the first frame handed to any transport writes its
+# CLOCK_MONOTONIC stamp to the pipe (the handshake's send or a tick's); nothing else changes
+HOOK = f"""
+import os, sys, time
+import streamer.transport.base as _b
+_fd = int(os.environ.pop({FIRST_FRAME_FD_ENV!r}))
+def _mark():
+    global _fd
+    if _fd >= 0:
+        os.write(_fd, str(time.perf_counter_ns()).encode())
+        os.close(_fd)
+        _fd = -1
+def _wrap(name):
+    inner = getattr(_b.Transport, name)
+    def first(self, *args):
+        _mark()
+        return inner(self, *args)
+    setattr(_b.Transport, name, first)
+_wrap("send_tick")
+_wrap("send")
+from streamer.cli import main
+sys.argv[0] = "omnistream"
+sys.exit(main())
+"""
+FIRST_FRAME_TIMEOUT_S = 60.0
+CHILD_ENV: dict[str, str] = {}  # set by main(): the children's bytecode cache
+
+
+def child_env(**extra: str) -> dict[str, str]:
+    import os
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONDONTWRITEBYTECODE", "PYTHONPYCACHEPREFIX")}
+    return {**env, **CHILD_ENV, **extra}
+
+
+def _command(args: list[str]) -> list[str]:
+    return [sys.executable, "-m", "streamer", *args]
+
+
+def time_to_exit_s(cmd: list[str]) -> float:
+    """Wall time from the spawn of ``cmd`` to its exit (it must exit 0)."""
+    import subprocess
+    t0_ns = time.perf_counter_ns()
+    proc = subprocess.run(cmd, cwd=bc.REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                          timeout=300, env=child_env())
+    elapsed_s = (time.perf_counter_ns() - t0_ns) * 1e-9
+    if proc.returncode != 0:
+        raise SystemExit(f"bench_firstframe: {' '.join(cmd)} exited {proc.returncode}: "
+                         f"{proc.stderr.decode(errors='replace').strip()[-300:]}")
+    return elapsed_s
+
+
+def time_to_first_frame_s(args: list[str], *, python_flags: tuple[str, ...] = (),
+                          stderr: Any = None) -> float:
+    """Wall time from the spawn of ``omnistream ARGS`` to its first frame (the child's stamp);
+    then SIGINT (it stops safely and exits), SIGKILL if it lingers.  With ``stderr`` (a file),
+    SIGKILL at once: nothing after the first frame is counted (``-X importtime``)."""
+    import os
+    import signal
+    import subprocess
+    read_fd, write_fd = os.pipe()
+    env = child_env(**{FIRST_FRAME_FD_ENV: str(write_fd)})
+    t0_ns = time.perf_counter_ns()
+    proc = subprocess.Popen([sys.executable, *python_flags, "-c", HOOK, *args], cwd=bc.REPO, env=env,
+                            pass_fds=(write_fd,), stdout=subprocess.DEVNULL,
+                            stderr=stderr if stderr is not None else subprocess.DEVNULL)
+    os.close(write_fd)
+    try:
+        stamp = b""
+        with os.fdopen(read_fd, "rb") as pipe:
+            stamp = pipe.read()  # the child closes its end after the stamp (or dies)
+        if not stamp:
+            raise SystemExit(f"bench_firstframe: omnistream {' '.join(args)} sent no frame "
+                             f"(exit {proc.wait(FIRST_FRAME_TIMEOUT_S)})")
+        proc.send_signal(signal.SIGKILL if stderr is not None else signal.SIGINT)
+        proc.wait(FIRST_FRAME_TIMEOUT_S)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    return (int(stamp) - t0_ns) * 1e-9
+
+
+def process_cases(out_npz: str) -> dict[str, Callable[[], float]]:
+    """The timed cases of one round, in the order they run."""
+    return {"python": lambda: time_to_exit_s([sys.executable, "-c", "pass"]),
+            "import_baseline": lambda: time_to_exit_s([sys.executable, "-c", BASELINE]),
+            "plan": lambda: time_to_exit_s(_command(["plan", MISSION, "-o", out_npz])),
+            "stream_first_frame": lambda: time_to_first_frame_s(["stream", MISSION, "--dry-run"])}
+
+
+def run_processes(repeats: int) -> dict[str, Any]:
+    """Every case once per round, ``repeats`` rounds: medians, min and max in s, and the ratios
+    of the medians to the import baseline."""
+    import tempfile
+    with tempfile.TemporaryDirectory(prefix="bench_firstframe.") as tmp:
+        cases = process_cases(str(Path(tmp) / "t.npz"))
+        for fn in cases.values():  # once untimed: page cache and bytecode caches warm
+            fn()
+        times: dict[str, list[float]] = {name: [] for name in cases}
+        for _ in range(max(1, repeats)):
+            for name, fn in cases.items():
+                times[name].append(fn())
+    out: dict[str, Any] = {name: {"median_s": bc.median(v), "min_s": min(v), "max_s": max(v),
+                                  "runs_s": v} for name, v in times.items()}
+    base = out["import_baseline"]["median_s"]
+    out["ratios"] = {f"{name}_over_import": out[name]["median_s"] / base
+                     for name in ("python", "plan", "stream_first_frame")}
+    return out
+
+
+def parse_importtime(text: str) -> list[tuple[str, int, int]]:
+    """(module, self us, cumulative us) of each ``-X importtime`` line."""
+    rows = []
+    for line in text.splitlines():
+        if not line.startswith("import time:") or "self [us]" in line:
+            continue
+        self_us, cumulative_us, name = (part.strip() for part in line[len("import time:"):].split("|"))
+        rows.append((name, int(self_us), int(cumulative_us)))
+    return rows
+
+
+def import_costs(repeats: int) -> dict[str, Any]:
+    """The import costs of the plan command and of the stream command up to its first frame:
+    the total, this project's share, and the largest modules (median self time of ``repeats``)."""
+    import subprocess
+    import tempfile
+    out: dict[str, Any] = {}
+    with tempfile.TemporaryDirectory(prefix="bench_importtime.") as tmp:
+        log = Path(tmp) / "importtime.txt"
+        for case in ("plan", "stream_first_frame"):
+            per_module: dict[str, list[int]] = {}
+            for _ in range(max(1, repeats)):
+                with open(log, "wb") as fh:
+                    if case == "plan":
+                        subprocess.run([sys.executable, "-X", "importtime", "-m", "streamer", "plan",
+                                        MISSION, "-o", str(Path(tmp) / "t.npz")], cwd=bc.REPO,
+                                       stdout=subprocess.DEVNULL, stderr=fh, timeout=300, check=True,
+                                       env=child_env())
+                    else:
+                        time_to_first_frame_s(["stream", MISSION, "--dry-run"],
+                                              python_flags=("-X", "importtime"), stderr=fh)
+                for name, self_us, _ in parse_importtime(log.read_text()):
+                    per_module.setdefault(name, []).append(self_us)
+            out[case] = summarize_imports({m: bc.median(v) for m, v in per_module.items()})
+    return out
+
+
+OURS = ("streamer", "firmware_protocol")
+
+
+def summarize_imports(self_us: dict[str, float], top: int = 15) -> dict[str, Any]:
+    """Totals, this project's share, the largest of our modules, the largest packages."""
+    total = sum(self_us.values())
+    ours = {m: v for m, v in self_us.items() if m.split(".")[0] in OURS}
+    packages: dict[str, float] = {}
+    for m, v in self_us.items():
+        packages[m.split(".")[0]] = packages.get(m.split(".")[0], 0.0) + v
+    return {"total_ms": total / 1e3, "ours_ms": sum(ours.values()) / 1e3,
+            "ours_share": sum(ours.values()) / total if total else 0.0,
+            "modules": len(self_us), "our_modules": sorted(ours),
+            "top_ours_ms": sorted(((m, v / 1e3) for m, v in ours.items()), key=lambda x: -x[1])[:top],
+            "top_packages_ms": sorted(((m, v / 1e3) for m, v in packages.items()),
+                                      key=lambda x: -x[1])[:top]}
+
+
+def print_processes(res: dict[str, Any]) -> None:
+    rows = [[name, res[name]["median_s"] * 1e3, res[name]["min_s"] * 1e3, res[name]["max_s"] * 1e3,
+             res["ratios"].get(f"{name}_over_import", 1.0 if name == "import_baseline" else None)]
+            for name in ("python", "import_baseline", "plan", "stream_first_frame")]
+    print(bc.format_table(["process", "median_ms", "min_ms", "max_ms", "over_import"], rows))
+    print(f"import_baseline = python -c {BASELINE!r}; plan = omnistream plan {MISSION} -o T.npz (to "
+          f"exit); stream_first_frame = omnistream stream {MISSION} --dry-run to its first frame")
+
+
+def print_imports(costs: dict[str, Any]) -> None:
+    for case, c in costs.items():
+        print(f"\n{case}: {c['modules']} modules imported, {c['total_ms']:.1f} ms of import bodies, "
+              f"this project's {c['ours_ms']:.1f} ms ({c['ours_share'] * 100:.0f} %), "
+              f"{len(c['our_modules'])} of its modules")
+        print(bc.format_table(["our module", "self_ms"], c["top_ours_ms"]))
+        print(bc.format_table(["package", "self_ms"], c["top_packages_ms"]))
+
+
+def main(argv: list[str] | None = None) -> int:
+    import argparse
+    import os
+    p = argparse.ArgumentParser(description="Whole processes: plan and stream to the first frame "
+                                            "against the import baseline, interleaved")
+    p.add_argument("--repeats", type=int, default=7, help="rounds (default %(default)d)")
+    p.add_argument("--importtime", action="store_true", help="also list the import costs")
+    p.add_argument("--no-bytecode-cache", action="store_true",
+                   help="compile every module from source each time (PYTHONDONTWRITEBYTECODE=1)")
+    p.add_argument("--json", metavar="FILE", help="also write the results as JSON")
+    args = p.parse_args(argv)
+    head = bc.header("bench_firstframe")
+    import tempfile
+    with tempfile.TemporaryDirectory(prefix="bench_pycache.") as cache:
+        CHILD_ENV.update({"PYTHONDONTWRITEBYTECODE": "1"} if args.no_bytecode_cache
+                         else {"PYTHONPYCACHEPREFIX": cache})
+        res = run_processes(args.repeats)
+        print_processes(res)
+        costs = import_costs(3) if args.importtime else None
+    if costs:
+        print_imports(costs)
+    print("bytecode cache: " + ("none (every module compiled from source)" if args.no_bytecode_cache
+                                else "yes (a temporary PYTHONPYCACHEPREFIX)"))
+    print(f"load average {head['machine']['loadavg_start'][0]:.2f} at the start, "
+          f"{os.getloadavg()[0]:.2f} at the end")
+    if args.json:
+        bc.write_json(args.json, {**head, "argv": sys.argv[1:] if argv is None else argv,
+                                  "repeats": args.repeats, "processes": res, "imports": costs,
+                                  "bytecode_cache": not args.no_bytecode_cache,
+                                  "loadavg_end": list(os.getloadavg())})
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

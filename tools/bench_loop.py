@@ -34,8 +34,9 @@ from the sender's own clock against its absolute grid, ``rx`` as arrival minus t
 ideal grid ``offset + k * period`` (offset = the earliest arrival; k = the row due, i.e.
 the one after the previous row received, so skipping rows does not hide lateness).  ``p99w`` is the
 median over 1-s windows of the p99 (robust to one noisy second on a shared machine);
-the ratios against the floor and send_periodic use it; the C floor's is the pooled
-p99 (the target: ours within 1.5x).  CPU is % of one core: the loop process's CPU time
+the ratios against the floor and send_periodic use it; against the C floor loop the
+ratio is the median over rounds of the two loops' p99 in the same round (the target:
+ours within 1.5x).  ``--rounds`` repeats every loop that many times, interleaved.  CPU is % of one core: the loop process's CPU time
 (user + system, every thread) over the loop's wall time.  Drift is the least-squares period of the arrivals against the
 nominal one.  Bursts are counted from timestamps for every loop: two consecutive sends
 (``tx``, stamped by each loop as it hands a frame over) or arrivals (``rx``, stamped by
@@ -115,14 +116,18 @@ def window_p99s_ns(lateness_ns: np.ndarray, rate_hz: float) -> list[float]:
 
 
 def lateness_summary(rounds_ns: list[np.ndarray], rate_hz: float) -> dict[str, float]:
-    """p50, p99, max over all rounds pooled; p99w = median of the 1-s-window p99s of all rounds."""
+    """p50, p99, max over all rounds pooled; p99w = median of the 1-s-window p99s of all rounds;
+    the p99 of each round (``p99_rounds_us``, for ratios paired round by round)."""
     pooled = np.concatenate(rounds_ns) if rounds_ns else np.empty(0, dtype=np.int64)
     if pooled.size == 0:
-        return {"p50_us": float("nan"), "p99_us": float("nan"), "p99w_us": float("nan"), "max_us": float("nan")}
+        return {"p50_us": float("nan"), "p99_us": float("nan"), "p99w_us": float("nan"),
+                "max_us": float("nan"), "p99_rounds_us": []}
     p50, p99 = np.percentile(pooled, [50, 99])
     windows = [p for r in rounds_ns for p in window_p99s_ns(r, rate_hz)]
     return {"p50_us": float(p50) / 1e3, "p99_us": float(p99) / 1e3,
-            "p99w_us": float(np.median(windows)) / 1e3, "max_us": float(pooled.max()) / 1e3}
+            "p99w_us": float(np.median(windows)) / 1e3, "max_us": float(pooled.max()) / 1e3,
+            "p99_rounds_us": [float(np.percentile(r, 99)) / 1e3 if r.size else float("nan")
+                              for r in rounds_ns]}
 
 
 def receiver_round(rx: dict[str, Any], rows: int, rate_hz: float) -> tuple[np.ndarray, dict[str, Any]]:
@@ -156,6 +161,7 @@ def summarize(name: str, raws: list[dict[str, Any]]) -> dict[str, Any]:
     out: dict[str, Any] = {
         "loop": name, "rate_hz": rate, "rounds": len(raws), "rows": sum(r["rows"] for r in raws),
         "rows_sent": sum(sent), "cpu_share": bc.median([r["cpu_share"] for r in raws]),
+        "cpu_rounds": [r["cpu_share"] for r in raws],
         "tx_bursts": sum(r["tx_bursts"] for r in raws), "skipped": sum(r["skipped"] for r in raws),
         "elapsed_s": sum(r["elapsed_s"] for r in raws),
         "tx": lateness_summary([np.asarray(r["tx_lateness_ns"], dtype=np.int64) for r in raws], rate)}
@@ -192,21 +198,31 @@ def _at(by_loop: dict[str, dict[str, Any]], name: str, *path: str) -> Any:
     return value
 
 
+def _paired(by_loop: dict[str, dict[str, Any]], a: str, b: str, side: str) -> float | None:
+    """The median over rounds of a's p99 over b's in the same round (rounds run back to back,
+    so a noisy spell of the machine weighs on both)."""
+    pa, pb = _at(by_loop, a, side, "p99_rounds_us"), _at(by_loop, b, side, "p99_rounds_us")
+    if not pa or not pb:
+        return None
+    pairs = [x / y for x, y in zip(pa, pb) if y > 0 and x == x and y == y]
+    return bc.median(pairs) if pairs else None
+
+
 def ratios(by_loop: dict[str, dict[str, Any]]) -> dict[str, Any]:
-    """ours against the C floor loop (pooled p99, both sides, and CPU), the spin floor (p99w,
+    """ours against the C floor loop (p99 paired round by round, both sides, and CPU), the spin floor (p99w,
     sender side: the floor sends nothing) and send_periodic (both sides where the receiver saw
     it); ours' bursts, drift and CPU against the loop before, the relative sleep and one object
     per frame.  Loops not run give None."""
     ours = by_loop["ours"]
     at = lambda *path: _at(by_loop, *path)  # noqa: E731
     out: dict[str, Any] = {
-        "ours_over_cfloor_p99_tx": _ratio(ours["tx"]["p99_us"], at("cfloor", "tx", "p99_us")),
-        "ours_over_cfloor_p99_rx": _ratio(at("ours", "rx", "p99_us"), at("cfloor", "rx", "p99_us")),
+        "ours_over_cfloor_p99_tx": _paired(by_loop, "ours", "cfloor", "tx"),
+        "ours_over_cfloor_p99_rx": _paired(by_loop, "ours", "cfloor", "rx"),
         "ours_over_cfloor_cpu": _ratio(ours["cpu_share"], at("cfloor", "cpu_share")),
         "ours_over_floor_p99w_tx": _ratio(ours["tx"]["p99w_us"], at("floor", "tx", "p99w_us")),
         "ours_over_periodic_p99w_tx": _ratio(ours["tx"]["p99w_us"], at("periodic", "tx", "p99w_us")),
         "ours_over_periodic_p99w_rx": _ratio(at("ours", "rx", "p99w_us"), at("periodic", "rx", "p99w_us")),
-        "relative_over_ours_p99_tx": _ratio(at("ours_relative", "tx", "p99_us"), ours["tx"]["p99_us"]),
+        "relative_over_ours_p99_tx": _paired(by_loop, "ours_relative", "ours", "tx"),
         "ours_tx_bursts": ours["tx_bursts"], "ours_rx_bursts": at("ours", "rx", "bursts"),
         "ours_drift_pct": at("ours", "rx", "drift_pct"), "ours_cpu_share": ours["cpu_share"],
         "cfloor_cpu_share": at("cfloor", "cpu_share"), "relative_cpu_share": at("ours_relative", "cpu_share"),
@@ -319,6 +335,8 @@ def main(argv: list[str] | None = None) -> int:
             runs += by_loop.values()
             rate_ratios[rate] = ratios(by_loop)
     print_report(runs, rate_ratios)
+    start, end = head["machine"].get("loadavg_start") or [float("nan")], os.getloadavg()
+    print(f"load average {start[0]:.2f} at the start, {end[0]:.2f} at the end ({os.cpu_count()} CPUs)")
     playback = None
     if args.playback:
         try:
@@ -332,7 +350,8 @@ def main(argv: list[str] | None = None) -> int:
                                   "seconds": args.seconds, "rounds": args.rounds,
                                   "realtime": args.realtime,
                                   "spin_us": args.spin_us, "cfloor_spin_us": args.cfloor_spin_us,
-                                  "loops": order, "periodic_bus": args.periodic_bus, "runs": runs,
+                                  "loops": order, "loadavg_end": list(os.getloadavg()),
+                                  "periodic_bus": args.periodic_bus, "runs": runs,
                                   "ratios": {f"{rate:g}": q for rate, q in rate_ratios.items()},
                                   **({"playback": playback} if playback else {})})
     return 0

@@ -54,11 +54,12 @@ def table(headers: Sequence[str], rows: Sequence[Sequence[Any]]) -> list[str]:
 
 def machine_lines(report: dict[str, Any]) -> list[str]:
     m = report.get("machine", {})
-    load = m.get("loadavg_start") or []
+    load, end = m.get("loadavg_start") or [], report.get("loadavg_end") or []
     return [f"- date: {report.get('utc', '?')}",
             f"- machine: {m.get('cpu_model', '?')}, {m.get('cpus', '?')} cores, Linux "
             f"{m.get('kernel', '?')}, Python {m.get('python', '?')}, numpy {m.get('numpy', '?')}"
-            + (f" (load average {load[0]:.2f} at the start)" if load else ""),
+            + (f" (load average {load[0]:.2f} at the start" if load else "")
+            + (f", {end[0]:.2f} at the end" if load and end else "") + (")" if load else ""),
             f"- command: `{shlex.join(['python3', TOOLS[report['tool']], *report.get('argv', [])])}`"]
 
 
@@ -105,32 +106,47 @@ def planner_section(r: dict[str, Any]) -> list[str]:
     return out
 
 
+LOOP_NOTE = ("tx = the sender's own clock against its absolute grid; rx = arrival in a separate "
+             "receiver process against the ideal grid; p99w = median of the 1-s-window p99s; cpu = "
+             "the loop process's CPU time over its wall time, % of one core (median of the rounds). "
+             "Bursts are counted from timestamps, for every loop: consecutive sends (tx) or arrivals "
+             "(rx) closer than half a period (rx includes the receiver's own scheduling delays). "
+             "cfloor = the same deadline rule and frames in C (tools/floor_loop.c) on absolute "
+             "clock_nanosleep with 1 ns timer slack; ours_relative = ours with time.sleep of the "
+             "time left; ours_before = relative sleeps, the default timer slack and a 200 us spin "
+             "(the loop before); ours_objects = ours with one bytes object per frame; periodic = "
+             "python-can's send_periodic on its {bus} interface.")
+
+
 def loop_section(r: dict[str, Any]) -> list[str]:
     out = ["## Loop: lateness, bursts and CPU against baselines", ""] + machine_lines(r) + [""]
     rows = []
     for run in r["runs"]:
         rx = run.get("rx", {})
-        rows.append([round(run["rate_hz"]), run["loop"], run["tx"]["p50_us"], run["tx"]["p99w_us"],
-                     run["tx"]["max_us"], rx.get("p50_us"), rx.get("p99w_us"), rx.get("max_us"),
-                     rx.get("drift_pct", run.get("tx_drift_pct")), run["tx_bursts"], rx.get("bursts"),
-                     run["skipped"], run["cpu_share"] * 100])
-    out += table(["rate Hz", "loop", "tx p50 us", "tx p99w us", "tx max us", "rx p50 us", "rx p99w us",
-                  "rx max us", "drift %", "tx bursts", "rx bursts", "skipped", "cpu %"], rows)
-    out += ["", "tx = the sender's own clock against its absolute grid; rx = arrival in a separate "
-            "receiver process against the ideal grid; p99w = median of the 1-s-window p99s. Bursts "
-            "are counted from timestamps, for every loop: consecutive sends (tx) or arrivals (rx) "
-            "closer than half a period (rx includes the receiver's own scheduling delays). "
-            f"periodic = python-can's send_periodic on its {r.get('periodic_bus', '?')} interface; "
-            "ours_objects = ours with one bytes object per frame (the layout before).", ""]
-    ratio_rows = [[rate, q["ours_over_floor_p99w_tx"], q["ours_over_periodic_p99w_tx"],
-                   q["ours_over_periodic_p99w_rx"], q["ours_tx_bursts"], q["ours_rx_bursts"],
-                   q["ours_drift_pct"], q["ours_cpu_share"] * 100, q["objects_cpu_share"] * 100,
+        rows.append([round(run["rate_hz"]), run["loop"], run["tx"]["p50_us"], run["tx"].get("p99_us"),
+                     run["tx"]["p99w_us"], run["tx"]["max_us"], rx.get("p50_us"), rx.get("p99_us"),
+                     rx.get("max_us"), rx.get("drift_pct", run.get("tx_drift_pct")), run["tx_bursts"],
+                     rx.get("bursts"), run["skipped"], run["cpu_share"] * 100])
+    out += table(["rate Hz", "loop", "tx p50 us", "tx p99 us", "tx p99w us", "tx max us", "rx p50 us",
+                  "rx p99 us", "rx max us", "drift %", "tx bursts", "rx bursts", "skipped", "cpu %"], rows)
+    out += ["", LOOP_NOTE.format(bus=r.get("periodic_bus", "?")), ""]
+    pct = lambda v: None if v is None else v * 100  # noqa: E731
+    ratio_rows = [[rate, q.get("ours_over_cfloor_p99_tx"), q.get("ours_over_cfloor_p99_rx"),
+                   pct(q["ours_cpu_share"]), pct(q.get("cfloor_cpu_share")), q.get("ours_over_cfloor_cpu"),
+                   q.get("relative_over_ours_p99_tx"), pct(q.get("relative_cpu_share")),
+                   pct(q.get("before_cpu_share")), q.get("ours_over_floor_p99w_tx"),
+                   q.get("ours_over_periodic_p99w_tx"), q.get("ours_over_periodic_p99w_rx"),
+                   q["ours_tx_bursts"], q.get("ours_drift_pct"),
                    ", ".join(f"{k} {cell(v)}" for k, v in q["met"].items())]
                   for rate, q in r["ratios"].items()]
-    out += table(["rate Hz", "ours/floor tx", "ours/periodic tx", "ours/periodic rx", "tx bursts",
-                  "rx bursts", "drift %", "cpu %", "objects cpu %", "targets"], ratio_rows)
-    out += ["", "Targets: ours/floor <= 1.2 and ours/periodic <= 0.5 (p99w), no tx bursts, |drift| "
-            "< 0.01 %, CPU <= 25 % of a core at 1 kHz and not above ours_objects.", ""]
+    out += table(["rate Hz", "ours/cfloor tx p99", "ours/cfloor rx p99", "cpu %", "cfloor cpu %",
+                  "ours/cfloor cpu", "relative/ours tx p99", "relative cpu %", "before cpu %",
+                  "ours/floor tx", "ours/periodic tx", "ours/periodic rx", "tx bursts", "drift %",
+                  "targets"], ratio_rows)
+    out += ["", "Targets: ours' CPU <= 6 % of a core at 1 kHz and <= 20 % at 4 kHz, its tx p99 within "
+            "1.5x of the C floor loop's (median over rounds of the p99 ratio of the same round), "
+            "ours/floor <= 1.2 and ours/periodic <= 0.5 (p99w), no tx bursts, |drift| < 0.01 %, CPU "
+            "not above ours_objects.", ""]
     if isinstance(r.get("playback"), dict):
         out += playback_section(r["playback"])
     return out

@@ -19,7 +19,6 @@ from typing import Any
 
 from .. import examples
 from ..mission import load_mission
-from ..session import LinkOptions
 from .common import limit_lines, parse_rate
 from .streaming import add_stream_options, exit_code, print_report, stream_table
 
@@ -41,6 +40,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from ..session import LinkOptions  # here, not at parse time: plan never loads it
     from ..tablebuild import build_table
     from ..mission_checks import check_stream_rate
     mission = load_mission(examples.path(DEMO_EXAMPLE))

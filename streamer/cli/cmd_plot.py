@@ -8,7 +8,6 @@ from pathlib import Path
 from ..errors import InputError
 from ..fileio import check_output
 from ..mission import load_mission
-from ..plot import data_from_mission, data_from_table, pyplot, render, split_paths
 from ..table import SetpointTable
 from .common import parse_rate
 from .planopts import add_plan_options, plan_options, print_warnings
@@ -69,6 +68,8 @@ def check_png_name(output: str) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    # here, not at parse time: no other command loads the plotting module
+    from ..plot import data_from_mission, data_from_table, pyplot, render, split_paths
     pyplot()  # fail on a missing extra before planning anything
     outputs = split_paths(args.output).values() if args.split else [args.output]
     for out in outputs:

@@ -14,8 +14,6 @@ import argparse
 import firmware_protocol as fp
 
 from ..errors import InputError
-from ..session import LinkOptions, load_source
-from ..transport.serial_port import DEFAULT_BAUD
 from .common import parse_rate
 from .planopts import add_plan_options, plan_options, warning
 from .streaming import add_stream_options, check_loop_options, exit_code, print_report, stream_table
@@ -51,7 +49,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     can.add_argument("--log", metavar="FILE", help="record every frame sent (.log candump, .asc, .blf)")
     ser = p.add_argument_group("serial (pyserial)")
     ser.add_argument("--serial", metavar="URL", help="device or URL: /dev/ttyACM0, socket://h:p, spy://...")
-    ser.add_argument("--baud", type=int, help=f"baud rate (default {DEFAULT_BAUD})")
+    ser.add_argument("--baud", type=int, help=f"baud rate (default {fp.DEFAULT_SERIAL_BAUD})")
     p.add_argument("--protocol", help="native | odrive | vesc | canopen (default: the mission's, or native)")
     p.add_argument("--base-id", type=base_id, help="native protocol base CAN id, 0..0x7F8 (default: "
                    "the mission's [stream] base_id, or 0x100)")
@@ -83,10 +81,11 @@ def check_link_args(args: argparse.Namespace) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from ..session import LinkOptions, load_source  # here, not at parse time: plan never loads it
     check_link_args(args)
     link = LinkOptions(interface=args.interface, channel=args.channel, bitrate=args.bitrate,
                        serial_url=args.serial,
-                       baud=DEFAULT_BAUD if args.baud is None else args.baud, log_path=args.log,
+                       baud=fp.DEFAULT_SERIAL_BAUD if args.baud is None else args.baud, log_path=args.log,
                        dry_run=args.dry_run, send_timeout_s=args.send_timeout_ms / 1000)
     link.check()
     check_loop_options(args)

@@ -1,4 +1,8 @@
-"""The streaming run shared by ``stream`` and ``demo``: loop options, progress line, report, exit code."""
+"""The streaming run shared by ``stream`` and ``demo``: loop options, progress line, report, exit code.
+
+The session (and all it imports: transports, protocols, the simulated base) is imported
+when a stream runs, not when the command line is parsed: ``omnistream plan`` never loads it.
+"""
 
 from __future__ import annotations
 
@@ -7,21 +11,22 @@ import contextlib
 import os
 import signal
 import sys
-from typing import Any, TextIO
+from typing import TYPE_CHECKING, Any, TextIO
 
 import numpy as np
 
 import firmware_protocol as fp
 
-from ..buffered import DEFAULT_LEAD_MS
+from ..defaults import DEFAULT_HANDSHAKE_MS, DEFAULT_LEAD_MS, DEFAULT_SPIN_NS
+from ..defaults import MAX_SKIPPED_AUTO as AUTO
 from ..errors import DeadlineError, FirmwareError, InputError, TransportError
-from ..handshake import DEFAULT_HANDSHAKE_MS
-from ..loop import DEFAULT_SPIN_NS
 from ..mission import StreamConfig
 from ..safestop import signal_exit_code
-from ..session import AUTO, LinkOptions, PlaybackOptions, SessionResult, run_session
 from ..tableview import StreamTable
 from .common import error, error_text
+
+if TYPE_CHECKING:
+    from ..session import LinkOptions, PlaybackOptions, SessionResult
 
 
 def max_skipped_option(text: str) -> int | str | None:
@@ -110,6 +115,7 @@ def print_grants(grants: list[Any]) -> None:
 def stream_table(table: StreamTable, stream: StreamConfig, link: LinkOptions, args: argparse.Namespace,
                  header: str) -> SessionResult:
     """Run one session with the CLI's progress line and report; returns its result."""
+    from ..session import run_session
     check_loop_options(args)
     show_progress = not args.quiet and sys.stderr.isatty()
     progress = ProgressLine(table.rate_hz) if show_progress else None
@@ -129,6 +135,7 @@ def stream_table(table: StreamTable, stream: StreamConfig, link: LinkOptions, ar
 
 def playback_options(args: argparse.Namespace) -> PlaybackOptions:
     """The handshake and mode options of ``stream`` and ``demo``."""
+    from ..session import PlaybackOptions
     return PlaybackOptions(handshake=args.handshake, handshake_ms=args.handshake_ms,
                            mode=args.mode, lead_ms=args.lead_ms)
 

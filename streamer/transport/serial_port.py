@@ -69,6 +69,7 @@ class SerialTransport(Transport):
     def _send_tick(self, frames: Sequence[bytes]) -> None:
         fd, write = self._fd, self._port.write
         for frame in frames:
+            rest: bytes | memoryview = frame
             if fd is not None:
                 try:
                     done = os.write(fd, frame)
@@ -76,9 +77,9 @@ class SerialTransport(Transport):
                     done = 0  # full, interrupted or failed: pyserial's write waits or says why
                 if done == len(frame):
                     continue
-                frame = memoryview(frame)[done:]
-            if write(frame) != len(frame):
-                raise OSError(f"short write of {len(frame)} bytes")
+                rest = memoryview(frame)[done:]
+            if write(rest) != len(rest):
+                raise OSError(f"short write of {len(rest)} bytes")
 
     def _receive(self, timeout_s: float) -> bytes | None:
         """The bytes waiting on the port (select on its descriptor when it has one, else a short

@@ -1,0 +1,13 @@
+"""The stream options' defaults, in a module that imports nothing.
+
+The command line shows them in its help without loading the loop, the buffered player or
+the handshake (``omnistream plan`` never needs those); the modules that use them take
+them from here.
+"""
+
+from __future__ import annotations
+
+DEFAULT_SPIN_NS = 30_000  # the loop spins this long before each deadline (a sleep's wake-up latency)
+DEFAULT_LEAD_MS = 100.0  # buffered playback: rows sent this far ahead of the firmware's play index
+DEFAULT_HANDSHAKE_MS = 500.0  # how long to wait for the firmware's answer to CONFIG
+MAX_SKIPPED_AUTO = "auto"  # --max-skipped: the rows of one watchdog period (native, real link)
