@@ -62,12 +62,14 @@ def test_bench_loop_short(tmp_path: Path, periodic_bus: str) -> None:
     report = json.loads(out.read_text())
     assert report["tool"] == "bench_loop" and report["periodic_bus"] == periodic_bus
     runs = {r["loop"]: r for r in report["runs"]}
-    assert set(runs) == {"floor", "ours", "ours_objects", "sleep", "periodic"}
+    assert set(runs) == {"floor", "cfloor", "ours", "ours_relative", "ours_before", "ours_objects",
+                         "sleep", "periodic"}
     for name, run in runs.items():
         assert run["rounds"] == 2 and run["rows"] == 2 * 201 and run["tx"]["p99w_us"] >= 0, name
         assert 0 < run["rows_sent"] <= run["rows"], name
         assert 0 <= run["tx_bursts"] < run["rows_sent"], name  # counted from the send stamps
-    with_receiver = ["ours", "ours_objects", "sleep"] + (["periodic"] if periodic_bus == "serial" else [])
+    with_receiver = ["cfloor", "ours", "ours_relative", "ours_before", "ours_objects", "sleep"] + (
+        ["periodic"] if periodic_bus == "serial" else [])
     for name in with_receiver:
         rx = runs[name]["rx"]
         assert rx["received"] > 0 and rx["received"] + rx["missing"] == runs[name]["rows_sent"], (name, rx)
@@ -75,6 +77,31 @@ def test_bench_loop_short(tmp_path: Path, periodic_bus: str) -> None:
         assert 0 <= rx["bursts"] < rx["received"], (name, rx)
     assert runs["sleep"]["rx"]["missing"] == 0  # it never skips, it only drifts
     assert "rx" not in runs["floor"]
-    expected = {"floor_tx", "periodic_tx", "bursts", "drift", "cpu", "cpu_vs_objects"} | (
+    expected = {"cfloor_tx", "floor_tx", "periodic_tx", "bursts", "drift", "cpu", "cpu_vs_objects"} | (
         {"periodic_rx"} if periodic_bus == "serial" else set())
-    assert set(report["ratios"]["1000"]["met"]) == expected
+    ratios = report["ratios"]["1000"]
+    assert set(ratios["met"]) == expected
+    assert runs["cfloor"]["timer_slack_ns"] == 1  # the C loop ran with the slack it claims
+    assert ratios["ours_over_cfloor_p99_tx"] > 0 and ratios["cfloor_cpu_share"] > 0
+    assert "ours/cfloor_p99_tx" in proc.stdout
+
+
+@pytest.mark.slow
+def test_bench_firstframe_small(tmp_path: Path) -> None:
+    """Whole processes against the import baseline, and the import costs: the plan's own
+    imports leave out the session (what the bench shows is what the command does)."""
+    out = tmp_path / "firstframe.json"
+    proc = run_tool("bench_firstframe.py", "--repeats", "1", "--importtime", "--json", str(out))
+    assert proc.returncode == 0, proc.stderr
+    assert "over_import" in proc.stdout and "stream_first_frame" in proc.stdout
+    report = json.loads(out.read_text())
+    res = report["processes"]
+    assert report["tool"] == "bench_firstframe" and report["bytecode_cache"]
+    for name in ("python", "import_baseline", "plan", "stream_first_frame"):
+        assert len(res[name]["runs_s"]) == 1 and res[name]["median_s"] > 0, name
+    assert res["stream_first_frame"]["median_s"] > res["python"]["median_s"]
+    plan, stream = report["imports"]["plan"], report["imports"]["stream_first_frame"]
+    assert "streamer.tablebuild" in plan["our_modules"]
+    assert "streamer.session" not in plan["our_modules"]
+    assert {"streamer.session", "streamer.loop"} <= set(stream["our_modules"])
+    assert 0 < plan["ours_ms"] < plan["total_ms"]

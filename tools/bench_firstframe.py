@@ -182,11 +182,11 @@ def _command(args: list[str]) -> list[str]:
     return [sys.executable, "-m", "streamer", *args]
 
 
-def time_to_exit_s(cmd: list[str]) -> float:
-    """Wall time from the spawn of ``cmd`` to its exit (it must exit 0)."""
+def time_to_exit_s(cmd: list[str], tree: Path = bc.REPO) -> float:
+    """Wall time from the spawn of ``cmd`` (in ``tree``) to its exit (it must exit 0)."""
     import subprocess
     t0_ns = time.perf_counter_ns()
-    proc = subprocess.run(cmd, cwd=bc.REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+    proc = subprocess.run(cmd, cwd=tree, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                           timeout=300, env=child_env())
     elapsed_s = (time.perf_counter_ns() - t0_ns) * 1e-9
     if proc.returncode != 0:
@@ -196,7 +196,7 @@ def time_to_exit_s(cmd: list[str]) -> float:
 
 
 def time_to_first_frame_s(args: list[str], *, python_flags: tuple[str, ...] = (),
-                          stderr: Any = None) -> float:
+                          stderr: Any = None, tree: Path = bc.REPO) -> float:
     """Wall time from the spawn of ``omnistream ARGS`` to its first frame (the child's stamp);
     then SIGINT (it stops safely and exits), SIGKILL if it lingers.  With ``stderr`` (a file),
     SIGKILL at once: nothing after the first frame is counted (``-X importtime``)."""
@@ -206,7 +206,7 @@ def time_to_first_frame_s(args: list[str], *, python_flags: tuple[str, ...] = ()
     read_fd, write_fd = os.pipe()
     env = child_env(**{FIRST_FRAME_FD_ENV: str(write_fd)})
     t0_ns = time.perf_counter_ns()
-    proc = subprocess.Popen([sys.executable, *python_flags, "-c", HOOK, *args], cwd=bc.REPO, env=env,
+    proc = subprocess.Popen([sys.executable, *python_flags, "-c", HOOK, *args], cwd=tree, env=env,
                             pass_fds=(write_fd,), stdout=subprocess.DEVNULL,
                             stderr=stderr if stderr is not None else subprocess.DEVNULL)
     os.close(write_fd)
@@ -226,20 +226,29 @@ def time_to_first_frame_s(args: list[str], *, python_flags: tuple[str, ...] = ()
     return (int(stamp) - t0_ns) * 1e-9
 
 
-def process_cases(out_npz: str) -> dict[str, Callable[[], float]]:
-    """The timed cases of one round, in the order they run."""
-    return {"python": lambda: time_to_exit_s([sys.executable, "-c", "pass"]),
-            "import_baseline": lambda: time_to_exit_s([sys.executable, "-c", BASELINE]),
-            "plan": lambda: time_to_exit_s(_command(["plan", MISSION, "-o", out_npz])),
-            "stream_first_frame": lambda: time_to_first_frame_s(["stream", MISSION, "--dry-run"])}
+PROCESS_CASES = ("python", "import_baseline", "plan", "stream_first_frame")
 
 
-def run_processes(repeats: int) -> dict[str, Any]:
+def process_cases(out_npz: str, other: Path | None = None) -> dict[str, Callable[[], float]]:
+    """The timed cases of one round, in the order they run; with ``other`` (another checkout of
+    the project) its plan and stream too, as ``plan@other`` and ``stream_first_frame@other``."""
+    cases: dict[str, Callable[[], float]] = {
+        "python": lambda: time_to_exit_s([sys.executable, "-c", "pass"]),
+        "import_baseline": lambda: time_to_exit_s([sys.executable, "-c", BASELINE])}
+    for suffix, tree in [("", bc.REPO)] + ([("@other", other)] if other is not None else []):
+        cases["plan" + suffix] = lambda tree=tree: time_to_exit_s(
+            _command(["plan", MISSION, "-o", out_npz]), tree)
+        cases["stream_first_frame" + suffix] = lambda tree=tree: time_to_first_frame_s(
+            ["stream", MISSION, "--dry-run"], tree=tree)
+    return cases
+
+
+def run_processes(repeats: int, other: Path | None = None) -> dict[str, Any]:
     """Every case once per round, ``repeats`` rounds: medians, min and max in s, and the ratios
     of the medians to the import baseline."""
     import tempfile
     with tempfile.TemporaryDirectory(prefix="bench_firstframe.") as tmp:
-        cases = process_cases(str(Path(tmp) / "t.npz"))
+        cases = process_cases(str(Path(tmp) / "t.npz"), other)
         for fn in cases.values():  # once untimed: page cache and bytecode caches warm
             fn()
         times: dict[str, list[float]] = {name: [] for name in cases}
@@ -250,7 +259,7 @@ def run_processes(repeats: int) -> dict[str, Any]:
                                   "runs_s": v} for name, v in times.items()}
     base = out["import_baseline"]["median_s"]
     out["ratios"] = {f"{name}_over_import": out[name]["median_s"] / base
-                     for name in ("python", "plan", "stream_first_frame")}
+                     for name in cases if name != "import_baseline"}
     return out
 
 
@@ -310,12 +319,14 @@ def summarize_imports(self_us: dict[str, float], top: int = 15) -> dict[str, Any
 
 
 def print_processes(res: dict[str, Any]) -> None:
+    names = [n for n in res if n != "ratios"]
     rows = [[name, res[name]["median_s"] * 1e3, res[name]["min_s"] * 1e3, res[name]["max_s"] * 1e3,
              res["ratios"].get(f"{name}_over_import", 1.0 if name == "import_baseline" else None)]
-            for name in ("python", "import_baseline", "plan", "stream_first_frame")]
+            for name in names]
     print(bc.format_table(["process", "median_ms", "min_ms", "max_ms", "over_import"], rows))
     print(f"import_baseline = python -c {BASELINE!r}; plan = omnistream plan {MISSION} -o T.npz (to "
-          f"exit); stream_first_frame = omnistream stream {MISSION} --dry-run to its first frame")
+          f"exit); stream_first_frame = omnistream stream {MISSION} --dry-run to its first frame; "
+          "@other: the same in the --other checkout")
 
 
 def print_imports(costs: dict[str, Any]) -> None:
@@ -334,6 +345,9 @@ def main(argv: list[str] | None = None) -> int:
                                             "against the import baseline, interleaved")
     p.add_argument("--repeats", type=int, default=7, help="rounds (default %(default)d)")
     p.add_argument("--importtime", action="store_true", help="also list the import costs")
+    p.add_argument("--other", type=Path, metavar="DIR",
+                   help="also time another checkout of the project (e.g. the commit before), "
+                        "interleaved in the same rounds")
     p.add_argument("--no-bytecode-cache", action="store_true",
                    help="compile every module from source each time (PYTHONDONTWRITEBYTECODE=1)")
     p.add_argument("--json", metavar="FILE", help="also write the results as JSON")
@@ -343,7 +357,7 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="bench_pycache.") as cache:
         CHILD_ENV.update({"PYTHONDONTWRITEBYTECODE": "1"} if args.no_bytecode_cache
                          else {"PYTHONPYCACHEPREFIX": cache})
-        res = run_processes(args.repeats)
+        res = run_processes(args.repeats, args.other.resolve() if args.other else None)
         print_processes(res)
         costs = import_costs(3) if args.importtime else None
     if costs:

@@ -3,10 +3,11 @@
 
     python3 tools/bench_planner.py --json planner.json
     python3 tools/bench_loop.py --json loop.json
-    python3 tools/performance_md.py planner.json loop.json > tools/PERFORMANCE.md
+    python3 tools/bench_firstframe.py --importtime --json firstframe.json
+    python3 tools/performance_md.py planner.json loop.json firstframe.json > tools/PERFORMANCE.md
 
-Each result file is recognised by its ``tool`` field (bench_planner or bench_loop);
-either may be left out.  The page gives, per benchmark, the date, the machine (CPU
+Each result file is recognised by its ``tool`` field (bench_planner, bench_loop or
+bench_firstframe); any may be left out.  The page gives, per benchmark, the date, the machine (CPU
 model, cores, kernel, Python, numpy) and the command, then its tables.  Bad input (a
 file that is not JSON or not a benchmark's result): one line on stderr, exit 2.
 """
@@ -24,7 +25,8 @@ INTRO = ("Figures from the benchmarks in `tools/`, written by `tools/performance
          "`--json` results (do not edit by hand: re-run the benchmarks and the generator). The "
          "machines are shared and noisy: read the ratios, which come from one run, more than the "
          "absolute times.")
-TOOLS = {"bench_planner": "tools/bench_planner.py", "bench_loop": "tools/bench_loop.py"}
+TOOLS = {"bench_planner": "tools/bench_planner.py", "bench_loop": "tools/bench_loop.py",
+         "bench_firstframe": "tools/bench_firstframe.py"}
 
 
 class ResultError(Exception):
@@ -184,7 +186,43 @@ def _targets(goals: dict[str, Any]) -> list[str]:
                  [[name, g["value"], g["target"], bool(g["met"])] for name, g in goals.items()]) + [""]
 
 
-SECTIONS = {"bench_planner": planner_section, "bench_loop": loop_section}
+PROCESS_NOTE = ("Whole processes, spawned one after another and interleaved round by round "
+                "(medians over the rounds): import_baseline = `python -c \"import numpy, can, "
+                "serial\"`; plan = `omnistream plan streamer/examples/table3.toml -o T.npz` to its "
+                "exit; stream_first_frame = `omnistream stream streamer/examples/table3.toml "
+                "--dry-run` to its first frame (the handshake's, stamped in the process on the same "
+                "clock); @other = the same commands in another checkout (the code before), in the "
+                "same rounds. The commands run as `python -m streamer` (no launcher script), {cache}.")
+
+
+def firstframe_section(r: dict[str, Any]) -> list[str]:
+    """Whole processes against the import baseline, and the largest import costs."""
+    out = ["## Start: whole processes against the import baseline", ""] + machine_lines(r) + [""]
+    res = r["processes"]
+    names = [n for n in res if n != "ratios"]
+    out += table(["process", "median ms", "min ms", "max ms", "over import"],
+                 [[n, res[n]["median_s"] * 1e3, res[n]["min_s"] * 1e3, res[n]["max_s"] * 1e3,
+                   1.0 if n == "import_baseline" else res["ratios"].get(f"{n}_over_import")]
+                  for n in names])
+    cache = ("with a bytecode cache, as an installed package has" if r.get("bytecode_cache", True)
+             else "every module of the project compiled from source each time")
+    out += ["", PROCESS_NOTE.format(cache=cache), ""]
+    for case, c in (r.get("imports") or {}).items():
+        out += [f"### Import costs: {case}", "",
+                f"{c['modules']} modules, {c['total_ms']:.0f} ms of import bodies (`python -X "
+                f"importtime`, self times, median of 3 runs), of which this project's "
+                f"{c['ours_ms']:.0f} ms ({c['ours_share'] * 100:.0f} %) in {len(c['our_modules'])} "
+                "modules.", ""]
+        ours, packages = c["top_ours_ms"], c["top_packages_ms"]
+        rows = [[*(ours[i] if i < len(ours) else ("", None)), *(packages[i] if i < len(packages)
+                                                               else ("", None))]
+                for i in range(max(len(ours), len(packages)))]
+        out += table(["our module", "self ms", "package", "self ms"], rows) + [""]
+    return out
+
+
+SECTIONS = {"bench_planner": planner_section, "bench_loop": loop_section,
+            "bench_firstframe": firstframe_section}
 
 
 def render(reports: Sequence[dict[str, Any]]) -> str:
