@@ -238,3 +238,29 @@ def test_by_default_the_loop_sleeps_until_absolute_times_of_the_real_clock(monke
     t1 = time.perf_counter_ns()
     assert result.cause is StopCause.END_OF_TABLE and transport.calls == len(transport.sent)
     assert wakes and all(t0 <= w <= t1 for w in wakes)
+
+
+def test_a_real_signal_during_an_absolute_sleep_stops_the_stream_safely(odd_slack):
+    """Real clock, real sleeper, a real SIGINT from another thread while the loop sleeps between
+    two ticks half a second apart: the stream stops safely (ramp, STOP), the handler and the
+    slack are put back.  Nothing is timed: the table would take 10 s, it is cut short."""
+    import os
+    import signal
+
+    class Clocked(RecordingTransport):
+        def _send_tick(self, frames):
+            self.clock.now_ns = time.perf_counter_ns()
+            super()._send_tick(frames)
+            if self.calls == 2:
+                threading.Timer(0.1, os.kill, (os.getpid(), signal.SIGINT)).start()
+
+    before = signal.getsignal(signal.SIGINT)
+    transport = Clocked(FakeClock()).open()
+    result = Streamer(transport, label_adapter(20, 2.0, 0.1), rate_hz=2.0,
+                      max_wheel_accel_radps2=ACCEL).run()
+    assert result.cause is StopCause.OPERATOR_ABORT and result.signals == (signal.SIGINT,)
+    rows = [lab[1] for lab in transport.labels("row")]
+    assert 2 <= len(rows) < 20 and rows == list(range(len(rows)))
+    assert result.stop_sent and [lab[1] for lab in transport.labels("stop")] == [
+        StopCause.OPERATOR_ABORT] * 2
+    assert signal.getsignal(signal.SIGINT) == before and slack_ns() == ODD_SLACK_NS

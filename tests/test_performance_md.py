@@ -16,7 +16,7 @@ from tests.helpers import REPO, cli_env
 
 TOOL = REPO / "tools" / "performance_md.py"
 DATA = Path(__file__).parent / "data" / "perf"
-SMALL = [DATA / "planner.json", DATA / "loop.json"]  # real results of tiny benchmark runs
+SMALL = [DATA / "planner.json", DATA / "loop.json", DATA / "firstframe.json"]  # tiny real runs
 
 
 def generate(*paths: Path | str) -> subprocess.CompletedProcess:
@@ -43,7 +43,7 @@ def test_the_checked_in_page_has_the_structure_the_generator_writes():
     assert proc.returncode == 0, proc.stderr
     checked_in = (REPO / "tools" / "PERFORMANCE.md").read_text()
     assert structure(proc.stdout) == structure(checked_in)
-    assert len(structure(checked_in)) >= 12  # two sections, their tables: not an empty match
+    assert len(structure(checked_in)) >= 16  # three sections, their tables: not an empty match
     assert "NOT met" not in checked_in and "commit" not in checked_in.lower()
 
 
@@ -61,6 +61,13 @@ def test_the_figures_are_the_jsons():
     assert "python3 tools/bench_loop.py " + " ".join(loop["argv"]) in text
     for run in loop["runs"]:
         assert f"| {run['loop']} |" in text
+    for rate, q in loop["ratios"].items():  # the C floor loop's ratio, as the JSON has it
+        shown = re.search(rf"^\| {rate} \| ([0-9.]+) \|", text.split("ours/cfloor tx p99")[1], re.M)
+        assert shown and float(shown[1]) == pytest.approx(q["ours_over_cfloor_p99_tx"], rel=0.01)
+    first = json.loads(SMALL[2].read_text())["processes"]
+    for name in ("import_baseline", "plan", "stream_first_frame"):
+        shown = re.search(rf"^\| {name} \| ([0-9.]+) \|", text, re.M)
+        assert shown and float(shown[1]) == pytest.approx(first[name]["median_s"] * 1e3, rel=0.01)
 
 
 def test_a_file_that_is_not_a_result_is_one_line_and_exit_2(tmp_path):

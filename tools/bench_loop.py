@@ -19,7 +19,7 @@ machine hits every loop alike:
 * ``ours_relative`` the same with ``time.sleep`` of the time left instead of the
                absolute sleep (same 1 ns slack and spin): which sleep is better;
 * ``ours_before`` the loop before: relative sleeps, the default 50 us timer slack, a
-               200 us spin;
+               200 us spin, every frame through pyserial's write;
 * ``ours_objects`` the same, with the frames held as one ``bytes`` object per frame
                (the layout before they became one buffer): its CPU is today's reference;
 * ``sleep``    the same frames written with a relative ``time.sleep(period)``;

@@ -11,7 +11,7 @@ floor loop, tools/floor_loop.c: the same rule and frames on absolute ``clock_nan
 with 1 ns timer slack), ``ours`` (the real
 ``streamer.session.run_session`` -> ``Streamer`` -> ``SerialTransport`` on a pty),
 ``ours_relative`` / ``ours_before`` (the same with relative sleeps; and with the default
-timer slack and a 200 us spin, the loop before),
+timer slack, a 200 us spin and pyserial's write for every frame: the loop before),
 ``ours_objects`` (the same with one ``bytes`` object per frame, the previous layout),
 ``sleep`` (the same precomputed frames written with a relative ``time.sleep(period)``)
 or ``periodic`` (python-can's ``send_periodic`` on its ``serial`` interface over the
@@ -149,7 +149,7 @@ def run_ours(table: Any, args: argparse.Namespace, objects: bool = False,
     they became one buffer), to compare the loop's CPU on the same run.  ``sleep``:
     ``absolute`` (the loop as it is), ``relative`` (``time.sleep`` of the time left, the
     same 1 ns slack and spin) or ``before`` (relative, the thread's default slack, a
-    200 us spin: the loop before)."""
+    200 us spin, every frame through pyserial's write: the loop before)."""
     from streamer.session import LinkOptions, PlaybackOptions, run_session
     stream = dataclasses.replace(table.stream, rate_hz=table.rate_hz)
     stamps, count = np.zeros(table.rows + 64, dtype=np.int64), [0]
@@ -159,8 +159,9 @@ def run_ours(table: Any, args: argparse.Namespace, objects: bool = False,
             streamer._table_ticks = [tuple(bytes(f) for f in tick) for tick in streamer._table_ticks]
         if sleep != "absolute":
             streamer._sleep_until_ns = None  # the relative time.sleep
-        if sleep == "before":
+        if sleep == "before":  # and every frame through pyserial's write, as before
             streamer._timer_slack_ns, streamer.spin_ns = None, BEFORE_SPIN_NS
+            transport._fd = None
         _stamping(transport, stamps, count)
 
     session = run_session(table, stream, LinkOptions(serial_url=args.tty, baud=BAUD, send_timeout_s=SEND_TIMEOUT_S),

@@ -115,9 +115,10 @@ LOOP_NOTE = ("tx = the sender's own clock against its absolute grid; rx = arriva
              "(rx) closer than half a period (rx includes the receiver's own scheduling delays). "
              "cfloor = the same deadline rule and frames in C (tools/floor_loop.c) on absolute "
              "clock_nanosleep with 1 ns timer slack; ours_relative = ours with time.sleep of the "
-             "time left; ours_before = relative sleeps, the default timer slack and a 200 us spin "
-             "(the loop before); ours_objects = ours with one bytes object per frame; periodic = "
-             "python-can's send_periodic on its {bus} interface.")
+             "time left; ours_before = relative sleeps, the default timer slack, a 200 us spin and "
+             "pyserial's write for every frame (the loop before); ours_objects = ours with one "
+             "bytes object per frame; periodic = python-can's send_periodic on its {bus} "
+             "interface.")
 
 
 def loop_section(r: dict[str, Any]) -> list[str]:
