@@ -179,6 +179,8 @@ def summarize(name: str, raws: list[dict[str, Any]]) -> dict[str, Any]:
     if "stalls" in raws[0]:
         out["stalls"] = {k: sum(r["stalls"][k] for r in raws) for k in raws[0]["stalls"]}
         out["worst_stall_us"] = max(r["worst_stall_us"] for r in raws)
+    if "timer_slack_ns" in raws[0]:  # the C loop's, read back in each round
+        out["timer_slack_ns"] = max(r["timer_slack_ns"] for r in raws)
     if "tx_drift_pct" in raws[0]:
         out["tx_drift_pct"] = bc.median([r["tx_drift_pct"] for r in raws])
     return out
