@@ -36,6 +36,7 @@ import numpy as np
 
 import firmware_protocol as fp
 
+from .defaults import DRY_RUN_LEAD_MS
 from .kinematics import Kinematics, wheel_radps_from_controller, world_from_body
 from .tableview import StreamTable
 
@@ -47,8 +48,7 @@ SETTLE_TICKS = 100_000  # ticks after the stream at most (watchdog + a full-scal
 # The simulated base is not an MCU: its ring, and the dry run's default lead, cover a stall of the
 # host (this process, the firmware's thread included) of a second, where a real stream keeps the
 # firmware's limits (fp.BUFFER_ROWS, --lead-ms 100): a dry run on a loaded machine reports what
-# the host did, it does not fail on it.
-DRY_RUN_LEAD_MS = 1000.0
+# the host did, it does not fail on it (DRY_RUN_LEAD_MS, in streamer.defaults).
 MAX_RING_ROWS = 32768  # the protocol's seq arithmetic: a ring of at most half the 16-bit seq space
 
 
