@@ -13,11 +13,15 @@ and ``mecanum_drive_controller`` (order FL, FR, RL, RR, ``k = lx + ly``).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
 from .mission import RobotConfig
 
+
+
+RANK_TOLERANCE = 1e-9  # det(M^T M) below this fraction of (trace / 3)^3: rank < 3
 
 
 def _readonly(array: np.ndarray) -> np.ndarray:
@@ -26,13 +30,39 @@ def _readonly(array: np.ndarray) -> np.ndarray:
     return array
 
 
+def _inverse_3x3(a: list[list[float]], kind: str) -> list[list[float]]:
+    """The inverse of the symmetric positive semi-definite 3x3 ``a`` by its adjugate, in plain
+    floats (a fixed order of operations: no LAPACK, no BLAS).  Raises ValueError when ``a`` is
+    singular (relative to its size: a layout that cannot produce every body twist)."""
+    cof = [[a[(i + 1) % 3][(j + 1) % 3] * a[(i + 2) % 3][(j + 2) % 3]
+            - a[(i + 1) % 3][(j + 2) % 3] * a[(i + 2) % 3][(j + 1) % 3] for j in range(3)]
+           for i in range(3)]
+    det = a[0][0] * cof[0][0] + a[0][1] * cof[0][1] + a[0][2] * cof[0][2]
+    size = (a[0][0] + a[1][1] + a[2][2]) / 3.0
+    if not det > RANK_TOLERANCE * size * size * size:
+        raise ValueError(f"{kind} wheel layout cannot produce every body twist (rank < 3)")
+    return [[cof[j][i] / det for j in range(3)] for i in range(3)]  # adjugate = cofactors^T
+
+
+def least_squares_forward(matrix: np.ndarray, kind: str = "robot") -> np.ndarray:
+    """(M^T M)^-1 M^T of an (n, 3) inverse matrix M: its pseudo-inverse when M has rank 3,
+    computed in plain floats so that it is the same on every machine.  Raises ValueError
+    for rank < 3."""
+    rows = np.asarray(matrix, dtype=np.float64).tolist()
+    gram = [[sum(r[i] * r[j] for r in rows) for j in range(3)] for i in range(3)]
+    inv = _inverse_3x3(gram, kind)
+    return np.array([[sum(inv[j][k] * r[k] for k in range(3)) for r in rows] for j in range(3)])
+
+
 @dataclass(frozen=True, eq=False)
 class Kinematics:
     """Linear map between the body twist (vx_body, vy_body, omega) and wheel rad/s.
 
     ``inverse_matrix`` is (n_wheels, 3) in (rad/s) per (m/s, m/s, rad/s);
     ``forward_matrix`` is its Moore-Penrose pseudo-inverse (3, n_wheels), the
-    least-squares forward kinematics when there are more than three wheels.
+    least-squares forward kinematics when there are more than three wheels, computed in
+    closed form, (M^T M)^-1 M^T, in plain floats; ``forward`` applies it one column at a
+    time.  Neither goes through LAPACK or BLAS, so odometry is the same on every machine.
     """
 
     kind: str
@@ -45,9 +75,9 @@ class Kinematics:
         matrix = _readonly(inverse_matrix)
         if matrix.ndim != 2 or matrix.shape[1] != 3 or matrix.shape[0] < 3:
             raise ValueError(f"inverse matrix must be (n >= 3, 3), not {matrix.shape}")
-        if np.linalg.matrix_rank(matrix) < 3:
-            raise ValueError(f"{kind} wheel layout cannot produce every body twist (rank < 3)")
-        return cls(kind, matrix, _readonly(np.linalg.pinv(matrix)))
+        if not np.all(np.isfinite(matrix)):
+            raise ValueError(f"{kind} wheel layout has a non-finite coefficient")
+        return cls(kind, matrix, _readonly(least_squares_forward(matrix, kind)))
 
     @classmethod
     def omni(cls, wheel_angles_rad: tuple[float, ...], base_radius_m: float,
@@ -82,6 +112,10 @@ class Kinematics:
             return cls.omni(robot.wheel_angles_rad, robot.base_radius_m, robot.wheel_radius_m,
                             kind=robot.kind)
         raise ValueError(f"unknown robot kind {robot.kind!r}")
+
+    @cached_property
+    def _forward_rows(self) -> list[list[float]]:
+        return self.forward_matrix.tolist()
 
     @property
     def n_wheels(self) -> int:
@@ -118,8 +152,25 @@ class Kinematics:
         wheels = np.asarray(wheel_radps, dtype=np.float64)
         if wheels.shape[-1:] != (self.n_wheels,):
             raise ValueError(f"expected {self.n_wheels} wheel columns, got shape {wheels.shape}")
-        twist = wheels @ self.forward_matrix.T
-        return twist[..., 0], twist[..., 1], twist[..., 2]
+        out = []
+        acc_shape = wheels.shape[:-1]
+        for row in self.forward_matrix.tolist():  # elementwise, no BLAS product (see inverse)
+            acc, tmp = np.zeros(acc_shape), np.empty(acc_shape)
+            for i, k in enumerate(row):
+                acc += np.multiply(wheels[..., i], k, out=tmp)
+            out.append(acc)
+        return out[0], out[1], out[2]
+
+    def forward_one(self, wheel_radps: list[float]) -> tuple[float, float, float]:
+        """:meth:`forward` of one set of wheel speeds (rad/s) in plain floats, for code that
+        works a sample at a time (the feedback log); the same numbers as :meth:`forward`."""
+        twist = [0.0, 0.0, 0.0]
+        for j, row in enumerate(self._forward_rows):
+            acc = 0.0
+            for i, k in enumerate(row):
+                acc += wheel_radps[i] * k
+            twist[j] = acc
+        return twist[0], twist[1], twist[2]
 
 
 def body_from_world(theta_rad: np.ndarray, vx_mps: np.ndarray,

@@ -125,6 +125,60 @@ def test_forward_is_least_squares_for_inconsistent_wheels() -> None:
     np.testing.assert_allclose(twist, best, rtol=0, atol=1e-12)
 
 
+def test_the_closed_form_forward_matrix_is_the_pseudo_inverse(kinematics: Kinematics) -> None:
+    # oracle: LAPACK's SVD pseudo-inverse (the code under test uses neither LAPACK nor BLAS)
+    pinv = np.linalg.pinv(kinematics.inverse_matrix)
+    np.testing.assert_allclose(kinematics.forward_matrix, pinv, rtol=0,
+                               atol=1e-12 * float(np.max(np.abs(pinv))))
+
+
+@settings(max_examples=100, deadline=None)
+@given(angles=st.lists(st.floats(0.0, 2 * math.pi), min_size=3, max_size=8),
+       base=st.floats(0.05, 1.0), radius=st.floats(0.01, 0.2))
+def test_the_forward_matrix_is_the_pseudo_inverse_of_any_good_layout(angles, base, radius) -> None:
+    rows = np.column_stack([np.sin(angles), -np.cos(angles), np.full(len(angles), -base)]) / radius
+    singular = np.linalg.svd(rows, compute_uv=False)
+    if singular[-1] < 1e-3 * singular[0]:  # near-degenerate layouts: no well-defined comparison
+        return
+    kin = Kinematics.from_matrix("omni", rows)
+    pinv = np.linalg.pinv(rows)
+    np.testing.assert_allclose(kin.forward_matrix, pinv, rtol=0,
+                               atol=1e-9 * float(np.max(np.abs(pinv))))
+
+
+def test_forward_one_gives_the_same_bits_as_forward(kinematics: Kinematics) -> None:
+    rng = np.random.default_rng(7)
+    wheels = rng.uniform(-40, 40, (200, kinematics.n_wheels))
+    batch = np.column_stack(kinematics.forward(wheels))
+    one = np.array([kinematics.forward_one(row) for row in wheels.tolist()])
+    assert batch.tobytes() == one.tobytes()
+
+
+_FORWARD_DIGEST = """
+import hashlib, numpy as np
+from streamer.kinematics import Kinematics
+kin = Kinematics.omni(tuple(np.radians([10.0, 80.0, 170.0, 200.0, 300.0])), 0.2, 0.05)
+wheels = np.random.default_rng(3).uniform(-40, 40, (5000, 5))
+print(hashlib.sha256(kin.forward_matrix.tobytes() + np.column_stack(kin.forward(wheels)).tobytes())
+      .hexdigest())
+"""
+
+
+def test_forward_kinematics_is_byte_identical_with_and_without_the_openblas_variables() -> None:
+    import subprocess
+    import sys
+
+    from tests.helpers import REPO, cli_env
+    digests = []
+    for blas in ({"OPENBLAS_CORETYPE": "Haswell", "OPENBLAS_L2_SIZE": "512"}, {}):
+        env = {k: v for k, v in cli_env().items() if not k.startswith("OPENBLAS_")}
+        env.update(blas)
+        digests.append(subprocess.run([sys.executable, "-c", _FORWARD_DIGEST], env=env, cwd=REPO,
+                                      capture_output=True, text=True, timeout=120,
+                                      check=True).stdout)
+    assert digests[0] == digests[1] and len(digests[0]) == 65
+
+
 def test_degenerate_layout_is_refused() -> None:
     with pytest.raises(ValueError, match="rank"):
         Kinematics.omni((0.0, 0.0, 0.0), R_BASE, R_WHEEL)
