@@ -14,7 +14,8 @@ from typing import Mapping
 # The options an error text may name as ``{name}`` (library parameter names; the CLI maps
 # each to its flag).
 OPTION_NAMES = ("interface", "channel", "bitrate", "serial", "baud", "log", "protocol", "rate",
-                "dry_run", "base_id", "mode", "lead_ms", "handshake_ms", "no_handshake")
+                "dry_run", "base_id", "mode", "lead_ms", "handshake_ms", "no_handshake",
+                "feedback_log")
 
 
 class OmnistreamError(Exception):

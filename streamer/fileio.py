@@ -128,7 +128,7 @@ def check_input(path: str | Path, what: str, error: type[InputError] = InputErro
 
 
 _EXAMPLE_INPUT = {"mission": "mission.toml", "table": "table.npz",
-                  "mission or table": "mission.toml or table.npz"}
+                  "mission or table": "mission.toml or table.npz", "feedback log": "feedback.csv"}
 
 
 def _same_file(st: os.stat_result, target: Path, source: str | Path) -> bool:

@@ -25,8 +25,8 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("streamer.safestop", "streamer.realtime", "streamer.transport."),
     ("streamer.protocols.", "streamer.loopstats", "streamer.loop", "streamer.sentlog",
      "streamer.sim", "streamer.statusreader", "streamer.handshake", "streamer.buffered",
-     "streamer.stallcost"),
-    ("streamer.session", "streamer.plot", "streamer.examples"),
+     "streamer.stallcost", "streamer.feedback."),
+    ("streamer.session", "streamer.plot", "streamer.examples", "streamer.feedback.figure"),
     ("streamer.cli.", "streamer.__main__"),
 )
 

@@ -1,4 +1,6 @@
-"""``omnistream plot MISSION.toml|TABLE.npz -o FIG.png [--split]``: the paper's figures."""
+"""``omnistream plot MISSION.toml|TABLE.npz -o FIG.png [--split]``: the paper's figures;
+``omnistream plot --feedback FILE.csv -o FIG.png``: a feedback log (commanded vs measured per
+wheel, the error, the planned path and the odometry)."""
 
 from __future__ import annotations
 
@@ -6,6 +8,8 @@ import argparse
 from pathlib import Path
 
 from ..errors import InputError
+from ..feedback.figure import render_feedback
+from ..feedback.logdata import load_feedback_log
 from ..fileio import check_input, check_output
 from ..mission import load_mission
 from ..plot import data_from_mission, data_from_table, pyplot, render, split_paths
@@ -21,7 +25,12 @@ def register(sub: argparse._SubParsersAction) -> None:
                        description="Plot path, heading, curvature 1/R, speed, acceleration, "
                                    "posture, angular velocity and wheel speeds (needs the extra "
                                    "'plot': pip install 'omnistream[plot]').")
-    p.add_argument("source", metavar="MISSION.toml|TABLE.npz", help="mission file or table")
+    p.add_argument("source", metavar="MISSION.toml|TABLE.npz", nargs="?",
+                   help="mission file or table (not with --feedback)")
+    p.add_argument("--feedback", metavar="FILE.csv",
+                   help="plot a feedback log (`stream --feedback-log FILE.csv`) instead: per "
+                        "wheel commanded vs measured and the error, the planned path with the "
+                        "odometry over it (the log carries the plan; no mission or table)")
     p.add_argument("-o", "--output", required=True, metavar="FIG.png", help="PNG to write")
     p.add_argument("--split", action="store_true",
                    help="one PNG per figure: FIG_path.png, FIG_heading.png, FIG_speed.png, "
@@ -64,8 +73,37 @@ def check_png_name(output: str) -> None:
     check_suffix(output, (".png",), "plot writes PNG images")
 
 
+def check_feedback_options(args: argparse.Namespace) -> None:
+    """--feedback draws the log alone: a mission or table, or the options of one, is refused."""
+    given = [name for name, on in (("MISSION.toml|TABLE.npz", args.source is not None),
+                                   ("--split", args.split), ("--rate", args.rate is not None),
+                                   ("--scale-time", args.scale_time),
+                                   ("--max-rows", args.max_rows is not None),
+                                   ("--allow-posture-overshoot", args.allow_posture_overshoot))
+             if on]
+    if given:
+        raise InputError(f"draws the log alone (it carries the plan's pose), not with "
+                         f"{', '.join(given)}", source="--feedback",
+                         fix=f"drop {', '.join(given)}, or plot the mission or table separately")
+
+
+def run_feedback(args: argparse.Namespace) -> int:
+    check_feedback_options(args)
+    check_output(args.output, inputs=[args.feedback])
+    check_png_name(args.output)
+    check_input(args.feedback, "feedback log")
+    data = load_feedback_log(args.feedback)
+    print(f"wrote {render_feedback(data, args.output)}")
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
     pyplot()  # fail on a missing extra before planning anything
+    if args.feedback is not None:
+        return run_feedback(args)
+    if args.source is None:
+        raise InputError("names no mission or table to plot", source="omnistream plot",
+                         fix="give MISSION.toml or TABLE.npz, or --feedback FILE.csv")
     outputs = split_paths(args.output).values() if args.split else [args.output]
     for out in outputs:
         check_output(out, inputs=[args.source])
