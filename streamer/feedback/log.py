@@ -1,7 +1,8 @@
 """``--feedback-log FILE.csv``: every feedback sample, written as the stream goes.
 
 One line per sample: its time after row 0 was sent, the command in force, every
-wheel's last measured speed, the odometry pose and the planned pose at that time:
+wheel's measured speed (interpolated between that wheel's own samples: see
+``odometry``), the odometry pose and the planned pose at that time:
 
     # units: t s after row 0 was sent (host clock), cmd_w0..cmd_w2 rad/s at the wheel ...
     t,cmd_w0,cmd_w1,cmd_w2,meas_w0,meas_w1,meas_w2,x,y,theta,plan_x,plan_y,plan_theta
@@ -52,9 +53,9 @@ def units_line(n_wheels: int) -> str:
     """The ``# units:`` comment that opens the file (without newline)."""
     last = n_wheels - 1
     return (f"# units: t s after row 0 was sent (host clock), cmd_w0..cmd_w{last} rad/s at the "
-            f"wheel (the command in force), meas_w0..meas_w{last} rad/s at the wheel (each "
-            "wheel's last measured value), x m, y m, theta rad (odometry), plan_x m, plan_y m, "
-            "plan_theta rad (the plan at t)")
+            f"wheel (the command in force), meas_w0..meas_w{last} rad/s at the wheel (measured, "
+            "each wheel interpolated between its own samples), x m, y m, theta rad (odometry), "
+            "plan_x m, plan_y m, plan_theta rad (the plan at t)")
 
 
 def check_feedback_log_path(path: str | Path, inputs: Sequence[str | Path] = ()) -> Path:
@@ -123,30 +124,32 @@ class FeedbackLog:
         while data:
             data = data[os.write(self._fd, data):]
 
-    def lines_for(self, t_s: np.ndarray, radps: np.ndarray) -> str:
-        """The lines of these samples (times after row 0), advancing the odometry."""
-        held, poses = self.odometry.advance(t_s, radps)
-        table = np.column_stack([t_s, self.plan.held_wheel_radps(t_s), held, poses,
-                                 self.plan.pose_at(t_s)])
+    def lines_for(self, t_s: np.ndarray, radps: np.ndarray, final: bool = False) -> str:
+        """The lines of the samples ready among these (times after row 0), advancing the
+        odometry (a row waits until every wheel has a sample after it; ``final``: none waits)."""
+        t, wheels, poses = self.odometry.advance(t_s, radps, final)
+        table = np.column_stack([t, self.plan.held_wheel_radps(t), wheels, poses,
+                                 self.plan.pose_at(t)])
         return "".join(",".join(map(repr, row)) + "\n" for row in table.tolist())
 
-    def write_new(self) -> bool:
+    def write_new(self, final: bool = False) -> bool:
         """Write the samples stored since the last call; False after a write error."""
         with self._lock:
             if self._fd is None or self.error is not None:
                 return False
             origin = self.origin_ns()
             count = self.samples.count
-            if origin is None or count == self._cursor:
+            if origin is None or (count == self._cursor and not final):
                 return True
             t_ns, radps = self.samples.rows(self._cursor, count)
             try:
-                self._write_text(self.lines_for((t_ns - origin) * 1e-9, radps))
+                text = self.lines_for((t_ns - origin) * 1e-9, radps, final)
+                self._write_text(text)
             except OSError as err:
                 self.error = f"{self.path}: feedback log incomplete: {err.strerror or err}"
                 return False
             self._cursor = count
-            self.lines_written += int(t_ns.size)
+            self.lines_written += text.count("\n")
             return True
 
     def close(self) -> None:
@@ -155,7 +158,7 @@ class FeedbackLog:
         if self._thread is not None:
             self._thread.join()
             self._thread = None
-        self.write_new()
+        self.write_new(final=True)
         with self._lock:
             if self._fd is not None:
                 with contextlib.suppress(OSError):

@@ -116,6 +116,6 @@ def analyse(samples: FeedbackSamples, plan: CommandedPlan, kinematics: Kinematic
                                   max_lag_s=max_lag_s, min_lag_s=min_lag_s))
     odometry = None
     if t_s.size:
-        _, poses = integrate_odometry(kinematics, plan.start_pose, t_s, radps)
-        odometry = odometry_report(plan, t_s, poses)
+        t_rows, _, poses = integrate_odometry(kinematics, plan.start_pose, t_s, radps)
+        odometry = odometry_report(plan, t_rows, poses)
     return FeedbackReport(source, tuple(wheels), int(t_s.size), samples.dropped, odometry)
