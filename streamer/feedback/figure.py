@@ -60,11 +60,9 @@ def _path_panel(ax: Any, data: FeedbackLogData) -> None:
     ax.legend(loc="best", fontsize=7)
 
 
-def render_feedback(data: FeedbackLogData, path: str | Path) -> Path:
-    """Write the figure of ``data`` as PNG to ``path`` (atomically); returns the path.
-
-    Raises InputError when matplotlib is missing, OutputError when the file cannot be written.
-    """
+def feedback_figure(data: FeedbackLogData) -> Any:
+    """The figure of ``data``: per wheel a speed panel and an error panel, then the path panel
+    (2 n + 1 axes, in that order).  Raises InputError when matplotlib is missing."""
     plt = pyplot()
     n = data.n_wheels
     fig = plt.figure(figsize=(WIDTH_IN, max(MIN_HEIGHT_IN, ROW_HEIGHT_IN * n)))
@@ -79,6 +77,20 @@ def render_feedback(data: FeedbackLogData, path: str | Path) -> Path:
         _path_panel(fig.add_subplot(grid[:, 2]), data)
         fig.suptitle(f"{Path(data.source).name}: {data.t_s.size} feedback samples, {n} wheels")
         fig.tight_layout()
+    except BaseException:
+        plt.close(fig)
+        raise
+    return fig
+
+
+def render_feedback(data: FeedbackLogData, path: str | Path) -> Path:
+    """Write the figure of ``data`` as PNG to ``path`` (atomically); returns the path.
+
+    Raises InputError when matplotlib is missing, OutputError when the file cannot be written.
+    """
+    plt = pyplot()
+    fig = feedback_figure(data)
+    try:
         with atomic_output(path, "wb") as fh:
             fig.savefig(fh, format="png", dpi=DPI)
     finally:
