@@ -84,14 +84,17 @@ def wrap_rad(angle_rad: np.ndarray) -> np.ndarray:
     return (np.asarray(angle_rad) + math.pi) % (2.0 * math.pi) - math.pi
 
 
+def _pose(row: np.ndarray) -> tuple[float, float, float]:
+    return float(row[0]), float(row[1]), float(row[2])
+
+
 def odometry_report(plan: CommandedPlan, t_s: np.ndarray, poses: np.ndarray) -> OdometryReport:
     """The odometry poses (k, 3) at the samples' times ``t_s`` (k >= 1) against the plan."""
     planned = plan.pose_at(t_s)
     distance_mm = 1e3 * np.hypot(poses[:, 0] - planned[:, 0], poses[:, 1] - planned[:, 1])
     heading_deg = np.degrees(np.abs(wrap_rad(poses[:, 2] - planned[:, 2])))
     worst = int(np.argmax(distance_mm))
-    return OdometryReport(final_pose=tuple(map(float, poses[-1])),  # type: ignore[arg-type]
-                          planned_pose=tuple(map(float, planned[-1])),  # type: ignore[arg-type]
+    return OdometryReport(final_pose=_pose(poses[-1]), planned_pose=_pose(planned[-1]),
                           final_error_mm=float(distance_mm[-1]),
                           final_heading_error_deg=float(heading_deg[-1]),
                           max_error_mm=float(distance_mm[worst]), max_error_t_s=float(t_s[worst]),
