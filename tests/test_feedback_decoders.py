@@ -67,14 +67,14 @@ def test_native_can_other_ids_and_wrong_lengths_are_not_feedback():
 
 def test_native_serial_feedback():
     frame = fp.encode_serial_feedback(77, [150, -25, 0, 3276])
-    got = decoders.decode_native_serial(frame[:-1])  # as received: without the delimiter
+    got = decoders.decode_native_serial(frame[1:-1])  # as received: without the 0x00 delimiters
     assert got == decoders.NativeFeedback(0, (150, -25, 0, 3276))
     conversion = native_conversion(0.02, 2.0, (1, -1, 1, 1))
-    message = fp.decode_serial_frame(frame[:-1])
+    message = fp.decode_serial_frame(frame[1:-1])
     assert native_message_speeds(message, conversion) == (0, pytest.approx((1.5, 0.25, 0.0, 32.76)))
     setpoint = fp.encode_serial_setpoint(1, 0, [1, 2, 3, 4])
-    assert decoders.decode_native_serial(setpoint[:-1]) is None
-    corrupted = bytearray(frame[:-1])
+    assert decoders.decode_native_serial(setpoint[1:-1]) is None
+    corrupted = bytearray(frame[1:-1])
     corrupted[3] ^= 0x40
     assert decoders.decode_native_serial(bytes(corrupted)) is None
 
