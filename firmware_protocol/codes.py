@@ -66,6 +66,9 @@ class ControlOp(enum.IntEnum):
     HOLD = 4
     CLEAR = 5
     SESSION = 6
+    SEGMENT_HEAD = 7
+    SEGMENT_DATA = 8
+    SEGMENT_END = 9
 
 
 class StatusKind(enum.IntEnum):
@@ -80,6 +83,7 @@ class StatusKind(enum.IntEnum):
     FAULTS = 6
     LINK = 7
     ROWS = 8
+    PIECES = 9
 
 
 class ConfigResult(enum.IntFlag):
@@ -125,8 +129,8 @@ MEANINGS: dict[type[enum.Enum], dict[str, str]] = {
         "STOPPED": "the last ramp-out was a STOP (frame or STOP-ramp tick; cleared on arming)",
         "FAULT": "a drive fault is active (see the error bits)",
         "LATCHED": "an EMERGENCY STOP latched the receiver (state LATCHED)",
-        "BUFFERED": "the configured mode is buffered",
-        "PLAYING": "buffered mode: the ring is being played",
+        "BUFFERED": "the configured mode plays a ring: buffered or segments",
+        "PLAYING": "buffered or segments mode: the ring is being played",
         "UNDERRUN": "the last ramp-out was an underrun (cleared on arming)",
     },
     ReceiverState: {
@@ -139,7 +143,8 @@ MEANINGS: dict[type[enum.Enum], dict[str, str]] = {
     Mode: {
         "LIVE": "live: apply each tick's setpoints at the next firmware tick (v1)",
         "BUFFERED": "buffered: queue rows by seq, play row k at firmware tick k after PLAY (v2)",
-        "SEGMENTS": "segments: polynomial pieces the firmware evaluates (reserved: not implemented in v3)",
+        "SEGMENTS": "segments: per-wheel polynomial pieces queued by tick, evaluated by the firmware at each tick "
+                    "(firmware built with OMNI_RX_SEGMENTS)",
     },
     ControlOp: {
         "CONFIG_A": "handshake, first half: token, wheel count, mode, rate",
@@ -148,10 +153,13 @@ MEANINGS: dict[type[enum.Enum], dict[str, str]] = {
         "HOLD": "buffered: stop playing, keep the queue, ramp to zero; PLAY resumes",
         "CLEAR": "buffered: discard the queue, stop playing, set the play index to seq",
         "SESSION": "handshake, first frame (v3): token and the session id the host drew",
+        "SEGMENT_HEAD": "segments: a piece's first frame: wheel, piece number, start tick, head word",
+        "SEGMENT_DATA": "segments: the next 6 bytes of that piece's coefficients",
+        "SEGMENT_END": "segments: the tick after the table's last (playing stops there)",
     },
     StatusKind: {
         "STATE": "receiver state, status and error bits, boot id, session id",
-        "BUFFER": "buffered mode: play index, ring level, holes, underruns",
+        "BUFFER": "buffered or segments mode: play index, ring level, holes",
         "ECHO_A": "handshake answer, first half: version, wheels, modes, rate",
         "ECHO_B": "handshake answer, second half: result bits, accel step, scale",
         "COUNTERS": "version and the link's first error counters (seq gaps, CRC, missing setpoints)",
@@ -159,6 +167,7 @@ MEANINGS: dict[type[enum.Enum], dict[str, str]] = {
         "FAULTS": "watchdog trips, underruns, rejected frames and rows",
         "LINK": "bad CAN frames, serial errors, overwritten live rows",
         "ROWS": "rows applied, stale rows ignored, ring slots busy at their tick",
+        "PIECES": "segments mode: pieces queued, refused or broken, and skipped",
     },
     ConfigResult: {
         "WHEELS": "wheel count differs from the firmware's",

@@ -32,6 +32,11 @@ REFILL_BURST_ROWS = 2 * REFILL_ROWS_PER_TICK  # most rows one late host wake-up 
 START_ROWS = 8  # a live stream arms only on a row with seq < START_ROWS: its first rows
 SEQ_WINDOW = 1024  # a live row is ahead of the last applied one if 1 <= seq - last <= SEQ_WINDOW (mod 65536)
 INT16_MIN, INT16_MAX = -32768, 32767  # the range of a wheel setpoint (int16 LSB)
+# Segments mode (firmware built with -DOMNI_RX_SEGMENTS=N: a ring of N pieces per wheel)
+SEGMENT_RING_PIECES = 16  # the largest ring (and the recommended one): half the 5-bit piece number
+SEGMENT_NUMBER_MOD = 32  # a piece's number travels mod 32 (tag bits 3..7)
+SEGMENT_FRAGMENT_BYTES = 6  # coefficient bytes per CAN SEGMENT_DATA frame
+SEGMENT_MAX_COEFFS = 4  # C0..C3 of a cubic
 
 HOST = "HOST"
 FIRMWARE = "FIRMWARE"
@@ -66,6 +71,7 @@ U8 = WireType("u8", "B", 1, False, "uint8_t")
 U16 = WireType("u16", "H", 2, False, "uint16_t")
 I16 = WireType("i16", "h", 2, True, "int16_t")
 U32 = WireType("u32", "I", 4, False, "uint32_t")
+I32 = WireType("i32", "i", 4, True, "int32_t")
 F32 = WireType("f32", "f", 4, True, "float", is_float=True)
 
 
@@ -154,9 +160,9 @@ class CanMessage:
 
 @dataclass(frozen=True)
 class SerialMessage:
-    """A serial frame: u8 type, u16 seq, the fixed fields, then an optional i16 array.
+    """A serial frame: u8 type, u16 seq, the fixed fields, then an optional array.
 
-    ``array`` (if any) has ``count`` elements, where ``count`` is the last fixed field.
+    ``array`` (if any) has n elements (at most ``array.count``), where n is the last fixed field.
     With ``variants`` the payload is one variant (selector byte + its fields), the same
     bytes as the CAN message of that name.
     """
@@ -192,7 +198,7 @@ class SerialMessage:
     def max_size(self) -> int:
         if self.variants:
             return max(self.variant_size(v) for v in self.variants)
-        return self.size(MAX_WHEELS)
+        return self.size(self.array.count if self.array else 0)
 
 
 def _wheels(first: int, what: str) -> Field:
@@ -217,11 +223,13 @@ _STATE = Field("state", U8, "ReceiverState: 0 DISARMED, 1 ARMED, 2 STOPPING, 3 L
 def _count(name: str, doc: str) -> Field:
     return Field(name, U16, f"{doc}, since boot, mod 65536")
 _VERSION = Field("version", U8, "OMNI_PROTOCOL_VERSION of the firmware")
+_PIECE_TAG = Field("tag", U8, "bits 0..2 wheel (0..7), bits 3..7 the piece's number mod 32 (its index in "
+                              "the wheel's run of pieces, from 0 at CLEAR)")
 
 CONTROL_VARIANTS: tuple[Variant, ...] = (
     Variant("CONFIG_A", ControlOp.CONFIG_A, (
         _TOKEN, Field("wheels", U8, "wheel count 1..8"),
-        Field("mode", U8, "Mode: exactly one bit, 1 live or 2 buffered (4 segments: reserved)", enum_name="Mode"),
+        Field("mode", U8, "Mode: exactly one bit, 1 live, 2 buffered or 4 segments", enum_name="Mode"),
         _RATE),
         "Handshake, first half (host's robot)."),
     Variant("CONFIG_B", ControlOp.CONFIG_B, (_TOKEN, _ACCEL, _SCALE),
@@ -233,6 +241,19 @@ CONTROL_VARIANTS: tuple[Variant, ...] = (
     Variant("SESSION", ControlOp.SESSION, (
         _TOKEN, Field("session", U16, "the session id the host drew for this handshake, 1..65535")),
         "Handshake, first frame (protocol 3): then CONFIG_A and CONFIG_B with the same token."),
+    Variant("SEGMENT_HEAD", ControlOp.SEGMENT_HEAD, (
+        _PIECE_TAG, Field("start", U16, "the piece's first tick, in the row seq space (mod 65536)"),
+        Field("head", U32, "the piece's head word: bits 0..14 length, 15..16 degree d, 17..31 shifts")),
+        "Segments: the first frame of a piece; SEGMENT_DATA frames with its coefficients follow."),
+    Variant("SEGMENT_DATA", ControlOp.SEGMENT_DATA, (
+        Field("tag", U8, "bits 0..2 wheel, bits 3..4 fragment 1..3, bits 5..7 piece number mod 8"),
+        Field("data", U8, "the next 6 bytes of C0..Cd (int32 LE each, in order); past Cd: 0",
+              count=SEGMENT_FRAGMENT_BYTES)),
+        "Segments: coefficient bytes of the piece of the SEGMENT_HEAD just before (1 + d) x 4 bytes, "
+        "in 1, 2, 2 or 3 frames."),
+    Variant("SEGMENT_END", ControlOp.SEGMENT_END, (
+        Field("end", U16, "the tick after the last one of the table (mod 65536): playing stops there"),),
+        "Segments: where the table ends (the rows' LAST flag); repeat it freely."),
 )
 
 STATUS_VARIANTS: tuple[Variant, ...] = (
@@ -291,6 +312,13 @@ STATUS_VARIANTS: tuple[Variant, ...] = (
         _count("stale", "live rows ignored for a seq not ahead of the last applied (duplicates included)"),
         _count("slot_busy", "ring slots being rewritten by the receive ISR at their tick (played as holes)"),
     ), "Rows."),
+    Variant("PIECES", StatusKind.PIECES, (
+        _STATE,
+        _count("queued", "segments: pieces stored in a wheel's ring"),
+        _count("refused", "segments: pieces refused (mode, wheel, window, shape) or broken (CAN fragments "
+                          "lost or out of order)"),
+        _count("skipped", "segments: pieces never played (all their ticks had passed, or a later piece was due)"),
+    ), "Segments mode: pieces."),
 )
 
 CAN_MESSAGES: tuple[CanMessage, ...] = (
@@ -329,6 +357,12 @@ SERIAL_MESSAGES: tuple[SerialMessage, ...] = (
     SerialMessage("CONTROL", 0x05, HOST, "the host's tick counter when sent (informational)", (),
                   None, "The bytes of a CAN CONTROL frame: opcode, then its fields.",
                   CONTROL_VARIANTS, "opcode", "ControlOp"),
+    SerialMessage("SEGMENT", 0x06, HOST, "the piece's first tick, in the row seq space (mod 65536)", (
+        _PIECE_TAG,
+        Field("head", U32, "the piece's head word: bits 0..14 length, 15..16 degree d, 17..31 shifts"),
+        Field("n", U8, "coefficient count n = d + 1 (1..4)"),
+    ), Field("coeff", I32, "the coefficients C0 .. C(n-1)", count=SEGMENT_MAX_COEFFS),
+        "Segments: one whole piece of one wheel (the CAN SEGMENT_HEAD + SEGMENT_DATA frames in one)."),
     SerialMessage("STATUS", 0x81, FIRMWARE, "seq of the last applied row", (), None,
                   "The bytes of a CAN STATUS frame: kind, then its fields.",
                   STATUS_VARIANTS, "kind", "StatusKind"),

@@ -13,7 +13,8 @@ from importlib import resources
 from .definition import (CAN_MESSAGES, CRC8, CRC16, DEFAULT_BASE_ID, DEFAULT_SCALE_RADPS_PER_LSB,
                          DEFAULT_SERIAL_BAUD, MAX_WHEELS, PROTOCOL_VERSION, RESERVED_ID_SPAN,
                          SERIAL_CRC_SIZE, SERIAL_MAX_DECODED, SERIAL_MAX_ENCODED, SERIAL_MAX_FRAME,
-                         SERIAL_MESSAGES, START_ROWS, SEQ_WINDOW,
+                         SERIAL_MESSAGES, START_ROWS, SEQ_WINDOW, SEGMENT_FRAGMENT_BYTES, SEGMENT_MAX_COEFFS,
+                         SEGMENT_RING_PIECES,
                          MEANINGS, WATCHDOG_MS, WHEELS_PER_CAN_FRAME, BUFFER_ROWS, STATUS_PERIOD_MS,
                          COUNTERS_EVERY, CanMessage, ConfigResult, ControlOp, ErrorFlag, Field, Flag,
                          Mode, ReceiverState, SerialMessage, StatusFlag, StatusKind, StopReason, Variant)
@@ -76,6 +77,12 @@ static inline void omni_put_u32(uint8_t *p, uint32_t v)
     omni_put_u16(p, (uint16_t)(v & 0xFFFFu));
     omni_put_u16(p + 2, (uint16_t)(v >> 16));
 }
+static inline int32_t omni_get_i32(const uint8_t *p)
+{
+    uint32_t v = omni_get_u32(p);
+    return (v & 0x80000000u) ? (int32_t)(-(int32_t)(~v) - 1) : (int32_t)v;
+}
+static inline void omni_put_i32(uint8_t *p, int32_t v) { omni_put_u32(p, (uint32_t)v); }
 /* IEEE-754 binary32, sent as its bit pattern (u32 LE). */
 static inline uint32_t omni_f32_bits(float v)
 {
@@ -116,6 +123,10 @@ def _constants() -> list[str]:
                     "rad/s per setpoint LSB"),
             _define("OMNI_DEFAULT_SERIAL_BAUD", f"{DEFAULT_SERIAL_BAUD}uL"),
             _define("OMNI_MAX_WHEELS", f"{MAX_WHEELS}u"),
+            _define("OMNI_SEGMENT_MAX_COEFFS", f"{SEGMENT_MAX_COEFFS}u", "C0..C3: a piece of degree <= 3"),
+            _define("OMNI_SEGMENT_RING_MAX", f"{SEGMENT_RING_PIECES}u",
+                    "largest OMNI_RX_SEGMENTS: half the piece number's 5 bits"),
+            _define("OMNI_SEGMENT_FRAGMENT_BYTES", f"{SEGMENT_FRAGMENT_BYTES}u", "coefficient bytes per SEGMENT_DATA"),
             _define("OMNI_WHEELS_PER_CAN_FRAME", f"{WHEELS_PER_CAN_FRAME}u"),
             _define("OMNI_CAN_ID_BLOCK", f"{RESERVED_ID_SPAN}u", "ids B .. B+7 belong to the protocol"),
             "#ifndef OMNI_BUFFER_ROWS",
@@ -154,8 +165,13 @@ def _struct_lines(fields: tuple[Field, ...], type_name: str, doc: str, seq: bool
         decl = f"    {f.wire.c_type} {f.name}" + (f"[{f.count}]" if f.count > 1 else "") + ";"
         lines.append(f"{decl:<40} /* {f.doc} */")
     if array is not None:
-        lines.append(f"    {array.wire.c_type} {array.name}[OMNI_MAX_WHEELS];   /* {array.doc}; n used */")
+        lines.append(f"    {array.wire.c_type} {array.name}[{_cap(array)}];   /* {array.doc}; n used */")
     return lines + [f"}} {type_name};", ""]
+
+
+def _cap(array: Field) -> str:
+    """The C constant bounding an array's count n."""
+    return "OMNI_MAX_WHEELS" if array.count == MAX_WHEELS and array.scaled else "OMNI_SEGMENT_MAX_COEFFS"
 
 
 def _field_access(fields: tuple[Field, ...], start: int, pack: bool) -> list[str]:
@@ -222,7 +238,7 @@ def _can_message(m: CanMessage) -> list[str]:
 def _serial_defines(m: SerialMessage) -> list[str]:
     upper = m.name
     direction = "host -> firmware" if m.sender == "HOST" else "firmware -> host"
-    size = (f"({m.fixed_size}u + 2u * (size_t)(n) + {SERIAL_CRC_SIZE}u)" if m.array
+    size = (f"({m.fixed_size}u + {m.array.wire.size}u * (size_t)(n) + {SERIAL_CRC_SIZE}u)" if m.array
             else f"{m.size(0)}u")
     lines = [_define(f"OMNI_SERIAL_TYPE_{upper}", f"0x{m.type_code:02X}u", f"{m.name}, {direction}"),
              _define(f"OMNI_SERIAL_FIXED_{upper}", f"{m.fixed_size}u", "type, seq and fixed fields")]
@@ -243,8 +259,8 @@ _MUX_STRUCT = [
 def _serial_mux(m: SerialMessage) -> list[str]:
     name, upper = _c_name(m), m.name
     return [
-        f"/* Frame a serial {m.name} (type 0x{m.type_code:02X}) of seq and a {len} byte payload made by",
-        f" * omni_pack_{name}_*: 0x00, the COBS bytes, 0x00.  Returns the byte count. */".replace("{len}", "1..8"),
+        f"/* Frame a serial {m.name} (type 0x{m.type_code:02X}) of seq and a 1..8 byte payload made by",
+        f" * omni_pack_{name}_*: 0x00, the COBS bytes, 0x00.  Returns the byte count. */",
         f"static inline size_t omni_serial_pack_{name}(uint8_t out[OMNI_SERIAL_MAX_FRAME], uint16_t seq,",
         "                                            const uint8_t *payload, uint8_t len)", "{",
         "    uint8_t data[OMNI_SERIAL_MAX_DECODED];", "    size_t n, i;",
@@ -286,12 +302,13 @@ def _serial_message(m: SerialMessage) -> list[str]:
             *_field_access(m.fields, 3, True)]
     unpack = ["    m->seq = omni_get_u16(&data[1]);", *_field_access(m.fields, 3, False)]
     if m.array:
-        pack += [f"    data[OMNI_SERIAL_FIXED_{upper} - 1u] = (m->n > OMNI_MAX_WHEELS) ? (uint8_t)OMNI_MAX_WHEELS : m->n;",
+        cap, w, size = _cap(m.array), m.array.wire.name, m.array.wire.size
+        pack += [f"    data[OMNI_SERIAL_FIXED_{upper} - 1u] = (m->n > {cap}) ? (uint8_t){cap} : m->n;",
                  f"    for (len = 0u; len < data[OMNI_SERIAL_FIXED_{upper} - 1u]; ++len) {{",
-                 f"        omni_put_i16(&data[OMNI_SERIAL_FIXED_{upper} + 2u * len], m->{m.array.name}[len]);",
-                 "    }", f"    len = OMNI_SERIAL_FIXED_{upper} + 2u * len;"]
-        unpack += ["    for (i = 0u; i < OMNI_MAX_WHEELS; ++i) {",
-                   f"        m->{m.array.name}[i] = (i < m->n) ? omni_get_i16(&data[OMNI_SERIAL_FIXED_{upper} + 2u * i]) : 0;",
+                 f"        omni_put_{w}(&data[OMNI_SERIAL_FIXED_{upper} + {size}u * len], m->{m.array.name}[len]);",
+                 "    }", f"    len = OMNI_SERIAL_FIXED_{upper} + {size}u * len;"]
+        unpack += [f"    for (i = 0u; i < {cap}; ++i) {{",
+                   f"        m->{m.array.name}[i] = (i < m->n) ? omni_get_{w}(&data[OMNI_SERIAL_FIXED_{upper} + {size}u * i]) : 0;",
                    "    }"]
         unpack.insert(0, "    size_t i;")
     else:
@@ -327,7 +344,7 @@ def _serial_parse() -> list[str]:
             count = f"frame[OMNI_SERIAL_FIXED_{upper} - 1u]"
             lines += [f"        if (len < OMNI_SERIAL_SIZE_{upper}(0u)) {{",
                       "            return OMNI_SERIAL_ERR_TRUNCATED;", "        }",
-                      f"        if ({count} > OMNI_MAX_WHEELS) {{", "            return OMNI_SERIAL_ERR_OVERSIZE;",
+                      f"        if ({count} > {_cap(m.array)}) {{", "            return OMNI_SERIAL_ERR_OVERSIZE;",
                       "        }", f"        expected = OMNI_SERIAL_SIZE_{upper}({count});"]
         else:
             lines.append(f"        expected = OMNI_SERIAL_SIZE_{upper};")

@@ -91,6 +91,31 @@ class ControlSession:
 
 
 @dataclass(frozen=True)
+class ControlSegmentHead:
+    """CONTROL SEGMENT_HEAD: a piece's first frame (segments mode); ``tag`` = wheel | number mod 32 << 3."""
+
+    tag: int
+    start: int
+    head: int
+
+
+@dataclass(frozen=True)
+class ControlSegmentData:
+    """CONTROL SEGMENT_DATA: 6 coefficient bytes of the piece of the SEGMENT_HEAD before it;
+    ``tag`` = wheel | fragment (1..3) << 3 | number mod 8 << 5."""
+
+    tag: int
+    data: tuple[int, int, int, int, int, int]
+
+
+@dataclass(frozen=True)
+class ControlSegmentEnd:
+    """CONTROL SEGMENT_END: the tick after the table's last (segments mode)."""
+
+    end: int
+
+
+@dataclass(frozen=True)
 class StatusState:
     """STATUS page STATE: state, status and error bits, and the firmware's boot and session ids."""
 
@@ -180,15 +205,28 @@ class StatusRows:
     slot_busy: int
 
 
-ControlValue = ControlConfigA | ControlConfigB | ControlPlay | ControlHold | ControlClear | ControlSession
+@dataclass(frozen=True)
+class StatusPieces:
+    """STATUS page PIECES (segments mode; counters mod 65536)."""
+
+    state: ReceiverState | int
+    queued: int
+    refused: int
+    skipped: int
+
+
+ControlValue = (ControlConfigA | ControlConfigB | ControlPlay | ControlHold | ControlClear | ControlSession
+                | ControlSegmentHead | ControlSegmentData | ControlSegmentEnd)
 StatusValue = (StatusState | StatusBuffer | StatusEchoA | StatusEchoB | StatusCounters | StatusClock
-               | StatusFaults | StatusLink | StatusRows)
+               | StatusFaults | StatusLink | StatusRows | StatusPieces)
 VARIANT_CLASSES: dict[str, dict[str, type]] = {
     "CONTROL": {"CONFIG_A": ControlConfigA, "CONFIG_B": ControlConfigB, "PLAY": ControlPlay,
-                "HOLD": ControlHold, "CLEAR": ControlClear, "SESSION": ControlSession},
+                "HOLD": ControlHold, "CLEAR": ControlClear, "SESSION": ControlSession,
+                "SEGMENT_HEAD": ControlSegmentHead, "SEGMENT_DATA": ControlSegmentData,
+                "SEGMENT_END": ControlSegmentEnd},
     "STATUS": {"STATE": StatusState, "BUFFER": StatusBuffer, "ECHO_A": StatusEchoA,
                "ECHO_B": StatusEchoB, "COUNTERS": StatusCounters, "CLOCK": StatusClock,
-               "FAULTS": StatusFaults, "LINK": StatusLink, "ROWS": StatusRows},
+               "FAULTS": StatusFaults, "LINK": StatusLink, "ROWS": StatusRows, "PIECES": StatusPieces},
 }
 
 
@@ -207,6 +245,17 @@ class SerialStop:
 
     seq: int
     reason: StopReason | int
+
+
+@dataclass(frozen=True)
+class SerialSegment:
+    """Serial SEGMENT (type 0x06): one whole piece; ``seq`` is its start tick, ``tag`` = wheel |
+    number mod 32 << 3, ``head`` its head word, ``coeff`` C0..Cd."""
+
+    seq: int
+    tag: int
+    head: int
+    coeff: tuple[int, ...]
 
 
 @dataclass(frozen=True)
@@ -234,7 +283,7 @@ class SerialFeedback:
 
 
 CanMessageValue = CanSetpoint | CanSync | CanStop | CanFeedback | StatusValue | ControlValue
-SerialMessageValue = SerialSetpoint | SerialStop | SerialControl | SerialStatus | SerialFeedback
+SerialMessageValue = SerialSetpoint | SerialStop | SerialControl | SerialStatus | SerialFeedback | SerialSegment
 
 ENUMS: dict[str, type[enum.IntEnum] | type[enum.IntFlag]] = {
     "Flag": Flag, "StopReason": StopReason, "StatusFlag": StatusFlag, "ErrorFlag": ErrorFlag,

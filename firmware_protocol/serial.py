@@ -19,16 +19,17 @@ import numpy as np
 from ._checks import check_flags_column, check_int, check_seq, check_wheel_table, check_wheels
 from .cobs import cobs_decode, cobs_encode, cobs_encode_rows
 from .crc import crc16_columns, crc16_ccitt_false
-from .definition import (MAX_WHEELS, SERIAL_BY_NAME, SERIAL_BY_TYPE, SERIAL_CRC_SIZE,
+from .definition import (SEGMENT_MAX_COEFFS, SERIAL_BY_NAME, SERIAL_BY_TYPE, SERIAL_CRC_SIZE,
                          SERIAL_MAX_ENCODED, SerialMessage)
 from .errors import DecodeError, EncodeError
-from .messages import (SerialControl, SerialFeedback, SerialMessageValue, SerialSetpoint, SerialStatus,
-                       SerialStop, enum_value)
+from .messages import (SerialControl, SerialFeedback, SerialMessageValue, SerialSegment, SerialSetpoint,
+                       SerialStatus, SerialStop, enum_value)
 from .variants import VARIANTS, pack_variant, unpack_variant, variant_of
 
 FIXED: dict[str, struct.Struct] = {m.name: struct.Struct(m.fixed_format) for m in SERIAL_BY_NAME.values()}
 _CRC = struct.Struct("<H")
-_CLASSES = {"SETPOINT": SerialSetpoint, "STOP": SerialStop, "FEEDBACK": SerialFeedback}
+_CLASSES = {"SETPOINT": SerialSetpoint, "STOP": SerialStop, "FEEDBACK": SerialFeedback,
+            "SEGMENT": SerialSegment}
 _WRAPPERS = {"CONTROL": (SerialControl, "op"), "STATUS": (SerialStatus, "page")}
 ERROR_KINDS = ("cobs", "truncated", "oversize", "crc", "unknown_type")
 
@@ -41,10 +42,13 @@ class SerialFrameError(DecodeError):
         self.kind = kind
 
 
-def _frame(spec: SerialMessage, seq: int, fixed: Sequence[int], wheels: tuple[int, ...],
+def _frame(spec: SerialMessage, seq: int, fixed: Sequence[int], array: tuple[int, ...],
            payload: bytes = b"") -> bytes:
     body = FIXED[spec.name].pack(spec.type_code, check_seq(seq), *fixed)
-    body += struct.pack(f"<{len(wheels)}h", *wheels) + payload
+    if array:
+        assert spec.array is not None
+        body += struct.pack(f"<{len(array)}{spec.array.wire.struct_code}", *array)
+    body += payload
     return b"\x00" + cobs_encode(body + _CRC.pack(crc16_ccitt_false(body))) + b"\x00"
 
 
@@ -80,6 +84,19 @@ def encode_serial_feedback(seq: int, wheel_lsb: Sequence[int]) -> bytes:
     return _frame(SERIAL_BY_NAME["FEEDBACK"], seq, (len(wheels),), wheels)
 
 
+def encode_serial_segment(start: int, tag: int, head: int, coeffs: Sequence[int]) -> bytes:
+    """A framed SEGMENT: the piece whose head word is ``head`` and coefficients ``coeffs`` (1..4
+    int32), ``tag`` = wheel | (number mod 32) << 3, first tick ``start`` (sent mod 65536).  The
+    coefficient count is not checked against the head's degree (the receiver does).  Raises
+    ``EncodeError``."""
+    spec = SERIAL_BY_NAME["SEGMENT"]
+    values = tuple(check_int(f"coeffs[{i}]", c, -(1 << 31), (1 << 31) - 1) for i, c in enumerate(coeffs))
+    if not 1 <= len(values) <= SEGMENT_MAX_COEFFS:
+        raise EncodeError(f"{len(values)} coefficients; a piece has 1..{SEGMENT_MAX_COEFFS}")
+    return _frame(spec, start, (check_int("tag", tag, 0, 0xFF), check_int("head", head, 0, 0xFFFFFFFF),
+                                len(values)), values)
+
+
 def encode_serial_frame(message: SerialMessageValue) -> bytes:
     """Any decoded serial message back to its framed bytes.  Raises ``EncodeError``."""
     if isinstance(message, SerialSetpoint):
@@ -92,6 +109,8 @@ def encode_serial_frame(message: SerialMessageValue) -> bytes:
         return encode_serial_multiplexed(message.seq, message.page)
     if isinstance(message, SerialFeedback):
         return encode_serial_feedback(message.seq, message.wheel_lsb)
+    if isinstance(message, SerialSegment):
+        return encode_serial_segment(message.seq, message.tag, message.head, message.coeff)
     raise EncodeError(f"not a serial message: {message!r}")
 
 
@@ -150,8 +169,8 @@ def _check_length(spec: SerialMessage, frame: bytes) -> None:
     if len(frame) < spec.size(0):
         raise SerialFrameError("truncated", f"{spec.name}: {len(frame)} bytes, header needs {spec.size(0)}")
     n = frame[spec.fixed_size - 1] if spec.array else 0
-    if n > MAX_WHEELS:
-        raise SerialFrameError("oversize", f"{spec.name}: wheel count {n} > {MAX_WHEELS}")
+    if spec.array and n > spec.array.count:
+        raise SerialFrameError("oversize", f"{spec.name}: count n = {n} > {spec.array.count}")
     expected = spec.size(n)
     if len(frame) != expected:
         kind = "truncated" if len(frame) < expected else "oversize"
@@ -185,7 +204,8 @@ def decode_serial_payload(frame: bytes) -> SerialMessageValue:
     values: dict[str, Any] = {f.name: enum_value(f.enum_name, v) for f, v in zip(spec.fields, raw[2:])}
     if spec.array:
         n = values.pop("n")
-        values["wheel_lsb"] = struct.unpack_from(f"<{n}h", frame, spec.fixed_size)
+        key = f"{spec.array.name}_lsb" if spec.array.scaled else spec.array.name
+        values[key] = struct.unpack_from(f"<{n}{spec.array.wire.struct_code}", frame, spec.fixed_size)
     return _CLASSES[spec.name](seq=raw[1], **values)
 
 

@@ -49,7 +49,16 @@ def pack_variant(value: object) -> bytes:
     if found is None:
         raise EncodeError(f"not a CONTROL or STATUS value: {value!r}")
     name, variant = found
-    values = [_check_field(f"{name} {variant.name}.{f.name}", f, getattr(value, f.name)) for f in variant.fields]
+    values: list[float | int] = []
+    for f in variant.fields:
+        where, raw = f"{name} {variant.name}.{f.name}", getattr(value, f.name)
+        if f.count == 1:
+            values.append(_check_field(where, f, raw))
+            continue
+        items = tuple(raw) if isinstance(raw, (tuple, list, bytes, bytearray)) else ()
+        if len(items) != f.count:
+            raise EncodeError(f"{where}: {raw!r} is not {f.count} values")
+        values += [_check_field(f"{where}[{i}]", f, v) for i, v in enumerate(items)]
     return STRUCTS[(name, int(variant.code))].pack(int(variant.code), *values)
 
 
@@ -68,5 +77,12 @@ def unpack_variant(name: str, data: bytes) -> ControlValue | StatusValue:
         raise DecodeError(f"{name} {variant.name}: {len(data)} bytes, expected {variant.size}")
     raw = STRUCTS[(name, data[0])].unpack(bytes(data))[1:]
     cls: type[ControlValue | StatusValue] = VARIANT_CLASSES[name][variant.name]
-    values: dict[str, Any] = {f.name: enum_value(f.enum_name, v) for f, v in zip(variant.fields, raw)}
+    values: dict[str, Any] = {}
+    at = 0
+    for f in variant.fields:
+        if f.count == 1:
+            values[f.name] = enum_value(f.enum_name, raw[at])
+        else:
+            values[f.name] = tuple(raw[at:at + f.count])
+        at += f.count
     return cls(**values)

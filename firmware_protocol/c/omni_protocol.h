@@ -26,6 +26,9 @@ extern "C" {
 #define OMNI_DEFAULT_SCALE_RADPS_PER_LSB 0.01f           /* rad/s per setpoint LSB */
 #define OMNI_DEFAULT_SERIAL_BAUD 1000000uL
 #define OMNI_MAX_WHEELS 8u
+#define OMNI_SEGMENT_MAX_COEFFS 4u                       /* C0..C3: a piece of degree <= 3 */
+#define OMNI_SEGMENT_RING_MAX 16u                        /* largest OMNI_RX_SEGMENTS: half the piece number's 5 bits */
+#define OMNI_SEGMENT_FRAGMENT_BYTES 6u                   /* coefficient bytes per SEGMENT_DATA */
 #define OMNI_WHEELS_PER_CAN_FRAME 4u
 #define OMNI_CAN_ID_BLOCK 8u                             /* ids B .. B+7 belong to the protocol */
 #ifndef OMNI_BUFFER_ROWS
@@ -60,8 +63,8 @@ extern "C" {
 #define OMNI_STATUS_STOPPED 0x04u                        /* the last ramp-out was a STOP (frame or STOP-ramp tick; cleared on arming) */
 #define OMNI_STATUS_FAULT 0x08u                          /* a drive fault is active (see the error bits) */
 #define OMNI_STATUS_LATCHED 0x10u                        /* an EMERGENCY STOP latched the receiver (state LATCHED) */
-#define OMNI_STATUS_BUFFERED 0x20u                       /* the configured mode is buffered */
-#define OMNI_STATUS_PLAYING 0x40u                        /* buffered mode: the ring is being played */
+#define OMNI_STATUS_BUFFERED 0x20u                       /* the configured mode plays a ring: buffered or segments */
+#define OMNI_STATUS_PLAYING 0x40u                        /* buffered or segments mode: the ring is being played */
 #define OMNI_STATUS_UNDERRUN 0x80u                       /* the last ramp-out was an underrun (cleared on arming) */
 
 /* ErrorFlag: Firmware error bits reported in STATUS frames (u8); causes are latched until sent. */
@@ -80,7 +83,7 @@ extern "C" {
 /* Mode: Playback modes (u8 bit set): what the firmware supports, one bit in CONFIG. */
 #define OMNI_MODE_LIVE 0x01u                             /* live: apply each tick's setpoints at the next firmware tick (v1) */
 #define OMNI_MODE_BUFFERED 0x02u                         /* buffered: queue rows by seq, play row k at firmware tick k after PLAY (v2) */
-#define OMNI_MODE_SEGMENTS 0x04u                         /* segments: polynomial pieces the firmware evaluates (reserved: not implemented in v3) */
+#define OMNI_MODE_SEGMENTS 0x04u                         /* segments: per-wheel polynomial pieces queued by tick, evaluated by the firmware at each tick (firmware built with OMNI_RX_SEGMENTS) */
 
 /* ControlOp: Opcode of a CONTROL frame (byte 0), host to firmware. */
 #define OMNI_OP_CONFIG_A 1u                              /* handshake, first half: token, wheel count, mode, rate */
@@ -89,10 +92,13 @@ extern "C" {
 #define OMNI_OP_HOLD 4u                                  /* buffered: stop playing, keep the queue, ramp to zero; PLAY resumes */
 #define OMNI_OP_CLEAR 5u                                 /* buffered: discard the queue, stop playing, set the play index to seq */
 #define OMNI_OP_SESSION 6u                               /* handshake, first frame (v3): token and the session id the host drew */
+#define OMNI_OP_SEGMENT_HEAD 7u                          /* segments: a piece's first frame: wheel, piece number, start tick, head word */
+#define OMNI_OP_SEGMENT_DATA 8u                          /* segments: the next 6 bytes of that piece's coefficients */
+#define OMNI_OP_SEGMENT_END 9u                           /* segments: the tick after the table's last (playing stops there) */
 
 /* StatusKind: Page of a STATUS frame (byte 0), firmware to host. */
 #define OMNI_KIND_STATE 0u                               /* receiver state, status and error bits, boot id, session id */
-#define OMNI_KIND_BUFFER 1u                              /* buffered mode: play index, ring level, holes, underruns */
+#define OMNI_KIND_BUFFER 1u                              /* buffered or segments mode: play index, ring level, holes */
 #define OMNI_KIND_ECHO_A 2u                              /* handshake answer, first half: version, wheels, modes, rate */
 #define OMNI_KIND_ECHO_B 3u                              /* handshake answer, second half: result bits, accel step, scale */
 #define OMNI_KIND_COUNTERS 4u                            /* version and the link's first error counters (seq gaps, CRC, missing setpoints) */
@@ -100,6 +106,7 @@ extern "C" {
 #define OMNI_KIND_FAULTS 6u                              /* watchdog trips, underruns, rejected frames and rows */
 #define OMNI_KIND_LINK 7u                                /* bad CAN frames, serial errors, overwritten live rows */
 #define OMNI_KIND_ROWS 8u                                /* rows applied, stale rows ignored, ring slots busy at their tick */
+#define OMNI_KIND_PIECES 9u                              /* segments mode: pieces queued, refused or broken, and skipped */
 
 /* ConfigResult: Handshake answer bits in STATUS ECHO_B (u8); 0 = the CONFIG was accepted. */
 #define OMNI_CONFIG_WHEELS 0x01u                         /* wheel count differs from the firmware's */
@@ -125,6 +132,10 @@ extern "C" {
 #define OMNI_SERIAL_FIXED_CONTROL 3u                     /* type, seq and fixed fields */
 #define OMNI_SERIAL_SIZE_CONTROL(len) (3u + (size_t)(len) + 2u) /* decoded, CRC included, len payload bytes */
 
+#define OMNI_SERIAL_TYPE_SEGMENT 0x06u                   /* SEGMENT, host -> firmware */
+#define OMNI_SERIAL_FIXED_SEGMENT 9u                     /* type, seq and fixed fields */
+#define OMNI_SERIAL_SIZE_SEGMENT(n) (9u + 4u * (size_t)(n) + 2u) /* decoded, CRC included */
+
 #define OMNI_SERIAL_TYPE_STATUS 0x81u                    /* STATUS, firmware -> host */
 #define OMNI_SERIAL_FIXED_STATUS 3u                      /* type, seq and fixed fields */
 #define OMNI_SERIAL_SIZE_STATUS(len) (3u + (size_t)(len) + 2u) /* decoded, CRC included, len payload bytes */
@@ -133,9 +144,9 @@ extern "C" {
 #define OMNI_SERIAL_FIXED_FEEDBACK 4u                    /* type, seq and fixed fields */
 #define OMNI_SERIAL_SIZE_FEEDBACK(n) (4u + 2u * (size_t)(n) + 2u) /* decoded, CRC included */
 
-#define OMNI_SERIAL_MAX_DECODED 23u                      /* largest decoded frame */
-#define OMNI_SERIAL_MAX_ENCODED 24u                      /* largest COBS frame, 0x00 excluded */
-#define OMNI_SERIAL_MAX_FRAME 26u                        /* largest frame sent: 0x00, COBS, 0x00 */
+#define OMNI_SERIAL_MAX_DECODED 27u                      /* largest decoded frame */
+#define OMNI_SERIAL_MAX_ENCODED 28u                      /* largest COBS frame, 0x00 excluded */
+#define OMNI_SERIAL_MAX_FRAME 30u                        /* largest frame sent: 0x00, COBS, 0x00 */
 #define OMNI_SERIAL_OK 0
 #define OMNI_SERIAL_ERR_COBS 1
 #define OMNI_SERIAL_ERR_TRUNCATED 2
@@ -171,6 +182,12 @@ static inline void omni_put_u32(uint8_t *p, uint32_t v)
     omni_put_u16(p, (uint16_t)(v & 0xFFFFu));
     omni_put_u16(p + 2, (uint16_t)(v >> 16));
 }
+static inline int32_t omni_get_i32(const uint8_t *p)
+{
+    uint32_t v = omni_get_u32(p);
+    return (v & 0x80000000u) ? (int32_t)(-(int32_t)(~v) - 1) : (int32_t)v;
+}
+static inline void omni_put_i32(uint8_t *p, int32_t v) { omni_put_u32(p, (uint32_t)v); }
 /* IEEE-754 binary32, sent as its bit pattern (u32 LE). */
 static inline uint32_t omni_f32_bits(float v)
 {
@@ -765,6 +782,40 @@ static inline int omni_unpack_status_rows(const uint8_t *data, uint8_t len, omni
     return 0;
 }
 
+#define OMNI_LEN_STATUS_PIECES 8u                        /* bytes of STATUS PIECES, byte 0 included */
+
+/* STATUS PIECES (OMNI_KIND_PIECES, 8 bytes): Segments mode: pieces. */
+typedef struct {
+    uint8_t state;                       /* ReceiverState: 0 DISARMED, 1 ARMED, 2 STOPPING, 3 LATCHED */
+    uint16_t queued;                     /* segments: pieces stored in a wheel's ring, since boot, mod 65536 */
+    uint16_t refused;                    /* segments: pieces refused (mode, wheel, window, shape) or broken (CAN fragments lost or out of order), since boot, mod 65536 */
+    uint16_t skipped;                    /* segments: pieces never played (all their ticks had passed, or a later piece was due), since boot, mod 65536 */
+} omni_status_pieces_t;
+
+/* Writes OMNI_LEN_STATUS_PIECES bytes (a CAN payload, or the payload of a serial frame). */
+static inline uint8_t omni_pack_status_pieces(uint8_t data[OMNI_LEN_STATUS_PIECES], const omni_status_pieces_t *m)
+{
+    data[0] = OMNI_KIND_PIECES;
+    omni_put_u8(&data[1], m->state);
+    omni_put_u16(&data[2], m->queued);
+    omni_put_u16(&data[4], m->refused);
+    omni_put_u16(&data[6], m->skipped);
+    return OMNI_LEN_STATUS_PIECES;
+}
+
+/* Returns 0, or -1 if len is not OMNI_LEN_STATUS_PIECES or byte 0 is not OMNI_KIND_PIECES. */
+static inline int omni_unpack_status_pieces(const uint8_t *data, uint8_t len, omni_status_pieces_t *m)
+{
+    if (len != OMNI_LEN_STATUS_PIECES || data[0] != OMNI_KIND_PIECES) {
+        return -1;
+    }
+    m->state = omni_get_u8(&data[1]);
+    m->queued = omni_get_u16(&data[2]);
+    m->refused = omni_get_u16(&data[4]);
+    m->skipped = omni_get_u16(&data[6]);
+    return 0;
+}
+
 #define OMNI_CAN_OFFSET_CONTROL 7u                       /* CONTROL, host -> firmware */
 #define OMNI_CAN_DLC_CONTROL 8u                          /* the longest; each variant has its own length */
 #define OMNI_CAN_ID_CONTROL(base) ((uint32_t)(base) + OMNI_CAN_OFFSET_CONTROL)
@@ -775,7 +826,7 @@ static inline int omni_unpack_status_rows(const uint8_t *data, uint8_t len, omni
 typedef struct {
     uint8_t token;                       /* any value, the same in CONFIG_A and CONFIG_B of one handshake */
     uint8_t wheels;                      /* wheel count 1..8 */
-    uint8_t mode;                        /* Mode: exactly one bit, 1 live or 2 buffered (4 segments: reserved) */
+    uint8_t mode;                        /* Mode: exactly one bit, 1 live, 2 buffered or 4 segments */
     uint32_t rate_mhz;                   /* tick rate in mHz (1 kHz = 1000000) */
 } omni_control_config_a_t;
 
@@ -909,6 +960,100 @@ static inline int omni_unpack_control_session(const uint8_t *data, uint8_t len, 
     return 0;
 }
 
+#define OMNI_LEN_CONTROL_SEGMENT_HEAD 8u                 /* bytes of CONTROL SEGMENT_HEAD, byte 0 included */
+
+/* CONTROL SEGMENT_HEAD (OMNI_OP_SEGMENT_HEAD, 8 bytes): Segments: the first frame of a piece; SEGMENT_DATA frames with its coefficients follow. */
+typedef struct {
+    uint8_t tag;                         /* bits 0..2 wheel (0..7), bits 3..7 the piece's number mod 32 (its index in the wheel's run of pieces, from 0 at CLEAR) */
+    uint16_t start;                      /* the piece's first tick, in the row seq space (mod 65536) */
+    uint32_t head;                       /* the piece's head word: bits 0..14 length, 15..16 degree d, 17..31 shifts */
+} omni_control_segment_head_t;
+
+/* Writes OMNI_LEN_CONTROL_SEGMENT_HEAD bytes (a CAN payload, or the payload of a serial frame). */
+static inline uint8_t omni_pack_control_segment_head(uint8_t data[OMNI_LEN_CONTROL_SEGMENT_HEAD], const omni_control_segment_head_t *m)
+{
+    data[0] = OMNI_OP_SEGMENT_HEAD;
+    omni_put_u8(&data[1], m->tag);
+    omni_put_u16(&data[2], m->start);
+    omni_put_u32(&data[4], m->head);
+    return OMNI_LEN_CONTROL_SEGMENT_HEAD;
+}
+
+/* Returns 0, or -1 if len is not OMNI_LEN_CONTROL_SEGMENT_HEAD or byte 0 is not OMNI_OP_SEGMENT_HEAD. */
+static inline int omni_unpack_control_segment_head(const uint8_t *data, uint8_t len, omni_control_segment_head_t *m)
+{
+    if (len != OMNI_LEN_CONTROL_SEGMENT_HEAD || data[0] != OMNI_OP_SEGMENT_HEAD) {
+        return -1;
+    }
+    m->tag = omni_get_u8(&data[1]);
+    m->start = omni_get_u16(&data[2]);
+    m->head = omni_get_u32(&data[4]);
+    return 0;
+}
+
+#define OMNI_LEN_CONTROL_SEGMENT_DATA 8u                 /* bytes of CONTROL SEGMENT_DATA, byte 0 included */
+
+/* CONTROL SEGMENT_DATA (OMNI_OP_SEGMENT_DATA, 8 bytes): Segments: coefficient bytes of the piece of the SEGMENT_HEAD just before (1 + d) x 4 bytes, in 1, 2, 2 or 3 frames. */
+typedef struct {
+    uint8_t tag;                         /* bits 0..2 wheel, bits 3..4 fragment 1..3, bits 5..7 piece number mod 8 */
+    uint8_t data[6];                     /* the next 6 bytes of C0..Cd (int32 LE each, in order); past Cd: 0 */
+} omni_control_segment_data_t;
+
+/* Writes OMNI_LEN_CONTROL_SEGMENT_DATA bytes (a CAN payload, or the payload of a serial frame). */
+static inline uint8_t omni_pack_control_segment_data(uint8_t data[OMNI_LEN_CONTROL_SEGMENT_DATA], const omni_control_segment_data_t *m)
+{
+    data[0] = OMNI_OP_SEGMENT_DATA;
+    omni_put_u8(&data[1], m->tag);
+    omni_put_u8(&data[2], m->data[0]);
+    omni_put_u8(&data[3], m->data[1]);
+    omni_put_u8(&data[4], m->data[2]);
+    omni_put_u8(&data[5], m->data[3]);
+    omni_put_u8(&data[6], m->data[4]);
+    omni_put_u8(&data[7], m->data[5]);
+    return OMNI_LEN_CONTROL_SEGMENT_DATA;
+}
+
+/* Returns 0, or -1 if len is not OMNI_LEN_CONTROL_SEGMENT_DATA or byte 0 is not OMNI_OP_SEGMENT_DATA. */
+static inline int omni_unpack_control_segment_data(const uint8_t *data, uint8_t len, omni_control_segment_data_t *m)
+{
+    if (len != OMNI_LEN_CONTROL_SEGMENT_DATA || data[0] != OMNI_OP_SEGMENT_DATA) {
+        return -1;
+    }
+    m->tag = omni_get_u8(&data[1]);
+    m->data[0] = omni_get_u8(&data[2]);
+    m->data[1] = omni_get_u8(&data[3]);
+    m->data[2] = omni_get_u8(&data[4]);
+    m->data[3] = omni_get_u8(&data[5]);
+    m->data[4] = omni_get_u8(&data[6]);
+    m->data[5] = omni_get_u8(&data[7]);
+    return 0;
+}
+
+#define OMNI_LEN_CONTROL_SEGMENT_END 3u                  /* bytes of CONTROL SEGMENT_END, byte 0 included */
+
+/* CONTROL SEGMENT_END (OMNI_OP_SEGMENT_END, 3 bytes): Segments: where the table ends (the rows' LAST flag); repeat it freely. */
+typedef struct {
+    uint16_t end;                        /* the tick after the last one of the table (mod 65536): playing stops there */
+} omni_control_segment_end_t;
+
+/* Writes OMNI_LEN_CONTROL_SEGMENT_END bytes (a CAN payload, or the payload of a serial frame). */
+static inline uint8_t omni_pack_control_segment_end(uint8_t data[OMNI_LEN_CONTROL_SEGMENT_END], const omni_control_segment_end_t *m)
+{
+    data[0] = OMNI_OP_SEGMENT_END;
+    omni_put_u16(&data[1], m->end);
+    return OMNI_LEN_CONTROL_SEGMENT_END;
+}
+
+/* Returns 0, or -1 if len is not OMNI_LEN_CONTROL_SEGMENT_END or byte 0 is not OMNI_OP_SEGMENT_END. */
+static inline int omni_unpack_control_segment_end(const uint8_t *data, uint8_t len, omni_control_segment_end_t *m)
+{
+    if (len != OMNI_LEN_CONTROL_SEGMENT_END || data[0] != OMNI_OP_SEGMENT_END) {
+        return -1;
+    }
+    m->end = omni_get_u16(&data[1]);
+    return 0;
+}
+
 /* Serial CONTROL / STATUS: seq, then the payload of one CONTROL opcode or STATUS page
  * (unpack it with omni_unpack_control_* / omni_unpack_status_*). */
 typedef struct {
@@ -987,7 +1132,7 @@ static inline void omni_serial_unpack_stop(const uint8_t *data, omni_serial_stop
     m->reason = omni_get_u8(&data[3]);
 }
 
-/* Frame a serial CONTROL (type 0x05) of seq and a <built-in function len> byte payload made by
+/* Frame a serial CONTROL (type 0x05) of seq and a 1..8 byte payload made by
  * omni_pack_control_*: 0x00, the COBS bytes, 0x00.  Returns the byte count. */
 static inline size_t omni_serial_pack_control(uint8_t out[OMNI_SERIAL_MAX_FRAME], uint16_t seq,
                                             const uint8_t *payload, uint8_t len)
@@ -1018,7 +1163,51 @@ static inline void omni_serial_unpack_control(const uint8_t *data, size_t len, o
     }
 }
 
-/* Frame a serial STATUS (type 0x81) of seq and a <built-in function len> byte payload made by
+/* serial SEGMENT (type 0x06): Segments: one whole piece of one wheel (the CAN SEGMENT_HEAD + SEGMENT_DATA frames in one). */
+typedef struct {
+    uint16_t seq;
+    uint8_t tag;                         /* bits 0..2 wheel (0..7), bits 3..7 the piece's number mod 32 (its index in the wheel's run of pieces, from 0 at CLEAR) */
+    uint32_t head;                       /* the piece's head word: bits 0..14 length, 15..16 degree d, 17..31 shifts */
+    uint8_t n;                           /* coefficient count n = d + 1 (1..4) */
+    int32_t coeff[OMNI_SEGMENT_MAX_COEFFS];   /* the coefficients C0 .. C(n-1); n used */
+} omni_serial_segment_t;
+
+/* Frame m into out: 0x00, the COBS bytes, 0x00; returns the byte count. */
+static inline size_t omni_serial_pack_segment(uint8_t out[OMNI_SERIAL_MAX_FRAME], const omni_serial_segment_t *m)
+{
+    uint8_t data[OMNI_SERIAL_MAX_DECODED];
+    size_t len;
+    data[0] = OMNI_SERIAL_TYPE_SEGMENT;
+    omni_put_u16(&data[1], m->seq);
+    omni_put_u8(&data[3], m->tag);
+    omni_put_u32(&data[4], m->head);
+    omni_put_u8(&data[8], m->n);
+    data[OMNI_SERIAL_FIXED_SEGMENT - 1u] = (m->n > OMNI_SEGMENT_MAX_COEFFS) ? (uint8_t)OMNI_SEGMENT_MAX_COEFFS : m->n;
+    for (len = 0u; len < data[OMNI_SERIAL_FIXED_SEGMENT - 1u]; ++len) {
+        omni_put_i32(&data[OMNI_SERIAL_FIXED_SEGMENT + 4u * len], m->coeff[len]);
+    }
+    len = OMNI_SERIAL_FIXED_SEGMENT + 4u * len;
+    omni_put_u16(&data[len], omni_crc16_update(OMNI_CRC16_INIT, data, len));
+    out[0] = 0u;
+    len = omni_cobs_encode(data, len + 2u, out + 1);
+    out[len + 1u] = 0u;
+    return len + 2u;
+}
+
+/* data: a decoded frame whose length omni_serial_parse has checked. */
+static inline void omni_serial_unpack_segment(const uint8_t *data, omni_serial_segment_t *m)
+{
+    size_t i;
+    m->seq = omni_get_u16(&data[1]);
+    m->tag = omni_get_u8(&data[3]);
+    m->head = omni_get_u32(&data[4]);
+    m->n = omni_get_u8(&data[8]);
+    for (i = 0u; i < OMNI_SEGMENT_MAX_COEFFS; ++i) {
+        m->coeff[i] = (i < m->n) ? omni_get_i32(&data[OMNI_SERIAL_FIXED_SEGMENT + 4u * i]) : 0;
+    }
+}
+
+/* Frame a serial STATUS (type 0x81) of seq and a 1..8 byte payload made by
  * omni_pack_status_*: 0x00, the COBS bytes, 0x00.  Returns the byte count. */
 static inline size_t omni_serial_pack_status(uint8_t out[OMNI_SERIAL_MAX_FRAME], uint16_t seq,
                                             const uint8_t *payload, uint8_t len)
@@ -1093,6 +1282,7 @@ typedef struct {
         omni_serial_setpoint_t setpoint;
         omni_serial_stop_t stop;
         omni_serial_mux_t control;
+        omni_serial_segment_t segment;
         omni_serial_mux_t status;
         omni_serial_feedback_t feedback;
     } u;
@@ -1143,6 +1333,15 @@ static inline int omni_serial_parse(const uint8_t *frame, size_t len, omni_seria
         case OMNI_OP_SESSION:
             expected = OMNI_SERIAL_FIXED_CONTROL + OMNI_LEN_CONTROL_SESSION + 2u;
             break;
+        case OMNI_OP_SEGMENT_HEAD:
+            expected = OMNI_SERIAL_FIXED_CONTROL + OMNI_LEN_CONTROL_SEGMENT_HEAD + 2u;
+            break;
+        case OMNI_OP_SEGMENT_DATA:
+            expected = OMNI_SERIAL_FIXED_CONTROL + OMNI_LEN_CONTROL_SEGMENT_DATA + 2u;
+            break;
+        case OMNI_OP_SEGMENT_END:
+            expected = OMNI_SERIAL_FIXED_CONTROL + OMNI_LEN_CONTROL_SEGMENT_END + 2u;
+            break;
         default: /* unknown: checked after the CRC, as the type */
             if (len > 13u) {
                 return OMNI_SERIAL_ERR_OVERSIZE;
@@ -1150,6 +1349,15 @@ static inline int omni_serial_parse(const uint8_t *frame, size_t len, omni_seria
             expected = len;
             break;
         }
+        break;
+    case OMNI_SERIAL_TYPE_SEGMENT:
+        if (len < OMNI_SERIAL_SIZE_SEGMENT(0u)) {
+            return OMNI_SERIAL_ERR_TRUNCATED;
+        }
+        if (frame[OMNI_SERIAL_FIXED_SEGMENT - 1u] > OMNI_SEGMENT_MAX_COEFFS) {
+            return OMNI_SERIAL_ERR_OVERSIZE;
+        }
+        expected = OMNI_SERIAL_SIZE_SEGMENT(frame[OMNI_SERIAL_FIXED_SEGMENT - 1u]);
         break;
     case OMNI_SERIAL_TYPE_STATUS:
         if (len < OMNI_SERIAL_FIXED_STATUS + 1u + 2u) {
@@ -1182,6 +1390,9 @@ static inline int omni_serial_parse(const uint8_t *frame, size_t len, omni_seria
             break;
         case OMNI_KIND_ROWS:
             expected = OMNI_SERIAL_FIXED_STATUS + OMNI_LEN_STATUS_ROWS + 2u;
+            break;
+        case OMNI_KIND_PIECES:
+            expected = OMNI_SERIAL_FIXED_STATUS + OMNI_LEN_STATUS_PIECES + 2u;
             break;
         default: /* unknown: checked after the CRC, as the type */
             if (len > 13u) {
@@ -1224,10 +1435,16 @@ static inline int omni_serial_parse(const uint8_t *frame, size_t len, omni_seria
               frame[OMNI_SERIAL_FIXED_CONTROL] == OMNI_OP_PLAY ||
               frame[OMNI_SERIAL_FIXED_CONTROL] == OMNI_OP_HOLD ||
               frame[OMNI_SERIAL_FIXED_CONTROL] == OMNI_OP_CLEAR ||
-              frame[OMNI_SERIAL_FIXED_CONTROL] == OMNI_OP_SESSION)) {
+              frame[OMNI_SERIAL_FIXED_CONTROL] == OMNI_OP_SESSION ||
+              frame[OMNI_SERIAL_FIXED_CONTROL] == OMNI_OP_SEGMENT_HEAD ||
+              frame[OMNI_SERIAL_FIXED_CONTROL] == OMNI_OP_SEGMENT_DATA ||
+              frame[OMNI_SERIAL_FIXED_CONTROL] == OMNI_OP_SEGMENT_END)) {
             return OMNI_SERIAL_ERR_UNKNOWN_TYPE;
         }
         omni_serial_unpack_control(frame, len, &msg->u.control);
+        return OMNI_SERIAL_OK;
+    case OMNI_SERIAL_TYPE_SEGMENT:
+        omni_serial_unpack_segment(frame, &msg->u.segment);
         return OMNI_SERIAL_OK;
     case OMNI_SERIAL_TYPE_STATUS:
         if (!(frame[OMNI_SERIAL_FIXED_STATUS] == OMNI_KIND_STATE ||
@@ -1238,7 +1455,8 @@ static inline int omni_serial_parse(const uint8_t *frame, size_t len, omni_seria
               frame[OMNI_SERIAL_FIXED_STATUS] == OMNI_KIND_CLOCK ||
               frame[OMNI_SERIAL_FIXED_STATUS] == OMNI_KIND_FAULTS ||
               frame[OMNI_SERIAL_FIXED_STATUS] == OMNI_KIND_LINK ||
-              frame[OMNI_SERIAL_FIXED_STATUS] == OMNI_KIND_ROWS)) {
+              frame[OMNI_SERIAL_FIXED_STATUS] == OMNI_KIND_ROWS ||
+              frame[OMNI_SERIAL_FIXED_STATUS] == OMNI_KIND_PIECES)) {
             return OMNI_SERIAL_ERR_UNKNOWN_TYPE;
         }
         omni_serial_unpack_status(frame, len, &msg->u.status);

@@ -54,6 +54,11 @@ static uint8_t mux_length(uint32_t offset, const uint8_t *data, uint8_t dlc)
         case OMNI_KIND_ECHO_A: return OMNI_LEN_STATUS_ECHO_A;
         case OMNI_KIND_ECHO_B: return OMNI_LEN_STATUS_ECHO_B;
         case OMNI_KIND_COUNTERS: return OMNI_LEN_STATUS_COUNTERS;
+        case OMNI_KIND_CLOCK: return OMNI_LEN_STATUS_CLOCK;
+        case OMNI_KIND_FAULTS: return OMNI_LEN_STATUS_FAULTS;
+        case OMNI_KIND_LINK: return OMNI_LEN_STATUS_LINK;
+        case OMNI_KIND_ROWS: return OMNI_LEN_STATUS_ROWS;
+        case OMNI_KIND_PIECES: return OMNI_LEN_STATUS_PIECES;
         default: return 0u;
         }
     }
@@ -63,6 +68,10 @@ static uint8_t mux_length(uint32_t offset, const uint8_t *data, uint8_t dlc)
     case OMNI_OP_PLAY: return OMNI_LEN_CONTROL_PLAY;
     case OMNI_OP_HOLD: return OMNI_LEN_CONTROL_HOLD;
     case OMNI_OP_CLEAR: return OMNI_LEN_CONTROL_CLEAR;
+    case OMNI_OP_SESSION: return OMNI_LEN_CONTROL_SESSION;
+    case OMNI_OP_SEGMENT_HEAD: return OMNI_LEN_CONTROL_SEGMENT_HEAD;
+    case OMNI_OP_SEGMENT_DATA: return OMNI_LEN_CONTROL_SEGMENT_DATA;
+    case OMNI_OP_SEGMENT_END: return OMNI_LEN_CONTROL_SEGMENT_END;
     default: return 0u;
     }
 }
