@@ -23,18 +23,33 @@ from .errors import EncodeError
 from .messages import ControlConfigA
 from .player import ramp_vec
 from .receiver_rx import EVENTS, ReceiveSide
+from .receiver_seg import HELD, UNDERRUN, SegmentSide
 from .receiver_status import StatusPages
 from .receiver_types import COUNTER_NAMES, Counters, ReceiverConfig, Row, Snapshot, ms_ticks
 
 __all__ = ["COUNTER_NAMES", "EVENTS", "Receiver", "ReceiverConfig", "Row", "Snapshot"]
 _ARMED, _DISARMED = ReceiverState.ARMED, ReceiverState.DISARMED
 _STOPPING, _LATCHED = ReceiverState.STOPPING, ReceiverState.LATCHED
+RING_MODES = (Mode.BUFFERED, Mode.SEGMENTS)  # the modes whose ring the firmware's clock plays
 
 
-class Receiver(ReceiveSide, StatusPages):
-    """The receiver of one base; methods as in the C API (feed_can, feed_serial, tick, snapshot, ...)."""
+def supported_modes(config: ReceiverConfig, segment_pieces: int, segment_wheels: int = MAX_WHEELS) -> Mode:
+    """The modes a receiver advertises: the configured ones it was built for (SEGMENTS only with a
+    segment ring sized for its wheels), live when none is left."""
+    segments = segment_pieces and config.wheels <= segment_wheels
+    built = Mode.LIVE | Mode.BUFFERED | (Mode.SEGMENTS if segments else Mode(0))
+    return Mode(int(config.modes) & int(built)) or Mode.LIVE
 
-    def __init__(self, config: ReceiverConfig, buffer_rows: int = BUFFER_ROWS) -> None:
+
+class Receiver(SegmentSide, ReceiveSide, StatusPages):
+    """The receiver of one base; methods as in the C API (feed_can, feed_serial, tick, snapshot, ...).
+
+    ``buffer_rows`` is ``OMNI_BUFFER_ROWS``, ``segment_pieces`` ``OMNI_RX_SEGMENTS`` (0: built
+    without segments; else the ring of pieces per wheel, a power of two 2..16) and
+    ``segment_wheels`` ``OMNI_RX_SEG_WHEELS``."""
+
+    def __init__(self, config: ReceiverConfig, buffer_rows: int = BUFFER_ROWS, segment_pieces: int = 0,
+                 segment_wheels: int = MAX_WHEELS) -> None:
         if buffer_rows < 2 or buffer_rows & (buffer_rows - 1) or buffer_rows > 32768:
             raise EncodeError(f"buffer_rows = {buffer_rows}; expected a power of two, 2..32768")
         self.cfg, self.rows = config, buffer_rows
@@ -42,9 +57,11 @@ class Receiver(ReceiveSide, StatusPages):
         self.status_ticks = ms_ticks(STATUS_PERIOD_MS, config.rate_mhz)
         self.banks = frames_per_tick(config.wheels)
         self.c = Counters()
-        self.mode = Mode.LIVE if config.modes & Mode.LIVE else Mode.BUFFERED
+        self.modes = supported_modes(config, segment_pieces, segment_wheels)
+        self.mode = next(m for m in (Mode.LIVE, Mode.BUFFERED, Mode.SEGMENTS) if self.modes & m)
         self._play_pub = (1, 0)
         self._init_receive_side()
+        self._init_segments(segment_pieces)
         self.state = self.prev_state = _DISARMED
         self.status = StatusFlag(0)
         self.playing = self._unlatch_ok = self._row_this_tick = self.session_open = False
@@ -138,7 +155,7 @@ class Receiver(ReceiveSide, StatusPages):
             result |= ConfigResult.RATE
         if accel_step == 0 or accel_step > self.cfg.accel_step_lsb:
             result |= ConfigResult.ACCEL
-        if int(a.mode) not in (Mode.LIVE, Mode.BUFFERED) or not int(a.mode) & self.cfg.modes:
+        if int(a.mode) not in (Mode.LIVE, Mode.BUFFERED, Mode.SEGMENTS) or not int(a.mode) & self.modes:
             result |= ConfigResult.MODE
         if self.state == _LATCHED and not self._unlatch_ok:
             result |= ConfigResult.LATCHED
@@ -157,6 +174,7 @@ class Receiver(ReceiveSide, StatusPages):
         self.c.stops += 1
         self.stop_reason = reason
         self.playing, self.play_epoch, self.session_open = False, epoch, False
+        self._seg_reset(self.play)
         if reason > StopReason.FAULT:
             self.c.emergencies += 1
             self._end_session()
@@ -176,7 +194,7 @@ class Receiver(ReceiveSide, StatusPages):
         self._ramp_out(0)
 
     def _event(self, event: tuple) -> None:
-        kind, buffered = event[0], self.mode == Mode.BUFFERED
+        kind, buffered = event[0], self.mode in RING_MODES
         if kind == "row":
             self._row(event[1])
         elif kind == "stop":
@@ -185,6 +203,8 @@ class Receiver(ReceiveSide, StatusPages):
             self._config(event[1], event[2], event[3], event[4])
         elif kind == "config_bad":
             self._echo(int(ConfigResult.INCOMPLETE))
+        elif kind == "end":
+            self._seg_end_event(event[1], event[2])
         elif kind == "play":
             if buffered and self.state in (_DISARMED, _ARMED):
                 self.playing = True
@@ -198,19 +218,44 @@ class Receiver(ReceiveSide, StatusPages):
                 self.c.ignored += 1
         else:  # clear
             self.playing, self.play, self.play_epoch = False, event[1], event[2]
+            self._seg_reset(event[1])
             if buffered and self.state != _LATCHED:
                 self._pause()
             elif not buffered:
                 self.c.ignored += 1
 
     def level(self) -> int:
-        """Rows queued ahead of the play index (holes included); 0 without rows of this epoch."""
+        """Rows queued ahead of the play index (holes included); 0 without rows of this epoch.
+        Segments mode: the ticks every wheel covers without a gap ahead of the play index."""
+        if self.mode == Mode.SEGMENTS:
+            return self.seg_level()
         epoch, head = self._head_pub
         level = (head - self.play) & 0xFFFF
         return 0 if epoch != self.play_epoch or level > self.rows else level
 
+    def _play_segments(self) -> None:
+        """One tick of the segment rings: every wheel's value at the play index, as one played row."""
+        t = self.play
+        if self._seg_end is not None and t == self._seg_end:
+            self.playing = False  # the table's end: the watchdog runs again (the host sends STOP)
+            return
+        results = [self._seg_value(w, t) for w in range(self.cfg.wheels)]
+        if UNDERRUN in results:
+            self.c.underruns += 1
+            self.playing = False
+            self._end_session()
+            self._ramp_out(StatusFlag.UNDERRUN)
+            return
+        if HELD in results:
+            self.c.holes += 1
+        self._row(Row(t, int(Flag.ENABLE), tuple(s.last for s in self.wheel_play)), played=True)
+        self.play = (t + 1) & 0xFFFF
+
     def _play(self) -> None:
         if not self.playing:
+            return
+        if self.mode == Mode.SEGMENTS:
+            self._play_segments()
             return
         slot = self._ring.get(self.play & (self.rows - 1))
         if slot is not None and slot[0] == self.play_epoch and slot[1].seq == self.play:
@@ -241,6 +286,8 @@ class Receiver(ReceiveSide, StatusPages):
             self._stop_sticky = None
             self._stop_event(reason, epoch)
         self._play()
+        if self.mode == Mode.SEGMENTS:
+            self._seg_extend()
         if self.state == _ARMED and not self.playing and not self._row_this_tick:
             self.silent_ticks += 1
             if self.silent_ticks >= self.watchdog_ticks:
@@ -256,13 +303,14 @@ class Receiver(ReceiveSide, StatusPages):
         if self.state == _STOPPING and not any(self.out[:n]):
             self.state = _DISARMED
         self._play_pub = (self.play_epoch, self.play)
+        self._seg_publish_bases()
         self._schedule_status()
         self._snapshot = self._publish_value()
 
     def _publish_value(self) -> Snapshot:
         status = StatusFlag(int(self.status))
         status |= StatusFlag.ENABLED if self.state == _ARMED else 0
-        status |= StatusFlag.BUFFERED if self.mode == Mode.BUFFERED else 0
+        status |= StatusFlag.BUFFERED if self.mode in RING_MODES else 0
         status |= StatusFlag.PLAYING if self.playing else 0
         status |= StatusFlag.FAULT if self.errors_latched else 0
         counters = Counters(**{k: getattr(self.c, k) for k in COUNTER_NAMES})

@@ -15,8 +15,9 @@ import struct
 from .crc import crc8
 from .definition import MAX_WHEELS, Flag, Mode, StopReason
 from .errors import DecodeError
-from .messages import (ControlClear, ControlConfigA, ControlConfigB, ControlHold, ControlPlay, ControlSession,
-                       SerialControl, SerialSetpoint, SerialStop)
+from .messages import (ControlClear, ControlConfigA, ControlConfigB, ControlHold, ControlPlay,
+                       ControlSegmentEnd, ControlSession, SerialControl, SerialSegment, SerialSetpoint,
+                       SerialStop)
 from .receiver_types import Counters, ReceiverConfig, Row
 from .serial import SerialStreamDecoder
 from .variants import pack_variant, unpack_variant
@@ -74,9 +75,18 @@ class ReceiveSide:
         self._head_pub = (self._isr_epoch, self._isr_head)
         self.c.queued += 1
 
+    def _seg_new_epoch(self, epoch: int) -> None:
+        raise NotImplementedError
+
+    def _seg_control(self, op: object) -> bool:
+        raise NotImplementedError
+
+    def _seg_serial(self, tag: int, start: int, head: int, coeff: tuple[int, ...]) -> None:
+        raise NotImplementedError
+
     def _deliver(self, row: Row) -> None:
         queue = bool(row.flags & Flag.QUEUE)
-        if queue != (self.mode == Mode.BUFFERED):
+        if self.mode == Mode.SEGMENTS or queue != (self.mode == Mode.BUFFERED):
             self.c.rejected_rows += 1
         elif queue:
             self._queue(row)
@@ -89,6 +99,7 @@ class ReceiveSide:
         self._isr_epoch = (self._isr_epoch + 1) & 0xFFFF or 1
         self._isr_base = self._isr_head = base
         self._head_pub = (self._isr_epoch, base)
+        self._seg_new_epoch(self._isr_epoch)
         return self._isr_epoch
 
     def _stop(self, reason: int) -> None:
@@ -105,7 +116,10 @@ class ReceiveSide:
         try:
             op = unpack_variant("CONTROL", data)
         except DecodeError:
+            self._seg_control(None)  # drops a partial piece, as any CONTROL but SEGMENT_DATA does
             self.c.bad_frame += 1
+            return
+        if self._seg_control(op):
             return
         if isinstance(op, ControlSession):
             if op.session:
@@ -121,6 +135,8 @@ class ReceiveSide:
                 self._post(("config_bad",))
         elif isinstance(op, (ControlPlay, ControlHold)):
             self._post(("play" if isinstance(op, ControlPlay) else "hold",))
+        elif isinstance(op, ControlSegmentEnd):
+            self._post(("end", op.end, self._isr_epoch))
         elif isinstance(op, ControlClear):
             if self._room():
                 self._events.append(("clear", op.seq, self._new_epoch(op.seq)))
@@ -178,3 +194,5 @@ class ReceiveSide:
                 self._stop(int(message.reason))
             elif isinstance(message, SerialControl):
                 self._control(pack_variant(message.op))
+            elif isinstance(message, SerialSegment):
+                self._seg_serial(message.tag, message.seq, message.head, message.coeff)

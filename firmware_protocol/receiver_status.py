@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING
 from .codec import encode_can_feedback
 from .definition import COUNTERS_EVERY, PROTOCOL_VERSION, ConfigResult, ErrorFlag, Mode, ReceiverState, StatusFlag
 from .messages import (StatusBuffer, StatusClock, StatusCounters, StatusEchoA, StatusEchoB, StatusFaults,
-                       StatusLink, StatusRows, StatusState)
+                       StatusLink, StatusPieces, StatusRows, StatusState)
 from .serial import encode_serial_feedback, encode_serial_multiplexed
 from .variants import pack_variant
 
@@ -18,7 +18,7 @@ if TYPE_CHECKING:
     from .receiver_types import ReceiverConfig, Snapshot
 
 # OMNI_RX_TX_*, sent lowest bit first
-ECHO_A, ECHO_B, STATE, CLOCK, BUFFER, COUNTERS, FAULTS, LINK, ROWS = (1 << k for k in range(9))
+ECHO_A, ECHO_B, STATE, CLOCK, BUFFER, COUNTERS, FAULTS, LINK, ROWS, PIECES = (1 << k for k in range(10))
 COUNTER_PAGES = COUNTERS | FAULTS | LINK | ROWS
 RX_ERRORS = ("crc", "missing", "bad_frame", "serial", "wrong_count", "rejected_rows", "overflow")
 
@@ -31,6 +31,7 @@ class StatusPages:
     state: ReceiverState
     prev_state: ReceiverState
     mode: Mode
+    modes: Mode
     playing: bool
     session_open: bool
     period_tick: int
@@ -55,9 +56,10 @@ class StatusPages:
             self.period_tick = 0
             self.periods += 1
             counters = self.periods % COUNTERS_EVERY == 0
+            ring = self.mode in (Mode.BUFFERED, Mode.SEGMENTS)
             if self.state != ReceiverState.DISARMED or self.playing or self.session_open:
-                due = (STATE | CLOCK | (BUFFER if self.mode == Mode.BUFFERED else 0)
-                       | (COUNTER_PAGES if counters else 0))
+                due = (STATE | CLOCK | (BUFFER if ring else 0) | (COUNTER_PAGES if counters else 0)
+                       | (PIECES if counters and self.mode == Mode.SEGMENTS else 0))
             elif counters:
                 due = STATE | CLOCK | COUNTER_PAGES  # heartbeat while DISARMED outside a session
         if self.state != self.prev_state:
@@ -70,7 +72,7 @@ class StatusPages:
         o = self._snapshot
         c = dict(zip(self._counter_names(), o.counters))
         if page == ECHO_A:
-            return StatusEchoA(PROTOCOL_VERSION, self.cfg.wheels, Mode(int(self.cfg.modes)), self.cfg.rate_mhz)
+            return StatusEchoA(PROTOCOL_VERSION, self.cfg.wheels, self.modes, self.cfg.rate_mhz)
         if page == ECHO_B:
             return StatusEchoB(ConfigResult(self.echo_result), self.cfg.accel_step_lsb, self._scale_f32())
         if page == STATE:
@@ -78,7 +80,7 @@ class StatusPages:
             status = StatusFlag(int(o.status) | (StatusFlag.FAULT if errors else 0))
             return StatusState(o.state, status, ErrorFlag(errors), self.cfg.boot_id, o.session)
         if page == CLOCK:
-            return StatusClock(o.state, o.play if o.mode == Mode.BUFFERED else o.seq, o.ticks & 0xFFFFFFFF)
+            return StatusClock(o.state, o.seq if o.mode == Mode.LIVE else o.play, o.ticks & 0xFFFFFFFF)
         if page == BUFFER:
             return StatusBuffer(o.state, o.play, o.level, c["holes"] & 0xFFFF)
         if page == COUNTERS:
@@ -90,6 +92,9 @@ class StatusPages:
         if page == LINK:
             return StatusLink(o.state, c["bad_frame"] & 0xFFFF, (c["serial"] + c["wrong_count"]) & 0xFFFF,
                               c["overwritten"] & 0xFFFF)
+        if page == PIECES:
+            return StatusPieces(o.state, c["queued_pieces"] & 0xFFFF,
+                                (c["rejected_pieces"] + c["broken_pieces"]) & 0xFFFF, c["skipped_pieces"] & 0xFFFF)
         return StatusRows(o.state, c["applied"] & 0xFFFF, (c["stale"] + c["duplicates"]) & 0xFFFF,
                           c["slot_busy"] & 0xFFFF)
 

@@ -27,7 +27,7 @@ class ReceiverConfig:
         check_base_id(self.base_id)
         check_int("accel_step_lsb", self.accel_step_lsb, 1, 0xFFFF)
         check_int("rate_mhz", self.rate_mhz, 1, 0xFFFFFFFF)
-        check_int("modes", int(self.modes), 1, 3)
+        check_int("modes", int(self.modes), 1, 7)
         check_int("boot_id", self.boot_id, 0, 0xFFFF)
 
     @property
@@ -43,9 +43,9 @@ def ms_ticks(ms: int, rate_mhz: int) -> int:
 
 @dataclass
 class Counters:
-    """``omni_rx_counters_t``: the first eight are the receive side's, the rest the tick's
+    """``omni_rx_counters_t``: the first eight are the receive side's, the next fourteen the tick's
     (``stale``: live rows not ahead of the last applied seq; ``slot_busy``: ring slots the receive
-    side was rewriting at their tick)."""
+    side was rewriting at their tick), then the segments mode's four."""
 
     crc: int = 0
     missing: int = 0
@@ -69,6 +69,10 @@ class Counters:
     config_errors: int = 0
     stale: int = 0
     slot_busy: int = 0
+    queued_pieces: int = 0    # segments, receive side: pieces stored in a ring
+    rejected_pieces: int = 0  # receive side: pieces refused (mode, wheel, window, shape)
+    broken_pieces: int = 0    # receive side: CAN pieces whose fragments were lost or out of order
+    skipped_pieces: int = 0   # tick: pieces never played (late, or passed over for the next one)
 
     def values(self) -> tuple[int, ...]:
         return tuple(getattr(self, f.name) for f in fields(self))

@@ -22,16 +22,24 @@ CFLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-Wshadow", "-
 needs_gcc = pytest.mark.usefixtures("gcc_tool")  # skips naming the fix; fails where required
 
 
+# (rows, segment pieces) of each build: the default ring and a 16-row one, both with the 16-piece
+# segment rings; a 4-piece ring; and a firmware built without segments
+BUILDS = ((256, 16), (16, 16), (256, 4), (256, 0))
+SEGMENTS = 16  # the segment ring of the builds named by their rows alone
+
+
 @pytest.fixture(scope="module")
-def drivers(tmp_path_factory) -> dict[int, Path]:
-    """The driver built with the default ring (256 rows) and with a 16-row ring."""
-    out = {}
-    for rows in (256, 16):
-        exe = tmp_path_factory.mktemp("rx") / f"omni_rx_driver_{rows}"
-        proc = subprocess.run(["gcc", *CFLAGS, f"-DOMNI_BUFFER_ROWS={rows}u", str(SOURCE), "-o", str(exe)],
-                              capture_output=True, text=True)
+def drivers(tmp_path_factory) -> dict[tuple[int, int], Path]:
+    """The driver built for each of BUILDS (also keyed by its rows alone for the segment ring of 16)."""
+    out: dict = {}
+    for rows, pieces in BUILDS:
+        exe = tmp_path_factory.mktemp("rx") / f"omni_rx_driver_{rows}_{pieces}"
+        proc = subprocess.run(["gcc", *CFLAGS, f"-DOMNI_BUFFER_ROWS={rows}u", f"-DOMNI_RX_SEGMENTS={pieces}u",
+                               str(SOURCE), "-o", str(exe)], capture_output=True, text=True)
         assert proc.returncode == 0, proc.stderr
-        out[rows] = exe
+        out[(rows, pieces)] = exe
+        if pieces == SEGMENTS:
+            out[rows] = exe
     return out
 
 
@@ -42,10 +50,10 @@ def c_trace(exe: Path, cfg: ReceiverConfig, events) -> list[str]:
     return proc.stdout.decode().splitlines()
 
 
-def check(drivers, cfg: ReceiverConfig, events, rows: int = 256) -> list[str]:
+def check(drivers, cfg: ReceiverConfig, events, rows: int = 256, pieces: int = SEGMENTS) -> list[str]:
     """Both traces equal, and the properties every trace has; returns the trace."""
-    expected = python_trace(cfg, events, rows)
-    assert c_trace(drivers[rows], cfg, events) == expected
+    expected = python_trace(cfg, events, rows, pieces)
+    assert c_trace(drivers[(rows, pieces)], cfg, events) == expected
     for line in expected:  # every STATUS frame sent is a valid page for the host's decoder
         if line.startswith("TXC"):
             _, can_id, data = line.split()

@@ -42,8 +42,9 @@ def script_text(events: Iterable[Event]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def python_trace(cfg: ReceiverConfig, events: Iterable[Event], buffer_rows: int = 256) -> list[str]:
-    rx, out = Receiver(cfg, buffer_rows), []
+def python_trace(cfg: ReceiverConfig, events: Iterable[Event], buffer_rows: int = 256,
+                 segment_pieces: int = 16) -> list[str]:
+    rx, out = Receiver(cfg, buffer_rows, segment_pieces), []
     for e in events:
         if e[0] == "can":
             rx.feed_can(*e[1:])
@@ -52,7 +53,7 @@ def python_trace(cfg: ReceiverConfig, events: Iterable[Event], buffer_rows: int 
         elif e[0] == "err":
             rx.report_errors(e[1])
         elif e[0] == "boot":  # a restart: everything but the configuration is lost
-            rx = Receiver(dataclasses.replace(cfg, boot_id=e[1]), buffer_rows)
+            rx = Receiver(dataclasses.replace(cfg, boot_id=e[1]), buffer_rows, segment_pieces)
         else:
             rx.tick()
             s = rx.snapshot()

@@ -33,7 +33,10 @@
  * it as a full memory barrier (e.g. __DMB()) on a multi-core part.  Another compiler must define it.
  *
  * Tunables (define before including, for the whole build): OMNI_BUFFER_ROWS (ring rows, a power of
- * two, default 256), OMNI_RX_EVENTS (event FIFO entries, a power of two, default 16).
+ * two, default 256), OMNI_RX_EVENTS (event FIFO entries, a power of two, default 16), OMNI_RX_SEGMENTS
+ * (segments mode, PROTOCOL.md 5.8: a ring of that many pieces per wheel, a power of two 2..16; 0 or
+ * undefined: no segments) and OMNI_RX_SEG_WHEELS (the wheels those rings are sized for, default 8;
+ * a firmware with more wheels does not advertise segments).
  */
 #ifndef OMNI_RECEIVER_H
 #define OMNI_RECEIVER_H
@@ -44,6 +47,22 @@
 
 #include "omni_player.h"
 #include "omni_protocol.h"
+
+#ifndef OMNI_RX_SEGMENTS
+#define OMNI_RX_SEGMENTS 0u
+#endif
+#ifndef OMNI_RX_SEG_WHEELS
+#define OMNI_RX_SEG_WHEELS OMNI_MAX_WHEELS
+#endif
+#if OMNI_RX_SEGMENTS != 0
+#if (OMNI_RX_SEGMENTS & (OMNI_RX_SEGMENTS - 1u)) != 0u || OMNI_RX_SEGMENTS < 2u || OMNI_RX_SEGMENTS > OMNI_SEGMENT_RING_MAX
+#error "OMNI_RX_SEGMENTS must be 0 or a power of two, 2 .. 16"
+#endif
+#if OMNI_RX_SEG_WHEELS < 1 || OMNI_RX_SEG_WHEELS > OMNI_MAX_WHEELS
+#error "OMNI_RX_SEG_WHEELS must be 1 .. 8"
+#endif
+#include "omni_segments.h"
+#endif
 
 #ifdef __cplusplus
 extern "C" {
@@ -75,7 +94,8 @@ typedef struct {
     uint16_t accel_step_lsb;     /* largest output change per tick, >= 1 */
     uint32_t rate_mhz;           /* the control tick rate, mHz (1 kHz = 1000000) */
     float scale_radps_per_lsb;   /* compared bit for bit with the host's, never computed with */
-    uint8_t modes;               /* OMNI_MODE_LIVE | OMNI_MODE_BUFFERED supported */
+    uint8_t modes;               /* OMNI_MODE_LIVE | OMNI_MODE_BUFFERED [| OMNI_MODE_SEGMENTS, when built
+                                    with OMNI_RX_SEGMENTS] supported; others are dropped at init */
     uint16_t boot_id;            /* drawn at each boot: a hardware RNG, ADC noise, or a counter kept in
                                     backup RAM / flash and incremented at boot (PROTOCOL.md 5.5) */
 } omni_rx_config_t;
@@ -105,17 +125,23 @@ typedef struct {
     uint32_t config_errors;  /* CONFIG answered with a non-zero result */
     uint32_t stale;          /* live row more than OMNI_SEQ_WINDOW ahead of the last applied, or behind it */
     uint32_t slot_busy;      /* buffered: the ISR was rewriting the row's slot at its tick (played as a hole) */
+    /* segments mode (always present; zero in a firmware without OMNI_RX_SEGMENTS) */
+    uint32_t queued_pieces;  /* receive ISR: pieces stored in a wheel's ring */
+    uint32_t rejected_pieces; /* receive ISR: pieces refused (mode, wheel, window, length 0, n != degree + 1) */
+    uint32_t broken_pieces;  /* receive ISR: CAN pieces dropped for a lost or out-of-order fragment */
+    uint32_t skipped_pieces; /* control tick: pieces never played (every tick of theirs had passed, or the next was due) */
 } omni_rx_counters_t;
 
 typedef struct {
     uint32_t ticks;                   /* omni_rx_tick calls since boot (the free-running tick counter) */
     uint8_t state;                    /* OMNI_STATE_* */
-    uint8_t mode;                     /* OMNI_MODE_LIVE or OMNI_MODE_BUFFERED */
+    uint8_t mode;                     /* OMNI_MODE_LIVE, OMNI_MODE_BUFFERED or OMNI_MODE_SEGMENTS */
     uint8_t status;                   /* OMNI_STATUS_* bits */
     uint8_t playing;                  /* buffered: 1 while the ring plays */
     uint16_t seq;                     /* seq of the last applied row */
-    uint16_t play;                    /* buffered: seq of the next row to play */
-    uint16_t level;                   /* buffered: rows queued ahead of play, holes included */
+    uint16_t play;                    /* buffered, segments: seq of the next row (tick) to play */
+    uint16_t level;                   /* buffered: rows queued ahead of play, holes included;
+                                         segments: ticks every wheel covers without a gap ahead of play */
     uint16_t session;                 /* session id of the last accepted CONFIG, 0 before any */
     int16_t wheel_lsb[OMNI_MAX_WHEELS]; /* the applied output (wheels used), LSB */
     omni_rx_counters_t counters;
@@ -130,6 +156,7 @@ typedef struct {
 #define OMNI_RX_EV_PLAY 5u
 #define OMNI_RX_EV_HOLD 6u
 #define OMNI_RX_EV_CLEAR 7u
+#define OMNI_RX_EV_END 8u
 #define OMNI_RX_TX_ECHO_A 0x001u   /* STATUS pages due, sent lowest bit first */
 #define OMNI_RX_TX_ECHO_B 0x002u
 #define OMNI_RX_TX_STATE 0x004u
@@ -139,6 +166,7 @@ typedef struct {
 #define OMNI_RX_TX_FAULTS 0x040u
 #define OMNI_RX_TX_LINK 0x080u
 #define OMNI_RX_TX_ROWS 0x100u
+#define OMNI_RX_TX_PIECES 0x200u
 
 typedef struct {
     uint16_t seq;
@@ -150,7 +178,7 @@ typedef struct {
     uint8_t type;                /* OMNI_RX_EV_* */
     uint8_t code;                /* STOP reason, CONFIG mode */
     uint16_t epoch;              /* STOP, CLEAR: the ring epoch they start */
-    uint16_t seq;                /* CLEAR: the play index; CONFIG: accel step */
+    uint16_t seq;                /* CLEAR: the play index; CONFIG: accel step; END: the end tick */
     uint16_t session;            /* CONFIG */
     uint8_t wheels;              /* CONFIG */
     uint32_t rate_mhz;           /* CONFIG */
@@ -163,6 +191,33 @@ typedef struct {
     uint16_t epoch;              /* 0: never written or scrubbed */
     omni_rx_row_t row;
 } omni_rx_slot_t;
+
+#if OMNI_RX_SEGMENTS
+typedef struct {
+    volatile uint32_t version;   /* odd while the receive ISR writes the slot */
+    uint16_t epoch;              /* 0: never written or scrubbed */
+    uint16_t num;                /* the piece's number in its wheel's run (from 0 at CLEAR) */
+    uint16_t start;              /* its first tick (row seq space) */
+    uint32_t words[1u + OMNI_SEGMENT_MAX_COEFFS];  /* head, C0..C3 (unused: 0): omni_seg_eval's piece */
+} omni_rx_seg_slot_t;
+
+typedef struct {                 /* one wheel's place in its pieces (control tick only) */
+    uint32_t words[1u + OMNI_SEGMENT_MAX_COEFFS];  /* the piece loaded (a copy of its slot) */
+    uint16_t num;                /* number of the piece loaded, or awaited */
+    uint16_t start;              /* its first tick */
+    uint16_t through_num;        /* the first piece not known to follow without a gap */
+    uint16_t through_tick;       /* where that gapless run ends */
+    int16_t last;                /* the last value (held in a hole) */
+    uint8_t loaded, played;
+} omni_rx_seg_wheel_t;
+
+typedef struct {                 /* a CAN piece being assembled (receive ISR only) */
+    uint8_t active, discarding, wheel, num5, next, need, have;
+    uint16_t start;
+    uint32_t head;
+    uint8_t bytes[4u * OMNI_SEGMENT_MAX_COEFFS];
+} omni_rx_seg_asm_t;
+#endif
 
 struct omni_rx {
     omni_rx_config_t cfg;
@@ -201,6 +256,21 @@ struct omni_rx {
     uint8_t echo_result;
     uint16_t tx_can, tx_serial;  /* OMNI_RX_TX_* pages due on each link */
     omni_rx_counters_t counters; /* each field written by the one context named in its type */
+#if OMNI_RX_SEGMENTS
+    /* segments: receive ISR only */
+    omni_rx_seg_asm_t seg_asm;
+    uint16_t seg_isr_base[OMNI_RX_SEG_WHEELS], seg_isr_head[OMNI_RX_SEG_WHEELS];
+    uint16_t seg_scrub;
+    /* segments: receive ISR -> control tick */
+    volatile uint32_t seg_head_pub[OMNI_RX_SEG_WHEELS];   /* (epoch << 16) | one past the highest number queued */
+    omni_rx_seg_slot_t seg_ring[OMNI_RX_SEG_WHEELS][OMNI_RX_SEGMENTS];
+    /* segments: control tick -> receive ISR */
+    volatile uint32_t seg_base_pub[OMNI_RX_SEG_WHEELS];   /* (epoch << 16) | number of the piece playing or awaited */
+    /* segments: control tick only */
+    omni_rx_seg_wheel_t seg_wheel[OMNI_RX_SEG_WHEELS];
+    uint16_t seg_end;
+    uint8_t seg_end_set;
+#endif
     /* control tick -> any context */
     omni_rx_output_t pub[2];
     volatile uint32_t pub_count;
@@ -342,6 +412,157 @@ static void omni_rx_slot_write(omni_rx_slot_t *slot, uint16_t epoch, const omni_
     slot->version = version + 2u;
 }
 
+#if OMNI_RX_SEGMENTS
+/* ---- Segments: the receive side (PROTOCOL.md 5.8) ------------------------------ */
+
+/* A new epoch (STOP, CLEAR): every ring is emptied (numbers restart at 0) and one slot scrubbed,
+ * round robin, so an old epoch can never pass for the current one (as the row ring). */
+static void omni_rx_seg_new_epoch(omni_rx_t *rx)
+{
+    omni_rx_seg_slot_t *slot = &rx->seg_ring[rx->seg_scrub / OMNI_RX_SEGMENTS][rx->seg_scrub % OMNI_RX_SEGMENTS];
+    uint32_t version = slot->version;
+    uint8_t w;
+    slot->version = version + 1u;
+    OMNI_RX_BARRIER();
+    slot->epoch = 0u;
+    OMNI_RX_BARRIER();
+    slot->version = version + 2u;
+    rx->seg_scrub = (uint16_t)((rx->seg_scrub + 1u) % (OMNI_RX_SEGMENTS * OMNI_RX_SEG_WHEELS));
+    for (w = 0u; w < OMNI_RX_SEG_WHEELS; ++w) {
+        rx->seg_isr_base[w] = 0u;
+        rx->seg_isr_head[w] = 0u;
+        rx->seg_head_pub[w] = (uint32_t)rx->isr_epoch << 16;
+    }
+}
+
+/* A complete piece (either link): checked, then stored in slot (number mod ring) of its wheel. */
+static void omni_rx_seg_piece(omni_rx_t *rx, uint8_t wheel, uint8_t num5, uint16_t start, const uint32_t *words)
+{
+    omni_rx_seg_slot_t *slot;
+    uint32_t pub, version;
+    uint16_t base, num, head_dist;
+    uint8_t offset, i;
+    if (rx->mode_pub != OMNI_MODE_SEGMENTS || wheel >= rx->cfg.wheels || omni_seg_piece_ticks(words[0]) == 0u) {
+        rx->counters.rejected_pieces++;
+        return;
+    }
+    pub = rx->seg_base_pub[wheel];
+    base = ((uint16_t)(pub >> 16) == rx->isr_epoch) ? (uint16_t)(pub & 0xFFFFu) : rx->seg_isr_base[wheel];
+    offset = (uint8_t)((uint8_t)(num5 - (uint8_t)(base & 0xFFu)) & 31u);
+    if (offset >= OMNI_RX_SEGMENTS) {
+        rx->counters.rejected_pieces++;    /* beyond the ring, or a late copy of a piece played */
+        return;
+    }
+    num = (uint16_t)(base + offset);
+    slot = &rx->seg_ring[wheel][num & (OMNI_RX_SEGMENTS - 1u)];
+    version = slot->version;
+    slot->version = version + 1u;
+    OMNI_RX_BARRIER();
+    slot->epoch = rx->isr_epoch;
+    slot->num = num;
+    slot->start = start;
+    for (i = 0u; i < 1u + OMNI_SEGMENT_MAX_COEFFS; ++i) {
+        slot->words[i] = words[i];
+    }
+    OMNI_RX_BARRIER();
+    slot->version = version + 2u;
+    head_dist = (uint16_t)(rx->seg_isr_head[wheel] - base);
+    if (head_dist > OMNI_RX_SEGMENTS) {
+        head_dist = 0u;
+    }
+    if ((uint16_t)(offset + 1u) > head_dist) {
+        rx->seg_isr_head[wheel] = (uint16_t)(num + 1u);
+    }
+    rx->seg_head_pub[wheel] = ((uint32_t)rx->isr_epoch << 16) | rx->seg_isr_head[wheel];
+    rx->counters.queued_pieces++;
+}
+
+/* A partial CAN piece dropped, or a stray fragment: counted once until the next SEGMENT_HEAD. */
+static void omni_rx_seg_broken(omni_rx_t *rx)
+{
+    rx->seg_asm.active = 0u;
+    if (!rx->seg_asm.discarding) {
+        rx->counters.broken_pieces++;
+    }
+    rx->seg_asm.discarding = 1u;
+}
+
+static void omni_rx_seg_data(omni_rx_t *rx, const omni_control_segment_data_t *d)
+{
+    omni_rx_seg_asm_t *a = &rx->seg_asm;
+    uint32_t words[1u + OMNI_SEGMENT_MAX_COEFFS];
+    uint8_t i, take;
+    if (!a->active || (d->tag & 7u) != a->wheel || ((d->tag >> 3) & 3u) != a->next
+        || (d->tag >> 5) != (a->num5 & 7u)) {
+        omni_rx_seg_broken(rx);
+        return;
+    }
+    take = (uint8_t)(a->need - a->have);
+    take = take > OMNI_SEGMENT_FRAGMENT_BYTES ? (uint8_t)OMNI_SEGMENT_FRAGMENT_BYTES : take;
+    for (i = 0u; i < take; ++i) {
+        a->bytes[a->have + i] = d->data[i];
+    }
+    a->have = (uint8_t)(a->have + take);
+    a->next++;
+    if (a->have < a->need) {
+        return;
+    }
+    a->active = 0u;
+    words[0] = a->head;
+    for (i = 0u; i < OMNI_SEGMENT_MAX_COEFFS; ++i) {
+        words[1u + i] = (4u * i < a->need) ? omni_get_u32(&a->bytes[4u * i]) : 0u;
+    }
+    omni_rx_seg_piece(rx, a->wheel, a->num5, a->start, words);
+}
+
+/* SEGMENT_HEAD and SEGMENT_DATA (true); any other CONTROL payload drops a partial piece (false). */
+static bool omni_rx_seg_control(omni_rx_t *rx, const uint8_t *data, uint8_t len)
+{
+    omni_control_segment_head_t h;
+    omni_control_segment_data_t d;
+    omni_rx_seg_asm_t *a = &rx->seg_asm;
+    if (omni_unpack_control_segment_head(data, len, &h) == 0) {
+        if (a->active) {
+            rx->counters.broken_pieces++;
+        }
+        a->active = 1u;
+        a->discarding = 0u;
+        a->wheel = (uint8_t)(h.tag & 7u);
+        a->num5 = (uint8_t)(h.tag >> 3);
+        a->start = h.start;
+        a->head = h.head;
+        a->need = (uint8_t)(4u * (omni_seg_piece_degree(h.head) + 1u));
+        a->have = 0u;
+        a->next = 1u;
+        return true;
+    }
+    if (omni_unpack_control_segment_data(data, len, &d) == 0) {
+        omni_rx_seg_data(rx, &d);
+        return true;
+    }
+    if (a->active) {
+        omni_rx_seg_broken(rx);
+    }
+    return false;
+}
+
+/* A serial SEGMENT: one whole piece. */
+static void omni_rx_seg_serial(omni_rx_t *rx, const omni_serial_segment_t *m)
+{
+    uint32_t words[1u + OMNI_SEGMENT_MAX_COEFFS];
+    uint8_t i;
+    if (m->n != omni_seg_piece_degree(m->head) + 1u) {
+        rx->counters.rejected_pieces++;
+        return;
+    }
+    words[0] = m->head;
+    for (i = 0u; i < OMNI_SEGMENT_MAX_COEFFS; ++i) {
+        words[1u + i] = (i < m->n) ? (uint32_t)m->coeff[i] : 0u;
+    }
+    omni_rx_seg_piece(rx, (uint8_t)(m->tag & 7u), (uint8_t)(m->tag >> 3), m->seq, words);
+}
+#endif
+
 static void omni_rx_queue(omni_rx_t *rx, const omni_rx_row_t *row)
 {
     uint16_t base = omni_rx_isr_base(rx);
@@ -368,7 +589,7 @@ static void omni_rx_deliver(omni_rx_t *rx, const omni_rx_row_t *row)
     bool queue = (row->flags & OMNI_FLAG_QUEUE) != 0u;
     bool buffered = rx->mode_pub == OMNI_MODE_BUFFERED;
     omni_rx_event_t ev;
-    if (queue != buffered) {
+    if (rx->mode_pub == OMNI_MODE_SEGMENTS || queue != buffered) {
         rx->counters.rejected_rows++;
         return;
     }
@@ -393,6 +614,9 @@ static uint16_t omni_rx_new_epoch(omni_rx_t *rx, uint16_t base)
     rx->isr_base = base;
     rx->isr_head = base;
     rx->head_pub = ((uint32_t)rx->isr_epoch << 16) | base;
+#if OMNI_RX_SEGMENTS
+    omni_rx_seg_new_epoch(rx);
+#endif
     return rx->isr_epoch;
 }
 
@@ -477,12 +701,23 @@ static void omni_rx_control(omni_rx_t *rx, const uint8_t *data, uint8_t len)
     omni_control_config_b_t b;
     omni_control_clear_t clear;
     uint8_t stage = rx->cfg_stage;
+#if OMNI_RX_SEGMENTS
+    omni_control_segment_end_t end;
+#endif
     omni_rx_zero(&ev, sizeof ev);
     rx->cfg_stage = 0u;
     if (len == 0u) {
+#if OMNI_RX_SEGMENTS
+        (void)omni_rx_seg_control(rx, data, len);  /* drops a partial piece */
+#endif
         rx->counters.bad_frame++;
         return;
     }
+#if OMNI_RX_SEGMENTS
+    if (omni_rx_seg_control(rx, data, len)) {
+        return;
+    }
+#endif
     switch (data[0]) {
     case OMNI_OP_SESSION:
     case OMNI_OP_CONFIG_A:
@@ -517,6 +752,17 @@ static void omni_rx_control(omni_rx_t *rx, const uint8_t *data, uint8_t len)
         ev.epoch = omni_rx_new_epoch(rx, clear.seq);
         omni_rx_post(rx, &ev);
         return;
+#if OMNI_RX_SEGMENTS
+    case OMNI_OP_SEGMENT_END:
+        if (omni_unpack_control_segment_end(data, len, &end) != 0) {
+            break;
+        }
+        ev.type = OMNI_RX_EV_END;
+        ev.seq = end.end;
+        ev.epoch = rx->isr_epoch;
+        omni_rx_post(rx, &ev);
+        return;
+#endif
     default:
         break;
     }
@@ -621,6 +867,13 @@ void omni_rx_feed_serial(omni_rx_t *rx, const uint8_t *bytes, size_t len)
             break;
         case OMNI_SERIAL_TYPE_CONTROL:
             omni_rx_control(rx, msg.u.control.data, msg.u.control.len);
+            break;
+        case OMNI_SERIAL_TYPE_SEGMENT:
+#if OMNI_RX_SEGMENTS
+            omni_rx_seg_serial(rx, &msg.u.segment);
+#else
+            rx->counters.rejected_pieces++;    /* this firmware plays no segments */
+#endif
             break;
         default:
             break; /* STATUS, FEEDBACK: the firmware's own frames */
@@ -727,6 +980,187 @@ static void omni_rx_row(omni_rx_t *rx, const omni_rx_row_t *row, bool played)
     }
 }
 
+#if OMNI_RX_SEGMENTS
+/* ---- Segments: the control tick (PROTOCOL.md 5.8) ------------------------------- */
+
+#define OMNI_RX_SEG_PLAYED 0u
+#define OMNI_RX_SEG_HELD 1u
+#define OMNI_RX_SEG_UNDERRUN 2u
+#define OMNI_RX_SEG_LOOKS 4u     /* pieces a wheel may pass over in one tick before it holds */
+
+/* CLEAR (tick = its seq) or STOP (the play index): nothing loaded, numbers from 0, no end. */
+static void omni_rx_seg_reset(omni_rx_t *rx, uint16_t tick)
+{
+    uint8_t w;
+    for (w = 0u; w < OMNI_RX_SEG_WHEELS; ++w) {
+        omni_rx_seg_wheel_t *s = &rx->seg_wheel[w];
+        s->loaded = 0u;
+        s->played = 0u;
+        s->num = 0u;
+        s->through_num = 0u;
+        s->through_tick = tick;
+        s->last = 0;
+    }
+    rx->seg_end_set = 0u;
+}
+
+/* Copy the slot of piece `num` of wheel `w` if it holds that piece of the current epoch.  Never
+ * waits: a slot the receive ISR is rewriting (twice in a row, or preempted) sets *busy. */
+static bool omni_rx_seg_slot(const omni_rx_t *rx, uint8_t w, uint16_t num, omni_rx_seg_slot_t *copy, bool *busy)
+{
+    const omni_rx_seg_slot_t *slot = &rx->seg_ring[w][num & (OMNI_RX_SEGMENTS - 1u)];
+    uint8_t attempt, i;
+    *busy = false;
+    for (attempt = 0u; attempt < 2u; ++attempt) {
+        uint32_t v1 = slot->version, v2;
+        OMNI_RX_BARRIER();
+        copy->epoch = slot->epoch;
+        copy->num = slot->num;
+        copy->start = slot->start;
+        for (i = 0u; i < 1u + OMNI_SEGMENT_MAX_COEFFS; ++i) {
+            copy->words[i] = slot->words[i];
+        }
+        OMNI_RX_BARRIER();
+        v2 = slot->version;
+        if ((v1 & 1u) == 0u && v1 == v2) {
+            return copy->epoch == rx->play_epoch && copy->num == num;
+        }
+    }
+    *busy = true;
+    return false;
+}
+
+/* Whether the receive ISR queued a piece of wheel w numbered after `num` (a hole, not an underrun). */
+static bool omni_rx_seg_queued_after(const omni_rx_t *rx, uint8_t w, uint16_t num)
+{
+    uint32_t head = rx->seg_head_pub[w];
+    uint16_t ahead = (uint16_t)((uint16_t)(head & 0xFFFFu) - num);
+    return (uint16_t)(head >> 16) == rx->play_epoch && ahead > 0u && ahead <= OMNI_RX_SEGMENTS;
+}
+
+static uint8_t omni_rx_seg_missing(omni_rx_t *rx, uint8_t w, uint16_t num, bool busy)
+{
+    if (busy) {
+        rx->counters.slot_busy++;
+        return OMNI_RX_SEG_HELD;
+    }
+    return omni_rx_seg_queued_after(rx, w, num) ? (uint8_t)OMNI_RX_SEG_HELD : (uint8_t)OMNI_RX_SEG_UNDERRUN;
+}
+
+/* Wheel w at tick t: its value into seg_wheel[w].last (held when not PLAYED).  The piece loaded if it
+ * covers t (omni_seg_eval at local tick t - start: what omni_seg_next gives), else the next one (a
+ * late one joins at its place; when the one after it is due, the missing one is skipped). */
+static uint8_t omni_rx_seg_value(omni_rx_t *rx, uint8_t w, uint16_t t)
+{
+    omni_rx_seg_wheel_t *s = &rx->seg_wheel[w];
+    omni_rx_seg_slot_t slot;
+    bool busy;
+    uint8_t look, i;
+    for (look = 0u; look < OMNI_RX_SEG_LOOKS; ++look) {
+        if (s->loaded) {
+            uint16_t u = (uint16_t)(t - s->start);
+            if ((uint32_t)u < omni_seg_piece_ticks(s->words[0])) {
+                s->last = omni_seg_eval(s->words, u);
+                s->played = 1u;
+                return OMNI_RX_SEG_PLAYED;
+            }
+            if (u >= 0x8000u) {
+                return OMNI_RX_SEG_HELD;          /* its start is still ahead of the tick */
+            }
+            if (!s->played) {
+                rx->counters.skipped_pieces++;    /* every tick of it had passed when it came */
+            }
+            s->loaded = 0u;
+            s->num = (uint16_t)(s->num + 1u);
+            continue;
+        }
+        if (!omni_rx_seg_slot(rx, w, s->num, &slot, &busy)) {
+            if (busy || !omni_rx_seg_slot(rx, w, (uint16_t)(s->num + 1u), &slot, &busy)
+                || (uint16_t)(t - slot.start) >= 0x8000u) {
+                return omni_rx_seg_missing(rx, w, s->num, busy);
+            }
+            rx->counters.skipped_pieces++;        /* the next piece is due: the missing one is lost */
+        }
+        s->loaded = 1u;
+        s->played = 0u;
+        s->num = slot.num;
+        s->start = slot.start;
+        for (i = 0u; i < 1u + OMNI_SEGMENT_MAX_COEFFS; ++i) {
+            s->words[i] = slot.words[i];
+        }
+    }
+    return OMNI_RX_SEG_HELD;
+}
+
+/* One tick of the segment rings: every wheel's value at the play index, as one played row. */
+static void omni_rx_seg_play(omni_rx_t *rx)
+{
+    omni_rx_row_t row;
+    uint16_t t = rx->play;
+    uint8_t w, worst = OMNI_RX_SEG_PLAYED;
+    if (rx->seg_end_set && t == rx->seg_end) {
+        rx->playing = 0u;                 /* the table's end: the watchdog runs again (the host sends STOP) */
+        return;
+    }
+    for (w = 0u; w < rx->cfg.wheels; ++w) {
+        uint8_t result = omni_rx_seg_value(rx, w, t);
+        worst = result > worst ? result : worst;
+    }
+    if (worst == OMNI_RX_SEG_UNDERRUN) {
+        rx->counters.underruns++;
+        rx->playing = 0u;
+        omni_rx_end_session(rx);
+        omni_rx_ramp_out(rx, OMNI_STATUS_UNDERRUN);
+        return;                           /* the play index stays at the tick that had no piece */
+    }
+    if (worst == OMNI_RX_SEG_HELD) {
+        rx->counters.holes++;
+    }
+    row.seq = t;
+    row.flags = OMNI_FLAG_ENABLE;
+    for (w = 0u; w < OMNI_MAX_WHEELS; ++w) {
+        row.wheel[w] = (w < rx->cfg.wheels) ? rx->seg_wheel[w].last : 0;
+    }
+    omni_rx_row(rx, &row, true);
+    rx->play = (uint16_t)(t + 1u);
+}
+
+/* Move each wheel's gapless run ahead over the pieces queued (two per tick at most: a bounded tick). */
+static void omni_rx_seg_extend(omni_rx_t *rx)
+{
+    omni_rx_seg_slot_t slot;
+    bool busy;
+    uint8_t w, k;
+    for (w = 0u; w < rx->cfg.wheels; ++w) {
+        omni_rx_seg_wheel_t *s = &rx->seg_wheel[w];
+        if ((uint16_t)(s->through_num - s->num) >= 0x8000u) {
+            s->through_num = s->num;      /* pieces were skipped: the run starts again at the one playing */
+            s->through_tick = s->loaded ? s->start : rx->play;
+        }
+        for (k = 0u; k < 2u; ++k) {
+            if (!omni_rx_seg_slot(rx, w, s->through_num, &slot, &busy) || slot.start != s->through_tick) {
+                break;
+            }
+            s->through_tick = (uint16_t)(s->through_tick + omni_seg_piece_ticks(slot.words[0]));
+            s->through_num = (uint16_t)(s->through_num + 1u);
+        }
+    }
+}
+
+/* Ticks ahead of the play index that every wheel covers without a gap. */
+static uint16_t omni_rx_seg_level(const omni_rx_t *rx)
+{
+    uint16_t level = 0xFFFFu;
+    uint8_t w;
+    for (w = 0u; w < rx->cfg.wheels; ++w) {
+        uint16_t ahead = (uint16_t)(rx->seg_wheel[w].through_tick - rx->play);
+        ahead = ahead < 0x8000u ? ahead : 0u;
+        level = ahead < level ? ahead : level;
+    }
+    return level;
+}
+#endif
+
 static void omni_rx_echo(omni_rx_t *rx, uint8_t result)
 {
     uint16_t pages = OMNI_RX_TX_ECHO_A | OMNI_RX_TX_ECHO_B | OMNI_RX_TX_STATE | OMNI_RX_TX_CLOCK;
@@ -753,7 +1187,8 @@ static void omni_rx_config_event(omni_rx_t *rx, const omni_rx_event_t *ev)
     if (ev->seq == 0u || ev->seq > rx->cfg.accel_step_lsb) {
         result |= OMNI_CONFIG_ACCEL;
     }
-    if ((ev->code != OMNI_MODE_LIVE && ev->code != OMNI_MODE_BUFFERED) || !(ev->code & rx->cfg.modes)) {
+    if ((ev->code != OMNI_MODE_LIVE && ev->code != OMNI_MODE_BUFFERED && ev->code != OMNI_MODE_SEGMENTS)
+        || !(ev->code & rx->cfg.modes)) {
         result |= OMNI_CONFIG_MODE;
     }
     if (rx->state == OMNI_STATE_LATCHED && !rx->unlatch_ok) {
@@ -783,6 +1218,9 @@ static void omni_rx_stop_event(omni_rx_t *rx, uint8_t reason, uint16_t epoch)
     rx->playing = 0u;
     rx->play_epoch = epoch;
     rx->session_open = 0u;
+#if OMNI_RX_SEGMENTS
+    omni_rx_seg_reset(rx, rx->play);
+#endif
     if (reason > OMNI_STOP_FAULT) {  /* EMERGENCY, or a code this firmware does not know */
         rx->counters.emergencies++;
         omni_rx_end_session(rx);
@@ -810,7 +1248,7 @@ static void omni_rx_pause(omni_rx_t *rx)
 
 static void omni_rx_event(omni_rx_t *rx, const omni_rx_event_t *ev)
 {
-    bool buffered = rx->mode == OMNI_MODE_BUFFERED;
+    bool buffered = rx->mode == OMNI_MODE_BUFFERED || rx->mode == OMNI_MODE_SEGMENTS;  /* a ring plays */
     switch (ev->type) {
     case OMNI_RX_EV_ROW:
         omni_rx_row(rx, &ev->row, false);
@@ -839,10 +1277,23 @@ static void omni_rx_event(omni_rx_t *rx, const omni_rx_event_t *ev)
             rx->counters.ignored++;
         }
         break;
+#if OMNI_RX_SEGMENTS
+    case OMNI_RX_EV_END:
+        if (rx->mode == OMNI_MODE_SEGMENTS && ev->epoch == rx->play_epoch) {
+            rx->seg_end = ev->seq;
+            rx->seg_end_set = 1u;
+        } else {
+            rx->counters.ignored++;
+        }
+        break;
+#endif
     default: /* CLEAR */
         rx->playing = 0u;
         rx->play = ev->seq;
         rx->play_epoch = ev->epoch;
+#if OMNI_RX_SEGMENTS
+        omni_rx_seg_reset(rx, ev->seq);
+#endif
         if (buffered && rx->state != OMNI_STATE_LATCHED) {
             omni_rx_pause(rx);
         } else if (!buffered) {
@@ -913,6 +1364,12 @@ static void omni_rx_play(omni_rx_t *rx)
     if (!rx->playing) {
         return;
     }
+#if OMNI_RX_SEGMENTS
+    if (rx->mode == OMNI_MODE_SEGMENTS) {
+        omni_rx_seg_play(rx);
+        return;
+    }
+#endif
     if (omni_rx_slot(rx, rx->play, &row, &busy)) {
         omni_rx_row(rx, &row, true);
         if (row.flags & OMNI_FLAG_LAST) {
@@ -947,9 +1404,10 @@ static void omni_rx_schedule_status(omni_rx_t *rx)
         counters = (rx->periods % OMNI_COUNTERS_EVERY) == 0u;
         if (rx->state != OMNI_STATE_DISARMED || rx->playing || rx->session_open) {
             due = (uint16_t)(OMNI_RX_TX_STATE | OMNI_RX_TX_CLOCK
-                             | (rx->mode == OMNI_MODE_BUFFERED ? OMNI_RX_TX_BUFFER : 0u));
+                             | (rx->mode != OMNI_MODE_LIVE ? OMNI_RX_TX_BUFFER : 0u));
             if (counters) {
-                due = (uint16_t)(due | counter_pages);
+                due = (uint16_t)(due | counter_pages
+                                 | (rx->mode == OMNI_MODE_SEGMENTS ? OMNI_RX_TX_PIECES : 0u));
             }
         } else if (counters) {
             due = (uint16_t)(OMNI_RX_TX_STATE | OMNI_RX_TX_CLOCK | counter_pages);  /* heartbeat */
@@ -972,13 +1430,17 @@ static void omni_rx_publish(omni_rx_t *rx)
     o->state = rx->state;
     o->mode = rx->mode;
     o->status = (uint8_t)(rx->status | (rx->state == OMNI_STATE_ARMED ? OMNI_STATUS_ENABLED : 0u)
-                          | (rx->mode == OMNI_MODE_BUFFERED ? OMNI_STATUS_BUFFERED : 0u)
+                          | (rx->mode != OMNI_MODE_LIVE ? OMNI_STATUS_BUFFERED : 0u)
                           | (rx->playing ? OMNI_STATUS_PLAYING : 0u)
                           | (rx->errors_latched ? OMNI_STATUS_FAULT : 0u));
     o->playing = rx->playing;
     o->seq = rx->last_seq;
     o->play = rx->play;
+#if OMNI_RX_SEGMENTS
+    o->level = (rx->mode == OMNI_MODE_SEGMENTS) ? omni_rx_seg_level(rx) : omni_rx_level(rx);
+#else
     o->level = omni_rx_level(rx);
+#endif
     o->session = rx->session;
     for (i = 0u; i < OMNI_MAX_WHEELS; ++i) {
         o->wheel_lsb[i] = rx->out[i];
@@ -1008,14 +1470,17 @@ void omni_rx_init(omni_rx_t *rx, const omni_rx_config_t *cfg)
     if (rx->cfg.rate_mhz < 1u) {
         rx->cfg.rate_mhz = 1u;
     }
-    rx->cfg.modes = (uint8_t)(rx->cfg.modes & (OMNI_MODE_LIVE | OMNI_MODE_BUFFERED));
+    rx->cfg.modes = (uint8_t)(rx->cfg.modes & (OMNI_MODE_LIVE | OMNI_MODE_BUFFERED
+                                               | ((OMNI_RX_SEGMENTS != 0u && rx->cfg.wheels <= OMNI_RX_SEG_WHEELS)
+                                                  ? OMNI_MODE_SEGMENTS : 0u)));
     if (rx->cfg.modes == 0u) {
         rx->cfg.modes = OMNI_MODE_LIVE;
     }
     rx->watchdog_ticks = omni_rx_ms_ticks(OMNI_WATCHDOG_MS, rx->cfg.rate_mhz);
     rx->status_ticks = omni_rx_ms_ticks(OMNI_STATUS_PERIOD_MS, rx->cfg.rate_mhz);
     rx->banks = (uint8_t)((rx->cfg.wheels + OMNI_WHEELS_PER_CAN_FRAME - 1u) / OMNI_WHEELS_PER_CAN_FRAME);
-    rx->mode = (rx->cfg.modes & OMNI_MODE_LIVE) ? (uint8_t)OMNI_MODE_LIVE : (uint8_t)OMNI_MODE_BUFFERED;
+    rx->mode = (rx->cfg.modes & OMNI_MODE_LIVE) ? (uint8_t)OMNI_MODE_LIVE
+               : (rx->cfg.modes & OMNI_MODE_BUFFERED) ? (uint8_t)OMNI_MODE_BUFFERED : (uint8_t)OMNI_MODE_SEGMENTS;
     rx->mode_pub = rx->mode;
     rx->state = OMNI_STATE_DISARMED;
     rx->prev_state = OMNI_STATE_DISARMED;
@@ -1024,6 +1489,15 @@ void omni_rx_init(omni_rx_t *rx, const omni_rx_config_t *cfg)
     rx->play_epoch = 1u;
     rx->play_pub = 1uL << 16;
     rx->head_pub = 1uL << 16;
+#if OMNI_RX_SEGMENTS
+    {
+        uint8_t w;
+        for (w = 0u; w < OMNI_RX_SEG_WHEELS; ++w) {
+            rx->seg_head_pub[w] = 1uL << 16;
+            rx->seg_base_pub[w] = 1uL << 16;
+        }
+    }
+#endif
     omni_serial_decoder_init(&rx->serial);
     omni_rx_publish(rx);
 }
@@ -1045,6 +1519,11 @@ void omni_rx_tick(omni_rx_t *rx)
     }
     omni_rx_take_sticky_stop(rx);
     omni_rx_play(rx);
+#if OMNI_RX_SEGMENTS
+    if (rx->mode == OMNI_MODE_SEGMENTS) {
+        omni_rx_seg_extend(rx);
+    }
+#endif
     if (rx->state == OMNI_STATE_ARMED && !rx->playing && !rx->row_this_tick
         && ++rx->silent_ticks >= rx->watchdog_ticks) {
         rx->counters.watchdog_trips++;
@@ -1059,6 +1538,14 @@ void omni_rx_tick(omni_rx_t *rx)
         rx->state = OMNI_STATE_DISARMED;
     }
     rx->play_pub = ((uint32_t)rx->play_epoch << 16) | rx->play;
+#if OMNI_RX_SEGMENTS
+    {
+        uint8_t w;
+        for (w = 0u; w < OMNI_RX_SEG_WHEELS; ++w) {
+            rx->seg_base_pub[w] = ((uint32_t)rx->play_epoch << 16) | rx->seg_wheel[w].num;
+        }
+    }
+#endif
     omni_rx_schedule_status(rx);
     omni_rx_publish(rx);
 }
@@ -1135,6 +1622,14 @@ static uint8_t omni_rx_counter_page(const omni_rx_output_t *o, uint16_t page, ui
         m.overwritten = omni_rx_u16(c->overwritten);
         return omni_pack_status_link(data, &m);
     }
+    case OMNI_RX_TX_PIECES: {
+        omni_status_pieces_t m;
+        m.state = o->state;
+        m.queued = omni_rx_u16(c->queued_pieces);
+        m.refused = omni_rx_u16(c->rejected_pieces + c->broken_pieces);
+        m.skipped = omni_rx_u16(c->skipped_pieces);
+        return omni_pack_status_pieces(data, &m);
+    }
     default: {
         omni_status_rows_t m;
         m.state = o->state;
@@ -1179,7 +1674,7 @@ static uint8_t omni_rx_page(omni_rx_t *rx, uint16_t page, uint8_t data[8])
     case OMNI_RX_TX_CLOCK: {
         omni_status_clock_t m;
         m.state = o->state;
-        m.seq = (o->mode == OMNI_MODE_BUFFERED) ? o->play : o->seq;
+        m.seq = (o->mode != OMNI_MODE_LIVE) ? o->play : o->seq;
         m.tick = o->ticks;
         return omni_pack_status_clock(data, &m);
     }
