@@ -3,6 +3,8 @@
     python -m firmware_protocol generate          rewrite the DBC, C header and PROTOCOL.md
     python -m firmware_protocol check             exit 1 if any of them is stale
     python -m firmware_protocol busload --wheels 4 --rate 1000 --bitrate 1000000 [--baud 1000000]
+    python -m firmware_protocol busload --segments TABLE.bin [--bitrate B] [--baud N] [--window-ms MS]
+                                              the same for a table exported as bin-segments
     python -m firmware_protocol emulate (--can CHANNEL | --serial PATH [--baud N] | --pty PATH) --wheels N
         [--rate HZ] [--accel-step LSB] [--mode live|buffered] [--log FILE.csv] [--duration S]
         [--scale S] [--clock-ppm P]           the C receiver as a firmware on this machine
@@ -100,6 +102,11 @@ def _parser() -> argparse.ArgumentParser:
                       help="Hz of firmware FEEDBACK+STATUS on the same CAN bus (default 0)")
     load.add_argument("--refill-rows", type=_row_count, default=REFILL_ROWS_PER_TICK,
                       help=f"buffered mode: queued rows per tick period at most (default {REFILL_ROWS_PER_TICK})")
+    load.add_argument("--segments", metavar="TABLE.bin",
+                      help="segments mode: the load of this table's pieces (omnistream export --format "
+                           "bin-segments); its rate and wheels come from the file")
+    load.add_argument("--window-ms", type=_positive_number, default=100.0,
+                      help="segments: the window the busiest stretch of pieces is sent in (default 100)")
     emulate = sub.add_parser("emulate", help="run the C receiver as a firmware against a CAN "
                              "interface or a serial port, logging every tick",
                              description="Build the C reference receiver with the system C "
@@ -133,6 +140,8 @@ def _run(args: argparse.Namespace) -> int:
             print("generated files are up to date")
         elif args.command == "emulate":
             return _emulate(args)
+        elif args.segments is not None:
+            print(_segments_busload(args))
         else:
             print(busload_report(args.wheels, args.rate, args.bitrate, args.baud, args.feedback_rate,
                                  args.refill_rows))
@@ -143,6 +152,23 @@ def _run(args: argparse.Namespace) -> int:
         print(f"firmware_protocol: {err}", file=sys.stderr)
         return 2
     return 0
+
+
+def _segments_busload(args: argparse.Namespace) -> str:
+    from .segdumps import read_segments_bin
+    from .segload import segments_report
+    from .segments import SegmentError
+    try:
+        with open(args.segments, "rb") as handle:
+            blob = read_segments_bin(handle.read())
+    except (OSError, SegmentError) as err:
+        reason = err.strerror if isinstance(err, OSError) and err.strerror else str(err)
+        raise ProtocolError(f"busload --segments {args.segments}: {reason} (fix: name a file made by "
+                            "omnistream export TABLE.npz --format bin-segments -o FILE.bin)") from err
+    rate_hz = blob.rate_mhz / 1000.0
+    head = (f"segments mode, {len(blob.wheels)} wheels at {rate_hz:g} Hz, {blob.rows} ticks, "
+            f"{sum(len(w) for w in blob.wheels)} pieces")
+    return head + "\n" + segments_report(blob.wheels, rate_hz, args.bitrate, args.baud, args.window_ms)
 
 
 def _emulate(args: argparse.Namespace) -> int:

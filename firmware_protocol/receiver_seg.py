@@ -87,6 +87,7 @@ class SegmentSide:
         self._seg_scrub = 0
         self._asm: Assembly | None = None
         self._asm_discarding = False
+        self._asm_dropped = (0, 0)
         self._seg_end: int | None = None
         self._seg_end_epoch = 0
         self.wheel_play = [WheelPlay() for _ in range(wheels)]
@@ -137,12 +138,19 @@ class SegmentSide:
         words = (head, *(c & 0xFFFFFFFF for c in coeff)) + (0,) * (SEGMENT_MAX_COEFFS - len(coeff))
         self._seg_piece(tag & 7, tag >> 3, start, words)
 
-    def _seg_broken(self) -> None:
-        """A partial piece dropped, or a stray fragment: counted once until the next SEGMENT_HEAD."""
-        self._asm = None
-        if not self._asm_discarding:
+    def _seg_broken(self, tag: int | None = None) -> None:
+        """A partial piece dropped (another CONTROL, or a DATA frame that does not continue it), and
+        a stray DATA frame (``tag``): each broken piece counted once, by its wheel and number mod 8."""
+        a = self._asm
+        if a is not None:
             self.c.broken_pieces += 1
-        self._asm_discarding = True
+            self._asm, self._asm_discarding, self._asm_dropped = None, True, (a.wheel, a.num5 & 7)
+        if tag is None:
+            return
+        ident = (tag & 7, tag >> 5)
+        if not (self._asm_discarding and ident == self._asm_dropped):
+            self.c.broken_pieces += 1
+        self._asm_discarding, self._asm_dropped = True, ident
 
     def _seg_control(self, op: object) -> bool:
         """SEGMENT_HEAD / SEGMENT_DATA (True), or any other CONTROL (False: it drops a partial piece).
@@ -165,7 +173,7 @@ class SegmentSide:
         a = self._asm
         if (a is None or op.tag & 7 != a.wheel or op.tag >> 3 & 3 != a.next_fragment
                 or op.tag >> 5 != a.num5 & 7):
-            self._seg_broken()
+            self._seg_broken(op.tag)
             return True
         a.data += bytes(op.data[:min(SEGMENT_FRAGMENT_BYTES, a.need - len(a.data))])
         a.next_fragment += 1

@@ -43,7 +43,7 @@ import numpy as np
 from .definition import MAX_WHEELS, PROTOCOL_VERSION
 from .dumps import (DumpError, _c_float, _c_rate, _comment, _embedded, _positive, _rate_mhz,
                     _template, checked_prefix)
-from .segments import MAX_DEGREE, SegmentError, evaluate, head_fields, parse_body
+from .segments import MAX_DEGREE, Piece, SegmentError, evaluate, head_fields, parse_body
 
 SEGMENTS_BIN_MAGIC = b"OMNS"
 SEGMENTS_BIN_VERSION = 1
@@ -145,3 +145,31 @@ def _c_words(words: list[int], wheels: int) -> list[str]:
             out.append(f"    {cells},  /* w{wheel} ticks {tick}..{tick + length - 1}, degree {degree} */")
             at, tick = at + 2 + degree, tick + length
     return out
+
+
+@dataclass(frozen=True)
+class SegmentsBlob:
+    """A bin-segments blob read back: each wheel's pieces and the table's shape and rate."""
+
+    wheels: tuple[tuple[Piece, ...], ...]
+    rows: int
+    rate_mhz: int
+    scale_radps_per_lsb: float
+    accel_step_lsb: int
+
+
+def read_segments_bin(data: bytes) -> SegmentsBlob:
+    """Parse a bin-segments blob (header, body CRC-32, body shape); raises :class:`SegmentError`
+    naming what is wrong."""
+    if len(data) < SEGMENTS_BIN_HEADER.size or len(data) % 4:
+        raise SegmentError(f"{len(data)} bytes: not a bin-segments blob (a 32-byte header and whole words)")
+    magic, version, wheels, rows, rate_mhz, scale, crc, _table_crc, accel, _reserved = \
+        SEGMENTS_BIN_HEADER.unpack_from(data)
+    if magic != SEGMENTS_BIN_MAGIC or version != SEGMENTS_BIN_VERSION:
+        raise SegmentError(f"magic {magic!r} version {version}: not a bin-segments blob of format "
+                           f"{SEGMENTS_BIN_VERSION} (export one with --format bin-segments)")
+    body = np.frombuffer(data, dtype="<u4", offset=SEGMENTS_BIN_HEADER.size)
+    if body_crc32(body) != crc or not 1 <= wheels <= MAX_WHEELS or rate_mhz == 0:
+        raise SegmentError("the body's CRC-32, the wheel count or the rate is wrong: a damaged blob")
+    pieces = parse_body(body, wheels, rows)
+    return SegmentsBlob(tuple(tuple(p) for p in pieces), rows, rate_mhz, scale, accel)

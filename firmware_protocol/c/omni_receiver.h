@@ -212,7 +212,7 @@ typedef struct {                 /* one wheel's place in its pieces (control tic
 } omni_rx_seg_wheel_t;
 
 typedef struct {                 /* a CAN piece being assembled (receive ISR only) */
-    uint8_t active, discarding, wheel, num5, next, need, have;
+    uint8_t active, discarding, dropped, wheel, num5, next, need, have;  /* dropped: wheel | num mod 8 << 5 */
     uint16_t start;
     uint32_t head;
     uint8_t bytes[4u * OMNI_SEGMENT_MAX_COEFFS];
@@ -477,14 +477,27 @@ static void omni_rx_seg_piece(omni_rx_t *rx, uint8_t wheel, uint8_t num5, uint16
     rx->counters.queued_pieces++;
 }
 
-/* A partial CAN piece dropped, or a stray fragment: counted once until the next SEGMENT_HEAD. */
-static void omni_rx_seg_broken(omni_rx_t *rx)
+/* A partial CAN piece dropped (another CONTROL, or a DATA frame that does not continue it), and a
+ * stray DATA frame (tag; stray = 0: none): each broken piece counted once, by wheel and number mod 8. */
+static void omni_rx_seg_broken(omni_rx_t *rx, bool stray, uint8_t tag)
 {
-    rx->seg_asm.active = 0u;
-    if (!rx->seg_asm.discarding) {
+    omni_rx_seg_asm_t *a = &rx->seg_asm;
+    uint8_t ident;
+    if (a->active) {
+        rx->counters.broken_pieces++;
+        a->active = 0u;
+        a->discarding = 1u;
+        a->dropped = (uint8_t)(a->wheel | (uint8_t)((a->num5 & 7u) << 5));
+    }
+    if (!stray) {
+        return;
+    }
+    ident = (uint8_t)(tag & 0xE7u);    /* wheel and number mod 8: the tag without its fragment */
+    if (!(a->discarding && ident == a->dropped)) {
         rx->counters.broken_pieces++;
     }
-    rx->seg_asm.discarding = 1u;
+    a->discarding = 1u;
+    a->dropped = ident;
 }
 
 static void omni_rx_seg_data(omni_rx_t *rx, const omni_control_segment_data_t *d)
@@ -494,7 +507,7 @@ static void omni_rx_seg_data(omni_rx_t *rx, const omni_control_segment_data_t *d
     uint8_t i, take;
     if (!a->active || (d->tag & 7u) != a->wheel || ((d->tag >> 3) & 3u) != a->next
         || (d->tag >> 5) != (a->num5 & 7u)) {
-        omni_rx_seg_broken(rx);
+        omni_rx_seg_broken(rx, true, d->tag);
         return;
     }
     take = (uint8_t)(a->need - a->have);
@@ -540,9 +553,7 @@ static bool omni_rx_seg_control(omni_rx_t *rx, const uint8_t *data, uint8_t len)
         omni_rx_seg_data(rx, &d);
         return true;
     }
-    if (a->active) {
-        omni_rx_seg_broken(rx);
-    }
+    omni_rx_seg_broken(rx, false, 0u);
     return false;
 }
 
