@@ -171,5 +171,5 @@ def read_segments_bin(data: bytes) -> SegmentsBlob:
     body = np.frombuffer(data, dtype="<u4", offset=SEGMENTS_BIN_HEADER.size)
     if body_crc32(body) != crc or not 1 <= wheels <= MAX_WHEELS or rate_mhz == 0:
         raise SegmentError("the body's CRC-32, the wheel count or the rate is wrong: a damaged blob")
-    pieces = parse_body(body, wheels, rows)
+    pieces = parse_body(body.tolist(), wheels, rows)
     return SegmentsBlob(tuple(tuple(p) for p in pieces), rows, rate_mhz, scale, accel)

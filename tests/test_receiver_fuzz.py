@@ -4,7 +4,15 @@ other context right there -- the receive ISR inside the control tick (the docume
 the control tick inside the receive ISR (a firmware whose control loop has the higher priority) --
 and a snapshot reader inside either.  The fuzz fails on a torn snapshot, a step above the accel step,
 a torn row at the motors, a STOP that does not stop, an EMERGENCY that does not latch, a STOP taken
-twice, a STATUS frame that is no page, or a hang (a slot read that waits for the ISR it preempted).
+twice, a STATUS frame that is no page, a hang (a slot read that waits for the ISR it preempted), or,
+in segments mode (the receiver built with OMNI_RX_SEGMENTS=8), a loaded piece that is not word for
+word a piece the host sent (a torn piece slot); the host also sends garbage SEGMENT frames (any
+head, shifts, coefficients) that the evaluator and the fragment assembly must survive.
+
+Preempted at a barrier the ISR has no half-copied slot, so while the tick preempts the ISR the fuzz
+scribbles over the slot being written (as an interrupt between two stores would leave it) and puts
+it back after: a tick that read it would play a row or piece nobody sent (a seqlock broken on
+purpose is caught this way, for rows and for pieces).
 
 ``OMNISTREAM_FUZZ_TICKS`` (default 50000) is the ticks per run; 4 seeds x 2 preemption modes x 2
 links run by default (800,000 ticks)."""
@@ -78,5 +86,12 @@ def test_preempted_at_every_barrier_the_receiver_stays_consistent(fuzzer, mode, 
     assert totals["overflow"] > 0 and totals["emergencies"] > 0 and totals["holes"] > 0
     if mode == "tick":  # the tick caught the ISR rewriting the slot it was to play: held, counted
         assert 0 < totals["slot_busy"] <= totals["holes"], totals
+        assert totals["seg_busy"] > 0, totals  # a piece slot too
+        assert totals["scribbles"] > TICKS // 10, totals  # half-written slots it did not read
+    # segments: sessions played pieces, every loaded piece checked, pieces refused and skipped
+    assert totals["seg_armed"] > TICKS // 10 and totals["pieces"] > TICKS // 10, totals
+    assert totals["loaded_checks"] > TICKS and totals["refused"] > 0 and totals["skipped"] > 0, totals
     print(f"fuzz {mode} {link}: {totals['ticks']} ticks, {totals['barriers']} barriers, "
-          f"{preempted} preemptions, {totals['snapshots']} snapshots checked, slot_busy {totals['slot_busy']}")
+          f"{preempted} preemptions, {totals['snapshots']} snapshots checked, slot_busy {totals['slot_busy']}, "
+          f"segments: {totals['seg_armed']} armed ticks, {totals['pieces']} pieces queued, "
+          f"{totals['loaded_checks']} loaded pieces checked, {totals['seg_busy']} piece slots busy")

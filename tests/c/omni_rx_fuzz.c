@@ -8,11 +8,14 @@
  * firmware whose control loop has the higher priority).  Any context may also be preempted by a
  * reader taking omni_rx_snapshot.  A context never preempts itself.
  *
- * The host: handshakes (live or buffered), live streams from seq 0 with lost, corrupted, duplicated
- * and stale rows, buffered refills that keep a short lead and resend rows just in time (so the ISR
- * rewrites the slot the tick is about to play), bursts that overflow the event FIFO, STOPs of every
- * reason (EMERGENCY released by STOP 0 + a handshake).  Wheel values are self-checking: wheel i is
- * mix(wheel 0, i), so a torn row can be told from a real one.
+ * The host: handshakes (live, buffered or segments), live streams from seq 0 with lost, corrupted,
+ * duplicated and stale rows, buffered refills that keep a short lead and resend rows just in time (so
+ * the ISR rewrites the slot the tick is about to play), bursts that overflow the event FIFO, STOPs of
+ * every reason (EMERGENCY released by STOP 0 + a handshake).  Wheel values are self-checking: wheel i
+ * is mix(wheel 0, i), so a torn row can be told from a real one.  Segments: cubic pieces of 4 ticks
+ * whose words are a function of (wheel, number), sent ahead within the ring, some lost, some CAN
+ * fragments lost, some resent just as the tick loads them, now and then garbage (random SEGMENT
+ * frames: any head, shifts and coefficients the evaluator must survive) and a SEGMENT_END.
  *
  * Checks (exit 1 with a message on the first failure; ASan/UBSan abort on their own):
  *   - every snapshot equals the publication of its tick, byte for byte (never torn);
@@ -23,9 +26,13 @@
  *     (unless what the host sent after the STOP came first); no more STOPs or EMERGENCYs taken
  *     than fed (the sticky STOP is never taken half-written or twice);
  *   - every STATUS frame polled is a page the protocol defines (CAN: DLC 8, a known kind; serial:
- *     0x00, a frame the decoder accepts, 0x00).
+ *     0x00, a frame the decoder accepts, 0x00);
+ *   - segments: every piece the tick has loaded is word for word the piece the host sent under that
+ *     wheel and number (or a garbage piece, marked): a torn slot read never reaches the evaluator.
  * Last line: "fuzz ticks N feeds N barriers N isr_in_tick N tick_in_isr N snapshots N slot_busy N
- * holes N overflow N stops N emergencies N armed N applied N stale N".
+ * holes N overflow N stops N emergencies N armed N applied N stale N big_step N seg_armed N pieces N
+ * refused N skipped N loaded_checks N seg_busy N scribbles N" (seg_busy: piece slots found mid-write at
+ * their tick; scribbles: half-written slots the tick could have read, see scribble_half_written).
  */
 #include <stdio.h>
 #include <stdlib.h>
@@ -34,6 +41,7 @@
 static void fuzz_barrier(void);
 #define OMNI_RX_BARRIER() fuzz_barrier()
 #define OMNI_BUFFER_ROWS 64u
+#define OMNI_RX_SEGMENTS 8u
 #define OMNI_RECEIVER_IMPLEMENTATION
 #include "omni_receiver.h"
 
@@ -67,6 +75,11 @@ static uint32_t host_gen, check_gen;
 static unsigned long stops_fed, emergencies_fed, latch_check_at, n_latch_checks;
 static omni_rx_output_t last_pub;
 static int big_step;
+static unsigned long n_seg_armed, n_loaded_checks, n_seg_busy, n_scribbles;
+
+#define SEG_LEN 4u                   /* every piece of the host's tables: 4 ticks, from tick 0: a garbage
+                                        piece starts at a tick that is not a multiple of 4 */
+
 
 static uint32_t rnd(void)
 {
@@ -113,6 +126,17 @@ static void row_values(uint16_t seq, int16_t w[OMNI_MAX_WHEELS])
     for (i = 0u; i < OMNI_MAX_WHEELS; ++i) {
         w[i] = (i < WHEELS) ? (i == 0u ? v : mix(v, i)) : 0;
     }
+}
+
+/* The words of piece `num` of wheel `w` (a cubic; its values wrap, which the evaluator must survive). */
+static void piece_words(unsigned w, uint16_t num, uint32_t words[5])
+{
+    int16_t v = mix((int16_t)(uint16_t)(num * 37u + 11u), w);
+    words[0] = SEG_LEN | (3uL << 15) | ((uint32_t)(num % 32u) << 17) | (20uL << 22) | (31uL << 27);
+    words[1] = (uint32_t)(int32_t)v * 16384u;
+    words[2] = (uint32_t)num * 2654435761u ^ (uint32_t)w;
+    words[3] = (uint32_t)(num + 7u * w) * 40503u;
+    words[4] = ((uint32_t)num << 4) | w;      /* bits 16..31 zero: not garbage */
 }
 
 /* ---- the host's frames ---------------------------------------------------------------- */
@@ -242,6 +266,81 @@ static void send_op(uint8_t op, uint16_t seq)
     send_control(p, op == OMNI_OP_CLEAR ? 3u : 1u);
 }
 
+/* ---- segments: the host's pieces --------------------------------------------------------- */
+
+/* Piece `words` of wheel w, number num, from tick `start`; `lose` = 1 + the CAN frame not sent (0: all). */
+static void send_piece(unsigned w, uint16_t num, uint16_t start, const uint32_t words[5], unsigned lose)
+{
+    unsigned degree = (unsigned)((words[0] >> 15) & 3u), f, i;
+    uint8_t p[8], bytes[16];
+    if (!link_can) {
+        omni_serial_segment_t m;
+        uint8_t buf[OMNI_SERIAL_MAX_FRAME];
+        m.seq = start;
+        m.tag = (uint8_t)(w | ((num % 32u) << 3));
+        m.head = words[0];
+        m.n = (uint8_t)(degree + 1u);
+        for (i = 0u; i < 4u; ++i) {
+            m.coeff[i] = (int32_t)words[1u + i];
+        }
+        push_serial(buf, omni_serial_pack_segment(buf, &m));
+        return;
+    }
+    {
+        omni_control_segment_head_t h;
+        h.tag = (uint8_t)(w | ((num % 32u) << 3));
+        h.start = start;
+        h.head = words[0];
+        if (lose != 1u) {
+            send_control(p, omni_pack_control_segment_head(p, &h));
+        }
+    }
+    for (i = 0u; i < 4u; ++i) {
+        omni_put_u32(&bytes[4u * i], words[1u + i]);
+    }
+    for (f = 1u; 6u * (f - 1u) < 4u * (degree + 1u); ++f) {
+        omni_control_segment_data_t d;
+        d.tag = (uint8_t)(w | (f << 3) | ((num & 7u) << 5));
+        for (i = 0u; i < 6u; ++i) {
+            unsigned at = 6u * (f - 1u) + i;
+            d.data[i] = (at < 4u * (degree + 1u)) ? bytes[at] : 0u;
+        }
+        if (lose != 1u + f) {
+            send_control(p, omni_pack_control_segment_data(p, &d));
+        }
+    }
+}
+
+static void send_host_piece(unsigned w, uint16_t num)
+{
+    uint32_t words[5];
+    piece_words(w, num, words);
+    send_piece(w, num, (uint16_t)(num * SEG_LEN), words, chance(20u) ? 1u + rnd() % 4u : 0u);
+}
+
+/* Anything a broken host or bus could send: random wheel, number, start (never a multiple of 4),
+ * head (any length, degree and shifts) and coefficients; or, on CAN, a lone SEGMENT_DATA. */
+static void send_garbage_piece(void)
+{
+    uint32_t words[5];
+    unsigned i;
+    uint16_t start = (uint16_t)(rnd() | 1u);
+    for (i = 0u; i < 5u; ++i) {
+        words[i] = (rnd() << 16) ^ rnd();
+    }
+    if (link_can && chance(300u)) {
+        uint8_t p[8];
+        omni_control_segment_data_t d;
+        d.tag = (uint8_t)rnd();
+        for (i = 0u; i < 6u; ++i) {
+            d.data[i] = (uint8_t)rnd();
+        }
+        send_control(p, omni_pack_control_segment_data(p, &d));
+        return;
+    }
+    send_piece(rnd() % 8u, (uint16_t)rnd(), start, words, 0u);
+}
+
 /* ---- the contexts --------------------------------------------------------------------- */
 
 /* The receive ISR takes the next item.  A STOP fed: the receiver must not be ARMED once three more
@@ -290,7 +389,7 @@ static void check_pages(void)
     uint8_t dlc, data[8], frame[OMNI_SERIAL_MAX_FRAME];
     size_t n;
     while (omni_rx_poll_can_tx(&rx, &id, &dlc, data)) {
-        if (id != cfg.base_id + 6u || dlc != 8u || data[0] > OMNI_KIND_ROWS) {
+        if (id != cfg.base_id + 6u || dlc != 8u || data[0] > OMNI_KIND_PIECES) {
             fail("a CAN STATUS frame that is no page");
         }
     }
@@ -324,7 +423,7 @@ static void check_publication(const omni_rx_output_t *o)
             fail("DISARMED with a non-zero output");
         }
     }
-    if (big_step) {
+    if (big_step && o->mode != OMNI_MODE_SEGMENTS) {  /* segments: a held wheel beside played ones */
         int zero = 1;
         for (i = 0u; i < WHEELS; ++i) {
             zero = zero && o->wheel_lsb[i] == 0;
@@ -336,19 +435,53 @@ static void check_publication(const omni_rx_output_t *o)
         }
     }
     n_armed += o->state == OMNI_STATE_ARMED;
+    n_seg_armed += o->state == OMNI_STATE_ARMED && o->mode == OMNI_MODE_SEGMENTS;
     last_pub = *o;
+}
+
+/* Every piece the tick has loaded is, word for word and with its start tick, a piece the host made:
+ * piece_words(w, n) from tick 4n for the n its C3 names, n = its number mod 32 (a host that lost
+ * track of the firmware's window files pieces under other numbers: the tag carries n mod 32 only),
+ * or a garbage one (start not a multiple of 4).  A torn slot read would mix two pieces. */
+static void check_loaded(void)
+{
+    unsigned w, i;
+    if (rx.mode != OMNI_MODE_SEGMENTS) {
+        return;
+    }
+    for (w = 0u; w < WHEELS; ++w) {
+        const omni_rx_seg_wheel_t *s = &rx.seg_wheel[w];
+        uint32_t want[5];
+        uint16_t n = (uint16_t)(s->words[4] >> 4);
+        if (!s->loaded || (s->start % SEG_LEN) != 0u) {
+            continue;
+        }
+        piece_words(w, n, want);
+        for (i = 0u; i < 5u; ++i) {
+            if (s->words[i] != want[i]) {
+                fail("a loaded piece that is not a piece the host sent (a torn slot read)");
+            }
+        }
+        if (s->start != (uint16_t)(n * SEG_LEN) || (n % 32u) != (s->num % 32u)) {
+            fail("a loaded piece with the start or number of another piece (a torn slot read)");
+        }
+        n_loaded_checks++;
+    }
 }
 
 static void run_tick(void)
 {
     const omni_rx_output_t *o;
+    uint32_t busy = rx.counters.slot_busy;
     in_tick = 1;
     omni_rx_tick(&rx);
     in_tick = 0;
+    n_seg_busy += rx.mode == OMNI_MODE_SEGMENTS ? rx.counters.slot_busy - busy : 0u;
     o = &rx.pub[rx.pub_count & 1u];   /* the publication just made (no barrier on the way) */
     history[o->ticks % HISTORY] = *o;
     hist_valid[o->ticks % HISTORY] = o->ticks + 1u;
     check_publication(o);
+    check_loaded();
     n_ticks++;
     {
         char text[160];
@@ -389,6 +522,30 @@ static void reader(void)
     }
 }
 
+/* The tick preempts the ISR at a barrier, where no slot is half-copied; a real interrupt can come
+ * between any two stores.  So a slot the ISR is writing (odd version) gets part of its content
+ * scribbled while the tick runs, as a copy cut short would leave it, and put back after (what the
+ * ISR's copy does when it resumes).  A tick that read such a slot would play a row or piece nobody
+ * sent.  Called twice around the tick: the second call undoes the first (`undo`). */
+static void scribble_half_written(int undo)
+{
+    unsigned i, w;
+    for (i = 0u; i < OMNI_BUFFER_ROWS; ++i) {
+        if (rx.ring[i].version & 1u) {
+            rx.ring[i].row.wheel[2] = (int16_t)(rx.ring[i].row.wheel[2] ^ 0x5555);
+            n_scribbles += !undo;
+        }
+    }
+    for (w = 0u; w < OMNI_RX_SEG_WHEELS; ++w) {
+        for (i = 0u; i < OMNI_RX_SEGMENTS; ++i) {
+            if (rx.seg_ring[w][i].version & 1u) {
+                rx.seg_ring[w][i].words[3] ^= 0xA5A5A5A5u;
+                n_scribbles += !undo;
+            }
+        }
+    }
+}
+
 static void fuzz_barrier(void)
 {
     __asm__ __volatile__("" ::: "memory");
@@ -401,7 +558,9 @@ static void fuzz_barrier(void)
         isr_feed_next();
     } else if (mode_tick && in_isr && !in_tick && chance(200u)) {
         n_tick_in_isr++;
+        scribble_half_written(0);
         run_tick();
+        scribble_half_written(1);
     }
     if (!in_reader && chance(100u)) {
         reader();
@@ -412,20 +571,51 @@ static void fuzz_barrier(void)
 /* ---- the host's behaviour, one period at a time ---------------------------------------- */
 
 typedef struct {
-    int buffered, streaming, wait, latched, lead;
-    uint16_t seq, next_q, session;
+    int buffered, segments, streaming, wait, latched, lead;
+    uint16_t seq, next_q, session, next_piece[WHEELS];
     unsigned long play_tick;
 } host_t;
 
+/* Segments: each wheel's next pieces while the ring (OMNI_RX_SEGMENTS, one short of it: the
+ * firmware's window moves at the end of its tick) and the lead allow. */
+static void host_pieces(host_t *h)
+{
+    uint16_t play = (uint16_t)(n_ticks - h->play_tick);
+    unsigned w;
+    for (w = 0u; w < WHEELS; ++w) {
+        while ((uint16_t)(h->next_piece[w] - play / SEG_LEN) < OMNI_RX_SEGMENTS - 1u
+               && (uint16_t)(h->next_piece[w] * SEG_LEN - play) < (uint16_t)h->lead) {
+            if (!chance(30u)) {                  /* else lost */
+                send_host_piece(w, h->next_piece[w]);
+            }
+            h->next_piece[w]++;
+        }
+    }
+    if (chance(300u)) {                          /* resent just as the tick loads it */
+        send_host_piece(rnd() % WHEELS, (uint16_t)((play + 1u) / SEG_LEN));
+    }
+    if (chance(10u)) {
+        send_garbage_piece();
+    }
+    if (chance(3u)) {
+        uint8_t p[3];
+        omni_control_segment_end_t e;
+        e.end = (uint16_t)(play + rnd() % 20u);
+        send_control(p, omni_pack_control_segment_end(p, &e));
+    }
+}
+
 static void host_start(host_t *h)
 {
-    h->buffered = (int)(rnd() % 2u);
+    unsigned kind = rnd() % 3u;                  /* live, buffered, segments */
+    h->buffered = kind == 1u;
+    h->segments = kind == 2u;
     h->session = (uint16_t)(1u + rnd() % 65535u);
-    if (h->latched || chance(500u)) {
-        send_config(h->buffered ? OMNI_MODE_BUFFERED : OMNI_MODE_LIVE, h->session);
+    if (h->latched || kind != 0u || chance(500u)) {
+        send_config(h->segments ? OMNI_MODE_SEGMENTS : h->buffered ? OMNI_MODE_BUFFERED : OMNI_MODE_LIVE,
+                    h->session);
         h->latched = 0;
-    } else {
-        h->buffered = 0;           /* no handshake: live, the mode as it is */
+    } else {                       /* no handshake: live, the mode as it is */
         if (rx.mode != OMNI_MODE_LIVE) {
             send_config(OMNI_MODE_LIVE, h->session);
         }
@@ -440,6 +630,17 @@ static void host_start(host_t *h)
         }
         send_op(OMNI_OP_PLAY, 0u);
         h->play_tick = n_ticks;
+    }
+    if (h->segments) {
+        unsigned w;
+        h->lead = 4 + (int)(rnd() % 40u);
+        send_op(OMNI_OP_CLEAR, 0u);
+        for (w = 0u; w < WHEELS; ++w) {
+            h->next_piece[w] = 0u;
+        }
+        h->play_tick = n_ticks;
+        host_pieces(h);
+        send_op(OMNI_OP_PLAY, 0u);
     }
 }
 
@@ -465,7 +666,9 @@ static void host_period(host_t *h)
         }
         return;
     }
-    if (h->buffered) {
+    if (h->segments) {
+        host_pieces(h);
+    } else if (h->buffered) {
         uint16_t play = (uint16_t)(n_ticks - h->play_tick);
         burst = chance(20u) ? 40u : 4u;         /* now and then a burst that overflows the FIFO */
         for (k = 0u; k < burst && (uint16_t)(h->next_q - play) < (uint16_t)h->lead; ++k) {
@@ -524,7 +727,7 @@ int main(int argc, char **argv)
     cfg.accel_step_lsb = big_step ? 65535u : (uint16_t)(50u + rnd() % 500u);
     cfg.rate_mhz = 1000000uL;
     cfg.scale_radps_per_lsb = 0.01f;
-    cfg.modes = OMNI_MODE_LIVE | OMNI_MODE_BUFFERED;
+    cfg.modes = OMNI_MODE_LIVE | OMNI_MODE_BUFFERED | OMNI_MODE_SEGMENTS;
     cfg.boot_id = (uint16_t)rnd();
     omni_rx_init(&rx, &cfg);
     last_pub = rx.pub[rx.pub_count & 1u];
@@ -546,11 +749,15 @@ int main(int argc, char **argv)
     }
     printf("fuzz ticks %lu feeds %lu barriers %lu isr_in_tick %lu tick_in_isr %lu snapshots %lu "
            "stop_checks %lu latch_checks %lu slot_busy %lu holes %lu overflow %lu stops %lu emergencies %lu armed %lu "
-           "applied %lu stale %lu big_step %d\n",
+           "applied %lu stale %lu big_step %d seg_armed %lu pieces %lu refused %lu skipped %lu "
+           "loaded_checks %lu seg_busy %lu scribbles %lu\n",
            n_ticks, n_feeds, n_barriers, n_isr_in_tick, n_tick_in_isr, n_snapshots, n_stop_checks, n_latch_checks,
            (unsigned long)last_pub.counters.slot_busy, (unsigned long)last_pub.counters.holes,
            (unsigned long)last_pub.counters.overflow, (unsigned long)last_pub.counters.stops,
            (unsigned long)last_pub.counters.emergencies, n_armed, (unsigned long)last_pub.counters.applied,
-           (unsigned long)last_pub.counters.stale, big_step);
+           (unsigned long)last_pub.counters.stale, big_step, n_seg_armed,
+           (unsigned long)last_pub.counters.queued_pieces,
+           (unsigned long)(last_pub.counters.rejected_pieces + last_pub.counters.broken_pieces),
+           (unsigned long)last_pub.counters.skipped_pieces, n_loaded_checks, n_seg_busy, n_scribbles);
     return 0;
 }
