@@ -36,6 +36,7 @@ BAUDS = (9600, 19200, 38400, 57600, 115200, 230400, 460800, 500000, 921600, 1000
          3000000, 4000000)
 DEFAULT_ACCEL_RADPS2 = 400.0  # the accel step default: this wheel acceleration at --rate and --scale
 MAX_CLOCK_PPM = 100_000.0  # --clock-ppm: a clock error up to 10 % either way
+MIN_BAUD = 300  # --baud on a pty: the pace only (a pty has no termios rate)
 
 
 class EmulatorError(ProtocolError):
@@ -172,6 +173,8 @@ def check_config(cfg: EmulatorConfig) -> None:
         raise EmulatorError(f"emulate: --can {cfg.path}: no such network interface (fix: create it "
                             f"with sudo ip link add dev {cfg.path} type vcan && sudo ip link set up "
                             f"{cfg.path}, or name another)")
+    if cfg.link != "can" and not MIN_BAUD <= cfg.baud <= BAUDS[-1]:
+        raise EmulatorError(f"emulate: --baud {cfg.baud}: must be {MIN_BAUD}..{BAUDS[-1]} (fix: use e.g. 115200)")
     if not 1 <= cfg.accel_step_lsb <= 0xFFFF:
         raise EmulatorError(f"emulate: --accel-step {cfg.accel_step_lsb}: must be 1..65535 LSB (fix: use e.g. 40)")
     if not 0 < cfg.rate_mhz <= 0xFFFFFFFF or cfg.rate_hz > 100_000:
@@ -237,7 +240,8 @@ def add_arguments(parser: argparse.ArgumentParser, positive, wheel_count) -> Non
                         help="host: a process on this machine (default); lm3s6965evb: ARM firmware "
                              "under qemu-system-arm (FIRMWARE.md)")
     parser.add_argument("--baud", type=int, default=DEFAULT_SERIAL_BAUD, metavar="N",
-                        help=f"serial baud rate (default {DEFAULT_SERIAL_BAUD})")
+                        help=f"serial baud rate (default {DEFAULT_SERIAL_BAUD}); the emulator moves at "
+                             "most N/10 bytes a second each way, a pty included")
     parser.add_argument("--wheels", type=wheel_count, required=True, metavar="N",
                         help="wheel count (1..8)")
     parser.add_argument("--rate", type=positive, default=1000.0, metavar="HZ",
@@ -247,9 +251,10 @@ def add_arguments(parser: argparse.ArgumentParser, positive, wheel_count) -> Non
     parser.add_argument("--accel-step", type=int, default=None, metavar="LSB",
                         help=f"max output change per tick (default: {DEFAULT_ACCEL_RADPS2:g} "
                              f"rad/s^2 at --rate and --scale)")
-    parser.add_argument("--mode", choices=("live", "buffered"), default="live",
+    parser.add_argument("--mode", choices=("live", "buffered", "segments"), default="live",
                         help="live: a v1 firmware (live only, the default); buffered: it also "
-                             "plays buffered tables (the host's CONFIG selects)")
+                             "plays buffered tables; segments: live, buffered and polynomial "
+                             "segments (the host's CONFIG selects)")
     parser.add_argument("--base-id", type=_base_id, default=DEFAULT_BASE_ID, metavar="ID",
                         help="CAN id block base (default 0x100)")
     parser.add_argument("--log", metavar="FILE.csv", help="one row per tick: t_ns,state,seq,w0,...")

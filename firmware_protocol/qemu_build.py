@@ -73,8 +73,10 @@ def _check_newlib(gcc: str) -> None:
 
 def defines(cfg: EmulatorConfig) -> tuple[str, ...]:
     """The receiver's configuration as the ``-D`` options of main.c."""
-    modes = "OMNI_MODE_LIVE" if cfg.mode == "live" else "(OMNI_MODE_LIVE|OMNI_MODE_BUFFERED)"
-    return (f"-DOMNI_FW_WHEELS={cfg.wheels}u", f"-DOMNI_FW_RATE_MHZ={cfg.rate_mhz}uL",
+    modes = {"live": "OMNI_MODE_LIVE", "buffered": "(OMNI_MODE_LIVE|OMNI_MODE_BUFFERED)",
+             "segments": "(OMNI_MODE_LIVE|OMNI_MODE_BUFFERED|OMNI_MODE_SEGMENTS)"}[cfg.mode]
+    segments = ("-DOMNI_RX_SEGMENTS=16u",) if cfg.mode == "segments" else ()
+    return segments + (f"-DOMNI_FW_WHEELS={cfg.wheels}u", f"-DOMNI_FW_RATE_MHZ={cfg.rate_mhz}uL",
             f"-DOMNI_FW_ACCEL_STEP_LSB={cfg.accel_step_lsb}u",
             f"-DOMNI_FW_SCALE={cfg.scale_radps_per_lsb!r}f", f"-DOMNI_FW_MODES={modes}",
             f"-DOMNI_FW_BASE_ID=0x{cfg.base_id:X}u", f"-DOMNI_FW_BAUD={cfg.baud}uL")

@@ -5,7 +5,7 @@
  * (timerfd, signalfd, SocketCAN), C11 + POSIX, one extra thread for the CSV log.
  *
  *   omni_emulator --link can|serial|pty --path IFNAME|DEVICE|LINK [--baud N] --wheels N --rate-mhz N
- *                 --accel-step LSB --scale RADPS_PER_LSB --base-id ID --mode live|buffered
+ *                 --accel-step LSB --scale RADPS_PER_LSB --base-id ID --mode live|buffered|segments
  *                 [--ticks N] [--log FILE.csv] [--clock-ppm P]
  *
  * Files: this one (options, clock, main loop), omni_emulator_link.h (CAN, serial and own-pty links,
@@ -57,8 +57,16 @@
  * keeps such a burst (the receiver then applies the newest row, counting the others as
  * overwritten) instead of counting it as overflow. */
 #define OMNI_RX_EVENTS 1024u
+#define OMNI_RX_SEGMENTS 16u         /* segments mode: 16 pieces per wheel (offered with --mode segments) */
 #define OMNI_RECEIVER_IMPLEMENTATION /* this program's one definition of the receiver */
 #include "omni_receiver.h"
+static int64_t now_ns(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (int64_t)ts.tv_sec * 1000000000 + ts.tv_nsec;
+}
+
 #include "omni_emulator_link.h"
 #include "omni_emulator_log.h"
 
@@ -74,7 +82,7 @@ typedef struct {
     unsigned accel_step;
     float scale;
     unsigned base_id;
-    int buffered;
+    int modes;                     /* OMNI_MODE_* bits offered (--mode) */
     unsigned long long ticks;      /* 0 = until a signal */
     long long clock_ppb;           /* the tick period is (1 + clock_ppb / 1e9) x nominal */
 } options_t;
@@ -87,12 +95,6 @@ static int fail(int code, const char *what)
 
 /* ------------------------------------------------------------------ clock */
 
-static int64_t now_ns(void)
-{
-    struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
-    return (int64_t)ts.tv_sec * 1000000000 + ts.tv_nsec;
-}
 
 /* The clock: nominal period 1e12 / rate_mhz ns, scaled by (1e9 + ppb) / 1e9 (--clock-ppm). */
 typedef struct {
@@ -173,6 +175,7 @@ static int parse_options(int argc, char **argv, options_t *o)
     int c;
     memset(o, 0, sizeof *o);
     o->baud = 1000000;
+    o->modes = OMNI_MODE_LIVE;
     o->base_id = 0x100;
     while ((c = getopt_long(argc, argv, "", longs, NULL)) != -1) {
         switch (c) {
@@ -184,7 +187,10 @@ static int parse_options(int argc, char **argv, options_t *o)
         case 'a': o->accel_step = (unsigned)strtoul(optarg, NULL, 10); break;
         case 's': o->scale = strtof(optarg, NULL); break;
         case 'i': o->base_id = (unsigned)strtoul(optarg, NULL, 0); break;
-        case 'm': o->buffered = strcmp(optarg, "buffered") == 0; break;
+        case 'm':
+            o->modes = !strcmp(optarg, "segments") ? (OMNI_MODE_LIVE | OMNI_MODE_BUFFERED | OMNI_MODE_SEGMENTS)
+                : !strcmp(optarg, "buffered") ? (OMNI_MODE_LIVE | OMNI_MODE_BUFFERED) : OMNI_MODE_LIVE;
+            break;
         case 't': o->ticks = strtoull(optarg, NULL, 10); break;
         case 'o': o->log_path = optarg; break;
         case 'c': {
@@ -242,7 +248,8 @@ static void print_summary(const omni_rx_output_t *out, const link_stats_t *st, u
             "hangups %llu, "
             "errors: crc %lu, missing %lu, bad_frame %lu, serial %lu, wrong_count %lu, "
             "rejected_rows %lu, overflow %lu, seq_gaps %lu, duplicates %lu, overwritten %lu, "
-            "ignored %lu, holes %lu, underruns %lu, config_errors %lu\n",
+            "ignored %lu, holes %lu, underruns %lu, config_errors %lu, queued_pieces %lu, "
+            "rejected_pieces %lu, broken_pieces %lu, skipped_pieces %lu\n",
             ticks, (unsigned long)c->applied, (unsigned long)c->ramp_ticks,
             (unsigned long)c->watchdog_trips, (unsigned long)c->stops, (unsigned long)c->emergencies,
             omni_rx_state_name(out->state), missed, rows, rows_dropped, st->rx_frames, st->rx_bytes,
@@ -251,7 +258,9 @@ static void print_summary(const omni_rx_output_t *out, const link_stats_t *st, u
             (unsigned long)c->wrong_count, (unsigned long)c->rejected_rows, (unsigned long)c->overflow,
             (unsigned long)c->seq_gaps, (unsigned long)c->duplicates, (unsigned long)c->overwritten,
             (unsigned long)c->ignored, (unsigned long)c->holes, (unsigned long)c->underruns,
-            (unsigned long)c->config_errors);
+            (unsigned long)c->config_errors, (unsigned long)c->queued_pieces,
+            (unsigned long)c->rejected_pieces, (unsigned long)c->broken_pieces,
+            (unsigned long)c->skipped_pieces);
 }
 
 int main(int argc, char **argv)
@@ -284,9 +293,9 @@ int main(int argc, char **argv)
     cfg.accel_step_lsb = (uint16_t)o.accel_step;
     cfg.rate_mhz = o.rate_mhz;
     cfg.scale_radps_per_lsb = o.scale;
-    /* live: a v1 firmware (live only); buffered: a v2 firmware that also plays a buffered table
-     * (it boots live; the host's CONFIG selects buffered) */
-    cfg.modes = (uint8_t)(o.buffered ? (OMNI_MODE_LIVE | OMNI_MODE_BUFFERED) : OMNI_MODE_LIVE);
+    /* live: a v1 firmware (live only); buffered: one that also plays a buffered table; segments:
+     * live, buffered and segments (it boots live; the host's CONFIG selects) */
+    cfg.modes = (uint8_t)o.modes;
     cfg.boot_id = draw_boot_id();
     omni_rx_init(&rx, &cfg);
     clock_t_ clk = {o.rate_mhz, (unsigned long long)(1000000000ll + o.clock_ppb)};
@@ -317,7 +326,8 @@ int main(int argc, char **argv)
 
     fprintf(stderr, "omni_emulator: running on %s %s%s%s, %u wheels at %" PRIu32 " mHz, accel step %u LSB, "
             "%s mode, log %s, boot id 0x%04x, clock %+.3f ppm\n", o.link, o.path, own_pty ? " -> " : "",
-            pty_name, o.wheels, o.rate_mhz, o.accel_step, o.buffered ? "buffered" : "live",
+            pty_name, o.wheels, o.rate_mhz, o.accel_step,
+            (o.modes & OMNI_MODE_SEGMENTS) ? "segments" : (o.modes & OMNI_MODE_BUFFERED) ? "buffered" : "live",
             o.log_path ? o.log_path : "none", (unsigned)cfg.boot_id, (double)o.clock_ppb / 1000.0);
     fflush(stderr);
     int64_t start = now_ns();
@@ -325,13 +335,18 @@ int main(int argc, char **argv)
         failed = fail(1, "timerfd_settime");
     }
     tick_ctx_t ctx = {&rx, start, o.log_path != NULL, o.wheels};
+    pace_t rx_pace, tx_pace;       /* serial: at most --baud / 10 bytes a second each way */
+    pace_init(&rx_pace, can ? 0 : o.baud, start);
+    pace_init(&tx_pace, can ? 0 : o.baud, start);
     /* the link is left out of the poll set for a while after a hang-up (a pty whose other side is
      * not open reports POLLHUP at once, forever): a firmware's UART does not stop either */
     unsigned long long link_retry = 0;
     struct pollfd fds[3] = {{tfd, POLLIN, 0}, {lfd, POLLIN, 0}, {sfd, POLLIN, 0}};
     while (!failed && !signo && (o.ticks == 0 || done < o.ticks)) {
+        int64_t t_poll = now_ns();
         fds[1].fd = done >= link_retry ? lfd : -1;
-        fds[1].events = (!can && txq.len) ? (POLLIN | POLLOUT) : POLLIN;
+        fds[1].events = (short)((pace_allow(&rx_pace, t_poll) ? POLLIN : 0)
+                                | ((!can && txq.len && pace_allow(&tx_pace, t_poll)) ? POLLOUT : 0));
         if (poll(fds, 3, -1) < 0) {
             if (errno == EINTR) {
                 continue;
@@ -341,7 +356,7 @@ int main(int argc, char **argv)
         }
         int link = 0;
         if (fds[1].fd >= 0 && (fds[1].revents & (POLLIN | POLLHUP | POLLERR))) {
-            link = read_link(lfd, can, &inbox, &st);
+            link = read_link(lfd, can, &inbox, &st, &rx_pace);
             if (link < 0) {
                 failed = fail(1, o.path);
                 break;
@@ -373,7 +388,7 @@ int main(int argc, char **argv)
             failed = fail(1, "timerfd_settime");
             break;
         }
-        if (done >= link_retry && send_due(lfd, can, &rx, &st, &txq) < 0) {
+        if (done >= link_retry && send_due(lfd, can, &rx, &st, &txq, &tx_pace) < 0) {
             failed = fail(1, o.path);
             break;
         }

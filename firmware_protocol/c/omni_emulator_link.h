@@ -135,6 +135,48 @@ typedef struct {
     unsigned long long rx_frames, rx_bytes, tx_frames, tx_dropped, link_errors, hangups;
 } link_stats_t;
 
+/* A serial link's pace: at most baud / 10 bytes per second each way (8N1: what a UART at that rate
+ * moves), so a pty, which has no baud rate, behaves like a UART of that speed.  Credit accrues with
+ * CLOCK_MONOTONIC time, up to a second's worth (an emulator that woke late takes what a UART would
+ * have delivered meanwhile, as its receive ISR would have); the bytes beyond wait in the pty. */
+typedef struct {
+    unsigned long long bytes_per_s;   /* 0: no pace (CAN) */
+    unsigned long long credit;        /* bytes x 1e9 */
+    int64_t last_ns;
+} pace_t;
+
+#define PACE_UNIT 1000000000ull
+
+static void pace_init(pace_t *p, long baud, int64_t now)
+{
+    p->bytes_per_s = baud > 0 ? (unsigned long long)baud / 10u : 0u;
+    p->credit = 0u;
+    p->last_ns = now;
+}
+
+/* Bytes the link may move now (SIZE_MAX without a pace). */
+static size_t pace_allow(pace_t *p, int64_t now)
+{
+    unsigned long long cap = p->bytes_per_s * PACE_UNIT;
+    if (p->bytes_per_s == 0u) {
+        return SIZE_MAX;
+    }
+    if (now > p->last_ns) {
+        unsigned long long add = (unsigned long long)(now - p->last_ns) * p->bytes_per_s;
+        p->credit = (add > cap - p->credit) ? cap : p->credit + add;
+        p->last_ns = now;
+    }
+    return (size_t)(p->credit / PACE_UNIT);
+}
+
+static void pace_take(pace_t *p, size_t n)
+{
+    unsigned long long cost = (unsigned long long)n * PACE_UNIT;
+    if (p->bytes_per_s != 0u) {
+        p->credit = cost > p->credit ? 0u : p->credit - cost;
+    }
+}
+
 /* What the link delivered since the last wake-up, not yet fed to the receiver. */
 #define IN_FRAMES 4096u
 typedef struct {
@@ -144,9 +186,10 @@ typedef struct {
     size_t len;
 } inbox_t;
 
-/* Read everything the link has now into the inbox (as a receive FIFO would hold it).
- * Returns 0, 1 when the peer is gone for now (pty closed, EIO, hang-up), -1 on another error. */
-static int read_link(int fd, int can, inbox_t *in, link_stats_t *st)
+/* Read what the link has now into the inbox (as a receive FIFO would hold it); serial: at most what
+ * its pace allows.  Returns 0, 1 when the peer is gone for now (pty closed, EIO, hang-up), -1 on
+ * another error. */
+static int read_link(int fd, int can, inbox_t *in, link_stats_t *st, pace_t *pace)
 {
     for (;;) {
         ssize_t n;
@@ -164,13 +207,15 @@ static int read_link(int fd, int can, inbox_t *in, link_stats_t *st)
                 continue;
             }
         } else {
-            if (in->len == sizeof in->bytes) {
+            size_t room = sizeof in->bytes - in->len, allow = pace_allow(pace, now_ns());
+            if (room == 0u || allow == 0u) {
                 return 0;
             }
-            n = read(fd, in->bytes + in->len, sizeof in->bytes - in->len);
+            n = read(fd, in->bytes + in->len, allow < room ? allow : room);
             if (n > 0) {
                 in->len += (size_t)n;
                 st->rx_bytes += (unsigned long long)n;
+                pace_take(pace, (size_t)n);
                 continue;
             }
             if (n == 0) {
@@ -248,10 +293,15 @@ typedef struct {
     size_t len;
 } tx_queue_t;
 
-static int flush_serial(int fd, tx_queue_t *q)
+static int flush_serial(int fd, tx_queue_t *q, pace_t *pace)
 {
     while (q->len > 0) {
-        ssize_t n = write(fd, q->buf, q->len);
+        size_t allow = pace_allow(pace, now_ns());
+        ssize_t n;
+        if (allow == 0u) {
+            return 0;                    /* the rest goes at the next wake-up */
+        }
+        n = write(fd, q->buf, allow < q->len ? allow : q->len);
         if (n < 0) {
             if (errno == EIO) {  /* the other side of the pty is gone: what is queued is lost */
                 q->len = 0;
@@ -261,13 +311,14 @@ static int flush_serial(int fd, tx_queue_t *q)
         }
         memmove(q->buf, q->buf + n, q->len - (size_t)n);
         q->len -= (size_t)n;
+        pace_take(pace, (size_t)n);
     }
     return 0;
 }
 
 /* Everything the receiver has to send; a full link drops whole frames and counts them (the
  * emulator never blocks on a peer that does not read: STATUS is best effort). */
-static int send_due(int fd, int can, omni_rx_t *rx, link_stats_t *st, tx_queue_t *q)
+static int send_due(int fd, int can, omni_rx_t *rx, link_stats_t *st, tx_queue_t *q, pace_t *pace)
 {
     if (can) {
         struct can_frame f;
@@ -299,7 +350,7 @@ static int send_due(int fd, int can, omni_rx_t *rx, link_stats_t *st, tx_queue_t
             st->tx_dropped++;
         }
     }
-    return flush_serial(fd, q);
+    return flush_serial(fd, q, pace);
 }
 
 #endif /* OMNI_EMULATOR_LINK_H */
