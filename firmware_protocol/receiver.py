@@ -23,7 +23,7 @@ from .errors import EncodeError
 from .messages import ControlConfigA
 from .player import ramp_vec
 from .receiver_rx import EVENTS, ReceiveSide
-from .receiver_seg import HELD, UNDERRUN, SegmentSide
+from .receiver_seg import PLAYED, UNDERRUN, SegmentSide
 from .receiver_status import StatusPages
 from .receiver_types import COUNTER_NAMES, Counters, ReceiverConfig, Row, Snapshot, ms_ticks
 
@@ -240,13 +240,13 @@ class Receiver(SegmentSide, ReceiveSide, StatusPages):
             self.playing = False  # the table's end: the watchdog runs again (the host sends STOP)
             return
         results = [self._seg_value(w, t) for w in range(self.cfg.wheels)]
-        if UNDERRUN in results:
+        if all(r == UNDERRUN for r in results):  # every ring ran dry
             self.c.underruns += 1
             self.playing = False
             self._end_session()
             self._ramp_out(StatusFlag.UNDERRUN)
             return
-        if HELD in results:
+        if any(r != PLAYED for r in results):  # a wheel without its piece holds its last value
             self.c.holes += 1
         self._row(Row(t, int(Flag.ENABLE), tuple(s.last for s in self.wheel_play)), played=True)
         self.play = (t + 1) & 0xFFFF

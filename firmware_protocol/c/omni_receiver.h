@@ -995,8 +995,8 @@ static void omni_rx_row(omni_rx_t *rx, const omni_rx_row_t *row, bool played)
 /* ---- Segments: the control tick (PROTOCOL.md 5.8) ------------------------------- */
 
 #define OMNI_RX_SEG_PLAYED 0u
-#define OMNI_RX_SEG_HELD 1u
-#define OMNI_RX_SEG_UNDERRUN 2u
+#define OMNI_RX_SEG_HELD 1u          /* no piece at this tick; a later one of this wheel is queued */
+#define OMNI_RX_SEG_UNDERRUN 2u      /* no piece at this tick, nothing queued for this wheel: dry */
 #define OMNI_RX_SEG_LOOKS 4u     /* pieces a wheel may pass over in one tick before it holds */
 
 /* CLEAR (tick = its seq) or STOP (the play index): nothing loaded, numbers from 0, no end. */
@@ -1108,24 +1108,25 @@ static void omni_rx_seg_play(omni_rx_t *rx)
 {
     omni_rx_row_t row;
     uint16_t t = rx->play;
-    uint8_t w, worst = OMNI_RX_SEG_PLAYED;
+    uint8_t w, dry = 0u, held = 0u;
     if (rx->seg_end_set && t == rx->seg_end) {
         rx->playing = 0u;                 /* the table's end: the watchdog runs again (the host sends STOP) */
         return;
     }
     for (w = 0u; w < rx->cfg.wheels; ++w) {
         uint8_t result = omni_rx_seg_value(rx, w, t);
-        worst = result > worst ? result : worst;
+        dry = (uint8_t)(dry + (result == OMNI_RX_SEG_UNDERRUN));
+        held = (uint8_t)(held | (result != OMNI_RX_SEG_PLAYED));
     }
-    if (worst == OMNI_RX_SEG_UNDERRUN) {
+    if (dry == rx->cfg.wheels) {          /* every ring ran dry: an underrun */
         rx->counters.underruns++;
         rx->playing = 0u;
         omni_rx_end_session(rx);
         omni_rx_ramp_out(rx, OMNI_STATUS_UNDERRUN);
         return;                           /* the play index stays at the tick that had no piece */
     }
-    if (worst == OMNI_RX_SEG_HELD) {
-        rx->counters.holes++;
+    if (held) {
+        rx->counters.holes++;             /* a wheel without its piece holds its last value */
     }
     row.seq = t;
     row.flags = OMNI_FLAG_ENABLE;
