@@ -20,7 +20,7 @@ from .definition import (INT16_MAX, INT16_MIN, CAN_MESSAGES, CRC8, CRC16, CRC_CH
                          PROTOCOL_VERSION, SERIAL_CRC_SIZE, SERIAL_MAX_DECODED, SERIAL_MAX_ENCODED,
                          SERIAL_MESSAGES, WATCHDOG_MS, CanMessage, Field, Flag, SerialMessage, Variant)
 from .definition import (BUFFER_ROWS, COUNTERS_EVERY, REFILL_BURST_ROWS, REFILL_ROWS_PER_TICK, SEQ_WINDOW,
-                         SERIAL_MAX_FRAME, START_ROWS, STATUS_PERIOD_MS)
+                         SEGMENT_RING_PIECES, SERIAL_MAX_FRAME, START_ROWS, STATUS_PERIOD_MS)
 from .gen_c import CODE_ENUMS, ENUM_PREFIXES
 from .receiver_types import ms_ticks
 from .serial import encode_serial_setpoint
@@ -205,6 +205,26 @@ def _busload_table() -> str:
 
 
 RING_SLOT_BYTES = 28  # sizeof(omni_rx_slot_t) on a 32-bit MCU (tests/test_receiver_builds.py bounds it)
+SEG_SLOT_BYTES = 32  # sizeof(omni_rx_seg_slot_t) on a 32-bit MCU (tests/test_receiver_builds.py checks it)
+SEG_WHEEL_BYTES = 60  # the rest of the segments RAM per wheel, about (tests/test_receiver_builds.py bounds it)
+
+
+def _segment_figures() -> dict[str, str]:
+    """Frames and bits of a piece of each degree, the STATUS direction of a UART: from the encoders."""
+    from .segload import SERIAL_STATUS_BYTES, segment_status_pages_per_s, status_serial_load
+    from .segments import Piece
+    from .segstream import encode_segment_can, encode_segment_serial
+    pieces = [Piece(10, tuple(range(1, d + 2)), (1,) * d) for d in range(4)]
+    can = [encode_segment_can(0, 0, 0, p) for p in pieces]
+    return dict(
+        seg_ring_max=str(SEGMENT_RING_PIECES), seg_slot_bytes=str(SEG_SLOT_BYTES),
+        seg_wheel_bytes=str(SEG_WHEEL_BYTES),
+        seg_can_frames=", ".join(str(len(c)) for c in can),
+        seg_can_bits=", ".join(str(sum(can_frame_bits(len(d)) for _, d in c)) for c in can),
+        seg_serial_bytes=", ".join(str(len(encode_segment_serial(0, 0, 0, p))) for p in pieces),
+        seg_status_frames=f"{segment_status_pages_per_s():g}", seg_status_bytes=str(SERIAL_STATUS_BYTES),
+        seg_status_115200=f"{100 * status_serial_load(115_200).load:.1f}",
+        rows_115200=f"{100 * serial_load(4, 1000, 115_200).load:.1f}")
 
 
 def _watchdog_table() -> str:
@@ -244,6 +264,7 @@ def doc_text() -> str:
         crc_table=_crc_table(), crc_code=_crc_code(), baud=DEFAULT_SERIAL_BAUD,
         serial_summary=_serial_summary(), serial_frames=_serial_frames(), max_decoded=SERIAL_MAX_DECODED,
         max_encoded=SERIAL_MAX_ENCODED, serial_example=_serial_example(), busload_table=_busload_table(),
-        busload_report=busload_report(4, 1000, DEFAULT_CAN_BITRATE, DEFAULT_SERIAL_BAUD))
+        busload_report=busload_report(4, 1000, DEFAULT_CAN_BITRATE, DEFAULT_SERIAL_BAUD),
+        **_segment_figures())
     return string.Template(template).substitute(values)
 

@@ -260,7 +260,7 @@ struct omni_rx {
     /* segments: receive ISR only */
     omni_rx_seg_asm_t seg_asm;
     uint16_t seg_isr_base[OMNI_RX_SEG_WHEELS], seg_isr_head[OMNI_RX_SEG_WHEELS];
-    uint16_t seg_scrub;
+    uint8_t seg_scrub_wheel, seg_scrub_slot;   /* the slot the next epoch scrubs */
     /* segments: receive ISR -> control tick */
     volatile uint32_t seg_head_pub[OMNI_RX_SEG_WHEELS];   /* (epoch << 16) | one past the highest number queued */
     omni_rx_seg_slot_t seg_ring[OMNI_RX_SEG_WHEELS][OMNI_RX_SEGMENTS];
@@ -419,7 +419,7 @@ static void omni_rx_slot_write(omni_rx_slot_t *slot, uint16_t epoch, const omni_
  * round robin, so an old epoch can never pass for the current one (as the row ring). */
 static void omni_rx_seg_new_epoch(omni_rx_t *rx)
 {
-    omni_rx_seg_slot_t *slot = &rx->seg_ring[rx->seg_scrub / OMNI_RX_SEGMENTS][rx->seg_scrub % OMNI_RX_SEGMENTS];
+    omni_rx_seg_slot_t *slot = &rx->seg_ring[rx->seg_scrub_wheel][rx->seg_scrub_slot];
     uint32_t version = slot->version;
     uint8_t w;
     slot->version = version + 1u;
@@ -427,7 +427,10 @@ static void omni_rx_seg_new_epoch(omni_rx_t *rx)
     slot->epoch = 0u;
     OMNI_RX_BARRIER();
     slot->version = version + 2u;
-    rx->seg_scrub = (uint16_t)((rx->seg_scrub + 1u) % (OMNI_RX_SEGMENTS * OMNI_RX_SEG_WHEELS));
+    rx->seg_scrub_slot = (uint8_t)((rx->seg_scrub_slot + 1u) & (OMNI_RX_SEGMENTS - 1u));
+    if (rx->seg_scrub_slot == 0u) {
+        rx->seg_scrub_wheel = (uint8_t)(rx->seg_scrub_wheel + 1u < OMNI_RX_SEG_WHEELS ? rx->seg_scrub_wheel + 1u : 0u);
+    }
     for (w = 0u; w < OMNI_RX_SEG_WHEELS; ++w) {
         rx->seg_isr_base[w] = 0u;
         rx->seg_isr_head[w] = 0u;
