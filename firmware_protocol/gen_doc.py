@@ -206,7 +206,7 @@ def _busload_table() -> str:
 
 RING_SLOT_BYTES = 28  # sizeof(omni_rx_slot_t) on a 32-bit MCU (tests/test_receiver_builds.py bounds it)
 SEG_SLOT_BYTES = 32  # sizeof(omni_rx_seg_slot_t) on a 32-bit MCU (tests/test_receiver_builds.py checks it)
-SEG_WHEEL_BYTES = 60  # the rest of the segments RAM per wheel, about (tests/test_receiver_builds.py bounds it)
+SEG_WHEEL_BYTES = 44  # the rest of the segments RAM per wheel (tests/test_receiver_builds.py checks it)
 
 
 def _segment_figures() -> dict[str, str]:

@@ -126,3 +126,17 @@ def segments_report(wheels: Sequence[Sequence[Piece]], rate_hz: float, bitrate: 
             lines.append("  -> exceeds the link capacity: raise the bit rate")
     lines.append(f"  {status_serial_load(baud).describe()}")
     return "\n".join(lines)
+
+
+def ring_lead_ticks(stream: SegmentStream) -> int:
+    """The most lead (ticks) a firmware ring of ``stream.ring_pieces`` per wheel allows at the
+    table's tightest stretch: the least span of ring - 1 consecutive pieces of a wheel (the ring
+    holds the piece playing and ring - 1 after it); the table's rows when every wheel fits.  A host
+    whose lead is longer cannot keep it there: the check before a stream."""
+    ahead = stream.ring_pieces - 1
+    least = stream.rows
+    for w in set(stream.wheel):
+        starts = sorted(s for s, wheel in zip(stream.start, stream.wheel) if wheel == w) + [stream.rows]
+        for j in range(len(starts) - 1 - ahead):
+            least = min(least, starts[j + ahead] - starts[j])
+    return least

@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 
 from firmware_protocol import BUFFER_ROWS
-from firmware_protocol.gen_doc import RING_SLOT_BYTES
+from firmware_protocol.gen_doc import RING_SLOT_BYTES, SEG_SLOT_BYTES, SEG_WHEEL_BYTES
 from tests.tools_support import ARM_GCC_FIX, GXX_FIX, require_m32, require_tool
 
 REPO = Path(__file__).resolve().parent.parent
@@ -51,10 +51,20 @@ def needs(name: str):
 
 
 @needs("gcc")
-@pytest.mark.parametrize("rows", [BUFFER_ROWS, 2, 32768])
-def test_c99_strict(tmp_path, rows):
-    compile_ok(["gcc", "-std=c99", *STRICT, "-O2", INCLUDE, f"-DOMNI_BUFFER_ROWS={rows}u", "-c", str(FIRMWARE),
-                "-o", str(tmp_path / "fw.o")])
+@pytest.mark.parametrize("rows, segments", [(BUFFER_ROWS, ()), (2, ()), (32768, ()),
+                                            (BUFFER_ROWS, ("-DOMNI_RX_SEGMENTS=16u",)),
+                                            (2, ("-DOMNI_RX_SEGMENTS=2u", "-DOMNI_RX_SEG_WHEELS=1"))])
+def test_c99_strict(tmp_path, rows, segments):
+    compile_ok(["gcc", "-std=c99", *STRICT, "-O2", INCLUDE, f"-DOMNI_BUFFER_ROWS={rows}u", *segments, "-c",
+                str(FIRMWARE), "-o", str(tmp_path / "fw.o")])
+
+
+@needs("gcc")
+@pytest.mark.parametrize("value", ["3u", "32u", "1u"])
+def test_a_segment_ring_that_is_not_a_power_of_two_up_to_16_is_refused(tmp_path, value):
+    proc = subprocess.run(["gcc", "-std=c99", INCLUDE, f"-DOMNI_RX_SEGMENTS={value}", "-c", str(FIRMWARE), "-o",
+                           str(tmp_path / "fw.o")], capture_output=True, text=True)
+    assert proc.returncode != 0 and "OMNI_RX_SEGMENTS must be 0 or a power of two" in proc.stderr
 
 
 @needs("gcc")
@@ -70,6 +80,8 @@ def test_cpp17(tmp_path):
                 "-o", str(tmp_path / "fw.o")])
     compile_ok(["g++", "-std=c++17", "-Wall", "-Wextra", "-Werror", "-x", "c++", INCLUDE, str(DRIVER),
                 "-o", str(tmp_path / "driver")])
+    compile_ok(["g++", "-std=c++17", "-Wall", "-Wextra", "-Werror", "-x", "c++", INCLUDE, "-DOMNI_RX_SEGMENTS=16u",
+                str(DRIVER), "-o", str(tmp_path / "driver_segments")])
 
 
 @needs("gcc")
@@ -104,10 +116,11 @@ def test_a_compiler_without_a_barrier_must_define_one(tmp_path):
     assert "OMNI_RX_BARRIER" not in proc.stderr
 
 
-@pytest.mark.skipif(not m32_available(), reason="gcc -m32 needs gcc-multilib")
 def test_m32(tmp_path):
     require_m32()
     compile_ok(["gcc", "-m32", "-std=c99", *STRICT, INCLUDE, str(DRIVER), "-o", str(tmp_path / "driver32")])
+    compile_ok(["gcc", "-m32", "-std=c99", *STRICT, INCLUDE, "-DOMNI_RX_SEGMENTS=16u", str(DRIVER), "-o",
+                str(tmp_path / "driver32s")])
 
 
 def arm_size(obj: Path) -> dict[str, int]:
@@ -134,3 +147,42 @@ def test_cortex_m4_object_and_its_size(tmp_path):
     player = tmp_path / "player.o"
     compile_ok([*ARM, INCLUDE, "-c", str(PLAYER), "-o", str(player)])
     assert 0 < arm_size(player)["text"] < sizes[BUFFER_ROWS]["text"]
+
+
+def firmware_table() -> dict[str, tuple[int, int, int]]:
+    """FIRMWARE.md's table of the receiver's sizes: build -> (M0 text, M4 text, bss)."""
+    text = (REPO / "firmware_protocol" / "FIRMWARE.md").read_text()
+    rows = re.findall(r"^\| ([^|]+) \| (\d+) B \| (\d+) B \| (\d+) B \|$", text, re.M)
+    return {name.strip(): (int(m0), int(m4), int(bss)) for name, m0, m4, bss in rows}
+
+
+SEGMENT_BUILDS = {  # FIRMWARE.md's rows and their options
+    "rows only (`OMNI_BUFFER_ROWS` = 256)": (),
+    "+ segments, 16 pieces x 3 wheels": ("-DOMNI_RX_SEGMENTS=16u", "-DOMNI_RX_SEG_WHEELS=3"),
+    "+ segments, 16 pieces x 4 wheels": ("-DOMNI_RX_SEGMENTS=16u", "-DOMNI_RX_SEG_WHEELS=4"),
+    "segments only: 16 pieces x 3 wheels, `OMNI_BUFFER_ROWS` = 2": ("-DOMNI_RX_SEGMENTS=16u", "-DOMNI_RX_SEG_WHEELS=3",
+                                                                     "-DOMNI_BUFFER_ROWS=2u"),
+}
+
+
+@needs("arm-none-eabi-gcc")
+def test_segments_flash_and_ram_on_cortex_m0_and_m4_as_documented(tmp_path):
+    documented = firmware_table()
+    measured = {}
+    for name, options in {**SEGMENT_BUILDS, "8 pieces": ("-DOMNI_RX_SEGMENTS=8u", "-DOMNI_RX_SEG_WHEELS=3")}.items():
+        sizes = []
+        for cpu in ("cortex-m0", "cortex-m4"):
+            obj = tmp_path / f"fw_{len(measured)}_{cpu}.o"
+            compile_ok([*ARM[:-3], f"-mcpu={cpu}", "-mthumb", "-Os", "-ffunction-sections", INCLUDE, *options,
+                        "-c", str(FIRMWARE), "-o", str(obj)])
+            nm = subprocess.run(["arm-none-eabi-nm", "-u", str(obj)], capture_output=True, text=True, check=True)
+            assert not re.findall(r"__aeabi_(d|f|l)\w*", nm.stdout), nm.stdout  # no float, no 64-bit helpers
+            sizes.append(arm_size(obj))
+        measured[name] = (sizes[0]["text"], sizes[1]["text"], sizes[1]["bss"])
+    print(measured)
+    for name in SEGMENT_BUILDS:
+        for got, doc in zip(measured[name], documented[name]):
+            assert abs(got - doc) <= 0.1 * doc, (name, measured[name], documented[name])
+    three, four = measured["+ segments, 16 pieces x 3 wheels"][2], measured["+ segments, 16 pieces x 4 wheels"][2]
+    assert three - measured["8 pieces"][2] == 3 * 8 * SEG_SLOT_BYTES  # the doc's bytes per piece slot
+    assert abs(four - three - (16 * SEG_SLOT_BYTES + SEG_WHEEL_BYTES)) <= 8  # and per wheel
