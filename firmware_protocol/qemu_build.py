@@ -75,7 +75,7 @@ def defines(cfg: EmulatorConfig) -> tuple[str, ...]:
     """The receiver's configuration as the ``-D`` options of main.c."""
     modes = {"live": "OMNI_MODE_LIVE", "buffered": "(OMNI_MODE_LIVE|OMNI_MODE_BUFFERED)",
              "segments": "(OMNI_MODE_LIVE|OMNI_MODE_BUFFERED|OMNI_MODE_SEGMENTS)"}[cfg.mode]
-    segments = ("-DOMNI_RX_SEGMENTS=16u",) if cfg.mode == "segments" else ()
+    segments = ("-DOMNI_RX_SEGMENTS=16u", f"-DOMNI_RX_SEG_WHEELS={cfg.wheels}u") if cfg.mode == "segments" else ()
     return segments + (f"-DOMNI_FW_WHEELS={cfg.wheels}u", f"-DOMNI_FW_RATE_MHZ={cfg.rate_mhz}uL",
             f"-DOMNI_FW_ACCEL_STEP_LSB={cfg.accel_step_lsb}u",
             f"-DOMNI_FW_SCALE={cfg.scale_radps_per_lsb!r}f", f"-DOMNI_FW_MODES={modes}",
