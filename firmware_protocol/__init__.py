@@ -21,9 +21,10 @@ from .errors import DecodeError, EncodeError, ProtocolError
 from .latch import AppliedSetpoint, CanLatch, LatchErrors
 from .receiver import Receiver, ReceiverConfig
 from .messages import (CanFeedback, CanSetpoint, CanStop, CanSync, ControlClear, ControlConfigA,
-                       ControlConfigB, ControlHold, ControlPlay, ControlSession, SerialControl, SerialFeedback,
+                       ControlConfigB, ControlHold, ControlPlay, ControlSegmentData, ControlSegmentEnd,
+                       ControlSegmentHead, ControlSession, SerialControl, SerialFeedback, SerialSegment,
                        SerialSetpoint, SerialStatus, SerialStop, StatusBuffer, StatusClock, StatusCounters,
-                       StatusEchoA, StatusEchoB, StatusFaults, StatusLink, StatusRows, StatusState)
+                       StatusEchoA, StatusEchoB, StatusFaults, StatusLink, StatusPieces, StatusRows, StatusState)
 from .serial import (SerialErrors, SerialFrameError, SerialStreamDecoder, decode_serial_frame,
                      encode_serial_buffer, encode_serial_feedback, encode_serial_frame,
                      encode_serial_multiplexed, encode_serial_setpoint, encode_serial_stop,
@@ -32,7 +33,8 @@ from .serial import (SerialErrors, SerialFrameError, SerialStreamDecoder, decode
 __all__ = [
     "AppliedSetpoint", "BUFFER_ROWS", "BusLoad", "CAN_FRAME_RECORD_SIZE", "CAN_MESSAGES", "CanFeedback",
     "CanLatch", "CanSetpoint", "CanStop", "CanSync", "CanTickFrames", "ConfigResult", "ControlClear",
-    "ControlConfigA", "ControlConfigB", "ControlHold", "ControlOp", "ControlPlay", "ControlSession",
+    "ControlConfigA", "ControlConfigB", "ControlHold", "ControlOp", "ControlPlay", "ControlSegmentData",
+    "ControlSegmentEnd", "ControlSegmentHead", "ControlSession", "SerialSegment", "StatusPieces",
     "DEFAULT_BASE_ID",
     "DEFAULT_CAN_BITRATE",
     "DEFAULT_SCALE_RADPS_PER_LSB", "DEFAULT_SERIAL_BAUD", "DecodeError", "EncodeError", "ErrorFlag", "Flag",

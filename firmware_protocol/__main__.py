@@ -6,7 +6,7 @@
     python -m firmware_protocol busload --segments TABLE.bin [--bitrate B] [--baud N] [--window-ms MS]
                                               the same for a table exported as bin-segments
     python -m firmware_protocol emulate (--can CHANNEL | --serial PATH [--baud N] | --pty PATH) --wheels N
-        [--rate HZ] [--accel-step LSB] [--mode live|buffered] [--log FILE.csv] [--duration S]
+        [--rate HZ] [--accel-step LSB] [--mode live|buffered|segments] [--log FILE.csv] [--duration S]
         [--scale S] [--clock-ppm P]           the C receiver as a firmware on this machine
     python -m firmware_protocol emulate --target lm3s6965evb (--pty PATH | --serial PATH) ...
                                               the same as ARM firmware under QEMU

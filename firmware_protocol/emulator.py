@@ -10,6 +10,8 @@ directly, and its exit status is the command's (0 after ``--duration``, 128 + th
 SIGINT/SIGTERM/SIGHUP/SIGQUIT, 1 on a link error).  Bad arguments, a missing port or CAN interface
 or no C compiler exit 2 here, before anything runs.  ``--pty PATH`` needs no other program: the
 emulator opens a pty itself, links PATH to the end the host opens, and removes PATH at the end.
+``--baud`` paces a serial link or pty (baud / 10 bytes a second each way); ``--mode segments``
+offers live, buffered and segments playback (the receiver built with 16-piece rings).
 """
 
 from __future__ import annotations

@@ -153,5 +153,5 @@ def summary(values: dict[str, int], log_rows: int, gaps: int, link: LinkStats) -
             f"link errors {v['rx_errors']}, hangups {link.hangups}, ")
     errors = ("crc", "missing", "bad_frame", "serial", "wrong_count", "rejected_rows", "overflow",
               "seq_gaps", "duplicates", "overwritten", "ignored", "holes", "underruns",
-              "config_errors")
+              "config_errors", "queued_pieces", "rejected_pieces", "broken_pieces", "skipped_pieces")
     return head + "errors: " + ", ".join(f"{name} {v[name]}" for name in errors)

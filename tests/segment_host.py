@@ -51,10 +51,10 @@ class HostRun:
 
 class SegmentHost:
     def __init__(self, path: str, stream: SegmentStream, wheels: int, accel_step: int, scale: float,
-                 lead_ticks: int = 200, session: int = 0x5E61) -> None:
+                 lead_ticks: int = 200, session: int = 0x5E61, rate_hz: float = RATE_HZ) -> None:
         self.port = serial.Serial(path, 115200, timeout=0, exclusive=True)
         self.stream, self.wheels, self.accel, self.scale = stream, wheels, accel_step, scale
-        self.lead, self.session = lead_ticks, session
+        self.lead, self.session, self.rate_hz = lead_ticks, session, rate_hz
         self.decoder = SerialStreamDecoder()
         self.play = 0                 # the firmware's play index (relative: seq0 = 0), last seen
         self.clock: tuple[float, int, int] | None = None  # (host time, tick, play) of the last CLOCK page
@@ -90,7 +90,7 @@ class SegmentHost:
     def handshake(self, timeout_s: float = 5.0) -> None:
         token = 0x21
         self.control(ControlSession(token, self.session))
-        self.control(ControlConfigA(token, self.wheels, Mode.SEGMENTS, round(RATE_HZ * 1000)))
+        self.control(ControlConfigA(token, self.wheels, Mode.SEGMENTS, round(self.rate_hz * 1000)))
         self.control(ControlConfigB(token, self.accel, self.scale))
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
@@ -108,7 +108,7 @@ class SegmentHost:
         if self.clock is None:
             return None
         t, _tick, play = self.clock
-        return t + (self.stream.rows - play) / RATE_HZ
+        return t + (self.stream.rows - play) / self.rate_hz
 
     def stream_table(self, hold_back: int | None = None, resend_after: int = 0,
                      stop_at: int | None = None, timeout_s: float = 60.0) -> HostRun:
@@ -143,8 +143,8 @@ class SegmentHost:
                 break
             end = self._end_time()
             played_out = self.play >= s.rows and not self.status & StatusFlag.PLAYING
-            if end_sent and (played_out or (end is not None and time.monotonic() >= end + 0.006
-                                            and self.play + 15 >= s.rows)):
+            near = self.play + max(2, round(0.012 * self.rate_hz)) >= s.rows  # within a STATUS period
+            if end_sent and (played_out or (end is not None and time.monotonic() >= end + 0.006 and near)):
                 break
             time.sleep(0.001)
         for k in range(3):
