@@ -189,46 +189,74 @@ def test_a_firmware_without_segments_refuses_the_mode_and_the_frames(drivers):
 # ---- hypothesis ---------------------------------------------------------------------------
 
 ACTIONS = st.lists(st.one_of(
+    st.tuples(st.just("refill"), st.integers(20, 300)),        # the pieces due, this far ahead
     st.tuples(st.just("pieces"), st.integers(1, 6)),           # the next pieces go out
     st.tuples(st.just("drop"), st.integers(1, 3)),             # the next pieces are lost
     st.tuples(st.just("resend"), st.integers(0, 40)),          # an earlier piece again
     st.tuples(st.just("fragment"), st.integers(0, 3)),         # CAN: a piece with a fragment lost
-    st.tuples(st.just("ticks"), st.integers(0, 60)),
+    st.tuples(st.just("ticks"), st.integers(0, 80)),
     st.tuples(st.just("control"), st.sampled_from(["play", "hold", "clear", "end", "config", "live"])),
     st.tuples(st.just("stop"), st.sampled_from([0, 1, 3])),
 ), min_size=1, max_size=50)
 
 
-def random_host(cfg, stream, actions, link):
-    rng = random.Random(len(actions))
-    events, sent = config(cfg, Mode.SEGMENTS, link) + ticks(1) + control(cfg, ControlClear(stream.seq0), link), 0
-    for kind, arg in actions:
-        if kind in ("pieces", "drop", "fragment"):
+class RandomHost:
+    """The events of a host that starts a segments session (a first fill of ``first`` pieces, PLAY)
+    and then does what ``actions`` say, keeping count of the ticks since PLAY for its refills."""
+
+    def __init__(self, cfg, stream, link: str) -> None:
+        self.cfg, self.stream, self.link = cfg, stream, link
+        self.events = config(cfg, Mode.SEGMENTS, link) + ticks(1) + control(cfg, ControlClear(stream.seq0), link)
+        self.sent, self.elapsed = 0, 0
+        self.rng = random.Random(stream.pieces)
+
+    def send_next(self, kind: str = "pieces", arg: int = 0) -> None:
+        if self.sent < self.stream.pieces:
+            frames = piece_events(self.stream, self.sent)
+            if kind == "fragment" and self.link == "can":
+                del frames[min(arg, len(frames) - 1)]
+            self.events += frames if kind != "drop" else []
+            self.sent += 1
+
+    def act(self, kind: str, arg) -> None:
+        s = self.stream
+        if kind == "refill":
+            while self.sent < s.pieces and s.ring_free[self.sent] <= self.elapsed and s.start[self.sent] < self.elapsed + arg:
+                self.send_next()
+        elif kind in ("pieces", "drop", "fragment"):
             for _ in range(arg if kind != "fragment" else 1):
-                if sent < stream.pieces:
-                    frames = piece_events(stream, sent)
-                    if kind == "fragment" and link == "can":
-                        del frames[min(arg, len(frames) - 1)]
-                    events += frames if kind != "drop" else []
-                    sent += 1
+                self.send_next(kind, arg)
         elif kind == "resend":
-            events += piece_events(stream, max(0, sent - 1 - arg % sent)) if sent else []
+            self.events += piece_events(s, max(0, self.sent - 1 - arg % self.sent)) if self.sent else []
         elif kind == "ticks":
-            events += ticks(arg)
+            self.events += ticks(arg)
+            self.elapsed += arg
         elif kind == "stop":
-            events += stop(cfg, arg, link)
+            self.events += stop(self.cfg, arg, self.link)
         elif arg == "end":
-            events += end_events(cfg, stream, stream.seq0 + rng.choice([stream.rows, 50, 0]))
+            self.events += end_events(self.cfg, s, s.seq0 + self.rng.choice([s.rows, 50, 0]))
         elif arg in ("config", "live"):
-            events += config(cfg, Mode.SEGMENTS if arg == "config" else Mode.LIVE, link,
-                             session=rng.randrange(1, 0x10000))
+            self.events += config(self.cfg, Mode.SEGMENTS if arg == "config" else Mode.LIVE, self.link,
+                                  session=self.rng.randrange(1, 0x10000))
         else:
-            events += control(cfg, {"play": PLAY, "hold": HOLD, "clear": ControlClear(stream.seq0)}[arg], link)
-    return events + ticks(5)
+            op = {"play": PLAY, "hold": HOLD, "clear": ControlClear(s.seq0)}[arg]
+            self.events += control(self.cfg, op, self.link)
+            if arg == "clear":
+                self.sent, self.elapsed = 0, 0
+
+
+def random_host(cfg, stream, actions, link, first: int = 12):
+    host = RandomHost(cfg, stream, link)
+    for _ in range(first):
+        host.send_next()
+    host.events += control(cfg, PLAY, link)
+    for kind, arg in actions:
+        host.act(kind, arg)
+    return host.events + ticks(5)
 
 
 @settings(deadline=None, max_examples=40, suppress_health_check=[HealthCheck.too_slow])
-@given(ACTIONS, st.sampled_from(["can", "serial"]), st.sampled_from([16, 4]))
-def test_random_segment_hosts_give_identical_traces(drivers, actions, link, ring):
+@given(ACTIONS, st.sampled_from(["can", "serial"]), st.sampled_from([16, 4]), st.integers(0, 16))
+def test_random_segment_hosts_give_identical_traces(drivers, actions, link, ring, first):
     _, stream = encoded("table2", link, 65500, ring)
-    check(drivers, CFG, random_host(CFG, stream, actions, link), pieces=ring)
+    check(drivers, CFG, random_host(CFG, stream, actions, link, first), pieces=ring)
