@@ -116,6 +116,9 @@ def test_the_case_study_on_4_wheels_at_1khz_over_115200_baud(tmp_path, pty_links
     rows_load = 18 * 10 * RATE_HZ / BAUD  # a 4-wheel serial SETPOINT is 18 bytes on the wire
     print(f"table3 omni4: {table.rows} rows, {fit.pieces} pieces, {seen.bytes_sent} bytes: link load "
           f"{100 * load:.2f} % of 115200 (as rows: {100 * rows_load:.0f} %)")
+    doc = (Path(__file__).resolve().parent.parent / "firmware_protocol" / "FIRMWARE.md").read_text()
+    assert f"{fit.pieces} pieces, {seen.bytes_sent} bytes on the wire" in doc  # the figures FIRMWARE.md gives
+    assert f"{100 * load:.1f} %" in doc and f"{100 * segment_load(pieces, RATE_HZ, BAUD).load:.1f} %" in doc
 
 
 def test_a_piece_held_back_is_a_hole_its_late_copy_fills(tmp_path, pty_links, reaper):
