@@ -1,7 +1,8 @@
 """A minimal segments host for the emulator tests (test equipment, not the streamer's player): over
 a real pty with pyserial, the protocol-3 handshake asking for SEGMENTS, CLEAR, the pieces within
 the lead, PLAY, refills as the firmware's CLOCK pages move its play index (and ``ring_free``
-allows), SEGMENT_END, STOP when the firmware's clock reaches the end (from the CLOCK pages' ticks),
+allows), SEGMENT_END, STOP once the firmware's pages show the end played (its play index at the end, PLAYING
+clear),
 with optional faults: a piece held back and resent later, a STOP mid-table."""
 
 from __future__ import annotations
@@ -143,8 +144,9 @@ class SegmentHost:
                 break
             end = self._end_time()
             played_out = self.play >= s.rows and not self.status & StatusFlag.PLAYING
-            near = self.play + max(2, round(0.012 * self.rate_hz)) >= s.rows  # within a STATUS period
-            if end_sent and (played_out or (end is not None and time.monotonic() >= end + 0.006 and near)):
+            # the end confirmed by the firmware (never a guess: a STOP early would cut the table);
+            # past the end its watchdog trips 20 ms after the last tick if the STOP is later than that
+            if end_sent and (played_out or (end is not None and time.monotonic() >= end + 0.5)):
                 break
             time.sleep(0.001)
         for k in range(3):

@@ -157,7 +157,7 @@ def test_a_piece_held_back_is_a_hole_its_late_copy_fills(tmp_path, pty_links, re
 
 
 def test_stop_mid_table_discards_the_rings(tmp_path, pty_links, reaper):
-    table, payload, fit, values = fitted("table2")
+    table, payload, fit, values = fitted("table3")  # 10.7 s: a STOP at 0.3 s is mid-table, whatever the stalls
     enc = encode_segments(fit.wheels, "serial")
     run = start_emulator(reaper, tmp_path, pty_links)
     host = SegmentHost(pty_links[1][1], enc, 4, ACCEL, SCALE)
