@@ -31,10 +31,11 @@ if TYPE_CHECKING:
     from .latch import AppliedSetpoint, CanLatch, LatchErrors
     from .receiver import Receiver, ReceiverConfig
     from .messages import (CanFeedback, CanSetpoint, CanStop, CanSync, ControlClear, ControlConfigA,
-                           ControlConfigB, ControlHold, ControlPlay, ControlSession, SerialControl,
-                           SerialFeedback, SerialSetpoint, SerialStatus, SerialStop, StatusBuffer,
-                           StatusClock, StatusCounters, StatusEchoA, StatusEchoB, StatusFaults,
-                           StatusLink, StatusRows, StatusState)
+                           ControlConfigB, ControlHold, ControlPlay, ControlSegmentData,
+                           ControlSegmentEnd, ControlSegmentHead, ControlSession, SerialControl,
+                           SerialFeedback, SerialSegment, SerialSetpoint, SerialStatus, SerialStop,
+                           StatusBuffer, StatusClock, StatusCounters, StatusEchoA, StatusEchoB,
+                           StatusFaults, StatusLink, StatusPieces, StatusRows, StatusState)
     from .serial import (SerialErrors, SerialFrameError, SerialStreamDecoder, decode_serial_frame,
                          encode_serial_buffer, encode_serial_feedback, encode_serial_frame,
                          encode_serial_multiplexed, encode_serial_setpoint, encode_serial_stop,
@@ -58,10 +59,12 @@ _EXPORTS: dict[str, tuple[str, ...]] = {
     "latch": ("AppliedSetpoint", "CanLatch", "LatchErrors"),
     "receiver": ("Receiver", "ReceiverConfig"),
     "messages": ("CanFeedback", "CanSetpoint", "CanStop", "CanSync", "ControlClear",
-                 "ControlConfigA", "ControlConfigB", "ControlHold", "ControlPlay", "ControlSession",
-                 "SerialControl", "SerialFeedback", "SerialSetpoint", "SerialStatus", "SerialStop",
-                 "StatusBuffer", "StatusClock", "StatusCounters", "StatusEchoA", "StatusEchoB",
-                 "StatusFaults", "StatusLink", "StatusRows", "StatusState"),
+                 "ControlConfigA", "ControlConfigB", "ControlHold", "ControlPlay",
+                 "ControlSegmentData", "ControlSegmentEnd", "ControlSegmentHead", "ControlSession",
+                 "SerialControl", "SerialFeedback", "SerialSegment", "SerialSetpoint", "SerialStatus",
+                 "SerialStop", "StatusBuffer", "StatusClock", "StatusCounters", "StatusEchoA",
+                 "StatusEchoB", "StatusFaults", "StatusLink", "StatusPieces", "StatusRows",
+                 "StatusState"),
     "serial": ("SerialErrors", "SerialFrameError", "SerialStreamDecoder", "decode_serial_frame",
                "encode_serial_buffer", "encode_serial_feedback", "encode_serial_frame",
                "encode_serial_multiplexed", "encode_serial_setpoint", "encode_serial_stop",

@@ -8,8 +8,6 @@ import argparse
 from pathlib import Path
 
 from ..errors import InputError
-from ..feedback.figure import render_feedback
-from ..feedback.logdata import load_feedback_log
 from ..fileio import check_input, check_output
 from ..mission import load_mission
 from ..table import SetpointTable
@@ -91,6 +89,8 @@ def run_feedback(args: argparse.Namespace) -> int:
     check_output(args.output, inputs=[args.feedback])
     check_png_name(args.output)
     check_input(args.feedback, "feedback log")
+    from ..feedback.figure import render_feedback  # matplotlib: only when a figure is drawn
+    from ..feedback.logdata import load_feedback_log
     data = load_feedback_log(args.feedback)
     print(f"wrote {render_feedback(data, args.output)}")
     return 0
