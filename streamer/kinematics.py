@@ -1,7 +1,7 @@
 """Body twist <-> wheel speeds for omni and mecanum bases (layouts: streamer/MISSION.md, [robot]).
 
-The matrices are built once per robot and applied to a whole table in one
-numpy operation.  Wheel speeds here are rad/s *at the wheel*, before
+Each robot kind gives its inverse matrix (:mod:`streamer.robots`); it is built once per
+robot and applied to a whole table in one numpy operation.  Wheel speeds here are rad/s *at the wheel*, before
 ``directions`` and ``gear_ratio``; those two are applied only when converting
 to controller units (:func:`controller_radps`).
 
@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .mission import RobotConfig
+from .robots import RobotConfig, mecanum, omni, robot_kind
 
 
 
@@ -56,32 +56,23 @@ class Kinematics:
 
         Raises ValueError if the layout is degenerate (e.g. all wheels parallel).
         """
-        phi = np.asarray(wheel_angles_rad, dtype=np.float64)
-        rows = np.column_stack([np.sin(phi), -np.cos(phi), np.full_like(phi, -base_radius_m)])
-        return cls.from_matrix(kind, rows / wheel_radius_m)
+        return cls.from_matrix(kind, omni.inverse_rows(wheel_angles_rad, base_radius_m,
+                                                       wheel_radius_m))
 
     @classmethod
     def mecanum(cls, half_length_m: float, half_width_m: float,
                 wheel_radius_m: float) -> "Kinematics":
         """Mecanum base, wheel order FL, FR, RL, RR; lengths in m."""
-        k = half_length_m + half_width_m
-        rows = np.array([[1.0, -1.0, -k], [1.0, 1.0, k], [1.0, 1.0, -k], [1.0, -1.0, k]])
-        return cls.from_matrix("mecanum", rows / wheel_radius_m)
+        return cls.from_matrix("mecanum", mecanum.inverse_rows(half_length_m, half_width_m,
+                                                               wheel_radius_m))
 
     @classmethod
     def from_robot(cls, robot: RobotConfig) -> "Kinematics":
-        """The kinematics of a mission's ``[robot]`` (angles already resolved by the parser).
+        """The kinematics of a mission's ``[robot]`` (its kind's matrix, :mod:`streamer.robots`).
 
         Raises ValueError for an unknown kind or a degenerate layout.
         """
-        if robot.kind == "mecanum":
-            assert robot.half_length_m is not None and robot.half_width_m is not None
-            return cls.mecanum(robot.half_length_m, robot.half_width_m, robot.wheel_radius_m)
-        if robot.kind in ("omni3", "omni4", "omni"):
-            assert robot.base_radius_m is not None
-            return cls.omni(robot.wheel_angles_rad, robot.base_radius_m, robot.wheel_radius_m,
-                            kind=robot.kind)
-        raise ValueError(f"unknown robot kind {robot.kind!r}")
+        return cls.from_matrix(robot.kind, robot_kind(robot.kind).inverse_matrix(robot))
 
     @property
     def n_wheels(self) -> int:

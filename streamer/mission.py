@@ -7,6 +7,7 @@ fix; unknown keys are errors so that a typo never becomes a silent default.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import math
 import sys
@@ -23,12 +24,12 @@ from firmware_protocol import MAX_BASE_ID
 from .errors import MissionError
 from .fileio import check_input
 from .mission_checks import check_mission
+from .robots import ROBOTS, RobotConfig
 from .protocolconf import PROTOCOLS, CanopenConfig, OdriveConfig, VescConfig
 from .tomltable import TomlTable
 
 LENGTH_UNITS_M = {"m": 1.0, "cm": 0.01, "mm": 0.001}
 ANGLE_UNITS_RAD = {"rad": 1.0, "deg": math.pi / 180.0}
-ROBOT_KINDS = ("omni3", "omni4", "mecanum", "omni")
 POSTURE_METHODS = ("paper", "cycloidal", "quintic")  # the posture laws of streamer.planner.posture
 MAX_RATE_HZ = 20_000.0
 # Below 1 Hz a table row is more than a second from the next: no longer a trajectory.
@@ -40,10 +41,8 @@ MAX_SPEED_MPS = 1e3        # 3600 km/h along the path
 MAX_ANGLE_RAD = 1e6        # headings and postures (~160 000 turns)
 MAX_OMEGA_RADPS = 1e4      # ~1600 turns per second
 MAX_D = 1e3                # control points 1000 chords away from the waypoint
-MAX_WHEEL_ANGLE_DEG = 3600.0  # wheel_offset / wheel_angles: ten turns either way
 MAX_MISSION_BYTES = 16 * 2**20  # ~100 000 waypoints; a larger file is not a mission
 DEFAULT_D = 1.0 / 3.0
-DEFAULT_WHEEL_OFFSET_DEG = {"omni3": 90.0, "omni4": 45.0, "omni": 0.0}
 
 
 @dataclass(frozen=True)
@@ -66,26 +65,6 @@ class PathConfig:
     d2: float = DEFAULT_D
     posture: str = "paper"
     scale_time: bool = False
-
-
-@dataclass(frozen=True)
-class RobotConfig:
-    """Robot geometry and limits; angles in rad, lengths in m, speeds at the wheel."""
-
-    kind: str
-    wheel_radius_m: float
-    max_wheel_speed_radps: float
-    max_wheel_accel_radps2: float
-    base_radius_m: float | None = None
-    wheel_angles_rad: tuple[float, ...] = ()  # resolved for omni kinds
-    half_length_m: float | None = None
-    half_width_m: float | None = None
-    gear_ratio: float = 1.0
-    directions: tuple[int, ...] = ()  # resolved: one +1/-1 per wheel
-
-    @property
-    def n_wheels(self) -> int:
-        return 4 if self.kind == "mecanum" else len(self.wheel_angles_rad)
 
 
 @dataclass(frozen=True)
@@ -190,29 +169,6 @@ def _check_segments(source: str, points: list[Waypoint]) -> None:
                 fix="give one of the two waypoints a speed > 0 (or insert a waypoint between them)")
 
 
-def _resolve_angles(robot: TomlTable, kind: str) -> tuple[float, ...]:
-    if kind == "mecanum":
-        return ()
-    if kind == "omni":
-        raw = robot.raw("wheel_angles", required=True)
-        if not isinstance(raw, list) or len(raw) < 3:
-            raise robot.error("wheel_angles", "must list at least three wheel angles in deg",
-                              fix="write wheel_angles = [90, 210, 330]")
-        for j in range(len(raw)):
-            if isinstance(raw[j], bool) or not isinstance(raw[j], (int, float)) or not math.isfinite(raw[j]):
-                raise robot.error("wheel_angles", f"item {j} ({raw[j]!r}) is not a finite number",
-                                  fix="write angles in deg as numbers")
-            if abs(raw[j]) > MAX_WHEEL_ANGLE_DEG:
-                raise robot.error("wheel_angles", f"item {j} ({raw[j]:g} deg) is out of range: "
-                                  f"it must be within +-{MAX_WHEEL_ANGLE_DEG:g} deg",
-                                  fix="write the angles in deg, e.g. [90, 210, 330]")
-        return tuple(math.radians(a) for a in raw)
-    n = 3 if kind == "omni3" else 4
-    offset = robot.number("wheel_offset", DEFAULT_WHEEL_OFFSET_DEG[kind], unit="deg",
-                          max_abs=MAX_WHEEL_ANGLE_DEG)
-    return tuple(math.radians(offset) + 2.0 * math.pi * i / n for i in range(n))
-
-
 def _resolve_directions(robot: TomlTable, n: int) -> tuple[int, ...]:
     raw = robot.raw("directions", [1] * n)
     if (not isinstance(raw, list) or len(raw) != n
@@ -227,22 +183,17 @@ def _parse_robot(root: TomlTable) -> RobotConfig:
     if not root.has("robot"):
         raise MissionError("is missing", source=root.source, field="robot",
                            fix='add a [robot] table with kind, wheel_radius, max_wheel_speed, max_wheel_accel')
-    kind = robot.choice("kind", ROBOT_KINDS, "", required=True)
-    omni = kind != "mecanum"
-    angles = _resolve_angles(robot, kind)
-    n = 4 if kind == "mecanum" else len(angles)
+    kind = ROBOTS[robot.choice("kind", ROBOTS, "", required=True)]
+    geometry = kind.parse(robot)
     cfg = RobotConfig(
-        kind=kind,
+        kind=kind.name,
         wheel_radius_m=robot.number("wheel_radius", required=True, positive=True, unit="m"),
         max_wheel_speed_radps=robot.number("max_wheel_speed", required=True, positive=True, unit="rad/s"),
         max_wheel_accel_radps2=robot.number("max_wheel_accel", required=True, positive=True, unit="rad/s^2"),
-        base_radius_m=robot.number("base_radius", required=omni, positive=True, unit="m") if omni else None,
-        wheel_angles_rad=angles,
-        half_length_m=None if omni else robot.number("half_length", required=True, positive=True, unit="m"),
-        half_width_m=None if omni else robot.number("half_width", required=True, positive=True, unit="m"),
         gear_ratio=robot.number("gear_ratio", 1.0, positive=True),
-        directions=_resolve_directions(robot, n),
+        **geometry,
     )
+    cfg = dataclasses.replace(cfg, directions=_resolve_directions(robot, cfg.n_wheels))
     robot.finish()
     return cfg
 

@@ -14,20 +14,11 @@ that does not match the wheels fails before the first frame, not at stream time:
   as a rank-deficient wheel layout);
 * the gear ratio is that of a gearbox (1e-3 .. 1e4) and the payload scale one a controller
   can use (1e-6 .. 10 rad/s per LSB): beyond them every setpoint rounds to 0 or overflows;
-* an ``omni`` layout's ``wheel_angles`` are well conditioned: the condition number of its inverse
-  kinematics (rotation taken at the rim, R x omega, so that it depends on the angles alone) is at
-  most ``MAX_LAYOUT_CONDITION`` (10).  A wheel-speed error (int16 rounding, a slipping wheel)
-  reaches the body's velocity amplified by up to that number: three or four wheels evenly spread
-  give 1.41, a T of three wheels (0, 90, 180) 2.41; ``[0, 180, 0.001]`` gives 1.6e5 and its
-  table, within every wheel limit, would put the base metres off its path.
 """
 
 from __future__ import annotations
 
 from typing import Any
-
-import math
-from typing import Sequence
 
 import firmware_protocol as fp
 
@@ -41,48 +32,6 @@ ROBOT_SIZES = {"wheel_radius": "wheel_radius_m", "base_radius": "base_radius_m",
                "half_length": "half_length_m", "half_width": "half_width_m"}
 # [stream.<protocol>] key listing one id per wheel
 ID_KEYS = {"odrive": "node_ids", "vesc": "controller_ids", "canopen": "node_ids"}
-MAX_LAYOUT_CONDITION = 10.0
-
-
-def layout_condition(wheel_angles_rad: Sequence[float]) -> float:
-    """The condition number of an omni layout's inverse kinematics, rows (sin phi, -cos phi, -1)
-    (rotation at the rim); ``inf`` for a layout that cannot drive every body twist.
-
-    In plain floats, no LAPACK: the extreme eigenvalues of the 3 x 3 Gram matrix in closed form
-    (the same answer on every machine, to rounding)."""
-    rows = [(math.sin(a), -math.cos(a), -1.0) for a in wheel_angles_rad]
-    g = [[math.fsum(r[i] * r[j] for r in rows) for j in range(3)] for i in range(3)]
-    lo, hi = _symmetric3_extremes(g)
-    return math.inf if lo <= hi * 1e-14 else math.sqrt(hi / lo)
-
-
-def _symmetric3_extremes(a: list[list[float]]) -> tuple[float, float]:
-    """(smallest, largest) eigenvalue of a symmetric 3 x 3 matrix (trigonometric method)."""
-    off = a[0][1] ** 2 + a[0][2] ** 2 + a[1][2] ** 2
-    q = (a[0][0] + a[1][1] + a[2][2]) / 3.0
-    p = math.sqrt(((a[0][0] - q) ** 2 + (a[1][1] - q) ** 2 + (a[2][2] - q) ** 2 + 2.0 * off) / 6.0)
-    if p == 0.0:
-        return q, q
-    b = [[(a[i][j] - (q if i == j else 0.0)) / p for j in range(3)] for i in range(3)]
-    det = (b[0][0] * (b[1][1] * b[2][2] - b[1][2] * b[2][1])
-           - b[0][1] * (b[1][0] * b[2][2] - b[1][2] * b[2][0])
-           + b[0][2] * (b[1][0] * b[2][1] - b[1][1] * b[2][0]))
-    phi = math.acos(min(1.0, max(-1.0, det / 2.0))) / 3.0
-    return q + 2.0 * p * math.cos(phi + 2.0 * math.pi / 3.0), q + 2.0 * p * math.cos(phi)
-
-
-def check_layout(wheel_angles_rad: Sequence[float], *, source: str, field: str) -> None:
-    """Raises :class:`MissionError` for an omni layout whose condition number is above the bound."""
-    cond = layout_condition(wheel_angles_rad)
-    if cond <= MAX_LAYOUT_CONDITION:
-        return
-    what = ("is singular: these wheels cannot drive every body twist (x, y and rotation)"
-            if math.isinf(cond) else
-            f"is near-singular: its inverse kinematics has condition number {cond:.3g} (at most "
-            f"{MAX_LAYOUT_CONDITION:g}): an error in the wheel speeds (rounding, slip) reaches the "
-            f"base's velocity amplified up to {cond:.3g} times")
-    raise MissionError(f"the wheel layout {what}", source=source, field=field,
-                       fix="spread the wheels around the base, e.g. wheel_angles = [90, 210, 330]")
 
 
 def check_mission(mission: Any) -> None:
@@ -121,8 +70,6 @@ def check_mission(mission: Any) -> None:
             raise MissionError(f"lists {len(ids)} ids for the {n} wheels of this robot",
                                source=source, field=f"stream.{name}.{key}",
                                fix=f"give one id per wheel in wheel order, e.g. {key} = {example}")
-    if mission.robot.kind == "omni":
-        check_layout(mission.robot.wheel_angles_rad, source=source, field="robot.wheel_angles")
     check_stream_rate(stream.protocol, stream.rate_hz, source=source, field="stream.rate_hz")
 
 

@@ -16,13 +16,12 @@ from firmware_protocol import MAX_BASE_ID
 
 from .errors import TableError
 from .kinematics import Kinematics
-from .mission import MAX_RATE_HZ, MIN_RATE_HZ, ROBOT_KINDS, RobotConfig, StreamConfig
-from .mission_checks import (GEAR_RATIO_RANGE, MAX_LAYOUT_CONDITION, ROBOT_SIZE_RANGE_M,
-                             SCALE_RANGE_RADPS_PER_LSB, layout_condition)
+from .mission import MAX_RATE_HZ, MIN_RATE_HZ, RobotConfig, StreamConfig
+from .mission_checks import GEAR_RATIO_RANGE, ROBOT_SIZE_RANGE_M, SCALE_RANGE_RADPS_PER_LSB
+from .robots import ROBOTS
 from .protocolconf import PROTOCOLS
 
 FIX = "regenerate it with `omnistream plan MISSION.toml -o TABLE.npz`"
-WHEELS_OF_KIND = {"omni3": 3, "omni4": 4, "mecanum": 0}
 
 
 def _bad(source: str, field: str, message: str) -> TableError:
@@ -34,17 +33,16 @@ def _in_range(value: Any, lo: float, hi: float) -> bool:
 
 
 def check_robot(robot: RobotConfig, source: str) -> None:
-    """The robot of a table: a kind, positive limits, sizes of a robot, one direction per wheel,
-    a wheel layout that can drive x, y and rotation."""
-    if robot.kind not in ROBOT_KINDS:
-        raise _bad(source, "robot.kind", f"is {robot.kind!r}, not one of {', '.join(ROBOT_KINDS)}")
+    """The robot of a table: a kind, positive limits, sizes of a robot, the kind's geometry, one
+    direction per wheel, a wheel layout that can drive x, y and rotation."""
+    if robot.kind not in ROBOTS:
+        raise _bad(source, "robot.kind", f"is {robot.kind!r}, not one of {', '.join(ROBOTS)}")
+    kind = ROBOTS[robot.kind]
     for name in ("max_wheel_speed_radps", "max_wheel_accel_radps2"):
         if not _in_range(getattr(robot, name), 1e-300, math.inf):
             raise _bad(source, f"robot.{name}", f"must be a finite number > 0, not "
                        f"{getattr(robot, name)!r}")
-    sizes = ["wheel_radius_m"] + (["half_length_m", "half_width_m"] if robot.kind == "mecanum"
-                                  else ["base_radius_m"])
-    for name in sizes:
+    for name in ("wheel_radius_m", *kind.sizes):
         if not _in_range(getattr(robot, name), *ROBOT_SIZE_RANGE_M):
             lo, hi = ROBOT_SIZE_RANGE_M
             raise _bad(source, f"robot.{name}", f"is {getattr(robot, name)!r}, not a size of a "
@@ -52,12 +50,8 @@ def check_robot(robot: RobotConfig, source: str) -> None:
     if not _in_range(robot.gear_ratio, *GEAR_RATIO_RANGE):
         raise _bad(source, "robot.gear_ratio", f"is {robot.gear_ratio!r}, not in "
                    f"{GEAR_RATIO_RANGE[0]:g}..{GEAR_RATIO_RANGE[1]:g}")
-    want = WHEELS_OF_KIND.get(robot.kind)
-    angles = robot.wheel_angles_rad
-    if (want is not None and len(angles) != want) or (want is None and len(angles) < 3) \
-            or not all(math.isfinite(a) for a in angles):
-        raise _bad(source, "robot.wheel_angles_rad", f"has {len(angles)} angle(s) for a "
-                   f"{robot.kind} robot")
+    if (wrong := kind.check(robot)) is not None:
+        raise _bad(source, f"robot.{wrong[0]}", wrong[1])
     if len(robot.directions) != robot.n_wheels or any(d not in (1, -1) for d in robot.directions):
         raise _bad(source, "robot.directions", f"must be {robot.n_wheels} items of 1 or -1, not "
                    f"{list(robot.directions)}")
@@ -65,9 +59,6 @@ def check_robot(robot: RobotConfig, source: str) -> None:
         Kinematics.from_robot(robot)
     except ValueError as err:
         raise _bad(source, "robot.wheel_angles_rad", str(err)) from None
-    if robot.kind == "omni" and layout_condition(angles) > MAX_LAYOUT_CONDITION:
-        raise _bad(source, "robot.wheel_angles_rad", f"is a near-singular wheel layout (condition "
-                   f"number {layout_condition(angles):.3g}, at most {MAX_LAYOUT_CONDITION:g})")
 
 
 def check_stream(stream: StreamConfig, source: str) -> None:

@@ -4,11 +4,10 @@ from __future__ import annotations
 
 import argparse
 
-import numpy as np
-
-from ..limits import check_limits
 from firmware_protocol import INT16_MAX
 
+from ..limits import check_limits
+from ..robots import ROBOTS
 from ..table import SetpointTable
 from ..tablefile import TABLE_FORMAT_VERSION
 from .common import limit_lines
@@ -26,9 +25,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def robot_line(table: SetpointTable) -> str:
     """The robot geometry in one line (m, deg)."""
     r = table.robot
-    geometry = (f"half_length {r.half_length_m:g} m, half_width {r.half_width_m:g} m"
-                if r.kind == "mecanum" else f"base_radius {r.base_radius_m:g} m, wheel angles "
-                + "/".join(f"{np.degrees(a):g}" for a in r.wheel_angles_rad) + " deg")
+    geometry = ROBOTS[r.kind].describe(r)
     return (f"{r.kind}, {table.n_wheels} wheels, wheel_radius {r.wheel_radius_m:g} m, {geometry}, "
             f"gear_ratio {r.gear_ratio:g}, directions {list(r.directions)}")
 
