@@ -23,7 +23,10 @@ class Playing(Protocol):
     """What the watcher reads: the result a streamer fills while it runs (the live loop's rows
     sent, the buffered sender's row played per period), else None."""
 
-    live: StreamResult | None
+    @property
+    def live(self) -> StreamResult | None: ...
+
+
 PROGRESS_EVERY_S = 0.25
 
 
@@ -42,6 +45,12 @@ class ProgressWatcher:
     def start(self) -> "ProgressWatcher":
         self._thread.start()
         return self
+
+    def __enter__(self) -> "ProgressWatcher":
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
 
     def follow(self, streamer: Playing) -> None:
         """Watch ``streamer`` from now on (buffered playback, once the handshake chose it)."""

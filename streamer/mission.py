@@ -13,6 +13,7 @@ import math
 import sys
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any, Mapping
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -24,8 +25,8 @@ from firmware_protocol import MAX_BASE_ID
 from .errors import MissionError
 from .fileio import check_input
 from .mission_checks import check_mission
+from .protocolconf import PROTOCOLS, protocol_config
 from .robots import ROBOTS, RobotConfig
-from .protocolconf import PROTOCOLS, CanopenConfig, OdriveConfig, VescConfig
 from .tomltable import TomlTable
 
 LENGTH_UNITS_M = {"m": 1.0, "cm": 0.01, "mm": 0.001}
@@ -69,13 +70,22 @@ class PathConfig:
 
 @dataclass(frozen=True)
 class StreamConfig:
+    """``[stream]``, with the config of the chosen protocol's ``[stream.<protocol>]`` table
+    (its registry entry's config class; None: the protocol has none, or its defaults apply)."""
+
     rate_hz: float = 1000.0
     protocol: str = "native"
     base_id: int = 0x100
     scale_radps_per_lsb: float = 0.01
-    odrive: OdriveConfig = OdriveConfig()
-    vesc: VescConfig = VescConfig()
-    canopen: CanopenConfig = CanopenConfig()
+    config: Any = None
+
+    def with_protocol(self, protocol: str, tables: Mapping[str, Any] | None = None) -> "StreamConfig":
+        """These settings for ``protocol``: its config from ``tables`` (the mission's parsed
+        ``[stream.<name>]`` tables), this one's if it is already that protocol's, else its
+        defaults.  Raises :class:`InputError` for an unknown protocol."""
+        config = (tables or {}).get(protocol, self.config if protocol == self.protocol else None)
+        return dataclasses.replace(self, protocol=protocol,
+                                   config=protocol_config(protocol, config))
 
 
 @dataclass(frozen=True)
@@ -86,6 +96,7 @@ class Mission:
     robot: RobotConfig
     stream: StreamConfig
     waypoints: tuple[Waypoint, ...]
+    protocols: Mapping[str, Any] = dataclasses.field(default_factory=dict)  # [stream.<name>] given
 
     def segment_d(self, i: int) -> tuple[float, float]:
         """Scale factors (D1, D2) of segment i (waypoint i -> i+1)."""
@@ -198,7 +209,9 @@ def _parse_robot(root: TomlTable) -> RobotConfig:
     return cfg
 
 
-def _parse_stream(root: TomlTable) -> StreamConfig:
+def _parse_stream(root: TomlTable) -> tuple[StreamConfig, dict[str, Any]]:
+    """``[stream]`` and the config of each ``[stream.<name>]`` table given (every one is
+    checked, the chosen protocol's is kept in the StreamConfig)."""
     s = root.sub("stream")
     rate = s.number("rate_hz", 1000.0, unit="Hz")
     if not MIN_RATE_HZ <= rate <= MAX_RATE_HZ:
@@ -210,11 +223,12 @@ def _parse_stream(root: TomlTable) -> StreamConfig:
         protocol=s.choice("protocol", PROTOCOLS, "native"),
         base_id=s.integer("base_id", 0x100, lo=0, hi=MAX_BASE_ID),
         scale_radps_per_lsb=s.number("scale", 0.01, positive=True, unit="rad/s per LSB"),
-        **{name: entry.parse(s.sub(name)) for name, entry in PROTOCOLS.items()
-           if entry.parse is not None},
     )
+    with_table = [name for name, entry in PROTOCOLS.items() if entry.parse is not None]
+    s.used.update(with_table)  # known keys, read below only when given (a module each)
+    tables = {name: PROTOCOLS[name].parse_table(s.sub(name)) for name in with_table if s.has(name)}
     s.finish()
-    return cfg
+    return cfg.with_protocol(cfg.protocol, tables), tables
 
 
 def parse_mission(data: bytes, source: str = "<mission>") -> Mission:
@@ -237,13 +251,16 @@ def parse_mission(data: bytes, source: str = "<mission>") -> Mission:
                            fix="write the values as numbers, strings and flat lists") from None
     root = TomlTable(source, "", doc)
     m_per, rad_per = _parse_units(root)
+    path, robot = _parse_path(root), _parse_robot(root)
+    stream, protocols = _parse_stream(root)
     mission = Mission(
         source=source,
         sha256=hashlib.sha256(data).hexdigest(),
-        path=_parse_path(root),
-        robot=_parse_robot(root),
-        stream=_parse_stream(root),
+        path=path,
+        robot=robot,
+        stream=stream,
         waypoints=_parse_waypoints(root, m_per, rad_per),
+        protocols=protocols,
     )
     root.finish()
     check_mission(mission)

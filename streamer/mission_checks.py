@@ -5,8 +5,8 @@ A mission that names a protocol is checked against it at load time (``plan``,
 that does not match the wheels fails before the first frame, not at stream time:
 
 * the native protocol carries 1..8 wheels;
-* ``[stream.odrive] node_ids``, ``[stream.vesc] controller_ids`` and
-  ``[stream.canopen] node_ids``, when given, list one id per wheel;
+* the id list of each ``[stream.<name>]`` table given (its registry entry's ``ids_key``:
+  ``[stream.odrive] node_ids``, ``[stream.vesc] controller_ids``, ...) has one id per wheel;
 * a native stream must feed the receiver's watchdog: its period must be at most
   half of ``WATCHDOG_MS``, so the rate is at least 2000 / WATCHDOG_MS Hz (100 Hz);
 * the robot's sizes are those of a robot: 0.1 mm .. 1 km (a wheel radius of 1e-300 m
@@ -23,6 +23,7 @@ from typing import Any
 import firmware_protocol as fp
 
 from .errors import MissionError
+from .protocolconf import PROTOCOLS, ProtocolEntry, protocol_entry
 
 MIN_NATIVE_RATE_HZ = 2000.0 / fp.WATCHDOG_MS
 ROBOT_SIZE_RANGE_M = (1e-4, 1e3)
@@ -30,8 +31,6 @@ GEAR_RATIO_RANGE = (1e-3, 1e4)
 SCALE_RANGE_RADPS_PER_LSB = (1e-6, 10.0)
 ROBOT_SIZES = {"wheel_radius": "wheel_radius_m", "base_radius": "base_radius_m",
                "half_length": "half_length_m", "half_width": "half_width_m"}
-# [stream.<protocol>] key listing one id per wheel
-ID_KEYS = {"odrive": "node_ids", "vesc": "controller_ids", "canopen": "node_ids"}
 
 
 def check_mission(mission: Any) -> None:
@@ -57,26 +56,33 @@ def check_mission(mission: Any) -> None:
                            f"be in {lo:g}..{hi:g} (at the extremes every setpoint overflows int16 "
                            "or rounds to 0)", source=source, field="stream.scale",
                            fix="use the controller's unit, e.g. scale = 0.01")
-    if stream.protocol == "native" and not 1 <= n <= fp.MAX_WHEELS:
-        raise MissionError(f"is native, which carries 1..{fp.MAX_WHEELS} wheels; this "
+    if PROTOCOLS[stream.protocol].native_receiver and not 1 <= n <= fp.MAX_WHEELS:
+        controllers = [f'"{name}"' for name, e in PROTOCOLS.items() if not e.native_receiver]
+        raise MissionError(f"is {stream.protocol}, which carries 1..{fp.MAX_WHEELS} wheels; this "
                            f"{mission.robot.kind} robot has {n}", source=source,
                            field="stream.protocol",
-                           fix='use a controller protocol (protocol = "odrive", "vesc" or '
-                               f'"canopen") or at most {fp.MAX_WHEELS} wheels')
-    for name, key in ID_KEYS.items():
-        ids = tuple(getattr(getattr(stream, name), key))
-        if ids and len(ids) != n:
-            example = list(range(1, n + 1) if name == "canopen" else range(n))
-            raise MissionError(f"lists {len(ids)} ids for the {n} wheels of this robot",
-                               source=source, field=f"stream.{name}.{key}",
-                               fix=f"give one id per wheel in wheel order, e.g. {key} = {example}")
+                           fix=f"use a controller protocol (protocol = {', '.join(controllers[:-1])} "
+                               f"or {controllers[-1]}) or at most {fp.MAX_WHEELS} wheels")
+    for name, config in mission.protocols.items():
+        _check_ids(PROTOCOLS[name], config, n, source)
     check_stream_rate(stream.protocol, stream.rate_hz, source=source, field="stream.rate_hz")
+
+
+def _check_ids(entry: ProtocolEntry, config: Any, n: int, source: str) -> None:
+    """The protocol's id list (its entry's ``ids_key``), when given, has one id per wheel."""
+    key = entry.ids_key
+    ids = tuple(getattr(config, key)) if key is not None else ()
+    if ids and len(ids) != n:
+        example = list(range(entry.first_id, entry.first_id + n))
+        raise MissionError(f"lists {len(ids)} ids for the {n} wheels of this robot",
+                           source=source, field=f"stream.{entry.name}.{key}",
+                           fix=f"give one id per wheel in wheel order, e.g. {key} = {example}")
 
 
 def check_stream_rate(protocol: str, rate_hz: float, *, source: str, field: str) -> None:
     """Raises :class:`MissionError` if a ``protocol`` stream at ``rate_hz`` cannot feed the
     native watchdog (``field`` is the key or option that set the rate)."""
-    if protocol == "native" and rate_hz < MIN_NATIVE_RATE_HZ:
+    if protocol_entry(protocol).native_receiver and rate_hz < MIN_NATIVE_RATE_HZ:
         raise MissionError(
             f"{rate_hz:g} Hz is too slow for the native protocol: its receiver's watchdog "
             f"trips after {fp.WATCHDOG_MS} ms without a tick, so the rate must be at least "

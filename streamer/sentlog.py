@@ -22,10 +22,10 @@ import struct
 import threading
 import time
 from pathlib import Path
-from typing import Any, Iterable, Sequence
+from typing import Any, Iterable, Protocol, Sequence
 
 from .errors import InputError
-from .loop import Streamer
+from .loop import PhaseRecord
 
 FLUSH_EVERY_S = 0.05
 CHUNK_TICKS = 64  # ticks converted per step; the GIL is free between steps
@@ -94,6 +94,14 @@ def frame_messages(frames: Iterable[Any], timestamp_s: float, channel: Any = Non
     return out
 
 
+class Sending(Protocol):
+    """What the log follows: every phase sent so far, in order (the loop's, a player's, the
+    session's record), each (ticks, record) with a count raised after each entry."""
+
+    @property
+    def phases(self) -> Sequence[tuple[Sequence[Any], PhaseRecord]]: ...
+
+
 class SentLog:
     """Writes what ``streamer`` sends to ``path`` from a thread, while it streams.
 
@@ -109,7 +117,7 @@ class SentLog:
         self.error: str | None = None
         self.frames_written = 0
         self._writer: Any = None
-        self._streamer: Streamer | None = None
+        self._streamer: Sending | None = None
         self._cursor = (0, 0)  # (phase, entries of that phase written)
         self._offset_ns = 0
         self._stop = threading.Event()
@@ -123,8 +131,19 @@ class SentLog:
                              field="{log}", fix="choose a writable log path") from err
         return self
 
-    def start(self, streamer: Streamer) -> "SentLog":
-        """Follow ``streamer`` (its clock is ``time.perf_counter_ns``; stamps are wall time)."""
+    def __enter__(self) -> "SentLog":
+        return self.open()
+
+    def __exit__(self, exc_type: Any, exc: Any, tb: Any) -> None:
+        """Close the log; remove it when bad input ends what it was opened for."""
+        if exc_type is not None and issubclass(exc_type, InputError):
+            self.discard()
+        else:
+            self.close()
+
+    def start(self, streamer: Sending) -> "SentLog":
+        """Follow ``streamer``'s phases (its clock is ``time.perf_counter_ns``; stamps are wall
+        time): a loop, a player, or the session's record of both."""
         self._streamer = streamer
         self._offset_ns = time.time_ns() - time.perf_counter_ns()
         self._thread = threading.Thread(target=self._run, name="sent-log", daemon=True)

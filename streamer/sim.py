@@ -190,6 +190,12 @@ class SimulatedBase:
         self._thread.start()
         return self
 
+    def __enter__(self) -> "SimulatedBase":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
     def close(self) -> None:
         """Stop the thread if it runs and release the bus (idempotent; for error paths)."""
         self._stopping.set()

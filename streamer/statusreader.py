@@ -114,6 +114,12 @@ class StatusReader:
                 self.error = err
                 return
 
+    def __enter__(self) -> "StatusReader":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
     def stop(self) -> None:
         """Stop the thread (idempotent)."""
         self._stop.set()

@@ -28,7 +28,8 @@ from .mission import RobotConfig, StreamConfig
 from .tableconfig import check_robot, check_segments, check_stream
 from .tablefile import (FIX_REGENERATE, TABLE_FORMAT, TABLE_FORMAT_VERSION, check_format,
                         check_shapes, check_time, config_from_json, config_to_json, hex_or_repr,
-                        meta_list, meta_number, meta_string, read_npz, write_npz)
+                        meta_list, meta_number, meta_string, read_npz, stream_from_json,
+                        write_npz)
 
 # file array name -> SetpointTable attribute (the file's array names)
 STATE_ARRAYS = {"t": "t_s", "x": "x_m", "y": "y_m", "theta": "theta_rad", "vx": "vx_mps",
@@ -214,7 +215,7 @@ class SetpointTable:
         arrays, meta = read_npz(path, expected)
         check_format(meta, source)
         robot = config_from_json(RobotConfig, meta.get("robot"), source=source, field="robot")
-        stream = config_from_json(StreamConfig, meta.get("stream"), source=source, field="stream")
+        stream = stream_from_json(meta.get("stream"), source=source)
         segments = tuple(config_from_json(SegmentInfo, s, source=source, field=f"segments[{i}]")
                          for i, s in enumerate(meta_list(meta, "segments", source)))
         check_robot(robot, source)

@@ -22,10 +22,13 @@ from typing import Any, Mapping
 import numpy as np
 
 from .errors import TableError
-from .mission import RobotConfig
 from .fileio import atomic_output, check_input
+from .mission import RobotConfig, StreamConfig
+from .protocolconf import PROTOCOLS
 
 FIX_REGENERATE = "regenerate it with `omnistream plan MISSION.toml -o TABLE.npz`"
+# the version 1 layout before the protocol registry: a config field per protocol in "stream"
+LEGACY_PROTOCOL_FIELDS = ("odrive", "vesc", "canopen")
 
 
 def write_npz(path: str | Path, arrays: Mapping[str, np.ndarray], meta: Mapping[str, Any]) -> None:
@@ -189,15 +192,17 @@ def config_to_json(config: Any) -> dict:
     return json.loads(json.dumps(dataclasses.asdict(config)))
 
 
-def config_from_json(cls: type, data: Any, *, source: str, field: str) -> Any:
+def config_from_json(cls: type, data: Any, *, source: str, field: str,
+                     exclude: tuple[str, ...] = ()) -> Any:
     """Rebuild config dataclass ``cls`` from :func:`config_to_json` output.
 
-    Every field must be present with the right JSON type; raises :class:`TableError`.
+    Every field must be present with the right JSON type (``exclude``: fields left at their
+    default, read by the caller); raises :class:`TableError`.
     """
     if not isinstance(data, dict):
         raise _bad(source, field, "is not a JSON object")
     hints = typing.get_type_hints(cls)
-    fields = {f.name for f in dataclasses.fields(cls)}
+    fields = {f.name for f in dataclasses.fields(cls)} - set(exclude)
     unknown = sorted(set(data) - fields)
     if unknown:
         raise _bad(source, f"{field}.{unknown[0]}", "is not a field of this table version")
@@ -207,6 +212,28 @@ def config_from_json(cls: type, data: Any, *, source: str, field: str) -> Any:
             raise _bad(source, f"{field}.{name}", "is missing")
         values[name] = _value(hints[name], data[name], source, f"{field}.{name}")
     return cls(**values)
+
+
+def stream_from_json(data: Any, *, source: str, field: str = "stream") -> StreamConfig:
+    """A table's ``StreamConfig``: its fields, and ``config`` as the config class of its
+    protocol's registry entry (``null`` for a protocol without a ``[stream.<name>]`` table).
+    A table written before the registry (a config field per protocol) is read too: the
+    protocol's own is kept.  Raises :class:`TableError`."""
+    if not isinstance(data, dict):
+        raise _bad(source, field, "is not a JSON object")
+    data = dict(data)
+    legacy = {k: data.pop(k) for k in LEGACY_PROTOCOL_FIELDS if k in data and "config" not in data}
+    raw = data.pop("config") if "config" in data else legacy.get(data.get("protocol"))
+    stream = config_from_json(StreamConfig, data, source=source, field=field, exclude=("config",))
+    entry = PROTOCOLS.get(stream.protocol)  # an unknown protocol: streamer.tableconfig says so
+    cls = entry.config_class() if entry is not None else None
+    if cls is None:
+        if raw is not None and not legacy:
+            raise _bad(source, f"{field}.config", f"must be null: protocol {stream.protocol!r} has "
+                       "no [stream.<name>] table")
+        return stream
+    config = config_from_json(cls, raw, source=source, field=f"{field}.config")
+    return dataclasses.replace(stream, config=config)
 
 
 def _value(hint: Any, value: Any, source: str, field: str) -> Any:

@@ -18,6 +18,7 @@ from typing import Any, Callable
 
 from streamer.loop import StreamResult, Streamer
 from streamer.mission import RobotConfig, StreamConfig, parse_mission
+from streamer.protocolconf import PROTOCOLS
 from streamer.protocols import adapter_class
 from streamer.transport import CanTransport
 from tests.loopfakes import FakeClock
@@ -44,8 +45,8 @@ def table(rows: int = 60, rate_hz: float = 1000.0, **robot_kw: Any) -> Any:
 def adapter(protocol: str, tbl: Any, **config: Any) -> Any:
     """The adapter for ``protocol`` with ``[stream.<protocol>]`` fields ``config``."""
     stream = StreamConfig(rate_hz=tbl.rate_hz, protocol=protocol)
-    sub = dataclasses.replace(getattr(stream, protocol), **config)
-    stream = dataclasses.replace(stream, **{protocol: sub})
+    sub = dataclasses.replace(PROTOCOLS[protocol].default_config(), **config)
+    stream = dataclasses.replace(stream, config=sub)
     return adapter_class(protocol)(tbl, "can", stream)
 
 

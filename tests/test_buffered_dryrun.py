@@ -14,7 +14,7 @@ import pytest
 import firmware_protocol as fp
 from streamer.cli.streaming import exit_code
 from streamer.errors import FirmwareError
-from streamer.session import LinkOptions, PlaybackOptions, run_session
+from streamer.session import LinkOptions, LoopOptions, PlaybackOptions, SessionHooks, run_session
 from streamer.sim import DRY_RUN_LEAD_MS, dry_run_ring_rows
 from tests.hoststream import StallOnce, short_table, sigint_self
 
@@ -28,7 +28,7 @@ def table(tmp_path_factory):
 
 def dry_run(table, stall, **playback):
     return run_session(table, table.stream, LinkOptions(dry_run=True),
-                       playback=PlaybackOptions(**playback), sleep_s=stall)
+                       playback=PlaybackOptions(**playback), loop=LoopOptions(sleep_s=stall))
 
 
 def test_a_host_stall_within_the_lead_changes_nothing(table):
@@ -120,7 +120,8 @@ def test_a_dry_run_covers_a_host_stall_of_half_a_second_by_default(long_table):
     """The simulated base is not an MCU: by default its ring and the lead cover a second, so a
     500 ms stall of the sending thread changes nothing the firmware plays."""
     stall = StallOnce(after_s=1.5, stall_s=0.5)
-    session = run_session(long_table, long_table.stream, LinkOptions(dry_run=True), sleep_s=stall)
+    session = run_session(long_table, long_table.stream, LinkOptions(dry_run=True),
+                          loop=LoopOptions(sleep_s=stall))
     sim, buf = session.sim, session.buffered
     assert stall.fired_at is not None and session.result.error is None, session.result.error
     assert buf is not None and buf.lead_target_ms == DRY_RUN_LEAD_MS
@@ -142,7 +143,8 @@ def test_a_real_link_keeps_the_firmware_ring_and_the_100ms_lead():
 def test_the_progress_line_follows_a_buffered_stream(long_table):
     shown: list[tuple[int, int, int]] = []
     session = run_session(long_table, long_table.stream, LinkOptions(dry_run=True),
-                          progress=lambda row, rows, recent: shown.append((row, rows, recent.size)))
+                          hooks=SessionHooks(progress=lambda row, rows, recent:
+                                             shown.append((row, rows, recent.size))))
     assert session.buffered is not None and session.result.error is None
     rows = long_table.rows
     assert len(shown) >= 2, shown  # every 0.25 s while the table plays

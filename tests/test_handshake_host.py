@@ -11,7 +11,7 @@ import pytest
 import firmware_protocol as fp
 from streamer.cli import main
 from streamer.errors import InputError
-from streamer.session import LinkOptions, PlaybackOptions, run_session
+from streamer.session import LinkOptions, LoopOptions, PlaybackOptions, run_session
 from streamer.sim import SimulatedBase, firmware_config
 from tests.hoststream import channel, short_table
 
@@ -101,7 +101,7 @@ def test_live_only_firmware_gets_live_mode_and_refuses_buffered(table, table_pat
     sim = sim_on(table, ch, modes=fp.Mode.LIVE)
     try:
         session = run_session(table, table.stream, LinkOptions(interface="virtual", channel=ch),
-                              max_skipped=None)  # this machine's stalls: not what is tested
+                              loop=LoopOptions(max_skipped=None))  # this machine's stalls: not what is tested
     finally:
         report = sim.finish()
     assert session.handshake is not None and not session.handshake.buffered

@@ -17,15 +17,16 @@ PACKAGES = ("firmware_protocol", "streamer")
 LAYERS: tuple[tuple[str, ...], ...] = (
     ("firmware_protocol.",),
     ("streamer.errors", "streamer.fileio", "streamer"),
-    ("streamer.tomltable", "streamer.protocolconf.", "streamer.mission", "streamer.mission_checks"),
+    ("streamer.tomltable", "streamer.protocolconf.", "streamer.robots.", "streamer.mission",
+     "streamer.mission_checks"),
     ("streamer.kinematics", "streamer.planner.", "streamer.limits", "streamer.budget"),
     ("streamer.tablefile", "streamer.tableconfig", "streamer.table", "streamer.tableview",
      "streamer.tablebuild",
-     "streamer.csvdump"),
+     "streamer.csvdump", "streamer.source"),
     ("streamer.safestop", "streamer.realtime", "streamer.transport."),
     ("streamer.protocols.", "streamer.loopstats", "streamer.loop", "streamer.sentlog",
      "streamer.sim", "streamer.statusreader", "streamer.handshake", "streamer.buffered",
-     "streamer.stallcost"),
+     "streamer.stallcost", "streamer.link", "streamer.players", "streamer.negotiate"),
     ("streamer.session", "streamer.plot", "streamer.examples"),
     ("streamer.cli.", "streamer.__main__"),
 )
@@ -132,7 +133,7 @@ def test_the_cycle_finder_finds_a_cycle():
 
 def test_the_graph_sees_relative_and_lazy_imports():
     assert "streamer.mission" in GRAPH["streamer.planner.trajectory"]  # from ..mission import
-    assert "streamer.tablebuild" in GRAPH["streamer.session"]  # inside a function
+    assert "streamer.tablebuild" in GRAPH["streamer.source"]  # inside a function
     assert "streamer.planner" in GRAPH["streamer.tablebuild"]  # a package's __init__
 
 

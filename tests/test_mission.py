@@ -94,7 +94,7 @@ def test_per_segment_d_override() -> None:
 def test_stream_protocol_options() -> None:
     stream = "[stream]\nprotocol = \"odrive\"\n[stream.odrive]\nnode_ids = [3, 4, 5]\n"
     m = parse(mission_text(stream=stream))
-    assert m.stream.protocol == "odrive" and m.stream.odrive.node_ids == (3, 4, 5)
+    assert m.stream.protocol == "odrive" and m.stream.config.node_ids == (3, 4, 5)
 
 
 @pytest.mark.parametrize("name", examples.names())

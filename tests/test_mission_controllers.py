@@ -1,6 +1,6 @@
 """The controller keys of the mission's [stream.odrive], [stream.vesc], [stream.canopen]:
 defaults, every key read, bad values and unknown keys named by file and field,
-and the keys surviving a table file round trip."""
+and the keys of the mission's protocol surviving a table file round trip."""
 
 from __future__ import annotations
 
@@ -9,7 +9,10 @@ import dataclasses
 import pytest
 
 from streamer.errors import MissionError
-from streamer.mission import CanopenConfig, OdriveConfig, VescConfig, parse_mission
+from streamer.mission import parse_mission
+from streamer.protocols.cia402 import CanopenConfig
+from streamer.protocols.odrive import OdriveConfig
+from streamer.protocols.vesc import VescConfig
 from tests.tablemaker import ROBOT_TOML
 from tests.tools_support import require_module
 
@@ -21,12 +24,18 @@ def mission(stream_toml: str):
     return parse_mission(text.encode(), SOURCE)
 
 
+def chosen(name: str, stream_toml: str = ""):
+    """The config the StreamConfig keeps for a mission naming protocol ``name``."""
+    return mission(f'[stream]\nprotocol = "{name}"\n' + stream_toml).stream.config
+
+
 def test_defaults_without_any_controller_table():
-    stream = mission("").stream
-    assert stream.odrive == OdriveConfig() and stream.vesc == VescConfig()
-    assert stream.canopen == CanopenConfig()
-    assert (stream.odrive.bitrate, stream.vesc.bitrate, stream.canopen.bitrate) == (250_000, 500_000, 500_000)
-    assert stream.odrive.node_ids == stream.vesc.controller_ids == stream.canopen.node_ids == ()
+    odrive, vesc, canopen = chosen("odrive"), chosen("vesc"), chosen("canopen")
+    assert odrive == OdriveConfig() and vesc == VescConfig()
+    assert canopen == CanopenConfig()
+    assert (odrive.bitrate, vesc.bitrate, canopen.bitrate) == (250_000, 500_000, 500_000)
+    assert odrive.node_ids == vesc.controller_ids == canopen.node_ids == ()
+    assert mission("").stream.config is None  # native has no [stream.native] table
 
 
 FULL = {
@@ -75,7 +84,8 @@ bitrate = 1000000
 @pytest.mark.parametrize("name", sorted(FULL))
 def test_every_key_is_read(name):
     toml, expected = FULL[name]
-    assert getattr(mission(toml).stream, name) == expected
+    assert mission(toml).protocols[name] == expected  # read (and checked) for a native mission too
+    assert chosen(name, toml) == expected
 
 
 @pytest.mark.parametrize("name", sorted(FULL))
@@ -126,16 +136,16 @@ def test_bad_values_name_the_field_and_the_fix(toml, field, needle):
     assert "\n" not in text
 
 
-def test_controller_keys_survive_the_table_file(tmp_path):
+@pytest.mark.parametrize("name", sorted(FULL))
+def test_controller_keys_survive_the_table_file(tmp_path, name):
     from streamer.table import SetpointTable
     from streamer.tablebuild import build_table
     toml = "\n".join(t for t, _ in FULL.values())
-    m = mission(toml)
+    m = mission(f'[stream]\nprotocol = "{name}"\n' + toml)
     table, _ = build_table(m, rate_hz=100.0)
     table.save(tmp_path / "t.npz")
     loaded = SetpointTable.load(tmp_path / "t.npz")
-    for name, (_, expected) in FULL.items():
-        assert getattr(loaded.stream, name) == expected
+    assert loaded.stream.protocol == name and loaded.stream.config == FULL[name][1]
 
 
 def test_one_registry_names_the_protocols_their_configs_and_adapters():
@@ -144,9 +154,13 @@ def test_one_registry_names_the_protocols_their_configs_and_adapters():
     from streamer.mission import StreamConfig
     from streamer.protocolconf import PROTOCOLS
     from streamer.protocols import adapter_class
-    configs = {f.name for f in dataclasses.fields(StreamConfig)} & set(PROTOCOLS)
-    assert configs == {name for name, entry in PROTOCOLS.items() if entry.parse is not None}
+    assert not {f.name for f in dataclasses.fields(StreamConfig)} & set(PROTOCOLS)  # no field each
+    with_config = {name for name, entry in PROTOCOLS.items() if entry.config is not None}
+    assert with_config == {name for name, entry in PROTOCOLS.items() if entry.parse is not None}
+    assert with_config == set(FULL)
     for name in PROTOCOLS:
         if name == "canopen":
             require_module("canopen", "pip install '.[canopen]'")
         assert adapter_class(name).name == name
+    for name in with_config:
+        assert PROTOCOLS[name].default_config() == FULL[name][1].__class__()

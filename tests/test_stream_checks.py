@@ -55,9 +55,11 @@ def test_a_bad_max_skipped_is_one_line(value):
 
 def test_ids_shorter_than_the_wheels_are_refused_before_any_frame():
     import dataclasses
+
+    from streamer.protocols.odrive import OdriveConfig
     table = circle_table(rows=50, rate_hz=200.0)
     stream = StreamConfig(rate_hz=200.0, protocol="odrive")
-    stream = dataclasses.replace(stream, odrive=dataclasses.replace(stream.odrive,
+    stream = dataclasses.replace(stream, config=dataclasses.replace(OdriveConfig(),
                                                                     node_ids=(1, 2)))
     channel = uuid.uuid4().hex
     rx = can.Bus(interface="virtual", channel=channel)

@@ -27,7 +27,8 @@ from streamer.loopstats import summarize, verdict
 from streamer.mission import StreamConfig, load_mission
 from streamer.protocols.native import NativeAdapter
 from streamer.safestop import StopCause
-from streamer.session import AUTO, LinkOptions, PlaybackOptions, run_session, watchdog_rows
+from streamer.session import (AUTO, LinkOptions, LoopOptions, PlaybackOptions, SessionHooks, run_session,
+                              watchdog_rows)
 
 V1 = PlaybackOptions(handshake=False)  # loop:// and a bare virtual bus: no firmware answers
 from streamer.sim import SimulatedBase
@@ -79,7 +80,8 @@ def test_a_stall_that_would_trip_the_watchdog_ends_a_real_stream_safely_with_exi
     table = circle_table(rows=200, rate_hz=1000.0, speed_mps=0.5)
     clock = FakeClock()
     session = run_session(table, StreamConfig(rate_hz=1000.0), LinkOptions(serial_url="loop://"),
-                          streamer_class=fake_timed(clock, 100, 25_000_000 + 500_000), playback=V1)
+                          loop=LoopOptions(streamer_class=fake_timed(clock, 100, 25_000_000 + 500_000)),
+                          playback=V1)
     res = session.result
     assert session.max_skipped == watchdog_rows(1000.0) == 19
     assert isinstance(res.error, DeadlineError) and res.cause is StopCause.FAULT
@@ -96,7 +98,8 @@ def test_max_skipped_none_only_reports_the_stall():
     table = circle_table(rows=200, rate_hz=1000.0, speed_mps=0.5)
     clock = FakeClock()
     session = run_session(table, StreamConfig(rate_hz=1000.0), LinkOptions(serial_url="loop://"),
-                          max_skipped=None, streamer_class=fake_timed(clock, 100, 25_500_000),
+                          loop=LoopOptions(max_skipped=None,
+                                           streamer_class=fake_timed(clock, 100, 25_500_000)),
                           playback=V1)
     assert session.result.error is None and session.result.table.skipped == 25
     assert exit_code(session) == 0
@@ -105,8 +108,9 @@ def test_max_skipped_none_only_reports_the_stall():
 
 def test_a_dry_run_reports_a_stall_instead_of_aborting(table3):
     clock = FakeClock()
-    session = run_session(table3, table3.stream, LinkOptions(dry_run=True), max_skipped=AUTO,
-                          streamer_class=fake_timed(clock, 1000, 40_500_000))
+    session = run_session(table3, table3.stream, LinkOptions(dry_run=True),
+                          loop=LoopOptions(max_skipped=AUTO,
+                                           streamer_class=fake_timed(clock, 1000, 40_500_000)))
     assert session.max_skipped is None and session.result.error is None
     assert session.result.table.skipped == 40 and exit_code(session) == 0
     assert session.verdict.line().startswith("verdict        degraded: 40 rows skipped")
@@ -128,7 +132,7 @@ def test_realtime_is_undone_and_the_simulated_base_does_not_inherit_it(table3):
 
     short = circle_table(rows=300, rate_hz=1000.0)
     session = run_session(short, StreamConfig(rate_hz=1000.0), LinkOptions(dry_run=True),
-                          realtime=True, streamer_class=Looking)
+                          realtime=True, loop=LoopOptions(streamer_class=Looking))
     grants = {g.what.split(" ")[0]: g.ok for g in session.realtime}
     if not (grants.get("SCHED_FIFO") and grants.get("CPU")):
         pytest.skip("this host does not grant SCHED_FIFO and a CPU pin")
@@ -149,7 +153,8 @@ def test_an_error_before_the_loop_leaks_no_bus_and_no_thread(table3):
 
     open_channels = set(channels)
     with pytest.raises(RuntimeError, match="precomputing"):
-        run_session(table3, table3.stream, LinkOptions(dry_run=True), streamer_class=Broken)
+        run_session(table3, table3.stream, LinkOptions(dry_run=True),
+                    loop=LoopOptions(streamer_class=Broken))
     assert set(channels) == open_channels  # the transport's and the simulated base's buses
     assert not [t for t in threading.enumerate() if t.name in ("simulated-base", "sent-log")]
 
@@ -175,8 +180,8 @@ def test_a_progress_display_that_blocks_never_stalls_the_stream():
     try:
         session = run_session(table, StreamConfig(rate_hz=1000.0),
                               LinkOptions(interface="virtual", channel=uuid.uuid4().hex),
-                              progress=show, playback=V1,
-                              streamer_class=fake_timed(clock, on_sleep=wait_for_display))
+                              hooks=SessionHooks(progress=show), playback=V1,
+                              loop=LoopOptions(streamer_class=fake_timed(clock, on_sleep=wait_for_display)))
         still_blocked = not release.is_set()
     finally:
         release.set()

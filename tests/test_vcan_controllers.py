@@ -23,6 +23,7 @@ import numpy as np
 import pytest
 
 from streamer.mission import StreamConfig
+from streamer.protocolconf import PROTOCOLS
 from streamer.table import SetpointTable
 from tests import controller_support as cs
 from tests.helpers import run_cli
@@ -50,8 +51,9 @@ def table_path(tmp_path, protocol: str):
     """
     tbl = cs.table(rows=ROWS, rate_hz=RATE_HZ)
     stream = StreamConfig(rate_hz=RATE_HZ, protocol=protocol)
-    sub = dataclasses.replace(getattr(stream, protocol), bitrate=1_000_000, **CONTROLLER[protocol])
-    tbl = dataclasses.replace(tbl, stream=dataclasses.replace(stream, **{protocol: sub}))
+    sub = dataclasses.replace(PROTOCOLS[protocol].default_config(), bitrate=1_000_000,
+                              **CONTROLLER[protocol])
+    tbl = dataclasses.replace(tbl, stream=dataclasses.replace(stream, config=sub))
     path = tmp_path / f"{protocol}.npz"
     tbl.save(path)
     return path, SetpointTable.load(path)
@@ -165,8 +167,8 @@ def test_odrive_listen_on_vcan0_reads_the_estimates_back(vcan_channel, tmp_path)
     from tests.test_protocol_odrive import LAG_TURNS_PER_S, lagging_odrive
     tbl = circle_table(rows=200, rate_hz=RATE_HZ, speed_mps=0.0, robot_config=cs.robot())
     stream_config = StreamConfig(rate_hz=RATE_HZ, protocol="odrive")
-    odrive = dataclasses.replace(stream_config.odrive, bitrate=1_000_000, listen=True)
-    tbl = dataclasses.replace(tbl, stream=dataclasses.replace(stream_config, odrive=odrive))
+    odrive = dataclasses.replace(PROTOCOLS["odrive"].default_config(), bitrate=1_000_000, listen=True)
+    tbl = dataclasses.replace(tbl, stream=dataclasses.replace(stream_config, config=odrive))
     path = tmp_path / "listen.npz"
     tbl.save(path)
     responder = cs.Responder(vcan_channel, lagging_odrive, interface="socketcan")

@@ -136,7 +136,7 @@ def run_ours(table: Any, args: argparse.Namespace, objects: bool = False) -> dic
     With ``objects`` the table's ticks are first turned into a list of tuples of ``bytes``
     (one Python object per frame, built before the stream: how the frames were held before
     they became one buffer), to compare the loop's CPU on the same run."""
-    from streamer.session import LinkOptions, PlaybackOptions, run_session
+    from streamer.session import LinkOptions, LoopOptions, PlaybackOptions, SessionHooks, run_session
     stream = dataclasses.replace(table.stream, rate_hz=table.rate_hz)
     stamps, count = np.zeros(table.rows + 64, dtype=np.int64), [0]
 
@@ -146,10 +146,11 @@ def run_ours(table: Any, args: argparse.Namespace, objects: bool = False) -> dic
         _stamping(transport, stamps, count)
 
     session = run_session(table, stream, LinkOptions(serial_url=args.tty, baud=BAUD, send_timeout_s=SEND_TIMEOUT_S),
-                          spin_ns=int(args.spin_us * 1000), max_skipped=None,  # measure, never abort
-                          before_start=before, realtime=args.realtime,
-                          on_realtime=lambda grants: print("\n".join(g.line() for g in grants),
-                                                           file=sys.stderr),
+                          loop=LoopOptions(spin_ns=int(args.spin_us * 1000),
+                                           max_skipped=None),  # measure, never abort
+                          realtime=args.realtime,
+                          hooks=SessionHooks(before_start=before, on_realtime=lambda grants: print(
+                              "\n".join(g.line() for g in grants), file=sys.stderr)),
                           playback=PlaybackOptions(handshake=False))  # the pty reader is protocol 1
     res, stats = session.result, session.stats
     if res.error is not None:

@@ -14,6 +14,7 @@ import argparse
 import firmware_protocol as fp
 
 from ..errors import InputError
+from ..protocolconf import names_help
 from ..session import LinkOptions, load_source
 from ..transport.serial_port import DEFAULT_BAUD
 from .common import parse_rate
@@ -52,7 +53,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     ser = p.add_argument_group("serial (pyserial)")
     ser.add_argument("--serial", metavar="URL", help="device or URL: /dev/ttyACM0, socket://h:p, spy://...")
     ser.add_argument("--baud", type=int, help=f"baud rate (default {DEFAULT_BAUD})")
-    p.add_argument("--protocol", help="native | odrive | vesc | canopen (default: the mission's, or native)")
+    p.add_argument("--protocol", help=f"{names_help()} (default: the mission's, or native)")
     p.add_argument("--base-id", type=base_id, help="native protocol base CAN id, 0..0x7F8 (default: "
                    "the mission's [stream] base_id, or 0x100)")
     p.add_argument("--rate", metavar="HZ",

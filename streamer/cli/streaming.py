@@ -19,7 +19,8 @@ from ..handshake import DEFAULT_HANDSHAKE_MS
 from ..loop import DEFAULT_SPIN_NS
 from ..mission import StreamConfig
 from ..safestop import signal_exit_code
-from ..session import AUTO, LinkOptions, PlaybackOptions, SessionResult, run_session
+from ..session import (AUTO, LinkOptions, LoopOptions, PlaybackOptions, SessionHooks,
+                       SessionResult, run_session)
 from ..sim import DRY_RUN_LEAD_MS
 from ..tableview import StreamTable
 from .common import error, error_text
@@ -118,12 +119,12 @@ def stream_table(table: StreamTable, stream: StreamConfig, link: LinkOptions, ar
     show_progress = not args.quiet and sys.stderr.isatty()
     progress = ProgressLine(table.rate_hz) if show_progress else None
     try:
-        return run_session(table, stream, link, spin_ns=int(round(args.spin_us * 1000)),
-                           max_skipped=args.max_skipped, progress=progress,
-                           realtime=args.realtime, on_realtime=print_grants,
-                           announce=lambda: print(header, flush=True),
-                           source=getattr(args, "source", None),
-                           playback=playback_options(args))
+        return run_session(table, stream, link, playback=playback_options(args),
+                           loop=LoopOptions(spin_ns=int(round(args.spin_us * 1000)),
+                                            max_skipped=args.max_skipped),
+                           hooks=SessionHooks(progress=progress, on_realtime=print_grants,
+                                              announce=lambda: print(header, flush=True)),
+                           realtime=args.realtime, source=getattr(args, "source", None))
     finally:
         if progress is not None:
             with contextlib.suppress(OSError):  # the terminal may be gone (SIGHUP)

@@ -16,8 +16,9 @@ one deadline (the number of frames per tick is the adapter's business).
   gets, once).
 * ``bus_load(bitrate)`` — the fraction of the link the table phase uses.
 
-Protocols for CAN only set ``transport_kinds = frozenset({"can"})``; asking for
-another transport is bad input (exit 2) raised by the constructor.
+The links a protocol runs on are its registry entry's ``transports``
+(:mod:`streamer.protocolconf`); asking for another transport is bad input (exit 2)
+raised by the constructor.
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ import numpy as np
 from ..errors import InputError
 from ..kinematics import controller_radps
 from ..mission import StreamConfig
+from ..protocolconf import PROTOCOLS
 from ..safestop import StopCause
 from ..tableview import StreamTable
 
@@ -41,12 +43,14 @@ class ProtocolAdapter(abc.ABC):
     """Turns one SetpointTable into frames for one transport kind."""
 
     name: ClassVar[str] = ""
-    transport_kinds: ClassVar[frozenset[str]] = frozenset()
+    transport_kinds: ClassVar[frozenset[str]] = frozenset()  # only for an adapter outside the registry
 
     def __init__(self, table: StreamTable, transport_kind: str, stream: StreamConfig) -> None:
         """Raises :class:`InputError` when this protocol cannot run on ``transport_kind``."""
-        if transport_kind not in self.transport_kinds:
-            kinds = " or ".join(sorted(self.transport_kinds))
+        entry = PROTOCOLS.get(self.name)
+        allowed = frozenset(entry.transports) if entry is not None else self.transport_kinds
+        if transport_kind not in allowed:
+            kinds = " or ".join(sorted(allowed))
             raise InputError(f"protocol {self.name!r} runs on {kinds}, not {transport_kind}",
                              option="protocol", fix=f"use a {kinds} transport or another protocol")
         self.table = table

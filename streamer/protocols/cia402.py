@@ -14,19 +14,22 @@ expedited SDO download; controlword 0x6040 = 0x06 (shutdown), 0x07 (switch on),
 PDO + SYNC ticks.  Stop: zero velocity + SYNC and controlword 0x02 (quick stop)
 or 0x00 (disable voltage), repeated.  With ``heartbeat_node_id`` set, a
 heartbeat (0x700 + id, state operational) goes out every ``heartbeat_period_s``
-so the drives' heartbeat consumers (0x1016) can watch the stream.
+so the drives' heartbeat consumers (0x1016) can watch the stream.  ``[stream.canopen]``:
+:class:`CanopenConfig`.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any, Sequence
 
 import numpy as np
 
 from ..errors import InputError
-from ..protocolconf import cia402 as cia402_entry
+from ..protocolconf.common import can_bitrate, delay_s
 from ..safestop import StopCause
 from ..tableview import StreamTable
+from ..tomltable import TomlTable
 from .base import STOP_REPEATS, Tick
 from .controller import ControllerAdapter, array_ticks, message, motor_revps
 
@@ -97,14 +100,53 @@ def capture_network(canopen: Any) -> Any:
     return CaptureNetwork()
 
 
+@dataclass(frozen=True)
+class CanopenConfig:
+    """``[stream.canopen]``: CiA 402 velocity over CANopen (streamer/protocols/CONTROLLERS.md)."""
+
+    node_ids: tuple[int, ...] = ()          # default: wheel i -> node i + 1
+    velocity_unit: str = "rpm"              # rpm | counts_per_s
+    counts_per_rev: int = 4096
+    rpdo_cob_id_base: int = 0x200
+    sync_id: int = 0x080
+    operation_mode: str = "csv"             # csv (9) | pv (3) | none: 0x6060 written at the start
+    end_state: str = "quick_stop"           # quick_stop | disable | none
+    state_delay_s: float = 0.02             # ticks between controlword steps
+    heartbeat_node_id: int = 0              # our heartbeat producer id (0: no heartbeat)
+    heartbeat_period_s: float = 0.05
+    bitrate: int = 500_000                  # assumed when the bus does not report its bit rate
+
+
+def parse(t: TomlTable) -> CanopenConfig:
+    """Read ``[stream.canopen]``; raises MissionError naming the key and the fix."""
+    d = CanopenConfig()  # the defaults
+    # CiA 301 heartbeat times are u16 ms
+    period_s = t.number("heartbeat_period_s", d.heartbeat_period_s, positive=True, unit="s",
+                        max_abs=65.535)
+    cfg = CanopenConfig(node_ids=t.int_list("node_ids", lo=1, hi=127),
+                        velocity_unit=t.choice("velocity_unit", ("rpm", "counts_per_s"), d.velocity_unit),
+                        counts_per_rev=t.integer("counts_per_rev", d.counts_per_rev, lo=1, hi=2**24),
+                        rpdo_cob_id_base=t.integer("rpdo_cob_id_base", d.rpdo_cob_id_base, lo=0x180, hi=0x57F),
+                        sync_id=t.integer("sync_id", d.sync_id, lo=0x001, hi=0x7FF),
+                        operation_mode=t.choice("operation_mode", ("csv", "pv", "none"), d.operation_mode),
+                        end_state=t.choice("end_state", ("quick_stop", "disable", "none"), d.end_state),
+                        state_delay_s=delay_s(t, "state_delay_s", d.state_delay_s),
+                        heartbeat_node_id=t.integer("heartbeat_node_id", d.heartbeat_node_id, lo=0,
+                                                    hi=127),
+                        heartbeat_period_s=period_s,
+                        bitrate=can_bitrate(t, d.bitrate))
+    t.finish()
+    return cfg
+
+
 class CanopenAdapter(ControllerAdapter):
     """CiA 402 velocity: RPDO1 (0x60FF) per node, then SYNC, every tick."""
 
-    name = cia402_entry.NAME
+    name = "canopen"
 
     def __init__(self, table: StreamTable, transport_kind: str, stream: Any) -> None:
         super().__init__(table, transport_kind, stream)
-        self.node_ids = self.wheel_ids(lambda i: i + 1)
+        self.node_ids = self.wheel_ids()
         self._co = import_canopen()
         self._net = capture_network(self._co)
         self._od = drive_object_dictionary(self._co)

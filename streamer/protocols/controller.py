@@ -11,7 +11,7 @@ default), the load of the frames the controllers send back, and the building of
 from __future__ import annotations
 
 import abc
-from typing import Any, Callable, ClassVar, Sequence
+from typing import Any, ClassVar, Sequence
 
 import numpy as np
 
@@ -19,6 +19,7 @@ import firmware_protocol as fp
 
 from ..errors import InputError
 from ..mission import StreamConfig
+from ..protocolconf import protocol_config, protocol_entry
 from ..tableview import StreamTable
 from .base import ProtocolAdapter, Tick
 
@@ -28,27 +29,30 @@ TWO_PI = 2.0 * np.pi
 class ControllerAdapter(ProtocolAdapter):
     """Base of the CAN controller adapters: ids, bit rate hint, load, frame building."""
 
-    transport_kinds = frozenset({"can"})
     extended_id: ClassVar[bool] = False
-    ids_key: ClassVar[str] = "node_ids"
 
     def __init__(self, table: StreamTable, transport_kind: str, stream: StreamConfig) -> None:
         """Raises :class:`InputError` for a non-CAN transport or ids that do not fit the robot."""
         super().__init__(table, transport_kind, stream)
-        self.config = getattr(stream, self.name)  # [stream.odrive] / .vesc / .canopen
+        self.config = protocol_config(self.name, stream.config)  # [stream.<name>], or defaults
+        entry = protocol_entry(self.name)
+        assert entry.ids_key is not None  # each controller has an id per wheel
+        self.ids_key, self.first_id = entry.ids_key, entry.first_id
         self.rate_hz = float(table.rate_hz)
 
     # ------------------------------------------------------------ ids
 
-    def wheel_ids(self, default: Callable[[int], int]) -> tuple[int, ...]:
-        """The per-wheel ids of ``[stream.<name>] <ids_key>``, or ``default(i)`` for wheel i."""
+    def wheel_ids(self) -> tuple[int, ...]:
+        """The per-wheel ids of ``[stream.<name>] <ids_key>``, or ``first_id + i`` for wheel i
+        (the registry's entry)."""
         ids = tuple(getattr(self.config, self.ids_key))
         n = self.table.n_wheels
+        default = tuple(self.first_id + i for i in range(n))
         if not ids:
-            return tuple(default(i) for i in range(n))
+            return default
         if len(ids) != n:
             raise self.input_error(self.ids_key, f"lists {len(ids)} ids for {n} wheels",
-                                   f"give one id per wheel, e.g. {list(default(i) for i in range(n))}")
+                                   f"give one id per wheel, e.g. {list(default)}")
         return ids
 
     def input_error(self, key: str, message: str, fix: str) -> InputError:

@@ -1,4 +1,4 @@
-"""The native protocol v1 (firmware_protocol/PROTOCOL.md) on CAN or serial.
+"""The native protocol (firmware_protocol/PROTOCOL.md) on CAN or serial: live and buffered rows.
 
 Seq is the row index while the table plays and continues +1 per tick through
 the safe-stop ramp and the STOP ticks, so firmware sees skipped rows as seq
@@ -17,7 +17,6 @@ import numpy as np
 import firmware_protocol as fp
 
 from ..errors import InputError
-from ..protocolconf import native as native_entry
 from ..safestop import StopCause
 from ..tableview import StreamTable
 from .base import STOP_REPEATS, ProtocolAdapter, Tick
@@ -26,14 +25,13 @@ from .frames import CanRecordTicks, SerialBufferTicks
 
 
 class NativeAdapter(ProtocolAdapter):
-    """Native protocol v1: SETPOINT frame(s) + SYNC per tick on CAN, one COBS frame on serial.
+    """The native protocol: SETPOINT frame(s) + SYNC per tick on CAN, one COBS frame on serial.
 
     CAN frames are raw 16-byte ``struct can_frame`` records (:mod:`.frames`), serial
     frames ``bytes``: the whole table is one array or one buffer.
     """
 
-    name = native_entry.NAME
-    transport_kinds = frozenset({"can", "serial"})
+    name = "native"
 
     def __init__(self, table: StreamTable, transport_kind: str, stream: Any) -> None:
         super().__init__(table, transport_kind, stream)

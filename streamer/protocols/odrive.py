@@ -8,19 +8,22 @@ row 0.  Every table and ramp tick sends one Set_Input_Vel per axis (float32
 turns/s, torque feed-forward 0).  Stop: zero velocity and Set_Axis_State IDLE
 (unless ``end_state = "none"``) in the first STOP tick, repeated.  The layout
 is the one of ODrive's published ``odrive-cansimple.dbc`` (the tests decode our
-frames with it through cantools).
+frames with it through cantools).  ``[stream.odrive]``: :class:`OdriveConfig`; with
+``listen = true`` the adapter's ``decode_*`` read the axes' frames back (tracking).
 """
 
 from __future__ import annotations
 
 import struct
+from dataclasses import dataclass
 from typing import Any, Sequence
 
 import numpy as np
 
-from ..protocolconf import odrive as odrive_entry
+from ..protocolconf.common import MAX_FEEDBACK_RATE_HZ, can_bitrate, delay_s
 from ..safestop import StopCause
 from ..tableview import StreamTable
+from ..tomltable import TomlTable
 from .base import STOP_REPEATS, Tick
 from .controller import (TWO_PI, ControllerAdapter, array_ticks, message,
                          motor_revps)
@@ -52,14 +55,48 @@ def encode_input_vel(turns_per_s: np.ndarray) -> np.ndarray:
     return data
 
 
+@dataclass(frozen=True)
+class OdriveConfig:
+    """``[stream.odrive]``: ODrive CANSimple (streamer/protocols/CONTROLLERS.md)."""
+
+    node_ids: tuple[int, ...] = ()          # default: wheel i -> node i
+    start_state: str = "closed_loop"        # closed_loop | none
+    end_state: str = "idle"                 # idle | none
+    set_controller_mode: bool = True        # velocity control + passthrough input at the start
+    state_delay_s: float = 0.05             # zero-velocity ticks after the state request
+    bitrate: int = 250_000                  # assumed when the bus does not report its bit rate
+    heartbeat_rate_hz: float = 10.0         # per axis, sent by the ODrive (counted in the load)
+    encoder_rate_hz: float = 100.0          # Get_Encoder_Estimates per axis (counted in the load)
+    listen: bool = False                    # read them back: tracking error, axis errors
+
+
+def parse(t: TomlTable) -> OdriveConfig:
+    """Read ``[stream.odrive]``; raises MissionError naming the key and the fix."""
+    d = OdriveConfig()  # the defaults
+    cfg = OdriveConfig(node_ids=t.int_list("node_ids", lo=0, hi=63),
+                       start_state=t.choice("start_state", ("closed_loop", "none"), d.start_state),
+                       end_state=t.choice("end_state", ("idle", "none"), d.end_state),
+                       set_controller_mode=t.boolean("set_controller_mode", d.set_controller_mode),
+                       state_delay_s=delay_s(t, "state_delay_s", d.state_delay_s),
+                       bitrate=can_bitrate(t, d.bitrate),
+                       heartbeat_rate_hz=t.number("heartbeat_rate_hz", d.heartbeat_rate_hz, nonneg=True,
+                                                  max_abs=MAX_FEEDBACK_RATE_HZ,
+                                                  unit="Hz"),
+                       encoder_rate_hz=t.number("encoder_rate_hz", d.encoder_rate_hz, nonneg=True,
+                                                unit="Hz", max_abs=MAX_FEEDBACK_RATE_HZ),
+                       listen=t.boolean("listen", d.listen))
+    t.finish()
+    return cfg
+
+
 class OdriveAdapter(ControllerAdapter):
     """ODrive CANSimple: one Set_Input_Vel per axis per tick."""
 
-    name = odrive_entry.NAME
+    name = "odrive"
 
     def __init__(self, table: StreamTable, transport_kind: str, stream: Any) -> None:
         super().__init__(table, transport_kind, stream)
-        self.node_ids = self.wheel_ids(lambda i: i)
+        self.node_ids = self.wheel_ids()
         self.vel_ids = [arbitration_id(node, CMD_SET_INPUT_VEL) for node in self.node_ids]
         self._wheel_of = {node: i for i, node in enumerate(self.node_ids)}
 
@@ -142,3 +179,8 @@ class OdriveAdapter(ControllerAdapter):
     def feedback_dlcs_hz(self) -> Sequence[tuple[int, float]]:
         n, cfg = self.table.n_wheels, self.config
         return ((FRAME_DLC, n * cfg.heartbeat_rate_hz), (FRAME_DLC, n * cfg.encoder_rate_hz))
+
+
+def feedback_decoder(adapter: OdriveAdapter) -> OdriveAdapter:
+    """The registry's read-back slot: the adapter decodes the axes' frames (``decode_*``)."""
+    return adapter

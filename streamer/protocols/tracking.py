@@ -19,10 +19,12 @@ from typing import Any, Protocol
 import numpy as np
 
 from ..errors import TransportError
+from ..protocolconf import protocol_config, protocol_entry
 
 
 class Listening(Protocol):
-    """What an adapter offers to the monitor (OdriveAdapter, VescAdapter)."""
+    """What the monitor reads frames with: the decoder the protocol's registry entry gives
+    (``feedback``; today the OdriveAdapter and VescAdapter themselves)."""
 
     def decode_command(self, msg: Any) -> tuple[int, float] | None: ...
     def decode_feedback(self, msg: Any) -> tuple[int, float] | None: ...
@@ -52,14 +54,17 @@ class TrackingReport:
 
 def monitor_for(adapter: Any, stream: Any, interface: str | None,
                 channel: str | None) -> "TrackingMonitor | None":
-    """A started monitor when ``[stream.<protocol>] listen = true``, else None.
+    """A started monitor when ``[stream.<protocol>] listen = true`` and the protocol's registry
+    entry has a read-back decoder (``feedback``), else None.
 
     Raises :class:`TransportError` if its bus cannot be opened.
     """
-    if not getattr(getattr(stream, adapter.name, None), "listen", False):
+    entry = protocol_entry(adapter.name)
+    config = protocol_config(adapter.name, stream.config)
+    if entry.feedback is None or not getattr(config, "listen", False):
         return None
     bus_kwargs = {k: v for k, v in (("interface", interface), ("channel", channel)) if v}
-    return TrackingMonitor(adapter, adapter.table.n_wheels, **bus_kwargs)
+    return TrackingMonitor(entry.feedback_decoder(adapter), adapter.table.n_wheels, **bus_kwargs)
 
 
 class TrackingMonitor:
@@ -74,6 +79,7 @@ class TrackingMonitor:
             raise TransportError(f"listen = true: cannot open a second bus to read the "
                                  f"controllers back: {err}") from err
         self._frames: list[Any] = []
+        self._report: TrackingReport | None = None
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="tracking-monitor", daemon=True)
         self._thread.start()
@@ -85,14 +91,24 @@ class TrackingMonitor:
             if msg is not None:
                 keep(msg)
 
+    def __enter__(self) -> "TrackingMonitor":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.finish()
+
     def finish(self) -> TrackingReport:
-        """Stop listening (after draining what is queued) and compute the report."""
+        """Stop listening (after draining what is queued) and compute the report (once: later
+        calls return it)."""
+        if self._report is not None:
+            return self._report
         self._stop.set()
         self._thread.join()
         while (msg := self._bus.recv(0.0)) is not None:
             self._frames.append(msg)
         self._bus.shutdown()
-        return tracking_report(self._adapter, self._n, self._frames)
+        self._report = tracking_report(self._adapter, self._n, self._frames)
+        return self._report
 
 
 def tracking_report(adapter: Listening, n_wheels: int, frames: list[Any]) -> TrackingReport:

@@ -6,18 +6,21 @@ motor rpm = wheel rad/s x gear ratio x direction x 60 / 2 pi.  No start
 sequence (a VESC follows SET_RPM as soon as it arrives).  Stop: after the ramp
 to 0 ERPM, ``end_state`` "release" sends CAN_PACKET_SET_CURRENT 0 (motor
 released), "brake" CAN_PACKET_SET_CURRENT_BRAKE with ``brake_current_a``,
-"none" keeps SET_RPM 0; the STOP tick is repeated.
+"none" keeps SET_RPM 0; the STOP tick is repeated.  ``[stream.vesc]``:
+:class:`VescConfig`; with ``listen = true`` the adapter's ``decode_*`` read STATUS back.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any, Sequence
 
 import numpy as np
 
-from ..protocolconf import vesc as vesc_entry
+from ..protocolconf.common import MAX_FEEDBACK_RATE_HZ, can_bitrate
 from ..safestop import StopCause
 from ..tableview import StreamTable
+from ..tomltable import TomlTable
 from .base import STOP_REPEATS, Tick
 from .controller import (TWO_PI, ControllerAdapter, array_ticks, message,
                          motor_revps)
@@ -50,16 +53,51 @@ def encode_int32_be(values: np.ndarray) -> np.ndarray:
     return be.view(np.uint8).reshape(be.shape + (4,))
 
 
+@dataclass(frozen=True)
+class VescConfig:
+    """``[stream.vesc]``: VESC CAN (streamer/protocols/CONTROLLERS.md)."""
+
+    controller_ids: tuple[int, ...] = ()    # default: wheel i -> controller i
+    pole_pairs: int = 7
+    end_state: str = "release"              # release | brake | none
+    brake_current_a: float = 0.0            # for end_state = "brake" (required there)
+    bitrate: int = 500_000                  # assumed when the bus does not report its bit rate
+    status_rate_hz: float = 50.0            # CAN_PACKET_STATUS per controller (counted in the load)
+    listen: bool = False                    # read STATUS back: tracking error
+
+
+MAX_BRAKE_CURRENT_A = 1000.0  # sent as int32 mA; no VESC brakes harder than this
+
+
+def parse(t: TomlTable) -> VescConfig:
+    """Read ``[stream.vesc]``; raises MissionError naming the key and the fix."""
+    d = VescConfig()  # the defaults
+    end_state = t.choice("end_state", ("release", "brake", "none"), d.end_state)
+    brake_a = t.number("brake_current_a", d.brake_current_a, nonneg=True, unit="A",
+                       max_abs=MAX_BRAKE_CURRENT_A)
+    if end_state == "brake" and brake_a <= 0:
+        raise t.error("brake_current_a", 'must be > 0 with end_state = "brake"',
+                      fix="set brake_current_a = the braking current in A, e.g. 5.0")
+    cfg = VescConfig(controller_ids=t.int_list("controller_ids", lo=0, hi=255),
+                     pole_pairs=t.integer("pole_pairs", d.pole_pairs, lo=1, hi=100),
+                     end_state=end_state, brake_current_a=brake_a,
+                     bitrate=can_bitrate(t, d.bitrate),
+                     status_rate_hz=t.number("status_rate_hz", d.status_rate_hz, nonneg=True,
+                                             unit="Hz", max_abs=MAX_FEEDBACK_RATE_HZ),
+                     listen=t.boolean("listen", d.listen))
+    t.finish()
+    return cfg
+
+
 class VescAdapter(ControllerAdapter):
     """VESC: one CAN_PACKET_SET_RPM per controller per tick."""
 
-    name = vesc_entry.NAME
+    name = "vesc"
     extended_id = True
-    ids_key = "controller_ids"
 
     def __init__(self, table: StreamTable, transport_kind: str, stream: Any) -> None:
         super().__init__(table, transport_kind, stream)
-        self.controller_ids = self.wheel_ids(lambda i: i)
+        self.controller_ids = self.wheel_ids()
         self.rpm_ids = [arbitration_id(c, CAN_PACKET_SET_RPM) for c in self.controller_ids]
         self._wheel_of = {c: i for i, c in enumerate(self.controller_ids)}
 
@@ -123,3 +161,8 @@ class VescAdapter(ControllerAdapter):
 
     def feedback_dlcs_hz(self) -> Sequence[tuple[int, float]]:
         return ((STATUS_DLC, self.table.n_wheels * self.config.status_rate_hz),)
+
+
+def feedback_decoder(adapter: VescAdapter) -> VescAdapter:
+    """The registry's read-back slot: the adapter decodes the controllers' STATUS (``decode_*``)."""
+    return adapter

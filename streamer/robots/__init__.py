@@ -9,18 +9,10 @@ checks and ``omnistream info`` find it here.
 from __future__ import annotations
 
 from . import mecanum, omni
-from .base import RobotConfig, RobotKind
+from .base import ROBOTS, RobotConfig, RobotKind, robot_kind
 
-# name -> kind, in the order messages list them
-ROBOTS: dict[str, RobotKind] = {k.name: k for k in (omni.OMNI3, omni.OMNI4, mecanum.MECANUM, omni.OMNI)}
-
-
-def robot_kind(name: str) -> RobotKind:
-    """The kind called ``name``; raises ValueError for an unknown one."""
-    try:
-        return ROBOTS[name]
-    except KeyError:
-        raise ValueError(f"unknown robot kind {name!r}") from None
+# the registry, in the order messages list the kinds: one line per kind
+ROBOTS.update({k.name: k for k in (omni.OMNI3, omni.OMNI4, mecanum.MECANUM, omni.OMNI)})
 
 
 __all__ = ["ROBOTS", "RobotConfig", "RobotKind", "robot_kind"]

@@ -35,7 +35,6 @@ class RobotConfig:
 
     @property
     def n_wheels(self) -> int:
-        from . import robot_kind
         return robot_kind(self.kind).wheels(self)
 
 
@@ -64,3 +63,15 @@ class RobotKind(abc.ABC):
     def check(self, robot: RobotConfig) -> tuple[str, str] | None:
         """A table's robot (meta anyone can edit): (RobotConfig field, what is wrong), or None."""
         return None
+
+
+# name -> kind, in the order messages list them: one line per kind in streamer/robots/__init__.py
+ROBOTS: dict[str, RobotKind] = {}
+
+
+def robot_kind(name: str) -> RobotKind:
+    """The kind called ``name``; raises ValueError for an unknown one."""
+    try:
+        return ROBOTS[name]
+    except KeyError:
+        raise ValueError(f"unknown robot kind {name!r}") from None

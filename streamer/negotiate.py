@@ -1,0 +1,198 @@
+"""Negotiate, then play: the handshake first, then the player of the mode it agreed.
+
+:func:`negotiate` runs the native CONFIG handshake (for a protocol of the native
+receiver, unless ``--no-handshake``), starts the STATUS reader, and returns the
+:class:`~streamer.players.Player` of the mode the firmware agreed to: live or
+buffered (:data:`PLAYERS`, by mode name; a segments player plugs in there).  The
+options of the handshake and of the loop are here too, with the miss policy.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, Callable
+
+import firmware_protocol as fp
+
+from .errors import InputError
+from .handshake import DEFAULT_HANDSHAKE_MS, Handshake, run_handshake
+from .loop import DEFAULT_SPIN_NS, PhaseRecord, Streamer
+from .players import BufferedPlayer, LivePlayer, Phases, Player
+from .protocolconf import ProtocolEntry, protocol_entry
+from .protocols.base import ProtocolAdapter
+
+if TYPE_CHECKING:
+    from .statusreader import StatusReader
+    from .transport.base import Transport
+
+AUTO = "auto"  # max_skipped: the rows of one watchdog period (native on a real link), else none
+WATCHDOG_S = fp.WATCHDOG_MS / 1000.0
+
+
+@dataclass(frozen=True)
+class PlaybackOptions:
+    """Handshake and mode of the native protocol: ``mode`` live, buffered or None (buffered when
+    the firmware says it has a ring, else live); ``lead_ms`` how far ahead buffered rows go."""
+
+    handshake: bool = True
+    handshake_ms: float = DEFAULT_HANDSHAKE_MS
+    mode: str | None = None
+    lead_ms: float | None = None  # None: DEFAULT_LEAD_MS, in a dry run DRY_RUN_LEAD_MS
+
+    def lead_for(self, dry_run: bool) -> float:
+        """The lead in ms: the one asked for, or the default of a real or a dry run."""
+        if self.lead_ms is not None:
+            return self.lead_ms
+        if dry_run:
+            from .sim import DRY_RUN_LEAD_MS
+            return DRY_RUN_LEAD_MS
+        from .buffered import DEFAULT_LEAD_MS
+        return DEFAULT_LEAD_MS
+
+    def check(self, protocol: str) -> None:
+        """Raises :class:`InputError` for options that contradict each other or the protocol."""
+        if self.mode not in (None, "live", "buffered"):
+            raise InputError(f"unknown mode {self.mode!r}", option="mode", fix="use live or buffered")
+        if not self.handshake_ms > 0:
+            raise InputError(f"must be > 0 ms, not {self.handshake_ms:g}", option="handshake_ms",
+                             fix="use e.g. {handshake_ms} 500")
+        if self.lead_ms is not None and not 0 < self.lead_ms <= 60_000:
+            raise InputError(f"must be in (0, 60000] ms, not {self.lead_ms:g}", option="lead_ms",
+                             fix="use e.g. {lead_ms} 100")
+        if self.mode == "buffered" and not protocol_entry(protocol).native_receiver:
+            raise InputError(f"{protocol} controllers have no ring of rows: the host cannot buffer",
+                             option="mode", fix="drop {mode} buffered (live is the only mode)")
+        if self.mode == "buffered" and not self.handshake:
+            raise InputError("buffered mode is agreed in the handshake", option="no_handshake",
+                             fix="drop {no_handshake}, or use {mode} live")
+
+    def shakes_hands(self, entry: ProtocolEntry) -> bool:
+        """Whether a stream of this protocol starts with the handshake."""
+        return entry.native_receiver and self.handshake
+
+    def may_buffer(self, entry: ProtocolEntry) -> bool:
+        """Whether the handshake may choose buffered playback."""
+        return self.shakes_hands(entry) and self.mode != "live"
+
+
+@dataclass(frozen=True)
+class LoopOptions:
+    """How the host plays: the live loop's spin and miss policy (a number of rows, None, or
+    ``AUTO``: see :func:`resolve_max_skipped`); ``streamer_class`` an instrumented live loop
+    (it selects live mode unless a mode is asked for) and ``sleep_s`` a sleep of its own for
+    either scheduler (tests inject host stalls with them)."""
+
+    spin_ns: int = DEFAULT_SPIN_NS
+    max_skipped: int | str | None = AUTO
+    streamer_class: type[Streamer] = Streamer
+    sleep_s: Callable[[float], None] | None = None
+
+    def timed(self) -> dict[str, Any]:
+        return {} if self.sleep_s is None else {"sleep_s": self.sleep_s}
+
+
+@dataclass(frozen=True)
+class Wiring:
+    """What a session opened before it negotiates: the link, the adapter that encodes for it,
+    the STATUS reader (None: no handshake), the bit rate the load is computed for, and the
+    buffered mode's lead and ring (a dry run's simulated firmware holds more than an MCU)."""
+
+    transport: Transport
+    adapter: ProtocolAdapter
+    reader: StatusReader | None
+    bitrate: int | None
+    lead_ms: float
+    ring_rows: int
+
+
+def watchdog_rows(rate_hz: float) -> int:
+    """The most rows in a row a stream may skip while the firmware watchdog still sees a tick
+    within ``OMNI_WATCHDOG_MS``: k skipped rows leave (k + 1) periods without a tick."""
+    return max(0, math.floor(WATCHDOG_S * rate_hz + 1e-9) - 1)
+
+
+def resolve_max_skipped(max_skipped: int | str | None, protocol: str, rate_hz: float,
+                        dry_run: bool) -> int | None:
+    """The miss policy: a number of rows, None (off), or ``AUTO``.
+
+    ``AUTO`` is the rows of one watchdog period for a native stream on a real link,
+    so a host stall that would trip the firmware's watchdog ends the stream with
+    the safe stop; a dry run only reports (its simulated firmware counts the trips
+    and the verdict names them), and the other protocols have no watchdog of ours.
+    """
+    if max_skipped != AUTO:
+        return None if max_skipped is None else int(max_skipped)
+    if dry_run or not protocol_entry(protocol).native_receiver:
+        return None
+    return watchdog_rows(rate_hz)
+
+
+def live_player(wiring: Wiring, loop: LoopOptions, phases: Phases,
+                handshake: Handshake | None) -> Player:
+    """The fixed-rate loop; it encodes every frame here, before the first tick."""
+    table, max_skipped = wiring.adapter.table, loop.max_skipped
+    assert not isinstance(max_skipped, str), "resolve_max_skipped first"
+    streamer = loop.streamer_class(wiring.transport, wiring.adapter, rate_hz=table.rate_hz,
+                                   max_wheel_accel_radps2=table.robot.max_wheel_accel_radps2,
+                                   spin_ns=loop.spin_ns, max_skipped=max_skipped, **loop.timed())
+    streamer.phases = phases  # after the handshake's CONFIG: the log follows one list
+    return LivePlayer(streamer, wiring.adapter, wiring.bitrate, handshake)
+
+
+def buffered_player(wiring: Wiring, loop: LoopOptions, phases: Phases,
+                    handshake: Handshake | None) -> Player:
+    """Buffered playback (its module is imported only here)."""
+    from .buffered import BufferedStreamer
+    assert wiring.reader is not None  # buffered mode is agreed in the handshake
+    sender = BufferedStreamer(wiring.transport, wiring.adapter, wiring.reader,
+                              rate_hz=wiring.adapter.table.rate_hz, lead_ms=wiring.lead_ms,
+                              ring_rows=wiring.ring_rows, phases=phases, **loop.timed())
+    return BufferedPlayer(sender, wiring.adapter, wiring.bitrate, handshake)
+
+
+PlayerFactory = Callable[[Wiring, LoopOptions, Phases, "Handshake | None"], Player]
+# mode name (as the handshake agreed it) -> how to build its player
+PLAYERS: dict[str, PlayerFactory] = {"live": live_player, "buffered": buffered_player}
+
+
+def negotiate(wiring: Wiring, playback: PlaybackOptions, loop: LoopOptions,
+              phases: Phases) -> Player:
+    """The handshake (when there is a reader), then the player of the agreed mode.
+
+    ``phases`` receives the CONFIG ticks sent (the ``--log`` follows it), then whatever the
+    player sends.  Raises :class:`InputError` (exit 2) for a mismatch the firmware reports
+    and :class:`~streamer.errors.FirmwareError` (exit 1) when it does not answer.
+    """
+    handshake = None
+    if wiring.reader is not None:
+        handshake = shake_hands(wiring.transport, wiring.reader, wiring.adapter, playback, phases)
+        wiring.reader.start()
+    mode = "live" if handshake is None else mode_name(handshake.mode)
+    return PLAYERS[mode](wiring, loop, phases, handshake)
+
+
+def shake_hands(transport: Transport, reader: StatusReader, adapter: ProtocolAdapter,
+                playback: PlaybackOptions, phases: Phases) -> Handshake:
+    """CONFIG and its echo (:func:`streamer.handshake.run_handshake`); the CONFIG frames are
+    frames sent too: they go into ``phases`` first, whatever the outcome."""
+    sent: list[tuple[Any, int]] = []
+    try:
+        return run_handshake(transport, reader, adapter.table, adapter.stream.base_id,
+                             playback.mode, playback.handshake_ms / 1000, sent)
+    finally:
+        phases.insert(0, sent_phase(sent))
+
+
+def mode_name(mode: fp.Mode) -> str:
+    """``live``, ``buffered``: the name a player is registered under."""
+    return (mode.name or str(int(mode))).lower()
+
+
+def sent_phase(sent: list[tuple[Any, int]]) -> tuple[list[Any], PhaseRecord]:
+    """Ticks sent outside the loop (the handshake's CONFIG), as a phase the log can follow."""
+    rec = PhaseRecord.for_ticks(len(sent))
+    for c, (_tick, t_ns) in enumerate(sent):
+        rec.index[c], rec.sent_ns[c] = c, t_ns
+    rec.count = len(sent)
+    return [tick for tick, _ in sent], rec

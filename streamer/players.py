@@ -1,0 +1,122 @@
+"""Players: what plays a table once the handshake has chosen how (live, buffered; later segments).
+
+The session runs every mode behind one small protocol, :class:`Player`: ``run()`` plays
+the table and ends in the safe stop (a stream failure is in the result, never raised),
+``request_stop(cause)`` asks for that stop (safe from a signal handler or another thread),
+``live`` is the record being filled while it runs (the progress line's counters) and
+``phases`` every tick sent so far, in order (the ``--log`` writer's).  A player is built
+by :func:`streamer.negotiate.negotiate`, after the handshake, for the mode agreed:
+
+* :class:`LivePlayer`: the fixed-rate loop (:class:`streamer.loop.Streamer`), each row
+  applied as it arrives;
+* :class:`BufferedPlayer`: the rows queued ahead into the firmware's ring, its clock
+  plays them (:class:`streamer.buffered.BufferedStreamer`, imported only for it).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, Protocol, Sequence
+
+from .loop import PhaseRecord, StreamResult, Streamer
+from .loopstats import StreamStats, summarize
+from .protocols.base import ProtocolAdapter, Tick
+from .protocols.loadcheck import buffered_load
+from .safestop import StopCause
+from .stallcost import StallCost, stall_cost
+
+if TYPE_CHECKING:
+    from .buffered import BufferedReport, BufferedStreamer
+    from .handshake import Handshake
+
+Phases = list[tuple[Sequence[Tick], PhaseRecord]]
+
+
+@dataclass(frozen=True)
+class PlayResult:
+    """What a player did: the loop's records and why it stopped, the report's figures, and
+    what its mode adds (``buffered``: the lead and the ring; ``stall``: what a host stall
+    costs where nothing buffers)."""
+
+    mode: str
+    result: StreamResult
+    stats: StreamStats
+    stop_row: int | None  # the last table row the host knows played (None: only the firmware knows)
+    buffered: BufferedReport | None = None
+    stall: StallCost | None = None
+
+
+class Player(Protocol):
+    """One mode of playing a table (see the module docstring)."""
+
+    mode: str
+    handshake: Handshake | None  # what the firmware agreed to; None without a handshake
+    loop: Any  # the scheduler it drives (instruments and benchmarks reach in through it)
+
+    @property
+    def live(self) -> StreamResult | None: ...
+
+    @property
+    def phases(self) -> Phases: ...
+
+    def request_stop(self, cause: StopCause = StopCause.OPERATOR_ABORT) -> None: ...
+
+    def run(self) -> PlayResult: ...
+
+
+class LivePlayer:
+    """Live mode: the fixed-rate loop sends row k at its deadline, the firmware applies it."""
+
+    mode = "live"
+
+    def __init__(self, loop: Streamer, adapter: ProtocolAdapter, bitrate: int | None,
+                 handshake: Handshake | None = None) -> None:
+        self.loop, self.handshake = loop, handshake
+        self._adapter, self._bitrate = adapter, bitrate
+
+    @property
+    def live(self) -> StreamResult | None:
+        return self.loop.live
+
+    @property
+    def phases(self) -> Phases:
+        return self.loop.phases
+
+    def request_stop(self, cause: StopCause = StopCause.OPERATOR_ABORT) -> None:
+        self.loop.request_stop(cause)
+
+    def run(self) -> PlayResult:
+        result = self.loop.run()  # installs the signal guard itself
+        stats = summarize(result, self._adapter.bus_load(self._bitrate))
+        return PlayResult(self.mode, result, stats, stop_row=result.table.last_index,
+                          stall=stall_cost(self._adapter.table))
+
+
+class BufferedPlayer:
+    """Buffered mode: rows go ahead into the firmware's ring, its own clock plays them."""
+
+    mode = "buffered"
+
+    def __init__(self, loop: BufferedStreamer, adapter: ProtocolAdapter, bitrate: int | None,
+                 handshake: Handshake | None = None) -> None:
+        self.loop, self.handshake = loop, handshake
+        self._adapter, self._bitrate = adapter, bitrate
+
+    @property
+    def live(self) -> StreamResult | None:
+        return self.loop.live
+
+    @property
+    def phases(self) -> Phases:
+        return self.loop.phases
+
+    def request_stop(self, cause: StopCause = StopCause.OPERATOR_ABORT) -> None:
+        self.loop.request_stop(cause)
+
+    def run(self) -> PlayResult:
+        result, report = self.loop.run()
+        stats = summarize(result, buffered_load(self._adapter, self._bitrate))
+        # the sender's records are per period; the rows are its count
+        stats = dataclasses.replace(stats, rows_sent=report.rows_sent)
+        return PlayResult(self.mode, result, stats, stop_row=None, buffered=report)
