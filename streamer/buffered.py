@@ -240,12 +240,7 @@ class BufferedStreamer:
             due = (now - start) // slot + 1
             credit = min(credit + due - j, BURST_ROWS)
             j = due
-            q = (now - start) // period
-            if q != last_q and rec.count < len(rec.lateness_ns):
-                rec.lateness_ns[rec.count] = late
-                rec.index[rec.count] = max(stats.play, 0)  # the row playing (progress line)
-                rec.count += 1
-                last_q = q
+            last_q = self._record_period(rec, (now - start) // period, last_q, late)
             if t_play is None:
                 play = -1
                 floor_play, target = 0, lead_rows
@@ -263,13 +258,9 @@ class BufferedStreamer:
                 target = play + 1 + lead_rows
             stats.play, stats.nxt = play, nxt
             # the rows of this slot's credit, bound by the lead, the ring as last reported, the table
-            burst = 0
-            while credit > 0 and nxt < n and nxt < target and nxt - floor_play < ring:
-                self._send(rows, nxt, sent)
-                self._sent_ns[nxt] = now
-                credit -= 1
-                burst += 1
-                nxt += 1
+            burst = max(0, min(credit, n - nxt, target - nxt, ring - (nxt - floor_play)))
+            nxt = self._send_rows(sent, nxt, burst, now)
+            credit -= burst
             stats.nxt = nxt
             if burst:
                 rec.last_index = nxt - 1
@@ -282,6 +273,23 @@ class BufferedStreamer:
                 # the LAST row played: STATUS says so, or the host clock is well past its tick
                 if self._last_played(t_play, play) or (now - t_play) // period - 1 >= n + end_rows:
                     return StopCause.END_OF_TABLE
+
+    def _record_period(self, rec: PhaseRecord, q: int, last_q: int, late: int) -> int:
+        """Once per period ``q``: the wake-up's lateness and the row playing (progress line);
+        returns the period recorded last."""
+        if q != last_q and rec.count < len(rec.lateness_ns):
+            rec.lateness_ns[rec.count] = late
+            rec.index[rec.count] = max(self._stats.play, 0)
+            rec.count += 1
+            return q
+        return last_q
+
+    def _send_rows(self, sent: PhaseRecord, nxt: int, count: int, now: int) -> int:
+        """Queue ``count`` rows from ``nxt`` (each recorded with its send time); the next row."""
+        for row in range(nxt, nxt + count):
+            self._send(self._rows, row, sent)
+            self._sent_ns[row] = now
+        return nxt + count
 
     def _last_played(self, t_play: int, play: int) -> bool:
         """Whether a STATUS after PLAY shows the LAST row played (play index past it, or the
