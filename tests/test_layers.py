@@ -5,6 +5,7 @@ of tables, protocols, transports, the loop or the command line; and so on)."""
 from __future__ import annotations
 
 import ast
+import sys
 from pathlib import Path
 
 import pytest
@@ -12,24 +13,13 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 PACKAGES = ("firmware_protocol", "streamer")
 
-# Layers, lowest first: a module may import modules of its own layer or of a lower one.
-# Each entry is a module name or a package prefix (ending in ".").
-LAYERS: tuple[tuple[str, ...], ...] = (
-    ("firmware_protocol.",),
-    ("streamer.errors", "streamer.fileio", "streamer"),
-    ("streamer.tomltable", "streamer.protocolconf.", "streamer.robots.", "streamer.mission",
-     "streamer.mission_checks"),
-    ("streamer.kinematics", "streamer.planner.", "streamer.limits", "streamer.budget"),
-    ("streamer.tablefile", "streamer.tableconfig", "streamer.table", "streamer.tableview",
-     "streamer.tablebuild",
-     "streamer.csvdump", "streamer.source"),
-    ("streamer.safestop", "streamer.realtime", "streamer.transport."),
-    ("streamer.protocols.", "streamer.loopstats", "streamer.loop", "streamer.sentlog",
-     "streamer.sim", "streamer.statusreader", "streamer.handshake", "streamer.buffered",
-     "streamer.stallcost", "streamer.link", "streamer.players", "streamer.negotiate"),
-    ("streamer.session", "streamer.plot", "streamer.examples"),
-    ("streamer.cli.", "streamer.__main__"),
-)
+# Layers, lowest first, as streamer/ARCHITECTURE.md shows them (one list, in its generator): a
+# module may import modules of its own layer or of a lower one.  Each entry is a module name or a
+# package prefix (ending in ".").
+sys.path.insert(0, str(ROOT / "tools"))
+from architecture_md import LAYERS as NAMED_LAYERS  # noqa: E402
+
+LAYERS: tuple[tuple[str, ...], ...] = tuple(entries for _, entries in NAMED_LAYERS)
 
 
 def module_name(path: Path) -> str:
@@ -83,7 +73,7 @@ def layer_of(name: str) -> int:
             hit = (name == entry[:-1] or name.startswith(entry)) if entry.endswith(".") else name == entry
             if hit and len(entry) > best:
                 best, level = len(entry), index
-    assert level is not None, f"{name} is in no layer: add it to LAYERS in {__file__}"
+    assert level is not None, f"{name} is in no layer: add it to LAYERS in tools/architecture_md.py"
     return level
 
 

@@ -1,5 +1,7 @@
-"""Planning options shared by ``plan``, ``plot`` and ``stream`` (a mission planned in memory),
-the warnings they print, and the per-segment listing choice of ``plan`` and ``info``."""
+"""Planning options shared by ``plan``, ``plot`` and ``stream``, their warnings, segment lists.
+
+A mission planned in memory takes the same options as ``plan``; the per-segment listing
+choice is that of ``plan`` and ``info``."""
 
 from __future__ import annotations
 

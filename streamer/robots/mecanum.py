@@ -1,5 +1,7 @@
-"""``kind = "mecanum"``: four mecanum wheels, order FL, FR, RL, RR (ros2_controllers'
-``mecanum_drive_controller``, ``k = half_length + half_width``)."""
+"""``kind = "mecanum"``: four mecanum wheels, in the order FL, FR, RL, RR.
+
+The convention of ros2_controllers' ``mecanum_drive_controller``, ``k = half_length + half_width``.
+"""
 
 from __future__ import annotations
 

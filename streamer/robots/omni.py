@@ -1,5 +1,7 @@
-"""Omni wheels on a circle: ``omni3`` (120 deg apart), ``omni4`` (90 deg apart) and ``omni``
-(any number >= 3 at ``wheel_angles``).
+"""Omni wheels on a circle: ``omni3``, ``omni4`` (evenly spread) and ``omni`` (at ``wheel_angles``).
+
+``omni3``: three wheels 120 deg apart from ``wheel_offset``; ``omni4``: four, 90 deg apart;
+``omni``: any number >= 3 at the angles of ``wheel_angles``.
 
 Wheel i at angle phi_i, distance R from the centre, radius r (ros2_controllers'
 ``omni_wheel_drive_controller``): ``w_i = (sin(phi_i) vx - cos(phi_i) vy - R omega) / r``.
