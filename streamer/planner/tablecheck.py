@@ -15,16 +15,18 @@ the end of the mission, as the rows are; h the step's time) is held to:
 * **direction**: the chord's direction lies within the turn of the velocity over the step (plus
   ``TOL_TURN_RAD`` and the position tolerance seen from the chord) of the velocity at row k.
 
-Those bounds need rows that resolve the motion.  A step whose tolerance, or whose own velocity
-change times h, is more than ``RESOLVED`` of its chord or angle (a tight turn at speed, the
-approach to a stop or a cusp), or which, or whose neighbours k-2, k+2, turn the velocity by more
-than ``MAX_TURN_RAD`` (then its two neighbours too: what is sharp inside a step reaches into
-theirs), is not judged at the table's rate: the trajectory is sampled again at ``REFINE`` sub-steps between the step's own two
-rows (kept as they are: they are what is checked) and those are held to the same rules, down
-to ``REFINE_LEVELS`` levels; what is still unresolved then (a true cusp) passes.  So a row
-whose velocity alone is turned by more than ``MAX_TURN_RAD`` cannot be told from such a loop;
-nor a velocity off by more than ``RESOLVED`` of the speed from a kink; a smaller error, or a
-wrong position, fails.
+Those bounds need rows that resolve the motion.  A step whose tolerance beyond the absolute
+floor (``h^2 A_k``), or whose own velocity change times h, is more than ``RESOLVED`` of its chord
+or angle (a tight turn at speed, the approach to a stop or a cusp), or which, or whose
+neighbours k-2, k+2, turn the velocity by more than ``MAX_TURN_RAD`` (then its two neighbours
+too: what is sharp inside a step reaches into theirs), is not judged at the table's rate: the
+trajectory is sampled again at ``REFINE`` sub-steps between the step's own two rows (kept as
+they are: they are what is checked) and those are held to the same rules, down to
+``REFINE_LEVELS`` levels; what is still unresolved then (a true cusp) passes.  A step near rest
+that only the floor makes loose is judged where it is: each sub-step would have the same floor,
+a weaker check in sum.  So a row whose velocity alone is turned by more than ``MAX_TURN_RAD``
+cannot be told from such a loop; nor a velocity off by more than ``RESOLVED`` of the speed from
+a kink; a smaller error, or a wrong position, fails.
 Tables coarser than :data:`MIN_CHECK_RATE_HZ` are checked through the trajectory sampled at
 that rate.
 
@@ -115,8 +117,10 @@ def _check_windows(w: _Windows, duration_s: float) -> tuple[np.ndarray, np.ndarr
     # the velocity changes by more than RESOLVED of the distance over the time is resampled
     own_m = h * np.hypot(np.diff(vx, axis=-1), np.diff(vy, axis=-1))
     own_rad = h * np.abs(np.diff(omega, axis=-1))
-    coarse = (((np.maximum(tol_m, own_m) > RESOLVED * chord_m) & (chord_m > MIN_CHORD_M))
-              | ((np.maximum(tol_rad, own_rad) > RESOLVED * np.abs(dtheta))
+    # what makes a step too coarse is the dynamic part of its tolerance: the absolute floor is
+    # rounding, and it is no less than the floor of every sub-step refining would give it
+    coarse = (((np.maximum(tol_m - TOL_ABS_M, own_m) > RESOLVED * chord_m) & (chord_m > MIN_CHORD_M))
+              | ((np.maximum(tol_rad - TOL_ABS_RAD, own_rad) > RESOLVED * np.abs(dtheta))
                  & (np.abs(dtheta) > TOL_ABS_RAD))
               | (_neighbours_max(turn_rad) > MAX_TURN_RAD))
     # a step that turns sharply itself (a cusp or a loop inside it), and the steps beside it:

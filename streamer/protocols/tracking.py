@@ -1,6 +1,7 @@
-"""Tracking error read back from the controllers (``listen = true`` for odrive and vesc).
+"""Tracking error read back from the controllers (``listen = true``; odrive and vesc today).
 
-A second python-can bus on the same channel (its own socket, so the stream's
+The protocols that read back are those whose registry entry names a decoder
+(``feedback``).  A second python-can bus on the same channel (its own socket, so the stream's
 sender is untouched) hears both our commands (SocketCAN and the ``virtual``
 interface deliver one socket's frames to the others) and what the controllers
 report: ODrive Get_Encoder_Estimates and Heartbeat, VESC CAN_PACKET_STATUS.
