@@ -217,6 +217,23 @@ class BufferedStreamer:
             rec.count = c + 1  # raised after the entry is stored: a reader sees whole entries
         return now
 
+    def _record_period(self, rec: PhaseRecord, q: int, last_q: int, late: int) -> int:
+        """Once per period ``q``: the wake-up's lateness and the row playing (progress line);
+        returns the period recorded last."""
+        if q != last_q and rec.count < len(rec.lateness_ns):
+            rec.lateness_ns[rec.count] = late
+            rec.index[rec.count] = max(self._stats.play, 0)
+            rec.count += 1
+            return q
+        return last_q
+
+    def _send_rows(self, sent: PhaseRecord, nxt: int, count: int, now: int) -> int:
+        """Queue ``count`` rows from ``nxt`` (each recorded with its send time); the next row."""
+        for row in range(nxt, nxt + count):
+            self._send(self._rows, row, sent)
+            self._sent_ns[row] = now
+        return nxt + count
+
     def _stream(self, result: StreamResult) -> StopCause:
         rows, n = self._rows, self.n
         reader, rec, stats = self._reader, result.table, self._stats
@@ -273,23 +290,6 @@ class BufferedStreamer:
                 # the LAST row played: STATUS says so, or the host clock is well past its tick
                 if self._last_played(t_play, play) or (now - t_play) // period - 1 >= n + end_rows:
                     return StopCause.END_OF_TABLE
-
-    def _record_period(self, rec: PhaseRecord, q: int, last_q: int, late: int) -> int:
-        """Once per period ``q``: the wake-up's lateness and the row playing (progress line);
-        returns the period recorded last."""
-        if q != last_q and rec.count < len(rec.lateness_ns):
-            rec.lateness_ns[rec.count] = late
-            rec.index[rec.count] = max(self._stats.play, 0)
-            rec.count += 1
-            return q
-        return last_q
-
-    def _send_rows(self, sent: PhaseRecord, nxt: int, count: int, now: int) -> int:
-        """Queue ``count`` rows from ``nxt`` (each recorded with its send time); the next row."""
-        for row in range(nxt, nxt + count):
-            self._send(self._rows, row, sent)
-            self._sent_ns[row] = now
-        return nxt + count
 
     def _last_played(self, t_play: int, play: int) -> bool:
         """Whether a STATUS after PLAY shows the LAST row played (play index past it, or the

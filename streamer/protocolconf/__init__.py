@@ -19,13 +19,13 @@ _P = "streamer.protocols."
 # name -> entry, in the order messages list them
 PROTOCOLS: dict[str, ProtocolEntry] = {e.name: e for e in (
     ProtocolEntry("native", _P + "native", "NativeAdapter", transports=("can", "serial"),
-                  native_receiver=True, summary="the project's own protocol: firmware_protocol/PROTOCOL.md, 1..8 wheels, CAN or serial"),
-    ProtocolEntry("odrive", _P + "odrive", "OdriveAdapter", "OdriveConfig", "parse", ids_key="node_ids",
-                  feedback="feedback_decoder", summary="ODrive CANSimple: Set_Input_Vel per axis"),
-    ProtocolEntry("vesc", _P + "vesc", "VescAdapter", "VescConfig", "parse", ids_key="controller_ids",
-                  feedback="feedback_decoder", summary="VESC CAN: CAN_PACKET_SET_RPM per controller"),
+                  native_receiver=True),
+    ProtocolEntry("odrive", _P + "odrive", "OdriveAdapter", "OdriveConfig", "parse",
+                  ids_key="node_ids", feedback="feedback_decoder"),
+    ProtocolEntry("vesc", _P + "vesc", "VescAdapter", "VescConfig", "parse",
+                  ids_key="controller_ids", feedback="feedback_decoder"),
     ProtocolEntry("canopen", _P + "cia402", "CanopenAdapter", "CanopenConfig", "parse",
-                  ids_key="node_ids", first_id=1, summary="CANopen CiA 402 velocity: RPDO + SYNC"),
+                  ids_key="node_ids", first_id=1),
 )}
 
 

@@ -31,7 +31,7 @@ class ProtocolEntry:
     handshake, STATUS, buffered playback, the watchdog's rate rule and the dry run's simulated
     base apply; ``feedback`` the function turning the stream's adapter into the decoder of what
     the controllers send back (:mod:`streamer.protocols.tracking`), None where nothing is read
-    back yet; ``summary`` one line for the command line's help and the docs.
+    back yet.
     """
 
     name: str
@@ -44,7 +44,6 @@ class ProtocolEntry:
     transports: tuple[str, ...] = ("can",)
     native_receiver: bool = False
     feedback: str | None = None
-    summary: str = ""
 
     def _get(self, attribute: str) -> Any:
         return getattr(importlib.import_module(self.module), attribute)
