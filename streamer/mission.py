@@ -7,11 +7,13 @@ fix; unknown keys are errors so that a typo never becomes a silent default.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import math
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any, Mapping
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -23,12 +25,12 @@ from firmware_protocol import MAX_BASE_ID
 from .errors import MissionError
 from .fileio import check_input
 from .mission_checks import check_mission
-from .protocolconf import PROTOCOLS, CanopenConfig, OdriveConfig, VescConfig
+from .protocolconf import PROTOCOLS, protocol_config
+from .robots import ROBOTS, RobotConfig
 from .tomltable import TomlTable
 
 LENGTH_UNITS_M = {"m": 1.0, "cm": 0.01, "mm": 0.001}
 ANGLE_UNITS_RAD = {"rad": 1.0, "deg": math.pi / 180.0}
-ROBOT_KINDS = ("omni3", "omni4", "mecanum", "omni")
 POSTURE_METHODS = ("paper", "cycloidal", "quintic")  # the posture laws of streamer.planner.posture
 # [path] speed: the speed laws of streamer.planner (velocity.SpeedProfile, fastest.FastestSpeed)
 SPEED_LAWS = ("paper", "fastest")
@@ -44,10 +46,8 @@ MAX_SPEED_MPS = 1e3        # 3600 km/h along the path
 MAX_ANGLE_RAD = 1e6        # headings and postures (~160 000 turns)
 MAX_OMEGA_RADPS = 1e4      # ~1600 turns per second
 MAX_D = 1e3                # control points 1000 chords away from the waypoint
-MAX_WHEEL_ANGLE_DEG = 3600.0  # wheel_offset / wheel_angles: ten turns either way
 MAX_MISSION_BYTES = 16 * 2**20  # ~100 000 waypoints; a larger file is not a mission
 DEFAULT_D = 1.0 / 3.0
-DEFAULT_WHEEL_OFFSET_DEG = {"omni3": 90.0, "omni4": 45.0, "omni": 0.0}
 
 
 @dataclass(frozen=True)
@@ -74,36 +74,23 @@ class PathConfig:
 
 
 @dataclass(frozen=True)
-class RobotConfig:
-    """Robot geometry and limits; angles in rad, lengths in m, speeds at the wheel."""
-
-    kind: str
-    wheel_radius_m: float
-    max_wheel_speed_radps: float
-    max_wheel_accel_radps2: float
-    base_radius_m: float | None = None
-    wheel_angles_rad: tuple[float, ...] = ()  # resolved for omni kinds
-    half_length_m: float | None = None
-    half_width_m: float | None = None
-    gear_ratio: float = 1.0
-    directions: tuple[int, ...] = ()  # resolved: one +1/-1 per wheel
-    # honoured by [path] speed = "fastest"; a table records it only when it is set
-    max_wheel_jerk_radps3: float | None = field(default=None, metadata={"table_omit_default": True})
-
-    @property
-    def n_wheels(self) -> int:
-        return 4 if self.kind == "mecanum" else len(self.wheel_angles_rad)
-
-
-@dataclass(frozen=True)
 class StreamConfig:
+    """``[stream]``, with the config of the chosen protocol's ``[stream.<protocol>]`` table
+    (its registry entry's config class; None: the protocol has none, or its defaults apply)."""
+
     rate_hz: float = 1000.0
     protocol: str = "native"
     base_id: int = 0x100
     scale_radps_per_lsb: float = 0.01
-    odrive: OdriveConfig = OdriveConfig()
-    vesc: VescConfig = VescConfig()
-    canopen: CanopenConfig = CanopenConfig()
+    config: Any = None
+
+    def with_protocol(self, protocol: str, tables: Mapping[str, Any] | None = None) -> "StreamConfig":
+        """These settings for ``protocol``: its config from ``tables`` (the mission's parsed
+        ``[stream.<name>]`` tables), this one's if it is already that protocol's, else its
+        defaults.  Raises :class:`InputError` for an unknown protocol."""
+        config = (tables or {}).get(protocol, self.config if protocol == self.protocol else None)
+        return dataclasses.replace(self, protocol=protocol,
+                                   config=protocol_config(protocol, config))
 
 
 @dataclass(frozen=True)
@@ -114,6 +101,7 @@ class Mission:
     robot: RobotConfig
     stream: StreamConfig
     waypoints: tuple[Waypoint, ...]
+    protocols: Mapping[str, Any] = dataclasses.field(default_factory=dict)  # [stream.<name>] given
 
     def segment_d(self, i: int) -> tuple[float, float]:
         """Scale factors (D1, D2) of segment i (waypoint i -> i+1)."""
@@ -222,29 +210,6 @@ def _check_segments(source: str, points: list[Waypoint], speed: str) -> None:
                     fix="give the waypoint a v > 0, or set omega = 0")
 
 
-def _resolve_angles(robot: TomlTable, kind: str) -> tuple[float, ...]:
-    if kind == "mecanum":
-        return ()
-    if kind == "omni":
-        raw = robot.raw("wheel_angles", required=True)
-        if not isinstance(raw, list) or len(raw) < 3:
-            raise robot.error("wheel_angles", "must list at least three wheel angles in deg",
-                              fix="write wheel_angles = [90, 210, 330]")
-        for j in range(len(raw)):
-            if isinstance(raw[j], bool) or not isinstance(raw[j], (int, float)) or not math.isfinite(raw[j]):
-                raise robot.error("wheel_angles", f"item {j} ({raw[j]!r}) is not a finite number",
-                                  fix="write angles in deg as numbers")
-            if abs(raw[j]) > MAX_WHEEL_ANGLE_DEG:
-                raise robot.error("wheel_angles", f"item {j} ({raw[j]:g} deg) is out of range: "
-                                  f"it must be within +-{MAX_WHEEL_ANGLE_DEG:g} deg",
-                                  fix="write the angles in deg, e.g. [90, 210, 330]")
-        return tuple(math.radians(a) for a in raw)
-    n = 3 if kind == "omni3" else 4
-    offset = robot.number("wheel_offset", DEFAULT_WHEEL_OFFSET_DEG[kind], unit="deg",
-                          max_abs=MAX_WHEEL_ANGLE_DEG)
-    return tuple(math.radians(offset) + 2.0 * math.pi * i / n for i in range(n))
-
-
 def _resolve_directions(robot: TomlTable, n: int) -> tuple[int, ...]:
     raw = robot.raw("directions", [1] * n)
     if (not isinstance(raw, list) or len(raw) != n
@@ -259,28 +224,25 @@ def _parse_robot(root: TomlTable) -> RobotConfig:
     if not root.has("robot"):
         raise MissionError("is missing", source=root.source, field="robot",
                            fix='add a [robot] table with kind, wheel_radius, max_wheel_speed, max_wheel_accel')
-    kind = robot.choice("kind", ROBOT_KINDS, "", required=True)
-    omni = kind != "mecanum"
-    angles = _resolve_angles(robot, kind)
-    n = 4 if kind == "mecanum" else len(angles)
+    kind = ROBOTS[robot.choice("kind", ROBOTS, "", required=True)]
+    geometry = kind.parse(robot)
     cfg = RobotConfig(
-        kind=kind,
+        kind=kind.name,
         wheel_radius_m=robot.number("wheel_radius", required=True, positive=True, unit="m"),
         max_wheel_speed_radps=robot.number("max_wheel_speed", required=True, positive=True, unit="rad/s"),
         max_wheel_accel_radps2=robot.number("max_wheel_accel", required=True, positive=True, unit="rad/s^2"),
-        base_radius_m=robot.number("base_radius", required=omni, positive=True, unit="m") if omni else None,
-        wheel_angles_rad=angles,
-        half_length_m=None if omni else robot.number("half_length", required=True, positive=True, unit="m"),
-        half_width_m=None if omni else robot.number("half_width", required=True, positive=True, unit="m"),
         gear_ratio=robot.number("gear_ratio", 1.0, positive=True),
-        directions=_resolve_directions(robot, n),
         max_wheel_jerk_radps3=robot.number("max_wheel_jerk", None, positive=True, unit="rad/s^3"),
+        **geometry,
     )
+    cfg = dataclasses.replace(cfg, directions=_resolve_directions(robot, cfg.n_wheels))
     robot.finish()
     return cfg
 
 
-def _parse_stream(root: TomlTable) -> StreamConfig:
+def _parse_stream(root: TomlTable) -> tuple[StreamConfig, dict[str, Any]]:
+    """``[stream]`` and the config of each ``[stream.<name>]`` table given (every one is
+    checked, the chosen protocol's is kept in the StreamConfig)."""
     s = root.sub("stream")
     rate = s.number("rate_hz", 1000.0, unit="Hz")
     if not MIN_RATE_HZ <= rate <= MAX_RATE_HZ:
@@ -292,11 +254,12 @@ def _parse_stream(root: TomlTable) -> StreamConfig:
         protocol=s.choice("protocol", PROTOCOLS, "native"),
         base_id=s.integer("base_id", 0x100, lo=0, hi=MAX_BASE_ID),
         scale_radps_per_lsb=s.number("scale", 0.01, positive=True, unit="rad/s per LSB"),
-        **{name: entry.parse(s.sub(name)) for name, entry in PROTOCOLS.items()
-           if entry.parse is not None},
     )
+    with_table = [name for name, entry in PROTOCOLS.items() if entry.parse is not None]
+    s.used.update(with_table)  # known keys, read below only when given (a module each)
+    tables = {name: PROTOCOLS[name].parse_table(s.sub(name)) for name in with_table if s.has(name)}
     s.finish()
-    return cfg
+    return cfg.with_protocol(cfg.protocol, tables), tables
 
 
 def parse_mission(data: bytes, source: str = "<mission>") -> Mission:
@@ -319,14 +282,16 @@ def parse_mission(data: bytes, source: str = "<mission>") -> Mission:
                            fix="write the values as numbers, strings and flat lists") from None
     root = TomlTable(source, "", doc)
     m_per, rad_per = _parse_units(root)
-    path = _parse_path(root)
+    path, robot = _parse_path(root), _parse_robot(root)
+    stream, protocols = _parse_stream(root)
     mission = Mission(
         source=source,
         sha256=hashlib.sha256(data).hexdigest(),
         path=path,
-        robot=_parse_robot(root),
-        stream=_parse_stream(root),
+        robot=robot,
+        stream=stream,
         waypoints=_parse_waypoints(root, m_per, rad_per, path),
+        protocols=protocols,
     )
     root.finish()
     check_mission(mission)

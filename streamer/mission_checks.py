@@ -5,8 +5,8 @@ A mission that names a protocol is checked against it at load time (``plan``,
 that does not match the wheels fails before the first frame, not at stream time:
 
 * the native protocol carries 1..8 wheels;
-* ``[stream.odrive] node_ids``, ``[stream.vesc] controller_ids`` and
-  ``[stream.canopen] node_ids``, when given, list one id per wheel;
+* the id list of each ``[stream.<name>]`` table given (its registry entry's ``ids_key``:
+  ``[stream.odrive] node_ids``, ``[stream.vesc] controller_ids``, ...) has one id per wheel;
 * a native stream must feed the receiver's watchdog: its period must be at most
   half of ``WATCHDOG_MS``, so the rate is at least 2000 / WATCHDOG_MS Hz (100 Hz);
 * the robot's sizes are those of a robot: 0.1 mm .. 1 km (a wheel radius of 1e-300 m
@@ -14,24 +14,16 @@ that does not match the wheels fails before the first frame, not at stream time:
   as a rank-deficient wheel layout);
 * the gear ratio is that of a gearbox (1e-3 .. 1e4) and the payload scale one a controller
   can use (1e-6 .. 10 rad/s per LSB): beyond them every setpoint rounds to 0 or overflows;
-* an ``omni`` layout's ``wheel_angles`` are well conditioned: the condition number of its inverse
-  kinematics (rotation taken at the rim, R x omega, so that it depends on the angles alone) is at
-  most ``MAX_LAYOUT_CONDITION`` (10).  A wheel-speed error (int16 rounding, a slipping wheel)
-  reaches the body's velocity amplified by up to that number: three or four wheels evenly spread
-  give 1.41, a T of three wheels (0, 90, 180) 2.41; ``[0, 180, 0.001]`` gives 1.6e5 and its
-  table, within every wheel limit, would put the base metres off its path.
 """
 
 from __future__ import annotations
 
 from typing import Any
 
-import math
-from typing import Sequence
-
 import firmware_protocol as fp
 
 from .errors import MissionError
+from .protocolconf import PROTOCOLS, ProtocolEntry, protocol_entry
 
 MIN_NATIVE_RATE_HZ = 2000.0 / fp.WATCHDOG_MS
 ROBOT_SIZE_RANGE_M = (1e-4, 1e3)
@@ -39,50 +31,6 @@ GEAR_RATIO_RANGE = (1e-3, 1e4)
 SCALE_RANGE_RADPS_PER_LSB = (1e-6, 10.0)
 ROBOT_SIZES = {"wheel_radius": "wheel_radius_m", "base_radius": "base_radius_m",
                "half_length": "half_length_m", "half_width": "half_width_m"}
-# [stream.<protocol>] key listing one id per wheel
-ID_KEYS = {"odrive": "node_ids", "vesc": "controller_ids", "canopen": "node_ids"}
-MAX_LAYOUT_CONDITION = 10.0
-
-
-def layout_condition(wheel_angles_rad: Sequence[float]) -> float:
-    """The condition number of an omni layout's inverse kinematics, rows (sin phi, -cos phi, -1)
-    (rotation at the rim); ``inf`` for a layout that cannot drive every body twist.
-
-    In plain floats, no LAPACK: the extreme eigenvalues of the 3 x 3 Gram matrix in closed form
-    (the same answer on every machine, to rounding)."""
-    rows = [(math.sin(a), -math.cos(a), -1.0) for a in wheel_angles_rad]
-    g = [[math.fsum(r[i] * r[j] for r in rows) for j in range(3)] for i in range(3)]
-    lo, hi = _symmetric3_extremes(g)
-    return math.inf if lo <= hi * 1e-14 else math.sqrt(hi / lo)
-
-
-def _symmetric3_extremes(a: list[list[float]]) -> tuple[float, float]:
-    """(smallest, largest) eigenvalue of a symmetric 3 x 3 matrix (trigonometric method)."""
-    off = a[0][1] ** 2 + a[0][2] ** 2 + a[1][2] ** 2
-    q = (a[0][0] + a[1][1] + a[2][2]) / 3.0
-    p = math.sqrt(((a[0][0] - q) ** 2 + (a[1][1] - q) ** 2 + (a[2][2] - q) ** 2 + 2.0 * off) / 6.0)
-    if p == 0.0:
-        return q, q
-    b = [[(a[i][j] - (q if i == j else 0.0)) / p for j in range(3)] for i in range(3)]
-    det = (b[0][0] * (b[1][1] * b[2][2] - b[1][2] * b[2][1])
-           - b[0][1] * (b[1][0] * b[2][2] - b[1][2] * b[2][0])
-           + b[0][2] * (b[1][0] * b[2][1] - b[1][1] * b[2][0]))
-    phi = math.acos(min(1.0, max(-1.0, det / 2.0))) / 3.0
-    return q + 2.0 * p * math.cos(phi + 2.0 * math.pi / 3.0), q + 2.0 * p * math.cos(phi)
-
-
-def check_layout(wheel_angles_rad: Sequence[float], *, source: str, field: str) -> None:
-    """Raises :class:`MissionError` for an omni layout whose condition number is above the bound."""
-    cond = layout_condition(wheel_angles_rad)
-    if cond <= MAX_LAYOUT_CONDITION:
-        return
-    what = ("is singular: these wheels cannot drive every body twist (x, y and rotation)"
-            if math.isinf(cond) else
-            f"is near-singular: its inverse kinematics has condition number {cond:.3g} (at most "
-            f"{MAX_LAYOUT_CONDITION:g}): an error in the wheel speeds (rounding, slip) reaches the "
-            f"base's velocity amplified up to {cond:.3g} times")
-    raise MissionError(f"the wheel layout {what}", source=source, field=field,
-                       fix="spread the wheels around the base, e.g. wheel_angles = [90, 210, 330]")
 
 
 def check_mission(mission: Any) -> None:
@@ -108,28 +56,33 @@ def check_mission(mission: Any) -> None:
                            f"be in {lo:g}..{hi:g} (at the extremes every setpoint overflows int16 "
                            "or rounds to 0)", source=source, field="stream.scale",
                            fix="use the controller's unit, e.g. scale = 0.01")
-    if stream.protocol == "native" and not 1 <= n <= fp.MAX_WHEELS:
-        raise MissionError(f"is native, which carries 1..{fp.MAX_WHEELS} wheels; this "
+    if PROTOCOLS[stream.protocol].native_receiver and not 1 <= n <= fp.MAX_WHEELS:
+        controllers = [f'"{name}"' for name, e in PROTOCOLS.items() if not e.native_receiver]
+        raise MissionError(f"is {stream.protocol}, which carries 1..{fp.MAX_WHEELS} wheels; this "
                            f"{mission.robot.kind} robot has {n}", source=source,
                            field="stream.protocol",
-                           fix='use a controller protocol (protocol = "odrive", "vesc" or '
-                               f'"canopen") or at most {fp.MAX_WHEELS} wheels')
-    for name, key in ID_KEYS.items():
-        ids = tuple(getattr(getattr(stream, name), key))
-        if ids and len(ids) != n:
-            example = list(range(1, n + 1) if name == "canopen" else range(n))
-            raise MissionError(f"lists {len(ids)} ids for the {n} wheels of this robot",
-                               source=source, field=f"stream.{name}.{key}",
-                               fix=f"give one id per wheel in wheel order, e.g. {key} = {example}")
-    if mission.robot.kind == "omni":
-        check_layout(mission.robot.wheel_angles_rad, source=source, field="robot.wheel_angles")
+                           fix=f"use a controller protocol (protocol = {', '.join(controllers[:-1])} "
+                               f"or {controllers[-1]}) or at most {fp.MAX_WHEELS} wheels")
+    for name, config in mission.protocols.items():
+        _check_ids(PROTOCOLS[name], config, n, source)
     check_stream_rate(stream.protocol, stream.rate_hz, source=source, field="stream.rate_hz")
+
+
+def _check_ids(entry: ProtocolEntry, config: Any, n: int, source: str) -> None:
+    """The protocol's id list (its entry's ``ids_key``), when given, has one id per wheel."""
+    key = entry.ids_key
+    ids = tuple(getattr(config, key)) if key is not None else ()
+    if ids and len(ids) != n:
+        example = list(range(entry.first_id, entry.first_id + n))
+        raise MissionError(f"lists {len(ids)} ids for the {n} wheels of this robot",
+                           source=source, field=f"stream.{entry.name}.{key}",
+                           fix=f"give one id per wheel in wheel order, e.g. {key} = {example}")
 
 
 def check_stream_rate(protocol: str, rate_hz: float, *, source: str, field: str) -> None:
     """Raises :class:`MissionError` if a ``protocol`` stream at ``rate_hz`` cannot feed the
     native watchdog (``field`` is the key or option that set the rate)."""
-    if protocol == "native" and rate_hz < MIN_NATIVE_RATE_HZ:
+    if protocol_entry(protocol).native_receiver and rate_hz < MIN_NATIVE_RATE_HZ:
         raise MissionError(
             f"{rate_hz:g} Hz is too slow for the native protocol: its receiver's watchdog "
             f"trips after {fp.WATCHDOG_MS} ms without a tick, so the rate must be at least "

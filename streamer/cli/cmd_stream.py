@@ -14,6 +14,7 @@ import argparse
 import firmware_protocol as fp
 
 from ..errors import InputError
+from ..protocolconf import names_help
 from .common import parse_rate
 from .planopts import add_plan_options, plan_options, warning
 from .streaming import add_stream_options, check_loop_options, exit_code, print_report, stream_table
@@ -50,7 +51,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     ser = p.add_argument_group("serial (pyserial)")
     ser.add_argument("--serial", metavar="URL", help="device or URL: /dev/ttyACM0, socket://h:p, spy://...")
     ser.add_argument("--baud", type=int, help=f"baud rate (default {fp.DEFAULT_SERIAL_BAUD})")
-    p.add_argument("--protocol", help="native | odrive | vesc | canopen (default: the mission's, or native)")
+    p.add_argument("--protocol", help=f"{names_help()} (default: the mission's, or native)")
     p.add_argument("--base-id", type=base_id, help="native protocol base CAN id, 0..0x7F8 (default: "
                    "the mission's [stream] base_id, or 0x100)")
     p.add_argument("--rate", metavar="HZ",

@@ -118,17 +118,17 @@ def print_grants(grants: list[Any]) -> None:
 def stream_table(table: StreamTable, stream: StreamConfig, link: LinkOptions, args: argparse.Namespace,
                  header: str) -> SessionResult:
     """Run one session with the CLI's progress line and report; returns its result."""
-    from ..session import run_session
+    from ..session import LoopOptions, SessionHooks, run_session
     check_loop_options(args)
     show_progress = not args.quiet and sys.stderr.isatty()
     progress = ProgressLine(table.rate_hz) if show_progress else None
     try:
-        return run_session(table, stream, link, spin_ns=int(round(args.spin_us * 1000)),
-                           max_skipped=args.max_skipped, progress=progress,
-                           realtime=args.realtime, on_realtime=print_grants,
-                           announce=lambda: print(header, flush=True),
-                           source=getattr(args, "source", None),
-                           playback=playback_options(args))
+        return run_session(table, stream, link, playback=playback_options(args),
+                           loop=LoopOptions(spin_ns=int(round(args.spin_us * 1000)),
+                                            max_skipped=args.max_skipped),
+                           hooks=SessionHooks(progress=progress, on_realtime=print_grants,
+                                              announce=lambda: print(header, flush=True)),
+                           realtime=args.realtime, source=getattr(args, "source", None))
     finally:
         if progress is not None:
             with contextlib.suppress(OSError):  # the terminal may be gone (SIGHUP)
