@@ -52,18 +52,30 @@ class StatusReader:
         self.pages = 0
         self.bad_pages = 0
         self.error: TransportError | None = None
+        # every other message of the link (serial: decoded; CAN: the received frame), with its
+        # arrival time, on the reader's thread: FEEDBACK and the like (None: dropped)
+        self.on_message: Callable[[Any, int], None] | None = None
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
 
     # ------------------------------------------------------------------ decoding
 
-    def _decode(self, item: Any) -> list[Any]:
+    def _decode(self, item: Any, now_ns: int) -> list[Any]:
         if item is None:
             return []
+        sink = self.on_message
         if self._serial:
-            return [m.page for m in self._decoder.feed(item) if isinstance(m, fp.SerialStatus)]
+            pages = []
+            for m in self._decoder.feed(item):
+                if isinstance(m, fp.SerialStatus):
+                    pages.append(m.page)
+                elif sink is not None:
+                    sink(m, now_ns)
+            return pages
         if (item.arbitration_id != self._status_id or item.is_extended_id or item.is_remote_frame
                 or item.is_error_frame):
+            if sink is not None:
+                sink(item, now_ns)
             return []
         try:
             return [fp.decode_can_frame(item.arbitration_id, bytes(item.data), self._base_id)]
@@ -101,8 +113,9 @@ class StatusReader:
 
         Raises :class:`TransportError` if the link fails.
         """
-        pages = self._decode(self._transport.receive(timeout_s))
+        item = self._transport.receive(timeout_s)
         now_ns = self._clock_ns()
+        pages = self._decode(item, now_ns)
         for page in pages:
             self._keep(page, now_ns)
         return pages
