@@ -90,10 +90,24 @@ def imports(name: str, path: Path, known: dict[str, Path]) -> set[str]:
     return out
 
 
+SUMMARY_CHARS = 50  # the table keeps the document short: the module's own docstring says the rest
+
+
 def summary(path: Path) -> str:
-    """The first line of the module's docstring, in Markdown."""
+    """The first sentence of the module's docstring, in Markdown, cut after at most
+    :data:`SUMMARY_CHARS` characters at a word (never inside a code span)."""
     doc = ast.get_docstring(ast.parse(path.read_text(encoding="utf-8"))) or ""
-    return doc.strip().split("\n")[0].replace("``", "`").replace("|", "\\|")
+    paragraph = " ".join(doc.strip().split("\n\n")[0].split())
+    line = paragraph.split(". ")[0].rstrip(".").replace("``", "`")
+    if line.startswith("`") and line.find("`", 1) > SUMMARY_CHARS // 2:  # a long command synopsis
+        end = line.find("`", 1)
+        line = "`" + " ".join(line[1:end].split()[:2]) + "`" + line[end + 1:]
+    if len(line) > SUMMARY_CHARS:
+        line = line[:SUMMARY_CHARS].rsplit(" ", 1)[0]
+        if line.count("`") % 2:  # an open code span: end before it
+            line = line[:line.rindex("`")].rstrip()
+        line = line.rstrip(",;:(") + "…"
+    return line.replace("|", "\\|")
 
 
 def shown(dep: str, name: str) -> str:
