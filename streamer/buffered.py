@@ -222,7 +222,7 @@ class BufferedStreamer:
         returns the period recorded last."""
         if q != last_q and rec.count < len(rec.lateness_ns):
             rec.lateness_ns[rec.count] = late
-            rec.index[rec.count] = max(self._stats.play, 0)
+            rec.index[rec.count] = min(max(self._stats.play, 0), self.n - 1)  # past the end: the last
             rec.count += 1
             return q
         return last_q

@@ -148,6 +148,6 @@ def test_the_progress_line_follows_a_buffered_stream(long_table):
     assert session.buffered is not None and session.result.error is None
     rows = long_table.rows
     assert len(shown) >= 2, shown  # every 0.25 s while the table plays
-    assert all(r == rows and 0 <= row < rows and n > 0 for row, r, n in shown), shown
+    assert all(r == rows and 0 <= row < rows and n > 0 for row, r, n in shown), [x for x in shown if not (x[1] == rows and 0 <= x[0] < rows and x[2] > 0)]
     played = [row for row, _, _ in shown]
     assert played == sorted(played) and played[-1] > played[0]  # the row the firmware plays

@@ -7,7 +7,6 @@ from __future__ import annotations
 import ast
 from pathlib import Path
 
-import pytest
 
 REPO = Path(__file__).resolve().parent.parent
 PACKAGES = ("streamer", "firmware_protocol")
@@ -15,7 +14,6 @@ MAX_LINES = 60
 # functions known to be over the limit, each with the work that shortens it; an entry that is
 # no longer needed fails below, so the list only shrinks
 PENDING: dict[str, str] = {
-    "streamer/loop.py:Streamer._play": "the loop's absolute-sleep rework moves its wait out",
 }
 
 
@@ -55,11 +53,12 @@ def test_no_product_function_is_over_60_lines() -> None:
         MAX_LINES, ", ".join(f"{name} ({lines})" for name, lines in sorted(long.items())))
 
 
-@pytest.mark.parametrize("name", sorted(PENDING))
-def test_a_pending_entry_is_still_over_the_limit(name: str) -> None:
-    lines = all_functions().get(name)
-    assert lines is not None and lines > MAX_LINES, \
-        f"{name} is {lines} lines now: remove it from PENDING ({PENDING[name]})"
+def test_every_pending_entry_is_still_over_the_limit() -> None:
+    """An exemption ends with the rework it waits for (empty today: nothing is exempt)."""
+    found = all_functions()
+    short = {name: found.get(name) for name in PENDING
+             if found.get(name) is None or found[name] <= MAX_LINES}
+    assert not short, f"remove from PENDING, now within {MAX_LINES} lines or gone: {short}"
 
 
 def test_the_walk_finds_a_long_method_in_a_class(tmp_path: Path) -> None:
