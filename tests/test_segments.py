@@ -185,7 +185,7 @@ def test_a_cursor_without_a_piece_holds_its_last_value() -> None:
 
 @pytest.mark.parametrize("edit,match", [
     (lambda w: w[:-1], "needs|ends"), (lambda w: w + [0], "left"),
-    (lambda w: [w[0] + 1] + w[1:], ""), (lambda w: [0] + w[1:], "0 ticks"),
+    (lambda w: [w[0] + 1] + w[1:], "wheel 0: the pieces cover"), (lambda w: [0] + w[1:], "0 ticks"),
 ])
 def test_bad_bodies_are_refused(fits, edit, match) -> None:
     fit = fits["fig2"]
