@@ -26,6 +26,7 @@ DEFAULT_SERIAL_BAUD = 1_000_000
 DEFAULT_CAN_BITRATE = 1_000_000  # the CAN bus assumed when none is named (busload, dry run)
 BUFFER_ROWS = 256  # default ring of the buffered mode (a power of two; the C takes -DOMNI_BUFFER_ROWS=N)
 STATUS_PERIOD_MS = 10  # STATUS pages at least this often while not DISARMED
+DEFAULT_FEEDBACK_HZ = 100.0  # FEEDBACK a second from the emulator and the simulated base (motor.py)
 COUNTERS_EVERY = 10  # a COUNTERS page every 10th STATUS period (and the heartbeat while DISARMED)
 REFILL_ROWS_PER_TICK = 2  # the host queues at most this many rows per tick period (bus budget)
 REFILL_BURST_ROWS = 2 * REFILL_ROWS_PER_TICK  # most rows one late host wake-up sends back to back

@@ -11,7 +11,10 @@ SIGINT/SIGTERM/SIGHUP/SIGQUIT, 1 on a link error).  Bad arguments, a missing por
 or no C compiler exit 2 here, before anything runs.  ``--pty PATH`` needs no other program: the
 emulator opens a pty itself, links PATH to the end the host opens, and removes PATH at the end.
 ``--baud`` paces a serial link or pty (baud / 10 bytes a second each way); ``--mode segments``
-offers live, buffered and segments playback (the receiver built with 16-piece rings).
+offers live, buffered and segments playback (the receiver built with 16-piece rings).  There is no
+motor: each output goes through the motor model of :mod:`firmware_protocol.motor`
+(``--motor-lag-ms``, ``--wheel-scale``, ``--feedback-noise``, ``--feedback-seed``) and is reported in
+FEEDBACK ``--feedback-hz`` times a second (default 100; 0: none).
 """
 
 from __future__ import annotations
@@ -31,8 +34,10 @@ from pathlib import Path
 
 from .definition import DEFAULT_BASE_ID, DEFAULT_SCALE_RADPS_PER_LSB, DEFAULT_SERIAL_BAUD, MAX_BASE_ID
 from .errors import ProtocolError
+from .motor import MotorModel, add_motor_arguments, given_motor_options, model_from_args
 
 CFLAGS = ("-std=gnu11", "-O2", "-Wall", "-Wextra", "-pthread")
+LDLIBS = ("-lm",)  # the motor model's exp, log, sqrt, cos
 SOURCE = "omni_emulator.c"
 BAUDS = (9600, 19200, 38400, 57600, 115200, 230400, 460800, 500000, 921600, 1000000, 2000000,
          3000000, 4000000)
@@ -66,6 +71,8 @@ class EmulatorConfig:
     duration_s: float | None = None
     log_path: str | None = None
     clock_ppm: float = 0.0     # the tick period is (1 + clock_ppm / 1e6) x nominal; the nominal rate is reported
+    motor: MotorModel = MotorModel()  # what FEEDBACK reports (the default: no lag, 100 Hz)
+    motor_options: tuple[str, ...] = ()  # the motor options given (a target without the model refuses them)
 
     @property
     def rate_mhz(self) -> int:
@@ -83,6 +90,18 @@ class EmulatorConfig:
             args += ["--log", self.log_path]
         if self.clock_ppm:
             args += ["--clock-ppm", repr(float(self.clock_ppm))]
+        return args + self._motor_argv()
+
+    def _motor_argv(self) -> list[str]:
+        m = self.motor
+        args = ["--feedback-mhz", str(round(m.feedback_hz * 1000.0))]
+        if m.lag_s:
+            args += ["--motor-lag-ms", repr(m.lag_s * 1e3)]
+        for wheel, scale in m.wheel_scale:
+            args += ["--wheel-scale", f"{wheel}={scale!r}"]
+        if m.noise_radps:
+            args += ["--feedback-noise-lsb", repr(m.noise_radps / self.scale_radps_per_lsb),
+                     "--feedback-seed", str(m.seed)]
         return args
 
 
@@ -112,7 +131,7 @@ def build_key(cc: str, sources: dict[str, bytes]) -> str:
     except OSError as err:
         raise EmulatorError(f"emulate: cannot run the C compiler {cc}: {err}") from err
     digest = hashlib.sha256()
-    for part in (os.path.realpath(cc), version, " ".join(CFLAGS)):
+    for part in (os.path.realpath(cc), version, " ".join(CFLAGS + LDLIBS)):
         digest.update(part.encode() + b"\0")
     for name, data in sources.items():
         digest.update(name.encode() + b"\0" + hashlib.sha256(data).digest())
@@ -136,7 +155,8 @@ def build(cc: str | None = None) -> Path:
         for name, data in sources.items():
             (Path(tmp) / name).write_bytes(data)
         exe = Path(tmp) / "omni_emulator"
-        proc = subprocess.run([cc, *CFLAGS, "-I", tmp, str(Path(tmp) / SOURCE), "-o", str(exe)],
+        proc = subprocess.run([cc, *CFLAGS, "-I", tmp, str(Path(tmp) / SOURCE), "-o", str(exe),
+                               *LDLIBS],
                               capture_output=True, text=True, timeout=300)
         if proc.returncode != 0:
             first = (proc.stderr.strip().splitlines() or ["no message"])[0]
@@ -188,6 +208,13 @@ def check_config(cfg: EmulatorConfig) -> None:
         raise EmulatorError(f"emulate: --base-id 0x{cfg.base_id:x}: must be 0..0x{MAX_BASE_ID:x} (fix: use e.g. 0x100)")
     if cfg.log_path is not None:
         _check_output(cfg.log_path, cfg.path)
+    problem = cfg.motor.problem(cfg.wheels)
+    if problem is not None:
+        raise EmulatorError(f"emulate: {problem[0]}: {problem[1]} (fix: {problem[2]})")
+    if cfg.motor.feedback_hz > cfg.rate_hz:
+        raise EmulatorError(f"emulate: --feedback-hz {cfg.motor.feedback_hz:g}: above the tick rate "
+                            f"{cfg.rate_hz:g} Hz; FEEDBACK goes out on a tick (fix: at most "
+                            f"--feedback-hz {cfg.rate_hz:g})")
 
 
 def _check_pty_link(path: str) -> None:
@@ -264,6 +291,7 @@ def add_arguments(parser: argparse.ArgumentParser, positive, wheel_count) -> Non
     parser.add_argument("--clock-ppm", type=float, default=0.0, metavar="P",
                         help="the firmware's clock error: its tick runs (1 + P/1e6) times the nominal "
                              "period while it reports the nominal rate (default 0)")
+    add_motor_arguments(parser, "motor model (what FEEDBACK reports; the host target only)")
 
 
 def _base_id(text: str) -> int:
@@ -285,4 +313,5 @@ def config_from_args(args: argparse.Namespace) -> EmulatorConfig:
                           wheels=args.wheels, rate_hz=args.rate, accel_step_lsb=step,
                           scale_radps_per_lsb=args.scale, mode=args.mode, baud=args.baud,
                           base_id=args.base_id, duration_s=args.duration, log_path=args.log,
-                          clock_ppm=args.clock_ppm)
+                          clock_ppm=args.clock_ppm, motor=model_from_args(args),
+                          motor_options=tuple(given_motor_options(args)))

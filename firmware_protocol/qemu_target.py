@@ -44,6 +44,9 @@ NOINIT_ADDR = 0x2000FFC0  # the firmware's .noinit words (lm3s6965evb.ld): seede
 def check(cfg: EmulatorConfig) -> None:
     """Bad input (exit 2) before anything is built or started."""
     t = f"emulate --target {qb.TARGET}"
+    if cfg.motor_options:
+        raise EmulatorError(f"{t}: {cfg.motor_options[0]}: the ARM firmware has no motor model and "
+                            "sends no FEEDBACK (fix: drop the motor options, or use --target host)")
     if cfg.link == "can":
         raise EmulatorError(f"{t}: --can: QEMU's {qb.TARGET} has no CAN controller (fix: --pty "
                             "PATH, or --serial PATH)")

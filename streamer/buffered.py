@@ -141,6 +141,7 @@ class BufferedStreamer:
         self._stats = _Counts()
         self.phases = phases if phases is not None else []
         self.live: StreamResult | None = None  # while run() runs: per period, the row playing
+        self.play_sent_ns: int | None = None   # when PLAY went out (the firmware's row 0 follows)
 
     def request_stop(self, cause: StopCause = StopCause.OPERATOR_ABORT) -> None:
         """Stop at the next slice (safe from a signal handler)."""
@@ -284,7 +285,8 @@ class BufferedStreamer:
                 if t_play is not None:
                     stats.refills += 1
             if t_play is None and nxt >= min(lead_rows, n):
-                t_play = self._send((self._play,), 0, self._phase((self._play,), 1))
+                t_play = self.play_sent_ns = self._send((self._play,), 0,
+                                                        self._phase((self._play,), 1))
                 sent = self._phase(rows, 2 * n + 16)  # resends included
             elif nxt >= n and t_play is not None:
                 # the LAST row played: STATUS says so, or the host clock is well past its tick

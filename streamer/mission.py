@@ -21,11 +21,13 @@ else:  # pragma: no cover - exercised on 3.10 only
     import tomli as tomllib
 
 from firmware_protocol import MAX_BASE_ID
+from firmware_protocol.definition import DEFAULT_FEEDBACK_HZ
 
 from .errors import MissionError
 from .fileio import check_input
 from .mission_checks import check_mission
 from .protocolconf import PROTOCOLS, protocol_config
+from .protocolconf.common import MAX_FEEDBACK_RATE_HZ
 from .robots import ROBOTS, RobotConfig
 from .tomltable import TomlTable
 
@@ -83,6 +85,10 @@ class StreamConfig:
     base_id: int = 0x100
     scale_radps_per_lsb: float = 0.01
     config: Any = None
+    # native: FEEDBACK frames a second the firmware sends (counted in the CAN bus load); a key
+    # added after tables were written: a table without it reads as the default
+    feedback_rate_hz: float = field(default=DEFAULT_FEEDBACK_HZ,
+                                    metadata={"table_omit_default": True})
 
     def with_protocol(self, protocol: str, tables: Mapping[str, Any] | None = None) -> "StreamConfig":
         """These settings for ``protocol``: its config from ``tables`` (the mission's parsed
@@ -254,6 +260,8 @@ def _parse_stream(root: TomlTable) -> tuple[StreamConfig, dict[str, Any]]:
         protocol=s.choice("protocol", PROTOCOLS, "native"),
         base_id=s.integer("base_id", 0x100, lo=0, hi=MAX_BASE_ID),
         scale_radps_per_lsb=s.number("scale", 0.01, positive=True, unit="rad/s per LSB"),
+        feedback_rate_hz=s.number("feedback_rate_hz", DEFAULT_FEEDBACK_HZ, nonneg=True,
+                                  unit="Hz", max_abs=MAX_FEEDBACK_RATE_HZ),
     )
     with_table = [name for name, entry in PROTOCOLS.items() if entry.parse is not None]
     s.used.update(with_table)  # known keys, read below only when given (a module each)

@@ -3,8 +3,9 @@
 The session runs every mode behind one small protocol, :class:`Player`: ``run()`` plays
 the table and ends in the safe stop (a stream failure is in the result, never raised),
 ``request_stop(cause)`` asks for that stop (safe from a signal handler or another thread),
-``live`` is the record being filled while it runs (the progress line's counters) and
-``phases`` every tick sent so far, in order (the ``--log`` writer's).  A player is built
+``live`` is the record being filled while it runs (the progress line's counters),
+``phases`` every tick sent so far, in order (the ``--log`` writer's), and ``row0_ns()``
+when row 0 started on the loop's clock (the feedback's time origin).  A player is built
 by :func:`streamer.negotiate.negotiate`, after the handshake, for the mode agreed:
 
 * :class:`LivePlayer`: the fixed-rate loop (:class:`streamer.loop.Streamer`), each row
@@ -62,6 +63,8 @@ class Player(Protocol):
 
     def request_stop(self, cause: StopCause = StopCause.OPERATOR_ABORT) -> None: ...
 
+    def row0_ns(self) -> int | None: ...
+
     def run(self) -> PlayResult: ...
 
 
@@ -85,6 +88,13 @@ class LivePlayer:
 
     def request_stop(self, cause: StopCause = StopCause.OPERATOR_ABORT) -> None:
         self.loop.request_stop(cause)
+
+    def row0_ns(self) -> int | None:
+        """The send time of row 0 (from the first row sent, if row 0 was skipped), or None."""
+        live = self.loop.live
+        if live is None or live.table.count == 0:
+            return None
+        return int(live.table.sent_ns[0] - live.table.index[0] * self.loop.period_ns)
 
     def run(self) -> PlayResult:
         result = self.loop.run()  # installs the signal guard itself
@@ -113,6 +123,11 @@ class BufferedPlayer:
 
     def request_stop(self, cause: StopCause = StopCause.OPERATOR_ABORT) -> None:
         self.loop.request_stop(cause)
+
+    def row0_ns(self) -> int | None:
+        """When PLAY went out (the firmware plays row 0 at its next tick, as a live row is
+        applied at the tick after it arrives), or None."""
+        return self.loop.play_sent_ns
 
     def run(self) -> PlayResult:
         result, report = self.loop.run()

@@ -5,15 +5,16 @@ sequence lives here, one step per function of :func:`run_session`:
 
 1. everything that can be checked is, before the link opens: the options, the
    protocol against the robot and the link, the native rate against the watchdog,
-   the bus load (live, and buffered where the handshake may choose it), the log path;
-2. the transport, the simulated base (dry run), the ``--log`` writer, the tracking
-   monitor, the STATUS reader and the progress line are context managers entered in
+   the bus load (live, and buffered where the handshake may choose it), the log paths;
+2. the transport, the simulated base (dry run), the ``--log`` writer, the STATUS reader,
+   the feedback recorder (:mod:`streamer.feedback.recorder`: the controllers' measured
+   speeds and ``--feedback-log``) and the progress line are context managers entered in
    one :class:`contextlib.ExitStack` (with the stop-signal guard first): whatever
    raises, every bus, thread and file opened is closed;
 3. :func:`streamer.negotiate.negotiate` shakes hands and returns the player of the
    agreed mode, which plays under ``--realtime``;
 4. the report: the player's figures, the firmware's STATUS, the simulated base's pose,
-   the tracking error.
+   the feedback (what the wheels did against what was sent).
 
 Where the table comes from is :mod:`streamer.source`; where it goes, :mod:`streamer.link`.
 """
@@ -48,6 +49,7 @@ from .transport import Transport
 
 if TYPE_CHECKING:
     from .buffered import BufferedReport
+    from .feedback.recorder import FeedbackOptions, FeedbackRecorder, FeedbackResult
     from .handshake import Handshake
     from .loop import StreamResult
     from .sentlog import SentLog
@@ -83,7 +85,7 @@ class SessionResult:
     signals: tuple[int, ...]
     description: str
     log_error: str | None
-    tracking: Any = None  # TrackingReport when [stream.<protocol>] listen = true
+    feedback: FeedbackResult | None = None  # what the wheels did (None: nothing read back)
     realtime: tuple[RealtimeGrant, ...] = ()
     max_skipped: int | None = None  # the miss policy the stream ran with
     link_fix: str | None = None     # the faster link that would lower the load, if any
@@ -138,15 +140,16 @@ class _Opened:
     bitrate: int | None
     sim: SimulatedBase | None = None
     log: SentLog | None = None
-    monitor: Any = None  # TrackingMonitor when listen = true
     reader: StatusReader | None = None
+    feedback: FeedbackRecorder | None = None
     watcher: ProgressWatcher | None = None
 
 
 def run_session(table: StreamTable, stream: StreamConfig, link: LinkOptions, *,
                 playback: PlaybackOptions = PlaybackOptions(), loop: LoopOptions = LoopOptions(),
                 hooks: SessionHooks = SessionHooks(), realtime: bool = False,
-                source: str | None = None) -> SessionResult:
+                source: str | None = None,
+                feedback: FeedbackOptions | None = None) -> SessionResult:
     """Check everything that can be checked, open the link, precompute every frame, negotiate,
     stream with the safe stop, close, report (the module docstring has the sequence).
 
@@ -156,14 +159,18 @@ def run_session(table: StreamTable, stream: StreamConfig, link: LinkOptions, *,
     inherit it (the exceptions are the threads the stream waits on: the STATUS reader and,
     when it may buffer, a dry run's simulated firmware); both are undone when the stream ends.
     SIGINT, SIGTERM, SIGHUP and SIGQUIT become a safe stop (their numbers are in ``signals``).
+    ``feedback``: what is read back (default: what the controllers send) and the dry run's
+    motor model.
     Raises :class:`InputError` (exit 2) for anything found before the first frame (a
     handshake mismatch too), :class:`TransportError` if the link cannot be opened and
     :class:`FirmwareError` (exit 1) when the firmware does not answer; failures while
     streaming are in ``result.result.error``.
     """
+    from .feedback.recorder import FeedbackOptions
     entry = protocol_entry(stream.protocol)  # an unknown protocol before any link error
     playback = _checked_playback(entry, playback, loop)
-    _check_before_link(table, stream, link, source)
+    feedback = feedback or FeedbackOptions()
+    stream = _check_before_link(table, stream, link, source, feedback)
     transport, sim_channel = open_transport(link)
     opened = _adapter_for(entry, table, stream, transport, sim_channel is not None)
     if playback.shakes_hands(entry):  # the refill's load before any frame
@@ -174,7 +181,8 @@ def run_session(table: StreamTable, stream: StreamConfig, link: LinkOptions, *,
     may_buffer, stage = playback.may_buffer(entry), Stage()
     with contextlib.ExitStack() as stack:
         caught = stack.enter_context(stop_signals(stage.request_stop))
-        _open(stack, opened, entry, stream, link, playback, sim_channel)
+        _open(stack, opened, entry, stream, link, playback, sim_channel, feedback)
+        _open_feedback(stack, opened, entry, feedback, stage)
         if hooks.announce is not None:
             hooks.announce()
         _start_helpers(stack, opened, stage, hooks, may_buffer)
@@ -184,7 +192,7 @@ def run_session(table: StreamTable, stream: StreamConfig, link: LinkOptions, *,
             if opened.sim is not None and may_buffer:
                 opened.sim.start()  # the firmware the stream waits on: with the loop's priority
             play = _negotiate_and_play(stage, _wiring(opened, playback), playback, loop, hooks)
-        return _report(opened, play, stage, grants, tuple(caught), loop, link, stream)
+        return _report(opened, play, stage, grants, tuple(caught), loop, link, stream, table)
 
 
 def _checked_playback(entry: ProtocolEntry, playback: PlaybackOptions,
@@ -199,17 +207,24 @@ def _checked_playback(entry: ProtocolEntry, playback: PlaybackOptions,
 
 
 def _check_before_link(table: StreamTable, stream: StreamConfig, link: LinkOptions,
-                       source: str | None) -> None:
+                       source: str | None, feedback: FeedbackOptions) -> StreamConfig:
     """The link options, the native watchdog's rate rule (at stream time too: a table planned
-    for another protocol may be streamed with ``--protocol native``) and the log path."""
+    for another protocol may be streamed with ``--protocol native``), the log paths and the
+    feedback options; returns the stream settings (a dry run's ``feedback_rate_hz`` is its
+    motor model's, so the load check counts what the simulated base will send)."""
     link.check()
     origin = getattr(table, "source", "") or None
     check_stream_rate(stream.protocol, table.rate_hz, source=source or origin or "{rate}",
                       field="{rate}" if source and source.lower().endswith(".npz")
                       else "stream.rate_hz")
+    inputs = [p for p in (source, origin) if p]
     if link.log_path:
         from .sentlog import check_log_path
-        check_log_path(link.log_path, [p for p in (source, origin) if p])
+        check_log_path(link.log_path, inputs)
+    feedback.check(link.dry_run, table, inputs)
+    if link.dry_run and feedback.motor is not None:
+        stream = dataclasses.replace(stream, feedback_rate_hz=feedback.motor.feedback_hz)
+    return stream
 
 
 def _adapter_for(entry: ProtocolEntry, table: StreamTable, stream: StreamConfig,
@@ -227,27 +242,32 @@ def _adapter_for(entry: ProtocolEntry, table: StreamTable, stream: StreamConfig,
 
 def _open(stack: contextlib.ExitStack, opened: _Opened, entry: ProtocolEntry,
           stream: StreamConfig, link: LinkOptions, playback: PlaybackOptions,
-          sim_channel: str | None) -> None:
+          sim_channel: str | None, feedback: FeedbackOptions) -> None:
     """Open the link and what sits on it, each owned by ``stack``: the simulated base (dry
-    run), the log, the tracking monitor, the STATUS reader (when the session shakes hands)."""
+    run, with its motor model), the log, the STATUS reader (when the session shakes hands)."""
     stack.enter_context(opened.transport)
-    adapter, table = opened.adapter, opened.adapter.table
+    table = opened.adapter.table
     if sim_channel is not None:
         from .sim import SimulatedBase
         opened.sim = stack.enter_context(SimulatedBase(
             table, sim_channel, base_id=stream.base_id, interface=dry_run_interface(link),
-            buffer_rows=_ring_rows(table.rate_hz, playback, dry_run=True)))
+            buffer_rows=_ring_rows(table.rate_hz, playback, dry_run=True),
+            motor=feedback.sim_motor(stream.feedback_rate_hz)))
     if link.log_path:
         from .sentlog import SentLog
         opened.log = stack.enter_context(SentLog(link.log_path, channel=link.channel))
-    if opened.sim is None and entry.feedback is not None:
-        from .protocols.tracking import monitor_for
-        opened.monitor = monitor_for(adapter, stream, link.interface, link.channel)
-        if opened.monitor is not None:
-            stack.enter_context(opened.monitor)  # its thread and bus, on any exit
     if playback.shakes_hands(entry):
         from .statusreader import StatusReader
         opened.reader = stack.enter_context(StatusReader(opened.transport, stream.base_id))
+
+
+def _open_feedback(stack: contextlib.ExitStack, opened: _Opened, entry: ProtocolEntry,
+                   feedback: FeedbackOptions, stage: Stage) -> None:
+    """The feedback recorder, on the STATUS reader's thread or its own (before any frame)."""
+    from .feedback.recorder import open_recorder
+    motor = None if opened.sim is None else feedback.sim_motor(opened.adapter.stream.feedback_rate_hz)
+    opened.feedback = open_recorder(stack, entry, opened.adapter, opened.transport, opened.reader,
+                                    feedback, lambda: stage.player, motor)
 
 
 def _start_helpers(stack: contextlib.ExitStack, opened: _Opened, stage: Stage,
@@ -262,9 +282,11 @@ def _start_helpers(stack: contextlib.ExitStack, opened: _Opened, stage: Stage,
         opened.sim.start()
     if opened.log is not None:
         opened.log.start(stage)
+    if opened.feedback is not None:
+        opened.feedback.start()
     if hooks.progress is not None:
         opened.watcher = stack.enter_context(ProgressWatcher(stage, hooks.progress))
-    if any(x is not None for x in (opened.sim, opened.log, opened.watcher, opened.monitor)):
+    if any(x is not None for x in (opened.sim, opened.log, opened.watcher, opened.feedback)):
         stack.enter_context(_switch_interval(_SWITCH_INTERVAL_S))
 
 
@@ -309,14 +331,15 @@ def _negotiate_and_play(stage: Stage, wiring: Wiring, playback: PlaybackOptions,
 
 def _report(opened: _Opened, play: PlayResult, stage: Stage, grants: list[RealtimeGrant],
             caught: tuple[int, ...], loop: LoopOptions, link: LinkOptions,
-            stream: StreamConfig) -> SessionResult:
-    """The threads stopped, the simulated base's pose and the tracking error computed, the log
-    closed: the report (the ExitStack then closes the rest)."""
+            stream: StreamConfig, table: StreamTable) -> SessionResult:
+    """The feedback's tail read and its report, the threads stopped, the simulated base's pose
+    computed, the logs closed: the report (the ExitStack then closes the rest)."""
+    feedback = (opened.feedback.finish(play, table.robot.max_wheel_accel_radps2)
+                if opened.feedback is not None else None)
     for thread in (opened.watcher, opened.reader):
         if thread is not None:
             thread.stop()
     sim = opened.sim.finish(stop_row=play.stop_row) if opened.sim is not None else None
-    tracking = opened.monitor.finish() if opened.monitor is not None else None
     if opened.log is not None:
         opened.log.close()
     assert not isinstance(loop.max_skipped, str)
@@ -324,7 +347,8 @@ def _report(opened: _Opened, play: PlayResult, stage: Stage, grants: list[Realti
     return SessionResult(
         result=play.result, stats=play.stats, sim=sim, signals=caught + play.result.signals,
         description=opened.transport.description,
-        log_error=opened.log.error if opened.log is not None else None, tracking=tracking,
+        log_error=(opened.log.error if opened.log is not None else None)
+        or (feedback.log_error if feedback is not None else None), feedback=feedback,
         realtime=tuple(grants), max_skipped=loop.max_skipped,
         link_fix=link_fix(opened.transport, opened.bitrate, sim is not None),
         handshake=player.handshake if player is not None else None, buffered=play.buffered,

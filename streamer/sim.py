@@ -13,7 +13,11 @@ then on).  The motor outputs (controller units) are turned back into rad/s at th
 wheel (scale, gear ratio, directions) and through the forward kinematics into a
 body twist.  The receive thread only feeds the receiver and keeps the applied
 outputs; the pose is integrated after the stream (vectorised), so the simulation
-costs the real-time loop as little as it can.
+costs the real-time loop as little as it can.  There is no motor: each applied output
+also goes through the motor model of ``firmware_protocol.motor`` (a first-order lag, a
+per-wheel scale, noise), whose speeds the base sends as FEEDBACK (B+4, B+5) at the
+model's rate while the stream runs; the pose lines below stay the firmware's applied
+outputs (what the protocol delivered), the FEEDBACK is what the wheels did.
 
 Integration: each applied tick is a sample of the wheel speeds at time
 ``seq * period`` (seq gaps = skipped rows stretch the interval).  The pose is
@@ -35,6 +39,7 @@ from typing import Any
 import numpy as np
 
 import firmware_protocol as fp
+from firmware_protocol.motor import MotorBank, MotorModel
 
 from .defaults import DRY_RUN_LEAD_MS
 from .kinematics import Kinematics, wheel_radps_from_controller, world_from_body
@@ -156,7 +161,7 @@ class SimulatedBase:
     def __init__(self, table: StreamTable, channel: str, *, base_id: int = fp.DEFAULT_BASE_ID,
                  interface: str = "virtual", paced: bool = True,
                  config: fp.ReceiverConfig | None = None,
-                 buffer_rows: int = fp.BUFFER_ROWS) -> None:
+                 buffer_rows: int = fp.BUFFER_ROWS, motor: MotorModel | None = None) -> None:
         """``table`` is the SetpointTable being streamed (robot, scale, plan to compare).
 
         ``interface`` is the python-can interface of ``channel``: ``virtual`` (in
@@ -166,6 +171,7 @@ class SimulatedBase:
         tests): the firmware then ticks once per host tick only, gaps in the arrival
         stamps are not silence, and the watchdog runs only after the stream.
         ``buffer_rows`` is the ring of its buffered mode (a dry run's: :func:`dry_run_ring_rows`).
+        ``motor``: what its FEEDBACK reports (None: no FEEDBACK).
         Raises what ``can.Bus`` raises for a channel it cannot open.
         """
         import can
@@ -185,6 +191,8 @@ class SimulatedBase:
         self._applied: list[tuple[int, ...]] = []  # the output the firmware applied,
         self._tick_ramping: list[bool] = []        # and whether the host's stop ramp had begun
         self._frames = 0
+        self._motors = None if motor is None or not motor.feedback_hz else MotorBank(
+            motor, table.n_wheels, table.rate_hz, table.scale_radps_per_lsb)
         self._stopping = threading.Event()
         self._thread = threading.Thread(target=self._run, name="simulated-base", daemon=True)
 
@@ -225,10 +233,19 @@ class SimulatedBase:
                              else (tuple(snap.wheel_lsb) + (0,) * n)[:n])
         self._states.append(int(snap.state))
         self._tick_ramping.append(bool(self._ramping) and self._ramping[-1])
+        if self._motors is not None:
+            self._feedback(self._motors.step(self._applied[-1]))
         while (frame := rx.poll_can_tx()) is not None:
             if self._talk and self._bus is not None:
                 import can
                 self._bus.send(can.Message(arbitration_id=frame[0], data=frame[1], is_extended_id=False))
+
+    def _feedback(self, measured: tuple[int, ...] | None) -> None:
+        """Send the motors' measured speeds (while the stream runs: not in the settle ticks)."""
+        if measured is not None and self._bus is not None and not self._stopping.is_set():
+            import can
+            for ident, data in fp.encode_can_feedback(measured, self._base_id):
+                self._bus.send(can.Message(arbitration_id=ident, data=data, is_extended_id=False))
 
     def _idle_ticks(self, now_s: float) -> None:
         period = self.table.period_s

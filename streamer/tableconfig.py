@@ -20,6 +20,7 @@ from .mission import MAX_RATE_HZ, MIN_RATE_HZ, RobotConfig, StreamConfig
 from .mission_checks import GEAR_RATIO_RANGE, ROBOT_SIZE_RANGE_M, SCALE_RANGE_RADPS_PER_LSB
 from .robots import ROBOTS
 from .protocolconf import PROTOCOLS
+from .protocolconf.common import MAX_FEEDBACK_RATE_HZ
 
 FIX = "regenerate it with `omnistream plan MISSION.toml -o TABLE.npz`"
 
@@ -74,6 +75,9 @@ def check_stream(stream: StreamConfig, source: str) -> None:
     if not _in_range(stream.scale_radps_per_lsb, *SCALE_RANGE_RADPS_PER_LSB):
         raise _bad(source, "stream.scale_radps_per_lsb", f"is {stream.scale_radps_per_lsb!r}, "
                    "not a payload scale")
+    if not _in_range(stream.feedback_rate_hz, 0.0, MAX_FEEDBACK_RATE_HZ):
+        raise _bad(source, "stream.feedback_rate_hz", f"is {stream.feedback_rate_hz!r}, not in "
+                   f"0..{MAX_FEEDBACK_RATE_HZ:g} Hz")
 
 
 def check_segments(segments: Sequence[Any], source: str) -> None:

@@ -6,10 +6,17 @@
  *
  *   omni_emulator --link can|serial|pty --path IFNAME|DEVICE|LINK [--baud N] --wheels N --rate-mhz N
  *                 --accel-step LSB --scale RADPS_PER_LSB --base-id ID --mode live|buffered|segments
- *                 [--ticks N] [--log FILE.csv] [--clock-ppm P]
+ *                 [--ticks N] [--log FILE.csv] [--clock-ppm P] [--motor-lag-ms MS]
+ *                 [--wheel-scale W=S ...] [--feedback-noise-lsb LSB] [--feedback-seed N] [--feedback-mhz N]
  *
  * Files: this one (options, clock, main loop), omni_emulator_link.h (CAN, serial and own-pty links,
- * the receive "ISR" feed, the transmit side), omni_emulator_log.h (the CSV ring and writer thread).
+ * the receive "ISR" feed, the transmit side), omni_emulator_log.h (the CSV ring and writer thread),
+ * omni_emulator_motor.h (the motor model behind FEEDBACK).
+ *
+ * FEEDBACK: there is no motor, so each output goes through a model (a first-order lag of
+ * --motor-lag-ms, a per-wheel --wheel-scale, Gaussian --feedback-noise-lsb seeded by --feedback-seed;
+ * firmware_protocol/motor.py describes it) and the result is sent as FEEDBACK --feedback-mhz / 1000
+ * times a second (0: never), built by the receiver's omni_rx_feedback_can / omni_rx_feedback_serial.
  *
  * Its own clock: a timerfd on CLOCK_MONOTONIC armed at absolute times start + k x period (exact
  * integer arithmetic in mHz, no drift); a late wake-up runs every tick that is due, so the receiver
@@ -69,6 +76,7 @@ static int64_t now_ns(void)
 
 #include "omni_emulator_link.h"
 #include "omni_emulator_log.h"
+#include "omni_emulator_motor.h"
 
 #define MAX_W OMNI_EMULATOR_MAX_WHEELS
 
@@ -85,6 +93,11 @@ typedef struct {
     int modes;                     /* OMNI_MODE_* bits offered (--mode) */
     unsigned long long ticks;      /* 0 = until a signal */
     long long clock_ppb;           /* the tick period is (1 + clock_ppb / 1e9) x nominal */
+    double lag_s;                  /* the motors' first-order lag */
+    double gain[MAX_W];            /* reported speed = gain x motor speed */
+    double noise_lsb;
+    unsigned long long seed;
+    uint32_t feedback_mhz;         /* FEEDBACK rate; 0: none */
 } options_t;
 
 static int fail(int code, const char *what)
@@ -147,18 +160,36 @@ typedef struct {
     int64_t start_ns;
     bool log;
     unsigned wheels;
+    motor_t *motor;
 } tick_ctx_t;
 
-/* One firmware tick: the receiver's control tick, then its output logged. */
+/* One firmware tick: the receiver's control tick, its output logged and applied to the motors. */
 static void run_tick(void *arg)
 {
     tick_ctx_t *ctx = arg;
     omni_rx_output_t out;
     omni_rx_tick(ctx->rx);
+    omni_rx_snapshot(ctx->rx, &out);
     if (ctx->log) {
-        omni_rx_snapshot(ctx->rx, &out);
         log_push(now_ns() - ctx->start_ns, &out, ctx->wheels);
     }
+    motor_step(ctx->motor, out.wheel_lsb);
+}
+
+/* --wheel-scale W=S: wheel W reports S times its speed; -1 if the text is not that. */
+static int parse_wheel_scale(const char *text, double *gain)
+{
+    char *end;
+    unsigned long w = strtoul(text, &end, 10);
+    if (end == text || *end != '=' || w >= MAX_W) {
+        return -1;
+    }
+    double s = strtod(end + 1, &end);
+    if (*end != '\0' || !(s > 0.0) || s > 10.0) {
+        return -1;
+    }
+    gain[w] = s;
+    return 0;
 }
 
 /* ------------------------------------------------------------------ options */
@@ -171,12 +202,19 @@ static int parse_options(int argc, char **argv, options_t *o)
         {"rate-mhz", required_argument, 0, 'r'}, {"accel-step", required_argument, 0, 'a'},
         {"scale", required_argument, 0, 's'}, {"base-id", required_argument, 0, 'i'},
         {"mode", required_argument, 0, 'm'}, {"ticks", required_argument, 0, 't'},
-        {"log", required_argument, 0, 'o'}, {"clock-ppm", required_argument, 0, 'c'}, {0, 0, 0, 0}};
+        {"log", required_argument, 0, 'o'}, {"clock-ppm", required_argument, 0, 'c'},
+        {"motor-lag-ms", required_argument, 0, 'L'}, {"wheel-scale", required_argument, 0, 'W'},
+        {"feedback-noise-lsb", required_argument, 0, 'N'}, {"feedback-seed", required_argument, 0, 'S'},
+        {"feedback-mhz", required_argument, 0, 'F'}, {0, 0, 0, 0}};
     int c;
     memset(o, 0, sizeof *o);
     o->baud = 1000000;
     o->modes = OMNI_MODE_LIVE;
     o->base_id = 0x100;
+    o->feedback_mhz = 100000u;
+    for (unsigned i = 0; i < MAX_W; ++i) {
+        o->gain[i] = 1.0;
+    }
     while ((c = getopt_long(argc, argv, "", longs, NULL)) != -1) {
         switch (c) {
         case 'l': o->link = optarg; break;
@@ -198,8 +236,20 @@ static int parse_options(int argc, char **argv, options_t *o)
             o->clock_ppb = (long long)(ppm * 1000.0 + (ppm < 0 ? -0.5 : 0.5));
             break;
         }
+        case 'L': o->lag_s = strtod(optarg, NULL) / 1000.0; break;
+        case 'W':
+            if (parse_wheel_scale(optarg, o->gain) != 0) {
+                return -1;
+            }
+            break;
+        case 'N': o->noise_lsb = strtod(optarg, NULL); break;
+        case 'S': o->seed = strtoull(optarg, NULL, 10); break;
+        case 'F': o->feedback_mhz = (uint32_t)strtoul(optarg, NULL, 10); break;
         default: return -1;
         }
+    }
+    if (!(o->lag_s >= 0.0) || o->lag_s > 10.0 || !(o->noise_lsb >= 0.0) || o->noise_lsb > 1e6) {
+        return -1;
     }
     if (!o->link || !o->path || (strcmp(o->link, "can") && strcmp(o->link, "serial") && strcmp(o->link, "pty"))
         || o->wheels < 1 || o->wheels > MAX_W || o->rate_mhz == 0 || o->accel_step < 1
@@ -238,7 +288,7 @@ static const char *start_log(writer_t *wr, const char *path, pthread_t *writer)
 
 /* The one-line summary on stderr: tick and link counts, then the receiver's error counters by kind. */
 static void print_summary(const omni_rx_output_t *out, const link_stats_t *st, unsigned long long ticks,
-                          unsigned long long missed, unsigned long long rows)
+                          unsigned long long missed, unsigned long long rows, const motor_t *motor)
 {
     const omni_rx_counters_t *c = &out->counters;
     fprintf(stderr,
@@ -249,7 +299,8 @@ static void print_summary(const omni_rx_output_t *out, const link_stats_t *st, u
             "errors: crc %lu, missing %lu, bad_frame %lu, serial %lu, wrong_count %lu, "
             "rejected_rows %lu, overflow %lu, seq_gaps %lu, duplicates %lu, overwritten %lu, "
             "ignored %lu, holes %lu, underruns %lu, config_errors %lu, queued_pieces %lu, "
-            "rejected_pieces %lu, broken_pieces %lu, skipped_pieces %lu\n",
+            "rejected_pieces %lu, broken_pieces %lu, skipped_pieces %lu; feedback reports %llu, "
+            "feedback superseded %llu\n",
             ticks, (unsigned long)c->applied, (unsigned long)c->ramp_ticks,
             (unsigned long)c->watchdog_trips, (unsigned long)c->stops, (unsigned long)c->emergencies,
             omni_rx_state_name(out->state), missed, rows, rows_dropped, st->rx_frames, st->rx_bytes,
@@ -260,7 +311,7 @@ static void print_summary(const omni_rx_output_t *out, const link_stats_t *st, u
             (unsigned long)c->ignored, (unsigned long)c->holes, (unsigned long)c->underruns,
             (unsigned long)c->config_errors, (unsigned long)c->queued_pieces,
             (unsigned long)c->rejected_pieces, (unsigned long)c->broken_pieces,
-            (unsigned long)c->skipped_pieces);
+            (unsigned long)c->skipped_pieces, motor->reports, motor->superseded);
 }
 
 int main(int argc, char **argv)
@@ -272,6 +323,7 @@ int main(int argc, char **argv)
     link_stats_t st;
     static tx_queue_t txq;
     static inbox_t inbox;
+    static motor_t motor;
     writer_t wr;
     pthread_t writer;
     char pty_name[256] = "";
@@ -299,6 +351,7 @@ int main(int argc, char **argv)
     cfg.boot_id = draw_boot_id();
     omni_rx_init(&rx, &cfg);
     clock_t_ clk = {o.rate_mhz, (unsigned long long)(1000000000ll + o.clock_ppb)};
+    motor_init(&motor, o.wheels, o.rate_mhz, o.lag_s, o.gain, o.noise_lsb, o.seed, o.feedback_mhz);
 
     int can = strcmp(o.link, "can") == 0;
     int own_pty = strcmp(o.link, "pty") == 0;
@@ -325,16 +378,17 @@ int main(int argc, char **argv)
     }
 
     fprintf(stderr, "omni_emulator: running on %s %s%s%s, %u wheels at %" PRIu32 " mHz, accel step %u LSB, "
-            "%s mode, log %s, boot id 0x%04x, clock %+.3f ppm\n", o.link, o.path, own_pty ? " -> " : "",
+            "%s mode, log %s, boot id 0x%04x, clock %+.3f ppm, motor lag %g ms, FEEDBACK %g Hz\n", o.link, o.path, own_pty ? " -> " : "",
             pty_name, o.wheels, o.rate_mhz, o.accel_step,
             (o.modes & OMNI_MODE_SEGMENTS) ? "segments" : (o.modes & OMNI_MODE_BUFFERED) ? "buffered" : "live",
-            o.log_path ? o.log_path : "none", (unsigned)cfg.boot_id, (double)o.clock_ppb / 1000.0);
+            o.log_path ? o.log_path : "none", (unsigned)cfg.boot_id, (double)o.clock_ppb / 1000.0, o.lag_s * 1000.0,
+            (double)o.feedback_mhz / 1000.0);
     fflush(stderr);
     int64_t start = now_ns();
     if (arm_timer(tfd, start) != 0) {
         failed = fail(1, "timerfd_settime");
     }
-    tick_ctx_t ctx = {&rx, start, o.log_path != NULL, o.wheels};
+    tick_ctx_t ctx = {&rx, start, o.log_path != NULL, o.wheels, &motor};
     pace_t rx_pace, tx_pace;       /* serial: at most --baud / 10 bytes a second each way */
     pace_init(&rx_pace, can ? 0 : o.baud, start);
     pace_init(&tx_pace, can ? 0 : o.baud, start);
@@ -388,7 +442,8 @@ int main(int argc, char **argv)
             failed = fail(1, "timerfd_settime");
             break;
         }
-        if (done >= link_retry && send_due(lfd, can, &rx, &st, &txq, &tx_pace) < 0) {
+        if (done >= link_retry && (send_feedback(lfd, can, &rx, &motor, &st, &txq) < 0
+                                   || send_due(lfd, can, &rx, &st, &txq, &tx_pace) < 0)) {
             failed = fail(1, o.path);
             break;
         }
@@ -416,7 +471,7 @@ int main(int argc, char **argv)
         close(pty_slave);
     }
     omni_rx_snapshot(&rx, &out);
-    print_summary(&out, &st, done, missed, wr.rows);
+    print_summary(&out, &st, done, missed, wr.rows, &motor);
     close(lfd);
     if (failed) {
         return 1;

@@ -20,6 +20,7 @@ from typing import Any
 from .. import examples
 from ..mission import load_mission
 from .common import limit_lines, parse_rate
+from .feedbackopts import add_feedback_options
 from .streaming import add_stream_options, exit_code, print_report, stream_table
 
 DEMO_EXAMPLE = "table3"
@@ -32,6 +33,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                                    "simulated base on python-can's virtual bus, with a report.")
     p.add_argument("--rate", help="stream rate in Hz (default 1000)")
     add_stream_options(p)
+    add_feedback_options(p)
     p.add_argument("--no-realtime", dest="realtime", action="store_false",
                    help="do not ask for SCHED_FIFO, mlockall and a CPU affinity")
     # the demo shows the best timing this machine allows; it says what it was granted

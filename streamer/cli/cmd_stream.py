@@ -17,6 +17,7 @@ from ..errors import InputError
 from ..protocolconf import names_help
 from .common import parse_rate
 from .planopts import add_plan_options, plan_options, warning
+from .feedbackopts import add_feedback_options
 from .streaming import add_stream_options, check_loop_options, exit_code, print_report, stream_table
 
 EXIT_CODES = ("exit codes: 0 done; 1 bus/port error, --max-skipped abort, no handshake answer "
@@ -62,6 +63,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--send-timeout-ms", type=float, default=50.0,
                    help="a frame the bus or port does not take within this time is an error")
     add_stream_options(p)
+    add_feedback_options(p)
     add_plan_options(p)
     p.set_defaults(func=run)
 

@@ -119,6 +119,7 @@ def stream_table(table: StreamTable, stream: StreamConfig, link: LinkOptions, ar
                  header: str) -> SessionResult:
     """Run one session with the CLI's progress line and report; returns its result."""
     from ..session import LoopOptions, SessionHooks, run_session
+    from .feedbackopts import feedback_options
     check_loop_options(args)
     show_progress = not args.quiet and sys.stderr.isatty()
     progress = ProgressLine(table.rate_hz) if show_progress else None
@@ -128,7 +129,8 @@ def stream_table(table: StreamTable, stream: StreamConfig, link: LinkOptions, ar
                                             max_skipped=args.max_skipped),
                            hooks=SessionHooks(progress=progress, on_realtime=print_grants,
                                               announce=lambda: print(header, flush=True)),
-                           realtime=args.realtime, source=getattr(args, "source", None))
+                           realtime=args.realtime, source=getattr(args, "source", None),
+                           feedback=feedback_options(args, stream.feedback_rate_hz))
     finally:
         if progress is not None:
             with contextlib.suppress(OSError):  # the terminal may be gone (SIGHUP)
@@ -156,8 +158,8 @@ def print_report(session: SessionResult) -> None:
         lines += session.firmware.lines()
     if session.sim is not None:
         lines += session.sim.lines()
-    if session.tracking is not None:
-        lines += session.tracking.lines()
+    if session.feedback is not None:
+        lines += session.feedback.lines()
     lines.append(session.verdict.line())
     try:
         for line in lines:

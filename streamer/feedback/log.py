@@ -81,14 +81,19 @@ class FeedbackLog:
     ``open()`` before the first frame (raises :class:`InputError` if the file cannot be
     created), ``start()`` before the stream, ``close()`` after it.  ``origin_ns()`` gives
     the send time of row 0 on the clock of the samples, or None until it is known (the
-    writer waits for it).  ``error`` holds a write failure met while streaming (the
-    stream goes on).
+    writer waits for it).  ``until_s()`` (optional) is how far (s after row 0) the command
+    is known while streaming: a sample after it waits (a stop may come before its row, and
+    then the command in force there is the ramp's), until ``close()`` writes the rest
+    with the plan of what was sent (``set_plan``).  ``error`` holds a write failure met
+    while streaming (the stream goes on).
     """
 
     def __init__(self, path: str | Path, samples: FeedbackSamples, plan: CommandedPlan,
-                 kinematics: Kinematics, origin_ns: Callable[[], int | None]) -> None:
+                 kinematics: Kinematics, origin_ns: Callable[[], int | None],
+                 until_s: Callable[[], float | None] | None = None) -> None:
         self.path = Path(path)
         self.samples, self.plan, self.origin_ns = samples, plan, origin_ns
+        self.until_s = until_s
         self.odometry = Odometry(kinematics, plan.start_pose)
         self.error: str | None = None
         self.lines_written = 0
@@ -138,7 +143,7 @@ class FeedbackLog:
             if self._fd is None or self.error is not None:
                 return False
             origin = self.origin_ns()
-            count = self.samples.count
+            count = self._ready(origin, final)
             if origin is None or (count == self._cursor and not final):
                 return True
             t_ns, radps = self.samples.rows(self._cursor, count)
@@ -151,6 +156,21 @@ class FeedbackLog:
             self._cursor = count
             self.lines_written += text.count("\n")
             return True
+
+    def _ready(self, origin: int | None, final: bool) -> int:
+        """The samples that may be written now: all of them, or those up to ``until_s``."""
+        count = self.samples.count
+        until = None if final or self.until_s is None else self.until_s()
+        if until is None or origin is None:
+            return count
+        t_ns, _ = self.samples.rows(self._cursor, count)
+        limit = np.array([origin + until * 1e9])
+        return self._cursor + int(np.searchsorted(t_ns, limit, side="right")[0])
+
+    def set_plan(self, plan: CommandedPlan) -> None:
+        """The plan of what was sent, for the lines still to write (before ``close``)."""
+        with self._lock:
+            self.plan = plan
 
     def close(self) -> None:
         """Write what is left and close the file (idempotent; never raises)."""

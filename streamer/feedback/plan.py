@@ -81,3 +81,28 @@ class CommandedPlan:
     @property
     def start_pose(self) -> tuple[float, float, float]:
         return float(self.x_m[0]), float(self.y_m[0]), float(self.theta_rad[0])
+
+
+def sent_plan(table: StreamTable, last_row: int, max_wheel_accel_radps2: float) -> CommandedPlan:
+    """What a stream that stopped after ``last_row`` commanded: rows 0 .. ``last_row`` at their
+    times, then the safe stop's ramp from that row (``streamer.safestop.ramp_to_zero``, one
+    row per period), then zero.  The planned pose along the ramp is the pose the ramp's
+    wheel speeds drive the base to from that row's pose (forward kinematics, trapezoid).
+    The whole table when it ended at rest after its last row."""
+    from ..kinematics import Kinematics
+    from ..safestop import ramp_to_zero
+    from .odometry import integrate_odometry
+    full = CommandedPlan.from_table(table)
+    last = min(max(int(last_row), 0), full.rows - 1)
+    ramp = ramp_to_zero(full.wheel_radps[last], max_wheel_accel_radps2, float(table.rate_hz))
+    if last == full.rows - 1 and not len(ramp):
+        return full
+    wheels = np.vstack([full.wheel_radps[:last + 1], np.atleast_2d(ramp),
+                        np.zeros((1, full.n_wheels))])
+    start = (float(full.x_m[last]), float(full.y_m[last]), float(full.theta_rad[last]))
+    after = wheels[last:]
+    t_s = np.arange(after.shape[0]) * full.period_s
+    _, _, poses = integrate_odometry(Kinematics.from_robot(table.robot), start, t_s, after)
+    return CommandedPlan(full.period_s, _readonly(wheels),
+                         *(_readonly(np.concatenate([column[:last], poses[:, i]]))
+                           for i, column in enumerate((full.x_m, full.y_m, full.theta_rad))))

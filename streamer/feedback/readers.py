@@ -5,11 +5,16 @@ decoder (``decoders``), the map from the controller's id to the wheel, and the
 conversion to rad/s at the wheel (``units``), all set up before the stream.  Its
 result goes straight into :meth:`FeedbackSamples.append`.  Frames of other
 controllers, other messages and ids the robot does not use give None.
+
+A protocol's registry entry (``streamer.protocolconf``, ``feedback``) turns the stream's
+adapter into a :class:`FeedbackSource`: its reader, what it reads, and whether the
+controllers are configured to send it.
 """
 
 from __future__ import annotations
 
-from typing import Protocol, Sequence
+from dataclasses import dataclass
+from typing import Any, Callable, Protocol, Sequence
 
 import firmware_protocol as fp
 
@@ -26,6 +31,30 @@ class FrameReader(Protocol):
 
     def __call__(self, arbitration_id: int, data: bytes | bytearray | memoryview,
                  is_extended_id: bool = False) -> WheelSpeeds | None: ...
+
+
+MessageReader = Callable[[Any], "WheelSpeeds | None"]  # a decoded native message -> speeds
+StatusReader = Callable[[Any], "tuple[int, str] | None"]  # a frame -> (wheel, fault text)
+
+
+@dataclass(frozen=True)
+class FeedbackSource:
+    """What one protocol's controllers say about their speed, and how to read it.
+
+    ``frames`` reads received CAN frames; ``messages`` native messages decoded from a
+    serial byte stream.  ``samples_per_s`` is the rate expected, all wheels together (the
+    store is sized for it).  ``expected``: True when the controllers are configured to
+    send it (``[stream.<name>]``: a rate > 0), False when configured not to (rate 0: not
+    read unless ``--feedback``), None when only its arrival tells (native: read, reported
+    once some arrived).  ``status`` (optional) names a controller's fault in a frame.
+    """
+
+    name: str
+    frames: FrameReader | None = None
+    messages: MessageReader | None = None
+    samples_per_s: float = 0.0
+    expected: bool | None = None
+    status: StatusReader | None = None
 
 
 def _wheel_map(ids: Sequence[int], conversion: WheelConversion) -> dict[int, int]:

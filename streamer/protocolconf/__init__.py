@@ -3,7 +3,7 @@
 Adding a protocol is a module ``streamer/protocols/<name>.py`` (its adapter, and the
 config and parser of its ``[stream.<name>]`` table if it has one) and one line of
 :data:`PROTOCOLS`.  The mission parser, the table file, the id checks, the command
-line's help, the session (handshake, dry run, miss policy) and the tracking monitor
+line's help, the session (handshake, dry run, miss policy) and the feedback read-back
 read what they need here; a protocol's module is imported only when it is used.
 """
 
@@ -19,13 +19,13 @@ _P = "streamer.protocols."
 # name -> entry, in the order messages list them
 PROTOCOLS: dict[str, ProtocolEntry] = {e.name: e for e in (
     ProtocolEntry("native", _P + "native", "NativeAdapter", transports=("can", "serial"),
-                  native_receiver=True),
+                  native_receiver=True, feedback="feedback_source"),
     ProtocolEntry("odrive", _P + "odrive", "OdriveAdapter", "OdriveConfig", "parse",
-                  ids_key="node_ids", feedback="feedback_decoder"),
+                  ids_key="node_ids", feedback="feedback_source"),
     ProtocolEntry("vesc", _P + "vesc", "VescAdapter", "VescConfig", "parse",
-                  ids_key="controller_ids", feedback="feedback_decoder"),
+                  ids_key="controller_ids", feedback="feedback_source"),
     ProtocolEntry("canopen", _P + "cia402", "CanopenAdapter", "CanopenConfig", "parse",
-                  ids_key="node_ids", first_id=1),
+                  ids_key="node_ids", first_id=1, feedback="feedback_source"),
 )}
 
 

@@ -29,9 +29,10 @@ class ProtocolEntry:
     wheel (wheel i defaults to ``first_id + i``); ``transports`` the links it runs on;
     ``native_receiver``: its frames are the native receiver's (``firmware_protocol``): the CONFIG
     handshake, STATUS, buffered playback, the watchdog's rate rule and the dry run's simulated
-    base apply; ``feedback`` the function turning the stream's adapter into the decoder of what
-    the controllers send back (:mod:`streamer.protocols.tracking`), None where nothing is read
-    back yet.
+    base apply; ``feedback`` the function turning the stream's adapter into the
+    :class:`~streamer.feedback.readers.FeedbackSource` of what the controllers report about
+    their speed (its reader, read off the real-time loop by :mod:`streamer.feedback.recorder`),
+    None where nothing is read back.
     """
 
     name: str
@@ -66,8 +67,9 @@ class ProtocolEntry:
         assert self.parse is not None
         return self._get(self.parse)(table)
 
-    def feedback_decoder(self, adapter: Any) -> Any:
-        """The decoder of the controllers' frames for ``adapter``, or None (nothing read back)."""
+    def feedback_source(self, adapter: Any) -> Any:
+        """The FeedbackSource of the controllers' speed for ``adapter``, or None (nothing read
+        back)."""
         return None if self.feedback is None else self._get(self.feedback)(adapter)
 
 

@@ -15,23 +15,29 @@ PDO + SYNC ticks.  Stop: zero velocity + SYNC and controlword 0x02 (quick stop)
 or 0x00 (disable voltage), repeated.  With ``heartbeat_node_id`` set, a
 heartbeat (0x700 + id, state operational) goes out every ``heartbeat_period_s``
 so the drives' heartbeat consumers (0x1016) can watch the stream.  ``[stream.canopen]``:
-:class:`CanopenConfig`.
+:class:`CanopenConfig`.  With ``feedback_rate_hz`` > 0 the drives' TPDOs carrying 0x606C
+velocity actual value (COB-ID ``feedback_cob_id_base + node``, 0x606C at byte
+``feedback_offset``) are read back (the registry's ``feedback``: :func:`feedback_source`)
+and counted in the bus load.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Any, Sequence
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, Sequence
 
 import numpy as np
 
 from ..errors import InputError
-from ..protocolconf.common import can_bitrate, delay_s
+from ..protocolconf.common import MAX_FEEDBACK_RATE_HZ, can_bitrate, delay_s
 from ..safestop import StopCause
 from ..tableview import StreamTable
 from ..tomltable import TomlTable
 from .base import STOP_REPEATS, Tick
 from .controller import ControllerAdapter, array_ticks, message, motor_revps
+
+if TYPE_CHECKING:
+    from ..feedback.readers import FeedbackSource
 
 CONTROLWORD = 0x6040
 MODES_OF_OPERATION = 0x6060
@@ -42,6 +48,8 @@ CW_SHUTDOWN, CW_SWITCH_ON, CW_ENABLE_OPERATION = 0x06, 0x07, 0x0F
 CW_END = {"quick_stop": 0x02, "disable": 0x00}
 SYNCHRONOUS_EVERY_SYNC = 1  # RPDO transmission type: applied at the next SYNC
 INT32_MIN, INT32_MAX = -(2**31), 2**31 - 1
+TPDO_DLC = 8  # the load assumes a full TPDO (the drive's mapping may be shorter)
+_NEW_KEY = {"table_omit_default": True}  # added after tables were written: absent = default
 
 
 def import_canopen() -> Any:
@@ -115,6 +123,10 @@ class CanopenConfig:
     heartbeat_node_id: int = 0              # our heartbeat producer id (0: no heartbeat)
     heartbeat_period_s: float = 0.05
     bitrate: int = 500_000                  # assumed when the bus does not report its bit rate
+    # TPDO with 0x606C per node and second (0: not sent; read back and counted in the load)
+    feedback_rate_hz: float = field(default=0.0, metadata=_NEW_KEY)
+    feedback_cob_id_base: int = field(default=0x180, metadata=_NEW_KEY)  # TPDO1: 0x180 + node
+    feedback_offset: int = field(default=2, metadata=_NEW_KEY)  # 0x606C after the statusword
 
 
 def parse(t: TomlTable) -> CanopenConfig:
@@ -134,7 +146,14 @@ def parse(t: TomlTable) -> CanopenConfig:
                         heartbeat_node_id=t.integer("heartbeat_node_id", d.heartbeat_node_id, lo=0,
                                                     hi=127),
                         heartbeat_period_s=period_s,
-                        bitrate=can_bitrate(t, d.bitrate))
+                        bitrate=can_bitrate(t, d.bitrate),
+                        feedback_rate_hz=t.number("feedback_rate_hz", d.feedback_rate_hz,
+                                                  nonneg=True, unit="Hz",
+                                                  max_abs=MAX_FEEDBACK_RATE_HZ),
+                        feedback_cob_id_base=t.integer("feedback_cob_id_base",
+                                                       d.feedback_cob_id_base, lo=0x180, hi=0x57F),
+                        feedback_offset=t.integer("feedback_offset", d.feedback_offset, lo=0,
+                                                  hi=4))
     t.finish()
     return cfg
 
@@ -180,6 +199,10 @@ class CanopenAdapter(ControllerAdapter):
         if max(self.rpdo_ids) > 0x7FF:
             raise self.input_error("rpdo_cob_id_base", "puts an RPDO COB-ID above 0x7FF",
                                    "use the CiA 301 default rpdo_cob_id_base = 0x200")
+        tpdo_ids = {self.config.feedback_cob_id_base + node for node in self.node_ids}
+        if tpdo_ids & (set(self.rpdo_ids) | {sync_id}):
+            raise self.input_error("feedback_cob_id_base", "puts a TPDO COB-ID on an RPDO or the "
+                                   "SYNC", "use the CiA 301 default feedback_cob_id_base = 0x180")
 
     # ------------------------------------------------------------ encoding
 
@@ -265,6 +288,23 @@ class CanopenAdapter(ControllerAdapter):
         return (self.pdo_len,) * self.table.n_wheels + (len(self._sync.data),)
 
     def feedback_dlcs_hz(self) -> Sequence[tuple[int, float]]:
-        if not self.config.heartbeat_node_id:
-            return ()
-        return ((1, 1.0 / self.config.heartbeat_period_s),)
+        cfg = self.config
+        frames = [(TPDO_DLC, cfg.feedback_rate_hz * self.table.n_wheels)]
+        if cfg.heartbeat_node_id:
+            frames.append((1, 1.0 / cfg.heartbeat_period_s))
+        return tuple(frames)
+
+
+def feedback_source(adapter: CanopenAdapter) -> FeedbackSource:
+    """The registry's read-back slot: 0x606C of each drive's TPDO in rad/s at the wheel
+    (expected while ``feedback_rate_hz`` > 0)."""
+    from ..feedback.readers import Cia402Reader, FeedbackSource
+    from ..feedback.units import cia402_conversion
+    robot, cfg = adapter.table.robot, adapter.config
+    conversion = cia402_conversion(cfg.velocity_unit, cfg.counts_per_rev, robot.gear_ratio,
+                                   robot.directions)
+    reader = Cia402Reader(conversion, adapter.node_ids, cob_id_base=cfg.feedback_cob_id_base,
+                          offset=cfg.feedback_offset)
+    return FeedbackSource("canopen TPDO 0x606C", frames=reader,
+                          samples_per_s=cfg.feedback_rate_hz * adapter.table.n_wheels,
+                          expected=cfg.feedback_rate_hz > 0)

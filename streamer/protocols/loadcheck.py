@@ -8,7 +8,9 @@ that fits, and a standard bit rate that carries this rate.
 
 Buffered playback (native) sends more than live: a refill of up to
 ``REFILL_ROWS_PER_TICK`` queued rows per tick period plus the firmware's STATUS
-pages (about 488 bits per tick period for 3 wheels at 1 kHz on CAN).  Its load is
+pages (about 488 bits per tick period for 3 wheels at 1 kHz on CAN).  On CAN the native
+firmware's FEEDBACK frames (``[stream] feedback_rate_hz``) share the bus and are counted in
+both loads.  Its load is
 checked before the first frame too (:func:`check_buffered_load`): asked for with
 ``--mode buffered`` and above 100 %, the stream is refused; with no mode asked the
 stream plays live, which the link carries.
@@ -86,7 +88,9 @@ def buffered_load(adapter: Any, bitrate: int | None, rate_hz: float | None = Non
     rate = float(adapter.table.rate_hz if rate_hz is None else rate_hz)
     if adapter.transport_kind == "serial":
         return float(buffered_refill_serial_load(n, rate, bitrate, REFILL_ROWS_PER_TICK).load)
-    return float(buffered_refill_can_load(n, rate, bitrate, REFILL_ROWS_PER_TICK).load)
+    feedback = getattr(adapter, "feedback_load", None)  # the firmware's FEEDBACK on the same bus
+    return (float(buffered_refill_can_load(n, rate, bitrate, REFILL_ROWS_PER_TICK).load)
+            + (feedback(bitrate) if feedback is not None else 0.0))
 
 
 def check_buffered_load(adapter: Any, bitrate: int | None, mode: str | None) -> str | None:

@@ -10,17 +10,22 @@ leave the firmware waiting for its watchdog.
 
 from __future__ import annotations
 
-from typing import Any, Sequence
+import functools
+from typing import TYPE_CHECKING, Any, Sequence
 
 import numpy as np
 
 import firmware_protocol as fp
+from firmware_protocol.definition import frames_per_tick
 
 from ..errors import InputError
 from ..safestop import StopCause
 from ..tableview import StreamTable
 from .base import STOP_REPEATS, ProtocolAdapter, Tick
 from .frames import CanRecordTicks, SerialBufferTicks
+
+if TYPE_CHECKING:
+    from ..feedback.readers import FeedbackSource
 
 
 
@@ -97,5 +102,33 @@ class NativeAdapter(ProtocolAdapter):
         n, rate_hz = self.table.n_wheels, self.table.rate_hz
         if self.transport_kind == "serial":
             return float(fp.serial_load(n, rate_hz, bitrate).load)
-        return float(fp.native_can_load(n, rate_hz, bitrate).load)
+        return float(fp.native_can_load(n, rate_hz, bitrate).load) + self.feedback_load(bitrate)
 
+    def feedback_load(self, bitrate: int | None) -> float:
+        """The load of the firmware's FEEDBACK frames on a CAN bus (``[stream] feedback_rate_hz``
+        of them a second, a frame per bank of four wheels); 0 on serial, where they travel the
+        other way, or without a bit rate."""
+        rate_hz = float(getattr(self.stream, "feedback_rate_hz", 0.0))
+        if self.transport_kind == "serial" or not bitrate or rate_hz <= 0:
+            return 0.0
+        banks = frames_per_tick(self.table.n_wheels)
+        return float(fp.can_load((CAN_FEEDBACK_DLC,) * banks, rate_hz, bitrate).load)
+
+
+CAN_FEEDBACK_DLC = 8
+
+
+def feedback_source(adapter: NativeAdapter) -> FeedbackSource:
+    """The registry's read-back slot: native FEEDBACK of the firmware, in rad/s at the wheel
+    (the setpoints' scale, gear ratio and directions); read whenever it arrives."""
+    from ..feedback.readers import FeedbackSource, NativeCanReader, native_message_speeds
+    from ..feedback.units import native_conversion
+    robot = adapter.table.robot
+    conversion = native_conversion(adapter.scale_radps_per_lsb, robot.gear_ratio, robot.directions)
+    rate_hz = float(getattr(adapter.stream, "feedback_rate_hz", 0.0))
+    if adapter.transport_kind == "serial":
+        return FeedbackSource("native FEEDBACK", messages=functools.partial(
+            native_message_speeds, conversion=conversion), samples_per_s=rate_hz)
+    banks = frames_per_tick(adapter.table.n_wheels)
+    return FeedbackSource("native FEEDBACK", frames=NativeCanReader(conversion, adapter.base_id),
+                          samples_per_s=rate_hz * banks)

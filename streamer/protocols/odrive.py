@@ -8,15 +8,16 @@ row 0.  Every table and ramp tick sends one Set_Input_Vel per axis (float32
 turns/s, torque feed-forward 0).  Stop: zero velocity and Set_Axis_State IDLE
 (unless ``end_state = "none"``) in the first STOP tick, repeated.  The layout
 is the one of ODrive's published ``odrive-cansimple.dbc`` (the tests decode our
-frames with it through cantools).  ``[stream.odrive]``: :class:`OdriveConfig`; with
-``listen = true`` the adapter's ``decode_*`` read the axes' frames back (tracking).
+frames with it through cantools).  ``[stream.odrive]``: :class:`OdriveConfig`.  The
+axes' Get_Encoder_Estimates are read back while ``encoder_rate_hz`` > 0 (the registry's
+``feedback``: :func:`feedback_source`), their Heartbeat axis errors too.
 """
 
 from __future__ import annotations
 
 import struct
-from dataclasses import dataclass
-from typing import Any, Sequence
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, Sequence
 
 import numpy as np
 
@@ -25,8 +26,10 @@ from ..safestop import StopCause
 from ..tableview import StreamTable
 from ..tomltable import TomlTable
 from .base import STOP_REPEATS, Tick
-from .controller import (TWO_PI, ControllerAdapter, array_ticks, message,
-                         motor_revps)
+from .controller import ControllerAdapter, array_ticks, message, motor_revps
+
+if TYPE_CHECKING:
+    from ..feedback.readers import FeedbackSource
 
 CMD_HEARTBEAT = 0x01
 CMD_SET_AXIS_STATE = 0x07
@@ -39,7 +42,6 @@ CONTROL_MODE_VELOCITY_CONTROL = 2
 INPUT_MODE_PASSTHROUGH = 1
 FRAME_DLC = 8  # every message of the DBC is 8 bytes
 _TWO_U32 = struct.Struct("<II")
-_F32 = struct.Struct("<f")
 
 
 def arbitration_id(node_id: int, cmd: int) -> int:
@@ -67,7 +69,9 @@ class OdriveConfig:
     bitrate: int = 250_000                  # assumed when the bus does not report its bit rate
     heartbeat_rate_hz: float = 10.0         # per axis, sent by the ODrive (counted in the load)
     encoder_rate_hz: float = 100.0          # Get_Encoder_Estimates per axis (counted in the load)
-    listen: bool = False                    # read them back: tracking error, axis errors
+    # no effect any more (the estimates are read whenever encoder_rate_hz > 0); kept so that
+    # older missions and tables load
+    listen: bool = field(default=False, metadata={"table_omit_default": True})
 
 
 def parse(t: TomlTable) -> OdriveConfig:
@@ -135,34 +139,13 @@ class OdriveAdapter(ControllerAdapter):
             tick += self._per_axis(CMD_SET_AXIS_STATE, AXIS_STATE_IDLE)
         return [tick] * STOP_REPEATS
 
-    # ------------------------------------------------------------ read back (listen = true)
-
-    def _wheel_msg(self, msg: Any, cmd: int) -> int | None:
-        if msg.is_extended_id or msg.arbitration_id & 0x1F != cmd or len(msg.data) < 8:
-            return None
-        return self._wheel_of.get(msg.arbitration_id >> 5)
-
-    def _wheel_radps(self, wheel: int, turns_per_s: float) -> float:
-        robot = self.table.robot
-        return turns_per_s * TWO_PI / (robot.gear_ratio * robot.directions[wheel])
-
-    def decode_command(self, msg: Any) -> tuple[int, float] | None:
-        """(wheel, rad/s at the wheel) of one of our Set_Input_Vel frames, else None."""
-        wheel = self._wheel_msg(msg, CMD_SET_INPUT_VEL)
-        if wheel is None:
-            return None
-        return wheel, self._wheel_radps(wheel, _F32.unpack_from(msg.data, 0)[0])
-
-    def decode_feedback(self, msg: Any) -> tuple[int, float] | None:
-        """(wheel, rad/s at the wheel) of a Get_Encoder_Estimates (vel_estimate), else None."""
-        wheel = self._wheel_msg(msg, CMD_GET_ENCODER_ESTIMATES)
-        if wheel is None:
-            return None
-        return wheel, self._wheel_radps(wheel, _F32.unpack_from(msg.data, 4)[0])
+    # ------------------------------------------------------------ read back
 
     def decode_status(self, msg: Any) -> tuple[int, str] | None:
         """(wheel, text) of a Heartbeat reporting an axis error, else None."""
-        wheel = self._wheel_msg(msg, CMD_HEARTBEAT)
+        ident = msg.arbitration_id
+        wheel = (None if msg.is_extended_id or ident & 0x1F != CMD_HEARTBEAT or len(msg.data) < 8
+                 else self._wheel_of.get(ident >> 5))
         if wheel is None:
             return None
         axis_error, axis_state = _TWO_U32.unpack_from(msg.data, 0)
@@ -181,6 +164,13 @@ class OdriveAdapter(ControllerAdapter):
         return ((FRAME_DLC, n * cfg.heartbeat_rate_hz), (FRAME_DLC, n * cfg.encoder_rate_hz))
 
 
-def feedback_decoder(adapter: OdriveAdapter) -> OdriveAdapter:
-    """The registry's read-back slot: the adapter decodes the axes' frames (``decode_*``)."""
-    return adapter
+def feedback_source(adapter: OdriveAdapter) -> FeedbackSource:
+    """The registry's read-back slot: Get_Encoder_Estimates of each axis in rad/s at the wheel
+    (expected while ``encoder_rate_hz`` > 0), and the Heartbeats' axis errors."""
+    from ..feedback.readers import FeedbackSource, OdriveReader
+    from ..feedback.units import odrive_conversion
+    robot, rate_hz = adapter.table.robot, float(adapter.config.encoder_rate_hz)
+    reader = OdriveReader(odrive_conversion(robot.gear_ratio, robot.directions), adapter.node_ids)
+    return FeedbackSource("odrive Get_Encoder_Estimates", frames=reader,
+                          samples_per_s=rate_hz * adapter.table.n_wheels, expected=rate_hz > 0,
+                          status=adapter.decode_status)

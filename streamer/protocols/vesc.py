@@ -7,13 +7,14 @@ sequence (a VESC follows SET_RPM as soon as it arrives).  Stop: after the ramp
 to 0 ERPM, ``end_state`` "release" sends CAN_PACKET_SET_CURRENT 0 (motor
 released), "brake" CAN_PACKET_SET_CURRENT_BRAKE with ``brake_current_a``,
 "none" keeps SET_RPM 0; the STOP tick is repeated.  ``[stream.vesc]``:
-:class:`VescConfig`; with ``listen = true`` the adapter's ``decode_*`` read STATUS back.
+:class:`VescConfig`.  The controllers' CAN_PACKET_STATUS is read back while
+``status_rate_hz`` > 0 (the registry's ``feedback``: :func:`feedback_source`).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Any, Sequence
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, Sequence
 
 import numpy as np
 
@@ -22,8 +23,10 @@ from ..safestop import StopCause
 from ..tableview import StreamTable
 from ..tomltable import TomlTable
 from .base import STOP_REPEATS, Tick
-from .controller import (TWO_PI, ControllerAdapter, array_ticks, message,
-                         motor_revps)
+from .controller import ControllerAdapter, array_ticks, message, motor_revps
+
+if TYPE_CHECKING:
+    from ..feedback.readers import FeedbackSource
 
 # CAN_PACKET_ID values of the VESC firmware (vedderb/bldc documentation/comm_can.md)
 CAN_PACKET_SET_CURRENT = 1
@@ -63,7 +66,9 @@ class VescConfig:
     brake_current_a: float = 0.0            # for end_state = "brake" (required there)
     bitrate: int = 500_000                  # assumed when the bus does not report its bit rate
     status_rate_hz: float = 50.0            # CAN_PACKET_STATUS per controller (counted in the load)
-    listen: bool = False                    # read STATUS back: tracking error
+    # no effect any more (STATUS is read whenever status_rate_hz > 0); kept so that older
+    # missions and tables load
+    listen: bool = field(default=False, metadata={"table_omit_default": True})
 
 
 MAX_BRAKE_CURRENT_A = 1000.0  # sent as int32 mA; no VESC brakes harder than this
@@ -99,7 +104,6 @@ class VescAdapter(ControllerAdapter):
         super().__init__(table, transport_kind, stream)
         self.controller_ids = self.wheel_ids()
         self.rpm_ids = [arbitration_id(c, CAN_PACKET_SET_RPM) for c in self.controller_ids]
-        self._wheel_of = {c: i for i, c in enumerate(self.controller_ids)}
 
     def erpm_of(self, wheel_radps: np.ndarray) -> np.ndarray:
         """rad/s at the wheel (m, n) -> ERPM (m, n) int32 as sent."""
@@ -130,32 +134,6 @@ class VescAdapter(ControllerAdapter):
             tick = self._per_controller(CAN_PACKET_SET_RPM, 0)
         return [tick] * STOP_REPEATS
 
-    # ------------------------------------------------------------ read back (listen = true)
-
-    def _erpm_msg(self, msg: Any, packet: int) -> tuple[int, float] | None:
-        ident = msg.arbitration_id
-        if not msg.is_extended_id or (ident >> 8) != packet or len(msg.data) < 4:
-            return None
-        wheel = self._wheel_of.get(ident & 0xFF)
-        if wheel is None:
-            return None
-        robot = self.table.robot
-        value = int.from_bytes(bytes(msg.data[:4]), "big", signed=True)
-        motor_revps = value / (60.0 * self.config.pole_pairs)
-        return wheel, motor_revps * TWO_PI / (robot.gear_ratio * robot.directions[wheel])
-
-    def decode_command(self, msg: Any) -> tuple[int, float] | None:
-        """(wheel, rad/s at the wheel) of one of our SET_RPM frames, else None."""
-        return self._erpm_msg(msg, CAN_PACKET_SET_RPM)
-
-    def decode_feedback(self, msg: Any) -> tuple[int, float] | None:
-        """(wheel, rad/s at the wheel) of a CAN_PACKET_STATUS (its ERPM), else None."""
-        return self._erpm_msg(msg, CAN_PACKET_STATUS)
-
-    def decode_status(self, msg: Any) -> tuple[int, str] | None:
-        """VESC STATUS carries no fault code: nothing to report."""
-        return None
-
     def tick_dlcs(self) -> tuple[int, ...]:
         return (FRAME_DLC,) * self.table.n_wheels
 
@@ -163,6 +141,14 @@ class VescAdapter(ControllerAdapter):
         return ((STATUS_DLC, self.table.n_wheels * self.config.status_rate_hz),)
 
 
-def feedback_decoder(adapter: VescAdapter) -> VescAdapter:
-    """The registry's read-back slot: the adapter decodes the controllers' STATUS (``decode_*``)."""
-    return adapter
+def feedback_source(adapter: VescAdapter) -> FeedbackSource:
+    """The registry's read-back slot: the ERPM of each controller's CAN_PACKET_STATUS in rad/s
+    at the wheel (expected while ``status_rate_hz`` > 0)."""
+    from ..feedback.readers import FeedbackSource, VescReader
+    from ..feedback.units import vesc_conversion
+    robot, cfg = adapter.table.robot, adapter.config
+    conversion = vesc_conversion(cfg.pole_pairs, robot.gear_ratio, robot.directions)
+    return FeedbackSource("vesc CAN_PACKET_STATUS",
+                          frames=VescReader(conversion, adapter.controller_ids),
+                          samples_per_s=cfg.status_rate_hz * adapter.table.n_wheels,
+                          expected=cfg.status_rate_hz > 0)
