@@ -74,10 +74,14 @@ state_delay_s = 0
 heartbeat_node_id = 0x7F
 heartbeat_period_s = 0.02
 bitrate = 1000000
+feedback_rate_hz = 100
+feedback_cob_id_base = 0x280
+feedback_offset = 0
 """, CanopenConfig(node_ids=(5, 6, 7), velocity_unit="counts_per_s", counts_per_rev=8192,
                    rpdo_cob_id_base=0x300, sync_id=0x081, operation_mode="pv",
                    end_state="disable", state_delay_s=0.0, heartbeat_node_id=0x7F,
-                   heartbeat_period_s=0.02, bitrate=1_000_000)),
+                   heartbeat_period_s=0.02, bitrate=1_000_000, feedback_rate_hz=100.0,
+                   feedback_cob_id_base=0x280, feedback_offset=0)),
 }
 
 

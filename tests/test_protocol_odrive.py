@@ -203,7 +203,7 @@ def test_cli_streams_odrive_when_the_bus_is_fast_enough(tmp_path):
     assert "bus load       59.9 %" in proc.stdout
 
 
-# ---------------------------------------------------------------- listen = true
+# ---------------------------------------------------------------- feedback (read back)
 
 def encoder_estimates(node: int, vel_turns_per_s: float):
     import can
@@ -234,54 +234,48 @@ def lagging_odrive(msg):
     return replies
 
 
-def test_listen_reports_the_tracking_error_and_axis_errors_from_odrive_frames():
+def test_the_feedback_report_has_the_error_and_the_axis_errors_from_odrive_frames():
     # a base at rest: every command is 0, so each estimate's error is exactly -LAG, whatever
-    # command it is paired with (the responder thread may answer a tick late)
+    # command it is compared with (the responder thread may answer a tick late)
     from tests.tablemaker import circle_table
     tbl = circle_table(rows=60, rate_hz=1000.0, speed_mps=0.0,
                        robot_config=cs.robot(gear_ratio=2.0, directions=[1, -1, 1, 1]))
     channel = cs.channel_name()
     odrive = cs.Responder(channel, lagging_odrive)
     try:
-        session = cs.run_session_virtual(tbl, "odrive", channel, listen=True, bitrate=1_000_000)
+        session = cs.run_session_virtual(tbl, "odrive", channel, bitrate=1_000_000)
     finally:
         odrive.close()
-    report = session.tracking
-    assert session.result.error is None and all(0 < n <= session.result.frames_sent // 4 for n in report.samples)
+    feedback = session.feedback
+    wheels = feedback.report.wheels
+    assert session.result.error is None
+    assert all(0 < w.samples <= session.result.frames_sent // 4 for w in wheels)
     lag_radps = LAG_TURNS_PER_S * 2 * math.pi / 2.0  # at the wheel: / gear ratio
-    np.testing.assert_allclose(report.rms_radps, lag_radps, rtol=1e-6)
-    np.testing.assert_allclose(report.max_radps, lag_radps, rtol=1e-6)
-    assert report.faults == ("wheel 2: ODrive node 2: axis error 0x00000800, state 8",)
-    assert report.lines()[0].startswith("tracking       rms/max rad/s at the wheel: w0 0.785/0.785")
+    np.testing.assert_allclose([w.rms_radps for w in wheels], lag_radps, rtol=1e-6)
+    np.testing.assert_allclose([w.max_radps for w in wheels], lag_radps, rtol=1e-6)
+    assert feedback.faults == ("wheel 2: ODrive node 2: axis error 0x00000800, state 8",)
+    lines = feedback.lines()
+    assert lines[0].startswith("feedback       ") and "odrive Get_Encoder_Estimates" in lines[0]
+    assert lines[1].startswith("  wheel 0      rms 0.785, max 0.785")
+    assert "controller     wheel 2: ODrive node 2: axis error 0x00000800, state 8" in lines
 
 
-def test_tracking_pairs_each_estimate_with_the_last_command_to_that_axis():
-    from streamer.protocols.tracking import tracking_report
-    adapter = cs.adapter("odrive", cs.table(rows=5), node_ids=(8, 9, 10, 11))
-
-    def tick(turns_per_s):
-        return list(adapter.ramp_ticks(0, np.array([turns_per_s]) * 2 * math.pi)[0])
-
-    frames = (tick([1.0, 2.0, 3.0, 4.0]) + [encoder_estimates(9, 2.5)]
-              + tick([5.0, 6.0, 7.0, 8.0]) + [encoder_estimates(9, 5.0), encoder_estimates(11, 8.0),
-                                             encoder_estimates(63, 1.0), heartbeat(10, 0, 8)])
-    report = tracking_report(adapter, 4, frames)
-    assert report.samples == (0, 2, 0, 1)  # node 63 is not ours
-    assert report.max_radps[1] == pytest.approx(2 * math.pi * 1.0)  # |5.0 - 6.0| turns/s
-    assert report.rms_radps[1] == pytest.approx(2 * math.pi * math.sqrt((0.5**2 + 1.0**2) / 2))
-    assert report.max_radps[3] == 0.0 and report.faults == ()  # a heartbeat without error
-
-
-def test_without_listen_there_is_no_tracking_report():
+def test_with_the_estimates_off_nothing_is_read_back():
     channel = cs.channel_name()
-    session = cs.run_session_virtual(cs.table(rows=10), "odrive", channel, bitrate=1_000_000)
-    assert session.tracking is None
+    session = cs.run_session_virtual(cs.table(rows=10), "odrive", channel, bitrate=1_000_000,
+                                     encoder_rate_hz=0.0)
+    assert session.feedback is None
 
 
-def test_cli_prints_the_tracking_line_with_listen(tmp_path):
+def test_cli_says_no_estimate_arrived(tmp_path):
     path = tmp_path / "odrive.toml"
+    # listen = true is still accepted (older missions); the estimates are read by default
     path.write_text(MISSION.format(odrive="[stream.odrive]\nbitrate = 1000000\nlisten = true\n"))
     proc = run_cli("stream", path, "--interface", "virtual", "--channel", cs.channel_name())
     assert proc.returncode == 0, proc.stderr
     # nothing answers on this virtual channel: the report says so instead of inventing errors
-    assert "tracking       no feedback received" in proc.stdout
+    assert ("feedback       none received from odrive Get_Encoder_Estimates (is the controllers' "
+            "feedback enabled?") in proc.stdout
+    proc = run_cli("stream", path, "--interface", "virtual", "--channel", cs.channel_name(),
+                   "--no-feedback")
+    assert proc.returncode == 0 and "feedback" not in proc.stdout, proc.stdout

@@ -130,7 +130,7 @@ def test_bus_load_counts_29_bit_frames_and_status(status_hz, bitrate, expected):
     assert adapter.bus_load(None) == adapter.bus_load(500_000)  # VESC's default CAN baud
 
 
-# ---------------------------------------------------------------- listen = true
+# ---------------------------------------------------------------- feedback (read back)
 
 ERPM_LAG = 700
 
@@ -148,19 +148,32 @@ def lagging_vesc(msg):
     return [vesc_status(controller_id, int(value) - ERPM_LAG)] if command == "SET_RPM" else []
 
 
-def test_listen_reports_the_tracking_error_from_vesc_status():
+def test_the_feedback_report_has_the_error_from_vesc_status():
     from tests.tablemaker import circle_table
     # at rest every command is 0 ERPM: each STATUS is ERPM_LAG below whichever command it meets
     tbl = circle_table(rows=50, rate_hz=1000.0, speed_mps=0.0, robot_config=cs.robot(gear_ratio=3.0))
     channel = cs.channel_name()
     vesc = cs.Responder(channel, lagging_vesc)
     try:
-        session = cs.run_session_virtual(tbl, "vesc", channel, listen=True, pole_pairs=7,
-                                         bitrate=1_000_000)
+        session = cs.run_session_virtual(tbl, "vesc", channel, pole_pairs=7, bitrate=1_000_000)
     finally:
         vesc.close()
-    report = session.tracking
-    assert session.result.error is None and all(0 < n <= session.result.frames_sent // 4 for n in report.samples)
+    wheels = session.feedback.report.wheels
+    assert session.result.error is None
+    assert all(0 < w.samples <= session.result.frames_sent // 4 for w in wheels)
     lag_radps = ERPM_LAG / 7 / 60 * 2 * math.pi / 3.0
-    np.testing.assert_allclose(report.rms_radps, lag_radps, rtol=1e-9)
-    np.testing.assert_allclose(report.max_radps, lag_radps, rtol=1e-9)
+    np.testing.assert_allclose([w.rms_radps for w in wheels], lag_radps, rtol=1e-9)
+    np.testing.assert_allclose([w.max_radps for w in wheels], lag_radps, rtol=1e-9)
+    assert session.feedback.faults == ()  # STATUS carries no fault code
+
+
+def test_with_status_off_nothing_is_read_back_unless_asked():
+    from streamer.feedback.recorder import FeedbackOptions
+    from streamer.session import LinkOptions, run_session
+    tbl = cs.table(rows=10)
+    stream = cs.adapter("vesc", tbl, status_rate_hz=0.0, bitrate=1_000_000).stream
+    link = LinkOptions(interface="virtual", channel=cs.channel_name())
+    assert run_session(tbl, stream, link).feedback is None
+    asked = run_session(tbl, stream, link, feedback=FeedbackOptions(read=True)).feedback
+    assert asked is not None and asked.report.received == 0
+    assert asked.lines()[0].startswith("feedback       none received from vesc CAN_PACKET_STATUS")

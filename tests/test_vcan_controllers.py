@@ -160,16 +160,16 @@ def test_canopen_on_vcan0_drives_are_canopen_local_nodes(vcan_channel, tmp_path)
     check_played(velocities[settle:], want, sent)
 
 
-def test_odrive_listen_on_vcan0_reads_the_estimates_back(vcan_channel, tmp_path):
-    # the monitor is a second socketcan socket of the streaming process: the kernel must deliver
-    # our own Set_Input_Vel frames to it as well as the ODrive's answers (CAN_RAW loopback)
+def test_odrive_feedback_on_vcan0_reads_the_estimates_back(vcan_channel, tmp_path):
+    # the streaming process reads the ODrive's answers on its own socketcan socket (the
+    # transport's receive side, on a reader thread), stamped on arrival
     from tests.tablemaker import circle_table
     from tests.test_protocol_odrive import LAG_TURNS_PER_S, lagging_odrive
     tbl = circle_table(rows=200, rate_hz=RATE_HZ, speed_mps=0.0, robot_config=cs.robot())
     stream_config = StreamConfig(rate_hz=RATE_HZ, protocol="odrive")
-    odrive = dataclasses.replace(PROTOCOLS["odrive"].default_config(), bitrate=1_000_000, listen=True)
+    odrive = dataclasses.replace(PROTOCOLS["odrive"].default_config(), bitrate=1_000_000)
     tbl = dataclasses.replace(tbl, stream=dataclasses.replace(stream_config, config=odrive))
-    path = tmp_path / "listen.npz"
+    path = tmp_path / "feedback.npz"
     tbl.save(path)
     responder = cs.Responder(vcan_channel, lagging_odrive, interface="socketcan")
     try:
@@ -177,6 +177,6 @@ def test_odrive_listen_on_vcan0_reads_the_estimates_back(vcan_channel, tmp_path)
     finally:
         responder.close()
     lag = f"{LAG_TURNS_PER_S * 2 * np.pi:.3f}"  # gear 1: turns/s -> rad/s at the wheel
-    line = next(line for line in out.splitlines() if line.startswith("tracking"))
-    assert all(f"w{i} {lag}/{lag}" in line for i in range(4)), line
+    lines = [line for line in out.splitlines() if line.startswith("  wheel ")]
+    assert len(lines) == 4 and all(f"rms {lag}, max {lag}" in line for line in lines), out
     assert "controller     wheel 2: ODrive node 2: axis error 0x00000800" in out
