@@ -1,5 +1,6 @@
-"""``omnistream plot --feedback FILE.csv -o FIG.png``: a real PNG of a feedback log, its panels
-counted on the figure, the image checked for ink and for each series' colour; bad input refused."""
+"""``omnistream plot --feedback FILE.csv -o FIG.png``: a real PNG of a feedback log (a synthetic
+one, and the log of a dry run with a motor lag and a larger wheel), its panels counted on the
+figure, the image checked for ink and for each series' colour; bad input refused."""
 
 from __future__ import annotations
 
@@ -37,9 +38,28 @@ def log_path(tmp_path_factory) -> Path:
     return path
 
 
-def test_the_figure_has_a_speed_and_an_error_panel_per_wheel_and_the_path(log_path):
+@pytest.fixture(scope="module")
+def dry_run_log(tmp_path_factory) -> Path:
+    """``stream --dry-run --motor-lag-ms 30 --wheel-scale 0=1.02 --feedback-log``: the simulated
+    base's FEEDBACK, read back by the streaming process as a controller's would be."""
+    path = tmp_path_factory.mktemp("dry") / "feedback.csv"
+    proc = run_cli("stream", EXAMPLES / "table2.toml", "--dry-run", "--quiet", "--motor-lag-ms",
+                   "30", "--wheel-scale", "0=1.02", "--feedback-log", path)
+    assert proc.returncode == 0, proc.stderr
+    assert f"feedback log   {path}" in proc.stdout and "motor model    simulated base: lag 30 ms, " \
+        "wheel 0 x 1.02" in proc.stdout, proc.stdout
+    return path
+
+
+@pytest.fixture(params=["synthetic", "dry run"])
+def any_log(request, log_path, dry_run_log) -> Path:
+    return log_path if request.param == "synthetic" else dry_run_log
+
+
+def test_the_figure_has_a_speed_and_an_error_panel_per_wheel_and_the_path(any_log):
     from streamer.feedback.figure import feedback_figure
-    data = load_feedback_log(log_path)
+    data = load_feedback_log(any_log)
+    assert data.n_wheels == 3 and len(data.meas_radps) > 100
     fig = feedback_figure(data)
     try:
         axes = fig.axes
@@ -68,9 +88,9 @@ def _has_colour(pixels: np.ndarray, name: str, min_pixels: int = 200) -> bool:
     return int(np.count_nonzero(np.all(np.abs(pixels - want) < 0.06, axis=-1))) >= min_pixels
 
 
-def test_plot_feedback_writes_a_png_with_every_series(log_path, tmp_path):
+def test_plot_feedback_writes_a_png_with_every_series(any_log, tmp_path):
     out = tmp_path / "fig.png"
-    proc = run_cli("plot", "--feedback", log_path, "-o", out)
+    proc = run_cli("plot", "--feedback", any_log, "-o", out)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.strip() == f"wrote {out}"
     assert png_size(out) == (1600, 720)  # 16 x max(7, 2.4 x 3) in at 100 dpi
