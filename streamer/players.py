@@ -131,7 +131,8 @@ class BufferedPlayer:
 
     def run(self) -> PlayResult:
         result, report = self.loop.run()
-        stats = summarize(result, buffered_load(self._adapter, self._bitrate))
+        # the sustained load (a row per tick on average): the refill bursts were checked before
+        stats = summarize(result, buffered_load(self._adapter, self._bitrate, rows_per_tick=1))
         # the sender's records are per period; the rows are its count
         stats = dataclasses.replace(stats, rows_sent=report.rows_sent)
         return PlayResult(self.mode, result, stats, stop_row=None, buffered=report)

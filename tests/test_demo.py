@@ -21,3 +21,9 @@ def test_demo_prints_the_report_and_lands_within_a_millimetre():
     assert frames == received
     # the real-time pose is reported beside it (its size depends on this host's stalls)
     assert re.search(r"real time\s+[0-9.]+ mm, [0-9.]+ deg \(each setpoint held", out), out
+    # buffered at 1 kHz on 1 Mbit/s: the sustained load (a row per tick, STATUS, FEEDBACK) is
+    # well under the 50 % the verdict holds to; only this host's timing may degrade the verdict
+    load = float(re.search(r"bus load\s+([0-9.]+) %", out).group(1))
+    assert load < 50.0, out
+    verdict = re.search(r"^verdict\s+(.*)$", out, re.M).group(1)
+    assert verdict == "ok" or "bus load" not in verdict, verdict

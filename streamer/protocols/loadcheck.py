@@ -79,17 +79,21 @@ def check_bus_load(adapter: Any, bitrate: int | None) -> float | None:
             f"({{rate}} or [stream] rate_hz), or {bitrate_fix}")
 
 
-def buffered_load(adapter: Any, bitrate: int | None, rate_hz: float | None = None) -> float | None:
-    """The worst-case load of buffered playback (refill bursts + STATUS) on the link, or None
-    when the bit rate is unknown (``rate_hz``: another table rate than the adapter's)."""
+def buffered_load(adapter: Any, bitrate: int | None, rate_hz: float | None = None,
+                  rows_per_tick: int = REFILL_ROWS_PER_TICK) -> float | None:
+    """The load of buffered playback (refills + STATUS + FEEDBACK) on the link, or None when the
+    bit rate is unknown (``rate_hz``: another table rate than the adapter's).  By default the
+    worst case, a refill burst of ``REFILL_ROWS_PER_TICK`` rows every tick (what the check before
+    the stream holds to); ``rows_per_tick=1`` is the sustained load of a stream that keeps its
+    lead, one row per tick on average (what the report and the verdict give)."""
     if not bitrate:
         return None
     n = adapter.table.n_wheels
     rate = float(adapter.table.rate_hz if rate_hz is None else rate_hz)
     if adapter.transport_kind == "serial":
-        return float(buffered_refill_serial_load(n, rate, bitrate, REFILL_ROWS_PER_TICK).load)
+        return float(buffered_refill_serial_load(n, rate, bitrate, rows_per_tick).load)
     feedback = getattr(adapter, "feedback_load", None)  # the firmware's FEEDBACK on the same bus
-    return (float(buffered_refill_can_load(n, rate, bitrate, REFILL_ROWS_PER_TICK).load)
+    return (float(buffered_refill_can_load(n, rate, bitrate, rows_per_tick).load)
             + (feedback(bitrate) if feedback is not None else 0.0))
 
 
