@@ -23,14 +23,13 @@ After the handshake agreed on buffered mode, the firmware keeps a ring of
   a :class:`~streamer.errors.FirmwareError`: STOP (fault) at once, exit 1 naming
   the row and the lead that would have covered it.
 
-Absolute deadlines on a monotonic clock, sleeps in slices of at most
-``SLICE_S`` (a stop request is seen within 5 ms), and nothing allocated per
-slot: the lead and lateness records are preallocated arrays.
+Absolute deadlines on a monotonic clock, sleeps in slices (a stop request is
+seen within 5 ms), the STOP and the records are :class:`~streamer.ahead.AheadSender`'s,
+and nothing is allocated per slot: the lead and lateness records are preallocated arrays.
 """
 
 from __future__ import annotations
 
-import gc
 import math
 import time
 from dataclasses import dataclass
@@ -41,24 +40,20 @@ import numpy as np
 import firmware_protocol as fp
 from firmware_protocol.definition import REFILL_BURST_ROWS, REFILL_ROWS_PER_TICK, STATUS_PERIOD_MS
 
+from .ahead import AheadSender
+from .ahead import wrap16 as _wrap16
 from .defaults import DEFAULT_LEAD_MS
-from .errors import FirmwareError, TransportError
+from .errors import FirmwareError
 from .loop import PhaseRecord, StreamResult
-from .protocols.base import STOP_REPEATS, Tick
+from .protocols.base import Tick
 from .safestop import StopCause
 from .statusreader import StatusReader
 from .transport.base import Transport
 
-SLICE_S = 0.005
 RESEND_AGE_NS = 20_000_000  # a row sent this long before a BUFFER page must be in it
 UNDERRUN_MARGIN_ROWS = 3    # the host clock's play estimate this far past the rows sent = underrun
 END_WAIT_S = 0.25           # room in the records for the wait after the LAST row
 BURST_ROWS = REFILL_BURST_ROWS  # most rows one wake-up sends (a late one catches up; PROTOCOL.md 5.7)
-
-
-def _wrap16(value: int, near: int) -> int:
-    """The integer congruent to ``value`` mod 65536 nearest to ``near``."""
-    return near + ((value - near + 32768) % 65536) - 32768
 
 
 @dataclass(frozen=True)
@@ -107,7 +102,7 @@ class _Counts:
     nxt: int = 0     # the next row to queue (= rows sent)
 
 
-class BufferedStreamer:
+class BufferedStreamer(AheadSender[BufferedReport]):
     """Plays a table in buffered mode on ``transport``, reading STATUS from ``reader``."""
 
     def __init__(self, transport: Transport, adapter: Any, reader: StatusReader, *,
@@ -116,47 +111,28 @@ class BufferedStreamer:
                  clock_ns: Callable[[], int] = time.perf_counter_ns,
                  sleep_s: Callable[[float], None] = time.sleep,
                  phases: list[tuple[Sequence[Tick], PhaseRecord]] | None = None) -> None:
-        """``phases``: the list each send is recorded in, in time order (ticks, record), as the
-        live loop records its phases: what a log writer follows while the stream runs."""
-        self._transport, self._reader = transport, reader
-        self.rate_hz = float(rate_hz)
-        self.period_ns = int(round(1e9 / self.rate_hz))
-        self.slot_ns = max(1, self.period_ns // refill_rows)
+        """``phases``: the list each send is recorded in (:class:`~streamer.ahead.AheadSender`)."""
         self._rows: Sequence[Tick] = adapter.queued_table_ticks()
-        self.n = len(self._rows)
+        n, rate = len(self._rows), float(rate_hz)
         self.ring_rows = int(ring_rows)
         # never more than the ring holds; a row short of it so a late STATUS cannot make us overrun
-        self.lead_rows = max(1, min(int(math.ceil(lead_ms * self.rate_hz / 1000.0)),
-                                    self.ring_rows - 1))
+        self.lead_rows = max(1, min(int(math.ceil(lead_ms * rate / 1000.0)), self.ring_rows - 1))
         self.lead_target_ms = lead_ms
-        self._status_rows = max(1, int(STATUS_PERIOD_MS * self.rate_hz / 1000))
+        self._status_rows = max(1, int(STATUS_PERIOD_MS * rate / 1000))
+        periods = n + 2 * self.lead_rows + int(END_WAIT_S * rate) + 16
+        super().__init__(transport, adapter, reader, rate_hz=rate, rows=n, periods=periods,
+                         slots_per_period=refill_rows, clock_ns=clock_ns, sleep_s=sleep_s,
+                         phases=phases)
         self._clear = adapter.control_tick(fp.ControlClear(0))
         self._play = adapter.control_tick(fp.ControlPlay())
-        self._stops = {c: adapter.stop_ticks(c, self.n - 1, 0) for c in StopCause}
-        self._clock_ns, self._sleep_s = clock_ns, sleep_s
-        periods = self.n + 2 * self.lead_rows + int(END_WAIT_S * self.rate_hz) + 16
         self._lead = np.full(periods, -1, dtype=np.int64)   # rows queued ahead, per firmware tick
         self._sent_ns = np.zeros(max(self.n, 1), dtype=np.int64)  # last send time of each row
-        self.stop_request: StopCause | None = None
         self._stats = _Counts()
-        self.phases = phases if phases is not None else []
-        self.live: StreamResult | None = None  # while run() runs: per period, the row playing
 
-    def request_stop(self, cause: StopCause = StopCause.OPERATOR_ABORT) -> None:
-        """Stop at the next slice (safe from a signal handler)."""
-        if self.stop_request is None:
-            self.stop_request = cause
+    def _begin(self) -> None:
+        self._stats = _Counts()
 
     # ------------------------------------------------------------------ time
-
-    def _wait_until(self, deadline_ns: int) -> int:
-        """Sleep in slices of at most SLICE_S until ``deadline_ns`` or a stop request; returns now."""
-        clock, sleep = self._clock_ns, self._sleep_s
-        now = clock()
-        while now < deadline_ns and self.stop_request is None:
-            sleep(min((deadline_ns - now) * 1e-9, SLICE_S))
-            now = clock()
-        return now
 
     def _play_estimate(self, now: int, t_play: int) -> int:
         """The row the firmware plays now: the later of the host clock and the last BUFFER page."""
@@ -176,56 +152,6 @@ class BufferedStreamer:
 
     # ------------------------------------------------------------------ run
 
-    def run(self) -> tuple[StreamResult, BufferedReport]:
-        """Stream the table, then STOP; never raises for a stream failure (see ``result.error``)."""
-        result = StreamResult(rate_hz=self.rate_hz, rows=self.n,
-                              table=PhaseRecord.for_ticks(len(self._lead)))
-        self._result = self.live = result
-        self._stats = _Counts()
-        gc.collect()
-        gc_was_enabled = gc.isenabled()
-        gc.disable()
-        cpu0_s, t0_ns = time.process_time(), self._clock_ns()
-        try:
-            result.cause = self._stream(result)
-        except FirmwareError as err:
-            result.cause, result.error = StopCause.FAULT, err
-        except Exception as err:  # transport errors and anything else
-            result.cause, result.error = StopCause.FAULT, err
-        finally:
-            self._send_stop(result)
-            if gc_was_enabled:
-                gc.enable()
-            result.elapsed_s = (self._clock_ns() - t0_ns) * 1e-9
-            result.cpu_s = time.process_time() - cpu0_s
-            result.frames_sent = self._transport.frames_sent
-        return result, self._report(result)
-
-    def _phase(self, ticks: Sequence[Tick], entries: int) -> PhaseRecord:
-        """A new record of sends from ``ticks`` (preallocated for ``entries``), appended last."""
-        rec = PhaseRecord.for_ticks(entries)
-        self.phases.append((ticks, rec))
-        return rec
-
-    def _send(self, ticks: Sequence[Tick], index: int, rec: PhaseRecord) -> int:
-        """Send ``ticks[index]`` and record it (index, send time); returns the send time."""
-        self._transport.send_tick(ticks[index])
-        now = self._clock_ns()
-        c = rec.count
-        if c < len(rec.index):
-            rec.index[c], rec.sent_ns[c] = index, now
-            rec.count = c + 1  # raised after the entry is stored: a reader sees whole entries
-        return now
-
-    def _record_period(self, rec: PhaseRecord, q: int, last_q: int, late: int) -> int:
-        """Once per period ``q``: the wake-up's lateness and the row playing (progress line);
-        returns the period recorded last."""
-        if q != last_q and rec.count < len(rec.lateness_ns):
-            rec.lateness_ns[rec.count] = late
-            rec.index[rec.count] = max(self._stats.play, 0)
-            rec.count += 1
-            return q
-        return last_q
 
     def _send_rows(self, sent: PhaseRecord, nxt: int, count: int, now: int) -> int:
         """Queue ``count`` rows from ``nxt`` (each recorded with its send time); the next row."""
@@ -257,7 +183,7 @@ class BufferedStreamer:
             due = (now - start) // slot + 1
             credit = min(credit + due - j, BURST_ROWS)
             j = due
-            last_q = self._record_period(rec, (now - start) // period, last_q, late)
+            last_q = self._record_period(rec, (now - start) // period, last_q, late, stats.play)
             if t_play is None:
                 play = -1
                 floor_play, target = 0, lead_rows
@@ -343,30 +269,6 @@ class BufferedStreamer:
             return nxt  # sent too recently to be in that page
         self._stats.resends += nxt - head
         return head
-
-    def _send_stop(self, result: StreamResult) -> None:
-        """STOP now (reason from the cause), repeated; the firmware ramps out by itself."""
-        stop = self._stops[result.cause]
-        result.stop = rec = self._phase(stop, len(stop))
-        try:
-            for k in range(len(stop)):
-                if k:
-                    self._wait_until_plain(self._clock_ns() + self.period_ns)
-                self._send(stop, k, rec)
-            result.stop_sent = True
-        except TransportError as err:
-            result.stop_error = err
-        result.ramp_len = 0
-
-    def _wait_until_plain(self, deadline_ns: int) -> None:
-        now = self._clock_ns()
-        while now < deadline_ns:
-            self._sleep_s(min((deadline_ns - now) * 1e-9, SLICE_S))
-            now = self._clock_ns()
-
-    def _late_record(self) -> np.ndarray:
-        """The host's wake-up lateness (ns), once per period of the stream so far."""
-        return self._result.table.sent_lateness_ns()
 
     def _report(self, result: StreamResult) -> BufferedReport:
         lead = self._lead[self._lead >= 0]
