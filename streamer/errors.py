@@ -72,6 +72,13 @@ class PlanningError(InputError):
     """The mission is well-formed but cannot be planned (infeasible, singular, overflow)."""
 
 
+class ModeRefused(InputError):
+    """The firmware does not play the mode the handshake asked for (its answer MODE, nothing
+    else differing); ``supported`` is the Mode bits it advertised."""
+
+    supported: int = 0
+
+
 class TableError(InputError):
     """A setpoint table file is unreadable, corrupt (CRC), or of another version/shape."""
 

@@ -25,12 +25,12 @@ import firmware_protocol as fp
 from firmware_protocol import dumps
 
 from .defaults import DEFAULT_HANDSHAKE_MS
-from .errors import FirmwareError, InputError
+from .errors import FirmwareError, InputError, ModeRefused
 from .statusreader import StatusReader
 from .tableview import StreamTable
 from .transport.base import Transport
 
-MODES = {"live": fp.Mode.LIVE, "buffered": fp.Mode.BUFFERED}
+MODES = {"live": fp.Mode.LIVE, "buffered": fp.Mode.BUFFERED, "segments": fp.Mode.SEGMENTS}
 
 
 def accel_step_lsb(table: StreamTable) -> int:
@@ -111,9 +111,10 @@ def _ask(transport: Transport, reader: StatusReader, base_id: int, ops: tuple[An
 def run_handshake(transport: Transport, reader: StatusReader, table: StreamTable, base_id: int,
                   mode: str | None, timeout_s: float,
                   sent: list[tuple[Any, int]] | None = None) -> Handshake:
-    """CONFIG and its echo.  ``mode`` is ``"live"``, ``"buffered"`` or None (buffered if the
-    firmware has it); ``sent`` receives each tick sent with its send time (for the log).
-    Raises :class:`InputError` (exit 2) on a mismatch and :class:`FirmwareError` (exit 1) when
+    """CONFIG and its echo.  ``mode`` is ``"live"``, ``"buffered"``, ``"segments"`` or None
+    (buffered if the firmware has it); ``sent`` receives each tick sent with its send time (for the log).
+    Raises :class:`InputError` (exit 2) on a mismatch (:class:`ModeRefused` when only the mode
+    differs) and :class:`FirmwareError` (exit 1) when
     the firmware does not answer or is busy."""
     sent = [] if sent is None else sent
     t0 = time.monotonic()
@@ -192,7 +193,10 @@ def _refuse(result: fp.ConfigResult, table: StreamTable, ours_scale: float, rate
     if result & fp.ConfigResult.MODE:
         diffs.append(f"mode: ours {_mode_name(wanted)}, the firmware supports "
                      f"{_mode_name(int(echo_a.modes))}")
-    raise InputError("the firmware's configuration differs from the table's: " + "; ".join(diffs),
-                     source="handshake",
-                     fix="stream a table planned for this base (robot, [stream] rate_hz, scale), "
-                         "configure the firmware to match, or pick the firmware's mode with {mode}")
+    error = (ModeRefused if result == fp.ConfigResult.MODE else InputError)(
+        "the firmware's configuration differs from the table's: " + "; ".join(diffs),
+        source="handshake", fix="stream a table planned for this base (robot, [stream] rate_hz, "
+                                "scale), configure the firmware to match, or pick the firmware's mode with {mode}")
+    if isinstance(error, ModeRefused):
+        error.supported = int(echo_a.modes)
+    raise error

@@ -2,25 +2,29 @@
 
 :func:`negotiate` runs the native CONFIG handshake (for a protocol of the native
 receiver, unless ``--no-handshake``), starts the STATUS reader, and returns the
-:class:`~streamer.players.Player` of the mode the firmware agreed to: live or
-buffered (:data:`PLAYERS`, by mode name; a segments player plugs in there).  The
-options of the handshake and of the loop are here too, with the miss policy.
+:class:`~streamer.players.Player` of the mode the firmware agreed to: live, buffered
+or segments (:data:`PLAYERS`, by mode name).  Segments the pre-stream check chose
+(the rows do not fit the link) fall back to the rows' mode the link carries when the
+firmware has none, else the stream is refused naming the load.  The options of the
+handshake and of the loop are here too, with the miss policy.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Callable
 
 import firmware_protocol as fp
 
-from .errors import InputError
+from .errors import InputError, ModeRefused
 from .handshake import DEFAULT_HANDSHAKE_MS, Handshake, run_handshake
 from .loop import DEFAULT_SPIN_NS, PhaseRecord, Streamer
-from .players import BufferedPlayer, LivePlayer, Phases, Player
+from .players import BufferedPlayer, LivePlayer, Phases, Player, SegmentsPlayer
 from .protocolconf import ProtocolEntry, protocol_entry
 from .protocols.base import ProtocolAdapter
+from .protocols.loadcheck import ModeChoice
 
 if TYPE_CHECKING:
     from .statusreader import StatusReader
@@ -32,8 +36,9 @@ WATCHDOG_S = fp.WATCHDOG_MS / 1000.0
 
 @dataclass(frozen=True)
 class PlaybackOptions:
-    """Handshake and mode of the native protocol: ``mode`` live, buffered or None (buffered when
-    the firmware says it has a ring, else live); ``lead_ms`` how far ahead buffered rows go."""
+    """Handshake and mode of the native protocol: ``mode`` live, buffered, segments or None
+    (buffered when the firmware says it has a ring, else live; segments when the rows do not
+    fit the link); ``lead_ms`` how far ahead buffered rows or segments go."""
 
     handshake: bool = True
     handshake_ms: float = DEFAULT_HANDSHAKE_MS
@@ -52,19 +57,22 @@ class PlaybackOptions:
 
     def check(self, protocol: str) -> None:
         """Raises :class:`InputError` for options that contradict each other or the protocol."""
-        if self.mode not in (None, "live", "buffered"):
-            raise InputError(f"unknown mode {self.mode!r}", option="mode", fix="use live or buffered")
+        if self.mode not in (None, "live", "buffered", "segments"):
+            raise InputError(f"unknown mode {self.mode!r}", option="mode",
+                             fix="use live, buffered or segments")
         if not self.handshake_ms > 0:
             raise InputError(f"must be > 0 ms, not {self.handshake_ms:g}", option="handshake_ms",
                              fix="use e.g. {handshake_ms} 500")
         if self.lead_ms is not None and not 0 < self.lead_ms <= 60_000:
             raise InputError(f"must be in (0, 60000] ms, not {self.lead_ms:g}", option="lead_ms",
                              fix="use e.g. {lead_ms} 100")
-        if self.mode == "buffered" and not protocol_entry(protocol).native_receiver:
-            raise InputError(f"{protocol} controllers have no ring of rows: the host cannot buffer",
-                             option="mode", fix="drop {mode} buffered (live is the only mode)")
-        if self.mode == "buffered" and not self.handshake:
-            raise InputError("buffered mode is agreed in the handshake", option="no_handshake",
+        ring = self.mode in ("buffered", "segments")
+        if ring and not protocol_entry(protocol).native_receiver:
+            raise InputError(f"{protocol} controllers have no ring of rows or pieces: the host "
+                             "cannot buffer", option="mode",
+                             fix=f"drop {{mode}} {self.mode} (live is the only mode)")
+        if ring and not self.handshake:
+            raise InputError(f"{self.mode} mode is agreed in the handshake", option="no_handshake",
                              fix="drop {no_handshake}, or use {mode} live")
 
     def shakes_hands(self, entry: ProtocolEntry) -> bool:
@@ -95,8 +103,9 @@ class LoopOptions:
 @dataclass(frozen=True)
 class Wiring:
     """What a session opened before it negotiates: the link, the adapter that encodes for it,
-    the STATUS reader (None: no handshake), the bit rate the load is computed for, and the
-    buffered mode's lead and ring (a dry run's simulated firmware holds more than an MCU)."""
+    the STATUS reader (None: no handshake), the bit rate the load is computed for, the
+    buffered mode's lead and ring (a dry run's simulated firmware holds more than an MCU), and
+    the mode the pre-stream check chose (with the segments, fitted and encoded)."""
 
     transport: Transport
     adapter: ProtocolAdapter
@@ -104,6 +113,7 @@ class Wiring:
     bitrate: int | None
     lead_ms: float
     ring_rows: int
+    choice: ModeChoice = ModeChoice(None)
 
 
 def watchdog_rows(rate_hz: float) -> int:
@@ -151,9 +161,23 @@ def buffered_player(wiring: Wiring, loop: LoopOptions, phases: Phases,
     return BufferedPlayer(sender, wiring.adapter, wiring.bitrate, handshake)
 
 
+def segments_player(wiring: Wiring, loop: LoopOptions, phases: Phases,
+                    handshake: Handshake | None) -> Player:
+    """Segments playback: the pieces fitted and encoded before the link opened (its module is
+    imported only here)."""
+    from .segplay import SegmentStreamer
+    plan = wiring.choice.segments
+    assert wiring.reader is not None and plan is not None  # asked for only with its pieces
+    sender = SegmentStreamer(wiring.transport, wiring.adapter, wiring.reader, plan,
+                             rate_hz=wiring.adapter.table.rate_hz, lead_ms=wiring.lead_ms,
+                             phases=phases, **loop.timed())
+    return SegmentsPlayer(sender, handshake)
+
+
 PlayerFactory = Callable[[Wiring, LoopOptions, Phases, "Handshake | None"], Player]
 # mode name (as the handshake agreed it) -> how to build its player
-PLAYERS: dict[str, PlayerFactory] = {"live": live_player, "buffered": buffered_player}
+PLAYERS: dict[str, PlayerFactory] = {"live": live_player, "buffered": buffered_player,
+                                     "segments": segments_player}
 
 
 def negotiate(wiring: Wiring, playback: PlaybackOptions, loop: LoopOptions,
@@ -166,10 +190,34 @@ def negotiate(wiring: Wiring, playback: PlaybackOptions, loop: LoopOptions,
     """
     handshake = None
     if wiring.reader is not None:
-        handshake = shake_hands(wiring.transport, wiring.reader, wiring.adapter, playback, phases)
+        handshake = _agree(wiring, wiring.reader, playback, phases)
         wiring.reader.start()
     mode = "live" if handshake is None else mode_name(handshake.mode)
     return PLAYERS[mode](wiring, loop, phases, handshake)
+
+
+def _agree(wiring: Wiring, reader: StatusReader, playback: PlaybackOptions,
+           phases: Phases) -> Handshake:
+    """The handshake; segments the load check chose that the firmware does not play: the rows'
+    fallback, or :class:`InputError` naming the load."""
+    try:
+        return shake_hands(wiring.transport, reader, wiring.adapter, playback, phases)
+    except ModeRefused as err:
+        choice = wiring.choice
+        if playback.mode != "segments" or not choice.rows_need:
+            raise
+        if choice.fallback is None:
+            supports = ", ".join(m.name.lower() for m in fp.Mode if m & err.supported and m.name)
+            raise InputError(f"{choice.rows_need}; the firmware does not play segments (it "
+                             f"supports {supports})", source="handshake", field="bus load",
+                             fix="flash a firmware built with OMNI_RX_SEGMENTS "
+                                 "(firmware_protocol/FIRMWARE.md), lower the rate, or use a "
+                                 "faster link") from err
+        rows, later = dataclasses.replace(playback, mode=choice.fallback), Phases()
+        try:
+            return shake_hands(wiring.transport, reader, wiring.adapter, rows, later)
+        finally:
+            phases.extend(later)  # after the first CONFIG: the log keeps the order
 
 
 def shake_hands(transport: Transport, reader: StatusReader, adapter: ProtocolAdapter,
@@ -185,7 +233,7 @@ def shake_hands(transport: Transport, reader: StatusReader, adapter: ProtocolAda
 
 
 def mode_name(mode: fp.Mode) -> str:
-    """``live``, ``buffered``: the name a player is registered under."""
+    """``live``, ``buffered``, ``segments``: the name a player is registered under."""
     return (mode.name or str(int(mode))).lower()
 
 

@@ -1,4 +1,4 @@
-"""Players: what plays a table once the handshake has chosen how (live, buffered; later segments).
+"""Players: what plays a table once the handshake has chosen how (live, buffered, segments).
 
 The session runs every mode behind one small protocol, :class:`Player`: ``run()`` plays
 the table and ends in the safe stop (a stream failure is in the result, never raised),
@@ -10,7 +10,11 @@ by :func:`streamer.negotiate.negotiate`, after the handshake, for the mode agree
 * :class:`LivePlayer`: the fixed-rate loop (:class:`streamer.loop.Streamer`), each row
   applied as it arrives;
 * :class:`BufferedPlayer`: the rows queued ahead into the firmware's ring, its clock
-  plays them (:class:`streamer.buffered.BufferedStreamer`, imported only for it).
+  plays them (:class:`streamer.buffered.BufferedStreamer`, imported only for it);
+* :class:`SegmentsPlayer`: the table as polynomial pieces queued ahead into a ring per wheel,
+  the firmware's clock evaluates them (:class:`streamer.segplay.SegmentStreamer`).
+
+The three share :class:`_Driving` (the scheduler's records and its stop request).
 """
 
 from __future__ import annotations
@@ -29,6 +33,7 @@ from .stallcost import StallCost, stall_cost
 if TYPE_CHECKING:
     from .buffered import BufferedReport, BufferedStreamer
     from .handshake import Handshake
+    from .segplay import SegmentReport, SegmentStreamer
 
 Phases = list[tuple[Sequence[Tick], PhaseRecord]]
 
@@ -36,8 +41,8 @@ Phases = list[tuple[Sequence[Tick], PhaseRecord]]
 @dataclass(frozen=True)
 class PlayResult:
     """What a player did: the loop's records and why it stopped, the report's figures, and
-    what its mode adds (``buffered``: the lead and the ring; ``stall``: what a host stall
-    costs where nothing buffers)."""
+    what its mode adds (``buffered``: the lead and the ring; ``segments``: the pieces, the lead
+    and the rings; ``stall``: what a host stall costs where nothing buffers)."""
 
     mode: str
     result: StreamResult
@@ -45,6 +50,7 @@ class PlayResult:
     stop_row: int | None  # the last table row the host knows played (None: only the firmware knows)
     buffered: BufferedReport | None = None
     stall: StallCost | None = None
+    segments: SegmentReport | None = None
 
 
 class Player(Protocol):
@@ -65,7 +71,25 @@ class Player(Protocol):
     def run(self) -> PlayResult: ...
 
 
-class LivePlayer:
+class _Driving:
+    """What every player hands on from the scheduler it drives (``loop``): the record being
+    filled, the phases sent, the stop request."""
+
+    loop: Any
+
+    @property
+    def live(self) -> StreamResult | None:
+        return self.loop.live
+
+    @property
+    def phases(self) -> Phases:
+        return self.loop.phases
+
+    def request_stop(self, cause: StopCause = StopCause.OPERATOR_ABORT) -> None:
+        self.loop.request_stop(cause)
+
+
+class LivePlayer(_Driving):
     """Live mode: the fixed-rate loop sends row k at its deadline, the firmware applies it."""
 
     mode = "live"
@@ -75,17 +99,6 @@ class LivePlayer:
         self.loop, self.handshake = loop, handshake
         self._adapter, self._bitrate = adapter, bitrate
 
-    @property
-    def live(self) -> StreamResult | None:
-        return self.loop.live
-
-    @property
-    def phases(self) -> Phases:
-        return self.loop.phases
-
-    def request_stop(self, cause: StopCause = StopCause.OPERATOR_ABORT) -> None:
-        self.loop.request_stop(cause)
-
     def run(self) -> PlayResult:
         result = self.loop.run()  # installs the signal guard itself
         stats = summarize(result, self._adapter.bus_load(self._bitrate))
@@ -93,7 +106,7 @@ class LivePlayer:
                           stall=stall_cost(self._adapter.table))
 
 
-class BufferedPlayer:
+class BufferedPlayer(_Driving):
     """Buffered mode: rows go ahead into the firmware's ring, its own clock plays them."""
 
     mode = "buffered"
@@ -103,20 +116,27 @@ class BufferedPlayer:
         self.loop, self.handshake = loop, handshake
         self._adapter, self._bitrate = adapter, bitrate
 
-    @property
-    def live(self) -> StreamResult | None:
-        return self.loop.live
-
-    @property
-    def phases(self) -> Phases:
-        return self.loop.phases
-
-    def request_stop(self, cause: StopCause = StopCause.OPERATOR_ABORT) -> None:
-        self.loop.request_stop(cause)
-
     def run(self) -> PlayResult:
         result, report = self.loop.run()
         stats = summarize(result, buffered_load(self._adapter, self._bitrate))
         # the sender's records are per period; the rows are its count
         stats = dataclasses.replace(stats, rows_sent=report.rows_sent)
         return PlayResult(self.mode, result, stats, stop_row=None, buffered=report)
+
+
+class SegmentsPlayer(_Driving):
+    """Segments mode: each wheel's pieces go ahead into its ring, the firmware's clock
+    evaluates them tick by tick; the load is the pieces' busiest window on the link."""
+
+    mode = "segments"
+
+    def __init__(self, loop: SegmentStreamer, handshake: Handshake | None = None) -> None:
+        self.loop, self.handshake = loop, handshake
+
+    def run(self) -> PlayResult:
+        result, report = self.loop.run()
+        load = self.loop.plan.load
+        stats = summarize(result, None if load is None else float(load.load))
+        # the sender's records are per period; the table's ticks it covered are its count
+        stats = dataclasses.replace(stats, rows_sent=max(0, report.played + 1))
+        return PlayResult(self.mode, result, stats, stop_row=None, segments=report)

@@ -5,7 +5,8 @@ sequence lives here, one step per function of :func:`run_session`:
 
 1. everything that can be checked is, before the link opens: the options, the
    protocol against the robot and the link, the native rate against the watchdog,
-   the bus load (live, and buffered where the handshake may choose it), the log path;
+   the bus load (live, and buffered or segments where the handshake may choose them:
+   the segments are fitted and encoded here), the log path;
 2. the transport, the simulated base (dry run), the ``--log`` writer, the tracking
    monitor, the STATUS reader and the progress line are context managers entered in
    one :class:`contextlib.ExitStack` (with the stop-signal guard first): whatever
@@ -39,7 +40,7 @@ from .negotiate import (AUTO, LoopOptions, PlaybackOptions, Wiring, negotiate,
 from .players import Phases, Player, PlayResult
 from .protocolconf import ProtocolEntry, protocol_entry
 from .protocols.base import ProtocolAdapter
-from .protocols.loadcheck import check_buffered_load, check_bus_load
+from .protocols.loadcheck import ModeChoice, check_bus_load, choose_mode
 from .realtime import RealtimeGrant, realtime_scope
 from .safestop import StopCause, stop_signals
 from .source import load_source
@@ -50,6 +51,8 @@ if TYPE_CHECKING:
     from .buffered import BufferedReport
     from .handshake import Handshake
     from .loop import StreamResult
+    from .segplan import SegmentPlan
+    from .segplay import SegmentReport
     from .sentlog import SentLog
     from .sim import SimReport, SimulatedBase
     from .stallcost import StallCost
@@ -92,6 +95,7 @@ class SessionResult:
     firmware: FirmwareSummary | None = None
     stall: StallCost | None = None  # what a host stall costs when nothing is buffered
     protocol: str = "native"
+    segments: SegmentReport | None = None
 
     @property
     def verdict(self) -> Verdict:
@@ -136,6 +140,7 @@ class _Opened:
     transport: Transport
     adapter: ProtocolAdapter
     bitrate: int | None
+    choice: ModeChoice = ModeChoice(None)
     sim: SimulatedBase | None = None
     log: SentLog | None = None
     monitor: Any = None  # TrackingMonitor when listen = true
@@ -165,10 +170,12 @@ def run_session(table: StreamTable, stream: StreamConfig, link: LinkOptions, *,
     playback = _checked_playback(entry, playback, loop)
     _check_before_link(table, stream, link, source)
     transport, sim_channel = open_transport(link)
-    opened = _adapter_for(entry, table, stream, transport, sim_channel is not None)
-    if playback.shakes_hands(entry):  # the refill's load before any frame
-        mode = check_buffered_load(opened.adapter, opened.bitrate, playback.mode)
-        playback = dataclasses.replace(playback, mode=mode)
+    opened = _adapter_for(entry, table, stream, transport, sim_channel is not None,
+                          playback.shakes_hands(entry))
+    if playback.shakes_hands(entry):  # the mode and its load before any frame
+        opened.choice = choose_mode(opened.adapter, opened.bitrate, playback.mode,
+                                    lambda: _plan_segments(opened, stream))
+        playback = dataclasses.replace(playback, mode=opened.choice.mode)
     loop = dataclasses.replace(loop, max_skipped=resolve_max_skipped(
         loop.max_skipped, stream.protocol, table.rate_hz, sim_channel is not None))
     may_buffer, stage = playback.may_buffer(entry), Stage()
@@ -213,16 +220,24 @@ def _check_before_link(table: StreamTable, stream: StreamConfig, link: LinkOptio
 
 
 def _adapter_for(entry: ProtocolEntry, table: StreamTable, stream: StreamConfig,
-                 transport: Transport, dry_run: bool) -> _Opened:
+                 transport: Transport, dry_run: bool, negotiated: bool) -> _Opened:
     """The protocol's adapter for the link (every frame is encoded by the player, before the
-    first tick) and the bit rate its load is computed for; the live load is checked here."""
+    first tick) and the bit rate its load is computed for; the live load is checked here,
+    unless the handshake chooses the mode (then :func:`choose_mode` checks the mode's)."""
     if dry_run and not entry.native_receiver:
         raise InputError("the simulated base speaks the native protocol only",
                          option="protocol", fix="use {protocol} native with {dry_run}")
     adapter = entry.adapter_class()(table, transport.kind, stream)
     bitrate = DRY_RUN_BITRATE if dry_run else transport.bitrate
-    check_bus_load(adapter, bitrate)
+    if not negotiated:
+        check_bus_load(adapter, bitrate)
     return _Opened(transport, adapter, bitrate)
+
+
+def _plan_segments(opened: _Opened, stream: StreamConfig) -> SegmentPlan:
+    """The table as pieces for this link (fitted and encoded here, before the link opens)."""
+    from .segplan import plan_segments
+    return plan_segments(opened.adapter.table, opened.transport.kind, opened.bitrate, stream.base_id)
 
 
 def _open(stack: contextlib.ExitStack, opened: _Opened, entry: ProtocolEntry,
@@ -290,7 +305,8 @@ def _wiring(opened: _Opened, playback: PlaybackOptions) -> Wiring:
     dry_run = opened.sim is not None
     return Wiring(opened.transport, opened.adapter, opened.reader, opened.bitrate,
                   lead_ms=playback.lead_for(dry_run),
-                  ring_rows=_ring_rows(opened.adapter.table.rate_hz, playback, dry_run))
+                  ring_rows=_ring_rows(opened.adapter.table.rate_hz, playback, dry_run),
+                  choice=opened.choice)
 
 
 def _negotiate_and_play(stage: Stage, wiring: Wiring, playback: PlaybackOptions,
@@ -329,4 +345,4 @@ def _report(opened: _Opened, play: PlayResult, stage: Stage, grants: list[Realti
         link_fix=link_fix(opened.transport, opened.bitrate, sim is not None),
         handshake=player.handshake if player is not None else None, buffered=play.buffered,
         firmware=opened.reader.summary() if opened.reader is not None else None,
-        stall=play.stall, protocol=stream.protocol)
+        stall=play.stall, protocol=stream.protocol, segments=play.segments)

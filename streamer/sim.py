@@ -5,8 +5,8 @@ It is firmware, not a mirror of the sender: frames go through
 states, ramps at the accel step, EMERGENCY latch, handshake).  Its control tick is
 phase-locked to the host: it ticks right after each tick the host sends, and once
 per period of silence (by the frames' own arrival stamps), so the watchdog counts
-firmware ticks.  Once the handshake selected buffered mode it ticks on its own ideal
-clock instead (every period, frames or not, computed from the frames' arrival
+firmware ticks.  Once the handshake selected buffered or segments mode (it is built
+with rings of 16 pieces a wheel, as an MCU would be) it ticks on its own ideal clock instead (every period, frames or not, computed from the frames' arrival
 stamps): a queued row is playable at firmware time t_k only if it arrived before
 t_k, so a host stall shows up exactly as far as the lead did not cover it.  It answers a CONFIG with its STATUS echo (and sends STATUS from
 then on).  The motor outputs (controller units) are turned back into rad/s at the
@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 
 import firmware_protocol as fp
+from firmware_protocol.definition import SEGMENT_RING_PIECES
 
 from .defaults import DRY_RUN_LEAD_MS
 from .kinematics import Kinematics, wheel_radps_from_controller, world_from_body
@@ -50,6 +51,7 @@ SETTLE_TICKS = 100_000  # ticks after the stream at most (watchdog + a full-scal
 # firmware's limits (fp.BUFFER_ROWS, --lead-ms 100): a dry run on a loaded machine reports what
 # the host did, it does not fail on it (DRY_RUN_LEAD_MS, in streamer.defaults).
 MAX_RING_ROWS = 32768  # the protocol's seq arithmetic: a ring of at most half the 16-bit seq space
+RING_MODES = (fp.Mode.BUFFERED, fp.Mode.SEGMENTS)  # the firmware's clock plays a ring
 
 
 def dry_run_ring_rows(rate_hz: float, lead_ms: float) -> int:
@@ -71,7 +73,8 @@ def firmware_config(table: StreamTable, base_id: int) -> fp.ReceiverConfig:
     largest = int(np.abs(np.diff(payload, axis=0)).max()) if len(payload) > 1 else 0
     step = min(0xFFFF, max(math.ceil(limit) + 2, largest))
     return fp.ReceiverConfig(table.n_wheels, base_id, step, round(table.rate_hz * 1000),
-                             table.scale_radps_per_lsb, boot_id=random.randrange(0x10000))
+                             table.scale_radps_per_lsb, boot_id=random.randrange(0x10000),
+                             modes=fp.Mode.LIVE | fp.Mode.BUFFERED | fp.Mode.SEGMENTS)
 
 
 @dataclass(frozen=True)
@@ -94,6 +97,8 @@ class SimReport:
     realtime_pose_error_mm: float = 0.0
     realtime_heading_error_deg: float = 0.0
     buffered: bool = False
+    segments: bool = False
+    row_error_lsb: int = 0  # the largest |row played - table row| (segments: evaluated vs the rows)
     holes: int = 0
     underruns: int = 0
     accel_step_lsb: int = 0
@@ -138,9 +143,19 @@ class SimReport:
             f"real time      {self.realtime_pose_error_mm:.3f} mm, "
             f"{self.realtime_heading_error_deg:.4f} deg (each setpoint held as the firmware applied "
             f"it, tick by tick: ramps at its accel step, the {fp.WATCHDOG_MS} ms watchdog)",
-        ] + ([f"sim buffer     played on its own clock: {self.ticks_applied} rows, "
-              f"{'each once, in order' if self.rows_in_order else 'NOT each once in order'}; "
-              f"holes {self.holes}, underruns {self.underruns}"] if self.buffered else [])
+        ] + self._ring_lines()
+
+    def _ring_lines(self) -> list[str]:
+        order = 'each once, in order' if self.rows_in_order else 'NOT each once in order'
+        if self.segments:
+            within = ("within" if self.row_error_lsb <= 1 else "NOT within")
+            return [f"sim segments   evaluated on its own clock: {self.ticks_applied} ticks, {order}; "
+                    f"every tick {within} 1 LSB of the row table (largest difference "
+                    f"{self.row_error_lsb} LSB); holes {self.holes}, underruns {self.underruns}"]
+        if self.buffered:
+            return [f"sim buffer     played on its own clock: {self.ticks_applied} rows, {order}; "
+                    f"holes {self.holes}, underruns {self.underruns}"]
+        return []
 
 
 def _reason_name(code: int) -> str:
@@ -170,7 +185,8 @@ class SimulatedBase:
         """
         import can
         self.table = table
-        self._rx = fp.Receiver(config or firmware_config(table, base_id), buffer_rows)
+        self._rx = fp.Receiver(config or firmware_config(table, base_id), buffer_rows,
+                               segment_pieces=SEGMENT_RING_PIECES)
         self._states: list[int] = []             # per firmware tick: the receiver's state
         self._stop_s: float | None = None        # arrival of the first STOP frame
         self._base_id = base_id
@@ -239,7 +255,7 @@ class SimulatedBase:
         rx, recv = self._rx, self._bus.recv
         idle_since = None
         while True:
-            clocked = self._paced and rx.mode == fp.Mode.BUFFERED and self._last_tick_s is not None
+            clocked = self._paced and rx.mode in RING_MODES and self._last_tick_s is not None
             msg = recv(CLOCK_POLL_S if clocked else RECV_POLL_S)
             if msg is None:
                 if clocked:  # buffered: the firmware's clock plays the ring, frames or not
@@ -282,7 +298,7 @@ class SimulatedBase:
         self.close()
         if stop_row is None:
             played = [q for q, ramp in zip(self._seq, self._ramping) if not ramp]
-            buffered = self._rx.mode == fp.Mode.BUFFERED
+            buffered = self._rx.mode in RING_MODES
             stop_row = played[-1] if buffered and played else self.table.rows - 1
         return self._report(max(0, min(stop_row, self.table.rows - 1)))
 
@@ -312,11 +328,25 @@ class SimulatedBase:
             realtime_pose_error_mm=1000.0 * math.hypot(realtime[0] - planned[0],
                                                        realtime[1] - planned[1]),
             realtime_heading_error_deg=abs(math.degrees(_wrap(realtime[2] - planned[2]))),
-            buffered=self._rx.mode == fp.Mode.BUFFERED, holes=c.counter("holes"),
+            buffered=self._rx.mode in RING_MODES, segments=self._rx.mode == fp.Mode.SEGMENTS,
+            row_error_lsb=row_error(t, np.asarray(self._seq, dtype=np.int64)[table_rows],
+                                    np.asarray(self._out, dtype=np.int64).reshape(-1, t.n_wheels)[table_rows]),
+            holes=c.counter("holes"),
             underruns=c.counter("underruns"), accel_step_lsb=self._rx.cfg.accel_step_lsb,
             applied_seq=np.asarray(self._seq, dtype=np.int64), tick_output_lsb=applied,
             tick_s=np.asarray(self._tick_s, dtype=np.float64),
             tick_state=np.asarray(self._states, dtype=np.int64), stop_arrival_s=self._stop_s)
+
+
+def row_error(table: StreamTable, seq: np.ndarray, rows_lsb: np.ndarray) -> int:
+    """The largest difference (LSB) between a row the firmware took (its setpoints) and the table
+    row of its seq (unwrapped from the first, which is row 0 or later); 0 when none was taken."""
+    if seq.size == 0:
+        return 0
+    index = int(seq[0]) + np.concatenate([[0], np.cumsum(np.diff(seq) % 65536)])
+    keep = index < table.rows
+    payload = np.asarray(table.payload_lsb(), dtype=np.int64)
+    return int(np.abs(rows_lsb[keep] - payload[index[keep]]).max(initial=0))
 
 
 def seq_jumps(seq: np.ndarray) -> int:

@@ -1,7 +1,7 @@
 """What the firmware says: STATUS pages read off the link, off the real-time loop.
 
 The native firmware answers on CAN id B+6 (serial type 0x81) with STATUS pages
-(STATE, BUFFER, ECHO_A, ECHO_B, COUNTERS, CLOCK, FAULTS, LINK, ROWS;
+(STATE, BUFFER, ECHO_A, ECHO_B, COUNTERS, CLOCK, FAULTS, LINK, ROWS, PIECES;
 ``firmware_protocol/PROTOCOL.md`` section 5.4).  :class:`StatusReader` decodes them: the handshake calls
 :meth:`StatusReader.poll` itself, then :meth:`StatusReader.start` runs a daemon
 thread that keeps the latest page of each kind with its arrival time (the
@@ -42,6 +42,8 @@ class StatusReader:
         self.counters: Stamped | None = None
         self.clock: Stamped | None = None   # the latest CLOCK page (firmware tick + play position)
         self.faults: Stamped | None = None
+        self.pieces: Stamped | None = None  # segments mode: the latest PIECES page
+        self.first_pieces: Any = None
         self.first_state: Any = None
         self.first_buffer: Any = None
         self.first_counters: Any = None
@@ -107,6 +109,10 @@ class StatusReader:
             if self.first_faults is None:
                 self.first_faults = page
             self.faults = (page, now_ns)
+        elif isinstance(page, fp.StatusPieces):
+            if self.first_pieces is None:
+                self.first_pieces = page
+            self.pieces = (page, now_ns)
 
     def poll(self, timeout_s: float) -> list[Any]:
         """One receive (up to ``timeout_s``): the pages it completed, also kept as the latest.

@@ -53,14 +53,17 @@ def add_stream_options(p: argparse.ArgumentParser) -> None:
                    help="ask for SCHED_FIFO priority, mlockall, a CPU affinity and a 0 us CPU "
                         "wake-up latency for the loop's thread while it streams (undone after)")
     p.add_argument("--quiet", action="store_true", help="no live progress line")
-    fw = p.add_argument_group("native firmware (handshake, buffered playback)")
-    fw.add_argument("--mode", choices=("buffered", "live"),
+    fw = p.add_argument_group("native firmware (handshake, buffered and segments playback)")
+    fw.add_argument("--mode", choices=("buffered", "live", "segments"),
                     help="buffered: rows go ahead into the firmware's ring and its clock plays them "
                          "(host stalls up to the lead change nothing); live: each row applied as it "
-                         "arrives (default: buffered when the handshake says the firmware has a "
-                         "ring, else live)")
+                         "arrives; segments: the table as polynomial pieces, a fraction of the rows' "
+                         "load, played by the firmware's clock within 1 LSB (default: buffered when "
+                         "the handshake says the firmware has a ring, else live; segments when the "
+                         "rows do not fit the link and the firmware plays segments)")
     fw.add_argument("--lead-ms", type=float, default=None, metavar="MS",
-                    help="buffered: how far ahead of the firmware's play index rows are sent "
+                    help="buffered, segments: how far ahead of the firmware's play index rows or "
+                         "pieces are sent "
                          f"(default {DEFAULT_LEAD_MS:g}, within the firmware's ring of "
                          f"{fp.BUFFER_ROWS} rows; a dry run and the demo: {DRY_RUN_LEAD_MS:g}, "
                          "since the simulated base is not an MCU: its ring holds a second and more, "
@@ -150,6 +153,8 @@ def print_report(session: SessionResult) -> None:
     lines += session.stats.lines()
     if session.buffered is not None:
         lines += session.buffered.lines()
+    elif session.segments is not None:
+        lines += session.segments.lines()
     elif session.stall is not None:
         lines.append(session.stall.line(session.protocol, session.protocol == "native"))
     if session.firmware is not None:
@@ -186,11 +191,12 @@ def exit_code(session: SessionResult) -> int:
 
 def _outcome(session: SessionResult, say: Any = error) -> int:
     res = session.result
-    if session.buffered is not None:
-        buf = session.buffered
+    ahead = (f"{session.buffered.queued_at_stop} rows" if session.buffered is not None else
+             f"{session.segments.queued_at_stop} ticks of pieces" if session.segments is not None
+             else None)
+    if ahead is not None:
         stop = (f"safe stop sent: STOP (reason {res.cause.name.lower()}) at once with "
-                f"{buf.queued_at_stop} rows queued ahead; the firmware discarded them and ramps "
-                "out from its own output"
+                f"{ahead} queued ahead; the firmware discarded them and ramps out from its own output"
                 if res.stop_sent
                 else f"STOP could not be sent: {res.stop_error}")
     else:
@@ -206,8 +212,9 @@ def _outcome(session: SessionResult, say: Any = error) -> int:
         return 1
     if session.signals:
         sig = signal.Signals(session.signals[0])
-        row = (res.table.last_index + 1 if session.buffered is None
-               else session.buffered.rows_sent - session.buffered.queued_at_stop)
+        row = (session.buffered.rows_sent - session.buffered.queued_at_stop
+               if session.buffered is not None else session.segments.played + 1
+               if session.segments is not None else res.table.last_index + 1)
         say(f"interrupted by {sig.name} at row {row}/{res.rows}; {stop}")
         return signal_exit_code(sig)
     return 0

@@ -12,11 +12,19 @@ pages (about 488 bits per tick period for 3 wheels at 1 kHz on CAN).  Its load i
 checked before the first frame too (:func:`check_buffered_load`): asked for with
 ``--mode buffered`` and above 100 %, the stream is refused; with no mode asked the
 stream plays live, which the link carries.
+
+Segments (the table as polynomial pieces, :mod:`streamer.segplan`) need a fraction of
+the rows' load.  :func:`choose_mode` decides a native stream's mode before the link
+opens: the one asked for, its load checked (a refusal names ``--mode segments`` and
+the pieces' load when rows do not fit); with no mode asked, rows as before when the
+link carries them, else segments when the pieces fit (the handshake then asks the
+firmware for SEGMENTS, the rows' mode kept as the fallback when the link carries it).
 """
 
 from __future__ import annotations
 
-from typing import Any
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, Callable
 
 import firmware_protocol as fp
 from firmware_protocol.busload import buffered_refill_can_load, buffered_refill_serial_load
@@ -24,6 +32,9 @@ from firmware_protocol.definition import REFILL_ROWS_PER_TICK
 
 from ..errors import InputError
 from .controller import ControllerAdapter
+
+if TYPE_CHECKING:
+    from ..segplan import SegmentPlan
 
 STANDARD_BITRATES = (125_000, 250_000, 500_000, 1_000_000)
 MAX_LOAD = 1.0
@@ -48,12 +59,12 @@ def _bitrate_that_fits(adapter: Any, bitrate: int | None) -> int | None:
     return None
 
 
-def check_bus_load(adapter: Any, bitrate: int | None) -> float | None:
+def check_bus_load(adapter: Any, bitrate: int | None, also: str = "") -> float | None:
     """The load of ``adapter``'s stream on ``bitrate`` (None: unknown for this protocol).
 
     Raises :class:`InputError` (exit 2) when it exceeds 100 %, naming the load,
     the bit rate and where it came from, the highest rate that fits and a bit
-    rate that would carry this one.
+    rate that would carry this one (and ``also``, another fix).
     """
     load = adapter.bus_load(bitrate)
     if load is None or load <= MAX_LOAD:
@@ -74,7 +85,7 @@ def check_bus_load(adapter: Any, bitrate: int | None) -> float | None:
         f"{', controller feedback frames included' if controller else ''})",
         source=f"{{protocol}} {adapter.name}", field="bus load",
         fix=f"lower the rate to at most {int(max_rate_hz(adapter, used))} Hz "
-            f"({{rate}} or [stream] rate_hz), or {bitrate_fix}")
+            f"({{rate}} or [stream] rate_hz), or {bitrate_fix}{also}")
 
 
 def buffered_load(adapter: Any, bitrate: int | None, rate_hz: float | None = None) -> float | None:
@@ -89,7 +100,7 @@ def buffered_load(adapter: Any, bitrate: int | None, rate_hz: float | None = Non
     return float(buffered_refill_can_load(n, rate, bitrate, REFILL_ROWS_PER_TICK).load)
 
 
-def check_buffered_load(adapter: Any, bitrate: int | None, mode: str | None) -> str | None:
+def check_buffered_load(adapter: Any, bitrate: int | None, mode: str | None, also: str = "") -> str | None:
     """The mode to ask the firmware for, after the buffered refill's load is checked.
 
     ``mode`` ``"buffered"`` whose load is above 100 % raises :class:`InputError` (exit 2) with
@@ -112,4 +123,61 @@ def check_buffered_load(adapter: Any, bitrate: int | None, mode: str | None) -> 
         f"{load * 100:.1f} % of a {bitrate} bit/s link (a refill of {REFILL_ROWS_PER_TICK} rows "
         f"per tick period and the firmware's STATUS, worst-case bit stuffing); live needs "
         f"{live * 100:.1f} %", source="{mode} buffered", field="bus load",
-        fix=f"stream live ({{mode}} live), lower the rate to at most {fits} Hz, or raise {link}")
+        fix=f"stream live ({{mode}} live), lower the rate to at most {fits} Hz, or raise {link}{also}")
+
+
+@dataclass(frozen=True)
+class ModeChoice:
+    """A native stream's mode, decided before the link opens: ``mode`` to ask the firmware for
+    (None: buffered if it has a ring, else live); ``segments`` the pieces when they may play;
+    for segments chosen because the rows do not fit, ``rows_need`` says so and ``fallback`` is
+    the rows' mode the link still carries (None: none)."""
+
+    mode: str | None
+    segments: SegmentPlan | None = None
+    fallback: str | None = None
+    rows_need: str = ""
+
+
+def _segments_fix(plan: SegmentPlan | None) -> str:
+    if plan is None or plan.load is None or plan.load.load > MAX_LOAD:
+        return ""
+    return (f", or stream the table as polynomial segments ({{mode}} segments: "
+            f"{100 * plan.load.load:.1f} % of this link)")
+
+
+def check_segment_load(adapter: Any, plan: SegmentPlan, bitrate: int | None) -> None:
+    """Raises :class:`InputError` (exit 2) when the pieces' busiest window exceeds the link."""
+    if plan.load is None or plan.load.load <= MAX_LOAD:
+        return
+    link = "{baud}" if adapter.transport_kind == "serial" else "{bitrate}"
+    raise InputError(
+        f"segments of {adapter.table.n_wheels} wheels at {adapter.table.rate_hz:g} Hz need "
+        f"{100 * plan.load.load:.1f} % of a {bitrate} bit/s link ({plan.load.describe()})",
+        source="{mode} segments", field="bus load", fix=f"raise {link}, or lower the rate ({{rate}})")
+
+
+def choose_mode(adapter: Any, bitrate: int | None, mode: str | None,
+                plan: Callable[[], SegmentPlan]) -> ModeChoice:
+    """The mode of a native stream that shakes hands, its load checked (``plan`` fits and encodes
+    the segments, called only when they may be needed).  Raises :class:`InputError` (exit 2)
+    for a mode whose load exceeds the link."""
+    if mode == "segments":
+        pieces = plan()
+        check_segment_load(adapter, pieces, bitrate)
+        return ModeChoice("segments", pieces)
+    live = adapter.bus_load(bitrate)
+    rows = buffered_load(adapter, bitrate) if mode != "live" else live
+    if live is None or rows is None or rows <= MAX_LOAD:
+        return ModeChoice(mode)
+    pieces = plan()
+    also = _segments_fix(pieces)
+    if mode is not None or not also:
+        check_bus_load(adapter, bitrate, also)
+        return ModeChoice(check_buffered_load(adapter, bitrate, mode, also))
+    fallback = "live" if live <= MAX_LOAD else None
+    need = (f"rows of {adapter.table.n_wheels} wheels at {adapter.table.rate_hz:g} Hz need "
+            f"{100 * (live if fallback is None else rows):.1f} % of a {bitrate} bit/s link "
+            f"({'live' if fallback is None else 'buffered'}), segments {100 * pieces.load.load:.1f} %"
+            if pieces.load is not None else "")
+    return ModeChoice("segments", pieces, fallback, need)
