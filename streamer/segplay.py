@@ -86,7 +86,7 @@ class SegmentReport:
             f"wheel (at least {self.ring_lead_ms:.0f} ms ahead at the tightest stretch); {covered}",
             f"pieces         sent {self.sent} / {self.pieces}, resends {self.resends}, PLAY x"
             f"{self.play_sends}, SEGMENT_END x{self.end_sends}; firmware-reported holes {self.holes}, "
-            f"underruns {self.underruns}, pieces refused {self.refused}, skipped {self.skipped}",
+            f"underruns {self.underruns}, pieces refused or broken {self.refused}, skipped {self.skipped}",
             f"host late      longest {self.late_max_ms:.1f} ms; {self.stalls} stalls over one "
             f"period ({self.stalled_ms:.1f} ms in all), {absorbed}",
         ]
@@ -211,8 +211,7 @@ class SegmentStreamer(AheadSender[SegmentReport]):
         if credit <= 0 or page is None or page is stats.page:
             return credit
         stats.page = page
-        lo, hi = sched.hole(page, stats.t_clear)
-        for i in range(lo, min(hi, stats.nxt)):
+        for i in sched.hole(page, stats.t_clear, stats.nxt):
             if credit > 0 and sched.resend_ok(i, page[1], now):
                 self._send_piece(sent, i)
                 stats.resends += 1

@@ -14,9 +14,10 @@ sends; what to send and when is decided here and nowhere else:
   once its start is within the lead of the estimate and the ring takes it: the lower bound has
   reached its ``ring_free`` (PROTOCOL.md 5.8), so a piece is never sent for a slot still in use.
 * :meth:`SegmentSchedule.hole`: a BUFFER page whose coverage (``play + level``: the ticks every
-  wheel has without a gap) stops at the start of a piece sent well before the page came (the
-  link's queue and a STATUS period) names a hole: the pieces starting there are sent again
-  while some of their ticks are still ahead (:meth:`SegmentSchedule.resend_ok`).
+  wheel has without a gap) stops short of what every wheel was sent names a hole: the pieces
+  starting there (or covering the play index, when a wheel holds now) are sent again if they went well before the page came (the link's queue, its
+  round trip as PLAY measured it, and a STATUS period) and some of their ticks are still ahead
+  (:meth:`SegmentSchedule.resend_ok`).
 * :meth:`SegmentSchedule.dry`: the estimate past every wheel's pieces sent (an underrun by the
   host's own count; the firmware's UNDERRUN page is the other word for it).
 * :meth:`SegmentSchedule.end_due`: SEGMENT_END after the last piece, ``END_SENDS`` times
@@ -31,7 +32,7 @@ A firmware clock model (host time <-> firmware tick, fitted from CLOCK pages) re
 
 from __future__ import annotations
 
-from bisect import bisect_left
+from bisect import bisect_right
 from typing import Any
 
 import numpy as np
@@ -65,6 +66,7 @@ class PlayPosition:
         self.play = 0                   # the highest index a page after PLAY showed
         self.seen_ns = 0                # the arrival of the page that first showed it
         self.moving = False             # a page showed the index past 0: the firmware plays
+        self.round_trip_ns = 0          # PLAY to the first page showing it played (link both ways)
 
     def started(self, t_play_ns: int) -> None:
         if self.t_play is None:
@@ -76,6 +78,8 @@ class PlayPosition:
             return
         at = wrap16(page_play(stamped[0]), self.play)
         if at > self.play:
+            if not self.moving:
+                self.round_trip_ns = stamped[1] - self.t_play
             self.play, self.seen_ns, self.moving = at, stamped[1], True
 
     def estimate(self, now_ns: int) -> int:
@@ -107,6 +111,7 @@ class SegmentSchedule:
         self.stall_ns = max(STALL_NS, 2 * self.lead_ticks * int(period_ns)) + int(link_delay_ns)
         self.sent_ns = np.zeros(max(1, stream.pieces), dtype=np.int64)  # last send of each piece
         self.cover_min, self.cover_max = _covers(stream)
+        self._by_wheel = _by_wheel(stream)
         self.fill = self._fill()
 
     def _fill(self) -> int:
@@ -123,20 +128,23 @@ class SegmentSchedule:
             return i < self.fill
         return s.ring_free[i] <= pos.lower_bound(now_ns) and s.start[i] < pos.estimate(now_ns) + self.lead_ticks
 
-    def hole(self, stamped: tuple[Any, int] | None, after_ns: int) -> tuple[int, int]:
-        """The pieces (index range) starting where a BUFFER page arrived after ``after_ns`` says
-        the coverage stops; empty when it stops at the table's end or at nothing sent."""
-        if stamped is None or stamped[1] <= after_ns:
-            return 0, 0
+    def hole(self, stamped: tuple[Any, int] | None, after_ns: int, sent: int) -> tuple[int, ...]:
+        """The pieces a BUFFER page arrived after ``after_ns`` shows missing, when every wheel was
+        sent pieces past where its coverage stops (``sent`` pieces so far): those starting there,
+        or, where it stops at the play index (a wheel holds now), those covering that tick."""
+        if stamped is None or stamped[1] <= after_ns or not self.position.moving:
+            return ()  # before the firmware plays, the link's round trip is not known yet
         page = stamped[0]
-        head = wrap16(page.play, self.position.play) + int(page.level)
-        if not 0 <= head < self.rows:
-            return 0, 0
-        starts = self.stream.start
-        lo = hi = bisect_left(starts, head)
-        while hi < len(starts) and starts[hi] == head:
-            hi += 1
-        return lo, hi
+        play = wrap16(page.play, self.position.play)
+        head = play + int(page.level)
+        if not 0 <= head < min(self.rows, int(self.cover_min[sent])):
+            return ()
+        found = []
+        for starts, index in self._by_wheel:
+            j = bisect_right(starts, head) - 1
+            if j >= 0 and (starts[j] == head or head == play):
+                found.append(index[j])
+        return tuple(found)
 
     def resend_ok(self, i: int, t_page_ns: int, now_ns: int) -> bool:
         """Whether piece ``i``, missing from a page that arrived at ``t_page_ns``, goes again:
@@ -144,7 +152,7 @@ class SegmentSchedule:
         ticks still ahead, and the ring has room for it."""
         s, pos = self.stream, self.position
         sent = int(self.sent_ns[i])
-        return (0 < sent < t_page_ns - self.resend_age_ns
+        return (0 < sent < t_page_ns - self.resend_age_ns - pos.round_trip_ns
                 and s.start[i] + s.length[i] > pos.estimate(now_ns)
                 and s.ring_free[i] <= pos.lower_bound(now_ns))
 
@@ -172,7 +180,7 @@ class SegmentSchedule:
             if now_ns - pos.t_play > START_WAIT_NS:
                 return f"it has not started playing {(now_ns - pos.t_play) / 1e6:.0f} ms after PLAY"
             return None
-        if now_ns - pos.seen_ns > self.stall_ns:
+        if now_ns - pos.seen_ns > self.stall_ns + pos.round_trip_ns:
             return (f"its play index has stayed at tick {pos.play} for "
                     f"{(now_ns - pos.seen_ns) / 1e6:.0f} ms")
         return None
@@ -184,6 +192,15 @@ class SegmentSchedule:
         if not self.position.moving or play + int(page.level) >= self.rows:
             return None
         return int(page.level)
+
+
+def _by_wheel(stream: SegmentStream) -> list[tuple[list[int], list[int]]]:
+    """Per wheel: its pieces' start ticks, in order, and their indices in send order."""
+    wheels: list[tuple[list[int], list[int]]] = [([], []) for _ in range(max(stream.wheel, default=0) + 1)]
+    for i, (w, start) in enumerate(zip(stream.wheel, stream.start)):
+        wheels[w][0].append(start)
+        wheels[w][1].append(i)
+    return wheels
 
 
 def _covers(stream: SegmentStream) -> tuple[np.ndarray, np.ndarray]:

@@ -142,8 +142,8 @@ class ModeChoice:
 def _segments_fix(plan: SegmentPlan | None) -> str:
     if plan is None or plan.load is None or plan.load.load > MAX_LOAD:
         return ""
-    return (f", or stream the table as polynomial segments ({{mode}} segments: "
-            f"{100 * plan.load.load:.1f} % of this link)")
+    return (f"; as polynomial segments the table needs {100 * plan.load.load:.1f} % of this "
+            f"link: {{mode}} segments")
 
 
 def check_segment_load(adapter: Any, plan: SegmentPlan, bitrate: int | None) -> None:
