@@ -9,8 +9,9 @@ after PLAY, each wheel evaluating the piece that covers it.  This sender:
   wake-up only asks :mod:`streamer.segschedule` (every scheduling decision is there), indexes
   and sends;
 * sends CLEAR(0), the pieces the empty rings take within the lead, then PLAY, and keeps the
-  lead: one piece per slot (``REFILL_ROWS_PER_TICK`` slots a period, at most ``BURST_PIECES``
-  at once), never one the ring has no room for;
+  lead: a wake-up per period sends what is due, at most ``BURST_PIECES`` pieces (a piece
+  covers hundreds of ticks: the pieces' load is a fraction of the rows'), never one the ring
+  has no room for;
 * sends again the pieces a BUFFER page shows missing while some of their ticks are ahead, and
   PLAY again while the firmware has not started;
 * sends SEGMENT_END after the last piece (and two copies), waits for a page showing the end
@@ -31,7 +32,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 import firmware_protocol as fp
-from firmware_protocol.definition import REFILL_ROWS_PER_TICK, STATUS_PERIOD_MS
+from firmware_protocol.definition import STATUS_PERIOD_MS
 
 from .ahead import AheadSender
 from .errors import FirmwareError
@@ -113,7 +114,7 @@ class SegmentStreamer(AheadSender[SegmentReport]):
     """Plays a table as segments on ``transport``, reading STATUS from ``reader``."""
 
     def __init__(self, transport: Transport, adapter: Any, reader: StatusReader, plan: SegmentPlan, *,
-                 rate_hz: float, lead_ms: float, refill_slots: int = REFILL_ROWS_PER_TICK,
+                 rate_hz: float, lead_ms: float, refill_slots: int = 1,
                  clock_ns: Callable[[], int] = time.perf_counter_ns,
                  sleep_s: Callable[[float], None] = time.sleep,
                  phases: list[tuple[Sequence[Tick], PhaseRecord]] | None = None) -> None:

@@ -71,13 +71,14 @@ def result_line(session: Any, rows: int) -> str:
     head = (f"result         the simulated base ended {sim.pose_error_mm:.3f} mm from the {where} "
             f"({verdict} {POSE_TOLERANCE_MM:g} mm); in real time "
             f"{sim.realtime_pose_error_mm:.3f} mm")
-    buf = session.buffered
+    buf = session.buffered or session.segments
     if buf is None:
         return (f"{head} with {sim.watchdog_trips} watchdog trips (what this host's timing would "
                 "have cost an open-loop base)")
     lost = ("the firmware lost nothing" if not (sim.holes or sim.underruns or sim.watchdog_trips)
             and sim.rows_in_order else
-            f"the firmware lost {sim.holes} rows to holes, {sim.underruns} underruns, "
-            f"{sim.watchdog_trips} watchdog trips")
-    return (f"{head} ({gap_mm:.3f} mm off the commanded rows); buffered, the host stalled up to "
+            f"the firmware lost {sim.holes} {'ticks' if sim.segments else 'rows'} to holes, "
+            f"{sim.underruns} underruns, {sim.watchdog_trips} watchdog trips")
+    how = "as segments" if sim.segments else "buffered"
+    return (f"{head} ({gap_mm:.3f} mm off the commanded rows); {how}, the host stalled up to "
             f"{buf.late_max_ms:.0f} ms ({buf.stalled_ms:.0f} ms in all) and {lost}")
