@@ -205,13 +205,17 @@ def test_the_emulator_paces_a_pty_at_its_baud(tmp_path, pty_links, reaper):
     assert 0 < counts["rx bytes"] < written
 
 
-def test_the_same_table_as_rows_is_refused_at_115200(tmp_path):
+@pytest.mark.parametrize("mode", ["buffered", "live"])
+def test_the_same_table_as_rows_is_refused_at_115200(tmp_path, mode):
+    """Asked for rows, the host refuses before opening the port (with no ``--mode`` it opens it
+    and lets the handshake choose: tests/test_segments_stream_pty.py)."""
     table = omni4_table("table3")
     path = tmp_path / "t4.npz"
     table.save(path)
     proc = subprocess.run([sys.executable, "-m", "streamer", "stream", str(path), "--serial",
-                           str(tmp_path / "nowhere"), "--baud", str(BAUD), "--quiet"], env=cli_env(),
-                          capture_output=True, text=True, timeout=120)
+                           str(tmp_path / "nowhere"), "--baud", str(BAUD), "--quiet", "--mode", mode],
+                          env=cli_env(), capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2 and "%" in proc.stderr and "115200" in proc.stderr, proc.stderr
+    assert "--mode segments" in proc.stderr and "cannot open" not in proc.stderr, proc.stderr
     assert not os.path.exists(tmp_path / "nowhere")
     print(proc.stderr.strip())
