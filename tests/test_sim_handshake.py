@@ -48,8 +48,8 @@ def test_sim_echoes_a_matching_config(table3):
     a = fp.ControlConfigA(1, table3.n_wheels, fp.Mode.LIVE, round(table3.rate_hz * 1000))
     b = fp.ControlConfigB(1, cfg.accel_step_lsb, table3.scale_radps_per_lsb)
     echo_a, echo_b, state = echo_of(table3, fp.ControlSession(1, 0xC0DE), a, b)
-    assert echo_a == fp.StatusEchoA(fp.PROTOCOL_VERSION, table3.n_wheels, fp.Mode.LIVE | fp.Mode.BUFFERED,
-                                    round(table3.rate_hz * 1000))
+    assert echo_a == fp.StatusEchoA(fp.PROTOCOL_VERSION, table3.n_wheels,
+                                    fp.Mode.LIVE | fp.Mode.BUFFERED | fp.Mode.SEGMENTS, round(table3.rate_hz * 1000))
     assert echo_b.result == 0 and echo_b.accel_step == cfg.accel_step_lsb
     assert echo_b.scale == pytest.approx(table3.scale_radps_per_lsb, rel=1e-7)
     assert isinstance(state, fp.StatusState) and state.session == 0xC0DE

@@ -123,9 +123,12 @@ def test_buffered_asked_on_a_link_too_slow_for_its_refill_is_refused_before_any_
     assert proc.stdout == "" and not log.exists()  # nothing announced, nothing sent
 
 
-def test_no_mode_asked_on_such_a_link_plays_live(tmp_path):
+def test_no_mode_asked_on_such_a_link_plays_segments(tmp_path):
+    """The buffered refill does not fit, the pieces do and the simulated base plays them: the
+    host picks segments (a firmware without them gets live: tests/test_segments_stream_pty.py)."""
     proc = run_cli("stream", eight_wheels_at_2khz(tmp_path), "--dry-run", "--quiet")
     assert proc.returncode == 0, proc.stderr
-    assert re.search(r"^handshake .* mode live \(supports live, buffered\)", proc.stdout, re.M), \
-        proc.stdout
-    assert "buffered       lead" not in proc.stdout
+    assert re.search(r"^handshake .* mode segments \(supports live, buffered, segments\)",
+                     proc.stdout, re.M), proc.stdout
+    assert "buffered       lead" not in proc.stdout and re.search(r"^segments +\d+ pieces for 8 wheels",
+                                                                 proc.stdout, re.M), proc.stdout
