@@ -5,7 +5,8 @@ need 156 % of that line.  The emulator's per-tick log is the record: every tick 
 1 LSB of the table's int16 rows, each row once and in order, no hole, no underrun, the host's
 bytes (counted by the emulator) under half the line, exit 0.  The same table as rows is refused
 before a byte goes; with no ``--mode`` the host picks segments, or refuses naming the load when
-the firmware has none; SIGINT mid-table stops at once.  Content is asserted, not timing."""
+the firmware has none (or, where live rows fit, plays them); SIGINT mid-table stops at once.
+Content is asserted, not timing."""
 
 from __future__ import annotations
 
@@ -40,10 +41,10 @@ def omni4(tmp_path_factory):
 
 
 def run_pair(reaper, tmp_path: Path, links, source: Path, emu_mode: str, *stream_args: str,
-             sigint_after_s: float | None = None):
+             sigint_after_s: float | None = None, baud: str = BAUD):
     """Emulator + streamer over the pty; (streamer rc, stdout, stderr, emulator counts, trace)."""
-    run = EmulatorRun(reaper, tmp_path, links[0], 4, "--mode", emu_mode, "--baud", BAUD)
-    streamer = start_streamer(reaper, source, links[1], "--baud", BAUD, *stream_args)
+    run = EmulatorRun(reaper, tmp_path, links[0], 4, "--mode", emu_mode, "--baud", baud)
+    streamer = start_streamer(reaper, source, links[1], "--baud", baud, *stream_args)
     if sigint_after_s is not None:
         wait_streaming(streamer)
         time.sleep(sigint_after_s)
@@ -132,6 +133,19 @@ def test_a_firmware_without_segments_is_refused_naming_the_load(tmp_path, pty_li
     assert rc == 2 and len(err.strip().splitlines()) == 1, err
     assert "156.2 % of a 115200" in err and "does not play segments" in err, err
     assert counts["applied"] == 0 and set(trace.state) == {"DISARMED"}
+
+
+def test_a_firmware_without_segments_gets_live_rows_where_they_fit(tmp_path, pty_links, reaper, omni4):
+    """At 230400 baud live rows fit (78 %), the buffered refill does not (156 %): the host asks
+    for segments, the firmware has none, the host shakes hands again for live and plays rows."""
+    source, table = omni4["table2"]
+    rc, out, err, counts, trace = run_pair(reaper, tmp_path, pty_links, source, "buffered",
+                                           baud="230400")
+    assert re.search(r"^handshake .* mode live \(supports live, buffered\)", out, re.M), (out, err)
+    assert "segments       " not in out and counts["queued_pieces"] == 0
+    assert re.search(r"^rows sent +\d+ / 813 at 1000 Hz", out, re.M) and counts["rx frames"] > 400
+    assert counts["applied"] > 0 and (rc == 0 or counts["watchdog trips"] > 0), (err, counts)
+    assert_no_step(trace, ACCEL_STEP_LSB)  # live rows under a stall: skipped, never a step
 
 
 def test_sigint_mid_table_stops_at_once(tmp_path, pty_links, reaper, omni4):
