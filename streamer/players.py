@@ -1,4 +1,4 @@
-"""Players: what plays a table once the handshake has chosen how (live, buffered; later segments).
+"""Players: what plays a table once the handshake has chosen how (live, buffered, segments).
 
 The session runs every mode behind one small protocol, :class:`Player`: ``run()`` plays
 the table and ends in the safe stop (a stream failure is in the result, never raised),
@@ -11,7 +11,11 @@ by :func:`streamer.negotiate.negotiate`, after the handshake, for the mode agree
 * :class:`LivePlayer`: the fixed-rate loop (:class:`streamer.loop.Streamer`), each row
   applied as it arrives;
 * :class:`BufferedPlayer`: the rows queued ahead into the firmware's ring, its clock
-  plays them (:class:`streamer.buffered.BufferedStreamer`, imported only for it).
+  plays them (:class:`streamer.buffered.BufferedStreamer`, imported only for it);
+* :class:`SegmentsPlayer`: the table as polynomial pieces queued ahead into a ring per wheel,
+  the firmware's clock evaluates them (:class:`streamer.segplay.SegmentStreamer`).
+
+The three share :class:`_Driving` (the scheduler's records and its stop request).
 """
 
 from __future__ import annotations
@@ -30,6 +34,7 @@ from .stallcost import StallCost, stall_cost
 if TYPE_CHECKING:
     from .buffered import BufferedReport, BufferedStreamer
     from .handshake import Handshake
+    from .segplay import SegmentReport, SegmentStreamer
 
 Phases = list[tuple[Sequence[Tick], PhaseRecord]]
 
@@ -37,8 +42,8 @@ Phases = list[tuple[Sequence[Tick], PhaseRecord]]
 @dataclass(frozen=True)
 class PlayResult:
     """What a player did: the loop's records and why it stopped, the report's figures, and
-    what its mode adds (``buffered``: the lead and the ring; ``stall``: what a host stall
-    costs where nothing buffers)."""
+    what its mode adds (``buffered``: the lead and the ring; ``segments``: the pieces, the lead
+    and the rings; ``stall``: what a host stall costs where nothing buffers)."""
 
     mode: str
     result: StreamResult
@@ -46,6 +51,7 @@ class PlayResult:
     stop_row: int | None  # the last table row the host knows played (None: only the firmware knows)
     buffered: BufferedReport | None = None
     stall: StallCost | None = None
+    segments: SegmentReport | None = None
 
 
 class Player(Protocol):
@@ -68,15 +74,11 @@ class Player(Protocol):
     def run(self) -> PlayResult: ...
 
 
-class LivePlayer:
-    """Live mode: the fixed-rate loop sends row k at its deadline, the firmware applies it."""
+class _Driving:
+    """What every player hands on from the scheduler it drives (``loop``): the record being
+    filled, the phases sent, the stop request."""
 
-    mode = "live"
-
-    def __init__(self, loop: Streamer, adapter: ProtocolAdapter, bitrate: int | None,
-                 handshake: Handshake | None = None) -> None:
-        self.loop, self.handshake = loop, handshake
-        self._adapter, self._bitrate = adapter, bitrate
+    loop: Any
 
     @property
     def live(self) -> StreamResult | None:
@@ -88,6 +90,17 @@ class LivePlayer:
 
     def request_stop(self, cause: StopCause = StopCause.OPERATOR_ABORT) -> None:
         self.loop.request_stop(cause)
+
+
+class LivePlayer(_Driving):
+    """Live mode: the fixed-rate loop sends row k at its deadline, the firmware applies it."""
+
+    mode = "live"
+
+    def __init__(self, loop: Streamer, adapter: ProtocolAdapter, bitrate: int | None,
+                 handshake: Handshake | None = None) -> None:
+        self.loop, self.handshake = loop, handshake
+        self._adapter, self._bitrate = adapter, bitrate
 
     def row0_ns(self) -> int | None:
         """The send time of row 0 (from the first row sent, if row 0 was skipped), or None."""
@@ -103,7 +116,7 @@ class LivePlayer:
                           stall=stall_cost(self._adapter.table))
 
 
-class BufferedPlayer:
+class BufferedPlayer(_Driving):
     """Buffered mode: rows go ahead into the firmware's ring, its own clock plays them."""
 
     mode = "buffered"
@@ -112,17 +125,6 @@ class BufferedPlayer:
                  handshake: Handshake | None = None) -> None:
         self.loop, self.handshake = loop, handshake
         self._adapter, self._bitrate = adapter, bitrate
-
-    @property
-    def live(self) -> StreamResult | None:
-        return self.loop.live
-
-    @property
-    def phases(self) -> Phases:
-        return self.loop.phases
-
-    def request_stop(self, cause: StopCause = StopCause.OPERATOR_ABORT) -> None:
-        self.loop.request_stop(cause)
 
     def row0_ns(self) -> int | None:
         """When PLAY went out (the firmware plays row 0 at its next tick, as a live row is
@@ -136,3 +138,25 @@ class BufferedPlayer:
         # the sender's records are per period; the rows are its count
         stats = dataclasses.replace(stats, rows_sent=report.rows_sent)
         return PlayResult(self.mode, result, stats, stop_row=None, buffered=report)
+
+
+class SegmentsPlayer(_Driving):
+    """Segments mode: each wheel's pieces go ahead into its ring, the firmware's clock
+    evaluates them tick by tick; the load is the pieces' busiest window on the link."""
+
+    mode = "segments"
+
+    def __init__(self, loop: SegmentStreamer, handshake: Handshake | None = None) -> None:
+        self.loop, self.handshake = loop, handshake
+
+    def row0_ns(self) -> int | None:
+        """When PLAY went out (the firmware evaluates tick 0 at its next tick), or None."""
+        return self.loop.play_sent_ns
+
+    def run(self) -> PlayResult:
+        result, report = self.loop.run()
+        load = self.loop.plan.load
+        stats = summarize(result, None if load is None else float(load.load))
+        # the sender's records are per period; the table's ticks it covered are its count
+        stats = dataclasses.replace(stats, rows_sent=max(0, report.played + 1))
+        return PlayResult(self.mode, result, stats, stop_row=None, segments=report)

@@ -37,7 +37,8 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
                "streamer.tablebuild", "streamer.csvdump", "streamer.source", "streamer.segments.")),
     ("devices", ("streamer.safestop", "streamer.realtime", "streamer.transport.")),
     ("streaming", ("streamer.protocols.", "streamer.loopstats", "streamer.loop", "streamer.sentlog",
-                   "streamer.sim", "streamer.statusreader", "streamer.handshake", "streamer.buffered",
+                   "streamer.sim", "streamer.statusreader", "streamer.handshake", "streamer.ahead",
+                   "streamer.buffered", "streamer.segplan", "streamer.segschedule", "streamer.segplay",
                    "streamer.stallcost", "streamer.link", "streamer.players", "streamer.negotiate",
                    "streamer.feedback.")),
     ("wiring", ("streamer.session", "streamer.plot", "streamer.examples", "streamer.feedback.figure")),
@@ -90,7 +91,7 @@ def imports(name: str, path: Path, known: dict[str, Path]) -> set[str]:
     return out
 
 
-SUMMARY_CHARS = 50  # the table keeps the document short: the module's own docstring says the rest
+SUMMARY_CHARS = 46  # the table keeps the document short: the module's own docstring says the rest
 
 
 def summary(path: Path) -> str:
