@@ -84,7 +84,9 @@ def _parabola_peak(score: np.ndarray, k: int) -> float:
     """Offset (-0.5 .. 0.5) of the vertex of the parabola through score[k - 1 .. k + 1]."""
     left, mid, right = score[k - 1], score[k], score[k + 1]
     curvature = left - 2.0 * mid + right
-    return 0.0 if curvature >= 0.0 else float(np.clip(0.5 * (left - right) / curvature, -0.5, 0.5))
+    if not (np.isfinite(curvature) and np.isfinite(left - right)) or curvature >= 0.0:
+        return 0.0  # no vertex: a flat or an unbounded score (a wheel that never moved)
+    return float(np.clip(0.5 * (left - right) / curvature, -0.5, 0.5))
 
 
 def _scores(plan: CommandedPlan, wheel: int, t_s: np.ndarray, radps: np.ndarray,
