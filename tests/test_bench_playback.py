@@ -140,28 +140,3 @@ def test_a_first_row_that_slipped_does_not_shift_the_grid(tmp_path: Path) -> Non
     ticks += [((1 + i) * 1_000_000, "ARMED", i, tuple(PAYLOAD[i])) for i in range(1, 6)]  # row i at i + 1
     got = bp.analyse_log(write_log(tmp_path / "log.csv", ticks), PAYLOAD, 1000.0)
     assert (got["on_time"], got["off_grid"], got["missing"], got["first_tick"]) == (5, 1, 0, 1)
-
-
-@pytest.mark.slow
-@pytest.mark.qemu
-@pytest.mark.usefixtures("socat_tool", "cc_tool")
-def test_bench_playback_qemu_case(tmp_path: Path) -> None:
-    """The ARM firmware under QEMU, buffered at 1 kHz: every row of the log adds up, and the
-    clock error the emulator measured (its ticks over wall time) is in the table and the JSON."""
-    from tests.tools_support import require_tool
-    for tool in ("qemu-system-arm", "arm-none-eabi-gcc"):
-        require_tool(tool, "apt install qemu-system-arm gcc-arm-none-eabi libnewlib-arm-none-eabi")
-    mission = tmp_path / "moving_end.toml"
-    mission.write_text(MOVING_END)
-    out = tmp_path / "playback.json"
-    proc = subprocess.run([sys.executable, str(REPO / "tools" / "bench_playback.py"), str(mission),
-                           "--cases", "qemu", "--json", str(out)],
-                          env=cli_env(), capture_output=True, text=True, timeout=600)
-    assert proc.returncode == 0, proc.stderr
-    assert "clock ppm fw/host" in proc.stdout
-    (r,) = json.loads(out.read_text())["results"]
-    assert r["case"] == "qemu" and r["target"] == "lm3s6965evb"
-    assert r["on_time"] + r["off_grid"] + r["missing"] == r["rows"]
-    assert r["fw_clock_ppm"] is not None  # QEMU's emulated clock, measured against wall time
-    assert r["stream_exit"] == 0 or (r["stream_exit"] == 1 and "underrun" in r["stream_report"]), \
-        r["stream_report"]

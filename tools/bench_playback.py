@@ -3,18 +3,14 @@
 against the firmware emulator on a pty, with the streamer SIGSTOPped mid-table.
 
     python3 tools/bench_playback.py [MISSION.toml] [--stall-ms 50] [--lead-ms 100]
-                                    [--cases live,live+stall,buffered+stall,qemu] [--json FILE]
+                                    [--cases live,live+stall,buffered+stall] [--json FILE]
 
 One mission is planned once (default: the case study streamer/examples/table3.toml, 10.7 s at
 1 kHz) and streamed once per case, the cases alternating in one run.  Each case is three
 processes: ``python -m firmware_protocol emulate --serial`` (the C receiver on its own timerfd
 clock, logging every firmware tick), ``socat`` joining two raw ptys (a pty pair has one path,
 two programs that open their port by path need two ptys), and ``python -m streamer stream
---serial`` (``--mode live|buffered``).  The ``qemu`` case is buffered against the same receiver
-built as ARM firmware and run under ``qemu-system-arm`` (``emulate --target lm3s6965evb``):
-its emulated clock does not keep the nominal 1 kHz on a loaded host, so the case shows the host
-following the firmware's clock; ``clock ppm`` gives the clock error the emulator measured (its
-ticks over wall time) beside the one the streamer reported.  A ``+stall`` case stops the streamer with SIGSTOP at half
+--serial`` (``--mode live|buffered``).  A ``+stall`` case stops the streamer with SIGSTOP at half
 the table's duration and resumes it with SIGCONT; the stall reported is the time between the
 kernel reporting the process stopped and continued (waitpid), not the time asked for.
 
@@ -36,8 +32,7 @@ Figures per case, all taken from what the processes logged or reported:
 * host late p50/p99/max: the streamer's lateness (its report); lead min: the smallest lead the
   buffered host saw (its report); CPU: the streamer process's user + system time (rusage).
 
-Needs socat and a C compiler (the qemu case: qemu-system-arm and gcc-arm-none-eabi).  Exit 2
-with one line if one is missing.
+Needs socat and a C compiler.  Exit 2 with one line if either is missing.
 """
 
 from __future__ import annotations
@@ -63,9 +58,7 @@ import bench_common as bc
 REPO = bc.REPO
 DEFAULT_MISSION = REPO / "streamer" / "examples" / "table3.toml"
 START_TIMEOUT_S = 120.0  # the first emulator start compiles it
-CASES = ("live", "live+stall", "buffered+stall")  # bench_loop --playback runs these
-ALL_CASES = CASES + ("qemu",)  # this tool's default: the ARM firmware under QEMU too
-QEMU_TARGET = "lm3s6965evb"
+CASES = ("live", "live+stall", "buffered+stall")
 SEQ_MOD = 1 << 16
 
 
@@ -75,16 +68,13 @@ class BenchError(Exception):
 
 @dataclass(frozen=True)
 class Case:
-    """One streamed run: the host's mode, the stall injected (0: none), the emulator's target."""
+    """One streamed run: the host's mode and the stall injected (0: none)."""
 
     mode: str
     stall_ms: float
-    target: str = "host"
 
     @property
     def name(self) -> str:
-        if self.target != "host":
-            return "qemu" + ("+stall" if self.stall_ms > 0 else "")
         return self.mode + ("+stall" if self.stall_ms > 0 else "")
 
 
@@ -92,13 +82,9 @@ def parse_cases(text: str, stall_ms: float) -> list[Case]:
     cases = []
     for name in text.split(","):
         mode, _, extra = name.strip().partition("+")
-        if mode not in ("live", "buffered", "qemu") or extra not in ("", "stall"):
-            raise BenchError(f"--cases: {name!r}; expected live, live+stall, buffered, buffered+stall, "
-                             "qemu, qemu+stall")
-        if mode == "qemu":
-            cases.append(Case("buffered", stall_ms if extra else 0.0, target=QEMU_TARGET))
-        else:
-            cases.append(Case(mode, stall_ms if extra else 0.0))
+        if mode not in ("live", "buffered") or extra not in ("", "stall"):
+            raise BenchError(f"--cases: {name!r}; expected live, live+stall, buffered, buffered+stall")
+        cases.append(Case(mode, stall_ms if extra else 0.0))
     return cases
 
 
@@ -171,7 +157,6 @@ def run_case(case: Case, table: Path, work: Path, wheels: int, accel_step_lsb: i
         _wait_path(fw, socat, "socat")
         _wait_path(host, socat, "socat")
         emu = subprocess.Popen([sys.executable, "-m", "firmware_protocol", "emulate", "--serial", str(fw),
-                                "--target", case.target,
                                 "--wheels", str(wheels), "--rate", "1000", "--mode", "buffered",
                                 "--accel-step", str(accel_step_lsb), "--log", str(log)],
                                env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
@@ -201,9 +186,7 @@ def run_case(case: Case, table: Path, work: Path, wheels: int, accel_step_lsb: i
         summary = [line for line in emu_err.splitlines() if line.startswith("emulator: ")]
         if not summary or not log.exists():
             raise BenchError(f"the emulator gave no summary or log: {emu_err.strip()}")
-        clock = _EMULATED_CLOCK.search(emu_err)
-        return {"case": case.name, "mode": case.mode, "stall_ms": case.stall_ms, "target": case.target,
-                "fw_clock_ppm": float(clock.group(1)) if clock else None,
+        return {"case": case.name, "mode": case.mode, "stall_ms": case.stall_ms,
                 "stall_measured_ms": stall_measured_ms, "stream_exit": streamer.returncode,
                 "stream_report": report, "cpu_s": usage.ru_utime + usage.ru_stime,
                 "emulator_summary": summary[-1], "log": log}
@@ -276,8 +259,6 @@ def analyse_log(path: Path, payload: np.ndarray, rate_hz: float) -> dict[str, An
 _LATENESS = re.compile(r"lateness\s+p50 ([\d.]+) us, p99 ([\d.]+) us, max ([\d.]+) us")
 _SKIPPED = re.compile(r"\((\d+) skipped")
 _LEAD = re.compile(r"buffered\s+lead target [\d.]+ ms .*: min ([\d.]+) ms")
-_HOST_CLOCK = re.compile(r"^(?:firmware clock|clock)\b.*?([-+]?\d+(?:\.\d+)?) ppm", re.M)
-_EMULATED_CLOCK = re.compile(r"emulated clock .*: ([-+]?\d+) ppm\)")
 
 
 def parse_report(text: str) -> dict[str, Any]:
@@ -286,10 +267,9 @@ def parse_report(text: str) -> dict[str, Any]:
     if late is None or skipped is None:
         raise BenchError(f"the streamer's report has no lateness/skipped line:\n{text.strip()}")
     p50, p99, mx = (float(v) for v in late.groups())
-    lead, clock = _LEAD.search(text), _HOST_CLOCK.search(text)
+    lead = _LEAD.search(text)
     return {"host_late": {"p50_us": p50, "p99_us": p99, "max_us": mx}, "skipped": int(skipped.group(1)),
-            "lead_min_ms": float(lead.group(1)) if lead else None,
-            "host_clock_ppm": float(clock.group(1)) if clock else None}
+            "lead_min_ms": float(lead.group(1)) if lead else None}
 
 
 def summary_counts(line: str) -> dict[str, int]:
@@ -312,8 +292,7 @@ def result_of(raw: dict[str, Any], payload: np.ndarray, rate_hz: float, duration
 
 
 HEADERS = ("case", "exit", "on time/rows", "off grid", "missing", "skipped", "holes", "underruns", "wd trips",
-           "fw grid p50/p99/max us", "host late p50/p99/max us", "lead min ms", "stall ms",
-           "clock ppm fw/host", "cpu s")
+           "fw grid p50/p99/max us", "host late p50/p99/max us", "lead min ms", "stall ms", "cpu s")
 
 
 def _triple(d: dict[str, float]) -> str:
@@ -326,21 +305,12 @@ def _stall_cell(r: dict[str, Any]) -> str:
     return "ended" if r["stall_measured_ms"] is None else bc.cell(r["stall_measured_ms"])
 
 
-def _clock_cell(r: dict[str, Any]) -> str:
-    """The clock error the emulator measured (its ticks over wall time; the QEMU target says it)
-    and the one the streamer reported, in ppm."""
-    fw, host = r.get("fw_clock_ppm"), r.get("host_clock_ppm")
-    if fw is None and host is None:
-        return "-"
-    return "/".join("-" if v is None else f"{v:+.0f}" for v in (fw, host))
-
-
 def table_text(results: list[dict[str, Any]]) -> str:
     rounds = len({r.get("round", 0) for r in results})
     rows = [(r["case"] + (f" #{r['round'] + 1}" if rounds > 1 else ""), r["stream_exit"],
              f"{r['on_time']}/{r['rows']}", r["off_grid"], r["missing"], r["skipped"],
              r["holes"], r["underruns"], r["watchdog_trips"], _triple(r["grid"]), _triple(r["host_late"]),
-             bc.cell(r["lead_min_ms"]), _stall_cell(r), _clock_cell(r), f"{r['cpu_s']:.2f}")
+             bc.cell(r["lead_min_ms"]), _stall_cell(r), f"{r['cpu_s']:.2f}")
             for r in results]
     return bc.format_table(HEADERS, rows)
 
@@ -360,11 +330,6 @@ def run_bench(mission: Path, cases: list[Case], lead_ms: float, work: Path, roun
     for tool in ("socat", os.environ.get("CC", "cc")):
         if shutil.which(tool) is None:
             raise BenchError(f"{tool} not found: install it (apt install socat gcc)")
-    if any(c.target != "host" for c in cases):
-        for tool in ("qemu-system-arm", "arm-none-eabi-gcc"):
-            if shutil.which(tool) is None:
-                raise BenchError(f"{tool} not found: install it (apt install qemu-system-arm "
-                                 "gcc-arm-none-eabi libnewlib-arm-none-eabi), or leave out the qemu case")
     has_mode = supports_buffered()
     if any(c.mode == "buffered" for c in cases) and not has_mode:
         raise BenchError("omnistream stream has no --mode here (buffered playback): run the live "
@@ -403,7 +368,7 @@ def section(mission: Path = DEFAULT_MISSION, stall_ms: float = 50.0, lead_ms: fl
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("mission", nargs="?", type=Path, default=DEFAULT_MISSION)
-    p.add_argument("--cases", default=",".join(ALL_CASES), help="comma list (default %(default)s)")
+    p.add_argument("--cases", default=",".join(CASES), help="comma list (default %(default)s)")
     p.add_argument("--stall-ms", type=float, default=50.0, help="SIGSTOP length of the +stall cases")
     p.add_argument("--lead-ms", type=float, default=100.0, help="the buffered host's lead")
     p.add_argument("--rounds", type=int, default=1, help="repeat the cases, alternating (default 1)")
