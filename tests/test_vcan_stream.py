@@ -50,6 +50,17 @@ DBC = cantools.database.load_file(str(REPO / "firmware_protocol" / "omnistream.d
 SETPOINT_ID = DBC.get_message_by_name("SETPOINT_0_3").frame_id
 SYNC_ID = DBC.get_message_by_name("SYNC").frame_id
 STOP_ID = DBC.get_message_by_name("STOP").frame_id
+FEEDBACK_IDS = {DBC.get_message_by_name(name).frame_id for name in ("FEEDBACK_0_3", "FEEDBACK_4_7")}
+FIRMWARE_IDS = {m.frame_id for m in DBC.messages if m.senders == ["FIRMWARE"]}  # FEEDBACK, STATUS
+
+
+def split_feedback(frames: list[CandumpFrame]) -> tuple[list[CandumpFrame], list[dict]]:
+    """The host's frames, and the FEEDBACK the simulated firmware of a dry run sends on the same
+    bus (its measured wheel speeds), each decoded with the DBC; its other frames left out."""
+    host = [f for f in frames if f.arbitration_id not in FIRMWARE_IDS]
+    feedback = [DBC.decode_message(f.arbitration_id, f.data, decode_choices=False)
+                for f in frames if f.arbitration_id in FEEDBACK_IDS]
+    return host, feedback
 DBC_SCALE_RADPS = DBC.get_message_by_name("SETPOINT_0_3").get_signal_by_name("wheel0").scale
 SLOTS = 4  # wheels per SETPOINT_0_3 frame
 TIMEOUT_S = 300.0  # hang guard only: the VM is slow and the machine shared
@@ -353,10 +364,12 @@ def test_dry_run_on_vcan0_is_watched_by_candump(vcan_channel, candump, short_tab
     # --no-handshake: the live wire of a v1 firmware (buffered dry runs are tests/test_buffered_*)
     proc = run_cli("stream", short_table.path, "--dry-run", "--interface", "socketcan",
                    "--channel", vcan_channel, "--quiet", "--no-handshake", timeout=TIMEOUT_S)
-    frames = capture.stop()
+    frames, feedback = split_feedback(capture.stop())
     assert proc.returncode == 0, proc.stderr
     out = proc.stdout
     assert f"simulated base on socketcan/{vcan_channel}" in out.splitlines()[0]
+    # the simulated firmware reads the wheels back on the same bus, as a real one would
+    assert feedback and all(abs(float(f["wheel0"])) < 400.0 for f in feedback), feedback[:3]
     ticks, stops = wire_ticks(frames)
     assert all(t.crc_ok for t in ticks) and stops == [fp.StopReason.END_OF_TABLE] * 3
     jumps = int(np.count_nonzero(np.diff([t.seq for t in ticks]) != 1))
