@@ -2,26 +2,29 @@
 
 After the handshake agreed on buffered mode, the firmware keeps a ring of
 ``ring_rows`` rows indexed by seq and plays row k at its own tick k after PLAY
-(``firmware_protocol/PROTOCOL.md`` section 5.6).  This scheduler:
+(``firmware_protocol/PROTOCOL.md`` section 5.6).  Everything this scheduler decides
+is in the firmware's ticks (:class:`~streamer.playhead.PlayHead`, on the session's
+:class:`~streamer.fwclock.FirmwareClock`), never on the host's clock alone:
 
 * sends CLEAR(0), then queues rows (the adapter's precomputed QUEUE ticks, only
   indexed here) at one row per slot, ``REFILL_ROWS_PER_TICK`` slots per period: a
   wake-up sends the rows of the slots since the last one, at most ``BURST_ROWS``,
   so a refill is a small burst, spread over the period, and the average stays
   the bus load ``python -m firmware_protocol busload`` shows for buffered mode;
-* sends PLAY once the lead (``lead_ms``) is in the ring, then keeps the lead:
-  the play index is the later of the host clock's estimate and the latest
-  STATUS BUFFER page (extrapolated), and a row is never queued beyond the ring
-  as seen from the last reported play index (so it is never rejected);
+* sends PLAY once the lead (``lead_ms``) is in the ring and the firmware's counters
+  of the session have come (the baseline of what it will say it applied), then keeps
+  the lead: rows up to the row the firmware plays now (its clock) + the lead, and
+  never a row beyond the ring as seen from the last reported play index (so it is
+  never rejected);
 * resends rows a BUFFER page shows missing at the head of the queue while they
-  are still ahead of the play index;
-* stops at once: a stop request (signal, error) sends STOP now, and the
-  firmware discards its queue and ramps from its current output; the lead
-  never delays it.  At the end of the table it waits (bounded) for a STATUS
-  showing the LAST row played, then sends STOP reason 0;
-* an underrun (STATUS says UNDERRUN, or the play index passed the rows sent) is
-  a :class:`~streamer.errors.FirmwareError`: STOP (fault) at once, exit 1 naming
-  the row and the lead that would have covered it.
+  are still ahead of the play index (a page that waited on its way is no news);
+* stops at once: a stop request (signal, error, a fault the STATUS reader saw:
+  restart, silence, trip) sends STOP now, and the firmware discards its queue and
+  ramps from its current output; the lead never delays it.  At the end of the
+  table it waits for a STATUS page showing the LAST row played (bounded: the
+  firmware's ticks past the LAST row's, and silence), then sends STOP reason 0;
+* an underrun (STATUS says so) is a :class:`~streamer.errors.FirmwareError`: STOP
+  (fault) at once, exit 1 naming the row and the lead that would have covered it.
 
 Absolute deadlines on a monotonic clock, sleeps in slices of at most
 ``SLICE_S`` (a stop request is seen within 5 ms), and nothing allocated per
@@ -41,59 +44,26 @@ import numpy as np
 import firmware_protocol as fp
 from firmware_protocol.definition import REFILL_BURST_ROWS, REFILL_ROWS_PER_TICK, STATUS_PERIOD_MS
 
+from .bufferedreport import BufferedReport, lead_report, underrun_error
 from .defaults import DEFAULT_LEAD_MS
 from .errors import FirmwareError, TransportError
+from .firmwarewatch import SessionWatch
 from .loop import PhaseRecord, StreamResult
-from .protocols.base import STOP_REPEATS, Tick
+from .playhead import PlayHead, wrap16
+from .protocols.base import Tick
 from .safestop import StopCause
 from .statusreader import StatusReader
 from .transport.base import Transport
 
+__all__ = ["BufferedReport", "BufferedStreamer", "DEFAULT_LEAD_MS"]
+
 SLICE_S = 0.005
 RESEND_AGE_NS = 20_000_000  # a row sent this long before a BUFFER page must be in it
-UNDERRUN_MARGIN_ROWS = 3    # the host clock's play estimate this far past the rows sent = underrun
 END_WAIT_S = 0.25           # room in the records for the wait after the LAST row
 BURST_ROWS = REFILL_BURST_ROWS  # most rows one wake-up sends (a late one catches up; PROTOCOL.md 5.7)
-
-
-def _wrap16(value: int, near: int) -> int:
-    """The integer congruent to ``value`` mod 65536 nearest to ``near``."""
-    return near + ((value - near + 32768) % 65536) - 32768
-
-
-@dataclass(frozen=True)
-class BufferedReport:
-    """Statistics of one buffered stream (ms, rows)."""
-
-    lead_target_ms: float
-    ring_rows: int
-    lead_min_ms: float
-    lead_p1_ms: float
-    lead_median_ms: float
-    refills: int
-    resends: int
-    holes: int
-    underruns: int
-    late_max_ms: float
-    stalls: int
-    stalled_ms: float
-    underrun_row: int | None
-    rows_sent: int = 0
-    queued_at_stop: int = 0  # rows the firmware held ahead of its play index when the STOP went
-
-    def lines(self) -> list[str]:
-        return [
-            f"buffered       lead target {self.lead_target_ms:g} ms (ring {self.ring_rows} rows): "
-            f"min {self.lead_min_ms:.1f} ms, p1 {self.lead_p1_ms:.1f} ms, median "
-            f"{self.lead_median_ms:.1f} ms",
-            f"buffer         refills {self.refills}, resends {self.resends}, firmware-reported holes "
-            f"{self.holes}, underruns {self.underruns}",
-            f"host late      longest {self.late_max_ms:.1f} ms; {self.stalls} stalls over one "
-            f"period ({self.stalled_ms:.1f} ms in all), absorbed by the lead"
-            if not self.underruns else
-            f"host late      longest {self.late_max_ms:.1f} ms; {self.stalls} stalls over one "
-            f"period ({self.stalled_ms:.1f} ms in all); the lead did not cover it",
-        ]
+BASELINE_WAIT_S = 0.25      # before PLAY: how long the firmware's first counters are waited for
+CONFIRM_MS = 50             # the firmware's ticks past PLAY (or LAST) by which a page must show it
+LAST_WAIT_S = 1.0           # and, whatever the pages say, the host's own bound past the LAST row
 
 
 @dataclass
@@ -105,10 +75,12 @@ class _Counts:
     underrun_row: int | None = None
     play: int = -1   # the firmware's play index as last estimated
     nxt: int = 0     # the next row to queue (= rows sent)
+    confirmed: bool = False  # the LAST row confirmed played
 
 
 class BufferedStreamer:
-    """Plays a table in buffered mode on ``transport``, reading STATUS from ``reader``."""
+    """Plays a table in buffered mode on ``transport``, reading STATUS from ``reader`` (whose
+    ``watch`` holds the session's clock and counts)."""
 
     def __init__(self, transport: Transport, adapter: Any, reader: StatusReader, *,
                  rate_hz: float, lead_ms: float = DEFAULT_LEAD_MS, ring_rows: int = fp.BUFFER_ROWS,
@@ -118,7 +90,9 @@ class BufferedStreamer:
                  phases: list[tuple[Sequence[Tick], PhaseRecord]] | None = None) -> None:
         """``phases``: the list each send is recorded in, in time order (ticks, record), as the
         live loop records its phases: what a log writer follows while the stream runs."""
+        assert reader.watch is not None, "buffered playback needs the session's watch"
         self._transport, self._reader = transport, reader
+        self._watch: SessionWatch = reader.watch
         self.rate_hz = float(rate_hz)
         self.period_ns = int(round(1e9 / self.rate_hz))
         self.slot_ns = max(1, self.period_ns // refill_rows)
@@ -130,15 +104,17 @@ class BufferedStreamer:
                                     self.ring_rows - 1))
         self.lead_target_ms = lead_ms
         self._status_rows = max(1, int(STATUS_PERIOD_MS * self.rate_hz / 1000))
+        self._confirm_ticks = max(2, int(CONFIRM_MS * self.rate_hz / 1000))
         self._clear = adapter.control_tick(fp.ControlClear(0))
         self._play = adapter.control_tick(fp.ControlPlay())
         self._stops = {c: adapter.stop_ticks(c, self.n - 1, 0) for c in StopCause}
         self._clock_ns, self._sleep_s = clock_ns, sleep_s
         periods = self.n + 2 * self.lead_rows + int(END_WAIT_S * self.rate_hz) + 16
-        self._lead = np.full(periods, -1, dtype=np.int64)   # rows queued ahead, per firmware tick
+        self._lead = np.full(periods, -1, dtype=np.int64)   # rows queued ahead, per row playing
         self._sent_ns = np.zeros(max(self.n, 1), dtype=np.int64)  # last send time of each row
         self.stop_request: StopCause | None = None
         self._stats = _Counts()
+        self.head = PlayHead(self._watch, reader, self.period_ns)
         self.phases = phases if phases is not None else []
         self.live: StreamResult | None = None  # while run() runs: per period, the row playing
 
@@ -158,22 +134,6 @@ class BufferedStreamer:
             now = clock()
         return now
 
-    def _play_estimate(self, now: int, t_play: int) -> int:
-        """The row the firmware plays now: the later of the host clock and the last BUFFER page."""
-        by_clock = (now - t_play) // self.period_ns - 1
-        page = self._reader.buffer
-        if page is None or page[1] < t_play:
-            return by_clock
-        by_status = _wrap16(page[0].play, by_clock) + (now - page[1]) // self.period_ns
-        return max(by_clock, by_status)
-
-    def _reported_play(self, t_play: int | None, guess: int) -> int:
-        """The play index of the latest BUFFER page (a lower bound of the firmware's), or 0."""
-        page = self._reader.buffer
-        if t_play is None or page is None or page[1] < t_play:
-            return 0
-        return _wrap16(page[0].play, guess)
-
     # ------------------------------------------------------------------ run
 
     def run(self) -> tuple[StreamResult, BufferedReport]:
@@ -188,11 +148,11 @@ class BufferedStreamer:
         cpu0_s, t0_ns = time.process_time(), self._clock_ns()
         try:
             result.cause = self._stream(result)
-        except FirmwareError as err:
-            result.cause, result.error = StopCause.FAULT, err
-        except Exception as err:  # transport errors and anything else
+        except Exception as err:  # the firmware's faults, transport errors and anything else
             result.cause, result.error = StopCause.FAULT, err
         finally:
+            if result.error is None and result.cause is not StopCause.END_OF_TABLE:
+                result.error = self._fault_error()  # a stop the STATUS reader asked for
             self._send_stop(result)
             if gc_was_enabled:
                 gc.enable()
@@ -235,106 +195,131 @@ class BufferedStreamer:
         return nxt + count
 
     def _stream(self, result: StreamResult) -> StopCause:
-        rows, n = self._rows, self.n
-        reader, rec, stats = self._reader, result.table, self._stats
-        lead_rows, ring, period, slot = self.lead_rows, self.ring_rows, self.period_ns, self.slot_ns
-        end_rows = max(1, int(STATUS_PERIOD_MS * self.rate_hz / 1000))  # clock's margin at the end
+        rows, n, rec, stats, head = self._rows, self.n, result.table, self._stats, self.head
         self._send((self._clear,), 0, self._phase((self._clear,), 1))
-        sent = self._phase(rows, lead_rows)  # the rows before PLAY, then the rest after it
-        nxt, t_play = 0, None
+        sent = self._phase(rows, self.lead_rows)  # the rows before PLAY, then the rest after it
         start = self._clock_ns()
-        j, last_q = 0, -1  # next slot index, period index of the last lateness record
-        credit = 0         # rows this wake-up may send (one per slot passed, at most BURST_ROWS)
+        j, last_q, credit = 0, -1, 0  # next slot, period of the last lateness record, rows allowed
         while True:
-            deadline = start + j * slot
+            deadline = start + j * self.slot_ns
             now = self._wait_until(deadline)
             if self.stop_request is not None:
                 return self.stop_request
-            if reader.error is not None:
-                raise reader.error
-            late = now - deadline
+            self._check_firmware()
             # a row per slot; a late wake-up may catch up, but never more than a small burst
-            due = (now - start) // slot + 1
-            credit = min(credit + due - j, BURST_ROWS)
-            j = due
-            last_q = self._record_period(rec, (now - start) // period, last_q, late)
-            if t_play is None:
-                play = -1
-                floor_play, target = 0, lead_rows
-            else:
-                play = self._play_estimate(now, t_play)
-                stats.play = play
-                tick = (now - t_play) // period
-                if 0 <= tick < len(self._lead) and nxt < n:  # the lead ends with the table
-                    self._lead[tick] = nxt - play - 1
-                self._check_underrun(t_play, play, nxt)
-                nxt = self._resend_point(t_play, play, nxt)
-                by_clock = (now - t_play) // period - 1
-                floor_play = max(self._reported_play(t_play, max(play, 0)),
-                                 by_clock - UNDERRUN_MARGIN_ROWS, 0)
-                target = play + 1 + lead_rows
-            stats.play, stats.nxt = play, nxt
+            due = (now - start) // self.slot_ns + 1
+            credit, j = min(credit + due - j, BURST_ROWS), due
+            last_q = self._record_period(rec, (now - start) // self.period_ns, last_q, now - deadline)
+            floor_play, target = self._targets(now)
             # the rows of this slot's credit, bound by the lead, the ring as last reported, the table
-            burst = max(0, min(credit, n - nxt, target - nxt, ring - (nxt - floor_play)))
-            nxt = self._send_rows(sent, nxt, burst, now)
+            burst = max(0, min(credit, n - stats.nxt, target - stats.nxt,
+                               self.ring_rows - (stats.nxt - floor_play)))
+            stats.nxt = self._send_rows(sent, stats.nxt, burst, now)
             credit -= burst
-            stats.nxt = nxt
             if burst:
-                rec.last_index = nxt - 1
-                if t_play is not None:
-                    stats.refills += 1
-            if t_play is None and nxt >= min(lead_rows, n):
-                t_play = self._send((self._play,), 0, self._phase((self._play,), 1))
+                rec.last_index = stats.nxt - 1
+                stats.refills += head.t_play is not None
+            if head.t_play is None and self._may_play(now, start):
+                head.started(self._send((self._play,), 0, self._phase((self._play,), 1)))
                 sent = self._phase(rows, 2 * n + 16)  # resends included
-            elif nxt >= n and t_play is not None:
-                # the LAST row played: STATUS says so, or the host clock is well past its tick
-                if self._last_played(t_play, play) or (now - t_play) // period - 1 >= n + end_rows:
-                    return StopCause.END_OF_TABLE
+            elif head.t_play is not None and stats.nxt >= n and self._last_played(now):
+                return StopCause.END_OF_TABLE
 
-    def _last_played(self, t_play: int, play: int) -> bool:
-        """Whether a STATUS after PLAY shows the LAST row played (the play index past it, in a
-        BUFFER or a CLOCK page)."""
-        n, reader = self.n, self._reader
-        buf, clock = reader.buffer, reader.clock  # CLOCK's seq is the play index in buffered mode
-        positions = [(buf[0].play, buf[1])] if buf is not None else []
-        positions += [(clock[0].seq, clock[1])] if clock is not None else []
-        return any(t_page > t_play and _wrap16(at, max(play, 0)) >= n for at, t_page in positions)
+    def _targets(self, now: int) -> tuple[int, int]:
+        """(the play index the ring is counted from, the row to fill up to), after the checks of
+        a playing ring: the lead record, an underrun, a start or an end that do not come, resends."""
+        stats, head = self._stats, self.head
+        if head.t_play is None:
+            stats.play = -1
+            return 0, self.lead_rows
+        play = head.row_at(now)
+        stats.play = min(play, self.n - 1)  # past the LAST row the ring holds it (progress, report)
+        if 0 <= play < len(self._lead) and stats.nxt < self.n:  # the lead ends with the table
+            self._lead[play] = stats.nxt - play - 1
+        self._check_underrun(stats.nxt)
+        self._check_started()
+        stats.nxt = self._resend_point(play, stats.nxt)
+        return head.reported(max(play, 0)), play + 1 + self.lead_rows
 
-    def _check_underrun(self, t_play: int, play: int, nxt: int) -> None:
-        """Raise FirmwareError when the ring ran dry (STATUS, or the clock past the rows sent)."""
-        reader = self._reader
-        said = reader.underrun_ns is not None and reader.underrun_ns > t_play
-        if nxt >= self.n and not said:
-            return  # after LAST the ring stops playing by design
-        if not said and play - nxt < UNDERRUN_MARGIN_ROWS:
+    def _may_play(self, now: int, start: int) -> bool:
+        """PLAY once the lead is queued and the firmware's counters of the session have come (or
+        ``BASELINE_WAIT_S`` passed: the verdict then says the counts are not confirmed)."""
+        if self._stats.nxt < min(self.lead_rows, self.n):
+            return False
+        if self._watch.counters.ready or now - start >= BASELINE_WAIT_S * 1e9:
+            self._watch.mark_start()
+            return True
+        return False
+
+    # ------------------------------------------------------------------ what the firmware says
+
+    def _check_firmware(self) -> None:
+        """The link failed, or the STATUS reader saw a restart, silence or a trip: raise it."""
+        if self._reader.error is not None:
+            raise self._reader.error
+        error = self._fault_error()
+        if error is not None:
+            raise error
+
+    def _fault_error(self) -> FirmwareError | None:
+        fault = self._watch.fault
+        if fault is None:
+            return None
+        played = self.head.reported(max(self._stats.play, 0)) if self.head.t_play is not None else 0
+        return fault.error(self._stats.nxt, self.n, played)
+
+    def _check_underrun(self, nxt: int) -> None:
+        """Raise the underrun's FirmwareError when the firmware said its ring ran dry."""
+        reader, t_play = self._reader, self.head.t_play
+        assert t_play is not None
+        said = ((reader.underrun_ns is not None and reader.underrun_ns > t_play)
+                or self._watch.counters.get("underruns") > 0)
+        if not said:
             return
-        row = min(nxt, self.n - 1)
+        row = min(max(self.head.reported(max(self._stats.play, 0)), 0), self.n - 1)
         self._stats.underrun_row = row
-        late = self._late_record()
-        worst_ms = float(late.max(initial=0)) / 1e6
-        # the ring drains while the host stalls: the stalls of the last second had to be covered
-        recent = late[-int(self.rate_hz):]
-        stalled_ms = float(recent[recent > self.period_ns].sum()) / 1e6
-        need_ms = max(math.ceil((stalled_ms + STATUS_PERIOD_MS * 2) / 10.0) * 10,
-                      self.lead_target_ms + 10)
-        ring_ms = (self.ring_rows - 1) * 1000.0 / self.rate_hz
-        fits = (f"--lead-ms {need_ms:g}" if need_ms <= ring_ms else
-                f"more than the ring's {self.ring_rows} rows ({ring_ms:.0f} ms) hold: a firmware "
-                "built with a larger OMNI_BUFFER_ROWS, or a lower rate")
-        raise FirmwareError(
-            f"underrun at row {row}: the firmware's ring ran dry (the host stalled {stalled_ms:.0f} ms "
-            f"in the last second, {worst_ms:.0f} ms at once; lead {self.lead_target_ms:g} ms); a "
-            f"lead of about {need_ms:g} ms would have covered it ({fits}); the firmware ramped "
-            "to zero")
+        raise underrun_error(row, self._late_record(), self.rate_hz, self.period_ns,
+                             self.lead_target_ms, self.ring_rows)
 
-    def _resend_point(self, t_play: int, play: int, nxt: int) -> int:
+    def _check_started(self) -> None:
+        """A CLOCK page ``CONFIRM_MS`` of firmware ticks after PLAY that shows the ring at row 0:
+        PLAY was lost or refused."""
+        head, point = self.head, self._watch.clock_point
+        if head.confirmed or head.origin is None or point is None or head.t_play is None:
+            return
+        tick, seq, state, t_page = point
+        if t_page > head.t_play and tick >= head.origin + self._confirm_ticks and seq == 0:
+            raise FirmwareError(
+                f"the firmware did not start playing: {CONFIRM_MS} ms of its ticks after PLAY its "
+                f"ring still stands at row 0 (state {_state_name(state)}); PLAY was lost or refused")
+
+    def _last_played(self, now: int) -> bool:
+        """Whether a page after PLAY shows the LAST row played; raises when the firmware's ticks
+        (or the host's own bound) passed it without one."""
+        head, n = self.head, self.n
+        if head.played_past(n - 1, max(self._stats.play, 0)):
+            self._stats.confirmed = True
+            self._watch.end()
+            return True
+        point = self._watch.clock_point  # one page: its tick and its play index together
+        firmware_past = (point is not None and head.origin is not None and point[3] > (head.t_play or 0)
+                         and point[0] >= head.origin + n - 1 + self._confirm_ticks
+                         and wrap16(point[1], n) < n)
+        if firmware_past or now > head.host_ns_of(n - 1) + LAST_WAIT_S * 1e9:
+            reached = head.reported(max(self._stats.play, 0))
+            raise FirmwareError(
+                f"the firmware did not confirm the LAST row played: its play index stands at "
+                f"row {reached} of {n} after the LAST row's tick passed (it stopped playing)")
+        return False
+
+    def _resend_point(self, play: int, nxt: int) -> int:
         """Rows a BUFFER page shows missing at the queue's head, still ahead: send again from there."""
         page = self._reader.buffer
-        if page is None or page[1] <= t_play:
+        if page is None or self.head.t_play is None or page[1] <= self.head.t_play:
             return nxt
         buf, t_page = page
-        page_play = _wrap16(buf.play, max(play, 0))
-        if (t_page - t_play) // self.period_ns - page_play > self._status_rows:
+        page_play = wrap16(buf.play, max(play, 0))
+        if self.head.page_waited(page_play, t_page, self._status_rows):
             return nxt  # a page that waited (a stall on either side): not news about the queue
         head = page_play + buf.level
         if head >= nxt or head <= play + 1 or head < 0:
@@ -343,6 +328,8 @@ class BufferedStreamer:
             return nxt  # sent too recently to be in that page
         self._stats.resends += nxt - head
         return head
+
+    # ------------------------------------------------------------------ the end
 
     def _send_stop(self, result: StreamResult) -> None:
         """STOP now (reason from the cause), repeated; the firmware ramps out by itself."""
@@ -369,20 +356,26 @@ class BufferedStreamer:
         return self._result.table.sent_lateness_ns()
 
     def _report(self, result: StreamResult) -> BufferedReport:
-        lead = self._lead[self._lead >= 0]
-        lead_ms = lead.astype(np.float64) * 1000.0 / self.rate_hz
+        lead_min, lead_p1, lead_median = lead_report(self._lead, self.rate_hz)
         late = self._late_record()
         stalls = late[late > self.period_ns]
-        summary = self._reader.summary()
+        counts = self._watch.counters
         underrun = self._stats.underrun_row is not None
+        played = self.head.reported(max(self._stats.play, 0)) if self.head.t_play is not None else 0
         return BufferedReport(
             lead_target_ms=self.lead_target_ms, ring_rows=self.ring_rows,
-            lead_min_ms=float(lead_ms.min()) if lead_ms.size else 0.0,
-            lead_p1_ms=float(np.percentile(lead_ms, 1)) if lead_ms.size else 0.0,
-            lead_median_ms=float(np.median(lead_ms)) if lead_ms.size else 0.0,
+            lead_min_ms=lead_min, lead_p1_ms=lead_p1, lead_median_ms=lead_median,
             refills=int(self._stats.refills), resends=int(self._stats.resends),
-            holes=summary.holes, underruns=max(summary.underruns, int(underrun)),
+            holes=counts.get("holes"), underruns=max(counts.get("underruns"), int(underrun)),
             late_max_ms=float(late.max(initial=0)) / 1e6,
             stalls=int(stalls.size), stalled_ms=float(stalls.sum()) / 1e6,
             underrun_row=self._stats.underrun_row, rows_sent=int(self._stats.nxt),
-            queued_at_stop=max(0, int(self._stats.nxt) - int(self._stats.play) - 1))
+            queued_at_stop=max(0, int(self._stats.nxt) - int(self._stats.play) - 1),
+            last_confirmed=self._stats.confirmed, played=played)
+
+
+def _state_name(code: int) -> str:
+    try:
+        return fp.ReceiverState(int(code)).name
+    except ValueError:
+        return f"state {code}"

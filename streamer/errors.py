@@ -103,3 +103,16 @@ class DeadlineError(OmnistreamError):
 class FirmwareError(OmnistreamError):
     """The firmware did not answer the handshake, refused it at run time, or its ring ran dry
     (exit 1)."""
+
+
+class FirmwareRestart(FirmwareError):
+    """The firmware restarted mid-stream (a new boot id, its tick counter went back) or another
+    session took it (exit 1)."""
+
+
+class FirmwareSilent(FirmwareError):
+    """No STATUS page for three expected periods while streaming (exit 1)."""
+
+
+class FirmwareTrip(FirmwareError):
+    """The firmware's watchdog tripped, or it latched an EMERGENCY stop, during the stream (exit 1)."""

@@ -121,11 +121,13 @@ class Streamer:
                  sleep_s: Callable[[float], None] = time.sleep,
                  sleep_until_ns: Callable[[int], None] | None = None,
                  signal_guard: bool = True,
-                 timer_slack_ns: int | None = LOOP_TIMER_SLACK_NS) -> None:
+                 timer_slack_ns: int | None = LOOP_TIMER_SLACK_NS,
+                 start_ticks: Sequence[Tick] | None = None) -> None:
         """``sleep_until_ns`` sleeps until an absolute time of ``clock_ns``; by default the
         absolute ``clock_nanosleep`` when ``clock_ns`` reads CLOCK_MONOTONIC and ``sleep_s``
         is ``time.sleep``, else the relative ``sleep_s`` is used.  ``timer_slack_ns``: the
-        thread's timer slack while ``run`` runs (None leaves it alone)."""
+        thread's timer slack while ``run`` runs (None leaves it alone).  ``start_ticks``: the
+        ticks before row 0 (default: the adapter's)."""
         self._transport = transport
         self._adapter = adapter
         self.rate_hz = float(rate_hz)
@@ -142,7 +144,8 @@ class Streamer:
         # (ticks, record) of every phase played so far, in order; read by the log writer
         self.phases: list[tuple[Sequence[Tick], PhaseRecord]] = []
         self.live: StreamResult | None = None  # the result being filled, while run() runs
-        self._start_ticks: Sequence[Tick] = adapter.start_ticks()
+        self._start_ticks: Sequence[Tick] = (adapter.start_ticks() if start_ticks is None
+                                             else list(start_ticks))
         self._table_ticks: Sequence[Tick] = adapter.table_ticks()
         # the ordinary ending is known in advance: no encoding between the last row and the ramp
         self._end_of_table = self._stop_sequence(len(self._table_ticks) - 1, StopCause.END_OF_TABLE)

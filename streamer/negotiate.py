@@ -16,11 +16,13 @@ from typing import TYPE_CHECKING, Any, Callable
 import firmware_protocol as fp
 
 from .errors import InputError
+from .firmwarewatch import SILENCE_NS, Expect, SessionWatch
 from .handshake import DEFAULT_HANDSHAKE_MS, Handshake, run_handshake
 from .loop import DEFAULT_SPIN_NS, PhaseRecord, Streamer
 from .players import BufferedPlayer, LivePlayer, Phases, Player
 from .protocolconf import ProtocolEntry, protocol_entry
 from .protocols.base import ProtocolAdapter
+from .safestop import StopCause
 
 if TYPE_CHECKING:
     from .statusreader import StatusReader
@@ -28,6 +30,7 @@ if TYPE_CHECKING:
 
 AUTO = "auto"  # max_skipped: the rows of one watchdog period (native on a real link), else none
 WATCHDOG_S = fp.WATCHDOG_MS / 1000.0
+DRY_RUN_SILENCE_NS = 1_000_000_000  # a dry run's simulated firmware shares this process's stalls
 
 
 @dataclass(frozen=True)
@@ -104,6 +107,7 @@ class Wiring:
     bitrate: int | None
     lead_ms: float
     ring_rows: int
+    dry_run: bool = False
 
 
 def watchdog_rows(rate_hz: float) -> int:
@@ -130,14 +134,21 @@ def resolve_max_skipped(max_skipped: int | str | None, protocol: str, rate_hz: f
 
 def live_player(wiring: Wiring, loop: LoopOptions, phases: Phases,
                 handshake: Handshake | None) -> Player:
-    """The fixed-rate loop; it encodes every frame here, before the first tick."""
+    """The fixed-rate loop; it encodes every frame here, before the first tick.  Without a
+    handshake a native stream begins with STOP (reason 0): the session edge of a firmware whose
+    last stream ended in a trip, so that it arms on this stream's first rows (PROTOCOL.md 5.2)."""
     table, max_skipped = wiring.adapter.table, loop.max_skipped
     assert not isinstance(max_skipped, str), "resolve_max_skipped first"
+    extra: dict[str, Any] = {}
+    if handshake is None and wiring.reader is not None:  # the native receiver, no handshake
+        extra["start_ticks"] = wiring.adapter.stop_ticks(StopCause.END_OF_TABLE, -1, 0)
     streamer = loop.streamer_class(wiring.transport, wiring.adapter, rate_hz=table.rate_hz,
                                    max_wheel_accel_radps2=table.robot.max_wheel_accel_radps2,
-                                   spin_ns=loop.spin_ns, max_skipped=max_skipped, **loop.timed())
+                                   spin_ns=loop.spin_ns, max_skipped=max_skipped, **loop.timed(),
+                                   **extra)
     streamer.phases = phases  # after the handshake's CONFIG: the log follows one list
-    return LivePlayer(streamer, wiring.adapter, wiring.bitrate, handshake)
+    return LivePlayer(streamer, wiring.adapter, wiring.bitrate, handshake, reader=wiring.reader,
+                      wait_baseline=handshake is not None and not wiring.dry_run)
 
 
 def buffered_player(wiring: Wiring, loop: LoopOptions, phases: Phases,
@@ -164,12 +175,31 @@ def negotiate(wiring: Wiring, playback: PlaybackOptions, loop: LoopOptions,
     player sends.  Raises :class:`InputError` (exit 2) for a mismatch the firmware reports
     and :class:`~streamer.errors.FirmwareError` (exit 1) when it does not answer.
     """
-    handshake = None
-    if wiring.reader is not None:
-        handshake = shake_hands(wiring.transport, wiring.reader, wiring.adapter, playback, phases)
-        wiring.reader.start()
+    handshake, reader = None, wiring.reader
+    if reader is not None:
+        if playback.handshake:
+            handshake = shake_hands(wiring.transport, reader, wiring.adapter, playback, phases)
+        reader.begin(session_watch(handshake, wiring))
+        reader.start()
     mode = "live" if handshake is None else mode_name(handshake.mode)
-    return PLAYERS[mode](wiring, loop, phases, handshake)
+    player = PLAYERS[mode](wiring, loop, phases, handshake)
+    if reader is not None and reader.watch is not None:  # a fault the reader sees stops the player
+        reader.watch.on_fault = lambda _fault: player.request_stop(StopCause.FAULT)
+    return player
+
+
+def session_watch(handshake: Handshake | None, wiring: Wiring) -> SessionWatch:
+    """The watch of the session the handshake opened: its boot id and session; silence is a
+    fault on a real link (a dry run's simulated firmware: buffered only, after a second, as its
+    lead; live it ticks with the host's frames), a trip too.  Without a handshake: passive."""
+    rate_hz = wiring.adapter.table.rate_hz
+    if handshake is None:
+        return SessionWatch(Expect(None, None, None, rate_hz, trips=not wiring.dry_run))
+    silence: int | None = SILENCE_NS
+    if wiring.dry_run:
+        silence = DRY_RUN_SILENCE_NS if handshake.buffered else None
+    return SessionWatch(Expect(handshake.boot_id, handshake.session_id, silence, rate_hz,
+                               trips=not wiring.dry_run))
 
 
 def shake_hands(transport: Transport, reader: StatusReader, adapter: ProtocolAdapter,

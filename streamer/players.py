@@ -28,7 +28,9 @@ from .stallcost import StallCost, stall_cost
 
 if TYPE_CHECKING:
     from .buffered import BufferedReport, BufferedStreamer
+    from .firmwarewatch import SessionWatch
     from .handshake import Handshake
+    from .statusreader import StatusReader
 
 Phases = list[tuple[Sequence[Tick], PhaseRecord]]
 
@@ -65,15 +67,24 @@ class Player(Protocol):
     def run(self) -> PlayResult: ...
 
 
+BASELINE_WAIT_S = 0.25  # before the first live row: how long the firmware's first counters are waited for
+
+
 class LivePlayer:
-    """Live mode: the fixed-rate loop sends row k at its deadline, the firmware applies it."""
+    """Live mode: the fixed-rate loop sends row k at its deadline, the firmware applies it.
+
+    With a STATUS reader whose watch follows the session, the firmware's first counts are
+    waited for before row 0 (their baseline, on a real link), and a fault the watch saw
+    before the safe stop began (a restart, silence, a trip) is the stream's error."""
 
     mode = "live"
 
     def __init__(self, loop: Streamer, adapter: ProtocolAdapter, bitrate: int | None,
-                 handshake: Handshake | None = None) -> None:
+                 handshake: Handshake | None = None, *, reader: StatusReader | None = None,
+                 wait_baseline: bool = False) -> None:
         self.loop, self.handshake = loop, handshake
         self._adapter, self._bitrate = adapter, bitrate
+        self._reader, self._wait_baseline = reader, wait_baseline
 
     @property
     def live(self) -> StreamResult | None:
@@ -87,10 +98,32 @@ class LivePlayer:
         self.loop.request_stop(cause)
 
     def run(self) -> PlayResult:
+        watch = self._reader.watch if self._reader is not None else None
+        if watch is not None:
+            if self._wait_baseline and self._reader is not None:
+                self._reader.wait_for(lambda: watch.counters.ready or watch.fault is not None,
+                                      BASELINE_WAIT_S)
+            watch.mark_start()
+            if watch.fault is not None:
+                self.loop.request_stop(StopCause.FAULT)
         result = self.loop.run()  # installs the signal guard itself
+        if watch is not None:
+            self._fault_into(result, watch)
         stats = summarize(result, self._adapter.bus_load(self._bitrate))
         return PlayResult(self.mode, result, stats, stop_row=result.table.last_index,
                           stall=stall_cost(self._adapter.table))
+
+    def _fault_into(self, result: StreamResult, watch: SessionWatch) -> None:
+        """A fault the watch saw before the safe stop began becomes the stream's error."""
+        began = next((int(rec.sent_ns[0]) for rec in (result.ramp, result.stop) if rec.count), None)
+        fault = watch.fault_before(began)
+        watch.end()
+        if fault is None or result.error is not None:
+            return
+        played = (watch.counters.get("applied") if watch.counters.ready
+                  else None if watch.position is None else watch.position + 1)
+        result.error = fault.error(result.table.last_index + 1, result.rows, played)
+        result.cause = StopCause.FAULT
 
 
 class BufferedPlayer:

@@ -13,7 +13,7 @@ sequence lives here, one step per function of :func:`run_session`:
 3. :func:`streamer.negotiate.negotiate` shakes hands and returns the player of the
    agreed mode, which plays under ``--realtime``;
 4. the report: the player's figures, the firmware's STATUS, the simulated base's pose,
-   the tracking error.
+   the tracking error, and the verdict with the exit code (:mod:`streamer.verdict`).
 
 Where the table comes from is :mod:`streamer.source`; where it goes, :mod:`streamer.link`.
 """
@@ -31,7 +31,7 @@ import firmware_protocol as fp
 
 from .errors import InputError
 from .link import DRY_RUN_BITRATE, LinkOptions, dry_run_interface, link_fix, open_transport
-from .loopstats import ProgressFn, ProgressWatcher, StreamStats, Verdict, verdict
+from .loopstats import ProgressFn, ProgressWatcher, StreamStats
 from .mission import StreamConfig
 from .mission_checks import check_stream_rate
 from .negotiate import (AUTO, LoopOptions, PlaybackOptions, Wiring, negotiate,
@@ -45,6 +45,7 @@ from .safestop import StopCause, stop_signals
 from .source import load_source
 from .tableview import StreamTable
 from .transport import Transport
+from .verdict import Account, Verdict, firmware_account, session_outcome, sim_account, unconfirmed_account
 
 if TYPE_CHECKING:
     from .buffered import BufferedReport
@@ -57,6 +58,7 @@ if TYPE_CHECKING:
 
 _SWITCH_INTERVAL_S = 0.0005  # the loop shares the GIL with helper threads (sim, log, progress)
 FINAL_STATE_WAIT_S = 0.1  # after the STOP: how long the report waits for the firmware to say it stops
+FINAL_COUNTS_WAIT_S = 0.35  # on a real link: for its counts from after the STOP (every 100 ms)
 
 __all__ = ["AUTO", "LinkOptions", "LoopOptions", "PlaybackOptions", "SessionHooks",
            "SessionResult", "load_source", "run_session", "watchdog_rows"]
@@ -92,12 +94,18 @@ class SessionResult:
     firmware: FirmwareSummary | None = None
     stall: StallCost | None = None  # what a host stall costs when nothing is buffered
     protocol: str = "native"
+    account: Account | None = None  # what confirms the rows applied (the firmware's counts)
+
+    @property
+    def exit_code(self) -> int:
+        """0, 1 (the stream failed, the log failed) or 128 + N (a stop signal)."""
+        return session_outcome(self)[0]
 
     @property
     def verdict(self) -> Verdict:
-        """``ok`` or ``degraded``, with the reasons and what would help."""
-        return verdict(self.stats, sim=self.sim, realtime=any(g.ok for g in self.realtime),
-                       dry_run=self.sim is not None, link_fix=self.link_fix)
+        """``ok``, ``degraded`` or ``failed``, with the reasons and what would help; computed with
+        the exit code (``ok`` only with 0, ``failed`` whenever it is not)."""
+        return session_outcome(self)[1]
 
 
 class Stage:
@@ -245,7 +253,7 @@ def _open(stack: contextlib.ExitStack, opened: _Opened, entry: ProtocolEntry,
         opened.monitor = monitor_for(adapter, stream, link.interface, link.channel)
         if opened.monitor is not None:
             stack.enter_context(opened.monitor)  # its thread and bus, on any exit
-    if playback.shakes_hands(entry):
+    if entry.native_receiver:  # also without the handshake: a restart is still seen
         from .statusreader import StatusReader
         opened.reader = stack.enter_context(StatusReader(opened.transport, stream.base_id))
 
@@ -290,21 +298,52 @@ def _wiring(opened: _Opened, playback: PlaybackOptions) -> Wiring:
     dry_run = opened.sim is not None
     return Wiring(opened.transport, opened.adapter, opened.reader, opened.bitrate,
                   lead_ms=playback.lead_for(dry_run),
-                  ring_rows=_ring_rows(opened.adapter.table.rate_hz, playback, dry_run))
+                  ring_rows=_ring_rows(opened.adapter.table.rate_hz, playback, dry_run),
+                  dry_run=dry_run)
 
 
 def _negotiate_and_play(stage: Stage, wiring: Wiring, playback: PlaybackOptions,
                         loop: LoopOptions, hooks: SessionHooks) -> PlayResult:
-    """The handshake and the player, the play, then the firmware's state after the STOP (for
-    the report)."""
+    """The handshake and the player, the play, then the firmware's state and counts after the
+    STOP (for the report and the verdict)."""
     player = stage.play(negotiate(wiring, playback, loop, stage.phases))
     if hooks.before_start is not None:
         hooks.before_start(player.loop, wiring.transport)
     play = player.run()
-    if wiring.reader is not None:
-        wiring.reader.wait_state_after(time.perf_counter_ns(), FINAL_STATE_WAIT_S,
-                                       lambda page: page.state != fp.ReceiverState.ARMED)
+    reader = wiring.reader
+    if reader is not None and reader.watch is not None and not wiring.dry_run and player.handshake:
+        stop_ns, watch = stopped_ns(play.result), reader.watch
+        reader.wait_for(lambda: watch.counters.after(stop_ns) and reader.state is not None
+                        and reader.state[0].state != fp.ReceiverState.ARMED, FINAL_COUNTS_WAIT_S)
+    elif reader is not None:
+        reader.wait_state_after(time.perf_counter_ns(), FINAL_STATE_WAIT_S,
+                                lambda page: page.state != fp.ReceiverState.ARMED)
     return play
+
+
+def stopped_ns(result: StreamResult) -> int:
+    """When the stream's safe stop began: its first ramp or STOP frame (now, if none went out)."""
+    for rec in (result.ramp, result.stop):
+        if rec.count:
+            return int(rec.sent_ns[0])
+    return time.perf_counter_ns()
+
+
+def _account(opened: _Opened, play: PlayResult, player: Player | None, sim: SimReport | None,
+             protocol: str) -> Account:
+    """What confirms the rows applied: the simulated firmware, the firmware's pages, or nothing."""
+    rows = play.result.rows
+    if sim is not None:
+        return sim_account(sim, rows)
+    reader = opened.reader
+    if reader is None:
+        return unconfirmed_account(rows, f"{protocol} controllers report no rows applied")
+    if player is None or player.handshake is None:
+        return unconfirmed_account(rows, "no handshake (--no-handshake): the firmware was not "
+                                   "asked to report what it applied")
+    watch = reader.watch
+    return firmware_account(reader.summary(stopped_ns(play.result)), rows, buffered=play.buffered,
+                            baseline=watch.baseline if watch is not None else None)
 
 
 def _report(opened: _Opened, play: PlayResult, stage: Stage, grants: list[RealtimeGrant],
@@ -328,5 +367,7 @@ def _report(opened: _Opened, play: PlayResult, stage: Stage, grants: list[Realti
         realtime=tuple(grants), max_skipped=loop.max_skipped,
         link_fix=link_fix(opened.transport, opened.bitrate, sim is not None),
         handshake=player.handshake if player is not None else None, buffered=play.buffered,
-        firmware=opened.reader.summary() if opened.reader is not None else None,
-        stall=play.stall, protocol=stream.protocol)
+        firmware=(opened.reader.summary(stopped_ns(play.result)) if opened.reader is not None
+                  else None),
+        stall=play.stall, protocol=stream.protocol,
+        account=_account(opened, play, player, sim, stream.protocol))

@@ -7,7 +7,9 @@ The native firmware answers on CAN id B+6 (serial type 0x81) with STATUS pages
 thread that keeps the latest page of each kind with its arrival time (the
 sender thread only reads these references: no lock, no allocation on its
 side).  :class:`FirmwareSummary` is the end-of-stream account of what the
-firmware reported (state, errors, counters since the first page).
+firmware reported (state, errors, counters since the session began).  A
+:class:`~streamer.firmwarewatch.SessionWatch`, once set (``watch``), sees every page and every
+poll: restarts, silence, trips, the clock and the session's counts.
 """
 
 from __future__ import annotations
@@ -15,12 +17,16 @@ from __future__ import annotations
 import threading
 import time
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import TYPE_CHECKING, Any, Callable
 
 import firmware_protocol as fp
 
 from .errors import TransportError
 from .transport.base import Transport
+
+if TYPE_CHECKING:
+    from .firmwarewatch import SessionWatch
+    from .fwclock import ClockSummary
 
 POLL_S = 0.002  # the reader thread's receive timeout (how soon it sees stop())
 Stamped = tuple[Any, int]  # (page, perf_counter_ns at arrival)
@@ -42,10 +48,7 @@ class StatusReader:
         self.counters: Stamped | None = None
         self.clock: Stamped | None = None   # the latest CLOCK page (firmware tick + play position)
         self.faults: Stamped | None = None
-        self.first_state: Any = None
-        self.first_buffer: Any = None
-        self.first_counters: Any = None
-        self.first_faults: Any = None
+        self.rows: Stamped | None = None
         self.error_bits = fp.ErrorFlag(0)   # every ErrorFlag a STATE page carried
         self.status_bits = fp.StatusFlag(0)  # every StatusFlag a STATE page carried
         self.underrun_ns: int | None = None  # arrival of the first STATE page saying UNDERRUN
@@ -55,6 +58,7 @@ class StatusReader:
         # every other message of the link (serial: decoded; CAN: the received frame), with its
         # arrival time, on the reader's thread: FEEDBACK and the like (None: dropped)
         self.on_message: Callable[[Any, int], None] | None = None
+        self.watch: SessionWatch | None = None  # the session's watch (set after the handshake)
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
 
@@ -86,27 +90,30 @@ class StatusReader:
     def _keep(self, page: Any, now_ns: int) -> None:
         self.pages += 1
         if isinstance(page, fp.StatusState):
-            if self.first_state is None:
-                self.first_state = page
             self.error_bits |= fp.ErrorFlag(int(page.errors))
             self.status_bits |= fp.StatusFlag(int(page.status))
             if page.status & fp.StatusFlag.UNDERRUN and self.underrun_ns is None:
                 self.underrun_ns = now_ns
             self.state = (page, now_ns)
         elif isinstance(page, fp.StatusBuffer):
-            if self.first_buffer is None:
-                self.first_buffer = page
             self.buffer = (page, now_ns)
         elif isinstance(page, fp.StatusCounters):
-            if self.first_counters is None:
-                self.first_counters = page
             self.counters = (page, now_ns)
         elif isinstance(page, fp.StatusClock):
             self.clock = (page, now_ns)
         elif isinstance(page, fp.StatusFaults):
-            if self.first_faults is None:
-                self.first_faults = page
             self.faults = (page, now_ns)
+        elif isinstance(page, fp.StatusRows):
+            self.rows = (page, now_ns)
+        watch = self.watch
+        if watch is not None:
+            watch.page(page, now_ns)
+
+    def begin(self, watch: SessionWatch) -> None:
+        """The session begins: ``watch`` sees every page from now on; the error and status bits
+        and the underrun stamp start afresh (what came before was another session's)."""
+        self.error_bits, self.status_bits, self.underrun_ns = fp.ErrorFlag(0), fp.StatusFlag(0), None
+        self.watch = watch
 
     def poll(self, timeout_s: float) -> list[Any]:
         """One receive (up to ``timeout_s``): the pages it completed, also kept as the latest.
@@ -135,6 +142,18 @@ class StatusReader:
             except TransportError as err:  # the sender sees the link fail on its own
                 self.error = err
                 return
+            watch = self.watch
+            if watch is not None:
+                watch.idle(self._clock_ns())
+
+    def wait_for(self, done: Callable[[], bool], timeout_s: float) -> bool:
+        """Wait (up to ``timeout_s``, the reader's thread reading on) until ``done()``; its value."""
+        end_ns = self._clock_ns() + int(timeout_s * 1e9)
+        while not done():
+            if self._clock_ns() >= end_ns:
+                return False
+            time.sleep(POLL_S)
+        return True
 
     def __enter__(self) -> "StatusReader":
         return self
@@ -162,45 +181,48 @@ class StatusReader:
                 return latest[0] if latest is not None and latest[1] > t_ns else None
             time.sleep(POLL_S)
 
-    def summary(self) -> "FirmwareSummary":
-        """What the firmware reported over the stream."""
-        return FirmwareSummary.of(self)
-
-
-def _delta(now: int, first: int) -> int:
-    return (now - first) % 65536  # the pages' counters are since boot, mod 65536
+    def summary(self, after_ns: int | None = None) -> "FirmwareSummary":
+        """What the firmware reported over the session (``after_ns``: when the stream stopped, to
+        say whether its counts came after it)."""
+        return FirmwareSummary.of(self, after_ns)
 
 
 @dataclass(frozen=True)
 class FirmwareSummary:
-    """The firmware's own account: final state, error bits, counters since the first page."""
+    """The firmware's own account: final state, error bits, counts since the session began."""
 
     pages: int
     state: str | None
     errors: fp.ErrorFlag
-    watchdog_trips: int
-    rx_errors: int
-    holes: int
-    underruns: int
-    seq_gaps: int
-    crc_errors: int
+    watchdog_trips: int = 0
+    rx_errors: int = 0
+    holes: int = 0
+    underruns: int = 0
+    seq_gaps: int = 0
+    crc_errors: int = 0
+    applied: int | None = None  # rows the firmware applied in the session (None: no ROWS page)
+    stale: int = 0
+    overwritten: int = 0
+    slot_busy: int = 0
+    final: bool = False         # the counts came in pages sent after the stream stopped
+    clock: ClockSummary | None = None
 
     @classmethod
-    def of(cls, reader: StatusReader) -> "FirmwareSummary":
+    def of(cls, reader: StatusReader, after_ns: int | None = None) -> "FirmwareSummary":
         state = reader.state[0] if reader.state else None
-        buf = reader.buffer[0] if reader.buffer else None
-        cnt = reader.counters[0] if reader.counters else None
-        flt = reader.faults[0] if reader.faults else None
-        first_b, first_c, first_f = reader.first_buffer, reader.first_counters, reader.first_faults
         name = None if state is None else _state_name(state.state)
+        watch = reader.watch
+        if watch is None:
+            return cls(pages=reader.pages, state=name, errors=reader.error_bits)
+        c = watch.counters
         return cls(
             pages=reader.pages, state=name, errors=reader.error_bits,
-            watchdog_trips=_delta(flt.watchdog_trips, first_f.watchdog_trips) if flt else 0,
-            rx_errors=_delta(flt.rx_errors, first_f.rx_errors) if flt else 0,
-            holes=_delta(buf.holes, first_b.holes) if buf else 0,
-            underruns=_delta(flt.underruns, first_f.underruns) if flt else 0,
-            seq_gaps=_delta(cnt.seq_gaps, first_c.seq_gaps) if cnt else 0,
-            crc_errors=_delta(cnt.crc_errors, first_c.crc_errors) if cnt else 0)
+            watchdog_trips=c.get("watchdog_trips"), rx_errors=c.get("rx_errors"),
+            holes=c.get("holes"), underruns=c.get("underruns"), seq_gaps=c.get("seq_gaps"),
+            crc_errors=c.get("crc_errors"),
+            applied=c.get("applied") if fp.StatusRows in c.arrived else None,
+            stale=c.get("stale"), overwritten=c.get("overwritten"), slot_busy=c.get("slot_busy"),
+            final=after_ns is not None and c.after(after_ns), clock=watch.clock.summary())
 
     @property
     def errors_text(self) -> str:
@@ -211,11 +233,21 @@ class FirmwareSummary:
     def lines(self) -> list[str]:
         """The report's firmware lines."""
         if self.pages == 0:
-            return ["firmware       no STATUS received during the stream"]
-        return [f"firmware       {self.pages} STATUS pages; final state {self.state or 'unknown'}; "
-                f"drive errors {self.errors_text}",
-                f"firmware rx    watchdog trips {self.watchdog_trips}, rejected {self.rx_errors}, "
-                f"seq gaps {self.seq_gaps}, CRC errors {self.crc_errors} (since its first page)"]
+            return ["firmware       no STATUS received during the stream: nothing it applied is "
+                    "confirmed"]
+        since = ("since the session began" if self.final else
+                 "since the session began; its last counts did not come after the stop")
+        rows = ("no ROWS page" if self.applied is None else
+                f"applied {self.applied}, stale {self.stale}, overwritten {self.overwritten}, "
+                f"holes {self.holes} (slot busy {self.slot_busy})")
+        lines = [f"firmware       {self.pages} STATUS pages; final state {self.state or 'unknown'}; "
+                 f"drive errors {self.errors_text}",
+                 f"firmware rows  {rows} ({since})",
+                 f"firmware rx    watchdog trips {self.watchdog_trips}, underruns {self.underruns}, "
+                 f"rejected {self.rx_errors}, seq gaps {self.seq_gaps}, CRC errors {self.crc_errors}"]
+        if self.clock is not None and self.clock.pages:
+            lines.append(self.clock.line())
+        return lines
 
 
 def _state_name(code: int) -> str:

@@ -23,7 +23,8 @@ from streamer import examples
 from streamer.cli.streaming import exit_code
 from streamer.errors import DeadlineError
 from streamer.loop import Streamer
-from streamer.loopstats import summarize, verdict
+from streamer.loopstats import summarize
+from streamer.verdict import Account, judge, sim_account
 from streamer.mission import StreamConfig, load_mission
 from streamer.protocols.native import NativeAdapter
 from streamer.safestop import StopCause
@@ -200,9 +201,32 @@ def stats_of(stall_ns: int = 0, load: float | None = 0.2):
     return summarize(result, load)
 
 
-def test_verdict_ok_when_nothing_went_wrong():
+def confirmed(rows: int = 200) -> Account:
+    return Account("firmware", rows, applied=rows)
+
+
+def verdict(stats, account=None, code=0, failure=None, **kw):
+    return judge(stats, account or confirmed(stats.rows), code=code, failure=failure, **kw)
+
+
+def test_verdict_ok_only_when_the_firmware_confirmed_every_row():
     v = verdict(stats_of())
-    assert v.ok and v.line() == "verdict        ok"
+    assert v.ok and v.line().startswith("verdict        ok: the firmware confirmed every row "
+                                        "applied (200 of 200)")
+    # one row short, a hole, nothing that confirms: degraded, each named
+    short = verdict(stats_of(), Account("firmware", 200, applied=199))
+    assert short.word == "degraded" and "the firmware applied 199 of the 200 rows" in short.line()
+    held = verdict(stats_of(), Account("firmware", 200, applied=200, problems=("1 rows held (holes)",)))
+    assert held.word == "degraded" and "1 rows held" in held.line()
+    none = verdict(stats_of(), Account("", 200, unconfirmed="no handshake (--no-handshake)"))
+    assert none.word == "degraded" and "unconfirmed: no handshake" in none.line()
+
+
+def test_verdict_failed_whenever_the_exit_code_is_not_0():
+    for code in (1, 130, 143):
+        v = verdict(stats_of(), code=code, failure="the firmware went silent")
+        assert v.word == "failed" and not v.ok
+        assert v.line().startswith(f"verdict        failed (exit {code}): the firmware went silent")
 
 
 def test_verdict_names_skipped_rows_with_the_longest_run_and_the_host_remedies():
@@ -243,7 +267,7 @@ def test_verdict_names_watchdog_trips_of_the_simulated_firmware(table3):
     finally:
         bus.shutdown()
     report = sim.finish(stop_row=59)
-    v = verdict(stats_of(), sim=report, dry_run=True)
+    v = verdict(stats_of(), sim_account(report, 60), sim=report)
     assert report.watchdog_trips == 1
     assert "1 simulated firmware watchdog trip" in v.line() and "--realtime" in v.suggestions
 
@@ -258,7 +282,9 @@ def test_the_cli_verdict_agrees_with_its_own_report(tmp_path):
     trips = int(re.search(r"watchdog trips (\d+)", out).group(1))
     load = float(re.search(r"bus load\s+([0-9.]+) %", out).group(1))
     line = next(x for x in out.splitlines() if x.startswith("verdict"))
-    degraded = skipped > 0 or trips > 0 or load > 50
+    applied = int(re.search(r"sim buffer     played on its own clock: (\d+) rows", out).group(1))
+    rows = int(re.search(r"rows sent +\d+ / (\d+)", out).group(1))
+    degraded = skipped > 0 or trips > 0 or load > 50 or applied != rows
     assert line.startswith("verdict        degraded" if degraded else "verdict        ok"), out
 
 

@@ -21,7 +21,6 @@ from ..defaults import DEFAULT_HANDSHAKE_MS, DEFAULT_LEAD_MS, DEFAULT_SPIN_NS, D
 from ..defaults import MAX_SKIPPED_AUTO as AUTO
 from ..errors import DeadlineError, FirmwareError, InputError, TransportError
 from ..mission import StreamConfig
-from ..safestop import signal_exit_code
 from ..tableview import StreamTable
 from .common import error, error_text
 
@@ -196,18 +195,16 @@ def _outcome(session: SessionResult, say: Any = error) -> int:
     else:
         stop = (f"safe stop sent ({res.ramp.count} ramp ticks, STOP reason {res.cause.name.lower()})"
                 if res.stop_sent else f"STOP could not be sent: {res.stop_error}")
+    code = session.exit_code  # computed with the verdict (streamer.verdict): they never disagree
     if res.error is not None:
         kind = ("" if isinstance(res.error, (TransportError, DeadlineError, FirmwareError))
                 else "internal error: ")
         say(f"{kind}{error_text(res.error)}; {stop}")
-        return 1
-    if session.log_error:
+    elif session.log_error:
         say(session.log_error)
-        return 1
-    if session.signals:
+    elif session.signals:
         sig = signal.Signals(session.signals[0])
         row = (res.table.last_index + 1 if session.buffered is None
                else session.buffered.rows_sent - session.buffered.queued_at_stop)
         say(f"interrupted by {sig.name} at row {row}/{res.rows}; {stop}")
-        return signal_exit_code(sig)
-    return 0
+    return code
