@@ -39,6 +39,7 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("devices", ("streamer.safestop", "streamer.realtime", "streamer.transport.")),
     ("streaming", ("streamer.protocols.", "streamer.loopstats", "streamer.loop", "streamer.sentlog",
                    "streamer.sim", "streamer.statusreader", "streamer.handshake", "streamer.buffered",
+                   "streamer.bufferedreport",
                    "streamer.firmwarewatch", "streamer.playhead", "streamer.verdict",
                    "streamer.stallcost", "streamer.link", "streamer.players", "streamer.negotiate",
                    "streamer.feedback.")),

@@ -12,6 +12,7 @@ waits up to the timeout or says why.
 
 from __future__ import annotations
 
+import errno
 import importlib.util
 import os
 import select
@@ -28,6 +29,10 @@ DEFAULT_BAUD = DEFAULT_SERIAL_BAUD  # the native protocol's default line rate
 DEFAULT_WRITE_TIMEOUT_S = 0.05
 RECEIVE_CHUNK = 4096  # bytes read at once by receive()
 RECEIVE_POLL_S = 0.002  # receive()'s poll interval on a port without a file descriptor
+
+
+class PortInUse(Exception):
+    """Another process holds the port's exclusive lock."""
 
 
 def _import_serial() -> Any:
@@ -58,9 +63,14 @@ class SerialTransport(Transport):
     def _open(self) -> None:
         serial = _import_serial()
         try:
+            # exclusive: one host per link; the lock is taken before the port is configured, so
+            # a second streamer is refused before it changes, reads or writes anything
             self._port = serial.serial_for_url(self.url, baudrate=self.baud, timeout=0,
-                                               write_timeout=self.write_timeout_s)
-        except serial.SerialException:
+                                               write_timeout=self.write_timeout_s, exclusive=True)
+        except serial.SerialException as err:
+            if getattr(err, "errno", None) in (errno.EAGAIN, errno.EWOULDBLOCK, errno.EACCES):
+                raise PortInUse(f"{self.url} is in use by another program (another streamer?): "
+                                "one host per link") from err
             _check_terminal(self.url)  # /dev/null, /dev/full: a device, but not a serial port
             raise
         # a device opened by path only: URL handlers (spy:// traces, loop://) keep their write
@@ -105,10 +115,14 @@ class SerialTransport(Transport):
         self._port.close()
 
     def _open_fix(self, err: BaseException) -> str:
+        if isinstance(err, PortInUse):
+            return "wait for the other stream to end, or stop it; nothing was sent"
         return ("check that the device is plugged in (ls /dev/serial/by-id) and that no other "
                 "program holds it")
 
     def _describe_error(self, err: BaseException) -> str:
+        if isinstance(err, PortInUse):
+            return str(err)
         serial = _import_serial()
         if isinstance(err, serial.SerialTimeoutException):
             return (f"write timed out after {self.write_timeout_s * 1000:.0f} ms "
