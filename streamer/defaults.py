@@ -12,4 +12,6 @@ DEFAULT_LEAD_MS = 100.0  # buffered playback: rows sent this far ahead of the fi
 # a dry run's simulated base is no MCU: its ring and lead cover a host stall of a second
 DRY_RUN_LEAD_MS = 1000.0
 DEFAULT_HANDSHAKE_MS = 500.0  # how long to wait for the firmware's answer to CONFIG
+# no STATUS this long while streaming is a fault: three STATUS periods (10 ms), at least 50 ms
+DEFAULT_SILENCE_MS = 50.0
 MAX_SKIPPED_AUTO = "auto"  # --max-skipped: the rows of one watchdog period (native, real link)

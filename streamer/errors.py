@@ -15,7 +15,7 @@ from typing import Mapping
 # each to its flag).
 OPTION_NAMES = ("interface", "channel", "bitrate", "serial", "baud", "log", "protocol", "rate",
                 "dry_run", "base_id", "mode", "lead_ms", "handshake_ms", "no_handshake",
-                "feedback_log")
+                "feedback_log", "silence_ms")
 
 
 class OmnistreamError(Exception):

@@ -28,10 +28,12 @@ from typing import Any, Callable
 import firmware_protocol as fp
 from firmware_protocol.definition import STATUS_PERIOD_MS
 
+from .defaults import DEFAULT_SILENCE_MS
 from .errors import FirmwareError, FirmwareRestart, FirmwareSilent, FirmwareTrip
 from .fwclock import FirmwareClock, unwrap_tick
 
-SILENCE_NS = max(3 * STATUS_PERIOD_MS, 50) * 1_000_000  # no STATUS this long while streaming: a fault
+SILENCE_NS = int(max(3 * STATUS_PERIOD_MS, DEFAULT_SILENCE_MS) * 1_000_000)  # --silence-ms
+SILENCE_MIN_MS = 3 * STATUS_PERIOD_MS  # --silence-ms: never less than three STATUS periods
 COUNTED_POLL_NS = 10_000_000  # a reader poll that returned later than this was a stall of this host
 COUNTER_FIELDS: dict[type, tuple[str, ...]] = {
     fp.StatusRows: ("applied", "stale", "slot_busy"),

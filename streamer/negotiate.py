@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Any, Callable
 import firmware_protocol as fp
 
 from .errors import InputError
-from .firmwarewatch import SILENCE_NS, Expect, SessionWatch
+from .firmwarewatch import SILENCE_MIN_MS, SILENCE_NS, Expect, SessionWatch
 from .handshake import DEFAULT_HANDSHAKE_MS, Handshake, run_handshake
 from .loop import DEFAULT_SPIN_NS, PhaseRecord, Streamer
 from .players import BufferedPlayer, LivePlayer, Phases, Player
@@ -42,6 +42,7 @@ class PlaybackOptions:
     handshake_ms: float = DEFAULT_HANDSHAKE_MS
     mode: str | None = None
     lead_ms: float | None = None  # None: DEFAULT_LEAD_MS, in a dry run DRY_RUN_LEAD_MS
+    silence_ms: float = SILENCE_NS / 1e6  # no STATUS this long while streaming: a fault
 
     def lead_for(self, dry_run: bool) -> float:
         """The lead in ms: the one asked for, or the default of a real or a dry run."""
@@ -63,6 +64,10 @@ class PlaybackOptions:
         if self.lead_ms is not None and not 0 < self.lead_ms <= 60_000:
             raise InputError(f"must be in (0, 60000] ms, not {self.lead_ms:g}", option="lead_ms",
                              fix="use e.g. {lead_ms} 100")
+        if not SILENCE_MIN_MS <= self.silence_ms <= 10_000:
+            raise InputError(f"must be in [{SILENCE_MIN_MS:g}, 10000] ms (three STATUS periods at "
+                             f"least), not {self.silence_ms:g}", option="silence_ms",
+                             fix=f"use e.g. {{silence_ms}} {SILENCE_NS / 1e6:g}")
         if self.mode == "buffered" and not protocol_entry(protocol).native_receiver:
             raise InputError(f"{protocol} controllers have no ring of rows: the host cannot buffer",
                              option="mode", fix="drop {mode} buffered (live is the only mode)")
@@ -179,7 +184,7 @@ def negotiate(wiring: Wiring, playback: PlaybackOptions, loop: LoopOptions,
     if reader is not None:
         if playback.handshake:
             handshake = shake_hands(wiring.transport, reader, wiring.adapter, playback, phases)
-        reader.begin(session_watch(handshake, wiring))
+        reader.begin(session_watch(handshake, wiring, int(playback.silence_ms * 1e6)))
         reader.start()
     mode = "live" if handshake is None else mode_name(handshake.mode)
     player = PLAYERS[mode](wiring, loop, phases, handshake)
@@ -188,14 +193,15 @@ def negotiate(wiring: Wiring, playback: PlaybackOptions, loop: LoopOptions,
     return player
 
 
-def session_watch(handshake: Handshake | None, wiring: Wiring) -> SessionWatch:
+def session_watch(handshake: Handshake | None, wiring: Wiring,
+                  silence_ns: int = SILENCE_NS) -> SessionWatch:
     """The watch of the session the handshake opened: its boot id and session; silence is a
     fault on a real link (a dry run's simulated firmware: buffered only, after a second, as its
     lead; live it ticks with the host's frames), a trip too.  Without a handshake: passive."""
     rate_hz = wiring.adapter.table.rate_hz
     if handshake is None:
         return SessionWatch(Expect(None, None, None, rate_hz, trips=not wiring.dry_run))
-    silence: int | None = SILENCE_NS
+    silence: int | None = silence_ns
     if wiring.dry_run:
         silence = DRY_RUN_SILENCE_NS if handshake.buffered else None
     return SessionWatch(Expect(handshake.boot_id, handshake.session_id, silence, rate_hz,

@@ -29,7 +29,7 @@ from typing import TYPE_CHECKING, Any, Callable
 
 import firmware_protocol as fp
 
-from .errors import InputError
+from .errors import FirmwareRestart, FirmwareSilent, InputError
 from .link import DRY_RUN_BITRATE, LinkOptions, dry_run_interface, link_fix, open_transport
 from .loopstats import ProgressFn, ProgressWatcher, StreamStats
 from .mission import StreamConfig
@@ -311,6 +311,8 @@ def _negotiate_and_play(stage: Stage, wiring: Wiring, playback: PlaybackOptions,
         hooks.before_start(player.loop, wiring.transport)
     play = player.run()
     reader = wiring.reader
+    if isinstance(play.result.error, (FirmwareRestart, FirmwareSilent)):
+        return play  # nothing of this session will come: exit at once
     if reader is not None and reader.watch is not None and not wiring.dry_run and player.handshake:
         stop_ns, watch = stopped_ns(play.result), reader.watch
         reader.wait_for(lambda: watch.counters.after(stop_ns) and reader.state is not None

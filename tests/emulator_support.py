@@ -21,6 +21,9 @@ import pytest
 from tests.helpers import cli_env
 
 ACCEL_STEP_LSB = 40  # 400 rad/s^2 at 1 kHz and 0.01 rad/s per LSB: the missions' max_wheel_accel
+# an emulator on this shared 2-core machine stalls up to ~80 ms (a real MCU does not): silence
+# is a fault after this long in these tests (the silence tests themselves use the default)
+SILENCE_MS = "300"
 START_TIMEOUT_S = 120.0  # the first start compiles the emulator; the VM is several times slower
 # The short mission of test_stream_pty, ending at 0.3 m/s: the last row is not zero, so the
 # streamer's safe stop ramps it down and the receiver's STOPPING ticks carry that ramp.
@@ -184,11 +187,13 @@ class EmulatorRun:
 
 def start_streamer(reaper: Reaper, source: Path, link: list[str], *extra: str) -> subprocess.Popen:
     """``python -m streamer stream SOURCE LINK`` (no live progress line); ``--max-skipped`` is
-    raised so a stall resumes the table instead of ending it, and a port that a loaded machine
-    drains late (the emulator, on a loaded machine) is waited for."""
+    raised so a stall resumes the table instead of ending it, a port that a loaded machine
+    drains late (the emulator, on a loaded machine) is waited for, and so is an emulator that
+    the machine did not schedule (``SILENCE_MS``; a later ``--silence-ms`` wins)."""
     return reaper.add(subprocess.Popen(
         [sys.executable, "-m", "streamer", "stream", str(source), *link, "--quiet",
-         "--max-skipped", "1000000", "--send-timeout-ms", "5000", *extra], env=cli_env(),
+         "--max-skipped", "1000000", "--send-timeout-ms", "5000", "--silence-ms", SILENCE_MS, *extra],
+        env=cli_env(),
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True))
 
 

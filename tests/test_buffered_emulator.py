@@ -3,7 +3,7 @@ each in its own process, linked by a real pty (``emulate --pty``): the streamer 
 
 Buffered, a 100 ms stop within the lead changes nothing the firmware plays (every row once, in
 order, one per emulator tick, no hole, no underrun, no watchdog trip); live, the same stop trips the
-watchdog, and the rest of that stream never arms again; a 300 ms stop with --lead-ms 100 is a clean underrun ramp and exit 1;
+watchdog, the rest of that stream never arms again and the streamer exits 1 naming the trip; a 300 ms stop with --lead-ms 100 is a clean underrun ramp and exit 1;
 SIGINT with a full ring ramps out at once.  Content is asserted, not timing (the machine stalls)."""
 
 from __future__ import annotations
@@ -108,8 +108,9 @@ def check_100ms_stop(tmp_path, table, links, reaper, lead_ms=LEAD_MS, emu_args=(
     # the same link, a fresh emulator: live mode under the same stop
     rc, out, err, counts, trace = run_pair(reaper, tmp_path / "l", links, source, "--mode", "live",
                                            stop_for_s=0.1, emu_args=emu_args, **where)
-    assert rc == 0, err
-    assert "stall cost     live mode" in out
+    # the firmware's trip during a real stream is a failure: exit 1 naming it, a safe stop
+    assert rc == 1 and "the firmware's watchdog tripped" in err and "played by its last report" in err, err
+    assert "stall cost     live mode" in out and "verdict        failed (exit 1)" in out
     assert counts["watchdog trips"] >= 1, counts
     seqs = played_seqs(trace)
     # the trip ends that stream's arming (nothing arms again without a new session): the rows

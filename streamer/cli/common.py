@@ -22,7 +22,7 @@ FLAGS: Mapping[str, str] = {
     "serial": "--serial", "baud": "--baud", "log": "--log", "protocol": "--protocol",
     "rate": "--rate", "dry_run": "--dry-run", "base_id": "--base-id", "mode": "--mode",
     "lead_ms": "--lead-ms", "handshake_ms": "--handshake-ms", "no_handshake": "--no-handshake",
-    "feedback_log": "--feedback-log",
+    "feedback_log": "--feedback-log", "silence_ms": "--silence-ms",
 }
 
 

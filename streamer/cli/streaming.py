@@ -17,7 +17,8 @@ import numpy as np
 
 import firmware_protocol as fp
 
-from ..defaults import DEFAULT_HANDSHAKE_MS, DEFAULT_LEAD_MS, DEFAULT_SPIN_NS, DRY_RUN_LEAD_MS
+from ..defaults import (DEFAULT_HANDSHAKE_MS, DEFAULT_LEAD_MS, DEFAULT_SILENCE_MS, DEFAULT_SPIN_NS,
+                        DRY_RUN_LEAD_MS)
 from ..defaults import MAX_SKIPPED_AUTO as AUTO
 from ..errors import DeadlineError, FirmwareError, InputError, TransportError
 from ..mission import StreamConfig
@@ -64,6 +65,10 @@ def add_stream_options(p: argparse.ArgumentParser) -> None:
                          f"{fp.BUFFER_ROWS} rows; a dry run and the demo: {DRY_RUN_LEAD_MS:g}, "
                          "since the simulated base is not an MCU: its ring holds a second and more, "
                          "so a stall of this host up to a second changes nothing)")
+    fw.add_argument("--silence-ms", type=float, default=DEFAULT_SILENCE_MS, metavar="MS",
+                    help="no STATUS page from the firmware this long while streaming is a fault: "
+                         "safe stop, exit 1 (default %(default)g: three STATUS periods, at least "
+                         "50 ms; raise it for an emulated firmware on a loaded machine)")
     fw.add_argument("--handshake-ms", type=float, default=DEFAULT_HANDSHAKE_MS, metavar="MS",
                     help="how long to wait for the firmware's answer to CONFIG (default %(default)g)")
     fw.add_argument("--no-handshake", dest="handshake", action="store_false",
@@ -139,7 +144,7 @@ def playback_options(args: argparse.Namespace) -> PlaybackOptions:
     """The handshake and mode options of ``stream`` and ``demo``."""
     from ..session import PlaybackOptions
     return PlaybackOptions(handshake=args.handshake, handshake_ms=args.handshake_ms,
-                           mode=args.mode, lead_ms=args.lead_ms)
+                           mode=args.mode, lead_ms=args.lead_ms, silence_ms=args.silence_ms)
 
 
 def print_report(session: SessionResult) -> None:
