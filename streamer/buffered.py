@@ -115,6 +115,7 @@ class BufferedStreamer:
         self.stop_request: StopCause | None = None
         self._stats = _Counts()
         self.head = PlayHead(self._watch, reader, self.period_ns)
+        self._watch.end_position = self.n
         self.phases = phases if phases is not None else []
         self.live: StreamResult | None = None  # while run() runs: per period, the row playing
 

@@ -72,15 +72,23 @@ class SessionCounters:
         self.total: dict[str, int] = {}
         self.arrived: dict[type, int] = {}  # page kind -> arrival of its latest page
 
-    def update(self, page: Any, now_ns: int) -> None:
-        for name in COUNTER_FIELDS[type(page)]:
-            raw = int(getattr(page, name)) & 0xFFFF
+    def update(self, page: Any, now_ns: int) -> str | None:
+        """Count one page; returns, without counting it, what went back if a counter did (counts
+        since boot go back only when the firmware restarted: a page moves one by far less than
+        half of 65536)."""
+        fields = COUNTER_FIELDS[type(page)]
+        raws = [int(getattr(page, name)) & 0xFFFF for name in fields]
+        for name, raw in zip(fields, raws):
+            if name in self._last and (raw - self._last[name]) % 65536 >= 32768:
+                return f"its {name} counter went back from {self._last[name]} to {raw}"
+        for name, raw in zip(fields, raws):
             if name in self._last:
                 self.total[name] += (raw - self._last[name]) % 65536
             else:
                 self.total[name] = 0
             self._last[name] = raw
         self.arrived[type(page)] = now_ns
+        return None
 
     def get(self, name: str) -> int:
         return self.total.get(name, 0)
@@ -120,6 +128,9 @@ class SessionWatch:
         self.boot_id = expect.boot_id
         self.trusted = expect.session is not None  # after a handshake: its echo said protocol 3
         self.armed_seen = False
+        # buffered: the play index past the LAST row (the table's rows); a trip after it is the
+        # firmware ending the table by itself (the STOP came late), not a fault of the stream
+        self.end_position: int | None = None
         self.ended = False
         self.baseline: bool | None = None  # the counts' baseline came before the first row
         self.last_tick: int | None = None
@@ -130,6 +141,7 @@ class SessionWatch:
         self.last_page_ns: int | None = None
         self._quiet_ns = 0
         self._last_poll_ns: int | None = None
+        self._pending: tuple[int, int] | None = None  # the poll's latest CLOCK page, for the fit
 
     # ------------------------------------------------------------------ feeding (reader thread)
 
@@ -138,15 +150,19 @@ class SessionWatch:
         self._quiet_ns, self.last_page_ns = 0, now_ns
         if isinstance(page, fp.StatusCounters) and page.version == fp.PROTOCOL_VERSION:
             self.trusted = True
-        if not self.trusted:
-            return
+        if not self.trusted or (self.fault is not None and self.fault.kind == "restart"):
+            return  # after a restart: the new boot's pages are no count of this session
         if isinstance(page, fp.StatusState):
             self._state(page, now_ns)
         elif isinstance(page, fp.StatusClock):
             self._clock(page, now_ns)
         if type(page) in COUNTER_FIELDS:
-            self.counters.update(page, now_ns)
-            if isinstance(page, fp.StatusFaults) and self.counters.get("watchdog_trips"):
+            back = self.counters.update(page, now_ns)
+            if back is not None:
+                self._flag("restart", f"the firmware restarted mid-stream ({back})", now_ns)
+                return
+            if (isinstance(page, fp.StatusFaults) and self.counters.get("watchdog_trips")
+                    and not self.past_end):
                 self._flag("trip", "the firmware's watchdog tripped (its FAULTS page counts "
                            f"{self.counters.get('watchdog_trips')} since the session began)", now_ns)
         state = getattr(page, "state", None)
@@ -165,7 +181,7 @@ class SessionWatch:
             self._flag("restart", f"another session took the firmware mid-stream (its STATE pages "
                        f"name session {page.session}, ours is {self.expect.session}: another host "
                        "on this link, or a restart)", now_ns)
-        if page.status & fp.StatusFlag.WATCHDOG and self.armed_seen:
+        if page.status & fp.StatusFlag.WATCHDOG and self.armed_seen and not self.past_end:
             self._flag("trip", "the firmware's watchdog tripped (no fresh row for "
                        f"{fp.WATCHDOG_MS} ms: the host stalled or the link dropped rows); it ramped "
                        "to zero and arms again only in a new session", now_ns)
@@ -180,12 +196,23 @@ class SessionWatch:
         near = 0 if self.position is None else self.position
         self.position = near + ((page.seq - near + 32768) % 65536) - 32768
         self.clock_point = (tick, int(page.seq), int(page.state), now_ns)
-        self.clock.add(tick, now_ns)
+        # pages read in one chunk share its stamp: only the chunk's latest tick is evidence of
+        # when the firmware reached it (the earlier ones waited); the fit gets it after the poll
+        self._pending = (tick, now_ns)
+
+    @property
+    def past_end(self) -> bool:
+        """Whether a CLOCK page showed the ring's play index past the LAST row (buffered)."""
+        return (self.end_position is not None and self.position is not None
+                and self.position >= self.end_position)
 
     def idle(self, now_ns: int) -> None:
         """After each poll of the link: silence counts the time the reader was awake without a
         page (a poll that returned late was a stall of this host: it counts one poll's worth)."""
         last, self._last_poll_ns = self._last_poll_ns, now_ns
+        pending, self._pending = self._pending, None
+        if pending is not None and self.fault is None:
+            self.clock.add(*pending)
         if last is None or self.expect.silence_ns is None or self.ended:
             return
         self._quiet_ns += min(max(0, now_ns - last), COUNTED_POLL_NS)

@@ -39,6 +39,7 @@ MIN_SPAN_S = 0.05       # the slope is fitted once the accepted ticks span this 
 ENVELOPE_PAGES = 32     # the envelope at either end of a session: its lowest of this many pages
 FLOOR_DECAY = math.exp(-1.0 / ENVELOPE_PAGES)  # per accepted page: the envelope's memory
 TICK_MOD = 1 << 32
+MAX_RATE_ERROR = 0.2    # a fitted period further than this from the nominal one is no clock's: clamped
 
 
 def unwrap_tick(tick_u32: int, last: int | None) -> int:
@@ -163,7 +164,13 @@ class FirmwareClock:
         return self._span[1] - self._span[0] >= self._min_span and self._sxx > 0.0
 
     def _slope(self) -> float:
-        return self._sxy / self._sxx if self._spanned() else self.nominal_period_ns
+        """The fitted period, within ``MAX_RATE_ERROR`` of the nominal one (pages read in one
+        chunk share a stamp: a fit over them alone would say the ticks take no time)."""
+        if not self._spanned():
+            return self.nominal_period_ns
+        nominal = self.nominal_period_ns
+        return min(max(self._sxy / self._sxx, nominal * (1.0 - MAX_RATE_ERROR)),
+                   nominal * (1.0 + MAX_RATE_ERROR))
 
     def _judge(self, residual: float, y: float) -> str:
         """``ok``; ``waited`` (far above the line: set aside); ``moved`` (the firmware's clock

@@ -143,6 +143,8 @@ def firmware_account(summary: Any, rows: int, *, buffered: Any = None,
              ("watchdog_trips", "firmware watchdog trips"), ("rx_errors", "frames or rows rejected"),
              ("crc_errors", "CRC errors"))
     problems += [_count(getattr(summary, k), what) for k, what in named if getattr(summary, k)]
+    if buffered is not None and buffered.last_confirmed and summary.watchdog_trips:
+        problems.append("the firmware's watchdog ramped it out after the LAST row: the STOP came late")
     return Account("firmware", rows, applied=summary.applied, problems=tuple(problems))
 
 
