@@ -186,3 +186,21 @@ def test_the_port_lock_comes_before_any_byte(tmp_path):
     finally:
         os.close(slave)
         os.close(master)
+
+
+def test_without_the_handshake_the_stream_is_unconfirmed_and_the_verdict_says_so(tmp_path, long_table,
+                                                                                  pty_links, reaper):
+    """``--no-handshake`` (a firmware of protocol 1, driven deliberately): nothing it applied is
+    confirmed, so the verdict is never ``ok``, whatever the rows did."""
+    run = EmulatorRun(reaper, tmp_path, pty_links[0], 3)
+    streamer = start_streamer(reaper, long_table[0], pty_links[1], "--no-handshake", "--realtime")
+    out, err = streamer.communicate(timeout=600)
+    time.sleep(0.1)
+    run.stop()
+    print(out, err)
+    assert streamer.returncode in (0, 1), err  # 1: a host stall past the watchdog tripped it
+    line = next(x for x in out.splitlines() if x.startswith("verdict"))
+    if streamer.returncode == 0:
+        assert line.startswith("verdict        degraded") and "unconfirmed: no handshake" in line, line
+    else:
+        assert line.startswith("verdict        failed (exit 1)") and "watchdog tripped" in err, (line, err)
