@@ -126,7 +126,7 @@ def test_a_firmware_killed_mid_stream_is_silence_exit_1_soon_after(tmp_path, lon
 def test_a_firmware_clock_2_percent_off_is_measured_and_every_row_plays_once(
         tmp_path_factory, pty_links, reaper, ppm):
     tmp = tmp_path_factory.mktemp(f"clock{ppm}")
-    source, payload = table_of(tmp, 9.6) if SLOW else table_of(tmp, 2.0)
+    source, payload = table_of(tmp, 10.3) if SLOW else table_of(tmp, 2.0)
     run = EmulatorRun(reaper, tmp, pty_links[0], 3, "--mode", "buffered", "--clock-ppm", str(ppm))
     streamer = start_streamer(reaper, source, pty_links[1], "--mode", "buffered", "--lead-ms", "100",
                               "--realtime")
