@@ -344,8 +344,9 @@ def _account(opened: _Opened, play: PlayResult, player: Player | None, sim: SimR
         return unconfirmed_account(rows, "no handshake (--no-handshake): the firmware was not "
                                    "asked to report what it applied")
     watch = reader.watch
+    ramp = 0 if play.buffered is not None else play.result.ramp.count  # live: rows applied too
     return firmware_account(reader.summary(stopped_ns(play.result)), rows, buffered=play.buffered,
-                            baseline=watch.baseline if watch is not None else None)
+                            baseline=watch.baseline if watch is not None else None, ramp_rows=ramp)
 
 
 def _report(opened: _Opened, play: PlayResult, stage: Stage, grants: list[RealtimeGrant],

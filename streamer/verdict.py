@@ -126,10 +126,10 @@ def _firmware_reasons(account: Account, sim: Any, reasons: list[str], suggest: A
 
 
 def firmware_account(summary: Any, rows: int, *, buffered: Any = None,
-                     baseline: bool | None = None) -> Account:
+                     baseline: bool | None = None, ramp_rows: int = 0) -> Account:
     """The account of the firmware's STATUS pages (a :class:`~streamer.statusreader.FirmwareSummary`);
     ``buffered`` the buffered report (LAST confirmed), ``baseline`` whether the counts had their
-    baseline before the first row."""
+    baseline before the first row, ``ramp_rows`` the live safe stop's ramp rows (applied too)."""
     if summary is None or summary.pages == 0:
         return Account("", rows, unconfirmed="no STATUS page came from the firmware")
     problems = []
@@ -141,11 +141,13 @@ def firmware_account(summary: Any, rows: int, *, buffered: Any = None,
         problems.append("the LAST row was not confirmed played")
     named = (("holes", "rows held (holes)"), ("underruns", "underruns"),
              ("watchdog_trips", "firmware watchdog trips"), ("rx_errors", "frames or rows rejected"),
-             ("crc_errors", "CRC errors"))
+             ("crc_errors", "CRC errors"),
+             ("overwritten", "rows overwritten in their firmware tick (two in one: one never applied)"))
     problems += [_count(getattr(summary, k), what) for k, what in named if getattr(summary, k)]
     if buffered is not None and buffered.last_confirmed and summary.watchdog_trips:
         problems.append("the firmware's watchdog ramped it out after the LAST row: the STOP came late")
-    return Account("firmware", rows, applied=summary.applied, problems=tuple(problems))
+    applied = None if summary.applied is None else summary.applied - ramp_rows
+    return Account("firmware", rows, applied=applied, problems=tuple(problems))
 
 
 def sim_account(sim: Any, rows: int) -> Account:
