@@ -50,10 +50,14 @@ def table(tmp_path_factory) -> tuple[Path, np.ndarray]:
 
 
 
-def finish(run: EmulatorRun, streamer: subprocess.Popen, host_ok: bool = True):
+def finish(run: EmulatorRun, streamer: subprocess.Popen, host_ok: bool = True,
+           said: list[str] | None = None):
     """The streamer's end (exit 0 unless ``host_ok`` is False: then its verdict is not what is
-    tested), then the emulator's: its summary counts and its trace."""
+    tested; ``said`` gets its stdout and stderr), then the emulator's: its summary counts and its
+    trace."""
     out, err = streamer.communicate(timeout=120)
+    if said is not None:
+        said += [out, err]
     assert streamer.returncode == 0 or not host_ok, err
     time.sleep(0.1)  # the emulator's DISARMED ticks after the STOP frames
     code, summary, trace = run.stop()
@@ -95,7 +99,10 @@ def test_a_stalled_streamer_trips_the_watchdog_and_that_stream_never_arms_again(
     streamer = start_streamer(reaper, path, pty_links[1])
     wait_streaming(streamer)
     stall(streamer, after_s=1.0, for_s=0.1)  # 100 ms SIGSTOP mid-table: 5 watchdog periods
-    counts, trace = finish(run, streamer, host_ok=False)
+    said: list[str] = []
+    counts, trace = finish(run, streamer, host_ok=False, said=said)
+    # the host sees the trip in the firmware's STATE page: a safe stop, exit 1 naming it
+    assert streamer.returncode == 1 and "the firmware's watchdog tripped" in said[1], said
     assert counts["watchdog trips"] >= 1
     assert_no_step(trace)
     assert_states_are_consistent(trace, payload)
@@ -106,9 +113,10 @@ def test_a_stalled_streamer_trips_the_watchdog_and_that_stream_never_arms_again(
     assert trips, runs
     _, first, last = trips[0]
     assert np.abs(trace.w[first - 1]).max() > ACCEL_STEP_LSB  # ... so the ramp-out takes ticks
-    # ... then the rest of the stream arrives (the streamer resumed) but nothing arms: no new session
+    # ... then the rows the streamer sent on before it saw the trip arrive, but nothing arms: no
+    # new session
     assert "ARMED" not in trace.state[last:], runs
-    assert counts["ignored"] > 100  # the resumed rows, received and refused
+    assert counts["ignored"] >= 1  # the resumed rows, received and refused
     assert [s for s, _, _ in runs].count("ARMED") == 1
 
 

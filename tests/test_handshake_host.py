@@ -93,7 +93,10 @@ def test_no_handshake_streams_live_to_protocol_1_firmware(table, table_path, cap
         report = sim.finish()
     out = capsys.readouterr().out
     assert code == 0
-    assert "handshake" not in out and "stall cost     live mode" in out
+    assert not any(line.startswith("handshake") for line in out.splitlines())
+    assert "stall cost     live mode" in out
+    # nothing the firmware applied is confirmed without the handshake: never ok
+    assert "verdict        degraded: unconfirmed: no handshake (--no-handshake)" in out
     assert not report.buffered and report.ticks_applied > 0 and report.stop_count == 3
 
 

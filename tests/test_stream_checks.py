@@ -98,7 +98,8 @@ def test_after_ctrl_c_a_dry_run_compares_the_pose_where_it_stopped():
     assert 100 < row < table.rows
     error_mm = float(re.search(r"pose error\s+([0-9.]+) mm", out).group(1))
     assert error_mm < 1.0, out
-    assert re.search(r"^verdict        (ok|degraded)", out, re.M)
+    # a signal's exit code is not 0: the verdict is failed, whatever the pose
+    assert re.search(r"^verdict        failed \(exit 130\): interrupted by SIGINT", out, re.M), out
 
 
 def eight_wheels_at_2khz(tmp_path) -> "Path":

@@ -92,7 +92,7 @@ def test_every_row_sent_arrives_once_in_order_with_valid_crc(tmp_path):
     ramp = setpoints[len(table):]
     assert ramp and all(s[1] & Flag.STOP for s in ramp) and ramp[-1][2] == [0, 0, 0]
     assert [s[0] for s in ramp] == list(range(rows, rows + len(ramp)))
-    assert [r for _, r in report["stops"]] == [StopReason.END_OF_TABLE] * 3
+    assert ending_stops(report) == [StopReason.END_OF_TABLE] * 3
 
 
 @pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143),
@@ -119,7 +119,7 @@ def test_signal_mid_table_gives_the_ramp_then_stop_frames(tmp_path, sig, code):
     # each wheel changes by at most max_wheel_accel / rate per tick (+ 1 LSB of rounding)
     assert np.all(np.abs(np.diff(wheels, axis=0)) <= ACCEL_LSB_PER_TICK + 1.0)
     assert np.all(wheels[-1] == 0)
-    assert [r for _, r in report["stops"]] == [StopReason.OPERATOR_ABORT] * 3
+    assert ending_stops(report) == [StopReason.OPERATOR_ABORT] * 3
 
 
 def test_reader_gone_mid_stream_is_exit_1_with_one_clear_line(tmp_path):
@@ -157,7 +157,16 @@ def test_a_host_stall_past_the_watchdog_ends_the_stream_safely_with_exit_1(tmp_p
     table, ramp = setpoints[:first_ramp], setpoints[first_ramp:]
     assert not table[-1][1] & Flag.LAST and ramp[-1][2] == [0, 0, 0]
     assert [s[0] for s in ramp] == list(range(table[-1][0] + 1, table[-1][0] + 1 + len(ramp)))
-    assert [r for _, r in report["stops"]] == [StopReason.FAULT] * 3
+    assert ending_stops(report) == [StopReason.FAULT] * 3
+
+
+def ending_stops(report: dict) -> list[int]:
+    """The reasons of the STOP frames after the table: without the handshake a native stream
+    begins with three STOP frames (reason end of table, seq 0..2), the session edge a firmware
+    of protocol 1 arms after (PROTOCOL.md 5.2), then row 0."""
+    stops = report["stops"]
+    assert stops[:3] == [[seq, int(StopReason.END_OF_TABLE)] for seq in range(3)], stops
+    return [r for _, r in stops[3:]]
 
 
 def test_a_dropped_terminal_then_sighup_still_stops_safely_with_129(tmp_path):
@@ -186,4 +195,4 @@ def test_a_dropped_terminal_then_sighup_still_stops_safely_with_129(tmp_path):
     setpoints = report["setpoints"]
     first_ramp = next(i for i, s in enumerate(setpoints) if s[1] & Flag.STOP)
     assert not setpoints[first_ramp - 1][1] & Flag.LAST and setpoints[-1][2] == [0, 0, 0]
-    assert [r for _, r in report["stops"]] == [StopReason.OPERATOR_ABORT] * 3
+    assert ending_stops(report) == [StopReason.OPERATOR_ABORT] * 3
