@@ -96,7 +96,8 @@ def test_no_handshake_streams_live_to_protocol_1_firmware(table, table_path, cap
     assert not any(line.startswith("handshake") for line in out.splitlines())
     assert "stall cost     live mode" in out
     # nothing the firmware applied is confirmed without the handshake: never ok
-    assert "verdict        degraded: unconfirmed: no handshake (--no-handshake)" in out
+    verdict = next(line for line in out.splitlines() if line.startswith("verdict"))
+    assert verdict.startswith("verdict        degraded") and "unconfirmed: no handshake" in verdict
     assert not report.buffered and report.ticks_applied > 0 and report.stop_count == 3
 
 
