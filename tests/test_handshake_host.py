@@ -98,7 +98,8 @@ def test_no_handshake_streams_live_to_protocol_1_firmware(table, table_path, cap
     # nothing the firmware applied is confirmed without the handshake: never ok
     verdict = next(line for line in out.splitlines() if line.startswith("verdict"))
     assert verdict.startswith("verdict        degraded") and "unconfirmed: no handshake" in verdict
-    assert not report.buffered and report.ticks_applied > 0 and report.stop_count == 3
+    # STOP x3 before row 0 (the session edge of a protocol-1 firmware), then x3 at the end
+    assert not report.buffered and report.ticks_applied > 0 and report.stop_count == 6
 
 
 def test_live_only_firmware_gets_live_mode_and_refuses_buffered(table, table_path, capsys):
