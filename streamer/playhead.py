@@ -22,12 +22,8 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from .ahead import wrap16
 from .firmwarewatch import SessionWatch
-
-
-def wrap16(value: int, near: int) -> int:
-    """The integer congruent to ``value`` mod 65536 nearest to ``near``."""
-    return near + ((value - near + 32768) % 65536) - 32768
 
 
 class PlayHead:

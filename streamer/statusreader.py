@@ -1,7 +1,7 @@
 """What the firmware says: STATUS pages read off the link, off the real-time loop.
 
 The native firmware answers on CAN id B+6 (serial type 0x81) with STATUS pages
-(STATE, BUFFER, ECHO_A, ECHO_B, COUNTERS, CLOCK, FAULTS, LINK, ROWS;
+(STATE, BUFFER, ECHO_A, ECHO_B, COUNTERS, CLOCK, FAULTS, LINK, ROWS, PIECES;
 ``firmware_protocol/PROTOCOL.md`` section 5.4).  :class:`StatusReader` decodes them: the handshake calls
 :meth:`StatusReader.poll` itself, then :meth:`StatusReader.start` runs a daemon
 thread that keeps the latest page of each kind with its arrival time (the
@@ -49,6 +49,8 @@ class StatusReader:
         self.clock: Stamped | None = None   # the latest CLOCK page (firmware tick + play position)
         self.faults: Stamped | None = None
         self.rows: Stamped | None = None
+        self.pieces: Stamped | None = None  # segments mode: the latest PIECES page
+        self.first_pieces: Any = None
         self.error_bits = fp.ErrorFlag(0)   # every ErrorFlag a STATE page carried
         self.status_bits = fp.StatusFlag(0)  # every StatusFlag a STATE page carried
         self.underrun_ns: int | None = None  # arrival of the first STATE page saying UNDERRUN
@@ -105,6 +107,10 @@ class StatusReader:
             self.faults = (page, now_ns)
         elif isinstance(page, fp.StatusRows):
             self.rows = (page, now_ns)
+        elif isinstance(page, fp.StatusPieces):
+            if self.first_pieces is None:
+                self.first_pieces = page
+            self.pieces = (page, now_ns)
         watch = self.watch
         if watch is not None:
             watch.page(page, now_ns)
@@ -113,6 +119,7 @@ class StatusReader:
         """The session begins: ``watch`` sees every page from now on; the error and status bits
         and the underrun stamp start afresh (what came before was another session's)."""
         self.error_bits, self.status_bits, self.underrun_ns = fp.ErrorFlag(0), fp.StatusFlag(0), None
+        self.first_pieces = None
         self.watch = watch
 
     def poll(self, timeout_s: float) -> list[Any]:

@@ -20,6 +20,7 @@ from typing import Any
 from .. import examples
 from ..mission import load_mission
 from .common import limit_lines, parse_rate
+from .feedbackopts import add_feedback_options
 from .streaming import add_stream_options, exit_code, print_report, stream_table
 
 DEMO_EXAMPLE = "table3"
@@ -32,6 +33,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                                    "simulated base on python-can's virtual bus, with a report.")
     p.add_argument("--rate", help="stream rate in Hz (default 1000)")
     add_stream_options(p)
+    add_feedback_options(p)
     p.add_argument("--no-realtime", dest="realtime", action="store_false",
                    help="do not ask for SCHED_FIFO, mlockall and a CPU affinity")
     # the demo shows the best timing this machine allows; it says what it was granted
@@ -71,13 +73,14 @@ def result_line(session: Any, rows: int) -> str:
     head = (f"result         the simulated base ended {sim.pose_error_mm:.3f} mm from the {where} "
             f"({verdict} {POSE_TOLERANCE_MM:g} mm); in real time "
             f"{sim.realtime_pose_error_mm:.3f} mm")
-    buf = session.buffered
+    buf = session.buffered or session.segments
     if buf is None:
         return (f"{head} with {sim.watchdog_trips} watchdog trips (what this host's timing would "
                 "have cost an open-loop base)")
     lost = ("the firmware lost nothing" if not (sim.holes or sim.underruns or sim.watchdog_trips)
             and sim.rows_in_order else
-            f"the firmware lost {sim.holes} rows to holes, {sim.underruns} underruns, "
-            f"{sim.watchdog_trips} watchdog trips")
-    return (f"{head} ({gap_mm:.3f} mm off the commanded rows); buffered, the host stalled up to "
+            f"the firmware lost {sim.holes} {'ticks' if sim.segments else 'rows'} to holes, "
+            f"{sim.underruns} underruns, {sim.watchdog_trips} watchdog trips")
+    how = "as segments" if sim.segments else "buffered"
+    return (f"{head} ({gap_mm:.3f} mm off the commanded rows); {how}, the host stalled up to "
             f"{buf.late_max_ms:.0f} ms ({buf.stalled_ms:.0f} ms in all) and {lost}")
