@@ -3,7 +3,8 @@
 against the firmware emulator on a pty, with the streamer SIGSTOPped mid-table.
 
     python3 tools/bench_playback.py [MISSION.toml] [--stall-ms 50] [--lead-ms 100]
-                                    [--cases live,live+stall,buffered+stall] [--json FILE]
+                                    [--cases live,live+stall,buffered+stall,buffered+qemu]
+                                    [--json FILE]
 
 One mission is planned once (default: the case study streamer/examples/table3.toml, 10.7 s at
 1 kHz) and streamed once per case, the cases alternating in one run.  Each case is three
@@ -12,7 +13,9 @@ clock, logging every firmware tick), ``socat`` joining two raw ptys (a pty pair 
 two programs that open their port by path need two ptys), and ``python -m streamer stream
 --serial`` (``--mode live|buffered``).  A ``+stall`` case stops the streamer with SIGSTOP at half
 the table's duration and resumes it with SIGCONT; the stall reported is the time between the
-kernel reporting the process stopped and continued (waitpid), not the time asked for.
+kernel reporting the process stopped and continued (waitpid), not the time asked for.  A
+``+qemu`` case runs the receiver as ARM firmware under QEMU instead (``emulate --target
+lm3s6965evb``: its SysTick is QEMU's emulated clock), with no stall.
 
 Figures per case, all taken from what the processes logged or reported:
 
@@ -31,6 +34,8 @@ Figures per case, all taken from what the processes logged or reported:
   lead; "ended" in the stall column: it ended before the stall was due).
 * host late p50/p99/max: the streamer's lateness (its report); lead min: the smallest lead the
   buffered host saw (its report); CPU: the streamer process's user + system time (rusage).
+* clock ppm: the firmware's clock error the host measured from its CLOCK pages (its report's
+  ``clock`` line; +: the firmware's ticks are long), what the buffered host schedules by.
 
 Needs socat and a C compiler.  Exit 2 with one line if either is missing.
 """
@@ -58,6 +63,9 @@ import bench_common as bc
 REPO = bc.REPO
 DEFAULT_MISSION = REPO / "streamer" / "examples" / "table3.toml"
 START_TIMEOUT_S = 120.0  # the first emulator start compiles it
+# an emulated firmware on a shared machine is not always scheduled (QEMU even less): the host
+# calls the firmware silent after this long, not the default 50 ms an MCU is held to
+SILENCE_MS = "300"
 CASES = ("live", "live+stall", "buffered+stall")
 SEQ_MOD = 1 << 16
 
@@ -72,19 +80,23 @@ class Case:
 
     mode: str
     stall_ms: float
+    target: str = "host"  # the emulator's --target: host, or lm3s6965evb (QEMU)
 
     @property
     def name(self) -> str:
-        return self.mode + ("+stall" if self.stall_ms > 0 else "")
+        return (self.mode + ("+stall" if self.stall_ms > 0 else "")
+                + ("+qemu" if self.target != "host" else ""))
 
 
 def parse_cases(text: str, stall_ms: float) -> list[Case]:
     cases = []
     for name in text.split(","):
         mode, _, extra = name.strip().partition("+")
-        if mode not in ("live", "buffered") or extra not in ("", "stall"):
-            raise BenchError(f"--cases: {name!r}; expected live, live+stall, buffered, buffered+stall")
-        cases.append(Case(mode, stall_ms if extra else 0.0))
+        if mode not in ("live", "buffered") or extra not in ("", "stall", "qemu"):
+            raise BenchError(f"--cases: {name!r}; expected live, live+stall, buffered, buffered+stall, "
+                             "buffered+qemu")
+        cases.append(Case(mode, stall_ms if extra == "stall" else 0.0,
+                          "lm3s6965evb" if extra == "qemu" else "host"))
     return cases
 
 
@@ -158,7 +170,8 @@ def run_case(case: Case, table: Path, work: Path, wheels: int, accel_step_lsb: i
         _wait_path(host, socat, "socat")
         emu = subprocess.Popen([sys.executable, "-m", "firmware_protocol", "emulate", "--serial", str(fw),
                                 "--wheels", str(wheels), "--rate", "1000", "--mode", "buffered",
-                                "--accel-step", str(accel_step_lsb), "--log", str(log)],
+                                "--accel-step", str(accel_step_lsb), "--log", str(log),
+                                "--target", case.target],
                                env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
         procs.append(emu)
         _read_line(emu, emu.stderr, START_TIMEOUT_S, "the emulator")
@@ -166,7 +179,8 @@ def run_case(case: Case, table: Path, work: Path, wheels: int, accel_step_lsb: i
         with out_path.open("w+") as out:
             streamer = subprocess.Popen([sys.executable, "-m", "streamer", "stream", str(table), "--serial",
                                          str(host), "--quiet", "--max-skipped", "1000000",
-                                         "--send-timeout-ms", "5000", *mode_args],
+                                         "--send-timeout-ms", "5000", "--silence-ms", SILENCE_MS,
+                                         *mode_args],
                                         env=_env(), stdout=subprocess.PIPE, stderr=out, text=True)
             procs.append(streamer)
             first = _read_line(streamer, streamer.stdout, START_TIMEOUT_S, "the streamer")
@@ -259,6 +273,7 @@ def analyse_log(path: Path, payload: np.ndarray, rate_hz: float) -> dict[str, An
 _LATENESS = re.compile(r"lateness\s+p50 ([\d.]+) us, p99 ([\d.]+) us, max ([\d.]+) us")
 _SKIPPED = re.compile(r"\((\d+) skipped")
 _LEAD = re.compile(r"buffered\s+lead target [\d.]+ ms .*: min ([\d.]+) ms")
+_CLOCK = re.compile(r"^clock\s+firmware [\d.]+ ticks/s .*: ([+-]\d+) ppm", re.M)
 
 
 def parse_report(text: str) -> dict[str, Any]:
@@ -267,9 +282,10 @@ def parse_report(text: str) -> dict[str, Any]:
     if late is None or skipped is None:
         raise BenchError(f"the streamer's report has no lateness/skipped line:\n{text.strip()}")
     p50, p99, mx = (float(v) for v in late.groups())
-    lead = _LEAD.search(text)
+    lead, clock = _LEAD.search(text), _CLOCK.search(text)
     return {"host_late": {"p50_us": p50, "p99_us": p99, "max_us": mx}, "skipped": int(skipped.group(1)),
-            "lead_min_ms": float(lead.group(1)) if lead else None}
+            "lead_min_ms": float(lead.group(1)) if lead else None,
+            "clock_ppm": float(clock.group(1)) if clock else None}
 
 
 def summary_counts(line: str) -> dict[str, int]:
@@ -292,7 +308,8 @@ def result_of(raw: dict[str, Any], payload: np.ndarray, rate_hz: float, duration
 
 
 HEADERS = ("case", "exit", "on time/rows", "off grid", "missing", "skipped", "holes", "underruns", "wd trips",
-           "fw grid p50/p99/max us", "host late p50/p99/max us", "lead min ms", "stall ms", "cpu s")
+           "fw grid p50/p99/max us", "host late p50/p99/max us", "lead min ms", "stall ms", "clock ppm",
+           "cpu s")
 
 
 def _triple(d: dict[str, float]) -> str:
@@ -310,7 +327,7 @@ def table_text(results: list[dict[str, Any]]) -> str:
     rows = [(r["case"] + (f" #{r['round'] + 1}" if rounds > 1 else ""), r["stream_exit"],
              f"{r['on_time']}/{r['rows']}", r["off_grid"], r["missing"], r["skipped"],
              r["holes"], r["underruns"], r["watchdog_trips"], _triple(r["grid"]), _triple(r["host_late"]),
-             bc.cell(r["lead_min_ms"]), _stall_cell(r), f"{r['cpu_s']:.2f}")
+             bc.cell(r["lead_min_ms"]), _stall_cell(r), bc.cell(r.get("clock_ppm")), f"{r['cpu_s']:.2f}")
             for r in results]
     return bc.format_table(HEADERS, rows)
 
