@@ -140,3 +140,16 @@ def test_a_first_row_that_slipped_does_not_shift_the_grid(tmp_path: Path) -> Non
     ticks += [((1 + i) * 1_000_000, "ARMED", i, tuple(PAYLOAD[i])) for i in range(1, 6)]  # row i at i + 1
     got = bp.analyse_log(write_log(tmp_path / "log.csv", ticks), PAYLOAD, 1000.0)
     assert (got["on_time"], got["off_grid"], got["missing"], got["first_tick"]) == (5, 1, 0, 1)
+
+
+def test_a_qemu_case_and_the_clock_error_of_the_report() -> None:
+    case = bp.parse_cases("buffered+qemu", 50.0)[0]
+    assert (case.mode, case.stall_ms, case.target, case.name) == ("buffered", 0.0, "lm3s6965evb",
+                                                                 "buffered+qemu")
+    report = ("rows sent      10 / 10 at 1000 Hz (0 skipped, longest run 0)\n"
+              "lateness       p50 70.00 us, p99 900.00 us, max 2000.00 us (wake-up after the deadline)\n"
+              "clock          firmware 980.39 ticks/s for 1000 Hz: +19997 ppm (slow) over 6.7 s; "
+              "653 CLOCK pages, 2 that waited set aside\n")
+    assert bp.parse_report(report)["clock_ppm"] == 19997.0
+    assert bp.parse_report(report.replace("+19997", "-250"))["clock_ppm"] == -250.0
+    assert bp.parse_report(report.splitlines()[0] + "\n" + report.splitlines()[1])["clock_ppm"] is None
