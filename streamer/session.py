@@ -48,7 +48,7 @@ from .safestop import StopCause, stop_signals
 from .source import load_source
 from .tableview import StreamTable
 from .transport import Transport
-from .verdict import Account, Verdict, firmware_account, session_outcome, sim_account, unconfirmed_account
+from .verdict import Account, Verdict, account_of, session_outcome, stopped_ns
 
 if TYPE_CHECKING:
     from .buffered import BufferedReport
@@ -361,32 +361,6 @@ def _negotiate_and_play(stage: Stage, wiring: Wiring, playback: PlaybackOptions,
     return play
 
 
-def stopped_ns(result: StreamResult) -> int:
-    """When the stream's safe stop began: its first ramp or STOP frame (now, if none went out)."""
-    for rec in (result.ramp, result.stop):
-        if rec.count:
-            return int(rec.sent_ns[0])
-    return time.perf_counter_ns()
-
-
-def _account(opened: _Opened, play: PlayResult, player: Player | None, sim: SimReport | None,
-             protocol: str) -> Account:
-    """What confirms the rows applied: the simulated firmware, the firmware's pages, or nothing."""
-    rows = play.result.rows
-    if sim is not None:
-        return sim_account(sim, rows)
-    reader = opened.reader
-    if reader is None:
-        return unconfirmed_account(rows, f"{protocol} controllers report no rows applied")
-    if player is None or player.handshake is None:
-        return unconfirmed_account(rows, "no handshake (--no-handshake): the firmware was not "
-                                   "asked to report what it applied")
-    watch = reader.watch
-    ramp = 0 if play.buffered is not None else play.result.ramp.count  # live: rows applied too
-    return firmware_account(reader.summary(stopped_ns(play.result)), rows, buffered=play.buffered,
-                            baseline=watch.baseline if watch is not None else None, ramp_rows=ramp)
-
-
 def _report(opened: _Opened, play: PlayResult, stage: Stage, grants: list[RealtimeGrant],
             caught: tuple[int, ...], loop: LoopOptions, link: LinkOptions,
             stream: StreamConfig, table: StreamTable) -> SessionResult:
@@ -413,4 +387,5 @@ def _report(opened: _Opened, play: PlayResult, stage: Stage, grants: list[Realti
         firmware=(opened.reader.summary(stopped_ns(play.result)) if opened.reader is not None
                   else None),
         stall=play.stall, protocol=stream.protocol, segments=play.segments,
-        account=_account(opened, play, player, sim, stream.protocol))
+        account=account_of(play, opened.reader, player.handshake if player is not None else None,
+                           sim, stream.protocol))

@@ -14,6 +14,7 @@
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 from typing import Any
 
@@ -166,6 +167,31 @@ def sim_account(sim: Any, rows: int) -> Account:
 
 def unconfirmed_account(rows: int, why: str) -> Account:
     return Account("", rows, unconfirmed=why)
+
+
+def account_of(play: Any, reader: Any, handshake: Any, sim: Any, protocol: str) -> Account:
+    """What confirms the rows of a :class:`~streamer.players.PlayResult` applied: a dry run's
+    simulated firmware, the firmware's pages (``reader``, after a ``handshake``), or nothing."""
+    rows = play.result.rows
+    if sim is not None:
+        return sim_account(sim, rows)
+    if reader is None:
+        return unconfirmed_account(rows, f"{protocol} controllers report no rows applied")
+    if handshake is None:
+        return unconfirmed_account(rows, "no handshake (--no-handshake): the firmware was not "
+                                   "asked to report what it applied")
+    watch = reader.watch
+    ramp = 0 if play.buffered is not None else play.result.ramp.count  # live: rows applied too
+    return firmware_account(reader.summary(stopped_ns(play.result)), rows, buffered=play.buffered,
+                            baseline=watch.baseline if watch is not None else None, ramp_rows=ramp)
+
+
+def stopped_ns(result: Any) -> int:
+    """When a stream's safe stop began: its first ramp or STOP frame (now, if none went out)."""
+    for rec in (result.ramp, result.stop):
+        if rec.count:
+            return int(rec.sent_ns[0])
+    return time.perf_counter_ns()
 
 
 def _count(n: int, what: str) -> str:
