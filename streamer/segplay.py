@@ -196,6 +196,10 @@ class SegmentStreamer(AheadSender[SegmentReport]):
             raise FirmwareError(f"the firmware does not play the segments on: {late} (the table "
                                 f"ends at tick {self.n}); STOP sent")
 
+    def _played(self) -> int | None:
+        """The play index a page after PLAY showed last (for a fault's line)."""
+        return self._schedule.position.play
+
     def _underrun_text(self, tick: int) -> str:
         late = self._late_record()
         recent = late[-int(self.rate_hz):]
