@@ -29,7 +29,7 @@ from typing import Any, Callable
 import firmware_protocol as fp
 from firmware_protocol.motor import MotorModel
 
-from ..errors import InputError, TransportError
+from ..errors import FirmwareRestart, FirmwareSilent, InputError, TransportError
 from ..kinematics import Kinematics
 from ..tableview import StreamTable
 from .log import FeedbackLog, check_feedback_log_path
@@ -258,8 +258,11 @@ class FeedbackRecorder:
     def finish(self, play: Any, max_wheel_accel_radps2: float) -> FeedbackResult | None:
         """After the play: the tail read, reading stopped, the log written to its end, the
         report against what was sent (None when there is nothing to say: no row went out, or
-        nothing arrived from a source not expected to send)."""
-        if self.samples.count:
+        nothing arrived from a source not expected to send).  No tail after a firmware that
+        restarted or went silent: nothing more will come, and the stream's exit is not delayed."""
+        gone = isinstance(getattr(getattr(play, "result", None), "error", None),
+                          (FirmwareRestart, FirmwareSilent))
+        if self.samples.count and not gone:
             time.sleep(TAIL_S)
         self._stop_reading()
         plan = sent_plan(self.table, last_row_of(play), max_wheel_accel_radps2)
