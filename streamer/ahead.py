@@ -7,8 +7,11 @@ deadlines in slices of at most ``SLICE_S`` (a stop request is seen within 5 ms),
 recorded in a preallocated phase record (the ``--log`` writer follows ``phases``, the progress
 line ``live``), and :meth:`AheadSender.run`, which plays with the garbage collector off and
 always ends in STOP at once: the firmware discards what it holds ahead and ramps out from its
-own output, so the lead never delays a stop.  A subclass gives ``_stream`` (the scheduling,
-returning why it ended) and ``_report`` (its mode's figures).
+own output, so the lead never delays a stop.  A stop the session's watch asked for (a
+restart, silence or a trip the STATUS reader saw: :mod:`streamer.firmwarewatch`) becomes the
+stream's error, naming the row reached and the rows played (``_reached``, ``_played``).  A
+subclass gives ``_stream`` (the scheduling, returning why it ended) and ``_report`` (its mode's
+figures).
 """
 
 from __future__ import annotations
@@ -19,7 +22,7 @@ from typing import Any, Callable, Generic, Sequence, TypeVar
 
 import numpy as np
 
-from .errors import TransportError
+from .errors import FirmwareError, TransportError
 from .loop import PhaseRecord, StreamResult
 from .protocols.base import Tick
 from .safestop import StopCause
@@ -27,6 +30,7 @@ from .statusreader import StatusReader
 from .transport.base import Transport
 
 SLICE_S = 0.005
+BASELINE_WAIT_S = 0.25  # before PLAY: how long the firmware's first counters are waited for
 Report = TypeVar("Report")
 
 
@@ -75,6 +79,35 @@ class AheadSender(Generic[Report]):
     def _report(self, result: StreamResult) -> Report:
         raise NotImplementedError
 
+    def _reached(self) -> int:
+        """The row the table reached (default: the row playing at the last wake-up, + 1)."""
+        rec = self._result.table
+        return int(rec.index[rec.count - 1]) + 1 if rec.count else 0
+
+    def _played(self) -> int | None:
+        """The rows the firmware last said it played (None: not known)."""
+        return None
+
+    def _counts_ready(self, now: int, start: int) -> bool:
+        """Whether PLAY may go: the firmware's counters of the session have come (the baseline of
+        what it will say it applied), or ``BASELINE_WAIT_S`` passed (the verdict then says the
+        counts are not confirmed)."""
+        watch = self._reader.watch
+        if watch is None:
+            return True
+        if watch.counters.ready or now - start >= BASELINE_WAIT_S * 1e9:
+            watch.mark_start()
+            return True
+        return False
+
+    def _fault_error(self) -> FirmwareError | None:
+        """The fault the session's watch saw (restart, silence, trip), as the stream's error."""
+        watch = self._reader.watch
+        fault = watch.fault if watch is not None else None
+        if fault is None:
+            return None
+        return fault.error(self._reached(), self.n, self._played())
+
     # ------------------------------------------------------------------ time
 
     def _wait_until(self, deadline_ns: int) -> int:
@@ -109,6 +142,8 @@ class AheadSender(Generic[Report]):
         except Exception as err:  # the firmware's word, transport errors and anything else
             result.cause, result.error = StopCause.FAULT, err
         finally:
+            if result.error is None and result.cause is not StopCause.END_OF_TABLE:
+                result.error = self._fault_error()  # a stop the STATUS reader asked for
             self._send_stop(result)
             if gc_was_enabled:
                 gc.enable()

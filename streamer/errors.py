@@ -15,7 +15,7 @@ from typing import Mapping
 # each to its flag).
 OPTION_NAMES = ("interface", "channel", "bitrate", "serial", "baud", "log", "protocol", "rate",
                 "dry_run", "base_id", "mode", "lead_ms", "handshake_ms", "no_handshake",
-                "feedback_log")
+                "feedback_log", "silence_ms")
 
 
 class OmnistreamError(Exception):
@@ -110,3 +110,16 @@ class DeadlineError(OmnistreamError):
 class FirmwareError(OmnistreamError):
     """The firmware did not answer the handshake, refused it at run time, or its ring ran dry
     (exit 1)."""
+
+
+class FirmwareRestart(FirmwareError):
+    """The firmware restarted mid-stream (a new boot id, its tick counter went back) or another
+    session took it (exit 1)."""
+
+
+class FirmwareSilent(FirmwareError):
+    """No STATUS page for three expected periods while streaming (exit 1)."""
+
+
+class FirmwareTrip(FirmwareError):
+    """The firmware's watchdog tripped, or it latched an EMERGENCY stop, during the stream (exit 1)."""

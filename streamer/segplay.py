@@ -196,6 +196,10 @@ class SegmentStreamer(AheadSender[SegmentReport]):
             raise FirmwareError(f"the firmware does not play the segments on: {late} (the table "
                                 f"ends at tick {self.n}); STOP sent")
 
+    def _played(self) -> int | None:
+        """The play index a page after PLAY showed last (for a fault's line)."""
+        return self._schedule.position.play
+
     def _underrun_text(self, tick: int) -> str:
         late = self._late_record()
         recent = late[-int(self.rate_hz):]
@@ -233,7 +237,7 @@ class SegmentStreamer(AheadSender[SegmentReport]):
             self._send_piece(sent, stats.nxt)
             stats.nxt += 1
             credit -= 1
-        if stats.t_play is None and stats.nxt >= sched.fill:
+        if stats.t_play is None and stats.nxt >= sched.fill and self._counts_ready(now, stats.t_clear):
             stats.t_play = stats.t_control = self._send(self._ticks, self._play, sent)
             sched.position.started(stats.t_play)
             stats.play_sends += 1

@@ -93,8 +93,13 @@ def test_no_handshake_streams_live_to_protocol_1_firmware(table, table_path, cap
         report = sim.finish()
     out = capsys.readouterr().out
     assert code == 0
-    assert "handshake" not in out and "stall cost     live mode" in out
-    assert not report.buffered and report.ticks_applied > 0 and report.stop_count == 3
+    assert not any(line.startswith("handshake") for line in out.splitlines())
+    assert "stall cost     live mode" in out
+    # nothing the firmware applied is confirmed without the handshake: never ok
+    verdict = next(line for line in out.splitlines() if line.startswith("verdict"))
+    assert verdict.startswith("verdict        degraded") and "unconfirmed: no handshake" in verdict
+    # STOP x3 before row 0 (the session edge of a protocol-1 firmware), then x3 at the end
+    assert not report.buffered and report.ticks_applied > 0 and report.stop_count == 6
 
 
 def test_live_only_firmware_gets_live_mode_and_refuses_buffered(table, table_path, capsys):

@@ -32,13 +32,16 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("basics", ("streamer.errors", "streamer.fileio", "streamer.defaults", "streamer")),
     ("mission", ("streamer.tomltable", "streamer.protocolconf.", "streamer.robots.",
                  "streamer.mission", "streamer.mission_checks")),
-    ("numerics", ("streamer.kinematics", "streamer.planner.", "streamer.limits", "streamer.budget")),
+    ("numerics", ("streamer.kinematics", "streamer.planner.", "streamer.limits", "streamer.budget",
+                  "streamer.fwclock")),
     ("table", ("streamer.tablefile", "streamer.tableconfig", "streamer.table", "streamer.tableview",
                "streamer.tablebuild", "streamer.csvdump", "streamer.source", "streamer.segments.")),
     ("devices", ("streamer.safestop", "streamer.realtime", "streamer.transport.")),
     ("streaming", ("streamer.protocols.", "streamer.loopstats", "streamer.loop", "streamer.sentlog",
                    "streamer.sim", "streamer.statusreader", "streamer.handshake", "streamer.ahead",
                    "streamer.buffered", "streamer.segplan", "streamer.segschedule", "streamer.segplay",
+                   "streamer.bufferedreport", "streamer.firmwarewatch", "streamer.playhead",
+                   "streamer.verdict",
                    "streamer.stallcost", "streamer.link", "streamer.players", "streamer.negotiate",
                    "streamer.feedback.")),
     ("wiring", ("streamer.session", "streamer.plot", "streamer.examples", "streamer.feedback.figure")),
@@ -91,7 +94,7 @@ def imports(name: str, path: Path, known: dict[str, Path]) -> set[str]:
     return out
 
 
-SUMMARY_CHARS = 46  # the table keeps the document short: the module's own docstring says the rest
+SUMMARY_CHARS = 40  # the table keeps the document short: the module's own docstring says the rest
 
 
 def summary(path: Path) -> str:

@@ -17,11 +17,11 @@ import numpy as np
 
 import firmware_protocol as fp
 
-from ..defaults import DEFAULT_HANDSHAKE_MS, DEFAULT_LEAD_MS, DEFAULT_SPIN_NS, DRY_RUN_LEAD_MS
+from ..defaults import (DEFAULT_HANDSHAKE_MS, DEFAULT_LEAD_MS, DEFAULT_SILENCE_MS, DEFAULT_SPIN_NS,
+                        DRY_RUN_LEAD_MS)
 from ..defaults import MAX_SKIPPED_AUTO as AUTO
 from ..errors import DeadlineError, FirmwareError, InputError, TransportError
 from ..mission import StreamConfig
-from ..safestop import signal_exit_code
 from ..tableview import StreamTable
 from .common import error, error_text
 
@@ -68,6 +68,10 @@ def add_stream_options(p: argparse.ArgumentParser) -> None:
                          f"{fp.BUFFER_ROWS} rows; a dry run and the demo: {DRY_RUN_LEAD_MS:g}, "
                          "since the simulated base is not an MCU: its ring holds a second and more, "
                          "so a stall of this host up to a second changes nothing)")
+    fw.add_argument("--silence-ms", type=float, default=DEFAULT_SILENCE_MS, metavar="MS",
+                    help="no STATUS page from the firmware this long while streaming is a fault: "
+                         "safe stop, exit 1 (default %(default)g: three STATUS periods, at least "
+                         "50 ms; raise it for an emulated firmware on a loaded machine)")
     fw.add_argument("--handshake-ms", type=float, default=DEFAULT_HANDSHAKE_MS, metavar="MS",
                     help="how long to wait for the firmware's answer to CONFIG (default %(default)g)")
     fw.add_argument("--no-handshake", dest="handshake", action="store_false",
@@ -145,7 +149,7 @@ def playback_options(args: argparse.Namespace) -> PlaybackOptions:
     """The handshake and mode options of ``stream`` and ``demo``."""
     from ..session import PlaybackOptions
     return PlaybackOptions(handshake=args.handshake, handshake_ms=args.handshake_ms,
-                           mode=args.mode, lead_ms=args.lead_ms)
+                           mode=args.mode, lead_ms=args.lead_ms, silence_ms=args.silence_ms)
 
 
 def print_report(session: SessionResult) -> None:
@@ -204,19 +208,17 @@ def _outcome(session: SessionResult, say: Any = error) -> int:
     else:
         stop = (f"safe stop sent ({res.ramp.count} ramp ticks, STOP reason {res.cause.name.lower()})"
                 if res.stop_sent else f"STOP could not be sent: {res.stop_error}")
+    code = session.exit_code  # computed with the verdict (streamer.verdict): they never disagree
     if res.error is not None:
         kind = ("" if isinstance(res.error, (TransportError, DeadlineError, FirmwareError))
                 else "internal error: ")
         say(f"{kind}{error_text(res.error)}; {stop}")
-        return 1
-    if session.log_error:
+    elif session.log_error:
         say(session.log_error)
-        return 1
-    if session.signals:
+    elif session.signals:
         sig = signal.Signals(session.signals[0])
         row = (session.buffered.rows_sent - session.buffered.queued_at_stop
                if session.buffered is not None else session.segments.played + 1
                if session.segments is not None else res.table.last_index + 1)
         say(f"interrupted by {sig.name} at row {row}/{res.rows}; {stop}")
-        return signal_exit_code(sig)
-    return 0
+    return code
