@@ -24,6 +24,9 @@ ACCEL_STEP_LSB = 40  # 400 rad/s^2 at 1 kHz and 0.01 rad/s per LSB: the missions
 # an emulator on this shared 2-core machine stalls up to ~80 ms (a real MCU does not): silence
 # is a fault after this long in these tests (the silence tests themselves use the default)
 SILENCE_MS = "300"
+# the emulator answers the handshake from its own process: in the VM of tools/vcan-vm or on a
+# loaded machine that can take longer than the 500 ms a real MCU is given (a later value wins)
+HANDSHAKE_MS = "5000"
 START_TIMEOUT_S = 120.0  # the first start compiles the emulator; the VM is several times slower
 # The short mission of test_stream_pty, ending at 0.3 m/s: the last row is not zero, so the
 # streamer's safe stop ramps it down and the receiver's STOPPING ticks carry that ramp.
@@ -189,10 +192,12 @@ def start_streamer(reaper: Reaper, source: Path, link: list[str], *extra: str) -
     """``python -m streamer stream SOURCE LINK`` (no live progress line); ``--max-skipped`` is
     raised so a stall resumes the table instead of ending it, a port that a loaded machine
     drains late (the emulator, on a loaded machine) is waited for, and so is an emulator that
-    the machine did not schedule (``SILENCE_MS``; a later ``--silence-ms`` wins)."""
+    the machine did not schedule (``SILENCE_MS``; a later ``--silence-ms`` wins), and so is its
+    handshake answer (``HANDSHAKE_MS``)."""
     return reaper.add(subprocess.Popen(
         [sys.executable, "-m", "streamer", "stream", str(source), *link, "--quiet",
-         "--max-skipped", "1000000", "--send-timeout-ms", "5000", "--silence-ms", SILENCE_MS, *extra],
+         "--max-skipped", "1000000", "--send-timeout-ms", "5000", "--silence-ms", SILENCE_MS,
+         "--handshake-ms", HANDSHAKE_MS, *extra],
         env=cli_env(),
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True))
 

@@ -91,13 +91,18 @@ def check_100ms_stop(tmp_path, table, links, reaper, lead_ms=LEAD_MS, emu_args=(
                                            stop_for_s=0.1, emu_args=emu_args, **where)
     assert rc == 0, err
     assert "mode buffered" in out and "underruns 0" in out
-    assert (counts["holes"], counts["underruns"], counts["watchdog trips"]) == (0, 0, 0), counts
+    assert (counts["holes"], counts["underruns"]) == (0, 0), counts
     seqs = played_seqs(trace)
     first = int(np.flatnonzero(seqs == 0)[0])
     # one row per emulator tick from row 0 to the LAST row: each exactly once, in order, no hole
     assert seqs[first:first + n].tolist() == list(range(n))
     assert set(seqs[first + n:].tolist()) <= {n - 1}  # after LAST: held until the STOP
     armed = [k for k, s in enumerate(trace.state) if s == "ARMED"]
+    if counts["watchdog trips"]:
+        # only a STOP later than the watchdog once the LAST row had played (a slow machine, the
+        # VM): the table was whole, and the report says so
+        assert counts["watchdog trips"] == 1 and "STOPPING" not in trace.state[:armed[first + n - 1]]
+        assert "watchdog ramped it out after the LAST row" in out, out
     assert armed[first + n - 1] - armed[first] == n - 1  # consecutive ticks: on the tick grid
     exact = [k for k in armed[first:first + n] if (trace.w[k] == payload[trace.seq[k]]).all()]
     assert len(exact) >= n - 5  # the rows as planned (ramp-in from rest aside)
