@@ -60,7 +60,8 @@ __all__ = ["BufferedReport", "BufferedStreamer", "DEFAULT_LEAD_MS"]
 RESEND_AGE_NS = 20_000_000  # a row sent this long before a BUFFER page must be in it
 END_WAIT_S = 0.25           # room in the records for the wait after the LAST row
 BURST_ROWS = REFILL_BURST_ROWS  # most rows one wake-up sends (a late one catches up; PROTOCOL.md 5.7)
-CONFIRM_MS = 50             # the firmware's ticks past PLAY (or LAST) by which a page must show it
+CONFIRM_MS = 50             # the firmware's ticks past PLAY (or LAST) by which a page must show it,
+                            # at least (the silence window, when longer)
 LAST_WAIT_S = 1.0           # and, whatever the pages say, the host's own bound past the LAST row
 
 
@@ -96,7 +97,11 @@ class BufferedStreamer(AheadSender[BufferedReport]):
         self.lead_rows = max(1, min(int(math.ceil(lead_ms * rate / 1000.0)), self.ring_rows - 1))
         self.lead_target_ms = lead_ms
         self._status_rows = max(1, int(STATUS_PERIOD_MS * rate / 1000))
-        self._confirm_ticks = max(2, int(CONFIRM_MS * rate / 1000))
+        # the firmware's ticks by which a page must show PLAY (or LAST) taken: CONFIRM_MS, or the
+        # session's silence window where that is longer (an emulator or a dry run's simulated
+        # firmware on a loaded host runs the ticks it missed before it reads the frames that came)
+        silence_ms = (self._watch.expect.silence_ns or 0) / 1e6
+        self._confirm_ticks = max(2, int(max(CONFIRM_MS, silence_ms) * rate / 1000))
         periods = n + 2 * self.lead_rows + int(END_WAIT_S * rate) + 16
         super().__init__(transport, adapter, reader, rate_hz=rate, rows=n, periods=periods,
                          slots_per_period=refill_rows, clock_ns=clock_ns, sleep_s=sleep_s,

@@ -55,8 +55,10 @@ def when_playing(channel: str):
         with can.Bus(interface="socketcan", channel=channel) as bus:
             deadline = time.monotonic() + 600
             while time.monotonic() < deadline:
-                assert streamer.poll() is None, ("the streamer ended before row "
-                                                 f"{PLAYING_ROW}", streamer.communicate())
+                if streamer.poll() is not None:
+                    out, err = streamer.communicate()
+                    raise AssertionError(f"the streamer ended before row {PLAYING_ROW}: {err.strip()}"
+                                         f"\n{out}")
                 msg = bus.recv(1.0)
                 if (msg is not None and msg.arbitration_id == sync_id and msg.dlc == 4
                         and int.from_bytes(msg.data[:2], "little") >= PLAYING_ROW):

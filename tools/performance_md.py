@@ -4,10 +4,12 @@
     python3 tools/bench_planner.py --json planner.json
     python3 tools/bench_loop.py --json loop.json
     python3 tools/bench_firstframe.py --importtime --json firstframe.json
-    python3 tools/performance_md.py planner.json loop.json firstframe.json > tools/PERFORMANCE.md
+    python3 tools/bench_playback.py --cases buffered,buffered+qemu --json playback.json
+    python3 tools/performance_md.py planner.json loop.json firstframe.json playback.json \
+        > tools/PERFORMANCE.md
 
-Each result file is recognised by its ``tool`` field (bench_planner, bench_loop or
-bench_firstframe); any may be left out.  The page gives, per benchmark, the date, the machine (CPU
+Each result file is recognised by its ``tool`` field (bench_planner, bench_loop,
+bench_firstframe or bench_playback); any may be left out.  The page gives, per benchmark, the date, the machine (CPU
 model, cores, kernel, Python, numpy) and the command, then its tables.  Bad input (a
 file that is not JSON or not a benchmark's result): one line on stderr, exit 2.
 """
@@ -26,7 +28,7 @@ INTRO = ("Figures from the benchmarks in `tools/`, written by `tools/performance
          "machines are shared and noisy: read the ratios, which come from one run, more than the "
          "absolute times.")
 TOOLS = {"bench_planner": "tools/bench_planner.py", "bench_loop": "tools/bench_loop.py",
-         "bench_firstframe": "tools/bench_firstframe.py"}
+         "bench_firstframe": "tools/bench_firstframe.py", "bench_playback": "tools/bench_playback.py"}
 
 
 class ResultError(Exception):
@@ -155,9 +157,10 @@ def loop_section(r: dict[str, Any]) -> list[str]:
     return out
 
 
-def playback_section(p: dict[str, Any]) -> list[str]:
+def playback_section(p: dict[str, Any], title: str = "### Playback on the firmware emulator's "
+                     "clock: live vs buffered, same run") -> list[str]:
     """The `--playback` rows: live vs buffered on the firmware emulator's own clock."""
-    out = [f"### Playback on the firmware emulator's clock: live vs buffered, same run", "",
+    out = [title, "",
            f"{p['rows']} rows at {cell(p['rate_hz'])} Hz ({Path(p['mission']).name}), the streamer "
            f"SIGSTOPped mid-table in the `+stall` cases, buffered lead {cell(p['lead_ms'])} ms.", ""]
     rows = []
@@ -166,16 +169,31 @@ def playback_section(p: dict[str, Any]) -> list[str]:
         rows.append([c["case"], c["stream_exit"], f"{c['on_time']}/{c['rows']}", c["off_grid"],
                      c["missing"], c["skipped"], c["holes"], c["underruns"], c["watchdog_trips"],
                      grid["p99_us"], grid["max_us"], late["p99_us"], late["max_us"],
-                     c["lead_min_ms"], c["stall_measured_ms"]])
+                     c["lead_min_ms"], c["stall_measured_ms"], _ppm(c.get("clock_ppm")),
+                     _ppm(c.get("wall_clock_ppm"))])
     out += table(["case", "exit", "on time/rows", "off grid", "missing", "skipped", "holes",
                   "underruns", "wd trips", "fw grid p99 us", "fw grid max us", "host late p99 us",
-                  "host late max us", "lead min ms", "stall ms"], rows)
+                  "host late max us", "lead min ms", "stall ms", "clock ppm (host)",
+                  "clock ppm (wall)"], rows)
     out += ["", "on time = row i newly applied by the emulator at its own tick k0 + i, in ARMED, "
             "exactly once; off grid = applied at another tick, twice or while ramping; missing = "
             "never applied (the three add up to the rows). fw grid = the emulator's applied ticks "
             "against its ideal grid (its own timerfd clock); host late = the streamer's lateness; "
-            "stall ms = the stop measured by waitpid.", ""]
+            "stall ms = the stop measured by waitpid; clock ppm (host) = the firmware's clock "
+            "error the streamer measured from its CLOCK pages (+: ticks longer than nominal), "
+            "(wall) = the same from outside, the QEMU target's ticks over the wall time they came "
+            "in (`+qemu`: the receiver as ARM firmware under qemu-system-arm).", ""]
     return out
+
+
+def _ppm(value: float | None) -> str:
+    return "-" if value is None else f"{value:+.0f}"
+
+
+def playback_bench_section(r: dict[str, Any]) -> list[str]:
+    """bench_playback run on its own (e.g. the QEMU case at 1 kHz)."""
+    return ["## Playback: the firmware's clock followed", ""] + machine_lines(r) + [""] + \
+        playback_section(r, "### Buffered playback against the emulator and the QEMU firmware")
 
 
 def _scaled(value: float | None, factor: float) -> float | None:
@@ -223,7 +241,7 @@ def firstframe_section(r: dict[str, Any]) -> list[str]:
 
 
 SECTIONS = {"bench_planner": planner_section, "bench_loop": loop_section,
-            "bench_firstframe": firstframe_section}
+            "bench_firstframe": firstframe_section, "bench_playback": playback_bench_section}
 
 
 def render(reports: Sequence[dict[str, Any]]) -> str:
