@@ -216,10 +216,15 @@ class BufferedStreamer(AheadSender[BufferedReport]):
         if head.confirmed or head.origin is None or point is None or head.t_play is None:
             return
         tick, seq, state, t_page = point
-        if t_page > head.t_play and tick >= head.origin + self._confirm_ticks and seq == 0:
+        # the firmware's ticks (as the clock fit places PLAY among them) and the host's own time
+        # both past the window: an early fit off by a few ticks is not a lost PLAY
+        waited_ns = self._confirm_ticks * self.period_ns
+        if (t_page > head.t_play + waited_ns and tick >= head.origin + self._confirm_ticks
+                and seq == 0):
             raise FirmwareError(
-                f"the firmware did not start playing: {CONFIRM_MS} ms of its ticks after PLAY its "
-                f"ring still stands at row 0 (state {_state_name(state)}); PLAY was lost or refused")
+                f"the firmware did not start playing: {waited_ns / 1e6:.0f} ms of its ticks after "
+                f"PLAY its ring still stands at row 0 (state {_state_name(state)}); PLAY was lost "
+                "or refused")
 
     def _last_played(self, now: int) -> bool:
         """Whether a page after PLAY shows the LAST row played; raises when the firmware's ticks

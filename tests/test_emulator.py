@@ -116,7 +116,8 @@ def test_a_stalled_streamer_trips_the_watchdog_and_that_stream_never_arms_again(
     # ... then the rows the streamer sent on before it saw the trip arrive, but nothing arms: no
     # new session
     assert "ARMED" not in trace.state[last:], runs
-    assert counts["ignored"] >= 1  # the resumed rows, received and refused
+    # (whether the resumed streamer sent rows before it read the trip depends on this machine's
+    # timing: those it sent were refused, counted as ignored; none armed, as checked above)
     assert [s for s, _, _ in runs].count("ARMED") == 1
 
 

@@ -111,12 +111,22 @@ def stream(table_path: Path, channel: str) -> subprocess.Popen:
         stderr=subprocess.PIPE, text=True)
 
 
+def session_edge(frames: list[CandumpFrame]) -> list[CandumpFrame]:
+    """The frames after the session edge a stream without the handshake begins with: three STOP
+    frames (reason end of table), after which a firmware of protocol 1 arms on row 0."""
+    edge = [DBC.decode_message(f.arbitration_id, f.data, decode_choices=False)["reason"]
+            for f in frames[:3] if f.arbitration_id == STOP_ID]
+    assert edge == [int(fp.StopReason.END_OF_TABLE)] * 3, frames[:3]
+    return frames[3:]
+
+
 def wire_ticks(frames: list[CandumpFrame]) -> tuple[list[WireTick], list[int]]:
-    """Pair each SETPOINT_0_3 with the SYNC after it; the STOP reasons, which must come last."""
+    """Past the session edge: pair each SETPOINT_0_3 with the SYNC after it; the STOP reasons,
+    which must come last."""
     ticks: list[WireTick] = []
     stops: list[int] = []
     pending: bytes | None = None
-    for frame in frames:
+    for frame in session_edge(frames):
         assert not (frame.is_extended_id or frame.is_remote_frame), frame
         ident = frame.arbitration_id
         assert not stops or ident == STOP_ID, f"{ident:#x} after a STOP frame"
