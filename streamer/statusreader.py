@@ -30,6 +30,22 @@ if TYPE_CHECKING:
 
 POLL_S = 0.002  # the reader thread's receive timeout (how soon it sees stop())
 Stamped = tuple[Any, int]  # (page, perf_counter_ns at arrival)
+KERNEL_STAMP_MAX_AGE_S = 5.0  # a receive stamp older than this (or in the future) is not used
+
+
+def arrival_ns(item: Any, now_ns: int, wall_s: float) -> int:
+    """When ``item`` arrived, on the reader's clock (``now_ns`` read at ``wall_s`` of the wall
+    clock): the kernel's receive stamp of a CAN frame (python-can's ``timestamp``: SocketCAN's
+    SO_TIMESTAMP, a virtual bus's send time, both on the wall clock) where it has one, so a
+    reader thread that falls behind (a loaded host, a slow VM) does not make the firmware's
+    pages look late to the clock fit; else ``now_ns`` (serial bytes: read as they come)."""
+    stamp = getattr(item, "timestamp", None)
+    if not isinstance(stamp, float) or stamp <= 0.0:
+        return now_ns
+    age_s = wall_s - stamp
+    if not 0.0 <= age_s < KERNEL_STAMP_MAX_AGE_S:
+        return now_ns
+    return now_ns - int(age_s * 1e9)
 
 
 class StatusReader:
@@ -129,6 +145,8 @@ class StatusReader:
         """
         item = self._transport.receive(timeout_s)
         now_ns = self._clock_ns()
+        if self._clock_ns is time.perf_counter_ns:  # a test's own clock has no wall time to match
+            now_ns = arrival_ns(item, now_ns, time.time())
         pages = self._decode(item, now_ns)
         for page in pages:
             self._keep(page, now_ns)
