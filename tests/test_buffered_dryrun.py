@@ -151,3 +151,23 @@ def test_the_progress_line_follows_a_buffered_stream(long_table):
     assert all(r == rows and 0 <= row < rows and n > 0 for row, r, n in shown), [x for x in shown if not (x[1] == rows and 0 <= x[0] < rows and x[2] > 0)]
     played = [row for row, _, _ in shown]
     assert played == sorted(played) and played[-1] > played[0]  # the row the firmware plays
+
+
+def test_a_play_the_firmware_never_got_is_named_and_nothing_moves(table, monkeypatch):
+    """PLAY lost on the way (the link dropped that one frame): the firmware's pages keep showing
+    the ring at row 0 past the window, the stream ends (exit 1) naming it, and the simulated
+    base never armed."""
+    from streamer.buffered import BufferedStreamer
+    send = BufferedStreamer._send
+
+    def drop_play(self, ticks, index, rec):
+        if len(ticks) == 1 and ticks[index] is self._play:
+            return self._clock_ns()  # recorded as sent, never on the wire
+        return send(self, ticks, index, rec)
+
+    monkeypatch.setattr(BufferedStreamer, "_send", drop_play)
+    session = dry_run(table, None, lead_ms=100)
+    err = session.result.error
+    assert isinstance(err, FirmwareError) and exit_code(session) == 1, err
+    assert "did not start playing" in str(err) and "PLAY was lost or refused" in str(err), err
+    assert session.sim.ticks_applied == 0 and session.sim.largest_step_lsb == 0
