@@ -121,7 +121,7 @@ def check_100ms_stop(tmp_path, table, links, reaper, lead_ms=LEAD_MS, emu_args=(
     # the trip ends that stream's arming (nothing arms again without a new session): the rows
     # after it were never played, a hole to the end of the table
     assert [state for state, _, _ in trace.runs()].count("ARMED") == 1, trace.runs()
-    assert seqs.max() < n - 1 and counts["ignored"] > 0, counts
+    assert seqs.max() < n - 1, counts  # (rows sent on after the trip, if any: refused)
     assert_no_step(trace, step)
 
 

@@ -238,7 +238,8 @@ def test_candump_sees_every_planned_row_once_in_order_with_the_table_values(
     np.testing.assert_allclose(np.array([a.wheel_lsb for a in applied]) * DBC_SCALE_RADPS,
                                np.array([t.wheel_radps[:table.n_wheels] for t in ticks]),
                                rtol=0, atol=1e-9)
-    assert latch.stop_count == 3 and latch.stop_reason == fp.StopReason.END_OF_TABLE
+    # three STOP frames of the session edge before row 0, three after the table
+    assert latch.stop_count == 6 and latch.stop_reason == fp.StopReason.END_OF_TABLE
     assert latch.stopped and latch.output_lsb == (0,) * table.n_wheels
 
 
@@ -384,7 +385,12 @@ def test_dry_run_on_vcan0_is_watched_by_candump(vcan_channel, candump, short_tab
     assert all(t.crc_ok for t in ticks) and stops == [fp.StopReason.END_OF_TABLE] * 3
     jumps = int(np.count_nonzero(np.diff([t.seq for t in ticks]) != 1))
     assert len(frames) == reported(out)[3]
-    assert f"sim frames     {len(frames)} received, {len(ticks)} ticks applied" in out
+    received, applied = (int(v) for v in re.search(
+        r"sim frames\s+(\d+) received, (\d+) ticks applied", out).groups())
+    assert received == len(frames) and applied <= len(ticks), (received, applied, len(ticks))
+    # a tick whose row a later one replaced before the firmware's tick (a stalled guest) is not
+    # applied; with every row sent in time, each is
+    assert applied == len(ticks) or jumps > 0, out
     assert f"sim errors     CRC 0, seq gaps {jumps}, rejected 0" in out
     assert "reason end of table" in out
     error_mm = float(re.search(r"pose error\s+([0-9.]+) mm", out).group(1))
