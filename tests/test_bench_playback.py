@@ -154,11 +154,3 @@ def test_a_qemu_case_and_the_clock_error_of_the_report() -> None:
     assert bp.parse_report(report.replace("+19997", "-250"))["clock_ppm"] == -250.0
     assert bp.parse_report(report.splitlines()[0] + "\n" + report.splitlines()[1])["clock_ppm"] is None
 
-
-def test_the_wall_clock_error_of_the_qemu_target() -> None:
-    """The QEMU target's own count of ticks over wall time, in the host's sign (+: long ticks)."""
-    slow = ("qemu: something\nomni_emulator: emulated clock 833.33 ticks/s over 11.400 s of wall "
-            "time (nominal 1000 Hz: -166670 ppm)\nemulator: ticks 9500")
-    assert abs(bp.wall_clock_ppm(slow) - 200005) < 10  # 1000 / 833.33 - 1
-    assert abs(bp.wall_clock_ppm(slow.replace("833.33", "1010.00")) + 9901) < 1
-    assert bp.wall_clock_ppm("emulator: ticks 10000, applied 10000") is None

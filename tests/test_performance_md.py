@@ -16,7 +16,8 @@ from tests.helpers import REPO, cli_env
 
 TOOL = REPO / "tools" / "performance_md.py"
 DATA = Path(__file__).parent / "data" / "perf"
-SMALL = [DATA / "planner.json", DATA / "loop.json", DATA / "firstframe.json"]  # tiny real runs
+SMALL = [DATA / "planner.json", DATA / "loop.json", DATA / "firstframe.json",
+         DATA / "playback.json"]  # tiny real runs
 
 
 def generate(*paths: Path | str) -> subprocess.CompletedProcess:

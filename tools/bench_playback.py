@@ -35,9 +35,9 @@ Figures per case, all taken from what the processes logged or reported:
 * host late p50/p99/max: the streamer's lateness (its report); lead min: the smallest lead the
   buffered host saw (its report); CPU: the streamer process's user + system time (rusage).
 * clock ppm: the firmware's clock error the host measured from its CLOCK pages (its report's
-  ``clock`` line; +: the firmware's ticks are long), what the buffered host schedules by; beside
-  it (QEMU only) the same error from outside: the firmware's ticks over the wall time they came
-  in, as the QEMU target counts them off its trace port.
+  ``clock`` line; +: the firmware's ticks are long), what the buffered host schedules by (the
+  outside check that it followed the firmware's clock is the on-time column: every row applied
+  at its own firmware tick).
 
 Needs socat and a C compiler.  Exit 2 with one line if either is missing.
 """
@@ -203,7 +203,6 @@ def run_case(case: Case, table: Path, work: Path, wheels: int, accel_step_lsb: i
         if not summary or not log.exists():
             raise BenchError(f"the emulator gave no summary or log: {emu_err.strip()}")
         return {"case": case.name, "mode": case.mode, "stall_ms": case.stall_ms,
-                "wall_clock_ppm": wall_clock_ppm(emu_err),
                 "stall_measured_ms": stall_measured_ms, "stream_exit": streamer.returncode,
                 "stream_report": report, "cpu_s": usage.ru_utime + usage.ru_stime,
                 "emulator_summary": summary[-1], "log": log}
@@ -276,17 +275,6 @@ def analyse_log(path: Path, payload: np.ndarray, rate_hz: float) -> dict[str, An
 _LATENESS = re.compile(r"lateness\s+p50 ([\d.]+) us, p99 ([\d.]+) us, max ([\d.]+) us")
 _SKIPPED = re.compile(r"\((\d+) skipped")
 _LEAD = re.compile(r"buffered\s+lead target [\d.]+ ms .*: min ([\d.]+) ms")
-_WALL_CLOCK = re.compile(r"emulated clock ([\d.]+) ticks/s over [\d.]+ s of wall time \(nominal ([\d.]+) Hz")
-
-
-def wall_clock_ppm(emulator_stderr: str) -> float | None:
-    """The QEMU target's clock error against wall time, from its own count of ticks over the
-    seconds it read them (``+``: its ticks are long, the host's sign), or None (the x86
-    emulator, which ticks on the host's clock)."""
-    m = _WALL_CLOCK.search(emulator_stderr)
-    return None if m is None else 1e6 * (float(m.group(2)) / float(m.group(1)) - 1.0)
-
-
 _CLOCK = re.compile(r"^clock\s+firmware [\d.]+ ticks/s .*: ([+-]\d+) ppm", re.M)
 
 
@@ -323,7 +311,7 @@ def result_of(raw: dict[str, Any], payload: np.ndarray, rate_hz: float, duration
 
 HEADERS = ("case", "exit", "on time/rows", "off grid", "missing", "skipped", "holes", "underruns", "wd trips",
            "fw grid p50/p99/max us", "host late p50/p99/max us", "lead min ms", "stall ms",
-           "clock ppm host/wall", "cpu s")
+           "clock ppm", "cpu s")
 
 
 def _triple(d: dict[str, float]) -> str:
@@ -336,19 +324,12 @@ def _stall_cell(r: dict[str, Any]) -> str:
     return "ended" if r["stall_measured_ms"] is None else bc.cell(r["stall_measured_ms"])
 
 
-def _clock_cell(r: dict[str, Any]) -> str:
-    """The firmware's clock error as the host measured it (CLOCK pages) / as the firmware's own
-    ticks over wall time say (QEMU only), in ppm."""
-    host, wall = r.get("clock_ppm"), r.get("wall_clock_ppm")
-    return "/".join("-" if v is None else f"{v:+.0f}" for v in (host, wall))
-
-
 def table_text(results: list[dict[str, Any]]) -> str:
     rounds = len({r.get("round", 0) for r in results})
     rows = [(r["case"] + (f" #{r['round'] + 1}" if rounds > 1 else ""), r["stream_exit"],
              f"{r['on_time']}/{r['rows']}", r["off_grid"], r["missing"], r["skipped"],
              r["holes"], r["underruns"], r["watchdog_trips"], _triple(r["grid"]), _triple(r["host_late"]),
-             bc.cell(r["lead_min_ms"]), _stall_cell(r), _clock_cell(r), f"{r['cpu_s']:.2f}")
+             bc.cell(r["lead_min_ms"]), _stall_cell(r), bc.cell(r.get("clock_ppm")), f"{r['cpu_s']:.2f}")
             for r in results]
     return bc.format_table(HEADERS, rows)
 

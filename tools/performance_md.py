@@ -169,20 +169,18 @@ def playback_section(p: dict[str, Any], title: str = "### Playback on the firmwa
         rows.append([c["case"], c["stream_exit"], f"{c['on_time']}/{c['rows']}", c["off_grid"],
                      c["missing"], c["skipped"], c["holes"], c["underruns"], c["watchdog_trips"],
                      grid["p99_us"], grid["max_us"], late["p99_us"], late["max_us"],
-                     c["lead_min_ms"], c["stall_measured_ms"], _ppm(c.get("clock_ppm")),
-                     _ppm(c.get("wall_clock_ppm"))])
+                     c["lead_min_ms"], c["stall_measured_ms"], _ppm(c.get("clock_ppm"))])
     out += table(["case", "exit", "on time/rows", "off grid", "missing", "skipped", "holes",
                   "underruns", "wd trips", "fw grid p99 us", "fw grid max us", "host late p99 us",
-                  "host late max us", "lead min ms", "stall ms", "clock ppm (host)",
-                  "clock ppm (wall)"], rows)
+                  "host late max us", "lead min ms", "stall ms", "clock ppm"], rows)
     out += ["", "on time = row i newly applied by the emulator at its own tick k0 + i, in ARMED, "
             "exactly once; off grid = applied at another tick, twice or while ramping; missing = "
             "never applied (the three add up to the rows). fw grid = the emulator's applied ticks "
             "against its ideal grid (its own timerfd clock); host late = the streamer's lateness; "
-            "stall ms = the stop measured by waitpid; clock ppm (host) = the firmware's clock "
-            "error the streamer measured from its CLOCK pages (+: ticks longer than nominal), "
-            "(wall) = the same from outside, the QEMU target's ticks over the wall time they came "
-            "in (`+qemu`: the receiver as ARM firmware under qemu-system-arm).", ""]
+            "stall ms = the stop measured by waitpid; clock ppm = the firmware's clock error the "
+            "streamer measured from its CLOCK pages (+: ticks longer than nominal), which it "
+            "schedules by (`+qemu`: the receiver as ARM firmware under qemu-system-arm, whose "
+            "emulated clock is far from nominal and moves with the host's load).", ""]
     return out
 
 
