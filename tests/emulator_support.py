@@ -4,6 +4,7 @@ trace, however loaded the machine (no step, ramps towards their target, zero whe
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import os
 import re
@@ -212,13 +213,20 @@ def wait_streaming(proc: subprocess.Popen, timeout_s: float = START_TIMEOUT_S) -
 
 
 def stall(proc: subprocess.Popen, after_s: float, for_s: float) -> None:
-    """SIGSTOP ``proc`` ``after_s`` from now for ``for_s``, then SIGCONT."""
+    """SIGSTOP ``proc`` ``after_s`` from now for ``for_s``, then SIGCONT; nothing when it has
+    ended by then (a slow guest's stream can end before the stall it was meant to get)."""
     time.sleep(after_s)
-    os.kill(proc.pid, signal.SIGSTOP)
+    if proc.poll() is not None:
+        return
+    try:
+        os.kill(proc.pid, signal.SIGSTOP)
+    except ProcessLookupError:
+        return
     try:
         time.sleep(for_s)
     finally:
-        os.kill(proc.pid, signal.SIGCONT)
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(proc.pid, signal.SIGCONT)
 
 
 # fixtures of the emulator tests (pty and process ones), imported by those modules

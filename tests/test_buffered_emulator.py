@@ -53,7 +53,7 @@ def run_pair(reaper, tmp_path, links, source, *stream_args, stop_for_s=0.0, sigi
     playing(streamer)  # returns once the table is playing, mid-table
     if stop_for_s:
         stall(streamer, after_s=0.0, for_s=stop_for_s)
-    if sigint:
+    if sigint and streamer.poll() is None:
         os.kill(streamer.pid, signal.SIGINT)
     out, err = streamer.communicate(timeout=600)
     time.sleep(0.1)  # the emulator's ticks after the STOP frames

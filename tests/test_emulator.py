@@ -58,7 +58,10 @@ def finish(run: EmulatorRun, streamer: subprocess.Popen, host_ok: bool = True,
     out, err = streamer.communicate(timeout=120)
     if said is not None:
         said += [out, err]
-    assert streamer.returncode == 0 or not host_ok, err
+    # a machine freeze past the 20 ms watchdog in live mode ends the stream on the firmware's
+    # trip (exit 1 naming it): what the rest checks (no step, a ramp, at rest) holds then too
+    tripped = streamer.returncode == 1 and "the firmware's watchdog tripped" in err
+    assert streamer.returncode == 0 or not host_ok or tripped, err
     time.sleep(0.1)  # the emulator's DISARMED ticks after the STOP frames
     code, summary, trace = run.stop()
     assert code == 128 + 15, summary

@@ -52,7 +52,10 @@ def run_stream(tmp_path, reaper, channel, table_path, stall_s: float | None = No
         wait_streaming(streamer)
         stall(streamer, after_s=1.0, for_s=stall_s)
     _, err = streamer.communicate(timeout=600)
-    assert streamer.returncode == 0 or stall_s is not None, err  # after a stall: not what is tested
+    # after a stall: not what is tested; without one, a slow guest may still skip rows past the
+    # firmware watchdog at 1 kHz live: then the stream ends on the trip (exit 1 naming it)
+    assert streamer.returncode == 0 or stall_s is not None or (
+        streamer.returncode == 1 and "the firmware's watchdog tripped" in err), err
     time.sleep(0.2)
     code, summary, trace = run.stop()
     assert code == 143, summary

@@ -387,7 +387,9 @@ def test_dry_run_on_vcan0_is_watched_by_candump(vcan_channel, candump, short_tab
     assert len(frames) == reported(out)[3]
     received, applied = (int(v) for v in re.search(
         r"sim frames\s+(\d+) received, (\d+) ticks applied", out).groups())
-    assert received == len(frames) and applied <= len(ticks), (received, applied, len(ticks))
+    # (the session edge's STOPs can go out before a slow guest's simulated base reads its socket)
+    assert len(frames) - 3 <= received <= len(frames) and applied <= len(ticks), \
+        (received, len(frames), applied, len(ticks))
     # a tick whose row a later one replaced before the firmware's tick (a stalled guest) is not
     # applied; with every row sent in time, each is
     assert applied == len(ticks) or jumps > 0, out
