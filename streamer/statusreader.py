@@ -28,7 +28,8 @@ if TYPE_CHECKING:
     from .firmwarewatch import SessionWatch
     from .fwclock import ClockSummary
 
-POLL_S = 0.002  # the reader thread's receive timeout (how soon it sees stop())
+POLL_S = 0.010  # the reader thread's receive timeout: how soon it sees stop() (a page wakes it at once)
+WAIT_POLL_S = 0.002  # how often a wait for a page (the handshake's answer) looks again
 Stamped = tuple[Any, int]  # (page, perf_counter_ns at arrival)
 KERNEL_STAMP_MAX_AGE_S = 5.0  # a receive stamp older than this (or in the future) is not used
 
@@ -177,7 +178,7 @@ class StatusReader:
         while not done():
             if self._clock_ns() >= end_ns:
                 return False
-            time.sleep(POLL_S)
+            time.sleep(WAIT_POLL_S)
         return True
 
     def __enter__(self) -> "StatusReader":
@@ -204,7 +205,7 @@ class StatusReader:
                 return latest[0]
             if self._clock_ns() >= end_ns:
                 return latest[0] if latest is not None and latest[1] > t_ns else None
-            time.sleep(POLL_S)
+            time.sleep(WAIT_POLL_S)
 
     def summary(self, after_ns: int | None = None) -> "FirmwareSummary":
         """What the firmware reported over the session (``after_ns``: when the stream stopped, to
