@@ -389,19 +389,19 @@ def test_dry_run_on_vcan0_is_watched_by_candump(vcan_channel, candump, short_tab
         r"sim frames\s+(\d+) received, (\d+) ticks applied", out).groups())
     crc, sim_gaps, rejected = (int(v) for v in re.search(
         r"sim errors\s+CRC (\d+), seq gaps (\d+), rejected (\d+)", out).groups())
-    assert crc == 0 and received <= len(frames) and applied <= len(ticks), \
-        (crc, received, len(frames), applied)
+    assert received <= len(frames) and applied <= len(ticks), (received, len(frames), applied)
     # (the session edge's STOPs can go out before a slow guest's simulated base reads its socket)
     if received < len(frames) - 3:
         # a slow guest's simulated base fell behind its socket and the kernel dropped frames: it
-        # applied only what it got, saw the gaps the wire did not have, and the verdict says so
+        # applied only what it got, saw the gaps the wire did not have (a SYNC whose SETPOINT was
+        # dropped fails its CRC: the receiver's check at work), and the verdict says so
         assert applied < len(ticks) and sim_gaps > jumps, (received, applied, sim_gaps, jumps)
         assert "verdict        ok" not in out, out
         return
     # a tick whose row a later one replaced before the firmware's tick (a stalled guest) is not
     # applied; with every row sent in time, each is
     assert applied == len(ticks) or jumps > 0, out
-    assert (sim_gaps, rejected) == (jumps, 0) and "reason end of table" in out, out
+    assert (crc, sim_gaps, rejected) == (0, jumps, 0) and "reason end of table" in out, out
     error_mm = float(re.search(r"pose error\s+([0-9.]+) mm", out).group(1))
     if jumps == 0:  # every row went out: the base lands where the plan does
         assert error_mm < 1.0
