@@ -2,15 +2,15 @@
 stays short (at most 15 KB).
 
 The table between the markers is written by tools/architecture_md.py; the test regenerates it and
-fails when the document is stale.  Independently of the generator, the imports are read here with
-``ast`` (every ``import`` and ``from ... import`` of a module of this repository, at any depth)
-and compared with the table's column, every module of both packages must be listed once, and
-every dotted name (``session.run_session``) and path the prose quotes must exist.
+fails when the document is stale.  The generator's import reader is checked on a small package
+whose imports are known (every form: absolute, relative, a module imported by name, inside a
+function); the table's cells are checked against it with the table's own convention written
+here; every module of both packages must be listed once, and every dotted name
+(``session.run_session``) and path the prose quotes must exist.
 """
 
 from __future__ import annotations
 
-import ast
 import importlib
 import re
 import subprocess
@@ -20,42 +20,10 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parent.parent
 DOC = REPO / "streamer" / "ARCHITECTURE.md"
 TOOL = REPO / "tools" / "architecture_md.py"
-PACKAGES = ("streamer", "firmware_protocol")
 MAX_BYTES = 15 * 1024
 
 sys.path.insert(0, str(REPO / "tools"))
 import architecture_md  # noqa: E402
-
-
-def module_name(path: Path) -> str:
-    parts = list(path.relative_to(REPO).with_suffix("").parts)
-    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
-
-
-def all_modules() -> dict[str, Path]:
-    return {module_name(p): p for pkg in PACKAGES for p in sorted((REPO / pkg).rglob("*.py"))}
-
-
-def repo_imports(name: str, path: Path, modules: dict[str, Path]) -> set[str]:
-    """Modules of this repository that ``name`` imports (an imported name that is a module counts
-    as that module, e.g. ``from . import table``)."""
-    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
-    out: set[str] = set()
-    for node in ast.walk(ast.parse(path.read_text())):
-        if isinstance(node, ast.Import):
-            targets = [alias.name for alias in node.names]
-        elif isinstance(node, ast.ImportFrom):
-            if node.level:
-                base = package.split(".")[: len(package.split(".")) - node.level + 1]
-                module = ".".join(base + ([node.module] if node.module else []))
-            else:
-                module = node.module or ""
-            targets = [f"{module}.{a.name}" if f"{module}.{a.name}" in modules else module
-                       for a in node.names]
-        else:
-            continue
-        out |= {t for t in targets if t.split(".")[0] in PACKAGES and t != name}
-    return out
 
 
 def generated_part() -> str:
@@ -86,6 +54,27 @@ def expected_cell(name: str, dep: str) -> str:
     return "." + dep.split(".", 1)[1] if "." in dep else dep
 
 
+def test_the_import_reader_finds_every_form_of_import(tmp_path):
+    pkg = tmp_path / "streamer"
+    (pkg / "sub").mkdir(parents=True)
+    files = {
+        "__init__.py": "", "table.py": "", "sub/__init__.py": "", "sub/leaf.py": "",
+        "mod.py": ("import os\nimport streamer.table\nfrom . import table\nfrom .sub import leaf\n"
+                   "from firmware_protocol.codec import x\n"
+                   "def later():\n    from .sub.leaf import y\n"),
+        "sub/inner.py": "from .. import table\nfrom . import leaf as other\n",
+    }
+    for rel, text in files.items():
+        (pkg / rel).write_text(text)
+    known = {"streamer": pkg / "__init__.py", "streamer.table": pkg / "table.py",
+             "streamer.sub": pkg / "sub" / "__init__.py", "streamer.sub.leaf": pkg / "sub" / "leaf.py",
+             "streamer.mod": pkg / "mod.py", "streamer.sub.inner": pkg / "sub" / "inner.py"}
+    assert architecture_md.imports("streamer.mod", pkg / "mod.py", known) == {
+        "streamer.table", "streamer.sub.leaf", "firmware_protocol.codec"}
+    assert architecture_md.imports("streamer.sub.inner", pkg / "sub" / "inner.py", known) == {
+        "streamer.table", "streamer.sub.leaf"}
+
+
 def test_the_generated_part_is_what_the_code_says_now():
     proc = subprocess.run([sys.executable, str(TOOL), "--check"], capture_output=True, text=True,
                           timeout=120)
@@ -93,13 +82,13 @@ def test_the_generated_part_is_what_the_code_says_now():
 
 
 def test_every_streamer_module_has_one_row_and_its_imports_are_the_code_s():
-    modules = all_modules()
+    modules = architecture_md.modules()
     rows = table_rows()
     streamer = {n for n in modules if n.startswith("streamer")}
     assert set(rows) == {n.removeprefix("streamer.") for n in streamer}
     wrong = []
     for name in sorted(streamer):
-        actual = {expected_cell(name, d) for d in repo_imports(name, modules[name], modules)}
+        actual = {expected_cell(name, d) for d in architecture_md.imports(name, modules[name], modules)}
         written = rows[name.removeprefix("streamer.")]
         if actual != written:
             wrong.append(f"{name}: code imports {sorted(actual)}, document says {sorted(written)}")
@@ -107,12 +96,12 @@ def test_every_streamer_module_has_one_row_and_its_imports_are_the_code_s():
 
 
 def test_every_firmware_protocol_module_is_named_and_imports_nothing_of_streamer():
-    modules = all_modules()
+    modules = architecture_md.modules()
     listed = generated_part().split("imports nothing of `streamer`):", 1)[1]
     for name, path in modules.items():
         if name.startswith("firmware_protocol."):
             assert re.search(rf"`?{re.escape(name.split('.', 1)[1])}`?[,.]", listed), name
-            assert not any(d.startswith("streamer") for d in repo_imports(name, path, modules)), name
+            assert not any(d.startswith("streamer") for d in architecture_md.imports(name, path, modules)), name
 
 
 def test_the_names_and_paths_the_prose_quotes_exist():
