@@ -97,6 +97,15 @@ class _Driving:
 BASELINE_WAIT_S = 0.25  # before the first live row: how long the firmware's first counters are waited for
 
 
+class _Ahead(_Driving):
+    """A player whose scheduler sends ahead for the firmware's clock (buffered, segments)."""
+
+    def row0_ns(self) -> int | None:
+        """When PLAY went out (the firmware plays row 0, or evaluates tick 0, at its next tick,
+        as a live row is applied at the tick after it arrives), or None."""
+        return self.loop.play_sent_ns
+
+
 class LivePlayer(_Driving):
     """Live mode: the fixed-rate loop sends row k at its deadline, the firmware applies it.
 
@@ -149,7 +158,7 @@ class LivePlayer(_Driving):
         result.cause = StopCause.FAULT
 
 
-class BufferedPlayer(_Driving):
+class BufferedPlayer(_Ahead):
     """Buffered mode: rows go ahead into the firmware's ring, its own clock plays them."""
 
     mode = "buffered"
@@ -158,11 +167,6 @@ class BufferedPlayer(_Driving):
                  handshake: Handshake | None = None) -> None:
         self.loop, self.handshake = loop, handshake
         self._adapter, self._bitrate = adapter, bitrate
-
-    def row0_ns(self) -> int | None:
-        """When PLAY went out (the firmware plays row 0 at its next tick, as a live row is
-        applied at the tick after it arrives), or None."""
-        return self.loop.play_sent_ns
 
     def run(self) -> PlayResult:
         result, report = self.loop.run()
@@ -173,7 +177,7 @@ class BufferedPlayer(_Driving):
         return PlayResult(self.mode, result, stats, stop_row=None, buffered=report)
 
 
-class SegmentsPlayer(_Driving):
+class SegmentsPlayer(_Ahead):
     """Segments mode: each wheel's pieces go ahead into its ring, the firmware's clock
     evaluates them tick by tick; the load is the pieces' busiest window on the link."""
 
@@ -181,10 +185,6 @@ class SegmentsPlayer(_Driving):
 
     def __init__(self, loop: SegmentStreamer, handshake: Handshake | None = None) -> None:
         self.loop, self.handshake = loop, handshake
-
-    def row0_ns(self) -> int | None:
-        """When PLAY went out (the firmware evaluates tick 0 at its next tick), or None."""
-        return self.loop.play_sent_ns
 
     def run(self) -> PlayResult:
         result, report = self.loop.run()
