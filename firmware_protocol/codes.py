@@ -126,7 +126,7 @@ MEANINGS: dict[type[enum.Enum], dict[str, str]] = {
     StatusFlag: {
         "ENABLED": "state ARMED: motors are driven from received setpoints",
         "WATCHDOG": "the last ramp-out was a watchdog trip (cleared on arming)",
-        "STOPPED": "the last ramp-out was a STOP (frame or STOP-ramp tick; cleared on arming)",
+        "STOPPED": "the last ramp-out was a STOP (frame, STOP-ramp tick, or a buffered table's end; cleared on arming)",
         "FAULT": "a drive fault is active (see the error bits)",
         "LATCHED": "an EMERGENCY STOP latched the receiver (state LATCHED)",
         "BUFFERED": "the configured mode plays a ring: buffered or segments",

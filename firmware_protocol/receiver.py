@@ -65,6 +65,7 @@ class Receiver(SegmentSide, ReceiveSide, StatusPages):
         self.state = self.prev_state = _DISARMED
         self.status = StatusFlag(0)
         self.playing = self._unlatch_ok = self._row_this_tick = self.session_open = False
+        self._end_due = False  # the LAST row played: the next tick ramps out (the table's end)
         self._arm_edge = True  # boot is a session edge (a live stream that starts now may arm)
         self.session = 0
         self.errors_latched = 0
@@ -237,7 +238,8 @@ class Receiver(SegmentSide, ReceiveSide, StatusPages):
         """One tick of the segment rings: every wheel's value at the play index, as one played row."""
         t = self.play
         if self._seg_end is not None and t == self._seg_end:
-            self.playing = False  # the table's end: the watchdog runs again (the host sends STOP)
+            self.playing = False  # the table's end: ramp out at once, as a STOP would
+            self._ramp_out(StatusFlag.STOPPED)
             return
         results = [self._seg_value(w, t) for w in range(self.cfg.wheels)]
         if all(r == UNDERRUN for r in results):  # every ring ran dry
@@ -252,6 +254,10 @@ class Receiver(SegmentSide, ReceiveSide, StatusPages):
         self.play = (t + 1) & 0xFFFF
 
     def _play(self) -> None:
+        if self._end_due:  # the tick after the LAST row: the table's end, ramp out as a STOP would
+            self._end_due = False
+            if not self.playing:
+                self._ramp_out(StatusFlag.STOPPED)
         if not self.playing:
             return
         if self.mode == Mode.SEGMENTS:
@@ -262,6 +268,7 @@ class Receiver(SegmentSide, ReceiveSide, StatusPages):
             self._row(slot[1], played=True)
             if slot[1].flags & Flag.LAST:
                 self.playing = False
+                self._end_due = True
         elif self.level() > 0:
             self.c.holes += 1
             if self.state == _ARMED:

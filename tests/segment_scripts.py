@@ -60,11 +60,13 @@ Fault = Callable[[int, int, list[Event]], list[Event]]  # (piece index, tick, it
 
 
 def session(cfg: ReceiverConfig, stream: SegmentStream, lead_ticks: int = 150, fault: Fault | None = None,
-            resend: Iterable[tuple[int, int]] = (), end: bool = True, tail: int = 40) -> list[Event]:
+            resend: Iterable[tuple[int, int]] = (), end: bool = True, tail: int = 40,
+            late: int = 0) -> list[Event]:
     """A host streaming ``stream``: handshake (SEGMENTS), CLEAR(seq0), the pieces within the lead,
     PLAY, then before each firmware tick k the pieces the ring takes (``ring_free <= k``) within the
     lead; ``fault`` may change what goes out for a piece; ``resend`` = (piece, tick) sends a piece
-    (again) at that tick; END once every piece went; STOP 0 after the table, then ``tail`` ticks."""
+    (again) at that tick; END once every piece went; STOP 0 after the table (``late`` ticks later),
+    then ``tail`` ticks."""
     link = stream.link
     events = config(cfg, Mode.SEGMENTS, link) + ticks(1) + control(cfg, ControlClear(stream.seq0 & 0xFFFF), link)
     later: dict[int, list[int]] = {}
@@ -84,7 +86,7 @@ def session(cfg: ReceiverConfig, stream: SegmentStream, lead_ticks: int = 150, f
         if k == 0:
             events += control(cfg, PLAY, link)
         events += ticks(1)
-    return events + stop(cfg, StopReason.END_OF_TABLE, link) + ticks(tail)
+    return events + ticks(late) + stop(cfg, StopReason.END_OF_TABLE, link) + ticks(tail)
 
 
 def tick_lines(trace: list[str]) -> list[list[str]]:

@@ -96,13 +96,12 @@ def check_100ms_stop(tmp_path, table, links, reaper, lead_ms=LEAD_MS, emu_args=(
     first = int(np.flatnonzero(seqs == 0)[0])
     # one row per emulator tick from row 0 to the LAST row: each exactly once, in order, no hole
     assert seqs[first:first + n].tolist() == list(range(n))
-    assert set(seqs[first + n:].tolist()) <= {n - 1}  # after LAST: held until the STOP
+    assert set(seqs[first + n:].tolist()) <= {n - 1}  # after LAST: no further row
     armed = [k for k, s in enumerate(trace.state) if s == "ARMED"]
-    if counts["watchdog trips"]:
-        # only a STOP later than the watchdog once the LAST row had played (a slow machine, the
-        # VM): the table was whole, and the report says so
-        assert counts["watchdog trips"] == 1 and "STOPPING" not in trace.state[:armed[first + n - 1]]
-        assert "watchdog ramped it out after the LAST row" in out, out
+    # the LAST row's tick is the last armed one: the firmware ends the table by itself, however
+    # late the host's STOP (a slow machine, the VM) -- no watchdog trip at the end
+    assert armed[-1] == armed[first + n - 1] and counts["watchdog trips"] == 0, counts
+    assert trace.state[armed[-1] + 1] in ("STOPPING", "DISARMED")
     assert armed[first + n - 1] - armed[first] == n - 1  # consecutive ticks: on the tick grid
     exact = [k for k in armed[first:first + n] if (trace.w[k] == payload[trace.seq[k]]).all()]
     assert len(exact) >= n - 5  # the rows as planned (ramp-in from rest aside)

@@ -17,9 +17,9 @@ pytest.importorskip("tests.vcan_support")
 
 from streamer.mission import load_mission  # noqa: E402
 from streamer.tablebuild import build_table  # noqa: E402
-from tests.emulator_support import (MOVING_END, EmulatorRun, Reaper, assert_no_step,  # noqa: E402
-                                    assert_states_are_consistent, exact_ticks, start_streamer,
-                                    stall, summary_counts, wait_streaming)
+from tests.emulator_support import (ACCEL_STEP_LSB, MOVING_END, EmulatorRun, Reaper,  # noqa: E402
+                                    assert_no_step, assert_states_are_consistent, exact_ticks,
+                                    start_streamer, stall, summary_counts, wait_streaming)
 
 pytestmark = [pytest.mark.vcan,
               pytest.mark.skipif(shutil.which("cc") is None, reason="no C compiler")]
@@ -73,7 +73,11 @@ def test_the_emulator_plays_the_table_from_vcan(tmp_path, reaper, vcan_channel, 
     assert counts["crc"] == counts["missing"] == counts["bad_frame"] == 0
     last_armed = max(k for k, s in enumerate(trace.state) if s == "ARMED")
     assert trace.w[last_armed].any() and trace.state[-1] == "DISARMED" and not trace.w[-1].any()
-    assert "STOPPING" in trace.state[last_armed:]
+    # from a moving output a ramp to zero: STOPPING ticks, or DISARMED at once from an output
+    # within one accel step of zero (a slow guest's trip just after ramp-in, exit 1 naming it)
+    assert trace.state[last_armed + 1] in ("STOPPING", "DISARMED")
+    if np.abs(trace.w[last_armed]).max() > ACCEL_STEP_LSB:
+        assert trace.state[last_armed + 1] == "STOPPING", trace.w[last_armed]
 
 
 def test_a_stalled_streamer_on_vcan_trips_and_ramps(tmp_path, reaper, vcan_channel, table):

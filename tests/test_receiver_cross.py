@@ -13,10 +13,10 @@ import random
 import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
-from firmware_protocol import ControlClear, ControlConfigB, Flag, Mode, StopReason
+from firmware_protocol import ControlClear, ControlConfigB, Flag, Mode, StatusFlag, StopReason
 from firmware_protocol.receiver import ReceiverConfig
 
-from .receiver_cross_support import check, counter, drivers, states  # noqa: F401 (fixture)
+from .receiver_cross_support import check, counter, drivers, pages, states  # noqa: F401 (fixture)
 from .receiver_scripts import (HOLD, PLAY, can, can_tick, config, control, outputs, ramp_table,
                                serial_tick, stop, ticks)
 
@@ -236,6 +236,35 @@ def test_buffered_stop_with_a_full_ring_ramps_at_once(drivers, link):
     assert ticks_out[at_stop][0] == "STOPPING" and ticks_out[at_stop][1][0] < ticks_out[at_stop - 1][1][0]
     assert counter(trace, "underruns") == 2 and counter(trace, "ignored") >= 1
     assert states(trace)[-1] == "DISARMED"
+
+
+@pytest.mark.parametrize("link", ["can", "serial"])
+def test_buffered_table_end_ramps_out_without_waiting_for_the_host(drivers, link):
+    """The LAST row plays for its tick, then the output ramps to zero at once (status STOPPED) as a
+    STOP reason 0 would: a host whose STOP comes 200 ms late (ten watchdog periods) trips nothing;
+    the session's pages go on until that STOP, and nothing arms again in it."""
+    cfg = ReceiverConfig(4, accel_step_lsb=20)
+    table = [[min(20 * k, 1500), -min(15 * k, 900), 0, 7] for k in range(120)]  # ends at speed
+    events = config(cfg, Mode.BUFFERED, link) + ticks(1) + control(cfg, ControlClear(40), link)
+    events += queued(cfg, table, 40, link, last=True) + control(cfg, PLAY, link) + ticks(120 + 200)
+    events += queued(cfg, table[:3], 160, link) + ticks(3)  # rows past the end: never played
+    events += stop(cfg, StopReason.END_OF_TABLE, link) + ticks(5)
+    trace = check(drivers, cfg, events)
+    out = outputs(trace)
+    last = 120  # the CONFIG tick, then row k at tick 1 + k (PLAY takes effect in its tick)
+    assert out[last] == ("ARMED", tuple(table[-1]))  # the LAST row, exact, for its tick
+    after = [w for _, w in out[last:]]
+    assert out[last + 1][0] == "STOPPING"
+    assert all(abs(b) <= abs(a) and abs(a - b) <= 20 for x, y in zip(after, after[1:])
+               for a, b in zip(x, y))  # the ramp: only down, one accel step a tick at most
+    assert states(trace)[last + 74:last + 76] == ["STOPPING", "DISARMED"]  # 1500 LSB at 20 a tick
+    assert "ARMED" not in states(trace)[last + 1:]
+    assert counter(trace, "watchdog_trips") == 0 and counter(trace, "underruns") == 0
+    status = [int(line.split()[5]) for line in trace if line.startswith("T ")]
+    assert status[last + 1] & int(StatusFlag.STOPPED) and not status[-6] & int(StatusFlag.WATCHDOG)
+    if link == "can":  # the session's STATE pages every period until the host's STOP
+        seen = sorted({k for k, page in pages(trace) if type(page).__name__ == "StatusState"})
+        assert all(b - a <= 10 for a, b in zip(seen, seen[1:]) if a < len(out) - 6), seen
 
 
 # ---- hypothesis ---------------------------------------------------------------------------

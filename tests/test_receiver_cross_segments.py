@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
-from firmware_protocol import ConfigResult, ControlClear, Flag, Mode, StopReason
+from firmware_protocol import ConfigResult, ControlClear, Flag, Mode, StatusFlag, StopReason
 from firmware_protocol.receiver import ReceiverConfig
 
 from .receiver_cross_support import check, counter, drivers, pages, states  # noqa: F401 (fixture)
@@ -58,6 +58,21 @@ def test_a_table_streamed_as_pieces_plays_the_evaluator_at_every_tick(drivers, n
     assert max(levels) >= 100 and levels[-1] <= 2
     kinds = {type(p).__name__ for _, p in pages(trace)}
     assert {"StatusBuffer", "StatusPieces", "StatusClock"} <= kinds
+
+
+@pytest.mark.parametrize("link", ["can", "serial"])
+def test_the_end_ramps_out_at_once_and_a_late_stop_trips_nothing(drivers, link):
+    """At the END tick the output ramps to zero by itself (status STOPPED), as after a LAST row: a
+    host whose STOP comes 300 ticks late (15 watchdog periods) finds it stopped, no trip."""
+    fit, stream = encoded("table2", link, 500)
+    trace = check(drivers, CFG, session(CFG, stream, late=300))
+    assert_plays_the_pieces(trace, fit, 500)
+    assert counter(trace, "watchdog_trips") == 0 and counter(trace, "underruns") == 0
+    fields = tick_lines(trace)
+    end = max(k for k, f in enumerate(fields) if f[2] == "ARMED") + 1
+    assert int(fields[end][3]) == (500 + fit.rows - 1) & 0xFFFF  # the last tick played was the table's last
+    assert fields[end][2] in ("STOPPING", "DISARMED") and int(fields[end][5]) & int(StatusFlag.STOPPED)
+    assert end + 300 < len(fields) - 40 and states(trace)[-1] == "DISARMED"
 
 
 @pytest.mark.parametrize("link", ["can", "serial"])

@@ -60,7 +60,7 @@ extern "C" {
 /* StatusFlag: Firmware state bits reported in STATUS frames (u8). */
 #define OMNI_STATUS_ENABLED 0x01u                        /* state ARMED: motors are driven from received setpoints */
 #define OMNI_STATUS_WATCHDOG 0x02u                       /* the last ramp-out was a watchdog trip (cleared on arming) */
-#define OMNI_STATUS_STOPPED 0x04u                        /* the last ramp-out was a STOP (frame or STOP-ramp tick; cleared on arming) */
+#define OMNI_STATUS_STOPPED 0x04u                        /* the last ramp-out was a STOP (frame, STOP-ramp tick, or a buffered table's end; cleared on arming) */
 #define OMNI_STATUS_FAULT 0x08u                          /* a drive fault is active (see the error bits) */
 #define OMNI_STATUS_LATCHED 0x10u                        /* an EMERGENCY STOP latched the receiver (state LATCHED) */
 #define OMNI_STATUS_BUFFERED 0x20u                       /* the configured mode plays a ring: buffered or segments */

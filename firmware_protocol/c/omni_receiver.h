@@ -249,6 +249,7 @@ struct omni_rx {
     uint8_t state, mode, status, playing, unlatch_ok, row_this_tick, prev_state, errors_latched;
     uint8_t arm_edge;            /* a session edge: the next eligible ENABLE row may arm */
     uint8_t session_open;        /* a handshake's session streams: STATUS every period */
+    uint8_t end_due;             /* the LAST row played: the next tick ramps out (the table's end) */
     uint16_t last_seq, play, play_epoch, session;
     uint32_t silent_ticks, period_tick, periods, ticks;
     int16_t target[OMNI_MAX_WHEELS];
@@ -1113,7 +1114,8 @@ static void omni_rx_seg_play(omni_rx_t *rx)
     uint16_t t = rx->play;
     uint8_t w, dry = 0u, held = 0u;
     if (rx->seg_end_set && t == rx->seg_end) {
-        rx->playing = 0u;                 /* the table's end: the watchdog runs again (the host sends STOP) */
+        rx->playing = 0u;                 /* the table's end: ramp out at once, as a STOP would */
+        omni_rx_ramp_out(rx, OMNI_STATUS_STOPPED);
         return;
     }
     for (w = 0u; w < rx->cfg.wheels; ++w) {
@@ -1376,6 +1378,12 @@ static void omni_rx_play(omni_rx_t *rx)
 {
     omni_rx_row_t row;
     bool busy;
+    if (rx->end_due) {                 /* the tick after the LAST row: the table's end, ramp out at */
+        rx->end_due = 0u;              /* once as a STOP would (the host's STOP, late or not, finds */
+        if (!rx->playing) {            /* the ramp under way: its timing never trips the watchdog) */
+            omni_rx_ramp_out(rx, OMNI_STATUS_STOPPED);
+        }
+    }
     if (!rx->playing) {
         return;
     }
@@ -1389,6 +1397,7 @@ static void omni_rx_play(omni_rx_t *rx)
         omni_rx_row(rx, &row, true);
         if (row.flags & OMNI_FLAG_LAST) {
             rx->playing = 0u;
+            rx->end_due = 1u;
         }
     } else if (busy || omni_rx_level(rx) > 0u) {
         rx->counters.holes++;          /* hold the previous target */
