@@ -122,7 +122,8 @@ def test_the_same_table_as_rows_is_refused_before_a_byte(tmp_path, pty_links, re
     source, _ = omni4["table3"]
     rc, out, err, counts, trace = run_pair(reaper, tmp_path, pty_links, source, "segments", "--mode", mode)
     assert rc == 2 and len(err.strip().splitlines()) == 1, err
-    assert "156.2 % of a 115200" in err and "--mode segments" in err and "Traceback" not in err
+    assert "156.2 % of a 115200 baud" in err and "--mode segments" in err and "Traceback" not in err
+    assert "8N1" in err and "bit stuffing" not in err and "bit/s bus" not in err  # a UART's words
     assert re.search(r"as polynomial segments the table needs [\d.]+ % of this link", err)
     assert counts["rx bytes"] == 0 and set(trace.state) == {"DISARMED"}  # not one byte sent
 

@@ -81,10 +81,11 @@ def check_bus_load(adapter: Any, bitrate: int | None, also: str = "") -> float |
     bitrate_fix = ("raise {baud}" if serial else
                    f"run the bus and the controllers at {fits} bit/s ({{bitrate}} {fits})" if fits
                    else "no classic CAN bit rate carries this rate")
+    link = (f"{used} baud serial link ({origin}; 8N1 and COBS framing" if serial else
+            f"{used} bit/s bus ({origin}; worst-case bit stuffing")
     raise InputError(
         f"protocol {adapter.name}: {n} wheels at {rate:g} Hz need {load * 100:.1f} % of a "
-        f"{used} bit/s bus ({origin}; worst-case bit stuffing"
-        f"{', controller feedback frames included' if controller else ''})",
+        f"{link}{', controller feedback frames included' if controller else ''})",
         source=f"{{protocol}} {adapter.name}", field="bus load",
         fix=f"lower the rate to at most {int(max_rate_hz(adapter, used))} Hz "
             f"({{rate}} or [stream] rate_hz), or {bitrate_fix}{also}")
@@ -125,11 +126,13 @@ def check_buffered_load(adapter: Any, bitrate: int | None, mode: str | None, als
     per_hz = (buffered_load(adapter, bitrate, 2 * rate) or 0.0) - load  # load of one more Hz x rate
     fits = int((MAX_LOAD - (load - per_hz)) / per_hz * rate) if per_hz > 0 else 0
     live = adapter.bus_load(bitrate) or 0.0
-    link = "{baud}" if adapter.transport_kind == "serial" else "{bitrate}"
+    serial = adapter.transport_kind == "serial"
+    link = "{baud}" if serial else "{bitrate}"
+    framing = "8N1 and COBS framing" if serial else "the firmware's STATUS, worst-case bit stuffing"
     raise InputError(
         f"buffered playback of {adapter.table.n_wheels} wheels at {rate:g} Hz needs "
-        f"{load * 100:.1f} % of a {bitrate} bit/s link (a refill of {REFILL_ROWS_PER_TICK} rows "
-        f"per tick period and the firmware's STATUS, worst-case bit stuffing); live needs "
+        f"{load * 100:.1f} % of a {bitrate} {'baud' if serial else 'bit/s'} link (a refill of "
+        f"{REFILL_ROWS_PER_TICK} rows per tick period, {framing}); live needs "
         f"{live * 100:.1f} %", source="{mode} buffered", field="bus load",
         fix=f"stream live ({{mode}} live), lower the rate to at most {fits} Hz, or raise {link}{also}")
 
