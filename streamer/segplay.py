@@ -75,6 +75,8 @@ class SegmentReport:
     underrun_tick: int | None
     played: int          # the table tick the firmware played last (as the host knows it)
     queued_at_stop: int  # ticks every wheel held ahead of the play index when the STOP went
+    last_confirmed: bool = False  # a page after SEGMENT_END showed the table's end played
+    end_what = "the table's end (SEGMENT_END)"  # what the verdict names when it was not confirmed
 
     def lines(self) -> list[str]:
         absorbed = ("the lead did not cover it" if self.underruns else "absorbed by the lead")
@@ -87,7 +89,8 @@ class SegmentReport:
             f"wheel (at least {self.ring_lead_ms:.0f} ms ahead at the tightest stretch); {covered}",
             f"pieces         sent {self.sent} / {self.pieces}, resends {self.resends}, PLAY x"
             f"{self.play_sends}, SEGMENT_END x{self.end_sends}; firmware-reported holes {self.holes}, "
-            f"underruns {self.underruns}, pieces refused or broken {self.refused}, skipped {self.skipped}",
+            f"underruns {self.underruns}, pieces refused or broken {self.refused}, skipped {self.skipped}; "
+            f"the end {'confirmed' if self.last_confirmed else 'not confirmed'} played",
             f"host late      longest {self.late_max_ms:.1f} ms; {self.stalls} stalls over one "
             f"period ({self.stalled_ms:.1f} ms in all), {absorbed}",
         ]
@@ -283,7 +286,8 @@ class SegmentStreamer(AheadSender[SegmentReport]):
             refused=since("refused"), skipped=since("skipped"),
             late_max_ms=float(late.max(initial=0)) / 1e6, stalls=int(stalls.size),
             stalled_ms=float(stalls.sum()) / 1e6, underrun_tick=stats.underrun_tick, played=played,
-            queued_at_stop=max(0, int(sched.cover_min[stats.nxt]) - played - 1))
+            queued_at_stop=max(0, int(sched.cover_min[stats.nxt]) - played - 1),
+            last_confirmed=stats.end_sends > 0 and sched.end_confirmed())
 
 
 def _link_delay_ns(plan: SegmentPlan) -> int:

@@ -129,7 +129,8 @@ def _firmware_reasons(account: Account, sim: Any, reasons: list[str], suggest: A
 def firmware_account(summary: Any, rows: int, *, buffered: Any = None,
                      baseline: bool | None = None, ramp_rows: int = 0) -> Account:
     """The account of the firmware's STATUS pages (a :class:`~streamer.statusreader.FirmwareSummary`);
-    ``buffered`` the buffered report (LAST confirmed), ``baseline`` whether the counts had their
+    ``buffered`` the report of a ring the firmware played, buffered rows or segments (its end
+    confirmed played: ``last_confirmed``, named by ``end_what``), ``baseline`` whether the counts had their
     baseline before the first row, ``ramp_rows`` the live safe stop's ramp rows (applied too)."""
     if summary is None or summary.pages == 0:
         return Account("", rows, unconfirmed="no STATUS page came from the firmware")
@@ -139,7 +140,7 @@ def firmware_account(summary: Any, rows: int, *, buffered: Any = None,
     if baseline is False:
         problems.append("the firmware's counts began after the first row")
     if buffered is not None and not buffered.last_confirmed:
-        problems.append("the LAST row was not confirmed played")
+        problems.append(f"{getattr(buffered, 'end_what', 'the LAST row')} was not confirmed played")
     named = (("holes", "rows held (holes)"), ("underruns", "underruns"),
              ("watchdog_trips", "firmware watchdog trips"), ("rx_errors", "frames or rows rejected"),
              ("crc_errors", "CRC errors"),
@@ -182,7 +183,8 @@ def account_of(play: Any, reader: Any, handshake: Any, sim: Any, protocol: str) 
                                    "asked to report what it applied")
     watch = reader.watch
     ramp = 0 if play.buffered is not None else play.result.ramp.count  # live: rows applied too
-    return firmware_account(reader.summary(stopped_ns(play.result)), rows, buffered=play.buffered,
+    ahead = play.buffered if play.buffered is not None else play.segments  # a ring the firmware plays
+    return firmware_account(reader.summary(stopped_ns(play.result)), rows, buffered=ahead,
                             baseline=watch.baseline if watch is not None else None, ramp_rows=ramp)
 
 

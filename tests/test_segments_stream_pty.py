@@ -94,7 +94,7 @@ def check_segments_stream(rc, out, err, counts, trace, table) -> None:
     assert report_load(out) < 0.5  # the pre-stream worst case: the busiest 100 ms of pieces
     measured = counts["rx bytes"] * 10 / (len(trace.state) / 1000.0) / int(BAUD)
     assert 0 < measured < 0.5, measured  # what the emulator received, over its run
-    assert "verdict        ok" in out
+    assert "the end confirmed played" in out and "verdict        ok" in out
 
 
 def test_a_4_wheel_table_at_1khz_streams_as_segments_over_115200_baud(tmp_path, pty_links, reaper, omni4):

@@ -38,6 +38,9 @@ def test_ok_only_when_the_firmware_confirmed_every_row_and_nothing_went_wrong():
         assert line.startswith("verdict        degraded") and cause in line, (kw, line)
     line = word(firmware_account(summary(), ROWS, buffered=SimpleNamespace(last_confirmed=False)))
     assert line.startswith("verdict        degraded") and "LAST row was not confirmed played" in line
+    segments = SimpleNamespace(last_confirmed=False, end_what="the table's end (SEGMENT_END)")
+    line = word(firmware_account(summary(), ROWS, buffered=segments))
+    assert line.startswith("verdict        degraded") and "end (SEGMENT_END) was not confirmed" in line
     line = word(firmware_account(summary(), ROWS, baseline=False))
     assert "counts began after the first row" in line
 
