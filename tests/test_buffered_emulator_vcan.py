@@ -16,6 +16,8 @@ import firmware_protocol as fp
 
 pytest.importorskip("tests.vcan_support")
 
+from tests.emulator_support import (EmulatorRun, start_streamer, summary_counts,  # noqa: E402
+                                    wait_streaming)
 from tests.hoststream import short_table  # noqa: E402
 from tests.test_buffered_emulator import (check_100ms_stop, check_300ms_stop,  # noqa: E402,F401
                                           check_sigint, reaper)
@@ -87,3 +89,45 @@ def test_vcan_300ms_stop_past_a_100ms_lead_is_a_clean_underrun(tmp_path, table, 
 def test_vcan_sigint_with_a_full_ring_ramps_out_at_once(tmp_path, table, reaper, vcan_channel):
     check_sigint(tmp_path, table, can_links(vcan_channel), reaper, lead_ms=LEAD_MS,
                  emu_args=EMULATOR, step=STEP_LSB, **vm(vcan_channel))
+
+
+def test_a_second_host_on_the_bus_is_answered_busy_and_plays_nothing(tmp_path_factory, reaper,
+                                                                     vcan_channel):
+    """Two streamers on one CAN bus: while the first one's table plays, the second one's handshake
+    is answered BUSY -- it exits 1 naming it -- and the first completes (exit 0, verdict ok).  The
+    second's table differs from the first's: the emulator's log, every armed tick equal to the
+    first table's row of its seq, each row once and in order, shows that none of its rows (and no
+    STOP of it) reached the firmware."""
+    tmp = tmp_path_factory.mktemp("twohosts")
+    first_table = short_table(tmp, length_m=4.0, speed_mps=0.5, rate_hz=RATE_HZ)  # ~9 s
+    (tmp / "second").mkdir()
+    second_table = short_table(tmp / "second", length_m=1.0, speed_mps=0.3, rate_hz=RATE_HZ)
+    first_path, second_path = tmp / "first.npz", tmp / "second.npz"
+    first_table.save(first_path)
+    second_table.save(second_path)
+    payload, n = first_table.payload_lsb(), first_table.rows
+    emulator, link = can_links(vcan_channel)
+    run = EmulatorRun(reaper, tmp, emulator, 3, "--mode", "buffered", *EMULATOR)
+    extra = ("--mode", "buffered", "--lead-ms", LEAD_MS, "--handshake-ms", "5000")
+    first = start_streamer(reaper, first_path, link, *extra)
+    wait_streaming(first)
+    when_playing(vcan_channel)(first)  # the first table plays, mid-table
+    second = start_streamer(reaper, second_path, link, *extra)
+    out2, err2 = second.communicate(timeout=600)
+    still_playing = first.poll() is None
+    out1, err1 = first.communicate(timeout=600)
+    time.sleep(0.1)
+    code, summary, trace = run.stop()
+    print(out1, err1, out2, err2, summary, sep="\n")
+    assert second.returncode == 1 and "busy with another session" in err2, err2
+    assert still_playing, "the first table ended before the second host's handshake: no test"
+    assert len(err2.strip().splitlines()) == 1 and "Traceback" not in err2, err2
+    assert first.returncode == 0 and "verdict        ok" in out1, (out1, err1)
+    counts = summary_counts(summary)
+    assert counts["rejected_rows"] == counts["holes"] == counts["underruns"] == 0, summary
+    assert counts["watchdog trips"] == 0, summary
+    armed = [k for k, s in enumerate(trace.state) if s == "ARMED"]
+    assert trace.seq[armed].tolist() == list(range(n))  # the first table, each row once, in order
+    exact = [k for k in armed if (trace.w[k] == payload[trace.seq[k]]).all()]
+    assert len(exact) >= n - 5  # its rows as planned (ramp-in from rest aside)
+    assert second_table.rows < n and (second_table.payload_lsb() != payload[:second_table.rows]).any()

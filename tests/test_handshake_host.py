@@ -1,11 +1,15 @@
 """The host side of the handshake against the simulated base (python-can virtual bus): agreed,
 mismatch (exit 2 naming ours and the firmware's value), no answer (exit 1 naming --no-handshake),
---no-handshake (live, as protocol-1 firmware expects), live-only firmware."""
+--no-handshake (live, as protocol-1 firmware expects), live-only firmware, a second host (BUSY)."""
 
 from __future__ import annotations
 
 import dataclasses
 import struct
+import threading
+import time
+
+import can
 
 import pytest
 
@@ -186,3 +190,40 @@ def test_a_protocol_2_firmware_is_refused_naming_its_version(table_path, table, 
     assert "--no-handshake" in err[0] and "Traceback" not in err[0]
     assert firmware.controls == [6, 1, 2]  # SESSION, CONFIG_A, CONFIG_B: no CLEAR, PLAY or row after
     assert firmware.other_frames == 0
+
+
+def test_a_second_host_is_answered_busy_while_the_first_plays_and_sends_no_row(tmp_path, table_path,
+                                                                               capsys):
+    """Two hosts on one bus: the second one's handshake, while the first one's table plays, is
+    answered BUSY -- exit 1, one line naming it -- and the first one's table plays to its end,
+    every row once and in order (the fast twin of the vcan0 test with two processes)."""
+    ch = channel()
+    long_table = short_table(tmp_path, length_m=3.0, speed_mps=0.5)
+    long_path = tmp_path / "long.npz"
+    long_table.save(long_path)
+    sim = SimulatedBase(long_table, ch).start()
+    first: dict = {}
+    thread = threading.Thread(target=lambda: first.update(session=run_session(
+        long_table, long_table.stream, LinkOptions(interface="virtual", channel=ch))))
+    watch = can.Bus(interface="virtual", channel=ch)
+    try:
+        thread.start()
+        sync_id, deadline = long_table.stream.base_id + 2, time.monotonic() + 60
+        while time.monotonic() < deadline:  # a queued row 1 s into the table: the ring plays
+            msg = watch.recv(0.5)
+            if (msg is not None and msg.arbitration_id == sync_id and msg.dlc == 4
+                    and int.from_bytes(msg.data[:2], "little") >= 1000):
+                break
+        code = main(["stream", str(table_path), "--interface", "virtual",
+                     "--channel", ch, "--quiet"])
+        playing = thread.is_alive()
+        thread.join(120)
+    finally:
+        watch.shutdown()
+        report = sim.finish()
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 1 and len(err) == 1 and "busy with another session" in err[0], err
+    assert playing, "the first table ended before the second handshake: no test"
+    session = first["session"]
+    assert session.result.error is None and session.verdict.word == "ok", session.verdict.line()
+    assert report.rows_in_order and report.ticks_applied == long_table.rows
