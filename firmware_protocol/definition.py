@@ -32,6 +32,7 @@ REFILL_ROWS_PER_TICK = 2  # the host queues at most this many rows per tick peri
 REFILL_BURST_ROWS = 2 * REFILL_ROWS_PER_TICK  # most rows one late host wake-up sends back to back
 START_ROWS = 8  # a live stream arms only on a row with seq < START_ROWS: its first rows
 SEQ_WINDOW = 1024  # a live row is ahead of the last applied one if 1 <= seq - last <= SEQ_WINDOW (mod 65536)
+END_WAIT_MS = 2000  # after a buffered table's end, another session's CONFIG is BUSY this long (or until the STOP)
 INT16_MIN, INT16_MAX = -32768, 32767  # the range of a wheel setpoint (int16 LSB)
 # Segments mode (firmware built with -DOMNI_RX_SEGMENTS=N: a ring of N pieces per wheel)
 SEGMENT_RING_PIECES = 16  # the largest ring (and the recommended one): half the 5-bit piece number

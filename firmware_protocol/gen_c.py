@@ -13,7 +13,7 @@ from importlib import resources
 from .definition import (CAN_MESSAGES, CRC8, CRC16, DEFAULT_BASE_ID, DEFAULT_SCALE_RADPS_PER_LSB,
                          DEFAULT_SERIAL_BAUD, MAX_WHEELS, PROTOCOL_VERSION, RESERVED_ID_SPAN,
                          SERIAL_CRC_SIZE, SERIAL_MAX_DECODED, SERIAL_MAX_ENCODED, SERIAL_MAX_FRAME,
-                         SERIAL_MESSAGES, START_ROWS, SEQ_WINDOW, SEGMENT_FRAGMENT_BYTES, SEGMENT_MAX_COEFFS,
+                         SERIAL_MESSAGES, START_ROWS, SEQ_WINDOW, END_WAIT_MS, SEGMENT_FRAGMENT_BYTES, SEGMENT_MAX_COEFFS,
                          SEGMENT_RING_PIECES,
                          MEANINGS, WATCHDOG_MS, WHEELS_PER_CAN_FRAME, BUFFER_ROWS, STATUS_PERIOD_MS,
                          COUNTERS_EVERY, CanMessage, ConfigResult, ControlOp, ErrorFlag, Field, Flag,
@@ -136,6 +136,7 @@ def _constants() -> list[str]:
             _define("OMNI_COUNTERS_EVERY", f"{COUNTERS_EVERY}u", "a COUNTERS page every Nth STATUS period"),
             _define("OMNI_START_ROWS", f"{START_ROWS}u", "a live stream arms only on a row with seq below"),
             _define("OMNI_SEQ_WINDOW", f"{SEQ_WINDOW}u", "a live row is ahead if 1 <= seq - last <= this"),
+            _define("OMNI_END_WAIT_MS", f"{END_WAIT_MS}u", "after a table's end: BUSY to another session this long"),
             _define("OMNI_CRC8_POLY", f"0x{CRC8.poly:02X}u"), _define("OMNI_CRC8_INIT", f"0x{CRC8.init:02X}u"),
             _define("OMNI_CRC16_POLY", f"0x{CRC16.poly:04X}u"),
             _define("OMNI_CRC16_INIT", f"0x{CRC16.init:04X}u"), ""]

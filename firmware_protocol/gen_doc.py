@@ -19,7 +19,7 @@ from .definition import (INT16_MAX, INT16_MIN, CAN_MESSAGES, CRC8, CRC16, CRC_CH
                          MAX_WHEELS, MEANINGS,
                          PROTOCOL_VERSION, SERIAL_CRC_SIZE, SERIAL_MAX_DECODED, SERIAL_MAX_ENCODED,
                          SERIAL_MESSAGES, WATCHDOG_MS, CanMessage, Field, Flag, SerialMessage, Variant)
-from .definition import (BUFFER_ROWS, COUNTERS_EVERY, REFILL_BURST_ROWS, REFILL_ROWS_PER_TICK, SEQ_WINDOW,
+from .definition import (BUFFER_ROWS, COUNTERS_EVERY, END_WAIT_MS, REFILL_BURST_ROWS, REFILL_ROWS_PER_TICK, SEQ_WINDOW,
                          SEGMENT_RING_PIECES, SERIAL_MAX_FRAME, START_ROWS, STATUS_PERIOD_MS)
 from .gen_c import CODE_ENUMS, ENUM_PREFIXES
 from .receiver_types import ms_ticks
@@ -242,7 +242,9 @@ def _constants() -> str:
              ("OMNI_SERIAL_MAX_ENCODED", SERIAL_MAX_ENCODED, "longest COBS frame, 0x00 not counted"),
              ("OMNI_SERIAL_MAX_FRAME", SERIAL_MAX_FRAME, "longest frame on the wire: 0x00, COBS bytes, 0x00"),
              ("OMNI_START_ROWS", START_ROWS, "a live stream arms only on a row with seq below this"),
-             ("OMNI_SEQ_WINDOW", SEQ_WINDOW, "a live row plays only if 1 <= seq - last applied <= this")]
+             ("OMNI_SEQ_WINDOW", SEQ_WINDOW, "a live row plays only if 1 <= seq - last applied <= this"),
+             ("OMNI_END_WAIT_MS", END_WAIT_MS, "after a ring's table ended: another session's CONFIG is BUSY "
+              "this long, or until the session's STOP")]
     return "\n".join(f"| {n} | {v} | {m} |" for n, v, m in items)
 
 

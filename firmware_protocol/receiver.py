@@ -18,6 +18,7 @@ from __future__ import annotations
 import struct
 
 from .definition import (BUFFER_ROWS, MAX_WHEELS, SEQ_WINDOW, START_ROWS, STATUS_PERIOD_MS, WATCHDOG_MS,
+                         END_WAIT_MS,
                          ConfigResult, Flag, Mode, ReceiverState, StatusFlag, StopReason, frames_per_tick)
 from .errors import EncodeError
 from .messages import ControlConfigA
@@ -54,6 +55,7 @@ class Receiver(SegmentSide, ReceiveSide, StatusPages):
             raise EncodeError(f"buffer_rows = {buffer_rows}; expected a power of two, 2..32768")
         self.cfg, self.rows = config, buffer_rows
         self.watchdog_ticks = ms_ticks(WATCHDOG_MS, config.rate_mhz)
+        self.end_wait_ticks = ms_ticks(END_WAIT_MS, config.rate_mhz)
         self.status_ticks = ms_ticks(STATUS_PERIOD_MS, config.rate_mhz)
         self.banks = frames_per_tick(config.wheels)
         self.c = Counters()
@@ -66,6 +68,7 @@ class Receiver(SegmentSide, ReceiveSide, StatusPages):
         self.status = StatusFlag(0)
         self.playing = self._unlatch_ok = self._row_this_tick = self.session_open = False
         self._end_due = False  # the LAST row played: the next tick ramps out (the table's end)
+        self.end_wait = 0  # ticks left after a table's end: another session's CONFIG is BUSY
         self._arm_edge = True  # boot is a session edge (a live stream that starts now may arm)
         self.session = 0
         self.errors_latched = 0
@@ -160,7 +163,7 @@ class Receiver(SegmentSide, ReceiveSide, StatusPages):
             result |= ConfigResult.MODE
         if self.state == _LATCHED and not self._unlatch_ok:
             result |= ConfigResult.LATCHED
-        elif (self.state not in (_DISARMED, _LATCHED) or self.playing
+        elif (self.state not in (_DISARMED, _LATCHED) or self.playing or self.end_wait
               or (self.state == _LATCHED and any(self.out[:self.cfg.wheels]))):
             result |= ConfigResult.BUSY
         if not result:
@@ -175,6 +178,7 @@ class Receiver(SegmentSide, ReceiveSide, StatusPages):
         self.c.stops += 1
         self.stop_reason = reason
         self.playing, self.play_epoch, self.session_open = False, epoch, False
+        self.end_wait = 0  # the host closed its session: another may begin
         self._seg_reset(self.play)
         if reason > StopReason.FAULT:
             self.c.emergencies += 1
@@ -240,6 +244,7 @@ class Receiver(SegmentSide, ReceiveSide, StatusPages):
         if self._seg_end is not None and t == self._seg_end:
             self.playing = False  # the table's end: ramp out at once, as a STOP would
             self._ramp_out(StatusFlag.STOPPED)
+            self.end_wait = self.end_wait_ticks  # the session's host has this long to close it
             return
         results = [self._seg_value(w, t) for w in range(self.cfg.wheels)]
         if all(r == UNDERRUN for r in results):  # every ring ran dry
@@ -258,6 +263,7 @@ class Receiver(SegmentSide, ReceiveSide, StatusPages):
             self._end_due = False
             if not self.playing:
                 self._ramp_out(StatusFlag.STOPPED)
+                self.end_wait = self.end_wait_ticks  # the session's host has this long to close it
         if not self.playing:
             return
         if self.mode == Mode.SEGMENTS:
@@ -285,6 +291,8 @@ class Receiver(SegmentSide, ReceiveSide, StatusPages):
         """One control tick (the C's ``omni_rx_tick``)."""
         self.ticks = (self.ticks + 1) & 0xFFFFFFFF
         self._row_this_tick = False
+        if self.end_wait:
+            self.end_wait -= 1
         events, self._events = self._events, []
         for event in events:
             self._event(event)

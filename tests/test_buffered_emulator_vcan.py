@@ -99,7 +99,10 @@ def test_a_second_host_on_the_bus_is_answered_busy_and_plays_nothing(tmp_path_fa
     first table's row of its seq, each row once and in order, shows that none of its rows (and no
     STOP of it) reached the firmware."""
     tmp = tmp_path_factory.mktemp("twohosts")
-    first_table = short_table(tmp, length_m=4.0, speed_mps=0.5, rate_hz=RATE_HZ)  # ~9 s
+    # ~30 s: long enough that the second streamer, which a loaded one-vCPU guest takes up to ~15 s
+    # to start, handshakes while the first table plays (past its end and the first host's STOP
+    # the bus is free again: then the second is rightly accepted, and this test has nothing to say)
+    first_table = short_table(tmp, length_m=15.0, speed_mps=0.5, rate_hz=RATE_HZ)
     (tmp / "second").mkdir()
     second_table = short_table(tmp / "second", length_m=1.0, speed_mps=0.3, rate_hz=RATE_HZ)
     first_path, second_path = tmp / "first.npz", tmp / "second.npz"

@@ -14,6 +14,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
 from firmware_protocol import ControlClear, ControlConfigB, Flag, Mode, StatusFlag, StopReason
+from firmware_protocol.definition import END_WAIT_MS
 from firmware_protocol.receiver import ReceiverConfig
 
 from .receiver_cross_support import check, counter, drivers, pages, states  # noqa: F401 (fixture)
@@ -265,6 +266,33 @@ def test_buffered_table_end_ramps_out_without_waiting_for_the_host(drivers, link
     if link == "can":  # the session's STATE pages every period until the host's STOP
         seen = sorted({k for k, page in pages(trace) if type(page).__name__ == "StatusState"})
         assert all(b - a <= 10 for a, b in zip(seen, seen[1:]) if a < len(out) - 6), seen
+
+
+@pytest.mark.parametrize("link", ["can", "serial"])
+def test_after_a_tables_end_another_session_is_busy_until_the_stop_or_the_end_wait(drivers, link):
+    """After a buffered table's end, another session's CONFIG is answered BUSY for OMNI_END_WAIT_MS
+    (the first host confirms its end undisturbed) or until that session's STOP; then it is taken."""
+    cfg = ReceiverConfig(3, accel_step_lsb=20)
+    wait = cfg.rate_mhz * END_WAIT_MS // 1_000_000  # ticks
+    table = [[min(20 * k, 300)] * 3 for k in range(50)]
+
+    def played(late: list) -> list:
+        events = config(cfg, Mode.BUFFERED, link) + ticks(1) + control(cfg, ControlClear(0), link)
+        return events + queued(cfg, table, 0, link, last=True) + control(cfg, PLAY, link) + ticks(60) + late
+
+    other = config(cfg, Mode.BUFFERED, link, token=9, session=0x1234)
+    sessions = lambda trace: [int(line.split("|")[0].split()[9]) for line in trace if line.startswith("T ")]
+    # within the wait (ramping out at first, then DISARMED): BUSY, the first session keeps the
+    # firmware; past it: taken
+    trace = check(drivers, cfg, played(other + ticks(2) + ticks(wait - 70) + other + ticks(2)
+                                       + ticks(60) + other + ticks(2)))
+    assert counter(trace, "config_errors", 62) == 1 and sessions(trace)[62] == 0x5E55
+    assert counter(trace, "config_errors", wait - 6) == 2 and sessions(trace)[wait - 6] == 0x5E55
+    assert counter(trace, "config_errors") == 2 and sessions(trace)[-1] == 0x1234
+    # the first host's STOP closes it at once
+    trace = check(drivers, cfg, played(ticks(30) + stop(cfg, StopReason.END_OF_TABLE, link) + ticks(2)
+                                       + other + ticks(2)))
+    assert counter(trace, "config_errors") == 0 and sessions(trace)[-1] == 0x1234
 
 
 # ---- hypothesis ---------------------------------------------------------------------------

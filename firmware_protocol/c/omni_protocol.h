@@ -38,6 +38,7 @@ extern "C" {
 #define OMNI_COUNTERS_EVERY 10u                          /* a COUNTERS page every Nth STATUS period */
 #define OMNI_START_ROWS 8u                               /* a live stream arms only on a row with seq below */
 #define OMNI_SEQ_WINDOW 1024u                            /* a live row is ahead if 1 <= seq - last <= this */
+#define OMNI_END_WAIT_MS 2000u                           /* after a table's end: BUSY to another session this long */
 #define OMNI_CRC8_POLY 0x07u
 #define OMNI_CRC8_INIT 0x00u
 #define OMNI_CRC16_POLY 0x1021u

@@ -223,6 +223,7 @@ struct omni_rx {
     omni_rx_config_t cfg;
     uint32_t watchdog_ticks;     /* OMNI_WATCHDOG_MS at the configured rate, >= 1 */
     uint32_t status_ticks;       /* OMNI_STATUS_PERIOD_MS at the configured rate, >= 1 */
+    uint32_t end_wait_ticks;     /* OMNI_END_WAIT_MS at the configured rate, >= 1 */
     uint8_t banks;               /* setpoint frames per CAN tick */
     /* receive ISR only */
     uint8_t latched[2][8];
@@ -250,6 +251,7 @@ struct omni_rx {
     uint8_t arm_edge;            /* a session edge: the next eligible ENABLE row may arm */
     uint8_t session_open;        /* a handshake's session streams: STATUS every period */
     uint8_t end_due;             /* the LAST row played: the next tick ramps out (the table's end) */
+    uint32_t end_wait;           /* ticks left after a table's end: another session's CONFIG is BUSY */
     uint16_t last_seq, play, play_epoch, session;
     uint32_t silent_ticks, period_tick, periods, ticks;
     int16_t target[OMNI_MAX_WHEELS];
@@ -1116,6 +1118,7 @@ static void omni_rx_seg_play(omni_rx_t *rx)
     if (rx->seg_end_set && t == rx->seg_end) {
         rx->playing = 0u;                 /* the table's end: ramp out at once, as a STOP would */
         omni_rx_ramp_out(rx, OMNI_STATUS_STOPPED);
+        rx->end_wait = rx->end_wait_ticks;  /* the session's host has this long to close it */
         return;
     }
     for (w = 0u; w < rx->cfg.wheels; ++w) {
@@ -1211,7 +1214,7 @@ static void omni_rx_config_event(omni_rx_t *rx, const omni_rx_event_t *ev)
     if (rx->state == OMNI_STATE_LATCHED && !rx->unlatch_ok) {
         result |= OMNI_CONFIG_LATCHED;
     } else if ((rx->state != OMNI_STATE_DISARMED && rx->state != OMNI_STATE_LATCHED) || rx->playing
-               || (rx->state == OMNI_STATE_LATCHED && !omni_rx_out_at_zero(rx))) {
+               || rx->end_wait != 0u || (rx->state == OMNI_STATE_LATCHED && !omni_rx_out_at_zero(rx))) {
         result |= OMNI_CONFIG_BUSY;
     }
     if (result == 0u) {
@@ -1235,6 +1238,7 @@ static void omni_rx_stop_event(omni_rx_t *rx, uint8_t reason, uint16_t epoch)
     rx->playing = 0u;
     rx->play_epoch = epoch;
     rx->session_open = 0u;
+    rx->end_wait = 0u;               /* the host closed its session: another may begin */
 #if OMNI_RX_SEGMENTS
     omni_rx_seg_reset(rx, rx->play);
 #endif
@@ -1382,6 +1386,7 @@ static void omni_rx_play(omni_rx_t *rx)
         rx->end_due = 0u;              /* once as a STOP would (the host's STOP, late or not, finds */
         if (!rx->playing) {            /* the ramp under way: its timing never trips the watchdog) */
             omni_rx_ramp_out(rx, OMNI_STATUS_STOPPED);
+            rx->end_wait = rx->end_wait_ticks;  /* the session's host has this long to close it */
         }
     }
     if (!rx->playing) {
@@ -1502,6 +1507,7 @@ void omni_rx_init(omni_rx_t *rx, const omni_rx_config_t *cfg)
     }
     rx->watchdog_ticks = omni_rx_ms_ticks(OMNI_WATCHDOG_MS, rx->cfg.rate_mhz);
     rx->status_ticks = omni_rx_ms_ticks(OMNI_STATUS_PERIOD_MS, rx->cfg.rate_mhz);
+    rx->end_wait_ticks = omni_rx_ms_ticks(OMNI_END_WAIT_MS, rx->cfg.rate_mhz);
     rx->banks = (uint8_t)((rx->cfg.wheels + OMNI_WHEELS_PER_CAN_FRAME - 1u) / OMNI_WHEELS_PER_CAN_FRAME);
     rx->mode = (rx->cfg.modes & OMNI_MODE_LIVE) ? (uint8_t)OMNI_MODE_LIVE
                : (rx->cfg.modes & OMNI_MODE_BUFFERED) ? (uint8_t)OMNI_MODE_BUFFERED : (uint8_t)OMNI_MODE_SEGMENTS;
@@ -1532,6 +1538,9 @@ void omni_rx_tick(omni_rx_t *rx)
     const int16_t *target;
     rx->ticks++;
     rx->row_this_tick = 0u;
+    if (rx->end_wait != 0u) {
+        rx->end_wait--;
+    }
     while (rx->ev_tail != rx->ev_head) {
         omni_rx_event_t ev;
         uint32_t tail = rx->ev_tail;
