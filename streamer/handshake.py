@@ -90,6 +90,7 @@ def _ask(transport: Transport, reader: StatusReader, base_id: int, ops: tuple[An
     """Send one CONFIG (SESSION, CONFIG_A, CONFIG_B); the echo and the STATE page right after it
     (None from a firmware that sends none in time), or None when no echo arrives within ``timeout_s``."""
     tick = tuple(control_frame(transport.kind, base_id, op) for op in ops)
+    reader.drain()  # what queued since the link opened: the echo must not come in behind it
     transport.send_tick(tick)
     sent.append((tick, time.perf_counter_ns()))
     end = time.monotonic() + timeout_s

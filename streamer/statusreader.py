@@ -80,6 +80,20 @@ class StatusReader:
         self.watch: SessionWatch | None = None  # the session's watch (set after the handshake)
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+        if not self._serial:  # the firmware's STATUS and FEEDBACK only: the bus's other traffic
+            # (another host's rows, other nodes) never queues up in front of them
+            transport.receive_only([fp.can_id(name, base_id)
+                                    for name in ("STATUS", "FEEDBACK_0_3", "FEEDBACK_4_7")])
+
+    def drain(self, limit: int = 100_000) -> int:
+        """Discard what waits on the link unread (before a request whose answer must not queue
+        behind a backlog: a full receive queue drops what comes next); the frames or chunks
+        discarded."""
+        count = 0
+        while count < limit and self._transport.receive(0.0) is not None:
+            count += 1
+        self._decoder = fp.SerialStreamDecoder()  # a frame cut by the drain is no frame
+        return count
 
     # ------------------------------------------------------------------ decoding
 

@@ -137,7 +137,10 @@ def test_a_larger_wheel_drifts_the_odometry_as_an_independent_integration_says(t
     report, log_path = stream_emulated(tmp_path, reaper, pty_links, "--wheel-scale", "0=1.02")
     figures = wheel_figures(report)
     assert abs(figures[0][1] - 1.02) < 0.002 and abs(figures[1][1] - 1.0) < 0.002, figures
-    assert all(lag_ms < 3.0 for lag_ms, _ in figures.values()), figures  # no motor lag here
+    # no motor lag here: what is read is the FEEDBACK's own way to the host (its 100 Hz sampling,
+    # the pty, the reader's stamp: 0.6-1.5 ms, more while this shared machine is loaded), far
+    # below the 30 ms the lag test reads
+    assert all(lag_ms < 6.0 for lag_ms, _ in figures.values()), figures
     match = ODOMETRY_LINE.search(report)
     assert match, report
     x, y, theta_deg, plan_x, plan_y, plan_theta_deg = map(float, match.groups())

@@ -105,6 +105,10 @@ class Transport(abc.ABC):
         """Wait up to ``timeout_s`` for what the device received (backends that can listen)."""
         raise TransportError(f"{self.description}: this link cannot receive")
 
+    def receive_only(self, can_ids: Sequence[int]) -> None:
+        """From now on deliver only the standard-id frames of ``can_ids`` (a CAN bus: the
+        kernel's filter where it has one; other links carry one device's bytes: nothing to do)."""
+
     def receive(self, timeout_s: float) -> Any:
         """What arrived from the device within ``timeout_s`` (a ``can.Message``, or ``bytes`` on
         serial), or None.  Safe to call from one reader thread while another thread sends.

@@ -128,6 +128,12 @@ class CanTransport(Transport):
             else:
                 bus.send(message_from_record(frame), timeout_s)
 
+    def receive_only(self, can_ids: Sequence[int]) -> None:
+        """python-can filters (SocketCAN: in the kernel, so a busy bus's other traffic never
+        fills this socket's receive queue; other interfaces: in python-can)."""
+        self._bus.set_filters([{"can_id": int(i), "can_mask": 0x7FF, "extended": False}
+                               for i in can_ids])
+
     def _receive(self, timeout_s: float) -> Any:
         return self._bus.recv(timeout_s)
 
