@@ -28,6 +28,7 @@ if TYPE_CHECKING:
     from .firmwarewatch import SessionWatch
     from .fwclock import ClockSummary
 
+DRAIN_S = 0.05  # the longest a drain before a request reads
 POLL_S = 0.010  # the reader thread's receive timeout: how soon it sees stop() (a page wakes it at once)
 WAIT_POLL_S = 0.002  # how often a wait for a page (the handshake's answer) looks again
 Stamped = tuple[Any, int]  # (page, perf_counter_ns at arrival)
@@ -85,13 +86,21 @@ class StatusReader:
             transport.receive_only([fp.can_id(name, base_id)
                                     for name in ("STATUS", "FEEDBACK_0_3", "FEEDBACK_4_7")])
 
-    def drain(self, limit: int = 100_000) -> int:
-        """Discard what waits on the link unread (before a request whose answer must not queue
-        behind a backlog: a full receive queue drops what comes next); the frames or chunks
-        discarded."""
-        count = 0
-        while count < limit and self._transport.receive(0.0) is not None:
+    def drain(self, limit_s: float = DRAIN_S) -> int:
+        """Discard what waited on the link unread when this was called (before a request whose
+        answer must not queue behind a backlog: a full receive queue drops what comes next);
+        the frames or chunks discarded.  It stops at the first frame the kernel received after
+        the call (caught up), when nothing is left, or after ``limit_s`` (a bus busier than
+        this host can read: what waits then is cut short, never waited out)."""
+        wall_s, end_s, count = time.time(), time.monotonic() + limit_s, 0
+        while time.monotonic() < end_s:
+            item = self._transport.receive(0.0)
+            if item is None:
+                break
             count += 1
+            stamp = getattr(item, "timestamp", None)
+            if isinstance(stamp, float) and stamp >= wall_s:
+                break
         self._decoder = fp.SerialStreamDecoder()  # a frame cut by the drain is no frame
         return count
 
