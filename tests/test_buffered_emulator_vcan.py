@@ -92,17 +92,18 @@ def test_vcan_sigint_with_a_full_ring_ramps_out_at_once(tmp_path, table, reaper,
 
 
 def test_a_second_host_on_the_bus_is_answered_busy_and_plays_nothing(tmp_path_factory, reaper,
-                                                                     vcan_channel):
-    """Two streamers on one CAN bus: while the first one's table plays, the second one's handshake
-    is answered BUSY -- it exits 1 naming it -- and the first completes (exit 0, verdict ok).  The
-    second's table differs from the first's: the emulator's log, every armed tick equal to the
-    first table's row of its seq, each row once and in order, shows that none of its rows (and no
-    STOP of it) reached the firmware."""
+                                                                     vcan_channel, capsys):
+    """Two hosts on one CAN bus: while the first streamer's table plays, a second host's
+    handshake is answered BUSY -- it exits 1 naming it -- and the first completes (exit 0, verdict
+    ok).  The second host is this test's own process (``omnistream stream`` through its entry
+    point: a one-vCPU guest takes a minute to start another Python beside a streamer, and the
+    first table would be over by then).  Its table differs from the first's: the emulator's log,
+    every armed tick equal to the first table's row of its seq, each row once and in order, shows
+    that none of its rows (and no STOP of it) reached the firmware."""
+    from streamer.cli import main
+
     tmp = tmp_path_factory.mktemp("twohosts")
-    # ~30 s: long enough that the second streamer, which a loaded one-vCPU guest takes up to ~15 s
-    # to start, handshakes while the first table plays (past its end and the first host's STOP
-    # the bus is free again: then the second is rightly accepted, and this test has nothing to say)
-    first_table = short_table(tmp, length_m=15.0, speed_mps=0.5, rate_hz=RATE_HZ)
+    first_table = short_table(tmp, length_m=6.0, speed_mps=0.5, rate_hz=RATE_HZ)  # ~22 s
     (tmp / "second").mkdir()
     second_table = short_table(tmp / "second", length_m=1.0, speed_mps=0.3, rate_hz=RATE_HZ)
     first_path, second_path = tmp / "first.npz", tmp / "second.npz"
@@ -115,20 +116,21 @@ def test_a_second_host_on_the_bus_is_answered_busy_and_plays_nothing(tmp_path_fa
     first = start_streamer(reaper, first_path, link, *extra)
     wait_streaming(first)
     when_playing(vcan_channel)(first)  # the first table plays, mid-table
-    second = start_streamer(reaper, second_path, link, *extra)
-    out2, err2 = second.communicate(timeout=600)
+    capsys.readouterr()
+    code2 = main(["stream", str(second_path), *link, "--quiet", *extra])
+    err2 = capsys.readouterr().err
     still_playing = first.poll() is None
     out1, err1 = first.communicate(timeout=600)
     time.sleep(0.1)
     code, summary, trace = run.stop()
-    print(out1, err1, out2, err2, summary, sep="\n")
-    assert second.returncode == 1 and "busy with another session" in err2, err2
+    print(out1, err1, err2, summary, sep="\n")
+    assert code2 == 1 and "busy with another session" in err2, err2
     assert still_playing, "the first table ended before the second host's handshake: no test"
     assert len(err2.strip().splitlines()) == 1 and "Traceback" not in err2, err2
     assert first.returncode == 0 and "verdict        ok" in out1, (out1, err1)
     counts = summary_counts(summary)
     assert counts["rejected_rows"] == counts["holes"] == counts["underruns"] == 0, summary
-    assert counts["watchdog trips"] == 0, summary
+    assert counts["watchdog trips"] == 0 and counts["config_errors"] == 1, summary  # the BUSY
     armed = [k for k, s in enumerate(trace.state) if s == "ARMED"]
     assert trace.seq[armed].tolist() == list(range(n))  # the first table, each row once, in order
     exact = [k for k in armed if (trace.w[k] == payload[trace.seq[k]]).all()]
