@@ -62,7 +62,9 @@ END_WAIT_S = 0.25           # room in the records for the wait after the LAST ro
 BURST_ROWS = REFILL_BURST_ROWS  # most rows one wake-up sends (a late one catches up; PROTOCOL.md 5.7)
 CONFIRM_MS = 50             # the firmware's ticks past PLAY (or LAST) by which a page must show it,
                             # at least (the silence window, when longer)
-LAST_WAIT_S = 1.0           # and, whatever the pages say, the host's own bound past the LAST row
+LAST_WAIT_S = 1.0           # and pages that arrived this long past the LAST row's time without it
+LAST_BACKSTOP_S = 10.0      # the host's own bound past that, whatever was read (a reader that
+                            # never catches up; the silence watch ends a firmware that went quiet)
 
 
 @dataclass
@@ -238,7 +240,12 @@ class BufferedStreamer(AheadSender[BufferedReport]):
         firmware_past = (point is not None and head.origin is not None and point[3] > (head.t_play or 0)
                          and point[0] >= head.origin + n - 1 + self._confirm_ticks
                          and wrap16(point[1], n) < n)
-        if firmware_past or now > head.host_ns_of(n - 1) + LAST_WAIT_S * 1e9:
+        # pages that arrived past the deadline and still show no LAST row: evidence, however late
+        # this host reads them (a starved reader thread is behind, not a firmware that stopped)
+        deadline = head.host_ns_of(n - 1) + LAST_WAIT_S * 1e9
+        last_page = self._watch.last_page_ns
+        read_past = last_page is not None and last_page > deadline
+        if firmware_past or read_past or now > deadline + LAST_BACKSTOP_S * 1e9:
             reached = head.reported(max(self._stats.play, 0))
             raise FirmwareError(
                 f"the firmware did not confirm the LAST row played: its play index stands at "
