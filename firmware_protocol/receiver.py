@@ -92,6 +92,13 @@ class Receiver(SegmentSide, ReceiveSide, StatusPages):
             self.state, self.playing = _STOPPING, False
             self.status |= why
 
+    def _table_end(self) -> None:
+        """The tick after the LAST row, or SEGMENT_END's tick: ramp out at once, as a STOP reason 0
+        would (a late STOP never trips the watchdog); another session is BUSY for END_WAIT_MS."""
+        self.playing = False
+        self._ramp_out(StatusFlag.STOPPED)
+        self.end_wait = self.end_wait_ticks
+
     def _end_session(self) -> None:
         """A watchdog trip, an underrun, an EMERGENCY: nothing arms until a new session."""
         self._arm_edge = self.session_open = False
@@ -242,9 +249,7 @@ class Receiver(SegmentSide, ReceiveSide, StatusPages):
         """One tick of the segment rings: every wheel's value at the play index, as one played row."""
         t = self.play
         if self._seg_end is not None and t == self._seg_end:
-            self.playing = False  # the table's end: ramp out at once, as a STOP would
-            self._ramp_out(StatusFlag.STOPPED)
-            self.end_wait = self.end_wait_ticks  # the session's host has this long to close it
+            self._table_end()
             return
         results = [self._seg_value(w, t) for w in range(self.cfg.wheels)]
         if all(r == UNDERRUN for r in results):  # every ring ran dry
@@ -259,11 +264,10 @@ class Receiver(SegmentSide, ReceiveSide, StatusPages):
         self.play = (t + 1) & 0xFFFF
 
     def _play(self) -> None:
-        if self._end_due:  # the tick after the LAST row: the table's end, ramp out as a STOP would
+        if self._end_due:  # the tick after the LAST row
             self._end_due = False
             if not self.playing:
-                self._ramp_out(StatusFlag.STOPPED)
-                self.end_wait = self.end_wait_ticks  # the session's host has this long to close it
+                self._table_end()
         if not self.playing:
             return
         if self.mode == Mode.SEGMENTS:

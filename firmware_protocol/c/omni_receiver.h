@@ -917,6 +917,16 @@ static void omni_rx_end_session(omni_rx_t *rx)
     rx->session_open = 0u;
 }
 
+/* The table's end (the tick after the LAST row, or SEGMENT_END's tick): ramp out at once, as a
+ * STOP reason 0 would, so the host's STOP, late or not, never trips the watchdog; for
+ * OMNI_END_WAIT_MS (or until that STOP) another session's CONFIG is answered BUSY. */
+static void omni_rx_table_end(omni_rx_t *rx)
+{
+    rx->playing = 0u;
+    omni_rx_ramp_out(rx, OMNI_STATUS_STOPPED);
+    rx->end_wait = rx->end_wait_ticks;
+}
+
 /* DISARMED: whether this ENABLE row arms (a session edge, and a live stream's first rows). */
 static bool omni_rx_arms(omni_rx_t *rx, const omni_rx_row_t *row, bool played)
 {
@@ -1116,9 +1126,7 @@ static void omni_rx_seg_play(omni_rx_t *rx)
     uint16_t t = rx->play;
     uint8_t w, dry = 0u, held = 0u;
     if (rx->seg_end_set && t == rx->seg_end) {
-        rx->playing = 0u;                 /* the table's end: ramp out at once, as a STOP would */
-        omni_rx_ramp_out(rx, OMNI_STATUS_STOPPED);
-        rx->end_wait = rx->end_wait_ticks;  /* the session's host has this long to close it */
+        omni_rx_table_end(rx);
         return;
     }
     for (w = 0u; w < rx->cfg.wheels; ++w) {
@@ -1382,11 +1390,10 @@ static void omni_rx_play(omni_rx_t *rx)
 {
     omni_rx_row_t row;
     bool busy;
-    if (rx->end_due) {                 /* the tick after the LAST row: the table's end, ramp out at */
-        rx->end_due = 0u;              /* once as a STOP would (the host's STOP, late or not, finds */
-        if (!rx->playing) {            /* the ramp under way: its timing never trips the watchdog) */
-            omni_rx_ramp_out(rx, OMNI_STATUS_STOPPED);
-            rx->end_wait = rx->end_wait_ticks;  /* the session's host has this long to close it */
+    if (rx->end_due) {                 /* the tick after the LAST row */
+        rx->end_due = 0u;
+        if (!rx->playing) {
+            omni_rx_table_end(rx);
         }
     }
     if (!rx->playing) {
