@@ -111,6 +111,7 @@ class _Counts:
     underrun_tick: int | None = None
     levels: int = 0         # entries of the level record
     page: Any = None        # the BUFFER page looked at last
+    confirmed: bool = False  # a page after SEGMENT_END showed the table's end played
 
 
 class SegmentStreamer(AheadSender[SegmentReport]):
@@ -256,7 +257,8 @@ class SegmentStreamer(AheadSender[SegmentReport]):
         if sched.end_due(stats.nxt, stats.end_sends, stats.t_end, now):
             stats.t_end = self._send(self._ticks, self._end, sent)
             stats.end_sends += 1
-        return stats.end_sends > 0 and sched.end_confirmed()
+        stats.confirmed = stats.end_sends > 0 and sched.end_confirmed()
+        return stats.confirmed
 
     # ------------------------------------------------------------------ report
 
@@ -287,7 +289,7 @@ class SegmentStreamer(AheadSender[SegmentReport]):
             late_max_ms=float(late.max(initial=0)) / 1e6, stalls=int(stalls.size),
             stalled_ms=float(stalls.sum()) / 1e6, underrun_tick=stats.underrun_tick, played=played,
             queued_at_stop=max(0, int(sched.cover_min[stats.nxt]) - played - 1),
-            last_confirmed=stats.end_sends > 0 and sched.end_confirmed())
+            last_confirmed=stats.confirmed)
 
 
 def _link_delay_ns(plan: SegmentPlan) -> int:

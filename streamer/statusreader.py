@@ -56,7 +56,7 @@ class StatusReader:
     def __init__(self, transport: Transport, base_id: int,
                  clock_ns: Callable[[], int] = time.perf_counter_ns) -> None:
         self._transport = transport
-        self._status_id = base_id + 6
+        self._status_id = fp.can_id("STATUS", base_id)
         self._base_id = base_id
         self._serial = transport.kind == "serial"
         self._decoder = fp.SerialStreamDecoder()
@@ -83,8 +83,8 @@ class StatusReader:
         self._thread: threading.Thread | None = None
         if not self._serial:  # the firmware's STATUS and FEEDBACK only: the bus's other traffic
             # (another host's rows, other nodes) never queues up in front of them
-            transport.receive_only([fp.can_id(name, base_id)
-                                    for name in ("STATUS", "FEEDBACK_0_3", "FEEDBACK_4_7")])
+            transport.receive_only([self._status_id, *(fp.can_id(name, base_id)
+                                                       for name in ("FEEDBACK_0_3", "FEEDBACK_4_7"))])
 
     def drain(self, limit_s: float = DRAIN_S) -> int:
         """Discard what waited on the link unread when this was called (before a request whose

@@ -182,8 +182,8 @@ def account_of(play: Any, reader: Any, handshake: Any, sim: Any, protocol: str) 
         return unconfirmed_account(rows, "no handshake (--no-handshake): the firmware was not "
                                    "asked to report what it applied")
     watch = reader.watch
-    ramp = 0 if play.buffered is not None else play.result.ramp.count  # live: rows applied too
     ahead = play.buffered if play.buffered is not None else play.segments  # a ring the firmware plays
+    ramp = 0 if ahead is not None else play.result.ramp.count  # live: the ramp's rows are applied too
     return firmware_account(reader.summary(stopped_ns(play.result)), rows, buffered=ahead,
                             baseline=watch.baseline if watch is not None else None, ramp_rows=ramp)
 
