@@ -9,7 +9,8 @@ from types import SimpleNamespace
 
 import firmware_protocol as fp
 from streamer.statusreader import FirmwareSummary
-from streamer.verdict import firmware_account, judge
+from streamer.segplay import SegmentReport
+from streamer.verdict import account_of, firmware_account, judge
 from tests.test_stream_session import stats_of
 
 ROWS = 200
@@ -55,3 +56,20 @@ def test_a_dry_run_pose_error_above_1_mm_is_degraded():
     assert word(ok, sim=SimpleNamespace(pose_error_mm=0.4)).startswith("verdict        ok")
     line = word(ok, sim=SimpleNamespace(pose_error_mm=1.7))
     assert line.startswith("verdict        degraded") and "pose error 1.70 mm at the stop (above 1 mm)" in line
+
+
+def test_a_segments_stream_is_judged_by_its_end_confirmed_like_a_buffered_one():
+    """account_of takes the segments report as the ring the firmware played: its end not
+    confirmed is degraded, naming SEGMENT_END; confirmed, ok."""
+    no_frames = SimpleNamespace(count=0)
+    reader = SimpleNamespace(summary=lambda after_ns: summary(), watch=None)
+
+    def played(confirmed: bool):
+        segments = SimpleNamespace(last_confirmed=confirmed, end_what=SegmentReport.end_what)
+        play = SimpleNamespace(result=SimpleNamespace(rows=ROWS, ramp=no_frames, stop=no_frames),
+                               buffered=None, segments=segments)
+        return word(account_of(play, reader, handshake=object(), sim=None, protocol="native"))
+
+    line = played(False)
+    assert line.startswith("verdict        degraded") and "end (SEGMENT_END) was not confirmed" in line
+    assert played(True).startswith("verdict        ok")
