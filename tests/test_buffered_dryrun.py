@@ -171,3 +171,31 @@ def test_a_play_the_firmware_never_got_is_named_and_nothing_moves(table, monkeyp
     assert isinstance(err, FirmwareError) and exit_code(session) == 1, err
     assert "did not start playing" in str(err) and "PLAY was lost or refused" in str(err), err
     assert session.sim.ticks_applied == 0 and session.sim.largest_step_lsb == 0
+
+
+def test_the_last_rows_bound_is_judged_by_the_pages_that_came_not_by_the_hosts_clock():
+    """The end's bound: pages that arrived more than LAST_WAIT_S past the LAST row's time and do
+    not show it played end the stream (exit 1); a reader thread that is behind -- its latest page
+    arrived before that, however late the host's clock is -- is waited for, up to the backstop."""
+    from types import SimpleNamespace
+
+    from streamer import buffered as b
+
+    n, s = 100, 1_000_000_000
+    last_row_ns = 50 * s
+
+    def check(now_ns: int, last_page_ns: int) -> bool:
+        sender = object.__new__(b.BufferedStreamer)  # the rule alone: no link, no firmware
+        sender.n, sender._confirm_ticks = n, 30
+        sender._stats = b._Counts(play=80)
+        sender._watch = SimpleNamespace(clock_point=None, last_page_ns=last_page_ns)
+        sender.head = SimpleNamespace(played_past=lambda row, play: False, origin=0, t_play=0,
+                                      host_ns_of=lambda row: last_row_ns, reported=lambda play: 80)
+        return sender._last_played(now_ns)
+
+    # the host is 3 s past the LAST row, its reader's latest page came 0.5 s before it: wait
+    assert check(last_row_ns + 3 * s, last_row_ns - s // 2) is False
+    with pytest.raises(FirmwareError, match="did not confirm the LAST row played: .* row 80 of 100"):
+        check(last_row_ns + 3 * s, last_row_ns + int((b.LAST_WAIT_S + 0.1) * s))  # pages past it
+    with pytest.raises(FirmwareError):  # nothing read for the backstop: give up
+        check(last_row_ns + int((b.LAST_WAIT_S + b.LAST_BACKSTOP_S + 0.1) * s), last_row_ns - s)
