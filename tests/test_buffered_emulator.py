@@ -96,10 +96,9 @@ def check_100ms_stop(tmp_path, table, links, reaper, lead_ms=LEAD_MS, emu_args=(
     first = int(np.flatnonzero(seqs == 0)[0])
     # one row per emulator tick from row 0 to the LAST row: each exactly once, in order, no hole
     assert seqs[first:first + n].tolist() == list(range(n))
-    assert set(seqs[first + n:].tolist()) <= {n - 1}  # after LAST: no further row
     armed = [k for k, s in enumerate(trace.state) if s == "ARMED"]
-    # the LAST row's tick is the last armed one: the firmware ends the table by itself, however
-    # late the host's STOP (a slow machine, the VM) -- no watchdog trip at the end
+    # the LAST row's tick is the last armed one (no further row): the firmware ends the table by
+    # itself, however late the host's STOP (a slow machine, the VM) -- no watchdog trip at the end
     assert armed[-1] == armed[first + n - 1] and counts["watchdog trips"] == 0, counts
     assert trace.state[armed[-1] + 1] in ("STOPPING", "DISARMED")
     assert armed[first + n - 1] - armed[first] == n - 1  # consecutive ticks: on the tick grid
