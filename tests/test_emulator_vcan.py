@@ -61,6 +61,7 @@ def run_stream(tmp_path, reaper, channel, table_path, stall_s: float | None = No
     assert code == 143, summary
     counts = summary_counts(summary)
     assert counts["ticks"] == len(trace.state) == counts["log rows"]
+    counts["streamer exit"] = streamer.returncode
     return counts, trace
 
 
@@ -69,10 +70,22 @@ def test_the_emulator_plays_the_table_from_vcan(tmp_path, reaper, vcan_channel, 
     counts, trace = run_stream(tmp_path, reaper, vcan_channel, path)
     assert_no_step(trace)
     assert_states_are_consistent(trace, payload)
-    assert len(set(trace.seq[exact_ticks(trace, payload)])) >= 10
     assert counts["crc"] == counts["missing"] == counts["bad_frame"] == 0
+    rows = set(trace.seq[exact_ticks(trace, payload)].tolist())
+    if counts["streamer exit"] == 0:
+        # played to the end (no gap past the watchdog, or it would have tripped): the rows
+        # reached the outputs up to the table's last 50 ms
+        assert len(rows) >= 10 and max(rows) >= len(payload) - 50, sorted(rows)[-5:]
+        assert counts["watchdog trips"] == 0, counts
+    else:
+        # the guest stalled past the 20 ms watchdog (the streamer said so, exit 1): the firmware
+        # counted that trip, and the rows before it were played (checked above tick by tick)
+        assert counts["watchdog trips"] >= 1, counts
     last_armed = max(k for k, s in enumerate(trace.state) if s == "ARMED")
-    assert trace.w[last_armed].any() and trace.state[-1] == "DISARMED" and not trace.w[-1].any()
+    # the table ends moving: a whole play's last armed output is not zero (a trip may come
+    # during the still rows at the start)
+    assert trace.w[last_armed].any() or counts["streamer exit"] != 0, trace.w[last_armed]
+    assert trace.state[-1] == "DISARMED" and not trace.w[-1].any()
     # from a moving output a ramp to zero: STOPPING ticks, or DISARMED at once from an output
     # within one accel step of zero (a slow guest's trip just after ramp-in, exit 1 naming it)
     assert trace.state[last_armed + 1] in ("STOPPING", "DISARMED")
