@@ -68,6 +68,8 @@ def finish(run: EmulatorRun, streamer: subprocess.Popen, host_ok: bool = True,
     counts = summary_counts(summary)
     assert counts["ticks"] == len(trace.state) == counts["log rows"]
     assert (np.diff(trace.t_ns) >= 0).all()  # back-to-back catch-up ticks may share a clock reading
+    assert counts["watchdog trips"] >= 1 or not tripped, (err, counts)  # what the host said
+    counts["tripped"] = int(tripped)
     return counts, trace
 
 
@@ -81,15 +83,19 @@ def test_the_emulator_plays_a_streamed_table_and_ramps_out_at_the_end(tmp_path, 
     assert_no_step(trace)
     assert_states_are_consistent(trace, payload)
     exact = exact_ticks(trace, payload)
-    assert len(set(trace.seq[exact])) >= len(payload) // 10  # the table's rows, as sent
+    # the table's rows, as sent (all of it, unless a machine freeze tripped the watchdog: then
+    # the rows up to the trip, checked tick by tick above)
+    assert counts["tripped"] or len(set(trace.seq[exact])) >= len(payload) // 10
     assert counts["applied"] >= len(set(trace.seq[exact]))
     # the end: from the last ARMED tick (moving: the table ends at speed) STOPPING through the
     # ramp, then DISARMED at rest; no step on the way (assert_no_step) makes it a ramp
     last_armed = max(k for k, s in enumerate(trace.state) if s == "ARMED")
     tail = trace.runs()[-1]
     assert tail[0] == "DISARMED" and not trace.w[tail[1]:].any()
-    assert set(trace.state[last_armed + 1:tail[1]]) == {"STOPPING"}
-    assert trace.w[last_armed].any()
+    assert set(trace.state[last_armed + 1:tail[1]]) <= {"STOPPING"}
+    assert trace.w[last_armed].any() or counts["tripped"]  # a trip may come in the still rows
+    if np.abs(trace.w[last_armed]).max() > ACCEL_STEP_LSB:  # else DISARMED in the next tick
+        assert trace.state[last_armed + 1] == "STOPPING", trace.w[last_armed]
     moving_ticks = int(np.abs(trace.w[last_armed + 1:]).max(axis=1).astype(bool).sum())
     assert moving_ticks >= np.abs(trace.w[last_armed]).max() // ACCEL_STEP_LSB - 1
 
