@@ -127,11 +127,12 @@ def _firmware_reasons(account: Account, sim: Any, reasons: list[str], suggest: A
 
 
 def firmware_account(summary: Any, rows: int, *, buffered: Any = None,
-                     baseline: bool | None = None, ramp_rows: int = 0) -> Account:
+                     baseline: bool | None = None) -> Account:
     """The account of the firmware's STATUS pages (a :class:`~streamer.statusreader.FirmwareSummary`);
     ``buffered`` the report of a ring the firmware played, buffered rows or segments (its end
     confirmed played: ``last_confirmed``, named by ``end_what``), ``baseline`` whether the counts had their
-    baseline before the first row, ``ramp_rows`` the live safe stop's ramp rows (applied too)."""
+    baseline before the first row.  The firmware's ``applied`` counts table rows only: a live safe
+    stop's ramp rows carry STOP, which ramps the output out, and are never applied."""
     if summary is None or summary.pages == 0:
         return Account("", rows, unconfirmed="no STATUS page came from the firmware")
     problems = []
@@ -148,8 +149,7 @@ def firmware_account(summary: Any, rows: int, *, buffered: Any = None,
     problems += [_count(getattr(summary, k), what) for k, what in named if getattr(summary, k)]
     if buffered is not None and buffered.last_confirmed and summary.watchdog_trips:
         problems.append("the firmware's watchdog ramped it out after the LAST row: the STOP came late")
-    applied = None if summary.applied is None else summary.applied - ramp_rows
-    return Account("firmware", rows, applied=applied, problems=tuple(problems))
+    return Account("firmware", rows, applied=summary.applied, problems=tuple(problems))
 
 
 def sim_account(sim: Any, rows: int) -> Account:
@@ -183,9 +183,8 @@ def account_of(play: Any, reader: Any, handshake: Any, sim: Any, protocol: str) 
                                    "asked to report what it applied")
     watch = reader.watch
     ahead = play.buffered if play.buffered is not None else play.segments  # a ring the firmware plays
-    ramp = 0 if ahead is not None else play.result.ramp.count  # live: the ramp's rows are applied too
     return firmware_account(reader.summary(stopped_ns(play.result)), rows, buffered=ahead,
-                            baseline=watch.baseline if watch is not None else None, ramp_rows=ramp)
+                            baseline=watch.baseline if watch is not None else None)
 
 
 def stopped_ns(result: Any) -> int:

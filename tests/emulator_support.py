@@ -128,6 +128,13 @@ def exact_ticks(trace: Trace, payload: np.ndarray) -> np.ndarray:
     return np.array(idx, dtype=int)
 
 
+def applied_in_verdict(report: str, rows: int) -> int:
+    """The rows the host's verdict says the firmware applied (all of them when it names no count)."""
+    verdict = next(line for line in report.splitlines() if line.startswith("verdict "))
+    found = re.search(r"the firmware applied (\d+) of the (\d+) rows", verdict)
+    return int(found.group(1)) if found else rows
+
+
 def summary_counts(line: str) -> dict[str, int]:
     """The ``name N`` pairs of the summary line: ``emulator: ticks 123, applied 100, ...``."""
     body = line.removeprefix("emulator: ").replace("errors:", ",")

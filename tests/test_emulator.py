@@ -28,9 +28,9 @@ from streamer.mission import load_mission
 from streamer.tablebuild import build_table
 from tests.emulator_support import pty_links, reaper  # noqa: F401 (fixtures)
 from tests.emulator_support import (ACCEL_STEP_LSB, MOVING_END, EmulatorRun, Reaper,
-                                    assert_no_step, assert_states_are_consistent, exact_ticks,
-                                    read_trace, start_streamer, stall, summary_counts,
-                                    wait_streaming)
+                                    applied_in_verdict, assert_no_step,
+                                    assert_states_are_consistent, exact_ticks, read_trace,
+                                    start_streamer, stall, summary_counts, wait_streaming)
 from tests.helpers import cli_env
 
 needs_cc = pytest.mark.usefixtures("cc_tool")
@@ -79,9 +79,13 @@ def test_the_emulator_plays_a_streamed_table_and_ramps_out_at_the_end(tmp_path, 
     path, payload = table
     run = EmulatorRun(reaper, tmp_path, pty_links[0])
     streamer = start_streamer(reaper, path, pty_links[1])
-    counts, trace = finish(run, streamer)
+    said: list[str] = []
+    counts, trace = finish(run, streamer, said=said)
     assert_no_step(trace)
     assert_states_are_consistent(trace, payload)
+    # the verdict's count of rows applied is the firmware's own (its safe stop's ramp rows carry
+    # STOP: the firmware ramps out itself and applies none of them)
+    assert applied_in_verdict(said[0], len(payload)) == counts["applied"], (said[0], counts)
     exact = exact_ticks(trace, payload)
     # the table's rows, as sent (all of it, unless a machine freeze tripped the watchdog: then
     # the rows up to the trip, checked tick by tick above)

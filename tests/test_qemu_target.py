@@ -3,7 +3,8 @@ lm3s6965evb``: the unmodified C receiver as Cortex-M3 firmware under qemu-system
 
 What is asserted is what the firmware applied, from its own per-tick records (the CSV), against the
 table's int16: buffered, every row once, in order, on consecutive ticks, exact, no error counted;
-live, every row accounted for and no step; SIGINT, a ramp within the accel step to DISARMED.
+live, every row accounted for (after a stalled streamer's trip too), no step, and the verdict's
+count of rows applied the firmware's; SIGINT, a ramp within the accel step to DISARMED.
 QEMU's SysTick loses the ticks of a host stall (the emulated clock runs slow: the emulator prints
 it); until the host follows the firmware's clock, a buffered stream then ends a few rows early,
 which the buffered test accepts only as the tail cut its measured clock loss explains."""
@@ -19,8 +20,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tests.emulator_support import (Trace, assert_no_step, assert_states_are_consistent,
-                                    read_trace, start_streamer, summary_counts, wait_streaming)
+from tests.emulator_support import (Trace, applied_in_verdict, assert_no_step,
+                                    assert_states_are_consistent, read_trace, start_streamer,
+                                    summary_counts, wait_streaming)
 from tests.emulator_support import pty_pair, reaper  # noqa: F401 (fixtures)
 from tests.hoststream import short_table
 from tests.qemu_support import ACCEL_STEP_100HZ, RATE_HZ, Ended, QemuRun, gone
@@ -100,17 +102,23 @@ def test_live_every_row_accounted_for_and_no_step(tmp_path, table, reaper):
     n = len(payload)
     run = QemuRun(reaper, tmp_path, "--mode", "live")
     rc, out, err, ended = stream(reaper, run, source)
-    assert rc == 0, err
+    # a streamer that the machine stalled past the 20 ms watchdog ends on the firmware's trip
+    # (exit 1 naming it): every row it sent is still accounted for below
+    tripped = rc == 1 and "the firmware's watchdog tripped" in err
+    assert rc == 0 or tripped, err
     assert "mode live (supports live)" in out, out
     sent = int(re.search(r"rows sent +(\d+) / (\d+)", out).group(1))
     ramp = int(re.search(r"safe stop: (\d+) ramp ticks", out).group(1))
     counts, trace = summary_counts(ended.summary), ended.trace
+    assert counts["watchdog trips"] >= 1 or not tripped, (err, ended.summary)  # as the host said
     # every table row the host sent ended in exactly one of the receiver's counters, none lost on
     # the way, whatever the machine's stalls did to the timing (the safe stop's ramp rows may end
     # there too, or disarm it)
     fates = ("applied", "overwritten", "duplicates", "ignored", "rejected_rows", "overflow")
     accounted = sum(counts[name] for name in fates)
     assert sent <= accounted <= sent + ramp, (sent, ramp, ended.summary)
+    # the verdict's count is the firmware's (the ramp rows carry STOP: none of them is applied)
+    assert applied_in_verdict(out, n) == counts["applied"], (out, ended.summary)
     assert counts["crc"] == counts["serial"] == counts["link errors"] == 0, ended.summary
     seqs = trace.seq[armed(trace)]
     assert (np.diff(seqs) >= 0).all()  # rows in order (a stall: some overwritten, none back)
