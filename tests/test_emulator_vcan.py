@@ -51,7 +51,7 @@ def run_stream(tmp_path, reaper, channel, table_path, stall_s: float | None = No
     if stall_s is not None:
         wait_streaming(streamer)
         stall(streamer, after_s=1.0, for_s=stall_s)
-    _, err = streamer.communicate(timeout=600)
+    out, err = streamer.communicate(timeout=600)
     # after a stall: not what is tested; without one, a slow guest may still skip rows past the
     # firmware watchdog at 1 kHz live: then the stream ends on the trip (exit 1 naming it)
     assert streamer.returncode == 0 or stall_s is not None or (
@@ -62,32 +62,37 @@ def run_stream(tmp_path, reaper, channel, table_path, stall_s: float | None = No
     counts = summary_counts(summary)
     assert counts["ticks"] == len(trace.state) == counts["log rows"]
     counts["streamer exit"] = streamer.returncode
-    return counts, trace
+    return counts, trace, out
 
 
 def test_the_emulator_plays_the_table_from_vcan(tmp_path, reaper, vcan_channel, table):
     path, payload = table
-    counts, trace = run_stream(tmp_path, reaper, vcan_channel, path)
+    counts, trace, out = run_stream(tmp_path, reaper, vcan_channel, path)
     assert_no_step(trace)
     assert_states_are_consistent(trace, payload)
     assert counts["crc"] == counts["missing"] == counts["bad_frame"] == 0
     rows = set(trace.seq[exact_ticks(trace, payload)].tolist())
     armed_seqs = trace.seq[np.array(trace.state) == "ARMED"]
-    if counts["streamer exit"] == 0:
-        # played to the end (no gap past the watchdog, or it would have tripped): armed up to the
-        # table's last 50 ms (the loop always sends the LAST row), and rows reaching the outputs
-        # exactly (not all of them in a one-vCPU guest: in one CI run the last exact one was
-        # row 1903 of 2510)
+    if counts["watchdog trips"] == 0:
+        # played to the end: the streamer's exit 0, armed up to the table's last 50 ms (the loop
+        # always sends the LAST row), and rows reaching the outputs exactly (not all of them in
+        # a one-vCPU guest: in one CI run the last exact one was row 1903 of 2510)
+        assert counts["streamer exit"] == 0
         assert len(rows) >= 10 and armed_seqs.max() >= len(payload) - 50, (sorted(rows)[-5:],
                                                                            armed_seqs.max())
     else:
-        # the guest stalled past the 20 ms watchdog (the streamer said so, exit 1): the firmware
-        # counted that trip, and the rows before it were played (checked above tick by tick)
-        assert counts["watchdog trips"] >= 1, counts
+        # the guest stalled past the 20 ms watchdog: the firmware ramped out (checked below) and
+        # the rows before it were played (checked above tick by tick).  The streamer said so:
+        # exit 1 naming it, or -- its reader starved in the guest, the trip's page read after
+        # its last row -- exit 0 with the trip in its verdict (one CI run: at row 2454 of 2510)
+        verdict = next(line for line in out.splitlines() if line.startswith("verdict "))
+        named = ("firmware watchdog trips" in verdict
+                 or "counts after the stop did not come" in verdict)
+        assert counts["streamer exit"] == 1 or ("verdict        degraded" in verdict and named), out
     last_armed = max(k for k, s in enumerate(trace.state) if s == "ARMED")
     # the table ends moving: a whole play's last armed output is not zero (a trip may come
     # during the still rows at the start)
-    assert trace.w[last_armed].any() or counts["streamer exit"] != 0, trace.w[last_armed]
+    assert trace.w[last_armed].any() or counts["watchdog trips"], trace.w[last_armed]
     assert trace.state[-1] == "DISARMED" and not trace.w[-1].any()
     # from a moving output a ramp to zero: STOPPING ticks, or DISARMED at once from an output
     # within one accel step of zero (a slow guest's trip just after ramp-in, exit 1 naming it)
@@ -98,7 +103,7 @@ def test_the_emulator_plays_the_table_from_vcan(tmp_path, reaper, vcan_channel, 
 
 def test_a_stalled_streamer_on_vcan_trips_and_ramps(tmp_path, reaper, vcan_channel, table):
     path, payload = table
-    counts, trace = run_stream(tmp_path, reaper, vcan_channel, path, stall_s=0.1)
+    counts, trace, _ = run_stream(tmp_path, reaper, vcan_channel, path, stall_s=0.1)
     if counts["watchdog trips"] == 0:
         # the VM's one vCPU froze the emulator with the streamer: then its timer missed those
         # expirations too (it saw no 20 ms without a SYNC); otherwise it must have tripped
