@@ -128,12 +128,20 @@ def exact_ticks(trace: Trace, payload: np.ndarray) -> np.ndarray:
     return np.array(idx, dtype=int)
 
 
+FINAL_COUNTS_MISSING = "counts after the stop did not come"  # a verdict's words for it
+
+
+def verdict_line(report: str) -> str:
+    """The ``verdict ...`` line of a streamer's report."""
+    return next(line for line in report.splitlines() if line.startswith("verdict "))
+
+
 def applied_in_verdict(report: str, rows: int) -> int | None:
     """The rows the host's verdict says the firmware applied (all of them when it names no count);
     None when the verdict says the firmware's counts after the stop did not come (the host's
     count is then its last page's, behind the firmware's by design)."""
-    verdict = next(line for line in report.splitlines() if line.startswith("verdict "))
-    if "counts after the stop did not come" in verdict:
+    verdict = verdict_line(report)
+    if FINAL_COUNTS_MISSING in verdict:
         return None
     found = re.search(r"the firmware applied (\d+) of the (\d+) rows", verdict)
     return int(found.group(1)) if found else rows

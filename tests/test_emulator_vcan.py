@@ -17,9 +17,10 @@ pytest.importorskip("tests.vcan_support")
 
 from streamer.mission import load_mission  # noqa: E402
 from streamer.tablebuild import build_table  # noqa: E402
-from tests.emulator_support import (ACCEL_STEP_LSB, MOVING_END, EmulatorRun, Reaper,  # noqa: E402
-                                    assert_no_step, assert_states_are_consistent, exact_ticks,
-                                    start_streamer, stall, summary_counts, wait_streaming)
+from tests.emulator_support import (ACCEL_STEP_LSB, FINAL_COUNTS_MISSING, MOVING_END,  # noqa: E402
+                                    EmulatorRun, Reaper, assert_no_step,
+                                    assert_states_are_consistent, exact_ticks, start_streamer,
+                                    stall, summary_counts, verdict_line, wait_streaming)
 
 pytestmark = [pytest.mark.vcan,
               pytest.mark.skipif(shutil.which("cc") is None, reason="no C compiler")]
@@ -85,9 +86,8 @@ def test_the_emulator_plays_the_table_from_vcan(tmp_path, reaper, vcan_channel, 
         # the rows before it were played (checked above tick by tick).  The streamer said so:
         # exit 1 naming it, or -- its reader starved in the guest, the trip's page read after
         # its last row -- exit 0 with the trip in its verdict (one CI run: at row 2454 of 2510)
-        verdict = next(line for line in out.splitlines() if line.startswith("verdict "))
-        named = ("firmware watchdog trips" in verdict
-                 or "counts after the stop did not come" in verdict)
+        verdict = verdict_line(out)
+        named = "firmware watchdog trips" in verdict or FINAL_COUNTS_MISSING in verdict
         assert counts["streamer exit"] == 1 or ("verdict        degraded" in verdict and named), out
     last_armed = max(k for k, s in enumerate(trace.state) if s == "ARMED")
     # the table ends moving: a whole play's last armed output is not zero (a trip may come
