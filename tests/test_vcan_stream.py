@@ -393,9 +393,10 @@ def test_dry_run_on_vcan0_is_watched_by_candump(vcan_channel, candump, short_tab
     # (the session edge's STOPs can go out before a slow guest's simulated base reads its socket)
     if received < len(frames) - 3:
         # a slow guest's simulated base fell behind its socket and the kernel dropped frames: it
-        # applied only what it got, saw the gaps the wire did not have (a SYNC whose SETPOINT was
-        # dropped fails its CRC: the receiver's check at work), and the verdict says so
-        assert applied < len(ticks) and sim_gaps > jumps, (received, applied, sim_gaps, jumps)
+        # applied only what it got, and the verdict says so.  (Its seq gaps are not more than
+        # the wire's by necessity: a dropped run between two of the wire's jumps merges them --
+        # CI saw 66 against 76.)
+        assert applied < len(ticks), (received, applied, sim_gaps, jumps)
         assert "verdict        ok" not in out, out
         return
     # a tick whose row a later one replaced before the firmware's tick (a stalled guest) is not
